@@ -8,8 +8,18 @@ from .presets import pattern_preset
 
 __version__ = "0.1.0"
 
+
+def __getattr__(name):
+    # The locator is loaded on first use, not at import (it pulls in OpenCV and SciPy).
+    # Its package is spiralpos.locator; the function is spiralpos.locate.
+    if name in ("locate", "Fix", "CameraInfo"):
+        from . import locator
+
+        return getattr(locator, name)
+    raise AttributeError(f"module 'spiralpos' has no attribute {name!r}")
+
 __all__ = [
     "SpiralposError", "ConfigError", "PatternFileError", "FrameError", "LimitError",
     "DeviceError", "DeviceTimeoutError", "LogSpiral", "Screen", "ArmZone", "PatternDesign",
-    "Pattern", "load_pattern", "pattern_preset", "__version__",
+    "Pattern", "load_pattern", "pattern_preset", "locate", "Fix", "CameraInfo", "__version__",
 ]
