@@ -18,3 +18,22 @@ def default_pattern():
     pat = pattern_preset("default")
     _ = pat.framebuffer  # render once per session
     return pat
+
+
+@pytest.fixture(scope="session")
+def spiralpos_cli():
+    """Run the installed ``spiralpos`` console script; returns a CompletedProcess."""
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(sys.executable).parent / "spiralpos"
+    exe = str(script) if script.exists() else shutil.which("spiralpos")
+    if exe is None:
+        pytest.fail("the spiralpos console script is not installed (pip install -e .)")
+
+    def run(*args, timeout=300, **kw):
+        return subprocess.run([exe, *map(str, args)], capture_output=True, text=True, timeout=timeout, **kw)
+
+    return run

@@ -30,6 +30,7 @@ from .errors import ConfigError
 __all__ = ["LogSpiral", "ArmAssignment", "wrap_angle_rad"]
 
 TWO_PI = 2.0 * math.pi
+MAX_B = 10.0
 
 
 def wrap_angle_rad(angle_rad, period_rad: float = TWO_PI):
@@ -88,8 +89,10 @@ class LogSpiral:
     def __post_init__(self):
         if not (math.isfinite(self.a_mm) and self.a_mm > 0):
             raise ConfigError("spiral.a_mm", self.a_mm, "a finite number > 0")
-        if not (math.isfinite(self.b) and self.b > 0):
-            raise ConfigError("spiral.b", self.b, "a finite number > 0")
+        # beyond b = 10 (alpha < 5.7 degrees) the arms are nearly radial lines and one
+        # winding spans a radius ratio above e^62: no use as a pattern, and overflow-prone
+        if not (math.isfinite(self.b) and 0 < self.b <= MAX_B):
+            raise ConfigError("spiral.b", self.b, f"in (0, {MAX_B:g}]")
         if int(self.arms) != self.arms or self.arms < 1:
             raise ConfigError("spiral.arms", self.arms, "an integer >= 1")
         if not math.isfinite(self.phase_rad):

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ConfigError, PatternFileError
-from .geometry import LogSpiral
+from .geometry import MAX_B, LogSpiral
 
 __all__ = ["Screen", "ArmZone", "PatternDesign", "Pattern", "load_pattern", "FORMAT_VERSION"]
 
@@ -135,7 +135,8 @@ class PatternDesign:
 
     def __post_init__(self):
         _finite_positive("pattern.a_mm", self.a_mm)
-        _finite_positive("pattern.b", self.b)
+        if not (isinstance(self.b, (int, float)) and math.isfinite(self.b) and 0 < self.b <= MAX_B):
+            raise ConfigError("pattern.b", self.b, f"in (0, {MAX_B:g}]")
         _finite_positive("pattern.line_width_px", self.line_width_px)
         if not math.isfinite(self.phase_rad):
             raise ConfigError("pattern.phase_rad", self.phase_rad, "finite")

@@ -20,6 +20,8 @@ The default pattern design, and why (figures for the default phone screen, b = 0
 
 from __future__ import annotations
 
+import math
+
 from .errors import ConfigError
 from .pattern import ArmZone, Pattern, PatternDesign, Screen
 
@@ -39,12 +41,38 @@ def _centre(screen: Screen) -> tuple[float, float]:
     return (screen.width_mm / 2.0, screen.height_mm / 2.0)
 
 
+# The short side of the default camera's view (1024 px at 5.2 um/px), mm; the default design
+# keeps arms at most a third of it apart so that every view sees at least three.
+VIEW_SHORT_SIDE_MM = 1024 * 0.0052
+PHONE_PITCH_MM = 25.4 / 326.0
+
+
+def _default_design(scr: Screen) -> PatternDesign:
+    """The default design, laid out for the phone and rescaled to other pitches.
+
+    Zone radii and marker scale with the LCD pitch (what is drawable is set in pixels);
+    on screens larger than the phone, outer zones of three times the arms are added until
+    arms at the farthest corner are at most a third of the view's short side apart.
+    """
+    b = 0.05
+    k = scr.pitch_mm / PHONE_PITCH_MM
+    zones = [ArmZone(1.0 * k, 1), ArmZone(6.0 * k, 5), ArmZone(20.0 * k, 15)]
+    cx, cy = _centre(scr)
+    r_far = math.hypot(cx, cy)
+    while math.expm1(2 * math.pi * b / zones[-1].arms) * r_far > VIEW_SHORT_SIDE_MM / 3:
+        arms = zones[-1].arms * 3
+        # start where the new arms are 5.4 LCD px apart, as the 15 arms at 20 mm on the phone
+        r_start = 5.4 * scr.pitch_mm * math.hypot(1, b) / math.expm1(2 * math.pi * b / arms)
+        if r_start >= r_far:  # the screen is too coarse to draw more arms where needed
+            break
+        zones.append(ArmZone(max(r_start, zones[-1].r_min_mm + scr.pitch_mm), arms))
+    return PatternDesign(a_mm=MATLAB_UNIT_MM, b=b, zones=tuple(zones), phase_rad=0.0,
+                         line_width_px=2.0, centre_mm=(cx, cy), polarity="dark-on-light",
+                         marker_radius_mm=1.0 * k)
+
+
 PATTERN_DESIGNS = {
-    "default": lambda scr: PatternDesign(
-        a_mm=MATLAB_UNIT_MM, b=0.05,
-        zones=(ArmZone(1.0, 1), ArmZone(6.0, 5), ArmZone(20.0, 15)),
-        phase_rad=0.0, line_width_px=2.0, centre_mm=_centre(scr),
-        polarity="dark-on-light", marker_radius_mm=1.0),
+    "default": _default_design,
     # The paper's design (a = 1 Matlab unit, b = 0.05, one arm), with the smallest marker
     # that keeps its windings drawable.
     "paper": lambda scr: PatternDesign(

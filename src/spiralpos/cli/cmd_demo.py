@@ -1,0 +1,49 @@
+"""``spiralpos demo``: the whole system on the built-in simulated rig.
+
+Renders the default pattern, prints the paper reproduction summary, then runs the closed
+loop (twin camera, simulated stage, locator, controller) and writes a plot of the run.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub) -> None:
+    p = sub.add_parser("demo", help="run the whole system on the simulated rig",
+                       description="Render the default pattern, reproduce the paper's headline "
+                                   "figures, and run the closed loop on the simulated rig.")
+    p.add_argument("--out", default="demo-output", metavar="DIR", help="where to write the results")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
+    p.add_argument("--faults", action="store_true",
+                   help="missed steps and a power cycle: dead reckoning against the absolute locator")
+    p.add_argument("--paper-trials", type=int, default=20, help="trials per row of the paper summary")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ..presets import pattern_preset
+
+    out = Path(args.out)
+    pattern = pattern_preset("default")
+    js = pattern.save(out / "pattern")
+    des = pattern.design
+    print(f"[1/3] pattern: {js.parent / 'pattern.png'} ({pattern.screen.width_px} x "
+          f"{pattern.screen.height_px} px, {len(des.zones)} zones of "
+          f"{'/'.join(str(z.arms) for z in des.zones)} arms, marker r = {des.marker_radius_mm:g} mm)")
+
+    from ..paper.reproduce import reproduction_summary
+
+    print("[2/3] the paper's simulations, reproduced (ours beside the paper's):")
+    for line in reproduction_summary(trials=args.paper_trials, seed=args.seed).splitlines():
+        print("      " + line)
+
+    from ..control.demo import run_demo
+
+    print("[3/3] closed loop on the simulated rig:")
+    result = run_demo(out, faults=args.faults, seed=args.seed)
+    for line in str(result).splitlines():
+        print("      " + line)
+    return 0
