@@ -1,0 +1,146 @@
+"""Cramer-Rao bound of the camera pose for one twin view.
+
+For independent pixels with expected values mu_k(phi) (DN) and noise variances
+sigma_k^2 (DN^2, from the sensor's photon transfer relation), the Fisher information of
+the pose parameters phi is
+
+    J = sum_k g_k g_k^T / sigma_k^2,    g_k = d mu_k / d phi,
+
+and any unbiased estimator has cov >= J^-1, so sigma_i >= sqrt((J^-1)_ii).  This is the
+Gaussian-noise form; the exact Poisson-Gaussian information adds
+(1/2) sum_k (d sigma_k^2 / d phi)(...)^T / sigma_k^4, which relative to the first term is
+about 1 / (2 n_e) per pixel (n_e the electrons in it, ~1e-4 here) and is left out.
+The derivatives g are central differences of the twin's noise-free frame (which is
+smooth in the pose because the blur is applied analytically); the steps default to
+1/100 of a camera pixel at the frame's corner (derivation in docs/twin.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..pose import Pose
+
+__all__ = ["crlb", "CRLBResult", "POSE_PARAMETERS"]
+
+POSE_PARAMETERS = ("x_mm", "y_mm", "theta_rad", "scale_mm_per_px")
+
+
+@dataclass(frozen=True)
+class CRLBResult:
+    """The bound for one view.
+
+    Attributes
+    ----------
+    status : str
+        ``"ok"``, or ``"singular"`` when the view does not determine every parameter
+        (for example a view off the screen); then the sigmas are inf.
+    message : str
+        Why, when not ok.
+    parameters : tuple of str
+        The parameters, in the order of ``fisher``'s rows.
+    sigma : dict
+        Lower bound on the standard deviation of each parameter, in its unit
+        (mm, rad, mm per px).
+    fisher : ndarray
+        Fisher information matrix J (units 1 / (unit_i unit_j)).
+    covariance : ndarray
+        J^-1 (inf where singular).
+    pose : Pose
+        The view.
+    steps : dict
+        Finite-difference step per parameter.
+    """
+
+    status: str
+    message: str
+    parameters: tuple[str, ...]
+    sigma: dict
+    fisher: np.ndarray = field(repr=False)
+    covariance: np.ndarray = field(repr=False)
+    pose: Pose
+    steps: dict = field(repr=False)
+
+    @property
+    def success(self) -> bool:
+        return self.status == "ok"
+
+    def __getattr__(self, name):
+        # sigma_x_mm, sigma_theta_rad, ... as attributes
+        if name.startswith("sigma_") and name[6:] in self.__dict__.get("sigma", {}):
+            return self.sigma[name[6:]]
+        raise AttributeError(name)
+
+    def to_dict(self) -> dict:
+        return {"status": self.status, "message": self.message, "parameters": list(self.parameters),
+                "sigma": dict(self.sigma), "fisher": self.fisher.tolist(), "pose": self.pose.to_dict()}
+
+
+def default_steps(twin, pose: Pose) -> dict:
+    """Central-difference steps: 1/100 camera pixel of displacement at the frame corner."""
+    corner_px = twin.camera.half_diagonal_px
+    return {"x_mm": 0.01 * pose.scale_mm_per_px, "y_mm": 0.01 * pose.scale_mm_per_px,
+            "theta_rad": 0.01 / corner_px, "scale_mm_per_px": 0.01 * pose.scale_mm_per_px / corner_px}
+
+
+def crlb(twin, pose: Pose, *, parameters=("x_mm", "y_mm", "theta_rad"), steps: dict | None = None) -> CRLBResult:
+    """Cramer-Rao bound on the pose from one frame of ``twin`` at ``pose``.
+
+    Parameters
+    ----------
+    twin : Twin
+        The rig (its sensor gives the noise model).
+    pose : Pose
+        The true pose.
+    parameters : sequence of str
+        Any of ``x_mm``, ``y_mm``, ``theta_rad``, ``scale_mm_per_px``.  Note that the
+        spiral alone can not tell scale from rotation; the LCD lattice in the frame can.
+    steps : dict, optional
+        Finite-difference step per parameter (defaults: :func:`default_steps`).
+
+    Returns
+    -------
+    CRLBResult
+    """
+    if not isinstance(pose, Pose):
+        raise ConfigError("pose", type(pose).__name__, "a spiralpos.pose.Pose")
+    params = tuple(parameters)
+    if not params or len(set(params)) != len(params) or any(p not in POSE_PARAMETERS for p in params):
+        raise ConfigError("parameters", parameters, f"distinct names from {', '.join(POSE_PARAMETERS)}")
+    st = default_steps(twin, pose)
+    if steps:
+        for k, v in steps.items():
+            if k not in POSE_PARAMETERS or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"steps[{k!r}]", v, "a finite step > 0 for a pose parameter")
+        st.update(steps)
+    var = twin.sensor.variance_dn2(twin.photons(pose)).ravel()
+    grads = []
+    for p in params:
+        h = st[p]
+        up = twin.expected(replace(pose, **{p: getattr(pose, p) + h}))
+        dn = twin.expected(replace(pose, **{p: getattr(pose, p) - h}))
+        grads.append(((up - dn) / (2.0 * h)).ravel())
+    g = np.array(grads)
+    fisher = (g / var) @ g.T
+    n = len(params)
+    status, message = "ok", ""
+    try:
+        cond = np.linalg.cond(fisher)
+        if not np.isfinite(cond) or cond > 1e14 or np.any(np.diag(fisher) <= 0):
+            raise np.linalg.LinAlgError("ill-conditioned")
+        cov = np.linalg.inv(fisher)
+        sig = np.sqrt(np.diag(cov))
+        if not np.all(np.isfinite(sig)):
+            raise np.linalg.LinAlgError("not finite")
+    except np.linalg.LinAlgError:
+        status = "singular"
+        message = "the view does not determine every parameter (Fisher matrix singular)"
+        cov = np.full((n, n), np.inf)
+        sig = np.full(n, np.inf)
+    return CRLBResult(status=status, message=message, parameters=params,
+                      sigma={p: float(s) for p, s in zip(params, sig)}, fisher=fisher,
+                      covariance=cov, pose=pose, steps={p: st[p] for p in params})

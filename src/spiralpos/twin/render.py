@@ -1,0 +1,337 @@
+"""The renderer: a camera frame of the screen at a given pose, exact where it matters.
+
+What a camera pixel records is the area integral, over the pixel, of the screen emission
+convolved with the optics' point spread function.  The order matters: blurring after
+sampling aliases the LCD lattice near axis alignment (design notes, section 4).  Here:
+
+1. The emission is a sum of boxes, one per sub-pixel opening, each separable in the
+   screen axes (:mod:`.screen`).  The Gaussian PSF is isotropic, so in screen
+   coordinates (sigma_mm = blur_sigma_px * scale) the blurred emission is, exactly,
+
+       F(X, Y) = sum_ij L[i, j] A(X/p - j) B(Y/p - i),
+
+   with A(t) = sum over openings of w (Phi((t - lo)/sig) - Phi((t - hi)/sig)) and
+   B likewise along y (Phi the normal CDF, sig = sigma_mm / p).  A and B are tabulated
+   once per render on 4096 nodes per pitch and interpolated linearly (error below
+   (1/4096)^2 / 8 * max|A''| ~ 2e-7 of the contrast at sig >= 0.05 pitch); the few
+   neighbouring LCD pixels whose blurred openings reach a point are summed (their tails
+   beyond 5.3 sigma, below 1e-7, are dropped).
+2. The camera pixel's area integral of F, at any rotation, by n x n Gauss-Legendre
+   nodes per pixel (``CameraModel.samples_per_px``, default 2).  F is smooth (blurred),
+   so the rule converges fast: the residual against an 8 x 8 reference is stated in
+   docs/twin.md and tested.
+3. Lens distortion moves the nodes; defocus (a disk) is then applied to the
+   pixel-integrated, already band-limited image; vignetting scales the irradiance.
+4. The sensor (:mod:`.sensor`) turns expected photons into a noisy digital frame.
+
+Nothing beyond the screen's edge emits (the framebuffer is padded with zeros).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.special import ndtr
+
+from ..errors import ConfigError, FrameError
+from ..pose import Pose
+from .optics import CameraModel
+from .screen import ScreenModel
+from .sensor import BAYER_CODES, SensorModel
+
+__all__ = ["Twin", "Rendered", "FRAME_FORMAT", "FRAME_FORMAT_VERSION"]
+
+FRAME_FORMAT = "spiralpos.frame"
+FRAME_FORMAT_VERSION = 1
+_LUT_NODES = 4096          # nodes per pitch of the tabulated blurred openings
+_TAIL_Z = 5.3              # Gaussian tails beyond this many sigma are dropped (< 1e-7)
+_CHUNK_SAMPLES = 1 << 18   # samples per vectorised chunk (fits the caches)
+
+
+@dataclass(frozen=True)
+class _Profile:
+    """A blurred 1-D aperture profile, tabulated per neighbour tap.
+
+    ``table[k, n]`` is the profile of LCD cell ``floor(t - 1/2) + k0 + k`` at fractional
+    phase ``f = n / N`` of ``t - 1/2``; linear interpolation uses ``slope``.
+    """
+
+    k0: int
+    table: np.ndarray
+    slope: np.ndarray
+    dropped: float         # largest profile value left out by the tap truncation
+
+    @property
+    def taps(self) -> int:
+        return self.table.shape[0]
+
+
+def _profile(openings, sig: float) -> _Profile:
+    """Tabulate t -> sum w (Phi((t - lo)/sig) - Phi((t - hi)/sig)) over neighbour cells.
+
+    ``openings``: (lo, hi, weight) in pitch units inside the cell [0, 1); ``sig`` the
+    Gaussian sigma in pitch units (0 = sharp boxes, then sampled exactly as boxes).
+    """
+    lo_min = min(o[0] for o in openings)
+    hi_max = max(o[1] for o in openings)
+    reach = _TAIL_Z * sig
+    # cell j' + k contributes at t - (j' + k) = f + 1/2 - k, f in [0, 1)
+    k_lo = math.ceil(0.5 - hi_max - reach - 1e-12)
+    k_hi = math.floor(1.5 - lo_min + reach + 1e-12)
+    f = np.arange(_LUT_NODES + 1) / _LUT_NODES
+    rows = []
+    for k in range(k_lo, k_hi + 1):
+        t = f + 0.5 - k
+        v = np.zeros_like(t)
+        for lo, hi, w in openings:
+            if sig > 0:
+                v += w * (ndtr((t - lo) / sig) - ndtr((t - hi) / sig))
+            else:
+                v += w * ((t >= lo) & (t < hi))
+        rows.append(v)
+    table = np.array(rows)
+    peak = float(np.abs(table).max()) or 1.0
+    keep = np.abs(table).max(axis=1) > 1e-9 * peak
+    first = int(np.argmax(keep))
+    last = len(keep) - int(np.argmax(keep[::-1]))
+    dropped = float(np.abs(table[~keep]).max()) if (~keep).any() else 0.0
+    table = table[first:last]
+    slope = np.diff(table, axis=1)
+    slope = np.concatenate([slope, slope[:, -1:]], axis=1)
+    return _Profile(k_lo + first, np.ascontiguousarray(table), np.ascontiguousarray(slope), dropped)
+
+
+def _lookup(prof: _Profile, t: np.ndarray):
+    """Cell index j' = floor(t - 1/2) and the tap values A_k(t) (list of arrays)."""
+    ts = t - 0.5
+    jf = np.floor(ts)
+    frac = (ts - jf) * _LUT_NODES
+    n = frac.astype(np.intp)
+    np.minimum(n, _LUT_NODES - 1, out=n)
+    frac -= n
+    vals = [prof.table[k][n] + frac * prof.slope[k][n] for k in range(prof.taps)]
+    return jf.astype(np.intp), vals
+
+
+@dataclass(frozen=True)
+class Rendered:
+    """One rendered frame with its ground truth.
+
+    Attributes
+    ----------
+    image : ndarray
+        What a camera driver delivers: (H, W) uint8/uint16 mono, or (H, W, 3) BGR
+        (demosaiced with OpenCV) for a Bayer sensor.
+    raw : ndarray
+        The raw sensor array (the Bayer mosaic for colour), uint8/uint16.
+    clean : ndarray
+        Noise-free expectation of ``raw`` in DN, float64 (H, W).
+    pose : Pose
+        The true pose (its ``scale_mm_per_px`` is the true scale).
+    params : dict
+        Every model parameter (see :meth:`to_dict`).
+    """
+
+    image: np.ndarray
+    raw: np.ndarray
+    clean: np.ndarray
+    pose: Pose
+    params: dict = field(repr=False)
+
+    def to_dict(self) -> dict:
+        """The content of frame.json: format, pose and every model parameter."""
+        return {"format": FRAME_FORMAT, "format_version": FRAME_FORMAT_VERSION,
+                "pose": self.pose.to_dict(), **self.params}
+
+
+class Twin:
+    """Digital twin of the rig: pattern on an LCD, camera optics, sensor.
+
+    Parameters
+    ----------
+    pattern : Pattern
+        What the screen shows (anything with ``.screen`` and ``.framebuffer``).
+    screen, camera, sensor : ScreenModel, CameraModel, SensorModel
+        The models; defaults are the paper's rig (see :func:`spiralpos.presets.rig_preset`).
+    """
+
+    def __init__(self, pattern, screen: ScreenModel | None = None, camera: CameraModel | None = None,
+                 sensor: SensorModel | None = None):
+        self.pattern = pattern
+        self.screen = ScreenModel() if screen is None else screen
+        self.camera = CameraModel() if camera is None else camera
+        self.sensor = SensorModel() if sensor is None else sensor
+        for name, obj, cls in (("screen", self.screen, ScreenModel), ("camera", self.camera, CameraModel),
+                               ("sensor", self.sensor, SensorModel)):
+            if not isinstance(obj, cls):
+                raise ConfigError(f"twin.{name}", type(obj).__name__, f"a {cls.__name__}")
+        self._light = self.screen.linear_light(pattern)
+        self._padded: dict[int, np.ndarray] = {}
+
+    def _padded_light(self, taps: int) -> tuple[np.ndarray, int]:
+        """The linear light with a zero border wider than ``taps`` (out-of-screen = dark)."""
+        pad = max(8, taps + 2)
+        if pad not in self._padded:
+            self._padded[pad] = np.pad(self._light, pad)
+        return self._padded[pad], pad
+
+    # -- geometry -------------------------------------------------------------------------
+    @property
+    def pitch_mm(self) -> float:
+        return float(self.pattern.screen.pitch_mm)
+
+    def _profiles(self, scale_mm_per_px: float, channel: int):
+        sig = self.camera.blur_sigma_px * scale_mm_per_px / self.pitch_mm
+        w = self.sensor.primary_weights(channel)
+        ox = [(lo, hi, self.screen.opening_weight(c, w)) for lo, hi, c in self.screen.x_openings()]
+        lo_y, hi_y = self.screen.y_opening()
+        return _profile(ox, sig), _profile([(lo_y, hi_y, 1.0)], sig)
+
+    def _field(self, pose: Pose, rows: np.ndarray, cols: np.ndarray, channel: int) -> np.ndarray:
+        """Pixel-integrated blurred emission (rows x cols) at camera pixels rows, cols."""
+        cam = self.camera
+        pa, pb = self._profiles(pose.scale_mm_per_px, channel)
+        light, pad = self._padded_light(max(pa.taps, pb.taps))
+        flat = light.ravel()
+        hp, wp = light.shape
+        p = self.pitch_mm
+        k = pose.scale_mm_per_px / p
+        c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
+        x0, y0 = pose.x_mm / p, pose.y_mm / p
+        nodes, weights = np.polynomial.legendre.leggauss(cam.samples_per_px)
+        nodes = (nodes + 1.0) / 2.0
+        weights = weights / 2.0
+        out = np.zeros((rows.size, cols.size))
+        chunk = max(1, _CHUNK_SAMPLES // max(cols.size, 1))
+        for r0 in range(0, rows.size, chunk):
+            rr = rows[r0:r0 + chunk]
+            acc = out[r0:r0 + chunk]
+            for a, wa in zip(nodes, weights):
+                du = (cols + a - cam.width_px / 2.0)[None, :]
+                for b, wb in zip(nodes, weights):
+                    dv = (rr + b - cam.height_px / 2.0)[:, None]
+                    if cam.distorted:
+                        fac = cam.distortion_factor(du, dv)
+                        dud, dvd = du * fac, dv * fac
+                    else:
+                        dud, dvd = du, dv
+                    tx = x0 + k * (c * dud - s * dvd)
+                    ty = y0 + k * (s * dud + c * dvd)
+                    j, va = _lookup(pa, tx)
+                    i, vb = _lookup(pb, ty)
+                    np.clip(j + (pad + pa.k0), 0, wp - pa.taps, out=j)
+                    np.clip(i + (pad + pb.k0), 0, hp - pb.taps, out=i)
+                    base = i * wp + j
+                    tot = 0.0
+                    for kb, bv in enumerate(vb):
+                        inner = 0.0
+                        for ka, av in enumerate(va):
+                            inner = inner + flat[base + (kb * wp + ka)] * av
+                        tot = tot + inner * bv
+                    acc += (wa * wb) * tot
+        return out
+
+    def photons(self, pose: Pose) -> np.ndarray:
+        """Expected photons per pixel of the raw frame (H, W), float64."""
+        if not isinstance(pose, Pose):
+            raise ConfigError("pose", type(pose).__name__, "a spiralpos.pose.Pose")
+        cam, sen = self.camera, self.sensor
+        m = cam.margin_px
+        rows = np.arange(-m, cam.height_px + m, dtype=float)
+        cols = np.arange(-m, cam.width_px + m, dtype=float)
+        kern = cam.defocus_kernel()
+        if not sen.is_colour:
+            fld = self._field(pose, rows, cols, 0)
+            if kern is not None:
+                fld = _convolve(fld, kern)[m:m + cam.height_px, m:m + cam.width_px]
+        elif kern is None:
+            fld = np.empty((cam.height_px, cam.width_px))
+            cmap = sen.channel_map()
+            for pr in (0, 1):
+                for pc in (0, 1):
+                    fld[pr::2, pc::2] = self._field(pose, rows[pr::2], cols[pc::2], cmap[pr][pc])
+        else:
+            planes = [_convolve(self._field(pose, rows, cols, ch), kern)[m:m + cam.height_px, m:m + cam.width_px]
+                      for ch in range(3)]
+            fld = np.empty((cam.height_px, cam.width_px))
+            cmap = sen.channel_map()
+            for pr in (0, 1):
+                for pc in (0, 1):
+                    fld[pr::2, pc::2] = planes[cmap[pr][pc]][pr::2, pc::2]
+        vig = cam.vignetting_map()
+        if vig is not None:
+            fld = fld * vig
+        return sen.exposure_photons_per_px * fld
+
+    def expected(self, pose: Pose) -> np.ndarray:
+        """Noise-free raw frame (H, W) in DN, float64."""
+        return self.sensor.expected_dn(self.photons(pose))
+
+    def render(self, pose: Pose, rng: np.random.Generator) -> Rendered:
+        """Render one noisy frame at ``pose`` (random draws from ``rng``)."""
+        if not isinstance(rng, np.random.Generator):
+            raise ConfigError("rng", type(rng).__name__, "a numpy.random.Generator")
+        ph = self.photons(pose)
+        raw = self.sensor.sample(ph, rng)
+        clean = self.sensor.expected_dn(ph)
+        return Rendered(image=self.demosaic(raw), raw=raw, clean=clean, pose=pose, params=self.params())
+
+    def demosaic(self, raw: np.ndarray) -> np.ndarray:
+        """The delivered image for a raw frame: itself (mono) or OpenCV-demosaiced BGR."""
+        if not self.sensor.is_colour:
+            return raw
+        import cv2
+
+        return cv2.cvtColor(raw, getattr(cv2, BAYER_CODES[self.sensor.colour]))
+
+    # -- parameters -----------------------------------------------------------------------
+    def params(self) -> dict:
+        """Every model parameter, JSON-ready (the pattern, screen, camera and sensor)."""
+        pat = self.pattern.to_dict() if hasattr(self.pattern, "to_dict") else {"screen": None}
+        return {"pattern": pat,
+                "screen_model": {**self.screen.to_dict(),
+                                 "effective_gamma": self.screen.effective_gamma(self.pattern)},
+                "camera": self.camera.to_dict(), "sensor": self.sensor.to_dict()}
+
+    @classmethod
+    def from_dict(cls, d: dict, pattern) -> "Twin":
+        """Rebuild the twin a frame.json describes (the pattern is given separately)."""
+        try:
+            scr = dict(d["screen_model"])
+            scr.pop("effective_gamma", None)
+            return cls(pattern, ScreenModel(**scr), CameraModel(**d["camera"]),
+                       SensorModel.from_dict(d["sensor"]))
+        except (KeyError, TypeError) as exc:
+            raise FrameError(f"frame.json is missing or has a malformed field: {exc}") from None
+
+
+def _convolve(img: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    import cv2
+
+    return cv2.filter2D(img, cv2.CV_64F, kernel, borderType=cv2.BORDER_REFLECT)
+
+
+def load_frame_json(path) -> tuple[Pose, dict]:
+    """Read a frame.json: the true pose and the whole dict."""
+    import json
+
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text())
+    except OSError as exc:
+        raise FrameError(f"{p}: can not read ({exc.strerror or exc})") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise FrameError(f"{p}: not a frame.json ({exc})") from None
+    if not isinstance(d, dict) or d.get("format") != FRAME_FORMAT:
+        raise FrameError(f"{p}: not a frame.json (format must be {FRAME_FORMAT!r})")
+    if d.get("format_version") != FRAME_FORMAT_VERSION:
+        raise FrameError(f"{p}: format_version {d.get('format_version')!r}, this spiralpos reads "
+                         f"{FRAME_FORMAT_VERSION}")
+    try:
+        pose = Pose.from_dict(d["pose"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise FrameError(f"{p}: malformed pose ({exc})") from None
+    return pose, d
