@@ -48,7 +48,7 @@ FRAME_FORMAT = "spiralpos.frame"
 FRAME_FORMAT_VERSION = 1
 _LUT_NODES = 4096          # nodes per pitch of the tabulated blurred openings
 _TAIL_Z = 5.3              # Gaussian tails beyond this many sigma are dropped (< 1e-7)
-_CHUNK_SAMPLES = 1 << 18   # samples per vectorised chunk (fits the caches)
+_CHUNK_SAMPLES = 1 << 16   # samples per vectorised chunk (fits the caches)
 
 
 @dataclass(frozen=True)
@@ -101,7 +101,8 @@ def _profile(openings, sig: float) -> _Profile:
     table = table[first:last]
     slope = np.diff(table, axis=1)
     slope = np.concatenate([slope, slope[:, -1:]], axis=1)
-    return _Profile(k_lo + first, np.ascontiguousarray(table), np.ascontiguousarray(slope), dropped)
+    return _Profile(k_lo + first, np.ascontiguousarray(table),
+                    np.ascontiguousarray(slope), dropped)
 
 
 def _lookup(prof: _Profile, t: np.ndarray):
@@ -112,7 +113,12 @@ def _lookup(prof: _Profile, t: np.ndarray):
     n = frac.astype(np.intp)
     np.minimum(n, _LUT_NODES - 1, out=n)
     frac -= n
-    vals = [prof.table[k][n] + frac * prof.slope[k][n] for k in range(prof.taps)]
+    vals = []
+    for k in range(prof.taps):
+        v = prof.slope[k][n]
+        v *= frac
+        v += prof.table[k][n]
+        vals.append(v)
     return jf.astype(np.intp), vals
 
 
@@ -197,6 +203,8 @@ class Twin:
         light, pad = self._padded_light(max(pa.taps, pb.taps))
         flat = light.ravel()
         hp, wp = light.shape
+        # one shifted view of the light per neighbour tap: gathers need no index arithmetic
+        shifted = [[flat[kb * wp + ka:] for ka in range(pa.taps)] for kb in range(pb.taps)]
         p = self.pitch_mm
         k = pose.scale_mm_per_px / p
         c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
@@ -225,12 +233,15 @@ class Twin:
                     np.clip(j + (pad + pa.k0), 0, wp - pa.taps, out=j)
                     np.clip(i + (pad + pb.k0), 0, hp - pb.taps, out=i)
                     base = i * wp + j
-                    tot = 0.0
+                    tot = None
                     for kb, bv in enumerate(vb):
-                        inner = 0.0
+                        inner = None
                         for ka, av in enumerate(va):
-                            inner = inner + flat[base + (kb * wp + ka)] * av
-                        tot = tot + inner * bv
+                            term = shifted[kb][ka][base]
+                            term *= av
+                            inner = term if inner is None else inner + term
+                        inner *= bv
+                        tot = inner if tot is None else tot + inner
                     acc += (wa * wb) * tot
         return out
 
