@@ -1,0 +1,463 @@
+"""The closed loop: locate, error in stage axes, step command, repeat.
+
+:meth:`Controller.move_to` takes a target on the *screen* (mm, the absolute frame the
+pattern defines) and drives the stage until a fix says the camera is within the
+tolerance of it:
+
+1. a fresh fix (:class:`~spiralpos.control.sensing.FixSource`; a frame without a fix
+   pauses the loop, bounded retries, then the stage stops and the error says why);
+2. the counters are re-referenced to every fix (the absolute position keeps the soft
+   limits true after missed steps or a power cycle: an incremental stage can not);
+3. the target's counters are checked against the soft limits *before anything moves*
+   (:class:`~spiralpos.errors.LimitError`);
+4. error -> steps through the stage calibration; backlash handling: every axis finishes
+   its approach in one direction (``approach``), overshooting by the backlash plus a
+   margin when it has to go the other way, and every reversal adds the backlash steps;
+5. move, wait (bounded), check that each commanded axis did move (a stalled axis is
+   named), repeat - at most ``max_iterations`` commands and ``max_seconds``.
+
+Every iteration is recorded (:class:`IterationRecord`, frozen); the result
+(:class:`MoveResult`) carries the trace.  A failed move raises :class:`ControlError`
+with ``cause`` one of 'no_fix', 'frozen_camera', 'camera_timeout', 'stalled_axis',
+'not_converged', 'timeout', 'limit', and the result in ``.result``.
+:class:`DeadReckoning` is the incremental comparison: counts steps, never looks.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ..errors import ConfigError, DeviceError, LimitError
+from ..devices.abc import AXES
+from .calibration import StageCalibration
+from .sensing import FixSource, SensingError
+
+__all__ = ["Controller", "DeadReckoning", "MoveResult", "IterationRecord", "ControlError",
+           "default_tolerance_um"]
+
+CAUSES = ("no_fix", "frozen_camera", "camera_timeout", "stalled_axis", "not_converged",
+          "timeout", "limit")
+
+
+@dataclass(frozen=True)
+class IterationRecord:
+    """One pass of the loop: the fix it used and the command it gave (0, 0 when done)."""
+
+    iteration: int
+    t_s: float
+    frame_index: int
+    x_mm: float
+    y_mm: float
+    error_x_um: float
+    error_y_um: float
+    error_um: float
+    counter_x: int
+    counter_y: int
+    command_x: int
+    command_y: int
+    backlash_x: int
+    backlash_y: int
+    rereferenced_x: int
+    rereferenced_y: int
+    no_fix_frames: int
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class MoveResult:
+    """Outcome of one :meth:`Controller.move_to`.
+
+    ``status`` is 'ok' or a failure cause; ``x_mm``, ``y_mm`` the last fix; ``error_um``
+    its distance to the target; ``iterations`` the number of step commands; ``seconds``
+    on the controller's clock (simulated time on the twin), ``wall_seconds`` real time.
+    """
+
+    status: str
+    reason: str
+    target_x_mm: float
+    target_y_mm: float
+    x_mm: float
+    y_mm: float
+    error_um: float
+    tolerance_um: float
+    iterations: int
+    seconds: float
+    wall_seconds: float
+    steps_commanded: tuple
+    trace: tuple
+
+    @property
+    def success(self) -> bool:
+        return self.status == "ok"
+
+    def to_dict(self, *, trace: bool = False) -> dict:
+        d = {k: getattr(self, k) for k in ("status", "reason", "target_x_mm", "target_y_mm",
+                                            "x_mm", "y_mm", "error_um", "tolerance_um",
+                                            "iterations", "seconds", "wall_seconds")}
+        d["steps_commanded"] = list(self.steps_commanded)
+        if trace:
+            d["trace"] = [asdict(r) for r in self.trace]
+        return d
+
+
+class ControlError(DeviceError):
+    """A move that did not reach its target; the stage has been stopped."""
+
+    def __init__(self, result: MoveResult):
+        self.result = result
+        self.cause = result.status
+        super().__init__(f"move to ({result.target_x_mm:.4f}, {result.target_y_mm:.4f}) mm failed: "
+                         f"{result.status}: {result.reason}")
+
+
+def default_tolerance_um(calibration: StageCalibration) -> float:
+    """0.25 um, or one step where a step is coarser."""
+    return max(0.25, max(calibration.step_um))
+
+
+def _finite_target(x_mm, y_mm):
+    out = []
+    for name, v in (("target.x_mm", x_mm), ("target.y_mm", y_mm)):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                or not math.isfinite(float(v)):
+            raise ConfigError(name, v, "a finite number of mm")
+        out.append(float(v))
+    return out
+
+
+class Controller:
+    """Closed-loop positioning of ``stage`` from fixes of ``camera`` frames.
+
+    Parameters
+    ----------
+    stage : Stage
+        An enabled stage.
+    camera : Camera
+        An open camera riding on it.
+    locate : callable
+        ``locate(frame, prior) -> fix`` (``spiralpos.locate`` bound to the pattern, or the
+        truth-based stub).
+    calibration : StageCalibration
+        Steps <-> screen mm.
+    clock : callable, optional
+        Time source for the time bound and the trace (the simulated clock on the twin).
+    max_iterations : int
+        Step commands per move at most.
+    max_seconds : float
+        Time per move at most (on ``clock``).
+    fix_retries, frozen_retries : int
+        See :class:`FixSource`.
+    approach : (int, int)
+        Direction (+1 or -1) in which each axis finishes its moves.
+    overshoot_margin_steps : int
+        Extra steps beyond the backlash when an axis has to turn round.
+    stall_fraction : float
+        An axis that moves less than this fraction of a command is not following.
+    stall_min_steps : int
+        Commands shorter than this are not judged for stalls (locator noise, backlash).
+    stall_iterations : int
+        Consecutive non-following commands that make an axis 'stalled'.
+    takeup_fraction : float
+        Part of the calibrated backlash added to a command that reverses an axis.
+    confidence_sigmas : float
+        A move is done when error + this many fix sigmas (if the fix reports them) is
+        within the tolerance.
+    move_timeout_s : float, optional
+        Bound on one move; default: twice its duration at the stage's step rate + 5 s.
+    """
+
+    def __init__(self, stage, camera, locate, calibration: StageCalibration, *, clock=None,
+                 max_iterations: int = 25, max_seconds: float = 3600.0, fix_retries: int = 5,
+                 frozen_retries: int = 3, approach=(1, 1), overshoot_margin_steps: int = 8,
+                 stall_fraction: float = 0.2, stall_min_steps: int = 40, stall_iterations: int = 2,
+                 move_timeout_s: float | None = None, rereference: bool = True,
+                 takeup_fraction: float = 0.75, confidence_sigmas: float = 2.0):
+        if not isinstance(calibration, StageCalibration):
+            raise ConfigError("control.calibration", type(calibration).__name__, "a StageCalibration")
+        if isinstance(max_iterations, bool) or not isinstance(max_iterations, int) or not 1 <= max_iterations <= 10_000:
+            raise ConfigError("control.max_iterations", max_iterations, "an integer in 1 .. 10000")
+        if not (math.isfinite(max_seconds) and max_seconds > 0):
+            raise ConfigError("control.max_seconds", max_seconds, "> 0")
+        if tuple(approach) not in {(a, b) for a in (1, -1) for b in (1, -1)}:
+            raise ConfigError("control.approach", approach, "two of +1 / -1")
+        if not 0 < stall_fraction < 1:
+            raise ConfigError("control.stall_fraction", stall_fraction, "in (0, 1)")
+        self.stage = stage
+        self.camera = camera
+        self.calibration = calibration
+        self.clock = clock if clock is not None else time.monotonic
+        self.max_iterations = max_iterations
+        self.max_seconds = float(max_seconds)
+        self.approach = tuple(int(a) for a in approach)
+        self.overshoot_margin_steps = int(overshoot_margin_steps)
+        self.stall_fraction = float(stall_fraction)
+        self.stall_min_steps = int(stall_min_steps)
+        self.stall_iterations = int(stall_iterations)
+        self.move_timeout_s = move_timeout_s
+        self.rereference = bool(rereference)
+        if not 0 <= takeup_fraction <= 1:
+            raise ConfigError("control.takeup_fraction", takeup_fraction, "in [0, 1]")
+        if not (math.isfinite(confidence_sigmas) and confidence_sigmas >= 0):
+            raise ConfigError("control.confidence_sigmas", confidence_sigmas, ">= 0")
+        self.takeup_fraction = float(takeup_fraction)
+        self.round_bias = 0.3
+        self.confidence_sigmas = float(confidence_sigmas)
+        self.fixes = FixSource(camera, locate, fix_retries=fix_retries, frozen_retries=frozen_retries)
+        self._last_dir = [0, 0]  # direction of each axis' last commanded motion
+        self._last_fix = None
+        self._last_frame = None
+
+    # -- helpers ---------------------------------------------------------------------------
+    @property
+    def backlash_steps(self) -> tuple[int, int]:
+        return tuple(int(round(b)) for b in self.calibration.backlash_steps)
+
+    @property
+    def overshoot_steps(self) -> tuple[int, int]:
+        return tuple(b + self.overshoot_margin_steps if b > 0 else 0 for b in self.backlash_steps)
+
+    def _timeout_for(self, dx: int, dy: int) -> float:
+        if self.move_timeout_s is not None:
+            return self.move_timeout_s
+        rate = getattr(self.stage, "step_rate_hz", None) or 100.0
+        return 2.0 * max(abs(dx), abs(dy)) / rate + 5.0
+
+    def locate_now(self, prior=None):
+        """A fresh fix (and its frame) without moving; SensingError if there is none."""
+        after = self._last_frame.timestamp_s if self._last_frame is not None else None
+        fix, frame = self.fixes.fresh(after_s=after, prior=prior if prior is not None else self._last_fix)
+        self._last_fix, self._last_frame = fix, frame
+        return fix, frame
+
+    def reference(self, fix=None) -> tuple[int, int]:
+        """Set the counters to the ones the calibration gives for a fix; returns the change."""
+        if fix is None:
+            fix, _ = self.locate_now()
+        want = np.round(self.calibration.screen_to_steps((fix.x_mm, fix.y_mm))).astype(int)
+        have = self.stage.position_steps()
+        delta = (int(want[0] - have[0]), int(want[1] - have[1]))
+        if delta != (0, 0):
+            self.stage.set_position_steps(int(want[0]), int(want[1]))
+        return delta
+
+    def target_steps(self, x_mm: float, y_mm: float) -> tuple[int, int]:
+        """Counters of a screen target; LimitError if they, or the approach to them, leave the soft limits."""
+        x_mm, y_mm = _finite_target(x_mm, y_mm)
+        c = self.calibration.screen_to_steps((x_mm, y_mm))
+        over = self.overshoot_steps
+        for k, ax in enumerate(AXES):
+            lo, hi = self.stage.limits_steps[k]
+            # room for an approach from the far side
+            need_lo = c[k] - (over[k] if self.approach[k] > 0 else 0)
+            need_hi = c[k] + (over[k] if self.approach[k] < 0 else 0)
+            if not (lo <= need_lo and need_hi <= hi):
+                lo_mm = self.calibration.steps_to_screen
+                raise LimitError(
+                    f"target ({x_mm:.4f}, {y_mm:.4f}) mm needs {ax} counter {c[k]:.0f} steps, outside "
+                    f"the soft limits [{lo}, {hi}] (with {over[k]} steps of approach room); nothing moved")
+        return (int(round(c[0])), int(round(c[1])))
+
+    def reachable_box_mm(self, margin_steps: int = 0) -> np.ndarray:
+        """Screen corners (4 x 2, mm) of the soft-limit rectangle, ``margin_steps`` inside."""
+        (xl, xh), (yl, yh) = self.stage.limits_steps
+        m = margin_steps + max(self.overshoot_steps)
+        pts = [(xl + m, yl + m), (xh - m, yl + m), (xh - m, yh - m), (xl + m, yh - m)]
+        return np.array([self.calibration.steps_to_screen(p) for p in pts])
+
+    # -- the loop -------------------------------------------------------------------------------
+    def move_to(self, x_mm: float, y_mm: float, tolerance_um: float | None = None) -> MoveResult:
+        """Drive the camera to screen point (x, y) mm within ``tolerance_um``.
+
+        Raises
+        ------
+        ConfigError
+            Non-finite target or a tolerance below what one step can resolve.
+        LimitError
+            The target is outside the soft limits (checked before anything moves).
+        ControlError
+            The move failed (the stage is stopped; ``.cause`` and ``.result`` say why).
+        """
+        tx, ty = _finite_target(x_mm, y_mm)
+        step_um = max(self.calibration.step_um)
+        if tolerance_um is None:
+            tol = default_tolerance_um(self.calibration)
+        else:
+            if isinstance(tolerance_um, bool) or not isinstance(tolerance_um, (int, float)) \
+                    or not math.isfinite(tolerance_um) or tolerance_um <= 0:
+                raise ConfigError("tolerance_um", tolerance_um, "a finite number > 0")
+            if tolerance_um < step_um / math.sqrt(2):
+                raise ConfigError("tolerance_um", tolerance_um,
+                                  f">= {step_um / math.sqrt(2):.3f} um (0.71 step of this stage; "
+                                  f"a step is {step_um:.3f} um)")
+            tol = float(tolerance_um)
+        target = np.array([tx, ty])
+        # Cheap check first, from the calibration alone: nothing is grabbed or moved.
+        self.target_steps(tx, ty)
+
+        t0, w0 = self.clock(), time.perf_counter()
+        trace: list[IterationRecord] = []
+        sent = [0, 0]
+        stall_count = [0, 0]
+        fix = None
+        iteration = 0
+        nofix0 = self.fixes.no_fix_frames
+
+        def finish(status, reason):
+            x = fix.x_mm if fix is not None else math.nan
+            y = fix.y_mm if fix is not None else math.nan
+            err = float(np.hypot(x - tx, y - ty)) * 1e3 if fix is not None else math.nan
+            res = MoveResult(status, reason, tx, ty, x, y, err, tol, iteration,
+                             self.clock() - t0, time.perf_counter() - w0, tuple(sent), tuple(trace))
+            if status != "ok":
+                try:
+                    self.stage.stop()
+                finally:
+                    raise ControlError(res)
+            return res
+
+        def fresh():
+            nonlocal fix
+            try:
+                f, frame = self.locate_now()
+            except SensingError as exc:
+                finish(exc.cause, str(exc).split(": ", 1)[-1])
+            fix = f
+            return frame
+
+        frame = fresh()
+        reref = (0, 0)
+        if self.rereference:
+            reref = self.reference(fix)
+        # The check that counts: with counters true to the fix.
+        self.target_steps(tx, ty)
+        while True:
+            e_mm = target - np.array([fix.x_mm, fix.y_mm])
+            err_um = float(np.hypot(*e_mm)) * 1e3
+            counter = self.stage.position_steps()
+            nofix = self.fixes.no_fix_frames - nofix0
+            nofix0 = self.fixes.no_fix_frames
+
+            def record(cmd=(0, 0), bl=(0, 0), note=""):
+                trace.append(IterationRecord(
+                    len(trace), self.clock() - t0, frame.index, fix.x_mm, fix.y_mm,
+                    e_mm[0] * 1e3, e_mm[1] * 1e3, err_um, counter[0], counter[1],
+                    int(cmd[0]), int(cmd[1]), int(bl[0]), int(bl[1]), reref[0], reref[1], nofix, note))
+
+            # Done only when the fix is confidently inside: its own uncertainty counts.
+            sig = [getattr(fix, n, math.nan) for n in ("sigma_x_mm", "sigma_y_mm")]
+            sig_um = float(np.hypot(*[v if math.isfinite(v) else 0.0 for v in sig])) * 1e3
+            if err_um + self.confidence_sigmas * sig_um <= tol:
+                record(note="within tolerance")
+                return finish("ok", "")
+            if iteration >= self.max_iterations:
+                record(note="iteration limit")
+                return finish("not_converged", f"error {err_um:.3f} um after {iteration} commands "
+                                               f"(tolerance {tol:.3f} um)")
+            if self.clock() - t0 > self.max_seconds:
+                record(note="time limit")
+                return finish("timeout", f"error {err_um:.3f} um after {self.clock() - t0:.1f} s "
+                                         f"(limit {self.max_seconds:g} s)")
+            dc = self.calibration.delta_to_steps(e_mm)
+            # Round towards zero (a little past 0.5 step): the approach stays on its side of
+            # the target instead of hopping over it and having to turn round.
+            cmd = [int(math.copysign(math.floor(abs(v) + self.round_bias), v)) for v in dc]
+            if cmd == [0, 0]:
+                # Off by more than the tolerance but less than half a step per axis (the
+                # axes are turned against the screen): one step on the worse axis.
+                k = int(np.argmax(np.abs(dc)))
+                cmd[k] = 1 if dc[k] > 0 else -1
+            notes = []
+            over = self.overshoot_steps
+            for k in range(2):
+                if cmd[k] != 0 and cmd[k] * self.approach[k] < 0 and over[k]:
+                    cmd[k] -= self.approach[k] * over[k]  # go past, come back the usual way
+                    notes.append(f"{AXES[k]} overshoot {over[k]}")
+            bl = [0, 0]
+            for k in range(2):
+                d = int(np.sign(cmd[k]))
+                if d != 0 and self._last_dir[k] not in (0, d):
+                    # Take up a safe part of the play only: too much would carry the axis
+                    # past the target and make it turn round again; too little costs one
+                    # more short step in the approach direction.
+                    bl[k] = d * int(self.takeup_fraction * self.backlash_steps[k])
+            total = (cmd[0] + bl[0], cmd[1] + bl[1])
+            try:
+                self.stage.check_target((counter[0] + total[0], counter[1] + total[1]))
+            except LimitError as exc:
+                record(cmd, bl, "refused: outside the soft limits")
+                return finish("limit", str(exc))
+            record(total, bl, "; ".join(notes))
+            st = self.stage.move_by_steps(*total)
+            st.wait(self._timeout_for(*total))
+            iteration += 1
+            for k in range(2):
+                sent[k] += abs(total[k])
+                if total[k]:
+                    self._last_dir[k] = int(np.sign(total[k]))
+            before = np.array([fix.x_mm, fix.y_mm])
+            frame = fresh()
+            # Counters follow the fix (missed steps, a stalled axis): limits stay physical.
+            reref = self.reference(fix) if self.rereference else (0, 0)
+            # Did each commanded axis follow?  Observed motion in counter space.
+            seen = self.calibration.delta_to_steps(np.array([fix.x_mm, fix.y_mm]) - before)
+            for k in range(2):
+                expect = cmd[k]  # the backlash part moves nothing, by design
+                if abs(expect) < max(self.stall_min_steps, 4 * self.backlash_steps[k]):
+                    continue
+                if seen[k] * np.sign(expect) < self.stall_fraction * abs(expect):
+                    stall_count[k] += 1
+                    if stall_count[k] >= self.stall_iterations:
+                        record(note=f"{AXES[k]} axis does not follow")
+                        return finish("stalled_axis",
+                                      f"{AXES[k]} axis moved {seen[k]:.0f} of {expect} steps commanded "
+                                      f"({stall_count[k]} commands in a row): stalled or disconnected")
+                else:
+                    stall_count[k] = 0
+
+
+class DeadReckoning:
+    """The incremental comparison: converts the target to counters and trusts them.
+
+    Same calibration and the same backlash strategy (one-way approach), but it never
+    looks: missed steps and a power cycle go unnoticed.
+    """
+
+    def __init__(self, stage, calibration: StageCalibration, *, clock=None, approach=(1, 1),
+                 overshoot_margin_steps: int = 8, move_timeout_s: float = 3600.0):
+        self.stage = stage
+        self.calibration = calibration
+        self.clock = clock if clock is not None else time.monotonic
+        self.approach = tuple(approach)
+        self.overshoot_margin_steps = int(overshoot_margin_steps)
+        self.move_timeout_s = float(move_timeout_s)
+
+    def move_to(self, x_mm: float, y_mm: float) -> MoveResult:
+        tx, ty = _finite_target(x_mm, y_mm)
+        t0, w0 = self.clock(), time.perf_counter()
+        c = np.round(self.calibration.screen_to_steps((tx, ty))).astype(int)
+        target = self.stage.check_target(tuple(c))
+        have = self.stage.position_steps()
+        bl = [int(round(b)) for b in self.calibration.backlash_steps]
+        over = [b + self.overshoot_margin_steps if b > 0 else 0 for b in bl]
+        via = list(target)
+        for k in range(2):
+            if (target[k] - have[k]) * self.approach[k] < 0 and over[k]:
+                via[k] = target[k] - self.approach[k] * over[k]
+        stops = [tuple(via), target] if tuple(via) != target else [target]
+        for s in stops:
+            self.stage.check_target(s)
+        sent = [0, 0]
+        for s in stops:
+            p = self.stage.position_steps()
+            self.stage.move_to_steps(*s).wait(self.move_timeout_s)
+            for k in range(2):
+                sent[k] += abs(s[k] - p[k])
+        believed = self.calibration.steps_to_screen(self.stage.position_steps())
+        err = float(np.hypot(believed[0] - tx, believed[1] - ty)) * 1e3
+        return MoveResult("ok", "dead reckoning (position believed, not measured)", tx, ty,
+                          float(believed[0]), float(believed[1]), err, math.nan, len(stops),
+                          self.clock() - t0, time.perf_counter() - w0, tuple(sent), ())

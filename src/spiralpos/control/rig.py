@@ -1,0 +1,89 @@
+"""The simulated rig in one call: stage, twin camera, locator and their true calibration.
+
+Default geometry (the paper's rig, design notes section 1): a 50 mm x 50 mm stage of
+28BYJ-class geared steppers (4096 steps per mm) carries a 1280 x 1024 camera at
+5.2 um/px over the 88.5 x 49.9 mm phone screen; the stage x axis runs along the screen's
+long side, turned by 4 mrad, the camera by 12 mrad.  The screen is shorter (49.9 mm)
+than the y stroke, so the y soft limits stop at 42 mm, where the view (5.3 mm high) still
+lies on the screen.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..devices.simulators import Mount, SimAxis, SimClock, SimStage, TwinCamera
+from ..errors import ConfigError
+from .calibration import StageCalibration
+from .stub import TruthLocator
+
+__all__ = ["SimRig", "sim_rig", "Y_SOFT_LIMIT_MM"]
+
+Y_SOFT_LIMIT_MM = 42.0
+
+
+@dataclass(frozen=True)
+class SimRig:
+    """A simulated rig: devices, a locator callable, the true calibration, the clock."""
+
+    stage: SimStage
+    camera: TwinCamera
+    mount: Mount
+    clock: SimClock
+    locate: object
+    locator_name: str
+
+    def true_calibration(self) -> StageCalibration:
+        """The calibration an exact measurement of this rig would give (no backlash term)."""
+        spm = [a.true_steps_per_mm for a in self.stage.axes]
+        a = self.mount.matrix @ np.diag([1 / spm[0], 1 / spm[1]])
+        return StageCalibration(a, self.mount.offset_mm,
+                                [a_.backlash_mm * s for a_, s in zip(self.stage.axes, spm)])
+
+    def true_xy_mm(self) -> np.ndarray:
+        """Where the camera really looks, screen mm."""
+        return self.mount.screen_mm(self.stage.true_position_mm())
+
+
+def sim_rig(seed: int = 0, *, missed_step_probability: float = 0.0, backlash_um: float = 0.0,
+            drop_probability: float = 0.0, steps_per_mm: float = 4096.0,
+            steps_per_mm_error=(0.0, 0.0), mount: Mount | None = None, start_mm=(25.0, 21.0),
+            renderer=None, locate=None, locator_name: str | None = None,
+            stub_sigma_um: float = 0.02, max_step_rate_hz: float = 1000.0,
+            realtime: bool = False) -> SimRig:
+    """Build a seeded simulated rig.
+
+    Parameters
+    ----------
+    seed : int
+        Seeds independent generators for the stage, the camera and the stub locator.
+    renderer : callable, optional
+        ``renderer(pose, rng) -> image`` for the camera (the twin); None: flat frames.
+    locate : callable, optional
+        ``locate(frame, prior) -> fix``; None: the truth-based stub.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise ConfigError("rig.seed", seed, "an integer")
+    ss = np.random.SeedSequence(int(seed))
+    rs, rc, rl = (np.random.default_rng(s) for s in ss.spawn(3))
+    if len(steps_per_mm_error) != 2:
+        raise ConfigError("rig.steps_per_mm_error", steps_per_mm_error, "two numbers")
+    axes = tuple(SimAxis(steps_per_mm=steps_per_mm, steps_per_mm_error=e,
+                         backlash_mm=backlash_um * 1e-3,
+                         missed_step_probability=missed_step_probability,
+                         max_step_rate_hz=max_step_rate_hz) for e in steps_per_mm_error)
+    clock = SimClock()
+    limits = ((0, int(math.floor(50.0 * steps_per_mm))),
+              (0, int(math.floor(Y_SOFT_LIMIT_MM * steps_per_mm))))
+    stage = SimStage(axes, rng=rs, clock=clock, start_mm=start_mm, limits_steps=limits,
+                     realtime=realtime)
+    mount = mount if mount is not None else Mount()
+    camera = TwinCamera(stage, mount, rng=rc, renderer=renderer, clock=clock,
+                        drop_probability=drop_probability)
+    if locate is None:
+        locate = TruthLocator(rl, sigma_um=stub_sigma_um)
+        locator_name = TruthLocator.name
+    return SimRig(stage, camera, mount, clock, locate, locator_name or getattr(locate, "name", "locator"))

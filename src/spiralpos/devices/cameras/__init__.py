@@ -1,0 +1,1 @@
+"""Camera backends: OpenCV capture and replay, GenICam (harvesters)."""

@@ -1,0 +1,1 @@
+"""Stage backends: NI-DAQmx step sequences, serial G-code (GRBL)."""
