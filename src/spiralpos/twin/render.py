@@ -152,6 +152,31 @@ class Rendered:
         return {"format": FRAME_FORMAT, "format_version": FRAME_FORMAT_VERSION,
                 "pose": self.pose.to_dict(), **self.params}
 
+    def save(self, png_path, *, extra: dict | None = None) -> Path:
+        """Write ``image`` as a PNG (16-bit for deeper sensors) and its frame.json beside it.
+
+        The json goes to the PNG's path with the suffix ``.json``; ``extra`` (for example
+        the seed) is added to it.  Returns the json path.
+        """
+        import json
+
+        import cv2
+
+        png = Path(png_path)
+        if png.suffix.lower() != ".png":
+            raise ConfigError("out", str(png_path), "a path ending in .png")
+        png.parent.mkdir(parents=True, exist_ok=True)
+        if not cv2.imwrite(str(png), self.image):
+            raise FrameError(f"{png}: could not write the PNG")
+        d = self.to_dict()
+        d["image"] = {"file": png.name, "shape": list(self.image.shape), "dtype": str(self.image.dtype),
+                      "layout": "BGR" if self.image.ndim == 3 else "mono"}
+        if extra:
+            d.update(extra)
+        js = png.with_suffix(".json")
+        js.write_text(json.dumps(d, indent=2) + "\n")
+        return js
+
 
 class Twin:
     """Digital twin of the rig: pattern on an LCD, camera optics, sensor.

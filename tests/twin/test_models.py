@@ -1,0 +1,121 @@
+"""Model details: colour mosaic, distortion, vignetting, backlight, defocus, frame.json."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from spiralpos.pose import Pose
+from spiralpos.twin import CameraModel, ScreenModel, SensorModel, Twin, load_frame_json
+
+P = 25.4 / 326.0
+UNIFORM = ScreenModel(layout="square", fill_x=1.0, fill_y=1.0, black_level=0.0)
+
+
+@pytest.mark.parametrize("layout", ["bayer-rggb", "bayer-bggr", "bayer-grbg", "bayer-gbrg"])
+def test_bayer_channels_land_in_the_right_bgr_plane(white_pattern, rng, layout):
+    for ch, bgr in ((0, 2), (1, 1), (2, 0)):  # sensor R, G, B -> OpenCV planes 2, 1, 0
+        m = [[0.01] * 3 for _ in range(3)]
+        m[ch] = [0.3, 0.3, 0.3]
+        sen = SensorModel(colour=layout, colour_matrix=tuple(map(tuple, m)))
+        twin = Twin(white_pattern, screen=UNIFORM, camera=CameraModel(width_px=32, height_px=32), sensor=sen)
+        r = twin.render(Pose(10.0, 8.0, 0.1), rng)
+        assert r.image.shape == (32, 32, 3) and r.raw.shape == (32, 32)
+        means = r.image[4:-4, 4:-4].reshape(-1, 3).mean(axis=0)
+        assert means[bgr] > 10 * np.delete(means, bgr).max()
+
+
+def test_green_plane_sees_the_centred_stripe(white_pattern):
+    # with an ideal colour sensor, green pixels see only the middle stripe of each pixel
+    ident = ((1.0, 1e-9, 1e-9), (1e-9, 1.0, 1e-9), (1e-9, 1e-9, 1.0))
+    cam = CameraModel(width_px=150, height_px=40, blur_sigma_px=0.8)
+    twin = Twin(white_pattern, camera=cam, sensor=SensorModel(colour="bayer-rggb", colour_matrix=ident))
+    x0 = 150 * P  # a pixel boundary at the frame centre: u = 75
+    clean = twin.expected(Pose(x0, 100.5 * P, 0.0, P / 15))  # 15 camera px per LCD pixel
+    green_row = clean[0, 1::2]  # row 0 of RGGB: R G R G ... -> greens at odd columns
+    cols = np.arange(1, 150, 2)
+    phase = ((cols + 0.5 - 75) / 15.0) % 1.0  # position inside the LCD pixel, 0 .. 1
+    mid = green_row[(phase > 0.42) & (phase < 0.58)].mean()
+    side = green_row[(phase < 0.2) | (phase > 0.8)].mean()
+    assert mid > 50 and side < 0.05 * mid
+
+
+def test_radial_distortion_moves_an_edge_as_the_model_says(edge_pattern):
+    cam0 = CameraModel(width_px=200, height_px=40, samples_per_px=3)
+    cam1 = CameraModel(width_px=200, height_px=40, samples_per_px=3, k1=0.05, k2=-0.02)
+    pose = Pose(150 * P - 0.3, 100 * P, 0.0, 0.0052)  # the edge 57.7 px right of the centre
+
+    def edge_u(twin):
+        row = twin.photons(pose)[20]
+        half = 0.5 * (row[:10].mean() + row[-10:].mean())
+        k = int(np.argmax(row < half))
+        return k - 1 + (row[k - 1] - half) / (row[k - 1] - row[k]) + 0.5
+
+    u0, u1 = edge_u(Twin(edge_pattern, screen=UNIFORM, camera=cam0)), edge_u(Twin(edge_pattern, screen=UNIFORM, camera=cam1))
+    assert u0 == pytest.approx(100 + 0.3 / 0.0052, abs=0.01)
+    # the sensor point at offset d sees the ideal point d (1 + k1 rho^2 + k2 rho^4)
+    d_ideal = 0.3 / 0.0052
+    rr = np.linspace(0, 100, 200001)
+    dv = 0.5
+    fac = cam1.distortion_factor(rr, dv)
+    d = rr[np.argmin(np.abs(rr * fac - d_ideal))]
+    assert u1 == pytest.approx(100 + d, abs=0.02)
+    assert abs(u1 - u0) > 0.1
+
+
+def test_vignetting_follows_its_law(white_pattern):
+    cam = CameraModel(width_px=64, height_px=48, vignetting=0.3)
+    twin = Twin(white_pattern, screen=UNIFORM, camera=cam)
+    ph = twin.photons(Pose(150 * P, 100 * P, 0.2))
+    du = np.arange(64) + 0.5 - 32
+    dv = np.arange(48) + 0.5 - 24
+    rho2 = (du[None, :] ** 2 + dv[:, None] ** 2) / (0.5 * np.hypot(64, 48)) ** 2
+    flat = twin.sensor.exposure_photons_per_px * np.mean(twin.sensor.mono_weights)
+    np.testing.assert_allclose(ph, flat * (1 - 0.3 * rho2), rtol=1e-9)
+
+
+def test_backlight_non_uniformity(white_pattern):
+    scr = ScreenModel(backlight_falloff=0.2, backlight_gradient_x=0.1)
+    light = scr.linear_light(white_pattern)
+    h, w = light.shape
+    assert light[h // 2, w // 2] == pytest.approx(1.0, abs=1e-3)
+    assert light[0, 0] == pytest.approx(1 - 0.2 - 0.1, abs=0.01)
+    assert light[0, -1] == pytest.approx(1 - 0.2 + 0.1, abs=0.01)
+
+
+def test_defocus_keeps_flat_areas_and_widens_edges(white_pattern, edge_pattern):
+    sharp = CameraModel(width_px=80, height_px=40)
+    blurry = CameraModel(width_px=80, height_px=40, defocus_radius_px=4.0)
+    pose = Pose(150 * P, 100 * P, 0.0)
+    a = Twin(white_pattern, screen=UNIFORM, camera=sharp).photons(pose)
+    b = Twin(white_pattern, screen=UNIFORM, camera=blurry).photons(pose)
+    np.testing.assert_allclose(b, a, rtol=1e-12)
+    ea = Twin(edge_pattern, screen=UNIFORM, camera=sharp).photons(pose)[20]
+    eb = Twin(edge_pattern, screen=UNIFORM, camera=blurry).photons(pose)[20]
+    hi = ea.max()
+
+    def width(row):
+        return np.sum((row > 0.1 * hi) & (row < 0.9 * hi))
+
+    assert width(eb) >= width(ea) + 2
+    # the edge stays where it is (symmetric PSF): same 50 % crossing
+    assert np.argmax(ea < hi / 2) == np.argmax(eb < hi / 2)
+
+
+def test_frame_json_round_trip(default_pattern, rng, tmp_path):
+    twin = Twin(default_pattern, camera=CameraModel(width_px=64, height_px=48, k1=0.01, vignetting=0.1),
+                screen=ScreenModel(backlight_falloff=0.05),
+                sensor=SensorModel(colour="bayer-grbg", bit_depth=12))
+    r = twin.render(Pose(30.1, 20.2, 0.3, 0.00521), rng)
+    js = r.save(tmp_path / "frame.png", extra={"seed": 7})
+    pose, d = load_frame_json(js)
+    assert pose == r.pose and d["seed"] == 7 and d["image"]["layout"] == "BGR"
+    again = Twin.from_dict(json.loads(js.read_text()), default_pattern)
+    assert again.camera == twin.camera and again.sensor == twin.sensor and again.screen == twin.screen
+    np.testing.assert_array_equal(again.expected(pose), r.clean)
+    import cv2
+
+    img = cv2.imread(str(tmp_path / "frame.png"), cv2.IMREAD_UNCHANGED)
+    assert img.dtype == np.uint16 and np.array_equal(img, r.image)
