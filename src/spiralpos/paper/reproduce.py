@@ -16,7 +16,8 @@ from dataclasses import asdict
 from .data import MM_PER_UNIT, TABLE2, TABLE4, TABLE5, mm_to_units
 from .simulate import METHODS, Protocol, RowResult, run_rows
 
-__all__ = ["TABLE2_D", "table2", "table4", "table5", "format_table", "reproduction_summary"]
+__all__ = ["TABLE2_D", "INTERPRETATIONS", "table2", "table4", "table5", "interpretation_study",
+           "format_table", "reproduction_summary"]
 
 #: The paper's 11 values of d (Matlab units), Table 2.
 TABLE2_D = tuple(r.d for r in TABLE2)
@@ -95,6 +96,22 @@ def table4(*, trials: int = 1000, seed: int = 0, protocol: Protocol | None = Non
              paper_std_o3=TABLE4["std_mm"], paper_trials=TABLE4["trials"])
     out["rows"] = [r]
     return out
+
+
+#: Readings of the paper's method 3 that the study compares (name -> Protocol changes).
+INTERPRETATIONS = {
+    "arc, forward difference (default)": {},
+    "arc, central difference": {"tangent": "central"},
+    "uniform t, forward difference": {"sampling": "t"},
+    "arc, forward, P_m/P_n 20 samples": {"offset_arc": None, "offset_points": 20},
+    "uniform t, forward, 20 samples": {"sampling": "t", "offset_arc": None, "offset_points": 20},
+}
+
+
+def interpretation_study(*, trials: int = 30, seed: int = 0, progress: bool = False) -> dict:
+    """Table 2 under each reading of :data:`INTERPRETATIONS`: name -> table2 dict."""
+    return {name: table2(trials=trials, seed=seed, protocol=Protocol(**changes), progress=progress)
+            for name, changes in INTERPRETATIONS.items()}
 
 
 # -- text ----------------------------------------------------------------------------------

@@ -62,7 +62,7 @@ class Protocol:
     average: str = "angle"
     min_sin: float = m.DEFAULT_MIN_SIN
     max_rounding_rel: float = m.DEFAULT_MAX_ROUNDING_REL
-    newton_start: str = "circumcentre"  # or "method1" (uses alpha) or "truth"
+    newton_start: str = "own"  # the method's parameter-free start; "method1" (uses alpha), "truth"
     max_iterations: int = 50
 
     def __post_init__(self):
@@ -77,9 +77,9 @@ class Protocol:
                               f"in [0, {self.roi_size / 2})")
         if self.sampling not in SAMPLINGS:
             raise ConfigError("protocol.sampling", self.sampling, "one of " + ", ".join(SAMPLINGS))
-        if self.newton_start not in ("circumcentre", "method1", "truth"):
+        if self.newton_start not in ("own", "method1", "truth"):
             raise ConfigError("protocol.newton_start", self.newton_start,
-                              "one of circumcentre, method1, truth")
+                              "one of own, method1, truth")
 
     @property
     def roi_centre(self) -> tuple[float, float]:
