@@ -22,10 +22,13 @@ from __future__ import annotations
 
 import math
 
+from dataclasses import asdict, dataclass
+
 from .errors import ConfigError
 from .pattern import ArmZone, Pattern, PatternDesign, Screen
 
-__all__ = ["SCREENS", "PATTERN_DESIGNS", "screen_preset", "pattern_preset", "MATLAB_UNIT_MM"]
+__all__ = ["SCREENS", "PATTERN_DESIGNS", "screen_preset", "pattern_preset", "MATLAB_UNIT_MM",
+           "Rig", "RIGS", "rig_preset"]
 
 # The paper's conversion (section 2.6): 640 px = 51.70 mm = 4.202453987724 Matlab units.
 MATLAB_UNIT_MM = 12.30233577
@@ -97,3 +100,112 @@ def pattern_preset(name: str = "default", screen: Screen | str = "phone") -> Pat
     except KeyError:
         raise ConfigError("pattern preset", name, f"one of {', '.join(PATTERN_DESIGNS)}") from None
     return Pattern(scr, make(scr))
+
+
+# -- rigs: screen + camera + sensor, for the twin (docs/twin.md) ---------------------------
+
+@dataclass(frozen=True)
+class Rig:
+    """A complete rig for the digital twin: panel, its emission, camera optics, sensor.
+
+    The pattern a twin renders defines the panel geometry it uses; ``screen`` is the panel
+    the rig was specified with (used by :meth:`twin` when no pattern is given).
+    """
+
+    name: str
+    description: str
+    screen: Screen
+    screen_model: "object"
+    camera: "object"
+    sensor: "object"
+
+    def twin(self, pattern: Pattern | None = None):
+        """A :class:`spiralpos.twin.Twin` of this rig showing ``pattern`` (default design)."""
+        from .twin import Twin
+
+        pat = pattern_preset("default", self.screen) if pattern is None else pattern
+        return Twin(pat, screen=self.screen_model, camera=self.camera, sensor=self.sensor)
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "description": self.description, "screen": asdict(self.screen),
+                "screen_model": self.screen_model.to_dict(), "camera": self.camera.to_dict(),
+                "sensor": self.sensor.to_dict()}
+
+
+def _make_rigs() -> dict:
+    from .twin import CameraModel, ScreenModel, SensorModel
+
+    phone, monitor = SCREENS["phone"], SCREENS["monitor-4k-27"]
+    paper_cam = CameraModel(width_px=1280, height_px=1024, nominal_scale_mm_per_px=0.0052, blur_sigma_px=1.5)
+    rigs = [
+        Rig("paper", "the paper's rig: iPhone-5-class LCD, 1.3 MP camera at 1x (5.2 um/px), "
+            "mono 8-bit sensor", phone, ScreenModel(), paper_cam, SensorModel()),
+        Rig("paper-colour", "the paper's rig with a colour (Bayer RGGB) sensor, as the paper's "
+            "colour-plane extraction implies", phone, ScreenModel(), paper_cam,
+            SensorModel(colour="bayer-rggb")),
+        Rig("monitor-4k-27", "27-inch 4K monitor (155.7 um pitch, 30 camera px per LCD pixel), the "
+            "paper's camera", monitor, ScreenModel(fill_x=0.7, fill_y=0.85), paper_cam,
+            SensorModel(exposure_photons_per_px=13000.0)),
+        Rig("low-mag", "phone LCD seen at 0.27x (19.5 um/px, 4 camera px per LCD pixel): the lattice "
+            "is barely resolved, the stripes not at all", phone, ScreenModel(),
+            CameraModel(width_px=1280, height_px=1024, nominal_scale_mm_per_px=0.0195, blur_sigma_px=1.2),
+            SensorModel()),
+        Rig("machine-vision-12bit", "phone LCD, 5 MP machine-vision camera (2448 x 2048, 3.45 um/px "
+            "at 1x), mono 12-bit, low read noise", phone, ScreenModel(),
+            CameraModel(width_px=2448, height_px=2048, nominal_scale_mm_per_px=0.00345, blur_sigma_px=1.8),
+            SensorModel(bit_depth=12, full_well_e=10500.0, read_noise_e=2.5, dark_offset_dn=40.0,
+                        exposure_photons_per_px=16000.0)),
+    ]
+    return {r.name: r for r in rigs}
+
+
+class _LazyRigs(dict):
+    """The RIGS dict, filled on first use (the twin's models are not imported with spiralpos)."""
+
+    def _fill(self):
+        if not super().__len__():
+            super().update(_make_rigs())
+
+    def __getitem__(self, k):
+        self._fill()
+        return super().__getitem__(k)
+
+    def __iter__(self):
+        self._fill()
+        return super().__iter__()
+
+    def __len__(self):
+        self._fill()
+        return super().__len__()
+
+    def __contains__(self, k):
+        self._fill()
+        return super().__contains__(k)
+
+    def keys(self):
+        self._fill()
+        return super().keys()
+
+    def items(self):
+        self._fill()
+        return super().items()
+
+    def values(self):
+        self._fill()
+        return super().values()
+
+    def get(self, k, default=None):
+        self._fill()
+        return super().get(k, default)
+
+
+RIGS: dict = _LazyRigs()
+
+
+def rig_preset(name: str = "paper") -> Rig:
+    """The named rig (see ``RIGS``): ``paper`` (default), ``paper-colour``, ``monitor-4k-27``,
+    ``low-mag``, ``machine-vision-12bit``."""
+    try:
+        return RIGS[name]
+    except KeyError:
+        raise ConfigError("rig", name, f"one of {', '.join(RIGS)}") from None

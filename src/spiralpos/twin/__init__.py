@@ -10,10 +10,11 @@ See docs/twin.md for the model, its parameters and the derivation of the bound.
 
 from .crlb import CRLBResult, crlb
 from .optics import CameraModel
+from .poses import sweep_poses
 from .render import FRAME_FORMAT, Rendered, Twin, load_frame_json
 from .screen import ScreenModel
 from .sensor import SensorModel
 
 __all__ = ["Twin", "ScreenModel", "CameraModel", "SensorModel", "Rendered", "crlb", "CRLBResult",
-           "load_frame_json", "FRAME_FORMAT"]
+           "load_frame_json", "FRAME_FORMAT", "sweep_poses"]
 

@@ -34,7 +34,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.special import ndtr
 
 from ..errors import ConfigError, FrameError
 from ..pose import Pose
@@ -75,6 +74,8 @@ def _profile(openings, sig: float) -> _Profile:
     ``openings``: (lo, hi, weight) in pitch units inside the cell [0, 1); ``sig`` the
     Gaussian sigma in pitch units (0 = sharp boxes, then sampled exactly as boxes).
     """
+    from scipy.special import ndtr  # lazy: keeps ``import spiralpos`` light
+
     lo_min = min(o[0] for o in openings)
     hi_max = max(o[1] for o in openings)
     reach = _TAIL_Z * sig
