@@ -14,7 +14,7 @@ __all__ = [
     "MM_PER_UNIT", "SCREEN_WIDTH_PX", "SCREEN_WIDTH_MM", "SCREEN_WIDTH_UNITS",
     "PAPER_A", "PAPER_B", "PAPER_ALPHA_DEG", "EXAMPLE_CENTRE", "EXAMPLE_ROI_CENTRE",
     "EXAMPLE_OFFSET_POINTS", "TABLE1", "Table2Row", "TABLE2", "TABLE4", "Table5Row", "TABLE5",
-    "units_to_mm", "mm_to_units",
+    "units_to_mm", "mm_to_units", "roi_units_to_screen_mm",
 ]
 
 # Section 2.6 / Table 3: 640 px = 51.70 mm = 4.202453987724 Matlab units.
@@ -106,6 +106,22 @@ def units_to_mm(value_units):
 def mm_to_units(value_mm):
     """mm to Matlab units (inverse of :func:`units_to_mm`)."""
     return value_mm / MM_PER_UNIT
+
+
+def roi_units_to_screen_mm(xy_units, *, roi_top_left_mm, roi_height_units: float):
+    """The one boundary between the paper's frame and the project's screen frame.
+
+    The paper's ROI frame has its origin at the ROI's lower-left corner, y up, in Matlab
+    units; the screen frame is in mm, y down.  A ROI whose top-left corner sits at
+    ``roi_top_left_mm`` on the screen maps (x, y) to
+    (x0 + x k, y0 + (H - y) k), k = 12.30233577 mm per unit, H the ROI height in units.
+    """
+    import numpy as np
+
+    p = np.asarray(xy_units, dtype=float)
+    x0, y0 = roi_top_left_mm
+    return np.stack([x0 + p[..., 0] * MM_PER_UNIT,
+                     y0 + (roi_height_units - p[..., 1]) * MM_PER_UNIT], axis=-1)
 
 
 def _consistent() -> bool:  # pragma: no cover - documents the paper's own arithmetic

@@ -178,6 +178,37 @@ def tangent_at(points: np.ndarray, i: int, scheme: str) -> np.ndarray | None:
     return v
 
 
+def _check_tangents(tangents, p: np.ndarray):
+    if tangents is None:
+        return None
+    t = np.asarray(tangents, dtype=float)
+    if t.shape != p.shape or not np.all(np.isfinite(t)):
+        raise ConfigError("tangents", f"array of shape {t.shape}",
+                          f"finite, of the points' shape {p.shape}")
+    return t
+
+
+def _tangents(p: np.ndarray, indices, scheme: str, given):
+    """Tangent vectors at ``indices`` and the RMS noise of their directions (rad).
+
+    From ``given`` (exact tangents supplied by the caller; noise of a few eps) or by
+    Eq. (3) (noise from the rounding of the two samples differenced).  (None, reason)
+    when a tangent is missing or zero.
+    """
+    if given is not None:
+        vs = [given[i] for i in indices]
+        if any(not np.any(v) for v in vs):
+            return None, "a given tangent is zero"
+        return vs, 4.0 * np.finfo(float).eps
+    vs = [tangent_at(p, i, scheme) for i in indices]
+    if any(v is None for v in vs):
+        return None, f"no {scheme} neighbour (or a repeated sample) for a tangent"
+    chord = min(float(math.hypot(v[0], v[1])) for v in vs)
+    if scheme == "central":
+        chord *= 2.0  # (P[i+1] - P[i-1]) / 2 differences samples 2 chords apart
+    return vs, _direction_noise_rad(p[list(indices)], chord)
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / math.hypot(v[0], v[1])
 
@@ -307,7 +338,7 @@ def _intersect(method: str, pts: np.ndarray, idx, dirs: np.ndarray, alpha_rad: f
 
 # -- method 1 ----------------------------------------------------------------------------
 def method1_tangent_slope(points, roi_centre, *, alpha_rad: float, offset_points: int = 20,
-                          tangent: str = "forward", handedness: str = "ccw",
+                          tangent: str = "forward", tangents=None, handedness: str = "ccw",
                           min_sin: float = DEFAULT_MIN_SIN,
                           max_rounding_rel: float = DEFAULT_MAX_ROUNDING_REL) -> CentreResult:
     """Method 1 (section 2.1): intersect the tangents at P_m and P_n, turned by alpha.
@@ -324,12 +355,18 @@ def method1_tangent_slope(points, roi_centre, *, alpha_rad: float, offset_points
         P_m and P_n are this many samples before and after P0 (20 in the paper's example).
     tangent : {"forward", "backward", "central"}
         Which contiguous sample Eq. (3) differences with (see :func:`tangent_at`).
+    tangents : array_like, shape (n, 2), optional
+        Tangent vectors at the samples (e.g. exact ones) to use instead of Eq. (3).
     handedness : {"ccw", "cw"}
         "ccw": the spiral turns counter-clockwise as it grows outwards, as Eq. (1) in a
         y-up frame.  With the way the samples turn it decides whether they run outwards
         or inwards, hence the sense of the rotation by alpha.
     min_sin : float
         Near-parallel threshold on |sin| of the angle between the two rotated lines.
+    max_rounding_rel : float
+        Refuse (success=False) when the centre error that the rounding of the samples
+        alone can cause (``rounding_bound``) exceeds this fraction of the distance from
+        P0 to the centre (default 1e-3).
 
     Returns
     -------
@@ -344,6 +381,7 @@ def method1_tangent_slope(points, roi_centre, *, alpha_rad: float, offset_points
     _check_choice("handedness", handedness, ("ccw", "cw"))
     min_sin = _check_positive("min_sin", min_sin)
     max_rounding_rel = _check_positive("max_rounding_rel", max_rounding_rel)
+    given = _check_tangents(tangents, p)
     idx, why = _select_mpn(p, roi_centre, k)
     if idx is None:
         return _failure("method1", why, alpha_rad=alpha)
@@ -352,17 +390,15 @@ def method1_tangent_slope(points, roi_centre, *, alpha_rad: float, offset_points
     why = _contiguity_problem(p, im - 1, i_n + 1)
     if why:
         return _failure("method1", why, points_used=pts, indices=idx, alpha_rad=alpha)
-    tm, tn = tangent_at(p, im, tangent), tangent_at(p, i_n, tangent)
-    if tm is None or tn is None:
-        return _failure("method1", f"no {tangent} neighbour for the tangent at P_m or P_n",
-                        points_used=pts, indices=idx, alpha_rad=alpha)
+    tg, noise = _tangents(p, (im, i_n), tangent, given)
+    if tg is None:
+        return _failure("method1", noise, points_used=pts, indices=idx, alpha_rad=alpha)
+    tm, tn = tg
     local_turn = _cross(p[i0] - p[i0 - 1], p[i0 + 1] - p[i0])
     dirs, sin_a, why = _toward_centre(tm, tn, alpha, handedness, min_sin, local_turn)
     if dirs is None:
         return _failure("method1", why, points_used=pts, indices=idx, sin_angle=sin_a,
                         alpha_rad=alpha)
-    noise = _direction_noise_rad(pts, float(min(np.hypot(*(p[im + 1] - p[im])),
-                                                np.hypot(*(p[i_n + 1] - p[i_n])))))
     return _intersect("method1", pts, idx, dirs, alpha, min_sin, noise, max_rounding_rel)
 
 
@@ -430,7 +466,7 @@ def method2_compensated_slope(points, roi_centre, *, alpha_rad: float, offset_po
 
     Parameters
     ----------
-    points, roi_centre, alpha_rad, offset_points, handedness, min_sin
+    points, roi_centre, alpha_rad, offset_points, handedness, min_sin, max_rounding_rel
         As :func:`method1_tangent_slope`.
     lines : int
         Number of chords per side (n in Eq. 4).
@@ -551,7 +587,8 @@ def _system8(c: np.ndarray, pts: np.ndarray, t_hat: np.ndarray):
 
 
 def method3_general_system(points, roi_centre, *, offset_points: int = 20,
-                           tangent: str = "forward", start=None, max_iterations: int = 50,
+                           tangent: str = "forward", tangents=None, start=None,
+                           max_iterations: int = 50,
                            xtol: float = 1e-13, ftol: float = 1e-15,
                            min_sin: float = DEFAULT_MIN_SIN,
                            max_rounding_rel: float = DEFAULT_MAX_ROUNDING_REL) -> CentreResult:
@@ -575,7 +612,7 @@ def method3_general_system(points, roi_centre, *, offset_points: int = 20,
 
     Parameters
     ----------
-    points, roi_centre, offset_points, tangent, min_sin
+    points, roi_centre, offset_points, tangent, tangents, min_sin, max_rounding_rel
         As :func:`method1_tangent_slope`.
     start : (float, float), optional
         Newton start point instead of the circumcentre.
@@ -599,6 +636,7 @@ def method3_general_system(points, roi_centre, *, offset_points: int = 20,
     max_rounding_rel = _check_positive("max_rounding_rel", max_rounding_rel)
     if start is not None:
         start = _check_xy("start", start)
+    given = _check_tangents(tangents, p)
     idx, why = _select_mpn(p, roi_centre, k)
     if idx is None:
         return _failure("method3", why)
@@ -606,10 +644,9 @@ def method3_general_system(points, roi_centre, *, offset_points: int = 20,
     why = _contiguity_problem(p, idx[0] - 1, idx[2] + 1)
     if why:
         return _failure("method3", why, points_used=pts, indices=idx)
-    tans = [tangent_at(p, i, tangent) for i in idx]
-    if any(t is None for t in tans):
-        return _failure("method3", f"no {tangent} neighbour for a tangent", points_used=pts,
-                        indices=idx)
+    tans, noise = _tangents(p, idx, tangent, given)
+    if tans is None:
+        return _failure("method3", noise, points_used=pts, indices=idx)
     t_hat = np.array([_unit(t) for t in tans])
     s13 = _cross(t_hat[0], t_hat[2])
     if not abs(s13) >= min_sin:
@@ -677,16 +714,17 @@ def method3_general_system(points, roi_centre, *, offset_points: int = 20,
     e = (c[None, :] - pts) / rho[:, None]
     sens = np.array([_cross(t_hat[i], e[i]) for i in range(3)])
     dfdth = np.array([[sens[0], -sens[1], 0.0], [0.0, sens[1], -sens[2]]])
-    chord = min(float(np.hypot(*tans[i])) for i in range(3))
     try:
-        bound = _direction_noise_rad(pts, chord) * float(np.linalg.norm(np.linalg.solve(jac, dfdth)))
+        bound = noise * float(np.linalg.norm(np.linalg.solve(jac, dfdth)))
     except np.linalg.LinAlgError:
         bound = math.inf
     why = _rounding_problem(bound, c, pts[1], max_rounding_rel)
     if why:
         return _failure("method3", why, points_used=pts, indices=idx, directions=t_hat,
                         sin_angle=abs(s13), iterations=it, residual=fnorm, rounding_bound=bound)
-    alpha = math.acos(max(-1.0, min(1.0, float(np.mean(g)))))
+    # The angle between the line to the centre and the tangent line (acute, as Eq. 2's
+    # arctan(1/b)); which way the tangent points does not matter.
+    alpha = math.acos(min(1.0, abs(float(np.mean(g)))))
     return CentreResult(method="method3", centre=(float(c[0]), float(c[1])), success=True,
                         message=f"Newton-Raphson converged in {it} iterations", iterations=it,
                         points_used=pts, indices=tuple(idx), directions=t_hat,
