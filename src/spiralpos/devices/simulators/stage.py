@@ -215,8 +215,9 @@ class SimStage(Stage):
             self.clock.advance(self._duration_s(dx, dy))
             status.set_finished()
             return
-        threading.Thread(target=self._run_realtime, args=(dx, dy, status), daemon=True,
-                         name="SimStage-move").start()
+        self._thread = threading.Thread(target=self._run_realtime, args=(dx, dy, status),
+                                        daemon=True, name="SimStage-move")
+        self._thread.start()
 
     def _run_realtime(self, dx: int, dy: int, status: Status) -> None:
         # Chunks of 10 ms of simulated time; both axes advance in proportion.
@@ -244,3 +245,6 @@ class SimStage(Stage):
 
     def _stop_motion(self) -> None:
         self._stop_flag.set()
+        t = getattr(self, "_thread", None)
+        if t is not None and t is not threading.current_thread():
+            t.join(timeout=2.0)
