@@ -39,7 +39,7 @@ from .sensing import FixSource, SensingError
 __all__ = ["Controller", "DeadReckoning", "MoveResult", "IterationRecord", "ControlError",
            "default_tolerance_um"]
 
-CAUSES = ("no_fix", "frozen_camera", "camera_timeout", "stalled_axis", "not_converged",
+CAUSES = ("no_fix", "frozen_camera", "camera_timeout", "camera_error", "stalled_axis", "not_converged",
           "timeout", "limit")
 
 

@@ -5,7 +5,7 @@ would correct an error it has already corrected).  A camera that repeats its las
 (same index, same timestamp, or a bit-identical image: real sensors never give two
 identical noisy frames) is *frozen*; a frame without a fix is retried a bounded number of
 times.  Failures raise :class:`SensingError` with ``cause`` one of ``"no_fix"``,
-``"frozen_camera"``, ``"camera_timeout"``.
+``"frozen_camera"``, ``"camera_timeout"``, ``"camera_error"``.
 """
 
 from __future__ import annotations
@@ -84,6 +84,8 @@ class FixSource:
                 frame = self.camera.grab(self.grab_timeout_s)
             except DeviceTimeoutError as exc:
                 raise SensingError("camera_timeout", str(exc), frames=self.frames_grabbed) from exc
+            except DeviceError as exc:
+                raise SensingError("camera_error", str(exc), frames=self.frames_grabbed) from exc
             self.frames_grabbed += 1
             repeat = self._is_repeat(frame)
             if not repeat:
