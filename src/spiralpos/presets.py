@@ -142,7 +142,7 @@ def _make_rigs() -> dict:
             "mono 8-bit sensor", phone, ScreenModel(), paper_cam, SensorModel()),
         Rig("paper-colour", "the paper's rig with a colour (Bayer RGGB) sensor, as the paper's "
             "colour-plane extraction implies", phone, ScreenModel(), paper_cam,
-            SensorModel(colour="bayer-rggb")),
+            SensorModel(colour="bayer-rggb", white_balance=(1.3, 1.0, 1.45), exposure_photons_per_px=17000.0)),
         Rig("monitor-4k-27", "27-inch 4K monitor (155.7 um pitch, 30 camera px per LCD pixel), the "
             "paper's camera", monitor, ScreenModel(fill_x=0.7, fill_y=0.85), paper_cam,
             SensorModel(exposure_photons_per_px=13000.0)),

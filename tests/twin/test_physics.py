@@ -110,3 +110,22 @@ def test_crlb_of_an_off_screen_view_is_singular(default_pattern):
     b = crlb(twin, Pose(-5.0, -5.0, 0.0, 0.0052))
     assert b.status == "singular" and not b.success
     assert all(np.isinf(v) for v in b.sigma.values())
+
+
+def test_photon_transfer_per_bayer_channel_with_white_balance(white_pattern, rng):
+    wb = (2.0, 1.0, 0.5)
+    m = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    sen = SensorModel(colour="bayer-rggb", bit_depth=12, white_balance=wb, colour_matrix=m,
+                      exposure_photons_per_px=6000.0, read_noise_e=4.0, dark_offset_dn=10.0)
+    twin = Twin(white_pattern, screen=UNIFORM, camera=CameraModel(width_px=256, height_px=200), sensor=sen)
+    r = twin.render(Pose(150 * P, 100 * P, 0.1, 0.0052), rng)
+    # a uniformly open white square emits the mean of the primaries: each channel sees 1/3
+    e = sen.quantum_efficiency * 6000.0 / 3.0
+    for (pr, pc), ch in (((0, 0), 0), ((0, 1), 1), ((1, 0), 1), ((1, 1), 2)):
+        k = sen.gain * wb[ch]
+        raw = r.raw[pr::2, pc::2].astype(float)
+        mean, var = k * e + 10.0, k * k * (e + 16.0) + 1 / 12
+        np.testing.assert_allclose(r.clean[pr::2, pc::2], mean, rtol=1e-9)
+        n = raw.size
+        assert abs(raw.mean() - mean) < 4 * np.sqrt(var / n)
+        assert abs(raw.var() / var - 1) < 4 * np.sqrt(2 / n) + 0.01

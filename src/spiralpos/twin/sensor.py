@@ -83,6 +83,10 @@ class SensorModel:
         Response of a mono sensor to the screen's R, G, B primaries.
     colour_matrix : 3 x 3 floats
         Row k: response of sensor channel k (R, G, B) to the screen's R, G, B primaries.
+    white_balance : (float, float, float)
+        Digital gains of the R, G, B pixels of a Bayer sensor (as a camera's white
+        balance applies them before the output is quantised); the effective system gain
+        of a pixel is K times its channel's factor.  Ignored by a mono sensor.
     """
 
     colour: str = "mono"
@@ -98,6 +102,7 @@ class SensorModel:
     colour_matrix: tuple[tuple[float, float, float], ...] = ((0.85, 0.10, 0.02),
                                                              (0.12, 1.00, 0.15),
                                                              (0.02, 0.10, 0.75))
+    white_balance: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
     def __post_init__(self):
         if self.colour not in COLOURS:
@@ -121,6 +126,9 @@ class SensorModel:
         if m is None or not np.all(np.isfinite(m)) or np.any(m < 0) or np.any(m.sum(axis=1) <= 0):
             raise ConfigError("sensor.colour_matrix", self.colour_matrix,
                               "3 rows of 3 finite numbers >= 0, no row all 0")
+        wb = np.asarray(self.white_balance, float) if _is_numeric_seq(self.white_balance, 3) else None
+        if wb is None or not np.all(np.isfinite(wb)) or np.any(wb <= 0) or np.any(wb > 100):
+            raise ConfigError("sensor.white_balance", self.white_balance, "three finite numbers in (0, 100]")
 
     # -- derived figures ------------------------------------------------------------------
     @property
@@ -150,6 +158,20 @@ class SensorModel:
             return np.asarray(self.mono_weights, float)
         return np.asarray(self.colour_matrix[channel], float)
 
+    def gain_map(self, shape_hw) -> float | np.ndarray:
+        """System gain per pixel of a raw frame of ``shape_hw``, DN/e- (a scalar for mono or
+        for a Bayer sensor without white balance; the mosaic starts at pixel (0, 0))."""
+        if not self.is_colour or tuple(self.white_balance) == (1.0, 1.0, 1.0):
+            return self.gain
+        h, w = shape_hw
+        cmap = self.channel_map()
+        wb = np.asarray(self.white_balance, float)
+        tile = np.array([[wb[cmap[0][0]], wb[cmap[0][1]]], [wb[cmap[1][0]], wb[cmap[1][1]]]])
+        return self.gain * np.tile(tile, ((h + 1) // 2, (w + 1) // 2))[:h, :w]
+
+    def _gain_for(self, photons: np.ndarray):
+        return self.gain_map(photons.shape) if photons.ndim == 2 else self.gain
+
     # -- the model ------------------------------------------------------------------------
     def mean_electrons(self, photons) -> np.ndarray:
         """Expected electrons (before the full-well limit) for expected photons."""
@@ -162,24 +184,27 @@ class SensorModel:
         noisy value is below one noise sigma and only matters within a few sigma of the
         full well).
         """
+        photons = np.asarray(photons, float)
         e = np.minimum(self.mean_electrons(photons), self.full_well_e)
-        return np.clip(self.gain * e + self.dark_offset_dn, 0.0, float(self.max_dn))
+        return np.clip(self._gain_for(photons) * e + self.dark_offset_dn, 0.0, float(self.max_dn))
 
     def variance_dn2(self, photons) -> np.ndarray:
         """Temporal noise variance of the digital value, DN^2 (photon transfer relation)."""
+        photons = np.asarray(photons, float)
         e = np.minimum(self.mean_electrons(photons), self.full_well_e)
-        return self.gain ** 2 * (e + self.read_noise_e ** 2) + 1.0 / 12.0
+        return self._gain_for(photons) ** 2 * (e + self.read_noise_e ** 2) + 1.0 / 12.0
 
     def sample(self, photons, rng: np.random.Generator) -> np.ndarray:
         """One noisy digital frame (uint8 or uint16) for expected photons per pixel."""
         if not isinstance(rng, np.random.Generator):
             raise ConfigError("rng", type(rng).__name__, "a numpy.random.Generator")
+        photons = np.asarray(photons, float)
         lam = self.mean_electrons(photons)
         e = rng.poisson(lam).astype(np.float64)
         np.minimum(e, self.full_well_e, out=e)
         if self.read_noise_e > 0:
             e += rng.normal(0.0, self.read_noise_e, size=e.shape)
-        dn = np.rint(self.gain * e + self.dark_offset_dn)
+        dn = np.rint(self._gain_for(photons) * e + self.dark_offset_dn)
         np.clip(dn, 0, self.max_dn, out=dn)
         return dn.astype(self.dtype)
 
@@ -187,6 +212,7 @@ class SensorModel:
         d = asdict(self)
         d["mono_weights"] = list(self.mono_weights)
         d["colour_matrix"] = [list(r) for r in self.colour_matrix]
+        d["white_balance"] = list(self.white_balance)
         d["effective_gain_dn_per_e"] = self.gain
         return d
 
@@ -196,6 +222,8 @@ class SensorModel:
         d.pop("effective_gain_dn_per_e", None)
         if "mono_weights" in d:
             d["mono_weights"] = tuple(d["mono_weights"])
+        if "white_balance" in d:
+            d["white_balance"] = tuple(d["white_balance"])
         if "colour_matrix" in d:
             d["colour_matrix"] = tuple(tuple(r) for r in d["colour_matrix"])
         return cls(**d)
