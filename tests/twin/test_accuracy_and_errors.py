@@ -93,3 +93,15 @@ def test_twin_refuses_wrong_arguments(default_pattern, rng):
         Twin(default_pattern, camera=SensorModel())
     with pytest.raises(ConfigError, match="parameters"):
         crlb(twin, Pose(30, 20, 0), parameters=("x_mm", "z_mm"))
+
+
+def test_twin_refuses_a_framebuffer_of_the_wrong_shape_or_type(white_pattern):
+    class Bad:
+        screen = white_pattern.screen
+        framebuffer = np.zeros((10, 10), np.uint8)
+
+    with pytest.raises(ConfigError, match="pattern.framebuffer"):
+        Twin(Bad())
+    Bad.framebuffer = np.zeros((200, 300), np.float64)
+    with pytest.raises(ConfigError, match="pattern.framebuffer"):
+        Twin(Bad())

@@ -82,7 +82,7 @@ def test_crlb_of_an_edge_matches_closed_form_and_an_efficient_estimator(edge_pat
     g = -(k_eta_e * wbar / 0.0052) * (ndtr(a) - ndtr(a - 1 / 1.5))
     var = sen.variance_dn2(ph)
     sigma_closed = 1 / np.sqrt(np.sum(np.broadcast_to(g, ph.shape) ** 2 / var))
-    assert b.sigma["x_mm"] == pytest.approx(sigma_closed, rel=2e-3)
+    assert b.sigma["x_mm"] == pytest.approx(sigma_closed, rel=1e-4)
 
     # an unbiased, efficient estimator built on the closed form only (not on the twin):
     # weighted Gauss-Newton for x, photometry known

@@ -138,6 +138,10 @@ class ScreenModel:
     def linear_light(self, pattern) -> np.ndarray:
         """Linear light L[i, j] (float64, rows x cols) each LCD pixel emits, backlight included."""
         fb = np.asarray(pattern.framebuffer)
+        scr = pattern.screen
+        if fb.dtype != np.uint8 or fb.shape != (scr.height_px, scr.width_px):
+            raise ConfigError("pattern.framebuffer", f"{fb.shape} {fb.dtype}",
+                              f"a ({scr.height_px}, {scr.width_px}) uint8 array (rows x cols of the screen)")
         g = self.effective_gamma(pattern)
         lut = self.black_level + (1.0 - self.black_level) * (np.arange(256) / 255.0) ** g
         light = lut[fb]
