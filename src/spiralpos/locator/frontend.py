@@ -1,0 +1,209 @@
+"""The image front end: from a camera frame to line-edge points with sub-pixel positions.
+
+It follows the paper's enhancement chain (section 2.6), each step doing what its name
+says on a decimated copy of the frame (the coarse fix needs a few micrometres, not the
+full resolution, and the decimated frame is 16 times cheaper):
+
+1. colour-plane extraction: one plane (green of a colour frame, where the screen's centred
+   stripe is) -> :func:`extract_plane`;
+2. fuzzy-pixel removal: the LCD lattice (period p / s camera px) and the sensor noise are
+   what makes pixels "fuzzy" for a threshold; an area decimation plus a Gaussian low-pass
+   of about half a lattice period removes them;
+3. mask: threshold halfway between the lit level and the ink level;
+4. small-object removal and particle analysis: connected components of the ink mask,
+   dropping specks and classifying big round blobs (the central marker);
+5. edge points: every crossing of the threshold along rows and columns, interpolated to
+   a fraction of a (decimated) pixel, with the local gradient direction.
+
+Edge points, not centre points, because one model covers line edges (at +-w/2 from an
+arm), the marker's rim and the screen's border alike; a threshold that is slightly off
+moves both edges of a line the other way, which the spiral fit absorbs as an effective
+line width.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import FrameError
+
+__all__ = ["EdgePoints", "extract_plane", "lowpass_decimated", "edge_points"]
+
+
+@dataclass(frozen=True)
+class EdgePoints:
+    """Edge points in full-resolution camera pixels.
+
+    Attributes
+    ----------
+    uv_px : ndarray (n, 2)
+        Sub-pixel positions (u, v) of the threshold crossings.
+    normal : ndarray (n, 2)
+        Unit image gradient at each point (pointing from ink towards light).
+    strength : ndarray (n,)
+        Gradient magnitude (DN per full-resolution pixel) -- a weight.
+    lit_dn, ink_dn : float
+        Levels the threshold was set between.
+    decimation : int
+        Decimation factor of the image the points came from.
+    ink_fraction : float
+        Fraction of the view that is ink (lines, marker, off-screen).
+    marker_blob : bool
+        True when a big round blob (the central marker) is in view.
+    components : int
+        Connected ink components kept after small-object removal.
+    """
+
+    uv_px: np.ndarray
+    normal: np.ndarray
+    strength: np.ndarray
+    lit_dn: float
+    ink_dn: float
+    decimation: int
+    ink_fraction: float
+    marker_blob: bool
+    components: int
+
+    @property
+    def n(self) -> int:
+        return int(self.uv_px.shape[0])
+
+
+def extract_plane(frame: np.ndarray, colour: str = "auto") -> np.ndarray:
+    """One float32 plane of a frame: mono as is, green of a BGR frame.
+
+    Parameters
+    ----------
+    frame : ndarray
+        (H, W) uint8/uint16 mono, or (H, W, 3) BGR (OpenCV order).
+    colour : str
+        ``"auto"``, ``"mono"`` or ``"bgr"``.
+    """
+    if frame.ndim == 3:
+        if colour == "mono":
+            raise FrameError(f"frame has shape {frame.shape}: camera says mono, expected (H, W)")
+        return frame[:, :, 1].astype(np.float32)
+    if colour == "bgr":
+        raise FrameError(f"frame has shape {frame.shape}: camera says bgr, expected (H, W, 3)")
+    return frame.astype(np.float32)
+
+
+def lowpass_decimated(plane: np.ndarray, *, decimation: int, period_px: float) -> np.ndarray:
+    """Area-decimate by ``decimation``, then blur away what is left of the lattice."""
+    import cv2
+
+    h, w = plane.shape
+    d = int(decimation)
+    if d > 1:
+        small = cv2.resize(plane, (w // d, h // d), interpolation=cv2.INTER_AREA)
+    else:
+        small = plane
+    sigma = max(0.5 * period_px / d, 0.7)
+    k = 2 * int(math.ceil(3.0 * sigma)) + 1
+    return cv2.GaussianBlur(small, (k, k), sigma)
+
+
+def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_width_px: float,
+                max_points: int = 6000) -> EdgePoints:
+    """Threshold crossings of the low-passed frame (steps 2-5 of the module docstring).
+
+    Parameters
+    ----------
+    plane : ndarray (H, W) float32
+        One plane of the frame.
+    decimation : int
+        Area decimation factor.
+    period_px : float
+        LCD lattice period in camera pixels (measured, or nominal).
+    line_width_px : float
+        Width of the pattern's lines in camera pixels (nominal).
+    max_points : int
+        Keep at most this many points (evenly thinned).
+    """
+    import cv2
+
+    d = int(decimation)
+    lp = lowpass_decimated(plane, decimation=d, period_px=period_px)
+    hd, wd = lp.shape
+    lit = float(np.percentile(lp, 97.0))
+    ink = float(np.percentile(lp, 2.0))
+    empty = EdgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), lit, ink, d, 0.0, False, 0)
+    if not (lit - ink > 8.0 * _noise_floor(lp)) or lit - ink <= 0:
+        return empty
+    thr = 0.5 * (lit + ink)
+    mask = (lp < thr).astype(np.uint8)
+    ink_fraction = float(mask.mean())
+
+    # small-object removal and particle analysis on the ink mask
+    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    lw_d = line_width_px / d
+    min_area = max(4.0, 0.5 * lw_d * lw_d)
+    keep = np.zeros(n_lab, bool)
+    marker = False
+    for i in range(1, n_lab):
+        area = stats[i, cv2.CC_STAT_AREA]
+        if area < min_area:
+            continue
+        keep[i] = True
+    # a marker blob: ink that survives an erosion wider than the line width
+    if ink_fraction > 0.02:
+        k = int(max(3, round(2.0 * lw_d))) | 1
+        er = cv2.erode(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+        marker = bool(er.sum() > 0.5 * k * k)
+    kept = keep[labels]
+    # pixels next to a kept component or lit: crossings between them count
+    ok = kept | (mask == 0)
+
+    gy, gx = np.gradient(lp)
+    s = lp - thr
+    pts, nrm, stg = [], [], []
+    # along rows (u direction) and along columns (v direction)
+    for axis in (1, 0):
+        a = s[:, :-1] if axis == 1 else s[:-1, :]
+        b = s[:, 1:] if axis == 1 else s[1:, :]
+        oka = ok[:, :-1] if axis == 1 else ok[:-1, :]
+        okb = ok[:, 1:] if axis == 1 else ok[1:, :]
+        cross = (np.signbit(a) != np.signbit(b)) & oka & okb
+        rr, cc = np.nonzero(cross)
+        if rr.size == 0:
+            continue
+        va, vb = a[rr, cc], b[rr, cc]
+        frac = va / (va - vb)
+        if axis == 1:
+            uu, vv = cc + frac, rr.astype(float)
+            gxa = gx[rr, cc] * (1 - frac) + gx[rr, cc + 1] * frac
+            gya = gy[rr, cc] * (1 - frac) + gy[rr, cc + 1] * frac
+        else:
+            uu, vv = cc.astype(float), rr + frac
+            gxa = gx[rr, cc] * (1 - frac) + gx[rr + 1, cc] * frac
+            gya = gy[rr, cc] * (1 - frac) + gy[rr + 1, cc] * frac
+        g = np.hypot(gxa, gya)
+        good = g > 1e-6
+        # a crossing counts on the scan axis nearer the gradient (better conditioned)
+        along = np.abs(gxa if axis == 1 else gya)
+        good &= along >= 0.5 * g
+        uu, vv, gxa, gya, g = uu[good], vv[good], gxa[good], gya[good], g[good]
+        # decimated pixel centres -> full-resolution continuous coordinates
+        pts.append(np.stack([(uu + 0.5) * d, (vv + 0.5) * d], axis=1))
+        nrm.append(np.stack([gxa / g, gya / g], axis=1))
+        stg.append(g / d)
+    if not pts:
+        return empty
+    uv = np.concatenate(pts)
+    nr = np.concatenate(nrm)
+    st = np.concatenate(stg)
+    # drop weak crossings (noise wiggles around the threshold)
+    strong = st > 0.25 * np.median(st)
+    uv, nr, st = uv[strong], nr[strong], st[strong]
+    if uv.shape[0] > max_points:
+        idx = np.linspace(0, uv.shape[0] - 1, max_points).astype(int)
+        uv, nr, st = uv[idx], nr[idx], st[idx]
+    return EdgePoints(uv, nr, st, lit, ink, d, ink_fraction, marker, int(keep.sum()))
+
+
+def _noise_floor(img: np.ndarray) -> float:
+    d = img[1:, 1:] - img[:-1, 1:] - img[1:, :-1] + img[:-1, :-1]
+    return float(np.median(np.abs(d[::4, ::4]))) / 0.6745 / 2.0 + 1e-3

@@ -1,0 +1,198 @@
+"""``locate(frame, pattern, camera=None, prior=None) -> Fix``: the whole pipeline."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError, FrameError
+from ..geometry import wrap_angle_rad
+from ..pattern import Pattern, load_pattern
+from ..pose import Pose
+from .camera import CameraInfo, load_camera
+from .fix import Diagnostics, Fix, no_fix
+from .frontend import edge_points, extract_plane
+from .fusion import fuse, lattice_candidates
+from .integrity import check_agreement, check_coarse
+from .lattice import measure_lattice
+from .spiral_fit import fit_spiral
+
+__all__ = ["locate", "METHODS", "check_frame"]
+
+METHODS = ("production", "spiral-only", "paper1", "paper2", "paper3")
+MIN_SIDE_PX = 64
+MAX_PIXELS = 50_000_000
+
+
+def check_frame(frame) -> np.ndarray:
+    """Validate a camera frame; raise :class:`FrameError` with one clear line if unusable."""
+    if not isinstance(frame, np.ndarray):
+        raise FrameError(f"frame is a {type(frame).__name__}, not a numpy image array")
+    if frame.dtype not in (np.uint8, np.uint16):
+        raise FrameError(f"frame dtype is {frame.dtype}: must be uint8 or uint16")
+    if frame.ndim == 3 and frame.shape[2] == 1:
+        frame = frame[:, :, 0]
+    if not (frame.ndim == 2 or (frame.ndim == 3 and frame.shape[2] == 3)):
+        raise FrameError(f"frame shape is {frame.shape}: must be (H, W) or (H, W, 3) BGR")
+    h, w = frame.shape[:2]
+    if min(h, w) < MIN_SIDE_PX:
+        raise FrameError(f"frame is {w} x {h} px: at least {MIN_SIDE_PX} x {MIN_SIDE_PX} needed")
+    if h * w > MAX_PIXELS:
+        raise FrameError(f"frame is {w} x {h} px: more than {MAX_PIXELS} pixels")
+    return frame
+
+
+def _prior_pose(prior) -> Pose | None:
+    if prior is None:
+        return None
+    if isinstance(prior, Pose):
+        return prior
+    if isinstance(prior, Fix):
+        return prior.pose
+    raise ConfigError("prior", type(prior).__name__, "None, a Fix or a Pose")
+
+
+def locate(frame, pattern, camera: CameraInfo | None = None, prior=None, *,
+           method: str = "production") -> Fix:
+    """Locate one camera frame on the screen.
+
+    Parameters
+    ----------
+    frame : ndarray
+        (H, W) uint8/uint16 mono, or (H, W, 3) BGR (OpenCV's order).
+    pattern : Pattern or path
+        The pattern on the screen, or the path of its pattern.json.
+    camera : CameraInfo or path, optional
+        What is known about the camera (nominal scale, colour, lattice offset).
+    prior : Fix or Pose, optional
+        The last fix (tracking at frame rate): the lattice search and the spiral search
+        are skipped and started from it.  It must be within a few pitches of the truth.
+    method : str
+        ``"production"`` (spiral + lattice), ``"spiral-only"`` (the fallback, forced), or
+        the paper's ``"paper1"``, ``"paper2"``, ``"paper3"`` as the coarse stage.
+
+    Returns
+    -------
+    Fix
+        ``status`` ``"ok"`` with the pose and its covariance, or ``"no_fix"`` with a reason.
+
+    Raises
+    ------
+    FrameError
+        The frame is not an image the locator can take.
+    ConfigError, PatternFileError
+        Bad pattern, camera or method.
+    """
+    t_start = time.perf_counter()
+    if method not in METHODS:
+        raise ConfigError("method", method, f"one of {', '.join(METHODS)}")
+    frame = check_frame(frame)
+    if not isinstance(pattern, Pattern):
+        pattern = load_pattern(Path(pattern))
+    if camera is None:
+        camera = CameraInfo()
+    elif not isinstance(camera, CameraInfo):
+        camera = load_camera(camera)
+    ppose = _prior_pose(prior)
+    if method.startswith("paper"):
+        from .paper_coarse import locate_paper
+
+        return locate_paper(frame, pattern, camera, method=method)
+
+    times = []
+
+    def lap(name, t0):
+        t1 = time.perf_counter()
+        times.append((name, 1e3 * (t1 - t0)))
+        return t1
+
+    t0 = time.perf_counter()
+    plane = extract_plane(frame, camera.colour)
+    pitch = pattern.screen.pitch_mm
+    t0 = lap("plane", t0)
+
+    lat = None
+    if method == "production":
+        k_prior = None
+        if ppose is not None:
+            kk = 2 * math.pi * ppose.scale_mm_per_px / pitch
+            c, s = math.cos(ppose.theta_rad), math.sin(ppose.theta_rad)
+            k_prior = np.array([[kk * c, -kk * s], [kk * s, kk * c]])
+        lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), k_prior=k_prior,
+                              iterations=2 if k_prior is not None else 4)
+        if not lat.success and k_prior is not None:
+            lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch))
+        t0 = lap("lattice", t0)
+
+    if lat is not None and lat.success:
+        scale, thetas = lattice_candidates(lat, pitch)
+        if ppose is not None:
+            thetas = [min(thetas, key=lambda t: abs(wrap_angle_rad(t - ppose.theta_rad)))]
+        fit_theta = False
+    else:
+        if camera.scale_mm_per_px is None:
+            reason = "LCD lattice not resolved" if lat is not None else "spiral-only fix"
+            return no_fix(f"{reason} and no nominal scale in the camera info (spiral-only fix needs it)",
+                          method=method, diagnostics=_diag(lat, None, None, times, t_start))
+        scale = camera.scale_mm_per_px
+        thetas = None if ppose is None else [ppose.theta_rad]
+        fit_theta = True
+    period = pitch / scale
+    lw_px = pattern.design.line_width_px * pitch / scale
+    decim = int(np.clip(round(period / 4.0), 1, 8))
+    if lw_px / decim < 3:
+        decim = max(1, int(lw_px // 3))
+    edges = edge_points(plane, decimation=decim, period_px=period, line_width_px=lw_px,
+                        max_points=2500 if ppose is not None else 6000)
+    t0 = lap("front end", t0)
+    fit = fit_spiral(pattern, edges, plane.shape, thetas=thetas, scale=scale, fit_theta=fit_theta,
+                     prior_xy=None if ppose is None else (ppose.x_mm, ppose.y_mm))
+    t0 = lap("spiral fit", t0)
+    bad = check_coarse(fit, edges)
+    if bad:
+        return no_fix(bad, method=method, diagnostics=_diag(lat, edges, fit, times, t_start))
+
+    if lat is not None and lat.success:
+        fine = fuse(lat, fit.theta_rad, (fit.x_mm, fit.y_mm), pitch,
+                    offset_mm=camera.lattice_offset_mm, offset_sigma_mm=camera.lattice_offset_sigma_mm)
+        t0 = lap("fusion", t0)
+        diag = _diag(lat, edges, fit, times, t_start, fine.coarse_minus_fine_mm)
+        bad = check_agreement(fine.coarse_minus_fine_mm, pitch)
+        if bad:
+            return no_fix(bad, method=method, diagnostics=diag)
+        return Fix("ok", "", fine.x_mm, fine.y_mm, fine.theta_rad, fine.scale_mm_per_px, fine.covariance,
+                   method=method, source="lattice", diagnostics=diag)
+
+    # spiral-only: the scale is the camera's nominal one; its uncertainty moves the whole
+    # solution along the spiral's self-similarity (rotate by e/b, scale by 1 + e about the
+    # centre), which dominates the covariance away from the centre
+    cov = np.zeros((4, 4))
+    cov[:3, :3] = fit.cov if fit.cov.shape == (3, 3) else np.pad(fit.cov, ((0, 1), (0, 1)))
+    b = pattern.design.b
+    cx, cy = pattern.design.centre_mm
+    rx, ry = fit.x_mm - cx, fit.y_mm - cy
+    sig_e = camera.scale_tolerance / 2.0
+    jv = np.array([rx - ry / b, ry + rx / b, 1.0 / b, scale])
+    cov += np.outer(jv, jv) * sig_e ** 2
+    diag = _diag(lat, edges, fit, times, t_start)
+    return Fix("ok", "", fit.x_mm, fit.y_mm, float(wrap_angle_rad(fit.theta_rad)), scale, cov,
+               method=method, source="spiral", diagnostics=diag)
+
+
+def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan)) -> Diagnostics:
+    times = list(times) + [("total", 1e3 * (time.perf_counter() - t_start))]
+    return Diagnostics(
+        edge_points=0 if edges is None else edges.n,
+        arms_used=0 if fit is None else fit.arms_seen,
+        spiral_rms_um=math.nan if fit is None else fit.rms_um,
+        spiral_inlier_fraction=math.nan if fit is None else fit.inliers / max(fit.n_points, 1),
+        spiral_ambiguity=math.nan if fit is None else fit.ambiguity,
+        lattice_contrast=0.0 if lat is None else lat.contrast,
+        lattice_snr=0.0 if lat is None else lat.snr,
+        coarse_minus_fine_um=(1e3 * cmf[0], 1e3 * cmf[1]),
+        marker_in_view=False if edges is None else edges.marker_blob,
+        timings_ms=tuple(times),
+    )

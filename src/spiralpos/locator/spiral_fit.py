@@ -1,0 +1,486 @@
+"""The coarse absolute fix: a robust fit of the whole pattern model to the edge points.
+
+Model.  An edge point seen at camera pixel u lies at the screen point
+S = (x, y) + s R(theta) (u - c), and S must lie on one of the pattern's drawn edges:
+
+* a line edge: |d(S)| = w/2, with d the signed distance to the nearest arm of the zone S
+  falls in (:func:`spiralpos.raster.line_distance_mm`) and w the (effective) line width;
+* the central marker's rim: |S - centre| = R_marker + (w - w_nominal)/2;
+* the screen's border (beyond it the bezel is dark).
+
+Each point's residual is its distance to the nearest of these; the fit minimises a
+robust (Cauchy) sum of them by Gauss-Newton with analytic derivatives (the gradient of d
+is the arm's unit normal).  The unknowns are (x, y, w) when the lattice gives theta and s,
+(x, y, theta, w) in the spiral-only fallback (s from the camera).
+
+Initialisation, with no prior.  The normal of a log-spiral arm makes the constant angle
+atan(b) with the radius, so every edge point's normal, turned by atan(b), points along
+the ray to the spiral centre (in camera coordinates too: the pose is a rotation).  The
+rays' least-squares intersection gives the spiral centre in camera pixels, precisely in
+the tangential direction; along the ray (where a far view's rays are nearly parallel)
+the pattern repeats up to a scale factor from arm to arm (self-similarity), so a 1-D
+search along the ray, scoring every candidate with the full model at the known scale,
+picks the arm; the known scale (lattice or camera) is what breaks the self-similarity.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..raster import line_distance_mm
+
+__all__ = ["SpiralFit", "model_residuals", "ray_centre_px", "coarse_search", "refine", "fit_spiral"]
+
+
+@dataclass(frozen=True)
+class SpiralFit:
+    """Result of the coarse fit.
+
+    Attributes
+    ----------
+    success : bool
+    message : str
+    x_mm, y_mm, theta_rad, scale_mm_per_px : float
+        The fitted pose (theta and scale as given when they were held fixed).
+    cov : ndarray (k, k)
+        Covariance of the free parameters (x, y[, theta]) from the fit, mm and rad.
+    line_width_mm : float
+        Fitted effective line width.
+    rms_um : float
+        Robust RMS of the inlier residuals, micrometres.
+    inliers : int
+        Points with residual below 3 robust sigma.
+    n_points : int
+        Points used.
+    arms_seen : int
+        Distinct (zone, arm) pairs the inliers lie on.
+    ambiguity : float
+        Cost of the best rival candidate over the cost of the chosen one (>= 1; large is
+        unambiguous).
+    free : tuple of str
+        Names of the free pose parameters.
+    """
+
+    success: bool
+    message: str
+    x_mm: float
+    y_mm: float
+    theta_rad: float
+    scale_mm_per_px: float
+    cov: np.ndarray
+    line_width_mm: float
+    rms_um: float
+    inliers: int
+    n_points: int
+    arms_seen: int
+    ambiguity: float
+    free: tuple[str, ...]
+
+
+def _failed(message, theta=math.nan, scale=math.nan, n=0) -> SpiralFit:
+    return SpiralFit(False, message, math.nan, math.nan, theta, scale, np.full((2, 2), np.nan),
+                     math.nan, math.nan, 0, n, 0, 0.0, ())
+
+
+def model_residuals(pattern, s_mm: np.ndarray, width_mm: float):
+    """Distance of screen points to the nearest drawn edge, and its gradient in S.
+
+    Parameters
+    ----------
+    pattern : Pattern
+    s_mm : ndarray (..., 2)
+        Screen points.
+    width_mm : float
+        Effective line width.
+
+    Returns
+    -------
+    e_mm : ndarray (...)
+        Signed residual (positive outside the ink).
+    grad : ndarray (..., 2)
+        d e / d S.
+    kind : ndarray (...) int
+        0 line edge, 1 marker rim, 2 screen border.
+    """
+    des = pattern.design
+    scr = pattern.screen
+    x, y = s_mm[..., 0], s_mm[..., 1]
+    d, nx, ny, r = line_distance_mm(pattern, x, y)
+    half = 0.5 * width_mm
+    sd = np.where(d >= 0, 1.0, -1.0)
+    e_line = np.abs(d) - half
+    g_line = np.stack([sd * nx, sd * ny], axis=-1)
+    rm = des.marker_radius_mm + 0.5 * (width_mm - des.line_width_px * scr.pitch_mm)
+    cx, cy = des.centre_mm
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g_mark = np.stack([(x - cx) / r, (y - cy) / r], axis=-1)
+    e_mark = r - rm
+    if des.marker_radius_mm <= 0:
+        e_mark = np.full_like(e_mark, np.inf)
+    # inside the marker there are no arms
+    e_line = np.where(r < des.marker_radius_mm, np.inf, e_line)
+    # border: distance to the nearest of the four edges (positive towards the screen)
+    wmm, hmm = scr.width_mm, scr.height_mm
+    bd = np.stack([x, wmm - x, y, hmm - y], axis=-1)
+    bi = np.argmin(np.abs(bd), axis=-1)
+    e_b = np.take_along_axis(bd, bi[..., None], axis=-1)[..., 0]
+    gb_tab = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    g_b = gb_tab[bi]
+    off = ~scr.contains_mm(x, y)
+    e_line = np.where(off, np.inf, e_line)
+    e_mark = np.where(off, np.inf, e_mark)
+    cand = np.stack([np.abs(e_line), np.abs(e_mark), np.abs(e_b)], axis=-1)
+    cand = np.nan_to_num(cand, nan=np.inf)
+    kind = np.argmin(cand, axis=-1)
+    e = np.choose(kind, [e_line, e_mark, e_b])
+    g = np.where((kind == 0)[..., None], g_line, np.where((kind == 1)[..., None], g_mark, g_b))
+    return np.nan_to_num(e, nan=1e3, posinf=1e3), np.nan_to_num(g), kind
+
+
+def ray_centre_px(uv_px: np.ndarray, normal: np.ndarray, weight: np.ndarray, b: float,
+                  iterations: int = 4):
+    """Least-squares intersection of the rays through the points towards the spiral centre.
+
+    Returns (centre_px (2,), cov_px (2, 2) (unscaled normal-matrix inverse times the
+    residual variance), eigen-directions: tangential well-determined, radial poorly).
+    """
+    ang = math.atan(b) + math.pi / 2.0
+    c, s = math.cos(ang), math.sin(ang)
+    m = np.stack([c * normal[:, 0] - s * normal[:, 1], s * normal[:, 0] + c * normal[:, 1]], axis=1)
+    rhs = np.einsum("ij,ij->i", m, uv_px)
+    w = weight.astype(float).copy()
+    cen = None
+    for _ in range(iterations):
+        a = (m * w[:, None]).T @ m
+        bb = (m * w[:, None]).T @ rhs
+        try:
+            cen = np.linalg.solve(a + 1e-9 * np.trace(a) * np.eye(2), bb)
+        except np.linalg.LinAlgError:
+            return None
+        res = m @ cen - rhs
+        scale = 1.4826 * np.median(np.abs(res)) + 1e-6
+        w = weight / (1.0 + (res / (2.0 * scale)) ** 2)
+    res = m @ cen - rhs
+    var = float(np.sum(w * res ** 2) / max(np.sum(w), 1e-12))
+    a = (m * w[:, None]).T @ m
+    cov = np.linalg.pinv(a) * var * max(np.sum(w), 1.0) / max(len(w) / 8.0, 1.0)
+    return cen, cov
+
+
+def _screen_offsets(uv_px, shape_hw, theta, scale):
+    h, w = shape_hw
+    du = uv_px[:, 0] - w / 2.0
+    dv = uv_px[:, 1] - h / 2.0
+    c, s = math.cos(theta), math.sin(theta)
+    return np.stack([scale * (c * du - s * dv), scale * (s * du + c * dv)], axis=1)
+
+
+def _robust_cost(e_mm, tau_mm):
+    q = (e_mm / tau_mm) ** 2
+    return np.sum(np.minimum(q, 1.0), axis=-1)
+
+
+def coarse_search(pattern, uv_px, normal, weight, shape_hw, thetas, scale, *, centre_px,
+                  centre_cov_px, width_mm, n_probe: int = 160, max_candidates: int = 1600):
+    """Score candidate positions along the ray to the spiral centre for each theta.
+
+    Returns a list of (cost, x_mm, y_mm, theta) sorted by cost (lower is better).
+    """
+    des = pattern.design
+    n = uv_px.shape[0]
+    idx = np.linspace(0, n - 1, min(n_probe, n)).astype(int)
+    uv = uv_px[idx]
+    h, w = shape_hw
+    cpat = np.array(des.centre_mm, float)
+    tau = 0.25 * width_mm
+    evals, cvecs = np.linalg.eigh(centre_cov_px)
+    sig_px = np.sqrt(np.maximum(evals, 0.0)) * scale  # mm, along eigenvectors
+    out = []
+    for th in thetas:
+        dlt = _screen_offsets(uv, shape_hw, th, scale)
+        cc, ss = math.cos(th), math.sin(th)
+        dc = centre_px - np.array([w / 2.0, h / 2.0])
+        dc_mm = scale * np.array([cc * dc[0] - ss * dc[1], ss * dc[0] + cc * dc[1]])
+        x0 = cpat - dc_mm
+        rvec = x0 - cpat
+        rr = float(np.hypot(*rvec))
+        # search along the ray over 3 sigma of the poorly determined direction, at steps
+        # of a quarter line width; and across it over 3 sigma of the other
+        er = rvec / rr if rr > 1e-9 else np.array([1.0, 0.0])
+        et = np.array([-er[1], er[0]])
+        # sigma along er / et in mm from the rotated covariance
+        rot = np.array([[cc, -ss], [ss, cc]])
+        cov_mm = rot @ centre_cov_px @ rot.T * scale ** 2
+        s_r = math.sqrt(max(er @ cov_mm @ er, 0.0))
+        s_t = math.sqrt(max(et @ cov_mm @ et, 0.0))
+        step = 0.25 * width_mm
+        half_r = min(max(4.0 * s_r, 4 * step), 0.6 * max(rr, 1.0))
+        half_t = min(max(4.0 * s_t, 0.0), 20 * step)
+        nr = int(2 * half_r / step) + 1
+        nt = int(2 * half_t / (4 * step)) + 1
+        while nr * nt > max_candidates:
+            nt = max(1, nt // 2) if nt > 1 else nt
+            if nr * nt > max_candidates:
+                nr = max_candidates // nt
+        ar = np.linspace(-half_r, half_r, nr)
+        at = np.linspace(-half_t, half_t, nt) if nt > 1 else np.zeros(1)
+        cand = x0[None, None, :] + ar[:, None, None] * er + at[None, :, None] * et
+        cand = cand.reshape(-1, 2)
+        pts = cand[:, None, :] + dlt[None, :, :]
+        e, _, _ = model_residuals(pattern, pts, width_mm)
+        cost = _robust_cost(e, tau) / len(idx)
+        for j in np.argsort(cost)[:6]:
+            out.append((float(cost[j]), float(cand[j, 0]), float(cand[j, 1]), float(th)))
+    out.sort(key=lambda t: t[0])
+    return out
+
+
+def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_theta=False,
+           iterations: int = 8, tau_um: float | None = None):
+    """Robust Gauss-Newton of (x, y[, theta], w).  Returns a SpiralFit."""
+    h, w = shape_hw
+    du = uv_px[:, 0] - w / 2.0
+    dv = uv_px[:, 1] - h / 2.0
+    p = np.array([x0, y0, theta, width_mm], float)
+    free = [0, 1] + ([2] if fit_theta else []) + [3]
+    tau = None if tau_um is None else tau_um * 1e-3
+    e = None
+    for it in range(iterations):
+        c, s = math.cos(p[2]), math.sin(p[2])
+        ox = scale * (c * du - s * dv)
+        oy = scale * (s * du + c * dv)
+        pts = np.stack([p[0] + ox, p[1] + oy], axis=1)
+        e, g, kind = model_residuals(pattern, pts, p[3])
+        jac = np.zeros((len(e), 4))
+        jac[:, 0] = g[:, 0]
+        jac[:, 1] = g[:, 1]
+        jac[:, 2] = g[:, 0] * (-oy) + g[:, 1] * ox
+        jac[:, 3] = np.where(kind == 2, 0.0, -0.5)
+        mad = 1.4826 * np.median(np.abs(e - np.median(e)))
+        t = max(mad, 0.5e-3) if tau is None else tau
+        if it == 0:
+            t = max(t, 0.02)
+        wgt = 1.0 / (1.0 + (e / (2.0 * t)) ** 2)
+        wgt = np.where(np.abs(e) > 0.5 * width_mm + 0.1, 0.0, wgt)
+        jf = jac[:, free]
+        a = (jf * wgt[:, None]).T @ jf
+        bvec = (jf * wgt[:, None]).T @ e
+        try:
+            step = -np.linalg.solve(a, bvec)
+        except np.linalg.LinAlgError:
+            return _failed("spiral fit singular", theta, scale, len(e))
+        if not np.all(np.isfinite(step)) or np.max(np.abs(step[:2])) > 2.0:
+            return _failed("spiral fit diverged", theta, scale, len(e))
+        p[free] += step
+        if not (0.2 * width_mm < p[3] < 3.0 * width_mm):
+            return _failed("spiral fit diverged (line width)", theta, scale, len(e))
+        if np.max(np.abs(step[:2])) < 1e-7:
+            break
+    # final statistics at the solution
+    c, s = math.cos(p[2]), math.sin(p[2])
+    ox = scale * (c * du - s * dv)
+    oy = scale * (s * du + c * dv)
+    pts = np.stack([p[0] + ox, p[1] + oy], axis=1)
+    e, g, kind = model_residuals(pattern, pts, p[3])
+    mad = 1.4826 * np.median(np.abs(e - np.median(e)))
+    sig = max(mad, 1e-5)
+    inl = np.abs(e) < 3.0 * sig + 1e-4
+    jac = np.zeros((len(e), 4))
+    jac[:, 0], jac[:, 1] = g[:, 0], g[:, 1]
+    jac[:, 2] = g[:, 0] * (-oy) + g[:, 1] * ox
+    jac[:, 3] = np.where(kind == 2, 0.0, -0.5)
+    jf = jac[inl][:, free]
+    rms = float(np.sqrt(np.mean(e[inl] ** 2))) if inl.any() else math.inf
+    try:
+        # edge points along a line are correlated (neighbouring decimated pixels see the
+        # same blurred edge): count one independent point per line width of edge
+        cov_full = np.linalg.inv(jf.T @ jf) * rms ** 2 * 4.0
+    except np.linalg.LinAlgError:
+        cov_full = np.full((len(free), len(free)), np.inf)
+    pose_free = [i for i in free if i != 3]
+    sel = [free.index(i) for i in pose_free]
+    cov = cov_full[np.ix_(sel, sel)]
+    # distinct arms among inliers on lines
+    arms = _count_arms(pattern, pts[inl & (kind == 0)])
+    names = ("x_mm", "y_mm", "theta_rad")
+    return SpiralFit(True, "", float(p[0]), float(p[1]), float(p[2]), float(scale), cov, float(p[3]),
+                     rms * 1e3, int(inl.sum()), int(len(e)), arms, math.inf,
+                     tuple(names[i] for i in pose_free))
+
+
+def _count_arms(pattern, pts):
+    if pts.shape[0] == 0:
+        return 0
+    des = pattern.design
+    cx, cy = des.centre_mm
+    r = np.hypot(pts[:, 0] - cx, pts[:, 1] - cy)
+    zone = des.zone_index(r)
+    labels = set()
+    for z in np.unique(zone):
+        sp = des.spiral(int(z))
+        sel = zone == z
+        a = sp.assign(pts[sel])
+        # winding index too: arms of one zone seen at different windings are distinct lines
+        wind = np.floor((a.t + sp.phase_rad) / (2 * math.pi) + 0.5).astype(int)
+        for k, wi in zip(a.arm, wind):
+            labels.add((int(z), int(k), int(wi)))
+    return len(labels)
+
+
+def _coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm):
+    """|weighted mean of exp(i N psi)| for each candidate centre (rows of centres_px).
+
+    psi = phi - ln(r / a) / b is constant along every arm (log-polar straight line); with
+    N the common multiple of the zones' arm counts every arm of every zone gives the same
+    N psi modulo 2 pi.  Returns (coherence, mean phasor) per candidate.
+    """
+    d = q_px[None, :, :] - centres_px[:, None, :]
+    rr = np.hypot(d[..., 0], d[..., 1]) * scale
+    ph = np.arctan2(d[..., 1], d[..., 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        psi = ph - np.log(rr / a_mm) / b
+    ww = np.where(rr > r_min_mm, wts[None, :], 0.0)
+    z = np.sum(ww * np.exp(1j * n_arms * np.nan_to_num(psi)), axis=1) / np.maximum(ww.sum(axis=1), 1e-12)
+    return np.abs(z), z
+
+
+def find_centre_px(pattern, edges, scale, *, n_probe: int = 240):
+    """The spiral centre in camera pixels from the edge points, with no prior.
+
+    Direction: the rays' intersection (:func:`ray_centre_px`), good to a few mrad.
+    Distance: maximise the log-polar coherence along that direction (coarse 0.25 mm steps
+    over the whole screen, then finer), then a small 2-D polish.  Returns
+    (centre_px, coherence, phasor) or None.
+    """
+    des = pattern.design
+    n_lcm = _arm_lcm(des)
+    wpx = des.line_width_px * pattern.screen.pitch_mm / scale
+    q = edges.uv_px - 0.5 * wpx * edges.normal  # centre-line points: half a width into the ink
+    idx = np.linspace(0, edges.n - 1, min(n_probe, edges.n)).astype(int)
+    qq, ww = q[idx], edges.strength[idx]
+    h2 = np.array([0.5 * edges.decimation, 0.5 * edges.decimation])  # unused: keep shapes clear
+    del h2
+    rc = ray_centre_px(edges.uv_px, edges.normal, edges.strength, des.b)
+    if rc is None:
+        return None
+    cen_rays, _ = rc
+    c0 = np.mean(edges.uv_px, axis=0)
+    ref = np.array(edges.frame_centre_px) if hasattr(edges, "frame_centre_px") else c0
+    vec = cen_rays - ref
+    dist = float(np.hypot(*vec))
+    rmin = des.marker_radius_mm + des.line_width_px * pattern.screen.pitch_mm
+    diag_mm = math.hypot(pattern.screen.width_mm, pattern.screen.height_mm)
+    cands = [cen_rays]
+    if dist > 1e-6:
+        e = vec / dist
+        dd = np.arange(0.25, diag_mm + 8.0, 0.25) / scale
+        line = np.concatenate([ref[None, :] + dd[:, None] * e, ref[None, :] - dd[:, None] * e])
+        coh, _ = _coherence(qq, ww, line, scale, des.a_mm, des.b, n_lcm, rmin)
+        j = int(np.argmax(coh))
+        cands.append(line[j])
+        # finer along the ray around the best
+        sgn = 1.0 if j < len(dd) else -1.0
+        d0 = dd[j % len(dd)]
+        fine = d0 + np.arange(-0.3, 0.3001, 0.02) / scale
+        line2 = ref[None, :] + sgn * fine[:, None] * e
+        coh2, _ = _coherence(qq, ww, line2, scale, des.a_mm, des.b, n_lcm, rmin)
+        cands.append(line2[int(np.argmax(coh2))])
+    cands = np.array(cands)
+    coh, _ = _coherence(qq, ww, cands, scale, des.a_mm, des.b, n_lcm, rmin)
+    best = cands[int(np.argmax(coh))]
+    # 2-D polish: the tangential direction too
+    for step_mm in (0.08, 0.02):
+        g = np.arange(-3, 4) * step_mm / scale
+        gx, gy = np.meshgrid(g, g)
+        grid = best[None, :] + np.stack([gx.ravel(), gy.ravel()], axis=1)
+        coh, _ = _coherence(qq, ww, grid, scale, des.a_mm, des.b, n_lcm, rmin)
+        best = grid[int(np.argmax(coh))]
+    coh, z = _coherence(qq, ww, best[None, :], scale, des.a_mm, des.b, n_lcm, rmin)
+    return best, float(coh[0]), complex(z[0])
+
+
+def _arm_lcm(des) -> int:
+    n = 1
+    for z in des.zones:
+        n = n * z.arms // math.gcd(n, z.arms)
+    return n
+
+
+def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prior_xy=None,
+               max_refine: int = 4):
+    """Coarse fix from edge points.
+
+    Parameters
+    ----------
+    thetas : sequence of float
+        Admissible camera rotations (the lattice's theta + k 90 degrees), or None for any
+        rotation (the spiral-only fallback).
+    scale : float
+        Camera scale, mm per px (from the lattice, or the camera's nominal value).
+    prior_xy : (float, float), optional
+        Start position (tracking): skips the search.
+    """
+    if edges.n < 20:
+        return _failed(f"too few edge points ({edges.n})", n=edges.n)
+    des = pattern.design
+    width = des.line_width_px * pattern.screen.pitch_mm
+    uv = edges.uv_px
+    h, w = shape_hw
+    starts = []
+    if prior_xy is not None:
+        starts = [(prior_xy[0], prior_xy[1], th) for th in thetas]
+    else:
+        found = find_centre_px(pattern, edges, scale)
+        if found is None:
+            return _failed("spiral rays do not intersect", n=edges.n)
+        cen, coh, z = found
+        if coh < 0.3:
+            return _failed(f"no spiral in view (log-polar coherence {coh:.2f})", n=edges.n)
+        n_lcm = _arm_lcm(des)
+        # the arm condition phi_screen - ln(r/a)/b - phase = 0 mod 2 pi / N, with
+        # phi_screen = phi_camera + theta, fixes theta modulo 2 pi / N
+        th_n = (-np.angle(z) / n_lcm + des.phase_rad)
+        period = 2 * math.pi / n_lcm
+        if thetas is None:
+            cand_th = [th_n + k * period for k in range(n_lcm)]
+        else:
+            cand_th = sorted(thetas, key=lambda t: abs(((t - th_n + period / 2) % period) - period / 2))
+        dc = cen - np.array([w / 2.0, h / 2.0])
+        for th in cand_th:
+            c, s = math.cos(th), math.sin(th)
+            x0 = des.centre_mm[0] - scale * (c * dc[0] - s * dc[1])
+            y0 = des.centre_mm[1] - scale * (s * dc[0] + c * dc[1])
+            starts.append((x0, y0, th))
+    best, best_cost, rival = None, math.inf, math.inf
+    n_sub = min(edges.n, 1500)
+    sub = np.linspace(0, edges.n - 1, n_sub).astype(int)
+    scored = []
+    for x0, y0, th in starts:
+        f = refine(pattern, uv[sub], shape_hw, x0, y0, th, scale, width, fit_theta=fit_theta, iterations=6)
+        if f.success and math.isfinite(f.x_mm) and math.isfinite(f.y_mm):
+            cst = _final_cost(pattern, uv[sub], shape_hw, f)
+            if math.isfinite(cst):
+                scored.append((cst, f))
+    if not scored:
+        return _failed("spiral fit did not converge", n=edges.n)
+    scored.sort(key=lambda t: t[0])
+    best_cost, f0 = scored[0]
+    rival = next((c for c, f in scored[1:] if math.hypot(f.x_mm - f0.x_mm, f.y_mm - f0.y_mm) > 0.01
+                  or abs(f.theta_rad - f0.theta_rad) > 1e-3), math.inf)
+    best = refine(pattern, uv, shape_hw, f0.x_mm, f0.y_mm, f0.theta_rad, scale, f0.line_width_mm,
+                  fit_theta=fit_theta, iterations=6)
+    if not best.success:
+        return best
+    amb = rival / max(best_cost, 1e-12)
+    return SpiralFit(**{**best.__dict__, "ambiguity": float(amb)})
+
+
+def _final_cost(pattern, uv, shape_hw, f: SpiralFit):
+    h, w = shape_hw
+    dlt = _screen_offsets(uv, shape_hw, f.theta_rad, f.scale_mm_per_px)
+    pts = np.array([f.x_mm, f.y_mm]) + dlt
+    e, _, _ = model_residuals(pattern, pts, f.line_width_mm)
+    return float(_robust_cost(e, 0.01) / len(e))
