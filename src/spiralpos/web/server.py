@@ -52,12 +52,24 @@ def _config(app, sock_host: str, port: int, log_level: str):
                           timeout_graceful_shutdown=1, ws="none", lifespan="on")
 
 
-def serve(app, host: str, port: int, *, log_level: str = "warning") -> None:
-    """Serve ``app`` until interrupted (Ctrl-C)."""
+def _server(app, host: str, port: int, log_level: str):
+    """A uvicorn server that ends the app's event streams before it waits for them."""
     import uvicorn
 
+    class Server(uvicorn.Server):
+        async def shutdown(self, sockets=None):
+            hub = getattr(getattr(app, "state", None), "hub", None)
+            if hub is not None:
+                hub.close_streams()
+            await super().shutdown(sockets)
+
+    return Server(_config(app, host, port, log_level))
+
+
+def serve(app, host: str, port: int, *, log_level: str = "warning") -> None:
+    """Serve ``app`` until interrupted (Ctrl-C)."""
     sock = open_socket(host, port)
-    uvicorn.Server(_config(app, host, port, log_level)).run(sockets=[sock])
+    _server(app, host, port, log_level).run(sockets=[sock])
 
 
 class ServerThread:
@@ -68,12 +80,10 @@ class ServerThread:
     """
 
     def __init__(self, app, *, host: str = "127.0.0.1", port: int = 0, log_level: str = "warning"):
-        import uvicorn
-
         self._sock = open_socket(host, port)
         self.port = self._sock.getsockname()[1]
         self.url = f"http://{host}:{self.port}"
-        self._server = uvicorn.Server(_config(app, host, self.port, log_level))
+        self._server = _server(app, host, self.port, log_level)
         self._thread = threading.Thread(target=self._server.run, kwargs={"sockets": [self._sock]},
                                         name="spiralpos-web", daemon=True)
 

@@ -208,6 +208,7 @@ class Hub:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._seq = 0
+        self._closing = False
         self.error: str | None = None
 
     # -- the source side (its own thread) ------------------------------------------------
@@ -248,7 +249,13 @@ class Hub:
             except RuntimeError:  # that connection's loop is closed
                 pass
 
+    def close_streams(self) -> None:
+        """End every event stream (server shutdown: they would never end by themselves)."""
+        self._closing = True
+        self._wake()
+
     def stop(self, timeout_s: float = 5.0) -> None:
+        self.close_streams()
         self._stop.set()
         t = self._thread
         if t is not None:
@@ -276,7 +283,7 @@ class Hub:
         last = 0
         last_error = None
         try:
-            while True:
+            while not self._closing:
                 u = self._latest
                 if u is not None and u.seq > last:
                     last = u.seq
