@@ -105,6 +105,8 @@ INTERPRETATIONS = {
     "uniform t, forward difference": {"sampling": "t"},
     "arc, forward, P_m/P_n 20 samples": {"offset_arc": None, "offset_points": 20},
     "uniform t, forward, 20 samples": {"sampling": "t", "offset_arc": None, "offset_points": 20},
+    "uniform t, 2 Newton steps from O2 (closest)": {"sampling": "t", "newton_start": "method2",
+                                                    "newton_steps": 2},
 }
 
 

@@ -62,8 +62,11 @@ class Protocol:
     average: str = "angle"
     min_sin: float = m.DEFAULT_MIN_SIN
     max_rounding_rel: float = m.DEFAULT_MAX_ROUNDING_REL
-    newton_start: str = "own"  # the method's parameter-free start; "method1" (uses alpha), "truth"
+    newton_start: str = "own"  # the method's parameter-free start; "method1"/"method2" (use alpha), "truth"
     max_iterations: int = 50
+    # Study only (a reading of the paper, not a recommended mode): exactly this many
+    # undamped Newton steps on system (8), no convergence test, the last iterate kept.
+    newton_steps: int | None = None
 
     def __post_init__(self):
         for name in ("a", "b", "roi_size"):
@@ -77,9 +80,12 @@ class Protocol:
                               f"in [0, {self.roi_size / 2})")
         if self.sampling not in SAMPLINGS:
             raise ConfigError("protocol.sampling", self.sampling, "one of " + ", ".join(SAMPLINGS))
-        if self.newton_start not in ("own", "method1", "truth"):
+        if self.newton_start not in ("own", "method1", "method2", "truth"):
             raise ConfigError("protocol.newton_start", self.newton_start,
-                              "one of own, method1, truth")
+                              "one of own, method1, method2, truth")
+        if self.newton_steps is not None and (int(self.newton_steps) != self.newton_steps
+                                              or self.newton_steps < 1):
+            raise ConfigError("protocol.newton_steps", self.newton_steps, "None or an integer >= 1")
 
     @property
     def roi_centre(self) -> tuple[float, float]:
@@ -197,6 +203,36 @@ def sample_arm(spiral: LogSpiral, t_foot: float, d: float, half_count: int, grid
     return spiral.point_mm(t)
 
 
+def _fixed_newton_steps(pts: np.ndarray, r1: m.CentreResult, start, protocol: Protocol):
+    """Study only: ``newton_steps`` plain Newton steps on system (8) from ``start``.
+
+    Uses method 1's points (P_m, P0, P_n) and Eq. (3) tangents; no damping, no
+    convergence test.  It models a solver that stops early, one reading of the paper's
+    method-3 figures; it is not a method anyone should use.
+    """
+    if not r1.success or start is None:
+        return m._failure("method3", "study: no start point (method 1 or 2 failed)")
+    idx = r1.indices
+    tans, _ = m._tangents(pts, idx, protocol.tangent, None)
+    if tans is None:
+        return m._failure("method3", "study: no tangent")
+    t_hat = np.array([m._unit(t) for t in tans])
+    p3 = pts[list(idx)]
+    c = np.array(start, dtype=float)
+    for _ in range(protocol.newton_steps):
+        f, jac, _, _ = m._system8(c, p3, t_hat)
+        try:
+            c = c - np.linalg.solve(jac, f)
+        except np.linalg.LinAlgError:
+            return m._failure("method3", "study: singular Jacobian")
+    if not np.all(np.isfinite(c)):
+        return m._failure("method3", "study: non-finite iterate")
+    return m.CentreResult(method="method3", centre=(float(c[0]), float(c[1])), success=True,
+                          message=f"study: {protocol.newton_steps} fixed Newton steps",
+                          iterations=protocol.newton_steps, points_used=p3, indices=idx,
+                          directions=t_hat, sin_angle=math.nan, alpha_rad=math.nan)
+
+
 def _timed(fn, *args, **kw):
     t0 = time.perf_counter()
     res = fn(*args, **kw)
@@ -222,10 +258,15 @@ def run_trial(d: float, rng: np.random.Generator, protocol: Protocol) -> TrialOu
     start = None
     if protocol.newton_start == "method1" and r1.success:
         start = r1.centre
+    elif protocol.newton_start == "method2" and r2.success:
+        start = r2.centre
     elif protocol.newton_start == "truth":
         start = tuple(centre)
-    r3, t3 = _timed(m.method3_general_system, pts, pc, tangent=protocol.tangent, start=start,
-                    max_iterations=protocol.max_iterations, **common)
+    if protocol.newton_steps is not None:
+        r3, t3 = _timed(_fixed_newton_steps, pts, r1, start, protocol)
+    else:
+        r3, t3 = _timed(m.method3_general_system, pts, pc, tangent=protocol.tangent, start=start,
+                        max_iterations=protocol.max_iterations, **common)
     results = {"o1": r1, "o2": r2, "o3": r3}
     errors = {k: (float(math.hypot(r.centre[0] - centre[0], r.centre[1] - centre[1]))
                   if r.success else math.nan) for k, r in results.items()}
