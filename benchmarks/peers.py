@@ -1,0 +1,469 @@
+"""Side by side on the twin: spiralpos against AprilTag 36h11 and ChArUco, and the paper's method 3.
+
+    .venv/bin/python benchmarks/peers.py            # 200 poses, peers tuned on their own poses
+    .venv/bin/python benchmarks/peers.py --quick    # 24 poses, module defaults, no tuning
+    .venv/bin/python benchmarks/peers.py --poses 500 --seed 7
+
+Every row sees the same random poses (views wholly on the screen, any rotation, scale
+within +-2 % of 5.2 um/px), the same camera (1280 x 1024, Gaussian blur 1.5 px), the same
+sensor noise (one seeded generator per pose, shared by the rows) and the same LCD model
+(RGB stripes, black matrix); only the pattern on the screen differs:
+
+* spiralpos: the default multi-arm spiral, ``spiralpos.locate(frame, pattern)`` (cold fix);
+* AprilTag: the 36h11 grid of :mod:`spiralpos.peers.patterns`, pupil-apriltags;
+* ChArUco: the DICT_5X5_1000 board, OpenCV's CharucoDetector;
+* paper, method 3: the paper's single-arm design, one line's samples from the front end
+  into :func:`spiralpos.paper.methods.method3_general_system`, given the true theta and
+  scale (the paper's rig knows them; its methods give only the position).
+
+Peers get their best settings on this rig: unless ``--no-tune``, each pipeline's options
+are chosen on poses of their own seed (not the benchmark's) by availability, then the 95th
+percentile of the position error about its mean (what a one-time offset calibration can
+not remove), then speed.  Times are single-thread (cv2.setNumThreads(1), pupil-apriltags
+nthreads=1) and reported as ratios to one cv2.GaussianBlur 5x5 of the same frame measured
+in the same run.  Results: docs/performance.md section "peers" and docs/img/peers-*.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
+IMG = ROOT / "docs" / "img"
+
+GROSS_UM = 50.0          # a fix this far off is a wrong fix, whatever the method
+SCALE_SPREAD = 0.02      # scale within +-2 % of nominal
+ROWS = ("spiralpos", "apriltag", "charuco", "paper-m3")
+LABELS = {"spiralpos": "spiralpos (default spiral)", "apriltag": "AprilTag 36h11 (pupil-apriltags)",
+          "charuco": "ChArUco 5x5 (OpenCV CharucoDetector)", "paper-m3": "paper design, method 3"}
+
+
+# -- poses and rendering --------------------------------------------------------------------
+def random_poses(n: int, rng: np.random.Generator, screen, camera, scale0: float):
+    """Poses whose whole (rotated) view lies on the screen, any rotation."""
+    from spiralpos.pose import Pose, camera_to_screen_mm
+
+    h, w = camera.shape_hw
+    corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
+    out = []
+    while len(out) < n:
+        p = Pose(float(rng.uniform(0, screen.width_mm)), float(rng.uniform(0, screen.height_mm)),
+                 float(rng.uniform(-math.pi, math.pi)), scale0 * float(rng.uniform(1 - SCALE_SPREAD, 1 + SCALE_SPREAD)))
+        c = camera_to_screen_mm(p, corners, (h, w))
+        if np.all(screen.contains_mm(c[:, 0], c[:, 1])):
+            out.append(p)
+    return out
+
+
+@dataclass
+class Row:
+    name: str
+    pattern: object
+    twin: object
+    run: object            # frame, pose -> fix (with .status, .x_mm, .y_mm, .theta_rad)
+    has_rotation: bool = True
+    settings: str = ""
+
+
+def _spiralpos_row(twin_kw):
+    import spiralpos
+    from spiralpos.twin import Twin
+
+    pat = spiralpos.pattern_preset("default")
+    try:
+        locate = spiralpos.locate
+    except (ImportError, AttributeError) as exc:  # the locator is not there (yet)
+        return None, f"spiralpos.locate is not available: {exc}"
+    return Row("spiralpos", pat, Twin(pat, **twin_kw), lambda f, p: locate(f, pat),
+               settings="locate(frame, pattern), cold (no prior), camera=None"), ""
+
+
+def _peer_rows(twin_kw, opts):
+    import spiralpos
+    from spiralpos.peers import AprilTagLocator, CharucoLocator, peer_preset
+    from spiralpos.peers.paper_m3 import PaperMethod3Locator
+    from spiralpos.twin import Twin
+
+    rows = {}
+    tags = peer_preset("apriltag")
+    at = AprilTagLocator(tags, nthreads=1, **opts.get("apriltag", {}))
+    rows["apriltag"] = Row("apriltag", tags, Twin(tags, **twin_kw), lambda f, p: at.locate(f),
+                           settings=_fmt(at.options))
+    board = peer_preset("charuco")
+    ch = CharucoLocator(board, **opts.get("charuco", {}))
+    rows["charuco"] = Row("charuco", board, Twin(board, **twin_kw), lambda f, p: ch.locate(f),
+                          settings=_fmt(ch.options))
+    paper = spiralpos.pattern_preset("paper")
+    pm = PaperMethod3Locator(paper, **opts.get("paper-m3", {}))
+    rows["paper-m3"] = Row("paper-m3", paper, Twin(paper, **twin_kw),
+                           lambda f, p: pm.locate(f, theta_rad=p.theta_rad, scale_mm_per_px=p.scale_mm_per_px),
+                           has_rotation=False,
+                           settings=f"decimation={pm.decimation}, sample_px={pm.sample_px:g}; true theta and scale given")
+    return rows
+
+
+@dataclass(frozen=True)
+class _Crash:
+    reason: str
+    status: str = "no_fix"
+    x_mm: float = math.nan
+    y_mm: float = math.nan
+    theta_rad: float = math.nan
+
+
+def _fmt(o: dict) -> str:
+    return ", ".join(f"{k}={v}" for k, v in o.items())
+
+
+def _blur_ms(frame) -> float:
+    import cv2
+
+    best = math.inf
+    for _ in range(5):
+        t0 = time.perf_counter()
+        cv2.GaussianBlur(frame, (5, 5), 0)
+        best = min(best, time.perf_counter() - t0)
+    return best * 1e3
+
+
+def measure(rows: dict, poses, seed: int, *, repeats: int = 3, progress: bool = True) -> dict:
+    """Render every pose for every row and run it; per-frame records."""
+    rec = {name: [] for name in rows}
+    for i, pose in enumerate(poses):
+        for name, row in rows.items():
+            rng = np.random.default_rng([seed, i])  # the same noise draws for every row
+            frame = row.twin.render(pose, rng).image
+            blur = _blur_ms(frame)
+            ms = math.inf
+            for _ in range(repeats):  # the fastest of a few runs: other processes share the cores
+                t0 = time.perf_counter()
+                try:
+                    fix = row.run(frame, pose)
+                except Exception as exc:  # a crash is a result too (and a bug to report)
+                    fix = _Crash(f"raised {type(exc).__name__}: {exc}")
+                ms = min(ms, (time.perf_counter() - t0) * 1e3)
+            ok = fix.status == "ok"
+            dx = (fix.x_mm - pose.x_mm) * 1e3 if ok else math.nan
+            dy = (fix.y_mm - pose.y_mm) * 1e3 if ok else math.nan
+            dth = math.remainder(fix.theta_rad - pose.theta_rad, 2 * math.pi) if ok and row.has_rotation else math.nan
+            rec[name].append({"x": pose.x_mm, "y": pose.y_mm, "ok": ok, "dx_um": dx, "dy_um": dy,
+                              "dtheta_rad": dth, "ms": ms, "blur_ms": blur, "reason": fix.reason})
+        if progress and (i + 1) % 10 == 0:
+            print(f"  {i + 1}/{len(poses)} poses", file=sys.stderr, flush=True)
+    return rec
+
+
+def summarise(r: list[dict]) -> dict:
+    ok = np.array([q["ok"] for q in r])
+    dx = np.array([q["dx_um"] for q in r])[ok]
+    dy = np.array([q["dy_um"] for q in r])[ok]
+    e = np.hypot(dx, dy)
+    ratio = np.array([q["ms"] / q["blur_ms"] for q in r])
+    out = {"n": len(r), "fixes": int(ok.sum()), "availability": float(ok.mean()) if len(r) else math.nan,
+           "ms": float(np.median([q["ms"] for q in r])), "ratio": float(np.median(ratio)),
+           "blur_ms": float(np.median([q["blur_ms"] for q in r]))}
+    if e.size:
+        mx, my = float(dx.mean()), float(dy.mean())
+        c = np.hypot(dx - mx, dy - my)
+        th = np.array([q["dtheta_rad"] for q in r])[ok]
+        out.update(rms=float(np.sqrt(np.mean(e ** 2))), p95=float(np.percentile(e, 95)), max=float(e.max()),
+                   bias=(mx, my), rms_c=float(np.sqrt(np.mean(c ** 2))), p95_c=float(np.percentile(c, 95)),
+                   gross=int((e > GROSS_UM).sum()),
+                   theta_rms=float(np.sqrt(np.nanmean(th ** 2))) if np.isfinite(th).any() else math.nan)
+    else:
+        out.update(rms=math.nan, p95=math.nan, max=math.nan, bias=(math.nan, math.nan), rms_c=math.nan,
+                   p95_c=math.nan, gross=0, theta_rms=math.nan)
+    reasons = {}
+    for q in r:
+        if not q["ok"]:
+            key = q["reason"].split(":")[0][:60]
+            reasons[key] = reasons.get(key, 0) + 1
+    out["reasons"] = sorted(reasons.items(), key=lambda kv: -kv[1])
+    return out
+
+
+# -- tuning ---------------------------------------------------------------------------------
+GRIDS = {
+    "apriltag": [dict(downscale=d, prefilter_sigma_px=s, quad_sigma=q)
+                 for d, s, q in itertools.product((2, 3, 5), (0.0, 4.5, 6.0, 9.0), (0.0, 1.5))],
+    "charuco": [dict(downscale=d, prefilter_sigma_px=s, subpix_win_px=w)
+                for d, s, w in itertools.product((2, 3, 5), (0.0, 4.5, 6.0, 9.0), (0, 3))],
+    "paper-m3": [dict(sample_px=s) for s in (4.0, 8.0, 16.0, 32.0, 64.0)],
+}
+
+
+def tune(twin_kw, n: int, seed: int, screen, camera, scale0) -> tuple[dict, dict]:
+    """Each peer's options by availability, then p95 error about the mean, then time."""
+    from spiralpos.peers import AprilTagLocator, CharucoLocator
+    from spiralpos.peers.paper_m3 import PaperMethod3Locator
+
+    rng = np.random.default_rng(seed)
+    poses = random_poses(n, rng, screen, camera, scale0)
+    base = _peer_rows(twin_kw, {})
+    chosen, table = {}, {}
+    for name, grid in GRIDS.items():
+        row = base[name]
+        frames = [row.twin.render(p, np.random.default_rng([seed, i])).image for i, p in enumerate(poses)]
+        results = []
+        for opt in grid:
+            if name == "apriltag":
+                loc = AprilTagLocator(row.pattern, nthreads=1, **opt)
+                run = lambda f, p, loc=loc: loc.locate(f)  # noqa: E731
+            elif name == "charuco":
+                loc = CharucoLocator(row.pattern, **opt)
+                run = lambda f, p, loc=loc: loc.locate(f)  # noqa: E731
+            else:
+                loc = PaperMethod3Locator(row.pattern, **opt)
+                run = lambda f, p, loc=loc: loc.locate(f, theta_rad=p.theta_rad,  # noqa: E731
+                                                        scale_mm_per_px=p.scale_mm_per_px)
+            rec = []
+            for f, p in zip(frames, poses):
+                t0 = time.perf_counter()
+                fx = run(f, p)
+                ms = (time.perf_counter() - t0) * 1e3
+                ok = fx.status == "ok"
+                rec.append({"x": p.x_mm, "y": p.y_mm, "ok": ok, "ms": ms, "blur_ms": 1.0, "reason": fx.reason,
+                            "dx_um": (fx.x_mm - p.x_mm) * 1e3 if ok else math.nan,
+                            "dy_um": (fx.y_mm - p.y_mm) * 1e3 if ok else math.nan, "dtheta_rad": math.nan})
+            s = summarise(rec)
+            # gross errors count against a setting as if they were missing fixes
+            score = (-(s["fixes"] - s["gross"]), s["p95_c"] if math.isfinite(s["p95_c"]) else math.inf, s["ms"])
+            results.append((score, opt, s))
+        results.sort(key=lambda t: t[0])
+        chosen[name] = results[0][1]
+        table[name] = results
+        print(f"  tuned {name}: {results[0][1]}", file=sys.stderr, flush=True)
+    return chosen, table
+
+
+# -- report ---------------------------------------------------------------------------------
+def _um(v, nd=3):
+    return "n/a" if not math.isfinite(v) else (f"{v:.{nd}f}" if v < 1000 else f"{v:.0f}")
+
+
+def table_md(summ: dict, rows: dict, missing: dict) -> str:
+    head = ("| method | fixes | availability | position error RMS / p95 / max (um) | mean error (dx, dy) (um) "
+            "| RMS about the mean (um) | wrong fixes (> 50 um) | rotation error RMS (urad) "
+            "| time per frame (ms) | time / GaussianBlur 5x5 |\n|---|---|---|---|---|---|---|---|---|---|\n")
+    lines = []
+    for name in ROWS:
+        if name in missing:
+            lines.append(f"| {LABELS[name]} | not measured: {missing[name]} | | | | | | | | |")
+            continue
+        s = summ[name]
+        th = "n/a (given)" if not rows[name].has_rotation else _um(s["theta_rms"] * 1e6, 2)
+        lines.append(
+            f"| {LABELS[name]} | {s['fixes']}/{s['n']} | {100 * s['availability']:.1f} % | "
+            f"{_um(s['rms'])} / {_um(s['p95'])} / {_um(s['max'])} | ({_um(s['bias'][0])}, {_um(s['bias'][1])}) | "
+            f"{_um(s['rms_c'])} | {s['gross']} | {th} | {s['ms']:.1f} | {s['ratio']:.1f} |")
+    return head + "\n".join(lines) + "\n"
+
+
+def targets_md(summ: dict, missing: dict) -> str:
+    if "spiralpos" in missing:
+        return ("Targets (issue 7) not assessed: the spiralpos row was not measured "
+                f"({missing['spiralpos']}).\n")
+    peers = [n for n in ("apriltag", "charuco") if n not in missing and summ[n]["fixes"]]
+    sp = summ["spiralpos"]
+    best = min(peers, key=lambda n: summ[n]["rms"])
+    best_c = min(peers, key=lambda n: summ[n]["rms_c"])
+    best_av = max(peers, key=lambda n: summ[n]["availability"])
+    fastest = min(peers, key=lambda n: summ[n]["ratio"])
+    rows = [
+        ("position error RMS <= 1/100 of the best peer's", f"{_um(sp['rms'], 4)} um vs {_um(summ[best]['rms'])} / 100 "
+         f"= {_um(summ[best]['rms'] / 100, 4)} um ({best})", sp["rms"] <= summ[best]["rms"] / 100),
+        ("... the same after removing each method's mean error (one-time offset calibration)",
+         f"{_um(sp['rms_c'], 4)} um vs {_um(summ[best_c]['rms_c'])} / 100 = {_um(summ[best_c]['rms_c'] / 100, 4)} um "
+         f"({best_c})", sp["rms_c"] <= summ[best_c]["rms_c"] / 100),
+        ("availability >= the best peer's", f"{100 * sp['availability']:.1f} % vs {100 * summ[best_av]['availability']:.1f} % "
+         f"({best_av})", sp["availability"] >= summ[best_av]["availability"]),
+        ("cold fix no slower than the fastest peer's detection",
+         f"{sp['ratio']:.1f} vs {summ[fastest]['ratio']:.1f} GaussianBlur 5x5 ({fastest})",
+         sp["ratio"] <= summ[fastest]["ratio"]),
+    ]
+    out = "| target (issue 7) | measured | met |\n|---|---|---|\n"
+    out += "\n".join(f"| {a} | {b} | {'yes' if c else '**no**'} |" for a, b, c in rows)
+    return out + "\n"
+
+
+def plots(rec: dict, rows: dict, screen, names):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
+
+    IMG.mkdir(parents=True, exist_ok=True)
+    n = len(names)
+    fig, axes = plt.subplots(n, 1, figsize=(7.5, 3.2 * n), constrained_layout=True)
+    axes = np.atleast_1d(axes)
+    norm = LogNorm(1e-3, 1e4)
+    sc = None
+    for ax, name in zip(axes, names):
+        r = rec[name]
+        x = np.array([q["x"] for q in r])
+        y = np.array([q["y"] for q in r])
+        ok = np.array([q["ok"] for q in r])
+        e = np.hypot([q["dx_um"] for q in r], [q["dy_um"] for q in r])
+        sc = ax.scatter(x[ok], y[ok], c=np.clip(e[ok], 1e-3, 1e4), norm=norm, cmap="viridis", s=14)
+        ax.scatter(x[~ok], y[~ok], marker="x", c="red", s=14, label="no fix")
+        ax.set_xlim(0, screen.width_mm)
+        ax.set_ylim(screen.height_mm, 0)
+        ax.set_aspect("equal")
+        ax.set_title(f"{LABELS[name]}: {ok.sum()}/{len(r)} fixes", fontsize=9)
+        ax.set_ylabel("y (mm)")
+        if (~ok).any():
+            ax.legend(loc="upper right", fontsize=7)
+    axes[-1].set_xlabel("x (mm, screen frame, y down)")
+    fig.colorbar(sc, ax=axes, label="position error (um)", shrink=0.6)
+    fig.savefig(IMG / "peers-error-map.png", dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    for name in names:
+        r = rec[name]
+        e = np.sort(np.hypot([q["dx_um"] for q in r], [q["dy_um"] for q in r]))
+        e = np.where(np.isfinite(e), e, np.inf)
+        frac = np.arange(1, len(e) + 1) / len(e)
+        ax.step(np.clip(e, 1e-4, None), frac, where="post", label=LABELS[name])
+    ax.set_xscale("log")
+    ax.set_xlabel("position error (um)  [frames without a fix never reach the curve's top]")
+    ax.set_ylabel("share of frames")
+    ax.set_ylim(0, 1.01)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(IMG / "peers-error-cdf.png", dpi=110)
+    plt.close(fig)
+
+
+def views_plot(rows: dict, pose, seed: int):
+    """The same pose seen on each row's pattern (the top-left quarter of the frame)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(rows)
+    fig, axes = plt.subplots(1, len(names), figsize=(3.2 * len(names), 3.0), constrained_layout=True)
+    for ax, name in zip(np.atleast_1d(axes), names):
+        img = rows[name].twin.render(pose, np.random.default_rng(seed)).image
+        ax.imshow(img, cmap="gray", vmin=0, vmax=255, interpolation="nearest")
+        ax.set_title(LABELS[name], fontsize=8)
+        ax.set_axis_off()
+    fig.savefig(IMG / "peers-views.png", dpi=100)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="24 poses, module defaults, no tuning")
+    ap.add_argument("--poses", type=int, default=None, help="number of random poses (default 200)")
+    ap.add_argument("--seed", type=int, default=20261213)
+    ap.add_argument("--tune-poses", type=int, default=40, help="poses for tuning the peers (own seed)")
+    ap.add_argument("--no-tune", action="store_true", help="use the modules' default options")
+    ap.add_argument("--repeats", type=int, default=None,
+                    help="runs per frame and method, the fastest counts (default 3, --quick 1)")
+    ap.add_argument("--no-write", action="store_true", help="print, do not write docs/")
+    args = ap.parse_args(argv)
+    n = args.poses if args.poses is not None else (24 if args.quick else 200)
+    tune_on = not (args.no_tune or args.quick)
+
+    import cv2
+
+    from spiralpos.peers import peer_preset
+    from spiralpos.twin import CameraModel, ScreenModel, SensorModel
+
+    cv2.setNumThreads(1)
+    camera, sensor, screen_model = CameraModel(), SensorModel(), ScreenModel()
+    twin_kw = {"screen": screen_model, "camera": camera, "sensor": sensor}
+    screen = peer_preset("apriltag").screen
+    scale0 = camera.nominal_scale_mm_per_px
+
+    t_start = time.perf_counter()
+    opts, tune_table = ({}, None)
+    if tune_on:
+        print(f"tuning the peers on {args.tune_poses} poses of their own seed", file=sys.stderr)
+        opts, tune_table = tune(twin_kw, args.tune_poses, args.seed + 1, screen, camera, scale0)
+    rows, missing = {}, {}
+    sp, why = _spiralpos_row(twin_kw)
+    if sp is None:
+        missing["spiralpos"] = why
+    else:
+        rows["spiralpos"] = sp
+    rows.update(_peer_rows(twin_kw, opts))
+    poses = random_poses(n, np.random.default_rng(args.seed), screen, camera, scale0)
+    print(f"measuring {len(rows)} rows on {n} poses", file=sys.stderr)
+    repeats = args.repeats if args.repeats is not None else (1 if args.quick else 3)
+    rec = measure(rows, poses, args.seed, repeats=max(1, repeats))
+    summ = {name: summarise(r) for name, r in rec.items()}
+    wall = time.perf_counter() - t_start
+
+    md = render_md(summ, rows, missing, opts, tune_table, n, args, wall)
+    print(md)
+    if not args.no_write:
+        from _report import write_section
+
+        for kind in ("apriltag", "charuco"):
+            rows[kind].pattern.save(IMG / f"peers-{kind}")
+        plots(rec, rows, screen, [r for r in ROWS if r in rows])
+        views_plot(rows, poses[0], args.seed)
+        write_section("peers", md)
+    return 0
+
+
+def render_md(summ, rows, missing, opts, tune_table, n, args, wall) -> str:
+    blur = np.median([s["blur_ms"] for s in summ.values()])
+    out = [
+        "## Side by side: spiralpos, AprilTag, ChArUco and the paper's method 3",
+        "",
+        f"`benchmarks/peers.py{' --quick' if args.quick else ''}{'' if args.poses is None else f' --poses {n}'}"
+        f"{'' if args.seed == 20261213 else f' --seed {args.seed}'}`: {n} random poses over the phone screen "
+        "(views wholly on the screen, any rotation, scale 5.2 um/px +- 2 %), the same twin camera "
+        "(1280 x 1024, blur 1.5 px, 8-bit mono, shot and read noise, RGB-stripe LCD with black matrix) "
+        "and the same noise draws for every row; only the pattern on the screen differs. "
+        "Position error is the distance between the reported and the true frame centre on the screen. "
+        "Times are single-thread: per frame the fastest of a few runs (other processes share the cores), "
+        f"then the median over the frames; one GaussianBlur 5x5 of a frame took {blur:.2f} ms here.",
+        "",
+        table_md(summ, rows, missing),
+        targets_md(summ, missing),
+        "![error maps](img/peers-error-map.png)",
+        "",
+        "![error distributions](img/peers-error-cdf.png)",
+        "",
+        "![the same pose on each pattern](img/peers-views.png)",
+        "",
+        "Settings used:",
+        "",
+    ]
+    for name in ROWS:
+        if name in rows:
+            out.append(f"* {LABELS[name]}: {rows[name].settings}")
+    out.append("")
+    out.append("Why the frames without a fix had none:")
+    out.append("")
+    for name in ROWS:
+        if name in summ and summ[name]["reasons"]:
+            out.append(f"* {LABELS[name]}: " + "; ".join(f"{k} ({v})" for k, v in summ[name]["reasons"][:4]))
+    if tune_table:
+        out += ["", f"Peer settings were chosen on {args.tune_poses} poses of their own seed "
+                "(fixes without gross error, then p95 about the mean, then time); the best three of each:", ""]
+        for name, res in tune_table.items():
+            for score, opt, s in res[:3]:
+                out.append(f"* {name} {_fmt(opt)}: {s['fixes']}/{s['n']} fixes, p95 about the mean "
+                           f"{_um(s['p95_c'])} um, RMS {_um(s['rms'])} um, {s['ms']:.1f} ms")
+    out += ["", f"Wall time of this run: {wall / 60:.1f} min."]
+    return "\n".join(out) + "\n"
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
