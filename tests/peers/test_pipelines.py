@@ -100,3 +100,11 @@ def test_arbitrary_arrays_are_no_fix_or_frame_error(peers, frame):
         except FrameError:
             continue
         assert fix.status == "no_fix"
+
+
+@pytest.mark.parametrize("shape", [(8, 8), (8, 300), (9, 11), (20, 20), (79, 81)])
+def test_tiny_frames_are_no_fix(peers, shape, rng):
+    # pupil-apriltags itself crashes on an image of 2 x 2 px: such images never reach it
+    frame = rng.integers(0, 256, shape, dtype=np.uint8)
+    for kind in ("apriltag", "charuco"):
+        assert peers[kind][2].locate(frame).status == "no_fix"

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ConfigError
-from .common import PeerFix, as_grey_u8, downscale, no_fix, prefilter
+from .common import MIN_DETECT_PX, PeerFix, as_grey_u8, downscale, no_fix, prefilter
 from .fit import fit_pose
 from .patterns import PeerPattern
 
@@ -82,6 +82,8 @@ class AprilTagLocator:
         grey = as_grey_u8(frame)
         k = self.options["downscale"]
         small = prefilter(grey, k, self.options["prefilter_sigma_px"])
+        if min(small.shape) < MIN_DETECT_PX:  # nothing fits; pupil-apriltags crashes on a 2 x 2 image
+            return np.zeros((0, 2)), np.zeros((0, 2)), ()
         dets = self._detector.detect(small)
         scr, img, ids = [], [], []
         for d in dets:

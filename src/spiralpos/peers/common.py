@@ -22,7 +22,11 @@ import numpy as np
 
 from ..errors import ConfigError, FrameError
 
-__all__ = ["PeerFix", "as_grey_u8", "downscale", "prefilter", "no_fix"]
+__all__ = ["PeerFix", "as_grey_u8", "downscale", "prefilter", "no_fix", "MIN_DETECT_PX"]
+
+# The detectors are not given images smaller than this (after the prefilter), px: no tag or
+# board fits, and pupil-apriltags crashes (segmentation fault) on images of a few pixels.
+MIN_DETECT_PX = 16
 
 
 @dataclass(frozen=True)
