@@ -161,3 +161,35 @@ def test_monitor_position_follows_the_stage(browser, server):
     assert page.locator("#stages tr[data-axis=y]").count() == 1
     ctx.close()
     assert errors == []
+
+
+def test_monitor_follows_the_simulated_rig(browser, asset):
+    """The real chain: simulated stage, twin camera, spiralpos.locate, controller."""
+    import numpy as np
+
+    from spiralpos.web.sim_source import SimRigSource
+
+    src = SimRigSource.create(asset.pattern, rng=np.random.default_rng(11))
+    app = create_app(asset, source=src, options=WebOptions(allow_control=True))
+    with ServerThread(app) as srv:
+        ctx = browser.new_context(viewport={"width": 1280, "height": 1000})
+        page = ctx.new_page()
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(srv.url + "/monitor")
+        page.wait_for_function("() => window.spiralposMonitor.updates >= 2", timeout=30_000)
+        x0 = page.evaluate("window.spiralposMonitor.x_mm")
+        y0 = page.evaluate("window.spiralposMonitor.y_mm")
+        page.fill("#goto-x", f"{x0 - 2.0:.4f}")
+        page.fill("#goto-y", f"{y0 + 1.0:.4f}")
+        page.click("#goto button[type=submit]")
+        page.wait_for_function(f"() => Math.abs(window.spiralposMonitor.x_mm - {x0 - 2.0}) < 0.005 && "
+                               f"Math.abs(window.spiralposMonitor.y_mm - {y0 + 1.0}) < 0.005",
+                               timeout=60_000)
+        shown = float(page.locator("#fix-x").inner_text().split()[0])
+        assert abs(shown - (x0 - 2.0)) < 0.005
+        assert "spiralpos.locate" in page.locator("#source-name").inner_text()
+        assert page.locator("#truth").is_visible()
+        assert "arms used" in page.locator("#details").inner_text()
+        ctx.close()
+    assert errors == []

@@ -68,3 +68,36 @@ def test_bad_pattern_dir_exits_2(served, capsys, tmp_path):
     err = capsys.readouterr().err
     assert err.count("spiralpos display: error:") == 2
     assert served == []
+
+
+def test_the_command_serves(tmp_path):
+    """`spiralpos display` as a user runs it: a real process on a free loopback port."""
+    import os
+    import socket
+    import subprocess
+    import sys
+    import time
+    import urllib.request
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "spiralpos.cli.main", "display", "--port", str(port),
+                             "--monitor", "none"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        line = proc.stdout.readline()
+        assert f"http://127.0.0.1:{port}/" in line
+        deadline = time.monotonic() + 20
+        while True:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/pattern.json", timeout=2) as r:
+                    assert r.status == 200 and b'"spiralpos.pattern"' in r.read()
+                break
+            except OSError:
+                if time.monotonic() > deadline or proc.poll() is not None:
+                    raise
+                time.sleep(0.1)
+    finally:
+        proc.terminate()
+        proc.wait(10)

@@ -27,6 +27,8 @@ def register(sub) -> None:
                    help="offer goto/stop on the monitor page (simulated stages only)")
     p.add_argument("--allow-hardware", action="store_true",
                    help="with --allow-control: let the monitor page move a real stage too")
+    p.add_argument("--faults", action="store_true",
+                   help="with --monitor sim: missed steps, backlash and dropped frames")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulation's noise (default 0)")
     p.set_defaults(func=run)
 
@@ -39,13 +41,15 @@ def run(args) -> int:
         raise ConfigError("--port", args.port, "in 0 .. 65535")
     if args.allow_hardware and not args.allow_control:
         raise ConfigError("--allow-hardware", True, "used together with --allow-control")
+    if args.faults and args.monitor != "sim":
+        raise ConfigError("--faults", True, "used with --monitor sim")
 
     from ..web.app import LOOPBACK_HOSTS, WebOptions, create_app
     from ..web.pattern_asset import load_pattern_asset
     from ..web.server import serve
 
     asset = load_pattern_asset(args.pattern)
-    source = _make_source(args.monitor, asset.pattern, args.seed)
+    source = _make_source(args.monitor, asset.pattern, args.seed, args.faults)
     options = WebOptions(allow_control=args.allow_control, allow_hardware=args.allow_hardware,
                          allowed_hosts=LOOPBACK_HOSTS if is_loopback(args.host) else ("*",))
     app = create_app(asset, source=source, options=options)
@@ -64,7 +68,7 @@ def run(args) -> int:
     return 0
 
 
-def _make_source(kind: str, pattern, seed: int):
+def _make_source(kind: str, pattern, seed: int, faults: bool):
     import numpy as np
 
     if kind == "none":
@@ -75,4 +79,4 @@ def _make_source(kind: str, pattern, seed: int):
         return FakeSource(pattern, rng=np.random.default_rng(seed))
     from ..web.sim_source import SimRigSource
 
-    return SimRigSource.create(pattern, rng=np.random.default_rng(seed))
+    return SimRigSource.create(pattern, rng=np.random.default_rng(seed), faults=faults)

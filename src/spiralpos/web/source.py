@@ -132,6 +132,8 @@ class MonitorUpdate:
     stages : tuple of StageStatus
     truth : dict or None
         Simulated mode only: the true pose (``x_mm``, ``y_mm``, ``theta_rad``).
+    details : dict
+        Further figures shown as a table (locator diagnostics, frame index...).
     seq : int
         Set by the hub: 1, 2, ... in the order published.
     """
@@ -144,6 +146,7 @@ class MonitorUpdate:
     overlay: dict = field(default_factory=dict)
     stages: tuple[StageStatus, ...] = ()
     truth: dict | None = None
+    details: dict = field(default_factory=dict)
     seq: int = 0
 
     def to_dict(self) -> dict:
@@ -157,6 +160,7 @@ class MonitorUpdate:
             "overlay": self.overlay,
             "stages": [s.to_dict() for s in self.stages],
             "truth": ({k: _num(v) for k, v in self.truth.items()} if self.truth else None),
+            "details": json_safe(self.details),
         }
 
 

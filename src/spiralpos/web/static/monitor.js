@@ -60,6 +60,7 @@
       $('err-y').textContent = ((f.y_mm - tr.y_mm) * 1000).toFixed(2) + ' \u00b5m';
     }
     renderStages(u.stages || []);
+    renderDetails(u.details || {});
     if (f && !inTrace) {
       trace.push({ t: u.t_s, x: f.x_mm, y: f.y_mm, tx: tr ? tr.x_mm : null, ty: tr ? tr.y_mm : null });
       while (trace.length && trace[trace.length - 1].t - trace[0].t > TRACE_S) trace.shift();
@@ -99,6 +100,20 @@
         body.append(tr);
       }
     }
+  }
+
+  function renderDetails(d) {
+    const body = document.querySelector('#details tbody');
+    body.replaceChildren();
+    for (const [k, v] of Object.entries(d)) {
+      const tr = document.createElement('tr');
+      const th = document.createElement('th'); th.textContent = k;
+      const td = document.createElement('td');
+      td.textContent = typeof v === 'number' ? (Number.isInteger(v) ? String(v) : v.toPrecision(4))
+        : Array.isArray(v) ? v.join(', ') : v === null ? '\u2013' : String(v);
+      tr.append(th, td); body.append(tr);
+    }
+    $('details-box').hidden = Object.keys(d).length === 0;
   }
 
   async function fetchFrame(url) {

@@ -1,0 +1,88 @@
+"""The monitor's adapter to the simulated rig (stage, twin camera, locator, controller)."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from spiralpos.errors import ConfigError, LimitError
+from spiralpos.web.sim_source import SimRigSource, encode_frame
+
+
+def collect(src, n, timeout_s=60.0):
+    """Run the source until it has published n updates; return them."""
+    out, stop = [], threading.Event()
+
+    def publish(u):
+        out.append(u)
+        if len(out) >= n:
+            stop.set()
+
+    t = threading.Thread(target=src.run, args=(publish, stop), daemon=True)
+    t.start()
+    t.join(timeout_s)
+    stop.set()
+    t.join(10)
+    assert len(out) >= n, f"only {len(out)} updates in {timeout_s} s"
+    return out
+
+
+@pytest.fixture(scope="module")
+def real_src(default_pattern):
+    return SimRigSource.create(default_pattern, rng=np.random.default_rng(3))
+
+
+def test_real_locator_on_the_twin(real_src, default_pattern):
+    u = collect(real_src, 2)[-1]
+    assert u.fix.success and u.frame_size_px == (1280, 1024)
+    assert u.frame[:2] == b"\xff\xd8"      # JPEG
+    # the fix is near the truth the twin rendered (the locator's accuracy is tested elsewhere)
+    assert math.hypot(u.fix.x_mm - u.truth["x_mm"], u.fix.y_mm - u.truth["y_mm"]) < 0.05
+    assert u.fix.sigma_x_mm > 0 and math.isfinite(u.fix.sigma_theta_rad)
+    roles = {it["role"] for it in u.overlay["items"]}
+    assert "arm" in roles and "centre" in roles
+    assert u.details["edge points"] > 0 and u.details["method"] == "production"
+    st = u.stages[0]
+    assert st.simulated and [a.name for a in st.axes] == ["x", "y"]
+    assert st.axes[0].position_mm == pytest.approx(25.0) and st.axes[1].position_mm == pytest.approx(21.0)
+
+
+def test_goto_runs_the_closed_loop(default_pattern):
+    src = SimRigSource.create(default_pattern, rng=np.random.default_rng(4), locator="stub")
+    lim = src.describe()["limits_mm"]
+    with pytest.raises(LimitError):
+        src.goto(lim["x"][1] + 5.0, 20.0)
+    with pytest.raises(ConfigError):
+        src.goto(math.nan, 20.0)
+    src.goto(40.0, 20.0)
+    ups = collect(src, 4)
+    last = ups[-1]
+    assert last.fix.x_mm == pytest.approx(40.0, abs=2e-3) and last.fix.y_mm == pytest.approx(20.0, abs=2e-3)
+    assert math.hypot(last.truth["x_mm"] - 40.0, last.truth["y_mm"] - 20.0) < 2e-3
+    assert "move to (40.0000, 20.0000) mm: ok" in last.details["last move"]
+    assert last.stages[0].axes[0].position_mm != pytest.approx(25.0)
+
+
+def test_halt_cancels_a_pending_move(default_pattern):
+    src = SimRigSource.create(default_pattern, rng=np.random.default_rng(5), locator="stub")
+    src.goto(60.0, 40.0)
+    src.halt()
+    ups = collect(src, 2)
+    assert math.hypot(ups[-1].truth["x_mm"] - 60.0, ups[-1].truth["y_mm"] - 40.0) > 1.0
+
+
+def test_create_checks_its_locator(default_pattern):
+    with pytest.raises(ConfigError):
+        SimRigSource.create(default_pattern, rng=np.random.default_rng(0), locator="magic")
+
+
+def test_encode_frame_scales_16_bit():
+    import cv2
+
+    img = (np.arange(64 * 64, dtype=np.uint16).reshape(64, 64) % 4096)
+    back = cv2.imdecode(np.frombuffer(encode_frame(img), np.uint8), cv2.IMREAD_GRAYSCALE)
+    assert back.shape == (64, 64) and back.max() >= 250
