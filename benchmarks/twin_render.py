@@ -21,6 +21,7 @@ What is measured (all in this one process, single thread as far as numpy allows)
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 import time
@@ -83,6 +84,7 @@ def bench_speed(quick: bool) -> str:
     for label, cam in (("samples_per_px = 1", CameraModel(samples_per_px=1)),
                        ("samples_per_px = 2 (default)", CameraModel()),
                        ("samples_per_px = 3", CameraModel(samples_per_px=3)),
+                       ("pixel_integration = gaussian", CameraModel(pixel_integration="gaussian")),
                        ("k1 = 0.02 distortion", CameraModel(k1=0.02)),
                        ("defocus radius 3 px", CameraModel(defocus_radius_px=3.0)),
                        ("vignetting 0.2", CameraModel(vignetting=0.2))):
@@ -99,9 +101,10 @@ def bench_integration(quick: bool) -> str:
     if quick:
         poses = poses[:1]
     sigmas = (0.5, 1.0, 1.5, 2.5)
-    rows = ["| blur sigma (px) | 1 x 1 | 2 x 2 | 3 x 3 | 4 x 4 |", "|---|---|---|---|---|"]
+    rows = ["| blur sigma (px) | 1 x 1 | 2 x 2 | 3 x 3 | 4 x 4 | moment-matched Gaussian, 1 node |",
+            "|---|---|---|---|---|---|"]
     for sig in sigmas:
-        worst = np.zeros(4)
+        worst = np.zeros(5)
         for pose in poses:
             ref = Twin(pat, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sig,
                                                samples_per_px=8)).photons(pose)
@@ -109,6 +112,9 @@ def bench_integration(quick: bool) -> str:
                 got = Twin(pat, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sig,
                                                    samples_per_px=n)).photons(pose)
                 worst[k] = max(worst[k], np.abs(got - ref).max() / np.ptp(ref))
+            got = Twin(pat, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sig,
+                                               pixel_integration="gaussian")).photons(pose)
+            worst[4] = max(worst[4], np.abs(got - ref).max() / np.ptp(ref))
         rows.append(f"| {sig} | " + " | ".join(f"{v:.1e}" for v in worst) + " |")
     return "\n".join(rows)
 
@@ -295,7 +301,8 @@ def write_images() -> list[str]:
     rig = rig_preset("paper-colour")
     twin = Twin(pat, screen=ScreenModel(backlight_falloff=0.05),
                 camera=CameraModel(vignetting=0.18, blur_sigma_px=1.5, k1=0.004),
-                sensor=rig.sensor)
+                # exposed like a camera's auto-exposure would: the brightest 2 % of pixels clip
+                sensor=dataclasses.replace(rig.sensor, exposure_photons_per_px=22000.0))
     r = twin.render(Pose(41.3, 23.1, 0.42, rig.camera.nominal_scale_mm_per_px), rng)
     cv2.imwrite(str(IMG / "twin-frame.png"), r.image)
     written.append("twin-frame.png")

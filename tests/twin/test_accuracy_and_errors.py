@@ -43,7 +43,8 @@ BAD = {
                   ("backlight_gradient_x", 2.0)],
     CameraModel: [("width_px", 0), ("height_px", 1.5), ("nominal_scale_mm_per_px", 0.0),
                   ("blur_sigma_px", -1.0), ("defocus_radius_px", float("inf")), ("k1", 3.0),
-                  ("vignetting", 1.0), ("samples_per_px", 0), ("samples_per_px", 9)],
+                  ("vignetting", 1.0), ("samples_per_px", 0), ("samples_per_px", 9),
+                  ("pixel_integration", "midpoint")],
     SensorModel: [("colour", "cmyk"), ("bit_depth", 9), ("exposure_photons_per_px", -1.0),
                   ("quantum_efficiency", 1.2), ("full_well_e", 0.0), ("read_noise_e", float("nan")),
                   ("dark_offset_dn", 300.0), ("gain_dn_per_e", 0.0), ("mono_weights", (1.0, 2.0)),
@@ -105,3 +106,13 @@ def test_twin_refuses_a_framebuffer_of_the_wrong_shape_or_type(white_pattern):
     Bad.framebuffer = np.zeros((200, 300), np.float64)
     with pytest.raises(ConfigError, match="pattern.framebuffer"):
         Twin(Bad())
+
+
+@pytest.mark.parametrize("sigma_px,bound", [(1.0, 1e-3), (1.5, 3e-4), (2.5, 6e-5)])
+def test_moment_matched_gaussian_pixel_against_8x8_reference(default_pattern, sigma_px, bound):
+    pose = Pose(44.2, 24.9, 0.0, 0.0052)
+    ref = Twin(default_pattern, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sigma_px,
+                                                   samples_per_px=8)).photons(pose)
+    got = Twin(default_pattern, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sigma_px,
+                                                   pixel_integration="gaussian")).photons(pose)
+    assert np.abs(got - ref).max() / np.ptp(ref) < bound

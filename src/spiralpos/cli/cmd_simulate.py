@@ -37,6 +37,9 @@ def register(sub) -> None:
     g.add_argument("--k1", type=float, help="radial distortion k1")
     g.add_argument("--k2", type=float, help="radial distortion k2")
     g.add_argument("--vignetting", type=float, help="relative loss in the corners, 0 .. 1")
+    g.add_argument("--pixel-integration", choices=("gauss-legendre", "gaussian"),
+                   help="pixel-area integral: 2 x 2 Gauss-Legendre nodes (default) or the 4x faster "
+                        "moment-matched Gaussian")
     g.add_argument("--size", nargs=2, type=int, metavar=("W", "H"), help="frame size, px")
     g.add_argument("--colour", help="mono, bayer-rggb, bayer-bggr, bayer-grbg, bayer-gbrg")
     g.add_argument("--bit-depth", type=int, help="8, 10, 12 or 16")
@@ -59,7 +62,8 @@ def build_twin(args):
     rig = rig_preset(args.rig)
     pattern = load_pattern(args.pattern) if args.pattern else pattern_preset("default", rig.screen)
     cam_kw = {k: v for k, v in (("blur_sigma_px", args.blur_px), ("defocus_radius_px", args.defocus_px),
-                                ("k1", args.k1), ("k2", args.k2), ("vignetting", args.vignetting)) if v is not None}
+                                ("k1", args.k1), ("k2", args.k2), ("vignetting", args.vignetting),
+                                ("pixel_integration", args.pixel_integration)) if v is not None}
     if args.size is not None:
         cam_kw.update(width_px=args.size[0], height_px=args.size[1])
     sen_kw = {k: v for k, v in (("colour", args.colour), ("bit_depth", args.bit_depth),

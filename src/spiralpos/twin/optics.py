@@ -27,7 +27,9 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["CameraModel"]
+__all__ = ["CameraModel", "PIXEL_INTEGRATIONS"]
+
+PIXEL_INTEGRATIONS = ("gauss-legendre", "gaussian")
 
 
 def _num(name, value, lo, hi, *, lo_open=False, allowed=None):
@@ -59,7 +61,12 @@ class CameraModel:
     samples_per_px : int
         Gauss-Legendre nodes per pixel axis for the pixel-area integral (1 .. 8).  2 (the
         default) leaves a residual below 1e-4 of the local contrast for blur_sigma_px >=
-        1 (measured against 8 nodes in tests/twin/test_render_accuracy.py).
+        1.5, 3e-4 at 1 px (measured against 8 nodes: docs/twin.md, and tested).
+    pixel_integration : str
+        ``"gauss-legendre"`` (default): the pixel-area integral by ``samples_per_px``^2
+        nodes.  ``"gaussian"``: the pixel box folded into the PSF as a Gaussian of the
+        same variance (1/12 px^2 per axis) and one node per pixel; 4 times faster than
+        2 x 2 nodes, with a residual 1.5 times theirs (symmetric, so no position bias).
     """
 
     width_px: int = 1280
@@ -71,6 +78,7 @@ class CameraModel:
     k2: float = 0.0
     vignetting: float = 0.0
     samples_per_px: int = 2
+    pixel_integration: str = "gauss-legendre"
 
     def __post_init__(self):
         for f in ("width_px", "height_px"):
@@ -87,6 +95,17 @@ class CameraModel:
         v = self.samples_per_px
         if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not 1 <= v <= 8:
             raise ConfigError("camera.samples_per_px", v, "an integer in 1 .. 8")
+        if self.pixel_integration not in PIXEL_INTEGRATIONS:
+            raise ConfigError("camera.pixel_integration", self.pixel_integration,
+                              f"one of {', '.join(PIXEL_INTEGRATIONS)}")
+
+    @property
+    def quadrature(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """Nodes in [0, 1] and weights per pixel axis, and the PSF variance they add, px^2."""
+        if self.pixel_integration == "gaussian":
+            return np.array([0.5]), np.array([1.0]), 1.0 / 12.0
+        x, w = np.polynomial.legendre.leggauss(self.samples_per_px)
+        return (x + 1.0) / 2.0, w / 2.0, 0.0
 
     @property
     def shape_hw(self) -> tuple[int, int]:

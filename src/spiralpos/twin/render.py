@@ -216,7 +216,8 @@ class Twin:
         return float(self.pattern.screen.pitch_mm)
 
     def _profiles(self, scale_mm_per_px: float, channel: int):
-        sig = self.camera.blur_sigma_px * scale_mm_per_px / self.pitch_mm
+        extra_var_px2 = self.camera.quadrature[2]
+        sig = math.sqrt(self.camera.blur_sigma_px ** 2 + extra_var_px2) * scale_mm_per_px / self.pitch_mm
         w = self.sensor.primary_weights(channel)
         ox = [(lo, hi, self.screen.opening_weight(c, w)) for lo, hi, c in self.screen.x_openings()]
         lo_y, hi_y = self.screen.y_opening()
@@ -235,9 +236,7 @@ class Twin:
         k = pose.scale_mm_per_px / p
         c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
         x0, y0 = pose.x_mm / p, pose.y_mm / p
-        nodes, weights = np.polynomial.legendre.leggauss(cam.samples_per_px)
-        nodes = (nodes + 1.0) / 2.0
-        weights = weights / 2.0
+        nodes, weights, _ = cam.quadrature
         out = np.zeros((rows.size, cols.size))
         chunk = max(1, _CHUNK_SAMPLES // max(cols.size, 1))
         for r0 in range(0, rows.size, chunk):
