@@ -178,3 +178,22 @@ def test_dead_reckoning_drifts_with_missed_steps():
         dr.move_to(x, y)
         errs.append(np.hypot(*(rig.true_xy_mm() - (x, y))) * 1e3)
     assert max(errs) > 10  # tens of um, where the loop holds 0.25 um
+
+
+def test_prior_only_when_the_prediction_is_good_to_a_fraction_of_a_pitch(clean_rig):
+    rig, ctl = clean_rig
+    seen = []
+    good = ctl.fixes.locate
+
+    def recording(frame, prior=None):
+        seen.append(prior)
+        return good(frame, prior)
+
+    ctl.fixes.locate = recording
+    ctl.move_to(40.0, 20.0)      # a long move: no prior after it
+    assert seen[0] is None and seen[1] is None
+    seen.clear()
+    ctl.move_to(40.002, 20.001)  # 2 um: the predicted pose is handed to the locator
+    assert seen[0] is None
+    p = seen[1]
+    assert p is not None and abs(p.x_mm - 40.002) < 1e-3 and abs(p.y_mm - 20.001) < 1e-3

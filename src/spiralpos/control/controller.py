@@ -205,6 +205,7 @@ class Controller:
             raise ConfigError("control.confidence_sigmas", confidence_sigmas, ">= 0")
         self.takeup_fraction = float(takeup_fraction)
         self.round_bias = 0.3
+        self.prior_max_uncertainty_mm = 0.015  # a fifth of the phone LCD's 78 um pitch
         self.confidence_sigmas = float(confidence_sigmas)
         self.fixes = FixSource(camera, locate, fix_retries=fix_retries, frozen_retries=frozen_retries)
         self._last_dir = [0, 0]  # direction of each axis' last commanded motion
@@ -227,11 +228,32 @@ class Controller:
         return 2.0 * max(abs(dx), abs(dy)) / rate + 5.0
 
     def locate_now(self, prior=None):
-        """A fresh fix (and its frame) without moving; SensingError if there is none."""
+        """A fresh fix (and its frame) without moving; SensingError if there is none.
+
+        ``prior`` (a Pose, or None for a full search) is handed to the locator.
+        """
         after = self._last_frame.timestamp_s if self._last_frame is not None else None
-        fix, frame = self.fixes.fresh(after_s=after, prior=prior if prior is not None else self._last_fix)
+        fix, frame = self.fixes.fresh(after_s=after, prior=prior)
         self._last_fix, self._last_frame = fix, frame
         return fix, frame
+
+    def _predicted_prior(self, fix, command_steps):
+        """Where the camera should be after ``command_steps``, as a Pose for the locator -
+        only when the prediction is good to a fraction of an LCD pitch (a prior that is
+        pitches off would make the locator pick a wrong lattice period), else None."""
+        from ..pose import Pose
+
+        theta = getattr(fix, "theta_rad", math.nan)
+        scale = getattr(fix, "scale_mm_per_px", math.nan)
+        if not (math.isfinite(theta) and math.isfinite(scale) and scale > 0):
+            return None
+        d_mm = self.calibration.matrix @ np.asarray(command_steps, float)
+        # missed steps (a few %), backlash and the calibration's error bound the prediction
+        uncertainty_mm = 0.1 * float(np.hypot(*d_mm)) + max(self.calibration.backlash_mm) \
+            + 1e-3
+        if uncertainty_mm > self.prior_max_uncertainty_mm:
+            return None
+        return Pose(fix.x_mm + float(d_mm[0]), fix.y_mm + float(d_mm[1]), theta, scale)
 
     def reference(self, fix=None) -> tuple[int, int]:
         """Set the counters to the ones the calibration gives for a fix; returns the change."""
@@ -319,10 +341,10 @@ class Controller:
                     raise ControlError(res)
             return res
 
-        def fresh():
+        def fresh(prior=None):
             nonlocal fix
             try:
-                f, frame = self.locate_now()
+                f, frame = self.locate_now(prior)
             except SensingError as exc:
                 finish(exc.cause, str(exc).split(": ", 1)[-1])
             fix = f
@@ -399,7 +421,7 @@ class Controller:
                 if total[k]:
                     self._last_dir[k] = int(np.sign(total[k]))
             before = np.array([fix.x_mm, fix.y_mm])
-            frame = fresh()
+            frame = fresh(self._predicted_prior(fix, (total[0] - bl[0], total[1] - bl[1])))
             # Counters follow the fix (missed steps, a stalled axis): limits stay physical.
             reref = self.reference(fix) if self.rereference else (0, 0)
             # Did each commanded axis follow?  Observed motion in counter space.

@@ -53,7 +53,7 @@ def sim_rig(seed: int = 0, *, missed_step_probability: float = 0.0, backlash_um:
             steps_per_mm_error=(0.0, 0.0), mount: Mount | None = None, start_mm=(25.0, 21.0),
             renderer=None, locate=None, locator_name: str | None = None,
             stub_sigma_um: float = 0.02, max_step_rate_hz: float = 1000.0,
-            realtime: bool = False) -> SimRig:
+            realtime: bool = False, locator: str = "stub") -> SimRig:
     """Build a seeded simulated rig.
 
     Parameters
@@ -63,12 +63,19 @@ def sim_rig(seed: int = 0, *, missed_step_probability: float = 0.0, backlash_um:
     renderer : callable, optional
         ``renderer(pose, rng) -> image`` for the camera (the twin); None: flat frames.
     locate : callable, optional
-        ``locate(frame, prior) -> fix``; None: the truth-based stub.
+        ``locate(frame, prior) -> fix``; None: as ``locator`` says.
+    locator : {'stub', 'real'}
+        'stub': the truth-based stub on flat frames (fast); 'real': the digital twin renders
+        every frame (1280 x 1024) and ``spiralpos.locate`` finds it, with the camera's
+        lattice offset calibrated first on a few twin frames at known poses (about 1 s
+        per frame on one core).
     """
+    if locator not in ("stub", "real"):
+        raise ConfigError("rig.locator", locator, "'stub' or 'real'")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise ConfigError("rig.seed", seed, "an integer")
     ss = np.random.SeedSequence(int(seed))
-    rs, rc, rl = (np.random.default_rng(s) for s in ss.spawn(3))
+    rs, rc, rl, rk = (np.random.default_rng(s) for s in ss.spawn(4))
     if len(steps_per_mm_error) != 2:
         raise ConfigError("rig.steps_per_mm_error", steps_per_mm_error, "two numbers")
     axes = tuple(SimAxis(steps_per_mm=steps_per_mm, steps_per_mm_error=e,
@@ -81,9 +88,60 @@ def sim_rig(seed: int = 0, *, missed_step_probability: float = 0.0, backlash_um:
     stage = SimStage(axes, rng=rs, clock=clock, start_mm=start_mm, limits_steps=limits,
                      realtime=realtime)
     mount = mount if mount is not None else Mount()
+    if locator == "real" and locate is None:
+        renderer, locate, locator_name = twin_locator(mount, rk)
     camera = TwinCamera(stage, mount, rng=rc, renderer=renderer, clock=clock,
                         drop_probability=drop_probability)
     if locate is None:
         locate = TruthLocator(rl, sigma_um=stub_sigma_um)
         locator_name = TruthLocator.name
     return SimRig(stage, camera, mount, clock, locate, locator_name or getattr(locate, "name", "locator"))
+
+
+_TWIN_CACHE: dict = {}
+
+
+def _twin():
+    # The default pattern and its twin take a second or two to build; they are
+    # deterministic, so one per process is enough.
+    if "twin" not in _TWIN_CACHE:
+        from ..presets import pattern_preset
+        from ..twin import Twin
+        pattern = pattern_preset("default")
+        _TWIN_CACHE["twin"] = (pattern, Twin(pattern))
+    return _TWIN_CACHE["twin"]
+
+
+def twin_locator(mount: Mount, rng: np.random.Generator, *, calibration_frames: int = 4):
+    """(renderer, locate, name) for a rig whose camera is the digital twin and whose
+    locator is ``spiralpos.locate``.
+
+    The locator's one per-camera constant, the lattice offset (where this sensor sees the
+    centroid of an LCD pixel's light, design notes section 4), is calibrated first on
+    ``calibration_frames`` twin frames at known random poses, as it would be on a real rig
+    against a reference.
+    """
+    from ..devices.simulators.camera import twin_renderer
+    from ..locator import CameraInfo, locate
+    from ..locator.camera import calibrate_lattice_offset
+    from ..pose import Pose
+
+    pattern, twin = _twin()
+    render = twin_renderer(twin)
+    base = CameraInfo(scale_mm_per_px=mount.scale_mm_per_px)
+    w, h = pattern.screen.width_mm, pattern.screen.height_mm
+    poses = [Pose(float(x), float(y), mount.camera_theta_rad, mount.scale_mm_per_px)
+             for x, y in rng.uniform((0.3 * w, 0.2 * h), (0.7 * w, 0.8 * h), (calibration_frames, 2))]
+    fixes = [locate(render(p, rng), pattern, camera=base) for p in poses]
+    off, sig = calibrate_lattice_offset(fixes, [(p.x_mm, p.y_mm) for p in poses], pattern.screen.pitch_mm)
+    info = CameraInfo(scale_mm_per_px=mount.scale_mm_per_px, lattice_offset_mm=tuple(float(v) for v in off),
+                      lattice_offset_sigma_mm=tuple(float(v) for v in sig))
+
+    def run(frame, prior=None):
+        return locate(frame.image, pattern, camera=info, prior=prior)
+
+    name = (f"spiralpos.locate on twin frames (lattice offset {off[0] * 1e3:+.3f}, "
+            f"{off[1] * 1e3:+.3f} um from {calibration_frames} reference frames)")
+    run.name = name
+    run.camera_info = info
+    return render, run, name
