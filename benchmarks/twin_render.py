@@ -81,6 +81,9 @@ def bench_speed(quick: bool) -> str:
     pat = pattern_preset()
     pose = Pose(30.1, 20.2, 0.3, 0.0052)
     extra = ["", "| paper rig with | render (ms) |", "|---|---|"]
+    tw2 = Twin(pat, screen=base.screen_model, camera=base.camera, sensor=base.sensor, threads=2)
+    tw2.render(pose, rng)
+    extra.append(f"| threads = 2 | {best_time(lambda: tw2.render(pose, rng), 2 if quick else 3) * 1e3:.0f} |")
     for label, cam in (("samples_per_px = 1", CameraModel(samples_per_px=1)),
                        ("samples_per_px = 2 (default)", CameraModel()),
                        ("samples_per_px = 3", CameraModel(samples_per_px=3)),

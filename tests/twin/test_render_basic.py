@@ -66,3 +66,11 @@ def test_beyond_the_screen_edge_is_dark(default_pattern):
     assert outside.sum() > 500 and inside.sum() > 500
     assert np.all(clean[outside] == 3.0)
     assert clean[inside].mean() > 50
+
+
+def test_threads_do_not_change_the_frame(default_pattern):
+    cam = CameraModel(width_px=300, height_px=240)
+    pose = Pose(30.1, 20.2, 0.3, 0.0052)
+    a = Twin(default_pattern, camera=cam).expected(pose)
+    b = Twin(default_pattern, camera=cam, threads=2).expected(pose)
+    np.testing.assert_array_equal(a, b)

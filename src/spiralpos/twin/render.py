@@ -191,7 +191,7 @@ class Twin:
     """
 
     def __init__(self, pattern, screen: ScreenModel | None = None, camera: CameraModel | None = None,
-                 sensor: SensorModel | None = None):
+                 sensor: SensorModel | None = None, *, threads: int = 1):
         self.pattern = pattern
         self.screen = ScreenModel() if screen is None else screen
         self.camera = CameraModel() if camera is None else camera
@@ -200,6 +200,9 @@ class Twin:
                                ("sensor", self.sensor, SensorModel)):
             if not isinstance(obj, cls):
                 raise ConfigError(f"twin.{name}", type(obj).__name__, f"a {cls.__name__}")
+        if not isinstance(threads, (int, np.integer)) or isinstance(threads, bool) or not 1 <= threads <= 64:
+            raise ConfigError("twin.threads", threads, "an integer in 1 .. 64")
+        self.threads = int(threads)
         self._light = self.screen.linear_light(pattern)
         self._padded: dict[int, np.ndarray] = {}
 
@@ -239,7 +242,8 @@ class Twin:
         nodes, weights, _ = cam.quadrature
         out = np.zeros((rows.size, cols.size))
         chunk = max(1, _CHUNK_SAMPLES // max(cols.size, 1))
-        for r0 in range(0, rows.size, chunk):
+
+        def do_chunk(r0: int) -> None:
             rr = rows[r0:r0 + chunk]
             acc = out[r0:r0 + chunk]
             for a, wa in zip(nodes, weights):
@@ -268,6 +272,18 @@ class Twin:
                         inner *= bv
                         tot = inner if tot is None else tot + inner
                     acc += (wa * wb) * tot
+
+        starts = range(0, rows.size, chunk)
+        if self.threads > 1 and len(starts) > 1:
+            # chunks are independent and numpy releases the GIL in its loops and gathers;
+            # the result does not depend on the number of threads
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(self.threads) as ex:
+                list(ex.map(do_chunk, starts))
+        else:
+            for r0 in starts:
+                do_chunk(r0)
         return out
 
     def photons(self, pose: Pose) -> np.ndarray:
