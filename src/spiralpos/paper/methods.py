@@ -27,6 +27,15 @@ refused when |sin angle(u_m, u_n)| = |u_m x u_n| < ``min_sin`` (default 1e-7).  
 delta in a direction moves the intersection by about r delta / sin, so below 1e-7 a
 direction error of 1e-10 rad (what rounding leaves at d = 1e-6 units) would already move the
 centre by 1e-3 r.
+
+Ill-conditioning test: every method also predicts the centre error that the rounding of the
+sample coordinates alone causes (``rounding_bound``: 2^-52 of the coordinates, through the
+tangent directions, through the intersection or J^-1 of system (8)) and refuses the problem
+when it exceeds ``max_rounding_rel`` (default 1e-3) of the distance to the centre.  Method 3
+meets this first: three points 40 d apart fix the centre only through the change of the
+curvature between them.
+
+``tangents=`` (methods 1 and 3) replaces Eq. (3) by given tangent vectors, e.g. exact ones.
 """
 
 from __future__ import annotations
@@ -50,6 +59,7 @@ __all__ = [
     "method2_compensated_slope",
     "method3_general_system",
     "circumcentre",
+    "spiral_start",
 ]
 
 TANGENT_SCHEMES = ("forward", "backward", "central")
