@@ -129,3 +129,28 @@ def test_photon_transfer_per_bayer_channel_with_white_balance(white_pattern, rng
         n = raw.size
         assert abs(raw.mean() - mean) < 4 * np.sqrt(var / n)
         assert abs(raw.var() / var - 1) < 4 * np.sqrt(2 / n) + 0.01
+
+
+def test_crlb_matches_the_scatter_of_a_model_fit_on_a_real_lattice_view(default_pattern, rng):
+    # 8-bit mono frames of the default pattern (lattice and an arm): the bound holds for a
+    # Gauss-Newton fit of (x, y) with the twin as its model; this checks the noise model,
+    # quantisation included, and the Fisher sum on a realistic view
+    twin = Twin(default_pattern, camera=CameraModel(width_px=40, height_px=32))
+    pose = Pose(30.1, 20.2, 0.3, 0.0052)
+    b = crlb(twin, pose, parameters=("x_mm", "y_mm"))
+    h = 0.01 * 0.0052
+    mu0 = twin.expected(pose)
+    gx = (twin.expected(Pose(pose.x_mm + h, pose.y_mm, 0.3, 0.0052)) - twin.expected(Pose(pose.x_mm - h, pose.y_mm, 0.3, 0.0052))) / (2 * h)
+    gy = (twin.expected(Pose(pose.x_mm, pose.y_mm + h, 0.3, 0.0052)) - twin.expected(Pose(pose.x_mm, pose.y_mm - h, 0.3, 0.0052))) / (2 * h)
+    w = 1 / twin.sensor.variance_dn2(twin.photons(pose))
+    G = np.stack([gx.ravel(), gy.ravel()], 1)
+    A = G.T @ (G * w.ravel()[:, None])
+    est = []
+    for _ in range(300):
+        img = twin.render(pose, rng).raw.astype(float)
+        # one weighted Gauss-Newton step from the truth is the efficient linearised estimator
+        est.append(np.linalg.solve(A, G.T @ (w.ravel() * (img - mu0).ravel())))
+    est = np.array(est)
+    assert np.all(np.abs(est.mean(axis=0)) < 4 * np.array([b.sigma["x_mm"], b.sigma["y_mm"]]) / np.sqrt(300))
+    assert est[:, 0].std(ddof=1) / b.sigma["x_mm"] == pytest.approx(1.0, abs=0.15)
+    assert est[:, 1].std(ddof=1) / b.sigma["y_mm"] == pytest.approx(1.0, abs=0.15)

@@ -74,3 +74,21 @@ def test_threads_do_not_change_the_frame(default_pattern):
     a = Twin(default_pattern, camera=cam).expected(pose)
     b = Twin(default_pattern, camera=cam, threads=2).expected(pose)
     np.testing.assert_array_equal(a, b)
+
+
+def test_a_lit_lcd_pixel_appears_where_the_pose_convention_says(rng):
+    from conftest import ArrayPattern
+
+    from spiralpos.pose import screen_to_camera_px
+
+    fb = np.zeros((200, 300), np.uint8)
+    fb[93, 141] = 255  # one lit LCD pixel: centre at ((141 + .5) p, (93 + .5) p)
+    twin = Twin(ArrayPattern(fb), camera=CameraModel(width_px=120, height_px=90),
+                screen=ScreenModel(layout="square", fill_x=0.5, fill_y=0.5, black_level=0.0))
+    for pose in (Pose(141 * P, 93.2 * P, 0.7, 0.0052), Pose(142 * P, 94 * P, -2.5, 0.0047)):
+        ph = twin.photons(pose)
+        rows, cols = np.mgrid[0:90, 0:120]
+        u = float(np.sum(ph * (cols + 0.5)) / ph.sum())
+        v = float(np.sum(ph * (rows + 0.5)) / ph.sum())
+        want = screen_to_camera_px(pose, np.array([(141.5) * P, (93.5) * P]), (90, 120))
+        assert abs(u - want[0]) < 1e-6 and abs(v - want[1]) < 1e-6
