@@ -42,12 +42,15 @@ def png_grey(png: bytes, region=(slice(None), slice(None))) -> np.ndarray:
     return img
 
 
-def open_display(page, url):
+def open_display(page, url, *, wait_for_hint=False):
+    """Load the pattern page; the hint goes by itself after 3 s, or at once on Escape."""
     errors = []
     page.on("pageerror", lambda e: errors.append(str(e)))
     page.goto(url + "/")
     page.wait_for_function("() => document.documentElement.dataset.state !== undefined")
-    page.wait_for_selector("#hint", state="hidden", timeout=10_000)   # the hint fades after 3 s
+    if not wait_for_hint:
+        page.keyboard.press("Escape")
+    page.wait_for_selector("#hint", state="hidden", timeout=10_000)
     return errors
 
 
@@ -58,7 +61,7 @@ def display_state(page) -> dict:
 def test_phone_screen_shows_the_pattern_pixel_for_pixel(browser, server, asset):
     ctx = browser.new_context(viewport={"width": 568, "height": 320}, device_scale_factor=2)
     page = ctx.new_page()
-    errors = open_display(page, server.url)
+    errors = open_display(page, server.url, wait_for_hint=True)
     s = display_state(page)
     assert s["state"] == "exact", s
     assert s["viewport_device_px"] == [1136, 640] and s["image_device_px"] == [1136, 640]

@@ -253,6 +253,7 @@
   document.addEventListener('keydown', (ev) => {
     if (ev.key === 'f') enterFullscreen();
     if (ev.key === 'i') showHint();
+    if (ev.key === 'Escape') { clearTimeout(hintTimer); hint.classList.add('gone'); }
   });
   document.addEventListener('visibilitychange', () => {
     if (document.visibilityState === 'visible') keepAwake();
