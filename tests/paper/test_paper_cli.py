@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -78,3 +79,38 @@ def test_bad_input_one_line_exit_2(args):
     err = p.stderr.strip().splitlines()
     assert len(err) == 1 and "error" in err[0] and "Traceback" not in p.stderr
     assert p.stdout == ""
+
+
+def _write_samples(path, nan_at=None):
+    import numpy as np
+
+    from spiralpos.geometry import LogSpiral
+
+    sp = LogSpiral(a_mm=1.0, b=0.05, centre_mm=(4.0, 4.0))
+    k = math.hypot(1.0, 0.05) / 0.05
+    t = sp.t_at_arc_length(k * math.exp(0.05 * 16.489) + 0.001 * np.arange(-100, 101))
+    pts = sp.point_mm(t)
+    if nan_at is not None:
+        pts[nan_at, 0] = np.nan
+    np.savetxt(path, pts, delimiter=",")
+    return path
+
+
+def test_centre_on_user_points(tmp_path):
+    path = _write_samples(tmp_path / "pts.csv")
+    p = _run("centre", "--points", str(path), "--roi-centre", "2.5", "2.5", "--json")
+    assert p.returncode == 0, p.stderr
+    obj = json.loads(p.stdout)
+    for key, tol in (("o1", 1e-3), ("o3", 1e-4)):
+        res = obj["methods"][key]
+        assert res["success"], res["message"]
+        assert math.dist(res["centre"], (4.0, 4.0)) < tol
+
+
+@pytest.mark.parametrize("extra", [[], ["--roi-centre", "nan", "1"], ["--b", "-1"]])
+def test_centre_bad_input_one_line_exit_2(tmp_path, extra):
+    path = _write_samples(tmp_path / "pts.csv", nan_at=None if extra else 7)
+    p = _run("centre", "--points", str(path), *extra)
+    assert p.returncode == 2
+    err = p.stderr.strip().splitlines()
+    assert len(err) == 1 and "error" in err[0] and "Traceback" not in p.stderr
