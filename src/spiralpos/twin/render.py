@@ -14,8 +14,8 @@ sampling aliases the LCD lattice near axis alignment (design notes, section 4). 
    B likewise along y (Phi the normal CDF, sig = sigma_mm / p).  A and B are tabulated
    once per render on 4096 nodes per pitch and interpolated linearly (error below
    (1/4096)^2 / 8 * max|A''| ~ 2e-7 of the contrast at sig >= 0.05 pitch); the few
-   neighbouring LCD pixels whose blurred openings reach a point are summed (their tails
-   beyond 5.3 sigma, below 1e-7, are dropped).
+   neighbouring LCD pixels whose blurred openings reach a point are summed (Gaussian
+   tails beyond 5.3 sigma, below 1e-7, are dropped).
 2. The camera pixel's area integral of F, at any rotation, by n x n Gauss-Legendre
    nodes per pixel (``CameraModel.samples_per_px``, default 2).  F is smooth (blurred),
    so the rule converges fast: the residual against an 8 x 8 reference is stated in
@@ -47,6 +47,7 @@ FRAME_FORMAT = "spiralpos.frame"
 FRAME_FORMAT_VERSION = 1
 _LUT_NODES = 4096          # nodes per pitch of the tabulated blurred openings
 _TAIL_Z = 5.3              # Gaussian tails beyond this many sigma are dropped (< 1e-7)
+_TAP_CUT = 1e-9            # ... and neighbour taps that never reach this fraction of the peak
 _CHUNK_SAMPLES = 1 << 16   # samples per vectorised chunk (fits the caches)
 
 
@@ -95,7 +96,8 @@ def _profile(openings, sig: float) -> _Profile:
         rows.append(v)
     table = np.array(rows)
     peak = float(np.abs(table).max()) or 1.0
-    keep = np.abs(table).max(axis=1) > 1e-9 * peak
+    # a neighbour cell whose blurred openings never exceed the tail cut is left out
+    keep = np.abs(table).max(axis=1) > _TAP_CUT * peak
     first = int(np.argmax(keep))
     last = len(keep) - int(np.argmax(keep[::-1]))
     dropped = float(np.abs(table[~keep]).max()) if (~keep).any() else 0.0
