@@ -160,23 +160,25 @@ def reproduction_summary(*, trials: int = 20, seed: int = 0) -> str:
     t4 = table4(trials=5 * trials, seed=seed)
     rows = t2["rows"]
 
-    def ratio(k):
-        vals = [r[k] / r[f"paper_{k}"] for r in rows if r[k] == r[k] and r[k] is not None]
+    def ratio(k, sel):
+        vals = [r[k] / r[f"paper_{k}"] for r in sel if r[k] is not None and math.isfinite(r[k])]
         return (min(vals), max(vals)) if vals else (math.nan, math.nan)
 
-    lo1, hi1 = ratio("o1")
-    lo2, hi2 = ratio("o2")
+    large = [r for r in rows if r["d"] >= 5e-4]   # the linear regime of methods 1 and 2
+    lo1, hi1 = ratio("o1", large)
+    lo2, hi2 = ratio("o2", large)
+    lo3, hi3 = ratio("o3", rows[:2])
     fails = {k: sum(r["failures"][k] for r in rows) for k in METHODS}
-    big = rows[0]
+    small = rows[-1]
     r4 = t4["rows"][0]
     return "\n".join([
-        f"Table 2 ({trials} trials x 11 d, Matlab units): ours/paper O1 {lo1:.2f}-{hi1:.2f}, "
-        f"O2 {lo2:.2f}-{hi2:.2f}",
-        f"  d = {big['d']:g}: O1 {big['o1']:.4f} | {big['paper_o1']}, O2 {big['o2']:.4f} | "
-        f"{big['paper_o2']}, O3 {big['o3']:.2e} | {big['paper_o3']:.2e}",
-        f"  O3 falls like b d / 2 (forward-difference tangents): {rows[-1]['o3']:.1e} at "
-        f"d = {rows[-1]['d']:g} against the paper's {rows[-1]['paper_o3']:.1e} (its d^3 fall "
-        "is not reproduced, see docs/paper-reproduction.md)",
+        f"Table 2 ({trials} trials x 11 d, Matlab units), ours / paper for d >= 5e-4: "
+        f"O1 {lo1:.2f}-{hi1:.2f}, O2 {lo2:.2f}-{hi2:.2f}; O3 at d = 0.1, 0.05: {lo3:.2f}-{hi3:.2f}",
+        f"  O1 = d / 2, O3 = b d / 2 down to d = 2e-5 (forward-difference tangents); at "
+        f"d = {small['d']:g}: O1 {small['o1']:.1e} | {small['paper_o1']:.1e}, "
+        f"O3 {small['o3']:.1e} | {small['paper_o3']:.1e}",
+        "  the paper's steep fall of O3 below d = 0.05 is not reproduced "
+        "(docs/paper-reproduction.md)",
         f"Table 4 (d = 0.05 mm, {r4['trials']} trials): method 3 mean {r4['o3'] * 1e3:.3g} um "
         f"(paper {r4['paper_o3'] * 1e3:.3g} um), std {r4['std']['o3'] * 1e3:.3g} um "
         f"(paper {r4['paper_std_o3'] * 1e3:.3g} um)",
