@@ -14,20 +14,20 @@ def _json(capsys):
 
 
 def test_goto_json_on_the_faulty_sim(capsys):
-    assert main(["goto", "40", "20", "--sim", "--faults", "--json"]) == 0
+    assert main(["goto", "40", "20", "--sim", "--faults", "--json", "--locator", "stub"]) == 0
     d = _json(capsys)
     assert d["status"] == "ok" and d["error_um"] <= 0.25
     assert {"x_mm", "y_mm", "iterations", "seconds"} <= set(d)
 
 
 def test_goto_human_output_says_which_locator(capsys):
-    assert main(["goto", "35", "25", "--trace"]) == 0
+    assert main(["goto", "35", "25", "--trace", "--locator", "stub"]) == 0
     out = capsys.readouterr().out
     assert "stub" in out and "iter  0" in out and out.strip().splitlines()[-1].startswith("ok:")
 
 
 @pytest.mark.parametrize("argv, msg", [
-    (["goto", "200", "20"], "soft limits"),
+    (["goto", "200", "20", "--locator", "stub"], "soft limits"),
     (["goto", "nan", "20"], "finite"),
     (["goto", "40", "inf"], "finite"),
     (["goto", "40", "20", "--daq", "Dev1", "--camera", "0"], "--calibration"),
@@ -49,18 +49,18 @@ def test_bad_input_is_one_line_exit_2(argv, msg, capsys, tmp_path):
 
 
 def test_track_prints_one_line_per_frame(capsys):
-    assert main(["track", "--frames", "4"]) == 0
+    assert main(["track", "--frames", "4", "--locator", "stub"]) == 0
     lines = [ln for ln in capsys.readouterr().out.splitlines() if not ln.startswith("#")]
     assert len(lines) == 4 and all(" ok " in ln for ln in lines)
-    assert main(["track", "--frames", "2", "--json"]) == 0
+    assert main(["track", "--frames", "2", "--json", "--locator", "stub"]) == 0
     assert _json(capsys)["status"] == "ok"
 
 
 def test_calibrate_stage_saves_and_goto_uses_it(tmp_path, capsys):
     out = tmp_path / "cal.json"
-    assert main(["calibrate-stage", "--faults", "--out", str(out), "--json"]) == 0
+    assert main(["calibrate-stage", "--faults", "--out", str(out), "--json", "--locator", "stub"]) == 0
     d = _json(capsys)
     assert d["status"] == "ok" and out.exists()
     assert abs(d["axis_angles_rad"][0] - 0.004) < 2e-4
-    assert main(["goto", "30", "30", "--faults", "--calibration", str(out), "--json"]) == 0
+    assert main(["goto", "30", "30", "--faults", "--calibration", str(out), "--json", "--locator", "stub"]) == 0
     assert _json(capsys)["status"] == "ok"

@@ -197,3 +197,28 @@ def test_prior_only_when_the_prediction_is_good_to_a_fraction_of_a_pitch(clean_r
     assert seen[0] is None
     p = seen[1]
     assert p is not None and abs(p.x_mm - 40.002) < 1e-3 and abs(p.y_mm - 20.001) < 1e-3
+
+
+def test_a_locator_that_crashes_stops_the_stage(clean_rig):
+    rig, ctl = clean_rig
+    good = ctl.fixes.locate
+    calls = {"n": 0}
+    stops = {"n": 0}
+    real_stop = rig.stage.stop
+
+    def counting_stop():
+        stops["n"] += 1
+        real_stop()
+
+    rig.stage.stop = counting_stop
+
+    def crashing(frame, prior=None):
+        calls["n"] += 1
+        if calls["n"] > 1:
+            raise IndexError("bug in the locator")
+        return good(frame, prior)
+
+    ctl.fixes.locate = crashing
+    with pytest.raises(IndexError):
+        ctl.move_to(30.0, 30.0)
+    assert stops["n"] == 1

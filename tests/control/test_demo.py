@@ -5,7 +5,7 @@ from spiralpos.control.demo import run_demo
 
 def test_demo_tour(tmp_path):
     calls = []
-    r = run_demo(tmp_path, seed=1, progress=lambda i, n, m: calls.append((i, n, m)))
+    r = run_demo(tmp_path, seed=1, progress=lambda i, n, m: calls.append((i, n, m)), locator="stub")
     assert r.ok and not r.faults
     assert r.plot_path.exists() and r.plot_path.stat().st_size > 10_000
     assert r.json_path.exists()
@@ -14,7 +14,7 @@ def test_demo_tour(tmp_path):
 
 
 def test_demo_faults_shows_the_drift(tmp_path):
-    r = run_demo(tmp_path, faults=True, seed=2)
+    r = run_demo(tmp_path, faults=True, seed=2, locator="stub")
     assert r.ok and r.faults
     s = r.summary
     assert s["absolute_error_um"]["max"] <= s["tolerance_um"]

@@ -28,7 +28,7 @@ def run(args) -> int:
 
     s = open_session(daq=getattr(args, "daq", None), grbl=getattr(args, "grbl", None),
                      camera=args.camera, seed=args.seed, faults=args.faults,
-                     need_calibration=False)
+                     need_calibration=False, locator=args.locator)
     try:
         res = calibrate_stage(s.stage, s.camera, s.locate, move_mm=args.move_mm, repeats=args.repeats)
         if not res.success:

@@ -14,6 +14,9 @@ def add_device_args(p, *, stage: bool = True):
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated rig (default 0)")
     p.add_argument("--faults", action="store_true",
                    help="simulated rig with 5%% missed steps, 3 um backlash, 2%% dropped frames")
+    p.add_argument("--locator", choices=("real", "stub"), default="real",
+                   help="simulated rig: 'real' renders twin frames for spiralpos.locate (about 1 s "
+                        "a frame), 'stub' reads the true pose plus noise (instant); default real")
 
 
 def register(sub):
@@ -41,7 +44,7 @@ def run(args) -> int:
     finite_target(args.x, args.y)  # before any device opens
     s = open_session(daq=getattr(args, "daq", None), grbl=getattr(args, "grbl", None),
                      camera=args.camera, calibration=args.calibration, seed=args.seed,
-                     faults=args.faults)
+                     faults=args.faults, locator=args.locator)
     try:
         ctl = Controller(s.stage, s.camera, s.locate, s.calibration, clock=s.clock,
                          max_iterations=args.max_iterations)

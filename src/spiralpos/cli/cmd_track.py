@@ -23,7 +23,7 @@ def run(args) -> int:
 
     if args.frames is not None and args.frames < 1:
         raise ConfigError("--frames", args.frames, ">= 1")
-    s = open_session(camera=args.camera, seed=args.seed, faults=args.faults,
+    s = open_session(camera=args.camera, seed=args.seed, faults=args.faults, locator=args.locator,
                      daq=None, grbl=None, need_stage=False, need_calibration=False) \
         if args.camera is None else _hardware(args)
     try:

@@ -316,9 +316,21 @@ class Controller:
                                   f">= {step_um / math.sqrt(2):.3f} um (0.71 step of this stage; "
                                   f"a step is {step_um:.3f} um)")
             tol = float(tolerance_um)
-        target = np.array([tx, ty])
         # Cheap check first, from the calibration alone: nothing is grabbed or moved.
         self.target_steps(tx, ty)
+        try:
+            return self._loop(tx, ty, tol)
+        except (ControlError, LimitError):
+            raise  # the stage is stopped already, or never moved
+        except BaseException:
+            # Anything else (a locator bug, a driver fault, Ctrl-C): stop first, then report.
+            try:
+                self.stage.stop()
+            finally:
+                raise
+
+    def _loop(self, tx: float, ty: float, tol: float) -> MoveResult:
+        target = np.array([tx, ty])
 
         t0, w0 = self.clock(), time.perf_counter()
         trace: list[IterationRecord] = []

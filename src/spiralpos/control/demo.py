@@ -64,14 +64,16 @@ def _report(progress, i, n, msg):
         progress(i, n, msg)
 
 
-def _rig(seed, *, missed=0.05):
-    rig = sim_rig(seed, missed_step_probability=missed, backlash_um=3.0, drop_probability=0.02)
+def _rig(seed, locator, *, missed=0.05):
+    rig = sim_rig(seed, missed_step_probability=missed, backlash_um=3.0, drop_probability=0.02,
+                  locator=locator)
     rig.stage.enable()
     rig.camera.open()
     return rig
 
 
-def run_demo(out_dir, *, faults: bool = False, seed: int = 0, progress=None) -> DemoResult:
+def run_demo(out_dir, *, faults: bool = False, seed: int = 0, progress=None,
+             locator: str = "real") -> DemoResult:
     """Run the closed-loop demo on the simulated rig and write ``control-demo*.png``/``.json``.
 
     Parameters
@@ -84,16 +86,23 @@ def run_demo(out_dir, *, faults: bool = False, seed: int = 0, progress=None) -> 
         Seed of the rig (stage, camera, locator noise).
     progress : callable, optional
         ``progress(step, total, message)`` after each stage of the run.
+    locator : {'real', 'stub'}
+        'real': every frame is rendered by the digital twin and located by
+        ``spiralpos.locate`` (about a second per frame: a minute or two per demo);
+        'stub': the truth-based stub on flat frames (a second in all).
     """
+    if locator not in ("real", "stub"):
+        raise ConfigError("demo.locator", locator, "'real' or 'stub'")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise ConfigError("demo.seed", seed, "an integer")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    return (_fault_demo if faults else _tour_demo)(out, int(seed), progress)
+    return (_fault_demo if faults else _tour_demo)(out, int(seed), progress, locator)
 
 
-def _tour_demo(out: Path, seed: int, progress) -> DemoResult:
-    rig = _rig(seed)
+def _tour_demo(out: Path, seed: int, progress, locator) -> DemoResult:
+    rig = _rig(seed, locator)
+    _report(progress, 0, len(_TOUR_FRACTIONS) + 2, f"simulated rig built; locator: {rig.locator_name}")
     n_steps = len(_TOUR_FRACTIONS) + 2
     cal_res = calibrate_stage(rig.stage, rig.camera, rig.locate)
     if not cal_res.success:
@@ -121,7 +130,7 @@ def _tour_demo(out: Path, seed: int, progress) -> DemoResult:
         "frames_dropped": rig.camera.frames_dropped,
         "steps_missed": [int(v) for v in rig.stage.steps_missed],
         "calibration": cal.to_dict(), "true_calibration": rig.true_calibration().to_dict(),
-        "locator": rig.locator_name,
+        "locator": getattr(rig.locate, "name", rig.locator_name),
     }
     plot = out / "control-demo.png"
     _plot_tour(plot, rig, ctl, moves, traces, tol)
@@ -131,7 +140,7 @@ def _tour_demo(out: Path, seed: int, progress) -> DemoResult:
     ax, ay = cal.axis_angles_rad
     lines = (
         f"simulated rig: 50 mm stage, 5 % missed steps, 3 um backlash, 2 % dropped frames; "
-        f"locator: {rig.locator_name}",
+        f"locator: {summary['locator']}",
         f"calibration: axes at {ax * 1e3:.3f} / {ay * 1e3:.3f} mrad (true 4.000), "
         f"{cal.steps_per_mm[0]:.0f} / {cal.steps_per_mm[1]:.0f} effective steps/mm, backlash "
         f"{cal.backlash_mm[0] * 1e3:.2f} / {cal.backlash_mm[1] * 1e3:.2f} um",
@@ -139,16 +148,16 @@ def _tour_demo(out: Path, seed: int, progress) -> DemoResult:
         f"(worst {errs.max():.3f} um), {its.mean():.1f} iterations on average (max {its.max()})",
         f"plot: {plot}",
     )
-    return DemoResult(summary["all_within_tolerance"], False, seed, rig.locator_name, plot, jpath,
+    return DemoResult(summary["all_within_tolerance"], False, seed, summary["locator"], plot, jpath,
                       tuple(moves), summary, lines)
 
 
-def _fault_demo(out: Path, seed: int, progress) -> DemoResult:
+def _fault_demo(out: Path, seed: int, progress, locator) -> DemoResult:
     runs = {}
     n_steps = 2 * len(_TOUR_FRACTIONS)
     done = 0
     for mode in ("dead_reckoning", "absolute"):
-        rig = _rig(seed)  # same seed: the same faults
+        rig = _rig(seed, locator)  # same seed: the same faults
         cal_res = calibrate_stage(rig.stage, rig.camera, rig.locate)
         cal = cal_res.calibration
         ctl = Controller(rig.stage, rig.camera, rig.locate, cal, clock=rig.clock)
@@ -168,7 +177,8 @@ def _fault_demo(out: Path, seed: int, progress) -> DemoResult:
             done += 1
             _report(progress, done, n_steps, f"{mode.replace('_', ' ')} move {i + 1}: true error {err:.3f} um")
         runs[mode] = {"rows": rows, "blocked_steps": [int(v) for v in rig.stage.steps_blocked],
-                      "tolerance_um": default_tolerance_um(cal), "locator": rig.locator_name}
+                      "tolerance_um": default_tolerance_um(cal),
+                      "locator": getattr(rig.locate, "name", rig.locator_name)}
     dr_err = np.array([r["true_error_um"] for r in runs["dead_reckoning"]["rows"]])
     ab_err = np.array([r["true_error_um"] for r in runs["absolute"]["rows"]])
     tol = runs["absolute"]["tolerance_um"]
@@ -191,7 +201,9 @@ def _fault_demo(out: Path, seed: int, progress) -> DemoResult:
     _plot_faults(plot, runs, tol, k)
     jpath = out / "control-demo-faults.json"
     jpath.write_text(json.dumps({"summary": summary, "moves": list(moves)}, indent=1) + "\n")
+    summary["locator"] = runs["absolute"]["locator"]
     lines = (
+        f"locator: {summary['locator']}",
         f"same {len(ab_err)}-move tour, 5 % missed steps, 3 um backlash, 2 % dropped frames, "
         f"power cycle before move {k + 1}",
         f"dead reckoning: worst {dr_err[:k].max():.1f} um before the power cycle, "
@@ -217,8 +229,11 @@ def _plot_tour(path, rig, ctl, moves, traces, tol):
 
     pat = pattern_preset("default")
     img, px = _thumbnail(pat)
-    fig = plt.figure(figsize=(12, 5.2), constrained_layout=True)
-    gs = fig.add_gridspec(1, 2, width_ratios=(1.55, 1))
+    last = rig.camera._last
+    show_frame = last is not None and last.image.shape[0] >= 64
+    fig = plt.figure(figsize=(16 if show_frame else 12, 5.2), constrained_layout=True)
+    gs = fig.add_gridspec(1, 3 if show_frame else 2,
+                          width_ratios=(1.55, 1, 0.9) if show_frame else (1.55, 1))
     ax = fig.add_subplot(gs[0])
     ax.imshow(img, cmap="gray", extent=(0, img.shape[1] * px, img.shape[0] * px, 0), vmin=0, vmax=255)
     box = ctl.reachable_box_mm(0)
@@ -247,6 +262,16 @@ def _plot_tour(path, rig, ctl, moves, traces, tol):
     ax2.set_title("convergence of each move\n(5 % missed steps, 3 um backlash, 2 % dropped frames)",
                   fontsize=10)
     ax2.legend(fontsize=7, ncol=2)
+    if show_frame:
+        ax3 = fig.add_subplot(gs[2])
+        ax3.imshow(last.image, cmap="gray")
+        t = last.truth
+        f = traces[-1]
+        ax3.set_title(f"the camera's last frame (twin, {last.image.shape[1]} x {last.image.shape[0]})\n"
+                      f"fix ({f.x_mm:.5f}, {f.y_mm:.5f}) mm, true error "
+                      f"{moves[-1]['true_error_um']:.3f} um", fontsize=9)
+        ax3.set_xticks([])
+        ax3.set_yticks([])
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

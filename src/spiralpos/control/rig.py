@@ -20,7 +20,7 @@ from ..errors import ConfigError
 from .calibration import StageCalibration
 from .stub import TruthLocator
 
-__all__ = ["SimRig", "sim_rig", "Y_SOFT_LIMIT_MM"]
+__all__ = ["SimRig", "sim_rig", "TwinLocator", "Y_SOFT_LIMIT_MM"]
 
 Y_SOFT_LIMIT_MM = 42.0
 
@@ -89,7 +89,9 @@ def sim_rig(seed: int = 0, *, missed_step_probability: float = 0.0, backlash_um:
                      realtime=realtime)
     mount = mount if mount is not None else Mount()
     if locator == "real" and locate is None:
-        renderer, locate, locator_name = twin_locator(mount, rk)
+        locate = TwinLocator(mount, rk)
+        renderer = locate.render
+        locator_name = "spiralpos.locate on twin frames"
     camera = TwinCamera(stage, mount, rng=rc, renderer=renderer, clock=clock,
                         drop_probability=drop_probability)
     if locate is None:
@@ -112,36 +114,53 @@ def _twin():
     return _TWIN_CACHE["twin"]
 
 
-def twin_locator(mount: Mount, rng: np.random.Generator, *, calibration_frames: int = 4):
-    """(renderer, locate, name) for a rig whose camera is the digital twin and whose
-    locator is ``spiralpos.locate``.
+class TwinLocator:
+    """The digital twin as the rig's camera renderer and ``spiralpos.locate`` as its locator.
 
-    The locator's one per-camera constant, the lattice offset (where this sensor sees the
-    centroid of an LCD pixel's light, design notes section 4), is calibrated first on
-    ``calibration_frames`` twin frames at known random poses, as it would be on a real rig
-    against a reference.
+    Built on first use (the twin and the default pattern take seconds), so that a command
+    that refuses its input does so at once.  The locator's one per-camera constant, the
+    lattice offset (where this sensor sees the centroid of an LCD pixel's light, design
+    notes section 4), is calibrated first on ``calibration_frames`` twin frames at known
+    random poses, as it would be on a real rig against a reference.
     """
-    from ..devices.simulators.camera import twin_renderer
-    from ..locator import CameraInfo, locate
-    from ..locator.camera import calibrate_lattice_offset
-    from ..pose import Pose
 
-    pattern, twin = _twin()
-    render = twin_renderer(twin)
-    base = CameraInfo(scale_mm_per_px=mount.scale_mm_per_px)
-    w, h = pattern.screen.width_mm, pattern.screen.height_mm
-    poses = [Pose(float(x), float(y), mount.camera_theta_rad, mount.scale_mm_per_px)
-             for x, y in rng.uniform((0.3 * w, 0.2 * h), (0.7 * w, 0.8 * h), (calibration_frames, 2))]
-    fixes = [locate(render(p, rng), pattern, camera=base) for p in poses]
-    off, sig = calibrate_lattice_offset(fixes, [(p.x_mm, p.y_mm) for p in poses], pattern.screen.pitch_mm)
-    info = CameraInfo(scale_mm_per_px=mount.scale_mm_per_px, lattice_offset_mm=tuple(float(v) for v in off),
-                      lattice_offset_sigma_mm=tuple(float(v) for v in sig))
+    def __init__(self, mount: Mount, rng: np.random.Generator, *, calibration_frames: int = 4):
+        self.mount = mount
+        self.rng = rng
+        self.calibration_frames = int(calibration_frames)
+        self.camera_info = None
+        self.name = "spiralpos.locate on twin frames"
+        self._render = None
 
-    def run(frame, prior=None):
-        return locate(frame.image, pattern, camera=info, prior=prior)
+    def _build(self):
+        from ..devices.simulators.camera import twin_renderer
+        from ..locator import CameraInfo, locate
+        from ..locator.camera import calibrate_lattice_offset
+        from ..pose import Pose
 
-    name = (f"spiralpos.locate on twin frames (lattice offset {off[0] * 1e3:+.3f}, "
-            f"{off[1] * 1e3:+.3f} um from {calibration_frames} reference frames)")
-    run.name = name
-    run.camera_info = info
-    return render, run, name
+        pattern, twin = _twin()
+        self._pattern, self._locate = pattern, locate
+        self._render = twin_renderer(twin)
+        m = self.mount
+        base = CameraInfo(scale_mm_per_px=m.scale_mm_per_px)
+        w, h = pattern.screen.width_mm, pattern.screen.height_mm
+        xy = self.rng.uniform((0.3 * w, 0.2 * h), (0.7 * w, 0.8 * h), (self.calibration_frames, 2))
+        poses = [Pose(float(x), float(y), m.camera_theta_rad, m.scale_mm_per_px) for x, y in xy]
+        fixes = [locate(self._render(p, self.rng), pattern, camera=base) for p in poses]
+        off, sig = calibrate_lattice_offset(fixes, [(p.x_mm, p.y_mm) for p in poses],
+                                            pattern.screen.pitch_mm)
+        self.camera_info = CameraInfo(scale_mm_per_px=m.scale_mm_per_px,
+                                      lattice_offset_mm=tuple(float(v) for v in off),
+                                      lattice_offset_sigma_mm=tuple(float(v) for v in sig))
+        self.name = (f"spiralpos.locate on twin frames (lattice offset {off[0] * 1e3:+.3f}, "
+                     f"{off[1] * 1e3:+.3f} um, from {self.calibration_frames} reference frames)")
+
+    def render(self, pose, rng):
+        if self._render is None:
+            self._build()
+        return self._render(pose, rng)
+
+    def __call__(self, frame, prior=None):
+        if self._render is None:
+            self._build()
+        return self._locate(frame.image, self._pattern, camera=self.camera_info, prior=prior)

@@ -81,7 +81,7 @@ def real_locator(pattern):
 def open_session(*, sim: bool = True, daq: str | None = None, grbl: str | None = None,
                  camera: str | None = None, calibration: str | None = None, seed: int = 0,
                  faults: bool = False, pattern=None, need_stage: bool = True,
-                 need_calibration: bool = True) -> Session:
+                 need_calibration: bool = True, locator: str = "real") -> Session:
     """Build the stage, camera, locator and calibration a command asked for."""
     chosen = [n for n, v in (("--daq", daq), ("--grbl", grbl)) if v is not None]
     if len(chosen) > 1:
@@ -91,7 +91,7 @@ def open_session(*, sim: bool = True, daq: str | None = None, grbl: str | None =
         from .rig import sim_rig
         if camera is not None:
             raise ConfigError("--camera", camera, "not given with --sim (the twin camera is used)")
-        rig = sim_rig(int(seed), **(SIM_FAULTS if faults else {}))
+        rig = sim_rig(int(seed), locator=locator, **(SIM_FAULTS if faults else {}))
         rig.stage.enable()
         rig.camera.open()
         s = Session(rig.stage, rig.camera, rig.locate, rig.locator_name,
