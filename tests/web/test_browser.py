@@ -170,9 +170,9 @@ def test_monitor_follows_the_simulated_rig(browser, asset):
     """The real chain: simulated stage, twin camera, spiralpos.locate, controller."""
     import numpy as np
 
-    from spiralpos.web.sim_source import SimRigSource
+    from spiralpos.web.rig_source import RigSource
 
-    src = SimRigSource.create(asset.pattern, rng=np.random.default_rng(11))
+    src = RigSource.simulated(asset.pattern, rng=np.random.default_rng(11))
     app = create_app(asset, source=src, options=WebOptions(allow_control=True))
     with ServerThread(app) as srv:
         ctx = browser.new_context(viewport={"width": 1280, "height": 1000})

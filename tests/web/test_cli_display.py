@@ -101,3 +101,33 @@ def test_the_command_serves(tmp_path):
     finally:
         proc.terminate()
         proc.wait(10)
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["display", "--daq", "Dev1"], "--camera"),
+    (["display", "--camera", "0"], "real stage"),
+    (["display", "--grbl", "/dev/null-x", "--monitor", "fake"], "--monitor"),
+    (["display", "--monitor", "fake", "--faults"], "simulated rig"),
+    (["display", "--daq", "Dev1", "--grbl", "/dev/ttyACM0"], None),
+])
+def test_hardware_arguments_are_checked_before_anything_opens(served, capsys, argv, needle):
+    if needle is None:      # argparse: mutually exclusive
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 2
+    else:
+        assert main(argv) == 2
+        assert needle in capsys.readouterr().err
+    assert served == []
+
+
+def test_a_real_stage_without_its_driver_is_one_error_line(served, capsys, tmp_path):
+    from spiralpos.control import StageCalibration
+    import numpy as np
+
+    cal = tmp_path / "cal.json"
+    StageCalibration(np.eye(2) / 4096.0, (19.25, 3.5), (0.0, 0.0)).save(cal)
+    assert main(["display", "--daq", "Dev1", "--camera", str(tmp_path), "--calibration", str(cal)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("spiralpos display: error:") and err.count("\n") == 1
+    assert served == []

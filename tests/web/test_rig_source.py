@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from spiralpos.errors import ConfigError, LimitError
-from spiralpos.web.sim_source import SimRigSource, encode_frame
+from spiralpos.web.rig_source import RigSource, encode_frame
 
 
 def collect(src, n, timeout_s=60.0):
@@ -33,7 +33,7 @@ def collect(src, n, timeout_s=60.0):
 
 @pytest.fixture(scope="module")
 def real_src(default_pattern):
-    return SimRigSource.create(default_pattern, rng=np.random.default_rng(3))
+    return RigSource.simulated(default_pattern, rng=np.random.default_rng(3))
 
 
 def test_real_locator_on_the_twin(real_src, default_pattern):
@@ -52,7 +52,7 @@ def test_real_locator_on_the_twin(real_src, default_pattern):
 
 
 def test_goto_runs_the_closed_loop(default_pattern):
-    src = SimRigSource.create(default_pattern, rng=np.random.default_rng(4), locator="stub")
+    src = RigSource.simulated(default_pattern, rng=np.random.default_rng(4), locator="stub")
     lim = src.describe()["limits_mm"]
     with pytest.raises(LimitError):
         src.goto(lim["x"][1] + 5.0, 20.0)
@@ -68,7 +68,7 @@ def test_goto_runs_the_closed_loop(default_pattern):
 
 
 def test_halt_cancels_a_pending_move(default_pattern):
-    src = SimRigSource.create(default_pattern, rng=np.random.default_rng(5), locator="stub")
+    src = RigSource.simulated(default_pattern, rng=np.random.default_rng(5), locator="stub")
     src.goto(60.0, 40.0)
     src.halt()
     ups = collect(src, 2)
@@ -77,7 +77,7 @@ def test_halt_cancels_a_pending_move(default_pattern):
 
 def test_create_checks_its_locator(default_pattern):
     with pytest.raises(ConfigError):
-        SimRigSource.create(default_pattern, rng=np.random.default_rng(0), locator="magic")
+        RigSource.simulated(default_pattern, rng=np.random.default_rng(0), locator="magic")
 
 
 def test_encode_frame_scales_16_bit():
@@ -86,3 +86,35 @@ def test_encode_frame_scales_16_bit():
     img = (np.arange(64 * 64, dtype=np.uint16).reshape(64, 64) % 4096)
     back = cv2.imdecode(np.frombuffer(encode_frame(img), np.uint8), cv2.IMREAD_GRAYSCALE)
     assert back.shape == (64, 64) and back.max() >= 250
+
+
+def test_a_hardware_session_needs_allow_hardware(default_pattern):
+    """A session of kind 'grbl' (made of simulated devices here) counts as real hardware."""
+    testclient = pytest.importorskip("starlette.testclient", reason="httpx is not installed")
+    from spiralpos.control.rig import sim_rig
+    from spiralpos.control.session import Session
+    from spiralpos.web.app import WebOptions, create_app
+    from spiralpos.web.pattern_asset import pattern_asset_from
+
+    rig = sim_rig(8)
+    rig.stage.enable()
+    rig.camera.open()
+    closed = []
+    session = Session(rig.stage, rig.camera, rig.locate, rig.locator_name, rig.true_calibration(),
+                      rig.clock, "grbl", rig)
+    session.close = lambda: closed.append(True)
+    src = RigSource.from_session(session, default_pattern)
+    assert src.simulated_stage is False and src.describe()["simulated_stage"] is False
+    asset = pattern_asset_from(default_pattern)
+    for allow_hw, code in ((False, 403), (True, 200)):
+        app = create_app(asset, source=src, options=WebOptions(allow_control=True,
+                                                               allow_hardware=allow_hw))
+        with testclient.TestClient(app, base_url="http://127.0.0.1") as c:
+            assert c.post("/api/goto", json={"x_mm": 45.0, "y_mm": 25.0}).status_code == code
+    ups = collect(src, 3)
+    assert closed == [True]                  # the devices are closed when the source stops
+    assert ups[-1].stages[0].simulated is False
+    assert math.hypot(ups[-1].truth["x_mm"] - 45.0, ups[-1].truth["y_mm"] - 25.0) < 2e-3
+    session.calibration = None
+    with pytest.raises(ConfigError):
+        RigSource.from_session(session, default_pattern)

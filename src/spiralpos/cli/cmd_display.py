@@ -11,7 +11,8 @@ def register(sub) -> None:
     p = sub.add_parser(
         "display", help="serve the pattern page (one image pixel per device pixel) and the monitor",
         description="Serve the pattern page (open it on the positioning screen; tap for full "
-                    "screen) at / and the live monitor of the rig at /monitor.")
+                    "screen) at / and the live monitor of the rig at /monitor.  The monitor "
+                    "runs the simulated rig unless a real stage is given (--daq or --grbl).")
     p.add_argument("--pattern", metavar="DIR", default=None,
                    help="directory with pattern.png and pattern.json (default: the built-in "
                         "default pattern for the 1136 x 640 phone screen)")
@@ -19,17 +20,28 @@ def register(sub) -> None:
                    help="address to listen on (default 127.0.0.1: this machine only; "
                         "0.0.0.0 serves a phone on the LAN, with a warning)")
     p.add_argument("--port", type=int, default=8000, help="TCP port (default 8000)")
-    p.add_argument("--monitor", choices=MONITORS, default="sim",
+    p.add_argument("--monitor", choices=MONITORS, default=None,
                    help="live source of the monitor page: sim = the simulated rig (stage, twin "
-                        "camera, locator), fake = a cheap stand-in, none = pattern page only "
-                        "(default sim; it starts when the monitor page is first opened)")
+                        "camera, locator; the default), fake = a cheap stand-in, none = pattern "
+                        "page only.  It starts when the monitor page is first opened")
     p.add_argument("--allow-control", action="store_true",
                    help="offer goto/stop on the monitor page (simulated stages only)")
     p.add_argument("--allow-hardware", action="store_true",
                    help="with --allow-control: let the monitor page move a real stage too")
-    p.add_argument("--faults", action="store_true",
-                   help="with --monitor sim: missed steps, backlash and dropped frames")
-    p.add_argument("--seed", type=int, default=0, help="seed of the simulation's noise (default 0)")
+    sim = p.add_argument_group("simulated rig")
+    sim.add_argument("--locator", choices=("real", "stub"), default="real",
+                     help="real = spiralpos.locate on the twin's frames (default); stub = the "
+                          "true pose plus noise")
+    sim.add_argument("--faults", action="store_true",
+                     help="missed steps, backlash and dropped frames")
+    sim.add_argument("--seed", type=int, default=0, help="seed of the simulation (default 0)")
+    hw = p.add_argument_group("real rig (instead of the simulated one)")
+    g = hw.add_mutually_exclusive_group()
+    g.add_argument("--daq", metavar="DEV", help="NI-DAQmx device driving two L293 bridges")
+    g.add_argument("--grbl", metavar="PORT", help="GRBL controller on a serial port")
+    hw.add_argument("--camera", metavar="SPEC",
+                    help="webcam index, video file, image folder or genicam:FILE.cti")
+    hw.add_argument("--calibration", metavar="FILE", help="stage calibration from calibrate-stage")
     p.set_defaults(func=run)
 
 
@@ -41,15 +53,23 @@ def run(args) -> int:
         raise ConfigError("--port", args.port, "in 0 .. 65535")
     if args.allow_hardware and not args.allow_control:
         raise ConfigError("--allow-hardware", True, "used together with --allow-control")
-    if args.faults and args.monitor != "sim":
-        raise ConfigError("--faults", True, "used with --monitor sim")
+    hardware = args.daq is not None or args.grbl is not None
+    if hardware and args.monitor not in (None, "sim"):
+        raise ConfigError("--monitor", args.monitor, "left out with --daq or --grbl")
+    monitor = args.monitor or "sim"
+    if not hardware and (args.camera is not None or args.calibration is not None):
+        raise ConfigError("--camera/--calibration", args.camera or args.calibration,
+                          "used with a real stage (--daq or --grbl)")
+    if (args.faults or args.locator != "real") and (monitor != "sim" or hardware):
+        raise ConfigError("--faults/--locator", True, "used with the simulated rig")
 
     from ..web.app import LOOPBACK_HOSTS, WebOptions, create_app
     from ..web.pattern_asset import load_pattern_asset
     from ..web.server import serve
 
     asset = load_pattern_asset(args.pattern)
-    source = _make_source(args.monitor, asset.pattern, args.seed, args.faults)
+    source = _hardware_source(args, asset.pattern) if hardware else \
+        _make_source(monitor, asset.pattern, args.seed, args.faults, args.locator)
     options = WebOptions(allow_control=args.allow_control, allow_hardware=args.allow_hardware,
                          allowed_hosts=LOOPBACK_HOSTS if is_loopback(args.host) else ("*",))
     app = create_app(asset, source=source, options=options)
@@ -68,7 +88,7 @@ def run(args) -> int:
     return 0
 
 
-def _make_source(kind: str, pattern, seed: int, faults: bool):
+def _make_source(kind: str, pattern, seed: int, faults: bool, locator: str):
     import numpy as np
 
     if kind == "none":
@@ -77,6 +97,20 @@ def _make_source(kind: str, pattern, seed: int, faults: bool):
         from ..web.fake_source import FakeSource
 
         return FakeSource(pattern, rng=np.random.default_rng(seed))
-    from ..web.sim_source import SimRigSource
+    from ..web.rig_source import RigSource
 
-    return SimRigSource.create(pattern, rng=np.random.default_rng(seed), faults=faults)
+    return RigSource.simulated(pattern, rng=np.random.default_rng(seed), faults=faults,
+                               locator=locator)
+
+
+def _hardware_source(args, pattern):
+    from ..control.session import open_session
+    from ..web.rig_source import RigSource
+
+    session = open_session(sim=False, daq=args.daq, grbl=args.grbl, camera=args.camera,
+                           calibration=args.calibration, pattern=pattern)
+    try:
+        return RigSource.from_session(session, pattern)
+    except BaseException:
+        session.close()
+        raise

@@ -5,7 +5,7 @@
   (:class:`~.source.MonitorSource`, :class:`~.source.MonitorUpdate`) and the
   :class:`~.source.Hub` that fans its updates out to the browsers.
 * :mod:`.fake_source` — a cheap stand-in source (tests, and a demo without the rig).
-* :mod:`.sim_source` — the adapter to the simulated rig (stage, twin camera, locator).
+* :mod:`.rig_source` — the adapter to the simulated rig (stage, twin camera, locator).
 * :mod:`.overlay` — the overlay JSON drawn over the camera frame.
 * :mod:`.app` — the ASGI application (Starlette); :mod:`.server` — running it with uvicorn.
 

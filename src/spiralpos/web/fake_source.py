@@ -4,7 +4,7 @@ Cheap and deterministic (seeded): for the web tests and for trying the monitor p
 without the rig.  The "camera frame" is the pattern's framebuffer resampled through the
 pose (nearest LCD pixel: no optics, no noise), the "fix" is the true pose plus seeded
 noise, and the stage moves at a constant speed.  It is not a model of anything: the
-simulated rig (:mod:`spiralpos.web.sim_source`) is.
+simulated rig (:mod:`spiralpos.web.rig_source`) is.
 """
 
 from __future__ import annotations

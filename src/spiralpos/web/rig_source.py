@@ -1,4 +1,8 @@
-"""The monitor's adapter to the simulated rig: stage, twin camera, locator and controller.
+"""The monitor's adapter to a rig: stage, camera, locator and controller.
+
+:meth:`RigSource.simulated` builds the simulated rig (simulated stage, the twin's camera,
+spiralpos.locate); :meth:`RigSource.from_session` takes the devices that
+:func:`spiralpos.control.session.open_session` opened (real hardware too).
 
 One worker thread owns the rig.  When idle it grabs a frame and locates it (tracking: the
 last fix is the prior); a goto request runs the closed loop
@@ -8,7 +12,8 @@ iteration.  Updates therefore come at the locator's own rate (on the paper's rig
 the twin's full 1280 x 1024 render, about one per second on two cores).
 
 The simulated stage moves at once (not in real time): what the page shows between two
-updates is the controller's next correction, not a carriage in transit.
+updates is the controller's next correction, not a carriage in transit.  A real stage
+moves in real time, and the page shows the fixes the controller takes between moves.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ from ..pose import Pose
 from .overlay import empty_overlay, pose_overlay
 from .source import AxisStatus, FixSummary, MonitorUpdate, StageStatus
 
-__all__ = ["SimRigSource", "encode_frame"]
+__all__ = ["RigSource", "encode_frame"]
 
 
 class _Halted(Exception):
@@ -54,45 +59,56 @@ def _f(obj, name) -> float:
         return math.nan
 
 
-class SimRigSource:
-    """A live source on a :class:`spiralpos.control.rig.SimRig`.
+class RigSource:
+    """A live source on a stage, a camera and a locator.
 
     Parameters
     ----------
-    rig : SimRig
-        Its stage enabled and camera open.
+    stage, camera :
+        A :class:`~spiralpos.devices.abc.Stage` (enabled) and an open
+        :class:`~spiralpos.devices.abc.Camera`.
+    locate : callable
+        ``locate(frame, prior) -> fix``, as the controller takes it.
+    calibration : StageCalibration
+        Stage to screen, for the controller.
     pattern : Pattern
-        The pattern the twin shows (for the overlay).
-    calibration : StageCalibration, optional
-        For the controller; default the rig's exact one.
-    name : str
+        The pattern on the screen (for the overlay).
+    simulated : bool
+        Whether the stage is simulated (control of a real one needs ``--allow-hardware``).
+    clock : callable, optional
+        The rig's clock (simulated time on the twin).
+    locator_name, name : str
         Shown on the page.
+    close : callable, optional
+        Called when the source stops (closes the devices).
     """
 
-    simulated_stage = True
-
-    def __init__(self, rig, pattern: Pattern, *, calibration=None, name: str = "simulated rig"):
+    def __init__(self, stage, camera, locate, calibration, pattern: Pattern, *, simulated: bool,
+                 clock=None, locator_name: str = "locator", name: str = "rig", close=None):
         from ..control import Controller
 
-        self.name = f"{name} · locator: {rig.locator_name}"
-        self._rig = rig
+        self.name = f"{name} · locator: {locator_name}"
+        self.simulated_stage = bool(simulated)
+        self._stage, self._camera = stage, camera
+        self._clock = clock if clock is not None else time.monotonic
+        self._close = close
         self._pattern = pattern
-        self._inner_locate = rig.locate
-        cal = calibration if calibration is not None else rig.true_calibration()
-        self._ctl = Controller(rig.stage, rig.camera, self._locate_and_publish, cal, clock=rig.clock)
+        self._inner_locate = locate
+        self._ctl = Controller(stage, camera, self._locate_and_publish, calibration, clock=self._clock)
         self._publish = None
         self._lock = threading.Lock()
         self._pending: tuple[float, float] | None = None
         self._target_steps: tuple[int, int] | None = None
         self._halt = threading.Event()
         self._last_move = ""
+        self._t0 = time.monotonic()
         box = self._ctl.reachable_box_mm(0)
         self._limits = {"x": [float(box[:, 0].min()), float(box[:, 0].max())],
                         "y": [float(box[:, 1].min()), float(box[:, 1].max())]}
 
     @classmethod
-    def create(cls, pattern: Pattern, *, rng: np.random.Generator, rig: str = "paper",
-               locator: str = "real", faults: bool = False) -> "SimRigSource":
+    def simulated(cls, pattern: Pattern, *, rng: np.random.Generator, rig: str = "paper",
+                  locator: str = "real", faults: bool = False) -> "RigSource":
         """The simulated rig of ``spiralpos demo`` with the twin's camera and a locator.
 
         Parameters
@@ -121,11 +137,24 @@ class SimRigSource:
                     locator_name=getattr(loc, "name", None), **(SIM_FAULTS if faults else {}))
         r.stage.enable()
         r.camera.open()
-        return cls(r, pattern, name=f"simulated rig ({rig} twin{', faults' if faults else ''})")
+        return cls(r.stage, r.camera, r.locate, r.true_calibration(), pattern, simulated=True,
+                   clock=r.clock, locator_name=r.locator_name,
+                   name=f"simulated rig ({rig} twin{', faults' if faults else ''})")
+
+    @classmethod
+    def from_session(cls, session, pattern: Pattern) -> "RigSource":
+        """The devices of a :class:`spiralpos.control.session.Session` (sim or hardware)."""
+        if session.calibration is None:
+            raise ConfigError("--calibration", None, "a file from 'spiralpos calibrate-stage'")
+        return cls(session.stage, session.camera, session.locate, session.calibration, pattern,
+                   simulated=session.kind == "sim", clock=session.clock,
+                   locator_name=session.locator_name,
+                   name="simulated rig" if session.kind == "sim" else f"{session.kind} stage",
+                   close=session.close)
 
     # -- the web side (any thread) ---------------------------------------------------------
     def describe(self) -> dict:
-        return {"name": self.name, "rate_hz": None, "simulated_stage": True,
+        return {"name": self.name, "rate_hz": None, "simulated_stage": self.simulated_stage,
                 "limits_mm": self._limits, "note": "updates at the locator's rate"}
 
     def goto(self, x_mm: float, y_mm: float) -> None:
@@ -139,13 +168,21 @@ class SimRigSource:
         with self._lock:
             self._pending = None
         self._halt.set()
-        self._rig.stage.stop()
+        self._stage.stop()
 
     # -- the worker ---------------------------------------------------------------------------
     def run(self, publish, stop: threading.Event) -> None:
+        self._publish = publish
+        self._t0 = time.monotonic()
+        try:
+            self._loop(stop)
+        finally:
+            if self._close is not None:
+                self._close()
+
+    def _loop(self, stop: threading.Event) -> None:
         from ..control import ControlError, SensingError
 
-        self._publish = publish
         while not stop.is_set():
             with self._lock:
                 target, self._pending = self._pending, None
@@ -154,7 +191,8 @@ class SimRigSource:
                     self._halt.clear()
                     res = self._ctl.move_to(*target)
                     self._last_move = (f"move to ({target[0]:.4f}, {target[1]:.4f}) mm: {res.status}, "
-                                       f"{res.iterations} iterations, {res.error_um:.3f} um from target")
+                                       f"{res.iterations} iteration{'s' if res.iterations != 1 else ''}, "
+                                       f"{res.error_um:.3f} um from target")
                     self._target_steps = None
                     self._ctl.locate_now()           # one more update with the move's outcome
                 else:
@@ -183,7 +221,6 @@ class SimRigSource:
     def _emit(self, frame, fix, elapsed_s: float, *, message: str = "") -> None:
         if self._publish is None:
             return
-        rig = self._rig
         img = frame.image if frame is not None else None
         size = (int(img.shape[1]), int(img.shape[0])) if img is not None else (0, 0)
         ok = fix is not None and getattr(fix, "status", "") == "ok"
@@ -215,14 +252,18 @@ class SimRigSource:
                     "locator total (ms)": dict(diag.timings_ms).get("total", math.nan)})
         elif message:
             summary = FixSummary(success=False, status="no_fix", message=message)
-        details.update({"frame": getattr(frame, "index", None), "sim time (s)": rig.clock.now(),
-                        "frames dropped": rig.camera.frames_dropped,
-                        "steps missed": list(rig.stage.steps_missed)})
+        details["frame"] = getattr(frame, "index", None)
+        if self.simulated_stage:
+            details["sim time (s)"] = self._clock()
+        if hasattr(self._camera, "frames_dropped"):      # simulation only: the faults injected
+            details["frames dropped"] = self._camera.frames_dropped
+        if hasattr(self._stage, "steps_missed"):
+            details["steps missed"] = list(self._stage.steps_missed)
         if self._last_move:
             details["last move"] = self._last_move
         truth = getattr(frame, "truth", None)
         self._publish(MonitorUpdate(
-            t_s=time.monotonic(), frame=encode_frame(img) if img is not None else None,
+            t_s=time.monotonic() - self._t0, frame=encode_frame(img) if img is not None else None,
             frame_mime="image/jpeg", frame_size_px=size, fix=summary, overlay=overlay,
             stages=(self._stage_status(),),
             truth=({"x_mm": truth.x_mm, "y_mm": truth.y_mm, "theta_rad": truth.theta_rad}
@@ -230,7 +271,7 @@ class SimRigSource:
             details=details))
 
     def _stage_status(self) -> StageStatus:
-        st = self._rig.stage
+        st = self._stage
         pos = st.position_steps()
         spm = st.steps_per_mm
         tgt = self._target_steps
@@ -239,9 +280,9 @@ class SimRigSource:
             fault = None
             if not st.enabled:
                 fault = "disabled"
-            elif st.stalled[i]:
-                fault = "stalled"
+            elif getattr(st, "stalled", (False, False))[i]:
+                fault = "stalled (injected)"
             axes.append(AxisStatus(name=ax, position_mm=pos[i] / spm[i],
                                    target_mm=tgt[i] / spm[i] if tgt is not None else None,
                                    moving=bool(st.moving) or tgt is not None, homed=None, fault=fault))
-        return StageStatus("simulated stage (counters)", True, tuple(axes))
+        return StageStatus("stage counters", self.simulated_stage, tuple(axes))

@@ -24,11 +24,13 @@
   }
 
   // --- number formats: mm with micrometre resolution, sigma in micrometres ---
+  // two significant digits for a standard deviation, however small (0.0046 um, 1.2 um)
+  const sig = (v) => Math.abs(v) >= 10 ? v.toFixed(1) : v.toPrecision(2);
   const fin = (v) => typeof v === 'number' && Number.isFinite(v);
   const mm = (v) => fin(v) ? v.toFixed(4) + ' mm' : '\u2013';
-  const um = (v) => fin(v) ? '\u00b1 ' + (v * 1000).toFixed(2) + ' \u00b5m' : '';
+  const um = (v) => fin(v) ? '\u00b1 ' + sig(v * 1000) + ' \u00b5m' : '';
   const deg = (v) => fin(v) ? (v * 180 / Math.PI).toFixed(4) + '\u00b0' : '\u2013';
-  const mdeg = (v) => fin(v) ? '\u00b1 ' + (v * 180 / Math.PI * 1000).toFixed(2) + ' m\u00b0' : '';
+  const mdeg = (v) => fin(v) ? '\u00b1 ' + sig(v * 180 / Math.PI * 1000) + ' m\u00b0' : '';
 
   function badge(el, text, kind) { el.textContent = text; el.className = 'badge ' + (kind || ''); }
 
@@ -67,6 +69,11 @@
     }
     document.body.dataset.seq = String(u.seq);
     if (u.overlay) {
+      // offer a layer switch only for what this overlay has
+      const roles = new Set((u.overlay.items || []).map((it) => it.role));
+      for (const cb of document.querySelectorAll('#layers input')) {
+        cb.parentElement.hidden = !roles.has(cb.dataset.role);
+      }
       overlays.set(u.seq, u.overlay);
       for (const k of overlays.keys()) { if (k < u.seq - 30) overlays.delete(k); }
     }
