@@ -17,10 +17,12 @@ sensor noise (one seeded generator per pose, shared by the rows) and the same LC
   scale (the paper's rig knows them; its methods give only the position).
 
 Peers get their best settings on this rig: unless ``--no-tune``, each pipeline's options
-are chosen on poses of their own seed (not the benchmark's) by availability, then the 95th
-percentile of the position error about its mean (what a one-time offset calibration can
-not remove), then speed.  Times are single-thread (cv2.setNumThreads(1), pupil-apriltags
-nthreads=1) and reported as ratios to one cv2.GaussianBlur 5x5 of the same frame measured
+are chosen on poses of their own seed (not the benchmark's), ranked by the number of fixes
+within 50 um, then within 500 um, then the 95th percentile of the position error about its
+mean (what a one-time offset calibration can not remove; the median error when no fix is
+within 50 um); the fastest setting within 25 % of the best on that figure is used.  Times
+are single-thread (cv2.setNumThreads(1), pupil-apriltags nthreads=1) and reported as
+ratios to one cv2.GaussianBlur 5x5 of the same frame measured
 in the same run.  Results: docs/performance.md section "peers" and docs/img/peers-*.png.
 """
 
@@ -156,7 +158,8 @@ def measure(rows: dict, poses, seed: int, *, repeats: int = 3, progress: bool = 
             dy = (fix.y_mm - pose.y_mm) * 1e3 if ok else math.nan
             dth = math.remainder(fix.theta_rad - pose.theta_rad, 2 * math.pi) if ok and row.has_rotation else math.nan
             rec[name].append({"x": pose.x_mm, "y": pose.y_mm, "ok": ok, "dx_um": dx, "dy_um": dy,
-                              "dtheta_rad": dth, "ms": ms, "blur_ms": blur, "reason": fix.reason})
+                              "dtheta_rad": dth, "ms": ms, "blur_ms": blur, "reason": fix.reason,
+                              "features": getattr(fix, "n_features", -1)})
         if progress and (i + 1) % 10 == 0:
             print(f"  {i + 1}/{len(poses)} poses", file=sys.stderr, flush=True)
     return rec
@@ -171,6 +174,8 @@ def summarise(r: list[dict]) -> dict:
     out = {"n": len(r), "fixes": int(ok.sum()), "availability": float(ok.mean()) if len(r) else math.nan,
            "ms": float(np.median([q["ms"] for q in r])), "ratio": float(np.median(ratio)),
            "blur_ms": float(np.median([q["blur_ms"] for q in r]))}
+    feats = np.array([q.get("features", -1) for q in r])
+    out["features"] = (float(np.median(feats)), int(feats.min())) if len(r) and feats.min() >= 0 else None
     if e.size:
         mx, my = float(dx.mean()), float(dy.mean())
         c = np.hypot(dx - mx, dy - my)
@@ -213,6 +218,7 @@ def tune(twin_kw, n: int, seed: int, screen, camera, scale0) -> tuple[dict, dict
     for name, grid in GRIDS.items():
         row = base[name]
         frames = [row.twin.render(p, np.random.default_rng([seed, i])).image for i, p in enumerate(poses)]
+        blurs = [_blur_ms(f) for f in frames]
         results = []
         for opt in grid:
             if name == "apriltag":
@@ -226,22 +232,37 @@ def tune(twin_kw, n: int, seed: int, screen, camera, scale0) -> tuple[dict, dict
                 run = lambda f, p, loc=loc: loc.locate(f, theta_rad=p.theta_rad,  # noqa: E731
                                                         scale_mm_per_px=p.scale_mm_per_px)
             rec = []
-            for f, p in zip(frames, poses):
-                t0 = time.perf_counter()
-                fx = run(f, p)
-                ms = (time.perf_counter() - t0) * 1e3
+            for f, p, bl in zip(frames, poses, blurs):
+                ms = math.inf
+                for _ in range(2):  # the faster of two runs: other processes share the cores
+                    t0 = time.perf_counter()
+                    fx = run(f, p)
+                    ms = min(ms, (time.perf_counter() - t0) * 1e3)
                 ok = fx.status == "ok"
-                rec.append({"x": p.x_mm, "y": p.y_mm, "ok": ok, "ms": ms, "blur_ms": 1.0, "reason": fx.reason,
+                rec.append({"x": p.x_mm, "y": p.y_mm, "ok": ok, "ms": ms, "blur_ms": bl, "reason": fx.reason,
                             "dx_um": (fx.x_mm - p.x_mm) * 1e3 if ok else math.nan,
                             "dy_um": (fx.y_mm - p.y_mm) * 1e3 if ok else math.nan, "dtheta_rad": math.nan})
             s = summarise(rec)
             # gross errors count against a setting as if they were missing fixes
-            score = (-(s["fixes"] - s["gross"]), s["p95_c"] if math.isfinite(s["p95_c"]) else math.inf, s["ms"])
+            e = np.array([math.hypot(q["dx_um"], q["dy_um"]) for q in rec if q["ok"]])
+            good = int((e <= GROSS_UM).sum())
+            fair = int((e <= 10 * GROSS_UM).sum())
+            if good > 0:  # precision of the good fixes: what a one-time offset calibration leaves
+                third = s["p95_c"]
+            else:  # no good fix (the paper's method): the typical error of the fixes it gives
+                third = float(np.median(e)) if e.size else math.inf
+            score = (-good, -fair, third, s["ms"])
             results.append((score, opt, s))
         results.sort(key=lambda t: t[0])
-        chosen[name] = results[0][1]
-        table[name] = results
-        print(f"  tuned {name}: {results[0][1]}", file=sys.stderr, flush=True)
+        # as a user would: the fastest setting within 25 % of the best precision, among
+        # those with as many good (and fair) fixes as the best
+        top = results[0][0]
+        same = [r for r in results if r[0][:2] == top[:2]]
+        near = [r for r in same if r[0][2] <= 1.25 * top[2]]
+        pick = min(near, key=lambda r: r[2]["ratio"])
+        chosen[name] = pick[1]
+        table[name] = {"ranked": results, "chosen": pick, "fastest": min(same, key=lambda r: r[2]["ratio"])}
+        print(f"  tuned {name}: {pick[1]}", file=sys.stderr, flush=True)
     return chosen, table
 
 
@@ -268,7 +289,7 @@ def table_md(summ: dict, rows: dict, missing: dict) -> str:
     return head + "\n".join(lines) + "\n"
 
 
-def targets_md(summ: dict, missing: dict) -> str:
+def targets_md(summ: dict, missing: dict, tune_table=None) -> str:
     if "spiralpos" in missing:
         return ("Targets (issue 7) not assessed: the spiralpos row was not measured "
                 f"({missing['spiralpos']}).\n")
@@ -290,6 +311,12 @@ def targets_md(summ: dict, missing: dict) -> str:
          f"{sp['ratio']:.1f} vs {summ[fastest]['ratio']:.1f} GaussianBlur 5x5 ({fastest})",
          sp["ratio"] <= summ[fastest]["ratio"]),
     ]
+    if tune_table:
+        fast = {n: tune_table[n]["fastest"] for n in ("apriltag", "charuco") if n in tune_table}
+        fn = min(fast, key=lambda n: fast[n][2]["ratio"])
+        fr = fast[fn][2]["ratio"]
+        rows.append(("... and than the fastest peer setting found in tuning (same good fixes)",
+                     f"{sp['ratio']:.1f} vs {fr:.1f} GaussianBlur 5x5 ({fn}, {_fmt(fast[fn][1])})", sp["ratio"] <= fr))
     out = "| target (issue 7) | measured | met |\n|---|---|---|\n"
     out += "\n".join(f"| {a} | {b} | {'yes' if c else '**no**'} |" for a, b, c in rows)
     return out + "\n"
@@ -435,7 +462,7 @@ def render_md(summ, rows, missing, opts, tune_table, n, args, wall) -> str:
         f"then the median over the frames; one GaussianBlur 5x5 of a frame took {blur:.2f} ms here.",
         "",
         table_md(summ, rows, missing),
-        targets_md(summ, missing),
+        targets_md(summ, missing, tune_table),
         "![error maps](img/peers-error-map.png)",
         "",
         "![error distributions](img/peers-error-cdf.png)",
@@ -448,6 +475,11 @@ def render_md(summ, rows, missing, opts, tune_table, n, args, wall) -> str:
     for name in ROWS:
         if name in rows:
             out.append(f"* {LABELS[name]}: {rows[name].settings}")
+    out += ["", "Detections per frame:", ""]
+    for name, what in (("apriltag", "tags decoded"), ("charuco", "ChArUco corners found")):
+        if name in summ and summ[name]["features"]:
+            med, lo = summ[name]["features"]
+            out.append(f"* {LABELS[name]}: {what} per frame: median {med:g}, fewest {lo}")
     out.append("")
     out.append("Why the frames without a fix had none:")
     out.append("")
@@ -456,11 +488,17 @@ def render_md(summ, rows, missing, opts, tune_table, n, args, wall) -> str:
             out.append(f"* {LABELS[name]}: " + "; ".join(f"{k} ({v})" for k, v in summ[name]["reasons"][:4]))
     if tune_table:
         out += ["", f"Peer settings were chosen on {args.tune_poses} poses of their own seed "
-                "(fixes without gross error, then p95 about the mean, then time); the best three of each:", ""]
-        for name, res in tune_table.items():
-            for score, opt, s in res[:3]:
-                out.append(f"* {name} {_fmt(opt)}: {s['fixes']}/{s['n']} fixes, p95 about the mean "
-                           f"{_um(s['p95_c'])} um, RMS {_um(s['rms'])} um, {s['ms']:.1f} ms")
+                "(ranked by fixes within 50 um, then within 500 um, then the p95 error about the mean of the "
+                "fixes, or their median error when none is within 50 um, then time); the best three of each:", ""]
+        for name, t in tune_table.items():
+            for score, opt, s in t["ranked"][:3]:
+                out.append(f"* {name} {_fmt(opt)}: {s['fixes'] - s['gross']}/{s['n']} good fixes, p95 about "
+                           f"the mean {_um(s['p95_c'])} um, RMS {_um(s['rms'])} um, {s['ms']:.1f} ms "
+                           f"({s['ratio']:.1f} blurs)")
+            c, f = t["chosen"], t["fastest"]
+            out.append(f"* {name}: used {_fmt(c[1])} (the fastest within 25 % of the best precision); "
+                       f"fastest with as many good fixes: {_fmt(f[1])}, {f[2]['ms']:.1f} ms "
+                       f"({f[2]['ratio']:.1f} blurs), p95 about the mean {_um(f[2]['p95_c'])} um")
     out += ["", f"Wall time of this run: {wall / 60:.1f} min."]
     return "\n".join(out) + "\n"
 
