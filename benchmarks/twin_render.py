@@ -375,10 +375,18 @@ def main(argv=None) -> int:
     ap.add_argument("--no-images", action="store_true", help="do not rewrite docs/img/twin-*.png")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
+    import os
+
+    load0 = os.getloadavg()[0]
+    speed = bench_speed(args.quick)
+    load1 = os.getloadavg()[0]
     parts = ["## Digital twin (`benchmarks/twin_render.py`" + (" --quick" if args.quick else "") + ")", "",
              "### Render time", "", "One frame, noise and demosaicing included; best of several runs. The "
              "ratios divide by one OpenCV GaussianBlur of a frame of the same size measured in the same "
-             "process (5 x 5 on uint8, and float64 with the optics' sigma).", "", bench_speed(args.quick), "",
+             "process (5 x 5 on uint8, and float64 with the optics' sigma). "
+             f"Load average during the timing: {load0:.1f} at the start, {load1:.1f} at the end, on "
+             f"{os.cpu_count()} logical cores (a load above the core count slows both sides of the "
+             "ratios, not always equally).", "", speed, "",
              "### Pixel-area integration: residual against 8 x 8 Gauss-Legendre nodes", "",
              "Max |error| / local contrast over a 96 x 72 frame of the default pattern"
              + (" (one view)." if args.quick else " (worst of three views, one axis-aligned)."), "",
