@@ -46,6 +46,16 @@ class CameraInfo:
         screen frame, mm.
     lattice_offset_sigma_mm : (float, float)
         Uncertainty of that calibration, mm (added to the fix's covariance).
+    harmonic_offsets_mm : ((float, float), (float, float))
+        The same for the lattice's 2nd and 3rd harmonics ((x2, x3), (y2, y3)), mm; NaN
+        (null in camera.json) where not calibrated: then that harmonic is not used and
+        the fine position rests on the fundamental alone.
+    lattice_scatter_mm : ((float, float, float), (float, float, float))
+        Pose-to-pose scatter of each harmonic's offset seen in the calibration
+        ((x1, x2, x3), (y1, y2, y3)), mm: a harmonic's systematic floor.  A weak
+        harmonic made of nearly cancelling sub-pixels (the fundamental across RGB
+        stripes) is perturbed by the lines' edges through the optics far more than its
+        noise says; the fusion weighs it by this floor.  NaN: a default floor.
     min_period_px, max_period_px : float
         Lattice search range without a nominal scale.
     name : str
@@ -57,6 +67,10 @@ class CameraInfo:
     colour: str = "auto"
     lattice_offset_mm: tuple[float, float] = (0.0, 0.0)
     lattice_offset_sigma_mm: tuple[float, float] = (0.0, 0.0)
+    harmonic_offsets_mm: tuple[tuple[float, float], tuple[float, float]] = ((math.nan, math.nan),
+                                                                           (math.nan, math.nan))
+    lattice_scatter_mm: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+        (math.nan, math.nan, math.nan), (math.nan, math.nan, math.nan))
     min_period_px: float = 4.0
     max_period_px: float = 40.0
     name: str = ""
@@ -75,8 +89,28 @@ class CameraInfo:
             if len(v) != 2 or not all(isinstance(c, (int, float)) and math.isfinite(c) for c in v):
                 raise ConfigError(f"camera.{f}", v, "two finite numbers")
             object.__setattr__(self, f, (float(v[0]), float(v[1])))
+        try:
+            ho = tuple(tuple(math.nan if v is None else float(v) for v in row) for row in self.harmonic_offsets_mm)
+        except TypeError:
+            raise ConfigError("camera.harmonic_offsets_mm", self.harmonic_offsets_mm,
+                              "((x2, x3), (y2, y3)) numbers or null") from None
+        if len(ho) != 2 or any(len(r) != 2 for r in ho):
+            raise ConfigError("camera.harmonic_offsets_mm", self.harmonic_offsets_mm, "((x2, x3), (y2, y3))")
+        object.__setattr__(self, "harmonic_offsets_mm", ho)
+        try:
+            sc = tuple(tuple(math.nan if v is None else float(v) for v in row) for row in self.lattice_scatter_mm)
+        except TypeError:
+            raise ConfigError("camera.lattice_scatter_mm", self.lattice_scatter_mm,
+                              "((x1, x2, x3), (y1, y2, y3)) numbers or null") from None
+        if len(sc) != 2 or any(len(r) != 3 for r in sc):
+            raise ConfigError("camera.lattice_scatter_mm", self.lattice_scatter_mm, "((x1, x2, x3), (y1, y2, y3))")
+        object.__setattr__(self, "lattice_scatter_mm", sc)
         if not (0 < self.min_period_px < self.max_period_px):
             raise ConfigError("camera.min_period_px", self.min_period_px, f"> 0 and < max_period_px")
+
+    def offsets_mm(self):
+        """Per axis the offsets of harmonics 1, 2, 3: ((x1, x2, x3), (y1, y2, y3))."""
+        return tuple((self.lattice_offset_mm[i],) + tuple(self.harmonic_offsets_mm[i]) for i in range(2))
 
     def period_range_px(self, pitch_mm: float) -> tuple[float, float]:
         """Lattice periods to search, camera px."""
@@ -89,6 +123,8 @@ class CameraInfo:
         d = asdict(self)
         d["lattice_offset_mm"] = list(self.lattice_offset_mm)
         d["lattice_offset_sigma_mm"] = list(self.lattice_offset_sigma_mm)
+        d["harmonic_offsets_mm"] = [[None if math.isnan(v) else v for v in r] for r in self.harmonic_offsets_mm]
+        d["lattice_scatter_mm"] = [[None if math.isnan(v) else v for v in r] for r in self.lattice_scatter_mm]
         return {"format": FORMAT_NAME, "format_version": 1, "camera": d}
 
     def save(self, path) -> Path:
@@ -111,6 +147,9 @@ class CameraInfo:
         for f in ("lattice_offset_mm", "lattice_offset_sigma_mm"):
             if f in kw:
                 kw[f] = tuple(kw[f])
+        for f in ("harmonic_offsets_mm", "lattice_scatter_mm"):
+            if f in kw and isinstance(kw[f], list):
+                kw[f] = tuple(tuple(r) if isinstance(r, list) else r for r in kw[f])
         try:
             return cls(**kw)
         except TypeError as exc:
@@ -154,3 +193,86 @@ def calibrate_lattice_offset(fixes, true_xy_mm, pitch_mm: float):
     d = true - meas
     d = (d + pitch_mm / 2) % pitch_mm - pitch_mm / 2
     return d.mean(axis=0), d.std(axis=0, ddof=1) / math.sqrt(len(ok))
+
+
+def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None) -> CameraInfo:
+    """Calibrate the lattice offsets (all harmonics) from frames at known poses.
+
+    Parameters
+    ----------
+    frames : sequence of ndarray
+        Camera frames of lit, lattice-resolved views.
+    poses : sequence of Pose
+        Their true poses (a reference measurement, or the twin's truth).
+    pattern : Pattern
+    camera : CameraInfo, optional
+        The camera's other settings (kept).
+
+    Returns
+    -------
+    CameraInfo
+        ``camera`` with ``lattice_offset_mm``, ``lattice_offset_sigma_mm`` and
+        ``harmonic_offsets_mm`` set: for every axis and harmonic m the circular mean (period
+        p / m) of the true position minus what the lattice phase alone says.
+    """
+    from dataclasses import replace
+
+    import cv2
+
+    from .frontend import edge_points, extract_plane
+    from .fusion import axis_phases
+    from .lattice import HARMONICS, coarse_lattice, measure_lattice
+
+    cam = camera or CameraInfo()
+    p = pattern.screen.pitch_mm
+    rows = []
+    for frame, pose in zip(frames, poses):
+        plane = extract_plane(np.asarray(frame), cam.colour)
+        pr = cam.period_range_px(p)
+        st = coarse_lattice(plane, period_range_px=pr)
+        if st is None:
+            continue
+        per = 2 * math.pi / st[0]
+        e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
+                        line_width_px=pattern.design.line_width_px * per)
+        wgt = None if e.lit_weight is None else cv2.resize(e.lit_weight, (plane.shape[1], plane.shape[0]))
+        lat = measure_lattice(plane, period_range_px=pr, start=st, weight=wgt)
+        if not lat.success:
+            continue
+        phx, _, phy, _, _ = axis_phases(lat, pose.theta_rad)
+        row = []
+        for ph, true in ((phx, pose.x_mm), (phy, pose.y_mm)):
+            for j, m in enumerate(HARMONICS):
+                per_m = p / m
+                xm = p * (ph[j] / (2 * math.pi) + m / 2.0) / m
+                row.append(((true - xm) % per_m) * 2 * math.pi / per_m)  # angle on the circle
+        rows.append(row)
+    if len(rows) < 2:
+        raise SpiralposError("calibrate_camera: fewer than two frames with a resolved lattice")
+    a = np.array(rows)
+    nh = len(HARMONICS)
+    off = np.zeros((2, nh))
+    sig = np.zeros((2, nh))
+    scat = np.zeros((2, nh))
+    for ax in range(2):
+        for j, m in enumerate(HARMONICS):
+            ang = a[:, ax * nh + j]
+            per_m = p / m
+            keep = np.ones(len(ang), bool)
+            for _ in range(3):  # circular mean with outliers (a failed frame) left out
+                z = np.mean(np.exp(1j * ang[keep]))
+                dev = np.angle(np.exp(1j * (ang - np.angle(z))))
+                mad = 1.4826 * np.median(np.abs(dev[keep])) + 1e-12
+                keep = np.abs(dev) <= 5.0 * mad
+            mean = float(np.angle(z)) % (2 * math.pi) * per_m / (2 * math.pi)
+            mean = (mean + per_m / 2) % per_m - per_m / 2
+            dev = dev[keep] * per_m / (2 * math.pi)
+            sig[ax, j] = float(np.std(dev, ddof=1) / math.sqrt(len(dev))) if len(dev) > 1 else math.inf
+            scat[ax, j] = float(np.std(dev, ddof=1)) if len(dev) > 1 else math.inf
+            off[ax, j] = mean
+    # the fine position rests on the highest calibrated harmonic: its offset's
+    # uncertainty is the one that enters the fix
+    return replace(cam, lattice_offset_mm=(float(off[0, 0]), float(off[1, 0])),
+                   lattice_offset_sigma_mm=(float(sig[0, -1]), float(sig[1, -1])),
+                   harmonic_offsets_mm=((float(off[0, 1]), float(off[0, 2])), (float(off[1, 1]), float(off[1, 2]))),
+                   lattice_scatter_mm=tuple(tuple(float(v) for v in scat[i]) for i in range(2)))

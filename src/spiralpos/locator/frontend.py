@@ -52,7 +52,10 @@ class EdgePoints:
     ink_fraction : float
         Fraction of the view that is ink (lines, marker, off-screen).
     marker_blob : bool
-        True when a big round blob (the central marker) is in view.
+        True when ink much wider than a line (the central marker) is in view.
+    wide : ndarray (n,) bool
+        The point borders ink much wider than a line (the marker, or the dark bezel
+        beyond the screen's edge), not a line: left out of the line-direction search.
     components : int
         Connected ink components kept after small-object removal.
     """
@@ -66,6 +69,8 @@ class EdgePoints:
     ink_fraction: float
     marker_blob: bool
     components: int
+    wide: np.ndarray = None
+    lit_weight: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -130,7 +135,8 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     hd, wd = lp.shape
     lit = float(np.percentile(lp, 97.0))
     ink = float(np.percentile(lp, 2.0))
-    empty = EdgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), lit, ink, d, 0.0, False, 0)
+    empty = EdgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), lit, ink, d, 0.0, False, 0,
+                       np.zeros(0, bool))
     if not (lit - ink > 8.0 * _noise_floor(lp)) or lit - ink <= 0:
         return empty
     thr = 0.5 * (lit + ink)
@@ -148,18 +154,19 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
         if area < min_area:
             continue
         keep[i] = True
-    # a marker blob: ink that survives an erosion wider than the line width
-    if ink_fraction > 0.02:
-        k = int(max(3, round(2.0 * lw_d))) | 1
-        er = cv2.erode(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
-        marker = bool(er.sum() > 0.5 * k * k)
+    # wide ink: what survives an opening twice the line width (marker, bezel)
+    k = int(max(3, round(2.0 * lw_d))) | 1
+    ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    wide_ink = cv2.morphologyEx(mask, cv2.MORPH_OPEN, ker)
+    marker = bool(wide_ink.sum() > 0.5 * k * k)
+    wide_zone = cv2.dilate(wide_ink, np.ones((5, 5), np.uint8)) > 0
     kept = keep[labels]
     # pixels next to a kept component or lit: crossings between them count
     ok = kept | (mask == 0)
 
     gy, gx = np.gradient(lp)
     s = lp - thr
-    pts, nrm, stg = [], [], []
+    pts, nrm, stg, wid = [], [], [], []
     # along rows (u direction) and along columns (v direction)
     for axis in (1, 0):
         a = s[:, :-1] if axis == 1 else s[:-1, :]
@@ -190,18 +197,40 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
         pts.append(np.stack([(uu + 0.5) * d, (vv + 0.5) * d], axis=1))
         nrm.append(np.stack([gxa / g, gya / g], axis=1))
         stg.append(g / d)
+        ri = np.clip(np.round(vv).astype(int), 0, hd - 1)
+        ci = np.clip(np.round(uu).astype(int), 0, wd - 1)
+        wid.append(wide_zone[ri, ci])
     if not pts:
         return empty
     uv = np.concatenate(pts)
     nr = np.concatenate(nrm)
     st = np.concatenate(stg)
+    wd_ = np.concatenate(wid)
     # drop weak crossings (noise wiggles around the threshold)
     strong = st > 0.25 * np.median(st)
-    uv, nr, st = uv[strong], nr[strong], st[strong]
+    uv, nr, st, wd_ = uv[strong], nr[strong], st[strong], wd_[strong]
     if uv.shape[0] > max_points:
         idx = np.linspace(0, uv.shape[0] - 1, max_points).astype(int)
-        uv, nr, st = uv[idx], nr[idx], st[idx]
-    return EdgePoints(uv, nr, st, lit, ink, d, ink_fraction, marker, int(keep.sum()))
+        uv, nr, st, wd_ = uv[idx], nr[idx], st[idx], wd_[idx]
+    return EdgePoints(uv, nr, st, lit, ink, d, ink_fraction, marker, int(keep.sum()), wd_,
+                      lit_weight(lp, lit, ink, period_px / d))
+
+
+def lit_weight(lp: np.ndarray, lit: float, ink: float, period_dec: float) -> np.ndarray:
+    """Smooth weight (decimated) that is 1 well inside lit areas and 0 near any ink.
+
+    The lattice's local phase is exact where the screen is uniformly lit; across a line
+    edge the optics (blur, pixel box, the aperture's spectrum) turn the amplitude step
+    into a small phase excursion, so the lattice sums leave the edges out.
+    """
+    import cv2
+
+    m = (lp > ink + 0.8 * (lit - ink)).astype(np.uint8)
+    k = int(max(3, round(period_dec))) | 1
+    m = cv2.erode(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+    sig = max(0.5 * period_dec, 0.7)
+    kk = 2 * int(math.ceil(3 * sig)) + 1
+    return cv2.GaussianBlur(m.astype(np.float32), (kk, kk), sig)
 
 
 def _noise_floor(img: np.ndarray) -> float:

@@ -1,17 +1,19 @@
 """Coarse plus fine: the absolute pose from the spiral fit and the lattice.
 
-The lattice gives, for each of its two wave vectors, the phase at the frame centre and
-the wave vector itself.  The coarse fit chooses the rotation among theta_lattice + k 90
-degrees; that fixes which wave vector (and sign) belongs to the screen's x axis and
-which to y.  For the screen-x wave vector k_x = (2 pi s / p) (cos theta, -sin theta) the
-image holds cos(k_x . u' + Phi_x) with Phi_x = 2 pi (x - delta_x) / p - pi (pixel centres
-at (j + 1/2) p; delta_x the camera's lattice offset), so
+The lattice gives the square lattice's wave number kappa and direction phi, and for each
+of its two axes the phases Phi_m of the harmonics m = 1, 2, 3 at the frame centre.  The
+coarse fit chooses the rotation among the four that the lattice allows; that fixes which
+lattice axis (and sign) is the screen's x axis and which is y.  For the screen-x wave
+vector k_x = (2 pi s / p)(cos theta, -sin theta) the image holds cos(m k_x . u' + Phi_m),
+and pixel centres at (j + 1/2) p give
 
-    x = p (Phi_x + pi) / (2 pi) + delta_x + n p,
+    x = p (Phi_m / (2 pi) + m / 2) / m + delta_m        (mod p / m),
 
-with the integer n from the coarse x; likewise y with k_y = (2 pi s / p)(sin theta, cos theta).
-Rotation and scale come from both wave vectors, weighted by their variances.  The
-covariance is propagated linearly from the lattice's (phase, k_u, k_v) covariances.
+delta_m being the camera's lattice offset for harmonic m (zero for light that is
+symmetric about the pixel centre; calibrated per camera otherwise, see camera.py).  The
+fundamental's x modulo p gets its integer from the coarse x; each higher harmonic (known
+offset only) then refines it, unwrapped against the estimate so far, weighted by its
+variance.  Rotation and scale come from (kappa, phi); the covariance is propagated.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import numpy as np
 
 from ..geometry import wrap_angle_rad
 
-__all__ = ["FineFix", "fuse", "lattice_candidates"]
+__all__ = ["FineFix", "fuse", "lattice_candidates", "axis_phases"]
 
 
 @dataclass(frozen=True)
@@ -34,71 +36,108 @@ class FineFix:
     scale_mm_per_px: float
     covariance: np.ndarray
     coarse_minus_fine_mm: tuple[float, float]
+    birge: tuple[float, float] = (1.0, 1.0)
 
 
 def lattice_candidates(lattice, pitch_mm: float):
-    """(scale, [theta + k pi/2 for k in 0..3]) from a lattice result."""
-    k = lattice.k_rad_per_px
-    kl = np.hypot(k[:, 0], k[:, 1])
-    scale = pitch_mm * float(kl.mean()) / (2.0 * math.pi)
-    th0 = -math.atan2(k[0, 1], k[0, 0])
-    return scale, [float(wrap_angle_rad(th0 + m * math.pi / 2.0)) for m in range(4)]
+    """(scale, [the four rotations the lattice allows])."""
+    scale = pitch_mm * lattice.kappa_rad_per_px / (2.0 * math.pi)
+    return scale, [float(wrap_angle_rad(-lattice.phi_rad + m * math.pi / 2.0)) for m in range(4)]
 
 
-def _pick(lattice, pred):
-    """Row and sign of the lattice wave vector closest to the predicted direction."""
+def axis_phases(lattice, theta_rad: float):
+    """Harmonic phases and variances of the screen x and y axes for rotation theta.
+
+    Returns (phase_x (M,), var_x (M,), phase_y, var_y, theta_exact).
+    """
     k = lattice.k_rad_per_px
-    dots = k @ pred
-    i = int(np.argmax(np.abs(dots)))
-    return i, (1.0 if dots[i] > 0 else -1.0)
+    c, s = math.cos(theta_rad), math.sin(theta_rad)
+    out = []
+    for pred in (np.array([c, -s]), np.array([s, c])):
+        dots = k @ pred
+        i = int(np.argmax(np.abs(dots)))
+        sg = 1.0 if dots[i] > 0 else -1.0
+        out.append((sg * lattice.phase_rad[i], lattice.phase_var[i], sg * k[i]))
+    kx = out[0][2]
+    theta = -math.atan2(kx[1], kx[0])
+    return out[0][0], out[0][1], out[1][0], out[1][1], float(theta)
+
+
+SYSTEMATIC_FLOOR_MM = 1.0e-6   # per-harmonic bias floor for the strongest harmonic (1 nm)
+
+
+def axis_amplitudes(lattice, theta_rad: float):
+    """Harmonic amplitudes (DN) of the screen x and y axes for rotation theta."""
+    k = lattice.k_rad_per_px
+    c, s = math.cos(theta_rad), math.sin(theta_rad)
+    ix = int(np.argmax(np.abs(k @ np.array([c, -s]))))
+    iy = int(np.argmax(np.abs(k @ np.array([s, c]))))
+    return lattice.amplitude_dn[ix], lattice.amplitude_dn[iy]
+
+
+def _axis_position(phases, variances, amplitudes, coarse_mm, pitch_mm, offsets_mm, harmonics,
+                   scatter_mm=None):
+    """Combine the harmonics of one axis (see the module docstring).
+
+    Each harmonic's variance gets a systematic floor inversely proportional to its
+    amplitude: what perturbs the lattice phase (line edges seen through the optics) does
+    so by about the same amount of |F| in every harmonic, so a weak harmonic (the stripe
+    axis's fundamental) is biased by more.  Harmonics are unwrapped one after another
+    against the estimate so far; the spread of the harmonics about the result (Birge
+    ratio) inflates the variance when they disagree.  Returns (pos, var, birge).
+    """
+    p = pitch_mm
+    m1 = harmonics.index(1)
+    amax = max(a for a in amplitudes if math.isfinite(a)) or 1.0
+
+    def floor(j):
+        if scatter_mm is not None and j < len(scatter_mm) and math.isfinite(scatter_mm[j]):
+            return scatter_mm[j] ** 2
+        return (SYSTEMATIC_FLOOR_MM * (amax / max(amplitudes[j], 1e-6 * amax)) ** 2) ** 2
+
+    pos = p * (phases[m1] / (2 * math.pi) + 0.5) + offsets_mm[0]
+    pos = pos + p * round((coarse_mm - pos) / p)
+    var = (p / (2 * math.pi)) ** 2 * variances[m1] + floor(m1)
+    est = [(pos, var)]
+    for j, m in enumerate(harmonics):
+        if m == 1 or j >= len(offsets_mm) or not math.isfinite(offsets_mm[j]):
+            continue
+        if not (math.isfinite(variances[j]) and math.isfinite(phases[j])):
+            continue
+        per = p / m
+        # unwrapping needs the estimate so far well inside a quarter period
+        if math.sqrt(var) > per / 8.0:
+            continue
+        xm = p * (phases[j] / (2 * math.pi) + m / 2.0) / m + offsets_mm[j]
+        xm = xm + per * round((pos - xm) / per)
+        vm = (per / (2 * math.pi)) ** 2 * variances[j] + floor(j)
+        est.append((xm, vm))
+        w1, w2 = 1.0 / var, 1.0 / vm
+        pos = (w1 * pos + w2 * xm) / (w1 + w2)
+        var = 1.0 / (w1 + w2)
+    birge = 1.0
+    if len(est) > 1:
+        chi2 = sum((x - pos) ** 2 / v for x, v in est)
+        birge = math.sqrt(chi2 / (len(est) - 1))
+    return pos, var * max(1.0, birge) ** 2, birge
 
 
 def fuse(lattice, theta_coarse: float, xy_coarse_mm, pitch_mm: float, *,
-         offset_mm=(0.0, 0.0), offset_sigma_mm=(0.0, 0.0)) -> FineFix:
+         offsets_mm=((0.0,), (0.0,)), offset_sigma_mm=(0.0, 0.0), scatter_mm=(None, None)) -> FineFix:
     """Absolute pose from the lattice and the coarse fix (see the module docstring)."""
-    p = pitch_mm
-    c, s = math.cos(theta_coarse), math.sin(theta_coarse)
-    ix, sx = _pick(lattice, np.array([c, -s]))
-    iy, sy = _pick(lattice, np.array([s, c]))
-    kx = sx * lattice.k_rad_per_px[ix]
-    ky = sy * lattice.k_rad_per_px[iy]
-    phx = sx * lattice.phase_rad[ix]
-    phy = sy * lattice.phase_rad[iy]
-    cov6 = np.zeros((6, 6))
-    cov6[:3, :3] = lattice.cov[ix]
-    cov6[3:, 3:] = lattice.cov[iy]
-    # position modulo the pitch, then the integer from the coarse fix
-    xf = p * (phx + math.pi) / (2 * math.pi) + offset_mm[0]
-    yf = p * (phy + math.pi) / (2 * math.pi) + offset_mm[1]
-    x = xf + p * round((xy_coarse_mm[0] - xf) / p)
-    y = yf + p * round((xy_coarse_mm[1] - yf) / p)
-    # rotation and scale from each wave vector
-    nx2, ny2 = float(kx @ kx), float(ky @ ky)
-    thx = -math.atan2(kx[1], kx[0])
-    thy = math.atan2(ky[0], ky[1])
-    thy = thx + float(wrap_angle_rad(thy - thx))
-    j_thx = np.array([0.0, kx[1] / nx2, -kx[0] / nx2])   # d thx / d(phase, ku, kv)
-    j_thy = np.array([0.0, ky[1] / ny2, -ky[0] / ny2])
-    j_sx = np.array([0.0, kx[0], kx[1]]) * p / (2 * math.pi * math.sqrt(nx2))
-    j_sy = np.array([0.0, ky[0], ky[1]]) * p / (2 * math.pi * math.sqrt(ny2))
-    var_thx = float(j_thx @ cov6[:3, :3] @ j_thx)
-    var_thy = float(j_thy @ cov6[3:, 3:] @ j_thy)
-    wx = 1.0 / max(var_thx, 1e-30)
-    wy = 1.0 / max(var_thy, 1e-30)
-    ax, ay = wx / (wx + wy), wy / (wx + wy)
-    theta = float(wrap_angle_rad(ax * thx + ay * thy))
-    var_sx = float(j_sx @ cov6[:3, :3] @ j_sx)
-    var_sy = float(j_sy @ cov6[3:, 3:] @ j_sy)
-    bx = (1.0 / max(var_sx, 1e-40)) / (1.0 / max(var_sx, 1e-40) + 1.0 / max(var_sy, 1e-40))
-    scale = bx * p * math.sqrt(nx2) / (2 * math.pi) + (1 - bx) * p * math.sqrt(ny2) / (2 * math.pi)
-    # linear propagation to (x, y, theta, s)
-    jac = np.zeros((4, 6))
-    jac[0, 0] = p / (2 * math.pi)
-    jac[1, 3] = p / (2 * math.pi)
-    jac[2, :3], jac[2, 3:] = ax * j_thx, ay * j_thy
-    jac[3, :3], jac[3, 3:] = bx * j_sx, (1 - bx) * j_sy
-    cov = jac @ cov6 @ jac.T
-    cov[0, 0] += offset_sigma_mm[0] ** 2
-    cov[1, 1] += offset_sigma_mm[1] ** 2
-    return FineFix(float(x), float(y), theta, float(scale), cov,
-                   (float(xy_coarse_mm[0] - x), float(xy_coarse_mm[1] - y)))
+    phx, vx, phy, vy, theta = axis_phases(lattice, theta_coarse)
+    hs = lattice.harmonics
+    ax_, ay_ = axis_amplitudes(lattice, theta_coarse)
+    x, var_x, bx = _axis_position(phx, vx, ax_, xy_coarse_mm[0], pitch_mm, offsets_mm[0], hs, scatter_mm[0])
+    y, var_y, by = _axis_position(phy, vy, ay_, xy_coarse_mm[1], pitch_mm, offsets_mm[1], hs, scatter_mm[1])
+    scale = pitch_mm * lattice.kappa_rad_per_px / (2 * math.pi)
+    cov = np.zeros((4, 4))
+    cov[0, 0] = var_x + offset_sigma_mm[0] ** 2
+    cov[1, 1] = var_y + offset_sigma_mm[1] ** 2
+    ck = lattice.cov_kappa_phi
+    js = pitch_mm / (2 * math.pi)
+    cov[2, 2] = ck[1, 1]
+    cov[3, 3] = js ** 2 * ck[0, 0]
+    cov[2, 3] = cov[3, 2] = -js * ck[0, 1]
+    return FineFix(float(x), float(y), float(wrap_angle_rad(theta)), float(scale), cov,
+                   (float(xy_coarse_mm[0] - x), float(xy_coarse_mm[1] - y)), (float(bx), float(by)))

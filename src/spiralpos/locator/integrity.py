@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["check_coarse", "check_agreement", "LIMITS"]
+__all__ = ["check_coarse", "check_agreement", "check_lattice_consistency", "LIMITS"]
 
 LIMITS = {
     "max_spiral_rms_um": 12.0,        # robust RMS of the edge residuals of the coarse fit
@@ -17,7 +17,16 @@ LIMITS = {
     "min_arms": 2,                    # distinct arm windings (or the marker) in view
     "min_ambiguity": 2.0,             # rival solution's cost over the chosen one's
     "max_coarse_fine_pitch": 0.3,     # |coarse - fine| per axis, in LCD pitches (p/2 decides)
+    "max_birge": 8.0,                 # lattice harmonics' disagreement (chi / sqrt dof)
 }
+
+
+def check_lattice_consistency(birge, *, limits=LIMITS) -> str:
+    """The harmonics of each lattice axis must tell the same position."""
+    b = max(birge)
+    if not b <= limits["max_birge"]:
+        return f"lattice harmonics disagree (Birge ratio {b:.1f})"
+    return ""
 
 
 def check_coarse(fit, edges, *, limits=LIMITS) -> str:

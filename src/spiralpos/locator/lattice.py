@@ -256,117 +256,272 @@ def refine_peaks(image: np.ndarray, k0: np.ndarray, *, iterations: int = 4,
     return k, res, it
 
 
-def pixel_noise_dn(image: np.ndarray) -> float:
-    """Per-pixel noise (DN, RMS) from the frame's highest spatial frequencies.
+def _brightest_window(image: np.ndarray, n: int) -> tuple[int, int]:
+    h, w = image.shape
+    best, r0, c0 = -1.0, (h - n) // 2, (w - n) // 2
+    for rr in np.linspace(0, h - n, 3).astype(int):
+        for cc in np.linspace(0, w - n, 3).astype(int):
+            m = float(image[rr:rr + n:4, cc:cc + n:4].mean())
+            if m > best * 1.02:
+                best, r0, c0 = m, int(rr), int(cc)
+    return r0, c0
 
-    The optics blur the scene, so the diagonal 2 x 2 difference
-    I[0,0] - I[0,1] - I[1,0] + I[1,1] holds (nearly) only sensor noise, with variance
-    4 sigma^2 for independent pixels; a median-based estimate ignores the few edges that
-    still leak through.  Sharp (unblurred) frames make it larger: conservative.
+
+def pixel_noise_dn(image: np.ndarray, window_px: int = 128) -> float:
+    """Per-pixel temporal noise (DN, RMS) in the lit part of the frame.
+
+    From the power spectrum of a lit window near the corner of the frequency plane
+    (|f_u|, |f_v| > 0.4 cycles/px), where the optics' blur leaves no scene content (the
+    lattice and its stripes live below 0.3 cycles/px) and white sensor noise is all
+    there is.  The median of |X|^2 of complex Gaussian noise is ln 2 E|X|^2.  A sharp
+    (unblurred) image makes the estimate larger: conservative.
     """
-    img = image[: image.shape[0] // 2 * 2: 1, : image.shape[1] // 2 * 2]
-    sub = img[::8] if img.shape[0] >= 64 else img  # every 4th pair of rows is plenty
-    sub = sub[: sub.shape[0] // 2 * 2]
-    if sub.shape[0] < 2:
-        sub = img
-    d = sub[0::2, 0::2] - sub[0::2, 1::2] - sub[1::2, 0::2] + sub[1::2, 1::2]
-    mad = float(np.median(np.abs(d)))
-    return max(mad / 0.6745 / 2.0, 0.29)  # never below 8-bit quantisation (1 / sqrt 12)
+    h, w = image.shape
+    n = int(min(window_px, h, w))
+    n -= n % 2
+    r0, c0 = _brightest_window(image, n)
+    tile = image[r0:r0 + n, c0:c0 + n].astype(np.float64)
+    hw = _hann(n).astype(np.float64)
+    x = np.fft.fft2((tile - tile.mean()) * hw[:, None] * hw[None, :])
+    f = np.abs(np.fft.fftfreq(n))
+    corner = (f[:, None] > 0.4) & (f[None, :] > 0.4)
+    p_med = float(np.median(np.abs(x[corner]) ** 2))
+    sw2 = float((hw ** 2).sum()) ** 2
+    return max(math.sqrt(p_med / math.log(2.0) / sw2), 0.29)  # >= 8-bit quantisation
+
+
+HARMONICS = (1, 2, 3)
+
+
+def _joint_k(kappa, phi):
+    ea = np.array([math.cos(phi), math.sin(phi)])
+    eb = np.array([-math.sin(phi), math.cos(phi)])
+    return kappa * ea, kappa * eb, ea, eb
+
+
+def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMONICS,
+                 iterations: int = 4, min_rel: float = 0.02):
+    """Newton on P(kappa, phi) = sum over both axes and harmonics m of |F(m k)|^2.
+
+    The square lattice has two parameters only: k_a = kappa (cos phi, sin phi) and k_b
+    = k_a turned by 90 degrees.  Every harmonic of both axes pulls on them, so the stripe
+    direction's weak fundamental is carried by its strong third harmonic and by the other
+    axis.  Harmonics weaker than ``min_rel`` of the strongest are left out (noise only).
+
+    Returns (kappa, phi, sums, hessian, used) where sums[(axis, m)] = (F, dF, d2F) at the
+    solution and used lists the (axis, m) pairs in the objective.
+    """
+    h, w = image.shape
+    hw_u = _hann(w).astype(np.float64)
+    hw_v = _hann(h).astype(np.float64)
+    pairs = [(ax, m) for ax in (0, 1) for m in harmonics]
+    nyq = math.pi * 0.9
+    hp = np.zeros((2, 2))
+    used = pairs
+    res = {}
+    for it in range(iterations + 1):
+        ka, kb, ea, eb = _joint_k(kappa, phi)
+        pairs_ok = [(ax, m) for ax, m in pairs if m * kappa * max(abs(math.cos(phi)), abs(math.sin(phi))) < nyq]
+        kvec = np.array([m * (ka if ax == 0 else kb) for ax, m in pairs_ok])
+        out = _sums(image, kvec, hw_u, hw_v)
+        res = {pm: o for pm, o in zip(pairs_ok, out)}
+        amp = {pm: abs(o[0]) for pm, o in res.items()}
+        top = max(amp.values())
+        used = [pm for pm in pairs_ok if amp[pm] >= min_rel * top or pm[1] == 1]
+        grad = np.zeros(2)
+        hp = np.zeros((2, 2))
+        for ax, m in used:
+            f, g, hh = res[(ax, m)]
+            gk = 2.0 * np.real(np.conj(f) * g)                      # d|F|^2 / dk at m k
+            hk = 2.0 * np.real(np.outer(np.conj(g), g) + np.conj(f) * hh)
+            e1, e2 = (ea, eb) if ax == 0 else (eb, -ea)            # dk/dkappa, dk/dphi / kappa
+            jk = m * np.stack([e1, kappa * e2], axis=1)            # d(m k) / d(kappa, phi)
+            grad += jk.T @ gk
+            hp += jk.T @ hk @ jk
+            # second derivatives of m k in (kappa, phi)
+            hp[0, 1] += m * (gk @ e2)
+            hp[1, 0] += m * (gk @ e2)
+            hp[1, 1] += m * (gk @ (-kappa * e1))
+        if it == iterations:
+            break
+        try:
+            step = -np.linalg.solve(hp, grad)
+        except np.linalg.LinAlgError:
+            break
+        if not np.all(np.isfinite(step)) or np.any(np.linalg.eigvalsh(hp) >= 0):
+            # not yet where P is concave: a quarter-bin step uphill in each parameter
+            q = 0.25 * 2 * math.pi / max(h, w)
+            step = np.array([q * np.sign(grad[0]), q / kappa * np.sign(grad[1])])
+        step[0] = float(np.clip(step[0], -0.5 * 2 * math.pi / max(h, w), 0.5 * 2 * math.pi / max(h, w)))
+        step[1] = float(np.clip(step[1], -0.5 * 2 * math.pi / max(h, w) / kappa, 0.5 * 2 * math.pi / max(h, w) / kappa))
+        kappa += step[0]
+        phi += step[1]
+        if abs(step[0]) < 1e-10 and abs(step[1]) < 1e-10:
+            # one more evaluation at the final point
+            continue
+    return kappa, phi, res, hp, used
+
+
+@dataclass(frozen=True)
+class LatticeFine:
+    """The refined square lattice.
+
+    Attributes
+    ----------
+    success, message
+    kappa_rad_per_px : float
+        |k|, rad per camera pixel (period 2 pi / kappa).
+    phi_rad : float
+        Direction of axis a's wave vector in camera coordinates, in (-pi/4, pi/4].
+    cov_kappa_phi : ndarray (2, 2)
+    phase_rad : ndarray (2, M)
+        arg F(m k) at the frame centre for axis a (row 0) and b (row 1), harmonics m.
+    phase_var : ndarray (2, M)
+        Their variances (inf where a harmonic was not used).
+    amplitude_dn : ndarray (2, M)
+        Amplitude of each harmonic, DN.
+    harmonics : tuple of int
+    contrast, snr : float
+        Fundamental amplitude over mean level; strongest peak over noise (amplitude).
+    noise_dn : float
+        Per-pixel noise estimate.
+    """
+
+    success: bool
+    message: str
+    kappa_rad_per_px: float
+    phi_rad: float
+    cov_kappa_phi: np.ndarray
+    phase_rad: np.ndarray
+    phase_var: np.ndarray
+    amplitude_dn: np.ndarray
+    harmonics: tuple
+    contrast: float
+    snr: float
+    noise_dn: float
+
+    @property
+    def period_px(self) -> float:
+        return 2.0 * math.pi / self.kappa_rad_per_px
+
+    @property
+    def k_rad_per_px(self) -> np.ndarray:
+        ka, kb, _, _ = _joint_k(self.kappa_rad_per_px, self.phi_rad)
+        return np.array([ka, kb])
+
+
+def _fine_failed(message: str, contrast=0.0, snr=0.0) -> LatticeFine:
+    m = len(HARMONICS)
+    return LatticeFine(False, message, math.nan, math.nan, np.full((2, 2), np.nan), np.full((2, m), np.nan),
+                       np.full((2, m), np.inf), np.zeros((2, m)), HARMONICS, contrast, snr, math.nan)
+
+
+def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float] | None:
+    """(kappa, phi) of the square lattice: FFT search, then each peak refined on its own.
+
+    The two fundamentals are refined separately (a window half the frame around the lit
+    FFT window, then the whole frame) and merged into one square lattice, weighted by
+    their heights; the joint refinement with harmonics then starts well inside the
+    main lobe.  None when no peak pair stands out.
+    """
+    found = find_peaks_coarse(image, period_range_px=period_range_px)
+    if found is None:
+        return None
+    k, _, (r0, c0, n) = found
+    h, w = image.shape
+    hh, ww = h // 2, w // 2
+    if min(hh, ww) > n:
+        rs = int(np.clip(r0 + n // 2 - hh // 2, 0, h - hh))
+        cs = int(np.clip(c0 + n // 2 - ww // 2, 0, w - ww))
+        k, _, _ = refine_peaks(np.ascontiguousarray(image[rs:rs + hh, cs:cs + ww]), k, iterations=3)
+    k, res, _ = refine_peaks(image, k, iterations=3)
+    a1, a2 = abs(res[0][0]), abs(res[1][0])
+    kb_turned = np.array([k[1, 1], -k[1, 0]])
+    if np.dot(kb_turned, k[0]) < 0:
+        kb_turned = -kb_turned
+    ka = (a1 ** 2 * k[0] + a2 ** 2 * kb_turned) / (a1 ** 2 + a2 ** 2 + 1e-300)
+    if not np.all(np.isfinite(ka)):
+        return None
+    kappa = float(np.hypot(*ka))
+    phi = math.atan2(ka[1], ka[0])
+    phi = (phi + math.pi / 4) % (math.pi / 2) - math.pi / 4
+    return kappa, phi
 
 
 def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
-                    k_prior: np.ndarray | None = None, iterations: int = 4,
-                    min_snr: float = 8.0, min_contrast: float = 0.01) -> LatticeResult:
-    """Find and refine the two lattice fundamentals of one frame plane.
+                    start: tuple[float, float] | None = None, weight: np.ndarray | None = None,
+                    iterations: int = 4, min_snr: float = 8.0, min_contrast: float = 0.01) -> LatticeFine:
+    """Find and refine the LCD lattice of one frame plane.
 
     Parameters
     ----------
     image : ndarray (H, W) float32
-        One plane of the frame, in DN.
+        One plane of the frame, DN.
     period_range_px : (float, float)
-        Lattice periods to search, camera pixels.
-    k_prior : ndarray (2, 2), optional
-        Wave vectors of the previous frame (tracking): skips the FFT search.
-    iterations : int
-        Maximum Newton iterations.
-    min_snr, min_contrast : float
-        Detection thresholds: peak over noise floor (amplitude ratio), and fundamental
-        amplitude over mean level.
+        Periods to search, camera pixels.
+    start : (kappa, phi), optional
+        Start values (tracking, or from :func:`coarse_lattice`): skips the FFT search.
+    weight : ndarray (H, W) float32, optional
+        Smooth weight in [0, 1] (the lit mask): keeps the line edges, where the lattice's
+        local phase is perturbed by the optics, out of the sums.
     """
     h, w = image.shape
-    if k_prior is None:
-        found = find_peaks_coarse(image, period_range_px=period_range_px)
-        if found is None:
-            return _failed("no lattice peak pair in the spectrum")
-        k0, _, (r0, c0, n) = found
-        # a pass on a window half the frame (around the lit window): capture range
-        hh, ww = h // 2, w // 2
-        if min(hh, ww) > n:
-            rs = int(np.clip(r0 + n // 2 - hh // 2, 0, h - hh))
-            cs = int(np.clip(c0 + n // 2 - ww // 2, 0, w - ww))
-            k0, _, _ = refine_peaks(np.ascontiguousarray(image[rs:rs + hh, cs:cs + ww]), k0, iterations=3)
+    if start is None:
+        st = coarse_lattice(image, period_range_px=period_range_px)
+        if st is None:
+            return _fine_failed("no lattice peak pair in the spectrum")
+        kappa, phi = st
     else:
-        k0 = np.asarray(k_prior, float)
-    k, res, it = refine_peaks(image, k0, iterations=iterations)
-    k_check, _, _ = refine_peaks(image, k, iterations=1)
-    if np.max(np.abs(k_check - k)) > 0.02 * 2 * math.pi / max(h, w):
-        return _failed("lattice refinement did not converge")
-    f = np.array([r[0] for r in res])
-    hw_sum = float(_hann(w).astype(np.float64).sum() * _hann(h).astype(np.float64).sum())
-    amp = 2.0 * np.abs(f) / hw_sum
-    mean_level = float(image.mean()) + 1e-12
-    contrast = float(np.mean(amp) / mean_level)
+        kappa, phi = float(start[0]), float(start[1])
+    img = image if weight is None else image * weight
+    # fundamentals first (wide capture), then every harmonic (sharp peak)
+    kappa, phi, res, hp, used = refine_joint(img, kappa, phi, harmonics=(1,), iterations=2)
+    kappa, phi, res, hp, used = refine_joint(img, kappa, phi, iterations=iterations)
+    if not (math.isfinite(kappa) and math.isfinite(phi)):
+        return _fine_failed("lattice refinement diverged")
     sigma_dn = pixel_noise_dn(image)
     hu, hv = _hann(w).astype(np.float64), _hann(h).astype(np.float64)
-    noise = sigma_dn * math.sqrt(float((hu ** 2).sum() * (hv ** 2).sum()))  # RMS |F| of noise
-    snr = float(np.min(np.abs(f)) / (noise + 1e-30))
-    if not np.all(np.isfinite(k)):
-        return _failed("lattice refinement diverged")
-    kl = np.hypot(k[:, 0], k[:, 1])
-    # a square lattice: equal lengths, perpendicular
-    if abs(kl[0] - kl[1]) > 1e-3 * kl.mean() or abs(np.dot(k[0], k[1])) > 1e-3 * kl[0] * kl[1]:
-        return _failed("lattice peaks are not a square lattice (unequal or not perpendicular)")
+    if weight is not None:
+        # effective sum of squared weights, window times mask
+        sw2 = float(np.einsum("i,ij,j->", hv ** 2, weight[::1, ::1].astype(np.float64) ** 2, hu ** 2))
+        sw1 = float(np.einsum("i,ij,j->", hv, weight.astype(np.float64), hu))
+    else:
+        sw2 = float((hu ** 2).sum() * (hv ** 2).sum())
+        sw1 = float(hu.sum() * hv.sum())
+    noise_f2 = sigma_dn ** 2 * sw2  # E |F_noise|^2
+    m_h = len(HARMONICS)
+    ph = np.full((2, m_h), np.nan)
+    pv = np.full((2, m_h), np.inf)
+    am = np.zeros((2, m_h))
+    for (ax, m), (f, _, _) in res.items():
+        j = HARMONICS.index(m)
+        ph[ax, j] = float(np.angle(f))
+        am[ax, j] = 2.0 * abs(f) / max(sw1, 1e-12)
+        if (ax, m) in used:
+            pv[ax, j] = noise_f2 / (2.0 * abs(f) ** 2 + 1e-300)
+    mean_level = float(np.mean(image)) + 1e-12
+    contrast = float(np.mean(am[:, 0]) / mean_level)
+    snr = float(np.max(np.abs([res[(ax, 1)][0] for ax in (0, 1)])) / math.sqrt(noise_f2 + 1e-300))
+    try:
+        cov = np.linalg.inv(-hp) * noise_f2
+    except np.linalg.LinAlgError:
+        cov = np.full((2, 2), np.inf)
+    if not np.all(np.isfinite(cov)) or np.any(np.diag(cov) <= 0):
+        return _fine_failed("lattice peak is not a maximum", contrast, snr)
     if snr < min_snr or contrast < min_contrast:
-        return _failed(f"lattice too weak (snr {snr:.1f}, contrast {contrast:.4f})")
-    per = 2 * math.pi / kl.mean()
+        return _fine_failed(f"lattice too weak (snr {snr:.1f}, contrast {contrast:.4f})", contrast, snr)
+    per = 2 * math.pi / kappa
     if not (period_range_px[0] * 0.98 <= per <= period_range_px[1] * 1.02):
-        return _failed(f"lattice period {per:.3f} px outside {period_range_px}")
-    # order: row 0 closer to the +u axis, both folded to a canonical sign
-    ks = k.copy()
-    ph = np.angle(f)
-    for i in range(2):
-        if ks[i, 0] < 0 or (ks[i, 0] == 0 and ks[i, 1] < 0):
-            ks[i] = -ks[i]
-            ph[i] = -ph[i]
-    if abs(ks[1, 0]) > abs(ks[0, 0]):
-        ks = ks[::-1].copy()
-        ph = ph[::-1].copy()
-        res = res[::-1]
-    # covariance of (phase at the centre, k_u, k_v), linearised about the optimum.  The
-    # estimator is a W-weighted fit of a constant-amplitude tone to data whose amplitude
-    # is B(u) (dark lines): sandwich cov = M1^-1 M2 M1^-1 with M1 = 1/2 sum W B m m^T and
-    # M2 = sigma^2 / 2 sum W^2 m m^T, m = (1, u', v').  The moments of W B come from F and
-    # its derivatives at the peak; those of W^2 from the window itself.
-    uu = (np.arange(w) + 0.5) - w / 2.0
-    vv = (np.arange(h) + 0.5) - h / 2.0
-    su = [float((hu ** 2 * uu ** j).sum()) for j in range(3)]
-    sv = [float((hv ** 2 * vv ** j).sum()) for j in range(3)]
-    m2 = 0.5 * sigma_dn ** 2 * np.array([[su[0] * sv[0], su[1] * sv[0], su[0] * sv[1]],
-                                         [su[1] * sv[0], su[2] * sv[0], su[1] * sv[1]],
-                                         [su[0] * sv[1], su[1] * sv[1], su[0] * sv[2]]])
-    cov = np.zeros((2, 3, 3))
-    for i, (fi, gi, hi) in enumerate(res):
-        rot = np.exp(-1j * np.angle(fi))
-        s0 = 2.0 * abs(fi)
-        s_u = -2.0 * np.imag(rot * gi[0])
-        s_v = -2.0 * np.imag(rot * gi[1])
-        s_uu = -2.0 * np.real(rot * hi[0, 0])
-        s_uv = -2.0 * np.real(rot * hi[0, 1])
-        s_vv = -2.0 * np.real(rot * hi[1, 1])
-        m1 = 0.5 * np.array([[s0, s_u, s_v], [s_u, s_uu, s_uv], [s_v, s_uv, s_vv]])
-        try:
-            m1i = np.linalg.inv(m1)
-            cov[i] = m1i @ m2 @ m1i
-        except np.linalg.LinAlgError:
-            cov[i] = np.full((3, 3), np.inf)
-    return LatticeResult(True, "", ks, ph, amp, contrast, snr, cov, it)
+        return _fine_failed(f"lattice period {per:.3f} px outside the search range", contrast, snr)
+    # canonical: phi in (-pi/4, pi/4]; turning by 90 degrees swaps the axes (b -> a, a -> -b)
+    while phi > math.pi / 4:
+        phi -= math.pi / 2
+        ph = np.stack([-ph[1], ph[0]])
+        pv = pv[::-1].copy()
+        am = am[::-1].copy()
+    while phi <= -math.pi / 4:
+        phi += math.pi / 2
+        ph = np.stack([ph[1], -ph[0]])
+        pv = pv[::-1].copy()
+        am = am[::-1].copy()
+    return LatticeFine(True, "", float(kappa), float(phi), cov, ph, pv, am, HARMONICS, contrast, snr, sigma_dn)

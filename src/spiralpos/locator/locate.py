@@ -16,8 +16,8 @@ from .camera import CameraInfo, load_camera
 from .fix import Diagnostics, Fix, no_fix
 from .frontend import edge_points, extract_plane
 from .fusion import fuse, lattice_candidates
-from .integrity import check_agreement, check_coarse
-from .lattice import measure_lattice
+from .integrity import check_agreement, check_coarse, check_lattice_consistency
+from .lattice import coarse_lattice, measure_lattice
 from .spiral_fit import fit_spiral
 
 __all__ = ["locate", "METHODS", "check_frame"]
@@ -115,16 +115,45 @@ def locate(frame, pattern, camera: CameraInfo | None = None, prior=None, *,
     t0 = lap("plane", t0)
 
     lat = None
+    start = None
     if method == "production":
-        k_prior = None
         if ppose is not None:
             kk = 2 * math.pi * ppose.scale_mm_per_px / pitch
-            c, s = math.cos(ppose.theta_rad), math.sin(ppose.theta_rad)
-            k_prior = np.array([[kk * c, -kk * s], [kk * s, kk * c]])
-        lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), k_prior=k_prior,
-                              iterations=2 if k_prior is not None else 4)
-        if not lat.success and k_prior is not None:
-            lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch))
+            start = (kk, float(-ppose.theta_rad))
+        else:
+            start = coarse_lattice(plane, period_range_px=camera.period_range_px(pitch))
+        t0 = lap("lattice search", t0)
+    # the front end needs the lattice period only to blur it away: coarse is enough
+    if start is not None:
+        period = 2 * math.pi / start[0]
+    elif camera.scale_mm_per_px is not None:
+        period = pitch / camera.scale_mm_per_px
+    else:
+        return no_fix("LCD lattice not resolved and no nominal scale in the camera info "
+                      "(the spiral-only fix needs it)", method=method,
+                      diagnostics=_diag(None, None, None, times, t_start))
+    scale_guess = pitch / period
+    lw_px = pattern.design.line_width_px * pitch / scale_guess
+    decim = int(np.clip(round(period / 4.0), 1, 8))
+    if lw_px / decim < 3:
+        decim = max(1, int(lw_px // 3))
+    edges = edge_points(plane, decimation=decim, period_px=period, line_width_px=lw_px,
+                        max_points=2500 if ppose is not None else 6000)
+    t0 = lap("front end", t0)
+    if start is not None:
+        weight = None
+        if edges.lit_weight is not None:
+            import cv2
+
+            weight = cv2.resize(edges.lit_weight, (plane.shape[1], plane.shape[0]),
+                                interpolation=cv2.INTER_LINEAR)
+        lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=start,
+                              weight=weight, iterations=2 if ppose is not None else 4)
+        if not lat.success and ppose is not None:
+            st2 = coarse_lattice(plane, period_range_px=camera.period_range_px(pitch))
+            if st2 is not None:
+                lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=st2,
+                                      weight=weight)
         t0 = lap("lattice", t0)
 
     if lat is not None and lat.success:
@@ -136,18 +165,10 @@ def locate(frame, pattern, camera: CameraInfo | None = None, prior=None, *,
         if camera.scale_mm_per_px is None:
             reason = "LCD lattice not resolved" if lat is not None else "spiral-only fix"
             return no_fix(f"{reason} and no nominal scale in the camera info (spiral-only fix needs it)",
-                          method=method, diagnostics=_diag(lat, None, None, times, t_start))
+                          method=method, diagnostics=_diag(lat, edges, None, times, t_start))
         scale = camera.scale_mm_per_px
         thetas = None if ppose is None else [ppose.theta_rad]
         fit_theta = True
-    period = pitch / scale
-    lw_px = pattern.design.line_width_px * pitch / scale
-    decim = int(np.clip(round(period / 4.0), 1, 8))
-    if lw_px / decim < 3:
-        decim = max(1, int(lw_px // 3))
-    edges = edge_points(plane, decimation=decim, period_px=period, line_width_px=lw_px,
-                        max_points=2500 if ppose is not None else 6000)
-    t0 = lap("front end", t0)
     fit = fit_spiral(pattern, edges, plane.shape, thetas=thetas, scale=scale, fit_theta=fit_theta,
                      prior_xy=None if ppose is None else (ppose.x_mm, ppose.y_mm))
     t0 = lap("spiral fit", t0)
@@ -157,10 +178,11 @@ def locate(frame, pattern, camera: CameraInfo | None = None, prior=None, *,
 
     if lat is not None and lat.success:
         fine = fuse(lat, fit.theta_rad, (fit.x_mm, fit.y_mm), pitch,
-                    offset_mm=camera.lattice_offset_mm, offset_sigma_mm=camera.lattice_offset_sigma_mm)
+                    offsets_mm=camera.offsets_mm(), offset_sigma_mm=camera.lattice_offset_sigma_mm,
+                    scatter_mm=camera.lattice_scatter_mm)
         t0 = lap("fusion", t0)
         diag = _diag(lat, edges, fit, times, t_start, fine.coarse_minus_fine_mm)
-        bad = check_agreement(fine.coarse_minus_fine_mm, pitch)
+        bad = check_agreement(fine.coarse_minus_fine_mm, pitch) or check_lattice_consistency(fine.birge)
         if bad:
             return no_fix(bad, method=method, diagnostics=diag)
         return Fix("ok", "", fine.x_mm, fine.y_mm, fine.theta_rad, fine.scale_mm_per_px, fine.covariance,

@@ -245,10 +245,12 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
     du = uv_px[:, 0] - w / 2.0
     dv = uv_px[:, 1] - h / 2.0
     p = np.array([x0, y0, theta, width_mm], float)
-    free = [0, 1] + ([2] if fit_theta else []) + [3]
+    pose_free = [0, 1] + ([2] if fit_theta else [])
+    free = pose_free
     tau = None if tau_um is None else tau_um * 1e-3
     e = None
-    for it in range(iterations):
+    settled = False
+    for it in range(iterations + 4):
         c, s = math.cos(p[2]), math.sin(p[2])
         ox = scale * (c * du - s * dv)
         oy = scale * (s * du + c * dv)
@@ -261,10 +263,12 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
         jac[:, 3] = np.where(kind == 2, 0.0, -0.5)
         mad = 1.4826 * np.median(np.abs(e - np.median(e)))
         t = max(mad, 0.5e-3) if tau is None else tau
-        if it == 0:
-            t = max(t, 0.02)
+        if not settled:
+            t = max(t, 0.01)  # wide until the position has settled: robust pull-in
         wgt = 1.0 / (1.0 + (e / (2.0 * t)) ** 2)
         wgt = np.where(np.abs(e) > 0.5 * width_mm + 0.1, 0.0, wgt)
+        # the line width is held until the pose has settled (else it runs away)
+        free = pose_free + ([3] if settled else [])
         jf = jac[:, free]
         a = (jf * wgt[:, None]).T @ jf
         bvec = (jf * wgt[:, None]).T @ e
@@ -277,8 +281,14 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
         p[free] += step
         if not (0.2 * width_mm < p[3] < 3.0 * width_mm):
             return _failed("spiral fit diverged (line width)", theta, scale, len(e))
-        if np.max(np.abs(step[:2])) < 1e-7:
+        small = np.max(np.abs(step[:2])) < (2e-3 if not settled else 1e-7)
+        if small and settled:
             break
+        if small or it >= iterations // 2 + 2:
+            settled = True
+        if it >= iterations + 2:
+            break
+    free = pose_free + [3]
     # final statistics at the solution
     c, s = math.cos(p[2]), math.sin(p[2])
     ox = scale * (c * du - s * dv)
@@ -358,17 +368,18 @@ def find_centre_px(pattern, edges, scale, *, n_probe: int = 240):
     des = pattern.design
     n_lcm = _arm_lcm(des)
     wpx = des.line_width_px * pattern.screen.pitch_mm / scale
-    q = edges.uv_px - 0.5 * wpx * edges.normal  # centre-line points: half a width into the ink
-    idx = np.linspace(0, edges.n - 1, min(n_probe, edges.n)).astype(int)
-    qq, ww = q[idx], edges.strength[idx]
-    h2 = np.array([0.5 * edges.decimation, 0.5 * edges.decimation])  # unused: keep shapes clear
-    del h2
-    rc = ray_centre_px(edges.uv_px, edges.normal, edges.strength, des.b)
+    is_line = ~edges.wide
+    if is_line.sum() < 20:
+        return None
+    uvl, nrl, stl = edges.uv_px[is_line], edges.normal[is_line], edges.strength[is_line]
+    q = uvl - 0.5 * wpx * nrl  # centre-line points: half a width into the ink
+    idx = np.linspace(0, len(q) - 1, min(n_probe, len(q))).astype(int)
+    qq, ww = q[idx], stl[idx]
+    rc = ray_centre_px(uvl, nrl, stl, des.b)
     if rc is None:
         return None
     cen_rays, _ = rc
-    c0 = np.mean(edges.uv_px, axis=0)
-    ref = np.array(edges.frame_centre_px) if hasattr(edges, "frame_centre_px") else c0
+    ref = np.mean(uvl, axis=0)
     vec = cen_rays - ref
     dist = float(np.hypot(*vec))
     rmin = des.marker_radius_mm + des.line_width_px * pattern.screen.pitch_mm
