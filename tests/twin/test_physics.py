@@ -154,3 +154,17 @@ def test_crlb_matches_the_scatter_of_a_model_fit_on_a_real_lattice_view(default_
     assert np.all(np.abs(est.mean(axis=0)) < 4 * np.array([b.sigma["x_mm"], b.sigma["y_mm"]]) / np.sqrt(300))
     assert est[:, 0].std(ddof=1) / b.sigma["x_mm"] == pytest.approx(1.0, abs=0.15)
     assert est[:, 1].std(ddof=1) / b.sigma["y_mm"] == pytest.approx(1.0, abs=0.15)
+
+
+def test_photometric_nuisance_parameters_only_widen_the_bound(default_pattern):
+    twin = Twin(default_pattern, camera=CameraModel(width_px=64, height_px=48))
+    pose = Pose(30.1, 20.2, 0.3, 0.0052)
+    a = crlb(twin, pose)
+    b = crlb(twin, pose, parameters=("x_mm", "y_mm", "theta_rad", "brightness", "offset_dn"))
+    assert b.status == "ok" and b.fisher.shape == (5, 5)
+    for p in ("x_mm", "y_mm", "theta_rad"):
+        assert a.sigma[p] <= b.sigma[p] * (1 + 1e-9)
+        assert b.sigma[p] < 1.05 * a.sigma[p]  # the lattice view decouples pose from photometry
+    # the offset's bound is that of a mean over the pixels
+    var = twin.sensor.variance_dn2(twin.photons(pose))
+    assert b.sigma["offset_dn"] >= 1 / np.sqrt(np.sum(1 / var)) * (1 - 1e-9)

@@ -25,9 +25,12 @@ import numpy as np
 from ..errors import ConfigError
 from ..pose import Pose
 
-__all__ = ["crlb", "CRLBResult", "POSE_PARAMETERS"]
+__all__ = ["crlb", "CRLBResult", "POSE_PARAMETERS", "NUISANCE_PARAMETERS"]
 
 POSE_PARAMETERS = ("x_mm", "y_mm", "theta_rad", "scale_mm_per_px")
+# photometric nuisance parameters an estimator may have to fit too: a relative exposure
+# factor (1 = the twin's exposure) and the frame's dark offset, DN
+NUISANCE_PARAMETERS = ("brightness", "offset_dn")
 
 
 @dataclass(frozen=True)
@@ -97,8 +100,11 @@ def crlb(twin, pose: Pose, *, parameters=("x_mm", "y_mm", "theta_rad"), steps: d
     pose : Pose
         The true pose.
     parameters : sequence of str
-        Any of ``x_mm``, ``y_mm``, ``theta_rad``, ``scale_mm_per_px``.  Note that the
-        spiral alone can not tell scale from rotation; the LCD lattice in the frame can.
+        Any of ``x_mm``, ``y_mm``, ``theta_rad``, ``scale_mm_per_px``, and the photometric
+        nuisance parameters ``brightness`` (relative exposure, unitless) and ``offset_dn``
+        (the dark offset, DN): an estimator that must fit those too can do no better than
+        the bound computed with them.  Note that the spiral alone can not tell scale from
+        rotation; the LCD lattice in the frame can.
     steps : dict, optional
         Finite-difference step per parameter (defaults: :func:`default_steps`).
 
@@ -109,21 +115,32 @@ def crlb(twin, pose: Pose, *, parameters=("x_mm", "y_mm", "theta_rad"), steps: d
     if not isinstance(pose, Pose):
         raise ConfigError("pose", type(pose).__name__, "a spiralpos.pose.Pose")
     params = tuple(parameters)
-    if not params or len(set(params)) != len(params) or any(p not in POSE_PARAMETERS for p in params):
-        raise ConfigError("parameters", parameters, f"distinct names from {', '.join(POSE_PARAMETERS)}")
+    known = POSE_PARAMETERS + NUISANCE_PARAMETERS
+    if not params or len(set(params)) != len(params) or any(p not in known for p in params):
+        raise ConfigError("parameters", parameters, f"distinct names from {', '.join(known)}")
     st = default_steps(twin, pose)
     if steps:
         for k, v in steps.items():
             if k not in POSE_PARAMETERS or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"steps[{k!r}]", v, "a finite step > 0 for a pose parameter")
         st.update(steps)
-    var = twin.sensor.variance_dn2(twin.photons(pose)).ravel()
+    sen = twin.sensor
+    photons = twin.photons(pose)
+    var = sen.variance_dn2(photons).ravel()
     grads = []
     for p in params:
-        h = st[p]
-        up = twin.expected(replace(pose, **{p: getattr(pose, p) + h}))
-        dn = twin.expected(replace(pose, **{p: getattr(pose, p) - h}))
-        grads.append(((up - dn) / (2.0 * h)).ravel())
+        if p == "brightness":
+            h = 1e-4
+            g = (sen.expected_dn(photons * (1 + h)) - sen.expected_dn(photons * (1 - h))) / (2 * h)
+        elif p == "offset_dn":
+            mu = sen.expected_dn(photons)
+            g = ((mu > 0) & (mu < sen.max_dn)).astype(float)  # clipped pixels do not move
+        else:
+            h = st[p]
+            up = twin.expected(replace(pose, **{p: getattr(pose, p) + h}))
+            dn = twin.expected(replace(pose, **{p: getattr(pose, p) - h}))
+            g = (up - dn) / (2.0 * h)
+        grads.append(np.asarray(g, float).ravel())
     g = np.array(grads)
     fisher = (g / var) @ g.T
     n = len(params)
@@ -143,4 +160,4 @@ def crlb(twin, pose: Pose, *, parameters=("x_mm", "y_mm", "theta_rad"), steps: d
         sig = np.full(n, np.inf)
     return CRLBResult(status=status, message=message, parameters=params,
                       sigma={p: float(s) for p, s in zip(params, sig)}, fisher=fisher,
-                      covariance=cov, pose=pose, steps={p: st[p] for p in params})
+                      covariance=cov, pose=pose, steps={p: st[p] for p in params if p in st})
