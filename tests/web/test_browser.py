@@ -172,7 +172,7 @@ def test_monitor_follows_the_simulated_rig(browser, asset):
 
     from spiralpos.web.rig_source import RigSource
 
-    src = RigSource.simulated(asset.pattern, rng=np.random.default_rng(11))
+    src = RigSource.simulated(asset.pattern, rng=np.random.default_rng(11), calibration_frames=2)
     app = create_app(asset, source=src, options=WebOptions(allow_control=True))
     with ServerThread(app) as srv:
         ctx = browser.new_context(viewport={"width": 1280, "height": 1000})
@@ -194,5 +194,7 @@ def test_monitor_follows_the_simulated_rig(browser, asset):
         assert "spiralpos.locate" in page.locator("#source-name").inner_text()
         assert page.locator("#truth").is_visible()
         assert "arms used" in page.locator("#details").inner_text()
+        err_um = float(page.locator("#err-x").inner_text().split()[0])
+        assert abs(err_um) < 1.0
         ctx.close()
     assert errors == []

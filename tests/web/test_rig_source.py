@@ -33,15 +33,19 @@ def collect(src, n, timeout_s=60.0):
 
 @pytest.fixture(scope="module")
 def real_src(default_pattern):
-    return RigSource.simulated(default_pattern, rng=np.random.default_rng(3))
+    return RigSource.simulated(default_pattern, rng=np.random.default_rng(3), calibration_frames=2)
 
 
 def test_real_locator_on_the_twin(real_src, default_pattern):
-    u = collect(real_src, 2)[-1]
+    ups = collect(real_src, 3)
+    first, u = ups[0], ups[-1]
+    assert first.fix.status == "no_fix" and "calibrating" in first.fix.message and first.frame is None
     assert u.fix.success and u.frame_size_px == (1280, 1024)
     assert u.frame[:2] == b"\xff\xd8"      # JPEG
-    # the fix is near the truth the twin rendered (the locator's accuracy is tested elsewhere)
-    assert math.hypot(u.fix.x_mm - u.truth["x_mm"], u.fix.y_mm - u.truth["y_mm"]) < 0.05
+    # With the lattice offset calibrated on the twin the fix is on the truth to well within
+    # a micrometre (without it, 8.8 um off in x on the paper's rig).
+    assert math.hypot(u.fix.x_mm - u.truth["x_mm"], u.fix.y_mm - u.truth["y_mm"]) < 1e-3
+    assert abs(u.details["lattice offset (um)"][0]) > 1.0
     assert u.fix.sigma_x_mm > 0 and math.isfinite(u.fix.sigma_theta_rad)
     roles = {it["role"] for it in u.overlay["items"]}
     assert "arm" in roles and "centre" in roles
@@ -78,6 +82,8 @@ def test_halt_cancels_a_pending_move(default_pattern):
 def test_create_checks_its_locator(default_pattern):
     with pytest.raises(ConfigError):
         RigSource.simulated(default_pattern, rng=np.random.default_rng(0), locator="magic")
+    with pytest.raises(ConfigError):
+        RigSource.simulated(default_pattern, rng=np.random.default_rng(0), calibration_frames=1)
 
 
 def test_encode_frame_scales_16_bit():

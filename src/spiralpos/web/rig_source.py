@@ -30,7 +30,7 @@ from ..pose import Pose
 from .overlay import empty_overlay, pose_overlay
 from .source import AxisStatus, FixSummary, MonitorUpdate, StageStatus
 
-__all__ = ["RigSource", "encode_frame"]
+__all__ = ["RigSource", "TwinCalibratedLocator", "encode_frame"]
 
 
 class _Halted(Exception):
@@ -57,6 +57,45 @@ def _f(obj, name) -> float:
         return float(v)
     except (TypeError, ValueError):
         return math.nan
+
+
+class TwinCalibratedLocator:
+    """:func:`spiralpos.locate` with this camera's lattice offsets calibrated on the twin.
+
+    The lattice offset (where the sensor sees the centroid of an LCD pixel's light) is the
+    locator's one per-camera constant; a real rig calibrates it against a reference, the
+    simulated one on twin frames rendered at known poses of the chosen pattern
+    (:func:`spiralpos.locator.camera.calibrate_camera`).  Done once, on first use.
+    """
+
+    name = "spiralpos.locate"
+
+    def __init__(self, pattern: Pattern, render, mount, rng: np.random.Generator, *, frames: int = 4):
+        if isinstance(frames, bool) or not isinstance(frames, int) or not 2 <= frames <= 100:
+            raise ConfigError("calibration_frames", frames, "an integer in 2 .. 100")
+        self.pattern, self._render, self._mount, self._rng = pattern, render, mount, rng
+        self._frames = frames
+        self.camera_info = None
+
+    def prepare(self) -> None:
+        from ..locator import CameraInfo
+        from ..locator.camera import calibrate_camera
+
+        if self.camera_info is not None:
+            return
+        m = self._mount
+        w, h = self.pattern.screen.width_mm, self.pattern.screen.height_mm
+        xy = self._rng.uniform((0.3 * w, 0.2 * h), (0.7 * w, 0.8 * h), (self._frames, 2))
+        poses = [Pose(float(x), float(y), m.camera_theta_rad, m.scale_mm_per_px) for x, y in xy]
+        frames = [self._render(p, self._rng) for p in poses]
+        self.camera_info = calibrate_camera(frames, poses, self.pattern,
+                                            CameraInfo(scale_mm_per_px=m.scale_mm_per_px))
+
+    def __call__(self, frame, prior=None):
+        from ..locator import locate
+
+        self.prepare()
+        return locate(frame.image, self.pattern, camera=self.camera_info, prior=prior)
 
 
 class RigSource:
@@ -108,7 +147,8 @@ class RigSource:
 
     @classmethod
     def simulated(cls, pattern: Pattern, *, rng: np.random.Generator, rig: str = "paper",
-                  locator: str = "real", faults: bool = False) -> "RigSource":
+                  locator: str = "real", faults: bool = False,
+                  calibration_frames: int = 4) -> "RigSource":
         """The simulated rig of ``spiralpos demo`` with the twin's camera and a locator.
 
         Parameters
@@ -122,18 +162,23 @@ class RigSource:
             ``"real"`` (:func:`spiralpos.locate`) or ``"stub"`` (true pose + noise).
         faults : bool
             The issue's fault levels: missed steps, backlash, dropped frames.
+        calibration_frames : int
+            Twin frames at known poses that calibrate the real locator's lattice offsets.
         """
         from ..control.rig import sim_rig
-        from ..control.session import SIM_FAULTS, real_locator
+        from ..control.session import SIM_FAULTS
+        from ..devices.simulators import Mount
         from ..devices.simulators.camera import twin_renderer
         from ..presets import rig_preset
 
         if locator not in ("real", "stub"):
             raise ConfigError("locator", locator, "'real' or 'stub'")
-        twin = rig_preset(rig).twin(pattern)
-        loc = real_locator(pattern) if locator == "real" else None
+        render = twin_renderer(rig_preset(rig).twin(pattern))
+        mount = Mount()
         seed = int(rng.integers(0, 2**31 - 1))
-        r = sim_rig(seed, renderer=twin_renderer(twin), locate=loc,
+        loc = (TwinCalibratedLocator(pattern, render, mount, np.random.default_rng(seed + 1),
+                                     frames=calibration_frames) if locator == "real" else None)
+        r = sim_rig(seed, renderer=render, locate=loc, mount=mount,
                     locator_name=getattr(loc, "name", None), **(SIM_FAULTS if faults else {}))
         r.stage.enable()
         r.camera.open()
@@ -175,6 +220,10 @@ class RigSource:
         self._publish = publish
         self._t0 = time.monotonic()
         try:
+            prepare = getattr(self._inner_locate, "prepare", None)
+            if prepare is not None:
+                self._emit(None, None, 0.0, message="calibrating the locator on the twin's frames")
+                prepare()
             self._loop(stop)
         finally:
             if self._close is not None:
@@ -252,6 +301,9 @@ class RigSource:
                     "locator total (ms)": dict(diag.timings_ms).get("total", math.nan)})
         elif message:
             summary = FixSummary(success=False, status="no_fix", message=message)
+        cam = getattr(self._inner_locate, "camera_info", None)
+        if cam is not None:
+            details["lattice offset (um)"] = [round(v * 1e3, 4) for v in cam.lattice_offset_mm]
         details["frame"] = getattr(frame, "index", None)
         if self.simulated_stage:
             details["sim time (s)"] = self._clock()
