@@ -307,12 +307,12 @@ def write_images() -> list[str]:
                 # exposed like a camera's auto-exposure would: the brightest 2 % of pixels clip
                 sensor=dataclasses.replace(rig.sensor, exposure_photons_per_px=22000.0))
     r = twin.render(Pose(41.3, 23.1, 0.42, rig.camera.nominal_scale_mm_per_px), rng)
-    cv2.imwrite(str(IMG / "twin-frame.png"), r.image)
+    cv2.imwrite(str(IMG / "twin-frame.png"), r.image, [cv2.IMWRITE_PNG_COMPRESSION, 9])
     written.append("twin-frame.png")
     # mono frame of the default rig, and close-ups
     mono = rig_preset("paper").twin(pat)
     rm = mono.render(Pose(30.1, 20.2, 0.3, 0.0052), rng)
-    cv2.imwrite(str(IMG / "twin-frame-mono.png"), rm.image)
+    cv2.imwrite(str(IMG / "twin-frame-mono.png"), rm.image, [cv2.IMWRITE_PNG_COMPRESSION, 9])
     written.append("twin-frame-mono.png")
     fig, axes = plt.subplots(1, 3, figsize=(12, 4.2))
     crop = (slice(430, 530), slice(560, 690))

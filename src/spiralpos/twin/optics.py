@@ -51,7 +51,9 @@ class CameraModel:
         Object-space pixel size the optics are specified for, mm.  The true scale of a view
         is ``pose.scale_mm_per_px``; this one is what a locator may assume.
     blur_sigma_px : float
-        Standard deviation of the Gaussian part of the PSF, sensor pixels (>= 0).
+        Standard deviation of the Gaussian part of the PSF, sensor pixels (>= 0).  At 0
+        the openings are sharp boxes and the pixel integral needs many nodes; a real lens
+        has at least about 0.5 px.
     defocus_radius_px : float
         Radius of the uniform defocus disk, sensor pixels (0 = in focus).
     k1, k2 : float

@@ -13,7 +13,8 @@ sampling aliases the LCD lattice near axis alignment (design notes, section 4). 
    with A(t) = sum over openings of w (Phi((t - lo)/sig) - Phi((t - hi)/sig)) and
    B likewise along y (Phi the normal CDF, sig = sigma_mm / p).  A and B are tabulated
    once per render on 4096 nodes per pitch and interpolated linearly (error below
-   (1/4096)^2 / 8 * max|A''| ~ 2e-7 of the contrast at sig >= 0.05 pitch); the few
+   (1/4096)^2 / 8 * max|A''| = 1.8e-9 / sig^2 of the contrast: 2e-7 at the default
+   sig = 0.1 pitch, 2e-6 at 0.033, measured in docs/twin.md); the few
    neighbouring LCD pixels whose blurred openings reach a point are summed (Gaussian
    tails beyond 5.3 sigma, below 1e-7, are dropped).
 2. The camera pixel's area integral of F, at any rotation, by n x n Gauss-Legendre
@@ -190,6 +191,9 @@ class Twin:
         What the screen shows (anything with ``.screen`` and ``.framebuffer``).
     screen, camera, sensor : ScreenModel, CameraModel, SensorModel
         The models; defaults are the paper's rig (see :func:`spiralpos.presets.rig_preset`).
+    threads : int
+        Worker threads for rendering (keyword only, default 1); the frame does not depend
+        on it.
     """
 
     def __init__(self, pattern, screen: ScreenModel | None = None, camera: CameraModel | None = None,
