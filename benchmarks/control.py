@@ -29,8 +29,8 @@ def _pct(a, q):
     return float(np.percentile(a, q))
 
 
-def run_loop(n: int, seed: int):
-    rig = sim_rig(seed, **FAULTS)
+def run_loop(n: int, seed: int, locator: str = "stub"):
+    rig = sim_rig(seed, locator=locator, **FAULTS)
     rig.stage.enable()
     rig.camera.open()
     cal = calibrate_stage(rig.stage, rig.camera, rig.locate).calibration
@@ -40,7 +40,7 @@ def run_loop(n: int, seed: int):
     lo, hi = box.min(0), box.max(0)
     lims = rig.stage.limits_steps
     errs, meas, its, secs, walls, outside, failures, refused = [], [], [], [], [], 0, [], 0
-    targets = []
+    targets, loc = [], []
     while len(targets) < n:  # uniform over the soft-limit rectangle (turned 4 mrad)
         p = rng.uniform(lo, hi)
         try:
@@ -60,7 +60,9 @@ def run_loop(n: int, seed: int):
             for k, (c, d) in enumerate(((r.counter_x, r.command_x), (r.counter_y, r.command_y))):
                 if not lims[k][0] <= c + d <= lims[k][1]:
                     outside += 1
-        errs.append(float(np.hypot(*(rig.true_xy_mm() - (x, y)))) * 1e3)
+        true_xy = rig.true_xy_mm()
+        errs.append(float(np.hypot(*(true_xy - (x, y)))) * 1e3)
+        loc.append(float(np.hypot(*(true_xy - (res.x_mm, res.y_mm)))) * 1e3)
         meas.append(res.error_um)
         its.append(res.iterations)
         secs.append(res.seconds)
@@ -70,7 +72,8 @@ def run_loop(n: int, seed: int):
                 walls=np.array(walls), outside=outside, failures=failures, tol=res.tolerance_um,
                 wall=wall, dropped=rig.camera.frames_dropped, missed=list(rig.stage.steps_missed),
                 commanded=list(rig.stage.steps_commanded), no_fix=ctl.fixes.no_fix_frames,
-                frames=ctl.fixes.frames_grabbed, targets=targets, cal=cal, rig=rig, refused=refused)
+                frames=ctl.fixes.frames_grabbed, targets=targets, cal=cal, rig=rig, refused=refused,
+                locate_s=ctl.fixes.locate_wall_s, loc=np.array(loc), name=getattr(rig.locate, "name", rig.locator_name))
 
 
 def run_dead_reckoning(targets, seed: int):
@@ -91,9 +94,13 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="100 moves instead of 1000")
     ap.add_argument("--moves", type=int, default=None)
     ap.add_argument("--seed", type=int, default=2020)
+    ap.add_argument("--real-moves", type=int, default=None,
+                    help="moves with the real locator on twin frames (default 20, --quick 3)")
     args = ap.parse_args(argv)
     n = args.moves or (100 if args.quick else 1000)
+    n_real = args.real_moves if args.real_moves is not None else (3 if args.quick else 20)
     r = run_loop(n, args.seed)
+    q = run_loop(n_real, args.seed + 7, locator="real") if n_real > 0 else None
     dr = run_dead_reckoning(r["targets"], args.seed)
     e, it, s, tol = r["errs"], r["its"], r["secs"], r["tol"]
     within = int((e <= tol).sum())
@@ -126,13 +133,38 @@ Errors are **true** distances (simulated carriage) to the target after the move.
 | measured calibration | axes {cal.axis_angles_rad[0] * 1e3:.3f} / {cal.axis_angles_rad[1] * 1e3:.3f} mrad (true 4.000), {cal.steps_per_mm[0]:.0f} / {cal.steps_per_mm[1]:.0f} effective steps/mm (nominal 4096, 5 % missed), backlash {cal.backlash_mm[0] * 1e3:.2f} / {cal.backlash_mm[1] * 1e3:.2f} um (true 3) |
 | dead reckoning, same targets and faults: mean / 95 % / max true error | {dr.mean():.1f} / {_pct(dr, 95):.1f} / {dr.max():.1f} um |
 
-Target met: **{'yes' if ok else 'NO'}**.  The time per move is the stage's: at 1000
+Target met (stub locator): **{'yes' if ok else 'NO'}**.  The time per move is the stage's: at 1000
 steps/s one mm (4096 steps) takes 4.1 s whatever the controller does, and the correction
 moves after the first are short; the locator's time (here ~0) adds once per iteration.  With the real locator on twin frames a move costs
 iterations x (render + locate); that run belongs in the locator's benchmark.  What the
 stub can not show: the locator's own bias (design notes: 1-2 um for the spiral fit alone)
 adds to the error one for one, so the 0.25 um target with the real locator needs its
 lattice-phase refinement.
+"""
+    if q is not None:
+        qe, qi = q["errs"], q["its"]
+        q_within = int((qe <= q["tol"]).sum())
+        md += f"""
+### The same loop on the real locator ({n_real} moves)
+
+Every frame rendered by the digital twin (1280 x 1024, `spiralpos.twin`) and located by
+`spiralpos.locate` ({q['name']}); calibration measured with it too; same faults.
+
+| figure | value |
+|---|---|
+| moves within the tolerance ({q['tol']:.3f} um), true error | **{q_within} / {n_real}** |
+| commands outside the soft limits / failed moves | {q['outside']} / {len(q['failures'])} {sorted(set(q['failures'])) if q['failures'] else ''} |
+| final true error: mean / median / max | {qe.mean():.3f} / {np.median(qe):.3f} / {qe.max():.3f} um |
+| final error seen by the locator: mean / max | {q['meas'].mean():.3f} / {q['meas'].max():.3f} um |
+| the locator's own error on the last frame (true position minus fix): mean / max | {q['loc'].mean():.3f} / {q['loc'].max():.3f} um |
+| iterations per move: mean / max | {qi.mean():.2f} / {qi.max()} |
+| wall time per move (render + locate + loop) | {q['walls'].mean():.1f} s |
+| locate time per frame | {1e3 * q['locate_s'] / max(q['frames'], 1):.0f} ms |
+
+The loop reaches the tolerance on every move by its own measure; whether the camera is
+truly there is up to the locator: its own error on the last frame is what separates the
+two.  Closing that gap is the locator's work (bias on twin frames), not
+the controller's.
 """
     write_section("control", md)
     print(md)

@@ -64,3 +64,20 @@ def test_calibrate_stage_saves_and_goto_uses_it(tmp_path, capsys):
     assert abs(d["axis_angles_rad"][0] - 0.004) < 2e-4
     assert main(["goto", "30", "30", "--faults", "--calibration", str(out), "--json", "--locator", "stub"]) == 0
     assert _json(capsys)["status"] == "ok"
+
+
+def test_a_serial_port_that_does_not_answer(tmp_path, capsys):
+    import os
+    from spiralpos.control import StageCalibration
+    cal = tmp_path / "cal.json"
+    StageCalibration.nominal((4096.0, 4096.0)).save(cal)
+    master, slave = os.openpty()  # a port with nothing behind it
+    try:
+        argv = ["goto", "40", "20", "--grbl", os.ttyname(slave), "--camera", "0",
+                "--calibration", str(cal)]
+        assert main(argv) == 2
+    finally:
+        os.close(master)
+        os.close(slave)
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no answer from a GRBL controller" in err

@@ -217,8 +217,11 @@ def _fault_demo(out: Path, seed: int, progress, locator) -> DemoResult:
 
 
 def _thumbnail(pattern, step: int = 4):
+    import cv2
     fb = pattern.framebuffer
-    return fb[::step, ::step], step * pattern.screen.pitch_mm
+    h, w = fb.shape[0] // step, fb.shape[1] // step
+    # area averaging: plain decimation would draw moire instead of the spiral
+    return cv2.resize(fb, (w, h), interpolation=cv2.INTER_AREA), step * pattern.screen.pitch_mm
 
 
 def _plot_tour(path, rig, ctl, moves, traces, tol):
