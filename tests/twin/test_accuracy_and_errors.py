@@ -40,7 +40,8 @@ def test_near_axis_alignment_has_no_aliasing_bias(default_pattern):
 BAD = {
     ScreenModel: [("layout", "pentile"), ("fill_x", 0.0), ("fill_x", 1.5), ("fill_y", float("nan")),
                   ("gamma", -1.0), ("black_level", 1.0), ("backlight_falloff", -0.1),
-                  ("backlight_gradient_x", 2.0)],
+                  ("backlight_gradient_x", 2.0), ("stripe_order", "GRB"), ("pixel_scatter", 0.6),
+                  ("scatter_seed", -1), ("ambient", 1.0)],
     CameraModel: [("width_px", 0), ("height_px", 1.5), ("nominal_scale_mm_per_px", 0.0),
                   ("blur_sigma_px", -1.0), ("defocus_radius_px", float("inf")), ("k1", 3.0),
                   ("vignetting", 1.0), ("samples_per_px", 0), ("samples_per_px", 9),

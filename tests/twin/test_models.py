@@ -119,3 +119,31 @@ def test_frame_json_round_trip(default_pattern, rng, tmp_path):
 
     img = cv2.imread(str(tmp_path / "frame.png"), cv2.IMREAD_UNCHANGED)
     assert img.dtype == np.uint16 and np.array_equal(img, r.image)
+
+
+def test_bgr_stripe_order_mirrors_the_primaries(white_pattern):
+    # with R and B weights swapped, a BGR panel looks like an RGB panel
+    cam = CameraModel(width_px=60, height_px=40)
+    pose = Pose(150 * P, 100 * P, 0.2)
+    a = Twin(white_pattern, camera=cam, sensor=SensorModel(mono_weights=(0.9, 1.0, 0.7))).photons(pose)
+    b = Twin(white_pattern, camera=cam, screen=ScreenModel(stripe_order="BGR"),
+             sensor=SensorModel(mono_weights=(0.7, 1.0, 0.9))).photons(pose)
+    np.testing.assert_allclose(b, a, rtol=1e-12)
+    c = Twin(white_pattern, camera=cam, screen=ScreenModel(stripe_order="BGR")).photons(pose)
+    assert np.abs(c - a).max() > 0.01 * a.max()
+
+
+def test_pixel_scatter_is_a_fixed_panel_property(white_pattern):
+    scr = ScreenModel(pixel_scatter=0.02, scatter_seed=5)
+    a, b = scr.linear_light(white_pattern), scr.linear_light(white_pattern)
+    np.testing.assert_array_equal(a, b)
+    assert np.std(a) == pytest.approx(0.02, rel=0.05)
+    c = ScreenModel(pixel_scatter=0.02, scatter_seed=6).linear_light(white_pattern)
+    assert not np.array_equal(a, c)
+
+
+def test_ambient_light_lifts_the_bezel_too(default_pattern):
+    cam = CameraModel(width_px=40, height_px=30)
+    pose = Pose(-5.0, -5.0, 0.0)  # wholly off the screen
+    twin = Twin(default_pattern, camera=cam, screen=ScreenModel(ambient=0.05))
+    np.testing.assert_allclose(twin.photons(pose), 0.05 * twin.sensor.exposure_photons_per_px)

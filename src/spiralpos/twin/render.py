@@ -319,6 +319,8 @@ class Twin:
             for pr in (0, 1):
                 for pc in (0, 1):
                     fld[pr::2, pc::2] = planes[cmap[pr][pc]][pr::2, pc::2]
+        if self.screen.ambient:
+            fld = fld + self.screen.ambient
         vig = cam.vignetting_map()
         if vig is not None:
             fld = fld * vig

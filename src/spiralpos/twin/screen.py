@@ -29,6 +29,7 @@ from ..errors import ConfigError
 __all__ = ["ScreenModel", "LAYOUTS"]
 
 LAYOUTS = ("rgb-stripe", "square")
+STRIPE_ORDERS = ("RGB", "BGR")
 
 
 def _check_fraction(name: str, value, *, allow_zero: bool = False) -> None:
@@ -65,6 +66,16 @@ class ScreenModel:
     backlight_gradient_x, backlight_gradient_y : float
         Linear backlight gradient: relative change from the centre to the right (bottom)
         edge, in (-1, 1).
+    stripe_order : str
+        Primaries of the stripes from left to right: ``"RGB"`` (default) or ``"BGR"``.
+    pixel_scatter : float
+        Pixel-to-pixel luminance non-uniformity: relative RMS of a fixed random factor
+        per LCD pixel, in [0, 0.5).  Fixed by ``scatter_seed`` (a property of the panel).
+    scatter_seed : int
+        Seed of that pattern of factors (>= 0).
+    ambient : float
+        Stray light reflected by the screen and bezel into every camera pixel, as a
+        fraction of a fully open white emitter (L = 1), in [0, 1).
     """
 
     layout: str = "rgb-stripe"
@@ -75,6 +86,10 @@ class ScreenModel:
     backlight_falloff: float = 0.0
     backlight_gradient_x: float = 0.0
     backlight_gradient_y: float = 0.0
+    stripe_order: str = "RGB"
+    pixel_scatter: float = 0.0
+    scatter_seed: int = 0
+    ambient: float = 0.0
 
     def __post_init__(self):
         if self.layout not in LAYOUTS:
@@ -94,6 +109,17 @@ class ScreenModel:
             v = getattr(self, f)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and -1 < v < 1):
                 raise ConfigError(f"screen_model.{f}", v, "a number in (-1, 1)")
+        if self.stripe_order not in STRIPE_ORDERS:
+            raise ConfigError("screen_model.stripe_order", self.stripe_order, f"one of {', '.join(STRIPE_ORDERS)}")
+        v = self.pixel_scatter
+        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and 0 <= v < 0.5):
+            raise ConfigError("screen_model.pixel_scatter", v, "a number in [0, 0.5)")
+        v = self.scatter_seed
+        if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 0:
+            raise ConfigError("screen_model.scatter_seed", v, "an integer >= 0")
+        v = self.ambient
+        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and 0 <= v < 1):
+            raise ConfigError("screen_model.ambient", v, "a number in [0, 1)")
 
     # -- geometry of the openings, in units of the pitch, relative to the pixel cell ------
     def x_openings(self) -> list[tuple[float, float, int | None]]:
@@ -106,7 +132,8 @@ class ScreenModel:
             return [(0.5 - h, 0.5 + h, None)]
         third = 1.0 / 3.0
         h = self.fill_x * third / 2.0
-        return [((k + 0.5) * third - h, (k + 0.5) * third + h, k) for k in range(3)]
+        order = (0, 1, 2) if self.stripe_order == "RGB" else (2, 1, 0)
+        return [((k + 0.5) * third - h, (k + 0.5) * third + h, order[k]) for k in range(3)]
 
     def y_opening(self) -> tuple[float, float]:
         """The opening along y: (lo, hi) in pitch units within [0, 1]."""
@@ -153,6 +180,10 @@ class ScreenModel:
             field = (1.0 - self.backlight_falloff * (yn[:, None] ** 2 + xn[None, :] ** 2) / 2.0
                      + self.backlight_gradient_x * xn[None, :] + self.backlight_gradient_y * yn[:, None])
             light = light * np.clip(field, 0.0, None)
+        if self.pixel_scatter:
+            # a fixed property of the panel, not frame noise: its own seeded generator
+            rng = np.random.default_rng(self.scatter_seed)
+            light = light * np.clip(1.0 + self.pixel_scatter * rng.standard_normal(light.shape), 0.0, None)
         return light
 
     def to_dict(self) -> dict:
