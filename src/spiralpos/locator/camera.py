@@ -24,6 +24,7 @@ __all__ = ["CameraInfo", "load_camera", "COLOURS", "calibrate_lattice_offset"]
 
 COLOURS = ("auto", "mono", "bgr")
 FORMAT_NAME = "spiralpos.camera"
+UNCALIBRATED_SIGMA_PITCH = 1.0 / 8.0
 
 
 @dataclass(frozen=True)
@@ -45,7 +46,10 @@ class CameraInfo:
         Centroid of an LCD pixel's light, as this camera sees it, minus the pixel centre,
         screen frame, mm.
     lattice_offset_sigma_mm : (float, float)
-        Uncertainty of that calibration, mm (added to the fix's covariance).
+        Uncertainty of that calibration, mm (added to the fix's covariance).  NaN (the
+        default: not calibrated) stands for ``UNCALIBRATED_SIGMA_PITCH`` of the pitch, the
+        size of the offset that unequal stripe weights can cause (about 9 um for the
+        default twin's mono sensor), so an uncalibrated fix is honest, not precise.
     harmonic_offsets_mm : ((float, float), (float, float))
         The same for the lattice's 2nd and 3rd harmonics ((x2, x3), (y2, y3)), mm; NaN
         (null in camera.json) where not calibrated: then that harmonic is not used and
@@ -66,7 +70,7 @@ class CameraInfo:
     scale_tolerance: float = 0.15
     colour: str = "auto"
     lattice_offset_mm: tuple[float, float] = (0.0, 0.0)
-    lattice_offset_sigma_mm: tuple[float, float] = (0.0, 0.0)
+    lattice_offset_sigma_mm: tuple[float, float] = (math.nan, math.nan)
     harmonic_offsets_mm: tuple[tuple[float, float], tuple[float, float]] = ((math.nan, math.nan),
                                                                            (math.nan, math.nan))
     lattice_scatter_mm: tuple[tuple[float, float, float], tuple[float, float, float]] = (
@@ -86,7 +90,9 @@ class CameraInfo:
             raise ConfigError("camera.colour", self.colour, f"one of {', '.join(COLOURS)}")
         for f in ("lattice_offset_mm", "lattice_offset_sigma_mm"):
             v = getattr(self, f)
-            if len(v) != 2 or not all(isinstance(c, (int, float)) and math.isfinite(c) for c in v):
+            v = tuple(math.nan if c is None else c for c in v)
+            if len(v) != 2 or not all(isinstance(c, (int, float)) and (math.isfinite(c) or f.endswith("sigma_mm"))
+                                      for c in v):
                 raise ConfigError(f"camera.{f}", v, "two finite numbers")
             object.__setattr__(self, f, (float(v[0]), float(v[1])))
         try:
@@ -108,6 +114,11 @@ class CameraInfo:
         if not (0 < self.min_period_px < self.max_period_px):
             raise ConfigError("camera.min_period_px", self.min_period_px, f"> 0 and < max_period_px")
 
+    def offset_sigma_mm(self, pitch_mm: float) -> tuple[float, float]:
+        """Uncertainty of the lattice offset per axis (the uncalibrated default if NaN)."""
+        return tuple(UNCALIBRATED_SIGMA_PITCH * pitch_mm if math.isnan(v) else v
+                     for v in self.lattice_offset_sigma_mm)
+
     def offsets_mm(self):
         """Per axis the offsets of harmonics 1, 2, 3: ((x1, x2, x3), (y1, y2, y3))."""
         return tuple((self.lattice_offset_mm[i],) + tuple(self.harmonic_offsets_mm[i]) for i in range(2))
@@ -122,7 +133,7 @@ class CameraInfo:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["lattice_offset_mm"] = list(self.lattice_offset_mm)
-        d["lattice_offset_sigma_mm"] = list(self.lattice_offset_sigma_mm)
+        d["lattice_offset_sigma_mm"] = [None if math.isnan(v) else v for v in self.lattice_offset_sigma_mm]
         d["harmonic_offsets_mm"] = [[None if math.isnan(v) else v for v in r] for r in self.harmonic_offsets_mm]
         d["lattice_scatter_mm"] = [[None if math.isnan(v) else v for v in r] for r in self.lattice_scatter_mm]
         return {"format": FORMAT_NAME, "format_version": 1, "camera": d}

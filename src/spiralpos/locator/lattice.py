@@ -150,7 +150,7 @@ def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float]
         dy, dx = np.unravel_index(int(np.argmax(nb)), nb.shape)
         jy, jx = (jy + dy - 1) % n, (jx + dx - 1) % n
         a1, a2 = spec[iy, ix], spec[jy, jx]
-        if min(a1, a2) < 0.5 * max(a1, a2):
+        if min(a1, a2) < 0.15 * max(a1, a2):  # RGB stripes: the stripe-axis fundamental is weak
             continue
         score = (a1 + a2) / 2.0
         if best is None or score > best[0]:

@@ -178,7 +178,7 @@ def locate(frame, pattern, camera: CameraInfo | None = None, prior=None, *,
 
     if lat is not None and lat.success:
         fine = fuse(lat, fit.theta_rad, (fit.x_mm, fit.y_mm), pitch,
-                    offsets_mm=camera.offsets_mm(), offset_sigma_mm=camera.lattice_offset_sigma_mm,
+                    offsets_mm=camera.offsets_mm(), offset_sigma_mm=camera.offset_sigma_mm(pitch),
                     scatter_mm=camera.lattice_scatter_mm)
         t0 = lap("fusion", t0)
         diag = _diag(lat, edges, fit, times, t_start, fine.coarse_minus_fine_mm)

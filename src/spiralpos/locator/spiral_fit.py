@@ -250,7 +250,7 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
     tau = None if tau_um is None else tau_um * 1e-3
     e = None
     settled = False
-    for it in range(iterations + 4):
+    for it in range(iterations + 8):
         c, s = math.cos(p[2]), math.sin(p[2])
         ox = scale * (c * du - s * dv)
         oy = scale * (s * du + c * dv)
@@ -284,9 +284,9 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
         small = np.max(np.abs(step[:2])) < (2e-3 if not settled else 1e-7)
         if small and settled:
             break
-        if small or it >= iterations // 2 + 2:
+        if small:
             settled = True
-        if it >= iterations + 2:
+        if it >= iterations + 6:
             break
     free = pose_free + [3]
     # final statistics at the solution

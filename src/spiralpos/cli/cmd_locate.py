@@ -1,0 +1,82 @@
+"""``spiralpos locate``: camera frames to absolute poses, one JSON line per frame."""
+
+from __future__ import annotations
+
+import sys
+
+METHODS = ("production", "spiral-only", "paper1", "paper2", "paper3")
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "locate", help="locate camera frames on the screen (absolute x, y, theta)",
+        description="Find where each camera frame lies on the screen: spiral fit (absolute to a "
+                    "few um) plus the LCD pixel lattice (nanometres). Prints one JSON object per "
+                    "frame (with --json; else one readable line). A frame without a fix is a "
+                    "result (status no_fix and a reason), not an error; exit status 0 when every "
+                    "frame was processed, 2 when a file could not be read.")
+    p.add_argument("frames", nargs="+", metavar="FRAME", help="image files (PNG, TIFF, ...)")
+    p.add_argument("--pattern", required=True, metavar="PATTERN_JSON", help="pattern.json (or its directory)")
+    p.add_argument("--camera", metavar="CAMERA_JSON",
+                   help="camera.json: nominal scale, colour layout, calibrated lattice offsets")
+    p.add_argument("--method", choices=METHODS, default="production",
+                   help="estimator: production (default), spiral-only, or the paper's methods 1-3")
+    p.add_argument("--json", action="store_true", help="one JSON object per line")
+    p.add_argument("--track", action="store_true",
+                   help="use each fix as the prior of the next frame (frames of one sequence)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import cv2
+    import numpy as np
+
+    from ..errors import FrameError, SpiralposError
+    from ..locator import load_camera, locate
+    from ..pattern import load_pattern
+    from .common import print_json
+
+    pattern = load_pattern(args.pattern)
+    camera = load_camera(args.camera) if args.camera else None
+    status = 0
+    prior = None
+    for path in args.frames:
+        img = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+        if img is None:
+            print(f"spiralpos locate: error: {path}: can not read the image", file=sys.stderr)
+            if args.json:
+                print_json({"frame": path, "status": "error", "reason": "can not read the image"})
+            status = 2
+            continue
+        if img.ndim == 3 and img.shape[2] == 4:
+            img = img[:, :, :3]
+        if img.ndim == 3 and camera is not None and camera.colour == "mono":
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        elif img.ndim == 3 and np.array_equal(img[:, :, 0], img[:, :, 1]) and np.array_equal(img[:, :, 1], img[:, :, 2]):
+            img = img[:, :, 0]  # a grey image stored as BGR
+        try:
+            fix = locate(img, pattern, camera, prior if args.track else None, method=args.method)
+        except FrameError as exc:
+            print(f"spiralpos locate: error: {path}: {exc}", file=sys.stderr)
+            if args.json:
+                print_json({"frame": path, "status": "error", "reason": str(exc)})
+            status = 2
+            continue
+        except SpiralposError:
+            raise
+        prior = fix if fix.ok else None
+        d = fix.to_dict()
+        out = {"frame": path, **{k: d[k] for k in ("status", "reason", "method", "source", "x_mm", "y_mm",
+                                                    "theta_rad", "scale_mm_per_px", "sigma_x_mm", "sigma_y_mm",
+                                                    "sigma_theta_rad", "sigma_scale_mm_per_px")},
+               "diagnostics": d["diagnostics"]}
+        if args.json:
+            print_json(out)
+        elif fix.ok:
+            print(f"{path}: ok x={fix.x_mm:.7f} mm y={fix.y_mm:.7f} mm theta={fix.theta_rad:.8f} rad "
+                  f"s={fix.scale_mm_per_px:.9f} mm/px  sigma=({1e6 * fix.sigma_x_mm:.1f}, "
+                  f"{1e6 * fix.sigma_y_mm:.1f}) nm")
+        else:
+            print(f"{path}: no_fix ({fix.reason})")
+        sys.stdout.flush()
+    return status
