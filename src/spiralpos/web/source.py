@@ -237,7 +237,7 @@ class Hub:
             self._seq += 1
             update = replace(update, seq=self._seq)
             self._latest = update
-            if update.fix is not None:
+            if update.fix is not None and update.fix.success:
                 f = update.fix
                 tr = update.truth or {}
                 self._trace.append((update.t_s, f.x_mm, f.y_mm, f.theta_rad, f.sigma_x_mm,

@@ -58,12 +58,12 @@
     const tr = u.truth;
     $('truth').hidden = !tr;
     if (tr && f && fin(f.x_mm) && fin(tr.x_mm)) {
-      $('err-x').textContent = ((f.x_mm - tr.x_mm) * 1000).toFixed(2) + ' \u00b5m';
-      $('err-y').textContent = ((f.y_mm - tr.y_mm) * 1000).toFixed(2) + ' \u00b5m';
+      $('err-x').textContent = ((f.x_mm - tr.x_mm) * 1000).toFixed(3) + ' \u00b5m';
+      $('err-y').textContent = ((f.y_mm - tr.y_mm) * 1000).toFixed(3) + ' \u00b5m';
     }
     renderStages(u.stages || []);
     renderDetails(u.details || {});
-    if (f && !inTrace) {
+    if (f && f.success && fin(f.x_mm) && !inTrace) {
       trace.push({ t: u.t_s, x: f.x_mm, y: f.y_mm, tx: tr ? tr.x_mm : null, ty: tr ? tr.y_mm : null });
       while (trace.length && trace[trace.length - 1].t - trace[0].t > TRACE_S) trace.shift();
     }
