@@ -147,3 +147,19 @@ def test_ambient_light_lifts_the_bezel_too(default_pattern):
     pose = Pose(-5.0, -5.0, 0.0)  # wholly off the screen
     twin = Twin(default_pattern, camera=cam, screen=ScreenModel(ambient=0.05))
     np.testing.assert_allclose(twin.photons(pose), 0.05 * twin.sensor.exposure_photons_per_px)
+
+
+def test_motion_blur_is_the_mean_over_the_path(default_pattern, rng):
+    twin = Twin(default_pattern, camera=CameraModel(width_px=48, height_px=40))
+    a = Pose(30.0, 20.0, 0.3, 0.0052)
+    b = Pose(30.0 + 3 * 0.0052, 20.0 - 1 * 0.0052, 0.3, 0.0052)  # 3.2 px of image motion
+    got = twin.photons(a, motion_to=b)
+    # reference: a fine midpoint rule along the path
+    ts = (np.arange(200) + 0.5) / 200
+    ref = np.mean([twin.photons(Pose(a.x_mm + t * (b.x_mm - a.x_mm), a.y_mm + t * (b.y_mm - a.y_mm), 0.3, 0.0052))
+                   for t in ts], axis=0)
+    assert np.abs(got - ref).max() < 1e-4 * np.ptp(ref)
+    assert np.abs(got - twin.photons(a)).max() > 0.05 * np.ptp(ref)  # the blur is real
+    np.testing.assert_array_equal(twin.photons(a, motion_to=a), twin.photons(a))
+    r = twin.render(a, rng, motion_to=b)
+    assert r.pose.x_mm == pytest.approx((a.x_mm + b.x_mm) / 2) and r.to_dict()["motion"]["to"]["x_mm"] == b.x_mm

@@ -29,6 +29,9 @@ def register(sub) -> None:
     p.add_argument("--sweep", type=int, metavar="N", help="render N frames at random poses into the --out directory")
     p.add_argument("--scale-spread", type=float, default=0.0,
                    help="with --sweep: scale uniform in nominal * (1 +- SPREAD) (default 0)")
+    p.add_argument("--motion", nargs=3, type=float, metavar=("DX_MM", "DY_MM", "DTHETA_RAD"),
+                   help="motion blur: the camera moves by this much during the exposure, ending there; "
+                        "the json's pose is the mid-exposure pose")
     p.add_argument("--out", required=True, help="frame.png, or a directory with --sweep")
     p.add_argument("--clean", action="store_true", help="also write the noise-free frame as <name>.clean.npy")
     g = p.add_argument_group("model overrides (on top of the rig)")
@@ -93,11 +96,15 @@ def run(args) -> int:
             raise ConfigError("--x/--y", None, "given (the screen point at the frame centre, mm), or use --sweep N")
         pose = Pose(args.x, args.y, args.theta, scale)
         out = Path(args.out)
-        r = twin.render(pose, np.random.default_rng(seed))
+        end = None
+        if args.motion is not None:
+            dx, dy, dth = args.motion
+            end = Pose(args.x + dx, args.y + dy, args.theta + dth, scale)
+        r = twin.render(pose, np.random.default_rng(seed), motion_to=end)
         js = r.save(out, extra={"seed": seed, "rig": args.rig})
         if args.clean:
             np.save(out.with_suffix(".clean.npy"), r.clean)
-        print_json({"frame": str(out), "json": str(js), **pose.to_dict(), "seed": seed})
+        print_json({"frame": str(out), "json": str(js), **r.pose.to_dict(), "seed": seed})
         return 0
     return _sweep(args, twin, seed)
 

@@ -292,10 +292,38 @@ class Twin:
                 do_chunk(r0)
         return out
 
-    def photons(self, pose: Pose) -> np.ndarray:
-        """Expected photons per pixel of the raw frame (H, W), float64."""
+    def photons(self, pose: Pose, *, motion_to: Pose | None = None) -> np.ndarray:
+        """Expected photons per pixel of the raw frame (H, W), float64.
+
+        With ``motion_to``, the camera moves uniformly from ``pose`` to ``motion_to``
+        during the exposure (motion blur): the frame is the mean over the path, by
+        Gauss-Legendre nodes along it (enough that the image moves at most about half the
+        blur sigma between nodes; the integrand is smooth, so the rule converges fast).
+        """
         if not isinstance(pose, Pose):
             raise ConfigError("pose", type(pose).__name__, "a spiralpos.pose.Pose")
+        if motion_to is None or motion_to == pose:
+            return self._photons_static(pose)
+        if not isinstance(motion_to, Pose):
+            raise ConfigError("motion_to", type(motion_to).__name__, "a spiralpos.pose.Pose or None")
+        nodes, weights = np.polynomial.legendre.leggauss(self._motion_nodes(pose, motion_to))
+        acc = None
+        for t, w in zip((nodes + 1) / 2, weights / 2):
+            ph = self._photons_static(_interpolate(pose, motion_to, float(t)))
+            acc = w * ph if acc is None else acc + w * ph
+        return acc
+
+    def _motion_nodes(self, a: Pose, b: Pose) -> int:
+        """Nodes along a motion path: the largest image motion over half the blur sigma."""
+        cam = self.camera
+        s = min(a.scale_mm_per_px, b.scale_mm_per_px)
+        shift_px = math.hypot(b.x_mm - a.x_mm, b.y_mm - a.y_mm) / s
+        turn_px = abs(b.theta_rad - a.theta_rad) * cam.half_diagonal_px
+        zoom_px = abs(b.scale_mm_per_px / a.scale_mm_per_px - 1.0) * cam.half_diagonal_px
+        sig = math.hypot(max(cam.blur_sigma_px, 0.3), cam.defocus_radius_px / 2.0)
+        return int(min(64, math.ceil((shift_px + turn_px + zoom_px) / (0.5 * sig)) + 2))
+
+    def _photons_static(self, pose: Pose) -> np.ndarray:
         cam, sen = self.camera, self.sensor
         m = cam.margin_px
         rows = np.arange(-m, cam.height_px + m, dtype=float)
@@ -330,14 +358,24 @@ class Twin:
         """Noise-free raw frame (H, W) in DN, float64."""
         return self.sensor.expected_dn(self.photons(pose))
 
-    def render(self, pose: Pose, rng: np.random.Generator) -> Rendered:
-        """Render one noisy frame at ``pose`` (random draws from ``rng``)."""
+    def render(self, pose: Pose, rng: np.random.Generator, *, motion_to: Pose | None = None) -> Rendered:
+        """Render one noisy frame at ``pose`` (random draws from ``rng``).
+
+        With ``motion_to`` the camera moves from ``pose`` to ``motion_to`` during the
+        exposure (see :meth:`photons`); the result's ``pose`` is then the mid-exposure
+        pose, and ``to_dict()`` records both ends.
+        """
         if not isinstance(rng, np.random.Generator):
             raise ConfigError("rng", type(rng).__name__, "a numpy.random.Generator")
-        ph = self.photons(pose)
+        ph = self.photons(pose, motion_to=motion_to)
         raw = self.sensor.sample(ph, rng)
         clean = self.sensor.expected_dn(ph)
-        return Rendered(image=self.demosaic(raw), raw=raw, clean=clean, pose=pose, params=self.params())
+        params = self.params()
+        truth = pose
+        if motion_to is not None and motion_to != pose:
+            truth = _interpolate(pose, motion_to, 0.5)
+            params["motion"] = {"from": pose.to_dict(), "to": motion_to.to_dict()}
+        return Rendered(image=self.demosaic(raw), raw=raw, clean=clean, pose=truth, params=params)
 
     def demosaic(self, raw: np.ndarray) -> np.ndarray:
         """The delivered image for a raw frame: itself (mono) or OpenCV-demosaiced BGR."""
@@ -366,6 +404,13 @@ class Twin:
                        SensorModel.from_dict(d["sensor"]))
         except (KeyError, TypeError) as exc:
             raise FrameError(f"frame.json is missing or has a malformed field: {exc}") from None
+
+
+def _interpolate(a: Pose, b: Pose, t: float) -> Pose:
+    """The pose a fraction t of the way from a to b (uniform motion)."""
+    return Pose(a.x_mm + t * (b.x_mm - a.x_mm), a.y_mm + t * (b.y_mm - a.y_mm),
+                a.theta_rad + t * (b.theta_rad - a.theta_rad),
+                a.scale_mm_per_px + t * (b.scale_mm_per_px - a.scale_mm_per_px))
 
 
 def _convolve(img: np.ndarray, kernel: np.ndarray) -> np.ndarray:
