@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from spiralpos.pose import Pose
 from spiralpos.twin import CameraModel, ScreenModel, SensorModel, Twin
@@ -92,3 +93,26 @@ def test_a_lit_lcd_pixel_appears_where_the_pose_convention_says(rng):
         v = float(np.sum(ph * (rows + 0.5)) / ph.sum())
         want = screen_to_camera_px(pose, np.array([(141.5) * P, (93.5) * P]), (90, 120))
         assert abs(u - want[0]) < 1e-6 and abs(v - want[1]) < 1e-6
+
+
+def test_stripe_weights_move_the_emission_centroid(rng):
+    from conftest import ArrayPattern
+
+    from spiralpos.pose import screen_to_camera_px
+
+    fb = np.zeros((200, 300), np.uint8)
+    fb[93, 141] = 255
+    twin = Twin(ArrayPattern(fb), camera=CameraModel(width_px=120, height_px=90),
+                screen=ScreenModel(black_level=0.0))
+    # weights 0.9 / 1 / 0.7 on stripes at 1/6, 1/2, 5/6 of the pitch: -0.0256 p = -2.0 um
+    dx, dy = twin.emission_centroid_mm()
+    assert dx == pytest.approx((0.9 / 6 + 0.5 + 0.7 * 5 / 6) / 2.6 * P - 0.5 * P, rel=1e-12)
+    assert dx == pytest.approx(-0.0019977, abs=1e-6) and dy == 0.0
+    pose = Pose(141 * P, 93.2 * P, 0.4, 0.0052)
+    ph = twin.photons(pose)
+    rows, cols = np.mgrid[0:90, 0:120]
+    u = float(np.sum(ph * (cols + 0.5)) / ph.sum())
+    v = float(np.sum(ph * (rows + 0.5)) / ph.sum())
+    want = screen_to_camera_px(pose, np.array([141.5 * P + dx, 93.5 * P + dy]), (90, 120))
+    assert abs(u - want[0]) < 1e-6 and abs(v - want[1]) < 1e-6
+    assert twin.params()["emission_centroid_offset_mm"]["mono"] == [dx, dy]

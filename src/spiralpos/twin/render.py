@@ -386,10 +386,21 @@ class Twin:
         return cv2.cvtColor(raw, getattr(cv2, BAYER_CODES[self.sensor.colour]))
 
     # -- parameters -----------------------------------------------------------------------
+    def emission_centroid_mm(self, channel: int = 0) -> tuple[float, float]:
+        """Where the lattice's emission centroid sits relative to each LCD pixel's centre,
+        as sensor channel ``channel`` (0 for mono; 0 R, 1 G, 2 B) sees it, mm (x, y)."""
+        cx, cy = self.screen.emission_centroid(self.sensor.primary_weights(channel))
+        return (cx * self.pitch_mm, cy * self.pitch_mm)
+
     def params(self) -> dict:
-        """Every model parameter, JSON-ready (the pattern, screen, camera and sensor)."""
+        """Every model parameter, JSON-ready (the pattern, screen, camera and sensor), and
+        the derived emission centroid offsets (the truth of a lattice-offset calibration)."""
         pat = self.pattern.to_dict() if hasattr(self.pattern, "to_dict") else {"screen": None}
-        return {"pattern": pat,
+        if self.sensor.is_colour:
+            centroid = {name: list(self.emission_centroid_mm(k)) for k, name in enumerate("RGB")}
+        else:
+            centroid = {"mono": list(self.emission_centroid_mm(0))}
+        return {"pattern": pat, "emission_centroid_offset_mm": centroid,
                 "screen_model": {**self.screen.to_dict(),
                                  "effective_gamma": self.screen.effective_gamma(self.pattern)},
                 "camera": self.camera.to_dict(), "sensor": self.sensor.to_dict()}
@@ -398,7 +409,7 @@ class Twin:
     def from_dict(cls, d: dict, pattern) -> "Twin":
         """Rebuild the twin a frame.json describes (the pattern is given separately)."""
         try:
-            scr = dict(d["screen_model"])
+            scr = dict(d["screen_model"])  # derived figures are recomputed, not read
             scr.pop("effective_gamma", None)
             return cls(pattern, ScreenModel(**scr), CameraModel(**d["camera"]),
                        SensorModel.from_dict(d["sensor"]))

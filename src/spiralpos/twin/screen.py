@@ -151,6 +151,19 @@ class ScreenModel:
         w = np.asarray(weights, float)
         return float(w.mean() if primary is None else w[primary])
 
+    def emission_centroid(self, weights) -> tuple[float, float]:
+        """Centroid of one pixel's emission seen with primary ``weights``, relative to the
+        pixel centre, in pitch units (x, y).  Unequal weights of the stripes move it off
+        the centre in x: a per-camera constant of the lattice phase."""
+        w = np.asarray(weights, float)
+        num = den = 0.0
+        for lo, hi, c in self.x_openings():
+            a = (hi - lo) * self.opening_weight(c, w)
+            num += a * (lo + hi) / 2.0
+            den += a
+        lo_y, hi_y = self.y_opening()
+        return (num / den - 0.5, (lo_y + hi_y) / 2.0 - 0.5)
+
     def mean_emission(self, weights) -> float:
         """Mean emission of a fully white area (per unit L) seen with primary ``weights``."""
         w = np.asarray(weights, float)
