@@ -117,3 +117,15 @@ def test_moment_matched_gaussian_pixel_against_8x8_reference(default_pattern, si
     got = Twin(default_pattern, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sigma_px,
                                                    pixel_integration="gaussian")).photons(pose)
     assert np.abs(got - ref).max() / np.ptp(ref) < bound
+
+
+@settings(max_examples=40, deadline=None)
+@given(x=st.floats(-200, 300), y=st.floats(-200, 300), th=st.floats(-20, 20),
+       s=st.floats(0.001, 0.05), colour=st.sampled_from(["mono", "bayer-rggb"]), bits=st.sampled_from([8, 12]))
+def test_any_valid_pose_renders_a_valid_frame(default_pattern, x, y, th, s, colour, bits):
+    twin = Twin(default_pattern, camera=CameraModel(width_px=16, height_px=12),
+                sensor=SensorModel(colour=colour, bit_depth=bits))
+    r = twin.render(Pose(x, y, th, s), np.random.default_rng(0))
+    assert r.raw.shape == (12, 16) and r.raw.dtype == (np.uint8 if bits == 8 else np.uint16)
+    assert r.image.shape == ((12, 16, 3) if colour != "mono" else (12, 16))
+    assert np.all(np.isfinite(r.clean)) and r.clean.min() >= 0 and r.clean.max() <= 2 ** bits - 1
