@@ -78,7 +78,7 @@ def test_threads_do_not_change_the_frame(default_pattern):
 
 
 def test_a_lit_lcd_pixel_appears_where_the_pose_convention_says(rng):
-    from conftest import ArrayPattern
+    from twin_helpers import ArrayPattern
 
     from spiralpos.pose import screen_to_camera_px
 
@@ -96,7 +96,7 @@ def test_a_lit_lcd_pixel_appears_where_the_pose_convention_says(rng):
 
 
 def test_stripe_weights_move_the_emission_centroid(rng):
-    from conftest import ArrayPattern
+    from twin_helpers import ArrayPattern
 
     from spiralpos.pose import screen_to_camera_px
 
