@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from ..errors import ConfigError, LimitError
+from ..errors import ConfigError, SpiralposError
 from ..pattern import Pattern
 from ..pose import Pose
 from .overlay import empty_overlay, pose_overlay
@@ -230,14 +230,13 @@ class RigSource:
                 self._close()
 
     def _loop(self, stop: threading.Event) -> None:
-        from ..control import ControlError, SensingError
+        from ..control import ControlError
 
         while not stop.is_set():
             with self._lock:
                 target, self._pending = self._pending, None
             try:
                 if target is not None:
-                    self._halt.clear()
                     res = self._ctl.move_to(*target)
                     self._last_move = (f"move to ({target[0]:.4f}, {target[1]:.4f}) mm: {res.status}, "
                                        f"{res.iterations} iteration{'s' if res.iterations != 1 else ''}, "
@@ -252,7 +251,7 @@ class RigSource:
             except ControlError as exc:
                 self._last_move = f"move failed: {exc}"
                 self._target_steps = None
-            except (SensingError, LimitError) as exc:
+            except SpiralposError as exc:   # no fix, camera timeout, bad frame: shown, then retried
                 self._emit(None, None, 0.0, message=str(exc))
                 stop.wait(0.5)
 
