@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry import wrap_angle_rad
 from ..raster import line_distance_mm
 
 __all__ = ["SpiralFit", "model_residuals", "ray_centre_px", "coarse_search", "refine", "fit_spiral"]
@@ -279,8 +280,9 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
         if not np.all(np.isfinite(step)) or np.max(np.abs(step[:2])) > 2.0:
             return _failed("spiral fit diverged", theta, scale, len(e))
         p[free] += step
-        if not (0.2 * width_mm < p[3] < 3.0 * width_mm):
-            return _failed("spiral fit diverged (line width)", theta, scale, len(e))
+        # the effective width stays near the drawn one (threshold and blur move it by
+        # well under half); clamped, not trusted, while the pose is still moving
+        p[3] = float(np.clip(p[3], 0.6 * width_mm, 1.6 * width_mm))
         small = np.max(np.abs(step[:2])) < (2e-3 if not settled else 1e-7)
         if small and settled:
             break
@@ -413,6 +415,28 @@ def find_centre_px(pattern, edges, scale, *, n_probe: int = 240):
     return best, float(coh[0]), complex(z[0])
 
 
+def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe: int = 160):
+    """Grid search around a start: the ray direction (to the spiral centre) is known to a
+    few mrad, i.e. a few tenths of a mm across the ray at tens of mm, too far for
+    Gauss-Newton to pull in; along the ray the coherence search is good to ~0.05 mm."""
+    des = pattern.design
+    idx = np.linspace(0, len(uv) - 1, min(n_probe, len(uv))).astype(int)
+    dlt = _screen_offsets(uv[idx], shape_hw, theta, scale)
+    rv = np.array([x0 - des.centre_mm[0], y0 - des.centre_mm[1]])
+    rr = float(np.hypot(*rv))
+    er = rv / rr if rr > 1e-9 else np.array([1.0, 0.0])
+    et = np.array([-er[1], er[0]])
+    half_t = min(0.6, 0.02 * rr + 0.1)
+    at = np.arange(-half_t, half_t + 1e-9, 0.25 * width_mm)
+    ar = np.arange(-0.08, 0.0801, 0.2 * width_mm)
+    cand = np.array([x0, y0])[None, None, :] + ar[:, None, None] * er + at[None, :, None] * et
+    cand = cand.reshape(-1, 2)
+    e, _, _ = model_residuals(pattern, cand[:, None, :] + dlt[None, :, :], width_mm)
+    cost = _robust_cost(e, 0.25 * width_mm)
+    j = int(np.argmin(cost))
+    return float(cand[j, 0]), float(cand[j, 1])
+
+
 def _arm_lcm(des) -> int:
     n = 1
     for z in des.zones:
@@ -464,6 +488,7 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
             c, s = math.cos(th), math.sin(th)
             x0 = des.centre_mm[0] - scale * (c * dc[0] - s * dc[1])
             y0 = des.centre_mm[1] - scale * (s * dc[0] + c * dc[1])
+            x0, y0 = _polish_start(pattern, uv, shape_hw, x0, y0, th, scale, width)
             starts.append((x0, y0, th))
     best, best_cost, rival = None, math.inf, math.inf
     n_sub = min(edges.n, 1500)
@@ -479,8 +504,10 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
         return _failed("spiral fit did not converge", n=edges.n)
     scored.sort(key=lambda t: t[0])
     best_cost, f0 = scored[0]
-    rival = next((c for c, f in scored[1:] if math.hypot(f.x_mm - f0.x_mm, f.y_mm - f0.y_mm) > 0.01
-                  or abs(f.theta_rad - f0.theta_rad) > 1e-3), math.inf)
+    # a rival is a different solution (another arm, another 90-degree branch), not the
+    # same one reached from another start
+    rival = next((c for c, f in scored[1:] if math.hypot(f.x_mm - f0.x_mm, f.y_mm - f0.y_mm) > 0.05
+                  or abs(float(wrap_angle_rad(f.theta_rad - f0.theta_rad))) > 0.01), math.inf)
     best = refine(pattern, uv, shape_hw, f0.x_mm, f0.y_mm, f0.theta_rad, scale, f0.line_width_mm,
                   fit_theta=fit_theta, iterations=6)
     if not best.success:

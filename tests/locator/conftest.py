@@ -1,0 +1,32 @@
+"""Shared fixtures of the locator tests: the paper rig's twin and a calibrated camera."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from spiralpos.pose import Pose
+
+
+@pytest.fixture(scope="session")
+def twin(default_pattern):
+    from spiralpos.twin import Twin
+
+    return Twin(default_pattern)
+
+
+@pytest.fixture(scope="session")
+def calibrated_camera(twin, default_pattern):
+    """Lattice offsets calibrated on 6 frames at known poses (away from the test poses)."""
+    from spiralpos.locator import CameraInfo
+    from spiralpos.locator.camera import calibrate_camera
+
+    rng = np.random.default_rng(424242)
+    frames, poses = [], []
+    for _ in range(6):
+        pose = Pose(rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi), 0.0052)
+        frames.append(twin.render(pose, rng).image)
+        poses.append(pose)
+    return calibrate_camera(frames, poses, default_pattern, CameraInfo(scale_mm_per_px=0.0052))

@@ -1,0 +1,99 @@
+"""Bad input: a FrameError with one clear line, or no_fix with a reason; never ok, never a crash."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from spiralpos.errors import ConfigError, FrameError, SpiralposError
+from spiralpos.locator import CameraInfo, locate
+from spiralpos.pose import Pose
+
+CAM = CameraInfo(scale_mm_per_px=0.0052)
+
+
+def _no_fix_or_frame_error(frame, pattern):
+    try:
+        fix = locate(frame, pattern, CAM)
+    except FrameError as exc:
+        assert str(exc) and "\n" not in str(exc)
+        return None
+    assert fix.status == "no_fix" and fix.reason
+    return fix
+
+
+@pytest.mark.parametrize("frame", [None, "frame.png", [[1, 2], [3, 4]], np.zeros((0, 0), np.uint8),
+                                   np.zeros((1, 1), np.uint8), np.zeros((100, 100), np.float32),
+                                   np.full((100, 100), np.nan), np.zeros((100, 100), bool),
+                                   np.zeros((100, 100, 4), np.uint8), np.zeros((100,), np.uint8),
+                                   np.zeros((10, 10, 10, 3), np.uint8)])
+def test_not_an_image(default_pattern, frame):
+    with pytest.raises(FrameError):
+        locate(frame, default_pattern, CAM)
+
+
+def test_enormous_frame_is_refused_at_once(default_pattern):
+    big = np.broadcast_to(np.zeros(1, np.uint8), (20000, 20000))
+    with pytest.raises(FrameError):
+        locate(big, default_pattern, CAM)
+
+
+@pytest.mark.parametrize("value, dtype", [(0, np.uint8), (255, np.uint8), (65535, np.uint16), (128, np.uint8)])
+def test_uniform_frames(default_pattern, value, dtype):
+    _no_fix_or_frame_error(np.full((512, 640), value, dtype), default_pattern)
+
+
+def test_pure_noise(default_pattern, rng):
+    _no_fix_or_frame_error(rng.integers(0, 256, (1024, 1280), dtype=np.uint8), default_pattern)
+
+
+def test_something_else(default_pattern, rng):
+    """A photograph of something else: blobs and a checkerboard."""
+    img = np.kron((np.indices((16, 20)).sum(axis=0) % 2) * 200 + 20, np.ones((64, 64))).astype(np.uint8)
+    import cv2
+
+    cv2.circle(img, (600, 500), 180, 0, -1)
+    img = cv2.GaussianBlur(img, (9, 9), 3)
+    _no_fix_or_frame_error(img, default_pattern)
+
+
+def test_frame_of_a_different_pattern(default_pattern, rng):
+    """The paper's one-arm pattern, seen far out where the default design has 15 arms."""
+    from spiralpos.presets import pattern_preset
+    from spiralpos.twin import Twin
+
+    other = pattern_preset("paper")
+    img = Twin(other).render(Pose(80.0, 40.0, 0.4, 0.0052), rng).image
+    fix = _no_fix_or_frame_error(img, default_pattern)
+    assert fix is None or not fix.ok
+
+
+def test_bad_method_and_pattern(default_pattern):
+    with pytest.raises(ConfigError):
+        locate(np.zeros((100, 100), np.uint8), default_pattern, method="magic")
+    with pytest.raises(SpiralposError):
+        locate(np.zeros((100, 100), np.uint8), "/nonexistent/pattern.json")
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(hnp.arrays(dtype=st.sampled_from([np.uint8, np.uint16]),
+                  shape=st.tuples(st.integers(64, 160), st.integers(64, 160)),
+                  elements=st.integers(0, 255)))
+def test_random_small_frames_never_ok(default_pattern, frame):
+    _no_fix_or_frame_error(frame, default_pattern)
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.one_of(
+    hnp.arrays(dtype=st.sampled_from([np.float32, np.float64, np.int32, np.int8, np.complex64]),
+               shape=st.tuples(st.integers(1, 80), st.integers(1, 80))),
+    hnp.arrays(dtype=np.uint8, shape=st.tuples(st.integers(0, 63), st.integers(0, 200))),
+    hnp.arrays(dtype=np.uint8, shape=st.tuples(st.integers(64, 80), st.integers(64, 80), st.sampled_from([2, 4, 5])))))
+def test_wrong_dtype_or_shape_raises_frame_error(default_pattern, frame):
+    with pytest.raises(FrameError):
+        locate(frame, default_pattern, CAM)

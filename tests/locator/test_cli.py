@@ -1,0 +1,41 @@
+"""spiralpos locate on the command line."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+
+from spiralpos.cli.main import main
+from spiralpos.pose import Pose
+
+
+def test_locate_json_lines(tmp_path, twin, calibrated_camera, rng, capsys):
+    pat_json = twin.pattern.save(tmp_path / "pat")
+    cam_json = calibrated_camera.save(tmp_path / "camera.json")
+    pose = Pose(30.1, 20.2, 0.3, 0.0052)
+    cv2.imwrite(str(tmp_path / "f.png"), twin.render(pose, rng).image)
+    cv2.imwrite(str(tmp_path / "black.png"), np.zeros((300, 400), np.uint8))
+    rc = main(["locate", str(tmp_path / "f.png"), str(tmp_path / "black.png"), "--pattern", str(pat_json),
+               "--camera", str(cam_json), "--json"])
+    assert rc == 0
+    lines = [json.loads(s) for s in capsys.readouterr().out.strip().splitlines()]
+    assert [d["status"] for d in lines] == ["ok", "no_fix"]
+    ok = lines[0]
+    for key in ("frame", "status", "reason", "x_mm", "y_mm", "theta_rad", "scale_mm_per_px",
+                "sigma_x_mm", "sigma_y_mm", "sigma_theta_rad"):
+        assert key in ok
+    assert abs(ok["x_mm"] - pose.x_mm) < 1e-5 and abs(ok["y_mm"] - pose.y_mm) < 1e-5
+    assert lines[1]["x_mm"] is None and lines[1]["reason"]
+
+
+def test_unreadable_file_exit_2(tmp_path, twin, capsys):
+    pat_json = twin.pattern.save(tmp_path / "pat")
+    bad = tmp_path / "bad.png"
+    bad.write_text("not an image")
+    rc = main(["locate", str(bad), "--pattern", str(pat_json), "--json"])
+    assert rc == 2
+    captured = capsys.readouterr()
+    assert "can not read" in captured.err and "Traceback" not in captured.err
+    assert json.loads(captured.out.strip())["status"] == "error"

@@ -1,0 +1,70 @@
+"""The coarse spiral fit on edge points sampled from the pattern geometry (no image)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from spiralpos.locator.frontend import EdgePoints
+from spiralpos.locator.spiral_fit import fit_spiral, model_residuals
+from spiralpos.pose import Pose, screen_to_camera_px
+
+
+def _edge_points(pattern, pose, shape_hw, rng, noise_px=0.05):
+    """Both edges of every arm crossing the view, from the exact geometry."""
+    des = pattern.design
+    half = 0.5 * des.line_width_px * pattern.screen.pitch_mm
+    pts, nrm = [], []
+    for zi, zone in enumerate(des.zones):
+        sp = des.spiral(zi)
+        r_lo = zone.r_min_mm
+        r_hi = des.zones[zi + 1].r_min_mm if zi + 1 < len(des.zones) else 200.0
+        for arm in range(sp.arms):
+            t0, t1 = sp.t_at_radius(r_lo), sp.t_at_radius(r_hi)
+            t = sp.sample_equal_arc(float(t0), float(t1), 0.02, arm)
+            xy = sp.point_mm(t, arm)
+            n = sp.normal(t, arm)
+            for sgn in (-1.0, 1.0):
+                e = xy + sgn * half * n
+                pts.append(e)
+                nrm.append(sgn * n)  # image gradient points away from the ink
+    s = np.concatenate(pts)
+    n = np.concatenate(nrm)
+    uv = screen_to_camera_px(pose, s, shape_hw)
+    h, w = shape_hw
+    inside = (uv[:, 0] > 0) & (uv[:, 0] < w) & (uv[:, 1] > 0) & (uv[:, 1] < h)
+    inside &= pattern.screen.contains_mm(s[:, 0], s[:, 1])
+    uv = uv[inside] + rng.normal(0, noise_px, (inside.sum(), 2))
+    c, sn = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
+    ncam = np.stack([c * n[inside, 0] + sn * n[inside, 1], -sn * n[inside, 0] + c * n[inside, 1]], axis=1)
+    k = uv.shape[0]
+    return EdgePoints(uv, ncam, np.ones(k), 200.0, 0.0, 4, 0.2, False, 1, np.zeros(k, bool))
+
+
+@pytest.mark.parametrize("x, y, theta", [(30.1, 20.2, 0.3), (70.0, 40.0, -2.5), (50.0, 28.0, 1.7),
+                                         (10.0, 10.0, 3.0)])
+def test_fit_recovers_pose_from_geometry(default_pattern, rng, x, y, theta):
+    pose = Pose(x, y, theta, 0.0052)
+    shape = (1024, 1280)
+    e = _edge_points(default_pattern, pose, shape, rng)
+    thetas = [theta + m * math.pi / 2 for m in range(4)]
+    fit = fit_spiral(default_pattern, e, shape, thetas=thetas, scale=pose.scale_mm_per_px)
+    assert fit.success, fit.message
+    # 0.05 px point noise over thousands of points: well below a micrometre
+    assert abs(fit.x_mm - x) < 1e-3 and abs(fit.y_mm - y) < 1e-3
+    assert abs(fit.theta_rad - theta) < 1e-9
+    assert fit.ambiguity > 2.0 and fit.arms_seen >= 2
+
+
+def test_residuals_vanish_on_edges(default_pattern):
+    des = default_pattern.design
+    sp = des.spiral(2)
+    t = np.linspace(sp.t_at_radius(20.5), sp.t_at_radius(24.0), 50)  # on the screen at every angle
+    half = 0.5 * des.line_width_px * default_pattern.screen.pitch_mm
+    e_mm, grad, kind = model_residuals(default_pattern, sp.point_mm(t, 3) + half * sp.normal(t, 3),
+                                       2 * half)
+    assert np.all(kind == 0)
+    assert np.max(np.abs(e_mm)) < 2e-4  # first-order distance: error ~ d^2 / r
+    assert np.allclose(np.hypot(grad[:, 0], grad[:, 1]), 1.0)
