@@ -135,11 +135,9 @@ Errors are **true** distances (simulated carriage) to the target after the move.
 
 Target met (stub locator): **{'yes' if ok else 'NO'}**.  The time per move is the stage's: at 1000
 steps/s one mm (4096 steps) takes 4.1 s whatever the controller does, and the correction
-moves after the first are short; the locator's time (here ~0) adds once per iteration.  With the real locator on twin frames a move costs
-iterations x (render + locate); that run belongs in the locator's benchmark.  What the
-stub can not show: the locator's own bias (design notes: 1-2 um for the spiral fit alone)
-adds to the error one for one, so the 0.25 um target with the real locator needs its
-lattice-phase refinement.
+moves after the first are short; the locator's time (here ~0) adds once per iteration.
+The stub measures the loop, not the locator: the real locator's error adds to the true
+error one for one (next table).
 """
     if q is not None:
         qe, qi = q["errs"], q["its"]
@@ -163,8 +161,9 @@ Every frame rendered by the digital twin (1280 x 1024, `spiralpos.twin`) and loc
 
 The loop reaches the tolerance on every move by its own measure; whether the camera is
 truly there is up to the locator: its own error on the last frame is what separates the
-two.  Closing that gap is the locator's work (bias on twin frames), not
-the controller's.
+two, and the controller can not see it.  What would close the gap: a locator error well
+below the step (0.244 um) - or finer steps (half steps, 0.122 um, as the NI backend
+drives by default), which leave room for it inside the tolerance.
 """
     write_section("control", md)
     print(md)

@@ -96,3 +96,15 @@ def test_missing_driver_is_one_clear_device_error():
 def test_bad_parameters(kw):
     with pytest.raises(ConfigError):
         DaqStage("Dev1", task_factory=FakeDaqTask, **kw)
+
+
+def test_unknown_device_name_lists_the_present_ones(monkeypatch):
+    import types
+
+    import nidaqmx.system
+
+    fake_system = types.SimpleNamespace(devices=[types.SimpleNamespace(name="Dev1"),
+                                                 types.SimpleNamespace(name="Dev2")])
+    monkeypatch.setattr(nidaqmx.system.System, "local", staticmethod(lambda: fake_system))
+    with pytest.raises(DeviceError, match=r"'Dev9' not found; present: Dev1, Dev2"):
+        open_daq_task("Dev9", DEFAULT_LINES)

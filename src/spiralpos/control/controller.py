@@ -277,7 +277,6 @@ class Controller:
             need_lo = c[k] - (over[k] if self.approach[k] > 0 else 0)
             need_hi = c[k] + (over[k] if self.approach[k] < 0 else 0)
             if not (lo <= need_lo and need_hi <= hi):
-                lo_mm = self.calibration.steps_to_screen
                 raise LimitError(
                     f"target ({x_mm:.4f}, {y_mm:.4f}) mm needs {ax} counter {c[k]:.0f} steps, outside "
                     f"the soft limits [{lo}, {hi}] (with {over[k]} steps of approach room); nothing moved")

@@ -293,6 +293,7 @@ def _plot_faults(path, runs, tol, k):
     a1.semilogy(n, [max(r["true_error_um"], 1e-3) for r in ab], "o-", color="tab:green",
                 label="closed on the absolute locator")
     a1.axhline(tol, color="k", ls="--", lw=1)
+    a1.text(len(dr) + 0.4, tol * 1.15, f"tolerance {tol:.2f} um", fontsize=8, ha="right")
     a1.axvline(k + 0.5, color="tab:purple", ls=":", lw=1.5)
     a1.text(k + 0.6, tol * 3, "power cycle", color="tab:purple", fontsize=9)
     a1.set_xlabel("move")
