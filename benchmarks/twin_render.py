@@ -369,6 +369,45 @@ def write_images() -> list[str]:
     return written
 
 
+def crlb_map(quick: bool) -> tuple[str, str]:
+    """The bound over a grid of views across the screen; a figure and a summary line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pat = pattern_preset()
+    # the bound barely depends on the pixel-integration rule: use the fast one here
+    twin = Twin(pat, camera=CameraModel(pixel_integration="gaussian"))
+    nx, ny = (6, 4) if quick else (14, 8)
+    xs = np.linspace(0.0, pat.screen.width_mm, nx)
+    ys = np.linspace(0.0, pat.screen.height_mm, ny)
+    sx = np.zeros((ny, nx))
+    sy = np.zeros((ny, nx))
+    for a, y in enumerate(ys):
+        for b, x in enumerate(xs):
+            r = crlb(twin, Pose(float(x), float(y), 0.3, 0.0052), parameters=("x_mm", "y_mm", "theta_rad"))
+            sx[a, b], sy[a, b] = r.sigma["x_mm"] * 1e6, r.sigma["y_mm"] * 1e6
+    fig, axes = plt.subplots(1, 2, figsize=(12, 3.8))
+    for ax, val, name in ((axes[0], sx, "x"), (axes[1], sy, "y")):
+        im = ax.imshow(val, extent=(xs[0], xs[-1], ys[-1], ys[0]), cmap="viridis", vmin=0,
+                       vmax=float(np.percentile(np.r_[sx.ravel(), sy.ravel()], 90)), interpolation="nearest")
+        ax.set_title(f"CRLB sigma {name} (nm) of a view centred here, theta 0.3 rad", fontsize=10)
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("y (mm)")
+        plt.colorbar(im, ax=ax, fraction=0.03)
+    fig.tight_layout()
+    fig.savefig(IMG / "twin-crlb-map.png", dpi=90)
+    plt.close(fig)
+    inner = (slice(1, -1), slice(1, -1))
+    line = (f"Over a {nx} x {ny} grid of views across the screen (theta 0.3 rad; the border views "
+            f"are half off the screen): sigma x {np.median(sx[inner]):.2f} nm median "
+            f"({sx[inner].min():.2f} .. {sx[inner].max():.2f}) and sigma y {np.median(sy[inner]):.2f} nm "
+            f"({sy[inner].min():.2f} .. {sy[inner].max():.2f}) for the inner views; on the border "
+            f"up to {sx.max():.2f} / {sy.max():.2f} nm. Figure `docs/img/twin-crlb-map.png`.")
+    return line, "twin-crlb-map.png"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short run")
@@ -395,7 +434,8 @@ def main(argv=None) -> int:
              "### Alternatives", "", bench_alternatives(args.quick), "",
              "### Cramer-Rao bound (x, y, theta and scale jointly)", "", bench_crlb(args.quick)]
     if not args.no_images:
-        parts += ["", "Figures written: " + ", ".join(f"`docs/img/{n}`" for n in write_images()) + "."]
+        line, name = crlb_map(args.quick)
+        parts += ["", line, "", "Figures written: " + ", ".join(f"`docs/img/{n}`" for n in write_images() + [name]) + "."]
     parts += ["", f"Benchmark run time {time.perf_counter() - t0:.0f} s."]
     path = write_section("twin", "\n".join(parts))
     print("\n".join(parts))
