@@ -1,0 +1,265 @@
+"""Benchmark of the absolute locator on twin frames of the paper's rig.
+
+Writes the ``locate`` section of docs/performance.md: every target of issue 4 with its
+measured figure.  Run from the repository root:
+
+    .venv/bin/python benchmarks/locate.py --quick          # ~30 poses, a few minutes
+    .venv/bin/python benchmarks/locate.py --poses 400      # the full run used for the docs
+
+Single thread (BLAS and OpenCV), speed as ratios to one cv2.GaussianBlur 5x5 of the same
+frame in the same process.  The lattice offsets of the camera are calibrated first on
+separate frames at known poses (camera.py: calibrate_camera), as a real rig would be.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_v] = "1"
+
+import argparse  # noqa: E402
+import math  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import write_section  # noqa: E402
+
+
+def _view_on_screen(pattern, pose, shape_hw) -> bool:
+    from spiralpos.pose import camera_to_screen_mm
+
+    h, w = shape_hw
+    corners = np.array([[0, 0], [w, 0], [0, h], [w, h]], float)
+    s = camera_to_screen_mm(pose, corners, shape_hw)
+    return bool(np.all(pattern.screen.contains_mm(s[:, 0], s[:, 1])))
+
+
+def _random_pose(rng, pattern, nominal):
+    from spiralpos.pose import Pose
+
+    return Pose(float(rng.uniform(0, pattern.screen.width_mm)), float(rng.uniform(0, pattern.screen.height_mm)),
+                float(rng.uniform(-math.pi, math.pi)), nominal * float(rng.uniform(0.9, 1.1)))
+
+
+def _special_poses(pattern, nominal):
+    from spiralpos.pose import Pose
+
+    cx, cy = pattern.design.centre_mm
+    w, h = pattern.screen.width_mm, pattern.screen.height_mm
+    return [Pose(cx, cy, 0.0, nominal), Pose(cx + 0.4, cy - 0.3, 2.0, nominal),
+            Pose(4.0, 3.5, 0.3, nominal), Pose(w - 4.0, 3.5, -1.2, nominal),
+            Pose(4.0, h - 3.5, 2.5, nominal), Pose(w - 4.0, h - 3.5, -2.8, nominal),
+            Pose(1.0, cy, 0.7, nominal), Pose(cx, 0.8, -0.4, nominal)]
+
+
+def _blur_ms(frame, repeats=7):
+    import cv2
+
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        cv2.GaussianBlur(frame, (5, 5), 0)
+        ts.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(ts))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="30 poses, 4 CRLB poses, 10 comparison poses")
+    ap.add_argument("--poses", type=int, default=400, help="random poses (default 400)")
+    ap.add_argument("--crlb", type=int, default=10, help="poses with a Cramer-Rao bound (1-2 s each)")
+    ap.add_argument("--compare", type=int, default=40, help="poses for the paper methods and spiral-only")
+    ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--no-write", action="store_true", help="print, do not write docs/performance.md")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.poses, args.crlb, args.compare = 30, 4, 10
+
+    import cv2
+
+    cv2.setNumThreads(1)
+    from spiralpos import pattern_preset
+    from spiralpos.geometry import wrap_angle_rad
+    from spiralpos.locator import CameraInfo, locate
+    from spiralpos.locator.camera import calibrate_camera
+    from spiralpos.pose import Pose
+    from spiralpos.twin import Twin, crlb
+
+    pattern = pattern_preset("default")
+    twin = Twin(pattern)
+    nominal = twin.camera.nominal_scale_mm_per_px
+    shape = twin.camera.shape_hw
+    rng = np.random.default_rng(args.seed)
+
+    # -- calibration of the lattice offsets on separate frames --------------------------
+    t_cal = time.perf_counter()
+    cal_rng = np.random.default_rng(args.seed + 1)
+    frames, poses = [], []
+    for _ in range(12):
+        p = Pose(cal_rng.uniform(12, 76), cal_rng.uniform(10, 40), cal_rng.uniform(-math.pi, math.pi),
+                 nominal * cal_rng.uniform(0.95, 1.05))
+        frames.append(twin.render(p, cal_rng).image)
+        poses.append(p)
+    camera = calibrate_camera(frames, poses, pattern, CameraInfo(scale_mm_per_px=nominal))
+    t_cal = time.perf_counter() - t_cal
+
+    # -- the main run ---------------------------------------------------------------------
+    pose_list = _special_poses(pattern, nominal) + [_random_pose(rng, pattern, nominal) for _ in range(args.poses)]
+    rows = []
+    t_run = time.perf_counter()
+    for i, pose in enumerate(pose_list):
+        r = twin.render(pose, rng)
+        frame = r.image
+        blur = _blur_ms(frame)
+        t = time.perf_counter()
+        fix = locate(frame, pattern, camera)
+        cold = 1e3 * (time.perf_counter() - t)
+        row = {"pose": pose, "on_screen": _view_on_screen(pattern, pose, shape), "fix": fix,
+               "blur_ms": blur, "cold_ms": cold, "track_ms": math.nan, "track": None}
+        if fix.ok:
+            step = rng.normal(0, 0.01, 2)  # a 10 um move between frames, 0.1 mrad turn
+            moved = Pose(pose.x_mm + step[0], pose.y_mm + step[1], pose.theta_rad + rng.normal(0, 1e-4),
+                         pose.scale_mm_per_px)
+            f2 = twin.render(moved, rng).image
+            t = time.perf_counter()
+            tr = locate(f2, pattern, camera, prior=fix)
+            row["track_ms"] = 1e3 * (time.perf_counter() - t)
+            row["track"] = (moved, tr)
+        rows.append(row)
+        if (i + 1) % 25 == 0:
+            print(f"  {i + 1}/{len(pose_list)} poses", file=sys.stderr)
+    t_run = time.perf_counter() - t_run
+
+    def errors(pose, f):
+        ex = f.x_mm - pose.x_mm
+        ey = f.y_mm - pose.y_mm
+        eth = float(wrap_angle_rad(f.theta_rad - pose.theta_rad))
+        es = f.scale_mm_per_px / pose.scale_mm_per_px - 1.0
+        return ex, ey, eth, es
+
+    ok = [(rw["pose"], rw["fix"]) for rw in rows if rw["fix"].ok]
+    ok += [rw["track"] for rw in rows if rw["track"] is not None and rw["track"][1].ok]
+    e = np.array([errors(p, f) for p, f in ok])
+    sig = np.array([(f.sigma_x_mm, f.sigma_y_mm) for _, f in ok])
+    wrong = [(p, f) for (p, f), ee, ss in zip(ok, e, sig)
+             if abs(ee[0]) > 1e-4 or abs(ee[1]) > 1e-4 or abs(ee[0]) > 5 * ss[0] or abs(ee[1]) > 5 * ss[1]]
+    good = np.array([not (abs(ee[0]) > 1e-4 or abs(ee[1]) > 1e-4) for ee in e]) if len(e) else np.zeros(0, bool)
+    eg, sg = e[good], sig[good]
+    rms_xy_nm = 1e6 * np.sqrt(np.mean(eg[:, :2] ** 2, axis=0)) if len(eg) else np.full(2, np.nan)
+    norm = eg[:, :2] / sg if len(eg) else np.zeros((0, 2))
+    norm_rms = np.sqrt(np.mean(norm ** 2, axis=0)) if len(eg) else np.full(2, np.nan)
+    rms_th = float(np.sqrt(np.mean(eg[:, 2] ** 2))) if len(eg) else math.nan
+    rms_s = float(np.sqrt(np.mean(eg[:, 3] ** 2))) if len(eg) else math.nan
+    on = [rw for rw in rows if rw["on_screen"]]
+    nofix_on = [rw for rw in on if not rw["fix"].ok]
+    nofix_all = [rw for rw in rows if not rw["fix"].ok]
+    reasons = {}
+    for rw in nofix_all:
+        key = rw["fix"].reason.split("(")[0].strip()
+        reasons[key] = reasons.get(key, 0) + 1
+    cold_ratio = np.array([rw["cold_ms"] / rw["blur_ms"] for rw in rows if rw["fix"].ok])
+    track_ratio = np.array([rw["track_ms"] / rw["blur_ms"] for rw in rows if rw["track"] is not None])
+    blur_med = float(np.median([rw["blur_ms"] for rw in rows]))
+
+    # -- CRLB on a few ok poses -------------------------------------------------------------
+    crlb_rows = []
+    for rw in [rw for rw in rows[8:] if rw["fix"].ok and rw["on_screen"]][: args.crlb]:
+        b = crlb(twin, rw["pose"])
+        if b.success:
+            ex, ey, _, _ = errors(rw["pose"], rw["fix"])
+            crlb_rows.append((b.sigma["x_mm"], b.sigma["y_mm"], rw["fix"].sigma_x_mm, rw["fix"].sigma_y_mm, ex, ey))
+    cr = np.array(crlb_rows) if crlb_rows else np.full((1, 6), np.nan)
+    crlb_rms_nm = 1e6 * np.sqrt(np.mean(cr[:, :2] ** 2, axis=0))
+    sig_over_crlb = np.median(cr[:, 2:4] / cr[:, :2], axis=0)
+
+    # -- paper methods and spiral-only on the same frames ---------------------------------
+    cmp_rng = np.random.default_rng(args.seed + 2)
+    methods = ("production", "paper1", "paper2", "paper3", "spiral-only")
+    stats = {m: {"err": [], "fail": 0, "ms": []} for m in methods}
+    cam_exact = {}
+    for rw in rows[8: 8 + args.compare]:
+        pose = rw["pose"]
+        frame = twin.render(pose, cmp_rng).image
+        for m in methods:
+            cam = camera
+            if m == "spiral-only":
+                # its best case: the scale known to 0.1 % (it has no lattice to measure it)
+                cam = CameraInfo(scale_mm_per_px=pose.scale_mm_per_px, scale_tolerance=0.002)
+            t = time.perf_counter()
+            f = locate(frame, pattern, cam, method=m)
+            stats[m]["ms"].append(1e3 * (time.perf_counter() - t))
+            if f.ok:
+                stats[m]["err"].append(math.hypot(f.x_mm - pose.x_mm, f.y_mm - pose.y_mm))
+            else:
+                stats[m]["fail"] += 1
+    del cam_exact
+
+    # -- report -----------------------------------------------------------------------------
+    n_all = len(rows)
+    n_ok = sum(rw["fix"].ok for rw in rows)
+
+    def yes(c):
+        return "met" if c else "**not met**"
+
+    tgt = []
+    rms_max = float(np.max(rms_xy_nm))
+    tgt.append(("RMS position error (x, y)", "<= 2 nm", f"{rms_xy_nm[0]:.2f}, {rms_xy_nm[1]:.2f} nm", yes(rms_max <= 2.0)))
+    ratio = rms_xy_nm / crlb_rms_nm
+    tgt.append(("RMS error / CRLB (x, y)", "<= 1.5", f"{ratio[0]:.2f}, {ratio[1]:.2f} (CRLB RMS {crlb_rms_nm[0]:.2f}, "
+                f"{crlb_rms_nm[1]:.2f} nm on {len(crlb_rows)} poses)", yes(np.all(ratio <= 1.5))))
+    tgt.append(("RMS rotation error", "<= 2 urad", f"{1e6 * rms_th:.2f} urad", yes(rms_th <= 2e-6)))
+    tgt.append(("RMS scale error", "<= 1e-6", f"{rms_s:.2e}", yes(rms_s <= 1e-6)))
+    tgt.append(("wrong fixes (ok, error > 5 sigma or > 100 nm)", "0",
+                f"{len(wrong)} of {len(ok)} ok fixes (cold and tracking)", yes(len(wrong) == 0)))
+    frac = len(nofix_on) / max(len(on), 1)
+    tgt.append(("no_fix, views wholly on the screen", "<= 0.5 %", f"{100 * frac:.2f} % ({len(nofix_on)} of {len(on)})",
+                yes(frac <= 0.005)))
+    tgt.append(("normalised error RMS (x, y)", "0.7 .. 1.5", f"{norm_rms[0]:.2f}, {norm_rms[1]:.2f}",
+                yes(np.all((norm_rms >= 0.7) & (norm_rms <= 1.5)))))
+    cr_med = float(np.median(cold_ratio)) if len(cold_ratio) else math.nan
+    tr_med = float(np.median(track_ratio)) if len(track_ratio) else math.nan
+    tgt.append(("cold fix time / GaussianBlur 5x5", "<= 20", f"{cr_med:.0f} (median; blur {blur_med:.2f} ms)",
+                yes(cr_med <= 20)))
+    tgt.append(("tracking fix time / GaussianBlur 5x5", "<= 5", f"{tr_med:.0f} (median)", yes(tr_med <= 5)))
+
+    md = [f"Twin frames of the paper rig (1280 x 1024 mono 8-bit, 5.2 um/px nominal, scale +-10 %, all "
+          f"rotations, whole screen incl. {8} fixed poses at the marker, corners and edges): "
+          f"{n_all} cold fixes plus a tracking fix (10 um move, prior = the cold fix) for each ok one; "
+          f"{n_ok} ok.  Lattice offsets calibrated on 12 separate frames ({t_cal:.0f} s).  "
+          f"Run time {t_run / 60:.1f} min, i.e. {t_run / n_all:.2f} s per pose including two twin renders; "
+          f"the issue's 10,000 poses would take {10000 * t_run / n_all / 3600:.1f} h here, so this run uses "
+          f"{n_all} (`--poses N` to change).", "",
+          "| target | goal | measured | |", "|---|---|---|---|"]
+    md += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in tgt]
+    md += ["", f"Reported sigma vs the twin's CRLB (median over the CRLB poses): x {sig_over_crlb[0]:.2f}, "
+               f"y {sig_over_crlb[1]:.2f} times the bound.", ""]
+    if reasons:
+        md += ["no_fix reasons: " + "; ".join(f"{k} ({v})" for k, v in sorted(reasons.items(), key=lambda t: -t[1])), ""]
+    md += ["Estimators side by side on the same frames "
+           f"({args.compare} random poses; the paper's methods get the lattice's scale and rotation; "
+           "spiral-only gets the true scale to 0.1 %, its best case):", "",
+           "| method | ok | median error | errors > 100 um | median time / blur |", "|---|---|---|---|---|"]
+    for m in methods:
+        st = stats[m]
+        n = len(st["err"]) + st["fail"]
+        errs = np.array(st["err"])
+        med = float(np.median(errs)) if len(errs) else math.nan
+        big = int(np.sum(errs > 0.1)) if len(errs) else 0
+        med_s = f"{1e6 * med:.1f} nm" if med < 1e-3 else f"{1e3 * med:.1f} um"
+        md.append(f"| {m} | {len(errs)} of {n} | {med_s if len(errs) else '-'} | {big} | "
+                  f"{np.median(st['ms']) / blur_med:.0f} |")
+    md += ["", "What would close the gaps: see docs/locator.md (performance notes)."]
+    text = "\n".join(md)
+    print(text)
+    if not args.no_write:
+        write_section("locate", text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
