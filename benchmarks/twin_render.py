@@ -40,12 +40,19 @@ from spiralpos.twin import CameraModel, ScreenModel, Twin, crlb  # noqa: E402
 IMG = Path(__file__).resolve().parent.parent / "docs" / "img"
 
 
-def best_time(fn, repeat: int) -> float:
+# The machine this runs on is shared: wall-clock times of one process swing with the
+# load of the others.  CPU time of this process (numpy runs these loops on one thread)
+# is steadier, so the speed figures use it; wall time is reported beside it.
+CLOCK = time.process_time
+
+
+def best_time(fn, repeat: int, clock=None) -> float:
+    clock = clock or CLOCK
     ts = []
     for _ in range(repeat):
-        t = time.perf_counter()
+        t = clock()
         fn()
-        ts.append(time.perf_counter() - t)
+        ts.append(clock() - t)
     return min(ts)
 
 
@@ -61,8 +68,9 @@ def blur_times(h: int, w: int, sigma: float, repeat: int = 50) -> tuple[float, f
 def bench_speed(quick: bool) -> str:
     cv2.setNumThreads(1)
     rng = np.random.default_rng(1)
-    rows = ["| rig | frame | render (ms) | of which photons (ms) | / GaussianBlur 5x5 u8 | / GaussianBlur float64 sigma |",
-            "|---|---|---|---|---|---|"]
+    rows = ["| rig | frame | render, CPU (ms) | render, wall (ms) | of which photons, CPU (ms) | "
+            "/ GaussianBlur 5x5 u8 | / GaussianBlur float64 sigma |",
+            "|---|---|---|---|---|---|---|"]
     names = ["paper", "paper-colour", "low-mag"] + ([] if quick else ["machine-vision-12bit"])
     for name in names:
         rig = rig_preset(name)
@@ -71,19 +79,21 @@ def bench_speed(quick: bool) -> str:
         twin.render(pose, rng)  # warm up
         rep = 2 if quick else 5
         t_all = best_time(lambda: twin.render(pose, rng), rep)
+        t_wall = best_time(lambda: twin.render(pose, rng), rep, time.perf_counter)
         t_ph = best_time(lambda: twin.photons(pose), rep)
         t5, tg = blur_times(rig.camera.height_px, rig.camera.width_px, rig.camera.blur_sigma_px)
         rows.append(f"| {name} | {rig.camera.width_px} x {rig.camera.height_px} {rig.sensor.colour} "
-                    f"{rig.sensor.bit_depth}-bit | {t_all * 1e3:.0f} | {t_ph * 1e3:.0f} | {t_all / t5:.0f} | "
-                    f"{t_all / tg:.1f} |")
+                    f"{rig.sensor.bit_depth}-bit | {t_all * 1e3:.0f} | {t_wall * 1e3:.0f} | {t_ph * 1e3:.0f} | "
+                    f"{t_all / t5:.0f} | {t_all / tg:.1f} |")
     # the options that cost extra
     base = rig_preset("paper")
     pat = pattern_preset()
     pose = Pose(30.1, 20.2, 0.3, 0.0052)
-    extra = ["", "| paper rig with | render (ms) |", "|---|---|"]
+    extra = ["", "| paper rig with | render, CPU (ms) |", "|---|---|"]
     tw2 = Twin(pat, screen=base.screen_model, camera=base.camera, sensor=base.sensor, threads=2)
     tw2.render(pose, rng)
-    extra.append(f"| threads = 2 | {best_time(lambda: tw2.render(pose, rng), 2 if quick else 3) * 1e3:.0f} |")
+    t2 = best_time(lambda: tw2.render(pose, rng), 2 if quick else 3, time.perf_counter)
+    extra.append(f"| threads = 2 (wall time; CPU time adds over threads) | {t2 * 1e3:.0f} |")
     for label, cam in (("samples_per_px = 1", CameraModel(samples_per_px=1)),
                        ("samples_per_px = 2 (default)", CameraModel()),
                        ("samples_per_px = 3", CameraModel(samples_per_px=3)),
@@ -244,7 +254,7 @@ def bench_alternatives(quick: bool) -> str:
     lines = [f"Frame {size[0]} x {size[1]}, paper rig optics (sigma 1.5 px), 2 x 2 nodes for every method; "
              "error = max |difference| / contrast against this renderer at 4 x 4 nodes "
              "(itself within 2e-7 of exact).", "",
-             "| renderer | view | time (ms) | max error / contrast | RMS error / contrast |", "|---|---|---|---|---|"]
+             "| renderer | view | CPU time (ms) | max error / contrast | RMS error / contrast |", "|---|---|---|---|---|"]
     for pose in (Pose(30.1, 20.2, 0.3, 0.0052), Pose(30.1, 20.2, 0.004, 0.0052)):
         ref = ref_twin._field(pose, np.arange(size[1], dtype=float), np.arange(size[0], dtype=float), 0)
         con = np.ptp(ref)
@@ -422,7 +432,7 @@ def main(argv=None) -> int:
     parts = ["## Digital twin (`benchmarks/twin_render.py`" + (" --quick" if args.quick else "") + ")", "",
              "### Render time", "", "One frame, noise and demosaicing included; best of several runs. The "
              "ratios divide by one OpenCV GaussianBlur of a frame of the same size measured in the same "
-             "process (5 x 5 on uint8, and float64 with the optics' sigma). "
+             "process (5 x 5 on uint8, and float64 with the optics' sigma), both in CPU time of this process. "
              f"Load average during the timing: {load0:.1f} at the start, {load1:.1f} at the end, on "
              f"{os.cpu_count()} logical cores (a load above the core count slows both sides of the "
              "ratios, not always equally).", "", speed, "",
