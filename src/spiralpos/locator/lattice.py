@@ -434,7 +434,7 @@ def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float]
         rs = int(np.clip(r0 + n // 2 - hh // 2, 0, h - hh))
         cs = int(np.clip(c0 + n // 2 - ww // 2, 0, w - ww))
         k, _, _ = refine_peaks(np.ascontiguousarray(image[rs:rs + hh, cs:cs + ww]), k, iterations=3)
-    k, res, _ = refine_peaks(image, k, iterations=3)
+    k, res, _ = refine_peaks(image, k, iterations=2)
     a1, a2 = abs(res[0][0]), abs(res[1][0])
     kb_turned = np.array([k[1, 1], -k[1, 0]])
     if np.dot(kb_turned, k[0]) < 0:
@@ -450,7 +450,8 @@ def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float]
 
 def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
                     start: tuple[float, float] | None = None, weight: np.ndarray | None = None,
-                    iterations: int = 4, min_snr: float = 8.0, min_contrast: float = 0.01) -> LatticeFine:
+                    iterations: int = 2, min_snr: float = 8.0, min_contrast: float = 0.01,
+                    tracking: bool = False) -> LatticeFine:
     """Find and refine the LCD lattice of one frame plane.
 
     Parameters
@@ -474,8 +475,10 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     else:
         kappa, phi = float(start[0]), float(start[1])
     img = image if weight is None else image * weight
-    # fundamentals first (wide capture), then every harmonic (sharp peak)
-    kappa, phi, res, hp, used = refine_joint(img, kappa, phi, harmonics=(1,), iterations=2)
+    # fundamentals first (wide capture), then every harmonic (sharp peak); a tracking
+    # start from the previous frame is close enough for the second step alone
+    if start is None or not tracking:
+        kappa, phi, res, hp, used = refine_joint(img, kappa, phi, harmonics=(1,), iterations=2)
     kappa, phi, res, hp, used = refine_joint(img, kappa, phi, iterations=iterations)
     if not (math.isfinite(kappa) and math.isfinite(phi)):
         return _fine_failed("lattice refinement diverged")

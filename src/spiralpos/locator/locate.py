@@ -138,7 +138,7 @@ def locate(frame, pattern, camera: CameraInfo | None = None, prior=None, *,
     if lw_px / decim < 3:
         decim = max(1, int(lw_px // 3))
     edges = edge_points(plane, decimation=decim, period_px=period, line_width_px=lw_px,
-                        max_points=2500 if ppose is not None else 6000)
+                        max_points=800 if ppose is not None else 3000)
     t0 = lap("front end", t0)
     if start is not None:
         weight = None
@@ -148,7 +148,7 @@ def locate(frame, pattern, camera: CameraInfo | None = None, prior=None, *,
             weight = cv2.resize(edges.lit_weight, (plane.shape[1], plane.shape[0]),
                                 interpolation=cv2.INTER_LINEAR)
         lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=start,
-                              weight=weight, iterations=2 if ppose is not None else 4)
+                              weight=weight, iterations=2, tracking=ppose is not None)
         if not lat.success and ppose is not None:
             st2 = coarse_lattice(plane, period_range_px=camera.period_range_px(pitch))
             if st2 is not None:

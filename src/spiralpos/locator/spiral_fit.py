@@ -315,8 +315,9 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
     pose_free = [i for i in free if i != 3]
     sel = [free.index(i) for i in pose_free]
     cov = cov_full[np.ix_(sel, sel)]
-    # distinct arms among inliers on lines
-    arms = _count_arms(pattern, pts[inl & (kind == 0)])
+    # distinct arms among inliers on lines (a thinned set is enough to count them)
+    on_line = np.flatnonzero(inl & (kind == 0))
+    arms = _count_arms(pattern, pts[on_line[:: max(1, len(on_line) // 400)]])
     names = ("x_mm", "y_mm", "theta_rad")
     return SpiralFit(True, "", float(p[0]), float(p[1]), float(p[2]), float(scale), cov, float(p[3]),
                      rms * 1e3, int(inl.sum()), int(len(e)), arms, math.inf,
@@ -359,7 +360,7 @@ def _coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm):
     return np.abs(z), z
 
 
-def find_centre_px(pattern, edges, scale, *, n_probe: int = 240):
+def find_centre_px(pattern, edges, scale, *, n_probe: int = 140):
     """The spiral centre in camera pixels from the edge points, with no prior.
 
     Direction: the rays' intersection (:func:`ray_centre_px`), good to a few mrad.
@@ -434,7 +435,7 @@ def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe
     e, _, _ = model_residuals(pattern, cand[:, None, :] + dlt[None, :, :], width_mm)
     cost = _robust_cost(e, 0.25 * width_mm)
     j = int(np.argmin(cost))
-    return float(cand[j, 0]), float(cand[j, 1])
+    return float(cand[j, 0]), float(cand[j, 1]), float(cost[j]) / len(idx)
 
 
 def _arm_lcm(des) -> int:
@@ -488,10 +489,14 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
             c, s = math.cos(th), math.sin(th)
             x0 = des.centre_mm[0] - scale * (c * dc[0] - s * dc[1])
             y0 = des.centre_mm[1] - scale * (s * dc[0] + c * dc[1])
-            x0, y0 = _polish_start(pattern, uv, shape_hw, x0, y0, th, scale, width)
-            starts.append((x0, y0, th))
+            x0, y0, pc = _polish_start(pattern, uv, shape_hw, x0, y0, th, scale, width)
+            starts.append((x0, y0, th, pc))
+        # only the most promising starts go on to Gauss-Newton: a wrong 90-degree branch or
+        # arm leaves most points far from any edge already at the grid search
+        starts.sort(key=lambda t: t[3])
+        starts = [st[:3] for st in starts[:2]] + [st[:3] for st in starts[2:] if st[3] < 1.5 * starts[0][3]]
     best, best_cost, rival = None, math.inf, math.inf
-    n_sub = min(edges.n, 1500)
+    n_sub = min(edges.n, 500)
     sub = np.linspace(0, edges.n - 1, n_sub).astype(int)
     scored = []
     for x0, y0, th in starts:
@@ -508,8 +513,9 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
     # same one reached from another start
     rival = next((c for c, f in scored[1:] if math.hypot(f.x_mm - f0.x_mm, f.y_mm - f0.y_mm) > 0.05
                   or abs(float(wrap_angle_rad(f.theta_rad - f0.theta_rad))) > 0.01), math.inf)
-    best = refine(pattern, uv, shape_hw, f0.x_mm, f0.y_mm, f0.theta_rad, scale, f0.line_width_mm,
-                  fit_theta=fit_theta, iterations=6)
+    final = np.linspace(0, edges.n - 1, min(edges.n, 2000)).astype(int)
+    best = refine(pattern, uv[final], shape_hw, f0.x_mm, f0.y_mm, f0.theta_rad, scale, f0.line_width_mm,
+                  fit_theta=fit_theta, iterations=4)
     if not best.success:
         return best
     amb = rival / max(best_cost, 1e-12)
