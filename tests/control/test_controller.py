@@ -222,3 +222,25 @@ def test_a_locator_that_crashes_stops_the_stage(clean_rig):
     with pytest.raises(IndexError):
         ctl.move_to(30.0, 30.0)
     assert stops["n"] == 1
+
+
+@given(fx=st.floats(-0.3, 1.3), fy=st.floats(-0.3, 1.3))
+@settings(max_examples=25, deadline=None)
+def test_any_target_converges_inside_and_is_refused_outside(fx, fy):
+    rig, ctl = make(9, calibrate=False, missed_step_probability=0.05, backlash_um=3.0)
+    box = ctl.reachable_box_mm(0)
+    lo, hi = box.min(0), box.max(0)
+    x, y = lo + np.array([fx, fy]) * (hi - lo)
+    inside = all(lo_k <= c <= hi_k for c, (lo_k, hi_k) in
+                 zip(ctl.calibration.screen_to_steps((x, y)), rig.stage.limits_steps))
+    try:
+        ctl.target_steps(x, y)
+    except LimitError:
+        before = list(rig.stage.steps_commanded)
+        with pytest.raises(LimitError):
+            ctl.move_to(x, y)
+        assert rig.stage.steps_commanded == before
+        return
+    assert inside
+    res = ctl.move_to(x, y)
+    assert res.success and np.hypot(*(rig.true_xy_mm() - (x, y))) * 1e3 <= res.tolerance_um
