@@ -31,12 +31,17 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
+# single-thread figures: BLAS and OpenMP pools too, not only OpenCV's (set before numpy loads)
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -331,27 +336,32 @@ def plots(rec: dict, rows: dict, screen, names):
 
     IMG.mkdir(parents=True, exist_ok=True)
     n = len(names)
-    fig, axes = plt.subplots(n, 1, figsize=(7.5, 3.2 * n), constrained_layout=True)
-    axes = np.atleast_1d(axes)
+    fig, axes = plt.subplots(n, 2, figsize=(12, 2.9 * n), constrained_layout=True, squeeze=False)
     norm = LogNorm(1e-3, 1e4)
     sc = None
-    for ax, name in zip(axes, names):
+    for k, name in enumerate(names):
         r = rec[name]
         x = np.array([q["x"] for q in r])
         y = np.array([q["y"] for q in r])
         ok = np.array([q["ok"] for q in r])
-        e = np.hypot([q["dx_um"] for q in r], [q["dy_um"] for q in r])
-        sc = ax.scatter(x[ok], y[ok], c=np.clip(e[ok], 1e-3, 1e4), norm=norm, cmap="viridis", s=14)
-        ax.scatter(x[~ok], y[~ok], marker="x", c="red", s=14, label="no fix")
-        ax.set_xlim(0, screen.width_mm)
-        ax.set_ylim(screen.height_mm, 0)
-        ax.set_aspect("equal")
-        ax.set_title(f"{LABELS[name]}: {ok.sum()}/{len(r)} fixes", fontsize=9)
-        ax.set_ylabel("y (mm)")
-        if (~ok).any():
-            ax.legend(loc="upper right", fontsize=7)
-    axes[-1].set_xlabel("x (mm, screen frame, y down)")
-    fig.colorbar(sc, ax=axes, label="position error (um)", shrink=0.6)
+        dx = np.array([q["dx_um"] for q in r])
+        dy = np.array([q["dy_um"] for q in r])
+        mx, my = (np.nanmean(dx), np.nanmean(dy)) if ok.any() else (0.0, 0.0)
+        for j, (e, what) in enumerate(((np.hypot(dx, dy), "error"),
+                                       (np.hypot(dx - mx, dy - my), f"error about its mean ({mx:.3g}, {my:.3g}) um"))):
+            ax = axes[k, j]
+            sc = ax.scatter(x[ok], y[ok], c=np.clip(e[ok], 1e-3, 1e4), norm=norm, cmap="viridis", s=12)
+            ax.scatter(x[~ok], y[~ok], marker="x", c="red", s=12, label="no fix")
+            ax.set_xlim(0, screen.width_mm)
+            ax.set_ylim(screen.height_mm, 0)
+            ax.set_aspect("equal")
+            ax.set_title(f"{LABELS[name]}, {ok.sum()}/{len(r)} fixes: {what}", fontsize=8)
+            ax.set_ylabel("y (mm)")
+            if (~ok).any():
+                ax.legend(loc="upper right", fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("x (mm, screen frame, y down)")
+    fig.colorbar(sc, ax=axes, label="position error (um)", shrink=0.5)
     fig.savefig(IMG / "peers-error-map.png", dpi=110)
     plt.close(fig)
 
@@ -361,9 +371,16 @@ def plots(rec: dict, rows: dict, screen, names):
         e = np.sort(np.hypot([q["dx_um"] for q in r], [q["dy_um"] for q in r]))
         e = np.where(np.isfinite(e), e, np.inf)
         frac = np.arange(1, len(e) + 1) / len(e)
-        ax.step(np.clip(e, 1e-4, None), frac, where="post", label=LABELS[name])
+        line = ax.step(np.clip(e, 1e-4, None), frac, where="post", label=LABELS[name])[0]
+        dx = np.array([q["dx_um"] for q in r])
+        dy = np.array([q["dy_um"] for q in r])
+        if np.isfinite(dx).any():
+            c = np.sort(np.hypot(dx - np.nanmean(dx), dy - np.nanmean(dy)))
+            c = np.where(np.isfinite(c), c, np.inf)
+            ax.step(np.clip(c, 1e-4, None), frac, where="post", ls="--", color=line.get_color(), lw=0.9)
     ax.set_xscale("log")
-    ax.set_xlabel("position error (um)  [frames without a fix never reach the curve's top]")
+    ax.set_xlabel("position error (um); dashed: about the method's mean error; "
+                  "frames without a fix keep a curve below 1")
     ax.set_ylabel("share of frames")
     ax.set_ylim(0, 1.01)
     ax.grid(True, which="both", alpha=0.3)
@@ -373,7 +390,7 @@ def plots(rec: dict, rows: dict, screen, names):
 
 
 def views_plot(rows: dict, pose, seed: int):
-    """The same pose seen on each row's pattern (the top-left quarter of the frame)."""
+    """The same pose seen on each row's pattern (whole frames)."""
     import matplotlib
 
     matplotlib.use("Agg")

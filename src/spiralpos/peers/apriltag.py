@@ -24,9 +24,9 @@ from .patterns import PeerPattern
 
 __all__ = ["AprilTagLocator", "APRILTAG_DEFAULTS"]
 
-# Chosen on twin frames of the default rig (benchmarks/peers.py --tune, poses of their own
-# seed): block 3, quad_sigma 0.8, refine_edges on.  See docs/performance.md.
-APRILTAG_DEFAULTS = {"downscale": 5, "prefilter_sigma_px": 0.0, "quad_decimate": 1.0, "quad_sigma": 1.5,
+# Chosen by benchmarks/peers.py on 40 twin poses of their own seed (the fastest setting within
+# 25 % of the best precision): block 5, Gaussian 6 camera px, no quad_sigma; docs/peers.md.
+APRILTAG_DEFAULTS = {"downscale": 5, "prefilter_sigma_px": 6.0, "quad_decimate": 1.0, "quad_sigma": 0.0,
                      "refine_edges": True, "decode_sharpening": 0.25, "max_hamming": 1, "min_margin": 20.0,
                      "reject_floor_px": 2.0}
 

@@ -26,9 +26,9 @@ from .patterns import PeerPattern
 
 __all__ = ["CharucoLocator", "CHARUCO_DEFAULTS"]
 
-# Chosen on twin frames of the default rig (benchmarks/peers.py --tune, poses of their own
-# seed).  See docs/performance.md.
-CHARUCO_DEFAULTS = {"downscale": 3, "prefilter_sigma_px": 6.0, "subpix_win_px": 0, "min_markers": 1,
+# Chosen by benchmarks/peers.py on 40 twin poses of their own seed (the fastest setting within
+# 25 % of the best precision): block 2, Gaussian 6 camera px, OpenCV's own sub-pixel step.
+CHARUCO_DEFAULTS = {"downscale": 2, "prefilter_sigma_px": 6.0, "subpix_win_px": 0, "min_markers": 1,
                     "try_refine_markers": True, "corner_refinement": "none", "reject_floor_px": 0.5}
 _REFINE = {"none": "CORNER_REFINE_NONE", "subpix": "CORNER_REFINE_SUBPIX",
            "contour": "CORNER_REFINE_CONTOUR", "apriltag": "CORNER_REFINE_APRILTAG"}
