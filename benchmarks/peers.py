@@ -416,6 +416,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-tune", action="store_true", help="use the modules' default options")
     ap.add_argument("--repeats", type=int, default=None,
                     help="runs per frame and method, the fastest counts (default 3, --quick 1)")
+    ap.add_argument("--square-poses", type=int, default=None,
+                    help="also run the first N poses on a colour-neutral screen (square openings); "
+                         "default 100, --quick 0")
     ap.add_argument("--no-write", action="store_true", help="print, do not write docs/")
     args = ap.parse_args(argv)
     n = args.poses if args.poses is not None else (24 if args.quick else 200)
@@ -449,9 +452,24 @@ def main(argv=None) -> int:
     repeats = args.repeats if args.repeats is not None else (1 if args.quick else 3)
     rec = measure(rows, poses, args.seed, repeats=max(1, repeats))
     summ = {name: summarise(r) for name, r in rec.items()}
+
+    # the same poses on a screen whose pixels have no colour structure: what each method
+    # does without the RGB stripes' bias (see docs/peers.md)
+    n_sq = min(n, args.square_poses if args.square_poses is not None else (0 if args.quick else 100))
+    square = None
+    if n_sq > 0:
+        sq_kw = {**twin_kw, "screen": ScreenModel(layout="square")}
+        sq_rows = {}
+        sp_sq, _ = _spiralpos_row(sq_kw)
+        if sp_sq is not None:
+            sq_rows["spiralpos"] = sp_sq
+        sq_rows.update(_peer_rows(sq_kw, opts))
+        print(f"measuring {len(sq_rows)} rows on {n_sq} poses, square openings", file=sys.stderr)
+        sq_rec = measure(sq_rows, poses[:n_sq], args.seed, repeats=1)
+        square = (n_sq, {name: summarise(r) for name, r in sq_rec.items()}, sq_rows)
     wall = time.perf_counter() - t_start
 
-    md = render_md(summ, rows, missing, opts, tune_table, n, args, wall)
+    md = render_md(summ, rows, missing, opts, tune_table, n, args, wall, square)
     print(md)
     if not args.no_write:
         from _report import write_section
@@ -464,7 +482,7 @@ def main(argv=None) -> int:
     return 0
 
 
-def render_md(summ, rows, missing, opts, tune_table, n, args, wall) -> str:
+def render_md(summ, rows, missing, opts, tune_table, n, args, wall, square=None) -> str:
     blur = np.median([s["blur_ms"] for s in summ.values()])
     out = [
         "## Side by side: spiralpos, AprilTag, ChArUco and the paper's method 3",
@@ -480,6 +498,18 @@ def render_md(summ, rows, missing, opts, tune_table, n, args, wall) -> str:
         "",
         table_md(summ, rows, missing),
         targets_md(summ, missing, tune_table),
+    ]
+    if square is not None:
+        n_sq, sq_summ, sq_rows = square
+        out += [
+            f"The first {n_sq} of these poses again, on a screen whose pixels emit through one centred "
+            "square opening (`ScreenModel(layout=\"square\")`: no RGB stripes, so no colour bias of "
+            "the edges; same settings, times from single runs):",
+            "",
+            table_md(sq_summ, sq_rows, {k: v for k, v in missing.items() if k not in sq_rows}),
+            targets_md(sq_summ, {k: v for k, v in missing.items() if k not in sq_rows}),
+        ]
+    out += [
         "![error maps](img/peers-error-map.png)",
         "",
         "![error distributions](img/peers-error-cdf.png)",
