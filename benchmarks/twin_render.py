@@ -94,10 +94,12 @@ def bench_speed(quick: bool) -> str:
     tw2.render(pose, rng)
     t2 = best_time(lambda: tw2.render(pose, rng), 2 if quick else 3, time.perf_counter)
     extra.append(f"| threads = 2 (wall time; CPU time adds over threads) | {t2 * 1e3:.0f} |")
-    for label, cam in (("samples_per_px = 1", CameraModel(samples_per_px=1)),
-                       ("samples_per_px = 2 (default)", CameraModel()),
-                       ("samples_per_px = 3", CameraModel(samples_per_px=3)),
+    gl = "gauss-legendre"
+    for label, cam in (("pixel_integration = gaussian-corrected (default)", CameraModel()),
                        ("pixel_integration = gaussian", CameraModel(pixel_integration="gaussian")),
+                       ("gauss-legendre, 1 x 1 nodes", CameraModel(pixel_integration=gl, samples_per_px=1)),
+                       ("gauss-legendre, 2 x 2 nodes", CameraModel(pixel_integration=gl, samples_per_px=2)),
+                       ("gauss-legendre, 3 x 3 nodes", CameraModel(pixel_integration=gl, samples_per_px=3)),
                        ("k1 = 0.02 distortion", CameraModel(k1=0.02)),
                        ("defocus radius 3 px", CameraModel(defocus_radius_px=3.0)),
                        ("vignetting 0.2", CameraModel(vignetting=0.2))):
@@ -114,20 +116,23 @@ def bench_integration(quick: bool) -> str:
     if quick:
         poses = poses[:1]
     sigmas = (0.5, 1.0, 1.5, 2.5)
-    rows = ["| blur sigma (px) | 1 x 1 | 2 x 2 | 3 x 3 | 4 x 4 | moment-matched Gaussian, 1 node |",
-            "|---|---|---|---|---|---|"]
+    rows = ["| blur sigma (px) | Gauss-Legendre 1 x 1 | 2 x 2 | 3 x 3 | 4 x 4 | gaussian (1 node) | "
+            "gaussian-corrected (1 node, default) |",
+            "|---|---|---|---|---|---|---|"]
+    gl = "gauss-legendre"
     for sig in sigmas:
-        worst = np.zeros(5)
+        worst = np.zeros(6)
         for pose in poses:
             ref = Twin(pat, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sig,
-                                               samples_per_px=8)).photons(pose)
+                                               pixel_integration=gl, samples_per_px=8)).photons(pose)
             for k, n in enumerate((1, 2, 3, 4)):
                 got = Twin(pat, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sig,
-                                                   samples_per_px=n)).photons(pose)
+                                                   pixel_integration=gl, samples_per_px=n)).photons(pose)
                 worst[k] = max(worst[k], np.abs(got - ref).max() / np.ptp(ref))
-            got = Twin(pat, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sig,
-                                               pixel_integration="gaussian")).photons(pose)
-            worst[4] = max(worst[4], np.abs(got - ref).max() / np.ptp(ref))
+            for k, mode in ((4, "gaussian"), (5, "gaussian-corrected")):
+                got = Twin(pat, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sig,
+                                                   pixel_integration=mode)).photons(pose)
+                worst[k] = max(worst[k], np.abs(got - ref).max() / np.ptp(ref))
         rows.append(f"| {sig} | " + " | ".join(f"{v:.1e}" for v in worst) + " |")
     return "\n".join(rows)
 
@@ -172,7 +177,8 @@ def bench_tables() -> str:
     pat = pattern_preset()
     lines = ["| blur sigma (px) | max error of the tables / contrast |", "|---|---|"]
     for sig in (0.5, 1.5, 3.0):
-        twin = Twin(pat, camera=CameraModel(width_px=128, height_px=96, blur_sigma_px=sig))
+        twin = Twin(pat, camera=CameraModel(width_px=128, height_px=96, blur_sigma_px=sig,
+                                            pixel_integration="gauss-legendre", samples_per_px=2))
         pose = Pose(30.1, 20.2, 0.3, 0.0052)
         rows, cols = np.arange(96.0), np.arange(128.0)
         got = twin._field(pose, rows, cols, 0)
@@ -239,7 +245,8 @@ def sample_then_blur(twin: Twin, pose: Pose) -> np.ndarray:
     """Point-sample the sharp emission at pixel centres, then blur: the naive renderer."""
     sharp = Twin(twin.pattern, screen=twin.screen,
                  camera=CameraModel(width_px=twin.camera.width_px, height_px=twin.camera.height_px,
-                                    blur_sigma_px=0.0, samples_per_px=1), sensor=twin.sensor)
+                                    blur_sigma_px=0.0, pixel_integration="gauss-legendre", samples_per_px=1),
+                 sensor=twin.sensor)
     img = sharp._field(pose, np.arange(twin.camera.height_px, dtype=float),
                        np.arange(twin.camera.width_px, dtype=float), 0)
     return cv2.GaussianBlur(img, (0, 0), twin.camera.blur_sigma_px, borderType=cv2.BORDER_REFLECT)
@@ -250,13 +257,16 @@ def bench_alternatives(quick: bool) -> str:
     size = (640, 512) if quick else (1280, 1024)
     cam = CameraModel(width_px=size[0], height_px=size[1])
     twin = Twin(pat, camera=cam)
-    ref_twin = Twin(pat, camera=CameraModel(width_px=size[0], height_px=size[1], samples_per_px=4))
-    lines = [f"Frame {size[0]} x {size[1]}, paper rig optics (sigma 1.5 px), 2 x 2 nodes for every method; "
-             "error = max |difference| / contrast against this renderer at 4 x 4 nodes "
-             "(itself within 2e-7 of exact).", "",
+    gl2 = Twin(pat, camera=CameraModel(width_px=size[0], height_px=size[1], pixel_integration="gauss-legendre"))
+    ref_twin = Twin(pat, camera=CameraModel(width_px=size[0], height_px=size[1], pixel_integration="gauss-legendre",
+                                            samples_per_px=4))
+    e0 = twin.sensor.exposure_photons_per_px
+    lines = [f"Frame {size[0]} x {size[1]}, paper rig optics (sigma 1.5 px); the raster and the naive "
+             "renderer sample with 2 x 2 nodes; error = max |difference| / contrast against this renderer "
+             "with 4 x 4 Gauss-Legendre nodes (itself within 3e-7 of exact).", "",
              "| renderer | view | CPU time (ms) | max error / contrast | RMS error / contrast |", "|---|---|---|---|---|"]
     for pose in (Pose(30.1, 20.2, 0.3, 0.0052), Pose(30.1, 20.2, 0.004, 0.0052)):
-        ref = ref_twin._field(pose, np.arange(size[1], dtype=float), np.arange(size[0], dtype=float), 0)
+        ref = ref_twin.photons(pose) / e0
         con = np.ptp(ref)
         view = f"theta = {pose.theta_rad} rad"
 
@@ -268,7 +278,8 @@ def bench_alternatives(quick: bool) -> str:
                          f"{np.sqrt(np.mean(d * d)) / con:.1e} |")
 
         rows_, cols_ = np.arange(size[1], dtype=float), np.arange(size[0], dtype=float)
-        row("analytic blurred boxes (this twin)", lambda: twin._field(pose, rows_, cols_, 0), 2)
+        row("this twin, default (gaussian-corrected)", lambda: twin.photons(pose) / e0, 2)
+        row("this twin, 2 x 2 Gauss-Legendre nodes", lambda: gl2.photons(pose) / e0, 2)
         for q in ((15, 30) if quick else (15, 30, 45)):
             row(f"screen raster q = {q} per pitch + GaussianBlur + bilinear", lambda q=q: raster_render(twin, pose, q), 1)
         row("point-sample sharp, then GaussianBlur", lambda: sample_then_blur(twin, pose), 1)
@@ -359,7 +370,7 @@ def write_images() -> list[str]:
     # the sampling order: exact vs point-sample-then-blur near axis alignment
     pose = Pose(30.1, 20.2, 0.004, 0.0052)
     small = Twin(pat, camera=CameraModel(width_px=400, height_px=300))
-    exact = small._field(pose, np.arange(300.0), np.arange(400.0), 0)
+    exact = small.photons(pose) / small.sensor.exposure_photons_per_px
     naive = sample_then_blur(small, pose)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     im = axes[0].imshow(exact, cmap="gray")
@@ -387,8 +398,7 @@ def crlb_map(quick: bool) -> tuple[str, str]:
     import matplotlib.pyplot as plt
 
     pat = pattern_preset()
-    # the bound barely depends on the pixel-integration rule: use the fast one here
-    twin = Twin(pat, camera=CameraModel(pixel_integration="gaussian"))
+    twin = Twin(pat)
     nx, ny = (6, 4) if quick else (14, 8)
     xs = np.linspace(0.0, pat.screen.width_mm, nx)
     ys = np.linspace(0.0, pat.screen.height_mm, ny)

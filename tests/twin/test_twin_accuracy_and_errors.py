@@ -22,9 +22,9 @@ BOUNDS = {(1.5, 2): 2e-4, (1.0, 2): 7e-4, (1.0, 3): 6e-6, (0.5, 3): 2.5e-4, (0.5
 def test_pixel_integration_against_8x8_reference(default_pattern, sigma_px, nodes):
     pose = Pose(30.1, 20.2, 0.3, 0.0052)
     ref = Twin(default_pattern, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sigma_px,
-                                                   samples_per_px=8)).photons(pose)
+                                                   pixel_integration="gauss-legendre", samples_per_px=8)).photons(pose)
     got = Twin(default_pattern, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sigma_px,
-                                                   samples_per_px=nodes)).photons(pose)
+                                                   pixel_integration="gauss-legendre", samples_per_px=nodes)).photons(pose)
     err = np.abs(got - ref).max() / np.ptp(ref)
     assert err < BOUNDS[(sigma_px, nodes)]
 
@@ -109,14 +109,27 @@ def test_twin_refuses_a_framebuffer_of_the_wrong_shape_or_type(white_pattern):
         Twin(Bad())
 
 
-@pytest.mark.parametrize("sigma_px,bound", [(1.0, 1e-3), (1.5, 3e-4), (2.5, 6e-5)])
-def test_moment_matched_gaussian_pixel_against_8x8_reference(default_pattern, sigma_px, bound):
-    pose = Pose(44.2, 24.9, 0.0, 0.0052)
-    ref = Twin(default_pattern, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sigma_px,
-                                                   samples_per_px=8)).photons(pose)
-    got = Twin(default_pattern, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sigma_px,
-                                                   pixel_integration="gaussian")).photons(pose)
-    assert np.abs(got - ref).max() / np.ptp(ref) < bound
+@pytest.mark.parametrize("mode,sigma_px,bound", [
+    ("gaussian", 1.0, 1e-3), ("gaussian", 1.5, 3e-4), ("gaussian", 2.5, 6e-5),
+    ("gaussian-corrected", 0.7, 2e-3), ("gaussian-corrected", 1.0, 4e-4),
+    ("gaussian-corrected", 1.5, 4e-5), ("gaussian-corrected", 2.5, 3e-6)])
+def test_moment_matched_gaussian_pixel_against_8x8_reference(default_pattern, mode, sigma_px, bound):
+    for pose in (Pose(44.2, 24.9, 0.0, 0.0052), Pose(30.1, 20.2, 0.3, 0.0052)):
+        ref = Twin(default_pattern, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sigma_px,
+                                                       pixel_integration="gauss-legendre", samples_per_px=8)).photons(pose)
+        got = Twin(default_pattern, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sigma_px,
+                                                       pixel_integration=mode)).photons(pose)
+        assert np.abs(got - ref).max() / np.ptp(ref) < bound
+
+
+def test_default_integration_of_a_bayer_frame_against_the_reference(default_pattern):
+    pose = Pose(30.1, 20.2, 0.3, 0.0052)
+    sen = SensorModel(colour="bayer-gbrg")
+    ref = Twin(default_pattern, sensor=sen, camera=CameraModel(width_px=64, height_px=48,
+                                                               pixel_integration="gauss-legendre",
+                                                               samples_per_px=6)).photons(pose)
+    got = Twin(default_pattern, sensor=sen, camera=CameraModel(width_px=64, height_px=48)).photons(pose)
+    assert np.abs(got - ref).max() / np.ptp(ref) < 4e-5
 
 
 @settings(max_examples=40, deadline=None)

@@ -43,8 +43,8 @@ def test_green_plane_sees_the_centred_stripe(white_pattern):
 
 
 def test_radial_distortion_moves_an_edge_as_the_model_says(edge_pattern):
-    cam0 = CameraModel(width_px=200, height_px=40, samples_per_px=3)
-    cam1 = CameraModel(width_px=200, height_px=40, samples_per_px=3, k1=0.05, k2=-0.02)
+    cam0 = CameraModel(width_px=200, height_px=40, pixel_integration="gauss-legendre", samples_per_px=3)
+    cam1 = CameraModel(width_px=200, height_px=40, pixel_integration="gauss-legendre", samples_per_px=3, k1=0.05, k2=-0.02)
     pose = Pose(150 * P - 0.3, 100 * P, 0.0, 0.0052)  # the edge 57.7 px right of the centre
 
     def edge_u(twin):

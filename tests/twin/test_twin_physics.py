@@ -31,7 +31,7 @@ def edge_photons(x_mm, cam: CameraModel, sen: SensorModel, scale: float, edge_mm
 
 @pytest.mark.parametrize("sigma_px", [0.7, 1.5, 3.0])
 def test_blurred_edge_matches_the_closed_form(edge_pattern, sigma_px):
-    cam = CameraModel(width_px=64, height_px=24, blur_sigma_px=sigma_px, samples_per_px=4)
+    cam = CameraModel(width_px=64, height_px=24, blur_sigma_px=sigma_px, pixel_integration="gauss-legendre", samples_per_px=4)
     sen = SensorModel()
     twin = Twin(edge_pattern, screen=UNIFORM, camera=cam, sensor=sen)
     x = 150 * P + 0.0123
@@ -40,6 +40,17 @@ def test_blurred_edge_matches_the_closed_form(edge_pattern, sigma_px):
     contrast = want.max() - want.min()
     assert contrast > 1000
     np.testing.assert_allclose(got, want, rtol=0, atol=2e-6 * contrast)
+
+
+@pytest.mark.parametrize("sigma_px,bound", [(0.7, 2e-3), (1.5, 3e-5), (3.0, 1e-6)])
+def test_blurred_edge_with_the_default_pixel_integration(edge_pattern, sigma_px, bound):
+    cam = CameraModel(width_px=64, height_px=24, blur_sigma_px=sigma_px)
+    sen = SensorModel()
+    twin = Twin(edge_pattern, screen=UNIFORM, camera=cam, sensor=sen)
+    x = 150 * P + 0.0123
+    got = twin.photons(Pose(x, 100 * P, 0.0, 0.0052))
+    want, _, _ = edge_photons(x, cam, sen, 0.0052, 150 * P)
+    assert np.abs(got - want).max() < bound * np.ptp(want)
 
 
 def test_photon_transfer_white_screen(white_pattern, rng):
@@ -67,7 +78,7 @@ def test_saturation_clips_at_full_scale(white_pattern, rng):
 
 
 def test_crlb_of_an_edge_matches_closed_form_and_an_efficient_estimator(edge_pattern, rng):
-    cam = CameraModel(width_px=48, height_px=16, blur_sigma_px=1.5, samples_per_px=4)
+    cam = CameraModel(width_px=48, height_px=16, blur_sigma_px=1.5, pixel_integration="gauss-legendre", samples_per_px=4)
     sen = SensorModel(bit_depth=12, exposure_photons_per_px=8000.0, read_noise_e=5.0)
     twin = Twin(edge_pattern, screen=UNIFORM, camera=cam, sensor=sen)
     edge = 150 * P

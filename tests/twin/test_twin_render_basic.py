@@ -60,8 +60,9 @@ def test_beyond_the_screen_edge_is_dark(default_pattern):
 
     rows, cols = np.mgrid[0:80, 0:96]
     xy = camera_to_screen_mm(pose, np.stack([cols + 0.5, rows + 0.5], -1), (80, 96))
-    # farther outside than the blur's reach plus half a pixel diagonal: exactly dark
-    reach_mm = (6 * 1.5 + 0.8) * 0.0052
+    # farther outside than the blur's reach, half a pixel diagonal and the pixel-box
+    # correction's 3 px stencil: exactly dark
+    reach_mm = (6 * 1.53 + 0.8 + 3) * 0.0052
     outside = (xy[..., 0] < -reach_mm) | (xy[..., 1] < -reach_mm)
     inside = (xy[..., 0] > 0.1) & (xy[..., 1] > 0.1)
     assert outside.sum() > 500 and inside.sum() > 500

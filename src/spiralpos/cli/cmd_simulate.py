@@ -40,9 +40,9 @@ def register(sub) -> None:
     g.add_argument("--k1", type=float, help="radial distortion k1")
     g.add_argument("--k2", type=float, help="radial distortion k2")
     g.add_argument("--vignetting", type=float, help="relative loss in the corners, 0 .. 1")
-    g.add_argument("--pixel-integration", choices=("gauss-legendre", "gaussian"),
-                   help="pixel-area integral: 2 x 2 Gauss-Legendre nodes (default) or the 4x faster "
-                        "moment-matched Gaussian")
+    g.add_argument("--pixel-integration", choices=("gaussian-corrected", "gauss-legendre", "gaussian"),
+                   help="pixel-area integral: gaussian-corrected (default), gauss-legendre (2 x 2 nodes, "
+                        "the reference rule) or gaussian (fastest)")
     g.add_argument("--size", nargs=2, type=int, metavar=("W", "H"), help="frame size, px")
     g.add_argument("--colour", help="mono, bayer-rggb, bayer-bggr, bayer-grbg, bayer-gbrg")
     g.add_argument("--bit-depth", type=int, help="8, 10, 12 or 16")

@@ -29,7 +29,7 @@ from ..errors import ConfigError
 
 __all__ = ["CameraModel", "PIXEL_INTEGRATIONS"]
 
-PIXEL_INTEGRATIONS = ("gauss-legendre", "gaussian")
+PIXEL_INTEGRATIONS = ("gaussian-corrected", "gauss-legendre", "gaussian")
 
 
 def _num(name, value, lo, hi, *, lo_open=False, allowed=None):
@@ -60,15 +60,23 @@ class CameraModel:
         Radial distortion coefficients (see the module docstring), dimensionless.
     vignetting : float
         Relative irradiance loss in the frame's corners, in [0, 1).
-    samples_per_px : int
-        Gauss-Legendre nodes per pixel axis for the pixel-area integral (1 .. 8).  2 (the
-        default) leaves a residual below 1e-4 of the local contrast for blur_sigma_px >=
-        1.5, 3e-4 at 1 px (measured against 8 nodes: docs/twin.md, and tested).
     pixel_integration : str
-        ``"gauss-legendre"`` (default): the pixel-area integral by ``samples_per_px``^2
-        nodes.  ``"gaussian"``: the pixel box folded into the PSF as a Gaussian of the
-        same variance (1/12 px^2 per axis) and one node per pixel; 4 times faster than
-        2 x 2 nodes, with a residual 1.5 times theirs (symmetric, so no position bias).
+        How the pixel-area integral of the blurred screen is computed:
+
+        * ``"gaussian-corrected"`` (default): the pixel box folded into the PSF as a
+          Gaussian of the same variance (1/12 px^2 per axis), one node per pixel, plus
+          the next term of the box's cumulant series (-(1/2880)(d^4/du^4 + d^4/dv^4), by
+          a 7-point stencil on the band-limited image).  Residual 1.2e-5 of the contrast
+          at blur 1.5 px, 1.2e-4 at 1 px: 3 to 7 times below 2 x 2 Gauss-Legendre nodes,
+          at about a third of their cost;
+        * ``"gauss-legendre"``: ``samples_per_px``^2 nodes (converges to the exact
+          integral; the reference for the others);
+        * ``"gaussian"``: the first part alone (residual 1.2e-4 at 1.5 px).
+
+        All three are symmetric in the pixel, so their residuals bias no position.
+    samples_per_px : int
+        Gauss-Legendre nodes per pixel axis with ``pixel_integration="gauss-legendre"``
+        (1 .. 8).
     """
 
     width_px: int = 1280
@@ -80,7 +88,7 @@ class CameraModel:
     k2: float = 0.0
     vignetting: float = 0.0
     samples_per_px: int = 2
-    pixel_integration: str = "gauss-legendre"
+    pixel_integration: str = "gaussian-corrected"
 
     def __post_init__(self):
         for f in ("width_px", "height_px"):
@@ -104,7 +112,7 @@ class CameraModel:
     @property
     def quadrature(self) -> tuple[np.ndarray, np.ndarray, float]:
         """Nodes in [0, 1] and weights per pixel axis, and the PSF variance they add, px^2."""
-        if self.pixel_integration == "gaussian":
+        if self.pixel_integration in ("gaussian", "gaussian-corrected"):
             return np.array([0.5]), np.array([1.0]), 1.0 / 12.0
         x, w = np.polynomial.legendre.leggauss(self.samples_per_px)
         return (x + 1.0) / 2.0, w / 2.0, 0.0

@@ -17,10 +17,12 @@ sampling aliases the LCD lattice near axis alignment (design notes, section 4). 
    sig = 0.1 pitch, 2e-6 at 0.033, measured in docs/twin.md); the few
    neighbouring LCD pixels whose blurred openings reach a point are summed (Gaussian
    tails beyond 5.3 sigma, below 1e-7, are dropped).
-2. The camera pixel's area integral of F, at any rotation, by n x n Gauss-Legendre
-   nodes per pixel (``CameraModel.samples_per_px``, default 2).  F is smooth (blurred),
-   so the rule converges fast: the residual against an 8 x 8 reference is stated in
-   docs/twin.md and tested.
+2. The camera pixel's area integral of F, at any rotation (``CameraModel.
+   pixel_integration``): by default the pixel box joins the PSF as a Gaussian of equal
+   variance (one evaluation of F per pixel) plus the next term of the box's cumulant
+   series by a 7-point stencil (:func:`_box_correction`); or by n x n Gauss-Legendre
+   nodes.  F is smooth (blurred), so both converge fast: their residuals against an
+   8 x 8 reference are stated in docs/twin.md and tested.
 3. Lens distortion moves the nodes; defocus (a disk) is then applied to the
    pixel-integrated, already band-limited image; vignetting scales the irradiance.
 4. The sensor (:mod:`.sensor`) turns expected photons into a noisy digital frame.
@@ -325,24 +327,36 @@ class Twin:
 
     def _photons_static(self, pose: Pose) -> np.ndarray:
         cam, sen = self.camera, self.sensor
-        m = cam.margin_px
-        rows = np.arange(-m, cam.height_px + m, dtype=float)
-        cols = np.arange(-m, cam.width_px + m, dtype=float)
         kern = cam.defocus_kernel()
-        if not sen.is_colour:
-            fld = self._field(pose, rows, cols, 0)
+        corrected = cam.pixel_integration == "gaussian-corrected"
+        md = cam.margin_px                      # border the defocus disk needs
+        m = md + (_BOX_MARGIN if corrected else 0)  # ... and the box correction's stencil
+        h, w = cam.height_px, cam.width_px
+        rows = np.arange(-m, h + m, dtype=float)
+        cols = np.arange(-m, w + m, dtype=float)
+
+        def plane(channel: int) -> np.ndarray:
+            """One channel at every pixel of the frame."""
+            f = self._field(pose, rows, cols, channel)
+            if corrected:
+                f = _box_correction(f)
             if kern is not None:
-                fld = _convolve(fld, kern)[m:m + cam.height_px, m:m + cam.width_px]
-        elif kern is None:
-            fld = np.empty((cam.height_px, cam.width_px))
+                f = _convolve(f, kern)[md:md + h, md:md + w]
+            return f
+
+        if not sen.is_colour:
+            fld = plane(0)
+        elif kern is None and not corrected:
+            # each mosaic sub-lattice with its own channel: a quarter of the work each
+            fld = np.empty((h, w))
             cmap = sen.channel_map()
             for pr in (0, 1):
                 for pc in (0, 1):
                     fld[pr::2, pc::2] = self._field(pose, rows[pr::2], cols[pc::2], cmap[pr][pc])
         else:
-            planes = [_convolve(self._field(pose, rows, cols, ch), kern)[m:m + cam.height_px, m:m + cam.width_px]
-                      for ch in range(3)]
-            fld = np.empty((cam.height_px, cam.width_px))
+            # filters need each channel at every pixel: render three full planes, then mosaic
+            planes = [plane(ch) for ch in range(3)]
+            fld = np.empty((h, w))
             cmap = sen.channel_map()
             for pr in (0, 1):
                 for pc in (0, 1):
@@ -422,6 +436,29 @@ def _interpolate(a: Pose, b: Pose, t: float) -> Pose:
     return Pose(a.x_mm + t * (b.x_mm - a.x_mm), a.y_mm + t * (b.y_mm - a.y_mm),
                 a.theta_rad + t * (b.theta_rad - a.theta_rad),
                 a.scale_mm_per_px + t * (b.scale_mm_per_px - a.scale_mm_per_px))
+
+
+# 4th derivative on the pixel grid, 7 points, accurate to 4th order
+_D4 = np.array([-1.0, 12.0, -39.0, 56.0, -39.0, 12.0, -1.0]) / 6.0
+_BOX_MARGIN = len(_D4) // 2
+
+
+def _box_correction(f: np.ndarray) -> np.ndarray:
+    """From a pixel box approximated by a Gaussian of equal variance to the box itself.
+
+    Per axis the box's transfer function is sinc(pi f) = exp(-(pi f)^2 / 6 - (pi f)^4 / 180
+    - ...): the Gaussian of variance 1/12 px^2 carries the first term; the second, to
+    first order, is -(pi f)^4 / 180 = -(1 / 2880) d^4 / du^4.  Applied to the sampled,
+    band-limited field with a 7-point stencil; the frame shrinks by 3 px on each side.
+    Where the field is dark (the bezel) the truncated series can undershoot zero by
+    ~1e-5 of the contrast; light is not negative, so it is floored at 0 there.
+    """
+    r = _BOX_MARGIN
+    hh, ww = f.shape
+    core = f[r:hh - r, r:ww - r]
+    d4u = sum(c * f[r:hh - r, i:ww - 2 * r + i] for i, c in enumerate(_D4))
+    d4v = sum(c * f[i:hh - 2 * r + i, r:ww - r] for i, c in enumerate(_D4))
+    return np.maximum(core - (d4u + d4v) / 2880.0, 0.0)
 
 
 def _convolve(img: np.ndarray, kernel: np.ndarray) -> np.ndarray:
