@@ -390,7 +390,7 @@ def plots(rec: dict, rows: dict, screen, names):
 
 
 def views_plot(rows: dict, pose, seed: int):
-    """The same pose seen on each row's pattern (whole frames)."""
+    """The same pose seen on each row's pattern (whole noise-free frames)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -399,11 +399,12 @@ def views_plot(rows: dict, pose, seed: int):
     names = list(rows)
     fig, axes = plt.subplots(1, len(names), figsize=(3.2 * len(names), 3.0), constrained_layout=True)
     for ax, name in zip(np.atleast_1d(axes), names):
-        img = rows[name].twin.render(pose, np.random.default_rng(seed)).image
-        ax.imshow(img, cmap="gray", vmin=0, vmax=255, interpolation="nearest")
+        # the noise-free frame: the same picture, and a PNG a tenth the size
+        img = np.clip(rows[name].twin.render(pose, np.random.default_rng(seed)).clean, 0, 255)
+        ax.imshow(img, cmap="gray", vmin=0, vmax=255, interpolation="antialiased")
         ax.set_title(LABELS[name], fontsize=8)
         ax.set_axis_off()
-    fig.savefig(IMG / "peers-views.png", dpi=100)
+    fig.savefig(IMG / "peers-views.png", dpi=90)
     plt.close(fig)
 
 

@@ -92,9 +92,9 @@ def test_save_and_load_round_trip(tmp_path, tags, board):
         assert back == pat
         for k, v in pat.tag_corners_mm.items():
             assert d["tags"][k]["id"] == k
-            assert np.array_equal(np.asarray(d["tags"][k]["corners_mm"]), v)
+            assert np.allclose(np.asarray(d["tags"][k]["corners_mm"]), v, rtol=0, atol=1e-9)
         if pat.kind == "charuco":
-            assert np.allclose([c["xy_mm"] for c in d["charuco_corners"]], pat.charuco_corners_mm)
+            assert np.allclose([c["xy_mm"] for c in d["charuco_corners"]], pat.charuco_corners_mm, rtol=0, atol=1e-9)
 
 
 def test_bad_files_and_designs(tmp_path):

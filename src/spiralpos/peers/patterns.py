@@ -291,10 +291,12 @@ class PeerPattern:
                            "y down; tag corners in pupil-apriltags' order for an upright tag "
                            "(right-top, left-top, left-bottom, right-bottom); marker corners in "
                            "OpenCV's order (top-left, top-right, bottom-right, bottom-left)",
-            "tags": [{"id": k, "corners_mm": v.tolist()} for k, v in sorted(self.tag_corners_mm.items())],
+            # rounded to 1e-10 mm (0.1 pm): far below anything measured, and half the file
+            "tags": [{"id": k, "corners_mm": np.round(v, 10).tolist()}
+                     for k, v in sorted(self.tag_corners_mm.items())],
         }
         if self.kind == "charuco":
-            d["charuco_corners"] = [{"id": i, "xy_mm": xy.tolist()}
+            d["charuco_corners"] = [{"id": i, "xy_mm": np.round(xy, 10).tolist()}
                                     for i, xy in enumerate(self.charuco_corners_mm)]
         return d
 
@@ -311,7 +313,12 @@ class PeerPattern:
         d["png"] = png.name
         d["png_sha256"] = hashlib.sha256(self.framebuffer.tobytes()).hexdigest()
         js = out / "pattern.json"
-        js.write_text(json.dumps(d, indent=1) + "\n")
+        # the header one field a line, the long layout lists one entry a line
+        lists = {k: d.pop(k) for k in ("tags", "charuco_corners") if k in d}
+        text = json.dumps(d, indent=1)[:-2]
+        for k, items in lists.items():
+            text += f',\n "{k}": [\n' + ",\n".join(json.dumps(it, separators=(",", ":")) for it in items) + "\n ]"
+        js.write_text(text + "\n}\n")
         return js
 
     @classmethod
