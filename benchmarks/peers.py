@@ -49,8 +49,10 @@ IMG = ROOT / "docs" / "img"
 
 GROSS_UM = 50.0          # a fix this far off is a wrong fix, whatever the method
 SCALE_SPREAD = 0.02      # scale within +-2 % of nominal
-ROWS = ("spiralpos", "apriltag", "charuco", "paper-m3")
-LABELS = {"spiralpos": "spiralpos (default spiral)", "apriltag": "AprilTag 36h11 (pupil-apriltags)",
+ROWS = ("spiralpos", "spiralpos-cal", "apriltag", "charuco", "paper-m3")
+LABELS = {"spiralpos": "spiralpos (default spiral)",
+          "spiralpos-cal": "spiralpos, camera calibrated (calibrate_camera)",
+          "apriltag": "AprilTag 36h11 (pupil-apriltags)",
           "charuco": "ChArUco 5x5 (OpenCV CharucoDetector)", "paper-m3": "paper design, method 3"}
 
 
@@ -170,7 +172,7 @@ def measure(rows: dict, poses, seed: int, *, repeats: int = 3, progress: bool = 
     return rec
 
 
-def summarise(r: list[dict]) -> dict:
+def summarise(r: list[dict], offset=None) -> dict:
     ok = np.array([q["ok"] for q in r])
     dx = np.array([q["dx_um"] for q in r])[ok]
     dy = np.array([q["dy_um"] for q in r])[ok]
@@ -188,10 +190,11 @@ def summarise(r: list[dict]) -> dict:
         out.update(rms=float(np.sqrt(np.mean(e ** 2))), p95=float(np.percentile(e, 95)), max=float(e.max()),
                    bias=(mx, my), rms_c=float(np.sqrt(np.mean(c ** 2))), p95_c=float(np.percentile(c, 95)),
                    gross=int((e > GROSS_UM).sum()),
+                   **_calibrated(dx, dy, offset),
                    theta_rms=float(np.sqrt(np.nanmean(th ** 2))) if np.isfinite(th).any() else math.nan)
     else:
         out.update(rms=math.nan, p95=math.nan, max=math.nan, bias=(math.nan, math.nan), rms_c=math.nan,
-                   p95_c=math.nan, gross=0, theta_rms=math.nan)
+                   p95_c=math.nan, gross=0, theta_rms=math.nan, rms_cal=math.nan, p95_cal=math.nan)
     reasons = {}
     for q in r:
         if not q["ok"]:
@@ -199,6 +202,46 @@ def summarise(r: list[dict]) -> dict:
             reasons[key] = reasons.get(key, 0) + 1
     out["reasons"] = sorted(reasons.items(), key=lambda kv: -kv[1])
     return out
+
+
+def _calibrated(dx, dy, offset) -> dict:
+    """RMS and p95 of the error after subtracting an offset measured on other poses."""
+    if offset is None or not all(math.isfinite(v) for v in offset):
+        return {"rms_cal": math.nan, "p95_cal": math.nan}
+    e = np.hypot(dx - offset[0], dy - offset[1])
+    return {"rms_cal": float(np.sqrt(np.mean(e ** 2))), "p95_cal": float(np.percentile(e, 95))}
+
+
+# -- one-time calibration -------------------------------------------------------------------
+def calibrate(rows: dict, n: int, seed: int, screen, camera, scale0):
+    """Each row's mean position error on ``n`` poses of their own seed (its offset), and
+    spiralpos's own camera calibration (:func:`spiralpos.locator.camera.calibrate_camera`)
+    from the same frames.  Returns (offsets {name: (dx_um, dy_um)}, CameraInfo or None, why)."""
+    rng = np.random.default_rng(seed)
+    poses = random_poses(n, rng, screen, camera, scale0)
+    offsets, cam, why = {}, None, ""
+    for name, row in rows.items():
+        frames, errs = [], []
+        for i, p in enumerate(poses):
+            f = row.twin.render(p, np.random.default_rng([seed, i])).image
+            frames.append(f)
+            try:
+                fx = row.run(f, p)
+            except Exception:  # counted as no fix, as in measure()
+                continue
+            if fx.status == "ok":
+                e = ((fx.x_mm - p.x_mm) * 1e3, (fx.y_mm - p.y_mm) * 1e3)
+                if math.hypot(*e) <= GROSS_UM:  # a wrong fix says nothing about the offset
+                    errs.append(e)
+        offsets[name] = tuple(np.mean(errs, axis=0)) if errs else (math.nan, math.nan)
+        if name == "spiralpos":
+            try:
+                from spiralpos.locator.camera import calibrate_camera
+
+                cam = calibrate_camera(frames, poses, row.pattern)
+            except Exception as exc:  # not there, or refused: the row is reported as not measured
+                why = f"calibrate_camera failed: {type(exc).__name__}: {exc}"
+    return offsets, cam, why
 
 
 # -- tuning ---------------------------------------------------------------------------------
@@ -278,19 +321,22 @@ def _um(v, nd=3):
 
 def table_md(summ: dict, rows: dict, missing: dict) -> str:
     head = ("| method | fixes | availability | position error RMS / p95 / max (um) | mean error (dx, dy) (um) "
-            "| RMS about the mean (um) | wrong fixes (> 50 um) | rotation error RMS (urad) "
-            "| time per frame (ms) | time / GaussianBlur 5x5 |\n|---|---|---|---|---|---|---|---|---|---|\n")
+            "| after a one-time offset calibration, RMS / p95 (um) | wrong fixes (> 50 um) "
+            "| rotation error RMS (urad) | time per frame (ms) | time / GaussianBlur 5x5 |\n"
+            "|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for name in ROWS:
         if name in missing:
             lines.append(f"| {LABELS[name]} | not measured: {missing[name]} | | | | | | | | |")
+            continue
+        if name not in summ:
             continue
         s = summ[name]
         th = "n/a (given)" if not rows[name].has_rotation else _um(s["theta_rms"] * 1e6, 2)
         lines.append(
             f"| {LABELS[name]} | {s['fixes']}/{s['n']} | {100 * s['availability']:.1f} % | "
             f"{_um(s['rms'])} / {_um(s['p95'])} / {_um(s['max'])} | ({_um(s['bias'][0])}, {_um(s['bias'][1])}) | "
-            f"{_um(s['rms_c'])} | {s['gross']} | {th} | {s['ms']:.1f} | {s['ratio']:.1f} |")
+            f"{_um(s['rms_cal'])} / {_um(s['p95_cal'])} | {s['gross']} | {th} | {s['ms']:.1f} | {s['ratio']:.1f} |")
     return head + "\n".join(lines) + "\n"
 
 
@@ -301,15 +347,21 @@ def targets_md(summ: dict, missing: dict, tune_table=None) -> str:
     peers = [n for n in ("apriltag", "charuco") if n not in missing and summ[n]["fixes"]]
     sp = summ["spiralpos"]
     best = min(peers, key=lambda n: summ[n]["rms"])
-    best_c = min(peers, key=lambda n: summ[n]["rms_c"])
+    cal_ok = [n for n in peers if math.isfinite(summ[n]["rms_cal"])]
     best_av = max(peers, key=lambda n: summ[n]["availability"])
     fastest = min(peers, key=lambda n: summ[n]["ratio"])
     rows = [
         ("position error RMS <= 1/100 of the best peer's", f"{_um(sp['rms'], 4)} um vs {_um(summ[best]['rms'])} / 100 "
          f"= {_um(summ[best]['rms'] / 100, 4)} um ({best})", sp["rms"] <= summ[best]["rms"] / 100),
-        ("... the same after removing each method's mean error (one-time offset calibration)",
-         f"{_um(sp['rms_c'], 4)} um vs {_um(summ[best_c]['rms_c'])} / 100 = {_um(summ[best_c]['rms_c'] / 100, 4)} um "
-         f"({best_c})", sp["rms_c"] <= summ[best_c]["rms_c"] / 100),
+    ]
+    if cal_ok and "spiralpos-cal" in summ and summ["spiralpos-cal"]["fixes"]:
+        bc = min(cal_ok, key=lambda n: summ[n]["rms_cal"])
+        sc = summ["spiralpos-cal"]
+        rows.append(("... the same, every method calibrated once (spiralpos: calibrate_camera; "
+                     "peers: their mean offset on the calibration poses)",
+                     f"{_um(sc['rms'], 4)} um vs {_um(summ[bc]['rms_cal'])} / 100 = "
+                     f"{_um(summ[bc]['rms_cal'] / 100, 4)} um ({bc})", sc["rms"] <= summ[bc]["rms_cal"] / 100))
+    rows += [
         ("availability >= the best peer's", f"{100 * sp['availability']:.1f} % vs {100 * summ[best_av]['availability']:.1f} % "
          f"({best_av})", sp["availability"] >= summ[best_av]["availability"]),
         ("cold fix no slower than the fastest peer's detection",
@@ -417,6 +469,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-tune", action="store_true", help="use the modules' default options")
     ap.add_argument("--repeats", type=int, default=None,
                     help="runs per frame and method, the fastest counts (default 3, --quick 1)")
+    ap.add_argument("--calibration-poses", type=int, default=None,
+                    help="poses (own seed) for each method's one-time offset calibration and "
+                         "spiralpos's calibrate_camera; default 40, --quick 0")
     ap.add_argument("--square-poses", type=int, default=None,
                     help="also run the first N poses on a colour-neutral screen (square openings); "
                          "default 100, --quick 0")
@@ -448,11 +503,30 @@ def main(argv=None) -> int:
     else:
         rows["spiralpos"] = sp
     rows.update(_peer_rows(twin_kw, opts))
+    n_cal = args.calibration_poses if args.calibration_poses is not None else (0 if args.quick else 40)
+    offsets = {}
+    if n_cal > 0:
+        print(f"calibrating every row on {n_cal} poses of their own seed", file=sys.stderr)
+        offsets, cam, why = calibrate(rows, n_cal, args.seed + 2, screen, camera, scale0)
+        if "spiralpos" in rows:
+            if cam is None:
+                missing["spiralpos-cal"] = why
+            else:
+                pat = rows["spiralpos"].pattern
+                import spiralpos
+
+                rows["spiralpos-cal"] = Row("spiralpos-cal", pat, rows["spiralpos"].twin,
+                                            lambda f, p, cam=cam: spiralpos.locate(f, pat, camera=cam),
+                                            settings=f"locate(frame, pattern, camera=calibrate_camera("
+                                                     f"{n_cal} frames at known poses, own seed)), cold")
+                offsets["spiralpos-cal"] = (0.0, 0.0)  # its calibration is its camera
+    rows = {k: rows[k] for k in ROWS if k in rows}
     poses = random_poses(n, np.random.default_rng(args.seed), screen, camera, scale0)
     print(f"measuring {len(rows)} rows on {n} poses", file=sys.stderr)
     repeats = args.repeats if args.repeats is not None else (1 if args.quick else 3)
+    args._n_cal = n_cal
     rec = measure(rows, poses, args.seed, repeats=max(1, repeats))
-    summ = {name: summarise(r) for name, r in rec.items()}
+    summ = {name: summarise(r, offsets.get(name)) for name, r in rec.items()}
 
     # the same poses on a screen whose pixels have no colour structure: what each method
     # does without the RGB stripes' bias (see docs/peers.md)
@@ -493,7 +567,10 @@ def render_md(summ, rows, missing, opts, tune_table, n, args, wall, square=None)
         "(views wholly on the screen, any rotation, scale 5.2 um/px +- 2 %), the same twin camera "
         "(1280 x 1024, blur 1.5 px, 8-bit mono, shot and read noise, RGB-stripe LCD with black matrix) "
         "and the same noise draws for every row; only the pattern on the screen differs. "
-        "Position error is the distance between the reported and the true frame centre on the screen. "
+        "Position error is the distance between the reported and the true frame centre on the screen; "
+        "'after a one-time offset calibration' subtracts each method's mean error measured on "
+        f"{getattr(args, '_n_cal', 0) or 'no'} calibration poses of their own seed "
+        "(for spiralpos the calibrated row uses the locator's own calibrate_camera on the same frames). "
         "Times are single-thread: per frame the fastest of a few runs (other processes share the cores), "
         f"then the median over the frames; one GaussianBlur 5x5 of a frame took {blur:.2f} ms here.",
         "",
