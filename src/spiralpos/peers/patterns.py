@@ -39,6 +39,7 @@ __all__ = ["TagGridDesign", "CharucoDesign", "PeerPattern", "peer_preset", "load
            "PEER_KINDS", "TAG_FAMILIES", "CHARUCO_DICTIONARIES", "TAG_CORNER_ORDER"]
 
 FORMAT_NAME = "spiralpos.peer-pattern"
+PHONE_PITCH_MM = 25.4 / 326.0  # the screen the default sizes are laid out for
 FORMAT_VERSION = 1
 PEER_KINDS = ("apriltag", "charuco")
 
@@ -380,5 +381,3 @@ def peer_preset(kind: str, screen: Screen | None = None) -> PeerPattern:
         square += 2
     return PeerPattern(scr, "charuco", CharucoDesign(square_px=square, marker_px=marker))
 
-
-PHONE_PITCH_MM = 25.4 / 326.0
