@@ -76,7 +76,10 @@ def main(argv=None) -> int:
     ap.add_argument("--compare", type=int, default=40, help="poses for the paper methods and spiral-only")
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--no-write", action="store_true", help="print, do not write docs/performance.md")
+    ap.add_argument("--figures", action="store_true", help="only draw docs/img/locator-*.png (stages on one frame)")
     args = ap.parse_args(argv)
+    if args.figures:
+        return figures()
     if args.quick:
         args.poses, args.crlb, args.compare = 30, 4, 10
 
@@ -238,6 +241,11 @@ def main(argv=None) -> int:
     md += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in tgt]
     md += ["", f"Reported sigma vs the twin's CRLB (median over the CRLB poses): x {sig_over_crlb[0]:.2f}, "
                f"y {sig_over_crlb[1]:.2f} times the bound.", ""]
+    if wrong:
+        md += ["Wrong fixes: " + "; ".join(
+            f"pose ({p.x_mm:.3f}, {p.y_mm:.3f}, {p.theta_rad:.3f}, s {p.scale_mm_per_px:.6f}): error "
+            f"({1e6 * (f.x_mm - p.x_mm):.1f}, {1e6 * (f.y_mm - p.y_mm):.1f}) nm, sigma ({1e6 * f.sigma_x_mm:.1f}, "
+            f"{1e6 * f.sigma_y_mm:.1f}) nm" for p, f in wrong[:5]), ""]
     if reasons:
         md += ["no_fix reasons: " + "; ".join(f"{k} ({v})" for k, v in sorted(reasons.items(), key=lambda t: -t[1])), ""]
     md += ["Estimators side by side on the same frames "
@@ -258,6 +266,150 @@ def main(argv=None) -> int:
     print(text)
     if not args.no_write:
         write_section("locate", text)
+    return 0
+
+
+def figures() -> int:
+    """Pictures of each stage on one twin frame, for docs/locator.md."""
+    import cv2
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from spiralpos import pattern_preset
+    from spiralpos.locator import CameraInfo
+    from spiralpos.locator.frontend import edge_points, extract_plane, lowpass_decimated
+    from spiralpos.locator.lattice import _hann, coarse_lattice, measure_lattice
+    from spiralpos.locator.spiral_fit import _arm_lcm, _coherence, fit_spiral, model_residuals, ray_centre_px
+    from spiralpos.pose import Pose, camera_to_screen_mm, screen_to_camera_px
+    from spiralpos.twin import Twin
+
+    out = Path(__file__).resolve().parent.parent / "docs" / "img"
+    out.mkdir(parents=True, exist_ok=True)
+    pattern = pattern_preset("default")
+    twin = Twin(pattern)
+    pose = Pose(30.1, 20.2, 0.3, 0.0052)
+    rng = np.random.default_rng(7)
+    frame = twin.render(pose, rng).image
+    plane = extract_plane(frame)
+    p = pattern.screen.pitch_mm
+    cam = CameraInfo(scale_mm_per_px=0.0052)
+
+    # 1. the frame and a zoom on the lattice
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.4))
+    ax[0].imshow(frame, cmap="gray", vmin=0, vmax=255)
+    ax[0].set_title("twin frame, 1280 x 1024 (x=30.1, y=20.2 mm, theta=0.3 rad)")
+    ax[1].imshow(frame[400:480, 600:700], cmap="gray", vmin=0, vmax=255, interpolation="nearest")
+    ax[1].set_title("zoom 100 x 80 px: LCD pixels (RGB stripes, black matrix)")
+    for a in ax:
+        a.set_xticks([])
+        a.set_yticks([])
+    fig.tight_layout()
+    fig.savefig(out / "locator-frame.png", dpi=90)
+    plt.close(fig)
+
+    # 2. front end
+    st = coarse_lattice(plane, period_range_px=cam.period_range_px(p))
+    period = 2 * math.pi / st[0]
+    lp = lowpass_decimated(plane, decimation=4, period_px=period)
+    e = edge_points(plane, decimation=4, period_px=period, line_width_px=2 * period)
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
+    ax[0].imshow(lp, cmap="gray")
+    ax[0].set_title("decimated x4, lattice blurred away")
+    ax[1].imshow(lp < 0.5 * (e.lit_dn + e.ink_dn), cmap="gray_r")
+    ax[1].set_title("ink mask (threshold halfway)")
+    ax[2].imshow(lp, cmap="gray", extent=(0, 1280, 1024, 0))
+    ax[2].scatter(e.uv_px[:, 0], e.uv_px[:, 1], s=0.3, c="tab:red")
+    q = e.uv_px[::60]
+    n = e.normal[::60]
+    ax[2].quiver(q[:, 0], q[:, 1], n[:, 0], -n[:, 1], color="tab:cyan", scale=40, width=0.003)
+    ax[2].set_title(f"{e.n} edge points with their normals")
+    for a in ax:
+        a.set_xticks([])
+        a.set_yticks([])
+    fig.tight_layout()
+    fig.savefig(out / "locator-frontend.png", dpi=90)
+    plt.close(fig)
+
+    # 3. lattice: spectrum of a lit window and the lit weight
+    n = 256
+    tile = plane[:n, :n] - plane[:n, :n].mean()
+    hw = _hann(n)
+    spec = np.fft.fftshift(np.abs(np.fft.fft2(tile * hw[:, None] * hw[None, :])))
+    wgt = cv2.resize(e.lit_weight, (plane.shape[1], plane.shape[0]))
+    lat = measure_lattice(plane, period_range_px=cam.period_range_px(p), start=st, weight=wgt)
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.6))
+    f = np.fft.fftshift(np.fft.fftfreq(n))
+    ax[0].imshow(np.log10(spec + 1), cmap="magma", extent=(f[0], f[-1], f[-1], f[0]))
+    for ax_i in range(2):
+        for m in (1, 2, 3):
+            kk = m * lat.k_rad_per_px[ax_i] / (2 * math.pi)
+            for sg in (1, -1):
+                ax[0].plot(sg * kk[0], sg * kk[1], "o", mfc="none", mec="cyan", ms=9)
+    ax[0].set_xlabel("f_u, cycles/px")
+    ax[0].set_ylabel("f_v, cycles/px")
+    ax[0].set_title("log spectrum of a lit 256 px window; circles: refined\nlattice harmonics m = 1, 2, 3 of both axes")
+    ax[1].imshow(wgt, cmap="viridis")
+    ax[1].set_title("weight of the lattice sums (lit, away from edges)")
+    ax[1].set_xticks([])
+    ax[1].set_yticks([])
+    fig.tight_layout()
+    fig.savefig(out / "locator-lattice.png", dpi=90)
+    plt.close(fig)
+
+    # 4. centre search: rays and log-polar coherence along the ray
+    scale = p * lat.kappa_rad_per_px / (2 * math.pi)
+    des = pattern.design
+    line = ~e.wide
+    uvl, nrl = e.uv_px[line], e.normal[line]
+    cen, _ = ray_centre_px(uvl, nrl, e.strength[line], des.b)
+    ref = uvl.mean(axis=0)
+    dirv = (cen - ref) / np.hypot(*(cen - ref))
+    dd = np.arange(0.25, 100.0, 0.05)
+    cands = ref[None, :] + (dd / scale)[:, None] * dirv
+    qc = uvl - 0.5 * (des.line_width_px * p / scale) * nrl
+    idx = np.linspace(0, len(qc) - 1, 300).astype(int)
+    coh, _ = _coherence(qc[idx], e.strength[line][idx], cands, scale, des.a_mm, des.b, _arm_lcm(des),
+                        des.marker_radius_mm + 0.2)
+    true_c = screen_to_camera_px(pose, np.array(des.centre_mm), plane.shape)
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    ax.plot(dd, coh, lw=1)
+    ax.axvline(np.hypot(*(true_c - ref)) * scale, color="k", ls="--", label="true distance")
+    ax.axvline(np.hypot(*(cen - ref)) * scale, color="tab:red", ls=":", label="rays' intersection")
+    ax.set_xlabel("distance from the view to the spiral centre along the ray, mm")
+    ax.set_ylabel("log-polar coherence |<exp(i N psi)>|")
+    ax.legend()
+    ax.set_title("finding the spiral centre: coherence of the arms' log-polar phase")
+    fig.tight_layout()
+    fig.savefig(out / "locator-centre.png", dpi=90)
+    plt.close(fig)
+
+    # 5. the fitted model: edge points on the screen, residuals
+    _, thetas = (scale, [-lat.phi_rad + m * math.pi / 2 for m in range(4)])
+    fit = fit_spiral(pattern, e, plane.shape, thetas=thetas, scale=scale)
+    fpose = Pose(fit.x_mm, fit.y_mm, fit.theta_rad, scale)
+    s_pts = camera_to_screen_mm(fpose, e.uv_px, plane.shape)
+    res, _, _ = model_residuals(pattern, s_pts, fit.line_width_mm)
+    fig, ax = plt.subplots(1, 2, figsize=(12, 4.6))
+    xs = np.linspace(s_pts[:, 0].min() - 0.3, s_pts[:, 0].max() + 0.3, 500)
+    ys = np.linspace(s_pts[:, 1].min() - 0.3, s_pts[:, 1].max() + 0.3, 400)
+    gx, gy = np.meshgrid(xs, ys)
+    from spiralpos.raster import is_ink
+
+    ax[0].imshow(is_ink(pattern, gx, gy), cmap="Greys", extent=(xs[0], xs[-1], ys[-1], ys[0]), alpha=0.5)
+    ax[0].scatter(s_pts[:, 0], s_pts[:, 1], s=0.3, c="tab:red")
+    ax[0].set_xlabel("screen x, mm")
+    ax[0].set_ylabel("screen y, mm")
+    ax[0].set_title(f"edge points at the fitted pose on the pattern model ({fit.arms_seen} arm windings)")
+    ax[1].hist(1e3 * res, bins=120, range=(-25, 25))
+    ax[1].set_xlabel("edge residual, um")
+    ax[1].set_title(f"coarse fit: robust RMS {fit.rms_um:.1f} um; error ({1e3 * (fit.x_mm - pose.x_mm):.1f}, "
+                    f"{1e3 * (fit.y_mm - pose.y_mm):.1f}) um")
+    fig.tight_layout()
+    fig.savefig(out / "locator-fit.png", dpi=90)
+    plt.close(fig)
+    print("figures written to", out)
     return 0
 
 

@@ -103,7 +103,10 @@ def lowpass_decimated(plane: np.ndarray, *, decimation: int, period_px: float) -
     h, w = plane.shape
     d = int(decimation)
     if d > 1:
-        small = cv2.resize(plane, (w // d, h // d), interpolation=cv2.INTER_AREA)
+        # crop to whole blocks first: the decimated pixel (i, j) must be exactly the
+        # d x d block at (d i, d j), else the coordinates are scaled by w / (w // d) / d
+        hh, ww = (h // d) * d, (w // d) * d
+        small = cv2.resize(plane[:hh, :ww], (ww // d, hh // d), interpolation=cv2.INTER_AREA)
     else:
         small = plane
     sigma = max(0.5 * period_px / d, 0.7)

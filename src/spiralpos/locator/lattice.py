@@ -172,7 +172,7 @@ def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float]
     k = np.array(ks)
     # Newton on the window itself: interpolation between bins is only good to a few
     # tenths of a bin, the window's own peak is exact
-    k, _, _ = refine_peaks(np.ascontiguousarray(win), k, iterations=4)
+    k, _, _ = refine_peaks(np.ascontiguousarray(win), k, iterations=3)
     # a square lattice: average the two peaks into one length and angle, weighting each
     # by its height (the weaker stripe-direction fundamental is the less certain one)
     a1, a2 = best[0] * 0 + spec[best[1]], spec[best[2]]
@@ -433,8 +433,9 @@ def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float]
     if min(hh, ww) > n:
         rs = int(np.clip(r0 + n // 2 - hh // 2, 0, h - hh))
         cs = int(np.clip(c0 + n // 2 - ww // 2, 0, w - ww))
-        k, _, _ = refine_peaks(np.ascontiguousarray(image[rs:rs + hh, cs:cs + ww]), k, iterations=3)
-    k, res, _ = refine_peaks(image, k, iterations=2)
+        k, res, _ = refine_peaks(np.ascontiguousarray(image[rs:rs + hh, cs:cs + ww]), k, iterations=3)
+    else:
+        k, res, _ = refine_peaks(image, k, iterations=3)
     a1, a2 = abs(res[0][0]), abs(res[1][0])
     kb_turned = np.array([k[1, 1], -k[1, 0]])
     if np.dot(kb_turned, k[0]) < 0:
@@ -476,9 +477,8 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         kappa, phi = float(start[0]), float(start[1])
     img = image if weight is None else image * weight
     # fundamentals first (wide capture), then every harmonic (sharp peak); a tracking
-    # start from the previous frame is close enough for the second step alone
-    if start is None or not tracking:
-        kappa, phi, res, hp, used = refine_joint(img, kappa, phi, harmonics=(1,), iterations=2)
+    # start from the previous frame needs one step less
+    kappa, phi, res, hp, used = refine_joint(img, kappa, phi, harmonics=(1,), iterations=1 if tracking else 2)
     kappa, phi, res, hp, used = refine_joint(img, kappa, phi, iterations=iterations)
     if not (math.isfinite(kappa) and math.isfinite(phi)):
         return _fine_failed("lattice refinement diverged")

@@ -134,11 +134,13 @@ def locate(frame, pattern, camera: CameraInfo | None = None, prior=None, *,
                       diagnostics=_diag(None, None, None, times, t_start))
     scale_guess = pitch / period
     lw_px = pattern.design.line_width_px * pitch / scale_guess
+    # coarse stage on a decimated frame (lines stay >= 3 decimated px wide); the same
+    # decimation makes the lit weight of the lattice stage, which needs ~1/4 period
     decim = int(np.clip(round(period / 4.0), 1, 8))
     if lw_px / decim < 3:
         decim = max(1, int(lw_px // 3))
     edges = edge_points(plane, decimation=decim, period_px=period, line_width_px=lw_px,
-                        max_points=800 if ppose is not None else 3000)
+                        max_points=500 if ppose is not None else 3000)
     t0 = lap("front end", t0)
     if start is not None:
         weight = None

@@ -360,7 +360,7 @@ def _coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm):
     return np.abs(z), z
 
 
-def find_centre_px(pattern, edges, scale, *, n_probe: int = 140):
+def find_centre_px(pattern, edges, scale, *, n_probe: int = 100):
     """The spiral centre in camera pixels from the edge points, with no prior.
 
     Direction: the rays' intersection (:func:`ray_centre_px`), good to a few mrad.
@@ -390,7 +390,8 @@ def find_centre_px(pattern, edges, scale, *, n_probe: int = 140):
     cands = [cen_rays]
     if dist > 1e-6:
         e = vec / dist
-        dd = np.arange(0.25, diag_mm + 8.0, 0.25) / scale
+        # distances in 1 % steps: the coherence peak widens with the distance
+        dd = 0.25 * np.exp(np.arange(0.0, math.log((diag_mm + 8.0) / 0.25), 0.01)) / scale
         line = np.concatenate([ref[None, :] + dd[:, None] * e, ref[None, :] - dd[:, None] * e])
         coh, _ = _coherence(qq, ww, line, scale, des.a_mm, des.b, n_lcm, rmin)
         j = int(np.argmax(coh))
@@ -398,7 +399,7 @@ def find_centre_px(pattern, edges, scale, *, n_probe: int = 140):
         # finer along the ray around the best
         sgn = 1.0 if j < len(dd) else -1.0
         d0 = dd[j % len(dd)]
-        fine = d0 + np.arange(-0.3, 0.3001, 0.02) / scale
+        fine = d0 * (1.0 + np.arange(-0.012, 0.01201, 0.001))
         line2 = ref[None, :] + sgn * fine[:, None] * e
         coh2, _ = _coherence(qq, ww, line2, scale, des.a_mm, des.b, n_lcm, rmin)
         cands.append(line2[int(np.argmax(coh2))])
@@ -416,7 +417,7 @@ def find_centre_px(pattern, edges, scale, *, n_probe: int = 140):
     return best, float(coh[0]), complex(z[0])
 
 
-def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe: int = 160):
+def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe: int = 90):
     """Grid search around a start: the ray direction (to the spiral centre) is known to a
     few mrad, i.e. a few tenths of a mm across the ray at tens of mm, too far for
     Gauss-Newton to pull in; along the ray the coherence search is good to ~0.05 mm."""
@@ -428,8 +429,8 @@ def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe
     er = rv / rr if rr > 1e-9 else np.array([1.0, 0.0])
     et = np.array([-er[1], er[0]])
     half_t = min(0.6, 0.02 * rr + 0.1)
-    at = np.arange(-half_t, half_t + 1e-9, 0.25 * width_mm)
-    ar = np.arange(-0.08, 0.0801, 0.2 * width_mm)
+    at = np.arange(-half_t, half_t + 1e-9, 0.3 * width_mm)
+    ar = np.arange(-0.06, 0.0601, 0.25 * width_mm)
     cand = np.array([x0, y0])[None, None, :] + ar[:, None, None] * er + at[None, :, None] * et
     cand = cand.reshape(-1, 2)
     e, _, _ = model_residuals(pattern, cand[:, None, :] + dlt[None, :, :], width_mm)
@@ -513,7 +514,7 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
     # same one reached from another start
     rival = next((c for c, f in scored[1:] if math.hypot(f.x_mm - f0.x_mm, f.y_mm - f0.y_mm) > 0.05
                   or abs(float(wrap_angle_rad(f.theta_rad - f0.theta_rad))) > 0.01), math.inf)
-    final = np.linspace(0, edges.n - 1, min(edges.n, 2000)).astype(int)
+    final = np.linspace(0, edges.n - 1, min(edges.n, 1500)).astype(int)
     best = refine(pattern, uv[final], shape_hw, f0.x_mm, f0.y_mm, f0.theta_rad, scale, f0.line_width_mm,
                   fit_theta=fit_theta, iterations=4)
     if not best.success:
