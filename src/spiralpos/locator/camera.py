@@ -228,11 +228,10 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None) -
     """
     from dataclasses import replace
 
-    import cv2
-
     from .frontend import edge_points, extract_plane
     from .fusion import axis_phases
     from .lattice import HARMONICS, coarse_lattice, measure_lattice
+    from .locate import upsample_weight
 
     cam = camera or CameraInfo()
     p = pattern.screen.pitch_mm
@@ -246,7 +245,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None) -
         per = 2 * math.pi / st[0]
         e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
                         line_width_px=pattern.design.line_width_px * per)
-        wgt = None if e.lit_weight is None else cv2.resize(e.lit_weight, (plane.shape[1], plane.shape[0]))
+        wgt = None if e.lit_weight is None else upsample_weight(e.lit_weight, plane.shape, e.decimation)
         lat = measure_lattice(plane, period_range_px=pr, start=st, weight=wgt)
         if not lat.success:
             continue

@@ -39,6 +39,8 @@ class Diagnostics:
         Coarse (spiral) position minus final position, micrometres (x, y).
     marker_in_view : bool
         The central marker blob was seen.
+    mask_agreement : float
+        Fraction of decisive pixels where the fitted model predicts the observed ink.
     timings_ms : tuple of (str, float)
         Time per stage, milliseconds.
     """
@@ -52,6 +54,7 @@ class Diagnostics:
     lattice_snr: float = 0.0
     coarse_minus_fine_um: tuple[float, float] = (math.nan, math.nan)
     marker_in_view: bool = False
+    mask_agreement: float = math.nan
     timings_ms: tuple[tuple[str, float], ...] = ()
 
     def to_dict(self) -> dict:

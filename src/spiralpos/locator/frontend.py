@@ -71,6 +71,7 @@ class EdgePoints:
     components: int
     wide: np.ndarray = None
     lit_weight: np.ndarray | None = None
+    ink_mask: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -216,7 +217,7 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
         idx = np.linspace(0, uv.shape[0] - 1, max_points).astype(int)
         uv, nr, st, wd_ = uv[idx], nr[idx], st[idx], wd_[idx]
     return EdgePoints(uv, nr, st, lit, ink, d, ink_fraction, marker, int(keep.sum()), wd_,
-                      lit_weight(lp, lit, ink, period_px / d))
+                      lit_weight(lp, lit, ink, period_px / d), mask)
 
 
 def lit_weight(lp: np.ndarray, lit: float, ink: float, period_dec: float) -> np.ndarray:

@@ -9,16 +9,69 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["check_coarse", "check_agreement", "check_lattice_consistency", "LIMITS"]
+__all__ = ["check_coarse", "check_agreement", "check_lattice_consistency", "check_mask", "mask_agreement", "LIMITS"]
 
 LIMITS = {
-    "max_spiral_rms_um": 12.0,        # robust RMS of the edge residuals of the coarse fit
+    "max_spiral_rms_um": 10.0,        # robust RMS of the edge residuals of the coarse fit
     "min_inlier_fraction": 0.5,       # edge points the model explains
     "min_arms": 2,                    # distinct arm windings (or the marker) in view
     "min_ambiguity": 2.0,             # rival solution's cost over the chosen one's
     "max_coarse_fine_pitch": 0.3,     # |coarse - fine| per axis, in LCD pitches (p/2 decides)
     "max_birge": 8.0,                 # lattice harmonics' disagreement (chi / sqrt dof)
+    "min_mask_agreement": 0.97,       # predicted vs observed ink, away from edges
 }
+
+
+def mask_agreement(pattern, fit, edges, shape_hw, *, n_target: int = 3000, margin: float = 0.35) -> float:
+    """Fraction of decisive sample points where the fitted model predicts the observed ink.
+
+    An independent test of the coarse fit: at a grid of pixels the pose maps to screen
+    points; where the model says clearly ink (inside a line or the marker by more than
+    ``margin`` line widths, or off the screen) or clearly lit, the observed ink mask must
+    agree.  A wrong solution that happens to fit the edge points it explains (another
+    arm, a mirror-like branch) predicts lines where there are none.
+    """
+    import numpy as np
+
+    from ..pose import Pose, camera_to_screen_mm
+    from ..raster import line_distance_mm
+
+    mask = edges.ink_mask
+    if mask is None:
+        return 1.0
+    d = edges.decimation
+    hd, wd = mask.shape
+    stride = max(1, int(math.sqrt(hd * wd / n_target)))
+    rr, cc = np.mgrid[0:hd:stride, 0:wd:stride]
+    uv = np.stack([(cc.ravel() + 0.5) * d, (rr.ravel() + 0.5) * d], axis=1)
+    obs = mask[rr.ravel(), cc.ravel()] > 0
+    pose = Pose(fit.x_mm, fit.y_mm, fit.theta_rad, fit.scale_mm_per_px)
+    s = camera_to_screen_mm(pose, uv, shape_hw)
+    des, scr = pattern.design, pattern.screen
+    w = fit.line_width_mm
+    dist, _, _, r = line_distance_mm(pattern, s[:, 0], s[:, 1])
+    on = scr.contains_mm(s[:, 0], s[:, 1])
+    border = np.minimum.reduce([s[:, 0], scr.width_mm - s[:, 0], s[:, 1], scr.height_mm - s[:, 1]])
+    rm = des.marker_radius_mm
+    ink = (~on & (np.abs(border) > margin * w)) | (on & (r < rm - margin * w)) | \
+          (on & (r >= rm) & (np.abs(dist) < 0.5 * w - margin * w))
+    lit = on & (border > margin * w) & (r > rm + margin * w) & (np.abs(dist) > 0.5 * w + margin * w)
+    # near zone starts the new arms begin with square ends: not decisive
+    for rb in des.boundary_radii_mm:
+        near = np.abs(r - rb) < 2 * w
+        ink &= ~near
+        lit &= ~near
+    decisive = ink | lit
+    if decisive.sum() < 50:
+        return 1.0
+    agree = np.where(ink, obs, ~obs)[decisive]
+    return float(agree.mean())
+
+
+def check_mask(agreement: float, *, limits=LIMITS) -> str:
+    if not agreement >= limits["min_mask_agreement"]:
+        return f"fitted pattern does not match the image ({100 * agreement:.1f} % of the ink mask agrees)"
+    return ""
 
 
 def check_lattice_consistency(birge, *, limits=LIMITS) -> str:

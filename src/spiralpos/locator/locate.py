@@ -16,7 +16,7 @@ from .camera import CameraInfo, load_camera
 from .fix import Diagnostics, Fix, no_fix
 from .frontend import edge_points, extract_plane
 from .fusion import fuse, lattice_candidates
-from .integrity import check_agreement, check_coarse, check_lattice_consistency
+from .integrity import check_agreement, check_coarse, check_lattice_consistency, check_mask, mask_agreement
 from .lattice import coarse_lattice, measure_lattice
 from .spiral_fit import fit_spiral
 
@@ -43,6 +43,16 @@ def check_frame(frame) -> np.ndarray:
     if h * w > MAX_PIXELS:
         raise FrameError(f"frame is {w} x {h} px: more than {MAX_PIXELS} pixels")
     return frame
+
+
+def upsample_weight(small: np.ndarray, shape_hw, decimation: int) -> np.ndarray:
+    """The decimated lit weight back on the full frame, block-aligned (see frontend)."""
+    import cv2
+
+    h, w = shape_hw
+    hs, ws = small.shape
+    full = cv2.resize(small, (ws * decimation, hs * decimation), interpolation=cv2.INTER_LINEAR)
+    return np.pad(full, ((0, h - full.shape[0]), (0, w - full.shape[1])), mode="edge")
 
 
 def _prior_pose(prior) -> Pose | None:
@@ -147,8 +157,7 @@ def locate(frame, pattern, camera: CameraInfo | None = None, prior=None, *,
         if edges.lit_weight is not None:
             import cv2
 
-            weight = cv2.resize(edges.lit_weight, (plane.shape[1], plane.shape[0]),
-                                interpolation=cv2.INTER_LINEAR)
+            weight = upsample_weight(edges.lit_weight, plane.shape, edges.decimation)
         lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=start,
                               weight=weight, iterations=2, tracking=ppose is not None)
         if not lat.success and ppose is not None:
@@ -175,15 +184,18 @@ def locate(frame, pattern, camera: CameraInfo | None = None, prior=None, *,
                      prior_xy=None if ppose is None else (ppose.x_mm, ppose.y_mm))
     t0 = lap("spiral fit", t0)
     bad = check_coarse(fit, edges)
+    agreement = mask_agreement(pattern, fit, edges, plane.shape) if not bad else math.nan
+    bad = bad or check_mask(agreement)
+    t0 = lap("integrity", t0)
     if bad:
-        return no_fix(bad, method=method, diagnostics=_diag(lat, edges, fit, times, t_start))
+        return no_fix(bad, method=method, diagnostics=_diag(lat, edges, fit, times, t_start, agreement=agreement))
 
     if lat is not None and lat.success:
         fine = fuse(lat, fit.theta_rad, (fit.x_mm, fit.y_mm), pitch,
                     offsets_mm=camera.offsets_mm(), offset_sigma_mm=camera.offset_sigma_mm(pitch),
                     scatter_mm=camera.lattice_scatter_mm)
         t0 = lap("fusion", t0)
-        diag = _diag(lat, edges, fit, times, t_start, fine.coarse_minus_fine_mm)
+        diag = _diag(lat, edges, fit, times, t_start, fine.coarse_minus_fine_mm, agreement)
         bad = check_agreement(fine.coarse_minus_fine_mm, pitch) or check_lattice_consistency(fine.birge)
         if bad:
             return no_fix(bad, method=method, diagnostics=diag)
@@ -201,12 +213,12 @@ def locate(frame, pattern, camera: CameraInfo | None = None, prior=None, *,
     sig_e = camera.scale_tolerance / 2.0
     jv = np.array([rx - ry / b, ry + rx / b, 1.0 / b, scale])
     cov += np.outer(jv, jv) * sig_e ** 2
-    diag = _diag(lat, edges, fit, times, t_start)
+    diag = _diag(lat, edges, fit, times, t_start, agreement=agreement)
     return Fix("ok", "", fit.x_mm, fit.y_mm, float(wrap_angle_rad(fit.theta_rad)), scale, cov,
                method=method, source="spiral", diagnostics=diag)
 
 
-def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan)) -> Diagnostics:
+def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=math.nan) -> Diagnostics:
     times = list(times) + [("total", 1e3 * (time.perf_counter() - t_start))]
     return Diagnostics(
         edge_points=0 if edges is None else edges.n,
@@ -218,5 +230,6 @@ def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan)) -> Diagnost
         lattice_snr=0.0 if lat is None else lat.snr,
         coarse_minus_fine_um=(1e3 * cmf[0], 1e3 * cmf[1]),
         marker_in_view=False if edges is None else edges.marker_blob,
+        mask_agreement=float(agreement),
         timings_ms=tuple(times),
     )

@@ -430,7 +430,7 @@ def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe
     et = np.array([-er[1], er[0]])
     half_t = min(0.6, 0.02 * rr + 0.1)
     at = np.arange(-half_t, half_t + 1e-9, 0.3 * width_mm)
-    ar = np.arange(-0.06, 0.0601, 0.25 * width_mm)
+    ar = np.arange(-0.16, 0.1601, 0.25 * width_mm)
     cand = np.array([x0, y0])[None, None, :] + ar[:, None, None] * er + at[None, :, None] * et
     cand = cand.reshape(-1, 2)
     e, _, _ = model_residuals(pattern, cand[:, None, :] + dlt[None, :, :], width_mm)
