@@ -230,7 +230,7 @@ def lit_weight(lp: np.ndarray, lit: float, ink: float, period_dec: float) -> np.
     import cv2
 
     m = (lp > ink + 0.8 * (lit - ink)).astype(np.uint8)
-    k = int(max(3, round(period_dec))) | 1
+    k = int(max(3, round(2.0 * period_dec))) | 1  # 2 periods: the phase excursion spreads over the blur
     m = cv2.erode(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
     sig = max(0.5 * period_dec, 0.7)
     kk = 2 * int(math.ceil(3 * sig)) + 1

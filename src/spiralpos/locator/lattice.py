@@ -354,11 +354,12 @@ def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMO
             step = np.array([q * np.sign(grad[0]), q / kappa * np.sign(grad[1])])
         step[0] = float(np.clip(step[0], -0.5 * 2 * math.pi / max(h, w), 0.5 * 2 * math.pi / max(h, w)))
         step[1] = float(np.clip(step[1], -0.5 * 2 * math.pi / max(h, w) / kappa, 0.5 * 2 * math.pi / max(h, w) / kappa))
+        if abs(step[0]) < 1e-9 and abs(step[1]) < 1e-9 / kappa:
+            # converged: the sums at this point are final (the step is far below their
+            # precision), no need for another pass over the frame
+            break
         kappa += step[0]
         phi += step[1]
-        if abs(step[0]) < 1e-10 and abs(step[1]) < 1e-10:
-            # one more evaluation at the final point
-            continue
     return kappa, phi, res, hp, used
 
 
@@ -485,9 +486,9 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     sigma_dn = pixel_noise_dn(image)
     hu, hv = _hann(w).astype(np.float64), _hann(h).astype(np.float64)
     if weight is not None:
-        # effective sum of squared weights, window times mask
-        sw2 = float(np.einsum("i,ij,j->", hv ** 2, weight[::1, ::1].astype(np.float64) ** 2, hu ** 2))
-        sw1 = float(np.einsum("i,ij,j->", hv, weight.astype(np.float64), hu))
+        # effective sums of the window times the mask (float32 BLAS passes)
+        sw2 = float(hv.astype(np.float32) ** 2 @ ((weight * weight) @ (hu.astype(np.float32) ** 2)))
+        sw1 = float(hv.astype(np.float32) @ (weight @ hu.astype(np.float32)))
     else:
         sw2 = float((hu ** 2).sum() * (hv ** 2).sum())
         sw1 = float(hu.sum() * hv.sum())

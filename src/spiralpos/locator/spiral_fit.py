@@ -283,7 +283,7 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
         # the effective width stays near the drawn one (threshold and blur move it by
         # well under half); clamped, not trusted, while the pose is still moving
         p[3] = float(np.clip(p[3], 0.6 * width_mm, 1.6 * width_mm))
-        small = np.max(np.abs(step[:2])) < (2e-3 if not settled else 1e-7)
+        small = np.max(np.abs(step[:2])) < (2e-3 if not settled else 2e-5)
         if small and settled:
             break
         if small:
@@ -417,7 +417,8 @@ def find_centre_px(pattern, edges, scale, *, n_probe: int = 100):
     return best, float(coh[0]), complex(z[0])
 
 
-def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe: int = 90):
+def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe: int = 90,
+                  fine: bool = False):
     """Grid search around a start: the ray direction (to the spiral centre) is known to a
     few mrad, i.e. a few tenths of a mm across the ray at tens of mm, too far for
     Gauss-Newton to pull in; along the ray the coherence search is good to ~0.05 mm."""
@@ -428,9 +429,13 @@ def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe
     rr = float(np.hypot(*rv))
     er = rv / rr if rr > 1e-9 else np.array([1.0, 0.0])
     et = np.array([-er[1], er[0]])
-    half_t = min(0.6, 0.02 * rr + 0.1)
-    at = np.arange(-half_t, half_t + 1e-9, 0.3 * width_mm)
-    ar = np.arange(-0.16, 0.1601, 0.25 * width_mm)
+    if fine:  # around a polished start: a quarter of the first grid's range
+        half_t, half_r = 0.1, 0.04
+    else:
+        half_t, half_r = min(0.6, 0.02 * rr + 0.1), 0.16
+    st_t, st_r = 0.3 * width_mm, 0.25 * width_mm
+    at = st_t * np.arange(-int(half_t / st_t), int(half_t / st_t) + 1)  # symmetric: 0 included
+    ar = st_r * np.arange(-int(half_r / st_r), int(half_r / st_r) + 1)
     cand = np.array([x0, y0])[None, None, :] + ar[:, None, None] * er + at[None, :, None] * et
     cand = cand.reshape(-1, 2)
     e, _, _ = model_residuals(pattern, cand[:, None, :] + dlt[None, :, :], width_mm)
@@ -490,12 +495,19 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
             c, s = math.cos(th), math.sin(th)
             x0 = des.centre_mm[0] - scale * (c * dc[0] - s * dc[1])
             y0 = des.centre_mm[1] - scale * (s * dc[0] + c * dc[1])
-            x0, y0, pc = _polish_start(pattern, uv, shape_hw, x0, y0, th, scale, width)
+            x0, y0, pc = _polish_start(pattern, uv, shape_hw, x0, y0, th, scale, width, n_probe=80)
             starts.append((x0, y0, th, pc))
-        # only the most promising starts go on to Gauss-Newton: a wrong 90-degree branch or
-        # arm leaves most points far from any edge already at the grid search
+        # the two best branches again with more points (the cost decides among them)
         starts.sort(key=lambda t: t[3])
-        starts = [st[:3] for st in starts[:2]] + [st[:3] for st in starts[2:] if st[3] < 1.5 * starts[0][3]]
+        for i in range(min(2, len(starts))):
+            x0, y0, th, _ = starts[i]
+            x0, y0, pc = _polish_start(pattern, uv, shape_hw, x0, y0, th, scale, width, n_probe=160, fine=True)
+            starts[i] = (x0, y0, th, pc)
+        # every branch whose grid cost is not hopeless goes on to Gauss-Newton: the 15-arm
+        # zone is nearly symmetric under the lattice's 90 degrees (90 = 4 x 24 - 6 degrees,
+        # i.e. a 0.5 % scale change about the centre), which only the full fit tells apart
+        starts.sort(key=lambda t: t[3])
+        starts = [st[:3] for st in starts if st[3] < max(3.0 * starts[0][3], 0.05)]
     best, best_cost, rival = None, math.inf, math.inf
     n_sub = min(edges.n, 500)
     sub = np.linspace(0, edges.n - 1, n_sub).astype(int)
@@ -519,6 +531,9 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
                   fit_theta=fit_theta, iterations=4)
     if not best.success:
         return best
+    # the chosen solution's cost after the final fit (a start may need the full point set
+    # to converge), on the same points as the rivals'
+    best_cost = min(best_cost, _final_cost(pattern, uv[sub], shape_hw, best))
     amb = rival / max(best_cost, 1e-12)
     return SpiralFit(**{**best.__dict__, "ambiguity": float(amb)})
 
