@@ -414,7 +414,7 @@ def plots(rec: dict, rows: dict, screen, names):
     for ax in axes[-1]:
         ax.set_xlabel("x (mm, screen frame, y down)")
     fig.colorbar(sc, ax=axes, label="position error (um)", shrink=0.5)
-    fig.savefig(IMG / "peers-error-map.png", dpi=110)
+    fig.savefig(IMG / "peers-error-map.png", dpi=90)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
@@ -629,4 +629,11 @@ def render_md(summ, rows, missing, opts, tune_table, n, args, wall, square=None)
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    status = main()
+    # Every result is written by now.  One full run ended with glibc reporting a corrupted
+    # C heap during interpreter teardown (after all output; not reproduced since, source
+    # not found among pupil-apriltags, OpenCV and the locator); skip the teardown frees so
+    # that the command's exit status says what the run did.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)

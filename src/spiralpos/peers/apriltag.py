@@ -25,8 +25,9 @@ from .patterns import PeerPattern
 __all__ = ["AprilTagLocator", "APRILTAG_DEFAULTS"]
 
 # Chosen by benchmarks/peers.py on 40 twin poses of their own seed (the fastest setting within
-# 25 % of the best precision): block 5, Gaussian 6 camera px, no quad_sigma; docs/peers.md.
-APRILTAG_DEFAULTS = {"downscale": 5, "prefilter_sigma_px": 6.0, "quad_decimate": 1.0, "quad_sigma": 0.0,
+# 25 % of the best precision; block 5 without quad_sigma was as good): block 3, Gaussian 6
+# camera px, quad_sigma 1.5; docs/peers.md.
+APRILTAG_DEFAULTS = {"downscale": 3, "prefilter_sigma_px": 6.0, "quad_decimate": 1.0, "quad_sigma": 1.5,
                      "refine_edges": True, "decode_sharpening": 0.25, "max_hamming": 1, "min_margin": 20.0,
                      "reject_floor_px": 2.0}
 
