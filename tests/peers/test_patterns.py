@@ -6,6 +6,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from spiralpos.errors import ConfigError, PatternFileError
 from spiralpos.pattern import Screen
@@ -34,32 +36,46 @@ def test_framebuffers_are_exact_and_fill_the_screen(tags, board):
     assert board.grid_shape == (56, 32) and len(board.charuco_corners_mm) == 55 * 31
 
 
-def test_every_tag_is_detected_at_its_layout_corners(tags):
+def _saved(pat, tmp_path_factory):
+    """(framebuffer as read back from pattern.png, layout dict from pattern.json)."""
+    import cv2
+
+    js = pat.save(tmp_path_factory.mktemp(pat.kind))
+    d = json.loads(js.read_text())
+    return cv2.imread(str(js.parent / d["png"]), cv2.IMREAD_GRAYSCALE), d
+
+
+def test_every_tag_is_detected_at_the_corners_its_json_says(tags, tmp_path_factory):
     import pupil_apriltags
 
+    png, d = _saved(tags, tmp_path_factory)
+    layout = {t["id"]: np.asarray(t["corners_mm"]) for t in d["tags"]}
     det = pupil_apriltags.Detector(families="tag36h11", nthreads=1, quad_decimate=1.0, refine_edges=0)
-    found = det.detect(np.ascontiguousarray(tags.framebuffer))
-    ids = sorted(d.tag_id for d in found)
-    assert ids == sorted(tags.tag_corners_mm)
-    p = tags.screen.pitch_mm
-    worst = max(float(np.abs(np.asarray(d.corners) - tags.tag_corners_mm[d.tag_id] / p).max()) for d in found)
+    found = det.detect(np.ascontiguousarray(png))
+    ids = sorted(f.tag_id for f in found)
+    assert ids == sorted(layout) and len(ids) == 576
+    p = d["screen"]["pitch_mm"]
+    worst = max(float(np.abs(np.asarray(f.corners) - layout[f.tag_id] / p).max()) for f in found)
     # pupil-apriltags reports corners with the origin at the top-left pixel corner: the
     # layout (in LCD px) is reproduced to well below a pixel, in the stated order
     assert worst < 0.01
 
 
-def test_every_charuco_corner_is_detected_at_its_layout_position(board):
+def test_every_charuco_corner_is_detected_where_its_json_says(board, tmp_path_factory):
     import cv2
 
+    png, d = _saved(board, tmp_path_factory)
+    xy = np.array([c["xy_mm"] for c in sorted(d["charuco_corners"], key=lambda c: c["id"])])
+    markers = {t["id"]: np.asarray(t["corners_mm"]) for t in d["tags"]}
     det = cv2.aruco.CharucoDetector(board.cv_board())
-    corners, ids, mcorners, mids = det.detectBoard(board.framebuffer)
-    assert ids is not None and len(ids) == len(board.charuco_corners_mm)
-    assert len(mids) == len(board.tag_corners_mm)
-    p = board.screen.pitch_mm
+    corners, ids, mcorners, mids = det.detectBoard(png)
+    assert ids is not None and len(ids) == len(xy) == 1705
+    assert len(mids) == len(markers) == 896
+    p = d["screen"]["pitch_mm"]
     # OpenCV puts pixel centres at integers: +0.5 to the project's convention
-    err = corners.reshape(-1, 2) + 0.5 - board.charuco_corners_mm[ids.ravel()] / p
+    err = corners.reshape(-1, 2) + 0.5 - xy[ids.ravel()] / p
     assert np.abs(err).max() < 0.01
-    merr = [np.abs(c.reshape(-1, 2) + 0.5 - board.tag_corners_mm[int(i)] / p).max()
+    merr = [np.abs(c.reshape(-1, 2) + 0.5 - markers[int(i)] / p).max()
             for c, i in zip(mcorners, mids.ravel())]
     # unrefined marker corners are contour pixels (half a pixel inside the edge): the
     # layout is right to the pixel; the pose uses the ChArUco corners above, not these
@@ -143,3 +159,19 @@ def test_the_twin_renders_a_peer_pattern(tags, rng):
     uv = screen_to_camera_px(pose, c[1], cam.shape_hw)
     assert uv[1] == pytest.approx(64.0)
     assert img[:40].mean() > 3 * img[90:].mean()  # lit above the tag, black inside it
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(-2, 6), st.integers(-5, 80), st.one_of(st.none(), st.integers(-1, 40)),
+       st.integers(-3, 600))
+def test_any_tag_grid_design_is_drawn_inside_the_screen_or_refused(cell, pitch, cols, first):
+    scr = Screen(width_px=400, height_px=240)
+    try:
+        pat = PeerPattern(scr, "apriltag", TagGridDesign(cell_px=cell, pitch_px=pitch, cols=cols, first_id=first))
+    except ConfigError:
+        return
+    corners = np.concatenate(list(pat.tag_corners_mm.values()))
+    assert np.all(corners >= 0)
+    assert np.all(corners[:, 0] <= scr.width_mm + 1e-9) and np.all(corners[:, 1] <= scr.height_mm + 1e-9)
+    assert max(pat.tag_corners_mm) < 587 and min(pat.tag_corners_mm) == first
+    assert (pat.framebuffer == 0).sum() > 0
