@@ -1,6 +1,6 @@
 """Side by side on the twin: spiralpos against AprilTag 36h11 and ChArUco, and the paper's method 3.
 
-    .venv/bin/python benchmarks/peers.py            # 200 poses, peers tuned on their own poses
+    .venv/bin/python benchmarks/peers.py            # 200 poses (+100 on a colour-neutral screen)
     .venv/bin/python benchmarks/peers.py --quick    # 24 poses, module defaults, no tuning
     .venv/bin/python benchmarks/peers.py --poses 500 --seed 7
 
@@ -471,7 +471,7 @@ def main(argv=None) -> int:
                     help="runs per frame and method, the fastest counts (default 3, --quick 1)")
     ap.add_argument("--calibration-poses", type=int, default=None,
                     help="poses (own seed) for each method's one-time offset calibration and "
-                         "spiralpos's calibrate_camera; default 40, --quick 0")
+                         "spiralpos's calibrate_camera; default 40, --quick 8")
     ap.add_argument("--square-poses", type=int, default=None,
                     help="also run the first N poses on a colour-neutral screen (square openings); "
                          "default 100, --quick 0")
@@ -503,7 +503,7 @@ def main(argv=None) -> int:
     else:
         rows["spiralpos"] = sp
     rows.update(_peer_rows(twin_kw, opts))
-    n_cal = args.calibration_poses if args.calibration_poses is not None else (0 if args.quick else 40)
+    n_cal = args.calibration_poses if args.calibration_poses is not None else (8 if args.quick else 40)
     offsets = {}
     if n_cal > 0:
         print(f"calibrating every row on {n_cal} poses of their own seed", file=sys.stderr)
