@@ -7,7 +7,8 @@ measured figure.  Run from the repository root:
     .venv/bin/python benchmarks/locate.py --poses 400      # the full run used for the docs
 
 Single thread (BLAS and OpenCV), speed as ratios to one cv2.GaussianBlur 5x5 of the same
-frame in the same process.  The lattice offsets of the camera are calibrated first on
+frame in the same process, both in CPU time (the machine is shared; wall time would charge
+other processes' load to the longer call).  The lattice offsets of the camera are calibrated first on
 separate frames at known poses (camera.py: calibrate_camera), as a real rig would be.
 """
 
@@ -57,15 +58,19 @@ def _special_poses(pattern, nominal):
             Pose(1.0, cy, 0.7, nominal), Pose(cx, 0.8, -0.4, nominal)]
 
 
-def _blur_ms(frame, repeats=7):
+def _clock():
+    # CPU time of this process: everything runs single-threaded, and on a shared machine
+    # wall time charges other processes' load to whichever call is preempted
+    return time.process_time()
+
+
+def _blur_ms(frame, repeats=25):
     import cv2
 
-    ts = []
+    t = _clock()
     for _ in range(repeats):
-        t = time.perf_counter()
         cv2.GaussianBlur(frame, (5, 5), 0)
-        ts.append(time.perf_counter() - t)
-    return 1e3 * float(np.median(ts))
+    return 1e3 * (_clock() - t) / repeats
 
 
 def main(argv=None) -> int:
@@ -119,9 +124,9 @@ def main(argv=None) -> int:
         r = twin.render(pose, rng)
         frame = r.image
         blur = _blur_ms(frame)
-        t = time.perf_counter()
+        t = _clock()
         fix = locate(frame, pattern, camera)
-        cold = 1e3 * (time.perf_counter() - t)
+        cold = 1e3 * (_clock() - t)
         row = {"pose": pose, "on_screen": _view_on_screen(pattern, pose, shape), "fix": fix,
                "blur_ms": blur, "cold_ms": cold, "track_ms": math.nan, "track": None}
         if fix.ok:
@@ -129,9 +134,9 @@ def main(argv=None) -> int:
             moved = Pose(pose.x_mm + step[0], pose.y_mm + step[1], pose.theta_rad + rng.normal(0, 1e-4),
                          pose.scale_mm_per_px)
             f2 = twin.render(moved, rng).image
-            t = time.perf_counter()
+            t = _clock()
             tr = locate(f2, pattern, camera, prior=fix)
-            row["track_ms"] = 1e3 * (time.perf_counter() - t)
+            row["track_ms"] = 1e3 * (_clock() - t)
             row["track"] = (moved, tr)
         rows.append(row)
         if (i + 1) % 25 == 0:
@@ -193,9 +198,9 @@ def main(argv=None) -> int:
             if m == "spiral-only":
                 # its best case: the scale known to 0.1 % (it has no lattice to measure it)
                 cam = CameraInfo(scale_mm_per_px=pose.scale_mm_per_px, scale_tolerance=0.002)
-            t = time.perf_counter()
+            t = _clock()
             f = locate(frame, pattern, cam, method=m)
-            stats[m]["ms"].append(1e3 * (time.perf_counter() - t))
+            stats[m]["ms"].append(1e3 * (_clock() - t))
             if f.ok:
                 stats[m]["err"].append(math.hypot(f.x_mm - pose.x_mm, f.y_mm - pose.y_mm))
             else:
@@ -226,7 +231,7 @@ def main(argv=None) -> int:
                 yes(np.all((norm_rms >= 0.7) & (norm_rms <= 1.5)))))
     cr_med = float(np.median(cold_ratio)) if len(cold_ratio) else math.nan
     tr_med = float(np.median(track_ratio)) if len(track_ratio) else math.nan
-    tgt.append(("cold fix time / GaussianBlur 5x5", "<= 20", f"{cr_med:.0f} (median; blur {blur_med:.2f} ms)",
+    tgt.append(("cold fix time / GaussianBlur 5x5", "<= 20", f"{cr_med:.0f} (median CPU time; blur {blur_med:.2f} ms)",
                 yes(cr_med <= 20)))
     tgt.append(("tracking fix time / GaussianBlur 5x5", "<= 5", f"{tr_med:.0f} (median)", yes(tr_med <= 5)))
 

@@ -235,7 +235,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None) -
 
     cam = camera or CameraInfo()
     p = pattern.screen.pitch_mm
-    rows = []
+    rows, noise_var = [], []
     for frame, pose in zip(frames, poses):
         plane = extract_plane(np.asarray(frame), cam.colour)
         pr = cam.period_range_px(p)
@@ -249,14 +249,16 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None) -
         lat = measure_lattice(plane, period_range_px=pr, start=st, weight=wgt)
         if not lat.success:
             continue
-        phx, _, phy, _, _ = axis_phases(lat, pose.theta_rad)
-        row = []
-        for ph, true in ((phx, pose.x_mm), (phy, pose.y_mm)):
+        phx, vx, phy, vy, _ = axis_phases(lat, pose.theta_rad)
+        row, nv = [], []
+        for ph, var, true in ((phx, vx, pose.x_mm), (phy, vy, pose.y_mm)):
             for j, m in enumerate(HARMONICS):
                 per_m = p / m
                 xm = p * (ph[j] / (2 * math.pi) + m / 2.0) / m
                 row.append(((true - xm) % per_m) * 2 * math.pi / per_m)  # angle on the circle
+                nv.append((per_m / (2 * math.pi)) ** 2 * var[j])        # its noise variance, mm^2
         rows.append(row)
+        noise_var.append(nv)
     if len(rows) < 2:
         raise SpiralposError("calibrate_camera: fewer than two frames with a resolved lattice")
     a = np.array(rows)
@@ -278,7 +280,12 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None) -
             mean = (mean + per_m / 2) % per_m - per_m / 2
             dev = dev[keep] * per_m / (2 * math.pi)
             sig[ax, j] = float(np.std(dev, ddof=1) / math.sqrt(len(dev))) if len(dev) > 1 else math.inf
-            scat[ax, j] = float(np.std(dev, ddof=1)) if len(dev) > 1 else math.inf
+            # the systematic part of the scatter: what the noise of each frame does not explain
+            nvar = np.array(noise_var)[:, ax * nh + j][keep]
+            nvar = nvar[np.isfinite(nvar)]
+            tot = float(np.var(dev, ddof=1)) if len(dev) > 1 else math.inf
+            scat[ax, j] = math.sqrt(max(tot - (float(nvar.mean()) if len(nvar) else 0.0), 0.0)) \
+                if math.isfinite(tot) else math.inf
             off[ax, j] = mean
     # the fine position rests on the highest calibrated harmonic: its offset's
     # uncertainty is the one that enters the fix
