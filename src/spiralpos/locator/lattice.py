@@ -479,7 +479,8 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     img = image if weight is None else image * weight
     # fundamentals first (wide capture), then every harmonic (sharp peak); a tracking
     # start from the previous frame needs one step less
-    kappa, phi, res, hp, used = refine_joint(img, kappa, phi, harmonics=(1,), iterations=1 if tracking else 2)
+    if not tracking:
+        kappa, phi, res, hp, used = refine_joint(img, kappa, phi, harmonics=(1,), iterations=2)
     kappa, phi, res, hp, used = refine_joint(img, kappa, phi, iterations=iterations)
     if not (math.isfinite(kappa) and math.isfinite(phi)):
         return _fine_failed("lattice refinement diverged")

@@ -390,19 +390,22 @@ def find_centre_px(pattern, edges, scale, *, n_probe: int = 100):
     cands = [cen_rays]
     if dist > 1e-6:
         e = vec / dist
-        # distances in 1 % steps: the coherence peak widens with the distance
-        dd = 0.25 * np.exp(np.arange(0.0, math.log((diag_mm + 8.0) / 0.25), 0.01)) / scale
+        # distances in 2 % steps (the coherence peak is about 2 % of the distance wide),
+        # then the three highest local maxima in 0.2 % steps: a peak sampled off its top
+        # must not lose to a side lobe
+        dd = 0.25 * np.exp(np.arange(0.0, math.log((diag_mm + 8.0) / 0.25), 0.02)) / scale
+        nd = len(dd)
         line = np.concatenate([ref[None, :] + dd[:, None] * e, ref[None, :] - dd[:, None] * e])
         coh, _ = _coherence(qq, ww, line, scale, des.a_mm, des.b, n_lcm, rmin)
-        j = int(np.argmax(coh))
-        cands.append(line[j])
-        # finer along the ray around the best
-        sgn = 1.0 if j < len(dd) else -1.0
-        d0 = dd[j % len(dd)]
-        fine = d0 * (1.0 + np.arange(-0.012, 0.01201, 0.001))
-        line2 = ref[None, :] + sgn * fine[:, None] * e
-        coh2, _ = _coherence(qq, ww, line2, scale, des.a_mm, des.b, n_lcm, rmin)
-        cands.append(line2[int(np.argmax(coh2))])
+        c2 = coh.reshape(2, nd)
+        pad = np.pad(c2, ((0, 0), (1, 1)), constant_values=-1.0)
+        peaks = np.flatnonzero(((pad[:, 1:-1] >= pad[:, :-2]) & (pad[:, 1:-1] >= pad[:, 2:])).ravel())
+        for j in peaks[np.argsort(coh[peaks])[::-1][:3]]:
+            sgn = 1.0 if j < nd else -1.0
+            fine = dd[j % nd] * (1.0 + np.arange(-0.02, 0.02001, 0.002))
+            line2 = ref[None, :] + sgn * fine[:, None] * e
+            coh2, _ = _coherence(qq, ww, line2, scale, des.a_mm, des.b, n_lcm, rmin)
+            cands.append(line2[int(np.argmax(coh2))])
     cands = np.array(cands)
     coh, _ = _coherence(qq, ww, cands, scale, des.a_mm, des.b, n_lcm, rmin)
     best = cands[int(np.argmax(coh))]
@@ -526,9 +529,12 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
     # same one reached from another start
     rival = next((c for c, f in scored[1:] if math.hypot(f.x_mm - f0.x_mm, f.y_mm - f0.y_mm) > 0.05
                   or abs(float(wrap_angle_rad(f.theta_rad - f0.theta_rad))) > 0.01), math.inf)
-    final = np.linspace(0, edges.n - 1, min(edges.n, 1500)).astype(int)
-    best = refine(pattern, uv[final], shape_hw, f0.x_mm, f0.y_mm, f0.theta_rad, scale, f0.line_width_mm,
-                  fit_theta=fit_theta, iterations=4)
+    if prior_xy is not None:
+        best = f0  # tracking: the fit from the prior on the thinned points is the answer
+    else:
+        final = np.linspace(0, edges.n - 1, min(edges.n, 1500)).astype(int)
+        best = refine(pattern, uv[final], shape_hw, f0.x_mm, f0.y_mm, f0.theta_rad, scale, f0.line_width_mm,
+                      fit_theta=fit_theta, iterations=4)
     if not best.success:
         return best
     # the chosen solution's cost after the final fit (a start may need the full point set
