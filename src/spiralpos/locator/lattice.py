@@ -179,7 +179,7 @@ def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float]
     kb_turned = np.array([k[1, 1], -k[1, 0]])  # k_b turned by -90 degrees
     if np.dot(kb_turned, k[0]) < 0:
         kb_turned = -kb_turned
-    ka = (a1 ** 2 * k[0] + a2 ** 2 * kb_turned) / (a1 ** 2 + a2 ** 2)
+    ka = (a1 ** 2 * k[0] + a2 ** 2 * kb_turned) / (a1 ** 2 + a2 ** 2 + 1e-300)
     kb = np.array([-ka[1], ka[0]])
     return np.array([ka, kb]), float(best[0] / floor), (r0, c0, n)
 

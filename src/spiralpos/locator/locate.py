@@ -96,6 +96,14 @@ def locate(frame, pattern, camera: CameraInfo | None = None, prior=None, *,
     ConfigError, PatternFileError
         Bad pattern, camera or method.
     """
+    fix = _locate(frame, pattern, camera, prior, method)
+    if prior is not None and not fix.ok:
+        # the prior did not lead to a fix (moved too far, lost the view): start cold
+        fix = _locate(frame, pattern, camera, None, method)
+    return fix
+
+
+def _locate(frame, pattern, camera, prior, method) -> Fix:
     t_start = time.perf_counter()
     if method not in METHODS:
         raise ConfigError("method", method, f"one of {', '.join(METHODS)}")
