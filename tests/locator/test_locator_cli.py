@@ -39,3 +39,21 @@ def test_unreadable_file_exit_2(tmp_path, twin, capsys):
     captured = capsys.readouterr()
     assert "can not read" in captured.err and "Traceback" not in captured.err
     assert json.loads(captured.out.strip())["status"] == "error"
+
+def test_calibrate_writes_camera_json(tmp_path, twin, rng, capsys):
+    from spiralpos.locator import load_camera
+
+    pat_json = twin.pattern.save(tmp_path / "pat")
+    names = []
+    for i, (x, y, th) in enumerate(((30.0, 20.0, 0.4), (60.0, 15.0, -1.2), (50.0, 35.0, 2.5))):
+        pose = Pose(x, y, th, 0.0052)
+        png = tmp_path / f"c{i}.png"
+        cv2.imwrite(str(png), twin.render(pose, rng).image)
+        (tmp_path / f"c{i}.json").write_text(json.dumps({"format": "spiralpos.frame", "format_version": 1,
+                                                          "pose": pose.to_dict()}))
+        names.append(str(png))
+    out = tmp_path / "camera.json"
+    rc = main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out)])
+    assert rc == 0 and out.exists()
+    cam = load_camera(out)
+    assert abs(cam.lattice_offset_mm[0] + 8.8e-3) < 0.5e-3  # the mono stripes' centroid offset

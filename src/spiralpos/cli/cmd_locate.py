@@ -24,7 +24,38 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true", help="one JSON object per line")
     p.add_argument("--track", action="store_true",
                    help="use each fix as the prior of the next frame (frames of one sequence)")
+    p.add_argument("--calibrate", metavar="CAMERA_JSON_OUT",
+                   help="instead of locating: calibrate the camera's lattice offsets from FRAMEs at "
+                        "known poses (each with its frame.json beside it, as spiralpos simulate writes "
+                        "them) and write camera.json")
     p.set_defaults(func=run)
+
+
+def _calibrate(args, pattern, camera) -> int:
+    from pathlib import Path
+
+    import cv2
+
+    from ..errors import SpiralposError
+    from ..locator import CameraInfo
+    from ..locator.camera import calibrate_camera
+    from ..twin import load_frame_json
+
+    frames, poses = [], []
+    for path in args.frames:
+        side = Path(path).with_suffix(".json")
+        if not side.exists():
+            raise SpiralposError(f"{path}: no {side.name} with the true pose beside it")
+        pose, _ = load_frame_json(side)
+        img = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise SpiralposError(f"{path}: can not read the image")
+        frames.append(img)
+        poses.append(pose)
+    cam = camera or CameraInfo(scale_mm_per_px=poses[0].scale_mm_per_px)
+    out = calibrate_camera(frames, poses, pattern, cam).save(args.calibrate)
+    print(f"wrote {out} from {len(frames)} frames")
+    return 0
 
 
 def run(args) -> int:
@@ -38,6 +69,8 @@ def run(args) -> int:
 
     pattern = load_pattern(args.pattern)
     camera = load_camera(args.camera) if args.camera else None
+    if args.calibrate:
+        return _calibrate(args, pattern, camera)
     status = 0
     prior = None
     for path in args.frames:
