@@ -15,6 +15,8 @@ no half-pixel shift is applied.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ..errors import ConfigError
@@ -73,7 +75,7 @@ class AprilTagLocator:
         self._layout = pattern.tag_corners_mm
         o = self.options
         downscale(np.zeros((64, 64), np.uint8), o["downscale"])  # validates the factor
-        self._detector = pupil_apriltags.Detector(
+        self._detector = _safe_detector_class(pupil_apriltags)(
             families=pattern.design.family, nthreads=int(nthreads), quad_decimate=float(o["quad_decimate"]),
             quad_sigma=float(o["quad_sigma"]), refine_edges=int(bool(o["refine_edges"])),
             decode_sharpening=float(o["decode_sharpening"]))
@@ -110,3 +112,29 @@ class AprilTagLocator:
             return no_fix(self.method, f"pose fit failed: {fit.reason}", len(ids), ids)
         return PeerFix(self.method, "ok", "", fit.x_mm, fit.y_mm, fit.theta_rad, fit.scale_mm_per_px,
                        len(ids), fit.n_used, fit.rms_residual_px, ids)
+
+
+@functools.cache
+def _safe_detector_class(pupil_apriltags):
+    """pupil_apriltags.Detector, freed in the order the C library needs.
+
+    pupil-apriltags 1.0.4 destroys the tag families before the detector that still refers
+    to them (its issue 46; fixed the same way in the duckietown fork), which crashes the
+    interpreter now and then when a Detector is garbage-collected.  This subclass frees
+    the detector first, then the families, and leaves nothing for the base class to free.
+    """
+
+    class SafeDetector(pupil_apriltags.Detector):
+        def __del__(self):
+            ptr = getattr(self, "tag_detector_ptr", None)
+            if ptr is None:
+                return
+            self.tag_detector_ptr = None
+            self.libc.apriltag_detector_destroy.restype = None
+            self.libc.apriltag_detector_destroy(ptr)
+            for family, tf in self.tag_families.items():
+                destroy = getattr(self.libc, f"{family}_destroy")
+                destroy.restype = None
+                destroy(tf)
+
+    return SafeDetector
