@@ -629,11 +629,4 @@ def render_md(summ, rows, missing, opts, tune_table, n, args, wall, square=None)
 
 
 if __name__ == "__main__":
-    status = main()
-    # Every result is written by now.  One full run ended with glibc reporting a corrupted
-    # C heap during interpreter teardown (after all output; not reproduced since, source
-    # not found among pupil-apriltags, OpenCV and the locator); skip the teardown frees so
-    # that the command's exit status says what the run did.
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(status)
+    raise SystemExit(main())
