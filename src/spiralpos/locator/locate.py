@@ -194,6 +194,15 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     bad = check_coarse(fit, edges)
     agreement = mask_agreement(pattern, fit, edges, plane.shape) if not bad else math.nan
     bad = bad or check_mask(agreement)
+    if bad and ppose is None and edges.n >= 20:
+        # a second attempt with a wider search around each start (views near the screen's
+        # corners leave the direction to the spiral centre less certain); the same checks
+        fit2 = fit_spiral(pattern, edges, plane.shape, thetas=thetas, scale=scale, fit_theta=fit_theta, wide=True)
+        bad2 = check_coarse(fit2, edges)
+        agr2 = mask_agreement(pattern, fit2, edges, plane.shape) if not bad2 else math.nan
+        bad2 = bad2 or check_mask(agr2)
+        if not bad2:
+            fit, agreement, bad = fit2, agr2, ""
     t0 = lap("integrity", t0)
     if bad:
         return no_fix(bad, method=method, diagnostics=_diag(lat, edges, fit, times, t_start, agreement=agreement))

@@ -421,7 +421,7 @@ def find_centre_px(pattern, edges, scale, *, n_probe: int = 100):
 
 
 def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe: int = 90,
-                  fine: bool = False):
+                  fine: bool = False, wide: bool = False):
     """Grid search around a start: the ray direction (to the spiral centre) is known to a
     few mrad, i.e. a few tenths of a mm across the ray at tens of mm, too far for
     Gauss-Newton to pull in; along the ray the coherence search is good to ~0.05 mm."""
@@ -434,6 +434,8 @@ def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe
     et = np.array([-er[1], er[0]])
     if fine:  # around a polished start: a quarter of the first grid's range
         half_t, half_r = 0.1, 0.04
+    elif wide:  # second attempt, when the first did not pass the integrity checks
+        half_t, half_r = min(1.2, 0.04 * rr + 0.2), 0.5
     else:
         half_t, half_r = min(0.6, 0.02 * rr + 0.1), 0.16
     st_t, st_r = 0.3 * width_mm, 0.25 * width_mm
@@ -455,7 +457,7 @@ def _arm_lcm(des) -> int:
 
 
 def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prior_xy=None,
-               max_refine: int = 4):
+               max_refine: int = 4, wide: bool = False):
     """Coarse fix from edge points.
 
     Parameters
@@ -467,6 +469,8 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
         Camera scale, mm per px (from the lattice, or the camera's nominal value).
     prior_xy : (float, float), optional
         Start position (tracking): skips the search.
+    wide : bool
+        Search three times wider around each start (a second attempt).
     """
     if edges.n < 20:
         return _failed(f"too few edge points ({edges.n})", n=edges.n)
@@ -498,7 +502,7 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
             c, s = math.cos(th), math.sin(th)
             x0 = des.centre_mm[0] - scale * (c * dc[0] - s * dc[1])
             y0 = des.centre_mm[1] - scale * (s * dc[0] + c * dc[1])
-            x0, y0, pc = _polish_start(pattern, uv, shape_hw, x0, y0, th, scale, width, n_probe=80)
+            x0, y0, pc = _polish_start(pattern, uv, shape_hw, x0, y0, th, scale, width, n_probe=80, wide=wide)
             starts.append((x0, y0, th, pc))
         # the two best branches again with more points (the cost decides among them)
         starts.sort(key=lambda t: t[3])
