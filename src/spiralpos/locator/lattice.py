@@ -31,57 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LatticeResult", "find_peaks_coarse", "refine_peaks", "measure_lattice", "pixel_noise_dn"]
-
-
-@dataclass(frozen=True)
-class LatticeResult:
-    """What the lattice tells about the camera, before the 90-degree choice.
-
-    Attributes
-    ----------
-    success : bool
-        True when two perpendicular peaks of equal length were found and refined.
-    message : str
-        Why not, when ``success`` is False.
-    k_rad_per_px : ndarray (2, 2)
-        The two refined wave vectors (rows), in rad per camera pixel; row 0 is the one
-        closer to the +u axis (each is defined only up to its sign).
-    phase_rad : ndarray (2,)
-        arg F(k) of each, the lattice phase at the frame centre.
-    amplitude_dn : ndarray (2,)
-        Fitted fundamental amplitude B (the image holds B cos(k.u' + phase)), in DN,
-        averaged over the window.
-    contrast : float
-        Mean fundamental amplitude relative to the frame's mean level (0 for no lattice).
-    snr : float
-        Peak height over the noise floor of the periodogram, as an amplitude ratio.
-    cov : ndarray (2, 3, 3)
-        Covariance of (phase_rad, k_u, k_v) of each peak, from the noise floor.
-    iterations : int
-        Newton iterations used.
-    """
-
-    success: bool
-    message: str
-    k_rad_per_px: np.ndarray
-    phase_rad: np.ndarray
-    amplitude_dn: np.ndarray
-    contrast: float
-    snr: float
-    cov: np.ndarray
-    iterations: int = 0
-
-    @property
-    def period_px(self) -> float:
-        """Mean lattice period in camera pixels."""
-        return float(2.0 * math.pi / np.mean(np.hypot(self.k_rad_per_px[:, 0], self.k_rad_per_px[:, 1])))
-
-
-def _failed(message: str) -> LatticeResult:
-    nan2 = np.full((2, 2), np.nan)
-    return LatticeResult(False, message, nan2, np.full(2, np.nan), np.zeros(2), 0.0, 0.0,
-                         np.full((2, 3, 3), np.nan))
+__all__ = ["LatticeFine", "HARMONICS", "find_peaks_coarse", "refine_peaks", "coarse_lattice", "refine_joint",
+           "measure_lattice", "pixel_noise_dn"]
 
 
 def _hann(n: int) -> np.ndarray:

@@ -33,7 +33,7 @@ import numpy as np
 from ..geometry import wrap_angle_rad
 from ..raster import line_distance_mm
 
-__all__ = ["SpiralFit", "model_residuals", "ray_centre_px", "coarse_search", "refine", "fit_spiral"]
+__all__ = ["SpiralFit", "model_residuals", "ray_centre_px", "find_centre_px", "refine", "fit_spiral"]
 
 
 @dataclass(frozen=True)
@@ -182,61 +182,6 @@ def _screen_offsets(uv_px, shape_hw, theta, scale):
 def _robust_cost(e_mm, tau_mm):
     q = (e_mm / tau_mm) ** 2
     return np.sum(np.minimum(q, 1.0), axis=-1)
-
-
-def coarse_search(pattern, uv_px, normal, weight, shape_hw, thetas, scale, *, centre_px,
-                  centre_cov_px, width_mm, n_probe: int = 160, max_candidates: int = 1600):
-    """Score candidate positions along the ray to the spiral centre for each theta.
-
-    Returns a list of (cost, x_mm, y_mm, theta) sorted by cost (lower is better).
-    """
-    des = pattern.design
-    n = uv_px.shape[0]
-    idx = np.linspace(0, n - 1, min(n_probe, n)).astype(int)
-    uv = uv_px[idx]
-    h, w = shape_hw
-    cpat = np.array(des.centre_mm, float)
-    tau = 0.25 * width_mm
-    evals, cvecs = np.linalg.eigh(centre_cov_px)
-    sig_px = np.sqrt(np.maximum(evals, 0.0)) * scale  # mm, along eigenvectors
-    out = []
-    for th in thetas:
-        dlt = _screen_offsets(uv, shape_hw, th, scale)
-        cc, ss = math.cos(th), math.sin(th)
-        dc = centre_px - np.array([w / 2.0, h / 2.0])
-        dc_mm = scale * np.array([cc * dc[0] - ss * dc[1], ss * dc[0] + cc * dc[1]])
-        x0 = cpat - dc_mm
-        rvec = x0 - cpat
-        rr = float(np.hypot(*rvec))
-        # search along the ray over 3 sigma of the poorly determined direction, at steps
-        # of a quarter line width; and across it over 3 sigma of the other
-        er = rvec / rr if rr > 1e-9 else np.array([1.0, 0.0])
-        et = np.array([-er[1], er[0]])
-        # sigma along er / et in mm from the rotated covariance
-        rot = np.array([[cc, -ss], [ss, cc]])
-        cov_mm = rot @ centre_cov_px @ rot.T * scale ** 2
-        s_r = math.sqrt(max(er @ cov_mm @ er, 0.0))
-        s_t = math.sqrt(max(et @ cov_mm @ et, 0.0))
-        step = 0.25 * width_mm
-        half_r = min(max(4.0 * s_r, 4 * step), 0.6 * max(rr, 1.0))
-        half_t = min(max(4.0 * s_t, 0.0), 20 * step)
-        nr = int(2 * half_r / step) + 1
-        nt = int(2 * half_t / (4 * step)) + 1
-        while nr * nt > max_candidates:
-            nt = max(1, nt // 2) if nt > 1 else nt
-            if nr * nt > max_candidates:
-                nr = max_candidates // nt
-        ar = np.linspace(-half_r, half_r, nr)
-        at = np.linspace(-half_t, half_t, nt) if nt > 1 else np.zeros(1)
-        cand = x0[None, None, :] + ar[:, None, None] * er + at[None, :, None] * et
-        cand = cand.reshape(-1, 2)
-        pts = cand[:, None, :] + dlt[None, :, :]
-        e, _, _ = model_residuals(pattern, pts, width_mm)
-        cost = _robust_cost(e, tau) / len(idx)
-        for j in np.argsort(cost)[:6]:
-            out.append((float(cost[j]), float(cand[j, 0]), float(cand[j, 1]), float(th)))
-    out.sort(key=lambda t: t[0])
-    return out
 
 
 def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_theta=False,
