@@ -112,3 +112,24 @@ def test_low_magnification_rig_does_not_lie(rng):
         assert abs(fix.y_mm - pose.y_mm) < 5 * fix.sigma_y_mm + 1e-6
     else:
         assert fix.reason
+
+
+def test_marker_not_in_view_at_the_screen_edge(twin, calibrated_camera, rng):
+    # 43 mm from the centre, the view half on the dark bezel: wide ink, but not the marker
+    pose = Pose(87.0, 32.0, 0.4, 0.0052)
+    fix = locate(twin.render(pose, rng).image, twin.pattern, calibrated_camera)
+    assert fix.ok, fix.reason
+    assert not fix.diagnostics.marker_in_view
+
+
+def test_marker_in_view_from_the_pose(default_pattern):
+    from spiralpos.locator.locate import marker_in_view
+
+    cx, cy = default_pattern.design.centre_mm
+    r = default_pattern.design.marker_radius_mm
+    half_w = 1280 / 2 * 0.0052
+    assert marker_in_view(default_pattern, Pose(cx, cy, 0.0, 0.0052), (1024, 1280))
+    # the disk's rim just inside / just outside the frame's right edge (theta 0: u along x)
+    assert marker_in_view(default_pattern, Pose(cx - half_w - 0.9 * r, cy, 0.0, 0.0052), (1024, 1280))
+    assert not marker_in_view(default_pattern, Pose(cx - half_w - 1.1 * r, cy, 0.0, 0.0052), (1024, 1280))
+    assert not marker_in_view(default_pattern, Pose(87.0, 32.0, 0.4, 0.0052), (1024, 1280))

@@ -38,7 +38,7 @@ class Diagnostics:
     coarse_minus_fine_um : tuple of float
         Coarse (spiral) position minus final position, micrometres (x, y).
     marker_in_view : bool
-        The central marker blob was seen.
+        The central marker disk overlaps the view at the fitted pose (False without a fit).
     mask_agreement : float
         Fraction of decisive pixels where the fitted model predicts the observed ink.
     timings_ms : tuple of (str, float)

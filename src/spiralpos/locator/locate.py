@@ -205,14 +205,16 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
             fit, agreement, bad = fit2, agr2, ""
     t0 = lap("integrity", t0)
     if bad:
-        return no_fix(bad, method=method, diagnostics=_diag(lat, edges, fit, times, t_start, agreement=agreement))
+        return no_fix(bad, method=method, diagnostics=_diag(lat, edges, fit, times, t_start, agreement=agreement,
+                                                              pattern=pattern, shape_hw=plane.shape))
 
     if lat is not None and lat.success:
         fine = fuse(lat, fit.theta_rad, (fit.x_mm, fit.y_mm), pitch,
                     offsets_mm=camera.offsets_mm(), offset_sigma_mm=camera.offset_sigma_mm(pitch),
                     scatter_mm=camera.lattice_scatter_mm)
         t0 = lap("fusion", t0)
-        diag = _diag(lat, edges, fit, times, t_start, fine.coarse_minus_fine_mm, agreement)
+        diag = _diag(lat, edges, fit, times, t_start, fine.coarse_minus_fine_mm, agreement,
+                     pattern=pattern, shape_hw=plane.shape)
         bad = check_agreement(fine.coarse_minus_fine_mm, pitch) or check_lattice_consistency(fine.birge)
         if bad:
             return no_fix(bad, method=method, diagnostics=diag)
@@ -230,13 +232,36 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     sig_e = camera.scale_tolerance / 2.0
     jv = np.array([rx - ry / b, ry + rx / b, 1.0 / b, scale])
     cov += np.outer(jv, jv) * sig_e ** 2
-    diag = _diag(lat, edges, fit, times, t_start, agreement=agreement)
+    diag = _diag(lat, edges, fit, times, t_start, agreement=agreement, pattern=pattern, shape_hw=plane.shape)
     return Fix("ok", "", fit.x_mm, fit.y_mm, float(wrap_angle_rad(fit.theta_rad)), scale, cov,
                method=method, source="spiral", diagnostics=diag)
 
 
-def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=math.nan) -> Diagnostics:
+def marker_in_view(pattern, pose: Pose, shape_hw) -> bool:
+    """Whether the central marker disk overlaps the camera's view at ``pose``.
+
+    Decided from the pose, not from the image: wide ink in the frame is also the dark bezel
+    beyond the screen's edge, so a dark blob alone does not mean the marker is seen.
+    """
+    from ..pose import screen_to_camera_px
+
+    h, w = shape_hw
+    r_px = pattern.design.marker_radius_mm / pose.scale_mm_per_px
+    if not (r_px > 0 and math.isfinite(r_px)):
+        return False
+    u, v = screen_to_camera_px(pose, np.asarray(pattern.design.centre_mm, float), (h, w))
+    # distance from the marker centre to the nearest point of the frame rectangle
+    du = max(0.0, -u, u - w)
+    dv = max(0.0, -v, v - h)
+    return bool(math.hypot(du, dv) < r_px)
+
+
+def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=math.nan, *,
+          pattern=None, shape_hw=None) -> Diagnostics:
     times = list(times) + [("total", 1e3 * (time.perf_counter() - t_start))]
+    marker = False
+    if fit is not None and pattern is not None and shape_hw is not None and math.isfinite(fit.x_mm):
+        marker = marker_in_view(pattern, Pose(fit.x_mm, fit.y_mm, fit.theta_rad, fit.scale_mm_per_px), shape_hw)
     return Diagnostics(
         edge_points=0 if edges is None else edges.n,
         arms_used=0 if fit is None else fit.arms_seen,
@@ -246,7 +271,7 @@ def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=m
         lattice_contrast=0.0 if lat is None else lat.contrast,
         lattice_snr=0.0 if lat is None else lat.snr,
         coarse_minus_fine_um=(1e3 * cmf[0], 1e3 * cmf[1]),
-        marker_in_view=False if edges is None else edges.marker_blob,
+        marker_in_view=marker,
         mask_agreement=float(agreement),
         timings_ms=tuple(times),
     )
