@@ -137,8 +137,8 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     d = int(decimation)
     lp = lowpass_decimated(plane, decimation=d, period_px=period_px)
     hd, wd = lp.shape
-    lit = float(np.percentile(lp, 97.0))
-    ink = float(np.percentile(lp, 2.0))
+    # one partial sort for both (rounded to the plane's float32 as separate calls would be)
+    ink, lit = (float(v) for v in np.percentile(lp, [2.0, 97.0]).astype(lp.dtype))
     empty = EdgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), lit, ink, d, 0.0, False, 0,
                        np.zeros(0, bool))
     if not (lit - ink > 8.0 * _noise_floor(lp)) or lit - ink <= 0:
@@ -151,13 +151,8 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     lw_d = line_width_px / d
     min_area = max(4.0, 0.5 * lw_d * lw_d)
-    keep = np.zeros(n_lab, bool)
-    marker = False
-    for i in range(1, n_lab):
-        area = stats[i, cv2.CC_STAT_AREA]
-        if area < min_area:
-            continue
-        keep[i] = True
+    keep = stats[:, cv2.CC_STAT_AREA] >= min_area
+    keep[0] = False  # the background label
     # wide ink: what survives an opening twice the line width (marker, bezel)
     k = int(max(3, round(2.0 * lw_d))) | 1
     ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
@@ -168,7 +163,6 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     # pixels next to a kept component or lit: crossings between them count
     ok = kept | (mask == 0)
 
-    gy, gx = np.gradient(lp)
     s = lp - thr
     pts, nrm, stg, wid = [], [], [], []
     # along rows (u direction) and along columns (v direction)
@@ -185,12 +179,14 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
         frac = va / (va - vb)
         if axis == 1:
             uu, vv = cc + frac, rr.astype(float)
-            gxa = gx[rr, cc] * (1 - frac) + gx[rr, cc + 1] * frac
-            gya = gy[rr, cc] * (1 - frac) + gy[rr, cc + 1] * frac
+            r2, c2 = rr, cc + 1
         else:
             uu, vv = cc.astype(float), rr + frac
-            gxa = gx[rr, cc] * (1 - frac) + gx[rr + 1, cc] * frac
-            gya = gy[rr, cc] * (1 - frac) + gy[rr + 1, cc] * frac
+            r2, c2 = rr + 1, cc
+        gx1, gy1 = _gradient_at(lp, rr, cc)
+        gx2, gy2 = _gradient_at(lp, r2, c2)
+        gxa = gx1 * (1 - frac) + gx2 * frac
+        gya = gy1 * (1 - frac) + gy2 * frac
         g = np.hypot(gxa, gya)
         good = g > 1e-6
         # a crossing counts on the scan axis nearer the gradient (better conditioned)
@@ -218,6 +214,17 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
         uv, nr, st, wd_ = uv[idx], nr[idx], st[idx], wd_[idx]
     return EdgePoints(uv, nr, st, lit, ink, d, ink_fraction, marker, int(keep.sum()), wd_,
                       lit_weight(lp, lit, ink, period_px / d), mask)
+
+
+def _gradient_at(img: np.ndarray, rr: np.ndarray, cc: np.ndarray):
+    """``np.gradient(img)`` (x then y) at the pixels (rr, cc) only: central differences
+    inside, one-sided at the border, exactly as np.gradient, without two full arrays."""
+    h, w = img.shape
+    c_lo, c_hi = np.maximum(cc - 1, 0), np.minimum(cc + 1, w - 1)
+    r_lo, r_hi = np.maximum(rr - 1, 0), np.minimum(rr + 1, h - 1)
+    gx = (img[rr, c_hi] - img[rr, c_lo]) / (c_hi - c_lo).astype(img.dtype)
+    gy = (img[r_hi, cc] - img[r_lo, cc]) / (r_hi - r_lo).astype(img.dtype)
+    return gx, gy
 
 
 def lit_weight(lp: np.ndarray, lit: float, ink: float, period_dec: float) -> np.ndarray:

@@ -250,14 +250,54 @@ def _joint_k(kappa, phi):
     return kappa * ea, kappa * eb, ea, eb
 
 
+def _objective(res, used, kappa, phi):
+    """Gradient and Hessian in (kappa, phi) of P = sum over ``used`` of |F(m k)|^2."""
+    _, _, ea, eb = _joint_k(kappa, phi)
+    grad = np.zeros(2)
+    hp = np.zeros((2, 2))
+    for ax, m in used:
+        f, g, hh = res[(ax, m)]
+        gk = 2.0 * np.real(np.conj(f) * g)                      # d|F|^2 / dk at m k
+        hk = 2.0 * np.real(np.outer(np.conj(g), g) + np.conj(f) * hh)
+        e1, e2 = (ea, eb) if ax == 0 else (eb, -ea)            # dk/dkappa, dk/dphi / kappa
+        jk = m * np.stack([e1, kappa * e2], axis=1)            # d(m k) / d(kappa, phi)
+        grad += jk.T @ gk
+        hp += jk.T @ hk @ jk
+        # second derivatives of m k in (kappa, phi)
+        hp[0, 1] += m * (gk @ e2)
+        hp[1, 0] += m * (gk @ e2)
+        hp[1, 1] += m * (gk @ (-kappa * e1))
+    return grad, hp
+
+
+def _extrapolate(res, kappa0, phi0, kappa1, phi1):
+    """The sums moved from (kappa0, phi0) to (kappa1, phi1) by their Taylor series.
+
+    F(k + dk) = F + dF . dk + dk' d2F dk / 2 + O((dk u)^3): with dk u a few hundredths of a
+    radian over the window the cubic term is far below the noise, and one pass over the
+    frame is saved.
+    """
+    ka0, kb0, _, _ = _joint_k(kappa0, phi0)
+    ka1, kb1, _, _ = _joint_k(kappa1, phi1)
+    out = {}
+    for (ax, m), (f, g, hh) in res.items():
+        dk = m * ((ka1 - ka0) if ax == 0 else (kb1 - kb0))
+        out[(ax, m)] = (f + g @ dk + 0.5 * dk @ hh @ dk, g + hh @ dk, hh)
+    return out
+
+
 def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMONICS,
-                 iterations: int = 4, min_rel: float = 0.02):
+                 iterations: int = 4, min_rel: float = 0.02, extrapolate_rad: float = 0.0):
     """Newton on P(kappa, phi) = sum over both axes and harmonics m of |F(m k)|^2.
 
     The square lattice has two parameters only: k_a = kappa (cos phi, sin phi) and k_b
     = k_a turned by 90 degrees.  Every harmonic of both axes pulls on them, so the stripe
     direction's weak fundamental is carried by its strong third harmonic and by the other
     axis.  Harmonics weaker than ``min_rel`` of the strongest are left out (noise only).
+
+    ``extrapolate_rad`` > 0 (tracking from a good start): when the first Newton step moves
+    every used m k by less than that phase (radians) over the window's RMS half-width, the
+    sums are carried to the solution by their Taylor series instead of another pass.
 
     Returns (kappa, phi, sums, hessian, used) where sums[(axis, m)] = (F, dF, d2F) at the
     solution and used lists the (axis, m) pairs in the objective.
@@ -279,27 +319,24 @@ def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMO
         amp = {pm: abs(o[0]) for pm, o in res.items()}
         top = max(amp.values())
         used = [pm for pm in pairs_ok if amp[pm] >= min_rel * top or pm[1] == 1]
-        grad = np.zeros(2)
-        hp = np.zeros((2, 2))
-        for ax, m in used:
-            f, g, hh = res[(ax, m)]
-            gk = 2.0 * np.real(np.conj(f) * g)                      # d|F|^2 / dk at m k
-            hk = 2.0 * np.real(np.outer(np.conj(g), g) + np.conj(f) * hh)
-            e1, e2 = (ea, eb) if ax == 0 else (eb, -ea)            # dk/dkappa, dk/dphi / kappa
-            jk = m * np.stack([e1, kappa * e2], axis=1)            # d(m k) / d(kappa, phi)
-            grad += jk.T @ gk
-            hp += jk.T @ hk @ jk
-            # second derivatives of m k in (kappa, phi)
-            hp[0, 1] += m * (gk @ e2)
-            hp[1, 0] += m * (gk @ e2)
-            hp[1, 1] += m * (gk @ (-kappa * e1))
+        grad, hp = _objective(res, used, kappa, phi)
         if it == iterations:
             break
         try:
             step = -np.linalg.solve(hp, grad)
         except np.linalg.LinAlgError:
             break
-        if not np.all(np.isfinite(step)) or np.any(np.linalg.eigvalsh(hp) >= 0):
+        concave = np.all(np.isfinite(step)) and not np.any(np.linalg.eigvalsh(hp) >= 0)
+        if concave and it == 0 and extrapolate_rad > 0:
+            # the RMS half-width of the Hann window is 0.18 of its side; 0.2 to be safe
+            m_max = max(m for _, m in used)
+            move = m_max * math.hypot(step[0], kappa * step[1]) * 0.2 * max(h, w)
+            if move < extrapolate_rad:
+                k1, p1 = kappa + step[0], phi + step[1]
+                res = _extrapolate(res, kappa, phi, k1, p1)
+                grad, hp = _objective(res, used, k1, p1)
+                return k1, p1, res, hp, used
+        if not concave:
             # not yet where P is concave: a quarter-bin step uphill in each parameter
             q = 0.25 * 2 * math.pi / max(h, w)
             step = np.array([q * np.sign(grad[0]), q / kappa * np.sign(grad[1])])
@@ -432,7 +469,8 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     # start from the previous frame needs one step less
     if not tracking:
         kappa, phi, res, hp, used = refine_joint(img, kappa, phi, harmonics=(1,), iterations=2)
-    kappa, phi, res, hp, used = refine_joint(img, kappa, phi, iterations=iterations)
+    kappa, phi, res, hp, used = refine_joint(img, kappa, phi, iterations=iterations,
+                                             extrapolate_rad=0.05)
     if not (math.isfinite(kappa) and math.isfinite(phi)):
         return _fine_failed("lattice refinement diverged")
     sigma_dn = pixel_noise_dn(image)

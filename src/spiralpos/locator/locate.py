@@ -52,7 +52,8 @@ def upsample_weight(small: np.ndarray, shape_hw, decimation: int) -> np.ndarray:
     h, w = shape_hw
     hs, ws = small.shape
     full = cv2.resize(small, (ws * decimation, hs * decimation), interpolation=cv2.INTER_LINEAR)
-    return np.pad(full, ((0, h - full.shape[0]), (0, w - full.shape[1])), mode="edge")
+    # edge replication (as np.pad mode="edge"), a few times faster on a full frame
+    return cv2.copyMakeBorder(full, 0, h - full.shape[0], 0, w - full.shape[1], cv2.BORDER_REPLICATE)
 
 
 def _prior_pose(prior) -> Pose | None:

@@ -106,6 +106,9 @@ def model_residuals(pattern, s_mm: np.ndarray, width_mm: float):
     kind : ndarray (...) int
         0 line edge, 1 marker rim, 2 screen border.
     """
+    # component arrays and nested np.where instead of stacked candidates: this runs ~20
+    # times per cold fix on up to 30,000 points, and the stacks / argmin / choose of a
+    # straightforward version cost more than the geometry itself (same results, ties too)
     des = pattern.design
     scr = pattern.screen
     x, y = s_mm[..., 0], s_mm[..., 1]
@@ -113,31 +116,42 @@ def model_residuals(pattern, s_mm: np.ndarray, width_mm: float):
     half = 0.5 * width_mm
     sd = np.where(d >= 0, 1.0, -1.0)
     e_line = np.abs(d) - half
-    g_line = np.stack([sd * nx, sd * ny], axis=-1)
     rm = des.marker_radius_mm + 0.5 * (width_mm - des.line_width_px * scr.pitch_mm)
     cx, cy = des.centre_mm
     with np.errstate(invalid="ignore", divide="ignore"):
-        g_mark = np.stack([(x - cx) / r, (y - cy) / r], axis=-1)
+        gm_x, gm_y = (x - cx) / r, (y - cy) / r
     e_mark = r - rm
     if des.marker_radius_mm <= 0:
         e_mark = np.full_like(e_mark, np.inf)
-    # inside the marker there are no arms
-    e_line = np.where(r < des.marker_radius_mm, np.inf, e_line)
-    # border: distance to the nearest of the four edges (positive towards the screen)
-    wmm, hmm = scr.width_mm, scr.height_mm
-    bd = np.stack([x, wmm - x, y, hmm - y], axis=-1)
-    bi = np.argmin(np.abs(bd), axis=-1)
-    e_b = np.take_along_axis(bd, bi[..., None], axis=-1)[..., 0]
-    gb_tab = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
-    g_b = gb_tab[bi]
+    # inside the marker there are no arms; off the screen neither arms nor marker
     off = ~scr.contains_mm(x, y)
-    e_line = np.where(off, np.inf, e_line)
+    e_line = np.where((r < des.marker_radius_mm) | off, np.inf, e_line)
     e_mark = np.where(off, np.inf, e_mark)
-    cand = np.stack([np.abs(e_line), np.abs(e_mark), np.abs(e_b)], axis=-1)
-    cand = np.nan_to_num(cand, nan=np.inf)
-    kind = np.argmin(cand, axis=-1)
-    e = np.choose(kind, [e_line, e_mark, e_b])
-    g = np.where((kind == 0)[..., None], g_line, np.where((kind == 1)[..., None], g_mark, g_b))
+    # border: distance to the nearest of the four edges (positive towards the screen),
+    # the first of x, W - x, y, H - y on a tie
+    wmm, hmm = scr.width_mm, scr.height_mm
+    x_near = np.abs(x) <= np.abs(wmm - x)
+    ex = np.where(x_near, x, wmm - x)
+    y_near = np.abs(y) <= np.abs(hmm - y)
+    ey = np.where(y_near, y, hmm - y)
+    b_x = np.abs(ex) <= np.abs(ey)
+    e_b = np.where(b_x, ex, ey)
+    with np.errstate(invalid="ignore"):
+        al = np.abs(e_line)
+        am = np.abs(e_mark)
+        ab = np.abs(e_b)
+    al = np.where(np.isnan(al), np.inf, al)
+    am = np.where(np.isnan(am), np.inf, am)
+    ab = np.where(np.isnan(ab), np.inf, ab)
+    with np.errstate(invalid="ignore"):
+        kind = np.where(al <= am, np.where(al <= ab, 0, 2), np.where(am <= ab, 1, 2))
+    k0, k1 = kind == 0, kind == 1
+    e = np.where(k0, e_line, np.where(k1, e_mark, e_b))
+    gb_x = np.where(b_x, np.where(x_near, 1.0, -1.0), 0.0)
+    gb_y = np.where(b_x, 0.0, np.where(y_near, 1.0, -1.0))
+    gx = np.where(k0, sd * nx, np.where(k1, gm_x, gb_x))
+    gy = np.where(k0, sd * ny, np.where(k1, gm_y, gb_y))
+    g = np.stack([gx, gy], axis=-1)
     return np.nan_to_num(e, nan=1e3, posinf=1e3), np.nan_to_num(g), kind
 
 
