@@ -23,6 +23,7 @@ import numpy as np
 
 from .errors import ConfigError, PatternFileError
 from .geometry import MAX_B, LogSpiral
+from .jsonfile import read_json_object
 
 __all__ = ["Screen", "ArmZone", "PatternDesign", "Pattern", "load_pattern", "FORMAT_VERSION"]
 
@@ -271,14 +272,7 @@ def load_pattern(path) -> Pattern:
     p = Path(path)
     if p.is_dir():
         p = p / "pattern.json"
-    try:
-        d = json.loads(p.read_text())
-    except OSError as exc:
-        raise PatternFileError(f"{p}: can not read ({exc.strerror or exc})") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise PatternFileError(f"{p}: not a pattern.json ({exc})") from None
-    if not isinstance(d, dict):
-        raise PatternFileError(f"{p}: not a pattern.json (top level is not an object)")
+    d = read_json_object(p, "pattern.json", PatternFileError)
     png = p.parent / d["png"] if isinstance(d.get("png"), str) else None
     pat = Pattern.from_dict(d, png if png is not None and png.exists() else None)
     if pat.png_path is not None and "png_sha256" in d:

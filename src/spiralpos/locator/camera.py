@@ -169,14 +169,9 @@ class CameraInfo:
 
 def load_camera(path) -> CameraInfo:
     """Read a camera.json written by :meth:`CameraInfo.save`."""
-    p = Path(path)
-    try:
-        d = json.loads(p.read_text())
-    except OSError as exc:
-        raise SpiralposError(f"{p}: can not read ({exc.strerror or exc})") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise SpiralposError(f"{p}: not a camera.json ({exc})") from None
-    return CameraInfo.from_dict(d)
+    from ..jsonfile import read_json_object
+
+    return CameraInfo.from_dict(read_json_object(path, "camera.json"))
 
 
 def calibrate_lattice_offset(fixes, true_xy_mm, pitch_mm: float):

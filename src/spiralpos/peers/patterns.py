@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, PatternFileError
+from ..jsonfile import read_json_object
 from ..pattern import Screen
 
 __all__ = ["TagGridDesign", "CharucoDesign", "PeerPattern", "peer_preset", "load_peer_pattern",
@@ -343,14 +344,7 @@ def load_peer_pattern(path) -> PeerPattern:
     p = Path(path)
     if p.is_dir():
         p = p / "pattern.json"
-    try:
-        d = json.loads(p.read_text())
-    except OSError as exc:
-        raise PatternFileError(f"{p}: can not read ({exc.strerror or exc})") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise PatternFileError(f"{p}: not a pattern.json ({exc})") from None
-    if not isinstance(d, dict):
-        raise PatternFileError(f"{p}: not a pattern.json (top level is not an object)")
+    d = read_json_object(p, "pattern.json", PatternFileError)
     pat = PeerPattern.from_dict(d)
     if "png_sha256" in d and hashlib.sha256(pat.framebuffer.tobytes()).hexdigest() != d["png_sha256"]:
         raise PatternFileError(f"{p}: its PNG checksum does not match this version's drawing")

@@ -469,16 +469,11 @@ def _convolve(img: np.ndarray, kernel: np.ndarray) -> np.ndarray:
 
 def load_frame_json(path) -> tuple[Pose, dict]:
     """Read a frame.json: the true pose and the whole dict."""
-    import json
+    from ..jsonfile import read_json_object
 
     p = Path(path)
-    try:
-        d = json.loads(p.read_text())
-    except OSError as exc:
-        raise FrameError(f"{p}: can not read ({exc.strerror or exc})") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FrameError(f"{p}: not a frame.json ({exc})") from None
-    if not isinstance(d, dict) or d.get("format") != FRAME_FORMAT:
+    d = read_json_object(p, "frame.json", FrameError)
+    if d.get("format") != FRAME_FORMAT:
         raise FrameError(f"{p}: not a frame.json (format must be {FRAME_FORMAT!r})")
     if d.get("format_version") != FRAME_FORMAT_VERSION:
         raise FrameError(f"{p}: format_version {d.get('format_version')!r}, this spiralpos reads "
