@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 from .errors import SpiralposError
 
-__all__ = ["read_json_object"]
+__all__ = ["read_json_object", "json_safe"]
 
 
 def read_json_object(path, what: str, error: type[SpiralposError] = SpiralposError) -> dict:
@@ -32,3 +33,16 @@ def read_json_object(path, what: str, error: type[SpiralposError] = SpiralposErr
     if not isinstance(d, dict):
         raise error(f"{p}: not a {what} (top level is not an object)")
     return d
+
+
+def json_safe(obj):
+    """A copy of ``obj`` that JSON can carry: NaN and infinities become None, numpy -> Python."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if hasattr(obj, "tolist"):  # numpy arrays and scalars
+        return json_safe(obj.tolist())
+    return obj

@@ -18,6 +18,8 @@ from collections import deque
 from dataclasses import asdict, dataclass, field, replace
 from typing import Callable, Protocol, runtime_checkable
 
+from ..jsonfile import json_safe  # noqa: F401  (re-exported: the web package serialises with it)
+
 __all__ = ["AxisStatus", "StageStatus", "FixSummary", "MonitorUpdate", "MonitorSource", "Hub",
            "json_safe"]
 
@@ -28,19 +30,6 @@ def _num(v):
         return None
     v = float(v)
     return v if math.isfinite(v) else None
-
-
-def json_safe(obj):
-    """A copy of ``obj`` that JSON can carry: NaN and infinities become None, numpy -> Python."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    if hasattr(obj, "tolist"):       # numpy arrays and scalars
-        return json_safe(obj.tolist())
-    return obj
 
 
 @dataclass(frozen=True)
