@@ -203,7 +203,11 @@ def refine_peaks(image: np.ndarray, k0: np.ndarray, *, iterations: int = 4,
         k = k + steps
         if np.max(np.abs(steps)) < tol_rad_per_px:
             break
-    res = _sums(image, k, hw_u, hw_v)
+    # the sums at the last k by their Taylor series from the last pass (the step is a
+    # small fraction of a bin by now) instead of one more pass over the image
+    if it == 0:
+        return k, _sums(image, k, hw_u, hw_v), it
+    res = [(f + g @ dk + 0.5 * dk @ hh @ dk, g + hh @ dk, hh) for (f, g, hh), dk in zip(res, steps)]
     return k, res, it
 
 
@@ -468,7 +472,8 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     # fundamentals first (wide capture), then every harmonic (sharp peak); a tracking
     # start from the previous frame needs one step less
     if not tracking:
-        kappa, phi, res, hp, used = refine_joint(img, kappa, phi, harmonics=(1,), iterations=2)
+        kappa, phi, res, hp, used = refine_joint(img, kappa, phi, harmonics=(1,), iterations=2,
+                                                 extrapolate_rad=0.05)
     kappa, phi, res, hp, used = refine_joint(img, kappa, phi, iterations=iterations,
                                              extrapolate_rad=0.05)
     if not (math.isfinite(kappa) and math.isfinite(phi)):

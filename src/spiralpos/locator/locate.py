@@ -52,7 +52,9 @@ def upsample_weight(small: np.ndarray, shape_hw, decimation: int) -> np.ndarray:
     h, w = shape_hw
     hs, ws = small.shape
     full = cv2.resize(small, (ws * decimation, hs * decimation), interpolation=cv2.INTER_LINEAR)
-    # edge replication (as np.pad mode="edge"), a few times faster on a full frame
+    if full.shape == (h, w):  # the frame is whole blocks (1280 x 1024 at d = 4): no copy
+        return full
+    # edge replication (as np.pad mode="edge")
     return cv2.copyMakeBorder(full, 0, h - full.shape[0], 0, w - full.shape[1], cv2.BORDER_REPLICATE)
 
 

@@ -86,7 +86,7 @@ def _failed(message, theta=math.nan, scale=math.nan, n=0) -> SpiralFit:
                      math.nan, math.nan, 0, n, 0, 0.0, ())
 
 
-def model_residuals(pattern, s_mm: np.ndarray, width_mm: float):
+def model_residuals(pattern, s_mm: np.ndarray, width_mm: float, *, gradient: bool = True):
     """Distance of screen points to the nearest drawn edge, and its gradient in S.
 
     Parameters
@@ -96,6 +96,8 @@ def model_residuals(pattern, s_mm: np.ndarray, width_mm: float):
         Screen points.
     width_mm : float
         Effective line width.
+    gradient : bool
+        False: residuals and kinds only (``grad`` is None), for the grid searches.
 
     Returns
     -------
@@ -147,6 +149,8 @@ def model_residuals(pattern, s_mm: np.ndarray, width_mm: float):
         kind = np.where(al <= am, np.where(al <= ab, 0, 2), np.where(am <= ab, 1, 2))
     k0, k1 = kind == 0, kind == 1
     e = np.where(k0, e_line, np.where(k1, e_mark, e_b))
+    if not gradient:
+        return np.nan_to_num(e, nan=1e3, posinf=1e3), None, kind
     gb_x = np.where(b_x, np.where(x_near, 1.0, -1.0), 0.0)
     gb_y = np.where(b_x, 0.0, np.where(y_near, 1.0, -1.0))
     gx = np.where(k0, sd * nx, np.where(k1, gm_x, gb_x))
@@ -242,7 +246,9 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
         # the effective width stays near the drawn one (threshold and blur move it by
         # well under half); clamped, not trusted, while the pose is still moving
         p[3] = float(np.clip(p[3], 0.6 * width_mm, 1.6 * width_mm))
-        small = np.max(np.abs(step[:2])) < (2e-3 if not settled else 2e-5)
+        # settled to 0.1 um: the coarse fix only picks the lattice integer (needs < 39 um;
+        # it is good to 1-5 um), and each further Gauss-Newton pass gains a factor ~3 only
+        small = np.max(np.abs(step[:2])) < (2e-3 if not settled else 1e-4)
         if small and settled:
             break
         if small:
@@ -302,20 +308,27 @@ def _count_arms(pattern, pts):
     return len(labels)
 
 
-def _coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm):
+def _coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm, dtype=np.float64):
     """|weighted mean of exp(i N psi)| for each candidate centre (rows of centres_px).
 
     psi = phi - ln(r / a) / b is constant along every arm (log-polar straight line); with
     N the common multiple of the zones' arm counts every arm of every zone gives the same
     N psi modulo 2 pi.  Returns (coherence, mean phasor) per candidate.
+
+    ``dtype=np.float32`` for the wide scan (hundreds of candidates; numpy's float32
+    transcendentals are several times faster, and N psi of at most ~10^3 rad keeps
+    ~1e-4 rad, far inside the peak's width); the finer steps use float64.
     """
-    d = q_px[None, :, :] - centres_px[:, None, :]
-    rr = np.hypot(d[..., 0], d[..., 1]) * scale
+    d = (q_px[None, :, :] - centres_px[:, None, :]).astype(dtype, copy=False)
+    rr = np.hypot(d[..., 0], d[..., 1]) * dtype(scale)
     ph = np.arctan2(d[..., 1], d[..., 0])
     with np.errstate(divide="ignore", invalid="ignore"):
-        psi = ph - np.log(rr / a_mm) / b
-    ww = np.where(rr > r_min_mm, wts[None, :], 0.0)
-    z = np.sum(ww * np.exp(1j * n_arms * np.nan_to_num(psi)), axis=1) / np.maximum(ww.sum(axis=1), 1e-12)
+        psi = ph - np.log(rr / dtype(a_mm)) / dtype(b)
+    ww = np.where(rr > r_min_mm, wts[None, :].astype(dtype), dtype(0.0))
+    arg = dtype(n_arms) * np.nan_to_num(psi)
+    sw = np.maximum(ww.sum(axis=1, dtype=np.float64), 1e-12)
+    z = (np.sum(ww * np.cos(arg), axis=1, dtype=np.float64)
+         + 1j * np.sum(ww * np.sin(arg), axis=1, dtype=np.float64)) / sw
     return np.abs(z), z
 
 
@@ -355,7 +368,7 @@ def find_centre_px(pattern, edges, scale, *, n_probe: int = 100):
         dd = 0.25 * np.exp(np.arange(0.0, math.log((diag_mm + 8.0) / 0.25), 0.02)) / scale
         nd = len(dd)
         line = np.concatenate([ref[None, :] + dd[:, None] * e, ref[None, :] - dd[:, None] * e])
-        coh, _ = _coherence(qq, ww, line, scale, des.a_mm, des.b, n_lcm, rmin)
+        coh, _ = _coherence(qq, ww, line, scale, des.a_mm, des.b, n_lcm, rmin, dtype=np.float32)
         c2 = coh.reshape(2, nd)
         pad = np.pad(c2, ((0, 0), (1, 1)), constant_values=-1.0)
         peaks = np.flatnonzero(((pad[:, 1:-1] >= pad[:, :-2]) & (pad[:, 1:-1] >= pad[:, 2:])).ravel())
@@ -402,7 +415,7 @@ def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe
     ar = st_r * np.arange(-int(half_r / st_r), int(half_r / st_r) + 1)
     cand = np.array([x0, y0])[None, None, :] + ar[:, None, None] * er + at[None, :, None] * et
     cand = cand.reshape(-1, 2)
-    e, _, _ = model_residuals(pattern, cand[:, None, :] + dlt[None, :, :], width_mm)
+    e, _, _ = model_residuals(pattern, cand[:, None, :] + dlt[None, :, :], width_mm, gradient=False)
     cost = _robust_cost(e, 0.25 * width_mm)
     j = int(np.argmin(cost))
     return float(cand[j, 0]), float(cand[j, 1]), float(cost[j]) / len(idx)
@@ -511,5 +524,5 @@ def _final_cost(pattern, uv, shape_hw, f: SpiralFit):
     h, w = shape_hw
     dlt = _screen_offsets(uv, shape_hw, f.theta_rad, f.scale_mm_per_px)
     pts = np.array([f.x_mm, f.y_mm]) + dlt
-    e, _, _ = model_residuals(pattern, pts, f.line_width_mm)
+    e, _, _ = model_residuals(pattern, pts, f.line_width_mm, gradient=False)
     return float(_robust_cost(e, 0.01) / len(e))
