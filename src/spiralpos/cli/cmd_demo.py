@@ -19,7 +19,7 @@ def register(sub) -> None:
                    help="missed steps and a power cycle: dead reckoning against the absolute locator")
     p.add_argument("--paper-trials", type=int, default=20, help="trials per row of the paper summary")
     p.add_argument("--locator", choices=("real", "stub"), default="real",
-                   help="real: twin frames located by spiralpos.locate (a few minutes); "
+                   help="real: twin frames located by spiralpos.locate (tens of seconds); "
                         "stub: the true pose plus noise (seconds), to see the loop alone")
     p.set_defaults(func=run)
 
