@@ -1,0 +1,50 @@
+"""The Taylor-carried lattice sums (one pass less) agree with a real pass at the solution."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from spiralpos.locator import lattice as L
+from spiralpos.locator.frontend import extract_plane
+from spiralpos.pose import Pose
+
+
+def test_extrapolated_sums_match_a_full_pass(twin, rng, monkeypatch):
+    pose = Pose(30.1, 20.2, 0.3, 0.0052)
+    plane = extract_plane(twin.render(pose, rng).image)
+    # a tracking start: the true lattice turned by 0.1 mrad (a frame-to-frame rotation)
+    kappa0 = 2 * math.pi * pose.scale_mm_per_px / twin.pattern.screen.pitch_mm
+    phi0 = float(-pose.theta_rad + 1e-4)
+    phi0 = (phi0 + math.pi / 4) % (math.pi / 2) - math.pi / 4
+    passes = []
+    real_sums = L._sums
+    monkeypatch.setattr(L, "_sums", lambda *a: passes.append(1) or real_sums(*a))
+    k_ex, p_ex, res_ex, hp_ex, used = L.refine_joint(plane, kappa0, phi0, iterations=1, extrapolate_rad=0.05)
+    assert len(passes) == 1  # the second pass was saved
+    monkeypatch.setattr(L, "_sums", real_sums)
+    # the same Newton step, then a true pass over the frame at the new k
+    k_1, p_1, _, _, _ = L.refine_joint(plane, kappa0, phi0, iterations=1)
+    assert k_ex == k_1 and p_ex == p_1
+    ka, kb, _, _ = L._joint_k(k_ex, p_ex)
+    kvec = np.array([m * (ka if ax == 0 else kb) for ax, m in used])
+    hu, hv = L._hann(plane.shape[1]).astype(float), L._hann(plane.shape[0]).astype(float)
+    true = dict(zip(used, L._sums(plane, kvec, hu, hv)))
+    for pm in used:
+        f_ex, f_true = res_ex[pm][0], true[pm][0]
+        # phase to 1e-5 rad (0.04 nm at the third harmonic's 26 um period; measured ~1e-7)
+        assert abs(np.angle(f_ex / f_true)) < 1e-5, pm
+        assert abs(abs(f_ex) / abs(f_true) - 1) < 1e-3, pm
+
+
+def test_no_extrapolation_for_a_far_start(twin, rng):
+    # a start a quarter bin away: the first step is too large to carry the sums; the result
+    # must equal the plain iteration's
+    pose = Pose(50.0, 22.0, 1.6, 0.0052)
+    plane = extract_plane(twin.render(pose, rng).image)
+    kappa0 = 2 * math.pi * pose.scale_mm_per_px / twin.pattern.screen.pitch_mm * (1 + 2e-3)
+    phi0 = (-pose.theta_rad + math.pi / 4) % (math.pi / 2) - math.pi / 4
+    a = L.refine_joint(plane, kappa0, phi0, iterations=2, extrapolate_rad=0.05)
+    b = L.refine_joint(plane, kappa0, phi0, iterations=2)
+    assert a[0] == b[0] and a[1] == b[1]
