@@ -14,7 +14,8 @@ def test_real_locator_on_twin_frames_closes_the_loop():
     res = ctl.move_to(38.0, 31.0)
     assert res.success and res.error_um <= res.tolerance_um
     true_um = np.hypot(*(rig.true_xy_mm() - (38.0, 31.0))) * 1e3
-    # the locator's own bias (about 0.1 um on twin frames) adds to the loop's error
-    assert true_um <= 0.5
+    # the locator's own error (a few nm with every harmonic's offset calibrated) adds to
+    # the loop's; it must not push the true error out of the tolerance
+    assert true_um <= res.tolerance_um + 0.02
     assert rig.camera._last.image.shape == (1024, 1280)
     assert "lattice offset" in rig.locate.name

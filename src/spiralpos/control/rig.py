@@ -124,7 +124,7 @@ class TwinLocator:
     random poses, as it would be on a real rig against a reference.
     """
 
-    def __init__(self, mount: Mount, rng: np.random.Generator, *, calibration_frames: int = 4):
+    def __init__(self, mount: Mount, rng: np.random.Generator, *, calibration_frames: int = 8):
         self.mount = mount
         self.rng = rng
         self.calibration_frames = int(calibration_frames)
@@ -135,7 +135,7 @@ class TwinLocator:
     def _build(self):
         from ..devices.simulators.camera import twin_renderer
         from ..locator import CameraInfo, locate
-        from ..locator.camera import calibrate_lattice_offset
+        from ..locator.camera import calibrate_camera
         from ..pose import Pose
 
         pattern, twin = _twin()
@@ -146,14 +146,13 @@ class TwinLocator:
         w, h = pattern.screen.width_mm, pattern.screen.height_mm
         xy = self.rng.uniform((0.3 * w, 0.2 * h), (0.7 * w, 0.8 * h), (self.calibration_frames, 2))
         poses = [Pose(float(x), float(y), m.camera_theta_rad, m.scale_mm_per_px) for x, y in xy]
-        fixes = [locate(self._render(p, self.rng), pattern, camera=base) for p in poses]
-        off, sig = calibrate_lattice_offset(fixes, [(p.x_mm, p.y_mm) for p in poses],
-                                            pattern.screen.pitch_mm)
-        self.camera_info = CameraInfo(scale_mm_per_px=m.scale_mm_per_px,
-                                      lattice_offset_mm=tuple(float(v) for v in off),
-                                      lattice_offset_sigma_mm=tuple(float(v) for v in sig))
-        self.name = (f"spiralpos.locate on twin frames (lattice offset {off[0] * 1e3:+.3f}, "
-                     f"{off[1] * 1e3:+.3f} um, from {self.calibration_frames} reference frames)")
+        # every lattice harmonic's offset, not only the fundamental's: the fundamental of
+        # the stripe axis scatters by ~70 nm from view to view, its 3rd harmonic by ~2 nm
+        self.camera_info = calibrate_camera([self._render(p, self.rng) for p in poses], poses, pattern, base)
+        off = self.camera_info.lattice_offset_mm
+        self.name = (f"spiralpos.locate on twin frames (lattice offsets of every harmonic calibrated on "
+                     f"{self.calibration_frames} reference frames; fundamental {off[0] * 1e3:+.3f}, "
+                     f"{off[1] * 1e3:+.3f} um)")
 
     def render(self, pose, rng):
         if self._render is None:
