@@ -32,8 +32,9 @@ import numpy as np
 
 from ..geometry import wrap_angle_rad
 from ..raster import line_distance_mm
+from . import kernels
 
-__all__ = ["SpiralFit", "model_residuals", "ray_centre_px", "find_centre_px", "refine", "fit_spiral"]
+__all__ = ["SpiralFit", "model_residuals", "model_residuals_numpy", "ray_centre_px", "find_centre_px", "refine", "fit_spiral"]
 
 
 @dataclass(frozen=True)
@@ -88,6 +89,24 @@ def _failed(message, theta=math.nan, scale=math.nan, n=0) -> SpiralFit:
 
 def model_residuals(pattern, s_mm: np.ndarray, width_mm: float, *, gradient: bool = True):
     """Distance of screen points to the nearest drawn edge, and its gradient in S.
+
+    The compiled loop of :mod:`.kernels` (the same branches as
+    :func:`model_residuals_numpy`, one pass and no temporaries); same parameters and
+    returns.
+    """
+    s_mm = np.asarray(s_mm, dtype=np.float64)
+    shp = s_mm.shape[:-1]
+    flat = s_mm.reshape(-1, 2)
+    e, gx, gy, kind = kernels.residuals(np.ascontiguousarray(flat[:, 0]), np.ascontiguousarray(flat[:, 1]),
+                                        *kernels.model_params(pattern, width_mm))
+    if not gradient:
+        return e.reshape(shp), None, kind.reshape(shp)
+    return e.reshape(shp), np.stack([gx, gy], axis=-1).reshape(shp + (2,)), kind.reshape(shp)
+
+
+def model_residuals_numpy(pattern, s_mm: np.ndarray, width_mm: float, *, gradient: bool = True):
+    """Distance of screen points to the nearest drawn edge, and its gradient in S (NumPy
+    reference of :func:`model_residuals`).
 
     Parameters
     ----------
@@ -415,8 +434,9 @@ def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe
     ar = st_r * np.arange(-int(half_r / st_r), int(half_r / st_r) + 1)
     cand = np.array([x0, y0])[None, None, :] + ar[:, None, None] * er + at[None, :, None] * et
     cand = cand.reshape(-1, 2)
-    e, _, _ = model_residuals(pattern, cand[:, None, :] + dlt[None, :, :], width_mm, gradient=False)
-    cost = _robust_cost(e, 0.25 * width_mm)
+    # _robust_cost(model_residuals(cand + dlt), 0.25 w) per candidate, in one compiled loop
+    cost = kernels.grid_costs(np.ascontiguousarray(cand), np.ascontiguousarray(dlt), 0.25 * width_mm,
+                              *kernels.model_params(pattern, width_mm))
     j = int(np.argmin(cost))
     return float(cand[j, 0]), float(cand[j, 1]), float(cost[j]) / len(idx)
 
@@ -523,6 +543,6 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
 def _final_cost(pattern, uv, shape_hw, f: SpiralFit):
     h, w = shape_hw
     dlt = _screen_offsets(uv, shape_hw, f.theta_rad, f.scale_mm_per_px)
-    pts = np.array([f.x_mm, f.y_mm]) + dlt
-    e, _, _ = model_residuals(pattern, pts, f.line_width_mm, gradient=False)
-    return float(_robust_cost(e, 0.01) / len(e))
+    cost = kernels.grid_costs(np.array([[f.x_mm, f.y_mm]]), np.ascontiguousarray(dlt), 0.01,
+                              *kernels.model_params(pattern, f.line_width_mm))
+    return float(cost[0] / len(dlt))

@@ -1,0 +1,205 @@
+"""Compiled inner loops of the locator (numba, cached on disk).
+
+The spiral fit evaluates the pattern model (distance of a screen point to the nearest
+drawn edge) tens of thousands of times per cold fix, on small arrays: NumPy spends most
+of that time in temporaries and dispatch, not in the geometry.  These loops compute the
+same quantities point by point, with the same branches as the NumPy code they replace
+(:func:`spiralpos.locator.spiral_fit.model_residuals_numpy`, kept as the reference the
+tests compare against), so the results agree to rounding (~1e-16 relative; libm's and
+NumPy's transcendental functions may differ in the last bit).
+
+``cache=True``: the machine code is written next to this file's bytecode on first use,
+so only the very first call on a machine pays the compile time (a few seconds).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["model_params", "residuals", "grid_costs", "coherence", "block_mean"]
+
+
+def model_params(pattern, width_mm: float) -> tuple:
+    """The pattern model's constants, as plain numbers and arrays for the kernels."""
+    des = pattern.design
+    scr = pattern.screen
+    cx, cy = des.centre_mm
+    edges = np.array([z.r_min_mm for z in des.zones[1:]], dtype=np.float64)
+    arms = np.array([z.arms for z in des.zones], dtype=np.float64)
+    rm = des.marker_radius_mm + 0.5 * (width_mm - des.line_width_px * scr.pitch_mm)
+    return (float(cx), float(cy), float(des.phase_rad), float(des.a_mm), float(des.b), edges, arms,
+            float(des.marker_radius_mm), float(rm), 0.5 * float(width_mm), float(scr.width_mm),
+            float(scr.height_mm))
+
+
+@njit(cache=True, inline="always")
+def _residual(x, y, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm, hmm):
+    """(e, gx, gy, kind) at one screen point (mm); the branches of model_residuals_numpy."""
+    inf = np.inf
+    dx = x - cx
+    dy = y - cy
+    r = math.hypot(dx, dy)
+    # zone index: number of zone starts <= r (searchsorted side="right"; NaN sorts last)
+    zi = 0
+    if r != r:
+        zi = edges.shape[0]
+    else:
+        for j in range(edges.shape[0]):
+            if edges[j] <= r:
+                zi += 1
+    period = 2.0 * math.pi / arms[zi]
+    kf = math.hypot(1.0, b)
+    if r > 0.0:
+        rho = math.atan2(dy, dx) - phase - math.log(r / a_mm) / b
+        res = (rho + period / 2.0) % period - period / 2.0
+        d = r * b * res / kf
+        er_x = dx / r
+        er_y = dy / r
+    else:  # log(0): NumPy's NaN chain
+        d = np.nan
+        er_x = np.nan
+        er_y = np.nan
+    nx = (-b * er_y - er_x) / kf
+    ny = (b * er_x - er_y) / kf
+    sd = 1.0 if d >= 0 else -1.0
+    e_line = abs(d) - half
+    off = not ((x >= 0) and (x < wmm) and (y >= 0) and (y < hmm))
+    if r < marker_r or off:
+        e_line = inf
+    e_mark = r - rm
+    if marker_r <= 0 or off:
+        e_mark = inf
+    x_near = abs(x) <= abs(wmm - x)
+    ex = x if x_near else wmm - x
+    y_near = abs(y) <= abs(hmm - y)
+    ey = y if y_near else hmm - y
+    b_x = abs(ex) <= abs(ey)
+    e_b = ex if b_x else ey
+    al = abs(e_line)
+    am = abs(e_mark)
+    ab = abs(e_b)
+    if al != al:
+        al = inf
+    if am != am:
+        am = inf
+    if ab != ab:
+        ab = inf
+    if al <= am:
+        kind = 0 if al <= ab else 2
+    else:
+        kind = 1 if am <= ab else 2
+    if kind == 0:
+        e = e_line
+        gx = sd * nx
+        gy = sd * ny
+    elif kind == 1:
+        e = e_mark
+        gx = dx / r if r > 0 else np.nan
+        gy = dy / r if r > 0 else np.nan
+    else:
+        e = e_b
+        if b_x:
+            gx = 1.0 if x_near else -1.0
+            gy = 0.0
+        else:
+            gx = 0.0
+            gy = 1.0 if y_near else -1.0
+    # np.nan_to_num(e, nan=1e3, posinf=1e3) and np.nan_to_num(g)
+    if e != e or e == inf:
+        e = 1e3
+    elif e == -inf:
+        e = -1.7976931348623157e308
+    if gx != gx:
+        gx = 0.0
+    if gy != gy:
+        gy = 0.0
+    return e, gx, gy, kind
+
+
+@njit(cache=True)
+def residuals(x, y, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm, hmm):
+    """Residual e (mm), its gradient (gx, gy) and kind (0 line, 1 marker, 2 border) at
+    the screen points (x, y) (1-D float64 arrays, mm)."""
+    n = x.shape[0]
+    e = np.empty(n)
+    gx = np.empty(n)
+    gy = np.empty(n)
+    kind = np.empty(n, np.int64)
+    for i in range(n):
+        e[i], gx[i], gy[i], kind[i] = _residual(x[i], y[i], cx, cy, phase, a_mm, b, edges, arms, marker_r,
+                                                rm, half, wmm, hmm)
+    return e, gx, gy, kind
+
+
+@njit(cache=True)
+def grid_costs(cand, dlt, tau, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm, hmm):
+    """Robust cost sum(min((e / tau)^2, 1)) of the points ``cand[j] + dlt`` for every
+    candidate position ``cand[j]`` (mm); no temporaries of size candidates x points."""
+    nc = cand.shape[0]
+    npt = dlt.shape[0]
+    out = np.empty(nc)
+    for j in range(nc):
+        acc = 0.0
+        for i in range(npt):
+            e, _, _, _ = _residual(cand[j, 0] + dlt[i, 0], cand[j, 1] + dlt[i, 1], cx, cy, phase, a_mm, b,
+                                   edges, arms, marker_r, rm, half, wmm, hmm)
+            q = (e / tau) ** 2
+            acc += q if q < 1.0 else 1.0
+        out[j] = acc
+    return out
+
+
+@njit(cache=True)
+def coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm):
+    """Weighted mean of exp(i N psi), psi = phi - ln(r / a) / b, for each candidate
+    centre (rows of centres_px, camera px); returns (|z|, Re z, Im z)."""
+    nc = centres_px.shape[0]
+    npt = q_px.shape[0]
+    mag = np.empty(nc)
+    zr = np.empty(nc)
+    zi = np.empty(nc)
+    for j in range(nc):
+        sw = 0.0
+        sc = 0.0
+        ss = 0.0
+        for i in range(npt):
+            du = q_px[i, 0] - centres_px[j, 0]
+            dv = q_px[i, 1] - centres_px[j, 1]
+            rr = math.hypot(du, dv) * scale
+            if not rr > r_min_mm:
+                continue
+            psi = math.atan2(dv, du) - math.log(rr / a_mm) / b
+            arg = n_arms * psi
+            sw += wts[i]
+            sc += wts[i] * math.cos(arg)
+            ss += wts[i] * math.sin(arg)
+        sw = max(sw, 1e-12)
+        zr[j] = sc / sw
+        zi[j] = ss / sw
+        mag[j] = math.hypot(zr[j], zi[j])
+    return mag, zr, zi
+
+
+@njit(cache=True)
+def block_mean(img, d):
+    """Mean of every whole d x d block of ``img`` (2-D, any integer or float dtype) as
+    float32: the decimated pixel (i, j) is exactly the block at (d i, d j)."""
+    hd = img.shape[0] // d
+    wd = img.shape[1] // d
+    out = np.zeros((hd, wd), np.float32)
+    acc = np.zeros(wd, np.float64)
+    inv = 1.0 / (d * d)
+    for i in range(hd):
+        acc[:] = 0.0
+        for rr in range(i * d, i * d + d):
+            for j in range(wd):
+                s = 0.0
+                for cc in range(j * d, j * d + d):
+                    s += img[rr, cc]
+                acc[j] += s
+        for j in range(wd):
+            out[i, j] = acc[j] * inv
+    return out

@@ -1,0 +1,51 @@
+"""The compiled kernels compute what the NumPy code they replace computes."""
+
+import numpy as np
+
+from spiralpos.locator import kernels
+from spiralpos.locator.spiral_fit import _robust_cost, model_residuals, model_residuals_numpy
+
+
+def _points(pattern, rng, n=20000):
+    w, h = pattern.screen.width_mm, pattern.screen.height_mm
+    cx, cy = pattern.design.centre_mm
+    edge = np.array([[cx, cy], [0.0, 0.0], [w, h], [0.0, h], [w, 0.0], [-1.0, cy], [cx, h + 1.0]])
+    return np.concatenate([rng.uniform([-2.0, -2.0], [w + 2.0, h + 2.0], (n, 2)),
+                           np.array([cx, cy]) + rng.normal(0.0, 1.5, (n // 4, 2)), edge])
+
+
+def test_residuals_match_numpy(default_pattern):
+    rng = np.random.default_rng(11)
+    pts = _points(default_pattern, rng)
+    width = default_pattern.design.line_width_px * default_pattern.screen.pitch_mm * 1.1
+    e, g, kind = model_residuals(default_pattern, pts, width)
+    e0, g0, kind0 = model_residuals_numpy(default_pattern, pts, width)
+    assert e.shape == e0.shape and g.shape == g0.shape
+    np.testing.assert_array_equal(kind, kind0)
+    np.testing.assert_allclose(e, e0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(g, g0, rtol=0, atol=1e-12)
+    # (..., 2) inputs keep their shape
+    e2, _, _ = model_residuals(default_pattern, pts[:600].reshape(20, 30, 2), width, gradient=False)
+    np.testing.assert_allclose(e2, e0[:600].reshape(20, 30), rtol=0, atol=1e-12)
+
+
+def test_grid_costs_match_numpy(default_pattern):
+    rng = np.random.default_rng(12)
+    width = default_pattern.design.line_width_px * default_pattern.screen.pitch_mm
+    cx, cy = default_pattern.design.centre_mm
+    cand = np.array([cx + 10.0, cy - 4.0]) + rng.normal(0.0, 0.3, (50, 2))
+    dlt = rng.normal(0.0, 2.0, (80, 2))
+    cost = kernels.grid_costs(cand, dlt, 0.25 * width, *kernels.model_params(default_pattern, width))
+    e0, _, _ = model_residuals_numpy(default_pattern, cand[:, None, :] + dlt[None, :, :], width, gradient=False)
+    np.testing.assert_allclose(cost, _robust_cost(e0, 0.25 * width), rtol=1e-12, atol=1e-9)
+
+
+def test_block_mean_is_the_area_decimation():
+    import cv2
+
+    rng = np.random.default_rng(13)
+    img = rng.integers(0, 256, (131, 203), dtype=np.uint8)
+    for d in (1, 2, 3, 4):
+        hh, ww = (img.shape[0] // d) * d, (img.shape[1] // d) * d
+        ref = cv2.resize(img[:hh, :ww].astype(np.float32), (ww // d, hh // d), interpolation=cv2.INTER_AREA)
+        np.testing.assert_allclose(kernels.block_mean(img, d), ref, rtol=0, atol=1e-4)
