@@ -1,25 +1,42 @@
 """Benchmark of the absolute locator on twin frames of the paper's rig.
 
 Writes the ``locate`` section of docs/performance.md: every target of issue 4 with its
-measured figure.  Run from the repository root:
+measured figure, and one line per pose to a CSV.  Run from the repository root:
 
-    .venv/bin/python benchmarks/locate.py --quick          # ~30 poses, a few minutes
-    .venv/bin/python benchmarks/locate.py --poses 400      # the full run used for the docs
+    .venv/bin/python benchmarks/locate.py --quick --no-write        # ~30 poses, a few minutes
+    .venv/bin/python benchmarks/locate.py --poses 10000 --cache DIR --render-only   # frames once
+    .venv/bin/python benchmarks/locate.py --poses 10000 --cache DIR --workers 2     # locate only
 
-Single thread (BLAS and OpenCV), speed as ratios to one cv2.GaussianBlur 5x5 of the same
-frame in the same process, both in CPU time (the machine is shared; wall time would charge
-other processes' load to the longer call).  The lattice offsets of the camera are calibrated first on
-separate frames at known poses (camera.py: calibrate_camera), as a real rig would be.
+Poses: 8 fixed ones first (the marker, corners, edges), then ``--poses`` random ones over
+the whole screen.  Pose i, its 10 um move for the tracking frame and the noise of both of
+its frames all come from ``np.random.default_rng([seed, i])``, so any subset of the poses,
+in any order, in any number of processes, gives the same frames.  With ``--cache DIR`` the
+two frames of each pose are rendered once and stored losslessly (``.npy``, uint8), with a
+manifest of the twin's settings and each pose's truth; a later run reads them back (after
+checking the settings and every pose it uses) instead of rendering, so a run is then
+locate-only.
+
+Single thread per process (BLAS and OpenCV), speed as ratios to one cv2.GaussianBlur 5x5
+of the same frame in the same process, both in CPU time (the machine is shared; wall time
+would charge other processes' load to the longer call).  With ``--workers N`` the poses are
+shared among N such processes, each timing its own blur.  The lattice offsets of the camera
+are calibrated first on separate frames at known poses (camera.py: calibrate_camera), as a
+real rig would be.
 """
 
 from __future__ import annotations
 
 import os
 
-for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+# before numpy is imported, here and in every spawned worker (they import this module)
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+           "VECLIB_MAXIMUM_THREADS"):
     os.environ[_v] = "1"
 
 import argparse  # noqa: E402
+import csv  # noqa: E402
+import io  # noqa: E402
+import json  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -29,6 +46,19 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import write_section  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+N_SPECIAL = 8  # fixed poses first: marker, near the marker, 4 corners, 2 edges
+MOVE_MM = 0.01  # sigma of the move between the cold and the tracking frame, mm per axis
+MOVE_RAD = 1e-4  # sigma of the turn between them, rad
+POSE_MODEL = ("1: pose i from numpy default_rng([seed, i]); i < 8 fixed (marker, corners, edges), else x, y "
+              "uniform on the screen, theta uniform in [-pi, pi), scale nominal * U(0.9, 1.1); then the move "
+              "N(0, 0.01 mm) in x, y and N(0, 1e-4 rad); then the noise of the cold frame, then of the tracking "
+              "frame")
+CACHE_FORMAT = "spiralpos locate-benchmark frames 1"
+RESULTS_MAX_BYTES = 2_000_000  # larger per-pose results go to the cache directory, not the repo
+POSE_COLUMNS = ("i", "x_mm", "y_mm", "theta_rad", "scale_mm_per_px",
+                "x2_mm", "y2_mm", "theta2_rad", "scale2_mm_per_px")
 
 
 def _view_on_screen(pattern, pose, shape_hw) -> bool:
@@ -58,28 +88,312 @@ def _special_poses(pattern, nominal):
             Pose(1.0, cy, 0.7, nominal), Pose(cx, 0.8, -0.4, nominal)]
 
 
+def pose_pair(i: int, seed: int, pattern, nominal: float):
+    """The true poses of pose ``i``'s cold and tracking frames, and its generator.
+
+    Parameters
+    ----------
+    i : int
+        Pose index; 0-7 are the fixed poses, the rest random.
+    seed : int
+        Benchmark seed.
+    pattern : Pattern
+    nominal : float
+        Nominal camera scale, mm/px.
+
+    Returns
+    -------
+    pose, moved : Pose
+        Cold frame's pose; tracking frame's pose (a ~10 um, ~0.1 mrad move away).
+    rng : numpy.random.Generator
+        ``default_rng([seed, i])`` after drawing the poses: the noise of the cold frame,
+        then of the tracking frame, comes from it.
+    """
+    from spiralpos.pose import Pose
+
+    rng = np.random.default_rng([seed, i])
+    pose = _special_poses(pattern, nominal)[i] if i < N_SPECIAL else _random_pose(rng, pattern, nominal)
+    step = rng.normal(0, MOVE_MM, 2)
+    moved = Pose(pose.x_mm + float(step[0]), pose.y_mm + float(step[1]),
+                 pose.theta_rad + float(rng.normal(0, MOVE_RAD)), pose.scale_mm_per_px)
+    return pose, moved, rng
+
+
+def _pose_tuple(p) -> tuple:
+    return (float(p.x_mm), float(p.y_mm), float(p.theta_rad), float(p.scale_mm_per_px))
+
+
+def render_settings(twin, seed: int) -> dict:
+    """Everything that decides the frames (JSON-normalised): seed, pose model, twin."""
+    return json.loads(json.dumps({"seed": seed, "pose_model": POSE_MODEL, "twin": twin.params()}, sort_keys=True))
+
+
+def _diff(a, b, path="") -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b)):
+            out += _diff(a.get(k, "<missing>"), b.get(k, "<missing>"), f"{path}.{k}" if path else str(k))
+        return out
+    return [] if a == b else [f"{path}: cache {str(a)[:60]} vs now {str(b)[:60]}"]
+
+
+class CacheMismatch(Exception):
+    """The frame cache was made with other settings or poses than this run's."""
+
+
+class FrameCache:
+    """Rendered frames on disk: ``frames/NNN/NNNNN.npy`` (uint8, (2, H, W) or (2, H, W, 3):
+    cold frame, tracking frame), ``manifest.json`` (format, render settings) and
+    ``poses.csv`` (each stored pose's truth, cold then tracking, exact float reprs).
+
+    Several processes may fill it at once: a frame file appears by an atomic rename before
+    its ``poses.csv`` line, lines are appended under a lock, and a pose stored twice is the
+    same (it is deterministic), so a reader keeps the last line of each index.
+
+    Parameters
+    ----------
+    root : path
+        Cache directory (created).
+    settings : dict
+        :func:`render_settings` of this run; a cache made with others is refused.
+    """
+
+    def __init__(self, root, settings: dict):
+        self.root = Path(root)
+        self.csv = self.root / "poses.csv"
+        man = self.root / "manifest.json"
+        if man.exists():
+            old = json.loads(man.read_text())
+            if old.get("format") != CACHE_FORMAT:
+                raise CacheMismatch(f"{self.root} is not a frame cache of this benchmark "
+                                    f"(format {old.get('format')!r}); use another --cache directory")
+            diffs = _diff(old.get("settings"), settings)
+            if diffs:
+                raise CacheMismatch(f"{self.root} holds frames rendered with other settings ("
+                                    + "; ".join(diffs[:4]) + (f"; {len(diffs) - 4} more" if len(diffs) > 4 else "")
+                                    + "); use another --cache directory or delete this one")
+        else:
+            self.root.mkdir(parents=True, exist_ok=True)
+            tmp = man.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(json.dumps({
+                "format": CACHE_FORMAT, "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                "frames": "frames/NNN/NNNNN.npy for pose NNNNN: uint8 array (2, H, W[, 3]): cold frame, "
+                          "tracking frame; truth in poses.csv (exact float reprs)",
+                "settings": settings}, indent=1, sort_keys=True))
+            os.replace(tmp, man)
+        self.rows = self._read_rows()
+
+    def _read_rows(self) -> dict:
+        rows = {}
+        if not self.csv.exists():
+            return rows
+        with open(self.csv) as fh:
+            for line in fh:
+                parts = line.strip().split(",")
+                if len(parts) != len(POSE_COLUMNS) or parts[0] == "i":
+                    continue  # the header, or a line cut short by a stop mid-write
+                try:
+                    vals = [float(v) for v in parts[1:]]
+                    rows[int(parts[0])] = (tuple(vals[:4]), tuple(vals[4:]))
+                except ValueError:
+                    continue
+        return rows
+
+    def path(self, i: int) -> Path:
+        return self.root / "frames" / f"{i // 1000:03d}" / f"{i:05d}.npy"
+
+    def has(self, i: int) -> bool:
+        return i in self.rows and self.path(i).exists()
+
+    def check(self, i: int, pose, moved) -> None:
+        """Raise :class:`CacheMismatch` unless the stored truth of pose ``i`` is ``pose, moved``."""
+        want = (_pose_tuple(pose), _pose_tuple(moved))
+        if self.rows.get(i, want) != want:
+            raise CacheMismatch(f"pose {i} in {self.csv} is {self.rows[i]} but this run's seed and pose model give "
+                                f"{want}; use another --cache directory")
+
+    def load(self, i: int) -> np.ndarray:
+        return np.load(self.path(i))
+
+    def store(self, i: int, pose, moved, frames: np.ndarray) -> None:
+        import fcntl
+
+        p = self.path(i)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_suffix(f".{os.getpid()}.tmp")
+        with open(tmp, "wb") as fh:
+            np.save(fh, np.ascontiguousarray(frames))
+        os.replace(tmp, p)
+        vals = _pose_tuple(pose) + _pose_tuple(moved)
+        line = ",".join([str(i)] + [repr(v) for v in vals]) + "\n"
+        with open(self.csv, "a") as fh:
+            fcntl.flock(fh, fcntl.LOCK_EX)
+            if fh.tell() == 0:
+                fh.write(",".join(POSE_COLUMNS) + "\n")
+            fh.write(line)
+            fh.flush()
+            fcntl.flock(fh, fcntl.LOCK_UN)
+        self.rows[i] = (vals[:4], vals[4:])
+
+
 def _clock():
     # CPU time of this process: everything runs single-threaded, and on a shared machine
     # wall time charges other processes' load to whichever call is preempted
     return time.process_time()
 
 
-def _blur_ms(frame, repeats=25):
+def _blur_ms(frame, batches=5, per_batch=5):
+    """Median over batches of the mean CPU time of one 5x5 Gaussian blur of ``frame``, ms."""
     import cv2
 
+    out = []
+    for _ in range(batches):
+        t = _clock()
+        for _ in range(per_batch):
+            cv2.GaussianBlur(frame, (5, 5), 0)
+        out.append(1e3 * (_clock() - t) / per_batch)
+    return float(np.median(out))
+
+
+# -- work done in each process (the main one with --workers 1) ------------------------------
+_W: dict = {}
+
+
+def _init_worker(cfg: dict) -> None:
+    import cv2
+
+    cv2.setNumThreads(1)
+    from spiralpos import pattern_preset
+    from spiralpos.twin import Twin
+
+    pattern = pattern_preset("default")
+    twin = Twin(pattern)
+    _W.clear()
+    _W.update(cfg=cfg, pattern=pattern, twin=twin, nominal=twin.camera.nominal_scale_mm_per_px,
+              cache=FrameCache(cfg["cache"], cfg["settings"]) if cfg["cache"] else None)
+
+
+def _frames(i: int):
+    """Pose ``i``'s truth and its two frames, from the cache or rendered (and then stored)."""
+    cfg, cache, twin = _W["cfg"], _W["cache"], _W["twin"]
+    pose, moved, rng = pose_pair(i, cfg["seed"], _W["pattern"], _W["nominal"])
+    if cache is not None and cache.has(i):
+        cache.check(i, pose, moved)
+        return pose, moved, cache.load(i), False
+    frames = np.stack([twin.render(pose, rng).image, twin.render(moved, rng).image])
+    if cache is not None:
+        cache.store(i, pose, moved, frames)
+    return pose, moved, frames, True
+
+
+def _fix_dict(f) -> dict:
+    return {"status": f.status, "reason": f.reason, "x": f.x_mm, "y": f.y_mm, "theta": f.theta_rad,
+            "scale": f.scale_mm_per_px, "sx": f.sigma_x_mm, "sy": f.sigma_y_mm, "sth": f.sigma_theta_rad}
+
+
+def _work(task):
+    kind, i = task
+    if kind == "render":
+        return {"kind": kind, "i": i, "rendered": _frames(i)[3]}
+    if kind == "crlb":
+        from spiralpos.pose import Pose
+        from spiralpos.twin import crlb
+
+        b = crlb(_W["twin"], Pose(*i[1]))
+        return {"kind": kind, "i": i[0], "ok": bool(b.success),
+                "sx": b.sigma["x_mm"] if b.success else math.nan, "sy": b.sigma["y_mm"] if b.success else math.nan}
+    from spiralpos.locator import CameraInfo, locate
+
+    camera = _W["cfg"]["camera"]
+    pattern = _W["pattern"]
+    pose, moved, frames, rendered = _frames(i)
+    if kind == "compare":
+        out = {"kind": kind, "i": i, "rendered": rendered, "methods": {}}
+        for m in METHODS:
+            cam = camera
+            if m == "spiral-only":
+                # its best case: the scale known to 0.1 % (it has no lattice to measure it)
+                cam = CameraInfo(scale_mm_per_px=pose.scale_mm_per_px, scale_tolerance=0.002)
+            t = _clock()
+            f = locate(frames[0], pattern, cam, method=m)
+            ms = 1e3 * (_clock() - t)
+            err = math.hypot(f.x_mm - pose.x_mm, f.y_mm - pose.y_mm) if f.ok else math.nan
+            out["methods"][m] = (bool(f.ok), err, ms)
+        out["blur_ms"] = _blur_ms(frames[0])
+        return out
+    blur = _blur_ms(frames[0])
     t = _clock()
-    for _ in range(repeats):
-        cv2.GaussianBlur(frame, (5, 5), 0)
-    return 1e3 * (_clock() - t) / repeats
+    fix = locate(frames[0], pattern, camera)
+    cold = 1e3 * (_clock() - t)
+    row = {"kind": kind, "i": i, "rendered": rendered, "pose": _pose_tuple(pose), "moved": _pose_tuple(moved),
+           "on_screen": _view_on_screen(pattern, pose, frames.shape[1:3]), "cold": _fix_dict(fix),
+           "blur_ms": blur, "cold_ms": cold, "track_ms": math.nan, "track": None}
+    if fix.ok:
+        t = _clock()
+        tr = locate(frames[1], pattern, camera, prior=fix)
+        row["track_ms"] = 1e3 * (_clock() - t)
+        row["track"] = _fix_dict(tr)
+    return row
+
+
+METHODS = ("production", "paper1", "paper2", "paper3", "spiral-only")
+
+
+class _Runner:
+    """Runs tasks in this process (1 worker) or in a pool of spawned single-thread ones."""
+
+    def __init__(self, cfg: dict, workers: int):
+        self.workers = max(1, int(workers))
+        self.pool = None
+        if self.workers == 1:
+            _init_worker(cfg)
+        else:
+            import multiprocessing as mp
+
+            self.pool = mp.get_context("spawn").Pool(self.workers, _init_worker, (cfg,))
+
+    def map(self, tasks, label: str, every_s: float = 30.0) -> list:
+        tasks = list(tasks)
+        it = map(_work, tasks) if self.pool is None else self.pool.imap_unordered(_work, tasks, chunksize=1)
+        out, t0, last, n = [], time.perf_counter(), time.perf_counter(), len(tasks)
+        for r in it:
+            out.append(r)
+            now = time.perf_counter()
+            if now - last >= every_s or len(out) == n:
+                last = now
+                rate = len(out) / max(now - t0, 1e-9)
+                eta = (n - len(out)) / rate if rate > 0 else math.inf
+                print(f"  {label}: {len(out)}/{n} done, {rate:.2f}/s, elapsed {_hms(now - t0)}, ETA {_hms(eta)}",
+                      file=sys.stderr, flush=True)
+        return out
+
+    def close(self):
+        if self.pool is not None:
+            self.pool.close()
+            self.pool.join()
+
+
+def _hms(s: float) -> str:
+    if not math.isfinite(s):
+        return "?"
+    s = int(round(s))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="30 poses, 4 CRLB poses, 10 comparison poses")
-    ap.add_argument("--poses", type=int, default=400, help="random poses (default 400)")
+    ap.add_argument("--poses", type=int, default=400, help="random poses after the 8 fixed ones (default 400)")
     ap.add_argument("--crlb", type=int, default=10, help="poses with a Cramer-Rao bound (1-2 s each)")
     ap.add_argument("--compare", type=int, default=40, help="poses for the paper methods and spiral-only")
     ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--cache", type=Path, default=None, metavar="DIR",
+                    help="store rendered frames in DIR and read them back on later runs")
+    ap.add_argument("--render-only", action="store_true", help="fill the --cache with every pose's frames and exit")
+    ap.add_argument("--workers", type=int, default=1, help="processes (spawned, single-thread each; default 1)")
+    ap.add_argument("--results", type=Path, default=None, metavar="CSV",
+                    help="per-pose results file (default docs/data/locate-benchmark.csv when under 2 MB and "
+                         "writing the docs, else DIR/locate-results.csv of --cache)")
     ap.add_argument("--no-write", action="store_true", help="print, do not write docs/performance.md")
     ap.add_argument("--figures", action="store_true", help="only draw docs/img/locator-*.png (stages on one frame)")
     args = ap.parse_args(argv)
@@ -87,22 +401,52 @@ def main(argv=None) -> int:
         return figures()
     if args.quick:
         args.poses, args.crlb, args.compare = 30, 4, 10
+    if args.render_only and args.cache is None:
+        ap.error("--render-only needs --cache DIR")
 
     import cv2
 
     cv2.setNumThreads(1)
     from spiralpos import pattern_preset
     from spiralpos.geometry import wrap_angle_rad
-    from spiralpos.locator import CameraInfo, locate
+    from spiralpos.locator import CameraInfo
     from spiralpos.locator.camera import calibrate_camera
     from spiralpos.pose import Pose
-    from spiralpos.twin import Twin, crlb
+    from spiralpos.twin import Twin
 
     pattern = pattern_preset("default")
     twin = Twin(pattern)
     nominal = twin.camera.nominal_scale_mm_per_px
-    shape = twin.camera.shape_hw
-    rng = np.random.default_rng(args.seed)
+    n_all = N_SPECIAL + args.poses
+    settings = render_settings(twin, args.seed)
+
+    # -- the frame cache: same settings, same poses, or refuse -----------------------------
+    n_cached = 0
+    if args.cache is not None:
+        try:
+            cache = FrameCache(args.cache, settings)
+            for i in range(n_all):
+                if i in cache.rows:
+                    pose, moved, _ = pose_pair(i, args.seed, pattern, nominal)
+                    cache.check(i, pose, moved)
+        except CacheMismatch as exc:
+            print(f"locate benchmark: {exc}", file=sys.stderr)
+            return 2
+        n_cached = sum(cache.has(i) for i in range(n_all))
+        print(f"  cache {args.cache}: {n_cached} of {n_all} poses stored, {n_all - n_cached} to render",
+              file=sys.stderr, flush=True)
+    cfg = {"seed": args.seed, "cache": str(args.cache) if args.cache else None, "settings": settings, "camera": None}
+
+    if args.render_only:
+        todo = [("render", i) for i in range(n_all) if not cache.has(i)]
+        print(f"  render-only pid {os.getpid()}: {len(todo)} poses to render", file=sys.stderr, flush=True)
+        runner = _Runner(cfg, args.workers)
+        t0 = time.perf_counter()
+        runner.map(todo, "render", every_s=60.0)
+        runner.close()
+        print(f"  rendered {len(todo)} poses in {_hms(time.perf_counter() - t0)}; cache {args.cache} complete for "
+              f"{n_all} poses", file=sys.stderr)
+        return 0
 
     # -- calibration of the lattice offsets on separate frames --------------------------
     t_cal = time.perf_counter()
@@ -114,49 +458,43 @@ def main(argv=None) -> int:
         frames.append(twin.render(p, cal_rng).image)
         poses.append(p)
     camera = calibrate_camera(frames, poses, pattern, CameraInfo(scale_mm_per_px=nominal))
+    del frames
     t_cal = time.perf_counter() - t_cal
+    cfg["camera"] = camera
 
-    # -- the main run ---------------------------------------------------------------------
-    pose_list = _special_poses(pattern, nominal) + [_random_pose(rng, pattern, nominal) for _ in range(args.poses)]
-    rows = []
+    # -- the main run (and the estimators side by side on the first random poses' frames) ----
     t_run = time.perf_counter()
-    for i, pose in enumerate(pose_list):
-        r = twin.render(pose, rng)
-        frame = r.image
-        blur = _blur_ms(frame)
-        t = _clock()
-        fix = locate(frame, pattern, camera)
-        cold = 1e3 * (_clock() - t)
-        row = {"pose": pose, "on_screen": _view_on_screen(pattern, pose, shape), "fix": fix,
-               "blur_ms": blur, "cold_ms": cold, "track_ms": math.nan, "track": None}
-        if fix.ok:
-            step = rng.normal(0, 0.01, 2)  # a 10 um move between frames, 0.1 mrad turn
-            moved = Pose(pose.x_mm + step[0], pose.y_mm + step[1], pose.theta_rad + rng.normal(0, 1e-4),
-                         pose.scale_mm_per_px)
-            f2 = twin.render(moved, rng).image
-            t = _clock()
-            tr = locate(f2, pattern, camera, prior=fix)
-            row["track_ms"] = 1e3 * (_clock() - t)
-            row["track"] = (moved, tr)
-        rows.append(row)
-        if (i + 1) % 25 == 0:
-            print(f"  {i + 1}/{len(pose_list)} poses", file=sys.stderr)
+    runner = _Runner(cfg, args.workers)
+    n_cmp = max(0, min(args.compare, n_all - N_SPECIAL))
+    tasks = [("pose", i) for i in range(n_all)] + [("compare", i) for i in range(N_SPECIAL, N_SPECIAL + n_cmp)]
+    out = runner.map(tasks, "locate")
+    rows = sorted((r for r in out if r["kind"] == "pose"), key=lambda r: r["i"])
+    cmp_rows = sorted((r for r in out if r["kind"] == "compare"), key=lambda r: r["i"])
+    n_rendered = sum(r["rendered"] for r in rows)
     t_run = time.perf_counter() - t_run
 
+    # -- CRLB on a few ok poses -------------------------------------------------------------
+    pick = [rw for rw in rows[N_SPECIAL:] if rw["cold"]["status"] == "ok" and rw["on_screen"]][: args.crlb]
+    bounds = {b["i"]: b for b in runner.map([("crlb", (rw["i"], rw["pose"])) for rw in pick], "crlb")}
+    runner.close()
+
     def errors(pose, f):
-        ex = f.x_mm - pose.x_mm
-        ey = f.y_mm - pose.y_mm
-        eth = float(wrap_angle_rad(f.theta_rad - pose.theta_rad))
-        es = f.scale_mm_per_px / pose.scale_mm_per_px - 1.0
+        ex = f["x"] - pose[0]
+        ey = f["y"] - pose[1]
+        eth = float(wrap_angle_rad(f["theta"] - pose[2]))
+        es = f["scale"] / pose[3] - 1.0
         return ex, ey, eth, es
 
-    ok = [(rw["pose"], rw["fix"]) for rw in rows if rw["fix"].ok]
-    ok += [rw["track"] for rw in rows if rw["track"] is not None and rw["track"][1].ok]
-    e = np.array([errors(p, f) for p, f in ok])
-    sig = np.array([(f.sigma_x_mm, f.sigma_y_mm) for _, f in ok])
-    wrong = [(p, f) for (p, f), ee, ss in zip(ok, e, sig)
-             if abs(ee[0]) > 1e-4 or abs(ee[1]) > 1e-4 or abs(ee[0]) > 5 * ss[0] or abs(ee[1]) > 5 * ss[1]]
-    good = np.array([not (abs(ee[0]) > 1e-4 or abs(ee[1]) > 1e-4) for ee in e]) if len(e) else np.zeros(0, bool)
+    def is_wrong(ee, f):
+        return (abs(ee[0]) > 1e-4 or abs(ee[1]) > 1e-4 or abs(ee[0]) > 5 * f["sx"] or abs(ee[1]) > 5 * f["sy"])
+
+    ok = [(rw["pose"], rw["cold"], rw["i"], "cold") for rw in rows if rw["cold"]["status"] == "ok"]
+    ok += [(rw["moved"], rw["track"], rw["i"], "tracking") for rw in rows
+           if rw["track"] is not None and rw["track"]["status"] == "ok"]
+    e = np.array([errors(p, f) for p, f, _, _ in ok]).reshape(-1, 4)
+    sig = np.array([(f["sx"], f["sy"]) for _, f, _, _ in ok]).reshape(-1, 2)
+    wrong = [(o, ee) for o, ee in zip(ok, e) if is_wrong(ee, o[1])]
+    good = np.array([not (abs(ee[0]) > 1e-4 or abs(ee[1]) > 1e-4) for ee in e], bool)
     eg, sg = e[good], sig[good]
     rms_xy_nm = 1e6 * np.sqrt(np.mean(eg[:, :2] ** 2, axis=0)) if len(eg) else np.full(2, np.nan)
     norm = eg[:, :2] / sg if len(eg) else np.zeros((0, 2))
@@ -164,52 +502,46 @@ def main(argv=None) -> int:
     rms_th = float(np.sqrt(np.mean(eg[:, 2] ** 2))) if len(eg) else math.nan
     rms_s = float(np.sqrt(np.mean(eg[:, 3] ** 2))) if len(eg) else math.nan
     on = [rw for rw in rows if rw["on_screen"]]
-    nofix_on = [rw for rw in on if not rw["fix"].ok]
-    nofix_all = [rw for rw in rows if not rw["fix"].ok]
+    nofix_on = [rw for rw in on if rw["cold"]["status"] != "ok"]
+    nofix_all = [rw for rw in rows if rw["cold"]["status"] != "ok"]
+    track_nofix = [rw for rw in rows if rw["track"] is not None and rw["track"]["status"] != "ok"]
     reasons = {}
-    for rw in nofix_all:
-        key = rw["fix"].reason.split("(")[0].strip()
+    for f in [rw["cold"] for rw in nofix_all] + [rw["track"] for rw in track_nofix]:
+        key = f["reason"].split("(")[0].strip()
         reasons[key] = reasons.get(key, 0) + 1
-    cold_ratio = np.array([rw["cold_ms"] / rw["blur_ms"] for rw in rows if rw["fix"].ok])
+    cold_ratio = np.array([rw["cold_ms"] / rw["blur_ms"] for rw in rows if rw["cold"]["status"] == "ok"])
     track_ratio = np.array([rw["track_ms"] / rw["blur_ms"] for rw in rows if rw["track"] is not None])
     blur_med = float(np.median([rw["blur_ms"] for rw in rows]))
 
-    # -- CRLB on a few ok poses -------------------------------------------------------------
     crlb_rows = []
-    for rw in [rw for rw in rows[8:] if rw["fix"].ok and rw["on_screen"]][: args.crlb]:
-        b = crlb(twin, rw["pose"])
-        if b.success:
-            ex, ey, _, _ = errors(rw["pose"], rw["fix"])
-            crlb_rows.append((b.sigma["x_mm"], b.sigma["y_mm"], rw["fix"].sigma_x_mm, rw["fix"].sigma_y_mm, ex, ey))
+    for rw in pick:
+        b = bounds.get(rw["i"])
+        if b is not None and b["ok"]:
+            ex, ey, _, _ = errors(rw["pose"], rw["cold"])
+            crlb_rows.append((b["sx"], b["sy"], rw["cold"]["sx"], rw["cold"]["sy"], ex, ey))
     cr = np.array(crlb_rows) if crlb_rows else np.full((1, 6), np.nan)
     crlb_rms_nm = 1e6 * np.sqrt(np.mean(cr[:, :2] ** 2, axis=0))
     sig_over_crlb = np.median(cr[:, 2:4] / cr[:, :2], axis=0)
 
-    # -- paper methods and spiral-only on the same frames ---------------------------------
-    cmp_rng = np.random.default_rng(args.seed + 2)
-    methods = ("production", "paper1", "paper2", "paper3", "spiral-only")
-    stats = {m: {"err": [], "fail": 0, "ms": []} for m in methods}
-    cam_exact = {}
-    for rw in rows[8: 8 + args.compare]:
-        pose = rw["pose"]
-        frame = twin.render(pose, cmp_rng).image
-        for m in methods:
-            cam = camera
-            if m == "spiral-only":
-                # its best case: the scale known to 0.1 % (it has no lattice to measure it)
-                cam = CameraInfo(scale_mm_per_px=pose.scale_mm_per_px, scale_tolerance=0.002)
-            t = _clock()
-            f = locate(frame, pattern, cam, method=m)
-            stats[m]["ms"].append(1e3 * (_clock() - t))
-            if f.ok:
-                stats[m]["err"].append(math.hypot(f.x_mm - pose.x_mm, f.y_mm - pose.y_mm))
-            else:
-                stats[m]["fail"] += 1
-    del cam_exact
+    # -- per-pose results -------------------------------------------------------------------
+    results_text = _results_csv(rows, errors)
+    results_path = args.results
+    if results_path is None:
+        if not args.no_write and len(results_text) < RESULTS_MAX_BYTES:
+            results_path = ROOT / "docs" / "data" / "locate-benchmark.csv"
+        elif args.cache is not None:
+            results_path = args.cache / "locate-results.csv"
+    if results_path is not None:
+        results_path.parent.mkdir(parents=True, exist_ok=True)
+        results_path.write_text(results_text)
+        print(f"  per-pose results: {results_path} ({len(results_text) / 1e6:.1f} MB)", file=sys.stderr)
+    try:
+        shown = results_path.resolve().relative_to(ROOT) if results_path is not None else None
+    except ValueError:
+        shown = results_path
 
     # -- report -----------------------------------------------------------------------------
-    n_all = len(rows)
-    n_ok = sum(rw["fix"].ok for rw in rows)
+    n_ok = sum(rw["cold"]["status"] == "ok" for rw in rows)
 
     def yes(c):
         return "met" if c else "**not met**"
@@ -235,43 +567,86 @@ def main(argv=None) -> int:
                 yes(cr_med <= 20)))
     tgt.append(("tracking fix time / GaussianBlur 5x5", "<= 5", f"{tr_med:.0f} (median)", yes(tr_med <= 5)))
 
+    n_rand = n_all - N_SPECIAL
+    src = (f"all {n_all} poses' frames read from the frame cache" if n_rendered == 0 else
+           f"{n_rendered} poses rendered in this run (two twin renders each), {n_all - n_rendered} read from the "
+           f"frame cache" if args.cache is not None else "two twin renders per pose included")
+    size_note = ("" if n_rand >= 10000 else
+                 f"  The issue asks for 10,000 random poses; this run has {n_rand} (`--poses N`, "
+                 f"`--cache DIR --render-only` to render ahead, `--workers N`).")
     md = [f"Twin frames of the paper rig (1280 x 1024 mono 8-bit, 5.2 um/px nominal, scale +-10 %, all "
-          f"rotations, whole screen incl. {8} fixed poses at the marker, corners and edges): "
-          f"{n_all} cold fixes plus a tracking fix (10 um move, prior = the cold fix) for each ok one; "
+          f"rotations, whole screen): {N_SPECIAL} fixed poses at the marker, corners and edges plus {n_rand} "
+          f"random ones, {n_all} cold fixes plus a tracking fix (10 um move, prior = the cold fix) for each ok one; "
           f"{n_ok} ok.  Lattice offsets calibrated on 12 separate frames ({t_cal:.0f} s).  "
-          f"Run time {t_run / 60:.1f} min, i.e. {t_run / n_all:.2f} s per pose including two twin renders; "
-          f"the issue's 10,000 poses would take {10000 * t_run / n_all / 3600:.1f} h here, so this run uses "
-          f"{n_all} (`--poses N` to change).", "",
+          f"Run time {t_run / 60:.1f} min wall with {runner.workers} single-thread worker(s) "
+          f"({src}).{size_note}" + (f"  One line per pose: `{shown}`." if shown is not None else ""), "",
           "| target | goal | measured | |", "|---|---|---|---|"]
     md += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in tgt]
     md += ["", f"Reported sigma vs the twin's CRLB (median over the CRLB poses): x {sig_over_crlb[0]:.2f}, "
                f"y {sig_over_crlb[1]:.2f} times the bound.", ""]
     if wrong:
-        md += ["Wrong fixes: " + "; ".join(
-            f"pose ({p.x_mm:.3f}, {p.y_mm:.3f}, {p.theta_rad:.3f}, s {p.scale_mm_per_px:.6f}): error "
-            f"({1e6 * (f.x_mm - p.x_mm):.1f}, {1e6 * (f.y_mm - p.y_mm):.1f}) nm, sigma ({1e6 * f.sigma_x_mm:.1f}, "
-            f"{1e6 * f.sigma_y_mm:.1f}) nm" for p, f in wrong[:5]), ""]
+        md += [f"Wrong fixes ({len(wrong)}): " + "; ".join(
+            f"pose {i} {kind} ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}, s {p[3]:.6f}): error "
+            f"({1e6 * ee[0]:.1f}, {1e6 * ee[1]:.1f}) nm, sigma ({1e6 * f['sx']:.1f}, {1e6 * f['sy']:.1f}) nm"
+            for (p, f, i, kind), ee in wrong), ""]
     if reasons:
-        md += ["no_fix reasons: " + "; ".join(f"{k} ({v})" for k, v in sorted(reasons.items(), key=lambda t: -t[1])), ""]
+        md += [f"no_fix reasons ({len(nofix_all)} cold, {len(track_nofix)} tracking): " + "; ".join(
+            f"{k} ({v})" for k, v in sorted(reasons.items(), key=lambda t: -t[1])), ""]
+    stats = {m: {"err": [], "fail": 0, "ms": []} for m in METHODS}
+    for r in cmp_rows:
+        for m, (f_ok, err, ms) in r["methods"].items():
+            stats[m]["ms"].append(ms / r["blur_ms"])
+            if f_ok:
+                stats[m]["err"].append(err)
+            else:
+                stats[m]["fail"] += 1
     md += ["Estimators side by side on the same frames "
-           f"({args.compare} random poses; the paper's methods get the lattice's scale and rotation; "
-           "spiral-only gets the true scale to 0.1 %, its best case):", "",
+           f"(the cold frames of the first {n_cmp} random poses; the paper's methods get the lattice's scale and "
+           "rotation; spiral-only gets the true scale to 0.1 %, its best case):", "",
            "| method | ok | median error | errors > 100 um | median time / blur |", "|---|---|---|---|---|"]
-    for m in methods:
+    for m in METHODS:
         st = stats[m]
         n = len(st["err"]) + st["fail"]
         errs = np.array(st["err"])
         med = float(np.median(errs)) if len(errs) else math.nan
         big = int(np.sum(errs > 0.1)) if len(errs) else 0
         med_s = f"{1e6 * med:.1f} nm" if med < 1e-3 else f"{1e3 * med:.1f} um"
-        md.append(f"| {m} | {len(errs)} of {n} | {med_s if len(errs) else '-'} | {big} | "
-                  f"{np.median(st['ms']) / blur_med:.0f} |")
+        tm = f"{np.median(st['ms']):.0f}" if st["ms"] else "-"
+        md.append(f"| {m} | {len(errs)} of {n} | {med_s if len(errs) else '-'} | {big} | {tm} |")
     md += ["", "What would close the gaps: see docs/locator.md (performance notes)."]
     text = "\n".join(md)
     print(text)
     if not args.no_write:
         write_section("locate", text)
     return 0
+
+
+def _results_csv(rows, errors) -> str:
+    """One line per pose: truth, cold fix and tracking fix (errors in nm, urad, ppm), times."""
+    buf = io.StringIO()
+    wr = csv.writer(buf, lineterminator="\n")
+    fix_cols = ["status", "reason", "ex_nm", "ey_nm", "eth_urad", "es_ppm", "sx_nm", "sy_nm", "sth_urad"]
+    wr.writerow(["i", "x_mm", "y_mm", "theta_rad", "scale_mm_per_px", "on_screen", "blur_ms", "cold_ms", "track_ms"]
+                + fix_cols + ["t_" + c for c in fix_cols])
+
+    def g(v, fmt):
+        return "" if v is None or not math.isfinite(v) else format(v, fmt)
+
+    def fix_part(pose, f):
+        if f is None:
+            return [""] * len(fix_cols)
+        if f["status"] != "ok":
+            return [f["status"], f["reason"]] + [""] * (len(fix_cols) - 2)
+        ex, ey, eth, es = errors(pose, f)
+        return ["ok", "", g(1e6 * ex, ".3f"), g(1e6 * ey, ".3f"), g(1e6 * eth, ".3f"), g(1e6 * es, ".3f"),
+                g(1e6 * f["sx"], ".3f"), g(1e6 * f["sy"], ".3f"), g(1e6 * f["sth"], ".3f")]
+
+    for rw in rows:
+        p = rw["pose"]
+        wr.writerow([rw["i"], f"{p[0]:.7f}", f"{p[1]:.7f}", f"{p[2]:.7f}", f"{p[3]:.9f}", int(rw["on_screen"]),
+                     g(rw["blur_ms"], ".3f"), g(rw["cold_ms"], ".2f"), g(rw["track_ms"], ".2f")]
+                    + fix_part(p, rw["cold"]) + fix_part(rw["moved"], rw["track"]))
+    return buf.getvalue()
 
 
 def figures() -> int:
