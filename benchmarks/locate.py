@@ -242,7 +242,7 @@ def _clock():
     return time.process_time()
 
 
-def _blur_ms(frame, batches=5, per_batch=5):
+def _blur_ms(frame, batches=3, per_batch=5):
     """Median over batches of the mean CPU time of one 5x5 Gaussian blur of ``frame``, ms."""
     import cv2
 
@@ -390,6 +390,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", type=Path, default=None, metavar="DIR",
                     help="store rendered frames in DIR and read them back on later runs")
     ap.add_argument("--render-only", action="store_true", help="fill the --cache with every pose's frames and exit")
+    ap.add_argument("--cached-only", action="store_true",
+                    help="render nothing: cut the run to the poses 0..n-1 already in the --cache (a partial cache)")
     ap.add_argument("--workers", type=int, default=1, help="processes (spawned, single-thread each; default 1)")
     ap.add_argument("--results", type=Path, default=None, metavar="CSV",
                     help="per-pose results file (default docs/data/locate-benchmark.csv when under 2 MB and "
@@ -401,8 +403,8 @@ def main(argv=None) -> int:
         return figures()
     if args.quick:
         args.poses, args.crlb, args.compare = 30, 4, 10
-    if args.render_only and args.cache is None:
-        ap.error("--render-only needs --cache DIR")
+    if (args.render_only or args.cached_only) and args.cache is None:
+        ap.error("--render-only and --cached-only need --cache DIR")
 
     import cv2
 
@@ -433,6 +435,16 @@ def main(argv=None) -> int:
             print(f"locate benchmark: {exc}", file=sys.stderr)
             return 2
         n_cached = sum(cache.has(i) for i in range(n_all))
+        if args.cached_only and n_cached < n_all:
+            prefix = next(i for i in range(n_all) if not cache.has(i))
+            if prefix <= N_SPECIAL:
+                print(f"locate benchmark: --cached-only, but {args.cache} holds only poses 0..{prefix - 1}, "
+                      f"not past the {N_SPECIAL} fixed ones", file=sys.stderr)
+                return 2
+            print(f"  --cached-only: {args.cache} holds poses 0..{prefix - 1}: --poses {args.poses} cut to "
+                  f"{prefix - N_SPECIAL}", file=sys.stderr)
+            args.poses = prefix - N_SPECIAL
+            n_all = n_cached = prefix
         print(f"  cache {args.cache}: {n_cached} of {n_all} poses stored, {n_all - n_cached} to render",
               file=sys.stderr, flush=True)
     cfg = {"seed": args.seed, "cache": str(args.cache) if args.cache else None, "settings": settings, "camera": None}

@@ -1,0 +1,70 @@
+"""The locate benchmark's per-pose generators and frame cache (no rendering: fast)."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+_PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "locate.py"
+
+
+@pytest.fixture(scope="module")
+def bench():
+    env = dict(os.environ)  # the module pins thread counts in os.environ for its workers
+    spec = importlib.util.spec_from_file_location("locate_benchmark", _PATH)
+    mod = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(mod)
+    finally:
+        os.environ.clear()
+        os.environ.update(env)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def twin(default_pattern):
+    from spiralpos.twin import Twin
+
+    return Twin(default_pattern)
+
+
+def test_pose_pair_depends_on_seed_and_index_only(bench, default_pattern, twin):
+    nominal = twin.camera.nominal_scale_mm_per_px
+    fwd = [bench.pose_pair(i, 7, default_pattern, nominal) for i in range(12)]
+    back = [bench.pose_pair(i, 7, default_pattern, nominal) for i in reversed(range(12))][::-1]
+    for (p, m, r), (q, n, s) in zip(fwd, back):
+        assert (p, m) == (q, n)
+        assert r.integers(0, 2**62) == s.integers(0, 2**62)  # the frames' noise too
+    assert [p for p, _, _ in fwd[:8]] == bench._special_poses(default_pattern, nominal)
+    other = bench.pose_pair(9, 8, default_pattern, nominal)[0]
+    assert other != fwd[9][0]
+    for p, m, _ in fwd[8:]:
+        assert 0 <= p.x_mm <= default_pattern.screen.width_mm and 0 <= p.y_mm <= default_pattern.screen.height_mm
+        assert 0.9 * nominal <= p.scale_mm_per_px <= 1.1 * nominal
+        assert 0 < np.hypot(m.x_mm - p.x_mm, m.y_mm - p.y_mm) < 0.1  # the ~10 um move
+        assert m.scale_mm_per_px == p.scale_mm_per_px
+
+
+def test_frame_cache_round_trip_and_refusals(bench, default_pattern, twin, tmp_path, rng):
+    nominal = twin.camera.nominal_scale_mm_per_px
+    settings = bench.render_settings(twin, 7)
+    cache = bench.FrameCache(tmp_path, settings)
+    frames = rng.integers(0, 256, (2, 16, 20), dtype=np.uint8)
+    pose, moved, _ = bench.pose_pair(10, 7, default_pattern, nominal)
+    cache.store(10, pose, moved, frames)
+    with open(tmp_path / "poses.csv", "a") as fh:
+        fh.write("11,1.0,2.0")  # a line cut short by a stop mid-write
+
+    again = bench.FrameCache(tmp_path, settings)
+    assert sorted(again.rows) == [10] and again.has(10) and not again.has(11)
+    np.testing.assert_array_equal(again.load(10), frames)
+    again.check(10, pose, moved)
+    other, other_moved, _ = bench.pose_pair(10, 8, default_pattern, nominal)
+    with pytest.raises(bench.CacheMismatch, match="pose 10"):
+        again.check(10, other, other_moved)
+    with pytest.raises(bench.CacheMismatch, match="seed"):
+        bench.FrameCache(tmp_path, bench.render_settings(twin, 8))
