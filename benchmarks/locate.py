@@ -307,6 +307,11 @@ def _work(task):
     camera = _W["cfg"]["camera"]
     pattern = _W["pattern"]
     pose, moved, frames, rendered = _frames(i)
+    if not _W.get("warm"):
+        # the first call in a process loads the compiled kernels (numba's disk cache) and
+        # fills lazy tables: a start-up cost of the process, not of a fix
+        locate(frames[0], pattern, camera)
+        _W["warm"] = True
     if kind == "compare":
         out = {"kind": kind, "i": i, "rendered": rendered, "methods": {}}
         for m in METHODS:
