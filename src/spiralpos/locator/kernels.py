@@ -41,7 +41,7 @@ def _residual(x, y, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm
     inf = np.inf
     dx = x - cx
     dy = y - cy
-    r = math.hypot(dx, dy)
+    r = math.sqrt(dx * dx + dy * dy)  # libm's hypot is several times slower
     # zone index: number of zone starts <= r (searchsorted side="right"; NaN sorts last)
     zi = 0
     if r != r:
@@ -51,10 +51,13 @@ def _residual(x, y, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm
             if edges[j] <= r:
                 zi += 1
     period = 2.0 * math.pi / arms[zi]
-    kf = math.hypot(1.0, b)
+    kf = math.sqrt(1.0 + b * b)
     if r > 0.0:
         rho = math.atan2(dy, dx) - phase - math.log(r / a_mm) / b
-        res = (rho + period / 2.0) % period - period / 2.0
+        # (rho + period / 2) mod period - period / 2, by floor (cheaper than fmod; the
+        # same to ~1e-15 rad)
+        t = rho + period / 2.0
+        res = t - period * math.floor(t / period) - period / 2.0
         d = r * b * res / kf
         er_x = dx / r
         er_y = dy / r
