@@ -206,3 +206,58 @@ def block_mean(img, d):
         for j in range(wd):
             out[i, j] = acc[j] * inv
     return out
+
+
+@njit(cache=True)
+def pose_residuals(du, dv, x0, y0, c, s, scale, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm, hmm):
+    """Residuals of the edge points at camera offsets (du, dv) px from the frame centre
+    for the pose (x0, y0) mm, rotation (c, s) = (cos, sin) theta and scale (mm / px).
+
+    Returns (e, gx, gy, kind, ox, oy) with (ox, oy) the screen offsets (mm) of the points
+    from (x0, y0), as :func:`residuals` at S = (x0 + ox, y0 + oy).
+    """
+    n = du.shape[0]
+    e = np.empty(n)
+    gx = np.empty(n)
+    gy = np.empty(n)
+    kind = np.empty(n, np.int64)
+    ox = np.empty(n)
+    oy = np.empty(n)
+    for i in range(n):
+        ox[i] = scale * (c * du[i] - s * dv[i])
+        oy[i] = scale * (s * du[i] + c * dv[i])
+        e[i], gx[i], gy[i], kind[i] = _residual(x0 + ox[i], y0 + oy[i], cx, cy, phase, a_mm, b, edges, arms,
+                                                marker_r, rm, half, wmm, hmm)
+    return e, gx, gy, kind, ox, oy
+
+
+@njit(cache=True)
+def gn_system(e, gx, gy, kind, ox, oy, t, cut, free):
+    """Weighted normal equations (J' W J, J' W e) of the robust Gauss-Newton step.
+
+    J's columns are d e / d (x, y, theta, w) = (gx, gy, gy ox - gx oy, -1/2 on lines and
+    the marker rim, 0 on the border), of which ``free`` (indices) are used; the Cauchy
+    weight is 1 / (1 + (e / 2 t)^2), zero where |e| > ``cut``.
+    """
+    nf = free.shape[0]
+    a = np.zeros((nf, nf))
+    bv = np.zeros(nf)
+    row = np.empty(4)
+    jr = np.empty(nf)
+    for i in range(e.shape[0]):
+        ei = e[i]
+        if abs(ei) > cut:
+            continue
+        w = 1.0 / (1.0 + (ei / (2.0 * t)) ** 2)
+        row[0] = gx[i]
+        row[1] = gy[i]
+        row[2] = gx[i] * (-oy[i]) + gy[i] * ox[i]
+        row[3] = 0.0 if kind[i] == 2 else -0.5
+        for j in range(nf):
+            jr[j] = row[free[j]]
+        for j in range(nf):
+            wj = w * jr[j]
+            bv[j] += wj * ei
+            for k in range(nf):
+                a[j, k] += wj * jr[k]
+    return a, bv

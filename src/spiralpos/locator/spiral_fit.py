@@ -225,8 +225,8 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
            iterations: int = 8, tau_um: float | None = None):
     """Robust Gauss-Newton of (x, y[, theta], w).  Returns a SpiralFit."""
     h, w = shape_hw
-    du = uv_px[:, 0] - w / 2.0
-    dv = uv_px[:, 1] - h / 2.0
+    du = np.ascontiguousarray(uv_px[:, 0] - w / 2.0)
+    dv = np.ascontiguousarray(uv_px[:, 1] - h / 2.0)
     p = np.array([x0, y0, theta, width_mm], float)
     pose_free = [0, 1] + ([2] if fit_theta else [])
     free = pose_free
@@ -234,27 +234,17 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
     e = None
     settled = False
     for it in range(iterations + 8):
-        c, s = math.cos(p[2]), math.sin(p[2])
-        ox = scale * (c * du - s * dv)
-        oy = scale * (s * du + c * dv)
-        pts = np.stack([p[0] + ox, p[1] + oy], axis=1)
-        e, g, kind = model_residuals(pattern, pts, p[3])
-        jac = np.zeros((len(e), 4))
-        jac[:, 0] = g[:, 0]
-        jac[:, 1] = g[:, 1]
-        jac[:, 2] = g[:, 0] * (-oy) + g[:, 1] * ox
-        jac[:, 3] = np.where(kind == 2, 0.0, -0.5)
+        # residuals and the weighted normal equations in compiled loops (the same sums
+        # as J' W J of the NumPy version, summed point by point)
+        e, gx, gy, kind, ox, oy = kernels.pose_residuals(du, dv, p[0], p[1], math.cos(p[2]), math.sin(p[2]),
+                                                         scale, *kernels.model_params(pattern, p[3]))
         mad = 1.4826 * np.median(np.abs(e - np.median(e)))
         t = max(mad, 0.5e-3) if tau is None else tau
         if not settled:
             t = max(t, 0.01)  # wide until the position has settled: robust pull-in
-        wgt = 1.0 / (1.0 + (e / (2.0 * t)) ** 2)
-        wgt = np.where(np.abs(e) > 0.5 * width_mm + 0.1, 0.0, wgt)
         # the line width is held until the pose has settled (else it runs away)
         free = pose_free + ([3] if settled else [])
-        jf = jac[:, free]
-        a = (jf * wgt[:, None]).T @ jf
-        bvec = (jf * wgt[:, None]).T @ e
+        a, bvec = kernels.gn_system(e, gx, gy, kind, ox, oy, t, 0.5 * width_mm + 0.1, np.array(free))
         try:
             step = -np.linalg.solve(a, bvec)
         except np.linalg.LinAlgError:
@@ -276,11 +266,10 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
             break
     free = pose_free + [3]
     # final statistics at the solution
-    c, s = math.cos(p[2]), math.sin(p[2])
-    ox = scale * (c * du - s * dv)
-    oy = scale * (s * du + c * dv)
+    e, gx, gy, kind, ox, oy = kernels.pose_residuals(du, dv, p[0], p[1], math.cos(p[2]), math.sin(p[2]),
+                                                     scale, *kernels.model_params(pattern, p[3]))
+    g = np.stack([gx, gy], axis=1)
     pts = np.stack([p[0] + ox, p[1] + oy], axis=1)
-    e, g, kind = model_residuals(pattern, pts, p[3])
     mad = 1.4826 * np.median(np.abs(e - np.median(e)))
     sig = max(mad, 1e-5)
     inl = np.abs(e) < 3.0 * sig + 1e-4
@@ -315,16 +304,15 @@ def _count_arms(pattern, pts):
     cx, cy = des.centre_mm
     r = np.hypot(pts[:, 0] - cx, pts[:, 1] - cy)
     zone = des.zone_index(r)
-    labels = set()
+    labels = []
     for z in np.unique(zone):
         sp = des.spiral(int(z))
         sel = zone == z
         a = sp.assign(pts[sel])
         # winding index too: arms of one zone seen at different windings are distinct lines
-        wind = np.floor((a.t + sp.phase_rad) / (2 * math.pi) + 0.5).astype(int)
-        for k, wi in zip(a.arm, wind):
-            labels.add((int(z), int(k), int(wi)))
-    return len(labels)
+        wind = np.floor((a.t + sp.phase_rad) / (2 * math.pi) + 0.5).astype(np.int64)
+        labels.append(np.stack([np.full(len(wind), int(z), np.int64), a.arm.astype(np.int64), wind], axis=1))
+    return int(np.unique(np.concatenate(labels), axis=0).shape[0])
 
 
 def _coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm, dtype=np.float64):
