@@ -83,6 +83,8 @@ def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float]
     ring = (fr >= 1.0 / pmax) & (fr <= 1.0 / pmin) & (fx >= -1e-12)  # half plane: real image
     if not ring.any():
         return None
+    if not (np.isfinite(spec[ring]).all() and float(spec[ring].max()) > 0.0):
+        return None  # a flat (or non-finite) window: nothing periodic to find
     floor = float(np.median(spec[ring])) + 1e-12
     # score every candidate k by its own height plus that of its 90-degree partner
     cand = np.flatnonzero(ring.ravel())
@@ -126,11 +128,14 @@ def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float]
     k, _, _ = refine_peaks(np.ascontiguousarray(win), k, iterations=3)
     # a square lattice: average the two peaks into one length and angle, weighting each
     # by its height (the weaker stripe-direction fundamental is the less certain one)
-    a1, a2 = best[0] * 0 + spec[best[1]], spec[best[2]]
+    # (float64 heights: the float32 spectrum's squares underflow the guard below)
+    a1, a2 = float(spec[best[1]]), float(spec[best[2]])
+    if not (np.all(np.isfinite(k)) and a1 + a2 > 0.0):
+        return None
     kb_turned = np.array([k[1, 1], -k[1, 0]])  # k_b turned by -90 degrees
     if np.dot(kb_turned, k[0]) < 0:
         kb_turned = -kb_turned
-    ka = (a1 ** 2 * k[0] + a2 ** 2 * kb_turned) / (a1 ** 2 + a2 ** 2 + 1e-300)
+    ka = (a1 ** 2 * k[0] + a2 ** 2 * kb_turned) / (a1 ** 2 + a2 ** 2)
     kb = np.array([-ka[1], ka[0]])
     return np.array([ka, kb]), float(best[0] / floor), (r0, c0, n)
 
@@ -433,8 +438,10 @@ def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float]
     kb_turned = np.array([k[1, 1], -k[1, 0]])
     if np.dot(kb_turned, k[0]) < 0:
         kb_turned = -kb_turned
-    ka = (a1 ** 2 * k[0] + a2 ** 2 * kb_turned) / (a1 ** 2 + a2 ** 2 + 1e-300)
-    if not np.all(np.isfinite(ka)):
+    if not (np.all(np.isfinite(k)) and a1 + a2 > 0.0):
+        return None  # no lattice in the refinement window
+    ka = (a1 ** 2 * k[0] + a2 ** 2 * kb_turned) / (a1 ** 2 + a2 ** 2)
+    if not (np.all(np.isfinite(ka)) and np.hypot(*ka) > 0.0):
         return None
     kappa = float(np.hypot(*ka))
     phi = math.atan2(ka[1], ka[0])
@@ -445,7 +452,7 @@ def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float]
 def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
                     start: tuple[float, float] | None = None, weight: np.ndarray | None = None,
                     iterations: int = 2, min_snr: float = 8.0, min_contrast: float = 0.01,
-                    tracking: bool = False) -> LatticeFine:
+                    tracking: bool = False, demean: bool = True) -> LatticeFine:
     """Find and refine the LCD lattice of one frame plane.
 
     Parameters
@@ -459,6 +466,14 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     weight : ndarray (H, W) float32, optional
         Smooth weight in [0, 1] (the lit mask): keeps the line edges, where the lattice's
         local phase is perturbed by the optics, out of the sums.
+    demean : bool
+        With a weight: sum W (I - c) e^{-i k u'} with c the weighted mean level (DN), not
+        W I.  A weight upsampled from a decimated grid carries spectral images of itself
+        at multiples of the decimated sampling frequency, and near axis alignment one
+        of them can fall on a lattice harmonic: times the mean level (ten times a
+        harmonic's amplitude) that leaks into F(m k) and moves its phase (30 nm at
+        (70.045, 35.023) mm, theta 0.04 rad, scale 0.005547) and kappa (3e-6).  With the
+        mean taken out, the leak meets (I - c) ~ 0 instead.  False only for tests.
     """
     h, w = image.shape
     if start is None:
@@ -468,7 +483,16 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         kappa, phi = st
     else:
         kappa, phi = float(start[0]), float(start[1])
-    img = image if weight is None else image * weight
+    if weight is None:
+        img = image
+    elif demean:
+        # the weighted mean from every 4th row and column: good to << 1 % of the level,
+        # which is all the leak suppression needs, at 1/16 of a pass
+        ws = weight[::4, ::4]
+        c = float((image[::4, ::4] * ws).sum() / max(float(ws.sum()), 1e-12))
+        img = (image - np.float32(c)) * weight
+    else:
+        img = image * weight
     # fundamentals first (wide capture), then every harmonic (sharp peak); a tracking
     # start from the previous frame needs one step less
     if not tracking:
