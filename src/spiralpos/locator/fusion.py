@@ -92,7 +92,9 @@ def _axis_position(phases, variances, amplitudes, coarse_mm, pitch_mm, offsets_m
 
     def floor(j):
         if scatter_mm is not None and j < len(scatter_mm) and math.isfinite(scatter_mm[j]):
-            return scatter_mm[j] ** 2
+            # a calibration of a few frames can find no excess scatter at all (0.0): never
+            # below the floor of the strongest harmonic
+            return max(scatter_mm[j], SYSTEMATIC_FLOOR_MM) ** 2
         return (SYSTEMATIC_FLOOR_MM * (amax / max(amplitudes[j], 1e-6 * amax)) ** 2) ** 2
 
     pos = p * (phases[m1] / (2 * math.pi) + 0.5) + offsets_mm[0]

@@ -17,7 +17,13 @@ LIMITS = {
     "min_arms": 2,                    # distinct arm windings (or the marker) in view
     "min_ambiguity": 2.0,             # rival solution's cost over the chosen one's
     "max_coarse_fine_pitch": 0.3,     # |coarse - fine| per axis, in LCD pitches (p/2 decides)
-    "max_birge": 8.0,                 # lattice harmonics' disagreement (chi / sqrt dof)
+    # lattice harmonics' disagreement (chi / sqrt dof).  The fix's variance is already
+    # inflated by the Birge ratio squared, so a moderate disagreement stays honest; this
+    # catches gross failures (a wrong unwrap is p / m ~ 26 um off, a ratio of ~10^4).
+    # At 8, views near axis alignment whose stripe-axis fundamental is 150 nm off (a 9-10
+    # ratio, the 3rd harmonic and the fix good to a few nm) were refused: a parked stage
+    # there could not move again.
+    "max_birge": 30.0,
     "min_mask_agreement": 0.97,       # predicted vs observed ink, away from edges
 }
 
