@@ -49,3 +49,17 @@ def test_block_mean_is_the_area_decimation():
         hh, ww = (img.shape[0] // d) * d, (img.shape[1] // d) * d
         ref = cv2.resize(img[:hh, :ww].astype(np.float32), (ww // d, hh // d), interpolation=cv2.INTER_AREA)
         np.testing.assert_allclose(kernels.block_mean(img, d), ref, rtol=0, atol=1e-4)
+
+
+def test_front_end_percentiles_and_noise_floor_are_numpy_exact():
+    from spiralpos.locator.frontend import _noise_floor, _percentiles
+
+    rng = np.random.default_rng(14)
+    arrays = [rng.normal(100.0, 30.0, (256, 320)).astype(np.float32),
+              rng.integers(0, 4, (199, 257)).astype(np.float32),  # many ties
+              np.full((128, 128), 7.0, np.float32),
+              rng.normal(0.0, 1.0, (30, 40)).astype(np.float32)]  # small: numpy itself
+    for a in arrays:
+        np.testing.assert_array_equal(_percentiles(a, (2.0, 97.0)), np.percentile(a, [2.0, 97.0]))
+        d = a[1:, 1:] - a[:-1, 1:] - a[1:, :-1] + a[:-1, :-1]
+        assert _noise_floor(a) == float(np.median(np.abs(d[::4, ::4]))) / 0.6745 / 2.0 + 1e-3

@@ -78,7 +78,7 @@ class EdgePoints:
         return int(self.uv_px.shape[0])
 
 
-def extract_plane(frame: np.ndarray, colour: str = "auto") -> np.ndarray:
+def extract_plane(frame: np.ndarray, colour: str = "auto", out: np.ndarray | None = None) -> np.ndarray:
     """One float32 plane of a frame: mono as is, green of a BGR frame.
 
     Parameters
@@ -87,14 +87,21 @@ def extract_plane(frame: np.ndarray, colour: str = "auto") -> np.ndarray:
         (H, W) uint8/uint16 mono, or (H, W, 3) BGR (OpenCV order).
     colour : str
         ``"auto"``, ``"mono"`` or ``"bgr"``.
+    out : ndarray (H, W) float32, optional
+        Where to write the plane (a work buffer reused between frames).
     """
     if frame.ndim == 3:
         if colour == "mono":
             raise FrameError(f"frame has shape {frame.shape}: camera says mono, expected (H, W)")
-        return frame[:, :, 1].astype(np.float32)
-    if colour == "bgr":
+        src = frame[:, :, 1]
+    elif colour == "bgr":
         raise FrameError(f"frame has shape {frame.shape}: camera says bgr, expected (H, W, 3)")
-    return frame.astype(np.float32)
+    else:
+        src = frame
+    if out is None or out.shape != src.shape or out.dtype != np.float32:
+        return src.astype(np.float32)
+    np.copyto(out, src, casting="unsafe")
+    return out
 
 
 def lowpass_decimated(plane: np.ndarray, *, decimation: int, period_px: float) -> np.ndarray:
@@ -138,7 +145,7 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     lp = lowpass_decimated(plane, decimation=d, period_px=period_px)
     hd, wd = lp.shape
     # one partial sort for both (rounded to the plane's float32 as separate calls would be)
-    ink, lit = (float(v) for v in np.percentile(lp, [2.0, 97.0]).astype(lp.dtype))
+    ink, lit = (float(v) for v in _percentiles(lp, (2.0, 97.0)).astype(lp.dtype))
     empty = EdgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), lit, ink, d, 0.0, False, 0,
                        np.zeros(0, bool))
     if not (lit - ink > 8.0 * _noise_floor(lp)) or lit - ink <= 0:
@@ -159,9 +166,9 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     wide_ink = cv2.morphologyEx(mask, cv2.MORPH_OPEN, ker)
     marker = bool(wide_ink.sum() > 0.5 * k * k)
     wide_zone = cv2.dilate(wide_ink, np.ones((5, 5), np.uint8)) > 0
-    kept = keep[labels]
-    # pixels next to a kept component or lit: crossings between them count
-    ok = kept | (mask == 0)
+    # pixels next to a kept component or lit: crossings between them count (every pixel,
+    # when small-object removal dropped nothing: the labels are the mask's components)
+    ok = None if keep[1:].all() else keep[labels] | (mask == 0)
 
     s = lp - thr
     pts, nrm, stg, wid = [], [], [], []
@@ -169,9 +176,10 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     for axis in (1, 0):
         a = s[:, :-1] if axis == 1 else s[:-1, :]
         b = s[:, 1:] if axis == 1 else s[1:, :]
-        oka = ok[:, :-1] if axis == 1 else ok[:-1, :]
-        okb = ok[:, 1:] if axis == 1 else ok[1:, :]
-        cross = (np.signbit(a) != np.signbit(b)) & oka & okb
+        cross = np.signbit(a) != np.signbit(b)
+        if ok is not None:
+            cross &= ok[:, :-1] if axis == 1 else ok[:-1, :]
+            cross &= ok[:, 1:] if axis == 1 else ok[1:, :]
         rr, cc = np.nonzero(cross)
         if rr.size == 0:
             continue
@@ -245,5 +253,52 @@ def lit_weight(lp: np.ndarray, lit: float, ink: float, period_dec: float) -> np.
 
 
 def _noise_floor(img: np.ndarray) -> float:
-    d = img[1:, 1:] - img[:-1, 1:] - img[1:, :-1] + img[:-1, :-1]
-    return float(np.median(np.abs(d[::4, ::4]))) / 0.6745 / 2.0 + 1e-3
+    # the second difference at every 4th pixel (the same values as the full difference
+    # image taken [::4, ::4], without computing the other 15 of 16)
+    h, w = img.shape
+    a, b = img[1::4, 1::4], img[:h - 1:4, 1::4]
+    c, e = img[1::4, :w - 1:4], img[:h - 1:4, :w - 1:4]
+    d = a - b[:a.shape[0], :a.shape[1]] - c[:a.shape[0], :a.shape[1]] + e[:a.shape[0], :a.shape[1]]
+    return float(np.median(np.abs(d))) / 0.6745 / 2.0 + 1e-3
+
+
+def _percentiles(img: np.ndarray, q, sub: int = 37) -> np.ndarray:
+    """``np.percentile(img, q)`` (method "linear"), exact, without partitioning the whole
+    image: a strided sample brackets each wanted order statistic, only the values beyond
+    the bracket are partitioned (about 5 % of them).  Falls back to np.percentile when a
+    bracket misses (never seen; the bracket has a wide margin)."""
+    x = img.ravel()
+    n = x.size
+    q = np.asarray(q, dtype=np.float64)
+    if n < 20 * sub or not np.issubdtype(x.dtype, np.floating):
+        return np.percentile(img, q)
+    vi = (n - 1) * (q / 100.0)
+    lo = np.floor(vi).astype(np.int64)
+    hi = np.minimum(lo + 1, n - 1)
+    gamma = vi - lo
+    s = np.sort(x[::sub])
+    ns = s.size
+    out = np.empty(q.size)
+    for j in range(q.size):
+        frac = vi[j] / (n - 1)
+        if frac <= 0.5:
+            # every value below the bracket's top holds order statistics 0 .. m - 1
+            top = s[min(ns - 1, int(ns * frac * 1.5) + 8)]
+            cand = x[x < top]
+            if cand.size <= hi[j] or not np.isfinite(top):
+                return np.percentile(img, q)
+            sel = np.partition(cand, [lo[j], hi[j]])
+            a, b = sel[lo[j]], sel[hi[j]]
+        else:
+            bot = s[max(0, int(ns - ns * (1.0 - frac) * 1.5) - 8)]
+            cand = x[x > bot]
+            off = n - cand.size  # order statistics off .. n - 1 are in cand
+            if off > lo[j] or not np.isfinite(bot):
+                return np.percentile(img, q)
+            sel = np.partition(cand, [lo[j] - off, hi[j] - off])
+            a, b = sel[lo[j] - off], sel[hi[j] - off]
+        # numpy's _lerp, with its dtypes (float32 difference, float64 gamma)
+        diff = b - a
+        t = gamma[j]
+        out[j] = (b - diff * (1.0 - t)) if t >= 0.5 else (a + diff * t)
+    return out

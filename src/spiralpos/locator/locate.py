@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import threading
 import time
 from pathlib import Path
 
@@ -45,17 +46,38 @@ def check_frame(frame) -> np.ndarray:
     return frame
 
 
-def upsample_weight(small: np.ndarray, shape_hw, decimation: int) -> np.ndarray:
-    """The decimated lit weight back on the full frame, block-aligned (see frontend)."""
+def upsample_weight(small: np.ndarray, shape_hw, decimation: int, out: np.ndarray | None = None) -> np.ndarray:
+    """The decimated lit weight back on the full frame, block-aligned (see frontend).
+
+    ``out`` (float32, ``shape_hw``): a work buffer to write into (reused between frames).
+    """
     import cv2
 
     h, w = shape_hw
     hs, ws = small.shape
+    if out is not None and (out.shape != (h, w) or out.dtype != small.dtype):
+        out = None
+    if (hs * decimation, ws * decimation) == (h, w):  # whole blocks (1280 x 1024 at d = 4): no copy
+        return cv2.resize(small, (w, h), dst=out, interpolation=cv2.INTER_LINEAR)
     full = cv2.resize(small, (ws * decimation, hs * decimation), interpolation=cv2.INTER_LINEAR)
-    if full.shape == (h, w):  # the frame is whole blocks (1280 x 1024 at d = 4): no copy
-        return full
     # edge replication (as np.pad mode="edge")
-    return cv2.copyMakeBorder(full, 0, h - full.shape[0], 0, w - full.shape[1], cv2.BORDER_REPLICATE)
+    return cv2.copyMakeBorder(full, 0, h - full.shape[0], 0, w - full.shape[1], cv2.BORDER_REPLICATE, dst=out)
+
+
+# Work arrays reused between frames, one set per thread: a fresh full-frame array costs
+# its page faults on first touch, which on a virtual machine were 1-5 ms per 5 MB array,
+# more than the arithmetic done in it
+_WORK = threading.local()
+
+
+def _work_buffer(name: str, shape_hw, dtype=np.float32) -> np.ndarray:
+    bufs = getattr(_WORK, "bufs", None)
+    if bufs is None:
+        bufs = _WORK.bufs = {}
+    b = bufs.get(name)
+    if b is None or b.shape != tuple(shape_hw) or b.dtype != dtype:
+        b = bufs[name] = np.empty(shape_hw, dtype)
+    return b
 
 
 def _prior_pose(prior) -> Pose | None:
@@ -131,7 +153,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         return t1
 
     t0 = time.perf_counter()
-    plane = extract_plane(frame, camera.colour)
+    plane = extract_plane(frame, camera.colour, out=_work_buffer("plane", frame.shape[:2]))
     pitch = pattern.screen.pitch_mm
     t0 = lap("plane", t0)
 
@@ -168,7 +190,8 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         if edges.lit_weight is not None:
             import cv2
 
-            weight = upsample_weight(edges.lit_weight, plane.shape, edges.decimation)
+            weight = upsample_weight(edges.lit_weight, plane.shape, edges.decimation,
+                                     out=_work_buffer("weight", plane.shape))
         lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=start,
                               weight=weight, iterations=2, tracking=ppose is not None)
         if not lat.success and ppose is not None:
