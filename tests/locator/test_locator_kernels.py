@@ -63,3 +63,19 @@ def test_front_end_percentiles_and_noise_floor_are_numpy_exact():
         np.testing.assert_array_equal(_percentiles(a, (2.0, 97.0)), np.percentile(a, [2.0, 97.0]))
         d = a[1:, 1:] - a[:-1, 1:] - a[1:, :-1] + a[:-1, :-1]
         assert _noise_floor(a) == float(np.median(np.abs(d[::4, ::4]))) / 0.6745 / 2.0 + 1e-3
+
+
+def test_grid_best_is_the_argmin_of_the_full_grid(default_pattern):
+    rng = np.random.default_rng(15)
+    width = default_pattern.design.line_width_px * default_pattern.screen.pitch_mm
+    cx, cy = default_pattern.design.centre_mm
+    prm = kernels.model_params(default_pattern, width)
+    for trial in range(20):
+        cand = np.array([cx + 12.0, cy + 5.0]) + rng.normal(0.0, 0.3, (60, 2))
+        if trial % 4 == 0:
+            cand[7] = cand[31]  # an exact tie: the first index wins, as np.argmin
+        dlt = rng.normal(0.0, 2.0, (80, 2))
+        full = kernels.grid_costs(cand, dlt, 0.25 * width, *prm)
+        j, cost = kernels.grid_best(cand, dlt, 0.25 * width, int(rng.integers(0, 60)), *prm)
+        assert j == int(np.argmin(full))
+        assert cost == full[j]

@@ -261,3 +261,116 @@ def gn_system(e, gx, gy, kind, ox, oy, t, cut, free):
             for k in range(nf):
                 a[j, k] += wj * jr[k]
     return a, bv
+
+
+@njit(cache=True)
+def grid_best(cand, dlt, tau, first, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm, hmm):
+    """(index, cost) of the candidate with the least :func:`grid_costs` cost, the first
+    one on a tie (as np.argmin).  Candidate ``first`` is scored first, and a candidate's
+    sum stops as soon as it exceeds the best so far (the terms are >= 0, so it can not
+    win): the same answer as the full grid, with a fraction of the evaluations."""
+    nc = cand.shape[0]
+    npt = dlt.shape[0]
+    best = np.inf
+    jbest = -1
+    for jj in range(nc):
+        j = first if jj == 0 else (jj - 1 if jj <= first else jj)
+        acc = 0.0
+        for i in range(npt):
+            e, _, _, _ = _residual(cand[j, 0] + dlt[i, 0], cand[j, 1] + dlt[i, 1], cx, cy, phase, a_mm, b,
+                                   edges, arms, marker_r, rm, half, wmm, hmm)
+            q = (e / tau) ** 2
+            acc += q if q < 1.0 else 1.0
+            if acc > best:
+                break
+        if acc < best or (acc == best and j < jbest):
+            best = acc
+            jbest = j
+    return jbest, best
+
+
+@njit(cache=True)
+def _solve_small(a, bv):
+    """x with a x = bv (n <= 4) by Gaussian elimination with partial pivoting (LAPACK's
+    gesv does the same); ok False when a pivot is exactly zero (singular)."""
+    n = bv.shape[0]
+    m = a.copy()
+    x = bv.copy()
+    for k in range(n):
+        piv = k
+        for i in range(k + 1, n):
+            if abs(m[i, k]) > abs(m[piv, k]):
+                piv = i
+        if m[piv, k] == 0.0:
+            return x, False
+        if piv != k:
+            for j in range(n):
+                tmp = m[k, j]
+                m[k, j] = m[piv, j]
+                m[piv, j] = tmp
+            tmp = x[k]
+            x[k] = x[piv]
+            x[piv] = tmp
+        for i in range(k + 1, n):
+            f = m[i, k] / m[k, k]
+            for j in range(k, n):
+                m[i, j] -= f * m[k, j]
+            x[i] -= f * x[k]
+    for k in range(n - 1, -1, -1):
+        s = x[k]
+        for j in range(k + 1, n):
+            s -= m[k, j] * x[j]
+        x[k] = s / m[k, k]
+    return x, True
+
+
+@njit(cache=True)
+def gauss_newton(du, dv, p, scale, width_mm, line_w_nominal, fit_theta, iterations, tau,
+                 cx, cy, phase, a_mm, b, edges, arms, marker_r, wmm, hmm):
+    """The robust Gauss-Newton loop of :func:`spiralpos.locator.spiral_fit.refine`,
+    compiled: the same schedule (wide Cauchy scale until the position settles to 2 um,
+    then the MAD scale and the free line width, stop once settled to 0.1 um), the same
+    clamps.  ``p`` = (x, y, theta, w) is updated in place; ``tau`` <= 0 means the MAD
+    scale.  Returns 0 (done), 1 (singular) or 2 (diverged)."""
+    settled = False
+    nfree_pose = 3 if fit_theta else 2
+    for it in range(iterations + 8):
+        rm = marker_r + 0.5 * (p[3] - line_w_nominal)
+        e, gx, gy, kind, ox, oy = pose_residuals(du, dv, p[0], p[1], math.cos(p[2]), math.sin(p[2]), scale,
+                                                 cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, 0.5 * p[3],
+                                                 wmm, hmm)
+        mad = 1.4826 * np.median(np.abs(e - np.median(e)))
+        t = max(mad, 0.5e-3) if tau <= 0 else tau
+        if not settled:
+            t = max(t, 0.01)  # wide until the position has settled: robust pull-in
+        nf = nfree_pose + (1 if settled else 0)
+        free = np.empty(nf, np.int64)
+        free[0] = 0
+        free[1] = 1
+        if fit_theta:
+            free[2] = 2
+        if settled:
+            free[nf - 1] = 3
+        a, bv = gn_system(e, gx, gy, kind, ox, oy, t, 0.5 * width_mm + 0.1, free)
+        step, ok = _solve_small(a, bv)
+        if not ok:
+            return 1
+        big = 0.0
+        for j in range(nf):
+            step[j] = -step[j]
+            if not np.isfinite(step[j]):
+                return 2
+        big = max(abs(step[0]), abs(step[1]))
+        if big > 2.0:
+            return 2
+        for j in range(nf):
+            p[free[j]] += step[j]
+        p[3] = min(max(p[3], 0.6 * width_mm), 1.6 * width_mm)
+        small = big < (2e-3 if not settled else 1e-4)
+        if small and settled:
+            break
+        if small:
+            settled = True
+        if it >= iterations + 6:
+            break
+    return 0

@@ -75,7 +75,12 @@ def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float]
     win = image[r0:r0 + n, c0:c0 + n]
     hw = _hann(n)
     tile = (win - win.mean()) * hw[:, None] * hw[None, :]
-    spec = np.abs(np.fft.fft2(tile))
+    # |FFT| of the real tile from its half spectrum (|X(-k)| = |X(k)|): a real FFT and the
+    # magnitudes of half the bins, several times cheaper than the complex fft2
+    half = np.abs(np.fft.rfft2(tile.astype(np.float64)))
+    spec = np.empty((n, n))
+    spec[:, :n // 2 + 1] = half
+    spec[:, n // 2 + 1:] = half[(-np.arange(n)) % n][:, n - np.arange(n // 2 + 1, n)]
     f = np.fft.fftfreq(n)  # cycles per pixel
     fy, fx = np.meshgrid(f, f, indexing="ij")
     fr = np.hypot(fx, fy)
@@ -108,7 +113,7 @@ def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float]
         score = (a1 + a2) / 2.0
         if best is None or score > best[0]:
             best = (score, (iy, ix), (jy, jx))
-    if best is None:
+    if best is None or not best[0] > 0:  # no pair, or a flat window (zero spectrum)
         return None
     ks = []
     for iy, ix in best[1:]:
@@ -444,6 +449,8 @@ def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float]
     if not (np.all(np.isfinite(ka)) and np.hypot(*ka) > 0.0):
         return None
     kappa = float(np.hypot(*ka))
+    if not kappa > 0:
+        return None
     phi = math.atan2(ka[1], ka[0])
     phi = (phi + math.pi / 4) % (math.pi / 2) - math.pi / 4
     return kappa, phi

@@ -229,41 +229,18 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
     dv = np.ascontiguousarray(uv_px[:, 1] - h / 2.0)
     p = np.array([x0, y0, theta, width_mm], float)
     pose_free = [0, 1] + ([2] if fit_theta else [])
-    free = pose_free
     tau = None if tau_um is None else tau_um * 1e-3
-    e = None
-    settled = False
-    for it in range(iterations + 8):
-        # residuals and the weighted normal equations in compiled loops (the same sums
-        # as J' W J of the NumPy version, summed point by point)
-        e, gx, gy, kind, ox, oy = kernels.pose_residuals(du, dv, p[0], p[1], math.cos(p[2]), math.sin(p[2]),
-                                                         scale, *kernels.model_params(pattern, p[3]))
-        mad = 1.4826 * np.median(np.abs(e - np.median(e)))
-        t = max(mad, 0.5e-3) if tau is None else tau
-        if not settled:
-            t = max(t, 0.01)  # wide until the position has settled: robust pull-in
-        # the line width is held until the pose has settled (else it runs away)
-        free = pose_free + ([3] if settled else [])
-        a, bvec = kernels.gn_system(e, gx, gy, kind, ox, oy, t, 0.5 * width_mm + 0.1, np.array(free))
-        try:
-            step = -np.linalg.solve(a, bvec)
-        except np.linalg.LinAlgError:
-            return _failed("spiral fit singular", theta, scale, len(e))
-        if not np.all(np.isfinite(step)) or np.max(np.abs(step[:2])) > 2.0:
-            return _failed("spiral fit diverged", theta, scale, len(e))
-        p[free] += step
-        # the effective width stays near the drawn one (threshold and blur move it by
-        # well under half); clamped, not trusted, while the pose is still moving
-        p[3] = float(np.clip(p[3], 0.6 * width_mm, 1.6 * width_mm))
-        # settled to 0.1 um: the coarse fix only picks the lattice integer (needs < 39 um;
-        # it is good to 1-5 um), and each further Gauss-Newton pass gains a factor ~3 only
-        small = np.max(np.abs(step[:2])) < (2e-3 if not settled else 1e-4)
-        if small and settled:
-            break
-        if small:
-            settled = True
-        if it >= iterations + 6:
-            break
+    # the Gauss-Newton loop, compiled (kernels.gauss_newton: residuals, Cauchy weights,
+    # normal equations and the 2-4 unknowns' solve without NumPy's per-call overhead)
+    des = pattern.design
+    prm = kernels.model_params(pattern, width_mm)
+    code = kernels.gauss_newton(du, dv, p, float(scale), float(width_mm), des.line_width_px * pattern.screen.pitch_mm,
+                                bool(fit_theta), int(iterations), -1.0 if tau is None else float(tau),
+                                *prm[:8], prm[10], prm[11])
+    if code == 1:
+        return _failed("spiral fit singular", theta, scale, len(du))
+    if code == 2:
+        return _failed("spiral fit diverged", theta, scale, len(du))
     free = pose_free + [3]
     # final statistics at the solution
     e, gx, gy, kind, ox, oy = kernels.pose_residuals(du, dv, p[0], p[1], math.cos(p[2]), math.sin(p[2]),
@@ -422,11 +399,13 @@ def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe
     ar = st_r * np.arange(-int(half_r / st_r), int(half_r / st_r) + 1)
     cand = np.array([x0, y0])[None, None, :] + ar[:, None, None] * er + at[None, :, None] * et
     cand = cand.reshape(-1, 2)
-    # _robust_cost(model_residuals(cand + dlt), 0.25 w) per candidate, in one compiled loop
-    cost = kernels.grid_costs(np.ascontiguousarray(cand), np.ascontiguousarray(dlt), 0.25 * width_mm,
-                              *kernels.model_params(pattern, width_mm))
-    j = int(np.argmin(cost))
-    return float(cand[j, 0]), float(cand[j, 1]), float(cost[j]) / len(idx)
+    # argmin of _robust_cost(model_residuals(cand + dlt), 0.25 w) over the candidates, in
+    # one compiled loop that starts at the grid's centre (the start itself) and drops a
+    # candidate once its partial cost exceeds the best
+    first = (len(ar) // 2) * len(at) + len(at) // 2
+    j, cost = kernels.grid_best(np.ascontiguousarray(cand), np.ascontiguousarray(dlt), 0.25 * width_mm, first,
+                                *kernels.model_params(pattern, width_mm))
+    return float(cand[j, 0]), float(cand[j, 1]), float(cost) / len(idx)
 
 
 def _arm_lcm(des) -> int:
