@@ -87,3 +87,54 @@ def test_formerly_biased_pose_and_neighbouring_rotations(twin, calibrated_camera
         assert sx < 6.0 and sy < 6.0, (sx, sy)
         assert abs(ex) <= 5 * sx and abs(ey) <= 5 * sy, (ex, ey, sx, sy)
         assert abs(f.scale_mm_per_px / p.scale_mm_per_px - 1) < 5e-6
+
+
+def _stripe_like_lattice(rng, slope_rel):
+    """Both axes with harmonics 1-3; axis a's fundamental off by ``slope_rel`` in |k|
+    (what line edges do to the stripe axis's weak fundamental)."""
+    h, w = 512, 640
+    kappa, phi = 2 * math.pi / 14.5, 0.03
+    u = (np.arange(w) + 0.5) - w / 2.0
+    v = (np.arange(h) + 0.5) - h / 2.0
+    uu, vv = np.meshgrid(u, v)
+    ea = np.array([math.cos(phi), math.sin(phi)])
+    eb = np.array([-math.sin(phi), math.cos(phi)])
+    ta, tb = ea[0] * uu + ea[1] * vv, eb[0] * uu + eb[1] * vv
+    img = np.full((h, w), 120.0)
+    for m, amp, rel in ((1, 20.0, 1 + slope_rel), (2, 7.0, 1.0), (3, 10.0, 1.0)):
+        img += amp * np.cos(m * kappa * rel * ta + 0.3 * m)
+    for m, amp in ((1, 50.0), (2, 20.0), (3, 4.0)):
+        img += amp * np.cos(m * kappa * tb - 0.2 * m)
+    img += rng.normal(0.0, 0.5, img.shape)
+    return img.astype(np.float32), kappa
+
+
+def test_a_harmonic_with_its_own_wave_vector_is_left_out_of_the_scale(rng, monkeypatch):
+    from spiralpos.locator import lattice as L
+
+    img, kappa = _stripe_like_lattice(rng, 4e-5)
+    start = (kappa * (1 + 2e-5), 0.03 + 1e-5)
+    lat = measure_lattice(img, period_range_px=(12.0, 17.0), start=start)
+    assert lat.success
+    sig = math.sqrt(lat.cov_kappa_phi[0, 0]) / kappa
+    assert abs(lat.kappa_rad_per_px / kappa - 1) < 4 * sig
+    # without the consistency step the joint scale follows the rogue harmonic part way
+    monkeypatch.setattr(L, "MAX_HARMONIC_CHI2", math.inf)
+    lat0 = measure_lattice(img, period_range_px=(12.0, 17.0), start=start)
+    assert abs(lat0.kappa_rad_per_px / kappa - 1) > 6 * sig
+
+
+def test_consistent_harmonics_are_all_kept(rng):
+    from spiralpos.locator import lattice as L
+
+    img, kappa = _stripe_like_lattice(rng, 0.0)
+    calls = []
+    real = L._drop_inconsistent
+    lat = None
+    try:
+        L._drop_inconsistent = lambda *a: calls.append(real(*a)) or calls[-1]
+        lat = measure_lattice(img, period_range_px=(12.0, 17.0), start=(kappa * (1 + 2e-5), 0.03))
+    finally:
+        L._drop_inconsistent = real
+    assert lat.success and calls and calls[-1][5] == []
+    assert abs(lat.kappa_rad_per_px / kappa - 1) < 4 * math.sqrt(lat.cov_kappa_phi[0, 0]) / kappa

@@ -365,6 +365,80 @@ def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMO
     return kappa, phi, res, hp, used
 
 
+MAX_HARMONIC_CHI2 = 12.0   # a harmonic's own peak vs the joint lattice (2 dof; p = 0.25 %)
+
+
+def harmonic_chi2(res, used, noise_f2: float) -> dict:
+    """How far each harmonic's own periodogram peak lies from the joint lattice.
+
+    At the joint solution every harmonic (a, m) still has its own gradient g and Hessian H
+    of |F(m k)|^2; one Newton step, d = -H^-1 g, is where its own peak is, and
+    chi2 = d' (-H) d / E|F_noise|^2 is that offset in units of its noise (the same
+    scaling as the lattice covariance).  Returns {(axis, m): chi2}, NaN where the
+    harmonic's own |F|^2 is not concave there (too weak to tell).
+    """
+    out = {}
+    for pm in used:
+        f, g, hh = res[pm]
+        gk = 2.0 * np.real(np.conj(f) * g)
+        hk = 2.0 * np.real(np.outer(np.conj(g), g) + np.conj(f) * hh)
+        try:
+            if np.any(np.linalg.eigvalsh(hk) >= 0):
+                raise np.linalg.LinAlgError
+            d = -np.linalg.solve(hk, gk)
+        except np.linalg.LinAlgError:
+            out[pm] = math.nan
+            continue
+        out[pm] = float(d @ (-hk) @ d) / max(noise_f2, 1e-300)
+    return out
+
+
+def _drop_inconsistent(res, used, kappa, phi, noise_f2, side_px):
+    """(kappa, phi) again without the harmonics whose own peak disagrees with the lattice.
+
+    Across a line edge the optics turn the amplitude step into a phase excursion, and a
+    weak harmonic made of nearly cancelling sub-pixels (the fundamental and 2nd harmonic
+    across RGB stripes) turns it into a large one: over the frame that reads as a phase
+    slope, i.e. a wrong wave vector, 1e-5 to 1e-4 of kappa off on its own at some views
+    (measured on twin frames), where the other harmonics agree to 1e-7.  Such a
+    harmonic pulls the joint scale by a few 1e-6.  So, one at a time, the worst harmonic
+    with chi2 above MAX_HARMONIC_CHI2 is left out of (kappa, phi) and the lattice solved
+    again (keeping at least three harmonics); the sums are carried to each new solution
+    by their Taylor series (the moves are ~1e-6 of kappa: no pass over the frame).
+    Returns (kappa, phi, sums, hessian, used, rejected).
+    """
+    keep = list(used)
+    bad = []
+    for _ in range(3):
+        chi = harmonic_chi2(res, keep, noise_f2)
+        worst = max(keep, key=lambda pm: chi[pm] if math.isfinite(chi[pm]) else -1.0)
+        if not chi[worst] > MAX_HARMONIC_CHI2 or len(keep) <= 3:
+            break
+        trial = [pm for pm in keep if pm != worst]
+        k1, p1, r1 = kappa, phi, res
+        ok = True
+        for _ in range(2):  # Newton on the rest, from the current solution
+            grad, hp = _objective(r1, trial, k1, p1)
+            try:
+                step = -np.linalg.solve(hp, grad)
+            except np.linalg.LinAlgError:
+                ok = False
+                break
+            m_max = max(m for _, m in trial)
+            if not (np.all(np.isfinite(step)) and np.all(np.linalg.eigvalsh(hp) < 0)) or \
+                    m_max * math.hypot(step[0], k1 * step[1]) * 0.2 * side_px > 0.05:
+                ok = False  # not a small move: keep the joint solution
+                break
+            r1 = _extrapolate(r1, k1, p1, k1 + step[0], p1 + step[1])
+            k1, p1 = k1 + step[0], p1 + step[1]
+        if not ok:
+            break
+        kappa, phi, res, keep = k1, p1, r1, trial
+        bad.append(worst)
+    _, hp = _objective(res, keep, kappa, phi)
+    return kappa, phi, res, hp, keep, bad
+
+
 @dataclass(frozen=True)
 class LatticeFine:
     """The refined square lattice.
@@ -519,6 +593,10 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         sw2 = float((hu ** 2).sum() * (hv ** 2).sum())
         sw1 = float(hu.sum() * hv.sum())
     noise_f2 = sigma_dn ** 2 * sw2  # E |F_noise|^2
+    # the phases of every harmonic are kept (the fusion weighs them by the camera's
+    # calibrated floors); only (kappa, phi) leave the inconsistent ones out
+    phase_used = list(used)
+    kappa, phi, res, hp, used, rejected = _drop_inconsistent(res, used, kappa, phi, noise_f2, max(h, w))
     m_h = len(HARMONICS)
     ph = np.full((2, m_h), np.nan)
     pv = np.full((2, m_h), np.inf)
@@ -527,7 +605,7 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         j = HARMONICS.index(m)
         ph[ax, j] = float(np.angle(f))
         am[ax, j] = 2.0 * abs(f) / max(sw1, 1e-12)
-        if (ax, m) in used:
+        if (ax, m) in phase_used:
             pv[ax, j] = noise_f2 / (2.0 * abs(f) ** 2 + 1e-300)
     mean_level = float(np.mean(image)) + 1e-12
     contrast = float(np.mean(am[:, 0]) / mean_level)
