@@ -159,11 +159,11 @@ Every frame rendered by the digital twin (1280 x 1024, `spiralpos.twin`) and loc
 | wall time per move (render + locate + loop) | {q['walls'].mean():.1f} s |
 | locate time per frame | {1e3 * q['locate_s'] / max(q['frames'], 1):.0f} ms |
 
-The loop reaches the tolerance on every move by its own measure; whether the camera is
-truly there is up to the locator: its own error on the last frame is what separates the
-two, and the controller can not see it.  What would close the gap: a locator error well
-below the step (0.244 um) - or finer steps (half steps, 0.122 um, as the NI backend
-drives by default), which leave room for it inside the tolerance.
+The loop ends a move when the locator says it is within the tolerance; whether the camera
+is truly there is up to the locator: its own error on the last frame (above) is what
+separates the two, and the controller can not see it.  With every lattice harmonic's offset
+calibrated that error is a few nanometres, far below the step (0.244 um); a move that ends
+outside the tolerance by its true error would mean a locator error of that size.
 """
     write_section("control", md)
     print(md)
