@@ -170,50 +170,15 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     # when small-object removal dropped nothing: the labels are the mask's components)
     ok = None if keep[1:].all() else keep[labels] | (mask == 0)
 
-    s = lp - thr
-    pts, nrm, stg, wid = [], [], [], []
-    # along rows (u direction) and along columns (v direction)
-    for axis in (1, 0):
-        a = s[:, :-1] if axis == 1 else s[:-1, :]
-        b = s[:, 1:] if axis == 1 else s[1:, :]
-        cross = np.signbit(a) != np.signbit(b)
-        if ok is not None:
-            cross &= ok[:, :-1] if axis == 1 else ok[:-1, :]
-            cross &= ok[:, 1:] if axis == 1 else ok[1:, :]
-        rr, cc = np.nonzero(cross)
-        if rr.size == 0:
-            continue
-        va, vb = a[rr, cc], b[rr, cc]
-        frac = va / (va - vb)
-        if axis == 1:
-            uu, vv = cc + frac, rr.astype(float)
-            r2, c2 = rr, cc + 1
-        else:
-            uu, vv = cc.astype(float), rr + frac
-            r2, c2 = rr + 1, cc
-        gx1, gy1 = _gradient_at(lp, rr, cc)
-        gx2, gy2 = _gradient_at(lp, r2, c2)
-        gxa = gx1 * (1 - frac) + gx2 * frac
-        gya = gy1 * (1 - frac) + gy2 * frac
-        g = np.hypot(gxa, gya)
-        good = g > 1e-6
-        # a crossing counts on the scan axis nearer the gradient (better conditioned)
-        along = np.abs(gxa if axis == 1 else gya)
-        good &= along >= 0.5 * g
-        uu, vv, gxa, gya, g = uu[good], vv[good], gxa[good], gya[good], g[good]
-        # decimated pixel centres -> full-resolution continuous coordinates
-        pts.append(np.stack([(uu + 0.5) * d, (vv + 0.5) * d], axis=1))
-        nrm.append(np.stack([gxa / g, gya / g], axis=1))
-        stg.append(g / d)
-        ri = np.clip(np.round(vv).astype(int), 0, hd - 1)
-        ci = np.clip(np.round(uu).astype(int), 0, wd - 1)
-        wid.append(wide_zone[ri, ci])
-    if not pts:
+    # every crossing along rows (u direction), then along columns (v direction), with
+    # its sub-pixel position and gradient: one compiled pass (kernels.crossings, the
+    # arithmetic of the NumPy version it replaced, in float32 where that was)
+    from . import kernels
+
+    uv, nr, st, wd_ = kernels.crossings(lp, np.float32(thr), np.zeros((1, 1), np.uint8) if ok is None else
+                                        ok.view(np.uint8), ok is not None, wide_zone.view(np.uint8), d)
+    if uv.shape[0] == 0:
         return empty
-    uv = np.concatenate(pts)
-    nr = np.concatenate(nrm)
-    st = np.concatenate(stg)
-    wd_ = np.concatenate(wid)
     # drop weak crossings (noise wiggles around the threshold)
     strong = st > 0.25 * np.median(st)
     uv, nr, st, wd_ = uv[strong], nr[strong], st[strong], wd_[strong]
@@ -222,17 +187,6 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
         uv, nr, st, wd_ = uv[idx], nr[idx], st[idx], wd_[idx]
     return EdgePoints(uv, nr, st, lit, ink, d, ink_fraction, marker, int(keep.sum()), wd_,
                       lit_weight(lp, lit, ink, period_px / d), mask)
-
-
-def _gradient_at(img: np.ndarray, rr: np.ndarray, cc: np.ndarray):
-    """``np.gradient(img)`` (x then y) at the pixels (rr, cc) only: central differences
-    inside, one-sided at the border, exactly as np.gradient, without two full arrays."""
-    h, w = img.shape
-    c_lo, c_hi = np.maximum(cc - 1, 0), np.minimum(cc + 1, w - 1)
-    r_lo, r_hi = np.maximum(rr - 1, 0), np.minimum(rr + 1, h - 1)
-    gx = (img[rr, c_hi] - img[rr, c_lo]) / (c_hi - c_lo).astype(img.dtype)
-    gy = (img[r_hi, cc] - img[r_lo, cc]) / (r_hi - r_lo).astype(img.dtype)
-    return gx, gy
 
 
 def lit_weight(lp: np.ndarray, lit: float, ink: float, period_dec: float) -> np.ndarray:

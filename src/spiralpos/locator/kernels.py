@@ -374,3 +374,91 @@ def gauss_newton(du, dv, p, scale, width_mm, line_w_nominal, fit_theta, iteratio
         if it >= iterations + 6:
             break
     return 0
+
+
+@njit(cache=True, inline="always")
+def _signbit(x):
+    return math.copysign(1.0, x) < 0.0
+
+
+@njit(cache=True, inline="always")
+def _grad_at(img, r, c):
+    """np.gradient(img) (x, y) at pixel (r, c), float32 as NumPy computes it."""
+    h, w = img.shape
+    c_lo, c_hi = max(c - 1, 0), min(c + 1, w - 1)
+    r_lo, r_hi = max(r - 1, 0), min(r + 1, h - 1)
+    gx = (img[r, c_hi] - img[r, c_lo]) / np.float32(c_hi - c_lo)
+    gy = (img[r_hi, c] - img[r_lo, c]) / np.float32(r_hi - r_lo)
+    return gx, gy
+
+
+@njit(cache=True)
+def crossings(lp, thr, ok, use_ok, wide_zone, d):
+    """Threshold crossings of the low-passed frame along rows, then along columns, in
+    np.nonzero order, with the arithmetic (float32 where NumPy's is) of the NumPy code
+    in :func:`spiralpos.locator.frontend.edge_points` that it replaces.
+
+    Parameters: lp (hd, wd) float32; thr float32; ok (hd, wd) uint8 (used when use_ok);
+    wide_zone (hd, wd) uint8; d the decimation.  Returns (uv (n, 2) float64 full-resolution
+    px, normal (n, 2) float32, strength (n,) float32, wide (n,) bool).
+    """
+    hd, wd = lp.shape
+    one = np.float32(1.0)
+    half = np.float32(0.5)
+    tiny = np.float32(1e-6)
+    # pass 1: count the sign changes (both axes)
+    n = 0
+    for r in range(hd):
+        for c in range(wd):
+            s0 = lp[r, c] - thr
+            if c + 1 < wd and _signbit(s0) != _signbit(lp[r, c + 1] - thr):
+                if not use_ok or (ok[r, c] and ok[r, c + 1]):
+                    n += 1
+            if r + 1 < hd and _signbit(s0) != _signbit(lp[r + 1, c] - thr):
+                if not use_ok or (ok[r, c] and ok[r + 1, c]):
+                    n += 1
+    uv = np.empty((n, 2))
+    nrm = np.empty((n, 2), np.float32)
+    stg = np.empty(n, np.float32)
+    wid = np.empty(n, np.bool_)
+    k = 0
+    for axis in (1, 0):
+        rmax = hd if axis == 1 else hd - 1
+        cmax = wd - 1 if axis == 1 else wd
+        for r in range(rmax):
+            for c in range(cmax):
+                r2 = r if axis == 1 else r + 1
+                c2 = c + 1 if axis == 1 else c
+                va = lp[r, c] - thr
+                vb = lp[r2, c2] - thr
+                if _signbit(va) == _signbit(vb):
+                    continue
+                if use_ok and not (ok[r, c] and ok[r2, c2]):
+                    continue
+                frac = va / (va - vb)
+                if axis == 1:
+                    uu = c + np.float64(frac)
+                    vv = np.float64(r)
+                else:
+                    uu = np.float64(c)
+                    vv = r + np.float64(frac)
+                gx1, gy1 = _grad_at(lp, r, c)
+                gx2, gy2 = _grad_at(lp, r2, c2)
+                gxa = gx1 * (one - frac) + gx2 * frac
+                gya = gy1 * (one - frac) + gy2 * frac
+                g = np.float32(math.hypot(gxa, gya))
+                if not g > tiny:
+                    continue
+                along = abs(gxa) if axis == 1 else abs(gya)
+                if not along >= half * g:
+                    continue
+                uv[k, 0] = (uu + 0.5) * d
+                uv[k, 1] = (vv + 0.5) * d
+                nrm[k, 0] = gxa / g
+                nrm[k, 1] = gya / g
+                stg[k] = g / np.float32(d)
+                ri = min(max(int(np.rint(vv)), 0), hd - 1)
+                ci = min(max(int(np.rint(uu)), 0), wd - 1)
+                wid[k] = wide_zone[ri, ci] != 0
+                k += 1
+    return uv[:k], nrm[:k], stg[:k], wid[:k]
