@@ -29,7 +29,7 @@ def test_extrapolated_sums_match_a_full_pass(twin, rng, monkeypatch):
     assert k_ex == k_1 and p_ex == p_1
     ka, kb, _, _ = L._joint_k(k_ex, p_ex)
     kvec = np.array([m * (ka if ax == 0 else kb) for ax, m in used])
-    hu, hv = L._hann(plane.shape[1]).astype(float), L._hann(plane.shape[0]).astype(float)
+    hu, hv = L._window(plane.shape[1]).astype(float), L._window(plane.shape[0]).astype(float)
     true = dict(zip(used, L._sums(plane, kvec, hu, hv)))
     for pm in used:
         f_ex, f_true = res_ex[pm][0], true[pm][0]

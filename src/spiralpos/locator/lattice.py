@@ -16,8 +16,10 @@ them:
 
 F and its first two derivatives in k are separable sums, computed as one matrix product
 of the frame with a few complex column vectors (BLAS; one pass over the frame).  The
-window W is a separable Hann window, whose side lobes keep the frame's strong
-low-frequency content (DC, the dark lines) from leaking into the lattice peak.
+window W is separable: a Hann window for the FFT search, and for the refinement a flat
+(Tukey) window times the lit weight, applied to the frame minus its weighted mean, so that
+neither the mean level nor the dark lines leak into the lattice peaks (see
+:func:`_window` and :func:`measure_lattice`).
 
 Coordinates: u' = (col + 0.5) - W/2, v' = (row + 0.5) - H/2, the camera frame of the design
 notes measured from the frame centre.  A wave vector k = (k_u, k_v) is in rad per camera
@@ -37,6 +39,41 @@ __all__ = ["LatticeFine", "HARMONICS", "find_peaks_coarse", "refine_peaks", "coa
 
 def _hann(n: int) -> np.ndarray:
     return (0.5 - 0.5 * np.cos(2.0 * math.pi * (np.arange(n) + 0.5) / n)).astype(np.float32)
+
+
+WINDOW_TAPER = 0.25   # fraction of each side in the cosine tapers of the refinement window
+
+
+def _window(n: int) -> np.ndarray:
+    """The refinement window: flat, with cosine tapers over WINDOW_TAPER of the side (Tukey).
+
+    The Hann window's side lobes were needed to keep the frame's mean level and the dark
+    lines out of the lattice peaks; the sums now see the lit-weighted frame minus its
+    mean, so what is left to leak is the other lattice harmonics, at least one kappa (about
+    90 bins) away, where the tapers' side lobes are below 1e-5.  A flatter window uses the
+    frame's pixels more evenly: the phase noise falls by the ratio of
+    sqrt(n sum w^2) / sum w per axis, 1.22 (Hann) to 1.05, i.e. 1.36 over both axes
+    (measured on 32 twin fixes: RMS 1.53 / 1.19 -> 1.26 / 0.70 nm, scale 7.1e-7 -> 4.8e-7).
+    """
+    x = (np.arange(n) + 0.5) / n
+    a = WINDOW_TAPER / 2.0
+    w = np.ones(n)
+    lo, hi = x < a, x > 1.0 - a
+    w[lo] = 0.5 - 0.5 * np.cos(math.pi * x[lo] / a)
+    w[hi] = 0.5 - 0.5 * np.cos(math.pi * (1.0 - x[hi]) / a)
+    return w.astype(np.float32)
+
+
+def _rms_half_width(n: int = 1024) -> float:
+    """RMS of u' over the refinement window, as a fraction of its side."""
+    w = _window(n).astype(np.float64)
+    u = (np.arange(n) + 0.5) / n - 0.5
+    return math.sqrt(float(w @ (u * u)) / float(w.sum()))
+
+
+# for the Taylor-carried sums: the phase that a step dk moves over the window is about
+# dk times this fraction of the side (0.26 for the Tukey window; 10 % margin)
+_HALF_WIDTH = 1.1 * _rms_half_width()
 
 
 def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float],
@@ -317,8 +354,8 @@ def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMO
     solution and used lists the (axis, m) pairs in the objective.
     """
     h, w = image.shape
-    hw_u = _hann(w).astype(np.float64)
-    hw_v = _hann(h).astype(np.float64)
+    hw_u = _window(w).astype(np.float64)
+    hw_v = _window(h).astype(np.float64)
     pairs = [(ax, m) for ax in (0, 1) for m in harmonics]
     nyq = math.pi * 0.9
     hp = np.zeros((2, 2))
@@ -342,9 +379,8 @@ def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMO
             break
         concave = np.all(np.isfinite(step)) and not np.any(np.linalg.eigvalsh(hp) >= 0)
         if concave and it == 0 and extrapolate_rad > 0:
-            # the RMS half-width of the Hann window is 0.18 of its side; 0.2 to be safe
             m_max = max(m for _, m in used)
-            move = m_max * math.hypot(step[0], kappa * step[1]) * 0.2 * max(h, w)
+            move = m_max * math.hypot(step[0], kappa * step[1]) * _HALF_WIDTH * max(h, w)
             if move < extrapolate_rad:
                 k1, p1 = kappa + step[0], phi + step[1]
                 res = _extrapolate(res, kappa, phi, k1, p1)
@@ -426,7 +462,7 @@ def _drop_inconsistent(res, used, kappa, phi, noise_f2, side_px):
                 break
             m_max = max(m for _, m in trial)
             if not (np.all(np.isfinite(step)) and np.all(np.linalg.eigvalsh(hp) < 0)) or \
-                    m_max * math.hypot(step[0], k1 * step[1]) * 0.2 * side_px > 0.05:
+                    m_max * math.hypot(step[0], k1 * step[1]) * _HALF_WIDTH * side_px > 0.05:
                 ok = False  # not a small move: keep the joint solution
                 break
             r1 = _extrapolate(r1, k1, p1, k1 + step[0], p1 + step[1])
@@ -584,7 +620,7 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     if not (math.isfinite(kappa) and math.isfinite(phi)):
         return _fine_failed("lattice refinement diverged")
     sigma_dn = pixel_noise_dn(image)
-    hu, hv = _hann(w).astype(np.float64), _hann(h).astype(np.float64)
+    hu, hv = _window(w).astype(np.float64), _window(h).astype(np.float64)
     if weight is not None:
         # effective sums of the window times the mask (float32 BLAS passes)
         sw2 = float(hv.astype(np.float32) ** 2 @ ((weight * weight) @ (hu.astype(np.float32) ** 2)))
