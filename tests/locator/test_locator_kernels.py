@@ -79,3 +79,24 @@ def test_grid_best_is_the_argmin_of_the_full_grid(default_pattern):
         j, cost = kernels.grid_best(cand, dlt, 0.25 * width, int(rng.integers(0, 60)), *prm)
         assert j == int(np.argmin(full))
         assert cost == full[j]
+
+
+def test_coherence_kernel_matches_numpy_float64(default_pattern):
+    des = default_pattern.design
+    rng = np.random.default_rng(16)
+    q = rng.uniform(0.0, 1280.0, (100, 2))
+    w = rng.uniform(1.0, 5.0, 100)
+    cent = np.array([640.0, 512.0]) + rng.normal(0.0, 3000.0, (200, 2))
+    cent[0] = q[3] + 1.0  # a point within r_min of a candidate: left out
+    rmin = des.marker_radius_mm + 0.23
+    mag, zr, zi = kernels.coherence(q, w, cent, 0.0052, des.a_mm, des.b, 15.0, rmin)
+    # the NumPy expression the kernel replaces
+    d = q[None, :, :] - cent[:, None, :]
+    rr = np.hypot(d[..., 0], d[..., 1]) * 0.0052
+    with np.errstate(divide="ignore", invalid="ignore"):
+        psi = np.arctan2(d[..., 1], d[..., 0]) - np.log(rr / des.a_mm) / des.b
+    ww = np.where(rr > rmin, w[None, :], 0.0)
+    arg = 15.0 * np.nan_to_num(psi)
+    z = (np.sum(ww * np.cos(arg), axis=1) + 1j * np.sum(ww * np.sin(arg), axis=1)) / np.maximum(ww.sum(axis=1), 1e-12)
+    np.testing.assert_allclose(zr + 1j * zi, z, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(mag, np.abs(z), rtol=0, atol=1e-11)

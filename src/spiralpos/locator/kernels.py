@@ -158,9 +158,14 @@ def grid_costs(cand, dlt, tau, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm
 @njit(cache=True)
 def coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm):
     """Weighted mean of exp(i N psi), psi = phi - ln(r / a) / b, for each candidate
-    centre (rows of centres_px, camera px); returns (|z|, Re z, Im z)."""
+    centre (rows of centres_px, camera px); returns (|z|, Re z, Im z).
+
+    exp(i N phi) is the N-th power of the unit vector (du + i dv) / |d| (no atan2), and
+    exp(-i N ln(r / a) / b) one log and one sine and cosine: float64 throughout.
+    """
     nc = centres_px.shape[0]
     npt = q_px.shape[0]
+    nn = int(n_arms)
     mag = np.empty(nc)
     zr = np.empty(nc)
     zi = np.empty(nc)
@@ -171,14 +176,32 @@ def coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm):
         for i in range(npt):
             du = q_px[i, 0] - centres_px[j, 0]
             dv = q_px[i, 1] - centres_px[j, 1]
-            rr = math.hypot(du, dv) * scale
+            rp = math.sqrt(du * du + dv * dv)
+            rr = rp * scale
             if not rr > r_min_mm:
                 continue
-            psi = math.atan2(dv, du) - math.log(rr / a_mm) / b
-            arg = n_arms * psi
-            sw += wts[i]
-            sc += wts[i] * math.cos(arg)
-            ss += wts[i] * math.sin(arg)
+            # (cos phi + i sin phi)^N by repeated squaring
+            br = du / rp
+            bi = dv / rp
+            pr = 1.0
+            pi_ = 0.0
+            e = nn
+            while e > 0:
+                if e & 1:
+                    t = pr * br - pi_ * bi
+                    pi_ = pr * bi + pi_ * br
+                    pr = t
+                t = br * br - bi * bi
+                bi = 2.0 * br * bi
+                br = t
+                e >>= 1
+            ang = n_arms * math.log(rr / a_mm) / b
+            cr = math.cos(ang)
+            ci = -math.sin(ang)
+            w = wts[i]
+            sw += w
+            sc += w * (pr * cr - pi_ * ci)
+            ss += w * (pr * ci + pi_ * cr)
         sw = max(sw, 1e-12)
         zr[j] = sc / sw
         zi[j] = ss / sw

@@ -301,8 +301,17 @@ def _coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm, dtype=np
 
     ``dtype=np.float32`` for the wide scan (hundreds of candidates; numpy's float32
     transcendentals are several times faster, and N psi of at most ~10^3 rad keeps
-    ~1e-4 rad, far inside the peak's width); the finer steps use float64.
+    ~1e-4 rad, far inside the peak's width); the finer steps use float64, in the compiled
+    loop of :func:`.kernels.coherence` (NumPy's float32 SIMD still beats it for the wide
+    scan).
     """
+    if dtype == np.float64:
+        # the compiled loop (the same sums to ~1e-14; no candidates x points temporaries)
+        mag, zr, zi = kernels.coherence(np.ascontiguousarray(q_px, dtype=np.float64),
+                                        np.ascontiguousarray(wts, dtype=np.float64),
+                                        np.ascontiguousarray(centres_px, dtype=np.float64), float(scale),
+                                        float(a_mm), float(b), float(n_arms), float(r_min_mm))
+        return mag, zr + 1j * zi
     d = (q_px[None, :, :] - centres_px[:, None, :]).astype(dtype, copy=False)
     rr = np.hypot(d[..., 0], d[..., 1]) * dtype(scale)
     ph = np.arctan2(d[..., 1], d[..., 0])
