@@ -40,17 +40,6 @@ def test_grid_costs_match_numpy(default_pattern):
     np.testing.assert_allclose(cost, _robust_cost(e0, 0.25 * width), rtol=1e-12, atol=1e-9)
 
 
-def test_block_mean_is_the_area_decimation():
-    import cv2
-
-    rng = np.random.default_rng(13)
-    img = rng.integers(0, 256, (131, 203), dtype=np.uint8)
-    for d in (1, 2, 3, 4):
-        hh, ww = (img.shape[0] // d) * d, (img.shape[1] // d) * d
-        ref = cv2.resize(img[:hh, :ww].astype(np.float32), (ww // d, hh // d), interpolation=cv2.INTER_AREA)
-        np.testing.assert_allclose(kernels.block_mean(img, d), ref, rtol=0, atol=1e-4)
-
-
 def test_front_end_percentiles_and_noise_floor_are_numpy_exact():
     from spiralpos.locator.frontend import _noise_floor, _percentiles
 

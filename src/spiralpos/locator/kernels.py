@@ -14,12 +14,25 @@ so only the very first call on a machine pays the compile time (a few seconds).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 from numba import njit
 
-__all__ = ["model_params", "residuals", "grid_costs", "coherence", "block_mean"]
+__all__ = ["fft_ring", "model_params", "residuals", "grid_costs", "grid_best", "coherence", "pose_residuals",
+           "gn_system", "gauss_newton", "crossings"]
+
+
+@functools.lru_cache(maxsize=16)
+def fft_ring(n: int, pmin_px: float, pmax_px: float) -> np.ndarray:
+    """The (n, n) FFT bins with periods in [pmin, pmax] px and f_u >= 0 (read-only)."""
+    f = np.fft.fftfreq(n)  # cycles per pixel
+    fy, fx = np.meshgrid(f, f, indexing="ij")
+    fr = np.hypot(fx, fy)
+    ring = (fr >= 1.0 / pmax_px) & (fr <= 1.0 / pmin_px) & (fx >= -1e-12)
+    ring.setflags(write=False)
+    return ring
 
 
 def model_params(pattern, width_mm: float) -> tuple:
@@ -207,28 +220,6 @@ def coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm):
         zi[j] = ss / sw
         mag[j] = math.hypot(zr[j], zi[j])
     return mag, zr, zi
-
-
-@njit(cache=True)
-def block_mean(img, d):
-    """Mean of every whole d x d block of ``img`` (2-D, any integer or float dtype) as
-    float32: the decimated pixel (i, j) is exactly the block at (d i, d j)."""
-    hd = img.shape[0] // d
-    wd = img.shape[1] // d
-    out = np.zeros((hd, wd), np.float32)
-    acc = np.zeros(wd, np.float64)
-    inv = 1.0 / (d * d)
-    for i in range(hd):
-        acc[:] = 0.0
-        for rr in range(i * d, i * d + d):
-            for j in range(wd):
-                s = 0.0
-                for cc in range(j * d, j * d + d):
-                    s += img[rr, cc]
-                acc[j] += s
-        for j in range(wd):
-            out[i, j] = acc[j] * inv
-    return out
 
 
 @njit(cache=True)

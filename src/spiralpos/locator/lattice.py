@@ -119,10 +119,11 @@ def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float]
     spec[:, :n // 2 + 1] = half
     spec[:, n // 2 + 1:] = half[(-np.arange(n)) % n][:, n - np.arange(n // 2 + 1, n)]
     f = np.fft.fftfreq(n)  # cycles per pixel
-    fy, fx = np.meshgrid(f, f, indexing="ij")
-    fr = np.hypot(fx, fy)
-    pmin, pmax = period_range_px
-    ring = (fr >= 1.0 / pmax) & (fr <= 1.0 / pmin) & (fx >= -1e-12)  # half plane: real image
+    # the annulus of wanted periods in the half plane (a real image): the same for every
+    # frame of a camera, so cached
+    from .kernels import fft_ring
+
+    ring = fft_ring(n, float(period_range_px[0]), float(period_range_px[1]))
     if not ring.any():
         return None
     if not (np.isfinite(spec[ring]).all() and float(spec[ring].max()) > 0.0):
