@@ -285,10 +285,14 @@ def pixel_noise_dn(image: np.ndarray, window_px: int = 128) -> float:
     r0, c0 = _brightest_window(image, n)
     tile = image[r0:r0 + n, c0:c0 + n].astype(np.float64)
     hw = _hann(n).astype(np.float64)
-    x = np.fft.fft2((tile - tile.mean()) * hw[:, None] * hw[None, :])
+    # |X| of the real tile from its half spectrum (|X(-k)| = |X(k)|), as in find_peaks_coarse
+    half = np.abs(np.fft.rfft2((tile - tile.mean()) * hw[:, None] * hw[None, :]))
+    ax = np.empty((n, n))
+    ax[:, :n // 2 + 1] = half
+    ax[:, n // 2 + 1:] = half[(-np.arange(n)) % n][:, n - np.arange(n // 2 + 1, n)]
     f = np.abs(np.fft.fftfreq(n))
     corner = (f[:, None] > 0.4) & (f[None, :] > 0.4)
-    p_med = float(np.median(np.abs(x[corner]) ** 2))
+    p_med = float(np.median(ax[corner] ** 2))
     sw2 = float((hw ** 2).sum()) ** 2
     return max(math.sqrt(p_med / math.log(2.0) / sw2), 0.29)  # >= 8-bit quantisation
 
