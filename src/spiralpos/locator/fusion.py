@@ -64,6 +64,11 @@ def axis_phases(lattice, theta_rad: float):
 
 
 SYSTEMATIC_FLOOR_MM = 1.0e-6   # per-harmonic bias floor for the strongest harmonic (1 nm)
+# smallest floor of a calibrated harmonic: a calibration on a dozen frames can find no
+# excess scatter at all (0.0) where a few tenths of a nm remain.  0.5 nm: on 162 seeded
+# fixes (flat refinement window) the normalised error RMS was 0.88 / 0.85 with it
+# (largest 2.9), 0.73 / 0.73 with 1 nm (sigma over-stated by a third)
+MIN_CALIBRATED_FLOOR_MM = 0.5e-6
 
 
 def axis_amplitudes(lattice, theta_rad: float):
@@ -94,7 +99,7 @@ def _axis_position(phases, variances, amplitudes, coarse_mm, pitch_mm, offsets_m
         if scatter_mm is not None and j < len(scatter_mm) and math.isfinite(scatter_mm[j]):
             # a calibration of a few frames can find no excess scatter at all (0.0): never
             # below the floor of the strongest harmonic
-            return max(scatter_mm[j], SYSTEMATIC_FLOOR_MM) ** 2
+            return max(scatter_mm[j], MIN_CALIBRATED_FLOOR_MM) ** 2
         return (SYSTEMATIC_FLOOR_MM * (amax / max(amplitudes[j], 1e-6 * amax)) ** 2) ** 2
 
     pos = p * (phases[m1] / (2 * math.pi) + 0.5) + offsets_mm[0]
