@@ -612,7 +612,8 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         # which is all the leak suppression needs, at 1/16 of a pass
         ws = weight[::4, ::4]
         c = float((image[::4, ::4] * ws).sum() / max(float(ws.sum()), 1e-12))
-        img = (image - np.float32(c)) * weight
+        img = image - np.float32(c)
+        img *= weight  # in place: one new frame-sized array, as image * weight was
     else:
         img = image * weight
     # fundamentals first (wide capture), then every harmonic (sharp peak); a tracking
