@@ -70,7 +70,12 @@ def upsample_weight(small: np.ndarray, shape_hw, decimation: int, out: np.ndarra
 _WORK = threading.local()
 
 
+_WORK_MAX_PIXELS = 8_000_000  # larger frames get fresh arrays (no 100s of MB kept per thread)
+
+
 def _work_buffer(name: str, shape_hw, dtype=np.float32) -> np.ndarray:
+    if int(np.prod(shape_hw)) > _WORK_MAX_PIXELS:
+        return np.empty(shape_hw, dtype)
     bufs = getattr(_WORK, "bufs", None)
     if bufs is None:
         bufs = _WORK.bufs = {}
