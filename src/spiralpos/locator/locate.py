@@ -249,7 +249,12 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         bad = check_agreement(fine.coarse_minus_fine_mm, pitch) or check_lattice_consistency(fine.birge)
         if bad:
             return no_fix(bad, method=method, diagnostics=diag)
-        return Fix("ok", "", fine.x_mm, fine.y_mm, fine.theta_rad, fine.scale_mm_per_px, fine.covariance,
+        cov = fine.covariance.copy()
+        bx, by = borders_in_view(pattern, Pose(fine.x_mm, fine.y_mm, fine.theta_rad, fine.scale_mm_per_px),
+                                 plane.shape)
+        cov[0, 0] += BORDER_SYSTEMATIC_MM ** 2 if bx else 0.0
+        cov[1, 1] += BORDER_SYSTEMATIC_MM ** 2 if by else 0.0
+        return Fix("ok", "", fine.x_mm, fine.y_mm, fine.theta_rad, fine.scale_mm_per_px, cov,
                    method=method, source="lattice", diagnostics=diag)
 
     # spiral-only: the scale is the camera's nominal one; its uncertainty moves the whole
@@ -266,6 +271,26 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     diag = _diag(lat, edges, fit, times, t_start, agreement=agreement, pattern=pattern, shape_hw=plane.shape)
     return Fix("ok", "", fit.x_mm, fit.y_mm, float(wrap_angle_rad(fit.theta_rad)), scale, cov,
                method=method, source="spiral", diagnostics=diag)
+
+
+# The screen's edge in view biases the lattice phase across it by a few nm that the noise
+# model does not see (the optics smear the lit/bezel step into the kept area).  Measured on
+# 4616 benchmark fixes (docs/performance.md): views crossing the top or bottom edge had an
+# RMS y error of 2.19 nm against a reported sigma of 1.24 nm and errors up to 8.4 nm (6.7
+# sigma); views crossing the left or right edge were honest (normalised RMS 0.98).  The
+# term below, added to the axis normal to a border in view, makes the worst of them < 4 sigma.
+BORDER_SYSTEMATIC_MM = 2.5e-6
+
+
+def borders_in_view(pattern, pose: Pose, shape_hw) -> tuple[bool, bool]:
+    """Whether a vertical (x) or horizontal (y) edge of the screen lies in the view at ``pose``."""
+    from ..pose import camera_to_screen_mm
+
+    h, w = shape_hw
+    c = camera_to_screen_mm(pose, np.array([[0, 0], [w, 0], [0, h], [w, h]], float), (h, w))
+    bx = bool(np.any((c[:, 0] < 0) | (c[:, 0] > pattern.screen.width_mm)))
+    by = bool(np.any((c[:, 1] < 0) | (c[:, 1] > pattern.screen.height_mm)))
+    return bx, by
 
 
 def marker_in_view(pattern, pose: Pose, shape_hw) -> bool:
