@@ -62,12 +62,9 @@ POSE_COLUMNS = ("i", "x_mm", "y_mm", "theta_rad", "scale_mm_per_px",
 
 
 def _view_on_screen(pattern, pose, shape_hw) -> bool:
-    from spiralpos.pose import camera_to_screen_mm
+    from spiralpos.locator.locate import borders_in_view
 
-    h, w = shape_hw
-    corners = np.array([[0, 0], [w, 0], [0, h], [w, h]], float)
-    s = camera_to_screen_mm(pose, corners, shape_hw)
-    return bool(np.all(pattern.screen.contains_mm(s[:, 0], s[:, 1])))
+    return not any(borders_in_view(pattern, pose, shape_hw))
 
 
 def _random_pose(rng, pattern, nominal):

@@ -150,6 +150,14 @@ def residuals(x, y, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm
     return e, gx, gy, kind
 
 
+@njit(cache=True, inline="always")
+def _robust_term(x, y, tau, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm, hmm):
+    """min((e / tau)^2, 1) of the model residual e at screen point (x, y) mm: the grid's cost term."""
+    e, _, _, _ = _residual(x, y, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm, hmm)
+    q = (e / tau) ** 2
+    return q if q < 1.0 else 1.0
+
+
 @njit(cache=True)
 def grid_costs(cand, dlt, tau, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm, hmm):
     """Robust cost sum(min((e / tau)^2, 1)) of the points ``cand[j] + dlt`` for every
@@ -160,10 +168,8 @@ def grid_costs(cand, dlt, tau, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm
     for j in range(nc):
         acc = 0.0
         for i in range(npt):
-            e, _, _, _ = _residual(cand[j, 0] + dlt[i, 0], cand[j, 1] + dlt[i, 1], cx, cy, phase, a_mm, b,
-                                   edges, arms, marker_r, rm, half, wmm, hmm)
-            q = (e / tau) ** 2
-            acc += q if q < 1.0 else 1.0
+            acc += _robust_term(cand[j, 0] + dlt[i, 0], cand[j, 1] + dlt[i, 1], tau, cx, cy, phase, a_mm, b,
+                                edges, arms, marker_r, rm, half, wmm, hmm)
         out[j] = acc
     return out
 
@@ -291,10 +297,8 @@ def grid_best(cand, dlt, tau, first, cx, cy, phase, a_mm, b, edges, arms, marker
         j = first if jj == 0 else (jj - 1 if jj <= first else jj)
         acc = 0.0
         for i in range(npt):
-            e, _, _, _ = _residual(cand[j, 0] + dlt[i, 0], cand[j, 1] + dlt[i, 1], cx, cy, phase, a_mm, b,
-                                   edges, arms, marker_r, rm, half, wmm, hmm)
-            q = (e / tau) ** 2
-            acc += q if q < 1.0 else 1.0
+            acc += _robust_term(cand[j, 0] + dlt[i, 0], cand[j, 1] + dlt[i, 1], tau, cx, cy, phase, a_mm, b,
+                                edges, arms, marker_r, rm, half, wmm, hmm)
             if acc > best:
                 break
         if acc < best or (acc == best and j < jbest):
