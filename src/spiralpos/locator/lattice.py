@@ -574,7 +574,9 @@ def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float]
 def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
                     start: tuple[float, float] | None = None, weight: np.ndarray | None = None,
                     iterations: int = 2, min_snr: float = 8.0, min_contrast: float = 0.01,
-                    tracking: bool = False, demean: bool = True) -> LatticeFine:
+                    tracking: bool = False, demean: bool = True,
+                    weight_small: tuple[np.ndarray, int] | None = None,
+                    out: np.ndarray | None = None) -> LatticeFine:
     """Find and refine the LCD lattice of one frame plane.
 
     Parameters
@@ -596,6 +598,13 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         harmonic's amplitude) that leaks into F(m k) and moves its phase (30 nm at
         (70.045, 35.023) mm, theta 0.04 rad, scale 0.005547) and kappa (3e-6).  With the
         mean taken out, the leak meets (I - c) ~ 0 instead.  False only for tests.
+    weight_small : (ndarray (h, w) float32, int), optional
+        Instead of ``weight``: the decimated weight and its decimation d, upsampled on the
+        fly as :func:`spiralpos.locator.locate.upsample_weight` does (bilinear, whole
+        d x d blocks, edge replication), inside the one compiled pass that builds
+        W (I - c) (no full-frame weight array).
+    out : ndarray (H, W) float32, optional
+        Work buffer for W (I - c) (reused between frames).
     """
     h, w = image.shape
     if start is None:
@@ -605,16 +614,40 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         kappa, phi = st
     else:
         kappa, phi = float(start[0]), float(start[1])
-    if weight is None:
+    hu, hv = _window(w).astype(np.float64), _window(h).astype(np.float64)
+    sw = None  # (sum W hv hu, sum (W hv hu)^2) from the compiled pass
+    if weight is not None and weight_small is not None:
+        raise ValueError("give weight or weight_small, not both")
+    if out is not None and (out.shape != (h, w) or out.dtype != np.float32):
+        out = None
+    if weight is None and weight_small is None:
         img = image
     elif demean:
-        # the weighted mean from every 4th row and column: good to << 1 % of the level,
-        # which is all the leak suppression needs, at 1/16 of a pass
-        ws = weight[::4, ::4]
-        c = float((image[::4, ::4] * ws).sum() / max(float(ws.sum()), 1e-12))
-        img = image - np.float32(c)
-        img *= weight  # in place: one new frame-sized array, as image * weight was
+        # one compiled pass (kernels_lattice): W (I - c) into one array, and the window
+        # sums of W; the weighted mean c from every 4th row and column: good to << 1 %
+        # of the level, which is all the leak suppression needs, at 1/16 of a pass
+        from . import kernels_lattice as kl
+
+        img = np.empty((h, w), np.float32) if out is None else out
+        im32 = np.ascontiguousarray(image, dtype=np.float32)
+        if weight_small is not None:
+            small, d = weight_small
+            small = np.ascontiguousarray(small, dtype=np.float32)
+            hs, ws_ = small.shape
+            cy, ay = kl.linear_taps(h, hs, min(hs * int(d), h))
+            cx, ax = kl.linear_taps(w, ws_, min(ws_ * int(d), w))
+            hrows = kl.rows_h(small, cx, ax)
+            c = kl.weighted_mean_small(im32, hrows, cy, ay, 4)
+            sw = kl.demean_weight_small(im32, hrows, cy, ay, c, hu, hv, img)
+        else:
+            wt32 = np.ascontiguousarray(weight, dtype=np.float32)
+            c = kl.weighted_mean_sampled(im32, wt32, 4)
+            sw = kl.demean_weight(im32, wt32, c, hu, hv, img)
     else:
+        if weight is None:
+            from .locate import upsample_weight
+
+            weight = upsample_weight(weight_small[0], (h, w), weight_small[1])
         img = image * weight
     # fundamentals first (wide capture), then every harmonic (sharp peak); a tracking
     # start from the previous frame needs one step less
@@ -626,8 +659,9 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     if not (math.isfinite(kappa) and math.isfinite(phi)):
         return _fine_failed("lattice refinement diverged")
     sigma_dn = pixel_noise_dn(image)
-    hu, hv = _window(w).astype(np.float64), _window(h).astype(np.float64)
-    if weight is not None:
+    if sw is not None:
+        sw1, sw2 = float(sw[0]), float(sw[1])
+    elif weight is not None:
         # effective sums of the window times the mask (float32 BLAS passes)
         sw2 = float(hv.astype(np.float32) ** 2 @ ((weight * weight) @ (hu.astype(np.float32) ** 2)))
         sw1 = float(hv.astype(np.float32) @ (weight @ hu.astype(np.float32)))

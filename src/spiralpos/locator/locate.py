@@ -191,19 +191,17 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
                         max_points=500 if ppose is not None else 3000)
     t0 = lap("front end", t0)
     if start is not None:
-        weight = None
-        if edges.lit_weight is not None:
-            import cv2
-
-            weight = upsample_weight(edges.lit_weight, plane.shape, edges.decimation,
-                                     out=_work_buffer("weight", plane.shape))
+        # the decimated lit weight goes in as it is: the lattice stage upsamples it on
+        # the fly (as upsample_weight would) inside its one pass that builds W (I - c)
+        wsmall = None if edges.lit_weight is None else (edges.lit_weight, edges.decimation)
+        work = _work_buffer("weight", plane.shape)
         lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=start,
-                              weight=weight, iterations=2, tracking=ppose is not None)
+                              weight_small=wsmall, out=work, iterations=2, tracking=ppose is not None)
         if not lat.success and ppose is not None:
             st2 = coarse_lattice(plane, period_range_px=camera.period_range_px(pitch))
             if st2 is not None:
                 lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=st2,
-                                      weight=weight)
+                                      weight_small=wsmall, out=work)
         t0 = lap("lattice", t0)
 
     if lat is not None and lat.success:

@@ -1,0 +1,173 @@
+"""Compiled full-frame passes of the lattice stage (numba, cached on disk).
+
+:func:`spiralpos.locator.lattice.measure_lattice` needs, before its BLAS sums, the frame
+minus its lit-weighted mean times the lit weight, ``W (I - c)``, and the window sums
+``sum hv hu W`` and ``sum (hv hu W)^2``.  In NumPy that is five full-frame passes with two
+frame-sized temporaries (plus one more to upsample the decimated weight with OpenCV);
+here it is one pass that writes the single output array, with the weight interpolated on
+the fly from the decimated grid exactly as ``cv2.resize(..., INTER_LINEAR)`` does it
+(half-pixel centres, edge replication; the same float32 products and sums, so the weight
+agrees bit for bit on whole blocks, see the tests).  The window sums are accumulated in
+float64 (the NumPy reference used float32 BLAS: they agree to ~1e-7 relative).
+
+``cache=True``: compiled once per machine, as :mod:`spiralpos.locator.kernels`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["linear_taps", "rows_h", "weighted_mean_sampled", "weighted_mean_small", "demean_weight",
+           "demean_weight_small", "upsample_small"]
+
+
+def linear_taps(n_out: int, n_in: int, n_used: int | None = None):
+    """OpenCV's INTER_LINEAR taps for resizing ``n_in`` samples to ``n_used`` (<= ``n_out``).
+
+    Returns (index, alpha): output sample j is ``(1 - alpha[j]) s[index[j]] + alpha[j]
+    s[index[j] + 1]`` (float32 alpha; index + 1 is clamped to the last sample, where alpha
+    is 0).  Outputs beyond ``n_used`` repeat the last one (edge replication of a resize to
+    whole blocks).
+    """
+    if n_used is None:
+        n_used = n_out
+    scale = 1.0 / (n_used / n_in)  # as OpenCV: the inverse of the double ratio
+    j = np.arange(n_out)
+    j = np.minimum(j, n_used - 1)
+    f = ((j + 0.5) * scale - 0.5).astype(np.float32)
+    s = np.floor(f).astype(np.int64)
+    a = (f - s).astype(np.float32)
+    lo = s < 0
+    a[lo], s[lo] = 0.0, 0
+    hi = s >= n_in - 1
+    a[hi], s[hi] = 0.0, n_in - 1
+    return s, a
+
+
+@njit(cache=True)
+def weighted_mean_sampled(image, weight, step):
+    """``sum(I W) / sum(W)`` over every ``step``-th row and column (float64 sums)."""
+    h, w = image.shape
+    s_iw = 0.0
+    s_w = 0.0
+    for r in range(0, h, step):
+        for c in range(0, w, step):
+            wt = weight[r, c]
+            s_iw += image[r, c] * wt
+            s_w += wt
+    return s_iw / max(s_w, 1e-12)
+
+
+@njit(cache=True)
+def rows_h(small, cx, ax):
+    """Every row of ``small`` interpolated along the columns (OpenCV's first, horizontal step)."""
+    hs, ws = small.shape
+    w = cx.shape[0]
+    out = np.empty((hs, w), np.float32)
+    for y in range(hs):
+        for c in range(w):
+            x0 = cx[c]
+            x1 = min(x0 + 1, ws - 1)
+            a1 = ax[c]
+            out[y, c] = small[y, x0] * (np.float32(1.0) - a1) + small[y, x1] * a1
+    return out
+
+
+@njit(cache=True)
+def _row_v(hrows, sy, ay, row):
+    """One output row: the vertical step between two horizontally interpolated rows."""
+    sy1 = min(sy + 1, hrows.shape[0] - 1)
+    by0 = np.float32(1.0) - ay
+    r0 = hrows[sy]
+    r1 = hrows[sy1]
+    for c in range(row.shape[0]):
+        row[c] = r0[c] * by0 + r1[c] * ay
+
+
+@njit(cache=True, fastmath=True)
+def _demean_row(img_row, wt_row, cf, hu32, out_row):
+    """out = (I - c) W along one row; returns (sum hu W, sum (hu W)^2) (float32 lanes)."""
+    a1 = np.float32(0.0)
+    a2 = np.float32(0.0)
+    for col in range(img_row.shape[0]):
+        wt = wt_row[col]
+        out_row[col] = (img_row[col] - cf) * wt
+        x = hu32[col] * wt
+        a1 += x
+        a2 += x * x
+    return a1, a2
+
+
+@njit(cache=True)
+def weighted_mean_small(image, hrows, cy, ay, step):
+    """As :func:`weighted_mean_sampled` with the weight upsampled on the fly.
+
+    ``hrows``: the decimated weight's rows interpolated along the columns
+    (:func:`rows_h`); ``cy, ay``: the row taps of :func:`linear_taps`.
+    """
+    h, w = image.shape
+    hs = hrows.shape[0]
+    s_iw = 0.0
+    s_w = 0.0
+    for r in range(0, h, step):
+        sy = cy[r]
+        sy1 = min(sy + 1, hs - 1)
+        a_y = ay[r]
+        by0 = np.float32(1.0) - a_y
+        for c in range(0, w, step):
+            wt = hrows[sy, c] * by0 + hrows[sy1, c] * a_y
+            s_iw += image[r, c] * wt
+            s_w += wt
+    return s_iw / max(s_w, 1e-12)
+
+
+@njit(cache=True)
+def demean_weight(image, weight, c, hu, hv, out):
+    """``out = (image - c) * weight`` (float32, as NumPy); returns (sum hv hu W, sum (hv hu W)^2).
+
+    The row sums run in float32 lanes (vectorised), the sum over rows in float64: ~1e-7
+    relative, as the float32 BLAS products they replace.
+    """
+    h, w = image.shape
+    cf = np.float32(c)
+    hu32 = hu.astype(np.float32)
+    sw1 = 0.0
+    sw2 = 0.0
+    for r in range(h):
+        a1, a2 = _demean_row(image[r], weight[r], cf, hu32, out[r])
+        sw1 += hv[r] * a1
+        sw2 += hv[r] * hv[r] * a2
+    return sw1, sw2
+
+
+@njit(cache=True)
+def demean_weight_small(image, hrows, cy, ay, c, hu, hv, out):
+    """As :func:`demean_weight`, the weight upsampled on the fly from ``hrows``.
+
+    ``hrows``: the decimated weight's rows interpolated along the columns
+    (:func:`rows_h`); ``cy, ay``: the row taps of :func:`linear_taps`.
+    """
+    h, w = image.shape
+    cf = np.float32(c)
+    hu32 = hu.astype(np.float32)
+    row = np.empty(w, np.float32)
+    sw1 = 0.0
+    sw2 = 0.0
+    for r in range(h):
+        _row_v(hrows, cy[r], ay[r], row)
+        a1, a2 = _demean_row(image[r], row, cf, hu32, out[r])
+        sw1 += hv[r] * a1
+        sw2 += hv[r] * hv[r] * a2
+    return sw1, sw2
+
+
+@njit(cache=True)
+def upsample_small(small, cy, ay, cx, ax, out):
+    """The upsampled weight itself (the reference for the tests; the passes above inline it)."""
+    hrows = rows_h(small, cx, ax)
+    for r in range(out.shape[0]):
+        _row_v(hrows, cy[r], ay[r], out[r])
+    return out
