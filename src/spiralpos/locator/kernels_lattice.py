@@ -171,3 +171,70 @@ def upsample_small(small, cy, ay, cx, ax, out):
     for r in range(out.shape[0]):
         _row_v(hrows, cy[r], ay[r], out[r])
     return out
+
+
+@njit(cache=True)
+def sum_columns(ku, hw_u):
+    """The real (w, 6 n) float32 column block of the lattice sums, for n wave vectors.
+
+    Column 3 i + j is Re(hw e^{-i k_i u'} u'^j) (j = 0, 1, 2), column 3 n + 3 i + j its
+    imaginary part; u' = col + 0.5 - w / 2 (as :func:`spiralpos.locator.lattice._columns`).
+    """
+    w = hw_u.shape[0]
+    n = ku.shape[0]
+    out = np.empty((w, 6 * n), np.float32)
+    for c in range(w):
+        u = (c + 0.5) - w / 2.0
+        for i in range(n):
+            ph = -ku[i] * u
+            er = hw_u[c] * math.cos(ph)
+            ei = hw_u[c] * math.sin(ph)
+            out[c, 3 * i] = er
+            out[c, 3 * n + 3 * i] = ei
+            out[c, 3 * i + 1] = er * u
+            out[c, 3 * n + 3 * i + 1] = ei * u
+            out[c, 3 * i + 2] = (er * u) * u
+            out[c, 3 * n + 3 * i + 2] = (ei * u) * u
+    return out
+
+
+@njit(cache=True)
+def sum_rows(g, kv, hw_v):
+    """F, dF/dk and d2F/dk2 from the row sums ``g`` (h, 6 n) of :func:`sum_columns`.
+
+    Returns (F (n,), G (n, 2), H (n, 2, 2)) complex128, the sums of
+    :func:`spiralpos.locator.lattice._sums` (float64 accumulation over the rows).
+    """
+    h = g.shape[0]
+    n = kv.shape[0]
+    f = np.zeros(n, np.complex128)
+    s1 = np.zeros(n, np.complex128)   # ev @ g1
+    s2 = np.zeros(n, np.complex128)   # (ev v) @ g0
+    s3 = np.zeros(n, np.complex128)   # ev @ g2
+    s4 = np.zeros(n, np.complex128)   # (ev v) @ g1
+    s5 = np.zeros(n, np.complex128)   # (ev v v) @ g0
+    for r in range(h):
+        v = (r + 0.5) - h / 2.0
+        for i in range(n):
+            ph = -kv[i] * v
+            ev = complex(hw_v[r] * math.cos(ph), hw_v[r] * math.sin(ph))
+            g0 = complex(g[r, 3 * i], g[r, 3 * n + 3 * i])
+            g1 = complex(g[r, 3 * i + 1], g[r, 3 * n + 3 * i + 1])
+            g2 = complex(g[r, 3 * i + 2], g[r, 3 * n + 3 * i + 2])
+            evv = ev * v
+            f[i] += ev * g0
+            s1[i] += ev * g1
+            s2[i] += evv * g0
+            s3[i] += ev * g2
+            s4[i] += evv * g1
+            s5[i] += evv * v * g0
+    grad = np.empty((n, 2), np.complex128)
+    hess = np.empty((n, 2, 2), np.complex128)
+    for i in range(n):
+        grad[i, 0] = -1j * s1[i]
+        grad[i, 1] = -1j * s2[i]
+        hess[i, 0, 0] = -s3[i]
+        hess[i, 0, 1] = -s4[i]
+        hess[i, 1, 0] = -s4[i]
+        hess[i, 1, 1] = -s5[i]
+    return f, grad, hess

@@ -193,8 +193,8 @@ def _columns(n: int, kx: np.ndarray, hw: np.ndarray):
     return np.stack(cols, axis=1), u
 
 
-def _sums(image, k, hw_u, hw_v):
-    """F and its k-derivatives for each wave vector in k (rows)."""
+def _sums_numpy(image, k, hw_u, hw_v):
+    """F and its k-derivatives for each wave vector in k (rows): the NumPy reference."""
     h, w = image.shape
     cu, u = _columns(w, k[:, 0], hw_u)
     # one BLAS pass over the frame: real image times complex columns (split re / im)
@@ -215,6 +215,22 @@ def _sums(image, k, hw_u, hw_v):
         fvv = -((ev * v * v) @ g0)
         out.append((f, np.array([fu, fv]), np.array([[fuu, fuv], [fuv, fvv]])))
     return out
+
+
+def _sums(image, k, hw_u, hw_v):
+    """F and its k-derivatives for each wave vector in k (rows).
+
+    The same sums as :func:`_sums_numpy`: the column block and the sums over the rows are
+    compiled loops (:mod:`.kernels_lattice`), the pass over the frame is still one float32
+    BLAS product (it beats any scalar loop).  Returns [(F, dF (2,), d2F (2, 2))] per k.
+    """
+    from .kernels_lattice import sum_columns, sum_rows
+
+    k = np.asarray(k, dtype=np.float64)
+    cols = sum_columns(np.ascontiguousarray(k[:, 0]), np.ascontiguousarray(hw_u, dtype=np.float64))
+    g = image @ cols
+    f, grad, hess = sum_rows(g, np.ascontiguousarray(k[:, 1]), np.ascontiguousarray(hw_v, dtype=np.float64))
+    return [(f[i], grad[i], hess[i]) for i in range(k.shape[0])]
 
 
 def refine_peaks(image: np.ndarray, k0: np.ndarray, *, iterations: int = 4,
@@ -306,8 +322,8 @@ def _joint_k(kappa, phi):
     return kappa * ea, kappa * eb, ea, eb
 
 
-def _objective(res, used, kappa, phi):
-    """Gradient and Hessian in (kappa, phi) of P = sum over ``used`` of |F(m k)|^2."""
+def _objective_numpy(res, used, kappa, phi):
+    """Gradient and Hessian in (kappa, phi) of P = sum over ``used`` of |F(m k)|^2 (NumPy reference)."""
     _, _, ea, eb = _joint_k(kappa, phi)
     grad = np.zeros(2)
     hp = np.zeros((2, 2))
@@ -326,7 +342,7 @@ def _objective(res, used, kappa, phi):
     return grad, hp
 
 
-def _extrapolate(res, kappa0, phi0, kappa1, phi1):
+def _extrapolate_numpy(res, kappa0, phi0, kappa1, phi1):
     """The sums moved from (kappa0, phi0) to (kappa1, phi1) by their Taylor series.
 
     F(k + dk) = F + dF . dk + dk' d2F dk / 2 + O((dk u)^3): with dk u a few hundredths of a
@@ -409,7 +425,7 @@ def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMO
 MAX_HARMONIC_CHI2 = 12.0   # a harmonic's own peak vs the joint lattice (2 dof; p = 0.25 %)
 
 
-def harmonic_chi2(res, used, noise_f2: float) -> dict:
+def harmonic_chi2_numpy(res, used, noise_f2: float) -> dict:
     """How far each harmonic's own periodogram peak lies from the joint lattice.
 
     At the joint solution every harmonic (a, m) still has its own gradient g and Hessian H
@@ -431,6 +447,103 @@ def harmonic_chi2(res, used, noise_f2: float) -> dict:
             out[pm] = math.nan
             continue
         out[pm] = float(d @ (-hk) @ d) / max(noise_f2, 1e-300)
+    return out
+
+
+# The Newton loops below evaluate the objective, the Taylor moves and the per-harmonic
+# checks a dozen times per fix on six 2-vectors: NumPy's per-call overhead (tens of us per
+# tiny array op) was ~5 ms per tracking fix, more than the arithmetic.  These are the same
+# formulas in Python scalars (the *_numpy functions above are the references the tests
+# compare against, to ~1e-15 relative).
+
+def _gk_hk(f, g, hh):
+    """(gk, hk) of |F|^2 at one harmonic: 2 Re(F* dF), 2 Re(dF* dF' + F* d2F), as Python floats."""
+    f = complex(f)
+    g0, g1 = complex(g[0]), complex(g[1])
+    h00, h01, h11 = complex(hh[0, 0]), complex(hh[0, 1]), complex(hh[1, 1])
+    fc = f.conjugate()
+    gk0 = 2.0 * (fc * g0).real
+    gk1 = 2.0 * (fc * g1).real
+    k00 = 2.0 * (g0.conjugate() * g0 + fc * h00).real
+    k01 = 2.0 * (g0.conjugate() * g1 + fc * h01).real
+    k10 = 2.0 * (g1.conjugate() * g0 + fc * complex(hh[1, 0])).real
+    k11 = 2.0 * (g1.conjugate() * g1 + fc * h11).real
+    return gk0, gk1, k00, k01, k10, k11
+
+
+def _objective(res, used, kappa, phi):
+    """Gradient and Hessian in (kappa, phi) of P = sum over ``used`` of |F(m k)|^2."""
+    c, s = math.cos(phi), math.sin(phi)
+    g0 = g1 = 0.0
+    p00 = p01 = p10 = p11 = 0.0
+    for ax, m in used:
+        gk0, gk1, k00, k01, k10, k11 = _gk_hk(*res[(ax, m)])
+        # dk/dkappa = e1, dk/dphi = kappa e2 (times m)
+        if ax == 0:
+            e10, e11, e20, e21 = c, s, -s, c
+        else:
+            e10, e11, e20, e21 = -s, c, -c, -s
+        j00, j10 = m * e10, m * e11
+        j01, j11 = m * kappa * e20, m * kappa * e21
+        g0 += j00 * gk0 + j10 * gk1
+        g1 += j01 * gk0 + j11 * gk1
+        # jk' hk jk
+        a0 = k00 * j00 + k01 * j10
+        a1 = k10 * j00 + k11 * j10
+        b0 = k00 * j01 + k01 * j11
+        b1 = k10 * j01 + k11 * j11
+        p00 += j00 * a0 + j10 * a1
+        p01 += j00 * b0 + j10 * b1
+        p10 += j01 * a0 + j11 * a1
+        p11 += j01 * b0 + j11 * b1
+        # second derivatives of m k in (kappa, phi)
+        t = m * (gk0 * e20 + gk1 * e21)
+        p01 += t
+        p10 += t
+        p11 += m * (gk0 * (-kappa * e10) + gk1 * (-kappa * e11))
+    return np.array([g0, g1]), np.array([[p00, p01], [p10, p11]])
+
+
+def _extrapolate(res, kappa0, phi0, kappa1, phi1):
+    """The sums moved from (kappa0, phi0) to (kappa1, phi1) by their Taylor series.
+
+    As :func:`_extrapolate_numpy` (the reasoning is there), in Python scalars.
+    """
+    ka0, kb0, _, _ = _joint_k(kappa0, phi0)
+    ka1, kb1, _, _ = _joint_k(kappa1, phi1)
+    da = (float(ka1[0] - ka0[0]), float(ka1[1] - ka0[1]))
+    db = (float(kb1[0] - kb0[0]), float(kb1[1] - kb0[1]))
+    out = {}
+    for (ax, m), (f, g, hh) in res.items():
+        d0, d1 = da if ax == 0 else db
+        d0, d1 = m * d0, m * d1
+        g0, g1 = complex(g[0]), complex(g[1])
+        h00, h01, h10, h11 = complex(hh[0, 0]), complex(hh[0, 1]), complex(hh[1, 0]), complex(hh[1, 1])
+        hd0 = h00 * d0 + h01 * d1
+        hd1 = h10 * d0 + h11 * d1
+        f1 = complex(f) + (g0 * d0 + g1 * d1) + 0.5 * (d0 * hd0 + d1 * hd1)
+        out[(ax, m)] = (f1, np.array([g0 + hd0, g1 + hd1]), hh)
+    return out
+
+
+def harmonic_chi2(res, used, noise_f2: float) -> dict:
+    """How far each harmonic's own periodogram peak lies from the joint lattice.
+
+    As :func:`harmonic_chi2_numpy` (the definition is there), in Python scalars; a 2 x 2
+    symmetric Hessian is negative definite when its first element is negative and its
+    determinant positive.
+    """
+    out = {}
+    den = max(noise_f2, 1e-300)
+    for pm in used:
+        gk0, gk1, k00, k01, k10, k11 = _gk_hk(*res[pm])
+        det = k00 * k11 - k01 * k10
+        if not (k00 < 0.0 and k11 < 0.0 and det > 0.0):
+            out[pm] = math.nan
+            continue
+        d0 = -(k11 * gk0 - k01 * gk1) / det
+        d1 = -(-k10 * gk0 + k00 * gk1) / det
+        out[pm] = -(d0 * (k00 * d0 + k01 * d1) + d1 * (k10 * d0 + k11 * d1)) / den
     return out
 
 
