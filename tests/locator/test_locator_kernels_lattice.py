@@ -66,7 +66,8 @@ def test_demean_weight_pass_matches_numpy(rng, d):
     hrows = kl.rows_h(small, cx, ax)
     c = kl.weighted_mean_small(img, hrows, cy, ay, 4)
     out = np.empty_like(img)
-    sw1, sw2 = kl.demean_weight_small(img, hrows, cy, ay, c, hu, hv, out)
+    sw1, sw2, s_im = kl.demean_weight_small(img, hrows, cy, ay, c, hu, hv, out)
+    assert abs(s_im / float(img.astype(np.float64).sum()) - 1) < 1e-6
     assert abs(c / c_ref - 1) < 1e-6
     assert np.abs(out - out_ref).max() < 1e-4 * np.abs(out_ref).max()
     assert abs(sw1 / sw1_ref - 1) < 1e-5 and abs(sw2 / sw2_ref - 1) < 1e-5

@@ -16,9 +16,12 @@ float64 (the NumPy reference used float32 BLAS: they agree to ~1e-7 relative).
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 from numba import njit
+
+_TLS = threading.local()
 
 __all__ = ["linear_taps", "rows_h", "weighted_mean_sampled", "weighted_mean_small", "demean_weight",
            "demean_weight_small", "upsample_small"]
@@ -61,18 +64,33 @@ def weighted_mean_sampled(image, weight, step):
     return s_iw / max(s_w, 1e-12)
 
 
-@njit(cache=True)
 def rows_h(small, cx, ax):
-    """Every row of ``small`` interpolated along the columns (OpenCV's first, horizontal step)."""
+    """Every row of ``small`` interpolated along the columns (OpenCV's first, horizontal step).
+
+    Written into a per-thread buffer kept between frames (a fresh 1.3 MB array costs more
+    in first-touch page faults than the interpolation): valid until the next call.
+    """
     hs, ws = small.shape
-    w = cx.shape[0]
-    out = np.empty((hs, w), np.float32)
+    cx = np.asarray(cx, np.int64)
+    ax = np.asarray(ax, np.float32)
+    shape = (hs, cx.shape[0])
+    buf = getattr(_TLS, "rows", None)
+    if buf is None or buf.shape != shape:
+        buf = np.empty(shape, np.float32)
+        if buf.size <= 4_000_000:
+            _TLS.rows = buf
+    return _rows_h(small, cx, np.minimum(cx + 1, ws - 1), np.float32(1.0) - ax, ax, buf)
+
+
+@njit(cache=True)
+def _rows_h(small, x0, x1, a0, a1, out):
+    hs = small.shape[0]
+    w = x0.shape[0]
     for y in range(hs):
+        s = small[y]
+        o = out[y]
         for c in range(w):
-            x0 = cx[c]
-            x1 = min(x0 + 1, ws - 1)
-            a1 = ax[c]
-            out[y, c] = small[y, x0] * (np.float32(1.0) - a1) + small[y, x1] * a1
+            o[c] = s[x0[c]] * a0[c] + s[x1[c]] * a1[c]
     return out
 
 
@@ -89,16 +107,19 @@ def _row_v(hrows, sy, ay, row):
 
 @njit(cache=True, fastmath=True)
 def _demean_row(img_row, wt_row, cf, hu32, out_row):
-    """out = (I - c) W along one row; returns (sum hu W, sum (hu W)^2) (float32 lanes)."""
+    """out = (I - c) W along one row; returns (sum hu W, sum (hu W)^2, sum I) (float32 lanes)."""
     a1 = np.float32(0.0)
     a2 = np.float32(0.0)
+    a3 = np.float32(0.0)
     for col in range(img_row.shape[0]):
         wt = wt_row[col]
-        out_row[col] = (img_row[col] - cf) * wt
+        im = img_row[col]
+        out_row[col] = (im - cf) * wt
         x = hu32[col] * wt
         a1 += x
         a2 += x * x
-    return a1, a2
+        a3 += im
+    return a1, a2, a3
 
 
 @njit(cache=True)
@@ -126,7 +147,10 @@ def weighted_mean_small(image, hrows, cy, ay, step):
 
 @njit(cache=True)
 def demean_weight(image, weight, c, hu, hv, out):
-    """``out = (image - c) * weight`` (float32, as NumPy); returns (sum hv hu W, sum (hv hu W)^2).
+    """``out = (image - c) * weight`` (float32, as NumPy).
+
+    Returns (sum hv hu W, sum (hv hu W)^2, sum I): the window sums of the weight and the
+    frame's sum (for its mean level).
 
     The row sums run in float32 lanes (vectorised), the sum over rows in float64: ~1e-7
     relative, as the float32 BLAS products they replace.
@@ -136,11 +160,13 @@ def demean_weight(image, weight, c, hu, hv, out):
     hu32 = hu.astype(np.float32)
     sw1 = 0.0
     sw2 = 0.0
+    s_im = 0.0
     for r in range(h):
-        a1, a2 = _demean_row(image[r], weight[r], cf, hu32, out[r])
+        a1, a2, a3 = _demean_row(image[r], weight[r], cf, hu32, out[r])
         sw1 += hv[r] * a1
         sw2 += hv[r] * hv[r] * a2
-    return sw1, sw2
+        s_im += a3
+    return sw1, sw2, s_im
 
 
 @njit(cache=True)
@@ -156,18 +182,23 @@ def demean_weight_small(image, hrows, cy, ay, c, hu, hv, out):
     row = np.empty(w, np.float32)
     sw1 = 0.0
     sw2 = 0.0
+    s_im = 0.0
     for r in range(h):
         _row_v(hrows, cy[r], ay[r], row)
-        a1, a2 = _demean_row(image[r], row, cf, hu32, out[r])
+        a1, a2, a3 = _demean_row(image[r], row, cf, hu32, out[r])
         sw1 += hv[r] * a1
         sw2 += hv[r] * hv[r] * a2
-    return sw1, sw2
+        s_im += a3
+    return sw1, sw2, s_im
+
+
+def upsample_small(small, cy, ay, cx, ax, out):
+    """The upsampled weight itself (the reference for the tests; the passes above inline it)."""
+    return _upsample_rows(rows_h(small, cx, ax), cy, ay, out)
 
 
 @njit(cache=True)
-def upsample_small(small, cy, ay, cx, ax, out):
-    """The upsampled weight itself (the reference for the tests; the passes above inline it)."""
-    hrows = rows_h(small, cx, ax)
+def _upsample_rows(hrows, cy, ay, out):
     for r in range(out.shape[0]):
         _row_v(hrows, cy[r], ay[r], out[r])
     return out

@@ -28,6 +28,7 @@ pixel.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -44,6 +45,7 @@ def _hann(n: int) -> np.ndarray:
 WINDOW_TAPER = 0.25   # fraction of each side in the cosine tapers of the refinement window
 
 
+@functools.lru_cache(maxsize=8)
 def _window(n: int) -> np.ndarray:
     """The refinement window: flat, with cosine tapers over WINDOW_TAPER of the side (Tukey).
 
@@ -61,7 +63,9 @@ def _window(n: int) -> np.ndarray:
     lo, hi = x < a, x > 1.0 - a
     w[lo] = 0.5 - 0.5 * np.cos(math.pi * x[lo] / a)
     w[hi] = 0.5 - 0.5 * np.cos(math.pi * (1.0 - x[hi]) / a)
-    return w.astype(np.float32)
+    w = w.astype(np.float32)
+    w.setflags(write=False)  # cached: shared by every call
+    return w
 
 
 def _rms_half_width(n: int = 1024) -> float:
@@ -301,14 +305,19 @@ def pixel_noise_dn(image: np.ndarray, window_px: int = 128) -> float:
     r0, c0 = _brightest_window(image, n)
     tile = image[r0:r0 + n, c0:c0 + n].astype(np.float64)
     hw = _hann(n).astype(np.float64)
-    # |X| of the real tile from its half spectrum (|X(-k)| = |X(k)|), as in find_peaks_coarse
+    # |X| of the real tile from its half spectrum (|X(-k)| = |X(k)|): the corner of the full
+    # plane is the half plane's corner (0.4 < f_u <= 0.5) plus its mirror image, i.e. the
+    # same values again for 0.4 < f_u < 0.5 (the rows' corner set maps onto itself), so
+    # the median is taken over exactly the full corner's values without building the plane
     half = np.abs(np.fft.rfft2((tile - tile.mean()) * hw[:, None] * hw[None, :]))
-    ax = np.empty((n, n))
-    ax[:, :n // 2 + 1] = half
-    ax[:, n // 2 + 1:] = half[(-np.arange(n)) % n][:, n - np.arange(n // 2 + 1, n)]
     f = np.abs(np.fft.fftfreq(n))
-    corner = (f[:, None] > 0.4) & (f[None, :] > 0.4)
-    p_med = float(np.median(ax[corner] ** 2))
+    rows = half[f > 0.4]
+    fu = np.abs(np.fft.fftfreq(n)[:n // 2 + 1])
+    c_le = fu > 0.4
+    c_lt = c_le.copy()
+    c_lt[n // 2] = False
+    vals = np.concatenate([rows[:, c_le].ravel(), rows[:, c_lt].ravel()])
+    p_med = float(np.median(vals ** 2))
     sw2 = float((hw ** 2).sum()) ** 2
     return max(math.sqrt(p_med / math.log(2.0) / sw2), 0.29)  # >= 8-bit quantisation
 
@@ -367,9 +376,10 @@ def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMO
     direction's weak fundamental is carried by its strong third harmonic and by the other
     axis.  Harmonics weaker than ``min_rel`` of the strongest are left out (noise only).
 
-    ``extrapolate_rad`` > 0 (tracking from a good start): when the first Newton step moves
-    every used m k by less than that phase (radians) over the window's RMS half-width, the
-    sums are carried to the solution by their Taylor series instead of another pass.
+    ``extrapolate_rad`` > 0 (tracking from a good start): when a Newton step moves every
+    used m k by less than that phase (radians) over the window's RMS half-width, the sums
+    are carried to the solution by their Taylor series instead of another pass (at the
+    first step from a good start; else at the next one, after a pass at the nearer point).
 
     Returns (kappa, phi, sums, hessian, used) where sums[(axis, m)] = (F, dF, d2F) at the
     solution and used lists the (axis, m) pairs in the objective.
@@ -399,7 +409,12 @@ def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMO
         except np.linalg.LinAlgError:
             break
         concave = np.all(np.isfinite(step)) and not np.any(np.linalg.eigvalsh(hp) >= 0)
-        if concave and it == 0 and extrapolate_rad > 0:
+        # from the second pass on, a converged step still ends the loop as before (the
+        # sums are final); otherwise a small step is carried by Taylor, saving the last
+        # pass: the same (kappa, phi) as that pass would start from, and sums that differ
+        # by the cubic term only (the step is a few 1e-3 rad over the window by then)
+        tiny = abs(step[0]) < 1e-9 and abs(step[1]) < 1e-9 / kappa
+        if concave and extrapolate_rad > 0 and (it == 0 or not tiny):
             m_max = max(m for _, m in used)
             move = m_max * math.hypot(step[0], kappa * step[1]) * _HALF_WIDTH * max(h, w)
             if move < extrapolate_rad:
@@ -796,7 +811,8 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         am[ax, j] = 2.0 * abs(f) / max(sw1, 1e-12)
         if (ax, m) in phase_used:
             pv[ax, j] = noise_f2 / (2.0 * abs(f) ** 2 + 1e-300)
-    mean_level = float(np.mean(image)) + 1e-12
+    # (the compiled pass summed the frame on the way: float64, vs NumPy's float32 mean)
+    mean_level = (float(sw[2]) / (h * w) if sw is not None else float(np.mean(image))) + 1e-12
     contrast = float(np.mean(am[:, 0]) / mean_level)
     snr = float(np.max(np.abs([res[(ax, 1)][0] for ax in (0, 1)])) / math.sqrt(noise_f2 + 1e-300))
     try:
