@@ -145,3 +145,30 @@ def test_measure_lattice_with_the_decimated_weight_matches_the_full_weight(twin,
     # 1e-6 rad of phase is 0.012 nm at the fundamental's 78 um period
     assert np.abs(np.remainder(dec.phase_rad[ok] - full.phase_rad[ok] + math.pi, 2 * math.pi) - math.pi).max() < 1e-6
     assert np.allclose(dec.phase_var, full.phase_var, rtol=1e-5)
+
+
+def _pixel_noise_fft_reference(image, n=128):
+    """pixel_noise_dn as it was: the whole FFT plane, its corner |f_u|, |f_v| > 0.4."""
+    h, w = image.shape
+    best, r0, c0 = -1.0, (h - n) // 2, (w - n) // 2
+    for rr in np.linspace(0, h - n, 3).astype(int):
+        for cc in np.linspace(0, w - n, 3).astype(int):
+            m = float(image[rr:rr + n:4, cc:cc + n:4].mean())
+            if m > best * 1.02:
+                best, r0, c0 = m, int(rr), int(cc)
+    tile = image[r0:r0 + n, c0:c0 + n].astype(np.float64)
+    hw = L._hann(n).astype(np.float64)
+    ax = np.abs(np.fft.fft2((tile - tile.mean()) * hw[:, None] * hw[None, :]))
+    f = np.abs(np.fft.fftfreq(n))
+    p_med = float(np.median(ax[(f[:, None] > 0.4) & (f[None, :] > 0.4)] ** 2))
+    return max(math.sqrt(p_med / math.log(2.0) / float((hw ** 2).sum()) ** 2), 0.29)
+
+
+@pytest.mark.parametrize("sigma", [0.5, 2.0, 6.0])
+def test_pixel_noise_partial_dft_matches_the_fft(rng, sigma):
+    img, _, _ = _lattice_frame(rng)
+    img = img + rng.normal(0.0, sigma, img.shape).astype(np.float32)
+    img[:, :150] *= 0.3  # a dark part: the brightest-window choice matters
+    ref = _pixel_noise_fft_reference(img)
+    assert L.pixel_noise_dn(img) == pytest.approx(ref, rel=1e-12)
+    assert ref > 0.29  # not the quantisation floor: a real comparison

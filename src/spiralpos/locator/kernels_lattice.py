@@ -269,3 +269,15 @@ def sum_rows(g, kv, hw_v):
         hess[i, 1, 0] = -s4[i]
         hess[i, 1, 1] = -s5[i]
     return f, grad, hess
+
+
+@njit(cache=True)
+def sampled_block_mean(image, r0, c0, n, step):
+    """Mean of ``image[r0:r0 + n:step, c0:c0 + n:step]`` (float64 sum)."""
+    s = 0.0
+    cnt = 0
+    for r in range(r0, min(r0 + n, image.shape[0]), step):
+        for c in range(c0, min(c0 + n, image.shape[1]), step):
+            s += image[r, c]
+            cnt += 1
+    return s / max(cnt, 1)

@@ -280,11 +280,14 @@ def refine_peaks(image: np.ndarray, k0: np.ndarray, *, iterations: int = 4,
 
 
 def _brightest_window(image: np.ndarray, n: int) -> tuple[int, int]:
+    from .kernels_lattice import sampled_block_mean
+
     h, w = image.shape
     best, r0, c0 = -1.0, (h - n) // 2, (w - n) // 2
+    im = image if image.dtype == np.float32 and image.flags.c_contiguous else np.ascontiguousarray(image, np.float32)
     for rr in np.linspace(0, h - n, 3).astype(int):
         for cc in np.linspace(0, w - n, 3).astype(int):
-            m = float(image[rr:rr + n:4, cc:cc + n:4].mean())
+            m = sampled_block_mean(im, int(rr), int(cc), n, 4)  # float64 sum (NumPy's was float32)
             if m > best * 1.02:
                 best, r0, c0 = m, int(rr), int(cc)
     return r0, c0
@@ -304,22 +307,25 @@ def pixel_noise_dn(image: np.ndarray, window_px: int = 128) -> float:
     n -= n % 2
     r0, c0 = _brightest_window(image, n)
     tile = image[r0:r0 + n, c0:c0 + n].astype(np.float64)
-    hw = _hann(n).astype(np.float64)
-    # |X| of the real tile from its half spectrum (|X(-k)| = |X(k)|): the corner of the full
-    # plane is the half plane's corner (0.4 < f_u <= 0.5) plus its mirror image, i.e. the
-    # same values again for 0.4 < f_u < 0.5 (the rows' corner set maps onto itself), so
-    # the median is taken over exactly the full corner's values without building the plane
-    half = np.abs(np.fft.rfft2((tile - tile.mean()) * hw[:, None] * hw[None, :]))
-    f = np.abs(np.fft.fftfreq(n))
-    rows = half[f > 0.4]
-    fu = np.abs(np.fft.fftfreq(n)[:n // 2 + 1])
-    c_le = fu > 0.4
-    c_lt = c_le.copy()
-    c_lt[n // 2] = False
-    vals = np.concatenate([rows[:, c_le].ravel(), rows[:, c_lt].ravel()])
-    p_med = float(np.median(vals ** 2))
-    sw2 = float((hw ** 2).sum()) ** 2
+    e_r, e_c, hw, sw2 = _corner_dft(n)
+    # the corner bins only, as two small matrix products (a partial DFT: ~1/20 of the
+    # plane's bins; the same values as the FFT's to rounding)
+    x = (tile - tile.mean()) * hw[:, None] * hw[None, :]
+    p_med = float(np.median(np.abs(e_r @ ((x @ e_c[0]) + 1j * (x @ e_c[1]))) ** 2))
     return max(math.sqrt(p_med / math.log(2.0) / sw2), 0.29)  # >= 8-bit quantisation
+
+
+@functools.lru_cache(maxsize=4)
+def _corner_dft(n: int):
+    """DFT rows / columns of the bins with |f| > 0.4 cycles/px, the Hann window, (sum w^2)^2."""
+    f = np.fft.fftfreq(n)
+    idx = np.flatnonzero(np.abs(f) > 0.4)
+    t = np.arange(n)
+    e = np.exp(-2j * math.pi * np.outer(idx, t) / n)   # (bins, n)
+    hw = _hann(n).astype(np.float64)
+    # the columns' DFT as real and imaginary parts: two real products of the real tile
+    e_c = (np.ascontiguousarray(e.T.real), np.ascontiguousarray(e.T.imag))
+    return e, e_c, hw, float((hw ** 2).sum()) ** 2
 
 
 HARMONICS = (1, 2, 3)
