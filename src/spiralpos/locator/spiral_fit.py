@@ -222,8 +222,14 @@ def _robust_cost(e_mm, tau_mm):
 
 
 def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_theta=False,
-           iterations: int = 8, tau_um: float | None = None):
-    """Robust Gauss-Newton of (x, y[, theta], w).  Returns a SpiralFit."""
+           iterations: int = 8, tau_um: float | None = None, stats: bool = True):
+    """Robust Gauss-Newton of (x, y[, theta], w).  Returns a SpiralFit.
+
+    ``stats=False``: the fitted (x, y, theta, w) only; the residual statistics (RMS,
+    inliers, covariance, arms seen) are left NaN / 0.  For the starts of the robust
+    initialisation, which are compared by :func:`_final_cost` alone: their statistics
+    (a third of the spiral fit's time) were computed and thrown away.
+    """
     h, w = shape_hw
     du = np.ascontiguousarray(uv_px[:, 0] - w / 2.0)
     dv = np.ascontiguousarray(uv_px[:, 1] - h / 2.0)
@@ -241,6 +247,9 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
         return _failed("spiral fit singular", theta, scale, len(du))
     if code == 2:
         return _failed("spiral fit diverged", theta, scale, len(du))
+    if not stats:
+        return SpiralFit(True, "", float(p[0]), float(p[1]), float(p[2]), float(scale), np.full((2, 2), np.nan),
+                         float(p[3]), math.nan, 0, int(len(du)), 0, math.inf, ())
     free = pose_free + [3]
     # final statistics at the solution
     e, gx, gy, kind, ox, oy = kernels.pose_residuals(du, dv, p[0], p[1], math.cos(p[2]), math.sin(p[2]),
@@ -488,7 +497,9 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
     sub = np.linspace(0, edges.n - 1, n_sub).astype(int)
     scored = []
     for x0, y0, th in starts:
-        f = refine(pattern, uv[sub], shape_hw, x0, y0, th, scale, width, fit_theta=fit_theta, iterations=6)
+        # tracking returns this fit itself: its statistics are needed only then
+        f = refine(pattern, uv[sub], shape_hw, x0, y0, th, scale, width, fit_theta=fit_theta, iterations=6,
+                   stats=prior_xy is not None)
         if f.success and math.isfinite(f.x_mm) and math.isfinite(f.y_mm):
             cst = _final_cost(pattern, uv[sub], shape_hw, f)
             if math.isfinite(cst):
