@@ -20,7 +20,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["fft_ring", "model_params", "residuals", "grid_costs", "grid_best", "coherence", "pose_residuals",
+__all__ = ["fft_ring", "model_params", "residuals", "grid_costs", "grid_best", "grid_best_below", "coherence", "pose_residuals",
            "gn_system", "gauss_newton", "crossings"]
 
 
@@ -289,9 +289,23 @@ def grid_best(cand, dlt, tau, first, cx, cy, phase, a_mm, b, edges, arms, marker
     one on a tie (as np.argmin).  Candidate ``first`` is scored first, and a candidate's
     sum stops as soon as it exceeds the best so far (the terms are >= 0, so it can not
     win): the same answer as the full grid, with a fraction of the evaluations."""
+    return grid_best_below(cand, dlt, tau, first, np.inf, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm,
+                           half, wmm, hmm)
+
+
+@njit(cache=True)
+def grid_best_below(cand, dlt, tau, first, bound, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half,
+                    wmm, hmm):
+    """:func:`grid_best` among the candidates whose cost is below ``bound`` (a cost sum):
+    the same (index, cost) when the grid's least cost is below it, else (-1, bound).
+
+    A bound from another grid (a better branch) stops every candidate of a hopeless grid
+    after a few points, where the unbounded search scores its first candidate in full
+    and every other one until it exceeds that (bad) cost.
+    """
     nc = cand.shape[0]
     npt = dlt.shape[0]
-    best = np.inf
+    best = bound
     jbest = -1
     for jj in range(nc):
         j = first if jj == 0 else (jj - 1 if jj <= first else jj)

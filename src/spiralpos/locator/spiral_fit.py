@@ -395,10 +395,13 @@ def find_centre_px(pattern, edges, scale, *, n_probe: int = 100):
 
 
 def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe: int = 90,
-                  fine: bool = False, wide: bool = False):
+                  fine: bool = False, wide: bool = False, bound: float = math.inf):
     """Grid search around a start: the ray direction (to the spiral centre) is known to a
     few mrad, i.e. a few tenths of a mm across the ray at tens of mm, too far for
-    Gauss-Newton to pull in; along the ray the coherence search is good to ~0.05 mm."""
+    Gauss-Newton to pull in; along the ray the coherence search is good to ~0.05 mm.
+
+    Returns (x, y, cost per point); ``(x0, y0, inf)`` when no candidate costs less than
+    ``bound`` (per point)."""
     des = pattern.design
     idx = np.linspace(0, len(uv) - 1, min(n_probe, len(uv))).astype(int)
     dlt = _screen_offsets(uv[idx], shape_hw, theta, scale)
@@ -421,8 +424,10 @@ def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe
     # one compiled loop that starts at the grid's centre (the start itself) and drops a
     # candidate once its partial cost exceeds the best
     first = (len(ar) // 2) * len(at) + len(at) // 2
-    j, cost = kernels.grid_best(np.ascontiguousarray(cand), np.ascontiguousarray(dlt), 0.25 * width_mm, first,
-                                *kernels.model_params(pattern, width_mm))
+    j, cost = kernels.grid_best_below(np.ascontiguousarray(cand), np.ascontiguousarray(dlt), 0.25 * width_mm, first,
+                                      float(bound) * len(idx), *kernels.model_params(pattern, width_mm))
+    if j < 0:
+        return float(x0), float(y0), math.inf
     return float(cand[j, 0]), float(cand[j, 1]), float(cost) / len(idx)
 
 
@@ -431,6 +436,15 @@ def _arm_lcm(des) -> int:
     for z in des.zones:
         n = n * z.arms // math.gcd(n, z.arms)
     return n
+
+
+# The bound on a branch's grid in the robust initialisation: (factor, floor) on the per-point
+# cost, max(factor x the best branch so far, floor).  A branch above it would need its
+# cost to fall by more than half in the fine polish (the same grid step over a smaller
+# range, on twice the points) to pass the filter max(3 x best, 0.05) that follows; on
+# 1000 cached poses the starts that reach Gauss-Newton were the same as without it.
+# None: no bound.
+BRANCH_BOUND = (6.0, 0.3)
 
 
 def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prior_xy=None,
@@ -475,16 +489,25 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
         else:
             cand_th = sorted(thetas, key=lambda t: abs(((t - th_n + period / 2) % period) - period / 2))
         dc = cen - np.array([w / 2.0, h / 2.0])
+        c_run = math.inf
         for th in cand_th:
             c, s = math.cos(th), math.sin(th)
             x0 = des.centre_mm[0] - scale * (c * dc[0] - s * dc[1])
             y0 = des.centre_mm[1] - scale * (s * dc[0] + c * dc[1])
-            x0, y0, pc = _polish_start(pattern, uv, shape_hw, x0, y0, th, scale, width, n_probe=80, wide=wide)
+            # branches in order of their closeness to the coherence's theta (the best one
+            # first, nearly always): a branch far worse than the best so far is dropped
+            # by the cost filter below, so its grid need not finish (BRANCH_BOUND)
+            bnd = max(BRANCH_BOUND[0] * c_run, BRANCH_BOUND[1]) if BRANCH_BOUND else math.inf
+            x0, y0, pc = _polish_start(pattern, uv, shape_hw, x0, y0, th, scale, width, n_probe=80, wide=wide,
+                                       bound=bnd)
+            c_run = min(c_run, pc)
             starts.append((x0, y0, th, pc))
         # the two best branches again with more points (the cost decides among them)
         starts.sort(key=lambda t: t[3])
         for i in range(min(2, len(starts))):
-            x0, y0, th, _ = starts[i]
+            x0, y0, th, pc = starts[i]
+            if not math.isfinite(pc):
+                continue  # above the branch bound: dropped below whatever the fine cost
             x0, y0, pc = _polish_start(pattern, uv, shape_hw, x0, y0, th, scale, width, n_probe=160, fine=True)
             starts[i] = (x0, y0, th, pc)
         # every branch whose grid cost is not hopeless goes on to Gauss-Newton: the 15-arm
