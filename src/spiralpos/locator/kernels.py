@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["fft_ring", "model_params", "residuals", "grid_costs", "grid_best", "grid_best_below", "coherence", "pose_residuals",
-           "gn_system", "gauss_newton", "crossings"]
+           "gn_system", "gauss_newton", "crossings", "ray_irls"]
 
 
 @functools.lru_cache(maxsize=16)
@@ -494,3 +494,69 @@ def crossings(lp, thr, ok, use_ok, wide_zone, d):
                 wid[k] = wide_zone[ri, ci] != 0
                 k += 1
     return uv[:k], nrm[:k], stg[:k], wid[:k]
+
+
+@njit(cache=True)
+def ray_irls(uv, normal, weight, c, s, iterations):
+    """The reweighted least-squares loop of :func:`spiralpos.locator.spiral_fit.ray_centre_px`.
+
+    The rays' directions are the normals turned by (c, s) = (cos, sin) of atan(b) + pi/2,
+    m_i; rhs_i = m_i . uv_i.  ``iterations`` times: solve (M' W M + 1e-9 tr I) x = M' W rhs,
+    then the Cauchy weights ``weight / (1 + (res / 2 s)^2)``, s = 1.4826 median |res| + 1e-6,
+    res = M x - rhs.  uv, normal (n, 2), weight (n,) float64.
+
+    Returns (x (2,), a (2, 2) = M' W M at the final weights, sum w res^2, sum w, ok): ok
+    False when a normal matrix is exactly singular (np.linalg.solve's LinAlgError).  The
+    2 x 2 solve is Cramer's rule (LAPACK's pivoted LU differs in the last bits).
+    """
+    n = uv.shape[0]
+    m = np.empty((n, 2))
+    rhs = np.empty(n)
+    for i in range(n):
+        m[i, 0] = c * normal[i, 0] - s * normal[i, 1]
+        m[i, 1] = s * normal[i, 0] + c * normal[i, 1]
+        rhs[i] = m[i, 0] * uv[i, 0] + m[i, 1] * uv[i, 1]
+    w = weight.copy()
+    cen = np.zeros(2)
+    res = np.empty(n)
+    a = np.zeros((2, 2))
+    for _ in range(iterations):
+        a00 = 0.0
+        a01 = 0.0
+        a11 = 0.0
+        b0 = 0.0
+        b1 = 0.0
+        for i in range(n):
+            m0 = m[i, 0] * w[i]
+            m1 = m[i, 1] * w[i]
+            a00 += m0 * m[i, 0]
+            a01 += m0 * m[i, 1]
+            a11 += m1 * m[i, 1]
+            b0 += m0 * rhs[i]
+            b1 += m1 * rhs[i]
+        reg = 1e-9 * (a00 + a11)
+        a00 += reg
+        a11 += reg
+        det = a00 * a11 - a01 * a01
+        if det == 0.0:
+            return cen, a, 0.0, 0.0, False
+        cen[0] = (a11 * b0 - a01 * b1) / det
+        cen[1] = (a00 * b1 - a01 * b0) / det
+        for i in range(n):
+            res[i] = abs(m[i, 0] * cen[0] + m[i, 1] * cen[1] - rhs[i])
+        sc = 1.4826 * np.median(res) + 1e-6
+        for i in range(n):
+            q = res[i] / (2.0 * sc)
+            w[i] = weight[i] / (1.0 + q * q)
+    # the final statistics: M' W M and the weighted residual sums at the final weights
+    swr = 0.0
+    sw = 0.0
+    for i in range(n):
+        r = m[i, 0] * cen[0] + m[i, 1] * cen[1] - rhs[i]
+        swr += w[i] * r * r
+        sw += w[i]
+        a[0, 0] += w[i] * m[i, 0] * m[i, 0]
+        a[0, 1] += w[i] * m[i, 0] * m[i, 1]
+        a[1, 1] += w[i] * m[i, 1] * m[i, 1]
+    a[1, 0] = a[0, 1]
+    return cen, a, swr, sw, True
