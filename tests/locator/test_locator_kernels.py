@@ -89,3 +89,73 @@ def test_coherence_kernel_matches_numpy_float64(default_pattern):
     z = (np.sum(ww * np.cos(arg), axis=1) + 1j * np.sum(ww * np.sin(arg), axis=1)) / np.maximum(ww.sum(axis=1), 1e-12)
     np.testing.assert_allclose(zr + 1j * zi, z, rtol=0, atol=1e-11)
     np.testing.assert_allclose(mag, np.abs(z), rtol=0, atol=1e-11)
+
+
+def test_grid_best_below_is_grid_best_under_the_bound(default_pattern):
+    rng = np.random.default_rng(21)
+    width = default_pattern.design.line_width_px * default_pattern.screen.pitch_mm
+    cx, cy = default_pattern.design.centre_mm
+    prm = kernels.model_params(default_pattern, width)
+    for _ in range(10):
+        cand = np.array([cx - 9.0, cy + 7.0]) + rng.normal(0.0, 0.3, (60, 2))
+        dlt = rng.normal(0.0, 2.0, (80, 2))
+        first = int(rng.integers(0, 60))
+        full = kernels.grid_costs(cand, dlt, 0.25 * width, *prm)
+        j0, c0 = kernels.grid_best(cand, dlt, 0.25 * width, first, *prm)
+        # a bound above the least cost: the same answer
+        j, c = kernels.grid_best_below(cand, dlt, 0.25 * width, first, float(full.min()) * 1.5 + 1e-9, *prm)
+        assert (j, c) == (j0, c0) == (int(np.argmin(full)), full[j0])
+        # a bound at or below it: nothing found
+        j, c = kernels.grid_best_below(cand, dlt, 0.25 * width, first, float(full.min()), *prm)
+        assert j == -1 and c == float(full.min())
+
+
+def _ray_centre_numpy(uv, normal, weight, b, iterations=4):
+    # the NumPy steps kernels.ray_irls replaced (reference)
+    import math
+
+    ang = math.atan(b) + math.pi / 2.0
+    c, s = math.cos(ang), math.sin(ang)
+    m = np.stack([c * normal[:, 0] - s * normal[:, 1], s * normal[:, 0] + c * normal[:, 1]], axis=1)
+    rhs = np.einsum("ij,ij->i", m, uv)
+    w = weight.astype(float).copy()
+    for _ in range(iterations):
+        a = (m * w[:, None]).T @ m
+        cen = np.linalg.solve(a + 1e-9 * np.trace(a) * np.eye(2), (m * w[:, None]).T @ rhs)
+        res = m @ cen - rhs
+        w = weight / (1.0 + (res / (2.0 * (1.4826 * np.median(np.abs(res)) + 1e-6))) ** 2)
+    res = m @ cen - rhs
+    var = float(np.sum(w * res ** 2) / max(np.sum(w), 1e-12))
+    cov = np.linalg.pinv((m * w[:, None]).T @ m) * var * max(np.sum(w), 1.0) / max(len(w) / 8.0, 1.0)
+    return cen, cov
+
+
+def test_ray_centre_matches_numpy_reference():
+    from spiralpos.locator.spiral_fit import ray_centre_px
+
+    rng = np.random.default_rng(22)
+    b = 0.2
+    for trial in range(6):
+        n = int(rng.integers(30, 4000))
+        uv = rng.uniform(0.0, 1280.0, (n, 2))
+        # normals whose rays (m . u = m . centre, m the normal turned by atan b + 90 deg)
+        # pass through one point, a tenth of them random (outliers)
+        centre = rng.uniform(-3000.0, 4000.0, 2)
+        d = centre - uv
+        d /= np.hypot(d[:, 0], d[:, 1])[:, None]
+        ang = -np.arctan(b)
+        nr = np.stack([np.cos(ang) * d[:, 0] - np.sin(ang) * d[:, 1], np.sin(ang) * d[:, 0] + np.cos(ang) * d[:, 1]], 1)
+        nr += rng.normal(0.0, 0.01, nr.shape)
+        nr[: n // 10] = rng.normal(size=(n // 10, 2))
+        nr /= np.hypot(nr[:, 0], nr[:, 1])[:, None]
+        wt = rng.uniform(1.0, 10.0, n).astype(np.float32)
+        cen, cov = ray_centre_px(uv, nr, wt, b)
+        cen0, cov0 = _ray_centre_numpy(uv, nr, wt, b)
+        np.testing.assert_allclose(cen, cen0, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(cov, cov0, rtol=1e-9, atol=1e-12 * np.abs(cov0).max())
+        # and the rays meet where they were made to (the inliers decide), to a small angle
+        # seen from the points (far away the distance along the ray is poorly determined)
+        ray = centre - uv.mean(axis=0)
+        dist = float(np.hypot(*ray))
+        tangential = float(ray[0] * (cen - centre)[1] - ray[1] * (cen - centre)[0]) / dist
+        assert abs(tangential) < 0.01 * dist

@@ -68,3 +68,45 @@ def test_residuals_vanish_on_edges(default_pattern):
     assert np.all(kind == 0)
     assert np.max(np.abs(e_mm)) < 2e-4  # first-order distance: error ~ d^2 / r
     assert np.allclose(np.hypot(grad[:, 0], grad[:, 1]), 1.0)
+
+
+@pytest.mark.parametrize("x, y, theta", [(30.1, 20.2, 0.3), (70.0, 40.0, -2.5), (44.3, 25.1, 0.9)])
+def test_branch_bound_changes_nothing(default_pattern, rng, monkeypatch, x, y, theta):
+    """The bound on hopeless branches' grids (spiral_fit.BRANCH_BOUND) only saves time:
+    the same fit as the full grids, with the lattice's 4 branches and the spiral-only 15."""
+    import spiralpos.locator.spiral_fit as sf
+
+    pose = Pose(x, y, theta, 0.0052)
+    shape = (1024, 1280)
+    e = _edge_points(default_pattern, pose, shape, rng)
+    cases = [dict(thetas=[theta + m * math.pi / 2 for m in range(4)], scale=0.0052),
+             dict(thetas=[theta + m * math.pi / 2 for m in range(4)], scale=0.0052, wide=True),
+             dict(thetas=None, scale=0.0052 * 1.001, fit_theta=True)]
+    for kw in cases:
+        fits = []
+        for bound in (sf.BRANCH_BOUND, None):
+            monkeypatch.setattr(sf, "BRANCH_BOUND", bound)
+            fits.append(fit_spiral(default_pattern, e, shape, **kw))
+        a, b = fits
+        assert a.success and b.success
+        assert (a.x_mm, a.y_mm, a.theta_rad, a.ambiguity, a.rms_um, a.inliers, a.arms_seen) == \
+               (b.x_mm, b.y_mm, b.theta_rad, b.ambiguity, b.rms_um, b.inliers, b.arms_seen)
+        if kw["thetas"] is not None:  # (the spiral-only fit of bare geometry is ambiguous: its own check)
+            assert abs(a.x_mm - x) < 5e-3 and abs(a.y_mm - y) < 5e-3
+
+
+def test_refine_without_statistics_is_the_same_fit(default_pattern, rng):
+    from spiralpos.locator.spiral_fit import refine
+
+    pose = Pose(52.0, 31.0, -1.1, 0.0052)
+    shape = (1024, 1280)
+    e = _edge_points(default_pattern, pose, shape, rng)
+    width = default_pattern.design.line_width_px * default_pattern.screen.pitch_mm
+    kw = dict(fit_theta=False, iterations=6)
+    full = refine(default_pattern, e.uv_px, shape, 52.01, 30.995, -1.1, 0.0052, width, **kw)
+    bare = refine(default_pattern, e.uv_px, shape, 52.01, 30.995, -1.1, 0.0052, width, stats=False, **kw)
+    assert full.success and bare.success
+    assert (bare.x_mm, bare.y_mm, bare.theta_rad, bare.line_width_mm) == \
+           (full.x_mm, full.y_mm, full.theta_rad, full.line_width_mm)
+    assert abs(full.x_mm - 52.0) < 1e-3 and full.arms_seen >= 2
+    assert math.isnan(bare.rms_um) and bare.arms_seen == 0
