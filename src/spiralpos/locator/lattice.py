@@ -146,8 +146,15 @@ def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float]
             py, px = -py, -px
         jy = int(round(py * n)) % n
         jx = int(round(px * n)) % n
-        nb = spec[np.ix_([(jy - 1) % n, jy, (jy + 1) % n], [(jx - 1) % n, jx, (jx + 1) % n])]
-        dy, dx = np.unravel_index(int(np.argmax(nb)), nb.shape)
+        # the highest of the 3 x 3 bins around it (the first on a tie, as np.argmax), in
+        # Python scalars (np.ix_ and argmax cost more than the 9 look-ups)
+        best_nb, dy, dx = -math.inf, 0, 0
+        for ddy in range(3):
+            row = spec[(jy + ddy - 1) % n]
+            for ddx in range(3):
+                a_nb = float(row[(jx + ddx - 1) % n])
+                if a_nb > best_nb or (best_nb == -math.inf and ddy == 0 and ddx == 0):
+                    best_nb, dy, dx = a_nb, ddy, ddx
         jy, jx = (jy + dy - 1) % n, (jx + dx - 1) % n
         a1, a2 = spec[iy, ix], spec[jy, jx]
         if min(a1, a2) < 0.15 * max(a1, a2):  # RGB stripes: the stripe-axis fundamental is weak
@@ -252,18 +259,29 @@ def refine_peaks(image: np.ndarray, k0: np.ndarray, *, iterations: int = 4,
         res = _sums(image, k, hw_u, hw_v)
         steps = []
         for i, (f, g, hess) in enumerate(res):
-            grad = 2.0 * np.real(np.conj(f) * g)
-            hp = 2.0 * np.real(np.outer(np.conj(g), g) + np.conj(f) * hess)
-            try:
-                step = -np.linalg.solve(hp, grad)
-            except np.linalg.LinAlgError:
+            # the 2 x 2 Newton step in Python scalars (np.linalg.solve and eigvalsh cost
+            # ~0.1 ms a call here, more than the arithmetic); the same tests as before
+            fc = complex(f).conjugate()
+            g0, g1 = complex(g[0]), complex(g[1])
+            gr0, gr1 = 2.0 * (fc * g0).real, 2.0 * (fc * g1).real
+            h00 = 2.0 * ((g0.conjugate() * g0).real + (fc * complex(hess[0, 0])).real)
+            h01 = 2.0 * ((g0.conjugate() * g1).real + (fc * complex(hess[0, 1])).real)
+            h10 = 2.0 * ((g1.conjugate() * g0).real + (fc * complex(hess[1, 0])).real)
+            h11 = 2.0 * ((g1.conjugate() * g1).real + (fc * complex(hess[1, 1])).real)
+            det = h00 * h11 - h01 * h10
+            if det != 0.0:
+                step = np.array([-(h11 * gr0 - h01 * gr1) / det, -(h00 * gr1 - h10 * gr0) / det])
+            else:
                 step = np.zeros(2)
-            if not np.all(np.isfinite(step)) or np.any(np.linalg.eigvalsh(hp) >= 0):
+            # a maximum: the (symmetrised) Hessian negative definite, i.e. both eigenvalues < 0
+            hs = 0.5 * (h01 + h10)
+            neg_def = h00 < 0.0 and h11 < 0.0 and h00 * h11 - hs * hs > 0.0
+            if not (math.isfinite(step[0]) and math.isfinite(step[1])) or not neg_def:
                 # not at a maximum yet: a short step uphill, bounded by a quarter bin
-                gn = np.linalg.norm(grad)
-                step = np.zeros(2) if gn == 0 else grad / gn * (0.25 * 2 * math.pi / max(h, w))
+                gn = math.hypot(gr0, gr1)
+                step = np.zeros(2) if gn == 0 else np.array([gr0, gr1]) / gn * (0.25 * 2 * math.pi / max(h, w))
             lim = 1.0 * 2 * math.pi / max(h, w)
-            sn = np.linalg.norm(step)
+            sn = math.hypot(step[0], step[1])
             if sn > lim:
                 step *= lim / sn
             steps.append(step)
@@ -685,7 +703,8 @@ def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float]
     if min(hh, ww) > n:
         rs = int(np.clip(r0 + n // 2 - hh // 2, 0, h - hh))
         cs = int(np.clip(c0 + n // 2 - ww // 2, 0, w - ww))
-        k, res, _ = refine_peaks(np.ascontiguousarray(image[rs:rs + hh, cs:cs + ww]), k, iterations=3)
+        # a view (the BLAS product takes its row stride): no copy of a quarter of the frame
+        k, res, _ = refine_peaks(image[rs:rs + hh, cs:cs + ww], k, iterations=3)
     else:
         k, res, _ = refine_peaks(image, k, iterations=3)
     a1, a2 = abs(res[0][0]), abs(res[1][0])
