@@ -75,6 +75,8 @@ class CameraInfo:
                                                                            (math.nan, math.nan))
     lattice_scatter_mm: tuple[tuple[float, float, float], tuple[float, float, float]] = (
         (math.nan, math.nan, math.nan), (math.nan, math.nan, math.nan))
+    harmonic_offset_sigma_mm: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+        (math.nan, math.nan, math.nan), (math.nan, math.nan, math.nan))
     min_period_px: float = 4.0
     max_period_px: float = 40.0
     name: str = ""
@@ -111,6 +113,15 @@ class CameraInfo:
         if len(sc) != 2 or any(len(r) != 3 for r in sc):
             raise ConfigError("camera.lattice_scatter_mm", self.lattice_scatter_mm, "((x1, x2, x3), (y1, y2, y3))")
         object.__setattr__(self, "lattice_scatter_mm", sc)
+        try:
+            hs = tuple(tuple(math.nan if v is None else float(v) for v in row) for row in self.harmonic_offset_sigma_mm)
+        except TypeError:
+            raise ConfigError("camera.harmonic_offset_sigma_mm", self.harmonic_offset_sigma_mm,
+                              "((x1, x2, x3), (y1, y2, y3)) numbers or null") from None
+        if len(hs) != 2 or any(len(r) != 3 for r in hs) or any(v < 0 for r in hs for v in r if math.isfinite(v)):
+            raise ConfigError("camera.harmonic_offset_sigma_mm", self.harmonic_offset_sigma_mm,
+                              "((x1, x2, x3), (y1, y2, y3)) numbers >= 0 or null")
+        object.__setattr__(self, "harmonic_offset_sigma_mm", hs)
         if not (0 < self.min_period_px < self.max_period_px):
             raise ConfigError("camera.min_period_px", self.min_period_px, f"> 0 and < max_period_px")
 
@@ -118,6 +129,11 @@ class CameraInfo:
         """Uncertainty of the lattice offset per axis (the uncalibrated default if NaN)."""
         return tuple(UNCALIBRATED_SIGMA_PITCH * pitch_mm if math.isnan(v) else v
                      for v in self.lattice_offset_sigma_mm)
+
+    def harmonic_offset_sigmas_mm(self):
+        """Per axis the standard errors of the offsets of harmonics 1, 2, 3, mm; None for an
+        axis whose fundamental's is not calibrated (then ``offset_sigma_mm`` applies)."""
+        return tuple(r if math.isfinite(r[0]) else None for r in self.harmonic_offset_sigma_mm)
 
     def offsets_mm(self):
         """Per axis the offsets of harmonics 1, 2, 3: ((x1, x2, x3), (y1, y2, y3))."""
@@ -136,6 +152,8 @@ class CameraInfo:
         d["lattice_offset_sigma_mm"] = [None if math.isnan(v) else v for v in self.lattice_offset_sigma_mm]
         d["harmonic_offsets_mm"] = [[None if math.isnan(v) else v for v in r] for r in self.harmonic_offsets_mm]
         d["lattice_scatter_mm"] = [[None if math.isnan(v) else v for v in r] for r in self.lattice_scatter_mm]
+        d["harmonic_offset_sigma_mm"] = [[None if math.isnan(v) else v for v in r]
+                                         for r in self.harmonic_offset_sigma_mm]
         return {"format": FORMAT_NAME, "format_version": 1, "camera": d}
 
     def save(self, path) -> Path:
@@ -158,7 +176,7 @@ class CameraInfo:
         for f in ("lattice_offset_mm", "lattice_offset_sigma_mm"):
             if f in kw:
                 kw[f] = tuple(kw[f])
-        for f in ("harmonic_offsets_mm", "lattice_scatter_mm"):
+        for f in ("harmonic_offsets_mm", "lattice_scatter_mm", "harmonic_offset_sigma_mm"):
             if f in kw and isinstance(kw[f], list):
                 kw[f] = tuple(tuple(r) if isinstance(r, list) else r for r in kw[f])
         try:
@@ -282,9 +300,11 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None) -
             scat[ax, j] = math.sqrt(max(tot - (float(nvar.mean()) if len(nvar) else 0.0), 0.0)) \
                 if math.isfinite(tot) else math.inf
             off[ax, j] = mean
-    # the fine position rests on the highest calibrated harmonic: its offset's
-    # uncertainty is the one that enters the fix
+    # lattice_offset_sigma_mm (for readers of the per-harmonic field's absence): the
+    # highest harmonic's; the fusion uses every harmonic's own (harmonic_offset_sigma_mm)
+    # with the weight it gives that harmonic
     return replace(cam, lattice_offset_mm=(float(off[0, 0]), float(off[1, 0])),
                    lattice_offset_sigma_mm=(float(sig[0, -1]), float(sig[1, -1])),
+                   harmonic_offset_sigma_mm=tuple(tuple(float(v) for v in sig[i]) for i in range(2)),
                    harmonic_offsets_mm=((float(off[0, 1]), float(off[0, 2])), (float(off[1, 1]), float(off[1, 2]))),
                    lattice_scatter_mm=tuple(tuple(float(v) for v in scat[i]) for i in range(2)))

@@ -89,7 +89,9 @@ def _axis_position(phases, variances, amplitudes, coarse_mm, pitch_mm, offsets_m
     so by about the same amount of |F| in every harmonic, so a weak harmonic (the stripe
     axis's fundamental) is biased by more.  Harmonics are unwrapped one after another
     against the estimate so far; the spread of the harmonics about the result (Birge
-    ratio) inflates the variance when they disagree.  Returns (pos, var, birge).
+    ratio) inflates the variance when they disagree.  Returns (pos, var, birge, weights):
+    ``weights[j]`` is the share of harmonic j in pos (inverse-variance, summing to 1; 0
+    for a harmonic left out), for propagating the offsets' calibration uncertainty.
     """
     p = pitch_mm
     m1 = harmonics.index(1)
@@ -106,6 +108,7 @@ def _axis_position(phases, variances, amplitudes, coarse_mm, pitch_mm, offsets_m
     pos = pos + p * round((coarse_mm - pos) / p)
     var = (p / (2 * math.pi)) ** 2 * variances[m1] + floor(m1)
     est = [(pos, var)]
+    used = [m1]
     for j, m in enumerate(harmonics):
         if m == 1 or j >= len(offsets_mm) or not math.isfinite(offsets_mm[j]):
             continue
@@ -119,6 +122,7 @@ def _axis_position(phases, variances, amplitudes, coarse_mm, pitch_mm, offsets_m
         xm = xm + per * round((pos - xm) / per)
         vm = (per / (2 * math.pi)) ** 2 * variances[j] + floor(j)
         est.append((xm, vm))
+        used.append(j)
         w1, w2 = 1.0 / var, 1.0 / vm
         pos = (w1 * pos + w2 * xm) / (w1 + w2)
         var = 1.0 / (w1 + w2)
@@ -126,21 +130,51 @@ def _axis_position(phases, variances, amplitudes, coarse_mm, pitch_mm, offsets_m
     if len(est) > 1:
         chi2 = sum((x - pos) ** 2 / v for x, v in est)
         birge = math.sqrt(chi2 / (len(est) - 1))
-    return pos, var * max(1.0, birge) ** 2, birge
+    weights = np.zeros(len(harmonics))
+    for j, (_, v) in zip(used, est):
+        weights[j] = var / v   # the sequential combination is inverse-variance weighting
+    return pos, var * max(1.0, birge) ** 2, birge, weights
+
+
+def offset_variance(weights, offset_sigmas_mm, fallback_sigma_mm: float) -> float:
+    """Variance (mm^2) of a fix's position from the calibration error of the offsets.
+
+    The fix is sum_j w_j x_j, so an error d_j in harmonic j's offset moves it by
+    sum_j w_j d_j.  The d_j come from the same calibration frames, so they are taken as
+    fully correlated (the larger, conservative case): sigma = sum_j w_j sigma_j.  Without
+    per-harmonic sigmas (None), or where a used harmonic has none, ``fallback_sigma_mm``.
+    """
+    if offset_sigmas_mm is None:
+        return fallback_sigma_mm ** 2
+    sd = 0.0
+    for j, w in enumerate(weights):
+        if w <= 0.0:
+            continue
+        s = offset_sigmas_mm[j] if j < len(offset_sigmas_mm) else math.nan
+        if not math.isfinite(s):
+            return fallback_sigma_mm ** 2
+        sd += w * s
+    return sd ** 2
 
 
 def fuse(lattice, theta_coarse: float, xy_coarse_mm, pitch_mm: float, *,
-         offsets_mm=((0.0,), (0.0,)), offset_sigma_mm=(0.0, 0.0), scatter_mm=(None, None)) -> FineFix:
-    """Absolute pose from the lattice and the coarse fix (see the module docstring)."""
+         offsets_mm=((0.0,), (0.0,)), offset_sigma_mm=(0.0, 0.0), scatter_mm=(None, None),
+         harmonic_offset_sigma_mm=(None, None)) -> FineFix:
+    """Absolute pose from the lattice and the coarse fix (see the module docstring).
+
+    ``offset_sigma_mm`` (per axis, mm): the offsets' calibration uncertainty added to the
+    covariance; ``harmonic_offset_sigma_mm`` (per axis, None or one sigma per harmonic):
+    instead, each harmonic's own, weighted as the fusion weighs that harmonic.
+    """
     phx, vx, phy, vy, theta = axis_phases(lattice, theta_coarse)
     hs = lattice.harmonics
     ax_, ay_ = axis_amplitudes(lattice, theta_coarse)
-    x, var_x, bx = _axis_position(phx, vx, ax_, xy_coarse_mm[0], pitch_mm, offsets_mm[0], hs, scatter_mm[0])
-    y, var_y, by = _axis_position(phy, vy, ay_, xy_coarse_mm[1], pitch_mm, offsets_mm[1], hs, scatter_mm[1])
+    x, var_x, bx, wx = _axis_position(phx, vx, ax_, xy_coarse_mm[0], pitch_mm, offsets_mm[0], hs, scatter_mm[0])
+    y, var_y, by, wy = _axis_position(phy, vy, ay_, xy_coarse_mm[1], pitch_mm, offsets_mm[1], hs, scatter_mm[1])
     scale = pitch_mm * lattice.kappa_rad_per_px / (2 * math.pi)
     cov = np.zeros((4, 4))
-    cov[0, 0] = var_x + offset_sigma_mm[0] ** 2
-    cov[1, 1] = var_y + offset_sigma_mm[1] ** 2
+    cov[0, 0] = var_x + offset_variance(wx, harmonic_offset_sigma_mm[0], offset_sigma_mm[0])
+    cov[1, 1] = var_y + offset_variance(wy, harmonic_offset_sigma_mm[1], offset_sigma_mm[1])
     ck = lattice.cov_kappa_phi
     js = pitch_mm / (2 * math.pi)
     cov[2, 2] = ck[1, 1]
