@@ -99,15 +99,19 @@ def test_grid_best_below_is_grid_best_under_the_bound(default_pattern):
     for _ in range(10):
         cand = np.array([cx - 9.0, cy + 7.0]) + rng.normal(0.0, 0.3, (60, 2))
         dlt = rng.normal(0.0, 2.0, (80, 2))
-        first = int(rng.integers(0, 60))
         full = kernels.grid_costs(cand, dlt, 0.25 * width, *prm)
-        j0, c0 = kernels.grid_best(cand, dlt, 0.25 * width, first, *prm)
-        # a bound above the least cost: the same answer
-        j, c = kernels.grid_best_below(cand, dlt, 0.25 * width, first, float(full.min()) * 1.5 + 1e-9, *prm)
-        assert (j, c) == (j0, c0) == (int(np.argmin(full)), full[j0])
-        # a bound at or below it: nothing found
-        j, c = kernels.grid_best_below(cand, dlt, 0.25 * width, first, float(full.min()), *prm)
-        assert j == -1 and c == float(full.min())
+        if _ % 3 == 0:
+            cand[17] = cand[int(np.argmin(full))]  # an exact tie with the best: the first index wins
+            full = kernels.grid_costs(cand, dlt, 0.25 * width, *prm)
+        j0, c0 = kernels.grid_best(cand, dlt, 0.25 * width, int(rng.integers(0, 60)), *prm)
+        assert (j0, c0) == (int(np.argmin(full)), full[int(np.argmin(full))])
+        for order in (np.arange(60), rng.permutation(60), np.arange(60)[::-1].copy()):
+            # a bound above the least cost: the same answer in any order
+            j, c = kernels.grid_best_below(cand, dlt, 0.25 * width, order, float(full.min()) * 1.5 + 1e-9, *prm)
+            assert (j, c) == (j0, c0)
+            # a bound at or below it: nothing found
+            j, c = kernels.grid_best_below(cand, dlt, 0.25 * width, order, float(full.min()), *prm)
+            assert j == -1 and c == float(full.min())
 
 
 def _ray_centre_numpy(uv, normal, weight, b, iterations=4):

@@ -289,33 +289,40 @@ def grid_best(cand, dlt, tau, first, cx, cy, phase, a_mm, b, edges, arms, marker
     one on a tie (as np.argmin).  Candidate ``first`` is scored first, and a candidate's
     sum stops as soon as it exceeds the best so far (the terms are >= 0, so it can not
     win): the same answer as the full grid, with a fraction of the evaluations."""
-    return grid_best_below(cand, dlt, tau, first, np.inf, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm,
+    nc = cand.shape[0]
+    order = np.empty(nc, np.int64)
+    for jj in range(nc):
+        order[jj] = first if jj == 0 else (jj - 1 if jj <= first else jj)
+    return grid_best_below(cand, dlt, tau, order, np.inf, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm,
                            half, wmm, hmm)
 
 
 @njit(cache=True)
-def grid_best_below(cand, dlt, tau, first, bound, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half,
+def grid_best_below(cand, dlt, tau, order, bound, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half,
                     wmm, hmm):
-    """:func:`grid_best` among the candidates whose cost is below ``bound`` (a cost sum):
-    the same (index, cost) when the grid's least cost is below it, else (-1, bound).
+    """:func:`grid_best` among the candidates whose cost is below ``bound`` (a cost sum),
+    scored in the given ``order`` (a permutation of the candidates): the same (index,
+    cost) as the full grid's argmin (the first index on a tie) whatever the order, when
+    the least cost is below the bound; else (-1, bound).
 
-    A bound from another grid (a better branch) stops every candidate of a hopeless grid
-    after a few points, where the unbounded search scores its first candidate in full
-    and every other one until it exceeds that (bad) cost.
+    The order only decides how soon the running best is low (the likeliest candidates
+    first: the others then stop after a few points), and a bound from another grid (a
+    better branch) stops every candidate of a hopeless grid after a few points, where
+    the unbounded search scores its first candidate in full and every other one until
+    it exceeds that (bad) cost.
     """
-    nc = cand.shape[0]
     npt = dlt.shape[0]
     best = bound
     jbest = -1
-    for jj in range(nc):
-        j = first if jj == 0 else (jj - 1 if jj <= first else jj)
+    for jj in range(order.shape[0]):
+        j = order[jj]
         acc = 0.0
         for i in range(npt):
             acc += _robust_term(cand[j, 0] + dlt[i, 0], cand[j, 1] + dlt[i, 1], tau, cx, cy, phase, a_mm, b,
                                 edges, arms, marker_r, rm, half, wmm, hmm)
             if acc > best:
                 break
-        if acc < best or (acc == best and j < jbest):
+        if acc < best or (acc == best and 0 <= j < jbest):
             best = acc
             jbest = j
     return jbest, best

@@ -412,11 +412,14 @@ def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe
     cand = np.array([x0, y0])[None, None, :] + ar[:, None, None] * er + at[None, :, None] * et
     cand = cand.reshape(-1, 2)
     # argmin of _robust_cost(model_residuals(cand + dlt), 0.25 w) over the candidates, in
-    # one compiled loop that starts at the grid's centre (the start itself) and drops a
-    # candidate once its partial cost exceeds the best
-    first = (len(ar) // 2) * len(at) + len(at) // 2
-    j, cost = kernels.grid_best_below(np.ascontiguousarray(cand), np.ascontiguousarray(dlt), 0.25 * width_mm, first,
-                                      float(bound) * len(idx), *kernels.model_params(pattern, width_mm))
+    # one compiled loop that drops a candidate once its partial cost exceeds the best
+    # the candidates nearest the start first (the argmin does not depend on the order,
+    # only how soon the others can stop)
+    ii, jj = np.meshgrid(np.arange(len(ar)) - len(ar) // 2, np.arange(len(at)) - len(at) // 2, indexing="ij")
+    order = np.argsort((ii * st_r) ** 2 + (jj * st_t) ** 2, axis=None, kind="stable")
+    j, cost = kernels.grid_best_below(np.ascontiguousarray(cand), np.ascontiguousarray(dlt), 0.25 * width_mm,
+                                      order.astype(np.int64), float(bound) * len(idx),
+                                      *kernels.model_params(pattern, width_mm))
     if j < 0:
         return float(x0), float(y0), math.inf
     return float(cand[j, 0]), float(cand[j, 1]), float(cost) / len(idx)
