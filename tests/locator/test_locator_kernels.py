@@ -163,3 +163,23 @@ def test_ray_centre_matches_numpy_reference():
         dist = float(np.hypot(*ray))
         tangential = float(ray[0] * (cen - centre)[1] - ray[1] * (cen - centre)[0]) / dist
         assert abs(tangential) < 0.01 * dist
+
+
+def test_front_end_opening_shortcut_is_the_opening():
+    import cv2
+
+    from spiralpos.locator.frontend import _open_or_empty
+
+    rng = np.random.default_rng(23)
+    for trial in range(40):
+        k = int(rng.choice([3, 5, 9, 13, 17, 21])) | 1
+        ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+        m = np.zeros((120, 150), np.uint8)
+        for _ in range(int(rng.integers(0, 6))):  # lines of various widths
+            p0, p1 = rng.integers(-20, 170, 2), rng.integers(-20, 170, 2)
+            cv2.line(m, (int(p0[0]), int(p0[1])), (int(p1[0]), int(p1[1])), 1, int(rng.integers(1, 2 * k)))
+        if trial % 3 == 0:  # a blob (the marker) or the dark bezel along a side
+            cv2.circle(m, (int(rng.integers(0, 150)), int(rng.integers(0, 120))), int(rng.integers(2, 3 * k)), 1, -1)
+        if trial % 5 == 0:
+            m[:, : int(rng.integers(1, 2 * k))] = 1
+        np.testing.assert_array_equal(_open_or_empty(m, ker), cv2.morphologyEx(m, cv2.MORPH_OPEN, ker))

@@ -163,7 +163,7 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     # wide ink: what survives an opening twice the line width (marker, bezel)
     k = int(max(3, round(2.0 * lw_d))) | 1
     ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-    wide_ink = cv2.morphologyEx(mask, cv2.MORPH_OPEN, ker)
+    wide_ink = _open_or_empty(mask, ker)
     marker = bool(wide_ink.sum() > 0.5 * k * k)
     wide_zone = cv2.dilate(wide_ink, np.ones((5, 5), np.uint8)) > 0
     # pixels next to a kept component or lit: crossings between them count (every pixel,
@@ -187,6 +187,33 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
         uv, nr, st, wd_ = uv[idx], nr[idx], st[idx], wd_[idx]
     return EdgePoints(uv, nr, st, lit, ink, d, ink_fraction, marker, int(keep.sum()), wd_,
                       lit_weight(lp, lit, ink, period_px / d), mask)
+
+
+def _inscribed_square(ker: np.ndarray) -> int:
+    """Side of the largest centred square of ones in an odd structuring element."""
+    k = ker.shape[0]
+    c = k // 2
+    side = 1
+    for r in range(1, c + 1):
+        if ker[c - r:c + r + 1, c - r:c + r + 1].all():
+            side = 2 * r + 1
+    return side
+
+
+def _open_or_empty(mask: np.ndarray, ker: np.ndarray) -> np.ndarray:
+    """``cv2.morphologyEx(mask, MORPH_OPEN, ker)``, skipped when it is surely empty.
+
+    The erosion by a centred square inside ``ker`` contains the erosion by ``ker`` (a
+    smaller element erodes less), and a square's erosion is separable and cheap: when it
+    is empty so is the opening.  Views of lines alone (no marker, no bezel) are the usual
+    case, and there the full elliptic opening cost ~1.4 ms.
+    """
+    import cv2
+
+    q = _inscribed_square(ker)
+    if q >= 3 and not cv2.erode(mask, np.ones((q, q), np.uint8)).any():
+        return np.zeros_like(mask)
+    return cv2.morphologyEx(mask, cv2.MORPH_OPEN, ker)
 
 
 def lit_weight(lp: np.ndarray, lit: float, ink: float, period_dec: float) -> np.ndarray:
