@@ -704,7 +704,7 @@ def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float]
         rs = int(np.clip(r0 + n // 2 - hh // 2, 0, h - hh))
         cs = int(np.clip(c0 + n // 2 - ww // 2, 0, w - ww))
         # a view (the BLAS product takes its row stride): no copy of a quarter of the frame
-        k, res, _ = refine_peaks(image[rs:rs + hh, cs:cs + ww], k, iterations=3)
+        k, res, _ = refine_peaks(image[rs:rs + hh, cs:cs + ww], k, iterations=2)
     else:
         k, res, _ = refine_peaks(image, k, iterations=3)
     a1, a2 = abs(res[0][0]), abs(res[1][0])
