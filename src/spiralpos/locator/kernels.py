@@ -445,15 +445,21 @@ def crossings(lp, thr, ok, use_ok, wide_zone, d):
     one = np.float32(1.0)
     half = np.float32(0.5)
     tiny = np.float32(1e-6)
+    # the sign of lp - thr per pixel, once (pass 1 and the scan of pass 2 read it, not
+    # the float difference: np.signbit(lp - thr) as the NumPy version had it)
+    neg = np.empty((hd, wd), np.bool_)
+    for r in range(hd):
+        for c in range(wd):
+            neg[r, c] = _signbit(lp[r, c] - thr)
     # pass 1: count the sign changes (both axes)
     n = 0
     for r in range(hd):
         for c in range(wd):
-            s0 = lp[r, c] - thr
-            if c + 1 < wd and _signbit(s0) != _signbit(lp[r, c + 1] - thr):
+            s0 = neg[r, c]
+            if c + 1 < wd and s0 != neg[r, c + 1]:
                 if not use_ok or (ok[r, c] and ok[r, c + 1]):
                     n += 1
-            if r + 1 < hd and _signbit(s0) != _signbit(lp[r + 1, c] - thr):
+            if r + 1 < hd and s0 != neg[r + 1, c]:
                 if not use_ok or (ok[r, c] and ok[r + 1, c]):
                     n += 1
     uv = np.empty((n, 2))
@@ -468,10 +474,10 @@ def crossings(lp, thr, ok, use_ok, wide_zone, d):
             for c in range(cmax):
                 r2 = r if axis == 1 else r + 1
                 c2 = c + 1 if axis == 1 else c
+                if neg[r, c] == neg[r2, c2]:
+                    continue
                 va = lp[r, c] - thr
                 vb = lp[r2, c2] - thr
-                if _signbit(va) == _signbit(vb):
-                    continue
                 if use_ok and not (ok[r, c] and ok[r2, c2]):
                     continue
                 frac = va / (va - vb)
