@@ -12,7 +12,7 @@ from spiralpos.locator import CameraInfo, load_camera
 from spiralpos.locator.fusion import MIN_CALIBRATED_FLOOR_MM, _axis_position, offset_variance
 from spiralpos.pose import Pose
 
-P = 0.0779  # the default screen's pitch, mm
+P = 0.0779  # a pitch, mm (about the default screen's)
 
 
 def test_axis_weights_are_the_inverse_variance_shares():
@@ -84,22 +84,53 @@ def test_calibration_gives_every_harmonic_its_sigma(calibrated_camera):
     assert max(hs[1][0], hs[1][1]) < hs[1][2]
 
 
-def test_fix_sigma_uses_the_harmonics_it_rests_on(twin, calibrated_camera):
-    """Same frame, same position: with the per-harmonic sigmas the y sigma is smaller than
-    with the 3rd harmonic's alone, still above the twin's CRLB (0.38 nm here, see
-    test_locator_locate) and the error within 4 of it."""
+def test_fuse_propagates_the_harmonics_offset_sigmas(twin, calibrated_camera, default_pattern):
+    """On a measured lattice: the per-harmonic sigmas change the covariance by exactly the
+    offset_variance terms and nothing else (positions equal); for y, which rests on its
+    1st and 2nd harmonics, the term is smaller than the 3rd harmonic's single sigma."""
+    from spiralpos.locator.fusion import fuse
+    from spiralpos.locator.frontend import edge_points, extract_plane
+    from spiralpos.locator.lattice import coarse_lattice, measure_lattice
+    from spiralpos.locator.locate import upsample_weight
+
+    cam = calibrated_camera
+    pitch = default_pattern.screen.pitch_mm
+    pose = Pose(30.1, 20.2, 0.3, 0.0052)
+    plane = extract_plane(twin.render(pose, np.random.default_rng(20261215)).image, cam.colour)
+    pr = cam.period_range_px(pitch)
+    st = coarse_lattice(plane, period_range_px=pr)
+    per = 2 * math.pi / st[0]
+    e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
+                    line_width_px=default_pattern.design.line_width_px * per)
+    lat = measure_lattice(plane, period_range_px=pr, start=st,
+                          weight=upsample_weight(e.lit_weight, plane.shape, e.decimation))
+    assert lat.success
+    kw = dict(offsets_mm=cam.offsets_mm(), offset_sigma_mm=cam.offset_sigma_mm(pitch), scatter_mm=cam.lattice_scatter_mm)
+    old = fuse(lat, pose.theta_rad, (pose.x_mm, pose.y_mm), pitch, **kw)
+    new = fuse(lat, pose.theta_rad, (pose.x_mm, pose.y_mm), pitch, harmonic_offset_sigma_mm=cam.harmonic_offset_sigmas_mm(),
+               **kw)
+    assert (new.x_mm, new.y_mm) == (old.x_mm, old.y_mm)
+    hs = cam.harmonic_offset_sigmas_mm()
+    for ax in (0, 1):
+        d_old = cam.offset_sigma_mm(pitch)[ax] ** 2
+        d_new = new.covariance[ax, ax] - (old.covariance[ax, ax] - d_old)
+        assert 0 < d_new <= (max(hs[ax]) ** 2) * (1 + 1e-9)
+    assert new.covariance[1, 1] < old.covariance[1, 1]
+    assert abs(new.y_mm - pose.y_mm) < 4 * math.sqrt(new.covariance[1, 1])
+    np.testing.assert_array_equal(new.covariance[2:, 2:], old.covariance[2:, 2:])
+
+
+def test_locate_keeps_the_single_offset_sigma(twin, calibrated_camera):
+    """locate does not use the per-harmonic sigmas yet (see its comment): a camera with or
+    without them gives the same fix and covariance."""
     from dataclasses import replace
 
     from spiralpos.locator import locate
 
     pose = Pose(30.1, 20.2, 0.3, 0.0052)
-    frame = twin.render(pose, np.random.default_rng(20261215)).image
-    new = locate(frame, twin.pattern, calibrated_camera)
+    frame = twin.render(pose, np.random.default_rng(7)).image
+    a = locate(frame, twin.pattern, calibrated_camera)
     unset = ((math.nan,) * 3, (math.nan,) * 3)
-    old = locate(frame, twin.pattern, replace(calibrated_camera, harmonic_offset_sigma_mm=unset))
-    assert new.ok and old.ok
-    assert new.x_mm == old.x_mm and new.y_mm == old.y_mm  # the estimate does not change
-    assert new.sigma_y_mm < old.sigma_y_mm
-    assert new.sigma_y_mm > 0.38e-6
-    assert abs(new.y_mm - pose.y_mm) < 4 * new.sigma_y_mm
-    assert abs(new.x_mm - pose.x_mm) < 4 * new.sigma_x_mm
+    b = locate(frame, twin.pattern, replace(calibrated_camera, harmonic_offset_sigma_mm=unset))
+    assert a.ok and b.ok
+    np.testing.assert_array_equal(a.covariance, b.covariance)

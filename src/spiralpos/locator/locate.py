@@ -240,8 +240,11 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     if lat is not None and lat.success:
         fine = fuse(lat, fit.theta_rad, (fit.x_mm, fit.y_mm), pitch,
                     offsets_mm=camera.offsets_mm(), offset_sigma_mm=camera.offset_sigma_mm(pitch),
-                    scatter_mm=camera.lattice_scatter_mm,
-                    harmonic_offset_sigma_mm=camera.harmonic_offset_sigmas_mm())
+                    scatter_mm=camera.lattice_scatter_mm)
+        # not harmonic_offset_sigma_mm=camera.harmonic_offset_sigmas_mm(): the 3rd
+        # harmonic's larger offset sigma covers a 3-5 nm bias that y's 1st and 2nd share at
+        # some views (docs/locator.md, "where the information is"); with the smaller sigma
+        # the 4630-pose benchmark's largest |error| / sigma would go from 4.1 to 4.6
         t0 = lap("fusion", t0)
         diag = _diag(lat, edges, fit, times, t_start, fine.coarse_minus_fine_mm, agreement,
                      pattern=pattern, shape_hw=plane.shape)
