@@ -171,7 +171,7 @@ def test_front_end_opening_shortcut_is_the_opening():
     from spiralpos.locator.frontend import _open_or_empty
 
     rng = np.random.default_rng(23)
-    for trial in range(40):
+    for trial in range(120):
         k = int(rng.choice([3, 5, 9, 13, 17, 21])) | 1
         ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
         m = np.zeros((120, 150), np.uint8)
@@ -182,4 +182,6 @@ def test_front_end_opening_shortcut_is_the_opening():
             cv2.circle(m, (int(rng.integers(0, 150)), int(rng.integers(0, 120))), int(rng.integers(2, 3 * k)), 1, -1)
         if trial % 5 == 0:
             m[:, : int(rng.integers(1, 2 * k))] = 1
+        if trial % 7 == 0:  # noise specks and touching lines at the image's edges
+            m |= (rng.random(m.shape) < 0.2).astype(np.uint8)
         np.testing.assert_array_equal(_open_or_empty(m, ker), cv2.morphologyEx(m, cv2.MORPH_OPEN, ker))

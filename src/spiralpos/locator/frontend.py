@@ -205,15 +205,31 @@ def _open_or_empty(mask: np.ndarray, ker: np.ndarray) -> np.ndarray:
 
     The erosion by a centred square inside ``ker`` contains the erosion by ``ker`` (a
     smaller element erodes less), and a square's erosion is separable and cheap: when it
-    is empty so is the opening.  Views of lines alone (no marker, no bezel) are the usual
-    case, and there the full elliptic opening cost ~1.4 ms.
+    is empty so is the opening, and when it holds a few pixels only those need the
+    elliptic erosion (:func:`.kernels.sparse_open`).  Views of lines alone (no marker, no
+    bezel) are the usual case, and there the full elliptic opening cost ~1 ms.
+    For 0 / 1 masks (the front end's) and symmetric elements; else OpenCV's opening.
     """
     import cv2
 
     q = _inscribed_square(ker)
-    if q >= 3 and not cv2.erode(mask, np.ones((q, q), np.uint8)).any():
+    if q < 3 or ker.shape[0] != ker.shape[1] or not np.array_equal(ker, ker[::-1, ::-1]):
+        return cv2.morphologyEx(mask, cv2.MORPH_OPEN, ker)
+    sq = cv2.erode(mask, np.ones((q, q), np.uint8))
+    n_sq = cv2.countNonZero(sq)  # (np.nonzero of a frame costs more than the erosion)
+    if n_sq == 0:
         return np.zeros_like(mask)
-    return cv2.morphologyEx(mask, cv2.MORPH_OPEN, ker)
+    if n_sq > 2000:  # much wide ink (marker, bezel): OpenCV's full passes are cheaper
+        return cv2.morphologyEx(mask, cv2.MORPH_OPEN, ker)
+    xy = cv2.findNonZero(sq).reshape(-1, 2)
+    xs, ys = xy[:, 0], xy[:, 1]
+    # a few candidates (lines touching the image's edge leave some, as the erosion does
+    # not count pixels beyond it): the elliptic erosion and dilation at those alone
+    from . import kernels
+
+    out = kernels.sparse_open(np.ascontiguousarray(mask), np.ascontiguousarray(ker, dtype=np.uint8),
+                              ys.astype(np.int64), xs.astype(np.int64))
+    return out
 
 
 def lit_weight(lp: np.ndarray, lit: float, ink: float, period_dec: float) -> np.ndarray:

@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["fft_ring", "model_params", "residuals", "grid_costs", "grid_best", "grid_best_below", "coherence", "pose_residuals",
-           "gn_system", "gauss_newton", "crossings", "ray_irls"]
+           "gn_system", "gauss_newton", "crossings", "ray_irls", "sparse_open"]
 
 
 @functools.lru_cache(maxsize=16)
@@ -573,3 +573,51 @@ def ray_irls(uv, normal, weight, c, s, iterations):
         a[1, 1] += w[i] * m[i, 1] * m[i, 1]
     a[1, 0] = a[0, 1]
     return cen, a, swr, sw, True
+
+
+@njit(cache=True)
+def sparse_open(mask, ker, ys, xs):
+    """The morphological opening of ``mask`` by the symmetric element ``ker`` (odd side),
+    given the only pixels (ys, xs) where its erosion can be non-zero (those of the erosion
+    by a smaller element inside ``ker``).
+
+    OpenCV's rules: in the erosion, pixels beyond the image do not count (border value
+    +inf); the dilation paints ``ker`` around every eroded pixel, clipped to the image.
+    Returns the opened mask (uint8, 0 / 1 as the input's non-zero).
+    """
+    h, w = mask.shape
+    k = ker.shape[0]
+    c = k // 2
+    out = np.zeros((h, w), np.uint8)
+    for t in range(ys.shape[0]):
+        y = ys[t]
+        x = xs[t]
+        inside = True
+        for dy in range(k):
+            yy = y + dy - c
+            if yy < 0 or yy >= h:
+                continue
+            for dx in range(k):
+                if ker[dy, dx] == 0:
+                    continue
+                xx = x + dx - c
+                if xx < 0 or xx >= w:
+                    continue
+                if mask[yy, xx] == 0:
+                    inside = False
+                    break
+            if not inside:
+                break
+        if not inside:
+            continue
+        for dy in range(k):
+            yy = y + dy - c
+            if yy < 0 or yy >= h:
+                continue
+            for dx in range(k):
+                if ker[dy, dx] == 0:
+                    continue
+                xx = x + dx - c
+                if xx >= 0 and xx < w:
+                    out[yy, xx] = 1
+    return out
