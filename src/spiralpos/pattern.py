@@ -204,7 +204,8 @@ class Pattern:
             spacing_px = self.design.spiral(i).radial_spacing_mm(z.r_min_mm) / math.hypot(1, self.design.b) / p
             need = self.design.line_width_px + 2.0
             if spacing_px < need - 1e-9:
-                r_ok = need * p * math.hypot(1, self.design.b) / self.design.spiral(i).spacing_ratio
+                q = self.design.spiral(i).spacing_ratio  # 0 when b underflows (subnormal b)
+                r_ok = need * p * math.hypot(1, self.design.b) / q if q > 0 else math.inf
                 raise ConfigError(f"pattern.zones[{i}].r_min_mm", z.r_min_mm,
                                   f">= {r_ok:.4f} mm so that {z.arms} arm(s) are at least "
                                   f"{need:g} LCD px apart (line width + 2 px)")

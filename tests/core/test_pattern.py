@@ -169,6 +169,13 @@ def test_centre_off_screen_and_undrawable_zone_rejected():
         Pattern(scr, PatternDesign(zones=(ArmZone(5.0, 15),), marker_radius_mm=5.0))
 
 
+def test_subnormal_b_is_a_config_error():
+    # hypothesis found it: e^(2 pi b / N) - 1 underflows to 0 (was a ZeroDivisionError)
+    with pytest.raises(ConfigError, match=r"zones\[0\].r_min_mm"):
+        Pattern(Screen(), PatternDesign(b=5e-324, zones=(ArmZone(0.0, 12),), line_width_px=1.0,
+                                        centre_mm=(0.0, 0.0), marker_radius_mm=0.0))
+
+
 @settings(max_examples=80, deadline=None)
 @given(b=st.floats(-1, 1), arms=st.integers(-2, 30), lw=st.floats(-1, 5), r0=st.floats(-1, 30),
        cx=st.floats(-10, 100), cy=st.floats(-10, 60))
