@@ -536,6 +536,9 @@ def main(argv=None) -> int:
     cr = np.array(crlb_rows) if crlb_rows else np.full((1, 6), np.nan)
     crlb_rms_nm = 1e6 * np.sqrt(np.mean(cr[:, :2] ** 2, axis=0))
     sig_over_crlb = np.median(cr[:, 2:4] / cr[:, :2], axis=0)
+    # the same poses' own errors against their own bounds (the ratio above sets the RMS of
+    # every fix, views across the screen's edge included, against on-screen bounds)
+    err_over_crlb = np.sqrt(np.mean((cr[:, 4:6] / cr[:, :2]) ** 2, axis=0))
 
     # -- per-pose results -------------------------------------------------------------------
     results_text = _results_csv(rows, errors)
@@ -597,7 +600,9 @@ def main(argv=None) -> int:
           "| target | goal | measured | |", "|---|---|---|---|"]
     md += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in tgt]
     md += ["", f"Reported sigma vs the twin's CRLB (median over the CRLB poses): x {sig_over_crlb[0]:.2f}, "
-               f"y {sig_over_crlb[1]:.2f} times the bound.", ""]
+               f"y {sig_over_crlb[1]:.2f} times the bound.  Their own cold-fix errors against their own bounds, "
+               f"RMS of error / CRLB: x {err_over_crlb[0]:.2f}, y {err_over_crlb[1]:.2f} ({len(crlb_rows)} poses, "
+               f"views wholly on the screen).", ""]
     if wrong:
         md += [f"Wrong fixes ({len(wrong)}): " + "; ".join(
             f"pose {i} {kind} ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}, s {p[3]:.6f}): error "
