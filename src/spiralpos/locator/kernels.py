@@ -586,38 +586,23 @@ def sparse_open(mask, ker, ys, xs):
     Returns the opened mask (uint8, 0 / 1 as the input's non-zero).
     """
     h, w = mask.shape
-    k = ker.shape[0]
-    c = k // 2
+    c = ker.shape[0] // 2
+    dys, dxs = np.nonzero(ker)  # the element's footprint as offsets, once
     out = np.zeros((h, w), np.uint8)
     for t in range(ys.shape[0]):
         y = ys[t]
         x = xs[t]
         inside = True
-        for dy in range(k):
-            yy = y + dy - c
-            if yy < 0 or yy >= h:
-                continue
-            for dx in range(k):
-                if ker[dy, dx] == 0:
-                    continue
-                xx = x + dx - c
-                if xx < 0 or xx >= w:
-                    continue
-                if mask[yy, xx] == 0:
-                    inside = False
-                    break
-            if not inside:
+        for q in range(dys.shape[0]):
+            yy = y + dys[q] - c
+            xx = x + dxs[q] - c
+            if 0 <= yy < h and 0 <= xx < w and mask[yy, xx] == 0:
+                inside = False
                 break
-        if not inside:
-            continue
-        for dy in range(k):
-            yy = y + dy - c
-            if yy < 0 or yy >= h:
-                continue
-            for dx in range(k):
-                if ker[dy, dx] == 0:
-                    continue
-                xx = x + dx - c
-                if xx >= 0 and xx < w:
+        if inside:
+            for q in range(dys.shape[0]):
+                yy = y + dys[q] - c
+                xx = x + dxs[q] - c
+                if 0 <= yy < h and 0 <= xx < w:
                     out[yy, xx] = 1
     return out
