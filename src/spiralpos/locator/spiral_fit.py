@@ -281,15 +281,17 @@ def _count_arms(pattern, pts):
     cx, cy = des.centre_mm
     r = np.hypot(pts[:, 0] - cx, pts[:, 1] - cy)
     zone = des.zone_index(r)
-    labels = []
+    n = 0
     for z in np.unique(zone):
         sp = des.spiral(int(z))
-        sel = zone == z
-        a = sp.assign(pts[sel])
-        # winding index too: arms of one zone seen at different windings are distinct lines
+        a = sp.assign(pts[zone == z])
+        # winding index too: arms of one zone seen at different windings are distinct lines;
+        # (arm, winding) as one integer key (a 1-D unique: np.unique(axis=0) sorts rows
+        # as opaque records, ~1 ms here)
         wind = np.floor((a.t + sp.phase_rad) / (2 * math.pi) + 0.5).astype(np.int64)
-        labels.append(np.stack([np.full(len(wind), int(z), np.int64), a.arm.astype(np.int64), wind], axis=1))
-    return int(np.unique(np.concatenate(labels), axis=0).shape[0])
+        key = (wind - wind.min()) * sp.arms + a.arm.astype(np.int64)
+        n += int(np.unique(key).shape[0])
+    return n
 
 
 def _coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm, dtype=np.float64):
@@ -361,7 +363,9 @@ def find_centre_px(pattern, edges, scale, *, n_probe: int = 100):
         dd = 0.25 * np.exp(np.arange(0.0, math.log((diag_mm + 8.0) / 0.25), 0.02)) / scale
         nd = len(dd)
         line = np.concatenate([ref[None, :] + dd[:, None] * e, ref[None, :] - dd[:, None] * e])
-        coh, _ = _coherence(qq, ww, line, scale, des.a_mm, des.b, n_lcm, rmin, dtype=np.float32)
+        # every other probe point: the scan only has to rank the peaks, which the finer
+        # steps below then take with all of them (half the scan's ~60,000 evaluations)
+        coh, _ = _coherence(qq[::2], ww[::2], line, scale, des.a_mm, des.b, n_lcm, rmin, dtype=np.float32)
         c2 = coh.reshape(2, nd)
         pad = np.pad(c2, ((0, 0), (1, 1)), constant_values=-1.0)
         peaks = np.flatnonzero(((pad[:, 1:-1] >= pad[:, :-2]) & (pad[:, 1:-1] >= pad[:, 2:])).ravel())
