@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ConfigError
-from .common import MIN_DETECT_PX, PeerFix, as_grey_u8, downscale, no_fix, prefilter
+from .common import PeerFix, as_grey_u8, detector_input, downscale, no_fix
 from .fit import fit_pose
 from .patterns import PeerPattern
 
@@ -89,10 +89,9 @@ class CharucoLocator:
         """ChArUco corners found in ``frame``: (screen_mm (n, 2), camera_px (n, 2), corner ids)."""
         import cv2
 
-        grey = as_grey_u8(frame)
         k = self.options["downscale"]
-        small = prefilter(grey, k, self.options["prefilter_sigma_px"])
-        if min(small.shape) < MIN_DETECT_PX:  # nothing fits; pupil-apriltags crashes on a 2 x 2 image
+        small = detector_input(frame, self.options)
+        if small is None:
             return np.zeros((0, 2)), np.zeros((0, 2)), ()
         corners, ids, _, _ = self._detector.detectBoard(small)
         if ids is None or len(ids) == 0:

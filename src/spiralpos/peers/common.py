@@ -137,3 +137,11 @@ def prefilter(grey: np.ndarray, factor: int, sigma_px: float) -> np.ndarray:
     if sigma_px > 0:
         small = cv2.GaussianBlur(small, (0, 0), sigma_px / factor)
     return small
+
+
+def detector_input(frame, options) -> np.ndarray | None:
+    """The frame as the detectors take it: grey uint8, block-averaged and prefiltered by
+    ``options`` (``downscale``, ``prefilter_sigma_px``); None when nothing of a marker's
+    size fits in it (pupil-apriltags crashes on a 2 x 2 image)."""
+    small = prefilter(as_grey_u8(frame), options["downscale"], options["prefilter_sigma_px"])
+    return None if min(small.shape) < MIN_DETECT_PX else small
