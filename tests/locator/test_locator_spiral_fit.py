@@ -110,3 +110,22 @@ def test_refine_without_statistics_is_the_same_fit(default_pattern, rng):
            (full.x_mm, full.y_mm, full.theta_rad, full.line_width_mm)
     assert abs(full.x_mm - 52.0) < 1e-3 and full.arms_seen >= 2
     assert math.isnan(bare.rms_um) and bare.arms_seen == 0
+
+
+def test_arm_count_is_the_number_of_distinct_zone_arm_winding_triples(default_pattern, rng):
+    from spiralpos.locator.spiral_fit import _count_arms
+
+    des = default_pattern.design
+    cx, cy = des.centre_mm
+    for _ in range(20):
+        # points across several zones and windings, some on the same arm
+        centre = np.array([cx, cy]) + rng.uniform(-40.0, 40.0, 2)
+        pts = centre + rng.normal(0.0, rng.uniform(0.5, 8.0), (int(rng.integers(5, 400)), 2))
+        r = np.hypot(pts[:, 0] - cx, pts[:, 1] - cy)
+        triples = set()
+        for p, z in zip(pts, des.zone_index(r)):
+            sp = des.spiral(int(z))
+            a = sp.assign(p[None, :])
+            wind = int(np.floor((a.t[0] + sp.phase_rad) / (2 * math.pi) + 0.5))
+            triples.add((int(z), int(a.arm[0]), wind))
+        assert _count_arms(default_pattern, pts) == len(triples)
