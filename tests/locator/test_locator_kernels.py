@@ -185,3 +185,42 @@ def test_front_end_opening_shortcut_is_the_opening():
         if trial % 7 == 0:  # noise specks and touching lines at the image's edges
             m |= (rng.random(m.shape) < 0.2).astype(np.uint8)
         np.testing.assert_array_equal(_open_or_empty(m, ker), cv2.morphologyEx(m, cv2.MORPH_OPEN, ker))
+
+
+def test_block_mean_is_opencvs_area_decimation_bit_for_bit():
+    import cv2
+
+    rng = np.random.default_rng(2026)
+    for dtype in (np.uint8, np.uint16):
+        img = rng.integers(0, np.iinfo(dtype).max + 1, (203, 317)).astype(dtype)
+        img[:9, :9] = np.iinfo(dtype).max  # full-scale blocks: the largest sums
+        for d in range(1, 9):
+            hh, ww = (img.shape[0] // d) * d, (img.shape[1] // d) * d
+            ref = cv2.resize(img.astype(np.float32)[:hh, :ww], (ww // d, hh // d), interpolation=cv2.INTER_AREA)
+            got = kernels.block_mean(img, d)
+            assert got.dtype == np.float32 and got.shape == ref.shape
+            np.testing.assert_array_equal(got, ref)
+
+
+def test_front_end_and_lattice_read_the_integer_plane_as_its_float_copy(twin, rng):
+    from spiralpos.locator.frontend import edge_points, extract_plane, select_plane
+    from spiralpos.locator.lattice import measure_lattice
+    from spiralpos.pose import Pose
+
+    pose = Pose(31.7, 18.4, 0.9, 0.0051)
+    frame = twin.render(pose, rng).image
+    raw, flt = select_plane(frame), extract_plane(frame)
+    assert raw.dtype == np.uint8 and flt.dtype == np.float32
+    period = twin.pattern.screen.pitch_mm / pose.scale_mm_per_px
+    lw = twin.pattern.design.line_width_px * period
+    a = edge_points(raw, decimation=4, period_px=period, line_width_px=lw)
+    b = edge_points(flt, decimation=4, period_px=period, line_width_px=lw)
+    np.testing.assert_array_equal(a.uv_px, b.uv_px)
+    np.testing.assert_array_equal(a.lit_weight, b.lit_weight)
+    start = (2 * np.pi / period, float(-pose.theta_rad))
+    la = measure_lattice(raw, period_range_px=(10, 25), start=start, weight_small=(a.lit_weight, 4))
+    lb = measure_lattice(flt, period_range_px=(10, 25), start=start, weight_small=(b.lit_weight, 4))
+    assert la.success and lb.success
+    assert la.kappa_rad_per_px == lb.kappa_rad_per_px and la.phi_rad == lb.phi_rad
+    np.testing.assert_array_equal(la.phase_rad, lb.phase_rad)
+    np.testing.assert_array_equal(la.phase_var, lb.phase_var)

@@ -30,7 +30,7 @@ import numpy as np
 
 from ..errors import FrameError
 
-__all__ = ["EdgePoints", "extract_plane", "lowpass_decimated", "edge_points"]
+__all__ = ["EdgePoints", "select_plane", "extract_plane", "lowpass_decimated", "edge_points"]
 
 
 @dataclass(frozen=True)
@@ -78,6 +78,26 @@ class EdgePoints:
         return int(self.uv_px.shape[0])
 
 
+def _plane_view(frame: np.ndarray, colour: str) -> np.ndarray:
+    if frame.ndim == 3:
+        if colour == "mono":
+            raise FrameError(f"frame has shape {frame.shape}: camera says mono, expected (H, W)")
+        return frame[:, :, 1]
+    if colour == "bgr":
+        raise FrameError(f"frame has shape {frame.shape}: camera says bgr, expected (H, W, 3)")
+    return frame
+
+
+def select_plane(frame: np.ndarray, colour: str = "auto") -> np.ndarray:
+    """The one plane of a frame the locator works on, in the frame's own dtype.
+
+    Mono as it is (no copy), green of a BGR frame (a contiguous copy: compiled passes run
+    faster on unit-stride rows).  The stages that only read pixels take this directly;
+    the 8-bit plane is a quarter of the memory traffic of a float32 copy.
+    """
+    return np.ascontiguousarray(_plane_view(frame, colour))
+
+
 def extract_plane(frame: np.ndarray, colour: str = "auto", out: np.ndarray | None = None) -> np.ndarray:
     """One float32 plane of a frame: mono as is, green of a BGR frame.
 
@@ -90,14 +110,7 @@ def extract_plane(frame: np.ndarray, colour: str = "auto", out: np.ndarray | Non
     out : ndarray (H, W) float32, optional
         Where to write the plane (a work buffer reused between frames).
     """
-    if frame.ndim == 3:
-        if colour == "mono":
-            raise FrameError(f"frame has shape {frame.shape}: camera says mono, expected (H, W)")
-        src = frame[:, :, 1]
-    elif colour == "bgr":
-        raise FrameError(f"frame has shape {frame.shape}: camera says bgr, expected (H, W, 3)")
-    else:
-        src = frame
+    src = _plane_view(frame, colour)
     if out is None or out.shape != src.shape or out.dtype != np.float32:
         return src.astype(np.float32)
     np.copyto(out, src, casting="unsafe")
@@ -105,18 +118,28 @@ def extract_plane(frame: np.ndarray, colour: str = "auto", out: np.ndarray | Non
 
 
 def lowpass_decimated(plane: np.ndarray, *, decimation: int, period_px: float) -> np.ndarray:
-    """Area-decimate by ``decimation``, then blur away what is left of the lattice."""
+    """Area-decimate by ``decimation``, then blur away what is left of the lattice.
+
+    ``plane``: float32, or the frame's uint8 / uint16 plane (:func:`select_plane`), whose
+    decimation is computed straight from the integers (the same float32 values).
+    """
     import cv2
 
     h, w = plane.shape
     d = int(decimation)
-    if d > 1:
+    integer = plane.dtype in (np.uint8, np.uint16)
+    if d > 1 and integer and d <= 8:
+        from . import kernels
+
+        small = kernels.block_mean(np.ascontiguousarray(plane), d)
+    elif d > 1:
         # crop to whole blocks first: the decimated pixel (i, j) must be exactly the
         # d x d block at (d i, d j), else the coordinates are scaled by w / (w // d) / d
         hh, ww = (h // d) * d, (w // d) * d
-        small = cv2.resize(plane[:hh, :ww], (ww // d, hh // d), interpolation=cv2.INTER_AREA)
+        small = cv2.resize(np.asarray(plane[:hh, :ww], np.float32), (ww // d, hh // d),
+                           interpolation=cv2.INTER_AREA)
     else:
-        small = plane
+        small = np.asarray(plane, np.float32)
     sigma = max(0.5 * period_px / d, 0.7)
     k = 2 * int(math.ceil(3.0 * sigma)) + 1
     return cv2.GaussianBlur(small, (k, k), sigma)
@@ -128,7 +151,7 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
 
     Parameters
     ----------
-    plane : ndarray (H, W) float32
+    plane : ndarray (H, W) float32, or the frame's uint8 / uint16 plane
         One plane of the frame.
     decimation : int
         Area decimation factor.

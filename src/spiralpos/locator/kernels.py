@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["fft_ring", "model_params", "residuals", "grid_costs", "grid_best", "grid_best_below", "coherence", "pose_residuals",
-           "gn_system", "gauss_newton", "crossings", "ray_irls", "sparse_open"]
+           "gn_system", "gauss_newton", "crossings", "ray_irls", "sparse_open", "block_mean"]
 
 
 @functools.lru_cache(maxsize=16)
@@ -605,4 +605,40 @@ def sparse_open(mask, ker, ys, xs):
                 xx = x + dxs[q] - c
                 if 0 <= yy < h and 0 <= xx < w:
                     out[yy, xx] = 1
+    return out
+
+
+@njit(cache=True)
+def block_mean(img, d):
+    """Means of the whole d x d blocks of an integer image (uint8 / uint16), float32.
+
+    ``cv2.resize(img.astype(np.float32)[:hh, :ww], (ww // d, hh // d), INTER_AREA)`` bit
+    for bit, without the float32 copy of the frame: block sums of integers are exact in
+    any order (uint32: d <= 8 gives at most 64 x 65535), and OpenCV's result is that sum
+    times float32(1 / d^2).
+    """
+    hd = img.shape[0] // d
+    wd = img.shape[1] // d
+    ww = wd * d
+    out = np.empty((hd, wd), np.float32)
+    acc = np.empty(ww, np.uint32)   # the block row's column sums
+    hs = np.empty(wd, np.uint32)    # ... summed over groups of d columns
+    scale = np.float32(1.0 / (d * d))
+    for i in range(hd):
+        # unit-stride loops only (they vectorise): rows into acc, then d strided passes
+        r0 = img[i * d]
+        for c in range(ww):
+            acc[c] = r0[c]
+        for r in range(i * d + 1, i * d + d):
+            row = img[r]
+            for c in range(ww):
+                acc[c] += row[c]
+        for j in range(wd):
+            hs[j] = acc[j * d]
+        for k in range(1, d):
+            for j in range(wd):
+                hs[j] += acc[j * d + k]
+        o = out[i]
+        for j in range(wd):
+            o[j] = np.float32(hs[j]) * scale
     return out

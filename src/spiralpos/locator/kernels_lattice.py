@@ -4,7 +4,8 @@
 minus its lit-weighted mean times the lit weight, ``W (I - c)``, and the window sums
 ``sum hv hu W`` and ``sum (hv hu W)^2``.  In NumPy that is five full-frame passes with two
 frame-sized temporaries (plus one more to upsample the decimated weight with OpenCV);
-here it is one pass that writes the single output array, with the weight interpolated on
+here it is one pass that writes the single output array, reading the frame's own
+uint8 / uint16 plane (or float32) without a float copy of it, with the weight interpolated on
 the fly from the decimated grid exactly as ``cv2.resize(..., INTER_LINEAR)`` does it
 (half-pixel centres, edge replication; the same float32 products and sums, so the weight
 agrees bit for bit on whole blocks, see the tests).  The window sums are accumulated in
@@ -59,7 +60,7 @@ def weighted_mean_sampled(image, weight, step):
     for r in range(0, h, step):
         for c in range(0, w, step):
             wt = weight[r, c]
-            s_iw += image[r, c] * wt
+            s_iw += np.float32(image[r, c]) * wt
             s_w += wt
     return s_iw / max(s_w, 1e-12)
 
@@ -113,7 +114,7 @@ def _demean_row(img_row, wt_row, cf, hu32, out_row):
     a3 = np.float32(0.0)
     for col in range(img_row.shape[0]):
         wt = wt_row[col]
-        im = img_row[col]
+        im = np.float32(img_row[col])  # exact for uint8 / uint16 frames
         out_row[col] = (im - cf) * wt
         x = hu32[col] * wt
         a1 += x
@@ -140,7 +141,7 @@ def weighted_mean_small(image, hrows, cy, ay, step):
         by0 = np.float32(1.0) - a_y
         for c in range(0, w, step):
             wt = hrows[sy, c] * by0 + hrows[sy1, c] * a_y
-            s_iw += image[r, c] * wt
+            s_iw += np.float32(image[r, c]) * wt
             s_w += wt
     return s_iw / max(s_w, 1e-12)
 

@@ -297,12 +297,20 @@ def refine_peaks(image: np.ndarray, k0: np.ndarray, *, iterations: int = 4,
     return k, res, it
 
 
+def _readable(image: np.ndarray) -> np.ndarray:
+    """``image`` as the compiled passes read it: the frame's uint8 / uint16 plane or float32,
+    C-contiguous (a float32 copy only for other dtypes or layouts)."""
+    if image.dtype in (np.uint8, np.uint16, np.float32) and image.flags.c_contiguous:
+        return image
+    return np.ascontiguousarray(image, np.float32)
+
+
 def _brightest_window(image: np.ndarray, n: int) -> tuple[int, int]:
     from .kernels_lattice import sampled_block_mean
 
     h, w = image.shape
     best, r0, c0 = -1.0, (h - n) // 2, (w - n) // 2
-    im = image if image.dtype == np.float32 and image.flags.c_contiguous else np.ascontiguousarray(image, np.float32)
+    im = _readable(image)
     for rr in np.linspace(0, h - n, 3).astype(int):
         for cc in np.linspace(0, w - n, 3).astype(int):
             m = sampled_block_mean(im, int(rr), int(cc), n, 4)  # float64 sum (NumPy's was float32)
@@ -734,7 +742,7 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
 
     Parameters
     ----------
-    image : ndarray (H, W) float32
+    image : ndarray (H, W) float32, or the frame's uint8 / uint16 plane
         One plane of the frame, DN.
     period_range_px : (float, float)
         Periods to search, camera pixels.
@@ -774,7 +782,7 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     if out is not None and (out.shape != (h, w) or out.dtype != np.float32):
         out = None
     if weight is None and weight_small is None:
-        img = image
+        img = np.asarray(image, np.float32)
     elif demean:
         # one compiled pass (kernels_lattice): W (I - c) into one array, and the window
         # sums of W; the weighted mean c from every 4th row and column: good to << 1 %
@@ -782,7 +790,7 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         from . import kernels_lattice as kl
 
         img = np.empty((h, w), np.float32) if out is None else out
-        im32 = np.ascontiguousarray(image, dtype=np.float32)
+        im32 = _readable(image)
         if weight_small is not None:
             small, d = weight_small
             small = np.ascontiguousarray(small, dtype=np.float32)

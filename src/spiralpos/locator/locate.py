@@ -15,7 +15,7 @@ from ..pattern import Pattern, load_pattern
 from ..pose import Pose
 from .camera import CameraInfo, load_camera
 from .fix import Diagnostics, Fix, no_fix
-from .frontend import edge_points, extract_plane
+from .frontend import edge_points, extract_plane, select_plane
 from .fusion import fuse, lattice_candidates
 from .integrity import check_agreement, check_coarse, check_lattice_consistency, check_mask, mask_agreement
 from .lattice import coarse_lattice, measure_lattice
@@ -158,8 +158,14 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         return t1
 
     t0 = time.perf_counter()
-    plane = extract_plane(frame, camera.colour, out=_work_buffer("plane", frame.shape[:2]))
+    # the frame's own plane (uint8 / uint16) is what the front end and the lattice sums
+    # read; only the FFT search of the lattice takes a float32 copy, made when it runs
+    plane = select_plane(frame, camera.colour)
     pitch = pattern.screen.pitch_mm
+
+    def float_plane():
+        return extract_plane(frame, camera.colour, out=_work_buffer("plane", frame.shape[:2]))
+
     t0 = lap("plane", t0)
 
     lat = None
@@ -169,7 +175,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
             kk = 2 * math.pi * ppose.scale_mm_per_px / pitch
             start = (kk, float(-ppose.theta_rad))
         else:
-            start = coarse_lattice(plane, period_range_px=camera.period_range_px(pitch))
+            start = coarse_lattice(float_plane(), period_range_px=camera.period_range_px(pitch))
         t0 = lap("lattice search", t0)
     # the front end needs the lattice period only to blur it away: coarse is enough
     if start is not None:
@@ -198,7 +204,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=start,
                               weight_small=wsmall, out=work, iterations=2, tracking=ppose is not None)
         if not lat.success and ppose is not None:
-            st2 = coarse_lattice(plane, period_range_px=camera.period_range_px(pitch))
+            st2 = coarse_lattice(float_plane(), period_range_px=camera.period_range_px(pitch))
             if st2 is not None:
                 lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=st2,
                                       weight_small=wsmall, out=work)
