@@ -252,6 +252,14 @@ def _blur_ms(frame, batches=3, per_batch=5):
     return float(np.median(out))
 
 
+# The CRLB of what the locator estimates: the pose with the scale (+-10 %, measured from
+# the lattice in the same frame) and the exposure and dark offset (never told); the bound
+# of an estimator that knew those is lower wherever they correlate with x or y (views with
+# the screen's edge or the marker off-centre), the same elsewhere.  Its first three are the
+# pose block (x, y, theta): the known-scale bound comes from the same Fisher matrix.
+CRLB_PARAMETERS = ("x_mm", "y_mm", "theta_rad", "scale_mm_per_px", "brightness", "offset_dn")
+
+
 # -- work done in each process (the main one with --workers 1) ------------------------------
 _W: dict = {}
 
@@ -296,9 +304,15 @@ def _work(task):
         from spiralpos.pose import Pose
         from spiralpos.twin import crlb
 
-        b = crlb(_W["twin"], Pose(*i[1]))
-        return {"kind": kind, "i": i[0], "ok": bool(b.success),
-                "sx": b.sigma["x_mm"] if b.success else math.nan, "sy": b.sigma["y_mm"] if b.success else math.nan}
+        b = crlb(_W["twin"], Pose(*i[1]), parameters=CRLB_PARAMETERS)
+        out = {"kind": kind, "i": i[0], "ok": bool(b.success),
+               "sx": b.sigma["x_mm"] if b.success else math.nan, "sy": b.sigma["y_mm"] if b.success else math.nan,
+               "sx_known": math.nan, "sy_known": math.nan}
+        if b.success:
+            # the bound of an estimator told the scale and the exposure: the pose block alone
+            known = np.linalg.inv(b.fisher[:3, :3])
+            out["sx_known"], out["sy_known"] = (float(math.sqrt(known[j, j])) for j in (0, 1))
+        return out
     from spiralpos.locator import CameraInfo, locate
 
     camera = _W["cfg"]["camera"]
@@ -532,9 +546,11 @@ def main(argv=None) -> int:
         b = bounds.get(rw["i"])
         if b is not None and b["ok"]:
             ex, ey, _, _ = errors(rw["pose"], rw["cold"])
-            crlb_rows.append((b["sx"], b["sy"], rw["cold"]["sx"], rw["cold"]["sy"], ex, ey))
-    cr = np.array(crlb_rows) if crlb_rows else np.full((1, 6), np.nan)
+            crlb_rows.append((b["sx"], b["sy"], rw["cold"]["sx"], rw["cold"]["sy"], ex, ey,
+                              b["sx_known"], b["sy_known"]))
+    cr = np.array(crlb_rows) if crlb_rows else np.full((1, 8), np.nan)
     crlb_rms_nm = 1e6 * np.sqrt(np.mean(cr[:, :2] ** 2, axis=0))
+    crlb_known_rms_nm = 1e6 * np.sqrt(np.mean(cr[:, 6:8] ** 2, axis=0))
     sig_over_crlb = np.median(cr[:, 2:4] / cr[:, :2], axis=0)
     # the same poses' own errors against their own bounds (the ratio above sets the RMS of
     # every fix, views across the screen's edge included, against on-screen bounds)
@@ -602,7 +618,10 @@ def main(argv=None) -> int:
     md += ["", f"Reported sigma vs the twin's CRLB (median over the CRLB poses): x {sig_over_crlb[0]:.2f}, "
                f"y {sig_over_crlb[1]:.2f} times the bound.  Their own cold-fix errors against their own bounds, "
                f"RMS of error / CRLB: x {err_over_crlb[0]:.2f}, y {err_over_crlb[1]:.2f} ({len(crlb_rows)} poses, "
-               f"views wholly on the screen).", ""]
+               f"views wholly on the screen).  The bound treats the scale, the exposure and the dark offset "
+               f"as unknown, as they are to the locator; told them it would be RMS {crlb_known_rms_nm[0]:.2f}, "
+               f"{crlb_known_rms_nm[1]:.2f} nm on the same poses (error / that bound: "
+               f"{rms_xy_nm[0] / crlb_known_rms_nm[0]:.2f}, {rms_xy_nm[1] / crlb_known_rms_nm[1]:.2f}).", ""]
     if wrong:
         md += [f"Wrong fixes ({len(wrong)}): " + "; ".join(
             f"pose {i} {kind} ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}, s {p[3]:.6f}): error "

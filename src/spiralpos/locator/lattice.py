@@ -735,7 +735,7 @@ def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float]
 def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
                     start: tuple[float, float] | None = None, weight: np.ndarray | None = None,
                     iterations: int = 2, min_snr: float = 8.0, min_contrast: float = 0.01,
-                    tracking: bool = False, demean: bool = True,
+                    refined_start: bool = False, demean: bool = True,
                     weight_small: tuple[np.ndarray, int] | None = None,
                     out: np.ndarray | None = None) -> LatticeFine:
     """Find and refine the LCD lattice of one frame plane.
@@ -766,6 +766,13 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         W (I - c) (no full-frame weight array).
     out : ndarray (H, W) float32, optional
         Work buffer for W (I - c) (reused between frames).
+    refined_start : bool
+        ``start`` is already within a small fraction of a bin of the frame's lattice peaks
+        (the previous frame's fix, or :func:`coarse_lattice`, which refines both
+        fundamentals on half the frame): the joint refinement of every harmonic starts
+        from it directly, without the fundamentals-only capture stage before it.  On 400
+        cached benchmark poses that stage changed no status and moved positions by at
+        most 0.2 nm (RMS errors ~1.3 nm), and cost 8 % of a cold fix.
     """
     h, w = image.shape
     if start is None:
@@ -810,9 +817,9 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
 
             weight = upsample_weight(weight_small[0], (h, w), weight_small[1])
         img = image * weight
-    # fundamentals first (wide capture), then every harmonic (sharp peak); a tracking
-    # start from the previous frame needs one step less
-    if not tracking:
+    # fundamentals first (wide capture), then every harmonic (sharp peak); a start that
+    # is already near the full frame's peaks needs one stage less
+    if not refined_start:
         kappa, phi, res, hp, used = refine_joint(img, kappa, phi, harmonics=(1,), iterations=2,
                                                  extrapolate_rad=0.05)
     kappa, phi, res, hp, used = refine_joint(img, kappa, phi, iterations=iterations,
