@@ -38,3 +38,21 @@ def test_border_views_are_honest(twin, default_pattern, calibrated_camera, pose)
     sig = np.array([fix.sigma_x_mm, fix.sigma_y_mm])
     assert np.all(np.abs(err) <= 5 * sig), (err * 1e6, sig * 1e6)
     assert np.all(np.abs(err) <= 20e-6), err * 1e6
+
+
+# bottom-edge views where coarse_lattice's half-frame start lies ~0.16 FFT bins from the
+# frame's lattice peaks (seed 2026: indices 4538, 4922): the joint refinement of every
+# harmonic straight from that start stopped 0.06-0.12 bins short (scale 1.2e-3 and
+# 4e-4 off, y 1.4 / 0.44 um at sigma < 3 nm); the fundamentals-only stage first captures it
+EDGE_START_POSES = [(57.734888, 0.084185, -2.920237, 0.00524172), (42.545389, 0.158395, -0.807405, 0.00469098)]
+
+
+@pytest.mark.parametrize("pose", EDGE_START_POSES)
+def test_edge_views_with_a_poor_lattice_start(twin, default_pattern, calibrated_camera, pose):
+    p = Pose(*pose)
+    fix = locate(twin.render(p, np.random.default_rng(11)).image, default_pattern, calibrated_camera)
+    assert fix.ok, fix.reason
+    assert abs(fix.scale_mm_per_px / p.scale_mm_per_px - 1) < 1e-5
+    err = np.array([fix.x_mm - p.x_mm, fix.y_mm - p.y_mm])
+    sig = np.array([fix.sigma_x_mm, fix.sigma_y_mm])
+    assert np.all(np.abs(err) <= 5 * sig), (err * 1e6, sig * 1e6)

@@ -259,7 +259,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None) -
         e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
                         line_width_px=pattern.design.line_width_px * per)
         wgt = None if e.lit_weight is None else upsample_weight(e.lit_weight, plane.shape, e.decimation)
-        lat = measure_lattice(plane, period_range_px=pr, start=st, weight=wgt, refined_start=True)
+        lat = measure_lattice(plane, period_range_px=pr, start=st, weight=wgt)
         if not lat.success:
             continue
         phx, vx, phy, vy, _ = axis_phases(lat, pose.theta_rad)

@@ -767,12 +767,13 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     out : ndarray (H, W) float32, optional
         Work buffer for W (I - c) (reused between frames).
     refined_start : bool
-        ``start`` is already within a small fraction of a bin of the frame's lattice peaks
-        (the previous frame's fix, or :func:`coarse_lattice`, which refines both
-        fundamentals on half the frame): the joint refinement of every harmonic starts
-        from it directly, without the fundamentals-only capture stage before it.  On 400
-        cached benchmark poses that stage changed no status and moved positions by at
-        most 0.2 nm (RMS errors ~1.3 nm), and cost 8 % of a cold fix.
+        ``start`` is already within a few thousandths of a bin of the frame's lattice peaks
+        (the previous frame's fix, when tracking): the joint refinement of every harmonic
+        starts from it directly, without the fundamentals-only capture stage.  Not for
+        :func:`coarse_lattice`'s start: refined on half the frame, it can lie 0.1-0.2 bin
+        off in views across a screen edge, and without the capture stage 2 of 10,008
+        benchmark cold fixes ended on a kappa 4e-4 and 1.2e-3 off (y 0.4 and 1.4 um off at
+        sigma < 3 nm; ``tests/locator/test_locator_screen_border.py``).
     """
     h, w = image.shape
     if start is None:

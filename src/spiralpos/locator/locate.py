@@ -202,12 +202,13 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         wsmall = None if edges.lit_weight is None else (edges.lit_weight, edges.decimation)
         work = _work_buffer("weight", plane.shape)
         lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=start,
-                              weight_small=wsmall, out=work, iterations=2, refined_start=True)
+                              weight_small=wsmall, out=work, iterations=2,
+                              refined_start=ppose is not None)
         if not lat.success and ppose is not None:
             st2 = coarse_lattice(float_plane(), period_range_px=camera.period_range_px(pitch))
             if st2 is not None:
                 lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=st2,
-                                      weight_small=wsmall, out=work, refined_start=True)
+                                      weight_small=wsmall, out=work)
         t0 = lap("lattice", t0)
 
     if lat is not None and lat.success:
