@@ -203,11 +203,12 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     if uv.shape[0] == 0:
         return empty
     # drop weak crossings (noise wiggles around the threshold)
-    strong = st > 0.25 * np.median(st)
-    uv, nr, st, wd_ = uv[strong], nr[strong], st[strong], wd_[strong]
-    if uv.shape[0] > max_points:
-        idx = np.linspace(0, uv.shape[0] - 1, max_points).astype(int)
-        uv, nr, st, wd_ = uv[idx], nr[idx], st[idx], wd_[idx]
+    keep_idx = np.flatnonzero(st > 0.25 * np.median(st))
+    if keep_idx.shape[0] > max_points:
+        keep_idx = keep_idx[np.linspace(0, keep_idx.shape[0] - 1, max_points).astype(int)]
+    # one index array and take(): NumPy's boolean / fancy indexing of (n, 2) rows cost
+    # ~0.3 ms per array here, take() a tenth of that (the same rows)
+    uv, nr, st, wd_ = (a.take(keep_idx, axis=0) for a in (uv, nr, st, wd_))
     return EdgePoints(uv, nr, st, lit, ink, d, ink_fraction, marker, int(keep.sum()), wd_,
                       lit_weight(lp, lit, ink, period_px / d), mask)
 

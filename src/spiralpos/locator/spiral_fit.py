@@ -341,7 +341,8 @@ def find_centre_px(pattern, edges, scale, *, n_probe: int = 100):
     is_line = ~edges.wide
     if is_line.sum() < 20:
         return None
-    uvl, nrl, stl = edges.uv_px[is_line], edges.normal[is_line], edges.strength[is_line]
+    li = np.flatnonzero(is_line)  # take(): several times faster than boolean row indexing
+    uvl, nrl, stl = (a.take(li, axis=0) for a in (edges.uv_px, edges.normal, edges.strength))
     q = uvl - 0.5 * wpx * nrl  # centre-line points: half a width into the ink
     idx = np.linspace(0, len(q) - 1, min(n_probe, len(q))).astype(int)
     qq, ww = q[idx], stl[idx]
