@@ -597,14 +597,15 @@ def main(argv=None) -> int:
     cr_med = float(np.median(cold_ratio)) if len(cold_ratio) else math.nan
     tr_med = float(np.median(track_ratio)) if len(track_ratio) else math.nan
     # the milliseconds beside the ratios: the blur moves between runs on a shared machine
-    # (1.8-3.0 ms in three runs of one day) more than the locator's own times do
+    # (1.84-2.99 ms in four runs of one day) more than the locator's own times do; one
+    # decimal, so that a ratio just above its target does not print as the target
     cold_ms_all = [rw["cold_ms"] for rw in rows if rw["cold"]["status"] == "ok"]
     track_ms_all = [rw["track_ms"] for rw in rows if rw["track"] is not None]
     cold_ms = float(np.median(cold_ms_all)) if cold_ms_all else math.nan
     track_ms = float(np.median(track_ms_all)) if track_ms_all else math.nan
     tgt.append(("cold fix time / GaussianBlur 5x5", "<= 20",
-                f"{cr_med:.0f} (median; CPU time {cold_ms:.1f} ms, blur {blur_med:.2f} ms)", yes(cr_med <= 20)))
-    tgt.append(("tracking fix time / GaussianBlur 5x5", "<= 5", f"{tr_med:.0f} (median; CPU time {track_ms:.1f} ms)",
+                f"{cr_med:.1f} (median; CPU time {cold_ms:.1f} ms, blur {blur_med:.2f} ms)", yes(cr_med <= 20)))
+    tgt.append(("tracking fix time / GaussianBlur 5x5", "<= 5", f"{tr_med:.1f} (median; CPU time {track_ms:.1f} ms)",
                 yes(tr_med <= 5)))
 
     n_rand = n_all - N_SPECIAL

@@ -614,8 +614,8 @@ def block_mean(img, d):
 
     ``cv2.resize(img.astype(np.float32)[:hh, :ww], (ww // d, hh // d), INTER_AREA)`` bit
     for bit, without the float32 copy of the frame: block sums of integers are exact in
-    any order (uint32: d <= 8 gives at most 64 x 65535), and OpenCV's result is that sum
-    times float32(1 / d^2).
+    any order, and OpenCV's result is that sum times float32(1 / d^2).  For d <= 8 (what
+    the front end uses) a sum is at most 64 x 65535 < 2^24, exact in float32 as well.
     """
     hd = img.shape[0] // d
     wd = img.shape[1] // d

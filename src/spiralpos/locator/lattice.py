@@ -798,7 +798,7 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         from . import kernels_lattice as kl
 
         img = np.empty((h, w), np.float32) if out is None else out
-        im32 = _readable(image)
+        im = _readable(image)
         if weight_small is not None:
             small, d = weight_small
             small = np.ascontiguousarray(small, dtype=np.float32)
@@ -806,12 +806,12 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
             cy, ay = kl.linear_taps(h, hs, min(hs * int(d), h))
             cx, ax = kl.linear_taps(w, ws_, min(ws_ * int(d), w))
             hrows = kl.rows_h(small, cx, ax)
-            c = kl.weighted_mean_small(im32, hrows, cy, ay, 4)
-            sw = kl.demean_weight_small(im32, hrows, cy, ay, c, hu, hv, img)
+            c = kl.weighted_mean_small(im, hrows, cy, ay, 4)
+            sw = kl.demean_weight_small(im, hrows, cy, ay, c, hu, hv, img)
         else:
             wt32 = np.ascontiguousarray(weight, dtype=np.float32)
-            c = kl.weighted_mean_sampled(im32, wt32, 4)
-            sw = kl.demean_weight(im32, wt32, c, hu, hv, img)
+            c = kl.weighted_mean_sampled(im, wt32, 4)
+            sw = kl.demean_weight(im, wt32, c, hu, hv, img)
     else:
         if weight is None:
             from .locate import upsample_weight
