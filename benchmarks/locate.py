@@ -293,7 +293,8 @@ def _frames(i: int):
 
 def _fix_dict(f) -> dict:
     return {"status": f.status, "reason": f.reason, "x": f.x_mm, "y": f.y_mm, "theta": f.theta_rad,
-            "scale": f.scale_mm_per_px, "sx": f.sigma_x_mm, "sy": f.sigma_y_mm, "sth": f.sigma_theta_rad}
+            "scale": f.scale_mm_per_px, "sx": f.sigma_x_mm, "sy": f.sigma_y_mm, "sth": f.sigma_theta_rad,
+            "src": f.source, "polish": f.diagnostics.polish}
 
 
 def _work(task):
@@ -412,6 +413,9 @@ def main(argv=None) -> int:
     ap.add_argument("--results", type=Path, default=None, metavar="CSV",
                     help="per-pose results file (default docs/data/locate-benchmark.csv when under 2 MB and "
                          "writing the docs, else DIR/locate-results.csv of --cache)")
+    ap.add_argument("--polish", action="store_true",
+                    help="calibrate the screen response too and polish every fix by the image model "
+                         "(report section locate-polish, per-pose CSV locate-benchmark-polish.csv)")
     ap.add_argument("--no-write", action="store_true", help="print, do not write docs/performance.md")
     ap.add_argument("--figures", action="store_true", help="only draw docs/img/locator-*.png (stages on one frame)")
     args = ap.parse_args(argv)
@@ -485,7 +489,8 @@ def main(argv=None) -> int:
                  nominal * cal_rng.uniform(0.95, 1.05))
         frames.append(twin.render(p, cal_rng).image)
         poses.append(p)
-    camera = calibrate_camera(frames, poses, pattern, CameraInfo(scale_mm_per_px=nominal))
+    camera = calibrate_camera(frames, poses, pattern, CameraInfo(scale_mm_per_px=nominal),
+                              screen_response=args.polish)
     del frames
     t_cal = time.perf_counter() - t_cal
     cfg["camera"] = camera
@@ -561,7 +566,8 @@ def main(argv=None) -> int:
     results_path = args.results
     if results_path is None:
         if not args.no_write and len(results_text) < RESULTS_MAX_BYTES:
-            results_path = ROOT / "docs" / "data" / "locate-benchmark.csv"
+            results_path = ROOT / "docs" / "data" / ("locate-benchmark-polish.csv" if args.polish
+                                                     else "locate-benchmark.csv")
         elif args.cache is not None:
             results_path = args.cache / "locate-results.csv"
     if results_path is not None:
@@ -659,11 +665,21 @@ def main(argv=None) -> int:
         med_s = f"{1e6 * med:.1f} nm" if med < 1e-3 else f"{1e3 * med:.1f} um"
         tm = f"{np.median(st['ms']):.0f}" if st["ms"] else "-"
         md.append(f"| {m} | {len(errs)} of {n} | {med_s if len(errs) else '-'} | {big} | {tm} |")
+    if args.polish:
+        polished = [f for _, f, _, _ in ok if f.get("src") == "model"]
+        why = {}
+        for _, f, _, _ in ok:
+            if f.get("src") != "model":
+                key = f.get("polish", "").split("(")[0].strip() or "(no message)"
+                why[key] = why.get(key, 0) + 1
+        md += [f"Polished by the image model: {len(polished)} of {len(ok)} ok fixes (screen response calibrated on "
+               f"the same 12 frames as the lattice offsets).  Kept as lattice fixes: "
+               + ("; ".join(f"{k} ({v})" for k, v in sorted(why.items(), key=lambda t: -t[1])) or "none") + ".", ""]
     md += ["", "What would close the gaps: see docs/locator.md (performance notes)."]
     text = "\n".join(md)
     print(text)
     if not args.no_write:
-        write_section("locate", text)
+        write_section("locate-polish" if args.polish else "locate", text)
     return 0
 
 

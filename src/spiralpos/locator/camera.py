@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, SpiralposError
+from .screen_response import ScreenResponse
 
 __all__ = ["CameraInfo", "load_camera", "COLOURS", "calibrate_lattice_offset"]
 
@@ -64,6 +65,10 @@ class CameraInfo:
         Lattice search range without a nominal scale.
     name : str
         Free text.
+    screen_response : ScreenResponse or None
+        The calibrated image model of this screen and camera (mono sensors): with it the
+        locator polishes every lattice fix by a fit of the model to all pixels
+        (:mod:`spiralpos.locator.polish`); None (the default): the lattice fix is final.
     """
 
     scale_mm_per_px: float | None = None
@@ -80,6 +85,7 @@ class CameraInfo:
     min_period_px: float = 4.0
     max_period_px: float = 40.0
     name: str = ""
+    screen_response: ScreenResponse | None = None
 
     def __post_init__(self):
         if self.scale_mm_per_px is not None and not (
@@ -122,6 +128,11 @@ class CameraInfo:
             raise ConfigError("camera.harmonic_offset_sigma_mm", self.harmonic_offset_sigma_mm,
                               "((x1, x2, x3), (y1, y2, y3)) numbers >= 0 or null")
         object.__setattr__(self, "harmonic_offset_sigma_mm", hs)
+        if isinstance(self.screen_response, dict):
+            object.__setattr__(self, "screen_response", ScreenResponse.from_dict(self.screen_response))
+        elif self.screen_response is not None and not isinstance(self.screen_response, ScreenResponse):
+            raise ConfigError("camera.screen_response", type(self.screen_response).__name__,
+                              "None or a ScreenResponse")
         if not (0 < self.min_period_px < self.max_period_px):
             raise ConfigError("camera.min_period_px", self.min_period_px, f"> 0 and < max_period_px")
 
@@ -154,6 +165,7 @@ class CameraInfo:
         d["lattice_scatter_mm"] = [[None if math.isnan(v) else v for v in r] for r in self.lattice_scatter_mm]
         d["harmonic_offset_sigma_mm"] = [[None if math.isnan(v) else v for v in r]
                                          for r in self.harmonic_offset_sigma_mm]
+        d["screen_response"] = None if self.screen_response is None else self.screen_response.to_dict()
         return {"format": FORMAT_NAME, "format_version": 1, "camera": d}
 
     def save(self, path) -> Path:
@@ -219,7 +231,8 @@ def calibrate_lattice_offset(fixes, true_xy_mm, pitch_mm: float):
     return d.mean(axis=0), d.std(axis=0, ddof=1) / math.sqrt(len(ok))
 
 
-def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None) -> CameraInfo:
+def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *,
+                     screen_response: bool = False) -> CameraInfo:
     """Calibrate the lattice offsets (all harmonics) from frames at known poses.
 
     Parameters
@@ -231,6 +244,9 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None) -
     pattern : Pattern
     camera : CameraInfo, optional
         The camera's other settings (kept).
+    screen_response : bool
+        Also fit the screen response (the polish's image model) to the frames (mono
+        frames only; keyword only).  A poor fit raises: the caller asked for it.
 
     Returns
     -------
@@ -303,8 +319,17 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None) -
     # lattice_offset_sigma_mm (for readers of the per-harmonic field's absence): the
     # highest harmonic's; the fusion uses every harmonic's own (harmonic_offset_sigma_mm)
     # with the weight it gives that harmonic
+    response = cam.screen_response
+    if screen_response:
+        from .screen_response import calibrate_screen_response
+
+        cal = calibrate_screen_response([np.asarray(f) for f in frames], poses, pattern)
+        if not cal.success:
+            raise SpiralposError(f"calibrate_camera: screen response: {cal.message}")
+        response = cal.response
     return replace(cam, lattice_offset_mm=(float(off[0, 0]), float(off[1, 0])),
                    lattice_offset_sigma_mm=(float(sig[0, -1]), float(sig[1, -1])),
                    harmonic_offset_sigma_mm=tuple(tuple(float(v) for v in sig[i]) for i in range(2)),
                    harmonic_offsets_mm=((float(off[0, 1]), float(off[0, 2])), (float(off[1, 1]), float(off[1, 2]))),
-                   lattice_scatter_mm=tuple(tuple(float(v) for v in scat[i]) for i in range(2)))
+                   lattice_scatter_mm=tuple(tuple(float(v) for v in scat[i]) for i in range(2)),
+                   screen_response=response)

@@ -41,6 +41,10 @@ class Diagnostics:
         The central marker disk overlaps the view at the fitted pose (False without a fit).
     mask_agreement : float
         Fraction of decisive pixels where the fitted model predicts the observed ink.
+    polish : str
+        What the image-model polish did ("" when the camera has no screen response).
+    polish_chi2_reduced : float
+        Its weighted residual per pixel (1 for a perfect model; NaN without a polish).
     timings_ms : tuple of (str, float)
         Time per stage, milliseconds.
     """
@@ -55,6 +59,8 @@ class Diagnostics:
     coarse_minus_fine_um: tuple[float, float] = (math.nan, math.nan)
     marker_in_view: bool = False
     mask_agreement: float = math.nan
+    polish: str = ""
+    polish_chi2_reduced: float = math.nan
     timings_ms: tuple[tuple[str, float], ...] = ()
 
     def to_dict(self) -> dict:
@@ -85,7 +91,8 @@ class Fix:
     method : str
         Estimator used (``production``, ``spiral-only``, ``paper1`` ...).
     source : str
-        Where the fine figures come from: ``"lattice"`` or ``"spiral"``.
+        Where the fine figures come from: ``"model"`` (the polish), ``"lattice"`` or
+        ``"spiral"``.
     diagnostics : Diagnostics
     """
 

@@ -263,8 +263,11 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
                                  plane.shape)
         cov[0, 0] += BORDER_SYSTEMATIC_MM ** 2 if bx else 0.0
         cov[1, 1] += BORDER_SYSTEMATIC_MM ** 2 if by else 0.0
-        return Fix("ok", "", fine.x_mm, fine.y_mm, fine.theta_rad, fine.scale_mm_per_px, cov,
-                   method=method, source="lattice", diagnostics=diag)
+        fix = Fix("ok", "", fine.x_mm, fine.y_mm, fine.theta_rad, fine.scale_mm_per_px, cov,
+                  method=method, source="lattice", diagnostics=diag)
+        if camera.screen_response is None:
+            return fix
+        return _polished(fix, frame, plane, pattern, camera.screen_response, times, t_start)
 
     # spiral-only: the scale is the camera's nominal one; its uncertainty moves the whole
     # solution along the spiral's self-similarity (rotate by e/b, scale by 1 + e about the
@@ -280,6 +283,46 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     diag = _diag(lat, edges, fit, times, t_start, agreement=agreement, pattern=pattern, shape_hw=plane.shape)
     return Fix("ok", "", fit.x_mm, fit.y_mm, float(wrap_angle_rad(fit.theta_rad)), scale, cov,
                method=method, source="spiral", diagnostics=diag)
+
+
+# The polish must agree with the lattice fix it starts from: a disagreement beyond this
+# many combined sigmas means one of them is not what it claims (the largest |error| /
+# sigma of the lattice fixes in the 10,008-pose benchmark was 4.7); the lattice fix stays.
+POLISH_AGREEMENT_SIGMAS = 6.0
+
+
+def _polished(fix: Fix, frame, plane, pattern, response, times, t_start) -> Fix:
+    """The lattice fix polished by the image model, or the lattice fix with the reason why not."""
+    from dataclasses import replace
+
+    from .polish import polish
+
+    t0 = time.perf_counter()
+
+    def keep(why: str, chi2=math.nan) -> Fix:
+        return replace(fix, diagnostics=_with_polish(fix.diagnostics, why, chi2, times, t0, t_start))
+
+    if frame.ndim == 3:
+        return keep("not polished: the screen response models a mono sensor, this is a colour frame")
+    res = polish(plane, pattern, response, fix.pose)
+    if not res.success:
+        return keep(f"not polished: {res.message}", res.chi2_reduced)
+    d = np.array([res.pose.x_mm - fix.x_mm, res.pose.y_mm - fix.y_mm])
+    tol = POLISH_AGREEMENT_SIGMAS * np.sqrt(np.diag(fix.covariance)[:2] + np.diag(res.covariance)[:2])
+    if np.any(np.abs(d) > tol):
+        return keep(f"not polished: the model fit moved the lattice fix by ({1e6 * d[0]:.1f}, {1e6 * d[1]:.1f}) "
+                    f"nm, more than {POLISH_AGREEMENT_SIGMAS:g} sigma", res.chi2_reduced)
+    return Fix("ok", "", res.pose.x_mm, res.pose.y_mm, res.pose.theta_rad, res.pose.scale_mm_per_px,
+               res.covariance, method=fix.method, source="model",
+               diagnostics=_with_polish(fix.diagnostics, res.message, res.chi2_reduced, times, t0, t_start))
+
+
+def _with_polish(diag: Diagnostics, message: str, chi2: float, times, t0: float, t_start: float) -> Diagnostics:
+    from dataclasses import replace
+
+    t1 = time.perf_counter()
+    laps = list(times) + [("polish", 1e3 * (t1 - t0)), ("total", 1e3 * (t1 - t_start))]
+    return replace(diag, polish=message, polish_chi2_reduced=float(chi2), timings_ms=tuple(laps))
 
 
 # The screen's edge in view biases the lattice phase across it by a few nm that the noise

@@ -1,0 +1,218 @@
+"""Compiled passes of the image-model polish (numba, cached on disk).
+
+The model of a camera pixel's value at pose (x, y, theta, s) is
+
+    M = o + g F(X, Y),    F(X, Y) = sum_ij L[i, j] A(X/p - j) B(Y/p - i),
+
+with (X, Y) the screen point the pixel's centre sees (design notes, section 2), L the
+linear light of each LCD pixel, and A, B the blurred aperture profiles of one cell along
+the screen's x and y (:mod:`.screen_response`), tabulated per neighbour cell ("tap") on
+``NODES`` nodes per pitch with their derivatives.  One pass of
+:func:`normal_equations` gives the Gauss-Newton normal equations of (x, y, theta, scale,
+g, o) over every unsaturated pixel; :func:`field_sampled` the model on a sparse grid for
+the calibration.
+
+``cache=True``: compiled once per machine, as :mod:`spiralpos.locator.kernels`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["NODES", "normal_equations", "field_sampled"]
+
+NODES = 1024  # per pitch; linear interpolation error (1/1024)^2 / 8 |A''| ~ 4e-6 of the contrast here
+
+
+@njit(cache=True, inline="always")
+def _taps(t, tab, out_v, out_d):
+    """Cell index floor(t - 1/2) and the taps' values / derivatives at t (pitch units).
+
+    ``tab[n, 2 m]`` and ``tab[n, 2 m + 1]`` are tap m's value and derivative at node n
+    (node-major: one look-up reads one or two cache lines).  The value is interpolated
+    linearly; the derivative is that of the nearer node, which only sets the
+    Gauss-Newton step, not the fit's solution.
+    """
+    ts = t - 0.5
+    jf = math.floor(ts)
+    fr = (ts - jf) * NODES
+    n = int(fr)
+    if n > NODES - 1:
+        n = NODES - 1
+    fr -= n
+    nd = n + 1 if fr >= 0.5 else n
+    for m in range(out_v.shape[0]):
+        v0 = tab[n, 2 * m]
+        out_v[m] = v0 + fr * (tab[n + 1, 2 * m] - v0)
+        out_d[m] = tab[nd, 2 * m + 1]
+    return int(jf)
+
+
+@njit(cache=True, fastmath=True)
+def normal_equations(img, saturation, light, j_base, a_tab, i_base, b_tab,
+                     x0, y0, theta, k, g, o, noise_gain, noise_floor, jj_step):
+    """The weighted normal equations of one Gauss-Newton pass over every unsaturated pixel.
+
+    Parameters (pitch units: x0 = x / p, y0 = y / p, k = s / p)
+    ----------
+    img : 2-D uint8 / uint16 / float32 array, the frame's plane (H, W).
+    saturation : pixels at or above it are left out (clipped values carry no model).
+    light : (rows, cols) float64, the linear light with a zero border.
+    j_base, i_base : int, column / row of ``light`` of tap 0 at cell index 0 (the border
+        width plus the profile's first tap).
+    a_tab, b_tab : (NODES + 1, 2 taps) float64 profile tables (see ``_taps``).
+    g, o : the model's brightness and offset at this pass.
+    noise_gain, noise_floor : the weights, 1 / (noise_gain g F + noise_floor).
+    jj_step : the normal matrix is summed over every ``jj_step``-th row and column only
+        (times jj_step^2): it sets the step, not the solution, which is where the
+        gradient over every pixel vanishes.
+
+    Returns
+    -------
+    (JJ (6, 6), Jr (6,), chi2, n): sums of w J J^T, w J r, w r^2 and the pixel count, for
+    r = I - o - g F and the columns J = [g dF/dx0, g dF/dy0, g dF/dtheta, g dF/dk, F, 1].
+    Pixels whose taps fall outside ``light`` are left out (the caller pads it wide enough).
+    """
+    h, w = img.shape
+    c = math.cos(theta)
+    s = math.sin(theta)
+    na = a_tab.shape[1] // 2
+    nb = b_tab.shape[1] // 2
+    av = np.empty(na)
+    ad = np.empty(na)
+    bv = np.empty(nb)
+    bd = np.empty(nb)
+    # the 21 distinct entries of JJ and the 6 of Jr as scalars (registers, not memory)
+    s00 = s01 = s02 = s03 = s04 = s05 = 0.0
+    s11 = s12 = s13 = s14 = s15 = 0.0
+    s22 = s23 = s24 = s25 = 0.0
+    s33 = s34 = s35 = 0.0
+    s44 = s45 = 0.0
+    s55 = 0.0
+    r0 = r1 = r2 = r3 = r4 = r5 = 0.0
+    chi2 = 0.0
+    n = 0
+    rows_l, cols_l = light.shape
+    for r in range(h):
+        dv = r + 0.5 - h / 2.0
+        row_jj = (r % jj_step) == 0
+        for q in range(w):
+            v = float(img[r, q])
+            if v >= saturation:
+                continue
+            du = q + 0.5 - w / 2.0
+            ex = c * du - s * dv
+            ey = s * du + c * dv
+            j0 = _taps(x0 + k * ex, a_tab, av, ad) + j_base
+            i0 = _taps(y0 + k * ey, b_tab, bv, bd) + i_base
+            if j0 < 0 or i0 < 0 or j0 + na > cols_l or i0 + nb > rows_l:
+                continue
+            f = 0.0
+            fx = 0.0
+            fy = 0.0
+            for mb in range(nb):
+                rv = 0.0
+                rd = 0.0
+                for ma in range(na):
+                    lv = light[i0 + mb, j0 + ma]
+                    rv += lv * av[ma]
+                    rd += lv * ad[ma]
+                f += rv * bv[mb]
+                fx += rd * bv[mb]
+                fy += rv * bd[mb]
+            gf = g * f
+            var = noise_gain * gf + noise_floor
+            if var < 1e-3:
+                var = 1e-3
+            wt = 1.0 / var
+            res = v - o - gf
+            c0 = g * fx
+            c1 = g * fy
+            c2 = k * (ey * -c0 + ex * c1)
+            c3 = ex * c0 + ey * c1
+            wr = wt * res
+            r0 += c0 * wr
+            r1 += c1 * wr
+            r2 += c2 * wr
+            r3 += c3 * wr
+            r4 += f * wr
+            r5 += wr
+            chi2 += res * wr
+            n += 1
+            if row_jj and (q % jj_step) == 0:
+                w0 = wt * c0
+                w1 = wt * c1
+                w2 = wt * c2
+                w3 = wt * c3
+                w4 = wt * f
+                s00 += w0 * c0
+                s01 += w0 * c1
+                s02 += w0 * c2
+                s03 += w0 * c3
+                s04 += w0 * f
+                s05 += w0
+                s11 += w1 * c1
+                s12 += w1 * c2
+                s13 += w1 * c3
+                s14 += w1 * f
+                s15 += w1
+                s22 += w2 * c2
+                s23 += w2 * c3
+                s24 += w2 * f
+                s25 += w2
+                s33 += w3 * c3
+                s34 += w3 * f
+                s35 += w3
+                s44 += w4 * f
+                s45 += w4
+                s55 += wt
+    m = float(jj_step * jj_step)
+    jj = np.empty((6, 6))
+    vals = (s00, s01, s02, s03, s04, s05, s11, s12, s13, s14, s15, s22, s23, s24, s25, s33, s34, s35,
+            s44, s45, s55)
+    idx = 0
+    for a in range(6):
+        for b in range(a, 6):
+            jj[a, b] = vals[idx] * m
+            jj[b, a] = vals[idx] * m
+            idx += 1
+    jr = np.array([r0, r1, r2, r3, r4, r5])
+    return jj, jr, chi2, n
+
+
+@njit(cache=True)
+def field_sampled(h, w, step, light, j_base, a_tab, i_base, b_tab, x0, y0, theta, k):
+    """F at the centres of every ``step``-th row and column of an (h, w) frame (starting at
+    row and column ``step // 2``), float64 (ceil((h - step // 2) / step), ...)."""
+    c = math.cos(theta)
+    s = math.sin(theta)
+    na = a_tab.shape[1] // 2
+    nb = b_tab.shape[1] // 2
+    av = np.empty(na)
+    ad = np.empty(na)
+    bv = np.empty(nb)
+    bd = np.empty(nb)
+    r0 = step // 2
+    out = np.zeros(((h - r0 + step - 1) // step, (w - r0 + step - 1) // step))
+    rows_l, cols_l = light.shape
+    for ri in range(out.shape[0]):
+        dv = r0 + ri * step + 0.5 - h / 2.0
+        for qi in range(out.shape[1]):
+            du = r0 + qi * step + 0.5 - w / 2.0
+            ex = c * du - s * dv
+            ey = s * du + c * dv
+            j0 = _taps(x0 + k * ex, a_tab, av, ad) + j_base
+            i0 = _taps(y0 + k * ey, b_tab, bv, bd) + i_base
+            if j0 < 0 or i0 < 0 or j0 + na > cols_l or i0 + nb > rows_l:
+                continue
+            f = 0.0
+            for mb in range(nb):
+                rv = 0.0
+                for ma in range(na):
+                    rv += light[i0 + mb, j0 + ma] * av[ma]
+                f += rv * bv[mb]
+            out[ri, qi] = f
+    return out

@@ -1,0 +1,141 @@
+"""The polish: the pose by a weighted least-squares fit of the image model to every pixel.
+
+Given a fix good to well under a sub-pixel stripe (the lattice fix: nanometres), the
+model of :mod:`.screen_response` is fitted to the frame's own plane by Gauss-Newton in
+(x, y, theta, scale) with the brightness g and the offset o, one pass of
+:func:`~spiralpos.locator.kernels_model.normal_equations` per step: its gradient is summed
+over every unsaturated pixel, so the solution is where the gradient over all of them
+vanishes.  With the noise model's weights this is the maximum-likelihood
+estimate of the Gaussian-noise approximation, whose covariance is the Cramer-Rao bound
+of the same model: what the lattice estimator's subset of harmonics and lit pixels could
+not reach (docs/locator.md).
+
+One pass is enough when its step is small: the model's curvature over a 10 nm step
+leaves below 0.02 nm.  A larger step (a lattice fix with an uncalibrated offset is up to
+~10 um off) is followed by more passes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..pose import Pose
+from .kernels_model import normal_equations
+from .screen_response import LIGHT_BORDER_PX, ScreenResponse, linear_light
+
+__all__ = ["PolishResult", "polish", "ACCEPT_STEP_MM", "MAX_CHI2_REDUCED"]
+
+ACCEPT_STEP_MM = 1e-5        # a pass whose step moves no pixel by more than 10 nm ends the fit
+MAX_CHI2_REDUCED = 3.0       # above it the model does not describe the frame: no polish
+MIN_PIXELS = 10_000
+JJ_STEP = 2                  # the normal matrix from every 2nd row and column (it sets the step only)
+
+
+@dataclass(frozen=True)
+class PolishResult:
+    """The outcome of :func:`polish` (never raised: ``success`` False with the reason).
+
+    Attributes
+    ----------
+    success : bool
+    message : str
+    pose : Pose or None
+    covariance : ndarray (4, 4)
+        Of (x_mm, y_mm, theta_rad, scale_mm_per_px), scaled by the reduced chi2 when
+        it is above 1 (a model slightly short of the frame is not claimed as exact).
+    brightness_dn, offset_dn : float
+        The fitted g and o.
+    chi2_reduced : float
+        Weighted residual per pixel at the last pass (1 for a perfect model).
+    pixels : int
+    passes : int
+    last_step_mm : float
+        The largest move of a frame corner in the last pass, mm.
+    """
+
+    success: bool
+    message: str
+    pose: Pose | None = None
+    covariance: np.ndarray = field(default_factory=lambda: np.full((4, 4), np.nan), repr=False)
+    brightness_dn: float = math.nan
+    offset_dn: float = math.nan
+    chi2_reduced: float = math.nan
+    pixels: int = 0
+    passes: int = 0
+    last_step_mm: float = math.nan
+
+
+def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
+           max_passes: int = 5) -> PolishResult:
+    """Fit the image model to ``plane`` starting at ``start``.
+
+    Parameters
+    ----------
+    plane : (H, W) uint8 / uint16 / float32
+        The mono plane of the frame (origin at the top-left pixel's corner, design notes).
+    pattern : Pattern
+    response : ScreenResponse
+        The calibrated model of this screen and camera.
+    start : Pose
+        A pose good to a fraction of a stripe (the lattice fix).
+    max_passes : int
+        Keyword only.
+
+    Returns
+    -------
+    PolishResult
+    """
+    p = float(pattern.screen.pitch_mm)
+    h, w = plane.shape
+    half_diag_px = 0.5 * math.hypot(h, w)
+    light = linear_light(pattern.framebuffer, response.black_level, response.gamma)
+    g, o = response.brightness_dn, response.offset_dn
+    x, y, th, s = start.x_mm, start.y_mm, start.theta_rad, start.scale_mm_per_px
+    step_mm = math.inf
+    for n_pass in range(1, max_passes + 1):
+        (ka, at), (kb, bt) = response.profiles(s, p)
+        jj, jr, chi2_sum, n = normal_equations(plane, response.saturation_dn, light, LIGHT_BORDER_PX + ka, at,
+                                               LIGHT_BORDER_PX + kb, bt, x / p, y / p, th, s / p, g, o,
+                                               response.noise_gain_dn, response.noise_floor_dn2, JJ_STEP)
+        if n < MIN_PIXELS:
+            return PolishResult(False, f"only {n} unsaturated pixels see the screen model", passes=n_pass)
+        d = np.sqrt(np.diag(jj))
+        if not np.all(np.isfinite(d)) or np.any(d <= 0):
+            return PolishResult(False, "the view does not determine the pose (a flat or dark frame)", passes=n_pass)
+        try:
+            inv = np.linalg.inv(jj / np.outer(d, d)) / np.outer(d, d)
+        except np.linalg.LinAlgError:
+            return PolishResult(False, "singular normal equations", passes=n_pass)
+        dp = inv @ jr   # x, y, k in pitch units, theta in rad, then g and o in DN
+        chi2 = float(chi2_sum) / max(n - 6, 1)
+        g_new = g + float(dp[4])
+        if not (math.isfinite(g_new) and g_new > 0):
+            return PolishResult(False, f"fitted brightness {g_new:.3g} DN is not positive", passes=n_pass)
+        x += dp[0] * p
+        y += dp[1] * p
+        th += dp[2]
+        s += dp[3] * p
+        step_mm = max(abs(dp[0]), abs(dp[1]), half_diag_px * abs(dp[3])) * p + half_diag_px * s * abs(dp[2])
+        # the pose columns carry the brightness of this pass: a step taken with a brightness
+        # 1 % off is 1 % off itself, so such a pass is followed by another
+        bright_ok = abs(dp[4]) <= 0.01 * g_new
+        g, o = g_new, o + float(dp[5])
+        if not (math.isfinite(step_mm) and s > 0):
+            return PolishResult(False, "the fit diverged", passes=n_pass)
+        if step_mm <= ACCEPT_STEP_MM and bright_ok:
+            break
+    else:
+        return PolishResult(False, f"not converged in {max_passes} passes (last step {1e6 * step_mm:.1f} nm)",
+                            passes=max_passes, chi2_reduced=chi2, last_step_mm=step_mm)
+    if chi2 > MAX_CHI2_REDUCED:
+        return PolishResult(False, f"the screen model does not describe this frame (reduced chi2 {chi2:.2f})",
+                            chi2_reduced=chi2, pixels=n, passes=n_pass, last_step_mm=step_mm)
+    units = np.array([p, p, 1.0, p])
+    cov = inv[:4, :4] * np.outer(units, units) * max(chi2, 1.0)
+    from ..geometry import wrap_angle_rad
+
+    return PolishResult(True, f"{n_pass} pass(es), reduced chi2 {chi2:.3f}",
+                        Pose(x, y, float(wrap_angle_rad(th)), s), cov, g, o, chi2, n, n_pass, step_mm)

@@ -1,0 +1,403 @@
+"""How this camera sees the screen: the image model of the polish, and its calibration.
+
+The lattice estimator (:mod:`.lattice`) reads the position from the phases of a few
+harmonics of the LCD lattice in the lit areas; the line edges, the taper of its weight and
+the harmonics it cannot trust carry information it leaves unused (docs/locator.md: the
+fixes were 2.3 / 2.8 times the Cramer-Rao bound).  The polish (:mod:`.polish`) fits a
+model of every pixel instead, and an exact model of the image is what an efficient
+estimator needs.  The model is the physics of a stripe LCD seen through a lens:
+
+* each LCD pixel (i, j) emits its linear light L[i, j] = black + (1 - black) (v / 255)^gamma
+  of its framebuffer value v through three stripe openings along x (centre, width and
+  relative weight each, in units of the pitch, as this camera's spectral response weighs
+  the primaries) and one opening along y (centre, height);
+* the optics blur with a Gaussian, the camera pixel's box folded in as a Gaussian of
+  equal variance (``blur_sigma_px``, camera pixels; in screen units it scales with the
+  camera's scale);
+* a pixel records o + g F, F the blurred emission at its centre, with a noise variance
+  ``noise_gain_dn`` (M - o) + ``noise_floor_dn2``.
+
+The blur of a box by a Gaussian is a difference of two normal CDFs, so the profiles along
+x and y are exact and separable; they are tabulated per scale (:func:`profile_tables`).
+Everything but g and o is a property of the screen-camera pair, calibrated once from frames
+at known poses (:func:`calibrate_screen_response`) and kept in camera.json.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from ..errors import ConfigError, SpiralposError
+from .kernels_model import NODES, field_sampled
+
+__all__ = ["ScreenResponse", "ResponseCalibration", "calibrate_screen_response", "profile_tables",
+           "linear_light", "LIGHT_BORDER_PX"]
+
+LIGHT_BORDER_PX = 8   # dark LCD cells around the screen (the bezel emits nothing)
+_TAIL_Z = 5.3         # Gaussian tails beyond this many sigma are left out of a profile (< 1e-7)
+
+
+def _finite(name, v, lo=-math.inf, hi=math.inf, *, lo_open=False):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v > hi \
+            or v < lo or (lo_open and v == lo):
+        raise ConfigError(f"screen_response.{name}", v, f"a finite number in {'(' if lo_open else '['}{lo}, {hi}]")
+    return float(v)
+
+
+@dataclass(frozen=True)
+class ScreenResponse:
+    """The polish's image model of one screen-camera pair (see the module docstring).
+
+    Parameters
+    ----------
+    stripes : ((centre, width, weight), ...)
+        The openings along the screen's x within one LCD cell, in units of the pitch
+        (centre in [0, 1] from the cell's left edge), weight relative (one of them 1).
+    y_opening : (centre, height)
+        The opening along y, pitch units.
+    blur_sigma_px : float
+        Gaussian blur with the pixel box folded in, camera pixels.
+    black_level, gamma : float
+        Linear light of framebuffer value v: black + (1 - black) (v / 255)^gamma.
+    noise_gain_dn, noise_floor_dn2 : float
+        Pixel noise variance, DN^2 = noise_gain_dn * (M - o) + noise_floor_dn2.
+    brightness_dn, offset_dn : float
+        g and o of the calibration frames (the polish fits both per frame; these are
+        only its first guess for the weights).
+    saturation_dn : float
+        Pixels at or above it are left out.
+    """
+
+    stripes: tuple = ((1 / 6, 0.25, 1.0), (0.5, 0.25, 1.0), (5 / 6, 0.25, 1.0))
+    y_opening: tuple = (0.5, 0.8)
+    blur_sigma_px: float = 1.5
+    black_level: float = 0.0
+    gamma: float = 2.2
+    noise_gain_dn: float = 0.0255
+    noise_floor_dn2: float = 0.125
+    brightness_dn: float = 250.0
+    offset_dn: float = 0.0
+    saturation_dn: float = 255.0
+
+    def __post_init__(self):
+        try:
+            st = tuple((float(c), float(w), float(a)) for c, w, a in self.stripes)
+            yo = tuple(float(v) for v in self.y_opening)
+        except (TypeError, ValueError):
+            raise ConfigError("screen_response.stripes", self.stripes,
+                              "((centre, width, weight), ...) and y_opening (centre, height)") from None
+        if not 1 <= len(st) <= 6 or len(yo) != 2:
+            raise ConfigError("screen_response.stripes", self.stripes, "1 to 6 (centre, width, weight) triples")
+        for c, w, a in st:
+            _finite("stripe centre", c, -0.5, 1.5)
+            _finite("stripe width", w, 0.0, 1.0, lo_open=True)
+            _finite("stripe weight", a, 0.0, 100.0)
+        _finite("y_opening centre", yo[0], -0.5, 1.5)
+        _finite("y_opening height", yo[1], 0.0, 1.0, lo_open=True)
+        object.__setattr__(self, "stripes", st)
+        object.__setattr__(self, "y_opening", yo)
+        _finite("blur_sigma_px", self.blur_sigma_px, 0.05, 50.0)
+        _finite("black_level", self.black_level, 0.0, 0.5)
+        _finite("gamma", self.gamma, 0.1, 10.0)
+        _finite("noise_gain_dn", self.noise_gain_dn, 0.0, 1e6)
+        _finite("noise_floor_dn2", self.noise_floor_dn2, 0.0, 1e12, lo_open=True)
+        _finite("brightness_dn", self.brightness_dn, 0.0, 1e9, lo_open=True)
+        _finite("offset_dn", self.offset_dn, -1e9, 1e9)
+        _finite("saturation_dn", self.saturation_dn, 0.0, 1e9, lo_open=True)
+
+    def profiles(self, scale_mm_per_px: float, pitch_mm: float):
+        """The x and y profile tables at this scale: ((base, tab), (base, tab)), see :func:`profile_tables`."""
+        sig = self.blur_sigma_px * scale_mm_per_px / pitch_mm
+        # the tables move smoothly with the scale: 1e-6 relative is far below what matters
+        sig = float(f"{sig:.6e}")
+        ox = tuple((c - w / 2, c + w / 2, a) for c, w, a in self.stripes)
+        c, h = self.y_opening
+        return profile_tables(ox, sig), profile_tables(((c - h / 2, c + h / 2, 1.0),), sig)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["stripes"] = [list(s) for s in self.stripes]
+        d["y_opening"] = list(self.y_opening)
+        return d
+
+    @classmethod
+    def from_dict(cls, d) -> "ScreenResponse":
+        if not isinstance(d, dict):
+            raise ConfigError("camera.screen_response", type(d).__name__, "an object")
+        known = set(cls.__dataclass_fields__)
+        extra = set(d) - known
+        if extra:
+            raise ConfigError("camera.screen_response", sorted(extra)[0], f"one of {', '.join(sorted(known))}")
+        try:
+            return cls(**d)
+        except TypeError as exc:
+            raise SpiralposError(f"camera.json: screen_response: {exc}") from None
+
+
+@lru_cache(maxsize=32)
+def profile_tables(openings: tuple, sig: float):
+    """Tabulate t -> sum w (Phi((t - lo)/sig) - Phi((t - hi)/sig)) and its derivative.
+
+    ``openings``: ((lo, hi, weight), ...) in pitch units of the cell; ``sig`` the blur in
+    pitch units.  Returns (base, tab): ``tab[n, 2 m]`` is the profile of cell
+    floor(t - 1/2) + base + m at t - 1/2 - floor(t - 1/2) = n / NODES, ``tab[n, 2 m + 1]``
+    its derivative (node-major, as the kernels read it).  Read-only.
+    """
+    from scipy.special import ndtr  # lazy: keeps ``import spiralpos`` light
+
+    lo_min = min(o[0] for o in openings)
+    hi_max = max(o[1] for o in openings)
+    reach = _TAIL_Z * sig
+    k_lo = math.ceil(0.5 - hi_max - reach - 1e-12)
+    k_hi = math.floor(1.5 - lo_min + reach + 1e-12)
+    f = np.arange(NODES + 1) / NODES
+    val, der = [], []
+    for k in range(k_lo, k_hi + 1):
+        t = f + 0.5 - k
+        v = np.zeros_like(t)
+        d = np.zeros_like(t)
+        for lo, hi, w in openings:
+            zl, zh = (t - lo) / sig, (t - hi) / sig
+            v += w * (ndtr(zl) - ndtr(zh))
+            d += w * (np.exp(-0.5 * zl * zl) - np.exp(-0.5 * zh * zh)) / (sig * math.sqrt(2 * math.pi))
+        val.append(v)
+        der.append(d)
+    val, der = np.array(val), np.array(der)
+    peak = float(np.abs(val).max()) or 1.0
+    keep = np.abs(val).max(axis=1) > 1e-9 * peak
+    a, b = int(np.argmax(keep)), len(keep) - int(np.argmax(keep[::-1]))
+    tab = np.empty((NODES + 1, 2 * (b - a)))
+    tab[:, 0::2] = val[a:b].T
+    tab[:, 1::2] = der[a:b].T
+    tab.flags.writeable = False
+    return k_lo + a, tab
+
+
+_LIGHT: dict = {}
+
+
+def linear_light(framebuffer: np.ndarray, black_level: float, gamma: float) -> np.ndarray:
+    """The linear light of every LCD pixel with a dark border of ``LIGHT_BORDER_PX`` cells
+    (float64, read-only; the last few are kept, the framebuffer is never copied)."""
+    fb = np.asarray(framebuffer)
+    if fb.ndim != 2 or fb.dtype != np.uint8:
+        raise ConfigError("pattern.framebuffer", f"{fb.shape} {fb.dtype}", "a 2-D uint8 array")
+    key = (id(fb), fb.shape, float(black_level), float(gamma))
+    hit = _LIGHT.get(key)
+    if hit is not None and hit[0] is fb:
+        return hit[1]
+    lut = black_level + (1.0 - black_level) * (np.arange(256) / 255.0) ** gamma
+    light = np.pad(lut[fb], LIGHT_BORDER_PX)
+    light.flags.writeable = False
+    if len(_LIGHT) >= 4:
+        _LIGHT.pop(next(iter(_LIGHT)))
+    _LIGHT[key] = (fb, light)  # the framebuffer is held so that its id is not reused
+    return light
+
+
+def model_field(response: ScreenResponse, light: np.ndarray, pitch_mm: float, shape_hw, pose, step: int):
+    """F (the model without g and o) at every ``step``-th pixel of a frame at ``pose``."""
+    (ka, at), (kb, bt) = response.profiles(pose.scale_mm_per_px, pitch_mm)
+    h, w = shape_hw
+    return field_sampled(h, w, step, light, LIGHT_BORDER_PX + ka, at, LIGHT_BORDER_PX + kb, bt,
+                         pose.x_mm / pitch_mm, pose.y_mm / pitch_mm, pose.theta_rad, pose.scale_mm_per_px / pitch_mm)
+
+
+# -- calibration --------------------------------------------------------------------------------
+# The fitted parameters.  The stripes are taken as equally spaced (a third of the pitch
+# apart, as a stripe panel's mask draws them), with one common position: free centres
+# would each carry the calibration's noise into the harmonics' phases differently, a
+# pose-dependent bias of ~1 nm from 12 frames.
+_NAMES = ("stripe position", "stripe 1 width", "stripe 1 weight", "stripe 2 width", "stripe 3 width",
+          "stripe 3 weight", "y centre", "y height", "blur_sigma_px", "black_level", "gamma")
+
+
+def _unpack(v, template: ScreenResponse) -> ScreenResponse:
+    from dataclasses import replace
+
+    c = v[0]
+    stripes = ((c - 1 / 3, v[1], v[2]), (c, v[3], 1.0), (c + 1 / 3, v[4], v[5]))
+    return replace(template, stripes=stripes, y_opening=(v[6], v[7]), blur_sigma_px=v[8], black_level=v[9],
+                   gamma=v[10])
+
+
+def _pack(r: ScreenResponse) -> np.ndarray:
+    if len(r.stripes) != 3:
+        raise ConfigError("start.stripes", r.stripes, "three stripes (the calibration fits an RGB stripe panel)")
+    (c0, w0, a0), (c1, w1, a1), (c2, w2, a2) = r.stripes
+    return np.array([c1, w0, a0 / a1, w1, w2, a2 / a1, r.y_opening[0], r.y_opening[1],
+                     r.blur_sigma_px, r.black_level, r.gamma])
+
+
+@dataclass(frozen=True)
+class ResponseCalibration:
+    """The result of :func:`calibrate_screen_response`.
+
+    Attributes
+    ----------
+    success : bool
+    message : str
+    response : ScreenResponse
+    chi2_reduced : float
+        Weighted residual per sampled pixel at the solution (1 for a perfect model).
+    frame_chi2_reduced : tuple of float
+        The same per frame.
+    sigma : dict
+        Standard error of each fitted parameter (from the Jacobian at the solution).
+    pixels : int
+        Sampled pixels used.
+    """
+
+    success: bool
+    message: str
+    response: ScreenResponse
+    chi2_reduced: float
+    frame_chi2_reduced: tuple
+    sigma: dict = field(default_factory=dict)
+    pixels: int = 0
+
+
+def _line_fit(x, y, wv):
+    """(g, o) of the (weighted) least-squares line y = g x + o."""
+    wv = np.ones_like(x) if wv is None else wv
+    a = np.array([[np.sum(wv * x * x), np.sum(wv * x)], [np.sum(wv * x), np.sum(wv)]])
+    b = np.array([np.sum(wv * x * y), np.sum(wv * y)])
+    g, o = np.linalg.solve(a, b)
+    return float(g), float(o)
+
+
+def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse | None = None,
+                              step: int = 3, saturation_dn: float | None = None) -> ResponseCalibration:
+    """Fit the screen response to mono frames at known poses.
+
+    Parameters
+    ----------
+    frames : sequence of 2-D uint8 / uint16 arrays
+        Mono frames of views on the screen (the lattice resolved).
+    poses : sequence of Pose
+        Their true poses (a reference measurement, or the twin's truth).
+    pattern : Pattern
+        What the screen shows (its framebuffer).
+    start : ScreenResponse, optional
+        First guess; default an RGB stripe panel with equal stripes, 75 % x fill, 80 % y
+        fill, gamma from the pattern's screen.
+    step : int
+        Every ``step``-th row and column of each frame is used (keyword only).
+    saturation_dn : float, optional
+        Default: the frames' dtype maximum (255 for 8-bit).
+
+    Returns
+    -------
+    ResponseCalibration
+        Never raises on a poor fit: ``success`` False with the reason.
+    """
+    from dataclasses import replace
+
+    from scipy.optimize import least_squares
+
+    if len(frames) != len(poses) or len(frames) < 2:
+        raise SpiralposError("calibrate_screen_response: need two or more frames, one pose each")
+    planes = [np.asarray(f) for f in frames]
+    for f in planes:
+        if f.ndim != 2 or f.dtype not in (np.uint8, np.uint16):
+            raise SpiralposError("calibrate_screen_response: frames must be 2-D uint8 / uint16 mono planes")
+    if not isinstance(step, int) or not 1 <= step <= 32:
+        raise ConfigError("step", step, "an integer in 1 .. 32")
+    sat = float(np.iinfo(planes[0].dtype).max) if saturation_dn is None else float(saturation_dn)
+    r0 = start or ScreenResponse(gamma=float(pattern.screen.gamma), saturation_dn=sat)
+    p = float(pattern.screen.pitch_mm)
+    samples = [f[step // 2::step, step // 2::step].astype(np.float64) for f in planes]
+    use = [s < sat for s in samples]
+    noise = [0.0, 1.0]   # variance model: noise[0] * signal + noise[1]; flat until measured
+    lo = np.array([0.0, 0.01, 0.0, 0.01, 0.01, 0.0, 0.0, 0.01, 0.05, 0.0, 0.2])
+    hi = np.array([1.0, 1 / 3, 10.0, 1 / 3, 1 / 3, 10.0, 1.0, 1.0, 20.0, 0.5, 8.0])
+
+    def per_frame(v):
+        resp = _unpack(v, r0)
+        out, go = [], []
+        for s, u, pose in zip(samples, use, poses):
+            light = linear_light(pattern.framebuffer, resp.black_level, resp.gamma)
+            f = model_field(resp, light, p, planes[0].shape, pose, step)
+            y, x = s[u], f[u]
+            # g, o by linear least squares (variable projection: they are per frame), first
+            # unweighted, then weighted by the noise model at that brightness
+            g, o = _line_fit(x, y, None)
+            wv = 1.0 / np.maximum(noise[0] * np.maximum(g * x, 0.0) + noise[1], 1e-3)
+            g, o = _line_fit(x, y, wv)
+            out.append((y - g * x - o) * np.sqrt(wv))
+            go.append((g, o, x, y))
+        return out, go
+
+    def residual(v):
+        return np.concatenate(per_frame(v)[0])
+
+    v0 = np.clip(_pack(r0), lo, hi)
+    try:
+        sol = least_squares(residual, v0, bounds=(lo, hi), x_scale="jac", diff_step=1e-6, max_nfev=60)
+        # the weights from the measured noise of this fit, then the fit again
+        _, go = per_frame(sol.x)
+        sig_all = np.concatenate([g * x for g, o, x, y in go])
+        r2 = np.concatenate([(y - g * x - o) ** 2 for g, o, x, y in go])
+        a = np.vstack([sig_all, np.ones_like(sig_all)]).T
+        coef = np.linalg.lstsq(a, r2, rcond=None)[0]
+        noise[:] = [max(float(coef[0]), 0.0), max(float(coef[1]), 1e-3)]
+        sol = least_squares(residual, sol.x, bounds=(lo, hi), x_scale="jac", diff_step=1e-6, max_nfev=40)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        return ResponseCalibration(False, f"the fit failed: {exc}", r0, math.nan, ())
+    res, go = per_frame(sol.x)
+    n = sum(len(r) for r in res)
+    chi2 = float(sum(np.sum(r * r) for r in res)) / max(n - len(sol.x) - 2 * len(res), 1)
+    frame_chi2 = tuple(float(np.mean(r * r)) for r in res)
+    try:
+        jac = sol.jac
+        cov = np.linalg.pinv(jac.T @ jac) * chi2
+        sig = {k: float(math.sqrt(max(cov[i, i], 0.0))) for i, k in enumerate(_NAMES)}
+    except (np.linalg.LinAlgError, ValueError):
+        sig = {}
+    resp = replace(_unpack(sol.x, r0), noise_gain_dn=noise[0], noise_floor_dn2=noise[1],
+                   brightness_dn=float(np.median([g for g, *_ in go])),
+                   offset_dn=float(np.median([o for _, o, *_ in go])), saturation_dn=sat)
+    if not (bool(sol.success) and chi2 < 4.0):
+        return ResponseCalibration(False, f"the model does not describe these frames (reduced chi2 {chi2:.2f}; "
+                                          f"{sol.message})", resp, chi2, frame_chi2, sig, n)
+    # The absolute reference, from every pixel: the sparse grid pins the openings' common
+    # position to about 1 nm (the Cramer-Rao bound of a 16th of each frame); a polish of
+    # each whole frame at its known pose measures what is left, and the openings move by it.
+    resp, shift, shift_sig = _centre_on_full_frames(resp, planes, poses, pattern)
+    if resp is None:
+        return ResponseCalibration(False, shift, r0, chi2, frame_chi2, sig, n)
+    sig["x shift mm"], sig["y shift mm"] = shift_sig
+    return ResponseCalibration(True, f"fitted to {n} pixels of {len(res)} frames, reduced chi2 {chi2:.3f}; "
+                                     f"openings moved by ({1e6 * shift[0]:.2f}, {1e6 * shift[1]:.2f}) nm "
+                                     f"+- ({1e6 * shift_sig[0]:.2f}, {1e6 * shift_sig[1]:.2f}) nm on whole frames",
+                               resp, chi2, frame_chi2, sig, n)
+
+
+def _centre_on_full_frames(resp: ScreenResponse, planes, poses, pattern):
+    """Move the openings by the mean of (true - polished) position over whole frames.
+
+    Returns (response, (dx, dy) mm, (sigma_x, sigma_y) mm), or (None, message, None).
+    """
+    from dataclasses import replace
+
+    from .polish import polish
+
+    p = float(pattern.screen.pitch_mm)
+    d = []
+    for plane, pose in zip(planes, poses):
+        res = polish(plane, pattern, resp, pose)
+        if res.success:
+            d.append((pose.x_mm - res.pose.x_mm, pose.y_mm - res.pose.y_mm))
+    if len(d) < 2:
+        return None, "the polish failed on the calibration frames", None
+    d = np.array(d)
+    shift = d.mean(axis=0)
+    sig = d.std(axis=0, ddof=1) / math.sqrt(len(d))
+    # a model whose openings sit at +delta (pitch units) reads every position +delta p
+    stripes = tuple((c + shift[0] / p, w, a) for c, w, a in resp.stripes)
+    y_opening = (resp.y_opening[0] + shift[1] / p, resp.y_opening[1])
+    return replace(resp, stripes=stripes, y_opening=y_opening), tuple(shift), tuple(sig)

@@ -1,0 +1,173 @@
+"""The image-model polish: its model against the twin, its fit, its calibration, its integrity."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from spiralpos.errors import ConfigError
+from spiralpos.locator import CameraInfo, locate
+from spiralpos.locator.camera import load_camera
+from spiralpos.locator.polish import polish
+from spiralpos.locator.screen_response import (ScreenResponse, calibrate_screen_response, linear_light,
+                                               model_field)
+from spiralpos.pose import Pose
+
+
+def _exact(twin) -> ScreenResponse:
+    """The twin's own parameters in the polish's terms (the pixel box folded into the blur)."""
+    scr, sen, cam = twin.screen, twin.sensor, twin.camera
+    w = sen.primary_weights(0)
+    stripes = tuple(((lo + hi) / 2, hi - lo, scr.opening_weight(c, w)) for lo, hi, c in scr.x_openings())
+    lo_y, hi_y = scr.y_opening()
+    k = sen.gain
+    return ScreenResponse(stripes=stripes, y_opening=((lo_y + hi_y) / 2, hi_y - lo_y),
+                          blur_sigma_px=math.sqrt(cam.blur_sigma_px ** 2 + 1 / 12), black_level=scr.black_level,
+                          gamma=scr.effective_gamma(twin.pattern), noise_gain_dn=k,
+                          noise_floor_dn2=k * k * sen.read_noise_e ** 2 + 1 / 12,
+                          brightness_dn=k * sen.quantum_efficiency * sen.exposure_photons_per_px,
+                          offset_dn=sen.dark_offset_dn, saturation_dn=float(sen.max_dn))
+
+
+@pytest.fixture(scope="module")
+def calibrated_response(twin, default_pattern):
+    """The screen response fitted to 4 noisy frames at known poses (a sparse grid, for speed)."""
+    rng = np.random.default_rng(5150)
+    frames, poses = [], []
+    for _ in range(4):
+        pose = Pose(rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi),
+                    0.0052 * rng.uniform(0.95, 1.05))
+        frames.append(twin.render(pose, rng).image)
+        poses.append(pose)
+    return calibrate_screen_response(frames, poses, default_pattern, step=4)
+
+
+def test_model_is_the_twins_noise_free_frame(twin, default_pattern):
+    """The separable blurred-aperture model reproduces the twin's rendering (which also has the
+    pixel box's next cumulant term) to 1e-3 of the white level at every 7th pixel."""
+    pose = Pose(41.3, 17.9, 0.77, 0.00507)
+    r = _exact(twin)
+    clean = twin.expected(pose)
+    light = linear_light(default_pattern.framebuffer, r.black_level, r.gamma)
+    f = model_field(r, light, default_pattern.screen.pitch_mm, clean.shape, pose, 7)
+    model = r.offset_dn + r.brightness_dn * f
+    sampled = clean[3::7, 3::7]
+    assert model.shape == sampled.shape
+    assert np.max(np.abs(model - sampled)) < 1e-3 * r.brightness_dn
+
+
+@pytest.mark.parametrize("pose", [Pose(30.1, 20.2, 0.3, 0.0052), Pose(62.7, 35.5, -2.4, 0.00561),
+                                  Pose(15.2, 9.8, 1.57, 0.00473)])
+def test_polish_of_a_noise_free_frame_is_unbiased(twin, default_pattern, pose):
+    """From a start 3 nm and 1 urad off, the fit of the exact model lands on the truth to 0.05 nm."""
+    clean = twin.expected(pose).astype(np.float32)
+    start = Pose(pose.x_mm + 3e-6, pose.y_mm - 2e-6, pose.theta_rad + 1e-6, pose.scale_mm_per_px * (1 + 1e-6))
+    res = polish(clean, default_pattern, replace(_exact(twin), saturation_dn=1e9), start)
+    assert res.success, res.message
+    assert abs(res.pose.x_mm - pose.x_mm) < 0.05e-6 and abs(res.pose.y_mm - pose.y_mm) < 0.05e-6
+    assert abs(res.pose.theta_rad - pose.theta_rad) < 2e-8
+    assert abs(res.pose.scale_mm_per_px / pose.scale_mm_per_px - 1) < 2e-8
+    assert res.chi2_reduced < 1e-2  # noise-free: the weights' noise never shows up
+
+
+def test_polish_converges_from_microns_off(twin, default_pattern, rng):
+    """An uncalibrated lattice fix is ~9 um off: a few passes bring it in."""
+    pose = Pose(48.0, 27.0, -1.1, 0.0053)
+    frame = twin.render(pose, rng).image
+    res = polish(frame, default_pattern, _exact(twin), Pose(pose.x_mm + 8.8e-3, pose.y_mm - 1e-3,
+                                                            pose.theta_rad + 2e-6, pose.scale_mm_per_px))
+    assert res.success, res.message
+    assert res.passes >= 2
+    sx, sy = math.sqrt(res.covariance[0, 0]), math.sqrt(res.covariance[1, 1])
+    assert abs(res.pose.x_mm - pose.x_mm) < 5 * sx and abs(res.pose.y_mm - pose.y_mm) < 5 * sy
+    assert sx < 1.2e-6 and sy < 1.0e-6            # the CRLB here is ~0.6 / 0.4 nm
+    assert 0.8 < res.chi2_reduced < 1.2           # the weights are the sensor's noise
+
+
+def test_calibration_recovers_the_twins_response(twin, calibrated_response):
+    cal = calibrated_response
+    assert cal.success, cal.message
+    r, ex = cal.response, _exact(twin)
+    for (c, w, a), (c0, w0, a0) in zip(r.stripes, ex.stripes):
+        assert abs(w - w0) < 2e-3 and abs(a - a0) < 3e-3
+        assert abs(c - c0) < 1e-4          # 8 nm: the whole-frame step pins the common position
+    assert abs(r.y_opening[0] - ex.y_opening[0]) < 1e-4 and abs(r.y_opening[1] - ex.y_opening[1]) < 2e-3
+    assert abs(r.blur_sigma_px - ex.blur_sigma_px) < 0.01
+    assert abs(r.gamma - ex.gamma) < 0.02
+    assert abs(r.noise_gain_dn / ex.noise_gain_dn - 1) < 0.05
+    assert 0.9 < cal.chi2_reduced < 1.1
+
+
+def test_locate_polishes_to_the_nanometre(twin, default_pattern, calibrated_camera, calibrated_response, rng):
+    cam = replace(calibrated_camera, screen_response=calibrated_response.response)
+    pose = Pose(33.3, 22.2, 2.2, 0.00511)
+    frame = twin.render(pose, rng).image
+    fix = locate(frame, default_pattern, cam)
+    assert fix.ok, fix.reason
+    assert fix.source == "model", fix.diagnostics.polish
+    assert "polish" in dict(fix.diagnostics.timings_ms)
+    assert abs(fix.x_mm - pose.x_mm) < 5 * fix.sigma_x_mm and abs(fix.y_mm - pose.y_mm) < 5 * fix.sigma_y_mm
+    assert fix.sigma_x_mm < 1.5e-6 and fix.sigma_y_mm < 1.0e-6
+    # tracking from that fix polishes too
+    tr = locate(frame, default_pattern, cam, prior=fix)
+    assert tr.ok and tr.source == "model", tr.diagnostics.polish
+    assert abs(tr.x_mm - fix.x_mm) < 0.1e-6
+    # a colour frame is not polished (the model is of a mono sensor) and says so
+    bgr = np.stack([frame, frame, frame], axis=2)
+    fc = locate(bgr, default_pattern, cam)
+    assert fc.ok and fc.source == "lattice" and "colour" in fc.diagnostics.polish
+
+
+def test_a_wrong_response_is_refused_not_believed(twin, default_pattern, calibrated_camera, rng):
+    """Stripe weights swapped (another sensor's response): the model moves the position by
+    microns and the lattice fix disagrees, so the lattice fix is kept."""
+    ex = _exact(twin)
+    (c0, w0, a0), mid, (c2, w2, a2) = ex.stripes
+    wrong = replace(ex, stripes=((c0, w0, a2), mid, (c2, w2, a0)))
+    cam = replace(calibrated_camera, screen_response=wrong)
+    pose = Pose(52.2, 14.4, 0.4, 0.0052)
+    fix = locate(twin.render(pose, rng).image, default_pattern, cam)
+    assert fix.ok and fix.source == "lattice"
+    assert fix.diagnostics.polish.startswith("not polished")
+    assert abs(fix.x_mm - pose.x_mm) < 5 * fix.sigma_x_mm
+
+
+def test_polish_declines_frames_without_the_pattern(default_pattern, rng):
+    r = ScreenResponse()
+    start = Pose(40.0, 20.0, 0.0, 0.0052)
+    for frame in (np.zeros((256, 320), np.uint8), np.full((256, 320), 255, np.uint8)):
+        res = polish(frame, default_pattern, r, start)
+        assert not res.success and res.message
+    noise = rng.integers(0, 256, (256, 320), dtype=np.uint8)
+    res = polish(noise, default_pattern, r, start)
+    assert not res.success, res.message  # pure noise is no screen: chi2 far above 3 or no convergence
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(h=st.integers(1, 80), w=st.integers(1, 80), fill=st.integers(0, 255),
+       x=st.floats(-10, 100), y=st.floats(-10, 60), th=st.floats(-4, 4), s=st.floats(1e-4, 0.05))
+def test_polish_never_raises_on_odd_input(default_pattern, h, w, fill, x, y, th, s):
+    res = polish(np.full((h, w), fill, np.uint8), default_pattern, ScreenResponse(), Pose(x, y, th, s))
+    assert isinstance(res.success, bool) and isinstance(res.message, str)
+    if not res.success:
+        assert res.message
+
+
+@pytest.mark.parametrize("bad", [dict(blur_sigma_px=0.0), dict(gamma=math.nan), dict(stripes=((0.5, 0.0, 1.0),)),
+                                 dict(stripes="abc"), dict(y_opening=(0.5,)), dict(noise_floor_dn2=0.0),
+                                 dict(saturation_dn=-1.0), dict(black_level=0.9)])
+def test_screen_response_rejects_bad_values(bad):
+    with pytest.raises(ConfigError):
+        ScreenResponse(**bad)
+
+
+def test_camera_json_keeps_the_response(tmp_path, calibrated_response):
+    cam = CameraInfo(scale_mm_per_px=0.0052, screen_response=calibrated_response.response)
+    back = load_camera(cam.save(tmp_path / "camera.json"))
+    assert back.screen_response == cam.screen_response
+    assert load_camera(CameraInfo().save(tmp_path / "plain.json")).screen_response is None
