@@ -29,7 +29,7 @@ def _exact(twin) -> ScreenResponse:
     return ScreenResponse(stripes=stripes, y_opening=((lo_y + hi_y) / 2, hi_y - lo_y),
                           blur_sigma_px=math.sqrt(cam.blur_sigma_px ** 2 + 1 / 12), black_level=scr.black_level,
                           gamma=scr.effective_gamma(twin.pattern), noise_gain_dn=k,
-                          noise_floor_dn2=k * k * sen.read_noise_e ** 2 + 1 / 12,
+                          noise_floor_dn2=k * k * sen.read_noise_e ** 2,
                           brightness_dn=k * sen.quantum_efficiency * sen.exposure_photons_per_px,
                           offset_dn=sen.dark_offset_dn, saturation_dn=float(sen.max_dn))
 
@@ -99,6 +99,10 @@ def test_calibration_recovers_the_twins_response(twin, calibrated_response):
     assert abs(r.y_opening[0] - ex.y_opening[0]) < 1e-4 and abs(r.y_opening[1] - ex.y_opening[1]) < 2e-3
     assert abs(r.blur_sigma_px - ex.blur_sigma_px) < 0.01
     assert abs(r.gamma - ex.gamma) < 0.02
+    # the dark lines: with the ADC's rounding modelled and the weights held fixed within each
+    # fit, the black level and the read noise come out right (both were 70 % off without)
+    assert abs(r.black_level - ex.black_level) < 3e-4
+    assert abs(r.noise_floor_dn2 / ex.noise_floor_dn2 - 1) < 0.3
     assert abs(r.noise_gain_dn / ex.noise_gain_dn - 1) < 0.05
     assert 0.9 < cal.chi2_reduced < 1.1
 
@@ -159,7 +163,7 @@ def test_polish_never_raises_on_odd_input(default_pattern, h, w, fill, x, y, th,
 
 
 @pytest.mark.parametrize("bad", [dict(blur_sigma_px=0.0), dict(gamma=math.nan), dict(stripes=((0.5, 0.0, 1.0),)),
-                                 dict(stripes="abc"), dict(y_opening=(0.5,)), dict(noise_floor_dn2=0.0),
+                                 dict(stripes="abc"), dict(y_opening=(0.5,)), dict(noise_floor_dn2=-0.1),
                                  dict(saturation_dn=-1.0), dict(black_level=0.9)])
 def test_screen_response_rejects_bad_values(bad):
     with pytest.raises(ConfigError):

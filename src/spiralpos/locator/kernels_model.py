@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["NODES", "normal_equations", "field_sampled"]
+__all__ = ["NODES", "normal_equations", "field_sampled", "rounding_bias", "rounding_bias_array"]
 
 NODES = 1024  # per pitch; linear interpolation error (1/1024)^2 / 8 |A''| ~ 4e-6 of the contrast here
 
@@ -51,9 +51,32 @@ def _taps(t, tab, out_v, out_d):
     return int(jf)
 
 
+_TWO_PI2 = 2.0 * math.pi * math.pi
+
+
+@njit(cache=True, inline="always")
+def rounding_bias(mu, sigma2):
+    """E[round(mu + n)] - mu for Gaussian n of variance sigma2 (DN), and its slope in mu.
+
+    The Fourier series of the rounding error, two terms: below sigma = 0.7 DN the mean of a
+    quantised pixel differs from mu by up to 1/pi exp(-2 pi^2 sigma^2) DN (0.14 DN at
+    0.2 DN of read noise: the dark lines of the default 8-bit sensor); above it by < 2e-5.
+    """
+    if sigma2 >= 0.5:
+        return 0.0, 0.0
+    if sigma2 < 0.0:
+        sigma2 = 0.0
+    e1 = math.exp(-_TWO_PI2 * sigma2)
+    e4 = e1 * e1 * e1 * e1
+    a = 2.0 * math.pi * mu
+    bias = -e1 * math.sin(a) / math.pi + e4 * math.sin(2.0 * a) / (2.0 * math.pi)
+    slope = -2.0 * e1 * math.cos(a) + 2.0 * e4 * math.cos(2.0 * a)
+    return bias, slope
+
+
 @njit(cache=True, fastmath=True)
 def normal_equations(img, saturation, light, j_base, a_tab, i_base, b_tab,
-                     x0, y0, theta, k, g, o, noise_gain, noise_floor, jj_step):
+                     x0, y0, theta, k, g, o, noise_gain, noise_floor, jj_step, quantised):
     """The weighted normal equations of one Gauss-Newton pass over every unsaturated pixel.
 
     Parameters (pitch units: x0 = x / p, y0 = y / p, k = s / p)
@@ -65,15 +88,20 @@ def normal_equations(img, saturation, light, j_base, a_tab, i_base, b_tab,
         width plus the profile's first tap).
     a_tab, b_tab : (NODES + 1, 2 taps) float64 profile tables (see ``_taps``).
     g, o : the model's brightness and offset at this pass.
-    noise_gain, noise_floor : the weights, 1 / (noise_gain g F + noise_floor).
+    noise_gain, noise_floor : the noise before the ADC, variance noise_gain g F + noise_floor
+        (DN^2); the weights are one over it (plus 1/12 for the rounding of a quantised frame).
     jj_step : the normal matrix is summed over every ``jj_step``-th row and column only
         (times jj_step^2): it sets the step, not the solution, which is where the
         gradient over every pixel vanishes.
+    quantised : the frame holds integers from an ADC: the model is the mean of the rounded
+        value (:func:`rounding_bias`), which differs from o + g F where the noise is
+        below ~0.7 DN (the dark lines of an 8-bit frame).
 
     Returns
     -------
     (JJ (6, 6), Jr (6,), chi2, n): sums of w J J^T, w J r, w r^2 and the pixel count, for
-    r = I - o - g F and the columns J = [g dF/dx0, g dF/dy0, g dF/dtheta, g dF/dk, F, 1].
+    r = I - o - g F (minus the rounding bias) and the columns J = d(model) / d(x0, y0, theta,
+    k, g, o).
     Pixels whose taps fall outside ``light`` are left out (the caller pads it wide enough).
     """
     h, w = img.shape
@@ -124,22 +152,30 @@ def normal_equations(img, saturation, light, j_base, a_tab, i_base, b_tab,
                 fx += rd * bv[mb]
                 fy += rv * bd[mb]
             gf = g * f
-            var = noise_gain * gf + noise_floor
+            var = noise_gain * gf + noise_floor   # before the ADC's rounding
+            res = v - o - gf
+            dm = 1.0   # d(model) / d(o + g F)
+            if quantised:
+                bias, slope = rounding_bias(o + gf, var)
+                res -= bias
+                dm += slope
+                var += 1.0 / 12.0
             if var < 1e-3:
                 var = 1e-3
             wt = 1.0 / var
-            res = v - o - gf
-            c0 = g * fx
-            c1 = g * fy
+            c0 = dm * g * fx
+            c1 = dm * g * fy
             c2 = k * (ey * -c0 + ex * c1)
             c3 = ex * c0 + ey * c1
+            c4 = dm * f
+            c5 = dm
             wr = wt * res
             r0 += c0 * wr
             r1 += c1 * wr
             r2 += c2 * wr
             r3 += c3 * wr
-            r4 += f * wr
-            r5 += wr
+            r4 += c4 * wr
+            r5 += c5 * wr
             chi2 += res * wr
             n += 1
             if row_jj and (q % jj_step) == 0:
@@ -147,28 +183,28 @@ def normal_equations(img, saturation, light, j_base, a_tab, i_base, b_tab,
                 w1 = wt * c1
                 w2 = wt * c2
                 w3 = wt * c3
-                w4 = wt * f
+                w4 = wt * c4
                 s00 += w0 * c0
                 s01 += w0 * c1
                 s02 += w0 * c2
                 s03 += w0 * c3
-                s04 += w0 * f
-                s05 += w0
+                s04 += w0 * c4
+                s05 += w0 * c5
                 s11 += w1 * c1
                 s12 += w1 * c2
                 s13 += w1 * c3
-                s14 += w1 * f
-                s15 += w1
+                s14 += w1 * c4
+                s15 += w1 * c5
                 s22 += w2 * c2
                 s23 += w2 * c3
-                s24 += w2 * f
-                s25 += w2
+                s24 += w2 * c4
+                s25 += w2 * c5
                 s33 += w3 * c3
-                s34 += w3 * f
-                s35 += w3
-                s44 += w4 * f
-                s45 += w4
-                s55 += wt
+                s34 += w3 * c4
+                s35 += w3 * c5
+                s44 += w4 * c4
+                s45 += w4 * c5
+                s55 += wt * c5 * c5
     m = float(jj_step * jj_step)
     jj = np.empty((6, 6))
     vals = (s00, s01, s02, s03, s04, s05, s11, s12, s13, s14, s15, s22, s23, s24, s25, s33, s34, s35,
@@ -215,4 +251,16 @@ def field_sampled(h, w, step, light, j_base, a_tab, i_base, b_tab, x0, y0, theta
                     rv += light[i0 + mb, j0 + ma] * av[ma]
                 f += rv * bv[mb]
             out[ri, qi] = f
+    return out
+
+
+@njit(cache=True)
+def rounding_bias_array(mu, sigma2):
+    """:func:`rounding_bias` (the bias only) over arrays of the same shape."""
+    out = np.empty(mu.shape)
+    fm = mu.ravel()
+    fs = sigma2.ravel()
+    fo = out.ravel()
+    for i in range(fm.size):
+        fo[i] = rounding_bias(fm[i], fs[i])[0]
     return out

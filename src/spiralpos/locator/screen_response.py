@@ -15,7 +15,9 @@ estimator needs.  The model is the physics of a stripe LCD seen through a lens:
   equal variance (``blur_sigma_px``, camera pixels; in screen units it scales with the
   camera's scale);
 * a pixel records o + g F, F the blurred emission at its centre, with a noise variance
-  ``noise_gain_dn`` (M - o) + ``noise_floor_dn2``.
+  ``noise_gain_dn`` (M - o) + ``noise_floor_dn2`` before the ADC rounds it to an integer;
+  where that noise is below ~0.7 DN the mean of the rounded value is not o + g F
+  (:func:`~spiralpos.locator.kernels_model.rounding_bias`), and the model says so.
 
 The blur of a box by a Gaussian is a difference of two normal CDFs, so the profiles along
 x and y are exact and separable; they are tabulated per scale (:func:`profile_tables`).
@@ -32,7 +34,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import ConfigError, SpiralposError
-from .kernels_model import NODES, field_sampled
+from .kernels_model import NODES, field_sampled, rounding_bias_array
 
 __all__ = ["ScreenResponse", "ResponseCalibration", "calibrate_screen_response", "profile_tables",
            "linear_light", "LIGHT_BORDER_PX"]
@@ -64,7 +66,8 @@ class ScreenResponse:
     black_level, gamma : float
         Linear light of framebuffer value v: black + (1 - black) (v / 255)^gamma.
     noise_gain_dn, noise_floor_dn2 : float
-        Pixel noise variance, DN^2 = noise_gain_dn * (M - o) + noise_floor_dn2.
+        Pixel noise variance before the ADC's rounding, DN^2 = noise_gain_dn * (M - o) +
+        noise_floor_dn2 (the read noise's square).
     brightness_dn, offset_dn : float
         g and o of the calibration frames (the polish fits both per frame; these are
         only its first guess for the weights).
@@ -78,7 +81,7 @@ class ScreenResponse:
     black_level: float = 0.0
     gamma: float = 2.2
     noise_gain_dn: float = 0.0255
-    noise_floor_dn2: float = 0.125
+    noise_floor_dn2: float = 0.04
     brightness_dn: float = 250.0
     offset_dn: float = 0.0
     saturation_dn: float = 255.0
@@ -104,7 +107,7 @@ class ScreenResponse:
         _finite("black_level", self.black_level, 0.0, 0.5)
         _finite("gamma", self.gamma, 0.1, 10.0)
         _finite("noise_gain_dn", self.noise_gain_dn, 0.0, 1e6)
-        _finite("noise_floor_dn2", self.noise_floor_dn2, 0.0, 1e12, lo_open=True)
+        _finite("noise_floor_dn2", self.noise_floor_dn2, 0.0, 1e12)
         _finite("brightness_dn", self.brightness_dn, 0.0, 1e9, lo_open=True)
         _finite("offset_dn", self.offset_dn, -1e9, 1e9)
         _finite("saturation_dn", self.saturation_dn, 0.0, 1e9, lo_open=True)
@@ -303,34 +306,55 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
         raise SpiralposError("calibrate_screen_response: need two or more frames, one pose each")
     planes = [np.asarray(f) for f in frames]
     for f in planes:
-        if f.ndim != 2 or f.dtype not in (np.uint8, np.uint16):
-            raise SpiralposError("calibrate_screen_response: frames must be 2-D uint8 / uint16 mono planes")
+        if f.ndim != 2 or f.dtype not in (np.uint8, np.uint16, np.float32, np.float64):
+            raise SpiralposError("calibrate_screen_response: frames must be 2-D mono planes (uint8 / uint16, or "
+                                 "float for noise-free model frames)")
+    quantised = bool(np.issubdtype(planes[0].dtype, np.integer))
     if not isinstance(step, int) or not 1 <= step <= 32:
         raise ConfigError("step", step, "an integer in 1 .. 32")
-    sat = float(np.iinfo(planes[0].dtype).max) if saturation_dn is None else float(saturation_dn)
+    if saturation_dn is None:
+        saturation_dn = float(np.iinfo(planes[0].dtype).max) if quantised else 1e9
+    sat = float(saturation_dn)
     r0 = start or ScreenResponse(gamma=float(pattern.screen.gamma), saturation_dn=sat)
     p = float(pattern.screen.pitch_mm)
     samples = [f[step // 2::step, step // 2::step].astype(np.float64) for f in planes]
     use = [s < sat for s in samples]
-    noise = [0.0, 1.0]   # variance model: noise[0] * signal + noise[1]; flat until measured
+    # the noise before the ADC: variance noise[0] * signal + noise[1]; flat until measured.
+    # For a quantised frame the floor (the read noise) also sets how far the mean of a
+    # rounded dark pixel is from its value, and it is fitted with the shape in round 2.
+    noise = [0.0, 1.0]
     lo = np.array([0.0, 0.01, 0.0, 0.01, 0.01, 0.0, 0.0, 0.01, 0.05, 0.0, 0.2])
     hi = np.array([1.0, 1 / 3, 10.0, 1 / 3, 1 / 3, 10.0, 1.0, 1.0, 20.0, 0.5, 8.0])
+    rounding = [False]
+    weights = [None] * len(samples)   # per frame, fixed within a round (see below)
 
     def per_frame(v):
-        resp = _unpack(v, r0)
+        resp = _unpack(v[:len(lo)], r0)
+        floor = float(v[len(lo)]) if rounding[0] else noise[1]
         out, go = [], []
-        for s, u, pose in zip(samples, use, poses):
+        for fi, (s, u, pose) in enumerate(zip(samples, use, poses)):
             light = linear_light(pattern.framebuffer, resp.black_level, resp.gamma)
             f = model_field(resp, light, p, planes[0].shape, pose, step)
             y, x = s[u], f[u]
-            # g, o by linear least squares (variable projection: they are per frame), first
-            # unweighted, then weighted by the noise model at that brightness
-            g, o = _line_fit(x, y, None)
-            wv = 1.0 / np.maximum(noise[0] * np.maximum(g * x, 0.0) + noise[1], 1e-3)
-            g, o = _line_fit(x, y, wv)
+            # g, o by linear least squares (variable projection: they are per frame)
+            g, o = _line_fit(x, y, weights[fi])
+            if rounding[0]:
+                # the mean of a rounded value is not the value (kernels_model.rounding_bias):
+                # taken off the data, at this frame's g and o, with the fitted read-noise floor
+                y = y - rounding_bias_array(g * x + o, noise[0] * np.maximum(g * x, 0.0) + floor)
+                g, o = _line_fit(x, y, weights[fi])
+            wv = 1.0 if weights[fi] is None else weights[fi]
             out.append((y - g * x - o) * np.sqrt(wv))
             go.append((g, o, x, y))
         return out, go
+
+    def reweight(v):
+        """Weights from the model at v, then held fixed: weights that moved with the
+        parameters inside the fit would bias it (the cost could fall by shrinking them)."""
+        _, go = per_frame(v)
+        for fi, (g, o, x, y) in enumerate(go):
+            var = noise[0] * np.maximum(g * x, 0.0) + noise[1] + (1.0 / 12.0 if quantised else 0.0)
+            weights[fi] = 1.0 / np.maximum(var, 1e-3)
 
     def residual(v):
         return np.concatenate(per_frame(v)[0])
@@ -338,14 +362,26 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     v0 = np.clip(_pack(r0), lo, hi)
     try:
         sol = least_squares(residual, v0, bounds=(lo, hi), x_scale="jac", diff_step=1e-6, max_nfev=60)
-        # the weights from the measured noise of this fit, then the fit again
+        # the noise from this unweighted fit's residuals
         _, go = per_frame(sol.x)
         sig_all = np.concatenate([g * x for g, o, x, y in go])
         r2 = np.concatenate([(y - g * x - o) ** 2 for g, o, x, y in go])
         a = np.vstack([sig_all, np.ones_like(sig_all)]).T
         coef = np.linalg.lstsq(a, r2, rcond=None)[0]
-        noise[:] = [max(float(coef[0]), 0.0), max(float(coef[1]), 1e-3)]
-        sol = least_squares(residual, sol.x, bounds=(lo, hi), x_scale="jac", diff_step=1e-6, max_nfev=40)
+        floor = max(float(coef[1]) - (1.0 / 12.0 if quantised else 0.0), 1e-3)
+        noise[:] = [max(float(coef[0]), 0.0), floor]
+        v, lo2, hi2 = sol.x, lo, hi
+        if quantised:
+            rounding[0] = True
+            v = np.append(sol.x, floor)
+            lo2, hi2 = np.append(lo, 1e-3), np.append(hi, 100.0)
+        # then weighted fits, the weights from the previous fit's model (twice: converged)
+        for _ in range(2):
+            reweight(v)
+            sol = least_squares(residual, v, bounds=(lo2, hi2), x_scale="jac", diff_step=1e-6, max_nfev=40)
+            v = sol.x
+            if quantised:
+                noise[1] = float(v[-1])
     except (np.linalg.LinAlgError, ValueError) as exc:
         return ResponseCalibration(False, f"the fit failed: {exc}", r0, math.nan, ())
     res, go = per_frame(sol.x)
@@ -355,10 +391,11 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     try:
         jac = sol.jac
         cov = np.linalg.pinv(jac.T @ jac) * chi2
-        sig = {k: float(math.sqrt(max(cov[i, i], 0.0))) for i, k in enumerate(_NAMES)}
+        names = _NAMES + (("noise_floor_dn2",) if quantised else ())
+        sig = {k: float(math.sqrt(max(cov[i, i], 0.0))) for i, k in enumerate(names)}
     except (np.linalg.LinAlgError, ValueError):
         sig = {}
-    resp = replace(_unpack(sol.x, r0), noise_gain_dn=noise[0], noise_floor_dn2=noise[1],
+    resp = replace(_unpack(sol.x[:len(lo)], r0), noise_gain_dn=noise[0], noise_floor_dn2=noise[1],
                    brightness_dn=float(np.median([g for g, *_ in go])),
                    offset_dn=float(np.median([o for _, o, *_ in go])), saturation_dn=sat)
     if not (bool(sol.success) and chi2 < 4.0):
