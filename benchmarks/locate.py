@@ -233,6 +233,19 @@ class FrameCache:
         self.rows[i] = (vals[:4], vals[4:])
 
 
+def calibration_frames(twin, rng, n: int, nominal: float):
+    """``n`` twin frames at random poses inside the screen (scale +-5 %) and the poses."""
+    from spiralpos.pose import Pose
+
+    frames, poses = [], []
+    for _ in range(n):
+        p = Pose(rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi),
+                 nominal * rng.uniform(0.95, 1.05))
+        frames.append(twin.render(p, rng).image)
+        poses.append(p)
+    return frames, poses
+
+
 def _clock():
     # CPU time of this process: everything runs single-threaded, and on a shared machine
     # wall time charges other processes' load to whichever call is preempted
@@ -433,7 +446,6 @@ def main(argv=None) -> int:
     from spiralpos.geometry import wrap_angle_rad
     from spiralpos.locator import CameraInfo
     from spiralpos.locator.camera import calibrate_camera
-    from spiralpos.pose import Pose
     from spiralpos.twin import Twin
 
     pattern = pattern_preset("default")
@@ -482,13 +494,7 @@ def main(argv=None) -> int:
 
     # -- calibration of the lattice offsets on separate frames --------------------------
     t_cal = time.perf_counter()
-    cal_rng = np.random.default_rng(args.seed + 1)
-    frames, poses = [], []
-    for _ in range(12):
-        p = Pose(cal_rng.uniform(12, 76), cal_rng.uniform(10, 40), cal_rng.uniform(-math.pi, math.pi),
-                 nominal * cal_rng.uniform(0.95, 1.05))
-        frames.append(twin.render(p, cal_rng).image)
-        poses.append(p)
+    frames, poses = calibration_frames(twin, np.random.default_rng(args.seed + 1), 12, nominal)
     camera = calibrate_camera(frames, poses, pattern, CameraInfo(scale_mm_per_px=nominal),
                               screen_response=args.polish)
     del frames
@@ -851,8 +857,58 @@ def figures() -> int:
     fig.tight_layout()
     fig.savefig(out / "locator-fit.png", dpi=90)
     plt.close(fig)
+    _polish_figure(out, twin, pattern, frame, pose)
     print("figures written to", out)
     return 0
+
+
+def _polish_figure(out: Path, twin, pattern, frame, pose) -> None:
+    """The polish on the figures' frame: frame, model, normalised residual; and the error
+    distributions of the lattice and the polished benchmark fixes (from their CSVs)."""
+    import matplotlib.pyplot as plt
+
+    from spiralpos.locator import locate
+    from spiralpos.locator.camera import CameraInfo, calibrate_camera
+    from spiralpos.locator.screen_response import linear_light, model_field
+
+    cal_f, cal_p = calibration_frames(twin, np.random.default_rng(11), 4, 0.0052)
+    cam = calibrate_camera(cal_f, cal_p, pattern, CameraInfo(scale_mm_per_px=0.0052), screen_response=True,
+                           response_step=6)
+    fix = locate(frame, pattern, cam)
+    r = cam.screen_response
+    light = linear_light(pattern.framebuffer, r.black_level, r.gamma)
+    f = model_field(r, light, pattern.screen.pitch_mm, frame.shape, fix.pose, 1)
+    # the brightness and offset of this frame, as the polish fitted them (least squares)
+    a = np.vstack([f.ravel(), np.ones(f.size)]).T
+    g, o = np.linalg.lstsq(a, frame.ravel().astype(float), rcond=None)[0]
+    model = o + g * f
+    sig = np.sqrt(r.noise_gain_dn * np.maximum(model - o, 0) + r.noise_floor_dn2 + 1 / 12)
+    win = (slice(470, 530), slice(600, 680))
+    fig, ax = plt.subplots(1, 4, figsize=(17, 3.9))
+    ax[0].imshow(frame[win], cmap="gray", vmin=0, vmax=255, interpolation="nearest")
+    ax[0].set_title("frame (80 x 60 px at a line edge)")
+    ax[1].imshow(model[win], cmap="gray", vmin=0, vmax=255, interpolation="nearest")
+    ax[1].set_title("the image model at the polished pose")
+    im = ax[2].imshow(((frame - model) / sig)[win], cmap="RdBu_r", vmin=-3, vmax=3, interpolation="nearest")
+    ax[2].set_title(f"(frame - model) / sigma: reduced chi2 {fix.diagnostics.polish_chi2_reduced:.3f}")
+    fig.colorbar(im, ax=ax[2], fraction=0.046)
+    for a_ in ax[:3]:
+        a_.set_xticks([])
+        a_.set_yticks([])
+    data = ROOT / "docs" / "data"
+    for name, label in (("locate-benchmark.csv", "lattice fix"), ("locate-benchmark-polish.csv", "polished")):
+        path = data / name
+        if not path.exists():
+            continue
+        ex = [float(row["ex_nm"]) for row in csv.DictReader(path.open()) if row["status"] == "ok" and row["ex_nm"]]
+        ax[3].hist(ex, bins=160, range=(-8, 8), histtype="step", density=True,
+                   label=f"{label}: RMS {np.sqrt(np.mean(np.square(ex))):.2f} nm")
+    ax[3].set_xlabel("x error of the cold fixes, nm (benchmark)")
+    ax[3].legend(fontsize=8)
+    ax[3].set_title("10,008 poses: lattice vs polished")
+    fig.tight_layout()
+    fig.savefig(out / "locator-polish.png", dpi=90)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

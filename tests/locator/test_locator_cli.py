@@ -40,9 +40,8 @@ def test_unreadable_file_exit_2(tmp_path, twin, capsys):
     assert "can not read" in captured.err and "Traceback" not in captured.err
     assert json.loads(captured.out.strip())["status"] == "error"
 
-def test_calibrate_writes_camera_json(tmp_path, twin, rng, capsys):
-    from spiralpos.locator import load_camera
-
+def _calibration_frames(tmp_path, twin, rng):
+    """The pattern's json and three twin frames at known poses, each with its frame.json."""
     pat_json = twin.pattern.save(tmp_path / "pat")
     names = []
     for i, (x, y, th) in enumerate(((30.0, 20.0, 0.4), (60.0, 15.0, -1.2), (50.0, 35.0, 2.5))):
@@ -52,8 +51,39 @@ def test_calibrate_writes_camera_json(tmp_path, twin, rng, capsys):
         (tmp_path / f"c{i}.json").write_text(json.dumps({"format": "spiralpos.frame", "format_version": 1,
                                                           "pose": pose.to_dict()}))
         names.append(str(png))
+    return pat_json, names
+
+
+def test_calibrate_writes_camera_json(tmp_path, twin, rng, capsys):
+    from spiralpos.locator import load_camera
+
+    pat_json, names = _calibration_frames(tmp_path, twin, rng)
     out = tmp_path / "camera.json"
     rc = main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out)])
     assert rc == 0 and out.exists()
     cam = load_camera(out)
     assert abs(cam.lattice_offset_mm[0] + 8.8e-3) < 0.5e-3  # the mono stripes' centroid offset
+
+
+def test_calibrate_with_the_screen_response_then_locate_polishes(tmp_path, twin, rng, capsys):
+    from spiralpos.locator import load_camera
+
+    pat_json, names = _calibration_frames(tmp_path, twin, rng)
+    out = tmp_path / "camera.json"
+    rc = main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out), "--screen-response",
+               "--response-step", "8"])
+    assert rc == 0
+    cam = load_camera(out)
+    w = [s[2] for s in cam.screen_response.stripes]
+    assert abs(w[0] - 0.9) < 5e-3 and w[1] == 1.0 and abs(w[2] - 0.7) < 5e-3   # the mono sensor's weights
+    pose = Pose(41.0, 27.0, 1.0, 0.0052)
+    png = tmp_path / "f.png"
+    cv2.imwrite(str(png), twin.render(pose, rng).image)
+    capsys.readouterr()
+    assert main(["locate", str(png), "--pattern", str(pat_json), "--camera", str(out), "--json"]) == 0
+    line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert line["status"] == "ok" and line["source"] == "model", line["diagnostics"]["polish"]
+    assert abs(line["x_mm"] - pose.x_mm) < 5 * line["sigma_x_mm"] and line["sigma_x_mm"] < 2e-6
+    # a bad step is one clear error line, exit 2
+    assert main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out), "--screen-response",
+                 "--response-step", "0"]) == 2

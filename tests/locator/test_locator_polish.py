@@ -175,3 +175,14 @@ def test_camera_json_keeps_the_response(tmp_path, calibrated_response):
     back = load_camera(cam.save(tmp_path / "camera.json"))
     assert back.screen_response == cam.screen_response
     assert load_camera(CameraInfo().save(tmp_path / "plain.json")).screen_response is None
+
+
+@pytest.mark.parametrize("args", [dict(plane=np.zeros((4, 4, 3), np.uint8)), dict(plane=np.zeros((8, 8), bool)),
+                                  dict(response="abc"), dict(start=(1.0, 2.0, 0.0, 0.0052)),
+                                  dict(start=None), dict(max_passes=0)])
+def test_polish_rejects_wrong_arguments_with_one_clear_error(default_pattern, args):
+    kw = dict(plane=np.zeros((64, 64), np.uint8), response=ScreenResponse(), start=Pose(40.0, 20.0, 0.0, 0.0052))
+    kw.update(args)
+    plane, response, start = kw.pop("plane"), kw.pop("response"), kw.pop("start")
+    with pytest.raises(ConfigError):
+        polish(plane, default_pattern, response, start, **kw)

@@ -28,6 +28,11 @@ def register(sub) -> None:
                    help="instead of locating: calibrate the camera's lattice offsets from FRAMEs at "
                         "known poses (each with its frame.json beside it, as spiralpos simulate writes "
                         "them) and write camera.json")
+    p.add_argument("--screen-response", action="store_true",
+                   help="with --calibrate: also fit the screen response, the image model with which every "
+                        "fix is polished by a fit to all pixels (mono frames; ~100 s for 12 frames)")
+    p.add_argument("--response-step", type=int, default=3, metavar="N",
+                   help="with --screen-response: read every N-th row and column (default 3)")
     p.set_defaults(func=run)
 
 
@@ -53,8 +58,13 @@ def _calibrate(args, pattern, camera) -> int:
         frames.append(img)
         poses.append(pose)
     cam = camera or CameraInfo(scale_mm_per_px=poses[0].scale_mm_per_px)
-    out = calibrate_camera(frames, poses, pattern, cam).save(args.calibrate)
-    print(f"wrote {out} from {len(frames)} frames")
+    if args.screen_response:
+        print(f"fitting the screen response to {len(frames)} frames (every {args.response_step}th pixel) ...",
+              file=sys.stderr, flush=True)
+    out = calibrate_camera(frames, poses, pattern, cam, screen_response=args.screen_response,
+                           response_step=args.response_step).save(args.calibrate)
+    print(f"wrote {out} from {len(frames)} frames" + (" (lattice offsets and screen response)"
+                                                      if args.screen_response else ""))
     return 0
 
 

@@ -8,7 +8,9 @@
 Pipeline (docs/locator.md): front end (plane, low-pass, mask, particles, edge points)
 -> LCD lattice (scale, rotation mod 90 deg, phase) -> coarse spiral fit at the lattice's
 scale (absolute to a few um, picks the 90 deg branch) -> fusion (integer lattice index)
--> integrity checks; a spiral-only fallback when the lattice is not resolved.
+-> integrity checks -> with a calibrated screen response, the polish (the image model
+fitted to every pixel, at the Cramer-Rao bound); a spiral-only fallback when the lattice
+is not resolved.
 """
 
 from __future__ import annotations

@@ -232,7 +232,7 @@ def calibrate_lattice_offset(fixes, true_xy_mm, pitch_mm: float):
 
 
 def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *,
-                     screen_response: bool = False) -> CameraInfo:
+                     screen_response: bool = False, response_step: int = 3) -> CameraInfo:
     """Calibrate the lattice offsets (all harmonics) from frames at known poses.
 
     Parameters
@@ -247,6 +247,9 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
     screen_response : bool
         Also fit the screen response (the polish's image model) to the frames (mono
         frames only; keyword only).  A poor fit raises: the caller asked for it.
+    response_step : int
+        That fit reads every ``response_step``-th row and column of each frame (keyword
+        only; 3: about 100 s for 12 frames of 1.3 MP on one core).
 
     Returns
     -------
@@ -323,7 +326,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
     if screen_response:
         from .screen_response import calibrate_screen_response
 
-        cal = calibrate_screen_response([np.asarray(f) for f in frames], poses, pattern)
+        cal = calibrate_screen_response([np.asarray(f) for f in frames], poses, pattern, step=response_step)
         if not cal.success:
             raise SpiralposError(f"calibrate_camera: screen response: {cal.message}")
         response = cal.response

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..pose import Pose
 from .kernels_model import normal_equations
 from .screen_response import LIGHT_BORDER_PX, ScreenResponse, linear_light
@@ -88,6 +89,17 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
     -------
     PolishResult
     """
+    plane = np.asarray(plane)
+    if plane.ndim != 2 or not (np.issubdtype(plane.dtype, np.integer) or plane.dtype in (np.float32, np.float64)):
+        raise ConfigError("plane", f"{plane.shape} {plane.dtype}", "a 2-D integer or float32/float64 array")
+    if not isinstance(response, ScreenResponse):
+        raise ConfigError("response", type(response).__name__, "a ScreenResponse")
+    if not isinstance(start, Pose) or not all(math.isfinite(v) for v in (start.x_mm, start.y_mm, start.theta_rad,
+                                                                         start.scale_mm_per_px)) \
+            or start.scale_mm_per_px <= 0:
+        raise ConfigError("start", start, "a Pose with finite values and a positive scale")
+    if not isinstance(max_passes, int) or not 1 <= max_passes <= 50:
+        raise ConfigError("max_passes", max_passes, "an integer in 1 .. 50")
     p = float(pattern.screen.pitch_mm)
     h, w = plane.shape
     half_diag_px = 0.5 * math.hypot(h, w)
