@@ -1,11 +1,13 @@
 """Benchmark of the absolute locator on twin frames of the paper's rig.
 
-Writes the ``locate`` section of docs/performance.md: every target of issue 4 with its
-measured figure, and one line per pose to a CSV.  Run from the repository root:
+Writes the ``locate`` section of docs/performance.md (``locate-polish`` with ``--polish``):
+every target of issue 4 with its measured figure, and one line per pose to a CSV.  Run from
+the repository root:
 
     .venv/bin/python benchmarks/locate.py --quick --no-write        # ~30 poses, a few minutes
     .venv/bin/python benchmarks/locate.py --poses 10000 --cache DIR --render-only   # frames once
     .venv/bin/python benchmarks/locate.py --poses 10000 --cache DIR --workers 2     # locate only
+    .venv/bin/python benchmarks/locate.py --poses 10000 --cache DIR --workers 2 --crlb 60 --polish
 
 Poses: 8 fixed ones first (the marker, corners, edges), then ``--poses`` random ones over
 the whole screen.  Pose i, its 10 um move for the tracking frame and the noise of both of
@@ -21,7 +23,7 @@ of the same frame in the same process, both in CPU time (the machine is shared; 
 would charge other processes' load to the longer call).  With ``--workers N`` the poses are
 shared among N such processes, each timing its own blur.  The lattice offsets of the camera
 are calibrated first on separate frames at known poses (camera.py: calibrate_camera), as a
-real rig would be.
+real rig would be; with ``--polish`` the screen response too, and every fix is polished.
 """
 
 from __future__ import annotations
@@ -627,10 +629,13 @@ def main(argv=None) -> int:
     size_note = ("" if n_rand >= 10000 else
                  f"  The issue asks for 10,000 random poses; this run has {n_rand} (`--poses N`, "
                  f"`--cache DIR --render-only` to render ahead, `--workers N`).")
-    md = [f"Twin frames of the paper rig (1280 x 1024 mono 8-bit, 5.2 um/px nominal, scale +-10 %, all "
+    md = [("## Locator with the polish (`benchmarks/locate.py --polish`)" if args.polish else
+           "## Locator, lattice fixes (`benchmarks/locate.py`)"), "",
+          f"Twin frames of the paper rig (1280 x 1024 mono 8-bit, 5.2 um/px nominal, scale +-10 %, all "
           f"rotations, whole screen): {N_SPECIAL} fixed poses at the marker, corners and edges plus {n_rand} "
           f"random ones, {n_all} cold fixes plus a tracking fix (10 um move, prior = the cold fix) for each ok one; "
-          f"{n_ok} ok.  Lattice offsets calibrated on 12 separate frames ({t_cal:.0f} s).  "
+          f"{n_ok} ok.  Lattice offsets {'and screen response ' if args.polish else ''}calibrated on 12 separate "
+          f"frames ({t_cal:.0f} s).  "
           f"Run time {t_run / 60:.1f} min wall with {runner.workers} single-thread worker(s) "
           f"({src}).{size_note}" + (f"  One line per pose: `{shown}`." if shown is not None else ""), "",
           "| target | goal | measured | |", "|---|---|---|---|"]
@@ -678,9 +683,9 @@ def main(argv=None) -> int:
             if f.get("src") != "model":
                 key = f.get("polish", "").split("(")[0].strip() or "(no message)"
                 why[key] = why.get(key, 0) + 1
-        md += [f"Polished by the image model: {len(polished)} of {len(ok)} ok fixes (screen response calibrated on "
+        md += ["", f"Polished by the image model: {len(polished)} of {len(ok)} ok fixes (screen response calibrated on "
                f"the same 12 frames as the lattice offsets).  Kept as lattice fixes: "
-               + ("; ".join(f"{k} ({v})" for k, v in sorted(why.items(), key=lambda t: -t[1])) or "none") + ".", ""]
+               + ("; ".join(f"{k} ({v})" for k, v in sorted(why.items(), key=lambda t: -t[1])) or "none") + "."]
     md += ["", "What would close the gaps: see docs/locator.md (performance notes)."]
     text = "\n".join(md)
     print(text)
