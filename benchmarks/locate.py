@@ -874,6 +874,7 @@ def _polish_figure(out: Path, twin, pattern, frame, pose) -> None:
 
     from spiralpos.locator import locate
     from spiralpos.locator.camera import CameraInfo, calibrate_camera
+    from spiralpos.locator.kernels_model import rounding_bias_array
     from spiralpos.locator.screen_response import linear_light, model_field
 
     cal_f, cal_p = calibration_frames(twin, np.random.default_rng(11), 4, 0.0052)
@@ -886,16 +887,19 @@ def _polish_figure(out: Path, twin, pattern, frame, pose) -> None:
     # the brightness and offset of this frame, as the polish fitted them (least squares)
     a = np.vstack([f.ravel(), np.ones(f.size)]).T
     g, o = np.linalg.lstsq(a, frame.ravel().astype(float), rcond=None)[0]
-    model = o + g * f
-    sig = np.sqrt(r.noise_gain_dn * np.maximum(model - o, 0) + r.noise_floor_dn2 + 1 / 12)
-    win = (slice(470, 530), slice(600, 680))
+    var = r.noise_gain_dn * np.maximum(g * f, 0) + r.noise_floor_dn2   # before the ADC's rounding
+    model = o + g * f + rounding_bias_array(o + g * f, var)          # the mean of the rounded value
+    sig = np.sqrt(var + 1 / 12)
+    # the 80 x 60 px window (on a 20 px grid) with the widest spread of values: a line edge
+    best = max(((frame[r:r + 60, c:c + 80].std(), r, c) for r in range(100, 900, 20) for c in range(100, 1100, 20)))
+    win = (slice(best[1], best[1] + 60), slice(best[2], best[2] + 80))
     fig, ax = plt.subplots(1, 4, figsize=(17, 3.9))
     ax[0].imshow(frame[win], cmap="gray", vmin=0, vmax=255, interpolation="nearest")
     ax[0].set_title("frame (80 x 60 px at a line edge)")
     ax[1].imshow(model[win], cmap="gray", vmin=0, vmax=255, interpolation="nearest")
     ax[1].set_title("the image model at the polished pose")
     im = ax[2].imshow(((frame - model) / sig)[win], cmap="RdBu_r", vmin=-3, vmax=3, interpolation="nearest")
-    ax[2].set_title(f"(frame - model) / sigma: reduced chi2 {fix.diagnostics.polish_chi2_reduced:.3f}")
+    ax[2].set_title(f"(frame - model) / sigma; chi2/n {fix.diagnostics.polish_chi2_reduced:.3f}")
     fig.colorbar(im, ax=ax[2], fraction=0.046)
     for a_ in ax[:3]:
         a_.set_xticks([])
