@@ -186,3 +186,32 @@ def test_polish_rejects_wrong_arguments_with_one_clear_error(default_pattern, ar
     plane, response, start = kw.pop("plane"), kw.pop("response"), kw.pop("start")
     with pytest.raises(ConfigError):
         polish(plane, default_pattern, response, start, **kw)
+
+
+def test_clipped_pixels_are_left_out_by_the_model(twin, default_pattern, rng):
+    """An exposure that clips the brightest stripes at 255: the polish leaves out every pixel
+    whose model is within 4 sigma of the clip (not only the clipped values, which would bias
+    the kept ones low) and stays on the truth."""
+    from spiralpos.twin import SensorModel, Twin
+
+    hot = Twin(default_pattern, twin.screen, twin.camera, SensorModel(exposure_photons_per_px=22000.0))
+    pose = Pose(37.7, 24.4, -0.9, 0.00515)
+    frame = hot.render(pose, rng).image
+    assert (frame == 255).mean() > 0.01
+    r = replace(_exact(hot), saturation_dn=255.0)
+    res = polish(frame, default_pattern, r, Pose(pose.x_mm + 2e-6, pose.y_mm, pose.theta_rad, pose.scale_mm_per_px))
+    assert res.success, res.message
+    assert res.pixels < frame.size * (1 - (frame == 255).mean())   # more left out than the clipped ones
+    assert 0.8 < res.chi2_reduced < 1.2
+    sx, sy = math.sqrt(res.covariance[0, 0]), math.sqrt(res.covariance[1, 1])
+    assert abs(res.pose.x_mm - pose.x_mm) < 5 * sx and abs(res.pose.y_mm - pose.y_mm) < 5 * sy
+
+
+def test_calibration_takes_the_adc_full_scale_as_the_clip_level(default_pattern):
+    """uint16 frames of a 12-bit camera clip at 4095; the calibration's default says so (the
+    frames here are not the screen, so the fit itself fails, with its reason)."""
+    frames = [np.full((64, 64), 4000, np.uint16), np.full((64, 64), 4095, np.uint16)]
+    poses = [Pose(40.0, 20.0, 0.0, 0.0052)] * 2
+    cal = calibrate_screen_response(frames, poses, default_pattern, step=8)
+    assert cal.response.saturation_dn == 4095.0
+    assert not cal.success and cal.message

@@ -82,7 +82,9 @@ def normal_equations(img, saturation, light, j_base, a_tab, i_base, b_tab,
     Parameters (pitch units: x0 = x / p, y0 = y / p, k = s / p)
     ----------
     img : 2-D uint8 / uint16 / float32 array, the frame's plane (H, W).
-    saturation : pixels at or above it are left out (clipped values carry no model).
+    saturation : pixels at or above it are left out (clipped values carry no model), and so
+        are those whose model is within 4 sigma of it: leaving out only the clipped values
+        would bias the kept ones low there (the decision rests on the model, not the data).
     light : (rows, cols) float64, the linear light with a zero border.
     j_base, i_base : int, column / row of ``light`` of tap 0 at cell index 0 (the border
         width plus the profile's first tap).
@@ -162,6 +164,9 @@ def normal_equations(img, saturation, light, j_base, a_tab, i_base, b_tab,
                 var += 1.0 / 12.0
             if var < 1e-3:
                 var = 1e-3
+            room = saturation - o - gf
+            if room <= 0.0 or room * room < 16.0 * var:
+                continue
             wt = 1.0 / var
             c0 = dm * g * fx
             c1 = dm * g * fy

@@ -264,6 +264,11 @@ class ResponseCalibration:
     pixels: int = 0
 
 
+# function evaluations: the unweighted fit from the default start (the paper rig converges
+# in ~30; a 12-bit camera with a 1.8 px blur needed more than 60), then each reweighted one
+_MAX_NFEV = (300, 150)
+
+
 def _line_fit(x, y, wv):
     """(g, o) of the (weighted) least-squares line y = g x + o."""
     wv = np.ones_like(x) if wv is None else wv
@@ -280,7 +285,8 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     Parameters
     ----------
     frames : sequence of 2-D uint8 / uint16 arrays
-        Mono frames of views on the screen (the lattice resolved).
+        Mono frames of views on the screen (the lattice resolved); float32 / float64 for
+        noise-free model frames (no rounding, no clipping).
     poses : sequence of Pose
         Their true poses (a reference measurement, or the twin's truth).
     pattern : Pattern
@@ -291,7 +297,8 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     step : int
         Every ``step``-th row and column of each frame is used (keyword only).
     saturation_dn : float, optional
-        Default: the frames' dtype maximum (255 for 8-bit).
+        The clip level; default the smallest 2^k - 1 (k = 8, 10, 12, 14, 16) at or above
+        every value in the frames.
 
     Returns
     -------
@@ -313,7 +320,11 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     if not isinstance(step, int) or not 1 <= step <= 32:
         raise ConfigError("step", step, "an integer in 1 .. 32")
     if saturation_dn is None:
-        saturation_dn = float(np.iinfo(planes[0].dtype).max) if quantised else 1e9
+        # an ADC's full scale, 2^k - 1, the smallest at or above every value seen (a 12-bit
+        # camera delivers uint16 frames that clip at 4095, not 65535)
+        top = max(int(f.max()) for f in planes) if quantised else 0
+        saturation_dn = float(next(2 ** k - 1 for k in (8, 10, 12, 14, 16) if 2 ** k - 1 >= top)) if quantised \
+            else 1e9
     sat = float(saturation_dn)
     r0 = start or ScreenResponse(gamma=float(pattern.screen.gamma), saturation_dn=sat)
     p = float(pattern.screen.pitch_mm)
@@ -353,15 +364,18 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
         parameters inside the fit would bias it (the cost could fall by shrinking them)."""
         _, go = per_frame(v)
         for fi, (g, o, x, y) in enumerate(go):
-            var = noise[0] * np.maximum(g * x, 0.0) + noise[1] + (1.0 / 12.0 if quantised else 0.0)
-            weights[fi] = 1.0 / np.maximum(var, 1e-3)
+            var = np.maximum(noise[0] * np.maximum(g * x, 0.0) + noise[1] + (1.0 / 12.0 if quantised else 0.0), 1e-3)
+            wv = 1.0 / var
+            # near the clip level the kept values are biased low: out by the model, as in the polish
+            wv[sat - o - g * x < 4.0 * np.sqrt(var)] = 0.0
+            weights[fi] = wv
 
     def residual(v):
         return np.concatenate(per_frame(v)[0])
 
     v0 = np.clip(_pack(r0), lo, hi)
     try:
-        sol = least_squares(residual, v0, bounds=(lo, hi), x_scale="jac", diff_step=1e-6, max_nfev=60)
+        sol = least_squares(residual, v0, bounds=(lo, hi), x_scale="jac", diff_step=1e-6, max_nfev=_MAX_NFEV[0])
         # the noise from this unweighted fit's residuals
         _, go = per_frame(sol.x)
         sig_all = np.concatenate([g * x for g, o, x, y in go])
@@ -378,7 +392,8 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
         # then weighted fits, the weights from the previous fit's model (twice: converged)
         for _ in range(2):
             reweight(v)
-            sol = least_squares(residual, v, bounds=(lo2, hi2), x_scale="jac", diff_step=1e-6, max_nfev=40)
+            sol = least_squares(residual, v, bounds=(lo2, hi2), x_scale="jac", diff_step=1e-6,
+                                max_nfev=_MAX_NFEV[1])
             v = sol.x
             if quantised:
                 noise[1] = float(v[-1])
@@ -398,9 +413,12 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     resp = replace(_unpack(sol.x[:len(lo)], r0), noise_gain_dn=noise[0], noise_floor_dn2=noise[1],
                    brightness_dn=float(np.median([g for g, *_ in go])),
                    offset_dn=float(np.median([o for _, o, *_ in go])), saturation_dn=sat)
-    if not (bool(sol.success) and chi2 < 4.0):
-        return ResponseCalibration(False, f"the model does not describe these frames (reduced chi2 {chi2:.2f}; "
-                                          f"{sol.message})", resp, chi2, frame_chi2, sig, n)
+    if not sol.success:
+        return ResponseCalibration(False, f"the fit did not converge ({sol.message}; reduced chi2 {chi2:.2f})",
+                                   resp, chi2, frame_chi2, sig, n)
+    if chi2 >= 4.0:
+        return ResponseCalibration(False, f"the model does not describe these frames (reduced chi2 {chi2:.2f})",
+                                   resp, chi2, frame_chi2, sig, n)
     # The absolute reference, from every pixel: the sparse grid pins the openings' common
     # position to about 1 nm (the Cramer-Rao bound of a 16th of each frame); a polish of
     # each whole frame at its known pose measures what is left, and the openings move by it.
