@@ -103,14 +103,12 @@ class ScreenResponse:
         _finite("y_opening height", yo[1], 0.0, 1.0, lo_open=True)
         object.__setattr__(self, "stripes", st)
         object.__setattr__(self, "y_opening", yo)
-        _finite("blur_sigma_px", self.blur_sigma_px, 0.05, 50.0)
-        _finite("black_level", self.black_level, 0.0, 0.5)
-        _finite("gamma", self.gamma, 0.1, 10.0)
-        _finite("noise_gain_dn", self.noise_gain_dn, 0.0, 1e6)
-        _finite("noise_floor_dn2", self.noise_floor_dn2, 0.0, 1e12)
-        _finite("brightness_dn", self.brightness_dn, 0.0, 1e9, lo_open=True)
-        _finite("offset_dn", self.offset_dn, -1e9, 1e9)
-        _finite("saturation_dn", self.saturation_dn, 0.0, 1e9, lo_open=True)
+        for name, lo, hi, lo_open in (("blur_sigma_px", 0.05, 50.0, False), ("black_level", 0.0, 0.5, False),
+                                      ("gamma", 0.1, 10.0, False), ("noise_gain_dn", 0.0, 1e6, False),
+                                      ("noise_floor_dn2", 0.0, 1e12, False), ("brightness_dn", 0.0, 1e9, True),
+                                      ("offset_dn", -1e9, 1e9, False), ("saturation_dn", 0.0, 1e9, True)):
+            # plain floats (numpy scalars from a fit would print as np.float64 in reprs)
+            object.__setattr__(self, name, _finite(name, getattr(self, name), lo, hi, lo_open=lo_open))
 
     def profiles(self, scale_mm_per_px: float, pitch_mm: float):
         """The x and y profile tables at this scale: ((base, tab), (base, tab)), see :func:`profile_tables`."""
