@@ -4,8 +4,8 @@ Given a fix good to well under a sub-pixel stripe (the lattice fix: nanometres),
 model of :mod:`.screen_response` is fitted to the frame's own plane by Gauss-Newton in
 (x, y, theta, scale) with the brightness g and the offset o, one pass of
 :func:`~spiralpos.locator.kernels_model.normal_equations` per step: its gradient is summed
-over every unsaturated pixel, so the solution is where the gradient over all of them
-vanishes.  With the noise model's weights this is the maximum-likelihood
+over every pixel not within 4 sigma of the clip level, so the solution is where the
+gradient over all of them vanishes.  With the noise model's weights this is the maximum-likelihood
 estimate of the Gaussian-noise approximation, whose covariance is the Cramer-Rao bound
 of the same model: what the lattice estimator's subset of harmonics and lit pixels could
 not reach (docs/locator.md).
@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConfigError
+from ..geometry import wrap_angle_rad
 from ..pose import Pose
 from .kernels_model import normal_equations
 from .screen_response import LIGHT_BORDER_PX, ScreenResponse, linear_light
@@ -150,7 +151,5 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
                             chi2_reduced=chi2, pixels=n, passes=n_pass, last_step_mm=step_mm)
     units = np.array([p, p, 1.0, p])
     cov = inv[:4, :4] * np.outer(units, units) * max(chi2, 1.0)
-    from ..geometry import wrap_angle_rad
-
     return PolishResult(True, f"{n_pass} pass(es), reduced chi2 {chi2:.3f}",
                         Pose(x, y, float(wrap_angle_rad(th)), s), cov, g, o, chi2, n, n_pass, step_mm)
