@@ -74,7 +74,7 @@ def test_calibrate_with_the_screen_response_then_locate_polishes(tmp_path, twin,
                "--response-step", "8"])
     assert rc == 0
     cam = load_camera(out)
-    w = [s[2] for s in cam.screen_response.stripes]
+    w = [s[2] for s in cam.screen_response.stripes_pitch]
     assert abs(w[0] - 0.9) < 5e-3 and w[1] == 1.0 and abs(w[2] - 0.7) < 5e-3   # the mono sensor's weights
     pose = Pose(41.0, 27.0, 1.0, 0.0052)
     png = tmp_path / "f.png"

@@ -26,7 +26,7 @@ def _exact(twin) -> ScreenResponse:
     stripes = tuple(((lo + hi) / 2, hi - lo, scr.opening_weight(c, w)) for lo, hi, c in scr.x_openings())
     lo_y, hi_y = scr.y_opening()
     k = sen.gain
-    return ScreenResponse(stripes=stripes, y_opening=((lo_y + hi_y) / 2, hi_y - lo_y),
+    return ScreenResponse(stripes_pitch=stripes, y_opening_pitch=((lo_y + hi_y) / 2, hi_y - lo_y),
                           blur_sigma_px=math.sqrt(cam.blur_sigma_px ** 2 + 1 / 12), black_level=scr.black_level,
                           gamma=scr.effective_gamma(twin.pattern), noise_gain_dn=k,
                           noise_floor_dn2=k * k * sen.read_noise_e ** 2,
@@ -93,10 +93,10 @@ def test_calibration_recovers_the_twins_response(twin, calibrated_response):
     cal = calibrated_response
     assert cal.success, cal.message
     r, ex = cal.response, _exact(twin)
-    for (c, w, a), (c0, w0, a0) in zip(r.stripes, ex.stripes):
+    for (c, w, a), (c0, w0, a0) in zip(r.stripes_pitch, ex.stripes_pitch):
         assert abs(w - w0) < 2e-3 and abs(a - a0) < 3e-3
         assert abs(c - c0) < 1e-4          # 8 nm: the whole-frame step pins the common position
-    assert abs(r.y_opening[0] - ex.y_opening[0]) < 1e-4 and abs(r.y_opening[1] - ex.y_opening[1]) < 2e-3
+    assert abs(r.y_opening_pitch[0] - ex.y_opening_pitch[0]) < 1e-4 and abs(r.y_opening_pitch[1] - ex.y_opening_pitch[1]) < 2e-3
     assert abs(r.blur_sigma_px - ex.blur_sigma_px) < 0.01
     assert abs(r.gamma - ex.gamma) < 0.02
     # the dark lines: with the ADC's rounding modelled and the weights held fixed within each
@@ -131,8 +131,8 @@ def test_a_wrong_response_is_refused_not_believed(twin, default_pattern, calibra
     """Stripe weights swapped (another sensor's response): the model moves the position by
     microns and the lattice fix disagrees, so the lattice fix is kept."""
     ex = _exact(twin)
-    (c0, w0, a0), mid, (c2, w2, a2) = ex.stripes
-    wrong = replace(ex, stripes=((c0, w0, a2), mid, (c2, w2, a0)))
+    (c0, w0, a0), mid, (c2, w2, a2) = ex.stripes_pitch
+    wrong = replace(ex, stripes_pitch=((c0, w0, a2), mid, (c2, w2, a0)))
     cam = replace(calibrated_camera, screen_response=wrong)
     pose = Pose(52.2, 14.4, 0.4, 0.0052)
     fix = locate(twin.render(pose, rng).image, default_pattern, cam)
@@ -162,8 +162,8 @@ def test_polish_never_raises_on_odd_input(default_pattern, h, w, fill, x, y, th,
         assert res.message
 
 
-@pytest.mark.parametrize("bad", [dict(blur_sigma_px=0.0), dict(gamma=math.nan), dict(stripes=((0.5, 0.0, 1.0),)),
-                                 dict(stripes="abc"), dict(y_opening=(0.5,)), dict(noise_floor_dn2=-0.1),
+@pytest.mark.parametrize("bad", [dict(blur_sigma_px=0.0), dict(gamma=math.nan), dict(stripes_pitch=((0.5, 0.0, 1.0),)),
+                                 dict(stripes_pitch="abc"), dict(y_opening_pitch=(0.5,)), dict(noise_floor_dn2=-0.1),
                                  dict(saturation_dn=-1.0), dict(black_level=0.9)])
 def test_screen_response_rejects_bad_values(bad):
     with pytest.raises(ConfigError):

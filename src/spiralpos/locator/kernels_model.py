@@ -9,7 +9,7 @@ linear light of each LCD pixel, and A, B the blurred aperture profiles of one ce
 the screen's x and y (:mod:`.screen_response`), tabulated per neighbour cell ("tap") on
 ``NODES`` nodes per pitch with their derivatives.  One pass of
 :func:`normal_equations` gives the Gauss-Newton normal equations of (x, y, theta, scale,
-g, o) over every unsaturated pixel; :func:`field_sampled` the model on a sparse grid for
+g, o) over every pixel not near the clip level; :func:`field_sampled` the model on a sparse grid for
 the calibration.
 
 ``cache=True``: compiled once per machine, as :mod:`spiralpos.locator.kernels`.
@@ -51,6 +51,25 @@ def _taps(t, tab, out_v, out_d):
     return int(jf)
 
 
+@njit(cache=True, inline="always")
+def _field_sum(light, i0, j0, av, ad, bv, bd):
+    """F and its derivatives in tx and ty: the neighbour cells' light times their taps."""
+    f = 0.0
+    fx = 0.0
+    fy = 0.0
+    for mb in range(bv.shape[0]):
+        rv = 0.0
+        rd = 0.0
+        for ma in range(av.shape[0]):
+            lv = light[i0 + mb, j0 + ma]
+            rv += lv * av[ma]
+            rd += lv * ad[ma]
+        f += rv * bv[mb]
+        fx += rd * bv[mb]
+        fy += rv * bd[mb]
+    return f, fx, fy
+
+
 _TWO_PI2 = 2.0 * math.pi * math.pi
 
 
@@ -77,7 +96,7 @@ def rounding_bias(mu, sigma2):
 @njit(cache=True, fastmath=True)
 def normal_equations(img, saturation, light, j_base, a_tab, i_base, b_tab,
                      x0, y0, theta, k, g, o, noise_gain, noise_floor, jj_step, quantised):
-    """The weighted normal equations of one Gauss-Newton pass over every unsaturated pixel.
+    """The weighted normal equations of one Gauss-Newton pass over the frame's pixels.
 
     Parameters (pitch units: x0 = x / p, y0 = y / p, k = s / p)
     ----------
@@ -104,7 +123,7 @@ def normal_equations(img, saturation, light, j_base, a_tab, i_base, b_tab,
     (JJ (6, 6), Jr (6,), chi2, n): sums of w J J^T, w J r, w r^2 and the pixel count, for
     r = I - o - g F (minus the rounding bias) and the columns J = d(model) / d(x0, y0, theta,
     k, g, o).
-    Pixels whose taps fall outside ``light`` are left out (the caller pads it wide enough).
+    Pixels whose taps fall outside ``light`` are left out.
     """
     h, w = img.shape
     c = math.cos(theta)
@@ -140,19 +159,7 @@ def normal_equations(img, saturation, light, j_base, a_tab, i_base, b_tab,
             i0 = _taps(y0 + k * ey, b_tab, bv, bd) + i_base
             if j0 < 0 or i0 < 0 or j0 + na > cols_l or i0 + nb > rows_l:
                 continue
-            f = 0.0
-            fx = 0.0
-            fy = 0.0
-            for mb in range(nb):
-                rv = 0.0
-                rd = 0.0
-                for ma in range(na):
-                    lv = light[i0 + mb, j0 + ma]
-                    rv += lv * av[ma]
-                    rd += lv * ad[ma]
-                f += rv * bv[mb]
-                fx += rd * bv[mb]
-                fy += rv * bd[mb]
+            f, fx, fy = _field_sum(light, i0, j0, av, ad, bv, bd)
             gf = g * f
             var = noise_gain * gf + noise_floor   # before the ADC's rounding
             res = v - o - gf
@@ -249,13 +256,7 @@ def field_sampled(h, w, step, light, j_base, a_tab, i_base, b_tab, x0, y0, theta
             i0 = _taps(y0 + k * ey, b_tab, bv, bd) + i_base
             if j0 < 0 or i0 < 0 or j0 + na > cols_l or i0 + nb > rows_l:
                 continue
-            f = 0.0
-            for mb in range(nb):
-                rv = 0.0
-                for ma in range(na):
-                    rv += light[i0 + mb, j0 + ma] * av[ma]
-                f += rv * bv[mb]
-            out[ri, qi] = f
+            out[ri, qi] = _field_sum(light, i0, j0, av, ad, bv, bd)[0]
     return out
 
 

@@ -56,10 +56,10 @@ class ScreenResponse:
 
     Parameters
     ----------
-    stripes : ((centre, width, weight), ...)
+    stripes_pitch : ((centre, width, weight), ...)
         The openings along the screen's x within one LCD cell, in units of the pitch
         (centre in [0, 1] from the cell's left edge), weight relative (one of them 1).
-    y_opening : (centre, height)
+    y_opening_pitch : (centre, height)
         The opening along y, pitch units.
     blur_sigma_px : float
         Gaussian blur with the pixel box folded in, camera pixels.
@@ -75,8 +75,8 @@ class ScreenResponse:
         Pixels at or above it are left out.
     """
 
-    stripes: tuple = ((1 / 6, 0.25, 1.0), (0.5, 0.25, 1.0), (5 / 6, 0.25, 1.0))
-    y_opening: tuple = (0.5, 0.8)
+    stripes_pitch: tuple = ((1 / 6, 0.25, 1.0), (0.5, 0.25, 1.0), (5 / 6, 0.25, 1.0))
+    y_opening_pitch: tuple = (0.5, 0.8)
     blur_sigma_px: float = 1.5
     black_level: float = 0.0
     gamma: float = 2.2
@@ -88,21 +88,21 @@ class ScreenResponse:
 
     def __post_init__(self):
         try:
-            st = tuple((float(c), float(w), float(a)) for c, w, a in self.stripes)
-            yo = tuple(float(v) for v in self.y_opening)
+            st = tuple((float(c), float(w), float(a)) for c, w, a in self.stripes_pitch)
+            yo = tuple(float(v) for v in self.y_opening_pitch)
         except (TypeError, ValueError):
-            raise ConfigError("screen_response.stripes", self.stripes,
-                              "((centre, width, weight), ...) and y_opening (centre, height)") from None
+            raise ConfigError("screen_response.stripes_pitch", self.stripes_pitch,
+                              "((centre, width, weight), ...) and y_opening_pitch (centre, height)") from None
         if not 1 <= len(st) <= 6 or len(yo) != 2:
-            raise ConfigError("screen_response.stripes", self.stripes, "1 to 6 (centre, width, weight) triples")
+            raise ConfigError("screen_response.stripes_pitch", self.stripes_pitch, "1 to 6 (centre, width, weight) triples")
         for c, w, a in st:
             _finite("stripe centre", c, -0.5, 1.5)
             _finite("stripe width", w, 0.0, 1.0, lo_open=True)
             _finite("stripe weight", a, 0.0, 100.0)
-        _finite("y_opening centre", yo[0], -0.5, 1.5)
-        _finite("y_opening height", yo[1], 0.0, 1.0, lo_open=True)
-        object.__setattr__(self, "stripes", st)
-        object.__setattr__(self, "y_opening", yo)
+        _finite("y_opening_pitch centre", yo[0], -0.5, 1.5)
+        _finite("y_opening_pitch height", yo[1], 0.0, 1.0, lo_open=True)
+        object.__setattr__(self, "stripes_pitch", st)
+        object.__setattr__(self, "y_opening_pitch", yo)
         for name, lo, hi, lo_open in (("blur_sigma_px", 0.05, 50.0, False), ("black_level", 0.0, 0.5, False),
                                       ("gamma", 0.1, 10.0, False), ("noise_gain_dn", 0.0, 1e6, False),
                                       ("noise_floor_dn2", 0.0, 1e12, False), ("brightness_dn", 0.0, 1e9, True),
@@ -115,14 +115,14 @@ class ScreenResponse:
         sig = self.blur_sigma_px * scale_mm_per_px / pitch_mm
         # the tables move smoothly with the scale: 1e-6 relative is far below what matters
         sig = float(f"{sig:.6e}")
-        ox = tuple((c - w / 2, c + w / 2, a) for c, w, a in self.stripes)
-        c, h = self.y_opening
+        ox = tuple((c - w / 2, c + w / 2, a) for c, w, a in self.stripes_pitch)
+        c, h = self.y_opening_pitch
         return profile_tables(ox, sig), profile_tables(((c - h / 2, c + h / 2, 1.0),), sig)
 
     def to_dict(self) -> dict:
         d = asdict(self)
-        d["stripes"] = [list(s) for s in self.stripes]
-        d["y_opening"] = list(self.y_opening)
+        d["stripes_pitch"] = [list(s) for s in self.stripes_pitch]
+        d["y_opening_pitch"] = list(self.y_opening_pitch)
         return d
 
     @classmethod
@@ -222,15 +222,15 @@ def _unpack(v, template: ScreenResponse) -> ScreenResponse:
 
     c = v[0]
     stripes = ((c - 1 / 3, v[1], v[2]), (c, v[3], 1.0), (c + 1 / 3, v[4], v[5]))
-    return replace(template, stripes=stripes, y_opening=(v[6], v[7]), blur_sigma_px=v[8], black_level=v[9],
+    return replace(template, stripes_pitch=stripes, y_opening_pitch=(v[6], v[7]), blur_sigma_px=v[8], black_level=v[9],
                    gamma=v[10])
 
 
 def _pack(r: ScreenResponse) -> np.ndarray:
-    if len(r.stripes) != 3:
-        raise ConfigError("start.stripes", r.stripes, "three stripes (the calibration fits an RGB stripe panel)")
-    (c0, w0, a0), (c1, w1, a1), (c2, w2, a2) = r.stripes
-    return np.array([c1, w0, a0 / a1, w1, w2, a2 / a1, r.y_opening[0], r.y_opening[1],
+    if len(r.stripes_pitch) != 3:
+        raise ConfigError("start.stripes_pitch", r.stripes_pitch, "three stripes (the calibration fits an RGB stripe panel)")
+    (c0, w0, a0), (c1, w1, a1), (c2, w2, a2) = r.stripes_pitch
+    return np.array([c1, w0, a0 / a1, w1, w2, a2 / a1, r.y_opening_pitch[0], r.y_opening_pitch[1],
                      r.blur_sigma_px, r.black_level, r.gamma])
 
 
@@ -451,6 +451,6 @@ def _centre_on_full_frames(resp: ScreenResponse, planes, poses, pattern):
     shift = d.mean(axis=0)
     sig = d.std(axis=0, ddof=1) / math.sqrt(len(d))
     # a model whose openings sit at +delta (pitch units) reads every position +delta p
-    stripes = tuple((c + shift[0] / p, w, a) for c, w, a in resp.stripes)
-    y_opening = (resp.y_opening[0] + shift[1] / p, resp.y_opening[1])
-    return replace(resp, stripes=stripes, y_opening=y_opening), tuple(shift), tuple(sig)
+    stripes = tuple((c + shift[0] / p, w, a) for c, w, a in resp.stripes_pitch)
+    y_opening = (resp.y_opening_pitch[0] + shift[1] / p, resp.y_opening_pitch[1])
+    return replace(resp, stripes_pitch=stripes, y_opening_pitch=y_opening), tuple(shift), tuple(sig)
