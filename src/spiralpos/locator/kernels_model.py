@@ -7,7 +7,8 @@ The model of a camera pixel's value at pose (x, y, theta, s) is
 with (X, Y) the screen point the pixel's centre sees (design notes, section 2), L the
 linear light of each LCD pixel, and A, B the blurred aperture profiles of one cell along
 the screen's x and y (:mod:`.screen_response`), tabulated per neighbour cell ("tap") on
-``NODES`` nodes per pitch with their derivatives.  One pass of
+``NODES`` nodes per pitch with their derivatives; only the 2-3 cells per axis whose
+profile reaches a point are taps.  One pass of
 :func:`normal_equations` gives the Gauss-Newton normal equations of (x, y, theta, scale,
 g, o) over every pixel not near the clip level; :func:`field_sampled` the model on a sparse grid for
 the calibration.
@@ -24,31 +25,48 @@ from numba import njit
 
 __all__ = ["NODES", "normal_equations", "field_sampled", "rounding_bias", "rounding_bias_array"]
 
-NODES = 1024  # per pitch; linear interpolation error (1/1024)^2 / 8 |A''| ~ 4e-6 of the contrast here
+NODES = 1 << 10  # per pitch; linear interpolation error (1/1024)^2 / 8 |A''| ~ 4e-6 of the contrast here
+
+
+# Screen coordinates walk along a row in fixed point: int64 in units of 2^-40 pitch (a
+# pixel's coordinate is the row's start plus q steps, exact in integers; rounding the
+# step to 2^-40 moves the row's last pixel by < 1e-9 pitch).  The cell, the node and the
+# fraction between nodes are then shifts and masks: no floor and float-int round trip
+# per pixel and axis (a third of the pass in floating point).
+_FRAC_BITS = 40
+_NODE_BITS = 10                     # NODES = 2^10
+_NODE_SHIFT = _FRAC_BITS - _NODE_BITS
+_NODE_MASK = (1 << _NODE_BITS) - 1
+_FRAC_MASK = (1 << _NODE_SHIFT) - 1
+_FRAC_SCALE = 1.0 / (1 << _NODE_SHIFT)
+FIXED_ONE = float(1 << _FRAC_BITS)
 
 
 @njit(cache=True, inline="always")
-def _taps(t, tab, out_v, out_d):
-    """Cell index floor(t - 1/2) and the taps' values / derivatives at t (pitch units).
+def to_fixed(t):
+    """A coordinate in pitch units as the fixed-point int64 of the row walks."""
+    return np.int64(round(t * FIXED_ONE))
 
-    ``tab[n, 2 m]`` and ``tab[n, 2 m + 1]`` are tap m's value and derivative at node n
-    (node-major: one look-up reads one or two cache lines).  The value is interpolated
-    linearly; the derivative is that of the nearer node, which only sets the
-    Gauss-Newton step, not the fit's solution.
+
+@njit(cache=True, inline="always")
+def _taps(pos, tab, out_v, out_d):
+    """Cell index of tap 0 and the taps' values / derivatives at fixed-point ``pos``.
+
+    ``pos`` is the screen coordinate minus the table's shift (pitch units, see
+    :func:`~spiralpos.locator.screen_response.profile_tables`) as :func:`to_fixed` gives
+    it.  ``tab[n, 2 m]`` and ``tab[n, 2 m + 1]`` are tap m's value and derivative at node n
+    (node-major: one look-up reads one cache line).  The value is interpolated linearly;
+    the derivative is that of the nearer node, which only sets the Gauss-Newton step, not
+    the fit's solution.
     """
-    ts = t - 0.5
-    jf = math.floor(ts)
-    fr = (ts - jf) * NODES
-    n = int(fr)
-    if n > NODES - 1:
-        n = NODES - 1
-    fr -= n
-    nd = n + 1 if fr >= 0.5 else n
+    n = (pos >> _NODE_SHIFT) & _NODE_MASK
+    fr = (pos & _FRAC_MASK) * _FRAC_SCALE
+    nd = n + ((pos >> (_NODE_SHIFT - 1)) & 1)   # the nearer node
     for m in range(out_v.shape[0]):
         v0 = tab[n, 2 * m]
         out_v[m] = v0 + fr * (tab[n + 1, 2 * m] - v0)
         out_d[m] = tab[nd, 2 * m + 1]
-    return int(jf)
+    return pos >> _FRAC_BITS
 
 
 @njit(cache=True, inline="always")
@@ -70,7 +88,56 @@ def _field_sum(light, i0, j0, av, ad, bv, bd):
     return f, fx, fy
 
 
+@njit(cache=True, inline="always")
+def _taps2(pos, tab):
+    """:func:`_taps` for a table of two taps, as scalars (registers, not memory)."""
+    n = (pos >> _NODE_SHIFT) & _NODE_MASK
+    fr = (pos & _FRAC_MASK) * _FRAC_SCALE
+    nd = n + ((pos >> (_NODE_SHIFT - 1)) & 1)
+    v0 = tab[n, 0] + fr * (tab[n + 1, 0] - tab[n, 0])
+    v1 = tab[n, 2] + fr * (tab[n + 1, 2] - tab[n, 2])
+    return pos >> _FRAC_BITS, v0, v1, tab[nd, 1], tab[nd, 3]
+
+
+@njit(cache=True, inline="always")
+def _sum2(light, i0, j0, a0, a1, da0, da1, b0, b1, db0, db1):
+    """:func:`_field_sum` for two taps along each axis, in scalars."""
+    l00 = light[i0, j0]
+    l01 = light[i0, j0 + 1]
+    l10 = light[i0 + 1, j0]
+    l11 = light[i0 + 1, j0 + 1]
+    r0 = l00 * a0 + l01 * a1
+    r1 = l10 * a0 + l11 * a1
+    return r0 * b0 + r1 * b1, (l00 * da0 + l01 * da1) * b0 + (l10 * da0 + l11 * da1) * b1, r0 * db0 + r1 * db1
+
+
+@njit(cache=True)
+def _field_any(light, border, pos_x, a_tab, pos_y, b_tab, av, ad, bv, bd):
+    """(inside, F, dF/dtx, dF/dty) for tables of any number of taps (through the scratch
+    arrays ``av, ad, bv, bd``); ``inside`` is False where the taps leave ``light``.
+
+    Not inlined: the kernels inline the two-tap case of the default rig (2 x 2 cells, in
+    scalars), and this general one beside it in their loops slowed that by ~20 %.
+    """
+    rows_l, cols_l = light.shape
+    j0 = _taps(pos_x, a_tab, av, ad) + border
+    i0 = _taps(pos_y, b_tab, bv, bd) + border
+    if j0 < 0 or i0 < 0 or j0 + av.shape[0] > cols_l or i0 + bv.shape[0] > rows_l:
+        return False, 0.0, 0.0, 0.0
+    f, fx, fy = _field_sum(light, i0, j0, av, ad, bv, bd)
+    return True, f, fx, fy
+
+
 _TWO_PI2 = 2.0 * math.pi * math.pi
+# sin and cos of 2 pi n / NODES: the rounding term's phase by table (linear interpolation,
+# error (2 pi / NODES)^2 / 8 = 5e-6, times the term's 0.32 DN at most)
+_SINCOS = np.stack([np.sin(2.0 * np.pi * np.arange(NODES + 1) / NODES),
+                    np.cos(2.0 * np.pi * np.arange(NODES + 1) / NODES)], axis=1)
+_SINCOS.flags.writeable = False
+# exp(-2 pi^2 sigma^2) on sigma^2 in [0, 1/2] (where the term is kept): error of the linear
+# interpolation (1 / 2048)^2 / 8 (2 pi^2)^2 = 1.2e-5 of it
+_DAMP = np.exp(-_TWO_PI2 * 0.5 * np.arange(NODES + 1) / NODES)
+_DAMP.flags.writeable = False
 
 
 @njit(cache=True, inline="always")
@@ -85,16 +152,26 @@ def rounding_bias(mu, sigma2):
         return 0.0, 0.0
     if sigma2 < 0.0:
         sigma2 = 0.0
-    e1 = math.exp(-_TWO_PI2 * sigma2)
+    fs = sigma2 * (2 * NODES)
+    ns = int(fs)
+    fs -= ns
+    e1 = _DAMP[ns] + fs * (_DAMP[ns + 1] - _DAMP[ns])
     e4 = e1 * e1 * e1 * e1
-    a = 2.0 * math.pi * mu
-    bias = -e1 * math.sin(a) / math.pi + e4 * math.sin(2.0 * a) / (2.0 * math.pi)
-    slope = -2.0 * e1 * math.cos(a) + 2.0 * e4 * math.cos(2.0 * a)
+    fr = (mu - math.floor(mu)) * NODES
+    n = int(fr)
+    if n > NODES - 1:
+        n = NODES - 1
+    fr -= n
+    sn = _SINCOS[n, 0] + fr * (_SINCOS[n + 1, 0] - _SINCOS[n, 0])
+    cs = _SINCOS[n, 1] + fr * (_SINCOS[n + 1, 1] - _SINCOS[n, 1])
+    # sin 2a = 2 sin a cos a, cos 2a = cos^2 a - sin^2 a
+    bias = -e1 * sn / math.pi + e4 * sn * cs / math.pi
+    slope = -2.0 * e1 * cs + 2.0 * e4 * (cs * cs - sn * sn)
     return bias, slope
 
 
 @njit(cache=True, fastmath=True)
-def normal_equations(img, saturation, light, j_base, a_tab, i_base, b_tab,
+def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_shift,
                      x0, y0, theta, k, g, o, noise_gain, noise_floor, jj_step, quantised):
     """The weighted normal equations of one Gauss-Newton pass over the frame's pixels.
 
@@ -105,9 +182,9 @@ def normal_equations(img, saturation, light, j_base, a_tab, i_base, b_tab,
         are those whose model is within 4 sigma of it: leaving out only the clipped values
         would bias the kept ones low there (the decision rests on the model, not the data).
     light : (rows, cols) float64, the linear light with a zero border.
-    j_base, i_base : int, column / row of ``light`` of tap 0 at cell index 0 (the border
-        width plus the profile's first tap).
-    a_tab, b_tab : (NODES + 1, 2 taps) float64 profile tables (see ``_taps``).
+    border : int, the border's width (the row / column of ``light`` of LCD cell 0).
+    a_tab, b_tab : (NODES + 1, 2 taps) float64 profile tables along x / y, and
+    a_shift, b_shift : their shifts (:func:`~spiralpos.locator.screen_response.profile_tables`).
     g, o : the model's brightness and offset at this pass.
     noise_gain, noise_floor : the noise before the ADC, variance noise_gain g F + noise_floor
         (DN^2); the weights are one over it (plus 1/12 for the rounding of a quantised frame).
@@ -145,21 +222,40 @@ def normal_equations(img, saturation, light, j_base, a_tab, i_base, b_tab,
     chi2 = 0.0
     n = 0
     rows_l, cols_l = light.shape
+    two = na == 2 and nb == 2
+    step_x = to_fixed(k * c)
+    step_y = to_fixed(k * s)
+    du0 = 0.5 - w / 2.0
     for r in range(h):
         dv = r + 0.5 - h / 2.0
+        pos_x = to_fixed(x0 - a_shift + k * (c * du0 - s * dv))
+        pos_y = to_fixed(y0 - b_shift + k * (s * du0 + c * dv))
         row_jj = (r % jj_step) == 0
+        col_jj = 0   # a counter, not q % jj_step: an integer division per pixel costs
         for q in range(w):
+            take_jj = row_jj and col_jj == 0
+            col_jj += 1
+            if col_jj == jj_step:
+                col_jj = 0
             v = float(img[r, q])
             if v >= saturation:
                 continue
             du = q + 0.5 - w / 2.0
             ex = c * du - s * dv
             ey = s * du + c * dv
-            j0 = _taps(x0 + k * ex, a_tab, av, ad) + j_base
-            i0 = _taps(y0 + k * ey, b_tab, bv, bd) + i_base
-            if j0 < 0 or i0 < 0 or j0 + na > cols_l or i0 + nb > rows_l:
-                continue
-            f, fx, fy = _field_sum(light, i0, j0, av, ad, bv, bd)
+            if two:
+                j0, a0, a1, da0, da1 = _taps2(pos_x + q * step_x, a_tab)
+                i0, b0, b1, db0, db1 = _taps2(pos_y + q * step_y, b_tab)
+                j0 += border
+                i0 += border
+                if j0 < 0 or i0 < 0 or j0 + 2 > cols_l or i0 + 2 > rows_l:
+                    continue
+                f, fx, fy = _sum2(light, i0, j0, a0, a1, da0, da1, b0, b1, db0, db1)
+            else:
+                inside, f, fx, fy = _field_any(light, border, pos_x + q * step_x, a_tab, pos_y + q * step_y, b_tab,
+                                               av, ad, bv, bd)
+                if not inside:
+                    continue
             gf = g * f
             var = noise_gain * gf + noise_floor   # before the ADC's rounding
             res = v - o - gf
@@ -190,7 +286,7 @@ def normal_equations(img, saturation, light, j_base, a_tab, i_base, b_tab,
             r5 += c5 * wr
             chi2 += res * wr
             n += 1
-            if row_jj and (q % jj_step) == 0:
+            if take_jj:
                 w0 = wt * c0
                 w1 = wt * c1
                 w2 = wt * c2
@@ -232,7 +328,7 @@ def normal_equations(img, saturation, light, j_base, a_tab, i_base, b_tab,
 
 
 @njit(cache=True)
-def field_sampled(h, w, step, light, j_base, a_tab, i_base, b_tab, x0, y0, theta, k):
+def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0, y0, theta, k):
     """F at the centres of every ``step``-th row and column of an (h, w) frame (starting at
     row and column ``step // 2``), float64 (ceil((h - step // 2) / step), ...)."""
     c = math.cos(theta)
@@ -246,17 +342,27 @@ def field_sampled(h, w, step, light, j_base, a_tab, i_base, b_tab, x0, y0, theta
     r0 = step // 2
     out = np.zeros(((h - r0 + step - 1) // step, (w - r0 + step - 1) // step))
     rows_l, cols_l = light.shape
+    two = na == 2 and nb == 2
+    step_x = to_fixed(k * c * step)
+    step_y = to_fixed(k * s * step)
+    du0 = r0 + 0.5 - w / 2.0
     for ri in range(out.shape[0]):
         dv = r0 + ri * step + 0.5 - h / 2.0
+        pos_x = to_fixed(x0 - a_shift + k * (c * du0 - s * dv))
+        pos_y = to_fixed(y0 - b_shift + k * (s * du0 + c * dv))
         for qi in range(out.shape[1]):
-            du = r0 + qi * step + 0.5 - w / 2.0
-            ex = c * du - s * dv
-            ey = s * du + c * dv
-            j0 = _taps(x0 + k * ex, a_tab, av, ad) + j_base
-            i0 = _taps(y0 + k * ey, b_tab, bv, bd) + i_base
-            if j0 < 0 or i0 < 0 or j0 + na > cols_l or i0 + nb > rows_l:
-                continue
-            out[ri, qi] = _field_sum(light, i0, j0, av, ad, bv, bd)[0]
+            if two:
+                j0, a0, a1, da0, da1 = _taps2(pos_x + qi * step_x, a_tab)
+                i0, b0, b1, db0, db1 = _taps2(pos_y + qi * step_y, b_tab)
+                j0 += border
+                i0 += border
+                if j0 >= 0 and i0 >= 0 and j0 + 2 <= cols_l and i0 + 2 <= rows_l:
+                    out[ri, qi] = _sum2(light, i0, j0, a0, a1, da0, da1, b0, b1, db0, db1)[0]
+            else:
+                inside, f, fx, fy = _field_any(light, border, pos_x + qi * step_x, a_tab, pos_y + qi * step_y, b_tab,
+                                               av, ad, bv, bd)
+                if inside:
+                    out[ri, qi] = f
     return out
 
 

@@ -112,9 +112,9 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
     # low-noise 8-bit frame are biased by up to 0.14 DN otherwise)
     quantised = bool(np.issubdtype(plane.dtype, np.integer))
     for n_pass in range(1, max_passes + 1):
-        (ka, at), (kb, bt) = response.profiles(s, p)
-        jj, jr, chi2_sum, n = normal_equations(plane, response.saturation_dn, light, LIGHT_BORDER_PX + ka, at,
-                                               LIGHT_BORDER_PX + kb, bt, x / p, y / p, th, s / p, g, o,
+        (sa, at), (sb, bt) = response.profiles(s, p)
+        jj, jr, chi2_sum, n = normal_equations(plane, response.saturation_dn, light, LIGHT_BORDER_PX, at, sa, bt, sb,
+                                               x / p, y / p, th, s / p, g, o,
                                                response.noise_gain_dn, response.noise_floor_dn2, JJ_STEP, quantised)
         if n < MIN_PIXELS:
             return PolishResult(False, f"only {n} unsaturated pixels see the screen model", passes=n_pass)

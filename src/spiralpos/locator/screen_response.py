@@ -111,7 +111,7 @@ class ScreenResponse:
             object.__setattr__(self, name, _finite(name, getattr(self, name), lo, hi, lo_open=lo_open))
 
     def profiles(self, scale_mm_per_px: float, pitch_mm: float):
-        """The x and y profile tables at this scale: ((base, tab), (base, tab)), see :func:`profile_tables`."""
+        """The x and y profile tables at this scale: ((shift, tab), (shift, tab)), see :func:`profile_tables`."""
         sig = self.blur_sigma_px * scale_mm_per_px / pitch_mm
         # the tables move smoothly with the scale: 1e-6 relative is far below what matters
         sig = float(f"{sig:.6e}")
@@ -144,38 +144,37 @@ def profile_tables(openings: tuple, sig: float):
     """Tabulate t -> sum w (Phi((t - lo)/sig) - Phi((t - hi)/sig)) and its derivative.
 
     ``openings``: ((lo, hi, weight), ...) in pitch units of the cell; ``sig`` the blur in
-    pitch units.  Returns (base, tab): ``tab[n, 2 m]`` is the profile of cell
-    floor(t - 1/2) + base + m at t - 1/2 - floor(t - 1/2) = n / NODES, ``tab[n, 2 m + 1]``
-    its derivative (node-major, as the kernels read it).  Read-only.
+    pitch units.  Returns (shift, tab): at a screen coordinate t (pitch units) the taps
+    m = 0, 1, ... are the cells floor(t - shift) + m, and ``tab[n, 2 m]`` is tap m's
+    profile at t - shift - floor(t - shift) = n / NODES, ``tab[n, 2 m + 1]`` its
+    derivative (node-major, as the kernels read it).  Read-only.
+
+    Only the cells whose profile can reach t are taps: a cell's profile is (to below 1e-7
+    of its peak) zero outside (a, a + L), a = lo_min - reach, L = hi_max - lo_min + 2 reach,
+    so ceil(L) cells cover it (2 or 3 at the default rig, against 4 x 4 for a split at
+    the cell's centre: the kernels' inner sum is their product).
     """
     from scipy.special import ndtr  # lazy: keeps ``import spiralpos`` light
 
     lo_min = min(o[0] for o in openings)
     hi_max = max(o[1] for o in openings)
     reach = _TAIL_Z * sig
-    k_lo = math.ceil(0.5 - hi_max - reach - 1e-12)
-    k_hi = math.floor(1.5 - lo_min + reach + 1e-12)
-    f = np.arange(NODES + 1) / NODES
-    val, der = [], []
-    for k in range(k_lo, k_hi + 1):
-        t = f + 0.5 - k
-        v = np.zeros_like(t)
-        d = np.zeros_like(t)
-        for lo, hi, w in openings:
-            zl, zh = (t - lo) / sig, (t - hi) / sig
-            v += w * (ndtr(zl) - ndtr(zh))
-            d += w * (np.exp(-0.5 * zl * zl) - np.exp(-0.5 * zh * zh)) / (sig * math.sqrt(2 * math.pi))
-        val.append(v)
-        der.append(d)
-    val, der = np.array(val), np.array(der)
-    peak = float(np.abs(val).max()) or 1.0
-    keep = np.abs(val).max(axis=1) > 1e-9 * peak
-    a, b = int(np.argmax(keep)), len(keep) - int(np.argmax(keep[::-1]))
-    tab = np.empty((NODES + 1, 2 * (b - a)))
-    tab[:, 0::2] = val[a:b].T
-    tab[:, 1::2] = der[a:b].T
+    support = hi_max - lo_min + 2.0 * reach
+    n_taps = math.ceil(support - 1e-12)
+    shift = lo_min - reach + support - 1.0
+    # the argument of tap m's profile, t minus its cell: n / NODES + shift - m
+    arg = (np.arange(NODES + 1) / NODES)[:, None] + (shift - np.arange(n_taps))[None, :]
+    val = np.zeros_like(arg)
+    der = np.zeros_like(arg)
+    for lo, hi, w in openings:
+        zl, zh = (arg - lo) / sig, (arg - hi) / sig
+        val += w * (ndtr(zl) - ndtr(zh))
+        der += w * (np.exp(-0.5 * zl * zl) - np.exp(-0.5 * zh * zh)) / (sig * math.sqrt(2 * math.pi))
+    tab = np.empty((NODES + 1, 2 * n_taps))
+    tab[:, 0::2] = val
+    tab[:, 1::2] = der
     tab.flags.writeable = False
-    return k_lo + a, tab
+    return shift, tab
 
 
 _LIGHT: dict = {}
@@ -202,9 +201,9 @@ def linear_light(framebuffer: np.ndarray, black_level: float, gamma: float) -> n
 
 def model_field(response: ScreenResponse, light: np.ndarray, pitch_mm: float, shape_hw, pose, step: int):
     """F (the model without g and o) at every ``step``-th pixel of a frame at ``pose``."""
-    (ka, at), (kb, bt) = response.profiles(pose.scale_mm_per_px, pitch_mm)
+    (sa, at), (sb, bt) = response.profiles(pose.scale_mm_per_px, pitch_mm)
     h, w = shape_hw
-    return field_sampled(h, w, step, light, LIGHT_BORDER_PX + ka, at, LIGHT_BORDER_PX + kb, bt,
+    return field_sampled(h, w, step, light, LIGHT_BORDER_PX, at, sa, bt, sb,
                          pose.x_mm / pitch_mm, pose.y_mm / pitch_mm, pose.theta_rad, pose.scale_mm_per_px / pitch_mm)
 
 
