@@ -30,9 +30,9 @@ NODES = 1 << 10  # per pitch; linear interpolation error (1/1024)^2 / 8 |A''| ~ 
 
 # Screen coordinates walk along a row in fixed point: int64 in units of 2^-40 pitch (a
 # pixel's coordinate is the row's start plus q steps, exact in integers; rounding the
-# step to 2^-40 moves the row's last pixel by < 1e-9 pitch).  The cell, the node and the
-# fraction between nodes are then shifts and masks: no floor and float-int round trip
-# per pixel and axis (a third of the pass in floating point).
+# step to 2^-40 moves pixel q by q 2^-41 pitch, 1e-9 pitch = 0.1 pm at q = 2448).  The
+# cell, the node and the fraction between nodes are then shifts and masks: no floor and
+# float-int round trip per pixel and axis (a quarter of the pass's time in floating point).
 _FRAC_BITS = 40
 _NODE_BITS = 10                     # NODES = 2^10
 _NODE_SHIFT = _FRAC_BITS - _NODE_BITS
