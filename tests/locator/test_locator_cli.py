@@ -87,3 +87,8 @@ def test_calibrate_with_the_screen_response_then_locate_polishes(tmp_path, twin,
     # a bad step is one clear error line, exit 2
     assert main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out), "--screen-response",
                  "--response-step", "0"]) == 2
+    capsys.readouterr()
+    # the vignetting is a part of the screen response
+    assert main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out), "--no-vignetting"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--screen-response" in err[0]

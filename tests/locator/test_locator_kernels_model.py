@@ -77,6 +77,21 @@ def test_fixed_point_row_walk_is_the_floating_point_model(x0, y0, theta, rng):
     assert np.max(np.abs(got - want)) < 1e-5
 
 
+def test_vignetting_scales_the_field(rng):
+    """With vignetting the sampled field is the plain one times 1 - v2 rho^2 - v4 rho^4."""
+    light = np.zeros((60 + 2 * LIGHT_BORDER_PX, 70 + 2 * LIGHT_BORDER_PX))
+    light[LIGHT_BORDER_PX:-LIGHT_BORDER_PX, LIGHT_BORDER_PX:-LIGHT_BORDER_PX] = rng.uniform(0, 1, (60, 70))
+    (sa, at), (sb, bt) = profile_tables(_X_OPENINGS, 0.102), profile_tables(_Y_OPENINGS, 0.102)
+    args = (30, 40, 3, light, LIGHT_BORDER_PX, at, sa, bt, sb, 30.3, 20.7, 0.8, 0.0667)
+    plain = km.field_sampled(*args)
+    vig = km.field_sampled(*args, 0.2, -0.05)
+    du = np.arange(1, 40, 3) + 0.5 - 20
+    dv = np.arange(1, 30, 3)[:, None] + 0.5 - 15
+    rho2 = (du * du + dv * dv) / (0.25 * (30 ** 2 + 40 ** 2))
+    np.testing.assert_allclose(vig, plain * (1 - 0.2 * rho2 + 0.05 * rho2 * rho2), rtol=1e-14, atol=1e-15)
+    assert km.field_sampled(*args, 0.0, 0.0).tobytes() == plain.tobytes()
+
+
 def _padded(tab):
     """A table with one more tap whose values are all zero: the kernels' general path."""
     out = np.zeros((tab.shape[0], tab.shape[1] + 2))

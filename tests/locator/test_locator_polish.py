@@ -27,6 +27,7 @@ def _exact(twin) -> ScreenResponse:
     lo_y, hi_y = scr.y_opening()
     k = sen.gain
     return ScreenResponse(stripes_pitch=stripes, y_opening_pitch=((lo_y + hi_y) / 2, hi_y - lo_y),
+                          vignetting_rho2=cam.vignetting,
                           blur_sigma_px=math.sqrt(cam.blur_sigma_px ** 2 + 1 / 12), black_level=scr.black_level,
                           gamma=scr.effective_gamma(twin.pattern), noise_gain_dn=k,
                           noise_floor_dn2=k * k * sen.read_noise_e ** 2,
@@ -75,6 +76,56 @@ def test_polish_of_a_noise_free_frame_is_unbiased(twin, default_pattern, pose):
     assert res.chi2_reduced < 1e-2  # noise-free: the weights' noise never shows up
 
 
+@pytest.fixture(scope="module")
+def vignetted_twin(twin):
+    """The paper rig with a lens that loses 10 % of its light in the corners."""
+    from spiralpos.twin import Twin
+
+    return Twin(twin.pattern, twin.screen, replace(twin.camera, vignetting=0.1), twin.sensor)
+
+
+def test_vignetting_in_the_model_keeps_the_polish_unbiased(vignetted_twin, default_pattern):
+    """A noise-free frame through a vignetting lens: the exact model with its vignetting lands
+    on the truth to 0.05 nm; without it the fit is off by more than the model's curvature."""
+    pose = Pose(44.4, 22.2, 2.1, 0.00533)
+    clean = vignetted_twin.expected(pose).astype(np.float32)
+    start = Pose(pose.x_mm + 3e-6, pose.y_mm - 2e-6, pose.theta_rad + 1e-6, pose.scale_mm_per_px * (1 + 1e-6))
+    exact = replace(_exact(vignetted_twin), saturation_dn=1e9)
+    assert exact.vignetting_rho2 == 0.1
+    res = polish(clean, default_pattern, exact, start)
+    assert res.success, res.message
+    assert abs(res.pose.x_mm - pose.x_mm) < 0.05e-6 and abs(res.pose.y_mm - pose.y_mm) < 0.05e-6
+    assert res.chi2_reduced < 1e-2
+    flat = polish(clean, default_pattern, replace(exact, vignetting_rho2=0.0), start)
+    assert not flat.success or flat.chi2_reduced > 100 * res.chi2_reduced
+
+
+def test_calibration_fits_the_vignetting(vignetted_twin, default_pattern):
+    """The calibration finds the lens's 10 % (to 0.005) and its reduced chi2 is that of a
+    model that describes the frames."""
+    rng = np.random.default_rng(777)
+    frames, poses = [], []
+    for _ in range(3):
+        pose = Pose(rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi),
+                    0.0052 * rng.uniform(0.95, 1.05))
+        frames.append(vignetted_twin.render(pose, rng).image)
+        poses.append(pose)
+    cal = calibrate_screen_response(frames, poses, default_pattern, step=6)
+    assert cal.success, cal.message
+    r = cal.response
+    assert abs(r.vignetting_rho2 - 0.1) < 5e-3 and abs(r.vignetting_rho4) < 1e-2
+    assert 0.9 < cal.chi2_reduced < 1.1
+    assert "vignetting_rho2" in cal.sigma and cal.sigma["vignetting_rho2"] < 2e-3
+    # and the frames are then polished as through a lens without it
+    pose = Pose(33.3, 25.5, -0.4, 0.0051)
+    res = polish(vignetted_twin.render(pose, rng).image, default_pattern, r,
+                 Pose(pose.x_mm + 2e-6, pose.y_mm + 1e-6, pose.theta_rad, pose.scale_mm_per_px))
+    assert res.success and res.chi2_reduced < 1.1, res.message
+    sx, sy = np.sqrt(np.diag(res.covariance)[:2])
+    assert abs(res.pose.x_mm - pose.x_mm) < 5 * sx + 1e-6 and abs(res.pose.y_mm - pose.y_mm) < 5 * sy + 1e-6
+    assert sx < 1e-6 and sy < 1e-6
+
+
 def test_polish_converges_from_microns_off(twin, default_pattern, rng):
     """An uncalibrated lattice fix is ~9 um off: a few passes bring it in."""
     pose = Pose(48.0, 27.0, -1.1, 0.0053)
@@ -105,6 +156,7 @@ def test_calibration_recovers_the_twins_response(twin, calibrated_response):
     assert abs(r.noise_floor_dn2 / ex.noise_floor_dn2 - 1) < 0.3
     assert abs(r.noise_gain_dn / ex.noise_gain_dn - 1) < 0.05
     assert 0.9 < cal.chi2_reduced < 1.1
+    assert abs(r.vignetting_rho2) < 3e-3 and abs(r.vignetting_rho4) < 5e-3   # this lens has none
 
 
 def test_locate_polishes_to_the_nanometre(twin, default_pattern, calibrated_camera, calibrated_response, rng):
@@ -164,7 +216,8 @@ def test_polish_never_raises_on_odd_input(default_pattern, h, w, fill, x, y, th,
 
 @pytest.mark.parametrize("bad", [dict(blur_sigma_px=0.0), dict(gamma=math.nan), dict(stripes_pitch=((0.5, 0.0, 1.0),)),
                                  dict(stripes_pitch="abc"), dict(y_opening_pitch=(0.5,)), dict(noise_floor_dn2=-0.1),
-                                 dict(saturation_dn=-1.0), dict(black_level=0.9)])
+                                 dict(saturation_dn=-1.0), dict(black_level=0.9), dict(vignetting_rho2=1.5),
+                                 dict(vignetting_rho4=math.inf)])
 def test_screen_response_rejects_bad_values(bad):
     with pytest.raises(ConfigError):
         ScreenResponse(**bad)

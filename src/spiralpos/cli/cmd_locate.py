@@ -33,6 +33,8 @@ def register(sub) -> None:
                         "fix is polished by a fit to all pixels (mono frames; ~100 s for 12 frames)")
     p.add_argument("--response-step", type=int, default=3, metavar="N",
                    help="with --screen-response: read every N-th row and column (default 3)")
+    p.add_argument("--no-vignetting", action="store_true",
+                   help="with --screen-response: keep the lens's vignetting at zero instead of fitting it")
     p.set_defaults(func=run)
 
 
@@ -61,8 +63,10 @@ def _calibrate(args, pattern, camera) -> int:
     if args.screen_response:
         print(f"fitting the screen response to {len(frames)} frames (every {args.response_step}th pixel) ...",
               file=sys.stderr, flush=True)
+    if args.no_vignetting and not args.screen_response:
+        raise SpiralposError("--no-vignetting is a part of the screen response: give --screen-response too")
     out = calibrate_camera(frames, poses, pattern, cam, screen_response=args.screen_response,
-                           response_step=args.response_step).save(args.calibrate)
+                           response_step=args.response_step, vignetting=not args.no_vignetting).save(args.calibrate)
     print(f"wrote {out} from {len(frames)} frames" + (" (lattice offsets and screen response)"
                                                       if args.screen_response else ""))
     return 0

@@ -232,7 +232,7 @@ def calibrate_lattice_offset(fixes, true_xy_mm, pitch_mm: float):
 
 
 def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *,
-                     screen_response: bool = False, response_step: int = 3) -> CameraInfo:
+                     screen_response: bool = False, response_step: int = 3, vignetting: bool = True) -> CameraInfo:
     """Calibrate the lattice offsets (all harmonics) from frames at known poses.
 
     Parameters
@@ -249,7 +249,10 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         frames only; keyword only).  A poor fit raises: the caller asked for it.
     response_step : int
         That fit reads every ``response_step``-th row and column of each frame (keyword
-        only; 3: about 100 s for 12 frames of 1.3 MP on one core).
+        only; 3: about 80 s for 12 frames of 1.3 MP on one core).
+    vignetting : bool
+        That fit also takes the lens's vignetting (keyword only, default True; see
+        :func:`~spiralpos.locator.screen_response.calibrate_screen_response`).
 
     Returns
     -------
@@ -326,7 +329,8 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
     if screen_response:
         from .screen_response import calibrate_screen_response
 
-        cal = calibrate_screen_response([np.asarray(f) for f in frames], poses, pattern, step=response_step)
+        cal = calibrate_screen_response([np.asarray(f) for f in frames], poses, pattern, step=response_step,
+                                        vignetting=vignetting)
         if not cal.success:
             raise SpiralposError(f"calibrate_camera: screen response: {cal.message}")
         response = cal.response

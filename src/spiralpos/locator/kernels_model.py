@@ -128,6 +128,14 @@ def _field_any(light, border, pos_x, a_tab, pos_y, b_tab, av, ad, bv, bd):
     return True, f, fx, fy
 
 
+@njit(cache=True, inline="always")
+def _vignetting(du, dv, inv_half_diag2, vig2, vig4):
+    """The lens's relative irradiance 1 - vig2 rho^2 - vig4 rho^4 at offset (du, dv) px from
+    the frame's centre, rho = |(du, dv)| / (half the frame's diagonal)."""
+    rho2 = (du * du + dv * dv) * inv_half_diag2
+    return 1.0 - rho2 * (vig2 + vig4 * rho2)
+
+
 _TWO_PI2 = 2.0 * math.pi * math.pi
 # sin and cos of 2 pi n / NODES: the rounding term's phase by table (linear interpolation,
 # error (2 pi / NODES)^2 / 8 = 5e-6, times the term's 0.32 DN at most)
@@ -172,7 +180,7 @@ def rounding_bias(mu, sigma2):
 
 @njit(cache=True, fastmath=True)
 def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_shift,
-                     x0, y0, theta, k, g, o, noise_gain, noise_floor, jj_step, quantised):
+                     x0, y0, theta, k, g, o, noise_gain, noise_floor, jj_step, quantised, vig2=0.0, vig4=0.0):
     """The weighted normal equations of one Gauss-Newton pass over the frame's pixels.
 
     Parameters (pitch units: x0 = x / p, y0 = y / p, k = s / p)
@@ -194,6 +202,8 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
     quantised : the frame holds integers from an ADC: the model is the mean of the rounded
         value (:func:`rounding_bias`), which differs from o + g F where the noise is
         below ~0.7 DN (the dark lines of an 8-bit frame).
+    vig2, vig4 : the lens's vignetting, F times 1 - vig2 rho^2 - vig4 rho^4 (rho: the
+        distance from the frame's centre over half its diagonal); zero for none.
 
     Returns
     -------
@@ -203,6 +213,8 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
     Pixels whose taps fall outside ``light`` are left out.
     """
     h, w = img.shape
+    vignetted = vig2 != 0.0 or vig4 != 0.0
+    inv_hd2 = 4.0 / (h * h + w * w)
     c = math.cos(theta)
     s = math.sin(theta)
     na = a_tab.shape[1] // 2
@@ -256,6 +268,11 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
                                                av, ad, bv, bd)
                 if not inside:
                     continue
+            if vignetted:
+                vf = _vignetting(du, dv, inv_hd2, vig2, vig4)
+                f *= vf
+                fx *= vf
+                fy *= vf
             gf = g * f
             var = noise_gain * gf + noise_floor   # before the ADC's rounding
             res = v - o - gf
@@ -328,9 +345,10 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
 
 
 @njit(cache=True)
-def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0, y0, theta, k):
+def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0, y0, theta, k, vig2=0.0, vig4=0.0):
     """F at the centres of every ``step``-th row and column of an (h, w) frame (starting at
-    row and column ``step // 2``), float64 (ceil((h - step // 2) / step), ...)."""
+    row and column ``step // 2``), float64 (ceil((h - step // 2) / step), ...), times the
+    vignetting (see :func:`normal_equations`)."""
     c = math.cos(theta)
     s = math.sin(theta)
     na = a_tab.shape[1] // 2
@@ -363,6 +381,12 @@ def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0,
                                                av, ad, bv, bd)
                 if inside:
                     out[ri, qi] = f
+    if vig2 != 0.0 or vig4 != 0.0:
+        inv_hd2 = 4.0 / (h * h + w * w)
+        for ri in range(out.shape[0]):
+            dv = r0 + ri * step + 0.5 - h / 2.0
+            for qi in range(out.shape[1]):
+                out[ri, qi] *= _vignetting(du0 + qi * step, dv, inv_hd2, vig2, vig4)
     return out
 
 

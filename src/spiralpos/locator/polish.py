@@ -115,7 +115,8 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
         (sa, at), (sb, bt) = response.profiles(s, p)
         jj, jr, chi2_sum, n = normal_equations(plane, response.saturation_dn, light, LIGHT_BORDER_PX, at, sa, bt, sb,
                                                x / p, y / p, th, s / p, g, o,
-                                               response.noise_gain_dn, response.noise_floor_dn2, JJ_STEP, quantised)
+                                               response.noise_gain_dn, response.noise_floor_dn2, JJ_STEP, quantised,
+                                               response.vignetting_rho2, response.vignetting_rho4)
         if n < MIN_PIXELS:
             return PolishResult(False, f"only {n} unsaturated pixels see the screen model", passes=n_pass)
         d = np.sqrt(np.diag(jj))

@@ -14,6 +14,8 @@ estimator needs.  The model is the physics of a stripe LCD seen through a lens:
 * the optics blur with a Gaussian, the camera pixel's box folded in as a Gaussian of
   equal variance (``blur_sigma_px``, camera pixels; in screen units it scales with the
   camera's scale);
+* the lens's vignetting scales the irradiance by 1 - v2 rho^2 - v4 rho^4 (rho from the
+  frame's centre, 1 in its corners);
 * a pixel records o + g F, F the blurred emission at its centre, with a noise variance
   ``noise_gain_dn`` (M - o) + ``noise_floor_dn2`` before the ADC rounds it to an integer;
   where that noise is below ~0.7 DN the mean of the rounded value is not o + g F
@@ -73,6 +75,10 @@ class ScreenResponse:
         only its first guess for the weights).
     saturation_dn : float
         Pixels at or above it are left out.
+    vignetting_rho2, vignetting_rho4 : float
+        The lens's relative irradiance 1 - vignetting_rho2 rho^2 - vignetting_rho4 rho^4,
+        rho the distance from the frame's centre over half its diagonal (0, 0: none; the
+        first alone is the relative loss in the corners).
     """
 
     stripes_pitch: tuple = ((1 / 6, 0.25, 1.0), (0.5, 0.25, 1.0), (5 / 6, 0.25, 1.0))
@@ -85,6 +91,8 @@ class ScreenResponse:
     brightness_dn: float = 250.0
     offset_dn: float = 0.0
     saturation_dn: float = 255.0
+    vignetting_rho2: float = 0.0
+    vignetting_rho4: float = 0.0
 
     def __post_init__(self):
         try:
@@ -106,7 +114,8 @@ class ScreenResponse:
         for name, lo, hi, lo_open in (("blur_sigma_px", 0.05, 50.0, False), ("black_level", 0.0, 0.5, False),
                                       ("gamma", 0.1, 10.0, False), ("noise_gain_dn", 0.0, 1e6, False),
                                       ("noise_floor_dn2", 0.0, 1e12, False), ("brightness_dn", 0.0, 1e9, True),
-                                      ("offset_dn", -1e9, 1e9, False), ("saturation_dn", 0.0, 1e9, True)):
+                                      ("offset_dn", -1e9, 1e9, False), ("saturation_dn", 0.0, 1e9, True),
+                                      ("vignetting_rho2", -1.0, 1.0, False), ("vignetting_rho4", -1.0, 1.0, False)):
             # plain floats (numpy scalars from a fit would print as np.float64 in reprs)
             object.__setattr__(self, name, _finite(name, getattr(self, name), lo, hi, lo_open=lo_open))
 
@@ -204,7 +213,8 @@ def model_field(response: ScreenResponse, light: np.ndarray, pitch_mm: float, sh
     (sa, at), (sb, bt) = response.profiles(pose.scale_mm_per_px, pitch_mm)
     h, w = shape_hw
     return field_sampled(h, w, step, light, LIGHT_BORDER_PX, at, sa, bt, sb,
-                         pose.x_mm / pitch_mm, pose.y_mm / pitch_mm, pose.theta_rad, pose.scale_mm_per_px / pitch_mm)
+                         pose.x_mm / pitch_mm, pose.y_mm / pitch_mm, pose.theta_rad, pose.scale_mm_per_px / pitch_mm,
+                         response.vignetting_rho2, response.vignetting_rho4)
 
 
 # -- calibration --------------------------------------------------------------------------------
@@ -214,23 +224,28 @@ def model_field(response: ScreenResponse, light: np.ndarray, pitch_mm: float, sh
 # pose-dependent bias of ~1 nm from 12 frames.
 _NAMES = ("stripe position", "stripe 1 width", "stripe 1 weight", "stripe 2 width", "stripe 3 width",
           "stripe 3 weight", "y centre", "y height", "blur_sigma_px", "black_level", "gamma")
+_VIGNETTING_NAMES = ("vignetting_rho2", "vignetting_rho4")   # appended when fitted
 
 
 def _unpack(v, template: ScreenResponse) -> ScreenResponse:
+    """The response of parameter vector ``v`` (11 shape parameters, then the two of the
+    vignetting when it is fitted)."""
     from dataclasses import replace
 
     c = v[0]
     stripes = ((c - 1 / 3, v[1], v[2]), (c, v[3], 1.0), (c + 1 / 3, v[4], v[5]))
+    vig = dict(zip(_VIGNETTING_NAMES, (float(v[11]), float(v[12])))) if len(v) > len(_NAMES) else {}
     return replace(template, stripes_pitch=stripes, y_opening_pitch=(v[6], v[7]), blur_sigma_px=v[8], black_level=v[9],
-                   gamma=v[10])
+                   gamma=v[10], **vig)
 
 
-def _pack(r: ScreenResponse) -> np.ndarray:
+def _pack(r: ScreenResponse, vignetting: bool) -> np.ndarray:
     if len(r.stripes_pitch) != 3:
         raise ConfigError("start.stripes_pitch", r.stripes_pitch, "three stripes (the calibration fits an RGB stripe panel)")
     (c0, w0, a0), (c1, w1, a1), (c2, w2, a2) = r.stripes_pitch
-    return np.array([c1, w0, a0 / a1, w1, w2, a2 / a1, r.y_opening_pitch[0], r.y_opening_pitch[1],
-                     r.blur_sigma_px, r.black_level, r.gamma])
+    v = [c1, w0, a0 / a1, w1, w2, a2 / a1, r.y_opening_pitch[0], r.y_opening_pitch[1], r.blur_sigma_px, r.black_level,
+         r.gamma]
+    return np.array(v + ([r.vignetting_rho2, r.vignetting_rho4] if vignetting else []))
 
 
 @dataclass(frozen=True)
@@ -276,7 +291,8 @@ def _line_fit(x, y, wv):
 
 
 def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse | None = None,
-                              step: int = 3, saturation_dn: float | None = None) -> ResponseCalibration:
+                              step: int = 3, saturation_dn: float | None = None,
+                              vignetting: bool = True) -> ResponseCalibration:
     """Fit the screen response to mono frames at known poses.
 
     Parameters
@@ -296,6 +312,12 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     saturation_dn : float, optional
         The clip level; default the smallest 2^k - 1 (k = 8, 10, 12, 14, 16) at or above
         every value in the frames.
+    vignetting : bool
+        Also fit the lens's vignetting (two coefficients, see :class:`ScreenResponse`;
+        keyword only, default True); with False the start's are kept (zero by default).
+        Left out, a lens that loses 10 % of its light in the corners is not seen in the
+        calibration's chi2 (0.69 on twin frames: the noise model takes the misfit) but in
+        every fix: sigmas twice the bound (1.2 / 0.8 nm against 0.6 / 0.4 nm fitted).
 
     Returns
     -------
@@ -331,8 +353,8 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     # For a quantised frame the floor (the read noise) also sets how far the mean of a
     # rounded dark pixel is from its value, and it is fitted with the shape in round 2.
     noise = [0.0, 1.0]
-    lo = np.array([0.0, 0.01, 0.0, 0.01, 0.01, 0.0, 0.0, 0.01, 0.05, 0.0, 0.2])
-    hi = np.array([1.0, 1 / 3, 10.0, 1 / 3, 1 / 3, 10.0, 1.0, 1.0, 20.0, 0.5, 8.0])
+    lo = np.array([0.0, 0.01, 0.0, 0.01, 0.01, 0.0, 0.0, 0.01, 0.05, 0.0, 0.2] + ([-0.5, -1.0] if vignetting else []))
+    hi = np.array([1.0, 1 / 3, 10.0, 1 / 3, 1 / 3, 10.0, 1.0, 1.0, 20.0, 0.5, 8.0] + ([0.95, 1.0] if vignetting else []))
     rounding = [False]
     weights = [None] * len(samples)   # per frame, fixed within a round (see below)
 
@@ -370,7 +392,7 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     def residual(v):
         return np.concatenate(per_frame(v)[0])
 
-    v0 = np.clip(_pack(r0), lo, hi)
+    v0 = np.clip(_pack(r0, vignetting), lo, hi)
     try:
         sol = least_squares(residual, v0, bounds=(lo, hi), x_scale="jac", diff_step=1e-6, max_nfev=_MAX_NFEV[0])
         # the noise from this unweighted fit's residuals
@@ -403,7 +425,7 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     try:
         jac = sol.jac
         cov = np.linalg.pinv(jac.T @ jac) * chi2
-        names = _NAMES + (("noise_floor_dn2",) if quantised else ())
+        names = _NAMES + (_VIGNETTING_NAMES if vignetting else ()) + (("noise_floor_dn2",) if quantised else ())
         sig = {k: float(math.sqrt(max(cov[i, i], 0.0))) for i, k in enumerate(names)}
     except (np.linalg.LinAlgError, ValueError):
         sig = {}
