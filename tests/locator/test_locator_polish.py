@@ -180,17 +180,44 @@ def test_locate_polishes_to_the_nanometre(twin, default_pattern, calibrated_came
 
 
 def test_a_wrong_response_is_refused_not_believed(twin, default_pattern, calibrated_camera, rng):
-    """Stripe weights swapped (another sensor's response): the model moves the position by
-    microns and the lattice fix disagrees, so the lattice fix is kept."""
+    """Stripe weights swapped (another sensor's response): the polish fails (its chi2, or it
+    does not converge) and the lattice fix is kept, or it moves the position away from the
+    lattice fix (no fix then: one of the two is wrong); never a polished fix."""
     ex = _exact(twin)
     (c0, w0, a0), mid, (c2, w2, a2) = ex.stripes_pitch
     wrong = replace(ex, stripes_pitch=((c0, w0, a2), mid, (c2, w2, a0)))
     cam = replace(calibrated_camera, screen_response=wrong)
     pose = Pose(52.2, 14.4, 0.4, 0.0052)
     fix = locate(twin.render(pose, rng).image, default_pattern, cam)
-    assert fix.ok and fix.source == "lattice"
-    assert fix.diagnostics.polish.startswith("not polished")
-    assert abs(fix.x_mm - pose.x_mm) < 5 * fix.sigma_x_mm
+    assert fix.diagnostics.polish.startswith("not polished"), fix.diagnostics.polish
+    if fix.ok:
+        assert fix.source == "lattice"   # the polish failed (chi2, or no convergence)
+        assert abs(fix.x_mm - pose.x_mm) < 5 * fix.sigma_x_mm
+    else:
+        assert "disagree" in fix.reason and "camera.json" in fix.reason
+
+
+def test_a_distorting_lens_gives_no_confident_wrong_fix(twin, default_pattern, calibrated_camera,
+                                                        calibrated_response):
+    """Radial distortion k1 = 1e-3 (0.8 px in the corners) is in neither model: the lattice fix
+    alone is then wrong by up to 100 nm at 100 sigma.  With the polish, every fix is either
+    within 5 sigma or no fix."""
+    from spiralpos.twin import Twin
+
+    bent = Twin(default_pattern, twin.screen, replace(twin.camera, k1=1e-3), twin.sensor)
+    cam = replace(calibrated_camera, screen_response=calibrated_response.response)
+    rng = np.random.default_rng(5)
+    refused = 0
+    for _ in range(4):
+        pose = Pose(rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi),
+                    0.0052 * rng.uniform(0.95, 1.05))
+        fix = locate(bent.render(pose, rng).image, default_pattern, cam)
+        if fix.ok:
+            assert abs(fix.x_mm - pose.x_mm) < 5 * fix.sigma_x_mm and abs(fix.y_mm - pose.y_mm) < 5 * fix.sigma_y_mm
+        else:
+            refused += 1
+            assert fix.reason
+    assert refused >= 1   # the disagreement is seen, not averaged away
 
 
 def test_polish_declines_frames_without_the_pattern(default_pattern, rng):

@@ -310,8 +310,17 @@ def _polished(fix: Fix, frame, plane, pattern, response, times, t_start) -> Fix:
     d = np.array([res.pose.x_mm - fix.x_mm, res.pose.y_mm - fix.y_mm])
     tol = POLISH_AGREEMENT_SIGMAS * np.sqrt(np.diag(fix.covariance)[:2] + np.diag(res.covariance)[:2])
     if np.any(np.abs(d) > tol):
-        return keep(f"not polished: the model fit moved the lattice fix by ({1e6 * d[0]:.1f}, {1e6 * d[1]:.1f}) "
-                    f"nm, more than {POLISH_AGREEMENT_SIGMAS:g} sigma", res.chi2_reduced)
+        # Two estimators of one frame that disagree: one of them is wrong and the frame can
+        # not say which.  A lens with distortion (k1 = 1e-3, 0.8 px in the corners, twin
+        # frames) makes the lattice fix wrong by up to 110 nm at 100 sigma while the model
+        # fit moves it; a response of another camera makes the model fit wrong.  Either
+        # way the camera.json does not describe this camera: no fix, with the reason.
+        why = (f"the image model and the lattice fix disagree by ({1e6 * d[0]:.1f}, {1e6 * d[1]:.1f}) nm, more "
+               f"than {POLISH_AGREEMENT_SIGMAS:g} sigma: the camera's screen response or its lens does not "
+               "match camera.json (recalibrate; a distorting lens is not modelled)")
+        return no_fix(why, method=fix.method,
+                      diagnostics=_with_polish(fix.diagnostics, f"not polished: {why}", res.chi2_reduced, times, t0,
+                                               t_start))
     return Fix("ok", "", res.pose.x_mm, res.pose.y_mm, res.pose.theta_rad, res.pose.scale_mm_per_px,
                res.covariance, method=fix.method, source="model",
                diagnostics=_with_polish(fix.diagnostics, res.message, res.chi2_reduced, times, t0, t_start))
