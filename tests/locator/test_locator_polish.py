@@ -35,16 +35,22 @@ def _exact(twin) -> ScreenResponse:
                           offset_dn=sen.dark_offset_dn, saturation_dn=float(sen.max_dn))
 
 
-@pytest.fixture(scope="module")
-def calibrated_response(twin, default_pattern):
-    """The screen response fitted to 4 noisy frames at known poses (a sparse grid, for speed)."""
-    rng = np.random.default_rng(5150)
+def _random_views(twin, rng, n):
+    """n noisy frames at random poses well inside the screen, any rotation, scale +-5 %:
+    (frames, poses)."""
     frames, poses = [], []
-    for _ in range(4):
+    for _ in range(n):
         pose = Pose(rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi),
                     0.0052 * rng.uniform(0.95, 1.05))
         frames.append(twin.render(pose, rng).image)
         poses.append(pose)
+    return frames, poses
+
+
+@pytest.fixture(scope="module")
+def calibrated_response(twin, default_pattern):
+    """The screen response fitted to 4 noisy frames at known poses (a sparse grid, for speed)."""
+    frames, poses = _random_views(twin, np.random.default_rng(5150), 4)
     return calibrate_screen_response(frames, poses, default_pattern, step=4)
 
 
@@ -104,12 +110,7 @@ def test_calibration_fits_the_vignetting(vignetted_twin, default_pattern):
     """The calibration finds the lens's 10 % (to 0.005) and its reduced chi2 is that of a
     model that describes the frames."""
     rng = np.random.default_rng(777)
-    frames, poses = [], []
-    for _ in range(3):
-        pose = Pose(rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi),
-                    0.0052 * rng.uniform(0.95, 1.05))
-        frames.append(vignetted_twin.render(pose, rng).image)
-        poses.append(pose)
+    frames, poses = _random_views(vignetted_twin, rng, 3)
     cal = calibrate_screen_response(frames, poses, default_pattern, step=6)
     assert cal.success, cal.message
     r = cal.response
@@ -206,12 +207,9 @@ def test_a_distorting_lens_gives_no_confident_wrong_fix(twin, default_pattern, c
 
     bent = Twin(default_pattern, twin.screen, replace(twin.camera, k1=1e-3), twin.sensor)
     cam = replace(calibrated_camera, screen_response=calibrated_response.response)
-    rng = np.random.default_rng(5)
     refused = 0
-    for _ in range(4):
-        pose = Pose(rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi),
-                    0.0052 * rng.uniform(0.95, 1.05))
-        fix = locate(bent.render(pose, rng).image, default_pattern, cam)
+    for frame, pose in zip(*_random_views(bent, np.random.default_rng(5), 4)):
+        fix = locate(frame, default_pattern, cam)
         if fix.ok:
             assert abs(fix.x_mm - pose.x_mm) < 5 * fix.sigma_x_mm and abs(fix.y_mm - pose.y_mm) < 5 * fix.sigma_y_mm
         else:

@@ -30,7 +30,7 @@ def register(sub) -> None:
                         "them) and write camera.json")
     p.add_argument("--screen-response", action="store_true",
                    help="with --calibrate: also fit the screen response, the image model with which every "
-                        "fix is polished by a fit to all pixels (mono frames; ~100 s for 12 frames)")
+                        "fix is polished by a fit to all pixels (mono frames; ~90 s for 12 frames)")
     p.add_argument("--response-step", type=int, default=3, metavar="N",
                    help="with --screen-response: read every N-th row and column (default 3)")
     p.add_argument("--no-vignetting", action="store_true",
@@ -48,6 +48,8 @@ def _calibrate(args, pattern, camera) -> int:
     from ..locator.camera import calibrate_camera
     from ..twin import load_frame_json
 
+    if args.no_vignetting and not args.screen_response:
+        raise SpiralposError("--no-vignetting is a part of the screen response: give --screen-response too")
     frames, poses = [], []
     for path in args.frames:
         side = Path(path).with_suffix(".json")
@@ -63,8 +65,6 @@ def _calibrate(args, pattern, camera) -> int:
     if args.screen_response:
         print(f"fitting the screen response to {len(frames)} frames (every {args.response_step}th pixel) ...",
               file=sys.stderr, flush=True)
-    if args.no_vignetting and not args.screen_response:
-        raise SpiralposError("--no-vignetting is a part of the screen response: give --screen-response too")
     out = calibrate_camera(frames, poses, pattern, cam, screen_response=args.screen_response,
                            response_step=args.response_step, vignetting=not args.no_vignetting).save(args.calibrate)
     print(f"wrote {out} from {len(frames)} frames" + (" (lattice offsets and screen response)"

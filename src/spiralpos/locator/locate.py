@@ -312,7 +312,7 @@ def _polished(fix: Fix, frame, plane, pattern, response, times, t_start) -> Fix:
     if np.any(np.abs(d) > tol):
         # Two estimators of one frame that disagree: one of them is wrong and the frame can
         # not say which.  A lens with distortion (k1 = 1e-3, 0.8 px in the corners, twin
-        # frames) makes the lattice fix wrong by up to 110 nm at 100 sigma while the model
+        # frames) makes the lattice fix wrong by up to 110 nm at 115 sigma while the model
         # fit moves it; a response of another camera makes the model fit wrong.  Either
         # way the camera.json does not describe this camera: no fix, with the reason.
         why = (f"the image model and the lattice fix disagree by ({1e6 * d[0]:.1f}, {1e6 * d[1]:.1f}) nm, more "
