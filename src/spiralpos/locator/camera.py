@@ -69,6 +69,11 @@ class CameraInfo:
         The calibrated image model of this screen and camera (mono sensors): with it the
         locator polishes every lattice fix by a fit of the model to all pixels
         (:mod:`spiralpos.locator.polish`); None (the default): the lattice fix is final.
+    distortion_k1, distortion_k2 : float
+        The lens's radial distortion (:mod:`spiralpos.locator.distortion`: the pixel at
+        offset d from the frame centre sees what an ideal lens images at
+        d (1 + k1 rho^2 + k2 rho^4), rho = |d| over half the frame's diagonal), from
+        :func:`~spiralpos.locator.distortion.calibrate_distortion`.  0: none.
     """
 
     scale_mm_per_px: float | None = None
@@ -86,8 +91,15 @@ class CameraInfo:
     max_period_px: float = 40.0
     name: str = ""
     screen_response: ScreenResponse | None = None
+    distortion_k1: float = 0.0
+    distortion_k2: float = 0.0
 
     def __post_init__(self):
+        from .distortion import check_coefficients
+
+        k1, k2 = check_coefficients(self.distortion_k1, self.distortion_k2)
+        object.__setattr__(self, "distortion_k1", k1)
+        object.__setattr__(self, "distortion_k2", k2)
         if self.scale_mm_per_px is not None and not (
                 isinstance(self.scale_mm_per_px, (int, float)) and math.isfinite(self.scale_mm_per_px)
                 and self.scale_mm_per_px > 0):
@@ -135,6 +147,10 @@ class CameraInfo:
                               "None or a ScreenResponse")
         if not (0 < self.min_period_px < self.max_period_px):
             raise ConfigError("camera.min_period_px", self.min_period_px, f"> 0 and < max_period_px")
+
+    @property
+    def distorted(self) -> bool:
+        return self.distortion_k1 != 0.0 or self.distortion_k2 != 0.0
 
     def offset_sigma_mm(self, pitch_mm: float) -> tuple[float, float]:
         """Uncertainty of the lattice offset per axis (the uncalibrated default if NaN)."""
@@ -232,8 +248,10 @@ def calibrate_lattice_offset(fixes, true_xy_mm, pitch_mm: float):
 
 
 def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *,
-                     screen_response: bool = False, response_step: int = 3, vignetting: bool = True) -> CameraInfo:
-    """Calibrate the lattice offsets (all harmonics) from frames at known poses.
+                     screen_response: bool = False, response_step: int = 3, vignetting: bool = True,
+                     distortion: bool = True) -> CameraInfo:
+    """Calibrate the lens's distortion and the lattice offsets (all harmonics) from frames at
+    known poses.
 
     Parameters
     ----------
@@ -253,22 +271,36 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
     vignetting : bool
         That fit also takes the lens's vignetting (keyword only, default True; see
         :func:`~spiralpos.locator.screen_response.calibrate_screen_response`).
+    distortion : bool
+        First fit the lens's radial distortion to the frames' lattice
+        (:func:`~spiralpos.locator.distortion.calibrate_distortion`; keyword only, default
+        True): kept where the frames show it (beyond chance), else zero; the offsets and the
+        screen response are then calibrated through it.  False: ``camera``'s own is kept.
 
     Returns
     -------
     CameraInfo
-        ``camera`` with ``lattice_offset_mm``, ``lattice_offset_sigma_mm`` and
-        ``harmonic_offsets_mm`` set: for every axis and harmonic m the circular mean (period
-        p / m) of the true position minus what the lattice phase alone says.
+        ``camera`` with ``distortion_k1`` / ``_k2``, ``lattice_offset_mm``,
+        ``lattice_offset_sigma_mm`` and ``harmonic_offsets_mm`` set: for every axis and
+        harmonic m the circular mean (period p / m) of the true position minus what the
+        lattice phase alone says.
     """
     from dataclasses import replace
 
+    from .distortion import correct_lattice
     from .frontend import edge_points, extract_plane
     from .fusion import axis_phases
     from .lattice import HARMONICS, coarse_lattice, measure_lattice
     from .locate import upsample_weight
 
     cam = camera or CameraInfo()
+    if distortion:
+        from .distortion import calibrate_distortion
+
+        fit = calibrate_distortion(frames, pattern, cam)
+        if fit.success:
+            cam = replace(cam, distortion_k1=fit.k1 if fit.significant else 0.0,
+                          distortion_k2=fit.k2 if fit.significant else 0.0)
     p = pattern.screen.pitch_mm
     rows, noise_var = [], []
     for frame, pose in zip(frames, poses):
@@ -284,6 +316,8 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         lat = measure_lattice(plane, period_range_px=pr, start=st, weight=wgt)
         if not lat.success:
             continue
+        if cam.distorted:
+            lat = correct_lattice(lat, e.lit_weight, e.decimation, plane.shape, cam.distortion_k1, cam.distortion_k2)
         phx, vx, phy, vy, _ = axis_phases(lat, pose.theta_rad)
         row, nv = [], []
         for ph, var, true in ((phx, vx, pose.x_mm), (phy, vy, pose.y_mm)):
@@ -330,7 +364,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         from .screen_response import calibrate_screen_response
 
         cal = calibrate_screen_response([np.asarray(f) for f in frames], poses, pattern, step=response_step,
-                                        vignetting=vignetting)
+                                        vignetting=vignetting, distortion=(cam.distortion_k1, cam.distortion_k2))
         if not cal.success:
             raise SpiralposError(f"calibrate_camera: screen response: {cal.message}")
         response = cal.response

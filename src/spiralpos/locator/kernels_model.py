@@ -180,7 +180,8 @@ def rounding_bias(mu, sigma2):
 
 @njit(cache=True, fastmath=True)
 def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_shift,
-                     x0, y0, theta, k, g, o, noise_gain, noise_floor, jj_step, quantised, vig2=0.0, vig4=0.0):
+                     x0, y0, theta, k, g, o, noise_gain, noise_floor, jj_step, quantised, vig2=0.0, vig4=0.0,
+                     dist1=0.0, dist2=0.0):
     """The weighted normal equations of one Gauss-Newton pass over the frame's pixels.
 
     Parameters (pitch units: x0 = x / p, y0 = y / p, k = s / p)
@@ -204,6 +205,9 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
         below ~0.7 DN (the dark lines of an 8-bit frame).
     vig2, vig4 : the lens's vignetting, F times 1 - vig2 rho^2 - vig4 rho^4 (rho: the
         distance from the frame's centre over half its diagonal); zero for none.
+    dist1, dist2 : the lens's radial distortion k1, k2 (:mod:`.distortion`): the pixel at
+        offset d from the frame's centre sees the screen point of d (1 + k1 rho^2 + k2 rho^4);
+        zero for none.
 
     Returns
     -------
@@ -214,6 +218,7 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
     """
     h, w = img.shape
     vignetted = vig2 != 0.0 or vig4 != 0.0
+    distorted = dist1 != 0.0 or dist2 != 0.0
     inv_hd2 = 4.0 / (h * h + w * w)
     c = math.cos(theta)
     s = math.sin(theta)
@@ -255,17 +260,27 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
             du = q + 0.5 - w / 2.0
             ex = c * du - s * dv
             ey = s * du + c * dv
+            px = pos_x + q * step_x
+            py = pos_y + q * step_y
+            if distorted:
+                # the walk's straight row bent by the lens: what the pixel sees moves
+                # radially by d (k1 rho^2 + k2 rho^4), added to the walk in fixed point
+                rho2 = (du * du + dv * dv) * inv_hd2
+                fac = rho2 * (dist1 + dist2 * rho2)
+                px += to_fixed(k * ex * fac)
+                py += to_fixed(k * ey * fac)
+                ex *= 1.0 + fac
+                ey *= 1.0 + fac
             if two:
-                j0, a0, a1, da0, da1 = _taps2(pos_x + q * step_x, a_tab)
-                i0, b0, b1, db0, db1 = _taps2(pos_y + q * step_y, b_tab)
+                j0, a0, a1, da0, da1 = _taps2(px, a_tab)
+                i0, b0, b1, db0, db1 = _taps2(py, b_tab)
                 j0 += border
                 i0 += border
                 if j0 < 0 or i0 < 0 or j0 + 2 > cols_l or i0 + 2 > rows_l:
                     continue
                 f, fx, fy = _sum2(light, i0, j0, a0, a1, da0, da1, b0, b1, db0, db1)
             else:
-                inside, f, fx, fy = _field_any(light, border, pos_x + q * step_x, a_tab, pos_y + q * step_y, b_tab,
-                                               av, ad, bv, bd)
+                inside, f, fx, fy = _field_any(light, border, px, a_tab, py, b_tab, av, ad, bv, bd)
                 if not inside:
                     continue
             if vignetted:
@@ -345,10 +360,11 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
 
 
 @njit(cache=True)
-def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0, y0, theta, k, vig2=0.0, vig4=0.0):
+def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0, y0, theta, k, vig2=0.0, vig4=0.0,
+                  dist1=0.0, dist2=0.0):
     """F at the centres of every ``step``-th row and column of an (h, w) frame (starting at
     row and column ``step // 2``), float64 (ceil((h - step // 2) / step), ...), times the
-    vignetting (see :func:`normal_equations`)."""
+    vignetting, through the lens's distortion (see :func:`normal_equations`)."""
     c = math.cos(theta)
     s = math.sin(theta)
     na = a_tab.shape[1] // 2
@@ -364,25 +380,33 @@ def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0,
     step_x = to_fixed(k * c * step)
     step_y = to_fixed(k * s * step)
     du0 = r0 + 0.5 - w / 2.0
+    distorted = dist1 != 0.0 or dist2 != 0.0
+    inv_hd2 = 4.0 / (h * h + w * w)
     for ri in range(out.shape[0]):
         dv = r0 + ri * step + 0.5 - h / 2.0
         pos_x = to_fixed(x0 - a_shift + k * (c * du0 - s * dv))
         pos_y = to_fixed(y0 - b_shift + k * (s * du0 + c * dv))
         for qi in range(out.shape[1]):
+            px = pos_x + qi * step_x
+            py = pos_y + qi * step_y
+            if distorted:
+                du = du0 + qi * step
+                rho2 = (du * du + dv * dv) * inv_hd2
+                fac = rho2 * (dist1 + dist2 * rho2)
+                px += to_fixed(k * (c * du - s * dv) * fac)
+                py += to_fixed(k * (s * du + c * dv) * fac)
             if two:
-                j0, a0, a1, da0, da1 = _taps2(pos_x + qi * step_x, a_tab)
-                i0, b0, b1, db0, db1 = _taps2(pos_y + qi * step_y, b_tab)
+                j0, a0, a1, da0, da1 = _taps2(px, a_tab)
+                i0, b0, b1, db0, db1 = _taps2(py, b_tab)
                 j0 += border
                 i0 += border
                 if j0 >= 0 and i0 >= 0 and j0 + 2 <= cols_l and i0 + 2 <= rows_l:
                     out[ri, qi] = _sum2(light, i0, j0, a0, a1, da0, da1, b0, b1, db0, db1)[0]
             else:
-                inside, f, fx, fy = _field_any(light, border, pos_x + qi * step_x, a_tab, pos_y + qi * step_y, b_tab,
-                                               av, ad, bv, bd)
+                inside, f, fx, fy = _field_any(light, border, px, a_tab, py, b_tab, av, ad, bv, bd)
                 if inside:
                     out[ri, qi] = f
     if vig2 != 0.0 or vig4 != 0.0:
-        inv_hd2 = 4.0 / (h * h + w * w)
         for ri in range(out.shape[0]):
             dv = r0 + ri * step + 0.5 - h / 2.0
             for qi in range(out.shape[1]):

@@ -663,6 +663,9 @@ class LatticeFine:
         Fundamental amplitude over mean level; strongest peak over noise (amplitude).
     noise_dn : float
         Per-pixel noise estimate.
+    fit_pairs : tuple of (axis, m)
+        The harmonics whose peaks (kappa, phi) rest on (the others disagreed with the
+        square lattice, see ``_drop_inconsistent``); axes as the rows of ``phase_rad``.
     """
 
     success: bool
@@ -677,6 +680,7 @@ class LatticeFine:
     contrast: float
     snr: float
     noise_dn: float
+    fit_pairs: tuple = ()
 
     @property
     def period_px(self) -> float:
@@ -868,14 +872,19 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     if not (period_range_px[0] * 0.98 <= per <= period_range_px[1] * 1.02):
         return _fine_failed(f"lattice period {per:.3f} px outside the search range", contrast, snr)
     # canonical: phi in (-pi/4, pi/4]; turning by 90 degrees swaps the axes (b -> a, a -> -b)
+    turns = 0
     while phi > math.pi / 4:
         phi -= math.pi / 2
         ph = np.stack([-ph[1], ph[0]])
         pv = pv[::-1].copy()
         am = am[::-1].copy()
+        turns += 1
     while phi <= -math.pi / 4:
         phi += math.pi / 2
         ph = np.stack([ph[1], -ph[0]])
         pv = pv[::-1].copy()
         am = am[::-1].copy()
-    return LatticeFine(True, "", float(kappa), float(phi), cov, ph, pv, am, HARMONICS, contrast, snr, sigma_dn)
+        turns += 1
+    fit_pairs = tuple(sorted(((ax + turns) % 2, m) for ax, m in used))
+    return LatticeFine(True, "", float(kappa), float(phi), cov, ph, pv, am, HARMONICS, contrast, snr, sigma_dn,
+                       fit_pairs)

@@ -14,6 +14,7 @@ from ..geometry import wrap_angle_rad
 from ..pattern import Pattern, load_pattern
 from ..pose import Pose
 from .camera import CameraInfo, load_camera
+from .distortion import correct_lattice
 from .fix import Diagnostics, Fix, no_fix
 from .frontend import edge_points, extract_plane, select_plane
 from .fusion import fuse, lattice_candidates
@@ -209,6 +210,9 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
             if st2 is not None:
                 lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=st2,
                                       weight_small=wsmall, out=work)
+        if camera.distorted and lat.success:
+            lat = correct_lattice(lat, edges.lit_weight, edges.decimation, plane.shape,
+                                  camera.distortion_k1, camera.distortion_k2)
         t0 = lap("lattice", t0)
 
     if lat is not None and lat.success:
@@ -267,7 +271,8 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
                   method=method, source="lattice", diagnostics=diag)
         if camera.screen_response is None:
             return fix
-        return _polished(fix, frame, plane, pattern, camera.screen_response, times, t_start)
+        return _polished(fix, frame, plane, pattern, camera.screen_response, times, t_start,
+                         (camera.distortion_k1, camera.distortion_k2))
 
     # spiral-only: the scale is the camera's nominal one; its uncertainty moves the whole
     # solution along the spiral's self-similarity (rotate by e/b, scale by 1 + e about the
@@ -291,7 +296,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
 POLISH_AGREEMENT_SIGMAS = 6.0
 
 
-def _polished(fix: Fix, frame, plane, pattern, response, times, t_start) -> Fix:
+def _polished(fix: Fix, frame, plane, pattern, response, times, t_start, distortion=(0.0, 0.0)) -> Fix:
     """The lattice fix polished by the image model, or the lattice fix with the reason why not."""
     from dataclasses import replace
 
@@ -304,20 +309,21 @@ def _polished(fix: Fix, frame, plane, pattern, response, times, t_start) -> Fix:
 
     if frame.ndim == 3:
         return keep("not polished: the screen response models a mono sensor, this is a colour frame")
-    res = polish(plane, pattern, response, fix.pose)
+    res = polish(plane, pattern, response, fix.pose, distortion=distortion)
     if not res.success:
         return keep(f"not polished: {res.message}", res.chi2_reduced)
     d = np.array([res.pose.x_mm - fix.x_mm, res.pose.y_mm - fix.y_mm])
     tol = POLISH_AGREEMENT_SIGMAS * np.sqrt(np.diag(fix.covariance)[:2] + np.diag(res.covariance)[:2])
     if np.any(np.abs(d) > tol):
         # Two estimators of one frame that disagree: one of them is wrong and the frame can
-        # not say which.  A lens with distortion (k1 = 1e-3, 0.8 px in the corners, twin
-        # frames) makes the lattice fix wrong by up to 110 nm at 115 sigma while the model
-        # fit moves it; a response of another camera makes the model fit wrong.  Either
-        # way the camera.json does not describe this camera: no fix, with the reason.
+        # not say which.  A lens distortion not in camera.json (k1 = 1e-3, 0.8 px in the
+        # corners, twin frames) makes the lattice fix wrong by up to 110 nm at 115 sigma
+        # while the model fit moves it; a response of another camera makes the model fit
+        # wrong.  Either way camera.json does not describe this camera: no fix, with the
+        # reason.
         why = (f"the image model and the lattice fix disagree by ({1e6 * d[0]:.1f}, {1e6 * d[1]:.1f}) nm, more "
                f"than {POLISH_AGREEMENT_SIGMAS:g} sigma: the camera's screen response or its lens does not "
-               "match camera.json (recalibrate; a distorting lens is not modelled)")
+               "match camera.json (recalibrate it, the lens's distortion included)")
         return no_fix(why, method=fix.method,
                       diagnostics=_with_polish(fix.diagnostics, f"not polished: {why}", res.chi2_reduced, times, t0,
                                                t_start))

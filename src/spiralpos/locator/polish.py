@@ -25,6 +25,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..geometry import wrap_angle_rad
 from ..pose import Pose
+from .distortion import check_coefficients
 from .kernels_model import normal_equations
 from .screen_response import LIGHT_BORDER_PX, ScreenResponse, linear_light
 
@@ -71,7 +72,7 @@ class PolishResult:
 
 
 def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
-           max_passes: int = 5) -> PolishResult:
+           max_passes: int = 5, distortion=(0.0, 0.0)) -> PolishResult:
     """Fit the image model to ``plane`` starting at ``start``.
 
     Parameters
@@ -85,6 +86,9 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
         A pose good to a fraction of a stripe (the lattice fix).
     max_passes : int
         Keyword only.
+    distortion : (float, float)
+        The lens's radial distortion (k1, k2) (:mod:`spiralpos.locator.distortion`;
+        keyword only, default none).
 
     Returns
     -------
@@ -101,6 +105,10 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
         raise ConfigError("start", start, "a Pose with finite values and a positive scale")
     if not isinstance(max_passes, int) or not 1 <= max_passes <= 50:
         raise ConfigError("max_passes", max_passes, "an integer in 1 .. 50")
+    try:
+        dk1, dk2 = check_coefficients(*distortion, name="distortion")
+    except TypeError:
+        raise ConfigError("distortion", distortion, "(k1, k2)") from None
     p = float(pattern.screen.pitch_mm)
     h, w = plane.shape
     half_diag_px = 0.5 * math.hypot(h, w)
@@ -116,7 +124,7 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
         jj, jr, chi2_sum, n = normal_equations(plane, response.saturation_dn, light, LIGHT_BORDER_PX, at, sa, bt, sb,
                                                x / p, y / p, th, s / p, g, o,
                                                response.noise_gain_dn, response.noise_floor_dn2, JJ_STEP, quantised,
-                                               response.vignetting_rho2, response.vignetting_rho4)
+                                               response.vignetting_rho2, response.vignetting_rho4, dk1, dk2)
         if n < MIN_PIXELS:
             return PolishResult(False, f"only {n} unsaturated pixels see the screen model", passes=n_pass)
         d = np.sqrt(np.diag(jj))

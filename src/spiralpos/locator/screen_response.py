@@ -208,13 +208,16 @@ def linear_light(framebuffer: np.ndarray, black_level: float, gamma: float) -> n
     return light
 
 
-def model_field(response: ScreenResponse, light: np.ndarray, pitch_mm: float, shape_hw, pose, step: int):
-    """F (the model without g and o) at every ``step``-th pixel of a frame at ``pose``."""
+def model_field(response: ScreenResponse, light: np.ndarray, pitch_mm: float, shape_hw, pose, step: int,
+                distortion=(0.0, 0.0)):
+    """F (the model without g and o) at every ``step``-th pixel of a frame at ``pose``,
+    through a lens of radial distortion ``distortion`` = (k1, k2) (:mod:`.distortion`)."""
     (sa, at), (sb, bt) = response.profiles(pose.scale_mm_per_px, pitch_mm)
     h, w = shape_hw
     return field_sampled(h, w, step, light, LIGHT_BORDER_PX, at, sa, bt, sb,
                          pose.x_mm / pitch_mm, pose.y_mm / pitch_mm, pose.theta_rad, pose.scale_mm_per_px / pitch_mm,
-                         response.vignetting_rho2, response.vignetting_rho4)
+                         response.vignetting_rho2, response.vignetting_rho4,
+                         float(distortion[0]), float(distortion[1]))
 
 
 # -- calibration --------------------------------------------------------------------------------
@@ -292,7 +295,7 @@ def _line_fit(x, y, wv):
 
 def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse | None = None,
                               step: int = 3, saturation_dn: float | None = None,
-                              vignetting: bool = True) -> ResponseCalibration:
+                              vignetting: bool = True, distortion=(0.0, 0.0)) -> ResponseCalibration:
     """Fit the screen response to mono frames at known poses.
 
     Parameters
@@ -318,6 +321,10 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
         Left out, a lens that loses 10 % of its light in the corners is not seen in the
         calibration's chi2 (0.69 on twin frames: the noise model takes the misfit) but in
         every fix: sigmas twice the bound (1.2 / 0.8 nm against 0.6 / 0.4 nm fitted).
+    distortion : (float, float)
+        The lens's radial distortion (k1, k2), known (keyword only; from
+        :func:`~spiralpos.locator.distortion.calibrate_distortion`): the model is seen
+        through it.
 
     Returns
     -------
@@ -364,7 +371,7 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
         out, go = [], []
         for fi, (s, u, pose) in enumerate(zip(samples, use, poses)):
             light = linear_light(pattern.framebuffer, resp.black_level, resp.gamma)
-            f = model_field(resp, light, p, planes[0].shape, pose, step)
+            f = model_field(resp, light, p, planes[0].shape, pose, step, distortion)
             y, x = s[u], f[u]
             # g, o by linear least squares (variable projection: they are per frame)
             g, o = _line_fit(x, y, weights[fi])
@@ -441,7 +448,7 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     # The absolute reference, from every pixel: the sparse grid pins the openings' common
     # position to about 1 nm (the Cramer-Rao bound of a 16th of each frame); a polish of
     # each whole frame at its known pose measures what is left, and the openings move by it.
-    resp, shift, shift_sig = _centre_on_full_frames(resp, planes, poses, pattern)
+    resp, shift, shift_sig = _centre_on_full_frames(resp, planes, poses, pattern, distortion)
     if resp is None:
         return ResponseCalibration(False, shift, r0, chi2, frame_chi2, sig, n)
     sig["x shift mm"], sig["y shift mm"] = shift_sig
@@ -451,7 +458,7 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
                                resp, chi2, frame_chi2, sig, n)
 
 
-def _centre_on_full_frames(resp: ScreenResponse, planes, poses, pattern):
+def _centre_on_full_frames(resp: ScreenResponse, planes, poses, pattern, distortion=(0.0, 0.0)):
     """Move the openings by the mean of (true - polished) position over whole frames.
 
     Returns (response, (dx, dy) mm, (sigma_x, sigma_y) mm), or (None, message, None).
@@ -463,7 +470,7 @@ def _centre_on_full_frames(resp: ScreenResponse, planes, poses, pattern):
     p = float(pattern.screen.pitch_mm)
     d = []
     for plane, pose in zip(planes, poses):
-        res = polish(plane, pattern, resp, pose)
+        res = polish(plane, pattern, resp, pose, distortion=distortion)
         if res.success:
             d.append((pose.x_mm - res.pose.x_mm, pose.y_mm - res.pose.y_mm))
     if len(d) < 2:
