@@ -30,3 +30,14 @@ def calibrated_camera(twin, default_pattern):
         frames.append(twin.render(pose, rng).image)
         poses.append(pose)
     return calibrate_camera(frames, poses, default_pattern, CameraInfo(scale_mm_per_px=0.0052))
+
+
+@pytest.fixture(scope="session")
+def calibrated_response(twin, default_pattern):
+    """The screen response fitted to 4 noisy frames at known poses (a sparse grid, for speed)."""
+    from locator_views import random_views
+
+    from spiralpos.locator.screen_response import calibrate_screen_response
+
+    frames, poses = random_views(twin, np.random.default_rng(5150), 4)
+    return calibrate_screen_response(frames, poses, default_pattern, step=4)

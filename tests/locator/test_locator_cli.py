@@ -63,6 +63,29 @@ def test_calibrate_writes_camera_json(tmp_path, twin, rng, capsys):
     assert rc == 0 and out.exists()
     cam = load_camera(out)
     assert abs(cam.lattice_offset_mm[0] + 8.8e-3) < 0.5e-3  # the mono stripes' centroid offset
+    assert (cam.distortion_k1, cam.distortion_k2) == (0.0, 0.0)   # the default twin's lens has none
+    assert "no lens distortion seen" in capsys.readouterr().out
+
+
+def test_calibrate_fits_the_lens_distortion_unless_told_not_to(tmp_path, twin, rng, capsys):
+    from dataclasses import replace
+
+    from spiralpos.locator import load_camera
+    from spiralpos.twin import Twin
+
+    bent = Twin(twin.pattern, twin.screen, replace(twin.camera, k1=1e-3), twin.sensor)
+    pat_json, names = _calibration_frames(tmp_path, bent, rng)
+    out = tmp_path / "camera.json"
+    assert main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out)]) == 0
+    assert "k1 = 0.001" in capsys.readouterr().out
+    assert abs(load_camera(out).distortion_k1 - 1e-3) < 3e-5
+    assert main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out), "--no-distortion"]) == 0
+    assert load_camera(out).distortion_k1 == 0.0
+    capsys.readouterr()
+    # without --calibrate the flag is an error line, exit 2
+    assert main(["locate", names[0], "--pattern", str(pat_json), "--no-distortion"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--calibrate" in err[0]
 
 
 def test_calibrate_with_the_screen_response_then_locate_polishes(tmp_path, twin, rng, capsys):

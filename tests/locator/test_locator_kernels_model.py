@@ -48,11 +48,15 @@ def test_profile_taps_are_every_cell_that_reaches_a_point(openings, sig, rng):
     assert np.max(np.abs(val - direct)) < interp + 1e-12
 
 
-def _direct_field(light, shape_hw, x0, y0, theta, k, a_open, b_open, sig):
-    """F at every pixel centre in plain floating point (pitch units, the design notes' frame)."""
+def _direct_field(light, shape_hw, x0, y0, theta, k, a_open, b_open, sig, lens=(0.0, 0.0)):
+    """F at every pixel centre in plain floating point (pitch units, the design notes' frame),
+    through a lens of radial distortion ``lens`` = (k1, k2)."""
     h, w = shape_hw
     du = np.arange(w) + 0.5 - w / 2
     dv = np.arange(h)[:, None] + 0.5 - h / 2
+    rho2 = (du * du + dv * dv) / (0.25 * (h * h + w * w))
+    fac = 1.0 + rho2 * (lens[0] + lens[1] * rho2)
+    du, dv = du * fac, dv * fac
     tx = x0 + k * (math.cos(theta) * du - math.sin(theta) * dv)
     ty = y0 + k * (math.sin(theta) * du + math.cos(theta) * dv)
     out = np.zeros((h, w))
@@ -75,6 +79,46 @@ def test_fixed_point_row_walk_is_the_floating_point_model(x0, y0, theta, rng):
     got = km.field_sampled(36, 44, 1, light, LIGHT_BORDER_PX, at, sa, bt, sb, x0, y0, theta, k)
     want = _direct_field(light, (36, 44), x0, y0, theta, k, _X_OPENINGS, _Y_OPENINGS, sig)
     assert np.max(np.abs(got - want)) < 1e-5
+
+
+@pytest.mark.parametrize("lens", [(0.05, -0.02), (-0.03, 0.0)])
+def test_the_walk_through_a_lens_is_the_floating_point_model(lens, rng):
+    """With radial distortion (here 1-2 px in the corners of a 36 x 44 frame) the walk plus its
+    per-pixel radial term is the model at every pixel, as without it (1e-5 of white)."""
+    light = np.zeros((60 + 2 * LIGHT_BORDER_PX, 70 + 2 * LIGHT_BORDER_PX))
+    light[LIGHT_BORDER_PX:-LIGHT_BORDER_PX, LIGHT_BORDER_PX:-LIGHT_BORDER_PX] = rng.uniform(0, 1, (60, 70))
+    sig, k = 0.102, 0.0667
+    (sa, at), (sb, bt) = profile_tables(_X_OPENINGS, sig), profile_tables(_Y_OPENINGS, sig)
+    args = (36, 44, 1, light, LIGHT_BORDER_PX, at, sa, bt, sb, 30.37, 25.81, 0.7, k)
+    got = km.field_sampled(*args, 0.0, 0.0, *lens)
+    want = _direct_field(light, (36, 44), 30.37, 25.81, 0.7, k, _X_OPENINGS, _Y_OPENINGS, sig, lens)
+    assert np.max(np.abs(got - want)) < 1e-5
+    straight = _direct_field(light, (36, 44), 30.37, 25.81, 0.7, k, _X_OPENINGS, _Y_OPENINGS, sig)
+    assert np.max(np.abs(got - straight)) > 1e-2   # the lens is seen
+
+
+def test_normal_equations_through_a_lens_are_the_gradient(rng):
+    """Jr of a pass through a lens is minus half the gradient of chi2 in (x0, y0, theta, k, g, o)
+    (constant weights: no shot noise, no rounding): the pose columns carry the lens."""
+    light = np.zeros((80 + 2 * LIGHT_BORDER_PX, 90 + 2 * LIGHT_BORDER_PX))
+    light[LIGHT_BORDER_PX:-LIGHT_BORDER_PX, LIGHT_BORDER_PX:-LIGHT_BORDER_PX] = rng.uniform(0, 1, (80, 90))
+    (sa, at), (sb, bt) = profile_tables(_X_OPENINGS, 0.102), profile_tables(_Y_OPENINGS, 0.102)
+    lens = (0.04, -0.01)
+    img = rng.uniform(20, 200, (60, 80)).astype(np.float32)
+    p0 = np.array([40.2, 30.7, 0.4, 0.0667, 150.0, 20.0])
+
+    def ne(p):
+        return km.normal_equations(img, 1e9, light, LIGHT_BORDER_PX, at, sa, bt, sb, *p, 0.0, 4.0, 1, False,
+                                   0.0, 0.0, *lens)
+
+    jj, jr, chi2, n = ne(p0)
+    assert n == img.size
+    for i, eps in enumerate((1e-4, 1e-4, 1e-5, 1e-7, 1e-3, 1e-3)):
+        dp = np.zeros(6)
+        dp[i] = eps
+        grad = (ne(p0 + dp)[2] - ne(p0 - dp)[2]) / (2 * eps)
+        # the tables' derivatives are the nearer node's (1/1024 pitch): a few 1e-3 of the slope
+        assert jr[i] == pytest.approx(-0.5 * grad, rel=5e-3), i
 
 
 def test_vignetting_scales_the_field(rng):

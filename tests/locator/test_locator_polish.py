@@ -18,6 +18,8 @@ from spiralpos.locator.screen_response import (ScreenResponse, calibrate_screen_
                                                model_field)
 from spiralpos.pose import Pose
 
+from locator_views import random_views as _random_views
+
 
 def _exact(twin) -> ScreenResponse:
     """The twin's own parameters in the polish's terms (the pixel box folded into the blur)."""
@@ -33,25 +35,6 @@ def _exact(twin) -> ScreenResponse:
                           noise_floor_dn2=k * k * sen.read_noise_e ** 2,
                           brightness_dn=k * sen.quantum_efficiency * sen.exposure_photons_per_px,
                           offset_dn=sen.dark_offset_dn, saturation_dn=float(sen.max_dn))
-
-
-def _random_views(twin, rng, n):
-    """n noisy frames at random poses well inside the screen, any rotation, scale +-5 %:
-    (frames, poses)."""
-    frames, poses = [], []
-    for _ in range(n):
-        pose = Pose(rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi),
-                    0.0052 * rng.uniform(0.95, 1.05))
-        frames.append(twin.render(pose, rng).image)
-        poses.append(pose)
-    return frames, poses
-
-
-@pytest.fixture(scope="module")
-def calibrated_response(twin, default_pattern):
-    """The screen response fitted to 4 noisy frames at known poses (a sparse grid, for speed)."""
-    frames, poses = _random_views(twin, np.random.default_rng(5150), 4)
-    return calibrate_screen_response(frames, poses, default_pattern, step=4)
 
 
 def test_model_is_the_twins_noise_free_frame(twin, default_pattern):

@@ -35,6 +35,9 @@ def register(sub) -> None:
                    help="with --screen-response: read every N-th row and column (default 3)")
     p.add_argument("--no-vignetting", action="store_true",
                    help="with --screen-response: keep the lens's vignetting at zero instead of fitting it")
+    p.add_argument("--no-distortion", action="store_true",
+                   help="with --calibrate: keep the lens's radial distortion as --camera gives it (default: "
+                        "fitted to the frames' LCD lattice, kept where the frames show it)")
     p.set_defaults(func=run)
 
 
@@ -65,10 +68,14 @@ def _calibrate(args, pattern, camera) -> int:
     if args.screen_response:
         print(f"fitting the screen response to {len(frames)} frames (every {args.response_step}th pixel) ...",
               file=sys.stderr, flush=True)
-    out = calibrate_camera(frames, poses, pattern, cam, screen_response=args.screen_response,
-                           response_step=args.response_step, vignetting=not args.no_vignetting).save(args.calibrate)
-    print(f"wrote {out} from {len(frames)} frames" + (" (lattice offsets and screen response)"
-                                                      if args.screen_response else ""))
+    info = calibrate_camera(frames, poses, pattern, cam, screen_response=args.screen_response,
+                            response_step=args.response_step, vignetting=not args.no_vignetting,
+                            distortion=not args.no_distortion)
+    out = info.save(args.calibrate)
+    lens = (f"lens distortion k1 = {info.distortion_k1:.4g}, k2 = {info.distortion_k2:.4g}" if info.distorted
+            else "no lens distortion" + (" (kept as given)" if args.no_distortion else " seen"))
+    print(f"wrote {out} from {len(frames)} frames" + (" (lattice offsets and screen response" if args.screen_response
+                                                      else " (lattice offsets") + f"; {lens})")
     return 0
 
 
@@ -81,6 +88,8 @@ def run(args) -> int:
     from ..pattern import load_pattern
     from .common import print_json
 
+    if args.no_distortion and not args.calibrate:
+        raise SpiralposError("--no-distortion is a part of the calibration: give --calibrate too")
     pattern = load_pattern(args.pattern)
     camera = load_camera(args.camera) if args.camera else None
     if args.calibrate:

@@ -301,6 +301,24 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         if fit.success:
             cam = replace(cam, distortion_k1=fit.k1 if fit.significant else 0.0,
                           distortion_k2=fit.k2 if fit.significant else 0.0)
+    response = cam.screen_response
+    if screen_response:
+        # before the offsets: with a distortion seen, the pixels at known poses refine it
+        # (their scale pins k1 to 4e-7 where the lattice's tiles leave 7e-6), and the
+        # offsets are then measured through the refined lens
+        from .distortion import significant
+        from .screen_response import calibrate_screen_response
+
+        refine = distortion and cam.distorted
+        cal = calibrate_screen_response([np.asarray(f) for f in frames], poses, pattern, step=response_step,
+                                        vignetting=vignetting, distortion=(cam.distortion_k1, cam.distortion_k2),
+                                        fit_distortion=refine)
+        if not cal.success:
+            raise SpiralposError(f"calibrate_camera: screen response: {cal.message}")
+        response = cal.response
+        if refine:
+            k = cal.distortion if significant(cal.distortion, cal.distortion_covariance) else (0.0, 0.0)
+            cam = replace(cam, distortion_k1=k[0], distortion_k2=k[1])
     p = pattern.screen.pitch_mm
     rows, noise_var = [], []
     for frame, pose in zip(frames, poses):
@@ -359,15 +377,6 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
     # lattice_offset_sigma_mm (for readers of the per-harmonic field's absence): the
     # highest harmonic's; the fusion uses every harmonic's own (harmonic_offset_sigma_mm)
     # with the weight it gives that harmonic
-    response = cam.screen_response
-    if screen_response:
-        from .screen_response import calibrate_screen_response
-
-        cal = calibrate_screen_response([np.asarray(f) for f in frames], poses, pattern, step=response_step,
-                                        vignetting=vignetting, distortion=(cam.distortion_k1, cam.distortion_k2))
-        if not cal.success:
-            raise SpiralposError(f"calibrate_camera: screen response: {cal.message}")
-        response = cal.response
     return replace(cam, lattice_offset_mm=(float(off[0, 0]), float(off[1, 0])),
                    lattice_offset_sigma_mm=(float(sig[0, -1]), float(sig[1, -1])),
                    harmonic_offset_sigma_mm=tuple(tuple(float(v) for v in sig[i]) for i in range(2)),

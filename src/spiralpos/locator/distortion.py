@@ -36,7 +36,7 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["displacement_px", "correct_lattice", "DistortionFit", "calibrate_distortion", "tile_phases"]
+__all__ = ["displacement_px", "correct_lattice", "DistortionFit", "calibrate_distortion", "tile_phases", "significant"]
 
 # Beyond this the first-order correction of the lattice is not trusted: k . delta of the
 # third harmonic reaches a radian in the corners (then arg is far from linear in it)
@@ -324,18 +324,23 @@ class DistortionFit:
 
     @property
     def significant(self) -> bool:
-        """(k1, k2) differ from zero beyond chance: chi2 with 2 degrees of freedom above
-        11.8 (p = 0.3 %), i.e. the frames show a distortion."""
-        if not self.success:
-            return False
-        k = np.array([self.k1, self.k2])
-        c = self.covariance
-        if not np.isfinite(c[1, 1]) or c[1, 1] == 0.0:
-            return bool(self.k1 ** 2 / c[0, 0] > 9.0) if c[0, 0] > 0 else False
-        try:
-            return bool(k @ np.linalg.solve(c, k) > 11.8)
-        except np.linalg.LinAlgError:
-            return False
+        """(k1, k2) differ from zero beyond chance (:func:`significant`)."""
+        return self.success and significant((self.k1, self.k2), self.covariance)
+
+
+def significant(k, covariance) -> bool:
+    """Whether a fitted (k1, k2) differs from zero beyond chance: chi2 above 11.8 with two
+    degrees of freedom (p = 0.3 %), or above 9 for k1 alone (k2 not fitted: its variance 0)."""
+    k = np.asarray(k, float)
+    c = np.asarray(covariance, float)
+    if not np.all(np.isfinite(c[0])) or not c[0, 0] > 0:
+        return False
+    if not np.isfinite(c[1, 1]) or c[1, 1] == 0.0:
+        return bool(k[0] ** 2 / c[0, 0] > 9.0)
+    try:
+        return bool(k @ np.linalg.solve(c, k) > 11.8)
+    except np.linalg.LinAlgError:
+        return False
 
 
 def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, tile_px: int = 128) -> DistortionFit:

@@ -268,6 +268,11 @@ class ResponseCalibration:
         Standard error of each fitted parameter (from the Jacobian at the solution).
     pixels : int
         Sampled pixels used.
+    distortion : (float, float)
+        The lens's (k1, k2) the model was seen through: fitted with ``fit_distortion``,
+        else the one given.
+    distortion_covariance : ndarray (2, 2)
+        Of the fitted (k1, k2) (NaN when not fitted).
     """
 
     success: bool
@@ -277,6 +282,8 @@ class ResponseCalibration:
     frame_chi2_reduced: tuple
     sigma: dict = field(default_factory=dict)
     pixels: int = 0
+    distortion: tuple = (0.0, 0.0)
+    distortion_covariance: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan), repr=False)
 
 
 # function evaluations: the unweighted fit from the default start (the paper rig converges
@@ -295,7 +302,8 @@ def _line_fit(x, y, wv):
 
 def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse | None = None,
                               step: int = 3, saturation_dn: float | None = None,
-                              vignetting: bool = True, distortion=(0.0, 0.0)) -> ResponseCalibration:
+                              vignetting: bool = True, distortion=(0.0, 0.0),
+                              fit_distortion: bool = False) -> ResponseCalibration:
     """Fit the screen response to mono frames at known poses.
 
     Parameters
@@ -325,6 +333,11 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
         The lens's radial distortion (k1, k2), known (keyword only; from
         :func:`~spiralpos.locator.distortion.calibrate_distortion`): the model is seen
         through it.
+    fit_distortion : bool
+        Also fit (k1, k2), starting from ``distortion`` (keyword only).  The known poses'
+        scale pins k1 where the lattice alone, which must leave each frame its own scale,
+        can not: from the lattice of 8 twin frames k1 is good to 7e-6, which moves the
+        scale at the frame centre by 3e-6; from the pixels at known poses to 4e-7.
 
     Returns
     -------
@@ -362,16 +375,25 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     noise = [0.0, 1.0]
     lo = np.array([0.0, 0.01, 0.0, 0.01, 0.01, 0.0, 0.0, 0.01, 0.05, 0.0, 0.2] + ([-0.5, -1.0] if vignetting else []))
     hi = np.array([1.0, 1 / 3, 10.0, 1 / 3, 1 / 3, 10.0, 1.0, 1.0, 20.0, 0.5, 8.0] + ([0.95, 1.0] if vignetting else []))
+    n_shape = len(lo)   # the response's own parameters; then (k1, k2) if fitted
+    dist0 = tuple(float(c) for c in distortion)
+    if fit_distortion:
+        lo = np.append(lo, [-0.5, -0.5])
+        hi = np.append(hi, [0.5, 0.5])
     rounding = [False]
     weights = [None] * len(samples)   # per frame, fixed within a round (see below)
 
+    def lens(v):
+        return (float(v[n_shape]), float(v[n_shape + 1])) if fit_distortion else dist0
+
     def per_frame(v):
-        resp = _unpack(v[:len(lo)], r0)
+        resp = _unpack(v[:n_shape], r0)
         floor = float(v[len(lo)]) if rounding[0] else noise[1]
+        dist = lens(v)
         out, go = [], []
         for fi, (s, u, pose) in enumerate(zip(samples, use, poses)):
             light = linear_light(pattern.framebuffer, resp.black_level, resp.gamma)
-            f = model_field(resp, light, p, planes[0].shape, pose, step, distortion)
+            f = model_field(resp, light, p, planes[0].shape, pose, step, dist)
             y, x = s[u], f[u]
             # g, o by linear least squares (variable projection: they are per frame)
             g, o = _line_fit(x, y, weights[fi])
@@ -399,7 +421,7 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     def residual(v):
         return np.concatenate(per_frame(v)[0])
 
-    v0 = np.clip(_pack(r0, vignetting), lo, hi)
+    v0 = np.clip(np.append(_pack(r0, vignetting), dist0 if fit_distortion else []), lo, hi)
     try:
         sol = least_squares(residual, v0, bounds=(lo, hi), x_scale="jac", diff_step=1e-6, max_nfev=_MAX_NFEV[0])
         # the noise from this unweighted fit's residuals
@@ -424,7 +446,7 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
             if quantised:
                 noise[1] = float(v[-1])
     except (np.linalg.LinAlgError, ValueError) as exc:
-        return ResponseCalibration(False, f"the fit failed: {exc}", r0, math.nan, ())
+        return ResponseCalibration(False, f"the fit failed: {exc}", r0, math.nan, (), distortion=dist0)
     res, go = per_frame(sol.x)
     n = sum(len(r) for r in res)
     chi2 = float(sum(np.sum(r * r) for r in res)) / max(n - len(sol.x) - 2 * len(res), 1)
@@ -432,30 +454,34 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     try:
         jac = sol.jac
         cov = np.linalg.pinv(jac.T @ jac) * chi2
-        names = _NAMES + (_VIGNETTING_NAMES if vignetting else ()) + (("noise_floor_dn2",) if quantised else ())
+        names = _NAMES + (_VIGNETTING_NAMES if vignetting else ()) + (("k1", "k2") if fit_distortion else ()) \
+            + (("noise_floor_dn2",) if quantised else ())
         sig = {k: float(math.sqrt(max(cov[i, i], 0.0))) for i, k in enumerate(names)}
+        cov_k = cov[n_shape:n_shape + 2, n_shape:n_shape + 2].copy() if fit_distortion else np.full((2, 2), np.nan)
     except (np.linalg.LinAlgError, ValueError):
         sig = {}
-    resp = replace(_unpack(sol.x[:len(lo)], r0), noise_gain_dn=noise[0], noise_floor_dn2=noise[1],
+        cov_k = np.full((2, 2), np.nan)
+    dist = lens(sol.x)
+    resp = replace(_unpack(sol.x[:n_shape], r0), noise_gain_dn=noise[0], noise_floor_dn2=noise[1],
                    brightness_dn=float(np.median([g for g, *_ in go])),
                    offset_dn=float(np.median([o for _, o, *_ in go])), saturation_dn=sat)
     if not sol.success:
         return ResponseCalibration(False, f"the fit did not converge ({sol.message}; reduced chi2 {chi2:.2f})",
-                                   resp, chi2, frame_chi2, sig, n)
+                                   resp, chi2, frame_chi2, sig, n, dist, cov_k)
     if chi2 >= 4.0:
         return ResponseCalibration(False, f"the model does not describe these frames (reduced chi2 {chi2:.2f})",
-                                   resp, chi2, frame_chi2, sig, n)
+                                   resp, chi2, frame_chi2, sig, n, dist, cov_k)
     # The absolute reference, from every pixel: the sparse grid pins the openings' common
     # position to about 1 nm (the Cramer-Rao bound of a 16th of each frame); a polish of
     # each whole frame at its known pose measures what is left, and the openings move by it.
-    resp, shift, shift_sig = _centre_on_full_frames(resp, planes, poses, pattern, distortion)
+    resp, shift, shift_sig = _centre_on_full_frames(resp, planes, poses, pattern, dist)
     if resp is None:
-        return ResponseCalibration(False, shift, r0, chi2, frame_chi2, sig, n)
+        return ResponseCalibration(False, shift, r0, chi2, frame_chi2, sig, n, dist, cov_k)
     sig["x shift mm"], sig["y shift mm"] = shift_sig
     return ResponseCalibration(True, f"fitted to {n} pixels of {len(res)} frames, reduced chi2 {chi2:.3f}; "
                                      f"openings moved by ({1e6 * shift[0]:.2f}, {1e6 * shift[1]:.2f}) nm "
                                      f"+- ({1e6 * shift_sig[0]:.2f}, {1e6 * shift_sig[1]:.2f}) nm on whole frames",
-                               resp, chi2, frame_chi2, sig, n)
+                               resp, chi2, frame_chi2, sig, n, dist, cov_k)
 
 
 def _centre_on_full_frames(resp: ScreenResponse, planes, poses, pattern, distortion=(0.0, 0.0)):

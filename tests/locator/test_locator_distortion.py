@@ -1,0 +1,230 @@
+"""The lens's radial distortion: its convention, its calibration from the lattice, and the
+lattice fix and the polish through a distorting lens."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from spiralpos.errors import ConfigError, SpiralposError
+from spiralpos.locator import CameraInfo, locate
+from spiralpos.locator.camera import load_camera
+from spiralpos.locator.distortion import (calibrate_distortion, correct_lattice, displacement_px, significant,
+                                          tile_phases)
+from spiralpos.locator.frontend import edge_points, extract_plane
+from spiralpos.locator.lattice import coarse_lattice, measure_lattice
+from spiralpos.pose import Pose
+
+from locator_views import random_views as _views
+
+
+@pytest.fixture(scope="module")
+def bent_twin(twin):
+    """The default twin through a lens with k1 = 1e-3, k2 = -2e-4 (0.66 px in the corners)."""
+    from spiralpos.twin import Twin
+
+    return Twin(twin.pattern, twin.screen, replace(twin.camera, k1=1e-3, k2=-2e-4), twin.sensor)
+
+
+@pytest.mark.parametrize("du, dv", [(0.0, 0.0), (640.0, 512.0), (-300.5, 17.25), (0.0, -512.0)])
+def test_displacement_is_the_twins_convention(twin, du, dv):
+    """delta(d) = d (k1 rho^2 + k2 rho^4) is what the twin renders: d times its factor minus d."""
+    cam = replace(twin.camera, k1=1e-3, k2=-2e-4)
+    ddu, ddv = displacement_px(du, dv, cam.shape_hw, 1e-3, -2e-4)
+    f = cam.distortion_factor(du, dv)
+    assert ddu == pytest.approx(du * (f - 1.0), abs=1e-12) and ddv == pytest.approx(dv * (f - 1.0), abs=1e-12)
+    if (du, dv) == (640.0, 512.0):   # the corner: rho = 1
+        assert math.hypot(ddu, ddv) == pytest.approx(0.5 * math.hypot(1280, 1024) * 8e-4)
+
+
+def test_calibration_from_the_lattice_finds_the_lens(bent_twin, twin, default_pattern):
+    """From 6 frames at unknown poses the lattice's tiles give k1 and k2 within 4 sigma, with
+    sigmas below 2e-5; a lens without distortion is found to have none (not significant)."""
+    fit = calibrate_distortion(_views(bent_twin, np.random.default_rng(11), 6)[0], default_pattern)
+    assert fit.success, fit.message
+    assert fit.sigma_k1 < 2e-5 and fit.sigma_k2 < 2e-5
+    assert abs(fit.k1 - 1e-3) < 4 * fit.sigma_k1 and abs(fit.k2 + 2e-4) < 4 * fit.sigma_k2
+    assert fit.significant and fit.corner_px == pytest.approx(0.66, abs=0.02)
+    assert fit.residual_rms_px < 0.01
+    flat = calibrate_distortion(_views(twin, np.random.default_rng(12), 4)[0], default_pattern)
+    assert flat.success and not flat.significant
+    assert abs(flat.k1) < 4 * flat.sigma_k1
+
+
+def test_calibration_says_when_it_can_not(default_pattern, twin, rng):
+    """Too few frames with a lattice, or frames of two sizes: success False with the reason."""
+    blank = np.full((480, 640), 120, np.uint8)
+    fit = calibrate_distortion([blank, blank, blank], default_pattern)
+    assert not fit.success and "2 needed" in fit.message
+    one = twin.render(Pose(40.0, 25.0, 0.3, 0.0052), rng).image
+    fit = calibrate_distortion([one, one[:, :1000]], default_pattern)
+    assert not fit.success and "different sizes" in fit.message
+
+
+def _synthetic_lattice(lat, shape_hw, k1, k2):
+    """A pure lattice (the measured harmonics, flat amplitude) seen through the lens."""
+    h, w = shape_hw
+    u, v = np.meshgrid(np.arange(w) + 0.5 - w / 2, np.arange(h) + 0.5 - h / 2)
+    du, dv = displacement_px(u, v, shape_hw, k1, k2)
+    img = np.full(shape_hw, 100.0)
+    for ax in (0, 1):
+        ka = lat.k_rad_per_px[ax]
+        for j, m in enumerate(lat.harmonics):
+            img += lat.amplitude_dn[ax, j] * np.cos(m * (ka[0] * (u + du) + ka[1] * (v + dv)) + lat.phase_rad[ax, j])
+    return img.astype(np.float32)
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_correction_replays_the_lattice_stage(twin, default_pattern, seed):
+    """On a pure lattice with the frame's own lit weight, the measurement through a k1 = 1e-3
+    lens moves kappa by ~350 ppm and the phases by up to 4 mrad (25 nm of the 3rd harmonic);
+    corrected, what is left is below 0.5 ppm and 0.05 mrad (0.6 nm)."""
+    rng = np.random.default_rng(seed)
+    pose = Pose(rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi), 0.0052)
+    plane = extract_plane(twin.render(pose, rng).image, "auto")
+    pr = CameraInfo(scale_mm_per_px=0.0052).period_range_px(default_pattern.screen.pitch_mm)
+    start = coarse_lattice(plane, period_range_px=pr)
+    per = 2 * math.pi / start[0]
+    e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
+                    line_width_px=default_pattern.design.line_width_px * per)
+    lat = measure_lattice(plane, period_range_px=pr, start=start, weight_small=(e.lit_weight, e.decimation))
+    straight, bent = (measure_lattice(_synthetic_lattice(lat, plane.shape, k1, 0.0), period_range_px=pr,
+                                      start=(lat.kappa_rad_per_px, lat.phi_rad),
+                                      weight_small=(e.lit_weight, e.decimation)) for k1 in (0.0, 1e-3))
+    assert straight.success and bent.success
+    assert abs(bent.kappa_rad_per_px / straight.kappa_rad_per_px - 1) > 2e-4   # the lens is seen
+    fixed = correct_lattice(bent, e.lit_weight, e.decimation, plane.shape, 1e-3, 0.0)
+    assert abs(fixed.kappa_rad_per_px / straight.kappa_rad_per_px - 1) < 5e-7
+    assert abs(fixed.phi_rad - straight.phi_rad) < 5e-7
+    d = np.angle(np.exp(1j * (fixed.phase_rad - straight.phase_rad)))
+    assert np.max(np.abs(d)) < 5e-5
+    # no lens, or a failed measurement: returned as it is
+    assert correct_lattice(bent, e.lit_weight, e.decimation, plane.shape, 0.0, 0.0) is bent
+
+
+def test_lattice_fixes_through_the_lens_are_honest(bent_twin, default_pattern, calibrated_camera, rng):
+    """Lattice-only fixes through the lens: with its distortion in camera.json every fix is
+    within 4 sigma and the scale within 2e-6 (without it the same frames are 40-110 nm off
+    at 1.3 nm sigma and the scale 350 ppm off)."""
+    cam = replace(calibrated_camera, distortion_k1=1e-3, distortion_k2=-2e-4)
+    off = []
+    for frame, pose in zip(*_views(bent_twin, rng, 5)):
+        fix = locate(frame, default_pattern, cam)
+        assert fix.ok and fix.source == "lattice", fix.reason
+        assert abs(fix.x_mm - pose.x_mm) < 4 * fix.sigma_x_mm and abs(fix.y_mm - pose.y_mm) < 4 * fix.sigma_y_mm
+        assert abs(fix.scale_mm_per_px / pose.scale_mm_per_px - 1) < 2e-6
+        plain = locate(frame, default_pattern, calibrated_camera)
+        off.append(abs(plain.scale_mm_per_px / pose.scale_mm_per_px - 1))
+    assert min(off) > 1e-4   # the uncorrected scale shows the lens
+
+
+def test_tracking_through_the_lens(bent_twin, default_pattern, calibrated_camera, rng):
+    """The tracking path (a prior) corrects the lattice as the cold one does."""
+    cam = replace(calibrated_camera, distortion_k1=1e-3, distortion_k2=-2e-4)
+    pose = Pose(44.0, 21.0, -0.7, 0.0052)
+    cold = locate(bent_twin.render(pose, rng).image, default_pattern, cam)
+    moved = Pose(44.0 + 3e-3, 21.0 - 2e-3, -0.7, 0.0052)
+    fix = locate(bent_twin.render(moved, rng).image, default_pattern, cam, prior=cold)
+    assert fix.ok
+    assert abs(fix.x_mm - moved.x_mm) < 4 * fix.sigma_x_mm and abs(fix.y_mm - moved.y_mm) < 4 * fix.sigma_y_mm
+
+
+def test_tiles_see_the_lens(bent_twin, twin, default_pattern, rng):
+    """Per tile the lattice departs from the frame's plane wave by the lens's displacement
+    (after each frame's own affine part): the tiles of a straight lens scatter by < 0.01 px."""
+    for tw, lens in ((twin, False), (bent_twin, True)):
+        plane = extract_plane(tw.render(Pose(40.0, 25.0, 0.3, 0.0052), rng).image, "auto")
+        pr = CameraInfo(scale_mm_per_px=0.0052).period_range_px(default_pattern.screen.pitch_mm)
+        start = coarse_lattice(plane, period_range_px=pr)
+        per = 2 * math.pi / start[0]
+        e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
+                        line_width_px=default_pattern.design.line_width_px * per)
+        from spiralpos.locator.locate import upsample_weight
+
+        wgt = upsample_weight(e.lit_weight, plane.shape, e.decimation)
+        lat = measure_lattice(plane, period_range_px=pr, start=start, weight=wgt)
+        t = tile_phases(plane, wgt, lat)
+        assert t["u"].size >= 30
+        # take out each axis's affine part; what is left is the lens (or noise)
+        rho2 = (t["u"] ** 2 + t["v"] ** 2) / (0.25 * (1280 ** 2 + 1024 ** 2))
+        ddu, ddv = t["u"] * rho2 * (1e-3 - 2e-4 * rho2), t["v"] * rho2 * (1e-3 - 2e-4 * rho2)
+        a = np.stack([np.ones_like(t["u"]), t["u"], t["v"]], axis=1)
+        for ax in (0, 1):
+            e_ax = lat.k_rad_per_px[ax] / lat.kappa_rad_per_px
+            lens_ax = e_ax[0] * ddu + e_ax[1] * ddv
+            y = t["disp"][:, ax] - (lens_ax if lens else 0.0)
+            r = y - a @ np.linalg.lstsq(a, y, rcond=None)[0]
+            assert np.sqrt(np.mean(r ** 2)) < 0.01
+
+
+def test_polish_through_the_lens(bent_twin, default_pattern, calibrated_camera, calibrated_response, rng):
+    """With the lens in camera.json the polish models it: fixes within 4 sigma, sigmas at the
+    undistorted rig's (< 0.8 nm), scale within 1e-6, chi2 near 1."""
+    cam = replace(calibrated_camera, distortion_k1=1e-3, distortion_k2=-2e-4,
+                  screen_response=calibrated_response.response)
+    for frame, pose in zip(*_views(bent_twin, rng, 3)):
+        fix = locate(frame, default_pattern, cam)
+        assert fix.ok and fix.source == "model", fix.diagnostics.polish
+        assert abs(fix.x_mm - pose.x_mm) < 4 * fix.sigma_x_mm and abs(fix.y_mm - pose.y_mm) < 4 * fix.sigma_y_mm
+        assert fix.sigma_x_mm < 8e-7 and fix.sigma_y_mm < 8e-7
+        assert abs(fix.scale_mm_per_px / pose.scale_mm_per_px - 1) < 1e-6
+        assert fix.diagnostics.polish_chi2_reduced < 1.1
+
+
+def test_camera_json_keeps_the_lens(tmp_path):
+    cam = CameraInfo(scale_mm_per_px=0.0052, distortion_k1=1.25e-3, distortion_k2=-3e-4)
+    back = load_camera(cam.save(tmp_path / "camera.json"))
+    assert (back.distortion_k1, back.distortion_k2) == (1.25e-3, -3e-4) and back.distorted
+    # a camera.json from before the lens was modelled: no distortion
+    d = cam.to_dict()
+    del d["camera"]["distortion_k1"], d["camera"]["distortion_k2"]
+    old = CameraInfo.from_dict(d)
+    assert (old.distortion_k1, old.distortion_k2) == (0.0, 0.0) and not old.distorted
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.one_of(st.floats(allow_nan=True, allow_infinity=True).filter(lambda v: not (abs(v) <= 0.5)),
+                 st.text(max_size=3), st.booleans(), st.none()))
+def test_bad_coefficients_are_one_clear_error(bad):
+    with pytest.raises(ConfigError) as exc:
+        CameraInfo(distortion_k1=bad)
+    assert "distortion_k1" in str(exc.value)
+    with pytest.raises(ConfigError):
+        CameraInfo(distortion_k2=bad)
+
+
+def test_significance_of_a_fit():
+    cov = np.array([[1e-10, -0.9e-10], [-0.9e-10, 1e-10]])
+    assert not significant((2e-5, -1.8e-5), cov)      # along the correlation: chance
+    assert significant((1e-4, 0.0), cov)
+    assert significant((4e-5, 0.0), np.array([[1e-10, 0.0], [0.0, 0.0]]))   # k1 alone, 4 sigma
+    assert not significant((1e-5, 0.0), np.full((2, 2), np.nan))
+
+
+def test_calibrate_camera_refines_the_lens_on_known_poses(bent_twin, default_pattern):
+    """With the screen response, the pixels at known poses refine the lens the lattice's tiles
+    found (their scale is known, where the tiles leave each frame its own): from every 6th
+    pixel of 3 frames k1 within 5e-6 and k2 within 8e-6, and the polish's scale within 1e-6."""
+    from spiralpos.locator.camera import calibrate_camera
+
+    rng = np.random.default_rng(77)
+    frames, poses = [], []
+    for _ in range(3):
+        pose = Pose(rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi), 0.0052)
+        frames.append(bent_twin.render(pose, rng).image)
+        poses.append(pose)
+    cam = calibrate_camera(frames, poses, default_pattern, CameraInfo(scale_mm_per_px=0.0052), screen_response=True,
+                           response_step=6)
+    assert abs(cam.distortion_k1 - 1e-3) < 5e-6 and abs(cam.distortion_k2 + 2e-4) < 8e-6
+    frames, poses = _views(bent_twin, rng, 1)
+    frame, pose = frames[0], poses[0]
+    fix = locate(frame, default_pattern, cam)
+    assert fix.ok and fix.source == "model"
+    assert abs(fix.scale_mm_per_px / pose.scale_mm_per_px - 1) < 1e-6
+    with pytest.raises(SpiralposError):
+        calibrate_camera(frames[:1], poses[:1], default_pattern)
