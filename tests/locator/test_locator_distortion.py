@@ -123,6 +123,35 @@ def test_lattice_fixes_through_the_lens_are_honest(bent_twin, default_pattern, c
     assert min(off) > 1e-4   # the uncorrected scale shows the lens
 
 
+def test_the_lens_calibrations_error_goes_into_the_scale(bent_twin, default_pattern, calibrated_camera, rng):
+    """The scale variance of a fix through a calibrated lens takes the calibration's (k1, k2)
+    covariance through d ln(scale) / d(k1, k2) (about (0.37, 0.17) here: the replay's own
+    ratio to within 5 %); the position's does not change."""
+    from spiralpos.locator.distortion import correct_lattice
+
+    frame = bent_twin.render(Pose(33.0, 28.0, 2.1, 0.0052), rng).image
+    sure = replace(calibrated_camera, distortion_k1=1e-3, distortion_k2=-2e-4)
+    cov = ((1e-10, -0.5e-10), (-0.5e-10, 1e-10))
+    unsure = replace(sure, distortion_covariance=cov)
+    a, b = locate(frame, default_pattern, sure), locate(frame, default_pattern, unsure)
+    assert a.ok and b.ok and (a.x_mm, a.y_mm) == (b.x_mm, b.y_mm) and a.sigma_x_mm == b.sigma_x_mm
+    added = (b.sigma_scale_mm_per_px ** 2 - a.sigma_scale_mm_per_px ** 2) / a.scale_mm_per_px ** 2
+    g = np.array([0.37, 0.17])
+    assert added == pytest.approx(g @ np.array(cov) @ g, rel=0.15)
+    # the first-order gradient against the replay's own response to k1 and k2
+    plane = extract_plane(frame, "auto")
+    pr = CameraInfo(scale_mm_per_px=0.0052).period_range_px(default_pattern.screen.pitch_mm)
+    start = coarse_lattice(plane, period_range_px=pr)
+    per = 2 * math.pi / start[0]
+    e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
+                    line_width_px=default_pattern.design.line_width_px * per)
+    lat = measure_lattice(plane, period_range_px=pr, start=start, weight_small=(e.lit_weight, e.decimation))
+    for i, lens in enumerate(((1e-3, 0.0), (0.0, 1e-3))):
+        c = correct_lattice(lat, e.lit_weight, e.decimation, plane.shape, *lens)
+        replay = 1.0 - c.kappa_rad_per_px / lat.kappa_rad_per_px
+        assert c.lens_scale_gradient[i] * 1e-3 == pytest.approx(replay, rel=0.05)
+
+
 def test_tracking_through_the_lens(bent_twin, default_pattern, calibrated_camera, rng):
     """The tracking path (a prior) corrects the lattice as the cold one does."""
     cam = replace(calibrated_camera, distortion_k1=1e-3, distortion_k2=-2e-4)
@@ -177,9 +206,11 @@ def test_polish_through_the_lens(bent_twin, default_pattern, calibrated_camera, 
 
 
 def test_camera_json_keeps_the_lens(tmp_path):
-    cam = CameraInfo(scale_mm_per_px=0.0052, distortion_k1=1.25e-3, distortion_k2=-3e-4)
+    cov = ((4e-12, -3e-12), (-3e-12, 5e-12))
+    cam = CameraInfo(scale_mm_per_px=0.0052, distortion_k1=1.25e-3, distortion_k2=-3e-4, distortion_covariance=cov)
     back = load_camera(cam.save(tmp_path / "camera.json"))
     assert (back.distortion_k1, back.distortion_k2) == (1.25e-3, -3e-4) and back.distorted
+    assert back.distortion_covariance == cov
     # a camera.json from before the lens was modelled: no distortion
     d = cam.to_dict()
     del d["camera"]["distortion_k1"], d["camera"]["distortion_k2"]
@@ -196,6 +227,14 @@ def test_bad_coefficients_are_one_clear_error(bad):
     assert "distortion_k1" in str(exc.value)
     with pytest.raises(ConfigError):
         CameraInfo(distortion_k2=bad)
+
+
+@pytest.mark.parametrize("bad", [((1.0, 0.0), (0.0,)), ((-1e-10, 0.0), (0.0, 1e-10)), ((1e-10, 1e-11), (0.0, 1e-10)),
+                                 ((math.nan, 0.0), (0.0, 0.0)), "big", 3.0])
+def test_bad_lens_covariance_is_one_clear_error(bad):
+    with pytest.raises(ConfigError) as exc:
+        CameraInfo(distortion_covariance=bad)
+    assert "distortion_covariance" in str(exc.value)
 
 
 def test_significance_of_a_fit():

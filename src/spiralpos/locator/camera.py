@@ -74,6 +74,9 @@ class CameraInfo:
         offset d from the frame centre sees what an ideal lens images at
         d (1 + k1 rho^2 + k2 rho^4), rho = |d| over half the frame's diagonal), from
         :func:`~spiralpos.locator.distortion.calibrate_distortion`.  0: none.
+    distortion_covariance : ((float, float), (float, float))
+        Covariance of that calibration's (k1, k2): the fixes' scale variance takes it
+        (:func:`~spiralpos.locator.locate.lens_scale_variance`).
     """
 
     scale_mm_per_px: float | None = None
@@ -93,6 +96,7 @@ class CameraInfo:
     screen_response: ScreenResponse | None = None
     distortion_k1: float = 0.0
     distortion_k2: float = 0.0
+    distortion_covariance: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.0, 0.0))
 
     def __post_init__(self):
         from .distortion import check_coefficients
@@ -100,6 +104,16 @@ class CameraInfo:
         k1, k2 = check_coefficients(self.distortion_k1, self.distortion_k2)
         object.__setattr__(self, "distortion_k1", k1)
         object.__setattr__(self, "distortion_k2", k2)
+        try:
+            dc = np.array(self.distortion_covariance, dtype=float)
+        except (TypeError, ValueError):
+            raise ConfigError("camera.distortion_covariance", self.distortion_covariance,
+                              "a 2 x 2 covariance matrix") from None
+        if dc.shape != (2, 2) or not np.all(np.isfinite(dc)) or np.any(np.diag(dc) < 0) \
+                or abs(dc[0, 1] - dc[1, 0]) > 1e-9 * max(float(np.abs(dc).max()), 1e-300):
+            raise ConfigError("camera.distortion_covariance", self.distortion_covariance,
+                              "a finite, symmetric 2 x 2 matrix with a non-negative diagonal")
+        object.__setattr__(self, "distortion_covariance", tuple(tuple(float(v) for v in r) for r in dc))
         if self.scale_mm_per_px is not None and not (
                 isinstance(self.scale_mm_per_px, (int, float)) and math.isfinite(self.scale_mm_per_px)
                 and self.scale_mm_per_px > 0):
@@ -182,6 +196,7 @@ class CameraInfo:
         d["harmonic_offset_sigma_mm"] = [[None if math.isnan(v) else v for v in r]
                                          for r in self.harmonic_offset_sigma_mm]
         d["screen_response"] = None if self.screen_response is None else self.screen_response.to_dict()
+        d["distortion_covariance"] = [list(r) for r in self.distortion_covariance]
         return {"format": FORMAT_NAME, "format_version": 1, "camera": d}
 
     def save(self, path) -> Path:
@@ -204,7 +219,7 @@ class CameraInfo:
         for f in ("lattice_offset_mm", "lattice_offset_sigma_mm"):
             if f in kw:
                 kw[f] = tuple(kw[f])
-        for f in ("harmonic_offsets_mm", "lattice_scatter_mm", "harmonic_offset_sigma_mm"):
+        for f in ("harmonic_offsets_mm", "lattice_scatter_mm", "harmonic_offset_sigma_mm", "distortion_covariance"):
             if f in kw and isinstance(kw[f], list):
                 kw[f] = tuple(tuple(r) if isinstance(r, list) else r for r in kw[f])
         try:
@@ -245,6 +260,13 @@ def calibrate_lattice_offset(fixes, true_xy_mm, pitch_mm: float):
     d = true - meas
     d = (d + pitch_mm / 2) % pitch_mm - pitch_mm / 2
     return d.mean(axis=0), d.std(axis=0, ddof=1) / math.sqrt(len(ok))
+
+
+def _covariance(c):
+    """A fitted 2 x 2 covariance as camera.json keeps it (symmetrised; NaN -> 0)."""
+    c = np.nan_to_num(np.asarray(c, float))
+    c = 0.5 * (c + c.T)
+    return tuple(tuple(float(v) for v in r) for r in c)
 
 
 def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *,
@@ -299,8 +321,9 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
 
         fit = calibrate_distortion(frames, pattern, cam)
         if fit.success:
-            cam = replace(cam, distortion_k1=fit.k1 if fit.significant else 0.0,
-                          distortion_k2=fit.k2 if fit.significant else 0.0)
+            seen = fit.significant
+            cam = replace(cam, distortion_k1=fit.k1 if seen else 0.0, distortion_k2=fit.k2 if seen else 0.0,
+                          distortion_covariance=_covariance(fit.covariance) if seen else ((0.0, 0.0), (0.0, 0.0)))
     response = cam.screen_response
     if screen_response:
         # before the offsets: with a distortion seen, the pixels at known poses refine it
@@ -317,8 +340,11 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
             raise SpiralposError(f"calibrate_camera: screen response: {cal.message}")
         response = cal.response
         if refine:
-            k = cal.distortion if significant(cal.distortion, cal.distortion_covariance) else (0.0, 0.0)
-            cam = replace(cam, distortion_k1=k[0], distortion_k2=k[1])
+            seen = significant(cal.distortion, cal.distortion_covariance)
+            k = cal.distortion if seen else (0.0, 0.0)
+            cam = replace(cam, distortion_k1=k[0], distortion_k2=k[1],
+                          distortion_covariance=_covariance(cal.distortion_covariance) if seen
+                          else ((0.0, 0.0), (0.0, 0.0)))
     p = pattern.screen.pitch_mm
     rows, noise_var = [], []
     for frame, pose in zip(frames, poses):

@@ -206,8 +206,15 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     for ax, m in pairs:
         j = lat.harmonics.index(m)
         ph[ax, j] = math.remainder(ph[ax, j] - float(np.angle(res[(ax, m)][0])), 2 * math.pi)
+    # to first order the lens's share of the scale is the weighted least-squares stretch of
+    # delta(d) = d (k1 rho^2 + k2 rho^4) over the same weight: k1 <rho^2> + k2 <rho^4>, the
+    # means over w |d|^2; the fix's scale variance takes the calibration's error through it
+    u2 = (uu[None, :] ** 2 + vv[:, None] ** 2)
+    rho2 = u2 * (4.0 / (float(h) * h + float(w) * w))
+    wr = wt * u2
+    grad = (float((wr * rho2).sum() / wr.sum()), float((wr * rho2 * rho2).sum() / wr.sum()))
     return replace(lat, kappa_rad_per_px=float(kap0 - (kappa - kap0)), phi_rad=float(phi0 - (phi - phi0)),
-                   phase_rad=ph)
+                   phase_rad=ph, lens_scale_gradient=grad)
 
 
 def tile_phases(image: np.ndarray, weight: np.ndarray, lat, *, tile_px: int = 128, min_weight: float = 0.25):

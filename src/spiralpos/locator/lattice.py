@@ -666,6 +666,10 @@ class LatticeFine:
     fit_pairs : tuple of (axis, m)
         The harmonics whose peaks (kappa, phi) rest on (the others disagreed with the
         square lattice, see ``_drop_inconsistent``); axes as the rows of ``phase_rad``.
+    lens_scale_gradient : (float, float)
+        After a lens correction (:func:`~spiralpos.locator.distortion.correct_lattice`):
+        d ln(kappa) / d(k1, k2) of that correction (how an error of the lens's calibration
+        moves the scale); (0, 0) otherwise.
     """
 
     success: bool
@@ -681,6 +685,7 @@ class LatticeFine:
     snr: float
     noise_dn: float
     fit_pairs: tuple = ()
+    lens_scale_gradient: tuple = (0.0, 0.0)
 
     @property
     def period_px(self) -> float:

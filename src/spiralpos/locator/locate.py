@@ -267,12 +267,14 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
                                  plane.shape)
         cov[0, 0] += BORDER_SYSTEMATIC_MM ** 2 if bx else 0.0
         cov[1, 1] += BORDER_SYSTEMATIC_MM ** 2 if by else 0.0
+        lens_var = lens_scale_variance(lat, camera)   # relative: times scale^2
+        cov[3, 3] += lens_var * fine.scale_mm_per_px ** 2
         fix = Fix("ok", "", fine.x_mm, fine.y_mm, fine.theta_rad, fine.scale_mm_per_px, cov,
                   method=method, source="lattice", diagnostics=diag)
         if camera.screen_response is None:
             return fix
         return _polished(fix, frame, plane, pattern, camera.screen_response, times, t_start,
-                         (camera.distortion_k1, camera.distortion_k2))
+                         (camera.distortion_k1, camera.distortion_k2), lens_var)
 
     # spiral-only: the scale is the camera's nominal one; its uncertainty moves the whole
     # solution along the spiral's self-similarity (rotate by e/b, scale by 1 + e about the
@@ -296,7 +298,23 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
 POLISH_AGREEMENT_SIGMAS = 6.0
 
 
-def _polished(fix: Fix, frame, plane, pattern, response, times, t_start, distortion=(0.0, 0.0)) -> Fix:
+def lens_scale_variance(lat, camera) -> float:
+    """Relative variance of the scale from the calibration of the lens's distortion: the
+    correction's d ln(scale) / d(k1, k2) through camera.json's covariance of (k1, k2).
+
+    The scale a fix reports is the one at the frame's centre; what the lattice sees is a
+    mean over the frame, which the distortion stretches by k1 <rho^2> + k2 <rho^4> (0.37 and
+    0.17 at the default rig).  An error of 1e-5 in k1 is thus 3.7e-6 of scale; the position
+    hardly moves (the distortion is odd about the centre)."""
+    if not camera.distorted:
+        return 0.0
+    g = np.asarray(lat.lens_scale_gradient, float)
+    c = np.asarray(camera.distortion_covariance, float)
+    return float(max(g @ c @ g, 0.0))
+
+
+def _polished(fix: Fix, frame, plane, pattern, response, times, t_start, distortion=(0.0, 0.0),
+              lens_var: float = 0.0) -> Fix:
     """The lattice fix polished by the image model, or the lattice fix with the reason why not."""
     from dataclasses import replace
 
@@ -327,8 +345,10 @@ def _polished(fix: Fix, frame, plane, pattern, response, times, t_start, distort
         return no_fix(why, method=fix.method,
                       diagnostics=_with_polish(fix.diagnostics, f"not polished: {why}", res.chi2_reduced, times, t0,
                                                t_start))
+    cov = res.covariance.copy()
+    cov[3, 3] += lens_var * res.pose.scale_mm_per_px ** 2
     return Fix("ok", "", res.pose.x_mm, res.pose.y_mm, res.pose.theta_rad, res.pose.scale_mm_per_px,
-               res.covariance, method=fix.method, source="model",
+               cov, method=fix.method, source="model",
                diagnostics=_with_polish(fix.diagnostics, res.message, res.chi2_reduced, times, t0, t_start))
 
 
