@@ -154,7 +154,7 @@ def run_lens(pattern, lens, n_cal, n_poses, seed, step):
           f"refined {polish_cam.distortion_k1:.4g} / {polish_cam.distortion_k2:.4g}", file=sys.stderr, flush=True)
     return {"lens": lens, "tiles": tiles, "t_tiles": t_tiles, "t_resp": t_resp, "lattice_cam": lattice_cam,
             "polish_cam": polish_cam, "fixes": fixes, "poses": poses, "chi2": chi2, "timing": timing,
-            "frame": cal_f[0], "twin": twin}
+            "frames": cal_f}
 
 
 def figure(results, pattern, out):
@@ -170,31 +170,42 @@ def figure(results, pattern, out):
     from spiralpos.locator.locate import upsample_weight
 
     pick = next(r for r in results if r["lens"] == (1e-3, -2e-4))
-    plane = extract_plane(pick["frame"], "auto")
+    k1, k2 = pick["lens"]
     pr = CameraInfo(scale_mm_per_px=0.0052).period_range_px(pattern.screen.pitch_mm)
-    st = coarse_lattice(plane, period_range_px=pr)
-    per = 2 * math.pi / st[0]
-    e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
-                    line_width_px=pattern.design.line_width_px * per)
-    wgt = upsample_weight(e.lit_weight, plane.shape, e.decimation)
-    lat = measure_lattice(plane, period_range_px=pr, start=st, weight=wgt)
-    t = tile_phases(plane, wgt, lat)
-    # each axis's displacement with the frame's own affine part taken out
-    a = np.stack([np.ones_like(t["u"]), t["u"], t["v"]], axis=1)
-    resid = np.empty_like(t["disp"])
-    for ax in (0, 1):
-        y = t["disp"][:, ax]
-        resid[:, ax] = y - a @ np.linalg.lstsq(a, y, rcond=None)[0]
-    e_ax = lat.k_rad_per_px / lat.kappa_rad_per_px
-    vec = resid[:, :1] * e_ax[0][None, :] + resid[:, 1:] * e_ax[1][None, :]   # back to (u, v)
-    h, w = plane.shape
-    fig, axs = plt.subplots(1, 2, figsize=(12, 4.6))
+    fig, axs = plt.subplots(1, 2, figsize=(12, 4.8))
     ax = axs[0]
-    ax.imshow(plane, cmap="gray", extent=(-w / 2, w / 2, h / 2, -h / 2), alpha=0.5)
-    q = ax.quiver(t["u"], t["v"], vec[:, 0], vec[:, 1], color="crimson", angles="xy", scale_units="xy",
-                  scale=1 / 400.0, width=0.004)
-    ax.quiverkey(q, 0.12, 1.04, 0.1, "0.1 px", labelpos="E")
-    ax.set_title("lattice tiles: where each sees the lattice (affine part out), x400", fontsize=10)
+    h = w = None
+    for frame in pick["frames"]:
+        # each calibration frame's tiles, with that frame's own affine part taken out of the
+        # measured and of the lens's displacement alike
+        plane = extract_plane(frame, "auto")
+        h, w = plane.shape
+        st = coarse_lattice(plane, period_range_px=pr)
+        per = 2 * math.pi / st[0]
+        e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
+                        line_width_px=pattern.design.line_width_px * per)
+        wgt = upsample_weight(e.lit_weight, plane.shape, e.decimation)
+        lat = measure_lattice(plane, period_range_px=pr, start=st, weight=wgt)
+        t = tile_phases(plane, wgt, lat)
+        a = np.stack([np.ones_like(t["u"]), t["u"], t["v"]], axis=1)
+        e_ax = lat.k_rad_per_px / lat.kappa_rad_per_px
+        rho2 = (t["u"] ** 2 + t["v"] ** 2) / (0.25 * (h * h + w * w))
+        du, dv = t["u"] * rho2 * (k1 + k2 * rho2), t["v"] * rho2 * (k1 + k2 * rho2)
+        meas, model = np.empty_like(t["disp"]), np.empty_like(t["disp"])
+        for i in (0, 1):
+            for dst, y in ((meas, t["disp"][:, i]), (model, e_ax[i, 0] * du + e_ax[i, 1] * dv)):
+                dst[:, i] = y - a @ np.linalg.lstsq(a, y, rcond=None)[0]
+        for src, colour in ((model, "0.6"), (meas, "crimson")):
+            vec = src[:, :1] * e_ax[0][None, :] + src[:, 1:] * e_ax[1][None, :]   # back to (u, v)
+            q = ax.quiver(t["u"], t["v"], vec[:, 0], vec[:, 1], color=colour, angles="xy", scale_units="xy",
+                          scale=1 / 1000.0, width=0.003)
+    ax.quiverkey(q, 0.80, -0.13, 0.05, "0.05 px", labelpos="E")
+    ax.plot([-w / 2, w / 2, w / 2, -w / 2, -w / 2], [-h / 2, -h / 2, h / 2, h / 2, -h / 2], color="k", lw=0.8)
+    ax.set_xlim(-w / 2 - 60, w / 2 + 60)
+    ax.set_ylim(h / 2 + 60, -h / 2 - 60)
+    ax.set_aspect("equal")
+    ax.set_title(f"the lattice as a ruler, {len(pick['frames'])} frames through k1 = {k1:g}, k2 = {k2:g}:\n"
+                 "each tile's departure (red) and the lens's (grey), affine part out, x1000", fontsize=9)
     ax.set_xlabel("u' (px from the frame centre)")
     ax.set_ylabel("v' (px)")
     ax = axs[1]
@@ -225,7 +236,7 @@ def report(results, args) -> str:
              f"with the screen response, every {args.step}th row and column), then {args.poses} random views "
              f"(scale +-5 %, any rotation) located three ways.  Errors are of ok fixes; |e| / sigma is the "
              f"largest over the views and both axes.", "",
-             "| lens k1, k2 | corner px | tiles: k1, k2 (+- sigma) | refined k1, k2 | lens not modelled: RMS x / y "
+             "| lens k1, k2 | corner px | tiles: k1, k2 (+- sigma) | refined on the pixels: k1, k2 (+- sigma) | lens not modelled: RMS x / y "
              "nm, max |e|/sigma, RMS scale error ppm (its RMS / sigma) | lattice fix: same | polished fix: same, "
              "median chi2 |",
              "|---|---|---|---|---|---|---|"]
@@ -238,8 +249,10 @@ def report(results, args) -> str:
             ex, ey, nz, sc, nf, nsc = _errors(r["fixes"][key], r["poses"])
             cells.append(f"{ex:.2f} / {ey:.2f}, {nz:.1f}, {sc:.2f} ({nsc:.1f})" + (f", {nf} no_fix" if nf else ""))
         chi2 = float(np.median(r["chi2"])) if r["chi2"] else math.nan
+        sd = np.sqrt(np.diag(np.asarray(pc.distortion_covariance)))
         lines.append(f"| {k1:.1e}, {k2:.1e} | {820 * abs(k1 + k2):.2f} | {t.k1:.3e} +- {t.sigma_k1:.1e}, "
-                     f"{t.k2:.3e} +- {t.sigma_k2:.1e} | {pc.distortion_k1:.4e}, {pc.distortion_k2:.4e} | "
+                     f"{t.k2:.3e} +- {t.sigma_k2:.1e} | {pc.distortion_k1:.4e} +- {sd[0]:.1e}, "
+                     f"{pc.distortion_k2:.4e} +- {sd[1]:.1e} | "
                      f"{cells[0]} | {cells[1]} | {cells[2]}, {chi2:.3f} |")
     tm = [r["timing"] for r in results]
     corr = np.median([x[0] for x in tm])

@@ -327,8 +327,8 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
     response = cam.screen_response
     if screen_response:
         # before the offsets: with a distortion seen, the pixels at known poses refine it
-        # (their scale pins k1 to 4e-7 where the lattice's tiles leave 7e-6), and the
-        # offsets are then measured through the refined lens
+        # (the model the polish uses is then consistent with it), and the offsets are
+        # measured through the refined lens
         from .distortion import significant
         from .screen_response import calibrate_screen_response
 

@@ -413,6 +413,7 @@ def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=m
         spiral_ambiguity=math.nan if fit is None else fit.ambiguity,
         lattice_contrast=0.0 if lat is None else lat.contrast,
         lattice_snr=0.0 if lat is None else lat.snr,
+        lattice_squareness_chi2=0.0 if lat is None or not lat.success else lat.squareness_chi2,
         coarse_minus_fine_um=(1e3 * cmf[0], 1e3 * cmf[1]),
         marker_in_view=marker,
         mask_agreement=float(agreement),

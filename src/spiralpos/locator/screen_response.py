@@ -334,10 +334,10 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
         :func:`~spiralpos.locator.distortion.calibrate_distortion`): the model is seen
         through it.
     fit_distortion : bool
-        Also fit (k1, k2), starting from ``distortion`` (keyword only).  The known poses'
-        scale pins k1 where the lattice alone, which must leave each frame its own scale,
-        can not: from the lattice of 8 twin frames k1 is good to 7e-6, which moves the
-        scale at the frame centre by 3e-6; from the pixels at known poses to 4e-7.
+        Also fit (k1, k2), starting from ``distortion`` (keyword only): the model the
+        polish uses is then consistent with the lens it is seen through.  On 8 twin
+        frames through five lenses both this and the lattice's tiles found k1 and k2 to
+        1-3e-6 (``benchmarks/lens.py``).
 
     Returns
     -------
