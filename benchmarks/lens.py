@@ -39,9 +39,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-# (k1, k2): none, a mild lens, an ordinary machine-vision lens (pincushion in the twin's
-# sign), the same amount of barrel, a strong one
-LENSES = ((0.0, 0.0), (3e-4, 0.0), (1e-3, -2e-4), (-1e-3, 0.0), (2e-3, -4e-4))
+# (k1, k2, centre u, v px): none, a mild lens, an ordinary machine-vision lens (pincushion in
+# the twin's sign), the same amount of barrel, a strong one, the ordinary one decentred
+LENSES = ((0.0, 0.0, 0.0, 0.0), (3e-4, 0.0, 0.0, 0.0), (1e-3, -2e-4, 0.0, 0.0), (-1e-3, 0.0, 0.0, 0.0),
+          (2e-3, -4e-4, 0.0, 0.0), (1e-3, -2e-4, 25.0, -15.0))
 
 
 def _clock():
@@ -101,8 +102,8 @@ def _timings(twin, pattern, camera, frame, pose):
     e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
                     line_width_px=pattern.design.line_width_px * per)
     lat = measure_lattice(plane, period_range_px=pr, start=st, weight_small=(e.lit_weight, e.decimation))
-    k = (camera.distortion_k1, camera.distortion_k2)
-    corr = _timed(lambda: correct_lattice(lat, e.lit_weight, e.decimation, plane.shape, *k), 7)
+    k = camera.lens
+    corr = _timed(lambda: correct_lattice(lat, e.lit_weight, e.decimation, plane.shape, *k[:2], centre=k[2:]), 7)
     blur = float(np.median([_timed(lambda: cv2.GaussianBlur(frame, (5, 5), 0), 5) for _ in range(3)]))
     r = camera.screen_response
     p = pattern.screen.pitch_mm
@@ -116,12 +117,12 @@ def _timings(twin, pattern, camera, frame, pose):
                                 r.vignetting_rho4, *lens)
 
     one(k)
-    one((0.0, 0.0))
+    one((0.0,) * 4)
     # interleaved, so that both see the same machine
     with_lens, without = [], []
     for _ in range(4):
         with_lens.append(_timed(lambda: one(k), 1))
-        without.append(_timed(lambda: one((0.0, 0.0)), 1))
+        without.append(_timed(lambda: one((0.0,) * 4), 1))
     return corr, blur, float(np.median(with_lens)), float(np.median(without))
 
 
@@ -132,7 +133,8 @@ def run_lens(pattern, lens, n_cal, n_poses, seed, step):
     from spiralpos.twin import Twin
 
     base = Twin(pattern)
-    twin = Twin(pattern, base.screen, replace(base.camera, k1=lens[0], k2=lens[1]), base.sensor)
+    twin = Twin(pattern, base.screen, replace(base.camera, k1=lens[0], k2=lens[1], distortion_centre_u_px=lens[2],
+                                              distortion_centre_v_px=lens[3]), base.sensor)
     rng = np.random.default_rng([seed, 1])
     cal_f, cal_p = _views(twin, rng, n_cal, scale_spread=0.0)
     nominal = CameraInfo(scale_mm_per_px=0.0052)
@@ -145,12 +147,14 @@ def run_lens(pattern, lens, n_cal, n_poses, seed, step):
     polish_cam = calibrate_camera(cal_f, cal_p, pattern, nominal, screen_response=True, response_step=step)
     t_resp = _clock() - t0
     frames, poses = _views(twin, np.random.default_rng([seed, 2]), n_poses)
-    fixes = {name: [locate(f, pattern, cam) for f in frames]
-             for name, cam in (("flat", flat), ("lattice", lattice_cam), ("polish", polish_cam))}
+    cams = [("flat", flat), ("lattice", lattice_cam), ("polish", polish_cam)]
+    if lens[2:] != (0.0, 0.0):   # the decentred lens: also with its centre left out
+        cams.append(("centred", replace(lattice_cam, distortion_centre_px=(0.0, 0.0))))
+    fixes = {name: [locate(f, pattern, cam) for f in frames] for name, cam in cams}
     chi2 = [f.diagnostics.polish_chi2_reduced for f in fixes["polish"] if f.ok]
     timing = _timings(twin, pattern, polish_cam if polish_cam.distorted else replace(polish_cam, distortion_k1=1e-3),
                       frames[0], poses[0])
-    print(f"lens k1 {lens[0]:.1e} k2 {lens[1]:.1e}: tiles {tiles.k1:.4g} / {tiles.k2:.4g}, "
+    print(f"lens {lens}: tiles {tiles.k1:.4g} / {tiles.k2:.4g} centre {tiles.centre_px}, "
           f"refined {polish_cam.distortion_k1:.4g} / {polish_cam.distortion_k2:.4g}", file=sys.stderr, flush=True)
     return {"lens": lens, "tiles": tiles, "t_tiles": t_tiles, "t_resp": t_resp, "lattice_cam": lattice_cam,
             "polish_cam": polish_cam, "fixes": fixes, "poses": poses, "chi2": chi2, "timing": timing,
@@ -169,8 +173,8 @@ def figure(results, pattern, out):
     from spiralpos.locator.lattice import coarse_lattice, measure_lattice
     from spiralpos.locator.locate import upsample_weight
 
-    pick = next(r for r in results if r["lens"] == (1e-3, -2e-4))
-    k1, k2 = pick["lens"]
+    pick = next(r for r in results if r["lens"] == (1e-3, -2e-4, 0.0, 0.0))
+    k1, k2 = pick["lens"][:2]
     pr = CameraInfo(scale_mm_per_px=0.0052).period_range_px(pattern.screen.pitch_mm)
     fig, axs = plt.subplots(1, 2, figsize=(12, 4.8))
     ax = axs[0]
@@ -219,7 +223,9 @@ def figure(results, pattern, out):
     ax.axhline(5, color="k", lw=0.8, ls="--")
     ax.text(len(results) - 0.5, 5.5, "5 sigma", ha="right", fontsize=8)
     ax.set_yscale("log")
-    ax.set_xticks(xs, [f"k1 {r['lens'][0]:.0e}\nk2 {r['lens'][1]:.0e}" for r in results], fontsize=8)
+    ax.set_xticks(xs, [f"k1 {r['lens'][0]:.0e}\nk2 {r['lens'][1]:.0e}" + (f"\nc ({r['lens'][2]:g}, {r['lens'][3]:g})"
+                                                                          if r["lens"][2:] != (0.0, 0.0) else "")
+                       for r in results], fontsize=7)
     ax.set_ylabel("largest |error| / sigma over the views")
     ax.set_title("fixes through each lens", fontsize=10)
     ax.legend(fontsize=8, loc="upper left")
@@ -241,7 +247,7 @@ def report(results, args) -> str:
              "median chi2 |",
              "|---|---|---|---|---|---|---|"]
     for r in results:
-        k1, k2 = r["lens"]
+        k1, k2, cu, cv = r["lens"]
         t = r["tiles"]
         pc = r["polish_cam"]
         cells = []
@@ -250,10 +256,17 @@ def report(results, args) -> str:
             cells.append(f"{ex:.2f} / {ey:.2f}, {nz:.1f}, {sc:.2f} ({nsc:.1f})" + (f", {nf} no_fix" if nf else ""))
         chi2 = float(np.median(r["chi2"])) if r["chi2"] else math.nan
         sd = np.sqrt(np.diag(np.asarray(pc.distortion_covariance)))
-        lines.append(f"| {k1:.1e}, {k2:.1e} | {820 * abs(k1 + k2):.2f} | {t.k1:.3e} +- {t.sigma_k1:.1e}, "
+        centre = (f"; centre ({cu:g}, {cv:g}) px, found ({t.centre_px[0]:.2f} +- {t.sigma_centre_px[0]:.2f}, "
+                  f"{t.centre_px[1]:.2f} +- {t.sigma_centre_px[1]:.2f})" if (cu, cv) != (0.0, 0.0) else "")
+        lines.append(f"| {k1:.1e}, {k2:.1e}{centre} | {820 * abs(k1 + k2):.2f} | {t.k1:.3e} +- {t.sigma_k1:.1e}, "
                      f"{t.k2:.3e} +- {t.sigma_k2:.1e} | {pc.distortion_k1:.4e} +- {sd[0]:.1e}, "
                      f"{pc.distortion_k2:.4e} +- {sd[1]:.1e} | "
                      f"{cells[0]} | {cells[1]} | {cells[2]}, {chi2:.3f} |")
+    for r in results:
+        if "centred" in r["fixes"]:
+            ex, ey, nz, sc, nf, nsc = _errors(r["fixes"]["centred"], r["poses"])
+            lines += ["", f"The decentred lens with its centre left out of camera.json (k1, k2 as calibrated): "
+                          f"lattice fixes {ex:.1f} / {ey:.1f} nm RMS, up to {nz:.0f} sigma; with it, the row above."]
     tm = [r["timing"] for r in results]
     corr = np.median([x[0] for x in tm])
     blur = np.median([x[1] for x in tm])
@@ -286,7 +299,7 @@ def main(argv=None) -> int:
     pattern = pattern_preset("default")
     lenses = LENSES
     if args.quick:
-        lenses = ((0.0, 0.0), (1e-3, -2e-4))
+        lenses = ((0.0, 0.0, 0.0, 0.0), (1e-3, -2e-4, 0.0, 0.0), (1e-3, -2e-4, 25.0, -15.0))
         args.poses, args.frames, args.step = 4, 4, 8
     results = [run_lens(pattern, lens, args.frames, args.poses, args.seed + i, args.step)
                for i, lens in enumerate(lenses)]

@@ -31,14 +31,15 @@ def bent_twin(twin):
     return Twin(twin.pattern, twin.screen, replace(twin.camera, k1=1e-3, k2=-2e-4), twin.sensor)
 
 
+@pytest.mark.parametrize("centre", [(0.0, 0.0), (25.0, -15.0)])
 @pytest.mark.parametrize("du, dv", [(0.0, 0.0), (640.0, 512.0), (-300.5, 17.25), (0.0, -512.0)])
-def test_displacement_is_the_twins_convention(twin, du, dv):
-    """delta(d) = d (k1 rho^2 + k2 rho^4) is what the twin renders: d times its factor minus d."""
-    cam = replace(twin.camera, k1=1e-3, k2=-2e-4)
-    ddu, ddv = displacement_px(du, dv, cam.shape_hw, 1e-3, -2e-4)
-    f = cam.distortion_factor(du, dv)
-    assert ddu == pytest.approx(du * (f - 1.0), abs=1e-12) and ddv == pytest.approx(dv * (f - 1.0), abs=1e-12)
-    if (du, dv) == (640.0, 512.0):   # the corner: rho = 1
+def test_displacement_is_the_twins_convention(twin, du, dv, centre):
+    """delta(d) = (d - c)(k1 rho^2 + k2 rho^4) is what the twin renders: its ideal offsets minus d."""
+    cam = replace(twin.camera, k1=1e-3, k2=-2e-4, distortion_centre_u_px=centre[0], distortion_centre_v_px=centre[1])
+    ddu, ddv = displacement_px(du, dv, cam.shape_hw, 1e-3, -2e-4, centre)
+    iu, iv = cam.ideal_offsets(du, dv)
+    assert ddu == pytest.approx(iu - du, abs=1e-12) and ddv == pytest.approx(iv - dv, abs=1e-12)
+    if (du, dv) == (640.0, 512.0) and centre == (0.0, 0.0):   # the corner: rho = 1
         assert math.hypot(ddu, ddv) == pytest.approx(0.5 * math.hypot(1280, 1024) * 8e-4)
 
 
@@ -207,13 +208,16 @@ def test_polish_through_the_lens(bent_twin, default_pattern, calibrated_camera, 
 
 def test_camera_json_keeps_the_lens(tmp_path):
     cov = ((4e-12, -3e-12), (-3e-12, 5e-12))
-    cam = CameraInfo(scale_mm_per_px=0.0052, distortion_k1=1.25e-3, distortion_k2=-3e-4, distortion_covariance=cov)
+    cam = CameraInfo(scale_mm_per_px=0.0052, distortion_k1=1.25e-3, distortion_k2=-3e-4, distortion_covariance=cov,
+                     distortion_centre_px=(21.5, -3.25))
     back = load_camera(cam.save(tmp_path / "camera.json"))
     assert (back.distortion_k1, back.distortion_k2) == (1.25e-3, -3e-4) and back.distorted
-    assert back.distortion_covariance == cov
+    assert back.distortion_covariance == cov and back.distortion_centre_px == (21.5, -3.25)
+    assert back.lens == (1.25e-3, -3e-4, 21.5, -3.25)
     # a camera.json from before the lens was modelled: no distortion
     d = cam.to_dict()
-    del d["camera"]["distortion_k1"], d["camera"]["distortion_k2"]
+    for f in ("distortion_k1", "distortion_k2", "distortion_centre_px", "distortion_covariance"):
+        del d["camera"][f]
     old = CameraInfo.from_dict(d)
     assert (old.distortion_k1, old.distortion_k2) == (0.0, 0.0) and not old.distorted
 
@@ -267,3 +271,33 @@ def test_calibrate_camera_refines_the_lens_on_known_poses(bent_twin, default_pat
     assert abs(fix.scale_mm_per_px / pose.scale_mm_per_px - 1) < 1e-6
     with pytest.raises(SpiralposError):
         calibrate_camera(frames[:1], poses[:1], default_pattern)
+
+
+@pytest.fixture(scope="module")
+def decentred_twin(twin):
+    """The k1 = 1e-3, k2 = -2e-4 lens with its centre 25 px right of and 15 px above the frame's."""
+    from spiralpos.twin import Twin
+
+    cam = replace(twin.camera, k1=1e-3, k2=-2e-4, distortion_centre_u_px=25.0, distortion_centre_v_px=-15.0)
+    return Twin(twin.pattern, twin.screen, cam, twin.sensor)
+
+
+def test_a_decentred_lens_is_found_and_seen_through(decentred_twin, default_pattern, calibrated_camera):
+    """The tiles find the centre of a decentred lens (within 4 sigma, sigma < 1.5 px); with it in
+    camera.json the lattice fixes are within 4 sigma, with the centre left out they are tens
+    of nm off (k1, k2 the same)."""
+    fit = calibrate_distortion(_views(decentred_twin, np.random.default_rng(21), 6)[0], default_pattern)
+    assert fit.success and fit.significant
+    for got, true, sig in zip(fit.centre_px, (25.0, -15.0), fit.sigma_centre_px):
+        assert sig < 1.5 and abs(got - true) < 4 * sig + 0.5
+    cam = replace(calibrated_camera, distortion_k1=1e-3, distortion_k2=-2e-4, distortion_centre_px=(25.0, -15.0))
+    centred = replace(cam, distortion_centre_px=(0.0, 0.0))
+    worst = 0.0
+    for frame, pose in zip(*_views(decentred_twin, np.random.default_rng(22), 3)):
+        fix = locate(frame, default_pattern, cam)
+        assert fix.ok, fix.reason
+        assert abs(fix.x_mm - pose.x_mm) < 4 * fix.sigma_x_mm and abs(fix.y_mm - pose.y_mm) < 4 * fix.sigma_y_mm
+        off = locate(frame, default_pattern, centred)
+        if off.ok:
+            worst = max(worst, abs(off.x_mm - pose.x_mm) / off.sigma_x_mm, abs(off.y_mm - pose.y_mm) / off.sigma_y_mm)
+    assert worst > 5   # the centre matters

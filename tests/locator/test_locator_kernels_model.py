@@ -48,15 +48,16 @@ def test_profile_taps_are_every_cell_that_reaches_a_point(openings, sig, rng):
     assert np.max(np.abs(val - direct)) < interp + 1e-12
 
 
-def _direct_field(light, shape_hw, x0, y0, theta, k, a_open, b_open, sig, lens=(0.0, 0.0)):
+def _direct_field(light, shape_hw, x0, y0, theta, k, a_open, b_open, sig, lens=(0.0, 0.0, 0.0, 0.0)):
     """F at every pixel centre in plain floating point (pitch units, the design notes' frame),
-    through a lens of radial distortion ``lens`` = (k1, k2)."""
+    through a lens of radial distortion ``lens`` = (k1, k2, centre u, centre v)."""
     h, w = shape_hw
     du = np.arange(w) + 0.5 - w / 2
     dv = np.arange(h)[:, None] + 0.5 - h / 2
-    rho2 = (du * du + dv * dv) / (0.25 * (h * h + w * w))
-    fac = 1.0 + rho2 * (lens[0] + lens[1] * rho2)
-    du, dv = du * fac, dv * fac
+    uc, vc = du - lens[2], dv - lens[3]
+    rho2 = (uc * uc + vc * vc) / (0.25 * (h * h + w * w))
+    fac = rho2 * (lens[0] + lens[1] * rho2)
+    du, dv = du + uc * fac, dv + vc * fac
     tx = x0 + k * (math.cos(theta) * du - math.sin(theta) * dv)
     ty = y0 + k * (math.sin(theta) * du + math.cos(theta) * dv)
     out = np.zeros((h, w))
@@ -81,7 +82,7 @@ def test_fixed_point_row_walk_is_the_floating_point_model(x0, y0, theta, rng):
     assert np.max(np.abs(got - want)) < 1e-5
 
 
-@pytest.mark.parametrize("lens", [(0.05, -0.02), (-0.03, 0.0)])
+@pytest.mark.parametrize("lens", [(0.05, -0.02, 0.0, 0.0), (-0.03, 0.0, 0.0, 0.0), (0.05, -0.02, 6.5, -4.0)])
 def test_the_walk_through_a_lens_is_the_floating_point_model(lens, rng):
     """With radial distortion (here 1-2 px in the corners of a 36 x 44 frame) the walk plus its
     per-pixel radial term is the model at every pixel, as without it (1e-5 of white)."""
@@ -90,7 +91,7 @@ def test_the_walk_through_a_lens_is_the_floating_point_model(lens, rng):
     sig, k = 0.102, 0.0667
     (sa, at), (sb, bt) = profile_tables(_X_OPENINGS, sig), profile_tables(_Y_OPENINGS, sig)
     args = (36, 44, 1, light, LIGHT_BORDER_PX, at, sa, bt, sb, 30.37, 25.81, 0.7, k)
-    got = km.field_sampled(*args, 0.0, 0.0, *lens)
+    got = km.field_sampled(*args, 0.0, 0.0, *lens)   # (a decentred lens: its centre 6.5, -4 px off)
     want = _direct_field(light, (36, 44), 30.37, 25.81, 0.7, k, _X_OPENINGS, _Y_OPENINGS, sig, lens)
     assert np.max(np.abs(got - want)) < 1e-5
     straight = _direct_field(light, (36, 44), 30.37, 25.81, 0.7, k, _X_OPENINGS, _Y_OPENINGS, sig)
@@ -103,7 +104,7 @@ def test_normal_equations_through_a_lens_are_the_gradient(rng):
     light = np.zeros((80 + 2 * LIGHT_BORDER_PX, 90 + 2 * LIGHT_BORDER_PX))
     light[LIGHT_BORDER_PX:-LIGHT_BORDER_PX, LIGHT_BORDER_PX:-LIGHT_BORDER_PX] = rng.uniform(0, 1, (80, 90))
     (sa, at), (sb, bt) = profile_tables(_X_OPENINGS, 0.102), profile_tables(_Y_OPENINGS, 0.102)
-    lens = (0.04, -0.01)
+    lens = (0.04, -0.01, 7.0, -5.0)
     img = rng.uniform(20, 200, (60, 80)).astype(np.float32)
     p0 = np.array([40.2, 30.7, 0.4, 0.0667, 150.0, 20.0])
 

@@ -74,6 +74,9 @@ class CameraInfo:
         offset d from the frame centre sees what an ideal lens images at
         d (1 + k1 rho^2 + k2 rho^4), rho = |d| over half the frame's diagonal), from
         :func:`~spiralpos.locator.distortion.calibrate_distortion`.  0: none.
+    distortion_centre_px : (float, float)
+        The distortion's centre from the frame centre (u', v'), px: a lens is rarely
+        centred on the sensor.
     distortion_covariance : ((float, float), (float, float))
         Covariance of that calibration's (k1, k2): the fixes' scale variance takes it
         (:func:`~spiralpos.locator.locate.lens_scale_variance`).
@@ -96,6 +99,7 @@ class CameraInfo:
     screen_response: ScreenResponse | None = None
     distortion_k1: float = 0.0
     distortion_k2: float = 0.0
+    distortion_centre_px: tuple[float, float] = (0.0, 0.0)
     distortion_covariance: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.0, 0.0))
 
     def __post_init__(self):
@@ -104,6 +108,13 @@ class CameraInfo:
         k1, k2 = check_coefficients(self.distortion_k1, self.distortion_k2)
         object.__setattr__(self, "distortion_k1", k1)
         object.__setattr__(self, "distortion_k2", k2)
+        try:
+            cen = tuple(float(v) for v in self.distortion_centre_px)
+        except (TypeError, ValueError):
+            cen = ()
+        if len(cen) != 2 or not all(math.isfinite(v) and abs(v) <= 20000 for v in cen):
+            raise ConfigError("camera.distortion_centre_px", self.distortion_centre_px, "two finite numbers, px")
+        object.__setattr__(self, "distortion_centre_px", cen)
         try:
             dc = np.array(self.distortion_covariance, dtype=float)
         except (TypeError, ValueError):
@@ -166,6 +177,11 @@ class CameraInfo:
     def distorted(self) -> bool:
         return self.distortion_k1 != 0.0 or self.distortion_k2 != 0.0
 
+    @property
+    def lens(self) -> tuple[float, float, float, float]:
+        """(k1, k2, centre u, centre v): the distortion as the polish and the model take it."""
+        return (self.distortion_k1, self.distortion_k2) + tuple(self.distortion_centre_px)
+
     def offset_sigma_mm(self, pitch_mm: float) -> tuple[float, float]:
         """Uncertainty of the lattice offset per axis (the uncalibrated default if NaN)."""
         return tuple(UNCALIBRATED_SIGMA_PITCH * pitch_mm if math.isnan(v) else v
@@ -197,6 +213,7 @@ class CameraInfo:
                                          for r in self.harmonic_offset_sigma_mm]
         d["screen_response"] = None if self.screen_response is None else self.screen_response.to_dict()
         d["distortion_covariance"] = [list(r) for r in self.distortion_covariance]
+        d["distortion_centre_px"] = list(self.distortion_centre_px)
         return {"format": FORMAT_NAME, "format_version": 1, "camera": d}
 
     def save(self, path) -> Path:
@@ -216,8 +233,8 @@ class CameraInfo:
         if extra:
             raise ConfigError("camera", sorted(extra)[0], f"one of the fields {', '.join(sorted(known))}")
         kw = dict(c)
-        for f in ("lattice_offset_mm", "lattice_offset_sigma_mm"):
-            if f in kw:
+        for f in ("lattice_offset_mm", "lattice_offset_sigma_mm", "distortion_centre_px"):
+            if f in kw and isinstance(kw[f], list):
                 kw[f] = tuple(kw[f])
         for f in ("harmonic_offsets_mm", "lattice_scatter_mm", "harmonic_offset_sigma_mm", "distortion_covariance"):
             if f in kw and isinstance(kw[f], list):
@@ -323,6 +340,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         if fit.success:
             seen = fit.significant
             cam = replace(cam, distortion_k1=fit.k1 if seen else 0.0, distortion_k2=fit.k2 if seen else 0.0,
+                          distortion_centre_px=fit.centre_px if seen else (0.0, 0.0),
                           distortion_covariance=_covariance(fit.covariance) if seen else ((0.0, 0.0), (0.0, 0.0)))
     response = cam.screen_response
     if screen_response:
@@ -334,8 +352,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
 
         refine = distortion and cam.distorted
         cal = calibrate_screen_response([np.asarray(f) for f in frames], poses, pattern, step=response_step,
-                                        vignetting=vignetting, distortion=(cam.distortion_k1, cam.distortion_k2),
-                                        fit_distortion=refine)
+                                        vignetting=vignetting, distortion=cam.lens, fit_distortion=refine)
         if not cal.success:
             raise SpiralposError(f"calibrate_camera: screen response: {cal.message}")
         response = cal.response
@@ -343,6 +360,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
             seen = significant(cal.distortion, cal.distortion_covariance)
             k = cal.distortion if seen else (0.0, 0.0)
             cam = replace(cam, distortion_k1=k[0], distortion_k2=k[1],
+                          distortion_centre_px=cam.distortion_centre_px if seen else (0.0, 0.0),
                           distortion_covariance=_covariance(cal.distortion_covariance) if seen
                           else ((0.0, 0.0), (0.0, 0.0)))
     p = pattern.screen.pitch_mm
@@ -361,7 +379,8 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         if not lat.success:
             continue
         if cam.distorted:
-            lat = correct_lattice(lat, e.lit_weight, e.decimation, plane.shape, cam.distortion_k1, cam.distortion_k2)
+            lat = correct_lattice(lat, e.lit_weight, e.decimation, plane.shape, cam.distortion_k1, cam.distortion_k2,
+                                  centre=cam.distortion_centre_px)
         phx, vx, phy, vy, _ = axis_phases(lat, pose.theta_rad)
         row, nv = [], []
         for ph, var, true in ((phx, vx, pose.x_mm), (phy, vy, pose.y_mm)):

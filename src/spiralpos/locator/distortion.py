@@ -54,12 +54,15 @@ def check_coefficients(k1, k2, name="camera.distortion"):
     return tuple(out)
 
 
-def displacement_px(du, dv, shape_hw, k1: float, k2: float):
-    """delta(d) at sensor offsets (du, dv) px from the frame centre: (ddu, ddv), px."""
+def displacement_px(du, dv, shape_hw, k1: float, k2: float, centre=(0.0, 0.0)):
+    """delta(d) at sensor offsets (du, dv) px from the frame centre: (ddu, ddv), px.
+
+    ``centre``: the distortion's centre c from the frame centre, px (a decentred lens):
+    delta(d) = (d - c)(k1 rho^2 + k2 rho^4), rho = |d - c| over half the diagonal."""
     h, w = shape_hw
     inv_r2 = 4.0 / (float(h) * h + float(w) * w)
-    du = np.asarray(du, float)
-    dv = np.asarray(dv, float)
+    du = np.asarray(du, float) - centre[0]
+    dv = np.asarray(dv, float) - centre[1]
     rho2 = (du * du + dv * dv) * inv_r2
     f = rho2 * (k1 + k2 * rho2)
     return du * f, dv * f
@@ -97,7 +100,7 @@ def _block_grid(shape_hw, small_shape, decimation: int):
 
 
 def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape_hw, k1: float, k2: float, *,
-                    iterations: int = 2, grid_step: int | None = None):
+                    centre=(0.0, 0.0), iterations: int = 2, grid_step: int | None = None):
     """The lattice measurement with a known distortion's effect taken out.
 
     The refinement of :func:`~spiralpos.locator.lattice.measure_lattice` is replayed on
@@ -120,6 +123,8 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
         The frame's shape.
     k1, k2 : float
         The lens's distortion (module docstring).
+    centre : (float, float)
+        Its centre from the frame centre, px (keyword only).
     iterations : int
         Newton steps of the replay (keyword only).
     grid_step : int, optional
@@ -151,7 +156,7 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
         wt, uu, vv = wt[o::step, o::step], uu[o::step], vv[o::step]
     if not float(wt.max()) > 0.0:
         return lat
-    ddu, ddv = displacement_px(uu[None, :], vv[:, None], shape_hw, k1, k2)
+    ddu, ddv = displacement_px(uu[None, :], vv[:, None], shape_hw, k1, k2, centre)
     kap0, phi0 = lat.kappa_rad_per_px, lat.phi_rad
     ka0, kb0, _, _ = _joint_k(kap0, phi0)
     am = np.nan_to_num(np.asarray(lat.amplitude_dn, float))
@@ -315,6 +320,11 @@ class DistortionFit:
         Frames and tiles used.
     covariance : ndarray (2, 2)
         Of (k1, k2) (k2's row and column zero when not fitted).
+    centre_px : (float, float)
+        The distortion's centre from the frame centre (u', v'), px: fitted when the
+        distortion is significant (a decentred lens), else (0, 0).
+    sigma_centre_px : (float, float)
+        Its standard errors (NaN when not fitted).
     """
 
     success: bool
@@ -328,6 +338,8 @@ class DistortionFit:
     frames: int = 0
     tiles: int = 0
     covariance: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan), repr=False)
+    centre_px: tuple = (0.0, 0.0)
+    sigma_centre_px: tuple = (math.nan, math.nan)
 
     @property
     def significant(self) -> bool:
@@ -350,7 +362,8 @@ def significant(k, covariance) -> bool:
         return False
 
 
-def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, tile_px: int = 128) -> DistortionFit:
+def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, fit_centre: bool = True,
+                         tile_px: int = 128) -> DistortionFit:
     """k1 (and k2) of the lens from frames of the screen, at any poses.
 
     Parameters
@@ -363,6 +376,10 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, t
         Colour layout and nominal scale (for the lattice search).
     fit_k2 : bool
         Also fit k2 (keyword only); False: k2 = 0.
+    fit_centre : bool
+        Also fit the distortion's centre when the distortion is significant (keyword
+        only; a lens is rarely centred on the sensor to better than tens of pixels, and a
+        centre 20 px off moves lattice fixes by 6-30 nm from view to view at k1 = 1e-3).
     tile_px : int
         Tile side, px (keyword only).
 
@@ -408,22 +425,87 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, t
     if used < 2:
         return DistortionFit(False, f"only {used} frame(s) with a resolved lattice and enough lit tiles (2 needed)",
                              frames=used)
+    n_glob = 2 if fit_k2 else 1
+    n_par = n_glob + _N_FRAME * used
+    n_tiles = sum(t["u"].size for t, _ in blocks)
+    a, b, wv = _design(blocks, shape, (0.0, 0.0), fit_k2)
+    if b.size < n_par + 12:
+        return DistortionFit(False, f"{n_tiles} tiles for {n_par} parameters: too few", frames=used, tiles=n_tiles)
+    keep = np.isfinite(b) & np.isfinite(wv) & (wv > 0)
+    sol, keep = _robust(a, b, wv, keep)
+    centre, sig_c = (0.0, 0.0), (math.nan, math.nan)
+    k_cov0 = np.linalg.pinv((a * np.sqrt(wv * keep)[:, None]).T @ (a * np.sqrt(wv * keep)[:, None]))[:n_glob, :n_glob]
+    if fit_centre and significant(np.append(sol[:n_glob], [0.0] * (2 - n_glob)),
+                                  np.pad(k_cov0, ((0, 2 - n_glob), (0, 2 - n_glob))) * _chi2(a, b, wv, keep, sol)):
+        # the centre by variable projection: for a centre the rest is linear; what is left
+        # of the tiles' misfit is minimised over the centre alone
+        from scipy.optimize import least_squares
+
+        def projected(c):
+            ac = _design(blocks, shape, c, fit_k2)[0]
+            sw = np.sqrt(wv * keep)
+            x, *_ = np.linalg.lstsq(ac * sw[:, None], b * sw, rcond=None)
+            return (b - ac @ x) * sw
+
+        h, w = shape
+        fit_c = least_squares(projected, [0.0, 0.0], bounds=([-w / 2, -h / 2], [w / 2, h / 2]), x_scale=[10.0, 10.0])
+        centre = (float(fit_c.x[0]), float(fit_c.x[1]))
+        a = _design(blocks, shape, centre, fit_k2)[0]
+        sol, keep = _robust(a, b, wv, keep, rounds=1)
+        try:
+            cc = np.linalg.inv(fit_c.jac.T @ fit_c.jac) * max(_chi2(a, b, wv, keep, sol), 1.0)
+            sig_c = (float(math.sqrt(cc[0, 0])), float(math.sqrt(cc[1, 1])))
+        except np.linalg.LinAlgError:
+            pass
+    sw = np.sqrt(wv * keep)
+    aw = a * sw[:, None]
+    r = (b - a @ sol)[keep]
+    # the tiles' scatter sets the scale of the covariance (line edges perturb a tile's
+    # phase far more than its noise): the standard errors are honest about that
+    chi2 = _chi2(a, b, wv, keep, sol)
+    try:
+        cov = np.linalg.inv(aw.T @ aw) * max(chi2, 1.0)
+    except np.linalg.LinAlgError:
+        return DistortionFit(False, "singular fit (tiles all at one radius?)", frames=used, tiles=n_tiles)
+    k1 = float(sol[0])
+    k2 = float(sol[1]) if fit_k2 else 0.0
+    s1 = math.sqrt(cov[0, 0])
+    s2 = math.sqrt(cov[1, 1]) if fit_k2 else math.nan
+    h, w = shape
+    corner = 0.5 * math.hypot(h, w) * abs(k1 + k2)
+    if not (math.isfinite(k1) and math.isfinite(k2)) or abs(k1) > 0.5 or abs(k2) > 0.5:
+        return DistortionFit(False, f"fit gave k1 = {k1:.3g}, k2 = {k2:.3g}: not a lens", frames=used, tiles=n_tiles)
+    cov_k = np.zeros((2, 2))
+    cov_k[:n_glob, :n_glob] = cov[:n_glob, :n_glob]
+    return DistortionFit(True, f"{used} frames, {int(keep.sum())} of {b.size} tile phases kept, "
+                               f"reduced chi2 {chi2:.2f}",
+                         k1, k2, s1, s2, corner, float(np.sqrt(np.mean(r ** 2))), used, n_tiles, cov_k,
+                         centre, sig_c)
+
+
+_N_FRAME = 6   # per frame: a translation and a linear map (pose, scale, rotation, the lattice's own slope)
+
+
+def _design(blocks, shape, centre, fit_k2):
+    """The tiles' linear model at a distortion centre: (A, b, weights), one row per tile
+    and lattice axis; columns k1 (k2), then each frame's six affine terms."""
     h, w = shape
     inv_r2 = 4.0 / (float(h) * h + float(w) * w)
+    cu, cv = centre
     n_glob = 2 if fit_k2 else 1
-    n_frame = 6   # per frame: a translation and a linear map (pose, scale, rotation, the lattice's own slope)
-    n_par = n_glob + n_frame * used
+    n_par = n_glob + _N_FRAME * len(blocks)
     rows, rhs, wts = [], [], []
     for i, (t, e) in enumerate(blocks):
         u, v = t["u"], t["v"]
-        rho2 = (u * u + v * v) * inv_r2
+        uc, vc = u - cu, v - cv
+        rho2 = (uc * uc + vc * vc) * inv_r2
         for ax in (0, 1):
             ex, ey = e[ax]
             a = np.zeros((u.size, n_par))
-            a[:, 0] = (ex * u + ey * v) * rho2
+            a[:, 0] = (ex * uc + ey * vc) * rho2
             if fit_k2:
-                a[:, 1] = (ex * u + ey * v) * rho2 * rho2
-            o = n_glob + n_frame * i
+                a[:, 1] = (ex * uc + ey * vc) * rho2 * rho2
+            o = n_glob + _N_FRAME * i
             a[:, o + 0] = ex
             a[:, o + 1] = ey
             a[:, o + 2] = ex * u
@@ -433,40 +515,21 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, t
             rows.append(a)
             rhs.append(t["disp"][:, ax])
             wts.append(1.0 / t["var"][:, ax])
-    a = np.concatenate(rows)
-    b = np.concatenate(rhs)
-    wv = np.concatenate(wts)
-    n_tiles = sum(t["u"].size for t, _ in blocks)
-    if b.size < n_par + 12:
-        return DistortionFit(False, f"{n_tiles} tiles for {n_par} parameters: too few", frames=used, tiles=n_tiles)
-    keep = np.isfinite(b) & np.isfinite(wv) & (wv > 0)
+    return np.concatenate(rows), np.concatenate(rhs), np.concatenate(wts)
+
+
+def _robust(a, b, wv, keep, rounds=3):
+    """Weighted least squares, reweighted: a tile on a line's edge or a glint is left out."""
     sol = None
-    for _ in range(3):   # reweighted: a tile on a line's edge or a glint is left out
+    for _ in range(rounds):
         sw = np.sqrt(wv * keep)
         sol, *_ = np.linalg.lstsq(a * sw[:, None], b * sw, rcond=None)
         r = (b - a @ sol) * np.sqrt(wv)
         mad = 1.4826 * float(np.median(np.abs(r[keep]))) + 1e-12
         keep = np.isfinite(r) & (np.abs(r) <= 5.0 * mad)
-    sw = np.sqrt(wv * keep)
-    aw = a * sw[:, None]
+    return sol, keep
+
+
+def _chi2(a, b, wv, keep, sol):
     r = (b - a @ sol)[keep]
-    dof = max(int(keep.sum()) - n_par, 1)
-    # the tiles' scatter sets the scale of the covariance (line edges perturb a tile's
-    # phase far more than its noise): the standard errors are honest about that
-    chi2 = float(((r ** 2) * wv[keep]).sum()) / dof
-    try:
-        cov = np.linalg.inv(aw.T @ aw) * max(chi2, 1.0)
-    except np.linalg.LinAlgError:
-        return DistortionFit(False, "singular fit (tiles all at one radius?)", frames=used, tiles=n_tiles)
-    k1 = float(sol[0])
-    k2 = float(sol[1]) if fit_k2 else 0.0
-    s1 = math.sqrt(cov[0, 0])
-    s2 = math.sqrt(cov[1, 1]) if fit_k2 else math.nan
-    corner = 0.5 * math.hypot(h, w) * abs(k1 + k2)
-    if not (math.isfinite(k1) and math.isfinite(k2)) or abs(k1) > 0.5 or abs(k2) > 0.5:
-        return DistortionFit(False, f"fit gave k1 = {k1:.3g}, k2 = {k2:.3g}: not a lens", frames=used, tiles=n_tiles)
-    cov_k = np.zeros((2, 2))
-    cov_k[:n_glob, :n_glob] = cov[:n_glob, :n_glob]
-    return DistortionFit(True, f"{used} frames, {int(keep.sum())} of {b.size} tile phases kept, "
-                               f"reduced chi2 {chi2:.2f}",
-                         k1, k2, s1, s2, corner, float(np.sqrt(np.mean(r ** 2))), used, n_tiles, cov_k)
+    return float(((r ** 2) * wv[keep]).sum()) / max(int(keep.sum()) - a.shape[1], 1)

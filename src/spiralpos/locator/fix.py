@@ -35,10 +35,6 @@ class Diagnostics:
         Lattice fundamental amplitude over the mean level (0: no lattice).
     lattice_snr : float
         Lattice peak over its noise floor (amplitude ratio).
-    lattice_squareness_chi2 : float
-        The largest chi2 (2 dof) of a harmonic's own peak against the joint square lattice,
-        among the harmonics the lattice rests on: ~1-10 for a straight view, hundreds
-        through an unmodelled lens (0 without a lattice).
     coarse_minus_fine_um : tuple of float
         Coarse (spiral) position minus final position, micrometres (x, y).
     marker_in_view : bool
@@ -60,7 +56,6 @@ class Diagnostics:
     spiral_ambiguity: float = math.nan
     lattice_contrast: float = 0.0
     lattice_snr: float = 0.0
-    lattice_squareness_chi2: float = 0.0
     coarse_minus_fine_um: tuple[float, float] = (math.nan, math.nan)
     marker_in_view: bool = False
     mask_agreement: float = math.nan

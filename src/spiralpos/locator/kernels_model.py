@@ -181,7 +181,7 @@ def rounding_bias(mu, sigma2):
 @njit(cache=True, fastmath=True)
 def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_shift,
                      x0, y0, theta, k, g, o, noise_gain, noise_floor, jj_step, quantised, vig2=0.0, vig4=0.0,
-                     dist1=0.0, dist2=0.0):
+                     dist1=0.0, dist2=0.0, dist_cu=0.0, dist_cv=0.0):
     """The weighted normal equations of one Gauss-Newton pass over the frame's pixels.
 
     Parameters (pitch units: x0 = x / p, y0 = y / p, k = s / p)
@@ -205,9 +205,10 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
         below ~0.7 DN (the dark lines of an 8-bit frame).
     vig2, vig4 : the lens's vignetting, F times 1 - vig2 rho^2 - vig4 rho^4 (rho: the
         distance from the frame's centre over half its diagonal); zero for none.
-    dist1, dist2 : the lens's radial distortion k1, k2 (:mod:`.distortion`): the pixel at
-        offset d from the frame's centre sees the screen point of d (1 + k1 rho^2 + k2 rho^4);
-        zero for none.
+    dist1, dist2, dist_cu, dist_cv : the lens's radial distortion k1, k2 about its centre c =
+        (dist_cu, dist_cv) px from the frame's (:mod:`.distortion`): the pixel at offset d
+        sees the screen point of d + (d - c)(k1 rho^2 + k2 rho^4), rho = |d - c| over half
+        the diagonal; zero for none.
 
     Returns
     -------
@@ -265,12 +266,16 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
             if distorted:
                 # the walk's straight row bent by the lens: what the pixel sees moves
                 # radially by d (k1 rho^2 + k2 rho^4), added to the walk in fixed point
-                rho2 = (du * du + dv * dv) * inv_hd2
+                uc = du - dist_cu
+                vc = dv - dist_cv
+                rho2 = (uc * uc + vc * vc) * inv_hd2
                 fac = rho2 * (dist1 + dist2 * rho2)
-                px += to_fixed(k * ex * fac)
-                py += to_fixed(k * ey * fac)
-                ex *= 1.0 + fac
-                ey *= 1.0 + fac
+                bx = k * fac * (c * uc - s * vc)
+                by = k * fac * (s * uc + c * vc)
+                px += to_fixed(bx)
+                py += to_fixed(by)
+                ex += bx / k
+                ey += by / k
             if two:
                 j0, a0, a1, da0, da1 = _taps2(px, a_tab)
                 i0, b0, b1, db0, db1 = _taps2(py, b_tab)
@@ -361,7 +366,7 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
 
 @njit(cache=True)
 def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0, y0, theta, k, vig2=0.0, vig4=0.0,
-                  dist1=0.0, dist2=0.0):
+                  dist1=0.0, dist2=0.0, dist_cu=0.0, dist_cv=0.0):
     """F at the centres of every ``step``-th row and column of an (h, w) frame (starting at
     row and column ``step // 2``), float64 (ceil((h - step // 2) / step), ...), times the
     vignetting, through the lens's distortion (see :func:`normal_equations`)."""
@@ -390,11 +395,12 @@ def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0,
             px = pos_x + qi * step_x
             py = pos_y + qi * step_y
             if distorted:
-                du = du0 + qi * step
-                rho2 = (du * du + dv * dv) * inv_hd2
+                uc = du0 + qi * step - dist_cu
+                vc = dv - dist_cv
+                rho2 = (uc * uc + vc * vc) * inv_hd2
                 fac = rho2 * (dist1 + dist2 * rho2)
-                px += to_fixed(k * (c * du - s * dv) * fac)
-                py += to_fixed(k * (s * du + c * dv) * fac)
+                px += to_fixed(k * (c * uc - s * vc) * fac)
+                py += to_fixed(k * (s * uc + c * vc) * fac)
             if two:
                 j0, a0, a1, da0, da1 = _taps2(px, a_tab)
                 i0, b0, b1, db0, db1 = _taps2(py, b_tab)

@@ -666,9 +666,6 @@ class LatticeFine:
     fit_pairs : tuple of (axis, m)
         The harmonics whose peaks (kappa, phi) rest on (the others disagreed with the
         square lattice, see ``_drop_inconsistent``); axes as the rows of ``phase_rad``.
-    squareness_chi2 : float
-        The largest chi2 (2 dof) of a kept harmonic's own peak against the joint square
-        lattice (:func:`harmonic_chi2`): what a lens's anisotropic stretch raises.
     lens_scale_gradient : (float, float)
         After a lens correction (:func:`~spiralpos.locator.distortion.correct_lattice`):
         d ln(kappa) / d(k1, k2) of that correction (how an error of the lens's calibration
@@ -688,7 +685,6 @@ class LatticeFine:
     snr: float
     noise_dn: float
     fit_pairs: tuple = ()
-    squareness_chi2: float = 0.0
     lens_scale_gradient: tuple = (0.0, 0.0)
 
     @property
@@ -855,8 +851,6 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     # calibrated floors); only (kappa, phi) leave the inconsistent ones out
     phase_used = list(used)
     kappa, phi, res, hp, used, rejected = _drop_inconsistent(res, used, kappa, phi, noise_f2, max(h, w))
-    chi_kept = [v for v in harmonic_chi2(res, used, noise_f2).values() if math.isfinite(v)]
-    squareness = max(chi_kept, default=0.0)
     m_h = len(HARMONICS)
     ph = np.full((2, m_h), np.nan)
     pv = np.full((2, m_h), np.inf)
@@ -898,4 +892,4 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         turns += 1
     fit_pairs = tuple(sorted(((ax + turns) % 2, m) for ax, m in used))
     return LatticeFine(True, "", float(kappa), float(phi), cov, ph, pv, am, HARMONICS, contrast, snr, sigma_dn,
-                       fit_pairs, squareness_chi2=float(squareness))
+                       fit_pairs)

@@ -212,7 +212,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
                                       weight_small=wsmall, out=work)
         if camera.distorted and lat.success:
             lat = correct_lattice(lat, edges.lit_weight, edges.decimation, plane.shape,
-                                  camera.distortion_k1, camera.distortion_k2)
+                                  camera.distortion_k1, camera.distortion_k2, centre=camera.distortion_centre_px)
         t0 = lap("lattice", t0)
 
     if lat is not None and lat.success:
@@ -274,7 +274,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         if camera.screen_response is None:
             return fix
         return _polished(fix, frame, plane, pattern, camera.screen_response, times, t_start,
-                         (camera.distortion_k1, camera.distortion_k2), lens_var)
+                         camera.lens, lens_var)
 
     # spiral-only: the scale is the camera's nominal one; its uncertainty moves the whole
     # solution along the spiral's self-similarity (rotate by e/b, scale by 1 + e about the
@@ -313,7 +313,7 @@ def lens_scale_variance(lat, camera) -> float:
     return float(max(g @ c @ g, 0.0))
 
 
-def _polished(fix: Fix, frame, plane, pattern, response, times, t_start, distortion=(0.0, 0.0),
+def _polished(fix: Fix, frame, plane, pattern, response, times, t_start, distortion=(0.0, 0.0, 0.0, 0.0),
               lens_var: float = 0.0) -> Fix:
     """The lattice fix polished by the image model, or the lattice fix with the reason why not."""
     from dataclasses import replace
@@ -413,7 +413,6 @@ def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=m
         spiral_ambiguity=math.nan if fit is None else fit.ambiguity,
         lattice_contrast=0.0 if lat is None else lat.contrast,
         lattice_snr=0.0 if lat is None else lat.snr,
-        lattice_squareness_chi2=0.0 if lat is None or not lat.success else lat.squareness_chi2,
         coarse_minus_fine_um=(1e3 * cmf[0], 1e3 * cmf[1]),
         marker_in_view=marker,
         mask_agreement=float(agreement),

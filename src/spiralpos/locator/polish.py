@@ -27,7 +27,7 @@ from ..geometry import wrap_angle_rad
 from ..pose import Pose
 from .distortion import check_coefficients
 from .kernels_model import normal_equations
-from .screen_response import LIGHT_BORDER_PX, ScreenResponse, linear_light
+from .screen_response import LIGHT_BORDER_PX, ScreenResponse, lens4, linear_light
 
 __all__ = ["PolishResult", "polish", "ACCEPT_STEP_MM", "MAX_CHI2_REDUCED"]
 
@@ -86,9 +86,9 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
         A pose good to a fraction of a stripe (the lattice fix).
     max_passes : int
         Keyword only.
-    distortion : (float, float)
-        The lens's radial distortion (k1, k2) (:mod:`spiralpos.locator.distortion`;
-        keyword only, default none).
+    distortion : (float, float) or (float, float, float, float)
+        The lens's radial distortion (k1, k2[, centre u, v px])
+        (:mod:`spiralpos.locator.distortion`; keyword only, default none).
 
     Returns
     -------
@@ -106,9 +106,12 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
     if not isinstance(max_passes, int) or not 1 <= max_passes <= 50:
         raise ConfigError("max_passes", max_passes, "an integer in 1 .. 50")
     try:
-        dk1, dk2 = check_coefficients(*distortion, name="distortion")
-    except TypeError:
-        raise ConfigError("distortion", distortion, "(k1, k2)") from None
+        lens = lens4(distortion)
+    except (TypeError, ValueError):
+        raise ConfigError("distortion", distortion, "(k1, k2) or (k1, k2, centre u px, centre v px)") from None
+    check_coefficients(*lens[:2], name="distortion")
+    if not all(math.isfinite(c) for c in lens[2:]):
+        raise ConfigError("distortion", distortion, "a finite centre")
     p = float(pattern.screen.pitch_mm)
     h, w = plane.shape
     half_diag_px = 0.5 * math.hypot(h, w)
@@ -124,7 +127,7 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
         jj, jr, chi2_sum, n = normal_equations(plane, response.saturation_dn, light, LIGHT_BORDER_PX, at, sa, bt, sb,
                                                x / p, y / p, th, s / p, g, o,
                                                response.noise_gain_dn, response.noise_floor_dn2, JJ_STEP, quantised,
-                                               response.vignetting_rho2, response.vignetting_rho4, dk1, dk2)
+                                               response.vignetting_rho2, response.vignetting_rho4, *lens)
         if n < MIN_PIXELS:
             return PolishResult(False, f"only {n} unsaturated pixels see the screen model", passes=n_pass)
         d = np.sqrt(np.diag(jj))

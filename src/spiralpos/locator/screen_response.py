@@ -208,16 +208,26 @@ def linear_light(framebuffer: np.ndarray, black_level: float, gamma: float) -> n
     return light
 
 
+def lens4(distortion) -> tuple[float, float, float, float]:
+    """(k1, k2, centre u, centre v) from (k1, k2) or (k1, k2, u, v) (:mod:`.distortion`)."""
+    d = tuple(float(c) for c in distortion)
+    if len(d) == 2:
+        return d + (0.0, 0.0)
+    if len(d) != 4:
+        raise ConfigError("distortion", distortion, "(k1, k2) or (k1, k2, centre u px, centre v px)")
+    return d
+
+
 def model_field(response: ScreenResponse, light: np.ndarray, pitch_mm: float, shape_hw, pose, step: int,
                 distortion=(0.0, 0.0)):
     """F (the model without g and o) at every ``step``-th pixel of a frame at ``pose``,
-    through a lens of radial distortion ``distortion`` = (k1, k2) (:mod:`.distortion`)."""
+    through a lens of radial distortion ``distortion`` = (k1, k2[, centre u, v px])
+    (:mod:`.distortion`)."""
     (sa, at), (sb, bt) = response.profiles(pose.scale_mm_per_px, pitch_mm)
     h, w = shape_hw
     return field_sampled(h, w, step, light, LIGHT_BORDER_PX, at, sa, bt, sb,
                          pose.x_mm / pitch_mm, pose.y_mm / pitch_mm, pose.theta_rad, pose.scale_mm_per_px / pitch_mm,
-                         response.vignetting_rho2, response.vignetting_rho4,
-                         float(distortion[0]), float(distortion[1]))
+                         response.vignetting_rho2, response.vignetting_rho4, *lens4(distortion))
 
 
 # -- calibration --------------------------------------------------------------------------------
@@ -329,8 +339,8 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
         Left out, a lens that loses 10 % of its light in the corners is not seen in the
         calibration's chi2 (0.69 on twin frames: the noise model takes the misfit) but in
         every fix: sigmas twice the bound (1.2 / 0.8 nm against 0.6 / 0.4 nm fitted).
-    distortion : (float, float)
-        The lens's radial distortion (k1, k2), known (keyword only; from
+    distortion : (float, float) or (float, float, float, float)
+        The lens's radial distortion (k1, k2[, centre u, v px]), known (keyword only; from
         :func:`~spiralpos.locator.distortion.calibrate_distortion`): the model is seen
         through it.
     fit_distortion : bool
@@ -376,7 +386,7 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     lo = np.array([0.0, 0.01, 0.0, 0.01, 0.01, 0.0, 0.0, 0.01, 0.05, 0.0, 0.2] + ([-0.5, -1.0] if vignetting else []))
     hi = np.array([1.0, 1 / 3, 10.0, 1 / 3, 1 / 3, 10.0, 1.0, 1.0, 20.0, 0.5, 8.0] + ([0.95, 1.0] if vignetting else []))
     n_shape = len(lo)   # the response's own parameters; then (k1, k2) if fitted
-    dist0 = tuple(float(c) for c in distortion)
+    dist0 = lens4(distortion)
     if fit_distortion:
         lo = np.append(lo, [-0.5, -0.5])
         hi = np.append(hi, [0.5, 0.5])
@@ -384,7 +394,8 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     weights = [None] * len(samples)   # per frame, fixed within a round (see below)
 
     def lens(v):
-        return (float(v[n_shape]), float(v[n_shape + 1])) if fit_distortion else dist0
+        # the centre stays the given one (the lattice's tiles find it); k1, k2 are refined
+        return (float(v[n_shape]), float(v[n_shape + 1])) + dist0[2:] if fit_distortion else dist0
 
     def per_frame(v):
         resp = _unpack(v[:n_shape], r0)
@@ -421,7 +432,7 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     def residual(v):
         return np.concatenate(per_frame(v)[0])
 
-    v0 = np.clip(np.append(_pack(r0, vignetting), dist0 if fit_distortion else []), lo, hi)
+    v0 = np.clip(np.append(_pack(r0, vignetting), dist0[:2] if fit_distortion else []), lo, hi)
     try:
         sol = least_squares(residual, v0, bounds=(lo, hi), x_scale="jac", diff_step=1e-6, max_nfev=_MAX_NFEV[0])
         # the noise from this unweighted fit's residuals
@@ -446,7 +457,7 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
             if quantised:
                 noise[1] = float(v[-1])
     except (np.linalg.LinAlgError, ValueError) as exc:
-        return ResponseCalibration(False, f"the fit failed: {exc}", r0, math.nan, (), distortion=dist0)
+        return ResponseCalibration(False, f"the fit failed: {exc}", r0, math.nan, (), distortion=dist0[:2])
     res, go = per_frame(sol.x)
     n = sum(len(r) for r in res)
     chi2 = float(sum(np.sum(r * r) for r in res)) / max(n - len(sol.x) - 2 * len(res), 1)
@@ -461,7 +472,8 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     except (np.linalg.LinAlgError, ValueError):
         sig = {}
         cov_k = np.full((2, 2), np.nan)
-    dist = lens(sol.x)
+    lens_fit = lens(sol.x)
+    dist = lens_fit[:2]
     resp = replace(_unpack(sol.x[:n_shape], r0), noise_gain_dn=noise[0], noise_floor_dn2=noise[1],
                    brightness_dn=float(np.median([g for g, *_ in go])),
                    offset_dn=float(np.median([o for _, o, *_ in go])), saturation_dn=sat)
@@ -474,7 +486,7 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     # The absolute reference, from every pixel: the sparse grid pins the openings' common
     # position to about 1 nm (the Cramer-Rao bound of a 16th of each frame); a polish of
     # each whole frame at its known pose measures what is left, and the openings move by it.
-    resp, shift, shift_sig = _centre_on_full_frames(resp, planes, poses, pattern, dist)
+    resp, shift, shift_sig = _centre_on_full_frames(resp, planes, poses, pattern, lens_fit)
     if resp is None:
         return ResponseCalibration(False, shift, r0, chi2, frame_chi2, sig, n, dist, cov_k)
     sig["x shift mm"], sig["y shift mm"] = shift_sig
@@ -484,7 +496,7 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
                                resp, chi2, frame_chi2, sig, n, dist, cov_k)
 
 
-def _centre_on_full_frames(resp: ScreenResponse, planes, poses, pattern, distortion=(0.0, 0.0)):
+def _centre_on_full_frames(resp: ScreenResponse, planes, poses, pattern, distortion=(0.0, 0.0, 0.0, 0.0)):
     """Move the openings by the mean of (true - polished) position over whole frames.
 
     Returns (response, (dx, dy) mm, (sigma_x, sigma_y) mm), or (None, message, None).

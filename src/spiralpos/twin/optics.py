@@ -14,7 +14,9 @@ the sampling Nyquist frequency is exp(-2 pi^2 sigma^2 / 4): 1.5e-5 at sigma = 1.
 Lens distortion uses the radial polynomial in the rendering direction: the sensor point
 at offset d = (u - W/2, v - H/2) from the frame centre sees the screen point that an
 ideal lens would image at d (1 + k1 rho^2 + k2 rho^4), rho = |d| / (half-diagonal of the
-frame).  Vignetting multiplies the irradiance by 1 - vignetting rho^2 (so ``vignetting``
+frame).  A decentred lens (``distortion_centre_u_px``, ``_v_px``: the distortion's centre c
+off the frame centre) bends about c instead: d -> c + (d - c)(1 + k1 rho^2 + k2 rho^4) with
+rho = |d - c| / (half-diagonal).  Vignetting multiplies the irradiance by 1 - vignetting rho^2 (so ``vignetting``
 is the relative loss in the corners).
 """
 
@@ -58,6 +60,9 @@ class CameraModel:
         Radius of the uniform defocus disk, sensor pixels (0 = in focus).
     k1, k2 : float
         Radial distortion coefficients (see the module docstring), dimensionless.
+    distortion_centre_u_px, distortion_centre_v_px : float
+        Centre of the distortion from the frame centre, px (a decentred lens; see the
+        module docstring); within the frame.
     vignetting : float
         Relative irradiance loss in the frame's corners, in [0, 1).
     pixel_integration : str
@@ -86,6 +91,8 @@ class CameraModel:
     defocus_radius_px: float = 0.0
     k1: float = 0.0
     k2: float = 0.0
+    distortion_centre_u_px: float = 0.0
+    distortion_centre_v_px: float = 0.0
     vignetting: float = 0.0
     samples_per_px: int = 2
     pixel_integration: str = "gaussian-corrected"
@@ -101,6 +108,8 @@ class CameraModel:
         _num("defocus_radius_px", self.defocus_radius_px, 0.0, 100.0)
         _num("k1", self.k1, -0.5, 0.5)
         _num("k2", self.k2, -0.5, 0.5)
+        _num("distortion_centre_u_px", self.distortion_centre_u_px, -self.width_px / 2, self.width_px / 2)
+        _num("distortion_centre_v_px", self.distortion_centre_v_px, -self.height_px / 2, self.height_px / 2)
         _num("vignetting", self.vignetting, 0.0, 0.999)
         v = self.samples_per_px
         if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not 1 <= v <= 8:
@@ -130,9 +139,16 @@ class CameraModel:
         return self.k1 != 0.0 or self.k2 != 0.0
 
     def distortion_factor(self, du, dv):
-        """1 + k1 rho^2 + k2 rho^4 at sensor offsets (du, dv) from the frame centre, px."""
+        """1 + k1 rho^2 + k2 rho^4 at sensor offsets (du, dv) from the distortion's centre, px."""
         rho2 = (du * du + dv * dv) / self.half_diagonal_px ** 2
         return 1.0 + rho2 * (self.k1 + self.k2 * rho2)
+
+    def ideal_offsets(self, du, dv):
+        """Where an ideal lens would image what the sensor sees at offsets (du, dv) from the
+        frame centre, px: c + (d - c) (1 + k1 rho^2 + k2 rho^4) (module docstring)."""
+        cu, cv = self.distortion_centre_u_px, self.distortion_centre_v_px
+        fac = self.distortion_factor(du - cu, dv - cv)
+        return cu + (du - cu) * fac, cv + (dv - cv) * fac
 
     def vignetting_map(self) -> np.ndarray | None:
         """Relative irradiance (H, W) at pixel centres, or None without vignetting."""
@@ -163,4 +179,10 @@ class CameraModel:
         return 0 if self.defocus_radius_px <= 0 else int(math.ceil(self.defocus_radius_px + 0.5))
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        # written only when set: frame.json files and frame caches of a centred lens read
+        # (and compare) as they did before the centre was a parameter
+        for f in ("distortion_centre_u_px", "distortion_centre_v_px"):
+            if d[f] == 0.0:
+                del d[f]
+        return d

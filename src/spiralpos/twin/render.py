@@ -259,8 +259,7 @@ class Twin:
                 for b, wb in zip(nodes, weights):
                     dv = (rr + b - cam.height_px / 2.0)[:, None]
                     if cam.distorted:
-                        fac = cam.distortion_factor(du, dv)
-                        dud, dvd = du * fac, dv * fac
+                        dud, dvd = cam.ideal_offsets(du, dv)
                     else:
                         dud, dvd = du, dv
                     tx = x0 + k * (c * dud - s * dvd)
