@@ -218,11 +218,17 @@ def figure(results, pattern, out):
              ("polish", "polished fix, lens calibrated", "tab:green"))
     xs = np.arange(len(results))
     for j, (key, label, colour) in enumerate(names):
-        worst = [_errors(r["fixes"][key], r["poses"])[2] for r in results]
+        stats = [_errors(r["fixes"][key], r["poses"]) for r in results]
+        worst = [st[2] if math.isfinite(st[2]) else 0.0 for st in stats]
         ax.bar(xs + (j - 1) * 0.27, worst, 0.27, label=label, color=colour)
+        for x, st, r in zip(xs, stats, results):
+            if st[4]:   # refused views: how many, written where the bar would be
+                ax.text(x + (j - 1) * 0.27, 1.05, f"{st[4]}/{len(r['poses'])}\nrefused", ha="center",
+                        va="bottom", fontsize=6, color=colour, rotation=90)
     ax.axhline(5, color="k", lw=0.8, ls="--")
     ax.text(len(results) - 0.5, 5.5, "5 sigma", ha="right", fontsize=8)
     ax.set_yscale("log")
+    ax.set_ylim(1.0, None)
     ax.set_xticks(xs, [f"k1 {r['lens'][0]:.0e}\nk2 {r['lens'][1]:.0e}" + (f"\nc ({r['lens'][2]:g}, {r['lens'][3]:g})"
                                                                           if r["lens"][2:] != (0.0, 0.0) else "")
                        for r in results], fontsize=7)

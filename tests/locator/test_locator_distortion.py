@@ -108,10 +108,13 @@ def test_correction_replays_the_lattice_stage(twin, default_pattern, seed):
     assert correct_lattice(bent, e.lit_weight, e.decimation, plane.shape, 0.0, 0.0) is bent
 
 
-def test_lattice_fixes_through_the_lens_are_honest(bent_twin, default_pattern, calibrated_camera, rng):
+def test_lattice_fixes_through_the_lens_are_honest(bent_twin, default_pattern, calibrated_camera, rng, monkeypatch):
     """Lattice-only fixes through the lens: with its distortion in camera.json every fix is
-    within 4 sigma and the scale within 2e-6 (without it the same frames are 40-110 nm off
-    at 1.3 nm sigma and the scale 350 ppm off)."""
+    within 4 sigma and the scale within 2e-6 (without it the same frames were 40-110 nm off
+    at 1.3 nm sigma and the scale 350 ppm off; now they are refused, see below)."""
+    from spiralpos.locator.integrity import LIMITS
+
+    monkeypatch.setitem(LIMITS, "max_lattice_bend", math.inf)   # the straightness test off: what it prevents
     cam = replace(calibrated_camera, distortion_k1=1e-3, distortion_k2=-2e-4)
     off = []
     for frame, pose in zip(*_views(bent_twin, rng, 5)):
@@ -301,3 +304,24 @@ def test_a_decentred_lens_is_found_and_seen_through(decentred_twin, default_patt
         if off.ok:
             worst = max(worst, abs(off.x_mm - pose.x_mm) / off.sigma_x_mm, abs(off.y_mm - pose.y_mm) / off.sigma_y_mm)
     assert worst > 5   # the centre matters
+
+
+def test_an_unmodelled_lens_is_refused_not_believed(bent_twin, default_pattern, calibrated_camera, rng):
+    """Without the lens in camera.json, a view through k1 = 1e-3, k2 = -2e-4 is bent (its
+    lattice ~230 ppm coarser in the centre than over the frame; straight views: a few ppm):
+    no_fix with the reason, where the fixes were 10-110 nm off at 1.3 nm sigma."""
+    for frame, _ in zip(*_views(bent_twin, rng, 3)):
+        fix = locate(frame, default_pattern, calibrated_camera)
+        assert not fix.ok and "lens distortion not in camera.json" in fix.reason and "--calibrate" in fix.reason
+        assert fix.diagnostics.lattice_bend_ppm < -150
+
+
+def test_straight_views_are_straight(twin, bent_twin, default_pattern, calibrated_camera, rng):
+    """Straight views bend by a few ppm at most; with the lens in camera.json the test is not
+    made (the lattice is corrected instead)."""
+    for frame, _ in zip(*_views(twin, rng, 3)):
+        fix = locate(frame, default_pattern, calibrated_camera)
+        assert fix.ok and abs(fix.diagnostics.lattice_bend_ppm) < 5
+    cam = replace(calibrated_camera, distortion_k1=1e-3, distortion_k2=-2e-4)
+    fix = locate(_views(bent_twin, rng, 1)[0][0], default_pattern, cam)
+    assert fix.ok and math.isnan(fix.diagnostics.lattice_bend_ppm)

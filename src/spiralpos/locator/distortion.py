@@ -36,7 +36,8 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["displacement_px", "correct_lattice", "DistortionFit", "calibrate_distortion", "tile_phases", "significant"]
+__all__ = ["displacement_px", "correct_lattice", "DistortionFit", "calibrate_distortion", "tile_phases", "significant",
+           "lattice_bend"]
 
 # Beyond this the first-order correction of the lattice is not trusted: k . delta of the
 # third harmonic reaches a radian in the corners (then arg is far from linear in it)
@@ -180,19 +181,25 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
                 field[(ax, m)] = em * np.float32(am[ax, lat.harmonics.index(m)])   # (stays complex64)
 
     uf, vf = uu.astype(np.float32), vv.astype(np.float32)   # one dtype: BLAS, not NumPy's loops
+    stack = np.stack([field[pm] for pm in pairs])            # (pairs, rows, cols), complex64
+    mvec = np.array([m for _, m in pairs], float)
+    axis_a = np.array([ax == 0 for ax, _ in pairs])
+    upow = np.stack([np.ones_like(uf), uf, uf * uf], axis=1)  # (cols, 3)
+    vpow = np.stack([np.ones_like(vf), vf, vf * vf], axis=0)  # (3, rows)
 
     def sums(kappa, phi):
+        # every pair at once (a batched product: the per-pair Python was most of the time)
         ka, kb, _, _ = _joint_k(kappa, phi)
+        dk = mvec[:, None] * np.where(axis_a[:, None], ka0 - ka, kb0 - kb)      # (pairs, 2)
+        eu = _cis(dk[:, :1] * uu[None, :])                                       # (pairs, cols)
+        ev = _cis(dk[:, 1:] * vv[None, :])                                       # (pairs, rows)
+        g = np.matmul(stack, eu[:, :, None] * upow[None, :, :])                  # (pairs, rows, 3)
+        t = np.matmul(ev[:, None, :] * vpow[None, :, :], g)                      # (pairs, v^q, u^c)
         res = {}
-        for ax, m in pairs:
-            dk = m * ((ka0 - ka) if ax == 0 else (kb0 - kb))
-            eu = _cis(dk[0] * uu)
-            ev = _cis(dk[1] * vv)
-            g = field[(ax, m)] @ np.stack([eu, eu * uf, eu * uf * uf], axis=1)   # (rows, 3)
-            s0, su, suu = (complex(c) for c in ev @ g)
-            sv, suv = (complex(c) for c in (ev * vf) @ g[:, :2])
-            svv = complex((ev * vf * vf) @ g[:, 0])
-            res[(ax, m)] = (s0, -1j * np.array([su, sv]), -np.array([[suu, suv], [suv, svv]]))
+        for i, pm in enumerate(pairs):
+            ti = t[i].astype(complex)
+            s0, su, suu, sv, suv, svv = ti[0, 0], ti[0, 1], ti[0, 2], ti[1, 0], ti[1, 1], ti[2, 0]
+            res[pm] = (s0, -1j * np.array([su, sv]), -np.array([[suu, suv], [suv, svv]]))
         return res
 
     kappa, phi = kap0, phi0
@@ -220,6 +227,33 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     grad = (float((wr * rho2).sum() / wr.sum()), float((wr * rho2 * rho2).sum() / wr.sum()))
     return replace(lat, kappa_rad_per_px=float(kap0 - (kappa - kap0)), phi_rad=float(phi0 - (phi - phi0)),
                    phase_rad=ph, lens_scale_gradient=grad)
+
+
+def lattice_bend(weighted: np.ndarray, lat) -> float:
+    """How much finer the lattice is in the frame's central quarter than over the whole frame
+    (relative: kappa there over kappa, minus 1).
+
+    A lens stretches the view radially by k1 rho^2 + k2 rho^4: the central quarter (rho < 1/2)
+    is stretched less than the frame's mean, by about k1 (<rho^2>_frame - <rho^2>_centre),
+    0.28 k1 here (280 ppm at k1 = 1e-3).  A straight view's two estimates differ by their
+    noise and the line edges' perturbations only.
+
+    Parameters
+    ----------
+    weighted : (H, W) float32
+        W (I - c), the array the lattice's sums read (``measure_lattice``'s ``out``).
+    lat : LatticeFine
+        The frame's lattice (successful).
+    """
+    from .lattice import refine_joint
+
+    h, w = weighted.shape
+    # the central quarter of the frame: its refinement starts at the frame's solution
+    inner = weighted[h // 4:h // 4 + h // 2, w // 4:w // 4 + w // 2]
+    # one pass for a straight view: its Newton step from the frame's solution is carried by
+    # the sums' Taylor series (refine_joint's extrapolation); a bent one takes a second
+    kappa, _, _, _, _ = refine_joint(inner, lat.kappa_rad_per_px, lat.phi_rad, iterations=2, extrapolate_rad=0.05)
+    return float(kappa / lat.kappa_rad_per_px - 1.0) if math.isfinite(kappa) else math.nan
 
 
 def tile_phases(image: np.ndarray, weight: np.ndarray, lat, *, tile_px: int = 128, min_weight: float = 0.25):

@@ -35,6 +35,10 @@ class Diagnostics:
         Lattice fundamental amplitude over the mean level (0: no lattice).
     lattice_snr : float
         Lattice peak over its noise floor (amplitude ratio).
+    lattice_bend_ppm : float
+        The lattice's scale in the frame's central quarter over the whole frame's, minus 1,
+        ppm (:func:`~spiralpos.locator.distortion.lattice_bend`): a lens not in camera.json
+        shows here (NaN when not measured: the lens is modelled, or no lattice).
     coarse_minus_fine_um : tuple of float
         Coarse (spiral) position minus final position, micrometres (x, y).
     marker_in_view : bool
@@ -56,6 +60,7 @@ class Diagnostics:
     spiral_ambiguity: float = math.nan
     lattice_contrast: float = 0.0
     lattice_snr: float = 0.0
+    lattice_bend_ppm: float = math.nan
     coarse_minus_fine_um: tuple[float, float] = (math.nan, math.nan)
     marker_in_view: bool = False
     mask_agreement: float = math.nan

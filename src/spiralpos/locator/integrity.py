@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["check_coarse", "check_agreement", "check_lattice_consistency", "check_mask", "mask_agreement", "LIMITS"]
+__all__ = ["check_coarse", "check_agreement", "check_lattice_bend", "check_lattice_consistency", "check_mask",
+           "mask_agreement", "LIMITS"]
 
 LIMITS = {
     "max_spiral_rms_um": 10.0,        # robust RMS of the edge residuals of the coarse fit
@@ -25,6 +26,12 @@ LIMITS = {
     # there could not move again.
     "max_birge": 30.0,
     "min_mask_agreement": 0.97,       # predicted vs observed ink, away from edges
+    # the lattice's scale in the frame's central quarter against the whole frame's, relative,
+    # without a lens in camera.json (distortion.lattice_bend).  The 10,008 straight benchmark
+    # views: at most 34.7 ppm (the view centred on the marker, which fills the central
+    # quarter), 15.6 ppm at the 99.9th percentile; through k1 = 1e-4: 23-35 ppm, 3e-4: 73-94
+    # ppm, so lenses from about k1 = 1.6e-4 (0.13 px in the corners) on are refused
+    "max_lattice_bend": 4.5e-5,
 }
 
 
@@ -86,6 +93,15 @@ def check_lattice_consistency(birge, *, limits=LIMITS) -> str:
     if not b <= limits["max_birge"]:
         return f"lattice harmonics disagree (Birge ratio {b:.1f})"
     return ""
+
+
+def check_lattice_bend(bend: float, *, limits=LIMITS) -> str:
+    """The view must be straight when camera.json has no lens: a lens stretches the frame's
+    centre less than its edges (NaN: not measured, passes)."""
+    if not abs(bend) > limits["max_lattice_bend"]:
+        return ""
+    return (f"the LCD lattice is {1e6 * bend:+.0f} ppm finer in the frame's centre than over the frame: a lens "
+            "distortion not in camera.json? Calibrate the camera (spiralpos locate --calibrate)")
 
 
 def check_coarse(fit, edges, *, limits=LIMITS) -> str:

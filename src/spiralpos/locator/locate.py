@@ -14,11 +14,12 @@ from ..geometry import wrap_angle_rad
 from ..pattern import Pattern, load_pattern
 from ..pose import Pose
 from .camera import CameraInfo, load_camera
-from .distortion import correct_lattice
+from .distortion import correct_lattice, lattice_bend
 from .fix import Diagnostics, Fix, no_fix
 from .frontend import edge_points, extract_plane, select_plane
 from .fusion import fuse, lattice_candidates
-from .integrity import check_agreement, check_coarse, check_lattice_consistency, check_mask, mask_agreement
+from .integrity import (check_agreement, check_coarse, check_lattice_bend, check_lattice_consistency, check_mask,
+                        mask_agreement)
 from .lattice import coarse_lattice, measure_lattice
 from .spiral_fit import fit_spiral
 
@@ -171,6 +172,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
 
     lat = None
     start = None
+    bend = math.nan
     if method == "production":
         if ppose is not None:
             kk = 2 * math.pi * ppose.scale_mm_per_px / pitch
@@ -213,6 +215,10 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         if camera.distorted and lat.success:
             lat = correct_lattice(lat, edges.lit_weight, edges.decimation, plane.shape,
                                   camera.distortion_k1, camera.distortion_k2, centre=camera.distortion_centre_px)
+        elif lat.success and wsmall is not None and ppose is None:
+            # no lens in camera.json: is the view straight?  (W (I - c) is in ``work``.)  On
+            # cold fixes only: the lens does not change between the frames of a track
+            bend = lattice_bend(work, lat)
         t0 = lap("lattice", t0)
 
     if lat is not None and lat.success:
@@ -258,8 +264,9 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         # the 4630-pose benchmark's largest |error| / sigma would go from 4.1 to 4.6
         t0 = lap("fusion", t0)
         diag = _diag(lat, edges, fit, times, t_start, fine.coarse_minus_fine_mm, agreement,
-                     pattern=pattern, shape_hw=plane.shape)
-        bad = check_agreement(fine.coarse_minus_fine_mm, pitch) or check_lattice_consistency(fine.birge)
+                     pattern=pattern, shape_hw=plane.shape, bend=bend)
+        bad = (check_agreement(fine.coarse_minus_fine_mm, pitch) or check_lattice_consistency(fine.birge)
+               or check_lattice_bend(bend))
         if bad:
             return no_fix(bad, method=method, diagnostics=diag)
         cov = fine.covariance.copy()
@@ -400,7 +407,7 @@ def marker_in_view(pattern, pose: Pose, shape_hw) -> bool:
 
 
 def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=math.nan, *,
-          pattern=None, shape_hw=None) -> Diagnostics:
+          pattern=None, shape_hw=None, bend=math.nan) -> Diagnostics:
     times = list(times) + [("total", 1e3 * (time.perf_counter() - t_start))]
     marker = False
     if fit is not None and pattern is not None and shape_hw is not None and math.isfinite(fit.x_mm):
@@ -413,6 +420,7 @@ def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=m
         spiral_ambiguity=math.nan if fit is None else fit.ambiguity,
         lattice_contrast=0.0 if lat is None else lat.contrast,
         lattice_snr=0.0 if lat is None else lat.snr,
+        lattice_bend_ppm=1e6 * bend,
         coarse_minus_fine_um=(1e3 * cmf[0], 1e3 * cmf[1]),
         marker_in_view=marker,
         mask_agreement=float(agreement),
