@@ -293,6 +293,12 @@ def test_a_decentred_lens_is_found_and_seen_through(decentred_twin, default_patt
     assert fit.success and fit.significant
     for got, true, sig in zip(fit.centre_px, (25.0, -15.0), fit.sigma_centre_px):
         assert sig < 1.5 and abs(got - true) < 4 * sig + 0.5
+    # a centred lens's centre is not kept (it would be noise: 0.3-0.5 px, ~1 nm of error)
+    centred = calibrate_distortion(_views(decentred_twin.__class__(
+        default_pattern, decentred_twin.screen, replace(decentred_twin.camera, distortion_centre_u_px=0.0,
+                                                        distortion_centre_v_px=0.0), decentred_twin.sensor),
+        np.random.default_rng(23), 4)[0], default_pattern)
+    assert centred.significant and centred.centre_px == (0.0, 0.0)
     cam = replace(calibrated_camera, distortion_k1=1e-3, distortion_k2=-2e-4, distortion_centre_px=(25.0, -15.0))
     centred = replace(cam, distortion_centre_px=(0.0, 0.0))
     worst = 0.0
@@ -325,3 +331,14 @@ def test_straight_views_are_straight(twin, bent_twin, default_pattern, calibrate
     cam = replace(calibrated_camera, distortion_k1=1e-3, distortion_k2=-2e-4)
     fix = locate(_views(bent_twin, rng, 1)[0][0], default_pattern, cam)
     assert fix.ok and math.isnan(fix.diagnostics.lattice_bend_ppm)
+
+
+def test_the_centres_uncertainty_goes_into_the_position():
+    """camera.json's centre sigma adds (1.8 nm x |k1| / 1e-3 x sigma_c)^2 to each axis."""
+    from spiralpos.locator.locate import centre_variance_mm2
+
+    cam = CameraInfo(distortion_k1=2e-3, distortion_centre_px=(25.0, -15.0), distortion_centre_sigma_px=0.5)
+    assert centre_variance_mm2(cam) == pytest.approx((1.8e-6 * 2 * 0.5) ** 2)
+    assert centre_variance_mm2(replace(cam, distortion_k1=0.0)) == 0.0
+    with pytest.raises(ConfigError):
+        CameraInfo(distortion_centre_sigma_px=-1.0)

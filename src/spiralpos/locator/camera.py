@@ -77,6 +77,9 @@ class CameraInfo:
     distortion_centre_px : (float, float)
         The distortion's centre from the frame centre (u', v'), px: a lens is rarely
         centred on the sensor.
+    distortion_centre_sigma_px : float
+        Its calibration's uncertainty (the larger axis's), px: the fixes' position variance
+        takes it (:data:`~spiralpos.locator.locate.CENTRE_SYSTEMATIC_MM`).
     distortion_covariance : ((float, float), (float, float))
         Covariance of that calibration's (k1, k2): the fixes' scale variance takes it
         (:func:`~spiralpos.locator.locate.lens_scale_variance`).
@@ -100,6 +103,7 @@ class CameraInfo:
     distortion_k1: float = 0.0
     distortion_k2: float = 0.0
     distortion_centre_px: tuple[float, float] = (0.0, 0.0)
+    distortion_centre_sigma_px: float = 0.0
     distortion_covariance: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.0, 0.0))
 
     def __post_init__(self):
@@ -115,6 +119,10 @@ class CameraInfo:
         if len(cen) != 2 or not all(math.isfinite(v) and abs(v) <= 20000 for v in cen):
             raise ConfigError("camera.distortion_centre_px", self.distortion_centre_px, "two finite numbers, px")
         object.__setattr__(self, "distortion_centre_px", cen)
+        v = self.distortion_centre_sigma_px
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and 0.0 <= v <= 1000.0):
+            raise ConfigError("camera.distortion_centre_sigma_px", v, "a number in 0 .. 1000 px")
+        object.__setattr__(self, "distortion_centre_sigma_px", float(v))
         try:
             dc = np.array(self.distortion_covariance, dtype=float)
         except (TypeError, ValueError):
@@ -339,8 +347,9 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         fit = calibrate_distortion(frames, pattern, cam)
         if fit.success:
             seen = fit.significant
+            c_sig = max(fit.sigma_centre_px) if seen and all(math.isfinite(v) for v in fit.sigma_centre_px) else 0.0
             cam = replace(cam, distortion_k1=fit.k1 if seen else 0.0, distortion_k2=fit.k2 if seen else 0.0,
-                          distortion_centre_px=fit.centre_px if seen else (0.0, 0.0),
+                          distortion_centre_px=fit.centre_px if seen else (0.0, 0.0), distortion_centre_sigma_px=c_sig,
                           distortion_covariance=_covariance(fit.covariance) if seen else ((0.0, 0.0), (0.0, 0.0)))
     response = cam.screen_response
     if screen_response:
@@ -361,6 +370,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
             k = cal.distortion if seen else (0.0, 0.0)
             cam = replace(cam, distortion_k1=k[0], distortion_k2=k[1],
                           distortion_centre_px=cam.distortion_centre_px if seen else (0.0, 0.0),
+                          distortion_centre_sigma_px=cam.distortion_centre_sigma_px if seen else 0.0,
                           distortion_covariance=_covariance(cal.distortion_covariance) if seen
                           else ((0.0, 0.0), (0.0, 0.0)))
     p = pattern.screen.pitch_mm

@@ -356,7 +356,8 @@ class DistortionFit:
         Of (k1, k2) (k2's row and column zero when not fitted).
     centre_px : (float, float)
         The distortion's centre from the frame centre (u', v'), px: fitted when the
-        distortion is significant (a decentred lens), else (0, 0).
+        distortion is significant, kept when it differs from (0, 0) beyond chance (a
+        decentred lens), else (0, 0).
     sigma_centre_px : (float, float)
         Its standard errors (NaN when not fitted).
     """
@@ -483,14 +484,19 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
 
         h, w = shape
         fit_c = least_squares(projected, [0.0, 0.0], bounds=([-w / 2, -h / 2], [w / 2, h / 2]), x_scale=[10.0, 10.0])
-        centre = (float(fit_c.x[0]), float(fit_c.x[1]))
-        a = _design(blocks, shape, centre, fit_k2)[0]
-        sol, keep = _robust(a, b, wv, keep, rounds=1)
+        c_fit = (float(fit_c.x[0]), float(fit_c.x[1]))
+        a_c = _design(blocks, shape, c_fit, fit_k2)[0]
+        sol_c, keep_c = _robust(a_c, b, wv, keep, rounds=1)
         try:
-            cc = np.linalg.inv(fit_c.jac.T @ fit_c.jac) * max(_chi2(a, b, wv, keep, sol), 1.0)
-            sig_c = (float(math.sqrt(cc[0, 0])), float(math.sqrt(cc[1, 1])))
+            cc = np.linalg.inv(fit_c.jac.T @ fit_c.jac) * max(_chi2(a_c, b, wv, keep_c, sol_c), 1.0)
         except np.linalg.LinAlgError:
-            pass
+            cc = np.full((2, 2), np.inf)
+        # kept only where the frames show it: the tiles place a centre to 0.3-0.5 px, and
+        # each 0.1 px of error moves the fixes by ~0.3 nm (a centred lens's fitted centre,
+        # kept, cost the polished fixes up to 8 sigma)
+        if np.all(np.isfinite(cc)) and significant(np.array(c_fit), cc):
+            centre, a, sol, keep = c_fit, a_c, sol_c, keep_c
+            sig_c = (float(math.sqrt(cc[0, 0])), float(math.sqrt(cc[1, 1])))
     sw = np.sqrt(wv * keep)
     aw = a * sw[:, None]
     r = (b - a @ sol)[keep]

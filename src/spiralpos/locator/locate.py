@@ -276,12 +276,14 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         cov[1, 1] += BORDER_SYSTEMATIC_MM ** 2 if by else 0.0
         lens_var = lens_scale_variance(lat, camera)   # relative: times scale^2
         cov[3, 3] += lens_var * fine.scale_mm_per_px ** 2
+        cov[0, 0] += centre_variance_mm2(camera)
+        cov[1, 1] += centre_variance_mm2(camera)
         fix = Fix("ok", "", fine.x_mm, fine.y_mm, fine.theta_rad, fine.scale_mm_per_px, cov,
                   method=method, source="lattice", diagnostics=diag)
         if camera.screen_response is None:
             return fix
         return _polished(fix, frame, plane, pattern, camera.screen_response, times, t_start,
-                         camera.lens, lens_var)
+                         camera.lens, lens_var, centre_variance_mm2(camera))
 
     # spiral-only: the scale is the camera's nominal one; its uncertainty moves the whole
     # solution along the spiral's self-similarity (rotate by e/b, scale by 1 + e about the
@@ -305,6 +307,22 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
 POLISH_AGREEMENT_SIGMAS = 6.0
 
 
+# A decentred lens's centre known to sigma_c px: what an error of it does to a fix is
+# mostly one offset (taken by the lattice offsets' and the response's calibration) plus a
+# part that changes from view to view, 1.8 nm RMS per px of centre per 1e-3 of k1 (twin:
+# 20 views through k1 = 1e-3 with the centre (25, -15) px left out, 52 nm RMS), added to
+# each axis's variance as (this * |k1| / 1e-3 * sigma_c)^2
+CENTRE_SYSTEMATIC_MM = 1.8e-6
+
+
+def centre_variance_mm2(camera) -> float:
+    """Position variance per axis from the uncertainty of the lens's centre, mm^2."""
+    if not camera.distorted or camera.distortion_centre_sigma_px <= 0.0:
+        return 0.0
+    s = CENTRE_SYSTEMATIC_MM * abs(camera.distortion_k1) / 1e-3 * camera.distortion_centre_sigma_px
+    return float(s * s)
+
+
 def lens_scale_variance(lat, camera) -> float:
     """Relative variance of the scale from the calibration of the lens's distortion: the
     correction's d ln(scale) / d(k1, k2) through camera.json's covariance of (k1, k2).
@@ -321,7 +339,7 @@ def lens_scale_variance(lat, camera) -> float:
 
 
 def _polished(fix: Fix, frame, plane, pattern, response, times, t_start, distortion=(0.0, 0.0, 0.0, 0.0),
-              lens_var: float = 0.0) -> Fix:
+              lens_var: float = 0.0, centre_var: float = 0.0) -> Fix:
     """The lattice fix polished by the image model, or the lattice fix with the reason why not."""
     from dataclasses import replace
 
@@ -354,6 +372,8 @@ def _polished(fix: Fix, frame, plane, pattern, response, times, t_start, distort
                                                t_start))
     cov = res.covariance.copy()
     cov[3, 3] += lens_var * res.pose.scale_mm_per_px ** 2
+    cov[0, 0] += centre_var
+    cov[1, 1] += centre_var
     return Fix("ok", "", res.pose.x_mm, res.pose.y_mm, res.pose.theta_rad, res.pose.scale_mm_per_px,
                cov, method=fix.method, source="model",
                diagnostics=_with_polish(fix.diagnostics, res.message, res.chi2_reduced, times, t0, t_start))

@@ -283,6 +283,8 @@ class ResponseCalibration:
         else the one given.
     distortion_covariance : ndarray (2, 2)
         Of the fitted (k1, k2) (NaN when not fitted).
+    distortion_centre_px : (float, float)
+        The distortion's centre the model was seen through (the one given).
     """
 
     success: bool
@@ -294,6 +296,7 @@ class ResponseCalibration:
     pixels: int = 0
     distortion: tuple = (0.0, 0.0)
     distortion_covariance: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan), repr=False)
+    distortion_centre_px: tuple = (0.0, 0.0)
 
 
 # function evaluations: the unweighted fit from the default start (the paper rig converges
@@ -344,8 +347,8 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
         :func:`~spiralpos.locator.distortion.calibrate_distortion`): the model is seen
         through it.
     fit_distortion : bool
-        Also fit (k1, k2), starting from ``distortion`` (keyword only): the model the
-        polish uses is then consistent with the lens it is seen through.  On 8 twin
+        Also fit (k1, k2), starting from ``distortion`` (keyword only; its centre is kept):
+        the model the polish uses is then consistent with the lens it is seen through.  On 8 twin
         frames through five lenses both this and the lattice's tiles found k1 and k2 to
         1-3e-6 (``benchmarks/lens.py``).
 
@@ -394,7 +397,9 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     weights = [None] * len(samples)   # per frame, fixed within a round (see below)
 
     def lens(v):
-        # the centre stays the given one (the lattice's tiles find it); k1, k2 are refined
+        # the centre stays the given one: fitted here too, it came out no better than the
+        # lattice's tiles place it (0.2-0.3 px: the openings' position takes most of its
+        # effect) and the polished fixes were worse (twin, k1 = 1e-3)
         return (float(v[n_shape]), float(v[n_shape + 1])) + dist0[2:] if fit_distortion else dist0
 
     def per_frame(v):
@@ -465,7 +470,8 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     try:
         jac = sol.jac
         cov = np.linalg.pinv(jac.T @ jac) * chi2
-        names = _NAMES + (_VIGNETTING_NAMES if vignetting else ()) + (("k1", "k2") if fit_distortion else ()) \
+        names = _NAMES + (_VIGNETTING_NAMES if vignetting else ()) \
+            + (("k1", "k2") if fit_distortion else ()) \
             + (("noise_floor_dn2",) if quantised else ())
         sig = {k: float(math.sqrt(max(cov[i, i], 0.0))) for i, k in enumerate(names)}
         cov_k = cov[n_shape:n_shape + 2, n_shape:n_shape + 2].copy() if fit_distortion else np.full((2, 2), np.nan)
@@ -474,26 +480,27 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
         cov_k = np.full((2, 2), np.nan)
     lens_fit = lens(sol.x)
     dist = lens_fit[:2]
+    centre = lens_fit[2:]
     resp = replace(_unpack(sol.x[:n_shape], r0), noise_gain_dn=noise[0], noise_floor_dn2=noise[1],
                    brightness_dn=float(np.median([g for g, *_ in go])),
                    offset_dn=float(np.median([o for _, o, *_ in go])), saturation_dn=sat)
     if not sol.success:
         return ResponseCalibration(False, f"the fit did not converge ({sol.message}; reduced chi2 {chi2:.2f})",
-                                   resp, chi2, frame_chi2, sig, n, dist, cov_k)
+                                   resp, chi2, frame_chi2, sig, n, dist, cov_k, centre)
     if chi2 >= 4.0:
         return ResponseCalibration(False, f"the model does not describe these frames (reduced chi2 {chi2:.2f})",
-                                   resp, chi2, frame_chi2, sig, n, dist, cov_k)
+                                   resp, chi2, frame_chi2, sig, n, dist, cov_k, centre)
     # The absolute reference, from every pixel: the sparse grid pins the openings' common
     # position to about 1 nm (the Cramer-Rao bound of a 16th of each frame); a polish of
     # each whole frame at its known pose measures what is left, and the openings move by it.
     resp, shift, shift_sig = _centre_on_full_frames(resp, planes, poses, pattern, lens_fit)
     if resp is None:
-        return ResponseCalibration(False, shift, r0, chi2, frame_chi2, sig, n, dist, cov_k)
+        return ResponseCalibration(False, shift, r0, chi2, frame_chi2, sig, n, dist, cov_k, centre)
     sig["x shift mm"], sig["y shift mm"] = shift_sig
     return ResponseCalibration(True, f"fitted to {n} pixels of {len(res)} frames, reduced chi2 {chi2:.3f}; "
                                      f"openings moved by ({1e6 * shift[0]:.2f}, {1e6 * shift[1]:.2f}) nm "
                                      f"+- ({1e6 * shift_sig[0]:.2f}, {1e6 * shift_sig[1]:.2f}) nm on whole frames",
-                               resp, chi2, frame_chi2, sig, n, dist, cov_k)
+                               resp, chi2, frame_chi2, sig, n, dist, cov_k, centre)
 
 
 def _centre_on_full_frames(resp: ScreenResponse, planes, poses, pattern, distortion=(0.0, 0.0, 0.0, 0.0)):
