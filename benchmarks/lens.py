@@ -129,7 +129,7 @@ def _timings(twin, pattern, camera, frame, pose):
 def run_lens(pattern, lens, n_cal, n_poses, seed, step):
     from spiralpos.locator import CameraInfo, locate
     from spiralpos.locator.camera import calibrate_camera
-    from spiralpos.locator.distortion import calibrate_distortion
+    from spiralpos.locator.lens_calibration import calibrate_distortion
     from spiralpos.twin import Twin
 
     base = Twin(pattern)
@@ -168,7 +168,7 @@ def figure(results, pattern, out):
     import matplotlib.pyplot as plt
 
     from spiralpos.locator import CameraInfo
-    from spiralpos.locator.distortion import tile_phases
+    from spiralpos.locator.lens_calibration import tile_phases
     from spiralpos.locator.frontend import edge_points, extract_plane
     from spiralpos.locator.lattice import coarse_lattice, measure_lattice
     from spiralpos.locator.locate import upsample_weight

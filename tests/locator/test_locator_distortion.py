@@ -14,10 +14,10 @@ from hypothesis import strategies as st
 from spiralpos.errors import ConfigError, SpiralposError
 from spiralpos.locator import CameraInfo, locate
 from spiralpos.locator.camera import load_camera
-from spiralpos.locator.distortion import (calibrate_distortion, correct_lattice, displacement_px, significant,
-                                          tile_phases)
+from spiralpos.locator.distortion import correct_lattice, displacement_px
 from spiralpos.locator.frontend import edge_points, extract_plane
 from spiralpos.locator.lattice import coarse_lattice, measure_lattice
+from spiralpos.locator.lens_calibration import calibrate_distortion, significant, tile_phases
 from spiralpos.pose import Pose
 
 from locator_views import random_views as _views
@@ -335,7 +335,7 @@ def test_straight_views_are_straight(twin, bent_twin, default_pattern, calibrate
 
 def test_the_centres_uncertainty_goes_into_the_position():
     """camera.json's centre sigma adds (1.8 nm x |k1| / 1e-3 x sigma_c)^2 to each axis."""
-    from spiralpos.locator.locate import centre_variance_mm2
+    from spiralpos.locator.distortion import centre_variance_mm2
 
     cam = CameraInfo(distortion_k1=2e-3, distortion_centre_px=(25.0, -15.0), distortion_centre_sigma_px=0.5)
     assert centre_variance_mm2(cam) == pytest.approx((1.8e-6 * 2 * 0.5) ** 2)

@@ -73,16 +73,16 @@ class CameraInfo:
         The lens's radial distortion (:mod:`spiralpos.locator.distortion`: the pixel at
         offset d from the frame centre sees what an ideal lens images at
         d (1 + k1 rho^2 + k2 rho^4), rho = |d| over half the frame's diagonal), from
-        :func:`~spiralpos.locator.distortion.calibrate_distortion`.  0: none.
+        :func:`~spiralpos.locator.lens_calibration.calibrate_distortion`.  0: none.
     distortion_centre_px : (float, float)
         The distortion's centre from the frame centre (u', v'), px: a lens is rarely
         centred on the sensor.
     distortion_centre_sigma_px : float
         Its calibration's uncertainty (the larger axis's), px: the fixes' position variance
-        takes it (:data:`~spiralpos.locator.locate.CENTRE_SYSTEMATIC_MM`).
+        takes it (:data:`~spiralpos.locator.distortion.CENTRE_SYSTEMATIC_MM`).
     distortion_covariance : ((float, float), (float, float))
         Covariance of that calibration's (k1, k2): the fixes' scale variance takes it
-        (:func:`~spiralpos.locator.locate.lens_scale_variance`).
+        (:func:`~spiralpos.locator.distortion.lens_scale_variance`).
     """
 
     scale_mm_per_px: float | None = None
@@ -320,7 +320,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         :func:`~spiralpos.locator.screen_response.calibrate_screen_response`).
     distortion : bool
         First fit the lens's radial distortion to the frames' lattice
-        (:func:`~spiralpos.locator.distortion.calibrate_distortion`; keyword only, default
+        (:func:`~spiralpos.locator.lens_calibration.calibrate_distortion`; keyword only, default
         True): kept where the frames show it (beyond chance), else zero; the offsets and the
         screen response are then calibrated through it.  False: ``camera``'s own is kept.
 
@@ -342,7 +342,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
 
     cam = camera or CameraInfo()
     if distortion:
-        from .distortion import calibrate_distortion
+        from .lens_calibration import calibrate_distortion
 
         fit = calibrate_distortion(frames, pattern, cam)
         if fit.success:
@@ -356,7 +356,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         # before the offsets: with a distortion seen, the pixels at known poses refine it
         # (the model the polish uses is then consistent with it), and the offsets are
         # measured through the refined lens
-        from .distortion import significant
+        from .lens_calibration import significant
         from .screen_response import calibrate_screen_response
 
         refine = distortion and cam.distorted

@@ -14,7 +14,7 @@ from ..geometry import wrap_angle_rad
 from ..pattern import Pattern, load_pattern
 from ..pose import Pose
 from .camera import CameraInfo, load_camera
-from .distortion import correct_lattice, lattice_bend
+from .distortion import centre_variance_mm2, correct_lattice, lattice_bend, lens_scale_variance
 from .fix import Diagnostics, Fix, no_fix
 from .frontend import edge_points, extract_plane, select_plane
 from .fusion import fuse, lattice_candidates
@@ -305,37 +305,6 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
 # many combined sigmas means one of them is not what it claims (the largest |error| /
 # sigma of the lattice fixes in the 10,008-pose benchmark was 4.7); the lattice fix stays.
 POLISH_AGREEMENT_SIGMAS = 6.0
-
-
-# A decentred lens's centre known to sigma_c px: what an error of it does to a fix is
-# mostly one offset (taken by the lattice offsets' and the response's calibration) plus a
-# part that changes from view to view, 1.8 nm RMS per px of centre per 1e-3 of k1 (twin:
-# 20 views through k1 = 1e-3 with the centre (25, -15) px left out, 52 nm RMS), added to
-# each axis's variance as (this * |k1| / 1e-3 * sigma_c)^2
-CENTRE_SYSTEMATIC_MM = 1.8e-6
-
-
-def centre_variance_mm2(camera) -> float:
-    """Position variance per axis from the uncertainty of the lens's centre, mm^2."""
-    if not camera.distorted or camera.distortion_centre_sigma_px <= 0.0:
-        return 0.0
-    s = CENTRE_SYSTEMATIC_MM * abs(camera.distortion_k1) / 1e-3 * camera.distortion_centre_sigma_px
-    return float(s * s)
-
-
-def lens_scale_variance(lat, camera) -> float:
-    """Relative variance of the scale from the calibration of the lens's distortion: the
-    correction's d ln(scale) / d(k1, k2) through camera.json's covariance of (k1, k2).
-
-    The scale a fix reports is the one at the frame's centre; what the lattice sees is a
-    mean over the frame, which the distortion stretches by k1 <rho^2> + k2 <rho^4> (0.37 and
-    0.17 at the default rig).  An error of 1e-5 in k1 is thus 3.7e-6 of scale; the position
-    hardly moves (the distortion is odd about the centre)."""
-    if not camera.distorted:
-        return 0.0
-    g = np.asarray(lat.lens_scale_gradient, float)
-    c = np.asarray(camera.distortion_covariance, float)
-    return float(max(g @ c @ g, 0.0))
 
 
 def _polished(fix: Fix, frame, plane, pattern, response, times, t_start, distortion=(0.0, 0.0, 0.0, 0.0),

@@ -344,7 +344,7 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
         every fix: sigmas twice the bound (1.2 / 0.8 nm against 0.6 / 0.4 nm fitted).
     distortion : (float, float) or (float, float, float, float)
         The lens's radial distortion (k1, k2[, centre u, v px]), known (keyword only; from
-        :func:`~spiralpos.locator.distortion.calibrate_distortion`): the model is seen
+        :func:`~spiralpos.locator.lens_calibration.calibrate_distortion`): the model is seen
         through it.
     fit_distortion : bool
         Also fit (k1, k2), starting from ``distortion`` (keyword only; its centre is kept):

@@ -1,0 +1,344 @@
+"""The lens's distortion calibrated from the LCD lattice in frames at any poses.
+
+The lattice is a ruler in every frame: its phase measured in tiles (Hann-windowed, lit
+ones only), demodulated by the frame's own wave vector, departs from the frame's plane
+wave by exactly k . delta (:mod:`.distortion`), plus the frame's own affine part (its pose,
+scale and the lattice's slope).  One linear least-squares fit over every tile of every
+frame gives k1 and k2; the distortion's centre by variable projection.  No reference
+positions are needed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["DistortionFit", "calibrate_distortion", "tile_phases", "significant"]
+
+
+def tile_phases(image: np.ndarray, weight: np.ndarray, lat, *, tile_px: int = 128, min_weight: float = 0.25):
+    """The lattice's phase per tile of the frame, relative to the whole frame's plane wave.
+
+    Parameters
+    ----------
+    image : (H, W) array
+        The frame's plane, DN.
+    weight : (H, W) float array
+        The lit weight (full frame).
+    lat : LatticeFine
+        The frame's lattice (successful).
+    tile_px : int
+        Tile side, px (a Hann window on each).
+    min_weight : float
+        Tiles whose mean weight is below it are left out.
+
+    Returns
+    -------
+    dict of arrays over the kept tiles: ``u, v`` (px, the tile's weighted centre from the
+    frame centre), ``disp`` (n, 2): per lattice axis the local displacement along that axis
+    (px: the phase residual over m kappa, harmonics combined), ``var`` (n, 2): its
+    variance, px^2.
+    """
+    h, w = image.shape
+    n = int(tile_px)
+    ks = lat.k_rad_per_px
+    kap = lat.kappa_rad_per_px
+    hann = 0.5 - 0.5 * np.cos(2.0 * math.pi * (np.arange(n) + 0.5) / n)
+    win2 = np.outer(hann, hann)
+    sigma_dn = lat.noise_dn
+    out = {"u": [], "v": [], "disp": [], "var": []}
+    for r0 in range(0, h - n + 1, n):
+        for c0 in range(0, w - n + 1, n):
+            wt = weight[r0:r0 + n, c0:c0 + n].astype(float)
+            if wt.mean() < min_weight:
+                continue
+            im = image[r0:r0 + n, c0:c0 + n].astype(float)
+            ww = wt * win2
+            cm = float((im * ww).sum() / ww.sum())
+            g = (im - cm) * ww
+            uu = np.arange(c0, c0 + n) + 0.5 - w / 2.0
+            vv = np.arange(r0, r0 + n) + 0.5 - h / 2.0
+            s0 = float(ww.sum())
+            uc = float((ww.sum(axis=0) * uu).sum() / s0)
+            vc = float((ww.sum(axis=1) * vv).sum() / s0)
+            noise_f2 = sigma_dn ** 2 * float((ww ** 2).sum())
+            disp, var = [], []
+            for ax in (0, 1):
+                k = ks[ax]
+                num, den = 0.0, 0.0
+                for j, m in enumerate(lat.harmonics):
+                    if not math.isfinite(lat.phase_rad[ax, j]) or m * max(abs(k[0]), abs(k[1])) > 0.9 * math.pi:
+                        continue
+                    eu = np.exp(-1j * m * k[0] * uu)
+                    ev = np.exp(-1j * m * k[1] * vv)
+                    f = complex(ev @ g @ eu)
+                    if abs(f) == 0.0:
+                        continue
+                    # demodulated by the frame's own wave vector and referred to u' = 0
+                    # as the frame's phase is: the difference is the tile's departure
+                    # from the frame's plane wave (m kappa times a displacement)
+                    res = math.remainder(math.atan2(f.imag, f.real) - lat.phase_rad[ax, j], 2 * math.pi)
+                    d_px = res / (m * kap)
+                    v_px = noise_f2 / (2.0 * abs(f) ** 2) / (m * kap) ** 2
+                    num += d_px / v_px
+                    den += 1.0 / v_px
+                if den <= 0:
+                    break
+                disp.append(num / den)
+                var.append(1.0 / den)
+            if len(disp) != 2:
+                continue
+            out["u"].append(uc)
+            out["v"].append(vc)
+            out["disp"].append(disp)
+            out["var"].append(var)
+    return {key: np.array(val, float) for key, val in out.items()}
+
+
+@dataclass(frozen=True)
+class DistortionFit:
+    """Result of :func:`calibrate_distortion`.
+
+    Attributes
+    ----------
+    success, message
+    k1, k2 : float
+        The fitted coefficients (0 where not fitted).
+    sigma_k1, sigma_k2 : float
+        Their standard errors (from the tiles' scatter about the model).
+    corner_px : float
+        |delta| in the frame's corner at the fitted values, px.
+    residual_rms_px : float
+        RMS of the tiles' displacements about the fitted model, px.
+    frames, tiles : int
+        Frames and tiles used.
+    covariance : ndarray (2, 2)
+        Of (k1, k2) (k2's row and column zero when not fitted).
+    centre_px : (float, float)
+        The distortion's centre from the frame centre (u', v'), px: fitted when the
+        distortion is significant, kept when it differs from (0, 0) beyond chance (a
+        decentred lens), else (0, 0).
+    sigma_centre_px : (float, float)
+        Its standard errors (NaN when not fitted).
+    """
+
+    success: bool
+    message: str
+    k1: float = 0.0
+    k2: float = 0.0
+    sigma_k1: float = math.nan
+    sigma_k2: float = math.nan
+    corner_px: float = math.nan
+    residual_rms_px: float = math.nan
+    frames: int = 0
+    tiles: int = 0
+    covariance: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan), repr=False)
+    centre_px: tuple = (0.0, 0.0)
+    sigma_centre_px: tuple = (math.nan, math.nan)
+
+    @property
+    def significant(self) -> bool:
+        """(k1, k2) differ from zero beyond chance (:func:`significant`)."""
+        return self.success and significant((self.k1, self.k2), self.covariance)
+
+
+def significant(k, covariance) -> bool:
+    """Whether a fitted (k1, k2) differs from zero beyond chance: chi2 above 11.8 with two
+    degrees of freedom (p = 0.3 %), or above 9 for k1 alone (k2 not fitted: its variance 0)."""
+    k = np.asarray(k, float)
+    c = np.asarray(covariance, float)
+    if not np.all(np.isfinite(c[0])) or not c[0, 0] > 0:
+        return False
+    if not np.isfinite(c[1, 1]) or c[1, 1] == 0.0:
+        return bool(k[0] ** 2 / c[0, 0] > 9.0)
+    try:
+        return bool(k @ np.linalg.solve(c, k) > 11.8)
+    except np.linalg.LinAlgError:
+        return False
+
+
+def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, fit_centre: bool = True,
+                         tile_px: int = 128) -> DistortionFit:
+    """k1 (and k2) of the lens from frames of the screen, at any poses.
+
+    Parameters
+    ----------
+    frames : sequence of ndarray
+        Camera frames with a resolved lattice (poses need not be known; several poses
+        and rotations average the spiral's lines out).
+    pattern : Pattern
+    camera : CameraInfo, optional
+        Colour layout and nominal scale (for the lattice search).
+    fit_k2 : bool
+        Also fit k2 (keyword only); False: k2 = 0.
+    fit_centre : bool
+        Also fit the distortion's centre when the distortion is significant (keyword
+        only; a lens is rarely centred on the sensor to better than tens of pixels, and a
+        centre 20 px off moves lattice fixes by 6-30 nm from view to view at k1 = 1e-3).
+    tile_px : int
+        Tile side, px (keyword only).
+
+    Returns
+    -------
+    DistortionFit
+        ``success`` False (with the reason) when fewer than 2 frames or 12 tiles are
+        usable; the fit is never extrapolated silently.
+
+    Notes
+    -----
+    A tile's phase is read modulo 2 pi per harmonic: a tile may depart from its frame's
+    plane wave (after the frame's own affine part) by up to a sixth of the lattice period
+    (2.5 px at the default rig: lenses of a few px in the corners), which the twin's
+    lenses (up to 1.3 px) stay well inside.
+    """
+    from .camera import CameraInfo
+    from .frontend import edge_points, extract_plane
+    from .lattice import coarse_lattice, measure_lattice
+    from .locate import upsample_weight
+
+    cam = camera or CameraInfo()
+    p = pattern.screen.pitch_mm
+    blocks, used = [], 0
+    shape = None
+    for frame in frames:
+        plane = extract_plane(np.asarray(frame), cam.colour)
+        if shape is None:
+            shape = plane.shape
+        elif plane.shape != shape:
+            return DistortionFit(False, f"frames of different sizes ({shape} and {plane.shape})")
+        pr = cam.period_range_px(p)
+        st = coarse_lattice(plane, period_range_px=pr)
+        if st is None:
+            continue
+        per = 2 * math.pi / st[0]
+        e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
+                        line_width_px=pattern.design.line_width_px * per)
+        if e.lit_weight is None:
+            continue
+        wgt = upsample_weight(e.lit_weight, plane.shape, e.decimation)
+        lat = measure_lattice(plane, period_range_px=pr, start=st, weight=wgt)
+        if not lat.success:
+            continue
+        t = tile_phases(plane, wgt, lat, tile_px=tile_px)
+        if t["u"].size < 6:
+            continue
+        blocks.append((t, lat.k_rad_per_px / lat.kappa_rad_per_px))
+        used += 1
+    if used < 2:
+        return DistortionFit(False, f"only {used} frame(s) with a resolved lattice and enough lit tiles (2 needed)",
+                             frames=used)
+    n_glob = 2 if fit_k2 else 1
+    n_par = n_glob + _N_FRAME * used
+    n_tiles = sum(t["u"].size for t, _ in blocks)
+    a, b, wv = _design(blocks, shape, (0.0, 0.0), fit_k2)
+    if b.size < n_par + 12:
+        return DistortionFit(False, f"{n_tiles} tiles for {n_par} parameters: too few", frames=used, tiles=n_tiles)
+    keep = np.isfinite(b) & np.isfinite(wv) & (wv > 0)
+    sol, keep = _robust(a, b, wv, keep)
+    centre, sig_c = (0.0, 0.0), (math.nan, math.nan)
+    k_cov0 = np.linalg.pinv((a * np.sqrt(wv * keep)[:, None]).T @ (a * np.sqrt(wv * keep)[:, None]))[:n_glob, :n_glob]
+    if fit_centre and significant(np.append(sol[:n_glob], [0.0] * (2 - n_glob)),
+                                  np.pad(k_cov0, ((0, 2 - n_glob), (0, 2 - n_glob))) * _chi2(a, b, wv, keep, sol)):
+        # the centre by variable projection: for a centre the rest is linear; what is left
+        # of the tiles' misfit is minimised over the centre alone
+        from scipy.optimize import least_squares
+
+        def projected(c):
+            ac = _design(blocks, shape, c, fit_k2)[0]
+            sw = np.sqrt(wv * keep)
+            x, *_ = np.linalg.lstsq(ac * sw[:, None], b * sw, rcond=None)
+            return (b - ac @ x) * sw
+
+        h, w = shape
+        fit_c = least_squares(projected, [0.0, 0.0], bounds=([-w / 2, -h / 2], [w / 2, h / 2]), x_scale=[10.0, 10.0])
+        c_fit = (float(fit_c.x[0]), float(fit_c.x[1]))
+        a_c = _design(blocks, shape, c_fit, fit_k2)[0]
+        sol_c, keep_c = _robust(a_c, b, wv, keep, rounds=1)
+        try:
+            cc = np.linalg.inv(fit_c.jac.T @ fit_c.jac) * max(_chi2(a_c, b, wv, keep_c, sol_c), 1.0)
+        except np.linalg.LinAlgError:
+            cc = np.full((2, 2), np.inf)
+        # kept only where the frames show it: the tiles place a centre to 0.3-0.5 px, and
+        # each 0.1 px of error moves the fixes by ~0.3 nm (a centred lens's fitted centre,
+        # kept, cost the polished fixes up to 8 sigma)
+        if np.all(np.isfinite(cc)) and significant(np.array(c_fit), cc):
+            centre, a, sol, keep = c_fit, a_c, sol_c, keep_c
+            sig_c = (float(math.sqrt(cc[0, 0])), float(math.sqrt(cc[1, 1])))
+    sw = np.sqrt(wv * keep)
+    aw = a * sw[:, None]
+    r = (b - a @ sol)[keep]
+    # the tiles' scatter sets the scale of the covariance (line edges perturb a tile's
+    # phase far more than its noise): the standard errors are honest about that
+    chi2 = _chi2(a, b, wv, keep, sol)
+    try:
+        cov = np.linalg.inv(aw.T @ aw) * max(chi2, 1.0)
+    except np.linalg.LinAlgError:
+        return DistortionFit(False, "singular fit (tiles all at one radius?)", frames=used, tiles=n_tiles)
+    k1 = float(sol[0])
+    k2 = float(sol[1]) if fit_k2 else 0.0
+    s1 = math.sqrt(cov[0, 0])
+    s2 = math.sqrt(cov[1, 1]) if fit_k2 else math.nan
+    h, w = shape
+    corner = 0.5 * math.hypot(h, w) * abs(k1 + k2)
+    if not (math.isfinite(k1) and math.isfinite(k2)) or abs(k1) > 0.5 or abs(k2) > 0.5:
+        return DistortionFit(False, f"fit gave k1 = {k1:.3g}, k2 = {k2:.3g}: not a lens", frames=used, tiles=n_tiles)
+    cov_k = np.zeros((2, 2))
+    cov_k[:n_glob, :n_glob] = cov[:n_glob, :n_glob]
+    return DistortionFit(True, f"{used} frames, {int(keep.sum())} of {b.size} tile phases kept, "
+                               f"reduced chi2 {chi2:.2f}",
+                         k1, k2, s1, s2, corner, float(np.sqrt(np.mean(r ** 2))), used, n_tiles, cov_k,
+                         centre, sig_c)
+
+
+_N_FRAME = 6   # per frame: a translation and a linear map (pose, scale, rotation, the lattice's own slope)
+
+
+def _design(blocks, shape, centre, fit_k2):
+    """The tiles' linear model at a distortion centre: (A, b, weights), one row per tile
+    and lattice axis; columns k1 (k2), then each frame's six affine terms."""
+    h, w = shape
+    inv_r2 = 4.0 / (float(h) * h + float(w) * w)
+    cu, cv = centre
+    n_glob = 2 if fit_k2 else 1
+    n_par = n_glob + _N_FRAME * len(blocks)
+    rows, rhs, wts = [], [], []
+    for i, (t, e) in enumerate(blocks):
+        u, v = t["u"], t["v"]
+        uc, vc = u - cu, v - cv
+        rho2 = (uc * uc + vc * vc) * inv_r2
+        for ax in (0, 1):
+            ex, ey = e[ax]
+            a = np.zeros((u.size, n_par))
+            a[:, 0] = (ex * uc + ey * vc) * rho2
+            if fit_k2:
+                a[:, 1] = (ex * uc + ey * vc) * rho2 * rho2
+            o = n_glob + _N_FRAME * i
+            a[:, o + 0] = ex
+            a[:, o + 1] = ey
+            a[:, o + 2] = ex * u
+            a[:, o + 3] = ex * v
+            a[:, o + 4] = ey * u
+            a[:, o + 5] = ey * v
+            rows.append(a)
+            rhs.append(t["disp"][:, ax])
+            wts.append(1.0 / t["var"][:, ax])
+    return np.concatenate(rows), np.concatenate(rhs), np.concatenate(wts)
+
+
+def _robust(a, b, wv, keep, rounds=3):
+    """Weighted least squares, reweighted: a tile on a line's edge or a glint is left out."""
+    sol = None
+    for _ in range(rounds):
+        sw = np.sqrt(wv * keep)
+        sol, *_ = np.linalg.lstsq(a * sw[:, None], b * sw, rcond=None)
+        r = (b - a @ sol) * np.sqrt(wv)
+        mad = 1.4826 * float(np.median(np.abs(r[keep]))) + 1e-12
+        keep = np.isfinite(r) & (np.abs(r) <= 5.0 * mad)
+    return sol, keep
+
+
+def _chi2(a, b, wv, keep, sol):
+    r = (b - a @ sol)[keep]
+    return float(((r ** 2) * wv[keep]).sum()) / max(int(keep.sum()) - a.shape[1], 1)
