@@ -168,14 +168,12 @@ def figure(results, pattern, out):
     import matplotlib.pyplot as plt
 
     from spiralpos.locator import CameraInfo
-    from spiralpos.locator.lens_calibration import tile_phases
-    from spiralpos.locator.frontend import edge_points, extract_plane
-    from spiralpos.locator.lattice import coarse_lattice, measure_lattice
-    from spiralpos.locator.locate import upsample_weight
+    from spiralpos.locator.frontend import extract_plane
+    from spiralpos.locator.lens_calibration import frame_lattice, tile_phases
 
     pick = next(r for r in results if r["lens"] == (1e-3, -2e-4, 0.0, 0.0))
     k1, k2 = pick["lens"][:2]
-    pr = CameraInfo(scale_mm_per_px=0.0052).period_range_px(pattern.screen.pitch_mm)
+    nominal = CameraInfo(scale_mm_per_px=0.0052)
     fig, axs = plt.subplots(1, 2, figsize=(12, 4.8))
     ax = axs[0]
     h = w = None
@@ -184,12 +182,7 @@ def figure(results, pattern, out):
         # measured and of the lens's displacement alike
         plane = extract_plane(frame, "auto")
         h, w = plane.shape
-        st = coarse_lattice(plane, period_range_px=pr)
-        per = 2 * math.pi / st[0]
-        e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
-                        line_width_px=pattern.design.line_width_px * per)
-        wgt = upsample_weight(e.lit_weight, plane.shape, e.decimation)
-        lat = measure_lattice(plane, period_range_px=pr, start=st, weight=wgt)
+        lat, _, wgt = frame_lattice(plane, pattern, nominal)
         t = tile_phases(plane, wgt, lat)
         a = np.stack([np.ones_like(t["u"]), t["u"], t["v"]], axis=1)
         e_ax = lat.k_rad_per_px / lat.kappa_rad_per_px

@@ -17,7 +17,7 @@ from spiralpos.locator.camera import load_camera
 from spiralpos.locator.distortion import correct_lattice, displacement_px
 from spiralpos.locator.frontend import edge_points, extract_plane
 from spiralpos.locator.lattice import coarse_lattice, measure_lattice
-from spiralpos.locator.lens_calibration import calibrate_distortion, significant, tile_phases
+from spiralpos.locator.lens_calibration import calibrate_distortion, frame_lattice, significant, tile_phases
 from spiralpos.pose import Pose
 
 from locator_views import random_views as _views
@@ -29,6 +29,17 @@ def bent_twin(twin):
     from spiralpos.twin import Twin
 
     return Twin(twin.pattern, twin.screen, replace(twin.camera, k1=1e-3, k2=-2e-4), twin.sensor)
+
+
+def _lattice(plane, pattern):
+    """The lattice of a frame's plane as locate measures it (the decimated lit weight):
+    (LatticeFine, EdgePoints, period range)."""
+    pr = CameraInfo(scale_mm_per_px=0.0052).period_range_px(pattern.screen.pitch_mm)
+    start = coarse_lattice(plane, period_range_px=pr)
+    per = 2 * math.pi / start[0]
+    e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
+                    line_width_px=pattern.design.line_width_px * per)
+    return measure_lattice(plane, period_range_px=pr, start=start, weight_small=(e.lit_weight, e.decimation)), e, pr
 
 
 @pytest.mark.parametrize("centre", [(0.0, 0.0), (25.0, -15.0)])
@@ -88,12 +99,7 @@ def test_correction_replays_the_lattice_stage(twin, default_pattern, seed):
     rng = np.random.default_rng(seed)
     pose = Pose(rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi), 0.0052)
     plane = extract_plane(twin.render(pose, rng).image, "auto")
-    pr = CameraInfo(scale_mm_per_px=0.0052).period_range_px(default_pattern.screen.pitch_mm)
-    start = coarse_lattice(plane, period_range_px=pr)
-    per = 2 * math.pi / start[0]
-    e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
-                    line_width_px=default_pattern.design.line_width_px * per)
-    lat = measure_lattice(plane, period_range_px=pr, start=start, weight_small=(e.lit_weight, e.decimation))
+    lat, e, pr = _lattice(plane, default_pattern)
     straight, bent = (measure_lattice(_synthetic_lattice(lat, plane.shape, k1, 0.0), period_range_px=pr,
                                       start=(lat.kappa_rad_per_px, lat.phi_rad),
                                       weight_small=(e.lit_weight, e.decimation)) for k1 in (0.0, 1e-3))
@@ -144,12 +150,7 @@ def test_the_lens_calibrations_error_goes_into_the_scale(bent_twin, default_patt
     assert added == pytest.approx(g @ np.array(cov) @ g, rel=0.15)
     # the first-order gradient against the replay's own response to k1 and k2
     plane = extract_plane(frame, "auto")
-    pr = CameraInfo(scale_mm_per_px=0.0052).period_range_px(default_pattern.screen.pitch_mm)
-    start = coarse_lattice(plane, period_range_px=pr)
-    per = 2 * math.pi / start[0]
-    e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
-                    line_width_px=default_pattern.design.line_width_px * per)
-    lat = measure_lattice(plane, period_range_px=pr, start=start, weight_small=(e.lit_weight, e.decimation))
+    lat, e, pr = _lattice(plane, default_pattern)
     for i, lens in enumerate(((1e-3, 0.0), (0.0, 1e-3))):
         c = correct_lattice(lat, e.lit_weight, e.decimation, plane.shape, *lens)
         replay = 1.0 - c.kappa_rad_per_px / lat.kappa_rad_per_px
@@ -172,15 +173,7 @@ def test_tiles_see_the_lens(bent_twin, twin, default_pattern, rng):
     (after each frame's own affine part): the tiles of a straight lens scatter by < 0.01 px."""
     for tw, lens in ((twin, False), (bent_twin, True)):
         plane = extract_plane(tw.render(Pose(40.0, 25.0, 0.3, 0.0052), rng).image, "auto")
-        pr = CameraInfo(scale_mm_per_px=0.0052).period_range_px(default_pattern.screen.pitch_mm)
-        start = coarse_lattice(plane, period_range_px=pr)
-        per = 2 * math.pi / start[0]
-        e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
-                        line_width_px=default_pattern.design.line_width_px * per)
-        from spiralpos.locator.locate import upsample_weight
-
-        wgt = upsample_weight(e.lit_weight, plane.shape, e.decimation)
-        lat = measure_lattice(plane, period_range_px=pr, start=start, weight=wgt)
+        lat, _, wgt = frame_lattice(plane, default_pattern, CameraInfo(scale_mm_per_px=0.0052))
         t = tile_phases(plane, wgt, lat)
         assert t["u"].size >= 30
         # take out each axis's affine part; what is left is the lens (or noise)

@@ -335,10 +335,10 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
     from dataclasses import replace
 
     from .distortion import correct_lattice
-    from .frontend import edge_points, extract_plane
+    from .frontend import extract_plane
     from .fusion import axis_phases
-    from .lattice import HARMONICS, coarse_lattice, measure_lattice
-    from .locate import upsample_weight
+    from .lattice import HARMONICS
+    from .lens_calibration import frame_lattice
 
     cam = camera or CameraInfo()
     if distortion:
@@ -377,17 +377,10 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
     rows, noise_var = [], []
     for frame, pose in zip(frames, poses):
         plane = extract_plane(np.asarray(frame), cam.colour)
-        pr = cam.period_range_px(p)
-        st = coarse_lattice(plane, period_range_px=pr)
-        if st is None:
+        found = frame_lattice(plane, pattern, cam)
+        if found is None or not found[0].success:
             continue
-        per = 2 * math.pi / st[0]
-        e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
-                        line_width_px=pattern.design.line_width_px * per)
-        wgt = None if e.lit_weight is None else upsample_weight(e.lit_weight, plane.shape, e.decimation)
-        lat = measure_lattice(plane, period_range_px=pr, start=st, weight=wgt)
-        if not lat.success:
-            continue
+        lat, e, _ = found
         if cam.distorted:
             lat = correct_lattice(lat, e.lit_weight, e.decimation, plane.shape, cam.distortion_k1, cam.distortion_k2,
                                   centre=cam.distortion_centre_px)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["DistortionFit", "calibrate_distortion", "tile_phases", "significant"]
+__all__ = ["DistortionFit", "calibrate_distortion", "tile_phases", "significant", "frame_lattice"]
 
 
 def tile_phases(image: np.ndarray, weight: np.ndarray, lat, *, tile_px: int = 128, min_weight: float = 0.25):
@@ -159,6 +159,28 @@ def significant(k, covariance) -> bool:
         return False
 
 
+def frame_lattice(plane: np.ndarray, pattern, camera):
+    """The lattice of one calibration frame's plane, as the calibrations measure it: the FFT
+    search, the front end's lit weight (upsampled to the frame) and the refinement with it.
+
+    Returns (LatticeFine, EdgePoints, weight (H, W) float32 or None), or None when the
+    search finds no lattice.
+    """
+    from .frontend import edge_points
+    from .lattice import coarse_lattice, measure_lattice
+    from .locate import upsample_weight
+
+    pr = camera.period_range_px(pattern.screen.pitch_mm)
+    st = coarse_lattice(plane, period_range_px=pr)
+    if st is None:
+        return None
+    per = 2 * math.pi / st[0]
+    e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
+                    line_width_px=pattern.design.line_width_px * per)
+    wgt = None if e.lit_weight is None else upsample_weight(e.lit_weight, plane.shape, e.decimation)
+    return measure_lattice(plane, period_range_px=pr, start=st, weight=wgt), e, wgt
+
+
 def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, fit_centre: bool = True,
                          tile_px: int = 128) -> DistortionFit:
     """k1 (and k2) of the lens from frames of the screen, at any poses.
@@ -194,12 +216,9 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
     lenses (up to 1.3 px) stay well inside.
     """
     from .camera import CameraInfo
-    from .frontend import edge_points, extract_plane
-    from .lattice import coarse_lattice, measure_lattice
-    from .locate import upsample_weight
+    from .frontend import extract_plane
 
     cam = camera or CameraInfo()
-    p = pattern.screen.pitch_mm
     blocks, used = [], 0
     shape = None
     for frame in frames:
@@ -208,19 +227,10 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
             shape = plane.shape
         elif plane.shape != shape:
             return DistortionFit(False, f"frames of different sizes ({shape} and {plane.shape})")
-        pr = cam.period_range_px(p)
-        st = coarse_lattice(plane, period_range_px=pr)
-        if st is None:
+        found = frame_lattice(plane, pattern, cam)
+        if found is None or found[2] is None or not found[0].success:
             continue
-        per = 2 * math.pi / st[0]
-        e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
-                        line_width_px=pattern.design.line_width_px * per)
-        if e.lit_weight is None:
-            continue
-        wgt = upsample_weight(e.lit_weight, plane.shape, e.decimation)
-        lat = measure_lattice(plane, period_range_px=pr, start=st, weight=wgt)
-        if not lat.success:
-            continue
+        lat, _, wgt = found
         t = tile_phases(plane, wgt, lat, tile_px=tile_px)
         if t["u"].size < 6:
             continue
