@@ -1,6 +1,7 @@
 """The compiled kernels compute what the NumPy code they replace computes."""
 
 import numpy as np
+import pytest
 
 from spiralpos.locator import kernels
 from spiralpos.locator.spiral_fit import _robust_cost, model_residuals, model_residuals_numpy
@@ -224,3 +225,54 @@ def test_front_end_and_lattice_read_the_integer_plane_as_its_float_copy(twin, rn
     assert la.kappa_rad_per_px == lb.kappa_rad_per_px and la.phi_rad == lb.phi_rad
     np.testing.assert_array_equal(la.phase_rad, lb.phase_rad)
     np.testing.assert_array_equal(la.phase_var, lb.phase_var)
+
+
+@pytest.mark.parametrize("stride", [2, 3])
+def test_crossings_on_every_nth_line_are_those_of_every_line(twin, rng, stride):
+    """Tracking's front end scans every n-th decimated row and column: exactly the
+    crossings of the full scan that lie on those lines, in the same order."""
+    from spiralpos.locator.frontend import lowpass_decimated
+    from spiralpos.pose import Pose
+
+    frame = twin.render(Pose(47.3, 22.8, -2.3, 0.0061), rng).image
+    lp = lowpass_decimated(frame, decimation=3, period_px=12.8)
+    thr = np.float32(0.5 * (float(lp.min()) + float(lp.max())))
+    wide = (rng.random(lp.shape) < 0.1).astype(np.uint8)
+    ok = (rng.random(lp.shape) < 0.95).astype(np.uint8)
+    full = kernels.crossings(lp, thr, ok, True, wide, 3)
+    some = kernels.crossings(lp, thr, ok, True, wide, 3, stride)
+    # the decimated line a crossing lies on: its row for row crossings (v integral), its
+    # column for column crossings
+    r = full[0][:, 1] / 3 - 0.5
+    c = full[0][:, 0] / 3 - 0.5
+    along_row = np.isclose(r, np.round(r), atol=1e-9, rtol=0)
+    keep = np.where(along_row, np.round(r) % stride == 0, np.round(c) % stride == 0)
+    assert 0 < keep.sum() < 0.7 * keep.size
+    for a, b in zip(some, full):
+        np.testing.assert_array_equal(a, b[keep])
+
+
+def test_front_end_with_known_wide_ink_skips_only_the_wide_search(twin, rng):
+    from spiralpos.locator.frontend import edge_points
+    from spiralpos.pose import Pose
+
+    frame = twin.render(Pose(44.6, 25.1, 0.4, 0.0062), rng).image  # the marker in view
+    kw = dict(decimation=3, period_px=12.6, line_width_px=25.2)
+    full = edge_points(frame, **kw)
+    assert full.marker_blob and full.wide.any()
+    for hint in (True, False):
+        quick = edge_points(frame, **kw, wide_ink=hint)
+        assert quick.marker_blob is hint and not quick.wide.any()
+        np.testing.assert_array_equal(quick.uv_px, full.uv_px)
+        np.testing.assert_array_equal(quick.lit_weight, full.lit_weight)
+
+
+def test_lattice_search_reads_the_integer_plane_as_its_float_copy(twin, rng):
+    from spiralpos.locator.frontend import extract_plane, select_plane
+    from spiralpos.locator.lattice import coarse_lattice
+    from spiralpos.pose import Pose
+
+    frame = twin.render(Pose(20.3, 33.1, 2.2, 0.0066), rng).image
+    a = coarse_lattice(select_plane(frame), period_range_px=(9, 16))
+    b = coarse_lattice(extract_plane(frame), period_range_px=(9, 16))
+    assert a is not None and a == b

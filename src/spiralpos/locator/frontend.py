@@ -146,7 +146,7 @@ def lowpass_decimated(plane: np.ndarray, *, decimation: int, period_px: float) -
 
 
 def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_width_px: float,
-                max_points: int = 6000) -> EdgePoints:
+                max_points: int = 6000, line_stride: int = 1, wide_ink: bool | None = None) -> EdgePoints:
     """Threshold crossings of the low-passed frame (steps 2-5 of the module docstring).
 
     Parameters
@@ -161,6 +161,14 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
         Width of the pattern's lines in camera pixels (nominal).
     max_points : int
         Keep at most this many points (evenly thinned).
+    line_stride : int
+        Look for crossings along every ``line_stride``-th decimated row and column only
+        (tracking: the fit from the prior needs a few hundred points of the thousands).
+    wide_ink : bool, optional
+        Whether ink much wider than a line (the marker, the bezel) is in view, when that is
+        already known (tracking: from the prior's pose).  Then the wide-ink search (a
+        morphological opening) is skipped: ``marker_blob`` is this value and no point is
+        flagged ``wide`` (the fit from a prior does not use the flags).
     """
     import cv2
 
@@ -183,12 +191,16 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     min_area = max(4.0, 0.5 * lw_d * lw_d)
     keep = stats[:, cv2.CC_STAT_AREA] >= min_area
     keep[0] = False  # the background label
-    # wide ink: what survives an opening twice the line width (marker, bezel)
-    k = int(max(3, round(2.0 * lw_d))) | 1
-    ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-    wide_ink = _open_or_empty(mask, ker)
-    marker = bool(wide_ink.sum() > 0.5 * k * k)
-    wide_zone = cv2.dilate(wide_ink, np.ones((5, 5), np.uint8)) > 0
+    if wide_ink is None:
+        # wide ink: what survives an opening twice the line width (marker, bezel)
+        k = int(max(3, round(2.0 * lw_d))) | 1
+        ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+        wide = _open_or_empty(mask, ker)
+        marker = bool(wide.sum() > 0.5 * k * k)
+        wide_zone = cv2.dilate(wide, np.ones((5, 5), np.uint8)) > 0
+    else:
+        marker = bool(wide_ink)
+        wide_zone = np.zeros(mask.shape, bool)  # no point is wide
     # pixels next to a kept component or lit: crossings between them count (every pixel,
     # when small-object removal dropped nothing: the labels are the mask's components)
     ok = None if keep[1:].all() else keep[labels] | (mask == 0)
@@ -199,7 +211,8 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     from . import kernels
 
     uv, nr, st, wd_ = kernels.crossings(lp, np.float32(thr), np.zeros((1, 1), np.uint8) if ok is None else
-                                        ok.view(np.uint8), ok is not None, wide_zone.view(np.uint8), d)
+                                        ok.view(np.uint8), ok is not None, wide_zone.view(np.uint8), d,
+                                        int(line_stride))
     if uv.shape[0] == 0:
         return empty
     # drop weak crossings (noise wiggles around the threshold)

@@ -432,14 +432,15 @@ def _grad_at(img, r, c):
 
 
 @njit(cache=True)
-def crossings(lp, thr, ok, use_ok, wide_zone, d):
+def crossings(lp, thr, ok, use_ok, wide_zone, d, stride=1):
     """Threshold crossings of the low-passed frame along rows, then along columns, in
     np.nonzero order, with the arithmetic (float32 where NumPy's is) of the NumPy code
     in :func:`spiralpos.locator.frontend.edge_points` that it replaces.
 
     Parameters: lp (hd, wd) float32; thr float32; ok (hd, wd) uint8 (used when use_ok);
-    wide_zone (hd, wd) uint8; d the decimation.  Returns (uv (n, 2) float64 full-resolution
-    px, normal (n, 2) float32, strength (n,) float32, wide (n,) bool).
+    wide_zone (hd, wd) uint8; d the decimation; stride: crossings along every stride-th
+    row (u direction) and every stride-th column (v direction) only.  Returns (uv (n, 2)
+    float64 full-resolution px, normal (n, 2) float32, strength (n,) float32, wide (n,) bool).
     """
     hd, wd = lp.shape
     one = np.float32(1.0)
@@ -453,15 +454,14 @@ def crossings(lp, thr, ok, use_ok, wide_zone, d):
             neg[r, c] = _signbit(lp[r, c] - thr)
     # pass 1: count the sign changes (both axes)
     n = 0
-    for r in range(hd):
-        for c in range(wd):
-            s0 = neg[r, c]
-            if c + 1 < wd and s0 != neg[r, c + 1]:
-                if not use_ok or (ok[r, c] and ok[r, c + 1]):
-                    n += 1
-            if r + 1 < hd and s0 != neg[r + 1, c]:
-                if not use_ok or (ok[r, c] and ok[r + 1, c]):
-                    n += 1
+    for r in range(0, hd, stride):
+        for c in range(wd - 1):
+            if neg[r, c] != neg[r, c + 1] and (not use_ok or (ok[r, c] and ok[r, c + 1])):
+                n += 1
+    for r in range(hd - 1):
+        for c in range(0, wd, stride):
+            if neg[r, c] != neg[r + 1, c] and (not use_ok or (ok[r, c] and ok[r + 1, c])):
+                n += 1
     uv = np.empty((n, 2))
     nrm = np.empty((n, 2), np.float32)
     stg = np.empty(n, np.float32)
@@ -470,8 +470,10 @@ def crossings(lp, thr, ok, use_ok, wide_zone, d):
     for axis in (1, 0):
         rmax = hd if axis == 1 else hd - 1
         cmax = wd - 1 if axis == 1 else wd
-        for r in range(rmax):
-            for c in range(cmax):
+        r_step = stride if axis == 1 else 1
+        c_step = 1 if axis == 1 else stride
+        for r in range(0, rmax, r_step):
+            for c in range(0, cmax, c_step):
                 r2 = r if axis == 1 else r + 1
                 c2 = c + 1 if axis == 1 else c
                 if neg[r, c] == neg[r2, c2]:

@@ -78,6 +78,14 @@ def _rms_half_width(n: int = 1024) -> float:
 # for the Taylor-carried sums: the phase that a step dk moves over the window is about
 # dk times this fraction of the side (0.26 for the Tukey window; 10 % margin)
 _HALF_WIDTH = 1.1 * _rms_half_width()
+# the largest such phase (rad) at which measure_lattice carries the sums instead of a pass
+EXTRAPOLATE_RAD = 0.05
+
+
+def _float32(a: np.ndarray) -> np.ndarray:
+    """An integer plane's part that a search reads, as float32 (the exact values: no float
+    copy of the whole frame is needed); float planes as they are."""
+    return a if a.dtype.kind == "f" else a.astype(np.float32)
 
 
 def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float],
@@ -86,7 +94,7 @@ def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float]
 
     Parameters
     ----------
-    image : ndarray (H, W) float32
+    image : ndarray (H, W) float32, or the frame's uint8 / uint16 plane
         The frame (one plane).
     period_range_px : (float, float)
         Smallest and largest lattice period to look for, in camera pixels.
@@ -110,10 +118,10 @@ def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float]
     best_mean, r0, c0 = -1.0, (h - n) // 2, (w - n) // 2
     for rr in np.linspace(0, h - n, 3).astype(int):
         for cc in np.linspace(0, w - n, 3).astype(int):
-            m = float(image[rr:rr + n:4, cc:cc + n:4].mean())
+            m = float(_float32(image[rr:rr + n:4, cc:cc + n:4]).mean())
             if m > best_mean * 1.02 or (rr, cc) == ((h - n) // 2, (w - n) // 2) and m >= best_mean:
                 best_mean, r0, c0 = m, int(rr), int(cc)
-    win = image[r0:r0 + n, c0:c0 + n]
+    win = _float32(image[r0:r0 + n, c0:c0 + n])
     hw = _hann(n)
     tile = (win - win.mean()) * hw[:, None] * hw[None, :]
     # |FFT| of the real tile from its half spectrum (|X(-k)| = |X(k)|): a real FFT and the
@@ -709,7 +717,8 @@ def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float]
     The two fundamentals are refined separately (a window half the frame around the lit
     FFT window, then the whole frame) and merged into one square lattice, weighted by
     their heights; the joint refinement with harmonics then starts well inside the
-    main lobe.  None when no peak pair stands out.
+    main lobe.  None when no peak pair stands out.  ``image``: float32, or the frame's
+    uint8 / uint16 plane (only the windows searched are converted).
     """
     found = find_peaks_coarse(image, period_range_px=period_range_px)
     if found is None:
@@ -721,9 +730,9 @@ def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float]
         rs = int(np.clip(r0 + n // 2 - hh // 2, 0, h - hh))
         cs = int(np.clip(c0 + n // 2 - ww // 2, 0, w - ww))
         # a view (the BLAS product takes its row stride): no copy of a quarter of the frame
-        k, res, _ = refine_peaks(image[rs:rs + hh, cs:cs + ww], k, iterations=2)
+        k, res, _ = refine_peaks(_float32(image[rs:rs + hh, cs:cs + ww]), k, iterations=2)
     else:
-        k, res, _ = refine_peaks(image, k, iterations=3)
+        k, res, _ = refine_peaks(_float32(image), k, iterations=3)
     a1, a2 = abs(res[0][0]), abs(res[1][0])
     kb_turned = np.array([k[1, 1], -k[1, 0]])
     if np.dot(kb_turned, k[0]) < 0:
@@ -831,9 +840,9 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     # is already near the full frame's peaks needs one stage less
     if not refined_start:
         kappa, phi, res, hp, used = refine_joint(img, kappa, phi, harmonics=(1,), iterations=2,
-                                                 extrapolate_rad=0.05)
+                                                 extrapolate_rad=EXTRAPOLATE_RAD)
     kappa, phi, res, hp, used = refine_joint(img, kappa, phi, iterations=iterations,
-                                             extrapolate_rad=0.05)
+                                             extrapolate_rad=EXTRAPOLATE_RAD)
     if not (math.isfinite(kappa) and math.isfinite(phi)):
         return _fine_failed("lattice refinement diverged")
     sigma_dn = pixel_noise_dn(image)

@@ -16,7 +16,7 @@ from ..pose import Pose
 from .camera import CameraInfo, load_camera
 from .distortion import centre_variance_mm2, correct_lattice, lattice_bend, lens_scale_variance
 from .fix import Diagnostics, Fix, no_fix
-from .frontend import edge_points, extract_plane, select_plane
+from .frontend import edge_points, select_plane
 from .fusion import fuse, lattice_candidates
 from .integrity import (check_agreement, check_coarse, check_lattice_bend, check_lattice_consistency, check_mask,
                         mask_agreement)
@@ -160,13 +160,10 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         return t1
 
     t0 = time.perf_counter()
-    # the frame's own plane (uint8 / uint16) is what the front end and the lattice sums
-    # read; only the FFT search of the lattice takes a float32 copy, made when it runs
+    # the frame's own plane (uint8 / uint16) is what every stage reads; the FFT search of
+    # the lattice converts just the windows it searches (a quarter of the frame) to float32
     plane = select_plane(frame, camera.colour)
     pitch = pattern.screen.pitch_mm
-
-    def float_plane():
-        return extract_plane(frame, camera.colour, out=_work_buffer("plane", frame.shape[:2]))
 
     t0 = lap("plane", t0)
 
@@ -178,7 +175,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
             kk = 2 * math.pi * ppose.scale_mm_per_px / pitch
             start = (kk, float(-ppose.theta_rad))
         else:
-            start = coarse_lattice(float_plane(), period_range_px=camera.period_range_px(pitch))
+            start = coarse_lattice(plane, period_range_px=camera.period_range_px(pitch))
         t0 = lap("lattice search", t0)
     # the front end needs the lattice period only to blur it away: coarse is enough
     if start is not None:
@@ -196,8 +193,16 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     decim = int(np.clip(round(period / 4.0), 1, 8))
     if lw_px / decim < 3:
         decim = max(1, int(lw_px // 3))
-    edges = edge_points(plane, decimation=decim, period_px=period, line_width_px=lw_px,
-                        max_points=500 if ppose is not None else 3000)
+    if ppose is None:
+        edges = edge_points(plane, decimation=decim, period_px=period, line_width_px=lw_px, max_points=3000)
+    else:
+        # tracking: the fit from the prior keeps 500 of the 5,000-10,000 crossings, so
+        # every 2nd row and column is enough; whether wide ink (marker, bezel) is in view
+        # comes from the prior's pose instead of an opening of the ink mask
+        edges = edge_points(plane, decimation=decim, period_px=period, line_width_px=lw_px, max_points=500,
+                            line_stride=TRACKING_LINE_STRIDE,
+                            wide_ink=marker_in_view(pattern, ppose, plane.shape)
+                            or any(borders_in_view(pattern, ppose, plane.shape)))
     t0 = lap("front end", t0)
     if start is not None:
         # the decimated lit weight goes in as it is: the lattice stage upsamples it on
@@ -208,7 +213,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
                               weight_small=wsmall, out=work, iterations=2,
                               refined_start=ppose is not None)
         if not lat.success and ppose is not None:
-            st2 = coarse_lattice(float_plane(), period_range_px=camera.period_range_px(pitch))
+            st2 = coarse_lattice(plane, period_range_px=camera.period_range_px(pitch))
             if st2 is not None:
                 lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=st2,
                                       weight_small=wsmall, out=work)
@@ -299,6 +304,10 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     diag = _diag(lat, edges, fit, times, t_start, agreement=agreement, pattern=pattern, shape_hw=plane.shape)
     return Fix("ok", "", fit.x_mm, fit.y_mm, float(wrap_angle_rad(fit.theta_rad)), scale, cov,
                method=method, source="spiral", diagnostics=diag)
+
+
+# crossings along every n-th decimated row and column when tracking (edge_points)
+TRACKING_LINE_STRIDE = 2
 
 
 # The polish must agree with the lattice fix it starts from: a disagreement beyond this
