@@ -276,3 +276,26 @@ def test_lattice_search_reads_the_integer_plane_as_its_float_copy(twin, rng):
     a = coarse_lattice(select_plane(frame), period_range_px=(9, 16))
     b = coarse_lattice(extract_plane(frame), period_range_px=(9, 16))
     assert a is not None and a == b
+
+
+def test_atan2_polynomial_is_atan2_to_rounding():
+    from numba import njit
+
+    from spiralpos.locator.kernels import _atan2
+
+    @njit
+    def many(y, x):
+        out = np.empty(y.shape[0])
+        for i in range(y.shape[0]):
+            out[i] = _atan2(y[i], x[i])
+        return out
+
+    rng = np.random.default_rng(5)
+    for scale in (1e-9, 1.0, 1e4):
+        x, y = rng.normal(size=(2, 200_000)) * scale
+        np.testing.assert_allclose(many(y, x), np.arctan2(y, x), rtol=0, atol=2e-15)
+    # the axes, the diagonals and the reduction's switch point tan(pi / 8)
+    t8 = np.tan(np.pi / 8)
+    x = np.array([1.0, -1.0, 0.0, 0.0, 1.0, -1.0, 1.0, -1.0, 1.0, 1.0, -1.0, t8, -t8])
+    y = np.array([0.0, 0.0, 1.0, -1.0, 1.0, 1.0, -1.0, -1.0, t8, -t8, t8, 1.0, -1.0])
+    np.testing.assert_allclose(many(y, x), np.arctan2(y, x), rtol=0, atol=2e-15)

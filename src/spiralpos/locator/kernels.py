@@ -5,8 +5,9 @@ drawn edge) tens of thousands of times per cold fix, on small arrays: NumPy spen
 of that time in temporaries and dispatch, not in the geometry.  These loops compute the
 same quantities point by point, with the same branches as the NumPy code they replace
 (:func:`spiralpos.locator.spiral_fit.model_residuals_numpy`, kept as the reference the
-tests compare against), so the results agree to rounding (~1e-16 relative; libm's and
-NumPy's transcendental functions may differ in the last bit).
+tests compare against), so the results agree to rounding (~1e-15 relative: the angle
+about the spiral's centre comes from a polynomial of its own, :func:`_atan2`, within
+1e-15 rad of libm's, which cost a third of each model residual).
 
 ``cache=True``: the machine code is written next to this file's bytecode on first use,
 so only the very first call on a machine pays the compile time (a few seconds).
@@ -48,6 +49,44 @@ def model_params(pattern, width_mm: float) -> tuple:
             float(scr.height_mm))
 
 
+# atan(t) = t P(t^2) for |t| <= tan(pi / 8): a Chebyshev least-squares fit of degree 9 in
+# t^2, within 6e-16 of atan on that interval (libm's atan2 cost a third of a residual here)
+_TAN_PI_8 = 0.41421356237309503
+_A0, _A1, _A2, _A3, _A4 = (0.9999999999999988, -0.33333333333224807, 0.19999999978948863,
+                           -0.14285712695980934, 0.1111104990625678)
+_A5, _A6, _A7, _A8, _A9 = (-0.09089548053103168, 0.07673717965638983, -0.06507055309362883,
+                           0.050281578017873155, -0.025361268803434044)
+
+
+@njit(cache=True, inline="always")
+def _atan2(y, x):
+    """atan2(y, x) to ~1e-15 rad for finite (x, y) != (0, 0) (the sign of a zero aside)."""
+    ax = abs(x)
+    ay = abs(y)
+    t = min(ax, ay) / max(ax, ay)
+    off = 0.0
+    if t > _TAN_PI_8:  # atan t = pi / 4 + atan((t - 1) / (t + 1))
+        t = (t - 1.0) / (t + 1.0)
+        off = 0.25 * math.pi
+    s = t * t
+    p = _A9
+    p = p * s + _A8
+    p = p * s + _A7
+    p = p * s + _A6
+    p = p * s + _A5
+    p = p * s + _A4
+    p = p * s + _A3
+    p = p * s + _A2
+    p = p * s + _A1
+    p = p * s + _A0
+    a = off + t * p
+    if ay > ax:
+        a = 0.5 * math.pi - a
+    if x < 0.0:
+        a = math.pi - a
+    return -a if y < 0.0 else a
+
+
 @njit(cache=True, inline="always")
 def _residual(x, y, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm, hmm):
     """(e, gx, gy, kind) at one screen point (mm); the branches of model_residuals_numpy."""
@@ -66,7 +105,7 @@ def _residual(x, y, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm
     period = 2.0 * math.pi / arms[zi]
     kf = math.sqrt(1.0 + b * b)
     if r > 0.0:
-        rho = math.atan2(dy, dx) - phase - math.log(r / a_mm) / b
+        rho = _atan2(dy, dx) - phase - math.log(r / a_mm) / b
         # (rho + period / 2) mod period - period / 2, by floor (cheaper than fmod; the
         # same to ~1e-15 rad)
         t = rho + period / 2.0

@@ -124,29 +124,36 @@ def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float]
     win = _float32(image[r0:r0 + n, c0:c0 + n])
     hw = _hann(n)
     tile = (win - win.mean()) * hw[:, None] * hw[None, :]
-    # |FFT| of the real tile from its half spectrum (|X(-k)| = |X(k)|): a real FFT and the
-    # magnitudes of half the bins, several times cheaper than the complex fft2
-    half = np.abs(np.fft.rfft2(tile.astype(np.float64)))
-    spec = np.empty((n, n))
-    spec[:, :n // 2 + 1] = half
-    spec[:, n // 2 + 1:] = half[(-np.arange(n)) % n][:, n - np.arange(n // 2 + 1, n)]
+    # |FFT| of the real tile: the half spectrum of a real FFT (scipy's: numpy's values, on
+    # its own about twice as fast here); a bin (y, x) of the other half is |X(-k)| = |X(k)|
+    # of half[-y, -x], looked up where needed (the ring itself lies in this half)
+    import scipy.fft
+
+    half = np.abs(scipy.fft.rfft2(tile.astype(np.float64)))
+    nh = n // 2 + 1
+
+    def spec(y: int, x: int):
+        y, x = y % n, x % n
+        return half[y, x] if x < nh else half[(-y) % n, n - x]
+
     f = np.fft.fftfreq(n)  # cycles per pixel
-    # the annulus of wanted periods in the half plane (a real image): the same for every
-    # frame of a camera, so cached
+    # the annulus of wanted periods in the half plane f_u >= 0 (a real image): the same for
+    # every frame of a camera, so cached; its columns are those of ``half`` (f_u < 1/2)
     from .kernels import fft_ring
 
-    ring = fft_ring(n, float(period_range_px[0]), float(period_range_px[1]))
+    ring = fft_ring(n, float(period_range_px[0]), float(period_range_px[1]))[:, :nh]
     if not ring.any():
         return None
-    if not (np.isfinite(spec[ring]).all() and float(spec[ring].max()) > 0.0):
+    in_ring = half[ring]
+    if not (np.isfinite(in_ring).all() and float(in_ring.max()) > 0.0):
         return None  # a flat (or non-finite) window: nothing periodic to find
-    floor = float(np.median(spec[ring])) + 1e-12
+    floor = float(np.median(in_ring)) + 1e-12
     # score every candidate k by its own height plus that of its 90-degree partner
     cand = np.flatnonzero(ring.ravel())
-    order = cand[np.argsort(spec.ravel()[cand])[::-1][:12]]
+    order = cand[np.argsort(half.ravel()[cand])[::-1][:12]]
     best = None
     for idx in order:
-        iy, ix = divmod(int(idx), n)
+        iy, ix = divmod(int(idx), nh)
         ky, kx = f[iy], f[ix]
         # partner at (-ky, kx) (turned by +90 degrees), folded into the same half plane
         py, px = kx, -ky
@@ -158,13 +165,12 @@ def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float]
         # Python scalars (np.ix_ and argmax cost more than the 9 look-ups)
         best_nb, dy, dx = -math.inf, 0, 0
         for ddy in range(3):
-            row = spec[(jy + ddy - 1) % n]
             for ddx in range(3):
-                a_nb = float(row[(jx + ddx - 1) % n])
+                a_nb = float(spec(jy + ddy - 1, jx + ddx - 1))
                 if a_nb > best_nb or (best_nb == -math.inf and ddy == 0 and ddx == 0):
                     best_nb, dy, dx = a_nb, ddy, ddx
         jy, jx = (jy + dy - 1) % n, (jx + dx - 1) % n
-        a1, a2 = spec[iy, ix], spec[jy, jx]
+        a1, a2 = spec(iy, ix), spec(jy, jx)
         if min(a1, a2) < 0.15 * max(a1, a2):  # RGB stripes: the stripe-axis fundamental is weak
             continue
         score = (a1 + a2) / 2.0
@@ -179,8 +185,8 @@ def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float]
             lm, l0, lp = np.log(a_m + 1e-12), np.log(a_0 + 1e-12), np.log(a_p + 1e-12)
             den = lm - 2 * l0 + lp
             return 0.0 if den >= 0 else float(np.clip(0.5 * (lm - lp) / den, -0.5, 0.5))
-        dyi = interp(spec[(iy - 1) % n, ix], spec[iy, ix], spec[(iy + 1) % n, ix])
-        dxi = interp(spec[iy, (ix - 1) % n], spec[iy, ix], spec[iy, (ix + 1) % n])
+        dyi = interp(spec(iy - 1, ix), spec(iy, ix), spec(iy + 1, ix))
+        dxi = interp(spec(iy, ix - 1), spec(iy, ix), spec(iy, ix + 1))
         fyy = (f[iy] * n + dyi) / n
         fxx = (f[ix] * n + dxi) / n
         ks.append((2 * math.pi * fxx, 2 * math.pi * fyy))
@@ -191,7 +197,7 @@ def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float]
     # a square lattice: average the two peaks into one length and angle, weighting each
     # by its height (the weaker stripe-direction fundamental is the less certain one)
     # (float64 heights: the float32 spectrum's squares underflow the guard below)
-    a1, a2 = float(spec[best[1]]), float(spec[best[2]])
+    a1, a2 = float(spec(*best[1])), float(spec(*best[2]))
     if not (np.all(np.isfinite(k)) and a1 + a2 > 0.0):
         return None
     kb_turned = np.array([k[1, 1], -k[1, 0]])  # k_b turned by -90 degrees
