@@ -123,6 +123,26 @@ def test_crlb_of_an_off_screen_view_is_singular(default_pattern):
     assert all(np.isinf(v) for v in b.sigma.values())
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fisher_inverse_judges_singularity_free_of_units(seed):
+    from spiralpos.twin.crlb import invert_fisher
+
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(6, 6))
+    f = a @ a.T + 0.5 * np.eye(6)                 # well conditioned in its own units ...
+    units = 10.0 ** rng.uniform(-9, 9, 6)         # ... in units from nm to km
+    fu = f * np.outer(units, units)
+    assert np.linalg.cond(fu) > 1e14              # the raw condition number of a good pose
+    cov = invert_fisher(fu)
+    assert cov is not None
+    np.testing.assert_allclose(cov * np.outer(units, units), np.linalg.inv(f), rtol=1e-9)
+    # a parameter the view does not determine: two columns that move the pixels alike
+    g = rng.normal(size=(3, 500))
+    g = np.vstack([g, g[0] * 3e-4 + 1e-15 * rng.normal(size=500)])
+    assert invert_fisher((g @ g.T) * np.outer(units[:4], units[:4])) is None
+    assert invert_fisher(np.diag([1.0, 0.0])) is None and invert_fisher(np.full((2, 2), np.nan)) is None
+
+
 def test_photon_transfer_per_bayer_channel_with_white_balance(white_pattern, rng):
     wb = (2.0, 1.0, 0.5)
     m = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))

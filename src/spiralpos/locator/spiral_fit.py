@@ -314,9 +314,11 @@ def _coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm, dtype=np
                                         np.ascontiguousarray(centres_px, dtype=np.float64), float(scale),
                                         float(a_mm), float(b), float(n_arms), float(r_min_mm))
         return mag, zr + 1j * zi
-    d = (q_px[None, :, :] - centres_px[:, None, :]).astype(dtype, copy=False)
-    rr = np.hypot(d[..., 0], d[..., 1]) * dtype(scale)
-    ph = np.arctan2(d[..., 1], d[..., 0])
+    # u and v apart: NumPy's loops over a last axis of length 2 cost more than the arithmetic
+    du = (q_px[None, :, 0] - centres_px[:, None, 0]).astype(dtype, copy=False)
+    dv = (q_px[None, :, 1] - centres_px[:, None, 1]).astype(dtype, copy=False)
+    rr = np.hypot(du, dv) * dtype(scale)
+    ph = np.arctan2(dv, du)
     with np.errstate(divide="ignore", invalid="ignore"):
         psi = ph - np.log(rr / dtype(a_mm)) / dtype(b)
     ww = np.where(rr > r_min_mm, wts[None, :].astype(dtype), dtype(0.0))

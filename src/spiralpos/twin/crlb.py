@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..pose import Pose
 
-__all__ = ["crlb", "CRLBResult", "POSE_PARAMETERS", "NUISANCE_PARAMETERS"]
+__all__ = ["crlb", "CRLBResult", "invert_fisher", "POSE_PARAMETERS", "NUISANCE_PARAMETERS"]
 
 POSE_PARAMETERS = ("x_mm", "y_mm", "theta_rad", "scale_mm_per_px")
 # photometric nuisance parameters an estimator may have to fit too: a relative exposure
@@ -90,6 +90,31 @@ def default_steps(twin, pose: Pose) -> dict:
             "theta_rad": 0.01 / corner_px, "scale_mm_per_px": 0.01 * pose.scale_mm_per_px / corner_px}
 
 
+def invert_fisher(fisher: np.ndarray, *, max_condition: float = 1e12) -> np.ndarray | None:
+    """The inverse of a Fisher matrix, or None when it is singular.
+
+    Singular is judged on the matrix scaled to unit diagonal (the parameters' correlation
+    structure), not on the raw matrix: its entries carry the parameters' units (mm^-2 for
+    a position known to 1e-7 mm, one for a relative brightness), so the raw condition
+    number of a perfectly determined pose easily exceeds 1e14 on a high-resolution camera.
+    """
+    f = np.asarray(fisher, float)
+    d = np.diag(f)
+    if not (np.all(np.isfinite(f)) and np.all(d > 0)):
+        return None
+    s = 1.0 / np.sqrt(d)
+    corr = f * np.outer(s, s)
+    try:
+        if not np.linalg.cond(corr) <= max_condition:
+            return None
+        cov = np.linalg.inv(corr) * np.outer(s, s)
+    except np.linalg.LinAlgError:
+        return None
+    if not (np.all(np.isfinite(cov)) and np.all(np.diag(cov) > 0)):
+        return None
+    return cov
+
+
 def crlb(twin, pose: Pose, *, parameters=("x_mm", "y_mm", "theta_rad"), steps: dict | None = None) -> CRLBResult:
     """Cramer-Rao bound on the pose from one frame of ``twin`` at ``pose``.
 
@@ -145,19 +170,12 @@ def crlb(twin, pose: Pose, *, parameters=("x_mm", "y_mm", "theta_rad"), steps: d
     fisher = (g / var) @ g.T
     n = len(params)
     status, message = "ok", ""
-    try:
-        cond = np.linalg.cond(fisher)
-        if not np.isfinite(cond) or cond > 1e14 or np.any(np.diag(fisher) <= 0):
-            raise np.linalg.LinAlgError("ill-conditioned")
-        cov = np.linalg.inv(fisher)
-        sig = np.sqrt(np.diag(cov))
-        if not np.all(np.isfinite(sig)):
-            raise np.linalg.LinAlgError("not finite")
-    except np.linalg.LinAlgError:
+    cov = invert_fisher(fisher)
+    if cov is None:
         status = "singular"
         message = "the view does not determine every parameter (Fisher matrix singular)"
         cov = np.full((n, n), np.inf)
-        sig = np.full(n, np.inf)
+    sig = np.sqrt(np.diag(cov))
     return CRLBResult(status=status, message=message, parameters=params,
                       sigma={p: float(s) for p, s in zip(params, sig)}, fisher=fisher,
                       covariance=cov, pose=pose, steps={p: st[p] for p in params if p in st})
