@@ -455,11 +455,6 @@ def gauss_newton(du, dv, p, scale, width_mm, line_w_nominal, fit_theta, iteratio
 
 
 @njit(cache=True, inline="always")
-def _signbit(x):
-    return math.copysign(1.0, x) < 0.0
-
-
-@njit(cache=True, inline="always")
 def _grad_at(img, r, c):
     """np.gradient(img) (x, y) at pixel (r, c), float32 as NumPy computes it."""
     h, w = img.shape
@@ -470,7 +465,6 @@ def _grad_at(img, r, c):
     return gx, gy
 
 
-@njit(cache=True)
 def crossings(lp, thr, ok, use_ok, wide_zone, d, stride=1):
     """Threshold crossings of the low-passed frame along rows, then along columns, in
     np.nonzero order, with the arithmetic (float32 where NumPy's is) of the NumPy code
@@ -480,73 +474,80 @@ def crossings(lp, thr, ok, use_ok, wide_zone, d, stride=1):
     wide_zone (hd, wd) uint8; d the decimation; stride: crossings along every stride-th
     row (u direction) and every stride-th column (v direction) only.  Returns (uv (n, 2)
     float64 full-resolution px, normal (n, 2) float32, strength (n,) float32, wide (n,) bool).
+
+    Where the sign of lp - thr changes is found by whole-array comparisons (NumPy's SIMD
+    loops, ~20 us each); only the few thousand crossings go through the compiled loop.
+    The scan of every pixel pair in a compiled loop had cost 10 ns a pixel, more than all
+    the crossings' arithmetic.
     """
+    neg = lp < thr   # lp - thr < 0 (the sign the loop took of the float32 difference)
+    h = neg[::stride, :-1] != neg[::stride, 1:]
+    v = neg[:-1, ::stride] != neg[1:, ::stride]
+    if use_ok:
+        okb = ok != 0
+        h &= okb[::stride, :-1] & okb[::stride, 1:]
+        v &= okb[:-1, ::stride] & okb[1:, ::stride]
+    # flat indices (np.nonzero of a 2-D array cost 0.6 ms here, flatnonzero 0.1)
+    return _crossing_points(lp, thr, np.flatnonzero(h), h.shape[1], np.flatnonzero(v), v.shape[1], stride,
+                            wide_zone, d)
+
+
+@njit(cache=True)
+def _crossing_points(lp, thr, hi, hw, vi, vw, stride, wide_zone, d):
+    """The crossings between (r, c) and (r, c + 1) at the flat indices ``hi`` of the rows'
+    comparison array (``hw`` wide, every stride-th row), then between (r, c) and
+    (r + 1, c) at ``vi`` of the columns' one (``vw`` wide, every stride-th column)."""
     hd, wd = lp.shape
     one = np.float32(1.0)
     half = np.float32(0.5)
     tiny = np.float32(1e-6)
-    # the sign of lp - thr per pixel, once (pass 1 and the scan of pass 2 read it, not
-    # the float difference: np.signbit(lp - thr) as the NumPy version had it)
-    neg = np.empty((hd, wd), np.bool_)
-    for r in range(hd):
-        for c in range(wd):
-            neg[r, c] = _signbit(lp[r, c] - thr)
-    # pass 1: count the sign changes (both axes)
-    n = 0
-    for r in range(0, hd, stride):
-        for c in range(wd - 1):
-            if neg[r, c] != neg[r, c + 1] and (not use_ok or (ok[r, c] and ok[r, c + 1])):
-                n += 1
-    for r in range(hd - 1):
-        for c in range(0, wd, stride):
-            if neg[r, c] != neg[r + 1, c] and (not use_ok or (ok[r, c] and ok[r + 1, c])):
-                n += 1
+    nh = hi.shape[0]
+    n = nh + vi.shape[0]
     uv = np.empty((n, 2))
     nrm = np.empty((n, 2), np.float32)
     stg = np.empty(n, np.float32)
     wid = np.empty(n, np.bool_)
     k = 0
-    for axis in (1, 0):
-        rmax = hd if axis == 1 else hd - 1
-        cmax = wd - 1 if axis == 1 else wd
-        r_step = stride if axis == 1 else 1
-        c_step = 1 if axis == 1 else stride
-        for r in range(0, rmax, r_step):
-            for c in range(0, cmax, c_step):
-                r2 = r if axis == 1 else r + 1
-                c2 = c + 1 if axis == 1 else c
-                if neg[r, c] == neg[r2, c2]:
-                    continue
-                va = lp[r, c] - thr
-                vb = lp[r2, c2] - thr
-                if use_ok and not (ok[r, c] and ok[r2, c2]):
-                    continue
-                frac = va / (va - vb)
-                if axis == 1:
-                    uu = c + np.float64(frac)
-                    vv = np.float64(r)
-                else:
-                    uu = np.float64(c)
-                    vv = r + np.float64(frac)
-                gx1, gy1 = _grad_at(lp, r, c)
-                gx2, gy2 = _grad_at(lp, r2, c2)
-                gxa = gx1 * (one - frac) + gx2 * frac
-                gya = gy1 * (one - frac) + gy2 * frac
-                g = np.float32(math.hypot(gxa, gya))
-                if not g > tiny:
-                    continue
-                along = abs(gxa) if axis == 1 else abs(gya)
-                if not along >= half * g:
-                    continue
-                uv[k, 0] = (uu + 0.5) * d
-                uv[k, 1] = (vv + 0.5) * d
-                nrm[k, 0] = gxa / g
-                nrm[k, 1] = gya / g
-                stg[k] = g / np.float32(d)
-                ri = min(max(int(np.rint(vv)), 0), hd - 1)
-                ci = min(max(int(np.rint(uu)), 0), wd - 1)
-                wid[k] = wide_zone[ri, ci] != 0
-                k += 1
+    for j in range(n):
+        row_pair = j < nh
+        if row_pair:
+            r = (hi[j] // hw) * stride
+            c = hi[j] % hw
+            r2 = r
+            c2 = c + 1
+        else:
+            r = vi[j - nh] // vw
+            c = (vi[j - nh] % vw) * stride
+            r2 = r + 1
+            c2 = c
+        va = lp[r, c] - thr
+        vb = lp[r2, c2] - thr
+        frac = va / (va - vb)
+        if row_pair:
+            uu = c + np.float64(frac)
+            vv = np.float64(r)
+        else:
+            uu = np.float64(c)
+            vv = r + np.float64(frac)
+        gx1, gy1 = _grad_at(lp, r, c)
+        gx2, gy2 = _grad_at(lp, r2, c2)
+        gxa = gx1 * (one - frac) + gx2 * frac
+        gya = gy1 * (one - frac) + gy2 * frac
+        g = np.float32(math.hypot(gxa, gya))
+        if not g > tiny:
+            continue
+        along = abs(gxa) if row_pair else abs(gya)
+        if not along >= half * g:
+            continue
+        uv[k, 0] = (uu + 0.5) * d
+        uv[k, 1] = (vv + 0.5) * d
+        nrm[k, 0] = gxa / g
+        nrm[k, 1] = gya / g
+        stg[k] = g / np.float32(d)
+        ri = min(max(int(np.rint(vv)), 0), hd - 1)
+        ci = min(max(int(np.rint(uu)), 0), wd - 1)
+        wid[k] = wide_zone[ri, ci] != 0
+        k += 1
     return uv[:k], nrm[:k], stg[:k], wid[:k]
 
 
