@@ -86,10 +86,24 @@ def test_compiled_sums_match_numpy(rng):
     ka, kb, _, _ = L._joint_k(kappa, phi)
     kv = np.array([m * (ka if ax == 0 else kb) for ax in (0, 1) for m in (1, 2, 3)])
     hu, hv = L._window(w).astype(np.float64), L._window(h).astype(np.float64)
+    # the compiled sums take e^{-i k u} by angle addition in blocks: the angle k u (up to
+    # ~10^3 rad) is rounded differently, ~1e-13 rad, and the derivatives' sums (u-weighted,
+    # much cancellation) carry that as up to ~1e-11 of their size
     for (f0, g0, h0), (f1, g1, h1) in zip(L._sums_numpy(img, kv, hu, hv), L._sums(img, kv, hu, hv)):
         assert abs(f1 - f0) <= 1e-12 * abs(f0)
-        assert np.abs(g1 - g0).max() <= 1e-12 * np.abs(g0).max()
-        assert np.abs(h1 - h0).max() <= 1e-12 * np.abs(h0).max()
+        assert np.abs(g1 - g0).max() <= 1e-10 * np.abs(g0).max()
+        assert np.abs(h1 - h0).max() <= 1e-10 * np.abs(h0).max()
+
+
+def test_phasor_blocks_are_the_direct_phasors():
+    from spiralpos.locator.kernels_lattice import _phasors
+
+    for n in (1, 63, 64, 65, 1280, 2049):
+        for k in (-2.9, -0.5, 1e-4, 0.51, 3.1):
+            u = (np.arange(n) + 0.5) - n / 2.0
+            cr, ci = np.empty(n), np.empty(n)
+            _phasors(k, n, cr, ci)
+            np.testing.assert_allclose(cr + 1j * ci, np.exp(-1j * k * u), rtol=0, atol=5e-13)
 
 
 def test_scalar_newton_helpers_match_numpy(rng):

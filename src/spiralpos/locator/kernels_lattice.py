@@ -209,6 +209,34 @@ def _upsample_rows(hrows, cy, ay, out):
     return out
 
 
+_PHASOR_BLOCK = 64
+
+
+@njit(cache=True)
+def _phasors(k, n, out_r, out_i):
+    """cos and sin of -k (j + 1/2 - n / 2) for j = 0 .. n - 1, into out_r, out_i.
+
+    In blocks: the exact value at each block's start times a table of the offsets within a
+    block (angle addition: 4 products), so n + 2 n / 64 sines and cosines become 128 + 2 n
+    / 64; within a few 1e-16 of the direct values (whose own argument, -k u at |k u| of up to
+    ~10^3 rad, is rounded to ~1e-13 rad).  The direct sines and cosines were 30 % of a pass
+    of the lattice sums.
+    """
+    b = _PHASOR_BLOCK
+    tr = np.empty(b)
+    ti = np.empty(b)
+    for j in range(b):
+        tr[j] = math.cos(-k * j)
+        ti[j] = math.sin(-k * j)
+    for j0 in range(0, n, b):
+        ph = -k * ((j0 + 0.5) - n / 2.0)
+        br = math.cos(ph)
+        bi = math.sin(ph)
+        for j in range(min(b, n - j0)):
+            out_r[j0 + j] = br * tr[j] - bi * ti[j]
+            out_i[j0 + j] = br * ti[j] + bi * tr[j]
+
+
 @njit(cache=True)
 def sum_columns(ku, hw_u):
     """The real (w, 6 n) float32 column block of the lattice sums, for n wave vectors.
@@ -219,12 +247,15 @@ def sum_columns(ku, hw_u):
     w = hw_u.shape[0]
     n = ku.shape[0]
     out = np.empty((w, 6 * n), np.float32)
+    cr = np.empty((n, w))
+    ci = np.empty((n, w))
+    for i in range(n):
+        _phasors(ku[i], w, cr[i], ci[i])
     for c in range(w):
         u = (c + 0.5) - w / 2.0
         for i in range(n):
-            ph = -ku[i] * u
-            er = hw_u[c] * math.cos(ph)
-            ei = hw_u[c] * math.sin(ph)
+            er = hw_u[c] * cr[i, c]
+            ei = hw_u[c] * ci[i, c]
             out[c, 3 * i] = er
             out[c, 3 * n + 3 * i] = ei
             out[c, 3 * i + 1] = er * u
@@ -249,11 +280,14 @@ def sum_rows(g, kv, hw_v):
     s3 = np.zeros(n, np.complex128)   # ev @ g2
     s4 = np.zeros(n, np.complex128)   # (ev v) @ g1
     s5 = np.zeros(n, np.complex128)   # (ev v v) @ g0
+    cr = np.empty((n, h))
+    ci = np.empty((n, h))
+    for i in range(n):
+        _phasors(kv[i], h, cr[i], ci[i])
     for r in range(h):
         v = (r + 0.5) - h / 2.0
         for i in range(n):
-            ph = -kv[i] * v
-            ev = complex(hw_v[r] * math.cos(ph), hw_v[r] * math.sin(ph))
+            ev = complex(hw_v[r] * cr[i, r], hw_v[r] * ci[i, r])
             g0 = complex(g[r, 3 * i], g[r, 3 * n + 3 * i])
             g1 = complex(g[r, 3 * i + 1], g[r, 3 * n + 3 * i + 1])
             g2 = complex(g[r, 3 * i + 2], g[r, 3 * n + 3 * i + 2])
