@@ -299,3 +299,14 @@ def test_atan2_polynomial_is_atan2_to_rounding():
     x = np.array([1.0, -1.0, 0.0, 0.0, 1.0, -1.0, 1.0, -1.0, 1.0, 1.0, -1.0, t8, -t8])
     y = np.array([0.0, 0.0, 1.0, -1.0, 1.0, 1.0, -1.0, -1.0, t8, -t8, t8, 1.0, -1.0])
     np.testing.assert_allclose(many(y, x), np.arctan2(y, x), rtol=0, atol=2e-15)
+
+
+def test_label_areas_are_opencvs_component_areas(rng):
+    import cv2
+
+    for density in (0.05, 0.3, 0.6):
+        mask = (rng.random((97, 131)) < density).astype(np.uint8)
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        n2, labels2 = cv2.connectedComponents(mask, connectivity=8)
+        assert n2 == n and np.array_equal(labels2, labels)
+        np.testing.assert_array_equal(kernels.label_areas(labels2, n2), stats[:, cv2.CC_STAT_AREA])

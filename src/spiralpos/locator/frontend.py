@@ -186,10 +186,15 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     ink_fraction = float(mask.mean())
 
     # small-object removal and particle analysis on the ink mask
-    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    # (the labels alone and their areas counted in a compiled loop: OpenCV's labelling
+    # with statistics cost 1.5 ms here, the two 0.35)
+    from . import kernels
+
+    n_lab, labels = cv2.connectedComponents(mask, connectivity=8)
+    area = kernels.label_areas(labels, n_lab)
     lw_d = line_width_px / d
     min_area = max(4.0, 0.5 * lw_d * lw_d)
-    keep = stats[:, cv2.CC_STAT_AREA] >= min_area
+    keep = area >= min_area
     keep[0] = False  # the background label
     if wide_ink is None:
         # wide ink: what survives an opening twice the line width (marker, bezel)
@@ -206,10 +211,8 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     ok = None if keep[1:].all() else keep[labels] | (mask == 0)
 
     # every crossing along rows (u direction), then along columns (v direction), with
-    # its sub-pixel position and gradient: one compiled pass (kernels.crossings, the
-    # arithmetic of the NumPy version it replaced, in float32 where that was)
-    from . import kernels
-
+    # its sub-pixel position and gradient (kernels.crossings: the arithmetic of the NumPy
+    # version it replaced, in float32 where that was)
     uv, nr, st, wd_ = kernels.crossings(lp, np.float32(thr), np.zeros((1, 1), np.uint8) if ok is None else
                                         ok.view(np.uint8), ok is not None, wide_zone.view(np.uint8), d,
                                         int(line_stride))

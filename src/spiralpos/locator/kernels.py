@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["fft_ring", "model_params", "residuals", "grid_costs", "grid_best", "grid_best_below", "coherence", "pose_residuals",
-           "gn_system", "gauss_newton", "crossings", "ray_irls", "sparse_open", "block_mean"]
+           "gn_system", "gauss_newton", "crossings", "ray_irls", "sparse_open", "label_areas", "block_mean"]
 
 
 @functools.lru_cache(maxsize=16)
@@ -648,6 +648,16 @@ def sparse_open(mask, ker, ys, xs):
                 if 0 <= yy < h and 0 <= xx < w:
                     out[yy, xx] = 1
     return out
+
+
+@njit(cache=True)
+def label_areas(labels, n):
+    """Pixels per label of a label image (int32, labels 0 .. n - 1): OpenCV's CC_STAT_AREA."""
+    area = np.zeros(n, np.int64)
+    for r in range(labels.shape[0]):
+        for c in range(labels.shape[1]):
+            area[labels[r, c]] += 1
+    return area
 
 
 @njit(cache=True)
