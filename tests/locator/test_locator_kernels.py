@@ -48,7 +48,9 @@ def test_front_end_percentiles_and_noise_floor_are_numpy_exact():
     arrays = [rng.normal(100.0, 30.0, (256, 320)).astype(np.float32),
               rng.integers(0, 4, (199, 257)).astype(np.float32),  # many ties
               np.full((128, 128), 7.0, np.float32),
-              rng.normal(0.0, 1.0, (30, 40)).astype(np.float32)]  # small: numpy itself
+              rng.normal(0.0, 1.0, (30, 40)).astype(np.float32),  # small: numpy itself
+              rng.normal(50.0, 9.0, (341, 426)).astype(np.float32),  # the rig's decimated frame
+              rng.normal(5.0, 1.0, (2, 3)).astype(np.float32)]
     for a in arrays:
         np.testing.assert_array_equal(_percentiles(a, (2.0, 97.0)), np.percentile(a, [2.0, 97.0]))
         d = a[1:, 1:] - a[:-1, 1:] - a[1:, :-1] + a[:-1, :-1]

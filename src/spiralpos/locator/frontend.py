@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import FrameError
+from .order_stats import median
 
 __all__ = ["EdgePoints", "select_plane", "extract_plane", "lowpass_decimated", "edge_points"]
 
@@ -219,7 +220,7 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     if uv.shape[0] == 0:
         return empty
     # drop weak crossings (noise wiggles around the threshold)
-    keep_idx = np.flatnonzero(st > 0.25 * np.median(st))
+    keep_idx = np.flatnonzero(st > 0.25 * median(st))
     if keep_idx.shape[0] > max_points:
         keep_idx = keep_idx[np.linspace(0, keep_idx.shape[0] - 1, max_points).astype(int)]
     # one index array and take(): NumPy's boolean / fancy indexing of (n, 2) rows cost
@@ -292,11 +293,16 @@ def lit_weight(lp: np.ndarray, lit: float, ink: float, period_dec: float) -> np.
 def _noise_floor(img: np.ndarray) -> float:
     # the second difference at every 4th pixel (the same values as the full difference
     # image taken [::4, ::4], without computing the other 15 of 16)
-    h, w = img.shape
-    a, b = img[1::4, 1::4], img[:h - 1:4, 1::4]
-    c, e = img[1::4, :w - 1:4], img[:h - 1:4, :w - 1:4]
-    d = a - b[:a.shape[0], :a.shape[1]] - c[:a.shape[0], :a.shape[1]] + e[:a.shape[0], :a.shape[1]]
-    return float(np.median(np.abs(d))) / 0.6745 / 2.0 + 1e-3
+    from . import kernels
+
+    if img.dtype == np.float32 and min(img.shape) >= 2:
+        d = kernels.second_difference_4(img)   # the values below, in one compiled pass
+    else:
+        h, w = img.shape
+        a, b = img[1::4, 1::4], img[:h - 1:4, 1::4]
+        c, e = img[1::4, :w - 1:4], img[:h - 1:4, :w - 1:4]
+        d = a - b[:a.shape[0], :a.shape[1]] - c[:a.shape[0], :a.shape[1]] + e[:a.shape[0], :a.shape[1]]
+    return float(median(np.abs(d))) / 0.6745 / 2.0 + 1e-3
 
 
 def _percentiles(img: np.ndarray, q, sub: int = 37) -> np.ndarray:
@@ -304,6 +310,8 @@ def _percentiles(img: np.ndarray, q, sub: int = 37) -> np.ndarray:
     image: a strided sample brackets each wanted order statistic, only the values beyond
     the bracket are partitioned (about 5 % of them).  Falls back to np.percentile when a
     bracket misses (never seen; the bracket has a wide margin)."""
+    from . import kernels
+
     x = img.ravel()
     n = x.size
     q = np.asarray(q, dtype=np.float64)
@@ -321,14 +329,14 @@ def _percentiles(img: np.ndarray, q, sub: int = 37) -> np.ndarray:
         if frac <= 0.5:
             # every value below the bracket's top holds order statistics 0 .. m - 1
             top = s[min(ns - 1, int(ns * frac * 1.5) + 8)]
-            cand = x[x < top]
+            cand = kernels.values_beyond(x, top, True)   # x[x < top]
             if cand.size <= hi[j] or not np.isfinite(top):
                 return np.percentile(img, q)
             sel = np.partition(cand, [lo[j], hi[j]])
             a, b = sel[lo[j]], sel[hi[j]]
         else:
             bot = s[max(0, int(ns - ns * (1.0 - frac) * 1.5) - 8)]
-            cand = x[x > bot]
+            cand = kernels.values_beyond(x, bot, False)   # x[x > bot]
             off = n - cand.size  # order statistics off .. n - 1 are in cand
             if off > lo[j] or not np.isfinite(bot):
                 return np.percentile(img, q)

@@ -22,7 +22,8 @@ import numpy as np
 from numba import njit
 
 __all__ = ["fft_ring", "model_params", "residuals", "grid_costs", "grid_best", "grid_best_below", "coherence", "pose_residuals",
-           "gn_system", "gauss_newton", "crossings", "ray_irls", "sparse_open", "label_areas", "block_mean"]
+           "gn_system", "gauss_newton", "crossings", "ray_irls", "sparse_open", "label_areas", "values_beyond", "second_difference_4",
+           "block_mean"]
 
 
 @functools.lru_cache(maxsize=16)
@@ -655,9 +656,48 @@ def label_areas(labels, n):
     """Pixels per label of a label image (int32, labels 0 .. n - 1): OpenCV's CC_STAT_AREA."""
     area = np.zeros(n, np.int64)
     for r in range(labels.shape[0]):
-        for c in range(labels.shape[1]):
-            area[labels[r, c]] += 1
+        row = labels[r]
+        for c in range(row.shape[0]):
+            lab = row[c]
+            if lab != 0:  # the background, most pixels, by difference (no serial count)
+                area[lab] += 1
+    area[0] = labels.size - area[1:].sum()
     return area
+
+
+@njit(cache=True)
+def values_beyond(x, t, below):
+    """``x[x < t]`` (``below``) or ``x[x > t]``, in order, for a 1-D array (one pass to
+    count, one to copy: NumPy's mask and compress cost ~0.15 ms a call here)."""
+    n = 0
+    for i in range(x.shape[0]):
+        if (x[i] < t) if below else (x[i] > t):
+            n += 1
+    out = np.empty(n, x.dtype)
+    k = 0
+    for i in range(x.shape[0]):
+        if (x[i] < t) if below else (x[i] > t):
+            out[k] = x[i]
+            k += 1
+    return out
+
+
+@njit(cache=True)
+def second_difference_4(img):
+    """The second difference a - b - c + e of :func:`spiralpos.locator.frontend._noise_floor`
+    at every 4th row and column, as one contiguous float32 array (the same values)."""
+    h, w = img.shape
+    nr = (h - 1 + 3) // 4
+    nc = (w - 1 + 3) // 4
+    out = np.empty(nr * nc, img.dtype)
+    k = 0
+    for i in range(nr):
+        r = 4 * i
+        for j in range(nc):
+            c = 4 * j
+            out[k] = img[r + 1, c + 1] - img[r, c + 1] - img[r + 1, c] + img[r, c]
+            k += 1
+    return out
 
 
 @njit(cache=True)

@@ -34,6 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .order_stats import median
+
 __all__ = ["LatticeFine", "HARMONICS", "find_peaks_coarse", "refine_peaks", "coarse_lattice", "refine_joint",
            "measure_lattice", "pixel_noise_dn"]
 
@@ -147,7 +149,7 @@ def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float]
     in_ring = half[ring]
     if not (np.isfinite(in_ring).all() and float(in_ring.max()) > 0.0):
         return None  # a flat (or non-finite) window: nothing periodic to find
-    floor = float(np.median(in_ring)) + 1e-12
+    floor = float(median(in_ring)) + 1e-12
     # score every candidate k by its own height plus that of its 90-degree partner
     cand = np.flatnonzero(ring.ravel())
     order = cand[np.argsort(half.ravel()[cand])[::-1][:12]]
@@ -351,7 +353,7 @@ def pixel_noise_dn(image: np.ndarray, window_px: int = 128) -> float:
     # the corner bins only, as two small matrix products (a partial DFT: ~1/20 of the
     # plane's bins; the same values as the FFT's to rounding)
     x = (tile - tile.mean()) * hw[:, None] * hw[None, :]
-    p_med = float(np.median(np.abs(e_r @ ((x @ e_c[0]) + 1j * (x @ e_c[1]))) ** 2))
+    p_med = float(median(np.abs(e_r @ ((x @ e_c[0]) + 1j * (x @ e_c[1]))) ** 2))
     return max(math.sqrt(p_med / math.log(2.0) / sw2), 0.29)  # >= 8-bit quantisation
 
 

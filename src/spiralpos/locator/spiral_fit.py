@@ -33,6 +33,7 @@ import numpy as np
 from ..geometry import wrap_angle_rad
 from ..raster import line_distance_mm
 from . import kernels
+from .order_stats import median
 
 __all__ = ["SpiralFit", "model_residuals", "model_residuals_numpy", "ray_centre_px", "find_centre_px", "refine", "fit_spiral"]
 
@@ -247,7 +248,7 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
                                                      scale, *kernels.model_params(pattern, p[3]))
     g = np.stack([gx, gy], axis=1)
     pts = np.stack([p[0] + ox, p[1] + oy], axis=1)
-    mad = 1.4826 * np.median(np.abs(e - np.median(e)))
+    mad = 1.4826 * median(np.abs(e - median(e)))
     sig = max(mad, 1e-5)
     inl = np.abs(e) < 3.0 * sig + 1e-4
     jac = np.zeros((len(e), 4))
