@@ -133,3 +133,20 @@ def test_marker_in_view_from_the_pose(default_pattern):
     assert marker_in_view(default_pattern, Pose(cx - half_w - 0.9 * r, cy, 0.0, 0.0052), (1024, 1280))
     assert not marker_in_view(default_pattern, Pose(cx - half_w - 1.1 * r, cy, 0.0, 0.0052), (1024, 1280))
     assert not marker_in_view(default_pattern, Pose(87.0, 32.0, 0.4, 0.0052), (1024, 1280))
+
+
+@pytest.mark.parametrize("pose", [Pose(44.2552, 24.9325, 0.8, 0.0052),   # on the marker
+                                  Pose(45.1, 26.4, -2.2, 0.0050),         # its rim in view
+                                  Pose(60.0, 49.2, 1.9, 0.0054)],         # across the bottom edge
+                         ids=["marker", "marker-rim", "bezel"])
+def test_tracking_near_wide_ink_stays_on_the_tracking_path(twin, calibrated_camera, rng, pose):
+    """Tracking takes 'marker or bezel in view' from the prior's pose, not from the frame:
+    such views are still located from the prior (not by the cold start that a failed
+    tracking fix falls back to) and right."""
+    first = locate(twin.render(pose, rng).image, twin.pattern, calibrated_camera)
+    assert first.ok, first.reason
+    moved = Pose(pose.x_mm - 0.0094, pose.y_mm + 0.0061, pose.theta_rad, pose.scale_mm_per_px)
+    fix = locate(twin.render(moved, rng).image, twin.pattern, calibrated_camera, prior=first)
+    assert fix.ok, fix.reason
+    assert fix.diagnostics.tracked and not first.diagnostics.tracked
+    _check(fix, moved, (6e6 * fix.sigma_x_mm, 6e6 * fix.sigma_y_mm))

@@ -21,9 +21,9 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["fft_ring", "model_params", "residuals", "grid_costs", "grid_best", "grid_best_below", "coherence", "pose_residuals",
-           "gn_system", "gauss_newton", "crossings", "ray_irls", "sparse_open", "label_areas", "values_beyond", "second_difference_4",
-           "block_mean"]
+__all__ = ["fft_ring", "model_params", "residuals", "grid_costs", "grid_best", "grid_best_below",
+           "coherence", "pose_residuals", "gn_system", "gauss_newton", "crossings", "ray_irls",
+           "sparse_open", "label_areas", "values_beyond", "second_difference_4", "block_mean"]
 
 
 @functools.lru_cache(maxsize=16)

@@ -185,7 +185,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     else:
         return no_fix("LCD lattice not resolved and no nominal scale in the camera info "
                       "(the spiral-only fix needs it)", method=method,
-                      diagnostics=_diag(None, None, None, times, t_start))
+                      diagnostics=_diag(None, None, None, times, t_start, tracked=ppose is not None))
     scale_guess = pitch / period
     lw_px = pattern.design.line_width_px * pitch / scale_guess
     # coarse stage on a decimated frame (lines stay >= 3 decimated px wide); the same
@@ -235,7 +235,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         if camera.scale_mm_per_px is None:
             reason = "LCD lattice not resolved" if lat is not None else "spiral-only fix"
             return no_fix(f"{reason} and no nominal scale in the camera info (spiral-only fix needs it)",
-                          method=method, diagnostics=_diag(lat, edges, None, times, t_start))
+                          method=method, diagnostics=_diag(lat, edges, None, times, t_start, tracked=ppose is not None))
         scale = camera.scale_mm_per_px
         thetas = None if ppose is None else [ppose.theta_rad]
         fit_theta = True
@@ -257,7 +257,8 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     t0 = lap("integrity", t0)
     if bad:
         return no_fix(bad, method=method, diagnostics=_diag(lat, edges, fit, times, t_start, agreement=agreement,
-                                                              pattern=pattern, shape_hw=plane.shape))
+                                                              pattern=pattern, shape_hw=plane.shape,
+                                                              tracked=ppose is not None))
 
     if lat is not None and lat.success:
         fine = fuse(lat, fit.theta_rad, (fit.x_mm, fit.y_mm), pitch,
@@ -269,7 +270,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         # the 4630-pose benchmark's largest |error| / sigma would go from 4.1 to 4.6
         t0 = lap("fusion", t0)
         diag = _diag(lat, edges, fit, times, t_start, fine.coarse_minus_fine_mm, agreement,
-                     pattern=pattern, shape_hw=plane.shape, bend=bend)
+                     pattern=pattern, shape_hw=plane.shape, bend=bend, tracked=ppose is not None)
         bad = (check_agreement(fine.coarse_minus_fine_mm, pitch) or check_lattice_consistency(fine.birge)
                or check_lattice_bend(bend))
         if bad:
@@ -301,7 +302,8 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     sig_e = camera.scale_tolerance / 2.0
     jv = np.array([rx - ry / b, ry + rx / b, 1.0 / b, scale])
     cov += np.outer(jv, jv) * sig_e ** 2
-    diag = _diag(lat, edges, fit, times, t_start, agreement=agreement, pattern=pattern, shape_hw=plane.shape)
+    diag = _diag(lat, edges, fit, times, t_start, agreement=agreement, pattern=pattern, shape_hw=plane.shape,
+                 tracked=ppose is not None)
     return Fix("ok", "", fit.x_mm, fit.y_mm, float(wrap_angle_rad(fit.theta_rad)), scale, cov,
                method=method, source="spiral", diagnostics=diag)
 
@@ -405,7 +407,7 @@ def marker_in_view(pattern, pose: Pose, shape_hw) -> bool:
 
 
 def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=math.nan, *,
-          pattern=None, shape_hw=None, bend=math.nan) -> Diagnostics:
+          pattern=None, shape_hw=None, bend=math.nan, tracked=False) -> Diagnostics:
     times = list(times) + [("total", 1e3 * (time.perf_counter() - t_start))]
     marker = False
     if fit is not None and pattern is not None and shape_hw is not None and math.isfinite(fit.x_mm):
@@ -422,5 +424,6 @@ def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=m
         coarse_minus_fine_um=(1e3 * cmf[0], 1e3 * cmf[1]),
         marker_in_view=marker,
         mask_agreement=float(agreement),
+        tracked=bool(tracked),
         timings_ms=tuple(times),
     )
