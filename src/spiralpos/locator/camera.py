@@ -41,6 +41,15 @@ class CameraInfo:
     scale_tolerance : float
         Relative uncertainty of the nominal scale (1 sigma is a third of it); the
         lattice is searched within it.
+    rotation_rad : float or None
+        The camera's rotation on the screen (theta, design notes section 2) where the rig
+        fixes it, for the spiral-only fallback: without the lattice's direction a view of
+        an N-arm zone looks the same at N rotations about the spiral centre, and only a
+        known rotation tells them apart.  None (the default): not known.  Fixes with the
+        lattice do not use it.
+    rotation_tolerance_rad : float
+        How far the true rotation may be from ``rotation_rad`` (a bound, not a sigma);
+        below half the symmetry angle (12 degrees for the default pattern's 15 arms).
     colour : str
         ``"auto"`` (from the frame's shape), ``"mono"`` or ``"bgr"``.
     lattice_offset_mm : (float, float)
@@ -105,6 +114,8 @@ class CameraInfo:
     distortion_centre_px: tuple[float, float] = (0.0, 0.0)
     distortion_centre_sigma_px: float = 0.0
     distortion_covariance: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.0, 0.0))
+    rotation_rad: float | None = None
+    rotation_tolerance_rad: float = 0.05
 
     def __post_init__(self):
         from .distortion import check_coefficients
@@ -139,6 +150,12 @@ class CameraInfo:
             raise ConfigError("camera.scale_mm_per_px", self.scale_mm_per_px, "None or a finite number > 0")
         if not (isinstance(self.scale_tolerance, (int, float)) and 0 < self.scale_tolerance < 0.9):
             raise ConfigError("camera.scale_tolerance", self.scale_tolerance, "a number in (0, 0.9)")
+        if self.rotation_rad is not None and (isinstance(self.rotation_rad, bool) or not isinstance(
+                self.rotation_rad, (int, float)) or not math.isfinite(self.rotation_rad)):
+            raise ConfigError("camera.rotation_rad", self.rotation_rad, "None or a finite number, rad")
+        v = self.rotation_tolerance_rad
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0.0 < v <= 1.0):
+            raise ConfigError("camera.rotation_tolerance_rad", v, "a number in (0, 1] rad")
         if self.colour not in COLOURS:
             raise ConfigError("camera.colour", self.colour, f"one of {', '.join(COLOURS)}")
         for f in ("lattice_offset_mm", "lattice_offset_sigma_mm"):

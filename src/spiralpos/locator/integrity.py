@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 __all__ = ["check_coarse", "check_agreement", "check_lattice_bend", "check_lattice_consistency", "check_mask",
-           "mask_agreement", "LIMITS"]
+           "check_symmetry", "mask_agreement", "symmetric_views", "LIMITS"]
 
 LIMITS = {
     "max_spiral_rms_um": 10.0,        # robust RMS of the edge residuals of the coarse fit
@@ -32,7 +32,87 @@ LIMITS = {
     # quarter), 15.6 ppm at the 99.9th percentile; through k1 = 1e-4: 23-35 ppm, 3e-4: 73-94
     # ppm, so lenses from about k1 = 1.6e-4 (0.13 px in the corners) on are refused
     "max_lattice_bend": 4.5e-5,
+    # a sliver of bezel narrower than this fraction of the view's shorter side is not
+    # trusted to tell a view from its rotated copies (symmetric_views)
+    "min_edge_fraction": 0.1,
 }
+
+
+def symmetric_views(pattern, pose, shape_hw, *, rotation_rad: float | None = None,
+                    rotation_slack_rad: float = math.inf, limits=LIMITS) -> tuple[int, int]:
+    """How many other poses on the screen see the same image of the spiral as ``pose``.
+
+    An N-arm spiral is symmetric under rotation by 2 pi / N about its centre: a view that
+    sees only arms of zones whose arm counts share a divisor g > 1, and no edge of the
+    screen, looks exactly like its copies turned by 2 pi k / g (camera turned with it) for
+    k = 1 .. g - 1.  The marker and the zone boundaries are circles (symmetric too); the
+    single-arm zone and the screen's edges are not.  Only the LCD lattice's direction (or
+    the camera's rotation, when the rig knows it) tells such copies
+    apart; the spiral fit can not, however good it is.  With ``rotation_rad`` (what the
+    rig says theta is) a copy counts only if its theta, ``pose.theta_rad`` + 2 pi k / g, is
+    within ``rotation_slack_rad`` of it.
+
+    Returns
+    -------
+    (copies, g) : (int, int)
+        The number of rotated copies whose views lie on the screen as well (a bezel sliver
+        below ``limits["min_edge_fraction"]`` of the view counts as on the screen, both
+        ways: the conservative side), and the view's symmetry order g (1: none).
+    """
+    import numpy as np
+
+    from ..pose import camera_to_screen_mm, screen_to_camera_px
+
+    h, w = shape_hw
+    des, scr = pattern.design, pattern.screen
+    s = pose.scale_mm_per_px
+    cx, cy = des.centre_mm
+    corners = camera_to_screen_mm(pose, np.array([[0, 0], [w, 0], [0, h], [w, h]], float), (h, w))
+    # the distance range of the view from the spiral centre: which zones it sees
+    u, v = screen_to_camera_px(pose, np.array([cx, cy], float), (h, w))
+    r_min = s * math.hypot(max(0.0, -u, u - w), max(0.0, -v, v - h))
+    r_max = float(np.max(np.hypot(corners[:, 0] - cx, corners[:, 1] - cy)))
+    lw = des.line_width_px * scr.pitch_mm
+    g = 0
+    zones = des.zones
+    for i, z in enumerate(zones):
+        lo = z.r_min_mm
+        hi = zones[i + 1].r_min_mm if i + 1 < len(zones) else math.inf
+        if r_max + lw > lo and r_min - lw < hi:
+            g = math.gcd(g, int(z.arms))
+    if g <= 1:
+        return 0, max(g, 1)
+    margin = limits["min_edge_fraction"] * s * min(h, w)
+
+    def on_screen(c):
+        return bool(np.all((c[:, 0] >= -margin) & (c[:, 0] <= scr.width_mm + margin)
+                           & (c[:, 1] >= -margin) & (c[:, 1] <= scr.height_mm + margin)))
+
+    if not on_screen(corners):
+        return 0, g  # the screen's edge in view: no rotated copy shows it in the same place
+    copies = 0
+    for k in range(1, g):
+        a = 2.0 * math.pi * k / g
+        if rotation_rad is not None and \
+                abs(math.remainder(pose.theta_rad + a - rotation_rad, 2.0 * math.pi)) > rotation_slack_rad:
+            continue  # the camera's known rotation excludes this copy
+        ca, sa = math.cos(a), math.sin(a)
+        dx, dy = corners[:, 0] - cx, corners[:, 1] - cy
+        rot = np.stack([cx + ca * dx - sa * dy, cy + sa * dx + ca * dy], axis=1)
+        copies += on_screen(rot)
+    return copies, g
+
+
+def check_symmetry(pattern, pose, shape_hw, *, rotation_rad: float | None = None,
+                   rotation_slack_rad: float = math.inf, limits=LIMITS) -> str:
+    """A fix from the spiral alone must not be one of several views that look the same."""
+    copies, g = symmetric_views(pattern, pose, shape_hw, rotation_rad=rotation_rad,
+                                rotation_slack_rad=rotation_slack_rad, limits=limits)
+    if not copies:
+        return ""
+    return (f"spiral-only fix ambiguous: the view is {g}-fold symmetric about the spiral centre and {copies} "
+            f"other pose(s) on the screen see the same image (no single-arm zone or screen edge in view); "
+            "a resolved LCD lattice or the camera's rotation (camera.json rotation_rad) tells them apart")
 
 
 def mask_agreement(pattern, fit, edges, shape_hw, *, n_target: int = 3000, margin: float = 0.35) -> float:

@@ -19,7 +19,7 @@ from .fix import Diagnostics, Fix, no_fix
 from .frontend import edge_points, select_plane
 from .fusion import fuse, lattice_candidates
 from .integrity import (check_agreement, check_coarse, check_lattice_bend, check_lattice_consistency, check_mask,
-                        mask_agreement)
+                        check_symmetry, mask_agreement)
 from .lattice import coarse_lattice, measure_lattice
 from .spiral_fit import fit_spiral
 
@@ -237,7 +237,12 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
             return no_fix(f"{reason} and no nominal scale in the camera info (spiral-only fix needs it)",
                           method=method, diagnostics=_diag(lat, edges, None, times, t_start, tracked=ppose is not None))
         scale = camera.scale_mm_per_px
-        thetas = None if ppose is None else [ppose.theta_rad]
+        if ppose is not None:
+            thetas = [ppose.theta_rad]
+        elif camera.rotation_rad is not None:
+            thetas = [camera.rotation_rad]   # the rig's: one of the N symmetric branches
+        else:
+            thetas = None
         fit_theta = True
     fit = fit_spiral(pattern, edges, plane.shape, thetas=thetas, scale=scale, fit_theta=fit_theta,
                      prior_xy=None if ppose is None else (ppose.x_mm, ppose.y_mm))
@@ -304,8 +309,30 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     cov += np.outer(jv, jv) * sig_e ** 2
     diag = _diag(lat, edges, fit, times, t_start, agreement=agreement, pattern=pattern, shape_hw=plane.shape,
                  tracked=ppose is not None)
+    if ppose is None:
+        # without the lattice's direction the fit can not tell the view from its copies
+        # turned about the spiral centre; a prior (tracking) or the rig's rotation can
+        bad = _spiral_only_rotation(pattern, fit, camera, plane.shape)
+        if bad:
+            return no_fix(bad, method=method, diagnostics=diag)
     return Fix("ok", "", fit.x_mm, fit.y_mm, float(wrap_angle_rad(fit.theta_rad)), scale, cov,
                method=method, source="spiral", diagnostics=diag)
+
+
+def _spiral_only_rotation(pattern, fit, camera, shape_hw) -> str:
+    """Why a cold spiral-only fix can not stand ("" if it can): symmetric copies of the
+    view on the screen, or a rotation outside the camera's known one."""
+    pose = Pose(fit.x_mm, fit.y_mm, fit.theta_rad, fit.scale_mm_per_px)
+    if camera.rotation_rad is None:
+        return check_symmetry(pattern, pose, shape_hw)
+    # the fit's theta carries the told scale's error along the self-similarity: ln(s) + b
+    # theta is what the spiral fixes, so a scale off by e turns the fit by e / b
+    slack = camera.rotation_tolerance_rad + camera.scale_tolerance / abs(pattern.design.b)
+    off = float(wrap_angle_rad(fit.theta_rad - camera.rotation_rad))
+    if abs(off) > slack:
+        return (f"spiral-only fix turned {1e3 * off:+.1f} mrad from camera.json's rotation_rad (allowed "
+                f"{1e3 * slack:.1f} mrad: rotation_tolerance_rad plus scale_tolerance / b)")
+    return check_symmetry(pattern, pose, shape_hw, rotation_rad=camera.rotation_rad, rotation_slack_rad=slack)
 
 
 # crossings along every n-th decimated row and column when tracking (edge_points)
