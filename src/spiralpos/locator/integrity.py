@@ -10,7 +10,8 @@ from __future__ import annotations
 import math
 
 __all__ = ["check_coarse", "check_agreement", "check_lattice_bend", "check_lattice_consistency", "check_mask",
-           "check_symmetry", "mask_agreement", "symmetric_views", "LIMITS"]
+           "check_coarse_precision", "check_quarter_turn_copies", "check_symmetry", "mask_agreement",
+           "quarter_turn_separation_mm", "symmetric_views", "LIMITS"]
 
 LIMITS = {
     "max_spiral_rms_um": 10.0,        # robust RMS of the edge residuals of the coarse fit
@@ -35,6 +36,17 @@ LIMITS = {
     # a sliver of bezel narrower than this fraction of the view's shorter side is not
     # trusted to tell a view from its rotated copies (symmetric_views)
     "min_edge_fraction": 0.1,
+    # the spiral fit's own sigma (per axis) must leave the LCD pixel's integer index sure:
+    # at most half a pitch over this many sigmas (a sanity bound, not a probability: the
+    # coarse errors reach ~10 of these sigmas).  The paper rig (half pitch 39 um): cold fits
+    # median 1.2 um, at most 4.1 um on 150 random poses, tracking fits (500 points) up to
+    # 8.1 um on 30; the 4K monitor's 45-arm zone: 15-67 um, with fixes 1 and 2 pitches off
+    "coarse_sigmas_per_half_pitch": 3.0,
+    # how far the arms of a lattice quarter turn's near-copy of the view move across it
+    # (quarter_turn_separation_mm), at least: 15-arm zone in the paper rig's view 44 um (no
+    # wrong fix in 10,008 poses), 45-arm zone in the same camera's view of the 4K monitor
+    # 15 um (a fix 194 mm off in 60 poses)
+    "min_quarter_turn_separation_mm": 0.030,
 }
 
 
@@ -208,3 +220,67 @@ def check_agreement(coarse_minus_fine_mm, pitch_mm: float, *, limits=LIMITS) -> 
         return (f"coarse and fine fixes disagree ({1e3 * dx:.1f}, {1e3 * dy:.1f}) um, "
                 f"limit {1e3 * lim:.1f} um")
     return ""
+
+
+def check_coarse_precision(fit, pitch_mm: float, *, limits=LIMITS) -> str:
+    """The spiral fit must pin the position well inside half an LCD pitch on both axes
+    (the integer pixel index comes from it: a fit good to a pitch picks a wrong one)."""
+    import numpy as np
+
+    cov = np.asarray(fit.cov, float)
+    sig = float(np.sqrt(max(cov[0, 0], cov[1, 1]))) if cov.shape[0] >= 2 else math.inf
+    lim = 0.5 * pitch_mm / limits["coarse_sigmas_per_half_pitch"]
+    if not sig <= lim:
+        return (f"spiral fit too coarse for the LCD pixel index: {1e3 * sig:.1f} um (1 sigma) against half a "
+                f"pitch of {500 * pitch_mm:.1f} um (more arms in view, or a pattern with denser arms, would help)")
+    return ""
+
+
+def quarter_turn_separation_mm(pattern, pose, shape_hw) -> float:
+    """How far apart the view and its nearest copy under a quarter turn of the lattice are.
+
+    The LCD lattice tells the camera's rotation modulo 90 degrees.  Turned by 90 j degrees
+    about the spiral centre, a zone of N arms lands delta = 90 j mod 360 / N degrees (the
+    nearest way) from itself, which the log spiral's self-similarity turns into a scale
+    change of b delta: at the lattice's scale the copy differs from the view only by its
+    arms moving by about b delta L across it (L the view's diagonal).  Each zone in view
+    must be matched by the copy, so the view's separation under turn j is the largest
+    over its zones, and the result is the smallest over j = 1, 2, 3 (mm).
+    """
+    import numpy as np
+
+    from ..pose import camera_to_screen_mm, screen_to_camera_px
+
+    h, w = shape_hw
+    des = pattern.design
+    s = pose.scale_mm_per_px
+    cx, cy = des.centre_mm
+    corners = camera_to_screen_mm(pose, np.array([[0, 0], [w, 0], [0, h], [w, h]], float), (h, w))
+    u, v = screen_to_camera_px(pose, np.array([cx, cy], float), (h, w))
+    r_min = s * math.hypot(max(0.0, -u, u - w), max(0.0, -v, v - h))
+    r_max = float(np.max(np.hypot(corners[:, 0] - cx, corners[:, 1] - cy)))
+    diag = s * math.hypot(h, w)
+    zones = des.zones
+    arms = [int(z.arms) for i, z in enumerate(zones)
+            if r_max > z.r_min_mm and (i + 1 == len(zones) or r_min < zones[i + 1].r_min_mm)]
+    if not arms:
+        return math.inf  # the marker alone: nothing periodic to confuse
+    best = math.inf
+    for j in (1, 2, 3):
+        sep = 0.0
+        for n in arms:
+            period = 2.0 * math.pi / n
+            delta = abs(math.remainder(0.5 * math.pi * j, period))
+            sep = max(sep, abs(des.b) * delta * diag)
+        best = min(best, sep)
+    return best
+
+
+def check_quarter_turn_copies(pattern, pose, shape_hw, *, limits=LIMITS) -> str:
+    """A lattice fix must not rest on a view that its quarter-turned near-copy matches."""
+    sep = quarter_turn_separation_mm(pattern, pose, shape_hw)
+    if sep >= limits["min_quarter_turn_separation_mm"]:
+        return ""
+    return (f"the view's copy under a quarter turn of the LCD lattice differs from it by only {1e3 * sep:.0f} um "
+            f"of arm movement (at least {1e3 * limits['min_quarter_turn_separation_mm']:.0f} needed): the spiral "
+            "can not tell the two apart here (a zone with too many arms for this field of view)")

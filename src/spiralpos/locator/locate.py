@@ -18,8 +18,9 @@ from .distortion import centre_variance_mm2, correct_lattice, lattice_bend, lens
 from .fix import Diagnostics, Fix, no_fix
 from .frontend import edge_points, select_plane
 from .fusion import fuse, lattice_candidates
-from .integrity import (check_agreement, check_coarse, check_lattice_bend, check_lattice_consistency, check_mask,
-                        check_symmetry, mask_agreement)
+from .integrity import (check_agreement, check_coarse, check_coarse_precision, check_lattice_bend,
+                        check_lattice_consistency, check_mask, check_quarter_turn_copies, check_symmetry,
+                        mask_agreement)
 from .lattice import coarse_lattice, measure_lattice
 from .spiral_fit import fit_spiral
 
@@ -266,6 +267,12 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
                                                               tracked=ppose is not None))
 
     if lat is not None and lat.success:
+        coarse_pose = Pose(fit.x_mm, fit.y_mm, fit.theta_rad, fit.scale_mm_per_px)
+        bad = check_coarse_precision(fit, pitch) or check_quarter_turn_copies(pattern, coarse_pose, plane.shape)
+        if bad:
+            return no_fix(bad, method=method, diagnostics=_diag(lat, edges, fit, times, t_start, agreement=agreement,
+                                                                  pattern=pattern, shape_hw=plane.shape,
+                                                                  tracked=ppose is not None))
         fine = fuse(lat, fit.theta_rad, (fit.x_mm, fit.y_mm), pitch,
                     offsets_mm=camera.offsets_mm(), offset_sigma_mm=camera.offset_sigma_mm(pitch),
                     scatter_mm=camera.lattice_scatter_mm)
