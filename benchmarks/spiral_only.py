@@ -34,7 +34,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import machine_line, write_section  # noqa: E402
+from _report import write_section  # noqa: E402
 
 RIGS = ("paper", "low-mag")
 # (label, scale tolerance told, rotation told?)
@@ -100,6 +100,10 @@ def run_rig(rig_name: str, n: int, seed: int, every_s: float = 30.0) -> dict:
                 ex, ey = fix.x_mm - pose.x_mm, fix.y_mm - pose.y_mm
                 row.update(err_um=1e3 * math.hypot(ex, ey), zx=ex / fix.sigma_x_mm, zy=ey / fix.sigma_y_mm,
                            sig_um=1e3 * math.hypot(fix.sigma_x_mm, fix.sigma_y_mm))
+                if max(abs(row["zx"]), abs(row["zy"])) > WRONG_SIGMAS:
+                    print(f"  WRONG {rig_name} pose {i} {pose} told {cam.scale_mm_per_px}, {cam.rotation_rad}: "
+                          f"fix ({fix.x_mm}, {fix.y_mm}, {fix.theta_rad}) z ({row['zx']:.1f}, {row['zy']:.1f})",
+                          file=sys.stderr, flush=True)
             rows[label].append(row)
         now = time.perf_counter()
         if now - last >= every_s or i + 1 == n:
@@ -171,8 +175,6 @@ def main(argv=None) -> int:
         "to 0.1 % (0.09 rad of slack) but not always with it to 1 % (0.25 rad).  "
         "The sigma carries the told scale's uncertainty along the spiral's self-similarity (docs/locator.md, "
         "section 6), hence error / sigma well below 1 when the scale is told better than its tolerance says.",
-        "",
-        f"_{machine_line()}_",
     ])
     print(md)
     if not args.no_write:

@@ -172,3 +172,19 @@ def test_camera_rotation_round_trip(tmp_path):
     back = load_camera(cam.save(tmp_path / "camera.json"))
     assert back.rotation_rad == -1.25 and back.rotation_tolerance_rad == 0.02
     assert load_camera(CameraInfo().save(tmp_path / "c2.json")).rotation_rad is None
+
+
+def test_spiral_only_sigma_covers_the_turns_curvature(rng):
+    """Low-magnification rig, scale told 0.15 % off (tolerance 1 %), 11.8 mm from the centre:
+    the self-similar turn (0.03 rad here) moves the fix off its linearised direction by
+    r phi^2 / 2, 5.5 linear sigmas in x before the covariance took the curvature."""
+    from spiralpos.presets import rig_preset
+
+    tw = rig_preset("low-mag").twin()
+    pose = Pose(56.003562047882724, 25.8684448250467, 1.4223306722821665, 0.020232868150360062)
+    cam = CameraInfo(scale_mm_per_px=0.020201682930453393, scale_tolerance=0.01,
+                     rotation_rad=1.4546260697280289, rotation_tolerance_rad=0.05)
+    fix = locate(tw.render(pose, rng).image, tw.pattern, cam, method="spiral-only")
+    assert fix.ok, fix.reason
+    assert abs(fix.x_mm - pose.x_mm) < 3 * fix.sigma_x_mm
+    assert abs(fix.y_mm - pose.y_mm) < 3 * fix.sigma_y_mm

@@ -314,6 +314,14 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     sig_e = camera.scale_tolerance / 2.0
     jv = np.array([rx - ry / b, ry + rx / b, 1.0 / b, scale])
     cov += np.outer(jv, jv) * sig_e ** 2
+    # ... and the turn's curvature, which the line above leaves out: turned by phi = e / b
+    # the view moves r (1 - cos phi) ~ r phi^2 / 2 towards the centre, of variance
+    # r^2 sigma_phi^4 / 2 (phi Gaussian).  0.1 rad for a scale told to 1 %: a fix 11.8 mm from
+    # the centre of the low-magnification rig was 7.3 um off in x at 5.5 of the linear sigmas
+    rr = math.hypot(rx, ry)
+    if rr > 0.0:
+        er = np.array([rx, ry]) / rr
+        cov[:2, :2] += np.outer(er, er) * 0.5 * rr ** 2 * (sig_e / b) ** 4
     diag = _diag(lat, edges, fit, times, t_start, agreement=agreement, pattern=pattern, shape_hw=plane.shape,
                  tracked=ppose is not None)
     if ppose is None:
