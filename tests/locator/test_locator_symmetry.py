@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from spiralpos.locator import CameraInfo, locate
 from spiralpos.locator.integrity import LIMITS, check_symmetry, symmetric_views
@@ -188,3 +190,22 @@ def test_spiral_only_sigma_covers_the_turns_curvature(rng):
     assert fix.ok, fix.reason
     assert abs(fix.x_mm - pose.x_mm) < 3 * fix.sigma_x_mm
     assert abs(fix.y_mm - pose.y_mm) < 3 * fix.sigma_y_mm
+
+
+@settings(max_examples=60, deadline=None)
+@given(x=st.floats(-5.0, 95.0), y=st.floats(-5.0, 55.0), theta=st.floats(-4.0, 4.0),
+       scale=st.floats(0.004, 0.03))
+def test_symmetric_views_is_a_count_of_copies(default_pattern, x, y, theta, scale):
+    """For any pose: 0 <= copies < g, g divides the arm counts of some zones, and a copy
+    found is itself a view with the same order (the relation is symmetric)."""
+    pose = Pose(x, y, theta, scale)
+    copies, g = symmetric_views(default_pattern, pose, SHAPE)
+    assert g >= 1 and 0 <= copies < g
+    assert any(z.arms % g == 0 for z in default_pattern.design.zones)
+    if copies:
+        cx, cy = default_pattern.design.centre_mm
+        a = 2 * math.pi / g
+        dx, dy = x - cx, y - cy
+        turned = Pose(cx + math.cos(a) * dx - math.sin(a) * dy, cy + math.sin(a) * dx + math.cos(a) * dy,
+                      theta + a, scale)
+        assert symmetric_views(default_pattern, turned, SHAPE)[1] == g
