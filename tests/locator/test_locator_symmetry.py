@@ -209,3 +209,32 @@ def test_symmetric_views_is_a_count_of_copies(default_pattern, x, y, theta, scal
         turned = Pose(cx + math.cos(a) * dx - math.sin(a) * dy, cy + math.sin(a) * dx + math.cos(a) * dy,
                       theta + a, scale)
         assert symmetric_views(default_pattern, turned, SHAPE)[1] == g
+
+
+def test_a_corner_of_bezel_does_not_break_the_symmetry(default_pattern):
+    """A defocused frame (blur 8 px) once gave a spiral-only fix 30 mm off, on a copy whose
+    view had one corner 0.8 mm off the screen (2 % of its area), which the ink-mask test
+    can not verify: bezel is judged by area now, and that view has copies."""
+    fitted = Pose(30.161055584264048, 3.867628647728707, -1.0749834269166243, 0.005612712752913446)
+    copies, g = symmetric_views(default_pattern, fitted, SHAPE)
+    assert g == 15 and copies >= 1
+
+
+def test_defocused_spiral_only_does_not_lie(rng):
+    """The defocused view of that fix: no fix, or one within its sigma."""
+    from dataclasses import replace
+
+    from spiralpos.presets import rig_preset
+    from spiralpos.twin import Twin
+
+    rig = rig_preset("paper")
+    tw = Twin(rig.twin().pattern, screen=rig.screen_model, camera=replace(rig.camera, blur_sigma_px=8.0),
+              sensor=rig.sensor)
+    pose = Pose(60.3690077751042, 5.336089894955225, 0.202721273139145, 0.005609907799013939)
+    cam = CameraInfo(scale_mm_per_px=pose.scale_mm_per_px * 1.0005, scale_tolerance=0.002)
+    fix = locate(tw.render(pose, rng).image, tw.pattern, cam)
+    if fix.ok:
+        assert abs(fix.x_mm - pose.x_mm) < 5 * fix.sigma_x_mm
+        assert abs(fix.y_mm - pose.y_mm) < 5 * fix.sigma_y_mm
+    else:
+        assert fix.reason

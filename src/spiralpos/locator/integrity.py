@@ -33,8 +33,10 @@ LIMITS = {
     # quarter), 15.6 ppm at the 99.9th percentile; through k1 = 1e-4: 23-35 ppm, 3e-4: 73-94
     # ppm, so lenses from about k1 = 1.6e-4 (0.13 px in the corners) on are refused
     "max_lattice_bend": 4.5e-5,
-    # a sliver of bezel narrower than this fraction of the view's shorter side is not
-    # trusted to tell a view from its rotated copies (symmetric_views)
+    # bezel over less than this fraction of the view's area is not trusted to tell a view
+    # from its rotated copies (symmetric_views): the ink-mask test (97 %) would not see it
+    # predicted where the frame has none.  (From a view's corner depth instead, a fit 30 mm
+    # off on a copy with a corner 0.8 mm off the screen, 2 % of its area, passed.)
     "min_edge_fraction": 0.1,
     # the spiral fit's own sigma (per axis) must leave the LCD pixel's integer index sure:
     # at most half a pitch over this many sigmas (a sanity bound, not a probability: the
@@ -67,9 +69,10 @@ def symmetric_views(pattern, pose, shape_hw, *, rotation_rad: float | None = Non
     Returns
     -------
     (copies, g) : (int, int)
-        The number of rotated copies whose views lie on the screen as well (a bezel sliver
-        below ``limits["min_edge_fraction"]`` of the view counts as on the screen, both
-        ways: the conservative side), and the view's symmetry order g (1: none).
+        The number of rotated copies whose views lie on the screen as well (bezel over
+        less than ``limits["min_edge_fraction"]`` of a view's area counts as on the
+        screen, both ways: the conservative side), and the view's symmetry order g (1:
+        none).
     """
     import numpy as np
 
@@ -94,24 +97,25 @@ def symmetric_views(pattern, pose, shape_hw, *, rotation_rad: float | None = Non
             g = math.gcd(g, int(z.arms))
     if g <= 1:
         return 0, max(g, 1)
-    margin = limits["min_edge_fraction"] * s * min(h, w)
+    # the view's area as a grid of points (the off-screen fraction to ~1 %)
+    gu, gv = np.meshgrid((np.arange(32) + 0.5) * w / 32, (np.arange(26) + 0.5) * h / 26)
+    pts = camera_to_screen_mm(pose, np.stack([gu.ravel(), gv.ravel()], axis=1), (h, w))
+    max_off = limits["min_edge_fraction"]
 
-    def on_screen(c):
-        return bool(np.all((c[:, 0] >= -margin) & (c[:, 0] <= scr.width_mm + margin)
-                           & (c[:, 1] >= -margin) & (c[:, 1] <= scr.height_mm + margin)))
+    def on_screen(q):
+        return float(np.mean(~scr.contains_mm(q[:, 0], q[:, 1]))) < max_off
 
-    if not on_screen(corners):
+    if not on_screen(pts):
         return 0, g  # the screen's edge in view: no rotated copy shows it in the same place
     copies = 0
+    dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
     for k in range(1, g):
         a = 2.0 * math.pi * k / g
         if rotation_rad is not None and \
                 abs(math.remainder(pose.theta_rad + a - rotation_rad, 2.0 * math.pi)) > rotation_slack_rad:
             continue  # the camera's known rotation excludes this copy
         ca, sa = math.cos(a), math.sin(a)
-        dx, dy = corners[:, 0] - cx, corners[:, 1] - cy
-        rot = np.stack([cx + ca * dx - sa * dy, cy + sa * dx + ca * dy], axis=1)
-        copies += on_screen(rot)
+        copies += on_screen(np.stack([cx + ca * dx - sa * dy, cy + sa * dx + ca * dy], axis=1))
     return copies, g
 
 
