@@ -44,3 +44,20 @@ def write_section(name: str, markdown: str) -> Path:
     text = pat.sub(lambda _m: body, text) if pat.search(text) else text.rstrip() + "\n\n" + body + "\n"
     DOC.write_text(text)
     return DOC
+
+
+def blur_ms(frame, batches: int = 3, per_batch: int = 5) -> float:
+    """The speed reference: median over batches of the mean CPU time (single thread, as the
+    calls it is compared with) of one cv2.GaussianBlur 5x5 of ``frame``, ms."""
+    import time
+
+    import cv2
+    import numpy as np
+
+    out = []
+    for _ in range(batches):
+        t = time.process_time()
+        for _ in range(per_batch):
+            cv2.GaussianBlur(frame, (5, 5), 0)
+        out.append(1e3 * (time.process_time() - t) / per_batch)
+    return float(np.median(out))

@@ -47,7 +47,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import write_section  # noqa: E402
+from _report import blur_ms as _blur_ms, write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 N_SPECIAL = 8  # fixed poses first: marker, near the marker, 4 corners, 2 edges
@@ -252,19 +252,6 @@ def _clock():
     # CPU time of this process: everything runs single-threaded, and on a shared machine
     # wall time charges other processes' load to whichever call is preempted
     return time.process_time()
-
-
-def _blur_ms(frame, batches=3, per_batch=5):
-    """Median over batches of the mean CPU time of one 5x5 Gaussian blur of ``frame``, ms."""
-    import cv2
-
-    out = []
-    for _ in range(batches):
-        t = _clock()
-        for _ in range(per_batch):
-            cv2.GaussianBlur(frame, (5, 5), 0)
-        out.append(1e3 * (_clock() - t) / per_batch)
-    return float(np.median(out))
 
 
 # The CRLB of what the locator estimates: the pose with the scale (+-10 %, measured from

@@ -34,7 +34,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import write_section  # noqa: E402
+from _report import blur_ms, write_section  # noqa: E402
 
 RIGS = ("paper", "low-mag")
 # (label, scale tolerance told, rotation told?)
@@ -50,18 +50,6 @@ def _pose(rng, pattern, nominal):
 
     return Pose(float(rng.uniform(0, pattern.screen.width_mm)), float(rng.uniform(0, pattern.screen.height_mm)),
                 float(rng.uniform(-math.pi, math.pi)), nominal * float(rng.uniform(0.9, 1.1)))
-
-
-def _blur_ms(frame) -> float:
-    import cv2
-
-    out = []
-    for _ in range(3):
-        t = time.process_time()
-        for _ in range(5):
-            cv2.GaussianBlur(frame, (5, 5), 0)
-        out.append(1e3 * (time.process_time() - t) / 5)
-    return float(np.median(out))
 
 
 def run_rig(rig_name: str, n: int, seed: int, every_s: float = 30.0) -> dict:
@@ -84,7 +72,7 @@ def run_rig(rig_name: str, n: int, seed: int, every_s: float = 30.0) -> dict:
         frame = twin.render(pose, rng).image
         if i == 0:
             locate(frame, pattern, CameraInfo(scale_mm_per_px=nominal), method="spiral-only")  # compile, warm
-        blur = _blur_ms(frame)
+        blur = blur_ms(frame)
         for label, tol, with_rot in KNOWLEDGE:
             told_scale = pose.scale_mm_per_px * (1.0 + float(rng.uniform(-tol, tol)) / 3.0)
             kw = {}

@@ -41,15 +41,6 @@ class CameraInfo:
     scale_tolerance : float
         Relative uncertainty of the nominal scale (1 sigma is a third of it); the
         lattice is searched within it.
-    rotation_rad : float or None
-        The camera's rotation on the screen (theta, design notes section 2) where the rig
-        fixes it, for the spiral-only fallback: without the lattice's direction a view of
-        an N-arm zone looks the same at N rotations about the spiral centre, and only a
-        known rotation tells them apart.  None (the default): not known.  Fixes with the
-        lattice do not use it.
-    rotation_tolerance_rad : float
-        How far the true rotation may be from ``rotation_rad`` (a bound, not a sigma);
-        below half the symmetry angle (12 degrees for the default pattern's 15 arms).
     colour : str
         ``"auto"`` (from the frame's shape), ``"mono"`` or ``"bgr"``.
     lattice_offset_mm : (float, float)
@@ -92,6 +83,15 @@ class CameraInfo:
     distortion_covariance : ((float, float), (float, float))
         Covariance of that calibration's (k1, k2): the fixes' scale variance takes it
         (:func:`~spiralpos.locator.distortion.lens_scale_variance`).
+    rotation_rad : float or None
+        The camera's rotation on the screen (theta, design notes section 2) where the rig
+        fixes it, for the spiral-only fallback: without the lattice's direction a view of
+        an N-arm zone looks the same at N rotations about the spiral centre, and only a
+        known rotation tells them apart.  None (the default): not known.  Fixes with the
+        lattice do not use it.
+    rotation_tolerance_rad : float
+        How far the true rotation may be from ``rotation_rad`` (a bound, not a sigma);
+        below half the symmetry angle (12 degrees for the default pattern's 15 arms).
     """
 
     scale_mm_per_px: float | None = None

@@ -11,7 +11,7 @@ import math
 
 __all__ = ["check_coarse", "check_agreement", "check_lattice_bend", "check_lattice_consistency", "check_mask",
            "check_coarse_precision", "check_quarter_turn_copies", "check_symmetry", "mask_agreement",
-           "quarter_turn_separation_mm", "symmetric_views", "LIMITS"]
+           "quarter_turn_separation_mm", "symmetric_views", "zone_arms_in_view", "LIMITS"]
 
 LIMITS = {
     "max_spiral_rms_um": 10.0,        # robust RMS of the edge residuals of the coarse fit
@@ -52,6 +52,33 @@ LIMITS = {
 }
 
 
+def zone_arms_in_view(pattern, pose, shape_hw, *, margin_mm: float = 0.0) -> list[int]:
+    """Arm counts of the pattern's zones that the view at ``pose`` reaches, inner first.
+
+    From the view's range of distances to the spiral centre (the nearest point of the
+    frame rectangle to its farthest corner), widened by ``margin_mm`` on both sides; the
+    marker alone gives an empty list.
+    """
+    import numpy as np
+
+    from ..pose import camera_to_screen_mm, screen_to_camera_px
+
+    h, w = shape_hw
+    des = pattern.design
+    cx, cy = des.centre_mm
+    corners = camera_to_screen_mm(pose, np.array([[0, 0], [w, 0], [0, h], [w, h]], float), (h, w))
+    u, v = screen_to_camera_px(pose, np.array([cx, cy], float), (h, w))
+    r_min = pose.scale_mm_per_px * math.hypot(max(0.0, -u, u - w), max(0.0, -v, v - h))
+    r_max = float(np.max(np.hypot(corners[:, 0] - cx, corners[:, 1] - cy)))
+    zones = des.zones
+    out = []
+    for i, z in enumerate(zones):
+        hi = zones[i + 1].r_min_mm if i + 1 < len(zones) else math.inf
+        if r_max + margin_mm > z.r_min_mm and r_min - margin_mm < hi:
+            out.append(int(z.arms))
+    return out
+
+
 def symmetric_views(pattern, pose, shape_hw, *, rotation_rad: float | None = None,
                     rotation_slack_rad: float = math.inf, limits=LIMITS) -> tuple[int, int]:
     """How many other poses on the screen see the same image of the spiral as ``pose``.
@@ -76,25 +103,14 @@ def symmetric_views(pattern, pose, shape_hw, *, rotation_rad: float | None = Non
     """
     import numpy as np
 
-    from ..pose import camera_to_screen_mm, screen_to_camera_px
+    from ..pose import camera_to_screen_mm
 
     h, w = shape_hw
     des, scr = pattern.design, pattern.screen
-    s = pose.scale_mm_per_px
     cx, cy = des.centre_mm
-    corners = camera_to_screen_mm(pose, np.array([[0, 0], [w, 0], [0, h], [w, h]], float), (h, w))
-    # the distance range of the view from the spiral centre: which zones it sees
-    u, v = screen_to_camera_px(pose, np.array([cx, cy], float), (h, w))
-    r_min = s * math.hypot(max(0.0, -u, u - w), max(0.0, -v, v - h))
-    r_max = float(np.max(np.hypot(corners[:, 0] - cx, corners[:, 1] - cy)))
-    lw = des.line_width_px * scr.pitch_mm
     g = 0
-    zones = des.zones
-    for i, z in enumerate(zones):
-        lo = z.r_min_mm
-        hi = zones[i + 1].r_min_mm if i + 1 < len(zones) else math.inf
-        if r_max + lw > lo and r_min - lw < hi:
-            g = math.gcd(g, int(z.arms))
+    for n in zone_arms_in_view(pattern, pose, shape_hw, margin_mm=des.line_width_px * scr.pitch_mm):
+        g = math.gcd(g, n)
     if g <= 1:
         return 0, max(g, 1)
     # the view's area as a grid of points (the off-screen fraction to ~1 %)
@@ -251,22 +267,10 @@ def quarter_turn_separation_mm(pattern, pose, shape_hw) -> float:
     must be matched by the copy, so the view's separation under turn j is the largest
     over its zones, and the result is the smallest over j = 1, 2, 3 (mm).
     """
-    import numpy as np
-
-    from ..pose import camera_to_screen_mm, screen_to_camera_px
-
     h, w = shape_hw
     des = pattern.design
-    s = pose.scale_mm_per_px
-    cx, cy = des.centre_mm
-    corners = camera_to_screen_mm(pose, np.array([[0, 0], [w, 0], [0, h], [w, h]], float), (h, w))
-    u, v = screen_to_camera_px(pose, np.array([cx, cy], float), (h, w))
-    r_min = s * math.hypot(max(0.0, -u, u - w), max(0.0, -v, v - h))
-    r_max = float(np.max(np.hypot(corners[:, 0] - cx, corners[:, 1] - cy)))
-    diag = s * math.hypot(h, w)
-    zones = des.zones
-    arms = [int(z.arms) for i, z in enumerate(zones)
-            if r_max > z.r_min_mm and (i + 1 == len(zones) or r_min < zones[i + 1].r_min_mm)]
+    diag = pose.scale_mm_per_px * math.hypot(h, w)
+    arms = zone_arms_in_view(pattern, pose, shape_hw)
     if not arms:
         return math.inf  # the marker alone: nothing periodic to confuse
     best = math.inf
