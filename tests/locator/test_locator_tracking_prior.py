@@ -41,3 +41,45 @@ def test_prior_off_by_pitches_or_far(twin, calibrated_camera, pose):
         fix = locate(frame, pattern, calibrated_camera, prior=prior)
         assert fix.ok, (prior, fix.reason)
         assert not _wrong(pose, fix), (prior, fix.x_mm - pose.x_mm, fix.y_mm - pose.y_mm)
+
+
+# The prior's rotation and scale start the lattice refinement.  A prior 3 mrad or 0.3 %
+# off (the camera turned or changed height since the last fix, or a prior made from a
+# commanded stage position at the nominal scale) put the third harmonic 0.3-0.8 bin off;
+# the two passes of the tracking refinement ended short of the peak and the fix was
+# 0.1-78 um off at up to 15,000 sigma.  Now an unconverged refinement is redone with the
+# capture stage, and never reported.
+PRIOR_ERRORS = [(3e-3, 0.0), (-3e-3, 0.0), (1e-2, 0.0), (0.0, 3e-3), (0.0, -3e-3), (0.0, 1e-2),
+                (2e-3, 2e-3), (0.0, -0.05)]
+
+
+@pytest.mark.parametrize("pose", [Pose(14.0, 24.97, 0.6377, 0.0047098), Pose(43.61, 22.32, -1.1628, 0.0047214)])
+def test_prior_turned_or_scaled(twin, calibrated_camera, pose):
+    rng = np.random.default_rng(4141)
+    pattern = twin.pattern
+    frame = twin.render(pose, rng).image
+    for d_theta, d_scale in PRIOR_ERRORS:
+        prior = Pose(pose.x_mm + 0.004, pose.y_mm - 0.003, pose.theta_rad + d_theta,
+                     pose.scale_mm_per_px * (1.0 + d_scale))
+        tr = _locate(frame, pattern, calibrated_camera, prior, "production")
+        assert not (tr.ok and _wrong(pose, tr)), (d_theta, d_scale, tr.x_mm - pose.x_mm, tr.y_mm - pose.y_mm)
+        if abs(d_theta) <= 3e-3 and abs(d_scale) <= 3e-3:
+            # within the capture stage's reach: still a tracking fix
+            assert tr.ok, (d_theta, d_scale, tr.reason)
+        fix = locate(frame, pattern, calibrated_camera, prior=prior)
+        assert fix.ok and not _wrong(pose, fix), (d_theta, d_scale, fix.reason)
+
+
+def test_residual_step_of_a_converged_and_a_short_refinement(twin, rng):
+    from spiralpos.locator import lattice as lat_mod
+
+    pose = Pose(14.0, 24.97, 0.6377, 0.0047098)
+    frame = twin.render(pose, rng).image.astype(np.float32)
+    pitch = twin.pattern.screen.pitch_mm
+    kappa = 2 * math.pi * pose.scale_mm_per_px / pitch
+    phi = -pose.theta_rad
+    k, p, res, _, used = lat_mod.refine_joint(frame, kappa, phi, iterations=4)
+    assert lat_mod.residual_step_rad(res, used, k, p, max(frame.shape)) < lat_mod.MAX_RESIDUAL_RAD
+    # one pass from 0.3 % off: far from the peak, and said so
+    k, p, res, _, used = lat_mod.refine_joint(frame, kappa * 1.003, phi, iterations=0)
+    assert lat_mod.residual_step_rad(res, used, k, p, max(frame.shape)) > 100 * lat_mod.MAX_RESIDUAL_RAD

@@ -82,6 +82,9 @@ def _rms_half_width(n: int = 1024) -> float:
 _HALF_WIDTH = 1.1 * _rms_half_width()
 # the largest such phase (rad) at which measure_lattice carries the sums instead of a pass
 EXTRAPOLATE_RAD = 0.05
+# the largest Newton step (the same phase) left at the end of the refinement: converged
+# fixes leave < 5e-5 rad (the Taylor-carried cubic term), unconverged ones 0.4-2 rad
+MAX_RESIDUAL_RAD = 1e-3
 
 
 def _float32(a: np.ndarray) -> np.ndarray:
@@ -610,6 +613,21 @@ def harmonic_chi2(res, used, noise_f2: float) -> dict:
     return out
 
 
+def residual_step_rad(res, used, kappa, phi, side_px) -> float:
+    """How far (kappa, phi) still is from the peak of P: the phase that the Newton step
+    from the sums ``res`` would move the highest used harmonic by over the window's RMS
+    half-width, rad (inf where P is not concave there)."""
+    grad, hp = _objective(res, used, kappa, phi)
+    try:
+        step = -np.linalg.solve(hp, grad)
+    except np.linalg.LinAlgError:
+        return math.inf
+    if not (np.all(np.isfinite(step)) and np.all(np.linalg.eigvalsh(hp) < 0)):
+        return math.inf
+    m_max = max(m for _, m in used)
+    return float(m_max * math.hypot(step[0], kappa * step[1]) * _HALF_WIDTH * side_px)
+
+
 def _drop_inconsistent(res, used, kappa, phi, noise_f2, side_px):
     """(kappa, phi) again without the harmonics whose own peak disagrees with the lattice.
 
@@ -846,6 +864,7 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         img = image * weight
     # fundamentals first (wide capture), then every harmonic (sharp peak); a start that
     # is already near the full frame's peaks needs one stage less
+    k_start, p_start = kappa, phi
     if not refined_start:
         kappa, phi, res, hp, used = refine_joint(img, kappa, phi, harmonics=(1,), iterations=2,
                                                  extrapolate_rad=EXTRAPOLATE_RAD)
@@ -853,6 +872,21 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
                                              extrapolate_rad=EXTRAPOLATE_RAD)
     if not (math.isfinite(kappa) and math.isfinite(phi)):
         return _fine_failed("lattice refinement diverged")
+    left = residual_step_rad(res, used, kappa, phi, max(h, w))
+    if refined_start and not left <= MAX_RESIDUAL_RAD:
+        # the start was not as near as promised (the camera turned or changed height since
+        # the prior, or the prior's scale is nominal): the capture stage from the same start
+        kappa, phi, res, hp, used = refine_joint(img, k_start, p_start, harmonics=(1,), iterations=2,
+                                                 extrapolate_rad=EXTRAPOLATE_RAD)
+        kappa, phi, res, hp, used = refine_joint(img, kappa, phi, iterations=iterations,
+                                                 extrapolate_rad=EXTRAPOLATE_RAD)
+        if not (math.isfinite(kappa) and math.isfinite(phi)):
+            return _fine_failed("lattice refinement diverged")
+        left = residual_step_rad(res, used, kappa, phi, max(h, w))
+    if not left <= MAX_RESIDUAL_RAD:
+        # the passes ran out before the peak was reached: (kappa, phi) and the phases at
+        # them are not the lattice's (a prior 3 mrad or 0.3 % off gave fixes 0.1-78 um off)
+        return _fine_failed(f"lattice refinement did not converge (Newton step left {left:.2g} rad)")
     sigma_dn = pixel_noise_dn(image)
     if sw is not None:
         sw1, sw2 = float(sw[0]), float(sw[1])
