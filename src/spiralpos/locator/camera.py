@@ -92,6 +92,14 @@ class CameraInfo:
     rotation_tolerance_rad : float
         How far the true rotation may be from ``rotation_rad`` (a bound, not a sigma);
         below half the symmetry angle (12 degrees for the default pattern's 15 arms).
+    harmonic_contrast : ((float, float, float), (float, float, float))
+        Each harmonic's modulation depth (amplitude over the lit level) in the
+        calibration's frames ((x1, x2, x3), (y1, y2, y3)), their median.  A frame whose
+        harmonic has lost much of it (motion blur during the exposure, defocus) has that
+        harmonic's ``lattice_scatter_mm`` floor raised by the square of the loss
+        (:func:`~spiralpos.locator.fusion.contrast_loss`): the lines' edges perturb a
+        weakened harmonic's phase by as much |F| as before.  NaN (null; camera.json files
+        written before it): not raised.
     """
 
     scale_mm_per_px: float | None = None
@@ -116,6 +124,8 @@ class CameraInfo:
     distortion_covariance: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.0, 0.0))
     rotation_rad: float | None = None
     rotation_tolerance_rad: float = 0.05
+    harmonic_contrast: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+        (math.nan, math.nan, math.nan), (math.nan, math.nan, math.nan))
 
     def __post_init__(self):
         from .distortion import check_coefficients
@@ -190,6 +200,15 @@ class CameraInfo:
             raise ConfigError("camera.harmonic_offset_sigma_mm", self.harmonic_offset_sigma_mm,
                               "((x1, x2, x3), (y1, y2, y3)) numbers >= 0 or null")
         object.__setattr__(self, "harmonic_offset_sigma_mm", hs)
+        try:
+            hc = tuple(tuple(math.nan if v is None else float(v) for v in row) for row in self.harmonic_contrast)
+        except (TypeError, ValueError):
+            raise ConfigError("camera.harmonic_contrast", self.harmonic_contrast,
+                              "((x1, x2, x3), (y1, y2, y3)) numbers or null") from None
+        if len(hc) != 2 or any(len(r) != 3 for r in hc) or any(not v > 0 for r in hc for v in r if not math.isnan(v)):
+            raise ConfigError("camera.harmonic_contrast", self.harmonic_contrast,
+                              "((x1, x2, x3), (y1, y2, y3)) finite numbers > 0 or null")
+        object.__setattr__(self, "harmonic_contrast", hc)
         if isinstance(self.screen_response, dict):
             object.__setattr__(self, "screen_response", ScreenResponse.from_dict(self.screen_response))
         elif self.screen_response is not None and not isinstance(self.screen_response, ScreenResponse):
@@ -236,6 +255,7 @@ class CameraInfo:
         d["lattice_scatter_mm"] = [[None if math.isnan(v) else v for v in r] for r in self.lattice_scatter_mm]
         d["harmonic_offset_sigma_mm"] = [[None if math.isnan(v) else v for v in r]
                                          for r in self.harmonic_offset_sigma_mm]
+        d["harmonic_contrast"] = [[None if math.isnan(v) else v for v in r] for r in self.harmonic_contrast]
         d["screen_response"] = None if self.screen_response is None else self.screen_response.to_dict()
         d["distortion_covariance"] = [list(r) for r in self.distortion_covariance]
         d["distortion_centre_px"] = list(self.distortion_centre_px)
@@ -261,7 +281,8 @@ class CameraInfo:
         for f in ("lattice_offset_mm", "lattice_offset_sigma_mm", "distortion_centre_px"):
             if f in kw and isinstance(kw[f], list):
                 kw[f] = tuple(kw[f])
-        for f in ("harmonic_offsets_mm", "lattice_scatter_mm", "harmonic_offset_sigma_mm", "distortion_covariance"):
+        for f in ("harmonic_offsets_mm", "lattice_scatter_mm", "harmonic_offset_sigma_mm", "distortion_covariance",
+                  "harmonic_contrast"):
             if f in kw and isinstance(kw[f], list):
                 kw[f] = tuple(tuple(r) if isinstance(r, list) else r for r in kw[f])
         try:
@@ -353,7 +374,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
 
     from .distortion import correct_lattice
     from .frontend import extract_plane
-    from .fusion import axis_phases
+    from .fusion import axis_amplitudes, axis_phases
     from .lattice import HARMONICS
     from .lens_calibration import frame_lattice
 
@@ -391,7 +412,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
                           distortion_covariance=_covariance(cal.distortion_covariance) if seen
                           else ((0.0, 0.0), (0.0, 0.0)))
     p = pattern.screen.pitch_mm
-    rows, noise_var = [], []
+    rows, noise_var, depth = [], [], []
     for frame, pose in zip(frames, poses):
         plane = extract_plane(np.asarray(frame), cam.colour)
         found = frame_lattice(plane, pattern, cam)
@@ -402,6 +423,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
             lat = correct_lattice(lat, e.lit_weight, e.decimation, plane.shape, cam.distortion_k1, cam.distortion_k2,
                                   centre=cam.distortion_centre_px)
         phx, vx, phy, vy, _ = axis_phases(lat, pose.theta_rad)
+        depth.append(np.array(axis_amplitudes(lat, pose.theta_rad)) / lat.lit_level_dn)
         row, nv = [], []
         for ph, var, true in ((phx, vx, pose.x_mm), (phy, vy, pose.y_mm)):
             for j, m in enumerate(HARMONICS):
@@ -447,4 +469,6 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
                    harmonic_offset_sigma_mm=tuple(tuple(float(v) for v in sig[i]) for i in range(2)),
                    harmonic_offsets_mm=((float(off[0, 1]), float(off[0, 2])), (float(off[1, 1]), float(off[1, 2]))),
                    lattice_scatter_mm=tuple(tuple(float(v) for v in scat[i]) for i in range(2)),
+                   harmonic_contrast=tuple(tuple(float(v) if v > 0 else math.nan for v in row)
+                                           for row in np.median(np.array(depth), axis=0)),
                    screen_response=response)

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..geometry import wrap_angle_rad
 
-__all__ = ["FineFix", "fuse", "lattice_candidates", "axis_phases"]
+__all__ = ["FineFix", "fuse", "lattice_candidates", "axis_phases", "axis_amplitudes", "depth_loss", "floor_factors", "lost_share"]
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,10 @@ class FineFix:
     covariance: np.ndarray
     coarse_minus_fine_mm: tuple[float, float]
     birge: tuple[float, float] = (1.0, 1.0)
+    # per axis the still-frame weight share of harmonics that lost their calibrated depth
+    # (:func:`lost_share`), and the most lost harmonic of the worse axis: (axis, m, loss)
+    depth_lost: tuple[float, float] = (0.0, 0.0)
+    most_lost: tuple = ("x", 1, 1.0)
 
 
 def lattice_candidates(lattice, pitch_mm: float):
@@ -80,8 +84,79 @@ def axis_amplitudes(lattice, theta_rad: float):
     return lattice.amplitude_dn[ix], lattice.amplitude_dn[iy]
 
 
+# a harmonic may lose this much of its calibrated modulation depth (the views' spread of
+# optics and sampling: +-10 % scale moves the 3rd harmonic's blur by ~15 %) before its
+# calibrated floor is raised
+CONTRAST_DEAD_BAND = 1.5
+# ... and beyond this loss it no longer counts as calibrated: an axis whose still frames
+# rest mostly on such harmonics has no fix (see :func:`lost_share`)
+MAX_DEPTH_LOSS = 8.0
+
+
+def depth_loss(amplitudes_dn, lit_level_dn: float, reference) -> np.ndarray:
+    """Per harmonic the calibration's modulation depth over this frame's (>= 0; 1 where
+    the reference, camera.json's ``harmonic_contrast``, or the level is not known).
+
+    The depth is the amplitude over the lit level.  During the exposure a move of L
+    along an axis multiplies harmonic m by sinc(m L / period): at L = 5 px (a third of
+    the default rig's period) the 3rd harmonic is gone, and the 2nd keeps 40 %.
+    """
+    amp = np.asarray(amplitudes_dn, float)
+    if reference is None or not (math.isfinite(lit_level_dn) and lit_level_dn > 0):
+        return np.ones(len(amp))
+    ref = np.asarray(reference, float)
+    depth = amp / lit_level_dn
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(np.isfinite(ref) & (ref > 0), ref / np.maximum(depth, 1e-12), 1.0)
+
+
+def floor_factors(loss) -> np.ndarray:
+    """The factor (>= 1) on a harmonic's calibrated floor: (loss / dead band)^2.
+
+    The lines' edges perturb a harmonic's phase by about the same |F| however strong it
+    is, so by more the weaker it got; the square follows the default floor's
+    (:func:`_axis_position`).  Without it, the calibrated floor of a 3rd harmonic that
+    motion blur had taken to 1 % still gave it most of the weight: fixes 0.1-1.2 um off
+    at up to 17 sigma.
+    """
+    return np.maximum(1.0, np.asarray(loss, float) / CONTRAST_DEAD_BAND) ** 2
+
+
+def lost_share(variances, amplitudes, loss, scatter_mm, harmonics, pitch_mm) -> float:
+    """The share of an axis's still-frame weight held by harmonics that lost more than
+    ``MAX_DEPTH_LOSS`` of their depth.
+
+    The still-frame weights are the fusion's at the calibration's depths: the calibrated
+    floor plus the noise this frame would have at that depth (a harmonic's phase
+    variance times its amplitude squared is the same for all of them).  Why it matters:
+    the stripe axis of the default twin rests on its 3rd harmonic (95 %); its 1st and
+    2nd carry view-dependent, one-signed biases of 10-160 nm (RMS 39 and 15 nm over 60
+    still views) that a calibration on a dozen frames puts at 13 and 6 nm.  With the 3rd
+    lost to motion blur the fix rested on them: 50-130 nm off at 5-6.4 sigma.
+    """
+    if scatter_mm is None:
+        return 0.0
+    pv = np.asarray(variances, float)
+    amp = np.asarray(amplitudes, float)
+    loss = np.asarray(loss, float)
+    c = [v * a * a for v, a in zip(pv, amp) if math.isfinite(v) and a > 0]
+    if not c:
+        return 0.0
+    c0 = float(np.median(c))
+    w = np.zeros(len(harmonics))
+    for j, m in enumerate(harmonics):
+        if j >= len(scatter_mm) or not math.isfinite(scatter_mm[j]) or not amp[j] * loss[j] > 0:
+            continue
+        per = pitch_mm / m
+        var = (per / (2 * math.pi)) ** 2 * c0 / (amp[j] * loss[j]) ** 2 + max(scatter_mm[j], MIN_CALIBRATED_FLOOR_MM) ** 2
+        w[j] = 1.0 / var
+    if not w.sum() > 0:
+        return 0.0
+    return float(w[loss > MAX_DEPTH_LOSS].sum() / w.sum())
+
+
 def _axis_position(phases, variances, amplitudes, coarse_mm, pitch_mm, offsets_mm, harmonics,
-                   scatter_mm=None):
+                   scatter_mm=None, factors=None):
     """Combine the harmonics of one axis (see the module docstring).
 
     Each harmonic's variance gets a systematic floor inversely proportional to its
@@ -101,7 +176,8 @@ def _axis_position(phases, variances, amplitudes, coarse_mm, pitch_mm, offsets_m
         if scatter_mm is not None and j < len(scatter_mm) and math.isfinite(scatter_mm[j]):
             # a calibration of a few frames can find no excess scatter at all (0.0): never
             # below the floor of the strongest harmonic
-            return max(scatter_mm[j], MIN_CALIBRATED_FLOOR_MM) ** 2
+            f = 1.0 if factors is None else float(factors[j])
+            return (max(scatter_mm[j], MIN_CALIBRATED_FLOOR_MM) * f) ** 2
         return (SYSTEMATIC_FLOOR_MM * (amax / max(amplitudes[j], 1e-6 * amax)) ** 2) ** 2
 
     pos = p * (phases[m1] / (2 * math.pi) + 0.5) + offsets_mm[0]
@@ -159,18 +235,28 @@ def offset_variance(weights, offset_sigmas_mm, fallback_sigma_mm: float) -> floa
 
 def fuse(lattice, theta_coarse: float, xy_coarse_mm, pitch_mm: float, *,
          offsets_mm=((0.0,), (0.0,)), offset_sigma_mm=(0.0, 0.0), scatter_mm=(None, None),
-         harmonic_offset_sigma_mm=(None, None)) -> FineFix:
+         harmonic_offset_sigma_mm=(None, None), reference_contrast=(None, None)) -> FineFix:
     """Absolute pose from the lattice and the coarse fix (see the module docstring).
 
     ``offset_sigma_mm`` (per axis, mm): the offsets' calibration uncertainty added to the
     covariance; ``harmonic_offset_sigma_mm`` (per axis, None or one sigma per harmonic):
     instead, each harmonic's own, weighted as the fusion weighs that harmonic.
+    ``reference_contrast`` (per axis, None or the calibration's modulation depth per
+    harmonic): raises the floors of harmonics that lost depth (:func:`contrast_loss`).
     """
     phx, vx, phy, vy, theta = axis_phases(lattice, theta_coarse)
     hs = lattice.harmonics
     ax_, ay_ = axis_amplitudes(lattice, theta_coarse)
-    x, var_x, bx, wx = _axis_position(phx, vx, ax_, xy_coarse_mm[0], pitch_mm, offsets_mm[0], hs, scatter_mm[0])
-    y, var_y, by, wy = _axis_position(phy, vy, ay_, xy_coarse_mm[1], pitch_mm, offsets_mm[1], hs, scatter_mm[1])
+    lit = float(getattr(lattice, "lit_level_dn", math.nan))
+    lx = depth_loss(ax_, lit, reference_contrast[0])
+    ly = depth_loss(ay_, lit, reference_contrast[1])
+    x, var_x, bx, wx = _axis_position(phx, vx, ax_, xy_coarse_mm[0], pitch_mm, offsets_mm[0], hs, scatter_mm[0],
+                                      floor_factors(lx))
+    y, var_y, by, wy = _axis_position(phy, vy, ay_, xy_coarse_mm[1], pitch_mm, offsets_mm[1], hs, scatter_mm[1],
+                                      floor_factors(ly))
+    lost = (lost_share(vx, ax_, lx, scatter_mm[0], hs, pitch_mm), lost_share(vy, ay_, ly, scatter_mm[1], hs, pitch_mm))
+    worst = (lx, ly)[int(np.argmax(lost))]
+    j_worst = int(np.argmax(np.where(np.isfinite(worst), worst, 0.0)))
     scale = pitch_mm * lattice.kappa_rad_per_px / (2 * math.pi)
     cov = np.zeros((4, 4))
     cov[0, 0] = var_x + offset_variance(wx, harmonic_offset_sigma_mm[0], offset_sigma_mm[0])
@@ -181,4 +267,5 @@ def fuse(lattice, theta_coarse: float, xy_coarse_mm, pitch_mm: float, *,
     cov[3, 3] = js ** 2 * ck[0, 0]
     cov[2, 3] = cov[3, 2] = -js * ck[0, 1]
     return FineFix(float(x), float(y), float(wrap_angle_rad(theta)), float(scale), cov,
-                   (float(xy_coarse_mm[0] - x), float(xy_coarse_mm[1] - y)), (float(bx), float(by)))
+                   (float(xy_coarse_mm[0] - x), float(xy_coarse_mm[1] - y)), (float(bx), float(by)),
+                   lost, ("xy"[int(np.argmax(lost))], hs[j_worst], float(worst[j_worst])))

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 __all__ = ["check_coarse", "check_agreement", "check_lattice_bend", "check_lattice_consistency", "check_mask",
-           "check_coarse_precision", "check_quarter_turn_copies", "check_symmetry", "mask_agreement",
+           "check_coarse_precision", "check_depth_loss", "check_quarter_turn_copies", "check_symmetry", "mask_agreement",
            "quarter_turn_separation_mm", "symmetric_views", "zone_arms_in_view", "LIMITS"]
 
 LIMITS = {
@@ -26,6 +26,9 @@ LIMITS = {
     # ratio, the 3rd harmonic and the fix good to a few nm) were refused: a parked stage
     # there could not move again.
     "max_birge": 30.0,
+    # the share of an axis's still-frame weight that may rest on harmonics that lost their
+    # calibrated depth (fusion.lost_share)
+    "max_lost_share": 0.5,
     "min_mask_agreement": 0.97,       # predicted vs observed ink, away from edges
     # the lattice's scale in the frame's central quarter against the whole frame's, relative,
     # without a lens in camera.json (distortion.lattice_bend).  The 10,008 straight benchmark
@@ -205,6 +208,18 @@ def check_lattice_consistency(birge, *, limits=LIMITS) -> str:
     if not b <= limits["max_birge"]:
         return f"lattice harmonics disagree (Birge ratio {b:.1f})"
     return ""
+
+
+def check_depth_loss(fine, *, limits=LIMITS) -> str:
+    """Each axis must rest on harmonics that kept their calibrated depth (motion blur
+    during the exposure, or a focus changed since the calibration, takes it)."""
+    share = max(fine.depth_lost)
+    if not share > limits["max_lost_share"]:
+        return ""
+    ax, m, loss = fine.most_lost
+    return (f"the lattice's {ax} harmonic {m} kept {100.0 / loss:.0f} % of its calibrated contrast (motion blur "
+            f"during the exposure, or focus changed since the calibration): the harmonics left are not calibrated "
+            f"to nm")
 
 
 def check_lattice_bend(bend: float, *, limits=LIMITS) -> str:

@@ -704,6 +704,11 @@ class LatticeFine:
         After a lens correction (:func:`~spiralpos.locator.distortion.correct_lattice`):
         d ln(kappa) / d(k1, k2) of that correction (how an error of the lens's calibration
         moves the scale); (0, 0) otherwise.
+    lit_level_dn : float
+        Mean level of the lit part of the frame (the weighted mean the lattice sums take
+        out; the plain mean without a weight), DN: ``amplitude_dn / lit_level_dn`` is each
+        harmonic's modulation depth, which depends on the optics (defocus, motion blur),
+        not on the view.
     """
 
     success: bool
@@ -720,6 +725,7 @@ class LatticeFine:
     noise_dn: float
     fit_pairs: tuple = ()
     lens_scale_gradient: tuple = (0.0, 0.0)
+    lit_level_dn: float = math.nan
 
     @property
     def period_px(self) -> float:
@@ -833,6 +839,7 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         raise ValueError("give weight or weight_small, not both")
     if out is not None and (out.shape != (h, w) or out.dtype != np.float32):
         out = None
+    lit_level = math.nan   # the weighted mean level (below), or the plain mean
     if weight is None and weight_small is None:
         img = np.asarray(image, np.float32)
     elif demean:
@@ -856,6 +863,7 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
             wt32 = np.ascontiguousarray(weight, dtype=np.float32)
             c = kl.weighted_mean_sampled(im, wt32, 4)
             sw = kl.demean_weight(im, wt32, c, hu, hv, img)
+        lit_level = float(c)
     else:
         if weight is None:
             from .locate import upsample_weight
@@ -914,6 +922,8 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
             pv[ax, j] = noise_f2 / (2.0 * abs(f) ** 2 + 1e-300)
     # (the compiled pass summed the frame on the way: float64, vs NumPy's float32 mean)
     mean_level = (float(sw[2]) / (h * w) if sw is not None else float(np.mean(image))) + 1e-12
+    if not math.isfinite(lit_level):
+        lit_level = mean_level
     contrast = float(np.mean(am[:, 0]) / mean_level)
     snr = float(np.max(np.abs([res[(ax, 1)][0] for ax in (0, 1)])) / math.sqrt(noise_f2 + 1e-300))
     try:
@@ -943,4 +953,4 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         turns += 1
     fit_pairs = tuple(sorted(((ax + turns) % 2, m) for ax, m in used))
     return LatticeFine(True, "", float(kappa), float(phi), cov, ph, pv, am, HARMONICS, contrast, snr, sigma_dn,
-                       fit_pairs)
+                       fit_pairs, lit_level_dn=lit_level)

@@ -18,8 +18,8 @@ from .distortion import centre_variance_mm2, correct_lattice, lattice_bend, lens
 from .fix import Diagnostics, Fix, no_fix
 from .frontend import edge_points, select_plane
 from .fusion import fuse, lattice_candidates
-from .integrity import (check_agreement, check_coarse, check_coarse_precision, check_lattice_bend,
-                        check_lattice_consistency, check_mask, check_quarter_turn_copies, check_symmetry,
+from .integrity import (check_agreement, check_coarse, check_coarse_precision, check_depth_loss,
+                        check_lattice_bend, check_lattice_consistency, check_mask, check_quarter_turn_copies, check_symmetry,
                         mask_agreement)
 from .lattice import coarse_lattice, measure_lattice
 from .spiral_fit import fit_spiral
@@ -275,7 +275,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
                                                                   tracked=ppose is not None))
         fine = fuse(lat, fit.theta_rad, (fit.x_mm, fit.y_mm), pitch,
                     offsets_mm=camera.offsets_mm(), offset_sigma_mm=camera.offset_sigma_mm(pitch),
-                    scatter_mm=camera.lattice_scatter_mm)
+                    scatter_mm=camera.lattice_scatter_mm, reference_contrast=camera.harmonic_contrast)
         # not harmonic_offset_sigma_mm=camera.harmonic_offset_sigmas_mm(): the 3rd
         # harmonic's larger offset sigma covers a 3-5 nm bias that y's 1st and 2nd share at
         # some views (docs/locator.md, "where the information is"); with the smaller sigma
@@ -284,6 +284,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         diag = _diag(lat, edges, fit, times, t_start, fine.coarse_minus_fine_mm, agreement,
                      pattern=pattern, shape_hw=plane.shape, bend=bend, tracked=ppose is not None)
         bad = (check_agreement(fine.coarse_minus_fine_mm, pitch) or check_lattice_consistency(fine.birge)
+               or check_depth_loss(fine)
                or check_lattice_bend(bend))
         if bad:
             return no_fix(bad, method=method, diagnostics=diag)
