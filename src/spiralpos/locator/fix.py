@@ -49,6 +49,9 @@ class Diagnostics:
         What the image-model polish did ("" when the camera has no screen response).
     polish_chi2_reduced : float
         Its weighted residual per pixel (1 for a perfect model; NaN without a polish).
+    saturated_fraction : float
+        Fraction of the frame's pixels at the sensor's top code
+        (:func:`~spiralpos.locator.frontend.saturated_fraction`; NaN: not measured).
     tracked : bool
         Located from the prior (False for a cold fix, a tracking frame that had to start
         cold included).
@@ -69,6 +72,7 @@ class Diagnostics:
     mask_agreement: float = math.nan
     polish: str = ""
     polish_chi2_reduced: float = math.nan
+    saturated_fraction: float = math.nan
     tracked: bool = False
     timings_ms: tuple[tuple[str, float], ...] = ()
 

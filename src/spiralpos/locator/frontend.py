@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import FrameError
 from .order_stats import median
 
-__all__ = ["EdgePoints", "select_plane", "extract_plane", "lowpass_decimated", "edge_points"]
+__all__ = ["EdgePoints", "select_plane", "extract_plane", "lowpass_decimated", "edge_points", "saturated_fraction"]
 
 
 @dataclass(frozen=True)
@@ -116,6 +116,28 @@ def extract_plane(frame: np.ndarray, colour: str = "auto", out: np.ndarray | Non
         return src.astype(np.float32)
     np.copyto(out, src, casting="unsafe")
     return out
+
+
+def saturated_fraction(plane: np.ndarray, *, row_step: int = 4) -> float:
+    """Fraction of the plane's pixels at the sensor's top code, from every ``row_step``-th row.
+
+    The top code is 255 for uint8, and for uint16 2^k - 1 with k the bit length of the
+    largest value seen (a 12-bit camera delivers at most 4095; a frame whose largest value
+    is not of that form has no clipped pixel).  A clipped lattice is not the calibrated one:
+    at 1.3 times the default twin's exposure (5-7 % of the pixels at 255) every fix's
+    harmonics disagreed, at 2 times (40-52 %) fixes were 24-36 nm off.
+    """
+    rows = plane[::max(1, int(row_step))]
+    if rows.size == 0:
+        return 0.0
+    if rows.dtype == np.uint8:
+        top = 255
+    else:
+        m = int(rows.max())
+        top = (1 << max(m.bit_length(), 1)) - 1
+        if m != top:
+            return 0.0
+    return float(np.count_nonzero(rows == top)) / rows.size
 
 
 def lowpass_decimated(plane: np.ndarray, *, decimation: int, period_px: float) -> np.ndarray:

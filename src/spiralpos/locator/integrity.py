@@ -10,7 +10,8 @@ from __future__ import annotations
 import math
 
 __all__ = ["check_coarse", "check_agreement", "check_lattice_bend", "check_lattice_consistency", "check_mask",
-           "check_coarse_precision", "check_depth_loss", "check_quarter_turn_copies", "check_symmetry", "mask_agreement",
+           "check_coarse_precision", "check_depth_loss", "check_saturation", "check_quarter_turn_copies",
+           "check_symmetry", "mask_agreement",
            "quarter_turn_separation_mm", "symmetric_views", "zone_arms_in_view", "LIMITS"]
 
 LIMITS = {
@@ -26,6 +27,9 @@ LIMITS = {
     # ratio, the 3rd harmonic and the fix good to a few nm) were refused: a parked stage
     # there could not move again.
     "max_birge": 30.0,
+    # pixels at the sensor's top code (frontend.saturated_fraction): at 1-2.5 % the paper
+    # rig's fixes were still within their sigma, at 5 % every one's harmonics disagreed
+    "max_saturated_fraction": 0.02,
     # the share of an axis's still-frame weight that may rest on harmonics that lost their
     # calibrated depth (fusion.lost_share)
     "max_lost_share": 0.5,
@@ -208,6 +212,14 @@ def check_lattice_consistency(birge, *, limits=LIMITS) -> str:
     if not b <= limits["max_birge"]:
         return f"lattice harmonics disagree (Birge ratio {b:.1f})"
     return ""
+
+
+def check_saturation(fraction: float, *, limits=LIMITS) -> str:
+    """The frame must not be clipped: a saturated lattice is not the calibrated one."""
+    if not fraction > limits["max_saturated_fraction"]:
+        return ""
+    return (f"frame saturated: {100 * fraction:.1f} % of the pixels at the sensor's top code (a clipped lattice no "
+            f"longer matches the calibration): lower the exposure")
 
 
 def check_depth_loss(fine, *, limits=LIMITS) -> str:

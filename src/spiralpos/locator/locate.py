@@ -16,11 +16,11 @@ from ..pose import Pose
 from .camera import CameraInfo, load_camera
 from .distortion import centre_variance_mm2, correct_lattice, lattice_bend, lens_scale_variance
 from .fix import Diagnostics, Fix, no_fix
-from .frontend import edge_points, select_plane
+from .frontend import edge_points, saturated_fraction, select_plane
 from .fusion import fuse, lattice_candidates
 from .integrity import (check_agreement, check_coarse, check_coarse_precision, check_depth_loss,
-                        check_lattice_bend, check_lattice_consistency, check_mask, check_quarter_turn_copies, check_symmetry,
-                        mask_agreement)
+                        check_lattice_bend, check_lattice_consistency, check_mask, check_quarter_turn_copies,
+                        check_saturation, check_symmetry, mask_agreement)
 from .lattice import coarse_lattice, measure_lattice
 from .spiral_fit import fit_spiral
 
@@ -166,6 +166,11 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     plane = select_plane(frame, camera.colour)
     pitch = pattern.screen.pitch_mm
 
+    sat = saturated_fraction(plane)
+    bad = check_saturation(sat)
+    if bad:
+        return no_fix(bad, method=method, diagnostics=_diag(None, None, None, times, t_start,
+                                                              tracked=ppose is not None, saturated=sat))
     t0 = lap("plane", t0)
 
     lat = None
@@ -186,7 +191,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     else:
         return no_fix("LCD lattice not resolved and no nominal scale in the camera info "
                       "(the spiral-only fix needs it)", method=method,
-                      diagnostics=_diag(None, None, None, times, t_start, tracked=ppose is not None))
+                      diagnostics=_diag(None, None, None, times, t_start, tracked=ppose is not None, saturated=sat))
     scale_guess = pitch / period
     lw_px = pattern.design.line_width_px * pitch / scale_guess
     # coarse stage on a decimated frame (lines stay >= 3 decimated px wide); the same
@@ -236,7 +241,8 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         if camera.scale_mm_per_px is None:
             reason = "LCD lattice not resolved" if lat is not None else "spiral-only fix"
             return no_fix(f"{reason} and no nominal scale in the camera info (spiral-only fix needs it)",
-                          method=method, diagnostics=_diag(lat, edges, None, times, t_start, tracked=ppose is not None))
+                          method=method, diagnostics=_diag(lat, edges, None, times, t_start,
+                                                           tracked=ppose is not None, saturated=sat))
         scale = camera.scale_mm_per_px
         if ppose is not None:
             thetas = [ppose.theta_rad]
@@ -264,7 +270,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     if bad:
         return no_fix(bad, method=method, diagnostics=_diag(lat, edges, fit, times, t_start, agreement=agreement,
                                                               pattern=pattern, shape_hw=plane.shape,
-                                                              tracked=ppose is not None))
+                                                              tracked=ppose is not None, saturated=sat))
 
     if lat is not None and lat.success:
         coarse_pose = Pose(fit.x_mm, fit.y_mm, fit.theta_rad, fit.scale_mm_per_px)
@@ -272,7 +278,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         if bad:
             return no_fix(bad, method=method, diagnostics=_diag(lat, edges, fit, times, t_start, agreement=agreement,
                                                                   pattern=pattern, shape_hw=plane.shape,
-                                                                  tracked=ppose is not None))
+                                                                  tracked=ppose is not None, saturated=sat))
         fine = fuse(lat, fit.theta_rad, (fit.x_mm, fit.y_mm), pitch,
                     offsets_mm=camera.offsets_mm(), offset_sigma_mm=camera.offset_sigma_mm(pitch),
                     scatter_mm=camera.lattice_scatter_mm, reference_contrast=camera.harmonic_contrast)
@@ -282,7 +288,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         # the 4630-pose benchmark's largest |error| / sigma would go from 4.1 to 4.6
         t0 = lap("fusion", t0)
         diag = _diag(lat, edges, fit, times, t_start, fine.coarse_minus_fine_mm, agreement,
-                     pattern=pattern, shape_hw=plane.shape, bend=bend, tracked=ppose is not None)
+                     pattern=pattern, shape_hw=plane.shape, bend=bend, tracked=ppose is not None, saturated=sat)
         bad = (check_agreement(fine.coarse_minus_fine_mm, pitch) or check_lattice_consistency(fine.birge)
                or check_depth_loss(fine)
                or check_lattice_bend(bend))
@@ -324,7 +330,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         er = np.array([rx, ry]) / rr
         cov[:2, :2] += np.outer(er, er) * 0.5 * rr ** 2 * (sig_e / b) ** 4
     diag = _diag(lat, edges, fit, times, t_start, agreement=agreement, pattern=pattern, shape_hw=plane.shape,
-                 tracked=ppose is not None)
+                 tracked=ppose is not None, saturated=sat)
     if ppose is None:
         # without the lattice's direction the fit can not tell the view from its copies
         # turned about the spiral centre; a prior (tracking) or the rig's rotation can
@@ -450,7 +456,7 @@ def marker_in_view(pattern, pose: Pose, shape_hw) -> bool:
 
 
 def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=math.nan, *,
-          pattern=None, shape_hw=None, bend=math.nan, tracked=False) -> Diagnostics:
+          pattern=None, shape_hw=None, bend=math.nan, tracked=False, saturated=math.nan) -> Diagnostics:
     times = list(times) + [("total", 1e3 * (time.perf_counter() - t_start))]
     marker = False
     if fit is not None and pattern is not None and shape_hw is not None and math.isfinite(fit.x_mm):
@@ -467,6 +473,7 @@ def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=m
         coarse_minus_fine_um=(1e3 * cmf[0], 1e3 * cmf[1]),
         marker_in_view=marker,
         mask_agreement=float(agreement),
+        saturated_fraction=float(saturated),
         tracked=bool(tracked),
         timings_ms=tuple(times),
     )
