@@ -210,7 +210,8 @@ def check_lattice_consistency(birge, *, limits=LIMITS) -> str:
     """The harmonics of each lattice axis must tell the same position."""
     b = max(birge)
     if not b <= limits["max_birge"]:
-        return f"lattice harmonics disagree (Birge ratio {b:.1f})"
+        return (f"lattice harmonics disagree (Birge ratio {b:.1f}): the optics differ from the calibration's "
+                f"(defocus, motion blur during the exposure)?")
     return ""
 
 

@@ -289,8 +289,10 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         t0 = lap("fusion", t0)
         diag = _diag(lat, edges, fit, times, t_start, fine.coarse_minus_fine_mm, agreement,
                      pattern=pattern, shape_hw=plane.shape, bend=bend, tracked=ppose is not None, saturated=sat)
-        bad = (check_agreement(fine.coarse_minus_fine_mm, pitch) or check_lattice_consistency(fine.birge)
-               or check_depth_loss(fine)
+        # the depth before the harmonics' consistency: a harmonic that lost its depth is
+        # why they disagree, and the more useful reason
+        bad = (check_agreement(fine.coarse_minus_fine_mm, pitch) or check_depth_loss(fine)
+               or check_lattice_consistency(fine.birge)
                or check_lattice_bend(bend))
         if bad:
             return no_fix(bad, method=method, diagnostics=diag)

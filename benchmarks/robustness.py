@@ -1,0 +1,286 @@
+"""Benchmark of the locator off the still-frame path: bad priors, motion blur, changed optics.
+
+Writes the ``locate-robustness`` section of docs/performance.md.  Run from the repository
+root:
+
+    .venv/bin/python benchmarks/robustness.py                  # ~15 min, one thread
+    .venv/bin/python benchmarks/robustness.py --quick --no-write     # 5 poses per part
+
+``benchmarks/locate.py`` measures still frames and 10 um moves between them; a rig also
+sees these, each of which had given confident wrong fixes before the checks it names
+(docs/locator.md, section 5):
+
+* **tracking**: the frame after a move of 20 um to 2 mm (with a ~1 mrad turn), and priors
+  off by whole pitches, by a quarter or half turn, by 3 mrad, by 0.3 % or 1 % of scale
+  (``lattice.MAX_RESIDUAL_RAD``);
+* **motion blur**: frames exposed while the camera moves 2-10 px in a random direction,
+  judged against the mid-exposure pose (``fusion.depth_loss``, ``lost_share``);
+* **conditions**: frames of a twin whose blur, defocus, exposure or vignetting differ from
+  the one the camera was calibrated on (``integrity.check_saturation``, the depth checks).
+
+The camera is calibrated once, as in ``benchmarks/locate.py`` (12 frames at known poses of
+the default twin).  Wrong: status ok with an error above 5 sigma on either axis (and, for
+the tracking part, whose frames are still, above 100 nm).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ[_v] = "1"
+
+import argparse  # noqa: E402
+import math  # noqa: E402
+import re  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from collections import Counter  # noqa: E402
+from dataclasses import replace  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import write_section  # noqa: E402
+
+WRONG_SIGMAS = 5.0
+WRONG_STILL_MM = 1e-4
+MOVES_MM = (0.02, 0.039, 0.078, 0.15, 0.5, 2.0)
+SMEARS_PX = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 10.0)
+
+
+def _pose(rng, pattern, nominal, margin_mm=8.0):
+    from spiralpos.pose import Pose
+
+    return Pose(float(rng.uniform(margin_mm, pattern.screen.width_mm - margin_mm)),
+                float(rng.uniform(margin_mm, pattern.screen.height_mm - margin_mm)),
+                float(rng.uniform(-math.pi, math.pi)), nominal * float(rng.uniform(0.9, 1.1)))
+
+
+class Tally:
+    """ok / wrong / no_fix per case, with the largest error / sigma and error of the ok ones."""
+
+    def __init__(self, still: bool):
+        self.still = still
+        self.cases: dict[str, dict] = {}
+
+    def add(self, case: str, fix, truth, note: str = "") -> None:
+        c = self.cases.setdefault(case, {"n": 0, "ok": 0, "wrong": 0, "z": [], "err_nm": [], "sig_nm": [],
+                                         "reasons": Counter(), "notes": Counter()})
+        c["n"] += 1
+        if not fix.ok:
+            c["reasons"][_reason_key(fix.reason)] += 1
+            return
+        ex, ey = fix.x_mm - truth.x_mm, fix.y_mm - truth.y_mm
+        z = max(abs(ex) / fix.sigma_x_mm, abs(ey) / fix.sigma_y_mm)
+        err = math.hypot(ex, ey)
+        wrong = z > WRONG_SIGMAS or (self.still and err > WRONG_STILL_MM)
+        c["ok"] += 1
+        c["wrong"] += int(wrong)
+        c["z"].append(z)
+        c["err_nm"].append(1e6 * err)
+        c["sig_nm"].append(1e6 * math.hypot(fix.sigma_x_mm, fix.sigma_y_mm))
+        if note:
+            c["notes"][note] += 1
+        if wrong:
+            print(f"  WRONG {case}: truth {truth} fix ({fix.x_mm}, {fix.y_mm}) err {1e6 * ex:.1f}, {1e6 * ey:.1f} nm "
+                  f"z {z:.1f}", file=sys.stderr, flush=True)
+
+    def rows(self) -> list[str]:
+        out = []
+        for case, c in self.cases.items():
+            z = max(c["z"]) if c["z"] else math.nan
+            err = max(c["err_nm"]) if c["err_nm"] else math.nan
+            sig = float(np.median(c["sig_nm"])) if c["sig_nm"] else math.nan
+            notes = ", ".join(f"{k} {v}" for k, v in c["notes"].most_common())
+            reasons = "; ".join(f"{k} ({v})" for k, v in c["reasons"].most_common(3)) or "-"
+            out.append(f"| {case} | {c['ok']} of {c['n']}{' (' + notes + ')' if notes else ''} | {c['wrong']} | "
+                       f"{_fmt(z, 2)} | {_fmt(err, 1)} nm | {_fmt(sig, 1)} nm | {reasons} |")
+        return out
+
+    def total_wrong(self) -> int:
+        return sum(c["wrong"] for c in self.cases.values())
+
+
+def _fmt(v: float, digits: int) -> str:
+    return "-" if not math.isfinite(v) else f"{v:.{digits}f}"
+
+
+def _reason_key(reason: str) -> str:
+    # the kind of reason, not its figures (one line per kind in the table)
+    r = re.sub(r"\d+(\.\d+)?", "N", reason.split("(")[0].split(":")[0]).strip()
+    return r if len(r) <= 70 else r[:67] + "..."
+
+
+def _progress(part: str, i: int, n: int, t0: float) -> None:
+    print(f"  {part}: {i + 1}/{n} poses, elapsed {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+
+
+def _poses(twin, n: int, key: list, part: str):
+    """(generator, pose) for n random poses, the generator seeded by key + [i]; progress after each."""
+    t0 = time.perf_counter()
+    for i in range(n):
+        rng = np.random.default_rng(key + [i])
+        yield rng, _pose(rng, twin.pattern, twin.camera.nominal_scale_mm_per_px)
+        _progress(part, i, n, t0)
+
+
+def run_tracking(twin, camera, n: int, seed: int) -> Tally:
+    from spiralpos.locator import locate
+    from spiralpos.pose import Pose
+
+    pattern = twin.pattern
+    pitch = pattern.screen.pitch_mm
+    tally = Tally(still=True)
+    for rng, pose in _poses(twin, n, [seed, 1], "tracking"):
+        cold = locate(twin.render(pose, rng).image, pattern, camera)
+        tally.add("cold fix (the prior of the rest)", cold, pose)
+        if not cold.ok:
+            continue
+        how = lambda f: "tracked" if f.diagnostics.tracked else "restarted cold"  # noqa: E731
+        for mv in MOVES_MM:
+            a = float(rng.uniform(-math.pi, math.pi))
+            moved = Pose(pose.x_mm + mv * math.cos(a), pose.y_mm + mv * math.sin(a),
+                         pose.theta_rad + float(rng.normal(0.0, 1e-3)), pose.scale_mm_per_px)
+            f = locate(twin.render(moved, rng).image, pattern, camera, prior=cold)
+            tally.add(f"move {1e3 * mv:g} um, turn ~1 mrad", f, moved, how(f))
+        frame = twin.render(pose, rng).image
+        c, s = math.cos(cold.theta_rad), math.sin(cold.theta_rad)
+        priors = {
+            "prior 1 pitch off (a lattice axis)": (pitch * c, pitch * s, 0.0, 1.0),
+            "prior 1 + 1 pitches off": (pitch * (c - s), pitch * (s + c), 0.0, 1.0),
+            "prior 2 pitches off": (2 * pitch * c, 2 * pitch * s, 0.0, 1.0),
+            "prior 1 mm off": (1.0, 0.0, 0.0, 1.0),
+            "prior turned 90 degrees": (0.0, 0.0, math.pi / 2, 1.0),
+            "prior turned 3 mrad": (0.0, 0.0, 3e-3, 1.0),
+            "prior scale 0.3 % off": (0.0, 0.0, 0.0, 1.003),
+            "prior scale 1 % off": (0.0, 0.0, 0.0, 0.99),
+        }
+        for name, (dx, dy, dth, ks) in priors.items():
+            prior = Pose(cold.x_mm + dx, cold.y_mm + dy, cold.theta_rad + dth, cold.scale_mm_per_px * ks)
+            f = locate(frame, pattern, camera, prior=prior)
+            tally.add(name, f, pose, how(f))
+    return tally
+
+
+def run_motion(twin, camera, n: int, seed: int) -> Tally:
+    from spiralpos.locator import locate
+    from spiralpos.pose import Pose
+
+    pattern = twin.pattern
+    tally = Tally(still=False)
+    for rng, pose in _poses(twin, n, [seed, 2], "motion blur"):
+        for length in SMEARS_PX:
+            a = float(rng.uniform(-math.pi, math.pi))
+            d = 0.5 * length * pose.scale_mm_per_px
+            start = Pose(pose.x_mm - d * math.cos(a), pose.y_mm - d * math.sin(a), pose.theta_rad, pose.scale_mm_per_px)
+            end = Pose(pose.x_mm + d * math.cos(a), pose.y_mm + d * math.sin(a), pose.theta_rad, pose.scale_mm_per_px)
+            r = twin.render(start, rng, motion_to=end)
+            tally.add(f"smear {length:g} px", locate(r.image, pattern, camera), r.pose)
+    return tally
+
+
+def condition_twins(twin) -> dict:
+    from spiralpos.twin import Twin
+
+    cam, sen, pat = twin.camera, twin.sensor, twin.pattern
+    exp = sen.exposure_photons_per_px
+    return {
+        "as calibrated": twin,
+        f"blur {cam.blur_sigma_px * 0.8:g} px (calibrated {cam.blur_sigma_px:g})":
+            Twin(pat, camera=replace(cam, blur_sigma_px=cam.blur_sigma_px * 0.8)),
+        f"blur {cam.blur_sigma_px * 4 / 3:g} px": Twin(pat, camera=replace(cam, blur_sigma_px=cam.blur_sigma_px * 4 / 3)),
+        f"blur {cam.blur_sigma_px * 5 / 3:g} px": Twin(pat, camera=replace(cam, blur_sigma_px=cam.blur_sigma_px * 5 / 3)),
+        "defocus disk 2 px": Twin(pat, camera=replace(cam, defocus_radius_px=2.0)),
+        "defocus disk 4 px": Twin(pat, camera=replace(cam, defocus_radius_px=4.0)),
+        "exposure x0.4": Twin(pat, sensor=replace(sen, exposure_photons_per_px=exp * 0.4)),
+        "exposure x1.2": Twin(pat, sensor=replace(sen, exposure_photons_per_px=exp * 1.2)),
+        "exposure x1.3": Twin(pat, sensor=replace(sen, exposure_photons_per_px=exp * 1.3)),
+        "exposure x2": Twin(pat, sensor=replace(sen, exposure_photons_per_px=exp * 2.0)),
+        "vignetting 10 % in the corners": Twin(pat, camera=replace(cam, vignetting=0.1)),
+    }
+
+
+def run_conditions(twin, camera, n: int, seed: int) -> Tally:
+    from spiralpos.locator import locate
+
+    pattern = twin.pattern
+    nominal = twin.camera.nominal_scale_mm_per_px
+    tally = Tally(still=False)
+    t0 = time.perf_counter()
+    twins = condition_twins(twin)
+    for i in range(n):
+        for name, tw in twins.items():
+            rng = np.random.default_rng([seed, 3, i])   # the same pose and noise draws in every twin
+            pose = _pose(rng, pattern, nominal)
+            tally.add(name, locate(tw.render(pose, rng).image, pattern, camera), pose)
+        _progress("conditions", i, n, t0)
+    return tally
+
+
+HEADER = ["| case | ok | wrong | largest error / sigma | largest error | median sigma | no_fix reasons (top 3) |",
+          "|---|---|---|---|---|---|---|"]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="5 poses per part")
+    ap.add_argument("--tracking-poses", type=int, default=40)
+    ap.add_argument("--motion-poses", type=int, default=30)
+    ap.add_argument("--condition-poses", type=int, default=20)
+    ap.add_argument("--calibration-frames", type=int, default=12)
+    ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--no-write", action="store_true", help="print, do not write docs/performance.md")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.tracking_poses = args.motion_poses = args.condition_poses = 5
+    if min(args.tracking_poses, args.motion_poses, args.condition_poses) < 1:
+        ap.error("every part needs at least one pose")
+    if args.calibration_frames < 2:
+        ap.error("--calibration-frames must be >= 2")
+    import cv2
+
+    from locate import calibration_frames
+    from spiralpos import pattern_preset
+    from spiralpos.locator import CameraInfo
+    from spiralpos.locator.camera import calibrate_camera
+    from spiralpos.twin import Twin
+
+    cv2.setNumThreads(1)
+    t0 = time.perf_counter()
+    twin = Twin(pattern_preset("default"))
+    nominal = twin.camera.nominal_scale_mm_per_px
+    frames, poses = calibration_frames(twin, np.random.default_rng(args.seed + 1), args.calibration_frames, nominal)
+    camera = calibrate_camera(frames, poses, twin.pattern, CameraInfo(scale_mm_per_px=nominal))
+    del frames
+    parts = [("Tracking: moves and bad priors", run_tracking(twin, camera, args.tracking_poses, args.seed),
+              f"{args.tracking_poses} random poses (8 mm inside the screen's edges, any rotation, scale +-10 %); "
+              "the prior is the pose's cold fix, altered as the case says; ok fixes say whether they were "
+              "tracked or the tracking failed and `locate` restarted cold."),
+             ("Motion blur", run_motion(twin, camera, args.motion_poses, args.seed),
+              f"{args.motion_poses} random poses, each exposed while the camera moves the given length in a random "
+              "direction (uniformly; the twin integrates the path), cold fixes judged against the mid-exposure "
+              "pose.  The paper rig's lattice period is 14-17 px."),
+             ("Conditions changed since the calibration", run_conditions(twin, camera, args.condition_poses, args.seed),
+              f"{args.condition_poses} random poses, the same ones in every twin; the camera calibrated on the "
+              "first.")]
+    minutes = (time.perf_counter() - t0) / 60.0
+    md = ["## Locator off the still-frame path (`benchmarks/robustness.py`)", "",
+          f"Twin frames of the paper rig; the camera calibrated on {args.calibration_frames} frames of the default "
+          "twin.  Wrong: status ok "
+          f"with an error above {WRONG_SIGMAS:g} sigma on either axis (tracking, whose frames are still: or above "
+          f"{1e6 * WRONG_STILL_MM:.0f} nm).  Run time {minutes:.1f} min, one thread."]
+    for title, tally, text in parts:
+        md += ["", f"### {title}", "", text, "", *HEADER, *tally.rows()]
+    total = sum(t.total_wrong() for _, t, _ in parts)
+    md += ["", f"Wrong fixes in all parts: {total}.  What each check does and why: docs/locator.md, section 5."]
+    text = "\n".join(md)
+    print(text)
+    if not args.no_write:
+        print(f"wrote {write_section('locate-robustness', text)}", file=sys.stderr)
+    return 1 if total else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
