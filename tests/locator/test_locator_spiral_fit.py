@@ -129,3 +129,18 @@ def test_arm_count_is_the_number_of_distinct_zone_arm_winding_triples(default_pa
             wind = int(np.floor((a.t[0] + sp.phase_rad) / (2 * math.pi) + 0.5))
             triples.add((int(z), int(a.arm[0]), wind))
         assert _count_arms(default_pattern, pts) == len(triples)
+
+
+@pytest.mark.parametrize("seed", [0, 3, 4])
+def test_view_of_the_single_arm_zone_with_the_marker_cut(twin, calibrated_camera, seed):
+    # 3.1 mm from the spiral centre, the marker cut by the frame's edge: the log-polar
+    # coherence was 0.26 at the true centre (which the rays found) and 0.33 at a side peak
+    # 13 mm away, and 5 of 8 noise draws gave no fix (these three among them); the rays'
+    # centre is now a second set of starts when the best coherence is weak
+    from spiralpos.locator import locate
+    from spiralpos.pose import Pose
+
+    pose = Pose(46.666463364996254, 22.907635199785474, -2.638590089457482, 0.004875700171073823)
+    fix = locate(twin.render(pose, np.random.default_rng(seed)).image, twin.pattern, calibrated_camera)
+    assert fix.ok, fix.reason
+    assert abs(fix.x_mm - pose.x_mm) < 5 * fix.sigma_x_mm and abs(fix.y_mm - pose.y_mm) < 5 * fix.sigma_y_mm

@@ -330,13 +330,25 @@ def _coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm, dtype=np
     return np.abs(z), z
 
 
-def find_centre_px(pattern, edges, scale, *, n_probe: int = 100):
+# below this log-polar coherence the best centre is not trusted alone: the rays'
+# intersection itself, polished, becomes a second set of starts for the model fit (a good
+# view's coherence is 0.8-1)
+WEAK_COHERENCE = 0.5
+
+
+def find_centre_px(pattern, edges, scale, *, n_probe: int = 100, with_rays: bool = False):
     """The spiral centre in camera pixels from the edge points, with no prior.
 
     Direction: the rays' intersection (:func:`ray_centre_px`), good to a few mrad.
     Distance: maximise the log-polar coherence along that direction (coarse 0.25 mm steps
     over the whole screen, then finer), then a small 2-D polish.  Returns
-    (centre_px, coherence, phasor) or None.
+    (centre_px, coherence, phasor) or None; ``with_rays``: a fourth item, the rays'
+    intersection polished the same way, where the best centre's coherence is below
+    ``WEAK_COHERENCE`` and the two are more than 0.5 mm apart (else None).  Why: the
+    coherence takes every zone's arms alike, and a view of the single-arm zone that also
+    sees the 5-arm one (the paper rig 3 mm from the centre, the marker cut by the frame's
+    edge) had 0.26 at the true centre, which the rays found, and 0.33 at a side peak 13 mm
+    away: no fix in 5 of 8 noise draws.
     """
     des = pattern.design
     n_lcm = _arm_lcm(des)
@@ -381,8 +393,18 @@ def find_centre_px(pattern, edges, scale, *, n_probe: int = 100):
             cands.append(line2[int(np.argmax(coh2))])
     cands = np.array(cands)
     coh, _ = _coherence(qq, ww, cands, scale, des.a_mm, des.b, n_lcm, rmin)
-    best = cands[int(np.argmax(coh))]
-    # 2-D polish: the tangential direction too
+    found = _polish_centre(cands[int(np.argmax(coh))], qq, ww, scale, des, n_lcm, rmin)
+    if not with_rays:
+        return found
+    rays = None
+    if found[1] < WEAK_COHERENCE and float(np.hypot(*(found[0] - cen_rays))) * scale > 0.5:
+        rays = _polish_centre(cen_rays, qq, ww, scale, des, n_lcm, rmin)
+    return found + (rays,)
+
+
+def _polish_centre(best, qq, ww, scale, des, n_lcm, rmin):
+    """A centre candidate polished in 2-D (the tangential direction too): (centre, coherence,
+    phasor)."""
     for step_mm in (0.08, 0.02):
         g = np.arange(-3, 4) * step_mm / scale
         gx, gy = np.meshgrid(g, g)
@@ -475,35 +497,36 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
     if prior_xy is not None:
         starts = [(prior_xy[0], prior_xy[1], th) for th in thetas]
     else:
-        found = find_centre_px(pattern, edges, scale)
+        found = find_centre_px(pattern, edges, scale, with_rays=True)
         if found is None:
             return _failed("spiral rays do not intersect", n=edges.n)
-        cen, coh, z = found
+        cen, coh, z, rays = found
         if coh < 0.3:
             return _failed(f"no spiral in view (log-polar coherence {coh:.2f})", n=edges.n)
         n_lcm = _arm_lcm(des)
-        # the arm condition phi_screen - ln(r/a)/b - phase = 0 mod 2 pi / N, with
-        # phi_screen = phi_camera + theta, fixes theta modulo 2 pi / N
-        th_n = (-np.angle(z) / n_lcm + des.phase_rad)
         period = 2 * math.pi / n_lcm
-        if thetas is None:
-            cand_th = [th_n + k * period for k in range(n_lcm)]
-        else:
-            cand_th = sorted(thetas, key=lambda t: abs(((t - th_n + period / 2) % period) - period / 2))
-        dc = cen - np.array([w / 2.0, h / 2.0])
         c_run = math.inf
-        for th in cand_th:
-            c, s = math.cos(th), math.sin(th)
-            x0 = des.centre_mm[0] - scale * (c * dc[0] - s * dc[1])
-            y0 = des.centre_mm[1] - scale * (s * dc[0] + c * dc[1])
-            # branches in order of their closeness to the coherence's theta (the best one
-            # first, nearly always): a branch far worse than the best so far is dropped
-            # by the cost filter below, so its grid need not finish (BRANCH_BOUND)
-            bnd = max(BRANCH_BOUND[0] * c_run, BRANCH_BOUND[1]) if BRANCH_BOUND else math.inf
-            x0, y0, pc = _polish_start(pattern, uv, shape_hw, x0, y0, th, scale, width, n_probe=80, wide=wide,
-                                       bound=bnd)
-            c_run = min(c_run, pc)
-            starts.append((x0, y0, th, pc))
+        for cen, z in [(cen, z)] + ([] if rays is None else [(rays[0], rays[2])]):
+            # the arm condition phi_screen - ln(r/a)/b - phase = 0 mod 2 pi / N, with
+            # phi_screen = phi_camera + theta, fixes theta modulo 2 pi / N
+            th_n = (-np.angle(z) / n_lcm + des.phase_rad)
+            if thetas is None:
+                cand_th = [th_n + k * period for k in range(n_lcm)]
+            else:
+                cand_th = sorted(thetas, key=lambda t: abs(((t - th_n + period / 2) % period) - period / 2))
+            dc = cen - np.array([w / 2.0, h / 2.0])
+            for th in cand_th:
+                c, s = math.cos(th), math.sin(th)
+                x0 = des.centre_mm[0] - scale * (c * dc[0] - s * dc[1])
+                y0 = des.centre_mm[1] - scale * (s * dc[0] + c * dc[1])
+                # branches in order of their closeness to the coherence's theta (the best
+                # one first, nearly always): a branch far worse than the best so far is
+                # dropped by the cost filter below, so its grid need not finish (BRANCH_BOUND)
+                bnd = max(BRANCH_BOUND[0] * c_run, BRANCH_BOUND[1]) if BRANCH_BOUND else math.inf
+                x0, y0, pc = _polish_start(pattern, uv, shape_hw, x0, y0, th, scale, width, n_probe=80, wide=wide,
+                                           bound=bnd)
+                c_run = min(c_run, pc)
+                starts.append((x0, y0, th, pc))
         # the two best branches again with more points (the cost decides among them)
         starts.sort(key=lambda t: t[3])
         for i in range(min(2, len(starts))):
