@@ -185,13 +185,12 @@ def condition_twins(twin) -> dict:
     from spiralpos.twin import Twin
 
     cam, sen, pat = twin.camera, twin.sensor, twin.pattern
-    exp = sen.exposure_photons_per_px
+    exp, blur = sen.exposure_photons_per_px, cam.blur_sigma_px
     return {
         "as calibrated": twin,
-        f"blur {cam.blur_sigma_px * 0.8:g} px (calibrated {cam.blur_sigma_px:g})":
-            Twin(pat, camera=replace(cam, blur_sigma_px=cam.blur_sigma_px * 0.8)),
-        f"blur {cam.blur_sigma_px * 4 / 3:g} px": Twin(pat, camera=replace(cam, blur_sigma_px=cam.blur_sigma_px * 4 / 3)),
-        f"blur {cam.blur_sigma_px * 5 / 3:g} px": Twin(pat, camera=replace(cam, blur_sigma_px=cam.blur_sigma_px * 5 / 3)),
+        f"blur {blur * 0.8:g} px (calibrated {blur:g})": Twin(pat, camera=replace(cam, blur_sigma_px=blur * 0.8)),
+        f"blur {blur * 4 / 3:g} px": Twin(pat, camera=replace(cam, blur_sigma_px=blur * 4 / 3)),
+        f"blur {blur * 5 / 3:g} px": Twin(pat, camera=replace(cam, blur_sigma_px=blur * 5 / 3)),
         "defocus disk 2 px": Twin(pat, camera=replace(cam, defocus_radius_px=2.0)),
         "defocus disk 4 px": Twin(pat, camera=replace(cam, defocus_radius_px=4.0)),
         "exposure x0.4": Twin(pat, sensor=replace(sen, exposure_photons_per_px=exp * 0.4)),

@@ -54,7 +54,8 @@ def test_robustness_benchmark_runs_on_one_pose(capsys):
         sys.modules.pop("bench_robustness", None)
     out = capsys.readouterr().out
     assert status == 0
-    for title in ("### Tracking: moves and bad priors", "### Motion blur", "### Conditions changed since the calibration"):
+    for title in ("### Tracking: moves and bad priors", "### Motion blur",
+                  "### Conditions changed since the calibration"):
         assert title in out
     assert "| prior turned 3 mrad | 1 of 1" in out and "| exposure x2 | 0 of 1 | 0 |" in out
     assert "Wrong fixes in all parts: 0." in out

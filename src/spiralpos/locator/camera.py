@@ -96,10 +96,11 @@ class CameraInfo:
         Each harmonic's modulation depth (amplitude over the lit level) in the
         calibration's frames ((x1, x2, x3), (y1, y2, y3)), their median.  A frame whose
         harmonic has lost much of it (motion blur during the exposure, defocus) has that
-        harmonic's ``lattice_scatter_mm`` floor raised by the square of the loss
-        (:func:`~spiralpos.locator.fusion.contrast_loss`): the lines' edges perturb a
-        weakened harmonic's phase by as much |F| as before.  NaN (null; camera.json files
-        written before it): not raised.
+        harmonic's ``lattice_scatter_mm`` floor raised by (loss / 1.5)^2
+        (:func:`~spiralpos.locator.fusion.floor_factors`: the lines' edges perturb a
+        weakened harmonic's phase by as much |F| as before), and an axis that rests on
+        harmonics that lost most of it has no fix (:func:`~spiralpos.locator.fusion.lost_share`).
+        NaN (null; camera.json files written before it): neither.
     """
 
     scale_mm_per_px: float | None = None

@@ -25,7 +25,8 @@ import numpy as np
 
 from ..geometry import wrap_angle_rad
 
-__all__ = ["FineFix", "fuse", "lattice_candidates", "axis_phases", "axis_amplitudes", "depth_loss", "floor_factors", "lost_share"]
+__all__ = ["FineFix", "fuse", "lattice_candidates", "axis_phases", "axis_amplitudes", "depth_loss", "floor_factors",
+           "lost_share"]
 
 
 @dataclass(frozen=True)
@@ -148,7 +149,8 @@ def lost_share(variances, amplitudes, loss, scatter_mm, harmonics, pitch_mm) -> 
         if j >= len(scatter_mm) or not math.isfinite(scatter_mm[j]) or not amp[j] * loss[j] > 0:
             continue
         per = pitch_mm / m
-        var = (per / (2 * math.pi)) ** 2 * c0 / (amp[j] * loss[j]) ** 2 + max(scatter_mm[j], MIN_CALIBRATED_FLOOR_MM) ** 2
+        noise = (per / (2 * math.pi)) ** 2 * c0 / (amp[j] * loss[j]) ** 2
+        var = noise + max(scatter_mm[j], MIN_CALIBRATED_FLOOR_MM) ** 2
         w[j] = 1.0 / var
     if not w.sum() > 0:
         return 0.0
@@ -242,7 +244,9 @@ def fuse(lattice, theta_coarse: float, xy_coarse_mm, pitch_mm: float, *,
     covariance; ``harmonic_offset_sigma_mm`` (per axis, None or one sigma per harmonic):
     instead, each harmonic's own, weighted as the fusion weighs that harmonic.
     ``reference_contrast`` (per axis, None or the calibration's modulation depth per
-    harmonic): raises the floors of harmonics that lost depth (:func:`contrast_loss`).
+    harmonic): raises the floors of harmonics that lost depth (:func:`floor_factors`) and
+    reports the share of each axis resting on harmonics that lost most of it
+    (:func:`lost_share`, in ``FineFix.depth_lost``).
     """
     phx, vx, phy, vy, theta = axis_phases(lattice, theta_coarse)
     hs = lattice.harmonics
