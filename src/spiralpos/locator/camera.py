@@ -445,6 +445,11 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         for j, m in enumerate(HARMONICS):
             ang = a[:, ax * nh + j]
             per_m = p / m
+            if not np.all(np.isfinite(ang)):
+                # a frame without this harmonic (beyond the Nyquist limit at its scale, as
+                # the low-magnification rig's 2nd and 3rd): not calibrated, not used
+                off[ax, j], sig[ax, j], scat[ax, j] = math.nan, math.inf, math.inf
+                continue
             keep = np.ones(len(ang), bool)
             for _ in range(3):  # circular mean with outliers (a failed frame) left out
                 z = np.mean(np.exp(1j * ang[keep]))
