@@ -163,3 +163,24 @@ def test_motion_blur_is_the_mean_over_the_path(default_pattern, rng):
     np.testing.assert_array_equal(twin.photons(a, motion_to=a), twin.photons(a))
     r = twin.render(a, rng, motion_to=b)
     assert r.pose.x_mm == pytest.approx((a.x_mm + b.x_mm) / 2) and r.to_dict()["motion"]["to"]["x_mm"] == b.x_mm
+
+
+def test_rolling_shutter_takes_each_row_at_its_time(default_pattern, rng):
+    twin = Twin(default_pattern, camera=CameraModel(width_px=48, height_px=40))
+    a = Pose(30.0, 20.0, 0.3, 0.0052)
+    b = Pose(30.0 + 2 * 0.0052, 20.0 + 1 * 0.0052, 0.3, 0.0052)  # 2.2 px over the readout
+    got = twin.photons(a, motion_to=b, rolling_shutter=True)
+
+    def at(t):
+        return twin.photons(Pose(a.x_mm + t * (b.x_mm - a.x_mm), a.y_mm + t * (b.y_mm - a.y_mm), 0.3, 0.0052))
+
+    h = got.shape[0]
+    for r in (0, 7, 20, h - 1):
+        ref = at((r + 0.5) / h)[r]
+        assert np.abs(got[r] - ref).max() < 2e-3 * np.ptp(ref), r
+    # not the motion-blurred frame, and no rolling at all without a move
+    assert np.abs(got - twin.photons(a, motion_to=b)).max() > 0.05 * np.ptp(got)
+    np.testing.assert_array_equal(twin.photons(a, motion_to=a, rolling_shutter=True), twin.photons(a))
+    r = twin.render(a, rng, motion_to=b, rolling_shutter=True)
+    assert r.pose.x_mm == pytest.approx((a.x_mm + b.x_mm) / 2)
+    assert r.to_dict()["motion"]["during"] == "readout (rolling shutter)"

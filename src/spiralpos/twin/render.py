@@ -293,13 +293,19 @@ class Twin:
                 do_chunk(r0)
         return out
 
-    def photons(self, pose: Pose, *, motion_to: Pose | None = None) -> np.ndarray:
+    def photons(self, pose: Pose, *, motion_to: Pose | None = None, rolling_shutter: bool = False) -> np.ndarray:
         """Expected photons per pixel of the raw frame (H, W), float64.
 
         With ``motion_to``, the camera moves uniformly from ``pose`` to ``motion_to``
         during the exposure (motion blur): the frame is the mean over the path, by
         Gauss-Legendre nodes along it (enough that the image moves at most about half the
         blur sigma between nodes; the integrand is smooth, so the rule converges fast).
+
+        ``rolling_shutter``: instead, the move happens during the readout of a rolling
+        shutter with a short exposure: row r is taken at the fraction (r + 1/2) / H of the
+        path.  Each row is interpolated linearly between static renders at nodes along the
+        path no more than 0.05 px apart (the interpolation's amplitude error is then below
+        1e-3 at the lattice's 3rd harmonic).
         """
         if not isinstance(pose, Pose):
             raise ConfigError("pose", type(pose).__name__, "a spiralpos.pose.Pose")
@@ -307,6 +313,8 @@ class Twin:
             return self._photons_static(pose)
         if not isinstance(motion_to, Pose):
             raise ConfigError("motion_to", type(motion_to).__name__, "a spiralpos.pose.Pose or None")
+        if rolling_shutter:
+            return self._photons_rolling(pose, motion_to)
         nodes, weights = np.polynomial.legendre.leggauss(self._motion_nodes(pose, motion_to))
         acc = None
         for t, w in zip((nodes + 1) / 2, weights / 2):
@@ -314,15 +322,35 @@ class Twin:
             acc = w * ph if acc is None else acc + w * ph
         return acc
 
-    def _motion_nodes(self, a: Pose, b: Pose) -> int:
-        """Nodes along a motion path: the largest image motion over half the blur sigma."""
+    def _photons_rolling(self, a: Pose, b: Pose) -> np.ndarray:
+        h = self.camera.height_px
+        k = int(min(256, math.ceil(self._image_motion_px(a, b) / 0.05) + 2))
+        t_row = (np.arange(h) + 0.5) / h * (k - 1)        # each row's place among the nodes
+        j = np.minimum(t_row.astype(int), k - 2)
+        f = (t_row - j)[:, None]
+        out = np.empty((h, self.camera.width_px))
+        lo = self._photons_static(_interpolate(a, b, 0.0))
+        for n in range(k - 1):
+            hi = self._photons_static(_interpolate(a, b, (n + 1) / (k - 1)))
+            rows = j == n
+            out[rows] = (1.0 - f[rows]) * lo[rows] + f[rows] * hi[rows]
+            lo = hi
+        return out
+
+    def _image_motion_px(self, a: Pose, b: Pose) -> float:
+        """How far the image moves between two poses at most (shift, turn, zoom), px."""
         cam = self.camera
         s = min(a.scale_mm_per_px, b.scale_mm_per_px)
         shift_px = math.hypot(b.x_mm - a.x_mm, b.y_mm - a.y_mm) / s
         turn_px = abs(b.theta_rad - a.theta_rad) * cam.half_diagonal_px
         zoom_px = abs(b.scale_mm_per_px / a.scale_mm_per_px - 1.0) * cam.half_diagonal_px
+        return shift_px + turn_px + zoom_px
+
+    def _motion_nodes(self, a: Pose, b: Pose) -> int:
+        """Nodes along a motion path: the largest image motion over half the blur sigma."""
+        cam = self.camera
         sig = math.hypot(max(cam.blur_sigma_px, 0.3), cam.defocus_radius_px / 2.0)
-        return int(min(64, math.ceil((shift_px + turn_px + zoom_px) / (0.5 * sig)) + 2))
+        return int(min(64, math.ceil(self._image_motion_px(a, b) / (0.5 * sig)) + 2))
 
     def _photons_static(self, pose: Pose) -> np.ndarray:
         cam, sen = self.camera, self.sensor
@@ -371,23 +399,26 @@ class Twin:
         """Noise-free raw frame (H, W) in DN, float64."""
         return self.sensor.expected_dn(self.photons(pose))
 
-    def render(self, pose: Pose, rng: np.random.Generator, *, motion_to: Pose | None = None) -> Rendered:
+    def render(self, pose: Pose, rng: np.random.Generator, *, motion_to: Pose | None = None,
+               rolling_shutter: bool = False) -> Rendered:
         """Render one noisy frame at ``pose`` (random draws from ``rng``).
 
         With ``motion_to`` the camera moves from ``pose`` to ``motion_to`` during the
-        exposure (see :meth:`photons`); the result's ``pose`` is then the mid-exposure
-        pose, and ``to_dict()`` records both ends.
+        exposure, or with ``rolling_shutter`` during the readout (see :meth:`photons`);
+        the result's ``pose`` is then the mid-exposure pose (the centre row's), and
+        ``to_dict()`` records both ends.
         """
         if not isinstance(rng, np.random.Generator):
             raise ConfigError("rng", type(rng).__name__, "a numpy.random.Generator")
-        ph = self.photons(pose, motion_to=motion_to)
+        ph = self.photons(pose, motion_to=motion_to, rolling_shutter=rolling_shutter)
         raw = self.sensor.sample(ph, rng)
         clean = self.sensor.expected_dn(ph)
         params = self.params()
         truth = pose
         if motion_to is not None and motion_to != pose:
             truth = _interpolate(pose, motion_to, 0.5)
-            params["motion"] = {"from": pose.to_dict(), "to": motion_to.to_dict()}
+            params["motion"] = {"from": pose.to_dict(), "to": motion_to.to_dict(),
+                                "during": "readout (rolling shutter)" if rolling_shutter else "exposure"}
         return Rendered(image=self.demosaic(raw), raw=raw, clean=clean, pose=truth, params=params)
 
     def demosaic(self, raw: np.ndarray) -> np.ndarray:
