@@ -15,6 +15,8 @@ sees these, each of which had given confident wrong fixes before the checks it n
   (``lattice.MAX_RESIDUAL_RAD``);
 * **motion blur**: frames exposed while the camera moves 2-10 px in a random direction,
   judged against the mid-exposure pose (``fusion.depth_loss``, ``lost_share``);
+* **rolling shutter**: frames whose rows were read while the camera moved 0.02-0.5 px
+  (``integrity.check_square``: the lattice's image is then not square);
 * **conditions**: frames of a twin whose blur, defocus, exposure or vignetting differ from
   the one the camera was calibrated on (``integrity.check_saturation``, the depth checks).
 
@@ -48,6 +50,7 @@ WRONG_SIGMAS = 5.0
 WRONG_STILL_MM = 1e-4
 MOVES_MM = (0.02, 0.039, 0.078, 0.15, 0.5, 2.0)
 SMEARS_PX = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 10.0)
+READOUT_MOVES_PX = (0.02, 0.05, 0.1, 0.5)
 
 
 def _pose(rng, pattern, nominal, margin_mm=8.0):
@@ -181,6 +184,27 @@ def run_motion(twin, camera, n: int, seed: int) -> Tally:
     return tally
 
 
+def run_rolling(twin, camera, n: int, seed: int) -> Tally:
+    from spiralpos.locator import locate
+    from spiralpos.pose import Pose
+
+    pattern = twin.pattern
+    tally = Tally(still=False)
+    for rng, pose in _poses(twin, n, [seed, 4], "rolling shutter"):
+        prior = locate(twin.render(pose, rng).image, pattern, camera)
+        for length in READOUT_MOVES_PX:
+            a = float(rng.uniform(-math.pi, math.pi))
+            d = 0.5 * length * pose.scale_mm_per_px
+            start = Pose(pose.x_mm - d * math.cos(a), pose.y_mm - d * math.sin(a), pose.theta_rad, pose.scale_mm_per_px)
+            end = Pose(pose.x_mm + d * math.cos(a), pose.y_mm + d * math.sin(a), pose.theta_rad, pose.scale_mm_per_px)
+            r = twin.render(start, rng, motion_to=end, rolling_shutter=True)
+            tally.add(f"move {length:g} px during the readout, cold", locate(r.image, pattern, camera), r.pose)
+            if prior.ok:
+                tally.add(f"move {length:g} px during the readout, tracked",
+                          locate(r.image, pattern, camera, prior=prior), r.pose)
+    return tally
+
+
 def condition_twins(twin) -> dict:
     from spiralpos.twin import Twin
 
@@ -228,13 +252,14 @@ def main(argv=None) -> int:
     ap.add_argument("--tracking-poses", type=int, default=40)
     ap.add_argument("--motion-poses", type=int, default=30)
     ap.add_argument("--condition-poses", type=int, default=20)
+    ap.add_argument("--rolling-poses", type=int, default=15)
     ap.add_argument("--calibration-frames", type=int, default=12)
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--no-write", action="store_true", help="print, do not write docs/performance.md")
     args = ap.parse_args(argv)
     if args.quick:
-        args.tracking_poses = args.motion_poses = args.condition_poses = 5
-    if min(args.tracking_poses, args.motion_poses, args.condition_poses) < 1:
+        args.tracking_poses = args.motion_poses = args.condition_poses = args.rolling_poses = 5
+    if min(args.tracking_poses, args.motion_poses, args.condition_poses, args.rolling_poses) < 1:
         ap.error("every part needs at least one pose")
     if args.calibration_frames < 2:
         ap.error("--calibration-frames must be >= 2")
@@ -261,6 +286,10 @@ def main(argv=None) -> int:
               f"{args.motion_poses} random poses, each exposed while the camera moves the given length in a random "
               "direction (uniformly; the twin integrates the path), cold fixes judged against the mid-exposure "
               "pose.  The paper rig's lattice period is 14-17 px."),
+             ("Rolling shutter", run_rolling(twin, camera, args.rolling_poses, args.seed),
+              f"{args.rolling_poses} random poses, each taken while the camera moves the given length during the "
+              "readout of a rolling shutter (row r at (r + 1/2) / H of the move; short exposure), judged against the "
+              "pose at the centre row; cold, and tracked from a still frame's fix at the same pose."),
              ("Conditions changed since the calibration", run_conditions(twin, camera, args.condition_poses, args.seed),
               f"{args.condition_poses} random poses, the same ones in every twin; the camera calibrated on the "
               "first.")]

@@ -49,12 +49,13 @@ def test_robustness_benchmark_runs_on_one_pose(capsys):
     mod = _load()
     try:
         status = mod.main(["--tracking-poses", "1", "--motion-poses", "1", "--condition-poses", "1",
+                           "--rolling-poses", "1",
                            "--calibration-frames", "4", "--no-write"])
     finally:
         sys.modules.pop("bench_robustness", None)
     out = capsys.readouterr().out
     assert status == 0
-    for title in ("### Tracking: moves and bad priors", "### Motion blur",
+    for title in ("### Tracking: moves and bad priors", "### Motion blur", "### Rolling shutter",
                   "### Conditions changed since the calibration"):
         assert title in out
     assert "| prior turned 3 mrad | 1 of 1" in out and "| exposure x2 | 0 of 1 | 0 |" in out

@@ -35,6 +35,9 @@ class Diagnostics:
         Lattice fundamental amplitude over the mean level (0: no lattice).
     lattice_snr : float
         Lattice peak over its noise floor (amplitude ratio).
+    lattice_non_square_ppm : tuple of float
+        How far the lattice's image is from square, (anisotropy, shear), ppm
+        (:func:`~spiralpos.locator.lattice.non_square_ppm`; NaN: no lattice).
     lattice_bend_ppm : float
         The lattice's scale in the frame's central quarter over the whole frame's, minus 1,
         ppm (:func:`~spiralpos.locator.distortion.lattice_bend`): a lens not in camera.json
@@ -67,6 +70,7 @@ class Diagnostics:
     lattice_contrast: float = 0.0
     lattice_snr: float = 0.0
     lattice_bend_ppm: float = math.nan
+    lattice_non_square_ppm: tuple[float, float] = (math.nan, math.nan)
     coarse_minus_fine_um: tuple[float, float] = (math.nan, math.nan)
     marker_in_view: bool = False
     mask_agreement: float = math.nan
@@ -80,6 +84,7 @@ class Diagnostics:
         d = dict(self.__dict__)
         d["timings_ms"] = dict(self.timings_ms)
         d["coarse_minus_fine_um"] = list(self.coarse_minus_fine_um)
+        d["lattice_non_square_ppm"] = list(self.lattice_non_square_ppm)
         return d
 
 

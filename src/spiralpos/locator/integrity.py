@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 __all__ = ["check_coarse", "check_agreement", "check_lattice_bend", "check_lattice_consistency", "check_mask",
-           "check_coarse_precision", "check_depth_loss", "check_saturation", "check_quarter_turn_copies",
+           "check_coarse_precision", "check_depth_loss", "check_saturation", "check_square", "check_quarter_turn_copies",
            "check_symmetry", "mask_agreement",
            "quarter_turn_separation_mm", "symmetric_views", "zone_arms_in_view", "LIMITS"]
 
@@ -30,6 +30,10 @@ LIMITS = {
     # pixels at the sensor's top code (frontend.saturated_fraction): at 1-2.5 % the paper
     # rig's fixes were still within their sigma, at 5 % every one's harmonics disagreed
     "max_saturated_fraction": 0.02,
+    # the lattice's image must be square (lattice.non_square_ppm): still views of the twin
+    # stay within 10 ppm; a rolling-shutter readout during a move of 0.2 px makes 100-200
+    # ppm, and fixes 40-130 nm off at up to 130 sigma
+    "max_non_square_ppm": 30.0,
     # the share of an axis's still-frame weight that may rest on harmonics that lost their
     # calibrated depth (fusion.lost_share)
     "max_lost_share": 0.5,
@@ -221,6 +225,16 @@ def check_saturation(fraction: float, *, limits=LIMITS) -> str:
         return ""
     return (f"frame saturated: {100 * fraction:.1f} % of the pixels at the sensor's top code (a clipped lattice no "
             f"longer matches the calibration): lower the exposure")
+
+
+def check_square(non_square_ppm, *, limits=LIMITS) -> str:
+    """The image of the LCD lattice must be square (it is on the screen)."""
+    worst = max((abs(v) for v in non_square_ppm), default=math.nan)
+    if not worst > limits["max_non_square_ppm"]:
+        return ""
+    an, sh = non_square_ppm
+    return (f"the LCD lattice is not square in the image (anisotropy {an:+.0f} ppm, shear {sh:+.0f} ppm): the camera "
+            f"moved during a rolling-shutter readout, or it is tilted against the screen; the locator models neither")
 
 
 def check_depth_loss(fine, *, limits=LIMITS) -> str:

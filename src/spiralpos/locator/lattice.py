@@ -613,6 +613,38 @@ def harmonic_chi2(res, used, noise_f2: float) -> dict:
     return out
 
 
+def non_square_ppm(res, used, kappa, phi) -> tuple[float, float]:
+    """How far the image of the lattice is from square: (anisotropy, shear), ppm.
+
+    Each harmonic's own periodogram peak lies d from m k of the joint (square) lattice;
+    per axis the d / m of its harmonics, weighted by their Hessians, give that axis's own
+    wave vector offset da, db.  Anisotropy (db . e_b - da . e_a) / kappa, shear
+    (da . e_b + db . e_a) / kappa (the antisymmetric part is a turn, which phi takes).
+    The LCD is square; its image is not when the camera moves during a rolling-shutter
+    readout (0.2 px over the frame: 100-200 ppm) or looks at the screen askew (1 - cos
+    of the tilt: 150 ppm at 1 degree), neither of which the locator models.  Still views
+    of the twin: within +-10 ppm (20 views).  NaN where an axis has no concave peak.
+    """
+    ea = np.array([math.cos(phi), math.sin(phi)])
+    eb = np.array([-math.sin(phi), math.cos(phi)])
+    acc = {0: [np.zeros((2, 2)), np.zeros(2)], 1: [np.zeros((2, 2)), np.zeros(2)]}
+    for ax, m in used:
+        gk0, gk1, k00, k01, k10, k11 = _gk_hk(*res[(ax, m)])
+        det = k00 * k11 - k01 * k10
+        if not (k00 < 0.0 and k11 < 0.0 and det > 0.0):
+            continue
+        d = np.array([-(k11 * gk0 - k01 * gk1) / det, -(-k10 * gk0 + k00 * gk1) / det]) / m
+        wm = -np.array([[k00, 0.5 * (k01 + k10)], [0.5 * (k01 + k10), k11]]) * m * m
+        acc[ax][0] += wm
+        acc[ax][1] += wm @ d
+    try:
+        da = np.linalg.solve(acc[0][0], acc[0][1])
+        db = np.linalg.solve(acc[1][0], acc[1][1])
+    except np.linalg.LinAlgError:
+        return (math.nan, math.nan)
+    return (float(1e6 * (db @ eb - da @ ea) / kappa), float(1e6 * (da @ eb + db @ ea) / kappa))
+
+
 def residual_step_rad(res, used, kappa, phi, side_px) -> float:
     """How far (kappa, phi) still is from the peak of P: the phase that the Newton step
     from the sums ``res`` would move the highest used harmonic by over the window's RMS
@@ -709,6 +741,9 @@ class LatticeFine:
         out; the plain mean without a weight), DN: ``amplitude_dn / lit_level_dn`` is each
         harmonic's modulation depth, which depends on the optics (defocus, motion blur),
         not on the view.
+    non_square_ppm : (float, float)
+        How far the image of the lattice is from square (:func:`non_square_ppm`):
+        (|k_b| - |k_a|) / kappa and the shear, ppm.
     """
 
     success: bool
@@ -726,6 +761,7 @@ class LatticeFine:
     fit_pairs: tuple = ()
     lens_scale_gradient: tuple = (0.0, 0.0)
     lit_level_dn: float = math.nan
+    non_square_ppm: tuple = (math.nan, math.nan)
 
     @property
     def period_px(self) -> float:
@@ -909,7 +945,9 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     # the phases of every harmonic are kept (the fusion weighs them by the camera's
     # calibrated floors); only (kappa, phi) leave the inconsistent ones out
     phase_used = list(used)
+    all_used = list(used)
     kappa, phi, res, hp, used, rejected = _drop_inconsistent(res, used, kappa, phi, noise_f2, max(h, w))
+    squareness = non_square_ppm(res, all_used, kappa, phi)
     m_h = len(HARMONICS)
     ph = np.full((2, m_h), np.nan)
     pv = np.full((2, m_h), np.inf)
@@ -953,4 +991,4 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         turns += 1
     fit_pairs = tuple(sorted(((ax + turns) % 2, m) for ax, m in used))
     return LatticeFine(True, "", float(kappa), float(phi), cov, ph, pv, am, HARMONICS, contrast, snr, sigma_dn,
-                       fit_pairs, lit_level_dn=lit_level)
+                       fit_pairs, lit_level_dn=lit_level, non_square_ppm=squareness)

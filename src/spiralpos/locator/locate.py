@@ -20,7 +20,7 @@ from .frontend import edge_points, saturated_fraction, select_plane
 from .fusion import fuse, lattice_candidates
 from .integrity import (check_agreement, check_coarse, check_coarse_precision, check_depth_loss,
                         check_lattice_bend, check_lattice_consistency, check_mask, check_quarter_turn_copies,
-                        check_saturation, check_symmetry, mask_agreement)
+                        check_saturation, check_square, check_symmetry, mask_agreement)
 from .lattice import coarse_lattice, measure_lattice
 from .spiral_fit import fit_spiral
 
@@ -291,7 +291,8 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
                      pattern=pattern, shape_hw=plane.shape, bend=bend, tracked=ppose is not None, saturated=sat)
         # the depth before the harmonics' consistency: a harmonic that lost its depth is
         # why they disagree, and the more useful reason
-        bad = (check_agreement(fine.coarse_minus_fine_mm, pitch) or check_depth_loss(fine)
+        bad = (check_agreement(fine.coarse_minus_fine_mm, pitch) or check_square(lat.non_square_ppm)
+               or check_depth_loss(fine)
                or check_lattice_consistency(fine.birge)
                or check_lattice_bend(bend))
         if bad:
@@ -472,6 +473,7 @@ def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=m
         lattice_contrast=0.0 if lat is None else lat.contrast,
         lattice_snr=0.0 if lat is None else lat.snr,
         lattice_bend_ppm=1e6 * bend,
+        lattice_non_square_ppm=(math.nan, math.nan) if lat is None else tuple(lat.non_square_ppm),
         coarse_minus_fine_um=(1e3 * cmf[0], 1e3 * cmf[1]),
         marker_in_view=marker,
         mask_agreement=float(agreement),

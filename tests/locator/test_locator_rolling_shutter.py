@@ -1,0 +1,49 @@
+"""A rolling-shutter frame taken while the camera moves: the lattice's image is not square,
+and the locator, which models a square one, refuses it rather than report a fix 40-375 nm
+off (0.05-1 px of motion during the readout gave 3-7 wrong fixes of 10 before the check)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from spiralpos.locator import locate
+from spiralpos.locator.integrity import LIMITS, check_square
+from spiralpos.pose import Pose
+
+
+def test_check_square():
+    lim = LIMITS["max_non_square_ppm"]
+    assert check_square((0.0, 0.0)) == "" and check_square((lim, -lim)) == ""
+    assert check_square((math.nan, math.nan)) == ""
+    assert "not square" in check_square((1.5 * lim, 0.0)) and "not square" in check_square((0.0, -1.5 * lim))
+
+
+def test_still_frame_is_square(twin, calibrated_camera, rng):
+    pose = Pose(52.0, 31.0, -0.9, 0.0053)
+    fix = locate(twin.render(pose, rng).image, twin.pattern, calibrated_camera)
+    assert fix.ok
+    an, sh = fix.diagnostics.lattice_non_square_ppm
+    assert abs(an) < 12.0 and abs(sh) < 12.0
+
+
+# (pose, motion during the readout, direction): tracked from a still frame's fix, these
+# were ok fixes 12 nm and 249 nm off at 10 and 180 sigma before the check (a cold fix
+# without a lens in camera.json meets the straightness test too; a tracking fix does not)
+CASES = [(Pose(41.0, 23.0, 0.4, 0.0051), 0.1, 90.0), (Pose(60.0, 14.0, -2.0, 0.0054), 0.5, 30.0)]
+
+
+@pytest.mark.parametrize("pose, length_px, direction_deg", CASES)
+def test_rolling_shutter_move_is_refused(twin, calibrated_camera, pose, length_px, direction_deg):
+    prior = locate(twin.render(pose, np.random.default_rng(1)).image, twin.pattern, calibrated_camera)
+    assert prior.ok
+    d = 0.5 * length_px * pose.scale_mm_per_px
+    a = math.radians(direction_deg)
+    start = Pose(pose.x_mm - d * math.cos(a), pose.y_mm - d * math.sin(a), pose.theta_rad, pose.scale_mm_per_px)
+    end = Pose(pose.x_mm + d * math.cos(a), pose.y_mm + d * math.sin(a), pose.theta_rad, pose.scale_mm_per_px)
+    r = twin.render(start, np.random.default_rng(7171), motion_to=end, rolling_shutter=True)
+    fix = locate(r.image, twin.pattern, calibrated_camera, prior=prior)
+    assert not fix.ok
+    assert max(abs(v) for v in fix.diagnostics.lattice_non_square_ppm) > LIMITS["max_non_square_ppm"]
