@@ -291,10 +291,14 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
                      pattern=pattern, shape_hw=plane.shape, bend=bend, tracked=ppose is not None, saturated=sat)
         # the depth before the harmonics' consistency: a harmonic that lost its depth is
         # why they disagree, and the more useful reason
-        bad = (check_agreement(fine.coarse_minus_fine_mm, pitch) or check_square(lat.non_square_ppm)
-               or check_depth_loss(fine)
+        # squareness after the straightness: a lens not in camera.json bends the view and
+        # makes it non-square, and says so; a lens in camera.json does the second too
+        # (its radial field stretches radially 3 k1 rho^2, tangentially k1 rho^2: 20-36 ppm
+        # at k1 = 1e-3), which the lattice's correction takes and the square test can not
+        bad = (check_agreement(fine.coarse_minus_fine_mm, pitch) or check_depth_loss(fine)
                or check_lattice_consistency(fine.birge)
-               or check_lattice_bend(bend))
+               or check_lattice_bend(bend)
+               or ("" if camera.distorted else check_square(lat.non_square_ppm)))
         if bad:
             return no_fix(bad, method=method, diagnostics=diag)
         cov = fine.covariance.copy()
