@@ -307,7 +307,9 @@ def main(argv=None) -> int:
     print(text)
     if not args.no_write:
         print(f"wrote {write_section('locate-robustness', text)}", file=sys.stderr)
-    return 1 if total else 0
+    # the wrong fixes are a result (in the report), not a failure of the run: the rolling-shutter
+    # part shows what the squareness test can not catch
+    return 0
 
 
 if __name__ == "__main__":
