@@ -116,6 +116,7 @@ def test_camera_json_keeps_the_depth(tmp_path):
     assert math.isnan(back.harmonic_contrast[1][1]) and back.harmonic_contrast[1][2] == 0.042
     from spiralpos.errors import ConfigError
 
-    for bad in (((0.1, 0.1), (0.1, 0.1)), ((0.1, 0.1, -0.1), (0.1, 0.1, 0.1)), "x"):
+    for bad in (((0.1, 0.1), (0.1, 0.1)), ((0.1, 0.1, -0.1), (0.1, 0.1, 0.1)), ((0.1, math.inf, 0.1), (0.1,) * 3),
+                "x"):
         with pytest.raises(ConfigError):
             CameraInfo(harmonic_contrast=bad)

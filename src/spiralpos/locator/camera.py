@@ -176,40 +176,14 @@ class CameraInfo:
                                       for c in v):
                 raise ConfigError(f"camera.{f}", v, "two finite numbers")
             object.__setattr__(self, f, (float(v[0]), float(v[1])))
-        try:
-            ho = tuple(tuple(math.nan if v is None else float(v) for v in row) for row in self.harmonic_offsets_mm)
-        except TypeError:
-            raise ConfigError("camera.harmonic_offsets_mm", self.harmonic_offsets_mm,
-                              "((x2, x3), (y2, y3)) numbers or null") from None
-        if len(ho) != 2 or any(len(r) != 2 for r in ho):
-            raise ConfigError("camera.harmonic_offsets_mm", self.harmonic_offsets_mm, "((x2, x3), (y2, y3))")
-        object.__setattr__(self, "harmonic_offsets_mm", ho)
-        try:
-            sc = tuple(tuple(math.nan if v is None else float(v) for v in row) for row in self.lattice_scatter_mm)
-        except TypeError:
-            raise ConfigError("camera.lattice_scatter_mm", self.lattice_scatter_mm,
-                              "((x1, x2, x3), (y1, y2, y3)) numbers or null") from None
-        if len(sc) != 2 or any(len(r) != 3 for r in sc):
-            raise ConfigError("camera.lattice_scatter_mm", self.lattice_scatter_mm, "((x1, x2, x3), (y1, y2, y3))")
-        object.__setattr__(self, "lattice_scatter_mm", sc)
-        try:
-            hs = tuple(tuple(math.nan if v is None else float(v) for v in row) for row in self.harmonic_offset_sigma_mm)
-        except TypeError:
-            raise ConfigError("camera.harmonic_offset_sigma_mm", self.harmonic_offset_sigma_mm,
-                              "((x1, x2, x3), (y1, y2, y3)) numbers or null") from None
-        if len(hs) != 2 or any(len(r) != 3 for r in hs) or any(v < 0 for r in hs for v in r if math.isfinite(v)):
-            raise ConfigError("camera.harmonic_offset_sigma_mm", self.harmonic_offset_sigma_mm,
-                              "((x1, x2, x3), (y1, y2, y3)) numbers >= 0 or null")
-        object.__setattr__(self, "harmonic_offset_sigma_mm", hs)
-        try:
-            hc = tuple(tuple(math.nan if v is None else float(v) for v in row) for row in self.harmonic_contrast)
-        except (TypeError, ValueError):
-            raise ConfigError("camera.harmonic_contrast", self.harmonic_contrast,
-                              "((x1, x2, x3), (y1, y2, y3)) numbers or null") from None
-        if len(hc) != 2 or any(len(r) != 3 for r in hc) or any(not v > 0 for r in hc for v in r if not math.isnan(v)):
-            raise ConfigError("camera.harmonic_contrast", self.harmonic_contrast,
-                              "((x1, x2, x3), (y1, y2, y3)) finite numbers > 0 or null")
-        object.__setattr__(self, "harmonic_contrast", hc)
+        x3 = "((x1, x2, x3), (y1, y2, y3))"
+        for field, shape_text, ncols, valid, valid_text in (
+                ("harmonic_offsets_mm", "((x2, x3), (y2, y3))", 2, None, None),
+                ("lattice_scatter_mm", x3, 3, None, None),
+                ("harmonic_offset_sigma_mm", x3, 3, lambda v: not v < 0, "numbers >= 0 or null"),
+                ("harmonic_contrast", x3, 3, lambda v: 0 < v < math.inf, "finite numbers > 0 or null")):
+            object.__setattr__(self, field, _per_axis_table(field, getattr(self, field), shape_text, ncols, valid,
+                                                            valid_text))
         if isinstance(self.screen_response, dict):
             object.__setattr__(self, "screen_response", ScreenResponse.from_dict(self.screen_response))
         elif self.screen_response is not None and not isinstance(self.screen_response, ScreenResponse):
@@ -290,6 +264,19 @@ class CameraInfo:
             return cls(**kw)
         except TypeError as exc:
             raise SpiralposError(f"camera.json: {exc}") from None
+
+
+def _per_axis_table(field: str, value, shape_text: str, ncols: int, valid=None, valid_text=None) -> tuple:
+    """camera.json's per-axis, per-harmonic numbers as a 2 x ncols tuple of floats (null: NaN),
+    or a ConfigError with one line; ``valid`` judges each value that is not NaN."""
+    try:
+        t = tuple(tuple(math.nan if v is None else float(v) for v in row) for row in value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"camera.{field}", value, f"{shape_text} numbers or null") from None
+    if len(t) != 2 or any(len(r) != ncols for r in t) or \
+            (valid is not None and any(not valid(v) for r in t for v in r if not math.isnan(v))):
+        raise ConfigError(f"camera.{field}", value, shape_text if valid_text is None else f"{shape_text} {valid_text}")
+    return t
 
 
 def load_camera(path) -> CameraInfo:

@@ -251,7 +251,7 @@ def fuse(lattice, theta_coarse: float, xy_coarse_mm, pitch_mm: float, *,
     phx, vx, phy, vy, theta = axis_phases(lattice, theta_coarse)
     hs = lattice.harmonics
     ax_, ay_ = axis_amplitudes(lattice, theta_coarse)
-    lit = float(getattr(lattice, "lit_level_dn", math.nan))
+    lit = float(lattice.lit_level_dn)
     lx = depth_loss(ax_, lit, reference_contrast[0])
     ly = depth_loss(ay_, lit, reference_contrast[1])
     x, var_x, bx, wx = _axis_position(phx, vx, ax_, xy_coarse_mm[0], pitch_mm, offsets_mm[0], hs, scatter_mm[0],

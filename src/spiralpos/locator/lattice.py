@@ -625,24 +625,34 @@ def non_square_ppm(res, used, kappa, phi) -> tuple[float, float]:
     of the tilt: 150 ppm at 1 degree), neither of which the locator models.  Still views
     of the twin: within +-10 ppm (20 views).  NaN where an axis has no concave peak.
     """
-    ea = np.array([math.cos(phi), math.sin(phi)])
-    eb = np.array([-math.sin(phi), math.cos(phi)])
-    acc = {0: [np.zeros((2, 2)), np.zeros(2)], 1: [np.zeros((2, 2)), np.zeros(2)]}
+    # per axis sum W and sum W d / m (W = -m^2 times the harmonic's symmetrised Hessian), in
+    # Python scalars: the 2 x 2 arrays and solves of NumPy cost ~0.1 ms a fix
+    acc = {0: [0.0] * 5, 1: [0.0] * 5}   # w00, w01, w11, (W d)0, (W d)1
     for ax, m in used:
         gk0, gk1, k00, k01, k10, k11 = _gk_hk(*res[(ax, m)])
         det = k00 * k11 - k01 * k10
         if not (k00 < 0.0 and k11 < 0.0 and det > 0.0):
             continue
-        d = np.array([-(k11 * gk0 - k01 * gk1) / det, -(-k10 * gk0 + k00 * gk1) / det]) / m
-        wm = -np.array([[k00, 0.5 * (k01 + k10)], [0.5 * (k01 + k10), k11]]) * m * m
-        acc[ax][0] += wm
-        acc[ax][1] += wm @ d
-    try:
-        da = np.linalg.solve(acc[0][0], acc[0][1])
-        db = np.linalg.solve(acc[1][0], acc[1][1])
-    except np.linalg.LinAlgError:
-        return (math.nan, math.nan)
-    return (float(1e6 * (db @ eb - da @ ea) / kappa), float(1e6 * (da @ eb + db @ ea) / kappa))
+        d0, d1 = -(k11 * gk0 - k01 * gk1) / det / m, -(-k10 * gk0 + k00 * gk1) / det / m
+        w00, w01, w11 = -k00 * m * m, -0.5 * (k01 + k10) * m * m, -k11 * m * m
+        a = acc[ax]
+        a[0] += w00
+        a[1] += w01
+        a[2] += w11
+        a[3] += w00 * d0 + w01 * d1
+        a[4] += w01 * d0 + w11 * d1
+    off = []
+    for ax in (0, 1):
+        w00, w01, w11, b0, b1 = acc[ax]
+        det = w00 * w11 - w01 * w01
+        if not det > 0.0:
+            return (math.nan, math.nan)
+        off.append(((w11 * b0 - w01 * b1) / det, (w00 * b1 - w01 * b0) / det))
+    (da0, da1), (db0, db1) = off
+    c, s = math.cos(phi), math.sin(phi)   # e_a = (c, s), e_b = (-s, c)
+    aniso = (-db0 * s + db1 * c) - (da0 * c + da1 * s)
+    shear = (-da0 * s + da1 * c) + (db0 * c + db1 * s)
+    return (float(1e6 * aniso / kappa), float(1e6 * shear / kappa))
 
 
 def residual_step_rad(res, used, kappa, phi, side_px) -> float:
@@ -650,14 +660,15 @@ def residual_step_rad(res, used, kappa, phi, side_px) -> float:
     from the sums ``res`` would move the highest used harmonic by over the window's RMS
     half-width, rad (inf where P is not concave there)."""
     grad, hp = _objective(res, used, kappa, phi)
-    try:
-        step = -np.linalg.solve(hp, grad)
-    except np.linalg.LinAlgError:
+    # the 2 x 2 solve and concavity test in Python scalars (np.linalg's ~0.1 ms a fix)
+    h00, h11, h01 = float(hp[0, 0]), float(hp[1, 1]), 0.5 * float(hp[0, 1] + hp[1, 0])
+    det = h00 * h11 - h01 * h01
+    if not (h00 < 0.0 and det > 0.0):
         return math.inf
-    if not (np.all(np.isfinite(step)) and np.all(np.linalg.eigvalsh(hp) < 0)):
-        return math.inf
+    g0, g1 = float(grad[0]), float(grad[1])
+    s0, s1 = -(h11 * g0 - h01 * g1) / det, -(h00 * g1 - h01 * g0) / det
     m_max = max(m for _, m in used)
-    return float(m_max * math.hypot(step[0], kappa * step[1]) * _HALF_WIDTH * side_px)
+    return float(m_max * math.hypot(s0, kappa * s1) * _HALF_WIDTH * side_px)
 
 
 def _drop_inconsistent(res, used, kappa, phi, noise_f2, side_px):
@@ -908,25 +919,22 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         img = image * weight
     # fundamentals first (wide capture), then every harmonic (sharp peak); a start that
     # is already near the full frame's peaks needs one stage less
+    def refine(k, p, capture: bool):
+        if capture:
+            k, p, *_ = refine_joint(img, k, p, harmonics=(1,), iterations=2, extrapolate_rad=EXTRAPOLATE_RAD)
+        return refine_joint(img, k, p, iterations=iterations, extrapolate_rad=EXTRAPOLATE_RAD)
+
     k_start, p_start = kappa, phi
-    if not refined_start:
-        kappa, phi, res, hp, used = refine_joint(img, kappa, phi, harmonics=(1,), iterations=2,
-                                                 extrapolate_rad=EXTRAPOLATE_RAD)
-    kappa, phi, res, hp, used = refine_joint(img, kappa, phi, iterations=iterations,
-                                             extrapolate_rad=EXTRAPOLATE_RAD)
-    if not (math.isfinite(kappa) and math.isfinite(phi)):
-        return _fine_failed("lattice refinement diverged")
-    left = residual_step_rad(res, used, kappa, phi, max(h, w))
-    if refined_start and not left <= MAX_RESIDUAL_RAD:
-        # the start was not as near as promised (the camera turned or changed height since
-        # the prior, or the prior's scale is nominal): the capture stage from the same start
-        kappa, phi, res, hp, used = refine_joint(img, k_start, p_start, harmonics=(1,), iterations=2,
-                                                 extrapolate_rad=EXTRAPOLATE_RAD)
-        kappa, phi, res, hp, used = refine_joint(img, kappa, phi, iterations=iterations,
-                                                 extrapolate_rad=EXTRAPOLATE_RAD)
+    for capture in ((True,) if not refined_start else (False, True)):
+        kappa, phi, res, hp, used = refine(k_start, p_start, capture)
         if not (math.isfinite(kappa) and math.isfinite(phi)):
             return _fine_failed("lattice refinement diverged")
         left = residual_step_rad(res, used, kappa, phi, max(h, w))
+        # from a refined start that was not as near as promised (the camera turned or
+        # changed height since the prior, or the prior's scale is nominal): once more, with
+        # the capture stage, from the same start
+        if left <= MAX_RESIDUAL_RAD:
+            break
     if not left <= MAX_RESIDUAL_RAD:
         # the passes ran out before the peak was reached: (kappa, phi) and the phases at
         # them are not the lattice's (a prior 3 mrad or 0.3 % off gave fixes 0.1-78 um off)
