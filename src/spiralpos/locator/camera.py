@@ -83,6 +83,17 @@ class CameraInfo:
     distortion_covariance : ((float, float), (float, float))
         Covariance of that calibration's (k1, k2): the fixes' scale variance takes it
         (:func:`~spiralpos.locator.distortion.lens_scale_variance`).
+    projection_stretch : (float, float)
+        The view's stretch (a, s) of a camera tilted against the screen: the pixel sees,
+        in the pose's frame, X = (I + N) x / (1 + p . x), N = [[a, s], [s, -a]]
+        (:mod:`spiralpos.locator.distortion`); from
+        :func:`~spiralpos.locator.lens_calibration.calibrate_distortion`.  0: square.
+    projection_keystone_per_px : (float, float)
+        p of that projection, per px: the keystone of a lens at a finite distance (tilt over
+        the distance in object-space px).  0: none (or a telecentric lens).
+    projection_sigma : (float, float, float, float)
+        Standard errors of (a, s, p_u, p_v) from their calibration: the fixes' position
+        variance takes them (:func:`~spiralpos.locator.distortion.projection_variance_mm2`).
     rotation_rad : float or None
         The camera's rotation on the screen (theta, design notes section 2) where the rig
         fixes it, for the spiral-only fallback: without the lattice's direction a view of
@@ -123,6 +134,9 @@ class CameraInfo:
     distortion_centre_px: tuple[float, float] = (0.0, 0.0)
     distortion_centre_sigma_px: float = 0.0
     distortion_covariance: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.0, 0.0))
+    projection_stretch: tuple[float, float] = (0.0, 0.0)
+    projection_keystone_per_px: tuple[float, float] = (0.0, 0.0)
+    projection_sigma: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     rotation_rad: float | None = None
     rotation_tolerance_rad: float = 0.05
     harmonic_contrast: tuple[tuple[float, float, float], tuple[float, float, float]] = (
@@ -155,6 +169,10 @@ class CameraInfo:
             raise ConfigError("camera.distortion_covariance", self.distortion_covariance,
                               "a finite, symmetric 2 x 2 matrix with a non-negative diagonal")
         object.__setattr__(self, "distortion_covariance", tuple(tuple(float(v) for v in r) for r in dc))
+        for f, n, lim, what in (("projection_stretch", 2, 0.05, "two numbers in -0.05 .. 0.05"),
+                                ("projection_keystone_per_px", 2, 1e-3, "two numbers in -1e-3 .. 1e-3 per px"),
+                                ("projection_sigma", 4, math.inf, "four finite numbers >= 0")):
+            object.__setattr__(self, f, _numbers(f, getattr(self, f), n, lim, what, non_negative=f.endswith("sigma")))
         if self.scale_mm_per_px is not None and not (
                 isinstance(self.scale_mm_per_px, (int, float)) and math.isfinite(self.scale_mm_per_px)
                 and self.scale_mm_per_px > 0):
@@ -197,6 +215,11 @@ class CameraInfo:
         return self.distortion_k1 != 0.0 or self.distortion_k2 != 0.0
 
     @property
+    def projected(self) -> bool:
+        """camera.json has a projection (a tilted view) for the lattice's correction."""
+        return any(v != 0.0 for v in self.projection_stretch + self.projection_keystone_per_px)
+
+    @property
     def lens(self) -> tuple[float, float, float, float]:
         """(k1, k2, centre u, centre v): the distortion as the polish and the model take it."""
         return (self.distortion_k1, self.distortion_k2) + tuple(self.distortion_centre_px)
@@ -234,6 +257,8 @@ class CameraInfo:
         d["screen_response"] = None if self.screen_response is None else self.screen_response.to_dict()
         d["distortion_covariance"] = [list(r) for r in self.distortion_covariance]
         d["distortion_centre_px"] = list(self.distortion_centre_px)
+        for f in ("projection_stretch", "projection_keystone_per_px", "projection_sigma"):
+            d[f] = list(getattr(self, f))
         return {"format": FORMAT_NAME, "format_version": 1, "camera": d}
 
     def save(self, path) -> Path:
@@ -253,7 +278,8 @@ class CameraInfo:
         if extra:
             raise ConfigError("camera", sorted(extra)[0], f"one of the fields {', '.join(sorted(known))}")
         kw = dict(c)
-        for f in ("lattice_offset_mm", "lattice_offset_sigma_mm", "distortion_centre_px"):
+        for f in ("lattice_offset_mm", "lattice_offset_sigma_mm", "distortion_centre_px", "projection_stretch",
+                  "projection_keystone_per_px", "projection_sigma"):
             if f in kw and isinstance(kw[f], list):
                 kw[f] = tuple(kw[f])
         for f in ("harmonic_offsets_mm", "lattice_scatter_mm", "harmonic_offset_sigma_mm", "distortion_covariance",
@@ -264,6 +290,19 @@ class CameraInfo:
             return cls(**kw)
         except TypeError as exc:
             raise SpiralposError(f"camera.json: {exc}") from None
+
+
+def _numbers(field: str, value, n: int, limit: float, what: str, *, non_negative: bool = False) -> tuple:
+    """``n`` finite floats of magnitude <= ``limit`` (>= 0 with ``non_negative``), or a
+    ConfigError with one line."""
+    try:
+        t = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"camera.{field}", value, what) from None
+    if len(t) != n or any(isinstance(v, bool) for v in value) or \
+            not all(math.isfinite(v) and abs(v) <= limit and (v >= 0 or not non_negative) for v in t):
+        raise ConfigError(f"camera.{field}", value, what)
+    return t
 
 
 def _per_axis_table(field: str, value, shape_text: str, ncols: int, valid=None, valid_text=None) -> tuple:
@@ -377,6 +416,13 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
             cam = replace(cam, distortion_k1=fit.k1 if seen else 0.0, distortion_k2=fit.k2 if seen else 0.0,
                           distortion_centre_px=fit.centre_px if seen else (0.0, 0.0), distortion_centre_sigma_px=c_sig,
                           distortion_covariance=_covariance(fit.covariance) if seen else ((0.0, 0.0), (0.0, 0.0)))
+            # the view's projection (a tilted camera), each part where the frames show it
+            st, ks = fit.stretch_significant, fit.keystone_significant
+            sg = fit.projection_sigma
+            cam = replace(cam, projection_stretch=fit.stretch if st else (0.0, 0.0),
+                          projection_keystone_per_px=fit.keystone_per_px if ks else (0.0, 0.0),
+                          projection_sigma=(sg[0] if st else 0.0, sg[1] if st else 0.0,
+                                            sg[2] if ks else 0.0, sg[3] if ks else 0.0))
     response = cam.screen_response
     if screen_response:
         # before the offsets: with a distortion seen, the pixels at known poses refine it
@@ -407,9 +453,10 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         if found is None or not found[0].success:
             continue
         lat, e, _ = found
-        if cam.distorted:
+        if cam.distorted or cam.projected:
             lat = correct_lattice(lat, e.lit_weight, e.decimation, plane.shape, cam.distortion_k1, cam.distortion_k2,
-                                  centre=cam.distortion_centre_px)
+                                  centre=cam.distortion_centre_px, stretch=cam.projection_stretch,
+                                  keystone_per_px=cam.projection_keystone_per_px)
         phx, vx, phy, vy, _ = axis_phases(lat, pose.theta_rad)
         depth.append(np.array(axis_amplitudes(lat, pose.theta_rad)) / lat.lit_level_dn)
         row, nv = [], []

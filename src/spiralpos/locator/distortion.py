@@ -24,6 +24,19 @@ Here:
 * the calibration of k1, k2 (and the centre) from frames of the screen at any poses is in
   :mod:`.lens_calibration`;
 * :func:`lattice_bend`: whether a view is straight, for a camera.json without a lens.
+
+A camera tilted against the screen sees it through a projection (the twin's
+:mod:`spiralpos.twin.optics`): what the ideal lens images at x (after the distortion above)
+is, in the pose's similarity frame, the screen point X = (I + N) x / (1 + p . x), with N =
+[[a, s], [s, -a]] the view's stretch (a tilt t stretches it by 1 - cos t across the tilt's
+axis: 150 ppm at 1 degree) and p the keystone (t / D per px, D the lens's distance from the
+screen in object-space px: a lens 50 mm away tilted by 0.1 degree has 1.8e-7 / px).  The
+keystone is the one that matters: its mean over the lit weight is a displacement that
+changes with the lines in view, and a calibrated camera tilted by 0.05 degree at 50 mm gave
+fixes a median 56 nm off (0.1 degree: 100 nm, 9 of 19 off by more than 100 nm) while
+passing every check.  The replay of :func:`correct_lattice` takes the projection as it
+takes the lens (``stretch``, ``keystone_per_px``); both are calibrated from the lattice with
+the lens (:mod:`.lens_calibration`).
 """
 
 from __future__ import annotations
@@ -35,8 +48,8 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["displacement_px", "correct_lattice", "lattice_bend", "lens_scale_variance", "centre_variance_mm2",
-           "CENTRE_SYSTEMATIC_MM"]
+__all__ = ["displacement_px", "view_displacement_px", "correct_lattice", "lattice_bend", "lens_scale_variance",
+           "centre_variance_mm2", "projection_variance_mm2", "CENTRE_SYSTEMATIC_MM"]
 
 def check_coefficients(k1, k2, name="camera.distortion"):
     """(k1, k2) as floats, or a ConfigError with one line."""
@@ -61,6 +74,25 @@ def displacement_px(du, dv, shape_hw, k1: float, k2: float, centre=(0.0, 0.0)):
     rho2 = (du * du + dv * dv) * inv_r2
     f = rho2 * (k1 + k2 * rho2)
     return du * f, dv * f
+
+
+def view_displacement_px(du, dv, shape_hw, k1: float = 0.0, k2: float = 0.0, centre=(0.0, 0.0), *,
+                         stretch=(0.0, 0.0), keystone_per_px=(0.0, 0.0)):
+    """What the pixel at offset (du, dv) px sees minus (du, dv): the lens's radial field
+    (:func:`displacement_px`), then the view's projection X = (I + N) x / (1 + p . x)
+    (module docstring; N from ``stretch`` = (a, s), p = ``keystone_per_px``), px."""
+    du = np.asarray(du, float)
+    dv = np.asarray(dv, float)
+    xu, xv = du, dv
+    if k1 != 0.0 or k2 != 0.0:
+        ddu, ddv = displacement_px(du, dv, shape_hw, k1, k2, centre)
+        xu, xv = du + ddu, dv + ddv
+    a, s = (float(c) for c in stretch)
+    pu, pv = (float(c) for c in keystone_per_px)
+    if a or s or pu or pv:
+        q = 1.0 / (1.0 + pu * xu + pv * xv)
+        xu, xv = ((1.0 + a) * xu + s * xv) * q, (s * xu + (1.0 - a) * xv) * q
+    return xu - du, xv - dv
 
 
 def _cis(x):
@@ -89,7 +121,8 @@ def _block_grid(shape_hw, small_shape, decimation: int):
 
 
 def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape_hw, k1: float, k2: float, *,
-                    centre=(0.0, 0.0), iterations: int = 2, grid_step: int | None = None):
+                    centre=(0.0, 0.0), iterations: int = 2, grid_step: int | None = None,
+                    stretch=(0.0, 0.0), keystone_per_px=(0.0, 0.0)):
     """The lattice measurement with a known distortion's effect taken out.
 
     The refinement of :func:`~spiralpos.locator.lattice.measure_lattice` is replayed on
@@ -119,15 +152,20 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     grid_step : int, optional
         Read every grid_step-th sample of the weight (keyword only; default from the
         weight's smoothness, 2 at the default rig).
+    stretch, keystone_per_px : (float, float)
+        The view's projection, (a, s) and p per px (module docstring; keyword only).
 
     Returns
     -------
     LatticeFine
-        ``lat`` with ``kappa_rad_per_px``, ``phi_rad`` and ``phase_rad`` corrected.
+        ``lat`` with ``kappa_rad_per_px``, ``phi_rad`` and ``phase_rad`` corrected, and
+        ``non_square_ppm`` less what the lens and the projection make of a square lattice
+        (what is left is what neither explains: motion during a rolling-shutter readout).
     """
-    from .lattice import _joint_k, _objective
+    from .lattice import _joint_k, _objective, non_square_ppm
 
-    if not lat.success or (k1 == 0.0 and k2 == 0.0):
+    projected = any(float(c) != 0.0 for c in tuple(stretch) + tuple(keystone_per_px))
+    if not lat.success or (k1 == 0.0 and k2 == 0.0 and not projected):
         return lat
     h, w = shape_hw
     if weight_small is None:
@@ -145,7 +183,8 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
         wt, uu, vv = wt[o::step, o::step], uu[o::step], vv[o::step]
     if not float(wt.max()) > 0.0:
         return lat
-    ddu, ddv = displacement_px(uu[None, :], vv[:, None], shape_hw, k1, k2, centre)
+    ddu, ddv = view_displacement_px(uu[None, :], vv[:, None], shape_hw, k1, k2, centre, stretch=stretch,
+                                    keystone_per_px=keystone_per_px)
     kap0, phi0 = lat.kappa_rad_per_px, lat.phi_rad
     ka0, kb0, _, _ = _joint_k(kap0, phi0)
     am = np.nan_to_num(np.asarray(lat.amplitude_dn, float))
@@ -202,6 +241,14 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
         kappa += float(step[0])
         phi += float(step[1])
     res = sums(kappa, phi)
+    # the non-squareness the lens and the projection alone make of the weighted square
+    # lattice (the lens's radial field: 20-36 ppm at k1 = 1e-3), measured as the lattice
+    # stage measures it, from the replay's own peaks of every harmonic (as the frame's were,
+    # before inconsistent ones left the fit); the frame's, less this, is what they do not
+    # explain
+    made = non_square_ppm(res, pairs, kappa, phi)
+    meas = tuple(lat.non_square_ppm)
+    left = (meas[0] - made[0], meas[1] - made[1]) if len(meas) == 2 else (math.nan, math.nan)
     ph = np.asarray(lat.phase_rad, float).copy()
     for ax, m in pairs:
         j = lat.harmonics.index(m)
@@ -213,8 +260,16 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     rho2 = u2 * (4.0 / (float(h) * h + float(w) * w))
     wr = wt * u2
     grad = (float((wr * rho2).sum() / wr.sum()), float((wr * rho2 * rho2).sum() / wr.sum()))
+    # the weight's centroid and second moments (px, px^2): how an error of the projection's
+    # stretch (N <d>) and keystone (<d d^T> p) moves the mean displacement the fix reads
+    sw = float(wt.sum())
+    wu, wv = (wt.sum(axis=0) * uu).sum() / sw, (wt.sum(axis=1) * vv).sum() / sw
+    m_uu = float((wt.sum(axis=0) * uu * uu).sum() / sw)
+    m_vv = float((wt.sum(axis=1) * vv * vv).sum() / sw)
+    m_uv = float((vv[:, None] * wt * uu[None, :]).sum() / sw)
     return replace(lat, kappa_rad_per_px=float(kap0 - (kappa - kap0)), phi_rad=float(phi0 - (phi - phi0)),
-                   phase_rad=ph, lens_scale_gradient=grad)
+                   phase_rad=ph, lens_scale_gradient=grad, non_square_ppm=left,
+                   weight_moments_px=(float(wu), float(wv), m_uu, m_uv, m_vv))
 
 
 # A decentred lens's centre known to sigma_c px: what an error of it does to a fix is
@@ -231,6 +286,29 @@ def centre_variance_mm2(camera) -> float:
         return 0.0
     s = CENTRE_SYSTEMATIC_MM * abs(camera.distortion_k1) / 1e-3 * camera.distortion_centre_sigma_px
     return float(s * s)
+
+
+def projection_variance_mm2(lat, camera, scale_mm_per_px: float) -> float:
+    """Position variance per axis from the uncertainty of the projection's calibration, mm^2.
+
+    An error dN of the stretch moves the mean displacement the lattice reads by dN <d>, an
+    error dp of the keystone by <d d^T> dp (the weight's centroid and second moments,
+    ``LatticeFine.weight_moments_px``); the offsets' calibration takes the part common to
+    all views, the rest changes with the view.  Taken whole, both axes, independent terms:
+    an upper bound."""
+    sig = tuple(camera.projection_sigma)
+    if not camera.projected or not any(v > 0 for v in sig):
+        return 0.0
+    wu, wv, m_uu, m_uv, m_vv = lat.weight_moments_px
+    if not math.isfinite(wu):
+        return 0.0
+    sa, ss, spu, spv = sig
+    # |dN <d>|: N = [[a, s], [s, -a]] is a rotation-free stretch, |dN c| = |(da, ds)| |c|
+    c2 = wu * wu + wv * wv
+    var_px2 = c2 * (sa * sa + ss * ss)
+    # |<d d^T> dp| per component, dp's components independent
+    var_px2 += (m_uu * m_uu + m_uv * m_uv) * spu * spu + (m_uv * m_uv + m_vv * m_vv) * spv * spv
+    return float(var_px2 * scale_mm_per_px ** 2)
 
 
 def lens_scale_variance(lat, camera) -> float:

@@ -754,7 +754,12 @@ class LatticeFine:
         not on the view.
     non_square_ppm : (float, float)
         How far the image of the lattice is from square (:func:`non_square_ppm`):
-        (|k_b| - |k_a|) / kappa and the shear, ppm.
+        (|k_b| - |k_a|) / kappa and the shear, ppm, for the axes as the rows of
+        ``phase_rad``; after :func:`~spiralpos.locator.distortion.correct_lattice`, less
+        what the known lens and projection make of a square lattice.
+    weight_moments_px : (float, float, float, float, float)
+        After ``correct_lattice``: the lit weight's (window's) centroid (u, v), px, and its
+        second moments uu, uv, vv about the frame centre, px^2 (NaN otherwise).
     """
 
     success: bool
@@ -773,6 +778,7 @@ class LatticeFine:
     lens_scale_gradient: tuple = (0.0, 0.0)
     lit_level_dn: float = math.nan
     non_square_ppm: tuple = (math.nan, math.nan)
+    weight_moments_px: tuple = (math.nan,) * 5
 
     @property
     def period_px(self) -> float:
@@ -998,5 +1004,8 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         am = am[::-1].copy()
         turns += 1
     fit_pairs = tuple(sorted(((ax + turns) % 2, m) for ax, m in used))
+    # each turn swaps the axes (b -> a, a -> -b): anisotropy and shear change sign
+    sq = -1.0 if turns % 2 else 1.0
+    squareness = (sq * squareness[0], sq * squareness[1])
     return LatticeFine(True, "", float(kappa), float(phi), cov, ph, pv, am, HARMONICS, contrast, snr, sigma_dn,
                        fit_pairs, lit_level_dn=lit_level, non_square_ppm=squareness)

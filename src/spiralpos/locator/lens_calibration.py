@@ -6,6 +6,12 @@ wave by exactly k . delta (:mod:`.distortion`), plus the frame's own affine part
 scale and the lattice's slope).  One linear least-squares fit over every tile of every
 frame gives k1 and k2; the distortion's centre by variable projection.  No reference
 positions are needed.
+
+The same fit takes the view's projection (a camera tilted against the screen,
+:mod:`.distortion`): its stretch N is the part of every frame's linear map that is not a
+similarity (a frame's own pose, scale and lattice fit can only turn and scale it), its
+keystone p a quadratic field -d (p . d) that neither the lens's cubic one nor any pose
+makes.  Each is kept where the frames show it beyond chance.
 """
 
 from __future__ import annotations
@@ -114,6 +120,12 @@ class DistortionFit:
         RMS of the tiles' displacements about the fitted model, px.
     frames, tiles : int
         Frames and tiles used.
+    stretch : (float, float)
+        The view's stretch (a, s) (:mod:`.distortion`; 0 where not fitted).
+    keystone_per_px : (float, float)
+        The projection's keystone p, per px.
+    projection_covariance : ndarray (4, 4)
+        Of (a, s, p_u, p_v) (zero where not fitted).
     covariance : ndarray (2, 2)
         Of (k1, k2) (k2's row and column zero when not fitted).
     centre_px : (float, float)
@@ -137,11 +149,40 @@ class DistortionFit:
     covariance: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan), repr=False)
     centre_px: tuple = (0.0, 0.0)
     sigma_centre_px: tuple = (math.nan, math.nan)
+    stretch: tuple = (0.0, 0.0)
+    keystone_per_px: tuple = (0.0, 0.0)
+    projection_covariance: np.ndarray = field(default_factory=lambda: np.zeros((4, 4)), repr=False)
 
     @property
     def significant(self) -> bool:
         """(k1, k2) differ from zero beyond chance (:func:`significant`)."""
         return self.success and significant((self.k1, self.k2), self.covariance)
+
+    @property
+    def stretch_significant(self) -> bool:
+        """The view's stretch (a, s) differs from zero beyond chance (chi2 > 11.8, 2 dof)."""
+        return self.success and _pair_significant(self.stretch, self.projection_covariance[:2, :2])
+
+    @property
+    def keystone_significant(self) -> bool:
+        """The keystone p differs from zero beyond chance (chi2 > 11.8, 2 dof)."""
+        return self.success and _pair_significant(self.keystone_per_px, self.projection_covariance[2:, 2:])
+
+    @property
+    def projection_sigma(self) -> tuple:
+        """Standard errors of (a, s, p_u, p_v)."""
+        return tuple(float(math.sqrt(max(v, 0.0))) for v in np.diag(self.projection_covariance))
+
+
+def _pair_significant(x, cov) -> bool:
+    x = np.asarray(x, float)
+    c = np.asarray(cov, float)
+    if not (np.all(np.isfinite(c)) and c[0, 0] > 0 and c[1, 1] > 0):
+        return False
+    try:
+        return bool(x @ np.linalg.solve(c, x) > 11.8)
+    except np.linalg.LinAlgError:
+        return False
 
 
 def significant(k, covariance) -> bool:
@@ -182,7 +223,7 @@ def frame_lattice(plane: np.ndarray, pattern, camera):
 
 
 def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, fit_centre: bool = True,
-                         tile_px: int = 128) -> DistortionFit:
+                         fit_projection: bool = True, tile_px: int = 128) -> DistortionFit:
     """k1 (and k2) of the lens from frames of the screen, at any poses.
 
     Parameters
@@ -199,6 +240,9 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
         Also fit the distortion's centre when the distortion is significant (keyword
         only; a lens is rarely centred on the sensor to better than tens of pixels, and a
         centre 20 px off moves lattice fixes by 6-30 nm from view to view at k1 = 1e-3).
+    fit_projection : bool
+        Also fit the view's projection, its stretch and keystone (keyword only; module
+        docstring).  False: a square, untilted view.
     tile_px : int
         Tile side, px (keyword only).
 
@@ -239,24 +283,25 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
     if used < 2:
         return DistortionFit(False, f"only {used} frame(s) with a resolved lattice and enough lit tiles (2 needed)",
                              frames=used)
-    n_glob = 2 if fit_k2 else 1
-    n_par = n_glob + _N_FRAME * used
+    n_lens = 2 if fit_k2 else 1
+    n_glob = n_lens + (4 if fit_projection else 0)
+    n_par = n_glob + _n_frame(fit_projection) * used
     n_tiles = sum(t["u"].size for t, _ in blocks)
-    a, b, wv = _design(blocks, shape, (0.0, 0.0), fit_k2)
+    a, b, wv = _design(blocks, shape, (0.0, 0.0), fit_k2, fit_projection)
     if b.size < n_par + 12:
         return DistortionFit(False, f"{n_tiles} tiles for {n_par} parameters: too few", frames=used, tiles=n_tiles)
     keep = np.isfinite(b) & np.isfinite(wv) & (wv > 0)
     sol, keep = _robust(a, b, wv, keep)
     centre, sig_c = (0.0, 0.0), (math.nan, math.nan)
-    k_cov0 = np.linalg.pinv((a * np.sqrt(wv * keep)[:, None]).T @ (a * np.sqrt(wv * keep)[:, None]))[:n_glob, :n_glob]
-    if fit_centre and significant(np.append(sol[:n_glob], [0.0] * (2 - n_glob)),
-                                  np.pad(k_cov0, ((0, 2 - n_glob), (0, 2 - n_glob))) * _chi2(a, b, wv, keep, sol)):
+    k_cov0 = np.linalg.pinv((a * np.sqrt(wv * keep)[:, None]).T @ (a * np.sqrt(wv * keep)[:, None]))[:n_lens, :n_lens]
+    if fit_centre and significant(np.append(sol[:n_lens], [0.0] * (2 - n_lens)),
+                                  np.pad(k_cov0, ((0, 2 - n_lens), (0, 2 - n_lens))) * _chi2(a, b, wv, keep, sol)):
         # the centre by variable projection: for a centre the rest is linear; what is left
         # of the tiles' misfit is minimised over the centre alone
         from scipy.optimize import least_squares
 
         def projected(c):
-            ac = _design(blocks, shape, c, fit_k2)[0]
+            ac = _design(blocks, shape, c, fit_k2, fit_projection)[0]
             sw = np.sqrt(wv * keep)
             x, *_ = np.linalg.lstsq(ac * sw[:, None], b * sw, rcond=None)
             return (b - ac @ x) * sw
@@ -264,7 +309,7 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
         h, w = shape
         fit_c = least_squares(projected, [0.0, 0.0], bounds=([-w / 2, -h / 2], [w / 2, h / 2]), x_scale=[10.0, 10.0])
         c_fit = (float(fit_c.x[0]), float(fit_c.x[1]))
-        a_c = _design(blocks, shape, c_fit, fit_k2)[0]
+        a_c = _design(blocks, shape, c_fit, fit_k2, fit_projection)[0]
         sol_c, keep_c = _robust(a_c, b, wv, keep, rounds=1)
         try:
             cc = np.linalg.inv(fit_c.jac.T @ fit_c.jac) * max(_chi2(a_c, b, wv, keep_c, sol_c), 1.0)
@@ -288,6 +333,14 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
         return DistortionFit(False, "singular fit (tiles all at one radius?)", frames=used, tiles=n_tiles)
     k1 = float(sol[0])
     k2 = float(sol[1]) if fit_k2 else 0.0
+    stretch, keystone, cov_p = (0.0, 0.0), (0.0, 0.0), np.zeros((4, 4))
+    if fit_projection:
+        # the keystone's columns are in units of the half diagonal (conditioning)
+        half_diag = 0.5 * math.hypot(*shape)
+        unit = np.array([1.0, 1.0, 1.0 / half_diag, 1.0 / half_diag])
+        q = sol[n_lens:n_lens + 4] * unit
+        stretch, keystone = (float(q[0]), float(q[1])), (float(q[2]), float(q[3]))
+        cov_p = cov[n_lens:n_lens + 4, n_lens:n_lens + 4] * np.outer(unit, unit)
     s1 = math.sqrt(cov[0, 0])
     s2 = math.sqrt(cov[1, 1]) if fit_k2 else math.nan
     h, w = shape
@@ -295,24 +348,32 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
     if not (math.isfinite(k1) and math.isfinite(k2)) or abs(k1) > 0.5 or abs(k2) > 0.5:
         return DistortionFit(False, f"fit gave k1 = {k1:.3g}, k2 = {k2:.3g}: not a lens", frames=used, tiles=n_tiles)
     cov_k = np.zeros((2, 2))
-    cov_k[:n_glob, :n_glob] = cov[:n_glob, :n_glob]
+    cov_k[:n_lens, :n_lens] = cov[:n_lens, :n_lens]
     return DistortionFit(True, f"{used} frames, {int(keep.sum())} of {b.size} tile phases kept, "
                                f"reduced chi2 {chi2:.2f}",
                          k1, k2, s1, s2, corner, float(np.sqrt(np.mean(r ** 2))), used, n_tiles, cov_k,
-                         centre, sig_c)
+                         centre, sig_c, stretch, keystone, cov_p)
 
 
-_N_FRAME = 6   # per frame: a translation and a linear map (pose, scale, rotation, the lattice's own slope)
+def _n_frame(fit_projection: bool) -> int:
+    # per frame a translation and a linear map (pose, scale, rotation, the lattice's own
+    # slope): a similarity when the projection's stretch, common to all, is fitted
+    return 4 if fit_projection else 6
 
 
-def _design(blocks, shape, centre, fit_k2):
+def _design(blocks, shape, centre, fit_k2, fit_projection=False):
     """The tiles' linear model at a distortion centre: (A, b, weights), one row per tile
-    and lattice axis; columns k1 (k2), then each frame's six affine terms."""
+    and lattice axis; columns k1 (k2), then the projection's a, s, p_u R, p_v R (R the half
+    diagonal), then each frame's affine terms (six; four, a similarity, with the
+    projection)."""
     h, w = shape
     inv_r2 = 4.0 / (float(h) * h + float(w) * w)
+    inv_r = math.sqrt(inv_r2)
     cu, cv = centre
-    n_glob = 2 if fit_k2 else 1
-    n_par = n_glob + _N_FRAME * len(blocks)
+    n_lens = 2 if fit_k2 else 1
+    n_glob = n_lens + (4 if fit_projection else 0)
+    n_frame = _n_frame(fit_projection)
+    n_par = n_glob + n_frame * len(blocks)
     rows, rhs, wts = [], [], []
     for i, (t, e) in enumerate(blocks):
         u, v = t["u"], t["v"]
@@ -324,13 +385,22 @@ def _design(blocks, shape, centre, fit_k2):
             a[:, 0] = (ex * uc + ey * vc) * rho2
             if fit_k2:
                 a[:, 1] = (ex * uc + ey * vc) * rho2 * rho2
-            o = n_glob + _N_FRAME * i
+            o = n_glob + n_frame * i
             a[:, o + 0] = ex
             a[:, o + 1] = ey
-            a[:, o + 2] = ex * u
-            a[:, o + 3] = ex * v
-            a[:, o + 4] = ey * u
-            a[:, o + 5] = ey * v
+            if fit_projection:
+                ed = ex * u + ey * v
+                a[:, n_lens + 0] = ex * u - ey * v           # N = [[1, 0], [0, -1]]
+                a[:, n_lens + 1] = ex * v + ey * u           # N = [[0, 1], [1, 0]]
+                a[:, n_lens + 2] = -ed * u * inv_r           # -d (p . d), p along u
+                a[:, n_lens + 3] = -ed * v * inv_r
+                a[:, o + 2] = ed                             # the frame's scale
+                a[:, o + 3] = -ex * v + ey * u               # ... and turn
+            else:
+                a[:, o + 2] = ex * u
+                a[:, o + 3] = ex * v
+                a[:, o + 4] = ey * u
+                a[:, o + 5] = ey * v
             rows.append(a)
             rhs.append(t["disp"][:, ax])
             wts.append(1.0 / t["var"][:, ax])

@@ -14,7 +14,8 @@ from ..geometry import wrap_angle_rad
 from ..pattern import Pattern, load_pattern
 from ..pose import Pose
 from .camera import CameraInfo, load_camera
-from .distortion import centre_variance_mm2, correct_lattice, lattice_bend, lens_scale_variance
+from .distortion import (centre_variance_mm2, correct_lattice, lattice_bend, lens_scale_variance,
+                         projection_variance_mm2)
 from .fix import Diagnostics, Fix, no_fix
 from .frontend import edge_points, saturated_fraction, select_plane
 from .fusion import fuse, lattice_candidates
@@ -223,9 +224,11 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
             if st2 is not None:
                 lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=st2,
                                       weight_small=wsmall, out=work)
-        if camera.distorted and lat.success:
+        if (camera.distorted or camera.projected) and lat.success:
             lat = correct_lattice(lat, edges.lit_weight, edges.decimation, plane.shape,
-                                  camera.distortion_k1, camera.distortion_k2, centre=camera.distortion_centre_px)
+                                  camera.distortion_k1, camera.distortion_k2, centre=camera.distortion_centre_px,
+                                  stretch=camera.projection_stretch,
+                                  keystone_per_px=camera.projection_keystone_per_px)
         elif lat.success and wsmall is not None and ppose is None:
             # no lens in camera.json: is the view straight?  (W (I - c) is in ``work``.)  On
             # cold fixes only: the lens does not change between the frames of a track
@@ -292,13 +295,14 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         # the depth before the harmonics' consistency: a harmonic that lost its depth is
         # why they disagree, and the more useful reason
         # squareness after the straightness: a lens not in camera.json bends the view and
-        # makes it non-square, and says so; a lens in camera.json does the second too
-        # (its radial field stretches radially 3 k1 rho^2, tangentially k1 rho^2: 20-36 ppm
-        # at k1 = 1e-3), which the lattice's correction takes and the square test can not
+        # makes it non-square, and says so; a lens or a tilt in camera.json does the second
+        # too (the lens's radial field stretches radially 3 k1 rho^2, tangentially k1 rho^2:
+        # 20-36 ppm at k1 = 1e-3), and the lattice's correction has taken what they make of
+        # a square lattice out of the measured non-squareness
         bad = (check_agreement(fine.coarse_minus_fine_mm, pitch) or check_depth_loss(fine)
                or check_lattice_consistency(fine.birge)
                or check_lattice_bend(bend)
-               or ("" if camera.distorted else check_square(lat.non_square_ppm)))
+               or check_square(lat.non_square_ppm))
         if bad:
             return no_fix(bad, method=method, diagnostics=diag)
         cov = fine.covariance.copy()
@@ -310,10 +314,20 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         cov[3, 3] += lens_var * fine.scale_mm_per_px ** 2
         cov[0, 0] += centre_variance_mm2(camera)
         cov[1, 1] += centre_variance_mm2(camera)
+        proj_var = projection_variance_mm2(lat, camera, fine.scale_mm_per_px)
+        cov[0, 0] += proj_var
+        cov[1, 1] += proj_var
         fix = Fix("ok", "", fine.x_mm, fine.y_mm, fine.theta_rad, fine.scale_mm_per_px, cov,
                   method=method, source="lattice", diagnostics=diag)
         if camera.screen_response is None:
             return fix
+        if camera.projected:
+            # the image model sees the screen through the lens, not through a tilted view
+            from dataclasses import replace as _replace
+
+            return _replace(fix, diagnostics=_with_polish(
+                fix.diagnostics, "not polished: camera.json has a tilted view (projection), which the image "
+                "model does not include", math.nan, times, time.perf_counter(), t_start))
         return _polished(fix, frame, plane, pattern, camera.screen_response, times, t_start,
                          camera.lens, lens_var, centre_variance_mm2(camera))
 

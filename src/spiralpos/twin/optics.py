@@ -18,6 +18,20 @@ frame).  A decentred lens (``distortion_centre_u_px``, ``_v_px``: the distortion
 off the frame centre) bends about c instead: d -> c + (d - c)(1 + k1 rho^2 + k2 rho^4) with
 rho = |d - c| / (half-diagonal).  Vignetting multiplies the irradiance by 1 - vignetting rho^2 (so ``vignetting``
 is the relative loss in the corners).
+
+A tilted camera (``tilt_u_rad``, ``tilt_v_rad``: the sensor turned about its v axis, which
+tilts its u axis out of the screen's plane, then about its u axis) sees the screen through a
+plane-to-plane projection.  What the ideal lens images at offset d (after the distortion
+above) is the screen point where the ray through d meets the screen, in object-space pixels
+from the point the optical axis meets (:meth:`CameraModel.object_offsets`): with the
+entrance pupil ``working_distance_mm`` from the screen along the axis, the ray's direction
+is R (d, D) (D the distance in object-space pixels); at ``working_distance_mm`` = inf (a
+telecentric lens, the default) the projection is along the axis, an affine map.  Either is
+exactly a homography X(d) = A d / (1 + p . d): A stretches the view by about 1 / cos(tilt)
+across the tilt's axis, p = tilt / D makes the keystone (the scale changes across the
+field).  The pose's (x, y) stays the screen point at the frame's centre; its scale and
+rotation are those before the projection (:meth:`CameraModel.centre_jacobian` gives the
+projection's linear part there).
 """
 
 from __future__ import annotations
@@ -65,6 +79,14 @@ class CameraModel:
         module docstring); within the frame.
     vignetting : float
         Relative irradiance loss in the frame's corners, in [0, 1).
+    tilt_u_rad, tilt_v_rad : float
+        The camera's tilt against the screen (module docstring): about the sensor's v axis
+        (the u axis leaves the screen's plane), then about its u axis, rad; within 0.2.
+    working_distance_mm : float
+        Distance of the lens's entrance pupil from the screen along the optical axis at the
+        nominal scale, mm (> 1); inf (the default): telecentric.  With a tilt, it sets the
+        keystone.  A view at another scale is taken as one from another height, the
+        distance in proportion (the keystone per pixel is the same).
     pixel_integration : str
         How the pixel-area integral of the blurred screen is computed:
 
@@ -94,6 +116,9 @@ class CameraModel:
     distortion_centre_u_px: float = 0.0
     distortion_centre_v_px: float = 0.0
     vignetting: float = 0.0
+    tilt_u_rad: float = 0.0
+    tilt_v_rad: float = 0.0
+    working_distance_mm: float = math.inf
     samples_per_px: int = 2
     pixel_integration: str = "gaussian-corrected"
 
@@ -111,6 +136,12 @@ class CameraModel:
         _num("distortion_centre_u_px", self.distortion_centre_u_px, -self.width_px / 2, self.width_px / 2)
         _num("distortion_centre_v_px", self.distortion_centre_v_px, -self.height_px / 2, self.height_px / 2)
         _num("vignetting", self.vignetting, 0.0, 0.999)
+        _num("tilt_u_rad", self.tilt_u_rad, -0.2, 0.2)
+        _num("tilt_v_rad", self.tilt_v_rad, -0.2, 0.2)
+        wd = self.working_distance_mm
+        if not (isinstance(wd, (int, float, np.floating, np.integer)) and not isinstance(wd, bool)
+                and wd > 1.0 and not math.isnan(wd)):
+            raise ConfigError("camera.working_distance_mm", wd, "a number > 1 mm, or inf (telecentric)")
         v = self.samples_per_px
         if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not 1 <= v <= 8:
             raise ConfigError("camera.samples_per_px", v, "an integer in 1 .. 8")
@@ -150,6 +181,53 @@ class CameraModel:
         fac = self.distortion_factor(du - cu, dv - cv)
         return cu + (du - cu) * fac, cv + (dv - cv) * fac
 
+    @property
+    def tilted(self) -> bool:
+        return self.tilt_u_rad != 0.0 or self.tilt_v_rad != 0.0
+
+    def _tilt_rotation(self) -> np.ndarray:
+        cb, sb = math.cos(self.tilt_u_rad), math.sin(self.tilt_u_rad)
+        ca, sa = math.cos(self.tilt_v_rad), math.sin(self.tilt_v_rad)
+        ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])   # about v: u leaves the plane
+        rx = np.array([[1.0, 0.0, 0.0], [0.0, ca, sa], [0.0, -sa, ca]])   # about u
+        return rx @ ry
+
+    def object_offsets(self, du, dv, scale_mm_per_px: float):
+        """The screen point the ideal image point at offsets (du, dv) px from the frame
+        centre lies on, in object-space px from where the optical axis meets the screen
+        (module docstring): (du, dv) itself for an untilted camera."""
+        if not self.tilted:
+            return du, dv
+        r = self._tilt_rotation()
+        du = np.asarray(du, float)
+        dv = np.asarray(dv, float)
+        a = r[:, 2]                                    # the optical axis, in screen axes
+        px = r[0, 0] * du + r[0, 1] * dv               # the sensor point, in screen axes
+        py = r[1, 0] * du + r[1, 1] * dv
+        pz = r[2, 0] * du + r[2, 1] * dv
+        if math.isinf(self.working_distance_mm):
+            # projected along the axis onto the screen
+            return px - pz / a[2] * a[0], py - pz / a[2] * a[1]
+        # the distance in object-space px: at the nominal scale, and the same at every
+        # scale (a view at another scale is one from another height, D in proportion)
+        d = self.working_distance_mm / self.nominal_scale_mm_per_px
+        # the ray from the pupil through the sensor point, R (d, D), meets the screen
+        # (z = D a_z) at D a_z / r_z times its direction; minus where the axis meets it
+        rz = pz + d * a[2]
+        t = d * a[2] / rz
+        return t * (px + d * a[0]) - d * a[0], t * (py + d * a[1]) - d * a[1]
+
+    def centre_jacobian(self, scale_mm_per_px: float) -> np.ndarray:
+        """d(object offsets) / d(ideal offsets) at the frame centre (2 x 2): the projection's
+        linear part (identity for an untilted camera)."""
+        h = 1e-3
+        cols = []
+        for du, dv in ((h, 0.0), (0.0, h)):
+            xp = self.object_offsets(np.array(du), np.array(dv), scale_mm_per_px)
+            xm = self.object_offsets(np.array(-du), np.array(-dv), scale_mm_per_px)
+            cols.append([(float(xp[0]) - float(xm[0])) / (2 * h), (float(xp[1]) - float(xm[1])) / (2 * h)])
+        return np.array(cols).T
+
     def vignetting_map(self) -> np.ndarray | None:
         """Relative irradiance (H, W) at pixel centres, or None without vignetting."""
         if not self.vignetting:
@@ -182,7 +260,9 @@ class CameraModel:
         d = asdict(self)
         # written only when set: frame.json files and frame caches of a centred lens read
         # (and compare) as they did before the centre was a parameter
-        for f in ("distortion_centre_u_px", "distortion_centre_v_px"):
+        for f in ("distortion_centre_u_px", "distortion_centre_v_px", "tilt_u_rad", "tilt_v_rad"):
             if d[f] == 0.0:
                 del d[f]
+        if math.isinf(d["working_distance_mm"]):
+            del d["working_distance_mm"]
         return d

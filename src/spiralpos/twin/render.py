@@ -262,6 +262,8 @@ class Twin:
                         dud, dvd = cam.ideal_offsets(du, dv)
                     else:
                         dud, dvd = du, dv
+                    if cam.tilted:
+                        dud, dvd = cam.object_offsets(dud, dvd, pose.scale_mm_per_px)
                     tx = x0 + k * (c * dud - s * dvd)
                     ty = y0 + k * (s * dud + c * dvd)
                     j, va = _lookup(pa, tx)
