@@ -184,3 +184,87 @@ def test_rolling_shutter_takes_each_row_at_its_time(default_pattern, rng):
     r = twin.render(a, rng, motion_to=b, rolling_shutter=True)
     assert r.pose.x_mm == pytest.approx((a.x_mm + b.x_mm) / 2)
     assert r.to_dict()["motion"]["during"] == "readout (rolling shutter)"
+
+
+def _homography_fit(cam, scale=0.0052):
+    """The twin's tilted-view mapping fitted by X = A d / (1 + p . d) on a grid over the
+    frame: (A, p, largest residual px)."""
+    from scipy.optimize import least_squares
+
+    u, v = np.meshgrid(np.linspace(-640, 640, 17), np.linspace(-512, 512, 13))
+    x, y = cam.object_offsets(u, v, scale)
+
+    def res(q):
+        den = 1 + q[4] * u + q[5] * v
+        return np.concatenate([((q[0] * u + q[1] * v) / den - x).ravel(), ((q[2] * u + q[3] * v) / den - y).ravel()])
+
+    f = least_squares(res, [1, 0, 0, 1, 0, 0], x_scale=[1, 1, 1, 1, 1e-6, 1e-6], xtol=1e-15, ftol=1e-15)
+    return f.x[:4].reshape(2, 2), f.x[4:], float(np.abs(f.fun).max())
+
+
+def test_an_untilted_camera_sees_straight_down():
+    cam = CameraModel()
+    u, v = np.array([-600.0, 3.5]), np.array([500.0, -2.0])
+    x, y = cam.object_offsets(u, v, 0.0052)
+    assert not cam.tilted and np.array_equal(x, u) and np.array_equal(y, v)
+    assert np.array_equal(cam.centre_jacobian(0.0052), np.eye(2))
+
+
+@pytest.mark.parametrize("tilt_deg", [0.5, -2.0])
+def test_a_telecentric_tilt_stretches_across_its_axis(tilt_deg):
+    """Turned about v by t, the view is 1 / cos t longer along u and the same along v: an
+    affine map, no keystone."""
+    t = np.radians(tilt_deg)
+    cam = CameraModel(tilt_u_rad=t)
+    assert cam.tilted
+    np.testing.assert_allclose(cam.centre_jacobian(0.0052), [[1 / np.cos(t), 0], [0, 1]], atol=1e-9)
+    a, p, worst = _homography_fit(cam)
+    assert worst < 1e-9 and np.all(np.abs(p) < 1e-15)
+
+
+def test_a_tilted_lens_at_a_distance_is_a_homography_with_a_keystone():
+    """A lens 50 mm away tilted by 1 degree: exactly a plane-to-plane homography whose
+    keystone is the tilt over the distance in object-space px, at every scale."""
+    t = np.radians(1.0)
+    cam = CameraModel(tilt_u_rad=t, tilt_v_rad=0.3 * t, working_distance_mm=50.0)
+    for scale in (0.0052, 0.0057):
+        a, p, worst = _homography_fit(cam, scale)
+        assert worst < 1e-8
+        d_px = 50.0 / 0.0052
+        assert abs(p[0]) == pytest.approx(t / d_px, rel=2e-3) and abs(p[1]) == pytest.approx(0.3 * t / d_px, rel=2e-3)
+    # the frame's centre still sees the point the axis meets
+    x, y = cam.object_offsets(np.array(0.0), np.array(0.0), 0.0052)
+    assert abs(float(x)) < 1e-9 and abs(float(y)) < 1e-9
+
+
+def test_tilt_settings_are_checked_and_written_only_when_set():
+    from spiralpos.errors import ConfigError
+
+    assert "tilt_u_rad" not in CameraModel().to_dict() and "working_distance_mm" not in CameraModel().to_dict()
+    d = CameraModel(tilt_v_rad=0.01, working_distance_mm=80.0).to_dict()
+    assert d["tilt_v_rad"] == 0.01 and d["working_distance_mm"] == 80.0 and CameraModel(**d).tilted
+    for bad in (dict(tilt_u_rad=0.3), dict(tilt_v_rad=float("nan")), dict(working_distance_mm=0.5),
+                dict(working_distance_mm=float("nan")), dict(working_distance_mm=True)):
+        with pytest.raises(ConfigError):
+            CameraModel(**bad)
+
+
+def test_a_tilted_render_is_the_straight_one_stretched(default_pattern):
+    """Through a telecentric tilt about v a view is the straight view of a camera whose
+    pixels are 1 / cos t longer along u: here checked where it matters, on the lattice's
+    image, by the lattice stage's own non-squareness (1 - cos of 1 degree: 152 ppm)."""
+    from spiralpos.locator.lattice import coarse_lattice, measure_lattice
+
+    t = np.radians(1.0)
+    twin = Twin(default_pattern, camera=CameraModel(tilt_u_rad=t))
+    pose = Pose(40.0, 20.0, 0.3, 0.0052)
+    img = twin.expected(pose).astype(np.float32)
+    pr = (12.0, 18.0)
+    lat = measure_lattice(img, period_range_px=pr, start=coarse_lattice(img, period_range_px=pr))
+    flat = Twin(default_pattern)
+    img0 = flat.expected(pose).astype(np.float32)
+    lat0 = measure_lattice(img0, period_range_px=pr, start=coarse_lattice(img0, period_range_px=pr))
+    # the stretch along u is 1/cos t - 1 = 152 ppm; seen by lattice axes at 0.3 rad from u
+    # it splits into anisotropy (cos 0.6) and shear (sin 0.6) of its half
+    got = np.hypot(*np.subtract(lat.non_square_ppm, lat0.non_square_ppm))
+    assert got == pytest.approx(1e6 * (1 / np.cos(t) - 1), rel=0.1)

@@ -1,0 +1,185 @@
+"""A camera tilted against the screen: the view's projection (stretch and keystone),
+calibrated from the lattice, and the lattice fix through it.
+
+Without it a lens 50 mm from the screen tilted by 0.1 degree gave calibrated fixes a median
+100 nm off (9 of 19 beyond 100 nm) that passed every check; a telecentric 1 degree tilt had
+every fix refused as not square."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from spiralpos.errors import ConfigError
+from spiralpos.locator import CameraInfo, locate
+from spiralpos.locator.distortion import view_displacement_px
+from spiralpos.pose import Pose
+
+from locator_views import random_views
+
+TILT = math.radians(1.0)
+VIEWS = [Pose(30.0, 18.0, 0.7, 0.0052), Pose(61.0, 33.0, -2.4, 0.0055), Pose(47.0, 12.0, 1.9, 0.0050),
+         Pose(20.0, 40.0, -0.2, 0.0053)]
+
+
+@pytest.fixture(scope="module")
+def tilted_twin(twin):
+    """The default twin's camera tilted by 1 degree about v and 0.3 degree about u, its lens
+    50 mm from the screen: 69 ppm of stretch, a keystone of 1.8e-6 / px (0.6 px at the
+    frame's edge)."""
+    from spiralpos.twin import Twin
+
+    cam = replace(twin.camera, tilt_u_rad=TILT, tilt_v_rad=0.3 * TILT, working_distance_mm=50.0)
+    return Twin(twin.pattern, twin.screen, cam, twin.sensor)
+
+
+@pytest.fixture(scope="module")
+def truth(tilted_twin):
+    """The twin's projection as the locator writes it: (stretch (a, s), keystone p), from
+    an exact homography fit of the twin's mapping with its similarity taken out."""
+    from scipy.optimize import least_squares
+
+    cam = tilted_twin.camera
+    u, v = np.meshgrid(np.linspace(-640, 640, 17), np.linspace(-512, 512, 13))
+    x, y = cam.object_offsets(u, v, 0.0052)
+
+    def res(q):
+        den = 1 + q[4] * u + q[5] * v
+        return np.concatenate([((q[0] * u + q[1] * v) / den - x).ravel(), ((q[2] * u + q[3] * v) / den - y).ravel()])
+
+    q = least_squares(res, [1, 0, 0, 1, 0, 0], x_scale=[1, 1, 1, 1, 1e-6, 1e-6], xtol=1e-15, ftol=1e-15).x
+    a = q[:4].reshape(2, 2)
+    # A = lambda R (I + N): the symmetric, traceless part of R^T A / lambda
+    lam = math.sqrt(np.linalg.det(a))
+    ang = math.atan2(a[1, 0] - a[0, 1], a[0, 0] + a[1, 1])
+    r = np.array([[math.cos(ang), -math.sin(ang)], [math.sin(ang), math.cos(ang)]])
+    n = r.T @ a / lam - np.eye(2)
+    return (0.5 * (n[0, 0] - n[1, 1]), 0.5 * (n[0, 1] + n[1, 0])), (q[4], q[5]), (lam, ang)
+
+
+@pytest.fixture(scope="module")
+def tilted_camera(tilted_twin, default_pattern):
+    """camera.json calibrated on 8 frames of the tilted twin at known poses."""
+    from spiralpos.locator.camera import calibrate_camera
+
+    frames, poses = random_views(tilted_twin, np.random.default_rng(8080), 8)
+    return calibrate_camera(frames, poses, default_pattern, CameraInfo(scale_mm_per_px=0.0052))
+
+
+def test_the_locators_projection_is_the_twins(tilted_twin, truth):
+    """X = (I + N) x / (1 + p . x) in the pose's frame is the tilted twin's mapping, to the
+    second-order terms of N (1e-5 px)."""
+    (a, s), p, (lam, ang) = truth
+    cam = tilted_twin.camera
+    c, sn = math.cos(ang), math.sin(ang)
+    for du, dv in ((640.0, 512.0), (-640.0, 100.0), (-20.5, -512.0), (0.0, 0.0)):
+        x, y = cam.object_offsets(np.array(du), np.array(dv), 0.0052)
+        # the twin's point in the pose's frame: its similarity part taken out
+        xs, ys = (c * float(x) + sn * float(y)) / lam, (-sn * float(x) + c * float(y)) / lam
+        ddu, ddv = view_displacement_px(du, dv, cam.shape_hw, stretch=(a, s), keystone_per_px=p)
+        assert float(ddu) == pytest.approx(xs - du, abs=1e-5) and float(ddv) == pytest.approx(ys - dv, abs=1e-5)
+
+
+def test_calibration_finds_the_tilt(tilted_camera, truth):
+    """The stretch within 3 % and the keystone within 1 % of the twin's, both significant;
+    their sigmas small against them."""
+    (a, s), p, _ = truth
+    cam = tilted_camera
+    assert cam.projected
+    assert cam.projection_stretch[0] == pytest.approx(a, rel=0.03)
+    assert cam.projection_stretch[1] == pytest.approx(s, rel=0.03)
+    assert cam.projection_keystone_per_px[0] == pytest.approx(p[0], rel=0.01)
+    assert cam.projection_keystone_per_px[1] == pytest.approx(p[1], rel=0.02)
+    sa, ss, spu, spv = cam.projection_sigma
+    assert 0 < sa < 0.02 * abs(a) and 0 < spu < 0.01 * abs(p[0])
+
+
+def test_a_straight_camera_has_no_projection(calibrated_camera):
+    """The default twin's calibration (6 frames) finds neither a stretch nor a keystone."""
+    assert not calibrated_camera.projected and calibrated_camera.projection_sigma == (0.0, 0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("pose", VIEWS)
+def test_fixes_through_the_tilt_are_right_and_honest(tilted_twin, default_pattern, tilted_camera, pose):
+    """Cold and tracked: within 4 sigma and 12 nm (the untilted twin's fixes: 1-5 nm), the
+    lattice square once the projection's share is out of it."""
+    rng = np.random.default_rng([77, int(pose.x_mm)])
+    fix = locate(tilted_twin.render(pose, rng).image, default_pattern, tilted_camera)
+    assert fix.ok, fix.reason
+    moved = Pose(pose.x_mm + 0.011, pose.y_mm - 0.007, pose.theta_rad + 1e-4, pose.scale_mm_per_px)
+    tr = locate(tilted_twin.render(moved, rng).image, default_pattern, tilted_camera, prior=fix)
+    assert tr.ok and tr.diagnostics.tracked, tr.reason
+    for f, p in ((fix, pose), (tr, moved)):
+        ex, ey = f.x_mm - p.x_mm, f.y_mm - p.y_mm
+        assert abs(ex) < max(4 * f.sigma_x_mm, 1e-9) and abs(ey) < max(4 * f.sigma_y_mm, 1e-9)
+        assert math.hypot(ex, ey) < 12e-6
+        assert max(abs(v) for v in f.diagnostics.lattice_non_square_ppm) < 10.0
+
+
+def test_without_the_projection_the_tilt_is_refused_or_wrong(tilted_twin, default_pattern, tilted_camera):
+    """The same camera.json with the projection taken out: the lattice is 69 ppm from square,
+    every fix refused (the squareness or the straightness test), none believed."""
+    cam = replace(tilted_camera, projection_stretch=(0.0, 0.0), projection_keystone_per_px=(0.0, 0.0),
+                  projection_sigma=(0.0,) * 4)
+    for pose in VIEWS:
+        fix = locate(tilted_twin.render(pose, np.random.default_rng(3)).image, default_pattern, cam)
+        assert not fix.ok and ("not square" in fix.reason or "finer" in fix.reason), fix.reason
+
+
+def test_a_tilted_camera_is_not_polished(tilted_twin, default_pattern, tilted_camera, calibrated_response):
+    """The image model has no tilted view: the lattice fix stays, with the reason."""
+    cam = replace(tilted_camera, screen_response=calibrated_response.response)
+    fix = locate(tilted_twin.render(VIEWS[0], np.random.default_rng(4)).image, default_pattern, cam)
+    assert fix.ok and fix.source == "lattice"
+    assert fix.diagnostics.polish.startswith("not polished: camera.json has a tilted view")
+
+
+def test_the_projections_uncertainty_goes_into_the_position(tilted_twin, default_pattern, tilted_camera):
+    """A keystone known 10x less well widens the sigmas (the weight's second moments times
+    its sigma), and only them."""
+    frame = tilted_twin.render(VIEWS[1], np.random.default_rng(5)).image
+    a = locate(frame, default_pattern, tilted_camera)
+    worse = replace(tilted_camera, projection_sigma=tuple(10 * v for v in tilted_camera.projection_sigma))
+    b = locate(frame, default_pattern, worse)
+    assert a.ok and b.ok and (a.x_mm, a.y_mm) == (b.x_mm, b.y_mm)
+    assert b.sigma_x_mm > a.sigma_x_mm and b.sigma_y_mm > a.sigma_y_mm
+
+
+def test_a_rolling_shutter_move_through_a_calibrated_tilt_is_refused(tilted_twin, default_pattern, tilted_camera):
+    """The squareness test now holds for cameras with a projection (or a lens) in camera.json:
+    what the correction leaves of the non-squareness is the motion's."""
+    pose = Pose(41.0, 23.0, 0.4, 0.0051)
+    prior = locate(tilted_twin.render(pose, np.random.default_rng(1)).image, default_pattern, tilted_camera)
+    assert prior.ok
+    rad = math.radians(90.0)
+    step = 0.5 * pose.scale_mm_per_px
+    to = Pose(pose.x_mm + step * math.cos(rad), pose.y_mm + step * math.sin(rad), pose.theta_rad, pose.scale_mm_per_px)
+    frame = tilted_twin.render(pose, np.random.default_rng(2), motion_to=to, rolling_shutter=True).image
+    fix = locate(frame, default_pattern, tilted_camera, prior=prior)
+    assert not fix.ok and "not square" in fix.reason, fix.reason
+
+
+def test_camera_json_keeps_the_projection(tmp_path):
+    from spiralpos.locator.camera import load_camera
+
+    cam = CameraInfo(scale_mm_per_px=0.0052, projection_stretch=(6.9e-5, 4.6e-5),
+                     projection_keystone_per_px=(-1.8e-6, -5.4e-7), projection_sigma=(3e-7, 3e-7, 8e-10, 9e-10))
+    back = load_camera(cam.save(tmp_path / "camera.json"))
+    assert back == cam and back.projected and not CameraInfo().projected
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.one_of(st.tuples(st.floats(allow_nan=True, allow_infinity=True), st.floats(allow_nan=True)),
+                 st.tuples(st.floats()), st.text(max_size=3), st.none()))
+def test_bad_projection_is_one_clear_error(bad):
+    ok = isinstance(bad, tuple) and len(bad) == 2 and all(math.isfinite(v) and abs(v) <= 1e-3 for v in bad)
+    if ok:
+        assert CameraInfo(projection_keystone_per_px=bad).projection_keystone_per_px == tuple(float(v) for v in bad)
+        return
+    with pytest.raises(ConfigError):
+        CameraInfo(projection_keystone_per_px=bad)
