@@ -18,7 +18,10 @@ sees these, each of which had given confident wrong fixes before the checks it n
 * **rolling shutter**: frames whose rows were read while the camera moved 0.02-0.5 px
   (``integrity.check_square``: the lattice's image is then not square);
 * **conditions**: frames of a twin whose blur, defocus, exposure or vignetting differ from
-  the one the camera was calibrated on (``integrity.check_saturation``, the depth checks).
+  the one the camera was calibrated on (``integrity.check_saturation``, the depth checks);
+* **tilted camera**: twins whose camera is tilted against the screen, its lens telecentric
+  or at a finite distance (stretch and keystone), each calibrated on its own frames, with
+  the view's projection in camera.json and without it (``distortion.correct_lattice``).
 
 The camera is calibrated once, as in ``benchmarks/locate.py`` (12 frames at known poses of
 the default twin).  Wrong: status ok with an error above 5 sigma on either axis (and, for
@@ -242,6 +245,50 @@ def run_conditions(twin, camera, n: int, seed: int) -> Tally:
     return tally
 
 
+TILTS = (("0.1 degree, lens 50 mm away", 0.1, 50.0), ("0.5 degree, lens 50 mm away", 0.5, 50.0),
+         ("1 degree, lens 50 mm away", 1.0, 50.0), ("2 degrees, lens 100 mm away", 2.0, 100.0),
+         ("1 degree, telecentric", 1.0, math.inf))
+
+
+def run_tilt(twin, n: int, seed: int, n_cal: int, cases=None) -> Tally:
+    from locate import calibration_frames
+    from spiralpos.locator import CameraInfo, locate
+    from spiralpos.locator.camera import calibrate_camera
+    from spiralpos.pose import Pose
+    from spiralpos.twin import Twin
+
+    pattern = twin.pattern
+    nominal = twin.camera.nominal_scale_mm_per_px
+    tally = Tally(still=True)
+    t0 = time.perf_counter()
+    chosen = range(len(TILTS)) if cases is None else cases
+    for k in chosen:
+        name, deg, wd = TILTS[k]
+        t = math.radians(deg)
+        tw = Twin(pattern, twin.screen, replace(twin.camera, tilt_u_rad=t, tilt_v_rad=0.3 * t, working_distance_mm=wd),
+                  twin.sensor)
+        frames, poses = calibration_frames(tw, np.random.default_rng([seed, 5, k]), n_cal, nominal)
+        with_p = calibrate_camera(frames, poses, pattern, CameraInfo(scale_mm_per_px=nominal))
+        # the same frames without the projection: what a camera.json of the straight model gives
+        without = calibrate_camera(frames, poses, pattern, CameraInfo(scale_mm_per_px=nominal), distortion=False)
+        del frames
+        st, ks = with_p.projection_stretch, with_p.projection_keystone_per_px
+        print(f"  tilt {name}: stretch ({1e6 * st[0]:.2f}, {1e6 * st[1]:.2f}) ppm, keystone ({1e9 * ks[0]:.1f}, "
+              f"{1e9 * ks[1]:.1f}) / Gpx", file=sys.stderr, flush=True)
+        for i in range(n):
+            rng = np.random.default_rng([seed, 5, k, i])
+            pose = _pose(rng, pattern, nominal)
+            moved = Pose(pose.x_mm + 0.01, pose.y_mm - 0.006, pose.theta_rad + 1e-4, pose.scale_mm_per_px)
+            f0, f1 = tw.render(pose, rng).image, tw.render(moved, rng).image
+            for label, cam in (("projection in camera.json", with_p), ("without it", without)):
+                cold = locate(f0, pattern, cam)
+                tally.add(f"{name}, {label}, cold", cold, pose)
+                if cold.ok:
+                    tally.add(f"{name}, {label}, tracked", locate(f1, pattern, cam, prior=cold), moved)
+        _progress("tilted camera", k, len(TILTS), t0)   # (k of all the cases)
+    return tally
+
+
 HEADER = ["| case | ok | wrong | largest error / sigma | largest error | median sigma | no_fix reasons (top 3) |",
           "|---|---|---|---|---|---|---|"]
 
@@ -253,14 +300,20 @@ def main(argv=None) -> int:
     ap.add_argument("--motion-poses", type=int, default=30)
     ap.add_argument("--condition-poses", type=int, default=20)
     ap.add_argument("--rolling-poses", type=int, default=15)
+    ap.add_argument("--tilt-poses", type=int, default=15, help="poses per tilted twin")
+    ap.add_argument("--tilt-cases", type=lambda t: [int(v) for v in t.split(",")], default=None,
+                    help="comma-separated indices of the tilted twins to run (default all: "
+                         + "; ".join(f"{i} {c[0]}" for i, c in enumerate(TILTS)) + ")")
     ap.add_argument("--calibration-frames", type=int, default=12)
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--no-write", action="store_true", help="print, do not write docs/performance.md")
     args = ap.parse_args(argv)
     if args.quick:
-        args.tracking_poses = args.motion_poses = args.condition_poses = args.rolling_poses = 5
-    if min(args.tracking_poses, args.motion_poses, args.condition_poses, args.rolling_poses) < 1:
+        args.tracking_poses = args.motion_poses = args.condition_poses = args.rolling_poses = args.tilt_poses = 5
+    if min(args.tracking_poses, args.motion_poses, args.condition_poses, args.rolling_poses, args.tilt_poses) < 1:
         ap.error("every part needs at least one pose")
+    if args.tilt_cases is not None and not all(0 <= k < len(TILTS) for k in args.tilt_cases):
+        ap.error(f"--tilt-cases: indices 0 .. {len(TILTS) - 1}")
     if args.calibration_frames < 2:
         ap.error("--calibration-frames must be >= 2")
     import cv2
@@ -292,7 +345,14 @@ def main(argv=None) -> int:
               "pose at the centre row; cold, and tracked from a still frame's fix at the same pose."),
              ("Conditions changed since the calibration", run_conditions(twin, camera, args.condition_poses, args.seed),
               f"{args.condition_poses} random poses, the same ones in every twin; the camera calibrated on the "
-              "first.")]
+              "first."),
+             ("Tilted camera", run_tilt(twin, args.tilt_poses, args.seed, args.calibration_frames, args.tilt_cases),
+              f"Twins whose camera is tilted by the given angle about its v axis and 0.3 times it about its u axis, "
+              f"each calibrated on its own {args.calibration_frames} frames at known poses (`calibrate_camera`), once "
+              "as it is (the view's stretch and keystone found from the lattice and kept where significant) and once "
+              "with `distortion=False` (no lens, no projection: the straight model); "
+              f"{args.tilt_poses} random poses each, cold, and tracked after a 12 um move.  Still frames: above "
+              f"{1e6 * WRONG_STILL_MM:.0f} nm is wrong too.")]
     minutes = (time.perf_counter() - t0) / 60.0
     md = ["## Locator off the still-frame path (`benchmarks/robustness.py`)", "",
           f"Twin frames of the paper rig; the camera calibrated on {args.calibration_frames} frames of the default "

@@ -49,14 +49,16 @@ def test_robustness_benchmark_runs_on_one_pose(capsys):
     mod = _load()
     try:
         status = mod.main(["--tracking-poses", "1", "--motion-poses", "1", "--condition-poses", "1",
-                           "--rolling-poses", "1",
+                           "--rolling-poses", "1", "--tilt-poses", "1", "--tilt-cases", "4",
                            "--calibration-frames", "4", "--no-write"])
     finally:
         sys.modules.pop("bench_robustness", None)
     out = capsys.readouterr().out
     assert status == 0
     for title in ("### Tracking: moves and bad priors", "### Motion blur", "### Rolling shutter",
-                  "### Conditions changed since the calibration"):
+                  "### Conditions changed since the calibration", "### Tilted camera"):
         assert title in out
     assert "| prior turned 3 mrad | 1 of 1" in out and "| exposure x2 | 0 of 1 | 0 |" in out
+    assert "| 1 degree, telecentric, projection in camera.json, cold | 1 of 1 | 0 |" in out
+    assert "| 1 degree, telecentric, without it, cold | 0 of 1 | 0 |" in out
     assert "Wrong fixes in all parts: 0." in out
