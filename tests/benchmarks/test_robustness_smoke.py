@@ -50,7 +50,7 @@ def test_robustness_benchmark_runs_on_one_pose(capsys):
     try:
         status = mod.main(["--tracking-poses", "1", "--motion-poses", "1", "--condition-poses", "1",
                            "--rolling-poses", "1", "--tilt-poses", "1", "--tilt-cases", "4",
-                           "--calibration-frames", "4", "--no-write"])
+                           "--calibration-frames", "6", "--no-write"])
     finally:
         sys.modules.pop("bench_robustness", None)
     out = capsys.readouterr().out

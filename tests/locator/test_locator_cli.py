@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 import json
 
 import cv2
@@ -77,7 +79,9 @@ def test_calibrate_fits_the_lens_distortion_unless_told_not_to(tmp_path, twin, r
     pat_json, names = _calibration_frames(tmp_path, bent, rng)
     out = tmp_path / "camera.json"
     assert main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out)]) == 0
-    assert "k1 = 0.001" in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert float(said.split("k1 = ")[1].split(",")[0]) == pytest.approx(1e-3, abs=3e-5)
+    assert "tilt not fitted (fewer than 6 frames)" in said
     assert abs(load_camera(out).distortion_k1 - 1e-3) < 3e-5
     assert main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out), "--no-distortion"]) == 0
     assert load_camera(out).distortion_k1 == 0.0

@@ -74,6 +74,15 @@ def _calibrate(args, pattern, camera) -> int:
     out = info.save(args.calibrate)
     lens = (f"lens distortion k1 = {info.distortion_k1:.4g}, k2 = {info.distortion_k2:.4g}" if info.distorted
             else "no lens distortion" + (" (kept as given)" if args.no_distortion else " seen"))
+    if info.projected:
+        st, ks = info.projection_stretch, info.projection_keystone_per_px
+        lens += (f"; tilted view: stretch ({1e6 * st[0]:.2f}, {1e6 * st[1]:.2f}) ppm, keystone "
+                 f"({1e9 * ks[0]:.2f}, {1e9 * ks[1]:.2f}) per 1e9 px")
+    elif not args.no_distortion:
+        from ..locator.lens_calibration import MIN_PROJECTION_FRAMES
+
+        lens += (", no tilt seen" if len(frames) >= MIN_PROJECTION_FRAMES
+                 else f", tilt not fitted (fewer than {MIN_PROJECTION_FRAMES} frames)")
     print(f"wrote {out} from {len(frames)} frames" + (" (lattice offsets and screen response" if args.screen_response
                                                       else " (lattice offsets") + f"; {lens})")
     return 0

@@ -387,7 +387,9 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         First fit the lens's radial distortion to the frames' lattice
         (:func:`~spiralpos.locator.lens_calibration.calibrate_distortion`; keyword only, default
         True): kept where the frames show it (beyond chance), else zero; the offsets and the
-        screen response are then calibrated through it.  False: ``camera``'s own is kept.
+        screen response are then calibrated through it.  The same fit gives the view's
+        projection (a camera tilted against the screen: stretch and keystone), kept where
+        significant, from 6 frames on.  False: ``camera``'s own lens and projection are kept.
 
     Returns
     -------

@@ -126,6 +126,9 @@ class DistortionFit:
         The projection's keystone p, per px.
     projection_covariance : ndarray (4, 4)
         Of (a, s, p_u, p_v) (zero where not fitted).
+    projection_fitted : bool
+        Whether the projection was fitted (asked for, and at least
+        :data:`MIN_PROJECTION_FRAMES` frames).
     covariance : ndarray (2, 2)
         Of (k1, k2) (k2's row and column zero when not fitted).
     centre_px : (float, float)
@@ -152,6 +155,7 @@ class DistortionFit:
     stretch: tuple = (0.0, 0.0)
     keystone_per_px: tuple = (0.0, 0.0)
     projection_covariance: np.ndarray = field(default_factory=lambda: np.zeros((4, 4)), repr=False)
+    projection_fitted: bool = False
 
     @property
     def significant(self) -> bool:
@@ -242,7 +246,8 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
         centre 20 px off moves lattice fixes by 6-30 nm from view to view at k1 = 1e-3).
     fit_projection : bool
         Also fit the view's projection, its stretch and keystone (keyword only; module
-        docstring).  False: a square, untilted view.
+        docstring), from :data:`MIN_PROJECTION_FRAMES` frames on.  False: a square,
+        untilted view.
     tile_px : int
         Tile side, px (keyword only).
 
@@ -283,6 +288,10 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
     if used < 2:
         return DistortionFit(False, f"only {used} frame(s) with a resolved lattice and enough lit tiles (2 needed)",
                              frames=used)
+    # the stretch is what no frame's own similarity takes; with few frames the line edges'
+    # per-frame perturbations of the tiles do not average out (3 frames through a k1 = 1e-3
+    # lens found a 2.2 ppm stretch "beyond chance"; 8 frames, 9 of 9 times none)
+    fit_projection = fit_projection and used >= MIN_PROJECTION_FRAMES
     n_lens = 2 if fit_k2 else 1
     n_glob = n_lens + (4 if fit_projection else 0)
     n_par = n_glob + _n_frame(fit_projection) * used
@@ -349,10 +358,14 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
         return DistortionFit(False, f"fit gave k1 = {k1:.3g}, k2 = {k2:.3g}: not a lens", frames=used, tiles=n_tiles)
     cov_k = np.zeros((2, 2))
     cov_k[:n_lens, :n_lens] = cov[:n_lens, :n_lens]
+    why = "" if fit_projection else f"; projection not fitted (fewer than {MIN_PROJECTION_FRAMES} frames)"
     return DistortionFit(True, f"{used} frames, {int(keep.sum())} of {b.size} tile phases kept, "
-                               f"reduced chi2 {chi2:.2f}",
+                               f"reduced chi2 {chi2:.2f}{why}",
                          k1, k2, s1, s2, corner, float(np.sqrt(np.mean(r ** 2))), used, n_tiles, cov_k,
-                         centre, sig_c, stretch, keystone, cov_p)
+                         centre, sig_c, stretch, keystone, cov_p, fit_projection)
+
+
+MIN_PROJECTION_FRAMES = 6
 
 
 def _n_frame(fit_projection: bool) -> int:
