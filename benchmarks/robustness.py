@@ -105,8 +105,9 @@ class Tally:
                        f"{_fmt(z, 2)} | {_fmt(err, 1)} nm | {_fmt(sig, 1)} nm | {reasons} |")
         return out
 
-    def total_wrong(self) -> int:
-        return sum(c["wrong"] for c in self.cases.values())
+    def total_wrong(self, exclude: str | None = None) -> int:
+        """Wrong fixes over the cases (those whose name contains ``exclude`` left out)."""
+        return sum(c["wrong"] for name, c in self.cases.items() if exclude is None or exclude not in name)
 
 
 def _fmt(v: float, digits: int) -> str:
@@ -250,6 +251,9 @@ TILTS = (("0.1 degree, lens 50 mm away", 0.1, 50.0), ("0.5 degree, lens 50 mm aw
          ("1 degree, telecentric", 1.0, math.inf))
 
 
+CONTROL = "without it"   # the tilted part's cases located with the straight model, for comparison
+
+
 def run_tilt(twin, n: int, seed: int, n_cal: int, cases=None) -> Tally:
     from locate import calibration_frames
     from spiralpos.locator import CameraInfo, locate
@@ -280,7 +284,7 @@ def run_tilt(twin, n: int, seed: int, n_cal: int, cases=None) -> Tally:
             pose = _pose(rng, pattern, nominal)
             moved = Pose(pose.x_mm + 0.01, pose.y_mm - 0.006, pose.theta_rad + 1e-4, pose.scale_mm_per_px)
             f0, f1 = tw.render(pose, rng).image, tw.render(moved, rng).image
-            for label, cam in (("projection in camera.json", with_p), ("without it", without)):
+            for label, cam in (("projection in camera.json", with_p), (CONTROL, without)):
                 cold = locate(f0, pattern, cam)
                 tally.add(f"{name}, {label}, cold", cold, pose)
                 if cold.ok:
@@ -361,8 +365,12 @@ def main(argv=None) -> int:
           f"{1e6 * WRONG_STILL_MM:.0f} nm).  Run time {minutes:.1f} min, one thread."]
     for title, tally, text in parts:
         md += ["", f"### {title}", "", text, "", *HEADER, *tally.rows()]
-    total = sum(t.total_wrong() for _, t, _ in parts)
+    total = sum(t.total_wrong(exclude=CONTROL) for _, t, _ in parts)
+    control = sum(t.total_wrong() - t.total_wrong(exclude=CONTROL) for _, t, _ in parts)
     md += ["", f"Wrong fixes in all parts: {total}.  What each check does and why: docs/locator.md, section 5."]
+    if control:
+        md += ["", f"(Not counted: {control} wrong fixes of the tilted twins located without the view's projection "
+               "in camera.json, the straight model's: the comparison the part is for.)"]
     text = "\n".join(md)
     print(text)
     if not args.no_write:

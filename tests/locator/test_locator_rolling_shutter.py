@@ -47,3 +47,28 @@ def test_rolling_shutter_move_is_refused(twin, calibrated_camera, pose, length_p
     fix = locate(r.image, twin.pattern, calibrated_camera, prior=prior)
     assert not fix.ok
     assert max(abs(v) for v in fix.diagnostics.lattice_non_square_ppm) > LIMITS["max_non_square_ppm"]
+
+
+@pytest.mark.parametrize("k1, centre", [(1e-3, (0.0, 0.0)), (2e-3, (25.0, -15.0))])
+def test_a_lens_in_camera_json_no_longer_hides_the_readout(twin, calibrated_camera, k1, centre):
+    """Through a lens in camera.json the squareness test reads what the lens's correction
+    leaves (within 6 ppm on still views, where the lens alone makes 20-36 ppm): a still view
+    passes, 0.1 px of motion during the readout is refused.  Before, the test was skipped
+    for such a camera."""
+    from dataclasses import replace
+
+    from spiralpos.twin import Twin
+
+    bent = Twin(twin.pattern, twin.screen, replace(twin.camera, k1=k1, distortion_centre_u_px=centre[0],
+                                                   distortion_centre_v_px=centre[1]), twin.sensor)
+    cam = replace(calibrated_camera, distortion_k1=k1, distortion_centre_px=centre)
+    pose = Pose(33.0, 27.0, 2.2, 0.0052)
+    still = locate(bent.render(pose, np.random.default_rng(6)).image, twin.pattern, cam)
+    assert still.ok, still.reason
+    assert max(abs(v) for v in still.diagnostics.lattice_non_square_ppm) < 6.0
+    d = 0.05 * pose.scale_mm_per_px
+    frame = bent.render(Pose(pose.x_mm - d, pose.y_mm, pose.theta_rad, pose.scale_mm_per_px), np.random.default_rng(7),
+                        motion_to=Pose(pose.x_mm + d, pose.y_mm, pose.theta_rad, pose.scale_mm_per_px),
+                        rolling_shutter=True).image
+    fix = locate(frame, twin.pattern, cam, prior=still)
+    assert not fix.ok and "not square" in fix.reason, fix.reason
