@@ -302,6 +302,7 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
     keep = np.isfinite(b) & np.isfinite(wv) & (wv > 0)
     sol, keep = _robust(a, b, wv, keep)
     centre, sig_c = (0.0, 0.0), (math.nan, math.nan)
+    centre_fitted = False
     k_cov0 = np.linalg.pinv((a * np.sqrt(wv * keep)[:, None]).T @ (a * np.sqrt(wv * keep)[:, None]))[:n_lens, :n_lens]
     if fit_centre and significant(np.append(sol[:n_lens], [0.0] * (2 - n_lens)),
                                   np.pad(k_cov0, ((0, 2 - n_lens), (0, 2 - n_lens))) * _chi2(a, b, wv, keep, sol)):
@@ -330,6 +331,7 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
         if np.all(np.isfinite(cc)) and significant(np.array(c_fit), cc):
             centre, a, sol, keep = c_fit, a_c, sol_c, keep_c
             sig_c = (float(math.sqrt(cc[0, 0])), float(math.sqrt(cc[1, 1])))
+            centre_fitted = True
     sw = np.sqrt(wv * keep)
     aw = a * sw[:, None]
     r = (b - a @ sol)[keep]
@@ -349,7 +351,25 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
         unit = np.array([1.0, 1.0, 1.0 / half_diag, 1.0 / half_diag])
         q = sol[n_lens:n_lens + 4] * unit
         stretch, keystone = (float(q[0]), float(q[1])), (float(q[2]), float(q[3]))
-        cov_p = cov[n_lens:n_lens + 4, n_lens:n_lens + 4] * np.outer(unit, unit)
+        cov_p = cov[n_lens:n_lens + 4, n_lens:n_lens + 4]
+        if centre_fitted:
+            # a centre error dc makes a quadratic field like a keystone's (p ~ 2 k1 dc / R^2):
+            # the two trade, and a covariance at the fitted centre, as if it were known,
+            # made a decentred lens's keystone of 6-11e-9 / px (truly 0) "significant"; the
+            # projection's covariance is taken with the centre free (its two columns, the
+            # design's derivative along it, beside the others)
+            eps = 0.5
+            jc = []
+            for e in ((eps, 0.0), (0.0, eps)):
+                ap = _design(blocks, shape, (centre[0] + e[0], centre[1] + e[1]), fit_k2, fit_projection)[0]
+                am = _design(blocks, shape, (centre[0] - e[0], centre[1] - e[1]), fit_k2, fit_projection)[0]
+                jc.append((ap - am) @ sol / (2 * eps))
+            aa = np.column_stack([a] + jc) * sw[:, None]
+            try:
+                cov_p = (np.linalg.inv(aa.T @ aa) * max(chi2, 1.0))[n_lens:n_lens + 4, n_lens:n_lens + 4]
+            except np.linalg.LinAlgError:
+                pass
+        cov_p = cov_p * np.outer(unit, unit)
     s1 = math.sqrt(cov[0, 0])
     s2 = math.sqrt(cov[1, 1]) if fit_k2 else math.nan
     h, w = shape
