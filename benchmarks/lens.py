@@ -103,7 +103,7 @@ def _timings(twin, pattern, camera, frame, pose):
                     line_width_px=pattern.design.line_width_px * per)
     lat = measure_lattice(plane, period_range_px=pr, start=st, weight_small=(e.lit_weight, e.decimation))
     k = camera.lens
-    corr = _timed(lambda: correct_lattice(lat, e.lit_weight, e.decimation, plane.shape, *k[:2], centre=k[2:]), 7)
+    corr = _timed(lambda: correct_lattice(lat, e.lit_weight, e.decimation, plane.shape, *k[:2], centre=k[2:4]), 7)
     blur = float(np.median([_timed(lambda: cv2.GaussianBlur(frame, (5, 5), 0), 5) for _ in range(3)]))
     r = camera.screen_response
     p = pattern.screen.pitch_mm

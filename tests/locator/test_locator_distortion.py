@@ -210,7 +210,7 @@ def test_camera_json_keeps_the_lens(tmp_path):
     back = load_camera(cam.save(tmp_path / "camera.json"))
     assert (back.distortion_k1, back.distortion_k2) == (1.25e-3, -3e-4) and back.distorted
     assert back.distortion_covariance == cov and back.distortion_centre_px == (21.5, -3.25)
-    assert back.lens == (1.25e-3, -3e-4, 21.5, -3.25)
+    assert back.lens == (1.25e-3, -3e-4, 21.5, -3.25, 0.0, 0.0, 0.0, 0.0)
     # a camera.json from before the lens was modelled: no distortion
     d = cam.to_dict()
     for f in ("distortion_k1", "distortion_k2", "distortion_centre_px", "distortion_covariance"):

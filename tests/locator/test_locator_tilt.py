@@ -131,12 +131,22 @@ def test_without_the_projection_the_tilt_is_refused_or_wrong(tilted_twin, defaul
         assert not fix.ok and ("not square" in fix.reason or "finer" in fix.reason), fix.reason
 
 
-def test_a_tilted_camera_is_not_polished(tilted_twin, default_pattern, tilted_camera, calibrated_response):
-    """The image model has no tilted view: the lattice fix stays, with the reason."""
+@pytest.mark.parametrize("pose", VIEWS[:2])
+def test_the_polish_sees_through_the_tilt(tilted_twin, default_pattern, tilted_camera, calibrated_response, pose):
+    """The image model walks each pixel through the lens and the projection in camera.json:
+    polished fixes through the 1 degree tilt within 4 sigma and 4 nm; without the projection
+    in the model's walk the same start is refused or worse."""
     cam = replace(tilted_camera, screen_response=calibrated_response.response)
-    fix = locate(tilted_twin.render(VIEWS[0], np.random.default_rng(4)).image, default_pattern, cam)
-    assert fix.ok and fix.source == "lattice"
-    assert fix.diagnostics.polish.startswith("not polished: camera.json has a tilted view")
+    fix = locate(tilted_twin.render(pose, np.random.default_rng(4)).image, default_pattern, cam)
+    assert fix.ok and fix.source == "model", fix.diagnostics.polish
+    ex, ey = fix.x_mm - pose.x_mm, fix.y_mm - pose.y_mm
+    assert abs(ex) < 4 * fix.sigma_x_mm and abs(ey) < 4 * fix.sigma_y_mm and math.hypot(ex, ey) < 4e-6
+    from spiralpos.locator.polish import polish
+
+    plane = tilted_twin.render(pose, np.random.default_rng(4)).image
+    straight = polish(plane, default_pattern, calibrated_response.response, fix.pose,
+                      distortion=tilted_camera.lens[:4])
+    assert not straight.success or math.hypot(straight.pose.x_mm - pose.x_mm, straight.pose.y_mm - pose.y_mm) > 8e-6
 
 
 def test_the_projections_uncertainty_goes_into_the_position(tilted_twin, default_pattern, tilted_camera):

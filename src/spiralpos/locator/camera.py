@@ -220,9 +220,11 @@ class CameraInfo:
         return any(v != 0.0 for v in self.projection_stretch + self.projection_keystone_per_px)
 
     @property
-    def lens(self) -> tuple[float, float, float, float]:
-        """(k1, k2, centre u, centre v): the distortion as the polish and the model take it."""
-        return (self.distortion_k1, self.distortion_k2) + tuple(self.distortion_centre_px)
+    def lens(self) -> tuple:
+        """(k1, k2, centre u, centre v, a, s, p_u, p_v): the lens's distortion and the view's
+        projection as the polish and the model take them."""
+        return ((self.distortion_k1, self.distortion_k2) + tuple(self.distortion_centre_px)
+                + tuple(self.projection_stretch) + tuple(self.projection_keystone_per_px))
 
     def offset_sigma_mm(self, pitch_mm: float) -> tuple[float, float]:
         """Uncertainty of the lattice offset per axis (the uncalibrated default if NaN)."""

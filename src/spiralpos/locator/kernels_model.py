@@ -178,10 +178,32 @@ def rounding_bias(mu, sigma2):
     return bias, slope
 
 
+@njit(cache=True, inline="always")
+def _bend(du, dv, inv_hd2, dist1, dist2, dist_cu, dist_cv, proj_a, proj_s, proj_pu, proj_pv):
+    """What the pixel at offset (du, dv) sees minus (du, dv), px: the lens's radial field,
+    then the view's projection (:func:`~spiralpos.locator.distortion.view_displacement_px`)."""
+    xu = du
+    xv = dv
+    if dist1 != 0.0 or dist2 != 0.0:
+        uc = du - dist_cu
+        vc = dv - dist_cv
+        rho2 = (uc * uc + vc * vc) * inv_hd2
+        fac = rho2 * (dist1 + dist2 * rho2)
+        xu += uc * fac
+        xv += vc * fac
+    if proj_a != 0.0 or proj_s != 0.0 or proj_pu != 0.0 or proj_pv != 0.0:
+        q = 1.0 / (1.0 + proj_pu * xu + proj_pv * xv)
+        yu = ((1.0 + proj_a) * xu + proj_s * xv) * q
+        xv = (proj_s * xu + (1.0 - proj_a) * xv) * q
+        xu = yu
+    return xu - du, xv - dv
+
+
 @njit(cache=True, fastmath=True)
 def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_shift,
                      x0, y0, theta, k, g, o, noise_gain, noise_floor, jj_step, quantised, vig2=0.0, vig4=0.0,
-                     dist1=0.0, dist2=0.0, dist_cu=0.0, dist_cv=0.0):
+                     dist1=0.0, dist2=0.0, dist_cu=0.0, dist_cv=0.0, proj_a=0.0, proj_s=0.0, proj_pu=0.0,
+                     proj_pv=0.0):
     """The weighted normal equations of one Gauss-Newton pass over the frame's pixels.
 
     Parameters (pitch units: x0 = x / p, y0 = y / p, k = s / p)
@@ -209,6 +231,9 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
         (dist_cu, dist_cv) px from the frame's (:mod:`.distortion`): the pixel at offset d
         sees the screen point of d + (d - c)(k1 rho^2 + k2 rho^4), rho = |d - c| over half
         the diagonal; zero for none.
+    proj_a, proj_s, proj_pu, proj_pv : the view's projection (a tilted camera, :mod:`.distortion`):
+        what the lens images at x is seen at ((I + N) x / (1 + p . x)), N = [[a, s], [s, -a]];
+        zero for none.
 
     Returns
     -------
@@ -220,6 +245,8 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
     h, w = img.shape
     vignetted = vig2 != 0.0 or vig4 != 0.0
     distorted = dist1 != 0.0 or dist2 != 0.0
+    projected = proj_a != 0.0 or proj_s != 0.0 or proj_pu != 0.0 or proj_pv != 0.0
+    bent = distorted or projected
     inv_hd2 = 4.0 / (h * h + w * w)
     c = math.cos(theta)
     s = math.sin(theta)
@@ -263,15 +290,13 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
             ey = s * du + c * dv
             px = pos_x + q * step_x
             py = pos_y + q * step_y
-            if distorted:
-                # the walk's straight row bent by the lens: what the pixel sees moves
-                # radially by d (k1 rho^2 + k2 rho^4), added to the walk in fixed point
-                uc = du - dist_cu
-                vc = dv - dist_cv
-                rho2 = (uc * uc + vc * vc) * inv_hd2
-                fac = rho2 * (dist1 + dist2 * rho2)
-                bx = k * fac * (c * uc - s * vc)
-                by = k * fac * (s * uc + c * vc)
+            if bent:
+                # the walk's straight row bent by the lens (what the pixel sees moves
+                # radially by d (k1 rho^2 + k2 rho^4)) and the view's projection, added to
+                # the walk in fixed point
+                ddu, ddv = _bend(du, dv, inv_hd2, dist1, dist2, dist_cu, dist_cv, proj_a, proj_s, proj_pu, proj_pv)
+                bx = k * (c * ddu - s * ddv)
+                by = k * (s * ddu + c * ddv)
                 px += to_fixed(bx)
                 py += to_fixed(by)
                 ex += bx / k
@@ -366,10 +391,11 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
 
 @njit(cache=True)
 def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0, y0, theta, k, vig2=0.0, vig4=0.0,
-                  dist1=0.0, dist2=0.0, dist_cu=0.0, dist_cv=0.0):
+                  dist1=0.0, dist2=0.0, dist_cu=0.0, dist_cv=0.0, proj_a=0.0, proj_s=0.0, proj_pu=0.0, proj_pv=0.0):
     """F at the centres of every ``step``-th row and column of an (h, w) frame (starting at
     row and column ``step // 2``), float64 (ceil((h - step // 2) / step), ...), times the
-    vignetting, through the lens's distortion (see :func:`normal_equations`)."""
+    vignetting, through the lens's distortion and the view's projection (see
+    :func:`normal_equations`)."""
     c = math.cos(theta)
     s = math.sin(theta)
     na = a_tab.shape[1] // 2
@@ -385,7 +411,7 @@ def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0,
     step_x = to_fixed(k * c * step)
     step_y = to_fixed(k * s * step)
     du0 = r0 + 0.5 - w / 2.0
-    distorted = dist1 != 0.0 or dist2 != 0.0
+    bent = dist1 != 0.0 or dist2 != 0.0 or proj_a != 0.0 or proj_s != 0.0 or proj_pu != 0.0 or proj_pv != 0.0
     inv_hd2 = 4.0 / (h * h + w * w)
     for ri in range(out.shape[0]):
         dv = r0 + ri * step + 0.5 - h / 2.0
@@ -394,13 +420,11 @@ def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0,
         for qi in range(out.shape[1]):
             px = pos_x + qi * step_x
             py = pos_y + qi * step_y
-            if distorted:
-                uc = du0 + qi * step - dist_cu
-                vc = dv - dist_cv
-                rho2 = (uc * uc + vc * vc) * inv_hd2
-                fac = rho2 * (dist1 + dist2 * rho2)
-                px += to_fixed(k * (c * uc - s * vc) * fac)
-                py += to_fixed(k * (s * uc + c * vc) * fac)
+            if bent:
+                ddu, ddv = _bend(du0 + qi * step, dv, inv_hd2, dist1, dist2, dist_cu, dist_cv, proj_a, proj_s,
+                                 proj_pu, proj_pv)
+                px += to_fixed(k * (c * ddu - s * ddv))
+                py += to_fixed(k * (s * ddu + c * ddv))
             if two:
                 j0, a0, a1, da0, da1 = _taps2(px, a_tab)
                 i0, b0, b1, db0, db1 = _taps2(py, b_tab)

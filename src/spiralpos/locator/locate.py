@@ -321,13 +321,6 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
                   method=method, source="lattice", diagnostics=diag)
         if camera.screen_response is None:
             return fix
-        if camera.projected:
-            # the image model sees the screen through the lens, not through a tilted view
-            from dataclasses import replace as _replace
-
-            return _replace(fix, diagnostics=_with_polish(
-                fix.diagnostics, "not polished: camera.json has a tilted view (projection), which the image "
-                "model does not include", math.nan, times, time.perf_counter(), t_start))
         return _polished(fix, frame, plane, pattern, camera.screen_response, times, t_start,
                          camera.lens, lens_var, centre_variance_mm2(camera))
 

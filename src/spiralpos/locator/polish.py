@@ -27,7 +27,7 @@ from ..geometry import wrap_angle_rad
 from ..pose import Pose
 from .distortion import check_coefficients
 from .kernels_model import normal_equations
-from .screen_response import LIGHT_BORDER_PX, ScreenResponse, lens4, linear_light
+from .screen_response import LENS_FORMS, LIGHT_BORDER_PX, ScreenResponse, lens_tuple, linear_light
 
 __all__ = ["PolishResult", "polish", "ACCEPT_STEP_MM", "MAX_CHI2_REDUCED"]
 
@@ -86,9 +86,9 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
         A pose good to a fraction of a stripe (the lattice fix).
     max_passes : int
         Keyword only.
-    distortion : (float, float) or (float, float, float, float)
-        The lens's radial distortion (k1, k2[, centre u, v px])
-        (:mod:`spiralpos.locator.distortion`; keyword only, default none).
+    distortion : (float, float), (float, float, float, float) or 8 floats
+        The lens's radial distortion (k1, k2[, centre u, v px]) and the view's projection
+        (a, s, p_u, p_v) (:mod:`spiralpos.locator.distortion`; keyword only, default none).
 
     Returns
     -------
@@ -106,12 +106,15 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
     if not isinstance(max_passes, int) or not 1 <= max_passes <= 50:
         raise ConfigError("max_passes", max_passes, "an integer in 1 .. 50")
     try:
-        lens = lens4(distortion)
+        lens = lens_tuple(distortion)
     except (TypeError, ValueError):
-        raise ConfigError("distortion", distortion, "(k1, k2) or (k1, k2, centre u px, centre v px)") from None
+        raise ConfigError("distortion", distortion, LENS_FORMS) from None
     check_coefficients(*lens[:2], name="distortion")
-    if not all(math.isfinite(c) for c in lens[2:]):
+    if not all(math.isfinite(c) for c in lens[2:4]):
         raise ConfigError("distortion", distortion, "a finite centre")
+    if not (all(math.isfinite(c) and abs(c) <= 0.05 for c in lens[4:6])
+            and all(math.isfinite(c) and abs(c) <= 1e-3 for c in lens[6:])):
+        raise ConfigError("distortion", distortion, "a projection with |a|, |s| <= 0.05 and |p| <= 1e-3 per px")
     p = float(pattern.screen.pitch_mm)
     h, w = plane.shape
     half_diag_px = 0.5 * math.hypot(h, w)

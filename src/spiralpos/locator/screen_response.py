@@ -208,26 +208,32 @@ def linear_light(framebuffer: np.ndarray, black_level: float, gamma: float) -> n
     return light
 
 
-def lens4(distortion) -> tuple[float, float, float, float]:
-    """(k1, k2, centre u, centre v) from (k1, k2) or (k1, k2, u, v) (:mod:`.distortion`)."""
+LENS_FORMS = "(k1, k2), (k1, k2, centre u px, centre v px) or those and the projection's (a, s, p_u, p_v)"
+
+
+def lens_tuple(distortion) -> tuple:
+    """(k1, k2, centre u, centre v, a, s, p_u, p_v) from (k1, k2), (k1, k2, u, v) or all
+    eight: the lens's radial distortion and the view's projection (:mod:`.distortion`)."""
     d = tuple(float(c) for c in distortion)
     if len(d) == 2:
-        return d + (0.0, 0.0)
-    if len(d) != 4:
-        raise ConfigError("distortion", distortion, "(k1, k2) or (k1, k2, centre u px, centre v px)")
+        return d + (0.0,) * 6
+    if len(d) == 4:
+        return d + (0.0,) * 4
+    if len(d) != 8:
+        raise ConfigError("distortion", distortion, LENS_FORMS)
     return d
 
 
 def model_field(response: ScreenResponse, light: np.ndarray, pitch_mm: float, shape_hw, pose, step: int,
                 distortion=(0.0, 0.0)):
     """F (the model without g and o) at every ``step``-th pixel of a frame at ``pose``,
-    through a lens of radial distortion ``distortion`` = (k1, k2[, centre u, v px])
-    (:mod:`.distortion`)."""
+    through a lens of radial distortion ``distortion`` = (k1, k2[, centre u, v px[, a, s, p_u,
+    p_v]]) (:mod:`.distortion`: with the view's projection)."""
     (sa, at), (sb, bt) = response.profiles(pose.scale_mm_per_px, pitch_mm)
     h, w = shape_hw
     return field_sampled(h, w, step, light, LIGHT_BORDER_PX, at, sa, bt, sb,
                          pose.x_mm / pitch_mm, pose.y_mm / pitch_mm, pose.theta_rad, pose.scale_mm_per_px / pitch_mm,
-                         response.vignetting_rho2, response.vignetting_rho4, *lens4(distortion))
+                         response.vignetting_rho2, response.vignetting_rho4, *lens_tuple(distortion))
 
 
 # -- calibration --------------------------------------------------------------------------------
@@ -342,8 +348,9 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
         Left out, a lens that loses 10 % of its light in the corners is not seen in the
         calibration's chi2 (0.69 on twin frames: the noise model takes the misfit) but in
         every fix: sigmas twice the bound (1.2 / 0.8 nm against 0.6 / 0.4 nm fitted).
-    distortion : (float, float) or (float, float, float, float)
-        The lens's radial distortion (k1, k2[, centre u, v px]), known (keyword only; from
+    distortion : (float, float), (float, float, float, float) or 8 floats
+        The lens's radial distortion (k1, k2[, centre u, v px[, the view's projection a, s,
+        p_u, p_v]]), known (keyword only; from
         :func:`~spiralpos.locator.lens_calibration.calibrate_distortion`): the model is seen
         through it.
     fit_distortion : bool
@@ -389,7 +396,7 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     lo = np.array([0.0, 0.01, 0.0, 0.01, 0.01, 0.0, 0.0, 0.01, 0.05, 0.0, 0.2] + ([-0.5, -1.0] if vignetting else []))
     hi = np.array([1.0, 1 / 3, 10.0, 1 / 3, 1 / 3, 10.0, 1.0, 1.0, 20.0, 0.5, 8.0] + ([0.95, 1.0] if vignetting else []))
     n_shape = len(lo)   # the response's own parameters; then (k1, k2) if fitted
-    dist0 = lens4(distortion)
+    dist0 = lens_tuple(distortion)
     if fit_distortion:
         lo = np.append(lo, [-0.5, -0.5])
         hi = np.append(hi, [0.5, 0.5])
