@@ -122,6 +122,7 @@ def test_lattice_fixes_through_the_lens_are_honest(bent_twin, default_pattern, c
 
     monkeypatch.setitem(LIMITS, "max_lattice_bend", math.inf)   # the straightness test off: what it prevents
     monkeypatch.setitem(LIMITS, "max_non_square_ppm", math.inf)  # ... and the squareness test, which a lens fails too
+    monkeypatch.setitem(LIMITS, "max_keystone_ppm", math.inf)    # ... and the keystone test (the halves' scales)
     cam = replace(calibrated_camera, distortion_k1=1e-3, distortion_k2=-2e-4)
     off = []
     for frame, pose in zip(*_views(bent_twin, rng, 5)):

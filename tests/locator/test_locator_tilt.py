@@ -122,13 +122,15 @@ def test_fixes_through_the_tilt_are_right_and_honest(tilted_twin, default_patter
 
 
 def test_without_the_projection_the_tilt_is_refused_or_wrong(tilted_twin, default_pattern, tilted_camera):
-    """The same camera.json with the projection taken out: the lattice is 69 ppm from square,
-    every fix refused (the squareness or the straightness test), none believed."""
+    """The same camera.json with the projection taken out: the halves' scales differ by ~1700
+    ppm, the lattice is 69 ppm from square; every fix refused (the keystone, squareness or
+    straightness test), none believed."""
     cam = replace(tilted_camera, projection_stretch=(0.0, 0.0), projection_keystone_per_px=(0.0, 0.0),
                   projection_sigma=(0.0,) * 4)
     for pose in VIEWS:
         fix = locate(tilted_twin.render(pose, np.random.default_rng(3)).image, default_pattern, cam)
-        assert not fix.ok and ("not square" in fix.reason or "finer" in fix.reason), fix.reason
+        assert not fix.ok and any(w in fix.reason for w in ("not square", "finer", "since its calibration")), \
+            fix.reason
 
 
 @pytest.mark.parametrize("pose", VIEWS[:2])
@@ -193,3 +195,45 @@ def test_bad_projection_is_one_clear_error(bad):
         return
     with pytest.raises(ConfigError):
         CameraInfo(projection_keystone_per_px=bad)
+
+
+def test_check_keystone():
+    from spiralpos.locator.integrity import LIMITS, check_keystone
+
+    lim = 1e-6 * LIMITS["max_keystone_ppm"]
+    assert check_keystone((0.0, 0.0)) == "" and check_keystone((0.9 * lim, -0.9 * lim)) == ""
+    assert check_keystone((math.nan, math.nan)) == ""
+    assert "since its calibration" in check_keystone((1.2 * lim, 0.0))
+    # a strong modelled keystone widens the limit by its relative part
+    assert check_keystone((1.2 * lim, 0.0), (1500e-6, 0.0)) == ""
+
+
+def test_a_straight_view_keeps_its_keystone(twin, default_pattern, calibrated_camera):
+    fix = locate(twin.render(VIEWS[2], np.random.default_rng(12)).image, default_pattern, calibrated_camera)
+    assert fix.ok and max(abs(v) for v in fix.diagnostics.lattice_keystone_ppm) < 12.0
+
+
+def test_a_calibrated_tilt_keeps_its_keystone(tilted_twin, default_pattern, tilted_camera):
+    """Through the calibrated 1 degree tilt the halves' scales differ by ~1500 ppm, the model's
+    prediction of it within 40 ppm."""
+    fix = locate(tilted_twin.render(VIEWS[3], np.random.default_rng(13)).image, default_pattern, tilted_camera)
+    assert fix.ok and max(abs(v) for v in fix.diagnostics.lattice_keystone_ppm) < 40.0
+
+
+@pytest.mark.parametrize("extra_deg, calibrated", [(0.1, False), (0.1, True)])
+def test_a_tilt_since_the_calibration_is_refused(twin, tilted_twin, default_pattern, calibrated_camera,
+                                                 tilted_camera, extra_deg, calibrated):
+    """A camera tilted 0.1 degree (lens 50 mm away) since its calibration: straight before
+    (its fixes had been 100-150 nm off, passing every other test), or calibrated at 1 degree
+    and now at 1.1: the keystone test refuses it, naming the cause."""
+    from spiralpos.twin import Twin
+
+    base = tilted_twin.camera if calibrated else replace(twin.camera, working_distance_mm=50.0)
+    t = math.radians(extra_deg)
+    moved = Twin(twin.pattern, twin.screen, replace(base, tilt_u_rad=base.tilt_u_rad + t,
+                                                    tilt_v_rad=base.tilt_v_rad + 0.3 * t), twin.sensor)
+    cam = tilted_camera if calibrated else calibrated_camera
+    for pose in VIEWS[:2]:
+        fix = locate(moved.render(pose, np.random.default_rng(14)).image, default_pattern, cam)
+        assert not fix.ok and "since its calibration" in fix.reason, fix.reason
+        assert max(abs(v) for v in fix.diagnostics.lattice_keystone_ppm) > 100.0

@@ -48,8 +48,8 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["displacement_px", "view_displacement_px", "correct_lattice", "lattice_bend", "lens_scale_variance",
-           "centre_variance_mm2", "projection_variance_mm2", "CENTRE_SYSTEMATIC_MM"]
+__all__ = ["displacement_px", "view_displacement_px", "correct_lattice", "lattice_bend", "lattice_keystone",
+           "lens_scale_variance", "centre_variance_mm2", "projection_variance_mm2", "CENTRE_SYSTEMATIC_MM"]
 
 def check_coefficients(k1, k2, name="camera.distortion"):
     """(k1, k2) as floats, or a ConfigError with one line."""
@@ -120,6 +120,85 @@ def _block_grid(shape_hw, small_shape, decimation: int):
     return us - w / 2.0, vs - h / 2.0, hu, hv
 
 
+class _Replay:
+    """The lattice stage's refinement replayed on the ideal lattice seen through a known
+    field (the lens and the projection), on the lit weight's decimated grid, under any
+    window (:func:`correct_lattice`: the frame's; the keystone test: each half's)."""
+
+    def __init__(self, lat, lit, uu, vv, shape_hw, field):
+        from .lattice import _joint_k
+
+        k1, k2, centre, stretch, keystone = field
+        ddu, ddv = view_displacement_px(uu[None, :], vv[:, None], shape_hw, k1, k2, centre, stretch=stretch,
+                                        keystone_per_px=keystone)
+        self.kap0, self.phi0 = lat.kappa_rad_per_px, lat.phi_rad
+        self.ka0, self.kb0, _, _ = _joint_k(self.kap0, self.phi0)
+        am = np.nan_to_num(np.asarray(lat.amplitude_dn, float))
+        self.pairs = [(ax, m) for ax in (0, 1) for j, m in enumerate(lat.harmonics)
+                      if am[ax, j] > 0 and math.isfinite(lat.phase_rad[ax, j])]
+        # (kappa, phi) of the measurement rest on these alone (a lens's anisotropic stretch is
+        # what makes some harmonics disagree with a square lattice and be left out)
+        self.fit = [pm for pm in self.pairs if pm in set(lat.fit_pairs)] or self.pairs
+        if not self.pairs:
+            return
+        # per pair the lit weight's lens phasor A lit e^{i m k_a . delta} on the grid, fixed;
+        # the sums at any k are then separable: rows times columns of e^{i (m k_a - k) . u}
+        field_ = {}
+        for ax in (0, 1):
+            k0 = self.ka0 if ax == 0 else self.kb0
+            e1 = _cis(k0[0] * ddu + k0[1] * ddv)   # (NumPy's complex exp is ~10x slower)
+            em = lit.astype(np.complex64)
+            for m in range(1, max(lat.harmonics) + 1):
+                em = em * e1
+                if (ax, m) in self.pairs:
+                    field_[(ax, m)] = em * np.float32(am[ax, lat.harmonics.index(m)])   # (stays complex64)
+        self.uu, self.vv = uu, vv
+        uf, vf = uu.astype(np.float32), vv.astype(np.float32)   # one dtype: BLAS, not NumPy's loops
+        self.stack = np.stack([field_[pm] for pm in self.pairs])  # (pairs, rows, cols), complex64
+        self.mvec = np.array([m for _, m in self.pairs], float)
+        self.axis_a = np.array([ax == 0 for ax, _ in self.pairs])
+        self.upow = np.stack([np.ones_like(uf), uf, uf * uf], axis=1)  # (cols, 3)
+        self.vpow = np.stack([np.ones_like(vf), vf, vf * vf], axis=0)  # (3, rows)
+
+    def sums(self, stack, kappa, phi):
+        from .lattice import _joint_k
+
+        # every pair at once (a batched product: the per-pair Python was most of the time)
+        ka, kb, _, _ = _joint_k(kappa, phi)
+        dk = self.mvec[:, None] * np.where(self.axis_a[:, None], self.ka0 - ka, self.kb0 - kb)   # (pairs, 2)
+        eu = _cis(dk[:, :1] * self.uu[None, :])                                                 # (pairs, cols)
+        ev = _cis(dk[:, 1:] * self.vv[None, :])                                                 # (pairs, rows)
+        g = np.matmul(stack, eu[:, :, None] * self.upow[None, :, :])                            # (pairs, rows, 3)
+        t = np.matmul(ev[:, None, :] * self.vpow[None, :, :], g)                                # (pairs, v^q, u^c)
+        res = {}
+        for i, pm in enumerate(self.pairs):
+            ti = t[i].astype(complex)
+            s0, su, suu, sv, suv, svv = ti[0, 0], ti[0, 1], ti[0, 2], ti[1, 0], ti[1, 1], ti[2, 0]
+            res[pm] = (s0, -1j * np.array([su, sv]), -np.array([[suu, suv], [suv, svv]]))
+        return res
+
+    def refine(self, window, iterations: int):
+        """Newton from the measurement's (kappa, phi) under ``window`` (rows, cols): (kappa,
+        phi, sums at the solution).  (Not carried by Taylor series to the solution: a half's
+        step through a 1 degree tilt, 750 ppm, moves the outer harmonics' phases by 0.3 rad
+        over the half, where the series no longer holds.)"""
+        from .lattice import _objective
+
+        stack = self.stack * window[None].astype(np.complex64)
+        kappa, phi = self.kap0, self.phi0
+        for _ in range(iterations):
+            grad, hp = _objective(self.sums(stack, kappa, phi), self.fit, kappa, phi)
+            try:
+                step = -np.linalg.solve(hp, grad)
+            except np.linalg.LinAlgError:
+                break
+            if not np.all(np.isfinite(step)):
+                break
+            kappa += float(step[0])
+            phi += float(step[1])
+        return kappa, phi, self.sums(stack, kappa, phi)
+
+
 def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape_hw, k1: float, k2: float, *,
                     centre=(0.0, 0.0), iterations: int = 2, grid_step: int | None = None,
                     stretch=(0.0, 0.0), keystone_per_px=(0.0, 0.0)):
@@ -162,7 +241,7 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
         ``non_square_ppm`` less what the lens and the projection make of a square lattice
         (what is left is what neither explains: motion during a rolling-shutter readout).
     """
-    from .lattice import _joint_k, _objective, non_square_ppm
+    from .lattice import non_square_ppm
 
     projected = any(float(c) != 0.0 for c in tuple(stretch) + tuple(keystone_per_px))
     if not lat.success or (k1 == 0.0 and k2 == 0.0 and not projected):
@@ -173,74 +252,24 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
         weight_small = np.ones((max(1, h // d), max(1, w // d)), np.float32)
         decimation = d
     uu, vv, hu, hv = _block_grid(shape_hw, weight_small.shape, decimation)
-    wt = np.asarray(weight_small, np.float32) * hv[:, None].astype(np.float32) * hu[None, :].astype(np.float32)
+    lit = np.asarray(weight_small, np.float32)
     # the lit weight is a mask blurred by half a lattice period (frontend.lit_weight),
     # everything else here is smoother still: sums over every step-th sample of it are
     # its sums over all (the first spectral alias is below exp(-2 pi^2 0.8^2) = 3e-6)
     step = max(1, int(max(0.5 * lat.period_px / decimation, 0.7) / 0.8)) if grid_step is None else int(grid_step)
     if step > 1:
         o = step // 2
-        wt, uu, vv = wt[o::step, o::step], uu[o::step], vv[o::step]
+        lit, uu, vv, hu, hv = lit[o::step, o::step], uu[o::step], vv[o::step], hu[o::step], hv[o::step]
+    window = hv[:, None].astype(np.float32) * hu[None, :].astype(np.float32)
+    wt = lit * window
     if not float(wt.max()) > 0.0:
         return lat
-    ddu, ddv = view_displacement_px(uu[None, :], vv[:, None], shape_hw, k1, k2, centre, stretch=stretch,
-                                    keystone_per_px=keystone_per_px)
-    kap0, phi0 = lat.kappa_rad_per_px, lat.phi_rad
-    ka0, kb0, _, _ = _joint_k(kap0, phi0)
-    am = np.nan_to_num(np.asarray(lat.amplitude_dn, float))
-    pairs = [(ax, m) for ax in (0, 1) for j, m in enumerate(lat.harmonics)
-             if am[ax, j] > 0 and math.isfinite(lat.phase_rad[ax, j])]
-    if not pairs:
+    replay = _Replay(lat, lit, uu, vv, shape_hw, (k1, k2, centre, stretch, keystone_per_px))
+    if not replay.pairs:
         return lat
-    # (kappa, phi) of the measurement rest on these alone (a lens's anisotropic stretch is
-    # what makes some harmonics disagree with a square lattice and be left out)
-    fit = [pm for pm in pairs if pm in set(lat.fit_pairs)] or pairs
-    # per pair the weighted lens phasor A w e^{i m k_a . delta} on the grid, fixed; the
-    # sums at any k are then separable: rows times columns of e^{i (m k_a - k) . u}
-    field = {}
-    for ax in (0, 1):
-        k0 = ka0 if ax == 0 else kb0
-        e1 = _cis(k0[0] * ddu + k0[1] * ddv)   # (NumPy's complex exp is ~10x slower)
-        em = wt.astype(np.complex64)
-        for m in range(1, max(lat.harmonics) + 1):
-            em = em * e1
-            if (ax, m) in pairs:
-                field[(ax, m)] = em * np.float32(am[ax, lat.harmonics.index(m)])   # (stays complex64)
-
-    uf, vf = uu.astype(np.float32), vv.astype(np.float32)   # one dtype: BLAS, not NumPy's loops
-    stack = np.stack([field[pm] for pm in pairs])            # (pairs, rows, cols), complex64
-    mvec = np.array([m for _, m in pairs], float)
-    axis_a = np.array([ax == 0 for ax, _ in pairs])
-    upow = np.stack([np.ones_like(uf), uf, uf * uf], axis=1)  # (cols, 3)
-    vpow = np.stack([np.ones_like(vf), vf, vf * vf], axis=0)  # (3, rows)
-
-    def sums(kappa, phi):
-        # every pair at once (a batched product: the per-pair Python was most of the time)
-        ka, kb, _, _ = _joint_k(kappa, phi)
-        dk = mvec[:, None] * np.where(axis_a[:, None], ka0 - ka, kb0 - kb)      # (pairs, 2)
-        eu = _cis(dk[:, :1] * uu[None, :])                                       # (pairs, cols)
-        ev = _cis(dk[:, 1:] * vv[None, :])                                       # (pairs, rows)
-        g = np.matmul(stack, eu[:, :, None] * upow[None, :, :])                  # (pairs, rows, 3)
-        t = np.matmul(ev[:, None, :] * vpow[None, :, :], g)                      # (pairs, v^q, u^c)
-        res = {}
-        for i, pm in enumerate(pairs):
-            ti = t[i].astype(complex)
-            s0, su, suu, sv, suv, svv = ti[0, 0], ti[0, 1], ti[0, 2], ti[1, 0], ti[1, 1], ti[2, 0]
-            res[pm] = (s0, -1j * np.array([su, sv]), -np.array([[suu, suv], [suv, svv]]))
-        return res
-
-    kappa, phi = kap0, phi0
-    for _ in range(iterations):
-        grad, hp = _objective(sums(kappa, phi), fit, kappa, phi)
-        try:
-            step = -np.linalg.solve(hp, grad)
-        except np.linalg.LinAlgError:
-            break
-        if not np.all(np.isfinite(step)):
-            break
-        kappa += float(step[0])
-        phi += float(step[1])
-    res = sums(kappa, phi)
+    kap0, phi0 = lat.kappa_rad_per_px, lat.phi_rad
+    kappa, phi, res = replay.refine(window, iterations)
+    pairs = replay.pairs
     # the non-squareness the lens and the projection alone make of the weighted square
     # lattice (the lens's radial field: 20-36 ppm at k1 = 1e-3), measured as the lattice
     # stage measures it, from the replay's own peaks of every harmonic (as the frame's were,
@@ -351,3 +380,112 @@ def lattice_bend(weighted: np.ndarray, lat) -> float:
     # the sums' Taylor series (refine_joint's extrapolation); a bent one takes a second
     kappa, _, _, _, _ = refine_joint(inner, lat.kappa_rad_per_px, lat.phi_rad, iterations=2, extrapolate_rad=0.05)
     return float(kappa / lat.kappa_rad_per_px - 1.0) if math.isfinite(kappa) else math.nan
+
+
+# a half of the frame whose lit weight is below this share of its window has too little
+# lattice to place its scale (a view half on the bezel): not measured
+_KEYSTONE_MIN_LIT = 0.2
+
+
+def _half_window(pos, lo: int, hi: int) -> np.ndarray:
+    """The Tukey window refine_joint puts on pixels lo .. hi - 1 (full-frame pixel units,
+    as the half of the binned frame covers them), at full-frame positions ``pos``."""
+    from .lattice import _window
+
+    n = (hi - lo) // 2                        # the half's binned pixels
+    centres = lo + 2.0 * (np.arange(n) + 0.5)  # their centres on the full frame
+    return np.interp(pos, centres, _window(n).astype(float), left=0.0, right=0.0)
+
+
+def lattice_keystone(weighted: np.ndarray, lat, weight_small: np.ndarray, decimation: int, camera=None):
+    """How much finer the lattice is in the frame's right half than in its left, and in its
+    bottom half than in its top, less what camera.json's lens and projection make of that:
+    ((u, v), (u, v) of the model), relative (NaN where a half has too little lattice).
+
+    A keystone p (a tilt the calibration did not see: the camera knocked or remounted since)
+    changes the scale across the frame by about 1.5 p . d: 0.1 degree at 50 mm is 150 ppm
+    between the halves, and fixes 100-150 nm off that pass every other test; still views of
+    the straight twin: 2 ppm RMS.  Each half is refined on W (I - c) binned 2 x 2 (half the
+    lattice's period, a quarter of the pixels), from the frame's solution; the prediction is
+    the lattice stage replayed on each half's weight through the known field
+    (:class:`_Replay`, as :func:`correct_lattice` does for the frame).
+
+    Parameters
+    ----------
+    weighted : (H, W) float32
+        W (I - c), the array the lattice's sums read (``measure_lattice``'s ``out``).
+    lat : LatticeFine
+        The frame's lattice (successful; after the lens's correction if any).
+    weight_small : (h, w) float32
+        The decimated lit weight, and
+    decimation : int
+        its decimation.
+    camera : CameraInfo, optional
+        Its lens and projection, if any, predict the halves' difference.
+    """
+    import cv2
+
+    from .lattice import refine_joint
+
+    h, w = weighted.shape
+    h2, w2 = (h // 2) * 2, (w // 2) * 2
+    binned = cv2.resize(weighted[:h2, :w2], (w2 // 2, h2 // 2), interpolation=cv2.INTER_AREA)
+    hb, wb = binned.shape
+    k_bin, phi = 2.0 * lat.kappa_rad_per_px, lat.phi_rad
+    uu, vv, _, _ = _block_grid((h, w), weight_small.shape, decimation)
+    lit = np.asarray(weight_small, np.float32)
+    step = max(1, int(max(0.5 * lat.period_px / decimation, 0.7) / 0.8))   # as correct_lattice reads it
+    if step > 1:
+        o = step // 2
+        lit, uu, vv = lit[o::step, o::step], uu[o::step], vv[o::step]
+    pu, pv = uu + w / 2.0, vv + h / 2.0        # the grid's full-frame pixel positions
+    # (rows, cols) of each half in the binned frame, and its pixel span in the full one
+    halves = {"L": ((0, hb), (0, wb // 2)), "R": ((0, hb), (wb // 2, wb)),
+              "T": ((0, hb // 2), (0, wb)), "B": ((hb // 2, hb), (0, wb))}
+    field = None
+    if camera is not None and (camera.distorted or camera.projected):
+        field = (camera.distortion_k1, camera.distortion_k2, camera.distortion_centre_px,
+                 camera.projection_stretch, camera.projection_keystone_per_px)
+    replay = None if field is None else _Replay(lat, lit, uu, vv, (h, w), field)
+    shift, made = {}, {}
+    none = ((math.nan, math.nan), (math.nan, math.nan))
+    for name, ((r0, r1), (c0, c1)) in halves.items():
+        win = (_half_window(pv, 2 * r0, 2 * r1)[:, None] * _half_window(pu, 2 * c0, 2 * c1)[None, :]).astype(np.float32)
+        if not float((lit * win).sum()) > _KEYSTONE_MIN_LIT * float(win.sum()):
+            return none
+        start = (k_bin, phi)
+        model = 0.0
+        if replay is not None and replay.pairs:
+            # the measured half starts from the model's solution: one pass there (a 1 degree
+            # tilt at 50 mm moves a half's scale by ~750 ppm: from the frame's, two)
+            k_m, p_m, res_m = replay.refine(win, 1)
+            model = _axis_scales(res_m, replay.pairs, k_m, p_m, lat.kappa_rad_per_px)
+            if model is None:
+                return none
+            start = (2.0 * k_m, p_m)
+        k, p, res, _, used = refine_joint(np.ascontiguousarray(binned[r0:r1, c0:c1]), *start, iterations=2,
+                                          extrapolate_rad=0.05)
+        got = _axis_scales(res, used, k, p, k_bin)
+        if got is None:
+            return none
+        shift[name] = got - model
+        made[name] = model
+    return ((float(shift["R"] - shift["L"]), float(shift["B"] - shift["T"])),
+            (float(made["R"] - made["L"]), float(made["B"] - made["T"])))
+
+
+def _axis_scales(res, used, kappa, phi, kappa_ref):
+    """The mean of the two lattice axes' own |k| over ``kappa_ref``, minus 1 (None when an
+    axis has no peak): per axis, so that it does not depend on how a square fit weighs the
+    axes and harmonics (which binning changes, and a view's local stretch pulls apart)."""
+    from .lattice import _joint_k, axis_offsets
+
+    if not (math.isfinite(kappa) and math.isfinite(phi)):
+        return None
+    off = axis_offsets(res, used)
+    if off is None:
+        return None
+    ka, kb, _, _ = _joint_k(kappa, phi)
+    na = math.hypot(ka[0] + off[0][0], ka[1] + off[0][1])
+    nb = math.hypot(kb[0] + off[1][0], kb[1] + off[1][1])
+    return 0.5 * (na + nb) / kappa_ref - 1.0

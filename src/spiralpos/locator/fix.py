@@ -42,6 +42,12 @@ class Diagnostics:
         The lattice's scale in the frame's central quarter over the whole frame's, minus 1,
         ppm (:func:`~spiralpos.locator.distortion.lattice_bend`): a lens not in camera.json
         shows here (NaN when not measured: the lens is modelled, or no lattice).
+    lattice_keystone_ppm : tuple of float
+        How much finer the lattice is in the frame's right half than its left, and bottom
+        than top, less what camera.json's lens and tilt make of that, ppm
+        (:func:`~spiralpos.locator.distortion.lattice_keystone`): a tilt that changed since
+        the calibration shows here (NaN when not measured: tracking fixes, half a view
+        off the screen, no lattice).
     coarse_minus_fine_um : tuple of float
         Coarse (spiral) position minus final position, micrometres (x, y).
     marker_in_view : bool
@@ -71,6 +77,7 @@ class Diagnostics:
     lattice_snr: float = 0.0
     lattice_bend_ppm: float = math.nan
     lattice_non_square_ppm: tuple[float, float] = (math.nan, math.nan)
+    lattice_keystone_ppm: tuple[float, float] = (math.nan, math.nan)
     coarse_minus_fine_um: tuple[float, float] = (math.nan, math.nan)
     marker_in_view: bool = False
     mask_agreement: float = math.nan
@@ -85,6 +92,7 @@ class Diagnostics:
         d["timings_ms"] = dict(self.timings_ms)
         d["coarse_minus_fine_um"] = list(self.coarse_minus_fine_um)
         d["lattice_non_square_ppm"] = list(self.lattice_non_square_ppm)
+        d["lattice_keystone_ppm"] = list(self.lattice_keystone_ppm)
         return d
 
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["check_coarse", "check_agreement", "check_lattice_bend", "check_lattice_consistency", "check_mask",
+__all__ = ["check_coarse", "check_agreement", "check_keystone", "check_lattice_bend", "check_lattice_consistency",
+           "check_mask",
            "check_coarse_precision", "check_depth_loss", "check_saturation", "check_square", "check_quarter_turn_copies",
            "check_symmetry", "mask_agreement",
            "quarter_turn_separation_mm", "symmetric_views", "zone_arms_in_view", "LIMITS"]
@@ -34,6 +35,13 @@ LIMITS = {
     # stay within 10 ppm; a rolling-shutter readout during a move of 0.2 px makes 100-200
     # ppm, and fixes 40-130 nm off at up to 130 sigma
     "max_non_square_ppm": 30.0,
+    # the lattice's scale across the frame (right half against left, bottom against top)
+    # less what camera.json's lens and tilt make of it (distortion.lattice_keystone): still
+    # views of the straight twin 3 ppm RMS, through a calibrated 1 degree tilt at 50 mm 13 ppm
+    # RMS (its model's own error grows with the keystone, hence the relative part); a tilt
+    # of 0.1 degree at 50 mm not in camera.json makes 150-180 ppm
+    "max_keystone_ppm": 40.0,
+    "max_keystone_relative": 0.05,
     # the share of an axis's still-frame weight that may rest on harmonics that lost their
     # calibrated depth (fusion.lost_share)
     "max_lost_share": 0.5,
@@ -235,6 +243,22 @@ def check_square(non_square_ppm, *, limits=LIMITS) -> str:
     an, sh = non_square_ppm
     return (f"the LCD lattice is not square in the image (anisotropy {an:+.0f} ppm, shear {sh:+.0f} ppm): the camera "
             f"moved during a rolling-shutter readout, or it is tilted against the screen; the locator models neither")
+
+
+def check_keystone(keystone, model=(0.0, 0.0), *, limits=LIMITS) -> str:
+    """The lattice's scale across the frame must be what camera.json's lens and tilt make of
+    it: ``keystone`` the measured change less the model's (relative, u and v; NaN: not
+    measured, passes); ``model``, the model's own change, widens the limit by its relative
+    part."""
+    worst = 1e6 * max((abs(v) for v in keystone), default=math.nan)
+    made = max((abs(v) for v in model if math.isfinite(v)), default=0.0)
+    allowed = limits["max_keystone_ppm"] + limits["max_keystone_relative"] * 1e6 * made
+    if not worst > allowed:
+        return ""
+    gu, gv = 1e6 * keystone[0], 1e6 * keystone[1]
+    return (f"the LCD lattice's scale changes across the frame by ({gu:+.0f}, {gv:+.0f}) ppm (right half against "
+            f"left, bottom against top) more than camera.json's lens and tilt explain: the camera was tilted, or "
+            f"its lens changed, since its calibration? Recalibrate it (spiralpos locate --calibrate)")
 
 
 def check_depth_loss(fine, *, limits=LIMITS) -> str:

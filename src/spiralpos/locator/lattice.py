@@ -613,18 +613,12 @@ def harmonic_chi2(res, used, noise_f2: float) -> dict:
     return out
 
 
-def non_square_ppm(res, used, kappa, phi) -> tuple[float, float]:
-    """How far the image of the lattice is from square: (anisotropy, shear), ppm.
+def axis_offsets(res, used):
+    """Per lattice axis its own wave vector's offset from the joint (square) one, rad/px:
+    ((da_u, da_v), (db_u, db_v)), or None where an axis has no concave peak.
 
-    Each harmonic's own periodogram peak lies d from m k of the joint (square) lattice;
-    per axis the d / m of its harmonics, weighted by their Hessians, give that axis's own
-    wave vector offset da, db.  Anisotropy (db . e_b - da . e_a) / kappa, shear
-    (da . e_b + db . e_a) / kappa (the antisymmetric part is a turn, which phi takes).
-    The LCD is square; its image is not when the camera moves during a rolling-shutter
-    readout (0.2 px over the frame: 100-200 ppm) or looks at the screen askew (1 - cos
-    of the tilt: 150 ppm at 1 degree), neither of which the locator models.  Still views
-    of the twin: within +-10 ppm (20 views).  NaN where an axis has no concave peak.
-    """
+    Each harmonic's own periodogram peak lies d from m k of the joint lattice; per axis the
+    d / m of its harmonics, weighted by their Hessians, give that axis's offset."""
     # per axis sum W and sum W d / m (W = -m^2 times the harmonic's symmetrised Hessian), in
     # Python scalars: the 2 x 2 arrays and solves of NumPy cost ~0.1 ms a fix
     acc = {0: [0.0] * 5, 1: [0.0] * 5}   # w00, w01, w11, (W d)0, (W d)1
@@ -646,8 +640,27 @@ def non_square_ppm(res, used, kappa, phi) -> tuple[float, float]:
         w00, w01, w11, b0, b1 = acc[ax]
         det = w00 * w11 - w01 * w01
         if not det > 0.0:
-            return (math.nan, math.nan)
+            return None
         off.append(((w11 * b0 - w01 * b1) / det, (w00 * b1 - w01 * b0) / det))
+    return tuple(off)
+
+
+def non_square_ppm(res, used, kappa, phi) -> tuple[float, float]:
+    """How far the image of the lattice is from square: (anisotropy, shear), ppm.
+
+    Each harmonic's own periodogram peak lies d from m k of the joint (square) lattice;
+    per axis the d / m of its harmonics, weighted by their Hessians, give that axis's own
+    wave vector offset da, db.  Anisotropy (db . e_b - da . e_a) / kappa, shear
+    (da . e_b + db . e_a) / kappa (the antisymmetric part is a turn, which phi takes).
+    The LCD is square; its image is not when the camera moves during a rolling-shutter
+    readout (0.2 px over the frame: 100-200 ppm), which the locator does not model, or
+    looks at the screen askew (1 - cos of the tilt: 150 ppm at 1 degree), which camera.json's
+    projection accounts for (:func:`~spiralpos.locator.distortion.correct_lattice`).  Still
+    views of the twin: within +-10 ppm (20 views).  NaN where an axis has no concave peak.
+    """
+    off = axis_offsets(res, used)
+    if off is None:
+        return (math.nan, math.nan)
     (da0, da1), (db0, db1) = off
     c, s = math.cos(phi), math.sin(phi)   # e_a = (c, s), e_b = (-s, c)
     aniso = (-db0 * s + db1 * c) - (da0 * c + da1 * s)

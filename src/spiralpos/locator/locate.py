@@ -14,12 +14,12 @@ from ..geometry import wrap_angle_rad
 from ..pattern import Pattern, load_pattern
 from ..pose import Pose
 from .camera import CameraInfo, load_camera
-from .distortion import (centre_variance_mm2, correct_lattice, lattice_bend, lens_scale_variance,
+from .distortion import (centre_variance_mm2, correct_lattice, lattice_bend, lattice_keystone, lens_scale_variance,
                          projection_variance_mm2)
 from .fix import Diagnostics, Fix, no_fix
 from .frontend import edge_points, saturated_fraction, select_plane
 from .fusion import fuse, lattice_candidates
-from .integrity import (check_agreement, check_coarse, check_coarse_precision, check_depth_loss,
+from .integrity import (check_agreement, check_coarse, check_coarse_precision, check_depth_loss, check_keystone,
                         check_lattice_bend, check_lattice_consistency, check_mask, check_quarter_turn_copies,
                         check_saturation, check_square, check_symmetry, mask_agreement)
 from .lattice import coarse_lattice, measure_lattice
@@ -177,6 +177,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     lat = None
     start = None
     bend = math.nan
+    keystone = keystone_model = (math.nan, math.nan)
     if method == "production":
         if ppose is not None:
             kk = 2 * math.pi * ppose.scale_mm_per_px / pitch
@@ -233,6 +234,10 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
             # no lens in camera.json: is the view straight?  (W (I - c) is in ``work``.)  On
             # cold fixes only: the lens does not change between the frames of a track
             bend = lattice_bend(work, lat)
+        if lat.success and wsmall is not None and ppose is None:
+            # is the view's keystone camera.json's?  (a tilt since the calibration: cold
+            # fixes only, as the bend)
+            keystone, keystone_model = lattice_keystone(work, lat, edges.lit_weight, edges.decimation, camera)
         t0 = lap("lattice", t0)
 
     if lat is not None and lat.success:
@@ -291,7 +296,8 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         # the 4630-pose benchmark's largest |error| / sigma would go from 4.1 to 4.6
         t0 = lap("fusion", t0)
         diag = _diag(lat, edges, fit, times, t_start, fine.coarse_minus_fine_mm, agreement,
-                     pattern=pattern, shape_hw=plane.shape, bend=bend, tracked=ppose is not None, saturated=sat)
+                     pattern=pattern, shape_hw=plane.shape, bend=bend, tracked=ppose is not None, saturated=sat,
+                     keystone=keystone)
         # the depth before the harmonics' consistency: a harmonic that lost its depth is
         # why they disagree, and the more useful reason
         # squareness after the straightness: a lens not in camera.json bends the view and
@@ -302,6 +308,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         bad = (check_agreement(fine.coarse_minus_fine_mm, pitch) or check_depth_loss(fine)
                or check_lattice_consistency(fine.birge)
                or check_lattice_bend(bend)
+               or check_keystone(keystone, keystone_model)
                or check_square(lat.non_square_ppm))
         if bad:
             return no_fix(bad, method=method, diagnostics=diag)
@@ -470,7 +477,8 @@ def marker_in_view(pattern, pose: Pose, shape_hw) -> bool:
 
 
 def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=math.nan, *,
-          pattern=None, shape_hw=None, bend=math.nan, tracked=False, saturated=math.nan) -> Diagnostics:
+          pattern=None, shape_hw=None, bend=math.nan, tracked=False, saturated=math.nan,
+          keystone=(math.nan, math.nan)) -> Diagnostics:
     times = list(times) + [("total", 1e3 * (time.perf_counter() - t_start))]
     marker = False
     if fit is not None and pattern is not None and shape_hw is not None and math.isfinite(fit.x_mm):
@@ -484,6 +492,7 @@ def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=m
         lattice_contrast=0.0 if lat is None else lat.contrast,
         lattice_snr=0.0 if lat is None else lat.snr,
         lattice_bend_ppm=1e6 * bend,
+        lattice_keystone_ppm=(1e6 * keystone[0], 1e6 * keystone[1]),
         lattice_non_square_ppm=(math.nan, math.nan) if lat is None else tuple(lat.non_square_ppm),
         coarse_minus_fine_um=(1e3 * cmf[0], 1e3 * cmf[1]),
         marker_in_view=marker,
