@@ -252,6 +252,7 @@ TILTS = (("0.1 degree, lens 50 mm away", 0.1, 50.0), ("0.5 degree, lens 50 mm aw
 
 
 CONTROL = "without it"   # the tilted part's cases located with the straight model, for comparison
+TILT_CHANGE_DEG = 0.1    # ... and with the tilt changed since the calibration
 
 
 def run_tilt(twin, n: int, seed: int, n_cal: int, cases=None) -> Tally:
@@ -279,6 +280,9 @@ def run_tilt(twin, n: int, seed: int, n_cal: int, cases=None) -> Tally:
         st, ks = with_p.projection_stretch, with_p.projection_keystone_per_px
         print(f"  tilt {name}: stretch ({1e6 * st[0]:.2f}, {1e6 * st[1]:.2f}) ppm, keystone ({1e9 * ks[0]:.1f}, "
               f"{1e9 * ks[1]:.1f}) / Gpx", file=sys.stderr, flush=True)
+        # the same camera tilted 0.1 degree more since its calibration (knocked, remounted)
+        t2 = t + math.radians(TILT_CHANGE_DEG)
+        knocked = Twin(pattern, twin.screen, replace(tw.camera, tilt_u_rad=t2, tilt_v_rad=0.3 * t2), twin.sensor)
         for i in range(n):
             rng = np.random.default_rng([seed, 5, k, i])
             pose = _pose(rng, pattern, nominal)
@@ -289,6 +293,8 @@ def run_tilt(twin, n: int, seed: int, n_cal: int, cases=None) -> Tally:
                 tally.add(f"{name}, {label}, cold", cold, pose)
                 if cold.ok:
                     tally.add(f"{name}, {label}, tracked", locate(f1, pattern, cam, prior=cold), moved)
+            tally.add(f"{name}, tilted {TILT_CHANGE_DEG:g} degree more since, cold",
+                      locate(knocked.render(pose, rng).image, pattern, with_p), pose)
         _progress("tilted camera", k, len(TILTS), t0)   # (k of all the cases)
     return tally
 
@@ -355,8 +361,9 @@ def main(argv=None) -> int:
               f"each calibrated on its own {args.calibration_frames} frames at known poses (`calibrate_camera`), once "
               "as it is (the view's stretch and keystone found from the lattice and kept where significant) and once "
               "with `distortion=False` (no lens, no projection: the straight model); "
-              f"{args.tilt_poses} random poses each, cold, and tracked after a 12 um move.  Still frames: above "
-              f"{1e6 * WRONG_STILL_MM:.0f} nm is wrong too.")]
+              f"{args.tilt_poses} random poses each, cold, and tracked after a 12 um move; and cold, the camera "
+              f"tilted {TILT_CHANGE_DEG:g} degree more (0.3 times it about u) since its calibration.  Still frames: "
+              f"above {1e6 * WRONG_STILL_MM:.0f} nm is wrong too.")]
     minutes = (time.perf_counter() - t0) / 60.0
     md = ["## Locator off the still-frame path (`benchmarks/robustness.py`)", "",
           f"Twin frames of the paper rig; the camera calibrated on {args.calibration_frames} frames of the default "
