@@ -204,8 +204,13 @@ def test_check_keystone():
     assert check_keystone((0.0, 0.0)) == "" and check_keystone((0.9 * lim, -0.9 * lim)) == ""
     assert check_keystone((math.nan, math.nan)) == ""
     assert "since its calibration" in check_keystone((1.2 * lim, 0.0))
-    # a strong modelled keystone widens the limit by its relative part
+    # a strong modelled keystone widens the limit by its relative part, a poorly lit half by
+    # the square root of its share's shortfall
     assert check_keystone((1.2 * lim, 0.0), (1500e-6, 0.0)) == ""
+    full = LIMITS["keystone_full_lit_share"]
+    assert check_keystone((1.2 * lim, 0.0), lit_share=full / 2) == ""
+    assert "since its calibration" in check_keystone((1.2 * lim, 0.0), lit_share=full)
+    assert "since its calibration" in check_keystone((1.5 * lim, 0.0), lit_share=full / 2)
 
 
 def test_a_straight_view_keeps_its_keystone(twin, default_pattern, calibrated_camera):

@@ -383,8 +383,10 @@ def lattice_bend(weighted: np.ndarray, lat) -> float:
 
 
 # a half of the frame whose lit weight is below this share of its window has too little
-# lattice to place its scale (a view half on the bezel): not measured
-_KEYSTONE_MIN_LIT = 0.2
+# lattice to place its scale (a view half on the bezel, or on the spiral's dense outer
+# arms): not measured.  Straight twin views by their least lit half's share: 0.05-0.1 up
+# to 91 ppm, 0.1-0.2 up to 38 ppm, above 0.2 up to 16 ppm (200 frames)
+_KEYSTONE_MIN_LIT = 0.1
 
 
 def _half_window(pos, lo: int, hi: int) -> np.ndarray:
@@ -400,7 +402,8 @@ def _half_window(pos, lo: int, hi: int) -> np.ndarray:
 def lattice_keystone(weighted: np.ndarray, lat, weight_small: np.ndarray, decimation: int, camera=None):
     """How much finer the lattice is in the frame's right half than in its left, and in its
     bottom half than in its top, less what camera.json's lens and projection make of that:
-    ((u, v), (u, v) of the model), relative (NaN where a half has too little lattice).
+    ((u, v), (u, v) of the model, the least lit half's lit share), relative (NaN where a
+    half has too little lattice).
 
     A keystone p (a tilt the calibration did not see: the camera knocked or remounted since)
     changes the scale across the frame by about 1.5 p . d: 0.1 degree at 50 mm is 150 ppm
@@ -448,11 +451,14 @@ def lattice_keystone(weighted: np.ndarray, lat, weight_small: np.ndarray, decima
                  camera.projection_stretch, camera.projection_keystone_per_px)
     replay = None if field is None else _Replay(lat, lit, uu, vv, (h, w), field)
     shift, made = {}, {}
-    none = ((math.nan, math.nan), (math.nan, math.nan))
+    none = ((math.nan, math.nan), (math.nan, math.nan), math.nan)
+    least = 1.0
     for name, ((r0, r1), (c0, c1)) in halves.items():
         win = (_half_window(pv, 2 * r0, 2 * r1)[:, None] * _half_window(pu, 2 * c0, 2 * c1)[None, :]).astype(np.float32)
-        if not float((lit * win).sum()) > _KEYSTONE_MIN_LIT * float(win.sum()):
+        share = float((lit * win).sum()) / max(float(win.sum()), 1e-12)
+        if not share > _KEYSTONE_MIN_LIT:
             return none
+        least = min(least, share)
         start = (k_bin, phi)
         model = 0.0
         if replay is not None and replay.pairs:
@@ -471,7 +477,7 @@ def lattice_keystone(weighted: np.ndarray, lat, weight_small: np.ndarray, decima
         shift[name] = got - model
         made[name] = model
     return ((float(shift["R"] - shift["L"]), float(shift["B"] - shift["T"])),
-            (float(made["R"] - made["L"]), float(made["B"] - made["T"])))
+            (float(made["R"] - made["L"]), float(made["B"] - made["T"])), least)
 
 
 def _axis_scales(res, used, kappa, phi, kappa_ref):

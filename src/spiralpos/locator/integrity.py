@@ -42,6 +42,10 @@ LIMITS = {
     # of 0.1 degree at 50 mm not in camera.json makes 150-180 ppm
     "max_keystone_ppm": 40.0,
     "max_keystone_relative": 0.05,
+    # ... for a view whose least lit half has at least this share of lit weight; below, the
+    # limit widens by sqrt(share / this) (least lit half at 0.15-0.2 of its area: up to 38
+    # ppm on straight views, above 0.2: up to 16 ppm)
+    "keystone_full_lit_share": 0.3,
     # the share of an axis's still-frame weight that may rest on harmonics that lost their
     # calibrated depth (fusion.lost_share)
     "max_lost_share": 0.5,
@@ -245,14 +249,16 @@ def check_square(non_square_ppm, *, limits=LIMITS) -> str:
             f"moved during a rolling-shutter readout, or it is tilted against the screen; the locator models neither")
 
 
-def check_keystone(keystone, model=(0.0, 0.0), *, limits=LIMITS) -> str:
+def check_keystone(keystone, model=(0.0, 0.0), lit_share: float = 1.0, *, limits=LIMITS) -> str:
     """The lattice's scale across the frame must be what camera.json's lens and tilt make of
     it: ``keystone`` the measured change less the model's (relative, u and v; NaN: not
     measured, passes); ``model``, the model's own change, widens the limit by its relative
-    part."""
+    part; a least lit half below ``limits["keystone_full_lit_share"]`` widens it by the
+    square root of the ratio (its scale rests on fewer pixels)."""
     worst = 1e6 * max((abs(v) for v in keystone), default=math.nan)
     made = max((abs(v) for v in model if math.isfinite(v)), default=0.0)
-    allowed = limits["max_keystone_ppm"] + limits["max_keystone_relative"] * 1e6 * made
+    widen = math.sqrt(max(1.0, limits["keystone_full_lit_share"] / lit_share)) if lit_share > 0 else math.inf
+    allowed = limits["max_keystone_ppm"] * widen + limits["max_keystone_relative"] * 1e6 * made
     if not worst > allowed:
         return ""
     gu, gv = 1e6 * keystone[0], 1e6 * keystone[1]

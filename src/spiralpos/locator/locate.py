@@ -178,6 +178,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     start = None
     bend = math.nan
     keystone = keystone_model = (math.nan, math.nan)
+    keystone_lit = math.nan
     if method == "production":
         if ppose is not None:
             kk = 2 * math.pi * ppose.scale_mm_per_px / pitch
@@ -237,7 +238,8 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         if lat.success and wsmall is not None and ppose is None:
             # is the view's keystone camera.json's?  (a tilt since the calibration: cold
             # fixes only, as the bend)
-            keystone, keystone_model = lattice_keystone(work, lat, edges.lit_weight, edges.decimation, camera)
+            keystone, keystone_model, keystone_lit = lattice_keystone(work, lat, edges.lit_weight, edges.decimation,
+                                                                      camera)
         t0 = lap("lattice", t0)
 
     if lat is not None and lat.success:
@@ -308,7 +310,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         bad = (check_agreement(fine.coarse_minus_fine_mm, pitch) or check_depth_loss(fine)
                or check_lattice_consistency(fine.birge)
                or check_lattice_bend(bend)
-               or check_keystone(keystone, keystone_model)
+               or check_keystone(keystone, keystone_model, keystone_lit)
                or check_square(lat.non_square_ppm))
         if bad:
             return no_fix(bad, method=method, diagnostics=diag)
