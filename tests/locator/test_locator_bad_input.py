@@ -97,3 +97,15 @@ def test_random_small_frames_never_ok(default_pattern, frame):
 def test_wrong_dtype_or_shape_raises_frame_error(default_pattern, frame):
     with pytest.raises(FrameError):
         locate(frame, default_pattern, CAM)
+
+
+def test_a_few_lit_pixels_in_a_black_frame(default_pattern):
+    """Found by the property test above (CI, 2026-12-18): a black 101 x 64 uint16 frame with 7
+    lit pixels made the lattice search return a period of 7e23 px, and the front end's blur
+    a kernel size no int holds (an OpenCV error, not a no_fix)."""
+    frame = np.zeros((64, 101), np.uint16)
+    for (r, c), v in zip(((0, 0), (4, 68), (5, 41), (9, 5), (11, 22), (12, 2), (45, 93)),
+                         (7, 131, 9, 152, 194, 211, 42)):
+        frame[r, c] = v
+    _no_fix_or_frame_error(frame, default_pattern)
+    _no_fix_or_frame_error(frame.astype(np.uint8), default_pattern)

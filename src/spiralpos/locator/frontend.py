@@ -163,7 +163,8 @@ def lowpass_decimated(plane: np.ndarray, *, decimation: int, period_px: float) -
                            interpolation=cv2.INTER_AREA)
     else:
         small = np.asarray(plane, np.float32)
-    sigma = max(0.5 * period_px / d, 0.7)
+    # (bounded by the frame: a period from a frame without a lattice can be anything)
+    sigma = min(max(0.5 * period_px / d, 0.7), max(small.shape))
     k = 2 * int(math.ceil(3.0 * sigma)) + 1
     return cv2.GaussianBlur(small, (k, k), sigma)
 
