@@ -283,7 +283,7 @@ def decentred_twin(twin):
 def test_a_decentred_lens_is_found_and_seen_through(decentred_twin, default_pattern, calibrated_camera):
     """The tiles find the centre of a decentred lens (within 4 sigma, sigma < 1.5 px); with it in
     camera.json the lattice fixes are within 4 sigma, with the centre left out they are tens
-    of nm off (k1, k2 the same)."""
+    of nm off (k1, k2 the same) or, since the keystone test, refused."""
     fit = calibrate_distortion(_views(decentred_twin, np.random.default_rng(21), 6)[0], default_pattern)
     assert fit.success and fit.significant
     for got, true, sig in zip(fit.centre_px, (25.0, -15.0), fit.sigma_centre_px):
@@ -302,9 +302,12 @@ def test_a_decentred_lens_is_found_and_seen_through(decentred_twin, default_patt
         assert fix.ok, fix.reason
         assert abs(fix.x_mm - pose.x_mm) < 4 * fix.sigma_x_mm and abs(fix.y_mm - pose.y_mm) < 4 * fix.sigma_y_mm
         off = locate(frame, default_pattern, centred)
-        if off.ok:
-            worst = max(worst, abs(off.x_mm - pose.x_mm) / off.sigma_x_mm, abs(off.y_mm - pose.y_mm) / off.sigma_y_mm)
-    assert worst > 5   # the centre matters
+        # the centre matters: left out, a fix is refused (the keystone test sees the
+        # decentred field's scale change across the frame) or far off
+        z = (max(abs(off.x_mm - pose.x_mm) / off.sigma_x_mm, abs(off.y_mm - pose.y_mm) / off.sigma_y_mm)
+             if off.ok else math.inf)
+        worst = max(worst, z)
+        assert z > 5, off
 
 
 def test_an_unmodelled_lens_is_refused_not_believed(bent_twin, default_pattern, calibrated_camera, rng):
