@@ -46,7 +46,7 @@ def truth(tilted_twin):
 
     cam = tilted_twin.camera
     u, v = np.meshgrid(np.linspace(-640, 640, 17), np.linspace(-512, 512, 13))
-    x, y = cam.object_offsets(u, v, 0.0052)
+    x, y = cam.object_offsets(u, v)
 
     def res(q):
         den = 1 + q[4] * u + q[5] * v
@@ -78,7 +78,7 @@ def test_the_locators_projection_is_the_twins(tilted_twin, truth):
     cam = tilted_twin.camera
     c, sn = math.cos(ang), math.sin(ang)
     for du, dv in ((640.0, 512.0), (-640.0, 100.0), (-20.5, -512.0), (0.0, 0.0)):
-        x, y = cam.object_offsets(np.array(du), np.array(dv), 0.0052)
+        x, y = cam.object_offsets(np.array(du), np.array(dv))
         # the twin's point in the pose's frame: its similarity part taken out
         xs, ys = (c * float(x) + sn * float(y)) / lam, (-sn * float(x) + c * float(y)) / lam
         ddu, ddv = view_displacement_px(du, dv, cam.shape_hw, stretch=(a, s), keystone_per_px=p)

@@ -186,13 +186,13 @@ def test_rolling_shutter_takes_each_row_at_its_time(default_pattern, rng):
     assert r.to_dict()["motion"]["during"] == "readout (rolling shutter)"
 
 
-def _homography_fit(cam, scale=0.0052):
+def _homography_fit(cam):
     """The twin's tilted-view mapping fitted by X = A d / (1 + p . d) on a grid over the
     frame: (A, p, largest residual px)."""
     from scipy.optimize import least_squares
 
     u, v = np.meshgrid(np.linspace(-640, 640, 17), np.linspace(-512, 512, 13))
-    x, y = cam.object_offsets(u, v, scale)
+    x, y = cam.object_offsets(u, v)
 
     def res(q):
         den = 1 + q[4] * u + q[5] * v
@@ -205,9 +205,9 @@ def _homography_fit(cam, scale=0.0052):
 def test_an_untilted_camera_sees_straight_down():
     cam = CameraModel()
     u, v = np.array([-600.0, 3.5]), np.array([500.0, -2.0])
-    x, y = cam.object_offsets(u, v, 0.0052)
+    x, y = cam.object_offsets(u, v)
     assert not cam.tilted and np.array_equal(x, u) and np.array_equal(y, v)
-    assert np.array_equal(cam.centre_jacobian(0.0052), np.eye(2))
+    assert np.array_equal(cam.centre_jacobian(), np.eye(2))
 
 
 @pytest.mark.parametrize("tilt_deg", [0.5, -2.0])
@@ -217,23 +217,23 @@ def test_a_telecentric_tilt_stretches_across_its_axis(tilt_deg):
     t = np.radians(tilt_deg)
     cam = CameraModel(tilt_u_rad=t)
     assert cam.tilted
-    np.testing.assert_allclose(cam.centre_jacobian(0.0052), [[1 / np.cos(t), 0], [0, 1]], atol=1e-9)
+    np.testing.assert_allclose(cam.centre_jacobian(), [[1 / np.cos(t), 0], [0, 1]], atol=1e-9)
     a, p, worst = _homography_fit(cam)
     assert worst < 1e-9 and np.all(np.abs(p) < 1e-15)
 
 
 def test_a_tilted_lens_at_a_distance_is_a_homography_with_a_keystone():
     """A lens 50 mm away tilted by 1 degree: exactly a plane-to-plane homography whose
-    keystone is the tilt over the distance in object-space px, at every scale."""
+    keystone is the tilt over the distance in object-space px (at the nominal scale, which
+    every view's scale shares: another scale is another height)."""
     t = np.radians(1.0)
     cam = CameraModel(tilt_u_rad=t, tilt_v_rad=0.3 * t, working_distance_mm=50.0)
-    for scale in (0.0052, 0.0057):
-        a, p, worst = _homography_fit(cam, scale)
-        assert worst < 1e-8
-        d_px = 50.0 / 0.0052
-        assert abs(p[0]) == pytest.approx(t / d_px, rel=2e-3) and abs(p[1]) == pytest.approx(0.3 * t / d_px, rel=2e-3)
+    a, p, worst = _homography_fit(cam)
+    assert worst < 1e-8
+    d_px = 50.0 / cam.nominal_scale_mm_per_px
+    assert abs(p[0]) == pytest.approx(t / d_px, rel=2e-3) and abs(p[1]) == pytest.approx(0.3 * t / d_px, rel=2e-3)
     # the frame's centre still sees the point the axis meets
-    x, y = cam.object_offsets(np.array(0.0), np.array(0.0), 0.0052)
+    x, y = cam.object_offsets(np.array(0.0), np.array(0.0))
     assert abs(float(x)) < 1e-9 and abs(float(y)) < 1e-9
 
 

@@ -408,7 +408,7 @@ def lattice_keystone(weighted: np.ndarray, lat, weight_small: np.ndarray, decima
     A keystone p (a tilt the calibration did not see: the camera knocked or remounted since)
     changes the scale across the frame by about 1.5 p . d: 0.1 degree at 50 mm is 150 ppm
     between the halves, and fixes 100-150 nm off that pass every other test; still views of
-    the straight twin: 2 ppm RMS.  Each half is refined on W (I - c) binned 2 x 2 (half the
+    the straight twin: 3-4 ppm RMS.  Each half is refined on W (I - c) binned 2 x 2 (half the
     lattice's period, a quarter of the pixels), from the frame's solution; the prediction is
     the lattice stage replayed on each half's weight through the known field
     (:class:`_Replay`, as :func:`correct_lattice` does for the frame).
@@ -449,16 +449,20 @@ def lattice_keystone(weighted: np.ndarray, lat, weight_small: np.ndarray, decima
     if camera is not None and (camera.distorted or camera.projected):
         field = (camera.distortion_k1, camera.distortion_k2, camera.distortion_centre_px,
                  camera.projection_stretch, camera.projection_keystone_per_px)
-    replay = None if field is None else _Replay(lat, lit, uu, vv, (h, w), field)
-    shift, made = {}, {}
     none = ((math.nan, math.nan), (math.nan, math.nan), math.nan)
-    least = 1.0
+    # every half's window and lit share first: a view with a half too dark is not measured,
+    # and then no pass is spent on the others
+    wins = {}
     for name, ((r0, r1), (c0, c1)) in halves.items():
         win = (_half_window(pv, 2 * r0, 2 * r1)[:, None] * _half_window(pu, 2 * c0, 2 * c1)[None, :]).astype(np.float32)
         share = float((lit * win).sum()) / max(float(win.sum()), 1e-12)
         if not share > _KEYSTONE_MIN_LIT:
             return none
-        least = min(least, share)
+        wins[name] = (win, share)
+    replay = None if field is None else _Replay(lat, lit, uu, vv, (h, w), field)
+    shift, made = {}, {}
+    for name, ((r0, r1), (c0, c1)) in halves.items():
+        win = wins[name][0]
         start = (k_bin, phi)
         model = 0.0
         if replay is not None and replay.pairs:
@@ -476,6 +480,7 @@ def lattice_keystone(weighted: np.ndarray, lat, weight_small: np.ndarray, decima
             return none
         shift[name] = got - model
         made[name] = model
+    least = min(share for _, share in wins.values())
     return ((float(shift["R"] - shift["L"]), float(shift["B"] - shift["T"])),
             (float(made["R"] - made["L"]), float(made["B"] - made["T"])), least)
 

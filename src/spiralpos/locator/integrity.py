@@ -43,7 +43,7 @@ LIMITS = {
     "max_keystone_ppm": 40.0,
     "max_keystone_relative": 0.05,
     # ... for a view whose least lit half has at least this share of lit weight; below, the
-    # limit widens by sqrt(share / this) (least lit half at 0.15-0.2 of its area: up to 38
+    # limit widens by sqrt(this / share) (least lit half at 0.15-0.2 of its area: up to 38
     # ppm on straight views, above 0.2: up to 16 ppm)
     "keystone_full_lit_share": 0.3,
     # the share of an axis's still-frame weight that may rest on harmonics that lost their
@@ -245,8 +245,9 @@ def check_square(non_square_ppm, *, limits=LIMITS) -> str:
     if not worst > limits["max_non_square_ppm"]:
         return ""
     an, sh = non_square_ppm
-    return (f"the LCD lattice is not square in the image (anisotropy {an:+.0f} ppm, shear {sh:+.0f} ppm): the camera "
-            f"moved during a rolling-shutter readout, or it is tilted against the screen; the locator models neither")
+    return (f"the LCD lattice is not square in the image (anisotropy {an:+.0f} ppm, shear {sh:+.0f} ppm) beyond what "
+            f"camera.json's lens and tilt make of it: the camera moved during a rolling-shutter readout (not "
+            f"modelled), or its tilt changed since the calibration (recalibrate)")
 
 
 def check_keystone(keystone, model=(0.0, 0.0), lit_share: float = 1.0, *, limits=LIMITS) -> str:

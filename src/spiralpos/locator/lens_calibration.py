@@ -165,28 +165,18 @@ class DistortionFit:
     @property
     def stretch_significant(self) -> bool:
         """The view's stretch (a, s) differs from zero beyond chance (chi2 > 11.8, 2 dof)."""
-        return self.success and _pair_significant(self.stretch, self.projection_covariance[:2, :2])
+        return self.success and significant(self.stretch, self.projection_covariance[:2, :2])
 
     @property
     def keystone_significant(self) -> bool:
         """The keystone p differs from zero beyond chance (chi2 > 11.8, 2 dof)."""
-        return self.success and _pair_significant(self.keystone_per_px, self.projection_covariance[2:, 2:])
+        return self.success and significant(self.keystone_per_px, self.projection_covariance[2:, 2:])
 
     @property
     def projection_sigma(self) -> tuple:
         """Standard errors of (a, s, p_u, p_v)."""
         return tuple(float(math.sqrt(max(v, 0.0))) for v in np.diag(self.projection_covariance))
 
-
-def _pair_significant(x, cov) -> bool:
-    x = np.asarray(x, float)
-    c = np.asarray(cov, float)
-    if not (np.all(np.isfinite(c)) and c[0, 0] > 0 and c[1, 1] > 0):
-        return False
-    try:
-        return bool(x @ np.linalg.solve(c, x) > 11.8)
-    except np.linalg.LinAlgError:
-        return False
 
 
 def significant(k, covariance) -> bool:

@@ -184,8 +184,8 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
             kk = 2 * math.pi * ppose.scale_mm_per_px / pitch
             start = (kk, float(-ppose.theta_rad))
         else:
-            start = coarse_lattice(plane, period_range_px=camera.period_range_px(pitch))
             lo, hi = camera.period_range_px(pitch)
+            start = coarse_lattice(plane, period_range_px=(lo, hi))
             if start is not None and not (0.5 * lo <= 2 * math.pi / start[0] <= 2.0 * hi):
                 # a "lattice" far outside the range searched (a nearly black frame with a few
                 # lit pixels gave a period of 7e23 px, and the front end's blur a kernel no

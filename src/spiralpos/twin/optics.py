@@ -192,7 +192,7 @@ class CameraModel:
         rx = np.array([[1.0, 0.0, 0.0], [0.0, ca, sa], [0.0, -sa, ca]])   # about u
         return rx @ ry
 
-    def object_offsets(self, du, dv, scale_mm_per_px: float):
+    def object_offsets(self, du, dv):
         """The screen point the ideal image point at offsets (du, dv) px from the frame
         centre lies on, in object-space px from where the optical axis meets the screen
         (module docstring): (du, dv) itself for an untilted camera."""
@@ -217,14 +217,14 @@ class CameraModel:
         t = d * a[2] / rz
         return t * (px + d * a[0]) - d * a[0], t * (py + d * a[1]) - d * a[1]
 
-    def centre_jacobian(self, scale_mm_per_px: float) -> np.ndarray:
+    def centre_jacobian(self) -> np.ndarray:
         """d(object offsets) / d(ideal offsets) at the frame centre (2 x 2): the projection's
         linear part (identity for an untilted camera)."""
         h = 1e-3
         cols = []
         for du, dv in ((h, 0.0), (0.0, h)):
-            xp = self.object_offsets(np.array(du), np.array(dv), scale_mm_per_px)
-            xm = self.object_offsets(np.array(-du), np.array(-dv), scale_mm_per_px)
+            xp = self.object_offsets(np.array(du), np.array(dv))
+            xm = self.object_offsets(np.array(-du), np.array(-dv))
             cols.append([(float(xp[0]) - float(xm[0])) / (2 * h), (float(xp[1]) - float(xm[1])) / (2 * h)])
         return np.array(cols).T
 

@@ -263,7 +263,7 @@ class Twin:
                     else:
                         dud, dvd = du, dv
                     if cam.tilted:
-                        dud, dvd = cam.object_offsets(dud, dvd, pose.scale_mm_per_px)
+                        dud, dvd = cam.object_offsets(dud, dvd)
                     tx = x0 + k * (c * dud - s * dvd)
                     ty = y0 + k * (s * dud + c * dvd)
                     j, va = _lookup(pa, tx)
