@@ -296,7 +296,7 @@ def _frames(i: int):
 def _fix_dict(f) -> dict:
     return {"status": f.status, "reason": f.reason, "x": f.x_mm, "y": f.y_mm, "theta": f.theta_rad,
             "scale": f.scale_mm_per_px, "sx": f.sigma_x_mm, "sy": f.sigma_y_mm, "sth": f.sigma_theta_rad,
-            "src": f.source, "polish": f.diagnostics.polish}
+            "src": f.source, "polish": f.diagnostics.polish, "keystone": tuple(f.diagnostics.lattice_keystone_ppm)}
 
 
 def _work(task):
@@ -642,6 +642,17 @@ def main(argv=None) -> int:
     if reasons:
         md += [f"no_fix reasons ({len(nofix_all)} cold, {len(track_nofix)} tracking): " + "; ".join(
             f"{k} ({v})" for k, v in sorted(reasons.items(), key=lambda t: -t[1])), ""]
+    # the keystone test's reading (the scale's change across the frame less camera.json's)
+    # on the fixes it passed: how far its tail is from the limit
+    ks = np.array([max(abs(v) for v in f["keystone"]) for rw in rows for f in (rw["cold"], rw["track"])
+                   if f is not None and f["status"] == "ok" and all(math.isfinite(v) for v in f["keystone"])])
+    if len(ks):
+        from spiralpos.locator.integrity import LIMITS
+
+        md += [f"Keystone test (the lattice's scale change across the frame, the larger axis, on the {len(ks)} ok "
+               f"fixes): RMS {math.sqrt(float(np.mean(ks ** 2))):.1f} ppm, 99.9th percentile "
+               f"{float(np.percentile(ks, 99.9)):.1f} ppm, largest {float(ks.max()):.1f} ppm; its limit "
+               f"{LIMITS['max_keystone_ppm']:.0f} ppm.", ""]
     stats = {m: {"err": [], "fail": 0, "ms": []} for m in METHODS}
     for r in cmp_rows:
         for m, (f_ok, err, ms) in r["methods"].items():
@@ -685,7 +696,8 @@ def _results_csv(rows, errors) -> str:
     """One line per pose: truth, cold fix and tracking fix (errors in nm, urad, ppm), times."""
     buf = io.StringIO()
     wr = csv.writer(buf, lineterminator="\n")
-    fix_cols = ["status", "reason", "ex_nm", "ey_nm", "eth_urad", "es_ppm", "sx_nm", "sy_nm", "sth_urad"]
+    fix_cols = ["status", "reason", "ex_nm", "ey_nm", "eth_urad", "es_ppm", "sx_nm", "sy_nm", "sth_urad",
+                "keystone_u_ppm", "keystone_v_ppm"]
     wr.writerow(["i", "x_mm", "y_mm", "theta_rad", "scale_mm_per_px", "on_screen", "blur_ms", "cold_ms", "track_ms"]
                 + fix_cols + ["t_" + c for c in fix_cols])
 
@@ -695,11 +707,12 @@ def _results_csv(rows, errors) -> str:
     def fix_part(pose, f):
         if f is None:
             return [""] * len(fix_cols)
+        ks = [g(v, ".1f") for v in f.get("keystone", (math.nan, math.nan))]
         if f["status"] != "ok":
-            return [f["status"], f["reason"]] + [""] * (len(fix_cols) - 2)
+            return [f["status"], f["reason"]] + [""] * (len(fix_cols) - 4) + ks
         ex, ey, eth, es = errors(pose, f)
         return ["ok", "", g(1e6 * ex, ".3f"), g(1e6 * ey, ".3f"), g(1e6 * eth, ".3f"), g(1e6 * es, ".3f"),
-                g(1e6 * f["sx"], ".3f"), g(1e6 * f["sy"], ".3f"), g(1e6 * f["sth"], ".3f")]
+                g(1e6 * f["sx"], ".3f"), g(1e6 * f["sy"], ".3f"), g(1e6 * f["sth"], ".3f")] + ks
 
     for rw in rows:
         p = rw["pose"]

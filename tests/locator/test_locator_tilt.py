@@ -204,41 +204,77 @@ def test_check_keystone():
     assert check_keystone((0.0, 0.0)) == "" and check_keystone((0.9 * lim, -0.9 * lim)) == ""
     assert check_keystone((math.nan, math.nan)) == ""
     assert "since its calibration" in check_keystone((1.2 * lim, 0.0))
-    # a strong modelled keystone widens the limit by its relative part, a poorly lit half by
-    # the square root of its share's shortfall
-    assert check_keystone((1.2 * lim, 0.0), (1500e-6, 0.0)) == ""
-    full = LIMITS["keystone_full_lit_share"]
-    assert check_keystone((1.2 * lim, 0.0), lit_share=full / 2) == ""
-    assert "since its calibration" in check_keystone((1.2 * lim, 0.0), lit_share=full)
-    assert "since its calibration" in check_keystone((1.5 * lim, 0.0), lit_share=full / 2)
+    assert "since its calibration" in check_keystone((0.0, -1.2 * lim))
+    # a strong modelled keystone widens the limit by its relative part
+    rel = LIMITS["max_keystone_relative"]
+    assert check_keystone((1.2 * lim, 0.0), (0.5 * lim / rel, 0.0)) == ""
+    assert "since its calibration" in check_keystone((1.6 * lim, 0.0), (0.5 * lim / rel, 0.0))
+
+
+def _knocked(twin, base, extra_deg):
+    """``base`` (a twin's camera) tilted ``extra_deg`` more about v and 0.3 times it about u."""
+    from spiralpos.twin import Twin
+
+    t = math.radians(extra_deg)
+    return Twin(twin.pattern, twin.screen, replace(base, tilt_u_rad=base.tilt_u_rad + t,
+                                                   tilt_v_rad=base.tilt_v_rad + 0.3 * t), twin.sensor)
+
+
+def _step(pose):
+    return Pose(pose.x_mm + 0.01, pose.y_mm - 0.006, pose.theta_rad + 1e-4, pose.scale_mm_per_px)
 
 
 def test_a_straight_view_keeps_its_keystone(twin, default_pattern, calibrated_camera):
-    fix = locate(twin.render(VIEWS[2], np.random.default_rng(12)).image, default_pattern, calibrated_camera)
-    assert fix.ok and max(abs(v) for v in fix.diagnostics.lattice_keystone_ppm) < 12.0
+    """Cold and tracked: the straight twin's scale is the same across the frame to its
+    noise (within 25 ppm, a tenth of what a 0.1 degree tilt at 50 mm makes)."""
+    rng = np.random.default_rng(12)
+    fix = locate(twin.render(VIEWS[2], rng).image, default_pattern, calibrated_camera)
+    assert fix.ok and max(abs(v) for v in fix.diagnostics.lattice_keystone_ppm) < 25.0
+    tracked = locate(twin.render(_step(VIEWS[2]), rng).image, default_pattern, calibrated_camera, prior=fix)
+    assert tracked.ok and tracked.diagnostics.tracked
+    assert max(abs(v) for v in tracked.diagnostics.lattice_keystone_ppm) < 25.0
 
 
 def test_a_calibrated_tilt_keeps_its_keystone(tilted_twin, default_pattern, tilted_camera):
-    """Through the calibrated 1 degree tilt the halves' scales differ by ~1500 ppm, the model's
-    prediction of it within 40 ppm."""
-    fix = locate(tilted_twin.render(VIEWS[3], np.random.default_rng(13)).image, default_pattern, tilted_camera)
+    """Through the calibrated 1 degree tilt the scale changes by ~3500 ppm across the frame's
+    width, the model's prediction of it within 40 ppm, cold and tracked."""
+    rng = np.random.default_rng(13)
+    fix = locate(tilted_twin.render(VIEWS[3], rng).image, default_pattern, tilted_camera)
     assert fix.ok and max(abs(v) for v in fix.diagnostics.lattice_keystone_ppm) < 40.0
+    tracked = locate(tilted_twin.render(_step(VIEWS[3]), rng).image, default_pattern, tilted_camera, prior=fix)
+    assert tracked.ok and tracked.diagnostics.tracked
+    assert max(abs(v) for v in tracked.diagnostics.lattice_keystone_ppm) < 40.0
 
 
-@pytest.mark.parametrize("extra_deg, calibrated", [(0.1, False), (0.1, True)])
+@pytest.mark.parametrize("calibrated", [False, True])
 def test_a_tilt_since_the_calibration_is_refused(twin, tilted_twin, default_pattern, calibrated_camera,
-                                                 tilted_camera, extra_deg, calibrated):
+                                                 tilted_camera, calibrated):
     """A camera tilted 0.1 degree (lens 50 mm away) since its calibration: straight before
     (its fixes had been 100-150 nm off, passing every other test), or calibrated at 1 degree
     and now at 1.1: the keystone test refuses it, naming the cause."""
-    from spiralpos.twin import Twin
-
     base = tilted_twin.camera if calibrated else replace(twin.camera, working_distance_mm=50.0)
-    t = math.radians(extra_deg)
-    moved = Twin(twin.pattern, twin.screen, replace(base, tilt_u_rad=base.tilt_u_rad + t,
-                                                    tilt_v_rad=base.tilt_v_rad + 0.3 * t), twin.sensor)
+    moved = _knocked(twin, base, 0.1)
     cam = tilted_camera if calibrated else calibrated_camera
     for pose in VIEWS[:2]:
         fix = locate(moved.render(pose, np.random.default_rng(14)).image, default_pattern, cam)
         assert not fix.ok and "since its calibration" in fix.reason, fix.reason
-        assert max(abs(v) for v in fix.diagnostics.lattice_keystone_ppm) > 100.0
+        assert max(abs(v) for v in fix.diagnostics.lattice_keystone_ppm) > 200.0
+
+
+@pytest.mark.parametrize("calibrated", [False, True])
+def test_a_camera_knocked_during_a_track_is_refused(twin, tilted_twin, default_pattern, calibrated_camera,
+                                                   tilted_camera, calibrated):
+    """The camera tilted 0.1 degree between two frames of a track: the tracking fix from the
+    last good one is refused, and so is the cold fix ``locate`` falls back to.  (Before the
+    keystone was read on tracking fixes, they were ok and 25-105 nm off at sigma 1-1.7 nm:
+    10 views of a 0.5 degree tilt knocked to 0.6, 9 ok.)"""
+    base = tilted_twin.camera if calibrated else replace(twin.camera, working_distance_mm=50.0)
+    before = tilted_twin if calibrated else twin
+    after = _knocked(twin, base, 0.1)
+    cam = tilted_camera if calibrated else calibrated_camera
+    for k, pose in enumerate(VIEWS[:2]):
+        rng = np.random.default_rng([15, k])
+        fix = locate(before.render(pose, rng).image, default_pattern, cam)
+        assert fix.ok, fix.reason
+        tracked = locate(after.render(_step(pose), rng).image, default_pattern, cam, prior=fix)
+        assert not tracked.ok and "since its calibration" in tracked.reason, tracked.reason

@@ -48,7 +48,7 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["displacement_px", "view_displacement_px", "correct_lattice", "lattice_bend", "lattice_keystone",
+__all__ = ["displacement_px", "view_displacement_px", "correct_lattice", "lattice_bend",
            "lens_scale_variance", "centre_variance_mm2", "projection_variance_mm2", "CENTRE_SYSTEMATIC_MM"]
 
 def check_coefficients(k1, k2, name="camera.distortion"):
@@ -106,24 +106,18 @@ def _cis(x):
 
 
 def _block_grid(shape_hw, small_shape, decimation: int):
-    """Full-frame offsets (u', v') of the decimated weight's samples (block centres, as the
-    bilinear upsampling places them), and the refinement window there."""
+    """:func:`~spiralpos.locator.phase_curvature.block_grid` under the refinement's window."""
     from .lattice import _window
+    from .phase_curvature import block_grid
 
     h, w = shape_hw
-    hs, ws = small_shape
-    d = int(decimation)
-    us = (np.arange(ws) + 0.5) * d
-    vs = (np.arange(hs) + 0.5) * d
-    hu = np.interp(us, np.arange(w) + 0.5, _window(w).astype(np.float64))
-    hv = np.interp(vs, np.arange(h) + 0.5, _window(h).astype(np.float64))
-    return us - w / 2.0, vs - h / 2.0, hu, hv
+    return block_grid(shape_hw, small_shape, decimation, _window(w), _window(h))
 
 
 class _Replay:
     """The lattice stage's refinement replayed on the ideal lattice seen through a known
-    field (the lens and the projection), on the lit weight's decimated grid, under any
-    window (:func:`correct_lattice`: the frame's; the keystone test: each half's)."""
+    field (the lens and the projection), on the lit weight's decimated grid, under a window
+    (:func:`correct_lattice`: the frame's)."""
 
     def __init__(self, lat, lit, uu, vv, shape_hw, field):
         from .lattice import _joint_k
@@ -179,9 +173,9 @@ class _Replay:
 
     def refine(self, window, iterations: int):
         """Newton from the measurement's (kappa, phi) under ``window`` (rows, cols): (kappa,
-        phi, sums at the solution).  (Not carried by Taylor series to the solution: a half's
-        step through a 1 degree tilt, 750 ppm, moves the outer harmonics' phases by 0.3 rad
-        over the half, where the series no longer holds.)"""
+        phi, sums at the solution).  (Not carried by Taylor series to the solution: a step
+        of 750 ppm, a half frame's through a 1 degree tilt, moves the outer harmonics'
+        phases by 0.3 rad over it, where the series no longer holds.)"""
         from .lattice import _objective
 
         stack = self.stack * window[None].astype(np.complex64)
@@ -242,6 +236,8 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
         (what is left is what neither explains: motion during a rolling-shutter readout).
     """
     from .lattice import non_square_ppm
+    from .phase_curvature import grid_step as _grid_step
+    from .phase_curvature import scale_gradient_per_px, weight_moments
 
     projected = any(float(c) != 0.0 for c in tuple(stretch) + tuple(keystone_per_px))
     if not lat.success or (k1 == 0.0 and k2 == 0.0 and not projected):
@@ -253,10 +249,9 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
         decimation = d
     uu, vv, hu, hv = _block_grid(shape_hw, weight_small.shape, decimation)
     lit = np.asarray(weight_small, np.float32)
-    # the lit weight is a mask blurred by half a lattice period (frontend.lit_weight),
-    # everything else here is smoother still: sums over every step-th sample of it are
-    # its sums over all (the first spectral alias is below exp(-2 pi^2 0.8^2) = 3e-6)
-    step = max(1, int(max(0.5 * lat.period_px / decimation, 0.7) / 0.8)) if grid_step is None else int(grid_step)
+    # the lit weight is smooth: sums over every step-th sample are its sums over all
+    # (phase_curvature.grid_step; everything else here is smoother still)
+    step = _grid_step(lat.period_px, decimation) if grid_step is None else int(grid_step)
     if step > 1:
         o = step // 2
         lit, uu, vv, hu, hv = lit[o::step, o::step], uu[o::step], vv[o::step], hu[o::step], hv[o::step]
@@ -276,6 +271,11 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     # before inconsistent ones left the fit); the frame's, less this, is what they do not
     # explain
     made = non_square_ppm(res, pairs, kappa, phi)
+    # ... and the change of its scale across the frame, read as the frame's is (from the
+    # curvature of the phase under the same weight): what the measurement's is compared to
+    gm = scale_gradient_per_px(res, pairs, kappa, phi, weight_moments(wt, uu, vv))
+    gmeas = tuple(lat.scale_gradient_per_px)
+    g_left = (gmeas[0] - gm[0], gmeas[1] - gm[1])
     meas = tuple(lat.non_square_ppm)
     left = (meas[0] - made[0], meas[1] - made[1]) if len(meas) == 2 else (math.nan, math.nan)
     ph = np.asarray(lat.phase_rad, float).copy()
@@ -298,7 +298,8 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     m_uv = float((vv[:, None] * wt * uu[None, :]).sum() / sw)
     return replace(lat, kappa_rad_per_px=float(kap0 - (kappa - kap0)), phi_rad=float(phi0 - (phi - phi0)),
                    phase_rad=ph, lens_scale_gradient=grad, non_square_ppm=left,
-                   weight_moments_px=(float(wu), float(wv), m_uu, m_uv, m_vv))
+                   weight_moments_px=(float(wu), float(wv), m_uu, m_uv, m_vv),
+                   scale_gradient_per_px=g_left, scale_gradient_model_per_px=gm)
 
 
 # A decentred lens's centre known to sigma_c px: what an error of it does to a fix is
@@ -380,123 +381,3 @@ def lattice_bend(weighted: np.ndarray, lat) -> float:
     # the sums' Taylor series (refine_joint's extrapolation); a bent one takes a second
     kappa, _, _, _, _ = refine_joint(inner, lat.kappa_rad_per_px, lat.phi_rad, iterations=2, extrapolate_rad=0.05)
     return float(kappa / lat.kappa_rad_per_px - 1.0) if math.isfinite(kappa) else math.nan
-
-
-# a half of the frame whose lit weight is below this share of its window has too little
-# lattice to place its scale (a view half on the bezel, or on the spiral's dense outer
-# arms): not measured.  Straight twin views by their least lit half's share: 0.05-0.1 up
-# to 91 ppm, 0.1-0.2 up to 38 ppm, above 0.2 up to 16 ppm (200 frames)
-_KEYSTONE_MIN_LIT = 0.1
-
-
-def _half_window(pos, lo: int, hi: int) -> np.ndarray:
-    """The Tukey window refine_joint puts on pixels lo .. hi - 1 (full-frame pixel units,
-    as the half of the binned frame covers them), at full-frame positions ``pos``."""
-    from .lattice import _window
-
-    n = (hi - lo) // 2                        # the half's binned pixels
-    centres = lo + 2.0 * (np.arange(n) + 0.5)  # their centres on the full frame
-    return np.interp(pos, centres, _window(n).astype(float), left=0.0, right=0.0)
-
-
-def lattice_keystone(weighted: np.ndarray, lat, weight_small: np.ndarray, decimation: int, camera=None):
-    """How much finer the lattice is in the frame's right half than in its left, and in its
-    bottom half than in its top, less what camera.json's lens and projection make of that:
-    ((u, v), (u, v) of the model, the least lit half's lit share), relative (NaN where a
-    half has too little lattice).
-
-    A keystone p (a tilt the calibration did not see: the camera knocked or remounted since)
-    changes the scale across the frame by about 1.5 p . d: 0.1 degree at 50 mm is 150 ppm
-    between the halves, and fixes 100-150 nm off that pass every other test; still views of
-    the straight twin: 3-4 ppm RMS.  Each half is refined on W (I - c) binned 2 x 2 (half the
-    lattice's period, a quarter of the pixels), from the frame's solution; the prediction is
-    the lattice stage replayed on each half's weight through the known field
-    (:class:`_Replay`, as :func:`correct_lattice` does for the frame).
-
-    Parameters
-    ----------
-    weighted : (H, W) float32
-        W (I - c), the array the lattice's sums read (``measure_lattice``'s ``out``).
-    lat : LatticeFine
-        The frame's lattice (successful; after the lens's correction if any).
-    weight_small : (h, w) float32
-        The decimated lit weight, and
-    decimation : int
-        its decimation.
-    camera : CameraInfo, optional
-        Its lens and projection, if any, predict the halves' difference.
-    """
-    import cv2
-
-    from .lattice import refine_joint
-
-    h, w = weighted.shape
-    h2, w2 = (h // 2) * 2, (w // 2) * 2
-    binned = cv2.resize(weighted[:h2, :w2], (w2 // 2, h2 // 2), interpolation=cv2.INTER_AREA)
-    hb, wb = binned.shape
-    k_bin, phi = 2.0 * lat.kappa_rad_per_px, lat.phi_rad
-    uu, vv, _, _ = _block_grid((h, w), weight_small.shape, decimation)
-    lit = np.asarray(weight_small, np.float32)
-    step = max(1, int(max(0.5 * lat.period_px / decimation, 0.7) / 0.8))   # as correct_lattice reads it
-    if step > 1:
-        o = step // 2
-        lit, uu, vv = lit[o::step, o::step], uu[o::step], vv[o::step]
-    pu, pv = uu + w / 2.0, vv + h / 2.0        # the grid's full-frame pixel positions
-    # (rows, cols) of each half in the binned frame, and its pixel span in the full one
-    halves = {"L": ((0, hb), (0, wb // 2)), "R": ((0, hb), (wb // 2, wb)),
-              "T": ((0, hb // 2), (0, wb)), "B": ((hb // 2, hb), (0, wb))}
-    field = None
-    if camera is not None and (camera.distorted or camera.projected):
-        field = (camera.distortion_k1, camera.distortion_k2, camera.distortion_centre_px,
-                 camera.projection_stretch, camera.projection_keystone_per_px)
-    none = ((math.nan, math.nan), (math.nan, math.nan), math.nan)
-    # every half's window and lit share first: a view with a half too dark is not measured,
-    # and then no pass is spent on the others
-    wins = {}
-    for name, ((r0, r1), (c0, c1)) in halves.items():
-        win = (_half_window(pv, 2 * r0, 2 * r1)[:, None] * _half_window(pu, 2 * c0, 2 * c1)[None, :]).astype(np.float32)
-        share = float((lit * win).sum()) / max(float(win.sum()), 1e-12)
-        if not share > _KEYSTONE_MIN_LIT:
-            return none
-        wins[name] = (win, share)
-    replay = None if field is None else _Replay(lat, lit, uu, vv, (h, w), field)
-    shift, made = {}, {}
-    for name, ((r0, r1), (c0, c1)) in halves.items():
-        win = wins[name][0]
-        start = (k_bin, phi)
-        model = 0.0
-        if replay is not None and replay.pairs:
-            # the measured half starts from the model's solution: one pass there (a 1 degree
-            # tilt at 50 mm moves a half's scale by ~750 ppm: from the frame's, two)
-            k_m, p_m, res_m = replay.refine(win, 1)
-            model = _axis_scales(res_m, replay.pairs, k_m, p_m, lat.kappa_rad_per_px)
-            if model is None:
-                return none
-            start = (2.0 * k_m, p_m)
-        k, p, res, _, used = refine_joint(np.ascontiguousarray(binned[r0:r1, c0:c1]), *start, iterations=2,
-                                          extrapolate_rad=0.05)
-        got = _axis_scales(res, used, k, p, k_bin)
-        if got is None:
-            return none
-        shift[name] = got - model
-        made[name] = model
-    least = min(share for _, share in wins.values())
-    return ((float(shift["R"] - shift["L"]), float(shift["B"] - shift["T"])),
-            (float(made["R"] - made["L"]), float(made["B"] - made["T"])), least)
-
-
-def _axis_scales(res, used, kappa, phi, kappa_ref):
-    """The mean of the two lattice axes' own |k| over ``kappa_ref``, minus 1 (None when an
-    axis has no peak): per axis, so that it does not depend on how a square fit weighs the
-    axes and harmonics (which binning changes, and a view's local stretch pulls apart)."""
-    from .lattice import _joint_k, axis_offsets
-
-    if not (math.isfinite(kappa) and math.isfinite(phi)):
-        return None
-    off = axis_offsets(res, used)
-    if off is None:
-        return None
-    ka, kb, _, _ = _joint_k(kappa, phi)
-    na = math.hypot(ka[0] + off[0][0], ka[1] + off[0][1])
-    nb = math.hypot(kb[0] + off[1][0], kb[1] + off[1][1])
-    return 0.5 * (na + nb) / kappa_ref - 1.0

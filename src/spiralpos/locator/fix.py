@@ -43,11 +43,11 @@ class Diagnostics:
         ppm (:func:`~spiralpos.locator.distortion.lattice_bend`): a lens not in camera.json
         shows here (NaN when not measured: the lens is modelled, or no lattice).
     lattice_keystone_ppm : tuple of float
-        How much finer the lattice is in the frame's right half than its left, and bottom
-        than top, less what camera.json's lens and tilt make of that, ppm
-        (:func:`~spiralpos.locator.distortion.lattice_keystone`): a tilt that changed since
-        the calibration shows here (NaN when not measured: tracking fixes, half a view
-        off the screen, no lattice).
+        How much the lattice's scale changes from the frame's left edge to its right and
+        from its top to its bottom, less what camera.json's lens and tilt make of that,
+        ppm (:attr:`~spiralpos.locator.lattice.LatticeFine.scale_gradient_per_px`, from the
+        curvature of the lattice's phase): a tilt that changed since the calibration shows
+        here (NaN when not measured: no lattice, or no lit weight).
     coarse_minus_fine_um : tuple of float
         Coarse (spiral) position minus final position, micrometres (x, y).
     marker_in_view : bool

@@ -35,17 +35,13 @@ LIMITS = {
     # stay within 10 ppm; a rolling-shutter readout during a move of 0.2 px makes 100-200
     # ppm, and fixes 40-130 nm off at up to 130 sigma
     "max_non_square_ppm": 30.0,
-    # the lattice's scale across the frame (right half against left, bottom against top)
-    # less what camera.json's lens and tilt make of it (distortion.lattice_keystone): still
-    # views of the straight twin 3 ppm RMS, through a calibrated 1 degree tilt at 50 mm 13 ppm
-    # RMS (its model's own error grows with the keystone, hence the relative part); a tilt
-    # of 0.1 degree at 50 mm not in camera.json makes 150-180 ppm
-    "max_keystone_ppm": 40.0,
-    "max_keystone_relative": 0.05,
-    # ... for a view whose least lit half has at least this share of lit weight; below, the
-    # limit widens by sqrt(this / share) (least lit half at 0.15-0.2 of its area: up to 38
-    # ppm on straight views, above 0.2: up to 16 ppm)
-    "keystone_full_lit_share": 0.3,
+    # the change of the lattice's scale across the frame's width and height, less what
+    # camera.json's lens and tilt make of it (lattice.LatticeFine.scale_gradient_per_px, from
+    # the phase's curvature, phase_curvature): still views of the straight twin STRAIGHT;
+    # through calibrated tilts TILTED (its model's own error grows with the keystone, hence
+    # the relative part); a tilt of 0.1 degree at 50 mm not in camera.json makes ~350 ppm
+    "max_keystone_ppm": 60.0,
+    "max_keystone_relative": 0.03,
     # the share of an axis's still-frame weight that may rest on harmonics that lost their
     # calibrated depth (fusion.lost_share)
     "max_lost_share": 0.5,
@@ -250,22 +246,20 @@ def check_square(non_square_ppm, *, limits=LIMITS) -> str:
             f"modelled), or its tilt changed since the calibration (recalibrate)")
 
 
-def check_keystone(keystone, model=(0.0, 0.0), lit_share: float = 1.0, *, limits=LIMITS) -> str:
+def check_keystone(keystone, model=(0.0, 0.0), *, limits=LIMITS) -> str:
     """The lattice's scale across the frame must be what camera.json's lens and tilt make of
-    it: ``keystone`` the measured change less the model's (relative, u and v; NaN: not
-    measured, passes); ``model``, the model's own change, widens the limit by its relative
-    part; a least lit half below ``limits["keystone_full_lit_share"]`` widens it by the
-    square root of the ratio (its scale rests on fewer pixels)."""
+    it: ``keystone`` the measured change across the frame's width and height less the
+    model's (relative; NaN: not measured, passes); ``model``, the model's own change, widens
+    the limit by its relative part."""
     worst = 1e6 * max((abs(v) for v in keystone), default=math.nan)
     made = max((abs(v) for v in model if math.isfinite(v)), default=0.0)
-    widen = math.sqrt(max(1.0, limits["keystone_full_lit_share"] / lit_share)) if lit_share > 0 else math.inf
-    allowed = limits["max_keystone_ppm"] * widen + limits["max_keystone_relative"] * 1e6 * made
+    allowed = limits["max_keystone_ppm"] + limits["max_keystone_relative"] * 1e6 * made
     if not worst > allowed:
         return ""
     gu, gv = 1e6 * keystone[0], 1e6 * keystone[1]
-    return (f"the LCD lattice's scale changes across the frame by ({gu:+.0f}, {gv:+.0f}) ppm (right half against "
-            f"left, bottom against top) more than camera.json's lens and tilt explain: the camera was tilted, or "
-            f"its lens changed, since its calibration? Recalibrate it (spiralpos locate --calibrate)")
+    return (f"the LCD lattice's scale changes across the frame by ({gu:+.0f}, {gv:+.0f}) ppm (left to right, top "
+            f"to bottom) more than camera.json's lens and tilt explain: the camera was tilted, or its lens "
+            f"changed, since its calibration? Recalibrate it (spiralpos locate --calibrate)")
 
 
 def check_depth_loss(fine, *, limits=LIMITS) -> str:

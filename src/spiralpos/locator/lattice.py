@@ -419,7 +419,8 @@ def _extrapolate_numpy(res, kappa0, phi0, kappa1, phi1):
 
 
 def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMONICS,
-                 iterations: int = 4, min_rel: float = 0.02, extrapolate_rad: float = 0.0):
+                 iterations: int = 4, min_rel: float = 0.02, extrapolate_rad: float = 0.0,
+                 last_pass: dict | None = None):
     """Newton on P(kappa, phi) = sum over both axes and harmonics m of |F(m k)|^2.
 
     The square lattice has two parameters only: k_a = kappa (cos phi, sin phi) and k_b
@@ -433,7 +434,10 @@ def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMO
     first step from a good start; else at the next one, after a pass at the nearer point).
 
     Returns (kappa, phi, sums, hessian, used) where sums[(axis, m)] = (F, dF, d2F) at the
-    solution and used lists the (axis, m) pairs in the objective.
+    solution and used lists the (axis, m) pairs in the objective.  ``last_pass``, a dict,
+    gets the (kappa, phi) of the last pass over the image under ``"kappa_phi"``: the sums
+    carried from there by Taylor series keep that pass's d2F, and moving them back by
+    :func:`_extrapolate` gives that pass's sums exactly.
     """
     h, w = image.shape
     hw_u = _window(w).astype(np.float64)
@@ -448,6 +452,8 @@ def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMO
         pairs_ok = [(ax, m) for ax, m in pairs if m * kappa * max(abs(math.cos(phi)), abs(math.sin(phi))) < nyq]
         kvec = np.array([m * (ka if ax == 0 else kb) for ax, m in pairs_ok])
         out = _sums(image, kvec, hw_u, hw_v)
+        if last_pass is not None:
+            last_pass["kappa_phi"] = (kappa, phi)
         res = {pm: o for pm, o in zip(pairs_ok, out)}
         amp = {pm: abs(o[0]) for pm, o in res.items()}
         top = max(amp.values())
@@ -773,6 +779,13 @@ class LatticeFine:
     weight_moments_px : (float, float, float, float, float)
         After ``correct_lattice``: the lit weight's (window's) centroid (u, v), px, and its
         second moments uu, uv, vv about the frame centre, px^2 (NaN otherwise).
+    scale_gradient_per_px : (float, float)
+        How the lattice's |k| changes across the frame, relative per px along u' and v', from
+        the curvature of its phase (:mod:`~spiralpos.locator.phase_curvature`; a keystone shows
+        here); after ``correct_lattice``, less what the known lens and projection make of it
+        (NaN without a lit weight).
+    scale_gradient_model_per_px : (float, float)
+        After ``correct_lattice``: what the lens and projection make of it ((0, 0) otherwise).
     """
 
     success: bool
@@ -792,6 +805,8 @@ class LatticeFine:
     lit_level_dn: float = math.nan
     non_square_ppm: tuple = (math.nan, math.nan)
     weight_moments_px: tuple = (math.nan,) * 5
+    scale_gradient_per_px: tuple = (math.nan, math.nan)
+    scale_gradient_model_per_px: tuple = (0.0, 0.0)
 
     @property
     def period_px(self) -> float:
@@ -941,7 +956,9 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     def refine(k, p, capture: bool):
         if capture:
             k, p, *_ = refine_joint(img, k, p, harmonics=(1,), iterations=2, extrapolate_rad=EXTRAPOLATE_RAD)
-        return refine_joint(img, k, p, iterations=iterations, extrapolate_rad=EXTRAPOLATE_RAD)
+        return refine_joint(img, k, p, iterations=iterations, extrapolate_rad=EXTRAPOLATE_RAD, last_pass=last_pass)
+
+    last_pass = {}
 
     k_start, p_start = kappa, phi
     for capture in ((True,) if not refined_start else (False, True)):
@@ -975,6 +992,14 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     all_used = list(used)
     kappa, phi, res, hp, used, rejected = _drop_inconsistent(res, used, kappa, phi, noise_f2, max(h, w))
     squareness = non_square_ppm(res, all_used, kappa, phi)
+    gradient = (math.nan, math.nan)
+    if weight_small is not None:
+        # the scale's change across the frame from the phase's curvature in these same sums
+        # (a keystone the calibration did not see; phase_curvature): the weight's moments
+        # on its decimated grid, a few 0.1 ms
+        # (every harmonic measured: one whose slope disagrees with the square lattice, through
+        # a tilt's stretch all of one axis's, still has its curvature)
+        gradient = _scale_gradient(res, all_used, kappa, phi, last_pass["kappa_phi"], weight_small, (h, w), hu, hv)
     m_h = len(HARMONICS)
     ph = np.full((2, m_h), np.nan)
     pv = np.full((2, m_h), np.inf)
@@ -1021,4 +1046,24 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     sq = -1.0 if turns % 2 else 1.0
     squareness = (sq * squareness[0], sq * squareness[1])
     return LatticeFine(True, "", float(kappa), float(phi), cov, ph, pv, am, HARMONICS, contrast, snr, sigma_dn,
-                       fit_pairs, lit_level_dn=lit_level, non_square_ppm=squareness)
+                       fit_pairs, lit_level_dn=lit_level, non_square_ppm=squareness,
+                       scale_gradient_per_px=gradient)
+
+
+def _scale_gradient(res, used, kappa, phi, at_pass, weight_small, shape_hw, hu, hv):
+    """:func:`~spiralpos.locator.phase_curvature.scale_gradient_per_px` of the sums under the
+    lit weight (decimated) times the refinement's window, at the last pass over the frame
+    (``at_pass``, its (kappa, phi)): the Taylor series that carried them to the solution
+    keeps that pass's d2F, whose phase against the moved F would read as a curvature (a
+    tracking fix's step of 0.05 rad over the frame reads as ~100 ppm)."""
+    from .phase_curvature import block_grid, grid_step, scale_gradient_per_px, weight_moments
+
+    kp, pp = at_pass
+    res = _extrapolate(res, kappa, phi, kp, pp)
+
+    small, d = weight_small
+    uu, vv, gu, gv = block_grid(shape_hw, small.shape, d, hu, hv)
+    step = grid_step(2.0 * math.pi / kappa, d)
+    o = step // 2
+    wt = np.asarray(small, np.float64)[o::step, o::step] * (gv[o::step, None] * gu[None, o::step])
+    return scale_gradient_per_px(res, used, kp, pp, weight_moments(wt, uu[o::step], vv[o::step]))

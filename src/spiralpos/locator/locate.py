@@ -14,7 +14,7 @@ from ..geometry import wrap_angle_rad
 from ..pattern import Pattern, load_pattern
 from ..pose import Pose
 from .camera import CameraInfo, load_camera
-from .distortion import (centre_variance_mm2, correct_lattice, lattice_bend, lattice_keystone, lens_scale_variance,
+from .distortion import (centre_variance_mm2, correct_lattice, lattice_bend, lens_scale_variance,
                          projection_variance_mm2)
 from .fix import Diagnostics, Fix, no_fix
 from .frontend import edge_points, saturated_fraction, select_plane
@@ -178,7 +178,6 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
     start = None
     bend = math.nan
     keystone = keystone_model = (math.nan, math.nan)
-    keystone_lit = math.nan
     if method == "production":
         if ppose is not None:
             kk = 2 * math.pi * ppose.scale_mm_per_px / pitch
@@ -241,11 +240,14 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
             # no lens in camera.json: is the view straight?  (W (I - c) is in ``work``.)  On
             # cold fixes only: the lens does not change between the frames of a track
             bend = lattice_bend(work, lat)
-        if lat.success and wsmall is not None and ppose is None:
-            # is the view's keystone camera.json's?  (a tilt since the calibration: cold
-            # fixes only, as the bend)
-            keystone, keystone_model, keystone_lit = lattice_keystone(work, lat, edges.lit_weight, edges.decimation,
-                                                                      camera)
+        if lat.success:
+            # is the view's keystone camera.json's?  (a tilt since the calibration, on every
+            # fix: a camera knocked during a track is the common case; the lattice stage read
+            # it from its own sums, phase_curvature) As the change of the scale across the
+            # frame's width and height.
+            keystone = (lat.scale_gradient_per_px[0] * plane.shape[1], lat.scale_gradient_per_px[1] * plane.shape[0])
+            keystone_model = (lat.scale_gradient_model_per_px[0] * plane.shape[1],
+                              lat.scale_gradient_model_per_px[1] * plane.shape[0])
         t0 = lap("lattice", t0)
 
     if lat is not None and lat.success:
@@ -316,7 +318,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         bad = (check_agreement(fine.coarse_minus_fine_mm, pitch) or check_depth_loss(fine)
                or check_lattice_consistency(fine.birge)
                or check_lattice_bend(bend)
-               or check_keystone(keystone, keystone_model, keystone_lit)
+               or check_keystone(keystone, keystone_model)
                or check_square(lat.non_square_ppm))
         if bad:
             return no_fix(bad, method=method, diagnostics=diag)

@@ -1,0 +1,154 @@
+"""How the LCD lattice's scale changes across the frame, read from the curvature of its
+phase in the sums the lattice stage already has (no pass over the frame).
+
+A keystone the calibration did not see (the camera tilted, knocked or remounted since)
+makes the lattice finer on one side of the frame than on the other.  To first order the
+lattice's phase then carries a quadratic term: for harmonic m of axis a,
+psi(x) = psi0 + b . y + y' G y / 2 (y: the position from the weight's centroid), and its
+local wave vector is m k_a + b + G y.  The relative change of |k| per pixel is
+g = G e_a / (m kappa); a keystone p gives g = -(p + (p . e_a) e_a), -1.5 p averaged over
+the two axes.
+
+The lattice stage's sums at its solution are, per harmonic, the complex moments of the
+measure w(x) e^{i psi(x)} up to the second order (F, dF / dk, d2F / dk2): their means
+m_i = z_i / z and covariances C_ij = z_ij / z - m_i m_j.  To first order in psi their
+imaginary parts are covariances of psi under the real weight w:
+
+    Im m_i  = Cov(y_i, psi)        Im C_ij = Cov(y_i y_j, psi)
+
+five linear equations in (b, G) whose coefficients are the weight's central moments up
+to the fourth order.  Those come from the lit weight times the refinement's window on the
+decimated grid (the amplitude the lattice stage sees follows the lit weight, as in
+:class:`~spiralpos.locator.distortion._Replay`), so the estimate is exact for a quadratic
+phase whatever the lines in view do to the weight, which the halves of the frame (the
+test this replaced) were not: on twin frames the replayed model of a calibrated 1 degree
+tilt and the measurement agreed to a few ppm where the halves' scales differed by up to
+40 ppm.
+
+Coordinates are those of :mod:`.lattice`: u' and v' from the frame centre, camera pixels.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["block_grid", "grid_step", "weight_moments", "scale_gradient_per_px"]
+
+
+def block_grid(shape_hw, small_shape, decimation: int, window_u, window_v):
+    """Full-frame offsets (u', v') of the decimated weight's samples (block centres, as the
+    bilinear upsampling places them), and the full-frame windows ``window_u`` (W,) and
+    ``window_v`` (H,) there: (uu, vv, hu, hv)."""
+    h, w = shape_hw
+    hs, ws = small_shape
+    d = int(decimation)
+    us = (np.arange(ws) + 0.5) * d
+    vs = (np.arange(hs) + 0.5) * d
+    hu = np.interp(us, np.arange(w) + 0.5, np.asarray(window_u, np.float64))
+    hv = np.interp(vs, np.arange(h) + 0.5, np.asarray(window_v, np.float64))
+    return us - w / 2.0, vs - h / 2.0, hu, hv
+
+
+def grid_step(period_px: float, decimation: int) -> int:
+    """Every how many samples of the decimated lit weight its sums need: the weight is a mask
+    blurred by half a lattice period (frontend.lit_weight), so sums over every step-th sample
+    are its sums over all (the first spectral alias is below exp(-2 pi^2 0.8^2) = 3e-6)."""
+    return max(1, int(max(0.5 * period_px / decimation, 0.7) / 0.8))
+
+
+def weight_moments(weight: np.ndarray, uu: np.ndarray, vv: np.ndarray) -> np.ndarray | None:
+    """Central moments of a weight on a grid: M[q, p] = E[y_u^p y_v^q] for p, q <= 4, the
+    weight normalised and y measured from its centroid (None for a weight without mass).
+
+    Parameters
+    ----------
+    weight : ndarray (rows, cols)
+        Non-negative weight; rows along v', columns along u'.
+    uu, vv : ndarray (cols,), (rows,)
+        The samples' u' and v', px.
+    """
+    w = np.asarray(weight, np.float64)
+    s = float(w.sum())
+    if not s > 0.0:
+        return None
+    cu, cv = w.sum(axis=0), w.sum(axis=1)
+    yu = uu - float(cu @ uu) / s
+    yv = vv - float(cv @ vv) / s
+    pu = np.stack([yu ** p for p in range(5)])   # (5, cols)
+    pv = np.stack([yv ** q for q in range(5)])   # (5, rows)
+    return pv @ w @ pu.T / s
+
+
+def _design(mom: np.ndarray) -> np.ndarray:
+    """The 5 x 5 matrix of Cov(y^e, psi) for e = u, v, uu, uv, vv (rows) and psi's basis
+    y_u, y_v, y_u^2 / 2, y_u y_v, y_v^2 / 2 (columns)."""
+    def e(p, q):
+        return mom[q, p]
+
+    rows = []
+    for p, q in ((1, 0), (0, 1), (2, 0), (1, 1), (0, 2)):
+        base = e(p, q)
+        rows.append([e(p + 1, q) - base * e(1, 0), e(p, q + 1) - base * e(0, 1),
+                     0.5 * (e(p + 2, q) - base * e(2, 0)), e(p + 1, q + 1) - base * e(1, 1),
+                     0.5 * (e(p, q + 2) - base * e(0, 2))])
+    return np.array(rows)
+
+
+def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom) -> tuple[float, float]:
+    """The relative change of the lattice's |k| per pixel along u' and v', (g_u, g_v): the
+    mean of the two axes, each its harmonics' estimates weighted by m^2 |F|^2 (their
+    precision).  (NaN, NaN) where an axis has no harmonic or the weight does not pin the
+    curvature.
+
+    Parameters
+    ----------
+    res : dict
+        The lattice stage's sums at its solution: (axis, m) -> (F, dF (2,), d2F (2, 2)).
+    pairs : list of (axis, m)
+        The harmonics to read.
+    kappa, phi : float
+        The lattice at the solution (axis a along (cos phi, sin phi), b turned by +90 deg).
+    mom : ndarray (5, 5) or None
+        :func:`weight_moments` of the weight the sums were taken under.
+    """
+    nan = (math.nan, math.nan)
+    if mom is None or not (math.isfinite(kappa) and kappa > 0 and math.isfinite(phi)) or not pairs:
+        return nan
+    a = _design(mom)
+    rhs, keys = [], []
+    for pm in pairs:
+        f, g, hh = res[pm]
+        z = complex(f)
+        if z == 0:
+            continue
+        # z_i = sum w y_i e^{-i k.x} I = i dF/dk_i, z_ij = -d2F/dk_i dk_j
+        mu, mv = 1j * complex(g[0]) / z, 1j * complex(g[1]) / z
+        cuu = -complex(hh[0, 0]) / z - mu * mu
+        cuv = -complex(hh[0, 1]) / z - mu * mv
+        cvv = -complex(hh[1, 1]) / z - mv * mv
+        rhs.append((mu.imag, mv.imag, cuu.imag, cuv.imag, cvv.imag))
+        keys.append((pm, abs(z)))
+    if not rhs:
+        return nan
+    try:
+        sol = np.linalg.solve(a, np.array(rhs).T)          # (5, pairs): b_u, b_v, G_uu, G_uv, G_vv
+    except np.linalg.LinAlgError:
+        return nan
+    if not np.all(np.isfinite(sol)):
+        return nan
+    c, s = math.cos(phi), math.sin(phi)
+    acc = {0: [0.0, 0.0, 0.0], 1: [0.0, 0.0, 0.0]}         # per axis: weight, sum w g_u, sum w g_v
+    for j, ((ax, m), amp) in enumerate(keys):
+        guu, guv, gvv = sol[2, j], sol[3, j], sol[4, j]
+        eu, ev = (c, s) if ax == 0 else (-s, c)
+        wgt = (m * amp) ** 2
+        acc[ax][0] += wgt
+        acc[ax][1] += wgt * (guu * eu + guv * ev) / (m * kappa)
+        acc[ax][2] += wgt * (guv * eu + gvv * ev) / (m * kappa)
+    if not (acc[0][0] > 0 and acc[1][0] > 0):
+        return nan
+    gu = 0.5 * (acc[0][1] / acc[0][0] + acc[1][1] / acc[1][0])
+    gv = 0.5 * (acc[0][2] / acc[0][0] + acc[1][2] / acc[1][0])
+    return (float(gu), float(gv))
