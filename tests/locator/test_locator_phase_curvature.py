@@ -12,7 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from spiralpos.locator.phase_curvature import block_grid, grid_step, scale_gradient_per_px, weight_moments
+from spiralpos.locator.phase_curvature import (KEYSTONE_NOISE, block_grid, grid_step, raw_moments, scale_gradient_per_px,
+                                              unexplained_keystone_variance_mm2, weight_moments)
 
 
 def _blobby_weight(rng, rows, cols):
@@ -128,3 +129,27 @@ def test_any_weight_and_sums_give_finite_or_nan(weight, re, phi):
            for ax in (0, 1) for m in (1, 3)}
     g = scale_gradient_per_px(res, list(res), 0.4, phi, mom)
     assert len(g) == 2 and all(isinstance(v, float) for v in g)
+
+
+def test_raw_moments(rng):
+    w = rng.uniform(0, 1, (20, 30))
+    uu, vv = np.arange(30) * 2.0 - 29, np.arange(20) * 2.0 - 19
+    u, v = np.meshgrid(uu, vv)
+    got = raw_moments(w, uu, vv)
+    want = [(w * q).sum() / w.sum() for q in (u, v, u * u, u * v, v * v)]
+    assert np.allclose(got, want, rtol=1e-12)
+    assert all(math.isnan(x) for x in raw_moments(np.zeros((2, 2)), uu[:2], vv[:2]))
+
+
+def test_unexplained_keystone_variance():
+    """Nothing within the reading's noise; beyond it, <d d^T> p of the excess."""
+    mom = (0.0, 0.0, 1.2e5, 0.0, 8.0e4)
+    shape, scale = (1024, 1280), 0.0052
+    assert unexplained_keystone_variance_mm2((0.9 * KEYSTONE_NOISE, -0.9 * KEYSTONE_NOISE), mom, shape, scale) == 0.0
+    var = unexplained_keystone_variance_mm2((KEYSTONE_NOISE + 40e-6, 0.0), mom, shape, scale)
+    want = (1.2e5 * 40e-6 / (1.5 * 1280) * scale) ** 2
+    assert var == pytest.approx(want, rel=1e-12)
+    assert 1e-6 < math.sqrt(var) < 3e-5                     # ~13 nm for 40 ppm beyond the noise
+    # the sign of the reading does not matter; NaN reads as nothing
+    assert unexplained_keystone_variance_mm2((-KEYSTONE_NOISE - 40e-6, 0.0), mom, shape, scale) == pytest.approx(var)
+    assert unexplained_keystone_variance_mm2((math.nan, 1.0), mom, shape, scale) == 0.0

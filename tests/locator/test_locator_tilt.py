@@ -209,6 +209,10 @@ def test_check_keystone():
     rel = LIMITS["max_keystone_relative"]
     assert check_keystone((1.2 * lim, 0.0), (0.5 * lim / rel, 0.0)) == ""
     assert "since its calibration" in check_keystone((1.6 * lim, 0.0), (0.5 * lim / rel, 0.0))
+    # ... and a screen edge in view by its factor
+    wide = LIMITS["keystone_border_widening"]
+    assert check_keystone((0.0, 0.95 * wide * lim), border=True) == ""
+    assert "since its calibration" in check_keystone((0.0, 1.05 * wide * lim), border=True)
 
 
 def _knocked(twin, base, extra_deg):
@@ -278,3 +282,29 @@ def test_a_camera_knocked_during_a_track_is_refused(twin, tilted_twin, default_p
         assert fix.ok, fix.reason
         tracked = locate(after.render(_step(pose), rng).image, default_pattern, cam, prior=fix)
         assert not tracked.ok and "since its calibration" in tracked.reason, tracked.reason
+
+
+def test_a_knock_below_the_limit_is_in_the_sigma(twin, default_pattern, calibrated_camera):
+    """A tilt changed by 0.015 degree (lens 50 mm away) reads ~50 ppm, inside the keystone
+    test's limit, and moves the fixes by 10-20 nm: the reading's part beyond its noise goes
+    into the sigma (5-8 nm here; without it 1.3 nm, and these fixes 8-12 sigma off)."""
+    from spiralpos.locator.phase_curvature import KEYSTONE_NOISE
+
+    after = _knocked(twin, replace(twin.camera, working_distance_mm=50.0), 0.015)
+    seen = []
+    for k, pose in enumerate(VIEWS):
+        rng = np.random.default_rng([16, k])
+        fix = locate(twin.render(pose, rng).image, default_pattern, calibrated_camera)
+        assert fix.ok, fix.reason
+        tracked = locate(after.render(_step(pose), rng).image, default_pattern, calibrated_camera, prior=fix)
+        if not tracked.ok:
+            continue
+        ks = max(abs(v) for v in tracked.diagnostics.lattice_keystone_ppm)
+        assert ks > 1e6 * KEYSTONE_NOISE
+        p = _step(pose)
+        err = np.array([tracked.x_mm - p.x_mm, tracked.y_mm - p.y_mm])
+        sig = np.array([tracked.sigma_x_mm, tracked.sigma_y_mm])
+        assert np.all(np.abs(err) <= 4 * sig), (err * 1e6, sig * 1e6)
+        assert np.all(sig > 3e-6)
+        seen.append(float(np.max(np.abs(err))))
+    assert len(seen) >= 3 and max(seen) > 5e-6   # the knock did move them

@@ -42,6 +42,10 @@ LIMITS = {
     # the relative part); a tilt of 0.1 degree at 50 mm not in camera.json makes ~350 ppm
     "max_keystone_ppm": 60.0,
     "max_keystone_relative": 0.03,
+    # ... times this with a screen edge in view (the lattice's phase is perturbed along the
+    # edge: views across the top or bottom edge, 253 of them, 99 % within 50 ppm, at most
+    # 64; across the left or right edge, as views wholly on the screen)
+    "keystone_border_widening": 1.5,
     # the share of an axis's still-frame weight that may rest on harmonics that lost their
     # calibrated depth (fusion.lost_share)
     "max_lost_share": 0.5,
@@ -246,14 +250,16 @@ def check_square(non_square_ppm, *, limits=LIMITS) -> str:
             f"modelled), or its tilt changed since the calibration (recalibrate)")
 
 
-def check_keystone(keystone, model=(0.0, 0.0), *, limits=LIMITS) -> str:
+def check_keystone(keystone, model=(0.0, 0.0), border: bool = False, *, limits=LIMITS) -> str:
     """The lattice's scale across the frame must be what camera.json's lens and tilt make of
     it: ``keystone`` the measured change across the frame's width and height less the
     model's (relative; NaN: not measured, passes); ``model``, the model's own change, widens
-    the limit by its relative part."""
+    the limit by its relative part; ``border``, a screen edge in view, by
+    ``limits["keystone_border_widening"]``."""
     worst = 1e6 * max((abs(v) for v in keystone), default=math.nan)
     made = max((abs(v) for v in model if math.isfinite(v)), default=0.0)
-    allowed = limits["max_keystone_ppm"] + limits["max_keystone_relative"] * 1e6 * made
+    allowed = (limits["max_keystone_ppm"] * (limits["keystone_border_widening"] if border else 1.0)
+               + limits["max_keystone_relative"] * 1e6 * made)
     if not worst > allowed:
         return ""
     gu, gv = 1e6 * keystone[0], 1e6 * keystone[1]

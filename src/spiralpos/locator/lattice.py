@@ -777,8 +777,9 @@ class LatticeFine:
         ``phase_rad``; after :func:`~spiralpos.locator.distortion.correct_lattice`, less
         what the known lens and projection make of a square lattice.
     weight_moments_px : (float, float, float, float, float)
-        After ``correct_lattice``: the lit weight's (window's) centroid (u, v), px, and its
-        second moments uu, uv, vv about the frame centre, px^2 (NaN otherwise).
+        The lit weight's (times the window's) centroid (u, v), px, and its second moments
+        uu, uv, vv about the frame centre, px^2 (NaN without a lit weight; ``correct_lattice``
+        without one takes a uniform weight).
     scale_gradient_per_px : (float, float)
         How the lattice's |k| changes across the frame, relative per px along u' and v', from
         the curvature of its phase (:mod:`~spiralpos.locator.phase_curvature`; a keystone shows
@@ -992,14 +993,15 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     all_used = list(used)
     kappa, phi, res, hp, used, rejected = _drop_inconsistent(res, used, kappa, phi, noise_f2, max(h, w))
     squareness = non_square_ppm(res, all_used, kappa, phi)
-    gradient = (math.nan, math.nan)
+    gradient, moments = (math.nan, math.nan), (math.nan,) * 5
     if weight_small is not None:
         # the scale's change across the frame from the phase's curvature in these same sums
         # (a keystone the calibration did not see; phase_curvature): the weight's moments
         # on its decimated grid, a few 0.1 ms
         # (every harmonic measured: one whose slope disagrees with the square lattice, through
         # a tilt's stretch all of one axis's, still has its curvature)
-        gradient = _scale_gradient(res, all_used, kappa, phi, last_pass["kappa_phi"], weight_small, (h, w), hu, hv)
+        gradient, moments = _scale_gradient(res, all_used, kappa, phi, last_pass["kappa_phi"], weight_small, (h, w),
+                                            hu, hv)
     m_h = len(HARMONICS)
     ph = np.full((2, m_h), np.nan)
     pv = np.full((2, m_h), np.inf)
@@ -1047,7 +1049,7 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     squareness = (sq * squareness[0], sq * squareness[1])
     return LatticeFine(True, "", float(kappa), float(phi), cov, ph, pv, am, HARMONICS, contrast, snr, sigma_dn,
                        fit_pairs, lit_level_dn=lit_level, non_square_ppm=squareness,
-                       scale_gradient_per_px=gradient)
+                       scale_gradient_per_px=gradient, weight_moments_px=moments)
 
 
 def _scale_gradient(res, used, kappa, phi, at_pass, weight_small, shape_hw, hu, hv):
@@ -1055,8 +1057,10 @@ def _scale_gradient(res, used, kappa, phi, at_pass, weight_small, shape_hw, hu, 
     lit weight (decimated) times the refinement's window, at the last pass over the frame
     (``at_pass``, its (kappa, phi)): the Taylor series that carried them to the solution
     keeps that pass's d2F, whose phase against the moved F would read as a curvature (a
-    tracking fix's step of 0.05 rad over the frame reads as ~100 ppm)."""
-    from .phase_curvature import block_grid, grid_step, scale_gradient_per_px, weight_moments
+    tracking fix's step of 0.05 rad over the frame reads as ~100 ppm).  Returns (g_u, g_v)
+    and the weight's centroid and second moments about the frame centre (u, v, uu, uv, vv;
+    px, px^2; ``LatticeFine.weight_moments_px``)."""
+    from .phase_curvature import block_grid, grid_step, raw_moments, scale_gradient_per_px, weight_moments
 
     kp, pp = at_pass
     res = _extrapolate(res, kappa, phi, kp, pp)
@@ -1066,4 +1070,5 @@ def _scale_gradient(res, used, kappa, phi, at_pass, weight_small, shape_hw, hu, 
     step = grid_step(2.0 * math.pi / kappa, d)
     o = step // 2
     wt = np.asarray(small, np.float64)[o::step, o::step] * (gv[o::step, None] * gu[None, o::step])
-    return scale_gradient_per_px(res, used, kp, pp, weight_moments(wt, uu[o::step], vv[o::step]))
+    uu, vv = uu[o::step], vv[o::step]
+    return scale_gradient_per_px(res, used, kp, pp, weight_moments(wt, uu, vv)), raw_moments(wt, uu, vv)

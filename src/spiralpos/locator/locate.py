@@ -23,6 +23,7 @@ from .integrity import (check_agreement, check_coarse, check_coarse_precision, c
                         check_lattice_bend, check_lattice_consistency, check_mask, check_quarter_turn_copies,
                         check_saturation, check_square, check_symmetry, mask_agreement)
 from .lattice import coarse_lattice, measure_lattice
+from .phase_curvature import unexplained_keystone_variance_mm2
 from .spiral_fit import fit_spiral
 
 __all__ = ["locate", "METHODS", "check_frame"]
@@ -315,16 +316,16 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         # too (the lens's radial field stretches radially 3 k1 rho^2, tangentially k1 rho^2:
         # 20-36 ppm at k1 = 1e-3), and the lattice's correction has taken what they make of
         # a square lattice out of the measured non-squareness
+        bx, by = borders_in_view(pattern, Pose(fine.x_mm, fine.y_mm, fine.theta_rad, fine.scale_mm_per_px),
+                                 plane.shape)
         bad = (check_agreement(fine.coarse_minus_fine_mm, pitch) or check_depth_loss(fine)
                or check_lattice_consistency(fine.birge)
                or check_lattice_bend(bend)
-               or check_keystone(keystone, keystone_model)
+               or check_keystone(keystone, keystone_model, bx or by)
                or check_square(lat.non_square_ppm))
         if bad:
             return no_fix(bad, method=method, diagnostics=diag)
         cov = fine.covariance.copy()
-        bx, by = borders_in_view(pattern, Pose(fine.x_mm, fine.y_mm, fine.theta_rad, fine.scale_mm_per_px),
-                                 plane.shape)
         cov[0, 0] += BORDER_SYSTEMATIC_MM ** 2 if bx else 0.0
         cov[1, 1] += BORDER_SYSTEMATIC_MM ** 2 if by else 0.0
         lens_var = lens_scale_variance(lat, camera)   # relative: times scale^2
@@ -332,14 +333,18 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         cov[0, 0] += centre_variance_mm2(camera)
         cov[1, 1] += centre_variance_mm2(camera)
         proj_var = projection_variance_mm2(lat, camera, fine.scale_mm_per_px)
-        cov[0, 0] += proj_var
-        cov[1, 1] += proj_var
+        # a keystone reading beyond its noise, but within the test's limit: what it does to
+        # the position (a tilt changed by 0.015 degree at 50 mm: ~19 nm) is in the sigma
+        ks_var = unexplained_keystone_variance_mm2(keystone, lat.weight_moments_px, plane.shape,
+                                                   fine.scale_mm_per_px)
+        cov[0, 0] += proj_var + ks_var
+        cov[1, 1] += proj_var + ks_var
         fix = Fix("ok", "", fine.x_mm, fine.y_mm, fine.theta_rad, fine.scale_mm_per_px, cov,
                   method=method, source="lattice", diagnostics=diag)
         if camera.screen_response is None:
             return fix
         return _polished(fix, frame, plane, pattern, camera.screen_response, times, t_start,
-                         camera.lens, lens_var, centre_variance_mm2(camera))
+                         camera.lens, lens_var, centre_variance_mm2(camera) + ks_var)
 
     # spiral-only: the scale is the camera's nominal one; its uncertainty moves the whole
     # solution along the spiral's self-similarity (rotate by e/b, scale by 1 + e about the
@@ -399,7 +404,7 @@ POLISH_AGREEMENT_SIGMAS = 6.0
 
 
 def _polished(fix: Fix, frame, plane, pattern, response, times, t_start, distortion=(0.0, 0.0, 0.0, 0.0),
-              lens_var: float = 0.0, centre_var: float = 0.0) -> Fix:
+              lens_var: float = 0.0, position_var: float = 0.0) -> Fix:
     """The lattice fix polished by the image model, or the lattice fix with the reason why not."""
     from dataclasses import replace
 
@@ -432,8 +437,8 @@ def _polished(fix: Fix, frame, plane, pattern, response, times, t_start, distort
                                                t_start))
     cov = res.covariance.copy()
     cov[3, 3] += lens_var * res.pose.scale_mm_per_px ** 2
-    cov[0, 0] += centre_var
-    cov[1, 1] += centre_var
+    cov[0, 0] += position_var
+    cov[1, 1] += position_var
     return Fix("ok", "", res.pose.x_mm, res.pose.y_mm, res.pose.theta_rad, res.pose.scale_mm_per_px,
                cov, method=fix.method, source="model",
                diagnostics=_with_polish(fix.diagnostics, res.message, res.chi2_reduced, times, t0, t_start))

@@ -34,7 +34,13 @@ import math
 
 import numpy as np
 
-__all__ = ["block_grid", "grid_step", "weight_moments", "scale_gradient_per_px"]
+__all__ = ["block_grid", "grid_step", "weight_moments", "raw_moments", "scale_gradient_per_px",
+           "unexplained_keystone_variance_mm2", "KEYSTONE_NOISE"]
+
+# what the keystone reading shows on views without one: straight twin, 150 poses cold and
+# tracked, 99 % within 27 ppm, at most 34 ppm (across the frame, the larger axis); beyond
+# this, a reading is taken as a keystone that is there (unexplained_keystone_variance_mm2)
+KEYSTONE_NOISE = 30e-6
 
 
 def block_grid(shape_hw, small_shape, decimation: int, window_u, window_v):
@@ -79,6 +85,47 @@ def weight_moments(weight: np.ndarray, uu: np.ndarray, vv: np.ndarray) -> np.nda
     pu = np.stack([yu ** p for p in range(5)])   # (5, cols)
     pv = np.stack([yv ** q for q in range(5)])   # (5, rows)
     return pv @ w @ pu.T / s
+
+
+def raw_moments(weight: np.ndarray, uu: np.ndarray, vv: np.ndarray) -> tuple:
+    """A weight's centroid (u, v), px, and second moments (uu, uv, vv) about the frame centre,
+    px^2 (NaN for a weight without mass)."""
+    w = np.asarray(weight, np.float64)
+    s = float(w.sum())
+    if not s > 0.0:
+        return (math.nan,) * 5
+    cu, cv = w.sum(axis=0) / s, w.sum(axis=1) / s
+    return (float(cu @ uu), float(cv @ vv), float(cu @ (uu * uu)), float(vv @ w @ uu) / s, float(cv @ (vv * vv)))
+
+
+def unexplained_keystone_variance_mm2(keystone, weight_moments_px, shape_hw, scale_mm_per_px: float, *,
+                                      noise: float = KEYSTONE_NOISE) -> float:
+    """Position variance per axis from the part of a keystone reading beyond its noise, mm^2.
+
+    A keystone p not in camera.json moves the mean displacement the lattice reads by
+    <d d^T> p (the weight's second moments about the frame centre): through a tilt changed
+    by 0.02 degree at 50 mm, ~70 ppm across the frame, 20-25 nm.  The reading is the scale's
+    change across the frame's width and height, g W and g H with g = -1.5 p; its part beyond
+    ``noise`` (relative) is taken as there, both axes, whole: an upper bound.
+
+    Parameters
+    ----------
+    keystone : (float, float)
+        The reading less camera.json's model (relative, across the width and the height).
+    weight_moments_px : (float, float, float, float, float)
+        ``LatticeFine.weight_moments_px``.
+    shape_hw : (int, int)
+        The frame's shape.
+    scale_mm_per_px : float
+    """
+    _, _, m_uu, m_uv, m_vv = weight_moments_px
+    if not all(math.isfinite(v) for v in tuple(keystone) + (m_uu, m_uv, m_vv)):
+        return 0.0
+    h, w = shape_hw
+    ex = [math.copysign(max(0.0, abs(k) - noise), k) for k in keystone]
+    pu, pv = -ex[0] / (1.5 * w), -ex[1] / (1.5 * h)
+    du, dv = m_uu * pu + m_uv * pv, m_uv * pu + m_vv * pv
+    return float((du * du + dv * dv) * scale_mm_per_px ** 2)
 
 
 def _design(mom: np.ndarray) -> np.ndarray:
