@@ -21,7 +21,8 @@ sees these, each of which had given confident wrong fixes before the checks it n
   the one the camera was calibrated on (``integrity.check_saturation``, the depth checks);
 * **tilted camera**: twins whose camera is tilted against the screen, its lens telecentric
   or at a finite distance (stretch and keystone), each calibrated on its own frames, with
-  the view's projection in camera.json and without it (``distortion.correct_lattice``).
+  the view's projection in camera.json and without it (``distortion.correct_lattice``), and
+  tilted more since the calibration or during a track (``integrity.check_keystone``).
 
 The camera is calibrated once, as in ``benchmarks/locate.py`` (12 frames at known poses of
 the default twin).  Wrong: status ok with an error above 5 sigma on either axis (and, for
@@ -253,6 +254,7 @@ TILTS = (("0.1 degree, lens 50 mm away", 0.1, 50.0), ("0.5 degree, lens 50 mm aw
 
 CONTROL = "without it"   # the tilted part's cases located with the straight model, for comparison
 TILT_CHANGE_DEG = 0.1    # ... and with the tilt changed since the calibration
+TILT_NUDGE_DEG = 0.015   # ... or by less than the keystone test's limit, during a track
 
 
 def run_tilt(twin, n: int, seed: int, n_cal: int, cases=None) -> Tally:
@@ -283,6 +285,8 @@ def run_tilt(twin, n: int, seed: int, n_cal: int, cases=None) -> Tally:
         # the same camera tilted 0.1 degree more since its calibration (knocked, remounted)
         t2 = t + math.radians(TILT_CHANGE_DEG)
         knocked = Twin(pattern, twin.screen, replace(tw.camera, tilt_u_rad=t2, tilt_v_rad=0.3 * t2), twin.sensor)
+        t3 = t + math.radians(TILT_NUDGE_DEG)
+        nudged = Twin(pattern, twin.screen, replace(tw.camera, tilt_u_rad=t3, tilt_v_rad=0.3 * t3), twin.sensor)
         for i in range(n):
             rng = np.random.default_rng([seed, 5, k, i])
             pose = _pose(rng, pattern, nominal)
@@ -293,6 +297,11 @@ def run_tilt(twin, n: int, seed: int, n_cal: int, cases=None) -> Tally:
                 tally.add(f"{name}, {label}, cold", cold, pose)
                 if cold.ok:
                     tally.add(f"{name}, {label}, tracked", locate(f1, pattern, cam, prior=cold), moved)
+                if cold.ok and cam is with_p:
+                    # the camera knocked between the cold frame and the next, of a track
+                    for deg, twk in ((TILT_CHANGE_DEG, knocked), (TILT_NUDGE_DEG, nudged)):
+                        tally.add(f"{name}, tilted {deg:g} degree more during a track, tracked",
+                                  locate(twk.render(moved, rng).image, pattern, cam, prior=cold), moved)
             tally.add(f"{name}, tilted {TILT_CHANGE_DEG:g} degree more since, cold",
                       locate(knocked.render(pose, rng).image, pattern, with_p), pose)
         _progress("tilted camera", k, len(TILTS), t0)   # (k of all the cases)
@@ -361,9 +370,10 @@ def main(argv=None) -> int:
               f"each calibrated on its own {args.calibration_frames} frames at known poses (`calibrate_camera`), once "
               "as it is (the view's stretch and keystone found from the lattice and kept where significant) and once "
               "with `distortion=False` (no lens, no projection: the straight model); "
-              f"{args.tilt_poses} random poses each, cold, and tracked after a 12 um move; and cold, the camera "
-              f"tilted {TILT_CHANGE_DEG:g} degree more (0.3 times it about u) since its calibration.  Still frames: "
-              f"above {1e6 * WRONG_STILL_MM:.0f} nm is wrong too.")]
+              f"{args.tilt_poses} random poses each, cold, and tracked after a 12 um move; cold, the camera "
+              f"tilted {TILT_CHANGE_DEG:g} degree more (0.3 times it about u) since its calibration; and tracked "
+              f"from a cold fix before such a change of {TILT_CHANGE_DEG:g} or {TILT_NUDGE_DEG:g} degree (the "
+              f"camera knocked during a track).  Still frames: above {1e6 * WRONG_STILL_MM:.0f} nm is wrong too.")]
     minutes = (time.perf_counter() - t0) / 60.0
     md = ["## Locator off the still-frame path (`benchmarks/robustness.py`)", "",
           f"Twin frames of the paper rig; the camera calibrated on {args.calibration_frames} frames of the default "

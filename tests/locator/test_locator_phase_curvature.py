@@ -135,10 +135,10 @@ def test_raw_moments(rng):
     w = rng.uniform(0, 1, (20, 30))
     uu, vv = np.arange(30) * 2.0 - 29, np.arange(20) * 2.0 - 19
     u, v = np.meshgrid(uu, vv)
-    got = raw_moments(w, uu, vv)
+    got = raw_moments(*weight_moments(w, uu, vv, centroid=True))
     want = [(w * q).sum() / w.sum() for q in (u, v, u * u, u * v, v * v)]
     assert np.allclose(got, want, rtol=1e-12)
-    assert all(math.isnan(x) for x in raw_moments(np.zeros((2, 2)), uu[:2], vv[:2]))
+    assert all(math.isnan(x) for x in raw_moments(*weight_moments(np.zeros((2, 2)), uu[:2], vv[:2], centroid=True)))
 
 
 def test_unexplained_keystone_variance():

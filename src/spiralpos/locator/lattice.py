@@ -1069,6 +1069,7 @@ def _scale_gradient(res, used, kappa, phi, at_pass, weight_small, shape_hw, hu, 
     uu, vv, gu, gv = block_grid(shape_hw, small.shape, d, hu, hv)
     step = grid_step(2.0 * math.pi / kappa, d)
     o = step // 2
-    wt = np.asarray(small, np.float64)[o::step, o::step] * (gv[o::step, None] * gu[None, o::step])
+    wt = np.asarray(small[o::step, o::step], np.float64) * (gv[o::step, None] * gu[None, o::step])
     uu, vv = uu[o::step], vv[o::step]
-    return scale_gradient_per_px(res, used, kp, pp, weight_moments(wt, uu, vv)), raw_moments(wt, uu, vv)
+    mom, centroid = weight_moments(wt, uu, vv, centroid=True)
+    return scale_gradient_per_px(res, used, kp, pp, mom), raw_moments(mom, centroid)

@@ -64,9 +64,10 @@ def grid_step(period_px: float, decimation: int) -> int:
     return max(1, int(max(0.5 * period_px / decimation, 0.7) / 0.8))
 
 
-def weight_moments(weight: np.ndarray, uu: np.ndarray, vv: np.ndarray) -> np.ndarray | None:
+def weight_moments(weight: np.ndarray, uu: np.ndarray, vv: np.ndarray, *, centroid: bool = False):
     """Central moments of a weight on a grid: M[q, p] = E[y_u^p y_v^q] for p, q <= 4, the
-    weight normalised and y measured from its centroid (None for a weight without mass).
+    weight normalised and y measured from its centroid (None for a weight without mass);
+    with ``centroid``, (M, (u, v) of the centroid, px).
 
     Parameters
     ----------
@@ -78,24 +79,23 @@ def weight_moments(weight: np.ndarray, uu: np.ndarray, vv: np.ndarray) -> np.nda
     w = np.asarray(weight, np.float64)
     s = float(w.sum())
     if not s > 0.0:
-        return None
-    cu, cv = w.sum(axis=0), w.sum(axis=1)
-    yu = uu - float(cu @ uu) / s
-    yv = vv - float(cv @ vv) / s
-    pu = np.stack([yu ** p for p in range(5)])   # (5, cols)
-    pv = np.stack([yv ** q for q in range(5)])   # (5, rows)
-    return pv @ w @ pu.T / s
+        return (None, (math.nan, math.nan)) if centroid else None
+    cu = float(w.sum(axis=0) @ uu) / s
+    cv = float(w.sum(axis=1) @ vv) / s
+    yu, yv = uu - cu, vv - cv
+    pu = np.stack([np.ones_like(yu), yu, yu * yu, yu ** 3, yu ** 4])   # (5, cols)
+    pv = np.stack([np.ones_like(yv), yv, yv * yv, yv ** 3, yv ** 4])   # (5, rows)
+    mom = pv @ w @ pu.T / s
+    return (mom, (cu, cv)) if centroid else mom
 
 
-def raw_moments(weight: np.ndarray, uu: np.ndarray, vv: np.ndarray) -> tuple:
-    """A weight's centroid (u, v), px, and second moments (uu, uv, vv) about the frame centre,
-    px^2 (NaN for a weight without mass)."""
-    w = np.asarray(weight, np.float64)
-    s = float(w.sum())
-    if not s > 0.0:
+def raw_moments(mom, centroid) -> tuple:
+    """The weight's centroid (u, v), px, and second moments (uu, uv, vv) about the frame
+    centre, px^2, from :func:`weight_moments` and the centroid (NaN without a weight)."""
+    if mom is None:
         return (math.nan,) * 5
-    cu, cv = w.sum(axis=0) / s, w.sum(axis=1) / s
-    return (float(cu @ uu), float(cv @ vv), float(cu @ (uu * uu)), float(vv @ w @ uu) / s, float(cv @ (vv * vv)))
+    cu, cv = centroid
+    return (float(cu), float(cv), float(mom[0, 2] + cu * cu), float(mom[1, 1] + cu * cv), float(mom[2, 0] + cv * cv))
 
 
 def unexplained_keystone_variance_mm2(keystone, weight_moments_px, shape_hw, scale_mm_per_px: float, *,
