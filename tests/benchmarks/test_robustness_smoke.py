@@ -62,4 +62,6 @@ def test_robustness_benchmark_runs_on_one_pose(capsys):
     assert "| 1 degree, telecentric, projection in camera.json, cold | 1 of 1 | 0 |" in out
     assert "| 1 degree, telecentric, without it, cold | 0 of 1 | 0 |" in out
     assert "| 1 degree, telecentric, tilted 0.1 degree more since, cold | " in out
+    assert "| 1 degree, telecentric, tilted 0.1 degree more during a track, tracked | " in out
+    assert "| 1 degree, telecentric, tilted 0.015 degree more during a track, tracked | " in out
     assert "Wrong fixes in all parts: 0." in out

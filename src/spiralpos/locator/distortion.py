@@ -51,6 +51,7 @@ from ..errors import ConfigError
 __all__ = ["displacement_px", "view_displacement_px", "correct_lattice", "lattice_bend",
            "lens_scale_variance", "centre_variance_mm2", "projection_variance_mm2", "CENTRE_SYSTEMATIC_MM"]
 
+
 def check_coefficients(k1, k2, name="camera.distortion"):
     """(k1, k2) as floats, or a ConfigError with one line."""
     out = []

@@ -37,9 +37,12 @@ LIMITS = {
     "max_non_square_ppm": 30.0,
     # the change of the lattice's scale across the frame's width and height, less what
     # camera.json's lens and tilt make of it (lattice.LatticeFine.scale_gradient_per_px, from
-    # the phase's curvature, phase_curvature): still views of the straight twin STRAIGHT;
-    # through calibrated tilts TILTED (its model's own error grows with the keystone, hence
-    # the relative part); a tilt of 0.1 degree at 50 mm not in camera.json makes ~350 ppm
+    # the phase's curvature, phase_curvature): still views of the straight twin 7 ppm RMS,
+    # 99 % within 30 ppm, at most 39 (400 benchmark frames wholly on the screen, cold and
+    # tracked); through a calibrated 1 degree tilt at 50 mm (the model ~3500 ppm) at most 14,
+    # 2 degrees at 100 mm at most 98 (its model's own error grows with the keystone, hence
+    # the relative part); a tilt of 0.1 degree at 50 mm not in camera.json makes ~350 ppm,
+    # 0.02 degree ~70
     "max_keystone_ppm": 60.0,
     "max_keystone_relative": 0.03,
     # ... times this with a screen edge in view (the lattice's phase is perturbed along the
