@@ -296,7 +296,8 @@ def _frames(i: int):
 def _fix_dict(f) -> dict:
     return {"status": f.status, "reason": f.reason, "x": f.x_mm, "y": f.y_mm, "theta": f.theta_rad,
             "scale": f.scale_mm_per_px, "sx": f.sigma_x_mm, "sy": f.sigma_y_mm, "sth": f.sigma_theta_rad,
-            "src": f.source, "polish": f.diagnostics.polish, "keystone": tuple(f.diagnostics.lattice_keystone_ppm)}
+            "src": f.source, "polish": f.diagnostics.polish, "keystone": tuple(f.diagnostics.lattice_keystone_ppm),
+            "non_square": tuple(f.diagnostics.lattice_non_square_ppm)}
 
 
 def _work(task):
@@ -697,7 +698,7 @@ def _results_csv(rows, errors) -> str:
     buf = io.StringIO()
     wr = csv.writer(buf, lineterminator="\n")
     fix_cols = ["status", "reason", "ex_nm", "ey_nm", "eth_urad", "es_ppm", "sx_nm", "sy_nm", "sth_urad",
-                "keystone_u_ppm", "keystone_v_ppm"]
+                "keystone_u_ppm", "keystone_v_ppm", "anisotropy_ppm", "shear_ppm"]
     wr.writerow(["i", "x_mm", "y_mm", "theta_rad", "scale_mm_per_px", "on_screen", "blur_ms", "cold_ms", "track_ms"]
                 + fix_cols + ["t_" + c for c in fix_cols])
 
@@ -707,9 +708,9 @@ def _results_csv(rows, errors) -> str:
     def fix_part(pose, f):
         if f is None:
             return [""] * len(fix_cols)
-        ks = [g(v, ".1f") for v in f.get("keystone", (math.nan, math.nan))]
+        ks = [g(v, ".1f") for v in f.get("keystone", (math.nan, math.nan)) + f.get("non_square", (math.nan, math.nan))]
         if f["status"] != "ok":
-            return [f["status"], f["reason"]] + [""] * (len(fix_cols) - 4) + ks
+            return [f["status"], f["reason"]] + [""] * (len(fix_cols) - 6) + ks
         ex, ey, eth, es = errors(pose, f)
         return ["ok", "", g(1e6 * ex, ".3f"), g(1e6 * ey, ".3f"), g(1e6 * eth, ".3f"), g(1e6 * es, ".3f"),
                 g(1e6 * f["sx"], ".3f"), g(1e6 * f["sy"], ".3f"), g(1e6 * f["sth"], ".3f")] + ks

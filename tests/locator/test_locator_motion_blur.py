@@ -51,9 +51,13 @@ def test_smeared_frame_is_honest_or_refused(twin, calibrated_camera, pose, lengt
         assert math.hypot(fix.x_mm - r.pose.x_mm, fix.y_mm - r.pose.y_mm) < 5e-3
 
 
-def test_the_first_case_needs_the_depth(twin, calibrated_camera):
+def test_the_first_case_needs_the_depth(twin, calibrated_camera, monkeypatch):
     # the same frame with the calibration's depth forgotten (camera.json before it): the
-    # fix is the confident wrong one this guards against
+    # fix is the confident wrong one this guards against.  (The squareness test now refuses
+    # this frame too, its smear reads 24 ppm: off here, to show what the depth alone does.)
+    from spiralpos.locator.integrity import LIMITS
+
+    monkeypatch.setitem(LIMITS, "max_non_square_ppm", math.inf)
     pose, length_px, direction = CASES[0]
     r = _smeared(twin, pose, length_px, direction, np.random.default_rng(5151))
     blind = replace(calibrated_camera, harmonic_contrast=((math.nan,) * 3, (math.nan,) * 3))

@@ -15,10 +15,12 @@ from spiralpos.pose import Pose
 
 
 def test_check_square():
+    """The norm of anisotropy and shear: a stretch in any direction counts the same."""
     lim = LIMITS["max_non_square_ppm"]
-    assert check_square((0.0, 0.0)) == "" and check_square((lim, -lim)) == ""
-    assert check_square((math.nan, math.nan)) == ""
-    assert "not square" in check_square((1.5 * lim, 0.0)) and "not square" in check_square((0.0, -1.5 * lim))
+    assert check_square((0.0, 0.0)) == "" and check_square((0.7 * lim, -0.7 * lim)) == ""
+    assert check_square((math.nan, math.nan)) == "" and check_square((math.nan, 2 * lim)) == ""
+    assert "not square" in check_square((1.05 * lim, 0.0)) and "not square" in check_square((0.0, -1.05 * lim))
+    assert "not square" in check_square((0.75 * lim, 0.75 * lim))
 
 
 def test_still_frame_is_square(twin, calibrated_camera, rng):
@@ -46,7 +48,7 @@ def test_rolling_shutter_move_is_refused(twin, calibrated_camera, pose, length_p
     r = twin.render(start, np.random.default_rng(7171), motion_to=end, rolling_shutter=True)
     fix = locate(r.image, twin.pattern, calibrated_camera, prior=prior)
     assert not fix.ok
-    assert max(abs(v) for v in fix.diagnostics.lattice_non_square_ppm) > LIMITS["max_non_square_ppm"]
+    assert math.hypot(*fix.diagnostics.lattice_non_square_ppm) > LIMITS["max_non_square_ppm"]
 
 
 @pytest.mark.parametrize("k1, centre", [(1e-3, (0.0, 0.0)), (2e-3, (25.0, -15.0))])

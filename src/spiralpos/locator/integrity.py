@@ -31,10 +31,13 @@ LIMITS = {
     # pixels at the sensor's top code (frontend.saturated_fraction): at 1-2.5 % the paper
     # rig's fixes were still within their sigma, at 5 % every one's harmonics disagreed
     "max_saturated_fraction": 0.02,
-    # the lattice's image must be square (lattice.non_square_ppm): still views of the twin
-    # stay within 10 ppm; a rolling-shutter readout during a move of 0.2 px makes 100-200
-    # ppm, and fixes 40-130 nm off at up to 130 sigma
-    "max_non_square_ppm": 30.0,
+    # the lattice's image must be square (lattice.non_square_ppm, the norm of its anisotropy
+    # and shear): still views of the twin, 19,950 benchmark fixes, 99.9 % within 14.5 ppm, at
+    # most 17.8; a rolling-shutter readout during a move of 0.2 px makes 100-200 ppm, and
+    # fixes 40-130 nm off at up to 130 sigma; a telecentric tilt changed by 0.1 degree,
+    # 34-38 ppm and fixes ~18 nm off at 12 sigma, which a limit of 30 on each part had let
+    # through
+    "max_non_square_ppm": 22.0,
     # the change of the lattice's scale across the frame's width and height, less what
     # camera.json's lens and tilt make of it (lattice.LatticeFine.scale_gradient_per_px, from
     # the phase's curvature, phase_curvature): still views of the straight twin 7 ppm RMS,
@@ -243,11 +246,12 @@ def check_saturation(fraction: float, *, limits=LIMITS) -> str:
 
 
 def check_square(non_square_ppm, *, limits=LIMITS) -> str:
-    """The image of the LCD lattice must be square (it is on the screen)."""
-    worst = max((abs(v) for v in non_square_ppm), default=math.nan)
-    if not worst > limits["max_non_square_ppm"]:
-        return ""
+    """The image of the LCD lattice must be square (it is on the screen): the norm of the
+    anisotropy and shear (ppm; NaN: not measured, passes), the largest stretch of the view
+    times two whichever its direction."""
     an, sh = non_square_ppm
+    if not math.hypot(an, sh) > limits["max_non_square_ppm"]:
+        return ""
     return (f"the LCD lattice is not square in the image (anisotropy {an:+.0f} ppm, shear {sh:+.0f} ppm) beyond what "
             f"camera.json's lens and tilt make of it: the camera moved during a rolling-shutter readout (not "
             f"modelled), or its tilt changed since the calibration (recalibrate)")
