@@ -654,6 +654,15 @@ def main(argv=None) -> int:
                f"fixes): RMS {math.sqrt(float(np.mean(ks ** 2))):.1f} ppm, 99.9th percentile "
                f"{float(np.percentile(ks, 99.9)):.1f} ppm, largest {float(ks.max()):.1f} ppm; its limit "
                f"{LIMITS['max_keystone_ppm']:.0f} ppm.", ""]
+    # ... and the squareness test's (the norm of the anisotropy and shear)
+    sq = np.array([math.hypot(*f["non_square"]) for rw in rows for f in (rw["cold"], rw["track"])
+                   if f is not None and f["status"] == "ok" and all(math.isfinite(v) for v in f["non_square"])])
+    if len(sq):
+        from spiralpos.locator.integrity import LIMITS
+
+        md += [f"Squareness test (the norm of the lattice's anisotropy and shear, on the {len(sq)} ok fixes): RMS "
+               f"{math.sqrt(float(np.mean(sq ** 2))):.1f} ppm, 99.9th percentile {float(np.percentile(sq, 99.9)):.1f} "
+               f"ppm, largest {float(sq.max()):.1f} ppm; its limit {LIMITS['max_non_square_ppm']:.0f} ppm.", ""]
     stats = {m: {"err": [], "fail": 0, "ms": []} for m in METHODS}
     for r in cmp_rows:
         for m, (f_ok, err, ms) in r["methods"].items():
