@@ -997,9 +997,9 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     if weight_small is not None:
         # the scale's change across the frame from the phase's curvature in these same sums
         # (a keystone the calibration did not see; phase_curvature): the weight's moments
-        # on its decimated grid, a few 0.1 ms
-        # (every harmonic measured: one whose slope disagrees with the square lattice, through
-        # a tilt's stretch all of one axis's, still has its curvature)
+        # on its decimated grid, ~0.5 ms.  Every harmonic measured is read: one whose slope
+        # disagrees with the square lattice (through a tilt's stretch, all of one axis's)
+        # still has its curvature
         gradient, moments = _scale_gradient(res, all_used, kappa, phi, last_pass["kappa_phi"], weight_small, (h, w),
                                             hu, hv)
     m_h = len(HARMONICS)
@@ -1064,7 +1064,6 @@ def _scale_gradient(res, used, kappa, phi, at_pass, weight_small, shape_hw, hu, 
 
     kp, pp = at_pass
     res = _extrapolate(res, kappa, phi, kp, pp)
-
     small, d = weight_small
     uu, vv, gu, gv = block_grid(shape_hw, small.shape, d, hu, hv)
     step = grid_step(2.0 * math.pi / kappa, d)

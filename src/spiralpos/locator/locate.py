@@ -242,10 +242,10 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
             # cold fixes only: the lens does not change between the frames of a track
             bend = lattice_bend(work, lat)
         if lat.success:
-            # is the view's keystone camera.json's?  (a tilt since the calibration, on every
-            # fix: a camera knocked during a track is the common case; the lattice stage read
-            # it from its own sums, phase_curvature) As the change of the scale across the
-            # frame's width and height.
+            # is the view's keystone camera.json's?  A tilt since the calibration, on every
+            # fix: a camera knocked during a track is the common case.  The lattice stage read
+            # it from its own sums (phase_curvature); here as the change of the scale across
+            # the frame's width and height
             keystone = (lat.scale_gradient_per_px[0] * plane.shape[1], lat.scale_gradient_per_px[1] * plane.shape[0])
             keystone_model = (lat.scale_gradient_model_per_px[0] * plane.shape[1],
                               lat.scale_gradient_model_per_px[1] * plane.shape[0])

@@ -9,8 +9,8 @@ local wave vector is m k_a + b + G y.  The relative change of |k| per pixel is
 g = G e_a / (m kappa); a keystone p gives g = -(p + (p . e_a) e_a), -1.5 p averaged over
 the two axes.
 
-The lattice stage's sums at its solution are, per harmonic, the complex moments of the
-measure w(x) e^{i psi(x)} up to the second order (F, dF / dk, d2F / dk2): their means
+The lattice stage's sums at its last pass over the frame are, per harmonic, the complex
+moments of the measure w(x) e^{i psi(x)} up to the second order (F, dF / dk, d2F / dk2): their means
 m_i = z_i / z and covariances C_ij = z_ij / z - m_i m_j.  To first order in psi their
 imaginary parts are covariances of psi under the real weight w:
 
@@ -23,7 +23,7 @@ decimated grid (the amplitude the lattice stage sees follows the lit weight, as 
 phase whatever the lines in view do to the weight, which the halves of the frame (the
 test this replaced) were not: on twin frames the replayed model of a calibrated 1 degree
 tilt and the measurement agreed to a few ppm where the halves' scales differed by up to
-40 ppm.
+40 ppm (in their units, half of these).
 
 Coordinates are those of :mod:`.lattice`: u' and v' from the frame centre, camera pixels.
 """
