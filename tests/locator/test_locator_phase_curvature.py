@@ -75,11 +75,15 @@ def test_a_quadratic_phase_is_read_back_under_any_weight(rng, phi, keystone):
     assert g[1] == pytest.approx(want[1], abs=1e-2 * np.abs(p).max() + 1e-10)
 
 
-def test_the_lattice_stage_reads_a_synthetic_keystone(rng):
+@pytest.mark.parametrize("refined_start", [False, True])
+def test_the_lattice_stage_reads_a_synthetic_keystone(rng, refined_start):
     """A synthetic frame: a square lattice (three harmonics per axis) whose scale changes
-    across the frame by a keystone p, under a uniform lit weight: measure_lattice reports
+    across the frame by a keystone p, under a lopsided lit weight: measure_lattice reports
     g = -1.5 p to 2 %, and a straight one nothing (below 6e-9 / px, 4 ppm over the 640 px;
-    noise-free, below 1e-11)."""
+    noise-free, below 1e-11).  The sums are carried to the solution by Taylor series, which
+    keeps the last pass's d2F: read there under this weight, a straight lattice showed
+    6e-7 / px (380 ppm over the frame), cold and from a refined start (tracking) alike; the
+    reading is taken at the pass."""
     from spiralpos.locator.lattice import measure_lattice
 
     h, w, kappa, phi = 512, 640, 2 * math.pi / 15.3, 0.21
@@ -93,8 +97,12 @@ def test_the_lattice_stage_reads_a_synthetic_keystone(rng):
             t = kappa * (c * x + s * y)
             img = img + 20 * np.cos(t + 0.3) + 8 * np.cos(2 * t - 0.4) + 5 * np.cos(3 * t + 1.1)
         img = (img + rng.normal(0, 0.2, img.shape)).astype(np.float32)
-        lat = measure_lattice(img, period_range_px=(12.0, 20.0), start=(kappa * 1.0002, phi + 1e-4),
-                              weight_small=(np.ones((h // 4, w // 4), np.float32), 4))
+        # a lit weight that is not symmetric (as the spiral's arms leave it): its third moments
+        # are what the Taylor series' stale d2F turns into a false curvature
+        vs, us = np.mgrid[0:h // 4, 0:w // 4]
+        lit = (0.25 + 0.75 * us / (w // 4)) * (1 - 0.9 * np.exp(-((vs - 40.0) / 12.0) ** 2))
+        lat = measure_lattice(img, period_range_px=(12.0, 20.0), start=(kappa * 1.0001, phi + 1e-4),
+                              weight_small=(lit.astype(np.float32), 4), refined_start=refined_start)
         assert lat.success, lat.message
         g = np.array(lat.scale_gradient_per_px)
         want = -1.5 * np.array(p)
