@@ -121,9 +121,9 @@ def test_nothing_to_read_is_nan():
     assert all(math.isnan(v) for v in nan)
     one = {(0, 1): (1.0 + 0j, np.zeros(2, complex), -np.eye(2) * (1 + 0j))}
     assert all(math.isnan(v) for v in scale_gradient_per_px(one, [(0, 1)], 0.4, 0.0, None))
-    # one axis only: no mean of the two axes
+    # one harmonic is enough (each gives the keystone on its own): a real one, none
     mom = weight_moments(np.ones((5, 5)), np.arange(5.0), np.arange(5.0))
-    assert all(math.isnan(v) for v in scale_gradient_per_px(one, [(0, 1)], 0.4, 0.0, mom))
+    assert scale_gradient_per_px(one, [(0, 1)], 0.4, 0.0, mom) == pytest.approx((0.0, 0.0), abs=1e-15)
 
 
 @settings(max_examples=40, deadline=None)

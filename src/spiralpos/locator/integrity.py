@@ -40,17 +40,17 @@ LIMITS = {
     "max_non_square_ppm": 22.0,
     # the change of the lattice's scale across the frame's width and height, less what
     # camera.json's lens and tilt make of it (lattice.LatticeFine.scale_gradient_per_px, from
-    # the phase's curvature, phase_curvature): still views of the straight twin 7 ppm RMS,
-    # 99 % within 30 ppm, at most 39 (400 benchmark frames wholly on the screen, cold and
-    # tracked); through a calibrated 1 degree tilt at 50 mm (the model ~3500 ppm) at most 14,
-    # 2 degrees at 100 mm at most 98 (its model's own error grows with the keystone, hence
-    # the relative part); a tilt of 0.1 degree at 50 mm not in camera.json makes ~350 ppm,
-    # 0.02 degree ~70
-    "max_keystone_ppm": 60.0,
+    # the phase's curvature, phase_curvature): still views of the twin 5 ppm RMS, 99 % within
+    # 14-18 ppm, at most 20 (300 benchmark frames wholly on the screen, cold and tracked);
+    # through a calibrated 1 degree tilt at 50 mm (the model ~3500 ppm) at most 17, 2 degrees
+    # at 100 mm at most 23 (the model's own error grows with the keystone, hence the relative
+    # part); a tilt of 0.1 degree at 50 mm not in camera.json makes ~350 ppm, 0.015 degree
+    # 50-60, 0.008 degree 20-40
+    "max_keystone_ppm": 40.0,
     "max_keystone_relative": 0.03,
     # ... times this with a screen edge in view (the lattice's phase is perturbed along the
-    # edge: views across the top or bottom edge, 253 of them, 99 % within 50 ppm, at most
-    # 64; across the left or right edge, as views wholly on the screen)
+    # edge: views across the top or bottom edge, 190 of them, 99 % within 24 ppm, at most 33;
+    # across the left or right edge, as views wholly on the screen)
     "keystone_border_widening": 1.5,
     # the share of an axis's still-frame weight that may rest on harmonics that lost their
     # calibrated depth (fusion.lost_share)

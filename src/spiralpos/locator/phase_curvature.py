@@ -37,10 +37,11 @@ import numpy as np
 __all__ = ["block_grid", "grid_step", "weight_moments", "raw_moments", "scale_gradient_per_px",
            "unexplained_keystone_variance_mm2", "KEYSTONE_NOISE"]
 
-# what the keystone reading shows on views without one: straight twin, 150 poses cold and
-# tracked, 99 % within 27 ppm, at most 34 ppm (across the frame, the larger axis); beyond
-# this, a reading is taken as a keystone that is there (unexplained_keystone_variance_mm2)
-KEYSTONE_NOISE = 30e-6
+# what the keystone reading shows on views without one: 300 benchmark frames wholly on the
+# screen, cold and tracked, 99 % within 14-18 ppm, at most 20 (across the frame, the larger
+# axis); beyond this, a reading is taken as a keystone that is there
+# (unexplained_keystone_variance_mm2)
+KEYSTONE_NOISE = 20e-6
 
 
 def block_grid(shape_hw, small_shape, decimation: int, window_u, window_v):
@@ -144,19 +145,26 @@ def _design(mom: np.ndarray) -> np.ndarray:
 
 
 def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom) -> tuple[float, float]:
-    """The relative change of the lattice's |k| per pixel along u' and v', (g_u, g_v): the
-    mean of the two axes, each its harmonics' estimates weighted by m^2 |F|^2 (their
-    precision).  (NaN, NaN) where an axis has no harmonic or the weight does not pin the
+    """The keystone the lattice's phase curvature shows, as the relative change of the
+    lattice's |k| per pixel along u' and v' that it makes, (g_u, g_v) = -1.5 p.
+
+    Each harmonic's quadratic phase G gives the keystone on its own: a keystone p makes
+    G = -m kappa (e_a p' + p e_a'), so with S = -G / (m kappa), p = S e_a - (e_a' S e_a) e_a / 2,
+    the same for both axes.  The harmonics' estimates are combined by their median per
+    component: their scatter is not the pixel noise but the lines' edges, which perturb the
+    strongest harmonics, the fundamentals, most (twin views: a fundamental's reading 23 ppm
+    RMS across the frame, the others' 5-18; the median 5 ppm, a mean weighted by
+    m^2 |F|^2 9).  (NaN, NaN) where no harmonic is read or the weight does not pin the
     curvature.
 
     Parameters
     ----------
     res : dict
-        The lattice stage's sums at its solution: (axis, m) -> (F, dF (2,), d2F (2, 2)).
+        The lattice stage's sums at one pass: (axis, m) -> (F, dF (2,), d2F (2, 2)).
     pairs : list of (axis, m)
         The harmonics to read.
     kappa, phi : float
-        The lattice at the solution (axis a along (cos phi, sin phi), b turned by +90 deg).
+        The lattice at that pass (axis a along (cos phi, sin phi), b turned by +90 deg).
     mom : ndarray (5, 5) or None
         :func:`weight_moments` of the weight the sums were taken under.
     """
@@ -176,7 +184,7 @@ def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom) -> tuple[fl
         cuv = -complex(hh[0, 1]) / z - mu * mv
         cvv = -complex(hh[1, 1]) / z - mv * mv
         rhs.append((mu.imag, mv.imag, cuu.imag, cuv.imag, cvv.imag))
-        keys.append((pm, abs(z)))
+        keys.append(pm)
     if not rhs:
         return nan
     try:
@@ -186,16 +194,13 @@ def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom) -> tuple[fl
     if not np.all(np.isfinite(sol)):
         return nan
     c, s = math.cos(phi), math.sin(phi)
-    acc = {0: [0.0, 0.0, 0.0], 1: [0.0, 0.0, 0.0]}         # per axis: weight, sum w g_u, sum w g_v
-    for j, ((ax, m), amp) in enumerate(keys):
-        guu, guv, gvv = sol[2, j], sol[3, j], sol[4, j]
+    pu, pv = [], []
+    for j, (ax, m) in enumerate(keys):
+        f = -1.0 / (m * kappa)
+        suu, suv, svv = f * sol[2, j], f * sol[3, j], f * sol[4, j]
         eu, ev = (c, s) if ax == 0 else (-s, c)
-        wgt = (m * amp) ** 2
-        acc[ax][0] += wgt
-        acc[ax][1] += wgt * (guu * eu + guv * ev) / (m * kappa)
-        acc[ax][2] += wgt * (guv * eu + gvv * ev) / (m * kappa)
-    if not (acc[0][0] > 0 and acc[1][0] > 0):
-        return nan
-    gu = 0.5 * (acc[0][1] / acc[0][0] + acc[1][1] / acc[1][0])
-    gv = 0.5 * (acc[0][2] / acc[0][0] + acc[1][2] / acc[1][0])
-    return (float(gu), float(gv))
+        se_u, se_v = suu * eu + suv * ev, suv * eu + svv * ev     # S e_a
+        half = 0.5 * (eu * se_u + ev * se_v)                      # e_a' S e_a / 2
+        pu.append(se_u - half * eu)
+        pv.append(se_v - half * ev)
+    return (float(-1.5 * np.median(pu)), float(-1.5 * np.median(pv)))
