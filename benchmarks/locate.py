@@ -643,26 +643,21 @@ def main(argv=None) -> int:
     if reasons:
         md += [f"no_fix reasons ({len(nofix_all)} cold, {len(track_nofix)} tracking): " + "; ".join(
             f"{k} ({v})" for k, v in sorted(reasons.items(), key=lambda t: -t[1])), ""]
-    # the keystone test's reading (the scale's change across the frame less camera.json's)
-    # on the fixes it passed: how far its tail is from the limit
-    ks = np.array([max(abs(v) for v in f["keystone"]) for rw in rows for f in (rw["cold"], rw["track"])
-                   if f is not None and f["status"] == "ok" and all(math.isfinite(v) for v in f["keystone"])])
-    if len(ks):
-        from spiralpos.locator.integrity import LIMITS
+    # the keystone and squareness tests' readings on the fixes they passed: how far their
+    # tails are from the limits
+    from spiralpos.locator.integrity import LIMITS
 
-        md += [f"Keystone test (the lattice's scale change across the frame, the larger axis, on the {len(ks)} ok "
-               f"fixes): RMS {math.sqrt(float(np.mean(ks ** 2))):.1f} ppm, 99.9th percentile "
-               f"{float(np.percentile(ks, 99.9)):.1f} ppm, largest {float(ks.max()):.1f} ppm; its limit "
-               f"{LIMITS['max_keystone_ppm']:.0f} ppm.", ""]
-    # ... and the squareness test's (the norm of the anisotropy and shear)
-    sq = np.array([math.hypot(*f["non_square"]) for rw in rows for f in (rw["cold"], rw["track"])
-                   if f is not None and f["status"] == "ok" and all(math.isfinite(v) for v in f["non_square"])])
-    if len(sq):
-        from spiralpos.locator.integrity import LIMITS
-
-        md += [f"Squareness test (the norm of the lattice's anisotropy and shear, on the {len(sq)} ok fixes): RMS "
-               f"{math.sqrt(float(np.mean(sq ** 2))):.1f} ppm, 99.9th percentile {float(np.percentile(sq, 99.9)):.1f} "
-               f"ppm, largest {float(sq.max()):.1f} ppm; its limit {LIMITS['max_non_square_ppm']:.0f} ppm.", ""]
+    for key, reading, what, limit in (
+            ("keystone", lambda v: max(abs(x) for x in v), "Keystone test (the lattice's scale change across the "
+             "frame, the larger axis", "max_keystone_ppm"),
+            ("non_square", lambda v: math.hypot(*v), "Squareness test (the norm of the lattice's anisotropy and "
+             "shear", "max_non_square_ppm")):
+        got = np.array([reading(f[key]) for rw in rows for f in (rw["cold"], rw["track"])
+                        if f is not None and f["status"] == "ok" and all(math.isfinite(v) for v in f[key])])
+        if len(got):
+            md += [f"{what}, on the {len(got)} ok fixes): RMS {math.sqrt(float(np.mean(got ** 2))):.1f} ppm, 99.9th "
+                   f"percentile {float(np.percentile(got, 99.9)):.1f} ppm, largest {float(got.max()):.1f} ppm; its "
+                   f"limit {LIMITS[limit]:.0f} ppm.", ""]
     stats = {m: {"err": [], "fail": 0, "ms": []} for m in METHODS}
     for r in cmp_rows:
         for m, (f_ok, err, ms) in r["methods"].items():

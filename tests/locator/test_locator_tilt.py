@@ -228,26 +228,27 @@ def _step(pose):
     return Pose(pose.x_mm + 0.01, pose.y_mm - 0.006, pose.theta_rad + 1e-4, pose.scale_mm_per_px)
 
 
+def _keystone_cold_and_tracked(twin, pattern, camera, pose, seed):
+    """The keystone readings (ppm, the larger axis) of a cold fix at ``pose`` and of the
+    tracking fix from it after a step (both must be ok, the second tracked)."""
+    rng = np.random.default_rng(seed)
+    fix = locate(twin.render(pose, rng).image, pattern, camera)
+    assert fix.ok, fix.reason
+    tracked = locate(twin.render(_step(pose), rng).image, pattern, camera, prior=fix)
+    assert tracked.ok and tracked.diagnostics.tracked, tracked.reason
+    return tuple(max(abs(v) for v in f.diagnostics.lattice_keystone_ppm) for f in (fix, tracked))
+
+
 def test_a_straight_view_keeps_its_keystone(twin, default_pattern, calibrated_camera):
     """Cold and tracked: the straight twin's scale is the same across the frame to its
     noise (within 20 ppm, a seventeenth of what a 0.1 degree tilt at 50 mm makes)."""
-    rng = np.random.default_rng(12)
-    fix = locate(twin.render(VIEWS[2], rng).image, default_pattern, calibrated_camera)
-    assert fix.ok and max(abs(v) for v in fix.diagnostics.lattice_keystone_ppm) < 20.0
-    tracked = locate(twin.render(_step(VIEWS[2]), rng).image, default_pattern, calibrated_camera, prior=fix)
-    assert tracked.ok and tracked.diagnostics.tracked
-    assert max(abs(v) for v in tracked.diagnostics.lattice_keystone_ppm) < 20.0
+    assert max(_keystone_cold_and_tracked(twin, default_pattern, calibrated_camera, VIEWS[2], 12)) < 20.0
 
 
 def test_a_calibrated_tilt_keeps_its_keystone(tilted_twin, default_pattern, tilted_camera):
     """Through the calibrated 1 degree tilt the scale changes by ~3500 ppm across the frame's
     width, the model's prediction of it within 30 ppm, cold and tracked."""
-    rng = np.random.default_rng(13)
-    fix = locate(tilted_twin.render(VIEWS[3], rng).image, default_pattern, tilted_camera)
-    assert fix.ok and max(abs(v) for v in fix.diagnostics.lattice_keystone_ppm) < 30.0
-    tracked = locate(tilted_twin.render(_step(VIEWS[3]), rng).image, default_pattern, tilted_camera, prior=fix)
-    assert tracked.ok and tracked.diagnostics.tracked
-    assert max(abs(v) for v in tracked.diagnostics.lattice_keystone_ppm) < 30.0
+    assert max(_keystone_cold_and_tracked(tilted_twin, default_pattern, tilted_camera, VIEWS[3], 13)) < 30.0
 
 
 @pytest.mark.parametrize("calibrated", [False, True])

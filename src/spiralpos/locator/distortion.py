@@ -238,7 +238,7 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     """
     from .lattice import non_square_ppm
     from .phase_curvature import grid_step as _grid_step
-    from .phase_curvature import scale_gradient_per_px, weight_moments
+    from .phase_curvature import raw_moments, scale_gradient_per_px, weight_moments
 
     projected = any(float(c) != 0.0 for c in tuple(stretch) + tuple(keystone_per_px))
     if not lat.success or (k1 == 0.0 and k2 == 0.0 and not projected):
@@ -274,7 +274,8 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     made = non_square_ppm(res, pairs, kappa, phi)
     # ... and the change of its scale across the frame, read as the frame's is (from the
     # curvature of the phase under the same weight): what the measurement's is compared to
-    gm = scale_gradient_per_px(res, pairs, kappa, phi, weight_moments(wt, uu, vv))
+    mom, centroid = weight_moments(wt, uu, vv, centroid=True)
+    gm = scale_gradient_per_px(res, pairs, kappa, phi, mom)
     gmeas = tuple(lat.scale_gradient_per_px)
     g_left = (gmeas[0] - gm[0], gmeas[1] - gm[1])
     meas = tuple(lat.non_square_ppm)
@@ -292,14 +293,9 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     grad = (float((wr * rho2).sum() / wr.sum()), float((wr * rho2 * rho2).sum() / wr.sum()))
     # the weight's centroid and second moments (px, px^2): how an error of the projection's
     # stretch (N <d>) and keystone (<d d^T> p) moves the mean displacement the fix reads
-    sw = float(wt.sum())
-    wu, wv = (wt.sum(axis=0) * uu).sum() / sw, (wt.sum(axis=1) * vv).sum() / sw
-    m_uu = float((wt.sum(axis=0) * uu * uu).sum() / sw)
-    m_vv = float((wt.sum(axis=1) * vv * vv).sum() / sw)
-    m_uv = float((vv[:, None] * wt * uu[None, :]).sum() / sw)
     return replace(lat, kappa_rad_per_px=float(kap0 - (kappa - kap0)), phi_rad=float(phi0 - (phi - phi0)),
                    phase_rad=ph, lens_scale_gradient=grad, non_square_ppm=left,
-                   weight_moments_px=(float(wu), float(wv), m_uu, m_uv, m_vv),
+                   weight_moments_px=raw_moments(mom, centroid),
                    scale_gradient_per_px=g_left, scale_gradient_model_per_px=gm)
 
 
