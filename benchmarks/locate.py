@@ -1,6 +1,7 @@
 """Benchmark of the absolute locator on twin frames of the paper's rig.
 
-Writes the ``locate`` section of docs/performance.md (``locate-polish`` with ``--polish``):
+Writes the ``locate`` section of docs/performance.md (``locate-polish`` with ``--polish``,
+``locate-rolling-shutter`` with ``--rolling-shutter``):
 every target of issue 4 with its measured figure, and one line per pose to a CSV.  Run from
 the repository root:
 
@@ -23,7 +24,9 @@ of the same frame in the same process, both in CPU time (the machine is shared; 
 would charge other processes' load to the longer call).  With ``--workers N`` the poses are
 shared among N such processes, each timing its own blur.  The lattice offsets of the camera
 are calibrated first on separate frames at known poses (camera.py: calibrate_camera), as a
-real rig would be; with ``--polish`` the screen response too, and every fix is polished.
+real rig would be; with ``--polish`` the screen response too, and every fix is polished;
+with ``--rolling-shutter`` camera.json says the camera has one (the frames are still: what
+modelling the readout costs a still view).
 """
 
 from __future__ import annotations
@@ -297,7 +300,8 @@ def _fix_dict(f) -> dict:
     return {"status": f.status, "reason": f.reason, "x": f.x_mm, "y": f.y_mm, "theta": f.theta_rad,
             "scale": f.scale_mm_per_px, "sx": f.sigma_x_mm, "sy": f.sigma_y_mm, "sth": f.sigma_theta_rad,
             "src": f.source, "polish": f.diagnostics.polish, "keystone": tuple(f.diagnostics.lattice_keystone_ppm),
-            "non_square": tuple(f.diagnostics.lattice_non_square_ppm)}
+            "non_square": tuple(f.diagnostics.lattice_non_square_ppm),
+            "readout": tuple(f.diagnostics.readout_motion_px)}
 
 
 def _work(task):
@@ -419,6 +423,9 @@ def main(argv=None) -> int:
     ap.add_argument("--polish", action="store_true",
                     help="calibrate the screen response too and polish every fix by the image model "
                          "(report section locate-polish, per-pose CSV locate-benchmark-polish.csv)")
+    ap.add_argument("--rolling-shutter", action="store_true",
+                    help="camera.json says the camera has a rolling shutter (report section locate-rolling-shutter, "
+                         "per-pose CSV locate-benchmark-rolling-shutter.csv)")
     ap.add_argument("--no-write", action="store_true", help="print, do not write docs/performance.md")
     ap.add_argument("--figures", action="store_true", help="only draw docs/img/locator-*.png (stages on one frame)")
     args = ap.parse_args(argv)
@@ -485,7 +492,8 @@ def main(argv=None) -> int:
     # -- calibration of the lattice offsets on separate frames --------------------------
     t_cal = time.perf_counter()
     frames, poses = calibration_frames(twin, np.random.default_rng(args.seed + 1), 12, nominal)
-    camera = calibrate_camera(frames, poses, pattern, CameraInfo(scale_mm_per_px=nominal),
+    camera = calibrate_camera(frames, poses, pattern, CameraInfo(scale_mm_per_px=nominal,
+                                                                 rolling_shutter=args.rolling_shutter),
                               screen_response=args.polish)
     del frames
     t_cal = time.perf_counter() - t_cal
@@ -562,8 +570,7 @@ def main(argv=None) -> int:
     results_path = args.results
     if results_path is None:
         if not args.no_write and len(results_text) < RESULTS_MAX_BYTES:
-            results_path = ROOT / "docs" / "data" / ("locate-benchmark-polish.csv" if args.polish
-                                                     else "locate-benchmark.csv")
+            results_path = ROOT / "docs" / "data" / f"locate-benchmark{_variant(args)}.csv"
         elif args.cache is not None:
             results_path = args.cache / "locate-results.csv"
     if results_path is not None:
@@ -618,7 +625,8 @@ def main(argv=None) -> int:
                  f"  The issue asks for 10,000 random poses; this run has {n_rand} (`--poses N`, "
                  f"`--cache DIR --render-only` to render ahead, `--workers N`).")
     md = [("## Locator with the polish (`benchmarks/locate.py --polish`)" if args.polish else
-           "## Locator, lattice fixes (`benchmarks/locate.py`)"), "",
+           "## Locator, lattice fixes, camera.json with a rolling shutter (`benchmarks/locate.py --rolling-shutter`)"
+           if args.rolling_shutter else "## Locator, lattice fixes (`benchmarks/locate.py`)"), "",
           f"Twin frames of the paper rig (1280 x 1024 mono 8-bit, 5.2 um/px nominal, scale +-10 %, all "
           f"rotations, whole screen): {N_SPECIAL} fixed poses at the marker, corners and edges plus {n_rand} "
           f"random ones, {n_all} cold fixes plus a tracking fix (10 um move, prior = the cold fix) for each ok one; "
@@ -658,6 +666,14 @@ def main(argv=None) -> int:
             md += [f"{what}, on the {len(got)} ok fixes): RMS {math.sqrt(float(np.mean(got ** 2))):.1f} ppm, 99.9th "
                    f"percentile {float(np.percentile(got, 99.9)):.1f} ppm, largest {float(got.max()):.1f} ppm; its "
                    f"limit {LIMITS[limit]:.0f} ppm.", ""]
+    if args.rolling_shutter:
+        got = np.array([math.hypot(*f["readout"]) for rw in rows for f in (rw["cold"], rw["track"])
+                        if f is not None and f["status"] == "ok" and all(math.isfinite(v) for v in f["readout"])])
+        if len(got):
+            md += [f"Readout motion read on these still frames (|image motion during the readout|, on the {len(got)} "
+                   f"ok fixes): RMS {math.sqrt(float(np.mean(got ** 2))):.4f} px, 99.9th percentile "
+                   f"{float(np.percentile(got, 99.9)):.4f} px, largest {float(got.max()):.4f} px; its limit "
+                   f"{LIMITS['max_readout_motion_px']:g} px.", ""]
     stats = {m: {"err": [], "fail": 0, "ms": []} for m in METHODS}
     for r in cmp_rows:
         for m, (f_ok, err, ms) in r["methods"].items():
@@ -693,8 +709,13 @@ def main(argv=None) -> int:
     text = "\n".join(md)
     print(text)
     if not args.no_write:
-        write_section("locate-polish" if args.polish else "locate", text)
+        write_section("locate" + _variant(args), text)
     return 0
+
+
+def _variant(args) -> str:
+    """The report section's and the CSV's suffix for the run's options."""
+    return "-polish" if args.polish else "-rolling-shutter" if args.rolling_shutter else ""
 
 
 def _results_csv(rows, errors) -> str:
@@ -702,7 +723,7 @@ def _results_csv(rows, errors) -> str:
     buf = io.StringIO()
     wr = csv.writer(buf, lineterminator="\n")
     fix_cols = ["status", "reason", "ex_nm", "ey_nm", "eth_urad", "es_ppm", "sx_nm", "sy_nm", "sth_urad",
-                "keystone_u_ppm", "keystone_v_ppm", "anisotropy_ppm", "shear_ppm"]
+                "keystone_u_ppm", "keystone_v_ppm", "anisotropy_ppm", "shear_ppm", "readout_u_px", "readout_v_px"]
     wr.writerow(["i", "x_mm", "y_mm", "theta_rad", "scale_mm_per_px", "on_screen", "blur_ms", "cold_ms", "track_ms"]
                 + fix_cols + ["t_" + c for c in fix_cols])
 
@@ -713,8 +734,9 @@ def _results_csv(rows, errors) -> str:
         if f is None:
             return [""] * len(fix_cols)
         ks = [g(v, ".1f") for v in f.get("keystone", (math.nan, math.nan)) + f.get("non_square", (math.nan, math.nan))]
+        ks += [g(v, ".4f") for v in f.get("readout", (math.nan, math.nan))]
         if f["status"] != "ok":
-            return [f["status"], f["reason"]] + [""] * (len(fix_cols) - 6) + ks
+            return [f["status"], f["reason"]] + [""] * (len(fix_cols) - 8) + ks
         ex, ey, eth, es = errors(pose, f)
         return ["ok", "", g(1e6 * ex, ".3f"), g(1e6 * ey, ".3f"), g(1e6 * eth, ".3f"), g(1e6 * es, ".3f"),
                 g(1e6 * f["sx"], ".3f"), g(1e6 * f["sy"], ".3f"), g(1e6 * f["sth"], ".3f")] + ks

@@ -103,6 +103,13 @@ class CameraInfo:
     rotation_tolerance_rad : float
         How far the true rotation may be from ``rotation_rad`` (a bound, not a sigma);
         below half the symmetry angle (12 degrees for the default pattern's 15 arms).
+    rolling_shutter : bool
+        The camera reads its rows out one after another, top row first (most cheap
+        cameras): the lattice is then refined as the centre row saw it, whatever the view
+        did during the readout (:mod:`spiralpos.locator.rolling_shutter`), and each fix says
+        how far the image moved during the readout.  False (the default): a global shutter,
+        and a lattice that is not square is refused.  Not with a lens or a projection in
+        camera.json (their correction assumes the square lattice).
     harmonic_contrast : ((float, float, float), (float, float, float))
         Each harmonic's modulation depth (amplitude over the lit level) in the
         calibration's frames ((x1, x2, x3), (y1, y2, y3)), their median.  A frame whose
@@ -139,6 +146,7 @@ class CameraInfo:
     projection_sigma: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     rotation_rad: float | None = None
     rotation_tolerance_rad: float = 0.05
+    rolling_shutter: bool = False
     harmonic_contrast: tuple[tuple[float, float, float], tuple[float, float, float]] = (
         (math.nan, math.nan, math.nan), (math.nan, math.nan, math.nan))
 
@@ -185,6 +193,12 @@ class CameraInfo:
         v = self.rotation_tolerance_rad
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0.0 < v <= 1.0):
             raise ConfigError("camera.rotation_tolerance_rad", v, "a number in (0, 1] rad")
+        if not isinstance(self.rolling_shutter, bool):
+            raise ConfigError("camera.rolling_shutter", self.rolling_shutter, "true or false")
+        if self.rolling_shutter and (self.distorted or self.projected):
+            raise ConfigError("camera.rolling_shutter", True,
+                              "false with a lens distortion or a projection in camera.json (the lattice's "
+                              "correction for them assumes a square lattice; not modelled together)")
         if self.colour not in COLOURS:
             raise ConfigError("camera.colour", self.colour, f"one of {', '.join(COLOURS)}")
         for f in ("lattice_offset_mm", "lattice_offset_sigma_mm"):
@@ -392,6 +406,8 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         screen response are then calibrated through it.  The same fit gives the view's
         projection (a camera tilted against the screen: stretch and keystone), kept where
         significant, from 6 frames on.  False: ``camera``'s own lens and projection are kept.
+        Not for a camera with ``rolling_shutter`` (its lattice is not corrected for a lens):
+        skipped there.
 
     Returns
     -------
@@ -410,7 +426,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
     from .lens_calibration import frame_lattice
 
     cam = camera or CameraInfo()
-    if distortion:
+    if distortion and not cam.rolling_shutter:
         from .lens_calibration import calibrate_distortion
 
         fit = calibrate_distortion(frames, pattern, cam)
@@ -435,7 +451,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         from .lens_calibration import significant
         from .screen_response import calibrate_screen_response
 
-        refine = distortion and cam.distorted
+        refine = distortion and cam.distorted and not cam.rolling_shutter
         cal = calibrate_screen_response([np.asarray(f) for f in frames], poses, pattern, step=response_step,
                                         vignetting=vignetting, distortion=cam.lens, fit_distortion=refine)
         if not cal.success:

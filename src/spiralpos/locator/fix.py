@@ -38,6 +38,10 @@ class Diagnostics:
     lattice_non_square_ppm : tuple of float
         How far the lattice's image is from square, (anisotropy, shear), ppm
         (:func:`~spiralpos.locator.lattice.non_square_ppm`; NaN: no lattice).
+    readout_motion_px : tuple of float
+        How far the image of the screen moved from the first row's readout to the last's,
+        (u, v) px, for a camera with ``rolling_shutter`` in camera.json
+        (:mod:`~spiralpos.locator.rolling_shutter`; NaN otherwise, or without a lattice).
     lattice_bend_ppm : float
         The lattice's scale in the frame's central quarter over the whole frame's, minus 1,
         ppm (:func:`~spiralpos.locator.distortion.lattice_bend`): a lens not in camera.json
@@ -78,6 +82,7 @@ class Diagnostics:
     lattice_bend_ppm: float = math.nan
     lattice_non_square_ppm: tuple[float, float] = (math.nan, math.nan)
     lattice_keystone_ppm: tuple[float, float] = (math.nan, math.nan)
+    readout_motion_px: tuple[float, float] = (math.nan, math.nan)
     coarse_minus_fine_um: tuple[float, float] = (math.nan, math.nan)
     marker_in_view: bool = False
     mask_agreement: float = math.nan
@@ -93,6 +98,7 @@ class Diagnostics:
         d["coarse_minus_fine_um"] = list(self.coarse_minus_fine_um)
         d["lattice_non_square_ppm"] = list(self.lattice_non_square_ppm)
         d["lattice_keystone_ppm"] = list(self.lattice_keystone_ppm)
+        d["readout_motion_px"] = list(self.readout_motion_px)
         return d
 
 

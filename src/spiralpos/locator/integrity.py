@@ -12,7 +12,7 @@ import math
 __all__ = ["check_coarse", "check_agreement", "check_keystone", "check_lattice_bend", "check_lattice_consistency",
            "check_mask",
            "check_coarse_precision", "check_depth_loss", "check_saturation", "check_square", "check_quarter_turn_copies",
-           "check_symmetry", "mask_agreement",
+           "check_symmetry", "check_readout_motion", "mask_agreement",
            "quarter_turn_separation_mm", "symmetric_views", "zone_arms_in_view", "LIMITS"]
 
 LIMITS = {
@@ -38,6 +38,11 @@ LIMITS = {
     # 34-38 ppm and fixes ~18 nm off at 12 sigma, which a limit of 30 on each part had let
     # through
     "max_non_square_ppm": 22.0,
+    # a rolling-shutter camera (camera.json): how far the image may move during the readout
+    # (lattice.LatticeFine.readout_motion_px): twin probes were within 2.3 sigma up to 1 px; at
+    # 2 px the straightness and coarse-fine tests refused every one (the readout model is
+    # linear in time and the view far from square)
+    "max_readout_motion_px": 1.0,
     # the change of the lattice's scale across the frame's width and height, less what
     # camera.json's lens and tilt make of it (lattice.LatticeFine.scale_gradient_per_px, from
     # the phase's curvature, phase_curvature): still views of the twin 5 ppm RMS, 99 % within
@@ -253,8 +258,18 @@ def check_square(non_square_ppm, *, limits=LIMITS) -> str:
     if not math.hypot(an, sh) > limits["max_non_square_ppm"]:
         return ""
     return (f"the LCD lattice is not square in the image (anisotropy {an:+.0f} ppm, shear {sh:+.0f} ppm) beyond what "
-            f"camera.json's lens and tilt make of it: the camera moved during a rolling-shutter readout (not "
-            f"modelled), or its tilt changed since the calibration (recalibrate)")
+            f"camera.json's lens and tilt make of it: the camera moved during a rolling-shutter readout (say "
+            f"rolling_shutter in camera.json), or its tilt changed since the calibration (recalibrate)")
+
+
+def check_readout_motion(motion_px, *, limits=LIMITS) -> str:
+    """A rolling-shutter camera's image may move by at most ``max_readout_motion_px`` during
+    the readout (``motion_px``: (u, v) px, lattice.LatticeFine.readout_motion_px)."""
+    d = math.hypot(*motion_px)
+    if not d > limits["max_readout_motion_px"]:
+        return ""
+    return (f"the image moved {d:.2f} px during the rolling-shutter readout (at most "
+            f"{limits['max_readout_motion_px']:g} px): move slower while taking frames")
 
 
 def check_keystone(keystone, model=(0.0, 0.0), border: bool = False, *, limits=LIMITS) -> str:

@@ -787,6 +787,20 @@ class LatticeFine:
         (NaN without a lit weight).
     scale_gradient_model_per_px : (float, float)
         After ``correct_lattice``: what the lens and projection make of it ((0, 0) otherwise).
+    rolling_shutter : bool
+        Refined as a rolling-shutter lattice (:mod:`.rolling_shutter`): kappa, phi and the
+        phases are the centre row's.
+    readout_motion_px : (float, float)
+        Then: how far the image of the screen moved from the first row's readout to the
+        last's, (u, v) px; (0, 0) otherwise.
+    readout_motion_cov_px2 : ((float, float), (float, float))
+        Its covariance, px^2.
+    readout_centre_var_px2 : float
+        The variance the readout's slopes add to the position at the frame centre, px^2
+        (:func:`~.rolling_shutter.centre_variance_px2`).
+    square_kappa_phi : (float, float)
+        The square lattice's (kappa, phi) before the rolling-shutter refinement (the same as
+        ``kappa_rad_per_px``, ``phi_rad`` up to a quarter turn without it).
     """
 
     success: bool
@@ -808,6 +822,11 @@ class LatticeFine:
     weight_moments_px: tuple = (math.nan,) * 5
     scale_gradient_per_px: tuple = (math.nan, math.nan)
     scale_gradient_model_per_px: tuple = (0.0, 0.0)
+    rolling_shutter: bool = False
+    readout_motion_px: tuple = (0.0, 0.0)
+    readout_motion_cov_px2: tuple = ((0.0, 0.0), (0.0, 0.0))
+    readout_centre_var_px2: float = 0.0
+    square_kappa_phi: tuple = (math.nan, math.nan)
 
     @property
     def period_px(self) -> float:
@@ -869,7 +888,7 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
                     iterations: int = 2, min_snr: float = 8.0, min_contrast: float = 0.01,
                     refined_start: bool = False, demean: bool = True,
                     weight_small: tuple[np.ndarray, int] | None = None,
-                    out: np.ndarray | None = None) -> LatticeFine:
+                    out: np.ndarray | None = None, rolling_shutter: bool = False) -> LatticeFine:
     """Find and refine the LCD lattice of one frame plane.
 
     Parameters
@@ -906,6 +925,10 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         off in views across a screen edge, and without the capture stage 2 of 10,008
         benchmark cold fixes ended on a kappa 4e-4 and 1.2e-3 off (y 0.4 and 1.4 um off at
         sigma < 3 nm; ``tests/locator/test_locator_screen_border.py``).
+    rolling_shutter : bool
+        The frame was read out row by row (:mod:`.rolling_shutter`): the square lattice is
+        refined on with one v-slope per axis, so the phases are the centre row's whatever
+        the view did during the readout, and ``readout_motion_px`` says what it did.
     """
     h, w = image.shape
     if start is None:
@@ -976,6 +999,15 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         # the passes ran out before the peak was reached: (kappa, phi) and the phases at
         # them are not the lattice's (a prior 3 mrad or 0.3 % off gave fixes 0.1-78 um off)
         return _fine_failed(f"lattice refinement did not converge (Newton step left {left:.2g} rad)")
+    theta = None   # the rolling-shutter lattice's (kappa, phi, beta_a, beta_b)
+    square_fit = (kappa, phi)
+    if rolling_shutter:
+        from . import rolling_shutter as rs
+
+        found = rs.refine(img, res, used, kappa, phi, last_pass=last_pass)
+        if found is None:
+            return _fine_failed("the rolling-shutter lattice is not determined (an axis without a usable harmonic)")
+        theta, res = found
     sigma_dn = pixel_noise_dn(image)
     if sw is not None:
         sw1, sw2 = float(sw[0]), float(sw[1])
@@ -991,7 +1023,11 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     # calibrated floors); only (kappa, phi) leave the inconsistent ones out
     phase_used = list(used)
     all_used = list(used)
-    kappa, phi, res, hp, used, rejected = _drop_inconsistent(res, used, kappa, phi, noise_f2, max(h, w))
+    if theta is None:
+        kappa, phi, res, hp, used, rejected = _drop_inconsistent(res, used, kappa, phi, noise_f2, max(h, w))
+    else:
+        theta, res, used, rejected = rs.drop_inconsistent(res, used, theta, noise_f2, max(h, w))
+        kappa, phi = float(theta[0]), float(theta[1])
     squareness = non_square_ppm(res, all_used, kappa, phi)
     gradient, moments = (math.nan, math.nan), (math.nan,) * 5
     if weight_small is not None:
@@ -999,9 +1035,16 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         # (a keystone the calibration did not see; phase_curvature): the weight's moments
         # on its decimated grid, ~0.5 ms.  Every harmonic measured is read: one whose slope
         # disagrees with the square lattice (through a tilt's stretch, all of one axis's)
-        # still has its curvature
-        gradient, moments = _scale_gradient(res, all_used, kappa, phi, last_pass["kappa_phi"], weight_small, (h, w),
-                                            hu, hv)
+        # still has its curvature.  The sums are read at the last pass over the frame (see
+        # _scale_gradient)
+        if theta is None:
+            kp, pp = last_pass["kappa_phi"]
+            at_pass = _extrapolate(res, kappa, phi, kp, pp)
+        else:
+            t_pass = last_pass.get("theta", np.array(last_pass["kappa_phi"] + (0.0, 0.0)))
+            at_pass = rs.extrapolate(res, theta, t_pass)
+            kp, pp = float(t_pass[0]), float(t_pass[1])
+        gradient, moments = _scale_gradient(at_pass, all_used, kp, pp, weight_small, (h, w), hu, hv)
     m_h = len(HARMONICS)
     ph = np.full((2, m_h), np.nan)
     pv = np.full((2, m_h), np.inf)
@@ -1018,8 +1061,19 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         lit_level = mean_level
     contrast = float(np.mean(am[:, 0]) / mean_level)
     snr = float(np.max(np.abs([res[(ax, 1)][0] for ax in (0, 1)])) / math.sqrt(noise_f2 + 1e-300))
+    readout, readout_cov, centre_var = (0.0, 0.0), ((0.0, 0.0), (0.0, 0.0)), 0.0
     try:
-        cov = np.linalg.inv(-hp) * noise_f2
+        if theta is None:
+            cov = np.linalg.inv(-hp) * noise_f2
+        else:
+            covs = rs.covariance(res, used, theta, noise_f2)
+            if covs is None:
+                return _fine_failed("the rolling-shutter lattice peak is not a maximum", contrast, snr)
+            cov, cov_b = covs
+            shift, shift_cov = rs.readout_motion_px(theta, cov_b, h)
+            readout = (float(shift[0]), float(shift[1]))
+            readout_cov = tuple(tuple(float(v) for v in r) for r in shift_cov)
+            centre_var = rs.centre_variance_px2(theta, cov_b, moments[1])
     except np.linalg.LinAlgError:
         cov = np.full((2, 2), np.inf)
     if not np.all(np.isfinite(cov)) or np.any(np.diag(cov) <= 0):
@@ -1049,24 +1103,25 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     squareness = (sq * squareness[0], sq * squareness[1])
     return LatticeFine(True, "", float(kappa), float(phi), cov, ph, pv, am, HARMONICS, contrast, snr, sigma_dn,
                        fit_pairs, lit_level_dn=lit_level, non_square_ppm=squareness,
-                       scale_gradient_per_px=gradient, weight_moments_px=moments)
+                       scale_gradient_per_px=gradient, weight_moments_px=moments,
+                       rolling_shutter=theta is not None, readout_motion_px=readout,
+                       readout_motion_cov_px2=readout_cov, readout_centre_var_px2=float(centre_var),
+                       square_kappa_phi=(float(square_fit[0]), float(square_fit[1])))
 
 
-def _scale_gradient(res, used, kappa, phi, at_pass, weight_small, shape_hw, hu, hv):
+def _scale_gradient(res, used, kp, pp, weight_small, shape_hw, hu, hv):
     """:func:`~spiralpos.locator.phase_curvature.scale_gradient_per_px` of the sums under the
-    lit weight (decimated) times the refinement's window, at the last pass over the frame
-    (``at_pass``, its (kappa, phi)): the Taylor series that carried them to the solution
-    keeps that pass's d2F, whose phase against the moved F would read as a curvature (a
-    tracking fix's step of 0.05 rad over the frame reads as ~100 ppm).  Returns (g_u, g_v)
+    lit weight (decimated) times the refinement's window, ``res`` moved back to the last pass
+    over the frame (its lattice (kp, pp)): the Taylor series that carried them to the
+    solution keeps that pass's d2F, whose phase against the moved F would read as a curvature
+    (a tracking fix's step of 0.05 rad over the frame reads as ~100 ppm).  Returns (g_u, g_v)
     and the weight's centroid and second moments about the frame centre (u, v, uu, uv, vv;
     px, px^2; ``LatticeFine.weight_moments_px``)."""
     from .phase_curvature import block_grid, grid_step, raw_moments, scale_gradient_per_px, weight_moments
 
-    kp, pp = at_pass
-    res = _extrapolate(res, kappa, phi, kp, pp)
     small, d = weight_small
     uu, vv, gu, gv = block_grid(shape_hw, small.shape, d, hu, hv)
-    step = grid_step(2.0 * math.pi / kappa, d)
+    step = grid_step(2.0 * math.pi / kp, d)
     o = step // 2
     wt = np.asarray(small[o::step, o::step], np.float64) * (gv[o::step, None] * gu[None, o::step])
     uu, vv = uu[o::step], vv[o::step]

@@ -213,7 +213,8 @@ def frame_lattice(plane: np.ndarray, pattern, camera):
     e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
                     line_width_px=pattern.design.line_width_px * per)
     wgt = None if e.lit_weight is None else upsample_weight(e.lit_weight, plane.shape, e.decimation)
-    return measure_lattice(plane, period_range_px=pr, start=st, weight=wgt), e, wgt
+    lat = measure_lattice(plane, period_range_px=pr, start=st, weight=wgt, rolling_shutter=camera.rolling_shutter)
+    return lat, e, wgt
 
 
 def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, fit_centre: bool = True,

@@ -21,7 +21,7 @@ from .frontend import edge_points, saturated_fraction, select_plane
 from .fusion import fuse, lattice_candidates
 from .integrity import (check_agreement, check_coarse, check_coarse_precision, check_depth_loss, check_keystone,
                         check_lattice_bend, check_lattice_consistency, check_mask, check_quarter_turn_copies,
-                        check_saturation, check_square, check_symmetry, mask_agreement)
+                        check_readout_motion, check_saturation, check_square, check_symmetry, mask_agreement)
 from .lattice import coarse_lattice, measure_lattice
 from .phase_curvature import unexplained_keystone_variance_mm2
 from .spiral_fit import fit_spiral
@@ -226,12 +226,12 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         work = _work_buffer("weight", plane.shape)
         lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=start,
                               weight_small=wsmall, out=work, iterations=2,
-                              refined_start=ppose is not None)
+                              refined_start=ppose is not None, rolling_shutter=camera.rolling_shutter)
         if not lat.success and ppose is not None:
             st2 = coarse_lattice(plane, period_range_px=camera.period_range_px(pitch))
             if st2 is not None:
                 lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=st2,
-                                      weight_small=wsmall, out=work)
+                                      weight_small=wsmall, out=work, rolling_shutter=camera.rolling_shutter)
         if (camera.distorted or camera.projected) and lat.success:
             lat = correct_lattice(lat, edges.lit_weight, edges.decimation, plane.shape,
                                   camera.distortion_k1, camera.distortion_k2, centre=camera.distortion_centre_px,
@@ -322,7 +322,8 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
                or check_lattice_consistency(fine.birge)
                or check_lattice_bend(bend)
                or check_keystone(keystone, keystone_model, bx or by)
-               or check_square(lat.non_square_ppm))
+               or check_square(lat.non_square_ppm)
+               or check_readout_motion(lat.readout_motion_px))
         if bad:
             return no_fix(bad, method=method, diagnostics=diag)
         cov = fine.covariance.copy()
@@ -337,14 +338,25 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         # the position (a tilt changed by 0.015 degree at 50 mm: ~19 nm) is in the sigma
         ks_var = unexplained_keystone_variance_mm2(keystone, lat.weight_moments_px, plane.shape,
                                                    fine.scale_mm_per_px)
-        cov[0, 0] += proj_var + ks_var
-        cov[1, 1] += proj_var + ks_var
+        # a rolling shutter's slopes carry the phases from the lit weight's centroid to the
+        # frame centre, with their noise
+        rs_var = lat.readout_centre_var_px2 * fine.scale_mm_per_px ** 2
+        cov[0, 0] += proj_var + ks_var + rs_var
+        cov[1, 1] += proj_var + ks_var + rs_var
         fix = Fix("ok", "", fine.x_mm, fine.y_mm, fine.theta_rad, fine.scale_mm_per_px, cov,
                   method=method, source="lattice", diagnostics=diag)
         if camera.screen_response is None:
             return fix
+        if math.hypot(*lat.readout_motion_px) > POLISH_MAX_READOUT_PX:
+            from dataclasses import replace
+
+            why = (f"not polished: the image moved {math.hypot(*lat.readout_motion_px):.4f} px during the "
+                   f"rolling-shutter readout (the image model is of a still view; at most "
+                   f"{POLISH_MAX_READOUT_PX:g} px)")
+            return replace(fix, diagnostics=_with_polish(fix.diagnostics, why, math.nan, times, time.perf_counter(),
+                                                         t_start))
         return _polished(fix, frame, plane, pattern, camera.screen_response, times, t_start,
-                         camera.lens, lens_var, centre_variance_mm2(camera) + ks_var)
+                         camera.lens, lens_var, centre_variance_mm2(camera) + ks_var + rs_var)
 
     # spiral-only: the scale is the camera's nominal one; its uncertainty moves the whole
     # solution along the spiral's self-similarity (rotate by e/b, scale by 1 + e about the
@@ -395,6 +407,13 @@ def _spiral_only_rotation(pattern, fit, camera, shape_hw) -> str:
 
 # crossings along every n-th decimated row and column when tracking (edge_points)
 TRACKING_LINE_STRIDE = 2
+
+
+# The polish's image model is of a still view: a rolling-shutter readout during which the
+# image moved shifts row v' by that motion times v' / H, and the model fit would average
+# those shifts over the rows it weighs (~0.1 of the motion, so 0.001 px: ~0.5 nm at the
+# paper rig, its own sigma).  Beyond, the lattice fix (which models the readout) stands.
+POLISH_MAX_READOUT_PX = 0.001
 
 
 # The polish must agree with the lattice fix it starts from: a disagreement beyond this
@@ -509,6 +528,8 @@ def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=m
         lattice_bend_ppm=1e6 * bend,
         lattice_keystone_ppm=(1e6 * keystone[0], 1e6 * keystone[1]),
         lattice_non_square_ppm=(math.nan, math.nan) if lat is None else tuple(lat.non_square_ppm),
+        readout_motion_px=(math.nan, math.nan) if lat is None or not lat.rolling_shutter
+        else tuple(lat.readout_motion_px),
         coarse_minus_fine_um=(1e3 * cmf[0], 1e3 * cmf[1]),
         marker_in_view=marker,
         mask_agreement=float(agreement),

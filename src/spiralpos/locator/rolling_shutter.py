@@ -1,0 +1,246 @@
+"""The LCD lattice of a frame read out row by row while the view moves (a rolling shutter).
+
+A rolling-shutter camera exposes its rows one after another.  If the view moves by D px
+(image axes) during the readout, row v' (px below the frame centre, whose row is the
+fix's time) sees the screen shifted by -D v' / H: the lattice of axis a, whose phase at
+the centre row is k_a . u, reads k_a . (u + D v' / H) there.  Its wave vector gains
+e_v (k_a . D) / H.  So the lattice is
+
+    k_a = kappa e_a + beta_a e_v,    k_b = kappa e_b + beta_b e_v,
+
+the square lattice (kappa, phi) of the centre row's pose plus one v-slope per axis,
+beta = kappa (e_a . D, e_b . D) / H.  Four parameters for the four numbers of the two wave
+vectors: any affine image of the square lattice is one of these (the map from them is
+invertible at every phi), so the lattice's phases at the frame centre are the centre
+row's whatever the non-squareness, and kappa, phi are those of the first image column,
+which the readout does not shear: the centre row's scale and rotation.
+
+Without this model the square lattice's phase at the frame centre is off by
+delta k . (the lit weight's centroid): 0.02 px of motion over the readout, 0.002 px at a
+centroid 100 rows off centre, was 3 of 15 fixes 10 nm off at up to 7.7 sigma.
+
+The refinement starts at the square lattice's solution (``lattice.refine_joint``) and
+Newton-steps all four parameters on the same objective, the sum of |F(m k)|^2 over the
+harmonics; moves far below a bin are carried by the sums' Taylor series, larger ones
+(beyond ``lattice.EXTRAPOLATE_RAD`` over the window, ~0.1 px of motion) take a pass over
+the frame at the new wave vectors.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["axis_k", "objective", "extrapolate", "slope_pairs", "refine", "covariance", "drop_inconsistent",
+           "readout_motion_px", "centre_variance_px2", "SLOPE_HARMONICS"]
+
+
+def axis_k(theta) -> tuple[np.ndarray, np.ndarray]:
+    """The two axes' wave vectors (rad / px, (u, v)) of theta = (kappa, phi, beta_a, beta_b)."""
+    kappa, phi, ba, bb = (float(t) for t in theta)
+    c, s = math.cos(phi), math.sin(phi)
+    return np.array([kappa * c, kappa * s + ba]), np.array([-kappa * s, kappa * c + bb])
+
+
+def _jacobians(kappa: float, phi: float, ax: int, m: int):
+    """d(m k_ax) / d theta (2 x 4) and the second derivatives of m k_ax that are not zero:
+    d2 / d kappa d phi and d2 / d phi^2 (2-vectors)."""
+    c, s = math.cos(phi), math.sin(phi)
+    if ax == 0:
+        e, e_turned = np.array([c, s]), np.array([-s, c])      # e_a, d e_a / d phi = e_b
+    else:
+        e, e_turned = np.array([-s, c]), np.array([-c, -s])    # e_b, d e_b / d phi = -e_a
+    j = np.zeros((2, 4))
+    j[:, 0] = m * e
+    j[:, 1] = m * kappa * e_turned
+    j[1, 2 + ax] = m
+    return j, m * e_turned, -m * kappa * e
+
+
+def objective(res, used, theta):
+    """Gradient (4,) and Hessian (4, 4) in theta of P = sum over ``used`` of |F(m k)|^2,
+    from the sums ``res`` at theta (``lattice.refine_joint``'s layout)."""
+    from .lattice import _gk_hk
+
+    kappa, phi = float(theta[0]), float(theta[1])
+    grad = np.zeros(4)
+    hess = np.zeros((4, 4))
+    for ax, m in used:
+        gk0, gk1, k00, k01, k10, k11 = _gk_hk(*res[(ax, m)])
+        gk = np.array([gk0, gk1])
+        hk = np.array([[k00, 0.5 * (k01 + k10)], [0.5 * (k01 + k10), k11]])
+        j, d_kp, d_pp = _jacobians(kappa, phi, ax, m)
+        grad += j.T @ gk
+        hess += j.T @ hk @ j
+        hess[0, 1] += gk @ d_kp
+        hess[1, 0] += gk @ d_kp
+        hess[1, 1] += gk @ d_pp
+    return grad, hess
+
+
+def extrapolate(res, theta0, theta1):
+    """The sums moved from theta0 to theta1 by their Taylor series (as
+    ``lattice._extrapolate``, each axis by its own wave vector's change)."""
+    ka0, kb0 = axis_k(theta0)
+    ka1, kb1 = axis_k(theta1)
+    da, db = ka1 - ka0, kb1 - kb0
+    out = {}
+    for (ax, m), (f, g, hh) in res.items():
+        dk = m * (da if ax == 0 else db)
+        out[(ax, m)] = (f + g @ dk + 0.5 * dk @ hh @ dk, g + hh @ dk, hh)
+    return out
+
+
+def _move_rad(step, theta, used, side_px: float) -> float:
+    """The phase a step moves the highest used harmonic by over the window's RMS half-width."""
+    from .lattice import _HALF_WIDTH
+
+    ka0, kb0 = axis_k(theta)
+    ka1, kb1 = axis_k(np.asarray(theta) + step)
+    m_max = max(m for _, m in used)
+    return float(m_max * max(np.hypot(*(ka1 - ka0)), np.hypot(*(kb1 - kb0))) * _HALF_WIDTH * side_px)
+
+
+def _newton_step(res, used, theta):
+    """The Newton step and the Hessian, or (None, hessian) where P is not concave."""
+    grad, hess = objective(res, used, theta)
+    try:
+        if np.any(np.linalg.eigvalsh(hess) >= 0.0):
+            return None, hess
+        step = -np.linalg.solve(hess, grad)
+    except np.linalg.LinAlgError:
+        return None, hess
+    return (step if np.all(np.isfinite(step)) else None), hess
+
+
+# The slopes rest on harmonics 2 and 3: the fundamentals' own slopes are bent by the lines'
+# edges (the optics turn an amplitude step into a phase excursion; docs/locator.md, section
+# 2).  On 119 still benchmark views, slopes from every harmonic read the readout motion at
+# 0.0017 px RMS and moved y to 1.62 nm RMS (1.06 without the model), from harmonics 2 and 3
+# 0.0015 px and 1.26 nm, from the 3rd alone (noisier) 0.0024 px and 1.65 nm.
+SLOPE_HARMONICS = (2, 3)
+
+
+def slope_pairs(used) -> list:
+    """The harmonics the slopes rest on: ``SLOPE_HARMONICS`` of each axis, or every used one
+    where an axis has none of those."""
+    sp = [pm for pm in used if pm[1] in SLOPE_HARMONICS]
+    return sp if {ax for ax, _ in sp} == {0, 1} else list(used)
+
+
+def _square_step(res, used, theta):
+    """Newton step in (kappa, phi) with the slopes held (4-vector, zeros for them), or None."""
+    grad, hess = objective(res, used, theta)
+    h2 = hess[:2, :2]
+    try:
+        if np.any(np.linalg.eigvalsh(h2) >= 0.0):
+            return None
+        st = -np.linalg.solve(h2, grad[:2])
+    except np.linalg.LinAlgError:
+        return None
+    return np.array([st[0], st[1], 0.0, 0.0]) if np.all(np.isfinite(st)) else None
+
+
+def refine(image, res, used, kappa: float, phi: float, *, last_pass: dict, iterations: int = 4):
+    """(theta, sums) of the rolling-shutter lattice, from the square one's solution.
+
+    ``image`` is the array the square refinement read (W (I - c)); ``res`` its sums at
+    (kappa, phi).  First all four parameters on the slopes' harmonics (:func:`slope_pairs`),
+    then (kappa, phi) on every used harmonic with the slopes held.  ``last_pass`` holds the
+    last pass over the frame's parameters under ``"theta"`` (set here when a step takes a
+    pass).  None where the objective is not concave (a lattice axis without a usable
+    harmonic).
+    """
+    from .lattice import EXTRAPOLATE_RAD, _sums, _window
+
+    h, w = image.shape
+    side = max(h, w)
+    sp = slope_pairs(used)
+    theta = np.array([kappa, phi, 0.0, 0.0])
+    for stage, pairs, n in (("slopes", sp, iterations), ("square", used, 3)):
+        for _ in range(n):
+            step = _newton_step(res, pairs, theta)[0] if stage == "slopes" else _square_step(res, pairs, theta)
+            if step is None:
+                return None
+            move = _move_rad(step, theta, pairs, side)
+            new = theta + step
+            if move < EXTRAPOLATE_RAD:
+                res = extrapolate(res, theta, new)
+            else:
+                ka, kb = axis_k(new)
+                keys = list(res)
+                kvec = np.array([m * (ka if ax == 0 else kb) for ax, m in keys])
+                res = dict(zip(keys, _sums(image, kvec, _window(w).astype(np.float64), _window(h).astype(np.float64))))
+                last_pass["theta"] = new.copy()
+            theta = new
+            if move < 1e-6:
+                break
+    return theta, res
+
+
+def covariance(res, used, theta, noise_f2: float):
+    """Covariances of (kappa, phi) and of the slopes (2 x 2 each), or None where not
+    concave: the slopes' from the four-parameter objective of their harmonics; (kappa,
+    phi)'s from every used harmonic's with the slopes held, plus what the slopes' error
+    moves them by (-H_kk^-1 H_kb per unit slope)."""
+    _, hs = objective(res, slope_pairs(used), theta)
+    _, ha = objective(res, used, theta)
+    try:
+        if np.any(np.linalg.eigvalsh(hs) >= 0.0) or np.any(np.linalg.eigvalsh(ha[:2, :2]) >= 0.0):
+            return None
+        cov_b = np.linalg.inv(-hs)[2:, 2:] * noise_f2
+        hk_inv = np.linalg.inv(ha[:2, :2])
+    except np.linalg.LinAlgError:
+        return None
+    a = -hk_inv @ ha[:2, 2:]
+    return -hk_inv * noise_f2 + a @ cov_b @ a.T, cov_b
+
+
+def drop_inconsistent(res, used, theta, noise_f2: float, side_px: float):
+    """``lattice._drop_inconsistent`` for the rolling-shutter lattice: the harmonics whose
+    own peak disagrees with it left out of (kappa, phi) one at a time (chi2 above
+    ``lattice.MAX_HARMONIC_CHI2``, at least three kept), the slopes held.  Returns (theta,
+    sums, used, rejected)."""
+    from .lattice import MAX_HARMONIC_CHI2, harmonic_chi2
+
+    keep = list(used)
+    bad = []
+    for _ in range(3):
+        chi = harmonic_chi2(res, keep, noise_f2)
+        worst = max(keep, key=lambda pm: chi[pm] if math.isfinite(chi[pm]) else -1.0)
+        if not chi[worst] > MAX_HARMONIC_CHI2 or len(keep) <= 3:
+            break
+        trial = [pm for pm in keep if pm != worst]
+        t1, r1, ok = theta, res, True
+        for _ in range(2):
+            step = _square_step(r1, trial, t1)
+            if step is None or _move_rad(step, t1, trial, side_px) > 0.05:
+                ok = False   # not a small move: keep the joint solution
+                break
+            r1 = extrapolate(r1, t1, t1 + step)
+            t1 = t1 + step
+        if not ok:
+            break
+        theta, res, keep = t1, r1, trial
+        bad.append(worst)
+    return theta, res, keep, bad
+
+
+def readout_motion_px(theta, cov_beta, height_px: int):
+    """How far the image of the screen moved from the first row's readout to the last's,
+    (u, v) px, and its covariance (2 x 2, px^2): -D with D = H / kappa (beta_a e_a + beta_b e_b)."""
+    kappa, phi = float(theta[0]), float(theta[1])
+    c, s = math.cos(phi), math.sin(phi)
+    jac = -(height_px / kappa) * np.array([[c, -s], [s, c]])    # columns e_a, e_b
+    shift = jac @ np.asarray(theta[2:4], np.float64)
+    return shift, jac @ np.asarray(cov_beta, np.float64) @ jac.T
+
+
+def centre_variance_px2(theta, cov_beta, centroid_v_px: float) -> float:
+    """The variance the slopes' noise adds to the lattice's position at the frame centre,
+    px^2, the larger axis's: the phases are read at the lit weight's centroid and carried to
+    the centre along v by beta (v-bar^2 var(beta) / kappa^2)."""
+    v = float(centroid_v_px) if math.isfinite(centroid_v_px) else 0.0
+    var = max(float(cov_beta[0][0]), float(cov_beta[1][1]))
+    return v * v * var / float(theta[0]) ** 2
