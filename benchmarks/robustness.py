@@ -15,8 +15,10 @@ sees these, each of which had given confident wrong fixes before the checks it n
   (``lattice.MAX_RESIDUAL_RAD``);
 * **motion blur**: frames exposed while the camera moves 2-10 px in a random direction,
   judged against the mid-exposure pose (``fusion.depth_loss``, ``lost_share``);
-* **rolling shutter**: frames whose rows were read while the camera moved 0.02-0.5 px
-  (``integrity.check_square``: the lattice's image is then not square);
+* **rolling shutter**: frames whose rows were read while the camera moved 0.02-2 px, with
+  a global shutter in camera.json (``integrity.check_square``: the lattice's image is then
+  not square) and with ``rolling_shutter`` (``locator.rolling_shutter``: the readout
+  modelled; ``integrity.check_readout_motion``);
 * **conditions**: frames of a twin whose blur, defocus, exposure or vignetting differ from
   the one the camera was calibrated on (``integrity.check_saturation``, the depth checks);
 * **tilted camera**: twins whose camera is tilted against the screen, its lens telecentric
@@ -54,7 +56,7 @@ WRONG_SIGMAS = 5.0
 WRONG_STILL_MM = 1e-4
 MOVES_MM = (0.02, 0.039, 0.078, 0.15, 0.5, 2.0)
 SMEARS_PX = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 10.0)
-READOUT_MOVES_PX = (0.02, 0.05, 0.1, 0.5)
+READOUT_MOVES_PX = (0.02, 0.05, 0.1, 0.5, 1.0, 2.0)
 
 
 def _pose(rng, pattern, nominal, margin_mm=8.0):
@@ -195,8 +197,11 @@ def run_rolling(twin, camera, n: int, seed: int) -> Tally:
 
     pattern = twin.pattern
     tally = Tally(still=False)
+    rolling = replace(camera, rolling_shutter=True)
     for rng, pose in _poses(twin, n, [seed, 4], "rolling shutter"):
-        prior = locate(twin.render(pose, rng).image, pattern, camera)
+        still = twin.render(pose, rng).image
+        prior = locate(still, pattern, camera)
+        prior_rs = locate(still, pattern, rolling)
         for length in READOUT_MOVES_PX:
             a = float(rng.uniform(-math.pi, math.pi))
             d = 0.5 * length * pose.scale_mm_per_px
@@ -207,6 +212,11 @@ def run_rolling(twin, camera, n: int, seed: int) -> Tally:
             if prior.ok:
                 tally.add(f"move {length:g} px during the readout, tracked",
                           locate(r.image, pattern, camera, prior=prior), r.pose)
+            tally.add(f"move {length:g} px, rolling_shutter in camera.json, cold", locate(r.image, pattern, rolling),
+                      r.pose)
+            if prior_rs.ok:
+                tally.add(f"move {length:g} px, rolling_shutter in camera.json, tracked",
+                          locate(r.image, pattern, rolling, prior=prior_rs), r.pose)
     return tally
 
 
@@ -361,7 +371,8 @@ def main(argv=None) -> int:
              ("Rolling shutter", run_rolling(twin, camera, args.rolling_poses, args.seed),
               f"{args.rolling_poses} random poses, each taken while the camera moves the given length during the "
               "readout of a rolling shutter (row r at (r + 1/2) / H of the move; short exposure), judged against the "
-              "pose at the centre row; cold, and tracked from a still frame's fix at the same pose."),
+              "pose at the centre row; cold, and tracked from a still frame's fix at the same pose; with the "
+              "calibrated camera.json as it is (a global shutter), and with `rolling_shutter` set in it."),
              ("Conditions changed since the calibration", run_conditions(twin, camera, args.condition_poses, args.seed),
               f"{args.condition_poses} random poses, the same ones in every twin; the camera calibrated on the "
               "first."),

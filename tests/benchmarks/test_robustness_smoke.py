@@ -64,4 +64,8 @@ def test_robustness_benchmark_runs_on_one_pose(capsys):
     assert "| 1 degree, telecentric, tilted 0.1 degree more since, cold | " in out
     assert "| 1 degree, telecentric, tilted 0.1 degree more during a track, tracked | " in out
     assert "| 1 degree, telecentric, tilted 0.015 degree more during a track, tracked | " in out
+    # the readout modelled: a move the global-shutter camera.json refuses is a fix
+    assert "| move 0.1 px during the readout, cold | 0 of 1 | 0 |" in out
+    assert "| move 0.1 px, rolling_shutter in camera.json, cold | 1 of 1 | 0 |" in out
+    assert "| move 0.1 px, rolling_shutter in camera.json, tracked | 1 of 1 | 0 |" in out
     assert "Wrong fixes in all parts: 0." in out
