@@ -1066,14 +1066,20 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         if theta is None:
             cov = np.linalg.inv(-hp) * noise_f2
         else:
-            covs = rs.covariance(res, used, theta, noise_f2)
+            covs = rs.covariance(res, used, all_used, theta, noise_f2)
             if covs is None:
                 return _fine_failed("the rolling-shutter lattice peak is not a maximum", contrast, snr)
             cov, cov_b = covs
             shift, shift_cov = rs.readout_motion_px(theta, cov_b, h)
             readout = (float(shift[0]), float(shift[1]))
             readout_cov = tuple(tuple(float(v) for v in r) for r in shift_cov)
-            centre_var = rs.centre_variance_px2(theta, cov_b, moments[1])
+            v_bar = moments[1]
+            if not math.isfinite(v_bar) and weight is not None:
+                # a full-frame weight (calibration, tests): its v-centroid under the window
+                wu = np.asarray(weight, np.float64) @ hu
+                v_rows = (np.arange(h) + 0.5) - h / 2.0
+                v_bar = float((hv * v_rows) @ wu / max(float(hv @ wu), 1e-300))
+            centre_var = rs.centre_variance_px2(theta, cov_b, v_bar)
     except np.linalg.LinAlgError:
         cov = np.full((2, 2), np.inf)
     if not np.all(np.isfinite(cov)) or np.any(np.diag(cov) <= 0):

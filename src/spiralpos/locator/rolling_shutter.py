@@ -179,12 +179,13 @@ def refine(image, res, used, kappa: float, phi: float, *, last_pass: dict, itera
     return theta, res
 
 
-def covariance(res, used, theta, noise_f2: float):
+def covariance(res, used, slopes_used, theta, noise_f2: float):
     """Covariances of (kappa, phi) and of the slopes (2 x 2 each), or None where not
-    concave: the slopes' from the four-parameter objective of their harmonics; (kappa,
-    phi)'s from every used harmonic's with the slopes held, plus what the slopes' error
-    moves them by (-H_kk^-1 H_kb per unit slope)."""
-    _, hs = objective(res, slope_pairs(used), theta)
+    concave: the slopes' from the four-parameter objective of their harmonics (those of
+    ``slopes_used`` that :func:`slope_pairs` takes, as :func:`refine` did); (kappa, phi)'s
+    from every ``used`` harmonic's with the slopes held, plus what the slopes' error moves
+    them by (-H_kk^-1 H_kb per unit slope)."""
+    _, hs = objective(res, slope_pairs(slopes_used), theta)
     _, ha = objective(res, used, theta)
     try:
         if np.any(np.linalg.eigvalsh(hs) >= 0.0) or np.any(np.linalg.eigvalsh(ha[:2, :2]) >= 0.0):

@@ -1,0 +1,274 @@
+"""A camera.json with ``rolling_shutter``: the lattice refined as the centre row saw it
+(locator/rolling_shutter.py), so a move during the readout is a fix, not a refusal or a
+confident wrong answer; the square model's fixes of the same frames are checked too."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from spiralpos.errors import ConfigError, SpiralposError
+from spiralpos.locator import CameraInfo, locate
+from spiralpos.locator import rolling_shutter as rs
+from spiralpos.locator.integrity import LIMITS, check_readout_motion
+from spiralpos.locator.lattice import _sums, _window, measure_lattice
+from spiralpos.pose import Pose, screen_to_camera_px
+
+
+def _moving(pose: Pose, length_px: float, direction_deg: float):
+    d = 0.5 * length_px * pose.scale_mm_per_px
+    a = math.radians(direction_deg)
+    start = Pose(pose.x_mm - d * math.cos(a), pose.y_mm - d * math.sin(a), pose.theta_rad, pose.scale_mm_per_px)
+    end = Pose(pose.x_mm + d * math.cos(a), pose.y_mm + d * math.sin(a), pose.theta_rad, pose.scale_mm_per_px)
+    return start, end
+
+
+def _image_motion_px(start: Pose, end: Pose, shape_hw) -> np.ndarray:
+    """How far a screen point near the view's centre moves in the image from start to end."""
+    p = np.array([0.5 * (start.x_mm + end.x_mm), 0.5 * (start.y_mm + end.y_mm)])
+    return np.asarray(screen_to_camera_px(end, p, shape_hw)) - np.asarray(screen_to_camera_px(start, p, shape_hw))
+
+
+def _z(fix, truth: Pose) -> float:
+    return max(abs(fix.x_mm - truth.x_mm) / fix.sigma_x_mm, abs(fix.y_mm - truth.y_mm) / fix.sigma_y_mm)
+
+
+@pytest.fixture(scope="module")
+def rolling_camera(calibrated_camera):
+    return replace(calibrated_camera, rolling_shutter=True)
+
+
+# --- the model on a synthetic lattice ------------------------------------------------
+
+def _affine_lattice(shape_hw, kappa, phi, beta, phase0=(0.3, -1.1)):
+    """A lattice image whose axis wave vectors are axis_k((kappa, phi, beta)): harmonics 1-3,
+    phases phase0 * m at the frame centre."""
+    h, w = shape_hw
+    u = (np.arange(w) + 0.5) - w / 2.0
+    v = (np.arange(h) + 0.5) - h / 2.0
+    uu, vv = np.meshgrid(u, v)
+    ka, kb = rs.axis_k((kappa, phi) + tuple(beta))
+    img = np.full((h, w), 100.0)
+    for k, p0 in ((ka, phase0[0]), (kb, phase0[1])):
+        for m, amp in ((1, 8.0), (2, 5.0), (3, 6.0)):
+            img += amp * np.cos(m * (k[0] * uu + k[1] * vv) + m * p0)
+    return img.astype(np.float32)
+
+
+def _sums_at(img, theta, exact: bool = False):
+    """The lattice stage's sums (F, dF, d2F) at theta's harmonics; ``exact``: in float64
+    by their definition, sum over pixels of window * I * (1, -i x, -x x') e^{-i k . x}."""
+    h, w = img.shape
+    ka, kb = rs.axis_k(theta)
+    pairs = [(ax, m) for ax in (0, 1) for m in (1, 2, 3)]
+    kvec = np.array([m * (ka if ax == 0 else kb) for ax, m in pairs])
+    hu, hv = _window(w).astype(np.float64), _window(h).astype(np.float64)
+    if not exact:
+        return dict(zip(pairs, _sums(img, kvec, hu, hv))), pairs
+    u = (np.arange(w) + 0.5) - w / 2.0
+    v = (np.arange(h) + 0.5) - h / 2.0
+    uu, vv = np.meshgrid(u, v)
+    a = np.outer(hv, hu) * img.astype(np.float64)
+    out = {}
+    for pm, k in zip(pairs, kvec):
+        z = a * np.exp(-1j * (k[0] * uu + k[1] * vv))
+        x = (uu, vv)
+        out[pm] = (z.sum(), np.array([(-1j * x[i] * z).sum() for i in range(2)]),
+                   np.array([[-(x[i] * x[j] * z).sum() for j in range(2)] for i in range(2)]))
+    return out, pairs
+
+
+def _power(img, theta):
+    res, pairs = _sums_at(img, theta, exact=True)
+    return sum(abs(res[pm][0]) ** 2 for pm in pairs)
+
+
+def test_objective_is_the_derivative_of_the_power():
+    """Gradient and Hessian of P = sum |F(m k)|^2 in (kappa, phi, beta_a, beta_b) against
+    central differences of P itself (passes over the image at each point)."""
+    img = _affine_lattice((48, 64), 0.43, 0.21, (2e-3, -3e-3))
+    theta = np.array([0.4302, 0.2103, 1.5e-3, -2.6e-3])   # near, not at, the peak
+    res, pairs = _sums_at(img, theta, exact=True)
+    grad, hess = rs.objective(res, pairs, theta)
+    steps = np.full(4, 1e-5)
+    for i in range(4):
+        e = np.zeros(4)
+        e[i] = steps[i]
+        num = (_power(img, theta + e) - _power(img, theta - e)) / (2 * steps[i])
+        assert num == pytest.approx(grad[i], rel=1e-4, abs=1e-6 * np.abs(grad).max())
+        for j in range(4):
+            f = np.zeros(4)
+            f[j] = steps[j]
+            num2 = (_power(img, theta + e + f) - _power(img, theta + e - f) - _power(img, theta - e + f)
+                    + _power(img, theta - e - f)) / (4 * steps[i] * steps[j])
+            assert num2 == pytest.approx(hess[i, j], rel=2e-3, abs=2e-4 * np.abs(hess).max())
+
+
+def test_extrapolate_agrees_with_a_pass():
+    img = _affine_lattice((160, 192), 0.43, 0.21, (2e-4, -3e-4))
+    t0 = np.array([0.43, 0.21, 0.0, 0.0])
+    t1 = np.array([0.43 + 2e-5, 0.21 - 3e-5, 2e-4, -3e-4])
+    res0, _ = _sums_at(img, t0)
+    res1, _ = _sums_at(img, t1)
+    moved = rs.extrapolate(res0, t0, t1)
+    for pm in res1:
+        assert abs(moved[pm][0] - res1[pm][0]) < 2e-3 * abs(res1[pm][0])
+
+
+@pytest.mark.parametrize("phi", [0.0, 0.35, -0.7, 1.2])
+def test_a_sheared_lattice_reads_its_centre_phase_and_motion(phi):
+    """A lattice sheared as a readout during a 0.4 px move shears it, under a weight lit in
+    the top half only (the phases are read there, ~70 rows above the centre): the
+    rolling-shutter refinement gives the centre row's phases and the motion; the square one's
+    phases are off by the slope times the lever (~0.1 rad for the 3rd harmonics)."""
+    h, w = 320, 384
+    kappa = 2 * math.pi / 15.0
+    motion = np.array([0.25, -0.3])   # the image's shift from the first row to the last, px
+    # beta = kappa (e_a . D, e_b . D) / H with D = -motion
+    ea, eb = np.array([math.cos(phi), math.sin(phi)]), np.array([-math.sin(phi), math.cos(phi)])
+    beta = (-kappa * ea @ motion / h, -kappa * eb @ motion / h)
+    img = _affine_lattice((h, w), kappa, phi, beta)
+    img += np.random.default_rng(17).normal(0.0, 1.0, img.shape).astype(np.float32)   # a little pixel noise
+    # lit in the top half, with a smooth edge as the lit weight's (a hard one's spectral
+    # leak from the other harmonics would bias the v-slopes)
+    t = np.clip((np.arange(h) - 0.4 * h) / (0.25 * h), 0.0, 1.0)
+    weight = np.repeat((0.5 * (1.0 + np.cos(math.pi * t)))[:, None], w, axis=1).astype(np.float32)
+    start = (kappa * 1.00001, phi + 1e-5)
+    got = measure_lattice(img, period_range_px=(12, 18), start=start, weight=weight, rolling_shutter=True)
+    square = measure_lattice(img, period_range_px=(12, 18), start=start, weight=weight)
+    assert got.success and square.success
+    assert got.rolling_shutter and not square.rolling_shutter
+    # within 4 of its own sigmas (~0.005 px here) and a leak's bias of a few 1e-3 px
+    sig = np.sqrt(np.diag(got.readout_motion_cov_px2))
+    assert np.all(sig > 0) and np.all(np.abs(np.array(got.readout_motion_px) - motion) < 4 * sig + 3e-3)
+    # the phases, each harmonic m at m * phase0 (wrapped), canonical axes aside: compare the
+    # axis-free spread of phase errors on the harmonics of either axis
+    # (each in units of its sigma: the phase's noise and the slopes' carried to the centre)
+    def phase_error(lat, in_sigmas: bool):
+        errs = []
+        for row, var in zip(lat.phase_rad, lat.phase_var):
+            for j, m in enumerate((1, 2, 3)):
+                best = min(abs(math.remainder(row[j] - m * p0, 2 * math.pi)) for p0 in (0.3, -1.1, -0.3, 1.1))
+                sigma = math.sqrt(var[j] + (m * kappa) ** 2 * lat.readout_centre_var_px2)
+                errs.append(best / sigma if in_sigmas else best)
+        return max(errs)
+    assert got.readout_centre_var_px2 > 0.0
+    assert phase_error(got, True) < 4.0, phase_error(got, True)
+    assert phase_error(square, False) > 0.03      # the 3rd harmonics' ~0.1 rad
+
+
+# --- twin frames ---------------------------------------------------------------------
+
+def test_a_slow_move_the_square_model_gets_wrong_is_a_fix(twin, calibrated_camera, rolling_camera):
+    """0.02 px of motion during the readout: within the squareness test's tail, the square
+    model's fix is 10 nm off at 8 sigma (the case of benchmarks/robustness.py's 6 wrong
+    fixes); modelled, it is within its sigma and the motion is read."""
+    start, end = _moving(Pose(58.03, 12.37, 1.64, 0.005055), 0.02, 135.0)
+    r = twin.render(start, np.random.default_rng(7171), motion_to=end, rolling_shutter=True)
+    square = locate(r.image, twin.pattern, calibrated_camera)
+    assert square.ok and _z(square, r.pose) > 5.0          # what the model is for
+    fix = locate(r.image, twin.pattern, rolling_camera)
+    assert fix.ok, fix.reason
+    assert _z(fix, r.pose) < 3.0
+    np.testing.assert_allclose(fix.diagnostics.readout_motion_px, _image_motion_px(start, end, r.image.shape),
+                               atol=3e-3)
+
+
+@pytest.mark.parametrize("pose, length_px, direction_deg", [(Pose(41.0, 23.0, 0.4, 0.0051), 0.1, 90.0),
+                                                            (Pose(60.0, 14.0, -2.0, 0.0054), 0.5, 30.0),
+                                                            (Pose(25.0, 30.0, 2.9, 0.0050), 0.8, -60.0)])
+def test_a_move_during_the_readout_is_a_fix_cold_and_tracked(twin, calibrated_camera, rolling_camera, pose,
+                                                              length_px, direction_deg):
+    """The moves the global-shutter camera.json refuses as not square
+    (test_locator_rolling_shutter.py) are fixes within 3 sigma, cold and tracked."""
+    prior = locate(twin.render(pose, np.random.default_rng(1)).image, twin.pattern, rolling_camera)
+    assert prior.ok
+    start, end = _moving(pose, length_px, direction_deg)
+    r = twin.render(start, np.random.default_rng(7171), motion_to=end, rolling_shutter=True)
+    assert not locate(r.image, twin.pattern, calibrated_camera).ok
+    expected = _image_motion_px(start, end, r.image.shape)
+    for fix in (locate(r.image, twin.pattern, rolling_camera), locate(r.image, twin.pattern, rolling_camera,
+                                                                       prior=prior)):
+        assert fix.ok, fix.reason
+        assert _z(fix, r.pose) < 3.0
+        assert abs(fix.theta_rad - r.pose.theta_rad) < 5e-6
+        np.testing.assert_allclose(fix.diagnostics.readout_motion_px, expected, atol=4e-3)
+    assert fix.diagnostics.tracked
+
+
+def test_a_still_frame_reads_no_motion(twin, calibrated_camera, rolling_camera, rng):
+    pose = Pose(52.0, 31.0, -0.9, 0.0053)
+    frame = twin.render(pose, rng).image
+    fix = locate(frame, twin.pattern, rolling_camera)
+    square = locate(frame, twin.pattern, calibrated_camera)
+    assert fix.ok and square.ok
+    assert math.hypot(*fix.diagnostics.readout_motion_px) < 0.01
+    assert _z(fix, pose) < 4.0
+    # the same fix to within a few sigma of the square model's, a little larger sigma
+    assert abs(fix.x_mm - square.x_mm) < 3 * square.sigma_x_mm and abs(fix.y_mm - square.y_mm) < 3 * square.sigma_y_mm
+    assert fix.sigma_x_mm >= 0.95 * square.sigma_x_mm
+    assert all(math.isnan(v) for v in square.diagnostics.readout_motion_px)
+
+
+def test_too_much_motion_is_refused_not_wrong(twin, rolling_camera):
+    start, end = _moving(Pose(45.0, 20.0, 0.8, 0.0052), 2.0, 20.0)
+    r = twin.render(start, np.random.default_rng(3), motion_to=end, rolling_shutter=True)
+    fix = locate(r.image, twin.pattern, rolling_camera)
+    assert not fix.ok or _z(fix, r.pose) < 5.0
+
+
+def test_check_readout_motion():
+    lim = LIMITS["max_readout_motion_px"]
+    assert check_readout_motion((0.0, 0.0)) == "" and check_readout_motion((0.6 * lim, 0.6 * lim)) == ""
+    assert check_readout_motion((math.nan, math.nan)) == ""
+    why = check_readout_motion((0.8 * lim, 0.8 * lim))
+    assert "rolling-shutter readout" in why and f"{math.hypot(0.8 * lim, 0.8 * lim):.2f} px" in why
+
+
+def test_the_polish_is_skipped_when_the_image_moved(twin, rolling_camera, calibrated_response):
+    """The image model is of a still view: a fix whose image moved during the readout stays
+    the lattice fix (which models it), with the reason."""
+    cam = replace(rolling_camera, screen_response=calibrated_response.response)
+    start, end = _moving(Pose(41.0, 23.0, 0.4, 0.0051), 0.1, 90.0)
+    r = twin.render(start, np.random.default_rng(7171), motion_to=end, rolling_shutter=True)
+    fix = locate(r.image, twin.pattern, cam)
+    assert fix.ok and fix.source == "lattice"
+    assert "rolling-shutter readout" in fix.diagnostics.polish
+    assert _z(fix, r.pose) < 3.0
+
+
+# --- camera.json ---------------------------------------------------------------------
+
+def test_camera_json_round_trip(tmp_path, rolling_camera):
+    from spiralpos.locator.camera import load_camera
+
+    back = load_camera(rolling_camera.save(tmp_path / "camera.json"))
+    assert back.rolling_shutter is True and back == rolling_camera
+    assert CameraInfo().rolling_shutter is False
+
+
+def test_rolling_shutter_with_a_lens_is_refused():
+    with pytest.raises(ConfigError, match="rolling_shutter"):
+        CameraInfo(rolling_shutter=True, distortion_k1=1e-3)
+    with pytest.raises(ConfigError, match="rolling_shutter"):
+        CameraInfo(rolling_shutter=True, projection_stretch=(1e-4, 0.0))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.one_of(st.integers(), st.floats(allow_nan=True), st.text(max_size=5), st.none(),
+                 st.lists(st.booleans(), max_size=2)))
+def test_bad_rolling_shutter_values(value):
+    with pytest.raises(ConfigError, match="rolling_shutter"):
+        CameraInfo(rolling_shutter=value)
+
+
+def test_from_dict_rejects_a_bad_value():
+    d = CameraInfo().to_dict()
+    d["camera"]["rolling_shutter"] = "yes"
+    with pytest.raises(SpiralposError):
+        CameraInfo.from_dict(d)
