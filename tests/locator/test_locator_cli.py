@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 import json
+import math
 
 import cv2
 import numpy as np
@@ -67,6 +68,25 @@ def test_calibrate_writes_camera_json(tmp_path, twin, rng, capsys):
     assert abs(cam.lattice_offset_mm[0] + 8.8e-3) < 0.5e-3  # the mono stripes' centroid offset
     assert (cam.distortion_k1, cam.distortion_k2) == (0.0, 0.0)   # the default twin's lens has none
     assert "no lens distortion seen" in capsys.readouterr().out
+
+
+def test_calibrate_with_a_rolling_shutter(tmp_path, twin, rng, capsys):
+    """--rolling-shutter writes it into camera.json, and locate then says how far the image
+    moved during the readout (a still frame: about none)."""
+    from spiralpos.locator import load_camera
+
+    pat_json, names = _calibration_frames(tmp_path, twin, rng)
+    out = tmp_path / "camera.json"
+    assert main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out), "--rolling-shutter"]) == 0
+    assert "rolling shutter" in capsys.readouterr().out
+    assert load_camera(out).rolling_shutter is True
+    assert main(["locate", names[0], "--pattern", str(pat_json), "--camera", str(out), "--json"]) == 0
+    line = json.loads(capsys.readouterr().out.strip())
+    assert line["status"] == "ok" and math.hypot(*line["diagnostics"]["readout_motion_px"]) < 0.01
+    # without --calibrate the flag is an error line, exit 2
+    assert main(["locate", names[0], "--pattern", str(pat_json), "--rolling-shutter"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--rolling-shutter" in err[0] and "--calibrate" in err[0]
 
 
 def test_calibrate_fits_the_lens_distortion_unless_told_not_to(tmp_path, twin, rng, capsys):

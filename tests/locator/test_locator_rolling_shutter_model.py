@@ -17,25 +17,9 @@ from spiralpos.locator import CameraInfo, locate
 from spiralpos.locator import rolling_shutter as rs
 from spiralpos.locator.integrity import LIMITS, check_readout_motion
 from spiralpos.locator.lattice import _sums, _window, measure_lattice
-from spiralpos.pose import Pose, screen_to_camera_px
+from spiralpos.pose import Pose
 
-
-def _moving(pose: Pose, length_px: float, direction_deg: float):
-    d = 0.5 * length_px * pose.scale_mm_per_px
-    a = math.radians(direction_deg)
-    start = Pose(pose.x_mm - d * math.cos(a), pose.y_mm - d * math.sin(a), pose.theta_rad, pose.scale_mm_per_px)
-    end = Pose(pose.x_mm + d * math.cos(a), pose.y_mm + d * math.sin(a), pose.theta_rad, pose.scale_mm_per_px)
-    return start, end
-
-
-def _image_motion_px(start: Pose, end: Pose, shape_hw) -> np.ndarray:
-    """How far a screen point near the view's centre moves in the image from start to end."""
-    p = np.array([0.5 * (start.x_mm + end.x_mm), 0.5 * (start.y_mm + end.y_mm)])
-    return np.asarray(screen_to_camera_px(end, p, shape_hw)) - np.asarray(screen_to_camera_px(start, p, shape_hw))
-
-
-def _z(fix, truth: Pose) -> float:
-    return max(abs(fix.x_mm - truth.x_mm) / fix.sigma_x_mm, abs(fix.y_mm - truth.y_mm) / fix.sigma_y_mm)
+from locator_views import image_motion_px, readout_move, z_score
 
 
 @pytest.fixture(scope="module")
@@ -168,14 +152,14 @@ def test_a_slow_move_the_square_model_gets_wrong_is_a_fix(twin, calibrated_camer
     """0.02 px of motion during the readout: within the squareness test's tail, the square
     model's fix is 10 nm off at 8 sigma (the case of benchmarks/robustness.py's 6 wrong
     fixes); modelled, it is within its sigma and the motion is read."""
-    start, end = _moving(Pose(58.03, 12.37, 1.64, 0.005055), 0.02, 135.0)
+    start, end = readout_move(Pose(58.03, 12.37, 1.64, 0.005055), 0.02, 135.0)
     r = twin.render(start, np.random.default_rng(7171), motion_to=end, rolling_shutter=True)
     square = locate(r.image, twin.pattern, calibrated_camera)
-    assert square.ok and _z(square, r.pose) > 5.0          # what the model is for
+    assert square.ok and z_score(square, r.pose) > 5.0          # what the model is for
     fix = locate(r.image, twin.pattern, rolling_camera)
     assert fix.ok, fix.reason
-    assert _z(fix, r.pose) < 3.0
-    np.testing.assert_allclose(fix.diagnostics.readout_motion_px, _image_motion_px(start, end, r.image.shape),
+    assert z_score(fix, r.pose) < 3.0
+    np.testing.assert_allclose(fix.diagnostics.readout_motion_px, image_motion_px(start, end, r.image.shape),
                                atol=3e-3)
 
 
@@ -188,14 +172,14 @@ def test_a_move_during_the_readout_is_a_fix_cold_and_tracked(twin, calibrated_ca
     (test_locator_rolling_shutter.py) are fixes within 3 sigma, cold and tracked."""
     prior = locate(twin.render(pose, np.random.default_rng(1)).image, twin.pattern, rolling_camera)
     assert prior.ok
-    start, end = _moving(pose, length_px, direction_deg)
+    start, end = readout_move(pose, length_px, direction_deg)
     r = twin.render(start, np.random.default_rng(7171), motion_to=end, rolling_shutter=True)
     assert not locate(r.image, twin.pattern, calibrated_camera).ok
-    expected = _image_motion_px(start, end, r.image.shape)
+    expected = image_motion_px(start, end, r.image.shape)
     for fix in (locate(r.image, twin.pattern, rolling_camera), locate(r.image, twin.pattern, rolling_camera,
                                                                        prior=prior)):
         assert fix.ok, fix.reason
-        assert _z(fix, r.pose) < 3.0
+        assert z_score(fix, r.pose) < 3.0
         assert abs(fix.theta_rad - r.pose.theta_rad) < 5e-6
         np.testing.assert_allclose(fix.diagnostics.readout_motion_px, expected, atol=4e-3)
     assert fix.diagnostics.tracked
@@ -208,7 +192,7 @@ def test_a_still_frame_reads_no_motion(twin, calibrated_camera, rolling_camera, 
     square = locate(frame, twin.pattern, calibrated_camera)
     assert fix.ok and square.ok
     assert math.hypot(*fix.diagnostics.readout_motion_px) < 0.01
-    assert _z(fix, pose) < 4.0
+    assert z_score(fix, pose) < 4.0
     # the same fix to within a few sigma of the square model's, a little larger sigma
     assert abs(fix.x_mm - square.x_mm) < 3 * square.sigma_x_mm and abs(fix.y_mm - square.y_mm) < 3 * square.sigma_y_mm
     assert fix.sigma_x_mm >= 0.95 * square.sigma_x_mm
@@ -216,10 +200,10 @@ def test_a_still_frame_reads_no_motion(twin, calibrated_camera, rolling_camera, 
 
 
 def test_too_much_motion_is_refused_not_wrong(twin, rolling_camera):
-    start, end = _moving(Pose(45.0, 20.0, 0.8, 0.0052), 2.0, 20.0)
+    start, end = readout_move(Pose(45.0, 20.0, 0.8, 0.0052), 2.0, 20.0)
     r = twin.render(start, np.random.default_rng(3), motion_to=end, rolling_shutter=True)
     fix = locate(r.image, twin.pattern, rolling_camera)
-    assert not fix.ok or _z(fix, r.pose) < 5.0
+    assert not fix.ok or z_score(fix, r.pose) < 5.0
 
 
 def test_check_readout_motion():
@@ -234,12 +218,12 @@ def test_the_polish_is_skipped_when_the_image_moved(twin, rolling_camera, calibr
     """The image model is of a still view: a fix whose image moved during the readout stays
     the lattice fix (which models it), with the reason."""
     cam = replace(rolling_camera, screen_response=calibrated_response.response)
-    start, end = _moving(Pose(41.0, 23.0, 0.4, 0.0051), 0.1, 90.0)
+    start, end = readout_move(Pose(41.0, 23.0, 0.4, 0.0051), 0.1, 90.0)
     r = twin.render(start, np.random.default_rng(7171), motion_to=end, rolling_shutter=True)
     fix = locate(r.image, twin.pattern, cam)
     assert fix.ok and fix.source == "lattice"
     assert "rolling-shutter readout" in fix.diagnostics.polish
-    assert _z(fix, r.pose) < 3.0
+    assert z_score(fix, r.pose) < 3.0
 
 
 # --- camera.json ---------------------------------------------------------------------
@@ -252,11 +236,30 @@ def test_camera_json_round_trip(tmp_path, rolling_camera):
     assert CameraInfo().rolling_shutter is False
 
 
-def test_rolling_shutter_with_a_lens_is_refused():
-    with pytest.raises(ConfigError, match="rolling_shutter"):
-        CameraInfo(rolling_shutter=True, distortion_k1=1e-3)
-    with pytest.raises(ConfigError, match="rolling_shutter"):
-        CameraInfo(rolling_shutter=True, projection_stretch=(1e-4, 0.0))
+@pytest.mark.parametrize("k1, centre", [(1e-3, (0.0, 0.0)), (2e-3, (25.0, -15.0))])
+def test_a_move_through_a_lens_in_camera_json(twin, calibrated_camera, k1, centre):
+    """Through a lens in camera.json the lens's share of the slopes is taken out (its
+    correction replays the rolling-shutter refinement): the motion is read, the fix within
+    its sigma, where the square model's is 9 nm off at 8 sigma."""
+    from spiralpos.twin import Twin
+
+    bent = Twin(twin.pattern, twin.screen, replace(twin.camera, k1=k1, distortion_centre_u_px=centre[0],
+                                                   distortion_centre_v_px=centre[1]), twin.sensor)
+    square = replace(calibrated_camera, distortion_k1=k1, distortion_centre_px=centre)
+    rolling = replace(square, rolling_shutter=True)
+    start, end = readout_move(Pose(58.03, 12.37, 1.64, 0.005055), 0.02, 135.0)
+    r = bent.render(start, np.random.default_rng(7), motion_to=end, rolling_shutter=True)
+    before = locate(r.image, twin.pattern, square)
+    assert before.ok and z_score(before, r.pose) > 5.0
+    fix = locate(r.image, twin.pattern, rolling)
+    assert fix.ok, fix.reason
+    assert z_score(fix, r.pose) < 3.0
+    np.testing.assert_allclose(fix.diagnostics.readout_motion_px, image_motion_px(start, end, r.image.shape),
+                               atol=3e-3)
+    # a still view through the lens reads no motion (the lens's own non-squareness, 20-36
+    # ppm, is not taken for one)
+    still = locate(bent.render(Pose(33.0, 27.0, 2.2, 0.0052), np.random.default_rng(6)).image, twin.pattern, rolling)
+    assert still.ok and math.hypot(*still.diagnostics.readout_motion_px) < 0.005
 
 
 @settings(max_examples=40, deadline=None)

@@ -20,7 +20,7 @@ from spiralpos.locator import CameraInfo, locate
 from spiralpos.locator.distortion import view_displacement_px
 from spiralpos.pose import Pose
 
-from locator_views import random_views
+from locator_views import image_motion_px, random_views, readout_move, z_score
 
 TILT = math.radians(1.0)
 VIEWS = [Pose(30.0, 18.0, 0.7, 0.0052), Pose(61.0, 33.0, -2.4, 0.0055), Pose(47.0, 12.0, 1.9, 0.0050),
@@ -308,3 +308,23 @@ def test_a_knock_below_the_limit_is_in_the_sigma(twin, default_pattern, calibrat
         seen.append((float(np.max(np.abs(err))), ks > 1e6 * KEYSTONE_NOISE and bool(np.all(sig > 3e-6))))
     assert len(seen) >= 3 and max(e for e, _ in seen) > 5e-6   # the knock did move them
     assert any(inflated for _, inflated in seen)               # and the sigma took it
+
+
+def test_a_rolling_shutter_through_the_tilt(tilted_twin, tilted_camera):
+    """A rolling-shutter camera.json through the calibrated tilt: the projection's share of
+    the readout's slopes is taken out (its stretch alone is 69 ppm, a readout of 0.07 px), so
+    a still view reads no motion and 0.02 / 0.5 px during the readout are read and fixed,
+    where the global-shutter camera.json's fix is off at 4.5 sigma / refused."""
+    rolling = replace(tilted_camera, rolling_shutter=True)
+    still = locate(tilted_twin.render(Pose(33.0, 27.0, 2.2, 0.0052), np.random.default_rng(7)).image,
+                   tilted_twin.pattern, rolling)
+    assert still.ok and math.hypot(*still.diagnostics.readout_motion_px) < 0.005
+    for pose, length, direction in ((Pose(58.03, 12.37, 1.64, 0.005055), 0.02, 135.0),
+                                    (Pose(60.0, 14.0, -2.0, 0.0054), 0.5, 30.0)):
+        start, end = readout_move(pose, length, direction)
+        r = tilted_twin.render(start, np.random.default_rng(7), motion_to=end, rolling_shutter=True)
+        fix = locate(r.image, tilted_twin.pattern, rolling)
+        assert fix.ok, fix.reason
+        assert z_score(fix, r.pose) < 3.0
+        np.testing.assert_allclose(fix.diagnostics.readout_motion_px, image_motion_px(start, end, r.image.shape),
+                                   atol=4e-3)

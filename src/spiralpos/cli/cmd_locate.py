@@ -38,6 +38,10 @@ def register(sub) -> None:
     p.add_argument("--no-distortion", action="store_true",
                    help="with --calibrate: keep the lens's radial distortion as --camera gives it (default: "
                         "fitted to the frames' LCD lattice, kept where the frames show it)")
+    p.add_argument("--rolling-shutter", action="store_true",
+                   help="with --calibrate: the camera reads its rows out one after another (written to "
+                        "camera.json: every fix then models a move during the readout and says how far the "
+                        "image moved; the calibration frames must be still)")
     p.set_defaults(func=run)
 
 
@@ -65,6 +69,10 @@ def _calibrate(args, pattern, camera) -> int:
         frames.append(img)
         poses.append(pose)
     cam = camera or CameraInfo(scale_mm_per_px=poses[0].scale_mm_per_px)
+    if args.rolling_shutter:
+        from dataclasses import replace
+
+        cam = replace(cam, rolling_shutter=True)
     if args.screen_response:
         print(f"fitting the screen response to {len(frames)} frames (every {args.response_step}th pixel) ...",
               file=sys.stderr, flush=True)
@@ -83,6 +91,8 @@ def _calibrate(args, pattern, camera) -> int:
 
         lens += (", no tilt seen" if len(frames) >= MIN_PROJECTION_FRAMES
                  else f", tilt not fitted (fewer than {MIN_PROJECTION_FRAMES} frames)")
+    if info.rolling_shutter:
+        lens += "; rolling shutter"
     print(f"wrote {out} from {len(frames)} frames" + (" (lattice offsets and screen response" if args.screen_response
                                                       else " (lattice offsets") + f"; {lens})")
     return 0
@@ -97,8 +107,9 @@ def run(args) -> int:
     from ..pattern import load_pattern
     from .common import print_json
 
-    if args.no_distortion and not args.calibrate:
-        raise SpiralposError("--no-distortion is a part of the calibration: give --calibrate too")
+    for flag, given in (("--no-distortion", args.no_distortion), ("--rolling-shutter", args.rolling_shutter)):
+        if given and not args.calibrate:
+            raise SpiralposError(f"{flag} is a part of the calibration: give --calibrate too")
     pattern = load_pattern(args.pattern)
     camera = load_camera(args.camera) if args.camera else None
     if args.calibrate:

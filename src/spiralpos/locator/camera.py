@@ -107,9 +107,9 @@ class CameraInfo:
         The camera reads its rows out one after another, top row first (most cheap
         cameras): the lattice is then refined as the centre row saw it, whatever the view
         did during the readout (:mod:`spiralpos.locator.rolling_shutter`), and each fix says
-        how far the image moved during the readout.  False (the default): a global shutter,
-        and a lattice that is not square is refused.  Not with a lens or a projection in
-        camera.json (their correction assumes the square lattice).
+        how far the image moved during the readout (through the lens and the projection
+        in camera.json too).  False (the default): a global shutter, and a lattice that is
+        not square is refused.
     harmonic_contrast : ((float, float, float), (float, float, float))
         Each harmonic's modulation depth (amplitude over the lit level) in the
         calibration's frames ((x1, x2, x3), (y1, y2, y3)), their median.  A frame whose
@@ -195,10 +195,6 @@ class CameraInfo:
             raise ConfigError("camera.rotation_tolerance_rad", v, "a number in (0, 1] rad")
         if not isinstance(self.rolling_shutter, bool):
             raise ConfigError("camera.rolling_shutter", self.rolling_shutter, "true or false")
-        if self.rolling_shutter and (self.distorted or self.projected):
-            raise ConfigError("camera.rolling_shutter", True,
-                              "false with a lens distortion or a projection in camera.json (the lattice's "
-                              "correction for them assumes a square lattice; not modelled together)")
         if self.colour not in COLOURS:
             raise ConfigError("camera.colour", self.colour, f"one of {', '.join(COLOURS)}")
         for f in ("lattice_offset_mm", "lattice_offset_sigma_mm"):
@@ -406,8 +402,9 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         screen response are then calibrated through it.  The same fit gives the view's
         projection (a camera tilted against the screen: stretch and keystone), kept where
         significant, from 6 frames on.  False: ``camera``'s own lens and projection are kept.
-        Not for a camera with ``rolling_shutter`` (its lattice is not corrected for a lens):
-        skipped there.
+        The frames are still: for a camera with ``rolling_shutter`` this fit reads their
+        lattice as a global shutter's (the readout's two slopes would take up the
+        projection's stretch).
 
     Returns
     -------
@@ -426,10 +423,10 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
     from .lens_calibration import frame_lattice
 
     cam = camera or CameraInfo()
-    if distortion and not cam.rolling_shutter:
+    if distortion:
         from .lens_calibration import calibrate_distortion
 
-        fit = calibrate_distortion(frames, pattern, cam)
+        fit = calibrate_distortion(frames, pattern, replace(cam, rolling_shutter=False))
         if fit.success:
             seen = fit.significant
             c_sig = max(fit.sigma_centre_px) if seen and all(math.isfinite(v) for v in fit.sigma_centre_px) else 0.0
@@ -451,7 +448,7 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         from .lens_calibration import significant
         from .screen_response import calibrate_screen_response
 
-        refine = distortion and cam.distorted and not cam.rolling_shutter
+        refine = distortion and cam.distorted
         cal = calibrate_screen_response([np.asarray(f) for f in frames], poses, pattern, step=response_step,
                                         vignetting=vignetting, distortion=cam.lens, fit_distortion=refine)
         if not cal.success:

@@ -158,8 +158,12 @@ class _Replay:
     def sums(self, stack, kappa, phi):
         from .lattice import _joint_k
 
-        # every pair at once (a batched product: the per-pair Python was most of the time)
         ka, kb, _, _ = _joint_k(kappa, phi)
+        return self.sums_k(stack, ka, kb)
+
+    def sums_k(self, stack, ka, kb):
+        """The sums at the axes' wave vectors ka, kb (any lattice, the rolling shutter's too)."""
+        # every pair at once (a batched product: the per-pair Python was most of the time)
         dk = self.mvec[:, None] * np.where(self.axis_a[:, None], self.ka0 - ka, self.kb0 - kb)   # (pairs, 2)
         eu = _cis(dk[:, :1] * self.uu[None, :])                                                 # (pairs, cols)
         ev = _cis(dk[:, 1:] * self.vv[None, :])                                                 # (pairs, rows)
@@ -192,6 +196,24 @@ class _Replay:
             kappa += float(step[0])
             phi += float(step[1])
         return kappa, phi, self.sums(stack, kappa, phi)
+
+    def refine_rolling_shutter(self, window, iterations: int):
+        """:meth:`refine` for a rolling-shutter measurement: the lattice stage's two stages
+        (:func:`~spiralpos.locator.rolling_shutter.refine`: the four parameters on the slopes'
+        harmonics, then (kappa, phi) with the slopes held), from (kappa, phi, 0, 0): (theta,
+        sums at the solution)."""
+        from . import rolling_shutter as rs
+
+        stack = self.stack * window[None].astype(np.complex64)
+        theta = np.array([self.kap0, self.phi0, 0.0, 0.0])
+        for pairs, slopes in ((rs.slope_pairs(self.pairs), True), (self.fit, False)):
+            for _ in range(iterations):
+                res = self.sums_k(stack, *rs.axis_k(theta))
+                step = rs.newton_step(res, pairs, theta) if slopes else rs.square_step(res, pairs, theta)
+                if step is None:
+                    break
+                theta = theta + step
+        return theta, self.sums_k(stack, *rs.axis_k(theta))
 
 
 def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape_hw, k1: float, k2: float, *,
@@ -264,7 +286,18 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     if not replay.pairs:
         return lat
     kap0, phi0 = lat.kappa_rad_per_px, lat.phi_rad
-    kappa, phi, res = replay.refine(window, iterations)
+    readout = tuple(lat.readout_motion_px)
+    if lat.rolling_shutter:
+        # the lens's and the projection's share of the slopes too: what the rolling-shutter
+        # refinement reads of a still view through them, taken out of the readout's motion
+        from .rolling_shutter import readout_motion_px
+
+        theta, res = replay.refine_rolling_shutter(window, iterations)
+        kappa, phi = float(theta[0]), float(theta[1])
+        made_shift, _ = readout_motion_px(np.array([kap0, phi0, theta[2], theta[3]]), np.zeros((2, 2)), h)
+        readout = (readout[0] - float(made_shift[0]), readout[1] - float(made_shift[1]))
+    else:
+        kappa, phi, res = replay.refine(window, iterations)
     pairs = replay.pairs
     # the non-squareness the lens and the projection alone make of the weighted square
     # lattice (the lens's radial field: 20-36 ppm at k1 = 1e-3), measured as the lattice
@@ -295,7 +328,7 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     # stretch (N <d>) and keystone (<d d^T> p) moves the mean displacement the fix reads
     return replace(lat, kappa_rad_per_px=float(kap0 - (kappa - kap0)), phi_rad=float(phi0 - (phi - phi0)),
                    phase_rad=ph, lens_scale_gradient=grad, non_square_ppm=left,
-                   weight_moments_px=raw_moments(mom, centroid),
+                   weight_moments_px=raw_moments(mom, centroid), readout_motion_px=readout,
                    scale_gradient_per_px=g_left, scale_gradient_model_per_px=gm)
 
 

@@ -32,7 +32,8 @@ import math
 
 import numpy as np
 
-__all__ = ["axis_k", "objective", "extrapolate", "slope_pairs", "refine", "covariance", "drop_inconsistent",
+__all__ = ["axis_k", "objective", "extrapolate", "slope_pairs", "newton_step", "square_step", "refine", "covariance",
+           "drop_inconsistent",
            "readout_motion_px", "centre_variance_px2", "SLOPE_HARMONICS"]
 
 
@@ -102,6 +103,11 @@ def _move_rad(step, theta, used, side_px: float) -> float:
     return float(m_max * max(np.hypot(*(ka1 - ka0)), np.hypot(*(kb1 - kb0))) * _HALF_WIDTH * side_px)
 
 
+def newton_step(res, used, theta):
+    """The Newton step in all four parameters, or None where P is not concave."""
+    return _newton_step(res, used, theta)[0]
+
+
 def _newton_step(res, used, theta):
     """The Newton step and the Hessian, or (None, hessian) where P is not concave."""
     grad, hess = objective(res, used, theta)
@@ -129,7 +135,7 @@ def slope_pairs(used) -> list:
     return sp if {ax for ax, _ in sp} == {0, 1} else list(used)
 
 
-def _square_step(res, used, theta):
+def square_step(res, used, theta):
     """Newton step in (kappa, phi) with the slopes held (4-vector, zeros for them), or None."""
     grad, hess = objective(res, used, theta)
     h2 = hess[:2, :2]
@@ -160,7 +166,7 @@ def refine(image, res, used, kappa: float, phi: float, *, last_pass: dict, itera
     theta = np.array([kappa, phi, 0.0, 0.0])
     for stage, pairs, n in (("slopes", sp, iterations), ("square", used, 3)):
         for _ in range(n):
-            step = _newton_step(res, pairs, theta)[0] if stage == "slopes" else _square_step(res, pairs, theta)
+            step = _newton_step(res, pairs, theta)[0] if stage == "slopes" else square_step(res, pairs, theta)
             if step is None:
                 return None
             move = _move_rad(step, theta, pairs, side)
@@ -215,7 +221,7 @@ def drop_inconsistent(res, used, theta, noise_f2: float, side_px: float):
         trial = [pm for pm in keep if pm != worst]
         t1, r1, ok = theta, res, True
         for _ in range(2):
-            step = _square_step(r1, trial, t1)
+            step = square_step(r1, trial, t1)
             if step is None or _move_rad(step, t1, trial, side_px) > 0.05:
                 ok = False   # not a small move: keep the joint solution
                 break
