@@ -63,6 +63,8 @@ def test_sweep_writes_frames_and_poses(pattern_dir, tmp_path, capsys):
     (["--x", "1", "--y", "2", "--blur-px", "-1"], "camera.blur_sigma_px"),
     (["--x", "1", "--y", "2", "--bit-depth", "9"], "sensor.bit_depth"),
     (["--sweep", "0"], "--sweep"),
+    (["--x", "1", "--y", "2", "--rolling-shutter"], "--rolling-shutter"),
+    (["--sweep", "2", "--motion", "0.001", "0", "0", "--rolling-shutter"], "--rolling-shutter"),
 ])
 def test_bad_arguments_give_one_line_and_exit_2(tmp_path, capsys, argv, needle):
     rc = main(["simulate", *argv, "--size", "16", "16", "--out", str(tmp_path / "f.png")])

@@ -32,6 +32,9 @@ def register(sub) -> None:
     p.add_argument("--motion", nargs=3, type=float, metavar=("DX_MM", "DY_MM", "DTHETA_RAD"),
                    help="motion blur: the camera moves by this much during the exposure, ending there; "
                         "the json's pose is the mid-exposure pose")
+    p.add_argument("--rolling-shutter", action="store_true",
+                   help="with --motion: the move happens during a rolling-shutter readout instead (row r at "
+                        "(r + 1/2) / H of it, a short exposure); the json's pose is the centre row's")
     p.add_argument("--out", required=True, help="frame.png, or a directory with --sweep")
     p.add_argument("--clean", action="store_true", help="also write the noise-free frame as <name>.clean.npy")
     g = p.add_argument_group("model overrides (on top of the rig)")
@@ -89,6 +92,8 @@ def run(args) -> int:
     seed = args.seed if args.seed is not None else int(np.random.SeedSequence().generate_state(1)[0])
     if seed < 0:
         raise ConfigError("--seed", seed, "an integer >= 0")
+    if args.rolling_shutter and (args.motion is None or args.sweep is not None):
+        raise ConfigError("--rolling-shutter", True, "given with --motion, for one frame (the move during its readout)")
     twin = build_twin(args)
     scale = args.scale if args.scale is not None else twin.camera.nominal_scale_mm_per_px
     if args.sweep is None:
@@ -100,7 +105,7 @@ def run(args) -> int:
         if args.motion is not None:
             dx, dy, dth = args.motion
             end = Pose(args.x + dx, args.y + dy, args.theta + dth, scale)
-        r = twin.render(pose, np.random.default_rng(seed), motion_to=end)
+        r = twin.render(pose, np.random.default_rng(seed), motion_to=end, rolling_shutter=args.rolling_shutter)
         js = r.save(out, extra={"seed": seed, "rig": args.rig})
         if args.clean:
             np.save(out.with_suffix(".clean.npy"), r.clean)
