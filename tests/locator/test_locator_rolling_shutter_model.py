@@ -193,10 +193,37 @@ def test_a_still_frame_reads_no_motion(twin, calibrated_camera, rolling_camera, 
     assert fix.ok and square.ok
     assert math.hypot(*fix.diagnostics.readout_motion_px) < 0.01
     assert z_score(fix, pose) < 4.0
-    # the same fix to within a few sigma of the square model's, a little larger sigma
-    assert abs(fix.x_mm - square.x_mm) < 3 * square.sigma_x_mm and abs(fix.y_mm - square.y_mm) < 3 * square.sigma_y_mm
-    assert fix.sigma_x_mm >= 0.95 * square.sigma_x_mm
+    # the reading is within what still views read (the lines' edges bend the slopes): the
+    # fix is the square lattice's, the reading's effect in its sigma
+    assert not fix.diagnostics.readout_corrected
+    assert (fix.x_mm, fix.y_mm, fix.theta_rad) == (square.x_mm, square.y_mm, square.theta_rad)
+    assert fix.sigma_x_mm >= square.sigma_x_mm and fix.sigma_y_mm >= square.sigma_y_mm
     assert all(math.isnan(v) for v in square.diagnostics.readout_motion_px)
+    assert not square.diagnostics.readout_corrected
+
+
+def test_the_gate(twin, rolling_camera):
+    """chosen_lattice: the readout corrected beyond READOUT_GATE_PX of reading, the square
+    lattice with the reading's effect in its variance within it."""
+    from spiralpos.locator.lattice import LatticeFine
+
+    start, end = readout_move(Pose(58.03, 12.37, 1.64, 0.005055), 0.02, 135.0)
+    r = twin.render(start, np.random.default_rng(7171), motion_to=end, rolling_shutter=True)
+    fix = locate(r.image, twin.pattern, rolling_camera)
+    assert fix.ok and fix.diagnostics.readout_corrected
+    square = replace(LatticeFine(True, "", 0.4, 0.1, np.eye(2), np.zeros((2, 3)), np.ones((2, 3)), np.ones((2, 3)),
+                                 (1, 2, 3), 0.1, 50.0, 1.0), weight_moments_px=(0.0, 120.0, 1.0, 0.0, 1.0))
+    for d, corrected in ((0.5 * rs.READOUT_GATE_PX, False), (1.5 * rs.READOUT_GATE_PX, True)):
+        lat = replace(square, kappa_rad_per_px=0.41, rolling_shutter=True, readout_corrected=True,
+                      readout_motion_px=(0.6 * d, 0.8 * d), square_fit=square)
+        got = rs.chosen_lattice(lat, (1024, 1280))
+        assert got.readout_corrected is corrected and got.square_fit is None and got.rolling_shutter
+        assert got.readout_motion_px == pytest.approx((0.6 * d, 0.8 * d))
+        if corrected:
+            assert got.kappa_rad_per_px == 0.41
+        else:
+            assert got.kappa_rad_per_px == 0.4
+            assert got.readout_centre_var_px2 == pytest.approx((120.0 * d / 1024) ** 2)
 
 
 def test_too_much_motion_is_refused_not_wrong(twin, rolling_camera):

@@ -287,7 +287,13 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
         return lat
     kap0, phi0 = lat.kappa_rad_per_px, lat.phi_rad
     readout = tuple(lat.readout_motion_px)
-    if lat.rolling_shutter:
+    square_fit = lat.square_fit
+    if square_fit is not None:
+        # a rolling-shutter measurement's square twin (rolling_shutter.chosen_lattice), corrected alike
+        square_fit = correct_lattice(square_fit, weight_small, decimation, shape_hw, k1, k2, centre=centre,
+                                     iterations=iterations, grid_step=grid_step, stretch=stretch,
+                                     keystone_per_px=keystone_per_px)
+    if lat.rolling_shutter and lat.readout_corrected:
         # the lens's and the projection's share of the slopes too: what the rolling-shutter
         # refinement reads of a still view through them, taken out of the readout's motion
         from .rolling_shutter import readout_motion_px
@@ -328,7 +334,7 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     # stretch (N <d>) and keystone (<d d^T> p) moves the mean displacement the fix reads
     return replace(lat, kappa_rad_per_px=float(kap0 - (kappa - kap0)), phi_rad=float(phi0 - (phi - phi0)),
                    phase_rad=ph, lens_scale_gradient=grad, non_square_ppm=left,
-                   weight_moments_px=raw_moments(mom, centroid), readout_motion_px=readout,
+                   weight_moments_px=raw_moments(mom, centroid), readout_motion_px=readout, square_fit=square_fit,
                    scale_gradient_per_px=g_left, scale_gradient_model_per_px=gm)
 
 

@@ -42,6 +42,9 @@ class Diagnostics:
         How far the image of the screen moved from the first row's readout to the last's,
         (u, v) px, for a camera with ``rolling_shutter`` in camera.json
         (:mod:`~spiralpos.locator.rolling_shutter`; NaN otherwise, or without a lattice).
+    readout_corrected : bool
+        The fix models that motion (True), or its reading was within what still views read
+        and the fix is the square lattice's, the reading's effect in its sigma (False).
     lattice_bend_ppm : float
         The lattice's scale in the frame's central quarter over the whole frame's, minus 1,
         ppm (:func:`~spiralpos.locator.distortion.lattice_bend`): a lens not in camera.json
@@ -83,6 +86,7 @@ class Diagnostics:
     lattice_non_square_ppm: tuple[float, float] = (math.nan, math.nan)
     lattice_keystone_ppm: tuple[float, float] = (math.nan, math.nan)
     readout_motion_px: tuple[float, float] = (math.nan, math.nan)
+    readout_corrected: bool = False
     coarse_minus_fine_um: tuple[float, float] = (math.nan, math.nan)
     marker_in_view: bool = False
     mask_agreement: float = math.nan

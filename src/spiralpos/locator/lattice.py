@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -788,8 +788,8 @@ class LatticeFine:
     scale_gradient_model_per_px : (float, float)
         After ``correct_lattice``: what the lens and projection make of it ((0, 0) otherwise).
     rolling_shutter : bool
-        Refined as a rolling-shutter lattice (:mod:`.rolling_shutter`): kappa, phi and the
-        phases are the centre row's.
+        Measured for a rolling-shutter camera (:mod:`.rolling_shutter`): the readout's
+        motion was read (``readout_motion_px``).
     readout_motion_px : (float, float)
         Then: how far the image of the screen moved from the first row's readout to the
         last's, (u, v) px; (0, 0) otherwise.
@@ -801,6 +801,14 @@ class LatticeFine:
     square_kappa_phi : (float, float)
         The square lattice's (kappa, phi) before the rolling-shutter refinement (the same as
         ``kappa_rad_per_px``, ``phi_rad`` up to a quarter turn without it).
+    square_fit : LatticeFine or None
+        With ``rolling_shutter``: the same frame's square lattice (a global shutter's
+        measurement), for views whose readout reading is within what still views read
+        (:func:`~.rolling_shutter.chosen_lattice`).
+    readout_corrected : bool
+        The phases, kappa and phi are the rolling-shutter lattice's (False: the square
+        lattice's; with ``rolling_shutter`` the readout's reading is then kept as a
+        diagnostic).
     """
 
     success: bool
@@ -827,6 +835,8 @@ class LatticeFine:
     readout_motion_cov_px2: tuple = ((0.0, 0.0), (0.0, 0.0))
     readout_centre_var_px2: float = 0.0
     square_kappa_phi: tuple = (math.nan, math.nan)
+    square_fit: "LatticeFine | None" = None
+    readout_corrected: bool = False
 
     @property
     def period_px(self) -> float:
@@ -999,15 +1009,6 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         # the passes ran out before the peak was reached: (kappa, phi) and the phases at
         # them are not the lattice's (a prior 3 mrad or 0.3 % off gave fixes 0.1-78 um off)
         return _fine_failed(f"lattice refinement did not converge (Newton step left {left:.2g} rad)")
-    theta = None   # the rolling-shutter lattice's (kappa, phi, beta_a, beta_b)
-    square_fit = (kappa, phi)
-    if rolling_shutter:
-        from . import rolling_shutter as rs
-
-        found = rs.refine(img, res, used, kappa, phi, last_pass=last_pass)
-        if found is None:
-            return _fine_failed("the rolling-shutter lattice is not determined (an axis without a usable harmonic)")
-        theta, res = found
     sigma_dn = pixel_noise_dn(image)
     if sw is not None:
         sw1, sw2 = float(sw[0]), float(sw[1])
@@ -1019,100 +1020,138 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
         sw2 = float((hu ** 2).sum() * (hv ** 2).sum())
         sw1 = float(hu.sum() * hv.sum())
     noise_f2 = sigma_dn ** 2 * sw2  # E |F_noise|^2
-    # the phases of every harmonic are kept (the fusion weighs them by the camera's
-    # calibrated floors); only (kappa, phi) leave the inconsistent ones out
-    phase_used = list(used)
-    all_used = list(used)
-    if theta is None:
-        kappa, phi, res, hp, used, rejected = _drop_inconsistent(res, used, kappa, phi, noise_f2, max(h, w))
-    else:
-        theta, res, used, rejected = rs.drop_inconsistent(res, used, theta, noise_f2, max(h, w))
-        kappa, phi = float(theta[0]), float(theta[1])
-    squareness = non_square_ppm(res, all_used, kappa, phi)
-    gradient, moments = (math.nan, math.nan), (math.nan,) * 5
-    if weight_small is not None:
-        # the scale's change across the frame from the phase's curvature in these same sums
-        # (a keystone the calibration did not see; phase_curvature): the weight's moments
-        # on its decimated grid, ~0.5 ms.  Every harmonic measured is read: one whose slope
-        # disagrees with the square lattice (through a tilt's stretch, all of one axis's)
-        # still has its curvature.  The sums are read at the last pass over the frame (see
-        # _scale_gradient)
-        if theta is None:
-            kp, pp = last_pass["kappa_phi"]
-            at_pass = _extrapolate(res, kappa, phi, kp, pp)
-        else:
-            t_pass = last_pass.get("theta", np.array(last_pass["kappa_phi"] + (0.0, 0.0)))
-            at_pass = rs.extrapolate(res, theta, t_pass)
-            kp, pp = float(t_pass[0]), float(t_pass[1])
-        gradient, moments = _scale_gradient(at_pass, all_used, kp, pp, weight_small, (h, w), hu, hv)
-    m_h = len(HARMONICS)
-    ph = np.full((2, m_h), np.nan)
-    pv = np.full((2, m_h), np.inf)
-    am = np.zeros((2, m_h))
-    for (ax, m), (f, _, _) in res.items():
-        j = HARMONICS.index(m)
-        ph[ax, j] = float(np.angle(f))
-        am[ax, j] = 2.0 * abs(f) / max(sw1, 1e-12)
-        if (ax, m) in phase_used:
-            pv[ax, j] = noise_f2 / (2.0 * abs(f) ** 2 + 1e-300)
     # (the compiled pass summed the frame on the way: float64, vs NumPy's float32 mean)
     mean_level = (float(sw[2]) / (h * w) if sw is not None else float(np.mean(image))) + 1e-12
     if not math.isfinite(lit_level):
         lit_level = mean_level
-    contrast = float(np.mean(am[:, 0]) / mean_level)
-    snr = float(np.max(np.abs([res[(ax, 1)][0] for ax in (0, 1)])) / math.sqrt(noise_f2 + 1e-300))
-    readout, readout_cov, centre_var = (0.0, 0.0), ((0.0, 0.0), (0.0, 0.0)), 0.0
-    try:
+    fin = _Finish(h, w, noise_f2, sigma_dn, sw1, mean_level, lit_level, weight, weight_small, hu, hv,
+                  period_range_px, min_snr, min_contrast)
+    square = fin(res, used, kappa, phi, None, last_pass)
+    if not rolling_shutter:
+        return square
+    from . import rolling_shutter as rs
+
+    # the rolling-shutter lattice from the square one's solution; both are kept (locate uses
+    # the square one where the readout's reading is within what still views read)
+    rs_pass = dict(last_pass)
+    found = rs.refine(img, res, used, kappa, phi, last_pass=rs_pass)
+    if found is None:
+        return _fine_failed("the rolling-shutter lattice is not determined (an axis without a usable harmonic)")
+    theta, res_rs = found
+    out = fin(res_rs, used, kappa, phi, theta, rs_pass)
+    return replace(out, square_fit=square if square.success else None) if out.success else out
+
+
+class _Finish:
+    """The end of :func:`measure_lattice` from a refined lattice (the square one, ``theta``
+    None, or the rolling shutter's): the inconsistent harmonics out, the squareness, the
+    keystone, the phases, the covariance, the checks; a LatticeFine."""
+
+    def __init__(self, h, w, noise_f2, sigma_dn, sw1, mean_level, lit_level, weight, weight_small, hu, hv,
+                 period_range_px, min_snr, min_contrast):
+        self.h, self.w, self.noise_f2, self.sigma_dn, self.sw1 = h, w, noise_f2, sigma_dn, sw1
+        self.mean_level, self.lit_level = mean_level, lit_level
+        self.weight, self.weight_small, self.hu, self.hv = weight, weight_small, hu, hv
+        self.period_range_px, self.min_snr, self.min_contrast = period_range_px, min_snr, min_contrast
+
+    def __call__(self, res, used, kappa, phi, theta, last_pass) -> LatticeFine:
+        h, w, noise_f2, hu, hv = self.h, self.w, self.noise_f2, self.hu, self.hv
+        weight, weight_small = self.weight, self.weight_small
+        square_fit = (kappa, phi)
+        if theta is not None:
+            from . import rolling_shutter as rs
+        # the phases of every harmonic are kept (the fusion weighs them by the camera's
+        # calibrated floors); only (kappa, phi) leave the inconsistent ones out
+        phase_used = list(used)
+        all_used = list(used)
         if theta is None:
-            cov = np.linalg.inv(-hp) * noise_f2
+            kappa, phi, res, hp, used, rejected = _drop_inconsistent(res, used, kappa, phi, noise_f2, max(h, w))
         else:
-            covs = rs.covariance(res, used, all_used, theta, noise_f2)
-            if covs is None:
-                return _fine_failed("the rolling-shutter lattice peak is not a maximum", contrast, snr)
-            cov, cov_b = covs
-            shift, shift_cov = rs.readout_motion_px(theta, cov_b, h)
-            readout = (float(shift[0]), float(shift[1]))
-            readout_cov = tuple(tuple(float(v) for v in r) for r in shift_cov)
-            v_bar = moments[1]
-            if not math.isfinite(v_bar) and weight is not None:
-                # a full-frame weight (calibration, tests): its v-centroid under the window
-                wu = np.asarray(weight, np.float64) @ hu
-                v_rows = (np.arange(h) + 0.5) - h / 2.0
-                v_bar = float((hv * v_rows) @ wu / max(float(hv @ wu), 1e-300))
-            centre_var = rs.centre_variance_px2(theta, cov_b, v_bar)
-    except np.linalg.LinAlgError:
-        cov = np.full((2, 2), np.inf)
-    if not np.all(np.isfinite(cov)) or np.any(np.diag(cov) <= 0):
-        return _fine_failed("lattice peak is not a maximum", contrast, snr)
-    if snr < min_snr or contrast < min_contrast:
-        return _fine_failed(f"lattice too weak (snr {snr:.1f}, contrast {contrast:.4f})", contrast, snr)
-    per = 2 * math.pi / kappa
-    if not (period_range_px[0] * 0.98 <= per <= period_range_px[1] * 1.02):
-        return _fine_failed(f"lattice period {per:.3f} px outside the search range", contrast, snr)
-    # canonical: phi in (-pi/4, pi/4]; turning by 90 degrees swaps the axes (b -> a, a -> -b)
-    turns = 0
-    while phi > math.pi / 4:
-        phi -= math.pi / 2
-        ph = np.stack([-ph[1], ph[0]])
-        pv = pv[::-1].copy()
-        am = am[::-1].copy()
-        turns += 1
-    while phi <= -math.pi / 4:
-        phi += math.pi / 2
-        ph = np.stack([ph[1], -ph[0]])
-        pv = pv[::-1].copy()
-        am = am[::-1].copy()
-        turns += 1
-    fit_pairs = tuple(sorted(((ax + turns) % 2, m) for ax, m in used))
-    # each turn swaps the axes (b -> a, a -> -b): anisotropy and shear change sign
-    sq = -1.0 if turns % 2 else 1.0
-    squareness = (sq * squareness[0], sq * squareness[1])
-    return LatticeFine(True, "", float(kappa), float(phi), cov, ph, pv, am, HARMONICS, contrast, snr, sigma_dn,
-                       fit_pairs, lit_level_dn=lit_level, non_square_ppm=squareness,
-                       scale_gradient_per_px=gradient, weight_moments_px=moments,
-                       rolling_shutter=theta is not None, readout_motion_px=readout,
-                       readout_motion_cov_px2=readout_cov, readout_centre_var_px2=float(centre_var),
-                       square_kappa_phi=(float(square_fit[0]), float(square_fit[1])))
+            theta, res, used, rejected = rs.drop_inconsistent(res, used, theta, noise_f2, max(h, w))
+            kappa, phi = float(theta[0]), float(theta[1])
+        squareness = non_square_ppm(res, all_used, kappa, phi)
+        gradient, moments = (math.nan, math.nan), (math.nan,) * 5
+        if weight_small is not None:
+            # the scale's change across the frame from the phase's curvature in these same sums
+            # (a keystone the calibration did not see; phase_curvature): the weight's moments
+            # on its decimated grid, ~0.5 ms.  Every harmonic measured is read: one whose slope
+            # disagrees with the square lattice (through a tilt's stretch, all of one axis's)
+            # still has its curvature.  The sums are read at the last pass over the frame (see
+            # _scale_gradient)
+            if theta is None:
+                kp, pp = last_pass["kappa_phi"]
+                at_pass = _extrapolate(res, kappa, phi, kp, pp)
+            else:
+                t_pass = last_pass.get("theta", np.array(last_pass["kappa_phi"] + (0.0, 0.0)))
+                at_pass = rs.extrapolate(res, theta, t_pass)
+                kp, pp = float(t_pass[0]), float(t_pass[1])
+            gradient, moments = _scale_gradient(at_pass, all_used, kp, pp, weight_small, (h, w), hu, hv)
+        m_h = len(HARMONICS)
+        ph = np.full((2, m_h), np.nan)
+        pv = np.full((2, m_h), np.inf)
+        am = np.zeros((2, m_h))
+        for (ax, m), (f, _, _) in res.items():
+            j = HARMONICS.index(m)
+            ph[ax, j] = float(np.angle(f))
+            am[ax, j] = 2.0 * abs(f) / max(self.sw1, 1e-12)
+            if (ax, m) in phase_used:
+                pv[ax, j] = noise_f2 / (2.0 * abs(f) ** 2 + 1e-300)
+        contrast = float(np.mean(am[:, 0]) / self.mean_level)
+        snr = float(np.max(np.abs([res[(ax, 1)][0] for ax in (0, 1)])) / math.sqrt(noise_f2 + 1e-300))
+        readout, readout_cov, centre_var = (0.0, 0.0), ((0.0, 0.0), (0.0, 0.0)), 0.0
+        try:
+            if theta is None:
+                cov = np.linalg.inv(-hp) * noise_f2
+            else:
+                covs = rs.covariance(res, used, all_used, theta, noise_f2)
+                if covs is None:
+                    return _fine_failed("the rolling-shutter lattice peak is not a maximum", contrast, snr)
+                cov, cov_b = covs
+                shift, shift_cov = rs.readout_motion_px(theta, cov_b, h)
+                readout = (float(shift[0]), float(shift[1]))
+                readout_cov = tuple(tuple(float(v) for v in r) for r in shift_cov)
+                v_bar = moments[1]
+                if not math.isfinite(v_bar) and weight is not None:
+                    # a full-frame weight (calibration, tests): its v-centroid under the window
+                    wu = np.asarray(weight, np.float64) @ hu
+                    v_rows = (np.arange(h) + 0.5) - h / 2.0
+                    v_bar = float((hv * v_rows) @ wu / max(float(hv @ wu), 1e-300))
+                centre_var = rs.centre_variance_px2(theta, cov_b, v_bar, h)
+        except np.linalg.LinAlgError:
+            cov = np.full((2, 2), np.inf)
+        if not np.all(np.isfinite(cov)) or np.any(np.diag(cov) <= 0):
+            return _fine_failed("lattice peak is not a maximum", contrast, snr)
+        if snr < self.min_snr or contrast < self.min_contrast:
+            return _fine_failed(f"lattice too weak (snr {snr:.1f}, contrast {contrast:.4f})", contrast, snr)
+        per = 2 * math.pi / kappa
+        lo, hi = self.period_range_px
+        if not (lo * 0.98 <= per <= hi * 1.02):
+            return _fine_failed(f"lattice period {per:.3f} px outside the search range", contrast, snr)
+        # canonical: phi in (-pi/4, pi/4]; turning by 90 degrees swaps the axes (b -> a, a -> -b)
+        turns = 0
+        while phi > math.pi / 4:
+            phi -= math.pi / 2
+            ph = np.stack([-ph[1], ph[0]])
+            pv = pv[::-1].copy()
+            am = am[::-1].copy()
+            turns += 1
+        while phi <= -math.pi / 4:
+            phi += math.pi / 2
+            ph = np.stack([ph[1], -ph[0]])
+            pv = pv[::-1].copy()
+            am = am[::-1].copy()
+            turns += 1
+        fit_pairs = tuple(sorted(((ax + turns) % 2, m) for ax, m in used))
+        # each turn swaps the axes (b -> a, a -> -b): anisotropy and shear change sign
+        sq = -1.0 if turns % 2 else 1.0
+        squareness = (sq * squareness[0], sq * squareness[1])
+        return LatticeFine(True, "", float(kappa), float(phi), cov, ph, pv, am, HARMONICS, contrast, snr,
+                           self.sigma_dn, fit_pairs, lit_level_dn=self.lit_level, non_square_ppm=squareness,
+                           scale_gradient_per_px=gradient, weight_moments_px=moments,
+                           rolling_shutter=theta is not None, readout_corrected=theta is not None,
+                           readout_motion_px=readout,
+                           readout_motion_cov_px2=readout_cov, readout_centre_var_px2=float(centre_var),
+                           square_kappa_phi=(float(square_fit[0]), float(square_fit[1])))
 
 
 def _scale_gradient(res, used, kp, pp, weight_small, shape_hw, hu, hv):

@@ -232,12 +232,19 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
             if st2 is not None:
                 lat = measure_lattice(plane, period_range_px=camera.period_range_px(pitch), start=st2,
                                       weight_small=wsmall, out=work, rolling_shutter=camera.rolling_shutter)
-        if (camera.distorted or camera.projected) and lat.success:
+        lensed = camera.distorted or camera.projected
+        if lensed and lat.success:
             lat = correct_lattice(lat, edges.lit_weight, edges.decimation, plane.shape,
                                   camera.distortion_k1, camera.distortion_k2, centre=camera.distortion_centre_px,
                                   stretch=camera.projection_stretch,
                                   keystone_per_px=camera.projection_keystone_per_px)
-        elif lat.success and wsmall is not None and ppose is None:
+        if camera.rolling_shutter:
+            # the readout corrected where its reading (the lens's share out) stands out of
+            # what still views read; else the square lattice's fix
+            from .rolling_shutter import chosen_lattice
+
+            lat = chosen_lattice(lat, plane.shape)
+        if not lensed and lat.success and wsmall is not None and ppose is None:
             # no lens in camera.json: is the view straight?  (W (I - c) is in ``work``.)  On
             # cold fixes only: the lens does not change between the frames of a track
             bend = lattice_bend(work, lat)
@@ -347,12 +354,14 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
                   method=method, source="lattice", diagnostics=diag)
         if camera.screen_response is None:
             return fix
-        if math.hypot(*lat.readout_motion_px) > POLISH_MAX_READOUT_PX:
+        if lat.readout_corrected:
+            # the image model is of a still view: a fix that models the readout's motion
+            # stays the lattice fix (below the gate the polish runs, the reading's effect
+            # kept in its sigma, rs_var)
             from dataclasses import replace
 
             why = (f"not polished: the image moved {math.hypot(*lat.readout_motion_px):.4f} px during the "
-                   f"rolling-shutter readout (the image model is of a still view; at most "
-                   f"{POLISH_MAX_READOUT_PX:g} px)")
+                   f"rolling-shutter readout (the image model is of a still view)")
             return replace(fix, diagnostics=_with_polish(fix.diagnostics, why, math.nan, times, time.perf_counter(),
                                                          t_start))
         return _polished(fix, frame, plane, pattern, camera.screen_response, times, t_start,
@@ -407,13 +416,6 @@ def _spiral_only_rotation(pattern, fit, camera, shape_hw) -> str:
 
 # crossings along every n-th decimated row and column when tracking (edge_points)
 TRACKING_LINE_STRIDE = 2
-
-
-# The polish's image model is of a still view: a rolling-shutter readout during which the
-# image moved shifts row v' by that motion times v' / H, and the model fit would average
-# those shifts over the rows it weighs (~0.1 of the motion, so 0.001 px: ~0.5 nm at the
-# paper rig, its own sigma).  Beyond, the lattice fix (which models the readout) stands.
-POLISH_MAX_READOUT_PX = 0.001
 
 
 # The polish must agree with the lattice fix it starts from: a disagreement beyond this
@@ -530,6 +532,7 @@ def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=m
         lattice_non_square_ppm=(math.nan, math.nan) if lat is None else tuple(lat.non_square_ppm),
         readout_motion_px=(math.nan, math.nan) if lat is None or not lat.rolling_shutter
         else tuple(lat.readout_motion_px),
+        readout_corrected=bool(lat is not None and lat.readout_corrected),
         coarse_minus_fine_um=(1e3 * cmf[0], 1e3 * cmf[1]),
         marker_in_view=marker,
         mask_agreement=float(agreement),

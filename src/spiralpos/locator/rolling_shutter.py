@@ -34,7 +34,8 @@ import numpy as np
 
 __all__ = ["axis_k", "objective", "extrapolate", "slope_pairs", "newton_step", "square_step", "refine", "covariance",
            "drop_inconsistent",
-           "readout_motion_px", "centre_variance_px2", "SLOPE_HARMONICS"]
+           "readout_motion_px", "centre_variance_px2", "chosen_lattice", "SLOPE_HARMONICS", "READOUT_GATE_PX",
+           "SLOPE_SYSTEMATIC_PX"]
 
 
 def axis_k(theta) -> tuple[np.ndarray, np.ndarray]:
@@ -244,10 +245,43 @@ def readout_motion_px(theta, cov_beta, height_px: int):
     return shift, jac @ np.asarray(cov_beta, np.float64) @ jac.T
 
 
-def centre_variance_px2(theta, cov_beta, centroid_v_px: float) -> float:
-    """The variance the slopes' noise adds to the lattice's position at the frame centre,
-    px^2, the larger axis's: the phases are read at the lit weight's centroid and carried to
-    the centre along v by beta (v-bar^2 var(beta) / kappa^2)."""
+def centre_variance_px2(theta, cov_beta, centroid_v_px: float, height_px: int) -> float:
+    """The variance the slopes add to the lattice's position at the frame centre, px^2, the
+    larger axis's: the phases are read at the lit weight's centroid v-bar and carried to the
+    centre along v by beta, so the slopes' noise adds v-bar^2 var(beta) / kappa^2 and their
+    systematic (``SLOPE_SYSTEMATIC_PX`` of readout motion) (v-bar / H)^2 times its square."""
     v = float(centroid_v_px) if math.isfinite(centroid_v_px) else 0.0
     var = max(float(cov_beta[0][0]), float(cov_beta[1][1]))
-    return v * v * var / float(theta[0]) ** 2
+    return v * v * (var / float(theta[0]) ** 2 + (SLOPE_SYSTEMATIC_PX / height_px) ** 2)
+
+
+# The lines' edges bend the harmonics' phase slopes a little, and the slopes read a motion
+# during the readout where there was none: on the 10,008-pose twin benchmark's still views
+# (19,960 fixes) 0.0011 px RMS per component, 99.9 % of the norms within 0.0060 px, at most
+# 0.013 px; applied, those readings had moved fixes by up to 14 nm (x) and 12.5 nm (y).  So
+# the readout is corrected only where its reading stands out of that (``READOUT_GATE_PX``,
+# on the norm, after the lens's share is out); below, the fix is the square lattice's, with
+# what a real motion of the reading's size would do in its sigma.  The corrected fix's
+# sigma takes the slopes' systematic as ``SLOPE_SYSTEMATIC_PX`` per component (the still
+# views' RMS times 1.8, for their long tail).
+READOUT_GATE_PX = 0.006
+SLOPE_SYSTEMATIC_PX = 0.002
+
+
+def chosen_lattice(lat, shape_hw):
+    """The lattice a rolling-shutter camera's fix rests on: ``lat`` (the readout corrected)
+    where its motion reading exceeds ``READOUT_GATE_PX``, else its ``square_fit`` with the
+    reading kept and (v-bar |D| / H)^2 as ``readout_centre_var_px2`` (what an uncorrected
+    motion of that size moves the centre by).  Any other lattice as it is."""
+    from dataclasses import replace
+
+    if not (lat.success and lat.rolling_shutter and lat.readout_corrected) or lat.square_fit is None:
+        return lat
+    d = math.hypot(*lat.readout_motion_px)
+    if not d <= READOUT_GATE_PX:
+        return replace(lat, square_fit=None)
+    v = float(lat.weight_moments_px[1])
+    v = v if math.isfinite(v) else 0.0
+    return replace(lat.square_fit, rolling_shutter=True, readout_corrected=False,
+                   readout_motion_px=tuple(lat.readout_motion_px), readout_motion_cov_px2=lat.readout_motion_cov_px2,
+                   readout_centre_var_px2=(v * d / shape_hw[0]) ** 2, square_fit=None)
