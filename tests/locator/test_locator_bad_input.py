@@ -15,11 +15,14 @@ from spiralpos.locator import CameraInfo, locate
 from spiralpos.pose import Pose
 
 CAM = CameraInfo(scale_mm_per_px=0.0052)
+# the same camera read out row by row (its lattice refined with the readout's slopes too)
+CAMS = pytest.mark.parametrize("cam", [CAM, CameraInfo(scale_mm_per_px=0.0052, rolling_shutter=True)],
+                               ids=["global-shutter", "rolling-shutter"])
 
 
-def _no_fix_or_frame_error(frame, pattern):
+def _no_fix_or_frame_error(frame, pattern, cam=CAM):
     try:
-        fix = locate(frame, pattern, CAM)
+        fix = locate(frame, pattern, cam)
     except FrameError as exc:
         assert str(exc) and "\n" not in str(exc)
         return None
@@ -43,33 +46,37 @@ def test_enormous_frame_is_refused_at_once(default_pattern):
         locate(big, default_pattern, CAM)
 
 
+@CAMS
 @pytest.mark.parametrize("value, dtype", [(0, np.uint8), (255, np.uint8), (65535, np.uint16), (128, np.uint8)])
-def test_uniform_frames(default_pattern, value, dtype):
-    _no_fix_or_frame_error(np.full((512, 640), value, dtype), default_pattern)
+def test_uniform_frames(default_pattern, value, dtype, cam):
+    _no_fix_or_frame_error(np.full((512, 640), value, dtype), default_pattern, cam)
 
 
-def test_pure_noise(default_pattern, rng):
-    _no_fix_or_frame_error(rng.integers(0, 256, (1024, 1280), dtype=np.uint8), default_pattern)
+@CAMS
+def test_pure_noise(default_pattern, rng, cam):
+    _no_fix_or_frame_error(rng.integers(0, 256, (1024, 1280), dtype=np.uint8), default_pattern, cam)
 
 
-def test_something_else(default_pattern, rng):
+@CAMS
+def test_something_else(default_pattern, rng, cam):
     """A photograph of something else: blobs and a checkerboard."""
     img = np.kron((np.indices((16, 20)).sum(axis=0) % 2) * 200 + 20, np.ones((64, 64))).astype(np.uint8)
     import cv2
 
     cv2.circle(img, (600, 500), 180, 0, -1)
     img = cv2.GaussianBlur(img, (9, 9), 3)
-    _no_fix_or_frame_error(img, default_pattern)
+    _no_fix_or_frame_error(img, default_pattern, cam)
 
 
-def test_frame_of_a_different_pattern(default_pattern, rng):
+@CAMS
+def test_frame_of_a_different_pattern(default_pattern, rng, cam):
     """The paper's one-arm pattern, seen far out where the default design has 15 arms."""
     from spiralpos.presets import pattern_preset
     from spiralpos.twin import Twin
 
     other = pattern_preset("paper")
     img = Twin(other).render(Pose(80.0, 40.0, 0.4, 0.0052), rng).image
-    fix = _no_fix_or_frame_error(img, default_pattern)
+    fix = _no_fix_or_frame_error(img, default_pattern, cam)
     assert fix is None or not fix.ok
 
 
@@ -80,12 +87,13 @@ def test_bad_method_and_pattern(default_pattern):
         locate(np.zeros((100, 100), np.uint8), "/nonexistent/pattern.json")
 
 
+@CAMS
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(hnp.arrays(dtype=st.sampled_from([np.uint8, np.uint16]),
-                  shape=st.tuples(st.integers(64, 160), st.integers(64, 160)),
-                  elements=st.integers(0, 255)))
-def test_random_small_frames_never_ok(default_pattern, frame):
-    _no_fix_or_frame_error(frame, default_pattern)
+@given(frame=hnp.arrays(dtype=st.sampled_from([np.uint8, np.uint16]),
+                        shape=st.tuples(st.integers(64, 160), st.integers(64, 160)),
+                        elements=st.integers(0, 255)))
+def test_random_small_frames_never_ok(default_pattern, frame, cam):
+    _no_fix_or_frame_error(frame, default_pattern, cam)
 
 
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
