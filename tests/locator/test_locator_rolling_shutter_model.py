@@ -212,7 +212,7 @@ def test_the_gate(twin, rolling_camera):
     fix = locate(r.image, twin.pattern, rolling_camera)
     assert fix.ok and fix.diagnostics.readout_corrected
     square = replace(LatticeFine(True, "", 0.4, 0.1, np.eye(2), np.zeros((2, 3)), np.ones((2, 3)), np.ones((2, 3)),
-                                 (1, 2, 3), 0.1, 50.0, 1.0), weight_moments_px=(0.0, 120.0, 1.0, 0.0, 1.0))
+                                 (1, 2, 3), 0.1, 50.0, 1.0), weight_moments_px=(-90.0, 120.0, 1.0, 0.0, 1.0))
     for d, corrected in ((0.5 * rs.READOUT_GATE_PX, False), (1.5 * rs.READOUT_GATE_PX, True)):
         lat = replace(square, kappa_rad_per_px=0.41, rolling_shutter=True, readout_corrected=True,
                       readout_motion_px=(0.6 * d, 0.8 * d), square_fit=square)
@@ -223,7 +223,7 @@ def test_the_gate(twin, rolling_camera):
             assert got.kappa_rad_per_px == 0.41
         else:
             assert got.kappa_rad_per_px == 0.4
-            assert got.readout_centre_var_px2 == pytest.approx((120.0 * d / 1024) ** 2)
+            assert got.readout_centre_var_px2 == pytest.approx((150.0 * d / 1024) ** 2)   # |(-90, 120)| = 150
 
 
 def test_too_much_motion_is_refused_not_wrong(twin, rolling_camera):

@@ -1110,13 +1110,15 @@ class _Finish:
                 shift, shift_cov = rs.readout_motion_px(theta, cov_b, h)
                 readout = (float(shift[0]), float(shift[1]))
                 readout_cov = tuple(tuple(float(v) for v in r) for r in shift_cov)
-                v_bar = moments[1]
-                if not math.isfinite(v_bar) and weight is not None:
-                    # a full-frame weight (calibration, tests): its v-centroid under the window
-                    wu = np.asarray(weight, np.float64) @ hu
-                    v_rows = (np.arange(h) + 0.5) - h / 2.0
-                    v_bar = float((hv * v_rows) @ wu / max(float(hv @ wu), 1e-300))
-                centre_var = rs.centre_variance_px2(theta, cov_b, v_bar, h)
+                centroid = moments[:2]
+                if not math.isfinite(centroid[0]) and weight is not None:
+                    # a full-frame weight (calibration, tests): its centroid under the window
+                    wt = np.asarray(weight, np.float64)
+                    wu, wv = wt @ hu, hv @ wt
+                    total = max(float(hv @ wu), 1e-300)
+                    centroid = (float(wv @ (hu * ((np.arange(w) + 0.5) - w / 2.0))) / total,
+                                float((hv * ((np.arange(h) + 0.5) - h / 2.0)) @ wu) / total)
+                centre_var = rs.centre_variance_px2(theta, cov_b, centroid, h)
         except np.linalg.LinAlgError:
             cov = np.full((2, 2), np.inf)
         if not np.all(np.isfinite(cov)) or np.any(np.diag(cov) <= 0):

@@ -19,11 +19,16 @@ Without this model the square lattice's phase at the frame centre is off by
 delta k . (the lit weight's centroid): 0.02 px of motion over the readout, 0.002 px at a
 centroid 100 rows off centre, was 3 of 15 fixes 10 nm off at up to 7.7 sigma.
 
-The refinement starts at the square lattice's solution (``lattice.refine_joint``) and
-Newton-steps all four parameters on the same objective, the sum of |F(m k)|^2 over the
-harmonics; moves far below a bin are carried by the sums' Taylor series, larger ones
-(beyond ``lattice.EXTRAPOLATE_RAD`` over the window, ~0.1 px of motion) take a pass over
-the frame at the new wave vectors.
+The refinement (:func:`refine`) starts at the square lattice's solution
+(``lattice.refine_joint``) and Newton-steps on the same objective, the sum of |F(m k)|^2:
+all four parameters on the slopes' harmonics (``SLOPE_HARMONICS``), then (kappa, phi) on
+every harmonic with the slopes held.  Moves far below a bin are carried by the sums' Taylor
+series, larger ones (beyond ``lattice.EXTRAPOLATE_RAD`` over the window, ~0.1 px of
+motion) take a pass over the frame at the new wave vectors.
+
+The lines' edges bend the slopes a little, so still views read a small motion (0.0011 px
+RMS per component); :func:`chosen_lattice` keeps the square lattice's fix where the reading
+is within that (``READOUT_GATE_PX``) and the corrected one beyond.
 """
 
 from __future__ import annotations
@@ -33,9 +38,8 @@ import math
 import numpy as np
 
 __all__ = ["axis_k", "objective", "extrapolate", "slope_pairs", "newton_step", "square_step", "refine", "covariance",
-           "drop_inconsistent",
-           "readout_motion_px", "centre_variance_px2", "chosen_lattice", "SLOPE_HARMONICS", "READOUT_GATE_PX",
-           "SLOPE_SYSTEMATIC_PX"]
+           "drop_inconsistent", "readout_motion_px", "centre_variance_px2", "chosen_lattice", "SLOPE_HARMONICS",
+           "READOUT_GATE_PX", "SLOPE_SYSTEMATIC_PX"]
 
 
 def axis_k(theta) -> tuple[np.ndarray, np.ndarray]:
@@ -245,20 +249,23 @@ def readout_motion_px(theta, cov_beta, height_px: int):
     return shift, jac @ np.asarray(cov_beta, np.float64) @ jac.T
 
 
-def centre_variance_px2(theta, cov_beta, centroid_v_px: float, height_px: int) -> float:
+def centre_variance_px2(theta, cov_beta, centroid_px, height_px: int) -> float:
     """The variance the slopes add to the lattice's position at the frame centre, px^2, the
-    larger axis's: the phases are read at the lit weight's centroid v-bar and carried to the
-    centre along v by beta, so the slopes' noise adds v-bar^2 var(beta) / kappa^2 and their
-    systematic (``SLOPE_SYSTEMATIC_PX`` of readout motion) (v-bar / H)^2 times its square."""
-    v = float(centroid_v_px) if math.isfinite(centroid_v_px) else 0.0
+    larger axis's.  The phases are read at the lit weight's centroid (u-bar, v-bar) and carried
+    to the centre by the lattice's four parameters: the slopes' noise adds v-bar^2 var(beta) /
+    kappa^2, and their systematic (``SLOPE_SYSTEMATIC_PX`` of readout motion, as a strain of
+    that over H, which bends kappa and phi too) |centroid|^2 / H^2 times its square."""
+    u, v = (float(c) if math.isfinite(c) else 0.0 for c in centroid_px)
     var = max(float(cov_beta[0][0]), float(cov_beta[1][1]))
-    return v * v * (var / float(theta[0]) ** 2 + (SLOPE_SYSTEMATIC_PX / height_px) ** 2)
+    return v * v * var / float(theta[0]) ** 2 + (u * u + v * v) * (SLOPE_SYSTEMATIC_PX / height_px) ** 2
 
 
 # The lines' edges bend the harmonics' phase slopes a little, and the slopes read a motion
 # during the readout where there was none: on the 10,008-pose twin benchmark's still views
 # (19,960 fixes) 0.0011 px RMS per component, 99.9 % of the norms within 0.0060 px, at most
-# 0.013 px; applied, those readings had moved fixes by up to 14 nm (x) and 12.5 nm (y).  So
+# 0.013 px; applied, those readings had moved fixes by up to 14 nm (x) and 12.5 nm (y), also
+# through kappa and phi (the first column's, read with the slopes), so with the centroid's
+# whole offset as lever, not its v alone (a view 20 rows off centre moved 4.7 nm).  So
 # the readout is corrected only where its reading stands out of that (``READOUT_GATE_PX``,
 # on the norm, after the lens's share is out); below, the fix is the square lattice's, with
 # what a real motion of the reading's size would do in its sigma.  The corrected fix's
@@ -271,8 +278,9 @@ SLOPE_SYSTEMATIC_PX = 0.002
 def chosen_lattice(lat, shape_hw):
     """The lattice a rolling-shutter camera's fix rests on: ``lat`` (the readout corrected)
     where its motion reading exceeds ``READOUT_GATE_PX``, else its ``square_fit`` with the
-    reading kept and (v-bar |D| / H)^2 as ``readout_centre_var_px2`` (what an uncorrected
-    motion of that size moves the centre by).  Any other lattice as it is."""
+    reading kept and (|centroid| |D| / H)^2 as ``readout_centre_var_px2`` (what an
+    uncorrected motion of that size can move the centre by: the square fit's phases are read
+    at the lit weight's centroid).  Any other lattice as it is."""
     from dataclasses import replace
 
     if not (lat.success and lat.rolling_shutter and lat.readout_corrected) or lat.square_fit is None:
@@ -280,8 +288,7 @@ def chosen_lattice(lat, shape_hw):
     d = math.hypot(*lat.readout_motion_px)
     if not d <= READOUT_GATE_PX:
         return replace(lat, square_fit=None)
-    v = float(lat.weight_moments_px[1])
-    v = v if math.isfinite(v) else 0.0
+    lever = math.hypot(*(float(c) if math.isfinite(c) else 0.0 for c in lat.weight_moments_px[:2]))
     return replace(lat.square_fit, rolling_shutter=True, readout_corrected=False,
                    readout_motion_px=tuple(lat.readout_motion_px), readout_motion_cov_px2=lat.readout_motion_cov_px2,
-                   readout_centre_var_px2=(v * d / shape_hw[0]) ** 2, square_fit=None)
+                   readout_centre_var_px2=(lever * d / shape_hw[0]) ** 2, square_fit=None)
