@@ -223,7 +223,8 @@ def test_the_gate(twin, rolling_camera):
             assert got.kappa_rad_per_px == 0.41
         else:
             assert got.kappa_rad_per_px == 0.4
-            assert got.readout_centre_var_px2 == pytest.approx((150.0 * d / 1024) ** 2)   # |(-90, 120)| = 150
+            # |(-90, 120)| = 150 px of lever, the reading beyond the still views'
+            assert got.readout_centre_var_px2 == pytest.approx((150.0 / 1024) ** 2 * (d * d - rs.READOUT_NOISE_PX ** 2))
 
 
 def test_too_much_motion_is_refused_not_wrong(twin, rolling_camera):

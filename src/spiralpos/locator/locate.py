@@ -345,8 +345,9 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         # the position (a tilt changed by 0.015 degree at 50 mm: ~19 nm) is in the sigma
         ks_var = unexplained_keystone_variance_mm2(keystone, lat.weight_moments_px, plane.shape,
                                                    fine.scale_mm_per_px)
-        # a rolling shutter's slopes carry the phases from the lit weight's centroid to the
-        # frame centre, with their noise
+        # a rolling-shutter camera: the corrected fix's slopes carry its phases from the lit
+        # weight's centroid to the frame centre, with their noise and systematic; a square
+        # fix (the reading within the still views') has what that reading can do
         rs_var = lat.readout_centre_var_px2 * fine.scale_mm_per_px ** 2
         cov[0, 0] += proj_var + ks_var + rs_var
         cov[1, 1] += proj_var + ks_var + rs_var

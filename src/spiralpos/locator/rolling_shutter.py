@@ -39,7 +39,7 @@ import numpy as np
 
 __all__ = ["axis_k", "objective", "extrapolate", "slope_pairs", "newton_step", "square_step", "refine", "covariance",
            "drop_inconsistent", "readout_motion_px", "centre_variance_px2", "chosen_lattice", "SLOPE_HARMONICS",
-           "READOUT_GATE_PX", "SLOPE_SYSTEMATIC_PX"]
+           "READOUT_GATE_PX", "SLOPE_SYSTEMATIC_PX", "READOUT_NOISE_PX"]
 
 
 def axis_k(theta) -> tuple[np.ndarray, np.ndarray]:
@@ -273,14 +273,19 @@ def centre_variance_px2(theta, cov_beta, centroid_px, height_px: int) -> float:
 # views' RMS times 1.8, for their long tail).
 READOUT_GATE_PX = 0.006
 SLOPE_SYSTEMATIC_PX = 0.002
+# ... and below the gate, the reading's part beyond what still views read (their RMS norm,
+# 0.0016 px) is taken as a motion that may be there: taken whole, the still views' own
+# readings had made the y sigmas a tenth too large (normalised error RMS 0.66)
+READOUT_NOISE_PX = 0.0016
 
 
 def chosen_lattice(lat, shape_hw):
     """The lattice a rolling-shutter camera's fix rests on: ``lat`` (the readout corrected)
     where its motion reading exceeds ``READOUT_GATE_PX``, else its ``square_fit`` with the
-    reading kept and (|centroid| |D| / H)^2 as ``readout_centre_var_px2`` (what an
-    uncorrected motion of that size can move the centre by: the square fit's phases are read
-    at the lit weight's centroid).  Any other lattice as it is."""
+    reading kept and (|centroid| / H)^2 (|D|^2 - ``READOUT_NOISE_PX``^2, at least 0) as
+    ``readout_centre_var_px2`` (what an uncorrected motion of the reading's size beyond the
+    still views' can move the centre by: the square fit's phases are read at the lit weight's
+    centroid).  Any other lattice as it is."""
     from dataclasses import replace
 
     if not (lat.success and lat.rolling_shutter and lat.readout_corrected) or lat.square_fit is None:
@@ -291,4 +296,5 @@ def chosen_lattice(lat, shape_hw):
     lever = math.hypot(*(float(c) if math.isfinite(c) else 0.0 for c in lat.weight_moments_px[:2]))
     return replace(lat.square_fit, rolling_shutter=True, readout_corrected=False,
                    readout_motion_px=tuple(lat.readout_motion_px), readout_motion_cov_px2=lat.readout_motion_cov_px2,
-                   readout_centre_var_px2=(lever * d / shape_hw[0]) ** 2, square_fit=None)
+                   readout_centre_var_px2=(lever / shape_hw[0]) ** 2 * max(0.0, d * d - READOUT_NOISE_PX ** 2),
+                   square_fit=None)
