@@ -2,7 +2,7 @@
 
 Writes the ``locate-rolling-shutter-readout`` section of docs/performance.md and
 docs/img/locator-rolling-shutter.png.  Twin frames of the paper rig taken while the camera
-moves 0-1 px (image) in a random direction during the readout (row r at (r + 1/2) / H of the
+moves 0-2 px (image) in a random direction during the readout (row r at (r + 1/2) / H of the
 move, a short exposure), judged against the centre row's pose; each frame located cold with
 the calibrated camera.json as it is (a global shutter) and with ``rolling_shutter`` set in it.
 The readout's motion the locator reads is compared with the twin's.  Run from the repository
@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-LENGTHS_PX = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0)
+LENGTHS_PX = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 1.5, 2.0)
 WRONG_SIGMAS = 5.0
 
 

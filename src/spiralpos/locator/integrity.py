@@ -39,10 +39,11 @@ LIMITS = {
     # through
     "max_non_square_ppm": 22.0,
     # a rolling-shutter camera (camera.json): how far the image may move during the readout
-    # (lattice.LatticeFine.readout_motion_px): twin probes were within 2.3 sigma up to 1 px; at
-    # 2 px the straightness and coarse-fine tests refused every one (the readout model is
-    # linear in time and the view far from square)
-    "max_readout_motion_px": 1.0,
+    # (lattice.LatticeFine.readout_motion_px).  Without this limit, 20 twin poses each: 1 px
+    # 17 ok, 1.5 px 13, 2 px 8, 3 px none, never beyond 2.8 sigma (the rest refused by the
+    # straightness and the spiral's tests); so up to 2 px, beyond which the spiral fit itself
+    # no longer holds
+    "max_readout_motion_px": 2.0,
     # the change of the lattice's scale across the frame's width and height, less what
     # camera.json's lens and tilt make of it (lattice.LatticeFine.scale_gradient_per_px, from
     # the phase's curvature, phase_curvature): still views of the twin 5 ppm RMS, 99 % within
