@@ -273,10 +273,11 @@ def centre_variance_px2(theta, cov_beta, centroid_px, height_px: int) -> float:
 # views' RMS times 1.8, for their long tail).
 READOUT_GATE_PX = 0.006
 SLOPE_SYSTEMATIC_PX = 0.002
-# ... and below the gate, the reading's part beyond what still views read (their RMS norm,
-# 0.0016 px) is taken as a motion that may be there: taken whole, the still views' own
-# readings had made the y sigmas a tenth too large (normalised error RMS 0.66)
-READOUT_NOISE_PX = 0.0016
+# ... and below the gate, the reading's part beyond what still views read (99 % of their
+# norms within 0.0041 px) is taken as a motion that may be there: taken whole, the still
+# views' own readings had made the y sigmas a tenth too large (normalised error RMS 0.66;
+# beyond their RMS norm, 0.0016 px, 0.70 against 0.74 without the model)
+READOUT_NOISE_PX = 0.004
 
 
 def chosen_lattice(lat, shape_hw):
