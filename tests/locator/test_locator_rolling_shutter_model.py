@@ -213,7 +213,8 @@ def test_the_gate(twin, rolling_camera):
     assert fix.ok and fix.diagnostics.readout_corrected
     square = replace(LatticeFine(True, "", 0.4, 0.1, np.eye(2), np.zeros((2, 3)), np.ones((2, 3)), np.ones((2, 3)),
                                  (1, 2, 3), 0.1, 50.0, 1.0), weight_moments_px=(-90.0, 120.0, 1.0, 0.0, 1.0))
-    for d, corrected in ((0.5 * rs.READOUT_GATE_PX, False), (1.5 * rs.READOUT_GATE_PX, True)):
+    for d, corrected in ((0.3 * rs.READOUT_GATE_PX, False), (0.9 * rs.READOUT_GATE_PX, False),
+                         (1.5 * rs.READOUT_GATE_PX, True)):
         lat = replace(square, kappa_rad_per_px=0.41, rolling_shutter=True, readout_corrected=True,
                       readout_motion_px=(0.6 * d, 0.8 * d), square_fit=square)
         got = rs.chosen_lattice(lat, (1024, 1280))
@@ -224,7 +225,9 @@ def test_the_gate(twin, rolling_camera):
         else:
             assert got.kappa_rad_per_px == 0.4
             # |(-90, 120)| = 150 px of lever, the reading beyond the still views'
-            assert got.readout_centre_var_px2 == pytest.approx((150.0 / 1024) ** 2 * (d * d - rs.READOUT_NOISE_PX ** 2))
+            assert got.readout_centre_var_px2 == pytest.approx(
+                (150.0 / 1024) ** 2 * max(0.0, d * d - rs.READOUT_NOISE_PX ** 2), abs=1e-30)
+            assert (got.readout_centre_var_px2 > 0.0) is (d > rs.READOUT_NOISE_PX)
 
 
 def test_too_much_motion_is_refused_not_wrong(twin, rolling_camera):
