@@ -306,3 +306,21 @@ def test_from_dict_rejects_a_bad_value():
     d["camera"]["rolling_shutter"] = "yes"
     with pytest.raises(SpiralposError):
         CameraInfo.from_dict(d)
+
+
+def test_calibration_of_a_rolling_shutter_camera(twin, default_pattern, calibrated_camera):
+    """Still calibration frames read through a rolling-shutter camera.json: the lattice the
+    fixes will rest on (the square one, their readings within the still views'), so the
+    offsets are the global shutter's, and camera.json keeps rolling_shutter."""
+    from spiralpos.locator.camera import calibrate_camera
+
+    rng = np.random.default_rng(424242)      # the frames of the calibrated_camera fixture
+    frames, poses = [], []
+    for _ in range(6):
+        pose = Pose(rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi), 0.0052)
+        frames.append(twin.render(pose, rng).image)
+        poses.append(pose)
+    cam = calibrate_camera(frames, poses, default_pattern, CameraInfo(scale_mm_per_px=0.0052, rolling_shutter=True))
+    assert cam.rolling_shutter
+    np.testing.assert_allclose(cam.lattice_offset_mm, calibrated_camera.lattice_offset_mm, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(cam.harmonic_offsets_mm, calibrated_camera.harmonic_offsets_mm, rtol=0, atol=1e-9)

@@ -474,6 +474,11 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
             lat = correct_lattice(lat, e.lit_weight, e.decimation, plane.shape, cam.distortion_k1, cam.distortion_k2,
                                   centre=cam.distortion_centre_px, stretch=cam.projection_stretch,
                                   keystone_per_px=cam.projection_keystone_per_px)
+        if cam.rolling_shutter:
+            # the lattice the fixes will rest on: for these still frames mostly the square one
+            from .rolling_shutter import chosen_lattice
+
+            lat = chosen_lattice(lat, plane.shape)
         phx, vx, phy, vy, _ = axis_phases(lat, pose.theta_rad)
         depth.append(np.array(axis_amplitudes(lat, pose.theta_rad)) / lat.lit_level_dn)
         row, nv = [], []
