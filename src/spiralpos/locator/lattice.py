@@ -938,7 +938,9 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     rolling_shutter : bool
         The frame was read out row by row (:mod:`.rolling_shutter`): the square lattice is
         refined on with one v-slope per axis, so the phases are the centre row's whatever
-        the view did during the readout, and ``readout_motion_px`` says what it did.
+        the view did during the readout, and ``readout_motion_px`` says what it did; the
+        square lattice comes with it as ``square_fit`` (for views that read no motion
+        beyond what still views read, :func:`~.rolling_shutter.chosen_lattice`).
     """
     h, w = image.shape
     if start is None:
