@@ -117,3 +117,16 @@ def test_a_few_lit_pixels_in_a_black_frame(default_pattern):
         frame[r, c] = v
     _no_fix_or_frame_error(frame, default_pattern)
     _no_fix_or_frame_error(frame.astype(np.uint8), default_pattern)
+
+
+@CAMS
+def test_a_uniform_frame_with_a_few_dark_pixels_on_top(default_pattern, cam):
+    """Found by the property test above (2026-12-18 evening): a 136 x 104 frame at 228 with 14
+    dark pixels in its top two rows made 20 edge points, a spiral-only fix by the marker
+    (ok, sigma 1.2 mm), because the mask test, with fewer than 50 decisive points in a view
+    that lies within two line widths of a zone's start, had passed as full agreement."""
+    frame = np.full((136, 104), 228, np.uint8)
+    for (r, c), v in zip(((0, 0), (0, 1), (0, 7), (0, 9), (0, 20), (0, 28), (0, 48), (0, 52), (1, 9), (1, 20),
+                          (1, 28), (1, 40), (1, 60), (1, 61)), (0, 196, 59, 140, 72, 52, 0, 156, 1, 0, 198, 137, 0, 1)):
+        frame[r, c] = v
+    _no_fix_or_frame_error(frame, default_pattern, cam)

@@ -222,13 +222,24 @@ def mask_agreement(pattern, fit, edges, shape_hw, *, n_target: int = 3000, margi
         ink &= ~near
         lit &= ~near
     decisive = ink | lit
-    if decisive.sum() < 50:
-        return 1.0
+    if decisive.sum() < MIN_DECISIVE_POINTS:
+        # too little of the view lies clearly inside a line or a lit area to test the fit:
+        # no agreement to claim (this had passed as 1.0, and a uniform frame with 14 dark
+        # pixels in its top rows, 136 x 104 px, became a spiral-only fix by the marker)
+        return math.nan
     agree = np.where(ink, obs, ~obs)[decisive]
     return float(agree.mean())
 
 
+# the fewest decisive sample points on which the mask agreement can stand (a full frame of
+# the paper rig has a few thousand)
+MIN_DECISIVE_POINTS = 50
+
+
 def check_mask(agreement: float, *, limits=LIMITS) -> str:
+    if math.isnan(agreement):
+        return (f"too little of the view lies clearly in a line or a lit area to check the spiral fit (fewer than "
+                f"{MIN_DECISIVE_POINTS} decisive points of the ink mask)")
     if not agreement >= limits["min_mask_agreement"]:
         return f"fitted pattern does not match the image ({100 * agreement:.1f} % of the ink mask agrees)"
     return ""
