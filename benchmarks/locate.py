@@ -238,6 +238,20 @@ class FrameCache:
         self.rows[i] = (vals[:4], vals[4:])
 
 
+def calibrated_default_twin(seed: int, n_frames: int):
+    """The default twin and its camera.json calibrated on ``n_frames`` still frames at known
+    poses (seeded by ``seed``), as every benchmark of the locator starts: (twin, camera)."""
+    from spiralpos import pattern_preset
+    from spiralpos.locator import CameraInfo
+    from spiralpos.locator.camera import calibrate_camera
+    from spiralpos.twin import Twin
+
+    twin = Twin(pattern_preset("default"))
+    nominal = twin.camera.nominal_scale_mm_per_px
+    frames, poses = calibration_frames(twin, np.random.default_rng(seed), n_frames, nominal)
+    return twin, calibrate_camera(frames, poses, twin.pattern, CameraInfo(scale_mm_per_px=nominal))
+
+
 def calibration_frames(twin, rng, n: int, nominal: float):
     """``n`` twin frames at random poses inside the screen (scale +-5 %) and the poses."""
     from spiralpos.pose import Pose

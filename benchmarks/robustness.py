@@ -67,6 +67,16 @@ def _pose(rng, pattern, nominal, margin_mm=8.0):
                 float(rng.uniform(-math.pi, math.pi)), nominal * float(rng.uniform(0.9, 1.1)))
 
 
+def _straight_move(pose, length_px: float, angle_rad: float):
+    """(start, end): a move of ``length_px`` image px at the pose's scale, centred on it."""
+    from spiralpos.pose import Pose
+
+    d = 0.5 * length_px * pose.scale_mm_per_px
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return (Pose(pose.x_mm - d * c, pose.y_mm - d * s, pose.theta_rad, pose.scale_mm_per_px),
+            Pose(pose.x_mm + d * c, pose.y_mm + d * s, pose.theta_rad, pose.scale_mm_per_px))
+
+
 class Tally:
     """ok / wrong / no_fix per case, with the largest error / sigma and error of the ok ones."""
 
@@ -176,16 +186,13 @@ def run_tracking(twin, camera, n: int, seed: int) -> Tally:
 
 def run_motion(twin, camera, n: int, seed: int) -> Tally:
     from spiralpos.locator import locate
-    from spiralpos.pose import Pose
 
     pattern = twin.pattern
     tally = Tally(still=False)
     for rng, pose in _poses(twin, n, [seed, 2], "motion blur"):
         for length in SMEARS_PX:
             a = float(rng.uniform(-math.pi, math.pi))
-            d = 0.5 * length * pose.scale_mm_per_px
-            start = Pose(pose.x_mm - d * math.cos(a), pose.y_mm - d * math.sin(a), pose.theta_rad, pose.scale_mm_per_px)
-            end = Pose(pose.x_mm + d * math.cos(a), pose.y_mm + d * math.sin(a), pose.theta_rad, pose.scale_mm_per_px)
+            start, end = _straight_move(pose, length, a)
             r = twin.render(start, rng, motion_to=end)
             tally.add(f"smear {length:g} px", locate(r.image, pattern, camera), r.pose)
     return tally
@@ -193,7 +200,6 @@ def run_motion(twin, camera, n: int, seed: int) -> Tally:
 
 def run_rolling(twin, camera, n: int, seed: int) -> Tally:
     from spiralpos.locator import locate
-    from spiralpos.pose import Pose
 
     pattern = twin.pattern
     tally = Tally(still=False)
@@ -204,9 +210,7 @@ def run_rolling(twin, camera, n: int, seed: int) -> Tally:
         prior_rs = locate(still, pattern, rolling)
         for length in READOUT_MOVES_PX:
             a = float(rng.uniform(-math.pi, math.pi))
-            d = 0.5 * length * pose.scale_mm_per_px
-            start = Pose(pose.x_mm - d * math.cos(a), pose.y_mm - d * math.sin(a), pose.theta_rad, pose.scale_mm_per_px)
-            end = Pose(pose.x_mm + d * math.cos(a), pose.y_mm + d * math.sin(a), pose.theta_rad, pose.scale_mm_per_px)
+            start, end = _straight_move(pose, length, a)
             r = twin.render(start, rng, motion_to=end, rolling_shutter=True)
             tally.add(f"move {length:g} px during the readout, cold", locate(r.image, pattern, camera), r.pose)
             if prior.ok:
@@ -347,19 +351,11 @@ def main(argv=None) -> int:
         ap.error("--calibration-frames must be >= 2")
     import cv2
 
-    from locate import calibration_frames
-    from spiralpos import pattern_preset
-    from spiralpos.locator import CameraInfo
-    from spiralpos.locator.camera import calibrate_camera
-    from spiralpos.twin import Twin
+    from locate import calibrated_default_twin
 
     cv2.setNumThreads(1)
     t0 = time.perf_counter()
-    twin = Twin(pattern_preset("default"))
-    nominal = twin.camera.nominal_scale_mm_per_px
-    frames, poses = calibration_frames(twin, np.random.default_rng(args.seed + 1), args.calibration_frames, nominal)
-    camera = calibrate_camera(frames, poses, twin.pattern, CameraInfo(scale_mm_per_px=nominal))
-    del frames
+    twin, camera = calibrated_default_twin(args.seed + 1, args.calibration_frames)
     parts = [("Tracking: moves and bad priors", run_tracking(twin, camera, args.tracking_poses, args.seed),
               f"{args.tracking_poses} random poses (8 mm inside the screen's edges, any rotation, scale +-10 %); "
               "the prior is the pose's cold fix, altered as the case says; ok fixes say whether they were "

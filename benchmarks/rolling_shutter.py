@@ -35,14 +35,6 @@ LENGTHS_PX = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 1.5, 2.0)
 WRONG_SIGMAS = 5.0
 
 
-def _pose(rng, pattern, nominal, margin_mm=8.0):
-    from spiralpos.pose import Pose
-
-    return Pose(float(rng.uniform(margin_mm, pattern.screen.width_mm - margin_mm)),
-                float(rng.uniform(margin_mm, pattern.screen.height_mm - margin_mm)),
-                float(rng.uniform(-math.pi, math.pi)), nominal * float(rng.uniform(0.9, 1.1)))
-
-
 def image_motion_px(start, end, shape_hw) -> np.ndarray:
     """How far a screen point near the view's centre moves in the image from start to end, px."""
     from spiralpos.pose import screen_to_camera_px
@@ -53,8 +45,8 @@ def image_motion_px(start, end, shape_hw) -> np.ndarray:
 
 def run(twin, cameras: dict, n: int, seed: int, lengths) -> list[dict]:
     """One row per (pose, length, camera): the fix's error, sigma, status and readout reading."""
+    from robustness import _pose, _straight_move
     from spiralpos.locator import locate
-    from spiralpos.pose import Pose
 
     pattern, nominal = twin.pattern, twin.camera.nominal_scale_mm_per_px
     rows = []
@@ -63,10 +55,7 @@ def run(twin, cameras: dict, n: int, seed: int, lengths) -> list[dict]:
         rng = np.random.default_rng([seed, i])
         pose = _pose(rng, pattern, nominal)
         for length in lengths:
-            a = float(rng.uniform(-math.pi, math.pi))
-            d = 0.5 * length * pose.scale_mm_per_px
-            start = Pose(pose.x_mm - d * math.cos(a), pose.y_mm - d * math.sin(a), pose.theta_rad, pose.scale_mm_per_px)
-            end = Pose(pose.x_mm + d * math.cos(a), pose.y_mm + d * math.sin(a), pose.theta_rad, pose.scale_mm_per_px)
+            start, end = _straight_move(pose, length, float(rng.uniform(-math.pi, math.pi)))
             r = (twin.render(start, rng, motion_to=end, rolling_shutter=True) if length > 0 else
                  twin.render(pose, rng))
             true_d = image_motion_px(start, end, r.image.shape) if length > 0 else np.zeros(2)
@@ -155,18 +144,11 @@ def main(argv=None) -> int:
         ap.error("--poses >= 1, --calibration-frames >= 2 and lengths >= 0")
     import cv2
 
-    from locate import calibration_frames
-    from spiralpos import pattern_preset
-    from spiralpos.locator import CameraInfo
-    from spiralpos.locator.camera import calibrate_camera
-    from spiralpos.twin import Twin
+    from locate import calibrated_default_twin
 
     cv2.setNumThreads(1)
     t0 = time.perf_counter()
-    twin = Twin(pattern_preset("default"))
-    nominal = twin.camera.nominal_scale_mm_per_px
-    frames, poses = calibration_frames(twin, np.random.default_rng(args.seed + 1), args.calibration_frames, nominal)
-    camera = calibrate_camera(frames, poses, twin.pattern, CameraInfo(scale_mm_per_px=nominal))
+    twin, camera = calibrated_default_twin(args.seed + 1, args.calibration_frames)
     cameras = {"global shutter": camera, "rolling_shutter": replace(camera, rolling_shutter=True)}
     rows = run(twin, cameras, args.poses, args.seed, args.lengths)
     minutes = (time.perf_counter() - t0) / 60.0

@@ -415,8 +415,8 @@ def lattice_bend(weighted: np.ndarray, lat) -> float:
     inner = weighted[h // 4:h // 4 + h // 2, w // 4:w // 4 + w // 2]
     # one pass for a straight view: its Newton step from the frame's solution is carried by
     # the sums' Taylor series (refine_joint's extrapolation); a bent one takes a second
-    # square against square: a rolling-shutter lattice's kappa is its first column's, not
-    # the square fit's that the quarter's refinement gives
-    k0, p0 = lat.square_kappa_phi if lat.rolling_shutter else (lat.kappa_rad_per_px, lat.phi_rad)
+    # square against square: a corrected rolling-shutter lattice's kappa is its first
+    # column's, not the square fit's that the quarter's refinement gives
+    k0, p0 = lat.square_kappa_phi if lat.readout_corrected else (lat.kappa_rad_per_px, lat.phi_rad)
     kappa, _, _, _, _ = refine_joint(inner, k0, p0, iterations=2, extrapolate_rad=0.05)
     return float(kappa / k0 - 1.0) if math.isfinite(kappa) else math.nan

@@ -690,6 +690,16 @@ def residual_step_rad(res, used, kappa, phi, side_px) -> float:
     return float(m_max * math.hypot(s0, kappa * s1) * _HALF_WIDTH * side_px)
 
 
+def worst_inconsistent(res, keep, noise_f2):
+    """The harmonic of ``keep`` whose own peak disagrees most with the lattice the sums are
+    at, if its chi2 exceeds MAX_HARMONIC_CHI2 and more than three are kept; else None."""
+    if len(keep) <= 3:
+        return None
+    chi = harmonic_chi2(res, keep, noise_f2)
+    worst = max(keep, key=lambda pm: chi[pm] if math.isfinite(chi[pm]) else -1.0)
+    return worst if chi[worst] > MAX_HARMONIC_CHI2 else None
+
+
 def _drop_inconsistent(res, used, kappa, phi, noise_f2, side_px):
     """(kappa, phi) again without the harmonics whose own peak disagrees with the lattice.
 
@@ -707,9 +717,8 @@ def _drop_inconsistent(res, used, kappa, phi, noise_f2, side_px):
     keep = list(used)
     bad = []
     for _ in range(3):
-        chi = harmonic_chi2(res, keep, noise_f2)
-        worst = max(keep, key=lambda pm: chi[pm] if math.isfinite(chi[pm]) else -1.0)
-        if not chi[worst] > MAX_HARMONIC_CHI2 or len(keep) <= 3:
+        worst = worst_inconsistent(res, keep, noise_f2)
+        if worst is None:
             break
         trial = [pm for pm in keep if pm != worst]
         k1, p1, r1 = kappa, phi, res

@@ -214,14 +214,13 @@ def drop_inconsistent(res, used, theta, noise_f2: float, side_px: float):
     own peak disagrees with it left out of (kappa, phi) one at a time (chi2 above
     ``lattice.MAX_HARMONIC_CHI2``, at least three kept), the slopes held.  Returns (theta,
     sums, used, rejected)."""
-    from .lattice import MAX_HARMONIC_CHI2, harmonic_chi2
+    from .lattice import worst_inconsistent
 
     keep = list(used)
     bad = []
     for _ in range(3):
-        chi = harmonic_chi2(res, keep, noise_f2)
-        worst = max(keep, key=lambda pm: chi[pm] if math.isfinite(chi[pm]) else -1.0)
-        if not chi[worst] > MAX_HARMONIC_CHI2 or len(keep) <= 3:
+        worst = worst_inconsistent(res, keep, noise_f2)
+        if worst is None:
             break
         trial = [pm for pm in keep if pm != worst]
         t1, r1, ok = theta, res, True
