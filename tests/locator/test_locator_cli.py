@@ -89,9 +89,11 @@ def test_calibrate_with_a_rolling_shutter(tmp_path, twin, rng, capsys):
     assert len(err) == 1 and "--rolling-shutter" in err[0] and "--calibrate" in err[0]
 
 
-def test_a_rolling_shutter_frame_from_simulate(tmp_path, twin, calibrated_camera, capsys):
-    """spiralpos simulate --motion ... --rolling-shutter, located with a rolling-shutter
-    camera.json: the centre row's pose, and the move read (0.1 px along x)."""
+@pytest.mark.parametrize("exposure", [0.0, 0.4])
+def test_a_rolling_shutter_frame_from_simulate(tmp_path, twin, calibrated_camera, capsys, exposure):
+    """spiralpos simulate --motion ... --rolling-shutter [--exposure-fraction 0.4], located
+    with a rolling-shutter camera.json: the centre row's pose, and the move during the readout
+    read (0.1 px along x; with the rows exposed over 0.4 of it, 0.06 px during the readout)."""
     from dataclasses import replace
 
     from spiralpos.twin import load_frame_json
@@ -102,7 +104,8 @@ def test_a_rolling_shutter_frame_from_simulate(tmp_path, twin, calibrated_camera
     cam_json = replace(calibrated_camera, rolling_shutter=True).save(tmp_path / "camera.json")
     f = tmp_path / "f.png"
     assert main(["simulate", "--pattern", str(pat_json), "--x", "41", "--y", "23", "--theta", "0.4", "--seed", "3",
-                 "--motion", "0.00052", "0", "0", "--rolling-shutter", "--out", str(f)]) == 0
+                 "--motion", "0.00052", "0", "0", "--rolling-shutter", "--exposure-fraction", str(exposure),
+                 "--out", str(f)]) == 0
     truth, _ = load_frame_json(tmp_path / "f.json")
     capsys.readouterr()
     assert main(["locate", str(f), "--pattern", str(pat_json), "--camera", str(cam_json), "--json"]) == 0
@@ -110,7 +113,7 @@ def test_a_rolling_shutter_frame_from_simulate(tmp_path, twin, calibrated_camera
     assert line["status"] == "ok", line["reason"]
     assert max(abs(line["x_mm"] - truth.x_mm) / line["sigma_x_mm"], abs(line["y_mm"] - truth.y_mm) / line["sigma_y_mm"]) < 3
     moved = image_motion_px(Pose(41.0, 23.0, 0.4, 0.0052), Pose(41.00052, 23.0, 0.4, 0.0052), (1024, 1280))
-    np.testing.assert_allclose(line["diagnostics"]["readout_motion_px"], moved, atol=4e-3)
+    np.testing.assert_allclose(line["diagnostics"]["readout_motion_px"], (1.0 - exposure) * moved, atol=4e-3)
 
 
 def test_calibrate_fits_the_lens_distortion_unless_told_not_to(tmp_path, twin, rng, capsys):

@@ -324,3 +324,52 @@ def test_calibration_of_a_rolling_shutter_camera(twin, default_pattern, calibrat
     assert cam.rolling_shutter
     np.testing.assert_allclose(cam.lattice_offset_mm, calibrated_camera.lattice_offset_mm, rtol=0, atol=1e-9)
     np.testing.assert_allclose(cam.harmonic_offsets_mm, calibrated_camera.harmonic_offsets_mm, rtol=0, atol=1e-9)
+
+
+# --- fast moves: the spiral's points and the straightness test under the readout's shear ---
+
+def test_unshear_px():
+    """Row v was read (v - H / 2) / H of the readout after the centre row: a point there is
+    moved back by that fraction of the motion; the centre row's points stay."""
+    uv = np.array([[10.0, 512.0], [300.0, 0.0], [7.0, 1024.0], [-3.0, 256.0]])
+    got = rs.unshear_px(uv, (0.8, -0.4), 1024)
+    np.testing.assert_array_equal(got[0], uv[0])
+    np.testing.assert_allclose(got[1], uv[1] + 0.5 * np.array([0.8, -0.4]), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(got[2], uv[2] - 0.5 * np.array([0.8, -0.4]), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(got[3], uv[3] + 0.25 * np.array([0.8, -0.4]), rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(rs.unshear_px(uv, (0.0, 0.0), 1024), uv)
+
+
+@pytest.mark.parametrize("phi", [0.0, 0.35, -0.7, 1.2])
+def test_region_kappa_is_the_frames_on_a_sheared_lattice(phi):
+    """A lattice sheared by a 1.5 px readout move, lit in its top part: its central quarter,
+    read with the frame's slopes held, has the frame's kappa (a straight view: the straightness
+    test reads < 1 ppm), where square fits of the quarter and of the frame differ by ~75 ppm
+    (the test's old reading); 200 ppm finer in the quarter (a lens's kind of bend) reads as
+    200 ppm."""
+    from spiralpos.locator.distortion import lattice_bend
+    from spiralpos.locator.lattice import refine_joint
+
+    h, w = 512, 640
+    kappa = 2 * math.pi / 15.0
+    motion = np.array([1.2, -0.9])
+    ea, eb = np.array([math.cos(phi), math.sin(phi)]), np.array([-math.sin(phi), math.cos(phi)])
+    beta = (-kappa * ea @ motion / h, -kappa * eb @ motion / h)
+    # a little noise (0.01 DN: kappa's own noise on the quarter ~0.1 ppm; at 1 DN, ~10)
+    img = _affine_lattice((h, w), kappa, phi, beta)
+    img += np.random.default_rng(5).normal(0.0, 0.01, img.shape).astype(np.float32)
+    t = np.clip((np.arange(h) - 0.4 * h) / (0.25 * h), 0.0, 1.0)
+    weight = np.repeat((0.5 * (1.0 + np.cos(math.pi * t)))[:, None], w, axis=1).astype(np.float32)
+    lat = measure_lattice(img, period_range_px=(12, 18), start=(kappa * 1.00001, phi + 1e-5), weight=weight,
+                          rolling_shutter=True)
+    assert lat.success and lat.readout_corrected
+    np.testing.assert_allclose(lat.readout_motion_px, motion, atol=1e-3)
+    weighted = ((img - 100.0) * weight).astype(np.float32)     # W (I - c), as the lattice stage's
+    quarter = (slice(h // 4, h // 4 + h // 2), slice(w // 4, w // 4 + w // 2))
+    assert abs(lattice_bend(weighted, lat)) < 1e-6
+    k_sq, *_ = refine_joint(weighted[quarter], *lat.square_kappa_phi, iterations=4)
+    assert k_sq / lat.square_kappa_phi[0] - 1.0 > 5e-5
+    # the same lattice 200 ppm finer in the quarter: a bend the test must see
+    finer = _affine_lattice((h, w), kappa * 1.0002, phi, (beta[0] * 1.0002, beta[1] * 1.0002))
+    finer = ((finer - 100.0) * weight).astype(np.float32)[quarter]
+    assert rs.region_kappa(finer, lat, h) / lat.kappa_rad_per_px - 1.0 == pytest.approx(2e-4, abs=2e-6)

@@ -65,6 +65,9 @@ def test_sweep_writes_frames_and_poses(pattern_dir, tmp_path, capsys):
     (["--sweep", "0"], "--sweep"),
     (["--x", "1", "--y", "2", "--rolling-shutter"], "--rolling-shutter"),
     (["--sweep", "2", "--motion", "0.001", "0", "0", "--rolling-shutter"], "--rolling-shutter"),
+    (["--x", "1", "--y", "2", "--motion", "0.001", "0", "0", "--exposure-fraction", "0.3"], "--exposure-fraction"),
+    (["--x", "1", "--y", "2", "--motion", "0.001", "0", "0", "--rolling-shutter", "--exposure-fraction", "1"],
+     "--exposure-fraction"),
 ])
 def test_bad_arguments_give_one_line_and_exit_2(tmp_path, capsys, argv, needle):
     rc = main(["simulate", *argv, "--size", "16", "16", "--out", str(tmp_path / "f.png")])

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
 
+from spiralpos.errors import ConfigError
 from spiralpos.pose import Pose
 from spiralpos.twin import CameraModel, ScreenModel, SensorModel, Twin, load_frame_json
 
@@ -186,6 +188,41 @@ def test_rolling_shutter_takes_each_row_at_its_time(default_pattern, rng):
     assert r.to_dict()["motion"]["during"] == "readout (rolling shutter)"
 
 
+@pytest.mark.parametrize("e", [0.3, 0.75])
+def test_rolling_shutter_rows_exposed_over_their_window(default_pattern, rng, e):
+    """exposure_fraction e: row r is the mean over [c_r - e / 2, c_r + e / 2] of the path,
+    c_r = e / 2 + (1 - e)(r + 1/2) / H (a fine midpoint rule for reference)."""
+    twin = Twin(default_pattern, camera=CameraModel(width_px=48, height_px=40))
+    a = Pose(30.0, 20.0, 0.3, 0.0052)
+    b = Pose(30.0 + 2 * 0.0052, 20.0 + 1 * 0.0052, 0.3, 0.0052)
+
+    def at(t):
+        return twin.photons(Pose(a.x_mm + t * (b.x_mm - a.x_mm), a.y_mm + t * (b.y_mm - a.y_mm), 0.3, 0.0052))
+
+    got = twin.photons(a, motion_to=b, rolling_shutter=True, exposure_fraction=e)
+    h = got.shape[0]
+    for r in (0, 13, h - 1):
+        c = 0.5 * e + (1.0 - e) * (r + 0.5) / h
+        ts = c - 0.5 * e + e * (np.arange(64) + 0.5) / 64
+        ref = np.mean([at(t)[r] for t in ts], axis=0)
+        assert np.abs(got[r] - ref).max() < 2e-3 * np.ptp(ref), r
+    # neither the short exposure's rows nor the global shutter's smear
+    assert np.abs(got - twin.photons(a, motion_to=b, rolling_shutter=True)).max() > 0.02 * np.ptp(got)
+    assert np.abs(got - twin.photons(a, motion_to=b)).max() > 0.02 * np.ptp(got)
+    r = twin.render(a, rng, motion_to=b, rolling_shutter=True, exposure_fraction=e)
+    assert r.pose.x_mm == pytest.approx((a.x_mm + b.x_mm) / 2)
+    assert r.to_dict()["motion"]["exposure_fraction"] == e
+
+
+@pytest.mark.parametrize("e, rolling", [(-0.1, True), (1.0, True), (math.nan, True), ("0.5", True), (0.5, False)])
+def test_bad_exposure_fraction(default_pattern, e, rolling):
+    twin = Twin(default_pattern, camera=CameraModel(width_px=48, height_px=40))
+    a = Pose(30.0, 20.0, 0.3, 0.0052)
+    b = Pose(30.01, 20.0, 0.3, 0.0052)
+    with pytest.raises(ConfigError, match="exposure_fraction"):
+        twin.photons(a, motion_to=b, rolling_shutter=rolling, exposure_fraction=e)
+
+
 def _homography_fit(cam):
     """The twin's tilted-view mapping fitted by X = A d / (1 + p . d) on a grid over the
     frame: (A, p, largest residual px)."""
@@ -238,8 +275,6 @@ def test_a_tilted_lens_at_a_distance_is_a_homography_with_a_keystone():
 
 
 def test_tilt_settings_are_checked_and_written_only_when_set():
-    from spiralpos.errors import ConfigError
-
     assert "tilt_u_rad" not in CameraModel().to_dict() and "working_distance_mm" not in CameraModel().to_dict()
     d = CameraModel(tilt_v_rad=0.01, working_distance_mm=80.0).to_dict()
     assert d["tilt_v_rad"] == 0.01 and d["working_distance_mm"] == 80.0 and CameraModel(**d).tilted

@@ -35,6 +35,10 @@ def register(sub) -> None:
     p.add_argument("--rolling-shutter", action="store_true",
                    help="with --motion: the move happens during a rolling-shutter readout instead (row r at "
                         "(r + 1/2) / H of it, a short exposure); the json's pose is the centre row's")
+    p.add_argument("--exposure-fraction", type=float, default=0.0, metavar="E",
+                   help="with --rolling-shutter: each row is exposed over this fraction of the move, in [0, 1) "
+                        "(the rows' exposures overlap, as a real rolling shutter's: the image moves (1 - E) of it "
+                        "during the readout and smears E of it within each row; default 0, a short exposure)")
     p.add_argument("--out", required=True, help="frame.png, or a directory with --sweep")
     p.add_argument("--clean", action="store_true", help="also write the noise-free frame as <name>.clean.npy")
     g = p.add_argument_group("model overrides (on top of the rig)")
@@ -94,6 +98,10 @@ def run(args) -> int:
         raise ConfigError("--seed", seed, "an integer >= 0")
     if args.rolling_shutter and (args.motion is None or args.sweep is not None):
         raise ConfigError("--rolling-shutter", True, "given with --motion, for one frame (the move during its readout)")
+    if args.exposure_fraction and not args.rolling_shutter:
+        raise ConfigError("--exposure-fraction", args.exposure_fraction, "given with --rolling-shutter")
+    if not 0.0 <= args.exposure_fraction < 1.0:
+        raise ConfigError("--exposure-fraction", args.exposure_fraction, "a number in [0, 1)")
     twin = build_twin(args)
     scale = args.scale if args.scale is not None else twin.camera.nominal_scale_mm_per_px
     if args.sweep is None:
@@ -105,7 +113,8 @@ def run(args) -> int:
         if args.motion is not None:
             dx, dy, dth = args.motion
             end = Pose(args.x + dx, args.y + dy, args.theta + dth, scale)
-        r = twin.render(pose, np.random.default_rng(seed), motion_to=end, rolling_shutter=args.rolling_shutter)
+        r = twin.render(pose, np.random.default_rng(seed), motion_to=end, rolling_shutter=args.rolling_shutter,
+                        exposure_fraction=args.exposure_fraction)
         js = r.save(out, extra={"seed": seed, "rig": args.rig})
         if args.clean:
             np.save(out.with_suffix(".clean.npy"), r.clean)

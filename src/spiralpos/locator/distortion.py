@@ -413,10 +413,18 @@ def lattice_bend(weighted: np.ndarray, lat) -> float:
     h, w = weighted.shape
     # the central quarter of the frame: its refinement starts at the frame's solution
     inner = weighted[h // 4:h // 4 + h // 2, w // 4:w // 4 + w // 2]
+    if lat.readout_corrected:
+        # the readout's shear, read on the whole frame, is the quarter's too: (kappa, phi)
+        # there with the frame's slopes held.  Square fits of the two (as below) differ with a
+        # sheared lattice, by how their weights sit: at 1-2 px of motion during the readout
+        # 7 of 30 straight views had read beyond the limit
+        from .rolling_shutter import region_kappa
+
+        k0 = lat.kappa_rad_per_px
+        kappa = region_kappa(inner, lat, h)
+        return float(kappa / k0 - 1.0) if math.isfinite(kappa) else math.nan
     # one pass for a straight view: its Newton step from the frame's solution is carried by
     # the sums' Taylor series (refine_joint's extrapolation); a bent one takes a second
-    # square against square: a corrected rolling-shutter lattice's kappa is its first
-    # column's, not the square fit's that the quarter's refinement gives
-    k0, p0 = lat.square_kappa_phi if lat.readout_corrected else (lat.kappa_rad_per_px, lat.phi_rad)
+    k0, p0 = lat.kappa_rad_per_px, lat.phi_rad
     kappa, _, _, _, _ = refine_joint(inner, k0, p0, iterations=2, extrapolate_rad=0.05)
     return float(kappa / k0 - 1.0) if math.isfinite(kappa) else math.nan

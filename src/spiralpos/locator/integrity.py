@@ -182,14 +182,17 @@ def check_symmetry(pattern, pose, shape_hw, *, rotation_rad: float | None = None
             "a resolved LCD lattice or the camera's rotation (camera.json rotation_rad) tells them apart")
 
 
-def mask_agreement(pattern, fit, edges, shape_hw, *, n_target: int = 3000, margin: float = 0.35) -> float:
+def mask_agreement(pattern, fit, edges, shape_hw, *, n_target: int = 3000, margin: float = 0.35,
+                   readout_motion_px=None) -> float:
     """Fraction of decisive sample points where the fitted model predicts the observed ink.
 
     An independent test of the coarse fit: at a grid of pixels the pose maps to screen
     points; where the model says clearly ink (inside a line or the marker by more than
     ``margin`` line widths, or off the screen) or clearly lit, the observed ink mask must
     agree.  A wrong solution that happens to fit the edge points it explains (another
-    arm, a mirror-like branch) predicts lines where there are none.
+    arm, a mirror-like branch) predicts lines where there are none.  ``readout_motion_px``:
+    the image moved so far during a rolling shutter's readout (the fit is the centre row's
+    pose; each sample row is mapped at its own time).
     """
     import numpy as np
 
@@ -205,6 +208,10 @@ def mask_agreement(pattern, fit, edges, shape_hw, *, n_target: int = 3000, margi
     rr, cc = np.mgrid[0:hd:stride, 0:wd:stride]
     uv = np.stack([(cc.ravel() + 0.5) * d, (rr.ravel() + 0.5) * d], axis=1)
     obs = mask[rr.ravel(), cc.ravel()] > 0
+    if readout_motion_px is not None:
+        from .rolling_shutter import unshear_px
+
+        uv = unshear_px(uv, readout_motion_px, shape_hw[0])
     pose = Pose(fit.x_mm, fit.y_mm, fit.theta_rad, fit.scale_mm_per_px)
     s = camera_to_screen_mm(pose, uv, shape_hw)
     des, scr = pattern.design, pattern.screen

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -277,18 +278,28 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         else:
             thetas = None
         fit_theta = True
+    readout = None
+    if lat is not None and lat.success and lat.readout_corrected:
+        # a rolling-shutter readout while the view moved: the spiral's edge points where the
+        # centre row's readout saw them (the fix's time).  Left sheared, 2 px of motion during
+        # the readout is +-1 px at the frame's top and bottom, which the spiral model can not
+        # follow: 4 of 15 such views were ambiguous fits
+        from .rolling_shutter import unshear_px
+
+        readout = lat.readout_motion_px
+        edges = replace(edges, uv_px=unshear_px(edges.uv_px, readout, plane.shape[0]))
     fit = fit_spiral(pattern, edges, plane.shape, thetas=thetas, scale=scale, fit_theta=fit_theta,
                      prior_xy=None if ppose is None else (ppose.x_mm, ppose.y_mm))
     t0 = lap("spiral fit", t0)
     bad = check_coarse(fit, edges)
-    agreement = mask_agreement(pattern, fit, edges, plane.shape) if not bad else math.nan
+    agreement = mask_agreement(pattern, fit, edges, plane.shape, readout_motion_px=readout) if not bad else math.nan
     bad = bad or check_mask(agreement)
     if bad and ppose is None and edges.n >= 20:
         # a second attempt with a wider search around each start (views near the screen's
         # corners leave the direction to the spiral centre less certain); the same checks
         fit2 = fit_spiral(pattern, edges, plane.shape, thetas=thetas, scale=scale, fit_theta=fit_theta, wide=True)
         bad2 = check_coarse(fit2, edges)
-        agr2 = mask_agreement(pattern, fit2, edges, plane.shape) if not bad2 else math.nan
+        agr2 = mask_agreement(pattern, fit2, edges, plane.shape, readout_motion_px=readout) if not bad2 else math.nan
         bad2 = bad2 or check_mask(agr2)
         if not bad2:
             fit, agreement, bad = fit2, agr2, ""
@@ -359,8 +370,6 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
             # the image model is of a still view: a fix that models the readout's motion
             # stays the lattice fix (below the gate the polish runs, the reading's effect
             # kept in its sigma, rs_var)
-            from dataclasses import replace
-
             why = (f"not polished: the image moved {math.hypot(*lat.readout_motion_px):.4f} px during the "
                    f"rolling-shutter readout (the image model is of a still view)")
             return replace(fix, diagnostics=_with_polish(fix.diagnostics, why, math.nan, times, time.perf_counter(),
@@ -428,8 +437,6 @@ POLISH_AGREEMENT_SIGMAS = 6.0
 def _polished(fix: Fix, frame, plane, pattern, response, times, t_start, distortion=(0.0, 0.0, 0.0, 0.0),
               lens_var: float = 0.0, position_var: float = 0.0) -> Fix:
     """The lattice fix polished by the image model, or the lattice fix with the reason why not."""
-    from dataclasses import replace
-
     from .polish import polish
 
     t0 = time.perf_counter()
@@ -467,8 +474,6 @@ def _polished(fix: Fix, frame, plane, pattern, response, times, t_start, distort
 
 
 def _with_polish(diag: Diagnostics, message: str, chi2: float, times, t0: float, t_start: float) -> Diagnostics:
-    from dataclasses import replace
-
     t1 = time.perf_counter()
     laps = list(times) + [("polish", 1e3 * (t1 - t0)), ("total", 1e3 * (t1 - t_start))]
     return replace(diag, polish=message, polish_chi2_reduced=float(chi2), timings_ms=tuple(laps))

@@ -38,7 +38,7 @@ import math
 import numpy as np
 
 __all__ = ["axis_k", "objective", "extrapolate", "slope_pairs", "newton_step", "square_step", "refine", "covariance",
-           "drop_inconsistent", "readout_motion_px", "centre_variance_px2", "chosen_lattice", "SLOPE_HARMONICS",
+           "drop_inconsistent", "readout_motion_px", "region_kappa", "unshear_px", "centre_variance_px2", "chosen_lattice", "SLOPE_HARMONICS",
            "READOUT_GATE_PX", "SLOPE_SYSTEMATIC_PX", "READOUT_NOISE_PX"]
 
 
@@ -163,31 +163,76 @@ def refine(image, res, used, kappa: float, phi: float, *, last_pass: dict, itera
     pass).  None where the objective is not concave (a lattice axis without a usable
     harmonic).
     """
+    theta = np.array([kappa, phi, 0.0, 0.0])
+    found = _steps(image, res, slope_pairs(used), theta, iterations, "slopes", last_pass)
+    if found is None:
+        # a fast move: from ~3 px during the readout the 3rd harmonics' phases wind by ~4 rad
+        # over the frame, and at the square solution their sums are no concave peak to step
+        # to (12 of 12 twin views at 3 and 4 px).  The fundamentals' slopes first, whose
+        # phases wind a third as much; from there the slopes' harmonics
+        first = _steps(image, res, [pm for pm in used if pm[1] == 1], theta, iterations, "slopes", last_pass)
+        if first is None:
+            return None
+        found = _steps(image, first[1], slope_pairs(used), first[0], iterations, "slopes", last_pass)
+        if found is None:
+            return None
+    return _steps(image, found[1], used, found[0], 3, "square", last_pass)
+
+
+def _steps(image, res, pairs, theta, n: int, stage: str, last_pass: dict):
+    """Up to ``n`` Newton steps from theta: all four parameters (``stage`` "slopes") or
+    (kappa, phi) with the slopes held ("square").  Moves far below a bin are carried by the
+    sums' Taylor series, larger ones take a pass over ``image``.  (theta, sums), or None
+    where the objective is not concave."""
     from .lattice import EXTRAPOLATE_RAD, _sums, _window
 
     h, w = image.shape
     side = max(h, w)
-    sp = slope_pairs(used)
-    theta = np.array([kappa, phi, 0.0, 0.0])
-    for stage, pairs, n in (("slopes", sp, iterations), ("square", used, 3)):
-        for _ in range(n):
-            step = _newton_step(res, pairs, theta)[0] if stage == "slopes" else square_step(res, pairs, theta)
-            if step is None:
-                return None
-            move = _move_rad(step, theta, pairs, side)
-            new = theta + step
-            if move < EXTRAPOLATE_RAD:
-                res = extrapolate(res, theta, new)
-            else:
-                ka, kb = axis_k(new)
-                keys = list(res)
-                kvec = np.array([m * (ka if ax == 0 else kb) for ax, m in keys])
-                res = dict(zip(keys, _sums(image, kvec, _window(w).astype(np.float64), _window(h).astype(np.float64))))
-                last_pass["theta"] = new.copy()
-            theta = new
-            if move < 1e-6:
-                break
+    for _ in range(n):
+        step = _newton_step(res, pairs, theta)[0] if stage == "slopes" else square_step(res, pairs, theta)
+        if step is None:
+            return None
+        move = _move_rad(step, theta, pairs, side)
+        new = theta + step
+        if move < EXTRAPOLATE_RAD:
+            res = extrapolate(res, theta, new)
+        else:
+            res = _sums_at(image, list(res), new, _window(w).astype(np.float64), _window(h).astype(np.float64))
+            last_pass["theta"] = new.copy()
+        theta = new
+        if move < 1e-6:
+            break
     return theta, res
+
+
+def _sums_at(image, keys, theta, hw_u, hw_v) -> dict:
+    """One pass over ``image``: the sums of the harmonics ``keys`` ((axis, m)) at theta."""
+    from .lattice import _sums
+
+    ka, kb = axis_k(theta)
+    kvec = np.array([m * (ka if ax == 0 else kb) for ax, m in keys])
+    return dict(zip(keys, _sums(image, kvec, hw_u, hw_v)))
+
+
+def region_kappa(region, lat, height_px: int, *, iterations: int = 2) -> float:
+    """The scale kappa (rad / px) of a corrected rolling-shutter lattice ``lat`` read on
+    ``region`` alone (an array of W (I - c) centred on the frame's centre, as the frame's
+    central quarter), the slopes held at the frame's: (kappa, phi) Newton-stepped from the
+    frame's solution.  A straight view reads the frame's kappa there, whatever the readout
+    did; a lens stretches the centre less than the frame.  NaN where not concave."""
+    kappa, phi = float(lat.kappa_rad_per_px), float(lat.phi_rad)
+    c, s = math.cos(phi), math.sin(phi)
+    shift = np.asarray(lat.readout_motion_px, np.float64)
+    # readout_motion_px's inverse: beta = -kappa (e_a . M, e_b . M) / H
+    beta = -(kappa / height_px) * np.array([c * shift[0] + s * shift[1], -s * shift[0] + c * shift[1]])
+    theta = np.array([kappa, phi, beta[0], beta[1]])
+    rh, rw = region.shape
+    from .lattice import _window
+
+    pairs = [tuple(pm) for pm in lat.fit_pairs]
+    res = _sums_at(region, pairs, theta, _window(rw).astype(np.float64), _window(rh).astype(np.float64))
+    found = _steps(region, res, pairs, theta, iterations, "square", {})
+    return float(found[0][0]) if found is not None else math.nan
 
 
 def covariance(res, used, slopes_used, theta, noise_f2: float):
@@ -246,6 +291,15 @@ def readout_motion_px(theta, cov_beta, height_px: int):
     jac = -(height_px / kappa) * np.array([[c, -s], [s, c]])    # columns e_a, e_b
     shift = jac @ np.asarray(theta[2:4], np.float64)
     return shift, jac @ np.asarray(cov_beta, np.float64) @ jac.T
+
+
+def unshear_px(uv_px, motion_px, height_px: int) -> np.ndarray:
+    """Image points (n, 2), px, where the centre row's readout saw them: the row at v was
+    read (v - H / 2) / H of the readout after the centre row, when the image had moved on by
+    that fraction of ``motion_px`` (:func:`readout_motion_px`'s first row to last)."""
+    uv = np.asarray(uv_px, np.float64)
+    t = (uv[:, 1] - 0.5 * height_px) / height_px
+    return uv - t[:, None] * np.asarray(motion_px, np.float64)[None, :]
 
 
 def centre_variance_px2(theta, cov_beta, centroid_px, height_px: int) -> float:

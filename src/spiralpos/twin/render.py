@@ -295,7 +295,8 @@ class Twin:
                 do_chunk(r0)
         return out
 
-    def photons(self, pose: Pose, *, motion_to: Pose | None = None, rolling_shutter: bool = False) -> np.ndarray:
+    def photons(self, pose: Pose, *, motion_to: Pose | None = None, rolling_shutter: bool = False,
+                exposure_fraction: float = 0.0) -> np.ndarray:
         """Expected photons per pixel of the raw frame (H, W), float64.
 
         With ``motion_to``, the camera moves uniformly from ``pose`` to ``motion_to``
@@ -308,6 +309,13 @@ class Twin:
         path.  Each row is interpolated linearly between static renders at nodes along the
         path no more than 0.05 px apart (the interpolation's amplitude error is then below
         1e-3 at the lattice's 3rd harmonic).
+
+        ``exposure_fraction`` (with ``rolling_shutter``; in [0, 1)): each row's exposure
+        lasts this fraction e of the path, as a real rolling shutter's rows overlap: row r
+        is exposed over [c_r - e / 2, c_r + e / 2] with c_r = e / 2 + (1 - e)(r + 1/2) / H,
+        so the first row starts at the path's start, the last ends at its end, and the
+        centre row is centred on its middle.  The image then moves (1 - e) of the path
+        during the readout and smears e of it within each row.  0: the short exposure above.
         """
         if not isinstance(pose, Pose):
             raise ConfigError("pose", type(pose).__name__, "a spiralpos.pose.Pose")
@@ -315,8 +323,13 @@ class Twin:
             return self._photons_static(pose)
         if not isinstance(motion_to, Pose):
             raise ConfigError("motion_to", type(motion_to).__name__, "a spiralpos.pose.Pose or None")
+        if not (isinstance(exposure_fraction, (int, float)) and 0.0 <= exposure_fraction < 1.0):
+            raise ConfigError("exposure_fraction", exposure_fraction, "a number in [0, 1)")
+        if exposure_fraction and not rolling_shutter:
+            raise ConfigError("exposure_fraction", exposure_fraction,
+                              "0 without rolling_shutter (a global shutter's exposure is the whole path)")
         if rolling_shutter:
-            return self._photons_rolling(pose, motion_to)
+            return self._photons_rolling(pose, motion_to, float(exposure_fraction))
         nodes, weights = np.polynomial.legendre.leggauss(self._motion_nodes(pose, motion_to))
         acc = None
         for t, w in zip((nodes + 1) / 2, weights / 2):
@@ -324,9 +337,11 @@ class Twin:
             acc = w * ph if acc is None else acc + w * ph
         return acc
 
-    def _photons_rolling(self, a: Pose, b: Pose) -> np.ndarray:
+    def _photons_rolling(self, a: Pose, b: Pose, exposure_fraction: float = 0.0) -> np.ndarray:
         h = self.camera.height_px
         k = int(min(256, math.ceil(self._image_motion_px(a, b) / 0.05) + 2))
+        if exposure_fraction > 0.0:
+            return self._photons_rolling_exposed(a, b, exposure_fraction, k)
         t_row = (np.arange(h) + 0.5) / h * (k - 1)        # each row's place among the nodes
         j = np.minimum(t_row.astype(int), k - 2)
         f = (t_row - j)[:, None]
@@ -337,6 +352,20 @@ class Twin:
             rows = j == n
             out[rows] = (1.0 - f[rows]) * lo[rows] + f[rows] * hi[rows]
             lo = hi
+        return out
+
+    def _photons_rolling_exposed(self, a: Pose, b: Pose, e: float, k: int) -> np.ndarray:
+        """Each row the mean over its exposure window of the path, the renders at the k nodes
+        interpolated linearly in between: exactly, as each node's hat function's integral
+        over the row's window (one weight per row and node)."""
+        h = self.camera.height_px
+        c = 0.5 * e + (1.0 - e) * (np.arange(h) + 0.5) / h
+        lo, hi = (c - 0.5 * e) * (k - 1), (c + 0.5 * e) * (k - 1)     # in node units
+        out = np.zeros((h, self.camera.width_px))
+        for n in range(k):
+            w = (_hat_integral(hi - n) - _hat_integral(lo - n)) / (hi - lo)
+            if np.any(w > 0.0):
+                out += w[:, None] * self._photons_static(_interpolate(a, b, n / (k - 1)))
         return out
 
     def _image_motion_px(self, a: Pose, b: Pose) -> float:
@@ -402,17 +431,19 @@ class Twin:
         return self.sensor.expected_dn(self.photons(pose))
 
     def render(self, pose: Pose, rng: np.random.Generator, *, motion_to: Pose | None = None,
-               rolling_shutter: bool = False) -> Rendered:
+               rolling_shutter: bool = False, exposure_fraction: float = 0.0) -> Rendered:
         """Render one noisy frame at ``pose`` (random draws from ``rng``).
 
         With ``motion_to`` the camera moves from ``pose`` to ``motion_to`` during the
-        exposure, or with ``rolling_shutter`` during the readout (see :meth:`photons`);
+        exposure, or with ``rolling_shutter`` during the readout, each row exposed over
+        ``exposure_fraction`` of the path (see :meth:`photons`);
         the result's ``pose`` is then the mid-exposure pose (the centre row's), and
         ``to_dict()`` records both ends.
         """
         if not isinstance(rng, np.random.Generator):
             raise ConfigError("rng", type(rng).__name__, "a numpy.random.Generator")
-        ph = self.photons(pose, motion_to=motion_to, rolling_shutter=rolling_shutter)
+        ph = self.photons(pose, motion_to=motion_to, rolling_shutter=rolling_shutter,
+                          exposure_fraction=exposure_fraction)
         raw = self.sensor.sample(ph, rng)
         clean = self.sensor.expected_dn(ph)
         params = self.params()
@@ -421,6 +452,8 @@ class Twin:
             truth = _interpolate(pose, motion_to, 0.5)
             params["motion"] = {"from": pose.to_dict(), "to": motion_to.to_dict(),
                                 "during": "readout (rolling shutter)" if rolling_shutter else "exposure"}
+            if rolling_shutter:
+                params["motion"]["exposure_fraction"] = float(exposure_fraction)
         return Rendered(image=self.demosaic(raw), raw=raw, clean=clean, pose=truth, params=params)
 
     def demosaic(self, raw: np.ndarray) -> np.ndarray:
@@ -468,6 +501,12 @@ def _interpolate(a: Pose, b: Pose, t: float) -> Pose:
     return Pose(a.x_mm + t * (b.x_mm - a.x_mm), a.y_mm + t * (b.y_mm - a.y_mm),
                 a.theta_rad + t * (b.theta_rad - a.theta_rad),
                 a.scale_mm_per_px + t * (b.scale_mm_per_px - a.scale_mm_per_px))
+
+
+def _hat_integral(x: np.ndarray) -> np.ndarray:
+    """The integral from -inf to x of the hat function max(0, 1 - |t|)."""
+    x = np.clip(np.asarray(x, np.float64), -1.0, 1.0)
+    return np.where(x <= 0.0, 0.5 * (x + 1.0) ** 2, 1.0 - 0.5 * (1.0 - x) ** 2)
 
 
 # 4th derivative on the pixel grid, 7 points, accurate to 4th order
