@@ -1047,7 +1047,8 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     rs_pass = dict(last_pass)
     found = rs.refine(img, res, used, kappa, phi, last_pass=rs_pass)
     if found is None:
-        return _fine_failed("the rolling-shutter lattice is not determined (an axis without a usable harmonic)")
+        return _fine_failed("the rolling-shutter lattice is not determined (an axis without a usable harmonic, or "
+                            "its refinement did not converge: a faster move during the readout than it can follow)")
     theta, res_rs = found
     out = fin(res_rs, used, kappa, phi, theta, rs_pass)
     return replace(out, square_fit=square if square.success else None) if out.success else out

@@ -161,33 +161,43 @@ def refine(image, res, used, kappa: float, phi: float, *, last_pass: dict, itera
     then (kappa, phi) on every used harmonic with the slopes held.  ``last_pass`` holds the
     last pass over the frame's parameters under ``"theta"`` (set here when a step takes a
     pass).  None where the objective is not concave (a lattice axis without a usable
-    harmonic).
+    harmonic) or the steps do not converge.
     """
     theta = np.array([kappa, phi, 0.0, 0.0])
-    found = _steps(image, res, slope_pairs(used), theta, iterations, "slopes", last_pass)
-    if found is None:
-        # a fast move: from ~3 px during the readout the 3rd harmonics' phases wind by ~4 rad
-        # over the frame, and at the square solution their sums are no concave peak to step
-        # to (12 of 12 twin views at 3 and 4 px).  The fundamentals' slopes first, whose
-        # phases wind a third as much; from there the slopes' harmonics
-        first = _steps(image, res, [pm for pm in used if pm[1] == 1], theta, iterations, "slopes", last_pass)
-        if first is None:
+    # each attempt records its own passes: the sums at the end are carried from its last one
+    attempt = dict(last_pass)
+    found = _steps(image, res, slope_pairs(used), theta, iterations, "slopes", attempt)
+    if found is None or not found[2]:
+        # a fast move: from ~2 px during the readout the 3rd harmonics' phases wind by ~3 rad
+        # over the frame, and from the square solution their sums' Newton steps are no
+        # longer quadratic (2 px: still 0.5 rad a step after 4, the motion read 10 % short;
+        # 3 and 4 px: no concave peak, 12 of 12 twin views).  The fundamentals' slopes
+        # first, whose phases wind a third as much; from there the slopes' harmonics
+        attempt = dict(last_pass)
+        first = _steps(image, res, [pm for pm in used if pm[1] == 1], theta, iterations, "slopes", attempt)
+        if first is None or not first[2]:
             return None
-        found = _steps(image, first[1], slope_pairs(used), first[0], iterations, "slopes", last_pass)
-        if found is None:
+        found = _steps(image, first[1], slope_pairs(used), first[0], iterations, "slopes", attempt)
+        if found is None or not found[2]:
             return None
-    return _steps(image, found[1], used, found[0], 3, "square", last_pass)
+    found = _steps(image, found[1], used, found[0], 3, "square", attempt)
+    if found is None or not found[2]:
+        return None
+    last_pass.update(attempt)
+    return found[:2]
 
 
 def _steps(image, res, pairs, theta, n: int, stage: str, last_pass: dict):
     """Up to ``n`` Newton steps from theta: all four parameters (``stage`` "slopes") or
     (kappa, phi) with the slopes held ("square").  Moves far below a bin are carried by the
-    sums' Taylor series, larger ones take a pass over ``image``.  (theta, sums), or None
-    where the objective is not concave."""
-    from .lattice import EXTRAPOLATE_RAD, _sums, _window
+    sums' Taylor series, larger ones take a pass over ``image``.  (theta, sums, converged:
+    the last step moved the phases by less than ``lattice.MAX_RESIDUAL_RAD``), or None where
+    the objective is not concave."""
+    from .lattice import EXTRAPOLATE_RAD, MAX_RESIDUAL_RAD, _window
 
     h, w = image.shape
     side = max(h, w)
+    move = math.inf
     for _ in range(n):
         step = _newton_step(res, pairs, theta)[0] if stage == "slopes" else square_step(res, pairs, theta)
         if step is None:
@@ -202,7 +212,7 @@ def _steps(image, res, pairs, theta, n: int, stage: str, last_pass: dict):
         theta = new
         if move < 1e-6:
             break
-    return theta, res
+    return theta, res, move < MAX_RESIDUAL_RAD
 
 
 def _sums_at(image, keys, theta, hw_u, hw_v) -> dict:
