@@ -56,7 +56,7 @@ WRONG_SIGMAS = 5.0
 WRONG_STILL_MM = 1e-4
 MOVES_MM = (0.02, 0.039, 0.078, 0.15, 0.5, 2.0)
 SMEARS_PX = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 10.0)
-READOUT_MOVES_PX = (0.02, 0.05, 0.1, 0.5, 1.0, 2.0)
+READOUT_MOVES_PX = (0.02, 0.05, 0.1, 0.5, 1.0, 2.0, 4.0)
 
 
 def _pose(rng, pattern, nominal, margin_mm=8.0):

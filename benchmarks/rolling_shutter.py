@@ -2,13 +2,16 @@
 
 Writes the ``locate-rolling-shutter-readout`` section of docs/performance.md and
 docs/img/locator-rolling-shutter.png.  Twin frames of the paper rig taken while the camera
-moves 0-2 px (image) in a random direction during the readout (row r at (r + 1/2) / H of the
+moves 0-4 px (image) in a random direction during the readout (row r at (r + 1/2) / H of the
 move, a short exposure), judged against the centre row's pose; each frame located cold with
 the calibrated camera.json as it is (a global shutter) and with ``rolling_shutter`` set in it.
-The readout's motion the locator reads is compared with the twin's.  Run from the repository
+The readout's motion the locator reads is compared with the twin's.  Then frames whose rows
+are exposed over part of the move (the readout and a smear within each row), located with
+the rolling-shutter camera.json.  Run from the repository
 root:
 
-    .venv/bin/python benchmarks/rolling_shutter.py [--quick] [--poses N] [--no-write]
+    .venv/bin/python benchmarks/rolling_shutter.py [--quick] [--poses N] [--lengths L,...] [--exposed D:E,...|none]
+        [--no-write]
 """
 
 from __future__ import annotations
@@ -31,7 +34,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-LENGTHS_PX = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 1.5, 2.0)
+LENGTHS_PX = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
+# (motion during the readout px, each row's exposure as a fraction of the whole move): rows
+# exposed while the readout goes on, as a real rolling shutter's (the twin's exposure_fraction)
+EXPOSED = ((0.5, 0.25), (0.5, 0.5), (2.0, 0.25), (2.0, 0.5))
 WRONG_SIGMAS = 5.0
 
 
@@ -43,8 +49,10 @@ def image_motion_px(start, end, shape_hw) -> np.ndarray:
     return np.asarray(screen_to_camera_px(end, p, shape_hw)) - np.asarray(screen_to_camera_px(start, p, shape_hw))
 
 
-def run(twin, cameras: dict, n: int, seed: int, lengths) -> list[dict]:
-    """One row per (pose, length, camera): the fix's error, sigma, status and readout reading."""
+def run(twin, cameras: dict, n: int, seed: int, lengths, exposed=()) -> list[dict]:
+    """One row per (pose, length, camera): the fix's error, sigma, status and readout reading;
+    and per (pose, readout motion, exposure fraction) in ``exposed``, with the rolling-shutter
+    camera.json only (``exposure`` in the row; 0 for the short exposure)."""
     from robustness import _pose, _straight_move
     from spiralpos.locator import locate
 
@@ -54,14 +62,19 @@ def run(twin, cameras: dict, n: int, seed: int, lengths) -> list[dict]:
     for i in range(n):
         rng = np.random.default_rng([seed, i])
         pose = _pose(rng, pattern, nominal)
-        for length in lengths:
-            start, end = _straight_move(pose, length, float(rng.uniform(-math.pi, math.pi)))
-            r = (twin.render(start, rng, motion_to=end, rolling_shutter=True) if length > 0 else
-                 twin.render(pose, rng))
-            true_d = image_motion_px(start, end, r.image.shape) if length > 0 else np.zeros(2)
-            for name, cam in cameras.items():
+        cases = [(length, 0.0, cameras) for length in lengths]
+        cases += [(d, e, {"rolling_shutter": cameras["rolling_shutter"]}) for d, e in exposed]
+        for length, e, cams in cases:
+            # the whole move: (1 - e) of it during the readout, e within each row's exposure
+            path = length / (1.0 - e)
+            start, end = _straight_move(pose, path, float(rng.uniform(-math.pi, math.pi)))
+            r = (twin.render(start, rng, motion_to=end, rolling_shutter=True, exposure_fraction=e) if length > 0
+                 else twin.render(pose, rng))
+            true_d = (1.0 - e) * image_motion_px(start, end, r.image.shape) if length > 0 else np.zeros(2)
+            for name, cam in cams.items():
                 f = locate(r.image, pattern, cam)
-                row = {"i": i, "length": length, "camera": name, "ok": f.ok, "reason": f.reason, "true_d": true_d}
+                row = {"i": i, "length": length, "exposure": e, "camera": name, "ok": f.ok, "reason": f.reason,
+                       "true_d": true_d}
                 if f.ok:
                     ex, ey = f.x_mm - r.pose.x_mm, f.y_mm - r.pose.y_mm
                     row.update(err_nm=1e6 * math.hypot(ex, ey), z=max(abs(ex) / f.sigma_x_mm, abs(ey) / f.sigma_y_mm),
@@ -78,21 +91,49 @@ def table(rows, lengths) -> list[str]:
            "median sigma | readout read: corrected, error RMS / largest (px) |", "|---|---|---|---|---|---|---|---|"]
     for length in lengths:
         for name in ("global shutter", "rolling_shutter"):
-            sel = [r for r in rows if r["length"] == length and r["camera"] == name]
-            ok = [r for r in sel if r["ok"]]
-            wrong = sum(r["z"] > WRONG_SIGMAS for r in ok)
-            z = max((r["z"] for r in ok), default=math.nan)
-            err = max((r["err_nm"] for r in ok), default=math.nan)
-            sig = float(np.median([r["sigma_nm"] for r in ok])) if ok else math.nan
-            read = "-"
-            if name == "rolling_shutter" and ok:
-                de = np.array([np.hypot(*(r["d"] - r["true_d"])) for r in ok])
-                read = (f"{sum(r['corrected'] for r in ok)} of {len(ok)}, {math.sqrt(float(np.mean(de ** 2))):.4f} / "
-                        f"{float(de.max()):.4f}")
-            f = (lambda v, k: "-" if not math.isfinite(v) else f"{v:.{k}f}")
-            out.append(f"| {length:g} px | {name} | {len(ok)} of {len(sel)} | {wrong} | {f(z, 2)} | {f(err, 1)} nm | "
-                       f"{f(sig, 1)} nm | {read} |")
+            sel = [r for r in rows if r["length"] == length and r["camera"] == name and r["exposure"] == 0.0]
+            out.append("| " + " | ".join([f"{length:g} px", name, *_cells(sel, name == "rolling_shutter")]) + " |")
     return out
+
+
+def exposed_table(rows, exposed) -> list[str]:
+    out = ["| motion during the readout | rows exposed over | smear within a row | ok | wrong | largest error / sigma "
+           "| largest error | median sigma | readout read: corrected, error RMS / largest (px) | no_fix reasons |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
+    for d, e in exposed:
+        sel = [r for r in rows if r["length"] == d and r["exposure"] == e]
+        cells = [f"{d:g} px", f"{e:g} of the move", f"{d * e / (1.0 - e):.2g} px", *_cells(sel, True),
+                 _reasons([r for r in sel if not r["ok"]])]
+        out.append("| " + " | ".join(cells) + " |")
+    return out
+
+
+def _reasons(failed) -> str:
+    """The two commonest no_fix reasons, numbers as N."""
+    import re
+    from collections import Counter
+
+    if not failed:
+        return "-"
+    c = Counter(re.sub(r"[-+]?\d+(\.\d+)?", "N", r["reason"])[:70] for r in failed)
+    return "; ".join(f"{k} ({v})" for k, v in c.most_common(2))
+
+
+def _cells(sel, readout: bool) -> list[str]:
+    """A case's cells: ok fixes, wrong ones, largest error / sigma and error, median sigma,
+    and (``readout``) the readout's reading against the twin's."""
+    ok = [r for r in sel if r["ok"]]
+    wrong = sum(r["z"] > WRONG_SIGMAS for r in ok)
+    z = max((r["z"] for r in ok), default=math.nan)
+    err = max((r["err_nm"] for r in ok), default=math.nan)
+    sig = float(np.median([r["sigma_nm"] for r in ok])) if ok else math.nan
+    read = "-"
+    if readout and ok:
+        de = np.array([np.hypot(*(r["d"] - r["true_d"])) for r in ok])
+        read = (f"{sum(r['corrected'] for r in ok)} of {len(ok)}, {math.sqrt(float(np.mean(de ** 2))):.4f} / "
+                f"{float(de.max()):.4f}")
+    f = (lambda v, k: "-" if not math.isfinite(v) else f"{v:.{k}f}")
+    return [f"{len(ok)} of {len(sel)}", str(wrong), f(z, 2), f"{f(err, 1)} nm", f"{f(sig, 1)} nm", read]
 
 
 def figure(rows, path: Path) -> None:
@@ -113,10 +154,13 @@ def figure(rows, path: Path) -> None:
     ax[0].set_ylabel("px")
     ax[0].set_title("readout motion read by the locator")
     ax[0].legend(fontsize=8)
-    for name, mk in (("global shutter", "s"), ("rolling_shutter", "o")):
-        sel = [r for r in rows if r["camera"] == name and r["ok"]]
-        ax[1].semilogx([max(r["length"], 5e-3) for r in sel], [r["z"] for r in sel], mk, ms=3, alpha=0.6,
-                       label=f"camera.json: {name}")
+    for name, mk, exposed, label in (("global shutter", "s", False, "camera.json: global shutter"),
+                                     ("rolling_shutter", "o", False, "camera.json: rolling_shutter"),
+                                     ("rolling_shutter", "^", True, "rolling_shutter, rows exposed over part of it")):
+        sel = [r for r in rows if r["camera"] == name and r["ok"] and (r["exposure"] > 0.0) is exposed]
+        if sel:
+            ax[1].semilogx([max(r["length"], 5e-3) for r in sel], [r["z"] for r in sel], mk, ms=3, alpha=0.6,
+                           label=label)
     ax[1].axhline(WRONG_SIGMAS, color="red", lw=0.8, ls="--", label="wrong above 5 sigma")
     ax[1].set_xlabel("motion during the readout, px (still frames at 5e-3)")
     ax[1].set_ylabel("|error| / sigma (ok fixes)")
@@ -128,12 +172,21 @@ def figure(rows, path: Path) -> None:
     plt.close(fig)
 
 
+def _pairs(text: str) -> list[tuple[float, float]]:
+    if text.strip().lower() == "none":
+        return []
+    return [tuple(float(v) for v in item.split(":")) for item in text.split(",")]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="4 poses")
     ap.add_argument("--poses", type=int, default=20)
     ap.add_argument("--lengths", type=lambda t: [float(v) for v in t.split(",")], default=list(LENGTHS_PX),
                     help="comma-separated motions during the readout, px (default %(default)s)")
+    ap.add_argument("--exposed", type=_pairs, default=list(EXPOSED),
+                    help="comma-separated MOTION:FRACTION cases of rows exposed over a fraction of the move "
+                         "(rolling-shutter camera.json only), or 'none' (default %(default)s)")
     ap.add_argument("--seed", type=int, default=2031)
     ap.add_argument("--calibration-frames", type=int, default=12)
     ap.add_argument("--no-write", action="store_true", help="print, do not write docs/performance.md or the figure")
@@ -142,6 +195,8 @@ def main(argv=None) -> int:
         args.poses = 4
     if args.poses < 1 or args.calibration_frames < 2 or not args.lengths or min(args.lengths) < 0:
         ap.error("--poses >= 1, --calibration-frames >= 2 and lengths >= 0")
+    if any(not (d > 0 and 0 < e < 1) for d, e in args.exposed):
+        ap.error("--exposed: motions > 0 and fractions in (0, 1)")
     import cv2
 
     from locate import calibrated_default_twin
@@ -150,7 +205,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     twin, camera = calibrated_default_twin(args.seed + 1, args.calibration_frames)
     cameras = {"global shutter": camera, "rolling_shutter": replace(camera, rolling_shutter=True)}
-    rows = run(twin, cameras, args.poses, args.seed, args.lengths)
+    rows = run(twin, cameras, args.poses, args.seed, args.lengths, args.exposed)
     minutes = (time.perf_counter() - t0) / 60.0
     rs_ok = [r for r in rows if r["camera"] == "rolling_shutter" and r["ok"]]
     wrong = {name: sum(r["ok"] and r["z"] > WRONG_SIGMAS for r in rows if r["camera"] == name) for name in cameras}
@@ -164,10 +219,15 @@ def main(argv=None) -> int:
           "`Diagnostics.readout_motion_px` against the twin's motion of the view's centre; 'corrected': the fix "
           "models it (a reading above `rolling_shutter.READOUT_GATE_PX`), else it is the square lattice's with the "
           f"reading's effect in its sigma (docs/locator.md, section 5).  Run time {minutes:.1f} min, one thread.", "",
-          *table(rows, args.lengths), "",
-          f"Wrong fixes: {wrong['global shutter']} with a global shutter in camera.json, {wrong['rolling_shutter']} "
-          f"with `rolling_shutter` ({len(rs_ok)} ok fixes).", "",
-          "![readout motion read, and the fixes' errors](img/locator-rolling-shutter.png)"]
+          *table(rows, args.lengths), ""]
+    if args.exposed:
+        md += ["Rows exposed while the readout goes on, as a real rolling shutter's: each row over the given fraction "
+               "e of the whole move (the twin's `exposure_fraction`), so the image moves (1 - e) of it during the "
+               "readout (the first column) and smears e of it within each row; the same poses, the rolling-shutter "
+               "camera.json.", "", *exposed_table(rows, args.exposed), ""]
+    md += [f"Wrong fixes: {wrong['global shutter']} with a global shutter in camera.json, {wrong['rolling_shutter']} "
+           f"with `rolling_shutter` ({len(rs_ok)} ok fixes).", "",
+           "![readout motion read, and the fixes' errors](img/locator-rolling-shutter.png)"]
     text = "\n".join(md)
     print(text)
     if not args.no_write:

@@ -230,11 +230,45 @@ def test_the_gate(twin, rolling_camera):
             assert (got.readout_centre_var_px2 > 0.0) is (d > rs.READOUT_NOISE_PX)
 
 
-def test_too_much_motion_is_refused_not_wrong(twin, rolling_camera):
-    start, end = readout_move(Pose(45.0, 20.0, 0.8, 0.0052), 2.0, 20.0)
+def test_a_fast_move_is_a_fix_cold_and_tracked(twin, rolling_camera):
+    """3 px during the readout (the 3rd harmonics' phases wind by ~4 rad over the frame): the
+    slopes from the fundamentals first, the spiral's points un-sheared; within 3 sigma, cold
+    and tracked (this had been an ambiguous spiral fit, or refused beyond 2 px)."""
+    pose = Pose(45.0, 20.0, 0.8, 0.0052)
+    prior = locate(twin.render(pose, np.random.default_rng(2)).image, twin.pattern, rolling_camera)
+    assert prior.ok
+    start, end = readout_move(pose, 3.0, 20.0)
     r = twin.render(start, np.random.default_rng(3), motion_to=end, rolling_shutter=True)
-    fix = locate(r.image, twin.pattern, rolling_camera)
-    assert not fix.ok or z_score(fix, r.pose) < 5.0
+    expected = image_motion_px(start, end, r.image.shape)
+    for fix in (locate(r.image, twin.pattern, rolling_camera),
+                locate(r.image, twin.pattern, rolling_camera, prior=prior)):
+        assert fix.ok, fix.reason
+        assert z_score(fix, r.pose) < 3.0
+        np.testing.assert_allclose(fix.diagnostics.readout_motion_px, expected, atol=5e-3)
+        assert fix.diagnostics.readout_corrected
+    assert fix.diagnostics.tracked
+
+
+def test_the_slopes_from_the_fundamentals_first_where_a_fast_move_needs_it():
+    """A lattice sheared by 3 px over the readout: from the square solution the slopes'
+    harmonics (2, 3) give no converged peak, the fundamentals first do; the motion is read."""
+    h, w = 512, 640
+    kappa, phi = 2 * math.pi / 15.0, 0.3
+    motion = np.array([2.4, 1.8])
+    ea, eb = np.array([math.cos(phi), math.sin(phi)]), np.array([-math.sin(phi), math.cos(phi)])
+    beta = (-kappa * ea @ motion / h, -kappa * eb @ motion / h)
+    img = _affine_lattice((h, w), kappa, phi, beta)
+    img += np.random.default_rng(9).normal(0.0, 1.0, img.shape).astype(np.float32)
+    start = (kappa * 1.00001, phi + 1e-5)
+    square = measure_lattice(img, period_range_px=(12, 18), start=start)
+    assert square.success
+    res, pairs = _sums_at(img, (*square.square_kappa_phi, 0.0, 0.0))
+    theta0 = np.array([*square.square_kappa_phi, 0.0, 0.0])
+    direct = rs._steps(img, res, rs.slope_pairs(pairs), theta0, 4, "slopes", {})
+    assert direct is None or not direct[2]
+    got = measure_lattice(img, period_range_px=(12, 18), start=start, rolling_shutter=True)
+    assert got.success and got.readout_corrected
+    np.testing.assert_allclose(got.readout_motion_px, motion, atol=5e-3)
 
 
 def test_check_readout_motion():

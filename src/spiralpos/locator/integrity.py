@@ -39,11 +39,12 @@ LIMITS = {
     # through
     "max_non_square_ppm": 22.0,
     # a rolling-shutter camera (camera.json): how far the image may move during the readout
-    # (lattice.LatticeFine.readout_motion_px).  Without this limit, 20 twin poses each: 1 px
-    # 17 ok, 1.5 px 13, 2 px 8, 3 px none, never beyond 2.8 sigma (the rest refused by the
-    # straightness and the spiral's tests); so up to 2 px, beyond which the spiral fit itself
-    # no longer holds
-    "max_readout_motion_px": 2.0,
+    # (lattice.LatticeFine.readout_motion_px).  Without this limit, 12 twin poses each, the
+    # spiral's points un-sheared and the slopes from the fundamentals first where needed:
+    # 1, 3 and 4 px 12 ok, 2 px 12 (after the slopes' convergence test), never beyond 2
+    # sigma; 5 px 3 of 8 ok, 6 and 8 px none (the lattice's refinement no longer converges:
+    # the 3rd harmonics' phases wind by a whole turn over the frame).  So up to 4.5 px
+    "max_readout_motion_px": 4.5,
     # the change of the lattice's scale across the frame's width and height, less what
     # camera.json's lens and tilt make of it (lattice.LatticeFine.scale_gradient_per_px, from
     # the phase's curvature, phase_curvature): still views of the twin 5 ppm RMS, 99 % within
