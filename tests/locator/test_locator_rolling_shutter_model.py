@@ -249,6 +249,19 @@ def test_a_fast_move_is_a_fix_cold_and_tracked(twin, rolling_camera):
     assert fix.diagnostics.tracked
 
 
+def test_rows_exposed_during_the_readout(twin, rolling_camera):
+    """Each row exposed over half the move (the twin's exposure_fraction): 0.5 px during the
+    readout and 0.5 px of smear within each row.  The smear scales every row's harmonics
+    alike: the fix is the centre row's mid-exposure pose, the motion read the readout's share."""
+    start, end = readout_move(Pose(33.0, 28.0, -1.1, 0.0053), 1.0, 75.0)
+    r = twin.render(start, np.random.default_rng(11), motion_to=end, rolling_shutter=True, exposure_fraction=0.5)
+    fix = locate(r.image, twin.pattern, rolling_camera)
+    assert fix.ok, fix.reason
+    assert z_score(fix, r.pose) < 3.0
+    np.testing.assert_allclose(fix.diagnostics.readout_motion_px, 0.5 * image_motion_px(start, end, r.image.shape),
+                               atol=4e-3)
+
+
 def test_the_slopes_from_the_fundamentals_first_where_a_fast_move_needs_it():
     """A lattice sheared by 3 px over the readout: from the square solution the slopes'
     harmonics (2, 3) give no converged peak, the fundamentals first do; the motion is read."""

@@ -38,8 +38,8 @@ import math
 import numpy as np
 
 __all__ = ["axis_k", "objective", "extrapolate", "slope_pairs", "newton_step", "square_step", "refine", "covariance",
-           "drop_inconsistent", "readout_motion_px", "region_kappa", "unshear_px", "centre_variance_px2", "chosen_lattice", "SLOPE_HARMONICS",
-           "READOUT_GATE_PX", "SLOPE_SYSTEMATIC_PX", "READOUT_NOISE_PX"]
+           "drop_inconsistent", "readout_motion_px", "region_kappa", "unshear_px", "centre_variance_px2",
+           "chosen_lattice", "SLOPE_HARMONICS", "READOUT_GATE_PX", "SLOPE_SYSTEMATIC_PX", "READOUT_NOISE_PX"]
 
 
 def axis_k(theta) -> tuple[np.ndarray, np.ndarray]:
@@ -230,6 +230,8 @@ def region_kappa(region, lat, height_px: int, *, iterations: int = 2) -> float:
     central quarter), the slopes held at the frame's: (kappa, phi) Newton-stepped from the
     frame's solution.  A straight view reads the frame's kappa there, whatever the readout
     did; a lens stretches the centre less than the frame.  NaN where not concave."""
+    from .lattice import _window
+
     kappa, phi = float(lat.kappa_rad_per_px), float(lat.phi_rad)
     c, s = math.cos(phi), math.sin(phi)
     shift = np.asarray(lat.readout_motion_px, np.float64)
@@ -237,8 +239,6 @@ def region_kappa(region, lat, height_px: int, *, iterations: int = 2) -> float:
     beta = -(kappa / height_px) * np.array([c * shift[0] + s * shift[1], -s * shift[0] + c * shift[1]])
     theta = np.array([kappa, phi, beta[0], beta[1]])
     rh, rw = region.shape
-    from .lattice import _window
-
     pairs = [tuple(pm) for pm in lat.fit_pairs]
     res = _sums_at(region, pairs, theta, _window(rw).astype(np.float64), _window(rh).astype(np.float64))
     found = _steps(region, res, pairs, theta, iterations, "square", {})

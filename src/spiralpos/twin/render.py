@@ -319,15 +319,15 @@ class Twin:
         """
         if not isinstance(pose, Pose):
             raise ConfigError("pose", type(pose).__name__, "a spiralpos.pose.Pose")
-        if motion_to is None or motion_to == pose:
-            return self._photons_static(pose)
-        if not isinstance(motion_to, Pose):
-            raise ConfigError("motion_to", type(motion_to).__name__, "a spiralpos.pose.Pose or None")
         if not (isinstance(exposure_fraction, (int, float)) and 0.0 <= exposure_fraction < 1.0):
             raise ConfigError("exposure_fraction", exposure_fraction, "a number in [0, 1)")
         if exposure_fraction and not rolling_shutter:
             raise ConfigError("exposure_fraction", exposure_fraction,
                               "0 without rolling_shutter (a global shutter's exposure is the whole path)")
+        if motion_to is None or motion_to == pose:
+            return self._photons_static(pose)
+        if not isinstance(motion_to, Pose):
+            raise ConfigError("motion_to", type(motion_to).__name__, "a spiralpos.pose.Pose or None")
         if rolling_shutter:
             return self._photons_rolling(pose, motion_to, float(exposure_fraction))
         nodes, weights = np.polynomial.legendre.leggauss(self._motion_nodes(pose, motion_to))
