@@ -7,11 +7,11 @@ move, a short exposure), judged against the centre row's pose; each frame locate
 the calibrated camera.json as it is (a global shutter) and with ``rolling_shutter`` set in it.
 The readout's motion the locator reads is compared with the twin's.  Then frames whose rows
 are exposed over part of the move (the readout and a smear within each row), located with
-the rolling-shutter camera.json.  Run from the repository
-root:
+the rolling-shutter camera.json; and frames whose image's speed changes during the
+readout.  Run from the repository root:
 
     .venv/bin/python benchmarks/rolling_shutter.py [--quick] [--poses N] [--lengths L,...] [--exposed D:E,...|none]
-        [--no-write]
+        [--ramped D:R,...|none] [--no-write]
 """
 
 from __future__ import annotations
@@ -38,6 +38,9 @@ LENGTHS_PX = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 # (motion during the readout px, each row's exposure as a fraction of the whole move): rows
 # exposed while the readout goes on, as a real rolling shutter's (the twin's exposure_fraction)
 EXPOSED = ((0.5, 0.25), (0.5, 0.5), (2.0, 0.25), (2.0, 0.5))
+# (motion during the readout px, speed ramp): the image's speed going from (1 - ramp) to
+# (1 + ramp) times its mean during the readout (the twin's speed_ramp; a short exposure)
+RAMPED = ((0.2, 0.9), (1.0, 0.9), (2.0, 0.9), (1.0, -0.5))
 WRONG_SIGMAS = 5.0
 
 
@@ -49,10 +52,11 @@ def image_motion_px(start, end, shape_hw) -> np.ndarray:
     return np.asarray(screen_to_camera_px(end, p, shape_hw)) - np.asarray(screen_to_camera_px(start, p, shape_hw))
 
 
-def run(twin, cameras: dict, n: int, seed: int, lengths, exposed=()) -> list[dict]:
+def run(twin, cameras: dict, n: int, seed: int, lengths, exposed=(), ramped=()) -> list[dict]:
     """One row per (pose, length, camera): the fix's error, sigma, status and readout reading;
     and per (pose, readout motion, exposure fraction) in ``exposed``, with the rolling-shutter
-    camera.json only (``exposure`` in the row; 0 for the short exposure)."""
+    camera.json only (``exposure`` in the row; 0 for the short exposure), and likewise per
+    (pose, readout motion, speed ramp) in ``ramped`` (``ramp``)."""
     from robustness import _pose, _straight_move
     from spiralpos.locator import locate
 
@@ -62,24 +66,29 @@ def run(twin, cameras: dict, n: int, seed: int, lengths, exposed=()) -> list[dic
     for i in range(n):
         rng = np.random.default_rng([seed, i])
         pose = _pose(rng, pattern, nominal)
-        cases = [(length, 0.0, cameras) for length in lengths]
-        cases += [(d, e, {"rolling_shutter": cameras["rolling_shutter"]}) for d, e in exposed]
-        for length, e, cams in cases:
+        rs_only = {"rolling_shutter": cameras["rolling_shutter"]}
+        cases = [(length, 0.0, 0.0, cameras) for length in lengths]
+        cases += [(d, e, 0.0, rs_only) for d, e in exposed]
+        cases += [(d, 0.0, ramp, rs_only) for d, ramp in ramped]
+        for length, e, ramp, cams in cases:
             # the whole move: (1 - e) of it during the readout, e within each row's exposure
             path = length / (1.0 - e)
             start, end = _straight_move(pose, path, float(rng.uniform(-math.pi, math.pi)))
-            r = (twin.render(start, rng, motion_to=end, rolling_shutter=True, exposure_fraction=e) if length > 0
-                 else twin.render(pose, rng))
+            r = (twin.render(start, rng, motion_to=end, rolling_shutter=True, exposure_fraction=e, speed_ramp=ramp)
+                 if length > 0 else twin.render(pose, rng))
             true_d = (1.0 - e) * image_motion_px(start, end, r.image.shape) if length > 0 else np.zeros(2)
             for name, cam in cams.items():
                 f = locate(r.image, pattern, cam)
-                row = {"i": i, "length": length, "exposure": e, "camera": name, "ok": f.ok, "reason": f.reason,
-                       "true_d": true_d}
+                row = {"i": i, "length": length, "exposure": e, "ramp": ramp, "camera": name, "ok": f.ok,
+                       "reason": f.reason, "true_d": true_d}
                 if f.ok:
                     ex, ey = f.x_mm - r.pose.x_mm, f.y_mm - r.pose.y_mm
                     row.update(err_nm=1e6 * math.hypot(ex, ey), z=max(abs(ex) / f.sigma_x_mm, abs(ey) / f.sigma_y_mm),
                                sigma_nm=1e6 * math.hypot(f.sigma_x_mm, f.sigma_y_mm),
-                               d=np.array(f.diagnostics.readout_motion_px), corrected=f.diagnostics.readout_corrected)
+                               d=np.array(f.diagnostics.readout_motion_px), corrected=f.diagnostics.readout_corrected,
+                               accel=f.diagnostics.readout_accel_corrected,
+                               speed_change=np.array(f.diagnostics.readout_speed_change_px),
+                               true_change=2.0 * ramp * true_d)
                 rows.append(row)
         print(f"  rolling shutter: {i + 1}/{n} poses, elapsed {time.perf_counter() - t0:.0f} s", file=sys.stderr,
               flush=True)
@@ -91,7 +100,8 @@ def table(rows, lengths) -> list[str]:
            "median sigma | readout read: corrected, error RMS / largest (px) |", "|---|---|---|---|---|---|---|---|"]
     for length in lengths:
         for name in ("global shutter", "rolling_shutter"):
-            sel = [r for r in rows if r["length"] == length and r["camera"] == name and r["exposure"] == 0.0]
+            sel = [r for r in rows if r["length"] == length and r["camera"] == name and r["exposure"] == 0.0
+                   and r["ramp"] == 0.0]
             out.append("| " + " | ".join([f"{length:g} px", name, *_cells(sel, name == "rolling_shutter")]) + " |")
     return out
 
@@ -101,8 +111,25 @@ def exposed_table(rows, exposed) -> list[str]:
            "| largest error | median sigma | readout read: corrected, error RMS / largest (px) | no_fix reasons |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for d, e in exposed:
-        sel = [r for r in rows if r["length"] == d and r["exposure"] == e]
+        sel = [r for r in rows if r["length"] == d and r["exposure"] == e and r["ramp"] == 0.0]
         cells = [f"{d:g} px", f"{e:g} of the move", f"{d * e / (1.0 - e):.2g} px", *_cells(sel, True),
+                 _reasons([r for r in sel if not r["ok"]])]
+        out.append("| " + " | ".join(cells) + " |")
+    return out
+
+
+def ramped_table(rows, ramped) -> list[str]:
+    out = ["| motion during the readout | speed ramp | ok | wrong | largest error / sigma | largest error | median sigma "
+           "| readout read: corrected, error RMS / largest (px) | speed change read (A H^2): corrected, error RMS (px) "
+           "| no_fix reasons |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for d, ramp in ramped:
+        sel = [r for r in rows if r["length"] == d and r["ramp"] == ramp]
+        ok = [r for r in sel if r["ok"]]
+        change = "-"
+        if ok:
+            de = np.array([np.hypot(*(r["speed_change"] - r["true_change"])) for r in ok])
+            change = f"{sum(r['accel'] for r in ok)} of {len(ok)}, {math.sqrt(float(np.nanmean(de ** 2))):.3f}"
+        cells = [f"{d:g} px", f"{1 - ramp:g} to {1 + ramp:g} x the mean", *_cells(sel, True), change,
                  _reasons([r for r in sel if not r["ok"]])]
         out.append("| " + " | ".join(cells) + " |")
     return out
@@ -187,6 +214,9 @@ def main(argv=None) -> int:
     ap.add_argument("--exposed", type=_pairs, default=list(EXPOSED),
                     help="comma-separated MOTION:FRACTION cases of rows exposed over a fraction of the move "
                          "(rolling-shutter camera.json only), or 'none' (default %(default)s)")
+    ap.add_argument("--ramped", type=_pairs, default=list(RAMPED),
+                    help="comma-separated MOTION:RAMP cases of a speed ramped during the readout (rolling-shutter "
+                         "camera.json only), or 'none' (default %(default)s)")
     ap.add_argument("--seed", type=int, default=2031)
     ap.add_argument("--calibration-frames", type=int, default=12)
     ap.add_argument("--no-write", action="store_true", help="print, do not write docs/performance.md or the figure")
@@ -197,6 +227,8 @@ def main(argv=None) -> int:
         ap.error("--poses >= 1, --calibration-frames >= 2 and lengths >= 0")
     if any(not (d > 0 and 0 < e < 1) for d, e in args.exposed):
         ap.error("--exposed: motions > 0 and fractions in (0, 1)")
+    if any(not (d > 0 and -1 < r < 1 and r != 0) for d, r in args.ramped):
+        ap.error("--ramped: motions > 0 and ramps in (-1, 1), not 0")
     import cv2
 
     from locate import calibrated_default_twin
@@ -205,7 +237,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     twin, camera = calibrated_default_twin(args.seed + 1, args.calibration_frames)
     cameras = {"global shutter": camera, "rolling_shutter": replace(camera, rolling_shutter=True)}
-    rows = run(twin, cameras, args.poses, args.seed, args.lengths, args.exposed)
+    rows = run(twin, cameras, args.poses, args.seed, args.lengths, args.exposed, args.ramped)
     minutes = (time.perf_counter() - t0) / 60.0
     rs_ok = [r for r in rows if r["camera"] == "rolling_shutter" and r["ok"]]
     wrong = {name: sum(r["ok"] and r["z"] > WRONG_SIGMAS for r in rows if r["camera"] == name) for name in cameras}
@@ -225,6 +257,12 @@ def main(argv=None) -> int:
                "e of the whole move (the twin's `exposure_fraction`), so the image moves (1 - e) of it during the "
                "readout (the first column) and smears e of it within each row; the same poses, the rolling-shutter "
                "camera.json.", "", *exposed_table(rows, args.exposed), ""]
+    if args.ramped:
+        md += ["The image's speed changing during the readout (a stage accelerating or settling; the twin's "
+               "`speed_ramp`: from (1 - r) to (1 + r) times its mean), judged against the centre row's pose; the same "
+               "poses, the rolling-shutter camera.json.  The speed change is read from the lattice's phase curvature "
+               "and corrected beyond `rolling_shutter.ACCEL_GATE_PX` (docs/locator.md, section 5).", "",
+               *ramped_table(rows, args.ramped), ""]
     md += [f"Wrong fixes: {wrong['global shutter']} with a global shutter in camera.json, {wrong['rolling_shutter']} "
            f"with `rolling_shutter` ({len(rs_ok)} ok fixes).", "",
            "![readout motion read, and the fixes' errors](img/locator-rolling-shutter.png)"]

@@ -15,8 +15,8 @@ def test_rolling_shutter_benchmark_runs_on_one_pose(capsys):
     sys.modules["bench_rolling_shutter"] = mod
     try:
         spec.loader.exec_module(mod)
-        status = mod.main(["--poses", "1", "--lengths", "0,0.1", "--exposed", "0.1:0.5", "--calibration-frames", "6",
-                           "--no-write"])
+        status = mod.main(["--poses", "1", "--lengths", "0,0.1", "--exposed", "0.1:0.5", "--ramped", "0.2:0.9",
+                           "--calibration-frames", "6", "--no-write"])
     finally:
         sys.modules.pop("bench_rolling_shutter", None)
     out = capsys.readouterr().out
@@ -27,4 +27,6 @@ def test_rolling_shutter_benchmark_runs_on_one_pose(capsys):
     assert "| 0.1 px | global shutter | " in out
     # rows exposed over half the move: 0.1 px during the readout, 0.1 px of smear in each row
     assert "| 0.1 px | 0.5 of the move | 0.1 px | 1 of 1 | 0 |" in out
-    assert "with `rolling_shutter` (3 ok fixes)" in out
+    # a speed ramped from 0.1 to 1.9 times its mean over a 0.2 px readout: read and corrected
+    assert "| 0.2 px | 0.1 to 1.9 x the mean | 1 of 1 | 0 |" in out and "| 1 of 1, 0." in out
+    assert "with `rolling_shutter` (4 ok fixes)" in out

@@ -262,6 +262,56 @@ def test_rows_exposed_during_the_readout(twin, rolling_camera):
                                atol=4e-3)
 
 
+def test_a_speed_change_during_the_readout_is_read_and_corrected(twin, rolling_camera, monkeypatch):
+    """The speed ramped from 0.1 to 1.9 times its mean over a 0.2 px readout move: the
+    four-parameter lattice's phases are those of the plane through the rows' displacement,
+    0.011 px from the centre row's (a 57 nm error at 14 sigma with the correction off); the
+    phase curvature reads the change and the fix is within 3 sigma."""
+    from spiralpos.locator import rolling_shutter as rsm
+
+    start, end = readout_move(Pose(44.0, 21.0, 2.3, 0.0052), 0.2, -40.0)
+    r = twin.render(start, np.random.default_rng(5), motion_to=end, rolling_shutter=True, speed_ramp=0.9)
+    fix = locate(r.image, twin.pattern, rolling_camera)
+    assert fix.ok, fix.reason
+    assert fix.diagnostics.readout_accel_corrected and z_score(fix, r.pose) < 3.0
+    true_change = 2 * 0.9 * image_motion_px(start, end, r.image.shape)
+    np.testing.assert_allclose(fix.diagnostics.readout_speed_change_px, true_change, atol=0.06)
+    monkeypatch.setattr(rsm, "ACCEL_GATE_PX", math.inf)
+    monkeypatch.setattr(rsm, "ACCEL_NOISE_PX", math.inf)
+    off = locate(r.image, twin.pattern, rolling_camera)
+    assert not off.ok or z_score(off, r.pose) > 5.0          # what the correction is for
+
+
+def test_a_quadratic_readout_is_read_from_the_phase_curvature():
+    """A lattice whose rows are displaced by A v'^2 / 2 (and a keystone-free square): the joint
+    reading gives A and no keystone; a uniform weight's lever is H^2 / 12."""
+    from spiralpos.locator.phase_curvature import keystone_and_acceleration, regression_lever_px2, weight_moments
+
+    h, w = 384, 448
+    kappa, phi = 2 * math.pi / 15.0, 0.2
+    acc = np.array([3e-6, -2e-6])                          # px / px^2: A H^2 = (0.44, -0.29) px
+    u = (np.arange(w) + 0.5) - w / 2.0
+    v = (np.arange(h) + 0.5) - h / 2.0
+    uu, vv = np.meshgrid(u, v)
+    du, dv = 0.5 * acc[0] * vv ** 2, 0.5 * acc[1] * vv ** 2
+    img = np.full((h, w), 100.0)
+    ka, kb = rs.axis_k((kappa, phi, 0.0, 0.0))
+    for k in (ka, kb):
+        for m, amp in ((1, 8.0), (2, 5.0), (3, 6.0)):
+            img += amp * np.cos(m * (k[0] * (uu - du) + k[1] * (vv - dv)))
+    img = img.astype(np.float32) - 100.0
+    hu, hv = _window(w).astype(np.float64), _window(h).astype(np.float64)
+    pairs = [(ax, m) for ax in (0, 1) for m in (1, 2, 3)]
+    kvec = np.array([m * (ka if ax == 0 else kb) for ax, m in pairs])
+    res = dict(zip(pairs, _sums(img, kvec, hu, hv)))
+    mom, centroid = weight_moments(np.outer(hv, hu), u, v, centroid=True)
+    keystone, got = keystone_and_acceleration(res, pairs, kappa, phi, mom)
+    np.testing.assert_allclose(got, acc, atol=0.03 * abs(acc).max())
+    assert max(abs(g) for g in keystone) * w < 5e-6
+    flat, c = weight_moments(np.ones((h, w)), u, v, centroid=True)
+    assert regression_lever_px2(flat, c) == pytest.approx((h * h - 1) / 12.0, rel=1e-9)
+
+
 def test_the_slopes_from_the_fundamentals_first_where_a_fast_move_needs_it():
     """A lattice sheared by 3 px over the readout: from the square solution the slopes'
     harmonics (2, 3) give no converged peak, the fundamentals first do; the motion is read."""

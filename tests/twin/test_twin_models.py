@@ -214,6 +214,31 @@ def test_rolling_shutter_rows_exposed_over_their_window(default_pattern, rng, e)
     assert r.to_dict()["motion"]["exposure_fraction"] == e
 
 
+def test_rolling_shutter_with_a_ramped_speed(default_pattern, rng):
+    """speed_ramp r: row r' at s(t) = t + r (t^2 - t) of the path; the truth is the centre row's."""
+    twin = Twin(default_pattern, camera=CameraModel(width_px=48, height_px=40))
+    a = Pose(30.0, 20.0, 0.3, 0.0052)
+    b = Pose(30.0 + 2 * 0.0052, 20.0 + 1 * 0.0052, 0.3, 0.0052)
+
+    def at(t):
+        return twin.photons(Pose(a.x_mm + t * (b.x_mm - a.x_mm), a.y_mm + t * (b.y_mm - a.y_mm), 0.3, 0.0052))
+
+    got = twin.photons(a, motion_to=b, rolling_shutter=True, speed_ramp=0.8)
+    h = got.shape[0]
+    for r in (0, 11, h - 1):
+        t = (r + 0.5) / h
+        ref = at(t + 0.8 * (t * t - t))[r]
+        assert np.abs(got[r] - ref).max() < 2e-3 * np.ptp(ref), r
+    assert np.abs(got - twin.photons(a, motion_to=b, rolling_shutter=True)).max() > 0.02 * np.ptp(got)
+    rend = twin.render(a, rng, motion_to=b, rolling_shutter=True, speed_ramp=0.8)
+    assert rend.pose.x_mm == pytest.approx(a.x_mm + 0.3 * (b.x_mm - a.x_mm))
+    assert rend.to_dict()["motion"]["speed_ramp"] == 0.8
+    for bad, kw in ((1.0, {}), (-1.0, {}), (math.nan, {}), (0.5, {"exposure_fraction": 0.2}),
+                    (0.5, {"rolling_shutter": False})):
+        with pytest.raises(ConfigError, match="speed_ramp"):
+            twin.photons(a, motion_to=b, **{"rolling_shutter": True, **kw, "speed_ramp": bad})
+
+
 @pytest.mark.parametrize("e, rolling", [(-0.1, True), (1.0, True), (math.nan, True), ("0.5", True), (0.5, False)])
 def test_bad_exposure_fraction(default_pattern, e, rolling):
     twin = Twin(default_pattern, camera=CameraModel(width_px=48, height_px=40))

@@ -45,6 +45,13 @@ class Diagnostics:
     readout_corrected : bool
         The fix models that motion (True), or its reading was within what still views read
         and the fix is the square lattice's, the reading's effect in its sigma (False).
+    readout_speed_change_px : tuple of float
+        A corrected fix's reading of how the image's speed changed during the readout: A H^2,
+        (u, v) px, how much farther the image would have moved over the readout at the last
+        row's speed than at the first's (:func:`~spiralpos.locator.rolling_shutter.with_acceleration`).
+    readout_accel_corrected : bool
+        The fix was moved to the centre row's pose for that change (beyond what still views
+        read), else its possible effect is in the sigma.
     lattice_bend_ppm : float
         The lattice's scale in the frame's central quarter over the whole frame's, minus 1,
         ppm (:func:`~spiralpos.locator.distortion.lattice_bend`): a lens not in camera.json
@@ -87,6 +94,8 @@ class Diagnostics:
     lattice_keystone_ppm: tuple[float, float] = (math.nan, math.nan)
     readout_motion_px: tuple[float, float] = (math.nan, math.nan)
     readout_corrected: bool = False
+    readout_speed_change_px: tuple[float, float] = (math.nan, math.nan)
+    readout_accel_corrected: bool = False
     coarse_minus_fine_um: tuple[float, float] = (math.nan, math.nan)
     marker_in_view: bool = False
     mask_agreement: float = math.nan
@@ -103,6 +112,7 @@ class Diagnostics:
         d["lattice_non_square_ppm"] = list(self.lattice_non_square_ppm)
         d["lattice_keystone_ppm"] = list(self.lattice_keystone_ppm)
         d["readout_motion_px"] = list(self.readout_motion_px)
+        d["readout_speed_change_px"] = list(self.readout_speed_change_px)
         return d
 
 

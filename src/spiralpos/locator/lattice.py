@@ -818,6 +818,18 @@ class LatticeFine:
         The phases, kappa and phi are the rolling-shutter lattice's (False: the square
         lattice's; with ``rolling_shutter`` the readout's reading is then kept as a
         diagnostic).
+    readout_acceleration_per_px : (float, float)
+        A rolling-shutter lattice's: how the image's speed changed during the readout, the
+        second derivative in v' of its displacement, (u, v) px / px^2
+        (:func:`~.phase_curvature.readout_acceleration`; after ``correct_lattice``, less what
+        the known lens and projection make of it); NaN otherwise.
+    readout_lever_px2 : float
+        Where the plane the lattice's phases are read with puts v'^2 at the frame centre, px^2
+        (:func:`~.phase_curvature.regression_lever_px2`): an acceleration A moves the phases'
+        image there by A times this over 2.
+    readout_accel_corrected : bool
+        The phases were moved to the centre row's for that acceleration
+        (:func:`~.rolling_shutter.with_acceleration`).
     """
 
     success: bool
@@ -846,6 +858,9 @@ class LatticeFine:
     square_kappa_phi: tuple = (math.nan, math.nan)
     square_fit: "LatticeFine | None" = None
     readout_corrected: bool = False
+    readout_acceleration_per_px: tuple = (math.nan, math.nan)
+    readout_lever_px2: float = math.nan
+    readout_accel_corrected: bool = False
 
     @property
     def period_px(self) -> float:
@@ -1083,6 +1098,7 @@ class _Finish:
             kappa, phi = float(theta[0]), float(theta[1])
         squareness = non_square_ppm(res, all_used, kappa, phi)
         gradient, moments = (math.nan, math.nan), (math.nan,) * 5
+        accel, lever = (math.nan, math.nan), math.nan
         if weight_small is not None:
             # the scale's change across the frame from the phase's curvature in these same sums
             # (a keystone the calibration did not see; phase_curvature): the weight's moments
@@ -1097,7 +1113,8 @@ class _Finish:
                 t_pass = last_pass.get("theta", np.array(last_pass["kappa_phi"] + (0.0, 0.0)))
                 at_pass = rs.extrapolate(res, theta, t_pass)
                 kp, pp = float(t_pass[0]), float(t_pass[1])
-            gradient, moments = _scale_gradient(at_pass, all_used, kp, pp, weight_small, (h, w), hu, hv)
+            gradient, moments, accel, lever = _scale_gradient(at_pass, all_used, kp, pp, weight_small, (h, w), hu,
+                                                              hv, readout=theta is not None)
         m_h = len(HARMONICS)
         ph = np.full((2, m_h), np.nan)
         pv = np.full((2, m_h), np.inf)
@@ -1165,18 +1182,23 @@ class _Finish:
                            rolling_shutter=theta is not None, readout_corrected=theta is not None,
                            readout_motion_px=readout,
                            readout_motion_cov_px2=readout_cov, readout_centre_var_px2=float(centre_var),
-                           square_kappa_phi=(float(square_fit[0]), float(square_fit[1])))
+                           square_kappa_phi=(float(square_fit[0]), float(square_fit[1])),
+                           readout_acceleration_per_px=accel, readout_lever_px2=float(lever))
 
 
-def _scale_gradient(res, used, kp, pp, weight_small, shape_hw, hu, hv):
+def _scale_gradient(res, used, kp, pp, weight_small, shape_hw, hu, hv, readout: bool = False):
     """:func:`~spiralpos.locator.phase_curvature.scale_gradient_per_px` of the sums under the
     lit weight (decimated) times the refinement's window, ``res`` moved back to the last pass
     over the frame (its lattice (kp, pp)): the Taylor series that carried them to the
     solution keeps that pass's d2F, whose phase against the moved F would read as a curvature
     (a tracking fix's step of 0.05 rad over the frame reads as ~100 ppm).  Returns (g_u, g_v)
     and the weight's centroid and second moments about the frame centre (u, v, uu, uv, vv;
-    px, px^2; ``LatticeFine.weight_moments_px``)."""
-    from .phase_curvature import block_grid, grid_step, raw_moments, scale_gradient_per_px, weight_moments
+    px, px^2; ``LatticeFine.weight_moments_px``); with ``readout`` (a rolling-shutter
+    lattice) the keystone read jointly with the readout's acceleration, and that and its
+    lever at the frame centre (``phase_curvature.keystone_and_acceleration``,
+    ``regression_lever_px2``; else NaN)."""
+    from .phase_curvature import (block_grid, grid_step, keystone_and_acceleration, raw_moments, regression_lever_px2,
+                                  scale_gradient_per_px, weight_moments)
 
     small, d = weight_small
     uu, vv, gu, gv = block_grid(shape_hw, small.shape, d, hu, hv)
@@ -1185,4 +1207,9 @@ def _scale_gradient(res, used, kp, pp, weight_small, shape_hw, hu, hv):
     wt = np.asarray(small[o::step, o::step], np.float64) * (gv[o::step, None] * gu[None, o::step])
     uu, vv = uu[o::step], vv[o::step]
     mom, centroid = weight_moments(wt, uu, vv, centroid=True)
-    return scale_gradient_per_px(res, used, kp, pp, mom), raw_moments(mom, centroid)
+    if readout:
+        # the keystone read jointly with the readout's acceleration, whose curvature a
+        # keystone alone would take in (a speed ramped over a 0.2 px move: 70 ppm)
+        gradient, accel = keystone_and_acceleration(res, used, kp, pp, mom)
+        return gradient, raw_moments(mom, centroid), accel, regression_lever_px2(mom, centroid)
+    return scale_gradient_per_px(res, used, kp, pp, mom), raw_moments(mom, centroid), (math.nan, math.nan), math.nan

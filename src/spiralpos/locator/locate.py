@@ -242,9 +242,9 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         if camera.rolling_shutter:
             # the readout corrected where its reading (the lens's share out) stands out of
             # what still views read; else the square lattice's fix
-            from .rolling_shutter import chosen_lattice
+            from .rolling_shutter import chosen_lattice, with_acceleration
 
-            lat = chosen_lattice(lat, plane.shape)
+            lat = with_acceleration(chosen_lattice(lat, plane.shape), plane.shape)
         if not lensed and lat.success and wsmall is not None and ppose is None:
             # no lens in camera.json: is the view straight?  (W (I - c) is in ``work``.)  On
             # cold fixes only: the lens does not change between the frames of a track
@@ -539,6 +539,9 @@ def _diag(lat, edges, fit, times, t_start, cmf=(math.nan, math.nan), agreement=m
         readout_motion_px=(math.nan, math.nan) if lat is None or not lat.rolling_shutter
         else tuple(lat.readout_motion_px),
         readout_corrected=bool(lat is not None and lat.readout_corrected),
+        readout_speed_change_px=(math.nan, math.nan) if lat is None or not lat.readout_corrected or shape_hw is None
+        else tuple(float(a) * shape_hw[0] ** 2 for a in lat.readout_acceleration_per_px),
+        readout_accel_corrected=bool(lat is not None and lat.readout_accel_corrected),
         coarse_minus_fine_um=(1e3 * cmf[0], 1e3 * cmf[1]),
         marker_in_view=marker,
         mask_agreement=float(agreement),

@@ -35,7 +35,7 @@ import math
 import numpy as np
 
 __all__ = ["block_grid", "grid_step", "weight_moments", "raw_moments", "scale_gradient_per_px",
-           "unexplained_keystone_variance_mm2", "KEYSTONE_NOISE"]
+           "keystone_and_acceleration", "regression_lever_px2", "unexplained_keystone_variance_mm2", "KEYSTONE_NOISE"]
 
 # what the keystone reading shows on views without one: 300 benchmark frames wholly on the
 # screen, cold and tracked, 99 % within 14-18 ppm, at most 20 (across the frame, the larger
@@ -171,6 +171,88 @@ def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom) -> tuple[fl
     nan = (math.nan, math.nan)
     if mom is None or not (math.isfinite(kappa) and kappa > 0 and math.isfinite(phi)) or not pairs:
         return nan
+    solved = _curvatures(res, pairs, mom)
+    if solved is None:
+        return nan
+    keys, sol = solved
+    c, s = math.cos(phi), math.sin(phi)
+    pu, pv = [], []
+    for j, (ax, m) in enumerate(keys):
+        f = -1.0 / (m * kappa)
+        suu, suv, svv = f * sol[2, j], f * sol[3, j], f * sol[4, j]
+        eu, ev = (c, s) if ax == 0 else (-s, c)
+        se_u, se_v = suu * eu + suv * ev, suv * eu + svv * ev     # S e_a
+        half = 0.5 * (eu * se_u + ev * se_v)                      # e_a' S e_a / 2
+        pu.append(se_u - half * eu)
+        pv.append(se_v - half * ev)
+    return (float(-1.5 * np.median(pu)), float(-1.5 * np.median(pv)))
+
+
+def keystone_and_acceleration(res, pairs, kappa: float, phi: float, mom):
+    """For a rolling shutter's frame: the keystone, as :func:`scale_gradient_per_px` gives it,
+    and how the image's speed changed during the readout, from the same curvatures:
+    ((g_u, g_v), (A_u, A_v)), A in px per px^2 of row, the second derivative in v' of the
+    image's displacement (``A H^2``: how much farther the image would have moved over the
+    readout at its last row's speed than at its first's, px).
+
+    A displacement d(v') = A v'^2 / 2 of the rows adds to harmonic m of axis a the phase
+    curvature S_vv = (e_a . A) (S = -G / (m kappa), as in :func:`scale_gradient_per_px`) on
+    top of a keystone's S = e_a p' + p e_a'.  Per harmonic order read on both axes, the six
+    components of S fix (p_u, p_v, A_u, A_v) by least squares; the orders' estimates are
+    combined by their median (the keystone as g = -1.5 p).  NaNs where no order is read on
+    both axes.
+    """
+    nan = ((math.nan, math.nan), (math.nan, math.nan))
+    if mom is None or not (math.isfinite(kappa) and kappa > 0 and math.isfinite(phi)) or not pairs:
+        return nan
+    solved = _curvatures(res, pairs, mom)
+    if solved is None:
+        return nan
+    keys, sol = solved
+    c, s = math.cos(phi), math.sin(phi)
+    est = []
+    for m in sorted({m for _, m in keys}):
+        rows, rhs = [], []
+        for ax in (0, 1):
+            if (ax, m) not in keys:
+                break
+            j = keys.index((ax, m))
+            f = -1.0 / (m * kappa)
+            eu, ev = (c, s) if ax == 0 else (-s, c)
+            # unknowns (p_u, p_v, A_u, A_v): S_uu = 2 e_u p_u, S_uv = e_u p_v + e_v p_u,
+            # S_vv = 2 e_v p_v + e_u A_u + e_v A_v
+            rows += [[2 * eu, 0.0, 0.0, 0.0], [ev, eu, 0.0, 0.0], [0.0, 2 * ev, eu, ev]]
+            rhs += [f * sol[2, j], f * sol[3, j], f * sol[4, j]]
+        else:
+            x, *_ = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)
+            est.append(x)
+    if not est:
+        return nan
+    x = np.median(np.array(est), axis=0)
+    return (float(-1.5 * x[0]), float(-1.5 * x[1])), (float(x[2]), float(x[3]))
+
+
+def regression_lever_px2(mom, centroid) -> float:
+    """Where a plane fitted under the weight puts v'^2 at the frame centre, px^2: the value at
+    (0, 0) of the weighted least-squares plane through v'^2 (about the frame centre).  A phase
+    quadratic in v' reads at the centre by this times its curvature over 2 (uniform weight
+    over H rows: H^2 / 12).  NaN without a weight."""
+    if mom is None:
+        return math.nan
+    ub, vb = (float(v) for v in centroid)
+    m_uu, m_uv, m_vv = float(mom[0, 2]), float(mom[1, 1]), float(mom[2, 0])
+    # cov(y, v'^2) with y = w + centroid, v'^2 = (w_v + vb)^2
+    cov = np.array([float(mom[2, 1]) + 2 * vb * m_uv, float(mom[3, 0]) + 2 * vb * m_vv])
+    try:
+        beta = np.linalg.solve(np.array([[m_uu, m_uv], [m_uv, m_vv]]), cov)
+    except np.linalg.LinAlgError:
+        return math.nan
+    return float(m_vv + vb * vb - beta[0] * ub - beta[1] * vb)
+
+
+def _curvatures(res, pairs, mom):
+    """Per harmonic of ``pairs`` read, the solution (b_u, b_v, G_uu, G_uv, G_vv) of the five
+    equations Cov(y^e, psi) = Im of the sums' moments: (keys, (5, n) array), or None."""
     a = _design(mom)
     rhs, keys = [], []
     for pm in pairs:
@@ -186,21 +268,11 @@ def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom) -> tuple[fl
         rhs.append((mu.imag, mv.imag, cuu.imag, cuv.imag, cvv.imag))
         keys.append(pm)
     if not rhs:
-        return nan
+        return None
     try:
         sol = np.linalg.solve(a, np.array(rhs).T)          # (5, pairs): b_u, b_v, G_uu, G_uv, G_vv
     except np.linalg.LinAlgError:
-        return nan
+        return None
     if not np.all(np.isfinite(sol)):
-        return nan
-    c, s = math.cos(phi), math.sin(phi)
-    pu, pv = [], []
-    for j, (ax, m) in enumerate(keys):
-        f = -1.0 / (m * kappa)
-        suu, suv, svv = f * sol[2, j], f * sol[3, j], f * sol[4, j]
-        eu, ev = (c, s) if ax == 0 else (-s, c)
-        se_u, se_v = suu * eu + suv * ev, suv * eu + svv * ev     # S e_a
-        half = 0.5 * (eu * se_u + ev * se_v)                      # e_a' S e_a / 2
-        pu.append(se_u - half * eu)
-        pv.append(se_v - half * ev)
-    return (float(-1.5 * np.median(pu)), float(-1.5 * np.median(pv)))
+        return None
+    return keys, sol

@@ -39,7 +39,8 @@ import numpy as np
 
 __all__ = ["axis_k", "objective", "extrapolate", "slope_pairs", "newton_step", "square_step", "refine", "covariance",
            "drop_inconsistent", "readout_motion_px", "region_kappa", "unshear_px", "centre_variance_px2",
-           "chosen_lattice", "SLOPE_HARMONICS", "READOUT_GATE_PX", "SLOPE_SYSTEMATIC_PX", "READOUT_NOISE_PX"]
+           "chosen_lattice", "with_acceleration", "SLOPE_HARMONICS", "READOUT_GATE_PX", "SLOPE_SYSTEMATIC_PX",
+           "READOUT_NOISE_PX", "ACCEL_GATE_PX", "ACCEL_NOISE_PX", "ACCEL_SIGMA_PX"]
 
 
 def axis_k(theta) -> tuple[np.ndarray, np.ndarray]:
@@ -362,3 +363,54 @@ def chosen_lattice(lat, shape_hw):
                    readout_motion_px=tuple(lat.readout_motion_px), readout_motion_cov_px2=lat.readout_motion_cov_px2,
                    readout_centre_var_px2=(lever / shape_hw[0]) ** 2 * max(0.0, d * d - READOUT_NOISE_PX ** 2),
                    square_fit=None)
+
+
+# The image's speed may change during the readout (a stage accelerating or settling): the
+# rows' displacement then has a term A v'^2 / 2 the four-parameter lattice can not follow,
+# and its phases at the frame centre are those of the plane fitted through it under the lit
+# weight, A times ``LatticeFine.readout_lever_px2`` over 2 from the centre row's (about
+# A H^2 / 24: a speed ramped from 0.1 to 1.9 times its mean over a 0.2 px move, A H^2 =
+# 0.36 px, had left a fix 63 nm off at 16 sigma).  The lattice's phase curvature reads A
+# (phase_curvature.readout_acceleration); on still views of the twin (240 frames, cold and
+# tracked) |A| H^2 read 0.012 px median, 0.034 at 90 %, 0.076 at 99 %, at most 0.149 (the
+# lines' edges, as for the keystone; 0.016 px RMS per component).  So the readout's
+# acceleration is corrected beyond ``ACCEL_GATE_PX`` of |A| H^2, with ``ACCEL_SIGMA_PX``
+# per component (about twice the still views' RMS) of noise in the sigma, and below it the
+# fix keeps what the reading's part beyond ``ACCEL_NOISE_PX`` (their 99 %) can do, as the
+# slopes' gate does.
+ACCEL_GATE_PX = 0.15
+ACCEL_NOISE_PX = 0.076
+ACCEL_SIGMA_PX = 0.03
+
+
+def with_acceleration(lat, shape_hw):
+    """A corrected rolling-shutter lattice with its readout's acceleration taken into
+    account: beyond ``ACCEL_GATE_PX`` of reading, its phases moved to the centre row's (the
+    image of the fitted plane moved back by A lever / 2) and the reading's noise in
+    ``readout_centre_var_px2``; within it, the reading's part beyond ``ACCEL_NOISE_PX`` as
+    what it can move the centre by.  Any other lattice, or one without a reading, as it is."""
+    from dataclasses import replace
+
+    if not (lat.success and lat.readout_corrected):
+        return lat
+    a = np.asarray(lat.readout_acceleration_per_px, np.float64)
+    lever = float(lat.readout_lever_px2)
+    if not (np.all(np.isfinite(a)) and math.isfinite(lever)):
+        return lat
+    h2 = float(shape_hw[0]) ** 2
+    reading = math.hypot(*a) * h2
+    per_px = 0.5 * lever / h2             # px of the centre's image per px of A H^2
+    if reading <= ACCEL_GATE_PX:
+        var = per_px * per_px * max(0.0, reading * reading - ACCEL_NOISE_PX ** 2)
+        return replace(lat, readout_centre_var_px2=lat.readout_centre_var_px2 + var)
+    shift = 0.5 * lever * a               # the phases' image from the centre row's, px
+    c, s = math.cos(lat.phi_rad), math.sin(lat.phi_rad)
+    ph = np.array(lat.phase_rad, np.float64, copy=True)
+    for ax, e in ((0, (c, s)), (1, (-s, c))):
+        along = lat.kappa_rad_per_px * (e[0] * shift[0] + e[1] * shift[1])
+        for j, m in enumerate(lat.harmonics):
+            # the phase of an image moved by d is the centre's - m k . d: moved back by the shift
+            ph[ax, j] = math.remainder(ph[ax, j] + m * along, 2 * math.pi)
+    return replace(lat, phase_rad=ph, readout_accel_corrected=True,
+                   readout_centre_var_px2=lat.readout_centre_var_px2 + (per_px * ACCEL_SIGMA_PX) ** 2)
+

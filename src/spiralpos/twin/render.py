@@ -296,7 +296,7 @@ class Twin:
         return out
 
     def photons(self, pose: Pose, *, motion_to: Pose | None = None, rolling_shutter: bool = False,
-                exposure_fraction: float = 0.0) -> np.ndarray:
+                exposure_fraction: float = 0.0, speed_ramp: float = 0.0) -> np.ndarray:
         """Expected photons per pixel of the raw frame (H, W), float64.
 
         With ``motion_to``, the camera moves uniformly from ``pose`` to ``motion_to``
@@ -316,6 +316,12 @@ class Twin:
         so the first row starts at the path's start, the last ends at its end, and the
         centre row is centred on its middle.  The image then moves (1 - e) of the path
         during the readout and smears e of it within each row.  0: the short exposure above.
+
+        ``speed_ramp`` r (with ``rolling_shutter`` and a short exposure; in (-1, 1)): the move
+        accelerates uniformly during the readout, its speed going from (1 - r) to (1 + r)
+        times its mean: row r' is taken at the fraction s(t) = t + r (t^2 - t) of the path,
+        t = (r' + 1/2) / H (r = 1 starts from rest, r = -1 ends at rest).  The centre row's
+        pose is then s(1/2) = 1/2 - r / 4 of the way (:meth:`render` reports it).
         """
         if not isinstance(pose, Pose):
             raise ConfigError("pose", type(pose).__name__, "a spiralpos.pose.Pose")
@@ -324,12 +330,17 @@ class Twin:
         if exposure_fraction and not rolling_shutter:
             raise ConfigError("exposure_fraction", exposure_fraction,
                               "0 without rolling_shutter (a global shutter's exposure is the whole path)")
+        if not (isinstance(speed_ramp, (int, float)) and -1.0 < speed_ramp < 1.0):
+            raise ConfigError("speed_ramp", speed_ramp, "a number in (-1, 1)")
+        if speed_ramp and not (rolling_shutter and exposure_fraction == 0.0):
+            raise ConfigError("speed_ramp", speed_ramp, "0 but with rolling_shutter and a short exposure "
+                              "(exposure_fraction 0)")
         if motion_to is None or motion_to == pose:
             return self._photons_static(pose)
         if not isinstance(motion_to, Pose):
             raise ConfigError("motion_to", type(motion_to).__name__, "a spiralpos.pose.Pose or None")
         if rolling_shutter:
-            return self._photons_rolling(pose, motion_to, float(exposure_fraction))
+            return self._photons_rolling(pose, motion_to, float(exposure_fraction), float(speed_ramp))
         nodes, weights = np.polynomial.legendre.leggauss(self._motion_nodes(pose, motion_to))
         acc = None
         for t, w in zip((nodes + 1) / 2, weights / 2):
@@ -337,12 +348,13 @@ class Twin:
             acc = w * ph if acc is None else acc + w * ph
         return acc
 
-    def _photons_rolling(self, a: Pose, b: Pose, exposure_fraction: float = 0.0) -> np.ndarray:
+    def _photons_rolling(self, a: Pose, b: Pose, exposure_fraction: float = 0.0, ramp: float = 0.0) -> np.ndarray:
         h = self.camera.height_px
         k = int(min(256, math.ceil(self._image_motion_px(a, b) / 0.05) + 2))
         if exposure_fraction > 0.0:
             return self._photons_rolling_exposed(a, b, exposure_fraction, k)
-        t_row = (np.arange(h) + 0.5) / h * (k - 1)        # each row's place among the nodes
+        t = (np.arange(h) + 0.5) / h
+        t_row = (t + ramp * (t * t - t)) * (k - 1)          # each row's place among the nodes
         j = np.minimum(t_row.astype(int), k - 2)
         f = (t_row - j)[:, None]
         out = np.empty((h, self.camera.width_px))
@@ -431,29 +443,31 @@ class Twin:
         return self.sensor.expected_dn(self.photons(pose))
 
     def render(self, pose: Pose, rng: np.random.Generator, *, motion_to: Pose | None = None,
-               rolling_shutter: bool = False, exposure_fraction: float = 0.0) -> Rendered:
+               rolling_shutter: bool = False, exposure_fraction: float = 0.0, speed_ramp: float = 0.0) -> Rendered:
         """Render one noisy frame at ``pose`` (random draws from ``rng``).
 
         With ``motion_to`` the camera moves from ``pose`` to ``motion_to`` during the
         exposure, or with ``rolling_shutter`` during the readout, each row exposed over
-        ``exposure_fraction`` of the path (see :meth:`photons`);
+        ``exposure_fraction`` of the path, the speed ramped by ``speed_ramp`` (see :meth:`photons`);
         the result's ``pose`` is then the mid-exposure pose (the centre row's), and
         ``to_dict()`` records both ends.
         """
         if not isinstance(rng, np.random.Generator):
             raise ConfigError("rng", type(rng).__name__, "a numpy.random.Generator")
         ph = self.photons(pose, motion_to=motion_to, rolling_shutter=rolling_shutter,
-                          exposure_fraction=exposure_fraction)
+                          exposure_fraction=exposure_fraction, speed_ramp=speed_ramp)
         raw = self.sensor.sample(ph, rng)
         clean = self.sensor.expected_dn(ph)
         params = self.params()
         truth = pose
         if motion_to is not None and motion_to != pose:
-            truth = _interpolate(pose, motion_to, 0.5)
+            # the centre row's pose: the middle of the path, or where a ramped speed has it
+            truth = _interpolate(pose, motion_to, 0.5 - 0.25 * float(speed_ramp))
             params["motion"] = {"from": pose.to_dict(), "to": motion_to.to_dict(),
                                 "during": "readout (rolling shutter)" if rolling_shutter else "exposure"}
             if rolling_shutter:
                 params["motion"]["exposure_fraction"] = float(exposure_fraction)
+                params["motion"]["speed_ramp"] = float(speed_ramp)
         return Rendered(image=self.demosaic(raw), raw=raw, clean=clean, pose=truth, params=params)
 
     def demosaic(self, raw: np.ndarray) -> np.ndarray:
