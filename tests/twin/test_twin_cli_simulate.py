@@ -68,6 +68,8 @@ def test_sweep_writes_frames_and_poses(pattern_dir, tmp_path, capsys):
     (["--x", "1", "--y", "2", "--motion", "0.001", "0", "0", "--exposure-fraction", "0.3"], "--exposure-fraction"),
     (["--x", "1", "--y", "2", "--motion", "0.001", "0", "0", "--rolling-shutter", "--exposure-fraction", "1"],
      "--exposure-fraction"),
+    (["--x", "1", "--y", "2", "--motion", "0.001", "0", "0", "--speed-ramp", "0.5"], "--speed-ramp"),
+    (["--x", "1", "--y", "2", "--motion", "0.001", "0", "0", "--rolling-shutter", "--speed-ramp", "1"], "--speed-ramp"),
 ])
 def test_bad_arguments_give_one_line_and_exit_2(tmp_path, capsys, argv, needle):
     rc = main(["simulate", *argv, "--size", "16", "16", "--out", str(tmp_path / "f.png")])

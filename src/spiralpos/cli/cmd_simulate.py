@@ -39,6 +39,10 @@ def register(sub) -> None:
                    help="with --rolling-shutter: each row is exposed over this fraction of the move, in [0, 1) "
                         "(the rows' exposures overlap, as a real rolling shutter's: the image moves (1 - E) of it "
                         "during the readout and smears E of it within each row; default 0, a short exposure)")
+    p.add_argument("--speed-ramp", type=float, default=0.0, metavar="R",
+                   help="with --rolling-shutter (a short exposure): the move accelerates during the readout, its "
+                        "speed going from (1 - R) to (1 + R) times its mean, R in (-1, 1); the json's pose is the "
+                        "centre row's (default 0)")
     p.add_argument("--out", required=True, help="frame.png, or a directory with --sweep")
     p.add_argument("--clean", action="store_true", help="also write the noise-free frame as <name>.clean.npy")
     g = p.add_argument_group("model overrides (on top of the rig)")
@@ -102,6 +106,10 @@ def run(args) -> int:
         raise ConfigError("--exposure-fraction", args.exposure_fraction, "given with --rolling-shutter")
     if not 0.0 <= args.exposure_fraction < 1.0:
         raise ConfigError("--exposure-fraction", args.exposure_fraction, "a number in [0, 1)")
+    if args.speed_ramp and (not args.rolling_shutter or args.exposure_fraction):
+        raise ConfigError("--speed-ramp", args.speed_ramp, "given with --rolling-shutter and no --exposure-fraction")
+    if not -1.0 < args.speed_ramp < 1.0:
+        raise ConfigError("--speed-ramp", args.speed_ramp, "a number in (-1, 1)")
     twin = build_twin(args)
     scale = args.scale if args.scale is not None else twin.camera.nominal_scale_mm_per_px
     if args.sweep is None:
@@ -114,7 +122,7 @@ def run(args) -> int:
             dx, dy, dth = args.motion
             end = Pose(args.x + dx, args.y + dy, args.theta + dth, scale)
         r = twin.render(pose, np.random.default_rng(seed), motion_to=end, rolling_shutter=args.rolling_shutter,
-                        exposure_fraction=args.exposure_fraction)
+                        exposure_fraction=args.exposure_fraction, speed_ramp=args.speed_ramp)
         js = r.save(out, extra={"seed": seed, "rig": args.rig})
         if args.clean:
             np.save(out.with_suffix(".clean.npy"), r.clean)
