@@ -97,12 +97,14 @@ def run(twin, cameras: dict, n: int, seed: int, lengths, exposed=(), ramped=()) 
 
 def table(rows, lengths) -> list[str]:
     out = ["| motion during the readout | camera.json | ok | wrong | largest error / sigma | largest error | "
-           "median sigma | readout read: corrected, error RMS / largest (px) |", "|---|---|---|---|---|---|---|---|"]
+           "median sigma | readout read: corrected, error RMS / largest (px) | no_fix reasons |",
+           "|---|---|---|---|---|---|---|---|---|"]
     for length in lengths:
         for name in ("global shutter", "rolling_shutter"):
             sel = [r for r in rows if r["length"] == length and r["camera"] == name and r["exposure"] == 0.0
                    and r["ramp"] == 0.0]
-            out.append("| " + " | ".join([f"{length:g} px", name, *_cells(sel, name == "rolling_shutter")]) + " |")
+            out.append("| " + " | ".join([f"{length:g} px", name, *_cells(sel, name == "rolling_shutter"),
+                                          _reasons([r for r in sel if not r["ok"]])]) + " |")
     return out
 
 
@@ -120,8 +122,9 @@ def exposed_table(rows, exposed) -> list[str]:
 
 def ramped_table(rows, ramped) -> list[str]:
     out = ["| motion during the readout | speed ramp | ok | wrong | largest error / sigma | largest error | median sigma "
-           "| readout read: corrected, error RMS / largest (px) | speed change read (A H^2): corrected, error RMS (px) "
-           "| no_fix reasons |", "|---|---|---|---|---|---|---|---|---|---|"]
+           "| readout read (its linear part, against the end-to-end motion): corrected, error RMS / largest (px) "
+           "| speed change read (A H^2): corrected, error RMS (px) | no_fix reasons |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for d, ramp in ramped:
         sel = [r for r in rows if r["length"] == d and r["ramp"] == ramp]
         ok = [r for r in sel if r["ok"]]
@@ -170,7 +173,8 @@ def figure(rows, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
-    rs = [r for r in rows if r["camera"] == "rolling_shutter" and r["ok"]]
+    # the readout's motion has one value only for a uniform move: the ramped frames left out
+    rs = [r for r in rows if r["camera"] == "rolling_shutter" and r["ok"] and r["ramp"] == 0.0]
     t = np.array([np.hypot(*r["true_d"]) for r in rs])
     m = np.array([np.hypot(*r["d"]) for r in rs])
     e = np.array([np.hypot(*(r["d"] - r["true_d"])) for r in rs])
@@ -181,10 +185,11 @@ def figure(rows, path: Path) -> None:
     ax[0].set_ylabel("px")
     ax[0].set_title("readout motion read by the locator")
     ax[0].legend(fontsize=8)
-    for name, mk, exposed, label in (("global shutter", "s", False, "camera.json: global shutter"),
-                                     ("rolling_shutter", "o", False, "camera.json: rolling_shutter"),
-                                     ("rolling_shutter", "^", True, "rolling_shutter, rows exposed over part of it")):
-        sel = [r for r in rows if r["camera"] == name and r["ok"] and (r["exposure"] > 0.0) is exposed]
+    for name, mk, kind, label in (("global shutter", "s", "uniform", "camera.json: global shutter"),
+                                  ("rolling_shutter", "o", "uniform", "camera.json: rolling_shutter"),
+                                  ("rolling_shutter", "^", "exposed", "rolling_shutter, rows exposed over part of it"),
+                                  ("rolling_shutter", "v", "ramped", "rolling_shutter, the speed ramped")):
+        sel = [r for r in rows if r["camera"] == name and r["ok"] and _kind(r) == kind]
         if sel:
             ax[1].semilogx([max(r["length"], 5e-3) for r in sel], [r["z"] for r in sel], mk, ms=3, alpha=0.6,
                            label=label)
@@ -197,6 +202,10 @@ def figure(rows, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def _kind(row) -> str:
+    return "ramped" if row["ramp"] != 0.0 else "exposed" if row["exposure"] > 0.0 else "uniform"
 
 
 def _pairs(text: str) -> list[tuple[float, float]]:
