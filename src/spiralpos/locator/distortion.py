@@ -314,15 +314,15 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     # ... and the change of its scale across the frame, read as the frame's is (from the
     # curvature of the phase under the same weight): what the measurement's is compared to
     mom, centroid = weight_moments(wt, uu, vv, centroid=True)
-    accel = tuple(lat.readout_acceleration_per_px)
+    gm = scale_gradient_per_px(res, pairs, kappa, phi, mom)
+    accel, joint, jm = tuple(lat.readout_acceleration_per_px), tuple(lat.scale_gradient_joint_per_px), (0.0, 0.0)
     if lat.rolling_shutter and lat.readout_corrected:
-        # read as the rolling-shutter lattice's were: the keystone jointly with the readout's
-        # acceleration, of which the lens and the projection make their share too (k1 = 1e-3:
-        # taken for an acceleration, it had moved a fix 31 nm)
-        gm, am = keystone_and_acceleration(res, pairs, kappa, phi, mom)
+        # the readout's acceleration and the keystone read with it, as the rolling-shutter
+        # lattice's were: the lens and the projection make their share of both (k1 = 1e-3,
+        # taken for an acceleration, had moved a fix 31 nm)
+        jm, am = keystone_and_acceleration(res, pairs, kappa, phi, mom)
         accel = (accel[0] - am[0], accel[1] - am[1])
-    else:
-        gm = scale_gradient_per_px(res, pairs, kappa, phi, mom)
+        joint = (joint[0] - jm[0], joint[1] - jm[1])
     gmeas = tuple(lat.scale_gradient_per_px)
     g_left = (gmeas[0] - gm[0], gmeas[1] - gm[1])
     meas = tuple(lat.non_square_ppm)
@@ -343,7 +343,8 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     return replace(lat, kappa_rad_per_px=float(kap0 - (kappa - kap0)), phi_rad=float(phi0 - (phi - phi0)),
                    phase_rad=ph, lens_scale_gradient=grad, non_square_ppm=left,
                    weight_moments_px=raw_moments(mom, centroid), readout_motion_px=readout, square_fit=square_fit,
-                   scale_gradient_per_px=g_left, scale_gradient_model_per_px=gm, readout_acceleration_per_px=accel)
+                   scale_gradient_per_px=g_left, scale_gradient_model_per_px=gm, readout_acceleration_per_px=accel,
+                   scale_gradient_joint_per_px=joint, scale_gradient_joint_model_per_px=jm)
 
 
 # A decentred lens's centre known to sigma_c px: what an error of it does to a fix is

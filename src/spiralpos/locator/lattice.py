@@ -829,7 +829,12 @@ class LatticeFine:
         image there by A times this over 2.
     readout_accel_corrected : bool
         The phases were moved to the centre row's for that acceleration
-        (:func:`~.rolling_shutter.with_acceleration`).
+        (:func:`~.rolling_shutter.with_acceleration`), and ``scale_gradient_per_px`` is then
+        the joint reading below.
+    scale_gradient_joint_per_px, scale_gradient_joint_model_per_px : (float, float)
+        A rolling-shutter lattice's keystone read jointly with the acceleration
+        (:func:`~.phase_curvature.keystone_and_acceleration`), and what the lens and
+        projection make of it (after ``correct_lattice``; the first less that).
     """
 
     success: bool
@@ -861,6 +866,8 @@ class LatticeFine:
     readout_acceleration_per_px: tuple = (math.nan, math.nan)
     readout_lever_px2: float = math.nan
     readout_accel_corrected: bool = False
+    scale_gradient_joint_per_px: tuple = (math.nan, math.nan)
+    scale_gradient_joint_model_per_px: tuple = (0.0, 0.0)
 
     @property
     def period_px(self) -> float:
@@ -1098,7 +1105,7 @@ class _Finish:
             kappa, phi = float(theta[0]), float(theta[1])
         squareness = non_square_ppm(res, all_used, kappa, phi)
         gradient, moments = (math.nan, math.nan), (math.nan,) * 5
-        accel, lever = (math.nan, math.nan), math.nan
+        accel, lever, joint = (math.nan, math.nan), math.nan, (math.nan, math.nan)
         if weight_small is not None:
             # the scale's change across the frame from the phase's curvature in these same sums
             # (a keystone the calibration did not see; phase_curvature): the weight's moments
@@ -1113,8 +1120,8 @@ class _Finish:
                 t_pass = last_pass.get("theta", np.array(last_pass["kappa_phi"] + (0.0, 0.0)))
                 at_pass = rs.extrapolate(res, theta, t_pass)
                 kp, pp = float(t_pass[0]), float(t_pass[1])
-            gradient, moments, accel, lever = _scale_gradient(at_pass, all_used, kp, pp, weight_small, (h, w), hu,
-                                                              hv, readout=theta is not None)
+            gradient, moments, accel, lever, joint = _scale_gradient(at_pass, all_used, kp, pp, weight_small, (h, w),
+                                                                     hu, hv, readout=theta is not None)
         m_h = len(HARMONICS)
         ph = np.full((2, m_h), np.nan)
         pv = np.full((2, m_h), np.inf)
@@ -1183,7 +1190,8 @@ class _Finish:
                            readout_motion_px=readout,
                            readout_motion_cov_px2=readout_cov, readout_centre_var_px2=float(centre_var),
                            square_kappa_phi=(float(square_fit[0]), float(square_fit[1])),
-                           readout_acceleration_per_px=accel, readout_lever_px2=float(lever))
+                           readout_acceleration_per_px=accel, readout_lever_px2=float(lever),
+                           scale_gradient_joint_per_px=joint)
 
 
 def _scale_gradient(res, used, kp, pp, weight_small, shape_hw, hu, hv, readout: bool = False):
@@ -1194,9 +1202,9 @@ def _scale_gradient(res, used, kp, pp, weight_small, shape_hw, hu, hv, readout: 
     (a tracking fix's step of 0.05 rad over the frame reads as ~100 ppm).  Returns (g_u, g_v)
     and the weight's centroid and second moments about the frame centre (u, v, uu, uv, vv;
     px, px^2; ``LatticeFine.weight_moments_px``); with ``readout`` (a rolling-shutter
-    lattice) the keystone read jointly with the readout's acceleration, and that and its
-    lever at the frame centre (``phase_curvature.keystone_and_acceleration``,
-    ``regression_lever_px2``; else NaN)."""
+    lattice) the readout's acceleration, its lever at the frame centre and the keystone read
+    jointly with it (``phase_curvature.keystone_and_acceleration``, ``regression_lever_px2``;
+    else NaN)."""
     from .phase_curvature import (block_grid, grid_step, keystone_and_acceleration, raw_moments, regression_lever_px2,
                                   scale_gradient_per_px, weight_moments)
 
@@ -1207,9 +1215,12 @@ def _scale_gradient(res, used, kp, pp, weight_small, shape_hw, hu, hv, readout: 
     wt = np.asarray(small[o::step, o::step], np.float64) * (gv[o::step, None] * gu[None, o::step])
     uu, vv = uu[o::step], vv[o::step]
     mom, centroid = weight_moments(wt, uu, vv, centroid=True)
+    gradient = scale_gradient_per_px(res, used, kp, pp, mom)
     if readout:
-        # the keystone read jointly with the readout's acceleration, whose curvature a
-        # keystone alone would take in (a speed ramped over a 0.2 px move: 70 ppm)
-        gradient, accel = keystone_and_acceleration(res, used, kp, pp, mom)
-        return gradient, raw_moments(mom, centroid), accel, regression_lever_px2(mom, centroid)
-    return scale_gradient_per_px(res, used, kp, pp, mom), raw_moments(mom, centroid), (math.nan, math.nan), math.nan
+        # also the keystone read jointly with the readout's acceleration, whose curvature the
+        # keystone alone takes in (a speed ramped over a 0.2 px move: 70 ppm); noisier, as the
+        # acceleration's noise goes into it (a uniform 0.1 px move read 40 ppm), so it is used
+        # only where the acceleration is corrected (rolling_shutter.with_acceleration)
+        joint, accel = keystone_and_acceleration(res, used, kp, pp, mom)
+        return gradient, raw_moments(mom, centroid), accel, regression_lever_px2(mom, centroid), joint
+    return gradient, raw_moments(mom, centroid), (math.nan, math.nan), math.nan, (math.nan, math.nan)

@@ -386,8 +386,8 @@ ACCEL_SIGMA_PX = 0.03
 def with_acceleration(lat, shape_hw):
     """A corrected rolling-shutter lattice with its readout's acceleration taken into
     account: beyond ``ACCEL_GATE_PX`` of reading, its phases moved to the centre row's (the
-    image of the fitted plane moved back by A lever / 2) and the reading's noise in
-    ``readout_centre_var_px2``; within it, the reading's part beyond ``ACCEL_NOISE_PX`` as
+    image of the fitted plane moved back by A lever / 2), the keystone the one read jointly
+    with A, and the reading's noise in ``readout_centre_var_px2``; within it, the reading's part beyond ``ACCEL_NOISE_PX`` as
     what it can move the centre by.  Any other lattice, or one without a reading, as it is."""
     from dataclasses import replace
 
@@ -411,6 +411,9 @@ def with_acceleration(lat, shape_hw):
         for j, m in enumerate(lat.harmonics):
             # the phase of an image moved by d is the centre's - m k . d: moved back by the shift
             ph[ax, j] = math.remainder(ph[ax, j] + m * along, 2 * math.pi)
+    # ... and the keystone read jointly with it, which the acceleration does not bend
     return replace(lat, phase_rad=ph, readout_accel_corrected=True,
+                   scale_gradient_per_px=tuple(lat.scale_gradient_joint_per_px),
+                   scale_gradient_model_per_px=tuple(lat.scale_gradient_joint_model_per_px),
                    readout_centre_var_px2=lat.readout_centre_var_px2 + (per_px * ACCEL_SIGMA_PX) ** 2)
 
