@@ -260,7 +260,8 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     """
     from .lattice import non_square_ppm
     from .phase_curvature import grid_step as _grid_step
-    from .phase_curvature import keystone_and_acceleration, raw_moments, scale_gradient_per_px, weight_moments
+    from .phase_curvature import (curvatures, keystone_and_acceleration, raw_moments, scale_gradient_per_px,
+                                  weight_moments)
 
     projected = any(float(c) != 0.0 for c in tuple(stretch) + tuple(keystone_per_px))
     if not lat.success or (k1 == 0.0 and k2 == 0.0 and not projected):
@@ -314,13 +315,14 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     # ... and the change of its scale across the frame, read as the frame's is (from the
     # curvature of the phase under the same weight): what the measurement's is compared to
     mom, centroid = weight_moments(wt, uu, vv, centroid=True)
-    gm = scale_gradient_per_px(res, pairs, kappa, phi, mom)
+    solved = curvatures(res, pairs, kappa, phi, mom)
+    gm = scale_gradient_per_px(res, pairs, kappa, phi, mom, solved=solved)
     accel, joint, jm = tuple(lat.readout_acceleration_per_px), tuple(lat.scale_gradient_joint_per_px), (0.0, 0.0)
     if lat.rolling_shutter and lat.readout_corrected:
         # the readout's acceleration and the keystone read with it, as the rolling-shutter
         # lattice's were: the lens and the projection make their share of both (k1 = 1e-3,
         # taken for an acceleration, had moved a fix 31 nm)
-        jm, am = keystone_and_acceleration(res, pairs, kappa, phi, mom)
+        jm, am = keystone_and_acceleration(res, pairs, kappa, phi, mom, solved=solved)
         accel = (accel[0] - am[0], accel[1] - am[1])
         joint = (joint[0] - jm[0], joint[1] - jm[1])
     gmeas = tuple(lat.scale_gradient_per_px)

@@ -1205,8 +1205,8 @@ def _scale_gradient(res, used, kp, pp, weight_small, shape_hw, hu, hv, readout: 
     lattice) the readout's acceleration, its lever at the frame centre and the keystone read
     jointly with it (``phase_curvature.keystone_and_acceleration``, ``regression_lever_px2``;
     else NaN)."""
-    from .phase_curvature import (block_grid, grid_step, keystone_and_acceleration, raw_moments, regression_lever_px2,
-                                  scale_gradient_per_px, weight_moments)
+    from .phase_curvature import (block_grid, curvatures, grid_step, keystone_and_acceleration, raw_moments,
+                                  regression_lever_px2, scale_gradient_per_px, weight_moments)
 
     small, d = weight_small
     uu, vv, gu, gv = block_grid(shape_hw, small.shape, d, hu, hv)
@@ -1215,12 +1215,13 @@ def _scale_gradient(res, used, kp, pp, weight_small, shape_hw, hu, hv, readout: 
     wt = np.asarray(small[o::step, o::step], np.float64) * (gv[o::step, None] * gu[None, o::step])
     uu, vv = uu[o::step], vv[o::step]
     mom, centroid = weight_moments(wt, uu, vv, centroid=True)
-    gradient = scale_gradient_per_px(res, used, kp, pp, mom)
+    solved = curvatures(res, used, kp, pp, mom)     # one solve for both readings
+    gradient = scale_gradient_per_px(res, used, kp, pp, mom, solved=solved)
     if readout:
         # also the keystone read jointly with the readout's acceleration, whose curvature the
         # keystone alone takes in (a speed ramped over a 0.2 px move: 70 ppm); noisier, as the
         # acceleration's noise goes into it (a uniform 0.1 px move read 40 ppm), so it is used
         # only where the acceleration is corrected (rolling_shutter.with_acceleration)
-        joint, accel = keystone_and_acceleration(res, used, kp, pp, mom)
+        joint, accel = keystone_and_acceleration(res, used, kp, pp, mom, solved=solved)
         return gradient, raw_moments(mom, centroid), accel, regression_lever_px2(mom, centroid), joint
     return gradient, raw_moments(mom, centroid), (math.nan, math.nan), math.nan, (math.nan, math.nan)

@@ -35,7 +35,7 @@ import math
 import numpy as np
 
 __all__ = ["block_grid", "grid_step", "weight_moments", "raw_moments", "scale_gradient_per_px",
-           "keystone_and_acceleration", "regression_lever_px2", "unexplained_keystone_variance_mm2", "KEYSTONE_NOISE"]
+           "keystone_and_acceleration", "curvatures", "regression_lever_px2", "unexplained_keystone_variance_mm2", "KEYSTONE_NOISE"]
 
 # what the keystone reading shows on views without one: 300 benchmark frames wholly on the
 # screen, cold and tracked, 99 % within 14-18 ppm, at most 20 (across the frame, the larger
@@ -144,7 +144,7 @@ def _design(mom: np.ndarray) -> np.ndarray:
     return np.array(rows)
 
 
-def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom) -> tuple[float, float]:
+def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom, *, solved=None) -> tuple[float, float]:
     """The keystone the lattice's phase curvature shows, as the relative change of the
     lattice's |k| per pixel along u' and v' that it makes, (g_u, g_v) = -1.5 p.
 
@@ -167,11 +167,11 @@ def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom) -> tuple[fl
         The lattice at that pass (axis a along (cos phi, sin phi), b turned by +90 deg).
     mom : ndarray (5, 5) or None
         :func:`weight_moments` of the weight the sums were taken under.
+    solved : optional
+        :func:`curvatures` of the same arguments, where the caller has them already.
     """
     nan = (math.nan, math.nan)
-    if mom is None or not (math.isfinite(kappa) and kappa > 0 and math.isfinite(phi)) or not pairs:
-        return nan
-    solved = _curvatures(res, pairs, mom)
+    solved = curvatures(res, pairs, kappa, phi, mom) if solved is None else solved
     if solved is None:
         return nan
     keys, sol = solved
@@ -188,7 +188,7 @@ def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom) -> tuple[fl
     return (float(-1.5 * np.median(pu)), float(-1.5 * np.median(pv)))
 
 
-def keystone_and_acceleration(res, pairs, kappa: float, phi: float, mom):
+def keystone_and_acceleration(res, pairs, kappa: float, phi: float, mom, *, solved=None):
     """For a rolling shutter's frame: the keystone, as :func:`scale_gradient_per_px` gives it,
     and how the image's speed changed during the readout, from the same curvatures:
     ((g_u, g_v), (A_u, A_v)), A in px per px^2 of row, the second derivative in v' of the
@@ -200,12 +200,10 @@ def keystone_and_acceleration(res, pairs, kappa: float, phi: float, mom):
     top of a keystone's S = e_a p' + p e_a'.  Per harmonic order read on both axes, the six
     components of S fix (p_u, p_v, A_u, A_v) by least squares; the orders' estimates are
     combined by their median (the keystone as g = -1.5 p).  NaNs where no order is read on
-    both axes.
+    both axes.  ``solved``: as :func:`scale_gradient_per_px`'s.
     """
     nan = ((math.nan, math.nan), (math.nan, math.nan))
-    if mom is None or not (math.isfinite(kappa) and kappa > 0 and math.isfinite(phi)) or not pairs:
-        return nan
-    solved = _curvatures(res, pairs, mom)
+    solved = curvatures(res, pairs, kappa, phi, mom) if solved is None else solved
     if solved is None:
         return nan
     keys, sol = solved
@@ -250,9 +248,12 @@ def regression_lever_px2(mom, centroid) -> float:
     return float(m_vv + vb * vb - beta[0] * ub - beta[1] * vb)
 
 
-def _curvatures(res, pairs, mom):
+def curvatures(res, pairs, kappa: float, phi: float, mom):
     """Per harmonic of ``pairs`` read, the solution (b_u, b_v, G_uu, G_uv, G_vv) of the five
-    equations Cov(y^e, psi) = Im of the sums' moments: (keys, (5, n) array), or None."""
+    equations Cov(y^e, psi) = Im of the sums' moments: (keys, (5, n) array), or None (no
+    weight, no lattice, nothing read)."""
+    if mom is None or not (math.isfinite(kappa) and kappa > 0 and math.isfinite(phi)) or not pairs:
+        return None
     a = _design(mom)
     rhs, keys = [], []
     for pm in pairs:
