@@ -315,7 +315,8 @@ def _fix_dict(f) -> dict:
             "scale": f.scale_mm_per_px, "sx": f.sigma_x_mm, "sy": f.sigma_y_mm, "sth": f.sigma_theta_rad,
             "src": f.source, "polish": f.diagnostics.polish, "keystone": tuple(f.diagnostics.lattice_keystone_ppm),
             "non_square": tuple(f.diagnostics.lattice_non_square_ppm),
-            "readout": tuple(f.diagnostics.readout_motion_px)}
+            "readout": tuple(f.diagnostics.readout_motion_px),
+            "stages_ms": dict(f.diagnostics.timings_ms)}
 
 
 def _work(task):
@@ -345,6 +346,8 @@ def _work(task):
         # fills lazy tables: a start-up cost of the process, not of a fix
         locate(frames[0], pattern, camera)
         _W["warm"] = True
+    if kind == "floor":
+        return {"kind": kind, "i": i, **_floor_blurs(frames[1], locate(frames[1], pattern, camera), pattern)}
     if kind == "compare":
         out = {"kind": kind, "i": i, "rendered": rendered, "methods": {}}
         for m in METHODS:
@@ -375,6 +378,59 @@ def _work(task):
 
 
 METHODS = ("production", "paper1", "paper2", "paper3", "spiral-only")
+
+
+def _per_call_ms(fn, batches: int = 3, per_batch: int = 5) -> float:
+    """CPU time of one call, ms: as the blur is timed (_report.blur_ms), the median over
+    batches of the mean of a batch's calls."""
+    out = []
+    for _ in range(batches):
+        t = _clock()
+        for _ in range(per_batch):
+            fn()
+        out.append(1e3 * (_clock() - t) / per_batch)
+    return float(np.median(out))
+
+
+def _floor_blurs(frame, fix, pattern) -> dict:
+    """The passes over the frame that a lattice fix of this precision can not skip, timed
+    alone in this process, in blurs of the same frame.
+
+    Every pixel is read for the lit mask (the decimation), weighted and demeaned once
+    (W (I - c)) and correlated with the six harmonics (three of each lattice axis) and
+    their first and second moments, the Newton step's and the keystone's (36 real
+    columns); with the harmonics' phases alone, 12.  The lit weight comes from the front
+    end, untimed.  ``fix``: a fix of the frame (its scale and rotation set the harmonics).
+    """
+    from spiralpos.locator import kernels
+    from spiralpos.locator.frontend import edge_points, select_plane
+    from spiralpos.locator.lattice import HARMONICS, _joint_k, _sums, _window, weighted_frame
+    from spiralpos.locator.locate import front_end_decimation, line_width_px
+
+    if not fix.ok:
+        return {"ok": False}
+    plane = np.ascontiguousarray(select_plane(frame, "mono"))
+    h, w = plane.shape
+    pitch = pattern.screen.pitch_mm
+    period = pitch / fix.scale_mm_per_px
+    lw = line_width_px(pattern, period)
+    d = front_end_decimation(period, lw)
+    edges = edge_points(plane, decimation=d, period_px=period, line_width_px=lw, max_points=500)
+    if edges.lit_weight is None:
+        return {"ok": False}
+    hu, hv = _window(w).astype(np.float64), _window(h).astype(np.float64)
+    buf = np.empty((h, w), np.float32)
+    img, _, _ = weighted_frame(plane, hu, hv, weight_small=(edges.lit_weight, edges.decimation), out=buf)
+    ka, kb, _, _ = _joint_k(2 * math.pi * fix.scale_mm_per_px / pitch, -fix.theta_rad)
+    kvec = np.array([m * k for k in (ka, kb) for m in HARMONICS])
+    cols12 = np.ascontiguousarray(np.ones((w, 2 * len(kvec)), np.float32))
+    blur = _blur_ms(frame)
+    ms = {"decimation": _per_call_ms(lambda: kernels.block_mean(plane, d)),
+          "weighted": _per_call_ms(lambda: weighted_frame(plane, hu, hv, weight_small=(edges.lit_weight, d),
+                                                          out=buf)),
+          "sums36": _per_call_ms(lambda: _sums(img, kvec, hu, hv)),
+          "product12": _per_call_ms(lambda: img @ cols12)}
+    return {"ok": True, "blur_ms": blur, **{k: v / blur for k, v in ms.items()}}
 
 
 class _Runner:
@@ -518,9 +574,11 @@ def main(argv=None) -> int:
     runner = _Runner(cfg, args.workers)
     n_cmp = max(0, min(args.compare, n_all - N_SPECIAL))
     tasks = [("pose", i) for i in range(n_all)] + [("compare", i) for i in range(N_SPECIAL, N_SPECIAL + n_cmp)]
+    tasks += [("floor", i) for i in range(N_SPECIAL, N_SPECIAL + n_cmp)]
     out = runner.map(tasks, "locate")
     rows = sorted((r for r in out if r["kind"] == "pose"), key=lambda r: r["i"])
     cmp_rows = sorted((r for r in out if r["kind"] == "compare"), key=lambda r: r["i"])
+    floor_rows = [r for r in out if r["kind"] == "floor" and r["ok"]]
     n_rendered = sum(r["rendered"] for r in rows)
     t_run = time.perf_counter() - t_run
 
@@ -719,12 +777,47 @@ def main(argv=None) -> int:
         md += ["", f"Polished by the image model: {len(polished)} of {len(ok)} ok fixes (screen response calibrated on "
                f"the same 12 frames as the lattice offsets).  Kept as lattice fixes: "
                + ("; ".join(f"{k} ({v})" for k, v in sorted(why.items(), key=lambda t: -t[1])) or "none") + "."]
-    md += ["", "What would close the gaps: see docs/locator.md (performance notes)."]
+    md += ["", *_speed_report(rows, floor_rows, cr_med, tr_med),
+           "", "What would close the gaps: see docs/locator.md (performance notes)."]
     text = "\n".join(md)
     print(text)
     if not args.no_write:
         write_section("locate" + _variant(args), text)
     return 0
+
+
+STAGES = ("plane", "lattice search", "front end", "lattice", "spiral fit", "integrity", "fusion", "polish")
+
+
+def _speed_report(rows, floor_rows, cold_ratio: float, track_ratio: float) -> list[str]:
+    """Where an ok fix's time goes (each stage's median, in blurs of its own frame), and the
+    floor: the passes over the frame that no code of this design can skip."""
+    md = []
+    for kind, key, total in (("cold", "cold", cold_ratio), ("tracking", "track", track_ratio)):
+        fx = [(rw[key], rw["blur_ms"]) for rw in rows if rw[key] is not None and rw[key]["status"] == "ok"]
+        if not fx:
+            continue
+        parts = []
+        for st in STAGES:
+            v = [f["stages_ms"][st] / b for f, b in fx if st in f["stages_ms"]]
+            if v:
+                parts.append(f"{st} {float(np.median(v)):.2f}")
+        md.append(f"Where a {kind} fix's time goes (median blurs per stage over its {len(fx)} ok fixes; the "
+                  f"whole fix {total:.1f}): " + ", ".join(parts) + ".")
+    if floor_rows:
+        f = {k: float(np.median([r[k] for r in floor_rows])) for k in ("decimation", "weighted", "sums36",
+                                                                      "product12")}
+        floor = f["decimation"] + f["weighted"] + f["sums36"]
+        bare = f["decimation"] + f["weighted"] + f["product12"]
+        md += ["", f"The floor of this design ({len(floor_rows)} tracking frames, each pass timed alone in the "
+                   f"same process as the frame's blur, medians in blurs): the decimation for the lit mask "
+                   f"{f['decimation']:.2f}, W (I - c) {f['weighted']:.2f}, the lattice sums of the six harmonics "
+                   f"with the first and second moments of the Newton step and the keystone (one float32 BLAS "
+                   f"product of 36 columns, with its column and row phasors) {f['sums36']:.2f}: {floor:.2f} blurs "
+                   f"before the front end's mask, the spiral fit, the checks and the fusion; the harmonics' "
+                   f"phases alone (a 12-column product) would be {bare:.2f}.  Against the tracking target of 5 "
+                   f"that leaves {5 - floor:.2f} blurs for everything else (this code: {track_ratio - floor:.2f})."]
+    return md
 
 
 def _variant(args) -> str:

@@ -68,3 +68,40 @@ def test_frame_cache_round_trip_and_refusals(bench, default_pattern, twin, tmp_p
         again.check(10, other, other_moved)
     with pytest.raises(bench.CacheMismatch, match="seed"):
         bench.FrameCache(tmp_path, bench.render_settings(twin, 8))
+
+
+def test_front_end_decimation_follows_the_period_and_the_lines():
+    from spiralpos.locator.locate import front_end_decimation
+
+    assert front_end_decimation(15.0, 30.0) == 4   # the paper rig: a quarter period
+    assert front_end_decimation(100.0, 200.0) == 8  # at most 8
+    assert front_end_decimation(2.0, 4.0) == 1
+    assert front_end_decimation(15.0, 6.0) == 2     # thin lines: >= 3 decimated px wide
+
+
+def test_floor_passes_and_the_speed_report(bench, default_pattern, twin, rng):
+    from spiralpos.locator import locate
+    from spiralpos.pose import Pose
+
+    frame = twin.render(Pose(30.1, 20.2, 0.3, 0.0052), rng).image
+    fix = locate(frame, default_pattern)
+    assert fix.ok
+    got = bench._floor_blurs(frame, fix, default_pattern)
+    assert got["ok"] and got["blur_ms"] > 0
+    for key in ("decimation", "weighted", "sums36", "product12"):
+        assert 0 < got[key] < 1e3 and np.isfinite(got[key]), key
+    assert not bench._floor_blurs(frame, replace_status(fix), default_pattern)["ok"]
+    row = {"blur_ms": got["blur_ms"], "cold": bench._fix_dict(fix), "track": None}
+    text = "\n".join(bench._speed_report([row], [got], 30.0, 12.0))
+    floor = got["decimation"] + got["weighted"] + got["sums36"]
+    assert f"{floor:.2f} blurs before the front end" in text
+    assert f"leaves {5 - floor:.2f} blurs" in text
+    assert "Where a cold fix's time goes (median blurs per stage over its 1 ok fixes; the whole fix 30.0)" in text
+    assert "lattice " in text and "spiral fit " in text
+    assert "tracking fix's time" not in text  # no tracking fixes in these rows
+
+
+def replace_status(fix):
+    from spiralpos.locator.fix import no_fix
+
+    return no_fix("test", method=fix.method, diagnostics=fix.diagnostics)

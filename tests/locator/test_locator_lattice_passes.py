@@ -48,3 +48,37 @@ def test_no_extrapolation_for_a_far_start(twin, rng):
     a = L.refine_joint(plane, kappa0, phi0, iterations=2, extrapolate_rad=0.05)
     b = L.refine_joint(plane, kappa0, phi0, iterations=2)
     assert a[0] == b[0] and a[1] == b[1]
+
+
+def test_weighted_frame_from_the_decimated_weight_is_that_of_the_upsampled_one(rng):
+    from spiralpos.locator.locate import upsample_weight
+
+    plane = rng.integers(0, 256, (96, 128), dtype=np.uint8)
+    small = rng.random((24, 32)).astype(np.float32)  # whole 4 x 4 blocks
+    hu, hv = L._window(128).astype(float), L._window(96).astype(float)
+    img_s, sw_s, c_s = L.weighted_frame(plane, hu, hv, weight_small=(small, 4))
+    full = upsample_weight(small, plane.shape, 4)
+    img_f, sw_f, c_f = L.weighted_frame(plane, hu, hv, weight=full)
+    # the same weight on whole blocks (tests/locator/test_locator_kernels_lattice.py: bit for
+    # bit); the sums in another order, to float32 rounding
+    assert abs(c_s - c_f) < 1e-6 * c_f
+    np.testing.assert_allclose(img_s, img_f, rtol=0, atol=1e-4)
+    np.testing.assert_allclose(sw_s, sw_f, rtol=1e-6)
+    # what it is: (I - c) W, c the weighted mean of every 4th row and column
+    sub = (slice(None, None, 4), slice(None, None, 4))
+    c_ref = float(np.sum(plane[sub].astype(np.float64) * full[sub]) / np.sum(full[sub], dtype=np.float64))
+    assert abs(c_f - c_ref) < 1e-9 * c_ref
+    np.testing.assert_allclose(img_f, (plane.astype(np.float32) - np.float32(c_f)) * full, rtol=0, atol=1e-4)
+    assert sw_f[2] == float(plane.sum(dtype=np.int64))
+
+
+def test_weighted_frame_takes_one_weight(rng):
+    import pytest
+
+    plane = rng.integers(0, 256, (64, 64), dtype=np.uint8)
+    hu = hv = L._window(64).astype(float)
+    with pytest.raises(ValueError, match="one of them"):
+        L.weighted_frame(plane, hu, hv)
+    with pytest.raises(ValueError, match="one of them"):
+        L.weighted_frame(plane, hu, hv, weight=np.ones((64, 64), np.float32),
+                         weight_small=(np.ones((16, 16), np.float32), 4))

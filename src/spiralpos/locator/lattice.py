@@ -37,7 +37,7 @@ import numpy as np
 from .order_stats import median
 
 __all__ = ["LatticeFine", "HARMONICS", "find_peaks_coarse", "refine_peaks", "coarse_lattice", "refine_joint",
-           "measure_lattice", "pixel_noise_dn"]
+           "measure_lattice", "pixel_noise_dn", "weighted_frame"]
 
 
 def _hann(n: int) -> np.ndarray:
@@ -924,6 +924,54 @@ def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float]
     return kappa, phi
 
 
+def weighted_frame(image: np.ndarray, hu: np.ndarray, hv: np.ndarray, *, weight: np.ndarray | None = None,
+                   weight_small: tuple[np.ndarray, int] | None = None, out: np.ndarray | None = None):
+    """W (I - c): the frame minus its lit-weighted mean level c, times the lit weight W.
+
+    One compiled pass (:mod:`.kernels_lattice`) that also sums the window times the weight;
+    c from every 4th row and column (good to << 1 % of the level, which is all the leak
+    suppression of :func:`measure_lattice` needs, at 1/16 of a pass).
+
+    Parameters
+    ----------
+    image : ndarray (H, W)
+        The frame's uint8 / uint16 plane, or float32.
+    hu, hv : ndarray
+        The window along the columns (W,) and the rows (H,).
+    weight, weight_small
+        The full-frame weight, or the decimated one and its decimation (upsampled on the
+        fly, see :func:`measure_lattice`); exactly one of them.
+    out : ndarray (H, W) float32, optional
+        Where to write W (I - c).
+
+    Returns
+    -------
+    (ndarray (H, W) float32, (sum hv hu W, sum (hv hu W)^2, sum I), float)
+        W (I - c), the window sums and the frame's sum, and c (DN).
+    """
+    from . import kernels_lattice as kl
+
+    if (weight is None) == (weight_small is None):
+        raise ValueError("give weight or weight_small, one of them")
+    h, w = image.shape
+    img = np.empty((h, w), np.float32) if out is None else out
+    im = _readable(image)
+    if weight_small is not None:
+        small, d = weight_small
+        small = np.ascontiguousarray(small, dtype=np.float32)
+        hs, ws_ = small.shape
+        cy, ay = kl.linear_taps(h, hs, min(hs * int(d), h))
+        cx, ax = kl.linear_taps(w, ws_, min(ws_ * int(d), w))
+        hrows = kl.rows_h(small, cx, ax)
+        c = kl.weighted_mean_small(im, hrows, cy, ay, 4)
+        sw = kl.demean_weight_small(im, hrows, cy, ay, c, hu, hv, img)
+    else:
+        wt32 = np.ascontiguousarray(weight, dtype=np.float32)
+        c = kl.weighted_mean_sampled(im, wt32, 4)
+        sw = kl.demean_weight(im, wt32, c, hu, hv, img)
+    return img, sw, float(c)
+
+
 def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
                     start: tuple[float, float] | None = None, weight: np.ndarray | None = None,
                     iterations: int = 2, min_snr: float = 8.0, min_contrast: float = 0.01,
@@ -991,27 +1039,7 @@ def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
     if weight is None and weight_small is None:
         img = np.asarray(image, np.float32)
     elif demean:
-        # one compiled pass (kernels_lattice): W (I - c) into one array, and the window
-        # sums of W; the weighted mean c from every 4th row and column: good to << 1 %
-        # of the level, which is all the leak suppression needs, at 1/16 of a pass
-        from . import kernels_lattice as kl
-
-        img = np.empty((h, w), np.float32) if out is None else out
-        im = _readable(image)
-        if weight_small is not None:
-            small, d = weight_small
-            small = np.ascontiguousarray(small, dtype=np.float32)
-            hs, ws_ = small.shape
-            cy, ay = kl.linear_taps(h, hs, min(hs * int(d), h))
-            cx, ax = kl.linear_taps(w, ws_, min(ws_ * int(d), w))
-            hrows = kl.rows_h(small, cx, ax)
-            c = kl.weighted_mean_small(im, hrows, cy, ay, 4)
-            sw = kl.demean_weight_small(im, hrows, cy, ay, c, hu, hv, img)
-        else:
-            wt32 = np.ascontiguousarray(weight, dtype=np.float32)
-            c = kl.weighted_mean_sampled(im, wt32, 4)
-            sw = kl.demean_weight(im, wt32, c, hu, hv, img)
-        lit_level = float(c)
+        img, sw, lit_level = weighted_frame(image, hu, hv, weight=weight, weight_small=weight_small, out=out)
     else:
         if weight is None:
             from .locate import upsample_weight

@@ -27,7 +27,7 @@ from .lattice import coarse_lattice, measure_lattice
 from .phase_curvature import unexplained_keystone_variance_mm2
 from .spiral_fit import fit_spiral
 
-__all__ = ["locate", "METHODS", "check_frame"]
+__all__ = ["locate", "METHODS", "check_frame", "front_end_decimation", "line_width_px"]
 
 METHODS = ("production", "spiral-only", "paper1", "paper2", "paper3")
 MIN_SIDE_PX = 64
@@ -89,6 +89,23 @@ def _work_buffer(name: str, shape_hw, dtype=np.float32) -> np.ndarray:
     if b is None or b.shape != tuple(shape_hw) or b.dtype != dtype:
         b = bufs[name] = np.empty(shape_hw, dtype)
     return b
+
+
+def line_width_px(pattern, period_px: float) -> float:
+    """The pattern's line width in camera pixels at the lattice period ``period_px``."""
+    pitch = pattern.screen.pitch_mm
+    # as the scale (mm per px) times: the same float as the locator has always used
+    return pattern.design.line_width_px * pitch / (pitch / period_px)
+
+
+def front_end_decimation(period_px: float, line_width_px: float) -> int:
+    """The front end's decimation: ~1/4 of the lattice period (the lattice stage's lit
+    weight needs no finer grid), at most 8, and the lines >= 3 decimated px wide (the
+    coarse stage's crossings)."""
+    d = int(np.clip(round(period_px / 4.0), 1, 8))
+    if line_width_px / d < 3:
+        d = max(1, int(line_width_px // 3))
+    return d
 
 
 def _prior_pose(prior) -> Pose | None:
@@ -202,13 +219,8 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         return no_fix("LCD lattice not resolved and no nominal scale in the camera info "
                       "(the spiral-only fix needs it)", method=method,
                       diagnostics=_diag(None, None, None, times, t_start, tracked=ppose is not None, saturated=sat))
-    scale_guess = pitch / period
-    lw_px = pattern.design.line_width_px * pitch / scale_guess
-    # coarse stage on a decimated frame (lines stay >= 3 decimated px wide); the same
-    # decimation makes the lit weight of the lattice stage, which needs ~1/4 period
-    decim = int(np.clip(round(period / 4.0), 1, 8))
-    if lw_px / decim < 3:
-        decim = max(1, int(lw_px // 3))
+    lw_px = line_width_px(pattern, period)
+    decim = front_end_decimation(period, lw_px)
     if ppose is None:
         edges = edge_points(plane, decimation=decim, period_px=period, line_width_px=lw_px, max_points=3000)
     else:
