@@ -779,6 +779,10 @@ def main(argv=None) -> int:
                + ("; ".join(f"{k} ({v})" for k, v in sorted(why.items(), key=lambda t: -t[1])) or "none") + "."]
     md += ["", *_speed_report(rows, floor_rows, cr_med, tr_med),
            "", "What would close the gaps: see docs/locator.md (performance notes)."]
+    if not args.no_write and not (args.polish or args.rolling_shutter) and floor_rows:
+        fig_path = ROOT / "docs" / "img" / "locator-speed.png"
+        speed_figure(fig_path, rows, floor_rows)
+        md += ["", f"![where the time goes]({fig_path.relative_to(ROOT / 'docs')})"]
     text = "\n".join(md)
     print(text)
     if not args.no_write:
@@ -786,7 +790,68 @@ def main(argv=None) -> int:
     return 0
 
 
+def speed_figure(path: Path, rows, floor_rows) -> None:
+    """Cold and tracking fixes' stages and the design's floor as stacked bars, in blurs,
+    with the two targets."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    bars = [("cold fix", stage_blurs(rows, "cold")[1]), ("tracking fix", stage_blurs(rows, "track")[1])]
+    f = floor_blurs(floor_rows)
+    bars.append(("floor: the passes\nno code can skip", {"decimation (lit mask)": f["decimation"],
+                                                          "W (I - c)": f["weighted"],
+                                                          "lattice sums, 36 columns": f["sums36"]}))
+    colours = dict(zip([*STAGES, "decimation (lit mask)", "W (I - c)", "lattice sums, 36 columns"],
+                       plt.get_cmap("tab20").colors))
+    fig, ax = plt.subplots(figsize=(10, 3.6))
+    seen = set()
+    for y, (label, parts) in enumerate(bars):
+        left = 0.0
+        for name, v in parts.items():
+            if v < 0.05:
+                continue
+            ax.barh(y, v, left=left, color=colours[name], edgecolor="white",
+                    label=None if name in seen else name)
+            if v > 1.2:
+                ax.text(left + v / 2, y, f"{v:.1f}", ha="center", va="center", fontsize=8)
+            seen.add(name)
+            left += v
+    for x, what in ((20, "cold target"), (5, "tracking target")):
+        ax.axvline(x, color="k", ls="--", lw=1)
+        ax.text(x, -0.62, f" {what} {x}x", fontsize=8, va="center")
+    ax.set_yticks(range(len(bars)), [b[0] for b in bars])
+    ax.set_ylim(len(bars) - 0.5, -0.8)  # top to bottom, room for the targets' labels
+    ax.set_xlabel("CPU time / one 5 x 5 Gaussian blur of the same frame (each stage's median)")
+    ax.legend(fontsize=7, ncol=2, loc="lower right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 STAGES = ("plane", "lattice search", "front end", "lattice", "spiral fit", "integrity", "fusion", "polish")
+
+
+FLOOR_PASSES = ("decimation", "weighted", "sums36")
+
+
+def stage_blurs(rows, key: str) -> tuple[int, dict]:
+    """(number of ok fixes, {stage: median time / blur}) of the rows' ``key`` fixes
+    ("cold" or "track")."""
+    fx = [(rw[key], rw["blur_ms"]) for rw in rows if rw[key] is not None and rw[key]["status"] == "ok"]
+    med = {}
+    for st in STAGES:
+        v = [f["stages_ms"][st] / b for f, b in fx if st in f["stages_ms"]]
+        if v:
+            med[st] = float(np.median(v))
+    return len(fx), med
+
+
+def floor_blurs(floor_rows) -> dict:
+    """The floor passes' medians over the floor tasks, in blurs."""
+    return {k: float(np.median([r[k] for r in floor_rows])) for k in (*FLOOR_PASSES, "product12")}
 
 
 def _speed_report(rows, floor_rows, cold_ratio: float, track_ratio: float) -> list[str]:
@@ -794,20 +859,14 @@ def _speed_report(rows, floor_rows, cold_ratio: float, track_ratio: float) -> li
     floor: the passes over the frame that no code of this design can skip."""
     md = []
     for kind, key, total in (("cold", "cold", cold_ratio), ("tracking", "track", track_ratio)):
-        fx = [(rw[key], rw["blur_ms"]) for rw in rows if rw[key] is not None and rw[key]["status"] == "ok"]
-        if not fx:
+        n, med = stage_blurs(rows, key)
+        if not n:
             continue
-        parts = []
-        for st in STAGES:
-            v = [f["stages_ms"][st] / b for f, b in fx if st in f["stages_ms"]]
-            if v:
-                parts.append(f"{st} {float(np.median(v)):.2f}")
-        md.append(f"Where a {kind} fix's time goes (median blurs per stage over its {len(fx)} ok fixes; the "
-                  f"whole fix {total:.1f}): " + ", ".join(parts) + ".")
+        md.append(f"Where a {kind} fix's time goes (median blurs per stage over its {n} ok fixes; the "
+                  f"whole fix {total:.1f}): " + ", ".join(f"{st} {v:.2f}" for st, v in med.items()) + ".")
     if floor_rows:
-        f = {k: float(np.median([r[k] for r in floor_rows])) for k in ("decimation", "weighted", "sums36",
-                                                                      "product12")}
-        floor = f["decimation"] + f["weighted"] + f["sums36"]
+        f = floor_blurs(floor_rows)
+        floor = sum(f[k] for k in FLOOR_PASSES)
         bare = f["decimation"] + f["weighted"] + f["product12"]
         md += ["", f"The floor of this design ({len(floor_rows)} tracking frames, each pass timed alone in the "
                    f"same process as the frame's blur, medians in blurs): the decimation for the lit mask "

@@ -38,9 +38,10 @@ LENGTHS_PX = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 # (motion during the readout px, each row's exposure as a fraction of the whole move): rows
 # exposed while the readout goes on, as a real rolling shutter's (the twin's exposure_fraction)
 EXPOSED = ((0.5, 0.25), (0.5, 0.5), (2.0, 0.25), (2.0, 0.5))
-# (motion during the readout px, speed ramp): the image's speed going from (1 - ramp) to
-# (1 + ramp) times its mean during the readout (the twin's speed_ramp; a short exposure)
-RAMPED = ((0.2, 0.9), (1.0, 0.9), (2.0, 0.9), (1.0, -0.5))
+# (motion during the readout px, speed ramp[, exposure fraction]): the image's speed going
+# from (1 - ramp) to (1 + ramp) times its mean (the twin's speed_ramp; a short exposure, or
+# each row exposed over the fraction of the move)
+RAMPED = ((0.2, 0.9), (1.0, 0.9), (2.0, 0.9), (1.0, -0.5), (1.0, 0.9, 0.5), (2.0, -0.9, 0.25))
 WRONG_SIGMAS = 5.0
 
 
@@ -69,7 +70,7 @@ def run(twin, cameras: dict, n: int, seed: int, lengths, exposed=(), ramped=()) 
         rs_only = {"rolling_shutter": cameras["rolling_shutter"]}
         cases = [(length, 0.0, 0.0, cameras) for length in lengths]
         cases += [(d, e, 0.0, rs_only) for d, e in exposed]
-        cases += [(d, 0.0, ramp, rs_only) for d, ramp in ramped]
+        cases += [(d, rest[0] if rest else 0.0, ramp, rs_only) for d, ramp, *rest in ramped]
         for length, e, ramp, cams in cases:
             # the whole move: (1 - e) of it during the readout, e within each row's exposure
             path = length / (1.0 - e)
@@ -88,7 +89,9 @@ def run(twin, cameras: dict, n: int, seed: int, lengths, exposed=(), ramped=()) 
                                d=np.array(f.diagnostics.readout_motion_px), corrected=f.diagnostics.readout_corrected,
                                accel=f.diagnostics.readout_accel_corrected,
                                speed_change=np.array(f.diagnostics.readout_speed_change_px),
-                               true_change=2.0 * ramp * true_d)
+                               # the rows' mean positions' curvature in the readout's time: 2 r (1 - e)
+                               # of the readout's motion (s(t) = t + r (t^2 - t), c_r = e/2 + (1 - e) t)
+                               true_change=2.0 * ramp * (1.0 - e) * true_d)
                 rows.append(row)
         print(f"  rolling shutter: {i + 1}/{n} poses, elapsed {time.perf_counter() - t0:.0f} s", file=sys.stderr,
               flush=True)
@@ -125,14 +128,16 @@ def ramped_table(rows, ramped) -> list[str]:
            "| readout read (its linear part, against the end-to-end motion): corrected, error RMS / largest (px) "
            "| speed change read (A H^2): corrected, error RMS (px) | no_fix reasons |",
            "|---|---|---|---|---|---|---|---|---|---|"]
-    for d, ramp in ramped:
-        sel = [r for r in rows if r["length"] == d and r["ramp"] == ramp]
+    for d, ramp, *rest in ramped:
+        e = rest[0] if rest else 0.0
+        sel = [r for r in rows if r["length"] == d and r["ramp"] == ramp and r["exposure"] == e]
         ok = [r for r in sel if r["ok"]]
         change = "-"
         if ok:
             de = np.array([np.hypot(*(r["speed_change"] - r["true_change"])) for r in ok])
             change = f"{sum(r['accel'] for r in ok)} of {len(ok)}, {math.sqrt(float(np.nanmean(de ** 2))):.3f}"
-        cells = [f"{d:g} px", f"{1 - ramp:g} to {1 + ramp:g} x the mean", *_cells(sel, True), change,
+        speed = f"{1 - ramp:g} to {1 + ramp:g} x the mean" + (f", rows exposed over {e:g} of the move" if e else "")
+        cells = [f"{d:g} px", speed, *_cells(sel, True), change,
                  _reasons([r for r in sel if not r["ok"]])]
         out.append("| " + " | ".join(cells) + " |")
     return out
@@ -208,10 +213,18 @@ def _kind(row) -> str:
     return "ramped" if row["ramp"] != 0.0 else "exposed" if row["exposure"] > 0.0 else "uniform"
 
 
-def _pairs(text: str) -> list[tuple[float, float]]:
+def _pairs(text: str) -> list[tuple[float, ...]]:
     if text.strip().lower() == "none":
         return []
     return [tuple(float(v) for v in item.split(":")) for item in text.split(",")]
+
+
+def _triples(text: str) -> list[tuple[float, ...]]:
+    """MOTION:RAMP[:FRACTION] items."""
+    got = _pairs(text)
+    if any(len(t) not in (2, 3) for t in got):
+        raise argparse.ArgumentTypeError("items are MOTION:RAMP or MOTION:RAMP:FRACTION")
+    return got
 
 
 def main(argv=None) -> int:
@@ -223,8 +236,9 @@ def main(argv=None) -> int:
     ap.add_argument("--exposed", type=_pairs, default=list(EXPOSED),
                     help="comma-separated MOTION:FRACTION cases of rows exposed over a fraction of the move "
                          "(rolling-shutter camera.json only), or 'none' (default %(default)s)")
-    ap.add_argument("--ramped", type=_pairs, default=list(RAMPED),
-                    help="comma-separated MOTION:RAMP cases of a speed ramped during the readout (rolling-shutter "
+    ap.add_argument("--ramped", type=_triples, default=list(RAMPED),
+                    help="comma-separated MOTION:RAMP[:FRACTION] cases of a speed ramped during the readout, the "
+                         "rows exposed over FRACTION of the move (default 0, a short exposure; rolling-shutter "
                          "camera.json only), or 'none' (default %(default)s)")
     ap.add_argument("--seed", type=int, default=2031)
     ap.add_argument("--calibration-frames", type=int, default=12)
@@ -236,8 +250,8 @@ def main(argv=None) -> int:
         ap.error("--poses >= 1, --calibration-frames >= 2 and lengths >= 0")
     if any(not (d > 0 and 0 < e < 1) for d, e in args.exposed):
         ap.error("--exposed: motions > 0 and fractions in (0, 1)")
-    if any(not (d > 0 and -1 < r < 1 and r != 0) for d, r in args.ramped):
-        ap.error("--ramped: motions > 0 and ramps in (-1, 1), not 0")
+    if any(not (t[0] > 0 and -1 < t[1] < 1 and t[1] != 0 and (len(t) == 2 or 0 <= t[2] < 1)) for t in args.ramped):
+        ap.error("--ramped: motions > 0, ramps in (-1, 1) and not 0, fractions in [0, 1)")
     import cv2
 
     from locate import calibrated_default_twin
@@ -268,7 +282,8 @@ def main(argv=None) -> int:
                "camera.json.", "", *exposed_table(rows, args.exposed), ""]
     if args.ramped:
         md += ["The image's speed changing during the readout (a stage accelerating or settling; the twin's "
-               "`speed_ramp`: from (1 - r) to (1 + r) times its mean), judged against the centre row's pose; the same "
+               "`speed_ramp`: from (1 - r) to (1 + r) times its mean; a short exposure, or each row exposed over the "
+               "given fraction of the move), judged against the centre row's (mean) pose; the same "
                "poses, the rolling-shutter camera.json.  The speed change is read from the lattice's phase curvature "
                "and corrected beyond `rolling_shutter.ACCEL_GATE_PX` (docs/locator.md, section 5).", "",
                *ramped_table(rows, args.ramped), ""]

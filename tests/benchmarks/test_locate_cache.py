@@ -105,3 +105,14 @@ def replace_status(fix):
     from spiralpos.locator.fix import no_fix
 
     return no_fix("test", method=fix.method, diagnostics=fix.diagnostics)
+
+
+def test_speed_figure_is_drawn(bench, tmp_path):
+    stages = {"plane": 0.1, "front end": 3.0, "lattice": 7.0, "spiral fit": 1.5, "total": 12.0}
+    row = {"blur_ms": 1.0, "cold": {"status": "ok", "stages_ms": stages}, "track": {"status": "ok", "stages_ms": stages}}
+    floor = {"ok": True, "decimation": 0.4, "weighted": 1.2, "sums36": 2.8, "product12": 1.4}
+    out = tmp_path / "speed.png"
+    bench.speed_figure(out, [row], [floor])
+    assert out.stat().st_size > 5000
+    n, med = bench.stage_blurs([row], "track")
+    assert n == 1 and med["lattice"] == 7.0 and "total" not in med

@@ -15,7 +15,7 @@ def test_rolling_shutter_benchmark_runs_on_one_pose(capsys):
     sys.modules["bench_rolling_shutter"] = mod
     try:
         spec.loader.exec_module(mod)
-        status = mod.main(["--poses", "1", "--lengths", "0,0.1", "--exposed", "0.1:0.5", "--ramped", "0.2:0.9",
+        status = mod.main(["--poses", "1", "--lengths", "0,0.1", "--exposed", "0.1:0.5", "--ramped", "0.2:0.9,0.2:0.9:0.5",
                            "--calibration-frames", "6", "--no-write"])
     finally:
         sys.modules.pop("bench_rolling_shutter", None)
@@ -29,4 +29,6 @@ def test_rolling_shutter_benchmark_runs_on_one_pose(capsys):
     assert "| 0.1 px | 0.5 of the move | 0.1 px | 1 of 1 | 0 |" in out
     # a speed ramped from 0.1 to 1.9 times its mean over a 0.2 px readout: read and corrected
     assert "| 0.2 px | 0.1 to 1.9 x the mean | 1 of 1 | 0 |" in out and "| 1 of 1, 0." in out
-    assert "with `rolling_shutter` (4 ok fixes)" in out
+    # ... and with the rows exposed over half the move
+    assert "| 0.2 px | 0.1 to 1.9 x the mean, rows exposed over 0.5 of the move | 1 of 1 | 0 |" in out
+    assert "with `rolling_shutter` (5 ok fixes)" in out

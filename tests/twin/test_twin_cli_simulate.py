@@ -106,3 +106,18 @@ def test_every_rig_renders(rng):
         assert r.clean.max() < rig.sensor.max_dn  # the preset's exposure does not saturate
         assert r.clean.max() > 0.4 * rig.sensor.max_dn  # nor is it dim
         assert json.dumps(rig.to_dict())
+
+
+def test_ramped_and_exposed_readout_from_the_cli(pattern_dir, tmp_path, capsys):
+    """--exposure-fraction with --speed-ramp: the json's pose is the centre row's mean pose."""
+    out = tmp_path / "f.png"
+    rc = main(["simulate", "--pattern", str(pattern_dir / "pattern.json"), "--x", "30.1", "--y", "20.2",
+               "--theta", "0.3", "--seed", "7", "--size", "64", "48", "--motion", "0.01", "0", "0",
+               "--rolling-shutter", "--exposure-fraction", "0.5", "--speed-ramp", "0.6", "--out", str(out)])
+    assert rc == 0
+    pose, d = load_frame_json(tmp_path / "f.json")
+    assert d["motion"]["exposure_fraction"] == 0.5 and d["motion"]["speed_ramp"] == 0.6
+    x0, x1 = d["motion"]["from"]["x_mm"], d["motion"]["to"]["x_mm"]
+    assert x1 - x0 == pytest.approx(0.01)
+    s = 0.5 - 0.6 / 4 + 0.6 * 0.25 / 12
+    assert pose.x_mm == pytest.approx(x0 + s * (x1 - x0), abs=1e-12)

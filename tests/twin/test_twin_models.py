@@ -233,10 +233,55 @@ def test_rolling_shutter_with_a_ramped_speed(default_pattern, rng):
     rend = twin.render(a, rng, motion_to=b, rolling_shutter=True, speed_ramp=0.8)
     assert rend.pose.x_mm == pytest.approx(a.x_mm + 0.3 * (b.x_mm - a.x_mm))
     assert rend.to_dict()["motion"]["speed_ramp"] == 0.8
-    for bad, kw in ((1.0, {}), (-1.0, {}), (math.nan, {}), (0.5, {"exposure_fraction": 0.2}),
-                    (0.5, {"rolling_shutter": False})):
+    for bad, kw in ((1.0, {}), (-1.0, {}), (math.nan, {}), (0.5, {"rolling_shutter": False})):
         with pytest.raises(ConfigError, match="speed_ramp"):
             twin.photons(a, motion_to=b, **{"rolling_shutter": True, **kw, "speed_ramp": bad})
+
+
+@pytest.mark.parametrize("e, ramp", [(0.3, 0.8), (0.6, -0.9), (0.5, 1e-4)])
+def test_rolling_shutter_ramped_and_exposed(default_pattern, rng, e, ramp):
+    """Both: row r is the mean over its window [c_r - e / 2, c_r + e / 2] of the time of the
+    view at s(t) = t + r (t^2 - t) of the path (a fine midpoint rule in t for reference);
+    the truth is the centre row's mean pose, s = 1/2 - r / 4 + r e^2 / 12."""
+    twin = Twin(default_pattern, camera=CameraModel(width_px=48, height_px=40))
+    a = Pose(30.0, 20.0, 0.3, 0.0052)
+    b = Pose(30.0 + 2 * 0.0052, 20.0 + 1 * 0.0052, 0.3, 0.0052)
+
+    def at(t):
+        s = t + ramp * (t * t - t)
+        return twin.photons(Pose(a.x_mm + s * (b.x_mm - a.x_mm), a.y_mm + s * (b.y_mm - a.y_mm), 0.3, 0.0052))
+
+    got = twin.photons(a, motion_to=b, rolling_shutter=True, exposure_fraction=e, speed_ramp=ramp)
+    h = got.shape[0]
+    for r in (0, 13, h - 1):
+        c = 0.5 * e + (1.0 - e) * (r + 0.5) / h
+        ts = c - 0.5 * e + e * (np.arange(64) + 0.5) / 64
+        ref = np.mean([at(t)[r] for t in ts], axis=0)
+        assert np.abs(got[r] - ref).max() < 2e-3 * np.ptp(ref), r
+    unramped = twin.photons(a, motion_to=b, rolling_shutter=True, exposure_fraction=e)
+    if abs(ramp) > 0.1:
+        assert np.abs(got - unramped).max() > 0.02 * np.ptp(got)
+    else:  # the ramped weights go over to the unramped ones
+        assert np.abs(got - unramped).max() < 1e-3 * np.ptp(got)
+    rend = twin.render(a, rng, motion_to=b, rolling_shutter=True, exposure_fraction=e, speed_ramp=ramp)
+    s_true = 0.5 - ramp / 4 + ramp * e * e / 12
+    assert rend.pose.x_mm == pytest.approx(a.x_mm + s_true * (b.x_mm - a.x_mm), abs=1e-12)
+    ts = 0.5 + e * (np.arange(2000) + 0.5) / 2000 - 0.5 * e   # the centre row's window, its mean pose
+    assert np.mean(ts + ramp * (ts * ts - ts)) == pytest.approx(s_true, abs=1e-7)
+
+
+def test_ramped_node_weights_sum_to_one_and_invert_the_ramp():
+    from spiralpos.twin.render import _ramped_node_weights, ramp_time
+
+    s = np.linspace(0, 1, 11)
+    for ramp in (-0.9, -0.3, 0.0, 0.4, 0.95):
+        t = ramp_time(s, ramp)
+        np.testing.assert_allclose(t + ramp * (t * t - t), s, atol=1e-14)
+    c = 0.1 + 0.8 * (np.arange(30) + 0.5) / 30
+    for ramp in (-0.7, 0.6):
+        w = np.array(_ramped_node_weights(c, 0.2, 17, ramp))
+        np.testing.assert_allclose(w.sum(axis=0), 1.0, atol=1e-12)
+        assert np.all(w >= -1e-15)
 
 
 @pytest.mark.parametrize("e, rolling", [(-0.1, True), (1.0, True), (math.nan, True), ("0.5", True), (0.5, False)])

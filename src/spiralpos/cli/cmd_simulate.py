@@ -40,9 +40,9 @@ def register(sub) -> None:
                         "(the rows' exposures overlap, as a real rolling shutter's: the image moves (1 - E) of it "
                         "during the readout and smears E of it within each row; default 0, a short exposure)")
     p.add_argument("--speed-ramp", type=float, default=0.0, metavar="R",
-                   help="with --rolling-shutter (a short exposure): the move accelerates during the readout, its "
-                        "speed going from (1 - R) to (1 + R) times its mean, R in (-1, 1); the json's pose is the "
-                        "centre row's (default 0)")
+                   help="with --rolling-shutter: the move accelerates uniformly, its speed going from (1 - R) to "
+                        "(1 + R) times its mean, R in (-1, 1); with --exposure-fraction too, each row is the mean "
+                        "over its exposure; the json's pose is the centre row's mean pose (default 0)")
     p.add_argument("--out", required=True, help="frame.png, or a directory with --sweep")
     p.add_argument("--clean", action="store_true", help="also write the noise-free frame as <name>.clean.npy")
     g = p.add_argument_group("model overrides (on top of the rig)")
@@ -106,8 +106,8 @@ def run(args) -> int:
         raise ConfigError("--exposure-fraction", args.exposure_fraction, "given with --rolling-shutter")
     if not 0.0 <= args.exposure_fraction < 1.0:
         raise ConfigError("--exposure-fraction", args.exposure_fraction, "a number in [0, 1)")
-    if args.speed_ramp and (not args.rolling_shutter or args.exposure_fraction):
-        raise ConfigError("--speed-ramp", args.speed_ramp, "given with --rolling-shutter and no --exposure-fraction")
+    if args.speed_ramp and not args.rolling_shutter:
+        raise ConfigError("--speed-ramp", args.speed_ramp, "given with --rolling-shutter")
     if not -1.0 < args.speed_ramp < 1.0:
         raise ConfigError("--speed-ramp", args.speed_ramp, "a number in (-1, 1)")
     twin = build_twin(args)

@@ -317,11 +317,14 @@ class Twin:
         centre row is centred on its middle.  The image then moves (1 - e) of the path
         during the readout and smears e of it within each row.  0: the short exposure above.
 
-        ``speed_ramp`` r (with ``rolling_shutter`` and a short exposure; in (-1, 1)): the move
-        accelerates uniformly during the readout, its speed going from (1 - r) to (1 + r)
-        times its mean: row r' is taken at the fraction s(t) = t + r (t^2 - t) of the path,
-        t = (r' + 1/2) / H (r = 1 starts from rest, r = -1 ends at rest).  The centre row's
-        pose is then s(1/2) = 1/2 - r / 4 of the way (:meth:`render` reports it).
+        ``speed_ramp`` r (with ``rolling_shutter``; in (-1, 1)): the move accelerates
+        uniformly, its speed going from (1 - r) to (1 + r) times its mean: at the fraction t
+        of the time the view is at the fraction s(t) = t + r (t^2 - t) of the path (r = 1
+        starts from rest, r = -1 ends at rest).  With a short exposure row r' is taken at
+        t = (r' + 1/2) / H, and the centre row's pose is s(1/2) = 1/2 - r / 4 of the way; with
+        ``exposure_fraction`` e each row is the mean over its window of t, and the centre
+        row's mean pose, 1/2 - r / 4 + r e^2 / 12 of the way, is the frame's
+        (:meth:`render` reports it).
         """
         if not isinstance(pose, Pose):
             raise ConfigError("pose", type(pose).__name__, "a spiralpos.pose.Pose")
@@ -332,9 +335,8 @@ class Twin:
                               "0 without rolling_shutter (a global shutter's exposure is the whole path)")
         if not (isinstance(speed_ramp, (int, float)) and -1.0 < speed_ramp < 1.0):
             raise ConfigError("speed_ramp", speed_ramp, "a number in (-1, 1)")
-        if speed_ramp and not (rolling_shutter and exposure_fraction == 0.0):
-            raise ConfigError("speed_ramp", speed_ramp, "0 but with rolling_shutter and a short exposure "
-                              "(exposure_fraction 0)")
+        if speed_ramp and not rolling_shutter:
+            raise ConfigError("speed_ramp", speed_ramp, "0 without rolling_shutter")
         if motion_to is None or motion_to == pose:
             return self._photons_static(pose)
         if not isinstance(motion_to, Pose):
@@ -352,7 +354,7 @@ class Twin:
         h = self.camera.height_px
         k = int(min(256, math.ceil(self._image_motion_px(a, b) / 0.05) + 2))
         if exposure_fraction > 0.0:
-            return self._photons_rolling_exposed(a, b, exposure_fraction, k)
+            return self._photons_rolling_exposed(a, b, exposure_fraction, k, ramp)
         t = (np.arange(h) + 0.5) / h
         t_row = (t + ramp * (t * t - t)) * (k - 1)          # each row's place among the nodes
         j = np.minimum(t_row.astype(int), k - 2)
@@ -366,16 +368,20 @@ class Twin:
             lo = hi
         return out
 
-    def _photons_rolling_exposed(self, a: Pose, b: Pose, e: float, k: int) -> np.ndarray:
+    def _photons_rolling_exposed(self, a: Pose, b: Pose, e: float, k: int, ramp: float = 0.0) -> np.ndarray:
         """Each row the mean over its exposure window of the path, the renders at the k nodes
         interpolated linearly in between: exactly, as each node's hat function's integral
-        over the row's window (one weight per row and node)."""
+        over the row's window (one weight per row and node); with a ramped speed, over the
+        window in time (:func:`_ramped_node_weights`)."""
         h = self.camera.height_px
         c = 0.5 * e + (1.0 - e) * (np.arange(h) + 0.5) / h
-        lo, hi = (c - 0.5 * e) * (k - 1), (c + 0.5 * e) * (k - 1)     # in node units
+        if ramp:
+            weights = _ramped_node_weights(c, e, k, ramp)
+        else:
+            lo, hi = (c - 0.5 * e) * (k - 1), (c + 0.5 * e) * (k - 1)     # in node units
+            weights = [(_hat_integral(hi - n) - _hat_integral(lo - n)) / (hi - lo) for n in range(k)]
         out = np.zeros((h, self.camera.width_px))
-        for n in range(k):
-            w = (_hat_integral(hi - n) - _hat_integral(lo - n)) / (hi - lo)
+        for n, w in enumerate(weights):
             if np.any(w > 0.0):
                 out += w[:, None] * self._photons_static(_interpolate(a, b, n / (k - 1)))
         return out
@@ -462,7 +468,9 @@ class Twin:
         truth = pose
         if motion_to is not None and motion_to != pose:
             # the centre row's pose: the middle of the path, or where a ramped speed has it
-            truth = _interpolate(pose, motion_to, 0.5 - 0.25 * float(speed_ramp))
+            # (its mean over the row's exposure: the image the row saw is centred there)
+            r, e = float(speed_ramp), float(exposure_fraction) if rolling_shutter else 0.0
+            truth = _interpolate(pose, motion_to, 0.5 - 0.25 * r + r * e * e / 12.0)
             params["motion"] = {"from": pose.to_dict(), "to": motion_to.to_dict(),
                                 "during": "readout (rolling shutter)" if rolling_shutter else "exposure"}
             if rolling_shutter:
@@ -515,6 +523,43 @@ def _interpolate(a: Pose, b: Pose, t: float) -> Pose:
     return Pose(a.x_mm + t * (b.x_mm - a.x_mm), a.y_mm + t * (b.y_mm - a.y_mm),
                 a.theta_rad + t * (b.theta_rad - a.theta_rad),
                 a.scale_mm_per_px + t * (b.scale_mm_per_px - a.scale_mm_per_px))
+
+
+def ramp_time(s, ramp: float):
+    """The fraction of the time at which a ramped move (s(t) = t + r (t^2 - t)) has come
+    the fraction ``s`` of its path; the root of the quadratic in the form without
+    cancellation (exact at r = 0 too)."""
+    s = np.asarray(s, np.float64)
+    return 2.0 * s / ((1.0 - ramp) + np.sqrt((1.0 - ramp) ** 2 + 4.0 * ramp * s))
+
+
+def _ramped_node_weights(c: np.ndarray, e: float, k: int, ramp: float) -> list[np.ndarray]:
+    """Each row's weight of each of the k nodes along the path, its exposure the window
+    [c - e/2, c + e/2] of the time and the path s(t) = t + r (t^2 - t).
+
+    Between the times at which s passes two neighbouring nodes, the linear interpolation's
+    two hat functions are linear in s, hence quadratic in t: Simpson's rule integrates them
+    exactly.  Returns k arrays (one per node) of the rows' weights, each row's summing to 1.
+    """
+    nodes = np.arange(k) / (k - 1)
+    t_node = ramp_time(nodes, ramp)
+    t_node[-1] = 1.0
+    lo_w, hi_w = c - 0.5 * e, c + 0.5 * e
+    w = [np.zeros_like(c) for _ in range(k)]
+
+    def x(t):  # the place between nodes n and n + 1, in node units from n (set below)
+        return (k - 1) * (t + ramp * (t * t - t)) - n
+
+    for n in range(k - 1):
+        lo = np.maximum(lo_w, t_node[n])
+        hi = np.minimum(hi_w, t_node[n + 1])
+        span = np.maximum(hi - lo, 0.0)
+        if not np.any(span > 0.0):
+            continue
+        up = span / 6.0 * (x(lo) + 4.0 * x(0.5 * (lo + hi)) + x(hi))   # integral of the hat rising to n + 1
+        w[n] += span - up
+        w[n + 1] += up
+    return [wn / e for wn in w]
 
 
 def _hat_integral(x: np.ndarray) -> np.ndarray:
