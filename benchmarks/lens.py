@@ -39,10 +39,25 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-# (k1, k2, centre u, v px): none, a mild lens, an ordinary machine-vision lens (pincushion in
-# the twin's sign), the same amount of barrel, a strong one, the ordinary one decentred
+# (k1, k2, centre u, v px[, p1, p2]): none, a mild lens, an ordinary machine-vision lens
+# (pincushion in the twin's sign), the same amount of barrel, a strong one, the ordinary one
+# decentred, tangential (decentring) terms alone, and the ordinary lens with them
 LENSES = ((0.0, 0.0, 0.0, 0.0), (3e-4, 0.0, 0.0, 0.0), (1e-3, -2e-4, 0.0, 0.0), (-1e-3, 0.0, 0.0, 0.0),
-          (2e-3, -4e-4, 0.0, 0.0), (1e-3, -2e-4, 25.0, -15.0))
+          (2e-3, -4e-4, 0.0, 0.0), (1e-3, -2e-4, 25.0, -15.0), (0.0, 0.0, 0.0, 0.0, 1e-4, -4e-5),
+          (1e-3, -2e-4, 0.0, 0.0, 5e-5, 5e-5))
+
+
+def _tangential(lens) -> tuple:
+    return tuple(lens[4:6]) if len(lens) >= 6 else (0.0, 0.0)
+
+
+def _corner_px(lens) -> float:
+    """The lens's largest |delta| at the frame's four corners, px."""
+    from spiralpos.locator.distortion import displacement_px
+
+    du, dv = np.array([640.0, -640.0, 640.0, -640.0]), np.array([512.0, 512.0, -512.0, -512.0])
+    ddu, ddv = displacement_px(du, dv, (1024, 1280), lens[0], lens[1], lens[2:4], _tangential(lens))
+    return float(np.max(np.hypot(ddu, ddv)))
 
 
 def _clock():
@@ -134,7 +149,8 @@ def run_lens(pattern, lens, n_cal, n_poses, seed, step):
 
     base = Twin(pattern)
     twin = Twin(pattern, base.screen, replace(base.camera, k1=lens[0], k2=lens[1], distortion_centre_u_px=lens[2],
-                                              distortion_centre_v_px=lens[3]), base.sensor)
+                                              distortion_centre_v_px=lens[3], p1=_tangential(lens)[0],
+                                              p2=_tangential(lens)[1]), base.sensor)
     rng = np.random.default_rng([seed, 1])
     cal_f, cal_p = _views(twin, rng, n_cal, scale_spread=0.0)
     nominal = CameraInfo(scale_mm_per_px=0.0052)
@@ -148,7 +164,7 @@ def run_lens(pattern, lens, n_cal, n_poses, seed, step):
     t_resp = _clock() - t0
     frames, poses = _views(twin, np.random.default_rng([seed, 2]), n_poses)
     cams = [("flat", flat), ("lattice", lattice_cam), ("polish", polish_cam)]
-    if lens[2:] != (0.0, 0.0):   # the decentred lens: also with its centre left out
+    if tuple(lens[2:4]) != (0.0, 0.0):   # the decentred lens: also with its centre left out
         cams.append(("centred", replace(lattice_cam, distortion_centre_px=(0.0, 0.0))))
     fixes = {name: [locate(f, pattern, cam) for f in frames] for name, cam in cams}
     chi2 = [f.diagnostics.polish_chi2_reduced for f in fixes["polish"] if f.ok]
@@ -223,7 +239,8 @@ def figure(results, pattern, out):
     ax.set_yscale("log")
     ax.set_ylim(1.0, None)
     ax.set_xticks(xs, [f"k1 {r['lens'][0]:.0e}\nk2 {r['lens'][1]:.0e}" + (f"\nc ({r['lens'][2]:g}, {r['lens'][3]:g})"
-                                                                          if r["lens"][2:] != (0.0, 0.0) else "")
+                                                                          if tuple(r["lens"][2:4]) != (0.0, 0.0) else "")
+                       + ("\np {:.0e}, {:.0e}".format(*_tangential(r["lens"])) if any(_tangential(r["lens"])) else "")
                        for r in results], fontsize=7)
     ax.set_ylabel("largest |error| / sigma over the views")
     ax.set_title("fixes through each lens", fontsize=10)
@@ -236,17 +253,19 @@ def figure(results, pattern, out):
 def report(results, args) -> str:
     lines = ["## Locator through distorting lenses (`benchmarks/lens.py`)", "",
              f"Twin frames of the paper's rig through lenses of radial distortion k1, k2 (rho = 1 in the frame's "
-             f"corner, 820 px from its centre; |delta| there = 820 |k1 + k2| px).  Per lens: calibration on "
+             f"corner, 820 px from its centre; |delta| there = 820 |k1 + k2| px), some decentred, some with "
+             f"tangential terms p1, p2 (Brown-Conrady, normalised to the same 820 px).  Per lens: calibration on "
              f"{args.frames} frames at known poses (the tiles of the LCD lattice alone for k1, k2, then the pixels "
              f"with the screen response, every {args.step}th row and column), then {args.poses} random views "
              f"(scale +-5 %, any rotation) located three ways.  Errors are of ok fixes; |e| / sigma is the "
              f"largest over the views and both axes.", "",
-             "| lens k1, k2 | corner px | tiles: k1, k2 (+- sigma) | refined on the pixels: k1, k2 (+- sigma) | lens not modelled: RMS x / y "
+             "| lens k1, k2 | corner px (largest) | tiles: k1, k2 (+- sigma) | refined on the pixels: k1, k2 (+- sigma) | lens not modelled: RMS x / y "
              "nm, max |e|/sigma, RMS scale error ppm (its RMS / sigma) | lattice fix: same | polished fix: same, "
              "median chi2 |",
              "|---|---|---|---|---|---|---|"]
     for r in results:
-        k1, k2, cu, cv = r["lens"]
+        k1, k2, cu, cv = r["lens"][:4]
+        p1, p2 = _tangential(r["lens"])
         t = r["tiles"]
         pc = r["polish_cam"]
         cells = []
@@ -257,9 +276,18 @@ def report(results, args) -> str:
         sd = np.sqrt(np.diag(np.asarray(pc.distortion_covariance)))
         centre = (f"; centre ({cu:g}, {cv:g}) px, found ({t.centre_px[0]:.2f} +- {t.sigma_centre_px[0]:.2f}, "
                   f"{t.centre_px[1]:.2f} +- {t.sigma_centre_px[1]:.2f})" if (cu, cv) != (0.0, 0.0) else "")
-        lines.append(f"| {k1:.1e}, {k2:.1e}{centre} | {820 * abs(k1 + k2):.2f} | {t.k1:.3e} +- {t.sigma_k1:.1e}, "
+        if (p1, p2) != (0.0, 0.0) or t.tangential != (0.0, 0.0):
+            ts = t.tangential_sigma
+            centre += (f"; p1, p2 {p1:.1e}, {p2:.1e}, found {t.tangential[0]:.3e} +- {ts[0]:.1e}, "
+                       f"{t.tangential[1]:.3e} +- {ts[1]:.1e}")
+        refined_tan = ""
+        if any(pc.distortion_tangential):
+            refined_tan = (", p1, p2 {:.4e} +- {:.1e}, {:.4e} +- {:.1e}".format(
+                pc.distortion_tangential[0], pc.distortion_tangential_sigma[0], pc.distortion_tangential[1],
+                pc.distortion_tangential_sigma[1]))
+        lines.append(f"| {k1:.1e}, {k2:.1e}{centre} | {_corner_px(r['lens']):.2f} | {t.k1:.3e} +- {t.sigma_k1:.1e}, "
                      f"{t.k2:.3e} +- {t.sigma_k2:.1e} | {pc.distortion_k1:.4e} +- {sd[0]:.1e}, "
-                     f"{pc.distortion_k2:.4e} +- {sd[1]:.1e} | "
+                     f"{pc.distortion_k2:.4e} +- {sd[1]:.1e}{refined_tan} | "
                      f"{cells[0]} | {cells[1]} | {cells[2]}, {chi2:.3f} |")
     for r in results:
         if "centred" in r["fixes"]:
@@ -298,7 +326,8 @@ def main(argv=None) -> int:
     pattern = pattern_preset("default")
     lenses = LENSES
     if args.quick:
-        lenses = ((0.0, 0.0, 0.0, 0.0), (1e-3, -2e-4, 0.0, 0.0), (1e-3, -2e-4, 25.0, -15.0))
+        lenses = ((0.0, 0.0, 0.0, 0.0), (1e-3, -2e-4, 0.0, 0.0), (1e-3, -2e-4, 25.0, -15.0),
+                  (0.0, 0.0, 0.0, 0.0, 1e-4, -4e-5))
         args.poses, args.frames, args.step = 4, 4, 8
     results = [run_lens(pattern, lens, args.frames, args.poses, args.seed + i, args.step)
                for i, lens in enumerate(lenses)]

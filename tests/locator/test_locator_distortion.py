@@ -54,6 +54,69 @@ def test_displacement_is_the_twins_convention(twin, du, dv, centre):
         assert math.hypot(ddu, ddv) == pytest.approx(0.5 * math.hypot(1280, 1024) * 8e-4)
 
 
+@pytest.mark.parametrize("centre", [(0.0, 0.0), (25.0, -15.0)])
+@pytest.mark.parametrize("du, dv", [(640.0, 512.0), (-300.5, 17.25), (0.0, -512.0)])
+def test_tangential_displacement_is_the_twins(twin, du, dv, centre):
+    """The decentring terms (p1, p2) about the lens's centre: the twin's ideal offsets minus d,
+    and what the polish's kernel bends a pixel by."""
+    from spiralpos.locator.distortion import view_displacement_px
+    from spiralpos.locator.kernels_model import _bend
+
+    cam = replace(twin.camera, k1=1e-3, p1=2e-4, p2=-1e-4, distortion_centre_u_px=centre[0],
+                  distortion_centre_v_px=centre[1])
+    ddu, ddv = displacement_px(du, dv, cam.shape_hw, 1e-3, 0.0, centre, (2e-4, -1e-4))
+    iu, iv = cam.ideal_offsets(du, dv)
+    assert ddu == pytest.approx(iu - du, abs=1e-12) and ddv == pytest.approx(iv - dv, abs=1e-12)
+    vu, vv = view_displacement_px(du, dv, cam.shape_hw, 1e-3, 0.0, centre, tangential=(2e-4, -1e-4))
+    assert (vu, vv) == pytest.approx((ddu, ddv), abs=1e-12)
+    bu, bv = _bend(du, dv, 4.0 / (1280 ** 2 + 1024 ** 2), 1e-3, 0.0, centre[0], centre[1], 0.0, 0.0, 0.0, 0.0,
+                   2e-4, -1e-4)
+    assert (bu, bv) == pytest.approx((ddu, ddv), abs=1e-12)
+
+
+@pytest.fixture(scope="module")
+def tangential_twin(twin):
+    """The default twin through a lens with tangential terms alone: p1 = 1e-4 (0.25 px in the
+    corners), p2 = -4e-5."""
+    from spiralpos.twin import Twin
+
+    return Twin(twin.pattern, twin.screen, replace(twin.camera, p1=1e-4, p2=-4e-5), twin.sensor)
+
+
+def test_a_tangential_lens_is_calibrated_and_seen_through(tangential_twin, default_pattern):
+    """The tiles of 8 frames find p1, p2 within 4 sigma (sigma < 3e-6) and no radial term;
+    the fixes through the calibrated camera.json are within 4 sigma at a few nm, where the
+    lens calibrated without them (a tilt's keystone taking what it can) left fixes tens of
+    nm off, and no lens in camera.json had every view refused."""
+    frames, poses = _views(tangential_twin, np.random.default_rng(31), 8)
+    fit = calibrate_distortion(frames, default_pattern)
+    assert fit.success and not fit.significant
+    for got, true, sig in zip(fit.tangential, (1e-4, -4e-5), fit.tangential_sigma):
+        assert sig < 3e-6 and abs(got - true) < 4 * sig
+    nominal = CameraInfo(scale_mm_per_px=0.0052)
+    from spiralpos.locator.camera import calibrate_camera
+
+    cam = calibrate_camera(frames, poses, default_pattern, nominal)
+    assert cam.distortion_tangential == fit.tangential and cam.distorted
+    assert (cam.distortion_k1, cam.distortion_k2) == (0.0, 0.0)
+    test_f, test_p = _views(tangential_twin, np.random.default_rng(32), 4)
+    errs = []
+    for frame, pose in zip(test_f, test_p):
+        fix = locate(frame, default_pattern, cam)
+        assert fix.ok, fix.reason
+        ex, ey = fix.x_mm - pose.x_mm, fix.y_mm - pose.y_mm
+        assert abs(ex) < 4 * fix.sigma_x_mm and abs(ey) < 4 * fix.sigma_y_mm
+        assert fix.sigma_x_mm < 8e-6 and fix.sigma_y_mm < 8e-6
+        errs.append(math.hypot(ex, ey))
+    assert max(errs) < 1.5e-5
+    flat = calibrate_camera(frames, poses, default_pattern, nominal, distortion=False)
+    assert all(not locate(f, default_pattern, flat).ok for f in test_f)
+    from spiralpos.locator import lens_calibration
+
+    keystone_only = lens_calibration.calibrate_distortion(frames, default_pattern, fit_tangential=False)
+    assert keystone_only.keystone_significant and keystone_only.tangential == (0.0, 0.0)
+
+
 def test_calibration_from_the_lattice_finds_the_lens(bent_twin, twin, default_pattern):
     """From 6 frames at unknown poses the lattice's tiles give k1 and k2 within 4 sigma, with
     sigmas below 2e-5; a lens without distortion is found to have none (not significant)."""
@@ -63,6 +126,7 @@ def test_calibration_from_the_lattice_finds_the_lens(bent_twin, twin, default_pa
     assert abs(fit.k1 - 1e-3) < 4 * fit.sigma_k1 and abs(fit.k2 + 2e-4) < 4 * fit.sigma_k2
     assert fit.significant and fit.corner_px == pytest.approx(0.66, abs=0.02)
     assert fit.residual_rms_px < 0.01
+    assert fit.tangential == (0.0, 0.0)   # a radial lens has none (not significant)
     flat = calibrate_distortion(_views(twin, np.random.default_rng(12), 4)[0], default_pattern)
     assert flat.success and not flat.significant
     assert abs(flat.k1) < 4 * flat.sigma_k1
@@ -204,6 +268,26 @@ def test_polish_through_the_lens(bent_twin, default_pattern, calibrated_camera, 
         assert fix.diagnostics.polish_chi2_reduced < 1.1
 
 
+def test_polish_through_a_tangential_lens(tangential_twin, default_pattern, calibrated_camera, calibrated_response,
+                                          rng):
+    """The image model through the decentring terms too: polished fixes within 4 sigma, their
+    sigmas 0.4-0.6 nm (up to ~1.7 where the keystone reading adds its term), chi2 near 1
+    (without the terms in the model: chi2 well above)."""
+    cam = replace(calibrated_camera, distortion_tangential=(1e-4, -4e-5),
+                  screen_response=calibrated_response.response)
+    for frame, pose in zip(*_views(tangential_twin, rng, 2)):
+        fix = locate(frame, default_pattern, cam)
+        assert fix.ok and fix.source == "model", fix.diagnostics.polish
+        assert abs(fix.x_mm - pose.x_mm) < 4 * fix.sigma_x_mm and abs(fix.y_mm - pose.y_mm) < 4 * fix.sigma_y_mm
+        assert fix.sigma_x_mm < 2e-6 and fix.sigma_y_mm < 2e-6
+        assert fix.diagnostics.polish_chi2_reduced < 1.1
+        from spiralpos.locator.polish import polish
+        from spiralpos.locator.frontend import extract_plane
+
+        blind = polish(extract_plane(frame), default_pattern, cam.screen_response, fix.pose)
+        assert blind.chi2_reduced > 1.2   # the same pose without the terms in the model
+
+
 def test_camera_json_keeps_the_lens(tmp_path):
     cov = ((4e-12, -3e-12), (-3e-12, 5e-12))
     cam = CameraInfo(scale_mm_per_px=0.0052, distortion_k1=1.25e-3, distortion_k2=-3e-4, distortion_covariance=cov,
@@ -211,7 +295,15 @@ def test_camera_json_keeps_the_lens(tmp_path):
     back = load_camera(cam.save(tmp_path / "camera.json"))
     assert (back.distortion_k1, back.distortion_k2) == (1.25e-3, -3e-4) and back.distorted
     assert back.distortion_covariance == cov and back.distortion_centre_px == (21.5, -3.25)
-    assert back.lens == (1.25e-3, -3e-4, 21.5, -3.25, 0.0, 0.0, 0.0, 0.0)
+    assert back.lens == (1.25e-3, -3e-4, 21.5, -3.25, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    # the tangential terms, and a lens of those alone
+    tan = load_camera(replace(cam, distortion_tangential=(1e-4, -2.5e-5), distortion_tangential_sigma=(1e-6, 2e-6))
+                      .save(tmp_path / "tan.json"))
+    assert tan.distortion_tangential == (1e-4, -2.5e-5) and tan.distortion_tangential_sigma == (1e-6, 2e-6)
+    assert tan.lens[8:] == (1e-4, -2.5e-5)
+    assert CameraInfo(distortion_tangential=(1e-4, 0.0)).distorted
+    with pytest.raises(ConfigError, match="distortion_tangential"):
+        CameraInfo(distortion_tangential=(0.1, 0.0))
     # a camera.json from before the lens was modelled: no distortion
     d = cam.to_dict()
     for f in ("distortion_k1", "distortion_k2", "distortion_centre_px", "distortion_covariance"):
@@ -288,6 +380,7 @@ def test_a_decentred_lens_is_found_and_seen_through(decentred_twin, default_patt
     assert fit.success and fit.significant
     for got, true, sig in zip(fit.centre_px, (25.0, -15.0), fit.sigma_centre_px):
         assert sig < 1.5 and abs(got - true) < 4 * sig + 0.5
+    assert fit.tangential == (0.0, 0.0)   # the centre explains the decentred field
     # a centred lens's centre is not kept (it would be noise: 0.3-0.5 px, ~1 nm of error)
     centred = calibrate_distortion(_views(decentred_twin.__class__(
         default_pattern, decentred_twin.screen, replace(decentred_twin.camera, distortion_centre_u_px=0.0,

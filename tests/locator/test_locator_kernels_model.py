@@ -51,7 +51,7 @@ def test_profile_taps_are_every_cell_that_reaches_a_point(openings, sig, rng):
 def _direct_field(light, shape_hw, x0, y0, theta, k, a_open, b_open, sig, lens=(0.0, 0.0, 0.0, 0.0)):
     """F at every pixel centre in plain floating point (pitch units, the design notes' frame),
     through a lens of radial distortion ``lens`` = (k1, k2, centre u, centre v[, the view's
-    projection a, s, p_u, p_v])."""
+    projection a, s, p_u, p_v[, the tangential p1, p2]])."""
     h, w = shape_hw
     du = np.arange(w) + 0.5 - w / 2
     dv = np.arange(h)[:, None] + 0.5 - h / 2
@@ -59,8 +59,14 @@ def _direct_field(light, shape_hw, x0, y0, theta, k, a_open, b_open, sig, lens=(
     rho2 = (uc * uc + vc * vc) / (0.25 * (h * h + w * w))
     fac = rho2 * (lens[0] + lens[1] * rho2)
     du, dv = du + uc * fac, dv + vc * fac
-    if len(lens) == 8:
-        a, s, pu, pv = lens[4:]
+    if len(lens) == 10:   # Brown-Conrady's decentring terms, normalised to the half diagonal
+        r = 0.5 * math.hypot(h, w)
+        x, y = uc / r, vc / r
+        p1, p2 = lens[8:]
+        du, dv = du + r * (2 * p1 * x * y + p2 * (x * x + y * y + 2 * x * x)), \
+            dv + r * (p1 * (x * x + y * y + 2 * y * y) + 2 * p2 * x * y)
+    if len(lens) >= 8:
+        a, s, pu, pv = lens[4:8]
         q = 1.0 / (1.0 + pu * du + pv * dv)
         du, dv = ((1 + a) * du + s * dv) * q, (s * du + (1 - a) * dv) * q
     tx = x0 + k * (math.cos(theta) * du - math.sin(theta) * dv)
@@ -89,7 +95,9 @@ def test_fixed_point_row_walk_is_the_floating_point_model(x0, y0, theta, rng):
 
 @pytest.mark.parametrize("lens", [(0.05, -0.02, 0.0, 0.0), (-0.03, 0.0, 0.0, 0.0), (0.05, -0.02, 6.5, -4.0),
                                   (0.0, 0.0, 0.0, 0.0, 0.02, -0.01, 1e-3, -6e-4),
-                                  (0.05, -0.02, 6.5, -4.0, 0.01, 0.02, -8e-4, 5e-4)])
+                                  (0.05, -0.02, 6.5, -4.0, 0.01, 0.02, -8e-4, 5e-4),
+                                  (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.02, -0.01),
+                                  (0.05, -0.02, 6.5, -4.0, 0.01, 0.02, -8e-4, 5e-4, -0.01, 0.015)])
 def test_the_walk_through_a_lens_is_the_floating_point_model(lens, rng):
     """With radial distortion (here 1-2 px in the corners of a 36 x 44 frame) the walk plus its
     per-pixel radial term is the model at every pixel, as without it (1e-5 of white)."""
@@ -111,7 +119,7 @@ def test_normal_equations_through_a_lens_are_the_gradient(rng):
     light = np.zeros((80 + 2 * LIGHT_BORDER_PX, 90 + 2 * LIGHT_BORDER_PX))
     light[LIGHT_BORDER_PX:-LIGHT_BORDER_PX, LIGHT_BORDER_PX:-LIGHT_BORDER_PX] = rng.uniform(0, 1, (80, 90))
     (sa, at), (sb, bt) = profile_tables(_X_OPENINGS, 0.102), profile_tables(_Y_OPENINGS, 0.102)
-    lens = (0.04, -0.01, 7.0, -5.0, 0.01, -0.02, 6e-4, -9e-4)   # a lens and a tilted view
+    lens = (0.04, -0.01, 7.0, -5.0, 0.01, -0.02, 6e-4, -9e-4, 0.01, -0.02)   # a lens and a tilted view
     img = rng.uniform(20, 200, (60, 80)).astype(np.float32)
     p0 = np.array([40.2, 30.7, 0.4, 0.0667, 150.0, 20.0])
 

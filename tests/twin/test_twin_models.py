@@ -67,6 +67,37 @@ def test_radial_distortion_moves_an_edge_as_the_model_says(edge_pattern):
     assert abs(u1 - u0) > 0.1
 
 
+def test_tangential_distortion_moves_an_edge_as_brown_conrady_says(edge_pattern):
+    """p2 moves what a sensor point sees along u by R p2 (rho^2 + 2 x^2) (x = du / R): an edge
+    57.7 px right of the centre and on the centre row moves by 3 p2 du^2 / R."""
+    kw = dict(width_px=200, height_px=40, pixel_integration="gauss-legendre", samples_per_px=3)
+    cam0, cam1 = CameraModel(**kw), CameraModel(**kw, p2=0.01)
+    pose = Pose(150 * P - 0.3, 100 * P, 0.0, 0.0052)
+
+    def edge_u(twin):
+        row = twin.photons(pose)[20]
+        half = 0.5 * (row[:10].mean() + row[-10:].mean())
+        k = int(np.argmax(row < half))
+        return k - 1 + (row[k - 1] - half) / (row[k - 1] - row[k]) + 0.5
+
+    u0, u1 = edge_u(Twin(edge_pattern, screen=UNIFORM, camera=cam0)), edge_u(Twin(edge_pattern, screen=UNIFORM, camera=cam1))
+    d_ideal = 0.3 / 0.0052
+    rr = np.linspace(0, 100, 200001)
+    iu, _ = cam1.ideal_offsets(rr, 0.5)
+    d = rr[np.argmin(np.abs(iu - d_ideal))]
+    r_half = cam1.half_diagonal_px
+    assert d + 0.01 * (3 * d * d + 0.25) / r_half == pytest.approx(d_ideal, abs=1e-3)   # at dv = 0.5
+    assert u1 == pytest.approx(100 + d, abs=0.02)
+    assert u1 - u0 < -0.5
+    # p1: the v offset of a point on the u axis is R p1 x^2 (rho^2 + 2 y^2 at y = 0)
+    _, iv = CameraModel(**kw, p1=0.01).ideal_offsets(np.array([40.0]), np.array([0.0]))
+    assert iv[0] == pytest.approx(0.01 * 40.0 ** 2 / r_half, rel=1e-12)
+    # in the twin's dict only when set; bad values refused
+    assert "p1" not in cam0.to_dict() and cam1.to_dict()["p2"] == 0.01 and CameraModel(**cam1.to_dict()) == cam1
+    with pytest.raises(ConfigError, match="p1"):
+        CameraModel(p1=0.2)
+
+
 def test_vignetting_follows_its_law(white_pattern):
     cam = CameraModel(width_px=64, height_px=48, vignetting=0.3)
     twin = Twin(white_pattern, screen=UNIFORM, camera=cam)

@@ -82,6 +82,8 @@ def _calibrate(args, pattern, camera) -> int:
     out = info.save(args.calibrate)
     lens = (f"lens distortion k1 = {info.distortion_k1:.4g}, k2 = {info.distortion_k2:.4g}" if info.distorted
             else "no lens distortion" + (" (kept as given)" if args.no_distortion else " seen"))
+    if any(v != 0.0 for v in info.distortion_tangential):
+        lens += ", p1 = {:.3g}, p2 = {:.3g}".format(*info.distortion_tangential)
     if info.projected:
         st, ks = info.projection_stretch, info.projection_keystone_per_px
         lens += (f"; tilted view: stretch ({1e6 * st[0]:.2f}, {1e6 * st[1]:.2f}) ppm, keystone "

@@ -50,6 +50,8 @@ def register(sub) -> None:
     g.add_argument("--defocus-px", type=float, help="defocus disk radius, camera px")
     g.add_argument("--k1", type=float, help="radial distortion k1")
     g.add_argument("--k2", type=float, help="radial distortion k2")
+    g.add_argument("--p1", type=float, help="tangential (decentring) distortion p1, normalised to the half-diagonal")
+    g.add_argument("--p2", type=float, help="tangential (decentring) distortion p2")
     g.add_argument("--vignetting", type=float, help="relative loss in the corners, 0 .. 1")
     g.add_argument("--pixel-integration", choices=("gaussian-corrected", "gauss-legendre", "gaussian"),
                    help="pixel-area integral: gaussian-corrected (default), gauss-legendre (2 x 2 nodes, "
@@ -76,7 +78,8 @@ def build_twin(args):
     rig = rig_preset(args.rig)
     pattern = load_pattern(args.pattern) if args.pattern else pattern_preset("default", rig.screen)
     cam_kw = {k: v for k, v in (("blur_sigma_px", args.blur_px), ("defocus_radius_px", args.defocus_px),
-                                ("k1", args.k1), ("k2", args.k2), ("vignetting", args.vignetting),
+                                ("k1", args.k1), ("k2", args.k2), ("p1", args.p1), ("p2", args.p2),
+                                ("vignetting", args.vignetting),
                                 ("pixel_integration", args.pixel_integration)) if v is not None}
     if args.size is not None:
         cam_kw.update(width_px=args.size[0], height_px=args.size[1])

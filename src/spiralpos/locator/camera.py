@@ -83,6 +83,12 @@ class CameraInfo:
     distortion_covariance : ((float, float), (float, float))
         Covariance of that calibration's (k1, k2): the fixes' scale variance takes it
         (:func:`~spiralpos.locator.distortion.lens_scale_variance`).
+    distortion_tangential : (float, float)
+        The lens's tangential (decentring) terms (p1, p2) (:mod:`spiralpos.locator.distortion`),
+        from the same calibration.  0: none.
+    distortion_tangential_sigma : (float, float)
+        Their standard errors: the fixes' position variance takes them
+        (:func:`~spiralpos.locator.distortion.tangential_variance_mm2`).
     projection_stretch : (float, float)
         The view's stretch (a, s) of a camera tilted against the screen: the pixel sees,
         in the pose's frame, X = (I + N) x / (1 + p . x), N = [[a, s], [s, -a]]
@@ -141,6 +147,8 @@ class CameraInfo:
     distortion_centre_px: tuple[float, float] = (0.0, 0.0)
     distortion_centre_sigma_px: float = 0.0
     distortion_covariance: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.0, 0.0))
+    distortion_tangential: tuple[float, float] = (0.0, 0.0)
+    distortion_tangential_sigma: tuple[float, float] = (0.0, 0.0)
     projection_stretch: tuple[float, float] = (0.0, 0.0)
     projection_keystone_per_px: tuple[float, float] = (0.0, 0.0)
     projection_sigma: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
@@ -177,7 +185,9 @@ class CameraInfo:
             raise ConfigError("camera.distortion_covariance", self.distortion_covariance,
                               "a finite, symmetric 2 x 2 matrix with a non-negative diagonal")
         object.__setattr__(self, "distortion_covariance", tuple(tuple(float(v) for v in r) for r in dc))
-        for f, n, lim, what in (("projection_stretch", 2, 0.05, "two numbers in -0.05 .. 0.05"),
+        for f, n, lim, what in (("distortion_tangential", 2, 0.05, "two numbers in -0.05 .. 0.05"),
+                                ("distortion_tangential_sigma", 2, math.inf, "two finite numbers >= 0"),
+                                ("projection_stretch", 2, 0.05, "two numbers in -0.05 .. 0.05"),
                                 ("projection_keystone_per_px", 2, 1e-3, "two numbers in -1e-3 .. 1e-3 per px"),
                                 ("projection_sigma", 4, math.inf, "four finite numbers >= 0")):
             object.__setattr__(self, f, _numbers(f, getattr(self, f), n, lim, what, non_negative=f.endswith("sigma")))
@@ -222,7 +232,8 @@ class CameraInfo:
 
     @property
     def distorted(self) -> bool:
-        return self.distortion_k1 != 0.0 or self.distortion_k2 != 0.0
+        return self.distortion_k1 != 0.0 or self.distortion_k2 != 0.0 or any(v != 0.0 for v in
+                                                                              self.distortion_tangential)
 
     @property
     def projected(self) -> bool:
@@ -231,10 +242,11 @@ class CameraInfo:
 
     @property
     def lens(self) -> tuple:
-        """(k1, k2, centre u, centre v, a, s, p_u, p_v): the lens's distortion and the view's
-        projection as the polish and the model take them."""
+        """(k1, k2, centre u, centre v, a, s, p_u, p_v, p1, p2): the lens's distortion and the
+        view's projection as the polish and the model take them."""
         return ((self.distortion_k1, self.distortion_k2) + tuple(self.distortion_centre_px)
-                + tuple(self.projection_stretch) + tuple(self.projection_keystone_per_px))
+                + tuple(self.projection_stretch) + tuple(self.projection_keystone_per_px)
+                + tuple(self.distortion_tangential))
 
     def offset_sigma_mm(self, pitch_mm: float) -> tuple[float, float]:
         """Uncertainty of the lattice offset per axis (the uncalibrated default if NaN)."""
@@ -269,7 +281,8 @@ class CameraInfo:
         d["screen_response"] = None if self.screen_response is None else self.screen_response.to_dict()
         d["distortion_covariance"] = [list(r) for r in self.distortion_covariance]
         d["distortion_centre_px"] = list(self.distortion_centre_px)
-        for f in ("projection_stretch", "projection_keystone_per_px", "projection_sigma"):
+        for f in ("projection_stretch", "projection_keystone_per_px", "projection_sigma", "distortion_tangential",
+                  "distortion_tangential_sigma"):
             d[f] = list(getattr(self, f))
         return {"format": FORMAT_NAME, "format_version": 1, "camera": d}
 
@@ -291,7 +304,8 @@ class CameraInfo:
             raise ConfigError("camera", sorted(extra)[0], f"one of the fields {', '.join(sorted(known))}")
         kw = dict(c)
         for f in ("lattice_offset_mm", "lattice_offset_sigma_mm", "distortion_centre_px", "projection_stretch",
-                  "projection_keystone_per_px", "projection_sigma"):
+                  "projection_keystone_per_px", "projection_sigma", "distortion_tangential",
+                  "distortion_tangential_sigma"):
             if f in kw and isinstance(kw[f], list):
                 kw[f] = tuple(kw[f])
         for f in ("harmonic_offsets_mm", "lattice_scatter_mm", "harmonic_offset_sigma_mm", "distortion_covariance",
@@ -432,7 +446,9 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
             c_sig = max(fit.sigma_centre_px) if seen and all(math.isfinite(v) for v in fit.sigma_centre_px) else 0.0
             cam = replace(cam, distortion_k1=fit.k1 if seen else 0.0, distortion_k2=fit.k2 if seen else 0.0,
                           distortion_centre_px=fit.centre_px if seen else (0.0, 0.0), distortion_centre_sigma_px=c_sig,
-                          distortion_covariance=_covariance(fit.covariance) if seen else ((0.0, 0.0), (0.0, 0.0)))
+                          distortion_covariance=_covariance(fit.covariance) if seen else ((0.0, 0.0), (0.0, 0.0)),
+                          # (the fit keeps them only where they stand out)
+                          distortion_tangential=fit.tangential, distortion_tangential_sigma=fit.tangential_sigma)
             # the view's projection (a tilted camera), each part where the frames show it
             st, ks = fit.stretch_significant, fit.keystone_significant
             sg = fit.projection_sigma
@@ -462,6 +478,11 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
                           distortion_centre_sigma_px=cam.distortion_centre_sigma_px if seen else 0.0,
                           distortion_covariance=_covariance(cal.distortion_covariance) if seen
                           else ((0.0, 0.0), (0.0, 0.0)))
+            if np.all(np.isfinite(cal.tangential_covariance)):
+                # the tangential terms refined on the pixels too (the tiles found them)
+                cam = replace(cam, distortion_tangential=tuple(cal.tangential),
+                              distortion_tangential_sigma=tuple(float(math.sqrt(max(v, 0.0)))
+                                                                for v in np.diag(cal.tangential_covariance)))
     p = pattern.screen.pitch_mm
     rows, noise_var, depth = [], [], []
     for frame, pose in zip(frames, poses):
@@ -473,7 +494,8 @@ def calibrate_camera(frames, poses, pattern, camera: CameraInfo | None = None, *
         if cam.distorted or cam.projected:
             lat = correct_lattice(lat, e.lit_weight, e.decimation, plane.shape, cam.distortion_k1, cam.distortion_k2,
                                   centre=cam.distortion_centre_px, stretch=cam.projection_stretch,
-                                  keystone_per_px=cam.projection_keystone_per_px)
+                                  keystone_per_px=cam.projection_keystone_per_px,
+                                  tangential=cam.distortion_tangential)
         if cam.rolling_shutter:
             # the lattice the fixes will rest on: for these still frames mostly the square one
             from .rolling_shutter import chosen_lattice

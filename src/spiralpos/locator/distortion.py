@@ -1,4 +1,4 @@
-"""The lens's radial distortion: its model, its effect on the lattice fix, its calibration.
+"""The lens's distortion: its model, its effect on the lattice fix, its calibration.
 
 Convention (the twin's, :mod:`spiralpos.twin.optics`): the sensor point at offset
 d = (u', v') from the frame centre (u' = col + 0.5 - W/2, v' = row + 0.5 - H/2 at pixel
@@ -7,7 +7,12 @@ centres) sees the screen point that an ideal lens would image at
     d + (d - c)(k1 rho^2 + k2 rho^4),    rho = |d - c| / (half the frame's diagonal),
 
 c the distortion's centre (zero for a centred lens), so the displacement of what a pixel
-sees is delta(d) = (d - c)(k1 rho^2 + k2 rho^4), px.
+sees is delta(d) = (d - c)(k1 rho^2 + k2 rho^4), px.  A lens whose elements are not on one
+axis adds the tangential (decentring) terms of Brown and Conrady: with (x, y) = (d - c) / R
+(R half the diagonal), R (2 p1 x y + p2 (rho^2 + 2 x^2), p1 (rho^2 + 2 y^2) + 2 p2 x y).
+To first order they are a tilt's keystone (p2 along u is -3 p2 / R of it) plus a field
+that turns the lattice across the frame ((-p2 y^2, p2 x y) R and its p1 twin), which no
+tilt makes: p = 1e-4 calibrated as a keystone left fixes 40-90 nm off (twin, 12 views).
 
 Why it matters: the lattice phase at a pixel is k . (d + delta(d)) + psi.  The lattice
 stage fits one plane wave to the whole frame, so it reads the weighted mean of k . delta
@@ -49,7 +54,8 @@ import numpy as np
 from ..errors import ConfigError
 
 __all__ = ["displacement_px", "view_displacement_px", "correct_lattice", "lattice_bend",
-           "lens_scale_variance", "centre_variance_mm2", "projection_variance_mm2", "CENTRE_SYSTEMATIC_MM"]
+           "lens_scale_variance", "centre_variance_mm2", "projection_variance_mm2", "tangential_variance_mm2",
+           "CENTRE_SYSTEMATIC_MM"]
 
 
 def check_coefficients(k1, k2, name="camera.distortion"):
@@ -63,30 +69,38 @@ def check_coefficients(k1, k2, name="camera.distortion"):
     return tuple(out)
 
 
-def displacement_px(du, dv, shape_hw, k1: float, k2: float, centre=(0.0, 0.0)):
+def displacement_px(du, dv, shape_hw, k1: float, k2: float, centre=(0.0, 0.0), tangential=(0.0, 0.0)):
     """delta(d) at sensor offsets (du, dv) px from the frame centre: (ddu, ddv), px.
 
     ``centre``: the distortion's centre c from the frame centre, px (a decentred lens):
-    delta(d) = (d - c)(k1 rho^2 + k2 rho^4), rho = |d - c| over half the diagonal."""
+    delta(d) = (d - c)(k1 rho^2 + k2 rho^4), rho = |d - c| over half the diagonal;
+    ``tangential``: (p1, p2), the decentring terms (module docstring)."""
     h, w = shape_hw
     inv_r2 = 4.0 / (float(h) * h + float(w) * w)
     du = np.asarray(du, float) - centre[0]
     dv = np.asarray(dv, float) - centre[1]
     rho2 = (du * du + dv * dv) * inv_r2
     f = rho2 * (k1 + k2 * rho2)
-    return du * f, dv * f
+    ddu, ddv = du * f, dv * f
+    p1, p2 = (float(c) for c in tangential)
+    if p1 or p2:
+        inv_r = math.sqrt(inv_r2)
+        ddu = ddu + (2.0 * p1 * du * dv + p2 * (3.0 * du * du + dv * dv)) * inv_r
+        ddv = ddv + (p1 * (du * du + 3.0 * dv * dv) + 2.0 * p2 * du * dv) * inv_r
+    return ddu, ddv
 
 
 def view_displacement_px(du, dv, shape_hw, k1: float = 0.0, k2: float = 0.0, centre=(0.0, 0.0), *,
-                         stretch=(0.0, 0.0), keystone_per_px=(0.0, 0.0)):
-    """What the pixel at offset (du, dv) px sees minus (du, dv): the lens's radial field
-    (:func:`displacement_px`), then the view's projection X = (I + N) x / (1 + p . x)
-    (module docstring; N from ``stretch`` = (a, s), p = ``keystone_per_px``), px."""
+                         stretch=(0.0, 0.0), keystone_per_px=(0.0, 0.0), tangential=(0.0, 0.0)):
+    """What the pixel at offset (du, dv) px sees minus (du, dv): the lens's field
+    (:func:`displacement_px`, radial and ``tangential``), then the view's projection X =
+    (I + N) x / (1 + p . x) (module docstring; N from ``stretch`` = (a, s), p =
+    ``keystone_per_px``), px."""
     du = np.asarray(du, float)
     dv = np.asarray(dv, float)
     xu, xv = du, dv
-    if k1 != 0.0 or k2 != 0.0:
-        ddu, ddv = displacement_px(du, dv, shape_hw, k1, k2, centre)
+    if k1 != 0.0 or k2 != 0.0 or any(float(c) != 0.0 for c in tangential):
+        ddu, ddv = displacement_px(du, dv, shape_hw, k1, k2, centre, tangential)
         xu, xv = du + ddu, dv + ddv
     a, s = (float(c) for c in stretch)
     pu, pv = (float(c) for c in keystone_per_px)
@@ -123,9 +137,9 @@ class _Replay:
     def __init__(self, lat, lit, uu, vv, shape_hw, field):
         from .lattice import _joint_k
 
-        k1, k2, centre, stretch, keystone = field
+        k1, k2, centre, stretch, keystone, tangential = field
         ddu, ddv = view_displacement_px(uu[None, :], vv[:, None], shape_hw, k1, k2, centre, stretch=stretch,
-                                        keystone_per_px=keystone)
+                                        keystone_per_px=keystone, tangential=tangential)
         self.kap0, self.phi0 = lat.kappa_rad_per_px, lat.phi_rad
         self.ka0, self.kb0, _, _ = _joint_k(self.kap0, self.phi0)
         am = np.nan_to_num(np.asarray(lat.amplitude_dn, float))
@@ -218,7 +232,7 @@ class _Replay:
 
 def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape_hw, k1: float, k2: float, *,
                     centre=(0.0, 0.0), iterations: int = 2, grid_step: int | None = None,
-                    stretch=(0.0, 0.0), keystone_per_px=(0.0, 0.0)):
+                    stretch=(0.0, 0.0), keystone_per_px=(0.0, 0.0), tangential=(0.0, 0.0)):
     """The lattice measurement with a known distortion's effect taken out.
 
     The refinement of :func:`~spiralpos.locator.lattice.measure_lattice` is replayed on
@@ -243,6 +257,8 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
         The lens's distortion (module docstring).
     centre : (float, float)
         Its centre from the frame centre, px (keyword only).
+    tangential : (float, float)
+        Its decentring terms (p1, p2) (module docstring; keyword only).
     iterations : int
         Newton steps of the replay (keyword only).
     grid_step : int, optional
@@ -263,7 +279,7 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     from .phase_curvature import (curvatures, keystone_and_acceleration, raw_moments, scale_gradient_per_px,
                                   weight_moments)
 
-    projected = any(float(c) != 0.0 for c in tuple(stretch) + tuple(keystone_per_px))
+    projected = any(float(c) != 0.0 for c in tuple(stretch) + tuple(keystone_per_px) + tuple(tangential))
     if not lat.success or (k1 == 0.0 and k2 == 0.0 and not projected):
         return lat
     h, w = shape_hw
@@ -283,7 +299,7 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     wt = lit * window
     if not float(wt.max()) > 0.0:
         return lat
-    replay = _Replay(lat, lit, uu, vv, shape_hw, (k1, k2, centre, stretch, keystone_per_px))
+    replay = _Replay(lat, lit, uu, vv, shape_hw, (k1, k2, centre, stretch, keystone_per_px, tangential))
     if not replay.pairs:
         return lat
     kap0, phi0 = lat.kappa_rad_per_px, lat.phi_rad
@@ -293,7 +309,7 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
         # a rolling-shutter measurement's square twin (rolling_shutter.chosen_lattice), corrected alike
         square_fit = correct_lattice(square_fit, weight_small, decimation, shape_hw, k1, k2, centre=centre,
                                      iterations=iterations, grid_step=grid_step, stretch=stretch,
-                                     keystone_per_px=keystone_per_px)
+                                     keystone_per_px=keystone_per_px, tangential=tangential)
     if lat.rolling_shutter and lat.readout_corrected:
         # the lens's and the projection's share of the slopes too: what the rolling-shutter
         # refinement reads of a still view through them, taken out of the readout's motion
@@ -385,6 +401,38 @@ def projection_variance_mm2(lat, camera, scale_mm_per_px: float) -> float:
     var_px2 = c2 * (sa * sa + ss * ss)
     # |<d d^T> dp| per component, dp's components independent
     var_px2 += (m_uu * m_uu + m_uv * m_uv) * spu * spu + (m_uv * m_uv + m_vv * m_vv) * spv * spv
+    return float(var_px2 * scale_mm_per_px ** 2)
+
+
+def tangential_variance_mm2(lat, camera, shape_hw, scale_mm_per_px: float) -> float:
+    """Position variance per axis from the uncertainty of the lens's tangential terms, mm^2.
+
+    An error dp1 moves the mean displacement the lattice reads by (2 <uv>, <u^2> + 3 <v^2>)
+    dp1 / R, dp2 by (3 <u^2> + <v^2>, 2 <uv>) dp2 / R (the weight's second moments about the
+    frame centre, ``LatticeFine.weight_moments_px``; R half the diagonal).  The offsets'
+    calibration takes the part every view shares, that of the window alone (a frame lit
+    all over); what is left is the moments' departure from it, taken whole, both terms on
+    both axes: an upper bound."""
+    sig = tuple(camera.distortion_tangential_sigma)
+    if not any(v != 0.0 for v in camera.distortion_tangential) or not any(v > 0 for v in sig):
+        return 0.0
+    wu, wv, m_uu, m_uv, m_vv = lat.weight_moments_px
+    if not math.isfinite(m_uu):
+        return 0.0
+    from .lattice import _window
+
+    h, w = shape_hw
+
+    def window_m2(n):
+        x = np.arange(n) + 0.5 - n / 2.0
+        win = _window(n).astype(float)
+        return float((win * x * x).sum() / win.sum())
+
+    duu, dvv, duv = m_uu - window_m2(w), m_vv - window_m2(h), m_uv
+    inv_r = 2.0 / math.hypot(h, w)
+    s1, s2 = sig
+    var_px2 = ((2 * duv) ** 2 + (duu + 3 * dvv) ** 2) * (s1 * inv_r) ** 2
+    var_px2 += ((3 * duu + dvv) ** 2 + (2 * duv) ** 2) * (s2 * inv_r) ** 2
     return float(var_px2 * scale_mm_per_px ** 2)
 
 

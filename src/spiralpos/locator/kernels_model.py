@@ -179,18 +179,23 @@ def rounding_bias(mu, sigma2):
 
 
 @njit(cache=True, inline="always")
-def _bend(du, dv, inv_hd2, dist1, dist2, dist_cu, dist_cv, proj_a, proj_s, proj_pu, proj_pv):
-    """What the pixel at offset (du, dv) sees minus (du, dv), px: the lens's radial field,
-    then the view's projection (:func:`~spiralpos.locator.distortion.view_displacement_px`)."""
+def _bend(du, dv, inv_hd2, dist1, dist2, dist_cu, dist_cv, proj_a, proj_s, proj_pu, proj_pv, dist_p1, dist_p2):
+    """What the pixel at offset (du, dv) sees minus (du, dv), px: the lens's radial and
+    tangential field, then the view's projection
+    (:func:`~spiralpos.locator.distortion.view_displacement_px`)."""
     xu = du
     xv = dv
-    if dist1 != 0.0 or dist2 != 0.0:
+    if dist1 != 0.0 or dist2 != 0.0 or dist_p1 != 0.0 or dist_p2 != 0.0:
         uc = du - dist_cu
         vc = dv - dist_cv
         rho2 = (uc * uc + vc * vc) * inv_hd2
         fac = rho2 * (dist1 + dist2 * rho2)
         xu += uc * fac
         xv += vc * fac
+        if dist_p1 != 0.0 or dist_p2 != 0.0:
+            inv_r = math.sqrt(inv_hd2)
+            xu += (2.0 * dist_p1 * uc * vc + dist_p2 * (3.0 * uc * uc + vc * vc)) * inv_r
+            xv += (dist_p1 * (uc * uc + 3.0 * vc * vc) + 2.0 * dist_p2 * uc * vc) * inv_r
     if proj_a != 0.0 or proj_s != 0.0 or proj_pu != 0.0 or proj_pv != 0.0:
         q = 1.0 / (1.0 + proj_pu * xu + proj_pv * xv)
         yu = ((1.0 + proj_a) * xu + proj_s * xv) * q
@@ -203,7 +208,7 @@ def _bend(du, dv, inv_hd2, dist1, dist2, dist_cu, dist_cv, proj_a, proj_s, proj_
 def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_shift,
                      x0, y0, theta, k, g, o, noise_gain, noise_floor, jj_step, quantised, vig2=0.0, vig4=0.0,
                      dist1=0.0, dist2=0.0, dist_cu=0.0, dist_cv=0.0, proj_a=0.0, proj_s=0.0, proj_pu=0.0,
-                     proj_pv=0.0):
+                     proj_pv=0.0, dist_p1=0.0, dist_p2=0.0):
     """The weighted normal equations of one Gauss-Newton pass over the frame's pixels.
 
     Parameters (pitch units: x0 = x / p, y0 = y / p, k = s / p)
@@ -234,6 +239,8 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
     proj_a, proj_s, proj_pu, proj_pv : the view's projection (a tilted camera, :mod:`.distortion`):
         what the lens images at x is seen at ((I + N) x / (1 + p . x)), N = [[a, s], [s, -a]];
         zero for none.
+    dist_p1, dist_p2 : the lens's tangential terms about the same centre
+        (:func:`~spiralpos.locator.distortion.displacement_px`); zero for none.
 
     Returns
     -------
@@ -244,7 +251,7 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
     """
     h, w = img.shape
     vignetted = vig2 != 0.0 or vig4 != 0.0
-    distorted = dist1 != 0.0 or dist2 != 0.0
+    distorted = dist1 != 0.0 or dist2 != 0.0 or dist_p1 != 0.0 or dist_p2 != 0.0
     projected = proj_a != 0.0 or proj_s != 0.0 or proj_pu != 0.0 or proj_pv != 0.0
     bent = distorted or projected
     inv_hd2 = 4.0 / (h * h + w * w)
@@ -294,7 +301,8 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
                 # the walk's straight row bent by the lens (what the pixel sees moves
                 # radially by d (k1 rho^2 + k2 rho^4)) and the view's projection, added to
                 # the walk in fixed point
-                ddu, ddv = _bend(du, dv, inv_hd2, dist1, dist2, dist_cu, dist_cv, proj_a, proj_s, proj_pu, proj_pv)
+                ddu, ddv = _bend(du, dv, inv_hd2, dist1, dist2, dist_cu, dist_cv, proj_a, proj_s, proj_pu, proj_pv,
+                                 dist_p1, dist_p2)
                 bx = k * (c * ddu - s * ddv)
                 by = k * (s * ddu + c * ddv)
                 px += to_fixed(bx)
@@ -391,7 +399,8 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
 
 @njit(cache=True)
 def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0, y0, theta, k, vig2=0.0, vig4=0.0,
-                  dist1=0.0, dist2=0.0, dist_cu=0.0, dist_cv=0.0, proj_a=0.0, proj_s=0.0, proj_pu=0.0, proj_pv=0.0):
+                  dist1=0.0, dist2=0.0, dist_cu=0.0, dist_cv=0.0, proj_a=0.0, proj_s=0.0, proj_pu=0.0, proj_pv=0.0,
+                  dist_p1=0.0, dist_p2=0.0):
     """F at the centres of every ``step``-th row and column of an (h, w) frame (starting at
     row and column ``step // 2``), float64 (ceil((h - step // 2) / step), ...), times the
     vignetting, through the lens's distortion and the view's projection (see
@@ -411,7 +420,8 @@ def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0,
     step_x = to_fixed(k * c * step)
     step_y = to_fixed(k * s * step)
     du0 = r0 + 0.5 - w / 2.0
-    bent = dist1 != 0.0 or dist2 != 0.0 or proj_a != 0.0 or proj_s != 0.0 or proj_pu != 0.0 or proj_pv != 0.0
+    bent = (dist1 != 0.0 or dist2 != 0.0 or proj_a != 0.0 or proj_s != 0.0 or proj_pu != 0.0 or proj_pv != 0.0
+            or dist_p1 != 0.0 or dist_p2 != 0.0)
     inv_hd2 = 4.0 / (h * h + w * w)
     for ri in range(out.shape[0]):
         dv = r0 + ri * step + 0.5 - h / 2.0
@@ -422,7 +432,7 @@ def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0,
             py = pos_y + qi * step_y
             if bent:
                 ddu, ddv = _bend(du0 + qi * step, dv, inv_hd2, dist1, dist2, dist_cu, dist_cv, proj_a, proj_s,
-                                 proj_pu, proj_pv)
+                                 proj_pu, proj_pv, dist_p1, dist_p2)
                 px += to_fixed(k * (c * ddu - s * ddv))
                 py += to_fixed(k * (s * ddu + c * ddv))
             if two:

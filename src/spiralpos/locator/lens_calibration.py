@@ -12,6 +12,13 @@ The same fit takes the view's projection (a camera tilted against the screen,
 similarity (a frame's own pose, scale and lattice fit can only turn and scale it), its
 keystone p a quadratic field -d (p . d) that neither the lens's cubic one nor any pose
 makes.  Each is kept where the frames show it beyond chance.
+
+And the lens's tangential (decentring) terms p1, p2 (:mod:`.distortion`), two more
+quadratic fields.  To first order they are what a radial lens's centre off the frame centre
+makes (c = (c_u, 0) is p2 = -k1 c_u / R), so they are tried after the centre: at the
+fitted centre, kept where the frames show them beyond chance, and the centre then fitted
+again with them in the model (kept only where it still stands out).  A centred or a
+decentred radial lens thus calibrates as it did without them.
 """
 
 from __future__ import annotations
@@ -129,6 +136,10 @@ class DistortionFit:
     projection_fitted : bool
         Whether the projection was fitted (asked for, and at least
         :data:`MIN_PROJECTION_FRAMES` frames).
+    tangential : (float, float)
+        The lens's tangential terms (p1, p2) (:mod:`.distortion`; 0 where not kept).
+    tangential_covariance : ndarray (2, 2)
+        Of (p1, p2) (zero where not kept).
     covariance : ndarray (2, 2)
         Of (k1, k2) (k2's row and column zero when not fitted).
     centre_px : (float, float)
@@ -156,6 +167,8 @@ class DistortionFit:
     keystone_per_px: tuple = (0.0, 0.0)
     projection_covariance: np.ndarray = field(default_factory=lambda: np.zeros((4, 4)), repr=False)
     projection_fitted: bool = False
+    tangential: tuple = (0.0, 0.0)
+    tangential_covariance: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)), repr=False)
 
     @property
     def significant(self) -> bool:
@@ -171,6 +184,11 @@ class DistortionFit:
     def keystone_significant(self) -> bool:
         """The keystone p differs from zero beyond chance (chi2 > 11.8, 2 dof)."""
         return self.success and significant(self.keystone_per_px, self.projection_covariance[2:, 2:])
+
+    @property
+    def tangential_sigma(self) -> tuple:
+        """Standard errors of (p1, p2)."""
+        return tuple(float(math.sqrt(max(v, 0.0))) for v in np.diag(self.tangential_covariance))
 
     @property
     def projection_sigma(self) -> tuple:
@@ -218,7 +236,7 @@ def frame_lattice(plane: np.ndarray, pattern, camera):
 
 
 def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, fit_centre: bool = True,
-                         fit_projection: bool = True, tile_px: int = 128) -> DistortionFit:
+                         fit_projection: bool = True, fit_tangential: bool = True, tile_px: int = 128) -> DistortionFit:
     """k1 (and k2) of the lens from frames of the screen, at any poses.
 
     Parameters
@@ -239,6 +257,8 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
         Also fit the view's projection, its stretch and keystone (keyword only; module
         docstring), from :data:`MIN_PROJECTION_FRAMES` frames on.  False: a square,
         untilted view.
+    fit_tangential : bool
+        Also try the lens's tangential terms (keyword only; module docstring).
     tile_px : int
         Tile side, px (keyword only).
 
@@ -284,33 +304,34 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
     # lens found a 2.2 ppm stretch "beyond chance"; 8 frames, 9 of 9 times none)
     fit_projection = fit_projection and used >= MIN_PROJECTION_FRAMES
     n_lens = 2 if fit_k2 else 1
-    n_glob = n_lens + (4 if fit_projection else 0)
-    n_par = n_glob + _n_frame(fit_projection) * used
+    n_par = n_lens + (4 if fit_projection else 0) + _n_frame(fit_projection) * used
     n_tiles = sum(t["u"].size for t, _ in blocks)
     a, b, wv = _design(blocks, shape, (0.0, 0.0), fit_k2, fit_projection)
     if b.size < n_par + 12:
         return DistortionFit(False, f"{n_tiles} tiles for {n_par} parameters: too few", frames=used, tiles=n_tiles)
     keep = np.isfinite(b) & np.isfinite(wv) & (wv > 0)
     sol, keep = _robust(a, b, wv, keep)
-    centre, sig_c = (0.0, 0.0), (math.nan, math.nan)
-    centre_fitted = False
-    k_cov0 = np.linalg.pinv((a * np.sqrt(wv * keep)[:, None]).T @ (a * np.sqrt(wv * keep)[:, None]))[:n_lens, :n_lens]
-    if fit_centre and significant(np.append(sol[:n_lens], [0.0] * (2 - n_lens)),
-                                  np.pad(k_cov0, ((0, 2 - n_lens), (0, 2 - n_lens))) * _chi2(a, b, wv, keep, sol)):
-        # the centre by variable projection: for a centre the rest is linear; what is left
-        # of the tiles' misfit is minimised over the centre alone
+    tangential = False
+
+    def design(c, tan):
+        return _design(blocks, shape, c, fit_k2, fit_projection, tan)[0]
+
+    def fitted_centre(a, sol, keep, tan, start):
+        """The distortion's centre by variable projection (for a centre the rest is linear;
+        what is left of the tiles' misfit is minimised over the centre alone): (centre,
+        design, solution, kept tiles, sigma) where it stands out, else None."""
         from scipy.optimize import least_squares
 
         def projected(c):
-            ac = _design(blocks, shape, c, fit_k2, fit_projection)[0]
+            ac = design(c, tan)
             sw = np.sqrt(wv * keep)
             x, *_ = np.linalg.lstsq(ac * sw[:, None], b * sw, rcond=None)
             return (b - ac @ x) * sw
 
         h, w = shape
-        fit_c = least_squares(projected, [0.0, 0.0], bounds=([-w / 2, -h / 2], [w / 2, h / 2]), x_scale=[10.0, 10.0])
+        fit_c = least_squares(projected, list(start), bounds=([-w / 2, -h / 2], [w / 2, h / 2]), x_scale=[10.0, 10.0])
         c_fit = (float(fit_c.x[0]), float(fit_c.x[1]))
-        a_c = _design(blocks, shape, c_fit, fit_k2, fit_projection)[0]
+        a_c = design(c_fit, tan)
         sol_c, keep_c = _robust(a_c, b, wv, keep, rounds=1)
         try:
             cc = np.linalg.inv(fit_c.jac.T @ fit_c.jac) * max(_chi2(a_c, b, wv, keep_c, sol_c), 1.0)
@@ -320,9 +341,42 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
         # each 0.1 px of error moves the fixes by ~0.3 nm (a centred lens's fitted centre,
         # kept, cost the polished fixes up to 8 sigma)
         if np.all(np.isfinite(cc)) and significant(np.array(c_fit), cc):
-            centre, a, sol, keep = c_fit, a_c, sol_c, keep_c
-            sig_c = (float(math.sqrt(cc[0, 0])), float(math.sqrt(cc[1, 1])))
+            return c_fit, a_c, sol_c, keep_c, (float(math.sqrt(cc[0, 0])), float(math.sqrt(cc[1, 1])))
+        return None
+
+    centre, sig_c = (0.0, 0.0), (math.nan, math.nan)
+    centre_fitted = False
+    k_cov0 = np.linalg.pinv((a * np.sqrt(wv * keep)[:, None]).T @ (a * np.sqrt(wv * keep)[:, None]))[:n_lens, :n_lens]
+    if fit_centre and significant(np.append(sol[:n_lens], [0.0] * (2 - n_lens)),
+                                  np.pad(k_cov0, ((0, 2 - n_lens), (0, 2 - n_lens))) * _chi2(a, b, wv, keep, sol)):
+        got = fitted_centre(a, sol, keep, False, (0.0, 0.0))
+        if got is not None:
+            centre, a, sol, keep, sig_c = got
             centre_fitted = True
+    if fit_tangential:
+        # the tangential terms at the centre found (module docstring: to first order a
+        # decentred radial lens's own field, which the centre has taken)
+        a_t = design(centre, True)
+        sol_t, keep_t = _robust(a_t, b, wv, keep, rounds=1)
+        sw_t = np.sqrt(wv * keep_t)
+        try:
+            cov_t = np.linalg.inv((a_t * sw_t[:, None]).T @ (a_t * sw_t[:, None])) * max(_chi2(a_t, b, wv, keep_t,
+                                                                                               sol_t), 1.0)
+        except np.linalg.LinAlgError:
+            cov_t = None
+        if cov_t is not None and significant(sol_t[n_lens:n_lens + 2], cov_t[n_lens:n_lens + 2, n_lens:n_lens + 2]):
+            tangential, a, sol, keep = True, a_t, sol_t, keep_t
+            if centre_fitted:
+                # with the tangential terms free the centre rests on the higher orders alone
+                got = fitted_centre(a, sol, keep, True, centre)
+                if got is not None:
+                    centre, a, sol, keep, sig_c = got
+                else:
+                    centre, sig_c, centre_fitted = (0.0, 0.0), (math.nan, math.nan), False
+                    a = design(centre, True)
+                    sol, keep = _robust(a, b, wv, keep, rounds=1)
+    n_tan = 2 if tangential else 0
+    i_proj = n_lens + n_tan
     sw = np.sqrt(wv * keep)
     aw = a * sw[:, None]
     r = (b - a @ sol)[keep]
@@ -335,14 +389,18 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
         return DistortionFit(False, "singular fit (tiles all at one radius?)", frames=used, tiles=n_tiles)
     k1 = float(sol[0])
     k2 = float(sol[1]) if fit_k2 else 0.0
+    tan, cov_tan = (0.0, 0.0), np.zeros((2, 2))
+    if tangential:
+        tan = (float(sol[n_lens]), float(sol[n_lens + 1]))
+        cov_tan = cov[n_lens:n_lens + 2, n_lens:n_lens + 2]
     stretch, keystone, cov_p = (0.0, 0.0), (0.0, 0.0), np.zeros((4, 4))
     if fit_projection:
         # the keystone's columns are in units of the half diagonal (conditioning)
         half_diag = 0.5 * math.hypot(*shape)
         unit = np.array([1.0, 1.0, 1.0 / half_diag, 1.0 / half_diag])
-        q = sol[n_lens:n_lens + 4] * unit
+        q = sol[i_proj:i_proj + 4] * unit
         stretch, keystone = (float(q[0]), float(q[1])), (float(q[2]), float(q[3]))
-        cov_p = cov[n_lens:n_lens + 4, n_lens:n_lens + 4]
+        cov_p = cov[i_proj:i_proj + 4, i_proj:i_proj + 4]
         if centre_fitted:
             # a centre error dc makes a quadratic field like a keystone's (p ~ 2 k1 dc / R^2):
             # the two trade, and a covariance at the fitted centre, as if it were known,
@@ -352,12 +410,12 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
             eps = 0.5
             jc = []
             for e in ((eps, 0.0), (0.0, eps)):
-                ap = _design(blocks, shape, (centre[0] + e[0], centre[1] + e[1]), fit_k2, fit_projection)[0]
-                am = _design(blocks, shape, (centre[0] - e[0], centre[1] - e[1]), fit_k2, fit_projection)[0]
+                ap = design((centre[0] + e[0], centre[1] + e[1]), tangential)
+                am = design((centre[0] - e[0], centre[1] - e[1]), tangential)
                 jc.append((ap - am) @ sol / (2 * eps))
             aa = np.column_stack([a] + jc) * sw[:, None]
             try:
-                cov_p = (np.linalg.inv(aa.T @ aa) * max(chi2, 1.0))[n_lens:n_lens + 4, n_lens:n_lens + 4]
+                cov_p = (np.linalg.inv(aa.T @ aa) * max(chi2, 1.0))[i_proj:i_proj + 4, i_proj:i_proj + 4]
             except np.linalg.LinAlgError:
                 pass
         cov_p = cov_p * np.outer(unit, unit)
@@ -367,13 +425,16 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
     corner = 0.5 * math.hypot(h, w) * abs(k1 + k2)
     if not (math.isfinite(k1) and math.isfinite(k2)) or abs(k1) > 0.5 or abs(k2) > 0.5:
         return DistortionFit(False, f"fit gave k1 = {k1:.3g}, k2 = {k2:.3g}: not a lens", frames=used, tiles=n_tiles)
+    if not all(math.isfinite(v) and abs(v) <= 0.05 for v in tan):
+        return DistortionFit(False, f"fit gave p1 = {tan[0]:.3g}, p2 = {tan[1]:.3g}: not a lens", frames=used,
+                             tiles=n_tiles)
     cov_k = np.zeros((2, 2))
     cov_k[:n_lens, :n_lens] = cov[:n_lens, :n_lens]
     why = "" if fit_projection else f"; projection not fitted (fewer than {MIN_PROJECTION_FRAMES} frames)"
     return DistortionFit(True, f"{used} frames, {int(keep.sum())} of {b.size} tile phases kept, "
                                f"reduced chi2 {chi2:.2f}{why}",
                          k1, k2, s1, s2, corner, float(np.sqrt(np.mean(r ** 2))), used, n_tiles, cov_k,
-                         centre, sig_c, stretch, keystone, cov_p, fit_projection)
+                         centre, sig_c, stretch, keystone, cov_p, fit_projection, tan, cov_tan)
 
 
 MIN_PROJECTION_FRAMES = 6
@@ -385,17 +446,18 @@ def _n_frame(fit_projection: bool) -> int:
     return 4 if fit_projection else 6
 
 
-def _design(blocks, shape, centre, fit_k2, fit_projection=False):
+def _design(blocks, shape, centre, fit_k2, fit_projection=False, fit_tangential=False):
     """The tiles' linear model at a distortion centre: (A, b, weights), one row per tile
-    and lattice axis; columns k1 (k2), then the projection's a, s, p_u R, p_v R (R the half
-    diagonal), then each frame's affine terms (six; four, a similarity, with the
-    projection)."""
+    and lattice axis; columns k1 (k2), then the tangential p1, p2, then the projection's a,
+    s, p_u R, p_v R (R the half diagonal), then each frame's affine terms (six; four, a
+    similarity, with the projection)."""
     h, w = shape
     inv_r2 = 4.0 / (float(h) * h + float(w) * w)
     inv_r = math.sqrt(inv_r2)
     cu, cv = centre
     n_lens = 2 if fit_k2 else 1
-    n_glob = n_lens + (4 if fit_projection else 0)
+    i_proj = n_lens + (2 if fit_tangential else 0)
+    n_glob = i_proj + (4 if fit_projection else 0)
     n_frame = _n_frame(fit_projection)
     n_par = n_glob + n_frame * len(blocks)
     rows, rhs, wts = [], [], []
@@ -409,15 +471,18 @@ def _design(blocks, shape, centre, fit_k2, fit_projection=False):
             a[:, 0] = (ex * uc + ey * vc) * rho2
             if fit_k2:
                 a[:, 1] = (ex * uc + ey * vc) * rho2 * rho2
+            if fit_tangential:   # distortion.displacement_px's decentring terms
+                a[:, n_lens + 0] = (ex * 2.0 * uc * vc + ey * (uc * uc + 3.0 * vc * vc)) * inv_r
+                a[:, n_lens + 1] = (ex * (3.0 * uc * uc + vc * vc) + ey * 2.0 * uc * vc) * inv_r
             o = n_glob + n_frame * i
             a[:, o + 0] = ex
             a[:, o + 1] = ey
             if fit_projection:
                 ed = ex * u + ey * v
-                a[:, n_lens + 0] = ex * u - ey * v           # N = [[1, 0], [0, -1]]
-                a[:, n_lens + 1] = ex * v + ey * u           # N = [[0, 1], [1, 0]]
-                a[:, n_lens + 2] = -ed * u * inv_r           # -d (p . d), p along u
-                a[:, n_lens + 3] = -ed * v * inv_r
+                a[:, i_proj + 0] = ex * u - ey * v           # N = [[1, 0], [0, -1]]
+                a[:, i_proj + 1] = ex * v + ey * u           # N = [[0, 1], [1, 0]]
+                a[:, i_proj + 2] = -ed * u * inv_r           # -d (p . d), p along u
+                a[:, i_proj + 3] = -ed * v * inv_r
                 a[:, o + 2] = ed                             # the frame's scale
                 a[:, o + 3] = -ex * v + ey * u               # ... and turn
             else:

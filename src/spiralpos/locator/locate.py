@@ -16,7 +16,7 @@ from ..pattern import Pattern, load_pattern
 from ..pose import Pose
 from .camera import CameraInfo, load_camera
 from .distortion import (centre_variance_mm2, correct_lattice, lattice_bend, lens_scale_variance,
-                         projection_variance_mm2)
+                         projection_variance_mm2, tangential_variance_mm2)
 from .fix import Diagnostics, Fix, no_fix
 from .frontend import edge_points, saturated_fraction, select_plane
 from .fusion import fuse, lattice_candidates
@@ -250,7 +250,8 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
             lat = correct_lattice(lat, edges.lit_weight, edges.decimation, plane.shape,
                                   camera.distortion_k1, camera.distortion_k2, centre=camera.distortion_centre_px,
                                   stretch=camera.projection_stretch,
-                                  keystone_per_px=camera.projection_keystone_per_px)
+                                  keystone_per_px=camera.projection_keystone_per_px,
+                                  tangential=camera.distortion_tangential)
         if camera.rolling_shutter:
             # the readout corrected where its reading (the lens's share out) stands out of
             # what still views read; else the square lattice's fix
@@ -364,6 +365,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         cov[0, 0] += centre_variance_mm2(camera)
         cov[1, 1] += centre_variance_mm2(camera)
         proj_var = projection_variance_mm2(lat, camera, fine.scale_mm_per_px)
+        tan_var = tangential_variance_mm2(lat, camera, plane.shape, fine.scale_mm_per_px)
         # a keystone reading beyond its noise, but within the test's limit: what it does to
         # the position (a tilt changed by 0.015 degree at 50 mm: ~19 nm) is in the sigma
         ks_var = unexplained_keystone_variance_mm2(keystone, lat.weight_moments_px, plane.shape,
@@ -372,8 +374,8 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         # weight's centroid to the frame centre, with their noise and systematic; a square
         # fix (the reading within the still views') has what that reading can do
         rs_var = lat.readout_centre_var_px2 * fine.scale_mm_per_px ** 2
-        cov[0, 0] += proj_var + ks_var + rs_var
-        cov[1, 1] += proj_var + ks_var + rs_var
+        cov[0, 0] += proj_var + ks_var + rs_var + tan_var
+        cov[1, 1] += proj_var + ks_var + rs_var + tan_var
         fix = Fix("ok", "", fine.x_mm, fine.y_mm, fine.theta_rad, fine.scale_mm_per_px, cov,
                   method=method, source="lattice", diagnostics=diag)
         if camera.screen_response is None:
@@ -387,7 +389,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
             return replace(fix, diagnostics=_with_polish(fix.diagnostics, why, math.nan, times, time.perf_counter(),
                                                          t_start))
         return _polished(fix, frame, plane, pattern, camera.screen_response, times, t_start,
-                         camera.lens, lens_var, centre_variance_mm2(camera) + ks_var + rs_var)
+                         camera.lens, lens_var, centre_variance_mm2(camera) + ks_var + rs_var + tan_var)
 
     # spiral-only: the scale is the camera's nominal one; its uncertainty moves the whole
     # solution along the spiral's self-similarity (rotate by e/b, scale by 1 + e about the

@@ -86,9 +86,10 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
         A pose good to a fraction of a stripe (the lattice fix).
     max_passes : int
         Keyword only.
-    distortion : (float, float), (float, float, float, float) or 8 floats
-        The lens's radial distortion (k1, k2[, centre u, v px]) and the view's projection
-        (a, s, p_u, p_v) (:mod:`spiralpos.locator.distortion`; keyword only, default none).
+    distortion : (float, float), (float, float, float, float), 8 or 10 floats
+        The lens's radial distortion (k1, k2[, centre u, v px]), the view's projection
+        (a, s, p_u, p_v) and the lens's tangential terms (p1, p2)
+        (:mod:`spiralpos.locator.distortion`; keyword only, default none).
 
     Returns
     -------
@@ -113,8 +114,10 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
     if not all(math.isfinite(c) for c in lens[2:4]):
         raise ConfigError("distortion", distortion, "a finite centre")
     if not (all(math.isfinite(c) and abs(c) <= 0.05 for c in lens[4:6])
-            and all(math.isfinite(c) and abs(c) <= 1e-3 for c in lens[6:])):
+            and all(math.isfinite(c) and abs(c) <= 1e-3 for c in lens[6:8])):
         raise ConfigError("distortion", distortion, "a projection with |a|, |s| <= 0.05 and |p| <= 1e-3 per px")
+    if not all(math.isfinite(c) and abs(c) <= 0.05 for c in lens[8:]):
+        raise ConfigError("distortion", distortion, "tangential terms with |p1|, |p2| <= 0.05")
     p = float(pattern.screen.pitch_mm)
     h, w = plane.shape
     half_diag_px = 0.5 * math.hypot(h, w)

@@ -208,20 +208,18 @@ def linear_light(framebuffer: np.ndarray, black_level: float, gamma: float) -> n
     return light
 
 
-LENS_FORMS = "(k1, k2), (k1, k2, centre u px, centre v px) or those and the projection's (a, s, p_u, p_v)"
+LENS_FORMS = ("(k1, k2), (k1, k2, centre u px, centre v px), those and the projection's (a, s, p_u, p_v), "
+              "or all those and the tangential (p1, p2)")
 
 
 def lens_tuple(distortion) -> tuple:
-    """(k1, k2, centre u, centre v, a, s, p_u, p_v) from (k1, k2), (k1, k2, u, v) or all
-    eight: the lens's radial distortion and the view's projection (:mod:`.distortion`)."""
+    """(k1, k2, centre u, centre v, a, s, p_u, p_v, p1, p2) from (k1, k2), (k1, k2, u, v),
+    the first eight or all ten: the lens's radial distortion, the view's projection and the
+    lens's tangential terms (:mod:`.distortion`)."""
     d = tuple(float(c) for c in distortion)
-    if len(d) == 2:
-        return d + (0.0,) * 6
-    if len(d) == 4:
-        return d + (0.0,) * 4
-    if len(d) != 8:
+    if len(d) not in (2, 4, 8, 10):
         raise ConfigError("distortion", distortion, LENS_FORMS)
-    return d
+    return d + (0.0,) * (10 - len(d))
 
 
 def model_field(response: ScreenResponse, light: np.ndarray, pitch_mm: float, shape_hw, pose, step: int,
@@ -291,6 +289,11 @@ class ResponseCalibration:
         Of the fitted (k1, k2) (NaN when not fitted).
     distortion_centre_px : (float, float)
         The distortion's centre the model was seen through (the one given).
+    tangential : (float, float)
+        The lens's tangential terms (p1, p2) the model was seen through: fitted with
+        ``fit_distortion`` where ``distortion`` has them, else the ones given.
+    tangential_covariance : ndarray (2, 2)
+        Of the fitted (p1, p2) (NaN when not fitted).
     """
 
     success: bool
@@ -303,6 +306,8 @@ class ResponseCalibration:
     distortion: tuple = (0.0, 0.0)
     distortion_covariance: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan), repr=False)
     distortion_centre_px: tuple = (0.0, 0.0)
+    tangential: tuple = (0.0, 0.0)
+    tangential_covariance: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan), repr=False)
 
 
 # function evaluations: the unweighted fit from the default start (the paper rig converges
@@ -348,16 +353,18 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
         Left out, a lens that loses 10 % of its light in the corners is not seen in the
         calibration's chi2 (0.69 on twin frames: the noise model takes the misfit) but in
         every fix: sigmas twice the bound (1.2 / 0.8 nm against 0.6 / 0.4 nm fitted).
-    distortion : (float, float), (float, float, float, float) or 8 floats
+    distortion : (float, float), (float, float, float, float), 8 or 10 floats
         The lens's radial distortion (k1, k2[, centre u, v px[, the view's projection a, s,
-        p_u, p_v]]), known (keyword only; from
+        p_u, p_v[, the lens's tangential p1, p2]]]), known (keyword only; from
         :func:`~spiralpos.locator.lens_calibration.calibrate_distortion`): the model is seen
         through it.
     fit_distortion : bool
-        Also fit (k1, k2), starting from ``distortion`` (keyword only; its centre is kept):
-        the model the polish uses is then consistent with the lens it is seen through.  On 8 twin
-        frames through five lenses both this and the lattice's tiles found k1 and k2 to
-        1-3e-6 (``benchmarks/lens.py``).
+        Also fit (k1, k2), and (p1, p2) where ``distortion`` has them, starting from
+        ``distortion`` (keyword only; its centre is kept): the model the polish uses is then
+        consistent with the lens it is seen through.  On 8 twin frames through five lenses
+        both this and the lattice's tiles found k1 and k2 to 1-3e-6 (``benchmarks/lens.py``);
+        the tiles' p1, p2 are good to ~4e-7, which through the polish's absolute model (no
+        offsets calibrated after it) is ~3 nm: the pixels pin them further.
 
     Returns
     -------
@@ -397,9 +404,10 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     hi = np.array([1.0, 1 / 3, 10.0, 1 / 3, 1 / 3, 10.0, 1.0, 1.0, 20.0, 0.5, 8.0] + ([0.95, 1.0] if vignetting else []))
     n_shape = len(lo)   # the response's own parameters; then (k1, k2) if fitted
     dist0 = lens_tuple(distortion)
+    fit_tan = fit_distortion and any(c != 0.0 for c in dist0[8:])
     if fit_distortion:
-        lo = np.append(lo, [-0.5, -0.5])
-        hi = np.append(hi, [0.5, 0.5])
+        lo = np.append(lo, [-0.5, -0.5] + ([-0.05, -0.05] if fit_tan else []))
+        hi = np.append(hi, [0.5, 0.5] + ([0.05, 0.05] if fit_tan else []))
     rounding = [False]
     weights = [None] * len(samples)   # per frame, fixed within a round (see below)
 
@@ -407,7 +415,10 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
         # the centre stays the given one: fitted here too, it came out no better than the
         # lattice's tiles place it (0.2-0.3 px: the openings' position takes most of its
         # effect) and the polished fixes were worse (twin, k1 = 1e-3)
-        return (float(v[n_shape]), float(v[n_shape + 1])) + dist0[2:] if fit_distortion else dist0
+        if not fit_distortion:
+            return dist0
+        tan = (float(v[n_shape + 2]), float(v[n_shape + 3])) if fit_tan else dist0[8:]
+        return (float(v[n_shape]), float(v[n_shape + 1])) + dist0[2:8] + tan
 
     def per_frame(v):
         resp = _unpack(v[:n_shape], r0)
@@ -444,7 +455,8 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
     def residual(v):
         return np.concatenate(per_frame(v)[0])
 
-    v0 = np.clip(np.append(_pack(r0, vignetting), dist0[:2] if fit_distortion else []), lo, hi)
+    v0 = np.clip(np.append(_pack(r0, vignetting), (dist0[:2] + (dist0[8:] if fit_tan else ())) if fit_distortion
+                           else []), lo, hi)
     try:
         sol = least_squares(residual, v0, bounds=(lo, hi), x_scale="jac", diff_step=1e-6, max_nfev=_MAX_NFEV[0])
         # the noise from this unweighted fit's residuals
@@ -469,7 +481,8 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
             if quantised:
                 noise[1] = float(v[-1])
     except (np.linalg.LinAlgError, ValueError) as exc:
-        return ResponseCalibration(False, f"the fit failed: {exc}", r0, math.nan, (), distortion=dist0[:2])
+        return ResponseCalibration(False, f"the fit failed: {exc}", r0, math.nan, (), distortion=dist0[:2],
+                                   tangential=dist0[8:])
     res, go = per_frame(sol.x)
     n = sum(len(r) for r in res)
     chi2 = float(sum(np.sum(r * r) for r in res)) / max(n - len(sol.x) - 2 * len(res), 1)
@@ -478,36 +491,38 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
         jac = sol.jac
         cov = np.linalg.pinv(jac.T @ jac) * chi2
         names = _NAMES + (_VIGNETTING_NAMES if vignetting else ()) \
-            + (("k1", "k2") if fit_distortion else ()) \
+            + (("k1", "k2") if fit_distortion else ()) + (("p1", "p2") if fit_tan else ()) \
             + (("noise_floor_dn2",) if quantised else ())
         sig = {k: float(math.sqrt(max(cov[i, i], 0.0))) for i, k in enumerate(names)}
         cov_k = cov[n_shape:n_shape + 2, n_shape:n_shape + 2].copy() if fit_distortion else np.full((2, 2), np.nan)
+        cov_t = cov[n_shape + 2:n_shape + 4, n_shape + 2:n_shape + 4].copy() if fit_tan else np.full((2, 2), np.nan)
     except (np.linalg.LinAlgError, ValueError):
         sig = {}
-        cov_k = np.full((2, 2), np.nan)
+        cov_k = cov_t = np.full((2, 2), np.nan)
     lens_fit = lens(sol.x)
     dist = lens_fit[:2]
     centre = lens_fit[2:]
+    tan_fit = lens_fit[8:]
     resp = replace(_unpack(sol.x[:n_shape], r0), noise_gain_dn=noise[0], noise_floor_dn2=noise[1],
                    brightness_dn=float(np.median([g for g, *_ in go])),
                    offset_dn=float(np.median([o for _, o, *_ in go])), saturation_dn=sat)
     if not sol.success:
         return ResponseCalibration(False, f"the fit did not converge ({sol.message}; reduced chi2 {chi2:.2f})",
-                                   resp, chi2, frame_chi2, sig, n, dist, cov_k, centre)
+                                   resp, chi2, frame_chi2, sig, n, dist, cov_k, centre, tan_fit, cov_t)
     if chi2 >= 4.0:
         return ResponseCalibration(False, f"the model does not describe these frames (reduced chi2 {chi2:.2f})",
-                                   resp, chi2, frame_chi2, sig, n, dist, cov_k, centre)
+                                   resp, chi2, frame_chi2, sig, n, dist, cov_k, centre, tan_fit, cov_t)
     # The absolute reference, from every pixel: the sparse grid pins the openings' common
     # position to about 1 nm (the Cramer-Rao bound of a 16th of each frame); a polish of
     # each whole frame at its known pose measures what is left, and the openings move by it.
     resp, shift, shift_sig = _centre_on_full_frames(resp, planes, poses, pattern, lens_fit)
     if resp is None:
-        return ResponseCalibration(False, shift, r0, chi2, frame_chi2, sig, n, dist, cov_k, centre)
+        return ResponseCalibration(False, shift, r0, chi2, frame_chi2, sig, n, dist, cov_k, centre, tan_fit, cov_t)
     sig["x shift mm"], sig["y shift mm"] = shift_sig
     return ResponseCalibration(True, f"fitted to {n} pixels of {len(res)} frames, reduced chi2 {chi2:.3f}; "
                                      f"openings moved by ({1e6 * shift[0]:.2f}, {1e6 * shift[1]:.2f}) nm "
                                      f"+- ({1e6 * shift_sig[0]:.2f}, {1e6 * shift_sig[1]:.2f}) nm on whole frames",
-                               resp, chi2, frame_chi2, sig, n, dist, cov_k, centre)
+                               resp, chi2, frame_chi2, sig, n, dist, cov_k, centre, tan_fit, cov_t)
 
 
 def _centre_on_full_frames(resp: ScreenResponse, planes, poses, pattern, distortion=(0.0, 0.0, 0.0, 0.0)):

@@ -16,7 +16,10 @@ at offset d = (u - W/2, v - H/2) from the frame centre sees the screen point tha
 ideal lens would image at d (1 + k1 rho^2 + k2 rho^4), rho = |d| / (half-diagonal of the
 frame).  A decentred lens (``distortion_centre_u_px``, ``_v_px``: the distortion's centre c
 off the frame centre) bends about c instead: d -> c + (d - c)(1 + k1 rho^2 + k2 rho^4) with
-rho = |d - c| / (half-diagonal).  Vignetting multiplies the irradiance by 1 - vignetting rho^2 (so ``vignetting``
+rho = |d - c| / (half-diagonal).  A lens whose elements are not on one axis adds the
+tangential (decentring) terms of Brown and Conrady, p1 and p2: with (x, y) = (d - c) / R
+(R the half-diagonal), the ideal lens's point moves further by R (2 p1 x y + p2 (rho^2 +
+2 x^2), p1 (rho^2 + 2 y^2) + 2 p2 x y).  Vignetting multiplies the irradiance by 1 - vignetting rho^2 (so ``vignetting``
 is the relative loss in the corners).
 
 A tilted camera (``tilt_u_rad``, ``tilt_v_rad``: the sensor turned about its v axis, which
@@ -74,6 +77,9 @@ class CameraModel:
         Radius of the uniform defocus disk, sensor pixels (0 = in focus).
     k1, k2 : float
         Radial distortion coefficients (see the module docstring), dimensionless.
+    p1, p2 : float
+        Tangential (decentring) distortion coefficients (module docstring), dimensionless
+        (normalised to the half-diagonal: p = 1e-4 moves the corners by ~0.25 px).
     distortion_centre_u_px, distortion_centre_v_px : float
         Centre of the distortion from the frame centre, px (a decentred lens; see the
         module docstring); within the frame.
@@ -113,6 +119,8 @@ class CameraModel:
     defocus_radius_px: float = 0.0
     k1: float = 0.0
     k2: float = 0.0
+    p1: float = 0.0
+    p2: float = 0.0
     distortion_centre_u_px: float = 0.0
     distortion_centre_v_px: float = 0.0
     vignetting: float = 0.0
@@ -133,6 +141,8 @@ class CameraModel:
         _num("defocus_radius_px", self.defocus_radius_px, 0.0, 100.0)
         _num("k1", self.k1, -0.5, 0.5)
         _num("k2", self.k2, -0.5, 0.5)
+        _num("p1", self.p1, -0.05, 0.05)
+        _num("p2", self.p2, -0.05, 0.05)
         _num("distortion_centre_u_px", self.distortion_centre_u_px, -self.width_px / 2, self.width_px / 2)
         _num("distortion_centre_v_px", self.distortion_centre_v_px, -self.height_px / 2, self.height_px / 2)
         _num("vignetting", self.vignetting, 0.0, 0.999)
@@ -167,7 +177,7 @@ class CameraModel:
 
     @property
     def distorted(self) -> bool:
-        return self.k1 != 0.0 or self.k2 != 0.0
+        return self.k1 != 0.0 or self.k2 != 0.0 or self.p1 != 0.0 or self.p2 != 0.0
 
     def distortion_factor(self, du, dv):
         """1 + k1 rho^2 + k2 rho^4 at sensor offsets (du, dv) from the distortion's centre, px."""
@@ -176,10 +186,17 @@ class CameraModel:
 
     def ideal_offsets(self, du, dv):
         """Where an ideal lens would image what the sensor sees at offsets (du, dv) from the
-        frame centre, px: c + (d - c) (1 + k1 rho^2 + k2 rho^4) (module docstring)."""
+        frame centre, px: c + (d - c) (1 + k1 rho^2 + k2 rho^4), plus the tangential terms
+        (module docstring)."""
         cu, cv = self.distortion_centre_u_px, self.distortion_centre_v_px
         fac = self.distortion_factor(du - cu, dv - cv)
-        return cu + (du - cu) * fac, cv + (dv - cv) * fac
+        iu, iv = cu + (du - cu) * fac, cv + (dv - cv) * fac
+        if self.p1 == 0.0 and self.p2 == 0.0:
+            return iu, iv
+        x, y = du - cu, dv - cv   # px; R (2 p1 x y / R^2 + ...) = (2 p1 x y + ...) / R
+        inv_r = 1.0 / self.half_diagonal_px
+        return (iu + (2.0 * self.p1 * x * y + self.p2 * (3.0 * x * x + y * y)) * inv_r,
+                iv + (self.p1 * (x * x + 3.0 * y * y) + 2.0 * self.p2 * x * y) * inv_r)
 
     @property
     def tilted(self) -> bool:
@@ -260,7 +277,7 @@ class CameraModel:
         d = asdict(self)
         # written only when set: frame.json files and frame caches of a centred lens read
         # (and compare) as they did before the centre was a parameter
-        for f in ("distortion_centre_u_px", "distortion_centre_v_px", "tilt_u_rad", "tilt_v_rad"):
+        for f in ("p1", "p2", "distortion_centre_u_px", "distortion_centre_v_px", "tilt_u_rad", "tilt_v_rad"):
             if d[f] == 0.0:
                 del d[f]
         if math.isinf(d["working_distance_mm"]):
