@@ -223,6 +223,21 @@ def test_the_lens_calibrations_error_goes_into_the_scale(bent_twin, default_patt
         assert c.lens_scale_gradient[i] * 1e-3 == pytest.approx(replay, rel=0.05)
 
 
+def test_a_decentred_lens_centre_goes_into_the_scale():
+    """A lens centre c off the frame's: the scale's variance has (2 k1 |c|^2 / R^2)^2 more (the
+    tiles can not tell it from tangential terms, which leave the centre's scale alone)."""
+    from types import SimpleNamespace
+
+    from spiralpos.locator.distortion import lens_scale_variance
+
+    lat = SimpleNamespace(lens_scale_gradient=(0.37, 0.17))
+    cam = CameraInfo(distortion_k1=1e-3, distortion_centre_px=(80.0, -10.0))
+    r2 = 0.25 * (1024 ** 2 + 1280 ** 2)
+    assert lens_scale_variance(lat, cam, (1024, 1280)) == pytest.approx((2e-3 * 6500.0 / r2) ** 2, rel=1e-12)
+    assert lens_scale_variance(lat, cam) == 0.0   # (no frame: the calibration's covariance alone, zero here)
+    assert lens_scale_variance(lat, replace(cam, distortion_centre_px=(0.0, 0.0)), (1024, 1280)) == 0.0
+
+
 def test_tracking_through_the_lens(bent_twin, default_pattern, calibrated_camera, rng):
     """The tracking path (a prior) corrects the lattice as the cold one does."""
     cam = replace(calibrated_camera, distortion_k1=1e-3, distortion_k2=-2e-4)

@@ -436,19 +436,32 @@ def tangential_variance_mm2(lat, camera, shape_hw, scale_mm_per_px: float) -> fl
     return float(var_px2 * scale_mm_per_px ** 2)
 
 
-def lens_scale_variance(lat, camera) -> float:
+def lens_scale_variance(lat, camera, shape_hw=None) -> float:
     """Relative variance of the scale from the calibration of the lens's distortion: the
     correction's d ln(scale) / d(k1, k2) through camera.json's covariance of (k1, k2).
 
     The scale a fix reports is the one at the frame's centre; what the lattice sees is a
     mean over the frame, which the distortion stretches by k1 <rho^2> + k2 <rho^4> (0.37 and
     0.17 at the default rig).  An error of 1e-5 in k1 is thus 3.7e-6 of scale; the position
-    hardly moves (the distortion is odd about the centre)."""
+    hardly moves (the distortion is odd about the centre).
+
+    With ``shape_hw`` and a lens centre c off the frame's: (2 k1 |c|^2 / R^2)^2 more.  Radial
+    distortion about c is, exactly but for the k2 term, radial distortion about the frame
+    centre plus tangential terms p = -k1 c / R plus a uniform stretch of 2 k1 |c|^2 / R^2 and
+    a shift, and the lattice's tiles take any frame's stretch and shift as its own pose: they
+    can not tell a decentred lens from a centred one with tangential terms, and the two
+    differ by that much in the scale at the frame's centre (a lens of k1 = 1e-3 with p2 =
+    -1e-4 calibrated as decentred by 82 px: 17 ppm)."""
     if not camera.distorted:
         return 0.0
     g = np.asarray(lat.lens_scale_gradient, float)
     c = np.asarray(camera.distortion_covariance, float)
-    return float(max(g @ c @ g, 0.0))
+    var = float(max(g @ c @ g, 0.0))
+    cu, cv = camera.distortion_centre_px
+    if shape_hw is not None and (cu or cv):
+        h, w = shape_hw
+        var += (2.0 * camera.distortion_k1 * (cu * cu + cv * cv) * 4.0 / (float(h) * h + float(w) * w)) ** 2
+    return var
 
 
 def lattice_bend(weighted: np.ndarray, lat) -> float:

@@ -360,7 +360,7 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
         cov = fine.covariance.copy()
         cov[0, 0] += BORDER_SYSTEMATIC_MM ** 2 if bx else 0.0
         cov[1, 1] += BORDER_SYSTEMATIC_MM ** 2 if by else 0.0
-        lens_var = lens_scale_variance(lat, camera)   # relative: times scale^2
+        lens_var = lens_scale_variance(lat, camera, plane.shape)   # relative: times scale^2
         cov[3, 3] += lens_var * fine.scale_mm_per_px ** 2
         cov[0, 0] += centre_variance_mm2(camera)
         cov[1, 1] += centre_variance_mm2(camera)
