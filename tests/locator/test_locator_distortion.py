@@ -117,6 +117,21 @@ def test_a_tangential_lens_is_calibrated_and_seen_through(tangential_twin, defau
     assert keystone_only.keystone_significant and keystone_only.tangential == (0.0, 0.0)
 
 
+def test_a_radial_lens_with_tangential_terms_is_not_taken_for_a_decentred_one(twin, default_pattern):
+    """k1 = 1e-3, k2 = -2e-4 with p1 = p2 = 5e-5: to first order a lens decentred by (-50, -52)
+    px, which the tiles had found (and the polished fixes were then 12 / 9 nm off, at up to 8
+    sigma); the k2 term tells them apart, and the fit now takes the centred lens with the
+    terms.  A decentred lens without them keeps its centre (below)."""
+    from spiralpos.twin import Twin
+
+    lens = Twin(default_pattern, twin.screen, replace(twin.camera, k1=1e-3, k2=-2e-4, p1=5e-5, p2=5e-5), twin.sensor)
+    fit = calibrate_distortion(_views(lens, np.random.default_rng(41), 8)[0], default_pattern)
+    assert fit.success and fit.significant and fit.centre_px == (0.0, 0.0)
+    assert abs(fit.k1 - 1e-3) < 4 * fit.sigma_k1 and abs(fit.k2 + 2e-4) < 4 * fit.sigma_k2
+    for got, sig in zip(fit.tangential, fit.tangential_sigma):
+        assert abs(got - 5e-5) < 4 * sig + 1e-6
+
+
 def test_calibration_from_the_lattice_finds_the_lens(bent_twin, twin, default_pattern):
     """From 6 frames at unknown poses the lattice's tiles give k1 and k2 within 4 sigma, with
     sigmas below 2e-5; a lens without distortion is found to have none (not significant)."""
@@ -236,6 +251,11 @@ def test_a_decentred_lens_centre_goes_into_the_scale():
     assert lens_scale_variance(lat, cam, (1024, 1280)) == pytest.approx((2e-3 * 6500.0 / r2) ** 2, rel=1e-12)
     assert lens_scale_variance(lat, cam) == 0.0   # (no frame: the calibration's covariance alone, zero here)
     assert lens_scale_variance(lat, replace(cam, distortion_centre_px=(0.0, 0.0)), (1024, 1280)) == 0.0
+    # tangential terms with the radial term: the centre they stand for, c = -(p2, p1) R / k1
+    r = math.sqrt(r2)
+    tan = replace(cam, distortion_centre_px=(0.0, 0.0), distortion_tangential=(10.0 * 1e-3 / r, -80.0 * 1e-3 / r))
+    assert lens_scale_variance(lat, tan, (1024, 1280)) == pytest.approx((2e-3 * 6500.0 / r2) ** 2, rel=1e-9)
+    assert lens_scale_variance(lat, replace(tan, distortion_k1=0.0), (1024, 1280)) == 0.0
 
 
 def test_tracking_through_the_lens(bent_twin, default_pattern, calibrated_camera, rng):
@@ -301,6 +321,10 @@ def test_polish_through_a_tangential_lens(tangential_twin, default_pattern, cali
 
         blind = polish(extract_plane(frame), default_pattern, cam.screen_response, fix.pose)
         assert blind.chi2_reduced > 1.2   # the same pose without the terms in the model
+    # with a radial term too the polish is not trusted (benchmarks/lens.py): the lattice fix, saying why
+    both = replace(cam, distortion_k1=1e-4)
+    fix = locate(_views(tangential_twin, rng, 1)[0][0], default_pattern, both)
+    assert fix.source == "lattice" and "not polished: a radial lens with tangential terms" in fix.diagnostics.polish
 
 
 def test_camera_json_keeps_the_lens(tmp_path):

@@ -445,23 +445,32 @@ def lens_scale_variance(lat, camera, shape_hw=None) -> float:
     0.17 at the default rig).  An error of 1e-5 in k1 is thus 3.7e-6 of scale; the position
     hardly moves (the distortion is odd about the centre).
 
-    With ``shape_hw`` and a lens centre c off the frame's: (2 k1 |c|^2 / R^2)^2 more.  Radial
-    distortion about c is, exactly but for the k2 term, radial distortion about the frame
-    centre plus tangential terms p = -k1 c / R plus a uniform stretch of 2 k1 |c|^2 / R^2 and
-    a shift, and the lattice's tiles take any frame's stretch and shift as its own pose: they
-    can not tell a decentred lens from a centred one with tangential terms, and the two
-    differ by that much in the scale at the frame's centre (a lens of k1 = 1e-3 with p2 =
-    -1e-4 calibrated as decentred by 82 px: 17 ppm)."""
+    With ``shape_hw``, a lens centre c off the frame's or tangential terms p with a radial k1:
+    (2 k1 |c|^2 / R^2)^2 more, c the centre or the one the terms stand for (c = -(p2, p1) R /
+    k1, within the frame).  Radial distortion about c is, exactly but for the k2 term,
+    radial distortion about the frame centre plus tangential terms p = -k1 (c_v, c_u) / R
+    plus a uniform stretch of 2 k1 |c|^2 / R^2 and a shift, and the lattice's tiles take any
+    frame's stretch and shift as its own pose: beyond what the k2 term tells them they can not
+    tell a decentred lens from a centred one with tangential terms, and the two differ by that
+    much in the scale at the frame's centre (a lens of k1 = 1e-3 with p2 = -1e-4 calibrated
+    as decentred by 82 px: 17 ppm)."""
     if not camera.distorted:
         return 0.0
     g = np.asarray(lat.lens_scale_gradient, float)
     c = np.asarray(camera.distortion_covariance, float)
     var = float(max(g @ c @ g, 0.0))
+    k1 = camera.distortion_k1
+    if shape_hw is None or k1 == 0.0:
+        return var
+    h, w = shape_hw
+    inv_r2 = 4.0 / (float(h) * h + float(w) * w)
     cu, cv = camera.distortion_centre_px
-    if shape_hw is not None and (cu or cv):
-        h, w = shape_hw
-        var += (2.0 * camera.distortion_k1 * (cu * cu + cv * cv) * 4.0 / (float(h) * h + float(w) * w)) ** 2
-    return var
+    p1, p2 = camera.distortion_tangential
+    if not (cu or cv) and (p1 or p2):
+        r = 1.0 / math.sqrt(inv_r2)
+        cu = min(max(-p2 * r / k1, -w / 2.0), w / 2.0)
+        cv = min(max(-p1 * r / k1, -h / 2.0), h / 2.0)
+    return var + (2.0 * k1 * (cu * cu + cv * cv) * inv_r2) ** 2
 
 
 def lattice_bend(weighted: np.ndarray, lat) -> float:

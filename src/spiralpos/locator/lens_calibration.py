@@ -15,10 +15,12 @@ makes.  Each is kept where the frames show it beyond chance.
 
 And the lens's tangential (decentring) terms p1, p2 (:mod:`.distortion`), two more
 quadratic fields.  To first order they are what a radial lens's centre off the frame centre
-makes (c = (c_u, 0) is p2 = -k1 c_u / R), so they are tried after the centre: at the
-fitted centre, kept where the frames show them beyond chance, and the centre then fitted
-again with them in the model (kept only where it still stands out).  A centred or a
-decentred radial lens thus calibrates as it did without them.
+makes (c = (c_u, 0) is p2 = -k1 c_u / R), so they are tried after the centre: with the
+frame's centre, kept where they stand out and, where a centre was found too, where they fit
+the same tiles better than it (the two differ in the k2 term and beyond); else at the
+centre found, kept where they stand out there, the centre then fitted again with them in
+the model (kept only where it still stands out).  A centred or a decentred radial lens
+thus calibrates as it did without them.
 """
 
 from __future__ import annotations
@@ -309,8 +311,8 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
     a, b, wv = _design(blocks, shape, (0.0, 0.0), fit_k2, fit_projection)
     if b.size < n_par + 12:
         return DistortionFit(False, f"{n_tiles} tiles for {n_par} parameters: too few", frames=used, tiles=n_tiles)
-    keep = np.isfinite(b) & np.isfinite(wv) & (wv > 0)
-    sol, keep = _robust(a, b, wv, keep)
+    keep0 = np.isfinite(b) & np.isfinite(wv) & (wv > 0)
+    sol, keep = _robust(a, b, wv, keep0)
     tangential = False
 
     def design(c, tan):
@@ -353,20 +355,38 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
         if got is not None:
             centre, a, sol, keep, sig_c = got
             centre_fitted = True
-    if fit_tangential:
-        # the tangential terms at the centre found (module docstring: to first order a
-        # decentred radial lens's own field, which the centre has taken)
-        a_t = design(centre, True)
-        sol_t, keep_t = _robust(a_t, b, wv, keep, rounds=1)
+    def with_tangential(c, keep_from, rounds):
+        """(design, solution, kept tiles, whether the terms stand out) at the centre c."""
+        a_t = design(c, True)
+        sol_t, keep_t = _robust(a_t, b, wv, keep_from, rounds=rounds)
         sw_t = np.sqrt(wv * keep_t)
         try:
             cov_t = np.linalg.inv((a_t * sw_t[:, None]).T @ (a_t * sw_t[:, None])) * max(_chi2(a_t, b, wv, keep_t,
                                                                                                sol_t), 1.0)
         except np.linalg.LinAlgError:
-            cov_t = None
-        if cov_t is not None and significant(sol_t[n_lens:n_lens + 2], cov_t[n_lens:n_lens + 2, n_lens:n_lens + 2]):
-            tangential, a, sol, keep = True, a_t, sol_t, keep_t
-            if centre_fitted:
+            return a_t, sol_t, keep_t, False
+        return a_t, sol_t, keep_t, significant(sol_t[n_lens:n_lens + 2], cov_t[n_lens:n_lens + 2, n_lens:n_lens + 2])
+
+    if fit_tangential:
+        # the frame's centre with the tangential terms, against the centre found without
+        # them: to first order the same field (module docstring), told apart by the k2 term
+        # and beyond, so the one that fits the same tiles better (a k1 = 1e-3, k2 = -2e-4 lens
+        # with p1 = p2 = 5e-5 had calibrated as one decentred by (-50, -52) px, its polished
+        # fixes 12 / 9 nm off at up to 8 sigma)
+        a_b, sol_b, keep_b, seen_b = with_tangential((0.0, 0.0), keep0, 3)
+        if seen_b and centre_fitted:
+            common = keep & keep_b
+            ss_a = float(np.sum(wv[common] * (b - a @ sol)[common] ** 2))
+            ss_b = float(np.sum(wv[common] * (b - a_b @ sol_b)[common] ** 2))
+            seen_b = ss_b < ss_a
+        if seen_b:
+            tangential, a, sol, keep = True, a_b, sol_b, keep_b
+            centre, sig_c, centre_fitted = (0.0, 0.0), (math.nan, math.nan), False
+        elif centre_fitted:
+            # the terms at the centre found, where they stand out there too
+            a_t, sol_t, keep_t, seen_t = with_tangential(centre, keep, 1)
+            if seen_t:
+                tangential, a, sol, keep = True, a_t, sol_t, keep_t
                 # with the tangential terms free the centre rests on the higher orders alone
                 got = fitted_centre(a, sol, keep, True, centre)
                 if got is not None:

@@ -388,6 +388,16 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
                    f"rolling-shutter readout (the image model is of a still view)")
             return replace(fix, diagnostics=_with_polish(fix.diagnostics, why, math.nan, times, time.perf_counter(),
                                                          t_start))
+        if camera.distortion_k1 != 0.0 and any(v != 0.0 for v in camera.distortion_tangential):
+            # through a radial lens with tangential terms the polished fixes were not honest: a
+            # k1 = 1e-3, k2 = -2e-4, p1 = p2 = 5e-5 lens, calibrated on 8 frames, gave 20 views
+            # 1.1 / 1.2 nm RMS off at sigmas of 0.4-0.6 nm, up to 5.6 sigma (benchmarks/lens.py);
+            # the lattice fix, whose sigma takes the keystone the calibration's error leaves, is
+            # kept (4.6 / 4.3 nm RMS, at most 3.0 sigma there)
+            why = ("not polished: a radial lens with tangential terms in camera.json (the image model's fixes "
+                   "through one were not honest)")
+            return replace(fix, diagnostics=_with_polish(fix.diagnostics, why, math.nan, times, time.perf_counter(),
+                                                         t_start))
         return _polished(fix, frame, plane, pattern, camera.screen_response, times, t_start,
                          camera.lens, lens_var, centre_variance_mm2(camera) + ks_var + rs_var + tan_var)
 
