@@ -305,26 +305,27 @@ def test_polish_through_the_lens(bent_twin, default_pattern, calibrated_camera, 
 
 def test_polish_through_a_tangential_lens(tangential_twin, default_pattern, calibrated_camera, calibrated_response,
                                           rng):
-    """The image model through the decentring terms too: polished fixes within 4 sigma, their
-    sigmas 0.4-0.6 nm (up to ~1.7 where the keystone reading adds its term), chi2 near 1
-    (without the terms in the model: chi2 well above)."""
+    """The image model through the decentring terms too: polished at the lattice fix through the
+    true lens, within 4 sigma at sub-nm sigmas, chi2 near 1 (without the terms in the model:
+    chi2 well above).  locate itself keeps the lattice fix through such a camera.json (the
+    polished sigma does not take the terms' calibration error), and says why."""
+    from spiralpos.locator.frontend import select_plane
+    from spiralpos.locator.polish import polish
+
     cam = replace(calibrated_camera, distortion_tangential=(1e-4, -4e-5),
                   screen_response=calibrated_response.response)
     for frame, pose in zip(*_views(tangential_twin, rng, 2)):
         fix = locate(frame, default_pattern, cam)
-        assert fix.ok and fix.source == "model", fix.diagnostics.polish
-        assert abs(fix.x_mm - pose.x_mm) < 4 * fix.sigma_x_mm and abs(fix.y_mm - pose.y_mm) < 4 * fix.sigma_y_mm
-        assert fix.sigma_x_mm < 2e-6 and fix.sigma_y_mm < 2e-6
-        assert fix.diagnostics.polish_chi2_reduced < 1.1
-        from spiralpos.locator.polish import polish
-        from spiralpos.locator.frontend import extract_plane
-
-        blind = polish(extract_plane(frame), default_pattern, cam.screen_response, fix.pose)
-        assert blind.chi2_reduced > 1.2   # the same pose without the terms in the model
-    # with a radial term too the polish is not trusted (benchmarks/lens.py): the lattice fix, saying why
-    both = replace(cam, distortion_k1=1e-4)
-    fix = locate(_views(tangential_twin, rng, 1)[0][0], default_pattern, both)
-    assert fix.source == "lattice" and "not polished: a radial lens with tangential terms" in fix.diagnostics.polish
+        assert fix.ok and fix.source == "lattice"
+        assert "not polished: tangential lens terms in camera.json" in fix.diagnostics.polish
+        plane = select_plane(frame)   # the 8-bit plane, as locate polishes it (the ADC's rounding modelled)
+        got = polish(plane, default_pattern, cam.screen_response, fix.pose, distortion=cam.lens)
+        assert got.success and got.chi2_reduced < 1.1, got.message
+        sx, sy = math.sqrt(got.covariance[0, 0]), math.sqrt(got.covariance[1, 1])
+        assert sx < 1e-6 and sy < 1e-6
+        assert abs(got.pose.x_mm - pose.x_mm) < 4 * sx and abs(got.pose.y_mm - pose.y_mm) < 4 * sy
+        blind = polish(plane, default_pattern, cam.screen_response, fix.pose)
+        assert blind.chi2_reduced > got.chi2_reduced + 0.1   # the same pose without the terms in the model
 
 
 def test_camera_json_keeps_the_lens(tmp_path):

@@ -388,14 +388,16 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
                    f"rolling-shutter readout (the image model is of a still view)")
             return replace(fix, diagnostics=_with_polish(fix.diagnostics, why, math.nan, times, time.perf_counter(),
                                                          t_start))
-        if camera.distortion_k1 != 0.0 and any(v != 0.0 for v in camera.distortion_tangential):
-            # through a radial lens with tangential terms the polished fixes were not honest: a
-            # k1 = 1e-3, k2 = -2e-4, p1 = p2 = 5e-5 lens, calibrated on 8 frames, gave 20 views
-            # 1.1 / 1.2 nm RMS off at sigmas of 0.4-0.6 nm, up to 5.6 sigma (benchmarks/lens.py);
-            # the lattice fix, whose sigma takes the keystone the calibration's error leaves, is
-            # kept (4.6 / 4.3 nm RMS, at most 3.0 sigma there)
-            why = ("not polished: a radial lens with tangential terms in camera.json (the image model's fixes "
-                   "through one were not honest)")
+        if any(v != 0.0 for v in camera.distortion_tangential):
+            # the polished sigma does not take the lens calibration's error, and the tangential
+            # terms' moves the mean of what a view sees (an even field): through a k1 = 1e-3,
+            # k2 = -2e-4, p1 = p2 = 5e-5 lens calibrated on 8 frames (its four terms within 1-2
+            # of their sigmas) the polished fixes of 20 views were 1.1 / 1.2 nm RMS off at sigmas
+            # of 0.4-0.6 nm, up to 5.6 sigma, and honest (RMS 1.1 / 0.8 sigma) with the response
+            # calibrated through the true lens (benchmarks/lens.py).  The lattice fix, whose sigma
+            # takes the keystone the calibration's error leaves, is kept
+            why = ("not polished: tangential lens terms in camera.json (the image model's sigma does not take "
+                   "their calibration's error)")
             return replace(fix, diagnostics=_with_polish(fix.diagnostics, why, math.nan, times, time.perf_counter(),
                                                          t_start))
         return _polished(fix, frame, plane, pattern, camera.screen_response, times, t_start,
