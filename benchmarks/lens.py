@@ -258,10 +258,8 @@ def report(results, args) -> str:
              f"{args.frames} frames at known poses (the tiles of the LCD lattice alone for k1, k2, then the pixels "
              f"with the screen response, every {args.step}th row and column), then {args.poses} random views "
              f"(scale +-5 %, any rotation) located three ways.  Errors are of ok fixes; |e| / sigma is the "
-             f"largest over the views and both axes.  With tangential terms in camera.json the locator keeps "
-             f"the lattice fix (its polished sigma would not take their calibration's error, docs/locator.md "
-             f"section 8): the last column is then the lattice fix through the lens as the pixels refined it, "
-             f"its chi2 nan.", "",
+             f"largest over the views and both axes.  The polished fixes' covariance takes the tangential terms' "
+             f"calibration error through each fix's own sensitivity to them (docs/locator.md section 8).", "",
              "| lens k1, k2 | corner px (largest) | tiles: k1, k2 (+- sigma) | refined on the pixels: k1, k2 (+- sigma) | lens not modelled: RMS x / y "
              "nm, max |e|/sigma, RMS scale error ppm (its RMS / sigma) | lattice fix: same | polished fix: same, "
              "median chi2 |",

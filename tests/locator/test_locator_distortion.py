@@ -305,27 +305,30 @@ def test_polish_through_the_lens(bent_twin, default_pattern, calibrated_camera, 
 
 def test_polish_through_a_tangential_lens(tangential_twin, default_pattern, calibrated_camera, calibrated_response,
                                           rng):
-    """The image model through the decentring terms too: polished at the lattice fix through the
-    true lens, within 4 sigma at sub-nm sigmas, chi2 near 1 (without the terms in the model:
-    chi2 well above).  locate itself keeps the lattice fix through such a camera.json (the
-    polished sigma does not take the terms' calibration error), and says why."""
+    """The image model through the decentring terms too: polished fixes within 4 sigma, chi2
+    near 1 (without the terms in the model: chi2 well above); the terms' standard errors go
+    into the polished covariance through the fix's own sensitivity to them."""
     from spiralpos.locator.frontend import select_plane
     from spiralpos.locator.polish import polish
 
     cam = replace(calibrated_camera, distortion_tangential=(1e-4, -4e-5),
                   screen_response=calibrated_response.response)
+    unsure = replace(cam, distortion_tangential_sigma=(5e-7, 5e-7))
     for frame, pose in zip(*_views(tangential_twin, rng, 2)):
         fix = locate(frame, default_pattern, cam)
-        assert fix.ok and fix.source == "lattice"
-        assert "not polished: tangential lens terms in camera.json" in fix.diagnostics.polish
+        assert fix.ok and fix.source == "model", fix.diagnostics.polish
+        assert abs(fix.x_mm - pose.x_mm) < 4 * fix.sigma_x_mm and abs(fix.y_mm - pose.y_mm) < 4 * fix.sigma_y_mm
+        assert fix.sigma_x_mm < 2e-6 and fix.sigma_y_mm < 2e-6
+        assert fix.diagnostics.polish_chi2_reduced < 1.1
         plane = select_plane(frame)   # the 8-bit plane, as locate polishes it (the ADC's rounding modelled)
-        got = polish(plane, default_pattern, cam.screen_response, fix.pose, distortion=cam.lens)
-        assert got.success and got.chi2_reduced < 1.1, got.message
-        sx, sy = math.sqrt(got.covariance[0, 0]), math.sqrt(got.covariance[1, 1])
-        assert sx < 1e-6 and sy < 1e-6
-        assert abs(got.pose.x_mm - pose.x_mm) < 4 * sx and abs(got.pose.y_mm - pose.y_mm) < 4 * sy
         blind = polish(plane, default_pattern, cam.screen_response, fix.pose)
-        assert blind.chi2_reduced > got.chi2_reduced + 0.1   # the same pose without the terms in the model
+        assert blind.chi2_reduced > fix.diagnostics.polish_chi2_reduced + 0.1   # without the terms in the model
+        # the same fix, the terms known to 5e-7: the same position, a larger sigma (an even
+        # field's error moves the view's mean by ~650 px x dp: ~1.7 nm per 5e-7; 0.5-4 nm here)
+        wider = locate(frame, default_pattern, unsure)
+        assert (wider.x_mm, wider.y_mm) == (fix.x_mm, fix.y_mm)
+        added = math.hypot(wider.sigma_x_mm, wider.sigma_y_mm) ** 2 - math.hypot(fix.sigma_x_mm, fix.sigma_y_mm) ** 2
+        assert (5e-7) ** 2 < added < (4e-6) ** 2
 
 
 def test_camera_json_keeps_the_lens(tmp_path):

@@ -409,30 +409,20 @@ def tangential_variance_mm2(lat, camera, shape_hw, scale_mm_per_px: float) -> fl
 
     An error dp1 moves the mean displacement the lattice reads by (2 <uv>, <u^2> + 3 <v^2>)
     dp1 / R, dp2 by (3 <u^2> + <v^2>, 2 <uv>) dp2 / R (the weight's second moments about the
-    frame centre, ``LatticeFine.weight_moments_px``; R half the diagonal).  The offsets'
-    calibration takes the part every view shares, that of the window alone (a frame lit
-    all over); what is left is the moments' departure from it, taken whole, both terms on
-    both axes: an upper bound."""
+    frame centre, ``LatticeFine.weight_moments_px``; R half the diagonal): in the camera's
+    frame, so the offsets' calibration (in the screen's) can not take it for views at other
+    rotations.  Taken whole, both terms on both axes: an upper bound."""
     sig = tuple(camera.distortion_tangential_sigma)
     if not any(v != 0.0 for v in camera.distortion_tangential) or not any(v > 0 for v in sig):
         return 0.0
     wu, wv, m_uu, m_uv, m_vv = lat.weight_moments_px
     if not math.isfinite(m_uu):
         return 0.0
-    from .lattice import _window
-
     h, w = shape_hw
-
-    def window_m2(n):
-        x = np.arange(n) + 0.5 - n / 2.0
-        win = _window(n).astype(float)
-        return float((win * x * x).sum() / win.sum())
-
-    duu, dvv, duv = m_uu - window_m2(w), m_vv - window_m2(h), m_uv
     inv_r = 2.0 / math.hypot(h, w)
     s1, s2 = sig
-    var_px2 = ((2 * duv) ** 2 + (duu + 3 * dvv) ** 2) * (s1 * inv_r) ** 2
-    var_px2 += ((3 * duu + dvv) ** 2 + (2 * duv) ** 2) * (s2 * inv_r) ** 2
+    var_px2 = ((2 * m_uv) ** 2 + (m_uu + 3 * m_vv) ** 2) * (s1 * inv_r) ** 2
+    var_px2 += ((3 * m_uu + m_vv) ** 2 + (2 * m_uv) ** 2) * (s2 * inv_r) ** 2
     return float(var_px2 * scale_mm_per_px ** 2)
 
 

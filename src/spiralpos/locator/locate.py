@@ -388,20 +388,9 @@ def _locate(frame, pattern, camera, prior, method) -> Fix:
                    f"rolling-shutter readout (the image model is of a still view)")
             return replace(fix, diagnostics=_with_polish(fix.diagnostics, why, math.nan, times, time.perf_counter(),
                                                          t_start))
-        if any(v != 0.0 for v in camera.distortion_tangential):
-            # the polished sigma does not take the lens calibration's error, and the tangential
-            # terms' moves the mean of what a view sees (an even field): through a k1 = 1e-3,
-            # k2 = -2e-4, p1 = p2 = 5e-5 lens calibrated on 8 frames (its four terms within 1-2
-            # of their sigmas) the polished fixes of 20 views were 1.1 / 1.2 nm RMS off at sigmas
-            # of 0.4-0.6 nm, up to 5.6 sigma, and honest (RMS 1.1 / 0.8 sigma) with the response
-            # calibrated through the true lens (benchmarks/lens.py).  The lattice fix, whose sigma
-            # takes the keystone the calibration's error leaves, is kept
-            why = ("not polished: tangential lens terms in camera.json (the image model's sigma does not take "
-                   "their calibration's error)")
-            return replace(fix, diagnostics=_with_polish(fix.diagnostics, why, math.nan, times, time.perf_counter(),
-                                                         t_start))
         return _polished(fix, frame, plane, pattern, camera.screen_response, times, t_start,
-                         camera.lens, lens_var, centre_variance_mm2(camera) + ks_var + rs_var + tan_var)
+                         camera.lens, lens_var, centre_variance_mm2(camera) + ks_var + rs_var,
+                         camera.distortion_tangential_sigma)
 
     # spiral-only: the scale is the camera's nominal one; its uncertainty moves the whole
     # solution along the spiral's self-similarity (rotate by e/b, scale by 1 + e about the
@@ -461,7 +450,7 @@ POLISH_AGREEMENT_SIGMAS = 6.0
 
 
 def _polished(fix: Fix, frame, plane, pattern, response, times, t_start, distortion=(0.0, 0.0, 0.0, 0.0),
-              lens_var: float = 0.0, position_var: float = 0.0) -> Fix:
+              lens_var: float = 0.0, position_var: float = 0.0, tangential_sigma=(0.0, 0.0)) -> Fix:
     """The lattice fix polished by the image model, or the lattice fix with the reason why not."""
     from .polish import polish
 
@@ -472,7 +461,10 @@ def _polished(fix: Fix, frame, plane, pattern, response, times, t_start, distort
 
     if frame.ndim == 3:
         return keep("not polished: the screen response models a mono sensor, this is a colour frame")
-    res = polish(plane, pattern, response, fix.pose, distortion=distortion)
+    # (the tangential terms' calibration error goes into the polish's covariance through the
+    # fix's own sensitivity to them: an even field, it moves every fix; tan_var, the lattice
+    # fix's bound for it, is not added again)
+    res = polish(plane, pattern, response, fix.pose, distortion=distortion, tangential_sigma=tangential_sigma)
     if not res.success:
         return keep(f"not polished: {res.message}", res.chi2_reduced)
     d = np.array([res.pose.x_mm - fix.x_mm, res.pose.y_mm - fix.y_mm])

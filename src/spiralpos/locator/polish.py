@@ -72,7 +72,7 @@ class PolishResult:
 
 
 def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
-           max_passes: int = 5, distortion=(0.0, 0.0)) -> PolishResult:
+           max_passes: int = 5, distortion=(0.0, 0.0), tangential_sigma=(0.0, 0.0)) -> PolishResult:
     """Fit the image model to ``plane`` starting at ``start``.
 
     Parameters
@@ -90,6 +90,11 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
         The lens's radial distortion (k1, k2[, centre u, v px]), the view's projection
         (a, s, p_u, p_v) and the lens's tangential terms (p1, p2)
         (:mod:`spiralpos.locator.distortion`; keyword only, default none).
+    tangential_sigma : (float, float)
+        Standard errors of the lens's tangential terms (p1, p2) (keyword only): the
+        covariance takes them through the fix's own sensitivity to each, measured by one
+        more pass at the solution with the term moved by its sigma.  Unlike the radial
+        field (odd about the centre) they move the mean of what the view sees.
 
     Returns
     -------
@@ -169,5 +174,25 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
                             chi2_reduced=chi2, pixels=n, passes=n_pass, last_step_mm=step_mm)
     units = np.array([p, p, 1.0, p])
     cov = inv[:4, :4] * np.outer(units, units) * max(chi2, 1.0)
+    sig_t = tuple(float(v) for v in tangential_sigma)
+    if any(v > 0.0 for v in sig_t):
+        # the pose's step from the solution with a tangential term moved by its sigma (less the
+        # step with it as it is, ~0): that term's share of the position error
+        def step(lens_now):
+            (sa, at), (sb, bt) = response.profiles(s, p)
+            jj_, jr_, _, _ = normal_equations(plane, response.saturation_dn, light, LIGHT_BORDER_PX, at, sa, bt, sb,
+                                              x / p, y / p, th, s / p, g, o, response.noise_gain_dn,
+                                              response.noise_floor_dn2, JJ_STEP, quantised,
+                                              response.vignetting_rho2, response.vignetting_rho4, *lens_now)
+            d_ = np.sqrt(np.diag(jj_))
+            return (np.linalg.inv(jj_ / np.outer(d_, d_)) / np.outer(d_, d_) @ jr_)[:4] * units
+
+        base = step(lens)
+        for i, sig in zip((8, 9), sig_t):
+            if sig > 0.0:
+                moved = list(lens)
+                moved[i] += sig
+                dv = step(tuple(moved)) - base
+                cov = cov + np.outer(dv, dv)
     return PolishResult(True, f"{n_pass} pass(es), reduced chi2 {chi2:.3f}",
                         Pose(x, y, float(wrap_angle_rad(th)), s), cov, g, o, chi2, n, n_pass, step_mm)
