@@ -108,14 +108,15 @@ def _timings(twin, pattern, camera, frame, pose):
     from spiralpos.locator.frontend import edge_points, extract_plane
     from spiralpos.locator.kernels_model import normal_equations
     from spiralpos.locator.lattice import coarse_lattice, measure_lattice
+    from spiralpos.locator.locate import front_end_decimation
     from spiralpos.locator.screen_response import LIGHT_BORDER_PX, linear_light
 
     plane = extract_plane(frame, "auto")
     pr = camera.period_range_px(pattern.screen.pitch_mm)
     st = coarse_lattice(plane, period_range_px=pr)
     per = 2 * math.pi / st[0]
-    e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
-                    line_width_px=pattern.design.line_width_px * per)
+    lw = pattern.design.line_width_px * per
+    e = edge_points(plane, decimation=front_end_decimation(per, lw), period_px=per, line_width_px=lw)
     lat = measure_lattice(plane, period_range_px=pr, start=st, weight_small=(e.lit_weight, e.decimation))
     k = camera.lens
     corr = _timed(lambda: correct_lattice(lat, e.lit_weight, e.decimation, plane.shape, *k[:2], centre=k[2:4]), 7)

@@ -2,27 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import os
-from pathlib import Path
 
 import pytest
-
-_PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "lens.py"
+from benchmark_modules import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def bench():
-    env = dict(os.environ)  # the module pins thread counts in os.environ
-    spec = importlib.util.spec_from_file_location("lens_benchmark", _PATH)
-    mod = importlib.util.module_from_spec(spec)
-    try:
-        spec.loader.exec_module(mod)
-    finally:
-        os.environ.clear()
-        os.environ.update(env)
-    return mod
+    return load_benchmark("lens")
 
 
 def test_lens_tuples_and_their_corner_displacement(bench):

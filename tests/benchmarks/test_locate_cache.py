@@ -2,27 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-import os
-from pathlib import Path
-
 import numpy as np
 import pytest
-
-_PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "locate.py"
+from benchmark_modules import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def bench():
-    env = dict(os.environ)  # the module pins thread counts in os.environ for its workers
-    spec = importlib.util.spec_from_file_location("locate_benchmark", _PATH)
-    mod = importlib.util.module_from_spec(spec)
-    try:
-        spec.loader.exec_module(mod)
-    finally:
-        os.environ.clear()
-        os.environ.update(env)
-    return mod
+    return load_benchmark("locate")
 
 
 @pytest.fixture(scope="module")

@@ -44,18 +44,19 @@ def test_green_plane_sees_the_centred_stripe(white_pattern):
     assert mid > 50 and side < 0.05 * mid
 
 
+def _edge_u(edge_pattern, camera) -> float:
+    """Where the edge 57.7 px right of the frame centre crosses the centre row, px (its half
+    level, interpolated), as the twin renders it through ``camera``."""
+    row = Twin(edge_pattern, screen=UNIFORM, camera=camera).photons(Pose(150 * P - 0.3, 100 * P, 0.0, 0.0052))[20]
+    half = 0.5 * (row[:10].mean() + row[-10:].mean())
+    k = int(np.argmax(row < half))
+    return k - 1 + (row[k - 1] - half) / (row[k - 1] - row[k]) + 0.5
+
+
 def test_radial_distortion_moves_an_edge_as_the_model_says(edge_pattern):
     cam0 = CameraModel(width_px=200, height_px=40, pixel_integration="gauss-legendre", samples_per_px=3)
     cam1 = CameraModel(width_px=200, height_px=40, pixel_integration="gauss-legendre", samples_per_px=3, k1=0.05, k2=-0.02)
-    pose = Pose(150 * P - 0.3, 100 * P, 0.0, 0.0052)  # the edge 57.7 px right of the centre
-
-    def edge_u(twin):
-        row = twin.photons(pose)[20]
-        half = 0.5 * (row[:10].mean() + row[-10:].mean())
-        k = int(np.argmax(row < half))
-        return k - 1 + (row[k - 1] - half) / (row[k - 1] - row[k]) + 0.5
-
-    u0, u1 = edge_u(Twin(edge_pattern, screen=UNIFORM, camera=cam0)), edge_u(Twin(edge_pattern, screen=UNIFORM, camera=cam1))
+    u0, u1 = _edge_u(edge_pattern, cam0), _edge_u(edge_pattern, cam1)
     assert u0 == pytest.approx(100 + 0.3 / 0.0052, abs=0.01)
     # the sensor point at offset d sees the ideal point d (1 + k1 rho^2 + k2 rho^4)
     d_ideal = 0.3 / 0.0052
@@ -72,15 +73,7 @@ def test_tangential_distortion_moves_an_edge_as_brown_conrady_says(edge_pattern)
     57.7 px right of the centre and on the centre row moves by 3 p2 du^2 / R."""
     kw = dict(width_px=200, height_px=40, pixel_integration="gauss-legendre", samples_per_px=3)
     cam0, cam1 = CameraModel(**kw), CameraModel(**kw, p2=0.01)
-    pose = Pose(150 * P - 0.3, 100 * P, 0.0, 0.0052)
-
-    def edge_u(twin):
-        row = twin.photons(pose)[20]
-        half = 0.5 * (row[:10].mean() + row[-10:].mean())
-        k = int(np.argmax(row < half))
-        return k - 1 + (row[k - 1] - half) / (row[k - 1] - row[k]) + 0.5
-
-    u0, u1 = edge_u(Twin(edge_pattern, screen=UNIFORM, camera=cam0)), edge_u(Twin(edge_pattern, screen=UNIFORM, camera=cam1))
+    u0, u1 = _edge_u(edge_pattern, cam0), _edge_u(edge_pattern, cam1)
     d_ideal = 0.3 / 0.0052
     rr = np.linspace(0, 100, 200001)
     iu, _ = cam1.ideal_offsets(rr, 0.5)

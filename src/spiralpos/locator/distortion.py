@@ -279,8 +279,9 @@ def correct_lattice(lat, weight_small: np.ndarray | None, decimation: int, shape
     from .phase_curvature import (curvatures, keystone_and_acceleration, raw_moments, scale_gradient_per_px,
                                   weight_moments)
 
-    projected = any(float(c) != 0.0 for c in tuple(stretch) + tuple(keystone_per_px) + tuple(tangential))
-    if not lat.success or (k1 == 0.0 and k2 == 0.0 and not projected):
+    lensed = k1 != 0.0 or k2 != 0.0 or any(float(c) != 0.0 for c in tangential)
+    projected = any(float(c) != 0.0 for c in tuple(stretch) + tuple(keystone_per_px))
+    if not lat.success or not (lensed or projected):
         return lat
     h, w = shape_hw
     if weight_small is None:

@@ -223,15 +223,15 @@ def frame_lattice(plane: np.ndarray, pattern, camera):
     """
     from .frontend import edge_points
     from .lattice import coarse_lattice, measure_lattice
-    from .locate import upsample_weight
+    from .locate import front_end_decimation, upsample_weight
 
     pr = camera.period_range_px(pattern.screen.pitch_mm)
     st = coarse_lattice(plane, period_range_px=pr)
     if st is None:
         return None
     per = 2 * math.pi / st[0]
-    e = edge_points(plane, decimation=int(np.clip(round(per / 4), 1, 8)), period_px=per,
-                    line_width_px=pattern.design.line_width_px * per)
+    lw = pattern.design.line_width_px * per
+    e = edge_points(plane, decimation=front_end_decimation(per, lw), period_px=per, line_width_px=lw)
     wgt = None if e.lit_weight is None else upsample_weight(e.lit_weight, plane.shape, e.decimation)
     lat = measure_lattice(plane, period_range_px=pr, start=st, weight=wgt, rolling_shutter=camera.rolling_shutter)
     return lat, e, wgt
@@ -318,7 +318,7 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
     def design(c, tan):
         return _design(blocks, shape, c, fit_k2, fit_projection, tan)[0]
 
-    def fitted_centre(a, sol, keep, tan, start):
+    def fitted_centre(keep, tan, start):
         """The distortion's centre by variable projection (for a centre the rest is linear;
         what is left of the tiles' misfit is minimised over the centre alone): (centre,
         design, solution, kept tiles, sigma) where it stands out, else None."""
@@ -351,7 +351,7 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
     k_cov0 = np.linalg.pinv((a * np.sqrt(wv * keep)[:, None]).T @ (a * np.sqrt(wv * keep)[:, None]))[:n_lens, :n_lens]
     if fit_centre and significant(np.append(sol[:n_lens], [0.0] * (2 - n_lens)),
                                   np.pad(k_cov0, ((0, 2 - n_lens), (0, 2 - n_lens))) * _chi2(a, b, wv, keep, sol)):
-        got = fitted_centre(a, sol, keep, False, (0.0, 0.0))
+        got = fitted_centre(keep, False, (0.0, 0.0))
         if got is not None:
             centre, a, sol, keep, sig_c = got
             centre_fitted = True
@@ -388,7 +388,7 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
             if seen_t:
                 tangential, a, sol, keep = True, a_t, sol_t, keep_t
                 # with the tangential terms free the centre rests on the higher orders alone
-                got = fitted_centre(a, sol, keep, True, centre)
+                got = fitted_centre(keep, True, centre)
                 if got is not None:
                     centre, a, sol, keep, sig_c = got
                 else:

@@ -501,7 +501,7 @@ def calibrate_screen_response(frames, poses, pattern, *, start: ScreenResponse |
         cov_k = cov_t = np.full((2, 2), np.nan)
     lens_fit = lens(sol.x)
     dist = lens_fit[:2]
-    centre = lens_fit[2:]
+    centre = lens_fit[2:4]
     tan_fit = lens_fit[8:]
     resp = replace(_unpack(sol.x[:n_shape], r0), noise_gain_dn=noise[0], noise_floor_dn2=noise[1],
                    brightness_dn=float(np.median([g for g, *_ in go])),

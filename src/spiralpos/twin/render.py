@@ -547,7 +547,7 @@ def _ramped_node_weights(c: np.ndarray, e: float, k: int, ramp: float) -> list[n
     lo_w, hi_w = c - 0.5 * e, c + 0.5 * e
     w = [np.zeros_like(c) for _ in range(k)]
 
-    def x(t):  # the place between nodes n and n + 1, in node units from n (set below)
+    def x(t, n):  # the place on the path at time t, in node units from node n
         return (k - 1) * (t + ramp * (t * t - t)) - n
 
     for n in range(k - 1):
@@ -556,7 +556,7 @@ def _ramped_node_weights(c: np.ndarray, e: float, k: int, ramp: float) -> list[n
         span = np.maximum(hi - lo, 0.0)
         if not np.any(span > 0.0):
             continue
-        up = span / 6.0 * (x(lo) + 4.0 * x(0.5 * (lo + hi)) + x(hi))   # integral of the hat rising to n + 1
+        up = span / 6.0 * (x(lo, n) + 4.0 * x(0.5 * (lo + hi), n) + x(hi, n))   # the hat rising to n + 1
         w[n] += span - up
         w[n + 1] += up
     return [wn / e for wn in w]
