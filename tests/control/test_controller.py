@@ -3,12 +3,12 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from control_rig import make
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from spiralpos.control import ControlError, Controller, DeadReckoning, TruthLocator
 from spiralpos.errors import ConfigError, LimitError
-
-from control_rig import make
 
 
 def _targets(ctl, rng, n):
@@ -136,7 +136,10 @@ def test_stalled_axis_is_named(clean_rig, axis):
         ctl.move_to(30.0, 30.0)
     assert ei.value.cause == "stalled_axis"
     assert f"{axis} axis" in str(ei.value)
-    assert ei.value.result.iterations == ctl.stall_iterations
+    # A long command that moved nothing leaves the fix far outside the gate: the loop
+    # stops after that one command (it used to send stall_iterations of them).
+    assert ei.value.result.iterations == 1
+    assert "counters kept" in str(ei.value)
 
 
 def test_not_converged_is_reported_with_the_trace(clean_rig):
@@ -144,9 +147,12 @@ def test_not_converged_is_reported_with_the_trace(clean_rig):
     # A calibration 3x too fine per step: every command moves a third of what it should.
     from spiralpos.control import StageCalibration
     cal = rig.true_calibration()
-    bad = StageCalibration(np.asarray(cal.mm_per_step) * 3, cal.origin_mm, (0, 0))
+    a = np.asarray(cal.mm_per_step)
+    c = np.asarray(rig.stage.position_steps(), float)
+    # ... and true where the stage stands, so the first fix passes the gate.
+    bad = StageCalibration(a * 3, np.asarray(cal.origin_mm) - 2 * a @ c, (0, 0))
     ctl = Controller(rig.stage, rig.camera, rig.locate, bad, clock=rig.clock, max_iterations=3,
-                     rereference=False)
+                     rereference=False, missed_step_budget=0.9)  # else: inconsistent_fix
     with pytest.raises(ControlError) as ei:
         ctl.move_to(35.0, 22.0)
     assert ei.value.cause == "not_converged" and len(ei.value.result.trace) == 4
@@ -159,9 +165,17 @@ def test_absolute_loop_survives_a_power_cycle_dead_reckoning_does_not():
     rig.stage.power_cycle()
     rig.stage.enable()
     assert rig.stage.position_steps() == (0, 0)
+    # The first fix is 50 mm from where the zeroed counters put the camera: refused, and
+    # nothing moves until the counters are re-established on purpose.
+    cmd = list(rig.stage.steps_commanded)
+    with pytest.raises(ControlError) as ei:
+        ctl.move_to(45.0, 20.0)
+    assert ei.value.cause == "inconsistent_fix" and rig.stage.steps_commanded == cmd
+    assert rig.stage.position_steps() == (0, 0)
+    change = ctl.reference_from_fixes()
+    assert change[0] > 100_000  # counters put back from fixes that agree
     res = ctl.move_to(45.0, 20.0)
     assert res.success
-    assert res.trace[0].rereferenced_x > 100_000  # counters put back from the fix
     assert np.hypot(*(rig.true_xy_mm() - (45.0, 20.0))) * 1e3 <= 0.25
     rig.stage.power_cycle()
     rig.stage.enable()

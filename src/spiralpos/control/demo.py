@@ -13,7 +13,6 @@ how far the first drifts from the second.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -168,6 +167,10 @@ def _fault_demo(out: Path, seed: int, progress, locator) -> DemoResult:
             if i == _POWER_CYCLE_AFTER:
                 rig.stage.power_cycle()
                 rig.stage.enable()
+                if mode == "absolute":
+                    # Counters lost: re-established explicitly, from fixes that agree (a
+                    # move never re-references from a fix outside its gate by itself).
+                    ctl.reference_from_fixes()
             res = dr.move_to(x, y) if mode == "dead_reckoning" else ctl.move_to(x, y)
             true_xy = rig.true_xy_mm()
             err = float(np.hypot(*(true_xy - (x, y)))) * 1e3
@@ -228,6 +231,7 @@ def _plot_tour(path, rig, ctl, moves, traces, tol):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     from ..presets import pattern_preset
 
     pat = pattern_preset("default")
@@ -268,7 +272,6 @@ def _plot_tour(path, rig, ctl, moves, traces, tol):
     if show_frame:
         ax3 = fig.add_subplot(gs[2])
         ax3.imshow(last.image, cmap="gray")
-        t = last.truth
         f = traces[-1]
         ax3.set_title(f"the camera's last frame (twin, {last.image.shape[1]} x {last.image.shape[0]})\n"
                       f"fix ({f.x_mm:.5f}, {f.y_mm:.5f}) mm, true error "
