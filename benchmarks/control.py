@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import write_section  # noqa: E402
+from spiralpos.control import ControlError, Controller, DeadReckoning, calibrate_stage
+from spiralpos.control.rig import sim_rig
 
-from spiralpos.control import Controller, ControlError, DeadReckoning, calibrate_stage  # noqa: E402
-from spiralpos.control.rig import sim_rig  # noqa: E402
+from _report import write_section
 
 FAULTS = {"missed_step_probability": 0.05, "backlash_um": 3.0, "drop_probability": 0.02}
 

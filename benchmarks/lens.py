@@ -284,9 +284,8 @@ def report(results, args) -> str:
                        f"{t.tangential[1]:.3e} +- {ts[1]:.1e}")
         refined_tan = ""
         if any(pc.distortion_tangential):
-            refined_tan = (", p1, p2 {:.4e} +- {:.1e}, {:.4e} +- {:.1e}".format(
-                pc.distortion_tangential[0], pc.distortion_tangential_sigma[0], pc.distortion_tangential[1],
-                pc.distortion_tangential_sigma[1]))
+            refined_tan = (f", p1, p2 {pc.distortion_tangential[0]:.4e} +- {pc.distortion_tangential_sigma[0]:.1e}, "
+                           f"{pc.distortion_tangential[1]:.4e} +- {pc.distortion_tangential_sigma[1]:.1e}")
         lines.append(f"| {k1:.1e}, {k2:.1e}{centre} | {_corner_px(r['lens']):.2f} | {t.k1:.3e} +- {t.sigma_k1:.1e}, "
                      f"{t.k2:.3e} +- {t.sigma_k2:.1e} | {pc.distortion_k1:.4e} +- {sd[0]:.1e}, "
                      f"{pc.distortion_k2:.4e} +- {sd[1]:.1e}{refined_tan} | "

@@ -807,7 +807,7 @@ def speed_figure(path: Path, rows, floor_rows) -> None:
                        plt.get_cmap("tab20").colors))
     fig, ax = plt.subplots(figsize=(10, 3.6))
     seen = set()
-    for y, (label, parts) in enumerate(bars):
+    for y, (_label, parts) in enumerate(bars):
         left = 0.0
         for name, v in parts.items():
             if v < 0.05:
@@ -1084,7 +1084,7 @@ def _polish_figure(out: Path, twin, pattern, frame, pose) -> None:
     model = o + g * f + rounding_bias_array(o + g * f, var)          # the mean of the rounded value
     sig = np.sqrt(var + 1 / 12)
     # the 80 x 60 px window (on a 20 px grid) with the widest spread of values: a line edge
-    best = max(((frame[r:r + 60, c:c + 80].std(), r, c) for r in range(100, 900, 20) for c in range(100, 1100, 20)))
+    best = max((frame[r:r + 60, c:c + 80].std(), r, c) for r in range(100, 900, 20) for c in range(100, 1100, 20))
     win = (slice(best[1], best[1] + 60), slice(best[2], best[2] + 80))
     fig, ax = plt.subplots(1, 4, figsize=(17, 3.9))
     ax[0].imshow(frame[win], cmap="gray", vmin=0, vmax=255, interpolation="nearest")

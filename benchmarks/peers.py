@@ -616,7 +616,7 @@ def render_md(summ, rows, missing, opts, tune_table, n, args, wall, square=None)
                 "(ranked by fixes within 50 um, then within 500 um, then the p95 error about the mean of the "
                 "fixes, or their median error when none is within 50 um, then time); the best three of each:", ""]
         for name, t in tune_table.items():
-            for score, opt, s in t["ranked"][:3]:
+            for _score, opt, s in t["ranked"][:3]:
                 out.append(f"* {name} {_fmt(opt)}: {s['fixes'] - s['gross']}/{s['n']} good fixes, p95 about "
                            f"the mean {_um(s['p95_c'])} um, RMS {_um(s['rms'])} um, {s['ms']:.1f} ms "
                            f"({s['ratio']:.1f} blurs)")

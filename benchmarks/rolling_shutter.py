@@ -167,7 +167,9 @@ def _cells(sel, readout: bool) -> list[str]:
         de = np.array([np.hypot(*(r["d"] - r["true_d"])) for r in ok])
         read = (f"{sum(r['corrected'] for r in ok)} of {len(ok)}, {math.sqrt(float(np.mean(de ** 2))):.4f} / "
                 f"{float(de.max()):.4f}")
-    f = (lambda v, k: "-" if not math.isfinite(v) else f"{v:.{k}f}")
+    def f(v, k):
+        return "-" if not math.isfinite(v) else f"{v:.{k}f}"
+
     return [f"{len(ok)} of {len(sel)}", str(wrong), f(z, 2), f"{f(err, 1)} nm", f"{f(sig, 1)} nm", read]
 
 

@@ -31,11 +31,11 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import write_section  # noqa: E402
+from spiralpos.pose import Pose
+from spiralpos.presets import pattern_preset, rig_preset
+from spiralpos.twin import CameraModel, ScreenModel, Twin, crlb
 
-from spiralpos.pose import Pose  # noqa: E402
-from spiralpos.presets import pattern_preset, rig_preset  # noqa: E402
-from spiralpos.twin import CameraModel, ScreenModel, Twin, crlb  # noqa: E402
+from _report import write_section
 
 IMG = Path(__file__).resolve().parent.parent / "docs" / "img"
 
@@ -277,7 +277,6 @@ def bench_alternatives(quick: bool) -> str:
             lines.append(f"| {label} | {view} | {t * 1e3:.0f} | {np.abs(d).max() / con:.1e} | "
                          f"{np.sqrt(np.mean(d * d)) / con:.1e} |")
 
-        rows_, cols_ = np.arange(size[1], dtype=float), np.arange(size[0], dtype=float)
         row("this twin, default (gaussian-corrected)", lambda: twin.photons(pose) / e0, 2)
         row("this twin, 2 x 2 Gauss-Legendre nodes", lambda: gl2.photons(pose) / e0, 2)
         for q in ((15, 30) if quick else (15, 30, 45)):

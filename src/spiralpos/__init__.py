@@ -1,7 +1,14 @@
 """spiralpos: absolute XY micro-positioning from a camera looking at a spiral on an LCD."""
 
-from .errors import (ConfigError, DeviceError, DeviceTimeoutError, FrameError, LimitError,
-                     PatternFileError, SpiralposError)
+from .errors import (
+    ConfigError,
+    DeviceError,
+    DeviceTimeoutError,
+    FrameError,
+    LimitError,
+    PatternFileError,
+    SpiralposError,
+)
 from .geometry import LogSpiral
 from .pattern import ArmZone, Pattern, PatternDesign, Screen, load_pattern
 from .presets import pattern_preset

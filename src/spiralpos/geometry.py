@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import ConfigError
 
@@ -33,7 +34,7 @@ TWO_PI = 2.0 * math.pi
 MAX_B = 10.0
 
 
-def wrap_angle_rad(angle_rad, period_rad: float = TWO_PI):
+def wrap_angle_rad(angle_rad: ArrayLike, period_rad: float = TWO_PI) -> np.ndarray:
     """Wrap angles into [-period/2, period/2)."""
     return (np.asarray(angle_rad, dtype=float) + period_rad / 2.0) % period_rad - period_rad / 2.0
 
@@ -122,23 +123,23 @@ class LogSpiral:
     def t_at_radius(self, r_mm):
         return np.log(np.asarray(r_mm, dtype=float) / self.a_mm) / self.b
 
-    def polar_angle_rad(self, t, arm: int = 0):
+    def polar_angle_rad(self, t: ArrayLike, arm: int = 0) -> np.ndarray:
         return np.asarray(t, dtype=float) + self.phase_rad + TWO_PI * arm / self.arms
 
-    def point_mm(self, t, arm: int = 0) -> np.ndarray:
+    def point_mm(self, t: ArrayLike, arm: int = 0) -> np.ndarray:
         """Points of arm ``arm`` at parameters ``t``; shape (..., 2)."""
         r = self.radius_mm(t)
         th = self.polar_angle_rad(t, arm)
         return np.stack([self.centre_mm[0] + r * np.cos(th), self.centre_mm[1] + r * np.sin(th)], axis=-1)
 
-    def tangent(self, t, arm: int = 0) -> np.ndarray:
+    def tangent(self, t: ArrayLike, arm: int = 0) -> np.ndarray:
         """Unit tangent in the direction of increasing t; shape (..., 2)."""
         th = self.polar_angle_rad(t, arm)
         c, s = np.cos(th), np.sin(th)
         k = 1.0 / math.hypot(1.0, self.b)
         return np.stack([(self.b * c - s) * k, (self.b * s + c) * k], axis=-1)
 
-    def normal(self, t, arm: int = 0) -> np.ndarray:
+    def normal(self, t: ArrayLike, arm: int = 0) -> np.ndarray:
         """Unit normal: the tangent turned by +90 degrees; it points towards the centre side."""
         tg = self.tangent(t, arm)
         return np.stack([-tg[..., 1], tg[..., 0]], axis=-1)
@@ -174,7 +175,7 @@ class LogSpiral:
         return self.t_at_arc_length(s0 + d_mm * np.arange(n))
 
     # -- points to arms -----------------------------------------------------------------
-    def assign(self, points_mm) -> ArmAssignment:
+    def assign(self, points_mm: ArrayLike) -> ArmAssignment:
         """Nearest arm along the ray through each point, its phase residual and distance.
 
         The phase residual is rho = phi - phase - ln(r/a)/b wrapped to the arm period

@@ -87,7 +87,7 @@ class Screen:
         return (x >= 0) & (x < self.width_mm) & (y >= 0) & (y < self.height_mm)
 
     @classmethod
-    def from_ppi(cls, width_px: int, height_px: int, ppi: float, **kw) -> "Screen":
+    def from_ppi(cls, width_px: int, height_px: int, ppi: float, **kw) -> Screen:
         _finite_positive("screen.ppi", ppi)
         return cls(width_px=width_px, height_px=height_px, pitch_mm=25.4 / ppi, **kw)
 
@@ -251,7 +251,7 @@ class Pattern:
         return js
 
     @classmethod
-    def from_dict(cls, d: dict, png_path: Path | None = None) -> "Pattern":
+    def from_dict(cls, d: dict, png_path: Path | None = None) -> Pattern:
         try:
             if d.get("format") != FORMAT_NAME:
                 raise PatternFileError(f"format = {d.get('format')!r}: must be {FORMAT_NAME!r}")

@@ -126,7 +126,8 @@ def arm_visibility_map(pattern, *, view_mm: tuple[float, float] = DEFAULT_VIEW_M
         border = border0 @ np.array([[c, s], [-s, c]])
         ext_x = np.abs(border[:, 0]).max()
         ext_y = np.abs(border[:, 1]).max()
-        on_screen &= (cxm - ext_x >= 0) & (cxm + ext_x <= scr.width_mm) & (cym - ext_y >= 0) & (cym + ext_y <= scr.height_mm)
+        on_screen &= ((cxm - ext_x >= 0) & (cxm + ext_x <= scr.width_mm)
+                      & (cym - ext_y >= 0) & (cym + ext_y <= scr.height_mm))
         for iy in range(ys.size):
             counts[iy] = np.minimum(counts[iy], _count_lines(pattern, xs, np.full_like(xs, ys[iy]), border))
             if progress is not None:

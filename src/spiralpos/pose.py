@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import ConfigError
 
@@ -55,11 +56,11 @@ class Pose:
                 "scale_mm_per_px": self.scale_mm_per_px}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Pose":
+    def from_dict(cls, d: dict) -> Pose:
         return cls(float(d["x_mm"]), float(d["y_mm"]), float(d["theta_rad"]), float(d["scale_mm_per_px"]))
 
 
-def camera_to_screen_mm(pose: Pose, uv_px, frame_shape_hw: tuple[int, int]) -> np.ndarray:
+def camera_to_screen_mm(pose: Pose, uv_px: ArrayLike, frame_shape_hw: tuple[int, int]) -> np.ndarray:
     """Screen points (x, y) mm seen at camera points (u, v) px; arrays of shape (..., 2)."""
     h, w = frame_shape_hw
     uv = np.asarray(uv_px, float)
@@ -70,7 +71,7 @@ def camera_to_screen_mm(pose: Pose, uv_px, frame_shape_hw: tuple[int, int]) -> n
     return np.stack([pose.x_mm + k * (c * du - s * dv), pose.y_mm + k * (s * du + c * dv)], axis=-1)
 
 
-def screen_to_camera_px(pose: Pose, xy_mm, frame_shape_hw: tuple[int, int]) -> np.ndarray:
+def screen_to_camera_px(pose: Pose, xy_mm: ArrayLike, frame_shape_hw: tuple[int, int]) -> np.ndarray:
     """Inverse of :func:`camera_to_screen_mm`: camera points (u, v) px of screen points."""
     h, w = frame_shape_hw
     xy = np.asarray(xy_mm, float)

@@ -21,7 +21,6 @@ The default pattern design, and why (figures for the default phone screen, b = 0
 from __future__ import annotations
 
 import math
-
 from dataclasses import asdict, dataclass
 
 from .errors import ConfigError
@@ -115,9 +114,9 @@ class Rig:
     name: str
     description: str
     screen: Screen
-    screen_model: "object"
-    camera: "object"
-    sensor: "object"
+    screen_model: object
+    camera: object
+    sensor: object
 
     def twin(self, pattern: Pattern | None = None):
         """A :class:`spiralpos.twin.Twin` of this rig showing ``pattern`` (default design)."""

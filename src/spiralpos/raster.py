@@ -101,7 +101,8 @@ def ink_coverage(pattern) -> np.ndarray:
     x = (cols + 0.5) * p
     y = (rows + 0.5) * p
     d, nx, ny, r = line_distance_mm(pattern, x, y)
-    cov = band_coverage(np.nan_to_num(d / p), np.nan_to_num(nx, nan=1.0), np.nan_to_num(ny), pattern.design.line_width_px / 2.0)
+    cov = band_coverage(np.nan_to_num(d / p), np.nan_to_num(nx, nan=1.0), np.nan_to_num(ny),
+                        pattern.design.line_width_px / 2.0)
     cov = np.where(r < pattern.design.marker_radius_mm, 1.0, cov)
 
     # pixels that a boundary circle crosses: super-sample the exact indicator

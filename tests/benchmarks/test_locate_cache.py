@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from benchmark_modules import load_benchmark
 
 
@@ -96,7 +97,8 @@ def replace_status(fix):
 
 def test_speed_figure_is_drawn(bench, tmp_path):
     stages = {"plane": 0.1, "front end": 3.0, "lattice": 7.0, "spiral fit": 1.5, "total": 12.0}
-    row = {"blur_ms": 1.0, "cold": {"status": "ok", "stages_ms": stages}, "track": {"status": "ok", "stages_ms": stages}}
+    row = {"blur_ms": 1.0, "cold": {"status": "ok", "stages_ms": stages},
+           "track": {"status": "ok", "stages_ms": stages}}
     floor = {"ok": True, "decimation": 0.4, "weighted": 1.2, "sums36": 2.8, "product12": 1.4}
     out = tmp_path / "speed.png"
     bench.speed_figure(out, [row], [floor])

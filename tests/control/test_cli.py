@@ -7,7 +7,6 @@ import pytest
 from spiralpos.cli.main import main
 
 
-
 def _json(capsys):
     out = capsys.readouterr().out.strip().splitlines()
     return json.loads(out[-1])
@@ -68,6 +67,7 @@ def test_calibrate_stage_saves_and_goto_uses_it(tmp_path, capsys):
 
 def test_a_serial_port_that_does_not_answer(tmp_path, capsys):
     import os
+
     from spiralpos.control import StageCalibration
     cal = tmp_path / "cal.json"
     StageCalibration.nominal((4096.0, 4096.0)).save(cal)

@@ -3,12 +3,12 @@ import math
 
 import numpy as np
 import pytest
-from control_rig import make
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from spiralpos.control import ControlError, Controller, DeadReckoning, TruthLocator
 from spiralpos.errors import ConfigError, LimitError
+
+from control_rig import make
 
 
 def _targets(ctl, rng, n):

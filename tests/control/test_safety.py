@@ -12,12 +12,12 @@ import threading
 
 import numpy as np
 import pytest
-from control_rig import make
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from spiralpos.control import ControlError, Controller
 from spiralpos.control.rig import Y_SOFT_LIMIT_MM
+
+from control_rig import make
 
 
 class Lying:

@@ -25,7 +25,7 @@ def test_pattern_report_prints_worst_case(spiralpos_cli, tmp_path):
     res = spiralpos_cli("pattern", "--out", tmp_path, "--report", "--step-mm", "2")
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "arm-map.png").stat().st_size > 10_000
-    line = [ln for ln in res.stdout.splitlines() if "worst" in ln][0]
+    line = next(ln for ln in res.stdout.splitlines() if "worst" in ln)
     worst = int(line.split("worst ")[1].split(" arms")[0])
     assert worst >= 3  # the default design's promise, also checked on a fine grid in the docs
 

@@ -8,8 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from spiralpos import ArmZone, Pattern, PatternDesign, Screen, load_pattern, pattern_preset
 from spiralpos.errors import ConfigError, PatternFileError
@@ -162,7 +161,7 @@ def test_invalid_design_names_the_field(change, field):
 
 def test_centre_off_screen_and_undrawable_zone_rejected():
     scr = Screen()
-    with pytest.raises(ConfigError, match="pattern.centre_mm"):
+    with pytest.raises(ConfigError, match=r"pattern\.centre_mm"):
         Pattern(scr, PatternDesign(centre_mm=(100.0, 10.0)))
     with pytest.raises(ConfigError, match=r"zones\[0\].r_min_mm"):
         # 15 arms from 5 mm would be 1.4 px apart: not drawable

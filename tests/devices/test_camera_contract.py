@@ -194,7 +194,7 @@ def test_opencv_camera_that_stops_times_out_bounded():
         cam.grab()
         cam.grab()
         t0 = time.monotonic()
-        with pytest.raises(DeviceTimeoutError, match="no frame within 0.2 s"):
+        with pytest.raises(DeviceTimeoutError, match=r"no frame within 0\.2 s"):
             cam.grab()
         assert time.monotonic() - t0 < 1.0
 

@@ -1,8 +1,6 @@
 """One conformance suite for every Stage backend (simulated, NI-DAQmx on a fake task,
 GRBL on a fake controller behind a pty)."""
 
-import time
-
 import numpy as np
 import pytest
 
@@ -112,7 +110,7 @@ def test_wait_times_out_then_stop_ends_the_move(stage):
 
 def test_one_move_at_a_time(stage):
     stage.enable()
-    st = stage.move_to_steps(1500, 0)
+    _move = stage.move_to_steps(1500, 0)  # still running while the second is refused
     with pytest.raises(DeviceError, match="already running"):
         stage.move_to_steps(0, 10)
     stage.stop()

@@ -17,7 +17,7 @@ def _run(*args, timeout=120):
     if not SCRIPT.exists():
         pytest.skip(f"console script not installed next to {sys.executable}")
     return subprocess.run([str(SCRIPT), "paper", *args], capture_output=True, text=True,
-                          timeout=timeout)
+                          timeout=timeout, check=False)
 
 
 @pytest.mark.parametrize("table", ["table2", "table5"])

@@ -116,7 +116,8 @@ def test_unit_conversion_is_the_papers():
     assert data.mm_to_units(1.0) == pytest.approx(0.0812853769385687, rel=1e-8)  # Table 3
     for r2, r5 in zip(data.TABLE2, data.TABLE5):
         assert data.units_to_mm(r2.o1) == pytest.approx(r5.o1_mm, rel=2e-3)
-        assert data.units_to_mm(r5.d_units) == pytest.approx(r5.d_mm, rel=5e-4)  # the paper's d columns differ by <= 3e-4
+        # the paper's d columns differ by <= 3e-4
+        assert data.units_to_mm(r5.d_units) == pytest.approx(r5.d_mm, rel=5e-4)
     # the one boundary to the screen frame: y flips, origin moves to the ROI's top-left
     xy = data.roi_units_to_screen_mm([[0.0, 5.0], [1.0, 0.0]], roi_top_left_mm=(10.0, 20.0),
                                      roi_height_units=5.0)

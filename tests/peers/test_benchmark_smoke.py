@@ -25,5 +25,5 @@ def test_peers_benchmark_runs_on_two_poses(capsys):
         assert label in out
     # both peers found their pose in both frames
     for line in out.splitlines():
-        if line.startswith("| AprilTag") or line.startswith("| ChArUco"):
+        if line.startswith(("| AprilTag", "| ChArUco")):
             assert "| 2/2 |" in line, line

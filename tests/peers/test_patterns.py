@@ -6,13 +6,11 @@ import json
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from spiralpos.errors import ConfigError, PatternFileError
 from spiralpos.pattern import Screen
-from spiralpos.peers.patterns import (CharucoDesign, PeerPattern, TagGridDesign, load_peer_pattern,
-                                      peer_preset)
+from spiralpos.peers.patterns import CharucoDesign, PeerPattern, TagGridDesign, load_peer_pattern, peer_preset
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +84,8 @@ def test_layout_is_in_screen_mm_on_lcd_pixel_boundaries(tags, board):
     p = tags.screen.pitch_mm
     for pat in (tags, board):
         pts = np.concatenate([*pat.tag_corners_mm.values(), pat.charuco_corners_mm])
-        assert np.all(pts >= 0) and np.all(pts[:, 0] <= pat.screen.width_mm) and np.all(pts[:, 1] <= pat.screen.height_mm)
+        assert np.all(pts >= 0)
+        assert np.all(pts[:, 0] <= pat.screen.width_mm) and np.all(pts[:, 1] <= pat.screen.height_mm)
         assert np.allclose(pts / p, np.round(pts / p), atol=1e-9)
     # tag 0 top-left black corner is the drawing's origin; tags run row-major
     c0 = tags.tag_corners_mm[0] / p

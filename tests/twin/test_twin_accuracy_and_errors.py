@@ -6,8 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from spiralpos.errors import ConfigError
 from spiralpos.pose import Pose
@@ -23,8 +22,9 @@ def test_pixel_integration_against_8x8_reference(default_pattern, sigma_px, node
     pose = Pose(30.1, 20.2, 0.3, 0.0052)
     ref = Twin(default_pattern, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sigma_px,
                                                    pixel_integration="gauss-legendre", samples_per_px=8)).photons(pose)
-    got = Twin(default_pattern, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sigma_px,
-                                                   pixel_integration="gauss-legendre", samples_per_px=nodes)).photons(pose)
+    cam = CameraModel(width_px=96, height_px=72, blur_sigma_px=sigma_px, pixel_integration="gauss-legendre",
+                      samples_per_px=nodes)
+    got = Twin(default_pattern, camera=cam).photons(pose)
     err = np.abs(got - ref).max() / np.ptp(ref)
     assert err < BOUNDS[(sigma_px, nodes)]
 
@@ -91,7 +91,7 @@ def test_twin_refuses_wrong_arguments(default_pattern, rng):
         twin.render(Pose(30, 20, 0), 7)
     with pytest.raises(ConfigError, match="pose"):
         twin.render((30, 20, 0), rng)
-    with pytest.raises(ConfigError, match="twin.camera"):
+    with pytest.raises(ConfigError, match=r"twin\.camera"):
         Twin(default_pattern, camera=SensorModel())
     with pytest.raises(ConfigError, match="parameters"):
         crlb(twin, Pose(30, 20, 0), parameters=("x_mm", "z_mm"))
@@ -102,10 +102,10 @@ def test_twin_refuses_a_framebuffer_of_the_wrong_shape_or_type(white_pattern):
         screen = white_pattern.screen
         framebuffer = np.zeros((10, 10), np.uint8)
 
-    with pytest.raises(ConfigError, match="pattern.framebuffer"):
+    with pytest.raises(ConfigError, match=r"pattern\.framebuffer"):
         Twin(Bad())
     Bad.framebuffer = np.zeros((200, 300), np.float64)
-    with pytest.raises(ConfigError, match="pattern.framebuffer"):
+    with pytest.raises(ConfigError, match=r"pattern\.framebuffer"):
         Twin(Bad())
 
 
@@ -115,8 +115,9 @@ def test_twin_refuses_a_framebuffer_of_the_wrong_shape_or_type(white_pattern):
     ("gaussian-corrected", 1.5, 4e-5), ("gaussian-corrected", 2.5, 3e-6)])
 def test_moment_matched_gaussian_pixel_against_8x8_reference(default_pattern, mode, sigma_px, bound):
     for pose in (Pose(44.2, 24.9, 0.0, 0.0052), Pose(30.1, 20.2, 0.3, 0.0052)):
-        ref = Twin(default_pattern, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sigma_px,
-                                                       pixel_integration="gauss-legendre", samples_per_px=8)).photons(pose)
+        cam = CameraModel(width_px=96, height_px=72, blur_sigma_px=sigma_px, pixel_integration="gauss-legendre",
+                          samples_per_px=8)
+        ref = Twin(default_pattern, camera=cam).photons(pose)
         got = Twin(default_pattern, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sigma_px,
                                                        pixel_integration=mode)).photons(pose)
         assert np.abs(got - ref).max() / np.ptp(ref) < bound

@@ -47,7 +47,7 @@ def test_sweep_writes_frames_and_poses(pattern_dir, tmp_path, capsys):
     rc = main(["simulate", "--pattern", str(pattern_dir), "--sweep", "5", "--seed", "3", "--size", "64", "48",
                "--rig", "paper-colour", "--scale-spread", "0.1", "--quiet", "--out", str(tmp_path / "sw")])
     assert rc == 0
-    rows = list(csv.DictReader(open(tmp_path / "sw" / "poses.csv")))
+    rows = list(csv.DictReader((tmp_path / "sw" / "poses.csv").read_text().splitlines()))
     assert len(rows) == 5
     for row in rows:
         img = cv2.imread(str(tmp_path / "sw" / row["file"]), cv2.IMREAD_UNCHANGED)

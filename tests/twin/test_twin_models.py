@@ -55,7 +55,8 @@ def _edge_u(edge_pattern, camera) -> float:
 
 def test_radial_distortion_moves_an_edge_as_the_model_says(edge_pattern):
     cam0 = CameraModel(width_px=200, height_px=40, pixel_integration="gauss-legendre", samples_per_px=3)
-    cam1 = CameraModel(width_px=200, height_px=40, pixel_integration="gauss-legendre", samples_per_px=3, k1=0.05, k2=-0.02)
+    cam1 = CameraModel(width_px=200, height_px=40, pixel_integration="gauss-legendre", samples_per_px=3,
+                       k1=0.05, k2=-0.02)
     u0, u1 = _edge_u(edge_pattern, cam0), _edge_u(edge_pattern, cam1)
     assert u0 == pytest.approx(100 + 0.3 / 0.0052, abs=0.01)
     # the sensor point at offset d sees the ideal point d (1 + k1 rho^2 + k2 rho^4)

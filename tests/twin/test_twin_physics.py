@@ -31,7 +31,8 @@ def edge_photons(x_mm, cam: CameraModel, sen: SensorModel, scale: float, edge_mm
 
 @pytest.mark.parametrize("sigma_px", [0.7, 1.5, 3.0])
 def test_blurred_edge_matches_the_closed_form(edge_pattern, sigma_px):
-    cam = CameraModel(width_px=64, height_px=24, blur_sigma_px=sigma_px, pixel_integration="gauss-legendre", samples_per_px=4)
+    cam = CameraModel(width_px=64, height_px=24, blur_sigma_px=sigma_px, pixel_integration="gauss-legendre",
+                      samples_per_px=4)
     sen = SensorModel()
     twin = Twin(edge_pattern, screen=UNIFORM, camera=cam, sensor=sen)
     x = 150 * P + 0.0123
@@ -78,7 +79,8 @@ def test_saturation_clips_at_full_scale(white_pattern, rng):
 
 
 def test_crlb_of_an_edge_matches_closed_form_and_an_efficient_estimator(edge_pattern, rng):
-    cam = CameraModel(width_px=48, height_px=16, blur_sigma_px=1.5, pixel_integration="gauss-legendre", samples_per_px=4)
+    cam = CameraModel(width_px=48, height_px=16, blur_sigma_px=1.5, pixel_integration="gauss-legendre",
+                      samples_per_px=4)
     sen = SensorModel(bit_depth=12, exposure_photons_per_px=8000.0, read_noise_e=5.0)
     twin = Twin(edge_pattern, screen=UNIFORM, camera=cam, sensor=sen)
     edge = 150 * P
@@ -171,8 +173,10 @@ def test_crlb_matches_the_scatter_of_a_model_fit_on_a_real_lattice_view(default_
     b = crlb(twin, pose, parameters=("x_mm", "y_mm"))
     h = 0.01 * 0.0052
     mu0 = twin.expected(pose)
-    gx = (twin.expected(Pose(pose.x_mm + h, pose.y_mm, 0.3, 0.0052)) - twin.expected(Pose(pose.x_mm - h, pose.y_mm, 0.3, 0.0052))) / (2 * h)
-    gy = (twin.expected(Pose(pose.x_mm, pose.y_mm + h, 0.3, 0.0052)) - twin.expected(Pose(pose.x_mm, pose.y_mm - h, 0.3, 0.0052))) / (2 * h)
+    gx = (twin.expected(Pose(pose.x_mm + h, pose.y_mm, 0.3, 0.0052))
+          - twin.expected(Pose(pose.x_mm - h, pose.y_mm, 0.3, 0.0052))) / (2 * h)
+    gy = (twin.expected(Pose(pose.x_mm, pose.y_mm + h, 0.3, 0.0052))
+          - twin.expected(Pose(pose.x_mm, pose.y_mm - h, 0.3, 0.0052))) / (2 * h)
     w = 1 / twin.sensor.variance_dn2(twin.photons(pose))
     G = np.stack([gx.ravel(), gy.ravel()], 1)
     A = G.T @ (G * w.ravel()[:, None])

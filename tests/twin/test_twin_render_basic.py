@@ -79,9 +79,9 @@ def test_threads_do_not_change_the_frame(default_pattern):
 
 
 def test_a_lit_lcd_pixel_appears_where_the_pose_convention_says(rng):
-    from twin_helpers import ArrayPattern
-
     from spiralpos.pose import screen_to_camera_px
+
+    from twin_helpers import ArrayPattern
 
     fb = np.zeros((200, 300), np.uint8)
     fb[93, 141] = 255  # one lit LCD pixel: centre at ((141 + .5) p, (93 + .5) p)
@@ -97,9 +97,9 @@ def test_a_lit_lcd_pixel_appears_where_the_pose_convention_says(rng):
 
 
 def test_stripe_weights_move_the_emission_centroid(rng):
-    from twin_helpers import ArrayPattern
-
     from spiralpos.pose import screen_to_camera_px
+
+    from twin_helpers import ArrayPattern
 
     fb = np.zeros((200, 300), np.uint8)
     fb[93, 141] = 255

@@ -25,8 +25,8 @@ def main() -> int:
 
     from spiralpos.web.app import WebOptions, create_app
     from spiralpos.web.pattern_asset import load_pattern_asset
-    from spiralpos.web.server import ServerThread
     from spiralpos.web.rig_source import RigSource
+    from spiralpos.web.server import ServerThread
 
     out = ROOT / "docs" / "img"
     out.mkdir(parents=True, exist_ok=True)

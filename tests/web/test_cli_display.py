@@ -122,8 +122,9 @@ def test_hardware_arguments_are_checked_before_anything_opens(served, capsys, ar
 
 
 def test_a_real_stage_without_its_driver_is_one_error_line(served, capsys, tmp_path):
-    from spiralpos.control import StageCalibration
     import numpy as np
+
+    from spiralpos.control import StageCalibration
 
     cal = tmp_path / "cal.json"
     StageCalibration(np.eye(2) / 4096.0, (19.25, 3.5), (0.0, 0.0)).save(cal)

@@ -7,8 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from spiralpos.errors import ConfigError, LimitError
 from spiralpos.pose import Pose, camera_to_screen_mm

@@ -8,8 +8,7 @@ import math
 import cv2
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from spiralpos.web.app import CSP, STATIC_TYPES, WebOptions, create_app
 

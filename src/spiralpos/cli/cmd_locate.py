@@ -130,7 +130,8 @@ def run(args) -> int:
             img = img[:, :, :3]
         if img.ndim == 3 and camera is not None and camera.colour == "mono":
             img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-        elif img.ndim == 3 and np.array_equal(img[:, :, 0], img[:, :, 1]) and np.array_equal(img[:, :, 1], img[:, :, 2]):
+        elif (img.ndim == 3 and np.array_equal(img[:, :, 0], img[:, :, 1])
+              and np.array_equal(img[:, :, 1], img[:, :, 2])):
             img = img[:, :, 0]  # a grey image stored as BGR
         try:
             fix = locate(img, pattern, camera, prior if args.track else None, method=args.method)

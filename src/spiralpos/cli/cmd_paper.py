@@ -8,6 +8,7 @@ the paper's Figs. 10, 15 and 17, and the method-3 interpretation study, to ``--o
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from ..errors import ConfigError
 
@@ -116,7 +117,7 @@ def _centre(args: argparse.Namespace, protocol) -> int:
 
     if not args.points:
         raise ConfigError("--points", None, "a file of samples (x y per line) for 'centre'")
-    text = open(args.points, encoding="utf-8").read().replace(",", " ")
+    text = Path(args.points).read_text(encoding="utf-8").replace(",", " ")
     try:
         pts = np.array([[float(v) for v in line.split()] for line in text.splitlines()
                         if line.strip() and not line.lstrip().startswith("#")], dtype=float)

@@ -17,8 +17,8 @@ def register(sub):
 def run(args) -> int:
     import math
 
-    from ..errors import ConfigError
     from ..control.session import open_session
+    from ..errors import ConfigError
     from .common import print_json
 
     if args.frames is not None and args.frames < 1:

@@ -4,8 +4,7 @@ Uses devices and a locator; nothing in the core imports it.
 """
 
 from .calibration import CalibrationResult, StageCalibration, calibrate_stage
-from .controller import (ControlError, Controller, DeadReckoning, IterationRecord, MoveResult,
-                         default_tolerance_um)
+from .controller import ControlError, Controller, DeadReckoning, IterationRecord, MoveResult, default_tolerance_um
 from .sensing import FixSource, SensingError
 from .stub import StubFix, TruthLocator
 

@@ -119,7 +119,7 @@ class StageCalibration:
 
     @classmethod
     def nominal(cls, steps_per_mm, origin_mm=(0.0, 0.0), *, angle_rad: float = 0.0,
-                mirror_y: bool = False, backlash_steps=(0.0, 0.0)) -> "StageCalibration":
+                mirror_y: bool = False, backlash_steps=(0.0, 0.0)) -> StageCalibration:
         """A calibration from nominal figures (axes along the screen axes)."""
         c, s = math.cos(angle_rad), math.sin(angle_rad)
         f = -1.0 if mirror_y else 1.0
@@ -127,7 +127,7 @@ class StageCalibration:
         a = rot @ np.diag([1.0 / steps_per_mm[0], 1.0 / steps_per_mm[1]])
         return cls(a, origin_mm, backlash_steps)
 
-    def with_origin(self, origin_mm) -> "StageCalibration":
+    def with_origin(self, origin_mm) -> StageCalibration:
         return StageCalibration(self.mm_per_step, origin_mm, self.backlash_steps)
 
     # -- files ----------------------------------------------------------------------------
@@ -141,7 +141,7 @@ class StageCalibration:
                 "backlash_mm": list(self.backlash_mm), "mirrored": self.mirrored}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "StageCalibration":
+    def from_dict(cls, d: dict) -> StageCalibration:
         if not isinstance(d, dict) or d.get("format") != FORMAT:
             raise CalibrationFileError(f"not a {FORMAT} file")
         if d.get("version") != VERSION:
@@ -156,12 +156,12 @@ class StageCalibration:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         d = self.to_dict()
-        d["saved"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+        d["saved"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
         path.write_text(json.dumps(d, indent=2) + "\n")
         return path
 
     @classmethod
-    def load(cls, path) -> "StageCalibration":
+    def load(cls, path) -> StageCalibration:
         path = Path(path)
         try:
             d = json.loads(path.read_text())
@@ -272,7 +272,7 @@ def calibrate_stage(stage, camera, locate, *, move_mm: float = 2.0, backlash_mov
         block = obs[i:i + seq_len]
         prev = obs[i - 1]
         steps = []
-        for j, (cnt, xy, kk, d) in enumerate(block):
+        for cnt, xy, kk, d in block:
             steps.append((prev, (cnt, xy, kk, d)))
             prev = (cnt, xy, kk, d)
         fwd = steps[1:repeats + 1]

@@ -131,7 +131,7 @@ class ControlError(DeviceError):
 
 def default_tolerance_um(calibration: StageCalibration) -> float:
     """0.25 um, or one step where a step is coarser."""
-    return max(0.25, max(calibration.step_um))
+    return max(0.25, *calibration.step_um)
 
 
 def _finite_target(x_mm, y_mm):
@@ -405,7 +405,7 @@ class Controller:
         from types import SimpleNamespace
         return self._set_counters_from(SimpleNamespace(x_mm=float(mean[0]), y_mm=float(mean[1])))
 
-    def _bare_result(self, status, reason, fix=None) -> "MoveResult":
+    def _bare_result(self, status, reason, fix=None) -> MoveResult:
         x = fix.x_mm if fix is not None else math.nan
         y = fix.y_mm if fix is not None else math.nan
         return MoveResult(status, reason, math.nan, math.nan, x, y, math.nan, math.nan, 0, 0.0, 0.0,

@@ -19,8 +19,8 @@ import math
 import threading
 import time
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
-from typing import Callable
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -42,11 +42,11 @@ class Status:
         self.description = description
         self._event = threading.Event()
         self._exc: BaseException | None = None
-        self._callbacks: list[Callable[["Status"], None]] = []
+        self._callbacks: list[Callable[[Status], None]] = []
         self._lock = threading.Lock()
 
     @classmethod
-    def completed(cls, description: str = "move") -> "Status":
+    def completed(cls, description: str = "move") -> Status:
         """A status that is already finished successfully."""
         st = cls(description)
         st.set_finished()
@@ -81,7 +81,7 @@ class Status:
         for cb in callbacks:
             cb(self)
 
-    def add_callback(self, cb: Callable[["Status"], None]) -> None:
+    def add_callback(self, cb: Callable[[Status], None]) -> None:
         """Call ``cb(status)`` when finished (at once if it already is)."""
         with self._lock:
             if not self._event.is_set():
@@ -136,7 +136,7 @@ class Camera(ABC):
     def is_open(self) -> bool:
         return self._open
 
-    def open(self) -> "Camera":
+    def open(self) -> Camera:
         if not self._open:
             self._open_device()
             self._open = True

@@ -6,8 +6,7 @@ conversion to the project's screen frame.  Plotting lives in :mod:`.figures`, im
 when figures are asked for.
 """
 
-from .methods import (CentreResult, method1_tangent_slope, method2_compensated_slope,
-                      method3_general_system)
+from .methods import CentreResult, method1_tangent_slope, method2_compensated_slope, method3_general_system
 
 __all__ = ["CentreResult", "method1_tangent_slope", "method2_compensated_slope",
            "method3_general_system", "reproduction_summary"]

@@ -611,7 +611,8 @@ def method3_general_system(points, roi_centre, *, offset_points: int = 20,
 
     Start point (the paper gives none): :func:`spiral_start`, the centre implied by the
     change of the radius of curvature between the three points (no spiral parameter
-    needed); the circumcentre of P1, P2, P3 if the tangents do not turn consistently.  Damping: a full Newton step is halved (up to 30 times) until max |F|
+    needed); the circumcentre of P1, P2, P3 if the tangents do not turn consistently.
+    Damping: a full Newton step is halved (up to 30 times) until max |F|
     decreases.  Convergence: the step is below ``xtol`` times (1 + the distance to P2), or
     max |F| <= ``ftol``.
 

@@ -324,7 +324,7 @@ class PeerPattern:
         return js
 
     @classmethod
-    def from_dict(cls, d: dict) -> "PeerPattern":
+    def from_dict(cls, d: dict) -> PeerPattern:
         if d.get("format") != FORMAT_NAME:
             raise PatternFileError(f"format = {d.get('format')!r}: must be {FORMAT_NAME!r}")
         if d.get("format_version") != FORMAT_VERSION:

@@ -507,7 +507,7 @@ class Twin:
                 "camera": self.camera.to_dict(), "sensor": self.sensor.to_dict()}
 
     @classmethod
-    def from_dict(cls, d: dict, pattern) -> "Twin":
+    def from_dict(cls, d: dict, pattern) -> Twin:
         """Rebuild the twin a frame.json describes (the pattern is given separately)."""
         try:
             scr = dict(d["screen_model"])  # derived figures are recomputed, not read

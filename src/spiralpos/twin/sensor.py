@@ -47,7 +47,8 @@ def _positive(name, value, *, allow_zero=False, hi=math.inf):
     ok = ok and math.isfinite(value) and (value >= 0 if allow_zero else value > 0) and value <= hi
     if not ok:
         raise ConfigError(f"sensor.{name}", value,
-                          f"a finite number {'>=' if allow_zero else '>'} 0" + ("" if hi == math.inf else f" and <= {hi}"))
+                          f"a finite number {'>=' if allow_zero else '>'} 0"
+                          + ("" if hi == math.inf else f" and <= {hi}"))
 
 
 @dataclass(frozen=True)
@@ -217,7 +218,7 @@ class SensorModel:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "SensorModel":
+    def from_dict(cls, d: dict) -> SensorModel:
         d = dict(d)
         d.pop("effective_gain_dn_per_e", None)
         if "mono_weights" in d:

@@ -91,12 +91,12 @@ def _static_files() -> dict[str, tuple[bytes, str]]:
 class _SecurityHeaders:
     """Pure ASGI middleware: the same protective headers on every response."""
 
-    HEADERS = [(b"content-security-policy", CSP.encode()),
+    HEADERS = ((b"content-security-policy", CSP.encode()),
                (b"x-content-type-options", b"nosniff"),
                (b"referrer-policy", b"no-referrer"),
                (b"cross-origin-opener-policy", b"same-origin"),
                (b"cross-origin-resource-policy", b"same-origin"),
-               (b"x-frame-options", b"DENY")]
+               (b"x-frame-options", b"DENY"))
 
     def __init__(self, app):
         self.app = app
@@ -109,7 +109,7 @@ class _SecurityHeaders:
         async def send_with_headers(message):
             if message["type"] == "http.response.start":
                 message = dict(message)
-                message["headers"] = list(message.get("headers", [])) + self.HEADERS
+                message["headers"] = [*message.get("headers", []), *self.HEADERS]
             await send(message)
 
         await self.app(scope, receive, send_with_headers)

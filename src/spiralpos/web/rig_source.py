@@ -148,7 +148,7 @@ class RigSource:
     @classmethod
     def simulated(cls, pattern: Pattern, *, rng: np.random.Generator, rig: str = "paper",
                   locator: str = "real", faults: bool = False,
-                  calibration_frames: int = 4) -> "RigSource":
+                  calibration_frames: int = 4) -> RigSource:
         """The simulated rig of ``spiralpos demo`` with the twin's camera and a locator.
 
         Parameters
@@ -187,7 +187,7 @@ class RigSource:
                    name=f"simulated rig ({rig} twin{', faults' if faults else ''})")
 
     @classmethod
-    def from_session(cls, session, pattern: Pattern) -> "RigSource":
+    def from_session(cls, session, pattern: Pattern) -> RigSource:
         """The devices of a :class:`spiralpos.control.session.Session` (sim or hardware)."""
         if session.calibration is None:
             raise ConfigError("--calibration", None, "a file from 'spiralpos calibrate-stage'")

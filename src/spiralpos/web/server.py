@@ -87,7 +87,7 @@ class ServerThread:
         self._thread = threading.Thread(target=self._server.run, kwargs={"sockets": [self._sock]},
                                         name="spiralpos-web", daemon=True)
 
-    def start(self, timeout_s: float = 10.0) -> "ServerThread":
+    def start(self, timeout_s: float = 10.0) -> ServerThread:
         import time
 
         self._thread.start()

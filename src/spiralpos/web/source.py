@@ -15,10 +15,11 @@ import math
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
-from typing import Callable, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
-from ..jsonfile import json_safe  # noqa: F401  (re-exported: the web package serialises with it)
+from ..jsonfile import json_safe
 
 __all__ = ["AxisStatus", "StageStatus", "FixSummary", "MonitorUpdate", "MonitorSource", "Hub",
            "json_safe"]
@@ -288,7 +289,7 @@ class Hub:
                     continue
                 try:
                     await asyncio.wait_for(ev.wait(), keepalive_s)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     yield None
                 ev.clear()
         finally:

@@ -1,7 +1,7 @@
 """Simulated devices: a geared stepper stage and the twin camera that looks at it."""
 
+from .camera import Mount, TwinCamera
 from .clock import SimClock
 from .stage import SimAxis, SimStage
-from .camera import Mount, TwinCamera
 
 __all__ = ["SimClock", "SimAxis", "SimStage", "Mount", "TwinCamera"]

@@ -19,8 +19,8 @@ the same index and timestamp), ``stop_after`` (after that many frames no frame a
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 

@@ -162,9 +162,9 @@ class GrblStage(Stage):
                     raise self._no_answer(repr(line))
                 if ans == "ok":
                     return got
-                if ans.startswith("error:") or ans.startswith("ALARM:"):
+                if ans.startswith(("error:", "ALARM:")):
                     raise DeviceError(f"GRBL on {self.port} refused {line!r}: {ans}")
-                if ans.startswith("<") or ans.startswith("Grbl") or ans.startswith("[MSG"):
+                if ans.startswith(("<", "Grbl", "[MSG")):
                     continue  # late status reports and messages are not answers
                 got.append(ans)
 
