@@ -95,8 +95,68 @@ def test_bad_move_length(m):
 @settings(max_examples=30, deadline=None)
 def test_bad_matrices_are_refused(a):
     m = np.array(a).reshape(2, 2)
-    if np.isfinite(m).all() and abs(np.linalg.det(m)) > 1e-14 * max(1e-300, np.abs(m).max() ** 2):
+    cols = np.hypot(m[0], m[1])
+    if np.isfinite(m).all() and abs(np.linalg.det(m)) > 1e-14 * max(1e-300, np.abs(m).max() ** 2) \
+            and ((cols >= 1e-9) & (cols <= 1.0)).all():   # 1e-9 .. 1 mm per step
         StageCalibration(m, (0.0, 0.0))
     else:
         with pytest.raises(ConfigError):
             StageCalibration(m, (0.0, 0.0))
+
+
+def test_save_is_atomic_refuses_to_overwrite_and_keeps_the_previous(tmp_path):
+    from spiralpos.control.calibration import CalibrationFileError
+
+    a = StageCalibration.nominal((4096.0, 4096.0), (1.0, 2.0))
+    b = StageCalibration.nominal((4000.0, 4000.0), (3.0, 4.0))
+    p = a.save(tmp_path / "cal.json")
+    with pytest.raises(CalibrationFileError, match="exists: not replaced"):
+        b.save(p)
+    assert StageCalibration.load(p).origin_mm == (1.0, 2.0)
+    b.save(p, force=True)
+    assert StageCalibration.load(p).origin_mm == (3.0, 4.0)
+    assert StageCalibration.load(tmp_path / "cal.json.prev").origin_mm == (1.0, 2.0)
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["cal.json", "cal.json.prev"]  # no temp left
+
+
+def test_a_crash_while_writing_leaves_the_old_file_whole(tmp_path, monkeypatch):
+    import os
+
+    a = StageCalibration.nominal((4096.0, 4096.0), (1.0, 2.0))
+    p = a.save(tmp_path / "cal.json")
+    before = p.read_bytes()
+
+    def crash(*args):
+        raise KeyboardInterrupt("killed between write and rename")
+
+    monkeypatch.setattr(os, "replace", crash)
+    with pytest.raises(KeyboardInterrupt):
+        StageCalibration.nominal((1.0, 1.0)).save(p, force=True)
+    monkeypatch.undo()
+    assert p.read_bytes() == before   # truncate-then-write used to leave 0 bytes here
+    assert not [x for x in tmp_path.iterdir() if x.name.endswith(".tmp")]
+
+
+@pytest.mark.parametrize("content", [
+    "[" * 100_000, b"\x00\xff\x00binary", '{"format": "spiralpos-stage-calibration", "version": 1, '
+    '"mm_per_step": [[1e300, 0], [0, 1e300]], "origin_mm": [0, 0]}',
+    '{"format": "spiralpos-stage-calibration", "version": 1, "mm_per_step": "ab", "origin_mm": [0, 0]}'])
+def test_bad_calibration_files_are_one_line_errors(tmp_path, content):
+    from spiralpos.control.calibration import CalibrationFileError
+
+    p = tmp_path / "cal.json"
+    p.write_bytes(content if isinstance(content, bytes) else content.encode())
+    with pytest.raises(CalibrationFileError) as ei:
+        StageCalibration.load(p)
+    assert "\n" not in str(ei.value) and len(str(ei.value)) < 400
+
+
+def test_a_fifo_is_refused_not_read(tmp_path):
+    import os
+
+    from spiralpos.control.calibration import CalibrationFileError
+
+    p = tmp_path / "cal.json"
+    os.mkfifo(p)
+    with pytest.raises(CalibrationFileError, match="not a regular file"):
+        StageCalibration.load(p)

@@ -21,7 +21,6 @@ coarse, which is what a loop that commands steps needs.
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,13 +62,17 @@ class StageCalibration:
         a = np.asarray(self.mm_per_step, float)
         if a.shape != (2, 2) or not np.isfinite(a).all():
             raise ConfigError("calibration.mm_per_step", self.mm_per_step, "a finite 2 x 2 matrix")
+        cols = np.hypot(a[0], a[1])
+        if not ((cols >= 1e-9) & (cols <= 1.0)).all():
+            raise ConfigError("calibration.mm_per_step", self.mm_per_step,
+                              "columns of 1e-9 .. 1 mm per step")
         if abs(np.linalg.det(a)) < 1e-14 * max(1e-300, float(np.abs(a).max()) ** 2):
             raise ConfigError("calibration.mm_per_step", self.mm_per_step, "non-singular")
         o = np.asarray(self.origin_mm, float)
-        if o.shape != (2,) or not np.isfinite(o).all():
+        if o.shape != (2,) or not np.isfinite(o).all() or (np.abs(o) > 1e6).any():
             raise ConfigError("calibration.origin_mm", self.origin_mm, "two finite numbers")
         b = np.asarray(self.backlash_steps, float)
-        if b.shape != (2,) or not np.isfinite(b).all() or (b < 0).any():
+        if b.shape != (2,) or not np.isfinite(b).all() or (b < 0).any() or (b > 1e7).any():
             raise ConfigError("calibration.backlash_steps", self.backlash_steps, "two numbers >= 0")
         object.__setattr__(self, "mm_per_step", tuple(map(tuple, a.tolist())))
         object.__setattr__(self, "origin_mm", tuple(o.tolist()))
@@ -149,25 +152,38 @@ class StageCalibration:
                                        f"(this spiralpos reads {VERSION})")
         try:
             return cls(d["mm_per_step"], d["origin_mm"], d.get("backlash_steps", (0.0, 0.0)))
-        except (KeyError, TypeError, ConfigError) as exc:
+        except (KeyError, TypeError, ValueError, ConfigError) as exc:
             raise CalibrationFileError(f"bad calibration file: {exc}") from None
 
-    def save(self, path) -> Path:
+    def save(self, path, *, force: bool = False) -> Path:
+        """Write the calibration atomically (temporary file, fsync, rename).
+
+        An existing file is not replaced unless ``force``; then the old one is kept beside
+        it as ``NAME.prev`` (copied whole first), so a calibration is never lost.
+        """
+        from ..jsonfile import write_atomic, write_json_atomic
+
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.exists() or path.is_symlink():
+            if not force:
+                raise CalibrationFileError(f"{path} exists: not replaced (--force replaces it and "
+                                           f"keeps the old one as {path.name}.prev)")
+            if not path.is_file():
+                raise CalibrationFileError(f"{path} is not a regular file: not replaced")
+            write_atomic(path.with_name(path.name + ".prev"), path.read_bytes())
         d = self.to_dict()
         d["saved"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
-        path.write_text(json.dumps(d, indent=2) + "\n")
-        return path
+        return write_json_atomic(path, d)
 
     @classmethod
     def load(cls, path) -> StageCalibration:
-        path = Path(path)
+        from ..jsonfile import read_json_object
+
+        d = read_json_object(path, "stage calibration file", CalibrationFileError)
         try:
-            d = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise CalibrationFileError(f"{path}: not JSON ({exc})") from None
-        return cls.from_dict(d)
+            return cls.from_dict(d)
+        except CalibrationFileError as exc:
+            raise CalibrationFileError(f"{path}: {exc}") from None
 
 
 @dataclass(frozen=True)

@@ -12,13 +12,13 @@ how far the first drifts from the second.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ConfigError
+from ..jsonfile import json_safe, write_json_atomic
 from .calibration import calibrate_stage
 from .controller import Controller, DeadReckoning, default_tolerance_um
 from .rig import sim_rig
@@ -134,7 +134,7 @@ def _tour_demo(out: Path, seed: int, progress, locator) -> DemoResult:
     plot = out / "control-demo.png"
     _plot_tour(plot, rig, ctl, moves, traces, tol)
     jpath = out / "control-demo.json"
-    jpath.write_text(json.dumps({"summary": summary, "moves": moves}, indent=1) + "\n")
+    write_json_atomic(jpath, json_safe({"summary": summary, "moves": moves}), indent=1)
     _report(progress, n_steps, n_steps, f"plot written to {plot}")
     ax, ay = cal.axis_angles_rad
     lines = (
@@ -203,7 +203,7 @@ def _fault_demo(out: Path, seed: int, progress, locator) -> DemoResult:
     plot = out / "control-demo-faults.png"
     _plot_faults(plot, runs, tol, k)
     jpath = out / "control-demo-faults.json"
-    jpath.write_text(json.dumps({"summary": summary, "moves": list(moves)}, indent=1) + "\n")
+    write_json_atomic(jpath, json_safe({"summary": summary, "moves": list(moves)}), indent=1)
     summary["locator"] = runs["absolute"]["locator"]
     lines = (
         f"locator: {summary['locator']}",

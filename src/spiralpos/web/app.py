@@ -35,10 +35,14 @@ from starlette.responses import JSONResponse, PlainTextResponse, Response, Strea
 from starlette.routing import Route
 
 from ..errors import SpiralposError
+from ..jsonfile import loads_bounded
 from .pattern_asset import PatternAsset
-from .source import Hub, MonitorSource, json_safe
+from .source import Hub, MonitorSource, MoveBusyError, json_safe
 
-__all__ = ["WebOptions", "create_app", "LOOPBACK_HOSTS", "STATIC_TYPES"]
+__all__ = ["WebOptions", "create_app", "LOOPBACK_HOSTS", "STATIC_TYPES", "MAX_BODY_BYTES"]
+
+#: the largest request body the control endpoints read (a goto is ~60 bytes)
+MAX_BODY_BYTES = 4096
 
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
 
@@ -219,6 +223,23 @@ def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
         return StreamingResponse(stream(), media_type="text/event-stream",
                                  headers={"cache-control": "no-store", "x-accel-buffering": "no"})
 
+    async def read_json_body(request: Request):
+        """The request's JSON object, or a 4xx: at most MAX_BODY bytes, nesting capped."""
+        chunks, size = [], 0
+        async for chunk in request.stream():
+            size += len(chunk)
+            if size > MAX_BODY_BYTES:
+                return _error(413, f"request body over {MAX_BODY_BYTES} bytes")
+            chunks.append(chunk)
+        raw = b"".join(chunks)
+        try:
+            body = loads_bounded(raw.decode("utf-8") if raw else "{}")
+        except (UnicodeDecodeError, ValueError) as exc:
+            return _error(422, f"not JSON: {str(exc)[:200]}")
+        if not isinstance(body, dict):
+            return _error(422, "send a JSON object")
+        return body
+
     def check_control_request(request: Request) -> Response | None:
         """403 for hardware without allow_hardware; refuse cross-site and non-JSON posts."""
         ok, why = control_state()
@@ -234,24 +255,36 @@ def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
     async def goto(request: Request) -> Response:
         if (r := check_control_request(request)) is not None:
             return r
+        body = await read_json_body(request)
+        if isinstance(body, Response):
+            return body
         try:
-            body = await request.json()
-            x, y = float(body["x_mm"]), float(body["y_mm"])
-        except (ValueError, KeyError, TypeError):
-            return _error(422, 'expected {"x_mm": number, "y_mm": number}')
+            x, y = body["x_mm"], body["y_mm"]
+            if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in (x, y)):
+                raise TypeError
+            x, y = float(x), float(y)
+            replace = body.get("replace", False)
+            if not isinstance(replace, bool):
+                raise TypeError
+        except (ValueError, KeyError, TypeError, AttributeError, OverflowError):
+            return _error(422, 'expected {"x_mm": number, "y_mm": number, "replace": optional bool}')
         if not (math.isfinite(x) and math.isfinite(y)):
             return _error(422, "x_mm and y_mm must be finite")
         try:
-            await run_in_threadpool(source.goto, x, y)
+            answer = await run_in_threadpool(lambda: source.goto(x, y, replace=replace))
+        except MoveBusyError as exc:
+            return _error(409, str(exc))
         except SpiralposError as exc:
             return _error(422, str(exc))
-        return _json({"ok": True, "target_mm": [x, y]})
+        answer = answer if isinstance(answer, dict) else {}
+        return _json({"ok": True, "target_mm": [x, y], "superseded": answer.get("superseded")})
 
     async def halt(request: Request) -> Response:
         if (r := check_control_request(request)) is not None:
             return r
-        await run_in_threadpool(source.halt)
-        return _json({"ok": True})
+        answer = await run_in_threadpool(source.halt)
+        answer = answer if isinstance(answer, dict) else {}
+        return _json({"ok": True, "halted": answer.get("halted", [])})
 
     async def favicon(request: Request) -> Response:
         return Response(status_code=204)   # no icon: but no 404 in every browser console

@@ -18,7 +18,7 @@ from ..errors import ConfigError, LimitError
 from ..pattern import Pattern
 from ..pose import Pose
 from .overlay import pose_overlay
-from .source import AxisStatus, FixSummary, MonitorUpdate, StageStatus, monotonic_clock
+from .source import AxisStatus, FixSummary, MonitorUpdate, MoveBusyError, StageStatus, monotonic_clock
 
 __all__ = ["FakeSource"]
 
@@ -74,18 +74,28 @@ class FakeSource:
         return {"name": self.name, "rate_hz": self._rate_hz, "simulated_stage": self.simulated_stage,
                 "limits_mm": {k: list(v) for k, v in self._limits.items()}}
 
-    def goto(self, x_mm: float, y_mm: float) -> None:
+    def goto(self, x_mm: float, y_mm: float, *, replace: bool = False) -> dict:
+        """As :meth:`MonitorSource.goto`: busy while moving unless ``replace``."""
         for axis, v in (("x", x_mm), ("y", y_mm)):
             lo, hi = self._limits[axis]
             if not (math.isfinite(v) and lo <= v <= hi):
                 raise LimitError(f"{axis} = {v} mm is outside the stage's range {lo:g} .. {hi:g} mm")
         with self._lock:
+            moving = bool(np.hypot(*(self._target - self._pos)) > 1e-9)
+            if moving and not replace:
+                raise MoveBusyError(f"a move to ({self._target[0]:.4f}, {self._target[1]:.4f}) mm is "
+                                    "under way: halt it first, or send replace: true")
+            superseded = [float(v) for v in self._target] if moving else None
             self._target = np.array([x_mm, y_mm], float)
             self.gotos.append((float(x_mm), float(y_mm)))
+        return {"queued": True, "superseded": superseded}
 
-    def halt(self) -> None:
+    def halt(self) -> dict:
         with self._lock:
+            moving = bool(np.hypot(*(self._target - self._pos)) > 1e-9)
+            halted = [[float(v) for v in self._target]] if moving else []
             self._target = self._pos.copy()
+        return {"halted": halted}
 
     def step(self, t_s: float, dt_s: float) -> MonitorUpdate:
         """Advance by ``dt_s`` and describe the new state (one update)."""

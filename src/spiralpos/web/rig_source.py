@@ -28,13 +28,18 @@ from ..errors import ConfigError, SpiralposError
 from ..pattern import Pattern
 from ..pose import Pose
 from .overlay import empty_overlay, pose_overlay
-from .source import AxisStatus, FixSummary, MonitorUpdate, StageStatus
+from .source import AxisStatus, FixSummary, MonitorUpdate, MoveBusyError, StageStatus
 
 __all__ = ["RigSource", "TwinCalibratedLocator", "encode_frame"]
 
 
-class _Halted(Exception):
-    """Raised inside the controller's loop to end a move at the user's request."""
+class _Move:
+    """One goto request: its target and the event that cancels it (queued or running)."""
+
+    def __init__(self, x_mm: float, y_mm: float, steps):
+        self.target = (float(x_mm), float(y_mm))
+        self.steps = steps
+        self.cancel = threading.Event()
 
 
 def encode_frame(image: np.ndarray, *, quality: int = 90) -> bytes:
@@ -65,7 +70,7 @@ class TwinCalibratedLocator:
     The lattice offset (where the sensor sees the centroid of an LCD pixel's light) is the
     locator's one per-camera constant; a real rig calibrates it against a reference, the
     simulated one on twin frames rendered at known poses of the chosen pattern
-    (:func:`spiralpos.locator.camera.calibrate_camera`).  Done once, on first use.
+    (:func:`spiralpos.calibration.calibrate_camera`).  Done once, on first use.
     """
 
     name = "spiralpos.locate"
@@ -78,8 +83,8 @@ class TwinCalibratedLocator:
         self.camera_info = None
 
     def prepare(self) -> None:
+        from ..calibration import calibrate_camera
         from ..locator import CameraInfo
-        from ..locator.camera import calibrate_camera
 
         if self.camera_info is not None:
             return
@@ -136,9 +141,8 @@ class RigSource:
         self._ctl = Controller(stage, camera, self._locate_and_publish, calibration, clock=self._clock)
         self._publish = None
         self._lock = threading.Lock()
-        self._pending: tuple[float, float] | None = None
-        self._target_steps: tuple[int, int] | None = None
-        self._halt = threading.Event()
+        self._pending: _Move | None = None     # accepted, not started
+        self._running: _Move | None = None     # in the controller's loop
         self._last_move = ""
         self._t0 = time.monotonic()
         box = self._ctl.reachable_box_mm(0)
@@ -202,18 +206,46 @@ class RigSource:
         return {"name": self.name, "rate_hz": None, "simulated_stage": self.simulated_stage,
                 "limits_mm": self._limits, "note": "updates at the locator's rate"}
 
-    def goto(self, x_mm: float, y_mm: float) -> None:
-        steps = self._ctl.target_steps(x_mm, y_mm)   # LimitError before anything is queued
-        with self._lock:
-            self._pending = (float(x_mm), float(y_mm))
-            self._target_steps = steps
-            self._halt.clear()
+    @property
+    def _target_steps(self):
+        m = self._running or self._pending
+        return m.steps if m is not None else None
 
-    def halt(self) -> None:
+    def goto(self, x_mm: float, y_mm: float, *, replace: bool = False) -> dict:
+        """Accept a move to (x, y) mm; the worker runs it.
+
+        While another move is queued or running it is refused (:class:`MoveBusyError`)
+        unless ``replace``: then that move is halted first (within one command) and the
+        answer names it under ``"superseded"``.  Never silently dropped.
+        """
+        steps = self._ctl.target_steps(x_mm, y_mm)   # LimitError before anything is queued
+        move = _Move(x_mm, y_mm, steps)
         with self._lock:
+            busy = self._running or self._pending
+            if busy is not None and not replace:
+                raise MoveBusyError(f"a move to ({busy.target[0]:.4f}, {busy.target[1]:.4f}) mm is "
+                                    "under way: halt it first, or send replace: true")
+            superseded = None
+            if busy is not None:
+                superseded = list(busy.target)
+                for m in (self._running, self._pending):
+                    if m is not None:
+                        m.cancel.set()
+            self._pending = move
+        if superseded is not None:
+            self._ctl.halt()
+        return {"queued": True, "superseded": superseded}
+
+    def halt(self) -> dict:
+        """Cancel the queued and the running move and stop the stage, at once."""
+        with self._lock:
+            halted = [list(m.target) for m in (self._running, self._pending) if m is not None]
+            for m in (self._running, self._pending):
+                if m is not None:
+                    m.cancel.set()
             self._pending = None
-        self._halt.set()
-        self._stage.stop()
+        self._ctl.halt()   # the command in flight is stopped; none goes out after it
+        return {"halted": halted}
 
     # -- the worker ---------------------------------------------------------------------------
     def run(self, publish, stop: threading.Event) -> None:
@@ -234,31 +266,30 @@ class RigSource:
 
         while not stop.is_set():
             with self._lock:
-                target, self._pending = self._pending, None
+                move, self._pending = self._pending, None
+                self._running = move
             try:
-                if target is not None:
-                    res = self._ctl.move_to(*target)
+                if move is not None:
+                    target = move.target
+                    try:
+                        res = self._ctl.move_to(*target, cancel=move.cancel)
+                    finally:
+                        with self._lock:
+                            self._running = None
                     self._last_move = (f"move to ({target[0]:.4f}, {target[1]:.4f}) mm: {res.status}, "
                                        f"{res.iterations} iteration{'s' if res.iterations != 1 else ''}, "
                                        f"{res.error_um:.3f} um from target")
-                    self._target_steps = None
                     self._ctl.locate_now()           # one more update with the move's outcome
                 else:
                     self._ctl.locate_now()
-            except _Halted:
-                self._last_move = "move stopped"
-                self._target_steps = None
             except ControlError as exc:
-                self._last_move = f"move failed: {exc}"
-                self._target_steps = None
+                self._last_move = "move stopped" if exc.cause == "halted" else f"move failed: {exc}"
             except SpiralposError as exc:   # no fix, camera timeout, bad frame: shown, then retried
                 self._emit(None, None, 0.0, message=str(exc))
                 stop.wait(0.5)
 
     def _locate_and_publish(self, frame, prior=None):
         """The controller's locator: the rig's, with every result published."""
-        if self._halt.is_set() and self._target_steps is not None:
-            raise _Halted()
         t0 = time.perf_counter()
         fix = self._inner_locate(frame, prior)
         if prior is not None and getattr(fix, "status", "") != "ok":

@@ -19,10 +19,15 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from typing import Protocol, runtime_checkable
 
+from ..errors import SpiralposError
 from ..jsonfile import json_safe
 
 __all__ = ["AxisStatus", "StageStatus", "FixSummary", "MonitorUpdate", "MonitorSource", "Hub",
-           "json_safe"]
+           "json_safe", "MoveBusyError"]
+
+
+class MoveBusyError(SpiralposError):
+    """A goto while another move is queued or running, without ``replace`` (HTTP 409)."""
 
 
 def _num(v):
@@ -176,11 +181,14 @@ class MonitorSource(Protocol):
     def run(self, publish: Callable[[MonitorUpdate], None], stop: threading.Event) -> None:
         """Produce updates (call ``publish``) until ``stop`` is set; runs in its own thread."""
 
-    def goto(self, x_mm: float, y_mm: float) -> None:
-        """Start moving to screen position (x, y) mm; raise LimitError out of range."""
+    def goto(self, x_mm: float, y_mm: float, *, replace: bool = False) -> dict | None:
+        """Start moving to screen position (x, y) mm; raise LimitError out of range.
 
-    def halt(self) -> None:
-        """Stop any motion now."""
+        While a move is under way: :class:`MoveBusyError`, or with ``replace`` that move
+        is halted and the answer says so (``{"superseded": [x, y]}``)."""
+
+    def halt(self) -> dict | None:
+        """Stop any motion now, queued or running (``{"halted": [[x, y], ...]}``)."""
 
 
 class Hub:
