@@ -102,7 +102,7 @@ class CameraModel:
           a 7-point stencil on the band-limited image).  Residual 1.2e-5 of the contrast
           at blur 1.5 px, 1.2e-4 at 1 px: 3 to 7 times below 2 x 2 Gauss-Legendre nodes,
           at about a third of their cost;
-        * ``"gauss-legendre"``: ``samples_per_px``^2 nodes (converges to the exact
+        * ``"gauss-legendre"``: ``samples_per_px ** 2`` nodes (converges to the exact
           integral; the reference for the others);
         * ``"gaussian"``: the first part alone (residual 1.2e-4 at 1.5 px).
 
