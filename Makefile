@@ -9,7 +9,7 @@ LINT_PATHS := src tests benchmarks
 # FORMAT_CHECK=1 adds `ruff format --check` to `make lint` (once the tree has been formatted).
 FORMAT_CHECK ?= 0
 
-.PHONY: demo test setup bench lint apidocs clean
+.PHONY: demo test setup bench lint lint-ruff lint-mypy apidocs clean
 
 # Re-made when the dependencies or the EXTRAS change.
 $(VENV)/.installed: pyproject.toml Makefile
@@ -26,11 +26,16 @@ demo: $(VENV)/.installed
 test: $(VENV)/.installed
 	$(PY) -m pytest
 
-lint: $(VENV)/.installed
-	$(VENV)/bin/ruff check $(LINT_PATHS)
+# Two parts, so that `make -k lint` reports both.
+lint: lint-ruff lint-mypy
+
+lint-ruff: $(VENV)/.installed
+	$(VENV)/bin/ruff check --output-format concise $(LINT_PATHS)
 ifeq ($(FORMAT_CHECK),1)
 	$(VENV)/bin/ruff format --check $(LINT_PATHS)
 endif
+
+lint-mypy: $(VENV)/.installed
 	$(VENV)/bin/mypy
 
 # The API reference from the docstrings (numpydoc); a docstring Sphinx or numpydoc can not
