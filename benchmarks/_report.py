@@ -31,8 +31,10 @@ def machine_line() -> str:
                 break
     except OSError:
         pass
-    return (f"Measured {_dt.date.today().isoformat()} on {cpu}, {os.cpu_count()} logical cores, "
-            f"Python {platform.python_version()}, {platform.system()} {platform.release()}.")
+    return (
+        f"Measured {_dt.date.today().isoformat()} on {cpu}, {os.cpu_count()} logical cores, "
+        f"Python {platform.python_version()}, {platform.system()} {platform.release()}."
+    )
 
 
 def write_section(name: str, markdown: str) -> Path:

@@ -68,12 +68,29 @@ def run_loop(n: int, seed: int, locator: str = "stub"):
         secs.append(res.seconds)
         walls.append(res.wall_seconds)
     wall = time.perf_counter() - t0
-    return dict(errs=np.array(errs), meas=np.array(meas), its=np.array(its), secs=np.array(secs),
-                walls=np.array(walls), outside=outside, failures=failures, tol=res.tolerance_um,
-                wall=wall, dropped=rig.camera.frames_dropped, missed=list(rig.stage.steps_missed),
-                commanded=list(rig.stage.steps_commanded), no_fix=ctl.fixes.no_fix_frames,
-                frames=ctl.fixes.frames_grabbed, targets=targets, cal=cal, rig=rig, refused=refused,
-                locate_s=ctl.fixes.locate_wall_s, loc=np.array(loc), name=getattr(rig.locate, "name", rig.locator_name))
+    return dict(
+        errs=np.array(errs),
+        meas=np.array(meas),
+        its=np.array(its),
+        secs=np.array(secs),
+        walls=np.array(walls),
+        outside=outside,
+        failures=failures,
+        tol=res.tolerance_um,
+        wall=wall,
+        dropped=rig.camera.frames_dropped,
+        missed=list(rig.stage.steps_missed),
+        commanded=list(rig.stage.steps_commanded),
+        no_fix=ctl.fixes.no_fix_frames,
+        frames=ctl.fixes.frames_grabbed,
+        targets=targets,
+        cal=cal,
+        rig=rig,
+        refused=refused,
+        locate_s=ctl.fixes.locate_wall_s,
+        loc=np.array(loc),
+        name=getattr(rig.locate, "name", rig.locator_name),
+    )
 
 
 def run_dead_reckoning(targets, seed: int):
@@ -94,8 +111,12 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="100 moves instead of 1000")
     ap.add_argument("--moves", type=int, default=None)
     ap.add_argument("--seed", type=int, default=2020)
-    ap.add_argument("--real-moves", type=int, default=None,
-                    help="moves with the real locator on twin frames (default 20, --quick 3)")
+    ap.add_argument(
+        "--real-moves",
+        type=int,
+        default=None,
+        help="moves with the real locator on twin frames (default 20, --quick 3)",
+    )
     args = ap.parse_args(argv)
     n = args.moves or (100 if args.quick else 1000)
     n_real = args.real_moves if args.real_moves is not None else (3 if args.quick else 20)
@@ -108,7 +129,7 @@ def main(argv=None) -> int:
     hist_txt = ", ".join(f"{k}: {v}" for k, v in enumerate(hist) if v)
     ok = within == n and r["outside"] == 0 and not r["failures"]
     cal = r["cal"]
-    md = f"""## Closed-loop control (`benchmarks/control.py`{' --quick' if args.quick else ''})
+    md = f"""## Closed-loop control (`benchmarks/control.py`{" --quick" if args.quick else ""})
 
 Simulated rig (`spiralpos.control.rig.sim_rig`): 50 x 42 mm soft limits of a 50 mm stage,
 4096 full steps per mm (0.244 um per step), **5 % missed steps, 3 um backlash, 2 % dropped
@@ -120,20 +141,20 @@ Errors are **true** distances (simulated carriage) to the target after the move.
 | figure | value |
 |---|---|
 | moves within the tolerance ({tol:.3f} um) | **{within} / {n}** |
-| commands outside the soft limits | **{r['outside']}** |
-| failed moves | {len(r['failures'])} {sorted(set(r['failures'])) if r['failures'] else ''} |
+| commands outside the soft limits | **{r["outside"]}** |
+| failed moves | {len(r["failures"])} {sorted(set(r["failures"])) if r["failures"] else ""} |
 | final true error: mean / median / 95 % / 99 % / max | {e.mean():.3f} / {np.median(e):.3f} / {_pct(e, 95):.3f} / {_pct(e, 99):.3f} / {e.max():.3f} um |
-| final error seen by the locator: mean / max | {r['meas'].mean():.3f} / {r['meas'].max():.3f} um |
+| final error seen by the locator: mean / max | {r["meas"].mean():.3f} / {r["meas"].max():.3f} um |
 | iterations (step commands) per move: mean / 95 % / max | {it.mean():.2f} / {_pct(it, 95):.0f} / {it.max()} |
 | iterations histogram (count: moves) | {hist_txt} |
 | simulated time per move (1000 steps/s): mean / 95 % / max | {s.mean():.1f} / {_pct(s, 95):.1f} / {s.max():.1f} s |
-| controller wall time per move (stub locator): mean | {r['walls'].mean() * 1e3:.2f} ms |
-| frames grabbed / without a fix (retried) / dropped | {r['frames']} / {r['no_fix']} / {r['dropped']} |
-| steps commanded / missed (x, y) | {r['commanded']} / {r['missed']} |
+| controller wall time per move (stub locator): mean | {r["walls"].mean() * 1e3:.2f} ms |
+| frames grabbed / without a fix (retried) / dropped | {r["frames"]} / {r["no_fix"]} / {r["dropped"]} |
+| steps commanded / missed (x, y) | {r["commanded"]} / {r["missed"]} |
 | measured calibration | axes {cal.axis_angles_rad[0] * 1e3:.3f} / {cal.axis_angles_rad[1] * 1e3:.3f} mrad (true 4.000), {cal.steps_per_mm[0]:.0f} / {cal.steps_per_mm[1]:.0f} effective steps/mm (nominal 4096, 5 % missed), backlash {cal.backlash_mm[0] * 1e3:.2f} / {cal.backlash_mm[1] * 1e3:.2f} um (true 3) |
 | dead reckoning, same targets and faults: mean / 95 % / max true error | {dr.mean():.1f} / {_pct(dr, 95):.1f} / {dr.max():.1f} um |
 
-Target met (stub locator): **{'yes' if ok else 'NO'}**.  The time per move is the stage's: at 1000
+Target met (stub locator): **{"yes" if ok else "NO"}**.  The time per move is the stage's: at 1000
 steps/s one mm (4096 steps) takes 4.1 s whatever the controller does, and the correction
 moves after the first are short; the locator's time (here ~0) adds once per iteration.
 The stub measures the loop, not the locator: the real locator's error adds to the true
@@ -146,18 +167,18 @@ error one for one (next table).
 ### The same loop on the real locator ({n_real} moves)
 
 Every frame rendered by the digital twin (1280 x 1024, `spiralpos.twin`) and located by
-`spiralpos.locate` ({q['name']}); calibration measured with it too; same faults.
+`spiralpos.locate` ({q["name"]}); calibration measured with it too; same faults.
 
 | figure | value |
 |---|---|
-| moves within the tolerance ({q['tol']:.3f} um), true error | **{q_within} / {n_real}** |
-| commands outside the soft limits / failed moves | {q['outside']} / {len(q['failures'])} {sorted(set(q['failures'])) if q['failures'] else ''} |
+| moves within the tolerance ({q["tol"]:.3f} um), true error | **{q_within} / {n_real}** |
+| commands outside the soft limits / failed moves | {q["outside"]} / {len(q["failures"])} {sorted(set(q["failures"])) if q["failures"] else ""} |
 | final true error: mean / median / max | {qe.mean():.3f} / {np.median(qe):.3f} / {qe.max():.3f} um |
-| final error seen by the locator: mean / max | {q['meas'].mean():.3f} / {q['meas'].max():.3f} um |
-| the locator's own error on the last frame (true position minus fix): mean / max | {q['loc'].mean():.3f} / {q['loc'].max():.3f} um |
+| final error seen by the locator: mean / max | {q["meas"].mean():.3f} / {q["meas"].max():.3f} um |
+| the locator's own error on the last frame (true position minus fix): mean / max | {q["loc"].mean():.3f} / {q["loc"].max():.3f} um |
 | iterations per move: mean / max | {qi.mean():.2f} / {qi.max()} |
-| wall time per move (render + locate + loop) | {q['walls'].mean():.1f} s |
-| locate time per frame | {1e3 * q['locate_s'] / max(q['frames'], 1):.0f} ms |
+| wall time per move (render + locate + loop) | {q["walls"].mean():.1f} s |
+| locate time per frame | {1e3 * q["locate_s"] / max(q["frames"], 1):.0f} ms |
 
 The loop ends a move when the locator says it is within the tolerance; whether the camera
 is truly there is up to the locator: its own error on the last frame (above) is what

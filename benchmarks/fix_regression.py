@@ -49,8 +49,13 @@ from __future__ import annotations
 import os
 
 # before numpy is imported, here and in every spawned worker (they import this module)
-for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
-           "VECLIB_MAXIMUM_THREADS"):
+for _v in (
+    "OPENBLAS_NUM_THREADS",
+    "OMP_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "NUMEXPR_NUM_THREADS",
+    "VECLIB_MAXIMUM_THREADS",
+):
     os.environ[_v] = "1"
 
 import argparse  # noqa: E402
@@ -61,17 +66,24 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 FORMAT = "spiralpos fix-regression 1"
-SEED = 2026                 # benchmarks/locate.py's default seed
-CALIBRATION_FRAMES = 12     # as benchmarks/locate.py: 12 frames at known poses, seed + 1
+SEED = 2026  # benchmarks/locate.py's default seed
+CALIBRATION_FRAMES = 12  # as benchmarks/locate.py: 12 frames at known poses, seed + 1
 CAMERAS = ("uncal", "cal", "polish", "rs")
 CONFIGS = tuple(f"{c}_{k}" for c in CAMERAS for k in ("cold", "track"))
-POSITION_TOL_MM = 1e-12     # 1e-6 nm
+POSITION_TOL_MM = 1e-12  # 1e-6 nm
 REL_TOL = 1e-12
 SKIPPED_FIELDS = ("diagnostics.timings_ms",)  # CPU times
 # display units of the main fields: (scale factor, unit); "ppm" is relative to the value
-UNITS = {"x_mm": (1e6, "nm"), "y_mm": (1e6, "nm"), "sigma_x_mm": (1e6, "nm"), "sigma_y_mm": (1e6, "nm"),
-         "theta_rad": (1e6, "urad"), "sigma_theta_rad": (1e6, "urad"),
-         "scale_mm_per_px": (None, "ppm"), "sigma_scale_mm_per_px": (None, "ppm")}
+UNITS = {
+    "x_mm": (1e6, "nm"),
+    "y_mm": (1e6, "nm"),
+    "sigma_x_mm": (1e6, "nm"),
+    "sigma_y_mm": (1e6, "nm"),
+    "theta_rad": (1e6, "urad"),
+    "sigma_theta_rad": (1e6, "urad"),
+    "scale_mm_per_px": (None, "ppm"),
+    "sigma_scale_mm_per_px": (None, "ppm"),
+}
 POSITION_FIELDS = ("x_mm", "y_mm")
 
 
@@ -179,8 +191,14 @@ def _init_worker(cfg: dict) -> None:
     pattern = pattern_preset("default")
     twin = Twin(pattern)
     _W.clear()
-    _W.update(cfg=cfg, lb=lb, pattern=pattern, twin=twin, nominal=twin.camera.nominal_scale_mm_per_px,
-              cache=lb.FrameCache(cfg["cache"], lb.render_settings(twin, cfg["seed"])))
+    _W.update(
+        cfg=cfg,
+        lb=lb,
+        pattern=pattern,
+        twin=twin,
+        nominal=twin.camera.nominal_scale_mm_per_px,
+        cache=lb.FrameCache(cfg["cache"], lb.render_settings(twin, cfg["seed"])),
+    )
 
 
 def _sha256(a) -> str:
@@ -230,9 +248,12 @@ def _work(task):
         fixes.append(fix_record(f"{cname}_cold", i, cold))
         if cold.ok:
             fixes.append(fix_record(f"{cname}_track", i, locate(frames[1], pattern, cam, prior=cold)))
-    inputs = {"i": i, "pose": [float(v) for v in (pose.x_mm, pose.y_mm, pose.theta_rad, pose.scale_mm_per_px)],
-              "moved": [float(v) for v in (moved.x_mm, moved.y_mm, moved.theta_rad, moved.scale_mm_per_px)],
-              "frames_sha256": _sha256(frames)}
+    inputs = {
+        "i": i,
+        "pose": [float(v) for v in (pose.x_mm, pose.y_mm, pose.theta_rad, pose.scale_mm_per_px)],
+        "moved": [float(v) for v in (moved.x_mm, moved.y_mm, moved.theta_rad, moved.scale_mm_per_px)],
+        "frames_sha256": _sha256(frames),
+    }
     return {"kind": kind, "i": i, "rendered": rendered, "inputs": inputs, "fixes": fixes}
 
 
@@ -266,8 +287,9 @@ def _git(root: Path, *args) -> str:
     import subprocess
 
     try:
-        return subprocess.run(["git", "-C", str(root), *args], check=False, capture_output=True, text=True,
-                              timeout=30).stdout.strip()
+        return subprocess.run(
+            ["git", "-C", str(root), *args], check=False, capture_output=True, text=True, timeout=30
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return ""
 
@@ -293,8 +315,7 @@ def write_record(path: Path, record: dict) -> None:
     for k in head:
         lines.append(f"{json.dumps(k)}: {json.dumps(record[k], sort_keys=True, indent=1, allow_nan=True)},")
     inp = record["inputs"]
-    lines.append('"inputs": {"calibration_frames_sha256": '
-                 f'{json.dumps(inp["calibration_frames_sha256"])}, "poses": [')
+    lines.append(f'"inputs": {{"calibration_frames_sha256": {json.dumps(inp["calibration_frames_sha256"])}, "poses": [')
     lines.append(",\n".join(_json_line(p) for p in inp["poses"]))
     lines.append("]},")
     lines.append('"fixes": [')
@@ -324,11 +345,13 @@ def record(args) -> int:
     pkg = Path(spiralpos.__file__).resolve()
     repo = pkg.parents[2]
     _, cal_from = _calibrate_camera()
-    print(f"fix_regression record: spiralpos {pkg}\n  benchmarks/locate.py from {bench_dir}\n"
-          f"  calibrate_camera from {cal_from}", file=sys.stderr)
+    print(
+        f"fix_regression record: spiralpos {pkg}\n  benchmarks/locate.py from {bench_dir}\n"
+        f"  calibrate_camera from {cal_from}",
+        file=sys.stderr,
+    )
     if bench_dir.parent != repo:
-        print(f"  warning: {bench_dir} is not the benchmarks/ of the repository of spiralpos ({repo})",
-              file=sys.stderr)
+        print(f"  warning: {bench_dir} is not the benchmarks/ of the repository of spiralpos ({repo})", file=sys.stderr)
 
     pattern = pattern_preset("default")
     twin = Twin(pattern)
@@ -344,21 +367,27 @@ def record(args) -> int:
         print(f"fix_regression: {exc}", file=sys.stderr)
         return 2
     n_cached = sum(cache.has(i) for i in range(args.poses))
-    print(f"  cache {args.cache}: {n_cached} of {args.poses} poses stored, {args.poses - n_cached} to render",
-          file=sys.stderr, flush=True)
+    print(
+        f"  cache {args.cache}: {n_cached} of {args.poses} poses stored, {args.poses - n_cached} to render",
+        file=sys.stderr,
+        flush=True,
+    )
 
     # the calibration frames, as benchmarks/locate.py makes them
     t0 = time.perf_counter()
-    cal_frames, cal_poses = lb.calibration_frames(twin, np.random.default_rng(args.seed + 1), CALIBRATION_FRAMES,
-                                                  nominal)
+    cal_frames, cal_poses = lb.calibration_frames(
+        twin, np.random.default_rng(args.seed + 1), CALIBRATION_FRAMES, nominal
+    )
     cal_sha = _sha256(np.stack([np.asarray(f) for f in cal_frames]))
     cfg = {"seed": args.seed, "cache": str(args.cache), "benchmarks": str(bench_dir)}
     runner = _Runner(cfg, args.workers)
     try:
         cams = {"uncal": CameraInfo(scale_mm_per_px=nominal)}
-        tasks = [("calibrate", "polish", cal_frames, cal_poses, False, True),
-                 ("calibrate", "cal", cal_frames, cal_poses, False, False),
-                 ("calibrate", "rs", cal_frames, cal_poses, True, False)]
+        tasks = [
+            ("calibrate", "polish", cal_frames, cal_poses, False, True),
+            ("calibrate", "cal", cal_frames, cal_poses, False, False),
+            ("calibrate", "rs", cal_frames, cal_poses, True, False),
+        ]
         for r in runner.map(tasks, "calibrate"):
             cams[r["name"]] = r["camera"]
         del cal_frames
@@ -380,14 +409,25 @@ def record(args) -> int:
         "format": FORMAT,
         "meta": {  # not compared
             "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "spiralpos": str(pkg), "repo": str(repo), "git_head": _git(repo, "rev-parse", "HEAD"),
+            "spiralpos": str(pkg),
+            "repo": str(repo),
+            "git_head": _git(repo, "rev-parse", "HEAD"),
             "git_dirty_src": bool(_git(repo, "status", "--porcelain", "--", "src")),
-            "benchmarks": str(bench_dir), "calibrate_camera_from": cal_from, "python": sys.executable,
-            "workers": runner.workers, "rendered": sum(r["rendered"] for r in out),
+            "benchmarks": str(bench_dir),
+            "calibrate_camera_from": cal_from,
+            "python": sys.executable,
+            "workers": runner.workers,
+            "rendered": sum(r["rendered"] for r in out),
             "seconds": {"calibration": round(t_cal, 1), "locate": round(t_loc, 1), "total": round(total, 1)},
-            "counts": counts},
-        "settings": {"seed": args.seed, "poses": args.poses, "calibration_frames": CALIBRATION_FRAMES,
-                     "configurations": list(CONFIGS), "render": settings},
+            "counts": counts,
+        },
+        "settings": {
+            "seed": args.seed,
+            "poses": args.poses,
+            "calibration_frames": CALIBRATION_FRAMES,
+            "configurations": list(CONFIGS),
+            "render": settings,
+        },
         "cameras": {c: cams[c].to_dict() for c in CAMERAS},
         "inputs": {"calibration_frames_sha256": cal_sha, "poses": [r["inputs"] for r in out]},
         "fixes": fixes,
@@ -397,8 +437,11 @@ def record(args) -> int:
     print(f"fix_regression record: {len(fixes)} fixes of {args.poses} poses written to {args.out}", file=sys.stderr)
     for c in CONFIGS:
         print(f"  {c:13s} {counts[c]['fixes']:5d} fixes, {counts[c]['ok']:5d} ok", file=sys.stderr)
-    print(f"  calibration {t_cal:.0f} s, locate {t_loc:.0f} s ({rec['meta']['rendered']} poses rendered), "
-          f"total {total:.0f} s with {runner.workers} worker(s)", file=sys.stderr)
+    print(
+        f"  calibration {t_cal:.0f} s, locate {t_loc:.0f} s ({rec['meta']['rendered']} poses rendered), "
+        f"total {total:.0f} s with {runner.workers} worker(s)",
+        file=sys.stderr,
+    )
     return 0
 
 
@@ -458,9 +501,23 @@ def _compare_flat(a: dict, b: dict, skip=("config", "i")) -> list[tuple[str, boo
     return out
 
 
+def _canonical_camera(d: dict) -> dict:
+    """A camera.json dict in the newest format the running spiralpos writes (format 1, flat,
+    and format 2, nested, hold the same numbers), so that records of either compare; the
+    dict as it is where the running spiralpos can not read it."""
+    try:
+        from spiralpos.locator import CameraInfo
+
+        return CameraInfo.from_dict(d).to_dict()
+    except Exception:
+        return d
+
+
 def _camera_report(ca: dict, cb: dict, out, max_listed: int) -> int:
     """Report the camera.json dicts' differences; the number of cameras that differ."""
     failures = 0
+    ca = {k: _canonical_camera(v) for k, v in ca.items()}
+    cb = {k: _canonical_camera(v) for k, v in cb.items()}
     for cam in sorted(set(ca) | set(cb)):
         if cam not in ca or cam not in cb:
             failures += 1
@@ -479,8 +536,10 @@ def _camera_report(ca: dict, cb: dict, out, max_listed: int) -> int:
                 return f"{k} only in {'A' if k in xa else 'B'}"
             return f"{k} {xa[k]!r} -> {xb[k]!r}" + ("" if d is None else f" (|diff| {_fmt(d)})")
 
-        out(f"camera.json {cam}: {len(bad)} of {len(res)} entries differ: "
-            + "; ".join(what(k, d) for k, d in bad[:max_listed]))
+        out(
+            f"camera.json {cam}: {len(bad)} of {len(res)} entries differ: "
+            + "; ".join(what(k, d) for k, d in bad[:max_listed])
+        )
     return failures
 
 
@@ -519,10 +578,10 @@ def compare_records(a: dict, b: dict, out=print, max_listed: int = 20) -> bool:
     for cfg in configs:
         keys = sorted({k for k in fa if k[0] == cfg} | {k for k in fb if k[0] == cfg}, key=lambda k: k[1])
         n, n_bad = 0, 0
-        worst: dict = {}      # field: (shown difference, unit, pose)
-        changed: dict = {}    # field: poses where a text, flag or presence changed
-        texts: set = set()    # the texts and flags (and fields in one fix only)
-        beyond: dict = {}     # field: number of fixes beyond the tolerance
+        worst: dict = {}  # field: (shown difference, unit, pose)
+        changed: dict = {}  # field: poses where a text, flag or presence changed
+        texts: set = set()  # the texts and flags (and fields in one fix only)
+        beyond: dict = {}  # field: number of fixes beyond the tolerance
         for key in keys:
             if key not in fa or key not in fb:
                 only.append((key, "A" if key in fa else "B"))
@@ -547,22 +606,31 @@ def compare_records(a: dict, b: dict, out=print, max_listed: int = 20) -> bool:
             n_bad += bad
         ok_a = sum(fa[k].get("status") == "ok" for k in keys if k in fa)
         ok_b = sum(fb[k].get("status") == "ok" for k in keys if k in fb)
-        out(f"{cfg}: {n} fixes compared (ok: A {ok_a}, B {ok_b}); "
-            + (f"{n_bad} differ beyond the tolerances" if n_bad else "all identical within the tolerances"))
+        out(
+            f"{cfg}: {n} fixes compared (ok: A {ok_a}, B {ok_b}); "
+            + (f"{n_bad} differ beyond the tolerances" if n_bad else "all identical within the tolerances")
+        )
         main = [k for k in UNITS if k in worst]
         if main:
             out("    max |diff|: " + ", ".join(f"{k} {_fmt(worst[k][0])} {worst[k][1]}" for k in main))
         moved = sorted(k for k in worst if k not in main and worst[k][0] != 0)
         for k in moved:
             sh, unit, i = worst[k]
-            out(f"    {k}: max |diff| {_fmt(sh)}{(' ' + unit) if unit else ''} (pose {i})"
-                + (f", beyond the tolerance in {beyond[k]} fixes" if k in beyond else ""))
+            out(
+                f"    {k}: max |diff| {_fmt(sh)}{(' ' + unit) if unit else ''} (pose {i})"
+                + (f", beyond the tolerance in {beyond[k]} fixes" if k in beyond else "")
+            )
         for k in sorted(changed):
             out(f"    {k}: changed in {len(changed[k])} fixes (poses {changed[k][:max_listed]})")
         same = [k for k in worst if k not in main and worst[k][0] == 0]
-        out(f"    the other {len(same)} numeric fields: identical; "
-            + (f"{len(texts) - len(changed)} of {len(texts)} texts and flags identical" if changed
-               else f"the {len(texts)} texts and flags identical"))
+        out(
+            f"    the other {len(same)} numeric fields: identical; "
+            + (
+                f"{len(texts) - len(changed)} of {len(texts)} texts and flags identical"
+                if changed
+                else f"the {len(texts)} texts and flags identical"
+            )
+        )
         failures += n_bad
     if status_changes:
         out(f"status/reason changes: {len(status_changes)}")
@@ -572,11 +640,15 @@ def compare_records(a: dict, b: dict, out=print, max_listed: int = 20) -> bool:
         out("status/reason changes: none")
     if only:
         failures += len(only)
-        out(f"fixes in one record only: {len(only)}: "
-            + ", ".join(f"{c} pose {i} (only {w})" for (c, i), w in only[:max_listed]))
+        out(
+            f"fixes in one record only: {len(only)}: "
+            + ", ".join(f"{c} pose {i} (only {w})" for (c, i), w in only[:max_listed])
+        )
     n_cmp = sum(1 for k in fa if k in fb)
-    out(f"compare: {'PASS' if not failures else 'FAIL'}: {n_cmp} fixes compared, {failures} difference(s) beyond "
-        f"the tolerances (positions 1e-6 nm, other fields 1e-12 relative, texts and flags exact)")
+    out(
+        f"compare: {'PASS' if not failures else 'FAIL'}: {n_cmp} fixes compared, {failures} difference(s) beyond "
+        f"the tolerances (positions 1e-6 nm, other fields 1e-12 relative, texts and flags exact)"
+    )
     return failures == 0
 
 
@@ -593,14 +665,23 @@ def main(argv=None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("record", help="locate every pose in every configuration; write the record")
     r.add_argument("--poses", type=int, default=240, help="poses 0..N-1 (8 fixed, then random; default 240)")
-    r.add_argument("--cache", type=Path, required=True, metavar="DIR",
-                   help="frame cache directory (benchmarks/locate.py's format; outside the repository)")
+    r.add_argument(
+        "--cache",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="frame cache directory (benchmarks/locate.py's format; outside the repository)",
+    )
     r.add_argument("--out", type=Path, required=True, metavar="FILE.json")
     r.add_argument("--seed", type=int, default=SEED)
     r.add_argument("--workers", type=int, default=2, help="spawned single-thread processes (default 2)")
-    r.add_argument("--benchmarks", type=Path, default=None, metavar="DIR",
-                   help="where benchmarks/locate.py is (default: benchmarks/ of the repository the imported "
-                        "spiralpos is in)")
+    r.add_argument(
+        "--benchmarks",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="where benchmarks/locate.py is (default: benchmarks/ of the repository the imported spiralpos is in)",
+    )
     c = sub.add_parser("compare", help="compare two records; exit 1 on any difference beyond the tolerances")
     c.add_argument("a", type=Path)
     c.add_argument("b", type=Path)

@@ -33,9 +33,16 @@ from __future__ import annotations
 
 import os
 
+from spiralpos.locator.models.camera import Readout
+
 # before numpy is imported, here and in every spawned worker (they import this module)
-for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
-           "VECLIB_MAXIMUM_THREADS"):
+for _v in (
+    "OPENBLAS_NUM_THREADS",
+    "OMP_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "NUMEXPR_NUM_THREADS",
+    "VECLIB_MAXIMUM_THREADS",
+):
     os.environ[_v] = "1"
 
 import argparse  # noqa: E402
@@ -56,18 +63,19 @@ ROOT = Path(__file__).resolve().parent.parent
 N_SPECIAL = 8  # fixed poses first: marker, near the marker, 4 corners, 2 edges
 MOVE_MM = 0.01  # sigma of the move between the cold and the tracking frame, mm per axis
 MOVE_RAD = 1e-4  # sigma of the turn between them, rad
-POSE_MODEL = ("1: pose i from numpy default_rng([seed, i]); i < 8 fixed (marker, corners, edges), else x, y "
-              "uniform on the screen, theta uniform in [-pi, pi), scale nominal * U(0.9, 1.1); then the move "
-              "N(0, 0.01 mm) in x, y and N(0, 1e-4 rad); then the noise of the cold frame, then of the tracking "
-              "frame")
+POSE_MODEL = (
+    "1: pose i from numpy default_rng([seed, i]); i < 8 fixed (marker, corners, edges), else x, y "
+    "uniform on the screen, theta uniform in [-pi, pi), scale nominal * U(0.9, 1.1); then the move "
+    "N(0, 0.01 mm) in x, y and N(0, 1e-4 rad); then the noise of the cold frame, then of the tracking "
+    "frame"
+)
 CACHE_FORMAT = "spiralpos locate-benchmark frames 1"
 RESULTS_MAX_BYTES = 2_000_000  # larger per-pose results go to the cache directory, not the repo
-POSE_COLUMNS = ("i", "x_mm", "y_mm", "theta_rad", "scale_mm_per_px",
-                "x2_mm", "y2_mm", "theta2_rad", "scale2_mm_per_px")
+POSE_COLUMNS = ("i", "x_mm", "y_mm", "theta_rad", "scale_mm_per_px", "x2_mm", "y2_mm", "theta2_rad", "scale2_mm_per_px")
 
 
 def _view_on_screen(pattern, pose, shape_hw) -> bool:
-    from spiralpos.locator.locate import borders_in_view
+    from spiralpos.locator.view import borders_in_view
 
     return not any(borders_in_view(pattern, pose, shape_hw))
 
@@ -75,8 +83,12 @@ def _view_on_screen(pattern, pose, shape_hw) -> bool:
 def _random_pose(rng, pattern, nominal):
     from spiralpos.pose import Pose
 
-    return Pose(float(rng.uniform(0, pattern.screen.width_mm)), float(rng.uniform(0, pattern.screen.height_mm)),
-                float(rng.uniform(-math.pi, math.pi)), nominal * float(rng.uniform(0.9, 1.1)))
+    return Pose(
+        float(rng.uniform(0, pattern.screen.width_mm)),
+        float(rng.uniform(0, pattern.screen.height_mm)),
+        float(rng.uniform(-math.pi, math.pi)),
+        nominal * float(rng.uniform(0.9, 1.1)),
+    )
 
 
 def _special_poses(pattern, nominal):
@@ -84,10 +96,16 @@ def _special_poses(pattern, nominal):
 
     cx, cy = pattern.design.centre_mm
     w, h = pattern.screen.width_mm, pattern.screen.height_mm
-    return [Pose(cx, cy, 0.0, nominal), Pose(cx + 0.4, cy - 0.3, 2.0, nominal),
-            Pose(4.0, 3.5, 0.3, nominal), Pose(w - 4.0, 3.5, -1.2, nominal),
-            Pose(4.0, h - 3.5, 2.5, nominal), Pose(w - 4.0, h - 3.5, -2.8, nominal),
-            Pose(1.0, cy, 0.7, nominal), Pose(cx, 0.8, -0.4, nominal)]
+    return [
+        Pose(cx, cy, 0.0, nominal),
+        Pose(cx + 0.4, cy - 0.3, 2.0, nominal),
+        Pose(4.0, 3.5, 0.3, nominal),
+        Pose(w - 4.0, 3.5, -1.2, nominal),
+        Pose(4.0, h - 3.5, 2.5, nominal),
+        Pose(w - 4.0, h - 3.5, -2.8, nominal),
+        Pose(1.0, cy, 0.7, nominal),
+        Pose(cx, 0.8, -0.4, nominal),
+    ]
 
 
 def pose_pair(i: int, seed: int, pattern, nominal: float):
@@ -116,8 +134,12 @@ def pose_pair(i: int, seed: int, pattern, nominal: float):
     rng = np.random.default_rng([seed, i])
     pose = _special_poses(pattern, nominal)[i] if i < N_SPECIAL else _random_pose(rng, pattern, nominal)
     step = rng.normal(0, MOVE_MM, 2)
-    moved = Pose(pose.x_mm + float(step[0]), pose.y_mm + float(step[1]),
-                 pose.theta_rad + float(rng.normal(0, MOVE_RAD)), pose.scale_mm_per_px)
+    moved = Pose(
+        pose.x_mm + float(step[0]),
+        pose.y_mm + float(step[1]),
+        pose.theta_rad + float(rng.normal(0, MOVE_RAD)),
+        pose.scale_mm_per_px,
+    )
     return pose, moved, rng
 
 
@@ -167,21 +189,34 @@ class FrameCache:
         if man.exists():
             old = json.loads(man.read_text())
             if old.get("format") != CACHE_FORMAT:
-                raise CacheMismatch(f"{self.root} is not a frame cache of this benchmark "
-                                    f"(format {old.get('format')!r}); use another --cache directory")
+                raise CacheMismatch(
+                    f"{self.root} is not a frame cache of this benchmark "
+                    f"(format {old.get('format')!r}); use another --cache directory"
+                )
             diffs = _diff(old.get("settings"), settings)
             if diffs:
-                raise CacheMismatch(f"{self.root} holds frames rendered with other settings ("
-                                    + "; ".join(diffs[:4]) + (f"; {len(diffs) - 4} more" if len(diffs) > 4 else "")
-                                    + "); use another --cache directory or delete this one")
+                raise CacheMismatch(
+                    f"{self.root} holds frames rendered with other settings ("
+                    + "; ".join(diffs[:4])
+                    + (f"; {len(diffs) - 4} more" if len(diffs) > 4 else "")
+                    + "); use another --cache directory or delete this one"
+                )
         else:
             self.root.mkdir(parents=True, exist_ok=True)
             tmp = man.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_text(json.dumps({
-                "format": CACHE_FORMAT, "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                "frames": "frames/NNN/NNNNN.npy for pose NNNNN: uint8 array (2, H, W[, 3]): cold frame, "
-                          "tracking frame; truth in poses.csv (exact float reprs)",
-                "settings": settings}, indent=1, sort_keys=True))
+            tmp.write_text(
+                json.dumps(
+                    {
+                        "format": CACHE_FORMAT,
+                        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                        "frames": "frames/NNN/NNNNN.npy for pose NNNNN: uint8 array (2, H, W[, 3]): cold frame, "
+                        "tracking frame; truth in poses.csv (exact float reprs)",
+                        "settings": settings,
+                    },
+                    indent=1,
+                    sort_keys=True,
+                )
+            )
             os.replace(tmp, man)
         self.rows = self._read_rows()
 
@@ -211,8 +246,10 @@ class FrameCache:
         """Raise :class:`CacheMismatch` unless the stored truth of pose ``i`` is ``pose, moved``."""
         want = (_pose_tuple(pose), _pose_tuple(moved))
         if self.rows.get(i, want) != want:
-            raise CacheMismatch(f"pose {i} in {self.csv} is {self.rows[i]} but this run's seed and pose model give "
-                                f"{want}; use another --cache directory")
+            raise CacheMismatch(
+                f"pose {i} in {self.csv} is {self.rows[i]} but this run's seed and pose model give "
+                f"{want}; use another --cache directory"
+            )
 
     def load(self, i: int) -> np.ndarray:
         return np.load(self.path(i))
@@ -242,8 +279,8 @@ def calibrated_default_twin(seed: int, n_frames: int):
     """The default twin and its camera.json calibrated on ``n_frames`` still frames at known
     poses (seeded by ``seed``), as every benchmark of the locator starts: (twin, camera)."""
     from spiralpos import pattern_preset
+    from spiralpos.calibration import calibrate_camera
     from spiralpos.locator import CameraInfo
-    from spiralpos.locator.camera import calibrate_camera
     from spiralpos.twin import Twin
 
     twin = Twin(pattern_preset("default"))
@@ -258,8 +295,9 @@ def calibration_frames(twin, rng, n: int, nominal: float):
 
     frames, poses = [], []
     for _ in range(n):
-        p = Pose(rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi),
-                 nominal * rng.uniform(0.95, 1.05))
+        p = Pose(
+            rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi), nominal * rng.uniform(0.95, 1.05)
+        )
         frames.append(twin.render(p, rng).image)
         poses.append(p)
     return frames, poses
@@ -293,8 +331,13 @@ def _init_worker(cfg: dict) -> None:
     pattern = pattern_preset("default")
     twin = Twin(pattern)
     _W.clear()
-    _W.update(cfg=cfg, pattern=pattern, twin=twin, nominal=twin.camera.nominal_scale_mm_per_px,
-              cache=FrameCache(cfg["cache"], cfg["settings"]) if cfg["cache"] else None)
+    _W.update(
+        cfg=cfg,
+        pattern=pattern,
+        twin=twin,
+        nominal=twin.camera.nominal_scale_mm_per_px,
+        cache=FrameCache(cfg["cache"], cfg["settings"]) if cfg["cache"] else None,
+    )
 
 
 def _frames(i: int):
@@ -311,12 +354,23 @@ def _frames(i: int):
 
 
 def _fix_dict(f) -> dict:
-    return {"status": f.status, "reason": f.reason, "x": f.x_mm, "y": f.y_mm, "theta": f.theta_rad,
-            "scale": f.scale_mm_per_px, "sx": f.sigma_x_mm, "sy": f.sigma_y_mm, "sth": f.sigma_theta_rad,
-            "src": f.source, "polish": f.diagnostics.polish, "keystone": tuple(f.diagnostics.lattice_keystone_ppm),
-            "non_square": tuple(f.diagnostics.lattice_non_square_ppm),
-            "readout": tuple(f.diagnostics.readout_motion_px),
-            "stages_ms": dict(f.diagnostics.timings_ms)}
+    return {
+        "status": f.status,
+        "reason": f.reason,
+        "x": f.x_mm,
+        "y": f.y_mm,
+        "theta": f.theta_rad,
+        "scale": f.scale_mm_per_px,
+        "sx": f.sigma_x_mm,
+        "sy": f.sigma_y_mm,
+        "sth": f.sigma_theta_rad,
+        "src": f.source,
+        "polish": f.diagnostics.polish,
+        "keystone": tuple(f.diagnostics.lattice_keystone_ppm),
+        "non_square": tuple(f.diagnostics.lattice_non_square_ppm),
+        "readout": tuple(f.diagnostics.readout_motion_px),
+        "stages_ms": dict(f.diagnostics.timings_ms),
+    }
 
 
 def _work(task):
@@ -328,9 +382,15 @@ def _work(task):
         from spiralpos.twin import crlb
 
         b = crlb(_W["twin"], Pose(*i[1]), parameters=CRLB_PARAMETERS)
-        out = {"kind": kind, "i": i[0], "ok": bool(b.success),
-               "sx": b.sigma["x_mm"] if b.success else math.nan, "sy": b.sigma["y_mm"] if b.success else math.nan,
-               "sx_known": math.nan, "sy_known": math.nan}
+        out = {
+            "kind": kind,
+            "i": i[0],
+            "ok": bool(b.success),
+            "sx": b.sigma["x_mm"] if b.success else math.nan,
+            "sy": b.sigma["y_mm"] if b.success else math.nan,
+            "sx_known": math.nan,
+            "sy_known": math.nan,
+        }
         if b.success:
             # the bound of an estimator told the scale and the exposure: the pose block alone
             known = np.linalg.inv(b.fisher[:3, :3])
@@ -366,9 +426,19 @@ def _work(task):
     t = _clock()
     fix = locate(frames[0], pattern, camera)
     cold = 1e3 * (_clock() - t)
-    row = {"kind": kind, "i": i, "rendered": rendered, "pose": _pose_tuple(pose), "moved": _pose_tuple(moved),
-           "on_screen": _view_on_screen(pattern, pose, frames.shape[1:3]), "cold": _fix_dict(fix),
-           "blur_ms": blur, "cold_ms": cold, "track_ms": math.nan, "track": None}
+    row = {
+        "kind": kind,
+        "i": i,
+        "rendered": rendered,
+        "pose": _pose_tuple(pose),
+        "moved": _pose_tuple(moved),
+        "on_screen": _view_on_screen(pattern, pose, frames.shape[1:3]),
+        "cold": _fix_dict(fix),
+        "blur_ms": blur,
+        "cold_ms": cold,
+        "track_ms": math.nan,
+        "track": None,
+    }
     if fix.ok:
         t = _clock()
         tr = locate(frames[1], pattern, camera, prior=fix)
@@ -402,10 +472,9 @@ def _floor_blurs(frame, fix, pattern) -> dict:
     columns); with the harmonics' phases alone, 12.  The lit weight comes from the front
     end, untimed.  ``fix``: a fix of the frame (its scale and rotation set the harmonics).
     """
-    from spiralpos.locator import kernels
-    from spiralpos.locator.frontend import edge_points, select_plane
-    from spiralpos.locator.lattice import HARMONICS, _joint_k, _sums, _window, weighted_frame
-    from spiralpos.locator.locate import front_end_decimation, line_width_px
+    from spiralpos.locator.frontend import edge_points, front_end_decimation, line_width_px, select_plane
+    from spiralpos.locator.kernels import spiral as kernels
+    from spiralpos.locator.lattice.core import HARMONICS, harmonic_sums, joint_k, refinement_window, weighted_frame
 
     if not fix.ok:
         return {"ok": False}
@@ -418,18 +487,19 @@ def _floor_blurs(frame, fix, pattern) -> dict:
     edges = edge_points(plane, decimation=d, period_px=period, line_width_px=lw, max_points=500)
     if edges.lit_weight is None:
         return {"ok": False}
-    hu, hv = _window(w).astype(np.float64), _window(h).astype(np.float64)
+    hu, hv = refinement_window(w).astype(np.float64), refinement_window(h).astype(np.float64)
     buf = np.empty((h, w), np.float32)
     img, _, _ = weighted_frame(plane, hu, hv, weight_small=(edges.lit_weight, edges.decimation), out=buf)
-    ka, kb, _, _ = _joint_k(2 * math.pi * fix.scale_mm_per_px / pitch, -fix.theta_rad)
+    ka, kb, _, _ = joint_k(2 * math.pi * fix.scale_mm_per_px / pitch, -fix.theta_rad)
     kvec = np.array([m * k for k in (ka, kb) for m in HARMONICS])
     cols12 = np.ascontiguousarray(np.ones((w, 2 * len(kvec)), np.float32))
     blur = _blur_ms(frame)
-    ms = {"decimation": _per_call_ms(lambda: kernels.block_mean(plane, d)),
-          "weighted": _per_call_ms(lambda: weighted_frame(plane, hu, hv, weight_small=(edges.lit_weight, d),
-                                                          out=buf)),
-          "sums36": _per_call_ms(lambda: _sums(img, kvec, hu, hv)),
-          "product12": _per_call_ms(lambda: img @ cols12)}
+    ms = {
+        "decimation": _per_call_ms(lambda: kernels.block_mean(plane, d)),
+        "weighted": _per_call_ms(lambda: weighted_frame(plane, hu, hv, weight_small=(edges.lit_weight, d), out=buf)),
+        "sums36": _per_call_ms(lambda: harmonic_sums(img, kvec, hu, hv)),
+        "product12": _per_call_ms(lambda: img @ cols12),
+    }
     return {"ok": True, "blur_ms": blur, **{k: v / blur for k, v in ms.items()}}
 
 
@@ -457,8 +527,11 @@ class _Runner:
                 last = now
                 rate = len(out) / max(now - t0, 1e-9)
                 eta = (n - len(out)) / rate if rate > 0 else math.inf
-                print(f"  {label}: {len(out)}/{n} done, {rate:.2f}/s, elapsed {_hms(now - t0)}, ETA {_hms(eta)}",
-                      file=sys.stderr, flush=True)
+                print(
+                    f"  {label}: {len(out)}/{n} done, {rate:.2f}/s, elapsed {_hms(now - t0)}, ETA {_hms(eta)}",
+                    file=sys.stderr,
+                    flush=True,
+                )
         return out
 
     def close(self):
@@ -481,21 +554,40 @@ def main(argv=None) -> int:
     ap.add_argument("--crlb", type=int, default=10, help="poses with a Cramer-Rao bound (1-2 s each)")
     ap.add_argument("--compare", type=int, default=40, help="poses for the paper methods and spiral-only")
     ap.add_argument("--seed", type=int, default=2026)
-    ap.add_argument("--cache", type=Path, default=None, metavar="DIR",
-                    help="store rendered frames in DIR and read them back on later runs")
+    ap.add_argument(
+        "--cache",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="store rendered frames in DIR and read them back on later runs",
+    )
     ap.add_argument("--render-only", action="store_true", help="fill the --cache with every pose's frames and exit")
-    ap.add_argument("--cached-only", action="store_true",
-                    help="render nothing: cut the run to the poses 0..n-1 already in the --cache (a partial cache)")
+    ap.add_argument(
+        "--cached-only",
+        action="store_true",
+        help="render nothing: cut the run to the poses 0..n-1 already in the --cache (a partial cache)",
+    )
     ap.add_argument("--workers", type=int, default=1, help="processes (spawned, single-thread each; default 1)")
-    ap.add_argument("--results", type=Path, default=None, metavar="CSV",
-                    help="per-pose results file (default docs/data/locate-benchmark.csv when under 2 MB and "
-                         "writing the docs, else DIR/locate-results.csv of --cache)")
-    ap.add_argument("--polish", action="store_true",
-                    help="calibrate the screen response too and polish every fix by the image model "
-                         "(report section locate-polish, per-pose CSV locate-benchmark-polish.csv)")
-    ap.add_argument("--rolling-shutter", action="store_true",
-                    help="camera.json says the camera has a rolling shutter (report section locate-rolling-shutter, "
-                         "per-pose CSV locate-benchmark-rolling-shutter.csv)")
+    ap.add_argument(
+        "--results",
+        type=Path,
+        default=None,
+        metavar="CSV",
+        help="per-pose results file (default docs/data/locate-benchmark.csv when under 2 MB and "
+        "writing the docs, else DIR/locate-results.csv of --cache)",
+    )
+    ap.add_argument(
+        "--polish",
+        action="store_true",
+        help="calibrate the screen response too and polish every fix by the image model "
+        "(report section locate-polish, per-pose CSV locate-benchmark-polish.csv)",
+    )
+    ap.add_argument(
+        "--rolling-shutter",
+        action="store_true",
+        help="camera.json says the camera has a rolling shutter (report section locate-rolling-shutter, "
+        "per-pose CSV locate-benchmark-rolling-shutter.csv)",
+    )
     ap.add_argument("--no-write", action="store_true", help="print, do not write docs/performance.md")
     ap.add_argument("--figures", action="store_true", help="only draw docs/img/locator-*.png (stages on one frame)")
     args = ap.parse_args(argv)
@@ -510,9 +602,9 @@ def main(argv=None) -> int:
 
     cv2.setNumThreads(1)
     from spiralpos import pattern_preset
+    from spiralpos.calibration import calibrate_camera
     from spiralpos.geometry import wrap_angle_rad
     from spiralpos.locator import CameraInfo
-    from spiralpos.locator.camera import calibrate_camera
     from spiralpos.twin import Twin
 
     pattern = pattern_preset("default")
@@ -537,15 +629,24 @@ def main(argv=None) -> int:
         if args.cached_only and n_cached < n_all:
             prefix = next(i for i in range(n_all) if not cache.has(i))
             if prefix <= N_SPECIAL:
-                print(f"locate benchmark: --cached-only, but {args.cache} holds only poses 0..{prefix - 1}, "
-                      f"not past the {N_SPECIAL} fixed ones", file=sys.stderr)
+                print(
+                    f"locate benchmark: --cached-only, but {args.cache} holds only poses 0..{prefix - 1}, "
+                    f"not past the {N_SPECIAL} fixed ones",
+                    file=sys.stderr,
+                )
                 return 2
-            print(f"  --cached-only: {args.cache} holds poses 0..{prefix - 1}: --poses {args.poses} cut to "
-                  f"{prefix - N_SPECIAL}", file=sys.stderr)
+            print(
+                f"  --cached-only: {args.cache} holds poses 0..{prefix - 1}: --poses {args.poses} cut to "
+                f"{prefix - N_SPECIAL}",
+                file=sys.stderr,
+            )
             args.poses = prefix - N_SPECIAL
             n_all = n_cached = prefix
-        print(f"  cache {args.cache}: {n_cached} of {n_all} poses stored, {n_all - n_cached} to render",
-              file=sys.stderr, flush=True)
+        print(
+            f"  cache {args.cache}: {n_cached} of {n_all} poses stored, {n_all - n_cached} to render",
+            file=sys.stderr,
+            flush=True,
+        )
     cfg = {"seed": args.seed, "cache": str(args.cache) if args.cache else None, "settings": settings, "camera": None}
 
     if args.render_only:
@@ -555,16 +656,23 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         runner.map(todo, "render", every_s=60.0)
         runner.close()
-        print(f"  rendered {len(todo)} poses in {_hms(time.perf_counter() - t0)}; cache {args.cache} complete for "
-              f"{n_all} poses", file=sys.stderr)
+        print(
+            f"  rendered {len(todo)} poses in {_hms(time.perf_counter() - t0)}; cache {args.cache} complete for "
+            f"{n_all} poses",
+            file=sys.stderr,
+        )
         return 0
 
     # -- calibration of the lattice offsets on separate frames --------------------------
     t_cal = time.perf_counter()
     frames, poses = calibration_frames(twin, np.random.default_rng(args.seed + 1), 12, nominal)
-    camera = calibrate_camera(frames, poses, pattern, CameraInfo(scale_mm_per_px=nominal,
-                                                                 rolling_shutter=args.rolling_shutter),
-                              screen_response=args.polish)
+    camera = calibrate_camera(
+        frames,
+        poses,
+        pattern,
+        CameraInfo(scale_mm_per_px=nominal, readout=Readout(rolling_shutter=args.rolling_shutter)),
+        screen_response=args.polish,
+    )
     del frames
     t_cal = time.perf_counter() - t_cal
     cfg["camera"] = camera
@@ -595,11 +703,14 @@ def main(argv=None) -> int:
         return ex, ey, eth, es
 
     def is_wrong(ee, f):
-        return (abs(ee[0]) > 1e-4 or abs(ee[1]) > 1e-4 or abs(ee[0]) > 5 * f["sx"] or abs(ee[1]) > 5 * f["sy"])
+        return abs(ee[0]) > 1e-4 or abs(ee[1]) > 1e-4 or abs(ee[0]) > 5 * f["sx"] or abs(ee[1]) > 5 * f["sy"]
 
     ok = [(rw["pose"], rw["cold"], rw["i"], "cold") for rw in rows if rw["cold"]["status"] == "ok"]
-    ok += [(rw["moved"], rw["track"], rw["i"], "tracking") for rw in rows
-           if rw["track"] is not None and rw["track"]["status"] == "ok"]
+    ok += [
+        (rw["moved"], rw["track"], rw["i"], "tracking")
+        for rw in rows
+        if rw["track"] is not None and rw["track"]["status"] == "ok"
+    ]
     e = np.array([errors(p, f) for p, f, _, _ in ok]).reshape(-1, 4)
     sig = np.array([(f["sx"], f["sy"]) for _, f, _, _ in ok]).reshape(-1, 2)
     wrong = [(o, ee) for o, ee in zip(ok, e) if is_wrong(ee, o[1])]
@@ -607,7 +718,7 @@ def main(argv=None) -> int:
     eg, sg = e[good], sig[good]
     rms_xy_nm = 1e6 * np.sqrt(np.mean(eg[:, :2] ** 2, axis=0)) if len(eg) else np.full(2, np.nan)
     norm = eg[:, :2] / sg if len(eg) else np.zeros((0, 2))
-    norm_rms = np.sqrt(np.mean(norm ** 2, axis=0)) if len(eg) else np.full(2, np.nan)
+    norm_rms = np.sqrt(np.mean(norm**2, axis=0)) if len(eg) else np.full(2, np.nan)
     rms_th = float(np.sqrt(np.mean(eg[:, 2] ** 2))) if len(eg) else math.nan
     rms_s = float(np.sqrt(np.mean(eg[:, 3] ** 2))) if len(eg) else math.nan
     on = [rw for rw in rows if rw["on_screen"]]
@@ -627,8 +738,9 @@ def main(argv=None) -> int:
         b = bounds.get(rw["i"])
         if b is not None and b["ok"]:
             ex, ey, _, _ = errors(rw["pose"], rw["cold"])
-            crlb_rows.append((b["sx"], b["sy"], rw["cold"]["sx"], rw["cold"]["sy"], ex, ey,
-                              b["sx_known"], b["sy_known"]))
+            crlb_rows.append(
+                (b["sx"], b["sy"], rw["cold"]["sx"], rw["cold"]["sy"], ex, ey, b["sx_known"], b["sy_known"])
+            )
     cr = np.array(crlb_rows) if crlb_rows else np.full((1, 8), np.nan)
     crlb_rms_nm = 1e6 * np.sqrt(np.mean(cr[:, :2] ** 2, axis=0))
     crlb_known_rms_nm = 1e6 * np.sqrt(np.mean(cr[:, 6:8] ** 2, axis=0))
@@ -662,19 +774,46 @@ def main(argv=None) -> int:
 
     tgt = []
     rms_max = float(np.max(rms_xy_nm))
-    tgt.append(("RMS position error (x, y)", "<= 2 nm", f"{rms_xy_nm[0]:.2f}, {rms_xy_nm[1]:.2f} nm", yes(rms_max <= 2.0)))
+    tgt.append(
+        ("RMS position error (x, y)", "<= 2 nm", f"{rms_xy_nm[0]:.2f}, {rms_xy_nm[1]:.2f} nm", yes(rms_max <= 2.0))
+    )
     ratio = rms_xy_nm / crlb_rms_nm
-    tgt.append(("RMS error / CRLB (x, y)", "<= 1.5", f"{ratio[0]:.2f}, {ratio[1]:.2f} (CRLB RMS {crlb_rms_nm[0]:.2f}, "
-                f"{crlb_rms_nm[1]:.2f} nm on {len(crlb_rows)} poses)", yes(np.all(ratio <= 1.5))))
+    tgt.append(
+        (
+            "RMS error / CRLB (x, y)",
+            "<= 1.5",
+            f"{ratio[0]:.2f}, {ratio[1]:.2f} (CRLB RMS {crlb_rms_nm[0]:.2f}, "
+            f"{crlb_rms_nm[1]:.2f} nm on {len(crlb_rows)} poses)",
+            yes(np.all(ratio <= 1.5)),
+        )
+    )
     tgt.append(("RMS rotation error", "<= 2 urad", f"{1e6 * rms_th:.2f} urad", yes(rms_th <= 2e-6)))
     tgt.append(("RMS scale error", "<= 1e-6", f"{rms_s:.2e}", yes(rms_s <= 1e-6)))
-    tgt.append(("wrong fixes (ok, error > 5 sigma or > 100 nm)", "0",
-                f"{len(wrong)} of {len(ok)} ok fixes (cold and tracking)", yes(len(wrong) == 0)))
+    tgt.append(
+        (
+            "wrong fixes (ok, error > 5 sigma or > 100 nm)",
+            "0",
+            f"{len(wrong)} of {len(ok)} ok fixes (cold and tracking)",
+            yes(len(wrong) == 0),
+        )
+    )
     frac = len(nofix_on) / max(len(on), 1)
-    tgt.append(("no_fix, views wholly on the screen", "<= 0.5 %", f"{100 * frac:.2f} % ({len(nofix_on)} of {len(on)})",
-                yes(frac <= 0.005)))
-    tgt.append(("normalised error RMS (x, y)", "0.7 .. 1.5", f"{norm_rms[0]:.2f}, {norm_rms[1]:.2f}",
-                yes(np.all((norm_rms >= 0.7) & (norm_rms <= 1.5)))))
+    tgt.append(
+        (
+            "no_fix, views wholly on the screen",
+            "<= 0.5 %",
+            f"{100 * frac:.2f} % ({len(nofix_on)} of {len(on)})",
+            yes(frac <= 0.005),
+        )
+    )
+    tgt.append(
+        (
+            "normalised error RMS (x, y)",
+            "0.7 .. 1.5",
+            f"{norm_rms[0]:.2f}, {norm_rms[1]:.2f}",
+            yes(np.all((norm_rms >= 0.7) & (norm_rms <= 1.5))),
+        )
+    )
     cr_med = float(np.median(cold_ratio)) if len(cold_ratio) else math.nan
     tr_med = float(np.median(track_ratio)) if len(track_ratio) else math.nan
     # the milliseconds beside the ratios: the blur moves between runs on a shared machine
@@ -684,68 +823,136 @@ def main(argv=None) -> int:
     track_ms_all = [rw["track_ms"] for rw in rows if rw["track"] is not None]
     cold_ms = float(np.median(cold_ms_all)) if cold_ms_all else math.nan
     track_ms = float(np.median(track_ms_all)) if track_ms_all else math.nan
-    tgt.append(("cold fix time / GaussianBlur 5x5", "<= 20",
-                f"{cr_med:.1f} (median; CPU time {cold_ms:.1f} ms, blur {blur_med:.2f} ms)", yes(cr_med <= 20)))
-    tgt.append(("tracking fix time / GaussianBlur 5x5", "<= 5", f"{tr_med:.1f} (median; CPU time {track_ms:.1f} ms)",
-                yes(tr_med <= 5)))
+    tgt.append(
+        (
+            "cold fix time / GaussianBlur 5x5",
+            "<= 20",
+            f"{cr_med:.1f} (median; CPU time {cold_ms:.1f} ms, blur {blur_med:.2f} ms)",
+            yes(cr_med <= 20),
+        )
+    )
+    tgt.append(
+        (
+            "tracking fix time / GaussianBlur 5x5",
+            "<= 5",
+            f"{tr_med:.1f} (median; CPU time {track_ms:.1f} ms)",
+            yes(tr_med <= 5),
+        )
+    )
 
     n_rand = n_all - N_SPECIAL
-    src = (f"all {n_all} poses' frames read from the frame cache" if n_rendered == 0 else
-           f"{n_rendered} poses rendered in this run (two twin renders each), {n_all - n_rendered} read from the "
-           f"frame cache" if args.cache is not None else "two twin renders per pose included")
-    size_note = ("" if n_rand >= 10000 else
-                 f"  The issue asks for 10,000 random poses; this run has {n_rand} (`--poses N`, "
-                 f"`--cache DIR --render-only` to render ahead, `--workers N`).")
-    md = [("## Locator with the polish (`benchmarks/locate.py --polish`)" if args.polish else
-           "## Locator, lattice fixes, camera.json with a rolling shutter (`benchmarks/locate.py --rolling-shutter`)"
-           if args.rolling_shutter else "## Locator, lattice fixes (`benchmarks/locate.py`)"), "",
-          f"Twin frames of the paper rig (1280 x 1024 mono 8-bit, 5.2 um/px nominal, scale +-10 %, all "
-          f"rotations, whole screen): {N_SPECIAL} fixed poses at the marker, corners and edges plus {n_rand} "
-          f"random ones, {n_all} cold fixes plus a tracking fix (10 um move, prior = the cold fix) for each ok one; "
-          f"{n_ok} ok.  Lattice offsets {'and screen response ' if args.polish else ''}calibrated on 12 separate "
-          f"frames ({t_cal:.0f} s).  "
-          f"Run time {t_run / 60:.1f} min wall with {runner.workers} single-thread worker(s) "
-          f"({src}).{size_note}" + (f"  One line per pose: `{shown}`." if shown is not None else ""), "",
-          "| target | goal | measured | |", "|---|---|---|---|"]
+    src = (
+        f"all {n_all} poses' frames read from the frame cache"
+        if n_rendered == 0
+        else f"{n_rendered} poses rendered in this run (two twin renders each), {n_all - n_rendered} read from the "
+        f"frame cache"
+        if args.cache is not None
+        else "two twin renders per pose included"
+    )
+    size_note = (
+        ""
+        if n_rand >= 10000
+        else f"  The issue asks for 10,000 random poses; this run has {n_rand} (`--poses N`, "
+        f"`--cache DIR --render-only` to render ahead, `--workers N`)."
+    )
+    md = [
+        (
+            "## Locator with the polish (`benchmarks/locate.py --polish`)"
+            if args.polish
+            else "## Locator, lattice fixes, camera.json with a rolling shutter (`benchmarks/locate.py --rolling-shutter`)"
+            if args.rolling_shutter
+            else "## Locator, lattice fixes (`benchmarks/locate.py`)"
+        ),
+        "",
+        f"Twin frames of the paper rig (1280 x 1024 mono 8-bit, 5.2 um/px nominal, scale +-10 %, all "
+        f"rotations, whole screen): {N_SPECIAL} fixed poses at the marker, corners and edges plus {n_rand} "
+        f"random ones, {n_all} cold fixes plus a tracking fix (10 um move, prior = the cold fix) for each ok one; "
+        f"{n_ok} ok.  Lattice offsets {'and screen response ' if args.polish else ''}calibrated on 12 separate "
+        f"frames ({t_cal:.0f} s).  "
+        f"Run time {t_run / 60:.1f} min wall with {runner.workers} single-thread worker(s) "
+        f"({src}).{size_note}" + (f"  One line per pose: `{shown}`." if shown is not None else ""),
+        "",
+        "| target | goal | measured | |",
+        "|---|---|---|---|",
+    ]
     md += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in tgt]
-    md += ["", f"Reported sigma vs the twin's CRLB (median over the CRLB poses): x {sig_over_crlb[0]:.2f}, "
-               f"y {sig_over_crlb[1]:.2f} times the bound.  Their own cold-fix errors against their own bounds, "
-               f"RMS of error / CRLB: x {err_over_crlb[0]:.2f}, y {err_over_crlb[1]:.2f} ({len(crlb_rows)} poses, "
-               f"views wholly on the screen).  The bound treats the scale, the exposure and the dark offset "
-               f"as unknown, as they are to the locator; told them it would be RMS {crlb_known_rms_nm[0]:.2f}, "
-               f"{crlb_known_rms_nm[1]:.2f} nm on the same poses (error / that bound: "
-               f"{rms_xy_nm[0] / crlb_known_rms_nm[0]:.2f}, {rms_xy_nm[1] / crlb_known_rms_nm[1]:.2f}).", ""]
+    md += [
+        "",
+        f"Reported sigma vs the twin's CRLB (median over the CRLB poses): x {sig_over_crlb[0]:.2f}, "
+        f"y {sig_over_crlb[1]:.2f} times the bound.  Their own cold-fix errors against their own bounds, "
+        f"RMS of error / CRLB: x {err_over_crlb[0]:.2f}, y {err_over_crlb[1]:.2f} ({len(crlb_rows)} poses, "
+        f"views wholly on the screen).  The bound treats the scale, the exposure and the dark offset "
+        f"as unknown, as they are to the locator; told them it would be RMS {crlb_known_rms_nm[0]:.2f}, "
+        f"{crlb_known_rms_nm[1]:.2f} nm on the same poses (error / that bound: "
+        f"{rms_xy_nm[0] / crlb_known_rms_nm[0]:.2f}, {rms_xy_nm[1] / crlb_known_rms_nm[1]:.2f}).",
+        "",
+    ]
     if wrong:
-        md += [f"Wrong fixes ({len(wrong)}): " + "; ".join(
-            f"pose {i} {kind} ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}, s {p[3]:.6f}): error "
-            f"({1e6 * ee[0]:.1f}, {1e6 * ee[1]:.1f}) nm, sigma ({1e6 * f['sx']:.1f}, {1e6 * f['sy']:.1f}) nm"
-            for (p, f, i, kind), ee in wrong), ""]
+        md += [
+            f"Wrong fixes ({len(wrong)}): "
+            + "; ".join(
+                f"pose {i} {kind} ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}, s {p[3]:.6f}): error "
+                f"({1e6 * ee[0]:.1f}, {1e6 * ee[1]:.1f}) nm, sigma ({1e6 * f['sx']:.1f}, {1e6 * f['sy']:.1f}) nm"
+                for (p, f, i, kind), ee in wrong
+            ),
+            "",
+        ]
     if reasons:
-        md += [f"no_fix reasons ({len(nofix_all)} cold, {len(track_nofix)} tracking): " + "; ".join(
-            f"{k} ({v})" for k, v in sorted(reasons.items(), key=lambda t: -t[1])), ""]
+        md += [
+            f"no_fix reasons ({len(nofix_all)} cold, {len(track_nofix)} tracking): "
+            + "; ".join(f"{k} ({v})" for k, v in sorted(reasons.items(), key=lambda t: -t[1])),
+            "",
+        ]
     # the keystone and squareness tests' readings on the fixes they passed: how far their
     # tails are from the limits
-    from spiralpos.locator.integrity import LIMITS
+    from spiralpos.locator.limits import DEFAULT_LIMITS as LIMITS
 
     for key, reading, what, limit in (
-            ("keystone", lambda v: max(abs(x) for x in v), "Keystone test (the lattice's scale change across the "
-             "frame, the larger axis", "max_keystone_ppm"),
-            ("non_square", lambda v: math.hypot(*v), "Squareness test (the norm of the lattice's anisotropy and "
-             "shear", "max_non_square_ppm")):
-        got = np.array([reading(f[key]) for rw in rows for f in (rw["cold"], rw["track"])
-                        if f is not None and f["status"] == "ok" and all(math.isfinite(v) for v in f[key])])
+        (
+            "keystone",
+            lambda v: max(abs(x) for x in v),
+            "Keystone test (the lattice's scale change across the frame, the larger axis",
+            "max_keystone_ppm",
+        ),
+        (
+            "non_square",
+            lambda v: math.hypot(*v),
+            "Squareness test (the norm of the lattice's anisotropy and shear",
+            "max_non_square_ppm",
+        ),
+    ):
+        got = np.array(
+            [
+                reading(f[key])
+                for rw in rows
+                for f in (rw["cold"], rw["track"])
+                if f is not None and f["status"] == "ok" and all(math.isfinite(v) for v in f[key])
+            ]
+        )
         if len(got):
-            md += [f"{what}, on the {len(got)} ok fixes): RMS {math.sqrt(float(np.mean(got ** 2))):.1f} ppm, 99.9th "
-                   f"percentile {float(np.percentile(got, 99.9)):.1f} ppm, largest {float(got.max()):.1f} ppm; its "
-                   f"limit {LIMITS[limit]:.0f} ppm.", ""]
+            md += [
+                f"{what}, on the {len(got)} ok fixes): RMS {math.sqrt(float(np.mean(got**2))):.1f} ppm, 99.9th "
+                f"percentile {float(np.percentile(got, 99.9)):.1f} ppm, largest {float(got.max()):.1f} ppm; its "
+                f"limit {getattr(LIMITS, limit):.0f} ppm.",
+                "",
+            ]
     if args.rolling_shutter:
-        got = np.array([math.hypot(*f["readout"]) for rw in rows for f in (rw["cold"], rw["track"])
-                        if f is not None and f["status"] == "ok" and all(math.isfinite(v) for v in f["readout"])])
+        got = np.array(
+            [
+                math.hypot(*f["readout"])
+                for rw in rows
+                for f in (rw["cold"], rw["track"])
+                if f is not None and f["status"] == "ok" and all(math.isfinite(v) for v in f["readout"])
+            ]
+        )
         if len(got):
-            md += [f"Readout motion read on these still frames (|image motion during the readout|, on the {len(got)} "
-                   f"ok fixes): RMS {math.sqrt(float(np.mean(got ** 2))):.4f} px, 99.9th percentile "
-                   f"{float(np.percentile(got, 99.9)):.4f} px, largest {float(got.max()):.4f} px; its limit "
-                   f"{LIMITS['max_readout_motion_px']:g} px.", ""]
+            md += [
+                f"Readout motion read on these still frames (|image motion during the readout|, on the {len(got)} "
+                f"ok fixes): RMS {math.sqrt(float(np.mean(got**2))):.4f} px, 99.9th percentile "
+                f"{float(np.percentile(got, 99.9)):.4f} px, largest {float(got.max()):.4f} px; its limit "
+                f"{LIMITS.max_readout_motion_px:g} px.",
+                "",
+            ]
     stats = {m: {"err": [], "fail": 0, "ms": []} for m in METHODS}
     for r in cmp_rows:
         for m, (f_ok, err, ms) in r["methods"].items():
@@ -754,10 +961,14 @@ def main(argv=None) -> int:
                 stats[m]["err"].append(err)
             else:
                 stats[m]["fail"] += 1
-    md += ["Estimators side by side on the same frames "
-           f"(the cold frames of the first {n_cmp} random poses; the paper's methods get the lattice's scale and "
-           "rotation; spiral-only gets the true scale to 0.1 %, its best case):", "",
-           "| method | ok | median error | errors > 100 um | median time / blur |", "|---|---|---|---|---|"]
+    md += [
+        "Estimators side by side on the same frames "
+        f"(the cold frames of the first {n_cmp} random poses; the paper's methods get the lattice's scale and "
+        "rotation; spiral-only gets the true scale to 0.1 %, its best case):",
+        "",
+        "| method | ok | median error | errors > 100 um | median time / blur |",
+        "|---|---|---|---|---|",
+    ]
     for m in METHODS:
         st = stats[m]
         n = len(st["err"]) + st["fail"]
@@ -774,11 +985,19 @@ def main(argv=None) -> int:
             if f.get("src") != "model":
                 key = f.get("polish", "").split("(")[0].strip() or "(no message)"
                 why[key] = why.get(key, 0) + 1
-        md += ["", f"Polished by the image model: {len(polished)} of {len(ok)} ok fixes (screen response calibrated on "
-               f"the same 12 frames as the lattice offsets).  Kept as lattice fixes: "
-               + ("; ".join(f"{k} ({v})" for k, v in sorted(why.items(), key=lambda t: -t[1])) or "none") + "."]
-    md += ["", *_speed_report(rows, floor_rows, cr_med, tr_med),
-           "", "What would close the gaps: see docs/locator.md (performance notes)."]
+        md += [
+            "",
+            f"Polished by the image model: {len(polished)} of {len(ok)} ok fixes (screen response calibrated on "
+            f"the same 12 frames as the lattice offsets).  Kept as lattice fixes: "
+            + ("; ".join(f"{k} ({v})" for k, v in sorted(why.items(), key=lambda t: -t[1])) or "none")
+            + ".",
+        ]
+    md += [
+        "",
+        *_speed_report(rows, floor_rows, cr_med, tr_med),
+        "",
+        "What would close the gaps: see docs/locator.md (performance notes).",
+    ]
     if not args.no_write and not (args.polish or args.rolling_shutter) and floor_rows:
         fig_path = ROOT / "docs" / "img" / "locator-speed.png"
         speed_figure(fig_path, rows, floor_rows)
@@ -800,11 +1019,19 @@ def speed_figure(path: Path, rows, floor_rows) -> None:
 
     bars = [("cold fix", stage_blurs(rows, "cold")[1]), ("tracking fix", stage_blurs(rows, "track")[1])]
     f = floor_blurs(floor_rows)
-    bars.append(("floor: the passes\nno code can skip", {"decimation (lit mask)": f["decimation"],
-                                                          "W (I - c)": f["weighted"],
-                                                          "lattice sums, 36 columns": f["sums36"]}))
-    colours = dict(zip([*STAGES, "decimation (lit mask)", "W (I - c)", "lattice sums, 36 columns"],
-                       plt.get_cmap("tab20").colors))
+    bars.append(
+        (
+            "floor: the passes\nno code can skip",
+            {
+                "decimation (lit mask)": f["decimation"],
+                "W (I - c)": f["weighted"],
+                "lattice sums, 36 columns": f["sums36"],
+            },
+        )
+    )
+    colours = dict(
+        zip([*STAGES, "decimation (lit mask)", "W (I - c)", "lattice sums, 36 columns"], plt.get_cmap("tab20").colors)
+    )
     fig, ax = plt.subplots(figsize=(10, 3.6))
     seen = set()
     for y, (_label, parts) in enumerate(bars):
@@ -812,8 +1039,7 @@ def speed_figure(path: Path, rows, floor_rows) -> None:
         for name, v in parts.items():
             if v < 0.05:
                 continue
-            ax.barh(y, v, left=left, color=colours[name], edgecolor="white",
-                    label=None if name in seen else name)
+            ax.barh(y, v, left=left, color=colours[name], edgecolor="white", label=None if name in seen else name)
             if v > 1.2:
                 ax.text(left + v / 2, y, f"{v:.1f}", ha="center", va="center", fontsize=8)
             seen.add(name)
@@ -862,20 +1088,25 @@ def _speed_report(rows, floor_rows, cold_ratio: float, track_ratio: float) -> li
         n, med = stage_blurs(rows, key)
         if not n:
             continue
-        md.append(f"Where a {kind} fix's time goes (median blurs per stage over its {n} ok fixes; the "
-                  f"whole fix {total:.1f}): " + ", ".join(f"{st} {v:.2f}" for st, v in med.items()) + ".")
+        md.append(
+            f"Where a {kind} fix's time goes (median blurs per stage over its {n} ok fixes; the "
+            f"whole fix {total:.1f}): " + ", ".join(f"{st} {v:.2f}" for st, v in med.items()) + "."
+        )
     if floor_rows:
         f = floor_blurs(floor_rows)
         floor = sum(f[k] for k in FLOOR_PASSES)
         bare = f["decimation"] + f["weighted"] + f["product12"]
-        md += ["", f"The floor of this design ({len(floor_rows)} tracking frames, each pass timed alone in the "
-                   f"same process as the frame's blur, medians in blurs): the decimation for the lit mask "
-                   f"{f['decimation']:.2f}, W (I - c) {f['weighted']:.2f}, the lattice sums of the six harmonics "
-                   f"with the first and second moments of the Newton step and the keystone (one float32 BLAS "
-                   f"product of 36 columns, with its column and row phasors) {f['sums36']:.2f}: {floor:.2f} blurs "
-                   f"before the front end's mask, the spiral fit, the checks and the fusion; the harmonics' "
-                   f"phases alone (a 12-column product) would be {bare:.2f}.  Against the tracking target of 5 "
-                   f"that leaves {5 - floor:.2f} blurs for everything else (this code: {track_ratio - floor:.2f})."]
+        md += [
+            "",
+            f"The floor of this design ({len(floor_rows)} tracking frames, each pass timed alone in the "
+            f"same process as the frame's blur, medians in blurs): the decimation for the lit mask "
+            f"{f['decimation']:.2f}, W (I - c) {f['weighted']:.2f}, the lattice sums of the six harmonics "
+            f"with the first and second moments of the Newton step and the keystone (one float32 BLAS "
+            f"product of 36 columns, with its column and row phasors) {f['sums36']:.2f}: {floor:.2f} blurs "
+            f"before the front end's mask, the spiral fit, the checks and the fusion; the harmonics' "
+            f"phases alone (a 12-column product) would be {bare:.2f}.  Against the tracking target of 5 "
+            f"that leaves {5 - floor:.2f} blurs for everything else (this code: {track_ratio - floor:.2f}).",
+        ]
     return md
 
 
@@ -888,10 +1119,28 @@ def _results_csv(rows, errors) -> str:
     """One line per pose: truth, cold fix and tracking fix (errors in nm, urad, ppm), times."""
     buf = io.StringIO()
     wr = csv.writer(buf, lineterminator="\n")
-    fix_cols = ["status", "reason", "ex_nm", "ey_nm", "eth_urad", "es_ppm", "sx_nm", "sy_nm", "sth_urad",
-                "keystone_u_ppm", "keystone_v_ppm", "anisotropy_ppm", "shear_ppm", "readout_u_px", "readout_v_px"]
-    wr.writerow(["i", "x_mm", "y_mm", "theta_rad", "scale_mm_per_px", "on_screen", "blur_ms", "cold_ms", "track_ms"]
-                + fix_cols + ["t_" + c for c in fix_cols])
+    fix_cols = [
+        "status",
+        "reason",
+        "ex_nm",
+        "ey_nm",
+        "eth_urad",
+        "es_ppm",
+        "sx_nm",
+        "sy_nm",
+        "sth_urad",
+        "keystone_u_ppm",
+        "keystone_v_ppm",
+        "anisotropy_ppm",
+        "shear_ppm",
+        "readout_u_px",
+        "readout_v_px",
+    ]
+    wr.writerow(
+        ["i", "x_mm", "y_mm", "theta_rad", "scale_mm_per_px", "on_screen", "blur_ms", "cold_ms", "track_ms"]
+        + fix_cols
+        + ["t_" + c for c in fix_cols]
+    )
 
     def g(v, fmt):
         return "" if v is None or not math.isfinite(v) else format(v, fmt)
@@ -904,14 +1153,35 @@ def _results_csv(rows, errors) -> str:
         if f["status"] != "ok":
             return [f["status"], f["reason"]] + [""] * (len(fix_cols) - 8) + ks
         ex, ey, eth, es = errors(pose, f)
-        return ["ok", "", g(1e6 * ex, ".3f"), g(1e6 * ey, ".3f"), g(1e6 * eth, ".3f"), g(1e6 * es, ".3f"),
-                g(1e6 * f["sx"], ".3f"), g(1e6 * f["sy"], ".3f"), g(1e6 * f["sth"], ".3f")] + ks
+        return [
+            "ok",
+            "",
+            g(1e6 * ex, ".3f"),
+            g(1e6 * ey, ".3f"),
+            g(1e6 * eth, ".3f"),
+            g(1e6 * es, ".3f"),
+            g(1e6 * f["sx"], ".3f"),
+            g(1e6 * f["sy"], ".3f"),
+            g(1e6 * f["sth"], ".3f"),
+        ] + ks
 
     for rw in rows:
         p = rw["pose"]
-        wr.writerow([rw["i"], f"{p[0]:.7f}", f"{p[1]:.7f}", f"{p[2]:.7f}", f"{p[3]:.9f}", int(rw["on_screen"]),
-                     g(rw["blur_ms"], ".3f"), g(rw["cold_ms"], ".2f"), g(rw["track_ms"], ".2f")]
-                    + fix_part(p, rw["cold"]) + fix_part(rw["moved"], rw["track"]))
+        wr.writerow(
+            [
+                rw["i"],
+                f"{p[0]:.7f}",
+                f"{p[1]:.7f}",
+                f"{p[2]:.7f}",
+                f"{p[3]:.9f}",
+                int(rw["on_screen"]),
+                g(rw["blur_ms"], ".3f"),
+                g(rw["cold_ms"], ".2f"),
+                g(rw["track_ms"], ".2f"),
+            ]
+            + fix_part(p, rw["cold"])
+            + fix_part(rw["moved"], rw["track"])
+        )
     return buf.getvalue()
 
 
@@ -926,7 +1196,8 @@ def figures() -> int:
     from spiralpos import pattern_preset
     from spiralpos.locator import CameraInfo
     from spiralpos.locator.frontend import edge_points, extract_plane, lowpass_decimated
-    from spiralpos.locator.lattice import _hann, coarse_lattice, measure_lattice
+    from spiralpos.locator.lattice.core import hann_window
+    from spiralpos.locator.lattice.square import coarse_lattice, measure_lattice
     from spiralpos.locator.spiral_fit import _arm_lcm, _coherence, fit_spiral, model_residuals, ray_centre_px
     from spiralpos.pose import Pose, camera_to_screen_mm, screen_to_camera_px
     from spiralpos.twin import Twin
@@ -981,7 +1252,7 @@ def figures() -> int:
     # 3. lattice: spectrum of a lit window and the lit weight
     n = 256
     tile = plane[:n, :n] - plane[:n, :n].mean()
-    hw = _hann(n)
+    hw = hann_window(n)
     spec = np.fft.fftshift(np.abs(np.fft.fft2(tile * hw[:, None] * hw[None, :])))
     wgt = cv2.resize(e.lit_weight, (plane.shape[1], plane.shape[0]))
     lat = measure_lattice(plane, period_range_px=cam.period_range_px(p), start=st, weight=wgt)
@@ -1016,8 +1287,9 @@ def figures() -> int:
     cands = ref[None, :] + (dd / scale)[:, None] * dirv
     qc = uvl - 0.5 * (des.line_width_px * p / scale) * nrl
     idx = np.linspace(0, len(qc) - 1, 300).astype(int)
-    coh, _ = _coherence(qc[idx], e.strength[line][idx], cands, scale, des.a_mm, des.b, _arm_lcm(des),
-                        des.marker_radius_mm + 0.2)
+    coh, _ = _coherence(
+        qc[idx], e.strength[line][idx], cands, scale, des.a_mm, des.b, _arm_lcm(des), des.marker_radius_mm + 0.2
+    )
     true_c = screen_to_camera_px(pose, np.array(des.centre_mm), plane.shape)
     fig, ax = plt.subplots(figsize=(7.5, 3.6))
     ax.plot(dd, coh, lw=1)
@@ -1050,8 +1322,10 @@ def figures() -> int:
     ax[0].set_title(f"edge points at the fitted pose on the pattern model ({fit.arms_seen} arm windings)")
     ax[1].hist(1e3 * res, bins=120, range=(-25, 25))
     ax[1].set_xlabel("edge residual, um")
-    ax[1].set_title(f"coarse fit: robust RMS {fit.rms_um:.1f} um; error ({1e3 * (fit.x_mm - pose.x_mm):.1f}, "
-                    f"{1e3 * (fit.y_mm - pose.y_mm):.1f}) um")
+    ax[1].set_title(
+        f"coarse fit: robust RMS {fit.rms_um:.1f} um; error ({1e3 * (fit.x_mm - pose.x_mm):.1f}, "
+        f"{1e3 * (fit.y_mm - pose.y_mm):.1f}) um"
+    )
     fig.tight_layout()
     fig.savefig(out / "locator-fit.png", dpi=90)
     plt.close(fig)
@@ -1065,14 +1339,15 @@ def _polish_figure(out: Path, twin, pattern, frame, pose) -> None:
     distributions of the lattice and the polished benchmark fixes (from their CSVs)."""
     import matplotlib.pyplot as plt
 
-    from spiralpos.locator import locate
-    from spiralpos.locator.camera import CameraInfo, calibrate_camera
-    from spiralpos.locator.kernels_model import rounding_bias_array
-    from spiralpos.locator.screen_response import linear_light, model_field
+    from spiralpos.calibration import calibrate_camera
+    from spiralpos.locator import CameraInfo, locate
+    from spiralpos.locator.kernels.model import rounding_bias_array
+    from spiralpos.locator.models.screen_response import linear_light, model_field
 
     cal_f, cal_p = calibration_frames(twin, np.random.default_rng(11), 4, 0.0052)
-    cam = calibrate_camera(cal_f, cal_p, pattern, CameraInfo(scale_mm_per_px=0.0052), screen_response=True,
-                           response_step=6)
+    cam = calibrate_camera(
+        cal_f, cal_p, pattern, CameraInfo(scale_mm_per_px=0.0052), screen_response=True, response_step=6
+    )
     fix = locate(frame, pattern, cam)
     r = cam.screen_response
     light = linear_light(pattern.framebuffer, r.black_level, r.gamma)
@@ -1080,11 +1355,11 @@ def _polish_figure(out: Path, twin, pattern, frame, pose) -> None:
     # the brightness and offset of this frame, as the polish fitted them (least squares)
     a = np.vstack([f.ravel(), np.ones(f.size)]).T
     g, o = np.linalg.lstsq(a, frame.ravel().astype(float), rcond=None)[0]
-    var = r.noise_gain_dn * np.maximum(g * f, 0) + r.noise_floor_dn2   # before the ADC's rounding
-    model = o + g * f + rounding_bias_array(o + g * f, var)          # the mean of the rounded value
+    var = r.noise_gain_dn * np.maximum(g * f, 0) + r.noise_floor_dn2  # before the ADC's rounding
+    model = o + g * f + rounding_bias_array(o + g * f, var)  # the mean of the rounded value
     sig = np.sqrt(var + 1 / 12)
     # the 80 x 60 px window (on a 20 px grid) with the widest spread of values: a line edge
-    best = max((frame[r:r + 60, c:c + 80].std(), r, c) for r in range(100, 900, 20) for c in range(100, 1100, 20))
+    best = max((frame[r : r + 60, c : c + 80].std(), r, c) for r in range(100, 900, 20) for c in range(100, 1100, 20))
     win = (slice(best[1], best[1] + 60), slice(best[2], best[2] + 80))
     fig, ax = plt.subplots(1, 4, figsize=(17, 3.9))
     ax[0].imshow(frame[win], cmap="gray", vmin=0, vmax=255, interpolation="nearest")
@@ -1103,8 +1378,14 @@ def _polish_figure(out: Path, twin, pattern, frame, pose) -> None:
         if not path.exists():
             continue
         ex = [float(row["ex_nm"]) for row in csv.DictReader(path.open()) if row["status"] == "ok" and row["ex_nm"]]
-        ax[3].hist(ex, bins=160, range=(-8, 8), histtype="step", density=True,
-                   label=f"{label}: RMS {np.sqrt(np.mean(np.square(ex))):.2f} nm")
+        ax[3].hist(
+            ex,
+            bins=160,
+            range=(-8, 8),
+            histtype="step",
+            density=True,
+            label=f"{label}: RMS {np.sqrt(np.mean(np.square(ex))):.2f} nm",
+        )
     ax[3].set_xlabel("x error of the cold fixes, nm (benchmark)")
     ax[3].legend(fontsize=8)
     ax[3].set_title("10,008 poses: lattice vs polished")

@@ -47,13 +47,16 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 IMG = ROOT / "docs" / "img"
 
-GROSS_UM = 50.0          # a fix this far off is a wrong fix, whatever the method
-SCALE_SPREAD = 0.02      # scale within +-2 % of nominal
+GROSS_UM = 50.0  # a fix this far off is a wrong fix, whatever the method
+SCALE_SPREAD = 0.02  # scale within +-2 % of nominal
 ROWS = ("spiralpos", "spiralpos-cal", "apriltag", "charuco", "paper-m3")
-LABELS = {"spiralpos": "spiralpos (default spiral)",
-          "spiralpos-cal": "spiralpos, camera calibrated (calibrate_camera)",
-          "apriltag": "AprilTag 36h11 (pupil-apriltags)",
-          "charuco": "ChArUco 5x5 (OpenCV CharucoDetector)", "paper-m3": "paper design, method 3"}
+LABELS = {
+    "spiralpos": "spiralpos (default spiral)",
+    "spiralpos-cal": "spiralpos, camera calibrated (calibrate_camera)",
+    "apriltag": "AprilTag 36h11 (pupil-apriltags)",
+    "charuco": "ChArUco 5x5 (OpenCV CharucoDetector)",
+    "paper-m3": "paper design, method 3",
+}
 
 
 # -- poses and rendering --------------------------------------------------------------------
@@ -65,8 +68,12 @@ def random_poses(n: int, rng: np.random.Generator, screen, camera, scale0: float
     corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
     out = []
     while len(out) < n:
-        p = Pose(float(rng.uniform(0, screen.width_mm)), float(rng.uniform(0, screen.height_mm)),
-                 float(rng.uniform(-math.pi, math.pi)), scale0 * float(rng.uniform(1 - SCALE_SPREAD, 1 + SCALE_SPREAD)))
+        p = Pose(
+            float(rng.uniform(0, screen.width_mm)),
+            float(rng.uniform(0, screen.height_mm)),
+            float(rng.uniform(-math.pi, math.pi)),
+            scale0 * float(rng.uniform(1 - SCALE_SPREAD, 1 + SCALE_SPREAD)),
+        )
         c = camera_to_screen_mm(p, corners, (h, w))
         if np.all(screen.contains_mm(c[:, 0], c[:, 1])):
             out.append(p)
@@ -78,7 +85,7 @@ class Row:
     name: str
     pattern: object
     twin: object
-    run: object            # frame, pose -> fix (with .status, .x_mm, .y_mm, .theta_rad)
+    run: object  # frame, pose -> fix (with .status, .x_mm, .y_mm, .theta_rad)
     has_rotation: bool = True
     settings: str = ""
 
@@ -92,8 +99,13 @@ def _spiralpos_row(twin_kw):
         locate = spiralpos.locate
     except (ImportError, AttributeError) as exc:  # the locator is not there (yet)
         return None, f"spiralpos.locate is not available: {exc}"
-    return Row("spiralpos", pat, Twin(pat, **twin_kw), lambda f, p: locate(f, pat),
-               settings="locate(frame, pattern), cold (no prior), camera=None"), ""
+    return Row(
+        "spiralpos",
+        pat,
+        Twin(pat, **twin_kw),
+        lambda f, p: locate(f, pat),
+        settings="locate(frame, pattern), cold (no prior), camera=None",
+    ), ""
 
 
 def _peer_rows(twin_kw, opts):
@@ -105,18 +117,24 @@ def _peer_rows(twin_kw, opts):
     rows = {}
     tags = peer_preset("apriltag")
     at = AprilTagLocator(tags, nthreads=1, **opts.get("apriltag", {}))
-    rows["apriltag"] = Row("apriltag", tags, Twin(tags, **twin_kw), lambda f, p: at.locate(f),
-                           settings=_fmt(at.options))
+    rows["apriltag"] = Row(
+        "apriltag", tags, Twin(tags, **twin_kw), lambda f, p: at.locate(f), settings=_fmt(at.options)
+    )
     board = peer_preset("charuco")
     ch = CharucoLocator(board, **opts.get("charuco", {}))
-    rows["charuco"] = Row("charuco", board, Twin(board, **twin_kw), lambda f, p: ch.locate(f),
-                          settings=_fmt(ch.options))
+    rows["charuco"] = Row(
+        "charuco", board, Twin(board, **twin_kw), lambda f, p: ch.locate(f), settings=_fmt(ch.options)
+    )
     paper = spiralpos.pattern_preset("paper")
     pm = PaperMethod3Locator(paper, **opts.get("paper-m3", {}))
-    rows["paper-m3"] = Row("paper-m3", paper, Twin(paper, **twin_kw),
-                           lambda f, p: pm.locate(f, theta_rad=p.theta_rad, scale_mm_per_px=p.scale_mm_per_px),
-                           has_rotation=False,
-                           settings=f"decimation={pm.decimation}, sample_px={pm.sample_px:g}; true theta and scale given")
+    rows["paper-m3"] = Row(
+        "paper-m3",
+        paper,
+        Twin(paper, **twin_kw),
+        lambda f, p: pm.locate(f, theta_rad=p.theta_rad, scale_mm_per_px=p.scale_mm_per_px),
+        has_rotation=False,
+        settings=f"decimation={pm.decimation}, sample_px={pm.sample_px:g}; true theta and scale given",
+    )
     return rows
 
 
@@ -164,9 +182,20 @@ def measure(rows: dict, poses, seed: int, *, repeats: int = 3, progress: bool = 
             dx = (fix.x_mm - pose.x_mm) * 1e3 if ok else math.nan
             dy = (fix.y_mm - pose.y_mm) * 1e3 if ok else math.nan
             dth = math.remainder(fix.theta_rad - pose.theta_rad, 2 * math.pi) if ok and row.has_rotation else math.nan
-            rec[name].append({"x": pose.x_mm, "y": pose.y_mm, "ok": ok, "dx_um": dx, "dy_um": dy,
-                              "dtheta_rad": dth, "ms": ms, "blur_ms": blur, "reason": fix.reason,
-                              "features": getattr(fix, "n_features", -1)})
+            rec[name].append(
+                {
+                    "x": pose.x_mm,
+                    "y": pose.y_mm,
+                    "ok": ok,
+                    "dx_um": dx,
+                    "dy_um": dy,
+                    "dtheta_rad": dth,
+                    "ms": ms,
+                    "blur_ms": blur,
+                    "reason": fix.reason,
+                    "features": getattr(fix, "n_features", -1),
+                }
+            )
         if progress and (i + 1) % 10 == 0:
             print(f"  {i + 1}/{len(poses)} poses", file=sys.stderr, flush=True)
     return rec
@@ -178,23 +207,44 @@ def summarise(r: list[dict], offset=None) -> dict:
     dy = np.array([q["dy_um"] for q in r])[ok]
     e = np.hypot(dx, dy)
     ratio = np.array([q["ms"] / q["blur_ms"] for q in r])
-    out = {"n": len(r), "fixes": int(ok.sum()), "availability": float(ok.mean()) if len(r) else math.nan,
-           "ms": float(np.median([q["ms"] for q in r])), "ratio": float(np.median(ratio)),
-           "blur_ms": float(np.median([q["blur_ms"] for q in r]))}
+    out = {
+        "n": len(r),
+        "fixes": int(ok.sum()),
+        "availability": float(ok.mean()) if len(r) else math.nan,
+        "ms": float(np.median([q["ms"] for q in r])),
+        "ratio": float(np.median(ratio)),
+        "blur_ms": float(np.median([q["blur_ms"] for q in r])),
+    }
     feats = np.array([q.get("features", -1) for q in r])
     out["features"] = (float(np.median(feats)), int(feats.min())) if len(r) and feats.min() >= 0 else None
     if e.size:
         mx, my = float(dx.mean()), float(dy.mean())
         c = np.hypot(dx - mx, dy - my)
         th = np.array([q["dtheta_rad"] for q in r])[ok]
-        out.update(rms=float(np.sqrt(np.mean(e ** 2))), p95=float(np.percentile(e, 95)), max=float(e.max()),
-                   bias=(mx, my), rms_c=float(np.sqrt(np.mean(c ** 2))), p95_c=float(np.percentile(c, 95)),
-                   gross=int((e > GROSS_UM).sum()),
-                   **_calibrated(dx, dy, offset),
-                   theta_rms=float(np.sqrt(np.nanmean(th ** 2))) if np.isfinite(th).any() else math.nan)
+        out.update(
+            rms=float(np.sqrt(np.mean(e**2))),
+            p95=float(np.percentile(e, 95)),
+            max=float(e.max()),
+            bias=(mx, my),
+            rms_c=float(np.sqrt(np.mean(c**2))),
+            p95_c=float(np.percentile(c, 95)),
+            gross=int((e > GROSS_UM).sum()),
+            **_calibrated(dx, dy, offset),
+            theta_rms=float(np.sqrt(np.nanmean(th**2))) if np.isfinite(th).any() else math.nan,
+        )
     else:
-        out.update(rms=math.nan, p95=math.nan, max=math.nan, bias=(math.nan, math.nan), rms_c=math.nan,
-                   p95_c=math.nan, gross=0, theta_rms=math.nan, rms_cal=math.nan, p95_cal=math.nan)
+        out.update(
+            rms=math.nan,
+            p95=math.nan,
+            max=math.nan,
+            bias=(math.nan, math.nan),
+            rms_c=math.nan,
+            p95_c=math.nan,
+            gross=0,
+            theta_rms=math.nan,
+            rms_cal=math.nan,
+            p95_cal=math.nan,
+        )
     reasons = {}
     for q in r:
         if not q["ok"]:
@@ -209,7 +259,7 @@ def _calibrated(dx, dy, offset) -> dict:
     if offset is None or not all(math.isfinite(v) for v in offset):
         return {"rms_cal": math.nan, "p95_cal": math.nan}
     e = np.hypot(dx - offset[0], dy - offset[1])
-    return {"rms_cal": float(np.sqrt(np.mean(e ** 2))), "p95_cal": float(np.percentile(e, 95))}
+    return {"rms_cal": float(np.sqrt(np.mean(e**2))), "p95_cal": float(np.percentile(e, 95))}
 
 
 # -- one-time calibration -------------------------------------------------------------------
@@ -236,7 +286,7 @@ def calibrate(rows: dict, n: int, seed: int, screen, camera, scale0):
         offsets[name] = tuple(np.mean(errs, axis=0)) if errs else (math.nan, math.nan)
         if name == "spiralpos":
             try:
-                from spiralpos.locator.camera import calibrate_camera
+                from spiralpos.calibration import calibrate_camera
 
                 cam = calibrate_camera(frames, poses, row.pattern)
             except Exception as exc:  # not there, or refused: the row is reported as not measured
@@ -246,10 +296,14 @@ def calibrate(rows: dict, n: int, seed: int, screen, camera, scale0):
 
 # -- tuning ---------------------------------------------------------------------------------
 GRIDS = {
-    "apriltag": [dict(downscale=d, prefilter_sigma_px=s, quad_sigma=q)
-                 for d, s, q in itertools.product((2, 3, 5), (0.0, 4.5, 6.0, 9.0), (0.0, 1.5))],
-    "charuco": [dict(downscale=d, prefilter_sigma_px=s, subpix_win_px=w)
-                for d, s, w in itertools.product((2, 3, 5), (0.0, 4.5, 6.0, 9.0), (0, 3))],
+    "apriltag": [
+        dict(downscale=d, prefilter_sigma_px=s, quad_sigma=q)
+        for d, s, q in itertools.product((2, 3, 5), (0.0, 4.5, 6.0, 9.0), (0.0, 1.5))
+    ],
+    "charuco": [
+        dict(downscale=d, prefilter_sigma_px=s, subpix_win_px=w)
+        for d, s, w in itertools.product((2, 3, 5), (0.0, 4.5, 6.0, 9.0), (0, 3))
+    ],
     "paper-m3": [dict(sample_px=s) for s in (4.0, 8.0, 16.0, 32.0, 64.0)],
 }
 
@@ -277,8 +331,11 @@ def tune(twin_kw, n: int, seed: int, screen, camera, scale0) -> tuple[dict, dict
                 run = lambda f, p, loc=loc: loc.locate(f)  # noqa: E731
             else:
                 loc = PaperMethod3Locator(row.pattern, **opt)
-                run = lambda f, p, loc=loc: loc.locate(f, theta_rad=p.theta_rad,  # noqa: E731
-                                                        scale_mm_per_px=p.scale_mm_per_px)
+                run = lambda f, p, loc=loc: loc.locate(  # noqa: E731
+                    f,
+                    theta_rad=p.theta_rad,
+                    scale_mm_per_px=p.scale_mm_per_px,
+                )
             rec = []
             for f, p, bl in zip(frames, poses, blurs):
                 ms = math.inf
@@ -287,9 +344,19 @@ def tune(twin_kw, n: int, seed: int, screen, camera, scale0) -> tuple[dict, dict
                     fx = run(f, p)
                     ms = min(ms, (time.perf_counter() - t0) * 1e3)
                 ok = fx.status == "ok"
-                rec.append({"x": p.x_mm, "y": p.y_mm, "ok": ok, "ms": ms, "blur_ms": bl, "reason": fx.reason,
-                            "dx_um": (fx.x_mm - p.x_mm) * 1e3 if ok else math.nan,
-                            "dy_um": (fx.y_mm - p.y_mm) * 1e3 if ok else math.nan, "dtheta_rad": math.nan})
+                rec.append(
+                    {
+                        "x": p.x_mm,
+                        "y": p.y_mm,
+                        "ok": ok,
+                        "ms": ms,
+                        "blur_ms": bl,
+                        "reason": fx.reason,
+                        "dx_um": (fx.x_mm - p.x_mm) * 1e3 if ok else math.nan,
+                        "dy_um": (fx.y_mm - p.y_mm) * 1e3 if ok else math.nan,
+                        "dtheta_rad": math.nan,
+                    }
+                )
             s = summarise(rec)
             # gross errors count against a setting as if they were missing fixes
             e = np.array([math.hypot(q["dx_um"], q["dy_um"]) for q in rec if q["ok"]])
@@ -320,10 +387,12 @@ def _um(v, nd=3):
 
 
 def table_md(summ: dict, rows: dict, missing: dict) -> str:
-    head = ("| method | fixes | availability | position error RMS / p95 / max (um) | mean error (dx, dy) (um) "
-            "| after a one-time offset calibration, RMS / p95 (um) | wrong fixes (> 50 um) "
-            "| rotation error RMS (urad) | time per frame (ms) | time / GaussianBlur 5x5 |\n"
-            "|---|---|---|---|---|---|---|---|---|---|\n")
+    head = (
+        "| method | fixes | availability | position error RMS / p95 / max (um) | mean error (dx, dy) (um) "
+        "| after a one-time offset calibration, RMS / p95 (um) | wrong fixes (> 50 um) "
+        "| rotation error RMS (urad) | time per frame (ms) | time / GaussianBlur 5x5 |\n"
+        "|---|---|---|---|---|---|---|---|---|---|\n"
+    )
     lines = []
     for name in ROWS:
         if name in missing:
@@ -336,14 +405,14 @@ def table_md(summ: dict, rows: dict, missing: dict) -> str:
         lines.append(
             f"| {LABELS[name]} | {s['fixes']}/{s['n']} | {100 * s['availability']:.1f} % | "
             f"{_um(s['rms'])} / {_um(s['p95'])} / {_um(s['max'])} | ({_um(s['bias'][0])}, {_um(s['bias'][1])}) | "
-            f"{_um(s['rms_cal'])} / {_um(s['p95_cal'])} | {s['gross']} | {th} | {s['ms']:.1f} | {s['ratio']:.1f} |")
+            f"{_um(s['rms_cal'])} / {_um(s['p95_cal'])} | {s['gross']} | {th} | {s['ms']:.1f} | {s['ratio']:.1f} |"
+        )
     return head + "\n".join(lines) + "\n"
 
 
 def targets_md(summ: dict, missing: dict, tune_table=None) -> str:
     if "spiralpos" in missing:
-        return ("Targets (issue 7) not assessed: the spiralpos row was not measured "
-                f"({missing['spiralpos']}).\n")
+        return f"Targets (issue 7) not assessed: the spiralpos row was not measured ({missing['spiralpos']}).\n"
     peers = [n for n in ("apriltag", "charuco") if n not in missing and summ[n]["fixes"]]
     sp = summ["spiralpos"]
     best = min(peers, key=lambda n: summ[n]["rms"])
@@ -351,29 +420,47 @@ def targets_md(summ: dict, missing: dict, tune_table=None) -> str:
     best_av = max(peers, key=lambda n: summ[n]["availability"])
     fastest = min(peers, key=lambda n: summ[n]["ratio"])
     rows = [
-        ("position error RMS <= 1/100 of the best peer's", f"{_um(sp['rms'], 4)} um vs {_um(summ[best]['rms'])} / 100 "
-         f"= {_um(summ[best]['rms'] / 100, 4)} um ({best})", sp["rms"] <= summ[best]["rms"] / 100),
+        (
+            "position error RMS <= 1/100 of the best peer's",
+            f"{_um(sp['rms'], 4)} um vs {_um(summ[best]['rms'])} / 100 = {_um(summ[best]['rms'] / 100, 4)} um ({best})",
+            sp["rms"] <= summ[best]["rms"] / 100,
+        ),
     ]
     if cal_ok and "spiralpos-cal" in summ and summ["spiralpos-cal"]["fixes"]:
         bc = min(cal_ok, key=lambda n: summ[n]["rms_cal"])
         sc = summ["spiralpos-cal"]
-        rows.append(("... the same, every method calibrated once (spiralpos: calibrate_camera; "
-                     "peers: their mean offset on the calibration poses)",
-                     f"{_um(sc['rms'], 4)} um vs {_um(summ[bc]['rms_cal'])} / 100 = "
-                     f"{_um(summ[bc]['rms_cal'] / 100, 4)} um ({bc})", sc["rms"] <= summ[bc]["rms_cal"] / 100))
+        rows.append(
+            (
+                "... the same, every method calibrated once (spiralpos: calibrate_camera; "
+                "peers: their mean offset on the calibration poses)",
+                f"{_um(sc['rms'], 4)} um vs {_um(summ[bc]['rms_cal'])} / 100 = "
+                f"{_um(summ[bc]['rms_cal'] / 100, 4)} um ({bc})",
+                sc["rms"] <= summ[bc]["rms_cal"] / 100,
+            )
+        )
     rows += [
-        ("availability >= the best peer's", f"{100 * sp['availability']:.1f} % vs {100 * summ[best_av]['availability']:.1f} % "
-         f"({best_av})", sp["availability"] >= summ[best_av]["availability"]),
-        ("cold fix no slower than the fastest peer's detection",
-         f"{sp['ratio']:.1f} vs {summ[fastest]['ratio']:.1f} GaussianBlur 5x5 ({fastest})",
-         sp["ratio"] <= summ[fastest]["ratio"]),
+        (
+            "availability >= the best peer's",
+            f"{100 * sp['availability']:.1f} % vs {100 * summ[best_av]['availability']:.1f} % ({best_av})",
+            sp["availability"] >= summ[best_av]["availability"],
+        ),
+        (
+            "cold fix no slower than the fastest peer's detection",
+            f"{sp['ratio']:.1f} vs {summ[fastest]['ratio']:.1f} GaussianBlur 5x5 ({fastest})",
+            sp["ratio"] <= summ[fastest]["ratio"],
+        ),
     ]
     if tune_table:
         fast = {n: tune_table[n]["fastest"] for n in ("apriltag", "charuco") if n in tune_table}
         fn = min(fast, key=lambda n: fast[n][2]["ratio"])
         fr = fast[fn][2]["ratio"]
-        rows.append(("... and than the fastest peer setting found in tuning (same good fixes)",
-                     f"{sp['ratio']:.1f} vs {fr:.1f} GaussianBlur 5x5 ({fn}, {_fmt(fast[fn][1])})", sp["ratio"] <= fr))
+        rows.append(
+            (
+                "... and than the fastest peer setting found in tuning (same good fixes)",
+                f"{sp['ratio']:.1f} vs {fr:.1f} GaussianBlur 5x5 ({fn}, {_fmt(fast[fn][1])})",
+                sp["ratio"] <= fr,
+            )
+        )
     out = "| target (issue 7) | measured | met |\n|---|---|---|\n"
     out += "\n".join(f"| {a} | {b} | {'yes' if c else '**no**'} |" for a, b, c in rows)
     return out + "\n"
@@ -399,8 +486,9 @@ def plots(rec: dict, rows: dict, screen, names):
         dx = np.array([q["dx_um"] for q in r])
         dy = np.array([q["dy_um"] for q in r])
         mx, my = (np.nanmean(dx), np.nanmean(dy)) if ok.any() else (0.0, 0.0)
-        for j, (e, what) in enumerate(((np.hypot(dx, dy), "error"),
-                                       (np.hypot(dx - mx, dy - my), f"error about its mean ({mx:.3g}, {my:.3g}) um"))):
+        for j, (e, what) in enumerate(
+            ((np.hypot(dx, dy), "error"), (np.hypot(dx - mx, dy - my), f"error about its mean ({mx:.3g}, {my:.3g}) um"))
+        ):
             ax = axes[k, j]
             sc = ax.scatter(x[ok], y[ok], c=np.clip(e[ok], 1e-3, 1e4), norm=norm, cmap="viridis", s=12)
             ax.scatter(x[~ok], y[~ok], marker="x", c="red", s=12, label="no fix")
@@ -431,8 +519,9 @@ def plots(rec: dict, rows: dict, screen, names):
             c = np.where(np.isfinite(c), c, np.inf)
             ax.step(np.clip(c, 1e-4, None), frac, where="post", ls="--", color=line.get_color(), lw=0.9)
     ax.set_xscale("log")
-    ax.set_xlabel("position error (um); dashed: about the method's mean error; "
-                  "frames without a fix keep a curve below 1")
+    ax.set_xlabel(
+        "position error (um); dashed: about the method's mean error; frames without a fix keep a curve below 1"
+    )
     ax.set_ylabel("share of frames")
     ax.set_ylim(0, 1.01)
     ax.grid(True, which="both", alpha=0.3)
@@ -467,14 +556,22 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=20261213)
     ap.add_argument("--tune-poses", type=int, default=40, help="poses for tuning the peers (own seed)")
     ap.add_argument("--no-tune", action="store_true", help="use the modules' default options")
-    ap.add_argument("--repeats", type=int, default=None,
-                    help="runs per frame and method, the fastest counts (default 3, --quick 1)")
-    ap.add_argument("--calibration-poses", type=int, default=None,
-                    help="poses (own seed) for each method's one-time offset calibration and "
-                         "spiralpos's calibrate_camera; default 40, --quick 8")
-    ap.add_argument("--square-poses", type=int, default=None,
-                    help="also run the first N poses on a colour-neutral screen (square openings); "
-                         "default 100, --quick 0")
+    ap.add_argument(
+        "--repeats", type=int, default=None, help="runs per frame and method, the fastest counts (default 3, --quick 1)"
+    )
+    ap.add_argument(
+        "--calibration-poses",
+        type=int,
+        default=None,
+        help="poses (own seed) for each method's one-time offset calibration and "
+        "spiralpos's calibrate_camera; default 40, --quick 8",
+    )
+    ap.add_argument(
+        "--square-poses",
+        type=int,
+        default=None,
+        help="also run the first N poses on a colour-neutral screen (square openings); default 100, --quick 0",
+    )
     ap.add_argument("--no-write", action="store_true", help="print, do not write docs/")
     args = ap.parse_args(argv)
     n = args.poses if args.poses is not None else (24 if args.quick else 200)
@@ -515,10 +612,14 @@ def main(argv=None) -> int:
                 pat = rows["spiralpos"].pattern
                 import spiralpos
 
-                rows["spiralpos-cal"] = Row("spiralpos-cal", pat, rows["spiralpos"].twin,
-                                            lambda f, p, cam=cam: spiralpos.locate(f, pat, camera=cam),
-                                            settings=f"locate(frame, pattern, camera=calibrate_camera("
-                                                     f"{n_cal} frames at known poses, own seed)), cold")
+                rows["spiralpos-cal"] = Row(
+                    "spiralpos-cal",
+                    pat,
+                    rows["spiralpos"].twin,
+                    lambda f, p, cam=cam: spiralpos.locate(f, pat, camera=cam),
+                    settings=f"locate(frame, pattern, camera=calibrate_camera("
+                    f"{n_cal} frames at known poses, own seed)), cold",
+                )
                 offsets["spiralpos-cal"] = (0.0, 0.0)  # its calibration is its camera
     rows = {k: rows[k] for k in ROWS if k in rows}
     poses = random_poses(n, np.random.default_rng(args.seed), screen, camera, scale0)
@@ -581,7 +682,7 @@ def render_md(summ, rows, missing, opts, tune_table, n, args, wall, square=None)
         n_sq, sq_summ, sq_rows = square
         out += [
             f"The first {n_sq} of these poses again, on a screen whose pixels emit through one centred "
-            "square opening (`ScreenModel(layout=\"square\")`: no RGB stripes, so no colour bias of "
+            'square opening (`ScreenModel(layout="square")`: no RGB stripes, so no colour bias of '
             "the edges; same settings, times from single runs):",
             "",
             table_md(sq_summ, sq_rows, {k: v for k, v in missing.items() if k not in sq_rows}),
@@ -612,18 +713,26 @@ def render_md(summ, rows, missing, opts, tune_table, n, args, wall, square=None)
         if name in summ and summ[name]["reasons"]:
             out.append(f"* {LABELS[name]}: " + "; ".join(f"{k} ({v})" for k, v in summ[name]["reasons"][:4]))
     if tune_table:
-        out += ["", f"Peer settings were chosen on {args.tune_poses} poses of their own seed "
-                "(ranked by fixes within 50 um, then within 500 um, then the p95 error about the mean of the "
-                "fixes, or their median error when none is within 50 um, then time); the best three of each:", ""]
+        out += [
+            "",
+            f"Peer settings were chosen on {args.tune_poses} poses of their own seed "
+            "(ranked by fixes within 50 um, then within 500 um, then the p95 error about the mean of the "
+            "fixes, or their median error when none is within 50 um, then time); the best three of each:",
+            "",
+        ]
         for name, t in tune_table.items():
             for _score, opt, s in t["ranked"][:3]:
-                out.append(f"* {name} {_fmt(opt)}: {s['fixes'] - s['gross']}/{s['n']} good fixes, p95 about "
-                           f"the mean {_um(s['p95_c'])} um, RMS {_um(s['rms'])} um, {s['ms']:.1f} ms "
-                           f"({s['ratio']:.1f} blurs)")
+                out.append(
+                    f"* {name} {_fmt(opt)}: {s['fixes'] - s['gross']}/{s['n']} good fixes, p95 about "
+                    f"the mean {_um(s['p95_c'])} um, RMS {_um(s['rms'])} um, {s['ms']:.1f} ms "
+                    f"({s['ratio']:.1f} blurs)"
+                )
             c, f = t["chosen"], t["fastest"]
-            out.append(f"* {name}: used {_fmt(c[1])} (the fastest within 25 % of the best precision); "
-                       f"fastest with as many good fixes: {_fmt(f[1])}, {f[2]['ms']:.1f} ms "
-                       f"({f[2]['ratio']:.1f} blurs), p95 about the mean {_um(f[2]['p95_c'])} um")
+            out.append(
+                f"* {name}: used {_fmt(c[1])} (the fastest within 25 % of the best precision); "
+                f"fastest with as many good fixes: {_fmt(f[1])}, {f[2]['ms']:.1f} ms "
+                f"({f[2]['ratio']:.1f} blurs), p95 about the mean {_um(f[2]['p95_c'])} um"
+            )
     out += ["", f"Wall time of this run: {wall / 60:.1f} min."]
     return "\n".join(out) + "\n"
 

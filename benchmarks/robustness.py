@@ -62,9 +62,12 @@ READOUT_MOVES_PX = (0.02, 0.05, 0.1, 0.5, 1.0, 2.0, 4.0)
 def _pose(rng, pattern, nominal, margin_mm=8.0):
     from spiralpos.pose import Pose
 
-    return Pose(float(rng.uniform(margin_mm, pattern.screen.width_mm - margin_mm)),
-                float(rng.uniform(margin_mm, pattern.screen.height_mm - margin_mm)),
-                float(rng.uniform(-math.pi, math.pi)), nominal * float(rng.uniform(0.9, 1.1)))
+    return Pose(
+        float(rng.uniform(margin_mm, pattern.screen.width_mm - margin_mm)),
+        float(rng.uniform(margin_mm, pattern.screen.height_mm - margin_mm)),
+        float(rng.uniform(-math.pi, math.pi)),
+        nominal * float(rng.uniform(0.9, 1.1)),
+    )
 
 
 def _straight_move(pose, length_px: float, angle_rad: float):
@@ -73,8 +76,10 @@ def _straight_move(pose, length_px: float, angle_rad: float):
 
     d = 0.5 * length_px * pose.scale_mm_per_px
     c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return (Pose(pose.x_mm - d * c, pose.y_mm - d * s, pose.theta_rad, pose.scale_mm_per_px),
-            Pose(pose.x_mm + d * c, pose.y_mm + d * s, pose.theta_rad, pose.scale_mm_per_px))
+    return (
+        Pose(pose.x_mm - d * c, pose.y_mm - d * s, pose.theta_rad, pose.scale_mm_per_px),
+        Pose(pose.x_mm + d * c, pose.y_mm + d * s, pose.theta_rad, pose.scale_mm_per_px),
+    )
 
 
 class Tally:
@@ -85,8 +90,19 @@ class Tally:
         self.cases: dict[str, dict] = {}
 
     def add(self, case: str, fix, truth, note: str = "") -> None:
-        c = self.cases.setdefault(case, {"n": 0, "ok": 0, "wrong": 0, "z": [], "err_nm": [], "sig_nm": [],
-                                         "reasons": Counter(), "notes": Counter()})
+        c = self.cases.setdefault(
+            case,
+            {
+                "n": 0,
+                "ok": 0,
+                "wrong": 0,
+                "z": [],
+                "err_nm": [],
+                "sig_nm": [],
+                "reasons": Counter(),
+                "notes": Counter(),
+            },
+        )
         c["n"] += 1
         if not fix.ok:
             c["reasons"][_reason_key(fix.reason)] += 1
@@ -103,8 +119,12 @@ class Tally:
         if note:
             c["notes"][note] += 1
         if wrong:
-            print(f"  WRONG {case}: truth {truth} fix ({fix.x_mm}, {fix.y_mm}) err {1e6 * ex:.1f}, {1e6 * ey:.1f} nm "
-                  f"z {z:.1f}", file=sys.stderr, flush=True)
+            print(
+                f"  WRONG {case}: truth {truth} fix ({fix.x_mm}, {fix.y_mm}) err {1e6 * ex:.1f}, {1e6 * ey:.1f} nm "
+                f"z {z:.1f}",
+                file=sys.stderr,
+                flush=True,
+            )
 
     def rows(self) -> list[str]:
         out = []
@@ -114,8 +134,10 @@ class Tally:
             sig = float(np.median(c["sig_nm"])) if c["sig_nm"] else math.nan
             notes = ", ".join(f"{k} {v}" for k, v in c["notes"].most_common())
             reasons = "; ".join(f"{k} ({v})" for k, v in c["reasons"].most_common(3)) or "-"
-            out.append(f"| {case} | {c['ok']} of {c['n']}{' (' + notes + ')' if notes else ''} | {c['wrong']} | "
-                       f"{_fmt(z, 2)} | {_fmt(err, 1)} nm | {_fmt(sig, 1)} nm | {reasons} |")
+            out.append(
+                f"| {case} | {c['ok']} of {c['n']}{' (' + notes + ')' if notes else ''} | {c['wrong']} | "
+                f"{_fmt(z, 2)} | {_fmt(err, 1)} nm | {_fmt(sig, 1)} nm | {reasons} |"
+            )
         return out
 
     def total_wrong(self, exclude: str | None = None) -> int:
@@ -161,8 +183,12 @@ def run_tracking(twin, camera, n: int, seed: int) -> Tally:
         how = lambda f: "tracked" if f.diagnostics.tracked else "restarted cold"  # noqa: E731
         for mv in MOVES_MM:
             a = float(rng.uniform(-math.pi, math.pi))
-            moved = Pose(pose.x_mm + mv * math.cos(a), pose.y_mm + mv * math.sin(a),
-                         pose.theta_rad + float(rng.normal(0.0, 1e-3)), pose.scale_mm_per_px)
+            moved = Pose(
+                pose.x_mm + mv * math.cos(a),
+                pose.y_mm + mv * math.sin(a),
+                pose.theta_rad + float(rng.normal(0.0, 1e-3)),
+                pose.scale_mm_per_px,
+            )
             f = locate(twin.render(moved, rng).image, pattern, camera, prior=cold)
             tally.add(f"move {1e3 * mv:g} um, turn ~1 mrad", f, moved, how(f))
         frame = twin.render(pose, rng).image
@@ -203,7 +229,7 @@ def run_rolling(twin, camera, n: int, seed: int) -> Tally:
 
     pattern = twin.pattern
     tally = Tally(still=False)
-    rolling = replace(camera, rolling_shutter=True)
+    rolling = replace(camera, readout=replace(camera.readout, rolling_shutter=True))
     for rng, pose in _poses(twin, n, [seed, 4], "rolling shutter"):
         still = twin.render(pose, rng).image
         prior = locate(still, pattern, camera)
@@ -214,13 +240,20 @@ def run_rolling(twin, camera, n: int, seed: int) -> Tally:
             r = twin.render(start, rng, motion_to=end, rolling_shutter=True)
             tally.add(f"move {length:g} px during the readout, cold", locate(r.image, pattern, camera), r.pose)
             if prior.ok:
-                tally.add(f"move {length:g} px during the readout, tracked",
-                          locate(r.image, pattern, camera, prior=prior), r.pose)
-            tally.add(f"move {length:g} px, rolling_shutter in camera.json, cold", locate(r.image, pattern, rolling),
-                      r.pose)
+                tally.add(
+                    f"move {length:g} px during the readout, tracked",
+                    locate(r.image, pattern, camera, prior=prior),
+                    r.pose,
+                )
+            tally.add(
+                f"move {length:g} px, rolling_shutter in camera.json, cold", locate(r.image, pattern, rolling), r.pose
+            )
             if prior_rs.ok:
-                tally.add(f"move {length:g} px, rolling_shutter in camera.json, tracked",
-                          locate(r.image, pattern, rolling, prior=prior_rs), r.pose)
+                tally.add(
+                    f"move {length:g} px, rolling_shutter in camera.json, tracked",
+                    locate(r.image, pattern, rolling, prior=prior_rs),
+                    r.pose,
+                )
     return tally
 
 
@@ -254,27 +287,31 @@ def run_conditions(twin, camera, n: int, seed: int) -> Tally:
     twins = condition_twins(twin)
     for i in range(n):
         for name, tw in twins.items():
-            rng = np.random.default_rng([seed, 3, i])   # the same pose and noise draws in every twin
+            rng = np.random.default_rng([seed, 3, i])  # the same pose and noise draws in every twin
             pose = _pose(rng, pattern, nominal)
             tally.add(name, locate(tw.render(pose, rng).image, pattern, camera), pose)
         _progress("conditions", i, n, t0)
     return tally
 
 
-TILTS = (("0.1 degree, lens 50 mm away", 0.1, 50.0), ("0.5 degree, lens 50 mm away", 0.5, 50.0),
-         ("1 degree, lens 50 mm away", 1.0, 50.0), ("2 degrees, lens 100 mm away", 2.0, 100.0),
-         ("1 degree, telecentric", 1.0, math.inf))
+TILTS = (
+    ("0.1 degree, lens 50 mm away", 0.1, 50.0),
+    ("0.5 degree, lens 50 mm away", 0.5, 50.0),
+    ("1 degree, lens 50 mm away", 1.0, 50.0),
+    ("2 degrees, lens 100 mm away", 2.0, 100.0),
+    ("1 degree, telecentric", 1.0, math.inf),
+)
 
 
-CONTROL = "without it"   # the tilted part's cases located with the straight model, for comparison
-TILT_CHANGE_DEG = 0.1    # ... and with the tilt changed since the calibration
-TILT_NUDGE_DEG = 0.015   # ... or by less than the keystone test's limit, during a track
+CONTROL = "without it"  # the tilted part's cases located with the straight model, for comparison
+TILT_CHANGE_DEG = 0.1  # ... and with the tilt changed since the calibration
+TILT_NUDGE_DEG = 0.015  # ... or by less than the keystone test's limit, during a track
 
 
 def run_tilt(twin, n: int, seed: int, n_cal: int, cases=None) -> Tally:
     from locate import calibration_frames
+    from spiralpos.calibration import calibrate_camera
     from spiralpos.locator import CameraInfo, locate
-    from spiralpos.locator.camera import calibrate_camera
     from spiralpos.pose import Pose
     from spiralpos.twin import Twin
 
@@ -286,16 +323,24 @@ def run_tilt(twin, n: int, seed: int, n_cal: int, cases=None) -> Tally:
     for k in chosen:
         name, deg, wd = TILTS[k]
         t = math.radians(deg)
-        tw = Twin(pattern, twin.screen, replace(twin.camera, tilt_u_rad=t, tilt_v_rad=0.3 * t, working_distance_mm=wd),
-                  twin.sensor)
+        tw = Twin(
+            pattern,
+            twin.screen,
+            replace(twin.camera, tilt_u_rad=t, tilt_v_rad=0.3 * t, working_distance_mm=wd),
+            twin.sensor,
+        )
         frames, poses = calibration_frames(tw, np.random.default_rng([seed, 5, k]), n_cal, nominal)
         with_p = calibrate_camera(frames, poses, pattern, CameraInfo(scale_mm_per_px=nominal))
         # the same frames without the projection: what a camera.json of the straight model gives
         without = calibrate_camera(frames, poses, pattern, CameraInfo(scale_mm_per_px=nominal), distortion=False)
         del frames
-        st, ks = with_p.projection_stretch, with_p.projection_keystone_per_px
-        print(f"  tilt {name}: stretch ({1e6 * st[0]:.2f}, {1e6 * st[1]:.2f}) ppm, keystone ({1e9 * ks[0]:.1f}, "
-              f"{1e9 * ks[1]:.1f}) / Gpx", file=sys.stderr, flush=True)
+        st, ks = with_p.projection.stretch, with_p.projection.keystone_per_px
+        print(
+            f"  tilt {name}: stretch ({1e6 * st[0]:.2f}, {1e6 * st[1]:.2f}) ppm, keystone ({1e9 * ks[0]:.1f}, "
+            f"{1e9 * ks[1]:.1f}) / Gpx",
+            file=sys.stderr,
+            flush=True,
+        )
         # the same camera tilted 0.1 degree more since its calibration (knocked, remounted)
         t2 = t + math.radians(TILT_CHANGE_DEG)
         knocked = Twin(pattern, twin.screen, replace(tw.camera, tilt_u_rad=t2, tilt_v_rad=0.3 * t2), twin.sensor)
@@ -314,16 +359,24 @@ def run_tilt(twin, n: int, seed: int, n_cal: int, cases=None) -> Tally:
                 if cold.ok and cam is with_p:
                     # the camera knocked between the cold frame and the next, of a track
                     for deg, twk in ((TILT_CHANGE_DEG, knocked), (TILT_NUDGE_DEG, nudged)):
-                        tally.add(f"{name}, tilted {deg:g} degree more during a track, tracked",
-                                  locate(twk.render(moved, rng).image, pattern, cam, prior=cold), moved)
-            tally.add(f"{name}, tilted {TILT_CHANGE_DEG:g} degree more since, cold",
-                      locate(knocked.render(pose, rng).image, pattern, with_p), pose)
-        _progress("tilted camera", k, len(TILTS), t0)   # (k of all the cases)
+                        tally.add(
+                            f"{name}, tilted {deg:g} degree more during a track, tracked",
+                            locate(twk.render(moved, rng).image, pattern, cam, prior=cold),
+                            moved,
+                        )
+            tally.add(
+                f"{name}, tilted {TILT_CHANGE_DEG:g} degree more since, cold",
+                locate(knocked.render(pose, rng).image, pattern, with_p),
+                pose,
+            )
+        _progress("tilted camera", k, len(TILTS), t0)  # (k of all the cases)
     return tally
 
 
-HEADER = ["| case | ok | wrong | largest error / sigma | largest error | median sigma | no_fix reasons (top 3) |",
-          "|---|---|---|---|---|---|---|"]
+HEADER = [
+    "| case | ok | wrong | largest error / sigma | largest error | median sigma | no_fix reasons (top 3) |",
+    "|---|---|---|---|---|---|---|",
+]
 
 
 def main(argv=None) -> int:
@@ -334,9 +387,14 @@ def main(argv=None) -> int:
     ap.add_argument("--condition-poses", type=int, default=20)
     ap.add_argument("--rolling-poses", type=int, default=15)
     ap.add_argument("--tilt-poses", type=int, default=15, help="poses per tilted twin")
-    ap.add_argument("--tilt-cases", type=lambda t: [int(v) for v in t.split(",")], default=None,
-                    help="comma-separated indices of the tilted twins to run (default all: "
-                         + "; ".join(f"{i} {c[0]}" for i, c in enumerate(TILTS)) + ")")
+    ap.add_argument(
+        "--tilt-cases",
+        type=lambda t: [int(v) for v in t.split(",")],
+        default=None,
+        help="comma-separated indices of the tilted twins to run (default all: "
+        + "; ".join(f"{i} {c[0]}" for i, c in enumerate(TILTS))
+        + ")",
+    )
     ap.add_argument("--calibration-frames", type=int, default=12)
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--no-write", action="store_true", help="print, do not write docs/performance.md")
@@ -356,45 +414,67 @@ def main(argv=None) -> int:
     cv2.setNumThreads(1)
     t0 = time.perf_counter()
     twin, camera = calibrated_default_twin(args.seed + 1, args.calibration_frames)
-    parts = [("Tracking: moves and bad priors", run_tracking(twin, camera, args.tracking_poses, args.seed),
-              f"{args.tracking_poses} random poses (8 mm inside the screen's edges, any rotation, scale +-10 %); "
-              "the prior is the pose's cold fix, altered as the case says; ok fixes say whether they were "
-              "tracked or the tracking failed and `locate` restarted cold."),
-             ("Motion blur", run_motion(twin, camera, args.motion_poses, args.seed),
-              f"{args.motion_poses} random poses, each exposed while the camera moves the given length in a random "
-              "direction (uniformly; the twin integrates the path), cold fixes judged against the mid-exposure "
-              "pose.  The paper rig's lattice period is 14-17 px."),
-             ("Rolling shutter", run_rolling(twin, camera, args.rolling_poses, args.seed),
-              f"{args.rolling_poses} random poses, each taken while the camera moves the given length during the "
-              "readout of a rolling shutter (row r at (r + 1/2) / H of the move; short exposure), judged against the "
-              "pose at the centre row; cold, and tracked from a still frame's fix at the same pose; with the "
-              "calibrated camera.json as it is (a global shutter), and with `rolling_shutter` set in it."),
-             ("Conditions changed since the calibration", run_conditions(twin, camera, args.condition_poses, args.seed),
-              f"{args.condition_poses} random poses, the same ones in every twin; the camera calibrated on the "
-              "first."),
-             ("Tilted camera", run_tilt(twin, args.tilt_poses, args.seed, args.calibration_frames, args.tilt_cases),
-              f"Twins whose camera is tilted by the given angle about its v axis and 0.3 times it about its u axis, "
-              f"each calibrated on its own {args.calibration_frames} frames at known poses (`calibrate_camera`), once "
-              "as it is (the view's stretch and keystone found from the lattice and kept where significant) and once "
-              "with `distortion=False` (no lens, no projection: the straight model); "
-              f"{args.tilt_poses} random poses each, cold, and tracked after a 12 um move; cold, the camera "
-              f"tilted {TILT_CHANGE_DEG:g} degree more (0.3 times it about u) since its calibration; and tracked "
-              f"from a cold fix before such a change of {TILT_CHANGE_DEG:g} or {TILT_NUDGE_DEG:g} degree (the "
-              f"camera knocked during a track).  Still frames: above {1e6 * WRONG_STILL_MM:.0f} nm is wrong too.")]
+    parts = [
+        (
+            "Tracking: moves and bad priors",
+            run_tracking(twin, camera, args.tracking_poses, args.seed),
+            f"{args.tracking_poses} random poses (8 mm inside the screen's edges, any rotation, scale +-10 %); "
+            "the prior is the pose's cold fix, altered as the case says; ok fixes say whether they were "
+            "tracked or the tracking failed and `locate` restarted cold.",
+        ),
+        (
+            "Motion blur",
+            run_motion(twin, camera, args.motion_poses, args.seed),
+            f"{args.motion_poses} random poses, each exposed while the camera moves the given length in a random "
+            "direction (uniformly; the twin integrates the path), cold fixes judged against the mid-exposure "
+            "pose.  The paper rig's lattice period is 14-17 px.",
+        ),
+        (
+            "Rolling shutter",
+            run_rolling(twin, camera, args.rolling_poses, args.seed),
+            f"{args.rolling_poses} random poses, each taken while the camera moves the given length during the "
+            "readout of a rolling shutter (row r at (r + 1/2) / H of the move; short exposure), judged against the "
+            "pose at the centre row; cold, and tracked from a still frame's fix at the same pose; with the "
+            "calibrated camera.json as it is (a global shutter), and with `rolling_shutter` set in it.",
+        ),
+        (
+            "Conditions changed since the calibration",
+            run_conditions(twin, camera, args.condition_poses, args.seed),
+            f"{args.condition_poses} random poses, the same ones in every twin; the camera calibrated on the first.",
+        ),
+        (
+            "Tilted camera",
+            run_tilt(twin, args.tilt_poses, args.seed, args.calibration_frames, args.tilt_cases),
+            f"Twins whose camera is tilted by the given angle about its v axis and 0.3 times it about its u axis, "
+            f"each calibrated on its own {args.calibration_frames} frames at known poses (`calibrate_camera`), once "
+            "as it is (the view's stretch and keystone found from the lattice and kept where significant) and once "
+            "with `distortion=False` (no lens, no projection: the straight model); "
+            f"{args.tilt_poses} random poses each, cold, and tracked after a 12 um move; cold, the camera "
+            f"tilted {TILT_CHANGE_DEG:g} degree more (0.3 times it about u) since its calibration; and tracked "
+            f"from a cold fix before such a change of {TILT_CHANGE_DEG:g} or {TILT_NUDGE_DEG:g} degree (the "
+            f"camera knocked during a track).  Still frames: above {1e6 * WRONG_STILL_MM:.0f} nm is wrong too.",
+        ),
+    ]
     minutes = (time.perf_counter() - t0) / 60.0
-    md = ["## Locator off the still-frame path (`benchmarks/robustness.py`)", "",
-          f"Twin frames of the paper rig; the camera calibrated on {args.calibration_frames} frames of the default "
-          "twin.  Wrong: status ok "
-          f"with an error above {WRONG_SIGMAS:g} sigma on either axis (tracking, whose frames are still: or above "
-          f"{1e6 * WRONG_STILL_MM:.0f} nm).  Run time {minutes:.1f} min, one thread."]
+    md = [
+        "## Locator off the still-frame path (`benchmarks/robustness.py`)",
+        "",
+        f"Twin frames of the paper rig; the camera calibrated on {args.calibration_frames} frames of the default "
+        "twin.  Wrong: status ok "
+        f"with an error above {WRONG_SIGMAS:g} sigma on either axis (tracking, whose frames are still: or above "
+        f"{1e6 * WRONG_STILL_MM:.0f} nm).  Run time {minutes:.1f} min, one thread.",
+    ]
     for title, tally, text in parts:
         md += ["", f"### {title}", "", text, "", *HEADER, *tally.rows()]
     total = sum(t.total_wrong(exclude=CONTROL) for _, t, _ in parts)
     control = sum(t.total_wrong() - t.total_wrong(exclude=CONTROL) for _, t, _ in parts)
     md += ["", f"Wrong fixes in all parts: {total}.  What each check does and why: docs/locator.md, section 5."]
     if control:
-        md += ["", f"(Not counted: {control} wrong fixes of the tilted twins located without the view's projection "
-               "in camera.json, the straight model's: the comparison the part is for.)"]
+        md += [
+            "",
+            f"(Not counted: {control} wrong fixes of the tilted twins located without the view's projection "
+            "in camera.json, the straight model's: the comparison the part is for.)",
+        ]
     text = "\n".join(md)
     print(text)
     if not args.no_write:

@@ -75,59 +75,101 @@ def run(twin, cameras: dict, n: int, seed: int, lengths, exposed=(), ramped=()) 
             # the whole move: (1 - e) of it during the readout, e within each row's exposure
             path = length / (1.0 - e)
             start, end = _straight_move(pose, path, float(rng.uniform(-math.pi, math.pi)))
-            r = (twin.render(start, rng, motion_to=end, rolling_shutter=True, exposure_fraction=e, speed_ramp=ramp)
-                 if length > 0 else twin.render(pose, rng))
+            r = (
+                twin.render(start, rng, motion_to=end, rolling_shutter=True, exposure_fraction=e, speed_ramp=ramp)
+                if length > 0
+                else twin.render(pose, rng)
+            )
             true_d = (1.0 - e) * image_motion_px(start, end, r.image.shape) if length > 0 else np.zeros(2)
             for name, cam in cams.items():
                 f = locate(r.image, pattern, cam)
-                row = {"i": i, "length": length, "exposure": e, "ramp": ramp, "camera": name, "ok": f.ok,
-                       "reason": f.reason, "true_d": true_d}
+                row = {
+                    "i": i,
+                    "length": length,
+                    "exposure": e,
+                    "ramp": ramp,
+                    "camera": name,
+                    "ok": f.ok,
+                    "reason": f.reason,
+                    "true_d": true_d,
+                }
                 if f.ok:
                     ex, ey = f.x_mm - r.pose.x_mm, f.y_mm - r.pose.y_mm
-                    row.update(err_nm=1e6 * math.hypot(ex, ey), z=max(abs(ex) / f.sigma_x_mm, abs(ey) / f.sigma_y_mm),
-                               sigma_nm=1e6 * math.hypot(f.sigma_x_mm, f.sigma_y_mm),
-                               d=np.array(f.diagnostics.readout_motion_px), corrected=f.diagnostics.readout_corrected,
-                               accel=f.diagnostics.readout_accel_corrected,
-                               speed_change=np.array(f.diagnostics.readout_speed_change_px),
-                               # the rows' mean positions' curvature in the readout's time: 2 r (1 - e)
-                               # of the readout's motion (s(t) = t + r (t^2 - t), c_r = e/2 + (1 - e) t)
-                               true_change=2.0 * ramp * (1.0 - e) * true_d)
+                    row.update(
+                        err_nm=1e6 * math.hypot(ex, ey),
+                        z=max(abs(ex) / f.sigma_x_mm, abs(ey) / f.sigma_y_mm),
+                        sigma_nm=1e6 * math.hypot(f.sigma_x_mm, f.sigma_y_mm),
+                        d=np.array(f.diagnostics.readout_motion_px),
+                        corrected=f.diagnostics.readout_corrected,
+                        accel=f.diagnostics.readout_accel_corrected,
+                        speed_change=np.array(f.diagnostics.readout_speed_change_px),
+                        # the rows' mean positions' curvature in the readout's time: 2 r (1 - e)
+                        # of the readout's motion (s(t) = t + r (t^2 - t), c_r = e/2 + (1 - e) t)
+                        true_change=2.0 * ramp * (1.0 - e) * true_d,
+                    )
                 rows.append(row)
-        print(f"  rolling shutter: {i + 1}/{n} poses, elapsed {time.perf_counter() - t0:.0f} s", file=sys.stderr,
-              flush=True)
+        print(
+            f"  rolling shutter: {i + 1}/{n} poses, elapsed {time.perf_counter() - t0:.0f} s",
+            file=sys.stderr,
+            flush=True,
+        )
     return rows
 
 
 def table(rows, lengths) -> list[str]:
-    out = ["| motion during the readout | camera.json | ok | wrong | largest error / sigma | largest error | "
-           "median sigma | readout read: corrected, error RMS / largest (px) | no_fix reasons |",
-           "|---|---|---|---|---|---|---|---|---|"]
+    out = [
+        "| motion during the readout | camera.json | ok | wrong | largest error / sigma | largest error | "
+        "median sigma | readout read: corrected, error RMS / largest (px) | no_fix reasons |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for length in lengths:
         for name in ("global shutter", "rolling_shutter"):
-            sel = [r for r in rows if r["length"] == length and r["camera"] == name and r["exposure"] == 0.0
-                   and r["ramp"] == 0.0]
-            out.append("| " + " | ".join([f"{length:g} px", name, *_cells(sel, name == "rolling_shutter"),
-                                          _reasons([r for r in sel if not r["ok"]])]) + " |")
+            sel = [
+                r
+                for r in rows
+                if r["length"] == length and r["camera"] == name and r["exposure"] == 0.0 and r["ramp"] == 0.0
+            ]
+            out.append(
+                "| "
+                + " | ".join(
+                    [
+                        f"{length:g} px",
+                        name,
+                        *_cells(sel, name == "rolling_shutter"),
+                        _reasons([r for r in sel if not r["ok"]]),
+                    ]
+                )
+                + " |"
+            )
     return out
 
 
 def exposed_table(rows, exposed) -> list[str]:
-    out = ["| motion during the readout | rows exposed over | smear within a row | ok | wrong | largest error / sigma "
-           "| largest error | median sigma | readout read: corrected, error RMS / largest (px) | no_fix reasons |",
-           "|---|---|---|---|---|---|---|---|---|---|"]
+    out = [
+        "| motion during the readout | rows exposed over | smear within a row | ok | wrong | largest error / sigma "
+        "| largest error | median sigma | readout read: corrected, error RMS / largest (px) | no_fix reasons |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for d, e in exposed:
         sel = [r for r in rows if r["length"] == d and r["exposure"] == e and r["ramp"] == 0.0]
-        cells = [f"{d:g} px", f"{e:g} of the move", f"{d * e / (1.0 - e):.2g} px", *_cells(sel, True),
-                 _reasons([r for r in sel if not r["ok"]])]
+        cells = [
+            f"{d:g} px",
+            f"{e:g} of the move",
+            f"{d * e / (1.0 - e):.2g} px",
+            *_cells(sel, True),
+            _reasons([r for r in sel if not r["ok"]]),
+        ]
         out.append("| " + " | ".join(cells) + " |")
     return out
 
 
 def ramped_table(rows, ramped) -> list[str]:
-    out = ["| motion during the readout | speed ramp | ok | wrong | largest error / sigma | largest error | median sigma "
-           "| readout read (its linear part, against the end-to-end motion): corrected, error RMS / largest (px) "
-           "| speed change read (A H^2): corrected, error RMS (px) | no_fix reasons |",
-           "|---|---|---|---|---|---|---|---|---|---|"]
+    out = [
+        "| motion during the readout | speed ramp | ok | wrong | largest error / sigma | largest error | median sigma "
+        "| readout read (its linear part, against the end-to-end motion): corrected, error RMS / largest (px) "
+        "| speed change read (A H^2): corrected, error RMS (px) | no_fix reasons |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for d, ramp, *rest in ramped:
         e = rest[0] if rest else 0.0
         sel = [r for r in rows if r["length"] == d and r["ramp"] == ramp and r["exposure"] == e]
@@ -135,10 +177,9 @@ def ramped_table(rows, ramped) -> list[str]:
         change = "-"
         if ok:
             de = np.array([np.hypot(*(r["speed_change"] - r["true_change"])) for r in ok])
-            change = f"{sum(r['accel'] for r in ok)} of {len(ok)}, {math.sqrt(float(np.nanmean(de ** 2))):.3f}"
+            change = f"{sum(r['accel'] for r in ok)} of {len(ok)}, {math.sqrt(float(np.nanmean(de**2))):.3f}"
         speed = f"{1 - ramp:g} to {1 + ramp:g} x the mean" + (f", rows exposed over {e:g} of the move" if e else "")
-        cells = [f"{d:g} px", speed, *_cells(sel, True), change,
-                 _reasons([r for r in sel if not r["ok"]])]
+        cells = [f"{d:g} px", speed, *_cells(sel, True), change, _reasons([r for r in sel if not r["ok"]])]
         out.append("| " + " | ".join(cells) + " |")
     return out
 
@@ -165,8 +206,11 @@ def _cells(sel, readout: bool) -> list[str]:
     read = "-"
     if readout and ok:
         de = np.array([np.hypot(*(r["d"] - r["true_d"])) for r in ok])
-        read = (f"{sum(r['corrected'] for r in ok)} of {len(ok)}, {math.sqrt(float(np.mean(de ** 2))):.4f} / "
-                f"{float(de.max()):.4f}")
+        read = (
+            f"{sum(r['corrected'] for r in ok)} of {len(ok)}, {math.sqrt(float(np.mean(de**2))):.4f} / "
+            f"{float(de.max()):.4f}"
+        )
+
     def f(v, k):
         return "-" if not math.isfinite(v) else f"{v:.{k}f}"
 
@@ -192,14 +236,17 @@ def figure(rows, path: Path) -> None:
     ax[0].set_ylabel("px")
     ax[0].set_title("readout motion read by the locator")
     ax[0].legend(fontsize=8)
-    for name, mk, kind, label in (("global shutter", "s", "uniform", "camera.json: global shutter"),
-                                  ("rolling_shutter", "o", "uniform", "camera.json: rolling_shutter"),
-                                  ("rolling_shutter", "^", "exposed", "rolling_shutter, rows exposed over part of it"),
-                                  ("rolling_shutter", "v", "ramped", "rolling_shutter, the speed ramped")):
+    for name, mk, kind, label in (
+        ("global shutter", "s", "uniform", "camera.json: global shutter"),
+        ("rolling_shutter", "o", "uniform", "camera.json: rolling_shutter"),
+        ("rolling_shutter", "^", "exposed", "rolling_shutter, rows exposed over part of it"),
+        ("rolling_shutter", "v", "ramped", "rolling_shutter, the speed ramped"),
+    ):
         sel = [r for r in rows if r["camera"] == name and r["ok"] and _kind(r) == kind]
         if sel:
-            ax[1].semilogx([max(r["length"], 5e-3) for r in sel], [r["z"] for r in sel], mk, ms=3, alpha=0.6,
-                           label=label)
+            ax[1].semilogx(
+                [max(r["length"], 5e-3) for r in sel], [r["z"] for r in sel], mk, ms=3, alpha=0.6, label=label
+            )
     ax[1].axhline(WRONG_SIGMAS, color="red", lw=0.8, ls="--", label="wrong above 5 sigma")
     ax[1].set_xlabel("motion during the readout, px (still frames at 5e-3)")
     ax[1].set_ylabel("|error| / sigma (ok fixes)")
@@ -233,15 +280,27 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="4 poses")
     ap.add_argument("--poses", type=int, default=20)
-    ap.add_argument("--lengths", type=lambda t: [float(v) for v in t.split(",")], default=list(LENGTHS_PX),
-                    help="comma-separated motions during the readout, px (default %(default)s)")
-    ap.add_argument("--exposed", type=_pairs, default=list(EXPOSED),
-                    help="comma-separated MOTION:FRACTION cases of rows exposed over a fraction of the move "
-                         "(rolling-shutter camera.json only), or 'none' (default %(default)s)")
-    ap.add_argument("--ramped", type=_triples, default=list(RAMPED),
-                    help="comma-separated MOTION:RAMP[:FRACTION] cases of a speed ramped during the readout, the "
-                         "rows exposed over FRACTION of the move (default 0, a short exposure; rolling-shutter "
-                         "camera.json only), or 'none' (default %(default)s)")
+    ap.add_argument(
+        "--lengths",
+        type=lambda t: [float(v) for v in t.split(",")],
+        default=list(LENGTHS_PX),
+        help="comma-separated motions during the readout, px (default %(default)s)",
+    )
+    ap.add_argument(
+        "--exposed",
+        type=_pairs,
+        default=list(EXPOSED),
+        help="comma-separated MOTION:FRACTION cases of rows exposed over a fraction of the move "
+        "(rolling-shutter camera.json only), or 'none' (default %(default)s)",
+    )
+    ap.add_argument(
+        "--ramped",
+        type=_triples,
+        default=list(RAMPED),
+        help="comma-separated MOTION:RAMP[:FRACTION] cases of a speed ramped during the readout, the "
+        "rows exposed over FRACTION of the move (default 0, a short exposure; rolling-shutter "
+        "camera.json only), or 'none' (default %(default)s)",
+    )
     ap.add_argument("--seed", type=int, default=2031)
     ap.add_argument("--calibration-frames", type=int, default=12)
     ap.add_argument("--no-write", action="store_true", help="print, do not write docs/performance.md or the figure")
@@ -261,37 +320,57 @@ def main(argv=None) -> int:
     cv2.setNumThreads(1)
     t0 = time.perf_counter()
     twin, camera = calibrated_default_twin(args.seed + 1, args.calibration_frames)
-    cameras = {"global shutter": camera, "rolling_shutter": replace(camera, rolling_shutter=True)}
+    cameras = {
+        "global shutter": camera,
+        "rolling_shutter": replace(camera, readout=replace(camera.readout, rolling_shutter=True)),
+    }
     rows = run(twin, cameras, args.poses, args.seed, args.lengths, args.exposed, args.ramped)
     minutes = (time.perf_counter() - t0) / 60.0
     rs_ok = [r for r in rows if r["camera"] == "rolling_shutter" and r["ok"]]
     wrong = {name: sum(r["ok"] and r["z"] > WRONG_SIGMAS for r in rows if r["camera"] == name) for name in cameras}
-    md = ["## Rolling shutter: the readout modelled (`benchmarks/rolling_shutter.py`)", "",
-          f"{args.poses} random poses of the paper rig's twin (8 mm inside the screen's edges, any rotation, scale "
-          "+-10 %), each read out while the camera moved the given length (image px, a random direction) during the "
-          "readout of a rolling shutter (row r at (r + 1/2) / H of the move; a short exposure), judged against the "
-          "centre row's pose; cold fixes with the camera.json calibrated on "
-          f"{args.calibration_frames} still frames as it is (a global shutter) and with `rolling_shutter` set.  "
-          f"Wrong: ok with an error above {WRONG_SIGMAS:g} sigma.  The readout's motion read is "
-          "`Diagnostics.readout_motion_px` against the twin's motion of the view's centre; 'corrected': the fix "
-          "models it (a reading above `rolling_shutter.READOUT_GATE_PX`), else it is the square lattice's with the "
-          f"reading's effect in its sigma (docs/locator.md, section 5).  Run time {minutes:.1f} min, one thread.", "",
-          *table(rows, args.lengths), ""]
+    md = [
+        "## Rolling shutter: the readout modelled (`benchmarks/rolling_shutter.py`)",
+        "",
+        f"{args.poses} random poses of the paper rig's twin (8 mm inside the screen's edges, any rotation, scale "
+        "+-10 %), each read out while the camera moved the given length (image px, a random direction) during the "
+        "readout of a rolling shutter (row r at (r + 1/2) / H of the move; a short exposure), judged against the "
+        "centre row's pose; cold fixes with the camera.json calibrated on "
+        f"{args.calibration_frames} still frames as it is (a global shutter) and with `rolling_shutter` set.  "
+        f"Wrong: ok with an error above {WRONG_SIGMAS:g} sigma.  The readout's motion read is "
+        "`Diagnostics.readout_motion_px` against the twin's motion of the view's centre; 'corrected': the fix "
+        "models it (a reading above `rolling_shutter.READOUT_GATE_PX`), else it is the square lattice's with the "
+        f"reading's effect in its sigma (docs/locator.md, section 5).  Run time {minutes:.1f} min, one thread.",
+        "",
+        *table(rows, args.lengths),
+        "",
+    ]
     if args.exposed:
-        md += ["Rows exposed while the readout goes on, as a real rolling shutter's: each row over the given fraction "
-               "e of the whole move (the twin's `exposure_fraction`), so the image moves (1 - e) of it during the "
-               "readout (the first column) and smears e of it within each row; the same poses, the rolling-shutter "
-               "camera.json.", "", *exposed_table(rows, args.exposed), ""]
+        md += [
+            "Rows exposed while the readout goes on, as a real rolling shutter's: each row over the given fraction "
+            "e of the whole move (the twin's `exposure_fraction`), so the image moves (1 - e) of it during the "
+            "readout (the first column) and smears e of it within each row; the same poses, the rolling-shutter "
+            "camera.json.",
+            "",
+            *exposed_table(rows, args.exposed),
+            "",
+        ]
     if args.ramped:
-        md += ["The image's speed changing during the readout (a stage accelerating or settling; the twin's "
-               "`speed_ramp`: from (1 - r) to (1 + r) times its mean; a short exposure, or each row exposed over the "
-               "given fraction of the move), judged against the centre row's (mean) pose; the same "
-               "poses, the rolling-shutter camera.json.  The speed change is read from the lattice's phase curvature "
-               "and corrected beyond `rolling_shutter.ACCEL_GATE_PX` (docs/locator.md, section 5).", "",
-               *ramped_table(rows, args.ramped), ""]
-    md += [f"Wrong fixes: {wrong['global shutter']} with a global shutter in camera.json, {wrong['rolling_shutter']} "
-           f"with `rolling_shutter` ({len(rs_ok)} ok fixes).", "",
-           "![readout motion read, and the fixes' errors](img/locator-rolling-shutter.png)"]
+        md += [
+            "The image's speed changing during the readout (a stage accelerating or settling; the twin's "
+            "`speed_ramp`: from (1 - r) to (1 + r) times its mean; a short exposure, or each row exposed over the "
+            "given fraction of the move), judged against the centre row's (mean) pose; the same "
+            "poses, the rolling-shutter camera.json.  The speed change is read from the lattice's phase curvature "
+            "and corrected beyond `rolling_shutter.ACCEL_GATE_PX` (docs/locator.md, section 5).",
+            "",
+            *ramped_table(rows, args.ramped),
+            "",
+        ]
+    md += [
+        f"Wrong fixes: {wrong['global shutter']} with a global shutter in camera.json, {wrong['rolling_shutter']} "
+        f"with `rolling_shutter` ({len(rs_ok)} ok fixes).",
+        "",
+        "![readout motion read, and the fixes' errors](img/locator-rolling-shutter.png)",
+    ]
     text = "\n".join(md)
     print(text)
     if not args.no_write:

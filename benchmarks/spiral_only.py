@@ -11,7 +11,7 @@ magnification, defocus): the scale then comes from camera.json, and the rotation
 spiral, which an N-arm zone knows only modulo 2 pi / N.  Each random pose (whole screen,
 any rotation, scale +-10 %) is located with ``method="spiral-only"`` under three states of
 knowledge: the scale told to 0.1 % and no rotation; the same with the rig's rotation told
-to +-0.05 rad (``CameraInfo.rotation_rad``); the scale told to 1 % with the rotation.  The
+to +-0.05 rad (``CameraInfo.rotation.rotation_rad``); the scale told to 1 % with the rotation.  The
 told values are off the truth by a random amount inside their tolerance, as a rig's would
 be.  Two rigs: the paper's (5.2 um/px) and the low-magnification one (19.5 um/px, its
 field of view 25 x 20 mm), where the fallback is meant to be used.
@@ -38,9 +38,11 @@ from _report import blur_ms, write_section  # noqa: E402
 
 RIGS = ("paper", "low-mag")
 # (label, scale tolerance told, rotation told?)
-KNOWLEDGE = (("scale 0.1 %, no rotation", 0.002, False),
-             ("scale 0.1 %, rotation +-0.05 rad", 0.002, True),
-             ("scale 1 %, rotation +-0.05 rad", 0.01, True))
+KNOWLEDGE = (
+    ("scale 0.1 %, no rotation", 0.002, False),
+    ("scale 0.1 %, rotation +-0.05 rad", 0.002, True),
+    ("scale 1 %, rotation +-0.05 rad", 0.01, True),
+)
 ROTATION_TOLERANCE_RAD = 0.05
 WRONG_SIGMAS = 5.0
 
@@ -48,8 +50,12 @@ WRONG_SIGMAS = 5.0
 def _pose(rng, pattern, nominal):
     from spiralpos.pose import Pose
 
-    return Pose(float(rng.uniform(0, pattern.screen.width_mm)), float(rng.uniform(0, pattern.screen.height_mm)),
-                float(rng.uniform(-math.pi, math.pi)), nominal * float(rng.uniform(0.9, 1.1)))
+    return Pose(
+        float(rng.uniform(0, pattern.screen.width_mm)),
+        float(rng.uniform(0, pattern.screen.height_mm)),
+        float(rng.uniform(-math.pi, math.pi)),
+        nominal * float(rng.uniform(0.9, 1.1)),
+    )
 
 
 def run_rig(rig_name: str, n: int, seed: int, every_s: float = 30.0) -> dict:
@@ -77,8 +83,10 @@ def run_rig(rig_name: str, n: int, seed: int, every_s: float = 30.0) -> dict:
             told_scale = pose.scale_mm_per_px * (1.0 + float(rng.uniform(-tol, tol)) / 3.0)
             kw = {}
             if with_rot:
-                kw = dict(rotation_rad=pose.theta_rad + float(rng.uniform(-0.8, 0.8)) * ROTATION_TOLERANCE_RAD,
-                          rotation_tolerance_rad=ROTATION_TOLERANCE_RAD)
+                kw = dict(
+                    rotation_rad=pose.theta_rad + float(rng.uniform(-0.8, 0.8)) * ROTATION_TOLERANCE_RAD,
+                    rotation_tolerance_rad=ROTATION_TOLERANCE_RAD,
+                )
             cam = CameraInfo(scale_mm_per_px=told_scale, scale_tolerance=tol, **kw)
             t = time.process_time()
             fix = locate(frame, pattern, cam, method="spiral-only")
@@ -86,12 +94,19 @@ def run_rig(rig_name: str, n: int, seed: int, every_s: float = 30.0) -> dict:
             row = {"ok": fix.ok, "reason": fix.reason, "ms": ms, "blur": blur}
             if fix.ok:
                 ex, ey = fix.x_mm - pose.x_mm, fix.y_mm - pose.y_mm
-                row.update(err_um=1e3 * math.hypot(ex, ey), zx=ex / fix.sigma_x_mm, zy=ey / fix.sigma_y_mm,
-                           sig_um=1e3 * math.hypot(fix.sigma_x_mm, fix.sigma_y_mm))
+                row.update(
+                    err_um=1e3 * math.hypot(ex, ey),
+                    zx=ex / fix.sigma_x_mm,
+                    zy=ey / fix.sigma_y_mm,
+                    sig_um=1e3 * math.hypot(fix.sigma_x_mm, fix.sigma_y_mm),
+                )
                 if max(abs(row["zx"]), abs(row["zy"])) > WRONG_SIGMAS:
-                    print(f"  WRONG {rig_name} pose {i} {pose} told {cam.scale_mm_per_px}, {cam.rotation_rad}: "
-                          f"fix ({fix.x_mm}, {fix.y_mm}, {fix.theta_rad}) z ({row['zx']:.1f}, {row['zy']:.1f})",
-                          file=sys.stderr, flush=True)
+                    print(
+                        f"  WRONG {rig_name} pose {i} {pose} told {cam.scale_mm_per_px}, {cam.rotation.rotation_rad}: "
+                        f"fix ({fix.x_mm}, {fix.y_mm}, {fix.theta_rad}) z ({row['zx']:.1f}, {row['zy']:.1f})",
+                        file=sys.stderr,
+                        flush=True,
+                    )
             rows[label].append(row)
         now = time.perf_counter()
         if now - last >= every_s or i + 1 == n:
@@ -115,10 +130,12 @@ def summarise(rig_name: str, rows: dict) -> list[str]:
         ratio = np.median([r["ms"] / r["blur"] for r in rs])
         reasons = Counter(_reason_key(r["reason"]) for r in rs if not r["ok"])
         top = "; ".join(f"{k} ({v})" for k, v in reasons.most_common(3)) or "-"
-        out.append(f"| {rig_name} | {label} | {len(ok)} of {len(rs)} ({100 * len(ok) / len(rs):.0f} %) | "
-                   f"{len(wrong)} | {np.median(err):.1f} / {np.percentile(err, 90):.1f} um | "
-                   f"{np.median(sig):.0f} um | {math.sqrt(np.nanmean(z[:, 0] ** 2)):.2f}, "
-                   f"{math.sqrt(np.nanmean(z[:, 1] ** 2)):.2f} | {ratio:.0f} | {top} |")
+        out.append(
+            f"| {rig_name} | {label} | {len(ok)} of {len(rs)} ({100 * len(ok) / len(rs):.0f} %) | "
+            f"{len(wrong)} | {np.median(err):.1f} / {np.percentile(err, 90):.1f} um | "
+            f"{np.median(sig):.0f} um | {math.sqrt(np.nanmean(z[:, 0] ** 2)):.2f}, "
+            f"{math.sqrt(np.nanmean(z[:, 1] ** 2)):.2f} | {ratio:.0f} | {top} |"
+        )
     return out
 
 
@@ -140,30 +157,32 @@ def main(argv=None) -> int:
     for rig in rigs:
         lines += summarise(rig, run_rig(rig, args.poses, args.seed))
     minutes = (time.perf_counter() - t0) / 60.0
-    md = "\n".join([
-        "## Spiral-only fallback (`benchmarks/spiral_only.py`)",
-        "",
-        f"{args.poses} random poses per rig over the whole screen (any rotation, scale +-10 %), one twin frame "
-        "each, located with `method=\"spiral-only\"` (what the locator falls back to when the LCD lattice is "
-        "not resolved) under three states of knowledge; the told scale and rotation are off the truth by a "
-        "random amount within their tolerance.  Wrong: ok with an error above "
-        f"{WRONG_SIGMAS:g} sigma on either axis.  Run time {minutes:.1f} min, one thread.",
-        "",
-        "| rig | told | ok | wrong | error median / 90 % | sigma median | error / sigma RMS (x, y) | "
-        "time / blur (median) | no_fix reasons (top 3) |",
-        "|---|---|---|---|---|---|---|---|---|",
-        *lines,
-        "",
-        "Without a rotation, a view of the 15-arm zone (or of the 5- and 15-arm zones together) looks the same "
-        "from its copies turned about the spiral centre by 24 (72) degrees: only views that see the single-arm "
-        "zone or an edge of the screen can be fixed, and the rest are refused as ambiguous "
-        "(`integrity.symmetric_views`).  With the rig's rotation in camera.json the copies are excluded: a copy "
-        "counts while its rotation is within the told one's tolerance plus scale_tolerance / b (the told "
-        "scale's error turns the fit along the self-similarity), so 24 degrees are told apart with the scale "
-        "to 0.1 % (0.09 rad of slack) but not always with it to 1 % (0.25 rad).  "
-        "The sigma carries the told scale's uncertainty along the spiral's self-similarity (docs/locator.md, "
-        "section 6), hence error / sigma well below 1 when the scale is told better than its tolerance says.",
-    ])
+    md = "\n".join(
+        [
+            "## Spiral-only fallback (`benchmarks/spiral_only.py`)",
+            "",
+            f"{args.poses} random poses per rig over the whole screen (any rotation, scale +-10 %), one twin frame "
+            'each, located with `method="spiral-only"` (what the locator falls back to when the LCD lattice is '
+            "not resolved) under three states of knowledge; the told scale and rotation are off the truth by a "
+            "random amount within their tolerance.  Wrong: ok with an error above "
+            f"{WRONG_SIGMAS:g} sigma on either axis.  Run time {minutes:.1f} min, one thread.",
+            "",
+            "| rig | told | ok | wrong | error median / 90 % | sigma median | error / sigma RMS (x, y) | "
+            "time / blur (median) | no_fix reasons (top 3) |",
+            "|---|---|---|---|---|---|---|---|---|",
+            *lines,
+            "",
+            "Without a rotation, a view of the 15-arm zone (or of the 5- and 15-arm zones together) looks the same "
+            "from its copies turned about the spiral centre by 24 (72) degrees: only views that see the single-arm "
+            "zone or an edge of the screen can be fixed, and the rest are refused as ambiguous "
+            "(`integrity.symmetric_views`).  With the rig's rotation in camera.json the copies are excluded: a copy "
+            "counts while its rotation is within the told one's tolerance plus scale_tolerance / b (the told "
+            "scale's error turns the fit along the self-similarity), so 24 degrees are told apart with the scale "
+            "to 0.1 % (0.09 rad of slack) but not always with it to 1 % (0.25 rad).  "
+            "The sigma carries the told scale's uncertainty along the spiral's self-similarity (docs/locator.md, "
+            "section 6), hence error / sigma well below 1 when the scale is told better than its tolerance says.",
+        ]
+    )
     print(md)
     if not args.no_write:
         print(f"wrote {write_section('locate-spiral-only', md)}", file=sys.stderr)

@@ -68,9 +68,11 @@ def blur_times(h: int, w: int, sigma: float, repeat: int = 50) -> tuple[float, f
 def bench_speed(quick: bool) -> str:
     cv2.setNumThreads(1)
     rng = np.random.default_rng(1)
-    rows = ["| rig | frame | render, CPU (ms) | render, wall (ms) | of which photons, CPU (ms) | "
-            "/ GaussianBlur 5x5 u8 | / GaussianBlur float64 sigma |",
-            "|---|---|---|---|---|---|---|"]
+    rows = [
+        "| rig | frame | render, CPU (ms) | render, wall (ms) | of which photons, CPU (ms) | "
+        "/ GaussianBlur 5x5 u8 | / GaussianBlur float64 sigma |",
+        "|---|---|---|---|---|---|---|",
+    ]
     names = ["paper", "paper-colour", "low-mag"] + ([] if quick else ["machine-vision-12bit"])
     for name in names:
         rig = rig_preset(name)
@@ -82,9 +84,11 @@ def bench_speed(quick: bool) -> str:
         t_wall = best_time(lambda: twin.render(pose, rng), rep, time.perf_counter)
         t_ph = best_time(lambda: twin.photons(pose), rep)
         t5, tg = blur_times(rig.camera.height_px, rig.camera.width_px, rig.camera.blur_sigma_px)
-        rows.append(f"| {name} | {rig.camera.width_px} x {rig.camera.height_px} {rig.sensor.colour} "
-                    f"{rig.sensor.bit_depth}-bit | {t_all * 1e3:.0f} | {t_wall * 1e3:.0f} | {t_ph * 1e3:.0f} | "
-                    f"{t_all / t5:.0f} | {t_all / tg:.1f} |")
+        rows.append(
+            f"| {name} | {rig.camera.width_px} x {rig.camera.height_px} {rig.sensor.colour} "
+            f"{rig.sensor.bit_depth}-bit | {t_all * 1e3:.0f} | {t_wall * 1e3:.0f} | {t_ph * 1e3:.0f} | "
+            f"{t_all / t5:.0f} | {t_all / tg:.1f} |"
+        )
     # the options that cost extra
     base = rig_preset("paper")
     pat = pattern_preset()
@@ -95,14 +99,16 @@ def bench_speed(quick: bool) -> str:
     t2 = best_time(lambda: tw2.render(pose, rng), 2 if quick else 3, time.perf_counter)
     extra.append(f"| threads = 2 (wall time; CPU time adds over threads) | {t2 * 1e3:.0f} |")
     gl = "gauss-legendre"
-    for label, cam in (("pixel_integration = gaussian-corrected (default)", CameraModel()),
-                       ("pixel_integration = gaussian", CameraModel(pixel_integration="gaussian")),
-                       ("gauss-legendre, 1 x 1 nodes", CameraModel(pixel_integration=gl, samples_per_px=1)),
-                       ("gauss-legendre, 2 x 2 nodes", CameraModel(pixel_integration=gl, samples_per_px=2)),
-                       ("gauss-legendre, 3 x 3 nodes", CameraModel(pixel_integration=gl, samples_per_px=3)),
-                       ("k1 = 0.02 distortion", CameraModel(k1=0.02)),
-                       ("defocus radius 3 px", CameraModel(defocus_radius_px=3.0)),
-                       ("vignetting 0.2", CameraModel(vignetting=0.2))):
+    for label, cam in (
+        ("pixel_integration = gaussian-corrected (default)", CameraModel()),
+        ("pixel_integration = gaussian", CameraModel(pixel_integration="gaussian")),
+        ("gauss-legendre, 1 x 1 nodes", CameraModel(pixel_integration=gl, samples_per_px=1)),
+        ("gauss-legendre, 2 x 2 nodes", CameraModel(pixel_integration=gl, samples_per_px=2)),
+        ("gauss-legendre, 3 x 3 nodes", CameraModel(pixel_integration=gl, samples_per_px=3)),
+        ("k1 = 0.02 distortion", CameraModel(k1=0.02)),
+        ("defocus radius 3 px", CameraModel(defocus_radius_px=3.0)),
+        ("vignetting 0.2", CameraModel(vignetting=0.2)),
+    ):
         tw = Twin(pat, screen=base.screen_model, camera=cam, sensor=base.sensor)
         tw.render(pose, rng)
         extra.append(f"| {label} | {best_time(lambda: tw.render(pose, rng), 2 if quick else 3) * 1e3:.0f} |")
@@ -116,22 +122,33 @@ def bench_integration(quick: bool) -> str:
     if quick:
         poses = poses[:1]
     sigmas = (0.5, 1.0, 1.5, 2.5)
-    rows = ["| blur sigma (px) | Gauss-Legendre 1 x 1 | 2 x 2 | 3 x 3 | 4 x 4 | gaussian (1 node) | "
-            "gaussian-corrected (1 node, default) |",
-            "|---|---|---|---|---|---|---|"]
+    rows = [
+        "| blur sigma (px) | Gauss-Legendre 1 x 1 | 2 x 2 | 3 x 3 | 4 x 4 | gaussian (1 node) | "
+        "gaussian-corrected (1 node, default) |",
+        "|---|---|---|---|---|---|---|",
+    ]
     gl = "gauss-legendre"
     for sig in sigmas:
         worst = np.zeros(6)
         for pose in poses:
-            ref = Twin(pat, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sig,
-                                               pixel_integration=gl, samples_per_px=8)).photons(pose)
+            ref = Twin(
+                pat,
+                camera=CameraModel(
+                    width_px=96, height_px=72, blur_sigma_px=sig, pixel_integration=gl, samples_per_px=8
+                ),
+            ).photons(pose)
             for k, n in enumerate((1, 2, 3, 4)):
-                got = Twin(pat, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sig,
-                                                   pixel_integration=gl, samples_per_px=n)).photons(pose)
+                got = Twin(
+                    pat,
+                    camera=CameraModel(
+                        width_px=96, height_px=72, blur_sigma_px=sig, pixel_integration=gl, samples_per_px=n
+                    ),
+                ).photons(pose)
                 worst[k] = max(worst[k], np.abs(got - ref).max() / np.ptp(ref))
             for k, mode in ((4, "gaussian"), (5, "gaussian-corrected")):
-                got = Twin(pat, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sig,
-                                                   pixel_integration=mode)).photons(pose)
+                got = Twin(
+                    pat, camera=CameraModel(width_px=96, height_px=72, blur_sigma_px=sig, pixel_integration=mode)
+                ).photons(pose)
                 worst[k] = max(worst[k], np.abs(got - ref).max() / np.ptp(ref))
         rows.append(f"| {sig} | " + " | ".join(f"{v:.1e}" for v in worst) + " |")
     return "\n".join(rows)
@@ -177,8 +194,12 @@ def bench_tables() -> str:
     pat = pattern_preset()
     lines = ["| blur sigma (px) | max error of the tables / contrast |", "|---|---|"]
     for sig in (0.5, 1.5, 3.0):
-        twin = Twin(pat, camera=CameraModel(width_px=128, height_px=96, blur_sigma_px=sig,
-                                            pixel_integration="gauss-legendre", samples_per_px=2))
+        twin = Twin(
+            pat,
+            camera=CameraModel(
+                width_px=128, height_px=96, blur_sigma_px=sig, pixel_integration="gauss-legendre", samples_per_px=2
+            ),
+        )
         pose = Pose(30.1, 20.2, 0.3, 0.0052)
         rows, cols = np.arange(96.0), np.arange(128.0)
         got = twin._field(pose, rows, cols, 0)
@@ -212,10 +233,12 @@ def raster_render(twin: Twin, pose: Pose, q: int) -> np.ndarray:
     m = 6 * sig + 1
     j0, j1 = int(math.floor(xy[:, 0].min() - m)), int(math.ceil(xy[:, 0].max() + m))
     i0, i1 = int(math.floor(xy[:, 1].min() - m)), int(math.ceil(xy[:, 1].max() + m))
-    light = np.pad(twin._light, ((max(0, -i0), max(0, i1 - twin._light.shape[0])),
-                                 (max(0, -j0), max(0, j1 - twin._light.shape[1]))))
+    light = np.pad(
+        twin._light,
+        ((max(0, -i0), max(0, i1 - twin._light.shape[0])), (max(0, -j0), max(0, j1 - twin._light.shape[1]))),
+    )
     oi, oj = max(0, -i0), max(0, -j0)
-    block = light[i0 + oi:i1 + oi, j0 + oj:j1 + oj]
+    block = light[i0 + oi : i1 + oi, j0 + oj : j1 + oj]
     field = np.kron(block, np.outer(ay, ax))
     # the cell box already blurs by variance h^2 / 12: take it off the Gaussian
     sig_cells = math.sqrt(max(sig * sig - h * h / 12, 1e-12)) / h
@@ -235,20 +258,33 @@ def raster_render(twin: Twin, pose: Pose, q: int) -> np.ndarray:
             x0 = np.floor(gx).astype(np.intp)
             y0 = np.floor(gy).astype(np.intp)
             fx, fy = gx - x0, gy - y0
-            v = (field[y0, x0] * (1 - fx) * (1 - fy) + field[y0, x0 + 1] * fx * (1 - fy)
-                 + field[y0 + 1, x0] * (1 - fx) * fy + field[y0 + 1, x0 + 1] * fx * fy)
+            v = (
+                field[y0, x0] * (1 - fx) * (1 - fy)
+                + field[y0, x0 + 1] * fx * (1 - fy)
+                + field[y0 + 1, x0] * (1 - fx) * fy
+                + field[y0 + 1, x0 + 1] * fx * fy
+            )
             out += wa * wb * v
     return out
 
 
 def sample_then_blur(twin: Twin, pose: Pose) -> np.ndarray:
     """Point-sample the sharp emission at pixel centres, then blur: the naive renderer."""
-    sharp = Twin(twin.pattern, screen=twin.screen,
-                 camera=CameraModel(width_px=twin.camera.width_px, height_px=twin.camera.height_px,
-                                    blur_sigma_px=0.0, pixel_integration="gauss-legendre", samples_per_px=1),
-                 sensor=twin.sensor)
-    img = sharp._field(pose, np.arange(twin.camera.height_px, dtype=float),
-                       np.arange(twin.camera.width_px, dtype=float), 0)
+    sharp = Twin(
+        twin.pattern,
+        screen=twin.screen,
+        camera=CameraModel(
+            width_px=twin.camera.width_px,
+            height_px=twin.camera.height_px,
+            blur_sigma_px=0.0,
+            pixel_integration="gauss-legendre",
+            samples_per_px=1,
+        ),
+        sensor=twin.sensor,
+    )
+    img = sharp._field(
+        pose, np.arange(twin.camera.height_px, dtype=float), np.arange(twin.camera.width_px, dtype=float), 0
+    )
     return cv2.GaussianBlur(img, (0, 0), twin.camera.blur_sigma_px, borderType=cv2.BORDER_REFLECT)
 
 
@@ -258,13 +294,19 @@ def bench_alternatives(quick: bool) -> str:
     cam = CameraModel(width_px=size[0], height_px=size[1])
     twin = Twin(pat, camera=cam)
     gl2 = Twin(pat, camera=CameraModel(width_px=size[0], height_px=size[1], pixel_integration="gauss-legendre"))
-    ref_twin = Twin(pat, camera=CameraModel(width_px=size[0], height_px=size[1], pixel_integration="gauss-legendre",
-                                            samples_per_px=4))
+    ref_twin = Twin(
+        pat,
+        camera=CameraModel(width_px=size[0], height_px=size[1], pixel_integration="gauss-legendre", samples_per_px=4),
+    )
     e0 = twin.sensor.exposure_photons_per_px
-    lines = [f"Frame {size[0]} x {size[1]}, paper rig optics (sigma 1.5 px); the raster and the naive "
-             "renderer sample with 2 x 2 nodes; error = max |difference| / contrast against this renderer "
-             "with 4 x 4 Gauss-Legendre nodes (itself within 3e-7 of exact).", "",
-             "| renderer | view | CPU time (ms) | max error / contrast | RMS error / contrast |", "|---|---|---|---|---|"]
+    lines = [
+        f"Frame {size[0]} x {size[1]}, paper rig optics (sigma 1.5 px); the raster and the naive "
+        "renderer sample with 2 x 2 nodes; error = max |difference| / contrast against this renderer "
+        "with 4 x 4 Gauss-Legendre nodes (itself within 3e-7 of exact).",
+        "",
+        "| renderer | view | CPU time (ms) | max error / contrast | RMS error / contrast |",
+        "|---|---|---|---|---|",
+    ]
     for pose in (Pose(30.1, 20.2, 0.3, 0.0052), Pose(30.1, 20.2, 0.004, 0.0052)):
         ref = ref_twin.photons(pose) / e0
         con = np.ptp(ref)
@@ -274,13 +316,19 @@ def bench_alternatives(quick: bool) -> str:
             t = best_time(fn, rep)
             got = fn()
             d = got - ref
-            lines.append(f"| {label} | {view} | {t * 1e3:.0f} | {np.abs(d).max() / con:.1e} | "
-                         f"{np.sqrt(np.mean(d * d)) / con:.1e} |")
+            lines.append(
+                f"| {label} | {view} | {t * 1e3:.0f} | {np.abs(d).max() / con:.1e} | "
+                f"{np.sqrt(np.mean(d * d)) / con:.1e} |"
+            )
 
         row("this twin, default (gaussian-corrected)", lambda: twin.photons(pose) / e0, 2)
         row("this twin, 2 x 2 Gauss-Legendre nodes", lambda: gl2.photons(pose) / e0, 2)
-        for q in ((15, 30) if quick else (15, 30, 45)):
-            row(f"screen raster q = {q} per pitch + GaussianBlur + bilinear", lambda q=q: raster_render(twin, pose, q), 1)
+        for q in (15, 30) if quick else (15, 30, 45):
+            row(
+                f"screen raster q = {q} per pitch + GaussianBlur + bilinear",
+                lambda q=q: raster_render(twin, pose, q),
+                1,
+            )
         row("point-sample sharp, then GaussianBlur", lambda: sample_then_blur(twin, pose), 1)
     return "\n".join(lines)
 
@@ -288,23 +336,30 @@ def bench_alternatives(quick: bool) -> str:
 # -- CRLB ---------------------------------------------------------------------------------
 def bench_crlb(quick: bool) -> str:
     pat = pattern_preset()
-    lines = ["| rig | view | sigma x (nm) | sigma y (nm) | sigma theta (urad) | sigma scale (ppm) | time (s) |",
-             "|---|---|---|---|---|---|---|"]
-    views = [("mid-screen", Pose(30.1, 20.2, 0.3, 0.0052)), ("near the centre", Pose(44.5, 25.3, 1.2, 0.0052)),
-             ("axis-aligned", Pose(60.0, 15.0, 0.0, 0.0052))]
+    lines = [
+        "| rig | view | sigma x (nm) | sigma y (nm) | sigma theta (urad) | sigma scale (ppm) | time (s) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    views = [
+        ("mid-screen", Pose(30.1, 20.2, 0.3, 0.0052)),
+        ("near the centre", Pose(44.5, 25.3, 1.2, 0.0052)),
+        ("axis-aligned", Pose(60.0, 15.0, 0.0, 0.0052)),
+    ]
     rigs = ["paper"] + ([] if quick else ["paper-colour", "low-mag"])
     for name in rigs:
         rig = rig_preset(name)
         twin = Twin(pat, screen=rig.screen_model, camera=rig.camera, sensor=rig.sensor)
-        for label, pose in (views if name == "paper" else views[:1]):
+        for label, pose in views if name == "paper" else views[:1]:
             pose = Pose(pose.x_mm, pose.y_mm, pose.theta_rad, rig.camera.nominal_scale_mm_per_px)
             t = time.perf_counter()
             b = crlb(twin, pose, parameters=("x_mm", "y_mm", "theta_rad", "scale_mm_per_px"))
             dt = time.perf_counter() - t
             sg = b.sigma
-            lines.append(f"| {name} | {label} | {sg['x_mm'] * 1e6:.2f} | {sg['y_mm'] * 1e6:.2f} | "
-                         f"{sg['theta_rad'] * 1e6:.3f} | {sg['scale_mm_per_px'] / pose.scale_mm_per_px * 1e6:.3f} | "
-                         f"{dt:.1f} |")
+            lines.append(
+                f"| {name} | {label} | {sg['x_mm'] * 1e6:.2f} | {sg['y_mm'] * 1e6:.2f} | "
+                f"{sg['theta_rad'] * 1e6:.3f} | {sg['scale_mm_per_px'] / pose.scale_mm_per_px * 1e6:.3f} | "
+                f"{dt:.1f} |"
+            )
     return "\n".join(lines)
 
 
@@ -322,10 +377,13 @@ def write_images() -> list[str]:
     # the README frame: colour camera, a little vignetting and backlight fall-off, an arm
     # crossing the view, the lattice and its sub-pixels visible
     rig = rig_preset("paper-colour")
-    twin = Twin(pat, screen=ScreenModel(backlight_falloff=0.05),
-                camera=CameraModel(vignetting=0.18, blur_sigma_px=1.5, k1=0.004),
-                # exposed like a camera's auto-exposure would: the brightest 2 % of pixels clip
-                sensor=dataclasses.replace(rig.sensor, exposure_photons_per_px=22000.0))
+    twin = Twin(
+        pat,
+        screen=ScreenModel(backlight_falloff=0.05),
+        camera=CameraModel(vignetting=0.18, blur_sigma_px=1.5, k1=0.004),
+        # exposed like a camera's auto-exposure would: the brightest 2 % of pixels clip
+        sensor=dataclasses.replace(rig.sensor, exposure_photons_per_px=22000.0),
+    )
     r = twin.render(Pose(41.3, 23.1, 0.42, rig.camera.nominal_scale_mm_per_px), rng)
     cv2.imwrite(str(IMG / "twin-frame.png"), r.image, [cv2.IMWRITE_PNG_COMPRESSION, 9])
     written.append("twin-frame.png")
@@ -357,8 +415,9 @@ def write_images() -> list[str]:
         tw = rg.twin(pat if rg.screen == pat.screen else None)
         cx, cy = tw.pattern.design.centre_mm
         img = tw.render(Pose(cx - 12.0, cy - 6.0, 0.3, rg.camera.nominal_scale_mm_per_px), rng).image
-        a.imshow(cv2.cvtColor(img, cv2.COLOR_BGR2RGB) if img.ndim == 3 else img, cmap="gray", vmin=0,
-                 vmax=rg.sensor.max_dn)
+        a.imshow(
+            cv2.cvtColor(img, cv2.COLOR_BGR2RGB) if img.ndim == 3 else img, cmap="gray", vmin=0, vmax=rg.sensor.max_dn
+        )
         a.set_title(f"{name}\n{rg.camera.nominal_scale_mm_per_px * 1e3:.2f} um/px", fontsize=9)
         a.set_xticks([])
         a.set_yticks([])
@@ -409,8 +468,14 @@ def crlb_map(quick: bool) -> tuple[str, str]:
             sx[a, b], sy[a, b] = r.sigma["x_mm"] * 1e6, r.sigma["y_mm"] * 1e6
     fig, axes = plt.subplots(1, 2, figsize=(12, 3.8))
     for ax, val, name in ((axes[0], sx, "x"), (axes[1], sy, "y")):
-        im = ax.imshow(val, extent=(xs[0], xs[-1], ys[-1], ys[0]), cmap="viridis", vmin=0,
-                       vmax=float(np.percentile(np.r_[sx.ravel(), sy.ravel()], 90)), interpolation="nearest")
+        im = ax.imshow(
+            val,
+            extent=(xs[0], xs[-1], ys[-1], ys[0]),
+            cmap="viridis",
+            vmin=0,
+            vmax=float(np.percentile(np.r_[sx.ravel(), sy.ravel()], 90)),
+            interpolation="nearest",
+        )
         ax.set_title(f"CRLB sigma {name} (nm) of a view centred here, theta 0.3 rad", fontsize=10)
         ax.set_xlabel("x (mm)")
         ax.set_ylabel("y (mm)")
@@ -419,11 +484,13 @@ def crlb_map(quick: bool) -> tuple[str, str]:
     fig.savefig(IMG / "twin-crlb-map.png", dpi=90)
     plt.close(fig)
     inner = (slice(1, -1), slice(1, -1))
-    line = (f"Over a {nx} x {ny} grid of views across the screen (theta 0.3 rad; the border views "
-            f"are half off the screen): sigma x {np.median(sx[inner]):.2f} nm median "
-            f"({sx[inner].min():.2f} .. {sx[inner].max():.2f}) and sigma y {np.median(sy[inner]):.2f} nm "
-            f"({sy[inner].min():.2f} .. {sy[inner].max():.2f}) for the inner views; on the border "
-            f"up to {sx.max():.2f} / {sy.max():.2f} nm. Figure `docs/img/twin-crlb-map.png`.")
+    line = (
+        f"Over a {nx} x {ny} grid of views across the screen (theta 0.3 rad; the border views "
+        f"are half off the screen): sigma x {np.median(sx[inner]):.2f} nm median "
+        f"({sx[inner].min():.2f} .. {sx[inner].max():.2f}) and sigma y {np.median(sy[inner]):.2f} nm "
+        f"({sy[inner].min():.2f} .. {sy[inner].max():.2f}) for the inner views; on the border "
+        f"up to {sx.max():.2f} / {sy.max():.2f} nm. Figure `docs/img/twin-crlb-map.png`."
+    )
     return line, "twin-crlb-map.png"
 
 
@@ -438,23 +505,47 @@ def main(argv=None) -> int:
     load0 = os.getloadavg()[0]
     speed = bench_speed(args.quick)
     load1 = os.getloadavg()[0]
-    parts = ["## Digital twin (`benchmarks/twin_render.py`" + (" --quick" if args.quick else "") + ")", "",
-             "### Render time", "", "One frame, noise and demosaicing included; best of several runs. The "
-             "ratios divide by one OpenCV GaussianBlur of a frame of the same size measured in the same "
-             "process (5 x 5 on uint8, and float64 with the optics' sigma), both in CPU time of this process. "
-             f"Load average during the timing: {load0:.1f} at the start, {load1:.1f} at the end, on "
-             f"{os.cpu_count()} logical cores (a load above the core count slows both sides of the "
-             "ratios, not always equally).", "", speed, "",
-             "### Pixel-area integration: residual against 8 x 8 Gauss-Legendre nodes", "",
-             "Max |error| / local contrast over a 96 x 72 frame of the default pattern"
-             + (" (one view)." if args.quick else " (worst of three views, one axis-aligned)."), "",
-             bench_integration(args.quick), "",
-             "### Tabulated blurred apertures against direct erf evaluation", "", bench_tables(), "",
-             "### Alternatives", "", bench_alternatives(args.quick), "",
-             "### Cramer-Rao bound (x, y, theta and scale jointly)", "", bench_crlb(args.quick)]
+    parts = [
+        "## Digital twin (`benchmarks/twin_render.py`" + (" --quick" if args.quick else "") + ")",
+        "",
+        "### Render time",
+        "",
+        "One frame, noise and demosaicing included; best of several runs. The "
+        "ratios divide by one OpenCV GaussianBlur of a frame of the same size measured in the same "
+        "process (5 x 5 on uint8, and float64 with the optics' sigma), both in CPU time of this process. "
+        f"Load average during the timing: {load0:.1f} at the start, {load1:.1f} at the end, on "
+        f"{os.cpu_count()} logical cores (a load above the core count slows both sides of the "
+        "ratios, not always equally).",
+        "",
+        speed,
+        "",
+        "### Pixel-area integration: residual against 8 x 8 Gauss-Legendre nodes",
+        "",
+        "Max |error| / local contrast over a 96 x 72 frame of the default pattern"
+        + (" (one view)." if args.quick else " (worst of three views, one axis-aligned)."),
+        "",
+        bench_integration(args.quick),
+        "",
+        "### Tabulated blurred apertures against direct erf evaluation",
+        "",
+        bench_tables(),
+        "",
+        "### Alternatives",
+        "",
+        bench_alternatives(args.quick),
+        "",
+        "### Cramer-Rao bound (x, y, theta and scale jointly)",
+        "",
+        bench_crlb(args.quick),
+    ]
     if not args.no_images:
         line, name = crlb_map(args.quick)
-        parts += ["", line, "", "Figures written: " + ", ".join(f"`docs/img/{n}`" for n in write_images() + [name]) + "."]
+        parts += [
+            "",
+            line,
+            "",
+            "Figures written: " + ", ".join(f"`docs/img/{n}`" for n in write_images() + [name]) + ".",
+        ]
     parts += ["", f"Benchmark run time {time.perf_counter() - t0:.0f} s."]
     path = write_section("twin", "\n".join(parts))
     print("\n".join(parts))

@@ -25,8 +25,24 @@ def __getattr__(name):
         return getattr(locator, name)
     raise AttributeError(f"module 'spiralpos' has no attribute {name!r}")
 
+
 __all__ = [
-    "SpiralposError", "ConfigError", "PatternFileError", "FrameError", "LimitError",
-    "DeviceError", "DeviceTimeoutError", "LogSpiral", "Screen", "ArmZone", "PatternDesign",
-    "Pattern", "load_pattern", "pattern_preset", "locate", "Fix", "CameraInfo", "__version__",
+    "SpiralposError",
+    "ConfigError",
+    "PatternFileError",
+    "FrameError",
+    "LimitError",
+    "DeviceError",
+    "DeviceTimeoutError",
+    "LogSpiral",
+    "Screen",
+    "ArmZone",
+    "PatternDesign",
+    "Pattern",
+    "load_pattern",
+    "pattern_preset",
+    "locate",
+    "Fix",
+    "CameraInfo",
+    "__version__",
 ]

@@ -19,8 +19,16 @@ from pathlib import Path
 
 from .errors import SpiralposError
 
-__all__ = ["read_json_object", "json_safe", "loads_bounded", "write_atomic", "write_json_atomic",
-           "check_regular_file", "MAX_JSON_BYTES", "MAX_JSON_DEPTH"]
+__all__ = [
+    "read_json_object",
+    "json_safe",
+    "loads_bounded",
+    "write_atomic",
+    "write_json_atomic",
+    "check_regular_file",
+    "MAX_JSON_BYTES",
+    "MAX_JSON_DEPTH",
+]
 
 MAX_JSON_BYTES = 16 * 1024 * 1024
 MAX_JSON_DEPTH = 64
@@ -61,8 +69,9 @@ def loads_bounded(text: str, *, max_bytes: int = MAX_JSON_BYTES, max_depth: int 
         raise ValueError("JSON nested too deep") from None
 
 
-def check_regular_file(path, what: str, error: type[SpiralposError] = SpiralposError,
-                       max_bytes: int | None = None) -> Path:
+def check_regular_file(
+    path, what: str, error: type[SpiralposError] = SpiralposError, max_bytes: int | None = None
+) -> Path:
     """``path`` if it is a regular file (no FIFO, device, folder) of at most ``max_bytes``."""
     p = Path(path)
     try:

@@ -77,8 +77,9 @@ class Screen:
 
     def pixel_centre_mm(self, row, col) -> np.ndarray:
         """Screen coordinates (x, y) in mm of the centre of LCD pixel (row, col)."""
-        return np.stack([(np.asarray(col, float) + 0.5) * self.pitch_mm,
-                         (np.asarray(row, float) + 0.5) * self.pitch_mm], axis=-1)
+        return np.stack(
+            [(np.asarray(col, float) + 0.5) * self.pitch_mm, (np.asarray(row, float) + 0.5) * self.pitch_mm], axis=-1
+        )
 
     def contains_mm(self, x_mm, y_mm):
         """True where the screen point lies on the active area."""
@@ -154,12 +155,16 @@ class PatternDesign:
             if not isinstance(z.arms, (int, np.integer)) or isinstance(z.arms, bool) or z.arms < 1:
                 raise ConfigError(f"pattern.zones[{i}].arms", z.arms, "an integer >= 1")
             if not (math.isfinite(z.r_min_mm) and z.r_min_mm > last):
-                raise ConfigError(f"pattern.zones[{i}].r_min_mm", z.r_min_mm,
-                                  f"finite and > {max(last, 0.0)} (zones in increasing radius)")
+                raise ConfigError(
+                    f"pattern.zones[{i}].r_min_mm",
+                    z.r_min_mm,
+                    f"finite and > {max(last, 0.0)} (zones in increasing radius)",
+                )
             last = z.r_min_mm
         if self.zones[0].r_min_mm < self.marker_radius_mm - 1e-12:
-            raise ConfigError("pattern.zones[0].r_min_mm", self.zones[0].r_min_mm,
-                              f">= marker_radius_mm = {self.marker_radius_mm}")
+            raise ConfigError(
+                "pattern.zones[0].r_min_mm", self.zones[0].r_min_mm, f">= marker_radius_mm = {self.marker_radius_mm}"
+            )
 
     @property
     def arms(self) -> int:
@@ -195,9 +200,11 @@ class Pattern:
     def __post_init__(self):
         cx, cy = self.design.centre_mm
         if not (0 <= cx <= self.screen.width_mm and 0 <= cy <= self.screen.height_mm):
-            raise ConfigError("pattern.centre_mm", tuple(self.design.centre_mm),
-                              f"on the screen: x in 0 .. {self.screen.width_mm:.4f}, "
-                              f"y in 0 .. {self.screen.height_mm:.4f} mm")
+            raise ConfigError(
+                "pattern.centre_mm",
+                tuple(self.design.centre_mm),
+                f"on the screen: x in 0 .. {self.screen.width_mm:.4f}, y in 0 .. {self.screen.height_mm:.4f} mm",
+            )
         p = self.screen.pitch_mm
         for i, z in enumerate(self.design.zones):
             # drawable: at least two unlit-by-the-line pixels between neighbouring lines
@@ -206,9 +213,11 @@ class Pattern:
             if spacing_px < need - 1e-9:
                 q = self.design.spiral(i).spacing_ratio  # 0 when b underflows (subnormal b)
                 r_ok = need * p * math.hypot(1, self.design.b) / q if q > 0 else math.inf
-                raise ConfigError(f"pattern.zones[{i}].r_min_mm", z.r_min_mm,
-                                  f">= {r_ok:.4f} mm so that {z.arms} arm(s) are at least "
-                                  f"{need:g} LCD px apart (line width + 2 px)")
+                raise ConfigError(
+                    f"pattern.zones[{i}].r_min_mm",
+                    z.r_min_mm,
+                    f">= {r_ok:.4f} mm so that {z.arms} arm(s) are at least {need:g} LCD px apart (line width + 2 px)",
+                )
 
     @cached_property
     def framebuffer(self) -> np.ndarray:
@@ -216,6 +225,7 @@ class Pattern:
         if self.png_path is not None:
             return _read_png(self.png_path, self.screen)
         from .raster import render_framebuffer
+
         return render_framebuffer(self)
 
     # -- persistence -----------------------------------------------------------------
@@ -229,8 +239,8 @@ class Pattern:
             "screen": asdict(self.screen),
             "pattern": d,
             "conventions": "screen frame: mm, origin top-left corner of pixel (0,0), x right, y down; "
-                           "pixel (i,j) centre at ((j+0.5)p, (i+0.5)p); framebuffer encodes the "
-                           "exact covered area in linear light through the screen gamma",
+            "pixel (i,j) centre at ((j+0.5)p, (i+0.5)p); framebuffer encodes the "
+            "exact covered area in linear light through the screen gamma",
         }
 
     def save(self, out_dir) -> Path:
@@ -256,8 +266,9 @@ class Pattern:
             if d.get("format") != FORMAT_NAME:
                 raise PatternFileError(f"format = {d.get('format')!r}: must be {FORMAT_NAME!r}")
             if d.get("format_version") != FORMAT_VERSION:
-                raise PatternFileError(f"format_version = {d.get('format_version')!r}: "
-                                       f"this spiralpos reads version {FORMAT_VERSION}")
+                raise PatternFileError(
+                    f"format_version = {d.get('format_version')!r}: this spiralpos reads version {FORMAT_VERSION}"
+                )
             screen = Screen(**d["screen"])
             p = dict(d["pattern"])
             p["zones"] = tuple(ArmZone(float(z["r_min_mm"]), int(z["arms"])) for z in p["zones"])
@@ -292,6 +303,7 @@ def _read_png(path: Path, screen: Screen) -> np.ndarray:
     if img.ndim == 3:
         img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
     if img.shape != (screen.height_px, screen.width_px) or img.dtype != np.uint8:
-        raise PatternFileError(f"{path}: is {img.shape} {img.dtype}, expected "
-                               f"({screen.height_px}, {screen.width_px}) uint8")
+        raise PatternFileError(
+            f"{path}: is {img.shape} {img.dtype}, expected ({screen.height_px}, {screen.width_px}) uint8"
+        )
     return img

@@ -92,9 +92,15 @@ def _count_lines(pattern, cx: np.ndarray, cy: np.ndarray, border: np.ndarray) ->
     return np.where(np.isfinite(s[:, 0]), 1 + distinct.sum(axis=1), 0)
 
 
-def arm_visibility_map(pattern, *, view_mm: tuple[float, float] = DEFAULT_VIEW_MM, step_mm: float = 0.5,
-                       rotations_rad=(0.0, math.pi / 4, math.pi / 2), border_step_mm: float | None = None,
-                       progress=None) -> ArmVisibility:
+def arm_visibility_map(
+    pattern,
+    *,
+    view_mm: tuple[float, float] = DEFAULT_VIEW_MM,
+    step_mm: float = 0.5,
+    rotations_rad=(0.0, math.pi / 4, math.pi / 2),
+    border_step_mm: float | None = None,
+    progress=None,
+) -> ArmVisibility:
     """Count the arms a view of ``view_mm`` (width, height) sees at every grid position.
 
     Parameters
@@ -126,8 +132,9 @@ def arm_visibility_map(pattern, *, view_mm: tuple[float, float] = DEFAULT_VIEW_M
         border = border0 @ np.array([[c, s], [-s, c]])
         ext_x = np.abs(border[:, 0]).max()
         ext_y = np.abs(border[:, 1]).max()
-        on_screen &= ((cxm - ext_x >= 0) & (cxm + ext_x <= scr.width_mm)
-                      & (cym - ext_y >= 0) & (cym + ext_y <= scr.height_mm))
+        on_screen &= (
+            (cxm - ext_x >= 0) & (cxm + ext_x <= scr.width_mm) & (cym - ext_y >= 0) & (cym + ext_y <= scr.height_mm)
+        )
         for iy in range(ys.size):
             counts[iy] = np.minimum(counts[iy], _count_lines(pattern, xs, np.full_like(xs, ys[iy]), border))
             if progress is not None:

@@ -52,8 +52,12 @@ class Pose:
             raise ConfigError("pose.scale_mm_per_px", self.scale_mm_per_px, "a finite number > 0")
 
     def to_dict(self) -> dict:
-        return {"x_mm": self.x_mm, "y_mm": self.y_mm, "theta_rad": self.theta_rad,
-                "scale_mm_per_px": self.scale_mm_per_px}
+        return {
+            "x_mm": self.x_mm,
+            "y_mm": self.y_mm,
+            "theta_rad": self.theta_rad,
+            "scale_mm_per_px": self.scale_mm_per_px,
+        }
 
     @classmethod
     def from_dict(cls, d: dict) -> Pose:

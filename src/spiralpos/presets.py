@@ -26,16 +26,23 @@ from dataclasses import asdict, dataclass
 from .errors import ConfigError
 from .pattern import ArmZone, Pattern, PatternDesign, Screen
 
-__all__ = ["SCREENS", "PATTERN_DESIGNS", "screen_preset", "pattern_preset", "MATLAB_UNIT_MM",
-           "Rig", "RIGS", "rig_preset"]
+__all__ = [
+    "SCREENS",
+    "PATTERN_DESIGNS",
+    "screen_preset",
+    "pattern_preset",
+    "MATLAB_UNIT_MM",
+    "Rig",
+    "RIGS",
+    "rig_preset",
+]
 
 # The paper's conversion (section 2.6): 640 px = 51.70 mm = 4.202453987724 Matlab units.
 MATLAB_UNIT_MM = 12.30233577
 
 SCREENS = {
     "phone": Screen(),
-    "monitor-4k-27": Screen(width_px=3840, height_px=2160, pitch_mm=25.4 / 163.18,
-                            name="27-inch 4K monitor, 163 ppi"),
+    "monitor-4k-27": Screen(width_px=3840, height_px=2160, pitch_mm=25.4 / 163.18, name="27-inch 4K monitor, 163 ppi"),
 }
 
 
@@ -68,9 +75,16 @@ def _default_design(scr: Screen) -> PatternDesign:
         if r_start >= r_far:  # the screen is too coarse to draw more arms where needed
             break
         zones.append(ArmZone(max(r_start, zones[-1].r_min_mm + scr.pitch_mm), arms))
-    return PatternDesign(a_mm=MATLAB_UNIT_MM, b=b, zones=tuple(zones), phase_rad=0.0,
-                         line_width_px=2.0, centre_mm=(cx, cy), polarity="dark-on-light",
-                         marker_radius_mm=1.0 * k)
+    return PatternDesign(
+        a_mm=MATLAB_UNIT_MM,
+        b=b,
+        zones=tuple(zones),
+        phase_rad=0.0,
+        line_width_px=2.0,
+        centre_mm=(cx, cy),
+        polarity="dark-on-light",
+        marker_radius_mm=1.0 * k,
+    )
 
 
 PATTERN_DESIGNS = {
@@ -78,9 +92,15 @@ PATTERN_DESIGNS = {
     # The paper's design (a = 1 Matlab unit, b = 0.05, one arm), with the smallest marker
     # that keeps its windings drawable.
     "paper": lambda scr: PatternDesign(
-        a_mm=MATLAB_UNIT_MM, b=0.05, zones=(ArmZone(1.0, 1),), phase_rad=0.0,
-        line_width_px=2.0, centre_mm=_centre(scr), polarity="dark-on-light",
-        marker_radius_mm=1.0),
+        a_mm=MATLAB_UNIT_MM,
+        b=0.05,
+        zones=(ArmZone(1.0, 1),),
+        phase_rad=0.0,
+        line_width_px=2.0,
+        centre_mm=_centre(scr),
+        polarity="dark-on-light",
+        marker_radius_mm=1.0,
+    ),
 }
 
 
@@ -102,6 +122,7 @@ def pattern_preset(name: str = "default", screen: Screen | str = "phone") -> Pat
 
 
 # -- rigs: screen + camera + sensor, for the twin (docs/twin.md) ---------------------------
+
 
 @dataclass(frozen=True)
 class Rig:
@@ -126,9 +147,14 @@ class Rig:
         return Twin(pat, screen=self.screen_model, camera=self.camera, sensor=self.sensor)
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "description": self.description, "screen": asdict(self.screen),
-                "screen_model": self.screen_model.to_dict(), "camera": self.camera.to_dict(),
-                "sensor": self.sensor.to_dict()}
+        return {
+            "name": self.name,
+            "description": self.description,
+            "screen": asdict(self.screen),
+            "screen_model": self.screen_model.to_dict(),
+            "camera": self.camera.to_dict(),
+            "sensor": self.sensor.to_dict(),
+        }
 
 
 def _make_rigs() -> dict:
@@ -137,23 +163,53 @@ def _make_rigs() -> dict:
     phone, monitor = SCREENS["phone"], SCREENS["monitor-4k-27"]
     paper_cam = CameraModel(width_px=1280, height_px=1024, nominal_scale_mm_per_px=0.0052, blur_sigma_px=1.5)
     rigs = [
-        Rig("paper", "the paper's rig: iPhone-5-class LCD, 1.3 MP camera at 1x (5.2 um/px), "
-            "mono 8-bit sensor", phone, ScreenModel(), paper_cam, SensorModel()),
-        Rig("paper-colour", "the paper's rig with a colour (Bayer RGGB) sensor, as the paper's "
-            "colour-plane extraction implies", phone, ScreenModel(), paper_cam,
-            SensorModel(colour="bayer-rggb", white_balance=(1.3, 1.0, 1.45), exposure_photons_per_px=17000.0)),
-        Rig("monitor-4k-27", "27-inch 4K monitor (155.7 um pitch, 30 camera px per LCD pixel), the "
-            "paper's camera", monitor, ScreenModel(fill_x=0.7, fill_y=0.85), paper_cam,
-            SensorModel(exposure_photons_per_px=13000.0)),
-        Rig("low-mag", "phone LCD seen at 0.27x (19.5 um/px, 4 camera px per LCD pixel): the lattice "
-            "is barely resolved, the stripes not at all", phone, ScreenModel(),
+        Rig(
+            "paper",
+            "the paper's rig: iPhone-5-class LCD, 1.3 MP camera at 1x (5.2 um/px), mono 8-bit sensor",
+            phone,
+            ScreenModel(),
+            paper_cam,
+            SensorModel(),
+        ),
+        Rig(
+            "paper-colour",
+            "the paper's rig with a colour (Bayer RGGB) sensor, as the paper's colour-plane extraction implies",
+            phone,
+            ScreenModel(),
+            paper_cam,
+            SensorModel(colour="bayer-rggb", white_balance=(1.3, 1.0, 1.45), exposure_photons_per_px=17000.0),
+        ),
+        Rig(
+            "monitor-4k-27",
+            "27-inch 4K monitor (155.7 um pitch, 30 camera px per LCD pixel), the paper's camera",
+            monitor,
+            ScreenModel(fill_x=0.7, fill_y=0.85),
+            paper_cam,
+            SensorModel(exposure_photons_per_px=13000.0),
+        ),
+        Rig(
+            "low-mag",
+            "phone LCD seen at 0.27x (19.5 um/px, 4 camera px per LCD pixel): the lattice "
+            "is barely resolved, the stripes not at all",
+            phone,
+            ScreenModel(),
             CameraModel(width_px=1280, height_px=1024, nominal_scale_mm_per_px=0.0195, blur_sigma_px=1.2),
-            SensorModel()),
-        Rig("machine-vision-12bit", "phone LCD, 5 MP machine-vision camera (2448 x 2048, 3.45 um/px "
-            "at 1x), mono 12-bit, low read noise", phone, ScreenModel(),
+            SensorModel(),
+        ),
+        Rig(
+            "machine-vision-12bit",
+            "phone LCD, 5 MP machine-vision camera (2448 x 2048, 3.45 um/px at 1x), mono 12-bit, low read noise",
+            phone,
+            ScreenModel(),
             CameraModel(width_px=2448, height_px=2048, nominal_scale_mm_per_px=0.00345, blur_sigma_px=1.8),
-            SensorModel(bit_depth=12, full_well_e=10500.0, read_noise_e=2.5, dark_offset_dn=40.0,
-                        exposure_photons_per_px=16000.0)),
+            SensorModel(
+                bit_depth=12,
+                full_well_e=10500.0,
+                read_noise_e=2.5,
+                dark_offset_dn=40.0,
+                exposure_photons_per_px=16000.0,
+            ),
+        ),
     ]
     return {r.name: r for r in rigs}
 

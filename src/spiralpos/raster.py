@@ -97,12 +97,13 @@ def ink_coverage(pattern) -> np.ndarray:
     """Covered area fraction of every LCD pixel, shape (rows, cols), float64 in [0, 1]."""
     scr = pattern.screen
     p = scr.pitch_mm
-    rows, cols = np.mgrid[0:scr.height_px, 0:scr.width_px]
+    rows, cols = np.mgrid[0 : scr.height_px, 0 : scr.width_px]
     x = (cols + 0.5) * p
     y = (rows + 0.5) * p
     d, nx, ny, r = line_distance_mm(pattern, x, y)
-    cov = band_coverage(np.nan_to_num(d / p), np.nan_to_num(nx, nan=1.0), np.nan_to_num(ny),
-                        pattern.design.line_width_px / 2.0)
+    cov = band_coverage(
+        np.nan_to_num(d / p), np.nan_to_num(nx, nan=1.0), np.nan_to_num(ny), pattern.design.line_width_px / 2.0
+    )
     cov = np.where(r < pattern.design.marker_radius_mm, 1.0, cov)
 
     # pixels that a boundary circle crosses: super-sample the exact indicator
@@ -118,8 +119,8 @@ def ink_coverage(pattern) -> np.ndarray:
         ox, oy = np.meshgrid(offs, offs)
         ox, oy = ox.ravel(), oy.ravel()
         for start in range(0, ii.size, 2048):
-            i = ii[start:start + 2048, None]
-            j = jj[start:start + 2048, None]
+            i = ii[start : start + 2048, None]
+            j = jj[start : start + 2048, None]
             sx = (j + ox[None, :]) * p
             sy = (i + oy[None, :]) * p
             cov[i[:, 0], j[:, 0]] = is_ink(pattern, sx, sy).mean(axis=1)

@@ -17,25 +17,51 @@ def bench():
 
 
 def _fix(config, i, x, status="ok", reason=""):
-    return {"config": config, "i": i, "status": status, "reason": reason, "method": "production",
-            "source": "lattice" if status == "ok" else "", "x_mm": x, "y_mm": 20.0 + i, "theta_rad": 0.3,
-            "scale_mm_per_px": 0.0052, "sigma_x_mm": 1.2e-6, "sigma_y_mm": 1.1e-6, "sigma_theta_rad": 1e-6,
-            "sigma_scale_mm_per_px": 5e-12, "covariance[0][0]": 1.44e-12, "diagnostics.edge_points": 3000,
-            "diagnostics.lattice_keystone_ppm[0]": 3.49, "diagnostics.polish_chi2_reduced": math.nan,
-            "diagnostics.tracked": config.endswith("track")}
+    return {
+        "config": config,
+        "i": i,
+        "status": status,
+        "reason": reason,
+        "method": "production",
+        "source": "lattice" if status == "ok" else "",
+        "x_mm": x,
+        "y_mm": 20.0 + i,
+        "theta_rad": 0.3,
+        "scale_mm_per_px": 0.0052,
+        "sigma_x_mm": 1.2e-6,
+        "sigma_y_mm": 1.1e-6,
+        "sigma_theta_rad": 1e-6,
+        "sigma_scale_mm_per_px": 5e-12,
+        "covariance[0][0]": 1.44e-12,
+        "diagnostics.edge_points": 3000,
+        "diagnostics.lattice_keystone_ppm[0]": 3.49,
+        "diagnostics.polish_chi2_reduced": math.nan,
+        "diagnostics.tracked": config.endswith("track"),
+    }
 
 
 @pytest.fixture
 def record(bench):
-    cam = {"format": "spiralpos.camera", "format_version": 1,
-           "camera": {"scale_mm_per_px": 0.0052, "lattice_offset_mm": [-0.0088, 0.0012],
-                      "harmonic_offsets_mm": [[None, 0.001], [0.002, None]], "screen_response": None}}
-    return {"format": bench.FORMAT, "settings": {"seed": 2026, "poses": 2},
-            "cameras": {"cal": cam},
-            "inputs": {"calibration_frames_sha256": "ab" * 32,
-                       "poses": [{"i": i, "pose": [30.0 + i, 20.0, 0.3, 0.0052], "frames_sha256": f"{i:064x}"}
-                                 for i in range(2)]},
-            "fixes": [_fix(c, i, 30.0 + i) for i in range(2) for c in ("cal_cold", "cal_track")]}
+    cam = {
+        "format": "spiralpos.camera",
+        "format_version": 1,
+        "camera": {
+            "scale_mm_per_px": 0.0052,
+            "lattice_offset_mm": [-0.0088, 0.0012],
+            "harmonic_offsets_mm": [[None, 0.001], [0.002, None]],
+            "screen_response": None,
+        },
+    }
+    return {
+        "format": bench.FORMAT,
+        "settings": {"seed": 2026, "poses": 2},
+        "cameras": {"cal": cam},
+        "inputs": {
+            "calibration_frames_sha256": "ab" * 32,
+            "poses": [{"i": i, "pose": [30.0 + i, 20.0, 0.3, 0.0052], "frames_sha256": f"{i:064x}"} for i in range(2)],
+        },
+        "fixes": [_fix(c, i, 30.0 + i) for i in range(2) for c in ("cal_cold", "cal_track")],
+    }
 
 
 def _run(bench, a, b):
@@ -118,9 +144,16 @@ def test_flatten_keeps_every_field_but_the_timings(bench):
 
     from spiralpos.locator import Diagnostics, Fix
 
-    fix = Fix("ok", x_mm=1.0, y_mm=2.0, theta_rad=0.1, scale_mm_per_px=0.005, covariance=np.eye(4) * 1e-12,
-              source="lattice", diagnostics=Diagnostics(edge_points=7, lattice_keystone_ppm=(1.5, -2.0),
-                                                        timings_ms=(("plane", 1.0),)))
+    fix = Fix(
+        "ok",
+        x_mm=1.0,
+        y_mm=2.0,
+        theta_rad=0.1,
+        scale_mm_per_px=0.005,
+        covariance=np.eye(4) * 1e-12,
+        source="lattice",
+        diagnostics=Diagnostics(edge_points=7, lattice_keystone_ppm=(1.5, -2.0), timings_ms=(("plane", 1.0),)),
+    )
     d = bench.fix_record("cal_cold", 3, fix)
     assert d["config"] == "cal_cold" and d["i"] == 3 and d["x_mm"] == 1.0
     assert d["covariance[3][3]"] == 1e-12 and d["covariance[0][1]"] == 0.0

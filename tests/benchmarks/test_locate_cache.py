@@ -59,12 +59,12 @@ def test_frame_cache_round_trip_and_refusals(bench, default_pattern, twin, tmp_p
 
 
 def test_front_end_decimation_follows_the_period_and_the_lines():
-    from spiralpos.locator.locate import front_end_decimation
+    from spiralpos.locator.frontend import front_end_decimation
 
-    assert front_end_decimation(15.0, 30.0) == 4   # the paper rig: a quarter period
+    assert front_end_decimation(15.0, 30.0) == 4  # the paper rig: a quarter period
     assert front_end_decimation(100.0, 200.0) == 8  # at most 8
     assert front_end_decimation(2.0, 4.0) == 1
-    assert front_end_decimation(15.0, 6.0) == 2     # thin lines: >= 3 decimated px wide
+    assert front_end_decimation(15.0, 6.0) == 2  # thin lines: >= 3 decimated px wide
 
 
 def test_floor_passes_and_the_speed_report(bench, default_pattern, twin, rng):
@@ -97,8 +97,11 @@ def replace_status(fix):
 
 def test_speed_figure_is_drawn(bench, tmp_path):
     stages = {"plane": 0.1, "front end": 3.0, "lattice": 7.0, "spiral fit": 1.5, "total": 12.0}
-    row = {"blur_ms": 1.0, "cold": {"status": "ok", "stages_ms": stages},
-           "track": {"status": "ok", "stages_ms": stages}}
+    row = {
+        "blur_ms": 1.0,
+        "cold": {"status": "ok", "stages_ms": stages},
+        "track": {"status": "ok", "stages_ms": stages},
+    }
     floor = {"ok": True, "decimation": 0.4, "weighted": 1.2, "sums36": 2.8, "product12": 1.4}
     out = tmp_path / "speed.png"
     bench.speed_figure(out, [row], [floor])

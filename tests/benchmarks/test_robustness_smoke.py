@@ -30,13 +30,13 @@ def test_tally_judges_as_documented():
         truth = SimpleNamespace(x_mm=0.0, y_mm=0.0)
         still, moving = mod.Tally(still=True), mod.Tally(still=False)
         for t in (still, moving):
-            t.add("a", _fix(True, x=4e-6), truth)                 # 4 sigma: not wrong
-            t.add("a", _fix(True, x=6e-6), truth)                 # 6 sigma: wrong
-            t.add("b", _fix(True, x=2e-4, sx=1e-4), truth)        # 2 sigma, 200 nm
+            t.add("a", _fix(True, x=4e-6), truth)  # 4 sigma: not wrong
+            t.add("a", _fix(True, x=6e-6), truth)  # 6 sigma: wrong
+            t.add("b", _fix(True, x=2e-4, sx=1e-4), truth)  # 2 sigma, 200 nm
             t.add("b", _fix(False, reason="frame saturated: 5.1 % of the pixels"), truth)
             t.add("b", _fix(False, reason="frame saturated: 7.9 % of the pixels"), truth)
         assert still.cases["a"]["wrong"] == 1 and moving.cases["a"]["wrong"] == 1
-        assert still.cases["b"]["wrong"] == 1 and moving.cases["b"]["wrong"] == 0   # 100 nm: still frames only
+        assert still.cases["b"]["wrong"] == 1 and moving.cases["b"]["wrong"] == 0  # 100 nm: still frames only
         assert moving.cases["b"]["reasons"] == {"frame saturated": 2}
         row = moving.rows()[1]
         assert row.startswith("| b | 1 of 3 | 0 | 2.00 | 200.0 nm |") and "frame saturated (2)" in row
@@ -48,15 +48,36 @@ def test_tally_judges_as_documented():
 def test_robustness_benchmark_runs_on_one_pose(capsys):
     mod = _load()
     try:
-        status = mod.main(["--tracking-poses", "1", "--motion-poses", "1", "--condition-poses", "1",
-                           "--rolling-poses", "1", "--tilt-poses", "1", "--tilt-cases", "4",
-                           "--calibration-frames", "6", "--no-write"])
+        status = mod.main(
+            [
+                "--tracking-poses",
+                "1",
+                "--motion-poses",
+                "1",
+                "--condition-poses",
+                "1",
+                "--rolling-poses",
+                "1",
+                "--tilt-poses",
+                "1",
+                "--tilt-cases",
+                "4",
+                "--calibration-frames",
+                "6",
+                "--no-write",
+            ]
+        )
     finally:
         sys.modules.pop("bench_robustness", None)
     out = capsys.readouterr().out
     assert status == 0
-    for title in ("### Tracking: moves and bad priors", "### Motion blur", "### Rolling shutter",
-                  "### Conditions changed since the calibration", "### Tilted camera"):
+    for title in (
+        "### Tracking: moves and bad priors",
+        "### Motion blur",
+        "### Rolling shutter",
+        "### Conditions changed since the calibration",
+        "### Tilted camera",
+    ):
         assert title in out
     assert "| prior turned 3 mrad | 1 of 1" in out and "| exposure x2 | 0 of 1 | 0 |" in out
     assert "| 1 degree, telecentric, projection in camera.json, cold | 1 of 1 | 0 |" in out

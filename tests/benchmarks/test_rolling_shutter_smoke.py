@@ -15,8 +15,21 @@ def test_rolling_shutter_benchmark_runs_on_one_pose(capsys):
     sys.modules["bench_rolling_shutter"] = mod
     try:
         spec.loader.exec_module(mod)
-        status = mod.main(["--poses", "1", "--lengths", "0,0.1", "--exposed", "0.1:0.5",
-                           "--ramped", "0.2:0.9,0.2:0.9:0.5", "--calibration-frames", "6", "--no-write"])
+        status = mod.main(
+            [
+                "--poses",
+                "1",
+                "--lengths",
+                "0,0.1",
+                "--exposed",
+                "0.1:0.5",
+                "--ramped",
+                "0.2:0.9,0.2:0.9:0.5",
+                "--calibration-frames",
+                "6",
+                "--no-write",
+            ]
+        )
     finally:
         sys.modules.pop("bench_rolling_shutter", None)
     out = capsys.readouterr().out

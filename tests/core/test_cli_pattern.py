@@ -48,24 +48,36 @@ def test_for_screen_renders_device_pixels(spiralpos_cli, tmp_path):
 
 
 def test_overrides_are_applied(spiralpos_cli, tmp_path):
-    res = spiralpos_cli("pattern", "--out", tmp_path, "--zones", "1:1,6:5,20:11", "--line-width-px", "2.5",
-                        "--polarity", "light-on-dark")
+    res = spiralpos_cli(
+        "pattern",
+        "--out",
+        tmp_path,
+        "--zones",
+        "1:1,6:5,20:11",
+        "--line-width-px",
+        "2.5",
+        "--polarity",
+        "light-on-dark",
+    )
     assert res.returncode == 0, res.stderr
     des = load_pattern(tmp_path).design
     assert des.arms == 11 and des.line_width_px == 2.5 and des.polarity == "light-on-dark"
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["--b", "0"], "pattern.b"),
-    (["--b", "-1"], "pattern.b"),
-    (["--zones", "1:0"], "arms"),
-    (["--zones", "1:x"], "--zones"),
-    (["--line-width-px", "0"], "line_width_px"),
-    (["--centre-mm", "200", "10"], "centre_mm"),
-    (["--preset", "nonsense"], "preset"),
-    (["--screen", "nonsense"], "screen"),
-    (["--for-screen", "568", "320", "1.37"], "--for-screen"),
-])
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--b", "0"], "pattern.b"),
+        (["--b", "-1"], "pattern.b"),
+        (["--zones", "1:0"], "arms"),
+        (["--zones", "1:x"], "--zones"),
+        (["--line-width-px", "0"], "line_width_px"),
+        (["--centre-mm", "200", "10"], "centre_mm"),
+        (["--preset", "nonsense"], "preset"),
+        (["--screen", "nonsense"], "screen"),
+        (["--for-screen", "568", "320", "1.37"], "--for-screen"),
+    ],
+)
 def test_bad_input_is_one_line_exit_2(spiralpos_cli, tmp_path, args, needle):
     res = spiralpos_cli("pattern", "--out", tmp_path, *args)
     assert res.returncode == 2

@@ -20,9 +20,7 @@ ROOT = Path(__file__).resolve().parents[2]
 _FENCE = re.compile(r"^ {0,3}(`{3,}|~{3,})")
 _INLINE_CODE = re.compile(r"(`+)(?:(?!\1).)+?\1")
 # [text](target "title") and ![alt](target); text may hold one level of brackets
-_INLINE_LINK = re.compile(
-    r"!?\[(?:[^\[\]]|\[[^\[\]]*\])*\]\(\s*(<[^>]*>|[^)\s]+)(?:\s+(?:\"[^\"]*\"|'[^']*'))?\s*\)"
-)
+_INLINE_LINK = re.compile(r"!?\[(?:[^\[\]]|\[[^\[\]]*\])*\]\(\s*(<[^>]*>|[^)\s]+)(?:\s+(?:\"[^\"]*\"|'[^']*'))?\s*\)")
 _REF_DEF = re.compile(r"^ {0,3}\[[^\]]+\]:\s*(<[^>]*>|\S+)")
 _HTML_REF = re.compile(r"<(?:a|img)\b[^>]*?\b(?:href|src)\s*=\s*[\"']([^\"']+)[\"']", re.I)
 _HEADING = re.compile(r"^ {0,3}(#{1,6})\s+(.*?)\s*#*\s*$")
@@ -148,15 +146,13 @@ def test_link_parser_finds_links_and_skips_code(tmp_path):
     doc.write_text(
         "# Title\n"
         "## 2. The `lattice/` package\n"
-        "[one](b.md) and ![img](img/x.png \"t\") and `[not](code.md)`\n"
+        '[one](b.md) and ![img](img/x.png "t") and `[not](code.md)`\n'
         "```\n[no](fenced.md)\n```\n"
         "[ref]: c.md#part\n"
         '<img src="d.png"> [self](#title)\n',
         encoding="utf-8",
     )
-    assert sorted(t for _, t in links(doc)) == sorted(
-        ["b.md", "img/x.png", "c.md#part", "d.png", "#title"]
-    )
+    assert sorted(t for _, t in links(doc)) == sorted(["b.md", "img/x.png", "c.md#part", "d.png", "#title"])
     assert anchors(doc) == {"title", "2-the-lattice-package"}
 
 
@@ -184,9 +180,6 @@ def test_every_doc_link_resolves():
 def test_no_doc_links_to_design_notes():
     # the design notes are not in the project: what a reader needs is in the docs
     offenders = [
-        f"{doc.relative_to(ROOT)}:{n}: {t}"
-        for doc in doc_files()
-        for n, t in links(doc)
-        if "design-notes" in t
+        f"{doc.relative_to(ROOT)}:{n}: {t}" for doc in doc_files() for n, t in links(doc) if "design-notes" in t
     ]
     assert not offenders, "links to design-notes.md:\n" + "\n".join(offenders)

@@ -13,9 +13,13 @@ from spiralpos.geometry import LogSpiral, wrap_angle_rad
 
 
 def random_spiral(rng) -> LogSpiral:
-    return LogSpiral(a_mm=float(rng.uniform(0.5, 20)), b=float(rng.uniform(0.02, 0.5)),
-                     arms=int(rng.integers(1, 16)), phase_rad=float(rng.uniform(-math.pi, math.pi)),
-                     centre_mm=(float(rng.uniform(-50, 50)), float(rng.uniform(-50, 50))))
+    return LogSpiral(
+        a_mm=float(rng.uniform(0.5, 20)),
+        b=float(rng.uniform(0.02, 0.5)),
+        arms=int(rng.integers(1, 16)),
+        phase_rad=float(rng.uniform(-math.pi, math.pi)),
+        centre_mm=(float(rng.uniform(-50, 50)), float(rng.uniform(-50, 50))),
+    )
 
 
 @pytest.mark.parametrize("trial", range(5))
@@ -104,14 +108,17 @@ def test_assign_recovers_arm_parameter_and_distance(rng, trial):
     np.testing.assert_allclose(moved.signed_distance_mm, delta, rtol=2e-3)
 
 
-@pytest.mark.parametrize("kw,field", [
-    ({"a_mm": 0.0, "b": 0.1}, "spiral.a_mm"),
-    ({"a_mm": 1.0, "b": 0.0}, "spiral.b"),
-    ({"a_mm": 1.0, "b": -1.0}, "spiral.b"),
-    ({"a_mm": 1.0, "b": 0.1, "arms": 0}, "spiral.arms"),
-    ({"a_mm": 1.0, "b": 0.1, "arms": 1.5}, "spiral.arms"),
-    ({"a_mm": 1.0, "b": float("nan")}, "spiral.b"),
-])
+@pytest.mark.parametrize(
+    "kw,field",
+    [
+        ({"a_mm": 0.0, "b": 0.1}, "spiral.a_mm"),
+        ({"a_mm": 1.0, "b": 0.0}, "spiral.b"),
+        ({"a_mm": 1.0, "b": -1.0}, "spiral.b"),
+        ({"a_mm": 1.0, "b": 0.1, "arms": 0}, "spiral.arms"),
+        ({"a_mm": 1.0, "b": 0.1, "arms": 1.5}, "spiral.arms"),
+        ({"a_mm": 1.0, "b": float("nan")}, "spiral.b"),
+    ],
+)
 def test_invalid_spiral_names_the_field(kw, field):
     with pytest.raises(ConfigError) as exc:
         LogSpiral(**kw)
@@ -120,8 +127,11 @@ def test_invalid_spiral_names_the_field(kw, field):
 
 
 @settings(max_examples=60, deadline=None)
-@given(a=st.floats(allow_nan=True, allow_infinity=True), b=st.floats(allow_nan=True, allow_infinity=True),
-       arms=st.integers(-3, 40))
+@given(
+    a=st.floats(allow_nan=True, allow_infinity=True),
+    b=st.floats(allow_nan=True, allow_infinity=True),
+    arms=st.integers(-3, 40),
+)
 def test_spiral_construction_either_valid_or_config_error(a, b, arms):
     try:
         sp = LogSpiral(a, b, arms)

@@ -56,7 +56,7 @@ def test_ink_area_against_analytic_area(default_pattern):
     des, scr = pat.design, pat.screen
     cov = ink_coverage(pat)
     p = scr.pitch_mm
-    rows, cols = np.mgrid[0:scr.height_px, 0:scr.width_px]
+    rows, cols = np.mgrid[0 : scr.height_px, 0 : scr.width_px]
     r = np.hypot((cols + 0.5) * p - des.centre_mm[0], (rows + 0.5) * p - des.centre_mm[1])
     w = des.line_width_px * p
     for r_in, r_out, arms in ((1.3, 5.7, 1), (6.3, 19.7, 5), (20.3, 24.6, 15)):
@@ -138,17 +138,20 @@ def test_pattern_json_wrong_version_and_tampered_png(tmp_path, default_pattern):
         load_pattern(tmp_path / "missing.json")
 
 
-@pytest.mark.parametrize("change,field", [
-    ({"b": 0.0}, "pattern.b"),
-    ({"b": -0.05}, "pattern.b"),
-    ({"zones": (ArmZone(1.0, 0),)}, "pattern.zones[0].arms"),
-    ({"zones": ()}, "pattern.zones"),
-    ({"zones": (ArmZone(1.0, 1), ArmZone(0.5, 5))}, "pattern.zones[1].r_min_mm"),
-    ({"line_width_px": 0.0}, "pattern.line_width_px"),
-    ({"line_width_px": -2.0}, "pattern.line_width_px"),
-    ({"polarity": "grey"}, "pattern.polarity"),
-    ({"marker_radius_mm": -1.0}, "pattern.marker_radius_mm"),
-])
+@pytest.mark.parametrize(
+    "change,field",
+    [
+        ({"b": 0.0}, "pattern.b"),
+        ({"b": -0.05}, "pattern.b"),
+        ({"zones": (ArmZone(1.0, 0),)}, "pattern.zones[0].arms"),
+        ({"zones": ()}, "pattern.zones"),
+        ({"zones": (ArmZone(1.0, 1), ArmZone(0.5, 5))}, "pattern.zones[1].r_min_mm"),
+        ({"line_width_px": 0.0}, "pattern.line_width_px"),
+        ({"line_width_px": -2.0}, "pattern.line_width_px"),
+        ({"polarity": "grey"}, "pattern.polarity"),
+        ({"marker_radius_mm": -1.0}, "pattern.marker_radius_mm"),
+    ],
+)
 def test_invalid_design_names_the_field(change, field):
     base = dataclasses.asdict(PatternDesign())
     base["zones"] = PatternDesign().zones
@@ -171,17 +174,35 @@ def test_centre_off_screen_and_undrawable_zone_rejected():
 def test_subnormal_b_is_a_config_error():
     # hypothesis found it: e^(2 pi b / N) - 1 underflows to 0 (was a ZeroDivisionError)
     with pytest.raises(ConfigError, match=r"zones\[0\].r_min_mm"):
-        Pattern(Screen(), PatternDesign(b=5e-324, zones=(ArmZone(0.0, 12),), line_width_px=1.0,
-                                        centre_mm=(0.0, 0.0), marker_radius_mm=0.0))
+        Pattern(
+            Screen(),
+            PatternDesign(
+                b=5e-324, zones=(ArmZone(0.0, 12),), line_width_px=1.0, centre_mm=(0.0, 0.0), marker_radius_mm=0.0
+            ),
+        )
 
 
 @settings(max_examples=80, deadline=None)
-@given(b=st.floats(-1, 1), arms=st.integers(-2, 30), lw=st.floats(-1, 5), r0=st.floats(-1, 30),
-       cx=st.floats(-10, 100), cy=st.floats(-10, 60))
+@given(
+    b=st.floats(-1, 1),
+    arms=st.integers(-2, 30),
+    lw=st.floats(-1, 5),
+    r0=st.floats(-1, 30),
+    cx=st.floats(-10, 100),
+    cy=st.floats(-10, 60),
+)
 def test_any_design_is_valid_or_a_config_error(b, arms, lw, r0, cx, cy):
     try:
-        pat = Pattern(Screen(), PatternDesign(b=b, zones=(ArmZone(r0, arms),), line_width_px=lw,
-                                              centre_mm=(cx, cy), marker_radius_mm=max(min(r0, 1.0), 0.0)))
+        pat = Pattern(
+            Screen(),
+            PatternDesign(
+                b=b,
+                zones=(ArmZone(r0, arms),),
+                line_width_px=lw,
+                centre_mm=(cx, cy),
+                marker_radius_mm=max(min(r0, 1.0), 0.0),
+            ),
+        )
     except ConfigError as exc:
         assert isinstance(exc, ValueError) and exc.field.startswith("pattern.")
         return

@@ -29,8 +29,11 @@ def test_u_axis_turns_by_theta_into_screen_x():
 def test_top_left_pixel_centre_convention():
     pose = Pose(10.0, 5.0, 0.0, 0.005)
     # pixel (row 0, col 0) has its centre at (u, v) = (0.5, 0.5)
-    np.testing.assert_allclose(camera_to_screen_mm(pose, [0.5, 0.5], SHAPE),
-                               [10.0 + 0.005 * (0.5 - 640), 5.0 + 0.005 * (0.5 - 512)], atol=1e-12)
+    np.testing.assert_allclose(
+        camera_to_screen_mm(pose, [0.5, 0.5], SHAPE),
+        [10.0 + 0.005 * (0.5 - 640), 5.0 + 0.005 * (0.5 - 512)],
+        atol=1e-12,
+    )
 
 
 @pytest.mark.parametrize("theta", [-3.0, -1.0, 0.0, 0.4, 2.5])

@@ -15,8 +15,9 @@ def random_views(twin, rng, n):
     (frames, poses)."""
     frames, poses = [], []
     for _ in range(n):
-        pose = Pose(rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi),
-                    0.0052 * rng.uniform(0.95, 1.05))
+        pose = Pose(
+            rng.uniform(12, 76), rng.uniform(10, 40), rng.uniform(-math.pi, math.pi), 0.0052 * rng.uniform(0.95, 1.05)
+        )
         frames.append(twin.render(pose, rng).image)
         poses.append(pose)
     return frames, poses

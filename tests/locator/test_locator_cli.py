@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import pytest
-
 import json
 import math
 
 import cv2
 import numpy as np
+import pytest
 
 from spiralpos.cli.main import main
 from spiralpos.pose import Pose
@@ -20,14 +19,34 @@ def test_locate_json_lines(tmp_path, twin, calibrated_camera, rng, capsys):
     pose = Pose(30.1, 20.2, 0.3, 0.0052)
     cv2.imwrite(str(tmp_path / "f.png"), twin.render(pose, rng).image)
     cv2.imwrite(str(tmp_path / "black.png"), np.zeros((300, 400), np.uint8))
-    rc = main(["locate", str(tmp_path / "f.png"), str(tmp_path / "black.png"), "--pattern", str(pat_json),
-               "--camera", str(cam_json), "--json"])
+    rc = main(
+        [
+            "locate",
+            str(tmp_path / "f.png"),
+            str(tmp_path / "black.png"),
+            "--pattern",
+            str(pat_json),
+            "--camera",
+            str(cam_json),
+            "--json",
+        ]
+    )
     assert rc == 0
     lines = [json.loads(s) for s in capsys.readouterr().out.strip().splitlines()]
     assert [d["status"] for d in lines] == ["ok", "no_fix"]
     ok = lines[0]
-    for key in ("frame", "status", "reason", "x_mm", "y_mm", "theta_rad", "scale_mm_per_px",
-                "sigma_x_mm", "sigma_y_mm", "sigma_theta_rad"):
+    for key in (
+        "frame",
+        "status",
+        "reason",
+        "x_mm",
+        "y_mm",
+        "theta_rad",
+        "scale_mm_per_px",
+        "sigma_x_mm",
+        "sigma_y_mm",
+        "sigma_theta_rad",
+    ):
         assert key in ok
     assert abs(ok["x_mm"] - pose.x_mm) < 1e-5 and abs(ok["y_mm"] - pose.y_mm) < 1e-5
     assert lines[1]["x_mm"] is None and lines[1]["reason"]
@@ -43,6 +62,7 @@ def test_unreadable_file_exit_2(tmp_path, twin, capsys):
     assert "can not read" in captured.err and "Traceback" not in captured.err
     assert json.loads(captured.out.strip())["status"] == "error"
 
+
 def _calibration_frames(tmp_path, twin, rng):
     """The pattern's json and three twin frames at known poses, each with its frame.json."""
     pat_json = twin.pattern.save(tmp_path / "pat")
@@ -51,8 +71,9 @@ def _calibration_frames(tmp_path, twin, rng):
         pose = Pose(x, y, th, 0.0052)
         png = tmp_path / f"c{i}.png"
         cv2.imwrite(str(png), twin.render(pose, rng).image)
-        (tmp_path / f"c{i}.json").write_text(json.dumps({"format": "spiralpos.frame", "format_version": 1,
-                                                          "pose": pose.to_dict()}))
+        (tmp_path / f"c{i}.json").write_text(
+            json.dumps({"format": "spiralpos.frame", "format_version": 1, "pose": pose.to_dict()})
+        )
         names.append(str(png))
     return pat_json, names
 
@@ -65,8 +86,8 @@ def test_calibrate_writes_camera_json(tmp_path, twin, rng, capsys):
     rc = main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out)])
     assert rc == 0 and out.exists()
     cam = load_camera(out)
-    assert abs(cam.lattice_offset_mm[0] + 8.8e-3) < 0.5e-3  # the mono stripes' centroid offset
-    assert (cam.distortion_k1, cam.distortion_k2) == (0.0, 0.0)   # the default twin's lens has none
+    assert abs(cam.lattice.offset_mm[0] + 8.8e-3) < 0.5e-3  # the mono stripes' centroid offset
+    assert (cam.lens.k1, cam.lens.k2) == (0.0, 0.0)  # the default twin's lens has none
     assert "no lens distortion seen" in capsys.readouterr().out
 
 
@@ -79,7 +100,7 @@ def test_calibrate_with_a_rolling_shutter(tmp_path, twin, rng, capsys):
     out = tmp_path / "camera.json"
     assert main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out), "--rolling-shutter"]) == 0
     assert "rolling shutter" in capsys.readouterr().out
-    assert load_camera(out).rolling_shutter is True
+    assert load_camera(out).readout.rolling_shutter is True
     assert main(["locate", names[0], "--pattern", str(pat_json), "--camera", str(out), "--json"]) == 0
     line = json.loads(capsys.readouterr().out.strip())
     assert line["status"] == "ok" and math.hypot(*line["diagnostics"]["readout_motion_px"]) < 0.01
@@ -101,17 +122,46 @@ def test_a_rolling_shutter_frame_from_simulate(tmp_path, twin, calibrated_camera
     from locator_views import image_motion_px
 
     pat_json = twin.pattern.save(tmp_path / "pat")
-    cam_json = replace(calibrated_camera, rolling_shutter=True).save(tmp_path / "camera.json")
+    cam_json = replace(calibrated_camera, readout=replace(calibrated_camera.readout, rolling_shutter=True)).save(
+        tmp_path / "camera.json"
+    )
     f = tmp_path / "f.png"
-    assert main(["simulate", "--pattern", str(pat_json), "--x", "41", "--y", "23", "--theta", "0.4", "--seed", "3",
-                 "--motion", "0.00052", "0", "0", "--rolling-shutter", "--exposure-fraction", str(exposure),
-                 "--out", str(f)]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--pattern",
+                str(pat_json),
+                "--x",
+                "41",
+                "--y",
+                "23",
+                "--theta",
+                "0.4",
+                "--seed",
+                "3",
+                "--motion",
+                "0.00052",
+                "0",
+                "0",
+                "--rolling-shutter",
+                "--exposure-fraction",
+                str(exposure),
+                "--out",
+                str(f),
+            ]
+        )
+        == 0
+    )
     truth, _ = load_frame_json(tmp_path / "f.json")
     capsys.readouterr()
     assert main(["locate", str(f), "--pattern", str(pat_json), "--camera", str(cam_json), "--json"]) == 0
     line = json.loads(capsys.readouterr().out.strip())
     assert line["status"] == "ok", line["reason"]
-    assert max(abs(line["x_mm"] - truth.x_mm) / line["sigma_x_mm"], abs(line["y_mm"] - truth.y_mm) / line["sigma_y_mm"]) < 3
+    assert (
+        max(abs(line["x_mm"] - truth.x_mm) / line["sigma_x_mm"], abs(line["y_mm"] - truth.y_mm) / line["sigma_y_mm"])
+        < 3
+    )
     moved = image_motion_px(Pose(41.0, 23.0, 0.4, 0.0052), Pose(41.00052, 23.0, 0.4, 0.0052), (1024, 1280))
     np.testing.assert_allclose(line["diagnostics"]["readout_motion_px"], (1.0 - exposure) * moved, atol=4e-3)
 
@@ -129,9 +179,9 @@ def test_calibrate_fits_the_lens_distortion_unless_told_not_to(tmp_path, twin, r
     said = capsys.readouterr().out
     assert float(said.split("k1 = ")[1].split(",")[0]) == pytest.approx(1e-3, abs=3e-5)
     assert "tilt not fitted (fewer than 6 frames)" in said
-    assert abs(load_camera(out).distortion_k1 - 1e-3) < 3e-5
+    assert abs(load_camera(out).lens.k1 - 1e-3) < 3e-5
     assert main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out), "--no-distortion"]) == 0
-    assert load_camera(out).distortion_k1 == 0.0
+    assert load_camera(out).lens.k1 == 0.0
     capsys.readouterr()
     # without --calibrate the flag is an error line, exit 2
     assert main(["locate", names[0], "--pattern", str(pat_json), "--no-distortion"]) == 2
@@ -144,12 +194,23 @@ def test_calibrate_with_the_screen_response_then_locate_polishes(tmp_path, twin,
 
     pat_json, names = _calibration_frames(tmp_path, twin, rng)
     out = tmp_path / "camera.json"
-    rc = main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out), "--screen-response",
-               "--response-step", "8"])
+    rc = main(
+        [
+            "locate",
+            *names,
+            "--pattern",
+            str(pat_json),
+            "--calibrate",
+            str(out),
+            "--screen-response",
+            "--response-step",
+            "8",
+        ]
+    )
     assert rc == 0
     cam = load_camera(out)
     w = [s[2] for s in cam.screen_response.stripes_pitch]
-    assert abs(w[0] - 0.9) < 5e-3 and w[1] == 1.0 and abs(w[2] - 0.7) < 5e-3   # the mono sensor's weights
+    assert abs(w[0] - 0.9) < 5e-3 and w[1] == 1.0 and abs(w[2] - 0.7) < 5e-3  # the mono sensor's weights
     pose = Pose(41.0, 27.0, 1.0, 0.0052)
     png = tmp_path / "f.png"
     cv2.imwrite(str(png), twin.render(pose, rng).image)
@@ -159,8 +220,22 @@ def test_calibrate_with_the_screen_response_then_locate_polishes(tmp_path, twin,
     assert line["status"] == "ok" and line["source"] == "model", line["diagnostics"]["polish"]
     assert abs(line["x_mm"] - pose.x_mm) < 5 * line["sigma_x_mm"] and line["sigma_x_mm"] < 2e-6
     # a bad step is one clear error line, exit 2
-    assert main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out), "--screen-response",
-                 "--response-step", "0"]) == 2
+    assert (
+        main(
+            [
+                "locate",
+                *names,
+                "--pattern",
+                str(pat_json),
+                "--calibrate",
+                str(out),
+                "--screen-response",
+                "--response-step",
+                "0",
+            ]
+        )
+        == 2
+    )
     capsys.readouterr()
     # the vignetting is a part of the screen response
     assert main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out), "--no-vignetting"]) == 2

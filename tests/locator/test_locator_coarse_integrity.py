@@ -15,8 +15,12 @@ import numpy as np
 import pytest
 
 from spiralpos.locator import CameraInfo, locate
-from spiralpos.locator.integrity import (LIMITS, check_coarse_precision, check_quarter_turn_copies,
-                                         quarter_turn_separation_mm)
+from spiralpos.locator.integrity import (
+    check_coarse_precision,
+    check_quarter_turn_copies,
+    quarter_turn_separation_mm,
+)
+from spiralpos.locator.limits import DEFAULT_LIMITS as LIMITS
 from spiralpos.pose import Pose
 
 SHAPE = (1024, 1280)
@@ -52,7 +56,7 @@ def test_a_view_across_zones_takes_the_better_zone(default_pattern):
 def test_the_45_arm_zone_is_too_close_to_its_copy(monitor_twin):
     pat = monitor_twin.pattern
     sep = quarter_turn_separation_mm(pat, MONITOR_COPY, SHAPE)
-    assert sep < LIMITS["min_quarter_turn_separation_mm"]
+    assert sep < LIMITS.min_quarter_turn_separation_mm
     assert "quarter turn" in check_quarter_turn_copies(pat, MONITOR_COPY, SHAPE)
 
 
@@ -67,7 +71,7 @@ def test_a_smaller_field_of_view_separates_less(default_pattern):
 
 @pytest.mark.parametrize("sigma_um, ok", [(1.0, True), (12.9, True), (13.1, False), (60.0, False)])
 def test_coarse_precision_against_half_a_pitch(sigma_um, ok):
-    pitch = 0.078   # half 39 um; the limit at 3 sigmas: 13 um
+    pitch = 0.078  # half 39 um; the limit at 3 sigmas: 13 um
     fit = SimpleNamespace(cov=np.diag([(0.5 * sigma_um * 1e-3) ** 2, (sigma_um * 1e-3) ** 2, 1e-6]))
     reason = check_coarse_precision(fit, pitch)
     assert (reason == "") == ok

@@ -12,6 +12,7 @@ import pytest
 from spiralpos.errors import ConfigError, SpiralposError
 from spiralpos.locator import CameraInfo, Fix, load_camera
 from spiralpos.locator.fix import no_fix
+from spiralpos.locator.models.camera import LatticeOffsets
 
 
 def test_fix_is_frozen_and_reports_sigmas():
@@ -34,15 +35,25 @@ def test_no_fix_has_reason_and_nan_pose():
 
 
 def test_camera_json_round_trip(tmp_path):
-    cam = CameraInfo(scale_mm_per_px=0.0052, colour="mono", lattice_offset_mm=(-8.7e-3, 1e-6),
-                     lattice_offset_sigma_mm=(5e-7, 6e-7), harmonic_offsets_mm=((4.4e-3, 2e-7), (math.nan, 3e-7)))
+    cam = CameraInfo(
+        scale_mm_per_px=0.0052,
+        colour="mono",
+        lattice=LatticeOffsets(
+            offset_mm=(-8.7e-3, 1e-6),
+            offset_sigma_mm=(5e-7, 6e-7),
+            harmonic_offsets_mm=((4.4e-3, 2e-7), (math.nan, 3e-7)),
+        ),
+    )
     p = cam.save(tmp_path / "camera.json")
     json.loads(p.read_text())  # strict JSON: NaN written as null
     assert "NaN" not in p.read_text()
     back = load_camera(p)
     assert back.scale_mm_per_px == cam.scale_mm_per_px
-    assert back.lattice_offset_mm == cam.lattice_offset_mm
-    assert math.isnan(back.harmonic_offsets_mm[1][0]) and back.harmonic_offsets_mm[0] == cam.harmonic_offsets_mm[0]
+    assert back.lattice.offset_mm == cam.lattice.offset_mm
+    assert (
+        math.isnan(back.lattice.harmonic_offsets_mm[1][0])
+        and back.lattice.harmonic_offsets_mm[0] == cam.lattice.harmonic_offsets_mm[0]
+    )
 
 
 def test_uncalibrated_offset_sigma_is_honest():
@@ -51,8 +62,15 @@ def test_uncalibrated_offset_sigma_is_honest():
     assert all(s == pytest.approx(p / 8) for s in cam.offset_sigma_mm(p))
 
 
-@pytest.mark.parametrize("kw", [{"scale_mm_per_px": -1.0}, {"colour": "rgb"}, {"scale_tolerance": 2.0},
-                                {"lattice_offset_mm": (math.nan, 0.0)}])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"scale_mm_per_px": -1.0},
+        {"colour": "rgb"},
+        {"scale_tolerance": 2.0},
+        {"lattice": {"offset_mm": (math.nan, 0.0)}},
+    ],
+)
 def test_camera_rejects_bad_fields(kw):
     with pytest.raises(ConfigError):
         CameraInfo(**kw)

@@ -17,8 +17,12 @@ def test_bgr_and_16_bit_frames_locate_as_the_mono_frame(twin, default_pattern, c
     bgr = np.stack([np.full_like(mono, 17), mono, rng.integers(0, 256, mono.shape, dtype=np.uint8)], axis=2)
     fb = locate(bgr, default_pattern, calibrated_camera)
     assert fb.ok, fb.reason
-    assert (fb.x_mm, fb.y_mm, fb.theta_rad, fb.scale_mm_per_px) == (ref.x_mm, ref.y_mm, ref.theta_rad,
-                                                                   ref.scale_mm_per_px)
+    assert (fb.x_mm, fb.y_mm, fb.theta_rad, fb.scale_mm_per_px) == (
+        ref.x_mm,
+        ref.y_mm,
+        ref.theta_rad,
+        ref.scale_mm_per_px,
+    )
     # 16-bit (the 8-bit values times 256): the lattice phase does not depend on the gain
     f16 = locate(mono.astype(np.uint16) * 256, default_pattern, calibrated_camera)
     assert f16.ok, f16.reason

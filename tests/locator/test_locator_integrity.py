@@ -5,8 +5,6 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import numpy as np
-
 from spiralpos.locator import spiral_fit as sf
 from spiralpos.locator.frontend import edge_points, extract_plane
 from spiralpos.locator.integrity import check_agreement, check_mask, mask_agreement

@@ -3,16 +3,21 @@
 import numpy as np
 import pytest
 
-from spiralpos.locator import kernels
-from spiralpos.locator.spiral_fit import _robust_cost, model_residuals, model_residuals_numpy
+from spiralpos.locator.kernels import spiral as kernels
+from spiralpos.locator.spiral_fit import model_residuals, model_residuals_numpy, robust_cost
 
 
 def _points(pattern, rng, n=20000):
     w, h = pattern.screen.width_mm, pattern.screen.height_mm
     cx, cy = pattern.design.centre_mm
     edge = np.array([[cx, cy], [0.0, 0.0], [w, h], [0.0, h], [w, 0.0], [-1.0, cy], [cx, h + 1.0]])
-    return np.concatenate([rng.uniform([-2.0, -2.0], [w + 2.0, h + 2.0], (n, 2)),
-                           np.array([cx, cy]) + rng.normal(0.0, 1.5, (n // 4, 2)), edge])
+    return np.concatenate(
+        [
+            rng.uniform([-2.0, -2.0], [w + 2.0, h + 2.0], (n, 2)),
+            np.array([cx, cy]) + rng.normal(0.0, 1.5, (n // 4, 2)),
+            edge,
+        ]
+    )
 
 
 def test_residuals_match_numpy(default_pattern):
@@ -38,19 +43,21 @@ def test_grid_costs_match_numpy(default_pattern):
     dlt = rng.normal(0.0, 2.0, (80, 2))
     cost = kernels.grid_costs(cand, dlt, 0.25 * width, *kernels.model_params(default_pattern, width))
     e0, _, _ = model_residuals_numpy(default_pattern, cand[:, None, :] + dlt[None, :, :], width, gradient=False)
-    np.testing.assert_allclose(cost, _robust_cost(e0, 0.25 * width), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(cost, robust_cost(e0, 0.25 * width), rtol=1e-12, atol=1e-9)
 
 
 def test_front_end_percentiles_and_noise_floor_are_numpy_exact():
     from spiralpos.locator.frontend import _noise_floor, _percentiles
 
     rng = np.random.default_rng(14)
-    arrays = [rng.normal(100.0, 30.0, (256, 320)).astype(np.float32),
-              rng.integers(0, 4, (199, 257)).astype(np.float32),  # many ties
-              np.full((128, 128), 7.0, np.float32),
-              rng.normal(0.0, 1.0, (30, 40)).astype(np.float32),  # small: numpy itself
-              rng.normal(50.0, 9.0, (341, 426)).astype(np.float32),  # the rig's decimated frame
-              rng.normal(5.0, 1.0, (2, 3)).astype(np.float32)]
+    arrays = [
+        rng.normal(100.0, 30.0, (256, 320)).astype(np.float32),
+        rng.integers(0, 4, (199, 257)).astype(np.float32),  # many ties
+        np.full((128, 128), 7.0, np.float32),
+        rng.normal(0.0, 1.0, (30, 40)).astype(np.float32),  # small: numpy itself
+        rng.normal(50.0, 9.0, (341, 426)).astype(np.float32),  # the rig's decimated frame
+        rng.normal(5.0, 1.0, (2, 3)).astype(np.float32),
+    ]
     for a in arrays:
         np.testing.assert_array_equal(_percentiles(a, (2.0, 97.0)), np.percentile(a, [2.0, 97.0]))
         d = a[1:, 1:] - a[:-1, 1:] - a[1:, :-1] + a[:-1, :-1]
@@ -132,7 +139,7 @@ def _ray_centre_numpy(uv, normal, weight, b, iterations=4):
         res = m @ cen - rhs
         w = weight / (1.0 + (res / (2.0 * (1.4826 * np.median(np.abs(res)) + 1e-6))) ** 2)
     res = m @ cen - rhs
-    var = float(np.sum(w * res ** 2) / max(np.sum(w), 1e-12))
+    var = float(np.sum(w * res**2) / max(np.sum(w), 1e-12))
     cov = np.linalg.pinv((m * w[:, None]).T @ m) * var * max(np.sum(w), 1.0) / max(len(w) / 8.0, 1.0)
     return cen, cov
 
@@ -142,7 +149,7 @@ def test_ray_centre_matches_numpy_reference():
 
     rng = np.random.default_rng(22)
     b = 0.2
-    for trial in range(6):
+    for _trial in range(6):
         n = int(rng.integers(30, 4000))
         uv = rng.uniform(0.0, 1280.0, (n, 2))
         # normals whose rays (m . u = m . centre, m the normal turned by atan b + 90 deg)
@@ -207,7 +214,7 @@ def test_block_mean_is_opencvs_area_decimation_bit_for_bit():
 
 def test_front_end_and_lattice_read_the_integer_plane_as_its_float_copy(twin, rng):
     from spiralpos.locator.frontend import edge_points, extract_plane, select_plane
-    from spiralpos.locator.lattice import measure_lattice
+    from spiralpos.locator.lattice.square import measure_lattice
     from spiralpos.pose import Pose
 
     pose = Pose(31.7, 18.4, 0.9, 0.0051)
@@ -271,7 +278,7 @@ def test_front_end_with_known_wide_ink_skips_only_the_wide_search(twin, rng):
 
 def test_lattice_search_reads_the_integer_plane_as_its_float_copy(twin, rng):
     from spiralpos.locator.frontend import extract_plane, select_plane
-    from spiralpos.locator.lattice import coarse_lattice
+    from spiralpos.locator.lattice.square import coarse_lattice
     from spiralpos.pose import Pose
 
     frame = twin.render(Pose(20.3, 33.1, 2.2, 0.0066), rng).image
@@ -283,7 +290,7 @@ def test_lattice_search_reads_the_integer_plane_as_its_float_copy(twin, rng):
 def test_atan2_polynomial_is_atan2_to_rounding():
     from numba import njit
 
-    from spiralpos.locator.kernels import _atan2
+    from spiralpos.locator.kernels.spiral import _atan2
 
     @njit
     def many(y, x):

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from spiralpos.locator import kernels_lattice as kl
-from spiralpos.locator import lattice as L
-from spiralpos.locator.frontend import edge_points, extract_plane
-from spiralpos.locator.locate import upsample_weight
+from spiralpos.locator.frontend import edge_points, extract_plane, upsample_weight
+from spiralpos.locator.kernels import lattice as kl
+from spiralpos.locator.lattice import core as L
+from spiralpos.locator.lattice.square import measure_lattice
 from spiralpos.pose import Pose
 
 
@@ -53,7 +53,7 @@ def test_demean_weight_pass_matches_numpy(rng, d):
     h, w = img.shape
     small = np.clip(rng.random((h // d, w // d)) * 1.5 - 0.2, 0, 1).astype(np.float32)
     weight = upsample_weight(small, (h, w), d)
-    hu, hv = L._window(w).astype(np.float64), L._window(h).astype(np.float64)
+    hu, hv = L.refinement_window(w).astype(np.float64), L.refinement_window(h).astype(np.float64)
     # the NumPy reference of measure_lattice before the compiled pass
     ws = weight[::4, ::4]
     c_ref = float((img[::4, ::4] * ws).sum() / float(ws.sum()))
@@ -83,20 +83,20 @@ def test_demean_weight_pass_matches_numpy(rng, d):
 def test_compiled_sums_match_numpy(rng):
     img, kappa, phi = _lattice_frame(rng)
     h, w = img.shape
-    ka, kb, _, _ = L._joint_k(kappa, phi)
+    ka, kb, _, _ = L.joint_k(kappa, phi)
     kv = np.array([m * (ka if ax == 0 else kb) for ax in (0, 1) for m in (1, 2, 3)])
-    hu, hv = L._window(w).astype(np.float64), L._window(h).astype(np.float64)
+    hu, hv = L.refinement_window(w).astype(np.float64), L.refinement_window(h).astype(np.float64)
     # the compiled sums take e^{-i k u} by angle addition in blocks: the angle k u (up to
     # ~10^3 rad) is rounded differently, ~1e-13 rad, and the derivatives' sums (u-weighted,
     # much cancellation) carry that as up to ~1e-11 of their size
-    for (f0, g0, h0), (f1, g1, h1) in zip(L._sums_numpy(img, kv, hu, hv), L._sums(img, kv, hu, hv)):
+    for (f0, g0, h0), (f1, g1, h1) in zip(L._sums_numpy(img, kv, hu, hv), L.harmonic_sums(img, kv, hu, hv)):
         assert abs(f1 - f0) <= 1e-12 * abs(f0)
         assert np.abs(g1 - g0).max() <= 1e-10 * np.abs(g0).max()
         assert np.abs(h1 - h0).max() <= 1e-10 * np.abs(h0).max()
 
 
 def test_phasor_blocks_are_the_direct_phasors():
-    from spiralpos.locator.kernels_lattice import _phasors
+    from spiralpos.locator.kernels.lattice import _phasors
 
     for n in (1, 63, 64, 65, 1280, 2049):
         for k in (-2.9, -0.5, 1e-4, 0.51, 3.1):
@@ -112,15 +112,17 @@ def test_scalar_newton_helpers_match_numpy(rng):
     # near (not at) the peak, as in the Newton loop
     k0, p0 = kappa * (1 + 3e-5), phi - 2e-5
     pairs = [(ax, m) for ax in (0, 1) for m in (1, 2, 3)]
-    ka, kb, _, _ = L._joint_k(k0, p0)
+    ka, kb, _, _ = L.joint_k(k0, p0)
     kv = np.array([m * (ka if ax == 0 else kb) for ax, m in pairs])
-    res = dict(zip(pairs, L._sums(img, kv, L._window(w).astype(float), L._window(h).astype(float))))
+    res = dict(
+        zip(pairs, L.harmonic_sums(img, kv, L.refinement_window(w).astype(float), L.refinement_window(h).astype(float)))
+    )
     g_ref, h_ref = L._objective_numpy(res, pairs, k0, p0)
-    g, hh = L._objective(res, pairs, k0, p0)
+    g, hh = L.joint_objective(res, pairs, k0, p0)
     assert np.abs(g - g_ref).max() <= 1e-12 * np.abs(g_ref).max()
     assert np.abs(hh - h_ref).max() <= 1e-12 * np.abs(h_ref).max()
     e_ref = L._extrapolate_numpy(res, k0, p0, kappa, phi)
-    e = L._extrapolate(res, k0, p0, kappa, phi)
+    e = L.extrapolate_phases(res, k0, p0, kappa, phi)
     for pm in pairs:
         assert abs(e[pm][0] - e_ref[pm][0]) <= 1e-13 * abs(e_ref[pm][0])
         assert np.abs(e[pm][1] - e_ref[pm][1]).max() <= 1e-13 * np.abs(e_ref[pm][1]).max()
@@ -147,10 +149,16 @@ def test_measure_lattice_with_the_decimated_weight_matches_the_full_weight(twin,
     kappa = 2 * math.pi / period
     phi = (-pose.theta_rad + math.pi / 4) % (math.pi / 2) - math.pi / 4
     pr = (period * 0.85, period * 1.15)
-    full = L.measure_lattice(plane, period_range_px=pr, start=(kappa, phi),
-                             weight=upsample_weight(e.lit_weight, plane.shape, e.decimation))
-    dec = L.measure_lattice(plane, period_range_px=pr, start=(kappa, phi),
-                            weight_small=(e.lit_weight, e.decimation), out=np.empty(plane.shape, np.float32))
+    full = measure_lattice(
+        plane, period_range_px=pr, start=(kappa, phi), weight=upsample_weight(e.lit_weight, plane.shape, e.decimation)
+    )
+    dec = measure_lattice(
+        plane,
+        period_range_px=pr,
+        start=(kappa, phi),
+        weight_small=(e.lit_weight, e.decimation),
+        out=np.empty(plane.shape, np.float32),
+    )
     assert full.success and dec.success
     assert abs(dec.kappa_rad_per_px / full.kappa_rad_per_px - 1) < 1e-10
     assert abs(dec.phi_rad - full.phi_rad) < 1e-10
@@ -167,15 +175,15 @@ def _pixel_noise_fft_reference(image, n=128):
     best, r0, c0 = -1.0, (h - n) // 2, (w - n) // 2
     for rr in np.linspace(0, h - n, 3).astype(int):
         for cc in np.linspace(0, w - n, 3).astype(int):
-            m = float(image[rr:rr + n:4, cc:cc + n:4].mean())
+            m = float(image[rr : rr + n : 4, cc : cc + n : 4].mean())
             if m > best * 1.02:
                 best, r0, c0 = m, int(rr), int(cc)
-    tile = image[r0:r0 + n, c0:c0 + n].astype(np.float64)
-    hw = L._hann(n).astype(np.float64)
+    tile = image[r0 : r0 + n, c0 : c0 + n].astype(np.float64)
+    hw = L.hann_window(n).astype(np.float64)
     ax = np.abs(np.fft.fft2((tile - tile.mean()) * hw[:, None] * hw[None, :]))
     f = np.abs(np.fft.fftfreq(n))
     p_med = float(np.median(ax[(f[:, None] > 0.4) & (f[None, :] > 0.4)] ** 2))
-    return max(math.sqrt(p_med / math.log(2.0) / float((hw ** 2).sum()) ** 2), 0.29)
+    return max(math.sqrt(p_med / math.log(2.0) / float((hw**2).sum()) ** 2), 0.29)
 
 
 @pytest.mark.parametrize("sigma", [0.5, 2.0, 6.0])

@@ -8,10 +8,14 @@ import numpy as np
 import pytest
 from scipy.special import ndtr
 
-from spiralpos.locator import kernels_model as km
-from spiralpos.locator.screen_response import LIGHT_BORDER_PX, ScreenResponse, profile_tables
+from spiralpos.locator.kernels import model as km
+from spiralpos.locator.models.screen_response import LIGHT_BORDER_PX, ScreenResponse, profile_tables
 
-_X_OPENINGS = ((1 / 6 - 0.125, 1 / 6 + 0.125, 0.9), (0.5 - 0.125, 0.5 + 0.125, 1.0), (5 / 6 - 0.125, 5 / 6 + 0.125, 0.7))
+_X_OPENINGS = (
+    (1 / 6 - 0.125, 1 / 6 + 0.125, 0.9),
+    (0.5 - 0.125, 0.5 + 0.125, 1.0),
+    (5 / 6 - 0.125, 5 / 6 + 0.125, 0.7),
+)
 _Y_OPENINGS = ((0.1, 0.9, 1.0),)
 
 
@@ -39,7 +43,7 @@ def test_profile_taps_are_every_cell_that_reaches_a_point(openings, sig, rng):
     taps = sum(tab[n, 2 * m] + fr * (tab[n + 1, 2 * m] - tab[n, 2 * m]) for m in range(n_taps))
     every = sum(_profile(t - c, openings, sig) for c in np.arange(-8, 9)[:, None])
     peak = max(w for _, _, w in openings)
-    interp = 0.08 * peak * (1 / (km.NODES * sig)) ** 2   # the linear interpolation: h^2 / 8 |P''|
+    interp = 0.08 * peak * (1 / (km.NODES * sig)) ** 2  # the linear interpolation: h^2 / 8 |P''|
     assert np.max(np.abs(taps - every)) < 1e-7 * peak + 2 * interp
     # and each tap is its own cell: tap m at t is cell floor(t - shift) + m
     m = rng.integers(0, n_taps, t.size)
@@ -59,12 +63,14 @@ def _direct_field(light, shape_hw, x0, y0, theta, k, a_open, b_open, sig, lens=(
     rho2 = (uc * uc + vc * vc) / (0.25 * (h * h + w * w))
     fac = rho2 * (lens[0] + lens[1] * rho2)
     du, dv = du + uc * fac, dv + vc * fac
-    if len(lens) == 10:   # Brown-Conrady's decentring terms, normalised to the half diagonal
+    if len(lens) == 10:  # Brown-Conrady's decentring terms, normalised to the half diagonal
         r = 0.5 * math.hypot(h, w)
         x, y = uc / r, vc / r
         p1, p2 = lens[8:]
-        du, dv = du + r * (2 * p1 * x * y + p2 * (x * x + y * y + 2 * x * x)), \
-            dv + r * (p1 * (x * x + y * y + 2 * y * y) + 2 * p2 * x * y)
+        du, dv = (
+            du + r * (2 * p1 * x * y + p2 * (x * x + y * y + 2 * x * x)),
+            dv + r * (p1 * (x * x + y * y + 2 * y * y) + 2 * p2 * x * y),
+        )
     if len(lens) >= 8:
         a, s, pu, pv = lens[4:8]
         q = 1.0 / (1.0 + pu * du + pv * dv)
@@ -93,11 +99,18 @@ def test_fixed_point_row_walk_is_the_floating_point_model(x0, y0, theta, rng):
     assert np.max(np.abs(got - want)) < 1e-5
 
 
-@pytest.mark.parametrize("lens", [(0.05, -0.02, 0.0, 0.0), (-0.03, 0.0, 0.0, 0.0), (0.05, -0.02, 6.5, -4.0),
-                                  (0.0, 0.0, 0.0, 0.0, 0.02, -0.01, 1e-3, -6e-4),
-                                  (0.05, -0.02, 6.5, -4.0, 0.01, 0.02, -8e-4, 5e-4),
-                                  (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.02, -0.01),
-                                  (0.05, -0.02, 6.5, -4.0, 0.01, 0.02, -8e-4, 5e-4, -0.01, 0.015)])
+@pytest.mark.parametrize(
+    "lens",
+    [
+        (0.05, -0.02, 0.0, 0.0),
+        (-0.03, 0.0, 0.0, 0.0),
+        (0.05, -0.02, 6.5, -4.0),
+        (0.0, 0.0, 0.0, 0.0, 0.02, -0.01, 1e-3, -6e-4),
+        (0.05, -0.02, 6.5, -4.0, 0.01, 0.02, -8e-4, 5e-4),
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.02, -0.01),
+        (0.05, -0.02, 6.5, -4.0, 0.01, 0.02, -8e-4, 5e-4, -0.01, 0.015),
+    ],
+)
 def test_the_walk_through_a_lens_is_the_floating_point_model(lens, rng):
     """With radial distortion (here 1-2 px in the corners of a 36 x 44 frame) the walk plus its
     per-pixel radial term is the model at every pixel, as without it (1e-5 of white)."""
@@ -106,11 +119,11 @@ def test_the_walk_through_a_lens_is_the_floating_point_model(lens, rng):
     sig, k = 0.102, 0.0667
     (sa, at), (sb, bt) = profile_tables(_X_OPENINGS, sig), profile_tables(_Y_OPENINGS, sig)
     args = (36, 44, 1, light, LIGHT_BORDER_PX, at, sa, bt, sb, 30.37, 25.81, 0.7, k)
-    got = km.field_sampled(*args, 0.0, 0.0, *lens)   # (a decentred lens: its centre 6.5, -4 px off)
+    got = km.field_sampled(*args, 0.0, 0.0, *lens)  # (a decentred lens: its centre 6.5, -4 px off)
     want = _direct_field(light, (36, 44), 30.37, 25.81, 0.7, k, _X_OPENINGS, _Y_OPENINGS, sig, lens)
     assert np.max(np.abs(got - want)) < 1e-5
     straight = _direct_field(light, (36, 44), 30.37, 25.81, 0.7, k, _X_OPENINGS, _Y_OPENINGS, sig)
-    assert np.max(np.abs(got - straight)) > 1e-2   # the lens is seen
+    assert np.max(np.abs(got - straight)) > 1e-2  # the lens is seen
 
 
 def test_normal_equations_through_a_lens_are_the_gradient(rng):
@@ -119,13 +132,14 @@ def test_normal_equations_through_a_lens_are_the_gradient(rng):
     light = np.zeros((80 + 2 * LIGHT_BORDER_PX, 90 + 2 * LIGHT_BORDER_PX))
     light[LIGHT_BORDER_PX:-LIGHT_BORDER_PX, LIGHT_BORDER_PX:-LIGHT_BORDER_PX] = rng.uniform(0, 1, (80, 90))
     (sa, at), (sb, bt) = profile_tables(_X_OPENINGS, 0.102), profile_tables(_Y_OPENINGS, 0.102)
-    lens = (0.04, -0.01, 7.0, -5.0, 0.01, -0.02, 6e-4, -9e-4, 0.01, -0.02)   # a lens and a tilted view
+    lens = (0.04, -0.01, 7.0, -5.0, 0.01, -0.02, 6e-4, -9e-4, 0.01, -0.02)  # a lens and a tilted view
     img = rng.uniform(20, 200, (60, 80)).astype(np.float32)
     p0 = np.array([40.2, 30.7, 0.4, 0.0667, 150.0, 20.0])
 
     def ne(p):
-        return km.normal_equations(img, 1e9, light, LIGHT_BORDER_PX, at, sa, bt, sb, *p, 0.0, 4.0, 1, False,
-                                   0.0, 0.0, *lens)
+        return km.normal_equations(
+            img, 1e9, light, LIGHT_BORDER_PX, at, sa, bt, sb, *p, 0.0, 4.0, 1, False, 0.0, 0.0, *lens
+        )
 
     jj, jr, chi2, n = ne(p0)
     assert n == img.size
@@ -147,7 +161,7 @@ def test_vignetting_scales_the_field(rng):
     vig = km.field_sampled(*args, 0.2, -0.05)
     du = np.arange(1, 40, 3) + 0.5 - 20
     dv = np.arange(1, 30, 3)[:, None] + 0.5 - 15
-    rho2 = (du * du + dv * dv) / (0.25 * (30 ** 2 + 40 ** 2))
+    rho2 = (du * du + dv * dv) / (0.25 * (30**2 + 40**2))
     np.testing.assert_allclose(vig, plain * (1 - 0.2 * rho2 + 0.05 * rho2 * rho2), rtol=1e-14, atol=1e-15)
     assert km.field_sampled(*args, 0.0, 0.0).tobytes() == plain.tobytes()
 
@@ -155,7 +169,7 @@ def test_vignetting_scales_the_field(rng):
 def _padded(tab):
     """A table with one more tap whose values are all zero: the kernels' general path."""
     out = np.zeros((tab.shape[0], tab.shape[1] + 2))
-    out[:, :tab.shape[1]] = tab
+    out[:, : tab.shape[1]] = tab
     return out
 
 
@@ -174,8 +188,9 @@ def test_the_general_path_equals_the_two_tap_path(rng):
     np.testing.assert_allclose(gen[1], two[1], rtol=1e-12, atol=1e-12 * np.abs(two[1]).max())
     assert gen[2] == pytest.approx(two[2], rel=1e-12)
     f2 = km.field_sampled(120, 160, 3, light, LIGHT_BORDER_PX, at, sa, bt, sb, 50.2, 40.7, 0.4, 0.0667)
-    fg = km.field_sampled(120, 160, 3, light, LIGHT_BORDER_PX, _padded(at), sa, _padded(bt), sb, 50.2, 40.7, 0.4,
-                          0.0667)
+    fg = km.field_sampled(
+        120, 160, 3, light, LIGHT_BORDER_PX, _padded(at), sa, _padded(bt), sb, 50.2, 40.7, 0.4, 0.0667
+    )
     np.testing.assert_allclose(fg, f2, rtol=0, atol=1e-13)
 
 
@@ -186,11 +201,11 @@ def test_rounding_bias_is_the_mean_of_the_rounded_value():
     ks = np.arange(-10, 14)
     for sigma2 in (0.04, 0.09, 0.2, 0.35, 0.49):
         for mu in np.linspace(0.0, 3.0, 37):
-            s = math.sqrt(sigma2)   # P(round = k) is the normal's mass over (k - 1/2, k + 1/2)
+            s = math.sqrt(sigma2)  # P(round = k) is the normal's mass over (k - 1/2, k + 1/2)
             exact = float(np.sum(ks * (ndtr((ks + 0.5 - mu) / s) - ndtr((ks - 0.5 - mu) / s)))) - mu
             bias, slope = km.rounding_bias(mu, sigma2)
             assert abs(bias - exact) < 2e-4, (mu, sigma2, bias, exact)
-            eps = 1e-4   # the slope is the bias's derivative in mu
+            eps = 1e-4  # the slope is the bias's derivative in mu
             num = (km.rounding_bias(mu + eps, sigma2)[0] - km.rounding_bias(mu - eps, sigma2)[0]) / (2 * eps)
             assert abs(slope - num) < 1e-3
     assert km.rounding_bias(0.3, 0.5) == (0.0, 0.0)

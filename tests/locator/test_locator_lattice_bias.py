@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from spiralpos.locator import locate
-from spiralpos.locator.lattice import coarse_lattice, find_peaks_coarse, measure_lattice
+from spiralpos.locator.lattice.square import coarse_lattice, find_peaks_coarse, measure_lattice
 from spiralpos.pose import Pose
 
 
@@ -44,8 +44,9 @@ def test_weight_with_content_at_the_harmonic_does_not_move_the_phase(demean, mus
     r = np.hypot(uu - 60.0, vv + 30.0)
     mask = 1.0 / (1.0 + np.exp((60.0 - r) / 6.0))  # a smooth hole (a line blob), 0..1
     weight = (mask * (1.0 + 1e-3 * np.cos(kappa * (ea[0] * uu + ea[1] * vv) + 2.3))).astype(np.float32)
-    lat = measure_lattice(img, period_range_px=(12.0, 16.0), start=(kappa * 1.0001, phi + 1e-4),
-                          weight=weight, demean=demean)
+    lat = measure_lattice(
+        img, period_range_px=(12.0, 16.0), start=(kappa * 1.0001, phi + 1e-4), weight=weight, demean=demean
+    )
     assert lat.success, lat.message
     err = math.remainder(lat.phase_rad[0, 0] - 0.7, 2 * math.pi)
     if must_be_biased:
@@ -110,7 +111,7 @@ def _stripe_like_lattice(rng, slope_rel):
 
 
 def test_a_harmonic_with_its_own_wave_vector_is_left_out_of_the_scale(rng, monkeypatch):
-    from spiralpos.locator import lattice as L
+    from spiralpos.locator.lattice import core as L
 
     img, kappa = _stripe_like_lattice(rng, 4e-5)
     start = (kappa * (1 + 2e-5), 0.03 + 1e-5)
@@ -125,16 +126,16 @@ def test_a_harmonic_with_its_own_wave_vector_is_left_out_of_the_scale(rng, monke
 
 
 def test_consistent_harmonics_are_all_kept(rng):
-    from spiralpos.locator import lattice as L
+    from spiralpos.locator.lattice import core as L
 
     img, kappa = _stripe_like_lattice(rng, 0.0)
     calls = []
-    real = L._drop_inconsistent
+    real = L.drop_inconsistent_harmonics
     lat = None
     try:
-        L._drop_inconsistent = lambda *a: calls.append(real(*a)) or calls[-1]
+        L.drop_inconsistent_harmonics = lambda *a: calls.append(real(*a)) or calls[-1]
         lat = measure_lattice(img, period_range_px=(12.0, 17.0), start=(kappa * (1 + 2e-5), 0.03))
     finally:
-        L._drop_inconsistent = real
+        L.drop_inconsistent_harmonics = real
     assert lat.success and calls and calls[-1][5] == []
     assert abs(lat.kappa_rad_per_px / kappa - 1) < 4 * math.sqrt(lat.cov_kappa_phi[0, 0]) / kappa

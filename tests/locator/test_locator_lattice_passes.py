@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from spiralpos.locator import lattice as L
 from spiralpos.locator.frontend import extract_plane
+from spiralpos.locator.lattice import core as L
 from spiralpos.pose import Pose
 
 
@@ -19,18 +19,18 @@ def test_extrapolated_sums_match_a_full_pass(twin, rng, monkeypatch):
     phi0 = float(-pose.theta_rad + 1e-4)
     phi0 = (phi0 + math.pi / 4) % (math.pi / 2) - math.pi / 4
     passes = []
-    real_sums = L._sums
-    monkeypatch.setattr(L, "_sums", lambda *a: passes.append(1) or real_sums(*a))
+    real_sums = L.harmonic_sums
+    monkeypatch.setattr(L, "harmonic_sums", lambda *a: passes.append(1) or real_sums(*a))
     k_ex, p_ex, res_ex, hp_ex, used = L.refine_joint(plane, kappa0, phi0, iterations=1, extrapolate_rad=0.05)
     assert len(passes) == 1  # the second pass was saved
-    monkeypatch.setattr(L, "_sums", real_sums)
+    monkeypatch.setattr(L, "harmonic_sums", real_sums)
     # the same Newton step, then a true pass over the frame at the new k
     k_1, p_1, _, _, _ = L.refine_joint(plane, kappa0, phi0, iterations=1)
     assert k_ex == k_1 and p_ex == p_1
-    ka, kb, _, _ = L._joint_k(k_ex, p_ex)
+    ka, kb, _, _ = L.joint_k(k_ex, p_ex)
     kvec = np.array([m * (ka if ax == 0 else kb) for ax, m in used])
-    hu, hv = L._window(plane.shape[1]).astype(float), L._window(plane.shape[0]).astype(float)
-    true = dict(zip(used, L._sums(plane, kvec, hu, hv)))
+    hu, hv = L.refinement_window(plane.shape[1]).astype(float), L.refinement_window(plane.shape[0]).astype(float)
+    true = dict(zip(used, L.harmonic_sums(plane, kvec, hu, hv)))
     for pm in used:
         f_ex, f_true = res_ex[pm][0], true[pm][0]
         # phase to 1e-5 rad (0.04 nm at the third harmonic's 26 um period; measured ~1e-7)
@@ -51,11 +51,11 @@ def test_no_extrapolation_for_a_far_start(twin, rng):
 
 
 def test_weighted_frame_from_the_decimated_weight_is_that_of_the_upsampled_one(rng):
-    from spiralpos.locator.locate import upsample_weight
+    from spiralpos.locator.frontend import upsample_weight
 
     plane = rng.integers(0, 256, (96, 128), dtype=np.uint8)
     small = rng.random((24, 32)).astype(np.float32)  # whole 4 x 4 blocks
-    hu, hv = L._window(128).astype(float), L._window(96).astype(float)
+    hu, hv = L.refinement_window(128).astype(float), L.refinement_window(96).astype(float)
     img_s, sw_s, c_s = L.weighted_frame(plane, hu, hv, weight_small=(small, 4))
     full = upsample_weight(small, plane.shape, 4)
     img_f, sw_f, c_f = L.weighted_frame(plane, hu, hv, weight=full)
@@ -76,9 +76,10 @@ def test_weighted_frame_takes_one_weight(rng):
     import pytest
 
     plane = rng.integers(0, 256, (64, 64), dtype=np.uint8)
-    hu = hv = L._window(64).astype(float)
+    hu = hv = L.refinement_window(64).astype(float)
     with pytest.raises(ValueError, match="one of them"):
         L.weighted_frame(plane, hu, hv)
     with pytest.raises(ValueError, match="one of them"):
-        L.weighted_frame(plane, hu, hv, weight=np.ones((64, 64), np.float32),
-                         weight_small=(np.ones((16, 16), np.float32), 4))
+        L.weighted_frame(
+            plane, hu, hv, weight=np.ones((64, 64), np.float32), weight_small=(np.ones((16, 16), np.float32), 4)
+        )

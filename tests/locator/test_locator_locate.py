@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
 import pytest
 
 from spiralpos.geometry import wrap_angle_rad
@@ -123,7 +120,7 @@ def test_marker_not_in_view_at_the_screen_edge(twin, calibrated_camera, rng):
 
 
 def test_marker_in_view_from_the_pose(default_pattern):
-    from spiralpos.locator.locate import marker_in_view
+    from spiralpos.locator.view import marker_in_view
 
     cx, cy = default_pattern.design.centre_mm
     r = default_pattern.design.marker_radius_mm
@@ -135,10 +132,15 @@ def test_marker_in_view_from_the_pose(default_pattern):
     assert not marker_in_view(default_pattern, Pose(87.0, 32.0, 0.4, 0.0052), (1024, 1280))
 
 
-@pytest.mark.parametrize("pose", [Pose(44.2552, 24.9325, 0.8, 0.0052),   # on the marker
-                                  Pose(45.1, 26.4, -2.2, 0.0050),         # its rim in view
-                                  Pose(60.0, 49.2, 1.9, 0.0054)],         # across the bottom edge
-                         ids=["marker", "marker-rim", "bezel"])
+@pytest.mark.parametrize(
+    "pose",
+    [
+        Pose(44.2552, 24.9325, 0.8, 0.0052),  # on the marker
+        Pose(45.1, 26.4, -2.2, 0.0050),  # its rim in view
+        Pose(60.0, 49.2, 1.9, 0.0054),
+    ],  # across the bottom edge
+    ids=["marker", "marker-rim", "bezel"],
+)
 def test_tracking_near_wide_ink_stays_on_the_tracking_path(twin, calibrated_camera, rng, pose):
     """Tracking takes 'marker or bezel in view' from the prior's pose, not from the frame:
     such views are still located from the prior (not by the cold start that a failed

@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from spiralpos.calibration import calibrate_camera
 from spiralpos.locator import CameraInfo, locate
-from spiralpos.locator.camera import calibrate_camera
 from spiralpos.pose import Pose
 
 THETA, SCALE = 0.012, 0.0052
@@ -39,4 +39,4 @@ def test_disagreeing_harmonics_give_an_honest_fix(twin, default_pattern, mount_c
     err = np.array([fix.x_mm - pose.x_mm, fix.y_mm - pose.y_mm])
     sig = np.array([fix.sigma_x_mm, fix.sigma_y_mm])
     assert np.all(np.abs(err) <= 5 * sig), (err * 1e6, sig * 1e6)
-    assert np.all(np.abs(err) <= 30e-6), err * 1e6   # still nanometres: the 3rd harmonic carries it
+    assert np.all(np.abs(err) <= 30e-6), err * 1e6  # still nanometres: the 3rd harmonic carries it

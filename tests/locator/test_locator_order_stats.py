@@ -2,11 +2,10 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
-from spiralpos.locator.order_stats import median
+from spiralpos.locator.kernels.order_stats import median
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 500, 1501, 9095, 10000])

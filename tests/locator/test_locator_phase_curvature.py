@@ -8,12 +8,18 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
-from spiralpos.locator.phase_curvature import (KEYSTONE_NOISE, block_grid, grid_step, raw_moments, scale_gradient_per_px,
-                                              unexplained_keystone_variance_mm2, weight_moments)
+from spiralpos.locator.lattice.curvature import (
+    KEYSTONE_NOISE,
+    block_grid,
+    grid_step,
+    raw_moments,
+    scale_gradient_per_px,
+    weight_moments,
+)
+from spiralpos.locator.uncertainty import unexplained_keystone_variance_mm2
 
 
 def _blobby_weight(rng, rows, cols):
@@ -26,7 +32,7 @@ def _blobby_weight(rng, rows, cols):
     return np.clip(w, 0, 1)
 
 
-def _sums(weight, uu, vv, psi):
+def harmonic_sums(weight, uu, vv, psi):
     """(F, dF / dk, d2F / dk2) of the measure weight e^{i psi} on the grid, as the lattice
     stage has them at its solution (F = sum w e^{i psi}, dF = -i sum w x e^{i psi}, ...)."""
     u, v = uu[None, :], vv[:, None]
@@ -64,9 +70,9 @@ def test_a_quadratic_phase_is_read_back_under_any_weight(rng, phi, keystone):
     res = {}
     for ax, e in ((0, (math.cos(phi), math.sin(phi))), (1, (-math.sin(phi), math.cos(phi)))):
         for m in (1, 2, 3):
-            b = rng.normal(0, 2e-5, 2)   # a leftover wave-vector offset of this harmonic
+            b = rng.normal(0, 2e-5, 2)  # a leftover wave-vector offset of this harmonic
             psi = m * (b[0] * u + b[1] * v - kappa * (e[0] * u + e[1] * v) * (p[0] * u + p[1] * v)) + rng.uniform(-3, 3)
-            res[(ax, m)] = _sums(w, uu, vv, psi)
+            res[(ax, m)] = harmonic_sums(w, uu, vv, psi)
     g = scale_gradient_per_px(res, list(res), kappa, phi, weight_moments(w, uu, vv))
     want = -1.5 * p
     # the first-order expansion in psi: the 3rd harmonic's quadratic phase reaches ~1 rad at
@@ -84,7 +90,7 @@ def test_the_lattice_stage_reads_a_synthetic_keystone(rng, refined_start):
     keeps the last pass's d2F: read there under this weight, a straight lattice showed
     6e-7 / px (380 ppm over the frame), cold and from a refined start (tracking) alike; the
     reading is taken at the pass."""
-    from spiralpos.locator.lattice import measure_lattice
+    from spiralpos.locator.lattice.square import measure_lattice
 
     h, w, kappa, phi = 512, 640, 2 * math.pi / 15.3, 0.21
     v, u = np.mgrid[0:h, 0:w].astype(float)
@@ -93,16 +99,21 @@ def test_the_lattice_stage_reads_a_synthetic_keystone(rng, refined_start):
         den = 1 + p[0] * u + p[1] * v
         x, y = u / den, v / den
         img = 100.0
-        for ax, (c, s) in enumerate(((math.cos(phi), math.sin(phi)), (-math.sin(phi), math.cos(phi)))):
+        for c, s in ((math.cos(phi), math.sin(phi)), (-math.sin(phi), math.cos(phi))):
             t = kappa * (c * x + s * y)
             img = img + 20 * np.cos(t + 0.3) + 8 * np.cos(2 * t - 0.4) + 5 * np.cos(3 * t + 1.1)
         img = (img + rng.normal(0, 0.2, img.shape)).astype(np.float32)
         # a lit weight that is not symmetric (as the spiral's arms leave it): its third moments
         # are what the Taylor series' stale d2F turns into a false curvature
-        vs, us = np.mgrid[0:h // 4, 0:w // 4]
-        lit = (0.25 + 0.75 * us / (w // 4)) * (1 - 0.9 * np.exp(-((vs - 40.0) / 12.0) ** 2))
-        lat = measure_lattice(img, period_range_px=(12.0, 20.0), start=(kappa * 1.0001, phi + 1e-4),
-                              weight_small=(lit.astype(np.float32), 4), refined_start=refined_start)
+        vs, us = np.mgrid[0 : h // 4, 0 : w // 4]
+        lit = (0.25 + 0.75 * us / (w // 4)) * (1 - 0.9 * np.exp(-(((vs - 40.0) / 12.0) ** 2)))
+        lat = measure_lattice(
+            img,
+            period_range_px=(12.0, 20.0),
+            start=(kappa * 1.0001, phi + 1e-4),
+            weight_small=(lit.astype(np.float32), 4),
+            refined_start=refined_start,
+        )
         assert lat.success, lat.message
         g = np.array(lat.scale_gradient_per_px)
         want = -1.5 * np.array(p)
@@ -133,8 +144,11 @@ def test_any_weight_and_sums_give_finite_or_nan(weight, re, phi):
     an exception."""
     uu, vv = np.arange(7) * 8.0 - 24, np.arange(6) * 8.0 - 20
     mom = weight_moments(weight, uu, vv)
-    res = {(ax, m): (complex(re, 1.0), np.array([re * 1j, 2.0]), np.array([[re, 1j], [1j, -re]]))
-           for ax in (0, 1) for m in (1, 3)}
+    res = {
+        (ax, m): (complex(re, 1.0), np.array([re * 1j, 2.0]), np.array([[re, 1j], [1j, -re]]))
+        for ax in (0, 1)
+        for m in (1, 3)
+    }
     g = scale_gradient_per_px(res, list(res), 0.4, phi, mom)
     assert len(g) == 2 and all(isinstance(v, float) for v in g)
 
@@ -157,7 +171,7 @@ def test_unexplained_keystone_variance():
     var = unexplained_keystone_variance_mm2((KEYSTONE_NOISE + 40e-6, 0.0), mom, shape, scale)
     want = (1.2e5 * 40e-6 / (1.5 * 1280) * scale) ** 2
     assert var == pytest.approx(want, rel=1e-12)
-    assert 1e-6 < math.sqrt(var) < 3e-5                     # ~13 nm for 40 ppm beyond the noise
+    assert 1e-6 < math.sqrt(var) < 3e-5  # ~13 nm for 40 ppm beyond the noise
     # the sign of the reading does not matter; NaN reads as nothing
     assert unexplained_keystone_variance_mm2((-KEYSTONE_NOISE - 40e-6, 0.0), mom, shape, scale) == pytest.approx(var)
     assert unexplained_keystone_variance_mm2((math.nan, 1.0), mom, shape, scale) == 0.0

@@ -7,15 +7,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 
+from spiralpos.calibration.screen_response import calibrate_screen_response
 from spiralpos.errors import ConfigError
-from spiralpos.locator import CameraInfo, locate
-from spiralpos.locator.camera import load_camera
+from spiralpos.locator import CameraInfo, load_camera, locate
+from spiralpos.locator.models.screen_response import ScreenResponse, linear_light, model_field
 from spiralpos.locator.polish import polish
-from spiralpos.locator.screen_response import (ScreenResponse, calibrate_screen_response, linear_light,
-                                               model_field)
 from spiralpos.pose import Pose
 
 from locator_views import random_views as _random_views
@@ -28,13 +26,19 @@ def _exact(twin) -> ScreenResponse:
     stripes = tuple(((lo + hi) / 2, hi - lo, scr.opening_weight(c, w)) for lo, hi, c in scr.x_openings())
     lo_y, hi_y = scr.y_opening()
     k = sen.gain
-    return ScreenResponse(stripes_pitch=stripes, y_opening_pitch=((lo_y + hi_y) / 2, hi_y - lo_y),
-                          vignetting_rho2=cam.vignetting,
-                          blur_sigma_px=math.sqrt(cam.blur_sigma_px ** 2 + 1 / 12), black_level=scr.black_level,
-                          gamma=scr.effective_gamma(twin.pattern), noise_gain_dn=k,
-                          noise_floor_dn2=k * k * sen.read_noise_e ** 2,
-                          brightness_dn=k * sen.quantum_efficiency * sen.exposure_photons_per_px,
-                          offset_dn=sen.dark_offset_dn, saturation_dn=float(sen.max_dn))
+    return ScreenResponse(
+        stripes_pitch=stripes,
+        y_opening_pitch=((lo_y + hi_y) / 2, hi_y - lo_y),
+        vignetting_rho2=cam.vignetting,
+        blur_sigma_px=math.sqrt(cam.blur_sigma_px**2 + 1 / 12),
+        black_level=scr.black_level,
+        gamma=scr.effective_gamma(twin.pattern),
+        noise_gain_dn=k,
+        noise_floor_dn2=k * k * sen.read_noise_e**2,
+        brightness_dn=k * sen.quantum_efficiency * sen.exposure_photons_per_px,
+        offset_dn=sen.dark_offset_dn,
+        saturation_dn=float(sen.max_dn),
+    )
 
 
 def test_model_is_the_twins_noise_free_frame(twin, default_pattern):
@@ -51,8 +55,9 @@ def test_model_is_the_twins_noise_free_frame(twin, default_pattern):
     assert np.max(np.abs(model - sampled)) < 1e-3 * r.brightness_dn
 
 
-@pytest.mark.parametrize("pose", [Pose(30.1, 20.2, 0.3, 0.0052), Pose(62.7, 35.5, -2.4, 0.00561),
-                                  Pose(15.2, 9.8, 1.57, 0.00473)])
+@pytest.mark.parametrize(
+    "pose", [Pose(30.1, 20.2, 0.3, 0.0052), Pose(62.7, 35.5, -2.4, 0.00561), Pose(15.2, 9.8, 1.57, 0.00473)]
+)
 def test_polish_of_a_noise_free_frame_is_unbiased(twin, default_pattern, pose):
     """From a start 3 nm and 1 urad off, the fit of the exact model lands on the truth to 0.05 nm."""
     clean = twin.expected(pose).astype(np.float32)
@@ -102,8 +107,12 @@ def test_calibration_fits_the_vignetting(vignetted_twin, default_pattern):
     assert "vignetting_rho2" in cal.sigma and cal.sigma["vignetting_rho2"] < 2e-3
     # and the frames are then polished as through a lens without it
     pose = Pose(33.3, 25.5, -0.4, 0.0051)
-    res = polish(vignetted_twin.render(pose, rng).image, default_pattern, r,
-                 Pose(pose.x_mm + 2e-6, pose.y_mm + 1e-6, pose.theta_rad, pose.scale_mm_per_px))
+    res = polish(
+        vignetted_twin.render(pose, rng).image,
+        default_pattern,
+        r,
+        Pose(pose.x_mm + 2e-6, pose.y_mm + 1e-6, pose.theta_rad, pose.scale_mm_per_px),
+    )
     assert res.success and res.chi2_reduced < 1.1, res.message
     sx, sy = np.sqrt(np.diag(res.covariance)[:2])
     assert abs(res.pose.x_mm - pose.x_mm) < 5 * sx + 1e-6 and abs(res.pose.y_mm - pose.y_mm) < 5 * sy + 1e-6
@@ -114,14 +123,18 @@ def test_polish_converges_from_microns_off(twin, default_pattern, rng):
     """An uncalibrated lattice fix is ~9 um off: a few passes bring it in."""
     pose = Pose(48.0, 27.0, -1.1, 0.0053)
     frame = twin.render(pose, rng).image
-    res = polish(frame, default_pattern, _exact(twin), Pose(pose.x_mm + 8.8e-3, pose.y_mm - 1e-3,
-                                                            pose.theta_rad + 2e-6, pose.scale_mm_per_px))
+    res = polish(
+        frame,
+        default_pattern,
+        _exact(twin),
+        Pose(pose.x_mm + 8.8e-3, pose.y_mm - 1e-3, pose.theta_rad + 2e-6, pose.scale_mm_per_px),
+    )
     assert res.success, res.message
     assert res.passes >= 2
     sx, sy = math.sqrt(res.covariance[0, 0]), math.sqrt(res.covariance[1, 1])
     assert abs(res.pose.x_mm - pose.x_mm) < 5 * sx and abs(res.pose.y_mm - pose.y_mm) < 5 * sy
-    assert sx < 1.2e-6 and sy < 1.0e-6            # the CRLB here is ~0.6 / 0.4 nm
-    assert 0.8 < res.chi2_reduced < 1.2           # the weights are the sensor's noise
+    assert sx < 1.2e-6 and sy < 1.0e-6  # the CRLB here is ~0.6 / 0.4 nm
+    assert 0.8 < res.chi2_reduced < 1.2  # the weights are the sensor's noise
 
 
 def test_calibration_recovers_the_twins_response(twin, calibrated_response):
@@ -130,8 +143,11 @@ def test_calibration_recovers_the_twins_response(twin, calibrated_response):
     r, ex = cal.response, _exact(twin)
     for (c, w, a), (c0, w0, a0) in zip(r.stripes_pitch, ex.stripes_pitch):
         assert abs(w - w0) < 2e-3 and abs(a - a0) < 3e-3
-        assert abs(c - c0) < 1e-4          # 8 nm: the whole-frame step pins the common position
-    assert abs(r.y_opening_pitch[0] - ex.y_opening_pitch[0]) < 1e-4 and abs(r.y_opening_pitch[1] - ex.y_opening_pitch[1]) < 2e-3
+        assert abs(c - c0) < 1e-4  # 8 nm: the whole-frame step pins the common position
+    assert (
+        abs(r.y_opening_pitch[0] - ex.y_opening_pitch[0]) < 1e-4
+        and abs(r.y_opening_pitch[1] - ex.y_opening_pitch[1]) < 2e-3
+    )
     assert abs(r.blur_sigma_px - ex.blur_sigma_px) < 0.01
     assert abs(r.gamma - ex.gamma) < 0.02
     # the dark lines: with the ADC's rounding modelled and the weights held fixed within each
@@ -140,7 +156,7 @@ def test_calibration_recovers_the_twins_response(twin, calibrated_response):
     assert abs(r.noise_floor_dn2 / ex.noise_floor_dn2 - 1) < 0.3
     assert abs(r.noise_gain_dn / ex.noise_gain_dn - 1) < 0.05
     assert 0.9 < cal.chi2_reduced < 1.1
-    assert abs(r.vignetting_rho2) < 3e-3 and abs(r.vignetting_rho4) < 5e-3   # this lens has none
+    assert abs(r.vignetting_rho2) < 3e-3 and abs(r.vignetting_rho4) < 5e-3  # this lens has none
 
 
 def test_locate_polishes_to_the_nanometre(twin, default_pattern, calibrated_camera, calibrated_response, rng):
@@ -175,14 +191,13 @@ def test_a_wrong_response_is_refused_not_believed(twin, default_pattern, calibra
     fix = locate(twin.render(pose, rng).image, default_pattern, cam)
     assert fix.diagnostics.polish.startswith("not polished"), fix.diagnostics.polish
     if fix.ok:
-        assert fix.source == "lattice"   # the polish failed (chi2, or no convergence)
+        assert fix.source == "lattice"  # the polish failed (chi2, or no convergence)
         assert abs(fix.x_mm - pose.x_mm) < 5 * fix.sigma_x_mm
     else:
         assert "disagree" in fix.reason and "camera.json" in fix.reason
 
 
-def test_a_distorting_lens_gives_no_confident_wrong_fix(twin, default_pattern, calibrated_camera,
-                                                        calibrated_response):
+def test_a_distorting_lens_gives_no_confident_wrong_fix(twin, default_pattern, calibrated_camera, calibrated_response):
     """Radial distortion k1 = 1e-3 (0.8 px in the corners) is in neither model: the lattice fix
     alone is then wrong by up to 100 nm at 100 sigma.  With the polish, every fix is either
     within 5 sigma or no fix."""
@@ -198,7 +213,7 @@ def test_a_distorting_lens_gives_no_confident_wrong_fix(twin, default_pattern, c
         else:
             refused += 1
             assert fix.reason
-    assert refused >= 1   # the disagreement is seen, not averaged away
+    assert refused >= 1  # the disagreement is seen, not averaged away
 
 
 def test_polish_declines_frames_without_the_pattern(default_pattern, rng):
@@ -213,8 +228,15 @@ def test_polish_declines_frames_without_the_pattern(default_pattern, rng):
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(h=st.integers(1, 80), w=st.integers(1, 80), fill=st.integers(0, 255),
-       x=st.floats(-10, 100), y=st.floats(-10, 60), th=st.floats(-4, 4), s=st.floats(1e-4, 0.05))
+@given(
+    h=st.integers(1, 80),
+    w=st.integers(1, 80),
+    fill=st.integers(0, 255),
+    x=st.floats(-10, 100),
+    y=st.floats(-10, 60),
+    th=st.floats(-4, 4),
+    s=st.floats(1e-4, 0.05),
+)
 def test_polish_never_raises_on_odd_input(default_pattern, h, w, fill, x, y, th, s):
     res = polish(np.full((h, w), fill, np.uint8), default_pattern, ScreenResponse(), Pose(x, y, th, s))
     assert isinstance(res.success, bool) and isinstance(res.message, str)
@@ -222,10 +244,21 @@ def test_polish_never_raises_on_odd_input(default_pattern, h, w, fill, x, y, th,
         assert res.message
 
 
-@pytest.mark.parametrize("bad", [dict(blur_sigma_px=0.0), dict(gamma=math.nan), dict(stripes_pitch=((0.5, 0.0, 1.0),)),
-                                 dict(stripes_pitch="abc"), dict(y_opening_pitch=(0.5,)), dict(noise_floor_dn2=-0.1),
-                                 dict(saturation_dn=-1.0), dict(black_level=0.9), dict(vignetting_rho2=1.5),
-                                 dict(vignetting_rho4=math.inf)])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        dict(blur_sigma_px=0.0),
+        dict(gamma=math.nan),
+        dict(stripes_pitch=((0.5, 0.0, 1.0),)),
+        dict(stripes_pitch="abc"),
+        dict(y_opening_pitch=(0.5,)),
+        dict(noise_floor_dn2=-0.1),
+        dict(saturation_dn=-1.0),
+        dict(black_level=0.9),
+        dict(vignetting_rho2=1.5),
+        dict(vignetting_rho4=math.inf),
+    ],
+)
 def test_screen_response_rejects_bad_values(bad):
     with pytest.raises(ConfigError):
         ScreenResponse(**bad)
@@ -238,9 +271,17 @@ def test_camera_json_keeps_the_response(tmp_path, calibrated_response):
     assert load_camera(CameraInfo().save(tmp_path / "plain.json")).screen_response is None
 
 
-@pytest.mark.parametrize("args", [dict(plane=np.zeros((4, 4, 3), np.uint8)), dict(plane=np.zeros((8, 8), bool)),
-                                  dict(response="abc"), dict(start=(1.0, 2.0, 0.0, 0.0052)),
-                                  dict(start=None), dict(max_passes=0)])
+@pytest.mark.parametrize(
+    "args",
+    [
+        dict(plane=np.zeros((4, 4, 3), np.uint8)),
+        dict(plane=np.zeros((8, 8), bool)),
+        dict(response="abc"),
+        dict(start=(1.0, 2.0, 0.0, 0.0052)),
+        dict(start=None),
+        dict(max_passes=0),
+    ],
+)
 def test_polish_rejects_wrong_arguments_with_one_clear_error(default_pattern, args):
     kw = dict(plane=np.zeros((64, 64), np.uint8), response=ScreenResponse(), start=Pose(40.0, 20.0, 0.0, 0.0052))
     kw.update(args)
@@ -262,7 +303,7 @@ def test_clipped_pixels_are_left_out_by_the_model(twin, default_pattern, rng):
     r = replace(_exact(hot), saturation_dn=255.0)
     res = polish(frame, default_pattern, r, Pose(pose.x_mm + 2e-6, pose.y_mm, pose.theta_rad, pose.scale_mm_per_px))
     assert res.success, res.message
-    assert res.pixels < frame.size * (1 - (frame == 255).mean())   # more left out than the clipped ones
+    assert res.pixels < frame.size * (1 - (frame == 255).mean())  # more left out than the clipped ones
     assert 0.8 < res.chi2_reduced < 1.2
     sx, sy = math.sqrt(res.covariance[0, 0]), math.sqrt(res.covariance[1, 1])
     assert abs(res.pose.x_mm - pose.x_mm) < 5 * sx and abs(res.pose.y_mm - pose.y_mm) < 5 * sy

@@ -10,13 +10,14 @@ import numpy as np
 import pytest
 
 from spiralpos.locator import locate
-from spiralpos.locator.integrity import LIMITS, check_square
+from spiralpos.locator.integrity import check_square
+from spiralpos.locator.limits import DEFAULT_LIMITS as LIMITS
 from spiralpos.pose import Pose
 
 
 def test_check_square():
     """The norm of anisotropy and shear: a stretch in any direction counts the same."""
-    lim = LIMITS["max_non_square_ppm"]
+    lim = LIMITS.max_non_square_ppm
     assert check_square((0.0, 0.0)) == "" and check_square((0.7 * lim, -0.7 * lim)) == ""
     assert check_square((math.nan, math.nan)) == "" and check_square((math.nan, 2 * lim)) == ""
     assert "not square" in check_square((1.05 * lim, 0.0)) and "not square" in check_square((0.0, -1.05 * lim))
@@ -48,7 +49,7 @@ def test_rolling_shutter_move_is_refused(twin, calibrated_camera, pose, length_p
     r = twin.render(start, np.random.default_rng(7171), motion_to=end, rolling_shutter=True)
     fix = locate(r.image, twin.pattern, calibrated_camera, prior=prior)
     assert not fix.ok
-    assert math.hypot(*fix.diagnostics.lattice_non_square_ppm) > LIMITS["max_non_square_ppm"]
+    assert math.hypot(*fix.diagnostics.lattice_non_square_ppm) > LIMITS.max_non_square_ppm
 
 
 @pytest.mark.parametrize("k1, centre", [(1e-3, (0.0, 0.0)), (2e-3, (25.0, -15.0))])
@@ -61,16 +62,23 @@ def test_a_lens_in_camera_json_no_longer_hides_the_readout(twin, calibrated_came
 
     from spiralpos.twin import Twin
 
-    bent = Twin(twin.pattern, twin.screen, replace(twin.camera, k1=k1, distortion_centre_u_px=centre[0],
-                                                   distortion_centre_v_px=centre[1]), twin.sensor)
-    cam = replace(calibrated_camera, distortion_k1=k1, distortion_centre_px=centre)
+    bent = Twin(
+        twin.pattern,
+        twin.screen,
+        replace(twin.camera, k1=k1, distortion_centre_u_px=centre[0], distortion_centre_v_px=centre[1]),
+        twin.sensor,
+    )
+    cam = replace(calibrated_camera, lens=replace(calibrated_camera.lens, k1=k1, centre_px=centre))
     pose = Pose(33.0, 27.0, 2.2, 0.0052)
     still = locate(bent.render(pose, np.random.default_rng(6)).image, twin.pattern, cam)
     assert still.ok, still.reason
     assert max(abs(v) for v in still.diagnostics.lattice_non_square_ppm) < 6.0
     d = 0.05 * pose.scale_mm_per_px
-    frame = bent.render(Pose(pose.x_mm - d, pose.y_mm, pose.theta_rad, pose.scale_mm_per_px), np.random.default_rng(7),
-                        motion_to=Pose(pose.x_mm + d, pose.y_mm, pose.theta_rad, pose.scale_mm_per_px),
-                        rolling_shutter=True).image
+    frame = bent.render(
+        Pose(pose.x_mm - d, pose.y_mm, pose.theta_rad, pose.scale_mm_per_px),
+        np.random.default_rng(7),
+        motion_to=Pose(pose.x_mm + d, pose.y_mm, pose.theta_rad, pose.scale_mm_per_px),
+        rolling_shutter=True,
+    ).image
     fix = locate(frame, twin.pattern, cam, prior=still)
     assert not fix.ok and "not square" in fix.reason, fix.reason

@@ -11,12 +11,17 @@ import numpy as np
 import pytest
 
 from spiralpos.locator import locate
-from spiralpos.locator.locate import BORDER_SYSTEMATIC_MM, borders_in_view
+from spiralpos.locator.uncertainty import BORDER_SYSTEMATIC_MM
+from spiralpos.locator.view import borders_in_view
 from spiralpos.pose import Pose
 
 # poses of the benchmark's wrong fixes (seed 2026: indices 1684, 3216, 3660, 2743)
-BORDER_POSES = [(41.909, 47.541, -1.288, 0.005503), (42.280, 1.626, -0.375, 0.005490),
-                (44.130, 46.863, -0.378, 0.005311), (58.111, 0.891, 0.274, 0.005540)]
+BORDER_POSES = [
+    (41.909, 47.541, -1.288, 0.005503),
+    (42.280, 1.626, -0.375, 0.005490),
+    (44.130, 46.863, -0.378, 0.005311),
+    (58.111, 0.891, 0.274, 0.005540),
+]
 
 
 def test_borders_in_view(default_pattern):

@@ -43,8 +43,7 @@ def _edge_points(pattern, pose, shape_hw, rng, noise_px=0.05):
     return EdgePoints(uv, ncam, np.ones(k), 200.0, 0.0, 4, 0.2, False, 1, np.zeros(k, bool))
 
 
-@pytest.mark.parametrize("x, y, theta", [(30.1, 20.2, 0.3), (70.0, 40.0, -2.5), (50.0, 28.0, 1.7),
-                                         (10.0, 10.0, 3.0)])
+@pytest.mark.parametrize("x, y, theta", [(30.1, 20.2, 0.3), (70.0, 40.0, -2.5), (50.0, 28.0, 1.7), (10.0, 10.0, 3.0)])
 def test_fit_recovers_pose_from_geometry(default_pattern, rng, x, y, theta):
     pose = Pose(x, y, theta, 0.0052)
     shape = (1024, 1280)
@@ -63,8 +62,7 @@ def test_residuals_vanish_on_edges(default_pattern):
     sp = des.spiral(2)
     t = np.linspace(sp.t_at_radius(20.5), sp.t_at_radius(24.0), 50)  # on the screen at every angle
     half = 0.5 * des.line_width_px * default_pattern.screen.pitch_mm
-    e_mm, grad, kind = model_residuals(default_pattern, sp.point_mm(t, 3) + half * sp.normal(t, 3),
-                                       2 * half)
+    e_mm, grad, kind = model_residuals(default_pattern, sp.point_mm(t, 3) + half * sp.normal(t, 3), 2 * half)
     assert np.all(kind == 0)
     assert np.max(np.abs(e_mm)) < 2e-4  # first-order distance: error ~ d^2 / r
     assert np.allclose(np.hypot(grad[:, 0], grad[:, 1]), 1.0)
@@ -79,9 +77,11 @@ def test_branch_bound_changes_nothing(default_pattern, rng, monkeypatch, x, y, t
     pose = Pose(x, y, theta, 0.0052)
     shape = (1024, 1280)
     e = _edge_points(default_pattern, pose, shape, rng)
-    cases = [dict(thetas=[theta + m * math.pi / 2 for m in range(4)], scale=0.0052),
-             dict(thetas=[theta + m * math.pi / 2 for m in range(4)], scale=0.0052, wide=True),
-             dict(thetas=None, scale=0.0052 * 1.001, fit_theta=True)]
+    cases = [
+        dict(thetas=[theta + m * math.pi / 2 for m in range(4)], scale=0.0052),
+        dict(thetas=[theta + m * math.pi / 2 for m in range(4)], scale=0.0052, wide=True),
+        dict(thetas=None, scale=0.0052 * 1.001, fit_theta=True),
+    ]
     for kw in cases:
         fits = []
         for bound in (sf.BRANCH_BOUND, None):
@@ -89,8 +89,15 @@ def test_branch_bound_changes_nothing(default_pattern, rng, monkeypatch, x, y, t
             fits.append(fit_spiral(default_pattern, e, shape, **kw))
         a, b = fits
         assert a.success and b.success
-        assert (a.x_mm, a.y_mm, a.theta_rad, a.ambiguity, a.rms_um, a.inliers, a.arms_seen) == \
-               (b.x_mm, b.y_mm, b.theta_rad, b.ambiguity, b.rms_um, b.inliers, b.arms_seen)
+        assert (a.x_mm, a.y_mm, a.theta_rad, a.ambiguity, a.rms_um, a.inliers, a.arms_seen) == (
+            b.x_mm,
+            b.y_mm,
+            b.theta_rad,
+            b.ambiguity,
+            b.rms_um,
+            b.inliers,
+            b.arms_seen,
+        )
         if kw["thetas"] is not None:  # (the spiral-only fit of bare geometry is ambiguous: its own check)
             assert abs(a.x_mm - x) < 5e-3 and abs(a.y_mm - y) < 5e-3
 
@@ -106,8 +113,12 @@ def test_refine_without_statistics_is_the_same_fit(default_pattern, rng):
     full = refine(default_pattern, e.uv_px, shape, 52.01, 30.995, -1.1, 0.0052, width, **kw)
     bare = refine(default_pattern, e.uv_px, shape, 52.01, 30.995, -1.1, 0.0052, width, stats=False, **kw)
     assert full.success and bare.success
-    assert (bare.x_mm, bare.y_mm, bare.theta_rad, bare.line_width_mm) == \
-           (full.x_mm, full.y_mm, full.theta_rad, full.line_width_mm)
+    assert (bare.x_mm, bare.y_mm, bare.theta_rad, bare.line_width_mm) == (
+        full.x_mm,
+        full.y_mm,
+        full.theta_rad,
+        full.line_width_mm,
+    )
     assert abs(full.x_mm - 52.0) < 1e-3 and full.arms_seen >= 2
     assert math.isnan(bare.rms_um) and bare.arms_seen == 0
 

@@ -11,11 +11,12 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from spiralpos.locator import CameraInfo, locate
-from spiralpos.locator.integrity import LIMITS, check_symmetry, symmetric_views
+from spiralpos.locator.integrity import check_symmetry, symmetric_views
+from spiralpos.locator.limits import DEFAULT_LIMITS as LIMITS
+from spiralpos.locator.models.camera import RotationPrior
 from spiralpos.pose import Pose
 
 SHAPE = (1024, 1280)
@@ -58,10 +59,10 @@ def test_screen_edge_in_view_breaks_the_symmetry(default_pattern):
 
 
 def test_a_sliver_of_bezel_does_not_count(default_pattern):
-    """Bezel narrower than LIMITS['min_edge_fraction'] of the view is not trusted to decide."""
+    """Bezel narrower than LIMITS.min_edge_fraction of the view is not trusted to decide."""
     _, cy = _centre(default_pattern)
     half_w = 0.5 * SHAPE[1] * 0.0052
-    sliver = 0.5 * LIMITS["min_edge_fraction"] * SHAPE[0] * 0.0052
+    sliver = 0.5 * LIMITS.min_edge_fraction * SHAPE[0] * 0.0052
     copies, g = symmetric_views(default_pattern, Pose(half_w - sliver, cy + 3.0, 0.0, 0.0052), SHAPE)
     assert g == 15 and copies >= 1
 
@@ -96,7 +97,8 @@ def test_symmetry_is_the_last_safety_net(twin, rng, monkeypatch):
     real_fit = locate_module.fit_spiral
     cx, cy = twin.pattern.design.centre_mm
     for pose in (WRONG_BEFORE, Pose(cx - 28.0, cy + 9.0, 2.2, 0.0052)):
-        def lucky_fit(*args, thetas=None, **kw):
+
+        def lucky_fit(*args, thetas=None, pose=pose, **kw):
             return real_fit(*args, thetas=[pose.theta_rad], **kw)
 
         monkeypatch.setattr(locate_module, "fit_spiral", lucky_fit)
@@ -104,10 +106,13 @@ def test_symmetry_is_the_last_safety_net(twin, rng, monkeypatch):
         fix = locate(twin.render(pose, rng).image, twin.pattern, cam, method="spiral-only")
         assert not fix.ok
         assert "15-fold symmetric" in fix.reason, fix.reason
-        assert fix.diagnostics.spiral_rms_um < 5.0   # the fit itself was good
+        assert fix.diagnostics.spiral_rms_um < 5.0  # the fit itself was good
         # the same lucky fit with the rig's rotation in camera.json stands
-        cam_r = CameraInfo(scale_mm_per_px=pose.scale_mm_per_px, scale_tolerance=0.002,
-                           rotation_rad=pose.theta_rad + 0.02)
+        cam_r = CameraInfo(
+            scale_mm_per_px=pose.scale_mm_per_px,
+            scale_tolerance=0.002,
+            rotation=RotationPrior(rotation_rad=pose.theta_rad + 0.02),
+        )
         fix_r = locate(twin.render(pose, rng).image, twin.pattern, cam_r, method="spiral-only")
         assert fix_r.ok, fix_r.reason
         assert abs(fix_r.x_mm - pose.x_mm) < 5 * fix_r.sigma_x_mm
@@ -117,8 +122,11 @@ def test_symmetry_is_the_last_safety_net(twin, rng, monkeypatch):
 def test_spiral_only_with_the_rigs_rotation(twin, rng, off_rad):
     """The camera's rotation known to 0.05 rad: one branch, a fix within its sigma."""
     frame = twin.render(WRONG_BEFORE, rng).image
-    cam = CameraInfo(scale_mm_per_px=WRONG_BEFORE.scale_mm_per_px, scale_tolerance=0.002,
-                     rotation_rad=WRONG_BEFORE.theta_rad + off_rad, rotation_tolerance_rad=0.05)
+    cam = CameraInfo(
+        scale_mm_per_px=WRONG_BEFORE.scale_mm_per_px,
+        scale_tolerance=0.002,
+        rotation=RotationPrior(rotation_rad=WRONG_BEFORE.theta_rad + off_rad, tolerance_rad=0.05),
+    )
     fix = locate(frame, twin.pattern, cam, method="spiral-only")
     assert fix.ok, fix.reason
     assert fix.source == "spiral"
@@ -130,8 +138,11 @@ def test_spiral_only_with_the_rigs_rotation(twin, rng, off_rad):
 def test_spiral_only_with_a_wrong_rotation_does_not_lie(twin, rng):
     """camera.json's rotation 0.3 rad off the truth: no fix, or a fix within its sigma."""
     frame = twin.render(WRONG_BEFORE, rng).image
-    cam = CameraInfo(scale_mm_per_px=WRONG_BEFORE.scale_mm_per_px, scale_tolerance=0.002,
-                     rotation_rad=WRONG_BEFORE.theta_rad + 0.3, rotation_tolerance_rad=0.05)
+    cam = CameraInfo(
+        scale_mm_per_px=WRONG_BEFORE.scale_mm_per_px,
+        scale_tolerance=0.002,
+        rotation=RotationPrior(rotation_rad=WRONG_BEFORE.theta_rad + 0.3, tolerance_rad=0.05),
+    )
     fix = locate(frame, twin.pattern, cam, method="spiral-only")
     if fix.ok:
         assert abs(fix.x_mm - WRONG_BEFORE.x_mm) < 5 * fix.sigma_x_mm
@@ -146,7 +157,13 @@ def test_production_fixes_ignore_the_rotation(twin, calibrated_camera, rng):
 
     frame = twin.render(WRONG_BEFORE, rng).image
     a = locate(frame, twin.pattern, calibrated_camera)
-    b = locate(frame, twin.pattern, replace(calibrated_camera, rotation_rad=WRONG_BEFORE.theta_rad + 0.5))
+    b = locate(
+        frame,
+        twin.pattern,
+        replace(
+            calibrated_camera, rotation=replace(calibrated_camera.rotation, rotation_rad=WRONG_BEFORE.theta_rad + 0.5)
+        ),
+    )
     assert a.ok and b.ok
     assert (a.x_mm, a.y_mm, a.theta_rad) == (b.x_mm, b.y_mm, b.theta_rad)
 
@@ -156,24 +173,24 @@ def test_camera_rotation_checked(bad):
     from spiralpos.errors import ConfigError
 
     with pytest.raises(ConfigError, match="rotation_rad"):
-        CameraInfo(rotation_rad=bad)
+        CameraInfo(rotation=RotationPrior(rotation_rad=bad))
 
 
 @pytest.mark.parametrize("bad", [0.0, -0.1, 1.5, math.nan, False])
 def test_camera_rotation_tolerance_checked(bad):
     from spiralpos.errors import ConfigError
 
-    with pytest.raises(ConfigError, match="rotation_tolerance_rad"):
-        CameraInfo(rotation_tolerance_rad=bad)
+    with pytest.raises(ConfigError, match=r"rotation.tolerance_rad"):
+        CameraInfo(rotation=RotationPrior(tolerance_rad=bad))
 
 
 def test_camera_rotation_round_trip(tmp_path):
-    from spiralpos.locator.camera import load_camera
+    from spiralpos.locator import load_camera
 
-    cam = CameraInfo(scale_mm_per_px=0.0052, rotation_rad=-1.25, rotation_tolerance_rad=0.02)
+    cam = CameraInfo(scale_mm_per_px=0.0052, rotation=RotationPrior(rotation_rad=-1.25, tolerance_rad=0.02))
     back = load_camera(cam.save(tmp_path / "camera.json"))
-    assert back.rotation_rad == -1.25 and back.rotation_tolerance_rad == 0.02
-    assert load_camera(CameraInfo().save(tmp_path / "c2.json")).rotation_rad is None
+    assert back.rotation.rotation_rad == -1.25 and back.rotation.tolerance_rad == 0.02
+    assert load_camera(CameraInfo().save(tmp_path / "c2.json")).rotation.rotation_rad is None
 
 
 def test_spiral_only_sigma_covers_the_turns_curvature(rng):
@@ -184,8 +201,11 @@ def test_spiral_only_sigma_covers_the_turns_curvature(rng):
 
     tw = rig_preset("low-mag").twin()
     pose = Pose(56.003562047882724, 25.8684448250467, 1.4223306722821665, 0.020232868150360062)
-    cam = CameraInfo(scale_mm_per_px=0.020201682930453393, scale_tolerance=0.01,
-                     rotation_rad=1.4546260697280289, rotation_tolerance_rad=0.05)
+    cam = CameraInfo(
+        scale_mm_per_px=0.020201682930453393,
+        scale_tolerance=0.01,
+        rotation=RotationPrior(rotation_rad=1.4546260697280289, tolerance_rad=0.05),
+    )
     fix = locate(tw.render(pose, rng).image, tw.pattern, cam, method="spiral-only")
     assert fix.ok, fix.reason
     assert abs(fix.x_mm - pose.x_mm) < 3 * fix.sigma_x_mm
@@ -193,8 +213,7 @@ def test_spiral_only_sigma_covers_the_turns_curvature(rng):
 
 
 @settings(max_examples=60, deadline=None)
-@given(x=st.floats(-5.0, 95.0), y=st.floats(-5.0, 55.0), theta=st.floats(-4.0, 4.0),
-       scale=st.floats(0.004, 0.03))
+@given(x=st.floats(-5.0, 95.0), y=st.floats(-5.0, 55.0), theta=st.floats(-4.0, 4.0), scale=st.floats(0.004, 0.03))
 def test_symmetric_views_is_a_count_of_copies(default_pattern, x, y, theta, scale):
     """For any pose: 0 <= copies < g, g divides the arm counts of some zones, and a copy
     found is itself a view with the same order (the relation is symmetric)."""
@@ -206,8 +225,9 @@ def test_symmetric_views_is_a_count_of_copies(default_pattern, x, y, theta, scal
         cx, cy = default_pattern.design.centre_mm
         a = 2 * math.pi / g
         dx, dy = x - cx, y - cy
-        turned = Pose(cx + math.cos(a) * dx - math.sin(a) * dy, cy + math.sin(a) * dx + math.cos(a) * dy,
-                      theta + a, scale)
+        turned = Pose(
+            cx + math.cos(a) * dx - math.sin(a) * dy, cy + math.sin(a) * dx + math.cos(a) * dy, theta + a, scale
+        )
         assert symmetric_views(default_pattern, turned, SHAPE)[1] == g
 
 
@@ -228,8 +248,9 @@ def test_defocused_spiral_only_does_not_lie(rng):
     from spiralpos.twin import Twin
 
     rig = rig_preset("paper")
-    tw = Twin(rig.twin().pattern, screen=rig.screen_model, camera=replace(rig.camera, blur_sigma_px=8.0),
-              sensor=rig.sensor)
+    tw = Twin(
+        rig.twin().pattern, screen=rig.screen_model, camera=replace(rig.camera, blur_sigma_px=8.0), sensor=rig.sensor
+    )
     pose = Pose(60.3690077751042, 5.336089894955225, 0.202721273139145, 0.005609907799013939)
     cam = CameraInfo(scale_mm_per_px=pose.scale_mm_per_px * 1.0005, scale_tolerance=0.002)
     fix = locate(tw.render(pose, rng).image, tw.pattern, cam)

@@ -12,19 +12,23 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
 from spiralpos.errors import ConfigError
 from spiralpos.locator import CameraInfo, locate
-from spiralpos.locator.distortion import view_displacement_px
+from spiralpos.locator.models.camera import Projection
+from spiralpos.locator.models.lens import view_displacement_px
 from spiralpos.pose import Pose
 
 from locator_views import image_motion_px, random_views, readout_move, z_score
 
 TILT = math.radians(1.0)
-VIEWS = [Pose(30.0, 18.0, 0.7, 0.0052), Pose(61.0, 33.0, -2.4, 0.0055), Pose(47.0, 12.0, 1.9, 0.0050),
-         Pose(20.0, 40.0, -0.2, 0.0053)]
+VIEWS = [
+    Pose(30.0, 18.0, 0.7, 0.0052),
+    Pose(61.0, 33.0, -2.4, 0.0055),
+    Pose(47.0, 12.0, 1.9, 0.0050),
+    Pose(20.0, 40.0, -0.2, 0.0053),
+]
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +69,7 @@ def truth(tilted_twin):
 @pytest.fixture(scope="module")
 def tilted_camera(tilted_twin, default_pattern):
     """camera.json calibrated on 8 frames of the tilted twin at known poses."""
-    from spiralpos.locator.camera import calibrate_camera
+    from spiralpos.calibration import calibrate_camera
 
     frames, poses = random_views(tilted_twin, np.random.default_rng(8080), 8)
     return calibrate_camera(frames, poses, default_pattern, CameraInfo(scale_mm_per_px=0.0052))
@@ -91,17 +95,17 @@ def test_calibration_finds_the_tilt(tilted_camera, truth):
     (a, s), p, _ = truth
     cam = tilted_camera
     assert cam.projected
-    assert cam.projection_stretch[0] == pytest.approx(a, rel=0.03)
-    assert cam.projection_stretch[1] == pytest.approx(s, rel=0.03)
-    assert cam.projection_keystone_per_px[0] == pytest.approx(p[0], rel=0.01)
-    assert cam.projection_keystone_per_px[1] == pytest.approx(p[1], rel=0.02)
-    sa, ss, spu, spv = cam.projection_sigma
+    assert cam.projection.stretch[0] == pytest.approx(a, rel=0.03)
+    assert cam.projection.stretch[1] == pytest.approx(s, rel=0.03)
+    assert cam.projection.keystone_per_px[0] == pytest.approx(p[0], rel=0.01)
+    assert cam.projection.keystone_per_px[1] == pytest.approx(p[1], rel=0.02)
+    sa, ss, spu, spv = cam.projection.sigma
     assert 0 < sa < 0.02 * abs(a) and 0 < spu < 0.01 * abs(p[0])
 
 
 def test_a_straight_camera_has_no_projection(calibrated_camera):
     """The default twin's calibration (6 frames) finds neither a stretch nor a keystone."""
-    assert not calibrated_camera.projected and calibrated_camera.projection_sigma == (0.0, 0.0, 0.0, 0.0)
+    assert not calibrated_camera.projected and calibrated_camera.projection.sigma == (0.0, 0.0, 0.0, 0.0)
 
 
 @pytest.mark.parametrize("pose", VIEWS)
@@ -125,12 +129,13 @@ def test_without_the_projection_the_tilt_is_refused_or_wrong(tilted_twin, defaul
     """The same camera.json with the projection taken out: the halves' scales differ by ~1700
     ppm, the lattice is 69 ppm from square; every fix refused (the keystone, squareness or
     straightness test), none believed."""
-    cam = replace(tilted_camera, projection_stretch=(0.0, 0.0), projection_keystone_per_px=(0.0, 0.0),
-                  projection_sigma=(0.0,) * 4)
+    cam = replace(
+        tilted_camera,
+        projection=replace(tilted_camera.projection, stretch=(0.0, 0.0), keystone_per_px=(0.0, 0.0), sigma=(0.0,) * 4),
+    )
     for pose in VIEWS:
         fix = locate(tilted_twin.render(pose, np.random.default_rng(3)).image, default_pattern, cam)
-        assert not fix.ok and any(w in fix.reason for w in ("not square", "finer", "since its calibration")), \
-            fix.reason
+        assert not fix.ok and any(w in fix.reason for w in ("not square", "finer", "since its calibration")), fix.reason
 
 
 @pytest.mark.parametrize("pose", VIEWS[:2])
@@ -146,8 +151,7 @@ def test_the_polish_sees_through_the_tilt(tilted_twin, default_pattern, tilted_c
     from spiralpos.locator.polish import polish
 
     plane = tilted_twin.render(pose, np.random.default_rng(4)).image
-    straight = polish(plane, default_pattern, calibrated_response.response, fix.pose,
-                      distortion=tilted_camera.lens[:4])
+    straight = polish(plane, default_pattern, calibrated_response.response, fix.pose, distortion=tilted_camera.lens[:4])
     assert not straight.success or math.hypot(straight.pose.x_mm - pose.x_mm, straight.pose.y_mm - pose.y_mm) > 8e-6
 
 
@@ -156,7 +160,10 @@ def test_the_projections_uncertainty_goes_into_the_position(tilted_twin, default
     its sigma), and only them."""
     frame = tilted_twin.render(VIEWS[1], np.random.default_rng(5)).image
     a = locate(frame, default_pattern, tilted_camera)
-    worse = replace(tilted_camera, projection_sigma=tuple(10 * v for v in tilted_camera.projection_sigma))
+    worse = replace(
+        tilted_camera,
+        projection=replace(tilted_camera.projection, sigma=tuple(10 * v for v in tilted_camera.projection.sigma)),
+    )
     b = locate(frame, default_pattern, worse)
     assert a.ok and b.ok and (a.x_mm, a.y_mm) == (b.x_mm, b.y_mm)
     assert b.sigma_x_mm > a.sigma_x_mm and b.sigma_y_mm > a.sigma_y_mm
@@ -177,40 +184,53 @@ def test_a_rolling_shutter_move_through_a_calibrated_tilt_is_refused(tilted_twin
 
 
 def test_camera_json_keeps_the_projection(tmp_path):
-    from spiralpos.locator.camera import load_camera
+    from spiralpos.locator import load_camera
 
-    cam = CameraInfo(scale_mm_per_px=0.0052, projection_stretch=(6.9e-5, 4.6e-5),
-                     projection_keystone_per_px=(-1.8e-6, -5.4e-7), projection_sigma=(3e-7, 3e-7, 8e-10, 9e-10))
+    cam = CameraInfo(
+        scale_mm_per_px=0.0052,
+        projection=Projection(
+            stretch=(6.9e-5, 4.6e-5), keystone_per_px=(-1.8e-6, -5.4e-7), sigma=(3e-7, 3e-7, 8e-10, 9e-10)
+        ),
+    )
     back = load_camera(cam.save(tmp_path / "camera.json"))
     assert back == cam and back.projected and not CameraInfo().projected
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.one_of(st.tuples(st.floats(allow_nan=True, allow_infinity=True), st.floats(allow_nan=True)),
-                 st.tuples(st.floats()), st.text(max_size=3), st.none()))
+@given(
+    st.one_of(
+        st.tuples(st.floats(allow_nan=True, allow_infinity=True), st.floats(allow_nan=True)),
+        st.tuples(st.floats()),
+        st.text(max_size=3),
+        st.none(),
+    )
+)
 def test_bad_projection_is_one_clear_error(bad):
     ok = isinstance(bad, tuple) and len(bad) == 2 and all(math.isfinite(v) and abs(v) <= 1e-3 for v in bad)
     if ok:
-        assert CameraInfo(projection_keystone_per_px=bad).projection_keystone_per_px == tuple(float(v) for v in bad)
+        assert CameraInfo(projection=Projection(keystone_per_px=bad)).projection.keystone_per_px == tuple(
+            float(v) for v in bad
+        )
         return
     with pytest.raises(ConfigError):
-        CameraInfo(projection_keystone_per_px=bad)
+        CameraInfo(projection=Projection(keystone_per_px=bad))
 
 
 def test_check_keystone():
-    from spiralpos.locator.integrity import LIMITS, check_keystone
+    from spiralpos.locator.integrity import check_keystone
+    from spiralpos.locator.limits import DEFAULT_LIMITS as LIMITS
 
-    lim = 1e-6 * LIMITS["max_keystone_ppm"]
+    lim = 1e-6 * LIMITS.max_keystone_ppm
     assert check_keystone((0.0, 0.0)) == "" and check_keystone((0.9 * lim, -0.9 * lim)) == ""
     assert check_keystone((math.nan, math.nan)) == ""
     assert "since its calibration" in check_keystone((1.2 * lim, 0.0))
     assert "since its calibration" in check_keystone((0.0, -1.2 * lim))
     # a strong modelled keystone widens the limit by its relative part
-    rel = LIMITS["max_keystone_relative"]
+    rel = LIMITS.max_keystone_relative
     assert check_keystone((1.2 * lim, 0.0), (0.5 * lim / rel, 0.0)) == ""
     assert "since its calibration" in check_keystone((1.6 * lim, 0.0), (0.5 * lim / rel, 0.0))
     # ... and a screen edge in view by its factor
-    wide = LIMITS["keystone_border_widening"]
+    wide = LIMITS.keystone_border_widening
     assert check_keystone((0.0, 0.95 * wide * lim), border=True) == ""
     assert "since its calibration" in check_keystone((0.0, 1.05 * wide * lim), border=True)
 
@@ -220,8 +240,12 @@ def _knocked(twin, base, extra_deg):
     from spiralpos.twin import Twin
 
     t = math.radians(extra_deg)
-    return Twin(twin.pattern, twin.screen, replace(base, tilt_u_rad=base.tilt_u_rad + t,
-                                                   tilt_v_rad=base.tilt_v_rad + 0.3 * t), twin.sensor)
+    return Twin(
+        twin.pattern,
+        twin.screen,
+        replace(base, tilt_u_rad=base.tilt_u_rad + t, tilt_v_rad=base.tilt_v_rad + 0.3 * t),
+        twin.sensor,
+    )
 
 
 def _step(pose):
@@ -252,8 +276,9 @@ def test_a_calibrated_tilt_keeps_its_keystone(tilted_twin, default_pattern, tilt
 
 
 @pytest.mark.parametrize("calibrated", [False, True])
-def test_a_tilt_since_the_calibration_is_refused(twin, tilted_twin, default_pattern, calibrated_camera,
-                                                 tilted_camera, calibrated):
+def test_a_tilt_since_the_calibration_is_refused(
+    twin, tilted_twin, default_pattern, calibrated_camera, tilted_camera, calibrated
+):
     """A camera tilted 0.1 degree (lens 50 mm away) since its calibration: straight before
     (its fixes had been 100-150 nm off, passing every other test), or calibrated at 1 degree
     and now at 1.1: the keystone test refuses it, naming the cause."""
@@ -267,8 +292,9 @@ def test_a_tilt_since_the_calibration_is_refused(twin, tilted_twin, default_patt
 
 
 @pytest.mark.parametrize("calibrated", [False, True])
-def test_a_camera_knocked_during_a_track_is_refused(twin, tilted_twin, default_pattern, calibrated_camera,
-                                                   tilted_camera, calibrated):
+def test_a_camera_knocked_during_a_track_is_refused(
+    twin, tilted_twin, default_pattern, calibrated_camera, tilted_camera, calibrated
+):
     """The camera tilted 0.1 degree between two frames of a track: the tracking fix from the
     last good one is refused, and so is the cold fix ``locate`` falls back to.  (Before the
     keystone was read on tracking fixes, they were ok and 25-105 nm off at sigma 1-1.7 nm:
@@ -289,7 +315,7 @@ def test_a_knock_below_the_limit_is_in_the_sigma(twin, default_pattern, calibrat
     """A tilt changed by 0.01 degree (lens 50 mm away) reads ~25-40 ppm, inside the keystone
     test's limit, and moves the fixes by 5-15 nm: the reading's part beyond its noise goes
     into the sigma (without it 1.3 nm, and these fixes up to ~10 sigma off)."""
-    from spiralpos.locator.phase_curvature import KEYSTONE_NOISE
+    from spiralpos.locator.lattice.curvature import KEYSTONE_NOISE
 
     after = _knocked(twin, replace(twin.camera, working_distance_mm=50.0), 0.01)
     seen = []
@@ -306,8 +332,8 @@ def test_a_knock_below_the_limit_is_in_the_sigma(twin, default_pattern, calibrat
         sig = np.array([tracked.sigma_x_mm, tracked.sigma_y_mm])
         assert np.all(np.abs(err) <= 4 * sig), (err * 1e6, sig * 1e6, ks)
         seen.append((float(np.max(np.abs(err))), ks > 1e6 * KEYSTONE_NOISE and bool(np.all(sig > 3e-6))))
-    assert len(seen) >= 3 and max(e for e, _ in seen) > 5e-6   # the knock did move them
-    assert any(inflated for _, inflated in seen)               # and the sigma took it
+    assert len(seen) >= 3 and max(e for e, _ in seen) > 5e-6  # the knock did move them
+    assert any(inflated for _, inflated in seen)  # and the sigma took it
 
 
 def test_a_rolling_shutter_through_the_tilt(tilted_twin, tilted_camera):
@@ -315,16 +341,20 @@ def test_a_rolling_shutter_through_the_tilt(tilted_twin, tilted_camera):
     the readout's slopes is taken out (its stretch alone is 69 ppm, a readout of 0.07 px), so
     a still view reads no motion and 0.02 / 0.5 px during the readout are read and fixed,
     where the global-shutter camera.json's fix is off at 4.5 sigma / refused."""
-    rolling = replace(tilted_camera, rolling_shutter=True)
-    still = locate(tilted_twin.render(Pose(33.0, 27.0, 2.2, 0.0052), np.random.default_rng(7)).image,
-                   tilted_twin.pattern, rolling)
+    rolling = replace(tilted_camera, readout=replace(tilted_camera.readout, rolling_shutter=True))
+    still = locate(
+        tilted_twin.render(Pose(33.0, 27.0, 2.2, 0.0052), np.random.default_rng(7)).image, tilted_twin.pattern, rolling
+    )
     assert still.ok and math.hypot(*still.diagnostics.readout_motion_px) < 0.005
-    for pose, length, direction in ((Pose(58.03, 12.37, 1.64, 0.005055), 0.02, 135.0),
-                                    (Pose(60.0, 14.0, -2.0, 0.0054), 0.5, 30.0)):
+    for pose, length, direction in (
+        (Pose(58.03, 12.37, 1.64, 0.005055), 0.02, 135.0),
+        (Pose(60.0, 14.0, -2.0, 0.0054), 0.5, 30.0),
+    ):
         start, end = readout_move(pose, length, direction)
         r = tilted_twin.render(start, np.random.default_rng(7), motion_to=end, rolling_shutter=True)
         fix = locate(r.image, tilted_twin.pattern, rolling)
         assert fix.ok, fix.reason
         assert z_score(fix, r.pose) < 3.0
-        np.testing.assert_allclose(fix.diagnostics.readout_motion_px, image_motion_px(start, end, r.image.shape),
-                                   atol=4e-3)
+        np.testing.assert_allclose(
+            fix.diagnostics.readout_motion_px, image_motion_px(start, end, r.image.shape), atol=4e-3
+        )

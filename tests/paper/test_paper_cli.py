@@ -16,8 +16,7 @@ SCRIPT = Path(sys.executable).with_name("spiralpos")
 def _run(*args, timeout=120):
     if not SCRIPT.exists():
         pytest.skip(f"console script not installed next to {sys.executable}")
-    return subprocess.run([str(SCRIPT), "paper", *args], capture_output=True, text=True,
-                          timeout=timeout, check=False)
+    return subprocess.run([str(SCRIPT), "paper", *args], capture_output=True, text=True, timeout=timeout, check=False)
 
 
 @pytest.mark.parametrize("table", ["table2", "table5"])
@@ -64,15 +63,26 @@ def test_figures(tmp_path):
     p = _run("figures", "--trials", "2", "--out", str(tmp_path), "--no-progress")
     assert p.returncode == 0, p.stderr
     names = sorted(x.name for x in tmp_path.glob("*.png"))
-    assert names == ["paper-fig10-method1.png", "paper-fig15-method3.png", "paper-fig17-mm.png",
-                     "paper-o3-interpretations.png"]
+    assert names == [
+        "paper-fig10-method1.png",
+        "paper-fig15-method3.png",
+        "paper-fig17-mm.png",
+        "paper-o3-interpretations.png",
+    ]
     for x in tmp_path.glob("*.png"):
         assert x.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.mark.parametrize("args", [("table2", "--trials", "0"), ("table2", "--trials", "-5"),
-                                  ("table4", "--trials", "nan"), ("table2", "--trials", "abc"),
-                                  ("table2", "--offset-points", "0")])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("table2", "--trials", "0"),
+        ("table2", "--trials", "-5"),
+        ("table4", "--trials", "nan"),
+        ("table2", "--trials", "abc"),
+        ("table2", "--offset-points", "0"),
+    ],
+)
 def test_bad_input_one_line_exit_2(args):
     p = _run(*args)
     assert p.returncode == 2

@@ -81,8 +81,7 @@ def test_method1_and_method2_exact_with_the_chords_constant_angle(rng):
         sp = _spiral(rng)
         pts, _ = _t_samples(sp, dt)
         r1 = m.method1_tangent_slope(pts, PC, alpha_rad=alpha_chord, offset_points=20)
-        r2 = m.method2_compensated_slope(pts, PC, alpha_rad=alpha_chord, offset_points=20,
-                                         lines=1, weighting="uniform")
+        r2 = m.method2_compensated_slope(pts, PC, alpha_rad=alpha_chord, offset_points=20, lines=1, weighting="uniform")
         assert r1.success and r2.success
         assert _err(r1, sp) < 1e-9
         assert _err(r2, sp) < 1e-9
@@ -166,9 +165,11 @@ def test_result_is_complete_and_frozen(rng):
 def test_parallel_tangents_fail_cleanly():
     x = np.linspace(0.0, 5.0, 201)
     line = np.stack([x, 2.5 + 0.0 * x], axis=1)  # a straight line: all tangents parallel
-    for res in (m.method1_tangent_slope(line, PC, alpha_rad=ALPHA),
-                m.method2_compensated_slope(line, PC, alpha_rad=ALPHA),
-                m.method3_general_system(line, PC)):
+    for res in (
+        m.method1_tangent_slope(line, PC, alpha_rad=ALPHA),
+        m.method2_compensated_slope(line, PC, alpha_rad=ALPHA),
+        m.method3_general_system(line, PC),
+    ):
         assert not res.success
         assert "parallel" in res.message
         assert all(math.isnan(c) for c in res.centre)
@@ -180,8 +181,10 @@ def test_nearly_parallel_tangents_fail_not_far_away(rng):
     pts, tan, _ = _arc_samples(sp, 1e-3)
     t_bad = np.repeat(tan[120:121], len(tan), axis=0)
     t_bad[140] = m._rotate(t_bad[140], 1e-9)
-    for res in (m.method1_tangent_slope(pts, PC, alpha_rad=ALPHA, tangents=t_bad),
-                m.method3_general_system(pts, PC, tangents=t_bad)):
+    for res in (
+        m.method1_tangent_slope(pts, PC, alpha_rad=ALPHA, tangents=t_bad),
+        m.method3_general_system(pts, PC, tangents=t_bad),
+    ):
         assert not res.success and "parallel" in res.message
 
 
@@ -208,9 +211,11 @@ def test_non_convergence_fails_cleanly(rng):
 def test_too_few_samples_fail_cleanly(rng):
     sp = _spiral(rng)
     pts, _, _ = _arc_samples(sp, 1e-2, half=10)
-    for res in (m.method1_tangent_slope(pts, PC, alpha_rad=ALPHA),
-                m.method2_compensated_slope(pts, PC, alpha_rad=ALPHA),
-                m.method3_general_system(pts, PC)):
+    for res in (
+        m.method1_tangent_slope(pts, PC, alpha_rad=ALPHA),
+        m.method2_compensated_slope(pts, PC, alpha_rad=ALPHA),
+        m.method3_general_system(pts, PC),
+    ):
         assert not res.success and "outside the samples" in res.message
 
 
@@ -222,23 +227,37 @@ def test_a_gap_in_the_samples_is_refused(rng):
     assert not r.success and "contiguous" in r.message
 
 
-@pytest.mark.parametrize("bad", [
-    np.array([[0.0, 1.0], [np.nan, 2.0], [1.0, 1.0]]),
-    np.array([[0.0, 1.0], [np.inf, 2.0], [1.0, 1.0]]),
-    np.zeros((5, 3)),
-    np.zeros(4),
-])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.array([[0.0, 1.0], [np.nan, 2.0], [1.0, 1.0]]),
+        np.array([[0.0, 1.0], [np.inf, 2.0], [1.0, 1.0]]),
+        np.zeros((5, 3)),
+        np.zeros(4),
+    ],
+)
 def test_bad_points_raise_config_error(bad):
-    for fn, kw in ((m.method1_tangent_slope, {"alpha_rad": ALPHA}),
-                   (m.method2_compensated_slope, {"alpha_rad": ALPHA}),
-                   (m.method3_general_system, {})):
+    for fn, kw in (
+        (m.method1_tangent_slope, {"alpha_rad": ALPHA}),
+        (m.method2_compensated_slope, {"alpha_rad": ALPHA}),
+        (m.method3_general_system, {}),
+    ):
         with pytest.raises(ConfigError) as exc:
             fn(bad, PC, **kw)
         assert isinstance(exc.value, ValueError) and "points" in str(exc.value)
 
 
-@pytest.mark.parametrize("kw", [{"alpha_rad": 0.0}, {"alpha_rad": math.nan}, {"offset_points": 0},
-                                {"tangent": "sideways"}, {"min_sin": -1.0}, {"handedness": "up"}])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"alpha_rad": 0.0},
+        {"alpha_rad": math.nan},
+        {"offset_points": 0},
+        {"tangent": "sideways"},
+        {"min_sin": -1.0},
+        {"handedness": "up"},
+    ],
+)
 def test_bad_options_raise_config_error(kw):
     pts = np.stack([np.arange(50.0), np.zeros(50)], axis=1)
     kw = {"alpha_rad": ALPHA, **kw}
@@ -251,12 +270,17 @@ _coords = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infini
 
 
 @settings(max_examples=150, deadline=None)
-@given(pts=arrays(np.float64, st.tuples(st.integers(3, 60), st.just(2)), elements=_coords),
-       pc=st.tuples(_coords, _coords), k=st.integers(1, 5))
+@given(
+    pts=arrays(np.float64, st.tuples(st.integers(3, 60), st.just(2)), elements=_coords),
+    pc=st.tuples(_coords, _coords),
+    k=st.integers(1, 5),
+)
 def test_no_success_with_non_finite_centre(pts, pc, k):
-    for res in (m.method1_tangent_slope(pts, pc, alpha_rad=ALPHA, offset_points=k),
-                m.method2_compensated_slope(pts, pc, alpha_rad=ALPHA, offset_points=k, lines=2),
-                m.method3_general_system(pts, pc, offset_points=k)):
+    for res in (
+        m.method1_tangent_slope(pts, pc, alpha_rad=ALPHA, offset_points=k),
+        m.method2_compensated_slope(pts, pc, alpha_rad=ALPHA, offset_points=k, lines=2),
+        m.method3_general_system(pts, pc, offset_points=k),
+    ):
         assert isinstance(res, m.CentreResult)
         if res.success:
             assert all(math.isfinite(c) for c in res.centre)
@@ -273,7 +297,9 @@ def test_random_spirals_either_succeed_close_or_fail(cx, cy, d, b):
     pts, _, _ = _arc_samples(sp, d, half=150)
     k = max(1, round(0.2 / d))
     k = min(k, 80)
-    for res in (m.method1_tangent_slope(pts, PC, alpha_rad=math.atan(1 / b), offset_points=k),
-                m.method3_general_system(pts, PC, offset_points=k)):
+    for res in (
+        m.method1_tangent_slope(pts, PC, alpha_rad=math.atan(1 / b), offset_points=k),
+        m.method3_general_system(pts, PC, offset_points=k),
+    ):
         if res.success:
             assert _err(res, sp) < 10 * d  # never a far-away answer

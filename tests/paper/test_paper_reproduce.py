@@ -119,8 +119,7 @@ def test_unit_conversion_is_the_papers():
         # the paper's d columns differ by <= 3e-4
         assert data.units_to_mm(r5.d_units) == pytest.approx(r5.d_mm, rel=5e-4)
     # the one boundary to the screen frame: y flips, origin moves to the ROI's top-left
-    xy = data.roi_units_to_screen_mm([[0.0, 5.0], [1.0, 0.0]], roi_top_left_mm=(10.0, 20.0),
-                                     roi_height_units=5.0)
+    xy = data.roi_units_to_screen_mm([[0.0, 5.0], [1.0, 0.0]], roi_top_left_mm=(10.0, 20.0), roi_height_units=5.0)
     np.testing.assert_allclose(xy, [[10.0, 20.0], [10.0 + 12.30233577, 20.0 + 5 * 12.30233577]])
 
 
@@ -152,8 +151,14 @@ def test_samples_are_d_apart(rng, sampling):
 
 
 def test_protocol_rejects_bad_values():
-    for kw in ({"b": 0.0}, {"roi_size": -1.0}, {"sampling": "pixels"}, {"offset_arc": -0.1},
-               {"min_centre_distance": 3.0}, {"newton_start": "guess"}):
+    for kw in (
+        {"b": 0.0},
+        {"roi_size": -1.0},
+        {"sampling": "pixels"},
+        {"offset_arc": -0.1},
+        {"min_centre_distance": 3.0},
+        {"newton_start": "guess"},
+    ):
         with pytest.raises(ConfigError):
             Protocol(**kw)
     with pytest.raises(ConfigError):

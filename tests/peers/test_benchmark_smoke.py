@@ -15,8 +15,20 @@ def test_peers_benchmark_runs_on_two_poses(capsys):
     sys.modules["bench_peers"] = mod  # dataclasses look their module up there
     spec.loader.exec_module(mod)
     try:
-        status = mod.main(["--poses", "2", "--no-tune", "--no-write", "--square-poses", "0",
-                           "--calibration-poses", "0", "--repeats", "1"])
+        status = mod.main(
+            [
+                "--poses",
+                "2",
+                "--no-tune",
+                "--no-write",
+                "--square-poses",
+                "0",
+                "--calibration-poses",
+                "0",
+                "--repeats",
+                "1",
+            ]
+        )
     finally:
         sys.modules.pop("bench_peers", None)
     out = capsys.readouterr().out

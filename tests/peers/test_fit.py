@@ -83,10 +83,14 @@ def test_poorly_posed_problems_are_failures_not_answers(rng):
 
 
 @settings(max_examples=60, deadline=None)
-@given(arrays(np.float64, st.tuples(st.integers(0, 12), st.just(2)),
-              elements=st.floats(allow_nan=True, allow_infinity=True, width=64)),
-       arrays(np.float64, st.tuples(st.integers(0, 12), st.just(2)),
-              elements=st.floats(-1e6, 1e6)))
+@given(
+    arrays(
+        np.float64,
+        st.tuples(st.integers(0, 12), st.just(2)),
+        elements=st.floats(allow_nan=True, allow_infinity=True, width=64),
+    ),
+    arrays(np.float64, st.tuples(st.integers(0, 12), st.just(2)), elements=st.floats(-1e6, 1e6)),
+)
 def test_any_input_gives_a_result_or_a_config_error(xy, uv):
     try:
         fit = fit_pose(xy, uv, HW)

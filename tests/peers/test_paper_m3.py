@@ -42,8 +42,9 @@ def test_near_the_centre_method_3_gives_a_position(paper):
     pat, twin = paper
     cx, cy = pat.design.centre_mm
     pose = Pose(cx + 3.0, cy, 0.3)
-    fix = PaperMethod3Locator(pat).locate(twin.render(pose, np.random.default_rng(3)).image,
-                                          theta_rad=0.3, scale_mm_per_px=pose.scale_mm_per_px)
+    fix = PaperMethod3Locator(pat).locate(
+        twin.render(pose, np.random.default_rng(3)).image, theta_rad=0.3, scale_mm_per_px=pose.scale_mm_per_px
+    )
     assert fix.status == "ok", fix.reason
     # the paper's method on a real-looking frame: hundreds of micrometres, not nanometres
     assert math.hypot(fix.x_mm - pose.x_mm, fix.y_mm - pose.y_mm) < 1.0
@@ -53,8 +54,11 @@ def test_views_without_a_line_are_no_fix(paper):
     pat, twin = paper
     loc = PaperMethod3Locator(pat)
     far = Pose(80.0, 45.0, 0.0)  # far out, between windings
-    for frame in (twin.render(far, np.random.default_rng(1)).image, np.zeros((1024, 1280), np.uint8),
-                  np.full((1024, 1280), 255, np.uint8)):
+    for frame in (
+        twin.render(far, np.random.default_rng(1)).image,
+        np.zeros((1024, 1280), np.uint8),
+        np.full((1024, 1280), 255, np.uint8),
+    ):
         fix = loc.locate(frame, theta_rad=0.0, scale_mm_per_px=0.0052)
         assert fix.status == "no_fix" and fix.reason
 

@@ -73,8 +73,7 @@ def test_every_charuco_corner_is_detected_where_its_json_says(board, tmp_path_fa
     # OpenCV puts pixel centres at integers: +0.5 to the project's convention
     err = corners.reshape(-1, 2) + 0.5 - xy[ids.ravel()] / p
     assert np.abs(err).max() < 0.01
-    merr = [np.abs(c.reshape(-1, 2) + 0.5 - markers[int(i)] / p).max()
-            for c, i in zip(mcorners, mids.ravel())]
+    merr = [np.abs(c.reshape(-1, 2) + 0.5 - markers[int(i)] / p).max() for c, i in zip(mcorners, mids.ravel())]
     # unrefined marker corners are contour pixels (half a pixel inside the edge): the
     # layout is right to the pixel; the pose uses the ChArUco corners above, not these
     assert max(merr) <= 0.5 + 1e-9
@@ -161,8 +160,7 @@ def test_the_twin_renders_a_peer_pattern(tags, rng):
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.integers(-2, 6), st.integers(-5, 80), st.one_of(st.none(), st.integers(-1, 40)),
-       st.integers(-3, 600))
+@given(st.integers(-2, 6), st.integers(-5, 80), st.one_of(st.none(), st.integers(-1, 40)), st.integers(-3, 600))
 def test_any_tag_grid_design_is_drawn_inside_the_screen_or_refused(cell, pitch, cols, first):
     scr = Screen(width_px=400, height_px=240)
     try:

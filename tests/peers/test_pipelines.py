@@ -54,8 +54,13 @@ def test_views_without_the_pattern_are_no_fix(peers, kind, rng):
     pat, twin, loc = peers[kind]
     off_screen = twin.render(Pose(-20.0, -20.0, 0.3), rng).image  # the dark bezel
     spiral = Twin(__import__("spiralpos").pattern_preset("default")).render(Pose(30.0, 20.0, 0.3), rng).image
-    for frame in (off_screen, spiral, np.zeros((1024, 1280), np.uint8), np.full((1024, 1280), 255, np.uint8),
-                  rng.integers(0, 256, (1024, 1280), dtype=np.uint8)):
+    for frame in (
+        off_screen,
+        spiral,
+        np.zeros((1024, 1280), np.uint8),
+        np.full((1024, 1280), 255, np.uint8),
+        rng.integers(0, 256, (1024, 1280), dtype=np.uint8),
+    ):
         fix = loc.locate(frame)
         assert fix.status == "no_fix" and fix.reason and math.isnan(fix.x_mm)
 
@@ -76,9 +81,15 @@ def test_colour_and_16_bit_frames(peers, kind, rng):
 
 def test_malformed_frames_and_options_raise_spiralpos_errors(peers):
     loc = peers["apriltag"][2]
-    for bad in ([[1, 2], [3, 4]], np.zeros((0, 5), np.uint8), np.zeros((4, 4), np.uint8),
-                np.zeros((10, 10, 2), np.uint8), np.full((20, 20), np.nan), np.zeros((20, 20), bool),
-                np.full((20, 20), -1.0)):
+    for bad in (
+        [[1, 2], [3, 4]],
+        np.zeros((0, 5), np.uint8),
+        np.zeros((4, 4), np.uint8),
+        np.zeros((10, 10, 2), np.uint8),
+        np.full((20, 20), np.nan),
+        np.zeros((20, 20), bool),
+        np.full((20, 20), -1.0),
+    ):
         with pytest.raises(FrameError):
             loc.locate(bad)
     with pytest.raises(ConfigError):
@@ -90,8 +101,7 @@ def test_malformed_frames_and_options_raise_spiralpos_errors(peers):
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(arrays(st.sampled_from([np.uint8, np.uint16, np.float32]),
-              st.tuples(st.integers(1, 300), st.integers(1, 300))))
+@given(arrays(st.sampled_from([np.uint8, np.uint16, np.float32]), st.tuples(st.integers(1, 300), st.integers(1, 300))))
 def test_arbitrary_arrays_are_no_fix_or_frame_error(peers, frame):
     for kind in ("apriltag", "charuco"):
         try:

@@ -27,8 +27,27 @@ def pattern_dir(tmp_path_factory):
 
 def test_single_frame_and_its_json(pattern_dir, tmp_path, capsys):
     out = tmp_path / "frame.png"
-    rc = main(["simulate", "--pattern", str(pattern_dir / "pattern.json"), "--x", "30.1", "--y", "20.2",
-               "--theta", "0.3", "--seed", "7", "--size", "160", "128", "--clean", "--out", str(out)])
+    rc = main(
+        [
+            "simulate",
+            "--pattern",
+            str(pattern_dir / "pattern.json"),
+            "--x",
+            "30.1",
+            "--y",
+            "20.2",
+            "--theta",
+            "0.3",
+            "--seed",
+            "7",
+            "--size",
+            "160",
+            "128",
+            "--clean",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert line["seed"] == 7 and line["x_mm"] == 30.1
@@ -44,8 +63,27 @@ def test_single_frame_and_its_json(pattern_dir, tmp_path, capsys):
 
 
 def test_sweep_writes_frames_and_poses(pattern_dir, tmp_path, capsys):
-    rc = main(["simulate", "--pattern", str(pattern_dir), "--sweep", "5", "--seed", "3", "--size", "64", "48",
-               "--rig", "paper-colour", "--scale-spread", "0.1", "--quiet", "--out", str(tmp_path / "sw")])
+    rc = main(
+        [
+            "simulate",
+            "--pattern",
+            str(pattern_dir),
+            "--sweep",
+            "5",
+            "--seed",
+            "3",
+            "--size",
+            "64",
+            "48",
+            "--rig",
+            "paper-colour",
+            "--scale-spread",
+            "0.1",
+            "--quiet",
+            "--out",
+            str(tmp_path / "sw"),
+        ]
+    )
     assert rc == 0
     rows = list(csv.DictReader((tmp_path / "sw" / "poses.csv").read_text().splitlines()))
     assert len(rows) == 5
@@ -57,20 +95,28 @@ def test_sweep_writes_frames_and_poses(pattern_dir, tmp_path, capsys):
         assert abs(pose.scale_mm_per_px / 0.0052 - 1) <= 0.1
 
 
-@pytest.mark.parametrize("argv,needle", [
-    (["--x", "1", "--y", "2", "--rig", "nope"], "rig"),
-    (["--x", "1"], "--x/--y"),
-    (["--x", "1", "--y", "2", "--blur-px", "-1"], "camera.blur_sigma_px"),
-    (["--x", "1", "--y", "2", "--bit-depth", "9"], "sensor.bit_depth"),
-    (["--sweep", "0"], "--sweep"),
-    (["--x", "1", "--y", "2", "--rolling-shutter"], "--rolling-shutter"),
-    (["--sweep", "2", "--motion", "0.001", "0", "0", "--rolling-shutter"], "--rolling-shutter"),
-    (["--x", "1", "--y", "2", "--motion", "0.001", "0", "0", "--exposure-fraction", "0.3"], "--exposure-fraction"),
-    (["--x", "1", "--y", "2", "--motion", "0.001", "0", "0", "--rolling-shutter", "--exposure-fraction", "1"],
-     "--exposure-fraction"),
-    (["--x", "1", "--y", "2", "--motion", "0.001", "0", "0", "--speed-ramp", "0.5"], "--speed-ramp"),
-    (["--x", "1", "--y", "2", "--motion", "0.001", "0", "0", "--rolling-shutter", "--speed-ramp", "1"], "--speed-ramp"),
-])
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (["--x", "1", "--y", "2", "--rig", "nope"], "rig"),
+        (["--x", "1"], "--x/--y"),
+        (["--x", "1", "--y", "2", "--blur-px", "-1"], "camera.blur_sigma_px"),
+        (["--x", "1", "--y", "2", "--bit-depth", "9"], "sensor.bit_depth"),
+        (["--sweep", "0"], "--sweep"),
+        (["--x", "1", "--y", "2", "--rolling-shutter"], "--rolling-shutter"),
+        (["--sweep", "2", "--motion", "0.001", "0", "0", "--rolling-shutter"], "--rolling-shutter"),
+        (["--x", "1", "--y", "2", "--motion", "0.001", "0", "0", "--exposure-fraction", "0.3"], "--exposure-fraction"),
+        (
+            ["--x", "1", "--y", "2", "--motion", "0.001", "0", "0", "--rolling-shutter", "--exposure-fraction", "1"],
+            "--exposure-fraction",
+        ),
+        (["--x", "1", "--y", "2", "--motion", "0.001", "0", "0", "--speed-ramp", "0.5"], "--speed-ramp"),
+        (
+            ["--x", "1", "--y", "2", "--motion", "0.001", "0", "0", "--rolling-shutter", "--speed-ramp", "1"],
+            "--speed-ramp",
+        ),
+    ],
+)
 def test_bad_arguments_give_one_line_and_exit_2(tmp_path, capsys, argv, needle):
     rc = main(["simulate", *argv, "--size", "16", "16", "--out", str(tmp_path / "f.png")])
     err = capsys.readouterr().err.strip()
@@ -111,9 +157,35 @@ def test_every_rig_renders(rng):
 def test_ramped_and_exposed_readout_from_the_cli(pattern_dir, tmp_path, capsys):
     """--exposure-fraction with --speed-ramp: the json's pose is the centre row's mean pose."""
     out = tmp_path / "f.png"
-    rc = main(["simulate", "--pattern", str(pattern_dir / "pattern.json"), "--x", "30.1", "--y", "20.2",
-               "--theta", "0.3", "--seed", "7", "--size", "64", "48", "--motion", "0.01", "0", "0",
-               "--rolling-shutter", "--exposure-fraction", "0.5", "--speed-ramp", "0.6", "--out", str(out)])
+    rc = main(
+        [
+            "simulate",
+            "--pattern",
+            str(pattern_dir / "pattern.json"),
+            "--x",
+            "30.1",
+            "--y",
+            "20.2",
+            "--theta",
+            "0.3",
+            "--seed",
+            "7",
+            "--size",
+            "64",
+            "48",
+            "--motion",
+            "0.01",
+            "0",
+            "0",
+            "--rolling-shutter",
+            "--exposure-fraction",
+            "0.5",
+            "--speed-ramp",
+            "0.6",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     pose, d = load_frame_json(tmp_path / "f.json")
     assert d["motion"]["exposure_fraction"] == 0.5 and d["motion"]["speed_ramp"] == 0.6

@@ -55,8 +55,9 @@ def _edge_u(edge_pattern, camera) -> float:
 
 def test_radial_distortion_moves_an_edge_as_the_model_says(edge_pattern):
     cam0 = CameraModel(width_px=200, height_px=40, pixel_integration="gauss-legendre", samples_per_px=3)
-    cam1 = CameraModel(width_px=200, height_px=40, pixel_integration="gauss-legendre", samples_per_px=3,
-                       k1=0.05, k2=-0.02)
+    cam1 = CameraModel(
+        width_px=200, height_px=40, pixel_integration="gauss-legendre", samples_per_px=3, k1=0.05, k2=-0.02
+    )
     u0, u1 = _edge_u(edge_pattern, cam0), _edge_u(edge_pattern, cam1)
     assert u0 == pytest.approx(100 + 0.3 / 0.0052, abs=0.01)
     # the sensor point at offset d sees the ideal point d (1 + k1 rho^2 + k2 rho^4)
@@ -80,12 +81,12 @@ def test_tangential_distortion_moves_an_edge_as_brown_conrady_says(edge_pattern)
     iu, _ = cam1.ideal_offsets(rr, 0.5)
     d = rr[np.argmin(np.abs(iu - d_ideal))]
     r_half = cam1.half_diagonal_px
-    assert d + 0.01 * (3 * d * d + 0.25) / r_half == pytest.approx(d_ideal, abs=1e-3)   # at dv = 0.5
+    assert d + 0.01 * (3 * d * d + 0.25) / r_half == pytest.approx(d_ideal, abs=1e-3)  # at dv = 0.5
     assert u1 == pytest.approx(100 + d, abs=0.02)
     assert u1 - u0 < -0.5
     # p1: the v offset of a point on the u axis is R p1 x^2 (rho^2 + 2 y^2 at y = 0)
     _, iv = CameraModel(**kw, p1=0.01).ideal_offsets(np.array([40.0]), np.array([0.0]))
-    assert iv[0] == pytest.approx(0.01 * 40.0 ** 2 / r_half, rel=1e-12)
+    assert iv[0] == pytest.approx(0.01 * 40.0**2 / r_half, rel=1e-12)
     # in the twin's dict only when set; bad values refused
     assert "p1" not in cam0.to_dict() and cam1.to_dict()["p2"] == 0.01 and CameraModel(**cam1.to_dict()) == cam1
     with pytest.raises(ConfigError, match="p1"):
@@ -132,9 +133,12 @@ def test_defocus_keeps_flat_areas_and_widens_edges(white_pattern, edge_pattern):
 
 
 def test_frame_json_round_trip(default_pattern, rng, tmp_path):
-    twin = Twin(default_pattern, camera=CameraModel(width_px=64, height_px=48, k1=0.01, vignetting=0.1),
-                screen=ScreenModel(backlight_falloff=0.05),
-                sensor=SensorModel(colour="bayer-grbg", bit_depth=12))
+    twin = Twin(
+        default_pattern,
+        camera=CameraModel(width_px=64, height_px=48, k1=0.01, vignetting=0.1),
+        screen=ScreenModel(backlight_falloff=0.05),
+        sensor=SensorModel(colour="bayer-grbg", bit_depth=12),
+    )
     r = twin.render(Pose(30.1, 20.2, 0.3, 0.00521), rng)
     js = r.save(tmp_path / "frame.png", extra={"seed": 7})
     pose, d = load_frame_json(js)
@@ -153,8 +157,12 @@ def test_bgr_stripe_order_mirrors_the_primaries(white_pattern):
     cam = CameraModel(width_px=60, height_px=40)
     pose = Pose(150 * P, 100 * P, 0.2)
     a = Twin(white_pattern, camera=cam, sensor=SensorModel(mono_weights=(0.9, 1.0, 0.7))).photons(pose)
-    b = Twin(white_pattern, camera=cam, screen=ScreenModel(stripe_order="BGR"),
-             sensor=SensorModel(mono_weights=(0.7, 1.0, 0.9))).photons(pose)
+    b = Twin(
+        white_pattern,
+        camera=cam,
+        screen=ScreenModel(stripe_order="BGR"),
+        sensor=SensorModel(mono_weights=(0.7, 1.0, 0.9)),
+    ).photons(pose)
     np.testing.assert_allclose(b, a, rtol=1e-12)
     c = Twin(white_pattern, camera=cam, screen=ScreenModel(stripe_order="BGR")).photons(pose)
     assert np.abs(c - a).max() > 0.01 * a.max()
@@ -183,8 +191,10 @@ def test_motion_blur_is_the_mean_over_the_path(default_pattern, rng):
     got = twin.photons(a, motion_to=b)
     # reference: a fine midpoint rule along the path
     ts = (np.arange(200) + 0.5) / 200
-    ref = np.mean([twin.photons(Pose(a.x_mm + t * (b.x_mm - a.x_mm), a.y_mm + t * (b.y_mm - a.y_mm), 0.3, 0.0052))
-                   for t in ts], axis=0)
+    ref = np.mean(
+        [twin.photons(Pose(a.x_mm + t * (b.x_mm - a.x_mm), a.y_mm + t * (b.y_mm - a.y_mm), 0.3, 0.0052)) for t in ts],
+        axis=0,
+    )
     assert np.abs(got - ref).max() < 1e-4 * np.ptp(ref)
     assert np.abs(got - twin.photons(a)).max() > 0.05 * np.ptp(ref)  # the blur is real
     np.testing.assert_array_equal(twin.photons(a, motion_to=a), twin.photons(a))
@@ -291,7 +301,7 @@ def test_rolling_shutter_ramped_and_exposed(default_pattern, rng, e, ramp):
     rend = twin.render(a, rng, motion_to=b, rolling_shutter=True, exposure_fraction=e, speed_ramp=ramp)
     s_true = 0.5 - ramp / 4 + ramp * e * e / 12
     assert rend.pose.x_mm == pytest.approx(a.x_mm + s_true * (b.x_mm - a.x_mm), abs=1e-12)
-    ts = 0.5 + e * (np.arange(2000) + 0.5) / 2000 - 0.5 * e   # the centre row's window, its mean pose
+    ts = 0.5 + e * (np.arange(2000) + 0.5) / 2000 - 0.5 * e  # the centre row's window, its mean pose
     assert np.mean(ts + ramp * (ts * ts - ts)) == pytest.approx(s_true, abs=1e-7)
 
 
@@ -373,8 +383,13 @@ def test_tilt_settings_are_checked_and_written_only_when_set():
     assert "tilt_u_rad" not in CameraModel().to_dict() and "working_distance_mm" not in CameraModel().to_dict()
     d = CameraModel(tilt_v_rad=0.01, working_distance_mm=80.0).to_dict()
     assert d["tilt_v_rad"] == 0.01 and d["working_distance_mm"] == 80.0 and CameraModel(**d).tilted
-    for bad in (dict(tilt_u_rad=0.3), dict(tilt_v_rad=float("nan")), dict(working_distance_mm=0.5),
-                dict(working_distance_mm=float("nan")), dict(working_distance_mm=True)):
+    for bad in (
+        dict(tilt_u_rad=0.3),
+        dict(tilt_v_rad=float("nan")),
+        dict(working_distance_mm=0.5),
+        dict(working_distance_mm=float("nan")),
+        dict(working_distance_mm=True),
+    ):
         with pytest.raises(ConfigError):
             CameraModel(**bad)
 
@@ -383,7 +398,7 @@ def test_a_tilted_render_is_the_straight_one_stretched(default_pattern):
     """Through a telecentric tilt about v a view is the straight view of a camera whose
     pixels are 1 / cos t longer along u: here checked where it matters, on the lattice's
     image, by the lattice stage's own non-squareness (1 - cos of 1 degree: 152 ppm)."""
-    from spiralpos.locator.lattice import coarse_lattice, measure_lattice
+    from spiralpos.locator.lattice.square import coarse_lattice, measure_lattice
 
     t = np.radians(1.0)
     twin = Twin(default_pattern, camera=CameraModel(tilt_u_rad=t))

@@ -31,8 +31,9 @@ def edge_photons(x_mm, cam: CameraModel, sen: SensorModel, scale: float, edge_mm
 
 @pytest.mark.parametrize("sigma_px", [0.7, 1.5, 3.0])
 def test_blurred_edge_matches_the_closed_form(edge_pattern, sigma_px):
-    cam = CameraModel(width_px=64, height_px=24, blur_sigma_px=sigma_px, pixel_integration="gauss-legendre",
-                      samples_per_px=4)
+    cam = CameraModel(
+        width_px=64, height_px=24, blur_sigma_px=sigma_px, pixel_integration="gauss-legendre", samples_per_px=4
+    )
     sen = SensorModel()
     twin = Twin(edge_pattern, screen=UNIFORM, camera=cam, sensor=sen)
     x = 150 * P + 0.0123
@@ -56,14 +57,14 @@ def test_blurred_edge_with_the_default_pixel_integration(edge_pattern, sigma_px,
 
 def test_photon_transfer_white_screen(white_pattern, rng):
     for bits, exposure in ((8, 17500.0), (10, 9000.0), (12, 3000.0)):
-        sen = SensorModel(bit_depth=bits, exposure_photons_per_px=exposure, read_noise_e=8.0,
-                          dark_offset_dn=4.0, dark_current_e=20.0)
-        twin = Twin(white_pattern, screen=UNIFORM, camera=CameraModel(width_px=256, height_px=200),
-                    sensor=sen)
+        sen = SensorModel(
+            bit_depth=bits, exposure_photons_per_px=exposure, read_noise_e=8.0, dark_offset_dn=4.0, dark_current_e=20.0
+        )
+        twin = Twin(white_pattern, screen=UNIFORM, camera=CameraModel(width_px=256, height_px=200), sensor=sen)
         r = twin.render(Pose(150 * P, 100 * P, 0.3, 0.0052), rng)
         e = sen.quantum_efficiency * exposure * np.mean(sen.mono_weights) + 20.0
         mean = sen.gain * e + 4.0
-        var = sen.gain ** 2 * (e + 64.0) + 1 / 12
+        var = sen.gain**2 * (e + 64.0) + 1 / 12
         assert r.raw.dtype == (np.uint8 if bits == 8 else np.uint16)
         np.testing.assert_allclose(r.clean, mean, rtol=1e-9)
         n = r.raw.size
@@ -79,8 +80,9 @@ def test_saturation_clips_at_full_scale(white_pattern, rng):
 
 
 def test_crlb_of_an_edge_matches_closed_form_and_an_efficient_estimator(edge_pattern, rng):
-    cam = CameraModel(width_px=48, height_px=16, blur_sigma_px=1.5, pixel_integration="gauss-legendre",
-                      samples_per_px=4)
+    cam = CameraModel(
+        width_px=48, height_px=16, blur_sigma_px=1.5, pixel_integration="gauss-legendre", samples_per_px=4
+    )
     sen = SensorModel(bit_depth=12, exposure_photons_per_px=8000.0, read_noise_e=5.0)
     twin = Twin(edge_pattern, screen=UNIFORM, camera=cam, sensor=sen)
     edge = 150 * P
@@ -131,10 +133,10 @@ def test_fisher_inverse_judges_singularity_free_of_units(seed):
 
     rng = np.random.default_rng(seed)
     a = rng.normal(size=(6, 6))
-    f = a @ a.T + 0.5 * np.eye(6)                 # well conditioned in its own units ...
-    units = 10.0 ** rng.uniform(-9, 9, 6)         # ... in units from nm to km
+    f = a @ a.T + 0.5 * np.eye(6)  # well conditioned in its own units ...
+    units = 10.0 ** rng.uniform(-9, 9, 6)  # ... in units from nm to km
     fu = f * np.outer(units, units)
-    assert np.linalg.cond(fu) > 1e14              # the raw condition number of a good pose
+    assert np.linalg.cond(fu) > 1e14  # the raw condition number of a good pose
     cov = invert_fisher(fu)
     assert cov is not None
     np.testing.assert_allclose(cov * np.outer(units, units), np.linalg.inv(f), rtol=1e-9)
@@ -148,8 +150,15 @@ def test_fisher_inverse_judges_singularity_free_of_units(seed):
 def test_photon_transfer_per_bayer_channel_with_white_balance(white_pattern, rng):
     wb = (2.0, 1.0, 0.5)
     m = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-    sen = SensorModel(colour="bayer-rggb", bit_depth=12, white_balance=wb, colour_matrix=m,
-                      exposure_photons_per_px=6000.0, read_noise_e=4.0, dark_offset_dn=10.0)
+    sen = SensorModel(
+        colour="bayer-rggb",
+        bit_depth=12,
+        white_balance=wb,
+        colour_matrix=m,
+        exposure_photons_per_px=6000.0,
+        read_noise_e=4.0,
+        dark_offset_dn=10.0,
+    )
     twin = Twin(white_pattern, screen=UNIFORM, camera=CameraModel(width_px=256, height_px=200), sensor=sen)
     r = twin.render(Pose(150 * P, 100 * P, 0.1, 0.0052), rng)
     # a uniformly open white square emits the mean of the primaries: each channel sees 1/3
@@ -173,10 +182,14 @@ def test_crlb_matches_the_scatter_of_a_model_fit_on_a_real_lattice_view(default_
     b = crlb(twin, pose, parameters=("x_mm", "y_mm"))
     h = 0.01 * 0.0052
     mu0 = twin.expected(pose)
-    gx = (twin.expected(Pose(pose.x_mm + h, pose.y_mm, 0.3, 0.0052))
-          - twin.expected(Pose(pose.x_mm - h, pose.y_mm, 0.3, 0.0052))) / (2 * h)
-    gy = (twin.expected(Pose(pose.x_mm, pose.y_mm + h, 0.3, 0.0052))
-          - twin.expected(Pose(pose.x_mm, pose.y_mm - h, 0.3, 0.0052))) / (2 * h)
+    gx = (
+        twin.expected(Pose(pose.x_mm + h, pose.y_mm, 0.3, 0.0052))
+        - twin.expected(Pose(pose.x_mm - h, pose.y_mm, 0.3, 0.0052))
+    ) / (2 * h)
+    gy = (
+        twin.expected(Pose(pose.x_mm, pose.y_mm + h, 0.3, 0.0052))
+        - twin.expected(Pose(pose.x_mm, pose.y_mm - h, 0.3, 0.0052))
+    ) / (2 * h)
     w = 1 / twin.sensor.variance_dn2(twin.photons(pose))
     G = np.stack([gx.ravel(), gy.ravel()], 1)
     A = G.T @ (G * w.ravel()[:, None])

@@ -85,8 +85,11 @@ def test_a_lit_lcd_pixel_appears_where_the_pose_convention_says(rng):
 
     fb = np.zeros((200, 300), np.uint8)
     fb[93, 141] = 255  # one lit LCD pixel: centre at ((141 + .5) p, (93 + .5) p)
-    twin = Twin(ArrayPattern(fb), camera=CameraModel(width_px=120, height_px=90),
-                screen=ScreenModel(layout="square", fill_x=0.5, fill_y=0.5, black_level=0.0))
+    twin = Twin(
+        ArrayPattern(fb),
+        camera=CameraModel(width_px=120, height_px=90),
+        screen=ScreenModel(layout="square", fill_x=0.5, fill_y=0.5, black_level=0.0),
+    )
     for pose in (Pose(141 * P, 93.2 * P, 0.7, 0.0052), Pose(142 * P, 94 * P, -2.5, 0.0047)):
         ph = twin.photons(pose)
         rows, cols = np.mgrid[0:90, 0:120]
@@ -103,8 +106,7 @@ def test_stripe_weights_move_the_emission_centroid(rng):
 
     fb = np.zeros((200, 300), np.uint8)
     fb[93, 141] = 255
-    twin = Twin(ArrayPattern(fb), camera=CameraModel(width_px=120, height_px=90),
-                screen=ScreenModel(black_level=0.0))
+    twin = Twin(ArrayPattern(fb), camera=CameraModel(width_px=120, height_px=90), screen=ScreenModel(black_level=0.0))
     # weights 0.9 / 1 / 0.7 on stripes at 1/6, 1/2, 5/6 of the pitch: -0.0256 p = -2.0 um
     dx, dy = twin.emission_centroid_mm()
     assert dx == pytest.approx((0.9 / 6 + 0.5 + 0.7 * 5 / 6) / 2.6 * P - 0.5 * P, rel=1e-12)

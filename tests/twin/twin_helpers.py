@@ -16,5 +16,11 @@ class ArrayPattern:
         self.framebuffer = fb
 
     def to_dict(self) -> dict:
-        return {"screen": {"width_px": self.screen.width_px, "height_px": self.screen.height_px,
-                           "pitch_mm": self.screen.pitch_mm, "gamma": self.screen.gamma}}
+        return {
+            "screen": {
+                "width_px": self.screen.width_px,
+                "height_px": self.screen.height_px,
+                "pitch_mm": self.screen.pitch_mm,
+                "gamma": self.screen.gamma,
+            }
+        }

@@ -2,18 +2,18 @@
 
 The lattice is a ruler in every frame: its phase measured in tiles (Hann-windowed, lit
 ones only), demodulated by the frame's own wave vector, departs from the frame's plane
-wave by exactly k . delta (:mod:`.distortion`), plus the frame's own affine part (its pose,
+wave by exactly k . delta (:mod:`spiralpos.locator.models.lens`), plus the frame's own affine part (its pose,
 scale and the lattice's slope).  One linear least-squares fit over every tile of every
 frame gives k1 and k2; the distortion's centre by variable projection.  No reference
 positions are needed.
 
 The same fit takes the view's projection (a camera tilted against the screen,
-:mod:`.distortion`): its stretch N is the part of every frame's linear map that is not a
+:mod:`spiralpos.locator.models.lens`): its stretch N is the part of every frame's linear map that is not a
 similarity (a frame's own pose, scale and lattice fit can only turn and scale it), its
 keystone p a quadratic field -d (p . d) that neither the lens's cubic one nor any pose
 makes.  Each is kept where the frames show it beyond chance.
 
-And the lens's tangential (decentring) terms p1, p2 (:mod:`.distortion`), two more
+And the lens's tangential (decentring) terms p1, p2 (:mod:`spiralpos.locator.models.lens`), two more
 quadratic fields.  To first order they are what a radial lens's centre off the frame centre
 makes (c = (c_u, 0) is p2 = -k1 c_u / R), so they are tried after the centre: with the
 frame's centre, kept where they stand out and, where a centre was found too, where they fit
@@ -29,6 +29,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from ..locator.frontend import edge_points, extract_plane, front_end_decimation, upsample_weight
+from ..locator.lattice.square import coarse_lattice, measure_lattice
+from ..locator.models.camera import CameraInfo
 
 __all__ = ["DistortionFit", "calibrate_distortion", "tile_phases", "significant", "frame_lattice"]
 
@@ -66,10 +70,10 @@ def tile_phases(image: np.ndarray, weight: np.ndarray, lat, *, tile_px: int = 12
     out = {"u": [], "v": [], "disp": [], "var": []}
     for r0 in range(0, h - n + 1, n):
         for c0 in range(0, w - n + 1, n):
-            wt = weight[r0:r0 + n, c0:c0 + n].astype(float)
+            wt = weight[r0 : r0 + n, c0 : c0 + n].astype(float)
             if wt.mean() < min_weight:
                 continue
-            im = image[r0:r0 + n, c0:c0 + n].astype(float)
+            im = image[r0 : r0 + n, c0 : c0 + n].astype(float)
             ww = wt * win2
             cm = float((im * ww).sum() / ww.sum())
             g = (im - cm) * ww
@@ -78,7 +82,7 @@ def tile_phases(image: np.ndarray, weight: np.ndarray, lat, *, tile_px: int = 12
             s0 = float(ww.sum())
             uc = float((ww.sum(axis=0) * uu).sum() / s0)
             vc = float((ww.sum(axis=1) * vv).sum() / s0)
-            noise_f2 = sigma_dn ** 2 * float((ww ** 2).sum())
+            noise_f2 = sigma_dn**2 * float((ww**2).sum())
             disp, var = [], []
             for ax in (0, 1):
                 k = ks[ax]
@@ -124,13 +128,13 @@ class DistortionFit:
     sigma_k1, sigma_k2 : float
         Their standard errors (from the tiles' scatter about the model).
     corner_px : float
-        |delta| in the frame's corner at the fitted values, px.
+        ``|delta|`` in the frame's corner at the fitted values, px.
     residual_rms_px : float
         RMS of the tiles' displacements about the fitted model, px.
     frames, tiles : int
         Frames and tiles used.
     stretch : (float, float)
-        The view's stretch (a, s) (:mod:`.distortion`; 0 where not fitted).
+        The view's stretch (a, s) (:mod:`spiralpos.locator.models.lens`; 0 where not fitted).
     keystone_per_px : (float, float)
         The projection's keystone p, per px.
     projection_covariance : ndarray (4, 4)
@@ -139,7 +143,7 @@ class DistortionFit:
         Whether the projection was fitted (asked for, and at least
         :data:`MIN_PROJECTION_FRAMES` frames).
     tangential : (float, float)
-        The lens's tangential terms (p1, p2) (:mod:`.distortion`; 0 where not kept).
+        The lens's tangential terms (p1, p2) (:mod:`spiralpos.locator.models.lens`; 0 where not kept).
     tangential_covariance : ndarray (2, 2)
         Of (p1, p2) (zero where not kept).
     covariance : ndarray (2, 2)
@@ -198,7 +202,6 @@ class DistortionFit:
         return tuple(float(math.sqrt(max(v, 0.0))) for v in np.diag(self.projection_covariance))
 
 
-
 def significant(k, covariance) -> bool:
     """Whether a fitted (k1, k2) differs from zero beyond chance: chi2 above 11.8 with two
     degrees of freedom (p = 0.3 %), or above 9 for k1 alone (k2 not fitted: its variance 0)."""
@@ -221,9 +224,6 @@ def frame_lattice(plane: np.ndarray, pattern, camera):
     Returns (LatticeFine, EdgePoints, weight (H, W) float32 or None), or None when the
     search finds no lattice.
     """
-    from .frontend import edge_points
-    from .lattice import coarse_lattice, measure_lattice
-    from .locate import front_end_decimation, upsample_weight
 
     pr = camera.period_range_px(pattern.screen.pitch_mm)
     st = coarse_lattice(plane, period_range_px=pr)
@@ -233,12 +233,23 @@ def frame_lattice(plane: np.ndarray, pattern, camera):
     lw = pattern.design.line_width_px * per
     e = edge_points(plane, decimation=front_end_decimation(per, lw), period_px=per, line_width_px=lw)
     wgt = None if e.lit_weight is None else upsample_weight(e.lit_weight, plane.shape, e.decimation)
-    lat = measure_lattice(plane, period_range_px=pr, start=st, weight=wgt, rolling_shutter=camera.rolling_shutter)
+    lat = measure_lattice(
+        plane, period_range_px=pr, start=st, weight=wgt, rolling_shutter=camera.readout.rolling_shutter
+    )
     return lat, e, wgt
 
 
-def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, fit_centre: bool = True,
-                         fit_projection: bool = True, fit_tangential: bool = True, tile_px: int = 128) -> DistortionFit:
+def calibrate_distortion(
+    frames,
+    pattern,
+    camera=None,
+    *,
+    fit_k2: bool = True,
+    fit_centre: bool = True,
+    fit_projection: bool = True,
+    fit_tangential: bool = True,
+    tile_px: int = 128,
+) -> DistortionFit:
     """k1 (and k2) of the lens from frames of the screen, at any poses.
 
     Parameters
@@ -277,8 +288,6 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
     (2.5 px at the default rig: lenses of a few px in the corners), which the twin's
     lenses (up to 1.3 px) stay well inside.
     """
-    from .camera import CameraInfo
-    from .frontend import extract_plane
 
     cam = camera or CameraInfo()
     blocks, used = [], 0
@@ -299,8 +308,9 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
         blocks.append((t, lat.k_rad_per_px / lat.kappa_rad_per_px))
         used += 1
     if used < 2:
-        return DistortionFit(False, f"only {used} frame(s) with a resolved lattice and enough lit tiles (2 needed)",
-                             frames=used)
+        return DistortionFit(
+            False, f"only {used} frame(s) with a resolved lattice and enough lit tiles (2 needed)", frames=used
+        )
     # the stretch is what no frame's own similarity takes; with few frames the line edges'
     # per-frame perturbations of the tiles do not average out (3 frames through a k1 = 1e-3
     # lens found a 2.2 ppm stretch "beyond chance"; 8 frames, 9 of 9 times none)
@@ -349,23 +359,32 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
     centre, sig_c = (0.0, 0.0), (math.nan, math.nan)
     centre_fitted = False
     k_cov0 = np.linalg.pinv((a * np.sqrt(wv * keep)[:, None]).T @ (a * np.sqrt(wv * keep)[:, None]))[:n_lens, :n_lens]
-    if fit_centre and significant(np.append(sol[:n_lens], [0.0] * (2 - n_lens)),
-                                  np.pad(k_cov0, ((0, 2 - n_lens), (0, 2 - n_lens))) * _chi2(a, b, wv, keep, sol)):
+    if fit_centre and significant(
+        np.append(sol[:n_lens], [0.0] * (2 - n_lens)),
+        np.pad(k_cov0, ((0, 2 - n_lens), (0, 2 - n_lens))) * _chi2(a, b, wv, keep, sol),
+    ):
         got = fitted_centre(keep, False, (0.0, 0.0))
         if got is not None:
             centre, a, sol, keep, sig_c = got
             centre_fitted = True
+
     def with_tangential(c, keep_from, rounds):
         """(design, solution, kept tiles, whether the terms stand out) at the centre c."""
         a_t = design(c, True)
         sol_t, keep_t = _robust(a_t, b, wv, keep_from, rounds=rounds)
         sw_t = np.sqrt(wv * keep_t)
         try:
-            cov_t = np.linalg.inv((a_t * sw_t[:, None]).T @ (a_t * sw_t[:, None])) * max(_chi2(a_t, b, wv, keep_t,
-                                                                                               sol_t), 1.0)
+            cov_t = np.linalg.inv((a_t * sw_t[:, None]).T @ (a_t * sw_t[:, None])) * max(
+                _chi2(a_t, b, wv, keep_t, sol_t), 1.0
+            )
         except np.linalg.LinAlgError:
             return a_t, sol_t, keep_t, False
-        return a_t, sol_t, keep_t, significant(sol_t[n_lens:n_lens + 2], cov_t[n_lens:n_lens + 2, n_lens:n_lens + 2])
+        return (
+            a_t,
+            sol_t,
+            keep_t,
+            significant(sol_t[n_lens : n_lens + 2], cov_t[n_lens : n_lens + 2, n_lens : n_lens + 2]),
+        )
 
     if fit_tangential:
         # the frame's centre with the tangential terms, against the centre found without
@@ -412,15 +431,15 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
     tan, cov_tan = (0.0, 0.0), np.zeros((2, 2))
     if tangential:
         tan = (float(sol[n_lens]), float(sol[n_lens + 1]))
-        cov_tan = cov[n_lens:n_lens + 2, n_lens:n_lens + 2]
+        cov_tan = cov[n_lens : n_lens + 2, n_lens : n_lens + 2]
     stretch, keystone, cov_p = (0.0, 0.0), (0.0, 0.0), np.zeros((4, 4))
     if fit_projection:
         # the keystone's columns are in units of the half diagonal (conditioning)
         half_diag = 0.5 * math.hypot(*shape)
         unit = np.array([1.0, 1.0, 1.0 / half_diag, 1.0 / half_diag])
-        q = sol[i_proj:i_proj + 4] * unit
+        q = sol[i_proj : i_proj + 4] * unit
         stretch, keystone = (float(q[0]), float(q[1])), (float(q[2]), float(q[3]))
-        cov_p = cov[i_proj:i_proj + 4, i_proj:i_proj + 4]
+        cov_p = cov[i_proj : i_proj + 4, i_proj : i_proj + 4]
         if centre_fitted:
             # a centre error dc makes a quadratic field like a keystone's (p ~ 2 k1 dc / R^2):
             # the two trade, and a covariance at the fitted centre, as if it were known,
@@ -435,7 +454,7 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
                 jc.append((ap - am) @ sol / (2 * eps))
             aa = np.column_stack([a] + jc) * sw[:, None]
             try:
-                cov_p = (np.linalg.inv(aa.T @ aa) * max(chi2, 1.0))[i_proj:i_proj + 4, i_proj:i_proj + 4]
+                cov_p = (np.linalg.inv(aa.T @ aa) * max(chi2, 1.0))[i_proj : i_proj + 4, i_proj : i_proj + 4]
             except np.linalg.LinAlgError:
                 pass
         cov_p = cov_p * np.outer(unit, unit)
@@ -446,15 +465,33 @@ def calibrate_distortion(frames, pattern, camera=None, *, fit_k2: bool = True, f
     if not (math.isfinite(k1) and math.isfinite(k2)) or abs(k1) > 0.5 or abs(k2) > 0.5:
         return DistortionFit(False, f"fit gave k1 = {k1:.3g}, k2 = {k2:.3g}: not a lens", frames=used, tiles=n_tiles)
     if not all(math.isfinite(v) and abs(v) <= 0.05 for v in tan):
-        return DistortionFit(False, f"fit gave p1 = {tan[0]:.3g}, p2 = {tan[1]:.3g}: not a lens", frames=used,
-                             tiles=n_tiles)
+        return DistortionFit(
+            False, f"fit gave p1 = {tan[0]:.3g}, p2 = {tan[1]:.3g}: not a lens", frames=used, tiles=n_tiles
+        )
     cov_k = np.zeros((2, 2))
     cov_k[:n_lens, :n_lens] = cov[:n_lens, :n_lens]
     why = "" if fit_projection else f"; projection not fitted (fewer than {MIN_PROJECTION_FRAMES} frames)"
-    return DistortionFit(True, f"{used} frames, {int(keep.sum())} of {b.size} tile phases kept, "
-                               f"reduced chi2 {chi2:.2f}{why}",
-                         k1, k2, s1, s2, corner, float(np.sqrt(np.mean(r ** 2))), used, n_tiles, cov_k,
-                         centre, sig_c, stretch, keystone, cov_p, fit_projection, tan, cov_tan)
+    return DistortionFit(
+        True,
+        f"{used} frames, {int(keep.sum())} of {b.size} tile phases kept, reduced chi2 {chi2:.2f}{why}",
+        k1,
+        k2,
+        s1,
+        s2,
+        corner,
+        float(np.sqrt(np.mean(r**2))),
+        used,
+        n_tiles,
+        cov_k,
+        centre,
+        sig_c,
+        stretch,
+        keystone,
+        cov_p,
+        fit_projection,
+        tan,
+        cov_tan,
+    )
 
 
 MIN_PROJECTION_FRAMES = 6
@@ -491,7 +528,7 @@ def _design(blocks, shape, centre, fit_k2, fit_projection=False, fit_tangential=
             a[:, 0] = (ex * uc + ey * vc) * rho2
             if fit_k2:
                 a[:, 1] = (ex * uc + ey * vc) * rho2 * rho2
-            if fit_tangential:   # distortion.displacement_px's decentring terms
+            if fit_tangential:  # distortion.displacement_px's decentring terms
                 a[:, n_lens + 0] = (ex * 2.0 * uc * vc + ey * (uc * uc + 3.0 * vc * vc)) * inv_r
                 a[:, n_lens + 1] = (ex * (3.0 * uc * uc + vc * vc) + ey * 2.0 * uc * vc) * inv_r
             o = n_glob + n_frame * i
@@ -499,12 +536,12 @@ def _design(blocks, shape, centre, fit_k2, fit_projection=False, fit_tangential=
             a[:, o + 1] = ey
             if fit_projection:
                 ed = ex * u + ey * v
-                a[:, i_proj + 0] = ex * u - ey * v           # N = [[1, 0], [0, -1]]
-                a[:, i_proj + 1] = ex * v + ey * u           # N = [[0, 1], [1, 0]]
-                a[:, i_proj + 2] = -ed * u * inv_r           # -d (p . d), p along u
+                a[:, i_proj + 0] = ex * u - ey * v  # N = [[1, 0], [0, -1]]
+                a[:, i_proj + 1] = ex * v + ey * u  # N = [[0, 1], [1, 0]]
+                a[:, i_proj + 2] = -ed * u * inv_r  # -d (p . d), p along u
                 a[:, i_proj + 3] = -ed * v * inv_r
-                a[:, o + 2] = ed                             # the frame's scale
-                a[:, o + 3] = -ex * v + ey * u               # ... and turn
+                a[:, o + 2] = ed  # the frame's scale
+                a[:, o + 3] = -ex * v + ey * u  # ... and turn
             else:
                 a[:, o + 2] = ex * u
                 a[:, o + 3] = ex * v
@@ -530,4 +567,4 @@ def _robust(a, b, wv, keep, rounds=3):
 
 def _chi2(a, b, wv, keep, sol):
     r = (b - a @ sol)[keep]
-    return float(((r ** 2) * wv[keep]).sum()) / max(int(keep.sum()) - a.shape[1], 1)
+    return float(((r**2) * wv[keep]).sum()) / max(int(keep.sum()) - a.shape[1], 1)

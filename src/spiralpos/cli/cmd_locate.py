@@ -50,9 +50,9 @@ def _calibrate(args, pattern, camera) -> int:
 
     import cv2
 
+    from ..calibration import calibrate_camera
     from ..errors import SpiralposError
     from ..locator import CameraInfo
-    from ..locator.camera import calibrate_camera
     from ..twin import load_frame_json
 
     if args.no_vignetting and not args.screen_response:
@@ -72,7 +72,7 @@ def _calibrate(args, pattern, camera) -> int:
     if args.rolling_shutter:
         from dataclasses import replace
 
-        cam = replace(cam, rolling_shutter=True)
+        cam = replace(cam, readout=replace(cam.readout, rolling_shutter=True))
     if args.screen_response:
         print(f"fitting the screen response to {len(frames)} frames (every {args.response_step}th pixel) ...",
               file=sys.stderr, flush=True)
@@ -80,20 +80,20 @@ def _calibrate(args, pattern, camera) -> int:
                             response_step=args.response_step, vignetting=not args.no_vignetting,
                             distortion=not args.no_distortion)
     out = info.save(args.calibrate)
-    lens = (f"lens distortion k1 = {info.distortion_k1:.4g}, k2 = {info.distortion_k2:.4g}" if info.distorted
+    lens = (f"lens distortion k1 = {info.lens.k1:.4g}, k2 = {info.lens.k2:.4g}" if info.distorted
             else "no lens distortion" + (" (kept as given)" if args.no_distortion else " seen"))
-    if any(v != 0.0 for v in info.distortion_tangential):
-        lens += ", p1 = {:.3g}, p2 = {:.3g}".format(*info.distortion_tangential)
+    if any(v != 0.0 for v in info.lens.tangential):
+        lens += ", p1 = {:.3g}, p2 = {:.3g}".format(*info.lens.tangential)
     if info.projected:
-        st, ks = info.projection_stretch, info.projection_keystone_per_px
+        st, ks = info.projection.stretch, info.projection.keystone_per_px
         lens += (f"; tilted view: stretch ({1e6 * st[0]:.2f}, {1e6 * st[1]:.2f}) ppm, keystone "
                  f"({1e9 * ks[0]:.2f}, {1e9 * ks[1]:.2f}) per 1e9 px")
     elif not args.no_distortion:
-        from ..locator.lens_calibration import MIN_PROJECTION_FRAMES
+        from ..calibration.lens import MIN_PROJECTION_FRAMES
 
         lens += (", no tilt seen" if len(frames) >= MIN_PROJECTION_FRAMES
                  else f", tilt not fitted (fewer than {MIN_PROJECTION_FRAMES} frames)")
-    if info.rolling_shutter:
+    if info.readout.rolling_shutter:
         lens += "; rolling shutter"
     print(f"wrote {out} from {len(frames)} frames" + (" (lattice offsets and screen response" if args.screen_response
                                                       else " (lattice offsets") + f"; {lens})")

@@ -133,9 +133,9 @@ class TwinLocator:
         self._render = None
 
     def _build(self):
+        from ..calibration import calibrate_camera
         from ..devices.simulators.camera import twin_renderer
         from ..locator import CameraInfo, locate
-        from ..locator.camera import calibrate_camera
         from ..pose import Pose
 
         pattern, twin = _twin()
@@ -149,7 +149,7 @@ class TwinLocator:
         # every lattice harmonic's offset, not only the fundamental's: the fundamental of
         # the stripe axis scatters by ~70 nm from view to view, its 3rd harmonic by ~2 nm
         self.camera_info = calibrate_camera([self._render(p, self.rng) for p in poses], poses, pattern, base)
-        off = self.camera_info.lattice_offset_mm
+        off = self.camera_info.lattice.offset_mm
         self.name = (f"spiralpos.locate on twin frames (lattice offsets of every harmonic calibrated on "
                      f"{self.calibration_frames} reference frames; fundamental {off[0] * 1e3:+.3f}, "
                      f"{off[1] * 1e3:+.3f} um)")

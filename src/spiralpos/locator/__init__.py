@@ -1,5 +1,7 @@
 """The absolute locator: one camera frame to the camera's (x, y, theta) on the screen.
 
+::
+
     from spiralpos import locate, load_pattern
     fix = locate(frame, load_pattern("out/pattern.json"))
     if fix.ok:
@@ -15,8 +17,8 @@ is not resolved.
 
 from __future__ import annotations
 
-from .camera import CameraInfo, load_camera
 from .fix import Diagnostics, Fix
 from .locate import METHODS, locate
+from .models.camera import CameraInfo, load_camera
 
 __all__ = ["locate", "Fix", "Diagnostics", "CameraInfo", "load_camera", "METHODS"]

@@ -41,20 +41,20 @@ class Diagnostics:
     readout_motion_px : tuple of float
         How far the image of the screen moved from the first row's readout to the last's,
         (u, v) px, for a camera with ``rolling_shutter`` in camera.json
-        (:mod:`~spiralpos.locator.rolling_shutter`; NaN otherwise, or without a lattice).
+        (:mod:`~spiralpos.locator.lattice.readout`; NaN otherwise, or without a lattice).
     readout_corrected : bool
         The fix models that motion (True), or its reading was within what still views read
         and the fix is the square lattice's, the reading's effect in its sigma (False).
     readout_speed_change_px : tuple of float
         A corrected fix's reading of how the image's speed changed during the readout: A H^2,
         (u, v) px, how much farther the image would have moved over the readout at the last
-        row's speed than at the first's (:func:`~spiralpos.locator.rolling_shutter.with_acceleration`).
+        row's speed than at the first's (:func:`~spiralpos.locator.lattice.readout.with_acceleration`).
     readout_accel_corrected : bool
         The fix was moved to the centre row's pose for that change (beyond what still views
         read), else its possible effect is in the sigma.
     lattice_bend_ppm : float
         The lattice's scale in the frame's central quarter over the whole frame's, minus 1,
-        ppm (:func:`~spiralpos.locator.distortion.lattice_bend`): a lens not in camera.json
+        ppm (:func:`~spiralpos.locator.lattice.lens.lattice_bend`): a lens not in camera.json
         shows here (NaN when not measured: the lens is modelled, or no lattice).
     lattice_keystone_ppm : tuple of float
         How much the lattice's scale changes from the frame's left edge to its right and
@@ -192,11 +192,18 @@ class Fix:
     def to_dict(self) -> dict:
         """Flat JSON-ready dict: the CLI's line (NaN stays NaN; print_json makes it null)."""
         return {
-            "status": self.status, "reason": self.reason, "method": self.method, "source": self.source,
-            "x_mm": self.x_mm, "y_mm": self.y_mm, "theta_rad": self.theta_rad,
+            "status": self.status,
+            "reason": self.reason,
+            "method": self.method,
+            "source": self.source,
+            "x_mm": self.x_mm,
+            "y_mm": self.y_mm,
+            "theta_rad": self.theta_rad,
             "scale_mm_per_px": self.scale_mm_per_px,
-            "sigma_x_mm": self.sigma_x_mm, "sigma_y_mm": self.sigma_y_mm,
-            "sigma_theta_rad": self.sigma_theta_rad, "sigma_scale_mm_per_px": self.sigma_scale_mm_per_px,
+            "sigma_x_mm": self.sigma_x_mm,
+            "sigma_y_mm": self.sigma_y_mm,
+            "sigma_theta_rad": self.sigma_theta_rad,
+            "sigma_scale_mm_per_px": self.sigma_scale_mm_per_px,
             "covariance": self.covariance.tolist(),
             "diagnostics": self.diagnostics.to_dict(),
         }

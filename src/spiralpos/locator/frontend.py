@@ -29,9 +29,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import FrameError
-from .order_stats import median
+from .kernels import spiral as kernels
+from .kernels.order_stats import median
 
-__all__ = ["EdgePoints", "select_plane", "extract_plane", "lowpass_decimated", "edge_points", "saturated_fraction"]
+__all__ = [
+    "EdgePoints",
+    "select_plane",
+    "extract_plane",
+    "lowpass_decimated",
+    "edge_points",
+    "saturated_fraction",
+    "upsample_weight",
+    "line_width_px",
+    "front_end_decimation",
+]
 
 
 @dataclass(frozen=True)
@@ -127,7 +138,7 @@ def saturated_fraction(plane: np.ndarray, *, row_step: int = 4) -> float:
     at 1.3 times the default twin's exposure (5-7 % of the pixels at 255) every fix's
     harmonics disagreed, at 2 times (40-52 %) fixes were 24-36 nm off.
     """
-    rows = plane[::max(1, int(row_step))]
+    rows = plane[:: max(1, int(row_step))]
     if rows.size == 0:
         return 0.0
     if rows.dtype == np.uint8:
@@ -152,15 +163,12 @@ def lowpass_decimated(plane: np.ndarray, *, decimation: int, period_px: float) -
     d = int(decimation)
     integer = plane.dtype in (np.uint8, np.uint16)
     if d > 1 and integer and d <= 8:
-        from . import kernels
-
         small = kernels.block_mean(np.ascontiguousarray(plane), d)
     elif d > 1:
         # crop to whole blocks first: the decimated pixel (i, j) must be exactly the
         # d x d block at (d i, d j), else the coordinates are scaled by w / (w // d) / d
         hh, ww = (h // d) * d, (w // d) * d
-        small = cv2.resize(np.asarray(plane[:hh, :ww], np.float32), (ww // d, hh // d),
-                           interpolation=cv2.INTER_AREA)
+        small = cv2.resize(np.asarray(plane[:hh, :ww], np.float32), (ww // d, hh // d), interpolation=cv2.INTER_AREA)
     else:
         small = np.asarray(plane, np.float32)
     # (bounded by the frame: a period from a frame without a lattice can be anything)
@@ -169,8 +177,16 @@ def lowpass_decimated(plane: np.ndarray, *, decimation: int, period_px: float) -
     return cv2.GaussianBlur(small, (k, k), sigma)
 
 
-def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_width_px: float,
-                max_points: int = 6000, line_stride: int = 1, wide_ink: bool | None = None) -> EdgePoints:
+def edge_points(
+    plane: np.ndarray,
+    *,
+    decimation: int,
+    period_px: float,
+    line_width_px: float,
+    max_points: int = 6000,
+    line_stride: int = 1,
+    wide_ink: bool | None = None,
+) -> EdgePoints:
     """Threshold crossings of the low-passed frame (steps 2-5 of the module docstring).
 
     Parameters
@@ -201,8 +217,7 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     hd, wd = lp.shape
     # one partial sort for both (rounded to the plane's float32 as separate calls would be)
     ink, lit = (float(v) for v in _percentiles(lp, (2.0, 97.0)).astype(lp.dtype))
-    empty = EdgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), lit, ink, d, 0.0, False, 0,
-                       np.zeros(0, bool))
+    empty = EdgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), lit, ink, d, 0.0, False, 0, np.zeros(0, bool))
     if not (lit - ink > 8.0 * _noise_floor(lp)) or lit - ink <= 0:
         return empty
     thr = 0.5 * (lit + ink)
@@ -212,7 +227,6 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     # small-object removal and particle analysis on the ink mask
     # (the labels alone and their areas counted in a compiled loop: OpenCV's labelling
     # with statistics cost 1.5 ms here, the two 0.35)
-    from . import kernels
 
     n_lab, labels = cv2.connectedComponents(mask, connectivity=8)
     area = kernels.label_areas(labels, n_lab)
@@ -237,9 +251,15 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     # every crossing along rows (u direction), then along columns (v direction), with
     # its sub-pixel position and gradient (kernels.crossings: the arithmetic of the NumPy
     # version it replaced, in float32 where that was)
-    uv, nr, st, wd_ = kernels.crossings(lp, np.float32(thr), np.zeros((1, 1), np.uint8) if ok is None else
-                                        ok.view(np.uint8), ok is not None, wide_zone.view(np.uint8), d,
-                                        int(line_stride))
+    uv, nr, st, wd_ = kernels.crossings(
+        lp,
+        np.float32(thr),
+        np.zeros((1, 1), np.uint8) if ok is None else ok.view(np.uint8),
+        ok is not None,
+        wide_zone.view(np.uint8),
+        d,
+        int(line_stride),
+    )
     if uv.shape[0] == 0:
         return empty
     # drop weak crossings (noise wiggles around the threshold)
@@ -249,8 +269,20 @@ def edge_points(plane: np.ndarray, *, decimation: int, period_px: float, line_wi
     # one index array and take(): NumPy's boolean / fancy indexing of (n, 2) rows cost
     # ~0.3 ms per array here, take() a tenth of that (the same rows)
     uv, nr, st, wd_ = (a.take(keep_idx, axis=0) for a in (uv, nr, st, wd_))
-    return EdgePoints(uv, nr, st, lit, ink, d, ink_fraction, marker, int(keep.sum()), wd_,
-                      lit_weight(lp, lit, ink, period_px / d), mask)
+    return EdgePoints(
+        uv,
+        nr,
+        st,
+        lit,
+        ink,
+        d,
+        ink_fraction,
+        marker,
+        int(keep.sum()),
+        wd_,
+        lit_weight(lp, lit, ink, period_px / d),
+        mask,
+    )
 
 
 def _inscribed_square(ker: np.ndarray) -> int:
@@ -259,7 +291,7 @@ def _inscribed_square(ker: np.ndarray) -> int:
     c = k // 2
     side = 1
     for r in range(1, c + 1):
-        if ker[c - r:c + r + 1, c - r:c + r + 1].all():
+        if ker[c - r : c + r + 1, c - r : c + r + 1].all():
             side = 2 * r + 1
     return side
 
@@ -289,10 +321,10 @@ def _open_or_empty(mask: np.ndarray, ker: np.ndarray) -> np.ndarray:
     xs, ys = xy[:, 0], xy[:, 1]
     # a few candidates (lines touching the image's edge leave some, as the erosion does
     # not count pixels beyond it): the elliptic erosion and dilation at those alone
-    from . import kernels
 
-    out = kernels.sparse_open(np.ascontiguousarray(mask), np.ascontiguousarray(ker, dtype=np.uint8),
-                              ys.astype(np.int64), xs.astype(np.int64))
+    out = kernels.sparse_open(
+        np.ascontiguousarray(mask), np.ascontiguousarray(ker, dtype=np.uint8), ys.astype(np.int64), xs.astype(np.int64)
+    )
     return out
 
 
@@ -316,15 +348,14 @@ def lit_weight(lp: np.ndarray, lit: float, ink: float, period_dec: float) -> np.
 def _noise_floor(img: np.ndarray) -> float:
     # the second difference at every 4th pixel (the same values as the full difference
     # image taken [::4, ::4], without computing the other 15 of 16)
-    from . import kernels
 
     if img.dtype == np.float32 and min(img.shape) >= 2:
-        d = kernels.second_difference_4(img)   # the values below, in one compiled pass
+        d = kernels.second_difference_4(img)  # the values below, in one compiled pass
     else:
         h, w = img.shape
-        a, b = img[1::4, 1::4], img[:h - 1:4, 1::4]
-        c, e = img[1::4, :w - 1:4], img[:h - 1:4, :w - 1:4]
-        d = a - b[:a.shape[0], :a.shape[1]] - c[:a.shape[0], :a.shape[1]] + e[:a.shape[0], :a.shape[1]]
+        a, b = img[1::4, 1::4], img[: h - 1 : 4, 1::4]
+        c, e = img[1::4, : w - 1 : 4], img[: h - 1 : 4, : w - 1 : 4]
+        d = a - b[: a.shape[0], : a.shape[1]] - c[: a.shape[0], : a.shape[1]] + e[: a.shape[0], : a.shape[1]]
     return float(median(np.abs(d))) / 0.6745 / 2.0 + 1e-3
 
 
@@ -333,7 +364,6 @@ def _percentiles(img: np.ndarray, q, sub: int = 37) -> np.ndarray:
     image: a strided sample brackets each wanted order statistic, only the values beyond
     the bracket are partitioned (about 5 % of them).  Falls back to np.percentile when a
     bracket misses (never seen; the bracket has a wide margin)."""
-    from . import kernels
 
     x = img.ravel()
     n = x.size
@@ -352,14 +382,14 @@ def _percentiles(img: np.ndarray, q, sub: int = 37) -> np.ndarray:
         if frac <= 0.5:
             # every value below the bracket's top holds order statistics 0 .. m - 1
             top = s[min(ns - 1, int(ns * frac * 1.5) + 8)]
-            cand = kernels.values_beyond(x, top, True)   # x[x < top]
+            cand = kernels.values_beyond(x, top, True)  # x[x < top]
             if cand.size <= hi[j] or not np.isfinite(top):
                 return np.percentile(img, q)
             sel = np.partition(cand, [lo[j], hi[j]])
             a, b = sel[lo[j]], sel[hi[j]]
         else:
             bot = s[max(0, int(ns - ns * (1.0 - frac) * 1.5) - 8)]
-            cand = kernels.values_beyond(x, bot, False)   # x[x > bot]
+            cand = kernels.values_beyond(x, bot, False)  # x[x > bot]
             off = n - cand.size  # order statistics off .. n - 1 are in cand
             if off > lo[j] or not np.isfinite(bot):
                 return np.percentile(img, q)
@@ -370,3 +400,38 @@ def _percentiles(img: np.ndarray, q, sub: int = 37) -> np.ndarray:
         t = gamma[j]
         out[j] = (b - diff * (1.0 - t)) if t >= 0.5 else (a + diff * t)
     return out
+
+
+def upsample_weight(small: np.ndarray, shape_hw, decimation: int, out: np.ndarray | None = None) -> np.ndarray:
+    """The decimated lit weight back on the full frame, block-aligned (see frontend).
+
+    ``out`` (float32, ``shape_hw``): a work buffer to write into (reused between frames).
+    """
+    import cv2
+
+    h, w = shape_hw
+    hs, ws = small.shape
+    if out is not None and (out.shape != (h, w) or out.dtype != small.dtype):
+        out = None
+    if (hs * decimation, ws * decimation) == (h, w):  # whole blocks (1280 x 1024 at d = 4): no copy
+        return cv2.resize(small, (w, h), dst=out, interpolation=cv2.INTER_LINEAR)
+    full = cv2.resize(small, (ws * decimation, hs * decimation), interpolation=cv2.INTER_LINEAR)
+    # edge replication (as np.pad mode="edge")
+    return cv2.copyMakeBorder(full, 0, h - full.shape[0], 0, w - full.shape[1], cv2.BORDER_REPLICATE, dst=out)
+
+
+def line_width_px(pattern, period_px: float) -> float:
+    """The pattern's line width in camera pixels at the lattice period ``period_px``."""
+    pitch = pattern.screen.pitch_mm
+    # as the scale (mm per px) times: the same float as the locator has always used
+    return pattern.design.line_width_px * pitch / (pitch / period_px)
+
+
+def front_end_decimation(period_px: float, line_width_px: float) -> int:
+    """The front end's decimation: ~1/4 of the lattice period (the lattice stage's lit
+    weight needs no finer grid), at most 8, and the lines >= 3 decimated px wide (the
+    coarse stage's crossings)."""
+    d = int(np.clip(round(period_px / 4.0), 1, 8))
+    if line_width_px / d < 3:
+        d = max(1, int(line_width_px // 3))
+    return d

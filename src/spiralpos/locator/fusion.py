@@ -20,13 +20,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from ..geometry import wrap_angle_rad
 
-__all__ = ["FineFix", "fuse", "lattice_candidates", "axis_phases", "axis_amplitudes", "depth_loss", "floor_factors",
-           "lost_share"]
+__all__ = [
+    "AxisPhases",
+    "FineFix",
+    "fuse",
+    "lattice_candidates",
+    "axis_phases",
+    "axis_amplitudes",
+    "depth_loss",
+    "floor_factors",
+    "lost_share",
+]
 
 
 @dataclass(frozen=True)
@@ -50,10 +60,28 @@ def lattice_candidates(lattice, pitch_mm: float):
     return scale, [float(wrap_angle_rad(-lattice.phi_rad + m * math.pi / 2.0)) for m in range(4)]
 
 
-def axis_phases(lattice, theta_rad: float):
+class AxisPhases(NamedTuple):
+    """The lattice's harmonic phases and their variances along the screen's x and y axes."""
+
+    phase_x_rad: np.ndarray  # (M,), one per harmonic of HARMONICS
+    var_x_rad2: np.ndarray
+    phase_y_rad: np.ndarray
+    var_y_rad2: np.ndarray
+    theta_rad: float  # the rotation the lattice's x wave vector says exactly
+
+
+def axis_phases(lattice, theta_rad: float) -> AxisPhases:
     """Harmonic phases and variances of the screen x and y axes for rotation theta.
 
-    Returns (phase_x (M,), var_x (M,), phase_y, var_y, theta_exact).
+    Parameters
+    ----------
+    lattice : LatticeFine
+    theta_rad : float
+        The pose's rotation (the coarse fit's), rad: picks which wave vector is x.
+
+    Returns
+    -------
+    AxisPhases
     """
     k = lattice.k_rad_per_px
     c, s = math.cos(theta_rad), math.sin(theta_rad)
@@ -65,10 +93,10 @@ def axis_phases(lattice, theta_rad: float):
         out.append((sg * lattice.phase_rad[i], lattice.phase_var[i], sg * k[i]))
     kx = out[0][2]
     theta = -math.atan2(kx[1], kx[0])
-    return out[0][0], out[0][1], out[1][0], out[1][1], float(theta)
+    return AxisPhases(out[0][0], out[0][1], out[1][0], out[1][1], float(theta))
 
 
-SYSTEMATIC_FLOOR_MM = 1.0e-6   # per-harmonic bias floor for the strongest harmonic (1 nm)
+SYSTEMATIC_FLOOR_MM = 1.0e-6  # per-harmonic bias floor for the strongest harmonic (1 nm)
 # smallest floor of a calibrated harmonic: a calibration on a dozen frames can find no
 # excess scatter at all (0.0) where a few tenths of a nm remain.  0.5 nm: on 162 seeded
 # fixes (flat refinement window) the normalised error RMS was 0.88 / 0.85 with it
@@ -157,8 +185,9 @@ def lost_share(variances, amplitudes, loss, scatter_mm, harmonics, pitch_mm) -> 
     return float(w[loss > MAX_DEPTH_LOSS].sum() / w.sum())
 
 
-def _axis_position(phases, variances, amplitudes, coarse_mm, pitch_mm, offsets_mm, harmonics,
-                   scatter_mm=None, factors=None):
+def _axis_position(
+    phases, variances, amplitudes, coarse_mm, pitch_mm, offsets_mm, harmonics, scatter_mm=None, factors=None
+):
     """Combine the harmonics of one axis (see the module docstring).
 
     Each harmonic's variance gets a systematic floor inversely proportional to its
@@ -210,7 +239,7 @@ def _axis_position(phases, variances, amplitudes, coarse_mm, pitch_mm, offsets_m
         birge = math.sqrt(chi2 / (len(est) - 1))
     weights = np.zeros(len(harmonics))
     for j, (_, v) in zip(used, est):
-        weights[j] = var / v   # the sequential combination is inverse-variance weighting
+        weights[j] = var / v  # the sequential combination is inverse-variance weighting
     return pos, var * max(1.0, birge) ** 2, birge, weights
 
 
@@ -223,21 +252,30 @@ def offset_variance(weights, offset_sigmas_mm, fallback_sigma_mm: float) -> floa
     per-harmonic sigmas (None), or where a used harmonic has none, ``fallback_sigma_mm``.
     """
     if offset_sigmas_mm is None:
-        return fallback_sigma_mm ** 2
+        return fallback_sigma_mm**2
     sd = 0.0
     for j, w in enumerate(weights):
         if w <= 0.0:
             continue
         s = offset_sigmas_mm[j] if j < len(offset_sigmas_mm) else math.nan
         if not math.isfinite(s):
-            return fallback_sigma_mm ** 2
+            return fallback_sigma_mm**2
         sd += w * s
-    return sd ** 2
+    return sd**2
 
 
-def fuse(lattice, theta_coarse: float, xy_coarse_mm, pitch_mm: float, *,
-         offsets_mm=((0.0,), (0.0,)), offset_sigma_mm=(0.0, 0.0), scatter_mm=(None, None),
-         harmonic_offset_sigma_mm=(None, None), reference_contrast=(None, None)) -> FineFix:
+def fuse(
+    lattice,
+    theta_coarse: float,
+    xy_coarse_mm,
+    pitch_mm: float,
+    *,
+    offsets_mm=((0.0,), (0.0,)),
+    offset_sigma_mm=(0.0, 0.0),
+    scatter_mm=(None, None),
+    harmonic_offset_sigma_mm=(None, None),
+    reference_contrast=(None, None),
+) -> FineFix:
     """Absolute pose from the lattice and the coarse fix (see the module docstring).
 
     ``offset_sigma_mm`` (per axis, mm): the offsets' calibration uncertainty added to the
@@ -254,10 +292,12 @@ def fuse(lattice, theta_coarse: float, xy_coarse_mm, pitch_mm: float, *,
     lit = float(lattice.lit_level_dn)
     lx = depth_loss(ax_, lit, reference_contrast[0])
     ly = depth_loss(ay_, lit, reference_contrast[1])
-    x, var_x, bx, wx = _axis_position(phx, vx, ax_, xy_coarse_mm[0], pitch_mm, offsets_mm[0], hs, scatter_mm[0],
-                                      floor_factors(lx))
-    y, var_y, by, wy = _axis_position(phy, vy, ay_, xy_coarse_mm[1], pitch_mm, offsets_mm[1], hs, scatter_mm[1],
-                                      floor_factors(ly))
+    x, var_x, bx, wx = _axis_position(
+        phx, vx, ax_, xy_coarse_mm[0], pitch_mm, offsets_mm[0], hs, scatter_mm[0], floor_factors(lx)
+    )
+    y, var_y, by, wy = _axis_position(
+        phy, vy, ay_, xy_coarse_mm[1], pitch_mm, offsets_mm[1], hs, scatter_mm[1], floor_factors(ly)
+    )
     lost = (lost_share(vx, ax_, lx, scatter_mm[0], hs, pitch_mm), lost_share(vy, ay_, ly, scatter_mm[1], hs, pitch_mm))
     worst = (lx, ly)[int(np.argmax(lost))]
     j_worst = int(np.argmax(np.where(np.isfinite(worst), worst, 0.0)))
@@ -268,8 +308,16 @@ def fuse(lattice, theta_coarse: float, xy_coarse_mm, pitch_mm: float, *,
     ck = lattice.cov_kappa_phi
     js = pitch_mm / (2 * math.pi)
     cov[2, 2] = ck[1, 1]
-    cov[3, 3] = js ** 2 * ck[0, 0]
+    cov[3, 3] = js**2 * ck[0, 0]
     cov[2, 3] = cov[3, 2] = -js * ck[0, 1]
-    return FineFix(float(x), float(y), float(wrap_angle_rad(theta)), float(scale), cov,
-                   (float(xy_coarse_mm[0] - x), float(xy_coarse_mm[1] - y)), (float(bx), float(by)),
-                   lost, ("xy"[int(np.argmax(lost))], hs[j_worst], float(worst[j_worst])))
+    return FineFix(
+        float(x),
+        float(y),
+        float(wrap_angle_rad(theta)),
+        float(scale),
+        cov,
+        (float(xy_coarse_mm[0] - x), float(xy_coarse_mm[1] - y)),
+        (float(bx), float(by)),
+        lost,
+        ("xy"[int(np.argmax(lost))], hs[j_worst], float(worst[j_worst])),
+    )

@@ -9,83 +9,30 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["check_coarse", "check_agreement", "check_keystone", "check_lattice_bend", "check_lattice_consistency",
-           "check_mask",
-           "check_coarse_precision", "check_depth_loss", "check_saturation", "check_square", "check_quarter_turn_copies",
-           "check_symmetry", "check_readout_motion", "mask_agreement",
-           "quarter_turn_separation_mm", "symmetric_views", "zone_arms_in_view", "LIMITS"]
+from ..pose import Pose, camera_to_screen_mm, screen_to_camera_px
+from ..raster import line_distance_mm
+from .lattice.readout import unshear_px
+from .limits import DEFAULT_LIMITS, Limits
 
-LIMITS = {
-    "max_spiral_rms_um": 10.0,        # robust RMS of the edge residuals of the coarse fit
-    "min_inlier_fraction": 0.5,       # edge points the model explains
-    "min_arms": 2,                    # distinct arm windings (or the marker) in view
-    "min_ambiguity": 2.0,             # rival solution's cost over the chosen one's
-    "max_coarse_fine_pitch": 0.3,     # |coarse - fine| per axis, in LCD pitches (p/2 decides)
-    # lattice harmonics' disagreement (chi / sqrt dof).  The fix's variance is already
-    # inflated by the Birge ratio squared, so a moderate disagreement stays honest; this
-    # catches gross failures (a wrong unwrap is p / m ~ 26 um off, a ratio of ~10^4).
-    # At 8, views near axis alignment whose stripe-axis fundamental is 150 nm off (a 9-10
-    # ratio, the 3rd harmonic and the fix good to a few nm) were refused: a parked stage
-    # there could not move again.
-    "max_birge": 30.0,
-    # pixels at the sensor's top code (frontend.saturated_fraction): at 1-2.5 % the paper
-    # rig's fixes were still within their sigma, at 5 % every one's harmonics disagreed
-    "max_saturated_fraction": 0.02,
-    # the lattice's image must be square (lattice.non_square_ppm, the norm of its anisotropy
-    # and shear): still views of the twin, 19,950 benchmark fixes, 99.9 % within 14.5 ppm, at
-    # most 17.8; a rolling-shutter readout during a move of 0.2 px makes 100-200 ppm, and
-    # fixes 40-130 nm off at up to 130 sigma; a telecentric tilt changed by 0.1 degree,
-    # 34-38 ppm and fixes ~18 nm off at 12 sigma, which a limit of 30 on each part had let
-    # through
-    "max_non_square_ppm": 22.0,
-    # a rolling-shutter camera (camera.json): how far the image may move during the readout
-    # (lattice.LatticeFine.readout_motion_px).  Without this limit, 12 twin poses each, the
-    # spiral's points un-sheared and the slopes from the fundamentals first where needed:
-    # 1, 3 and 4 px 12 ok, 2 px 12 (after the slopes' convergence test), never beyond 2
-    # sigma; 5 px 3 of 8 ok, 6 and 8 px none (the lattice's refinement no longer converges:
-    # the 3rd harmonics' phases wind by a whole turn over the frame).  So up to 4.5 px
-    "max_readout_motion_px": 4.5,
-    # the change of the lattice's scale across the frame's width and height, less what
-    # camera.json's lens and tilt make of it (lattice.LatticeFine.scale_gradient_per_px, from
-    # the phase's curvature, phase_curvature): still views of the twin 5 ppm RMS, 99 % within
-    # 14-18 ppm, at most 20 (300 benchmark frames wholly on the screen, cold and tracked);
-    # through a calibrated 1 degree tilt at 50 mm (the model ~3500 ppm) at most 17, 2 degrees
-    # at 100 mm at most 23 (the model's own error grows with the keystone, hence the relative
-    # part); a tilt of 0.1 degree at 50 mm not in camera.json makes ~350 ppm, 0.015 degree
-    # 50-60, 0.008 degree 20-40
-    "max_keystone_ppm": 40.0,
-    "max_keystone_relative": 0.03,
-    # ... times this with a screen edge in view (the lattice's phase is perturbed along the
-    # edge: views across the top or bottom edge, 190 of them, 99 % within 24 ppm, at most 33;
-    # across the left or right edge, as views wholly on the screen)
-    "keystone_border_widening": 1.5,
-    # the share of an axis's still-frame weight that may rest on harmonics that lost their
-    # calibrated depth (fusion.lost_share)
-    "max_lost_share": 0.5,
-    "min_mask_agreement": 0.97,       # predicted vs observed ink, away from edges
-    # the lattice's scale in the frame's central quarter against the whole frame's, relative,
-    # without a lens in camera.json (distortion.lattice_bend).  The 10,008 straight benchmark
-    # views: at most 34.7 ppm (the view centred on the marker, which fills the central
-    # quarter), 15.6 ppm at the 99.9th percentile; through k1 = 1e-4: 23-35 ppm, 3e-4: 73-94
-    # ppm, so lenses from about k1 = 1.6e-4 (0.13 px in the corners) on are refused
-    "max_lattice_bend": 4.5e-5,
-    # bezel over less than this fraction of the view's area is not trusted to tell a view
-    # from its rotated copies (symmetric_views): the ink-mask test (97 %) would not see it
-    # predicted where the frame has none.  (From a view's corner depth instead, a fit 30 mm
-    # off on a copy with a corner 0.8 mm off the screen, 2 % of its area, passed.)
-    "min_edge_fraction": 0.1,
-    # the spiral fit's own sigma (per axis) must leave the LCD pixel's integer index sure:
-    # at most half a pitch over this many sigmas (a sanity bound, not a probability: the
-    # coarse errors reach ~10 of these sigmas).  The paper rig (half pitch 39 um): cold fits
-    # median 1.2 um, at most 4.1 um on 150 random poses, tracking fits (500 points) up to
-    # 8.1 um on 30; the 4K monitor's 45-arm zone: 15-67 um, with fixes 1 and 2 pitches off
-    "coarse_sigmas_per_half_pitch": 3.0,
-    # how far the arms of a lattice quarter turn's near-copy of the view move across it
-    # (quarter_turn_separation_mm), at least: 15-arm zone in the paper rig's view 44 um (no
-    # wrong fix in 10,008 poses), 45-arm zone in the same camera's view of the 4K monitor
-    # 15 um (a fix 194 mm off in 60 poses)
-    "min_quarter_turn_separation_mm": 0.030,
-}
+__all__ = [
+    "check_coarse",
+    "check_agreement",
+    "check_keystone",
+    "check_lattice_bend",
+    "check_lattice_consistency",
+    "check_mask",
+    "check_coarse_precision",
+    "check_depth_loss",
+    "check_saturation",
+    "check_square",
+    "check_quarter_turn_copies",
+    "check_symmetry",
+    "check_readout_motion",
+    "mask_agreement",
+    "quarter_turn_separation_mm",
+    "symmetric_views",
+    "zone_arms_in_view",
+]
 
 
 def zone_arms_in_view(pattern, pose, shape_hw, *, margin_mm: float = 0.0) -> list[int]:
@@ -96,8 +43,6 @@ def zone_arms_in_view(pattern, pose, shape_hw, *, margin_mm: float = 0.0) -> lis
     marker alone gives an empty list.
     """
     import numpy as np
-
-    from ..pose import camera_to_screen_mm, screen_to_camera_px
 
     h, w = shape_hw
     des = pattern.design
@@ -115,8 +60,15 @@ def zone_arms_in_view(pattern, pose, shape_hw, *, margin_mm: float = 0.0) -> lis
     return out
 
 
-def symmetric_views(pattern, pose, shape_hw, *, rotation_rad: float | None = None,
-                    rotation_slack_rad: float = math.inf, limits=LIMITS) -> tuple[int, int]:
+def symmetric_views(
+    pattern,
+    pose,
+    shape_hw,
+    *,
+    rotation_rad: float | None = None,
+    rotation_slack_rad: float = math.inf,
+    limits: Limits = DEFAULT_LIMITS,
+) -> tuple[int, int]:
     """How many other poses on the screen see the same image of the spiral as ``pose``.
 
     An N-arm spiral is symmetric under rotation by 2 pi / N about its centre: a view that
@@ -133,13 +85,11 @@ def symmetric_views(pattern, pose, shape_hw, *, rotation_rad: float | None = Non
     -------
     (copies, g) : (int, int)
         The number of rotated copies whose views lie on the screen as well (bezel over
-        less than ``limits["min_edge_fraction"]`` of a view's area counts as on the
+        less than ``limits.min_edge_fraction`` of a view's area counts as on the
         screen, both ways: the conservative side), and the view's symmetry order g (1:
         none).
     """
     import numpy as np
-
-    from ..pose import camera_to_screen_mm
 
     h, w = shape_hw
     des, scr = pattern.design, pattern.screen
@@ -152,7 +102,7 @@ def symmetric_views(pattern, pose, shape_hw, *, rotation_rad: float | None = Non
     # the view's area as a grid of points (the off-screen fraction to ~1 %)
     gu, gv = np.meshgrid((np.arange(32) + 0.5) * w / 32, (np.arange(26) + 0.5) * h / 26)
     pts = camera_to_screen_mm(pose, np.stack([gu.ravel(), gv.ravel()], axis=1), (h, w))
-    max_off = limits["min_edge_fraction"]
+    max_off = limits.min_edge_fraction
 
     def on_screen(q):
         return float(np.mean(~scr.contains_mm(q[:, 0], q[:, 1]))) < max_off
@@ -163,28 +113,41 @@ def symmetric_views(pattern, pose, shape_hw, *, rotation_rad: float | None = Non
     dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
     for k in range(1, g):
         a = 2.0 * math.pi * k / g
-        if rotation_rad is not None and \
-                abs(math.remainder(pose.theta_rad + a - rotation_rad, 2.0 * math.pi)) > rotation_slack_rad:
+        if (
+            rotation_rad is not None
+            and abs(math.remainder(pose.theta_rad + a - rotation_rad, 2.0 * math.pi)) > rotation_slack_rad
+        ):
             continue  # the camera's known rotation excludes this copy
         ca, sa = math.cos(a), math.sin(a)
         copies += on_screen(np.stack([cx + ca * dx - sa * dy, cy + sa * dx + ca * dy], axis=1))
     return copies, g
 
 
-def check_symmetry(pattern, pose, shape_hw, *, rotation_rad: float | None = None,
-                   rotation_slack_rad: float = math.inf, limits=LIMITS) -> str:
+def check_symmetry(
+    pattern,
+    pose,
+    shape_hw,
+    *,
+    rotation_rad: float | None = None,
+    rotation_slack_rad: float = math.inf,
+    limits: Limits = DEFAULT_LIMITS,
+) -> str:
     """A fix from the spiral alone must not be one of several views that look the same."""
-    copies, g = symmetric_views(pattern, pose, shape_hw, rotation_rad=rotation_rad,
-                                rotation_slack_rad=rotation_slack_rad, limits=limits)
+    copies, g = symmetric_views(
+        pattern, pose, shape_hw, rotation_rad=rotation_rad, rotation_slack_rad=rotation_slack_rad, limits=limits
+    )
     if not copies:
         return ""
-    return (f"spiral-only fix ambiguous: the view is {g}-fold symmetric about the spiral centre and {copies} "
-            f"other pose(s) on the screen see the same image (no single-arm zone or screen edge in view); "
-            "a resolved LCD lattice or the camera's rotation (camera.json rotation_rad) tells them apart")
+    return (
+        f"spiral-only fix ambiguous: the view is {g}-fold symmetric about the spiral centre and {copies} "
+        f"other pose(s) on the screen see the same image (no single-arm zone or screen edge in view); "
+        "a resolved LCD lattice or the camera's rotation (camera.json rotation_rad) tells them apart"
+    )
 
 
-def mask_agreement(pattern, fit, edges, shape_hw, *, n_target: int = 3000, margin: float = 0.35,
-                   readout_motion_px=None) -> float:
+def mask_agreement(
+    pattern, fit, edges, shape_hw, *, n_target: int = 3000, margin: float = 0.35, readout_motion_px=None
+) -> float:
     """Fraction of decisive sample points where the fitted model predicts the observed ink.
 
     An independent test of the coarse fit: at a grid of pixels the pose maps to screen
@@ -197,9 +160,6 @@ def mask_agreement(pattern, fit, edges, shape_hw, *, n_target: int = 3000, margi
     """
     import numpy as np
 
-    from ..pose import Pose, camera_to_screen_mm
-    from ..raster import line_distance_mm
-
     mask = edges.ink_mask
     if mask is None:
         return 1.0
@@ -210,8 +170,6 @@ def mask_agreement(pattern, fit, edges, shape_hw, *, n_target: int = 3000, margi
     uv = np.stack([(cc.ravel() + 0.5) * d, (rr.ravel() + 0.5) * d], axis=1)
     obs = mask[rr.ravel(), cc.ravel()] > 0
     if readout_motion_px is not None:
-        from .rolling_shutter import unshear_px
-
         uv = unshear_px(uv, readout_motion_px, shape_hw[0])
     pose = Pose(fit.x_mm, fit.y_mm, fit.theta_rad, fit.scale_mm_per_px)
     s = camera_to_screen_mm(pose, uv, shape_hw)
@@ -221,8 +179,11 @@ def mask_agreement(pattern, fit, edges, shape_hw, *, n_target: int = 3000, margi
     on = scr.contains_mm(s[:, 0], s[:, 1])
     border = np.minimum.reduce([s[:, 0], scr.width_mm - s[:, 0], s[:, 1], scr.height_mm - s[:, 1]])
     rm = des.marker_radius_mm
-    ink = (~on & (np.abs(border) > margin * w)) | (on & (r < rm - margin * w)) | \
-          (on & (r >= rm) & (np.abs(dist) < 0.5 * w - margin * w))
+    ink = (
+        (~on & (np.abs(border) > margin * w))
+        | (on & (r < rm - margin * w))
+        | (on & (r >= rm) & (np.abs(dist) < 0.5 * w - margin * w))
+    )
     lit = on & (border > margin * w) & (r > rm + margin * w) & (np.abs(dist) > 0.5 * w + margin * w)
     # near zone starts the new arms begin with square ends: not decisive
     for rb in des.boundary_radii_mm:
@@ -244,130 +205,149 @@ def mask_agreement(pattern, fit, edges, shape_hw, *, n_target: int = 3000, margi
 MIN_DECISIVE_POINTS = 50
 
 
-def check_mask(agreement: float, *, limits=LIMITS) -> str:
+def check_mask(agreement: float, *, limits: Limits = DEFAULT_LIMITS) -> str:
     if math.isnan(agreement):
-        return (f"too little of the view lies clearly in a line or a lit area to check the spiral fit (fewer than "
-                f"{MIN_DECISIVE_POINTS} decisive points of the ink mask)")
-    if not agreement >= limits["min_mask_agreement"]:
+        return (
+            f"too little of the view lies clearly in a line or a lit area to check the spiral fit (fewer than "
+            f"{MIN_DECISIVE_POINTS} decisive points of the ink mask)"
+        )
+    if not agreement >= limits.min_mask_agreement:
         return f"fitted pattern does not match the image ({100 * agreement:.1f} % of the ink mask agrees)"
     return ""
 
 
-def check_lattice_consistency(birge, *, limits=LIMITS) -> str:
+def check_lattice_consistency(birge, *, limits: Limits = DEFAULT_LIMITS) -> str:
     """The harmonics of each lattice axis must tell the same position."""
     b = max(birge)
-    if not b <= limits["max_birge"]:
-        return (f"lattice harmonics disagree (Birge ratio {b:.1f}): the optics differ from the calibration's "
-                f"(defocus, motion blur during the exposure)?")
+    if not b <= limits.max_birge:
+        return (
+            f"lattice harmonics disagree (Birge ratio {b:.1f}): the optics differ from the calibration's "
+            f"(defocus, motion blur during the exposure)?"
+        )
     return ""
 
 
-def check_saturation(fraction: float, *, limits=LIMITS) -> str:
+def check_saturation(fraction: float, *, limits: Limits = DEFAULT_LIMITS) -> str:
     """The frame must not be clipped: a saturated lattice is not the calibrated one."""
-    if not fraction > limits["max_saturated_fraction"]:
+    if not fraction > limits.max_saturated_fraction:
         return ""
-    return (f"frame saturated: {100 * fraction:.1f} % of the pixels at the sensor's top code (a clipped lattice no "
-            f"longer matches the calibration): lower the exposure")
+    return (
+        f"frame saturated: {100 * fraction:.1f} % of the pixels at the sensor's top code (a clipped lattice no "
+        f"longer matches the calibration): lower the exposure"
+    )
 
 
-def check_square(non_square_ppm, *, limits=LIMITS) -> str:
+def check_square(non_square_ppm, *, limits: Limits = DEFAULT_LIMITS) -> str:
     """The image of the LCD lattice must be square (it is on the screen): the norm of the
     anisotropy and shear (ppm; NaN: not measured, passes), the largest stretch of the view
     times two whichever its direction."""
     an, sh = non_square_ppm
-    if not math.hypot(an, sh) > limits["max_non_square_ppm"]:
+    if not math.hypot(an, sh) > limits.max_non_square_ppm:
         return ""
-    return (f"the LCD lattice is not square in the image (anisotropy {an:+.0f} ppm, shear {sh:+.0f} ppm) beyond what "
-            f"camera.json's lens and tilt make of it: the camera moved during a rolling-shutter readout (say "
-            f"rolling_shutter in camera.json), or its tilt changed since the calibration (recalibrate)")
+    return (
+        f"the LCD lattice is not square in the image (anisotropy {an:+.0f} ppm, shear {sh:+.0f} ppm) beyond what "
+        f"camera.json's lens and tilt make of it: the camera moved during a rolling-shutter readout (say "
+        f"rolling_shutter in camera.json), or its tilt changed since the calibration (recalibrate)"
+    )
 
 
-def check_readout_motion(motion_px, *, limits=LIMITS) -> str:
+def check_readout_motion(motion_px, *, limits: Limits = DEFAULT_LIMITS) -> str:
     """A rolling-shutter camera's image may move by at most ``max_readout_motion_px`` during
     the readout (``motion_px``: (u, v) px, lattice.LatticeFine.readout_motion_px)."""
     d = math.hypot(*motion_px)
-    if not d > limits["max_readout_motion_px"]:
+    if not d > limits.max_readout_motion_px:
         return ""
-    return (f"the image moved {d:.2f} px during the rolling-shutter readout (at most "
-            f"{limits['max_readout_motion_px']:g} px): move slower while taking frames")
+    return (
+        f"the image moved {d:.2f} px during the rolling-shutter readout (at most "
+        f"{limits.max_readout_motion_px:g} px): move slower while taking frames"
+    )
 
 
-def check_keystone(keystone, model=(0.0, 0.0), border: bool = False, *, limits=LIMITS) -> str:
+def check_keystone(keystone, model=(0.0, 0.0), border: bool = False, *, limits: Limits = DEFAULT_LIMITS) -> str:
     """The lattice's scale across the frame must be what camera.json's lens and tilt make of
     it: ``keystone`` the measured change across the frame's width and height less the
     model's (relative; NaN: not measured, passes); ``model``, the model's own change, widens
     the limit by its relative part; ``border``, a screen edge in view, by
-    ``limits["keystone_border_widening"]``."""
+    ``limits.keystone_border_widening``."""
     worst = 1e6 * max((abs(v) for v in keystone), default=math.nan)
     made = max((abs(v) for v in model if math.isfinite(v)), default=0.0)
-    allowed = (limits["max_keystone_ppm"] * (limits["keystone_border_widening"] if border else 1.0)
-               + limits["max_keystone_relative"] * 1e6 * made)
+    allowed = (
+        limits.max_keystone_ppm * (limits.keystone_border_widening if border else 1.0)
+        + limits.max_keystone_relative * 1e6 * made
+    )
     if not worst > allowed:
         return ""
     gu, gv = 1e6 * keystone[0], 1e6 * keystone[1]
-    return (f"the LCD lattice's scale changes across the frame by ({gu:+.0f}, {gv:+.0f}) ppm (left to right, top "
-            f"to bottom) more than camera.json's lens and tilt explain: the camera was tilted, or its lens "
-            f"changed, since its calibration? Recalibrate it (spiralpos locate --calibrate)")
+    return (
+        f"the LCD lattice's scale changes across the frame by ({gu:+.0f}, {gv:+.0f}) ppm (left to right, top "
+        f"to bottom) more than camera.json's lens and tilt explain: the camera was tilted, or its lens "
+        f"changed, since its calibration? Recalibrate it (spiralpos locate --calibrate)"
+    )
 
 
-def check_depth_loss(fine, *, limits=LIMITS) -> str:
+def check_depth_loss(fine, *, limits: Limits = DEFAULT_LIMITS) -> str:
     """Each axis must rest on harmonics that kept their calibrated depth (motion blur
     during the exposure, or a focus changed since the calibration, takes it)."""
     share = max(fine.depth_lost)
-    if not share > limits["max_lost_share"]:
+    if not share > limits.max_lost_share:
         return ""
     ax, m, loss = fine.most_lost
-    return (f"the lattice's {ax} harmonic {m} kept {100.0 / loss:.0f} % of its calibrated contrast (motion blur "
-            f"during the exposure, or focus changed since the calibration): the harmonics left are not calibrated "
-            f"to nm")
+    return (
+        f"the lattice's {ax} harmonic {m} kept {100.0 / loss:.0f} % of its calibrated contrast (motion blur "
+        f"during the exposure, or focus changed since the calibration): the harmonics left are not calibrated "
+        f"to nm"
+    )
 
 
-def check_lattice_bend(bend: float, *, limits=LIMITS) -> str:
+def check_lattice_bend(bend: float, *, limits: Limits = DEFAULT_LIMITS) -> str:
     """The view must be straight when camera.json has no lens: a lens stretches the frame's
     centre less than its edges (NaN: not measured, passes)."""
-    if not abs(bend) > limits["max_lattice_bend"]:
+    if not abs(bend) > limits.max_lattice_bend:
         return ""
-    return (f"the LCD lattice is {1e6 * bend:+.0f} ppm finer in the frame's centre than over the frame: a lens "
-            "distortion not in camera.json? Calibrate the camera (spiralpos locate --calibrate)")
+    return (
+        f"the LCD lattice is {1e6 * bend:+.0f} ppm finer in the frame's centre than over the frame: a lens "
+        "distortion not in camera.json? Calibrate the camera (spiralpos locate --calibrate)"
+    )
 
 
-def check_coarse(fit, edges, *, limits=LIMITS) -> str:
+def check_coarse(fit, edges, *, limits: Limits = DEFAULT_LIMITS) -> str:
     """Plausibility of the spiral fit."""
     if not fit.success:
         return fit.message or "spiral fit failed"
-    if not math.isfinite(fit.rms_um) or fit.rms_um > limits["max_spiral_rms_um"]:
+    if not math.isfinite(fit.rms_um) or fit.rms_um > limits.max_spiral_rms_um:
         return f"spiral fit residuals too large ({fit.rms_um:.1f} um RMS)"
     frac = fit.inliers / max(fit.n_points, 1)
-    if frac < limits["min_inlier_fraction"]:
+    if frac < limits.min_inlier_fraction:
         return f"spiral model explains only {100 * frac:.0f} % of the edge points"
-    if fit.arms_seen < limits["min_arms"] and not edges.marker_blob:
+    if fit.arms_seen < limits.min_arms and not edges.marker_blob:
         return f"only {fit.arms_seen} arm winding(s) in view"
-    if fit.ambiguity < limits["min_ambiguity"]:
+    if fit.ambiguity < limits.min_ambiguity:
         return f"ambiguous spiral fit (rival solution {fit.ambiguity:.2f} x the cost)"
     return ""
 
 
-def check_agreement(coarse_minus_fine_mm, pitch_mm: float, *, limits=LIMITS) -> str:
+def check_agreement(coarse_minus_fine_mm, pitch_mm: float, *, limits: Limits = DEFAULT_LIMITS) -> str:
     """Coarse and fine must agree well inside half a pitch (else the integer is a guess)."""
-    lim = limits["max_coarse_fine_pitch"] * pitch_mm
+    lim = limits.max_coarse_fine_pitch * pitch_mm
     dx, dy = coarse_minus_fine_mm
     if not (abs(dx) <= lim and abs(dy) <= lim):
-        return (f"coarse and fine fixes disagree ({1e3 * dx:.1f}, {1e3 * dy:.1f}) um, "
-                f"limit {1e3 * lim:.1f} um")
+        return f"coarse and fine fixes disagree ({1e3 * dx:.1f}, {1e3 * dy:.1f}) um, limit {1e3 * lim:.1f} um"
     return ""
 
 
-def check_coarse_precision(fit, pitch_mm: float, *, limits=LIMITS) -> str:
+def check_coarse_precision(fit, pitch_mm: float, *, limits: Limits = DEFAULT_LIMITS) -> str:
     """The spiral fit must pin the position well inside half an LCD pitch on both axes
     (the integer pixel index comes from it: a fit good to a pitch picks a wrong one)."""
     import numpy as np
 
     cov = np.asarray(fit.cov, float)
     sig = float(np.sqrt(max(cov[0, 0], cov[1, 1]))) if cov.shape[0] >= 2 else math.inf
-    lim = 0.5 * pitch_mm / limits["coarse_sigmas_per_half_pitch"]
+    lim = 0.5 * pitch_mm / limits.coarse_sigmas_per_half_pitch
     if not sig <= lim:
-        return (f"spiral fit too coarse for the LCD pixel index: {1e3 * sig:.1f} um (1 sigma) against half a "
-                f"pitch of {500 * pitch_mm:.1f} um (more arms in view, or a pattern with denser arms, would help)")
+        return (
+            f"spiral fit too coarse for the LCD pixel index: {1e3 * sig:.1f} um (1 sigma) against half a "
+            f"pitch of {500 * pitch_mm:.1f} um (more arms in view, or a pattern with denser arms, would help)"
+        )
     return ""
 
 
@@ -399,11 +379,13 @@ def quarter_turn_separation_mm(pattern, pose, shape_hw) -> float:
     return best
 
 
-def check_quarter_turn_copies(pattern, pose, shape_hw, *, limits=LIMITS) -> str:
+def check_quarter_turn_copies(pattern, pose, shape_hw, *, limits: Limits = DEFAULT_LIMITS) -> str:
     """A lattice fix must not rest on a view that its quarter-turned near-copy matches."""
     sep = quarter_turn_separation_mm(pattern, pose, shape_hw)
-    if sep >= limits["min_quarter_turn_separation_mm"]:
+    if sep >= limits.min_quarter_turn_separation_mm:
         return ""
-    return (f"the view's copy under a quarter turn of the LCD lattice differs from it by only {1e3 * sep:.0f} um "
-            f"of arm movement (at least {1e3 * limits['min_quarter_turn_separation_mm']:.0f} needed): the spiral "
-            "can not tell the two apart here (a zone with too many arms for this field of view)")
+    return (
+        f"the view's copy under a quarter turn of the LCD lattice differs from it by only {1e3 * sep:.0f} um "
+        f"of arm movement (at least {1e3 * limits.min_quarter_turn_separation_mm:.0f} needed): the spiral "
+        "can not tell the two apart here (a zone with too many arms for this field of view)"
+    )

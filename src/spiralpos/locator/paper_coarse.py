@@ -20,17 +20,17 @@ import time
 
 import numpy as np
 
+from ..paper import methods as pm
 from .fix import Diagnostics, Fix, no_fix
 from .frontend import edge_points, extract_plane, lowpass_decimated
 from .fusion import lattice_candidates
-from .lattice import coarse_lattice, measure_lattice
-from .spiral_fit import _robust_cost, _screen_offsets, model_residuals
+from .lattice.square import coarse_lattice, measure_lattice
+from .spiral_fit import model_residuals, robust_cost, screen_offsets
 
 __all__ = ["locate_paper", "arm_samples_px"]
 
 
-def arm_samples_px(plane, *, decimation: int, period_px: float, line_width_px: float,
-                   min_samples: int = 45):
+def arm_samples_px(plane, *, decimation: int, period_px: float, line_width_px: float, min_samples: int = 45):
     """Ordered mass-centre samples (camera px) along the line nearest the frame centre."""
     import cv2
 
@@ -77,7 +77,6 @@ def arm_samples_px(plane, *, decimation: int, period_px: float, line_width_px: f
 
 def locate_paper(frame, pattern, camera, *, method: str) -> Fix:
     """A fix whose position comes from paper method 1, 2 or 3 (see the module docstring)."""
-    from ..paper import methods as pm
 
     t0 = time.perf_counter()
     plane = extract_plane(frame, camera.colour)
@@ -108,8 +107,9 @@ def locate_paper(frame, pattern, camera, *, method: str) -> Fix:
         if method == "paper1":
             res = pm.method1_tangent_slope(pts, (0.0, 0.0), alpha_rad=math.atan(1.0 / des.b), offset_points=off)
         elif method == "paper2":
-            res = pm.method2_compensated_slope(pts, (0.0, 0.0), alpha_rad=math.atan(1.0 / des.b),
-                                               offset_points=off, lines=max(2, min(60, off)))
+            res = pm.method2_compensated_slope(
+                pts, (0.0, 0.0), alpha_rad=math.atan(1.0 / des.b), offset_points=off, lines=max(2, min(60, off))
+            )
         else:
             res = pm.method3_general_system(pts, (0.0, 0.0), offset_points=off)
         if not res.success:
@@ -119,9 +119,12 @@ def locate_paper(frame, pattern, camera, *, method: str) -> Fix:
         x = des.centre_mm[0] - res.centre[0]
         y = des.centre_mm[1] - res.centre[1]
         if edges.n >= 20:
-            e, _, _ = model_residuals(pattern, np.array([x, y]) + _screen_offsets(edges.uv_px, plane.shape, th, scale),
-                                      des.line_width_px * pitch)
-            cost = float(_robust_cost(e, 0.01))
+            e, _, _ = model_residuals(
+                pattern,
+                np.array([x, y]) + screen_offsets(edges.uv_px, plane.shape, th, scale),
+                des.line_width_px * pitch,
+            )
+            cost = float(robust_cost(e, 0.01))
         else:
             cost = 0.0
         if best is None or cost < best[0]:
@@ -129,8 +132,13 @@ def locate_paper(frame, pattern, camera, *, method: str) -> Fix:
     if best is None or best[1] is None:
         return no_fix(f"paper method failed: {best[2] if best else 'no candidate'}", method=method)
     x, y, th = best[1]
-    diag = Diagnostics(edge_points=int(len(samples)), lattice_contrast=lat.contrast, lattice_snr=lat.snr,
-                       timings_ms=(("total", 1e3 * (time.perf_counter() - t0)),))
+    diag = Diagnostics(
+        edge_points=int(len(samples)),
+        lattice_contrast=lat.contrast,
+        lattice_snr=lat.snr,
+        timings_ms=(("total", 1e3 * (time.perf_counter() - t0)),),
+    )
     cov = np.diag([np.nan, np.nan, lat.cov_kappa_phi[1, 1], (pitch / (2 * math.pi)) ** 2 * lat.cov_kappa_phi[0, 0]])
-    return Fix("ok", "", float(x), float(y), float(th), float(scale), cov, method=method, source="paper",
-               diagnostics=diag)
+    return Fix(
+        "ok", "", float(x), float(y), float(th), float(scale), cov, method=method, source="paper", diagnostics=diag
+    )

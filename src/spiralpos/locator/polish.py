@@ -1,9 +1,9 @@
 """The polish: the pose by a weighted least-squares fit of the image model to every pixel.
 
 Given a fix good to well under a sub-pixel stripe (the lattice fix: nanometres), the
-model of :mod:`.screen_response` is fitted to the frame's own plane by Gauss-Newton in
+model of :mod:`spiralpos.locator.models.screen_response` is fitted to the frame's own plane by Gauss-Newton in
 (x, y, theta, scale) with the brightness g and the offset o, one pass of
-:func:`~spiralpos.locator.kernels_model.normal_equations` per step: its gradient is summed
+:func:`~spiralpos.locator.kernels.model.normal_equations` per step: its gradient is summed
 over every pixel not within 4 sigma of the clip level, so the solution is where the
 gradient over all of them vanishes.  With the noise model's weights this is the maximum-likelihood
 estimate of the Gaussian-noise approximation, whose covariance is the Cramer-Rao bound
@@ -25,16 +25,16 @@ import numpy as np
 from ..errors import ConfigError
 from ..geometry import wrap_angle_rad
 from ..pose import Pose
-from .distortion import check_coefficients
-from .kernels_model import normal_equations
-from .screen_response import LENS_FORMS, LIGHT_BORDER_PX, ScreenResponse, lens_tuple, linear_light
+from .kernels.model import normal_equations
+from .models.lens import check_coefficients
+from .models.screen_response import LENS_FORMS, LIGHT_BORDER_PX, ScreenResponse, lens_tuple, linear_light
 
 __all__ = ["PolishResult", "polish", "ACCEPT_STEP_MM", "MAX_CHI2_REDUCED"]
 
-ACCEPT_STEP_MM = 1e-5        # a pass whose step moves no pixel by more than 10 nm ends the fit
-MAX_CHI2_REDUCED = 3.0       # above it the model does not describe the frame: no polish
+ACCEPT_STEP_MM = 1e-5  # a pass whose step moves no pixel by more than 10 nm ends the fit
+MAX_CHI2_REDUCED = 3.0  # above it the model does not describe the frame: no polish
 MIN_PIXELS = 10_000
-JJ_STEP = 2                  # the normal matrix from every 2nd row and column (it sets the step only)
+JJ_STEP = 2  # the normal matrix from every 2nd row and column (it sets the step only)
 
 
 @dataclass(frozen=True)
@@ -71,8 +71,16 @@ class PolishResult:
     last_step_mm: float = math.nan
 
 
-def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
-           max_passes: int = 5, distortion=(0.0, 0.0), tangential_sigma=(0.0, 0.0)) -> PolishResult:
+def polish(
+    plane: np.ndarray,
+    pattern,
+    response: ScreenResponse,
+    start: Pose,
+    *,
+    max_passes: int = 5,
+    distortion=(0.0, 0.0),
+    tangential_sigma=(0.0, 0.0),
+) -> PolishResult:
     """Fit the image model to ``plane`` starting at ``start``.
 
     Parameters
@@ -89,7 +97,7 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
     distortion : (float, float), (float, float, float, float), 8 or 10 floats
         The lens's radial distortion (k1, k2[, centre u, v px]), the view's projection
         (a, s, p_u, p_v) and the lens's tangential terms (p1, p2)
-        (:mod:`spiralpos.locator.distortion`; keyword only, default none).
+        (:mod:`spiralpos.locator.models.lens`; keyword only, default none).
     tangential_sigma : (float, float)
         Standard errors of the lens's tangential terms (p1, p2) (keyword only): the
         covariance takes them through the fix's own sensitivity to each, measured by one
@@ -105,9 +113,11 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
         raise ConfigError("plane", f"{plane.shape} {plane.dtype}", "a 2-D integer or float32/float64 array")
     if not isinstance(response, ScreenResponse):
         raise ConfigError("response", type(response).__name__, "a ScreenResponse")
-    if not isinstance(start, Pose) or not all(math.isfinite(v) for v in (start.x_mm, start.y_mm, start.theta_rad,
-                                                                         start.scale_mm_per_px)) \
-            or start.scale_mm_per_px <= 0:
+    if (
+        not isinstance(start, Pose)
+        or not all(math.isfinite(v) for v in (start.x_mm, start.y_mm, start.theta_rad, start.scale_mm_per_px))
+        or start.scale_mm_per_px <= 0
+    ):
         raise ConfigError("start", start, "a Pose with finite values and a positive scale")
     if not isinstance(max_passes, int) or not 1 <= max_passes <= 50:
         raise ConfigError("max_passes", max_passes, "an integer in 1 .. 50")
@@ -118,8 +128,10 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
     check_coefficients(*lens[:2], name="distortion")
     if not all(math.isfinite(c) for c in lens[2:4]):
         raise ConfigError("distortion", distortion, "a finite centre")
-    if not (all(math.isfinite(c) and abs(c) <= 0.05 for c in lens[4:6])
-            and all(math.isfinite(c) and abs(c) <= 1e-3 for c in lens[6:8])):
+    if not (
+        all(math.isfinite(c) and abs(c) <= 0.05 for c in lens[4:6])
+        and all(math.isfinite(c) and abs(c) <= 1e-3 for c in lens[6:8])
+    ):
         raise ConfigError("distortion", distortion, "a projection with |a|, |s| <= 0.05 and |p| <= 1e-3 per px")
     if not all(math.isfinite(c) and abs(c) <= 0.05 for c in lens[8:]):
         raise ConfigError("distortion", distortion, "tangential terms with |p1|, |p2| <= 0.05")
@@ -135,10 +147,29 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
     quantised = bool(np.issubdtype(plane.dtype, np.integer))
     for n_pass in range(1, max_passes + 1):
         (sa, at), (sb, bt) = response.profiles(s, p)
-        jj, jr, chi2_sum, n = normal_equations(plane, response.saturation_dn, light, LIGHT_BORDER_PX, at, sa, bt, sb,
-                                               x / p, y / p, th, s / p, g, o,
-                                               response.noise_gain_dn, response.noise_floor_dn2, JJ_STEP, quantised,
-                                               response.vignetting_rho2, response.vignetting_rho4, *lens)
+        jj, jr, chi2_sum, n = normal_equations(
+            plane,
+            response.saturation_dn,
+            light,
+            LIGHT_BORDER_PX,
+            at,
+            sa,
+            bt,
+            sb,
+            x / p,
+            y / p,
+            th,
+            s / p,
+            g,
+            o,
+            response.noise_gain_dn,
+            response.noise_floor_dn2,
+            JJ_STEP,
+            quantised,
+            response.vignetting_rho2,
+            response.vignetting_rho4,
+            *lens,
+        )
         if n < MIN_PIXELS:
             return PolishResult(False, f"only {n} unsaturated pixels see the screen model", passes=n_pass)
         d = np.sqrt(np.diag(jj))
@@ -148,7 +179,7 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
             inv = np.linalg.inv(jj / np.outer(d, d)) / np.outer(d, d)
         except np.linalg.LinAlgError:
             return PolishResult(False, "singular normal equations", passes=n_pass)
-        dp = inv @ jr   # x, y, k in pitch units, theta in rad, then g and o in DN
+        dp = inv @ jr  # x, y, k in pitch units, theta in rad, then g and o in DN
         chi2 = float(chi2_sum) / max(n - 6, 1)
         g_new = g + float(dp[4])
         if not (math.isfinite(g_new) and g_new > 0):
@@ -167,11 +198,22 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
         if step_mm <= ACCEPT_STEP_MM and bright_ok:
             break
     else:
-        return PolishResult(False, f"not converged in {max_passes} passes (last step {1e6 * step_mm:.1f} nm)",
-                            passes=max_passes, chi2_reduced=chi2, last_step_mm=step_mm)
+        return PolishResult(
+            False,
+            f"not converged in {max_passes} passes (last step {1e6 * step_mm:.1f} nm)",
+            passes=max_passes,
+            chi2_reduced=chi2,
+            last_step_mm=step_mm,
+        )
     if chi2 > MAX_CHI2_REDUCED:
-        return PolishResult(False, f"the screen model does not describe this frame (reduced chi2 {chi2:.2f})",
-                            chi2_reduced=chi2, pixels=n, passes=n_pass, last_step_mm=step_mm)
+        return PolishResult(
+            False,
+            f"the screen model does not describe this frame (reduced chi2 {chi2:.2f})",
+            chi2_reduced=chi2,
+            pixels=n,
+            passes=n_pass,
+            last_step_mm=step_mm,
+        )
     units = np.array([p, p, 1.0, p])
     cov = inv[:4, :4] * np.outer(units, units) * max(chi2, 1.0)
     sig_t = tuple(float(v) for v in tangential_sigma)
@@ -180,10 +222,29 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
         # step with it as it is, ~0): that term's share of the position error
         def step(lens_now):
             (sa, at), (sb, bt) = response.profiles(s, p)
-            jj_, jr_, _, _ = normal_equations(plane, response.saturation_dn, light, LIGHT_BORDER_PX, at, sa, bt, sb,
-                                              x / p, y / p, th, s / p, g, o, response.noise_gain_dn,
-                                              response.noise_floor_dn2, JJ_STEP, quantised,
-                                              response.vignetting_rho2, response.vignetting_rho4, *lens_now)
+            jj_, jr_, _, _ = normal_equations(
+                plane,
+                response.saturation_dn,
+                light,
+                LIGHT_BORDER_PX,
+                at,
+                sa,
+                bt,
+                sb,
+                x / p,
+                y / p,
+                th,
+                s / p,
+                g,
+                o,
+                response.noise_gain_dn,
+                response.noise_floor_dn2,
+                JJ_STEP,
+                quantised,
+                response.vignetting_rho2,
+                response.vignetting_rho4,
+                *lens_now,
+            )
             d_ = np.sqrt(np.diag(jj_))
             return (np.linalg.inv(jj_ / np.outer(d_, d_)) / np.outer(d_, d_) @ jr_)[:4] * units
 
@@ -194,5 +255,15 @@ def polish(plane: np.ndarray, pattern, response: ScreenResponse, start: Pose, *,
                 moved[i] += sig
                 dv = step(tuple(moved)) - base
                 cov = cov + np.outer(dv, dv)
-    return PolishResult(True, f"{n_pass} pass(es), reduced chi2 {chi2:.3f}",
-                        Pose(x, y, float(wrap_angle_rad(th)), s), cov, g, o, chi2, n, n_pass, step_mm)
+    return PolishResult(
+        True,
+        f"{n_pass} pass(es), reduced chi2 {chi2:.3f}",
+        Pose(x, y, float(wrap_angle_rad(th)), s),
+        cov,
+        g,
+        o,
+        chi2,
+        n,
+        n_pass,
+        step_mm,
+    )

@@ -26,16 +26,26 @@ picks the arm; the known scale (lattice or camera) is what breaks the self-simil
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..geometry import wrap_angle_rad
 from ..raster import line_distance_mm
-from . import kernels
-from .order_stats import median
+from .kernels import spiral as kernels
+from .kernels.order_stats import median
 
-__all__ = ["SpiralFit", "model_residuals", "model_residuals_numpy", "ray_centre_px", "find_centre_px", "refine", "fit_spiral"]
+__all__ = [
+    "SpiralFit",
+    "model_residuals",
+    "model_residuals_numpy",
+    "ray_centre_px",
+    "find_centre_px",
+    "refine",
+    "fit_spiral",
+    "robust_cost",
+    "screen_offsets",
+]
 
 
 @dataclass(frozen=True)
@@ -84,8 +94,22 @@ class SpiralFit:
 
 
 def _failed(message, theta=math.nan, scale=math.nan, n=0) -> SpiralFit:
-    return SpiralFit(False, message, math.nan, math.nan, theta, scale, np.full((2, 2), np.nan),
-                     math.nan, math.nan, 0, n, 0, 0.0, ())
+    return SpiralFit(
+        success=False,
+        message=message,
+        x_mm=math.nan,
+        y_mm=math.nan,
+        theta_rad=theta,
+        scale_mm_per_px=scale,
+        cov=np.full((2, 2), np.nan),
+        line_width_mm=math.nan,
+        rms_um=math.nan,
+        inliers=0,
+        n_points=n,
+        arms_seen=0,
+        ambiguity=0.0,
+        free=(),
+    )
 
 
 def model_residuals(pattern, s_mm: np.ndarray, width_mm: float, *, gradient: bool = True):
@@ -98,8 +122,9 @@ def model_residuals(pattern, s_mm: np.ndarray, width_mm: float, *, gradient: boo
     s_mm = np.asarray(s_mm, dtype=np.float64)
     shp = s_mm.shape[:-1]
     flat = s_mm.reshape(-1, 2)
-    e, gx, gy, kind = kernels.residuals(np.ascontiguousarray(flat[:, 0]), np.ascontiguousarray(flat[:, 1]),
-                                        *kernels.model_params(pattern, width_mm))
+    e, gx, gy, kind = kernels.residuals(
+        np.ascontiguousarray(flat[:, 0]), np.ascontiguousarray(flat[:, 1]), *kernels.model_params(pattern, width_mm)
+    )
     if not gradient:
         return e.reshape(shp), None, kind.reshape(shp)
     return e.reshape(shp), np.stack([gx, gy], axis=-1).reshape(shp + (2,)), kind.reshape(shp)
@@ -179,8 +204,7 @@ def model_residuals_numpy(pattern, s_mm: np.ndarray, width_mm: float, *, gradien
     return np.nan_to_num(e, nan=1e3, posinf=1e3), np.nan_to_num(g), kind
 
 
-def ray_centre_px(uv_px: np.ndarray, normal: np.ndarray, weight: np.ndarray, b: float,
-                  iterations: int = 4):
+def ray_centre_px(uv_px: np.ndarray, normal: np.ndarray, weight: np.ndarray, b: float, iterations: int = 4):
     """Least-squares intersection of the rays through the points towards the spiral centre.
 
     Returns (centre_px (2,), cov_px (2, 2) (unscaled normal-matrix inverse times the
@@ -189,10 +213,14 @@ def ray_centre_px(uv_px: np.ndarray, normal: np.ndarray, weight: np.ndarray, b: 
     ang = math.atan(b) + math.pi / 2.0
     # the reweighting loop compiled (kernels.ray_irls: the NumPy version's steps, same to
     # ~1e-12 px; its per-iteration temporaries, median and solve cost ~2 ms a cold fix)
-    cen, a, swr, sw, ok = kernels.ray_irls(np.ascontiguousarray(uv_px, dtype=np.float64),
-                                           np.ascontiguousarray(normal, dtype=np.float64),
-                                           np.ascontiguousarray(weight, dtype=np.float64),
-                                           math.cos(ang), math.sin(ang), int(iterations))
+    cen, a, swr, sw, ok = kernels.ray_irls(
+        np.ascontiguousarray(uv_px, dtype=np.float64),
+        np.ascontiguousarray(normal, dtype=np.float64),
+        np.ascontiguousarray(weight, dtype=np.float64),
+        math.cos(ang),
+        math.sin(ang),
+        int(iterations),
+    )
     if not ok:
         return None
     var = float(swr / max(sw, 1e-12))
@@ -200,7 +228,7 @@ def ray_centre_px(uv_px: np.ndarray, normal: np.ndarray, weight: np.ndarray, b: 
     return cen, cov
 
 
-def _screen_offsets(uv_px, shape_hw, theta, scale):
+def screen_offsets(uv_px, shape_hw, theta, scale):
     h, w = shape_hw
     du = uv_px[:, 0] - w / 2.0
     dv = uv_px[:, 1] - h / 2.0
@@ -208,13 +236,26 @@ def _screen_offsets(uv_px, shape_hw, theta, scale):
     return np.stack([scale * (c * du - s * dv), scale * (s * du + c * dv)], axis=1)
 
 
-def _robust_cost(e_mm, tau_mm):
+def robust_cost(e_mm, tau_mm):
     q = (e_mm / tau_mm) ** 2
     return np.sum(np.minimum(q, 1.0), axis=-1)
 
 
-def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_theta=False,
-           iterations: int = 8, tau_um: float | None = None, stats: bool = True):
+def refine(
+    pattern,
+    uv_px,
+    shape_hw,
+    x0,
+    y0,
+    theta,
+    scale,
+    width_mm,
+    *,
+    fit_theta=False,
+    iterations: int = 8,
+    tau_um: float | None = None,
+    stats: bool = True,
+):
     """Robust Gauss-Newton of (x, y[, theta], w).  Returns a SpiralFit.
 
     ``stats=False``: the fitted (x, y, theta, w) only; the residual statistics (RMS,
@@ -232,20 +273,46 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
     # normal equations and the 2-4 unknowns' solve without NumPy's per-call overhead)
     des = pattern.design
     prm = kernels.model_params(pattern, width_mm)
-    code = kernels.gauss_newton(du, dv, p, float(scale), float(width_mm), des.line_width_px * pattern.screen.pitch_mm,
-                                bool(fit_theta), int(iterations), -1.0 if tau is None else float(tau),
-                                *prm[:8], prm[10], prm[11])
-    if code == 1:
+    code = kernels.gauss_newton(
+        du,
+        dv,
+        p,
+        float(scale),
+        float(width_mm),
+        des.line_width_px * pattern.screen.pitch_mm,
+        bool(fit_theta),
+        int(iterations),
+        -1.0 if tau is None else float(tau),
+        *prm[:8],
+        prm[10],
+        prm[11],
+    )
+    if code == kernels.GN_SINGULAR:
         return _failed("spiral fit singular", theta, scale, len(du))
-    if code == 2:
+    if code == kernels.GN_DIVERGED:
         return _failed("spiral fit diverged", theta, scale, len(du))
     if not stats:
-        return SpiralFit(True, "", float(p[0]), float(p[1]), float(p[2]), float(scale), np.full((2, 2), np.nan),
-                         float(p[3]), math.nan, 0, int(len(du)), 0, math.inf, ())
+        return SpiralFit(
+            success=True,
+            message="",
+            x_mm=float(p[0]),
+            y_mm=float(p[1]),
+            theta_rad=float(p[2]),
+            scale_mm_per_px=float(scale),
+            cov=np.full((2, 2), np.nan),
+            line_width_mm=float(p[3]),
+            rms_um=math.nan,
+            inliers=0,
+            n_points=int(len(du)),
+            arms_seen=0,
+            ambiguity=math.inf,
+            free=(),
+        )
     free = pose_free + [3]
     # final statistics at the solution
-    e, gx, gy, kind, ox, oy = kernels.pose_residuals(du, dv, p[0], p[1], math.cos(p[2]), math.sin(p[2]),
-                                                     scale, *kernels.model_params(pattern, p[3]))
+    e, gx, gy, kind, ox, oy = kernels.pose_residuals(
+        du, dv, p[0], p[1], math.cos(p[2]), math.sin(p[2]), scale, *kernels.model_params(pattern, p[3])
+    )
     g = np.stack([gx, gy], axis=1)
     pts = np.stack([p[0] + ox, p[1] + oy], axis=1)
     mad = 1.4826 * median(np.abs(e - median(e)))
@@ -260,7 +327,7 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
     try:
         # edge points along a line are correlated (neighbouring decimated pixels see the
         # same blurred edge): count one independent point per line width of edge
-        cov_full = np.linalg.inv(jf.T @ jf) * rms ** 2 * 4.0
+        cov_full = np.linalg.inv(jf.T @ jf) * rms**2 * 4.0
     except np.linalg.LinAlgError:
         cov_full = np.full((len(free), len(free)), np.inf)
     pose_free = [i for i in free if i != 3]
@@ -270,9 +337,22 @@ def refine(pattern, uv_px, shape_hw, x0, y0, theta, scale, width_mm, *, fit_thet
     on_line = np.flatnonzero(inl & (kind == 0))
     arms = _count_arms(pattern, pts[on_line[:: max(1, len(on_line) // 400)]])
     names = ("x_mm", "y_mm", "theta_rad")
-    return SpiralFit(True, "", float(p[0]), float(p[1]), float(p[2]), float(scale), cov, float(p[3]),
-                     rms * 1e3, int(inl.sum()), int(len(e)), arms, math.inf,
-                     tuple(names[i] for i in pose_free))
+    return SpiralFit(
+        success=True,
+        message="",
+        x_mm=float(p[0]),
+        y_mm=float(p[1]),
+        theta_rad=float(p[2]),
+        scale_mm_per_px=float(scale),
+        cov=cov,
+        line_width_mm=float(p[3]),
+        rms_um=rms * 1e3,
+        inliers=int(inl.sum()),
+        n_points=int(len(e)),
+        arms_seen=arms,
+        ambiguity=math.inf,
+        free=tuple(names[i] for i in pose_free),
+    )
 
 
 def _count_arms(pattern, pts):
@@ -310,10 +390,16 @@ def _coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm, dtype=np
     """
     if dtype == np.float64:
         # the compiled loop (the same sums to ~1e-14; no candidates x points temporaries)
-        mag, zr, zi = kernels.coherence(np.ascontiguousarray(q_px, dtype=np.float64),
-                                        np.ascontiguousarray(wts, dtype=np.float64),
-                                        np.ascontiguousarray(centres_px, dtype=np.float64), float(scale),
-                                        float(a_mm), float(b), float(n_arms), float(r_min_mm))
+        mag, zr, zi = kernels.coherence(
+            np.ascontiguousarray(q_px, dtype=np.float64),
+            np.ascontiguousarray(wts, dtype=np.float64),
+            np.ascontiguousarray(centres_px, dtype=np.float64),
+            float(scale),
+            float(a_mm),
+            float(b),
+            float(n_arms),
+            float(r_min_mm),
+        )
         return mag, zr + 1j * zi
     # u and v apart: NumPy's loops over a last axis of length 2 cost more than the arithmetic
     du = (q_px[None, :, 0] - centres_px[:, None, 0]).astype(dtype, copy=False)
@@ -325,8 +411,9 @@ def _coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm, dtype=np
     ww = np.where(rr > r_min_mm, wts[None, :].astype(dtype), dtype(0.0))
     arg = dtype(n_arms) * np.nan_to_num(psi)
     sw = np.maximum(ww.sum(axis=1, dtype=np.float64), 1e-12)
-    z = (np.sum(ww * np.cos(arg), axis=1, dtype=np.float64)
-         + 1j * np.sum(ww * np.sin(arg), axis=1, dtype=np.float64)) / sw
+    z = (
+        np.sum(ww * np.cos(arg), axis=1, dtype=np.float64) + 1j * np.sum(ww * np.sin(arg), axis=1, dtype=np.float64)
+    ) / sw
     return np.abs(z), z
 
 
@@ -415,8 +502,20 @@ def _polish_centre(best, qq, ww, scale, des, n_lcm, rmin):
     return best, float(coh[0]), complex(z[0])
 
 
-def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe: int = 90,
-                  fine: bool = False, wide: bool = False, bound: float = math.inf):
+def _polish_start(
+    pattern,
+    uv,
+    shape_hw,
+    x0,
+    y0,
+    theta,
+    scale,
+    width_mm,
+    n_probe: int = 90,
+    fine: bool = False,
+    wide: bool = False,
+    bound: float = math.inf,
+):
     """Grid search around a start: the ray direction (to the spiral centre) is known to a
     few mrad, i.e. a few tenths of a mm across the ray at tens of mm, too far for
     Gauss-Newton to pull in; along the ray the coherence search is good to ~0.05 mm.
@@ -425,7 +524,7 @@ def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe
     ``bound`` (per point)."""
     des = pattern.design
     idx = np.linspace(0, len(uv) - 1, min(n_probe, len(uv))).astype(int)
-    dlt = _screen_offsets(uv[idx], shape_hw, theta, scale)
+    dlt = screen_offsets(uv[idx], shape_hw, theta, scale)
     rv = np.array([x0 - des.centre_mm[0], y0 - des.centre_mm[1]])
     rr = float(np.hypot(*rv))
     er = rv / rr if rr > 1e-9 else np.array([1.0, 0.0])
@@ -441,15 +540,20 @@ def _polish_start(pattern, uv, shape_hw, x0, y0, theta, scale, width_mm, n_probe
     ar = st_r * np.arange(-int(half_r / st_r), int(half_r / st_r) + 1)
     cand = np.array([x0, y0])[None, None, :] + ar[:, None, None] * er + at[None, :, None] * et
     cand = cand.reshape(-1, 2)
-    # argmin of _robust_cost(model_residuals(cand + dlt), 0.25 w) over the candidates, in
+    # argmin of robust_cost(model_residuals(cand + dlt), 0.25 w) over the candidates, in
     # one compiled loop that drops a candidate once its partial cost exceeds the best
     # the candidates nearest the start first (the argmin does not depend on the order,
     # only how soon the others can stop)
     ii, jj = np.meshgrid(np.arange(len(ar)) - len(ar) // 2, np.arange(len(at)) - len(at) // 2, indexing="ij")
     order = np.argsort((ii * st_r) ** 2 + (jj * st_t) ** 2, axis=None, kind="stable")
-    j, cost = kernels.grid_best_below(np.ascontiguousarray(cand), np.ascontiguousarray(dlt), 0.25 * width_mm,
-                                      order.astype(np.int64), float(bound) * len(idx),
-                                      *kernels.model_params(pattern, width_mm))
+    j, cost = kernels.grid_best_below(
+        np.ascontiguousarray(cand),
+        np.ascontiguousarray(dlt),
+        0.25 * width_mm,
+        order.astype(np.int64),
+        float(bound) * len(idx),
+        *kernels.model_params(pattern, width_mm),
+    )
     if j < 0:
         return float(x0), float(y0), math.inf
     return float(cand[j, 0]), float(cand[j, 1]), float(cost) / len(idx)
@@ -471,8 +575,9 @@ def _arm_lcm(des) -> int:
 BRANCH_BOUND = (6.0, 0.3)
 
 
-def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prior_xy=None,
-               max_refine: int = 4, wide: bool = False):
+def fit_spiral(
+    pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prior_xy=None, max_refine: int = 4, wide: bool = False
+):
     """Coarse fix from edge points.
 
     Parameters
@@ -506,10 +611,10 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
         n_lcm = _arm_lcm(des)
         period = 2 * math.pi / n_lcm
         c_run = math.inf
-        for cen, z in [(cen, z)] + ([] if rays is None else [(rays[0], rays[2])]):
+        for cen, z in [(cen, z)] + ([] if rays is None else [(rays[0], rays[2])]):  # noqa: B020 - the last one tried stays
             # the arm condition phi_screen - ln(r/a)/b - phase = 0 mod 2 pi / N, with
             # phi_screen = phi_camera + theta, fixes theta modulo 2 pi / N
-            th_n = (-np.angle(z) / n_lcm + des.phase_rad)
+            th_n = -np.angle(z) / n_lcm + des.phase_rad
             if thetas is None:
                 cand_th = [th_n + k * period for k in range(n_lcm)]
             else:
@@ -523,8 +628,9 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
                 # one first, nearly always): a branch far worse than the best so far is
                 # dropped by the cost filter below, so its grid need not finish (BRANCH_BOUND)
                 bnd = max(BRANCH_BOUND[0] * c_run, BRANCH_BOUND[1]) if BRANCH_BOUND else math.inf
-                x0, y0, pc = _polish_start(pattern, uv, shape_hw, x0, y0, th, scale, width, n_probe=80, wide=wide,
-                                           bound=bnd)
+                x0, y0, pc = _polish_start(
+                    pattern, uv, shape_hw, x0, y0, th, scale, width, n_probe=80, wide=wide, bound=bnd
+                )
                 c_run = min(c_run, pc)
                 starts.append((x0, y0, th, pc))
         # the two best branches again with more points (the cost decides among them)
@@ -546,8 +652,19 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
     scored = []
     for x0, y0, th in starts:
         # tracking returns this fit itself: its statistics are needed only then
-        f = refine(pattern, uv[sub], shape_hw, x0, y0, th, scale, width, fit_theta=fit_theta, iterations=6,
-                   stats=prior_xy is not None)
+        f = refine(
+            pattern,
+            uv[sub],
+            shape_hw,
+            x0,
+            y0,
+            th,
+            scale,
+            width,
+            fit_theta=fit_theta,
+            iterations=6,
+            stats=prior_xy is not None,
+        )
         if f.success and math.isfinite(f.x_mm) and math.isfinite(f.y_mm):
             cst = _final_cost(pattern, uv[sub], shape_hw, f)
             if math.isfinite(cst):
@@ -558,26 +675,44 @@ def fit_spiral(pattern, edges, shape_hw, *, thetas, scale, fit_theta=False, prio
     best_cost, f0 = scored[0]
     # a rival is a different solution (another arm, another 90-degree branch), not the
     # same one reached from another start
-    rival = next((c for c, f in scored[1:] if math.hypot(f.x_mm - f0.x_mm, f.y_mm - f0.y_mm) > 0.05
-                  or abs(float(wrap_angle_rad(f.theta_rad - f0.theta_rad))) > 0.01), math.inf)
+    rival = next(
+        (
+            c
+            for c, f in scored[1:]
+            if math.hypot(f.x_mm - f0.x_mm, f.y_mm - f0.y_mm) > 0.05
+            or abs(float(wrap_angle_rad(f.theta_rad - f0.theta_rad))) > 0.01
+        ),
+        math.inf,
+    )
     if prior_xy is not None:
         best = f0  # tracking: the fit from the prior on the thinned points is the answer
     else:
         final = np.linspace(0, edges.n - 1, min(edges.n, 1500)).astype(int)
-        best = refine(pattern, uv[final], shape_hw, f0.x_mm, f0.y_mm, f0.theta_rad, scale, f0.line_width_mm,
-                      fit_theta=fit_theta, iterations=4)
+        best = refine(
+            pattern,
+            uv[final],
+            shape_hw,
+            f0.x_mm,
+            f0.y_mm,
+            f0.theta_rad,
+            scale,
+            f0.line_width_mm,
+            fit_theta=fit_theta,
+            iterations=4,
+        )
     if not best.success:
         return best
     # the chosen solution's cost after the final fit (a start may need the full point set
     # to converge), on the same points as the rivals'
     best_cost = min(best_cost, _final_cost(pattern, uv[sub], shape_hw, best))
     amb = rival / max(best_cost, 1e-12)
-    return SpiralFit(**{**best.__dict__, "ambiguity": float(amb)})
+    return replace(best, ambiguity=float(amb))
 
 
 def _final_cost(pattern, uv, shape_hw, f: SpiralFit):
     h, w = shape_hw
-    dlt = _screen_offsets(uv, shape_hw, f.theta_rad, f.scale_mm_per_px)
-    cost = kernels.grid_costs(np.array([[f.x_mm, f.y_mm]]), np.ascontiguousarray(dlt), 0.01,
-                              *kernels.model_params(pattern, f.line_width_mm))
+    dlt = screen_offsets(uv, shape_hw, f.theta_rad, f.scale_mm_per_px)
+    cost = kernels.grid_costs(
+        np.array([[f.x_mm, f.y_mm]]), np.ascontiguousarray(dlt), 0.01, *kernels.model_params(pattern, f.line_width_mm)
+    )
     return float(cost[0] / len(dlt))

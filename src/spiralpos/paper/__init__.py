@@ -8,8 +8,13 @@ when figures are asked for.
 
 from .methods import CentreResult, method1_tangent_slope, method2_compensated_slope, method3_general_system
 
-__all__ = ["CentreResult", "method1_tangent_slope", "method2_compensated_slope",
-           "method3_general_system", "reproduction_summary"]
+__all__ = [
+    "CentreResult",
+    "method1_tangent_slope",
+    "method2_compensated_slope",
+    "method3_general_system",
+    "reproduction_summary",
+]
 
 
 def __getattr__(name):

@@ -11,10 +11,25 @@ import math
 from dataclasses import dataclass
 
 __all__ = [
-    "MM_PER_UNIT", "SCREEN_WIDTH_PX", "SCREEN_WIDTH_MM", "SCREEN_WIDTH_UNITS",
-    "PAPER_A", "PAPER_B", "PAPER_ALPHA_DEG", "EXAMPLE_CENTRE", "EXAMPLE_ROI_CENTRE",
-    "EXAMPLE_OFFSET_POINTS", "TABLE1", "Table2Row", "TABLE2", "TABLE4", "Table5Row", "TABLE5",
-    "units_to_mm", "mm_to_units", "roi_units_to_screen_mm",
+    "MM_PER_UNIT",
+    "SCREEN_WIDTH_PX",
+    "SCREEN_WIDTH_MM",
+    "SCREEN_WIDTH_UNITS",
+    "PAPER_A",
+    "PAPER_B",
+    "PAPER_ALPHA_DEG",
+    "EXAMPLE_CENTRE",
+    "EXAMPLE_ROI_CENTRE",
+    "EXAMPLE_OFFSET_POINTS",
+    "TABLE1",
+    "Table2Row",
+    "TABLE2",
+    "TABLE4",
+    "Table5Row",
+    "TABLE5",
+    "units_to_mm",
+    "mm_to_units",
+    "roi_units_to_screen_mm",
 ]
 
 # Section 2.6 / Table 3: 640 px = 51.70 mm = 4.202453987724 Matlab units.
@@ -120,8 +135,7 @@ def roi_units_to_screen_mm(xy_units, *, roi_top_left_mm, roi_height_units: float
 
     p = np.asarray(xy_units, dtype=float)
     x0, y0 = roi_top_left_mm
-    return np.stack([x0 + p[..., 0] * MM_PER_UNIT,
-                     y0 + (roi_height_units - p[..., 1]) * MM_PER_UNIT], axis=-1)
+    return np.stack([x0 + p[..., 0] * MM_PER_UNIT, y0 + (roi_height_units - p[..., 1]) * MM_PER_UNIT], axis=-1)
 
 
 def _consistent() -> bool:  # pragma: no cover - documents the paper's own arithmetic

@@ -193,8 +193,7 @@ def _check_tangents(tangents, p: np.ndarray):
         return None
     t = np.asarray(tangents, dtype=float)
     if t.shape != p.shape or not np.all(np.isfinite(t)):
-        raise ConfigError("tangents", f"array of shape {t.shape}",
-                          f"finite, of the points' shape {p.shape}")
+        raise ConfigError("tangents", f"array of shape {t.shape}", f"finite, of the points' shape {p.shape}")
     return t
 
 
@@ -232,17 +231,34 @@ def _cross(u, v) -> float:
     return float(u[0] * v[1] - u[1] * v[0])
 
 
-def _failure(method: str, message: str, *, points_used=None, indices=(), directions=None,
-             sin_angle=math.nan, alpha_rad=math.nan, iterations=0, residual=math.nan,
-             rounding_bound=math.nan) -> CentreResult:
+def _failure(
+    method: str,
+    message: str,
+    *,
+    points_used=None,
+    indices=(),
+    directions=None,
+    sin_angle=math.nan,
+    alpha_rad=math.nan,
+    iterations=0,
+    residual=math.nan,
+    rounding_bound=math.nan,
+) -> CentreResult:
     empty = np.empty((0, 2))
-    return CentreResult(method=method, centre=_NAN2, success=False, message=message,
-                        iterations=iterations,
-                        points_used=empty if points_used is None else np.asarray(points_used),
-                        indices=tuple(indices),
-                        directions=empty if directions is None else np.asarray(directions),
-                        sin_angle=sin_angle, alpha_rad=alpha_rad, residual=residual,
-                        rounding_bound=rounding_bound)
+    return CentreResult(
+        method=method,
+        centre=_NAN2,
+        success=False,
+        message=message,
+        iterations=iterations,
+        points_used=empty if points_used is None else np.asarray(points_used),
+        indices=tuple(indices),
+        directions=empty if directions is None else np.asarray(directions),
+        sin_angle=sin_angle,
+        alpha_rad=alpha_rad,
+        residual=residual,
+        rounding_bound=rounding_bound,
+    )
 
 
 def _select_mpn(p: np.ndarray, roi_centre, offset_points: int):
@@ -250,8 +266,9 @@ def _select_mpn(p: np.ndarray, roi_centre, offset_points: int):
     i0 = nearest_sample_index(p, roi_centre)
     im, i_n = i0 - offset_points, i0 + offset_points
     if im < 0 or i_n >= len(p):
-        return None, (f"P0 is sample {i0} of {len(p)}: P_m and P_n, {offset_points} samples "
-                      "away, fall outside the samples given")
+        return None, (
+            f"P0 is sample {i0} of {len(p)}: P_m and P_n, {offset_points} samples away, fall outside the samples given"
+        )
     return (im, i0, i_n), ""
 
 
@@ -265,11 +282,10 @@ def _contiguity_problem(p: np.ndarray, lo: int, hi: int) -> str:
     lo, hi = max(lo, 0), min(hi, len(p) - 1)
     if hi - lo < 1:
         return ""
-    steps = np.hypot(*np.diff(p[lo:hi + 1], axis=0).T)
+    steps = np.hypot(*np.diff(p[lo : hi + 1], axis=0).T)
     smallest, largest = float(steps.min()), float(steps.max())
     if smallest <= 0.0 or largest > 2.0 * smallest:
-        return (f"samples {lo}..{hi} are not one contiguous run (steps from {smallest:.3g} "
-                f"to {largest:.3g})")
+        return f"samples {lo}..{hi} are not one contiguous run (steps from {smallest:.3g} to {largest:.3g})"
     return ""
 
 
@@ -282,13 +298,16 @@ def _direction_noise_rad(points: np.ndarray, chord_mm: float) -> float:
 def _rounding_problem(bound: float, centre, ref_point, max_rel: float) -> str:
     dist = float(math.hypot(centre[0] - ref_point[0], centre[1] - ref_point[1]))
     if not (bound <= max_rel * dist):
-        return (f"ill-conditioned: rounding of the samples alone moves the centre by about "
-                f"{bound:.3g} (> {max_rel:g} of its distance {dist:.3g}); use samples further apart")
+        return (
+            f"ill-conditioned: rounding of the samples alone moves the centre by about "
+            f"{bound:.3g} (> {max_rel:g} of its distance {dist:.3g}); use samples further apart"
+        )
     return ""
 
 
-def _toward_centre(tm: np.ndarray, tn: np.ndarray, alpha: float, handedness: str, min_sin: float,
-                   local_turn: float = 0.0):
+def _toward_centre(
+    tm: np.ndarray, tn: np.ndarray, alpha: float, handedness: str, min_sin: float, local_turn: float = 0.0
+):
     """Directions from P_m and P_n towards the centre, or a reason why there are none.
 
     ``tm``, ``tn`` are tangents pointing along the order of the samples.  Whether the
@@ -309,8 +328,16 @@ def _toward_centre(tm: np.ndarray, tn: np.ndarray, alpha: float, handedness: str
     return np.array([_rotate(um, beta), _rotate(un, beta)]), abs(s), ""
 
 
-def _intersect(method: str, pts: np.ndarray, idx, dirs: np.ndarray, alpha_rad: float,
-               min_sin: float, noise_rad: float, max_rounding_rel: float) -> CentreResult:
+def _intersect(
+    method: str,
+    pts: np.ndarray,
+    idx,
+    dirs: np.ndarray,
+    alpha_rad: float,
+    min_sin: float,
+    noise_rad: float,
+    max_rounding_rel: float,
+) -> CentreResult:
     """Intersection of the lines pts[0] + lam dirs[0] and pts[2] + mu dirs[1] (P_m, P_n).
 
     ``dirs`` point from P_m and P_n towards the centre; the intersection must lie ahead
@@ -319,38 +346,83 @@ def _intersect(method: str, pts: np.ndarray, idx, dirs: np.ndarray, alpha_rad: f
     um, un = dirs
     s = _cross(um, un)
     if not abs(s) >= min_sin:
-        return _failure(method, f"near-parallel lines: |sin angle| = {abs(s):.3g} < {min_sin:.3g}",
-                        points_used=pts, indices=idx, directions=dirs, sin_angle=abs(s),
-                        alpha_rad=alpha_rad)
+        return _failure(
+            method,
+            f"near-parallel lines: |sin angle| = {abs(s):.3g} < {min_sin:.3g}",
+            points_used=pts,
+            indices=idx,
+            directions=dirs,
+            sin_angle=abs(s),
+            alpha_rad=alpha_rad,
+        )
     w = pts[2] - pts[0]
     lam = _cross(w, un) / s
     mu = _cross(w, um) / s
     centre = pts[0] + lam * um
     if not np.all(np.isfinite(centre)):
-        return _failure(method, "intersection is not finite", points_used=pts, indices=idx,
-                        directions=dirs, sin_angle=abs(s), alpha_rad=alpha_rad)
+        return _failure(
+            method,
+            "intersection is not finite",
+            points_used=pts,
+            indices=idx,
+            directions=dirs,
+            sin_angle=abs(s),
+            alpha_rad=alpha_rad,
+        )
     # Turning line m by delta moves the intersection by lam delta / sin along line n.
     bound = noise_rad * math.hypot(lam, mu) / abs(s)
     why = _rounding_problem(bound, centre, pts[1], max_rounding_rel)
     if why:
-        return _failure(method, why, points_used=pts, indices=idx, directions=dirs,
-                        sin_angle=abs(s), alpha_rad=alpha_rad, rounding_bound=bound)
+        return _failure(
+            method,
+            why,
+            points_used=pts,
+            indices=idx,
+            directions=dirs,
+            sin_angle=abs(s),
+            alpha_rad=alpha_rad,
+            rounding_bound=bound,
+        )
     if not (lam > 0 and mu > 0):
-        return _failure(method, "the lines meet on the convex side of the curve (wrong "
-                        "handedness, or the samples do not turn like a spiral)",
-                        points_used=pts, indices=idx, directions=dirs, sin_angle=abs(s),
-                        alpha_rad=alpha_rad, rounding_bound=bound)
-    return CentreResult(method=method, centre=(float(centre[0]), float(centre[1])), success=True,
-                        message="intersection of the rotated tangents", iterations=0,
-                        points_used=pts, indices=tuple(idx), directions=dirs, sin_angle=abs(s),
-                        alpha_rad=alpha_rad, rounding_bound=bound)
+        return _failure(
+            method,
+            "the lines meet on the convex side of the curve (wrong "
+            "handedness, or the samples do not turn like a spiral)",
+            points_used=pts,
+            indices=idx,
+            directions=dirs,
+            sin_angle=abs(s),
+            alpha_rad=alpha_rad,
+            rounding_bound=bound,
+        )
+    return CentreResult(
+        method=method,
+        centre=(float(centre[0]), float(centre[1])),
+        success=True,
+        message="intersection of the rotated tangents",
+        iterations=0,
+        points_used=pts,
+        indices=tuple(idx),
+        directions=dirs,
+        sin_angle=abs(s),
+        alpha_rad=alpha_rad,
+        rounding_bound=bound,
+    )
 
 
 # -- method 1 ----------------------------------------------------------------------------
-def method1_tangent_slope(points, roi_centre, *, alpha_rad: float, offset_points: int = 20,
-                          tangent: str = "forward", tangents=None, handedness: str = "ccw",
-                          min_sin: float = DEFAULT_MIN_SIN,
-                          max_rounding_rel: float = DEFAULT_MAX_ROUNDING_REL) -> CentreResult:
+def method1_tangent_slope(
+    points,
+    roi_centre,
+    *,
+    alpha_rad: float,
+    offset_points: int = 20,
+    tangent: str = "forward",
+    tangents=None,
+    handedness: str = "ccw",
+    min_sin: float = DEFAULT_MIN_SIN,
+    max_rounding_rel: float = DEFAULT_MAX_ROUNDING_REL,
+) -> CentreResult:
     """Method 1 (section 2.1): intersect the tangents at P_m and P_n, turned by alpha.
 
     Parameters
@@ -407,8 +479,7 @@ def method1_tangent_slope(points, roi_centre, *, alpha_rad: float, offset_points
     local_turn = _cross(p[i0] - p[i0 - 1], p[i0 + 1] - p[i0])
     dirs, sin_a, why = _toward_centre(tm, tn, alpha, handedness, min_sin, local_turn)
     if dirs is None:
-        return _failure("method1", why, points_used=pts, indices=idx, sin_angle=sin_a,
-                        alpha_rad=alpha)
+        return _failure("method1", why, points_used=pts, indices=idx, sin_angle=sin_a, alpha_rad=alpha)
     return _intersect("method1", pts, idx, dirs, alpha, min_sin, noise, max_rounding_rel)
 
 
@@ -422,8 +493,9 @@ def _weights(n: int, weighting: str) -> np.ndarray:
     return np.ones(n)
 
 
-def _compensated_direction(p: np.ndarray, i: int, lines: int, window: str, weighting: str,
-                           average: str, reference: np.ndarray) -> np.ndarray:
+def _compensated_direction(
+    p: np.ndarray, i: int, lines: int, window: str, weighting: str, average: str, reference: np.ndarray
+) -> np.ndarray:
     """Weighted mean direction of the chords from P[i] to its neighbours (Eq. 4).
 
     Chord to P[i+j] (j = 1..lines forward, or P[i-j] backward) has weight w_j; the mean is
@@ -454,12 +526,20 @@ def _compensated_direction(p: np.ndarray, i: int, lines: int, window: str, weigh
     return np.array([math.cos(a_bar), math.sin(a_bar)])
 
 
-def method2_compensated_slope(points, roi_centre, *, alpha_rad: float, offset_points: int = 20,
-                              lines: int = 60, window: str = "forward",
-                              weighting: str = "inverse", average: str = "angle",
-                              handedness: str = "ccw",
-                              min_sin: float = DEFAULT_MIN_SIN,
-                              max_rounding_rel: float = DEFAULT_MAX_ROUNDING_REL) -> CentreResult:
+def method2_compensated_slope(
+    points,
+    roi_centre,
+    *,
+    alpha_rad: float,
+    offset_points: int = 20,
+    lines: int = 60,
+    window: str = "forward",
+    weighting: str = "inverse",
+    average: str = "angle",
+    handedness: str = "ccw",
+    min_sin: float = DEFAULT_MIN_SIN,
+    max_rounding_rel: float = DEFAULT_MAX_ROUNDING_REL,
+) -> CentreResult:
     """Method 2 (section 2.2): as method 1, with the tangent a weighted mean of chord slopes.
 
     At P_m (and P_n) the lines through P_m and its neighbours P_{m+j} are drawn and their
@@ -512,8 +592,13 @@ def method2_compensated_slope(points, roi_centre, *, alpha_rad: float, offset_po
     lo = im - (n_lines if window != "forward" else 0)
     hi = i_n + (n_lines if window != "backward" else 0)
     if lo < 0 or hi >= len(p):
-        return _failure("method2", f"the {window} window of {n_lines} lines at P_m or P_n runs "
-                        "past the samples given", points_used=pts, indices=idx, alpha_rad=alpha)
+        return _failure(
+            "method2",
+            f"the {window} window of {n_lines} lines at P_m or P_n runs past the samples given",
+            points_used=pts,
+            indices=idx,
+            alpha_rad=alpha,
+        )
     why = _contiguity_problem(p, lo, hi)
     if why:
         return _failure("method2", why, points_used=pts, indices=idx, alpha_rad=alpha)
@@ -521,15 +606,18 @@ def method2_compensated_slope(points, roi_centre, *, alpha_rad: float, offset_po
     tm = _compensated_direction(p, im, n_lines, window, weighting, average, ref_m)
     tn = _compensated_direction(p, i_n, n_lines, window, weighting, average, ref_n)
     if not (np.all(np.isfinite(tm)) and np.all(np.isfinite(tn))):
-        return _failure("method2", "a mean slope is not finite (vertical chords: use "
-                        "average='angle')", points_used=pts, indices=idx, alpha_rad=alpha)
+        return _failure(
+            "method2",
+            "a mean slope is not finite (vertical chords: use average='angle')",
+            points_used=pts,
+            indices=idx,
+            alpha_rad=alpha,
+        )
     local_turn = _cross(p[i0] - p[i0 - 1], p[i0 + 1] - p[i0])
     dirs, sin_a, why = _toward_centre(tm, tn, alpha, handedness, min_sin, local_turn)
     if dirs is None:
-        return _failure("method2", why, points_used=pts, indices=idx, sin_angle=sin_a,
-                        alpha_rad=alpha)
-    noise = _direction_noise_rad(pts, float(min(np.hypot(*(p[im + 1] - p[im])),
-                                                np.hypot(*(p[i_n + 1] - p[i_n])))))
+        return _failure("method2", why, points_used=pts, indices=idx, sin_angle=sin_a, alpha_rad=alpha)
+    noise = _direction_noise_rad(pts, float(min(np.hypot(*(p[im + 1] - p[im])), np.hypot(*(p[i_n + 1] - p[i_n])))))
     return _intersect("method2", pts, idx, dirs, alpha, min_sin, noise, max_rounding_rel)
 
 
@@ -596,12 +684,20 @@ def _system8(c: np.ndarray, pts: np.ndarray, t_hat: np.ndarray):
     return f, jac, g, rho
 
 
-def method3_general_system(points, roi_centre, *, offset_points: int = 20,
-                           tangent: str = "forward", tangents=None, start=None,
-                           max_iterations: int = 50,
-                           xtol: float = 1e-13, ftol: float = 1e-15,
-                           min_sin: float = DEFAULT_MIN_SIN,
-                           max_rounding_rel: float = DEFAULT_MAX_ROUNDING_REL) -> CentreResult:
+def method3_general_system(
+    points,
+    roi_centre,
+    *,
+    offset_points: int = 20,
+    tangent: str = "forward",
+    tangents=None,
+    start=None,
+    max_iterations: int = 50,
+    xtol: float = 1e-13,
+    ftol: float = 1e-15,
+    min_sin: float = DEFAULT_MIN_SIN,
+    max_rounding_rel: float = DEFAULT_MAX_ROUNDING_REL,
+) -> CentreResult:
     """Method 3 (section 2.5): solve system (8) for the centre by damped Newton-Raphson.
 
     The three points are P1 = P_m, P2 = P0, P3 = P_n of method 1 (the paper does not say
@@ -661,9 +757,14 @@ def method3_general_system(points, roi_centre, *, offset_points: int = 20,
     t_hat = np.array([_unit(t) for t in tans])
     s13 = _cross(t_hat[0], t_hat[2])
     if not abs(s13) >= min_sin:
-        return _failure("method3", f"near-parallel tangents: |sin angle(T1, T3)| = {abs(s13):.3g} "
-                        f"< {min_sin:.3g}", points_used=pts, indices=idx, directions=t_hat,
-                        sin_angle=abs(s13))
+        return _failure(
+            "method3",
+            f"near-parallel tangents: |sin angle(T1, T3)| = {abs(s13):.3g} < {min_sin:.3g}",
+            points_used=pts,
+            indices=idx,
+            directions=t_hat,
+            sin_angle=abs(s13),
+        )
     if start is not None:
         c = start.copy()
     else:
@@ -671,13 +772,27 @@ def method3_general_system(points, roi_centre, *, offset_points: int = 20,
         if c is None:
             c = circumcentre(*pts)
     if c is None:
-        return _failure("method3", "the three points are collinear: no start point",
-                        points_used=pts, indices=idx, directions=t_hat, sin_angle=abs(s13))
+        return _failure(
+            "method3",
+            "the three points are collinear: no start point",
+            points_used=pts,
+            indices=idx,
+            directions=t_hat,
+            sin_angle=abs(s13),
+        )
     scale = float(np.hypot(*(c - pts[1]))) + 1.0
 
     def fail(msg, it, res):
-        return _failure("method3", msg, points_used=pts, indices=idx, directions=t_hat,
-                        sin_angle=abs(s13), iterations=it, residual=res)
+        return _failure(
+            "method3",
+            msg,
+            points_used=pts,
+            indices=idx,
+            directions=t_hat,
+            sin_angle=abs(s13),
+            iterations=it,
+            residual=res,
+        )
 
     f, jac, g, rho = _system8(c, pts, t_hat)
     phi = float(f @ f)
@@ -688,11 +803,10 @@ def method3_general_system(points, roi_centre, *, offset_points: int = 20,
         det = jac[0, 0] * jac[1, 1] - jac[0, 1] * jac[1, 0]
         if not (math.isfinite(det) and det != 0.0):
             return fail("singular Jacobian of system (8)", it, math.sqrt(phi))
-        step = -np.array([jac[1, 1] * f[0] - jac[0, 1] * f[1],
-                          -jac[1, 0] * f[0] + jac[0, 0] * f[1]]) / det
+        step = -np.array([jac[1, 1] * f[0] - jac[0, 1] * f[1], -jac[1, 0] * f[0] + jac[0, 0] * f[1]]) / det
         # Damping: halve the Newton step until |F|^2 falls by the Armijo fraction.
         lam, accepted = 1.0, False
-        while lam >= 2.0 ** -40:
+        while lam >= 2.0**-40:
             c_new = c + lam * step
             f_new, jac_new, g_new, rho_new = _system8(c_new, pts, t_hat)
             phi_new = float(f_new @ f_new)
@@ -706,14 +820,16 @@ def method3_general_system(points, roi_centre, *, offset_points: int = 20,
             if step_len <= 1e3 * xtol * scale:
                 converged = True
                 break
-            return fail(f"no damped Newton step decreases |F| (|F| = {math.sqrt(phi):.3g}, "
-                        f"step {step_len:.3g})", it, math.sqrt(phi))
+            return fail(
+                f"no damped Newton step decreases |F| (|F| = {math.sqrt(phi):.3g}, step {step_len:.3g})",
+                it,
+                math.sqrt(phi),
+            )
         c, f, jac, g, rho, phi = c_new, f_new, jac_new, g_new, rho_new, phi_new
         converged = (lam == 1.0 and step_len <= xtol * scale) or math.sqrt(phi) <= ftol
     fnorm = math.sqrt(phi)
     if not converged:
-        return fail(f"Newton-Raphson did not converge in {max_it} iterations (|F| = {fnorm:.3g})",
-                    it, fnorm)
+        return fail(f"Newton-Raphson did not converge in {max_it} iterations (|F| = {fnorm:.3g})", it, fnorm)
     if not np.all(np.isfinite(c)):
         return fail("Newton-Raphson left the finite numbers", it, fnorm)
     # A spiral's centre is on the concave side at every point: the side T turns towards.
@@ -731,13 +847,31 @@ def method3_general_system(points, roi_centre, *, offset_points: int = 20,
         bound = math.inf
     why = _rounding_problem(bound, c, pts[1], max_rounding_rel)
     if why:
-        return _failure("method3", why, points_used=pts, indices=idx, directions=t_hat,
-                        sin_angle=abs(s13), iterations=it, residual=fnorm, rounding_bound=bound)
+        return _failure(
+            "method3",
+            why,
+            points_used=pts,
+            indices=idx,
+            directions=t_hat,
+            sin_angle=abs(s13),
+            iterations=it,
+            residual=fnorm,
+            rounding_bound=bound,
+        )
     # The angle between the line to the centre and the tangent line (acute, as Eq. 2's
     # arctan(1/b)); which way the tangent points does not matter.
     alpha = math.acos(min(1.0, abs(float(np.mean(g)))))
-    return CentreResult(method="method3", centre=(float(c[0]), float(c[1])), success=True,
-                        message=f"Newton-Raphson converged in {it} iterations", iterations=it,
-                        points_used=pts, indices=tuple(idx), directions=t_hat,
-                        sin_angle=abs(s13), alpha_rad=alpha, residual=fnorm,
-                        rounding_bound=bound)
+    return CentreResult(
+        method="method3",
+        centre=(float(c[0]), float(c[1])),
+        success=True,
+        message=f"Newton-Raphson converged in {it} iterations",
+        iterations=it,
+        points_used=pts,
+        indices=tuple(idx),
+        directions=t_hat,
+        sin_angle=abs(s13),
+        alpha_rad=alpha,
+        residual=fnorm,
+        rounding_bound=bound,
+    )

@@ -37,8 +37,18 @@ from ..geometry import LogSpiral
 from . import methods as m
 from .data import PAPER_A, PAPER_B
 
-__all__ = ["Protocol", "TrialOutcome", "RowResult", "METHODS", "draw_centre", "foot_parameter",
-           "sample_arm", "run_trial", "run_row", "run_rows"]
+__all__ = [
+    "Protocol",
+    "TrialOutcome",
+    "RowResult",
+    "METHODS",
+    "draw_centre",
+    "foot_parameter",
+    "sample_arm",
+    "run_trial",
+    "run_row",
+    "run_rows",
+]
 
 METHODS = ("o1", "o2", "o3")
 SAMPLINGS = ("arc", "t")
@@ -53,8 +63,8 @@ class Protocol:
     roi_size: float = 5.0
     min_centre_distance: float = 1.0
     sampling: str = "arc"
-    offset_points: int = 20           # used when offset_arc is None
-    offset_arc: float | None = 0.2    # P_m, P_n this arc length from P0 (20 x 0.01, Table 1)
+    offset_points: int = 20  # used when offset_arc is None
+    offset_arc: float | None = 0.2  # P_m, P_n this arc length from P0 (20 x 0.01, Table 1)
     tangent: str = "forward"
     lines: int = 60
     window: str = "forward"
@@ -76,15 +86,12 @@ class Protocol:
         if self.offset_arc is not None and not (math.isfinite(self.offset_arc) and self.offset_arc > 0):
             raise ConfigError("protocol.offset_arc", self.offset_arc, "None or a finite number > 0")
         if not (0 <= self.min_centre_distance < self.roi_size / 2):
-            raise ConfigError("protocol.min_centre_distance", self.min_centre_distance,
-                              f"in [0, {self.roi_size / 2})")
+            raise ConfigError("protocol.min_centre_distance", self.min_centre_distance, f"in [0, {self.roi_size / 2})")
         if self.sampling not in SAMPLINGS:
             raise ConfigError("protocol.sampling", self.sampling, "one of " + ", ".join(SAMPLINGS))
         if self.newton_start not in ("own", "method1", "method2", "truth"):
-            raise ConfigError("protocol.newton_start", self.newton_start,
-                              "one of own, method1, method2, truth")
-        if self.newton_steps is not None and (int(self.newton_steps) != self.newton_steps
-                                              or self.newton_steps < 1):
+            raise ConfigError("protocol.newton_start", self.newton_start, "one of own, method1, method2, truth")
+        if self.newton_steps is not None and (int(self.newton_steps) != self.newton_steps or self.newton_steps < 1):
             raise ConfigError("protocol.newton_steps", self.newton_steps, "None or an integer >= 1")
 
     @property
@@ -111,11 +118,11 @@ class TrialOutcome:
     """One trial: the true centre, each method's estimate, error, status and time."""
 
     centre: tuple[float, float]
-    errors: dict[str, float]          # NaN for a failure
+    errors: dict[str, float]  # NaN for a failure
     success: dict[str, bool]
     messages: dict[str, str]
     times_s: dict[str, float]
-    iterations: int                   # method 3
+    iterations: int  # method 3
 
 
 @dataclass(frozen=True)
@@ -128,7 +135,7 @@ class RowResult:
     median: dict[str, float]
     std: dict[str, float]
     failures: dict[str, int]
-    time_s: dict[str, float]          # mean execution time per call
+    time_s: dict[str, float]  # mean execution time per call
     failure_reasons: dict[str, list[str]] = field(default_factory=dict)
     errors: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
@@ -181,8 +188,9 @@ def foot_parameter(spiral: LogSpiral, point) -> float:
     return best_t
 
 
-def sample_arm(spiral: LogSpiral, t_foot: float, d: float, half_count: int, grid_offset: float,
-               sampling: str) -> np.ndarray:
+def sample_arm(
+    spiral: LogSpiral, t_foot: float, d: float, half_count: int, grid_offset: float, sampling: str
+) -> np.ndarray:
     """2 half_count + 1 samples around t_foot, spacing d, in order of increasing t.
 
     ``grid_offset`` in [-1/2, 1/2) shifts the sampling grid by that fraction of a step,
@@ -227,10 +235,18 @@ def _fixed_newton_steps(pts: np.ndarray, r1: m.CentreResult, start, protocol: Pr
             return m._failure("method3", "study: singular Jacobian")
     if not np.all(np.isfinite(c)):
         return m._failure("method3", "study: non-finite iterate")
-    return m.CentreResult(method="method3", centre=(float(c[0]), float(c[1])), success=True,
-                          message=f"study: {protocol.newton_steps} fixed Newton steps",
-                          iterations=protocol.newton_steps, points_used=p3, indices=idx,
-                          directions=t_hat, sin_angle=math.nan, alpha_rad=math.nan)
+    return m.CentreResult(
+        method="method3",
+        centre=(float(c[0]), float(c[1])),
+        success=True,
+        message=f"study: {protocol.newton_steps} fixed Newton steps",
+        iterations=protocol.newton_steps,
+        points_used=p3,
+        indices=idx,
+        directions=t_hat,
+        sin_angle=math.nan,
+        alpha_rad=math.nan,
+    )
 
 
 def _timed(fn, *args, **kw):
@@ -242,19 +258,27 @@ def _timed(fn, *args, **kw):
 def run_trial(d: float, rng: np.random.Generator, protocol: Protocol) -> TrialOutcome:
     """One random spiral, one sampling at spacing d, the three methods."""
     centre = draw_centre(rng, protocol)
-    spiral = LogSpiral(a_mm=protocol.a, b=protocol.b, arms=1, phase_rad=0.0,
-                       centre_mm=(float(centre[0]), float(centre[1])))
+    spiral = LogSpiral(
+        a_mm=protocol.a, b=protocol.b, arms=1, phase_rad=0.0, centre_mm=(float(centre[0]), float(centre[1]))
+    )
     pc = protocol.roi_centre
     t_foot = foot_parameter(spiral, pc)
-    pts = sample_arm(spiral, t_foot, d, protocol.half_window(d), float(rng.uniform(-0.5, 0.5)),
-                     protocol.sampling)
-    common = dict(offset_points=protocol.offset_for(d), min_sin=protocol.min_sin,
-                  max_rounding_rel=protocol.max_rounding_rel)
-    r1, t1 = _timed(m.method1_tangent_slope, pts, pc, alpha_rad=protocol.alpha_rad,
-                    tangent=protocol.tangent, **common)
-    r2, t2 = _timed(m.method2_compensated_slope, pts, pc, alpha_rad=protocol.alpha_rad,
-                    lines=protocol.lines, window=protocol.window, weighting=protocol.weighting,
-                    average=protocol.average, **common)
+    pts = sample_arm(spiral, t_foot, d, protocol.half_window(d), float(rng.uniform(-0.5, 0.5)), protocol.sampling)
+    common = dict(
+        offset_points=protocol.offset_for(d), min_sin=protocol.min_sin, max_rounding_rel=protocol.max_rounding_rel
+    )
+    r1, t1 = _timed(m.method1_tangent_slope, pts, pc, alpha_rad=protocol.alpha_rad, tangent=protocol.tangent, **common)
+    r2, t2 = _timed(
+        m.method2_compensated_slope,
+        pts,
+        pc,
+        alpha_rad=protocol.alpha_rad,
+        lines=protocol.lines,
+        window=protocol.window,
+        weighting=protocol.weighting,
+        average=protocol.average,
+        **common,
+    )
     start = None
     if protocol.newton_start == "method1" and r1.success:
         start = r1.centre
@@ -265,15 +289,28 @@ def run_trial(d: float, rng: np.random.Generator, protocol: Protocol) -> TrialOu
     if protocol.newton_steps is not None:
         r3, t3 = _timed(_fixed_newton_steps, pts, r1, start, protocol)
     else:
-        r3, t3 = _timed(m.method3_general_system, pts, pc, tangent=protocol.tangent, start=start,
-                        max_iterations=protocol.max_iterations, **common)
+        r3, t3 = _timed(
+            m.method3_general_system,
+            pts,
+            pc,
+            tangent=protocol.tangent,
+            start=start,
+            max_iterations=protocol.max_iterations,
+            **common,
+        )
     results = {"o1": r1, "o2": r2, "o3": r3}
-    errors = {k: (float(math.hypot(r.centre[0] - centre[0], r.centre[1] - centre[1]))
-                  if r.success else math.nan) for k, r in results.items()}
-    return TrialOutcome(centre=(float(centre[0]), float(centre[1])), errors=errors,
-                        success={k: r.success for k, r in results.items()},
-                        messages={k: r.message for k, r in results.items()},
-                        times_s={"o1": t1, "o2": t2, "o3": t3}, iterations=r3.iterations)
+    errors = {
+        k: (float(math.hypot(r.centre[0] - centre[0], r.centre[1] - centre[1])) if r.success else math.nan)
+        for k, r in results.items()
+    }
+    return TrialOutcome(
+        centre=(float(centre[0]), float(centre[1])),
+        errors=errors,
+        success={k: r.success for k, r in results.items()},
+        messages={k: r.message for k, r in results.items()},
+        times_s={"o1": t1, "o2": t2, "o3": t3},
+        iterations=r3.iterations,
+    )
 
 
 def _check_trials(trials) -> int:
@@ -282,8 +319,7 @@ def _check_trials(trials) -> int:
     return int(trials)
 
 
-def run_row(d: float, trials: int, seed: int, row_index: int, protocol: Protocol,
-            progress=None) -> RowResult:
+def run_row(d: float, trials: int, seed: int, row_index: int, protocol: Protocol, progress=None) -> RowResult:
     """``trials`` trials at spacing d; ``progress`` (a tqdm bar or None) is advanced per trial."""
     trials = _check_trials(trials)
     if not (isinstance(d, (int, float)) and math.isfinite(d) and d > 0):
@@ -307,17 +343,21 @@ def run_row(d: float, trials: int, seed: int, row_index: int, protocol: Protocol
         return float(fn(ok)) if ok.size else math.nan
 
     return RowResult(
-        d=float(d), trials=trials,
+        d=float(d),
+        trials=trials,
         mean={k: stat(np.mean, k) for k in METHODS},
         median={k: stat(np.median, k) for k in METHODS},
         std={k: stat(lambda x: np.std(x, ddof=1) if x.size > 1 else math.nan, k) for k in METHODS},
         failures={k: int(np.sum(~np.isfinite(errs[k]))) for k in METHODS},
         time_s={k: float(np.mean(times[k])) for k in METHODS},
-        failure_reasons=reasons, errors=errs)
+        failure_reasons=reasons,
+        errors=errs,
+    )
 
 
-def run_rows(ds, trials: int, seed: int, protocol: Protocol | None = None, *,
-             progress: bool = False, desc: str = "trials") -> list[RowResult]:
+def run_rows(
+    ds, trials: int, seed: int, protocol: Protocol | None = None, *, progress: bool = False, desc: str = "trials"
+) -> list[RowResult]:
     """One :class:`RowResult` per d; a tqdm bar on stderr when ``progress``."""
     protocol = protocol or Protocol()
     trials = _check_trials(trials)

@@ -14,6 +14,17 @@ from .common import PeerFix
 from .fit import PoseFit, fit_pose
 from .patterns import CharucoDesign, PeerPattern, TagGridDesign, load_peer_pattern, peer_preset
 
-__all__ = ["AprilTagLocator", "CharucoLocator", "PeerFix", "PoseFit", "fit_pose", "PeerPattern",
-           "TagGridDesign", "CharucoDesign", "peer_preset", "load_peer_pattern",
-           "APRILTAG_DEFAULTS", "CHARUCO_DEFAULTS"]
+__all__ = [
+    "AprilTagLocator",
+    "CharucoLocator",
+    "PeerFix",
+    "PoseFit",
+    "fit_pose",
+    "PeerPattern",
+    "TagGridDesign",
+    "CharucoDesign",
+    "peer_preset",
+    "load_peer_pattern",
+    "APRILTAG_DEFAULTS",
+    "CHARUCO_DEFAULTS",
+]

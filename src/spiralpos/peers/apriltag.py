@@ -29,9 +29,17 @@ __all__ = ["AprilTagLocator", "APRILTAG_DEFAULTS"]
 # Chosen by benchmarks/peers.py on 40 twin poses of their own seed (the fastest setting within
 # 25 % of the best precision; block 5 without quad_sigma was as good): block 3, Gaussian 6
 # camera px, quad_sigma 1.5; docs/peers.md.
-APRILTAG_DEFAULTS = {"downscale": 3, "prefilter_sigma_px": 6.0, "quad_decimate": 1.0, "quad_sigma": 1.5,
-                     "refine_edges": True, "decode_sharpening": 0.25, "max_hamming": 1, "min_margin": 20.0,
-                     "reject_floor_px": 2.0}
+APRILTAG_DEFAULTS = {
+    "downscale": 3,
+    "prefilter_sigma_px": 6.0,
+    "quad_decimate": 1.0,
+    "quad_sigma": 1.5,
+    "refine_edges": True,
+    "decode_sharpening": 0.25,
+    "max_hamming": 1,
+    "min_margin": 20.0,
+    "reject_floor_px": 2.0,
+}
 
 
 class AprilTagLocator:
@@ -64,8 +72,9 @@ class AprilTagLocator:
         import pupil_apriltags
 
         if not isinstance(pattern, PeerPattern) or pattern.kind != "apriltag":
-            raise ConfigError("peer.pattern", getattr(pattern, "kind", type(pattern).__name__),
-                              "an 'apriltag' PeerPattern")
+            raise ConfigError(
+                "peer.pattern", getattr(pattern, "kind", type(pattern).__name__), "an 'apriltag' PeerPattern"
+            )
         unknown = set(options) - set(APRILTAG_DEFAULTS)
         if unknown:
             raise ConfigError("apriltag option", sorted(unknown)[0], f"one of {', '.join(APRILTAG_DEFAULTS)}")
@@ -76,9 +85,13 @@ class AprilTagLocator:
         o = self.options
         downscale(np.zeros((64, 64), np.uint8), o["downscale"])  # validates the factor
         self._detector = _safe_detector_class(pupil_apriltags)(
-            families=pattern.design.family, nthreads=int(nthreads), quad_decimate=float(o["quad_decimate"]),
-            quad_sigma=float(o["quad_sigma"]), refine_edges=int(bool(o["refine_edges"])),
-            decode_sharpening=float(o["decode_sharpening"]))
+            families=pattern.design.family,
+            nthreads=int(nthreads),
+            quad_decimate=float(o["quad_decimate"]),
+            quad_sigma=float(o["quad_sigma"]),
+            refine_edges=int(bool(o["refine_edges"])),
+            decode_sharpening=float(o["decode_sharpening"]),
+        )
 
     def detect(self, frame) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
         """Tag corners found in ``frame``: (screen_mm (n, 2), camera_px (n, 2), tag ids)."""
@@ -89,8 +102,11 @@ class AprilTagLocator:
         dets = self._detector.detect(small)
         scr, img, ids = [], [], []
         for d in dets:
-            if (d.tag_id not in self._layout or d.hamming > self.options["max_hamming"]
-                    or d.decision_margin < self.options["min_margin"]):
+            if (
+                d.tag_id not in self._layout
+                or d.hamming > self.options["max_hamming"]
+                or d.decision_margin < self.options["min_margin"]
+            ):
                 continue
             scr.append(self._layout[d.tag_id])
             img.append(np.asarray(d.corners, float) * k)
@@ -105,12 +121,24 @@ class AprilTagLocator:
         scr, img, ids = self.detect(grey)
         if not ids:
             return no_fix(self.method, "no AprilTag of this layout in view")
-        fit = fit_pose(scr, img, grey.shape, model=self.model, min_points=4,
-                       reject_floor_px=self.options["reject_floor_px"])
+        fit = fit_pose(
+            scr, img, grey.shape, model=self.model, min_points=4, reject_floor_px=self.options["reject_floor_px"]
+        )
         if not fit.success:
             return no_fix(self.method, f"pose fit failed: {fit.reason}", len(ids), ids)
-        return PeerFix(self.method, "ok", "", fit.x_mm, fit.y_mm, fit.theta_rad, fit.scale_mm_per_px,
-                       len(ids), fit.n_used, fit.rms_residual_px, ids)
+        return PeerFix(
+            self.method,
+            "ok",
+            "",
+            fit.x_mm,
+            fit.y_mm,
+            fit.theta_rad,
+            fit.scale_mm_per_px,
+            len(ids),
+            fit.n_used,
+            fit.rms_residual_px,
+            ids,
+        )
 
 
 @functools.cache

@@ -28,10 +28,21 @@ __all__ = ["CharucoLocator", "CHARUCO_DEFAULTS"]
 
 # Chosen by benchmarks/peers.py on 40 twin poses of their own seed (the fastest setting within
 # 25 % of the best precision): block 2, Gaussian 6 camera px, OpenCV's own sub-pixel step.
-CHARUCO_DEFAULTS = {"downscale": 2, "prefilter_sigma_px": 6.0, "subpix_win_px": 0, "min_markers": 1,
-                    "try_refine_markers": True, "corner_refinement": "none", "reject_floor_px": 0.5}
-_REFINE = {"none": "CORNER_REFINE_NONE", "subpix": "CORNER_REFINE_SUBPIX",
-           "contour": "CORNER_REFINE_CONTOUR", "apriltag": "CORNER_REFINE_APRILTAG"}
+CHARUCO_DEFAULTS = {
+    "downscale": 2,
+    "prefilter_sigma_px": 6.0,
+    "subpix_win_px": 0,
+    "min_markers": 1,
+    "try_refine_markers": True,
+    "corner_refinement": "none",
+    "reject_floor_px": 0.5,
+}
+_REFINE = {
+    "none": "CORNER_REFINE_NONE",
+    "subpix": "CORNER_REFINE_SUBPIX",
+    "contour": "CORNER_REFINE_CONTOUR",
+    "apriltag": "CORNER_REFINE_APRILTAG",
+}
 
 
 class CharucoLocator:
@@ -66,8 +77,9 @@ class CharucoLocator:
         import cv2
 
         if not isinstance(pattern, PeerPattern) or pattern.kind != "charuco":
-            raise ConfigError("peer.pattern", getattr(pattern, "kind", type(pattern).__name__),
-                              "a 'charuco' PeerPattern")
+            raise ConfigError(
+                "peer.pattern", getattr(pattern, "kind", type(pattern).__name__), "a 'charuco' PeerPattern"
+            )
         unknown = set(options) - set(CHARUCO_DEFAULTS)
         if unknown:
             raise ConfigError("charuco option", sorted(unknown)[0], f"one of {', '.join(CHARUCO_DEFAULTS)}")
@@ -112,9 +124,21 @@ class CharucoLocator:
         scr, img, ids = self.detect(grey)
         if len(ids) < 3:
             return no_fix(self.method, f"{len(ids)} ChArUco corner(s) in view, need 3", len(ids), ids)
-        fit = fit_pose(scr, img, grey.shape, model=self.model, min_points=3,
-                       reject_floor_px=self.options["reject_floor_px"])
+        fit = fit_pose(
+            scr, img, grey.shape, model=self.model, min_points=3, reject_floor_px=self.options["reject_floor_px"]
+        )
         if not fit.success:
             return no_fix(self.method, f"pose fit failed: {fit.reason}", len(ids), ids)
-        return PeerFix(self.method, "ok", "", fit.x_mm, fit.y_mm, fit.theta_rad, fit.scale_mm_per_px,
-                       len(ids), fit.n_used, fit.rms_residual_px, ids)
+        return PeerFix(
+            self.method,
+            "ok",
+            "",
+            fit.x_mm,
+            fit.y_mm,
+            fit.theta_rad,
+            fit.scale_mm_per_px,
+            len(ids),
+            fit.n_used,
+            fit.rms_residual_px,
+            ids,
+        )

@@ -117,8 +117,7 @@ def downscale(grey: np.ndarray, factor: int) -> np.ndarray:
         return grey
     h, w = (grey.shape[0] // factor) * factor, (grey.shape[1] // factor) * factor
     if h == 0 or w == 0:
-        raise FrameError(f"frame of {grey.shape[1]} x {grey.shape[0]} px is smaller than one "
-                         f"{factor} x {factor} block")
+        raise FrameError(f"frame of {grey.shape[1]} x {grey.shape[0]} px is smaller than one {factor} x {factor} block")
     return cv2.resize(grey[:h, :w], (w // factor, h // factor), interpolation=cv2.INTER_AREA)
 
 

@@ -76,12 +76,20 @@ def _solve(screen: np.ndarray, du: np.ndarray, dv: np.ndarray, model: str):
     one, zero = np.ones(n), np.zeros(n)
     if model == "similarity":
         # unknowns x, y, a, b
-        m = np.block([[one[:, None], zero[:, None], du[:, None], -dv[:, None]],
-                      [zero[:, None], one[:, None], dv[:, None], du[:, None]]])
+        m = np.block(
+            [
+                [one[:, None], zero[:, None], du[:, None], -dv[:, None]],
+                [zero[:, None], one[:, None], dv[:, None], du[:, None]],
+            ]
+        )
     else:
         # unknowns x, y, A11, A12, A21, A22
-        m = np.block([[one[:, None], zero[:, None], du[:, None], dv[:, None], zero[:, None], zero[:, None]],
-                      [zero[:, None], one[:, None], zero[:, None], zero[:, None], du[:, None], dv[:, None]]])
+        m = np.block(
+            [
+                [one[:, None], zero[:, None], du[:, None], dv[:, None], zero[:, None], zero[:, None]],
+                [zero[:, None], one[:, None], zero[:, None], zero[:, None], du[:, None], dv[:, None]],
+            ]
+        )
     rhs = np.concatenate([screen[:, 0], screen[:, 1]])
     # centre and scale the columns so that the rank test means something
     norm = np.sqrt((m * m).sum(axis=0))
@@ -100,8 +108,16 @@ def _solve(screen: np.ndarray, du: np.ndarray, dv: np.ndarray, model: str):
     return x, y, mat
 
 
-def fit_pose(screen_mm, image_px, frame_shape_hw, *, model: str = "similarity",
-             reject_k: float = 4.0, reject_floor_px: float = 0.5, min_points: int = 3) -> PoseFit:
+def fit_pose(
+    screen_mm,
+    image_px,
+    frame_shape_hw,
+    *,
+    model: str = "similarity",
+    reject_k: float = 4.0,
+    reject_floor_px: float = 0.5,
+    min_points: int = 3,
+) -> PoseFit:
     """Fit the camera pose to correspondences of screen points and camera points.
 
     Parameters
@@ -148,8 +164,11 @@ def fit_pose(screen_mm, image_px, frame_shape_hw, *, model: str = "similarity",
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         for _ in range(20):
             if keep.sum() < min_points:
-                return _failure(f"{int(keep.sum())} usable point(s) (after outlier rejection), "
-                                f"need {min_points}", n, int(keep.sum()))
+                return _failure(
+                    f"{int(keep.sum())} usable point(s) (after outlier rejection), need {min_points}",
+                    n,
+                    int(keep.sum()),
+                )
             sol = _solve(s[keep], du_all[keep], dv_all[keep], model)
             if sol is None:
                 return _failure("the points are degenerate (coincident or collinear)", n, int(keep.sum()))
@@ -179,5 +198,15 @@ def fit_pose(screen_mm, image_px, frame_shape_hw, *, model: str = "similarity",
     rms = float(np.sqrt(np.mean(res[keep] ** 2)))
     if not all(math.isfinite(v) for v in (x, y, theta, scale, rms)):
         return _failure("the fit overflowed (coordinates out of range)", n, int(keep.sum()))
-    return PoseFit(True, "", float(x), float(y), theta, float(scale), n, int(keep.sum()), rms,
-                   None if model == "similarity" else tuple(map(tuple, mat.tolist())))
+    return PoseFit(
+        True,
+        "",
+        float(x),
+        float(y),
+        theta,
+        float(scale),
+        n,
+        int(keep.sum()),
+        rms,
+        None if model == "similarity" else tuple(map(tuple, mat.tolist())),
+    )

@@ -41,8 +41,15 @@ from .common import PeerFix, as_grey_u8, no_fix
 __all__ = ["PaperMethod3Locator", "line_samples"]
 
 
-def line_samples(frame, *, period_px: float, line_width_px: float, decimation: int = 4,
-                 sample_px: float = 64.0, min_length_px: float = 200.0):
+def line_samples(
+    frame,
+    *,
+    period_px: float,
+    line_width_px: float,
+    decimation: int = 4,
+    sample_px: float = 64.0,
+    min_length_px: float = 200.0,
+):
     """Ordered mass-centre samples (n, 2) of the longest thin line in ``frame``, camera px.
 
     Returns (samples, reason): an empty array and a reason when there is no usable line.
@@ -68,7 +75,7 @@ def line_samples(frame, *, period_px: float, line_width_px: float, decimation: i
         length = math.hypot(w, h)
         if length * d < min_length_px or area < 4:
             continue
-        if float(dist[y:y + h, x:x + w][labels[y:y + h, x:x + w] == i].max()) > 1.5 * half_w + 1.0:
+        if float(dist[y : y + h, x : x + w][labels[y : y + h, x : x + w] == i].max()) > 1.5 * half_w + 1.0:
             continue  # a blob: the central disk or the bezel
         if length > best_len:
             best, best_len = i, length
@@ -106,8 +113,9 @@ class PaperMethod3Locator:
 
     method = "paper-m3"
 
-    def __init__(self, pattern, *, nominal_scale_mm_per_px: float = 0.0052, decimation: int = 4,
-                 sample_px: float = 64.0):
+    def __init__(
+        self, pattern, *, nominal_scale_mm_per_px: float = 0.0052, decimation: int = 4, sample_px: float = 64.0
+    ):
         des = getattr(pattern, "design", None)
         if des is None or not hasattr(des, "zones") or des.zones[-1].arms != 1:
             raise ConfigError("paper.pattern", type(pattern).__name__, "a single-arm spiral Pattern")
@@ -127,9 +135,13 @@ class PaperMethod3Locator:
         grey = as_grey_u8(frame)
         h, w = grey.shape
         pitch = self.pattern.screen.pitch_mm
-        samples, why = line_samples(grey, period_px=pitch / self.scale0,
-                                    line_width_px=self.pattern.design.line_width_px * pitch / self.scale0,
-                                    decimation=self.decimation, sample_px=self.sample_px)
+        samples, why = line_samples(
+            grey,
+            period_px=pitch / self.scale0,
+            line_width_px=self.pattern.design.line_width_px * pitch / self.scale0,
+            decimation=self.decimation,
+            sample_px=self.sample_px,
+        )
         if len(samples) < 5:
             return no_fix(self.method, why or f"only {len(samples)} samples on the line")
         c, s = math.cos(theta_rad), math.sin(theta_rad)
@@ -147,5 +159,6 @@ class PaperMethod3Locator:
         x, y = cx - res.centre[0], cy - res.centre[1]
         if not (math.isfinite(x) and math.isfinite(y)):
             return no_fix(self.method, "method 3 gave a non-finite centre", 1)
-        return PeerFix(self.method, "ok", "", float(x), float(y), float(theta_rad), float(scale_mm_per_px),
-                       1, n, math.nan, ())
+        return PeerFix(
+            self.method, "ok", "", float(x), float(y), float(theta_rad), float(scale_mm_per_px), 1, n, math.nan, ()
+        )

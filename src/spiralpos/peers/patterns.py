@@ -36,8 +36,17 @@ from ..errors import ConfigError, PatternFileError
 from ..jsonfile import read_json_object
 from ..pattern import Screen
 
-__all__ = ["TagGridDesign", "CharucoDesign", "PeerPattern", "peer_preset", "load_peer_pattern",
-           "PEER_KINDS", "TAG_FAMILIES", "CHARUCO_DICTIONARIES", "TAG_CORNER_ORDER"]
+__all__ = [
+    "TagGridDesign",
+    "CharucoDesign",
+    "PeerPattern",
+    "peer_preset",
+    "load_peer_pattern",
+    "PEER_KINDS",
+    "TAG_FAMILIES",
+    "CHARUCO_DICTIONARIES",
+    "TAG_CORNER_ORDER",
+]
 
 FORMAT_NAME = "spiralpos.peer-pattern"
 PHONE_PITCH_MM = 25.4 / 326.0  # the screen the default sizes are laid out for
@@ -47,8 +56,7 @@ PEER_KINDS = ("apriltag", "charuco")
 # AprilTag family -> (OpenCV dictionary name, number of ids, cells across the black border)
 TAG_FAMILIES = {"tag36h11": ("DICT_APRILTAG_36h11", 587, 8)}
 # ChArUco dictionary -> (number of markers, cells across the marker including its border)
-CHARUCO_DICTIONARIES = {"DICT_4X4_1000": (1000, 6), "DICT_5X5_1000": (1000, 7),
-                        "DICT_6X6_1000": (1000, 8)}
+CHARUCO_DICTIONARIES = {"DICT_4X4_1000": (1000, 6), "DICT_5X5_1000": (1000, 7), "DICT_6X6_1000": (1000, 8)}
 
 # The order in which pupil-apriltags reports the corners of a tag seen upright (tested in
 # tests/peers/test_patterns.py by detecting the framebuffer itself): in screen terms,
@@ -102,9 +110,12 @@ class TagGridDesign:
         _int_in("peer.rows", rows, 1, max(1, screen.height_px // self.pitch_px))
         _int_in("peer.first_id", self.first_id, 0, n_ids - 1)
         if self.first_id + cols * rows > n_ids:
-            raise ConfigError("peer.pitch_px", self.pitch_px,
-                              f"large enough for {cols} x {rows} tags to fit in the "
-                              f"{n_ids - self.first_id} ids of {self.family} from id {self.first_id}")
+            raise ConfigError(
+                "peer.pitch_px",
+                self.pitch_px,
+                f"large enough for {cols} x {rows} tags to fit in the "
+                f"{n_ids - self.first_id} ids of {self.family} from id {self.first_id}",
+            )
         return cols, rows
 
 
@@ -131,24 +142,29 @@ class CharucoDesign:
     def check(self, screen: Screen) -> tuple[int, int]:
         """Validate against ``screen``; return (squares_x, squares_y) actually drawn."""
         if self.dictionary not in CHARUCO_DICTIONARIES:
-            raise ConfigError("peer.dictionary", self.dictionary,
-                              f"one of {', '.join(CHARUCO_DICTIONARIES)}")
+            raise ConfigError("peer.dictionary", self.dictionary, f"one of {', '.join(CHARUCO_DICTIONARIES)}")
         n_markers, cells = CHARUCO_DICTIONARIES[self.dictionary]
         _int_in("peer.square_px", self.square_px, 4, 100_000)
         _int_in("peer.marker_px", self.marker_px, cells, self.square_px - 2)
         if self.marker_px % cells or (self.square_px - self.marker_px) % 2:
-            raise ConfigError("peer.marker_px", self.marker_px,
-                              f"a multiple of {cells} (the marker's cells) with an even margin "
-                              f"to square_px = {self.square_px}, so that every edge is on an LCD "
-                              f"pixel boundary")
+            raise ConfigError(
+                "peer.marker_px",
+                self.marker_px,
+                f"a multiple of {cells} (the marker's cells) with an even margin "
+                f"to square_px = {self.square_px}, so that every edge is on an LCD "
+                f"pixel boundary",
+            )
         sx = self.squares_x if self.squares_x is not None else screen.width_px // self.square_px
         sy = self.squares_y if self.squares_y is not None else screen.height_px // self.square_px
         _int_in("peer.squares_x", sx, 2, max(2, screen.width_px // self.square_px))
         _int_in("peer.squares_y", sy, 2, max(2, screen.height_px // self.square_px))
         if (sx * sy) // 2 > n_markers:
-            raise ConfigError("peer.square_px", self.square_px,
-                              f"large enough for the {(sx * sy) // 2} markers of {sx} x {sy} "
-                              f"squares to fit in the {n_markers} of {self.dictionary}")
+            raise ConfigError(
+                "peer.square_px",
+                self.square_px,
+                f"large enough for the {(sx * sy) // 2} markers of {sx} x {sy} "
+                f"squares to fit in the {n_markers} of {self.dictionary}",
+            )
         return sx, sy
 
 
@@ -223,7 +239,8 @@ class PeerPattern:
                 for c in range(cols):
                     x0, y0 = ox + c * d.pitch_px, oy + r * d.pitch_px
                     out[d.first_id + r * cols + c] = np.array(
-                        [[(x0 + i * tag_px) * p, (y0 + j * tag_px) * p] for i, j in TAG_CORNER_ORDER])
+                        [[(x0 + i * tag_px) * p, (y0 + j * tag_px) * p] for i, j in TAG_CORNER_ORDER]
+                    )
         else:
             board = self.cv_board()
             for mid, obj in zip(board.getIds().ravel(), board.getObjPoints()):
@@ -246,8 +263,9 @@ class PeerPattern:
         if self.kind != "charuco":
             raise ConfigError("peer.kind", self.kind, "'charuco' for a ChArUco board")
         d = self.design
-        return cv2.aruco.CharucoBoard(self.grid_shape, float(d.square_px), float(d.marker_px),
-                                      _dictionary(d.dictionary))
+        return cv2.aruco.CharucoBoard(
+            self.grid_shape, float(d.square_px), float(d.marker_px), _dictionary(d.dictionary)
+        )
 
     # -- drawing ----------------------------------------------------------------------------
     @cached_property
@@ -266,12 +284,12 @@ class PeerPattern:
                 for c in range(cols):
                     img = cv2.aruco.generateImageMarker(dic, d.first_id + r * cols + c, tag_px, borderBits=1)
                     x0, y0 = ox + c * d.pitch_px, oy + r * d.pitch_px
-                    fb[y0:y0 + tag_px, x0:x0 + tag_px] = img
+                    fb[y0 : y0 + tag_px, x0 : x0 + tag_px] = img
         else:
             sx, sy = self.grid_shape
             w, h = sx * self.design.square_px, sy * self.design.square_px
             img = self.cv_board().generateImage((w, h), marginSize=0, borderBits=1)
-            fb[oy:oy + h, ox:ox + w] = img
+            fb[oy : oy + h, ox : ox + w] = img
         # generateImage* draw with nearest-neighbour cells; with whole-pixel cells it is 0/255
         fb[fb < 128] = 0
         fb[fb >= 128] = 255
@@ -290,16 +308,16 @@ class PeerPattern:
             "grid_shape": [cols, rows],
             "origin_px": list(self.origin_px),
             "conventions": "screen frame: mm, origin top-left corner of LCD pixel (0,0), x right, "
-                           "y down; tag corners in pupil-apriltags' order for an upright tag "
-                           "(right-top, left-top, left-bottom, right-bottom); marker corners in "
-                           "OpenCV's order (top-left, top-right, bottom-right, bottom-left)",
+            "y down; tag corners in pupil-apriltags' order for an upright tag "
+            "(right-top, left-top, left-bottom, right-bottom); marker corners in "
+            "OpenCV's order (top-left, top-right, bottom-right, bottom-left)",
             # rounded to 1e-10 mm (0.1 pm): far below anything measured, and half the file
-            "tags": [{"id": k, "corners_mm": np.round(v, 10).tolist()}
-                     for k, v in sorted(self.tag_corners_mm.items())],
+            "tags": [{"id": k, "corners_mm": np.round(v, 10).tolist()} for k, v in sorted(self.tag_corners_mm.items())],
         }
         if self.kind == "charuco":
-            d["charuco_corners"] = [{"id": i, "xy_mm": np.round(xy, 10).tolist()}
-                                    for i, xy in enumerate(self.charuco_corners_mm)]
+            d["charuco_corners"] = [
+                {"id": i, "xy_mm": np.round(xy, 10).tolist()} for i, xy in enumerate(self.charuco_corners_mm)
+            ]
         return d
 
     def save(self, out_dir) -> Path:
@@ -328,8 +346,9 @@ class PeerPattern:
         if d.get("format") != FORMAT_NAME:
             raise PatternFileError(f"format = {d.get('format')!r}: must be {FORMAT_NAME!r}")
         if d.get("format_version") != FORMAT_VERSION:
-            raise PatternFileError(f"format_version = {d.get('format_version')!r}: "
-                                   f"this spiralpos reads version {FORMAT_VERSION}")
+            raise PatternFileError(
+                f"format_version = {d.get('format_version')!r}: this spiralpos reads version {FORMAT_VERSION}"
+            )
         try:
             screen = Screen(**d["screen"])
             kind = d["kind"]
@@ -374,4 +393,3 @@ def peer_preset(kind: str, screen: Screen | None = None) -> PeerPattern:
     while ((scr.width_px // square) * (scr.height_px // square)) // 2 > n_markers:
         square += 2
     return PeerPattern(scr, "charuco", CharucoDesign(square_px=square, marker_px=marker))
-

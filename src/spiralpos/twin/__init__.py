@@ -15,6 +15,15 @@ from .render import FRAME_FORMAT, Rendered, Twin, load_frame_json
 from .screen import ScreenModel
 from .sensor import SensorModel
 
-__all__ = ["Twin", "ScreenModel", "CameraModel", "SensorModel", "Rendered", "crlb", "CRLBResult",
-           "load_frame_json", "FRAME_FORMAT", "sweep_poses"]
-
+__all__ = [
+    "Twin",
+    "ScreenModel",
+    "CameraModel",
+    "SensorModel",
+    "Rendered",
+    "crlb",
+    "CRLBResult",
+    "load_frame_json",
+    "FRAME_FORMAT",
+    "sweep_poses",
+]

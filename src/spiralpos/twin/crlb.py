@@ -79,15 +79,25 @@ class CRLBResult:
         raise AttributeError(name)
 
     def to_dict(self) -> dict:
-        return {"status": self.status, "message": self.message, "parameters": list(self.parameters),
-                "sigma": dict(self.sigma), "fisher": self.fisher.tolist(), "pose": self.pose.to_dict()}
+        return {
+            "status": self.status,
+            "message": self.message,
+            "parameters": list(self.parameters),
+            "sigma": dict(self.sigma),
+            "fisher": self.fisher.tolist(),
+            "pose": self.pose.to_dict(),
+        }
 
 
 def default_steps(twin, pose: Pose) -> dict:
     """Central-difference steps: 1/100 camera pixel of displacement at the frame corner."""
     corner_px = twin.camera.half_diagonal_px
-    return {"x_mm": 0.01 * pose.scale_mm_per_px, "y_mm": 0.01 * pose.scale_mm_per_px,
-            "theta_rad": 0.01 / corner_px, "scale_mm_per_px": 0.01 * pose.scale_mm_per_px / corner_px}
+    return {
+        "x_mm": 0.01 * pose.scale_mm_per_px,
+        "y_mm": 0.01 * pose.scale_mm_per_px,
+        "theta_rad": 0.01 / corner_px,
+        "scale_mm_per_px": 0.01 * pose.scale_mm_per_px / corner_px,
+    }
 
 
 def invert_fisher(fisher: np.ndarray, *, max_condition: float = 1e12) -> np.ndarray | None:
@@ -176,6 +186,13 @@ def crlb(twin, pose: Pose, *, parameters=("x_mm", "y_mm", "theta_rad"), steps: d
         message = "the view does not determine every parameter (Fisher matrix singular)"
         cov = np.full((n, n), np.inf)
     sig = np.sqrt(np.diag(cov))
-    return CRLBResult(status=status, message=message, parameters=params,
-                      sigma={p: float(s) for p, s in zip(params, sig)}, fisher=fisher,
-                      covariance=cov, pose=pose, steps={p: st[p] for p in params if p in st})
+    return CRLBResult(
+        status=status,
+        message=message,
+        parameters=params,
+        sigma={p: float(s) for p, s in zip(params, sig)},
+        fisher=fisher,
+        covariance=cov,
+        pose=pose,
+        steps={p: st[p] for p in params if p in st},
+    )

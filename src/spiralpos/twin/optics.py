@@ -135,8 +135,14 @@ class CameraModel:
             v = getattr(self, f)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not 2 <= v <= 20000:
                 raise ConfigError(f"camera.{f}", v, "an integer in 2 .. 20000")
-        _num("nominal_scale_mm_per_px", self.nominal_scale_mm_per_px, 0.0, 10.0, lo_open=True,
-             allowed="a number in (0, 10] mm")
+        _num(
+            "nominal_scale_mm_per_px",
+            self.nominal_scale_mm_per_px,
+            0.0,
+            10.0,
+            lo_open=True,
+            allowed="a number in (0, 10] mm",
+        )
         _num("blur_sigma_px", self.blur_sigma_px, 0.0, 50.0)
         _num("defocus_radius_px", self.defocus_radius_px, 0.0, 100.0)
         _num("k1", self.k1, -0.5, 0.5)
@@ -149,15 +155,20 @@ class CameraModel:
         _num("tilt_u_rad", self.tilt_u_rad, -0.2, 0.2)
         _num("tilt_v_rad", self.tilt_v_rad, -0.2, 0.2)
         wd = self.working_distance_mm
-        if not (isinstance(wd, (int, float, np.floating, np.integer)) and not isinstance(wd, bool)
-                and wd > 1.0 and not math.isnan(wd)):
+        if not (
+            isinstance(wd, (int, float, np.floating, np.integer))
+            and not isinstance(wd, bool)
+            and wd > 1.0
+            and not math.isnan(wd)
+        ):
             raise ConfigError("camera.working_distance_mm", wd, "a number > 1 mm, or inf (telecentric)")
         v = self.samples_per_px
         if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not 1 <= v <= 8:
             raise ConfigError("camera.samples_per_px", v, "an integer in 1 .. 8")
         if self.pixel_integration not in PIXEL_INTEGRATIONS:
-            raise ConfigError("camera.pixel_integration", self.pixel_integration,
-                              f"one of {', '.join(PIXEL_INTEGRATIONS)}")
+            raise ConfigError(
+                "camera.pixel_integration", self.pixel_integration, f"one of {', '.join(PIXEL_INTEGRATIONS)}"
+            )
 
     @property
     def quadrature(self) -> tuple[np.ndarray, np.ndarray, float]:
@@ -181,7 +192,7 @@ class CameraModel:
 
     def distortion_factor(self, du, dv):
         """1 + k1 rho^2 + k2 rho^4 at sensor offsets (du, dv) from the distortion's centre, px."""
-        rho2 = (du * du + dv * dv) / self.half_diagonal_px ** 2
+        rho2 = (du * du + dv * dv) / self.half_diagonal_px**2
         return 1.0 + rho2 * (self.k1 + self.k2 * rho2)
 
     def ideal_offsets(self, du, dv):
@@ -193,10 +204,12 @@ class CameraModel:
         iu, iv = cu + (du - cu) * fac, cv + (dv - cv) * fac
         if self.p1 == 0.0 and self.p2 == 0.0:
             return iu, iv
-        x, y = du - cu, dv - cv   # px; R (2 p1 x y / R^2 + ...) = (2 p1 x y + ...) / R
+        x, y = du - cu, dv - cv  # px; R (2 p1 x y / R^2 + ...) = (2 p1 x y + ...) / R
         inv_r = 1.0 / self.half_diagonal_px
-        return (iu + (2.0 * self.p1 * x * y + self.p2 * (3.0 * x * x + y * y)) * inv_r,
-                iv + (self.p1 * (x * x + 3.0 * y * y) + 2.0 * self.p2 * x * y) * inv_r)
+        return (
+            iu + (2.0 * self.p1 * x * y + self.p2 * (3.0 * x * x + y * y)) * inv_r,
+            iv + (self.p1 * (x * x + 3.0 * y * y) + 2.0 * self.p2 * x * y) * inv_r,
+        )
 
     @property
     def tilted(self) -> bool:
@@ -205,8 +218,8 @@ class CameraModel:
     def _tilt_rotation(self) -> np.ndarray:
         cb, sb = math.cos(self.tilt_u_rad), math.sin(self.tilt_u_rad)
         ca, sa = math.cos(self.tilt_v_rad), math.sin(self.tilt_v_rad)
-        ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])   # about v: u leaves the plane
-        rx = np.array([[1.0, 0.0, 0.0], [0.0, ca, sa], [0.0, -sa, ca]])   # about u
+        ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])  # about v: u leaves the plane
+        rx = np.array([[1.0, 0.0, 0.0], [0.0, ca, sa], [0.0, -sa, ca]])  # about u
         return rx @ ry
 
     def object_offsets(self, du, dv):
@@ -218,8 +231,8 @@ class CameraModel:
         r = self._tilt_rotation()
         du = np.asarray(du, float)
         dv = np.asarray(dv, float)
-        a = r[:, 2]                                    # the optical axis, in screen axes
-        px = r[0, 0] * du + r[0, 1] * dv               # the sensor point, in screen axes
+        a = r[:, 2]  # the optical axis, in screen axes
+        px = r[0, 0] * du + r[0, 1] * dv  # the sensor point, in screen axes
         py = r[1, 0] * du + r[1, 1] * dv
         pz = r[2, 0] * du + r[2, 1] * dv
         if math.isinf(self.working_distance_mm):
@@ -251,7 +264,7 @@ class CameraModel:
             return None
         du = np.arange(self.width_px) + 0.5 - self.width_px / 2.0
         dv = np.arange(self.height_px) + 0.5 - self.height_px / 2.0
-        rho2 = (du[None, :] ** 2 + dv[:, None] ** 2) / self.half_diagonal_px ** 2
+        rho2 = (du[None, :] ** 2 + dv[:, None] ** 2) / self.half_diagonal_px**2
         return 1.0 - self.vignetting * rho2
 
     def defocus_kernel(self) -> np.ndarray | None:

@@ -67,8 +67,7 @@ def sweep_poses(pattern, camera, n: int, rng: np.random.Generator, *, scale_spre
             d = rng.uniform(-0.5 * half_view, 1.5 * half_view)
             side = int(rng.integers(4))
             t = rng.uniform(0, w_mm if side < 2 else h_mm)
-            x, y = ((t, d) if side == 0 else (t, h_mm - d) if side == 1 else
-                    (d, t) if side == 2 else (w_mm - d, t))
+            x, y = (t, d) if side == 0 else (t, h_mm - d) if side == 1 else (d, t) if side == 2 else (w_mm - d, t)
         else:
             dx, dy = rng.uniform(-0.5 * half_view, 1.5 * half_view, size=2)
             right, bottom = bool(rng.integers(2)), bool(rng.integers(2))

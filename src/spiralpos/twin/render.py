@@ -48,10 +48,10 @@ __all__ = ["Twin", "Rendered", "FRAME_FORMAT", "FRAME_FORMAT_VERSION"]
 
 FRAME_FORMAT = "spiralpos.frame"
 FRAME_FORMAT_VERSION = 1
-_LUT_NODES = 4096          # nodes per pitch of the tabulated blurred openings
-_TAIL_Z = 5.3              # Gaussian tails beyond this many sigma are dropped (< 1e-7)
-_TAP_CUT = 1e-9            # ... and neighbour taps that never reach this fraction of the peak
-_CHUNK_SAMPLES = 1 << 16   # samples per vectorised chunk (fits the caches)
+_LUT_NODES = 4096  # nodes per pitch of the tabulated blurred openings
+_TAIL_Z = 5.3  # Gaussian tails beyond this many sigma are dropped (< 1e-7)
+_TAP_CUT = 1e-9  # ... and neighbour taps that never reach this fraction of the peak
+_CHUNK_SAMPLES = 1 << 16  # samples per vectorised chunk (fits the caches)
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,7 @@ class _Profile:
     k0: int
     table: np.ndarray
     slope: np.ndarray
-    dropped: float         # largest profile value left out by the tap truncation
+    dropped: float  # largest profile value left out by the tap truncation
 
     @property
     def taps(self) -> int:
@@ -107,8 +107,7 @@ def _profile(openings, sig: float) -> _Profile:
     table = table[first:last]
     slope = np.diff(table, axis=1)
     slope = np.concatenate([slope, slope[:, -1:]], axis=1)
-    return _Profile(k_lo + first, np.ascontiguousarray(table),
-                    np.ascontiguousarray(slope), dropped)
+    return _Profile(k_lo + first, np.ascontiguousarray(table), np.ascontiguousarray(slope), dropped)
 
 
 def _lookup(prof: _Profile, t: np.ndarray):
@@ -155,8 +154,12 @@ class Rendered:
 
     def to_dict(self) -> dict:
         """The content of frame.json: format, pose and every model parameter."""
-        return {"format": FRAME_FORMAT, "format_version": FRAME_FORMAT_VERSION,
-                "pose": self.pose.to_dict(), **self.params}
+        return {
+            "format": FRAME_FORMAT,
+            "format_version": FRAME_FORMAT_VERSION,
+            "pose": self.pose.to_dict(),
+            **self.params,
+        }
 
     def save(self, png_path, *, extra: dict | None = None) -> Path:
         """Write ``image`` as a PNG (16-bit for deeper sensors) and its frame.json beside it.
@@ -175,8 +178,12 @@ class Rendered:
         if not cv2.imwrite(str(png), self.image):
             raise FrameError(f"{png}: could not write the PNG")
         d = self.to_dict()
-        d["image"] = {"file": png.name, "shape": list(self.image.shape), "dtype": str(self.image.dtype),
-                      "layout": "BGR" if self.image.ndim == 3 else "mono"}
+        d["image"] = {
+            "file": png.name,
+            "shape": list(self.image.shape),
+            "dtype": str(self.image.dtype),
+            "layout": "BGR" if self.image.ndim == 3 else "mono",
+        }
         if extra:
             d.update(extra)
         js = png.with_suffix(".json")
@@ -198,14 +205,24 @@ class Twin:
         on it.
     """
 
-    def __init__(self, pattern, screen: ScreenModel | None = None, camera: CameraModel | None = None,
-                 sensor: SensorModel | None = None, *, threads: int = 1):
+    def __init__(
+        self,
+        pattern,
+        screen: ScreenModel | None = None,
+        camera: CameraModel | None = None,
+        sensor: SensorModel | None = None,
+        *,
+        threads: int = 1,
+    ):
         self.pattern = pattern
         self.screen = ScreenModel() if screen is None else screen
         self.camera = CameraModel() if camera is None else camera
         self.sensor = SensorModel() if sensor is None else sensor
-        for name, obj, cls in (("screen", self.screen, ScreenModel), ("camera", self.camera, CameraModel),
-                               ("sensor", self.sensor, SensorModel)):
+        for name, obj, cls in (
+            ("screen", self.screen, ScreenModel),
+            ("camera", self.camera, CameraModel),
+            ("sensor", self.sensor, SensorModel),
+        ):
             if not isinstance(obj, cls):
                 raise ConfigError(f"twin.{name}", type(obj).__name__, f"a {cls.__name__}")
         if not isinstance(threads, (int, np.integer)) or isinstance(threads, bool) or not 1 <= threads <= 64:
@@ -228,7 +245,7 @@ class Twin:
 
     def _profiles(self, scale_mm_per_px: float, channel: int):
         extra_var_px2 = self.camera.quadrature[2]
-        sig = math.sqrt(self.camera.blur_sigma_px ** 2 + extra_var_px2) * scale_mm_per_px / self.pitch_mm
+        sig = math.sqrt(self.camera.blur_sigma_px**2 + extra_var_px2) * scale_mm_per_px / self.pitch_mm
         w = self.sensor.primary_weights(channel)
         ox = [(lo, hi, self.screen.opening_weight(c, w)) for lo, hi, c in self.screen.x_openings()]
         lo_y, hi_y = self.screen.y_opening()
@@ -242,7 +259,7 @@ class Twin:
         flat = light.ravel()
         hp, wp = light.shape
         # one shifted view of the light per neighbour tap: gathers need no index arithmetic
-        shifted = [[flat[kb * wp + ka:] for ka in range(pa.taps)] for kb in range(pb.taps)]
+        shifted = [[flat[kb * wp + ka :] for ka in range(pa.taps)] for kb in range(pb.taps)]
         p = self.pitch_mm
         k = pose.scale_mm_per_px / p
         c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
@@ -252,8 +269,8 @@ class Twin:
         chunk = max(1, _CHUNK_SAMPLES // max(cols.size, 1))
 
         def do_chunk(r0: int) -> None:
-            rr = rows[r0:r0 + chunk]
-            acc = out[r0:r0 + chunk]
+            rr = rows[r0 : r0 + chunk]
+            acc = out[r0 : r0 + chunk]
             for a, wa in zip(nodes, weights):
                 du = (cols + a - cam.width_px / 2.0)[None, :]
                 for b, wb in zip(nodes, weights):
@@ -295,8 +312,15 @@ class Twin:
                 do_chunk(r0)
         return out
 
-    def photons(self, pose: Pose, *, motion_to: Pose | None = None, rolling_shutter: bool = False,
-                exposure_fraction: float = 0.0, speed_ramp: float = 0.0) -> np.ndarray:
+    def photons(
+        self,
+        pose: Pose,
+        *,
+        motion_to: Pose | None = None,
+        rolling_shutter: bool = False,
+        exposure_fraction: float = 0.0,
+        speed_ramp: float = 0.0,
+    ) -> np.ndarray:
         """Expected photons per pixel of the raw frame (H, W), float64.
 
         With ``motion_to``, the camera moves uniformly from ``pose`` to ``motion_to``
@@ -331,8 +355,11 @@ class Twin:
         if not (isinstance(exposure_fraction, (int, float)) and 0.0 <= exposure_fraction < 1.0):
             raise ConfigError("exposure_fraction", exposure_fraction, "a number in [0, 1)")
         if exposure_fraction and not rolling_shutter:
-            raise ConfigError("exposure_fraction", exposure_fraction,
-                              "0 without rolling_shutter (a global shutter's exposure is the whole path)")
+            raise ConfigError(
+                "exposure_fraction",
+                exposure_fraction,
+                "0 without rolling_shutter (a global shutter's exposure is the whole path)",
+            )
         if not (isinstance(speed_ramp, (int, float)) and -1.0 < speed_ramp < 1.0):
             raise ConfigError("speed_ramp", speed_ramp, "a number in (-1, 1)")
         if speed_ramp and not rolling_shutter:
@@ -356,7 +383,7 @@ class Twin:
         if exposure_fraction > 0.0:
             return self._photons_rolling_exposed(a, b, exposure_fraction, k, ramp)
         t = (np.arange(h) + 0.5) / h
-        t_row = (t + ramp * (t * t - t)) * (k - 1)          # each row's place among the nodes
+        t_row = (t + ramp * (t * t - t)) * (k - 1)  # each row's place among the nodes
         j = np.minimum(t_row.astype(int), k - 2)
         f = (t_row - j)[:, None]
         out = np.empty((h, self.camera.width_px))
@@ -378,7 +405,7 @@ class Twin:
         if ramp:
             weights = _ramped_node_weights(c, e, k, ramp)
         else:
-            lo, hi = (c - 0.5 * e) * (k - 1), (c + 0.5 * e) * (k - 1)     # in node units
+            lo, hi = (c - 0.5 * e) * (k - 1), (c + 0.5 * e) * (k - 1)  # in node units
             weights = [(_hat_integral(hi - n) - _hat_integral(lo - n)) / (hi - lo) for n in range(k)]
         out = np.zeros((h, self.camera.width_px))
         for n, w in enumerate(weights):
@@ -405,7 +432,7 @@ class Twin:
         cam, sen = self.camera, self.sensor
         kern = cam.defocus_kernel()
         corrected = cam.pixel_integration == "gaussian-corrected"
-        md = cam.margin_px                      # border the defocus disk needs
+        md = cam.margin_px  # border the defocus disk needs
         m = md + (_BOX_MARGIN if corrected else 0)  # ... and the box correction's stencil
         h, w = cam.height_px, cam.width_px
         rows = np.arange(-m, h + m, dtype=float)
@@ -417,7 +444,7 @@ class Twin:
             if corrected:
                 f = _box_correction(f)
             if kern is not None:
-                f = _convolve(f, kern)[md:md + h, md:md + w]
+                f = _convolve(f, kern)[md : md + h, md : md + w]
             return f
 
         if not sen.is_colour:
@@ -448,8 +475,16 @@ class Twin:
         """Noise-free raw frame (H, W) in DN, float64."""
         return self.sensor.expected_dn(self.photons(pose))
 
-    def render(self, pose: Pose, rng: np.random.Generator, *, motion_to: Pose | None = None,
-               rolling_shutter: bool = False, exposure_fraction: float = 0.0, speed_ramp: float = 0.0) -> Rendered:
+    def render(
+        self,
+        pose: Pose,
+        rng: np.random.Generator,
+        *,
+        motion_to: Pose | None = None,
+        rolling_shutter: bool = False,
+        exposure_fraction: float = 0.0,
+        speed_ramp: float = 0.0,
+    ) -> Rendered:
         """Render one noisy frame at ``pose`` (random draws from ``rng``).
 
         With ``motion_to`` the camera moves from ``pose`` to ``motion_to`` during the
@@ -460,8 +495,13 @@ class Twin:
         """
         if not isinstance(rng, np.random.Generator):
             raise ConfigError("rng", type(rng).__name__, "a numpy.random.Generator")
-        ph = self.photons(pose, motion_to=motion_to, rolling_shutter=rolling_shutter,
-                          exposure_fraction=exposure_fraction, speed_ramp=speed_ramp)
+        ph = self.photons(
+            pose,
+            motion_to=motion_to,
+            rolling_shutter=rolling_shutter,
+            exposure_fraction=exposure_fraction,
+            speed_ramp=speed_ramp,
+        )
         raw = self.sensor.sample(ph, rng)
         clean = self.sensor.expected_dn(ph)
         params = self.params()
@@ -471,8 +511,11 @@ class Twin:
             # (its mean over the row's exposure: the image the row saw is centred there)
             r, e = float(speed_ramp), float(exposure_fraction) if rolling_shutter else 0.0
             truth = _interpolate(pose, motion_to, 0.5 - 0.25 * r + r * e * e / 12.0)
-            params["motion"] = {"from": pose.to_dict(), "to": motion_to.to_dict(),
-                                "during": "readout (rolling shutter)" if rolling_shutter else "exposure"}
+            params["motion"] = {
+                "from": pose.to_dict(),
+                "to": motion_to.to_dict(),
+                "during": "readout (rolling shutter)" if rolling_shutter else "exposure",
+            }
             if rolling_shutter:
                 params["motion"]["exposure_fraction"] = float(exposure_fraction)
                 params["motion"]["speed_ramp"] = float(speed_ramp)
@@ -501,10 +544,13 @@ class Twin:
             centroid = {name: list(self.emission_centroid_mm(k)) for k, name in enumerate("RGB")}
         else:
             centroid = {"mono": list(self.emission_centroid_mm(0))}
-        return {"pattern": pat, "emission_centroid_offset_mm": centroid,
-                "screen_model": {**self.screen.to_dict(),
-                                 "effective_gamma": self.screen.effective_gamma(self.pattern)},
-                "camera": self.camera.to_dict(), "sensor": self.sensor.to_dict()}
+        return {
+            "pattern": pat,
+            "emission_centroid_offset_mm": centroid,
+            "screen_model": {**self.screen.to_dict(), "effective_gamma": self.screen.effective_gamma(self.pattern)},
+            "camera": self.camera.to_dict(),
+            "sensor": self.sensor.to_dict(),
+        }
 
     @classmethod
     def from_dict(cls, d: dict, pattern) -> Twin:
@@ -512,17 +558,19 @@ class Twin:
         try:
             scr = dict(d["screen_model"])  # derived figures are recomputed, not read
             scr.pop("effective_gamma", None)
-            return cls(pattern, ScreenModel(**scr), CameraModel(**d["camera"]),
-                       SensorModel.from_dict(d["sensor"]))
+            return cls(pattern, ScreenModel(**scr), CameraModel(**d["camera"]), SensorModel.from_dict(d["sensor"]))
         except (KeyError, TypeError) as exc:
             raise FrameError(f"frame.json is missing or has a malformed field: {exc}") from None
 
 
 def _interpolate(a: Pose, b: Pose, t: float) -> Pose:
     """The pose a fraction t of the way from a to b (uniform motion)."""
-    return Pose(a.x_mm + t * (b.x_mm - a.x_mm), a.y_mm + t * (b.y_mm - a.y_mm),
-                a.theta_rad + t * (b.theta_rad - a.theta_rad),
-                a.scale_mm_per_px + t * (b.scale_mm_per_px - a.scale_mm_per_px))
+    return Pose(
+        a.x_mm + t * (b.x_mm - a.x_mm),
+        a.y_mm + t * (b.y_mm - a.y_mm),
+        a.theta_rad + t * (b.theta_rad - a.theta_rad),
+        a.scale_mm_per_px + t * (b.scale_mm_per_px - a.scale_mm_per_px),
+    )
 
 
 def ramp_time(s, ramp: float):
@@ -556,7 +604,7 @@ def _ramped_node_weights(c: np.ndarray, e: float, k: int, ramp: float) -> list[n
         span = np.maximum(hi - lo, 0.0)
         if not np.any(span > 0.0):
             continue
-        up = span / 6.0 * (x(lo, n) + 4.0 * x(0.5 * (lo + hi), n) + x(hi, n))   # the hat rising to n + 1
+        up = span / 6.0 * (x(lo, n) + 4.0 * x(0.5 * (lo + hi), n) + x(hi, n))  # the hat rising to n + 1
         w[n] += span - up
         w[n + 1] += up
     return [wn / e for wn in w]
@@ -585,9 +633,9 @@ def _box_correction(f: np.ndarray) -> np.ndarray:
     """
     r = _BOX_MARGIN
     hh, ww = f.shape
-    core = f[r:hh - r, r:ww - r]
-    d4u = sum(c * f[r:hh - r, i:ww - 2 * r + i] for i, c in enumerate(_D4))
-    d4v = sum(c * f[i:hh - 2 * r + i, r:ww - r] for i, c in enumerate(_D4))
+    core = f[r : hh - r, r : ww - r]
+    d4u = sum(c * f[r : hh - r, i : ww - 2 * r + i] for i, c in enumerate(_D4))
+    d4v = sum(c * f[i : hh - 2 * r + i, r : ww - r] for i, c in enumerate(_D4))
     return np.maximum(core - (d4u + d4v) / 2880.0, 0.0)
 
 
@@ -606,8 +654,9 @@ def load_frame_json(path) -> tuple[Pose, dict]:
     if d.get("format") != FRAME_FORMAT:
         raise FrameError(f"{p}: not a frame.json (format must be {FRAME_FORMAT!r})")
     if d.get("format_version") != FRAME_FORMAT_VERSION:
-        raise FrameError(f"{p}: format_version {d.get('format_version')!r}, this spiralpos reads "
-                         f"{FRAME_FORMAT_VERSION}")
+        raise FrameError(
+            f"{p}: format_version {d.get('format_version')!r}, this spiralpos reads {FRAME_FORMAT_VERSION}"
+        )
     try:
         pose = Pose.from_dict(d["pose"])
     except (KeyError, TypeError, ValueError) as exc:

@@ -37,8 +37,7 @@ def _check_fraction(name: str, value, *, allow_zero: bool = False) -> None:
     if ok:
         ok = (0.0 <= value <= 1.0) if allow_zero else (0.0 < value <= 1.0)
     if not ok:
-        raise ConfigError(f"screen_model.{name}", value,
-                          "a number in [0, 1]" if allow_zero else "a number in (0, 1]")
+        raise ConfigError(f"screen_model.{name}", value, "a number in [0, 1]" if allow_zero else "a number in (0, 1]")
 
 
 @dataclass(frozen=True)
@@ -96,8 +95,9 @@ class ScreenModel:
             raise ConfigError("screen_model.layout", self.layout, f"one of {', '.join(LAYOUTS)}")
         _check_fraction("fill_x", self.fill_x)
         _check_fraction("fill_y", self.fill_y)
-        if self.gamma is not None and not (isinstance(self.gamma, (int, float)) and math.isfinite(self.gamma)
-                                           and 0.1 <= self.gamma <= 10):
+        if self.gamma is not None and not (
+            isinstance(self.gamma, (int, float)) and math.isfinite(self.gamma) and 0.1 <= self.gamma <= 10
+        ):
             raise ConfigError("screen_model.gamma", self.gamma, "None or a number in 0.1 .. 10")
         _check_fraction("black_level", self.black_level, allow_zero=True)
         if self.black_level >= 1:
@@ -180,8 +180,11 @@ class ScreenModel:
         fb = np.asarray(pattern.framebuffer)
         scr = pattern.screen
         if fb.dtype != np.uint8 or fb.shape != (scr.height_px, scr.width_px):
-            raise ConfigError("pattern.framebuffer", f"{fb.shape} {fb.dtype}",
-                              f"a ({scr.height_px}, {scr.width_px}) uint8 array (rows x cols of the screen)")
+            raise ConfigError(
+                "pattern.framebuffer",
+                f"{fb.shape} {fb.dtype}",
+                f"a ({scr.height_px}, {scr.width_px}) uint8 array (rows x cols of the screen)",
+            )
         g = self.effective_gamma(pattern)
         lut = self.black_level + (1.0 - self.black_level) * (np.arange(256) / 255.0) ** g
         light = lut[fb]
@@ -190,8 +193,12 @@ class ScreenModel:
             # normalised coordinates: -1 at the left/top edge, +1 at the right/bottom edge
             xn = (np.arange(cols) + 0.5) / cols * 2.0 - 1.0
             yn = (np.arange(rows) + 0.5) / rows * 2.0 - 1.0
-            field = (1.0 - self.backlight_falloff * (yn[:, None] ** 2 + xn[None, :] ** 2) / 2.0
-                     + self.backlight_gradient_x * xn[None, :] + self.backlight_gradient_y * yn[:, None])
+            field = (
+                1.0
+                - self.backlight_falloff * (yn[:, None] ** 2 + xn[None, :] ** 2) / 2.0
+                + self.backlight_gradient_x * xn[None, :]
+                + self.backlight_gradient_y * yn[:, None]
+            )
             light = light * np.clip(field, 0.0, None)
         if self.pixel_scatter:
             # a fixed property of the panel, not frame noise: its own seeded generator

@@ -38,17 +38,23 @@ _BAYER_CHANNELS = {  # sensor channel (0 R, 1 G, 2 B) at (row % 2, col % 2)
     "bayer-gbrg": ((1, 2), (0, 1)),
 }
 # OpenCV names a Bayer pattern by the second row's second and third pixels.
-BAYER_CODES = {"bayer-rggb": "COLOR_BayerBG2BGR", "bayer-bggr": "COLOR_BayerRG2BGR",
-               "bayer-grbg": "COLOR_BayerGB2BGR", "bayer-gbrg": "COLOR_BayerGR2BGR"}
+BAYER_CODES = {
+    "bayer-rggb": "COLOR_BayerBG2BGR",
+    "bayer-bggr": "COLOR_BayerRG2BGR",
+    "bayer-grbg": "COLOR_BayerGB2BGR",
+    "bayer-gbrg": "COLOR_BayerGR2BGR",
+}
 
 
 def _positive(name, value, *, allow_zero=False, hi=math.inf):
     ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
     ok = ok and math.isfinite(value) and (value >= 0 if allow_zero else value > 0) and value <= hi
     if not ok:
-        raise ConfigError(f"sensor.{name}", value,
-                          f"a finite number {'>=' if allow_zero else '>'} 0"
-                          + ("" if hi == math.inf else f" and <= {hi}"))
+        raise ConfigError(
+            f"sensor.{name}",
+            value,
+            f"a finite number {'>=' if allow_zero else '>'} 0" + ("" if hi == math.inf else f" and <= {hi}"),
+        )
 
 
 @dataclass(frozen=True)
@@ -100,9 +106,7 @@ class SensorModel:
     dark_offset_dn: float = 2.0
     gain_dn_per_e: float | None = None
     mono_weights: tuple[float, float, float] = (0.9, 1.0, 0.7)
-    colour_matrix: tuple[tuple[float, float, float], ...] = ((0.85, 0.10, 0.02),
-                                                             (0.12, 1.00, 0.15),
-                                                             (0.02, 0.10, 0.75))
+    colour_matrix: tuple[tuple[float, float, float], ...] = ((0.85, 0.10, 0.02), (0.12, 1.00, 0.15), (0.02, 0.10, 0.75))
     white_balance: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
     def __post_init__(self):
@@ -121,12 +125,16 @@ class SensorModel:
         w = np.asarray(self.mono_weights, float) if _is_numeric_seq(self.mono_weights, 3) else None
         if w is None or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
             raise ConfigError("sensor.mono_weights", self.mono_weights, "three finite numbers >= 0, not all 0")
-        ok = (isinstance(self.colour_matrix, (tuple, list)) and len(self.colour_matrix) == 3
-              and all(_is_numeric_seq(r, 3) for r in self.colour_matrix))
+        ok = (
+            isinstance(self.colour_matrix, (tuple, list))
+            and len(self.colour_matrix) == 3
+            and all(_is_numeric_seq(r, 3) for r in self.colour_matrix)
+        )
         m = np.asarray(self.colour_matrix, float) if ok else None
         if m is None or not np.all(np.isfinite(m)) or np.any(m < 0) or np.any(m.sum(axis=1) <= 0):
-            raise ConfigError("sensor.colour_matrix", self.colour_matrix,
-                              "3 rows of 3 finite numbers >= 0, no row all 0")
+            raise ConfigError(
+                "sensor.colour_matrix", self.colour_matrix, "3 rows of 3 finite numbers >= 0, no row all 0"
+            )
         wb = np.asarray(self.white_balance, float) if _is_numeric_seq(self.white_balance, 3) else None
         if wb is None or not np.all(np.isfinite(wb)) or np.any(wb <= 0) or np.any(wb > 100):
             raise ConfigError("sensor.white_balance", self.white_balance, "three finite numbers in (0, 100]")
@@ -134,7 +142,7 @@ class SensorModel:
     # -- derived figures ------------------------------------------------------------------
     @property
     def max_dn(self) -> int:
-        return 2 ** self.bit_depth - 1
+        return 2**self.bit_depth - 1
 
     @property
     def gain(self) -> float:
@@ -193,7 +201,7 @@ class SensorModel:
         """Temporal noise variance of the digital value, DN^2 (photon transfer relation)."""
         photons = np.asarray(photons, float)
         e = np.minimum(self.mean_electrons(photons), self.full_well_e)
-        return self._gain_for(photons) ** 2 * (e + self.read_noise_e ** 2) + 1.0 / 12.0
+        return self._gain_for(photons) ** 2 * (e + self.read_noise_e**2) + 1.0 / 12.0
 
     def sample(self, photons, rng: np.random.Generator) -> np.ndarray:
         """One noisy digital frame (uint8 or uint16) for expected photons per pixel."""

@@ -333,7 +333,7 @@ class RigSource:
             summary = FixSummary(success=False, status="no_fix", message=message)
         cam = getattr(self._inner_locate, "camera_info", None)
         if cam is not None:
-            details["lattice offset (um)"] = [round(v * 1e3, 4) for v in cam.lattice_offset_mm]
+            details["lattice offset (um)"] = [round(v * 1e3, 4) for v in cam.lattice.offset_mm]
         details["frame"] = getattr(frame, "index", None)
         if self.simulated_stage:
             details["sim time (s)"] = self._clock()

@@ -24,8 +24,15 @@ from numba import njit
 
 _TLS = threading.local()
 
-__all__ = ["linear_taps", "rows_h", "weighted_mean_sampled", "weighted_mean_small", "demean_weight",
-           "demean_weight_small", "upsample_small"]
+__all__ = [
+    "linear_taps",
+    "rows_h",
+    "weighted_mean_sampled",
+    "weighted_mean_small",
+    "demean_weight",
+    "demean_weight_small",
+    "upsample_small",
+]
 
 
 def linear_taps(n_out: int, n_in: int, n_used: int | None = None):
@@ -242,7 +249,7 @@ def sum_columns(ku, hw_u):
     """The real (w, 6 n) float32 column block of the lattice sums, for n wave vectors.
 
     Column 3 i + j is Re(hw e^{-i k_i u'} u'^j) (j = 0, 1, 2), column 3 n + 3 i + j its
-    imaginary part; u' = col + 0.5 - w / 2 (as :func:`spiralpos.locator.lattice._columns`).
+    imaginary part; u' = col + 0.5 - w / 2 (as :func:`spiralpos.locator.lattice.core._columns`).
     """
     w = hw_u.shape[0]
     n = ku.shape[0]
@@ -270,16 +277,16 @@ def sum_rows(g, kv, hw_v):
     """F, dF/dk and d2F/dk2 from the row sums ``g`` (h, 6 n) of :func:`sum_columns`.
 
     Returns (F (n,), G (n, 2), H (n, 2, 2)) complex128, the sums of
-    :func:`spiralpos.locator.lattice._sums` (float64 accumulation over the rows).
+    :func:`spiralpos.locator.lattice.harmonic_sums` (float64 accumulation over the rows).
     """
     h = g.shape[0]
     n = kv.shape[0]
     f = np.zeros(n, np.complex128)
-    s1 = np.zeros(n, np.complex128)   # ev @ g1
-    s2 = np.zeros(n, np.complex128)   # (ev v) @ g0
-    s3 = np.zeros(n, np.complex128)   # ev @ g2
-    s4 = np.zeros(n, np.complex128)   # (ev v) @ g1
-    s5 = np.zeros(n, np.complex128)   # (ev v v) @ g0
+    s1 = np.zeros(n, np.complex128)  # ev @ g1
+    s2 = np.zeros(n, np.complex128)  # (ev v) @ g0
+    s3 = np.zeros(n, np.complex128)  # ev @ g2
+    s4 = np.zeros(n, np.complex128)  # (ev v) @ g1
+    s5 = np.zeros(n, np.complex128)  # (ev v v) @ g0
     cr = np.empty((n, h))
     ci = np.empty((n, h))
     for i in range(n):

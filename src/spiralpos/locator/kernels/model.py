@@ -6,7 +6,7 @@ The model of a camera pixel's value at pose (x, y, theta, s) is
 
 with (X, Y) the screen point the pixel's centre sees (design notes, section 2), L the
 linear light of each LCD pixel, and A, B the blurred aperture profiles of one cell along
-the screen's x and y (:mod:`.screen_response`), tabulated per neighbour cell ("tap") on
+the screen's x and y (:mod:`spiralpos.locator.models.screen_response`), tabulated per neighbour cell ("tap") on
 ``NODES`` nodes per pitch with their derivatives; only the 2-3 cells per axis whose
 profile reaches a point are taps.  One pass of
 :func:`normal_equations` gives the Gauss-Newton normal equations of (x, y, theta, scale,
@@ -34,7 +34,7 @@ NODES = 1 << 10  # per pitch; linear interpolation error (1/1024)^2 / 8 |A''| ~ 
 # cell, the node and the fraction between nodes are then shifts and masks: no floor and
 # float-int round trip per pixel and axis (a quarter of the pass's time in floating point).
 _FRAC_BITS = 40
-_NODE_BITS = 10                     # NODES = 2^10
+_NODE_BITS = 10  # NODES = 2^10
 _NODE_SHIFT = _FRAC_BITS - _NODE_BITS
 _NODE_MASK = (1 << _NODE_BITS) - 1
 _FRAC_MASK = (1 << _NODE_SHIFT) - 1
@@ -53,7 +53,7 @@ def _taps(pos, tab, out_v, out_d):
     """Cell index of tap 0 and the taps' values / derivatives at fixed-point ``pos``.
 
     ``pos`` is the screen coordinate minus the table's shift (pitch units, see
-    :func:`~spiralpos.locator.screen_response.profile_tables`) as :func:`to_fixed` gives
+    :func:`~spiralpos.locator.models.screen_response.profile_tables`) as :func:`to_fixed` gives
     it.  ``tab[n, 2 m]`` and ``tab[n, 2 m + 1]`` are tap m's value and derivative at node n
     (node-major: one look-up reads one cache line).  The value is interpolated linearly;
     the derivative is that of the nearer node, which only sets the Gauss-Newton step, not
@@ -61,7 +61,7 @@ def _taps(pos, tab, out_v, out_d):
     """
     n = (pos >> _NODE_SHIFT) & _NODE_MASK
     fr = (pos & _FRAC_MASK) * _FRAC_SCALE
-    nd = n + ((pos >> (_NODE_SHIFT - 1)) & 1)   # the nearer node
+    nd = n + ((pos >> (_NODE_SHIFT - 1)) & 1)  # the nearer node
     for m in range(out_v.shape[0]):
         v0 = tab[n, 2 * m]
         out_v[m] = v0 + fr * (tab[n + 1, 2 * m] - v0)
@@ -139,8 +139,9 @@ def _vignetting(du, dv, inv_half_diag2, vig2, vig4):
 _TWO_PI2 = 2.0 * math.pi * math.pi
 # sin and cos of 2 pi n / NODES: the rounding term's phase by table (linear interpolation,
 # error (2 pi / NODES)^2 / 8 = 5e-6, times the term's 0.32 DN at most)
-_SINCOS = np.stack([np.sin(2.0 * np.pi * np.arange(NODES + 1) / NODES),
-                    np.cos(2.0 * np.pi * np.arange(NODES + 1) / NODES)], axis=1)
+_SINCOS = np.stack(
+    [np.sin(2.0 * np.pi * np.arange(NODES + 1) / NODES), np.cos(2.0 * np.pi * np.arange(NODES + 1) / NODES)], axis=1
+)
 _SINCOS.flags.writeable = False
 # exp(-2 pi^2 sigma^2) on sigma^2 in [0, 1/2] (where the term is kept): error of the linear
 # interpolation (1 / 2048)^2 / 8 (2 pi^2)^2 = 1.2e-5 of it
@@ -182,7 +183,7 @@ def rounding_bias(mu, sigma2):
 def _bend(du, dv, inv_hd2, dist1, dist2, dist_cu, dist_cv, proj_a, proj_s, proj_pu, proj_pv, dist_p1, dist_p2):
     """What the pixel at offset (du, dv) sees minus (du, dv), px: the lens's radial and
     tangential field, then the view's projection
-    (:func:`~spiralpos.locator.distortion.view_displacement_px`)."""
+    (:func:`~spiralpos.locator.models.lens.view_displacement_px`)."""
     xu = du
     xv = dv
     if dist1 != 0.0 or dist2 != 0.0 or dist_p1 != 0.0 or dist_p2 != 0.0:
@@ -205,10 +206,38 @@ def _bend(du, dv, inv_hd2, dist1, dist2, dist_cu, dist_cv, proj_a, proj_s, proj_
 
 
 @njit(cache=True, fastmath=True)
-def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_shift,
-                     x0, y0, theta, k, g, o, noise_gain, noise_floor, jj_step, quantised, vig2=0.0, vig4=0.0,
-                     dist1=0.0, dist2=0.0, dist_cu=0.0, dist_cv=0.0, proj_a=0.0, proj_s=0.0, proj_pu=0.0,
-                     proj_pv=0.0, dist_p1=0.0, dist_p2=0.0):
+def normal_equations(
+    img,
+    saturation,
+    light,
+    border,
+    a_tab,
+    a_shift,
+    b_tab,
+    b_shift,
+    x0,
+    y0,
+    theta,
+    k,
+    g,
+    o,
+    noise_gain,
+    noise_floor,
+    jj_step,
+    quantised,
+    vig2=0.0,
+    vig4=0.0,
+    dist1=0.0,
+    dist2=0.0,
+    dist_cu=0.0,
+    dist_cv=0.0,
+    proj_a=0.0,
+    proj_s=0.0,
+    proj_pu=0.0,
+    proj_pv=0.0,
+    dist_p1=0.0,
+    dist_p2=0.0,
+):
     """The weighted normal equations of one Gauss-Newton pass over the frame's pixels.
 
     Parameters (pitch units: x0 = x / p, y0 = y / p, k = s / p)
@@ -220,7 +249,7 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
     light : (rows, cols) float64, the linear light with a zero border.
     border : int, the border's width (the row / column of ``light`` of LCD cell 0).
     a_tab, b_tab : (NODES + 1, 2 taps) float64 profile tables along x / y, and
-    a_shift, b_shift : their shifts (:func:`~spiralpos.locator.screen_response.profile_tables`).
+    a_shift, b_shift : their shifts (:func:`~spiralpos.locator.models.screen_response.profile_tables`).
     g, o : the model's brightness and offset at this pass.
     noise_gain, noise_floor : the noise before the ADC, variance noise_gain g F + noise_floor
         (DN^2); the weights are one over it (plus 1/12 for the rounding of a quantised frame).
@@ -233,14 +262,14 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
     vig2, vig4 : the lens's vignetting, F times 1 - vig2 rho^2 - vig4 rho^4 (rho: the
         distance from the frame's centre over half its diagonal); zero for none.
     dist1, dist2, dist_cu, dist_cv : the lens's radial distortion k1, k2 about its centre c =
-        (dist_cu, dist_cv) px from the frame's (:mod:`.distortion`): the pixel at offset d
+        (dist_cu, dist_cv) px from the frame's (:mod:`spiralpos.locator.models.lens`): the pixel at offset d
         sees the screen point of d + (d - c)(k1 rho^2 + k2 rho^4), rho = |d - c| over half
         the diagonal; zero for none.
-    proj_a, proj_s, proj_pu, proj_pv : the view's projection (a tilted camera, :mod:`.distortion`):
+    proj_a, proj_s, proj_pu, proj_pv : the view's projection (a tilted camera, :mod:`spiralpos.locator.models.lens`):
         what the lens images at x is seen at ((I + N) x / (1 + p . x)), N = [[a, s], [s, -a]];
         zero for none.
     dist_p1, dist_p2 : the lens's tangential terms about the same centre
-        (:func:`~spiralpos.locator.distortion.displacement_px`); zero for none.
+        (:func:`~spiralpos.locator.models.lens.displacement_px`); zero for none.
 
     Returns
     -------
@@ -283,7 +312,7 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
         pos_x = to_fixed(x0 - a_shift + k * (c * du0 - s * dv))
         pos_y = to_fixed(y0 - b_shift + k * (s * du0 + c * dv))
         row_jj = (r % jj_step) == 0
-        col_jj = 0   # a counter, not q % jj_step: an integer division per pixel costs
+        col_jj = 0  # a counter, not q % jj_step: an integer division per pixel costs
         for q in range(w):
             take_jj = row_jj and col_jj == 0
             col_jj += 1
@@ -301,8 +330,9 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
                 # the walk's straight row bent by the lens (what the pixel sees moves
                 # radially by d (k1 rho^2 + k2 rho^4)) and the view's projection, added to
                 # the walk in fixed point
-                ddu, ddv = _bend(du, dv, inv_hd2, dist1, dist2, dist_cu, dist_cv, proj_a, proj_s, proj_pu, proj_pv,
-                                 dist_p1, dist_p2)
+                ddu, ddv = _bend(
+                    du, dv, inv_hd2, dist1, dist2, dist_cu, dist_cv, proj_a, proj_s, proj_pu, proj_pv, dist_p1, dist_p2
+                )
                 bx = k * (c * ddu - s * ddv)
                 by = k * (s * ddu + c * ddv)
                 px += to_fixed(bx)
@@ -327,9 +357,9 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
                 fx *= vf
                 fy *= vf
             gf = g * f
-            var = noise_gain * gf + noise_floor   # before the ADC's rounding
+            var = noise_gain * gf + noise_floor  # before the ADC's rounding
             res = v - o - gf
-            dm = 1.0   # d(model) / d(o + g F)
+            dm = 1.0  # d(model) / d(o + g F)
             if quantised:
                 bias, slope = rounding_bias(o + gf, var)
                 res -= bias
@@ -385,8 +415,7 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
                 s55 += wt * c5 * c5
     m = float(jj_step * jj_step)
     jj = np.empty((6, 6))
-    vals = (s00, s01, s02, s03, s04, s05, s11, s12, s13, s14, s15, s22, s23, s24, s25, s33, s34, s35,
-            s44, s45, s55)
+    vals = (s00, s01, s02, s03, s04, s05, s11, s12, s13, s14, s15, s22, s23, s24, s25, s33, s34, s35, s44, s45, s55)
     idx = 0
     for a in range(6):
         for b in range(a, 6):
@@ -398,9 +427,33 @@ def normal_equations(img, saturation, light, border, a_tab, a_shift, b_tab, b_sh
 
 
 @njit(cache=True)
-def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0, y0, theta, k, vig2=0.0, vig4=0.0,
-                  dist1=0.0, dist2=0.0, dist_cu=0.0, dist_cv=0.0, proj_a=0.0, proj_s=0.0, proj_pu=0.0, proj_pv=0.0,
-                  dist_p1=0.0, dist_p2=0.0):
+def field_sampled(
+    h,
+    w,
+    step,
+    light,
+    border,
+    a_tab,
+    a_shift,
+    b_tab,
+    b_shift,
+    x0,
+    y0,
+    theta,
+    k,
+    vig2=0.0,
+    vig4=0.0,
+    dist1=0.0,
+    dist2=0.0,
+    dist_cu=0.0,
+    dist_cv=0.0,
+    proj_a=0.0,
+    proj_s=0.0,
+    proj_pu=0.0,
+    proj_pv=0.0,
+    dist_p1=0.0,
+    dist_p2=0.0,
+):
     """F at the centres of every ``step``-th row and column of an (h, w) frame (starting at
     row and column ``step // 2``), float64 (ceil((h - step // 2) / step), ...), times the
     vignetting, through the lens's distortion and the view's projection (see
@@ -420,8 +473,16 @@ def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0,
     step_x = to_fixed(k * c * step)
     step_y = to_fixed(k * s * step)
     du0 = r0 + 0.5 - w / 2.0
-    bent = (dist1 != 0.0 or dist2 != 0.0 or proj_a != 0.0 or proj_s != 0.0 or proj_pu != 0.0 or proj_pv != 0.0
-            or dist_p1 != 0.0 or dist_p2 != 0.0)
+    bent = (
+        dist1 != 0.0
+        or dist2 != 0.0
+        or proj_a != 0.0
+        or proj_s != 0.0
+        or proj_pu != 0.0
+        or proj_pv != 0.0
+        or dist_p1 != 0.0
+        or dist_p2 != 0.0
+    )
     inv_hd2 = 4.0 / (h * h + w * w)
     for ri in range(out.shape[0]):
         dv = r0 + ri * step + 0.5 - h / 2.0
@@ -431,8 +492,21 @@ def field_sampled(h, w, step, light, border, a_tab, a_shift, b_tab, b_shift, x0,
             px = pos_x + qi * step_x
             py = pos_y + qi * step_y
             if bent:
-                ddu, ddv = _bend(du0 + qi * step, dv, inv_hd2, dist1, dist2, dist_cu, dist_cv, proj_a, proj_s,
-                                 proj_pu, proj_pv, dist_p1, dist_p2)
+                ddu, ddv = _bend(
+                    du0 + qi * step,
+                    dv,
+                    inv_hd2,
+                    dist1,
+                    dist2,
+                    dist_cu,
+                    dist_cv,
+                    proj_a,
+                    proj_s,
+                    proj_pu,
+                    proj_pv,
+                    dist_p1,
+                    dist_p2,
+                )
                 px += to_fixed(k * (c * ddu - s * ddv))
                 py += to_fixed(k * (s * ddu + c * ddv))
             if two:

@@ -26,7 +26,7 @@ def median(a) -> np.floating:
         v = p[m]
     else:
         p = np.partition(x, [m - 1, m, n - 1])
-        v = np.mean(p[m - 1:m + 1])
+        v = np.mean(p[m - 1 : m + 1])
     if np.isnan(p[-1]):
         return np.median(x)
     return v

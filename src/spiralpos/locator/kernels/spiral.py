@@ -21,9 +21,28 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["fft_ring", "model_params", "residuals", "grid_costs", "grid_best", "grid_best_below",
-           "coherence", "pose_residuals", "gn_system", "gauss_newton", "crossings", "ray_irls",
-           "sparse_open", "label_areas", "values_beyond", "second_difference_4", "block_mean"]
+__all__ = [
+    "GN_DONE",
+    "GN_SINGULAR",
+    "GN_DIVERGED",
+    "fft_ring",
+    "model_params",
+    "residuals",
+    "grid_costs",
+    "grid_best",
+    "grid_best_below",
+    "coherence",
+    "pose_residuals",
+    "gn_system",
+    "gauss_newton",
+    "crossings",
+    "ray_irls",
+    "sparse_open",
+    "label_areas",
+    "values_beyond",
+    "second_difference_4",
+    "block_mean",
+]
 
 
 @functools.lru_cache(maxsize=16)
@@ -45,18 +64,39 @@ def model_params(pattern, width_mm: float) -> tuple:
     edges = np.array([z.r_min_mm for z in des.zones[1:]], dtype=np.float64)
     arms = np.array([z.arms for z in des.zones], dtype=np.float64)
     rm = des.marker_radius_mm + 0.5 * (width_mm - des.line_width_px * scr.pitch_mm)
-    return (float(cx), float(cy), float(des.phase_rad), float(des.a_mm), float(des.b), edges, arms,
-            float(des.marker_radius_mm), float(rm), 0.5 * float(width_mm), float(scr.width_mm),
-            float(scr.height_mm))
+    return (
+        float(cx),
+        float(cy),
+        float(des.phase_rad),
+        float(des.a_mm),
+        float(des.b),
+        edges,
+        arms,
+        float(des.marker_radius_mm),
+        float(rm),
+        0.5 * float(width_mm),
+        float(scr.width_mm),
+        float(scr.height_mm),
+    )
 
 
 # atan(t) = t P(t^2) for |t| <= tan(pi / 8): a Chebyshev least-squares fit of degree 9 in
 # t^2, within 6e-16 of atan on that interval (libm's atan2 cost a third of a residual here)
 _TAN_PI_8 = 0.41421356237309503
-_A0, _A1, _A2, _A3, _A4 = (0.9999999999999988, -0.33333333333224807, 0.19999999978948863,
-                           -0.14285712695980934, 0.1111104990625678)
-_A5, _A6, _A7, _A8, _A9 = (-0.09089548053103168, 0.07673717965638983, -0.06507055309362883,
-                           0.050281578017873155, -0.025361268803434044)
+_A0, _A1, _A2, _A3, _A4 = (
+    0.9999999999999988,
+    -0.33333333333224807,
+    0.19999999978948863,
+    -0.14285712695980934,
+    0.1111104990625678,
+)
+_A5, _A6, _A7, _A8, _A9 = (
+    -0.09089548053103168,
+    0.07673717965638983,
+    -0.06507055309362883,
+    0.050281578017873155,
+    -0.025361268803434044,
+)
 
 
 @njit(cache=True, inline="always")
@@ -185,8 +225,9 @@ def residuals(x, y, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm
     gy = np.empty(n)
     kind = np.empty(n, np.int64)
     for i in range(n):
-        e[i], gx[i], gy[i], kind[i] = _residual(x[i], y[i], cx, cy, phase, a_mm, b, edges, arms, marker_r,
-                                                rm, half, wmm, hmm)
+        e[i], gx[i], gy[i], kind[i] = _residual(
+            x[i], y[i], cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm, hmm
+        )
     return e, gx, gy, kind
 
 
@@ -208,8 +249,23 @@ def grid_costs(cand, dlt, tau, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm
     for j in range(nc):
         acc = 0.0
         for i in range(npt):
-            acc += _robust_term(cand[j, 0] + dlt[i, 0], cand[j, 1] + dlt[i, 1], tau, cx, cy, phase, a_mm, b,
-                                edges, arms, marker_r, rm, half, wmm, hmm)
+            acc += _robust_term(
+                cand[j, 0] + dlt[i, 0],
+                cand[j, 1] + dlt[i, 1],
+                tau,
+                cx,
+                cy,
+                phase,
+                a_mm,
+                b,
+                edges,
+                arms,
+                marker_r,
+                rm,
+                half,
+                wmm,
+                hmm,
+            )
         out[j] = acc
     return out
 
@@ -286,8 +342,9 @@ def pose_residuals(du, dv, x0, y0, c, s, scale, cx, cy, phase, a_mm, b, edges, a
     for i in range(n):
         ox[i] = scale * (c * du[i] - s * dv[i])
         oy[i] = scale * (s * du[i] + c * dv[i])
-        e[i], gx[i], gy[i], kind[i] = _residual(x0 + ox[i], y0 + oy[i], cx, cy, phase, a_mm, b, edges, arms,
-                                                marker_r, rm, half, wmm, hmm)
+        e[i], gx[i], gy[i], kind[i] = _residual(
+            x0 + ox[i], y0 + oy[i], cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm, hmm
+        )
     return e, gx, gy, kind, ox, oy
 
 
@@ -333,13 +390,13 @@ def grid_best(cand, dlt, tau, first, cx, cy, phase, a_mm, b, edges, arms, marker
     order = np.empty(nc, np.int64)
     for jj in range(nc):
         order[jj] = first if jj == 0 else (jj - 1 if jj <= first else jj)
-    return grid_best_below(cand, dlt, tau, order, np.inf, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm,
-                           half, wmm, hmm)
+    return grid_best_below(
+        cand, dlt, tau, order, np.inf, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm, hmm
+    )
 
 
 @njit(cache=True)
-def grid_best_below(cand, dlt, tau, order, bound, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half,
-                    wmm, hmm):
+def grid_best_below(cand, dlt, tau, order, bound, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, half, wmm, hmm):
     """:func:`grid_best` among the candidates whose cost is below ``bound`` (a cost sum),
     scored in the given ``order`` (a permutation of the candidates): the same (index,
     cost) as the full grid's argmin (the first index on a tie) whatever the order, when
@@ -358,8 +415,23 @@ def grid_best_below(cand, dlt, tau, order, bound, cx, cy, phase, a_mm, b, edges,
         j = order[jj]
         acc = 0.0
         for i in range(npt):
-            acc += _robust_term(cand[j, 0] + dlt[i, 0], cand[j, 1] + dlt[i, 1], tau, cx, cy, phase, a_mm, b,
-                                edges, arms, marker_r, rm, half, wmm, hmm)
+            acc += _robust_term(
+                cand[j, 0] + dlt[i, 0],
+                cand[j, 1] + dlt[i, 1],
+                tau,
+                cx,
+                cy,
+                phase,
+                a_mm,
+                b,
+                edges,
+                arms,
+                marker_r,
+                rm,
+                half,
+                wmm,
+                hmm,
+            )
             if acc > best:
                 break
         if acc < best or (acc == best and 0 <= j < jbest):
@@ -403,21 +475,64 @@ def _solve_small(a, bv):
     return x, True
 
 
+# gauss_newton's outcome (numba returns an int; these are compile-time constants)
+GN_DONE = 0
+GN_SINGULAR = 1
+GN_DIVERGED = 2
+
+
 @njit(cache=True)
-def gauss_newton(du, dv, p, scale, width_mm, line_w_nominal, fit_theta, iterations, tau,
-                 cx, cy, phase, a_mm, b, edges, arms, marker_r, wmm, hmm):
+def gauss_newton(
+    du,
+    dv,
+    p,
+    scale,
+    width_mm,
+    line_w_nominal,
+    fit_theta,
+    iterations,
+    tau,
+    cx,
+    cy,
+    phase,
+    a_mm,
+    b,
+    edges,
+    arms,
+    marker_r,
+    wmm,
+    hmm,
+):
     """The robust Gauss-Newton loop of :func:`spiralpos.locator.spiral_fit.refine`,
     compiled: the same schedule (wide Cauchy scale until the position settles to 2 um,
     then the MAD scale and the free line width, stop once settled to 0.1 um), the same
     clamps.  ``p`` = (x, y, theta, w) is updated in place; ``tau`` <= 0 means the MAD
-    scale.  Returns 0 (done), 1 (singular) or 2 (diverged)."""
+    scale.  Returns GN_DONE, GN_SINGULAR or GN_DIVERGED."""
     settled = False
     nfree_pose = 3 if fit_theta else 2
     for it in range(iterations + 8):
         rm = marker_r + 0.5 * (p[3] - line_w_nominal)
-        e, gx, gy, kind, ox, oy = pose_residuals(du, dv, p[0], p[1], math.cos(p[2]), math.sin(p[2]), scale,
-                                                 cx, cy, phase, a_mm, b, edges, arms, marker_r, rm, 0.5 * p[3],
-                                                 wmm, hmm)
+        e, gx, gy, kind, ox, oy = pose_residuals(
+            du,
+            dv,
+            p[0],
+            p[1],
+            math.cos(p[2]),
+            math.sin(p[2]),
+            scale,
+            cx,
+            cy,
+            phase,
+            a_mm,
+            b,
+            edges,
+            arms,
+            marker_r,
+            rm,
+            0.5 * p[3],
+            wmm,
+            hmm,
+        )
         mad = 1.4826 * np.median(np.abs(e - np.median(e)))
         t = max(mad, 0.5e-3) if tau <= 0 else tau
         if not settled:
@@ -433,15 +548,15 @@ def gauss_newton(du, dv, p, scale, width_mm, line_w_nominal, fit_theta, iteratio
         a, bv = gn_system(e, gx, gy, kind, ox, oy, t, 0.5 * width_mm + 0.1, free)
         step, ok = _solve_small(a, bv)
         if not ok:
-            return 1
+            return GN_SINGULAR
         big = 0.0
         for j in range(nf):
             step[j] = -step[j]
             if not np.isfinite(step[j]):
-                return 2
+                return GN_DIVERGED
         big = max(abs(step[0]), abs(step[1]))
         if big > 2.0:
-            return 2
+            return GN_DIVERGED
         for j in range(nf):
             p[free[j]] += step[j]
         p[3] = min(max(p[3], 0.6 * width_mm), 1.6 * width_mm)
@@ -452,7 +567,7 @@ def gauss_newton(du, dv, p, scale, width_mm, line_w_nominal, fit_theta, iteratio
             settled = True
         if it >= iterations + 6:
             break
-    return 0
+    return GN_DONE
 
 
 @njit(cache=True, inline="always")
@@ -481,7 +596,7 @@ def crossings(lp, thr, ok, use_ok, wide_zone, d, stride=1):
     The scan of every pixel pair in a compiled loop had cost 10 ns a pixel, more than all
     the crossings' arithmetic.
     """
-    neg = lp < thr   # lp - thr < 0 (the sign the loop took of the float32 difference)
+    neg = lp < thr  # lp - thr < 0 (the sign the loop took of the float32 difference)
     h = neg[::stride, :-1] != neg[::stride, 1:]
     v = neg[:-1, ::stride] != neg[1:, ::stride]
     if use_ok:
@@ -489,8 +604,7 @@ def crossings(lp, thr, ok, use_ok, wide_zone, d, stride=1):
         h &= okb[::stride, :-1] & okb[::stride, 1:]
         v &= okb[:-1, ::stride] & okb[1:, ::stride]
     # flat indices (np.nonzero of a 2-D array cost 0.6 ms here, flatnonzero 0.1)
-    return _crossing_points(lp, thr, np.flatnonzero(h), h.shape[1], np.flatnonzero(v), v.shape[1], stride,
-                            wide_zone, d)
+    return _crossing_points(lp, thr, np.flatnonzero(h), h.shape[1], np.flatnonzero(v), v.shape[1], stride, wide_zone, d)
 
 
 @njit(cache=True)
@@ -713,8 +827,8 @@ def block_mean(img, d):
     wd = img.shape[1] // d
     ww = wd * d
     out = np.empty((hd, wd), np.float32)
-    acc = np.empty(ww, np.uint32)   # the block row's column sums
-    hs = np.empty(wd, np.uint32)    # ... summed over groups of d columns
+    acc = np.empty(ww, np.uint32)  # the block row's column sums
+    hs = np.empty(wd, np.uint32)  # ... summed over groups of d columns
     scale = np.float32(1.0 / (d * d))
     for i in range(hd):
         # unit-stride loops only (they vectorise): rows into acc, then d strided passes

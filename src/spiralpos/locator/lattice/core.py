@@ -19,7 +19,7 @@ of the frame with a few complex column vectors (BLAS; one pass over the frame). 
 window W is separable: a Hann window for the FFT search, and for the refinement a flat
 (Tukey) window times the lit weight, applied to the frame minus its weighted mean, so that
 neither the mean level nor the dark lines leak into the lattice peaks (see
-:func:`_window` and :func:`measure_lattice`).
+:func:`refinement_window` and :func:`measure_lattice`).
 
 Coordinates: u' = (col + 0.5) - W/2, v' = (row + 0.5) - H/2, the camera frame of the design
 notes measured from the frame centre.  A wave vector k = (k_u, k_v) is in rad per camera
@@ -30,25 +30,52 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from .order_stats import median
+from ..kernels import lattice as kl
+from ..kernels.lattice import sampled_block_mean, sum_columns, sum_rows
+from ..kernels.order_stats import median
 
-__all__ = ["LatticeFine", "HARMONICS", "find_peaks_coarse", "refine_peaks", "coarse_lattice", "refine_joint",
-           "measure_lattice", "pixel_noise_dn", "weighted_frame"]
+__all__ = [
+    "JointRefinement",
+    "LatticeFine",
+    "HARMONICS",
+    "refine_joint",
+    "pixel_noise_dn",
+    "weighted_frame",
+    "refinement_window",
+    "hann_window",
+    "HALF_WIDTH",
+    "harmonic_sums",
+    "joint_k",
+    "joint_objective",
+    "gk_hk",
+    "EXTRAPOLATE_RAD",
+    "MAX_RESIDUAL_RAD",
+    "as_float32",
+    "extrapolate_phases",
+    "drop_inconsistent_harmonics",
+    "fine_failed",
+    "non_square_ppm",
+    "residual_step_rad",
+    "worst_inconsistent",
+    "harmonic_chi2",
+    "axis_offsets",
+]
 
 
-def _hann(n: int) -> np.ndarray:
+def hann_window(n: int) -> np.ndarray:
     return (0.5 - 0.5 * np.cos(2.0 * math.pi * (np.arange(n) + 0.5) / n)).astype(np.float32)
 
 
-WINDOW_TAPER = 0.25   # fraction of each side in the cosine tapers of the refinement window
+WINDOW_TAPER = 0.25  # fraction of each side in the cosine tapers of the refinement window
 
 
 @functools.lru_cache(maxsize=8)
-def _window(n: int) -> np.ndarray:
+def refinement_window(n: int) -> np.ndarray:
     """The refinement window: flat, with cosine tapers over WINDOW_TAPER of the side (Tukey).
 
     The Hann window's side lobes were needed to keep the frame's mean level and the dark
@@ -72,14 +99,14 @@ def _window(n: int) -> np.ndarray:
 
 def _rms_half_width(n: int = 1024) -> float:
     """RMS of u' over the refinement window, as a fraction of its side."""
-    w = _window(n).astype(np.float64)
+    w = refinement_window(n).astype(np.float64)
     u = (np.arange(n) + 0.5) / n - 0.5
     return math.sqrt(float(w @ (u * u)) / float(w.sum()))
 
 
 # for the Taylor-carried sums: the phase that a step dk moves over the window is about
 # dk times this fraction of the side (0.26 for the Tukey window; 10 % margin)
-_HALF_WIDTH = 1.1 * _rms_half_width()
+HALF_WIDTH = 1.1 * _rms_half_width()
 # the largest such phase (rad) at which measure_lattice carries the sums instead of a pass
 EXTRAPOLATE_RAD = 0.05
 # the largest Newton step (the same phase) left at the end of the refinement: converged
@@ -87,130 +114,10 @@ EXTRAPOLATE_RAD = 0.05
 MAX_RESIDUAL_RAD = 1e-3
 
 
-def _float32(a: np.ndarray) -> np.ndarray:
+def as_float32(a: np.ndarray) -> np.ndarray:
     """An integer plane's part that a search reads, as float32 (the exact values: no float
     copy of the whole frame is needed); float planes as they are."""
     return a if a.dtype.kind == "f" else a.astype(np.float32)
-
-
-def find_peaks_coarse(image: np.ndarray, *, period_range_px: tuple[float, float],
-                      window_px: int = 256) -> tuple[np.ndarray, float] | None:
-    """Two perpendicular lattice peaks from the FFT of a central window.
-
-    Parameters
-    ----------
-    image : ndarray (H, W) float32, or the frame's uint8 / uint16 plane
-        The frame (one plane).
-    period_range_px : (float, float)
-        Smallest and largest lattice period to look for, in camera pixels.
-    window_px : int
-        Side of the central square window (clipped to the frame).
-
-    Returns
-    -------
-    (k, score) or None
-        ``k`` (2, 2): the two wave vectors in rad/px, interpolated to a fraction of a bin;
-        ``score``: mean peak amplitude over the median of the annulus (a detection SNR).
-        None when no pair stands out.
-    """
-    h, w = image.shape
-    n = int(min(window_px, h, w))
-    n -= n % 2
-    if n < 32:
-        return None
-    # the window goes where the frame is brightest (lit screen, not the marker or bezel):
-    # block means on a coarse grid of candidate positions
-    best_mean, r0, c0 = -1.0, (h - n) // 2, (w - n) // 2
-    for rr in np.linspace(0, h - n, 3).astype(int):
-        for cc in np.linspace(0, w - n, 3).astype(int):
-            m = float(_float32(image[rr:rr + n:4, cc:cc + n:4]).mean())
-            if m > best_mean * 1.02 or (rr, cc) == ((h - n) // 2, (w - n) // 2) and m >= best_mean:
-                best_mean, r0, c0 = m, int(rr), int(cc)
-    win = _float32(image[r0:r0 + n, c0:c0 + n])
-    hw = _hann(n)
-    tile = (win - win.mean()) * hw[:, None] * hw[None, :]
-    # |FFT| of the real tile: the half spectrum of a real FFT (scipy's: numpy's values, on
-    # its own about twice as fast here); a bin (y, x) of the other half is |X(-k)| = |X(k)|
-    # of half[-y, -x], looked up where needed (the ring itself lies in this half)
-    import scipy.fft
-
-    half = np.abs(scipy.fft.rfft2(tile.astype(np.float64)))
-    nh = n // 2 + 1
-
-    def spec(y: int, x: int):
-        y, x = y % n, x % n
-        return half[y, x] if x < nh else half[(-y) % n, n - x]
-
-    f = np.fft.fftfreq(n)  # cycles per pixel
-    # the annulus of wanted periods in the half plane f_u >= 0 (a real image): the same for
-    # every frame of a camera, so cached; its columns are those of ``half`` (f_u < 1/2)
-    from .kernels import fft_ring
-
-    ring = fft_ring(n, float(period_range_px[0]), float(period_range_px[1]))[:, :nh]
-    if not ring.any():
-        return None
-    in_ring = half[ring]
-    if not (np.isfinite(in_ring).all() and float(in_ring.max()) > 0.0):
-        return None  # a flat (or non-finite) window: nothing periodic to find
-    floor = float(median(in_ring)) + 1e-12
-    # score every candidate k by its own height plus that of its 90-degree partner
-    cand = np.flatnonzero(ring.ravel())
-    order = cand[np.argsort(half.ravel()[cand])[::-1][:12]]
-    best = None
-    for idx in order:
-        iy, ix = divmod(int(idx), nh)
-        ky, kx = f[iy], f[ix]
-        # partner at (-ky, kx) (turned by +90 degrees), folded into the same half plane
-        py, px = kx, -ky
-        if px < 0 or (px == 0 and py < 0):
-            py, px = -py, -px
-        jy = int(round(py * n)) % n
-        jx = int(round(px * n)) % n
-        # the highest of the 3 x 3 bins around it (the first on a tie, as np.argmax), in
-        # Python scalars (np.ix_ and argmax cost more than the 9 look-ups)
-        best_nb, dy, dx = -math.inf, 0, 0
-        for ddy in range(3):
-            for ddx in range(3):
-                a_nb = float(spec(jy + ddy - 1, jx + ddx - 1))
-                if a_nb > best_nb or (best_nb == -math.inf and ddy == 0 and ddx == 0):
-                    best_nb, dy, dx = a_nb, ddy, ddx
-        jy, jx = (jy + dy - 1) % n, (jx + dx - 1) % n
-        a1, a2 = spec(iy, ix), spec(jy, jx)
-        if min(a1, a2) < 0.15 * max(a1, a2):  # RGB stripes: the stripe-axis fundamental is weak
-            continue
-        score = (a1 + a2) / 2.0
-        if best is None or score > best[0]:
-            best = (score, (iy, ix), (jy, jx))
-    if best is None or not best[0] > 0:  # no pair, or a flat window (zero spectrum)
-        return None
-    ks = []
-    for iy, ix in best[1:]:
-        # parabolic interpolation on log amplitude, per axis
-        def interp(a_m, a_0, a_p):
-            lm, l0, lp = np.log(a_m + 1e-12), np.log(a_0 + 1e-12), np.log(a_p + 1e-12)
-            den = lm - 2 * l0 + lp
-            return 0.0 if den >= 0 else float(np.clip(0.5 * (lm - lp) / den, -0.5, 0.5))
-        dyi = interp(spec(iy - 1, ix), spec(iy, ix), spec(iy + 1, ix))
-        dxi = interp(spec(iy, ix - 1), spec(iy, ix), spec(iy, ix + 1))
-        fyy = (f[iy] * n + dyi) / n
-        fxx = (f[ix] * n + dxi) / n
-        ks.append((2 * math.pi * fxx, 2 * math.pi * fyy))
-    k = np.array(ks)
-    # Newton on the window itself: interpolation between bins is only good to a few
-    # tenths of a bin, the window's own peak is exact
-    k, _, _ = refine_peaks(np.ascontiguousarray(win), k, iterations=3)
-    # a square lattice: average the two peaks into one length and angle, weighting each
-    # by its height (the weaker stripe-direction fundamental is the less certain one)
-    # (float64 heights: the float32 spectrum's squares underflow the guard below)
-    a1, a2 = float(spec(*best[1])), float(spec(*best[2]))
-    if not (np.all(np.isfinite(k)) and a1 + a2 > 0.0):
-        return None
-    kb_turned = np.array([k[1, 1], -k[1, 0]])  # k_b turned by -90 degrees
-    if np.dot(kb_turned, k[0]) < 0:
-        kb_turned = -kb_turned
-    ka = (a1 ** 2 * k[0] + a2 ** 2 * kb_turned) / (a1 ** 2 + a2 ** 2)
-    kb = np.array([-ka[1], ka[0]])
-    return np.array([ka, kb]), float(best[0] / floor), (r0, c0, n)
 
 
 def _columns(n: int, kx: np.ndarray, hw: np.ndarray):
@@ -247,73 +154,19 @@ def _sums_numpy(image, k, hw_u, hw_v):
     return out
 
 
-def _sums(image, k, hw_u, hw_v):
+def harmonic_sums(image, k, hw_u, hw_v):
     """F and its k-derivatives for each wave vector in k (rows).
 
     The same sums as :func:`_sums_numpy`: the column block and the sums over the rows are
-    compiled loops (:mod:`.kernels_lattice`), the pass over the frame is still one float32
+    compiled loops (:mod:`spiralpos.locator.kernels.lattice`), the pass over the frame is still one float32
     BLAS product (it beats any scalar loop).  Returns [(F, dF (2,), d2F (2, 2))] per k.
     """
-    from .kernels_lattice import sum_columns, sum_rows
 
     k = np.asarray(k, dtype=np.float64)
     cols = sum_columns(np.ascontiguousarray(k[:, 0]), np.ascontiguousarray(hw_u, dtype=np.float64))
     g = image @ cols
     f, grad, hess = sum_rows(g, np.ascontiguousarray(k[:, 1]), np.ascontiguousarray(hw_v, dtype=np.float64))
     return [(f[i], grad[i], hess[i]) for i in range(k.shape[0])]
-
-
-def refine_peaks(image: np.ndarray, k0: np.ndarray, *, iterations: int = 4,
-                 tol_rad_per_px: float = 1e-9):
-    """Newton search for the maxima of |F(k)|^2 near each row of ``k0``.
-
-    Returns (k, F, iterations), with F the complex windowed sums at the refined k.
-    """
-    h, w = image.shape
-    hw_u = _hann(w).astype(np.float64)
-    hw_v = _hann(h).astype(np.float64)
-    k = np.array(k0, dtype=float)
-    it = 0
-    for it in range(1, iterations + 1):
-        res = _sums(image, k, hw_u, hw_v)
-        steps = []
-        for i, (f, g, hess) in enumerate(res):
-            # the 2 x 2 Newton step in Python scalars (np.linalg.solve and eigvalsh cost
-            # ~0.1 ms a call here, more than the arithmetic); the same tests as before
-            fc = complex(f).conjugate()
-            g0, g1 = complex(g[0]), complex(g[1])
-            gr0, gr1 = 2.0 * (fc * g0).real, 2.0 * (fc * g1).real
-            h00 = 2.0 * ((g0.conjugate() * g0).real + (fc * complex(hess[0, 0])).real)
-            h01 = 2.0 * ((g0.conjugate() * g1).real + (fc * complex(hess[0, 1])).real)
-            h10 = 2.0 * ((g1.conjugate() * g0).real + (fc * complex(hess[1, 0])).real)
-            h11 = 2.0 * ((g1.conjugate() * g1).real + (fc * complex(hess[1, 1])).real)
-            det = h00 * h11 - h01 * h10
-            if det != 0.0:
-                step = np.array([-(h11 * gr0 - h01 * gr1) / det, -(h00 * gr1 - h10 * gr0) / det])
-            else:
-                step = np.zeros(2)
-            # a maximum: the (symmetrised) Hessian negative definite, i.e. both eigenvalues < 0
-            hs = 0.5 * (h01 + h10)
-            neg_def = h00 < 0.0 and h11 < 0.0 and h00 * h11 - hs * hs > 0.0
-            if not (math.isfinite(step[0]) and math.isfinite(step[1])) or not neg_def:
-                # not at a maximum yet: a short step uphill, bounded by a quarter bin
-                gn = math.hypot(gr0, gr1)
-                step = np.zeros(2) if gn == 0 else np.array([gr0, gr1]) / gn * (0.25 * 2 * math.pi / max(h, w))
-            lim = 1.0 * 2 * math.pi / max(h, w)
-            sn = math.hypot(step[0], step[1])
-            if sn > lim:
-                step *= lim / sn
-            steps.append(step)
-        steps = np.array(steps)
-        k = k + steps
-        if np.max(np.abs(steps)) < tol_rad_per_px:
-            break
-    # the sums at the last k by their Taylor series from the last pass (the step is a
-    # small fraction of a bin by now) instead of one more pass over the image
-    if it == 0:
-        return k, _sums(image, k, hw_u, hw_v), it
-    res = [(f + g @ dk + 0.5 * dk @ hh @ dk, g + hh @ dk, hh) for (f, g, hh), dk in zip(res, steps)]
-    return k, res, it
 
 
 def _readable(image: np.ndarray) -> np.ndarray:
@@ -325,7 +178,6 @@ def _readable(image: np.ndarray) -> np.ndarray:
 
 
 def _brightest_window(image: np.ndarray, n: int) -> tuple[int, int]:
-    from .kernels_lattice import sampled_block_mean
 
     h, w = image.shape
     best, r0, c0 = -1.0, (h - n) // 2, (w - n) // 2
@@ -351,7 +203,7 @@ def pixel_noise_dn(image: np.ndarray, window_px: int = 128) -> float:
     n = int(min(window_px, h, w))
     n -= n % 2
     r0, c0 = _brightest_window(image, n)
-    tile = image[r0:r0 + n, c0:c0 + n].astype(np.float64)
+    tile = image[r0 : r0 + n, c0 : c0 + n].astype(np.float64)
     e_r, e_c, hw, sw2 = _corner_dft(n)
     # the corner bins only, as two small matrix products (a partial DFT: ~1/20 of the
     # plane's bins; the same values as the FFT's to rounding)
@@ -366,17 +218,17 @@ def _corner_dft(n: int):
     f = np.fft.fftfreq(n)
     idx = np.flatnonzero(np.abs(f) > 0.4)
     t = np.arange(n)
-    e = np.exp(-2j * math.pi * np.outer(idx, t) / n)   # (bins, n)
-    hw = _hann(n).astype(np.float64)
+    e = np.exp(-2j * math.pi * np.outer(idx, t) / n)  # (bins, n)
+    hw = hann_window(n).astype(np.float64)
     # the columns' DFT as real and imaginary parts: two real products of the real tile
     e_c = (np.ascontiguousarray(e.T.real), np.ascontiguousarray(e.T.imag))
-    return e, e_c, hw, float((hw ** 2).sum()) ** 2
+    return e, e_c, hw, float((hw**2).sum()) ** 2
 
 
 HARMONICS = (1, 2, 3)
 
 
-def _joint_k(kappa, phi):
+def joint_k(kappa, phi):
     ea = np.array([math.cos(phi), math.sin(phi)])
     eb = np.array([-math.sin(phi), math.cos(phi)])
     return kappa * ea, kappa * eb, ea, eb
@@ -384,15 +236,15 @@ def _joint_k(kappa, phi):
 
 def _objective_numpy(res, used, kappa, phi):
     """Gradient and Hessian in (kappa, phi) of P = sum over ``used`` of |F(m k)|^2 (NumPy reference)."""
-    _, _, ea, eb = _joint_k(kappa, phi)
+    _, _, ea, eb = joint_k(kappa, phi)
     grad = np.zeros(2)
     hp = np.zeros((2, 2))
     for ax, m in used:
         f, g, hh = res[(ax, m)]
-        gk = 2.0 * np.real(np.conj(f) * g)                      # d|F|^2 / dk at m k
+        gk = 2.0 * np.real(np.conj(f) * g)  # d|F|^2 / dk at m k
         hk = 2.0 * np.real(np.outer(np.conj(g), g) + np.conj(f) * hh)
-        e1, e2 = (ea, eb) if ax == 0 else (eb, -ea)            # dk/dkappa, dk/dphi / kappa
-        jk = m * np.stack([e1, kappa * e2], axis=1)            # d(m k) / d(kappa, phi)
+        e1, e2 = (ea, eb) if ax == 0 else (eb, -ea)  # dk/dkappa, dk/dphi / kappa
+        jk = m * np.stack([e1, kappa * e2], axis=1)  # d(m k) / d(kappa, phi)
         grad += jk.T @ gk
         hp += jk.T @ hk @ jk
         # second derivatives of m k in (kappa, phi)
@@ -409,8 +261,8 @@ def _extrapolate_numpy(res, kappa0, phi0, kappa1, phi1):
     radian over the window the cubic term is far below the noise, and one pass over the
     frame is saved.
     """
-    ka0, kb0, _, _ = _joint_k(kappa0, phi0)
-    ka1, kb1, _, _ = _joint_k(kappa1, phi1)
+    ka0, kb0, _, _ = joint_k(kappa0, phi0)
+    ka1, kb1, _, _ = joint_k(kappa1, phi1)
     out = {}
     for (ax, m), (f, g, hh) in res.items():
         dk = m * ((ka1 - ka0) if ax == 0 else (kb1 - kb0))
@@ -418,9 +270,27 @@ def _extrapolate_numpy(res, kappa0, phi0, kappa1, phi1):
     return out
 
 
-def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMONICS,
-                 iterations: int = 4, min_rel: float = 0.02, extrapolate_rad: float = 0.0,
-                 last_pass: dict | None = None):
+class JointRefinement(NamedTuple):
+    """:func:`refine_joint`'s result (unpacks as the 5-tuple it was)."""
+
+    kappa: float  # |k| of the fundamental, rad / px
+    phi: float  # the lattice's rotation, rad (modulo 90 degrees)
+    sums: dict  # (axis, m) -> (F, dF / dk, d2F / dk2) at the last pass
+    hessian: np.ndarray  # of the objective in (kappa, phi) at the solution
+    used: list  # the (axis, m) harmonics in the objective
+
+
+def refine_joint(
+    image: np.ndarray,
+    kappa: float,
+    phi: float,
+    *,
+    harmonics=HARMONICS,
+    iterations: int = 4,
+    min_rel: float = 0.02,
+    extrapolate_rad: float = 0.0,
+    last_pass: dict | None = None,
+):
     """Newton on P(kappa, phi) = sum over both axes and harmonics m of |F(m k)|^2.
 
     The square lattice has two parameters only: k_a = kappa (cos phi, sin phi) and k_b
@@ -437,28 +307,28 @@ def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMO
     solution and used lists the (axis, m) pairs in the objective.  ``last_pass``, a dict,
     gets the (kappa, phi) of the last pass over the image under ``"kappa_phi"``: the sums
     carried from there by Taylor series keep that pass's d2F, and moving them back by
-    :func:`_extrapolate` gives that pass's sums exactly.
+    :func:`extrapolate_phases` gives that pass's sums exactly.
     """
     h, w = image.shape
-    hw_u = _window(w).astype(np.float64)
-    hw_v = _window(h).astype(np.float64)
+    hw_u = refinement_window(w).astype(np.float64)
+    hw_v = refinement_window(h).astype(np.float64)
     pairs = [(ax, m) for ax in (0, 1) for m in harmonics]
     nyq = math.pi * 0.9
     hp = np.zeros((2, 2))
     used = pairs
     res = {}
     for it in range(iterations + 1):
-        ka, kb, ea, eb = _joint_k(kappa, phi)
+        ka, kb, ea, eb = joint_k(kappa, phi)
         pairs_ok = [(ax, m) for ax, m in pairs if m * kappa * max(abs(math.cos(phi)), abs(math.sin(phi))) < nyq]
         kvec = np.array([m * (ka if ax == 0 else kb) for ax, m in pairs_ok])
-        out = _sums(image, kvec, hw_u, hw_v)
+        out = harmonic_sums(image, kvec, hw_u, hw_v)
         if last_pass is not None:
             last_pass["kappa_phi"] = (kappa, phi)
-        res = {pm: o for pm, o in zip(pairs_ok, out)}
+        res = dict(zip(pairs_ok, out))
         amp = {pm: abs(o[0]) for pm, o in res.items()}
         top = max(amp.values())
         used = [pm for pm in pairs_ok if amp[pm] >= min_rel * top or pm[1] == 1]
-        grad, hp = _objective(res, used, kappa, phi)
+        grad, hp = joint_objective(res, used, kappa, phi)
         if it == iterations:
             break
         try:
@@ -473,12 +343,12 @@ def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMO
         tiny = abs(step[0]) < 1e-9 and abs(step[1]) < 1e-9 / kappa
         if concave and extrapolate_rad > 0 and (it == 0 or not tiny):
             m_max = max(m for _, m in used)
-            move = m_max * math.hypot(step[0], kappa * step[1]) * _HALF_WIDTH * max(h, w)
+            move = m_max * math.hypot(step[0], kappa * step[1]) * HALF_WIDTH * max(h, w)
             if move < extrapolate_rad:
                 k1, p1 = kappa + step[0], phi + step[1]
-                res = _extrapolate(res, kappa, phi, k1, p1)
-                grad, hp = _objective(res, used, k1, p1)
-                return k1, p1, res, hp, used
+                res = extrapolate_phases(res, kappa, phi, k1, p1)
+                grad, hp = joint_objective(res, used, k1, p1)
+                return JointRefinement(k1, p1, res, hp, used)
         if not concave:
             # not yet where P is concave: a quarter-bin step uphill in each parameter
             q = 0.25 * 2 * math.pi / max(h, w)
@@ -491,10 +361,10 @@ def refine_joint(image: np.ndarray, kappa: float, phi: float, *, harmonics=HARMO
             break
         kappa += step[0]
         phi += step[1]
-    return kappa, phi, res, hp, used
+    return JointRefinement(kappa, phi, res, hp, used)
 
 
-MAX_HARMONIC_CHI2 = 12.0   # a harmonic's own peak vs the joint lattice (2 dof; p = 0.25 %)
+MAX_HARMONIC_CHI2 = 12.0  # a harmonic's own peak vs the joint lattice (2 dof; p = 0.25 %)
 
 
 def harmonic_chi2_numpy(res, used, noise_f2: float) -> dict:
@@ -528,7 +398,8 @@ def harmonic_chi2_numpy(res, used, noise_f2: float) -> dict:
 # formulas in Python scalars (the *_numpy functions above are the references the tests
 # compare against, to ~1e-15 relative).
 
-def _gk_hk(f, g, hh):
+
+def gk_hk(f, g, hh):
     """(gk, hk) of |F|^2 at one harmonic: 2 Re(F* dF), 2 Re(dF* dF' + F* d2F), as Python floats."""
     f = complex(f)
     g0, g1 = complex(g[0]), complex(g[1])
@@ -543,13 +414,13 @@ def _gk_hk(f, g, hh):
     return gk0, gk1, k00, k01, k10, k11
 
 
-def _objective(res, used, kappa, phi):
+def joint_objective(res, used, kappa, phi):
     """Gradient and Hessian in (kappa, phi) of P = sum over ``used`` of |F(m k)|^2."""
     c, s = math.cos(phi), math.sin(phi)
     g0 = g1 = 0.0
     p00 = p01 = p10 = p11 = 0.0
     for ax, m in used:
-        gk0, gk1, k00, k01, k10, k11 = _gk_hk(*res[(ax, m)])
+        gk0, gk1, k00, k01, k10, k11 = gk_hk(*res[(ax, m)])
         # dk/dkappa = e1, dk/dphi = kappa e2 (times m)
         if ax == 0:
             e10, e11, e20, e21 = c, s, -s, c
@@ -576,13 +447,13 @@ def _objective(res, used, kappa, phi):
     return np.array([g0, g1]), np.array([[p00, p01], [p10, p11]])
 
 
-def _extrapolate(res, kappa0, phi0, kappa1, phi1):
+def extrapolate_phases(res, kappa0, phi0, kappa1, phi1):
     """The sums moved from (kappa0, phi0) to (kappa1, phi1) by their Taylor series.
 
     As :func:`_extrapolate_numpy` (the reasoning is there), in Python scalars.
     """
-    ka0, kb0, _, _ = _joint_k(kappa0, phi0)
-    ka1, kb1, _, _ = _joint_k(kappa1, phi1)
+    ka0, kb0, _, _ = joint_k(kappa0, phi0)
+    ka1, kb1, _, _ = joint_k(kappa1, phi1)
     da = (float(ka1[0] - ka0[0]), float(ka1[1] - ka0[1]))
     db = (float(kb1[0] - kb0[0]), float(kb1[1] - kb0[1]))
     out = {}
@@ -608,7 +479,7 @@ def harmonic_chi2(res, used, noise_f2: float) -> dict:
     out = {}
     den = max(noise_f2, 1e-300)
     for pm in used:
-        gk0, gk1, k00, k01, k10, k11 = _gk_hk(*res[pm])
+        gk0, gk1, k00, k01, k10, k11 = gk_hk(*res[pm])
         det = k00 * k11 - k01 * k10
         if not (k00 < 0.0 and k11 < 0.0 and det > 0.0):
             out[pm] = math.nan
@@ -627,9 +498,9 @@ def axis_offsets(res, used):
     d / m of its harmonics, weighted by their Hessians, give that axis's offset."""
     # per axis sum W and sum W d / m (W = -m^2 times the harmonic's symmetrised Hessian), in
     # Python scalars: the 2 x 2 arrays and solves of NumPy cost ~0.1 ms a fix
-    acc = {0: [0.0] * 5, 1: [0.0] * 5}   # w00, w01, w11, (W d)0, (W d)1
+    acc = {0: [0.0] * 5, 1: [0.0] * 5}  # w00, w01, w11, (W d)0, (W d)1
     for ax, m in used:
-        gk0, gk1, k00, k01, k10, k11 = _gk_hk(*res[(ax, m)])
+        gk0, gk1, k00, k01, k10, k11 = gk_hk(*res[(ax, m)])
         det = k00 * k11 - k01 * k10
         if not (k00 < 0.0 and k11 < 0.0 and det > 0.0):
             continue
@@ -661,14 +532,14 @@ def non_square_ppm(res, used, kappa, phi) -> tuple[float, float]:
     The LCD is square; its image is not when the camera moves during a rolling-shutter
     readout (0.2 px over the frame: 100-200 ppm), which the locator does not model, or
     looks at the screen askew (1 - cos of the tilt: 150 ppm at 1 degree), which camera.json's
-    projection accounts for (:func:`~spiralpos.locator.distortion.correct_lattice`).  Still
+    projection accounts for (:func:`~spiralpos.locator.lattice.lens.correct_lattice`).  Still
     views of the twin: within +-10 ppm (20 views).  NaN where an axis has no concave peak.
     """
     off = axis_offsets(res, used)
     if off is None:
         return (math.nan, math.nan)
     (da0, da1), (db0, db1) = off
-    c, s = math.cos(phi), math.sin(phi)   # e_a = (c, s), e_b = (-s, c)
+    c, s = math.cos(phi), math.sin(phi)  # e_a = (c, s), e_b = (-s, c)
     aniso = (-db0 * s + db1 * c) - (da0 * c + da1 * s)
     shear = (-da0 * s + da1 * c) + (db0 * c + db1 * s)
     return (float(1e6 * aniso / kappa), float(1e6 * shear / kappa))
@@ -678,7 +549,7 @@ def residual_step_rad(res, used, kappa, phi, side_px) -> float:
     """How far (kappa, phi) still is from the peak of P: the phase that the Newton step
     from the sums ``res`` would move the highest used harmonic by over the window's RMS
     half-width, rad (inf where P is not concave there)."""
-    grad, hp = _objective(res, used, kappa, phi)
+    grad, hp = joint_objective(res, used, kappa, phi)
     # the 2 x 2 solve and concavity test in Python scalars (np.linalg's ~0.1 ms a fix)
     h00, h11, h01 = float(hp[0, 0]), float(hp[1, 1]), 0.5 * float(hp[0, 1] + hp[1, 0])
     det = h00 * h11 - h01 * h01
@@ -687,7 +558,7 @@ def residual_step_rad(res, used, kappa, phi, side_px) -> float:
     g0, g1 = float(grad[0]), float(grad[1])
     s0, s1 = -(h11 * g0 - h01 * g1) / det, -(h00 * g1 - h01 * g0) / det
     m_max = max(m for _, m in used)
-    return float(m_max * math.hypot(s0, kappa * s1) * _HALF_WIDTH * side_px)
+    return float(m_max * math.hypot(s0, kappa * s1) * HALF_WIDTH * side_px)
 
 
 def worst_inconsistent(res, keep, noise_f2):
@@ -700,7 +571,7 @@ def worst_inconsistent(res, keep, noise_f2):
     return worst if chi[worst] > MAX_HARMONIC_CHI2 else None
 
 
-def _drop_inconsistent(res, used, kappa, phi, noise_f2, side_px):
+def drop_inconsistent_harmonics(res, used, kappa, phi, noise_f2, side_px):
     """(kappa, phi) again without the harmonics whose own peak disagrees with the lattice.
 
     Across a line edge the optics turn the amplitude step into a phase excursion, and a
@@ -724,24 +595,26 @@ def _drop_inconsistent(res, used, kappa, phi, noise_f2, side_px):
         k1, p1, r1 = kappa, phi, res
         ok = True
         for _ in range(2):  # Newton on the rest, from the current solution
-            grad, hp = _objective(r1, trial, k1, p1)
+            grad, hp = joint_objective(r1, trial, k1, p1)
             try:
                 step = -np.linalg.solve(hp, grad)
             except np.linalg.LinAlgError:
                 ok = False
                 break
             m_max = max(m for _, m in trial)
-            if not (np.all(np.isfinite(step)) and np.all(np.linalg.eigvalsh(hp) < 0)) or \
-                    m_max * math.hypot(step[0], k1 * step[1]) * _HALF_WIDTH * side_px > 0.05:
+            if (
+                not (np.all(np.isfinite(step)) and np.all(np.linalg.eigvalsh(hp) < 0))
+                or m_max * math.hypot(step[0], k1 * step[1]) * HALF_WIDTH * side_px > 0.05
+            ):
                 ok = False  # not a small move: keep the joint solution
                 break
-            r1 = _extrapolate(r1, k1, p1, k1 + step[0], p1 + step[1])
+            r1 = extrapolate_phases(r1, k1, p1, k1 + step[0], p1 + step[1])
             k1, p1 = k1 + step[0], p1 + step[1]
         if not ok:
             break
         kappa, phi, res, keep = k1, p1, r1, trial
         bad.append(worst)
-    _, hp = _objective(res, keep, kappa, phi)
+    _, hp = joint_objective(res, keep, kappa, phi)
     return kappa, phi, res, hp, keep, bad
 
 
@@ -770,9 +643,9 @@ class LatticeFine:
         Per-pixel noise estimate.
     fit_pairs : tuple of (axis, m)
         The harmonics whose peaks (kappa, phi) rest on (the others disagreed with the
-        square lattice, see ``_drop_inconsistent``); axes as the rows of ``phase_rad``.
+        square lattice, see ``drop_inconsistent_harmonics``); axes as the rows of ``phase_rad``.
     lens_scale_gradient : (float, float)
-        After a lens correction (:func:`~spiralpos.locator.distortion.correct_lattice`):
+        After a lens correction (:func:`~spiralpos.locator.lattice.lens.correct_lattice`):
         d ln(kappa) / d(k1, k2) of that correction (how an error of the lens's calibration
         moves the scale); (0, 0) otherwise.
     lit_level_dn : float
@@ -783,7 +656,7 @@ class LatticeFine:
     non_square_ppm : (float, float)
         How far the image of the lattice is from square (:func:`non_square_ppm`):
         (|k_b| - |k_a|) / kappa and the shear, ppm, for the axes as the rows of
-        ``phase_rad``; after :func:`~spiralpos.locator.distortion.correct_lattice`, less
+        ``phase_rad``; after :func:`~spiralpos.locator.lattice.lens.correct_lattice`, less
         what the known lens and projection make of a square lattice.
     weight_moments_px : (float, float, float, float, float)
         The lit weight's (times the window's) centroid (u, v), px, and its second moments
@@ -791,13 +664,13 @@ class LatticeFine:
         without one takes a uniform weight).
     scale_gradient_per_px : (float, float)
         How the lattice's |k| changes across the frame, relative per px along u' and v', from
-        the curvature of its phase (:mod:`~spiralpos.locator.phase_curvature`; a keystone shows
+        the curvature of its phase (:mod:`~spiralpos.locator.lattice.curvature`; a keystone shows
         here); after ``correct_lattice``, less what the known lens and projection make of it
         (NaN without a lit weight).
     scale_gradient_model_per_px : (float, float)
         After ``correct_lattice``: what the lens and projection make of it ((0, 0) otherwise).
     rolling_shutter : bool
-        Measured for a rolling-shutter camera (:mod:`.rolling_shutter`): the readout's
+        Measured for a rolling-shutter camera (:mod:`spiralpos.locator.lattice.readout`): the readout's
         motion was read (``readout_motion_px``).
     readout_motion_px : (float, float)
         Then: how far the image of the screen moved from the first row's readout to the
@@ -806,14 +679,14 @@ class LatticeFine:
         Its covariance, px^2.
     readout_centre_var_px2 : float
         The variance the readout's slopes add to the position at the frame centre, px^2
-        (:func:`~.rolling_shutter.centre_variance_px2`).
+        (:func:`~spiralpos.locator.lattice.readout.centre_variance_px2`).
     square_kappa_phi : (float, float)
         The square lattice's (kappa, phi) before the rolling-shutter refinement (the same as
         ``kappa_rad_per_px``, ``phi_rad`` up to a quarter turn without it).
     square_fit : LatticeFine or None
         With ``rolling_shutter``: the same frame's square lattice (a global shutter's
         measurement), for views whose readout reading is within what still views read
-        (:func:`~.rolling_shutter.chosen_lattice`).
+        (:func:`~spiralpos.locator.lattice.readout.chosen_lattice`).
     readout_corrected : bool
         The phases, kappa and phi are the rolling-shutter lattice's (False: the square
         lattice's; with ``rolling_shutter`` the readout's reading is then kept as a
@@ -821,19 +694,19 @@ class LatticeFine:
     readout_acceleration_per_px : (float, float)
         A rolling-shutter lattice's: how the image's speed changed during the readout, the
         second derivative in v' of its displacement, (u, v) px / px^2
-        (:func:`~.phase_curvature.readout_acceleration`; after ``correct_lattice``, less what
+        (:func:`~spiralpos.locator.lattice.curvature.readout_acceleration`; after ``correct_lattice``, less what
         the known lens and projection make of it); NaN otherwise.
     readout_lever_px2 : float
         Where the plane the lattice's phases are read with puts v'^2 at the frame centre, px^2
-        (:func:`~.phase_curvature.regression_lever_px2`): an acceleration A moves the phases'
+        (:func:`~spiralpos.locator.lattice.curvature.regression_lever_px2`): an acceleration A moves the phases'
         image there by A times this over 2.
     readout_accel_corrected : bool
         The phases were moved to the centre row's for that acceleration
-        (:func:`~.rolling_shutter.with_acceleration`), and ``scale_gradient_per_px`` is then
+        (:func:`~spiralpos.locator.lattice.readout.with_acceleration`), and ``scale_gradient_per_px`` is then
         the joint reading below.
     scale_gradient_joint_per_px, scale_gradient_joint_model_per_px : (float, float)
         A rolling-shutter lattice's keystone read jointly with the acceleration
-        (:func:`~.phase_curvature.keystone_and_acceleration`), and what the lens and
+        (:func:`~spiralpos.locator.lattice.curvature.keystone_and_acceleration`), and what the lens and
         projection make of it (after ``correct_lattice``; the first less that).
     """
 
@@ -861,7 +734,7 @@ class LatticeFine:
     readout_motion_cov_px2: tuple = ((0.0, 0.0), (0.0, 0.0))
     readout_centre_var_px2: float = 0.0
     square_kappa_phi: tuple = (math.nan, math.nan)
-    square_fit: "LatticeFine | None" = None
+    square_fit: LatticeFine | None = None
     readout_corrected: bool = False
     readout_acceleration_per_px: tuple = (math.nan, math.nan)
     readout_lever_px2: float = math.nan
@@ -875,60 +748,40 @@ class LatticeFine:
 
     @property
     def k_rad_per_px(self) -> np.ndarray:
-        ka, kb, _, _ = _joint_k(self.kappa_rad_per_px, self.phi_rad)
+        ka, kb, _, _ = joint_k(self.kappa_rad_per_px, self.phi_rad)
         return np.array([ka, kb])
 
 
-def _fine_failed(message: str, contrast=0.0, snr=0.0) -> LatticeFine:
+def fine_failed(message: str, contrast=0.0, snr=0.0) -> LatticeFine:
     m = len(HARMONICS)
-    return LatticeFine(False, message, math.nan, math.nan, np.full((2, 2), np.nan), np.full((2, m), np.nan),
-                       np.full((2, m), np.inf), np.zeros((2, m)), HARMONICS, contrast, snr, math.nan)
+    return LatticeFine(
+        False,
+        message,
+        math.nan,
+        math.nan,
+        np.full((2, 2), np.nan),
+        np.full((2, m), np.nan),
+        np.full((2, m), np.inf),
+        np.zeros((2, m)),
+        HARMONICS,
+        contrast,
+        snr,
+        math.nan,
+    )
 
 
-def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float] | None:
-    """(kappa, phi) of the square lattice: FFT search, then each peak refined on its own.
-
-    The two fundamentals are refined separately (a window half the frame around the lit
-    FFT window, then the whole frame) and merged into one square lattice, weighted by
-    their heights; the joint refinement with harmonics then starts well inside the
-    main lobe.  None when no peak pair stands out.  ``image``: float32, or the frame's
-    uint8 / uint16 plane (only the windows searched are converted).
-    """
-    found = find_peaks_coarse(image, period_range_px=period_range_px)
-    if found is None:
-        return None
-    k, _, (r0, c0, n) = found
-    h, w = image.shape
-    hh, ww = h // 2, w // 2
-    if min(hh, ww) > n:
-        rs = int(np.clip(r0 + n // 2 - hh // 2, 0, h - hh))
-        cs = int(np.clip(c0 + n // 2 - ww // 2, 0, w - ww))
-        # a view (the BLAS product takes its row stride): no copy of a quarter of the frame
-        k, res, _ = refine_peaks(_float32(image[rs:rs + hh, cs:cs + ww]), k, iterations=2)
-    else:
-        k, res, _ = refine_peaks(_float32(image), k, iterations=3)
-    a1, a2 = abs(res[0][0]), abs(res[1][0])
-    kb_turned = np.array([k[1, 1], -k[1, 0]])
-    if np.dot(kb_turned, k[0]) < 0:
-        kb_turned = -kb_turned
-    if not (np.all(np.isfinite(k)) and a1 + a2 > 0.0):
-        return None  # no lattice in the refinement window
-    ka = (a1 ** 2 * k[0] + a2 ** 2 * kb_turned) / (a1 ** 2 + a2 ** 2)
-    if not (np.all(np.isfinite(ka)) and np.hypot(*ka) > 0.0):
-        return None
-    kappa = float(np.hypot(*ka))
-    if not kappa > 0:
-        return None
-    phi = math.atan2(ka[1], ka[0])
-    phi = (phi + math.pi / 4) % (math.pi / 2) - math.pi / 4
-    return kappa, phi
-
-
-def weighted_frame(image: np.ndarray, hu: np.ndarray, hv: np.ndarray, *, weight: np.ndarray | None = None,
-                   weight_small: tuple[np.ndarray, int] | None = None, out: np.ndarray | None = None):
+def weighted_frame(
+    image: np.ndarray,
+    hu: np.ndarray,
+    hv: np.ndarray,
+    *,
+    weight: np.ndarray | None = None,
+    weight_small: tuple[np.ndarray, int] | None = None,
+    out: np.ndarray | None = None,
+):
     """W (I - c): the frame minus its lit-weighted mean level c, times the lit weight W.
 
-    One compiled pass (:mod:`.kernels_lattice`) that also sums the window times the weight;
+    One compiled pass (:mod:`spiralpos.locator.kernels.lattice`) that also sums the window times the weight;
     c from every 4th row and column (good to << 1 % of the level, which is all the leak
     suppression of :func:`measure_lattice` needs, at 1/16 of a pass).
 
@@ -949,7 +802,6 @@ def weighted_frame(image: np.ndarray, hu: np.ndarray, hv: np.ndarray, *, weight:
     (ndarray (H, W) float32, (sum hv hu W, sum (hv hu W)^2, sum I), float)
         W (I - c), the window sums and the frame's sum, and c (DN).
     """
-    from . import kernels_lattice as kl
 
     if (weight is None) == (weight_small is None):
         raise ValueError("give weight or weight_small, one of them")
@@ -970,286 +822,3 @@ def weighted_frame(image: np.ndarray, hu: np.ndarray, hv: np.ndarray, *, weight:
         c = kl.weighted_mean_sampled(im, wt32, 4)
         sw = kl.demean_weight(im, wt32, c, hu, hv, img)
     return img, sw, float(c)
-
-
-def measure_lattice(image: np.ndarray, *, period_range_px: tuple[float, float],
-                    start: tuple[float, float] | None = None, weight: np.ndarray | None = None,
-                    iterations: int = 2, min_snr: float = 8.0, min_contrast: float = 0.01,
-                    refined_start: bool = False, demean: bool = True,
-                    weight_small: tuple[np.ndarray, int] | None = None,
-                    out: np.ndarray | None = None, rolling_shutter: bool = False) -> LatticeFine:
-    """Find and refine the LCD lattice of one frame plane.
-
-    Parameters
-    ----------
-    image : ndarray (H, W) float32, or the frame's uint8 / uint16 plane
-        One plane of the frame, DN.
-    period_range_px : (float, float)
-        Periods to search, camera pixels.
-    start : (kappa, phi), optional
-        Start values (tracking, or from :func:`coarse_lattice`): skips the FFT search.
-    weight : ndarray (H, W) float32, optional
-        Smooth weight in [0, 1] (the lit mask): keeps the line edges, where the lattice's
-        local phase is perturbed by the optics, out of the sums.
-    demean : bool
-        With a weight: sum W (I - c) e^{-i k u'} with c the weighted mean level (DN), not
-        W I.  A weight upsampled from a decimated grid carries spectral images of itself
-        at multiples of the decimated sampling frequency, and near axis alignment one
-        of them can fall on a lattice harmonic: times the mean level (ten times a
-        harmonic's amplitude) that leaks into F(m k) and moves its phase (30 nm at
-        (70.045, 35.023) mm, theta 0.04 rad, scale 0.005547) and kappa (3e-6).  With the
-        mean taken out, the leak meets (I - c) ~ 0 instead.  False only for tests.
-    weight_small : (ndarray (h, w) float32, int), optional
-        Instead of ``weight``: the decimated weight and its decimation d, upsampled on the
-        fly as :func:`spiralpos.locator.locate.upsample_weight` does (bilinear, whole
-        d x d blocks, edge replication), inside the one compiled pass that builds
-        W (I - c) (no full-frame weight array).
-    out : ndarray (H, W) float32, optional
-        Work buffer for W (I - c) (reused between frames).
-    refined_start : bool
-        ``start`` is already within a few thousandths of a bin of the frame's lattice peaks
-        (the previous frame's fix, when tracking): the joint refinement of every harmonic
-        starts from it directly, without the fundamentals-only capture stage.  Not for
-        :func:`coarse_lattice`'s start: refined on half the frame, it can lie 0.1-0.2 bin
-        off in views across a screen edge, and without the capture stage 2 of 10,008
-        benchmark cold fixes ended on a kappa 4e-4 and 1.2e-3 off (y 0.4 and 1.4 um off at
-        sigma < 3 nm; ``tests/locator/test_locator_screen_border.py``).
-    rolling_shutter : bool
-        The frame was read out row by row (:mod:`.rolling_shutter`): the square lattice is
-        refined on with one v-slope per axis, so the phases are the centre row's whatever
-        the view did during the readout, and ``readout_motion_px`` says what it did; the
-        square lattice comes with it as ``square_fit`` (for views that read no motion
-        beyond what still views read, :func:`~.rolling_shutter.chosen_lattice`).
-    """
-    h, w = image.shape
-    if start is None:
-        st = coarse_lattice(image, period_range_px=period_range_px)
-        if st is None:
-            return _fine_failed("no lattice peak pair in the spectrum")
-        kappa, phi = st
-    else:
-        kappa, phi = float(start[0]), float(start[1])
-    hu, hv = _window(w).astype(np.float64), _window(h).astype(np.float64)
-    sw = None  # (sum W hv hu, sum (W hv hu)^2) from the compiled pass
-    if weight is not None and weight_small is not None:
-        raise ValueError("give weight or weight_small, not both")
-    if out is not None and (out.shape != (h, w) or out.dtype != np.float32):
-        out = None
-    lit_level = math.nan   # the weighted mean level (below), or the plain mean
-    if weight is None and weight_small is None:
-        img = np.asarray(image, np.float32)
-    elif demean:
-        img, sw, lit_level = weighted_frame(image, hu, hv, weight=weight, weight_small=weight_small, out=out)
-    else:
-        if weight is None:
-            from .locate import upsample_weight
-
-            weight = upsample_weight(weight_small[0], (h, w), weight_small[1])
-        img = image * weight
-    # fundamentals first (wide capture), then every harmonic (sharp peak); a start that
-    # is already near the full frame's peaks needs one stage less
-    def refine(k, p, capture: bool):
-        if capture:
-            k, p, *_ = refine_joint(img, k, p, harmonics=(1,), iterations=2, extrapolate_rad=EXTRAPOLATE_RAD)
-        return refine_joint(img, k, p, iterations=iterations, extrapolate_rad=EXTRAPOLATE_RAD, last_pass=last_pass)
-
-    last_pass = {}
-
-    k_start, p_start = kappa, phi
-    for capture in ((True,) if not refined_start else (False, True)):
-        kappa, phi, res, hp, used = refine(k_start, p_start, capture)
-        if not (math.isfinite(kappa) and math.isfinite(phi)):
-            return _fine_failed("lattice refinement diverged")
-        left = residual_step_rad(res, used, kappa, phi, max(h, w))
-        # from a refined start that was not as near as promised (the camera turned or
-        # changed height since the prior, or the prior's scale is nominal): once more, with
-        # the capture stage, from the same start
-        if left <= MAX_RESIDUAL_RAD:
-            break
-    if not left <= MAX_RESIDUAL_RAD:
-        # the passes ran out before the peak was reached: (kappa, phi) and the phases at
-        # them are not the lattice's (a prior 3 mrad or 0.3 % off gave fixes 0.1-78 um off)
-        return _fine_failed(f"lattice refinement did not converge (Newton step left {left:.2g} rad)")
-    sigma_dn = pixel_noise_dn(image)
-    if sw is not None:
-        sw1, sw2 = float(sw[0]), float(sw[1])
-    elif weight is not None:
-        # effective sums of the window times the mask (float32 BLAS passes)
-        sw2 = float(hv.astype(np.float32) ** 2 @ ((weight * weight) @ (hu.astype(np.float32) ** 2)))
-        sw1 = float(hv.astype(np.float32) @ (weight @ hu.astype(np.float32)))
-    else:
-        sw2 = float((hu ** 2).sum() * (hv ** 2).sum())
-        sw1 = float(hu.sum() * hv.sum())
-    noise_f2 = sigma_dn ** 2 * sw2  # E |F_noise|^2
-    # (the compiled pass summed the frame on the way: float64, vs NumPy's float32 mean)
-    mean_level = (float(sw[2]) / (h * w) if sw is not None else float(np.mean(image))) + 1e-12
-    if not math.isfinite(lit_level):
-        lit_level = mean_level
-    fin = _Finish(h, w, noise_f2, sigma_dn, sw1, mean_level, lit_level, weight, weight_small, hu, hv,
-                  period_range_px, min_snr, min_contrast)
-    square = fin(res, used, kappa, phi, None, last_pass)
-    if not rolling_shutter:
-        return square
-    from . import rolling_shutter as rs
-
-    # the rolling-shutter lattice from the square one's solution; both are kept (locate uses
-    # the square one where the readout's reading is within what still views read)
-    rs_pass = dict(last_pass)
-    found = rs.refine(img, res, used, kappa, phi, last_pass=rs_pass)
-    if found is None:
-        return _fine_failed("the rolling-shutter lattice is not determined (an axis without a usable harmonic, or "
-                            "its refinement did not converge: a faster move during the readout than it can follow)")
-    theta, res_rs = found
-    out = fin(res_rs, used, kappa, phi, theta, rs_pass)
-    return replace(out, square_fit=square if square.success else None) if out.success else out
-
-
-class _Finish:
-    """The end of :func:`measure_lattice` from a refined lattice (the square one, ``theta``
-    None, or the rolling shutter's): the inconsistent harmonics out, the squareness, the
-    keystone, the phases, the covariance, the checks; a LatticeFine."""
-
-    def __init__(self, h, w, noise_f2, sigma_dn, sw1, mean_level, lit_level, weight, weight_small, hu, hv,
-                 period_range_px, min_snr, min_contrast):
-        self.h, self.w, self.noise_f2, self.sigma_dn, self.sw1 = h, w, noise_f2, sigma_dn, sw1
-        self.mean_level, self.lit_level = mean_level, lit_level
-        self.weight, self.weight_small, self.hu, self.hv = weight, weight_small, hu, hv
-        self.period_range_px, self.min_snr, self.min_contrast = period_range_px, min_snr, min_contrast
-
-    def __call__(self, res, used, kappa, phi, theta, last_pass) -> LatticeFine:
-        h, w, noise_f2, hu, hv = self.h, self.w, self.noise_f2, self.hu, self.hv
-        weight, weight_small = self.weight, self.weight_small
-        square_fit = (kappa, phi)
-        if theta is not None:
-            from . import rolling_shutter as rs
-        # the phases of every harmonic are kept (the fusion weighs them by the camera's
-        # calibrated floors); only (kappa, phi) leave the inconsistent ones out
-        phase_used = list(used)
-        all_used = list(used)
-        if theta is None:
-            kappa, phi, res, hp, used, rejected = _drop_inconsistent(res, used, kappa, phi, noise_f2, max(h, w))
-        else:
-            theta, res, used, rejected = rs.drop_inconsistent(res, used, theta, noise_f2, max(h, w))
-            kappa, phi = float(theta[0]), float(theta[1])
-        squareness = non_square_ppm(res, all_used, kappa, phi)
-        gradient, moments = (math.nan, math.nan), (math.nan,) * 5
-        accel, lever, joint = (math.nan, math.nan), math.nan, (math.nan, math.nan)
-        if weight_small is not None:
-            # the scale's change across the frame from the phase's curvature in these same sums
-            # (a keystone the calibration did not see; phase_curvature): the weight's moments
-            # on its decimated grid, ~0.5 ms.  Every harmonic measured is read: one whose slope
-            # disagrees with the square lattice (through a tilt's stretch, all of one axis's)
-            # still has its curvature.  The sums are read at the last pass over the frame (see
-            # _scale_gradient)
-            if theta is None:
-                kp, pp = last_pass["kappa_phi"]
-                at_pass = _extrapolate(res, kappa, phi, kp, pp)
-            else:
-                t_pass = last_pass.get("theta", np.array(last_pass["kappa_phi"] + (0.0, 0.0)))
-                at_pass = rs.extrapolate(res, theta, t_pass)
-                kp, pp = float(t_pass[0]), float(t_pass[1])
-            gradient, moments, accel, lever, joint = _scale_gradient(at_pass, all_used, kp, pp, weight_small, (h, w),
-                                                                     hu, hv, readout=theta is not None)
-        m_h = len(HARMONICS)
-        ph = np.full((2, m_h), np.nan)
-        pv = np.full((2, m_h), np.inf)
-        am = np.zeros((2, m_h))
-        for (ax, m), (f, _, _) in res.items():
-            j = HARMONICS.index(m)
-            ph[ax, j] = float(np.angle(f))
-            am[ax, j] = 2.0 * abs(f) / max(self.sw1, 1e-12)
-            if (ax, m) in phase_used:
-                pv[ax, j] = noise_f2 / (2.0 * abs(f) ** 2 + 1e-300)
-        contrast = float(np.mean(am[:, 0]) / self.mean_level)
-        snr = float(np.max(np.abs([res[(ax, 1)][0] for ax in (0, 1)])) / math.sqrt(noise_f2 + 1e-300))
-        readout, readout_cov, centre_var = (0.0, 0.0), ((0.0, 0.0), (0.0, 0.0)), 0.0
-        try:
-            if theta is None:
-                cov = np.linalg.inv(-hp) * noise_f2
-            else:
-                covs = rs.covariance(res, used, all_used, theta, noise_f2)
-                if covs is None:
-                    return _fine_failed("the rolling-shutter lattice peak is not a maximum", contrast, snr)
-                cov, cov_b = covs
-                shift, shift_cov = rs.readout_motion_px(theta, cov_b, h)
-                readout = (float(shift[0]), float(shift[1]))
-                readout_cov = tuple(tuple(float(v) for v in r) for r in shift_cov)
-                centroid = moments[:2]
-                if not math.isfinite(centroid[0]) and weight is not None:
-                    # a full-frame weight (calibration, tests): its centroid under the window
-                    wt = np.asarray(weight, np.float64)
-                    wu, wv = wt @ hu, hv @ wt
-                    total = max(float(hv @ wu), 1e-300)
-                    centroid = (float(wv @ (hu * ((np.arange(w) + 0.5) - w / 2.0))) / total,
-                                float((hv * ((np.arange(h) + 0.5) - h / 2.0)) @ wu) / total)
-                centre_var = rs.centre_variance_px2(theta, cov_b, centroid, h)
-        except np.linalg.LinAlgError:
-            cov = np.full((2, 2), np.inf)
-        if not np.all(np.isfinite(cov)) or np.any(np.diag(cov) <= 0):
-            return _fine_failed("lattice peak is not a maximum", contrast, snr)
-        if snr < self.min_snr or contrast < self.min_contrast:
-            return _fine_failed(f"lattice too weak (snr {snr:.1f}, contrast {contrast:.4f})", contrast, snr)
-        per = 2 * math.pi / kappa
-        lo, hi = self.period_range_px
-        if not (lo * 0.98 <= per <= hi * 1.02):
-            return _fine_failed(f"lattice period {per:.3f} px outside the search range", contrast, snr)
-        # canonical: phi in (-pi/4, pi/4]; turning by 90 degrees swaps the axes (b -> a, a -> -b)
-        turns = 0
-        while phi > math.pi / 4:
-            phi -= math.pi / 2
-            ph = np.stack([-ph[1], ph[0]])
-            pv = pv[::-1].copy()
-            am = am[::-1].copy()
-            turns += 1
-        while phi <= -math.pi / 4:
-            phi += math.pi / 2
-            ph = np.stack([ph[1], -ph[0]])
-            pv = pv[::-1].copy()
-            am = am[::-1].copy()
-            turns += 1
-        fit_pairs = tuple(sorted(((ax + turns) % 2, m) for ax, m in used))
-        # each turn swaps the axes (b -> a, a -> -b): anisotropy and shear change sign
-        sq = -1.0 if turns % 2 else 1.0
-        squareness = (sq * squareness[0], sq * squareness[1])
-        return LatticeFine(True, "", float(kappa), float(phi), cov, ph, pv, am, HARMONICS, contrast, snr,
-                           self.sigma_dn, fit_pairs, lit_level_dn=self.lit_level, non_square_ppm=squareness,
-                           scale_gradient_per_px=gradient, weight_moments_px=moments,
-                           rolling_shutter=theta is not None, readout_corrected=theta is not None,
-                           readout_motion_px=readout,
-                           readout_motion_cov_px2=readout_cov, readout_centre_var_px2=float(centre_var),
-                           square_kappa_phi=(float(square_fit[0]), float(square_fit[1])),
-                           readout_acceleration_per_px=accel, readout_lever_px2=float(lever),
-                           scale_gradient_joint_per_px=joint)
-
-
-def _scale_gradient(res, used, kp, pp, weight_small, shape_hw, hu, hv, readout: bool = False):
-    """:func:`~spiralpos.locator.phase_curvature.scale_gradient_per_px` of the sums under the
-    lit weight (decimated) times the refinement's window, ``res`` moved back to the last pass
-    over the frame (its lattice (kp, pp)): the Taylor series that carried them to the
-    solution keeps that pass's d2F, whose phase against the moved F would read as a curvature
-    (a tracking fix's step of 0.05 rad over the frame reads as ~100 ppm).  Returns (g_u, g_v)
-    and the weight's centroid and second moments about the frame centre (u, v, uu, uv, vv;
-    px, px^2; ``LatticeFine.weight_moments_px``); with ``readout`` (a rolling-shutter
-    lattice) the readout's acceleration, its lever at the frame centre and the keystone read
-    jointly with it (``phase_curvature.keystone_and_acceleration``, ``regression_lever_px2``;
-    else NaN)."""
-    from .phase_curvature import (block_grid, curvatures, grid_step, keystone_and_acceleration, raw_moments,
-                                  regression_lever_px2, scale_gradient_per_px, weight_moments)
-
-    small, d = weight_small
-    uu, vv, gu, gv = block_grid(shape_hw, small.shape, d, hu, hv)
-    step = grid_step(2.0 * math.pi / kp, d)
-    o = step // 2
-    wt = np.asarray(small[o::step, o::step], np.float64) * (gv[o::step, None] * gu[None, o::step])
-    uu, vv = uu[o::step], vv[o::step]
-    mom, centroid = weight_moments(wt, uu, vv, centroid=True)
-    solved = curvatures(res, used, kp, pp, mom)     # one solve for both readings
-    gradient = scale_gradient_per_px(res, used, kp, pp, mom, solved=solved)
-    if readout:
-        # also the keystone read jointly with the readout's acceleration, whose curvature the
-        # keystone alone takes in (a speed ramped over a 0.2 px move: 70 ppm); noisier, as the
-        # acceleration's noise goes into it (a uniform 0.1 px move read 40 ppm), so it is used
-        # only where the acceleration is corrected (rolling_shutter.with_acceleration)
-        joint, accel = keystone_and_acceleration(res, used, kp, pp, mom, solved=solved)
-        return gradient, raw_moments(mom, centroid), accel, regression_lever_px2(mom, centroid), joint
-    return gradient, raw_moments(mom, centroid), (math.nan, math.nan), math.nan, (math.nan, math.nan)

@@ -19,13 +19,13 @@ imaginary parts are covariances of psi under the real weight w:
 five linear equations in (b, G) whose coefficients are the weight's central moments up
 to the fourth order.  Those come from the lit weight times the refinement's window on the
 decimated grid (the amplitude the lattice stage sees follows the lit weight, as in
-:class:`~spiralpos.locator.distortion._Replay`), so the estimate is exact for a quadratic
+:class:`~spiralpos.locator.lattice.lens._Replay`), so the estimate is exact for a quadratic
 phase whatever the lines in view do to the weight, which the halves of the frame (the
 test this replaced) were not: on twin frames the replayed model of a calibrated 1 degree
 tilt and the measurement agreed to a few ppm where the halves' scales differed by up to
 40 ppm (in their units, half of these).
 
-Coordinates are those of :mod:`.lattice`: u' and v' from the frame centre, camera pixels.
+Coordinates are those of :mod:`spiralpos.locator.lattice`: u' and v' from the frame centre, camera pixels.
 """
 
 from __future__ import annotations
@@ -34,8 +34,17 @@ import math
 
 import numpy as np
 
-__all__ = ["block_grid", "grid_step", "weight_moments", "raw_moments", "scale_gradient_per_px",
-           "keystone_and_acceleration", "curvatures", "regression_lever_px2", "unexplained_keystone_variance_mm2", "KEYSTONE_NOISE"]
+__all__ = [
+    "block_grid",
+    "grid_step",
+    "weight_moments",
+    "raw_moments",
+    "scale_gradient_per_px",
+    "keystone_and_acceleration",
+    "curvatures",
+    "regression_lever_px2",
+    "KEYSTONE_NOISE",
+]
 
 # what the keystone reading shows on views without one: 300 benchmark frames wholly on the
 # screen, cold and tracked, 99 % within 14-18 ppm, at most 20 (across the frame, the larger
@@ -84,8 +93,8 @@ def weight_moments(weight: np.ndarray, uu: np.ndarray, vv: np.ndarray, *, centro
     cu = float(w.sum(axis=0) @ uu) / s
     cv = float(w.sum(axis=1) @ vv) / s
     yu, yv = uu - cu, vv - cv
-    pu = np.stack([np.ones_like(yu), yu, yu * yu, yu ** 3, yu ** 4])   # (5, cols)
-    pv = np.stack([np.ones_like(yv), yv, yv * yv, yv ** 3, yv ** 4])   # (5, rows)
+    pu = np.stack([np.ones_like(yu), yu, yu * yu, yu**3, yu**4])  # (5, cols)
+    pv = np.stack([np.ones_like(yv), yv, yv * yv, yv**3, yv**4])  # (5, rows)
     mom = pv @ w @ pu.T / s
     return (mom, (cu, cv)) if centroid else mom
 
@@ -99,48 +108,25 @@ def raw_moments(mom, centroid) -> tuple:
     return (float(cu), float(cv), float(mom[0, 2] + cu * cu), float(mom[1, 1] + cu * cv), float(mom[2, 0] + cv * cv))
 
 
-def unexplained_keystone_variance_mm2(keystone, weight_moments_px, shape_hw, scale_mm_per_px: float, *,
-                                      noise: float = KEYSTONE_NOISE) -> float:
-    """Position variance per axis from the part of a keystone reading beyond its noise, mm^2.
-
-    A keystone p not in camera.json moves the mean displacement the lattice reads by
-    <d d^T> p (the weight's second moments about the frame centre): through a tilt changed
-    by 0.02 degree at 50 mm, ~70 ppm across the frame, 20-25 nm.  The reading is the scale's
-    change across the frame's width and height, g W and g H with g = -1.5 p; its part beyond
-    ``noise`` (relative) is taken as there, both axes, whole: an upper bound.
-
-    Parameters
-    ----------
-    keystone : (float, float)
-        The reading less camera.json's model (relative, across the width and the height).
-    weight_moments_px : (float, float, float, float, float)
-        ``LatticeFine.weight_moments_px``.
-    shape_hw : (int, int)
-        The frame's shape.
-    scale_mm_per_px : float
-    """
-    _, _, m_uu, m_uv, m_vv = weight_moments_px
-    if not all(math.isfinite(v) for v in tuple(keystone) + (m_uu, m_uv, m_vv)):
-        return 0.0
-    h, w = shape_hw
-    ex = [math.copysign(max(0.0, abs(k) - noise), k) for k in keystone]
-    pu, pv = -ex[0] / (1.5 * w), -ex[1] / (1.5 * h)
-    du, dv = m_uu * pu + m_uv * pv, m_uv * pu + m_vv * pv
-    return float((du * du + dv * dv) * scale_mm_per_px ** 2)
-
-
 def _design(mom: np.ndarray) -> np.ndarray:
     """The 5 x 5 matrix of Cov(y^e, psi) for e = u, v, uu, uv, vv (rows) and psi's basis
     y_u, y_v, y_u^2 / 2, y_u y_v, y_v^2 / 2 (columns)."""
+
     def e(p, q):
         return mom[q, p]
 
     rows = []
     for p, q in ((1, 0), (0, 1), (2, 0), (1, 1), (0, 2)):
         base = e(p, q)
-        rows.append([e(p + 1, q) - base * e(1, 0), e(p, q + 1) - base * e(0, 1),
-                     0.5 * (e(p + 2, q) - base * e(2, 0)), e(p + 1, q + 1) - base * e(1, 1),
-                     0.5 * (e(p, q + 2) - base * e(0, 2))])
+        rows.append(
+            [
+                e(p + 1, q) - base * e(1, 0),
+                e(p, q + 1) - base * e(0, 1),
+                0.5 * (e(p + 2, q) - base * e(2, 0)),
+                e(p + 1, q + 1) - base * e(1, 1),
+                0.5 * (e(p, q + 2) - base * e(0, 2)),
+            ]
+        )
     return np.array(rows)
 
 
@@ -181,8 +167,8 @@ def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom, *, solved=N
         f = -1.0 / (m * kappa)
         suu, suv, svv = f * sol[2, j], f * sol[3, j], f * sol[4, j]
         eu, ev = (c, s) if ax == 0 else (-s, c)
-        se_u, se_v = suu * eu + suv * ev, suv * eu + svv * ev     # S e_a
-        half = 0.5 * (eu * se_u + ev * se_v)                      # e_a' S e_a / 2
+        se_u, se_v = suu * eu + suv * ev, suv * eu + svv * ev  # S e_a
+        half = 0.5 * (eu * se_u + ev * se_v)  # e_a' S e_a / 2
         pu.append(se_u - half * eu)
         pv.append(se_v - half * ev)
     return (float(-1.5 * np.median(pu)), float(-1.5 * np.median(pv)))
@@ -271,7 +257,7 @@ def curvatures(res, pairs, kappa: float, phi: float, mom):
     if not rhs:
         return None
     try:
-        sol = np.linalg.solve(a, np.array(rhs).T)          # (5, pairs): b_u, b_v, G_uu, G_uv, G_vv
+        sol = np.linalg.solve(a, np.array(rhs).T)  # (5, pairs): b_u, b_v, G_uu, G_uv, G_vv
     except np.linalg.LinAlgError:
         return None
     if not np.all(np.isfinite(sol)):

@@ -37,10 +37,40 @@ import math
 
 import numpy as np
 
-__all__ = ["axis_k", "objective", "extrapolate", "slope_pairs", "newton_step", "square_step", "refine", "covariance",
-           "drop_inconsistent", "readout_motion_px", "region_kappa", "unshear_px", "centre_variance_px2",
-           "chosen_lattice", "with_acceleration", "SLOPE_HARMONICS", "READOUT_GATE_PX", "SLOPE_SYSTEMATIC_PX",
-           "READOUT_NOISE_PX", "ACCEL_GATE_PX", "ACCEL_NOISE_PX", "ACCEL_SIGMA_PX"]
+from .core import (
+    EXTRAPOLATE_RAD,
+    HALF_WIDTH,
+    MAX_RESIDUAL_RAD,
+    gk_hk,
+    harmonic_sums,
+    refinement_window,
+    worst_inconsistent,
+)
+
+__all__ = [
+    "axis_k",
+    "objective",
+    "extrapolate",
+    "slope_pairs",
+    "newton_step",
+    "square_step",
+    "refine",
+    "covariance",
+    "drop_inconsistent",
+    "readout_motion_px",
+    "region_kappa",
+    "unshear_px",
+    "centre_variance_px2",
+    "chosen_lattice",
+    "with_acceleration",
+    "SLOPE_HARMONICS",
+    "READOUT_GATE_PX",
+    "SLOPE_SYSTEMATIC_PX",
+    "READOUT_NOISE_PX",
+    "ACCEL_GATE_PX",
+    "ACCEL_NOISE_PX",
+    "ACCEL_SIGMA_PX",
+]
 
 
 def axis_k(theta) -> tuple[np.ndarray, np.ndarray]:
@@ -55,9 +85,9 @@ def _jacobians(kappa: float, phi: float, ax: int, m: int):
     d2 / d kappa d phi and d2 / d phi^2 (2-vectors)."""
     c, s = math.cos(phi), math.sin(phi)
     if ax == 0:
-        e, e_turned = np.array([c, s]), np.array([-s, c])      # e_a, d e_a / d phi = e_b
+        e, e_turned = np.array([c, s]), np.array([-s, c])  # e_a, d e_a / d phi = e_b
     else:
-        e, e_turned = np.array([-s, c]), np.array([-c, -s])    # e_b, d e_b / d phi = -e_a
+        e, e_turned = np.array([-s, c]), np.array([-c, -s])  # e_b, d e_b / d phi = -e_a
     j = np.zeros((2, 4))
     j[:, 0] = m * e
     j[:, 1] = m * kappa * e_turned
@@ -68,13 +98,12 @@ def _jacobians(kappa: float, phi: float, ax: int, m: int):
 def objective(res, used, theta):
     """Gradient (4,) and Hessian (4, 4) in theta of P = sum over ``used`` of |F(m k)|^2,
     from the sums ``res`` at theta (``lattice.refine_joint``'s layout)."""
-    from .lattice import _gk_hk
 
     kappa, phi = float(theta[0]), float(theta[1])
     grad = np.zeros(4)
     hess = np.zeros((4, 4))
     for ax, m in used:
-        gk0, gk1, k00, k01, k10, k11 = _gk_hk(*res[(ax, m)])
+        gk0, gk1, k00, k01, k10, k11 = gk_hk(*res[(ax, m)])
         gk = np.array([gk0, gk1])
         hk = np.array([[k00, 0.5 * (k01 + k10)], [0.5 * (k01 + k10), k11]])
         j, d_kp, d_pp = _jacobians(kappa, phi, ax, m)
@@ -88,7 +117,7 @@ def objective(res, used, theta):
 
 def extrapolate(res, theta0, theta1):
     """The sums moved from theta0 to theta1 by their Taylor series (as
-    ``lattice._extrapolate``, each axis by its own wave vector's change)."""
+    ``lattice.extrapolate_phases``, each axis by its own wave vector's change)."""
     ka0, kb0 = axis_k(theta0)
     ka1, kb1 = axis_k(theta1)
     da, db = ka1 - ka0, kb1 - kb0
@@ -101,12 +130,11 @@ def extrapolate(res, theta0, theta1):
 
 def _move_rad(step, theta, used, side_px: float) -> float:
     """The phase a step moves the highest used harmonic by over the window's RMS half-width."""
-    from .lattice import _HALF_WIDTH
 
     ka0, kb0 = axis_k(theta)
     ka1, kb1 = axis_k(np.asarray(theta) + step)
     m_max = max(m for _, m in used)
-    return float(m_max * max(np.hypot(*(ka1 - ka0)), np.hypot(*(kb1 - kb0))) * _HALF_WIDTH * side_px)
+    return float(m_max * max(np.hypot(*(ka1 - ka0)), np.hypot(*(kb1 - kb0))) * HALF_WIDTH * side_px)
 
 
 def newton_step(res, used, theta):
@@ -194,7 +222,6 @@ def _steps(image, res, pairs, theta, n: int, stage: str, last_pass: dict):
     sums' Taylor series, larger ones take a pass over ``image``.  (theta, sums, converged:
     the last step moved the phases by less than ``lattice.MAX_RESIDUAL_RAD``), or None where
     the objective is not concave."""
-    from .lattice import EXTRAPOLATE_RAD, MAX_RESIDUAL_RAD, _window
 
     h, w = image.shape
     side = max(h, w)
@@ -208,7 +235,9 @@ def _steps(image, res, pairs, theta, n: int, stage: str, last_pass: dict):
         if move < EXTRAPOLATE_RAD:
             res = extrapolate(res, theta, new)
         else:
-            res = _sums_at(image, list(res), new, _window(w).astype(np.float64), _window(h).astype(np.float64))
+            res = _sums_at(
+                image, list(res), new, refinement_window(w).astype(np.float64), refinement_window(h).astype(np.float64)
+            )
             last_pass["theta"] = new.copy()
         theta = new
         if move < 1e-6:
@@ -218,11 +247,10 @@ def _steps(image, res, pairs, theta, n: int, stage: str, last_pass: dict):
 
 def _sums_at(image, keys, theta, hw_u, hw_v) -> dict:
     """One pass over ``image``: the sums of the harmonics ``keys`` ((axis, m)) at theta."""
-    from .lattice import _sums
 
     ka, kb = axis_k(theta)
     kvec = np.array([m * (ka if ax == 0 else kb) for ax, m in keys])
-    return dict(zip(keys, _sums(image, kvec, hw_u, hw_v)))
+    return dict(zip(keys, harmonic_sums(image, kvec, hw_u, hw_v)))
 
 
 def region_kappa(region, lat, height_px: int, *, iterations: int = 2) -> float:
@@ -231,7 +259,6 @@ def region_kappa(region, lat, height_px: int, *, iterations: int = 2) -> float:
     central quarter), the slopes held at the frame's: (kappa, phi) Newton-stepped from the
     frame's solution.  A straight view reads the frame's kappa there, whatever the readout
     did; a lens stretches the centre less than the frame.  NaN where not concave."""
-    from .lattice import _window
 
     kappa, phi = float(lat.kappa_rad_per_px), float(lat.phi_rad)
     c, s = math.cos(phi), math.sin(phi)
@@ -241,7 +268,9 @@ def region_kappa(region, lat, height_px: int, *, iterations: int = 2) -> float:
     theta = np.array([kappa, phi, beta[0], beta[1]])
     rh, rw = region.shape
     pairs = [tuple(pm) for pm in lat.fit_pairs]
-    res = _sums_at(region, pairs, theta, _window(rw).astype(np.float64), _window(rh).astype(np.float64))
+    res = _sums_at(
+        region, pairs, theta, refinement_window(rw).astype(np.float64), refinement_window(rh).astype(np.float64)
+    )
     found = _steps(region, res, pairs, theta, iterations, "square", {})
     return float(found[0][0]) if found is not None else math.nan
 
@@ -266,11 +295,10 @@ def covariance(res, used, slopes_used, theta, noise_f2: float):
 
 
 def drop_inconsistent(res, used, theta, noise_f2: float, side_px: float):
-    """``lattice._drop_inconsistent`` for the rolling-shutter lattice: the harmonics whose
+    """``lattice.drop_inconsistent_harmonics`` for the rolling-shutter lattice: the harmonics whose
     own peak disagrees with it left out of (kappa, phi) one at a time (chi2 above
     ``lattice.MAX_HARMONIC_CHI2``, at least three kept), the slopes held.  Returns (theta,
     sums, used, rejected)."""
-    from .lattice import worst_inconsistent
 
     keep = list(used)
     bad = []
@@ -283,7 +311,7 @@ def drop_inconsistent(res, used, theta, noise_f2: float, side_px: float):
         for _ in range(2):
             step = square_step(r1, trial, t1)
             if step is None or _move_rad(step, t1, trial, side_px) > 0.05:
-                ok = False   # not a small move: keep the joint solution
+                ok = False  # not a small move: keep the joint solution
                 break
             r1 = extrapolate(r1, t1, t1 + step)
             t1 = t1 + step
@@ -299,7 +327,7 @@ def readout_motion_px(theta, cov_beta, height_px: int):
     (u, v) px, and its covariance (2 x 2, px^2): -D with D = H / kappa (beta_a e_a + beta_b e_b)."""
     kappa, phi = float(theta[0]), float(theta[1])
     c, s = math.cos(phi), math.sin(phi)
-    jac = -(height_px / kappa) * np.array([[c, -s], [s, c]])    # columns e_a, e_b
+    jac = -(height_px / kappa) * np.array([[c, -s], [s, c]])  # columns e_a, e_b
     shift = jac @ np.asarray(theta[2:4], np.float64)
     return shift, jac @ np.asarray(cov_beta, np.float64) @ jac.T
 
@@ -359,10 +387,15 @@ def chosen_lattice(lat, shape_hw):
     if not d <= READOUT_GATE_PX:
         return replace(lat, square_fit=None)
     lever = math.hypot(*(float(c) if math.isfinite(c) else 0.0 for c in lat.weight_moments_px[:2]))
-    return replace(lat.square_fit, rolling_shutter=True, readout_corrected=False,
-                   readout_motion_px=tuple(lat.readout_motion_px), readout_motion_cov_px2=lat.readout_motion_cov_px2,
-                   readout_centre_var_px2=(lever / shape_hw[0]) ** 2 * max(0.0, d * d - READOUT_NOISE_PX ** 2),
-                   square_fit=None)
+    return replace(
+        lat.square_fit,
+        rolling_shutter=True,
+        readout_corrected=False,
+        readout_motion_px=tuple(lat.readout_motion_px),
+        readout_motion_cov_px2=lat.readout_motion_cov_px2,
+        readout_centre_var_px2=(lever / shape_hw[0]) ** 2 * max(0.0, d * d - READOUT_NOISE_PX**2),
+        square_fit=None,
+    )
 
 
 # The image's speed may change during the readout (a stage accelerating or settling): the
@@ -387,8 +420,9 @@ def with_acceleration(lat, shape_hw):
     """A corrected rolling-shutter lattice with its readout's acceleration taken into
     account: beyond ``ACCEL_GATE_PX`` of reading, its phases moved to the centre row's (the
     image of the fitted plane moved back by A lever / 2), the keystone the one read jointly
-    with A, and the reading's noise in ``readout_centre_var_px2``; within it, the reading's part beyond ``ACCEL_NOISE_PX`` as
-    what it can move the centre by.  Any other lattice, or one without a reading, as it is."""
+    with A, and the reading's noise in ``readout_centre_var_px2``; within it, the reading's
+    part beyond ``ACCEL_NOISE_PX`` as what it can move the centre by.  Any other lattice, or
+    one without a reading, as it is."""
     from dataclasses import replace
 
     if not (lat.success and lat.readout_corrected):
@@ -399,11 +433,11 @@ def with_acceleration(lat, shape_hw):
         return lat
     h2 = float(shape_hw[0]) ** 2
     reading = math.hypot(*a) * h2
-    per_px = 0.5 * lever / h2             # px of the centre's image per px of A H^2
+    per_px = 0.5 * lever / h2  # px of the centre's image per px of A H^2
     if reading <= ACCEL_GATE_PX:
-        var = per_px * per_px * max(0.0, reading * reading - ACCEL_NOISE_PX ** 2)
+        var = per_px * per_px * max(0.0, reading * reading - ACCEL_NOISE_PX**2)
         return replace(lat, readout_centre_var_px2=lat.readout_centre_var_px2 + var)
-    shift = 0.5 * lever * a               # the phases' image from the centre row's, px
+    shift = 0.5 * lever * a  # the phases' image from the centre row's, px
     c, s = math.cos(lat.phi_rad), math.sin(lat.phi_rad)
     ph = np.array(lat.phase_rad, np.float64, copy=True)
     for ax, e in ((0, (c, s)), (1, (-s, c))):
@@ -412,8 +446,11 @@ def with_acceleration(lat, shape_hw):
             # the phase of an image moved by d is the centre's - m k . d: moved back by the shift
             ph[ax, j] = math.remainder(ph[ax, j] + m * along, 2 * math.pi)
     # ... and the keystone read jointly with it, which the acceleration does not bend
-    return replace(lat, phase_rad=ph, readout_accel_corrected=True,
-                   scale_gradient_per_px=tuple(lat.scale_gradient_joint_per_px),
-                   scale_gradient_model_per_px=tuple(lat.scale_gradient_joint_model_per_px),
-                   readout_centre_var_px2=lat.readout_centre_var_px2 + (per_px * ACCEL_SIGMA_PX) ** 2)
-
+    return replace(
+        lat,
+        phase_rad=ph,
+        readout_accel_corrected=True,
+        scale_gradient_per_px=tuple(lat.scale_gradient_joint_per_px),
+        scale_gradient_model_per_px=tuple(lat.scale_gradient_joint_model_per_px),
+        readout_centre_var_px2=lat.readout_centre_var_px2 + (per_px * ACCEL_SIGMA_PX) ** 2,
+    )
