@@ -24,11 +24,12 @@ def run(args) -> int:
 
     from ..control import calibrate_stage
     from ..control.session import open_session
+    from .cmd_goto import grbl_options
     from .common import print_json
 
     s = open_session(daq=getattr(args, "daq", None), grbl=getattr(args, "grbl", None),
                      camera=args.camera, seed=args.seed, faults=args.faults,
-                     need_calibration=False, locator=args.locator)
+                     need_calibration=False, locator=args.locator, **grbl_options(args))
     try:
         res = calibrate_stage(s.stage, s.camera, s.locate, move_mm=args.move_mm, repeats=args.repeats)
         if not res.success:

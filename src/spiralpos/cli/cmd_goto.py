@@ -9,6 +9,12 @@ def add_device_args(p, *, stage: bool = True):
     if stage:
         g.add_argument("--daq", metavar="DEV", help="NI-DAQmx device driving two L293 bridges, e.g. Dev1")
         g.add_argument("--grbl", metavar="PORT", help="GRBL controller on a serial port, e.g. /dev/ttyACM0")
+        h = p.add_mutually_exclusive_group()
+        h.add_argument("--grbl-home", action="store_true",
+                       help="a GRBL board locked at boot (homing enabled, $22=1): home it ($H)")
+        h.add_argument("--grbl-unlock", action="store_true",
+                       help="a GRBL board locked at boot: unlock it without homing ($X; only where "
+                            "the machine position is known to be safe)")
     p.add_argument("--camera", metavar="SPEC",
                    help="webcam index, video file, image folder or genicam:FILE.cti (real stages)")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated rig (default 0)")
@@ -17,6 +23,12 @@ def add_device_args(p, *, stage: bool = True):
     p.add_argument("--locator", choices=("real", "stub"), default="real",
                    help="simulated rig: 'real' renders twin frames for spiralpos.locate (about 1 s "
                         "a frame), 'stub' reads the true pose plus noise (instant); default real")
+
+
+def grbl_options(args) -> dict:
+    """The --grbl-home / --grbl-unlock choices for open_session."""
+    return {"grbl_home": bool(getattr(args, "grbl_home", False)),
+            "grbl_unlock": bool(getattr(args, "grbl_unlock", False))}
 
 
 def register(sub):
@@ -44,7 +56,7 @@ def run(args) -> int:
     finite_target(args.x, args.y)  # before any device opens
     s = open_session(daq=getattr(args, "daq", None), grbl=getattr(args, "grbl", None),
                      camera=args.camera, calibration=args.calibration, seed=args.seed,
-                     faults=args.faults, locator=args.locator)
+                     faults=args.faults, locator=args.locator, **grbl_options(args))
     try:
         ctl = Controller(s.stage, s.camera, s.locate, s.calibration, clock=s.clock,
                          max_iterations=args.max_iterations)

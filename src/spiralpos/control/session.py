@@ -81,8 +81,12 @@ def real_locator(pattern):
 def open_session(*, sim: bool = True, daq: str | None = None, grbl: str | None = None,
                  camera: str | None = None, calibration: str | None = None, seed: int = 0,
                  faults: bool = False, pattern=None, need_stage: bool = True,
-                 need_calibration: bool = True, locator: str = "real") -> Session:
-    """Build the stage, camera, locator and calibration a command asked for."""
+                 need_calibration: bool = True, locator: str = "real", grbl_home: bool = False,
+                 grbl_unlock: bool = False) -> Session:
+    """Build the stage, camera, locator and calibration a command asked for.
+
+    ``grbl_home`` / ``grbl_unlock``: what to do with a GRBL board locked in Alarm at
+    connect (homing enabled): send ``$H``, or ``$X``; neither, the connection fails."""
     chosen = [n for n, v in (("--daq", daq), ("--grbl", grbl)) if v is not None]
     if len(chosen) > 1:
         raise ConfigError("stage", " and ".join(chosen), "one of --sim, --daq DEV, --grbl PORT")
@@ -119,7 +123,7 @@ def open_session(*, sim: bool = True, daq: str | None = None, grbl: str | None =
                 stage = DaqStage(daq)
             else:
                 from ..devices.stages.grbl import GrblStage
-                stage = GrblStage(grbl)
+                stage = GrblStage(grbl, home=grbl_home, unlock=grbl_unlock)
             stage.enable()
         cam = open_camera(camera).open()
         locate = real_locator(pattern)
