@@ -9,11 +9,25 @@ from spiralpos.cli.main import main
 testclient = pytest.importorskip("starlette.testclient", reason="httpx is not installed")
 
 
+class _Sock:
+    def __init__(self, port):
+        self.port = port
+        self.closed = False
+
+    def getsockname(self):
+        return ("0.0.0.0", self.port)
+
+    def close(self):
+        self.closed = True
+
+
 @pytest.fixture
 def served(monkeypatch):
-    """Replace uvicorn by a recorder: run() builds the app and hands it over."""
+    """Replace the socket and uvicorn by recorders: run() builds the app and hands it over."""
     calls = []
-    monkeypatch.setattr("spiralpos.web.server.serve", lambda app, host, port: calls.append((app, host, port)))
+    monkeypatch.setattr("spiralpos.web.server.open_socket", lambda host, port: _Sock(port))
+    monkeypatch.setattr("spiralpos.web.server.serve_socket",
+                        lambda app, sock, host: calls.append((app, host, sock.port)))
     return calls
 
 
@@ -30,16 +44,58 @@ def test_defaults_loopback_no_control(served, capsys, pattern_dir):
         assert c.get("/", headers={"host": "evil.example"}).status_code == 400
 
 
-def test_lan_host_warns_and_accepts_its_address(served, capsys):
+def test_lan_host_keeps_the_host_check_and_needs_the_pairing_secret(served, capsys):
+    import re
+
+    from spiralpos.web.server import allowed_hosts
+
     assert main(["display", "--host", "0.0.0.0", "--port", "8123", "--monitor", "fake",
-                 "--allow-control"]) == 0
+                 "--allow-control", "--allowed-host", "rig.lab.example"]) == 0
     (app, host, port), = served
     assert (host, port) == ("0.0.0.0", 8123)
-    err = capsys.readouterr().err
-    assert "warning: serving on 0.0.0.0" in err and "move the simulated stage" in err
-    with testclient.TestClient(app, base_url="http://192.0.2.5:8123") as c:
-        assert c.get("/").status_code == 200
-        assert c.post("/api/goto", json={"x_mm": 30, "y_mm": 20}).status_code == 200
+    out, err = capsys.readouterr()
+    assert "warning: serving on 0.0.0.0" in err and "pairing secret" in err
+    secret = re.search(r"/monitor#pair=([A-Za-z0-9_-]+)", out).group(1)
+    assert len(secret) >= 16 and "0.0.0.0" not in out.split("monitor:")[1].split()[0]
+    own = [h for h in allowed_hosts("0.0.0.0") if h not in ("localhost", "127.0.0.1", "[::1]")]
+    goto = {"x_mm": 30, "y_mm": 20}
+    for name in own[:1] + ["rig.lab.example"]:
+        with testclient.TestClient(app, base_url=f"http://{name}:8123") as c:
+            assert c.get("/").status_code == 200
+            assert c.post("/api/goto", json=goto).status_code == 403        # not paired
+            assert c.post("/api/goto", json=goto, headers={"x-spiralpos-pair": secret[:-1] + "x"}
+                          ).status_code == 403
+            r = c.post("/api/goto", json=goto, headers={"x-spiralpos-pair": secret})
+            assert r.status_code in (200, 409)
+            c.post("/api/halt", json={}, headers={"x-spiralpos-pair": secret})
+    # the Host check stays on: a rebinding name with a matching Origin moved the stage before
+    with testclient.TestClient(app, base_url="http://evil.example:8123") as c:
+        r = c.post("/api/goto", json=goto, headers={"origin": "http://evil.example:8123",
+                                                   "x-spiralpos-pair": secret})
+        assert r.status_code == 400
+
+
+def test_a_port_in_use_and_an_unknown_host_are_one_line_exit_2(capsys):
+    import socket
+
+    busy = socket.socket()
+    busy.bind(("127.0.0.1", 0))
+    busy.listen(1)
+    try:
+        port = busy.getsockname()[1]
+        assert main(["display", "--monitor", "none", "--port", str(port)]) == 2
+        assert main(["display", "--monitor", "none", "--host", "no-such-host.invalid"]) == 2
+    finally:
+        busy.close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "can not listen" in err[0] and "can not resolve" in err[1]
+
+
+def test_another_loopback_address_answers_to_itself(served):
+    assert main(["display", "--host", "127.0.0.2", "--monitor", "none"]) == 0
+    (app, _, _), = served
+    with testclient.TestClient(app, base_url="http://127.0.0.2:8000") as c:
+        assert c.get("/").status_code == 200     # it refused its own address before
 
 
 def test_monitor_none_serves_the_pattern_only(served, capsys):

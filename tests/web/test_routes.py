@@ -84,8 +84,12 @@ def test_foreign_host_header_is_refused(asset):
         assert c.get("/", headers={"host": "evil.example:8000"}).status_code == 400
         assert c.get("/", headers={"host": "localhost:8000"}).status_code == 200
         assert c.get("/", headers={"host": "[::1]:8000"}).status_code == 200
-    with client(asset, allowed_hosts=("*",)) as c:
+    with client(asset, allowed_hosts=("localhost", "192.0.2.7")) as c:
         assert c.get("/", headers={"host": "192.0.2.7:8000"}).status_code == 200
+        assert c.get("/", headers={"host": "evil.example:8000"}).status_code == 400
+    from spiralpos.errors import ConfigError
+    with pytest.raises(ConfigError, match="no wildcard"):
+        WebOptions(allowed_hosts=("*",))
 
 
 def test_no_source_means_no_live_api(plain):

@@ -128,6 +128,44 @@ def test_loopback_detection_and_warning(host, loop):
     w = host_warning(host, allow_control=False, allow_hardware=False)
     assert (w is None) is loop
     if not loop:
-        assert host in w and "no password" in w
+        assert host in w and "no encryption" in w
         w2 = host_warning(host, allow_control=True, allow_hardware=True)
-        assert "real hardware" in w2
+        assert "real hardware" in w2 and "pairing secret" in w2
+
+
+def _closed_by_server(s, bound_s=10.0) -> bool:
+    """True once the server closes ``s`` (bounded wait, not a measurement)."""
+    s.settimeout(bound_s)
+    try:
+        while True:
+            chunk = s.recv(4096)
+            if not chunk:
+                return True
+    except (TimeoutError, socket.timeout):
+        return False
+    except ConnectionResetError:
+        return True
+
+
+def test_idle_and_slow_connections_are_closed_streams_are_not(asset):
+    """1100 idle sockets used to starve every request: now each is closed after the header
+    timeout (0.3 s here, 10 s by default) while an event stream stays open."""
+    src = make_fake(asset, rate_hz=20.0)
+    app = create_app(asset, source=src, options=WebOptions())
+    with ServerThread(app, header_timeout_s=0.3) as srv:
+        idle = socket.create_connection(("127.0.0.1", srv.port), timeout=5)
+        slow = socket.create_connection(("127.0.0.1", srv.port), timeout=5)
+        slow.sendall(b"GET / HTTP/1.1\r\nHo")            # slowloris: never finishes its headers
+        stream = socket.create_connection(("127.0.0.1", srv.port), timeout=5)
+        stream.sendall(f"GET /api/events HTTP/1.1\r\nHost: 127.0.0.1:{srv.port}\r\n\r\n".encode())
+        assert _closed_by_server(idle) and _closed_by_server(slow)
+        stream.settimeout(10)
+        got = b""
+        while got.count(b"event: update") < 3:        # still flowing after the timeout
+            chunk = stream.recv(65536)
+            assert chunk, "the event stream was closed"
+            got += chunk
+        for s in (idle, slow, stream):
+            s.close()
+        assert raw_get(srv.port, "/")[0] == 200
+

@@ -20,6 +20,9 @@ def register(sub) -> None:
                    help="address to listen on (default 127.0.0.1: this machine only; "
                         "0.0.0.0 serves a phone on the LAN, with a warning)")
     p.add_argument("--port", type=int, default=8000, help="TCP port (default 8000)")
+    p.add_argument("--allowed-host", action="append", default=[], metavar="NAME",
+                   help="another Host name the server answers to (e.g. a DNS name of this "
+                        "machine); its own names and addresses are allowed already")
     p.add_argument("--monitor", choices=MONITORS, default=None,
                    help="live source of the monitor page: sim = the simulated rig (stage, twin "
                         "camera, locator; the default), fake = a cheap stand-in, none = pattern "
@@ -39,6 +42,11 @@ def register(sub) -> None:
     g = hw.add_mutually_exclusive_group()
     g.add_argument("--daq", metavar="DEV", help="NI-DAQmx device driving two L293 bridges")
     g.add_argument("--grbl", metavar="PORT", help="GRBL controller on a serial port")
+    h = hw.add_mutually_exclusive_group()
+    h.add_argument("--grbl-home", action="store_true",
+                   help="a GRBL board locked at boot (homing enabled, $22=1): home it ($H)")
+    h.add_argument("--grbl-unlock", action="store_true",
+                   help="a GRBL board locked at boot: unlock it without homing ($X)")
     hw.add_argument("--camera", metavar="SPEC",
                     help="webcam index, video file, image folder or genicam:FILE.cti")
     hw.add_argument("--calibration", metavar="FILE", help="stage calibration from calibrate-stage")
@@ -63,29 +71,63 @@ def run(args) -> int:
     if (args.faults or args.locator != "real") and (monitor != "sim" or hardware):
         raise ConfigError("--faults/--locator", True, "used with the simulated rig")
 
-    from ..web.app import LOOPBACK_HOSTS, WebOptions, create_app
+    from ..web.app import WebOptions, create_app
     from ..web.pattern_asset import load_pattern_asset
-    from ..web.server import serve
+    from ..web.server import allowed_hosts, new_pairing_secret, open_socket, serve_socket
 
-    asset = load_pattern_asset(args.pattern)
-    source = _hardware_source(args, asset.pattern) if hardware else \
-        _make_source(monitor, asset.pattern, args.seed, args.faults, args.locator)
+    hosts = allowed_hosts(args.host, args.allowed_host)   # before anything opens
+    sock = open_socket(args.host, args.port)              # a port in use: one line, exit 2
+    try:
+        asset = load_pattern_asset(args.pattern)
+        source = _hardware_source(args, asset.pattern) if hardware else \
+            _make_source(monitor, asset.pattern, args.seed, args.faults, args.locator)
+    except BaseException:
+        sock.close()
+        raise
+    # Control from another device needs the pairing secret of the printed monitor link.
+    secret = new_pairing_secret() if args.allow_control and not is_loopback(args.host) else None
     options = WebOptions(allow_control=args.allow_control, allow_hardware=args.allow_hardware,
-                         allowed_hosts=LOOPBACK_HOSTS if is_loopback(args.host) else ("*",))
+                         allowed_hosts=hosts, pairing_secret=secret)
     app = create_app(asset, source=source, options=options)
     warning = host_warning(args.host, allow_control=args.allow_control,
                            allow_hardware=args.allow_hardware)
     if warning:
         print(warning, file=sys.stderr)
-    shown = f"[{args.host}]" if ":" in args.host else args.host
-    base = f"http://{shown}:{args.port}"
+    host = _shown_host(args.host, hosts)
+    shown = f"[{host}]" if ":" in host else host
+    base = f"http://{shown}:{sock.getsockname()[1]}"
     print(f"pattern page: {base}/   ({asset.width_px} x {asset.height_px} px from {asset.origin})")
     if source is not None:
-        print(f"monitor:      {base}/monitor   ({source.name})")
+        pair = f"#pair={secret}" if secret else ""
+        print(f"monitor:      {base}/monitor{pair}   ({source.name})")
+        if secret:
+            print("              (the link carries the pairing secret: only a browser that "
+                  "opened it can move the stage)")
     print("Ctrl-C stops the server.")
     sys.stdout.flush()
-    serve(app, args.host, args.port)
+    serve_socket(app, sock, args.host)
     return 0
+
+
+def _shown_host(bind: str, hosts) -> str:
+    """The address to print: the bind address, or for 0.0.0.0 / :: one of the machine's own."""
+    import ipaddress
+
+    h = bind.strip("[]")
+    try:
+        if not ipaddress.ip_address(h).is_unspecified:
+            return h
+    except ValueError:
+        return h
+    for cand in hosts:
+        c = cand.strip("[]")
+        try:
+            ip = ipaddress.ip_address(c)
+        except ValueError:
+            continue
+        if not ip.is_loopback and ip.version == (6 if ":" in h else 4):
+            return c
+    return "127.0.0.1" if ":" not in h else "::1"
 
 
 def _make_source(kind: str, pattern, seed: int, faults: bool, locator: str):
@@ -108,7 +150,8 @@ def _hardware_source(args, pattern):
     from ..web.rig_source import RigSource
 
     session = open_session(sim=False, daq=args.daq, grbl=args.grbl, camera=args.camera,
-                           calibration=args.calibration, pattern=pattern)
+                           calibration=args.calibration, pattern=pattern,
+                           grbl_home=args.grbl_home, grbl_unlock=args.grbl_unlock)
     try:
         return RigSource.from_session(session, pattern)
     except BaseException:

@@ -19,6 +19,7 @@ out of a request):
 
 from __future__ import annotations
 
+import hmac
 import json
 import math
 from contextlib import asynccontextmanager
@@ -34,7 +35,7 @@ from starlette.requests import Request
 from starlette.responses import JSONResponse, PlainTextResponse, Response, StreamingResponse
 from starlette.routing import Route
 
-from ..errors import SpiralposError
+from ..errors import ConfigError, SpiralposError
 from ..jsonfile import loads_bounded
 from .pattern_asset import PatternAsset
 from .source import Hub, MonitorSource, MoveBusyError, json_safe
@@ -73,12 +74,26 @@ class WebOptions:
         Let them move a stage that is not simulated.  Without it they answer 403 there.
     allowed_hosts : tuple of str
         Host names the server answers to (``Host`` header; a guard against DNS
-        rebinding of a loopback server); ``("*",)`` for any.
+        rebinding).  No wildcard: :func:`spiralpos.web.server.allowed_hosts` lists the
+        machine's own names and addresses for a LAN bind.
+    pairing_secret : str, optional
+        With it, goto and halt need the header ``X-Spiralpos-Pair: SECRET`` (the monitor
+        page takes it from the ``#pair=SECRET`` of the link the server prints): a page
+        on another site, or a device that only reaches the port, can not move the stage.
     """
 
     allow_control: bool = False
     allow_hardware: bool = False
     allowed_hosts: tuple[str, ...] = LOOPBACK_HOSTS
+    pairing_secret: str | None = None
+
+    def __post_init__(self):
+        if any("*" in h for h in self.allowed_hosts):
+            raise ConfigError("allowed_hosts", self.allowed_hosts,
+                              "host names or addresses (no wildcard: the Host check stays on)")
+        if self.pairing_secret is not None and (not isinstance(self.pairing_secret, str)
+                                                or len(self.pairing_secret) < 16):
+            raise ConfigError("pairing_secret", "...", "a string of 16 characters or more")
 
 
 def _static_files() -> dict[str, tuple[bytes, str]]:
@@ -180,7 +195,7 @@ def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
             "pattern": {"width_px": asset.width_px, "height_px": asset.height_px,
                         "origin": asset.origin, "png_sha256": asset.png_sha256},
             "monitor": source.describe() if source is not None else None,
-            "control": {"enabled": ok, "reason": why},
+            "control": {"enabled": ok, "reason": why, "pairing": options.pairing_secret is not None},
         })
 
     def need_hub() -> Response | None:
@@ -248,6 +263,11 @@ def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
         origin = request.headers.get("origin")
         if origin is not None and urlsplit(origin).netloc != request.headers.get("host"):
             return _error(403, "cross-origin request refused")
+        if options.pairing_secret is not None:
+            given = request.headers.get("x-spiralpos-pair", "")
+            if not hmac.compare_digest(given.encode("utf-8", "replace"), options.pairing_secret.encode()):
+                return _error(403, "not paired: open the monitor link the server printed "
+                                   "(it carries the pairing secret)")
         if request.headers.get("content-type", "").split(";")[0].strip() != "application/json":
             return _error(415, "send JSON (content-type: application/json)")
         return None

@@ -3,10 +3,73 @@
 from __future__ import annotations
 
 import ipaddress
+import secrets
 import socket
 import threading
 
-__all__ = ["is_loopback", "host_warning", "open_socket", "ServerThread", "serve"]
+from ..errors import ConfigError, SpiralposError
+
+__all__ = ["is_loopback", "host_warning", "open_socket", "ServerThread", "serve", "allowed_hosts",
+           "new_pairing_secret", "HEADER_TIMEOUT_S", "MAX_CONNECTIONS"]
+
+#: a connection that has not sent a whole request (headers) within this is closed, s
+HEADER_TIMEOUT_S = 10.0
+#: open connections (and event streams) at most; beyond, 503 and closed at once
+MAX_CONNECTIONS = 400
+
+
+class ServeError(SpiralposError, OSError):
+    """The server can not listen where it was asked to (address in use, unknown host)."""
+
+
+def new_pairing_secret() -> str:
+    """A fresh secret for the pairing link (128 bits, URL-safe)."""
+    return secrets.token_urlsafe(16)
+
+
+def _own_addresses() -> set[str]:
+    """This machine's names and addresses, as far as the standard library can tell."""
+    out = {"localhost", "127.0.0.1", "::1"}
+    names = {socket.gethostname(), socket.getfqdn()}
+    for n in list(names):
+        if n:
+            out.add(n.lower())
+            try:
+                for info in socket.getaddrinfo(n, None):
+                    out.add(info[4][0])
+            except OSError:
+                pass
+    for fam, probe in ((socket.AF_INET, "192.0.2.1"), (socket.AF_INET6, "2001:db8::1")):
+        try:   # the address outgoing traffic would use (no packet is sent)
+            with socket.socket(fam, socket.SOCK_DGRAM) as s_:
+                s_.connect((probe, 9))
+                out.add(s_.getsockname()[0])
+        except OSError:
+            pass
+    return out
+
+
+def allowed_hosts(bind_host: str, extra=()) -> tuple[str, ...]:
+    """Host header values the server answers to: never ``*``.
+
+    A loopback bind: the loopback names and the bind address itself.  Any other bind:
+    also this machine's own names and addresses (for 0.0.0.0 / :: every one we find), and
+    ``extra`` (``--allowed-host``).  Anything else - a rebinding domain, a forged Host -
+    gets 400.
+    """
+    h = bind_host.strip("[]").lower()
+    out = {"localhost", "127.0.0.1", "[::1]", h if ":" not in h else f"[{h}]"}
+    if not is_loopback(bind_host):
+        for a in _own_addresses():
+            out.add(f"[{a}]" if ":" in a else a)
+    out.discard("0.0.0.0")
+    out.discard("[::]")
+    for e in extra:
+        e = str(e).strip().lower()
+        if not e or e == "*" or "*" in e:
+            raise ConfigError("--allowed-host", e, "a host name or address (no wildcards)")
+        out.add(e)
+    return tuple(sorted(out))
 
 
 def is_loopback(host: str) -> bool:
@@ -25,34 +88,81 @@ def host_warning(host: str, *, allow_control: bool, allow_hardware: bool) -> str
     if is_loopback(host):
         return None
     msg = (f"warning: serving on {host}: any device that can reach this machine can open these "
-           "pages; there is no password and no encryption.")
+           "pages (no encryption).")
     if allow_control:
-        msg += (" --allow-control is on: anyone who can reach it can also move the "
-                + ("stage, including real hardware (--allow-hardware)." if allow_hardware
-                   else "simulated stage."))
+        msg += (" --allow-control is on: moving the "
+                + ("stage, including real hardware (--allow-hardware)," if allow_hardware
+                   else "simulated stage")
+                + " needs the pairing secret in the monitor link printed below; share it only "
+                  "with the devices that should control the stage.")
     return msg
 
 
 def open_socket(host: str, port: int) -> socket.socket:
-    """A listening TCP socket (port 0: a free one, read it back with getsockname)."""
-    info = socket.getaddrinfo(host.strip("[]"), port, type=socket.SOCK_STREAM)[0]
+    """A listening TCP socket (port 0: a free one, read it back with getsockname).
+
+    ServeError (one line) for a host that does not resolve or an address in use.
+    """
+    try:
+        info = socket.getaddrinfo(host.strip("[]"), port, type=socket.SOCK_STREAM)[0]
+    except (OSError, UnicodeError) as exc:
+        raise ServeError(f"can not resolve --host {host!r}: {getattr(exc, 'strerror', None) or exc}") from None
     sock = socket.socket(info[0], socket.SOCK_STREAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind(info[4])
-    sock.listen(64)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(info[4])
+        sock.listen(64)
+    except OSError as exc:
+        sock.close()
+        raise ServeError(f"can not listen on {host} port {port}: {exc.strerror or exc}") from None
     sock.set_inheritable(True)
     return sock
 
 
-def _config(app, sock_host: str, port: int, log_level: str):
+def _protocol(header_timeout_s: float = HEADER_TIMEOUT_S):
+    """uvicorn's h11 protocol, with a bound on the time to a whole request: idle and
+    slow (slowloris) connections are closed after HEADER_TIMEOUT_S, streams are not."""
+    from uvicorn.protocols.http.h11_impl import H11Protocol
+
+    class TimedH11(H11Protocol):
+        def connection_made(self, transport):
+            super().connection_made(transport)
+            self._arm()
+
+        def _arm(self):
+            self._armed_cycle = self.cycle
+            self._header_timer = self.loop.call_later(header_timeout_s, self._too_slow)
+
+        def _too_slow(self):
+            idle = self.cycle is self._armed_cycle and (self.cycle is None or self.cycle.response_complete)
+            if idle and not self.transport.is_closing():
+                self.transport.close()
+
+        def on_response_complete(self):
+            super().on_response_complete()
+            if not self.transport.is_closing():
+                self._arm()
+
+        def connection_lost(self, exc):
+            t = getattr(self, "_header_timer", None)
+            if t is not None:
+                t.cancel()
+            super().connection_lost(exc)
+
+    return TimedH11
+
+
+def _config(app, sock_host: str, port: int, log_level: str, header_timeout_s: float = HEADER_TIMEOUT_S):
     import uvicorn
 
     # A short graceful shutdown: event streams never end by themselves.
     return uvicorn.Config(app, host=sock_host, port=port, log_level=log_level, access_log=False,
-                          timeout_graceful_shutdown=1, ws="none", lifespan="on")
+                          timeout_graceful_shutdown=1, ws="none", lifespan="on", http=_protocol(header_timeout_s),
+                          limit_concurrency=MAX_CONNECTIONS, timeout_keep_alive=5,
+                          h11_max_incomplete_event_size=64 * 1024)
 
 
-def _server(app, host: str, port: int, log_level: str):
+def _server(app, host: str, port: int, log_level: str, header_timeout_s: float = HEADER_TIMEOUT_S):
     """A uvicorn server that ends the app's event streams before it waits for them."""
     import uvicorn
 
@@ -63,13 +173,20 @@ def _server(app, host: str, port: int, log_level: str):
                 hub.close_streams()
             await super().shutdown(sockets)
 
-    return Server(_config(app, host, port, log_level))
+    return Server(_config(app, host, port, log_level, header_timeout_s))
 
 
 def serve(app, host: str, port: int, *, log_level: str = "warning") -> None:
     """Serve ``app`` until interrupted (Ctrl-C)."""
-    sock = open_socket(host, port)
-    _server(app, host, port, log_level).run(sockets=[sock])
+    serve_socket(app, open_socket(host, port), host, log_level=log_level)
+
+
+def serve_socket(app, sock: socket.socket, host: str, *, log_level: str = "warning") -> None:
+    """Serve ``app`` on a socket from :func:`open_socket` until interrupted."""
+    try:
+        _server(app, host, sock.getsockname()[1], log_level).run(sockets=[sock])
+    finally:
+        sock.close()
 
 
 class ServerThread:
@@ -79,11 +196,12 @@ class ServerThread:
     ...     print(srv.url)
     """
 
-    def __init__(self, app, *, host: str = "127.0.0.1", port: int = 0, log_level: str = "warning"):
+    def __init__(self, app, *, host: str = "127.0.0.1", port: int = 0, log_level: str = "warning",
+                 header_timeout_s: float = HEADER_TIMEOUT_S):
         self._sock = open_socket(host, port)
         self.port = self._sock.getsockname()[1]
         self.url = f"http://{host}:{self.port}"
-        self._server = _server(app, host, self.port, log_level)
+        self._server = _server(app, host, self.port, log_level, header_timeout_s)
         self._thread = threading.Thread(target=self._server.run, kwargs={"sockets": [self._sock]},
                                         name="spiralpos-web", daemon=True)
 

@@ -242,9 +242,27 @@
   }
 
   // --- control ---
+  // The pairing secret of a LAN server comes in the link the server printed (#pair=...);
+  // kept for this tab only, sent as a header (never in a URL the server logs).
+  const PAIR_KEY = 'spiralpos-pair';
+  (function takePairing() {
+    const m = /(?:^#|&)pair=([A-Za-z0-9_-]+)/.exec(location.hash || '');
+    if (m) {
+      try { sessionStorage.setItem(PAIR_KEY, m[1]); } catch (e) { /* storage off: header below */ }
+      window.__spiralposPair = m[1];
+      history.replaceState(null, '', location.pathname + location.search);
+    }
+  })();
+  function pairing() {
+    try { return sessionStorage.getItem(PAIR_KEY) || window.__spiralposPair || ''; }
+    catch (e) { return window.__spiralposPair || ''; }
+  }
+
   async function post(url, body) {
-    const r = await fetch(url, { method: 'POST', headers: { 'content-type': 'application/json' },
-      body: JSON.stringify(body || {}) });
+    const headers = { 'content-type': 'application/json' };
+    const pair = pairing();
+    if (pair) headers['x-spiralpos-pair'] = pair;
+    const r = await fetch(url, { method: 'POST', headers, body: JSON.stringify(body || {}) });
     const j = await r.json().catch(() => ({}));
     if (!r.ok) throw new Error(j.error || `HTTP ${r.status}`);
     return j;
@@ -255,6 +273,12 @@
     if (!ctl.enabled) {
       $('control-off').hidden = !cfg.monitor;
       $('control-off').textContent = 'Control: ' + (ctl.reason || 'off');
+      return;
+    }
+    if (ctl.pairing && !pairing()) {
+      $('control-off').hidden = false;
+      $('control-off').textContent = 'Control: open the monitor link the server printed ' +
+        '(it carries the pairing secret) to move the stage from this device';
       return;
     }
     const form = $('goto');
@@ -268,8 +292,10 @@
       ev.preventDefault();
       const x = parseFloat($('goto-x').value), y = parseFloat($('goto-y').value);
       try {
-        await post('/api/goto', { x_mm: x, y_mm: y });
-        $('goto-result').textContent = `going to (${x}, ${y}) mm`;
+        // a new target from this form replaces a move under way, and the answer says so
+        const j = await post('/api/goto', { x_mm: x, y_mm: y, replace: true });
+        const sup = j.superseded ? ` (replaces the move to (${j.superseded[0]}, ${j.superseded[1]}) mm)` : '';
+        $('goto-result').textContent = `going to (${x}, ${y}) mm${sup}`;
       } catch (err) { $('goto-result').textContent = 'refused: ' + err.message; }
     });
     $('halt').addEventListener('click', async () => {
