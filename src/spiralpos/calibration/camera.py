@@ -144,9 +144,34 @@ def calibrate_camera(
 ) -> CameraInfo:
     """The camera model alone: :func:`fit_camera`'s ``camera`` (the same parameters).
 
+    Parameters
+    ----------
+    frames : sequence of ndarray
+        Camera frames of lit, lattice-resolved views, DN.
+    poses : sequence of Pose
+        Their true poses (mm, rad, mm / px).
+    pattern : Pattern
+        The pattern on the screen.
+    camera : CameraInfo, optional
+        The camera's other settings (kept).
+    screen_response : bool
+        Also fit the screen response (the polish's image model) to the frames.
+    response_step : int
+        That fit reads every ``response_step``-th row and column of each frame, px.
+    vignetting : bool
+        That fit also takes the lens's vignetting.
+    distortion : bool
+        First fit the lens's distortion and the view's projection to the frames' lattice.
+
     Returns
     -------
     CameraInfo
+        ``camera`` with the calibration set.
+
+    Raises
+    ------
+    SpiralposError
+        As :func:`fit_camera`.
     """
     return fit_camera(
         frames,

@@ -203,8 +203,23 @@ class DistortionFit:
 
 
 def significant(k, covariance) -> bool:
-    """Whether a fitted (k1, k2) differs from zero beyond chance: chi2 above 11.8 with two
-    degrees of freedom (p = 0.3 %), or above 9 for k1 alone (k2 not fitted: its variance 0)."""
+    """Whether a fitted (k1, k2) differs from zero beyond chance.
+
+    chi2 above 11.8 with two degrees of freedom (p = 0.3 %), or above 9 for k1 alone (k2 not
+    fitted: its variance 0).
+
+    Parameters
+    ----------
+    k : array_like (2,)
+        The fitted (k1, k2), relative.
+    covariance : array_like (2, 2)
+        Their covariance, relative^2.
+
+    Returns
+    -------
+    bool
+        Significant (False where the covariance is not finite or singular).
+    """
     k = np.asarray(k, float)
     c = np.asarray(covariance, float)
     if not np.all(np.isfinite(c[0])) or not c[0, 0] > 0:
@@ -218,11 +233,25 @@ def significant(k, covariance) -> bool:
 
 
 def frame_lattice(plane: np.ndarray, pattern, camera):
-    """The lattice of one calibration frame's plane, as the calibrations measure it: the FFT
-    search, the front end's lit weight (upsampled to the frame) and the refinement with it.
+    """The lattice of one calibration frame's plane, as the calibrations measure it.
 
-    Returns (LatticeFine, EdgePoints, weight (H, W) float32 or None), or None when the
-    search finds no lattice.
+    The FFT search, the front end's lit weight (upsampled to the frame) and the refinement
+    with it.
+
+    Parameters
+    ----------
+    plane : ndarray (H, W)
+        One plane of the frame, DN.
+    pattern : Pattern
+        The pattern on the screen.
+    camera : CameraInfo
+        The camera (its period range and readout).
+
+    Returns
+    -------
+    (LatticeFine, EdgePoints, ndarray (H, W) float32 or None) or None
+        The lattice, the edge points and the lit weight (relative); None when the search
+        finds no lattice.
     """
 
     pr = camera.period_range_px(pattern.screen.pitch_mm)

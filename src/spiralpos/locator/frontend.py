@@ -106,6 +106,23 @@ def select_plane(frame: np.ndarray, colour: str = "auto") -> np.ndarray:
     Mono as it is (no copy), green of a BGR frame (a contiguous copy: compiled passes run
     faster on unit-stride rows).  The stages that only read pixels take this directly;
     the 8-bit plane is a quarter of the memory traffic of a float32 copy.
+
+    Parameters
+    ----------
+    frame : ndarray
+        (H, W) uint8/uint16 mono, or (H, W, 3) BGR (OpenCV order), DN.
+    colour : str
+        ``"auto"`` (from the frame's shape), ``"mono"`` or ``"bgr"``.
+
+    Returns
+    -------
+    ndarray (H, W)
+        The plane, C-contiguous, in the frame's dtype, DN.
+
+    Raises
+    ------
+    FrameError
+        The frame's shape is not the one ``colour`` says.
     """
     return np.ascontiguousarray(_plane_view(frame, colour))
 
@@ -121,6 +138,16 @@ def extract_plane(frame: np.ndarray, colour: str = "auto", out: np.ndarray | Non
         ``"auto"``, ``"mono"`` or ``"bgr"``.
     out : ndarray (H, W) float32, optional
         Where to write the plane (a work buffer reused between frames).
+
+    Returns
+    -------
+    ndarray (H, W) float32
+        The plane, DN: ``out`` when it has the plane's shape and dtype, else a new array.
+
+    Raises
+    ------
+    FrameError
+        The frame's shape is not the one ``colour`` says.
     """
     src = _plane_view(frame, colour)
     if out is None or out.shape != src.shape or out.dtype != np.float32:
@@ -137,6 +164,18 @@ def saturated_fraction(plane: np.ndarray, *, row_step: int = 4) -> float:
     is not of that form has no clipped pixel).  A clipped lattice is not the calibrated one:
     at 1.3 times the default twin's exposure (5-7 % of the pixels at 255) every fix's
     harmonics disagreed, at 2 times (40-52 %) fixes were 24-36 nm off.
+
+    Parameters
+    ----------
+    plane : ndarray (H, W) uint8 or uint16
+        The frame's plane (:func:`select_plane`), DN.
+    row_step : int
+        Read every ``row_step``-th row only.
+
+    Returns
+    -------
+    float
+        The clipped share of the pixels read, 0 .. 1 (0 for an empty plane).
     """
     rows = plane[:: max(1, int(row_step))]
     if rows.size == 0:
@@ -154,8 +193,21 @@ def saturated_fraction(plane: np.ndarray, *, row_step: int = 4) -> float:
 def lowpass_decimated(plane: np.ndarray, *, decimation: int, period_px: float) -> np.ndarray:
     """Area-decimate by ``decimation``, then blur away what is left of the lattice.
 
-    ``plane``: float32, or the frame's uint8 / uint16 plane (:func:`select_plane`), whose
-    decimation is computed straight from the integers (the same float32 values).
+    Parameters
+    ----------
+    plane : ndarray (H, W)
+        float32, or the frame's uint8 / uint16 plane (:func:`select_plane`), whose
+        decimation is computed straight from the integers (the same float32 values), DN.
+    decimation : int
+        Area decimation factor (1: none).
+    period_px : float
+        LCD lattice period in camera pixels: the Gaussian's sigma is half of it, in
+        decimated px (at least 0.7, at most the decimated frame's size).
+
+    Returns
+    -------
+    ndarray (H // decimation, W // decimation) float32
+        The low-passed decimated plane, DN.
     """
     import cv2
 
@@ -209,6 +261,12 @@ def edge_points(
         already known (tracking: from the prior's pose).  Then the wide-ink search (a
         morphological opening) is skipped: ``marker_blob`` is this value and no point is
         flagged ``wide`` (the fit from a prior does not use the flags).
+
+    Returns
+    -------
+    EdgePoints
+        The crossings, in full-resolution camera px; none when the plane has no contrast
+        above its noise.
     """
     import cv2
 
@@ -405,7 +463,22 @@ def _percentiles(img: np.ndarray, q, sub: int = 37) -> np.ndarray:
 def upsample_weight(small: np.ndarray, shape_hw, decimation: int, out: np.ndarray | None = None) -> np.ndarray:
     """The decimated lit weight back on the full frame, block-aligned (see frontend).
 
-    ``out`` (float32, ``shape_hw``): a work buffer to write into (reused between frames).
+    Parameters
+    ----------
+    small : ndarray (h, w) float32
+        The weight on the decimated grid, relative.
+    shape_hw : (int, int)
+        The full frame's (H, W), px.
+    decimation : int
+        The decimation factor of ``small``.
+    out : ndarray (H, W) float32, optional
+        A work buffer to write into (reused between frames); ignored when its shape or
+        dtype do not match.
+
+    Returns
+    -------
+    ndarray (H, W) float32
+        The weight, bilinearly upsampled, edges replicated past the whole blocks.
     """
     import cv2
 
@@ -421,16 +494,43 @@ def upsample_weight(small: np.ndarray, shape_hw, decimation: int, out: np.ndarra
 
 
 def line_width_px(pattern, period_px: float) -> float:
-    """The pattern's line width in camera pixels at the lattice period ``period_px``."""
+    """The pattern's line width in camera pixels at the lattice period ``period_px``.
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern on the screen (its line width in screen px and pitch in mm).
+    period_px : float
+        The LCD lattice period in camera px (one screen pixel).
+
+    Returns
+    -------
+    float
+        The line width, camera px.
+    """
     pitch = pattern.screen.pitch_mm
     # as the scale (mm per px) times: the same float as the locator has always used
     return pattern.design.line_width_px * pitch / (pitch / period_px)
 
 
 def front_end_decimation(period_px: float, line_width_px: float) -> int:
-    """The front end's decimation: ~1/4 of the lattice period (the lattice stage's lit
-    weight needs no finer grid), at most 8, and the lines >= 3 decimated px wide (the
-    coarse stage's crossings)."""
+    """The front end's decimation: ~1/4 of the lattice period, at most 8.
+
+    The lattice stage's lit weight needs no finer grid; the lines stay >= 3 decimated px
+    wide (the coarse stage's crossings).
+
+    Parameters
+    ----------
+    period_px : float
+        The LCD lattice period, camera px.
+    line_width_px : float
+        The pattern's line width, camera px.
+
+    Returns
+    -------
+    int
+        The decimation factor, 1 .. 8.
+    """
     d = int(np.clip(round(period_px / 4.0), 1, 8))
     if line_width_px / d < 3:
         d = max(1, int(line_width_px // 3))

@@ -41,6 +41,29 @@ __all__ = [
 
 @dataclass(frozen=True)
 class FineFix:
+    """The absolute pose from the lattice and the coarse fix (:func:`fuse`).
+
+    Attributes
+    ----------
+    x_mm, y_mm : float
+        The frame centre's position on the screen, mm.
+    theta_rad : float
+        The camera's rotation, rad.
+    scale_mm_per_px : float
+        The camera's scale, mm per px.
+    covariance : ndarray (4, 4)
+        Of (x, y, theta, scale): mm^2, rad^2, (mm / px)^2 and their products.
+    coarse_minus_fine_mm : (float, float)
+        The coarse fit's position minus this one, mm.
+    birge : (float, float)
+        Per axis the Birge ratio of the harmonics about the result, relative.
+    depth_lost : (float, float)
+        Per axis the still-frame weight share of harmonics that lost their calibrated depth
+        (:func:`lost_share`), 0 .. 1.
+    most_lost : (str, int, float)
+        The most lost harmonic of the worse axis: (axis, m, loss).
+    """
+
     x_mm: float
     y_mm: float
     theta_rad: float
@@ -55,7 +78,22 @@ class FineFix:
 
 
 def lattice_candidates(lattice, pitch_mm: float):
-    """(scale, [the four rotations the lattice allows])."""
+    """(scale, [the four rotations the lattice allows]).
+
+    Parameters
+    ----------
+    lattice : LatticeFine
+        The lattice stage's result (wave number in rad / px, direction in rad).
+    pitch_mm : float
+        The screen's pixel pitch, mm.
+
+    Returns
+    -------
+    scale : float
+        The camera's scale, mm per px.
+    thetas : list of float
+        The four rotations, rad, wrapped to (-pi, pi].
+    """
     scale = pitch_mm * lattice.kappa_rad_per_px / (2.0 * math.pi)
     return scale, [float(wrap_angle_rad(-lattice.phi_rad + m * math.pi / 2.0)) for m in range(4)]
 
@@ -105,7 +143,20 @@ MIN_CALIBRATED_FLOOR_MM = 0.5e-6
 
 
 def axis_amplitudes(lattice, theta_rad: float):
-    """Harmonic amplitudes (DN) of the screen x and y axes for rotation theta."""
+    """Harmonic amplitudes (DN) of the screen x and y axes for rotation theta.
+
+    Parameters
+    ----------
+    lattice : LatticeFine
+        The lattice stage's result.
+    theta_rad : float
+        The pose's rotation, rad: picks which wave vector is x.
+
+    Returns
+    -------
+    amp_x, amp_y : ndarray (M,)
+        The amplitudes of the x and y axes' harmonics, DN.
+    """
     k = lattice.k_rad_per_px
     c, s = math.cos(theta_rad), math.sin(theta_rad)
     ix = int(np.argmax(np.abs(k @ np.array([c, -s]))))
@@ -129,6 +180,20 @@ def depth_loss(amplitudes_dn, lit_level_dn: float, reference) -> np.ndarray:
     The depth is the amplitude over the lit level.  During the exposure a move of L
     along an axis multiplies harmonic m by sinc(m L / period): at L = 5 px (a third of
     the default rig's period) the 3rd harmonic is gone, and the 2nd keeps 40 %.
+
+    Parameters
+    ----------
+    amplitudes_dn : array_like (M,)
+        This frame's harmonic amplitudes along one axis, DN.
+    lit_level_dn : float
+        This frame's lit level, DN.
+    reference : array_like (M,) or None
+        The calibration's modulation depth per harmonic, relative; None: not known.
+
+    Returns
+    -------
+    ndarray (M,)
+        The depth lost per harmonic, relative (1: as calibrated).
     """
     amp = np.asarray(amplitudes_dn, float)
     if reference is None or not (math.isfinite(lit_level_dn) and lit_level_dn > 0):
@@ -147,6 +212,16 @@ def floor_factors(loss) -> np.ndarray:
     (:func:`_axis_position`).  Without it, the calibrated floor of a 3rd harmonic that
     motion blur had taken to 1 % still gave it most of the weight: fixes 0.1-1.2 um off
     at up to 17 sigma.
+
+    Parameters
+    ----------
+    loss : array_like (M,)
+        The depth lost per harmonic (:func:`depth_loss`), relative.
+
+    Returns
+    -------
+    ndarray (M,)
+        The factor per harmonic, >= 1, relative.
     """
     return np.maximum(1.0, np.asarray(loss, float) / CONTRAST_DEAD_BAND) ** 2
 
@@ -162,6 +237,26 @@ def lost_share(variances, amplitudes, loss, scatter_mm, harmonics, pitch_mm) -> 
     2nd carry view-dependent, one-signed biases of 10-160 nm (RMS 39 and 15 nm over 60
     still views) that a calibration on a dozen frames puts at 13 and 6 nm.  With the 3rd
     lost to motion blur the fix rested on them: 50-130 nm off at 5-6.4 sigma.
+
+    Parameters
+    ----------
+    variances : array_like (M,)
+        This frame's phase variance per harmonic, rad^2.
+    amplitudes : array_like (M,)
+        This frame's amplitude per harmonic, DN.
+    loss : array_like (M,)
+        The depth lost per harmonic (:func:`depth_loss`), relative.
+    scatter_mm : sequence of float or None
+        The calibrated floor per harmonic, mm; None: no calibration (the share is 0).
+    harmonics : sequence of int
+        The harmonic orders m.
+    pitch_mm : float
+        The screen's pixel pitch, mm.
+
+    Returns
+    -------
+    float
+        The share, 0 .. 1.
     """
     if scatter_mm is None:
         return 0.0
@@ -285,6 +380,32 @@ def fuse(
     harmonic): raises the floors of harmonics that lost depth (:func:`floor_factors`) and
     reports the share of each axis resting on harmonics that lost most of it
     (:func:`lost_share`, in ``FineFix.depth_lost``).
+
+    Parameters
+    ----------
+    lattice : LatticeFine
+        The lattice stage's result (wave vectors in rad / px, harmonic phases in rad).
+    theta_coarse : float
+        The coarse fit's rotation, rad: picks which lattice axis is the screen's x.
+    xy_coarse_mm : (float, float)
+        The coarse fit's position on the screen, mm: gives the fundamental its integer.
+    pitch_mm : float
+        The screen's pixel pitch, mm.
+    offsets_mm : (sequence of float, sequence of float)
+        Per axis, the camera's lattice offset per harmonic, mm (zero: symmetric light).
+    offset_sigma_mm : (float, float)
+        Per axis, the offsets' calibration uncertainty, mm.
+    scatter_mm : (sequence of float or None, sequence of float or None)
+        Per axis, the calibrated floor per harmonic, mm; None: the default floor.
+    harmonic_offset_sigma_mm : (sequence of float or None, sequence of float or None)
+        Per axis, None or one offset sigma per harmonic, mm.
+    reference_contrast : (sequence of float or None, sequence of float or None)
+        Per axis, None or the calibration's modulation depth per harmonic, relative.
+
+    Returns
+    -------
+    FineFix
+        The position (mm), rotation (rad), scale (mm / px) and their covariance.
     """
     phx, vx, phy, vy, theta = axis_phases(lattice, theta_coarse)
     hs = lattice.harmonics

@@ -41,6 +41,23 @@ def zone_arms_in_view(pattern, pose, shape_hw, *, margin_mm: float = 0.0) -> lis
     From the view's range of distances to the spiral centre (the nearest point of the
     frame rectangle to its farthest corner), widened by ``margin_mm`` on both sides; the
     marker alone gives an empty list.
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern on the screen.
+    pose : Pose
+        The camera's pose: position of the frame centre on the screen (mm), rotation (rad)
+        and scale (mm per px).
+    shape_hw : (int, int)
+        The frame's (H, W), px.
+    margin_mm : float
+        Widening of the range of distances on both sides, mm.
+
+    Returns
+    -------
+    list of int
+        The zones' arm counts, inner first.
     """
     import numpy as np
 
@@ -80,6 +97,22 @@ def symmetric_views(
     apart; the spiral fit can not, however good it is.  With ``rotation_rad`` (what the
     rig says theta is) a copy counts only if its theta, ``pose.theta_rad`` + 2 pi k / g, is
     within ``rotation_slack_rad`` of it.
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern on the screen.
+    pose : Pose
+        The camera's pose: position of the frame centre on the screen (mm), rotation (rad)
+        and scale (mm per px).
+    shape_hw : (int, int)
+        The frame's (H, W), px.
+    rotation_rad : float, optional
+        The rotation the rig says the camera has, rad.
+    rotation_slack_rad : float
+        How far a copy's rotation may be from ``rotation_rad`` and still count, rad.
+    limits : Limits
+        The thresholds.
 
     Returns
     -------
@@ -132,7 +165,29 @@ def check_symmetry(
     rotation_slack_rad: float = math.inf,
     limits: Limits = DEFAULT_LIMITS,
 ) -> str:
-    """A fix from the spiral alone must not be one of several views that look the same."""
+    """A fix from the spiral alone must not be one of several views that look the same.
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern on the screen.
+    pose : Pose
+        The camera's pose: position of the frame centre on the screen (mm), rotation (rad)
+        and scale (mm per px).
+    shape_hw : (int, int)
+        The frame's (H, W), px.
+    rotation_rad : float, optional
+        The rotation the rig says the camera has, rad (see :func:`symmetric_views`).
+    rotation_slack_rad : float
+        How far a copy's rotation may be from ``rotation_rad`` and still count, rad.
+    limits : Limits
+        The thresholds.
+
+    Returns
+    -------
+    str
+        Empty when the check passes, else the reason.
+    """
     copies, g = symmetric_views(
         pattern, pose, shape_hw, rotation_rad=rotation_rad, rotation_slack_rad=rotation_slack_rad, limits=limits
     )
@@ -157,6 +212,29 @@ def mask_agreement(
     arm, a mirror-like branch) predicts lines where there are none.  ``readout_motion_px``:
     the image moved so far during a rolling shutter's readout (the fit is the centre row's
     pose; each sample row is mapped at its own time).
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern on the screen.
+    fit : SpiralFit
+        The coarse fit (pose in mm, rad, mm / px; line width in mm).
+    edges : EdgePoints
+        The front end's result (its decimated ink mask).
+    shape_hw : (int, int)
+        The frame's (H, W), px.
+    n_target : int
+        About how many grid points to sample.
+    margin : float
+        How far inside ink or lit a point must be to be decisive, line widths.
+    readout_motion_px : (float, float), optional
+        The image's motion (u, v) during a rolling shutter's readout, px.
+
+    Returns
+    -------
+    float
+        The share of the decisive points that agree, 0 .. 1 (1 without an ink mask, NaN
+        with too few decisive points).
     """
     import numpy as np
 
@@ -206,6 +284,21 @@ MIN_DECISIVE_POINTS = 50
 
 
 def check_mask(agreement: float, *, limits: Limits = DEFAULT_LIMITS) -> str:
+    """The fitted pattern must match the image's ink mask (:func:`mask_agreement`).
+
+    Parameters
+    ----------
+    agreement : float
+        The share of the decisive points that agree, 0 .. 1 (NaN: too few decisive points,
+        fails).
+    limits : Limits
+        The thresholds.
+
+    Returns
+    -------
+    str
+        Empty when the check passes, else the reason.
+    """
     if math.isnan(agreement):
         return (
             f"too little of the view lies clearly in a line or a lit area to check the spiral fit (fewer than "
@@ -217,7 +310,20 @@ def check_mask(agreement: float, *, limits: Limits = DEFAULT_LIMITS) -> str:
 
 
 def check_lattice_consistency(birge, *, limits: Limits = DEFAULT_LIMITS) -> str:
-    """The harmonics of each lattice axis must tell the same position."""
+    """The harmonics of each lattice axis must tell the same position.
+
+    Parameters
+    ----------
+    birge : (float, float)
+        Per axis the Birge ratio of the harmonics about the fused position, relative.
+    limits : Limits
+        The thresholds.
+
+    Returns
+    -------
+    str
+        Empty when the check passes, else the reason.
+    """
     b = max(birge)
     if not b <= limits.max_birge:
         return (
@@ -228,7 +334,20 @@ def check_lattice_consistency(birge, *, limits: Limits = DEFAULT_LIMITS) -> str:
 
 
 def check_saturation(fraction: float, *, limits: Limits = DEFAULT_LIMITS) -> str:
-    """The frame must not be clipped: a saturated lattice is not the calibrated one."""
+    """The frame must not be clipped: a saturated lattice is not the calibrated one.
+
+    Parameters
+    ----------
+    fraction : float
+        The share of the pixels at the sensor's top code, 0 .. 1.
+    limits : Limits
+        The thresholds.
+
+    Returns
+    -------
+    str
+        Empty when the check passes, else the reason.
+    """
     if not fraction > limits.max_saturated_fraction:
         return ""
     return (
@@ -238,9 +357,21 @@ def check_saturation(fraction: float, *, limits: Limits = DEFAULT_LIMITS) -> str
 
 
 def check_square(non_square_ppm, *, limits: Limits = DEFAULT_LIMITS) -> str:
-    """The image of the LCD lattice must be square (it is on the screen): the norm of the
-    anisotropy and shear (ppm; NaN: not measured, passes), the largest stretch of the view
-    times two whichever its direction."""
+    """The image of the LCD lattice must be square (it is on the screen).
+
+    Parameters
+    ----------
+    non_square_ppm : (float, float)
+        The lattice's anisotropy and shear, ppm (NaN: not measured, passes); their norm is
+        the largest stretch of the view times two whichever its direction.
+    limits : Limits
+        The thresholds.
+
+    Returns
+    -------
+    str
+        Empty when the check passes, else the reason.
+    """
     an, sh = non_square_ppm
     if not math.hypot(an, sh) > limits.max_non_square_ppm:
         return ""
@@ -252,8 +383,20 @@ def check_square(non_square_ppm, *, limits: Limits = DEFAULT_LIMITS) -> str:
 
 
 def check_readout_motion(motion_px, *, limits: Limits = DEFAULT_LIMITS) -> str:
-    """A rolling-shutter camera's image may move by at most ``max_readout_motion_px`` during
-    the readout (``motion_px``: (u, v) px, lattice.LatticeFine.readout_motion_px)."""
+    """A rolling-shutter camera's image may move by at most ``max_readout_motion_px`` during the readout.
+
+    Parameters
+    ----------
+    motion_px : (float, float)
+        The image's motion (u, v) during the readout, px (``LatticeFine.readout_motion_px``).
+    limits : Limits
+        The thresholds.
+
+    Returns
+    -------
+    str
+        Empty when the check passes, else the reason.
+    """
     d = math.hypot(*motion_px)
     if not d > limits.max_readout_motion_px:
         return ""
@@ -264,11 +407,25 @@ def check_readout_motion(motion_px, *, limits: Limits = DEFAULT_LIMITS) -> str:
 
 
 def check_keystone(keystone, model=(0.0, 0.0), border: bool = False, *, limits: Limits = DEFAULT_LIMITS) -> str:
-    """The lattice's scale across the frame must be what camera.json's lens and tilt make of
-    it: ``keystone`` the measured change across the frame's width and height less the
-    model's (relative; NaN: not measured, passes); ``model``, the model's own change, widens
-    the limit by its relative part; ``border``, a screen edge in view, by
-    ``limits.keystone_border_widening``."""
+    """The lattice's scale across the frame must be what camera.json's lens and tilt make of it.
+
+    Parameters
+    ----------
+    keystone : (float, float)
+        The measured change of the scale across the frame's width and height less the
+        model's, relative (NaN: not measured, passes).
+    model : (float, float)
+        The model's own change, relative: widens the limit by its relative part.
+    border : bool
+        A screen edge is in view: widens the limit by ``limits.keystone_border_widening``.
+    limits : Limits
+        The thresholds.
+
+    Returns
+    -------
+    str
+        Empty when the check passes, else the reason.
+    """
     worst = 1e6 * max((abs(v) for v in keystone), default=math.nan)
     made = max((abs(v) for v in model if math.isfinite(v)), default=0.0)
     allowed = (
@@ -286,8 +443,22 @@ def check_keystone(keystone, model=(0.0, 0.0), border: bool = False, *, limits: 
 
 
 def check_depth_loss(fine, *, limits: Limits = DEFAULT_LIMITS) -> str:
-    """Each axis must rest on harmonics that kept their calibrated depth (motion blur
-    during the exposure, or a focus changed since the calibration, takes it)."""
+    """Each axis must rest on harmonics that kept their calibrated depth.
+
+    Motion blur during the exposure, or a focus changed since the calibration, takes it.
+
+    Parameters
+    ----------
+    fine : FineFix
+        The fused fix (its ``depth_lost`` and ``most_lost``).
+    limits : Limits
+        The thresholds.
+
+    Returns
+    -------
+    str
+        Empty when the check passes, else the reason.
+    """
     share = max(fine.depth_lost)
     if not share > limits.max_lost_share:
         return ""
@@ -300,8 +471,23 @@ def check_depth_loss(fine, *, limits: Limits = DEFAULT_LIMITS) -> str:
 
 
 def check_lattice_bend(bend: float, *, limits: Limits = DEFAULT_LIMITS) -> str:
-    """The view must be straight when camera.json has no lens: a lens stretches the frame's
-    centre less than its edges (NaN: not measured, passes)."""
+    """The view must be straight when camera.json has no lens.
+
+    A lens stretches the frame's centre less than its edges.
+
+    Parameters
+    ----------
+    bend : float
+        The lattice's scale in the frame's centre over its scale over the frame, less 1,
+        relative (NaN: not measured, passes).
+    limits : Limits
+        The thresholds.
+
+    Returns
+    -------
+    str
+        Empty when the check passes, else the reason.
+    """
     if not abs(bend) > limits.max_lattice_bend:
         return ""
     return (
@@ -311,7 +497,22 @@ def check_lattice_bend(bend: float, *, limits: Limits = DEFAULT_LIMITS) -> str:
 
 
 def check_coarse(fit, edges, *, limits: Limits = DEFAULT_LIMITS) -> str:
-    """Plausibility of the spiral fit."""
+    """Plausibility of the spiral fit.
+
+    Parameters
+    ----------
+    fit : SpiralFit
+        The coarse fit (its RMS in um, inliers, arms seen and ambiguity).
+    edges : EdgePoints
+        The edge points it was fitted to (whether the marker is in view).
+    limits : Limits
+        The thresholds.
+
+    Returns
+    -------
+    str
+        Empty when the check passes, else the reason.
+    """
     if not fit.success:
         return fit.message or "spiral fit failed"
     if not math.isfinite(fit.rms_um) or fit.rms_um > limits.max_spiral_rms_um:
@@ -327,7 +528,22 @@ def check_coarse(fit, edges, *, limits: Limits = DEFAULT_LIMITS) -> str:
 
 
 def check_agreement(coarse_minus_fine_mm, pitch_mm: float, *, limits: Limits = DEFAULT_LIMITS) -> str:
-    """Coarse and fine must agree well inside half a pitch (else the integer is a guess)."""
+    """Coarse and fine must agree well inside half a pitch (else the integer is a guess).
+
+    Parameters
+    ----------
+    coarse_minus_fine_mm : (float, float)
+        The coarse fix's position minus the fine one's, mm.
+    pitch_mm : float
+        The screen's pixel pitch, mm.
+    limits : Limits
+        The thresholds.
+
+    Returns
+    -------
+    str
+        Empty when the check passes, else the reason.
+    """
     lim = limits.max_coarse_fine_pitch * pitch_mm
     dx, dy = coarse_minus_fine_mm
     if not (abs(dx) <= lim and abs(dy) <= lim):
@@ -336,8 +552,24 @@ def check_agreement(coarse_minus_fine_mm, pitch_mm: float, *, limits: Limits = D
 
 
 def check_coarse_precision(fit, pitch_mm: float, *, limits: Limits = DEFAULT_LIMITS) -> str:
-    """The spiral fit must pin the position well inside half an LCD pitch on both axes
-    (the integer pixel index comes from it: a fit good to a pitch picks a wrong one)."""
+    """The spiral fit must pin the position well inside half an LCD pitch on both axes.
+
+    The integer pixel index comes from it: a fit good to a pitch picks a wrong one.
+
+    Parameters
+    ----------
+    fit : SpiralFit
+        The coarse fit (its covariance, x and y first, mm^2).
+    pitch_mm : float
+        The screen's pixel pitch, mm.
+    limits : Limits
+        The thresholds.
+
+    Returns
+    -------
+    str
+        Empty when the check passes, else the reason.
+    """
     import numpy as np
 
     cov = np.asarray(fit.cov, float)
@@ -361,6 +593,21 @@ def quarter_turn_separation_mm(pattern, pose, shape_hw) -> float:
     arms moving by about b delta L across it (L the view's diagonal).  Each zone in view
     must be matched by the copy, so the view's separation under turn j is the largest
     over its zones, and the result is the smallest over j = 1, 2, 3 (mm).
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern on the screen.
+    pose : Pose
+        The camera's pose: position of the frame centre on the screen (mm), rotation (rad)
+        and scale (mm per px).
+    shape_hw : (int, int)
+        The frame's (H, W), px.
+
+    Returns
+    -------
+    float
+        The separation, mm (infinite when only the marker is in view).
     """
     h, w = shape_hw
     des = pattern.design
@@ -380,7 +627,25 @@ def quarter_turn_separation_mm(pattern, pose, shape_hw) -> float:
 
 
 def check_quarter_turn_copies(pattern, pose, shape_hw, *, limits: Limits = DEFAULT_LIMITS) -> str:
-    """A lattice fix must not rest on a view that its quarter-turned near-copy matches."""
+    """A lattice fix must not rest on a view that its quarter-turned near-copy matches.
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern on the screen.
+    pose : Pose
+        The camera's pose: position of the frame centre on the screen (mm), rotation (rad)
+        and scale (mm per px).
+    shape_hw : (int, int)
+        The frame's (H, W), px.
+    limits : Limits
+        The thresholds.
+
+    Returns
+    -------
+    str
+        Empty when the check passes, else the reason.
+    """
     sep = quarter_turn_separation_mm(pattern, pose, shape_hw)
     if sep >= limits.min_quarter_turn_separation_mm:
         return ""

@@ -31,7 +31,27 @@ __all__ = ["locate_paper", "arm_samples_px"]
 
 
 def arm_samples_px(plane, *, decimation: int, period_px: float, line_width_px: float, min_samples: int = 45):
-    """Ordered mass-centre samples (camera px) along the line nearest the frame centre."""
+    """Ordered mass-centre samples (camera px) along the line nearest the frame centre.
+
+    Parameters
+    ----------
+    plane : ndarray (H, W)
+        One plane of the frame, DN.
+    decimation : int
+        Area decimation factor.
+    period_px : float
+        The LCD lattice period, camera px.
+    line_width_px : float
+        The pattern's line width, camera px.
+    min_samples : int
+        Fewer samples than this: None.
+
+    Returns
+    -------
+    ndarray (n, 2) or None
+        The samples (u, v), full-resolution camera px, in order along the line; None
+        without a line long enough.
+    """
     import cv2
 
     lp = lowpass_decimated(plane, decimation=decimation, period_px=period_px)
@@ -76,7 +96,24 @@ def arm_samples_px(plane, *, decimation: int, period_px: float, line_width_px: f
 
 
 def locate_paper(frame, pattern, camera, *, method: str) -> Fix:
-    """A fix whose position comes from paper method 1, 2 or 3 (see the module docstring)."""
+    """A fix whose position comes from paper method 1, 2 or 3 (see the module docstring).
+
+    Parameters
+    ----------
+    frame : ndarray
+        The camera frame, (H, W) or (H, W, 3) BGR, uint8 / uint16, DN.
+    pattern : Pattern
+        The pattern on the screen.
+    camera : CameraInfo
+        The camera (its colour order and nominal scale).
+    method : str
+        ``"paper1"``, ``"paper2"`` or ``"paper3"``.
+
+    Returns
+    -------
+    Fix
+        The fix (mm, rad, mm / px), or a no_fix with the reason.
+    """
 
     t0 = time.perf_counter()
     plane = extract_plane(frame, camera.colour)

@@ -116,8 +116,27 @@ def model_residuals(pattern, s_mm: np.ndarray, width_mm: float, *, gradient: boo
     """Distance of screen points to the nearest drawn edge, and its gradient in S.
 
     The compiled loop of :mod:`.kernels` (the same branches as
-    :func:`model_residuals_numpy`, one pass and no temporaries); same parameters and
-    returns.
+    :func:`model_residuals_numpy`, one pass and no temporaries).
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern on the screen.
+    s_mm : ndarray (..., 2)
+        Screen points, mm.
+    width_mm : float
+        Effective line width, mm.
+    gradient : bool
+        False: residuals and kinds only (``grad`` is None), for the grid searches.
+
+    Returns
+    -------
+    e_mm : ndarray (...)
+        Signed residual, mm (positive outside the ink).
+    grad : ndarray (..., 2) or None
+        d e / d S, relative.
+    kind : ndarray (...) int
+        0 line edge, 1 marker rim, 2 screen border.
     """
     s_mm = np.asarray(s_mm, dtype=np.float64)
     shp = s_mm.shape[:-1]
@@ -207,8 +226,25 @@ def model_residuals_numpy(pattern, s_mm: np.ndarray, width_mm: float, *, gradien
 def ray_centre_px(uv_px: np.ndarray, normal: np.ndarray, weight: np.ndarray, b: float, iterations: int = 4):
     """Least-squares intersection of the rays through the points towards the spiral centre.
 
-    Returns (centre_px (2,), cov_px (2, 2) (unscaled normal-matrix inverse times the
-    residual variance), eigen-directions: tangential well-determined, radial poorly).
+    Parameters
+    ----------
+    uv_px : ndarray (n, 2)
+        The edge points, camera px.
+    normal : ndarray (n, 2)
+        The unit image gradient at each.
+    weight : ndarray (n,)
+        Their weights (the gradient's strength, DN per px).
+    b : float
+        The log spiral's growth rate (r = a e^(b phi)), relative.
+    iterations : int
+        Reweighting iterations.
+
+    Returns
+    -------
+    (ndarray (2,), ndarray (2, 2)) or None
+        The centre, camera px, and its covariance, px^2 (the normal matrix's inverse
+        times the residual variance: tangential well-determined, radial poorly); None
+        where the rays do not intersect.
     """
     ang = math.atan(b) + math.pi / 2.0
     # the reweighting loop compiled (kernels.ray_irls: the NumPy version's steps, same to
@@ -229,6 +265,24 @@ def ray_centre_px(uv_px: np.ndarray, normal: np.ndarray, weight: np.ndarray, b: 
 
 
 def screen_offsets(uv_px, shape_hw, theta, scale):
+    """Camera points as screen offsets from the frame centre's screen point.
+
+    Parameters
+    ----------
+    uv_px : ndarray (n, 2)
+        The points, camera px.
+    shape_hw : (int, int)
+        The frame's (H, W), px.
+    theta : float
+        The camera's rotation, rad.
+    scale : float
+        The camera's scale, mm per px.
+
+    Returns
+    -------
+    ndarray (n, 2)
+        The offsets along the screen's axes, mm.
+    """
     h, w = shape_hw
     du = uv_px[:, 0] - w / 2.0
     dv = uv_px[:, 1] - h / 2.0
@@ -237,6 +291,20 @@ def screen_offsets(uv_px, shape_hw, theta, scale):
 
 
 def robust_cost(e_mm, tau_mm):
+    """The truncated quadratic cost of residuals: sum of min((e / tau)^2, 1) over the last axis.
+
+    Parameters
+    ----------
+    e_mm : ndarray (..., n)
+        Residuals, mm.
+    tau_mm : float
+        Where the cost stops growing, mm.
+
+    Returns
+    -------
+    ndarray (...)
+        The cost, relative (at most n).
+    """
     q = (e_mm / tau_mm) ** 2
     return np.sum(np.minimum(q, 1.0), axis=-1)
 
@@ -256,12 +324,40 @@ def refine(
     tau_um: float | None = None,
     stats: bool = True,
 ):
-    """Robust Gauss-Newton of (x, y[, theta], w).  Returns a SpiralFit.
+    """Robust Gauss-Newton of (x, y[, theta], w).
 
-    ``stats=False``: the fitted (x, y, theta, w) only; the residual statistics (RMS,
-    inliers, covariance, arms seen) are left NaN / 0.  For the starts of the robust
-    initialisation, which are compared by :func:`_final_cost` alone: their statistics
-    (a third of the spiral fit's time) were computed and thrown away.
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern on the screen.
+    uv_px : ndarray (n, 2)
+        The edge points, camera px.
+    shape_hw : (int, int)
+        The frame's (H, W), px.
+    x0, y0 : float
+        The start position of the frame centre on the screen, mm.
+    theta : float
+        The start rotation, rad.
+    scale : float
+        The camera's scale, mm per px (held).
+    width_mm : float
+        The start effective line width, mm.
+    fit_theta : bool
+        Fit the rotation too (else held).
+    iterations : int
+        At most this many Gauss-Newton steps.
+    tau_um : float, optional
+        The Cauchy weights' scale, um; None: from the residuals' spread.
+    stats : bool
+        False: the fitted (x, y, theta, w) only; the residual statistics (RMS, inliers,
+        covariance, arms seen) are left NaN / 0.  For the starts of the robust
+        initialisation, which are compared by :func:`_final_cost` alone: their statistics
+        (a third of the spiral fit's time) were computed and thrown away.
+
+    Returns
+    -------
+    SpiralFit
+        The fit (``success`` False when singular or diverged).
     """
     h, w = shape_hw
     du = np.ascontiguousarray(uv_px[:, 0] - w / 2.0)
@@ -436,6 +532,26 @@ def find_centre_px(pattern, edges, scale, *, n_probe: int = 100, with_rays: bool
     sees the 5-arm one (the paper rig 3 mm from the centre, the marker cut by the frame's
     edge) had 0.26 at the true centre, which the rays found, and 0.33 at a side peak 13 mm
     away: no fix in 5 of 8 noise draws.
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern on the screen.
+    edges : EdgePoints
+        The front end's edge points, camera px.
+    scale : float
+        The camera's scale, mm per px.
+    n_probe : int
+        The number of edge points the coherence is computed on.
+    with_rays : bool
+        Add the rays' own polished centre as a fourth item.
+
+    Returns
+    -------
+    tuple or None
+        (centre_px (2,), coherence (relative, 0 .. 1), phasor), with ``with_rays`` and a
+        fourth item, the rays' centre polished the same way or None; None without enough
+        line points or when the rays do not intersect.
     """
     des = pattern.design
     n_lcm = _arm_lcm(des)
@@ -582,15 +698,30 @@ def fit_spiral(
 
     Parameters
     ----------
+    pattern : Pattern
+        The pattern on the screen.
+    edges : EdgePoints
+        The front end's edge points, camera px.
+    shape_hw : (int, int)
+        The frame's (H, W), px.
     thetas : sequence of float
         Admissible camera rotations (the lattice's theta + k 90 degrees), or None for any
         rotation (the spiral-only fallback).
     scale : float
         Camera scale, mm per px (from the lattice, or the camera's nominal value).
+    fit_theta : bool
+        Fit the rotation too (else held at each admissible one).
     prior_xy : (float, float), optional
-        Start position (tracking): skips the search.
+        Start position (tracking), mm: skips the search.
+    max_refine : int
+        Not used.
     wide : bool
         Search three times wider around each start (a second attempt).
+
+    Returns
+    -------
+    SpiralFit
+        The best fit (``success`` False, with the reason, when none is found).
     """
     if edges.n < 20:
         return _failed(f"too few edge points ({edges.n})", n=edges.n)

@@ -49,7 +49,18 @@ CENTRE_SYSTEMATIC_MM = 1.8e-6
 
 
 def centre_variance_mm2(camera) -> float:
-    """Position variance per axis from the uncertainty of the lens's centre, mm^2."""
+    """Position variance per axis from the uncertainty of the lens's centre, mm^2.
+
+    Parameters
+    ----------
+    camera : CameraInfo
+        The camera's calibration (camera.json).
+
+    Returns
+    -------
+    float
+        The variance, mm^2 (0 without a lens or a centre uncertainty).
+    """
     if not camera.distorted or camera.lens.centre_sigma_px <= 0.0:
         return 0.0
     s = CENTRE_SYSTEMATIC_MM * abs(camera.lens.k1) / 1e-3 * camera.lens.centre_sigma_px
@@ -63,7 +74,22 @@ def projection_variance_mm2(lat, camera, scale_mm_per_px: float) -> float:
     error dp of the keystone by <d d^T> dp (the weight's centroid and second moments,
     ``LatticeFine.weight_moments_px``); the offsets' calibration takes the part common to
     all views, the rest changes with the view.  Taken whole, both axes, independent terms:
-    an upper bound."""
+    an upper bound.
+
+    Parameters
+    ----------
+    lat : LatticeFine
+        The frame's lattice (its ``weight_moments_px``).
+    camera : CameraInfo
+        The camera's calibration (camera.json).
+    scale_mm_per_px : float
+        The camera's scale, mm per px.
+
+    Returns
+    -------
+    float
+        The variance, mm^2.
+    """
     sig = tuple(camera.projection.sigma)
     if not camera.projected or not any(v > 0 for v in sig):
         return 0.0
@@ -86,7 +112,24 @@ def tangential_variance_mm2(lat, camera, shape_hw, scale_mm_per_px: float) -> fl
     dp1 / R, dp2 by (3 <u^2> + <v^2>, 2 <uv>) dp2 / R (the weight's second moments about the
     frame centre, ``LatticeFine.weight_moments_px``; R half the diagonal): in the camera's
     frame, so the offsets' calibration (in the screen's) can not take it for views at other
-    rotations.  Taken whole, both terms on both axes: an upper bound."""
+    rotations.  Taken whole, both terms on both axes: an upper bound.
+
+    Parameters
+    ----------
+    lat : LatticeFine
+        The frame's lattice (its ``weight_moments_px``).
+    camera : CameraInfo
+        The camera's calibration (camera.json).
+    shape_hw : (int, int)
+        The frame's (H, W), px.
+    scale_mm_per_px : float
+        The camera's scale, mm per px.
+
+    Returns
+    -------
+    float
+        The variance, mm^2.
+    """
     sig = tuple(camera.lens.tangential_sigma)
     if not any(v != 0.0 for v in camera.lens.tangential) or not any(v > 0 for v in sig):
         return 0.0
@@ -118,7 +161,22 @@ def lens_scale_variance(lat, camera, shape_hw=None) -> float:
     frame's stretch and shift as its own pose: beyond what the k2 term tells them they can not
     tell a decentred lens from a centred one with tangential terms, and the two differ by that
     much in the scale at the frame's centre (a lens of k1 = 1e-3 with p2 = -1e-4 calibrated
-    as decentred by 82 px: 17 ppm)."""
+    as decentred by 82 px: 17 ppm).
+
+    Parameters
+    ----------
+    lat : LatticeFine
+        The frame's lattice (its ``lens_scale_gradient``).
+    camera : CameraInfo
+        The camera's calibration (camera.json).
+    shape_hw : (int, int), optional
+        The frame's (H, W), px: adds the decentring term.
+
+    Returns
+    -------
+    float
+        The variance of ln(scale), relative^2.
+    """
     if not camera.distorted:
         return 0.0
     g = np.asarray(lat.lens_scale_gradient, float)
@@ -154,10 +212,18 @@ def unexplained_keystone_variance_mm2(
     keystone : (float, float)
         The reading less camera.json's model (relative, across the width and the height).
     weight_moments_px : (float, float, float, float, float)
-        ``LatticeFine.weight_moments_px``.
+        ``LatticeFine.weight_moments_px``: centroid (u, v) px, moments (uu, uv, vv) px^2.
     shape_hw : (int, int)
-        The frame's shape.
+        The frame's shape (H, W), px.
     scale_mm_per_px : float
+        The camera's scale, mm per px.
+    noise : float
+        The keystone reading's noise, relative.
+
+    Returns
+    -------
+    float
+        The variance, mm^2.
     """
     _, _, m_uu, m_uv, m_vv = weight_moments_px
     if not all(math.isfinite(v) for v in tuple(keystone) + (m_uu, m_uv, m_vv)):
@@ -255,6 +321,22 @@ def spiral_only_covariance(fit, pattern, camera, scale_mm_per_px: float) -> np.n
     The scale's uncertainty (``camera.scale_tolerance``) moves the whole solution along
     the spiral's self-similarity (rotate by e / b, scale by 1 + e about the centre), which
     dominates the covariance away from the centre.
+
+    Parameters
+    ----------
+    fit : SpiralFit
+        The spiral fit (its covariance of (x, y[, theta]), mm^2, mm rad, rad^2).
+    pattern : Pattern
+        The pattern on the screen.
+    camera : CameraInfo
+        The camera's calibration (camera.json).
+    scale_mm_per_px : float
+        The camera's nominal scale, mm per px.
+
+    Returns
+    -------
+    ndarray (4, 4)
+        Of (x mm, y mm, theta rad, scale mm / px).
     """
     cov = np.zeros((4, 4))
     cov[:3, :3] = fit.cov if fit.cov.shape == (3, 3) else np.pad(fit.cov, ((0, 1), (0, 1)))

@@ -16,7 +16,22 @@ __all__ = ["borders_in_view", "marker_in_view"]
 
 
 def borders_in_view(pattern, pose: Pose, shape_hw) -> tuple[bool, bool]:
-    """Whether a vertical (x) or horizontal (y) edge of the screen lies in the view at ``pose``."""
+    """Whether a vertical (x) or horizontal (y) edge of the screen lies in the view at ``pose``.
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern on the screen.
+    pose : Pose
+        The camera's pose (mm, rad, mm / px).
+    shape_hw : (int, int)
+        The frame's (H, W), px.
+
+    Returns
+    -------
+    (bool, bool)
+        An x edge, a y edge in view.
+    """
 
     h, w = shape_hw
     c = camera_to_screen_mm(pose, np.array([[0, 0], [w, 0], [0, h], [w, h]], float), (h, w))
@@ -30,6 +45,20 @@ def marker_in_view(pattern, pose: Pose, shape_hw) -> bool:
 
     Decided from the pose, not from the image: wide ink in the frame is also the dark bezel
     beyond the screen's edge, so a dark blob alone does not mean the marker is seen.
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern on the screen.
+    pose : Pose
+        The camera's pose (mm, rad, mm / px).
+    shape_hw : (int, int)
+        The frame's (H, W), px.
+
+    Returns
+    -------
+    bool
+        The marker overlaps the frame.
     """
 
     h, w = shape_hw

@@ -38,10 +38,25 @@ __all__ = [
 def linear_taps(n_out: int, n_in: int, n_used: int | None = None):
     """OpenCV's INTER_LINEAR taps for resizing ``n_in`` samples to ``n_used`` (<= ``n_out``).
 
-    Returns (index, alpha): output sample j is ``(1 - alpha[j]) s[index[j]] + alpha[j]
-    s[index[j] + 1]`` (float32 alpha; index + 1 is clamped to the last sample, where alpha
-    is 0).  Outputs beyond ``n_used`` repeat the last one (edge replication of a resize to
-    whole blocks).
+    Output sample j is ``(1 - alpha[j]) s[index[j]] + alpha[j] s[index[j] + 1]`` (index + 1
+    is clamped to the last sample, where alpha is 0).  Outputs beyond ``n_used`` repeat the
+    last one (edge replication of a resize to whole blocks).
+
+    Parameters
+    ----------
+    n_out : int
+        The number of output samples, px.
+    n_in : int
+        The number of input samples, px.
+    n_used : int, optional
+        The size the resize is to (default ``n_out``), px.
+
+    Returns
+    -------
+    index : ndarray (n_out,) int64
+        The input sample left of each output sample.
+    alpha : ndarray (n_out,) float32
+        The weight of the sample right of it, 0 .. 1.
     """
     if n_used is None:
         n_used = n_out
@@ -77,6 +92,20 @@ def rows_h(small, cx, ax):
 
     Written into a per-thread buffer kept between frames (a fresh 1.3 MB array costs more
     in first-touch page faults than the interpolation): valid until the next call.
+
+    Parameters
+    ----------
+    small : ndarray (hs, ws) float32
+        The decimated weight, relative.
+    cx : array_like (W,) int
+        The left input column of each output column (:func:`linear_taps`).
+    ax : array_like (W,) float32
+        The weight of the column right of it, 0 .. 1.
+
+    Returns
+    -------
+    ndarray (hs, W) float32
+        The rows interpolated to the full width (the per-thread buffer).
     """
     hs, ws = small.shape
     cx = np.asarray(cx, np.int64)
@@ -205,7 +234,24 @@ def demean_weight_small(image, hrows, cy, ay, c, hu, hv, out):
 
 
 def upsample_small(small, cy, ay, cx, ax, out):
-    """The upsampled weight itself (the reference for the tests; the passes above inline it)."""
+    """The upsampled weight itself (the reference for the tests; the passes above inline it).
+
+    Parameters
+    ----------
+    small : ndarray (hs, ws) float32
+        The decimated weight, relative.
+    cy, ay : ndarray (H,)
+        The rows' taps (:func:`linear_taps`): int index and float32 weight.
+    cx, ax : ndarray (W,)
+        The columns' taps: int index and float32 weight.
+    out : ndarray (H, W) float32
+        Where to write the weight.
+
+    Returns
+    -------
+    ndarray (H, W) float32
+        ``out``, the weight on the full frame.
+    """
     return _upsample_rows(rows_h(small, cx, ax), cy, ay, out)
 
 

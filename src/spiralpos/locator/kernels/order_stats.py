@@ -14,7 +14,18 @@ __all__ = ["median"]
 
 
 def median(a) -> np.floating:
-    """``np.median(a)`` of a 1-D or flattened finite array (NaN: ``np.median`` itself)."""
+    """``np.median(a)`` of a 1-D or flattened finite array (NaN: ``np.median`` itself).
+
+    Parameters
+    ----------
+    a : array_like
+        The values (any unit); flattened.
+
+    Returns
+    -------
+    numpy.floating
+        Their median, in their unit (NaN for an empty array or one with a NaN).
+    """
     x = np.asarray(a).ravel()
     n = x.size
     if n == 0 or not np.issubdtype(x.dtype, np.floating):

@@ -57,7 +57,22 @@ def fft_ring(n: int, pmin_px: float, pmax_px: float) -> np.ndarray:
 
 
 def model_params(pattern, width_mm: float) -> tuple:
-    """The pattern model's constants, as plain numbers and arrays for the kernels."""
+    """The pattern model's constants, as plain numbers and arrays for the kernels.
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern on the screen.
+    width_mm : float
+        The effective line width, mm.
+
+    Returns
+    -------
+    tuple
+        (cx_mm, cy_mm, phase_rad, a_mm, b, zone_edges_mm (ndarray), arms (ndarray),
+        marker_radius_mm, marker_rim_mm, half_width_mm, screen_width_mm,
+        screen_height_mm).
+    """
     des = pattern.design
     scr = pattern.screen
     cx, cy = des.centre_mm
@@ -582,19 +597,44 @@ def _grad_at(img, r, c):
 
 
 def crossings(lp, thr, ok, use_ok, wide_zone, d, stride=1):
-    """Threshold crossings of the low-passed frame along rows, then along columns, in
-    np.nonzero order, with the arithmetic (float32 where NumPy's is) of the NumPy code
-    in :func:`spiralpos.locator.frontend.edge_points` that it replaces.
+    """Threshold crossings of the low-passed frame along rows, then along columns.
 
-    Parameters: lp (hd, wd) float32; thr float32; ok (hd, wd) uint8 (used when use_ok);
-    wide_zone (hd, wd) uint8; d the decimation; stride: crossings along every stride-th
-    row (u direction) and every stride-th column (v direction) only.  Returns (uv (n, 2)
-    float64 full-resolution px, normal (n, 2) float32, strength (n,) float32, wide (n,) bool).
+    In np.nonzero order, with the arithmetic (float32 where NumPy's is) of the NumPy code
+    in :func:`spiralpos.locator.frontend.edge_points` that it replaces.
 
     Where the sign of lp - thr changes is found by whole-array comparisons (NumPy's SIMD
     loops, ~20 us each); only the few thousand crossings go through the compiled loop.
     The scan of every pixel pair in a compiled loop had cost 10 ns a pixel, more than all
     the crossings' arithmetic.
+
+    Parameters
+    ----------
+    lp : ndarray (hd, wd) float32
+        The low-passed decimated plane, DN.
+    thr : float32
+        The threshold, DN.
+    ok : ndarray (hd, wd) uint8
+        Pixels where crossings count (used when ``use_ok``).
+    use_ok : bool
+        Whether to use ``ok``.
+    wide_zone : ndarray (hd, wd) uint8
+        Pixels next to ink much wider than a line.
+    d : int
+        The decimation factor.
+    stride : int
+        Crossings along every stride-th row (u direction) and every stride-th column
+        (v direction) only.
+
+    Returns
+    -------
+    uv : ndarray (n, 2) float64
+        The crossings, full-resolution px.
+    normal : ndarray (n, 2) float32
+        The unit gradient at each.
+    strength : ndarray (n,) float32
+        The gradient's magnitude, DN per full-resolution px.
+    wide : ndarray (n,) bool
+        The crossing borders wide ink.
     """
     neg = lp < thr  # lp - thr < 0 (the sign the loop took of the float32 difference)
     h = neg[::stride, :-1] != neg[::stride, 1:]

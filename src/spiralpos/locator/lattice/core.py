@@ -68,6 +68,18 @@ __all__ = [
 
 
 def hann_window(n: int) -> np.ndarray:
+    """The Hann window sampled at the centres of ``n`` pixels.
+
+    Parameters
+    ----------
+    n : int
+        The number of samples, px.
+
+    Returns
+    -------
+    ndarray (n,) float32
+        0.5 - 0.5 cos(2 pi (j + 1/2) / n), relative.
+    """
     return (0.5 - 0.5 * np.cos(2.0 * math.pi * (np.arange(n) + 0.5) / n)).astype(np.float32)
 
 
@@ -115,8 +127,20 @@ MAX_RESIDUAL_RAD = 1e-3
 
 
 def as_float32(a: np.ndarray) -> np.ndarray:
-    """An integer plane's part that a search reads, as float32 (the exact values: no float
-    copy of the whole frame is needed); float planes as they are."""
+    """An integer plane's part that a search reads, as float32; float planes as they are.
+
+    The exact values: no float copy of the whole frame is needed.
+
+    Parameters
+    ----------
+    a : ndarray
+        The plane or a part of it, DN.
+
+    Returns
+    -------
+    ndarray
+        ``a`` as float32 (``a`` itself when it is a float array), DN.
+    """
     return a if a.dtype.kind == "f" else a.astype(np.float32)
 
 
@@ -159,7 +183,23 @@ def harmonic_sums(image, k, hw_u, hw_v):
 
     The same sums as :func:`_sums_numpy`: the column block and the sums over the rows are
     compiled loops (:mod:`spiralpos.locator.kernels.lattice`), the pass over the frame is still one float32
-    BLAS product (it beats any scalar loop).  Returns [(F, dF (2,), d2F (2, 2))] per k.
+    BLAS product (it beats any scalar loop).
+
+    Parameters
+    ----------
+    image : ndarray (H, W) float32
+        The weighted, mean-removed plane, DN.
+    k : array_like (n, 2)
+        The wave vectors, rad / px.
+    hw_u : ndarray (W,)
+        The window along the columns, relative.
+    hw_v : ndarray (H,)
+        The window along the rows, relative.
+
+    Returns
+    -------
+    list of (complex, ndarray (2,), ndarray (2, 2))
+        Per wave vector (F, dF / dk, d2F / dk2), complex: DN, DN px, DN px^2.
     """
 
     k = np.asarray(k, dtype=np.float64)
@@ -198,6 +238,18 @@ def pixel_noise_dn(image: np.ndarray, window_px: int = 128) -> float:
     lattice and its stripes live below 0.3 cycles/px) and white sensor noise is all
     there is.  The median of |X|^2 of complex Gaussian noise is ln 2 E|X|^2.  A sharp
     (unblurred) image makes the estimate larger: conservative.
+
+    Parameters
+    ----------
+    image : ndarray (H, W)
+        The plane, DN.
+    window_px : int
+        The side of the lit window, px (at most the frame's, made even).
+
+    Returns
+    -------
+    float
+        The noise, DN RMS (at least 0.29, 8-bit quantisation).
     """
     h, w = image.shape
     n = int(min(window_px, h, w))
@@ -229,6 +281,22 @@ HARMONICS = (1, 2, 3)
 
 
 def joint_k(kappa, phi):
+    """The square lattice's two wave vectors and their directions.
+
+    Parameters
+    ----------
+    kappa : float
+        |k| of the fundamental, rad / px.
+    phi : float
+        The lattice's rotation, rad.
+
+    Returns
+    -------
+    k_a, k_b : ndarray (2,)
+        The wave vectors of axes a and b (b is a turned by 90 degrees), rad / px.
+    e_a, e_b : ndarray (2,)
+        Their unit directions.
+    """
     ea = np.array([math.cos(phi), math.sin(phi)])
     eb = np.array([-math.sin(phi), math.cos(phi)])
     return kappa * ea, kappa * eb, ea, eb
@@ -308,6 +376,31 @@ def refine_joint(
     gets the (kappa, phi) of the last pass over the image under ``"kappa_phi"``: the sums
     carried from there by Taylor series keep that pass's d2F, and moving them back by
     :func:`extrapolate_phases` gives that pass's sums exactly.
+
+    Parameters
+    ----------
+    image : ndarray (H, W) float32
+        The weighted, mean-removed plane, DN.
+    kappa : float
+        Start |k| of the fundamental, rad / px.
+    phi : float
+        Start rotation of the lattice, rad.
+    harmonics : tuple of int
+        The harmonic orders m.
+    iterations : int
+        At most this many Newton steps.
+    min_rel : float
+        Harmonics weaker than this share of the strongest are left out, relative.
+    extrapolate_rad : float
+        The largest phase move the sums are carried by Taylor series instead of a pass,
+        rad (0: never).
+    last_pass : dict, optional
+        Gets the (kappa, phi) of the last pass over the image under ``"kappa_phi"``.
+
+    Returns
+    -------
+    JointRefinement
+        (kappa rad / px, phi rad, sums, hessian, used).
     """
     h, w = image.shape
     hw_u = refinement_window(w).astype(np.float64)
@@ -400,7 +493,23 @@ def harmonic_chi2_numpy(res, used, noise_f2: float) -> dict:
 
 
 def gk_hk(f, g, hh):
-    """(gk, hk) of |F|^2 at one harmonic: 2 Re(F* dF), 2 Re(dF* dF' + F* d2F), as Python floats."""
+    """(gk, hk) of |F|^2 at one harmonic: 2 Re(F* dF), 2 Re(dF* dF' + F* d2F), as Python floats.
+
+    Parameters
+    ----------
+    f : complex
+        F, DN.
+    g : array_like (2,) complex
+        dF / dk, DN px.
+    hh : array_like (2, 2) complex
+        d2F / dk2, DN px^2.
+
+    Returns
+    -------
+    tuple of float
+        (gk0, gk1, hk00, hk01, hk10, hk11): the gradient (DN^2 px) and the Hessian
+        (DN^2 px^2) of |F|^2 in k.
+    """
     f = complex(f)
     g0, g1 = complex(g[0]), complex(g[1])
     h00, h01, h11 = complex(hh[0, 0]), complex(hh[0, 1]), complex(hh[1, 1])
@@ -415,7 +524,27 @@ def gk_hk(f, g, hh):
 
 
 def joint_objective(res, used, kappa, phi):
-    """Gradient and Hessian in (kappa, phi) of P = sum over ``used`` of |F(m k)|^2."""
+    """Gradient and Hessian in (kappa, phi) of P = sum over ``used`` of |F(m k)|^2.
+
+    Parameters
+    ----------
+    res : dict
+        (axis, m) -> (F, dF / dk, d2F / dk2): the lattice sums at the current solution, DN,
+        DN px, DN px^2.
+    used : list of (int, int)
+        The (axis, m) harmonics in the objective.
+    kappa : float
+        |k| of the fundamental, rad / px.
+    phi : float
+        The lattice's rotation, rad.
+
+    Returns
+    -------
+    gradient : ndarray (2,)
+        dP / d(kappa, phi), DN^2 px and DN^2 / rad.
+    hessian : ndarray (2, 2)
+        d2P / d(kappa, phi)^2.
+    """
     c, s = math.cos(phi), math.sin(phi)
     g0 = g1 = 0.0
     p00 = p01 = p10 = p11 = 0.0
@@ -451,6 +580,20 @@ def extrapolate_phases(res, kappa0, phi0, kappa1, phi1):
     """The sums moved from (kappa0, phi0) to (kappa1, phi1) by their Taylor series.
 
     As :func:`_extrapolate_numpy` (the reasoning is there), in Python scalars.
+
+    Parameters
+    ----------
+    res : dict
+        (axis, m) -> (F, dF / dk, d2F / dk2) at (kappa0, phi0), DN, DN px, DN px^2.
+    kappa0, phi0 : float
+        Where the sums are: |k| in rad / px, rotation in rad.
+    kappa1, phi1 : float
+        Where to move them to: rad / px, rad.
+
+    Returns
+    -------
+    dict
+        The sums at (kappa1, phi1), keyed as ``res`` (d2F kept).
     """
     ka0, kb0, _, _ = joint_k(kappa0, phi0)
     ka1, kb1, _, _ = joint_k(kappa1, phi1)
@@ -475,6 +618,21 @@ def harmonic_chi2(res, used, noise_f2: float) -> dict:
     As :func:`harmonic_chi2_numpy` (the definition is there), in Python scalars; a 2 x 2
     symmetric Hessian is negative definite when its first element is negative and its
     determinant positive.
+
+    Parameters
+    ----------
+    res : dict
+        (axis, m) -> (F, dF / dk, d2F / dk2): the lattice sums at the current solution, DN,
+        DN px, DN px^2.
+    used : list of (int, int)
+        The (axis, m) harmonics in the objective.
+    noise_f2 : float
+        E|F_noise|^2, DN^2.
+
+    Returns
+    -------
+    dict
+        (axis, m) -> chi2, relative (NaN where the harmonic's |F|^2 is not concave).
     """
     out = {}
     den = max(noise_f2, 1e-300)
@@ -491,11 +649,24 @@ def harmonic_chi2(res, used, noise_f2: float) -> dict:
 
 
 def axis_offsets(res, used):
-    """Per lattice axis its own wave vector's offset from the joint (square) one, rad/px:
-    ((da_u, da_v), (db_u, db_v)), or None where an axis has no concave peak.
+    """Per lattice axis its own wave vector's offset from the joint (square) one, rad/px.
 
     Each harmonic's own periodogram peak lies d from m k of the joint lattice; per axis the
-    d / m of its harmonics, weighted by their Hessians, give that axis's offset."""
+    d / m of its harmonics, weighted by their Hessians, give that axis's offset.
+
+    Parameters
+    ----------
+    res : dict
+        (axis, m) -> (F, dF / dk, d2F / dk2): the lattice sums at the current solution, DN,
+        DN px, DN px^2.
+    used : list of (int, int)
+        The (axis, m) harmonics in the objective.
+
+    Returns
+    -------
+    ((float, float), (float, float)) or None
+        ((da_u, da_v), (db_u, db_v)), rad / px, or None where an axis has no concave peak.
+    """
     # per axis sum W and sum W d / m (W = -m^2 times the harmonic's symmetrised Hessian), in
     # Python scalars: the 2 x 2 arrays and solves of NumPy cost ~0.1 ms a fix
     acc = {0: [0.0] * 5, 1: [0.0] * 5}  # w00, w01, w11, (W d)0, (W d)1
@@ -534,6 +705,23 @@ def non_square_ppm(res, used, kappa, phi) -> tuple[float, float]:
     looks at the screen askew (1 - cos of the tilt: 150 ppm at 1 degree), which camera.json's
     projection accounts for (:func:`~spiralpos.locator.lattice.lens.correct_lattice`).  Still
     views of the twin: within +-10 ppm (20 views).  NaN where an axis has no concave peak.
+
+    Parameters
+    ----------
+    res : dict
+        (axis, m) -> (F, dF / dk, d2F / dk2): the lattice sums at the current solution, DN,
+        DN px, DN px^2.
+    used : list of (int, int)
+        The (axis, m) harmonics in the objective.
+    kappa : float
+        |k| of the fundamental, rad / px.
+    phi : float
+        The lattice's rotation, rad.
+
+    Returns
+    -------
+    (float, float)
+        (anisotropy, shear), ppm.
     """
     off = axis_offsets(res, used)
     if off is None:
@@ -546,9 +734,30 @@ def non_square_ppm(res, used, kappa, phi) -> tuple[float, float]:
 
 
 def residual_step_rad(res, used, kappa, phi, side_px) -> float:
-    """How far (kappa, phi) still is from the peak of P: the phase that the Newton step
-    from the sums ``res`` would move the highest used harmonic by over the window's RMS
-    half-width, rad (inf where P is not concave there)."""
+    """How far (kappa, phi) still is from the peak of P, rad.
+
+    The phase that the Newton step from the sums ``res`` would move the highest used
+    harmonic by over the window's RMS half-width (inf where P is not concave there).
+
+    Parameters
+    ----------
+    res : dict
+        (axis, m) -> (F, dF / dk, d2F / dk2): the lattice sums at the current solution, DN,
+        DN px, DN px^2.
+    used : list of (int, int)
+        The (axis, m) harmonics in the objective.
+    kappa : float
+        |k| of the fundamental, rad / px.
+    phi : float
+        The lattice's rotation, rad.
+    side_px : float
+        The refinement window's side, px.
+
+    Returns
+    -------
+    float
+        The phase, rad.
+    """
     grad, hp = joint_objective(res, used, kappa, phi)
     # the 2 x 2 solve and concavity test in Python scalars (np.linalg's ~0.1 ms a fix)
     h00, h11, h01 = float(hp[0, 0]), float(hp[1, 1]), 0.5 * float(hp[0, 1] + hp[1, 0])
@@ -562,8 +771,24 @@ def residual_step_rad(res, used, kappa, phi, side_px) -> float:
 
 
 def worst_inconsistent(res, keep, noise_f2):
-    """The harmonic of ``keep`` whose own peak disagrees most with the lattice the sums are
-    at, if its chi2 exceeds MAX_HARMONIC_CHI2 and more than three are kept; else None."""
+    """The harmonic of ``keep`` whose own peak disagrees most with the lattice the sums are at.
+
+    Only if its chi2 exceeds MAX_HARMONIC_CHI2 and more than three are kept; else None.
+
+    Parameters
+    ----------
+    res : dict
+        (axis, m) -> (F, dF / dk, d2F / dk2) at the lattice, DN, DN px, DN px^2.
+    keep : list of (int, int)
+        The (axis, m) harmonics in the objective.
+    noise_f2 : float
+        E|F_noise|^2, DN^2.
+
+    Returns
+    -------
+    (int, int) or None
+        The (axis, m) to leave out, or None.
+    """
     if len(keep) <= 3:
         return None
     chi = harmonic_chi2(res, keep, noise_f2)
@@ -583,7 +808,37 @@ def drop_inconsistent_harmonics(res, used, kappa, phi, noise_f2, side_px):
     with chi2 above MAX_HARMONIC_CHI2 is left out of (kappa, phi) and the lattice solved
     again (keeping at least three harmonics); the sums are carried to each new solution
     by their Taylor series (the moves are ~1e-6 of kappa: no pass over the frame).
-    Returns (kappa, phi, sums, hessian, used, rejected).
+
+    Parameters
+    ----------
+    res : dict
+        (axis, m) -> (F, dF / dk, d2F / dk2): the lattice sums at the current solution, DN,
+        DN px, DN px^2.
+    used : list of (int, int)
+        The (axis, m) harmonics in the objective.
+    kappa : float
+        |k| of the fundamental, rad / px.
+    phi : float
+        The lattice's rotation, rad.
+    noise_f2 : float
+        E|F_noise|^2, DN^2.
+    side_px : float
+        The refinement window's side, px.
+
+    Returns
+    -------
+    kappa : float
+        |k| of the fundamental, rad / px.
+    phi : float
+        The lattice's rotation, rad.
+    sums : dict
+        The sums at the solution, keyed as ``res``.
+    hessian : ndarray (2, 2)
+        Of the objective in (kappa, phi) at the solution.
+    used : list of (int, int)
+        The harmonics kept.
+    rejected : list of (int, int)
+        The harmonics left out.
     """
     keep = list(used)
     bad = []
@@ -753,6 +1008,22 @@ class LatticeFine:
 
 
 def fine_failed(message: str, contrast=0.0, snr=0.0) -> LatticeFine:
+    """A failed lattice result: NaN lattice, infinite phase variances.
+
+    Parameters
+    ----------
+    message : str
+        Why it failed.
+    contrast : float
+        The fundamental's amplitude over the mean level, relative.
+    snr : float
+        The strongest peak over the noise (amplitude), relative.
+
+    Returns
+    -------
+    LatticeFine
+        With ``success`` False.
+    """
     m = len(HARMONICS)
     return LatticeFine(
         False,

@@ -54,9 +54,34 @@ KEYSTONE_NOISE = 20e-6
 
 
 def block_grid(shape_hw, small_shape, decimation: int, window_u, window_v):
-    """Full-frame offsets (u', v') of the decimated weight's samples (block centres, as the
-    bilinear upsampling places them), and the full-frame windows ``window_u`` (W,) and
-    ``window_v`` (H,) there: (uu, vv, hu, hv)."""
+    """Full-frame offsets (u', v') of the decimated weight's samples, and the windows there.
+
+    The samples are the block centres, as the bilinear upsampling places them.
+
+    Parameters
+    ----------
+    shape_hw : (int, int)
+        The full frame's (H, W), px.
+    small_shape : (int, int)
+        The decimated weight's (rows, cols).
+    decimation : int
+        The decimation factor.
+    window_u : array_like (W,)
+        The full-frame window along u, relative.
+    window_v : array_like (H,)
+        The full-frame window along v, relative.
+
+    Returns
+    -------
+    uu : ndarray (cols,)
+        The samples' u' from the frame centre, px.
+    vv : ndarray (rows,)
+        The samples' v' from the frame centre, px.
+    hu : ndarray (cols,)
+        ``window_u`` at the samples, relative.
+    hv : ndarray (rows,)
+        ``window_v`` at the samples, relative.
+    """
     h, w = shape_hw
     hs, ws = small_shape
     d = int(decimation)
@@ -68,9 +93,24 @@ def block_grid(shape_hw, small_shape, decimation: int, window_u, window_v):
 
 
 def grid_step(period_px: float, decimation: int) -> int:
-    """Every how many samples of the decimated lit weight its sums need: the weight is a mask
-    blurred by half a lattice period (frontend.lit_weight), so sums over every step-th sample
-    are its sums over all (the first spectral alias is below exp(-2 pi^2 0.8^2) = 3e-6)."""
+    """Every how many samples of the decimated lit weight its sums need.
+
+    The weight is a mask blurred by half a lattice period (frontend.lit_weight), so sums over
+    every step-th sample are its sums over all (the first spectral alias is below
+    exp(-2 pi^2 0.8^2) = 3e-6).
+
+    Parameters
+    ----------
+    period_px : float
+        The lattice period, camera px.
+    decimation : int
+        The weight's decimation factor.
+
+    Returns
+    -------
+    int
+        The step, decimated samples (>= 1).
+    """
     return max(1, int(max(0.5 * period_px / decimation, 0.7) / 0.8))
 
 
@@ -85,6 +125,15 @@ def weight_moments(weight: np.ndarray, uu: np.ndarray, vv: np.ndarray, *, centro
         Non-negative weight; rows along v', columns along u'.
     uu, vv : ndarray (cols,), (rows,)
         The samples' u' and v', px.
+    centroid : bool
+        Return the centroid too.
+
+    Returns
+    -------
+    ndarray (5, 5) or None
+        M, px^(p + q); None for a weight without mass.
+    (ndarray (5, 5) or None, (float, float))
+        With ``centroid``: (M, (u, v) of the centroid, px; NaN without mass).
     """
     w = np.asarray(weight, np.float64)
     s = float(w.sum())
@@ -100,8 +149,20 @@ def weight_moments(weight: np.ndarray, uu: np.ndarray, vv: np.ndarray, *, centro
 
 
 def raw_moments(mom, centroid) -> tuple:
-    """The weight's centroid (u, v), px, and second moments (uu, uv, vv) about the frame
-    centre, px^2, from :func:`weight_moments` and the centroid (NaN without a weight)."""
+    """The weight's centroid and its second moments about the frame centre.
+
+    Parameters
+    ----------
+    mom : ndarray (5, 5) or None
+        :func:`weight_moments` (central moments, px^(p + q)).
+    centroid : (float, float)
+        The weight's centroid (u, v), px.
+
+    Returns
+    -------
+    tuple of float
+        (u, v) px and (uu, uv, vv) px^2; NaN without a weight.
+    """
     if mom is None:
         return (math.nan,) * 5
     cu, cv = centroid
@@ -155,6 +216,11 @@ def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom, *, solved=N
         :func:`weight_moments` of the weight the sums were taken under.
     solved : optional
         :func:`curvatures` of the same arguments, where the caller has them already.
+
+    Returns
+    -------
+    (float, float)
+        (g_u, g_v), relative change of |k| per px.
     """
     nan = (math.nan, math.nan)
     solved = curvatures(res, pairs, kappa, phi, mom) if solved is None else solved
@@ -186,7 +252,30 @@ def keystone_and_acceleration(res, pairs, kappa: float, phi: float, mom, *, solv
     top of a keystone's S = e_a p' + p e_a'.  Per harmonic order read on both axes, the six
     components of S fix (p_u, p_v, A_u, A_v) by least squares; the orders' estimates are
     combined by their median (the keystone as g = -1.5 p).  NaNs where no order is read on
-    both axes.  ``solved``: as :func:`scale_gradient_per_px`'s.
+    both axes.
+
+    Parameters
+    ----------
+    res : dict
+        The lattice stage's sums at one pass: (axis, m) -> (F, dF (2,), d2F (2, 2)), DN,
+        DN px, DN px^2.
+    pairs : list of (axis, m)
+        The harmonics to read.
+    kappa : float
+        |k| of the lattice at that pass, rad / px.
+    phi : float
+        The lattice's rotation at that pass, rad (axis a along (cos phi, sin phi)).
+    mom : ndarray (5, 5) or None
+        :func:`weight_moments` of the weight the sums were taken under (px^p+q).
+    solved : optional
+        :func:`curvatures` of the same arguments, where the caller has them already.
+
+    Returns
+    -------
+    keystone : (float, float)
+        (g_u, g_v), relative change of |k| per px.
+    acceleration : (float, float)
+        (A_u, A_v), px per px^2 of row.
     """
     nan = ((math.nan, math.nan), (math.nan, math.nan))
     solved = curvatures(res, pairs, kappa, phi, mom) if solved is None else solved
@@ -217,10 +306,24 @@ def keystone_and_acceleration(res, pairs, kappa: float, phi: float, mom, *, solv
 
 
 def regression_lever_px2(mom, centroid) -> float:
-    """Where a plane fitted under the weight puts v'^2 at the frame centre, px^2: the value at
-    (0, 0) of the weighted least-squares plane through v'^2 (about the frame centre).  A phase
-    quadratic in v' reads at the centre by this times its curvature over 2 (uniform weight
-    over H rows: H^2 / 12).  NaN without a weight."""
+    """Where a plane fitted under the weight puts v'^2 at the frame centre, px^2.
+
+    The value at (0, 0) of the weighted least-squares plane through v'^2 (about the frame
+    centre).  A phase quadratic in v' reads at the centre by this times its curvature over 2
+    (uniform weight over H rows: H^2 / 12).
+
+    Parameters
+    ----------
+    mom : ndarray (5, 5) or None
+        :func:`weight_moments` (central moments, px^(p + q)).
+    centroid : (float, float)
+        The weight's centroid (u, v), px.
+
+    Returns
+    -------
+    float
+        The lever, px^2 (NaN without a weight).
+    """
     if mom is None:
         return math.nan
     ub, vb = (float(v) for v in centroid)
@@ -235,9 +338,31 @@ def regression_lever_px2(mom, centroid) -> float:
 
 
 def curvatures(res, pairs, kappa: float, phi: float, mom):
-    """Per harmonic of ``pairs`` read, the solution (b_u, b_v, G_uu, G_uv, G_vv) of the five
-    equations Cov(y^e, psi) = Im of the sums' moments: (keys, (5, n) array), or None (no
-    weight, no lattice, nothing read)."""
+    """Per harmonic of ``pairs`` read, the phase's slope and curvature under the weight.
+
+    The solution (b_u, b_v, G_uu, G_uv, G_vv) of the five equations Cov(y^e, psi) = Im of
+    the sums' moments.
+
+    Parameters
+    ----------
+    res : dict
+        The lattice stage's sums at one pass: (axis, m) -> (F, dF (2,), d2F (2, 2)), DN,
+        DN px, DN px^2.
+    pairs : list of (axis, m)
+        The harmonics to read.
+    kappa : float
+        |k| of the lattice at that pass, rad / px.
+    phi : float
+        The lattice's rotation at that pass, rad (axis a along (cos phi, sin phi)).
+    mom : ndarray (5, 5) or None
+        :func:`weight_moments` of the weight the sums were taken under (px^p+q).
+
+    Returns
+    -------
+    (list of (int, int), ndarray (5, n)) or None
+        The harmonics read and per harmonic (b_u, b_v, G_uu, G_uv, G_vv): rad / px and
+        rad / px^2; None without a weight, a lattice or a harmonic read.
+    """
     if mom is None or not (math.isfinite(kappa) and kappa > 0 and math.isfinite(phi)) or not pairs:
         return None
     a = _design(mom)

@@ -330,6 +330,11 @@ def lattice_bend(weighted: np.ndarray, lat) -> float:
         W (I - c), the array the lattice's sums read (``measure_lattice``'s ``out``).
     lat : LatticeFine
         The frame's lattice (successful).
+
+    Returns
+    -------
+    float
+        kappa in the central quarter over kappa, minus 1, relative (NaN: not concave there).
     """
 
     h, w = weighted.shape

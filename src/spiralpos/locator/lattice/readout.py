@@ -74,7 +74,19 @@ __all__ = [
 
 
 def axis_k(theta) -> tuple[np.ndarray, np.ndarray]:
-    """The two axes' wave vectors (rad / px, (u, v)) of theta = (kappa, phi, beta_a, beta_b)."""
+    """The two axes' wave vectors (rad / px, (u, v)) of theta = (kappa, phi, beta_a, beta_b).
+
+    Parameters
+    ----------
+    theta : array_like (4,)
+        (kappa rad / px, phi rad, beta_a rad / px, beta_b rad / px): the lattice and the
+        slopes of its axes' wave vectors along v.
+
+    Returns
+    -------
+    k_a, k_b : ndarray (2,)
+        The wave vectors, rad / px.
+    """
     kappa, phi, ba, bb = (float(t) for t in theta)
     c, s = math.cos(phi), math.sin(phi)
     return np.array([kappa * c, kappa * s + ba]), np.array([-kappa * s, kappa * c + bb])
@@ -96,8 +108,27 @@ def _jacobians(kappa: float, phi: float, ax: int, m: int):
 
 
 def objective(res, used, theta):
-    """Gradient (4,) and Hessian (4, 4) in theta of P = sum over ``used`` of |F(m k)|^2,
-    from the sums ``res`` at theta (``lattice.refine_joint``'s layout)."""
+    """Gradient (4,) and Hessian (4, 4) in theta of P = sum over ``used`` of |F(m k)|^2.
+
+    From the sums ``res`` at theta (``lattice.refine_joint``'s layout).
+
+    Parameters
+    ----------
+    res : dict
+        (axis, m) -> (F, dF / dk, d2F / dk2) at theta, DN, DN px, DN px^2.
+    used : list of (int, int)
+        The (axis, m) harmonics in the objective.
+    theta : array_like (4,)
+        (kappa rad / px, phi rad, beta_a rad / px, beta_b rad / px): the lattice and the
+        slopes of its axes' wave vectors along v.
+
+    Returns
+    -------
+    gradient : ndarray (4,)
+        dP / d theta, DN^2 per unit of each parameter.
+    hessian : ndarray (4, 4)
+        d2P / d theta^2.
+    """
 
     kappa, phi = float(theta[0]), float(theta[1])
     grad = np.zeros(4)
@@ -116,8 +147,22 @@ def objective(res, used, theta):
 
 
 def extrapolate(res, theta0, theta1):
-    """The sums moved from theta0 to theta1 by their Taylor series (as
-    ``lattice.extrapolate_phases``, each axis by its own wave vector's change)."""
+    """The sums moved from theta0 to theta1 by their Taylor series.
+
+    As ``lattice.extrapolate_phases``, each axis by its own wave vector's change.
+
+    Parameters
+    ----------
+    res : dict
+        (axis, m) -> (F, dF / dk, d2F / dk2) at theta0, DN, DN px, DN px^2.
+    theta0, theta1 : array_like (4,)
+        From and to: (kappa rad / px, phi rad, beta_a rad / px, beta_b rad / px).
+
+    Returns
+    -------
+    dict
+        The sums at theta1, keyed as ``res`` (d2F kept).
+    """
     ka0, kb0 = axis_k(theta0)
     ka1, kb1 = axis_k(theta1)
     da, db = ka1 - ka0, kb1 - kb0
@@ -138,7 +183,23 @@ def _move_rad(step, theta, used, side_px: float) -> float:
 
 
 def newton_step(res, used, theta):
-    """The Newton step in all four parameters, or None where P is not concave."""
+    """The Newton step in all four parameters, or None where P is not concave.
+
+    Parameters
+    ----------
+    res : dict
+        (axis, m) -> (F, dF / dk, d2F / dk2) at theta, DN, DN px, DN px^2.
+    used : list of (int, int)
+        The (axis, m) harmonics in the objective.
+    theta : array_like (4,)
+        (kappa rad / px, phi rad, beta_a rad / px, beta_b rad / px): the lattice and the
+        slopes of its axes' wave vectors along v.
+
+    Returns
+    -------
+    ndarray (4,) or None
+        The step in theta's units.
+    """
     return _newton_step(res, used, theta)[0]
 
 
@@ -163,14 +224,42 @@ SLOPE_HARMONICS = (2, 3)
 
 
 def slope_pairs(used) -> list:
-    """The harmonics the slopes rest on: ``SLOPE_HARMONICS`` of each axis, or every used one
-    where an axis has none of those."""
+    """The harmonics the slopes rest on.
+
+    ``SLOPE_HARMONICS`` of each axis, or every used one where an axis has none of those.
+
+    Parameters
+    ----------
+    used : list of (int, int)
+        The (axis, m) harmonics in the objective.
+
+    Returns
+    -------
+    list of (int, int)
+        The (axis, m) harmonics for the slopes.
+    """
     sp = [pm for pm in used if pm[1] in SLOPE_HARMONICS]
     return sp if {ax for ax, _ in sp} == {0, 1} else list(used)
 
 
 def square_step(res, used, theta):
-    """Newton step in (kappa, phi) with the slopes held (4-vector, zeros for them), or None."""
+    """Newton step in (kappa, phi) with the slopes held (4-vector, zeros for them), or None.
+
+    Parameters
+    ----------
+    res : dict
+        (axis, m) -> (F, dF / dk, d2F / dk2) at theta, DN, DN px, DN px^2.
+    used : list of (int, int)
+        The (axis, m) harmonics in the objective.
+    theta : array_like (4,)
+        (kappa rad / px, phi rad, beta_a rad / px, beta_b rad / px): the lattice and the
+        slopes of its axes' wave vectors along v.
+
+    Returns
+    -------
+    ndarray (4,) or None
+        The step in theta's units; None where P is not concave in (kappa, phi).
+    """
     grad, hess = objective(res, used, theta)
     h2 = hess[:2, :2]
     try:
@@ -191,6 +280,28 @@ def refine(image, res, used, kappa: float, phi: float, *, last_pass: dict, itera
     last pass over the frame's parameters under ``"theta"`` (set here when a step takes a
     pass).  None where the objective is not concave (a lattice axis without a usable
     harmonic) or the steps do not converge.
+
+    Parameters
+    ----------
+    image : ndarray (H, W) float32
+        The weighted, mean-removed plane the square refinement read, DN.
+    res : dict
+        (axis, m) -> (F, dF / dk, d2F / dk2) at (kappa, phi), DN, DN px, DN px^2.
+    used : list of (int, int)
+        The (axis, m) harmonics in the objective.
+    kappa : float
+        The square lattice's |k|, rad / px.
+    phi : float
+        The square lattice's rotation, rad.
+    last_pass : dict
+        Gets the parameters of the last pass over the frame under ``"theta"``.
+    iterations : int
+        At most this many Newton steps per stage.
+
+    Returns
+    -------
+    (ndarray (4,), dict) or None
+        theta (kappa rad / px, phi rad, beta_a, beta_b rad / px) and the sums there.
     """
     theta = np.array([kappa, phi, 0.0, 0.0])
     # each attempt records its own passes: the sums at the end are carried from its last one
@@ -254,11 +365,29 @@ def _sums_at(image, keys, theta, hw_u, hw_v) -> dict:
 
 
 def region_kappa(region, lat, height_px: int, *, iterations: int = 2) -> float:
-    """The scale kappa (rad / px) of a corrected rolling-shutter lattice ``lat`` read on
-    ``region`` alone (an array of W (I - c) centred on the frame's centre, as the frame's
-    central quarter), the slopes held at the frame's: (kappa, phi) Newton-stepped from the
-    frame's solution.  A straight view reads the frame's kappa there, whatever the readout
-    did; a lens stretches the centre less than the frame.  NaN where not concave."""
+    """The scale kappa (rad / px) of a corrected rolling-shutter lattice read on a region alone.
+
+    The slopes are held at the frame's: (kappa, phi) Newton-stepped from the frame's
+    solution.  A straight view reads the frame's kappa there, whatever the readout did; a
+    lens stretches the centre less than the frame.
+
+    Parameters
+    ----------
+    region : ndarray (h, w) float32
+        An array of W (I - c) centred on the frame's centre (as the frame's central
+        quarter), DN.
+    lat : LatticeFine
+        The corrected rolling-shutter lattice of the frame.
+    height_px : int
+        The frame's height H, px.
+    iterations : int
+        At most this many Newton steps.
+
+    Returns
+    -------
+    float
+        kappa, rad / px (NaN where not concave).
+    """
 
     kappa, phi = float(lat.kappa_rad_per_px), float(lat.phi_rad)
     c, s = math.cos(phi), math.sin(phi)
@@ -276,11 +405,33 @@ def region_kappa(region, lat, height_px: int, *, iterations: int = 2) -> float:
 
 
 def covariance(res, used, slopes_used, theta, noise_f2: float):
-    """Covariances of (kappa, phi) and of the slopes (2 x 2 each), or None where not
-    concave: the slopes' from the four-parameter objective of their harmonics (those of
+    """Covariances of (kappa, phi) and of the slopes (2 x 2 each), or None where not concave.
+
+    The slopes' from the four-parameter objective of their harmonics (those of
     ``slopes_used`` that :func:`slope_pairs` takes, as :func:`refine` did); (kappa, phi)'s
     from every ``used`` harmonic's with the slopes held, plus what the slopes' error moves
-    them by (-H_kk^-1 H_kb per unit slope)."""
+    them by (-H_kk^-1 H_kb per unit slope).
+
+    Parameters
+    ----------
+    res : dict
+        (axis, m) -> (F, dF / dk, d2F / dk2) at theta, DN, DN px, DN px^2.
+    used : list of (int, int)
+        The (axis, m) harmonics in the objective.
+    slopes_used : list of (int, int)
+        The harmonics the slopes were fitted to (before :func:`slope_pairs`).
+    theta : array_like (4,)
+        (kappa rad / px, phi rad, beta_a rad / px, beta_b rad / px): the lattice and the
+        slopes of its axes' wave vectors along v.
+    noise_f2 : float
+        E|F_noise|^2, DN^2.
+
+    Returns
+    -------
+    (ndarray (2, 2), ndarray (2, 2)) or None
+        The covariance of (kappa, phi), (rad / px)^2, rad^2 / px and rad^2, and that of
+        (beta_a, beta_b), (rad / px)^2.
+    """
     _, hs = objective(res, slope_pairs(slopes_used), theta)
     _, ha = objective(res, used, theta)
     try:
@@ -295,10 +446,36 @@ def covariance(res, used, slopes_used, theta, noise_f2: float):
 
 
 def drop_inconsistent(res, used, theta, noise_f2: float, side_px: float):
-    """``lattice.drop_inconsistent_harmonics`` for the rolling-shutter lattice: the harmonics whose
-    own peak disagrees with it left out of (kappa, phi) one at a time (chi2 above
-    ``lattice.MAX_HARMONIC_CHI2``, at least three kept), the slopes held.  Returns (theta,
-    sums, used, rejected)."""
+    """``lattice.drop_inconsistent_harmonics`` for the rolling-shutter lattice.
+
+    The harmonics whose own peak disagrees with it are left out of (kappa, phi) one at a
+    time (chi2 above ``lattice.MAX_HARMONIC_CHI2``, at least three kept), the slopes held.
+
+    Parameters
+    ----------
+    res : dict
+        (axis, m) -> (F, dF / dk, d2F / dk2) at theta, DN, DN px, DN px^2.
+    used : list of (int, int)
+        The (axis, m) harmonics in the objective.
+    theta : array_like (4,)
+        (kappa rad / px, phi rad, beta_a rad / px, beta_b rad / px): the lattice and the
+        slopes of its axes' wave vectors along v.
+    noise_f2 : float
+        E|F_noise|^2, DN^2.
+    side_px : float
+        The refinement window's side, px.
+
+    Returns
+    -------
+    theta : ndarray (4,)
+        The lattice and slopes at the solution, theta's units.
+    sums : dict
+        The sums there.
+    used : list of (int, int)
+        The harmonics kept.
+    rejected : list of (int, int)
+        The harmonics left out.
+    """
 
     keep = list(used)
     bad = []
@@ -323,8 +500,27 @@ def drop_inconsistent(res, used, theta, noise_f2: float, side_px: float):
 
 
 def readout_motion_px(theta, cov_beta, height_px: int):
-    """How far the image of the screen moved from the first row's readout to the last's,
-    (u, v) px, and its covariance (2 x 2, px^2): -D with D = H / kappa (beta_a e_a + beta_b e_b)."""
+    """How far the image of the screen moved from the first row's readout to the last's.
+
+    -D with D = H / kappa (beta_a e_a + beta_b e_b).
+
+    Parameters
+    ----------
+    theta : array_like (4,)
+        (kappa rad / px, phi rad, beta_a rad / px, beta_b rad / px): the lattice and the
+        slopes of its axes' wave vectors along v.
+    cov_beta : array_like (2, 2)
+        The covariance of (beta_a, beta_b), (rad / px)^2.
+    height_px : int
+        The frame's height H, px.
+
+    Returns
+    -------
+    motion : ndarray (2,)
+        (u, v), px.
+    covariance : ndarray (2, 2)
+        Its covariance, px^2.
+    """
     kappa, phi = float(theta[0]), float(theta[1])
     c, s = math.cos(phi), math.sin(phi)
     jac = -(height_px / kappa) * np.array([[c, -s], [s, c]])  # columns e_a, e_b
@@ -333,20 +529,57 @@ def readout_motion_px(theta, cov_beta, height_px: int):
 
 
 def unshear_px(uv_px, motion_px, height_px: int) -> np.ndarray:
-    """Image points (n, 2), px, where the centre row's readout saw them: the row at v was
-    read (v - H / 2) / H of the readout after the centre row, when the image had moved on by
-    that fraction of ``motion_px`` (:func:`readout_motion_px`'s first row to last)."""
+    """Image points (n, 2), px, where the centre row's readout saw them.
+
+    The row at v was read (v - H / 2) / H of the readout after the centre row, when the image
+    had moved on by that fraction of ``motion_px``.
+
+    Parameters
+    ----------
+    uv_px : array_like (n, 2)
+        The points (u, v), px.
+    motion_px : array_like (2,)
+        The image's motion from the first row's readout to the last's
+        (:func:`readout_motion_px`), px.
+    height_px : int
+        The frame's height H, px.
+
+    Returns
+    -------
+    ndarray (n, 2)
+        The points, px.
+    """
     uv = np.asarray(uv_px, np.float64)
     t = (uv[:, 1] - 0.5 * height_px) / height_px
     return uv - t[:, None] * np.asarray(motion_px, np.float64)[None, :]
 
 
 def centre_variance_px2(theta, cov_beta, centroid_px, height_px: int) -> float:
-    """The variance the slopes add to the lattice's position at the frame centre, px^2, the
-    larger axis's.  The phases are read at the lit weight's centroid (u-bar, v-bar) and carried
-    to the centre by the lattice's four parameters: the slopes' noise adds v-bar^2 var(beta) /
-    kappa^2, and their systematic (``SLOPE_SYSTEMATIC_PX`` of readout motion, as a strain of
-    that over H, which bends kappa and phi too) |centroid|^2 / H^2 times its square."""
+    """The variance the slopes add to the lattice's position at the frame centre, px^2.
+
+    The larger axis's.  The phases are read at the lit weight's centroid (u-bar, v-bar) and
+    carried to the centre by the lattice's four parameters: the slopes' noise adds v-bar^2
+    var(beta) / kappa^2, and their systematic (``SLOPE_SYSTEMATIC_PX`` of readout motion, as
+    a strain of that over H, which bends kappa and phi too) |centroid|^2 / H^2 times its
+    square.
+
+    Parameters
+    ----------
+    theta : array_like (4,)
+        (kappa rad / px, phi rad, beta_a rad / px, beta_b rad / px): the lattice and the
+        slopes of its axes' wave vectors along v.
+    cov_beta : array_like (2, 2)
+        The covariance of (beta_a, beta_b), (rad / px)^2.
+    centroid_px : (float, float)
+        The lit weight's centroid (u, v) from the frame centre, px (NaN: 0).
+    height_px : int
+        The frame's height H, px.
+
+    Returns
+    -------
+    float
+        The variance, px^2.
+    """
     u, v = (float(c) if math.isfinite(c) else 0.0 for c in centroid_px)
     var = max(float(cov_beta[0][0]), float(cov_beta[1][1]))
     return v * v * var / float(theta[0]) ** 2 + (u * u + v * v) * (SLOPE_SYSTEMATIC_PX / height_px) ** 2
@@ -373,12 +606,26 @@ READOUT_NOISE_PX = 0.004
 
 
 def chosen_lattice(lat, shape_hw):
-    """The lattice a rolling-shutter camera's fix rests on: ``lat`` (the readout corrected)
-    where its motion reading exceeds ``READOUT_GATE_PX``, else its ``square_fit`` with the
-    reading kept and (|centroid| / H)^2 (|D|^2 - ``READOUT_NOISE_PX``^2, at least 0) as
-    ``readout_centre_var_px2`` (what an uncorrected motion of the reading's size beyond the
-    still views' can move the centre by: the square fit's phases are read at the lit weight's
-    centroid).  Any other lattice as it is."""
+    """The lattice a rolling-shutter camera's fix rests on.
+
+    ``lat`` (the readout corrected) where its motion reading exceeds ``READOUT_GATE_PX``,
+    else its ``square_fit`` with the reading kept and (|centroid| / H)^2 (|D|^2 -
+    ``READOUT_NOISE_PX``^2, at least 0) as ``readout_centre_var_px2`` (what an uncorrected
+    motion of the reading's size beyond the still views' can move the centre by: the square
+    fit's phases are read at the lit weight's centroid).  Any other lattice as it is.
+
+    Parameters
+    ----------
+    lat : LatticeFine
+        The lattice stage's result.
+    shape_hw : (int, int)
+        The frame's (H, W), px.
+
+    Returns
+    -------
+    LatticeFine
+        The lattice to use.
+    """
     from dataclasses import replace
 
     if not (lat.success and lat.rolling_shutter and lat.readout_corrected) or lat.square_fit is None:
@@ -417,12 +664,26 @@ ACCEL_SIGMA_PX = 0.03
 
 
 def with_acceleration(lat, shape_hw):
-    """A corrected rolling-shutter lattice with its readout's acceleration taken into
-    account: beyond ``ACCEL_GATE_PX`` of reading, its phases moved to the centre row's (the
-    image of the fitted plane moved back by A lever / 2), the keystone the one read jointly
-    with A, and the reading's noise in ``readout_centre_var_px2``; within it, the reading's
-    part beyond ``ACCEL_NOISE_PX`` as what it can move the centre by.  Any other lattice, or
-    one without a reading, as it is."""
+    """A corrected rolling-shutter lattice with its readout's acceleration taken into account.
+
+    Beyond ``ACCEL_GATE_PX`` of reading, its phases moved to the centre row's (the image of
+    the fitted plane moved back by A lever / 2), the keystone the one read jointly with A,
+    and the reading's noise in ``readout_centre_var_px2``; within it, the reading's part
+    beyond ``ACCEL_NOISE_PX`` as what it can move the centre by.  Any other lattice, or one
+    without a reading, as it is.
+
+    Parameters
+    ----------
+    lat : LatticeFine
+        The lattice stage's result.
+    shape_hw : (int, int)
+        The frame's (H, W), px.
+
+    Returns
+    -------
+    LatticeFine
+        The lattice to use.
+    """
     from dataclasses import replace
 
     if not (lat.success and lat.readout_corrected):

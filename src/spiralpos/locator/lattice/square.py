@@ -179,7 +179,26 @@ def find_peaks_coarse(
 def refine_peaks(image: np.ndarray, k0: np.ndarray, *, iterations: int = 4, tol_rad_per_px: float = 1e-9):
     """Newton search for the maxima of |F(k)|^2 near each row of ``k0``.
 
-    Returns (k, F, iterations), with F the complex windowed sums at the refined k.
+    Parameters
+    ----------
+    image : ndarray (H, W) float32
+        The plane (or a window of it), DN.
+    k0 : ndarray (n, 2)
+        The start wave vectors, rad / px.
+    iterations : int
+        At most this many Newton steps.
+    tol_rad_per_px : float
+        Stop when every step is shorter than this, rad / px.
+
+    Returns
+    -------
+    k : ndarray (n, 2)
+        The refined wave vectors, rad / px.
+    sums : list of (complex, ndarray (2,), ndarray (2, 2))
+        Per wave vector the Hann-windowed sums (F, dF / dk, d2F / dk2) at k: DN, DN px,
+        DN px^2.
+    iterations : int
+        The steps taken.
     """
     h, w = image.shape
     hw_u = hann_window(w).astype(np.float64)
@@ -234,8 +253,20 @@ def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float]
     The two fundamentals are refined separately (a window half the frame around the lit
     FFT window, then the whole frame) and merged into one square lattice, weighted by
     their heights; the joint refinement with harmonics then starts well inside the
-    main lobe.  None when no peak pair stands out.  ``image``: float32, or the frame's
-    uint8 / uint16 plane (only the windows searched are converted).
+    main lobe.  None when no peak pair stands out.
+
+    Parameters
+    ----------
+    image : ndarray (H, W)
+        float32, or the frame's uint8 / uint16 plane (only the windows searched are
+        converted), DN.
+    period_range_px : (float, float)
+        Periods to search, camera px.
+
+    Returns
+    -------
+    (float, float) or None
+        (kappa rad / px, phi rad in [-pi/4, pi/4)), or None.
     """
     found = find_peaks_coarse(image, period_range_px=period_range_px)
     if found is None:
@@ -295,6 +326,14 @@ def measure_lattice(
     weight : ndarray (H, W) float32, optional
         Smooth weight in [0, 1] (the lit mask): keeps the line edges, where the lattice's
         local phase is perturbed by the optics, out of the sums.
+    iterations : int
+        Newton steps of the joint refinement of every harmonic.
+    min_snr : float
+        The strongest peak over the noise (amplitude) below which no lattice is found,
+        relative.
+    min_contrast : float
+        The fundamental's amplitude over the mean level below which no lattice is found,
+        relative.
     demean : bool
         With a weight: sum W (I - c) e^{-i k u'} with c the weighted mean level (DN), not
         W I.  A weight upsampled from a decimated grid carries spectral images of itself
@@ -324,6 +363,11 @@ def measure_lattice(
         the view did during the readout, and ``readout_motion_px`` says what it did; the
         square lattice comes with it as ``square_fit`` (for views that read no motion
         beyond what still views read, :func:`~spiralpos.locator.lattice.readout.chosen_lattice`).
+
+    Returns
+    -------
+    LatticeFine
+        The lattice (``success`` False, with the reason, when none is found).
     """
     h, w = image.shape
     if start is None:

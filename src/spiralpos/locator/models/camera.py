@@ -545,6 +545,22 @@ def _per_axis_table(
 
 
 def load_camera(path: str | os.PathLike) -> CameraInfo:
-    """Read a camera.json written by :meth:`CameraInfo.save`."""
+    """Read a camera.json written by :meth:`CameraInfo.save`.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The camera.json.
+
+    Returns
+    -------
+    CameraInfo
+        The camera's calibration.
+
+    Raises
+    ------
+    SpiralposError
+        The file can not be read, is not a camera.json, or a field is wrong (ConfigError).
+    """
 
     return CameraInfo.from_dict(read_json_object(path, "camera.json"))

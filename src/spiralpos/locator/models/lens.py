@@ -61,7 +61,25 @@ __all__ = ["check_coefficients", "displacement_px", "view_displacement_px"]
 
 
 def check_coefficients(k1: object, k2: object, name: str = "camera.lens") -> tuple[float, float]:
-    """(k1, k2) as floats, or a ConfigError with one line."""
+    """(k1, k2) as floats, or a ConfigError with one line.
+
+    Parameters
+    ----------
+    k1, k2 : object
+        The radial coefficients, relative (at rho = 1, half the frame's diagonal).
+    name : str
+        Where they come from, for the message.
+
+    Returns
+    -------
+    (float, float)
+        (k1, k2).
+
+    Raises
+    ------
+    ConfigError
+        A coefficient is not a finite number in -0.5 .. 0.5.
+    """
     out = []
     for n, v in (("k1", k1), ("k2", k2)):
         if (
@@ -86,9 +104,27 @@ def displacement_px(
 ) -> tuple[np.ndarray, np.ndarray]:
     """delta(d) at sensor offsets (du, dv) px from the frame centre: (ddu, ddv), px.
 
-    ``centre``: the distortion's centre c from the frame centre, px (a decentred lens):
-    delta(d) = (d - c)(k1 rho^2 + k2 rho^4), rho = |d - c| over half the diagonal;
-    ``tangential``: (p1, p2), the decentring terms (module docstring)."""
+    delta(d) = (d - c)(k1 rho^2 + k2 rho^4), rho = |d - c| over half the diagonal, plus the
+    tangential terms (module docstring).
+
+    Parameters
+    ----------
+    du, dv : array_like
+        The sensor offsets from the frame centre, px.
+    shape_hw : (int, int)
+        The frame's (H, W), px.
+    k1, k2 : float
+        The radial coefficients, relative.
+    centre : (float, float)
+        The distortion's centre c from the frame centre, px (a decentred lens).
+    tangential : (float, float)
+        (p1, p2), the decentring terms, relative.
+
+    Returns
+    -------
+    ddu, ddv : ndarray
+        The displacement, px.
+    """
     h, w = shape_hw
     inv_r2 = 4.0 / (float(h) * h + float(w) * w)
     du = np.asarray(du, float) - centre[0]
@@ -116,10 +152,33 @@ def view_displacement_px(
     keystone_per_px: tuple[float, float] = (0.0, 0.0),
     tangential: tuple[float, float] = (0.0, 0.0),
 ) -> tuple[np.ndarray, np.ndarray]:
-    """What the pixel at offset (du, dv) px sees minus (du, dv): the lens's field
-    (:func:`displacement_px`, radial and ``tangential``), then the view's projection X =
-    (I + N) x / (1 + p . x) (module docstring; N from ``stretch`` = (a, s), p =
-    ``keystone_per_px``), px."""
+    """What the pixel at offset (du, dv) px sees minus (du, dv), px.
+
+    The lens's field (:func:`displacement_px`, radial and ``tangential``), then the view's
+    projection X = (I + N) x / (1 + p . x) (module docstring).
+
+    Parameters
+    ----------
+    du, dv : array_like
+        The sensor offsets from the frame centre, px.
+    shape_hw : (int, int)
+        The frame's (H, W), px.
+    k1, k2 : float
+        The radial coefficients, relative.
+    centre : (float, float)
+        The distortion's centre from the frame centre, px.
+    stretch : (float, float)
+        (a, s) of the view's stretch N = [[a, s], [s, -a]], relative.
+    keystone_per_px : (float, float)
+        p, the view's keystone, 1 / px.
+    tangential : (float, float)
+        (p1, p2), the decentring terms, relative.
+
+    Returns
+    -------
+    ddu, ddv : ndarray
+        The displacement, px.
+    """
     du = np.asarray(du, float)
     dv = np.asarray(dv, float)
     xu, xv = du, dv

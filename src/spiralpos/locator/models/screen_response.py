@@ -221,8 +221,29 @@ _LIGHT: dict = {}
 
 
 def linear_light(framebuffer: np.ndarray, black_level: float, gamma: float) -> np.ndarray:
-    """The linear light of every LCD pixel with a dark border of ``LIGHT_BORDER_PX`` cells
-    (float64, read-only; the last few are kept, the framebuffer is never copied)."""
+    """The linear light of every LCD pixel with a dark border of ``LIGHT_BORDER_PX`` cells.
+
+    Float64, read-only; the last few are kept, the framebuffer is never copied.
+
+    Parameters
+    ----------
+    framebuffer : ndarray (rows, cols) uint8
+        The pattern's framebuffer, screen px.
+    black_level : float
+        The linear light of value 0, relative to value 255's.
+    gamma : float
+        The display's gamma.
+
+    Returns
+    -------
+    ndarray (rows + 2 b, cols + 2 b) float64
+        Linear light per LCD pixel, 0 .. 1, relative (b = ``LIGHT_BORDER_PX``).
+
+    Raises
+    ------
+    ConfigError
+        The framebuffer is not a 2-D uint8 array.
+    """
     fb = np.asarray(framebuffer)
     if fb.ndim != 2 or fb.dtype != np.uint8:
         raise ConfigError("pattern.framebuffer", f"{fb.shape} {fb.dtype}", "a 2-D uint8 array")
@@ -246,9 +267,27 @@ LENS_FORMS = (
 
 
 def lens_tuple(distortion: Sequence[float]) -> tuple[float, ...]:
-    """(k1, k2, centre u, centre v, a, s, p_u, p_v, p1, p2) from (k1, k2), (k1, k2, u, v),
-    the first eight or all ten: the lens's radial distortion, the view's projection and the
-    lens's tangential terms (:mod:`spiralpos.locator.models.lens`)."""
+    """(k1, k2, centre u, centre v, a, s, p_u, p_v, p1, p2) from a shorter or full form.
+
+    The lens's radial distortion, the view's projection and the lens's tangential terms
+    (:mod:`spiralpos.locator.models.lens`).
+
+    Parameters
+    ----------
+    distortion : sequence of float
+        (k1, k2), (k1, k2, u, v), the first eight or all ten: relative, px, relative, 1 / px,
+        relative.
+
+    Returns
+    -------
+    tuple of float
+        The ten, the missing ones zero.
+
+    Raises
+    ------
+    ConfigError
+        Not of 2, 4, 8 or 10 numbers.
+    """
     d = tuple(float(c) for c in distortion)
     if len(d) not in (2, 4, 8, 10):
         raise ConfigError("distortion", distortion, LENS_FORMS)
@@ -264,9 +303,34 @@ def model_field(
     step: int,
     distortion: Sequence[float] = (0.0, 0.0),
 ) -> np.ndarray:
-    """F (the model without g and o) at every ``step``-th pixel of a frame at ``pose``,
-    through a lens of radial distortion ``distortion`` = (k1, k2[, centre u, v px[, a, s, p_u,
-    p_v]]) (:mod:`spiralpos.locator.models.lens`: with the view's projection)."""
+    """F (the model without g and o) at every ``step``-th pixel of a frame at ``pose``.
+
+    Seen through a lens of radial distortion ``distortion`` (:mod:`spiralpos.locator.models.lens`:
+    with the view's projection).
+
+    Parameters
+    ----------
+    response : ScreenResponse
+        The image model of the screen-camera pair.
+    light : ndarray
+        :func:`linear_light` of the pattern's framebuffer.
+    pitch_mm : float
+        The screen's pixel pitch, mm.
+    shape_hw : (int, int)
+        The frame's (H, W), px.
+    pose : Pose
+        The camera's pose (mm, rad, mm / px).
+    step : int
+        Every how many pixels along both axes, px.
+    distortion : sequence of float
+        (k1, k2[, centre u, v px[, a, s, p_u, p_v[, p1, p2]]]), as :func:`lens_tuple` reads.
+
+    Returns
+    -------
+    ndarray (ceil((H - step // 2) / step), ceil((W - step // 2) / step)) float64
+        The model's light at the centres of every ``step``-th row and column from
+        ``step // 2``, times the vignetting, relative.
+    """
     (sa, at), (sb, bt) = response.profiles(pose.scale_mm_per_px, pitch_mm)
     h, w = shape_hw
     return field_sampled(
@@ -311,8 +375,21 @@ VIGNETTING_NAMES = ("vignetting_rho2", "vignetting_rho4")  # appended when fitte
 
 
 def unpack_parameters(v: np.ndarray, template: ScreenResponse) -> ScreenResponse:
-    """The response of parameter vector ``v`` (11 shape parameters, then the two of the
-    vignetting when it is fitted)."""
+    """The response of parameter vector ``v``.
+
+    Parameters
+    ----------
+    v : ndarray (11,) or (13,)
+        11 shape parameters (``PARAMETER_NAMES``), then the two of the vignetting when it
+        is fitted.
+    template : ScreenResponse
+        The response whose other fields are kept.
+
+    Returns
+    -------
+    ScreenResponse
+        ``template`` with the parameters of ``v``.
+    """
     from dataclasses import replace
 
     c = v[0]
@@ -330,6 +407,26 @@ def unpack_parameters(v: np.ndarray, template: ScreenResponse) -> ScreenResponse
 
 
 def pack_parameters(r: ScreenResponse, vignetting: bool) -> np.ndarray:
+    """The parameter vector of a response, as :func:`unpack_parameters` reads it.
+
+    Parameters
+    ----------
+    r : ScreenResponse
+        The response (three stripes).
+    vignetting : bool
+        Append the vignetting's two parameters (when it is fitted).
+
+    Returns
+    -------
+    ndarray (11,) or (13,)
+        The parameters, in the order of ``PARAMETER_NAMES`` (pitch units, relative
+        weights, px, relative) and ``VIGNETTING_NAMES``.
+
+    Raises
+    ------
+    ConfigError
+        The response has not three stripes.
+    """
     if len(r.stripes_pitch) != 3:
         raise ConfigError(
             "start.stripes_pitch", r.stripes_pitch, "three stripes (the calibration fits an RGB stripe panel)"
