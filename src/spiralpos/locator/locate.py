@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import ConfigError, FrameError
 from ..geometry import wrap_angle_rad
-from ..pattern import PRIMARY_CHANNEL, Pattern, load_pattern
+from ..pattern import Pattern, load_pattern
 from ..pose import Pose
 from .fix import Diagnostics, Fix, no_fix
 from .frontend import edge_points, front_end_decimation, line_width_px, saturated_fraction, select_plane
@@ -38,7 +38,6 @@ from .lattice.readout import chosen_lattice, unshear_px, with_acceleration
 from .lattice.square import coarse_lattice, measure_lattice
 from .limits import DEFAULT_LIMITS, Limits
 from .models.camera import CameraInfo, load_camera
-from .models.primary import primary_lattice
 from .paper_coarse import locate_paper
 from .polish import polish
 from .spiral_fit import fit_spiral
@@ -257,9 +256,6 @@ def _locate(frame, pattern, camera, prior, method, limits: Limits) -> Fix:
     # the frame's own plane (uint8 / uint16) is what every stage reads; the FFT search of
     # the lattice converts just the windows it searches (a quarter of the frame) to float32
     plane = select_plane(frame, camera.colour)
-    if frame.ndim == 3 and pattern.single_primary:
-        # a colour frame of a single-primary pattern: that primary's plane sees its light
-        plane = np.ascontiguousarray(frame[:, :, 2 - PRIMARY_CHANNEL[pattern.primary]])
     sat = saturated_fraction(plane)
     fr = _Frame(frame, plane, pattern, camera, ppose, method, limits, sat)
     bad = check_saturation(sat, limits=limits)
@@ -485,12 +481,6 @@ def _lattice_fix(fr: _Frame, reading: _LatticeReading, coarse: _Coarse, clock: _
     )
     if bad:
         return no_fix(bad, method=fr.method, diagnostics=_diag(fr, lat, edges, fit, clock, agreement=coarse.agreement))
-    shown = primary_lattice(pattern)
-    if shown is not None:
-        # a single-primary pattern: its light's centroid is the sub-pixel's centre by the
-        # layout, every harmonic known; camera.json's lattice (offsets, floors, depths) is
-        # of the white pattern's light and does not apply
-        camera = replace(camera, lattice=shown)
     fine = fuse(
         lat,
         fit.theta_rad,
@@ -551,9 +541,6 @@ def _lattice_fix(fr: _Frame, reading: _LatticeReading, coarse: _Coarse, clock: _
     )
     if camera.screen_response is None:
         return fix
-    if pattern.single_primary:
-        why = f"not polished: the screen response models the white pattern, this one lights {pattern.primary} alone"
-        return replace(fix, diagnostics=_with_polish(fix.diagnostics, why, math.nan, clock, time.perf_counter()))
     if lat.readout_corrected:
         # the image model is of a still view: a fix that models the readout's motion
         # stays the lattice fix (below the gate the polish runs, the reading's effect
