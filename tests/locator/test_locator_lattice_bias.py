@@ -125,17 +125,15 @@ def test_a_harmonic_with_its_own_wave_vector_is_left_out_of_the_scale(rng, monke
     assert abs(lat0.kappa_rad_per_px / kappa - 1) > 6 * sig
 
 
-def test_consistent_harmonics_are_all_kept(rng):
-    from spiralpos.locator.lattice import core as L
+def test_consistent_harmonics_are_all_kept(rng, monkeypatch):
+    from spiralpos.locator.lattice import square
 
     img, kappa = _stripe_like_lattice(rng, 0.0)
     calls = []
-    real = L.drop_inconsistent_harmonics
-    lat = None
-    try:
-        L.drop_inconsistent_harmonics = lambda *a: calls.append(real(*a)) or calls[-1]
-        lat = measure_lattice(img, period_range_px=(12.0, 17.0), start=(kappa * (1 + 2e-5), 0.03))
-    finally:
-        L.drop_inconsistent_harmonics = real
+    real = square.drop_inconsistent_harmonics
+    # (measure_lattice calls it by the name square.py imported)
+    monkeypatch.setattr(square, "drop_inconsistent_harmonics", lambda *a: calls.append(real(*a)) or calls[-1])
+    lat = measure_lattice(img, period_range_px=(12.0, 17.0), start=(kappa * (1 + 2e-5), 0.03))
+    monkeypatch.setattr(square, "drop_inconsistent_harmonics", real)
     assert lat.success and calls and calls[-1][5] == []
     assert abs(lat.kappa_rad_per_px / kappa - 1) < 4 * math.sqrt(lat.cov_kappa_phi[0, 0]) / kappa

@@ -151,7 +151,9 @@ def test_the_polish_sees_through_the_tilt(tilted_twin, default_pattern, tilted_c
     from spiralpos.locator.polish import polish
 
     plane = tilted_twin.render(pose, np.random.default_rng(4)).image
-    straight = polish(plane, default_pattern, calibrated_response.response, fix.pose, distortion=tilted_camera.lens[:4])
+    straight = polish(
+        plane, default_pattern, calibrated_response.response, fix.pose, distortion=tilted_camera.lens_terms[:4]
+    )
     assert not straight.success or math.hypot(straight.pose.x_mm - pose.x_mm, straight.pose.y_mm - pose.y_mm) > 8e-6
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from spiralpos.locator import locate
+from spiralpos.locator.limits import DEFAULT_LIMITS
 from spiralpos.locator.locate import _locate
 from spiralpos.pose import Pose
 
@@ -38,7 +39,7 @@ def test_prior_off_by_pitches_or_far(twin, calibrated_camera, pose):
     ]
     for prior in priors:
         # the tracking path alone (no cold retry): ok only with the right position
-        tr = _locate(frame, pattern, calibrated_camera, prior, "production")
+        tr = _locate(frame, pattern, calibrated_camera, prior, "production", DEFAULT_LIMITS)
         assert not (tr.ok and _wrong(pose, tr)), (prior, tr.x_mm - pose.x_mm, tr.y_mm - pose.y_mm)
         # and the public call: a tracking fix that fails falls back to a cold fix
         fix = locate(frame, pattern, calibrated_camera, prior=prior)
@@ -73,7 +74,7 @@ def test_prior_turned_or_scaled(twin, calibrated_camera, pose):
         prior = Pose(
             pose.x_mm + 0.004, pose.y_mm - 0.003, pose.theta_rad + d_theta, pose.scale_mm_per_px * (1.0 + d_scale)
         )
-        tr = _locate(frame, pattern, calibrated_camera, prior, "production")
+        tr = _locate(frame, pattern, calibrated_camera, prior, "production", DEFAULT_LIMITS)
         assert not (tr.ok and _wrong(pose, tr)), (d_theta, d_scale, tr.x_mm - pose.x_mm, tr.y_mm - pose.y_mm)
         if abs(d_theta) <= 3e-3 and abs(d_scale) <= 3e-3:
             # within the capture stage's reach: still a tracking fix
