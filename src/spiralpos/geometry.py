@@ -35,7 +35,20 @@ MAX_B = 10.0
 
 
 def wrap_angle_rad(angle_rad: ArrayLike, period_rad: float = TWO_PI) -> np.ndarray:
-    """Wrap angles into [-period/2, period/2)."""
+    """Wrap angles into [-period/2, period/2).
+
+    Parameters
+    ----------
+    angle_rad : array_like
+        The angles, rad.
+    period_rad : float
+        The period, rad (default 2 pi).
+
+    Returns
+    -------
+    ndarray
+        The wrapped angles, rad.
+    """
     return (np.asarray(angle_rad, dtype=float) + period_rad / 2.0) % period_rad - period_rad / 2.0
 
 

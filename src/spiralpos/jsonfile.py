@@ -58,7 +58,27 @@ def _depth_ok(text: str, max_depth: int) -> bool:
 
 
 def loads_bounded(text: str, *, max_bytes: int = MAX_JSON_BYTES, max_depth: int = MAX_JSON_DEPTH):
-    """``json.loads`` with a size and a nesting bound; ValueError (one line) beyond them."""
+    """``json.loads`` with a size and a nesting bound; ValueError (one line) beyond them.
+
+    Parameters
+    ----------
+    text : str
+        The JSON text.
+    max_bytes : int
+        The longest text accepted, characters.
+    max_depth : int
+        The deepest nesting of arrays and objects accepted.
+
+    Returns
+    -------
+    object
+        The decoded value.
+
+    Raises
+    ------
+    ValueError
+        Too long, nested too deep, or not JSON.
+    """
     if len(text) > max_bytes:
         raise ValueError(f"more than {max_bytes} bytes of JSON")
     if ("[" in text or "{" in text) and not _depth_ok(text, max_depth):
@@ -72,7 +92,29 @@ def loads_bounded(text: str, *, max_bytes: int = MAX_JSON_BYTES, max_depth: int 
 def check_regular_file(
     path, what: str, error: type[SpiralposError] = SpiralposError, max_bytes: int | None = None
 ) -> Path:
-    """``path`` if it is a regular file (no FIFO, device, folder) of at most ``max_bytes``."""
+    """``path`` if it is a regular file (no FIFO, device, folder) of at most ``max_bytes``.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The file.
+    what : str
+        What the file should be, for the message, e.g. ``"pattern.json"``.
+    error : SpiralposError subclass
+        Raised when it is not.
+    max_bytes : int, optional
+        The largest size accepted, bytes (None: any).
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    SpiralposError
+        ``error``: the file can not be read, is not a regular file, or is too large.
+    """
     p = Path(path)
     try:
         st = os.stat(p)
@@ -96,6 +138,17 @@ def read_json_object(path, what: str, error: type[SpiralposError] = SpiralposErr
         What the file should be, for the message, e.g. ``"pattern.json"``.
     error : SpiralposError subclass
         Raised when the file can not be read, is not JSON, or holds no object.
+
+    Returns
+    -------
+    dict
+        The object.
+
+    Raises
+    ------
+    SpiralposError
+        ``error``: the file can not be read, is not a regular file, is too large, is not
+        JSON, or holds no object.
     """
     p = check_regular_file(path, what, error, MAX_JSON_BYTES)
     try:
@@ -112,7 +165,18 @@ def read_json_object(path, what: str, error: type[SpiralposError] = SpiralposErr
 
 
 def json_safe(obj):
-    """A copy of ``obj`` that JSON can carry: NaN and infinities become None, numpy -> Python."""
+    """A copy of ``obj`` that JSON can carry: NaN and infinities become None, numpy -> Python.
+
+    Parameters
+    ----------
+    obj : object
+        Nested dicts, lists, tuples, numbers, numpy arrays and scalars.
+
+    Returns
+    -------
+    object
+        The same structure of dicts (str keys), lists and Python scalars.
+    """
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
@@ -125,7 +189,27 @@ def json_safe(obj):
 
 
 def write_atomic(path, data: bytes, *, mode: int = 0o644) -> Path:
-    """Write ``data`` to ``path`` whole or not at all (temp file, fsync, os.replace)."""
+    """Write ``data`` to ``path`` whole or not at all (temp file, fsync, os.replace).
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The file; its folder is made when missing.
+    data : bytes
+        What to write.
+    mode : int
+        The file's permission bits.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    OSError
+        The file can not be written (no temporary file is left).
+    """
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
@@ -154,6 +238,28 @@ def write_atomic(path, data: bytes, *, mode: int = 0o644) -> Path:
 
 
 def write_json_atomic(path, obj, *, indent: int | None = 2) -> Path:
-    """``obj`` as JSON (NaN refused: use :func:`json_safe` first) to ``path``, atomically."""
+    """``obj`` as JSON (NaN refused: use :func:`json_safe` first) to ``path``, atomically.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The file.
+    obj : object
+        What to write, as ``json.dumps`` takes it.
+    indent : int, optional
+        The JSON's indentation, characters (None: one line).
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    ValueError
+        ``obj`` holds NaN or an infinity.
+    OSError
+        The file can not be written.
+    """
     text = json.dumps(obj, indent=indent, allow_nan=False) + "\n"
     return write_atomic(path, text.encode("utf-8"))

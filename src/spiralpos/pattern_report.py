@@ -106,6 +106,7 @@ def arm_visibility_map(
     Parameters
     ----------
     pattern : Pattern
+        The pattern on the screen.
     view_mm : (float, float)
         View width and height on the screen, mm.
     step_mm : float
@@ -116,6 +117,11 @@ def arm_visibility_map(
         Sampling step along the view's border; default a quarter of the line width.
     progress : callable, optional
         Called with the number of grid rows done, for progress bars.
+
+    Returns
+    -------
+    ArmVisibility
+        The arm counts on the grid of view centres.
     """
     scr = pattern.screen
     w, h = view_mm

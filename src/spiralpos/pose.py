@@ -65,7 +65,22 @@ class Pose:
 
 
 def camera_to_screen_mm(pose: Pose, uv_px: ArrayLike, frame_shape_hw: tuple[int, int]) -> np.ndarray:
-    """Screen points (x, y) mm seen at camera points (u, v) px; arrays of shape (..., 2)."""
+    """Screen points (x, y) mm seen at camera points (u, v) px; arrays of shape (..., 2).
+
+    Parameters
+    ----------
+    pose : Pose
+        The camera's pose: the frame centre on the screen (mm), rotation (rad), scale (mm / px).
+    uv_px : array_like (..., 2)
+        Camera points (u, v), px from the frame's top-left corner.
+    frame_shape_hw : (int, int)
+        The frame's (H, W), px.
+
+    Returns
+    -------
+    ndarray (..., 2)
+        The screen points (x, y), mm.
+    """
     h, w = frame_shape_hw
     uv = np.asarray(uv_px, float)
     du = uv[..., 0] - w / 2.0
@@ -76,7 +91,22 @@ def camera_to_screen_mm(pose: Pose, uv_px: ArrayLike, frame_shape_hw: tuple[int,
 
 
 def screen_to_camera_px(pose: Pose, xy_mm: ArrayLike, frame_shape_hw: tuple[int, int]) -> np.ndarray:
-    """Inverse of :func:`camera_to_screen_mm`: camera points (u, v) px of screen points."""
+    """Inverse of :func:`camera_to_screen_mm`: camera points (u, v) px of screen points.
+
+    Parameters
+    ----------
+    pose : Pose
+        The camera's pose: the frame centre on the screen (mm), rotation (rad), scale (mm / px).
+    xy_mm : array_like (..., 2)
+        Screen points (x, y), mm.
+    frame_shape_hw : (int, int)
+        The frame's (H, W), px.
+
+    Returns
+    -------
+    ndarray (..., 2)
+        The camera points (u, v), px.
+    """
     h, w = frame_shape_hw
     xy = np.asarray(xy_mm, float)
     dx = (xy[..., 0] - pose.x_mm) / pose.scale_mm_per_px

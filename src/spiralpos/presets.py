@@ -105,6 +105,23 @@ PATTERN_DESIGNS = {
 
 
 def screen_preset(name: str) -> Screen:
+    """The named screen (see ``SCREENS``).
+
+    Parameters
+    ----------
+    name : str
+        A key of ``SCREENS``.
+
+    Returns
+    -------
+    Screen
+        The screen (pixel pitch in mm, size in px).
+
+    Raises
+    ------
+    ConfigError
+        No screen of that name.
+    """
     try:
         return SCREENS[name]
     except KeyError:
@@ -112,7 +129,25 @@ def screen_preset(name: str) -> Screen:
 
 
 def pattern_preset(name: str = "default", screen: Screen | str = "phone") -> Pattern:
-    """The named pattern design drawn on the given screen."""
+    """The named pattern design drawn on the given screen.
+
+    Parameters
+    ----------
+    name : str
+        A key of ``PATTERN_DESIGNS``.
+    screen : Screen or str
+        The screen, or its name (:func:`screen_preset`).
+
+    Returns
+    -------
+    Pattern
+        The pattern.
+
+    Raises
+    ------
+    ConfigError
+        No design or screen of that name.
+    """
     scr = screen_preset(screen) if isinstance(screen, str) else screen
     try:
         make = PATTERN_DESIGNS[name]
@@ -258,8 +293,24 @@ RIGS: dict = _LazyRigs()
 
 
 def rig_preset(name: str = "paper") -> Rig:
-    """The named rig (see ``RIGS``): ``paper`` (default), ``paper-colour``, ``monitor-4k-27``,
-    ``low-mag``, ``machine-vision-12bit``."""
+    """The named rig (see ``RIGS``).
+
+    Parameters
+    ----------
+    name : str
+        ``paper`` (default), ``paper-colour``, ``monitor-4k-27``, ``low-mag``,
+        ``machine-vision-12bit``.
+
+    Returns
+    -------
+    Rig
+        The rig.
+
+    Raises
+    ------
+    ConfigError
+        No rig of that name.
+    """
     try:
         return RIGS[name]
     except KeyError:

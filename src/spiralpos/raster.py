@@ -52,6 +52,11 @@ def band_coverage(distance_px, normal_x, normal_y, half_width_px):
         Unit normal of the band (only the magnitudes matter).
     half_width_px : float
         Half of the band's width, in pixels.
+
+    Returns
+    -------
+    ndarray
+        The covered fraction of the pixel's area, 0 .. 1.
     """
     ax, ay = np.abs(normal_x), np.abs(normal_y)
     a = np.maximum(ax, ay)
@@ -63,8 +68,22 @@ def band_coverage(distance_px, normal_x, normal_y, half_width_px):
 def line_distance_mm(pattern, x_mm, y_mm):
     """Signed distance to the nearest line of the zone each point falls in, and its normal.
 
-    Returns ``(d_mm, nx, ny, r_mm)``; d is the first-order perpendicular distance (see
-    :meth:`spiralpos.geometry.LogSpiral.assign`).
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern on the screen.
+    x_mm, y_mm : array_like
+        Screen points, mm.
+
+    Returns
+    -------
+    d_mm : ndarray
+        The first-order perpendicular distance, mm (see
+        :meth:`spiralpos.geometry.LogSpiral.assign`).
+    nx, ny : ndarray
+        The line's unit normal.
+    r_mm : ndarray
+        The distance from the spiral centre, mm.
     """
     des = pattern.design
     cx, cy = des.centre_mm
@@ -87,14 +106,38 @@ def line_distance_mm(pattern, x_mm, y_mm):
 
 
 def is_ink(pattern, x_mm, y_mm):
-    """True where the screen point is covered by a line or the marker (exact indicator)."""
+    """True where the screen point is covered by a line or the marker (exact indicator).
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern on the screen.
+    x_mm, y_mm : array_like
+        Screen points, mm.
+
+    Returns
+    -------
+    ndarray of bool
+        Ink there.
+    """
     d, _, _, r = line_distance_mm(pattern, x_mm, y_mm)
     half = pattern.design.line_width_px * pattern.screen.pitch_mm / 2.0
     return (np.abs(d) < half) | (r < pattern.design.marker_radius_mm)
 
 
 def ink_coverage(pattern) -> np.ndarray:
-    """Covered area fraction of every LCD pixel, shape (rows, cols), float64 in [0, 1]."""
+    """Covered area fraction of every LCD pixel, shape (rows, cols), float64 in [0, 1].
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern and its screen.
+
+    Returns
+    -------
+    ndarray (rows, cols) float64
+        The fraction of each screen pixel covered by a line or the marker, 0 .. 1.
+    """
     scr = pattern.screen
     p = scr.pitch_mm
     rows, cols = np.mgrid[0 : scr.height_px, 0 : scr.width_px]
@@ -128,7 +171,18 @@ def ink_coverage(pattern) -> np.ndarray:
 
 
 def render_framebuffer(pattern) -> np.ndarray:
-    """The 8-bit framebuffer that makes the panel emit light in proportion to the lit area."""
+    """The 8-bit framebuffer that makes the panel emit light in proportion to the lit area.
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern and its screen (polarity, gamma).
+
+    Returns
+    -------
+    ndarray (rows, cols) uint8
+        The framebuffer, one value per screen pixel, DN.
+    """
     cov = ink_coverage(pattern)
     emission = 1.0 - cov if pattern.design.polarity == "dark-on-light" else cov
     return np.round(255.0 * emission ** (1.0 / pattern.screen.gamma)).astype(np.uint8)

@@ -114,12 +114,34 @@ TABLE5 = (
 
 
 def units_to_mm(value_units):
-    """Matlab units to mm with the paper's factor 12.30233577 mm per unit."""
+    """Matlab units to mm with the paper's factor 12.30233577 mm per unit.
+
+    Parameters
+    ----------
+    value_units : float or ndarray
+        Lengths, Matlab units.
+
+    Returns
+    -------
+    float or ndarray
+        The lengths, mm.
+    """
     return value_units * MM_PER_UNIT
 
 
 def mm_to_units(value_mm):
-    """mm to Matlab units (inverse of :func:`units_to_mm`)."""
+    """mm to Matlab units (inverse of :func:`units_to_mm`).
+
+    Parameters
+    ----------
+    value_mm : float or ndarray
+        Lengths, mm.
+
+    Returns
+    -------
+    float or ndarray
+        The lengths, Matlab units.
+    """
     return value_mm / MM_PER_UNIT
 
 
@@ -130,6 +152,20 @@ def roi_units_to_screen_mm(xy_units, *, roi_top_left_mm, roi_height_units: float
     units; the screen frame is in mm, y down.  A ROI whose top-left corner sits at
     ``roi_top_left_mm`` on the screen maps (x, y) to
     (x0 + x k, y0 + (H - y) k), k = 12.30233577 mm per unit, H the ROI height in units.
+
+    Parameters
+    ----------
+    xy_units : array_like (..., 2)
+        Points in the ROI frame, Matlab units (y up).
+    roi_top_left_mm : (float, float)
+        The ROI's top-left corner on the screen, mm.
+    roi_height_units : float
+        The ROI's height H, Matlab units.
+
+    Returns
+    -------
+    ndarray (..., 2)
+        The points on the screen, mm (y down).
     """
     import numpy as np
 

@@ -62,8 +62,30 @@ def _fig_single(plt, tab: dict, key: str, paper_vals, title: str, path: Path) ->
 def write_figures(
     out_dir: Path, *, trials: int = 100, seed: int = 0, progress: bool = False, study_trials: int | None = None
 ) -> list[Path]:
-    """Write paper-fig10-method1.png, paper-fig15-method3.png, paper-fig17-mm.png and
-    paper-o3-interpretations.png into ``out_dir``; returns their paths."""
+    """Write the reproduction's figures into ``out_dir``.
+
+    paper-fig10-method1.png, paper-fig15-method3.png, paper-fig17-mm.png and
+    paper-o3-interpretations.png.
+
+    Parameters
+    ----------
+    out_dir : Path
+        The folder (made when missing).
+    trials : int
+        Trials per value of d of Table 2.
+    seed : int
+        The random seed.
+    progress : bool
+        Show tqdm bars on stderr.
+    study_trials : int, optional
+        Trials per row of the interpretation study (default a third of ``trials``, at
+        least 10).
+
+    Returns
+    -------
+    list of Path
+        The figures written.
+    """
     plt = _plt()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -165,7 +165,25 @@ def _check_alpha(alpha_rad) -> float:
 
 # -- shared pieces -----------------------------------------------------------------------
 def nearest_sample_index(points, roi_centre) -> int:
-    """Index of the sample nearest the ROI centre (the paper's P0)."""
+    """Index of the sample nearest the ROI centre (the paper's P0).
+
+    Parameters
+    ----------
+    points : array_like (n, 2)
+        Spiral samples in order along the curve, Matlab units.
+    roi_centre : (float, float)
+        The ROI centre, Matlab units.
+
+    Returns
+    -------
+    int
+        The index.
+
+    Raises
+    ------
+    ConfigError
+        ``points`` is not a finite (n, 2) array, or ``roi_centre`` not a finite point.
+    """
     p = _check_points(points)
     c = _check_xy("roi_centre", roi_centre)
     return int(np.argmin(np.hypot(p[:, 0] - c[0], p[:, 1] - c[1])))
@@ -175,8 +193,22 @@ def tangent_at(points: np.ndarray, i: int, scheme: str) -> np.ndarray | None:
     """Approximate tangent at sample ``i`` by Eq. (3): the difference to a contiguous sample.
 
     ``forward``: P[i+1] - P[i]; ``backward``: P[i] - P[i-1]; ``central``: (P[i+1] -
-    P[i-1]) / 2.  All point in the direction of increasing index.  Returns None when the
-    needed neighbour does not exist or coincides with the point.
+    P[i-1]) / 2.  All point in the direction of increasing index.
+
+    Parameters
+    ----------
+    points : ndarray (n, 2)
+        Spiral samples in order along the curve, Matlab units.
+    i : int
+        The sample's index.
+    scheme : str
+        ``"forward"``, ``"backward"`` or ``"central"``.
+
+    Returns
+    -------
+    ndarray (2,) or None
+        The tangent, Matlab units (not normalised); None when the needed neighbour does not
+        exist or coincides with the point.
     """
     n = len(points)
     lo, hi = {"forward": (i, i + 1), "backward": (i - 1, i), "central": (i - 1, i + 1)}[scheme]
@@ -623,7 +655,18 @@ def method2_compensated_slope(
 
 # -- method 3 ----------------------------------------------------------------------------
 def circumcentre(p1, p2, p3) -> np.ndarray | None:
-    """Centre of the circle through three points, or None when they are collinear."""
+    """Centre of the circle through three points, or None when they are collinear.
+
+    Parameters
+    ----------
+    p1, p2, p3 : array_like (2,)
+        The points (any one unit of length).
+
+    Returns
+    -------
+    ndarray (2,) or None
+        The centre, in the points' unit.
+    """
     a, b, c = (np.asarray(v, dtype=float) for v in (p1, p2, p3))
     bx, by = b - a
     cx, cy = c - a
@@ -646,8 +689,19 @@ def spiral_start(pts: np.ndarray, t_hat: np.ndarray):
     tangents, R = chord / angle; their difference over the distance gives b, hence alpha
     and r at P2, hence the centre.  Its error is of the order of the tangents' own error,
     against about b r for the circumcentre, whose Newton basin is too small when the
-    points are close (the Jacobian of (8) degenerates like their spread).  Returns None
-    when the tangents do not turn.
+    points are close (the Jacobian of (8) degenerates like their spread).
+
+    Parameters
+    ----------
+    pts : ndarray (3, 2)
+        The three points in order along the curve, Matlab units.
+    t_hat : ndarray (3, 2)
+        Their unit tangents.
+
+    Returns
+    -------
+    ndarray (2,) or None
+        The start centre, Matlab units; None when the tangents do not turn.
     """
     th12, th23 = _signed_angle(t_hat[0], t_hat[1]), _signed_angle(t_hat[1], t_hat[2])
     l12 = float(math.hypot(*(pts[1] - pts[0])))

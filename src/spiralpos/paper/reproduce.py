@@ -57,7 +57,30 @@ def _header(name: str, units: str, trials: int, seed: int, protocol: Protocol, w
 
 
 def table2(*, trials: int = 100, seed: int = 0, protocol: Protocol | None = None, progress: bool = False) -> dict:
-    """Table 2: mean errors of O1, O2, O3 at the paper's 11 values of d, Matlab units."""
+    """Table 2: mean errors of O1, O2, O3 at the paper's 11 values of d, Matlab units.
+
+    Parameters
+    ----------
+    trials : int
+        Trials per value of d.
+    seed : int
+        The random seed.
+    protocol : Protocol, optional
+        The trials' protocol (default the paper's reading).
+    progress : bool
+        Show a tqdm bar on stderr.
+
+    Returns
+    -------
+    dict
+        The table: its name, units, trials, seed, protocol, wall time (s) and rows (ours
+        beside the paper's values), JSON-ready.
+
+    Raises
+    ------
+    ConfigError
+        ``trials`` is not an integer >= 1.
+    """
     protocol = protocol or Protocol()
     t0 = time.perf_counter()
     rows = run_rows(TABLE2_D, trials, seed, protocol, progress=progress, desc="table 2")
@@ -71,7 +94,30 @@ def table2(*, trials: int = 100, seed: int = 0, protocol: Protocol | None = None
 
 
 def table5(*, trials: int = 100, seed: int = 0, protocol: Protocol | None = None, progress: bool = False) -> dict:
-    """Table 5: Table 2 in mm with the paper's 12.30233577 mm per unit (same trials)."""
+    """Table 5: Table 2 in mm with the paper's 12.30233577 mm per unit (same trials).
+
+    Parameters
+    ----------
+    trials : int
+        Trials per value of d.
+    seed : int
+        The random seed.
+    protocol : Protocol, optional
+        The trials' protocol (default the paper's reading).
+    progress : bool
+        Show a tqdm bar on stderr.
+
+    Returns
+    -------
+    dict
+        The table: its name, units, trials, seed, protocol, wall time (s) and rows (ours
+        beside the paper's values), JSON-ready.
+
+    Raises
+    ------
+    ConfigError
+        ``trials`` is not an integer >= 1.
+    """
     protocol = protocol or Protocol()
     t0 = time.perf_counter()
     rows = run_rows(TABLE2_D, trials, seed, protocol, progress=progress, desc="table 5")
@@ -100,6 +146,30 @@ def table4(
     Table 5 has 3.9e-7 mm at d = 0.0627 mm, next to Table 4's 4.0e-7 mm, so the literal
     reading is consistent with it; the 0.0501-unit row of Table 2, 0.616 mm, has 0.017 mm.)
     Methods 1 and 2 run on the same trials and are reported too (the paper gives none).
+
+    Parameters
+    ----------
+    trials : int
+        Trials per value of d.
+    seed : int
+        The random seed.
+    protocol : Protocol, optional
+        The trials' protocol (default the paper's reading).
+    progress : bool
+        Show a tqdm bar on stderr.
+    d_mm : float
+        The sample spacing, mm.
+
+    Returns
+    -------
+    dict
+        The table: its name, units, trials, seed, protocol, wall time (s) and rows (ours
+        beside the paper's values), JSON-ready.
+
+    Raises
+    ------
+    ConfigError
+        ``trials`` is not an integer >= 1.
     """
     protocol = protocol or Protocol()
     t0 = time.perf_counter()
@@ -132,7 +202,22 @@ INTERPRETATIONS = {
 
 
 def interpretation_study(*, trials: int = 30, seed: int = 0, progress: bool = False) -> dict:
-    """Table 2 under each reading of :data:`INTERPRETATIONS`: name -> table2 dict."""
+    """Table 2 under each reading of :data:`INTERPRETATIONS`: name -> table2 dict.
+
+    Parameters
+    ----------
+    trials : int
+        Trials per value of d.
+    seed : int
+        The random seed.
+    progress : bool
+        Show tqdm bars on stderr.
+
+    Returns
+    -------
+    dict
+        Name of the reading -> :func:`table2`'s dict.
+    """
     return {
         name: table2(trials=trials, seed=seed, protocol=Protocol(**changes), progress=progress)
         for name, changes in INTERPRETATIONS.items()
@@ -147,7 +232,18 @@ def _g(x) -> str:
 
 
 def format_table(tab: dict) -> str:
-    """Our value beside the paper's for every cell, plus failures and times."""
+    """Our value beside the paper's for every cell, plus failures and times.
+
+    Parameters
+    ----------
+    tab : dict
+        :func:`table2`, :func:`table4` or :func:`table5`'s dict.
+
+    Returns
+    -------
+    str
+        The table as lines of text.
+    """
     u = tab["units"]
     lines = [
         f"{tab['table']}: mean centre error in {u}, {tab['trials']} trials per row, "
@@ -188,6 +284,18 @@ def reproduction_summary(*, trials: int = 20, seed: int = 0) -> str:
 
     Runs Table 2 with ``trials`` trials per row (about 1 s for 20) and Table 4 with
     ``5 * trials`` trials.
+
+    Parameters
+    ----------
+    trials : int
+        Trials per row of Table 2.
+    seed : int
+        The random seed.
+
+    Returns
+    -------
+    str
+        The summary, lines of text.
     """
     t2 = table2(trials=trials, seed=seed)
     t4 = table4(trials=5 * trials, seed=seed)

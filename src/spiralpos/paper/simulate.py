@@ -141,7 +141,20 @@ class RowResult:
 
 
 def draw_centre(rng: np.random.Generator, protocol: Protocol) -> np.ndarray:
-    """Spiral centre uniform in the ROI, at least ``min_centre_distance`` from its centre."""
+    """Spiral centre uniform in the ROI, at least ``min_centre_distance`` from its centre.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        The random draw.
+    protocol : Protocol
+        The trials' protocol (Matlab units).
+
+    Returns
+    -------
+    ndarray (2,)
+        The centre, Matlab units.
+    """
     pc = np.array(protocol.roi_centre)
     while True:
         c = rng.uniform(0.0, protocol.roi_size, size=2)
@@ -155,6 +168,18 @@ def foot_parameter(spiral: LogSpiral, point) -> float:
     Candidates are the crossings of the ray from the centre through ``point``, t = phi +
     2 pi k, on the turns just inside and outside it; each is refined by Newton on
     d/dt |P(t) - point|^2 = 0.
+
+    Parameters
+    ----------
+    spiral : LogSpiral
+        The spiral.
+    point : (float, float)
+        The point, in the spiral's unit of length.
+
+    Returns
+    -------
+    float
+        t, rad.
     """
     x, y = point[0] - spiral.centre_mm[0], point[1] - spiral.centre_mm[1]
     rho = math.hypot(x, y)
@@ -193,8 +218,31 @@ def sample_arm(
 ) -> np.ndarray:
     """2 half_count + 1 samples around t_foot, spacing d, in order of increasing t.
 
-    ``grid_offset`` in [-1/2, 1/2) shifts the sampling grid by that fraction of a step,
-    so that P0 is not the foot point itself.
+    Parameters
+    ----------
+    spiral : LogSpiral
+        The spiral.
+    t_foot : float
+        The parameter of the foot point, rad.
+    d : float
+        The samples' spacing, in the spiral's unit of length.
+    half_count : int
+        Samples on each side of the foot point.
+    grid_offset : float
+        In [-1/2, 1/2): shifts the sampling grid by that fraction of a step, so that P0 is
+        not the foot point itself.
+    sampling : str
+        ``"arc"``: equal arc length; otherwise equal steps of t (spacing d at the foot).
+
+    Returns
+    -------
+    ndarray (2 half_count + 1, 2)
+        The samples, in the spiral's unit of length.
+
+    Raises
+    ------
+    ConfigError
+        With ``"arc"``, the window reaches the centre.
     """
     j = np.arange(-half_count, half_count + 1, dtype=float) + grid_offset
     if sampling == "arc":
@@ -256,7 +304,22 @@ def _timed(fn, *args, **kw):
 
 
 def run_trial(d: float, rng: np.random.Generator, protocol: Protocol) -> TrialOutcome:
-    """One random spiral, one sampling at spacing d, the three methods."""
+    """One random spiral, one sampling at spacing d, the three methods.
+
+    Parameters
+    ----------
+    d : float
+        The samples' spacing, Matlab units.
+    rng : numpy.random.Generator
+        The random draw.
+    protocol : Protocol
+        The trials' protocol (Matlab units).
+
+    Returns
+    -------
+    TrialOutcome
+        The true centre and each method's estimate, error, status and time.
+    """
     centre = draw_centre(rng, protocol)
     spiral = LogSpiral(
         a_mm=protocol.a, b=protocol.b, arms=1, phase_rad=0.0, centre_mm=(float(centre[0]), float(centre[1]))
@@ -320,7 +383,33 @@ def _check_trials(trials) -> int:
 
 
 def run_row(d: float, trials: int, seed: int, row_index: int, protocol: Protocol, progress=None) -> RowResult:
-    """``trials`` trials at spacing d; ``progress`` (a tqdm bar or None) is advanced per trial."""
+    """``trials`` trials at spacing d; ``progress`` (a tqdm bar or None) is advanced per trial.
+
+    Parameters
+    ----------
+    d : float
+        The samples' spacing, Matlab units.
+    trials : int
+        The number of trials.
+    seed : int
+        The random seed (with ``row_index`` and the trial's index).
+    row_index : int
+        The row's index in its table.
+    protocol : Protocol
+        The trials' protocol (Matlab units).
+    progress : tqdm, optional
+        A bar advanced per trial.
+
+    Returns
+    -------
+    RowResult
+        The trials' statistics.
+
+    Raises
+    ------
+    ConfigError
+        ``trials`` is not an integer >= 1, or d not a finite number > 0.
+    """
     trials = _check_trials(trials)
     if not (isinstance(d, (int, float)) and math.isfinite(d) and d > 0):
         raise ConfigError("d", d, "a finite number > 0")
@@ -358,7 +447,33 @@ def run_row(d: float, trials: int, seed: int, row_index: int, protocol: Protocol
 def run_rows(
     ds, trials: int, seed: int, protocol: Protocol | None = None, *, progress: bool = False, desc: str = "trials"
 ) -> list[RowResult]:
-    """One :class:`RowResult` per d; a tqdm bar on stderr when ``progress``."""
+    """One :class:`RowResult` per d; a tqdm bar on stderr when ``progress``.
+
+    Parameters
+    ----------
+    ds : iterable of float
+        The spacings, Matlab units.
+    trials : int
+        Trials per spacing.
+    seed : int
+        The random seed.
+    protocol : Protocol, optional
+        The trials' protocol (default the paper's reading).
+    progress : bool
+        Show a tqdm bar on stderr.
+    desc : str
+        The bar's label.
+
+    Returns
+    -------
+    list of RowResult
+        One per d.
+
+    Raises
+    ------
+    ConfigError
+        ``trials`` is not an integer >= 1, or a d not a finite number > 0.
+    """
     protocol = protocol or Protocol()
     trials = _check_trials(trials)
     ds = list(ds)

@@ -71,6 +71,24 @@ class PeerFix:
 
 
 def no_fix(method: str, reason: str, n_features: int = 0, ids=()) -> PeerFix:
+    """A peer answer without a pose (NaN pose, status ``"no_fix"``).
+
+    Parameters
+    ----------
+    method : str
+        ``"apriltag"`` or ``"charuco"``.
+    reason : str
+        Why there is no pose.
+    n_features : int
+        Tags (or ChArUco corners) detected and known to the layout.
+    ids : sequence of int
+        Their ids.
+
+    Returns
+    -------
+    PeerFix
+        The answer.
+    """
     nan = math.nan
     return PeerFix(method, "no_fix", reason, nan, nan, nan, nan, n_features, 0, nan, tuple(ids))
 
@@ -81,6 +99,22 @@ def as_grey_u8(frame) -> np.ndarray:
     Accepts (H, W) uint8 / uint16 / float, or (H, W, 3) BGR.  A uint16 or float frame is
     scaled so that its maximum becomes 255 (the detectors threshold locally, so only the
     range matters).  Anything else raises :class:`FrameError`.
+
+    Parameters
+    ----------
+    frame : ndarray
+        (H, W) uint8 / uint16 / float, or (H, W, 3) BGR uint8 / uint16, DN.
+
+    Returns
+    -------
+    ndarray (H, W) uint8
+        The grey frame, DN (a uint16 or float frame scaled so its maximum is 255).
+
+    Raises
+    ------
+    FrameError
+        Not an array, of another shape or dtype, smaller than 8 x 8 px, or with negative,
+        NaN or infinite values.
     """
     import cv2
 
@@ -108,7 +142,27 @@ def as_grey_u8(frame) -> np.ndarray:
 
 
 def downscale(grey: np.ndarray, factor: int) -> np.ndarray:
-    """Block-average ``factor x factor`` pixels (the right and bottom remainders are cut)."""
+    """Block-average ``factor x factor`` pixels (the right and bottom remainders are cut).
+
+    Parameters
+    ----------
+    grey : ndarray (H, W) uint8
+        The grey frame, DN.
+    factor : int
+        The block's side, px (1 .. 64; 1: the frame itself).
+
+    Returns
+    -------
+    ndarray (H // factor, W // factor) uint8
+        The block means, DN.
+
+    Raises
+    ------
+    ConfigError
+        ``factor`` is not an integer in 1 .. 64.
+    FrameError
+        The frame is smaller than one block.
+    """
     import cv2
 
     if not isinstance(factor, (int, np.integer)) or isinstance(factor, bool) or not 1 <= factor <= 64:
@@ -127,6 +181,27 @@ def prefilter(grey: np.ndarray, factor: int, sigma_px: float) -> np.ndarray:
     The Gaussian is applied to the small image (sigma ``sigma_px / factor``), which is what
     makes it cheap; an isotropic blur moves neither a straight edge's 50 % level nor an
     X-corner of a chessboard.
+
+    Parameters
+    ----------
+    grey : ndarray (H, W) uint8
+        The grey frame, DN.
+    factor : int
+        The block's side, px (:func:`downscale`).
+    sigma_px : float
+        The Gaussian's sigma, camera px (0 .. 100; 0: none).
+
+    Returns
+    -------
+    ndarray (H // factor, W // factor) uint8
+        The filtered small image, DN.
+
+    Raises
+    ------
+    ConfigError
+        ``sigma_px`` or ``factor`` out of range.
+    FrameError
+        The frame is smaller than one block.
     """
     import cv2
 

@@ -52,7 +52,28 @@ def line_samples(
 ):
     """Ordered mass-centre samples (n, 2) of the longest thin line in ``frame``, camera px.
 
-    Returns (samples, reason): an empty array and a reason when there is no usable line.
+    Parameters
+    ----------
+    frame : ndarray
+        The camera frame, (H, W) or (H, W, 3) BGR, DN.
+    period_px : float
+        The LCD lattice period, camera px (the low-pass's width).
+    line_width_px : float
+        The pattern's line width, camera px.
+    decimation : int
+        Area decimation factor.
+    sample_px : float
+        The length of line each sample averages, camera px.
+    min_length_px : float
+        Shorter lines are not used, camera px.
+
+    Returns
+    -------
+    samples : ndarray (n, 2)
+        The samples (u, v) in order along the line, camera px (empty without a usable
+        line).
+    reason : str
+        Empty, or why there is no usable line.
     """
     import cv2
 

@@ -359,7 +359,24 @@ class PeerPattern:
 
 
 def load_peer_pattern(path) -> PeerPattern:
-    """Load a peer pattern.json (or the directory holding it); the PNG is checked, not trusted."""
+    """Load a peer pattern.json (or the directory holding it); the PNG is checked, not trusted.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The pattern.json, or its folder.
+
+    Returns
+    -------
+    PeerPattern
+        The pattern.
+
+    Raises
+    ------
+    PatternFileError
+        The file can not be read, is not a peer pattern.json, or its PNG checksum does not
+        match the drawing.
+    """
     p = Path(path)
     if p.is_dir():
         p = p / "pattern.json"
@@ -371,7 +388,26 @@ def load_peer_pattern(path) -> PeerPattern:
 
 
 def peer_preset(kind: str, screen: Screen | None = None) -> PeerPattern:
-    """The peer pattern ``kind`` ("apriltag" or "charuco") sized for the default camera view."""
+    """The peer pattern ``kind`` ("apriltag" or "charuco") sized for the default camera view.
+
+    Parameters
+    ----------
+    kind : str
+        ``"apriltag"`` or ``"charuco"``.
+    screen : Screen, optional
+        The screen (default the phone's): on other pitches the physical sizes are kept as
+        close as whole LCD pixels allow.
+
+    Returns
+    -------
+    PeerPattern
+        The pattern (sizes in screen px).
+
+    Raises
+    ------
+    ConfigError
+        An unknown ``kind``.
+    """
     scr = Screen() if screen is None else screen
     if kind not in PEER_KINDS:
         raise ConfigError("peer.kind", kind, f"one of {', '.join(PEER_KINDS)}")

@@ -107,6 +107,19 @@ def invert_fisher(fisher: np.ndarray, *, max_condition: float = 1e12) -> np.ndar
     structure), not on the raw matrix: its entries carry the parameters' units (mm^-2 for
     a position known to 1e-7 mm, one for a relative brightness), so the raw condition
     number of a perfectly determined pose easily exceeds 1e14 on a high-resolution camera.
+
+    Parameters
+    ----------
+    fisher : ndarray (n, n)
+        The Fisher information, in the inverse squares of the parameters' units.
+    max_condition : float
+        The largest condition number of the unit-diagonal matrix that counts as regular.
+
+    Returns
+    -------
+    ndarray (n, n) or None
+        The covariance (the Cramer-Rao bound), in the parameters' units squared; None when
+        the matrix is singular or not finite.
     """
     f = np.asarray(fisher, float)
     d = np.diag(f)
