@@ -45,8 +45,11 @@ def boards(tmp_path_factory):
 
 
 def configure(g, lines):
-    """Settings and offsets written through the driver's own connection (kept in EEPROM)."""
-    st = GrblStage(g.port, startup_s=2.5)
+    """Settings and offsets written through the driver's own connection (kept in EEPROM).
+
+    Set-up, not under test: a board found in Alarm is unlocked first (the simulator now and
+    then boots into Alarm under load; the tests themselves connect without unlocking)."""
+    st = GrblStage(g.port, startup_s=2.5, unlock=True)
     try:
         for ln in lines:
             st._command(ln, timeout_s=30.0)   # G4 answers when the way home is done

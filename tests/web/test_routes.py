@@ -214,3 +214,42 @@ def test_goto_never_fails_on_any_json(asset, body):
         assert 0 <= x <= asset.pattern.screen.width_mm and 0 <= y <= asset.pattern.screen.height_mm
     else:
         assert src.gotos == []
+
+
+@pytest.mark.parametrize("png", ["../../../../../etc/passwd", "/dev/zero", "sub/pattern.png",
+                                 "fifo.png", "big.png", "wrong.png"])
+def test_pattern_png_stays_in_its_folder_and_is_bounded(tmp_path, pattern_dir, png):
+    """'png': '/dev/zero' read without bound and '../../etc/passwd' was served as /pattern.png."""
+    import os
+    import shutil
+    import struct
+
+    from spiralpos.errors import PatternFileError
+    from spiralpos.web.pattern_asset import load_pattern_asset
+
+    d = tmp_path / "pat"
+    shutil.copytree(pattern_dir, d)
+    (d / "sub").mkdir()
+    shutil.copy(d / "pattern.png", d / "sub" / "pattern.png")
+    os.mkfifo(d / "fifo.png")
+    ihdr = b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 13) + b"IHDR"
+    (d / "big.png").write_bytes(ihdr + struct.pack(">II", 30000, 30000) + b"\x08\x00\x00\x00\x00")
+    (d / "wrong.png").write_bytes(ihdr + struct.pack(">II", 100, 100) + b"\x08\x00\x00\x00\x00")
+    js = json.loads((d / "pattern.json").read_text())
+    js["png"] = png
+    (d / "pattern.json").write_text(json.dumps(js))
+    with pytest.raises(PatternFileError) as ei:
+        load_pattern_asset(d)
+    assert "\n" not in str(ei.value)
+
+
+def test_a_deep_or_huge_pattern_json_is_one_line(tmp_path):
+    from spiralpos.errors import PatternFileError
+    from spiralpos.web.pattern_asset import load_pattern_asset
+
+    (tmp_path / "pattern.json").write_text("[" * 100_000)
+    with pytest.raises(PatternFileError, match="nested"):
+        load_pattern_asset(tmp_path)
+    (tmp_path / "pattern.json").write_text(json.dumps({"design": {"zones": [{}] * 1_000_000}}))
+    with pytest.raises(PatternFileError, match="more than"):
+        load_pattern_asset(tmp_path)

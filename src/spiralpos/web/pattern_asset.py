@@ -14,7 +14,51 @@ from pathlib import Path
 from ..errors import PatternFileError
 from ..pattern import Pattern, load_pattern
 
-__all__ = ["PatternAsset", "load_pattern_asset", "pattern_asset_from"]
+__all__ = ["PatternAsset", "load_pattern_asset", "pattern_asset_from", "png_header_size"]
+
+MAX_PATTERN_JSON_BYTES = 1 << 20          # a pattern.json is about 1 KB
+MAX_PNG_BYTES = 64 << 20
+MAX_SCREEN_PIXELS = 8192 * 8192
+MAX_ZONES = 1000
+
+
+def png_header_size(path) -> tuple[int, int]:
+    """(width, height) from a PNG's IHDR, read without decoding; PatternFileError if not a PNG."""
+    with open(path, "rb") as fh:
+        head = fh.read(24)
+    if len(head) < 24 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+        raise PatternFileError(f"{path}: not a PNG file")
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+
+
+def _precheck(p: Path) -> None:
+    """pattern.json and its pattern.png, checked before either is parsed or decoded: regular
+    files of bounded size, the PNG inside the pattern's own folder, sizes that agree."""
+    from ..jsonfile import check_regular_file, read_json_object
+
+    js = p / "pattern.json" if p.is_dir() else p
+    check_regular_file(js, "pattern.json", PatternFileError, MAX_PATTERN_JSON_BYTES)
+    d = read_json_object(js, "pattern.json", PatternFileError)
+    zones = (d.get("design") or {}).get("zones") if isinstance(d.get("design"), dict) else None
+    if isinstance(zones, list) and len(zones) > MAX_ZONES:
+        raise PatternFileError(f"{js}: {len(zones)} zones, more than {MAX_ZONES}")
+    name = d.get("png")
+    if not isinstance(name, str):
+        return
+    folder = js.parent.resolve()
+    png = (js.parent / name).resolve()
+    if png.parent != folder:
+        raise PatternFileError(f"{js}: png {name!r} is not a file in the pattern's own folder")
+    if not png.exists():
+        return   # load_pattern says what is missing
+    check_regular_file(png, "pattern.png", PatternFileError, MAX_PNG_BYTES)
+    w, h = png_header_size(png)
+    scr = d.get("screen") if isinstance(d.get("screen"), dict) else {}
+    want = (scr.get("width_px"), scr.get("height_px"))
+    if w * h > MAX_SCREEN_PIXELS:
+        raise PatternFileError(f"{png}: {w} x {h} px, more than {MAX_SCREEN_PIXELS} pixels")
+    if all(isinstance(v, int) for v in want) and (w, h) != want:
+        raise PatternFileError(f"{png}: {w} x {h} px, pattern.json says {want[0]} x {want[1]}")
 
 
 @dataclass(frozen=True)
@@ -60,6 +104,7 @@ def load_pattern_asset(path=None) -> PatternAsset:
 
         return pattern_asset_from(pattern_preset("default"), origin="built-in default")
     p = Path(path)
+    _precheck(p)            # bounded: before anything is decoded
     pat = load_pattern(p)   # checks the format and the PNG's size and checksum
     if pat.png_path is None:
         raise PatternFileError(f"{p}: pattern.json names no pattern.png beside it; render one "
