@@ -28,7 +28,29 @@ IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg", ".pgm")
 
 
 def extract_plane(image: np.ndarray, plane: str = "green", *, order: str = "bgr") -> np.ndarray:
-    """The 2-D colour plane of an image (H x W x 3 or 4 in ``order``, or already 2-D)."""
+    """The 2-D colour plane of an image (H x W x 3 or 4 in ``order``, or already 2-D).
+
+    Parameters
+    ----------
+    image : ndarray
+        (H, W), or (H, W, 3) / (H, W, 4) in ``order``, DN.
+    plane : str
+        ``"green"``, ``"red"``, ``"blue"`` or ``"grey"`` (ITU-R BT.601 luma, rounded).
+    order : str
+        The channels' order, ``"bgr"`` or ``"rgb"``.
+
+    Returns
+    -------
+    ndarray (H, W)
+        The plane, in the image's dtype, DN (a 2-D image as it is).
+
+    Raises
+    ------
+    ConfigError
+        An unknown ``plane``.
+    DeviceError
+        The image is not (H, W) or (H, W, 3 or 4).
+    """
     if plane not in PLANES:
         raise ConfigError("camera.plane", plane, f"one of {', '.join(PLANES)}")
     img = np.asarray(image)

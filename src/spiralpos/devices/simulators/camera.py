@@ -87,7 +87,19 @@ class Mount:
 
 
 def twin_renderer(twin) -> Callable:
-    """Wrap a :class:`spiralpos.twin.Twin` as a renderer ``(pose, rng) -> image``."""
+    """Wrap a :class:`spiralpos.twin.Twin` as a renderer ``(pose, rng) -> image``.
+
+    Parameters
+    ----------
+    twin : Twin
+        The digital twin.
+
+    Returns
+    -------
+    callable
+        ``render(pose, rng)``: the twin's camera frame (DN) at ``pose`` (mm, rad, mm / px),
+        its noise drawn from the numpy Generator ``rng``.
+    """
     def render(pose, rng):
         return twin.render(pose, rng).image
     return render

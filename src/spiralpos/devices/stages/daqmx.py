@@ -43,7 +43,26 @@ DEFAULT_LINES = ("port0/line0", "port0/line1", "port0/line2", "port0/line3",
 
 
 def open_daq_task(device: str, lines):
-    """A nidaqmx Task with one digital output channel per line; DeviceError if impossible."""
+    """A nidaqmx Task with one digital output channel per line; DeviceError if impossible.
+
+    Parameters
+    ----------
+    device : str
+        The NI-DAQmx device's name, e.g. ``"Dev1"``.
+    lines : iterable of str
+        The digital lines, e.g. ``"port0/line0"``.
+
+    Returns
+    -------
+    nidaqmx.Task
+        The task, one channel per line (the caller closes it).
+
+    Raises
+    ------
+    DeviceError
+        nidaqmx or the NI-DAQmx driver is missing, the device is not present, or a channel
+        can not be added.
+    """
     try:
         import nidaqmx
         from nidaqmx.constants import LineGrouping

@@ -86,7 +86,19 @@ class GrblReport:
 
 
 def parse_status(line: str) -> GrblReport | None:
-    """A :class:`GrblReport` from a GRBL 1.1 (or 0.9) status report line, or None."""
+    """A :class:`GrblReport` from a GRBL 1.1 (or 0.9) status report line, or None.
+
+    Parameters
+    ----------
+    line : str
+        The line, e.g. ``"<Idle|MPos:1.000,2.000,0.000|FS:0,0>"``.
+
+    Returns
+    -------
+    GrblReport or None
+        The report (position in the report's units, mm unless GRBL reports inches); None
+        for a line that is not a status report or has no finite position.
+    """
     m = _REPORT.match(line.strip())
     if not m:
         return None
