@@ -227,11 +227,22 @@ def calibrate_stage(stage, camera, locate, *, move_mm: float = 2.0, backlash_mov
         Length of the reversing moves, mm; longer than the backlash.
     repeats : int
         Forward moves per axis (and half the reversing moves).
+    fix_retries : int
+        Frames without a fix tolerated in a row before a move counts as not located.
+    move_timeout_s : float
+        The longest wait for one move, s.
+    return_to_start : bool
+        Move back to the start on each axis after its moves.
 
     Returns
     -------
     CalibrationResult
         Moves that can not be located make it 'failed', never a guess.
+
+    Raises
+    ------
+    ConfigError
+        ``move_mm``, ``backlash_move_mm`` or ``repeats`` out of range.
     """
     if not (isinstance(move_mm, (int, float)) and math.isfinite(move_mm) and 0 < move_mm <= 25):
         raise ConfigError("calibrate.move_mm", move_mm, "in (0, 25] mm")

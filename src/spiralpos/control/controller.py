@@ -130,7 +130,18 @@ class ControlError(DeviceError):
 
 
 def default_tolerance_um(calibration: StageCalibration) -> float:
-    """0.25 um, or one step where a step is coarser."""
+    """0.25 um, or one step where a step is coarser.
+
+    Parameters
+    ----------
+    calibration : StageCalibration
+        The stage's calibration (its step per axis, um).
+
+    Returns
+    -------
+    float
+        The tolerance, um.
+    """
     return max(0.25, *calibration.step_um)
 
 

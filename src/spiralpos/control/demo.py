@@ -89,6 +89,16 @@ def run_demo(out_dir, *, faults: bool = False, seed: int = 0, progress=None,
         'real': every frame is rendered by the digital twin and located by
         ``spiralpos.locate`` (about a second per frame: a minute or two per demo);
         'stub': the truth-based stub on flat frames (a second in all).
+
+    Returns
+    -------
+    DemoResult
+        The moves, the summary, and the paths of the PNG and JSON written.
+
+    Raises
+    ------
+    ConfigError
+        An unknown ``locator`` or a ``seed`` that is not an integer.
     """
     if locator not in ("real", "stub"):
         raise ConfigError("demo.locator", locator, "'real' or 'stub'")

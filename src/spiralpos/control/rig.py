@@ -60,15 +60,48 @@ def sim_rig(seed: int = 0, *, missed_step_probability: float = 0.0, backlash_um:
     ----------
     seed : int
         Seeds independent generators for the stage, the camera and the stub locator.
+    missed_step_probability : float
+        Probability that one commanded step is lost, 0 .. 1.
+    backlash_um : float
+        Play between motor and carriage per axis, um.
+    drop_probability : float
+        Probability that a frame arrives blank, 0 .. 1.
+    steps_per_mm : float
+        Nominal steps per mm of both axes.
+    steps_per_mm_error : (float, float)
+        Per axis the relative error of the nominal value: true = nominal * (1 + error).
+    mount : Mount, optional
+        How the stage carries the camera over the screen (default ``Mount()``).
+    start_mm : (float, float)
+        The carriage's start position, mm.
     renderer : callable, optional
         ``renderer(pose, rng) -> image`` for the camera (the twin); None: flat frames.
     locate : callable, optional
         ``locate(frame, prior) -> fix``; None: as ``locator`` says.
+    locator_name : str, optional
+        The locator's name for the reports (default its ``name``).
+    stub_sigma_um : float
+        The stub locator's position noise per axis, um.
+    max_step_rate_hz : float
+        Fastest step rate the motors follow, Hz; faster stepping stalls them.
+    realtime : bool
+        Run moves in a thread in real time instead of at once.
     locator : {'stub', 'real'}
         'stub': the truth-based stub on flat frames (fast); 'real': the digital twin renders
         every frame (1280 x 1024) and ``spiralpos.locate`` finds it, with the camera's
         lattice offset calibrated first on a few twin frames at known poses (about 1 s
         per frame on one core).
+
+    Returns
+    -------
+    SimRig
+        The stage, camera, mount, clock and locator.
+
+    Raises
+    ------
+    ConfigError
+        An unknown ``locator``, a ``seed`` that is not an integer, or a setting out of
+        range.
     """
     if locator not in ("stub", "real"):
         raise ConfigError("rig.locator", locator, "'stub' or 'real'")

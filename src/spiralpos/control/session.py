@@ -22,6 +22,30 @@ SIM_FAULTS = {"missed_step_probability": 0.05, "backlash_um": 3.0, "drop_probabi
 
 @dataclass
 class Session:
+    """The devices, locator and calibration of one command (:func:`open_session`).
+
+    Attributes
+    ----------
+    stage : Stage or None
+        The enabled stage (None when the command needs none).
+    camera : Camera
+        The open camera.
+    locate : callable
+        ``locate(frame, prior) -> fix``.
+    locator_name : str
+        The locator's name, for the reports.
+    calibration : StageCalibration or None
+        The stage-to-screen calibration.
+    clock : callable or SimClock
+        The time source, s.
+    kind : str
+        ``"sim"``, ``"daq"`` or ``"grbl"``.
+    rig : SimRig or None
+        The simulated rig, with ``--sim``.
+    notes : list of str
+        Lines for the user about what was chosen.
+    """
+
     stage: object
     camera: object
     locate: object
@@ -42,8 +66,28 @@ class Session:
 
 
 def open_camera(spec: str, *, plane: str = "green", timeout_s: float = 2.0):
-    """A camera from a command-line spec: a webcam index, a video file, an image folder,
-    or ``genicam:PRODUCER.cti[:INDEX]``."""
+    """A camera from a command-line spec.
+
+    Parameters
+    ----------
+    spec : str
+        A webcam index, a video file, an image folder, or ``genicam:PRODUCER.cti[:INDEX]``.
+    plane : str
+        The colour plane the camera delivers (``"green"``, ``"red"``, ``"blue"``,
+        ``"grey"``).
+    timeout_s : float
+        The longest wait for a frame, s.
+
+    Returns
+    -------
+    Camera
+        The camera, not yet opened.
+
+    Raises
+    ------
+    DeviceError
+        ``spec`` is none of those.
+    """
     from ..devices.cameras import ImageFolderCamera, OpenCVCamera
     if spec.startswith("genicam:"):
         from ..devices.cameras.genicam import GenICamCamera
@@ -62,8 +106,23 @@ def open_camera(spec: str, *, plane: str = "green", timeout_s: float = 2.0):
 
 
 def real_locator(pattern):
-    """``spiralpos.locate`` bound to a pattern as ``(frame, prior) -> Fix``; DeviceError if
-    the locator is not available in this installation."""
+    """``spiralpos.locate`` bound to a pattern as ``(frame, prior) -> Fix``.
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern on the screen.
+
+    Returns
+    -------
+    callable
+        ``run(frame, prior=None) -> Fix``, named ``"spiralpos.locate"``.
+
+    Raises
+    ------
+    DeviceError
+        The locator is not available in this installation.
+    """
     try:
         import spiralpos
         locate = spiralpos.locate
@@ -85,8 +144,48 @@ def open_session(*, sim: bool = True, daq: str | None = None, grbl: str | None =
                  grbl_unlock: bool = False) -> Session:
     """Build the stage, camera, locator and calibration a command asked for.
 
-    ``grbl_home`` / ``grbl_unlock``: what to do with a GRBL board locked in Alarm at
-    connect (homing enabled): send ``$H``, or ``$X``; neither, the connection fails."""
+    Parameters
+    ----------
+    sim : bool
+        Not read: the simulated rig is used whenever neither ``daq`` nor ``grbl`` is given.
+    daq : str, optional
+        The NI-DAQmx device of a real stage (``--daq``).
+    grbl : str, optional
+        The serial port of a GRBL board (``--grbl``).
+    camera : str, optional
+        The camera spec (:func:`open_camera`); required with a real stage, refused with
+        the simulated rig.
+    calibration : str, optional
+        A stage calibration file from ``spiralpos calibrate-stage``; the simulated rig's
+        exact one when not given with ``--sim``.
+    seed : int
+        The simulated rig's seed.
+    faults : bool
+        The simulated rig with missed steps, backlash and dropped frames (``SIM_FAULTS``).
+    pattern : Pattern, optional
+        The pattern on the screen for the real locator (default the default preset).
+    need_stage : bool
+        Open the real stage (False: camera and locator only).
+    need_calibration : bool
+        A real stage needs ``calibration``.
+    locator : str
+        The simulated rig's locator, ``"real"`` or ``"stub"``.
+    grbl_home, grbl_unlock : bool
+        What to do with a GRBL board locked in Alarm at connect (homing enabled): send
+        ``$H``, or ``$X``; neither, the connection fails.
+
+    Returns
+    -------
+    Session
+        The open devices (the caller closes them: :meth:`Session.close`).
+
+    Raises
+    ------
+    ConfigError
+        Both ``daq`` and ``grbl``, or a missing or refused ``camera`` / ``calibration``.
+    DeviceError
+        A device can not be opened (those opened are closed first).
+    """
     chosen = [n for n, v in (("--daq", daq), ("--grbl", grbl)) if v is not None]
     if len(chosen) > 1:
         raise ConfigError("stage", " and ".join(chosen), "one of --sim, --daq DEV, --grbl PORT")
