@@ -154,6 +154,12 @@ def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
     source : MonitorSource or None
         The live system; None serves the pattern page only (the monitor says so).
     options : WebOptions
+        What the pages may do (control, hardware) and which hosts they answer to.
+
+    Returns
+    -------
+    Starlette
+        The app.
     """
     static = _static_files()
     hub = Hub(source) if source is not None else None

@@ -36,6 +36,18 @@ _DECIMALS = 1   # 0.1 camera px: finer than anyone can see, and keeps the JSON s
 
 
 def empty_overlay(frame_size_px: tuple[int, int]) -> dict:
+    """An overlay without items.
+
+    Parameters
+    ----------
+    frame_size_px : (int, int)
+        Frame width and height, camera px.
+
+    Returns
+    -------
+    dict
+        ``{"version": OVERLAY_VERSION, "frame_px": [W, H], "items": []}``.
+    """
     return {"version": OVERLAY_VERSION, "frame_px": [int(frame_size_px[0]), int(frame_size_px[1])],
             "items": []}
 
@@ -45,7 +57,24 @@ def _uv_list(uv: np.ndarray) -> list:
 
 
 def points_item(points_uv, *, role: str = "used", label: str = "", max_points: int = 2000) -> dict:
-    """A ``points`` item from an (n, 2) array of camera points (thinned to ``max_points``)."""
+    """A ``points`` item from an (n, 2) array of camera points (thinned to ``max_points``).
+
+    Parameters
+    ----------
+    points_uv : array_like (n, 2)
+        Camera points (u, v), px; non-finite ones are left out.
+    role : str
+        The item's role (its colour), e.g. ``"used"``.
+    label : str
+        The item's label.
+    max_points : int
+        At most this many points, evenly thinned.
+
+    Returns
+    -------
+    dict
+        The item (module docstring), camera px to 0.1 px.
+    """
     pts = np.asarray(points_uv, float).reshape(-1, 2)
     pts = pts[np.all(np.isfinite(pts), axis=1)]
     if len(pts) > max_points:
@@ -60,6 +89,7 @@ def pose_overlay(pattern: Pattern, pose: Pose, frame_size_px: tuple[int, int], *
     Parameters
     ----------
     pattern : Pattern
+        The pattern on the screen.
     pose : Pose
         The fix's pose (x, y mm, theta rad, scale mm per camera px).
     frame_size_px : (int, int)
@@ -68,6 +98,11 @@ def pose_overlay(pattern: Pattern, pose: Pose, frame_size_px: tuple[int, int], *
         Spacing of polyline points along an arm, camera px.
     lattice_cells : int
         Half-width, in LCD pixels, of the lattice patch drawn around the frame centre.
+
+    Returns
+    -------
+    dict
+        The overlay (module docstring), camera px.
     """
     w, h = int(frame_size_px[0]), int(frame_size_px[1])
     hw = (h, w)

@@ -43,7 +43,20 @@ class _Move:
 
 
 def encode_frame(image: np.ndarray, *, quality: int = 90) -> bytes:
-    """A camera frame as JPEG bytes (uint16 frames scaled to 8 bit by their maximum)."""
+    """A camera frame as JPEG bytes (uint16 frames scaled to 8 bit by their maximum).
+
+    Parameters
+    ----------
+    image : ndarray
+        The frame, (H, W) or (H, W, 3) BGR, DN.
+    quality : int
+        The JPEG quality, 0 .. 100.
+
+    Returns
+    -------
+    bytes
+        The JPEG file.
+    """
     import cv2
 
     img = np.asarray(image)

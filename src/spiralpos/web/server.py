@@ -23,7 +23,13 @@ class ServeError(SpiralposError, OSError):
 
 
 def new_pairing_secret() -> str:
-    """A fresh secret for the pairing link (128 bits, URL-safe)."""
+    """A fresh secret for the pairing link (128 bits, URL-safe).
+
+    Returns
+    -------
+    str
+        The secret, 22 URL-safe base64 characters.
+    """
     return secrets.token_urlsafe(16)
 
 
@@ -56,6 +62,23 @@ def allowed_hosts(bind_host: str, extra=()) -> tuple[str, ...]:
     also this machine's own names and addresses (for 0.0.0.0 / :: every one we find), and
     ``extra`` (``--allowed-host``).  Anything else - a rebinding domain, a forged Host -
     gets 400.
+
+    Parameters
+    ----------
+    bind_host : str
+        The address the server binds to (``--host``).
+    extra : iterable of str
+        More host names or addresses (``--allowed-host``), no wildcards.
+
+    Returns
+    -------
+    tuple of str
+        The allowed Host values, lower case, IPv6 addresses in brackets, sorted.
+
+    Raises
+    ------
+    ConfigError
+        An ``extra`` entry that is empty or has a wildcard.
     """
     h = bind_host.strip("[]").lower()
     out = {"localhost", "127.0.0.1", "[::1]", h if ":" not in h else f"[{h}]"}
@@ -73,7 +96,18 @@ def allowed_hosts(bind_host: str, extra=()) -> tuple[str, ...]:
 
 
 def is_loopback(host: str) -> bool:
-    """True for names and addresses that only this machine can reach."""
+    """True for names and addresses that only this machine can reach.
+
+    Parameters
+    ----------
+    host : str
+        A host name or address (IPv6 in brackets or not).
+
+    Returns
+    -------
+    bool
+        ``localhost`` or a loopback address (any other name: False).
+    """
     h = host.strip("[]").lower()
     if h == "localhost":
         return True
@@ -84,7 +118,22 @@ def is_loopback(host: str) -> bool:
 
 
 def host_warning(host: str, *, allow_control: bool, allow_hardware: bool) -> str | None:
-    """The warning printed for a non-loopback bind address, or None for a loopback one."""
+    """The warning printed for a non-loopback bind address, or None for a loopback one.
+
+    Parameters
+    ----------
+    host : str
+        The bind address.
+    allow_control : bool
+        The pages may move the stage (``--allow-control``).
+    allow_hardware : bool
+        The pages may move a real stage too (``--allow-hardware``).
+
+    Returns
+    -------
+    str or None
+        The warning.
+    """
     if is_loopback(host):
         return None
     msg = (f"warning: serving on {host}: any device that can reach this machine can open these "
@@ -101,7 +150,22 @@ def host_warning(host: str, *, allow_control: bool, allow_hardware: bool) -> str
 def open_socket(host: str, port: int) -> socket.socket:
     """A listening TCP socket (port 0: a free one, read it back with getsockname).
 
-    ServeError (one line) for a host that does not resolve or an address in use.
+    Parameters
+    ----------
+    host : str
+        The address or name to bind to.
+    port : int
+        The TCP port (0: a free one).
+
+    Returns
+    -------
+    socket.socket
+        The listening socket, inheritable.
+
+    Raises
+    ------
+    ServeError
+        One line, for a host that does not resolve or an address in use.
     """
     try:
         info = socket.getaddrinfo(host.strip("[]"), port, type=socket.SOCK_STREAM)[0]
@@ -177,7 +241,24 @@ def _server(app, host: str, port: int, log_level: str, header_timeout_s: float =
 
 
 def serve(app, host: str, port: int, *, log_level: str = "warning") -> None:
-    """Serve ``app`` until interrupted (Ctrl-C)."""
+    """Serve ``app`` until interrupted (Ctrl-C).
+
+    Parameters
+    ----------
+    app : Starlette
+        The ASGI app (:func:`~spiralpos.web.app.create_app`).
+    host : str
+        The address or name to bind to.
+    port : int
+        The TCP port (0: a free one).
+    log_level : str
+        uvicorn's log level.
+
+    Raises
+    ------
+    ServeError
+        The socket can not be opened (:func:`open_socket`).
+    """
     serve_socket(app, open_socket(host, port), host, log_level=log_level)
 
 
