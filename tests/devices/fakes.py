@@ -42,7 +42,8 @@ class FakeGrbl:
 
     Moves take ``move_s`` of wall time, then the report says Idle at the target.
     ``reset_on_open`` loses the first bytes and prints the boot banner (and the unlock
-    hint when locked), as a board that resets when its port opens.  ``mute`` answers nothing at all (a port with no GRBL behind it); ``drop_polls`` and
+    hint when locked), as a board that resets when its port opens.  ``mute`` answers
+    nothing at all (a port with no GRBL behind it); ``drop_polls`` and
     ``garble_polls`` (0-based indices of ``?`` requests) go unanswered or come back
     garbled; ``wake_ok_delay_s`` delays the answers to the wake bytes (a board still
     booting when they came: its ``ok`` arrive late).

@@ -49,7 +49,7 @@ def firmware_or_skip() -> Path:
         pytest.skip(why)
     out = Path(tempfile.mkdtemp(prefix="spiralpos-grbl-sim-"))
     r = subprocess.run(["sh", str(SRC / "build.sh"), str(out)], capture_output=True, text=True,
-                       timeout=600)
+                       timeout=600, check=False)
     exe = out / "grbl_sim.exe"
     if r.returncode != 0 or not exe.is_file():
         pytest.fail(f"building grbl-sim failed ({r.returncode}): {r.stderr[-2000:]}")

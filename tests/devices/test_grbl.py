@@ -88,7 +88,7 @@ def test_a_hold_that_never_completes_is_reported_and_the_stage_stays_locked():
         with pytest.raises(DeviceError, match=r"ALARM:3 \(reset while in motion.*unlock\(\)"):
             st.stop()
         assert s.done and not s.success
-        with pytest.raises(DeviceError, match="error:9.*unlock"):
+        with pytest.raises(DeviceError, match=r"error:9.*unlock"):
             st.move_to_steps(-1000, 0)
         st.unlock()                               # $X only on request
         assert fake.lines[-3:] == ["$X", "G21 G90 G94", fake.lines[-1]] or "$X" in fake.lines

@@ -141,7 +141,7 @@ def _closed_by_server(s, bound_s=10.0) -> bool:
             chunk = s.recv(4096)
             if not chunk:
                 return True
-    except (TimeoutError, socket.timeout):
+    except TimeoutError:
         return False
     except ConnectionResetError:
         return True
