@@ -23,7 +23,23 @@ MAX_ZONES = 1000
 
 
 def png_header_size(path) -> tuple[int, int]:
-    """(width, height) from a PNG's IHDR, read without decoding; PatternFileError if not a PNG."""
+    """(width, height) from a PNG's IHDR, read without decoding; PatternFileError if not a PNG.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The file.
+
+    Returns
+    -------
+    (int, int)
+        The image's width and height, px.
+
+    Raises
+    ------
+    PatternFileError
+        The file is not a PNG.
+    """
     with open(path, "rb") as fh:
         head = fh.read(24)
     if len(head) < 24 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
@@ -94,6 +110,16 @@ class PatternAsset:
 def load_pattern_asset(path=None) -> PatternAsset:
     """Read the pattern in ``path`` (a directory or its pattern.json); the default if None.
 
+    Parameters
+    ----------
+    path : str or PathLike, optional
+        The pattern's folder or its pattern.json; None: the built-in default pattern.
+
+    Returns
+    -------
+    PatternAsset
+        The pattern with its PNG and JSON bytes.
+
     Raises
     ------
     PatternFileError
@@ -116,7 +142,20 @@ def load_pattern_asset(path=None) -> PatternAsset:
 
 
 def pattern_asset_from(pattern: Pattern, *, origin: str = "in memory") -> PatternAsset:
-    """Encode a pattern held in memory (the PNG is lossless: the exact framebuffer)."""
+    """Encode a pattern held in memory (the PNG is lossless: the exact framebuffer).
+
+    Parameters
+    ----------
+    pattern : Pattern
+        The pattern.
+    origin : str
+        Where it came from, for messages.
+
+    Returns
+    -------
+    PatternAsset
+        The pattern with its PNG and pattern.json bytes (the PNG's checksum in the JSON).
+    """
     import cv2
 
     fb = pattern.framebuffer
