@@ -196,8 +196,8 @@ def lowpass_decimated(plane: np.ndarray, *, decimation: int, period_px: float) -
     Parameters
     ----------
     plane : ndarray (H, W)
-        float32, or the frame's uint8 / uint16 plane (:func:`select_plane`), whose
-        decimation is computed straight from the integers (the same float32 values), DN.
+        The plane, DN: float32, or the frame's uint8 / uint16 plane (:func:`select_plane`),
+        whose decimation is computed straight from the integers (the same float32 values).
     decimation : int
         Area decimation factor (1: none).
     period_px : float

@@ -145,8 +145,9 @@ def tangential_variance_mm2(lat, camera, shape_hw, scale_mm_per_px: float) -> fl
 
 
 def lens_scale_variance(lat, camera, shape_hw=None) -> float:
-    """Relative variance of the scale from the calibration of the lens's distortion: the
-    correction's d ln(scale) / d(k1, k2) through camera.json's covariance of (k1, k2).
+    """Relative variance of the scale from the calibration of the lens's distortion.
+
+    The correction's d ln(scale) / d(k1, k2) through camera.json's covariance of (k1, k2).
 
     The scale a fix reports is the one at the frame's centre; what the lattice sees is a
     mean over the frame, which the distortion stretches by k1 <rho^2> + k2 <rho^4> (0.37 and

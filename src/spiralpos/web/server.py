@@ -252,7 +252,7 @@ def serve(app, host: str, port: int, *, log_level: str = "warning") -> None:
     port : int
         The TCP port (0: a free one).
     log_level : str
-        uvicorn's log level.
+        The log level of uvicorn.
 
     Raises
     ------

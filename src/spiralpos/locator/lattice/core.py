@@ -500,9 +500,9 @@ def gk_hk(f, g, hh):
     f : complex
         F, DN.
     g : array_like (2,) complex
-        dF / dk, DN px.
+        The derivative dF / dk, DN px.
     hh : array_like (2, 2) complex
-        d2F / dk2, DN px^2.
+        The second derivative d2F / dk2, DN px^2.
 
     Returns
     -------

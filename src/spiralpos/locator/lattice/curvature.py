@@ -115,8 +115,9 @@ def grid_step(period_px: float, decimation: int) -> int:
 
 
 def weight_moments(weight: np.ndarray, uu: np.ndarray, vv: np.ndarray, *, centroid: bool = False):
-    """Central moments of a weight on a grid: M[q, p] = E[y_u^p y_v^q] for p, q <= 4, the
-    weight normalised and y measured from its centroid (None for a weight without mass);
+    """Central moments of a weight on a grid: M[q, p] = E[y_u^p y_v^q] for p, q <= 4.
+
+    The weight normalised and y measured from its centroid (None for a weight without mass);
     with ``centroid``, (M, (u, v) of the centroid, px).
 
     Parameters
@@ -192,8 +193,9 @@ def _design(mom: np.ndarray) -> np.ndarray:
 
 
 def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom, *, solved=None) -> tuple[float, float]:
-    """The keystone the lattice's phase curvature shows, as the relative change of the
-    lattice's |k| per pixel along u' and v' that it makes, (g_u, g_v) = -1.5 p.
+    """The keystone the lattice's phase curvature shows, (g_u, g_v) = -1.5 p.
+
+    As the relative change of the lattice's |k| per pixel along u' and v' that it makes.
 
     Each harmonic's quadratic phase G gives the keystone on its own: a keystone p makes
     G = -m kappa (e_a p' + p e_a'), so with S = -G / (m kappa), p = S e_a - (e_a' S e_a) e_a / 2,
@@ -241,9 +243,10 @@ def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom, *, solved=N
 
 
 def keystone_and_acceleration(res, pairs, kappa: float, phi: float, mom, *, solved=None):
-    """For a rolling shutter's frame: the keystone, as :func:`scale_gradient_per_px` gives it,
-    and how the image's speed changed during the readout, from the same curvatures:
-    ((g_u, g_v), (A_u, A_v)), A in px per px^2 of row, the second derivative in v' of the
+    """For a rolling shutter's frame: the keystone, and how the image's speed changed during the readout.
+
+    The keystone as :func:`scale_gradient_per_px` gives it, the acceleration from the same
+    curvatures: ((g_u, g_v), (A_u, A_v)), A in px per px^2 of row, the second derivative in v' of the
     image's displacement (``A H^2``: how much farther the image would have moved over the
     readout at its last row's speed than at its first's, px).
 

@@ -316,8 +316,9 @@ def correct_lattice(
 
 
 def lattice_bend(weighted: np.ndarray, lat) -> float:
-    """How much finer the lattice is in the frame's central quarter than over the whole frame
-    (relative: kappa there over kappa, minus 1).
+    """How much finer the lattice is in the frame's central quarter than over the whole frame.
+
+    Relative: kappa there over kappa, minus 1.
 
     A lens stretches the view radially by k1 rho^2 + k2 rho^4: the central quarter (rho < 1/2)
     is stretched less than the frame's mean, by about k1 (<rho^2>_frame - <rho^2>_centre),

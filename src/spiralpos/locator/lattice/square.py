@@ -258,8 +258,8 @@ def coarse_lattice(image: np.ndarray, *, period_range_px) -> tuple[float, float]
     Parameters
     ----------
     image : ndarray (H, W)
-        float32, or the frame's uint8 / uint16 plane (only the windows searched are
-        converted), DN.
+        The plane, DN: float32, or the frame's uint8 / uint16 plane (only the windows
+        searched are converted).
     period_range_px : (float, float)
         Periods to search, camera px.
 

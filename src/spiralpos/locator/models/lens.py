@@ -170,7 +170,7 @@ def view_displacement_px(
     stretch : (float, float)
         (a, s) of the view's stretch N = [[a, s], [s, -a]], relative.
     keystone_per_px : (float, float)
-        p, the view's keystone, 1 / px.
+        The view's keystone p, 1 / px.
     tangential : (float, float)
         (p1, p2), the decentring terms, relative.
 
