@@ -65,6 +65,9 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _pool import WorkerPool  # noqa: E402
+
 FORMAT = "spiralpos fix-regression 1"
 SEED = 2026  # benchmarks/locate.py's default seed
 CALIBRATION_FRAMES = 12  # as benchmarks/locate.py: 12 frames at known poses, seed + 1
@@ -257,32 +260,6 @@ def _work(task):
     return {"kind": kind, "i": i, "rendered": rendered, "inputs": inputs, "fixes": fixes}
 
 
-class _Runner:
-    """Tasks in this process (1 worker) or in a pool of spawned single-thread ones."""
-
-    def __init__(self, cfg: dict, workers: int):
-        self.workers = max(1, int(workers))
-        self.pool = None
-        if self.workers == 1:
-            _init_worker(cfg)
-        else:
-            import multiprocessing as mp
-
-            self.pool = mp.get_context("spawn").Pool(self.workers, _init_worker, (cfg,))
-
-    def map(self, tasks, label: str) -> list:
-        from tqdm import tqdm
-
-        tasks = list(tasks)
-        it = map(_work, tasks) if self.pool is None else self.pool.imap_unordered(_work, tasks, chunksize=1)
-        return list(tqdm(it, total=len(tasks), desc=label, file=sys.stderr, mininterval=2.0))
-
-    def close(self):
-        if self.pool is not None:
-            self.pool.close()
-            self.pool.join()
-
-
 def _git(root: Path, *args) -> str:
     import subprocess
 
@@ -380,7 +357,7 @@ def record(args) -> int:
     )
     cal_sha = _sha256(np.stack([np.asarray(f) for f in cal_frames]))
     cfg = {"seed": args.seed, "cache": str(args.cache), "benchmarks": str(bench_dir)}
-    runner = _Runner(cfg, args.workers)
+    runner = WorkerPool(_init_worker, (cfg,), _work, args.workers)
     try:
         cams = {"uncal": CameraInfo(scale_mm_per_px=nominal)}
         tasks = [

@@ -57,6 +57,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _pool import WorkerPool  # noqa: E402
 from _report import blur_ms as _blur_ms, write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -503,43 +504,6 @@ def _floor_blurs(frame, fix, pattern) -> dict:
     return {"ok": True, "blur_ms": blur, **{k: v / blur for k, v in ms.items()}}
 
 
-class _Runner:
-    """Runs tasks in this process (1 worker) or in a pool of spawned single-thread ones."""
-
-    def __init__(self, cfg: dict, workers: int):
-        self.workers = max(1, int(workers))
-        self.pool = None
-        if self.workers == 1:
-            _init_worker(cfg)
-        else:
-            import multiprocessing as mp
-
-            self.pool = mp.get_context("spawn").Pool(self.workers, _init_worker, (cfg,))
-
-    def map(self, tasks, label: str, every_s: float = 30.0) -> list:
-        tasks = list(tasks)
-        it = map(_work, tasks) if self.pool is None else self.pool.imap_unordered(_work, tasks, chunksize=1)
-        out, t0, last, n = [], time.perf_counter(), time.perf_counter(), len(tasks)
-        for r in it:
-            out.append(r)
-            now = time.perf_counter()
-            if now - last >= every_s or len(out) == n:
-                last = now
-                rate = len(out) / max(now - t0, 1e-9)
-                eta = (n - len(out)) / rate if rate > 0 else math.inf
-                print(
-                    f"  {label}: {len(out)}/{n} done, {rate:.2f}/s, elapsed {_hms(now - t0)}, ETA {_hms(eta)}",
-                    file=sys.stderr,
-                    flush=True,
-                )
-        return out
-
-    def close(self):
-        if self.pool is not None:
-            self.pool.close()
-            self.pool.join()
-
-
 def _hms(s: float) -> str:
     if not math.isfinite(s):
         return "?"
@@ -652,9 +616,9 @@ def main(argv=None) -> int:
     if args.render_only:
         todo = [("render", i) for i in range(n_all) if not cache.has(i)]
         print(f"  render-only pid {os.getpid()}: {len(todo)} poses to render", file=sys.stderr, flush=True)
-        runner = _Runner(cfg, args.workers)
+        runner = WorkerPool(_init_worker, (cfg,), _work, args.workers)
         t0 = time.perf_counter()
-        runner.map(todo, "render", every_s=60.0)
+        runner.map(todo, "render")
         runner.close()
         print(
             f"  rendered {len(todo)} poses in {_hms(time.perf_counter() - t0)}; cache {args.cache} complete for "
@@ -679,7 +643,7 @@ def main(argv=None) -> int:
 
     # -- the main run (and the estimators side by side on the first random poses' frames) ----
     t_run = time.perf_counter()
-    runner = _Runner(cfg, args.workers)
+    runner = WorkerPool(_init_worker, (cfg,), _work, args.workers)
     n_cmp = max(0, min(args.compare, n_all - N_SPECIAL))
     tasks = [("pose", i) for i in range(n_all)] + [("compare", i) for i in range(N_SPECIAL, N_SPECIAL + n_cmp)]
     tasks += [("floor", i) for i in range(N_SPECIAL, N_SPECIAL + n_cmp)]
