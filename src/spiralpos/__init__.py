@@ -19,10 +19,14 @@ __version__ = "0.1.0"
 def __getattr__(name):
     # The locator is loaded on first use, not at import (it pulls in OpenCV and SciPy).
     # Its package is spiralpos.locator; the function is spiralpos.locate.
-    if name in ("locate", "Fix", "CameraInfo"):
+    if name in ("locate", "Fix", "CameraInfo", "load_camera", "Limits"):
         from . import locator
 
         return getattr(locator, name)
+    if name in ("calibrate_camera", "fit_camera"):
+        from . import calibration
+
+        return getattr(calibration, name)
     raise AttributeError(f"module 'spiralpos' has no attribute {name!r}")
 
 
@@ -44,5 +48,9 @@ __all__ = [
     "locate",
     "Fix",
     "CameraInfo",
+    "load_camera",
+    "Limits",
+    "calibrate_camera",
+    "fit_camera",
     "__version__",
 ]

@@ -18,7 +18,8 @@ is not resolved.
 from __future__ import annotations
 
 from .fix import Diagnostics, Fix
+from .limits import DEFAULT_LIMITS, Limits
 from .locate import METHODS, locate
 from .models.camera import CameraInfo, load_camera
 
-__all__ = ["locate", "Fix", "Diagnostics", "CameraInfo", "load_camera", "METHODS"]
+__all__ = ["locate", "Fix", "Diagnostics", "CameraInfo", "load_camera", "Limits", "DEFAULT_LIMITS", "METHODS"]
