@@ -20,6 +20,7 @@ import numpy as np
 
 from ...errors import ConfigError, DeviceError, DeviceTimeoutError
 from ..abc import Camera, Frame
+from .imageheader import check_image_file
 
 __all__ = ["PLANES", "extract_plane", "OpenCVCamera", "ImageFolderCamera", "IMAGE_SUFFIXES"]
 
@@ -198,6 +199,7 @@ class ImageFolderCamera(Camera):
                 raise DeviceError(f"replay of {self.folder} ended after {len(self.files)} images")
             k %= len(self.files)
         path = self.files[k]
+        check_image_file(path)   # a FIFO, a device or a decompression bomb: refused unread
         img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if img is None:
             raise DeviceError(f"{path}: OpenCV can not read this image")
