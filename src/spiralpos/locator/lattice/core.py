@@ -40,6 +40,7 @@ from ..kernels.lattice import sampled_block_mean, sum_columns, sum_rows
 from ..kernels.order_stats import median
 
 __all__ = [
+    "SAMPLING_LIMIT",
     "JointRefinement",
     "LatticeFine",
     "HARMONICS",
@@ -338,6 +339,14 @@ def _extrapolate_numpy(res, kappa0, phi0, kappa1, phi1):
     return out
 
 
+# The lattice's fundamental must lie below this share of the Nyquist frequency along the
+# sensor's axes (refine_joint leaves out every harmonic beyond it): an LCD pitch of at
+# least 2 / 0.9 = 2.2 camera px.  Below it the refinement had no harmonic left and raised
+# (issue 26: an IndexError at pitches of 1.8-1.9 px); now the lattice is not resolved and
+# the fix is the spiral's alone.
+SAMPLING_LIMIT = 0.9
+
+
 class JointRefinement(NamedTuple):
     """:func:`refine_joint`'s result (unpacks as the 5-tuple it was)."""
 
@@ -406,13 +415,17 @@ def refine_joint(
     hw_u = refinement_window(w).astype(np.float64)
     hw_v = refinement_window(h).astype(np.float64)
     pairs = [(ax, m) for ax in (0, 1) for m in harmonics]
-    nyq = math.pi * 0.9
+    nyq = math.pi * SAMPLING_LIMIT
     hp = np.zeros((2, 2))
     used = pairs
     res = {}
     for it in range(iterations + 1):
         ka, kb, ea, eb = joint_k(kappa, phi)
         pairs_ok = [(ax, m) for ax, m in pairs if m * kappa * max(abs(math.cos(phi)), abs(math.sin(phi))) < nyq]
+        if not pairs_ok:
+            # every harmonic at or beyond 0.9 of the Nyquist frequency (an LCD pitch below
+            # about 2.2 camera px): nothing to refine; NaN, which the callers refuse
+            return JointRefinement(math.nan, math.nan, {}, np.full((2, 2), np.nan), [])
         kvec = np.array([m * (ka if ax == 0 else kb) for ax, m in pairs_ok])
         out = harmonic_sums(image, kvec, hw_u, hw_v)
         if last_pass is not None:

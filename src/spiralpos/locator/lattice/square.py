@@ -27,6 +27,7 @@ from .core import (
     EXTRAPOLATE_RAD,
     HARMONICS,
     MAX_RESIDUAL_RAD,
+    SAMPLING_LIMIT,
     LatticeFine,
     as_float32,
     drop_inconsistent_harmonics,
@@ -402,6 +403,11 @@ def measure_lattice(
 
     last_pass = {}
 
+    if kappa * max(abs(math.cos(phi)), abs(math.sin(phi))) >= SAMPLING_LIMIT * math.pi:
+        return fine_failed(
+            f"LCD lattice at the sampling limit: its period is {2 * math.pi / kappa:.2f} camera px along the "
+            f"sensor's axes, at least {2 / SAMPLING_LIMIT:.2f} px are needed (a higher magnification)"
+        )
     k_start, p_start = kappa, phi
     for capture in (True,) if not refined_start else (False, True):
         kappa, phi, res, hp, used = refine(k_start, p_start, capture)
