@@ -1,5 +1,6 @@
 """One conformance suite for every Stage backend (simulated, NI-DAQmx on a fake task,
-GRBL on a fake controller behind a pty)."""
+GRBL on a fake controller behind a pty, and GRBL on the real GRBL 1.1h firmware: see
+grbl_firmware.py; that one skips, saying why, without gcc or the firmware's sources)."""
 
 import numpy as np
 import pytest
@@ -39,11 +40,48 @@ def _grbl():
     return st, fake, lambda: len(fake.lines)
 
 
-BACKENDS = {"sim": _sim, "daq": _daq, "grbl": _grbl}
+_FIRMWARE = {}
 
 
-@pytest.fixture(params=list(BACKENDS))
+def _grbl_firmware():
+    """The real firmware, one board for the module (it boots in about 2 s); each test's
+    stage starts its counters at 0 wherever the machine is."""
+    from grbl_firmware import start
+
+    if "g" not in _FIRMWARE:
+        import tempfile
+
+        g = start(tempfile.mkdtemp(prefix="spiralpos-contract-"))
+        _FIRMWARE["g"] = g
+        st = GrblStage(g.port, startup_s=2.5)
+        for ln in ("$120=500", "$121=500"):   # fast acceleration: short tests
+            st._command(ln)
+        st.close()
+    g = _FIRMWARE["g"]
+    st = GrblStage(g.port, startup_s=2.5, limits_steps=LIMITS)
+    st.set_position_steps(0, 0)   # the limits are the counters': around wherever it is now
+    n0 = len(g.log)
+    return st, None, lambda: sum(b.count(b"\n") for _, d, b in g.log[n0:] if d == "H>G")
+
+
+BACKENDS = {"sim": _sim, "daq": _daq, "grbl": _grbl, "grbl-firmware": _grbl_firmware}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _close_firmware():
+    yield
+    g = _FIRMWARE.pop("g", None)
+    if g is not None:
+        g.close()
+
+
+@pytest.fixture(params=[pytest.param(k, marks=pytest.mark.firmware) if k == "grbl-firmware" else k
+                        for k in BACKENDS])
 def stage(request):
+    if request.param == "grbl-firmware":
+        from grbl_firmware import firmware_or_skip
+
+        firmware_or_skip()
     st, fake, activity = BACKENDS[request.param]()
     st.activity = activity
     yield st
