@@ -241,3 +241,16 @@ def test_calibrate_with_the_screen_response_then_locate_polishes(tmp_path, twin,
     assert main(["locate", *names, "--pattern", str(pat_json), "--calibrate", str(out), "--no-vignetting"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--screen-response" in err[0]
+
+
+def test_the_text_line_gives_each_sigma_in_its_unit(tmp_path, twin, calibrated_camera, rng, capsys):
+    # uncalibrated the sigma is micrometres (the lattice offset unknown), calibrated nanometres
+    pat_json = twin.pattern.save(tmp_path / "pat")
+    cam_json = calibrated_camera.save(tmp_path / "camera.json")
+    cv2.imwrite(str(tmp_path / "f.png"), twin.render(Pose(30.1, 20.2, 0.3, 0.0052), rng).image)
+    assert main(["locate", str(tmp_path / "f.png"), "--pattern", str(pat_json)]) == 0
+    plain = capsys.readouterr().out
+    assert main(["locate", str(tmp_path / "f.png"), "--pattern", str(pat_json), "--camera", str(cam_json)]) == 0
+    calibrated = capsys.readouterr().out
+    assert ": ok " in plain and " um, " in plain and " um)" in plain, plain
+    assert ": ok " in calibrated and " nm, " in calibrated and " nm)" in calibrated, calibrated
