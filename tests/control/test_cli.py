@@ -63,6 +63,20 @@ def test_calibrate_stage_saves_and_goto_uses_it(tmp_path, capsys):
     assert abs(d["axis_angles_rad"][0] - 0.004) < 2e-4
     assert main(["goto", "30", "30", "--faults", "--calibration", str(out), "--json", "--locator", "stub"]) == 0
     assert _json(capsys)["status"] == "ok"
+    # an existing calibration is not overwritten without --force; with it the old one is kept
+    before = out.read_bytes()
+    assert main(["calibrate-stage", "--faults", "--out", str(out), "--locator", "stub"]) == 2
+    assert "exists: not replaced" in capsys.readouterr().err and out.read_bytes() == before
+    assert main(["calibrate-stage", "--faults", "--out", str(out), "--locator", "stub", "--force",
+                 "--seed", "1"]) == 0
+    capsys.readouterr()
+    assert (tmp_path / "cal.json.prev").read_bytes() == before
+
+
+def test_goto_reference_re_establishes_the_counters_first(capsys):
+    assert main(["goto", "30", "30", "--reference", "--locator", "stub"]) == 0
+    out = capsys.readouterr().out
+    assert "counters re-established from 3 fixes: changed by (+0, +0) steps" in out and "ok: at" in out
 
 
 def test_a_serial_port_that_does_not_answer(tmp_path, capsys):

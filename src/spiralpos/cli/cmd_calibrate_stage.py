@@ -12,6 +12,8 @@ def register(sub):
     add_device_args(p)
     p.add_argument("--out", default="stage-calibration.json", metavar="FILE",
                    help="where to save it (default stage-calibration.json)")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing --out file (the old one is kept as FILE.prev)")
     p.add_argument("--move-mm", type=float, default=2.0, help="length of the forward moves, mm")
     p.add_argument("--repeats", type=int, default=3, help="forward moves per axis")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -21,12 +23,17 @@ def register(sub):
 def run(args) -> int:
     import math
     import sys
+    from pathlib import Path
 
     from ..control import calibrate_stage
+    from ..control.calibration import CalibrationFileError
     from ..control.session import open_session
     from .cmd_goto import grbl_options
     from .common import print_json
 
+    if Path(args.out).exists() and not args.force:   # before any device opens or moves
+        raise CalibrationFileError(f"{args.out} exists: not replaced (--force replaces it and "
+                                   f"keeps the old one as {Path(args.out).name}.prev)")
     s = open_session(daq=getattr(args, "daq", None), grbl=getattr(args, "grbl", None),
                      camera=args.camera, seed=args.seed, faults=args.faults,
                      need_calibration=False, locator=args.locator, **grbl_options(args))
@@ -39,7 +46,7 @@ def run(args) -> int:
                 print(f"spiralpos calibrate-stage: failed: {res.reason}", file=sys.stderr)
             return 1
         cal = res.calibration
-        path = cal.save(args.out)
+        path = cal.save(args.out, force=args.force)
         if args.json:
             d = cal.to_dict()
             d.update(status="ok", moves=res.moves, residual_um=res.residual_um, path=str(path),

@@ -41,12 +41,17 @@ def register(sub):
     p.add_argument("--tolerance-um", type=float, default=None,
                    help="tolerance, um (default 0.25, or one step where a step is coarser)")
     p.add_argument("--max-iterations", type=int, default=25)
+    p.add_argument("--reference", action="store_true",
+                   help="first re-establish the stage counters from 3 fresh fixes that agree "
+                        "(after a power cycle: otherwise a fix far from where the counters put "
+                        "the camera is refused, inconsistent_fix, and nothing moves)")
     p.add_argument("--trace", action="store_true", help="print every iteration")
     p.add_argument("--json", action="store_true", help="print one final JSON object")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    import dataclasses
     import sys
 
     from ..control import ControlError, Controller
@@ -65,10 +70,17 @@ def run(args) -> int:
             for n in s.notes:
                 print(f"# {n}")
         try:
+            if args.reference:
+                dx, dy = ctl.reference_from_fixes()
+                if not args.json:
+                    print(f"# counters re-established from 3 fixes: changed by ({dx:+d}, {dy:+d}) steps")
             res = ctl.move_to(args.x, args.y, args.tolerance_um)
             code = 0
         except ControlError as exc:
             res, code = exc.result, 1
+            if exc.cause == "inconsistent_fix" and not args.reference:
+                res = dataclasses.replace(res, reason=res.reason + "; if the stage lost its position "
+                                          "(a power cycle), run again with --reference")
         if args.trace and not args.json:
             for r in res.trace:
                 print(f"iter {r.iteration:2d}  fix ({r.x_mm:.5f}, {r.y_mm:.5f}) mm  error "
