@@ -250,6 +250,9 @@ def test_a_deep_or_huge_pattern_json_is_one_line(tmp_path):
     (tmp_path / "pattern.json").write_text("[" * 100_000)
     with pytest.raises(PatternFileError, match="nested"):
         load_pattern_asset(tmp_path)
-    (tmp_path / "pattern.json").write_text(json.dumps({"design": {"zones": [{}] * 1_000_000}}))
-    with pytest.raises(PatternFileError, match="more than"):
+    (tmp_path / "pattern.json").write_text(json.dumps({"pattern": {"zones": [{}] * 1_000_000}}))
+    with pytest.raises(PatternFileError, match="more than"):       # over the 1 MB cap
+        load_pattern_asset(tmp_path)
+    (tmp_path / "pattern.json").write_text(json.dumps({"pattern": {"zones": [{}] * 5000}}))
+    with pytest.raises(PatternFileError, match="5000 zones, more than 1000"):
         load_pattern_asset(tmp_path)

@@ -55,7 +55,8 @@ def _precheck(p: Path) -> None:
     js = p / "pattern.json" if p.is_dir() else p
     check_regular_file(js, "pattern.json", PatternFileError, MAX_PATTERN_JSON_BYTES)
     d = read_json_object(js, "pattern.json", PatternFileError)
-    zones = (d.get("design") or {}).get("zones") if isinstance(d.get("design"), dict) else None
+    design = d.get("pattern")
+    zones = design.get("zones") if isinstance(design, dict) else None
     if isinstance(zones, list) and len(zones) > MAX_ZONES:
         raise PatternFileError(f"{js}: {len(zones)} zones, more than {MAX_ZONES}")
     name = d.get("png")
@@ -142,7 +143,8 @@ def load_pattern_asset(path=None) -> PatternAsset:
 
 
 def pattern_asset_from(pattern: Pattern, *, origin: str = "in memory") -> PatternAsset:
-    """Encode a pattern held in memory (the PNG is lossless: the exact framebuffer).
+    """Encode a pattern held in memory (the PNG is lossless: the exact framebuffer; RGB with
+    the one primary lit for a single-primary pattern, :attr:`Pattern.display_image`).
 
     Parameters
     ----------
@@ -158,13 +160,13 @@ def pattern_asset_from(pattern: Pattern, *, origin: str = "in memory") -> Patter
     """
     import cv2
 
-    fb = pattern.framebuffer
-    ok, buf = cv2.imencode(".png", fb)
+    img = pattern.display_image
+    ok, buf = cv2.imencode(".png", img)
     if not ok:  # pragma: no cover - OpenCV encodes any uint8 array
         raise PatternFileError("could not encode the pattern as PNG")
     d = pattern.to_dict()
     d["png"] = "pattern.png"
-    d["png_sha256"] = hashlib.sha256(fb.tobytes()).hexdigest()
+    d["png_sha256"] = pattern.display_sha256
     js = (json.dumps(d, indent=2) + "\n").encode()
     return PatternAsset(pattern, buf.tobytes(), js, pattern.screen.width_px,
                         pattern.screen.height_px, origin)
