@@ -256,3 +256,19 @@ def test_a_deep_or_huge_pattern_json_is_one_line(tmp_path):
     (tmp_path / "pattern.json").write_text(json.dumps({"pattern": {"zones": [{}] * 5000}}))
     with pytest.raises(PatternFileError, match="5000 zones, more than 1000"):
         load_pattern_asset(tmp_path)
+
+
+def test_a_pattern_json_field_of_the_wrong_kind_is_one_line(tmp_path, pattern_dir):
+    import shutil
+
+    from spiralpos.errors import PatternFileError
+    from spiralpos.web.pattern_asset import load_pattern_asset
+
+    d = tmp_path / "pat"
+    shutil.copytree(pattern_dir, d)
+    js = json.loads((d / "pattern.json").read_text())
+    js["pattern"]["centre_mm"] = "ab"          # a traceback from display before
+    (d / "pattern.json").write_text(json.dumps(js))
+    with pytest.raises(PatternFileError) as ei:
+        load_pattern_asset(d)
+    assert "\n" not in str(ei.value)

@@ -11,7 +11,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import PatternFileError
+from ..errors import PatternFileError, SpiralposError
 from ..pattern import Pattern, load_pattern
 
 __all__ = ["PatternAsset", "load_pattern_asset", "pattern_asset_from", "png_header_size"]
@@ -132,7 +132,14 @@ def load_pattern_asset(path=None) -> PatternAsset:
         return pattern_asset_from(pattern_preset("default"), origin="built-in default")
     p = Path(path)
     _precheck(p)            # bounded: before anything is decoded
-    pat = load_pattern(p)   # checks the format and the PNG's size and checksum
+    try:
+        pat = load_pattern(p)   # checks the format and the PNG's size and checksum
+    except SpiralposError:
+        raise
+    except (ValueError, TypeError, KeyError, AttributeError, OverflowError) as exc:
+        # a field of the wrong kind ("centre_mm": "ab"): one line, not a traceback
+        raise PatternFileError(f"{p}: not a valid pattern.json ({type(exc).__name__}: "
+                               f"{str(exc)[:200]})") from None
     if pat.png_path is None:
         raise PatternFileError(f"{p}: pattern.json names no pattern.png beside it; render one "
                                "with `spiralpos pattern --out DIR`")
