@@ -123,3 +123,20 @@ def test_bad_bodies_are_4xx(asset, body, code):
         assert r.status_code == code
         json.loads(r.text)
     assert src.gotos == []
+
+
+def test_a_stop_that_reports_a_fault_is_a_503_with_the_reason(asset):
+    from spiralpos.errors import DeviceError
+
+    from ._support import make_fake
+
+    src = make_fake(asset)
+
+    def failing_halt():
+        raise DeviceError("GRBL on /dev/x: stop ended in ALARM:3 (reset while in motion)")
+
+    src.halt = failing_halt
+    app = create_app(asset, source=src, options=WebOptions(allow_control=True))
+    with testclient.TestClient(app, base_url=BASE) as c:
+        r = c.post("/api/halt", json={})
+    assert r.status_code == 503 and "ALARM:3" in r.json()["error"]

@@ -308,7 +308,11 @@ def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
     async def halt(request: Request) -> Response:
         if (r := check_control_request(request)) is not None:
             return r
-        answer = await run_in_threadpool(source.halt)
+        try:
+            answer = await run_in_threadpool(source.halt)
+        except SpiralposError as exc:
+            # the stop itself reported a fault (a GRBL alarm): said, not a bare 500
+            return _error(503, f"halt: the stage reported: {exc}")
         answer = answer if isinstance(answer, dict) else {}
         return _json({"ok": True, "halted": answer.get("halted", [])})
 
