@@ -23,16 +23,38 @@ def test_fraction_of_uint8():
     a = np.zeros((64, 80), np.uint8)
     a[::4][:, :8] = 255  # 8 of 80 pixels in every sampled row
     assert saturated_fraction(a) == pytest.approx(0.1)
-    assert saturated_fraction(np.full((8, 8), 254, np.uint8)) == 0.0
+    assert saturated_fraction(np.full((8, 8), 100, np.uint8)) == 0.0  # a pile in the lower half: no clip
+    assert saturated_fraction(np.zeros((8, 8), np.uint8)) == 0.0
 
 
 @pytest.mark.parametrize("top", [1023, 4095, 16383, 65535])
 def test_fraction_of_uint16_at_its_bit_depth(top):
-    a = np.full((40, 50), top // 2, np.uint16)
+    # a spread of levels (as a sensor's noise makes), 10 % of the sampled pixels clipped
+    a = np.random.default_rng(top).integers(top // 4, top // 2, (40, 50)).astype(np.uint16)
     a[::4][:, :5] = top
     assert saturated_fraction(a) == pytest.approx(0.1)
-    a[a == top] = top - 1  # largest value not a top code: nothing clipped
-    assert saturated_fraction(a) == 0.0
+    a[a == top] = top - 1  # a full well below the top code: still the clip level
+    assert saturated_fraction(a) == pytest.approx(0.1)
+    tail = np.random.default_rng(top).integers(top // 4, top - 1, (40, 50)).astype(np.uint16)
+    assert saturated_fraction(tail) == 0.0  # largest value not piled up: nothing clipped
+
+
+@pytest.mark.parametrize("shift", [0, 4])
+def test_a_clip_below_the_top_code_is_seen(rng, shift):
+    # 12-bit data (LSB- or MSB-aligned in 16 bits) whose full well fills at 3900 DN
+    a = np.clip(rng.normal(2600, 700, (256, 320)), 0, 3900).astype(np.uint16) << shift
+    expected = np.count_nonzero(a[::4] == a.max()) / a[::4].size
+    assert 0.02 < expected < 0.1
+    assert saturated_fraction(a) == pytest.approx(expected)
+
+
+def test_msb_aligned_12_bit_frame_at_twice_the_exposure_says_lower_it(twin, calibrated_camera, rng):
+    # the case: refused as "harmonics disagree", not as the clipped frame it is
+    img = twin.render(Pose(33.0, 27.0, 1.1, 0.0052), rng).image.astype(np.uint32)
+    frame12 = np.minimum(img * 32, 4095).astype(np.uint16) << 4  # 2x exposure, top value 65520
+    assert frame12.max() == 65520
+    fix = locate(frame12, twin.pattern, calibrated_camera)
+    assert not fix.ok and "lower the exposure" in fix.reason, fix.reason
 
 
 @settings(max_examples=60, deadline=None)

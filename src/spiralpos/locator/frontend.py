@@ -156,14 +156,29 @@ def extract_plane(frame: np.ndarray, colour: str = "auto", out: np.ndarray | Non
     return out
 
 
-def saturated_fraction(plane: np.ndarray, *, row_step: int = 4) -> float:
-    """Fraction of the plane's pixels at the sensor's top code, from every ``row_step``-th row.
+# A clip level below the top code (a full well that fills before the ADC's last code, or
+# 12-bit data stored MSB-aligned in 16 bits, top value 65520) is seen in the data: the
+# frame's largest value holds a pile of pixels, at least this share of those read and this
+# many times the next lower value's.  Twin frames with nothing clipped: the largest value
+# holds a handful of the 330,000 pixels read, no more than its neighbours.
+CLIP_PLATEAU_SHARE = 1e-3
+CLIP_PLATEAU_RATIO = 4.0
+# ... and in the upper half of the code range (a pile in a dark or black frame is not a
+# clip: those frames are refused for what they lack, not told to lower the exposure)
+CLIP_MIN_SHARE_OF_TOP = 0.5
 
-    The top code is 255 for uint8, and for uint16 2^k - 1 with k the bit length of the
-    largest value seen (a 12-bit camera delivers at most 4095; a frame whose largest value
-    is not of that form has no clipped pixel).  A clipped lattice is not the calibrated one:
-    at 1.3 times the default twin's exposure (5-7 % of the pixels at 255) every fix's
-    harmonics disagreed, at 2 times (40-52 %) fixes were 24-36 nm off.
+
+def saturated_fraction(plane: np.ndarray, *, row_step: int = 4) -> float:
+    """Fraction of the plane's pixels at the sensor's clip level, from every ``row_step``-th row.
+
+    The clip level is the top code (255 for uint8, for uint16 2^k - 1 with k the bit length
+    of the largest value seen: a 12-bit camera delivers at most 4095), or, where the
+    largest value is below it, that value if the pixels pile up there (a full well below
+    the top code, or MSB-aligned data: ``CLIP_PLATEAU_SHARE``, ``CLIP_PLATEAU_RATIO``,
+    ``CLIP_MIN_SHARE_OF_TOP``).  A
+    clipped lattice is not the calibrated one: at 1.3 times the default twin's exposure
+    (5-7 % of the pixels at 255) every fix's harmonics disagreed, at 2 times (40-52 %)
+    fixes were 24-36 nm off.
 
     Parameters
     ----------
@@ -180,14 +195,16 @@ def saturated_fraction(plane: np.ndarray, *, row_step: int = 4) -> float:
     rows = plane[:: max(1, int(row_step))]
     if rows.size == 0:
         return 0.0
-    if rows.dtype == np.uint8:
-        top = 255
-    else:
-        m = int(rows.max())
-        top = (1 << max(m.bit_length(), 1)) - 1
-        if m != top:
-            return 0.0
-    return float(np.count_nonzero(rows == top)) / rows.size
+    m = int(rows.max())
+    top = 255 if rows.dtype == np.uint8 else (1 << max(m.bit_length(), 1)) - 1
+    at_max = int(np.count_nonzero(rows == m))
+    if m == top:
+        return float(at_max) / rows.size
+    if at_max < CLIP_PLATEAU_SHARE * rows.size or m < CLIP_MIN_SHARE_OF_TOP * top:
+        return 0.0  # (the common case, decided without another pass)
+    below = rows[rows < m]
+    next_count = int(np.count_nonzero(below == below.max())) if below.size else 0
+    return float(at_max) / rows.size if at_max >= CLIP_PLATEAU_RATIO * next_count else 0.0
 
 
 def lowpass_decimated(plane: np.ndarray, *, decimation: int, period_px: float) -> np.ndarray:
