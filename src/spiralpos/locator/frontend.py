@@ -156,6 +156,25 @@ def extract_plane(frame: np.ndarray, colour: str = "auto", out: np.ndarray | Non
     return out
 
 
+# The ink and lit levels: these percentiles of the low-passed, decimated plane.  Dark lines
+# cover 5-20 % of a view (2 LCD px lines, 5-15 arms), the lit background nearly all the
+# rest; the 2nd and 97th percentiles sit inside each population, clear of the blur's ramps
+# and of a few clipped or dead pixels.
+INK_PERCENTILE, LIT_PERCENTILE = 2.0, 97.0
+# No lines to find unless lit - ink stands this many of the plane's noise floors clear of
+# the noise (a blank, black or defocused frame gives an empty set of edge points).
+MIN_CONTRAST_NOISE_FLOORS = 8.0
+# Crossings weaker than this share of the median crossing's gradient are noise wiggles of
+# the threshold, not edges.
+WEAK_CROSSING_SHARE = 0.25
+# The lattice's lit weight: decimated pixels above this share of the way from ink to lit.
+LIT_WEIGHT_LEVEL = 0.8
+# The smallest low-pass blur, decimated px: below it the Gaussian no longer smooths.
+MIN_BLUR_SIGMA_PX = 0.7
+# Block means up to this decimation run in one compiled pass (front_end_decimation's cap).
+MAX_DECIMATION = 8
+
+
 # A clip level below the top code (a full well that fills before the ADC's last code, or
 # 12-bit data stored MSB-aligned in 16 bits, top value 65520) is seen in the data: the
 # frame's largest value holds a pile of pixels, at least this share of those read and this
@@ -231,7 +250,7 @@ def lowpass_decimated(plane: np.ndarray, *, decimation: int, period_px: float) -
     h, w = plane.shape
     d = int(decimation)
     integer = plane.dtype in (np.uint8, np.uint16)
-    if d > 1 and integer and d <= 8:
+    if d > 1 and integer and d <= MAX_DECIMATION:
         small = kernels.block_mean(np.ascontiguousarray(plane), d)
     elif d > 1:
         # crop to whole blocks first: the decimated pixel (i, j) must be exactly the
@@ -241,7 +260,7 @@ def lowpass_decimated(plane: np.ndarray, *, decimation: int, period_px: float) -
     else:
         small = np.asarray(plane, np.float32)
     # (bounded by the frame: a period from a frame without a lattice can be anything)
-    sigma = min(max(0.5 * period_px / d, 0.7), max(small.shape))
+    sigma = min(max(0.5 * period_px / d, MIN_BLUR_SIGMA_PX), max(small.shape))
     k = 2 * int(math.ceil(3.0 * sigma)) + 1
     return cv2.GaussianBlur(small, (k, k), sigma)
 
@@ -291,9 +310,9 @@ def edge_points(
     lp = lowpass_decimated(plane, decimation=d, period_px=period_px)
     hd, wd = lp.shape
     # one partial sort for both (rounded to the plane's float32 as separate calls would be)
-    ink, lit = (float(v) for v in _percentiles(lp, (2.0, 97.0)).astype(lp.dtype))
+    ink, lit = (float(v) for v in _percentiles(lp, (INK_PERCENTILE, LIT_PERCENTILE)).astype(lp.dtype))
     empty = EdgePoints(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), lit, ink, d, 0.0, False, 0, np.zeros(0, bool))
-    if not (lit - ink > 8.0 * _noise_floor(lp)) or lit - ink <= 0:
+    if not (lit - ink > MIN_CONTRAST_NOISE_FLOORS * _noise_floor(lp)) or lit - ink <= 0:
         return empty
     thr = 0.5 * (lit + ink)
     mask = (lp < thr).astype(np.uint8)
@@ -338,7 +357,7 @@ def edge_points(
     if uv.shape[0] == 0:
         return empty
     # drop weak crossings (noise wiggles around the threshold)
-    keep_idx = np.flatnonzero(st > 0.25 * median(st))
+    keep_idx = np.flatnonzero(st > WEAK_CROSSING_SHARE * median(st))
     if keep_idx.shape[0] > max_points:
         keep_idx = keep_idx[np.linspace(0, keep_idx.shape[0] - 1, max_points).astype(int)]
     # one index array and take(): NumPy's boolean / fancy indexing of (n, 2) rows cost
@@ -412,10 +431,10 @@ def lit_weight(lp: np.ndarray, lit: float, ink: float, period_dec: float) -> np.
     """
     import cv2
 
-    m = (lp > ink + 0.8 * (lit - ink)).astype(np.uint8)
+    m = (lp > ink + LIT_WEIGHT_LEVEL * (lit - ink)).astype(np.uint8)
     k = int(max(3, round(2.0 * period_dec))) | 1  # 2 periods: the phase excursion spreads over the blur
     m = cv2.erode(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
-    sig = max(0.5 * period_dec, 0.7)
+    sig = max(0.5 * period_dec, MIN_BLUR_SIGMA_PX)
     kk = 2 * int(math.ceil(3 * sig)) + 1
     return cv2.GaussianBlur(m.astype(np.float32), (kk, kk), sig)
 
@@ -548,7 +567,7 @@ def front_end_decimation(period_px: float, line_width_px: float) -> int:
     int
         The decimation factor, 1 .. 8.
     """
-    d = int(np.clip(round(period_px / 4.0), 1, 8))
+    d = int(np.clip(round(period_px / 4.0), 1, MAX_DECIMATION))
     if line_width_px / d < 3:
         d = max(1, int(line_width_px // 3))
     return d

@@ -413,7 +413,7 @@ def refine(
     pts = np.stack([p[0] + ox, p[1] + oy], axis=1)
     mad = 1.4826 * median(np.abs(e - median(e)))
     sig = max(mad, 1e-5)
-    inl = np.abs(e) < 3.0 * sig + 1e-4
+    inl = np.abs(e) < INLIER_SIGMAS * sig + 1e-4
     jac = np.zeros((len(e), 4))
     jac[:, 0], jac[:, 1] = g[:, 0], g[:, 1]
     jac[:, 2] = g[:, 0] * (-oy) + g[:, 1] * ox
@@ -513,6 +513,23 @@ def _coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm, dtype=np
     return np.abs(z), z
 
 
+# Fewer edge points than this fit nothing (3-4 pose parameters and the line width from a
+# handful of crossings is a guess, and the mask and symmetry checks need points too).
+MIN_EDGE_POINTS = 20
+# Below this log-polar coherence of the edge directions no spiral is in view (a view of
+# the bezel, of text, of a blank screen); a weak one (WEAK_COHERENCE) is still tried.
+NO_SPIRAL_COHERENCE = 0.3
+# The branch fits run on this many edge points, the final fit of a cold fix on this many:
+# the grid search needs the spread, not the count; the fit's sigma falls as 1 / sqrt(n)
+# and its time grows with n.
+BRANCH_POINTS, FINAL_POINTS = 500, 1500
+# Two fits are rivals (another arm, another 90-degree branch) when this far apart, mm and
+# rad; closer, they are one solution reached from two starts.
+RIVAL_MM, RIVAL_RAD = 0.05, 0.01
+# An edge point is an inlier of the fit within this many robust sigmas (MAD) of it.
+INLIER_SIGMAS = 3.0
+
+
 # below this log-polar coherence the best centre is not trusted alone: the rays'
 # intersection itself, polished, becomes a second set of starts for the model fit (a good
 # view's coherence is 0.8-1)
@@ -557,7 +574,7 @@ def find_centre_px(pattern, edges, scale, *, n_probe: int = 100, with_rays: bool
     n_lcm = _arm_lcm(des)
     wpx = des.line_width_px * pattern.screen.pitch_mm / scale
     is_line = ~edges.wide
-    if is_line.sum() < 20:
+    if is_line.sum() < MIN_EDGE_POINTS:
         return None
     li = np.flatnonzero(is_line)  # take(): several times faster than boolean row indexing
     uvl, nrl, stl = (a.take(li, axis=0) for a in (edges.uv_px, edges.normal, edges.strength))
@@ -723,7 +740,7 @@ def fit_spiral(
     SpiralFit
         The best fit (``success`` False, with the reason, when none is found).
     """
-    if edges.n < 20:
+    if edges.n < MIN_EDGE_POINTS:
         return _failed(f"too few edge points ({edges.n})", n=edges.n)
     des = pattern.design
     width = des.line_width_px * pattern.screen.pitch_mm
@@ -737,7 +754,7 @@ def fit_spiral(
         if found is None:
             return _failed("spiral rays do not intersect", n=edges.n)
         cen, coh, z, rays = found
-        if coh < 0.3:
+        if coh < NO_SPIRAL_COHERENCE:
             return _failed(f"no spiral in view (log-polar coherence {coh:.2f})", n=edges.n)
         n_lcm = _arm_lcm(des)
         period = 2 * math.pi / n_lcm
@@ -778,7 +795,7 @@ def fit_spiral(
         starts.sort(key=lambda t: t[3])
         starts = [st[:3] for st in starts if st[3] < max(3.0 * starts[0][3], 0.05)]
     best, best_cost, rival = None, math.inf, math.inf
-    n_sub = min(edges.n, 500)
+    n_sub = min(edges.n, BRANCH_POINTS)
     sub = np.linspace(0, edges.n - 1, n_sub).astype(int)
     scored = []
     for x0, y0, th in starts:
@@ -810,15 +827,15 @@ def fit_spiral(
         (
             c
             for c, f in scored[1:]
-            if math.hypot(f.x_mm - f0.x_mm, f.y_mm - f0.y_mm) > 0.05
-            or abs(float(wrap_angle_rad(f.theta_rad - f0.theta_rad))) > 0.01
+            if math.hypot(f.x_mm - f0.x_mm, f.y_mm - f0.y_mm) > RIVAL_MM
+            or abs(float(wrap_angle_rad(f.theta_rad - f0.theta_rad))) > RIVAL_RAD
         ),
         math.inf,
     )
     if prior_xy is not None:
         best = f0  # tracking: the fit from the prior on the thinned points is the answer
     else:
-        final = np.linspace(0, edges.n - 1, min(edges.n, 1500)).astype(int)
+        final = np.linspace(0, edges.n - 1, min(edges.n, FINAL_POINTS)).astype(int)
         best = refine(
             pattern,
             uv[final],

@@ -56,6 +56,15 @@ from .curvature import (
 __all__ = ["find_peaks_coarse", "refine_peaks", "coarse_lattice", "measure_lattice"]
 
 
+# A pair of spectral peaks is the lattice's two fundamentals only if the weaker is at least
+# this share of the stronger: across RGB stripes the stripe axis's fundamental is weak (the
+# three stripes nearly cancel), but not weaker than this on the rigs modelled.
+MIN_PEAK_PAIR_SHARE = 0.15
+# The refined period may leave the searched range by this share (the search's own grid and
+# a start at the range's edge), not more.
+PERIOD_RANGE_SLACK = 0.02
+
+
 def find_peaks_coarse(
     image: np.ndarray, *, period_range_px: tuple[float, float], window_px: int = 256
 ) -> tuple[np.ndarray, float] | None:
@@ -139,7 +148,7 @@ def find_peaks_coarse(
                     best_nb, dy, dx = a_nb, ddy, ddx
         jy, jx = (jy + dy - 1) % n, (jx + dx - 1) % n
         a1, a2 = spec(iy, ix), spec(jy, jx)
-        if min(a1, a2) < 0.15 * max(a1, a2):  # RGB stripes: the stripe-axis fundamental is weak
+        if min(a1, a2) < MIN_PEAK_PAIR_SHARE * max(a1, a2):  # RGB stripes: the stripe-axis fundamental is weak
             continue
         score = (a1 + a2) / 2.0
         if best is None or score > best[0]:
@@ -577,7 +586,7 @@ class _Finish:
             return fine_failed(f"lattice too weak (snr {snr:.1f}, contrast {contrast:.4f})", contrast, snr)
         per = 2 * math.pi / kappa
         lo, hi = self.period_range_px
-        if not (lo * 0.98 <= per <= hi * 1.02):
+        if not (lo * (1.0 - PERIOD_RANGE_SLACK) <= per <= hi * (1.0 + PERIOD_RANGE_SLACK)):
             return fine_failed(f"lattice period {per:.3f} px outside the search range", contrast, snr)
         # canonical: phi in (-pi/4, pi/4]; turning by 90 degrees swaps the axes (b -> a, a -> -b)
         turns = 0
