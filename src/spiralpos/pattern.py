@@ -25,11 +25,32 @@ from .errors import ConfigError, PatternFileError
 from .geometry import MAX_B, LogSpiral
 from .jsonfile import read_json_object
 
-__all__ = ["Screen", "ArmZone", "PatternDesign", "Pattern", "load_pattern", "FORMAT_VERSION"]
+__all__ = [
+    "Screen",
+    "ArmZone",
+    "PatternDesign",
+    "Pattern",
+    "load_pattern",
+    "FORMAT_VERSION",
+    "PRIMARIES",
+    "SUBPIXEL_LAYOUTS",
+]
 
 FORMAT_NAME = "spiralpos.pattern"
 FORMAT_VERSION = 1
 POLARITIES = ("dark-on-light", "light-on-dark")
+# what the framebuffer drives: all three primaries (white), or one alone
+PRIMARIES = ("white", "red", "green", "blue")
+# the primary's channel in an RGB triple (0 R, 1 G, 2 B); white drives all three
+PRIMARY_CHANNEL = {"red": 0, "green": 1, "blue": 2}
+# where each primary's sub-pixel sits in an LCD pixel, relative to the pixel's centre, in
+# pitches (x, y), by the panel's sub-pixel layout.  rgb-stripe: three vertical stripes
+# R, G, B from left to right, each a third of the pixel wide (phones' IPS panels, most
+# monitors).  White has no fixed centroid: its light's centroid depends on how the camera
+# weighs the primaries.
+SUBPIXEL_LAYOUTS = {
+    "rgb-stripe": {"red": (-1.0 / 3.0, 0.0), "green": (0.0, 0.0), "blue": (1.0 / 3.0, 0.0)},
+}
 
 
 def _finite_positive(field_name: str, value) -> None:
@@ -51,6 +72,10 @@ class Screen:
         Display gamma: emitted light is proportional to (framebuffer / 255) ** gamma.
     name : str
         Free text for reports.
+    subpixel_layout : str
+        The panel's sub-pixel layout, a key of ``SUBPIXEL_LAYOUTS``: ``"rgb-stripe"``
+        (vertical R, G, B stripes left to right).  It says where a single-primary
+        pattern's light sits in each pixel (:meth:`subpixel_centre`).
     """
 
     width_px: int = 1136
@@ -58,6 +83,7 @@ class Screen:
     pitch_mm: float = 25.4 / 326.0
     gamma: float = 2.2
     name: str = "phone LCD 1136 x 640, 326 ppi"
+    subpixel_layout: str = "rgb-stripe"
 
     def __post_init__(self):
         for f in ("width_px", "height_px"):
@@ -66,6 +92,15 @@ class Screen:
                 raise ConfigError(f"screen.{f}", v, "an integer in 1 .. 100000")
         _finite_positive("screen.pitch_mm", self.pitch_mm)
         _finite_positive("screen.gamma", self.gamma)
+        if self.subpixel_layout not in SUBPIXEL_LAYOUTS:
+            raise ConfigError("screen.subpixel_layout", self.subpixel_layout, f"one of {', '.join(SUBPIXEL_LAYOUTS)}")
+
+    def subpixel_centre(self, primary: str) -> tuple[float, float] | None:
+        """Centre of ``primary``'s sub-pixel relative to the pixel's centre, in pitches
+        (x, y), by the panel's layout; None for white (no fixed centroid)."""
+        if primary not in PRIMARIES:
+            raise ConfigError("pattern.primary", primary, f"one of {', '.join(PRIMARIES)}")
+        return SUBPIXEL_LAYOUTS[self.subpixel_layout].get(primary)
 
     @property
     def width_mm(self) -> float:
@@ -191,13 +226,32 @@ class PatternDesign:
 
 @dataclass(frozen=True)
 class Pattern:
-    """A design drawn on a screen: everything needed to render it and to locate against it."""
+    """A design drawn on a screen: everything needed to render it and to locate against it.
+
+    Parameters
+    ----------
+    screen : Screen
+        The panel.
+    design : PatternDesign
+        The spiral.
+    png_path : Path or None
+        The pattern.png it was read from (None: rendered on demand).
+    primary : str
+        What the framebuffer drives, one of ``PRIMARIES``: ``"white"`` (all three
+        primaries, the default) or ``"red"``, ``"green"``, ``"blue"`` alone, the others
+        dark.  A single primary's light sits at its sub-pixel's centre whatever the
+        camera's colour response (:meth:`Screen.subpixel_centre`): a reference the
+        locator needs no calibration for.
+    """
 
     screen: Screen = field(default_factory=Screen)
     design: PatternDesign = field(default_factory=PatternDesign)
     png_path: Path | None = field(default=None, compare=False)
+    primary: str = "white"
 
     def __post_init__(self):
+        if self.primary not in PRIMARIES:
+            raise ConfigError("pattern.primary", self.primary, f"one of {', '.join(PRIMARIES)}")
         cx, cy = self.design.centre_mm
         if not (0 <= cx <= self.screen.width_mm and 0 <= cy <= self.screen.height_mm):
             raise ConfigError(
@@ -221,18 +275,46 @@ class Pattern:
 
     @cached_property
     def framebuffer(self) -> np.ndarray:
-        """The exact 8-bit framebuffer (rows, cols) at the screen's native resolution."""
+        """The exact 8-bit framebuffer (rows, cols) at the screen's native resolution: the
+        level of every primary the pattern drives (the others are 0)."""
         if self.png_path is not None:
-            return _read_png(self.png_path, self.screen)
+            img = self.display_image
+            return img if img.ndim == 2 else np.ascontiguousarray(img[:, :, 2 - PRIMARY_CHANNEL[self.primary]])
         from .raster import render_framebuffer
 
         return render_framebuffer(self)
+
+    @property
+    def single_primary(self) -> bool:
+        """Whether the pattern drives one primary alone (not white)."""
+        return self.primary != "white"
+
+    @cached_property
+    def display_image(self) -> np.ndarray:
+        """What pattern.png holds, as OpenCV reads it: the framebuffer itself (rows, cols)
+        for white, else (rows, cols, 3) BGR with the framebuffer in the primary's channel
+        and 0 in the others: the image a display shows pixel for pixel."""
+        if self.png_path is not None:
+            return _read_png(self.png_path, self.screen, self.primary)
+        fb = self.framebuffer
+        if not self.single_primary:
+            return fb
+        img = np.zeros(fb.shape + (3,), np.uint8)
+        img[:, :, 2 - PRIMARY_CHANNEL[self.primary]] = fb
+        return img
+
+    @property
+    def display_sha256(self) -> str:
+        """SHA-256 of :attr:`display_image`'s pixels (pattern.json's ``png_sha256``; for white
+        that of the framebuffer, as before single-primary patterns existed)."""
+        return hashlib.sha256(self.display_image.tobytes()).hexdigest()
 
     # -- persistence -----------------------------------------------------------------
     def to_dict(self) -> dict:
         d = asdict(self.design)
         d["zones"] = [asdict(z) for z in self.design.zones]
         d["centre_mm"] = list(self.design.centre_mm)
+        d["primary"] = self.primary
         return {
             "format": FORMAT_NAME,
             "format_version": FORMAT_VERSION,
@@ -249,13 +331,13 @@ class Pattern:
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        fb = self.framebuffer
+        img = self.display_image
         png = out / "pattern.png"
-        if not cv2.imwrite(str(png), fb):
+        if not cv2.imwrite(str(png), img):
             raise PatternFileError(f"{png}: could not write the PNG")
         d = self.to_dict()
         d["png"] = png.name
-        d["png_sha256"] = hashlib.sha256(fb.tobytes()).hexdigest()
+        d["png_sha256"] = self.display_sha256
         js = out / "pattern.json"
         js.write_text(json.dumps(d, indent=2) + "\n")
         return js
@@ -273,14 +355,31 @@ class Pattern:
             p = dict(d["pattern"])
             p["zones"] = tuple(ArmZone(float(z["r_min_mm"]), int(z["arms"])) for z in p["zones"])
             p["centre_mm"] = tuple(float(c) for c in p["centre_mm"])
+            primary = p.pop("primary", "white")  # written since single-primary patterns exist
             design = PatternDesign(**p)
         except (KeyError, TypeError) as exc:
             raise PatternFileError(f"pattern.json is missing or has a malformed field: {exc}") from None
-        return cls(screen, design, png_path)
+        return cls(screen, design, png_path, primary)
 
 
 def load_pattern(path) -> Pattern:
-    """Load a pattern.json (or the directory holding it)."""
+    """Load a pattern.json (or the directory holding it).
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The pattern.json, or its directory.
+
+    Returns
+    -------
+    Pattern
+        The pattern, its pattern.png (if beside it) checked against the recorded SHA-256.
+
+    Raises
+    ------
+    PatternFileError
+        Another format or version, a malformed field, or a PNG that does not match.
+    """
     p = Path(path)
     if p.is_dir():
         p = p / "pattern.json"
@@ -288,18 +387,28 @@ def load_pattern(path) -> Pattern:
     png = p.parent / d["png"] if isinstance(d.get("png"), str) else None
     pat = Pattern.from_dict(d, png if png is not None and png.exists() else None)
     if pat.png_path is not None and "png_sha256" in d:
-        got = hashlib.sha256(pat.framebuffer.tobytes()).hexdigest()
+        got = pat.display_sha256
         if got != d["png_sha256"]:
             raise PatternFileError(f"{png}: does not match pattern.json (sha256 differs); re-render it")
     return pat
 
 
-def _read_png(path: Path, screen: Screen) -> np.ndarray:
+def _read_png(path: Path, screen: Screen, primary: str = "white") -> np.ndarray:
+    """pattern.png as OpenCV reads it: (rows, cols) for white, (rows, cols, 3) BGR with the
+    primary's channel alone lit for a single-primary pattern."""
     import cv2
 
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise PatternFileError(f"{path}: can not read the PNG")
+    if primary != "white":
+        rows, cols = screen.height_px, screen.width_px
+        if img.shape != (rows, cols, 3) or img.dtype != np.uint8:
+            raise PatternFileError(f"{path}: is {img.shape} {img.dtype}, expected ({rows}, {cols}, 3) uint8 RGB")
+        others = [c for c in range(3) if c != 2 - PRIMARY_CHANNEL[primary]]
+        if img[:, :, others].any():
+            raise PatternFileError(f"{path}: lights primaries other than {primary} (pattern.json says {primary} alone)")
+        return img
     if img.ndim == 3:
         img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
     if img.shape != (screen.height_px, screen.width_px) or img.dtype != np.uint8:

@@ -11,17 +11,24 @@ from ..errors import ConfigError
 
 def register(sub) -> None:
     p = sub.add_parser(
-        "pattern", help="render the spiral pattern for the screen, or map what views see",
+        "pattern",
+        help="render the spiral pattern for the screen, or map what views see",
         description="Write DIR/pattern.png (the exact 8-bit framebuffer at the screen's native "
-                    "resolution) and DIR/pattern.json (every parameter needed to reproduce and "
-                    "locate against it). With --report, also write a map of how many arms a "
-                    "camera view sees at each position and print the worst case.")
+        "resolution) and DIR/pattern.json (every parameter needed to reproduce and "
+        "locate against it). With --report, also write a map of how many arms a "
+        "camera view sees at each position and print the worst case.",
+    )
     p.add_argument("--out", default="pattern", metavar="DIR", help="output directory (default: ./pattern)")
     p.add_argument("--preset", default="default", help="pattern design: default or paper (the paper's single arm)")
     p.add_argument("--screen", default="phone", help="screen preset: phone (1136 x 640, 326 ppi) or monitor-4k-27")
-    p.add_argument("--for-screen", nargs=3, type=float, metavar=("W", "H", "DPR"),
-                   help="render for a screen of W x H CSS pixels at device pixel ratio DPR "
-                        "(W*DPR x H*DPR device pixels), e.g. 568 320 2 for the phone")
+    p.add_argument(
+        "--for-screen",
+        nargs=3,
+        type=float,
+        metavar=("W", "H", "DPR"),
+        help="render for a screen of W x H CSS pixels at device pixel ratio DPR "
+        "(W*DPR x H*DPR device pixels), e.g. 568 320 2 for the phone",
+    )
     p.add_argument("--ppi", type=float, help="device pixels per inch of --for-screen (default 326)")
     p.add_argument("--b", type=float, help="spiral divergence b (> 0)")
     p.add_argument("--zones", help="arm zones as R_MM:ARMS,... e.g. 1:1,6:5,20:15")
@@ -30,9 +37,22 @@ def register(sub) -> None:
     p.add_argument("--centre-mm", nargs=2, type=float, metavar=("X", "Y"), help="spiral centre on the screen, mm")
     p.add_argument("--polarity", choices=("dark-on-light", "light-on-dark"))
     p.add_argument("--marker-radius-mm", type=float, help="radius of the central disk, mm (>= 0)")
+    p.add_argument(
+        "--primary",
+        default="white",
+        metavar="white|red|green|blue",
+        help="light only this primary (default white: all three); a single primary's light sits "
+        "at its sub-pixel's centre, a reference the locator needs no calibration for",
+    )
     p.add_argument("--report", action="store_true", help="also write DIR/arm-map.png and print the worst view")
-    p.add_argument("--view-mm", nargs=2, type=float, metavar=("W", "H"), default=(6.656, 5.3248),
-                   help="camera view on the screen for --report, mm (default 6.656 5.3248)")
+    p.add_argument(
+        "--view-mm",
+        nargs=2,
+        type=float,
+        metavar=("W", "H"),
+        default=(6.656, 5.3248),
+        help="camera view on the screen for --report, mm (default 6.656 5.3248)",
+    )
     p.add_argument("--step-mm", type=float, default=0.5, help="grid step of --report, mm (default 0.5)")
     p.set_defaults(func=run)
 
@@ -64,10 +84,12 @@ def build_pattern(args):
                 raise ConfigError(f"--for-screen {name}", v, "a finite number > 0")
         wd, hd = w * dpr, h * dpr
         if abs(wd - round(wd)) > 1e-6 or abs(hd - round(hd)) > 1e-6:
-            raise ConfigError("--for-screen", f"{w:g} x {h:g} at DPR {dpr:g}",
-                              "whole device pixels (W*DPR and H*DPR integers)")
-        screen = Screen.from_ppi(int(round(wd)), int(round(hd)), args.ppi or 326.0,
-                                 name=f"{w:g} x {h:g} CSS px at DPR {dpr:g}")
+            raise ConfigError(
+                "--for-screen", f"{w:g} x {h:g} at DPR {dpr:g}", "whole device pixels (W*DPR and H*DPR integers)"
+            )
+        screen = Screen.from_ppi(
+            int(round(wd)), int(round(hd)), args.ppi or 326.0, name=f"{w:g} x {h:g} CSS px at DPR {dpr:g}"
+        )
     else:
         if args.ppi is not None:
             raise ConfigError("--ppi", args.ppi, "used together with --for-screen")
@@ -75,7 +97,7 @@ def build_pattern(args):
     if args.preset not in PATTERN_DESIGNS:
         raise ConfigError("--preset", args.preset, f"one of {', '.join(PATTERN_DESIGNS)}")
     base = pattern_preset(args.preset, screen) if args.centre_mm is None else None
-    design = (base.design if base is not None else PATTERN_DESIGNS[args.preset](screen))
+    design = base.design if base is not None else PATTERN_DESIGNS[args.preset](screen)
     overrides = {}
     if args.b is not None:
         overrides["b"] = args.b
@@ -91,7 +113,7 @@ def build_pattern(args):
         overrides["polarity"] = args.polarity
     if args.marker_radius_mm is not None:
         overrides["marker_radius_mm"] = args.marker_radius_mm
-    return Pattern(screen, dataclasses.replace(design, **overrides))
+    return Pattern(screen, dataclasses.replace(design, **overrides), primary=args.primary)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -101,10 +123,16 @@ def run(args: argparse.Namespace) -> int:
     js = pattern.save(args.out)
     scr, des = pattern.screen, pattern.design
     zones = ", ".join(f"{z.arms} arm{'s' if z.arms > 1 else ''} from {z.r_min_mm:g} mm" for z in des.zones)
-    print(f"wrote {js.parent / 'pattern.png'} ({scr.width_px} x {scr.height_px} px, "
-          f"{scr.width_mm:.2f} x {scr.height_mm:.2f} mm) and {js}")
-    print(f"spiral a = {des.a_mm:g} mm, b = {des.b:g}, {zones}; marker r = {des.marker_radius_mm:g} mm "
-          f"at ({des.centre_mm[0]:.4f}, {des.centre_mm[1]:.4f}) mm")
+    print(
+        f"wrote {js.parent / 'pattern.png'} ({scr.width_px} x {scr.height_px} px, "
+        f"{scr.width_mm:.2f} x {scr.height_mm:.2f} mm) and {js}"
+    )
+    print(
+        f"spiral a = {des.a_mm:g} mm, b = {des.b:g}, {zones}; marker r = {des.marker_radius_mm:g} mm "
+        f"at ({des.centre_mm[0]:.4f}, {des.centre_mm[1]:.4f}) mm"
+    )
+    if pattern.single_primary:
+        print(f"{pattern.primary} primary alone ({scr.subpixel_layout} sub-pixels); pattern.png is RGB")
     if args.report:
         _report(pattern, Path(args.out), tuple(args.view_mm), args.step_mm)
     return 0
@@ -129,10 +157,12 @@ def _report(pattern, out_dir, view_mm, step_mm) -> None:
     valid = vis.on_screen & ~vis.marker_in_view
     counts = vis.arms_in_view[valid]
     share_lt3 = float(np.mean(counts < 3)) if counts.size else math.nan
-    print(f"views of {view_mm[0]:g} x {view_mm[1]:g} mm (rotations 0, 45, 90 deg), grid {step_mm:g} mm: "
-          f"worst {vis.worst_arms} arms at ({vis.worst_xy_mm[0]:.2f}, {vis.worst_xy_mm[1]:.2f}) mm; "
-          f"median {np.median(counts):.0f}; views with < 3 arms: {100 * share_lt3:.1f} % "
-          f"(of {counts.size} views wholly on the screen and clear of the marker)")
+    print(
+        f"views of {view_mm[0]:g} x {view_mm[1]:g} mm (rotations 0, 45, 90 deg), grid {step_mm:g} mm: "
+        f"worst {vis.worst_arms} arms at ({vis.worst_xy_mm[0]:.2f}, {vis.worst_xy_mm[1]:.2f}) mm; "
+        f"median {np.median(counts):.0f}; views with < 3 arms: {100 * share_lt3:.1f} % "
+        f"(of {counts.size} views wholly on the screen and clear of the marker)"
+    )
     print(f"wrote {png}")
 
 
@@ -166,8 +196,11 @@ def plot_arm_map(vis, pattern, path) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm, down)")
-    ax.set_title(f"arms in a {w:.2f} x {h:.2f} mm view (min over rotations); hatched: marker in view; "
-                 f"x: worst ({vis.worst_arms})", fontsize=9)
+    ax.set_title(
+        f"arms in a {w:.2f} x {h:.2f} mm view (min over rotations); hatched: marker in view; "
+        f"x: worst ({vis.worst_arms})",
+        fontsize=9,
+    )
     fig.colorbar(im, ax=ax, label="arms in view", shrink=0.8)
     fig.tight_layout()
     fig.savefig(path)

@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, FrameError
+from ..pattern import PRIMARY_CHANNEL
 from ..pose import Pose
 from .optics import CameraModel
 from .screen import ScreenModel
@@ -228,34 +229,56 @@ class Twin:
         if not isinstance(threads, (int, np.integer)) or isinstance(threads, bool) or not 1 <= threads <= 64:
             raise ConfigError("twin.threads", threads, "an integer in 1 .. 64")
         self.threads = int(threads)
+        # a single-primary pattern drives one primary's sub-pixels (0 R, 1 G, 2 B); the
+        # others stay at the black level.  None: white, all three driven alike
+        self._shown = PRIMARY_CHANNEL.get(getattr(pattern, "primary", "white"))
         self._light = self.screen.linear_light(pattern)
-        self._padded: dict[int, np.ndarray] = {}
+        self._dark = None if self._shown is None else self.screen.linear_light(pattern, dark=True)
+        self._padded: dict[tuple[int, int], np.ndarray] = {}
 
-    def _padded_light(self, taps: int) -> tuple[np.ndarray, int]:
-        """The linear light with a zero border wider than ``taps`` (out-of-screen = dark)."""
+    def _padded_light(self, taps: int, layer: int = 0) -> tuple[np.ndarray, int]:
+        """The linear light (layer 0; layer 1: the dark sub-pixels' of a single-primary
+        pattern) with a zero border wider than ``taps`` (out-of-screen = dark)."""
         pad = max(8, taps + 2)
-        if pad not in self._padded:
-            self._padded[pad] = np.pad(self._light, pad)
-        return self._padded[pad], pad
+        if (layer, pad) not in self._padded:
+            self._padded[(layer, pad)] = np.pad(self._light if layer == 0 else self._dark, pad)
+        return self._padded[(layer, pad)], pad
 
     # -- geometry -------------------------------------------------------------------------
     @property
     def pitch_mm(self) -> float:
         return float(self.pattern.screen.pitch_mm)
 
-    def _profiles(self, scale_mm_per_px: float, channel: int):
+    def _profiles(self, scale_mm_per_px: float, channel: int, layer: int = 0):
         extra_var_px2 = self.camera.quadrature[2]
         sig = math.sqrt(self.camera.blur_sigma_px**2 + extra_var_px2) * scale_mm_per_px / self.pitch_mm
         w = self.sensor.primary_weights(channel)
-        ox = [(lo, hi, self.screen.opening_weight(c, w)) for lo, hi, c in self.screen.x_openings()]
+        if self._shown is None:
+            ox = [(lo, hi, self.screen.opening_weight(c, w)) for lo, hi, c in self.screen.x_openings()]
+        else:
+            ox = [
+                (lo, hi, self.screen.opening_weights(c, w, self._shown)[layer])
+                for lo, hi, c in self.screen.x_openings()
+            ]
         lo_y, hi_y = self.screen.y_opening()
         return _profile(ox, sig), _profile([(lo_y, hi_y, 1.0)], sig)
 
     def _field(self, pose: Pose, rows: np.ndarray, cols: np.ndarray, channel: int) -> np.ndarray:
-        """Pixel-integrated blurred emission (rows x cols) at camera pixels rows, cols."""
+        """Pixel-integrated blurred emission (rows x cols) at camera pixels rows, cols: the
+        driven sub-pixels' light, plus for a single-primary pattern the black level of the
+        sub-pixels it holds dark."""
+        out = self._layer_field(pose, rows, cols, channel, 0)
+        if self._dark is not None and self.screen.black_level > 0:
+            w = self.sensor.primary_weights(channel)
+            if any(self.screen.opening_weights(c, w, self._shown)[1] > 0 for _, _, c in self.screen.x_openings()):
+                out += self._layer_field(pose, rows, cols, channel, 1)
+        return out
+
+    def _layer_field(self, pose: Pose, rows: np.ndarray, cols: np.ndarray, channel: int, layer: int) -> np.ndarray:
+        """One layer of :meth:`_field`: 0 the driven light, 1 the dark sub-pixels'."""
         cam = self.camera
-        pa, pb = self._profiles(pose.scale_mm_per_px, channel)
-        light, pad = self._padded_light(max(pa.taps, pb.taps))
+        pa, pb = self._profiles(pose.scale_mm_per_px, channel, layer)
+        light, pad = self._padded_light(max(pa.taps, pb.taps), layer)
         flat = light.ravel()
         hp, wp = light.shape
         # one shifted view of the light per neighbour tap: gathers need no index arithmetic
@@ -533,7 +556,7 @@ class Twin:
     def emission_centroid_mm(self, channel: int = 0) -> tuple[float, float]:
         """Where the lattice's emission centroid sits relative to each LCD pixel's centre,
         as sensor channel ``channel`` (0 for mono; 0 R, 1 G, 2 B) sees it, mm (x, y)."""
-        cx, cy = self.screen.emission_centroid(self.sensor.primary_weights(channel))
+        cx, cy = self.screen.emission_centroid(self.sensor.primary_weights(channel), self._shown)
         return (cx * self.pitch_mm, cy * self.pitch_mm)
 
     def params(self) -> dict:

@@ -151,14 +151,36 @@ class ScreenModel:
         w = np.asarray(weights, float)
         return float(w.mean() if primary is None else w[primary])
 
-    def emission_centroid(self, weights) -> tuple[float, float]:
-        """Centroid of one pixel's emission seen with primary ``weights``, relative to the
-        pixel centre, in pitch units (x, y).  Unequal weights of the stripes move it off
-        the centre in x: a per-camera constant of the lattice phase."""
+    @staticmethod
+    def opening_weights(primary: int | None, weights, shown: int | None) -> tuple[float, float]:
+        """(driven, dark): what a channel with primary ``weights`` sees of one opening per
+        unit L, from the primaries the framebuffer drives and from those it holds dark.
+
+        ``shown``: the one primary (0 R, 1 G, 2 B) a single-primary pattern drives, None
+        for white (all three: then nothing is held dark).  A dark sub-pixel still emits the
+        black level (its own framebuffer value is 0).
+        """
+        w = np.asarray(weights, float)
+        if shown is None:
+            return ScreenModel.opening_weight(primary, w), 0.0
+        if primary is None:  # a square opening: white as the mean of the three primaries
+            return float(w[shown] / 3.0), float((w.sum() - w[shown]) / 3.0)
+        return (float(w[primary]), 0.0) if primary == shown else (0.0, float(w[primary]))
+
+    def emission_centroid(self, weights, shown: int | None = None) -> tuple[float, float]:
+        """Centroid of one lit pixel's emission seen with primary ``weights``, relative to
+        the pixel centre, in pitch units (x, y).  Unequal weights of the stripes move it off
+        the centre in x: a per-camera constant of the lattice phase.  ``shown``: the one
+        primary a single-primary pattern drives (its dark sub-pixels at the black level),
+        None for white."""
         w = np.asarray(weights, float)
         num = den = 0.0
         for lo, hi, c in self.x_openings():
-            a = (hi - lo) * self.opening_weight(c, w)
+            if shown is None:
+                a = (hi - lo) * self.opening_weight(c, w)
+            else:
+                driven, dark = self.opening_weights(c, w, shown)
+                a = (hi - lo) * (driven + self.black_level * dark)
             num += a * (lo + hi) / 2.0
             den += a
         lo_y, hi_y = self.y_opening()
@@ -175,8 +197,12 @@ class ScreenModel:
     def effective_gamma(self, pattern) -> float:
         return float(pattern.screen.gamma if self.gamma is None else self.gamma)
 
-    def linear_light(self, pattern) -> np.ndarray:
-        """Linear light L[i, j] (float64, rows x cols) each LCD pixel emits, backlight included."""
+    def linear_light(self, pattern, *, dark: bool = False) -> np.ndarray:
+        """Linear light L[i, j] (float64, rows x cols) each LCD pixel emits, backlight included.
+
+        ``dark``: instead, what its sub-pixels held at 0 emit (the black level), the
+        primaries a single-primary pattern does not drive.
+        """
         fb = np.asarray(pattern.framebuffer)
         scr = pattern.screen
         if fb.dtype != np.uint8 or fb.shape != (scr.height_px, scr.width_px):
@@ -185,9 +211,12 @@ class ScreenModel:
                 f"{fb.shape} {fb.dtype}",
                 f"a ({scr.height_px}, {scr.width_px}) uint8 array (rows x cols of the screen)",
             )
-        g = self.effective_gamma(pattern)
-        lut = self.black_level + (1.0 - self.black_level) * (np.arange(256) / 255.0) ** g
-        light = lut[fb]
+        if dark:
+            light = np.full(fb.shape, float(self.black_level))
+        else:
+            g = self.effective_gamma(pattern)
+            lut = self.black_level + (1.0 - self.black_level) * (np.arange(256) / 255.0) ** g
+            light = lut[fb]
         if self.backlight_falloff or self.backlight_gradient_x or self.backlight_gradient_y:
             rows, cols = fb.shape
             # normalised coordinates: -1 at the left/top edge, +1 at the right/bottom edge
