@@ -42,7 +42,7 @@ def _square_projection_cdf(t, a, b):
 
 
 def band_coverage(distance_px, normal_x, normal_y, half_width_px):
-    """Area fraction of a unit pixel inside the band |d| < half_width.
+    """Area fraction of a unit pixel inside the band ``|d|`` < half_width.
 
     Parameters
     ----------

@@ -3,6 +3,7 @@
 ::
 
     from spiralpos import locate, load_pattern
+
     fix = locate(frame, load_pattern("out/pattern.json"))
     if fix.ok:
         print(fix.x_mm, fix.y_mm, fix.theta_rad, fix.sigma_x_mm)

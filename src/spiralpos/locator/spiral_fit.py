@@ -3,9 +3,9 @@
 Model.  An edge point seen at camera pixel u lies at the screen point
 S = (x, y) + s R(theta) (u - c), and S must lie on one of the pattern's drawn edges:
 
-* a line edge: |d(S)| = w/2, with d the signed distance to the nearest arm of the zone S
+* a line edge: ``|d(S)|`` = w/2, with d the signed distance to the nearest arm of the zone S
   falls in (:func:`spiralpos.raster.line_distance_mm`) and w the (effective) line width;
-* the central marker's rim: |S - centre| = R_marker + (w - w_nominal)/2;
+* the central marker's rim: ``|S - centre|`` = R_marker + (w - w_nominal)/2;
 * the screen's border (beyond it the bezel is dark).
 
 Each point's residual is its distance to the nearest of these; the fit minimises a
@@ -472,7 +472,7 @@ def _count_arms(pattern, pts):
 
 
 def _coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm, dtype=np.float64):
-    """|weighted mean of exp(i N psi)| for each candidate centre (rows of centres_px).
+    """``|weighted mean of exp(i N psi)|`` for each candidate centre (rows of centres_px).
 
     psi = phi - ln(r / a) / b is constant along every arm (log-polar straight line); with
     N the common multiple of the zones' arm counts every arm of every zone gives the same

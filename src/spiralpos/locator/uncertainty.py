@@ -155,10 +155,10 @@ def lens_scale_variance(lat, camera, shape_hw=None) -> float:
     hardly moves (the distortion is odd about the centre).
 
     With ``shape_hw``, a lens centre c off the frame's or tangential terms p with a radial k1:
-    (2 k1 |c|^2 / R^2)^2 more, c the centre or the one the terms stand for (c = -(p2, p1) R /
+    (2 k1 ``|c|^2`` / R^2)^2 more, c the centre or the one the terms stand for (c = -(p2, p1) R /
     k1, within the frame).  Radial distortion about c is, exactly but for the k2 term,
     radial distortion about the frame centre plus tangential terms p = -k1 (c_v, c_u) / R
-    plus a uniform stretch of 2 k1 |c|^2 / R^2 and a shift, and the lattice's tiles take any
+    plus a uniform stretch of 2 k1 ``|c|^2`` / R^2 and a shift, and the lattice's tiles take any
     frame's stretch and shift as its own pose: beyond what the k2 term tells them they can not
     tell a decentred lens from a centred one with tangential terms, and the two differ by that
     much in the scale at the frame's centre (a lens of k1 = 1e-3 with p2 = -1e-4 calibrated

@@ -23,7 +23,7 @@ Shared construction (section 2.1):
   because it reproduces Table 2 (error of method 1 close to d / 2).
 
 Near-parallel test: the lines' directions are unit vectors u_m, u_n; the problem is
-refused when |sin angle(u_m, u_n)| = |u_m x u_n| < ``min_sin`` (default 1e-7).  An error
+refused when ``|sin angle(u_m, u_n)|`` = ``|u_m x u_n|`` < ``min_sin`` (default 1e-7).  An error
 delta in a direction moves the intersection by about r delta / sin, so below 1e-7 a
 direction error of 1e-10 rad (what rounding leaves at d = 1e-6 units) would already move the
 centre by 1e-3 r.
@@ -97,12 +97,12 @@ class CentreResult:
         Unit directions of the lines through the points: the rotated tangents (methods 1
         and 2), the approximated tangents T_i (method 3).
     sin_angle : float
-        |sin| of the angle between the two lines' directions (methods 1, 2) or between
+        ``|sin|`` of the angle between the two lines' directions (methods 1, 2) or between
         T_1 and T_3 (method 3): the conditioning figure that the near-parallel test uses.
     alpha_rad : float
         The constant angle used (methods 1, 2) or estimated at the solution (method 3).
     residual : float
-        Method 3: |F| of system (8) at the returned centre; 0 for methods 1 and 2.
+        Method 3: ``|F|`` of system (8) at the returned centre; 0 for methods 1 and 2.
     rounding_bound : float
         Predicted RMS centre error from the rounding of the sample coordinates alone
         (2^-52 of their magnitude), propagated through the tangent directions: the floor
@@ -476,7 +476,7 @@ def method1_tangent_slope(
         y-up frame.  With the way the samples turn it decides whether they run outwards
         or inwards, hence the sense of the rotation by alpha.
     min_sin : float
-        Near-parallel threshold on |sin| of the angle between the two rotated lines.
+        Near-parallel threshold on ``|sin|`` of the angle between the two rotated lines.
     max_rounding_rel : float
         Refuse (success=False) when the centre error that the rounding of the samples
         alone can cause (``rounding_bound``) exceeds this fraction of the distance from
@@ -724,7 +724,7 @@ def spiral_start(pts: np.ndarray, t_hat: np.ndarray):
 def _system8(c: np.ndarray, pts: np.ndarray, t_hat: np.ndarray):
     """F(c) of system (8) and its Jacobian.
 
-    g_i(c) = <c - P_i, T_i> / (|c - P_i| |T_i|) is the cosine of the angle at P_i;
+    g_i(c) = <c - P_i, T_i> / (``|c - P_i|`` ``|T_i|``) is the cosine of the angle at P_i;
     F = (g_1 - g_2, g_2 - g_3).  dg_i/dc = (T^_i - g_i e_i) / rho_i with e_i the unit
     vector from P_i to c and rho_i the distance.
     """
@@ -762,12 +762,12 @@ def method3_general_system(
     Start point (the paper gives none): :func:`spiral_start`, the centre implied by the
     change of the radius of curvature between the three points (no spiral parameter
     needed); the circumcentre of P1, P2, P3 if the tangents do not turn consistently.
-    Damping: a full Newton step is halved (up to 30 times) until max |F|
+    Damping: a full Newton step is halved (up to 30 times) until max ``|F|``
     decreases.  Convergence: the step is below ``xtol`` times (1 + the distance to P2), or
-    max |F| <= ``ftol``.
+    max ``|F|`` <= ``ftol``.
 
-    Failure (``success=False``) when T1 and T3 are near-parallel (|T1 x T3| < ``min_sin``),
-    when the Jacobian is singular, when no damped step decreases |F|, after
+    Failure (``success=False``) when T1 and T3 are near-parallel (``|T1 x T3|`` < ``min_sin``),
+    when the Jacobian is singular, when no damped step decreases ``|F|``, after
     ``max_iterations`` without convergence, or when the solution lies on the convex side
     of the curve (where no spiral centre can be).
 
@@ -784,7 +784,7 @@ def method3_general_system(
     Returns
     -------
     CentreResult
-        O3; ``iterations`` Newton steps, ``residual`` max |F| at the centre.
+        O3; ``iterations`` Newton steps, ``residual`` max ``|F|`` at the centre.
     """
     p = _check_points(points)
     _check_xy("roi_centre", roi_centre)

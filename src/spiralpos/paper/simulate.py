@@ -16,7 +16,7 @@ One trial (sections 2.1-2.5, as we read them; every reading is listed in
    P_m and P_n are ``offset_arc`` = 0.2 units of arc from P0 (the example's 20 samples of
    0.01, Table 1), i.e. round(0.2 / d) samples; ``offset_arc=None`` keeps the literal
    ``offset_points`` = 20 samples at every d instead.
-3. Methods 1, 2, 3 run on those samples; the error is |O_k - O| in Matlab units.  A method
+3. Methods 1, 2, 3 run on those samples; the error is ``|O_k - O|`` in Matlab units.  A method
    that returns success=False counts as a failure and never enters a mean.
 
 Randomness: every trial draws from its own generator, spawned from ``seed`` by row and
@@ -167,7 +167,7 @@ def foot_parameter(spiral: LogSpiral, point) -> float:
 
     Candidates are the crossings of the ray from the centre through ``point``, t = phi +
     2 pi k, on the turns just inside and outside it; each is refined by Newton on
-    d/dt |P(t) - point|^2 = 0.
+    d/dt ``|P(t) - point|^2`` = 0.
 
     Parameters
     ----------

@@ -13,10 +13,10 @@ the sampling Nyquist frequency is exp(-2 pi^2 sigma^2 / 4): 1.5e-5 at sigma = 1.
 
 Lens distortion uses the radial polynomial in the rendering direction: the sensor point
 at offset d = (u - W/2, v - H/2) from the frame centre sees the screen point that an
-ideal lens would image at d (1 + k1 rho^2 + k2 rho^4), rho = |d| / (half-diagonal of the
+ideal lens would image at d (1 + k1 rho^2 + k2 rho^4), rho = ``|d|`` / (half-diagonal of the
 frame).  A decentred lens (``distortion_centre_u_px``, ``_v_px``: the distortion's centre c
 off the frame centre) bends about c instead: d -> c + (d - c)(1 + k1 rho^2 + k2 rho^4) with
-rho = |d - c| / (half-diagonal).  A lens whose elements are not on one axis adds the
+rho = ``|d - c|`` / (half-diagonal).  A lens whose elements are not on one axis adds the
 tangential (decentring) terms of Brown and Conrady, p1 and p2: with (x, y) = (d - c) / R
 (R the half-diagonal), the ideal lens's point moves further by R (2 p1 x y + p2 (rho^2 +
 2 x^2), p1 (rho^2 + 2 y^2) + 2 p2 x y).  Vignetting multiplies the irradiance by 1 - vignetting rho^2 (so ``vignetting``

@@ -634,7 +634,7 @@ def _ramped_node_weights(c: np.ndarray, e: float, k: int, ramp: float) -> list[n
 
 
 def _hat_integral(x: np.ndarray) -> np.ndarray:
-    """The integral from -inf to x of the hat function max(0, 1 - |t|)."""
+    """The integral from -inf to x of the hat function max(0, 1 - ``|t|``)."""
     x = np.clip(np.asarray(x, np.float64), -1.0, 1.0)
     return np.where(x <= 0.0, 0.5 * (x + 1.0) ** 2, 1.0 - 0.5 * (1.0 - x) ** 2)
 

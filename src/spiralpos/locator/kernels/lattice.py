@@ -271,7 +271,7 @@ def _phasors(k, n, out_r, out_i):
 
     In blocks: the exact value at each block's start times a table of the offsets within a
     block (angle addition: 4 products), so n + 2 n / 64 sines and cosines become 128 + 2 n
-    / 64; within a few 1e-16 of the direct values (whose own argument, -k u at |k u| of up to
+    / 64; within a few 1e-16 of the direct values (whose own argument, -k u at ``|k u|`` of up to
     ~10^3 rad, is rounded to ~1e-13 rad).  The direct sines and cosines were 30 % of a pass
     of the lattice sums.
     """

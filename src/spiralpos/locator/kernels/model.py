@@ -131,7 +131,7 @@ def _field_any(light, border, pos_x, a_tab, pos_y, b_tab, av, ad, bv, bd):
 @njit(cache=True, inline="always")
 def _vignetting(du, dv, inv_half_diag2, vig2, vig4):
     """The lens's relative irradiance 1 - vig2 rho^2 - vig4 rho^4 at offset (du, dv) px from
-    the frame's centre, rho = |(du, dv)| / (half the frame's diagonal)."""
+    the frame's centre, rho = ``|(du, dv)|`` / (half the frame's diagonal)."""
     rho2 = (du * du + dv * dv) * inv_half_diag2
     return 1.0 - rho2 * (vig2 + vig4 * rho2)
 
@@ -263,7 +263,7 @@ def normal_equations(
         distance from the frame's centre over half its diagonal); zero for none.
     dist1, dist2, dist_cu, dist_cv : the lens's radial distortion k1, k2 about its centre c =
         (dist_cu, dist_cv) px from the frame's (:mod:`spiralpos.locator.models.lens`): the pixel at offset d
-        sees the screen point of d + (d - c)(k1 rho^2 + k2 rho^4), rho = |d - c| over half
+        sees the screen point of d + (d - c)(k1 rho^2 + k2 rho^4), rho = ``|d - c|`` over half
         the diagonal; zero for none.
     proj_a, proj_s, proj_pu, proj_pv : the view's projection (a tilted camera, :mod:`spiralpos.locator.models.lens`):
         what the lens images at x is seen at ((I + N) x / (1 + p . x)), N = [[a, s], [s, -a]];

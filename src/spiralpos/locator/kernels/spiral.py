@@ -288,9 +288,9 @@ def grid_costs(cand, dlt, tau, cx, cy, phase, a_mm, b, edges, arms, marker_r, rm
 @njit(cache=True)
 def coherence(q_px, wts, centres_px, scale, a_mm, b, n_arms, r_min_mm):
     """Weighted mean of exp(i N psi), psi = phi - ln(r / a) / b, for each candidate
-    centre (rows of centres_px, camera px); returns (|z|, Re z, Im z).
+    centre (rows of centres_px, camera px); returns (``|z|``, Re z, Im z).
 
-    exp(i N phi) is the N-th power of the unit vector (du + i dv) / |d| (no atan2), and
+    exp(i N phi) is the N-th power of the unit vector (du + i dv) / ``|d|`` (no atan2), and
     exp(-i N ln(r / a) / b) one log and one sine and cosine: float64 throughout.
     """
     nc = centres_px.shape[0]
@@ -369,7 +369,7 @@ def gn_system(e, gx, gy, kind, ox, oy, t, cut, free):
 
     J's columns are d e / d (x, y, theta, w) = (gx, gy, gy ox - gx oy, -1/2 on lines and
     the marker rim, 0 on the border), of which ``free`` (indices) are used; the Cauchy
-    weight is 1 / (1 + (e / 2 t)^2), zero where |e| > ``cut``.
+    weight is 1 / (1 + (e / 2 t)^2), zero where ``|e|`` > ``cut``.
     """
     nf = free.shape[0]
     a = np.zeros((nf, nf))
@@ -712,7 +712,7 @@ def ray_irls(uv, normal, weight, c, s, iterations):
 
     The rays' directions are the normals turned by (c, s) = (cos, sin) of atan(b) + pi/2,
     m_i; rhs_i = m_i . uv_i.  ``iterations`` times: solve (M' W M + 1e-9 tr I) x = M' W rhs,
-    then the Cauchy weights ``weight / (1 + (res / 2 s)^2)``, s = 1.4826 median |res| + 1e-6,
+    then the Cauchy weights ``weight / (1 + (res / 2 s)^2)``, s = 1.4826 median ``|res|`` + 1e-6,
     res = M x - rhs.  uv, normal (n, 2), weight (n,) float64.
 
     Returns (x (2,), a (2, 2) = M' W M at the final weights, sum w res^2, sum w, ok): ok

@@ -7,9 +7,9 @@ term ``Re(A(u) e^{i (k . u' + phi)})`` with a real, slowly varying amplitude A >
 the dark lines and beyond the screen's edge).  Two facts follow, and the estimator uses
 them:
 
-* the periodogram |F(k)|^2 of the frame, F(k) = sum W(u) I(u) e^{-i k . u'}, peaks exactly
+* the periodogram ``|F(k)|^2`` of the frame, F(k) = sum W(u) I(u) e^{-i k . u'}, peaks exactly
   at the lattice wave vector whatever the dark lines do to A (A is real), so a Newton
-  search on it gives k (hence the camera scale s = p |k| / 2 pi and the rotation modulo
+  search on it gives k (hence the camera scale s = p ``|k|`` / 2 pi and the rotation modulo
   90 degrees) without any mask;
 * at that k, arg F(k) is the lattice phase at the frame centre u' = 0, that is the
   screen position of the frame centre modulo one pitch.
@@ -235,9 +235,9 @@ def pixel_noise_dn(image: np.ndarray, window_px: int = 128) -> float:
     """Per-pixel temporal noise (DN, RMS) in the lit part of the frame.
 
     From the power spectrum of a lit window near the corner of the frequency plane
-    (|f_u|, |f_v| > 0.4 cycles/px), where the optics' blur leaves no scene content (the
+    (``|f_u|``, ``|f_v|`` > 0.4 cycles/px), where the optics' blur leaves no scene content (the
     lattice and its stripes live below 0.3 cycles/px) and white sensor noise is all
-    there is.  The median of |X|^2 of complex Gaussian noise is ln 2 E|X|^2.  A sharp
+    there is.  The median of ``|X|^2`` of complex Gaussian noise is ln 2 E|X|^2.  A sharp
     (unblurred) image makes the estimate larger: conservative.
 
     Parameters
@@ -267,7 +267,7 @@ def pixel_noise_dn(image: np.ndarray, window_px: int = 128) -> float:
 
 @functools.lru_cache(maxsize=4)
 def _corner_dft(n: int):
-    """DFT rows / columns of the bins with |f| > 0.4 cycles/px, the Hann window, (sum w^2)^2."""
+    """DFT rows / columns of the bins with ``|f|`` > 0.4 cycles/px, the Hann window, (sum w^2)^2."""
     f = np.fft.fftfreq(n)
     idx = np.flatnonzero(np.abs(f) > 0.4)
     t = np.arange(n)
@@ -287,7 +287,7 @@ def joint_k(kappa, phi):
     Parameters
     ----------
     kappa : float
-        |k| of the fundamental, rad / px.
+        ``|k|`` of the fundamental, rad / px.
     phi : float
         The lattice's rotation, rad.
 
@@ -304,7 +304,7 @@ def joint_k(kappa, phi):
 
 
 def _objective_numpy(res, used, kappa, phi):
-    """Gradient and Hessian in (kappa, phi) of P = sum over ``used`` of |F(m k)|^2 (NumPy reference)."""
+    """Gradient and Hessian in (kappa, phi) of P = sum over ``used`` of ``|F(m k)|^2`` (NumPy reference)."""
     _, _, ea, eb = joint_k(kappa, phi)
     grad = np.zeros(2)
     hp = np.zeros((2, 2))
@@ -368,7 +368,7 @@ def refine_joint(
     extrapolate_rad: float = 0.0,
     last_pass: dict | None = None,
 ):
-    """Newton on P(kappa, phi) = sum over both axes and harmonics m of |F(m k)|^2.
+    """Newton on P(kappa, phi) = sum over both axes and harmonics m of ``|F(m k)|^2.``
 
     The square lattice has two parameters only: k_a = kappa (cos phi, sin phi) and k_b
     = k_a turned by 90 degrees.  Every harmonic of both axes pulls on them, so the stripe
@@ -391,7 +391,7 @@ def refine_joint(
     image : ndarray (H, W) float32
         The weighted, mean-removed plane, DN.
     kappa : float
-        Start |k| of the fundamental, rad / px.
+        Start ``|k|`` of the fundamental, rad / px.
     phi : float
         Start rotation of the lattice, rad.
     harmonics : tuple of int
@@ -477,10 +477,10 @@ def harmonic_chi2_numpy(res, used, noise_f2: float) -> dict:
     """How far each harmonic's own periodogram peak lies from the joint lattice.
 
     At the joint solution every harmonic (a, m) still has its own gradient g and Hessian H
-    of |F(m k)|^2; one Newton step, d = -H^-1 g, is where its own peak is, and
+    of ``|F(m k)|^2``; one Newton step, d = -H^-1 g, is where its own peak is, and
     chi2 = d' (-H) d / E|F_noise|^2 is that offset in units of its noise (the same
     scaling as the lattice covariance).  Returns {(axis, m): chi2}, NaN where the
-    harmonic's own |F|^2 is not concave there (too weak to tell).
+    harmonic's own ``|F|^2`` is not concave there (too weak to tell).
     """
     out = {}
     for pm in used:
@@ -506,7 +506,7 @@ def harmonic_chi2_numpy(res, used, noise_f2: float) -> dict:
 
 
 def gk_hk(f, g, hh):
-    """(gk, hk) of |F|^2 at one harmonic: 2 Re(F* dF), 2 Re(dF* dF' + F* d2F), as Python floats.
+    """(gk, hk) of ``|F|^2`` at one harmonic: 2 Re(F* dF), 2 Re(dF* dF' + F* d2F), as Python floats.
 
     Parameters
     ----------
@@ -521,7 +521,7 @@ def gk_hk(f, g, hh):
     -------
     tuple of float
         (gk0, gk1, hk00, hk01, hk10, hk11): the gradient (DN^2 px) and the Hessian
-        (DN^2 px^2) of |F|^2 in k.
+        (DN^2 px^2) of ``|F|^2`` in k.
     """
     f = complex(f)
     g0, g1 = complex(g[0]), complex(g[1])
@@ -537,7 +537,7 @@ def gk_hk(f, g, hh):
 
 
 def joint_objective(res, used, kappa, phi):
-    """Gradient and Hessian in (kappa, phi) of P = sum over ``used`` of |F(m k)|^2.
+    """Gradient and Hessian in (kappa, phi) of P = sum over ``used`` of ``|F(m k)|^2.``
 
     Parameters
     ----------
@@ -547,7 +547,7 @@ def joint_objective(res, used, kappa, phi):
     used : list of (int, int)
         The (axis, m) harmonics in the objective.
     kappa : float
-        |k| of the fundamental, rad / px.
+        ``|k|`` of the fundamental, rad / px.
     phi : float
         The lattice's rotation, rad.
 
@@ -599,7 +599,7 @@ def extrapolate_phases(res, kappa0, phi0, kappa1, phi1):
     res : dict
         (axis, m) -> (F, dF / dk, d2F / dk2) at (kappa0, phi0), DN, DN px, DN px^2.
     kappa0, phi0 : float
-        Where the sums are: |k| in rad / px, rotation in rad.
+        Where the sums are: ``|k|`` in rad / px, rotation in rad.
     kappa1, phi1 : float
         Where to move them to: rad / px, rad.
 
@@ -645,7 +645,7 @@ def harmonic_chi2(res, used, noise_f2: float) -> dict:
     Returns
     -------
     dict
-        (axis, m) -> chi2, relative (NaN where the harmonic's |F|^2 is not concave).
+        (axis, m) -> chi2, relative (NaN where the harmonic's ``|F|^2`` is not concave).
     """
     out = {}
     den = max(noise_f2, 1e-300)
@@ -727,7 +727,7 @@ def non_square_ppm(res, used, kappa, phi) -> tuple[float, float]:
     used : list of (int, int)
         The (axis, m) harmonics in the objective.
     kappa : float
-        |k| of the fundamental, rad / px.
+        ``|k|`` of the fundamental, rad / px.
     phi : float
         The lattice's rotation, rad.
 
@@ -760,7 +760,7 @@ def residual_step_rad(res, used, kappa, phi, side_px) -> float:
     used : list of (int, int)
         The (axis, m) harmonics in the objective.
     kappa : float
-        |k| of the fundamental, rad / px.
+        ``|k|`` of the fundamental, rad / px.
     phi : float
         The lattice's rotation, rad.
     side_px : float
@@ -830,7 +830,7 @@ def drop_inconsistent_harmonics(res, used, kappa, phi, noise_f2, side_px):
     used : list of (int, int)
         The (axis, m) harmonics in the objective.
     kappa : float
-        |k| of the fundamental, rad / px.
+        ``|k|`` of the fundamental, rad / px.
     phi : float
         The lattice's rotation, rad.
     noise_f2 : float
@@ -841,7 +841,7 @@ def drop_inconsistent_harmonics(res, used, kappa, phi, noise_f2, side_px):
     Returns
     -------
     kappa : float
-        |k| of the fundamental, rad / px.
+        ``|k|`` of the fundamental, rad / px.
     phi : float
         The lattice's rotation, rad.
     sums : dict
@@ -894,7 +894,7 @@ class LatticeFine:
     ----------
     success, message
     kappa_rad_per_px : float
-        |k|, rad per camera pixel (period 2 pi / kappa).
+        ``|k|``, rad per camera pixel (period 2 pi / kappa).
     phi_rad : float
         Direction of axis a's wave vector in camera coordinates, in (-pi/4, pi/4].
     cov_kappa_phi : ndarray (2, 2)
@@ -923,7 +923,7 @@ class LatticeFine:
         not on the view.
     non_square_ppm : (float, float)
         How far the image of the lattice is from square (:func:`non_square_ppm`):
-        (|k_b| - |k_a|) / kappa and the shear, ppm, for the axes as the rows of
+        (``|k_b|`` - ``|k_a|``) / kappa and the shear, ppm, for the axes as the rows of
         ``phase_rad``; after :func:`~spiralpos.locator.lattice.lens.correct_lattice`, less
         what the known lens and projection make of a square lattice.
     weight_moments_px : (float, float, float, float, float)
@@ -931,7 +931,7 @@ class LatticeFine:
         uu, uv, vv about the frame centre, px^2 (NaN without a lit weight; ``correct_lattice``
         without one takes a uniform weight).
     scale_gradient_per_px : (float, float)
-        How the lattice's |k| changes across the frame, relative per px along u' and v', from
+        How the lattice's ``|k|`` changes across the frame, relative per px along u' and v', from
         the curvature of its phase (:mod:`~spiralpos.locator.lattice.curvature`; a keystone shows
         here); after ``correct_lattice``, less what the known lens and projection make of it
         (NaN without a lit weight).

@@ -5,7 +5,7 @@ A keystone the calibration did not see (the camera tilted, knocked or remounted 
 makes the lattice finer on one side of the frame than on the other.  To first order the
 lattice's phase then carries a quadratic term: for harmonic m of axis a,
 psi(x) = psi0 + b . y + y' G y / 2 (y: the position from the weight's centroid), and its
-local wave vector is m k_a + b + G y.  The relative change of |k| per pixel is
+local wave vector is m k_a + b + G y.  The relative change of ``|k|`` per pixel is
 g = G e_a / (m kappa); a keystone p gives g = -(p + (p . e_a) e_a), -1.5 p averaged over
 the two axes.
 
@@ -195,7 +195,7 @@ def _design(mom: np.ndarray) -> np.ndarray:
 def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom, *, solved=None) -> tuple[float, float]:
     """The keystone the lattice's phase curvature shows, (g_u, g_v) = -1.5 p.
 
-    As the relative change of the lattice's |k| per pixel along u' and v' that it makes.
+    As the relative change of the lattice's ``|k|`` per pixel along u' and v' that it makes.
 
     Each harmonic's quadratic phase G gives the keystone on its own: a keystone p makes
     G = -m kappa (e_a p' + p e_a'), so with S = -G / (m kappa), p = S e_a - (e_a' S e_a) e_a / 2,
@@ -203,7 +203,7 @@ def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom, *, solved=N
     component: their scatter is not the pixel noise but the lines' edges, which perturb the
     strongest harmonics, the fundamentals, most (twin views: a fundamental's reading 23 ppm
     RMS across the frame, the others' 5-18; the median 5 ppm, a mean weighted by
-    m^2 |F|^2 9).  (NaN, NaN) where no harmonic is read or the weight does not pin the
+    m^2 ``|F|^2`` 9).  (NaN, NaN) where no harmonic is read or the weight does not pin the
     curvature.
 
     Parameters
@@ -222,7 +222,7 @@ def scale_gradient_per_px(res, pairs, kappa: float, phi: float, mom, *, solved=N
     Returns
     -------
     (float, float)
-        (g_u, g_v), relative change of |k| per px.
+        (g_u, g_v), relative change of ``|k|`` per px.
     """
     nan = (math.nan, math.nan)
     solved = curvatures(res, pairs, kappa, phi, mom) if solved is None else solved
@@ -265,7 +265,7 @@ def keystone_and_acceleration(res, pairs, kappa: float, phi: float, mom, *, solv
     pairs : list of (axis, m)
         The harmonics to read.
     kappa : float
-        |k| of the lattice at that pass, rad / px.
+        ``|k|`` of the lattice at that pass, rad / px.
     phi : float
         The lattice's rotation at that pass, rad (axis a along (cos phi, sin phi)).
     mom : ndarray (5, 5) or None
@@ -276,7 +276,7 @@ def keystone_and_acceleration(res, pairs, kappa: float, phi: float, mom, *, solv
     Returns
     -------
     keystone : (float, float)
-        (g_u, g_v), relative change of |k| per px.
+        (g_u, g_v), relative change of ``|k|`` per px.
     acceleration : (float, float)
         (A_u, A_v), px per px^2 of row.
     """
@@ -354,7 +354,7 @@ def curvatures(res, pairs, kappa: float, phi: float, mom):
     pairs : list of (axis, m)
         The harmonics to read.
     kappa : float
-        |k| of the lattice at that pass, rad / px.
+        ``|k|`` of the lattice at that pass, rad / px.
     phi : float
         The lattice's rotation at that pass, rad (axis a along (cos phi, sin phi)).
     mom : ndarray (5, 5) or None

@@ -171,7 +171,7 @@ def correct_lattice(
     the ideal lattice seen through the lens: per axis a and harmonic m the sums
     F_am(k) = A_am sum_u w(u) e^{i (m k_a . (u + delta(u)) - k . u)} over the decimated
     grid of the lit weight (w: weight times window; the lattice's amplitude follows the
-    lit weight), with the same objective (sum of |F_am|^2 over the measured harmonics)
+    lit weight), with the same objective (sum of ``|F_am|^2`` over the measured harmonics)
     and Newton steps in (kappa, phi).  What that replay reports minus the lattice it
     started from is the lens's share of the measurement, subtracted.
 

@@ -20,7 +20,7 @@ delta k . (the lit weight's centroid): 0.02 px of motion over the readout, 0.002
 centroid 100 rows off centre, was 3 of 15 fixes 10 nm off at up to 7.7 sigma.
 
 The refinement (:func:`refine`) starts at the square lattice's solution
-(``lattice.refine_joint``) and Newton-steps on the same objective, the sum of |F(m k)|^2:
+(``lattice.refine_joint``) and Newton-steps on the same objective, the sum of ``|F(m k)|^2``:
 all four parameters on the slopes' harmonics (``SLOPE_HARMONICS``), then (kappa, phi) on
 every harmonic with the slopes held.  Moves far below a bin are carried by the sums' Taylor
 series, larger ones (beyond ``lattice.EXTRAPOLATE_RAD`` over the window, ~0.1 px of
@@ -108,7 +108,7 @@ def _jacobians(kappa: float, phi: float, ax: int, m: int):
 
 
 def objective(res, used, theta):
-    """Gradient (4,) and Hessian (4, 4) in theta of P = sum over ``used`` of |F(m k)|^2.
+    """Gradient (4,) and Hessian (4, 4) in theta of P = sum over ``used`` of ``|F(m k)|^2.``
 
     From the sums ``res`` at theta (``lattice.refine_joint``'s layout).
 
@@ -290,7 +290,7 @@ def refine(image, res, used, kappa: float, phi: float, *, last_pass: dict, itera
     used : list of (int, int)
         The (axis, m) harmonics in the objective.
     kappa : float
-        The square lattice's |k|, rad / px.
+        The square lattice's ``|k|``, rad / px.
     phi : float
         The square lattice's rotation, rad.
     last_pass : dict
@@ -560,7 +560,7 @@ def centre_variance_px2(theta, cov_beta, centroid_px, height_px: int) -> float:
     The larger axis's.  The phases are read at the lit weight's centroid (u-bar, v-bar) and
     carried to the centre by the lattice's four parameters: the slopes' noise adds v-bar^2
     var(beta) / kappa^2, and their systematic (``SLOPE_SYSTEMATIC_PX`` of readout motion, as
-    a strain of that over H, which bends kappa and phi too) |centroid|^2 / H^2 times its
+    a strain of that over H, which bends kappa and phi too) ``|centroid|^2`` / H^2 times its
     square.
 
     Parameters
@@ -609,7 +609,7 @@ def chosen_lattice(lat, shape_hw):
     """The lattice a rolling-shutter camera's fix rests on.
 
     ``lat`` (the readout corrected) where its motion reading exceeds ``READOUT_GATE_PX``,
-    else its ``square_fit`` with the reading kept and (|centroid| / H)^2 (|D|^2 -
+    else its ``square_fit`` with the reading kept and (``|centroid|`` / H)^2 (``|D|^2`` -
     ``READOUT_NOISE_PX``^2, at least 0) as ``readout_centre_var_px2`` (what an uncorrected
     motion of the reading's size beyond the still views' can move the centre by: the square
     fit's phases are read at the lit weight's centroid).  Any other lattice as it is.

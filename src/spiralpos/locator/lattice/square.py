@@ -187,7 +187,7 @@ def find_peaks_coarse(
 
 
 def refine_peaks(image: np.ndarray, k0: np.ndarray, *, iterations: int = 4, tol_rad_per_px: float = 1e-9):
-    """Newton search for the maxima of |F(k)|^2 near each row of ``k0``.
+    """Newton search for the maxima of ``|F(k)|^2`` near each row of ``k0``.
 
     Parameters
     ----------

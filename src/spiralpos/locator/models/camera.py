@@ -117,7 +117,7 @@ class LatticeOffsets:
 class LensModel:
     """The lens's distortion (:mod:`spiralpos.locator.models.lens`: the pixel at offset d from
     the frame centre sees what an ideal lens images at d (1 + k1 rho^2 + k2 rho^4) plus the
-    tangential terms, rho = |d - c| over half the frame's diagonal).
+    tangential terms, rho = ``|d - c|`` over half the frame's diagonal).
 
     Parameters
     ----------

@@ -4,7 +4,7 @@ Convention (the twin's, :mod:`spiralpos.twin.optics`): the sensor point at offse
 d = (u', v') from the frame centre (u' = col + 0.5 - W/2, v' = row + 0.5 - H/2 at pixel
 centres) sees the screen point that an ideal lens would image at
 
-    d + (d - c)(k1 rho^2 + k2 rho^4),    rho = |d - c| / (half the frame's diagonal),
+    d + (d - c)(k1 rho^2 + k2 rho^4),    rho = ``|d - c|`` / (half the frame's diagonal),
 
 c the distortion's centre (zero for a centred lens), so the displacement of what a pixel
 sees is delta(d) = (d - c)(k1 rho^2 + k2 rho^4), px.  A lens whose elements are not on one
@@ -104,7 +104,7 @@ def displacement_px(
 ) -> tuple[np.ndarray, np.ndarray]:
     """delta(d) at sensor offsets (du, dv) px from the frame centre: (ddu, ddv), px.
 
-    delta(d) = (d - c)(k1 rho^2 + k2 rho^4), rho = |d - c| over half the diagonal, plus the
+    delta(d) = (d - c)(k1 rho^2 + k2 rho^4), rho = ``|d - c|`` over half the diagonal, plus the
     tangential terms (module docstring).
 
     Parameters
