@@ -281,7 +281,7 @@ def lost_share(variances, amplitudes, loss, scatter_mm, harmonics, pitch_mm) -> 
 
 
 def _axis_position(
-    phases, variances, amplitudes, coarse_mm, pitch_mm, offsets_mm, harmonics, scatter_mm=None, factors=None
+    phases, variances, amplitudes, coarse_mm, pitch_mm, offsets_mm, harmonics, scatter_mm=None, factors=None, leak=None
 ):
     """Combine the harmonics of one axis (see the module docstring).
 
@@ -293,6 +293,9 @@ def _axis_position(
     ratio) inflates the variance when they disagree.  Returns (pos, var, birge, weights):
     ``weights[j]`` is the share of harmonic j in pos (inverse-variance, summing to 1; 0
     for a harmonic left out), for propagating the offsets' calibration uncertainty.
+    ``leak`` (None, or (shifts, sigma_mm)): the harmonics share one unknown shift d,
+    harmonic j moved by shifts[j] d, with a prior sigma_mm on d (a single-primary
+    pattern's dark sub-pixels, :func:`_with_leak`).
     """
     p = pitch_mm
     m1 = harmonics.index(1)
@@ -328,6 +331,8 @@ def _axis_position(
         w1, w2 = 1.0 / var, 1.0 / vm
         pos = (w1 * pos + w2 * xm) / (w1 + w2)
         var = 1.0 / (w1 + w2)
+    if leak is not None:
+        return _with_leak(est, used, harmonics, leak)
     birge = 1.0
     if len(est) > 1:
         chi2 = sum((x - pos) ** 2 / v for x, v in est)
@@ -336,6 +341,37 @@ def _axis_position(
     for j, (_, v) in zip(used, est):
         weights[j] = var / v  # the sequential combination is inverse-variance weighting
     return pos, var * max(1.0, birge) ** 2, birge, weights
+
+
+def _with_leak(est, used, harmonics, leak):
+    """The axis's position with a shift common to its harmonics as a second unknown.
+
+    Harmonic j says x_j = x + c_j d (variance v_j), d unknown with the prior sigma s: the
+    weighted least squares of (x, d) over the harmonics and the prior.  On an RGB-stripe
+    panel showing one primary, the dark sub-pixels' black level moves the x fundamental
+    by d and the 2nd harmonic by -d / 2 (their phases by +-b (w1 - w2) sin(2 pi / 3) / w,
+    b the black level, w the shown primary's weight, w1, w2 the dark ones'), the 3rd not
+    at all: (1, -1/2, 0).  Returns (pos, var, birge, weights) as :func:`_axis_position`.
+    """
+    shifts, sigma = leak
+    x0 = est[0][0]
+    n = np.zeros((2, 2))
+    b = np.zeros(2)
+    rows = []
+    for j, (x, v) in zip(used, est):
+        a = np.array([1.0, float(shifts[j])])
+        n += np.outer(a, a) / v
+        b += a * (x - x0) / v
+        rows.append((a, x - x0, v))
+    n[1, 1] += 1.0 / sigma**2
+    cov = np.linalg.inv(n)
+    sol = cov @ b
+    chi2 = sum((r - a @ sol) ** 2 / v for a, r, v in rows) + sol[1] ** 2 / sigma**2
+    birge = math.sqrt(chi2 / (len(est) - 1)) if len(est) > 1 else 1.0
+    weights = np.zeros(len(harmonics))
+    for j, (a, _, v) in zip(used, rows):
+        weights[j] = float((cov @ a)[0] / v)
+    return x0 + float(sol[0]), float(cov[0, 0]) * max(1.0, birge) ** 2, birge, weights
 
 
 def offset_variance(weights, offset_sigmas_mm, fallback_sigma_mm: float) -> float:
@@ -370,6 +406,7 @@ def fuse(
     scatter_mm=(None, None),
     harmonic_offset_sigma_mm=(None, None),
     reference_contrast=(None, None),
+    leak=(None, None),
 ) -> FineFix:
     """Absolute pose from the lattice and the coarse fix (see the module docstring).
 
@@ -401,6 +438,10 @@ def fuse(
         Per axis, None or one offset sigma per harmonic, mm.
     reference_contrast : (sequence of float or None, sequence of float or None)
         Per axis, None or the calibration's modulation depth per harmonic, relative.
+    leak : (tuple or None, tuple or None)
+        Per axis, None or (shifts, sigma_mm): a shift d common to the harmonics, harmonic
+        j moved by shifts[j] d, fitted with the position (prior sigma_mm on d, mm; a
+        single-primary pattern's dark sub-pixels, :func:`_with_leak`).
 
     Returns
     -------
@@ -414,10 +455,10 @@ def fuse(
     lx = depth_loss(ax_, lit, reference_contrast[0])
     ly = depth_loss(ay_, lit, reference_contrast[1])
     x, var_x, bx, wx = _axis_position(
-        phx, vx, ax_, xy_coarse_mm[0], pitch_mm, offsets_mm[0], hs, scatter_mm[0], floor_factors(lx)
+        phx, vx, ax_, xy_coarse_mm[0], pitch_mm, offsets_mm[0], hs, scatter_mm[0], floor_factors(lx), leak[0]
     )
     y, var_y, by, wy = _axis_position(
-        phy, vy, ay_, xy_coarse_mm[1], pitch_mm, offsets_mm[1], hs, scatter_mm[1], floor_factors(ly)
+        phy, vy, ay_, xy_coarse_mm[1], pitch_mm, offsets_mm[1], hs, scatter_mm[1], floor_factors(ly), leak[1]
     )
     lost = (lost_share(vx, ax_, lx, scatter_mm[0], hs, pitch_mm), lost_share(vy, ay_, ly, scatter_mm[1], hs, pitch_mm))
     worst = (lx, ly)[int(np.argmax(lost))]

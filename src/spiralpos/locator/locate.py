@@ -12,11 +12,11 @@ import numpy as np
 
 from ..errors import ConfigError, FrameError
 from ..geometry import wrap_angle_rad
-from ..pattern import Pattern, load_pattern
+from ..pattern import PRIMARY_CHANNEL, Pattern, load_pattern
 from ..pose import Pose
 from .fix import Diagnostics, Fix, no_fix
 from .frontend import edge_points, front_end_decimation, line_width_px, saturated_fraction, select_plane
-from .fusion import fuse, lattice_candidates
+from .fusion import axis_phases, fuse, lattice_candidates
 from .integrity import (
     check_agreement,
     check_coarse,
@@ -38,6 +38,7 @@ from .lattice.readout import chosen_lattice, unshear_px, with_acceleration
 from .lattice.square import coarse_lattice, measure_lattice
 from .limits import DEFAULT_LIMITS, Limits
 from .models.camera import CameraInfo, load_camera
+from .models.primary import coarse_shifted, leak_shifts, primary_lattice, with_signs
 from .paper_coarse import locate_paper
 from .polish import polish
 from .spiral_fit import fit_spiral
@@ -256,6 +257,9 @@ def _locate(frame, pattern, camera, prior, method, limits: Limits) -> Fix:
     # the frame's own plane (uint8 / uint16) is what every stage reads; the FFT search of
     # the lattice converts just the windows it searches (a quarter of the frame) to float32
     plane = select_plane(frame, camera.colour)
+    if frame.ndim == 3 and pattern.single_primary:
+        # a colour frame of a single-primary pattern: that primary's plane sees its light
+        plane = np.ascontiguousarray(frame[:, :, 2 - PRIMARY_CHANNEL[pattern.primary]])
     sat = saturated_fraction(plane)
     fr = _Frame(frame, plane, pattern, camera, ppose, method, limits, sat)
     bad = check_saturation(sat, limits=limits)
@@ -481,15 +485,27 @@ def _lattice_fix(fr: _Frame, reading: _LatticeReading, coarse: _Coarse, clock: _
     )
     if bad:
         return no_fix(bad, method=fr.method, diagnostics=_diag(fr, lat, edges, fit, clock, agreement=coarse.agreement))
+    xy_coarse = (fit.x_mm, fit.y_mm)
+    shown = primary_lattice(pattern)
+    if shown is not None:
+        # a single-primary pattern: its light's centroid is the sub-pixel's centre by the
+        # layout, every harmonic known; camera.json's lattice (offsets, floors, depths) is
+        # of the white pattern's light and does not apply
+        ax = axis_phases(lat, fit.theta_rad)
+        camera = replace(camera, lattice=with_signs(shown, (ax.phase_x_rad, ax.phase_y_rad), lat.harmonics, pitch))
+        # ... and the whole drawing is that far from the pixel centres the spiral model
+        # draws it at (a red pattern's p / 3 = 26 um: more than the coarse fit may differ)
+        xy_coarse = coarse_shifted(pattern, xy_coarse)
     fine = fuse(
         lat,
         fit.theta_rad,
-        (fit.x_mm, fit.y_mm),
+        xy_coarse,
         pitch,
         offsets_mm=camera.offsets_mm(),
         offset_sigma_mm=camera.offset_sigma_mm(pitch),
         scatter_mm=camera.lattice.scatter_mm,
         reference_contrast=camera.lattice.contrast,
+        leak=leak_shifts(pattern, lat.harmonics),
     )
     # not harmonic_offset_sigma_mm=camera.harmonic_offset_sigmas_mm(): the 3rd
     # harmonic's larger offset sigma covers a 3-5 nm bias that y's 1st and 2nd share at
@@ -541,6 +557,9 @@ def _lattice_fix(fr: _Frame, reading: _LatticeReading, coarse: _Coarse, clock: _
     )
     if camera.screen_response is None:
         return fix
+    if pattern.single_primary:
+        why = f"not polished: the screen response models the white pattern, this one lights {pattern.primary} alone"
+        return replace(fix, diagnostics=_with_polish(fix.diagnostics, why, math.nan, clock, time.perf_counter()))
     if lat.readout_corrected:
         # the image model is of a still view: a fix that models the readout's motion
         # stays the lattice fix (below the gate the polish runs, the reading's effect
@@ -564,11 +583,12 @@ def _spiral_only_fix(fr: _Frame, lat, coarse: _Coarse, hyp: _Hypotheses, clock: 
         bad = _spiral_only_rotation(fr.pattern, fit, fr.camera, fr.plane.shape, fr.limits)
         if bad:
             return no_fix(bad, method=fr.method, diagnostics=diag)
+    x, y = (fit.x_mm, fit.y_mm) if not fr.pattern.single_primary else coarse_shifted(fr.pattern, (fit.x_mm, fit.y_mm))
     return Fix(
         "ok",
         "",
-        fit.x_mm,
-        fit.y_mm,
+        x,
+        y,
         float(wrap_angle_rad(fit.theta_rad)),
         hyp.scale_mm_per_px,
         cov,
