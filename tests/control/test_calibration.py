@@ -160,3 +160,17 @@ def test_a_fifo_is_refused_not_read(tmp_path):
     os.mkfifo(p)
     with pytest.raises(CalibrationFileError, match="not a regular file"):
         StageCalibration.load(p)
+
+
+def test_the_calibration_carries_its_uncertainty_into_the_file(tmp_path):
+    from control_rig import make
+
+    rig, ctl = make(7, missed_step_probability=0.05, backlash_um=3.0)
+    cal = ctl.calibration
+    # 5 % missed steps: the origins spread by micrometres, the columns by ~0.1 %
+    assert 1e-4 < cal.origin_sigma_mm < 0.05 and 1e-5 < cal.scale_sigma < 0.01
+    back = StageCalibration.load(cal.save(tmp_path / "cal.json"))
+    assert (back.origin_sigma_mm, back.scale_sigma) == (cal.origin_sigma_mm, cal.scale_sigma)
+    assert back.with_origin((1.0, 2.0)).scale_sigma == cal.scale_sigma
+    with pytest.raises(ConfigError):
+        StageCalibration(cal.mm_per_step, cal.origin_mm, (0, 0), math.nan, 0.0)

@@ -217,3 +217,16 @@ def test_no_lie_of_any_size_moves_the_carriage_outside_its_limits(lies, target):
     _commands_inside(rig, res.trace)
     _assert_inside(rig)
     assert rig.stage.steps_blocked == [0, 0]
+
+
+def test_the_gate_is_sized_from_the_calibrations_uncertainty(clean_rig):
+    rig, _ = clean_rig
+    cal = rig.true_calibration()
+    loose = dataclasses.replace(cal, origin_sigma_mm=0.01, scale_sigma=0.01)
+    a = Controller(rig.stage, rig.camera, rig.locate, cal, clock=rig.clock)
+    b = Controller(rig.stage, rig.camera, rig.locate, loose, clock=rig.clock)
+    travel = (4096 * 10, 0)                       # 10 mm since the last consistent fix
+    assert b.gate_mm(travel_steps=(0, 0)) - a.gate_mm(travel_steps=(0, 0)) == pytest.approx(5 * 0.01)
+    assert b.gate_mm(travel_steps=travel) - b.gate_mm(travel_steps=(0, 0)) == pytest.approx(
+        (0.1 + 5 * 0.01) * 10, rel=1e-3)
+    assert a.gate_mm() < 0.3 < 3.0                # a fix 3 mm off never passes

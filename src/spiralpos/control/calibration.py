@@ -52,11 +52,19 @@ class StageCalibration:
         Screen point seen at counters (0, 0), mm.
     backlash_steps : (float, float)
         Backlash of each axis in steps (>= 0).
+    origin_sigma_mm : float
+        Standard uncertainty of where the counters put the camera, mm (the spread of the
+        origins the calibration's moves gave); 0 when unknown.
+    scale_sigma : float
+        Relative standard uncertainty of the steps-per-mm (A's columns); 0 when unknown.
+        The controller's fix gate grows with both (``Controller.gate_mm``).
     """
 
     mm_per_step: tuple
     origin_mm: tuple
     backlash_steps: tuple = (0.0, 0.0)
+    origin_sigma_mm: float = 0.0
+    scale_sigma: float = 0.0
 
     def __post_init__(self):
         a = np.asarray(self.mm_per_step, float)
@@ -74,6 +82,12 @@ class StageCalibration:
         b = np.asarray(self.backlash_steps, float)
         if b.shape != (2,) or not np.isfinite(b).all() or (b < 0).any() or (b > 1e7).any():
             raise ConfigError("calibration.backlash_steps", self.backlash_steps, "two numbers >= 0")
+        for name, v, top in (("origin_sigma_mm", self.origin_sigma_mm, 10.0),
+                             ("scale_sigma", self.scale_sigma, 0.5)):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) \
+                    or not (math.isfinite(v) and 0 <= v <= top):
+                raise ConfigError(f"calibration.{name}", v, f"a number in [0, {top}]")
+            object.__setattr__(self, name, float(v))
         object.__setattr__(self, "mm_per_step", tuple(map(tuple, a.tolist())))
         object.__setattr__(self, "origin_mm", tuple(o.tolist()))
         object.__setattr__(self, "backlash_steps", tuple(b.tolist()))
@@ -131,13 +145,15 @@ class StageCalibration:
         return cls(a, origin_mm, backlash_steps)
 
     def with_origin(self, origin_mm) -> StageCalibration:
-        return StageCalibration(self.mm_per_step, origin_mm, self.backlash_steps)
+        return StageCalibration(self.mm_per_step, origin_mm, self.backlash_steps,
+                                self.origin_sigma_mm, self.scale_sigma)
 
     # -- files ----------------------------------------------------------------------------
     def to_dict(self) -> dict:
         return {"format": FORMAT, "version": VERSION,
                 "mm_per_step": [list(r) for r in self.mm_per_step],
                 "origin_mm": list(self.origin_mm), "backlash_steps": list(self.backlash_steps),
+                "origin_sigma_mm": self.origin_sigma_mm, "scale_sigma": self.scale_sigma,
                 # derived, for people reading the file:
                 "steps_per_mm": list(self.steps_per_mm),
                 "axis_angles_rad": list(self.axis_angles_rad),
@@ -151,7 +167,8 @@ class StageCalibration:
             raise CalibrationFileError(f"unsupported calibration version {d.get('version')!r} "
                                        f"(this spiralpos reads {VERSION})")
         try:
-            return cls(d["mm_per_step"], d["origin_mm"], d.get("backlash_steps", (0.0, 0.0)))
+            return cls(d["mm_per_step"], d["origin_mm"], d.get("backlash_steps", (0.0, 0.0)),
+                       d.get("origin_sigma_mm", 0.0), d.get("scale_sigma", 0.0))
         except (KeyError, TypeError, ValueError, ConfigError) as exc:
             raise CalibrationFileError(f"bad calibration file: {exc}") from None
 
@@ -325,7 +342,11 @@ def calibrate_stage(stage, camera, locate, *, move_mm: float = 2.0, backlash_mov
     # Origin from the observations that followed a forward move (play taken up the same way).
     origins = [xy - a_mat @ cnt for cnt, xy, kk, d in obs[1:] if d is not None and d > 0]
     origin = np.mean(origins, axis=0)
-    cal = StageCalibration(a_mat, origin, backlash)
     rms = float(np.sqrt(np.mean(np.square(residuals)))) * 1e3
+    # What the gate needs: how well the counters put the camera (the origins' spread), and
+    # how well a column is known (the forward moves' misfit over their length, averaged).
+    origin_sigma = float(np.sqrt(np.mean(np.sum((np.asarray(origins) - origin) ** 2, axis=1))))
+    scale_sigma = (rms * 1e-3) / move_mm / math.sqrt(repeats)
+    cal = StageCalibration(a_mat, origin, backlash, min(origin_sigma, 10.0), min(scale_sigma, 0.5))
     return CalibrationResult("ok", "", cal, moves, rms, tuple(spread),
                              tuple((tuple(c), tuple(xy)) for c, xy, _, _ in obs))

@@ -8,7 +8,9 @@ tolerance of it:
    pauses the loop, bounded retries, then the stage stops and the error says why);
 2. the fix is *gated* against where the counters and the calibration put the camera: the
    gate is ``gate_floor_mm`` + ``gate_sigmas`` fix sigmas + the backlash + the
-   ``missed_step_budget`` of the travel commanded since the last consistent fix.  A fix
+   ``missed_step_budget`` (plus ``gate_sigmas`` of the calibration's ``scale_sigma``) of the
+   travel commanded since the last consistent fix, and until a fix has confirmed the
+   counters once ``start_gate_mm`` + ``gate_sigmas`` of its ``origin_sigma_mm``.  A fix
    inside it re-references the counters (missed steps stay corrected, the soft limits
    stay physical); a fix outside it is re-grabbed (``inconsistent_retries`` times), then
    the move fails with ``inconsistent_fix`` - a wrong fix never moves the counters.
@@ -352,8 +354,10 @@ class Controller:
         travel_mm = float(np.hypot(*(np.abs(self.calibration.matrix) @ t)))
         sig = [getattr(fix, n, math.nan) for n in ("sigma_x_mm", "sigma_y_mm")] if fix is not None else []
         sig_mm = float(np.hypot(*[v if math.isfinite(v) else 0.0 for v in sig])) if sig else 0.0
-        return (self.gate_floor_mm + self.gate_sigmas * sig_mm + float(np.hypot(*self.calibration.backlash_mm))
-                + self.missed_step_budget * travel_mm + (0.0 if self._confirmed else self.start_gate_mm))
+        cal = self.calibration
+        start = 0.0 if self._confirmed else self.start_gate_mm + self.gate_sigmas * cal.origin_sigma_mm
+        return (self.gate_floor_mm + self.gate_sigmas * sig_mm + float(np.hypot(*cal.backlash_mm))
+                + (self.missed_step_budget + self.gate_sigmas * cal.scale_sigma) * travel_mm + start)
 
     def fix_offset_mm(self, fix) -> float:
         """Distance of a fix from where the counters put the camera, mm."""
@@ -516,7 +520,8 @@ class Controller:
         iteration = 0
         nofix0 = self.fixes.no_fix_frames
         reref = (0, 0)
-        start_allowance = 0.0 if self._confirmed else self.start_gate_mm
+        start_allowance = 0.0 if self._confirmed else \
+            self.start_gate_mm + self.gate_sigmas * self.calibration.origin_sigma_mm
 
         def finish(status, reason):
             x = fix.x_mm if fix is not None else math.nan
