@@ -45,6 +45,22 @@ def register(sub) -> None:
                         "over its exposure; the json's pose is the centre row's mean pose (default 0)")
     p.add_argument("--out", required=True, help="frame.png, or a directory with --sweep")
     p.add_argument("--clean", action="store_true", help="also write the noise-free frame as <name>.clean.npy")
+    n = p.add_argument_group("nuisances of real cameras and screens (spiralpos.twin.nuisances; off by default)")
+    n.add_argument("--exposure-gain", type=float, metavar="GAIN",
+                   help="the light times GAIN, on top of --exposure (above 1: towards the full well)")
+    n.add_argument("--pillbox-px", type=float, metavar="R", help="defocus as a uniform blur disk of radius R, px")
+    n.add_argument("--flicker", nargs=2, type=float, metavar=("DEPTH", "PERIOD_ROWS"),
+                   help="backlight PWM bands through a rolling shutter: depth 0 .. 1, period in rows")
+    n.add_argument("--dust", type=int, metavar="N", help="N dust shadows on the cover glass")
+    n.add_argument("--hairs", type=int, metavar="N", help="N hairs or scratches across the frame")
+    n.add_argument("--reflection", nargs=2, type=float, metavar=("RADIUS_PX", "LEVEL"),
+                   help="a lamp's reflection: a glow of this sigma, peak LEVEL x the brightest pixel (>= 1 clips)")
+    n.add_argument("--tone-gamma", type=float, metavar="G", help="in-camera tone curve DN -> top (DN / top)^(1/G)")
+    n.add_argument("--denoise-px", type=float, metavar="S", help="in-camera denoising: a Gaussian of sigma S, px")
+    n.add_argument("--sharpen", type=float, metavar="AMOUNT", help="in-camera unsharp mask of this amount")
+    n.add_argument("--jpeg", type=int, metavar="QUALITY", help="JPEG at this quality, 1 .. 100 (8-bit frames)")
+    n.add_argument("--msb-aligned", action="store_true", help="store a 10/12-bit frame MSB-aligned in 16 bits")
+    n.add_argument("--nuisance-seed", type=int, default=0, help="where dust, hairs and the reflection lie (default 0)")
     g = p.add_argument_group("model overrides (on top of the rig)")
     g.add_argument("--blur-px", type=float, help="Gaussian PSF sigma, camera px")
     g.add_argument("--defocus-px", type=float, help="defocus disk radius, camera px")
@@ -125,7 +141,8 @@ def run(args) -> int:
             dx, dy, dth = args.motion
             end = Pose(args.x + dx, args.y + dy, args.theta + dth, scale)
         r = twin.render(pose, np.random.default_rng(seed), motion_to=end, rolling_shutter=args.rolling_shutter,
-                        exposure_fraction=args.exposure_fraction, speed_ramp=args.speed_ramp)
+                        exposure_fraction=args.exposure_fraction, speed_ramp=args.speed_ramp,
+                        nuisances=_nuisances(args))
         js = r.save(out, extra={"seed": seed, "rig": args.rig})
         if args.clean:
             np.save(out.with_suffix(".clean.npy"), r.clean)
@@ -154,7 +171,7 @@ def _sweep(args, twin, seed: int) -> int:
     for i, ((pose, cat), ns) in enumerate(tqdm(list(zip(poses, noise_seeds)), desc="simulate", unit="frame",
                                                  disable=args.quiet, file=sys.stderr)):
         name = f"frame_{i:0{digits}d}.png"
-        r = twin.render(pose, np.random.default_rng(ns))
+        r = twin.render(pose, np.random.default_rng(ns), nuisances=_nuisances(args))
         r.save(out / name, extra={"seed": seed, "sweep_index": i, "category": cat, "rig": args.rig})
         if args.clean:
             np.save(out / f"frame_{i:0{digits}d}.clean.npy", r.clean)
@@ -162,3 +179,24 @@ def _sweep(args, twin, seed: int) -> int:
     (out / "poses.csv").write_text("\n".join(lines) + "\n")
     print_json({"frames": len(poses), "out": str(out), "poses": str(out / "poses.csv"), "seed": seed})
     return 0
+
+
+def _nuisances(args):
+    """The --exposure ... --msb-aligned options as a Nuisances, or None when none is given."""
+    from ..twin.nuisances import Nuisances
+
+    kw = {}
+    for opt, field in (("exposure_gain", "exposure"), ("pillbox_px", "defocus_pillbox_px"), ("dust", "dust"),
+                       ("hairs", "hairs"), ("tone_gamma", "tone_gamma"), ("denoise_px", "denoise_px"),
+                       ("sharpen", "sharpen_amount"), ("jpeg", "jpeg_quality")):
+        if getattr(args, opt) is not None:
+            kw[field] = getattr(args, opt)
+    if args.flicker is not None:
+        kw["flicker_depth"], kw["flicker_period_rows"] = args.flicker
+    if args.reflection is not None:
+        kw["reflection_radius_px"], kw["reflection_level"] = args.reflection
+    if args.msb_aligned:
+        kw["msb_aligned"] = True
+    if not kw:
+        return None
+    return Nuisances(seed=args.nuisance_seed, **kw)

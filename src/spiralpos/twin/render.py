@@ -41,6 +41,7 @@ import numpy as np
 from ..errors import ConfigError, FrameError
 from ..pattern import PRIMARY_CHANNEL
 from ..pose import Pose
+from .nuisances import Nuisances
 from .optics import CameraModel
 from .screen import ScreenModel
 from .sensor import BAYER_CODES, SensorModel
@@ -507,6 +508,7 @@ class Twin:
         rolling_shutter: bool = False,
         exposure_fraction: float = 0.0,
         speed_ramp: float = 0.0,
+        nuisances: Nuisances | None = None,
     ) -> Rendered:
         """Render one noisy frame at ``pose`` (random draws from ``rng``).
 
@@ -514,10 +516,14 @@ class Twin:
         exposure, or with ``rolling_shutter`` during the readout, each row exposed over
         ``exposure_fraction`` of the path, the speed ramped by ``speed_ramp`` (see :meth:`photons`);
         the result's ``pose`` is then the mid-exposure pose (the centre row's), and
-        ``to_dict()`` records both ends.
+        ``to_dict()`` records both ends.  With ``nuisances`` (:class:`~spiralpos.twin.nuisances.Nuisances`)
+        the light meets dust, flicker, a reflection, defocus before the sensor, and the frame
+        the camera's own processing after it; frame.json records them.
         """
         if not isinstance(rng, np.random.Generator):
             raise ConfigError("rng", type(rng).__name__, "a numpy.random.Generator")
+        if nuisances is not None and not isinstance(nuisances, Nuisances):
+            raise ConfigError("nuisances", type(nuisances).__name__, "None or a Nuisances")
         ph = self.photons(
             pose,
             motion_to=motion_to,
@@ -525,9 +531,13 @@ class Twin:
             exposure_fraction=exposure_fraction,
             speed_ramp=speed_ramp,
         )
+        if nuisances is not None:
+            ph = nuisances.optical(ph)
         raw = self.sensor.sample(ph, rng)
         clean = self.sensor.expected_dn(ph)
         params = self.params()
+        if nuisances is not None:
+            params["nuisances"] = nuisances.to_dict()
         truth = pose
         if motion_to is not None and motion_to != pose:
             # the centre row's pose: the middle of the path, or where a ramped speed has it
@@ -542,7 +552,10 @@ class Twin:
             if rolling_shutter:
                 params["motion"]["exposure_fraction"] = float(exposure_fraction)
                 params["motion"]["speed_ramp"] = float(speed_ramp)
-        return Rendered(image=self.demosaic(raw), raw=raw, clean=clean, pose=truth, params=params)
+        image = self.demosaic(raw)
+        if nuisances is not None:
+            image = nuisances.in_camera(image, self.sensor.bit_depth)
+        return Rendered(image=image, raw=raw, clean=clean, pose=truth, params=params)
 
     def demosaic(self, raw: np.ndarray) -> np.ndarray:
         """The delivered image for a raw frame: itself (mono) or OpenCV-demosaiced BGR."""
