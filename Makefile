@@ -6,8 +6,8 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 EXTRAS ?= dev,plots,hardware,web,peers,docs
 LINT_PATHS := src tests benchmarks
-# FORMAT_CHECK=1 adds `ruff format --check` to `make lint` (once the tree has been formatted).
-FORMAT_CHECK ?= 0
+# FORMAT_CHECK=1 (the default) adds `ruff format --check` to `make lint`; 0 leaves it out.
+FORMAT_CHECK ?= 1
 
 .PHONY: demo test setup bench lint lint-ruff lint-mypy apidocs clean
 

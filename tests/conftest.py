@@ -34,7 +34,8 @@ def spiralpos_cli():
         pytest.fail("the spiralpos console script is not installed (pip install -e .)")
 
     def run(*args, timeout=300, **kw):
-        return subprocess.run([exe, *map(str, args)], capture_output=True, text=True, timeout=timeout,
-                              check=False, **kw)
+        return subprocess.run(
+            [exe, *map(str, args)], capture_output=True, text=True, timeout=timeout, check=False, **kw
+        )
 
     return run

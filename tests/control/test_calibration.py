@@ -54,9 +54,16 @@ def test_round_trip_file(tmp_path):
     assert d["format"] == "spiralpos-stage-calibration" and "saved" in d
 
 
-@pytest.mark.parametrize("text", ["{", "[]", '{"format": "x"}',
-                                  '{"format": "spiralpos-stage-calibration", "version": 9}',
-                                  '{"format": "spiralpos-stage-calibration", "version": 1}'])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "{",
+        "[]",
+        '{"format": "x"}',
+        '{"format": "spiralpos-stage-calibration", "version": 9}',
+        '{"format": "spiralpos-stage-calibration", "version": 1}',
+    ],
+)
 def test_bad_files(tmp_path, text):
     p = tmp_path / "c.json"
     p.write_text(text)
@@ -90,14 +97,16 @@ def test_bad_move_length(m):
         calibrate_stage(rig.stage, rig.camera, rig.locate, move_mm=m)
 
 
-@given(a=st.lists(st.one_of(st.floats(-1e3, 1e3), st.sampled_from([math.nan, math.inf, 0.0])),
-                  min_size=4, max_size=4))
+@given(a=st.lists(st.one_of(st.floats(-1e3, 1e3), st.sampled_from([math.nan, math.inf, 0.0])), min_size=4, max_size=4))
 @settings(max_examples=30, deadline=None)
 def test_bad_matrices_are_refused(a):
     m = np.array(a).reshape(2, 2)
     cols = np.hypot(m[0], m[1])
-    if np.isfinite(m).all() and abs(np.linalg.det(m)) > 1e-14 * max(1e-300, np.abs(m).max() ** 2) \
-            and ((cols >= 1e-9) & (cols <= 1.0)).all():   # 1e-9 .. 1 mm per step
+    if (
+        np.isfinite(m).all()
+        and abs(np.linalg.det(m)) > 1e-14 * max(1e-300, np.abs(m).max() ** 2)
+        and ((cols >= 1e-9) & (cols <= 1.0)).all()
+    ):  # 1e-9 .. 1 mm per step
         StageCalibration(m, (0.0, 0.0))
     else:
         with pytest.raises(ConfigError):
@@ -133,14 +142,20 @@ def test_a_crash_while_writing_leaves_the_old_file_whole(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         StageCalibration.nominal((1.0, 1.0)).save(p, force=True)
     monkeypatch.undo()
-    assert p.read_bytes() == before   # truncate-then-write used to leave 0 bytes here
+    assert p.read_bytes() == before  # truncate-then-write used to leave 0 bytes here
     assert not [x for x in tmp_path.iterdir() if x.name.endswith(".tmp")]
 
 
-@pytest.mark.parametrize("content", [
-    "[" * 100_000, b"\x00\xff\x00binary", '{"format": "spiralpos-stage-calibration", "version": 1, '
-    '"mm_per_step": [[1e300, 0], [0, 1e300]], "origin_mm": [0, 0]}',
-    '{"format": "spiralpos-stage-calibration", "version": 1, "mm_per_step": "ab", "origin_mm": [0, 0]}'])
+@pytest.mark.parametrize(
+    "content",
+    [
+        "[" * 100_000,
+        b"\x00\xff\x00binary",
+        '{"format": "spiralpos-stage-calibration", "version": 1, '
+        '"mm_per_step": [[1e300, 0], [0, 1e300]], "origin_mm": [0, 0]}',
+        '{"format": "spiralpos-stage-calibration", "version": 1, "mm_per_step": "ab", "origin_mm": [0, 0]}',
+    ],
+)
 def test_bad_calibration_files_are_one_line_errors(tmp_path, content):
     from spiralpos.control.calibration import CalibrationFileError
 

@@ -25,20 +25,26 @@ def test_goto_human_output_says_which_locator(capsys):
     assert "stub" in out and "iter  0" in out and out.strip().splitlines()[-1].startswith("ok:")
 
 
-@pytest.mark.parametrize("argv, msg", [
-    (["goto", "200", "20", "--locator", "stub"], "soft limits"),
-    (["goto", "nan", "20"], "finite"),
-    (["goto", "40", "inf"], "finite"),
-    (["goto", "40", "20", "--daq", "Dev1", "--camera", "0"], "--calibration"),
-    (["goto", "40", "20", "--grbl", "/dev/spiralpos-nope", "--camera", "0", "--calibration", "CAL"],
-     "can not open serial port"),
-    (["goto", "40", "20", "--daq", "Dev1", "--camera", "0", "--calibration", "CAL"], "NI-DAQmx"),
-    (["goto", "40", "20", "--sim", "--camera", "0"], "--camera"),
-    (["track", "--camera", "not-a-camera"], "not a webcam index"),
-    (["track", "--frames", "0"], "--frames"),
-])
+@pytest.mark.parametrize(
+    "argv, msg",
+    [
+        (["goto", "200", "20", "--locator", "stub"], "soft limits"),
+        (["goto", "nan", "20"], "finite"),
+        (["goto", "40", "inf"], "finite"),
+        (["goto", "40", "20", "--daq", "Dev1", "--camera", "0"], "--calibration"),
+        (
+            ["goto", "40", "20", "--grbl", "/dev/spiralpos-nope", "--camera", "0", "--calibration", "CAL"],
+            "can not open serial port",
+        ),
+        (["goto", "40", "20", "--daq", "Dev1", "--camera", "0", "--calibration", "CAL"], "NI-DAQmx"),
+        (["goto", "40", "20", "--sim", "--camera", "0"], "--camera"),
+        (["track", "--camera", "not-a-camera"], "not a webcam index"),
+        (["track", "--frames", "0"], "--frames"),
+    ],
+)
 def test_bad_input_is_one_line_exit_2(argv, msg, capsys, tmp_path):
     from spiralpos.control import StageCalibration
+
     cal = tmp_path / "cal.json"
     StageCalibration.nominal((4096.0, 4096.0)).save(cal)
     argv = [str(cal) if a == "CAL" else a for a in argv]
@@ -67,8 +73,7 @@ def test_calibrate_stage_saves_and_goto_uses_it(tmp_path, capsys):
     before = out.read_bytes()
     assert main(["calibrate-stage", "--faults", "--out", str(out), "--locator", "stub"]) == 2
     assert "exists: not replaced" in capsys.readouterr().err and out.read_bytes() == before
-    assert main(["calibrate-stage", "--faults", "--out", str(out), "--locator", "stub", "--force",
-                 "--seed", "1"]) == 0
+    assert main(["calibrate-stage", "--faults", "--out", str(out), "--locator", "stub", "--force", "--seed", "1"]) == 0
     capsys.readouterr()
     assert (tmp_path / "cal.json.prev").read_bytes() == before
 
@@ -83,12 +88,12 @@ def test_a_serial_port_that_does_not_answer(tmp_path, capsys):
     import os
 
     from spiralpos.control import StageCalibration
+
     cal = tmp_path / "cal.json"
     StageCalibration.nominal((4096.0, 4096.0)).save(cal)
     master, slave = os.openpty()  # a port with nothing behind it
     try:
-        argv = ["goto", "40", "20", "--grbl", os.ttyname(slave), "--camera", "0",
-                "--calibration", str(cal)]
+        argv = ["goto", "40", "20", "--grbl", os.ttyname(slave), "--camera", "0", "--calibration", str(cal)]
         assert main(argv) == 2
     finally:
         os.close(master)

@@ -100,8 +100,11 @@ def test_no_fix_mid_move_stops_the_stage(clean_rig):
 
     def flaky(frame, prior=None):
         calls["n"] += 1
-        return good(frame, prior) if calls["n"] <= 1 else TruthLocator(
-            np.random.default_rng(0), no_fix_probability=1.0)(frame)
+        return (
+            good(frame, prior)
+            if calls["n"] <= 1
+            else TruthLocator(np.random.default_rng(0), no_fix_probability=1.0)(frame)
+        )
 
     ctl.fixes.locate = flaky
     with pytest.raises(ControlError) as ei:
@@ -146,13 +149,22 @@ def test_not_converged_is_reported_with_the_trace(clean_rig):
     rig, _ = clean_rig
     # A calibration 3x too fine per step: every command moves a third of what it should.
     from spiralpos.control import StageCalibration
+
     cal = rig.true_calibration()
     a = np.asarray(cal.mm_per_step)
     c = np.asarray(rig.stage.position_steps(), float)
     # ... and true where the stage stands, so the first fix passes the gate.
     bad = StageCalibration(a * 3, np.asarray(cal.origin_mm) - 2 * a @ c, (0, 0))
-    ctl = Controller(rig.stage, rig.camera, rig.locate, bad, clock=rig.clock, max_iterations=3,
-                     rereference=False, missed_step_budget=0.9)  # else: inconsistent_fix
+    ctl = Controller(
+        rig.stage,
+        rig.camera,
+        rig.locate,
+        bad,
+        clock=rig.clock,
+        max_iterations=3,
+        rereference=False,
+        missed_step_budget=0.9,
+    )  # else: inconsistent_fix
     with pytest.raises(ControlError) as ei:
         ctl.move_to(35.0, 22.0)
     assert ei.value.cause == "not_converged" and len(ei.value.result.trace) == 4
@@ -204,7 +216,7 @@ def test_prior_only_when_the_prediction_is_good_to_a_fraction_of_a_pitch(clean_r
         return good(frame, prior)
 
     ctl.fixes.locate = recording
-    ctl.move_to(40.0, 20.0)      # a long move: no prior after it
+    ctl.move_to(40.0, 20.0)  # a long move: no prior after it
     assert seen[0] is None and seen[1] is None
     seen.clear()
     ctl.move_to(40.002, 20.001)  # 2 um: the predicted pose is handed to the locator
@@ -245,8 +257,9 @@ def test_any_target_converges_inside_and_is_refused_outside(fx, fy):
     box = ctl.reachable_box_mm(0)
     lo, hi = box.min(0), box.max(0)
     x, y = lo + np.array([fx, fy]) * (hi - lo)
-    inside = all(lo_k <= c <= hi_k for c, (lo_k, hi_k) in
-                 zip(ctl.calibration.screen_to_steps((x, y)), rig.stage.limits_steps))
+    inside = all(
+        lo_k <= c <= hi_k for c, (lo_k, hi_k) in zip(ctl.calibration.screen_to_steps((x, y)), rig.stage.limits_steps)
+    )
     try:
         ctl.target_steps(x, y)
     except LimitError:

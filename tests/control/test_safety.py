@@ -45,8 +45,10 @@ def _true_stage_mm(rig):
 
 
 def _limits_mm(rig):
-    return [(lo / a.true_steps_per_mm, hi / a.true_steps_per_mm)
-            for (lo, hi), a in zip(rig.stage.limits_steps, rig.stage.axes)]
+    return [
+        (lo / a.true_steps_per_mm, hi / a.true_steps_per_mm)
+        for (lo, hi), a in zip(rig.stage.limits_steps, rig.stage.axes)
+    ]
 
 
 def _assert_inside(rig, slack_mm=0.03):
@@ -85,8 +87,8 @@ def test_a_fix_that_stays_3_mm_off_is_refused_and_the_counters_kept(clean_rig):
         ctl.move_to(40.0, 41.9)
     assert ei.value.cause == "inconsistent_fix"
     assert "3.0000 mm from where the counters put the camera" in str(ei.value)
-    assert rig.stage.steps_commanded == cmd          # nothing went out
-    assert rig.stage.position_steps() == counters    # and the counters did not move
+    assert rig.stage.steps_commanded == cmd  # nothing went out
+    assert rig.stage.position_steps() == counters  # and the counters did not move
     assert _true_stage_mm(rig)[1] < Y_SOFT_LIMIT_MM
 
 
@@ -133,8 +135,9 @@ def test_a_fix_stuck_at_44_60_never_drives_into_an_end_stop(clean_rig):
 
 def test_commands_are_bounded_in_length(clean_rig):
     rig, _ = clean_rig
-    ctl = Controller(rig.stage, rig.camera, rig.locate, rig.true_calibration(), clock=rig.clock,
-                     max_command_steps=4096)   # 1 mm per command at most
+    ctl = Controller(
+        rig.stage, rig.camera, rig.locate, rig.true_calibration(), clock=rig.clock, max_command_steps=4096
+    )  # 1 mm per command at most
     with pytest.raises(ControlError) as ei:
         ctl.move_to(30.0, 21.0)
     assert ei.value.cause == "command_bound"
@@ -147,19 +150,20 @@ def test_halt_from_another_thread_sends_no_further_command(clean_rig):
     sent_at_halt = {}
 
     def halting(frame, prior=None):
-        if halting.calls == 1:   # during the fix after the first command
+        if halting.calls == 1:  # during the fix after the first command
             t = threading.Thread(target=ctl.halt)
             t.start()
             t.join()
             sent_at_halt["n"] = list(rig.stage.steps_commanded)
         halting.calls += 1
         return good(frame, prior)
+
     halting.calls = 0
     ctl.fixes.locate = halting
     with pytest.raises(ControlError) as ei:
         ctl.move_to(30.0, 30.0)
     assert ei.value.cause == "halted"
-    assert rig.stage.steps_commanded == sent_at_halt["n"]   # not one command after it
+    assert rig.stage.steps_commanded == sent_at_halt["n"]  # not one command after it
     assert ei.value.result.iterations == 1
 
 
@@ -183,10 +187,12 @@ def test_reference_from_fixes_needs_fixes_that_agree(clean_rig):
     assert ei.value.cause == "inconsistent_fix" and rig.stage.position_steps() == before
 
 
-@given(lies=st.lists(st.tuples(st.integers(1, 12),
-                               st.floats(0.1, 1e6), st.floats(0, 2 * math.pi)),
-                     min_size=1, max_size=4),
-       target=st.tuples(st.floats(0.1, 0.9), st.floats(0.1, 0.9)))
+@given(
+    lies=st.lists(
+        st.tuples(st.integers(1, 12), st.floats(0.1, 1e6), st.floats(0, 2 * math.pi)), min_size=1, max_size=4
+    ),
+    target=st.tuples(st.floats(0.1, 0.9), st.floats(0.1, 0.9)),
+)
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_no_lie_of_any_size_moves_the_carriage_outside_its_limits(lies, target):
     rig, ctl = make(13, calibrate=False, missed_step_probability=0.02, backlash_um=3.0)
@@ -225,8 +231,9 @@ def test_the_gate_is_sized_from_the_calibrations_uncertainty(clean_rig):
     loose = dataclasses.replace(cal, origin_sigma_mm=0.01, scale_sigma=0.01)
     a = Controller(rig.stage, rig.camera, rig.locate, cal, clock=rig.clock)
     b = Controller(rig.stage, rig.camera, rig.locate, loose, clock=rig.clock)
-    travel = (4096 * 10, 0)                       # 10 mm since the last consistent fix
+    travel = (4096 * 10, 0)  # 10 mm since the last consistent fix
     assert b.gate_mm(travel_steps=(0, 0)) - a.gate_mm(travel_steps=(0, 0)) == pytest.approx(5 * 0.01)
     assert b.gate_mm(travel_steps=travel) - b.gate_mm(travel_steps=(0, 0)) == pytest.approx(
-        (0.1 + 5 * 0.01) * 10, rel=1e-3)
-    assert a.gate_mm() < 0.3 < 3.0                # a fix 3 mm off never passes
+        (0.1 + 5 * 0.01) * 10, rel=1e-3
+    )
+    assert a.gate_mm() < 0.3 < 3.0  # a fix 3 mm off never passes

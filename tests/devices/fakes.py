@@ -52,11 +52,25 @@ class FakeGrbl:
     BANNER = b"\r\nGrbl 1.1h ['$' for help]\r\n"
     UNLOCK_MSG = b"[MSG:'$H'|'$X' to unlock]\r\n"
 
-    def __init__(self, *, steps_per_mm=(250.0, 250.0), max_rate=(500.0, 500.0), move_s=0.05,
-                 mute=False, settings=None, g54=(0.0, 0.0), decel_polls=2, drop_polls=(),
-                 garble_polls=(), wake_ok_delay_s=0.0, home_ok=True, reset_on_open=False):
+    def __init__(
+        self,
+        *,
+        steps_per_mm=(250.0, 250.0),
+        max_rate=(500.0, 500.0),
+        move_s=0.05,
+        mute=False,
+        settings=None,
+        g54=(0.0, 0.0),
+        decel_polls=2,
+        drop_polls=(),
+        garble_polls=(),
+        wake_ok_delay_s=0.0,
+        home_ok=True,
+        reset_on_open=False,
+    ):
         self.master, self.slave = os.openpty()
         import tty
+
         tty.setraw(self.slave)
         self.port = os.ttyname(self.slave)
         self.spm = steps_per_mm
@@ -71,15 +85,15 @@ class FakeGrbl:
         self.garble_polls = set(garble_polls)
         self.wake_ok_delay_s = wake_ok_delay_s
         self.home_ok = home_ok
-        self.reset_on_open = reset_on_open   # the first bytes are lost, then the boot banner
+        self.reset_on_open = reset_on_open  # the first bytes are lost, then the boot banner
         self.received = bytearray()
         self.lines: list[str] = []
-        self.pos = [0.0, 0.0]          # machine position, mm
+        self.pos = [0.0, 0.0]  # machine position, mm
         self._from = [0.0, 0.0]
         self._to = [0.0, 0.0]
         self._t0 = 0.0
         self._moving = False
-        self._hold = None              # None, or polls left until Hold:0
+        self._hold = None  # None, or polls left until Hold:0
         self._polls = 0
         self.state = "Alarm" if self.settings[22] == 1 else "Idle"
         self.resets = 0
@@ -126,6 +140,7 @@ class FakeGrbl:
 
     def _serve(self):
         import select
+
         buf = b""
         while not self._stop.is_set():
             r, _, _ = select.select([self.master], [], [], 0.02)
@@ -138,7 +153,7 @@ class FakeGrbl:
             self.received += data
             if self.reset_on_open:
                 self.reset_on_open = False
-                time.sleep(0.2)   # the bootloader eats the bytes; the firmware boots
+                time.sleep(0.2)  # the bootloader eats the bytes; the firmware boots
                 self._out(self.BANNER + (self.UNLOCK_MSG if self.state == "Alarm" else b""))
                 continue
             for ch in data:
@@ -194,8 +209,9 @@ class FakeGrbl:
         if line == "$$":
             st = dict(self.settings)
             st.update({100: self.spm[0], 101: self.spm[1], 110: self.max_rate[0], 111: self.max_rate[1]})
-            body = "".join(f"${k}={v:.3f}\r\n" if isinstance(v, float) else f"${k}={v}\r\n"
-                           for k, v in sorted(st.items()))
+            body = "".join(
+                f"${k}={v:.3f}\r\n" if isinstance(v, float) else f"${k}={v}\r\n" for k, v in sorted(st.items())
+            )
             self._out(body.encode() + b"ok\r\n")
             return
         if line == "$I":
@@ -224,7 +240,7 @@ class FakeGrbl:
                 self.state = "Alarm"
                 self._out(b"ALARM:9\r\n")
             else:
-                self.pos = [-1.0, -1.0]   # pulled off the switches
+                self.pos = [-1.0, -1.0]  # pulled off the switches
                 self.state = "Idle"
                 self._out(b"ok\r\n")
             return
@@ -239,8 +255,9 @@ class FakeGrbl:
             to = [float(m.group(2)), float(m.group(3))]
             if not m.group(1):
                 to = [to[0] + self.g54[0], to[1] + self.g54[1]]
-            if self.settings[20] == 1 and not all(-t <= v <= 0 for v, t in
-                                                  zip(to, (self.settings[130], self.settings[131]))):
+            if self.settings[20] == 1 and not all(
+                -t <= v <= 0 for v, t in zip(to, (self.settings[130], self.settings[131]))
+            ):
                 self.state = "Alarm"
                 self._out(b"ALARM:2\r\n[MSG:Reset to continue]\r\nok\r\n")
                 return

@@ -18,8 +18,7 @@ from pathlib import Path
 
 import pytest
 
-SRC = Path(os.environ.get("SPIRALPOS_GRBL_SIM_SRC",
-                          Path(__file__).resolve().parents[2].parent / "shared" / "grbl-sim"))
+SRC = Path(os.environ.get("SPIRALPOS_GRBL_SIM_SRC", Path(__file__).resolve().parents[2].parent / "shared" / "grbl-sim"))
 
 _built: dict = {}
 
@@ -48,8 +47,9 @@ def firmware_or_skip() -> Path:
         _built["skip"] = why
         pytest.skip(why)
     out = Path(tempfile.mkdtemp(prefix="spiralpos-grbl-sim-"))
-    r = subprocess.run(["sh", str(SRC / "build.sh"), str(out)], capture_output=True, text=True,
-                       timeout=600, check=False)
+    r = subprocess.run(
+        ["sh", str(SRC / "build.sh"), str(out)], capture_output=True, text=True, timeout=600, check=False
+    )
     exe = out / "grbl_sim.exe"
     if r.returncode != 0 or not exe.is_file():
         pytest.fail(f"building grbl-sim failed ({r.returncode}): {r.stderr[-2000:]}")

@@ -15,8 +15,7 @@ def _stage(mode):
         box["task"] = FakeDaqTask(device, lines)
         return box["task"]
 
-    st = DaqStage("Dev7", mode=mode, step_rate_hz=2000.0, limits_steps=((-100, 100), (-100, 100)),
-                  task_factory=factory)
+    st = DaqStage("Dev7", mode=mode, step_rate_hz=2000.0, limits_steps=((-100, 100), (-100, 100)), task_factory=factory)
     return st, box["task"]
 
 
@@ -91,8 +90,9 @@ def test_missing_driver_is_one_clear_device_error():
     assert "\n" not in msg and ("driver" in msg or "not found" in msg)
 
 
-@pytest.mark.parametrize("kw", [{"mode": "quarter"}, {"step_rate_hz": 0}, {"step_rate_hz": 1e6},
-                                {"lines": DEFAULT_LINES[:9]}])
+@pytest.mark.parametrize(
+    "kw", [{"mode": "quarter"}, {"step_rate_hz": 0}, {"step_rate_hz": 1e6}, {"lines": DEFAULT_LINES[:9]}]
+)
 def test_bad_parameters(kw):
     with pytest.raises(ConfigError):
         DaqStage("Dev1", task_factory=FakeDaqTask, **kw)
@@ -103,8 +103,9 @@ def test_unknown_device_name_lists_the_present_ones(monkeypatch):
 
     import nidaqmx.system
 
-    fake_system = types.SimpleNamespace(devices=[types.SimpleNamespace(name="Dev1"),
-                                                 types.SimpleNamespace(name="Dev2")])
+    fake_system = types.SimpleNamespace(
+        devices=[types.SimpleNamespace(name="Dev1"), types.SimpleNamespace(name="Dev2")]
+    )
     monkeypatch.setattr(nidaqmx.system.System, "local", staticmethod(lambda: fake_system))
     with pytest.raises(DeviceError, match=r"'Dev9' not found; present: Dev1, Dev2"):
         open_daq_task("Dev9", DEFAULT_LINES)

@@ -25,8 +25,17 @@ _n = itertools.count()
 # The simulator boots slowly (2 s, 6 s with settings in its EEPROM): one board serves the
 # tests that need no fresh power-up; each test first sets the settings it relies on
 # (fast acceleration, 500 mm/s^2, except where a deceleration has to be watched).
-DEFAULTS = ["$10=1", "$13=0", "$20=0", "$22=0", "G10 L2 P1 X0 Y0", "$120=500", "$121=500",
-            "G53 G0 X0 Y0", "G4 P0.01"]   # back at machine zero (G4 answers once it is there)
+DEFAULTS = [
+    "$10=1",
+    "$13=0",
+    "$20=0",
+    "$22=0",
+    "G10 L2 P1 X0 Y0",
+    "$120=500",
+    "$121=500",
+    "G53 G0 X0 Y0",
+    "G4 P0.01",
+]  # back at machine zero (G4 answers once it is there)
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +61,7 @@ def configure(g, lines):
     st = GrblStage(g.port, startup_s=2.5, unlock=True)
     try:
         for ln in lines:
-            st._command(ln, timeout_s=30.0)   # G4 answers when the way home is done
+            st._command(ln, timeout_s=30.0)  # G4 answers when the way home is done
     finally:
         st.close()
 
@@ -71,7 +80,7 @@ def run(g, body, *, setup=(), **stage_kw):
             return body(i0, st)
         except DeviceTimeoutError:
             if attempt:
-                g.dump(i0)   # shown by pytest with the failure
+                g.dump(i0)  # shown by pytest with the failure
                 raise
         except BaseException:
             g.dump(i0)
@@ -104,6 +113,7 @@ def test_connect_and_move_in_machine_coordinates(boards):
         assert rep.full_state == "Idle" and (rep.x, rep.y) == (2.0, -1.0)
         assert _host(g, i0) == (b"\r\n\r\n$I\n$$\n$#\n$G\nG21 G90 G94\nG53 G1 X2.0000 Y-1.0000 F500\n")
         assert b"error" not in _grbl(g, i0) and b"ALARM" not in _grbl(g, i0)
+
     run(g, body, limits_steps=LIM)
 
 
@@ -112,8 +122,8 @@ def test_stop_mid_move_waits_for_hold_0_and_leaves_no_alarm(boards):
 
     def body(i0, st):
         st.enable()
-        s = st.move_to_steps(5000, 0)                # 20 mm at 500 mm/min: 2.4 s
-        for _ in range(500):                          # bounded: a few polls at most
+        s = st.move_to_steps(5000, 0)  # 20 mm at 500 mm/min: 2.4 s
+        for _ in range(500):  # bounded: a few polls at most
             if st.query_status().state == "Run":
                 break
         else:
@@ -126,18 +136,19 @@ def test_stop_mid_move_waits_for_hold_0_and_leaves_no_alarm(boards):
         i_reset = next(i for i, (_, d, b) in enumerate(log) if d == "H>G" and b"\x18" in b)
         reports = b"".join(b for _, d, b in log[i_hold:i_reset] if d == "G>H").split(b"\r\n")
         reports = [r for r in reports if r.startswith(b"<")]
-        assert reports[-1].startswith(b"<Hold:0|")   # the reset only once the axes stood still
+        assert reports[-1].startswith(b"<Hold:0|")  # the reset only once the axes stood still
         assert any(r.startswith(b"<Hold:1|") for r in reports)
-        assert b"ALARM" not in _grbl(g, i0) and st.alarm is None   # was ALARM:3, then error:9
+        assert b"ALARM" not in _grbl(g, i0) and st.alarm is None  # was ALARM:3, then error:9
         x, _ = st.position_steps()
         assert 0 < x < 5000
-        st.move_to_steps(x - 100, 0).wait(10)       # not locked
+        st.move_to_steps(x - 100, 0).wait(10)  # not locked
         assert st.position_steps() == (x - 100, 0)
-    run(g, body, setup=["$120=10", "$121=10"], limits_steps=LIM)   # 10 mm/s^2: a visible hold
+
+    run(g, body, setup=["$120=10", "$121=10"], limits_steps=LIM)  # 10 mm/s^2: a visible hold
 
 
 def test_a_homing_locked_board_is_named_unlocked_or_homed_on_request(boards):
-    g = boards("locked", settings=["$22=1"])     # boots locked (power-up with homing on)
+    g = boards("locked", settings=["$22=1"])  # boots locked (power-up with homing on)
 
     def refused(i0, st):  # pragma: no cover - the constructor raises
         raise AssertionError("connected to a locked board")
@@ -151,8 +162,9 @@ def test_a_homing_locked_board_is_named_unlocked_or_homed_on_request(boards):
         st.enable()
         st.move_to_steps(-250, -250).wait(10)
         assert st.position_steps() == (-250, -250)
-        st._command("G53 G1 X-10 F500")            # then a reset mid-move: ALARM:3, locked again
+        st._command("G53 G1 X-10 F500")  # then a reset mid-move: ALARM:3, locked again
         st._send(b"\x18")
+
     run(g, unlocked, setup=None, unlock=True, limits_steps=LIM)
 
     # $H on the simulator fails (its switch pins read as pressed): said in one line
@@ -167,10 +179,11 @@ def test_grbl_soft_limits_are_the_negative_machine_space(boards):
         assert st.limits_steps == ((-7497, -3), (-4997, -3))
         st.enable()
         with pytest.raises(LimitError):
-            st.move_to_steps(250, -250)             # was ALARM:2 on the first move
+            st.move_to_steps(250, -250)  # was ALARM:2 on the first move
         st.move_to_steps(-1000, -500).wait(10)
         assert st.position_steps() == (-1000, -500)
         assert b"ALARM" not in _grbl(g, i0)
+
     run(g, body, setup=["$22=1", "$20=1", "$130=30", "$131=20"])
 
 
@@ -181,7 +194,8 @@ def test_a_stored_g54_offset_does_not_move_the_target(boards):
         st.enable()
         st.move_to_steps(400, 0).wait(10)
         rep = st.query_status()
-        assert rep.kind == "MPos" and rep.x == pytest.approx(1.6)   # was 6.6 mm
+        assert rep.kind == "MPos" and rep.x == pytest.approx(1.6)  # was 6.6 mm
+
     run(g, body, setup=["G10 L2 P1 X5"], limits_steps=LIM)
 
 
@@ -193,9 +207,10 @@ def test_wpos_and_inch_reports(boards, settings):
         assert st.reports_mpos == ("$10=0" not in settings)
         assert st.report_inches == ("$13=1" in settings)
         st.enable()
-        st.move_to_steps(254, -100).wait(10)        # 1.016 mm = 0.04 in
+        st.move_to_steps(254, -100).wait(10)  # 1.016 mm = 0.04 in
         assert st.position_steps() == (254, -100)
         assert st.machine_mm(st.query_status()) == pytest.approx((1.016, -0.4), abs=3e-3)
+
     run(g, body, setup=["G10 L2 P1 X5 Y-2"] + settings, limits_steps=LIM)
 
 
@@ -204,8 +219,9 @@ def test_a_feed_below_half_a_mm_per_minute_is_accepted(boards):
 
     def body(i0, st):
         st.enable()
-        st.move_to_steps(1, 0).wait(10)              # 0.004 mm at 0.4 mm/min: 0.6 s
-        assert b"F0.4\n" in _host(g, i0) and b"error" not in _grbl(g, i0)   # was F0: error:22
+        st.move_to_steps(1, 0).wait(10)  # 0.004 mm at 0.4 mm/min: 0.6 s
+        assert b"F0.4\n" in _host(g, i0) and b"error" not in _grbl(g, i0)  # was F0: error:22
+
     run(g, body, limits_steps=LIM, feed_mm_per_min=0.4)
 
 
@@ -214,8 +230,9 @@ def test_boot_race_and_reset_on_open(boards, sim):
     g = boards(f"boot-{sorted(sim)[0]}", **sim)
 
     def body(i0, st):
-        assert st.steps_per_mm == (250.0, 250.0)    # was "$$ gave no $100/$101", 5 of 6 runs
+        assert st.steps_per_mm == (250.0, 250.0)  # was "$$ gave no $100/$101", 5 of 6 runs
         st.enable()
         st.move_to_steps(100, 0).wait(10)
         assert st.position_steps() == (100, 0)
+
     run(g, body, setup=None, limits_steps=LIM)

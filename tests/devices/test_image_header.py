@@ -15,8 +15,7 @@ from spiralpos.errors import DeviceError
 
 
 @pytest.mark.parametrize("ext", ["png", "jpg", "tif", "bmp", "pgm"])
-@pytest.mark.parametrize("shape, dtype", [((37, 53), np.uint8), ((21, 33, 3), np.uint8),
-                                          ((21, 33), np.uint16)])
+@pytest.mark.parametrize("shape, dtype", [((37, 53), np.uint8), ((21, 33, 3), np.uint8), ((21, 33), np.uint16)])
 def test_header_size_matches_the_decoded_image(tmp_path, ext, shape, dtype):
     if dtype == np.uint16 and ext in ("jpg", "bmp"):
         pytest.skip("8-bit only format")
@@ -33,15 +32,16 @@ def _bomb_png(path, w, h):
     """A valid PNG header announcing w x h 16-bit RGB pixels, with almost no data."""
     ihdr = struct.pack(">IIBBBBB", w, h, 16, 2, 0, 0, 0)
     chunk = lambda t, d: struct.pack(">I", len(d)) + t + d + struct.pack(">I", zlib.crc32(t + d))  # noqa: E731
-    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\0" * 64))
-                     + chunk(b"IEND", b""))
+    path.write_bytes(
+        b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\0" * 64)) + chunk(b"IEND", b"")
+    )
 
 
 def test_a_decompression_bomb_and_a_fifo_are_refused_unread(tmp_path):
     folder = tmp_path / "frames"
     folder.mkdir()
-    _bomb_png(folder / "a_bomb.png", 20000, 20000)     # 4.7 GB decoded, 24.5 s: before
-    os.mkfifo(folder / "b_fifo.png")                  # used to hang the reader
+    _bomb_png(folder / "a_bomb.png", 20000, 20000)  # 4.7 GB decoded, 24.5 s: before
+    os.mkfifo(folder / "b_fifo.png")  # used to hang the reader
     cv2.imwrite(str(folder / "c_ok.png"), np.zeros((8, 8), np.uint8))
     cam = ImageFolderCamera(folder, plane="grey").open()
     with pytest.raises(DeviceError, match="more than 50000000 pixels"):

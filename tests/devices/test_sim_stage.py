@@ -36,8 +36,12 @@ def test_missed_steps_follow_the_probability(rng):
 
 
 def test_end_stop_blocks_the_carriage(rng):
-    s = SimStage((SimAxis(steps_per_mm=1000.0), SimAxis(steps_per_mm=1000.0)), rng=rng,
-                 start_mm=(49.0, 0.0), limits_steps=((0, 60000), (0, 50000)))
+    s = SimStage(
+        (SimAxis(steps_per_mm=1000.0), SimAxis(steps_per_mm=1000.0)),
+        rng=rng,
+        start_mm=(49.0, 0.0),
+        limits_steps=((0, 60000), (0, 50000)),
+    )
     s.enable()
     s.move_by_steps(5000, 0).wait(1)
     assert s.true_position_mm()[0] == 50.0 and s.steps_blocked[0] == 4000

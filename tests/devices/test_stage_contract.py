@@ -16,9 +16,15 @@ LIMITS = ((-2000, 2000), (-2000, 2000))
 
 
 def _sim():
-    st = SimStage((SimAxis(steps_per_mm=250.0), SimAxis(steps_per_mm=250.0)),
-                  rng=np.random.default_rng(0), start_mm=(0.0, 0.0), limits_steps=LIMITS,
-                  step_rate_hz=1000.0, realtime=True, settle_s=0.0)
+    st = SimStage(
+        (SimAxis(steps_per_mm=250.0), SimAxis(steps_per_mm=250.0)),
+        rng=np.random.default_rng(0),
+        start_mm=(0.0, 0.0),
+        limits_steps=LIMITS,
+        step_rate_hz=1000.0,
+        realtime=True,
+        settle_s=0.0,
+    )
     return st, None, lambda: st.steps_commanded[0] + st.steps_commanded[1]
 
 
@@ -29,8 +35,9 @@ def _daq():
         tasks.append(FakeDaqTask(device, lines))
         return tasks[-1]
 
-    st = DaqStage("Dev1", mode="half", step_rate_hz=1000.0, limits_steps=LIMITS,
-                  steps_per_mm=(250.0, 250.0), task_factory=factory)
+    st = DaqStage(
+        "Dev1", mode="half", step_rate_hz=1000.0, limits_steps=LIMITS, steps_per_mm=(250.0, 250.0), task_factory=factory
+    )
     return st, None, lambda: len(tasks[0].writes)
 
 
@@ -54,12 +61,12 @@ def _grbl_firmware():
         g = start(tempfile.mkdtemp(prefix="spiralpos-contract-"))
         _FIRMWARE["g"] = g
         st = GrblStage(g.port, startup_s=2.5)
-        for ln in ("$120=500", "$121=500"):   # fast acceleration: short tests
+        for ln in ("$120=500", "$121=500"):  # fast acceleration: short tests
             st._command(ln)
         st.close()
     g = _FIRMWARE["g"]
     st = GrblStage(g.port, startup_s=2.5, limits_steps=LIMITS)
-    st.set_position_steps(0, 0)   # the limits are the counters': around wherever it is now
+    st.set_position_steps(0, 0)  # the limits are the counters': around wherever it is now
     n0 = len(g.log)
     return st, None, lambda: sum(b.count(b"\n") for _, d, b in g.log[n0:] if d == "H>G")
 
@@ -75,8 +82,7 @@ def _close_firmware():
         g.close()
 
 
-@pytest.fixture(params=[pytest.param(k, marks=pytest.mark.firmware) if k == "grbl-firmware" else k
-                        for k in BACKENDS])
+@pytest.fixture(params=[pytest.param(k, marks=pytest.mark.firmware) if k == "grbl-firmware" else k for k in BACKENDS])
 def stage(request):
     if request.param == "grbl-firmware":
         from grbl_firmware import firmware_or_skip

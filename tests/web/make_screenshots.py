@@ -44,8 +44,7 @@ def main() -> int:
             page.fill("#goto-x", f"{x0 + dx:.4f}")
             page.fill("#goto-y", f"{y0 + dy:.4f}")
             page.click("#goto button[type=submit]")
-            page.wait_for_function(f"() => Math.abs(window.spiralposMonitor.x_mm - {x0 + dx}) < 0.002",
-                                   timeout=60_000)
+            page.wait_for_function(f"() => Math.abs(window.spiralposMonitor.x_mm - {x0 + dx}) < 0.002", timeout=60_000)
             time.sleep(4)
         page.screenshot(path=str(out / "web-monitor.png"), full_page=True)
         print("wrote", out / "web-monitor.png")

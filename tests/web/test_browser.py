@@ -67,8 +67,9 @@ def test_phone_screen_shows_the_pattern_pixel_for_pixel(browser, server, asset):
     assert s["viewport_device_px"] == [1136, 640] and s["image_device_px"] == [1136, 640]
     assert page.locator("#notice").is_hidden()
     # no scrollbars, nothing scrolled
-    assert page.evaluate("[document.documentElement.scrollWidth, document.documentElement.scrollHeight,"
-                         " scrollX, scrollY]") == [568, 320, 0, 0]
+    assert page.evaluate(
+        "[document.documentElement.scrollWidth, document.documentElement.scrollHeight, scrollX, scrollY]"
+    ) == [568, 320, 0, 0]
     shot = png_grey(page.screenshot())
     ctx.close()
     expect = png_grey(asset.png)
@@ -88,7 +89,7 @@ def test_monitor_sized_screen_shows_the_mismatch(browser, server, asset):
     text = notice.inner_text()
     assert "1136 x 640" in text and "1920 x 1080 device px" in text
     assert "spiralpos pattern --for-screen 1920 1080 1 --ppi PPI --out DIR" in text
-    assert page.locator("#extent").is_visible()      # where the pattern ends
+    assert page.locator("#extent").is_visible()  # where the pattern ends
     # Outside the notice and the extent line the pattern is still drawn one to one.
     png = page.screenshot()
     ctx.close()
@@ -98,27 +99,32 @@ def test_monitor_sized_screen_shows_the_mismatch(browser, server, asset):
     assert errors == []
 
 
-def test_the_notice_command_renders_a_pattern_that_fits_a_fractional_dpr(
-        playwright_or_skip, server, tmp_path):
+def test_the_notice_command_renders_a_pattern_that_fits_a_fractional_dpr(playwright_or_skip, server, tmp_path):
     """A real device scale factor of 2.625 (an Android phone), not an emulated one."""
     from spiralpos.cli.main import main
     from spiralpos.web.pattern_asset import load_pattern_asset
 
     b = launch_chromium(playwright_or_skip, ["--force-device-scale-factor=2.625"])
     try:
+
         def page_at(url):
             ctx = b.new_context(no_viewport=True)
             page = ctx.new_page()
             # the window's size in CSS px, with the real (forced) scale factor kept (0)
-            ctx.new_cdp_session(page).send("Emulation.setDeviceMetricsOverride", {
-                "width": 411, "height": 240, "deviceScaleFactor": 0, "mobile": False})
+            ctx.new_cdp_session(page).send(
+                "Emulation.setDeviceMetricsOverride",
+                {"width": 411, "height": 240, "deviceScaleFactor": 0, "mobile": False},
+            )
             return ctx, page, open_display(page, url)
 
         ctx, page, errors = page_at(server.url)
         s = display_state(page)
         assert s["dpr"] == 2.625 and s["measured"] is True and s["state"] == "mismatch"
-        cmd = re.search(r"spiralpos pattern (--for-screen \S+ \S+ \S+) --ppi PPI",
-                        page.locator("#notice").inner_text()).group(1).split()
+        cmd = (
+            re.search(r"spiralpos pattern (--for-screen \S+ \S+ \S+) --ppi PPI", page.locator("#notice").inner_text())
+            .group(1)
+            .split()
+        )
         ctx.close()
         assert main(["pattern", *cmd, "--ppi", "420", "--out", str(tmp_path)]) == 0
         fitted = load_pattern_asset(tmp_path)
@@ -186,9 +192,11 @@ def test_monitor_follows_the_simulated_rig(browser, asset):
         page.fill("#goto-x", f"{x0 - 2.0:.4f}")
         page.fill("#goto-y", f"{y0 + 1.0:.4f}")
         page.click("#goto button[type=submit]")
-        page.wait_for_function(f"() => Math.abs(window.spiralposMonitor.x_mm - {x0 - 2.0}) < 0.005 && "
-                               f"Math.abs(window.spiralposMonitor.y_mm - {y0 + 1.0}) < 0.005",
-                               timeout=60_000)
+        page.wait_for_function(
+            f"() => Math.abs(window.spiralposMonitor.x_mm - {x0 - 2.0}) < 0.005 && "
+            f"Math.abs(window.spiralposMonitor.y_mm - {y0 + 1.0}) < 0.005",
+            timeout=60_000,
+        )
         shown = float(page.locator("#fix-x").inner_text().split()[0])
         assert abs(shown - (x0 - 2.0)) < 0.005
         assert "spiralpos.locate" in page.locator("#source-name").inner_text()

@@ -26,18 +26,19 @@ def served(monkeypatch):
     """Replace the socket and uvicorn by recorders: run() builds the app and hands it over."""
     calls = []
     monkeypatch.setattr("spiralpos.web.server.open_socket", lambda host, port: _Sock(port))
-    monkeypatch.setattr("spiralpos.web.server.serve_socket",
-                        lambda app, sock, host: calls.append((app, host, sock.port)))
+    monkeypatch.setattr(
+        "spiralpos.web.server.serve_socket", lambda app, sock, host: calls.append((app, host, sock.port))
+    )
     return calls
 
 
 def test_defaults_loopback_no_control(served, capsys, pattern_dir):
     assert main(["display", "--pattern", str(pattern_dir), "--monitor", "fake"]) == 0
-    (app, host, port), = served
+    ((app, host, port),) = served
     assert (host, port) == ("127.0.0.1", 8000)
     out, err = capsys.readouterr()
     assert "http://127.0.0.1:8000/" in out and "/monitor" in out and "1136 x 640" in out
-    assert err == ""    # no warning on loopback
+    assert err == ""  # no warning on loopback
     with testclient.TestClient(app, base_url="http://127.0.0.1:8000") as c:
         assert c.get("/pattern.png").content == (pattern_dir / "pattern.png").read_bytes()
         assert c.post("/api/goto", json={"x_mm": 1, "y_mm": 1}).status_code == 404
@@ -49,9 +50,24 @@ def test_lan_host_keeps_the_host_check_and_needs_the_pairing_secret(served, caps
 
     from spiralpos.web.server import allowed_hosts
 
-    assert main(["display", "--host", "0.0.0.0", "--port", "8123", "--monitor", "fake",
-                 "--allow-control", "--allowed-host", "rig.lab.example"]) == 0
-    (app, host, port), = served
+    assert (
+        main(
+            [
+                "display",
+                "--host",
+                "0.0.0.0",
+                "--port",
+                "8123",
+                "--monitor",
+                "fake",
+                "--allow-control",
+                "--allowed-host",
+                "rig.lab.example",
+            ]
+        )
+        == 0
+    )
+    ((app, host, port),) = served
     assert (host, port) == ("0.0.0.0", 8123)
     out, err = capsys.readouterr()
     assert "warning: serving on 0.0.0.0" in err and "pairing secret" in err
@@ -62,16 +78,14 @@ def test_lan_host_keeps_the_host_check_and_needs_the_pairing_secret(served, caps
     for name in own[:1] + ["rig.lab.example"]:
         with testclient.TestClient(app, base_url=f"http://{name}:8123") as c:
             assert c.get("/").status_code == 200
-            assert c.post("/api/goto", json=goto).status_code == 403        # not paired
-            assert c.post("/api/goto", json=goto, headers={"x-spiralpos-pair": secret[:-1] + "x"}
-                          ).status_code == 403
+            assert c.post("/api/goto", json=goto).status_code == 403  # not paired
+            assert c.post("/api/goto", json=goto, headers={"x-spiralpos-pair": secret[:-1] + "x"}).status_code == 403
             r = c.post("/api/goto", json=goto, headers={"x-spiralpos-pair": secret})
             assert r.status_code in (200, 409)
             c.post("/api/halt", json={}, headers={"x-spiralpos-pair": secret})
     # the Host check stays on: a rebinding name with a matching Origin moved the stage before
     with testclient.TestClient(app, base_url="http://evil.example:8123") as c:
-        r = c.post("/api/goto", json=goto, headers={"origin": "http://evil.example:8123",
-                                                   "x-spiralpos-pair": secret})
+        r = c.post("/api/goto", json=goto, headers={"origin": "http://evil.example:8123", "x-spiralpos-pair": secret})
         assert r.status_code == 400
 
 
@@ -93,24 +107,27 @@ def test_a_port_in_use_and_an_unknown_host_are_one_line_exit_2(capsys):
 
 def test_another_loopback_address_answers_to_itself(served):
     assert main(["display", "--host", "127.0.0.2", "--monitor", "none"]) == 0
-    (app, _, _), = served
+    ((app, _, _),) = served
     with testclient.TestClient(app, base_url="http://127.0.0.2:8000") as c:
-        assert c.get("/").status_code == 200     # it refused its own address before
+        assert c.get("/").status_code == 200  # it refused its own address before
 
 
 def test_monitor_none_serves_the_pattern_only(served, capsys):
     assert main(["display", "--monitor", "none"]) == 0
-    (app, _, _), = served
+    ((app, _, _),) = served
     assert "monitor:" not in capsys.readouterr().out
     with testclient.TestClient(app, base_url="http://127.0.0.1") as c:
         assert c.get("/").status_code == 200
         assert c.get("/api/state").status_code == 404
 
 
-@pytest.mark.parametrize("argv,needle", [
-    (["display", "--allow-hardware"], "--allow-control"),
-    (["display", "--port", "70000"], "--port"),
-])
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (["display", "--allow-hardware"], "--allow-control"),
+        (["display", "--port", "70000"], "--port"),
+    ],
+)
 def test_usage_errors_exit_2(served, capsys, argv, needle):
     assert main(argv) == 2
     assert needle in capsys.readouterr().err
@@ -138,9 +155,13 @@ def test_the_command_serves(tmp_path):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-m", "spiralpos.cli.main", "display", "--port", str(port),
-                             "--monitor", "none"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "spiralpos.cli.main", "display", "--port", str(port), "--monitor", "none"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     try:
         line = proc.stdout.readline()
         assert f"http://127.0.0.1:{port}/" in line
@@ -159,15 +180,18 @@ def test_the_command_serves(tmp_path):
         proc.wait(10)
 
 
-@pytest.mark.parametrize("argv,needle", [
-    (["display", "--daq", "Dev1"], "--camera"),
-    (["display", "--camera", "0"], "real stage"),
-    (["display", "--grbl", "/dev/null-x", "--monitor", "fake"], "--monitor"),
-    (["display", "--monitor", "fake", "--faults"], "simulated rig"),
-    (["display", "--daq", "Dev1", "--grbl", "/dev/ttyACM0"], None),
-])
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (["display", "--daq", "Dev1"], "--camera"),
+        (["display", "--camera", "0"], "real stage"),
+        (["display", "--grbl", "/dev/null-x", "--monitor", "fake"], "--monitor"),
+        (["display", "--monitor", "fake", "--faults"], "simulated rig"),
+        (["display", "--daq", "Dev1", "--grbl", "/dev/ttyACM0"], None),
+    ],
+)
 def test_hardware_arguments_are_checked_before_anything_opens(served, capsys, argv, needle):
-    if needle is None:      # argparse: mutually exclusive
+    if needle is None:  # argparse: mutually exclusive
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 2

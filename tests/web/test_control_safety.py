@@ -46,17 +46,17 @@ def test_goto_while_one_runs_then_halt_stops_everything(default_pattern):
     src._inner_locate = blk
     t, stop = _start(src)
     try:
-        src.goto(40.0, 30.0)                      # A
-        assert blk.entered.wait(60)               # A has sent its first command, now locating
+        src.goto(40.0, 30.0)  # A
+        assert blk.entered.wait(60)  # A has sent its first command, now locating
         with pytest.raises(MoveBusyError, match="under way"):
-            src.goto(35.0, 25.0)                  # B, not asked to replace: refused, not dropped
+            src.goto(35.0, 25.0)  # B, not asked to replace: refused, not dropped
         ans = src.goto(35.0, 25.0, replace=True)  # B supersedes A, and says so
         assert ans["superseded"] == [40.0, 30.0]
-        ans = src.halt()                          # halt while B waits (and A still runs)
+        ans = src.halt()  # halt while B waits (and A still runs)
         assert [35.0, 25.0] in ans["halted"]
         sent = list(src._stage.steps_commanded)
         blk.release.set()
-        for _ in range(200):                      # the worker goes back to idle fixes
+        for _ in range(200):  # the worker goes back to idle fixes
             if src._running is None and src._pending is None:
                 break
             threading.Event().wait(0.05)
@@ -73,7 +73,7 @@ def test_goto_while_one_runs_then_halt_stops_everything(default_pattern):
 def test_halt_before_the_worker_takes_the_move_cancels_it(default_pattern):
     src = RigSource.simulated(default_pattern, rng=np.random.default_rng(22), locator="stub")
     src.goto(40.0, 30.0)
-    src.goto(41.0, 30.0, replace=True)   # the two both used to answer ok; only one ran
+    src.goto(41.0, 30.0, replace=True)  # the two both used to answer ok; only one ran
     assert src.halt()["halted"] == [[41.0, 30.0]]
     t, stop = _start(src)
     try:
@@ -104,15 +104,18 @@ def test_api_goto_busy_is_409_and_replace_says_superseded(asset):
         assert r.status_code == 200 and r.json()["halted"] == [[x0 + 2, y0]]
 
 
-@pytest.mark.parametrize("body, code", [
-    (b"[" * 100_000, 413),                                   # was a 500 RecursionError
-    (b"[" * 3000, 422),                                      # under the size cap: depth cap
-    (b'{"x_mm": 1, "y_mm": 2, "pad": "' + b"a" * (MAX_BODY_BYTES + 1) + b'"}', 413),
-    (b'{"x_mm": true, "y_mm": 2}', 422),
-    (b'{"x_mm": 1, "y_mm": 2, "replace": "yes"}', 422),
-    (b'{"x_mm": 1e400, "y_mm": 2}', 422),
-    (b"\xff\xfe", 422),
-])
+@pytest.mark.parametrize(
+    "body, code",
+    [
+        (b"[" * 100_000, 413),  # was a 500 RecursionError
+        (b"[" * 3000, 422),  # under the size cap: depth cap
+        (b'{"x_mm": 1, "y_mm": 2, "pad": "' + b"a" * (MAX_BODY_BYTES + 1) + b'"}', 413),
+        (b'{"x_mm": true, "y_mm": 2}', 422),
+        (b'{"x_mm": 1, "y_mm": 2, "replace": "yes"}', 422),
+        (b'{"x_mm": 1e400, "y_mm": 2}', 422),
+        (b"\xff\xfe", 422),
+    ],
+)
 def test_bad_bodies_are_4xx(asset, body, code):
     from ._support import make_fake
 

@@ -38,10 +38,10 @@ def test_marker_and_lattice_items(default_pattern):
     cx, cy = default_pattern.design.centre_mm
     pose = Pose(cx + 0.3, cy, 0.0, 0.0052)
     ov = pose_overlay(default_pattern, pose, (1280, 1024))
-    circle, = [it for it in ov["items"] if it["type"] == "circle"]
+    (circle,) = [it for it in ov["items"] if it["type"] == "circle"]
     assert circle["centre"] == pytest.approx([640 - 0.3 / 0.0052, 512], abs=0.06)
     assert circle["radius_px"] == pytest.approx(1.0 / 0.0052, abs=0.06)
-    lat, = [it for it in ov["items"] if it["type"] == "lattice"]
+    (lat,) = [it for it in ov["items"] if it["type"] == "lattice"]
     p_px = default_pattern.screen.pitch_mm / 0.0052
     assert np.hypot(*lat["a"]) == pytest.approx(p_px, rel=1e-3)
     assert np.dot(lat["a"], lat["b"]) == pytest.approx(0, abs=1e-2)
@@ -58,8 +58,11 @@ def test_points_item_thins_and_drops_nan():
 
 
 def test_json_safe_and_update_dict():
-    assert json_safe({"a": math.nan, "b": [np.float64(1.5), np.int64(2)], "c": np.array([math.inf])}) == \
-        {"a": None, "b": [1.5, 2], "c": [None]}
+    assert json_safe({"a": math.nan, "b": [np.float64(1.5), np.int64(2)], "c": np.array([math.inf])}) == {
+        "a": None,
+        "b": [1.5, 2],
+        "c": [None],
+    }
     u = MonitorUpdate(t_s=1.0, fix=FixSummary(False, "no-marker", "x"), seq=3)
     d = u.to_dict()
     assert d["fix"]["x_mm"] is None and d["frame"] is None
@@ -88,8 +91,11 @@ def test_fake_goto_refuses_out_of_range(default_pattern, x, y):
     from spiralpos.web.fake_source import FakeSource
 
     src = FakeSource(default_pattern, rng=np.random.default_rng(0))
-    ok = all(math.isfinite(v) for v in (x, y)) and 0 <= x <= default_pattern.screen.width_mm \
+    ok = (
+        all(math.isfinite(v) for v in (x, y))
+        and 0 <= x <= default_pattern.screen.width_mm
         and 0 <= y <= default_pattern.screen.height_mm
+    )
     if ok:
         src.goto(x, y)
         assert src.gotos == [(x, y)]

@@ -40,7 +40,7 @@ def test_real_locator_on_the_twin(real_src, default_pattern):
     first, u = ups[0], ups[-1]
     assert first.fix.status == "no_fix" and "calibrating" in first.fix.message and first.frame is None
     assert u.fix.success and u.frame_size_px == (1280, 1024)
-    assert u.frame[:2] == b"\xff\xd8"      # JPEG
+    assert u.frame[:2] == b"\xff\xd8"  # JPEG
     # With the lattice offset calibrated on the twin the fix is on the truth to well within
     # a micrometre (without it, 8.8 um off in x on the paper's rig).
     assert math.hypot(u.fix.x_mm - u.truth["x_mm"], u.fix.y_mm - u.truth["y_mm"]) < 1e-3
@@ -88,7 +88,7 @@ def test_create_checks_its_locator(default_pattern):
 def test_encode_frame_scales_16_bit():
     import cv2
 
-    img = (np.arange(64 * 64, dtype=np.uint16).reshape(64, 64) % 4096)
+    img = np.arange(64 * 64, dtype=np.uint16).reshape(64, 64) % 4096
     back = cv2.imdecode(np.frombuffer(encode_frame(img), np.uint8), cv2.IMREAD_GRAYSCALE)
     assert back.shape == (64, 64) and back.max() >= 250
 
@@ -105,19 +105,19 @@ def test_a_hardware_session_needs_allow_hardware(default_pattern):
     rig.stage.enable()
     rig.camera.open()
     closed = []
-    session = Session(rig.stage, rig.camera, rig.locate, rig.locator_name, rig.true_calibration(),
-                      rig.clock, "grbl", rig)
+    session = Session(
+        rig.stage, rig.camera, rig.locate, rig.locator_name, rig.true_calibration(), rig.clock, "grbl", rig
+    )
     session.close = lambda: closed.append(True)
     src = RigSource.from_session(session, default_pattern)
     assert src.simulated_stage is False and src.describe()["simulated_stage"] is False
     asset = pattern_asset_from(default_pattern)
     for allow_hw, code in ((False, 403), (True, 200)):
-        app = create_app(asset, source=src, options=WebOptions(allow_control=True,
-                                                               allow_hardware=allow_hw))
+        app = create_app(asset, source=src, options=WebOptions(allow_control=True, allow_hardware=allow_hw))
         with testclient.TestClient(app, base_url="http://127.0.0.1") as c:
             assert c.post("/api/goto", json={"x_mm": 45.0, "y_mm": 25.0}).status_code == code
     ups = collect(src, 3)
-    assert closed == [True]                  # the devices are closed when the source stops
+    assert closed == [True]  # the devices are closed when the source stops
     assert ups[-1].stages[0].simulated is False
     assert math.hypot(ups[-1].truth["x_mm"] - 45.0, ups[-1].truth["y_mm"] - 25.0) < 2e-3
     session.calibration = None

@@ -39,7 +39,7 @@ def test_pages_and_pattern_are_served(plain, pattern_dir):
     assert r.status_code == 200 and "spiralpos monitor" in r.text
     png = plain.get("/pattern.png")
     assert png.status_code == 200 and png.headers["content-type"] == "image/png"
-    assert png.content == (pattern_dir / "pattern.png").read_bytes()   # byte for byte
+    assert png.content == (pattern_dir / "pattern.png").read_bytes()  # byte for byte
     js = plain.get("/pattern.json")
     assert js.json()["screen"]["width_px"] == 1136
     assert js.content == (pattern_dir / "pattern.json").read_bytes()
@@ -59,12 +59,19 @@ def test_every_static_asset_and_nothing_else(plain):
 
     folder = resources.files("spiralpos.web").joinpath("static")
     names = sorted(e.name for e in folder.iterdir() if e.is_file())
-    assert {"display.html", "display.js", "display.css", "monitor.html", "monitor.js",
-            "monitor.css", "display.webmanifest"} <= set(names)
+    assert {
+        "display.html",
+        "display.js",
+        "display.css",
+        "monitor.html",
+        "monitor.js",
+        "monitor.css",
+        "display.webmanifest",
+    } <= set(names)
     for name in names:
         r = plain.get(f"/static/{name}")
         assert r.status_code == 200, name
-        assert r.headers["content-type"] == STATIC_TYPES[name[name.rfind("."):]]
+        assert r.headers["content-type"] == STATIC_TYPES[name[name.rfind(".") :]]
         assert r.content == folder.joinpath(name).read_bytes()
     for name in ("__init__.py", "app.py", "missing.js", "DISPLAY.HTML"):
         assert plain.get(f"/static/{name}").status_code == 404
@@ -88,6 +95,7 @@ def test_foreign_host_header_is_refused(asset):
         assert c.get("/", headers={"host": "192.0.2.7:8000"}).status_code == 200
         assert c.get("/", headers={"host": "evil.example:8000"}).status_code == 400
     from spiralpos.errors import ConfigError
+
     with pytest.raises(ConfigError, match="no wildcard"):
         WebOptions(allowed_hosts=("*",))
 
@@ -104,12 +112,13 @@ def test_no_source_means_no_live_api(plain):
 def test_state_and_frame_from_the_source(asset):
     src = make_fake(asset)
     with client(asset, src) as c:
-        c.get("/api/state")             # starts the source
+        c.get("/api/state")  # starts the source
         for _ in range(200):
             st_ = c.get("/api/state").json()
             if st_["update"] is not None:
                 break
             import time
+
             time.sleep(0.02)
         u = st_["update"]
         assert u["seq"] >= 1 and u["fix"]["success"] is True
@@ -180,9 +189,18 @@ def test_control_refuses_cross_site_and_non_json(asset):
     assert src.gotos == [(40.0, 20.0)]
 
 
-@pytest.mark.parametrize("body", ['{"x_mm": NaN, "y_mm": 1}', '{"x_mm": 1}', '[1, 2]', "{",
-                                  '{"x_mm": "a", "y_mm": 1}', '{"x_mm": Infinity, "y_mm": 1}',
-                                  '{"x_mm": 1e400, "y_mm": 1}'])
+@pytest.mark.parametrize(
+    "body",
+    [
+        '{"x_mm": NaN, "y_mm": 1}',
+        '{"x_mm": 1}',
+        "[1, 2]",
+        "{",
+        '{"x_mm": "a", "y_mm": 1}',
+        '{"x_mm": Infinity, "y_mm": 1}',
+        '{"x_mm": 1e400, "y_mm": 1}',
+    ],
+)
 def test_bad_goto_bodies(asset, body):
     src = make_fake(asset)
     with client(asset, src, allow_control=True) as c:
@@ -200,24 +218,29 @@ def test_goto_outside_the_stage_range_is_refused(asset):
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(body=st.recursive(st.none() | st.booleans() | st.floats(allow_nan=True) | st.text(max_size=5),
-                         lambda ch: st.lists(ch, max_size=3) | st.dictionaries(
-                             st.sampled_from(["x_mm", "y_mm", "z"]), ch, max_size=3), max_leaves=6))
+@given(
+    body=st.recursive(
+        st.none() | st.booleans() | st.floats(allow_nan=True) | st.text(max_size=5),
+        lambda ch: st.lists(ch, max_size=3) | st.dictionaries(st.sampled_from(["x_mm", "y_mm", "z"]), ch, max_size=3),
+        max_leaves=6,
+    )
+)
 def test_goto_never_fails_on_any_json(asset, body):
     src = make_fake(asset)
     with client(asset, src, allow_control=True) as c:
         r = c.post("/api/goto", content=json.dumps(body), headers={"content-type": "application/json"})
     assert r.status_code in (200, 422)
     if r.status_code == 200:
-        (x, y), = src.gotos
+        ((x, y),) = src.gotos
         assert math.isfinite(x) and math.isfinite(y)
         assert 0 <= x <= asset.pattern.screen.width_mm and 0 <= y <= asset.pattern.screen.height_mm
     else:
         assert src.gotos == []
 
 
-@pytest.mark.parametrize("png", ["../../../../../etc/passwd", "/dev/zero", "sub/pattern.png",
-                                 "fifo.png", "big.png", "wrong.png"])
+@pytest.mark.parametrize(
+    "png", ["../../../../../etc/passwd", "/dev/zero", "sub/pattern.png", "fifo.png", "big.png", "wrong.png"]
+)
 def test_pattern_png_stays_in_its_folder_and_is_bounded(tmp_path, pattern_dir, png):
     """'png': '/dev/zero' read without bound and '../../etc/passwd' was served as /pattern.png."""
     import os
@@ -251,7 +274,7 @@ def test_a_deep_or_huge_pattern_json_is_one_line(tmp_path):
     with pytest.raises(PatternFileError, match="nested"):
         load_pattern_asset(tmp_path)
     (tmp_path / "pattern.json").write_text(json.dumps({"pattern": {"zones": [{}] * 1_000_000}}))
-    with pytest.raises(PatternFileError, match="more than"):       # over the 1 MB cap
+    with pytest.raises(PatternFileError, match="more than"):  # over the 1 MB cap
         load_pattern_asset(tmp_path)
     (tmp_path / "pattern.json").write_text(json.dumps({"pattern": {"zones": [{}] * 5000}}))
     with pytest.raises(PatternFileError, match="5000 zones, more than 1000"):
@@ -267,7 +290,7 @@ def test_a_pattern_json_field_of_the_wrong_kind_is_one_line(tmp_path, pattern_di
     d = tmp_path / "pat"
     shutil.copytree(pattern_dir, d)
     js = json.loads((d / "pattern.json").read_text())
-    js["pattern"]["centre_mm"] = "ab"          # a traceback from display before
+    js["pattern"]["centre_mm"] = "ab"  # a traceback from display before
     (d / "pattern.json").write_text(json.dumps(js))
     with pytest.raises(PatternFileError) as ei:
         load_pattern_asset(d)

@@ -19,7 +19,7 @@ LEAKS = (b"def create_app", b"import ", b"root:x:0:0", b"TOP-SECRET")
 
 @pytest.fixture(scope="module")
 def server(asset, pattern_dir):
-    (pattern_dir / "secret.txt").write_text("TOP-SECRET\n")   # must stay unreachable
+    (pattern_dir / "secret.txt").write_text("TOP-SECRET\n")  # must stay unreachable
     src = make_fake(asset, rate_hz=20.0)
     app = create_app(asset, source=src, options=WebOptions(allow_control=True))
     with ServerThread(app) as srv:
@@ -38,14 +38,37 @@ def raw_get(port: int, target: str, host: str = "127.0.0.1") -> tuple[int, bytes
 
 
 TRAVERSALS = [
-    "/static/../app.py", "/static/..%2fapp.py", "/static/..%2Fapp.py", "/static/%2e%2e/app.py",
-    "/static/%2e%2e%2fapp.py", "/static/%252e%252e%252fapp.py", "/static/..%5capp.py",
-    "/static/..\\app.py", "/static/....//app.py", "/static//etc/passwd", "/static/%2fetc%2fpasswd",
-    "/static/../../../../../../etc/passwd", "/../../../../etc/passwd", "/%2e%2e/%2e%2e/etc/passwd",
-    "/static/display.html%00.png", "/static/.", "/static/..", "/static/", "/static/__init__.py",
-    "/app.py", "/spiralpos/web/app.py", "/web/app.py", "/secret.txt", "/pattern.png/../secret.txt",
-    "/pattern.png%2f..%2fsecret.txt", "/static/..%2f..%2f..%2fsecret.txt", "/pattern.json/..%2fsecret.txt",
-    "//etc/passwd", "/static/%c0%ae%c0%ae/app.py", "/./static/../app.py", "/etc/passwd",
+    "/static/../app.py",
+    "/static/..%2fapp.py",
+    "/static/..%2Fapp.py",
+    "/static/%2e%2e/app.py",
+    "/static/%2e%2e%2fapp.py",
+    "/static/%252e%252e%252fapp.py",
+    "/static/..%5capp.py",
+    "/static/..\\app.py",
+    "/static/....//app.py",
+    "/static//etc/passwd",
+    "/static/%2fetc%2fpasswd",
+    "/static/../../../../../../etc/passwd",
+    "/../../../../etc/passwd",
+    "/%2e%2e/%2e%2e/etc/passwd",
+    "/static/display.html%00.png",
+    "/static/.",
+    "/static/..",
+    "/static/",
+    "/static/__init__.py",
+    "/app.py",
+    "/spiralpos/web/app.py",
+    "/web/app.py",
+    "/secret.txt",
+    "/pattern.png/../secret.txt",
+    "/pattern.png%2f..%2fsecret.txt",
+    "/static/..%2f..%2f..%2fsecret.txt",
+    "/pattern.json/..%2fsecret.txt",
+    "//etc/passwd",
+    "/static/%c0%ae%c0%ae/app.py",
+    "/./static/../app.py",
+    "/etc/passwd",
 ]
 
 
@@ -99,7 +122,7 @@ def test_event_stream_pushes_updates_at_the_source_rate(server):
     assert set(e) >= {"seq", "t_s", "frame", "fix", "overlay", "stages", "truth"}
     assert e["frame"]["url"] == f"/api/frame?seq={e['seq']}"
     kinds = {it["type"] for it in e["overlay"]["items"]}
-    assert {"polyline", "circle", "lattice", "cross"} <= kinds   # the start is the pattern centre
+    assert {"polyline", "circle", "lattice", "cross"} <= kinds  # the start is the pattern centre
 
 
 def test_goto_shows_up_in_the_stream(server):
@@ -120,9 +143,20 @@ def test_goto_shows_up_in_the_stream(server):
         assert ax["x"]["moving"] is False and abs(ax["x"]["position_mm"] - (cx + 0.5)) < 1e-9
 
 
-@pytest.mark.parametrize("host,loop", [("127.0.0.1", True), ("localhost", True), ("::1", True),
-                                       ("[::1]", True), ("127.8.9.10", True), ("0.0.0.0", False),
-                                       ("::", False), ("192.168.1.20", False), ("myhost", False)])
+@pytest.mark.parametrize(
+    "host,loop",
+    [
+        ("127.0.0.1", True),
+        ("localhost", True),
+        ("::1", True),
+        ("[::1]", True),
+        ("127.8.9.10", True),
+        ("0.0.0.0", False),
+        ("::", False),
+        ("192.168.1.20", False),
+        ("myhost", False),
+    ],
+)
 def test_loopback_detection_and_warning(host, loop):
     assert is_loopback(host) is loop
     w = host_warning(host, allow_control=False, allow_hardware=False)
@@ -155,17 +189,16 @@ def test_idle_and_slow_connections_are_closed_streams_are_not(asset):
     with ServerThread(app, header_timeout_s=0.3) as srv:
         idle = socket.create_connection(("127.0.0.1", srv.port), timeout=5)
         slow = socket.create_connection(("127.0.0.1", srv.port), timeout=5)
-        slow.sendall(b"GET / HTTP/1.1\r\nHo")            # slowloris: never finishes its headers
+        slow.sendall(b"GET / HTTP/1.1\r\nHo")  # slowloris: never finishes its headers
         stream = socket.create_connection(("127.0.0.1", srv.port), timeout=5)
         stream.sendall(f"GET /api/events HTTP/1.1\r\nHost: 127.0.0.1:{srv.port}\r\n\r\n".encode())
         assert _closed_by_server(idle) and _closed_by_server(slow)
         stream.settimeout(10)
         got = b""
-        while got.count(b"event: update") < 3:        # still flowing after the timeout
+        while got.count(b"event: update") < 3:  # still flowing after the timeout
             chunk = stream.recv(65536)
             assert chunk, "the event stream was closed"
             got += chunk
         for s in (idle, slow, stream):
             s.close()
         assert raw_get(srv.port, "/")[0] == 200
-

@@ -10,17 +10,27 @@ import argparse
 
 
 def register(sub) -> None:
-    p = sub.add_parser("demo", help="run the whole system on the simulated rig",
-                       description="Render the default pattern, reproduce the paper's headline "
-                                   "figures, and run the closed loop on the simulated rig.")
+    p = sub.add_parser(
+        "demo",
+        help="run the whole system on the simulated rig",
+        description="Render the default pattern, reproduce the paper's headline "
+        "figures, and run the closed loop on the simulated rig.",
+    )
     p.add_argument("--out", default="demo-output", metavar="DIR", help="where to write the results")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
-    p.add_argument("--faults", action="store_true",
-                   help="missed steps and a power cycle: dead reckoning against the absolute locator")
+    p.add_argument(
+        "--faults",
+        action="store_true",
+        help="missed steps and a power cycle: dead reckoning against the absolute locator",
+    )
     p.add_argument("--paper-trials", type=int, default=20, help="trials per row of the paper summary")
-    p.add_argument("--locator", choices=("real", "stub"), default="real",
-                   help="real: twin frames located by spiralpos.locate (tens of seconds); "
-                        "stub: the true pose plus noise (seconds), to see the loop alone")
+    p.add_argument(
+        "--locator",
+        choices=("real", "stub"),
+        default="real",
+        help="real: twin frames located by spiralpos.locate (tens of seconds); "
+        "stub: the true pose plus noise (seconds), to see the loop alone",
+    )
     p.set_defaults(func=run)
 
 
@@ -33,9 +43,11 @@ def run(args: argparse.Namespace) -> int:
     pattern = pattern_preset("default")
     js = pattern.save(out / "pattern")
     des = pattern.design
-    print(f"[1/3] pattern: {js.parent / 'pattern.png'} ({pattern.screen.width_px} x "
-          f"{pattern.screen.height_px} px, {len(des.zones)} zones of "
-          f"{'/'.join(str(z.arms) for z in des.zones)} arms, marker r = {des.marker_radius_mm:g} mm)")
+    print(
+        f"[1/3] pattern: {js.parent / 'pattern.png'} ({pattern.screen.width_px} x "
+        f"{pattern.screen.height_px} px, {len(des.zones)} zones of "
+        f"{'/'.join(str(z.arms) for z in des.zones)} arms, marker r = {des.marker_radius_mm:g} mm)"
+    )
 
     from ..errors import ConfigError
     from ..paper.reproduce import reproduction_summary

@@ -16,33 +16,58 @@ _TABLES = {"table2": 100, "table4": 1000, "table5": 100, "figures": 100, "centre
 
 
 def register(sub) -> None:
-    p = sub.add_parser("paper", help="reproduce the paper's Tables 2, 4, 5 and Figs. 10, 15, 17",
-                       description="Recompute the simulations of de Francisco Ortiz et al. "
-                                   "(Sensors 2020) and print ours beside the paper's values.")
-    p.add_argument("what", choices=sorted(_TABLES),
-                   help="which table, the figures, or 'centre' (the three methods on your points)")
+    p = sub.add_parser(
+        "paper",
+        help="reproduce the paper's Tables 2, 4, 5 and Figs. 10, 15, 17",
+        description="Recompute the simulations of de Francisco Ortiz et al. "
+        "(Sensors 2020) and print ours beside the paper's values.",
+    )
+    p.add_argument(
+        "what", choices=sorted(_TABLES), help="which table, the figures, or 'centre' (the three methods on your points)"
+    )
     # Numbers are checked in run(), not by argparse, so that bad values give the
     # dispatcher's one-line error (exit 2) rather than argparse's usage block.
-    p.add_argument("--trials", default=None, metavar="N",
-                   help="random trials per row (default 100; 1000 for table4)")
+    p.add_argument("--trials", default=None, metavar="N", help="random trials per row (default 100; 1000 for table4)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
-    p.add_argument("--out", default="docs/img", metavar="DIR",
-                   help="figures: where to write the PNGs (default docs/img)")
-    p.add_argument("--sampling", choices=("arc", "t"), default="arc",
-                   help="samples at equal arc length d (default) or equal steps of t")
-    p.add_argument("--tangent", choices=("forward", "backward", "central"), default="forward",
-                   help="Eq. (3) difference to the next (default), previous or both samples")
-    p.add_argument("--offset-points", default=None, metavar="K",
-                   help="P_m, P_n K samples from P0 at every d (default: 0.2 units of arc)")
+    p.add_argument(
+        "--out", default="docs/img", metavar="DIR", help="figures: where to write the PNGs (default docs/img)"
+    )
+    p.add_argument(
+        "--sampling",
+        choices=("arc", "t"),
+        default="arc",
+        help="samples at equal arc length d (default) or equal steps of t",
+    )
+    p.add_argument(
+        "--tangent",
+        choices=("forward", "backward", "central"),
+        default="forward",
+        help="Eq. (3) difference to the next (default), previous or both samples",
+    )
+    p.add_argument(
+        "--offset-points",
+        default=None,
+        metavar="K",
+        help="P_m, P_n K samples from P0 at every d (default: 0.2 units of arc)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    p.add_argument("--points", metavar="FILE",
-                   help="centre: text file of x y per line (comma or blank separated), samples "
-                        "in order along the curve, Matlab frame (y up)")
-    p.add_argument("--roi-centre", nargs=2, default=None, metavar=("X", "Y"),
-                   help="centre: the ROI centre P_c (default: the middle of the points' box)")
-    p.add_argument("--b", default="0.05", help="centre: spiral divergence b for methods 1, 2 "
-                                                "(alpha = arctan(1/b); default 0.05)")
+    p.add_argument(
+        "--points",
+        metavar="FILE",
+        help="centre: text file of x y per line (comma or blank separated), samples "
+        "in order along the curve, Matlab frame (y up)",
+    )
+    p.add_argument(
+        "--roi-centre",
+        nargs=2,
+        default=None,
+        metavar=("X", "Y"),
+        help="centre: the ROI centre P_c (default: the middle of the points' box)",
+    )
+    p.add_argument(
+        "--b", default="0.05", help="centre: spiral divergence b for methods 1, 2 (alpha = arctan(1/b); default 0.05)"
+    )
     p.set_defaults(func=run)
 
 
@@ -60,12 +85,10 @@ def run(args: argparse.Namespace) -> int:
     from ..paper import reproduce
     from ..paper.simulate import Protocol
 
-    trials = (_positive_int("--trials", args.trials) if args.trials is not None
-              else _TABLES[args.what])
+    trials = _positive_int("--trials", args.trials) if args.trials is not None else _TABLES[args.what]
     changes = {"sampling": args.sampling, "tangent": args.tangent}
     if args.offset_points is not None:
-        changes.update(offset_arc=None,
-                       offset_points=_positive_int("--offset-points", args.offset_points))
+        changes.update(offset_arc=None, offset_points=_positive_int("--offset-points", args.offset_points))
     protocol = Protocol(**changes)
     progress = not args.no_progress
     if args.what == "centre":
@@ -119,8 +142,14 @@ def _centre(args: argparse.Namespace, protocol) -> int:
         raise ConfigError("--points", None, "a file of samples (x y per line) for 'centre'")
     text = Path(args.points).read_text(encoding="utf-8").replace(",", " ")
     try:
-        pts = np.array([[float(v) for v in line.split()] for line in text.splitlines()
-                        if line.strip() and not line.lstrip().startswith("#")], dtype=float)
+        pts = np.array(
+            [
+                [float(v) for v in line.split()]
+                for line in text.splitlines()
+                if line.strip() and not line.lstrip().startswith("#")
+            ],
+            dtype=float,
+        )
     except ValueError:
         raise ConfigError("--points", args.points, "lines of two numbers x y") from None
     if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 3:
@@ -145,13 +174,27 @@ def _centre(args: argparse.Namespace, protocol) -> int:
     if args.json:
         from .common import print_json
 
-        print_json({"roi_centre": list(pc), "b": b, "offset_points": k, "methods": {
-            key: {"centre": list(r.centre), "success": r.success, "message": r.message,
-                  "iterations": r.iterations, "indices": list(r.indices),
-                  "rounding_bound": r.rounding_bound, "alpha_rad": r.alpha_rad}
-            for key, r in results.items()}})
+        print_json(
+            {
+                "roi_centre": list(pc),
+                "b": b,
+                "offset_points": k,
+                "methods": {
+                    key: {
+                        "centre": list(r.centre),
+                        "success": r.success,
+                        "message": r.message,
+                        "iterations": r.iterations,
+                        "indices": list(r.indices),
+                        "rounding_bound": r.rounding_bound,
+                        "alpha_rad": r.alpha_rad,
+                    }
+                    for key, r in results.items()
+                },
+            }
+        )
     else:
         for key, r in results.items():
-            where = (f"({r.centre[0]:.9g}, {r.centre[1]:.9g})" if r.success else "-")
+            where = f"({r.centre[0]:.9g}, {r.centre[1]:.9g})" if r.success else "-"
             print(f"{key.upper()}: {where}  {'ok' if r.success else 'FAILED'}: {r.message}")
     return 0 if any(r.success for r in results.values()) else 1

@@ -6,8 +6,11 @@ from __future__ import annotations
 def register(sub):
     from .cmd_goto import add_device_args
 
-    p = sub.add_parser("track", help="print the camera's absolute position for every frame",
-                       description="Locate every frame and print x, y, theta (one line per frame).")
+    p = sub.add_parser(
+        "track",
+        help="print the camera's absolute position for every frame",
+        description="Locate every frame and print x, y, theta (one line per frame).",
+    )
     add_device_args(p, stage=False)
     p.add_argument("--frames", type=int, default=None, metavar="N", help="stop after N frames")
     p.add_argument("--json", action="store_true", help="one JSON object per frame")
@@ -23,9 +26,20 @@ def run(args) -> int:
 
     if args.frames is not None and args.frames < 1:
         raise ConfigError("--frames", args.frames, ">= 1")
-    s = open_session(camera=args.camera, seed=args.seed, faults=args.faults, locator=args.locator,
-                     daq=None, grbl=None, need_stage=False, need_calibration=False) \
-        if args.camera is None else _hardware(args)
+    s = (
+        open_session(
+            camera=args.camera,
+            seed=args.seed,
+            faults=args.faults,
+            locator=args.locator,
+            daq=None,
+            grbl=None,
+            need_stage=False,
+            need_calibration=False,
+        )
+        if args.camera is None
+        else _hardware(args)
+    )
     try:
         if not args.json:
             print(f"# locator: {s.locator_name}")
@@ -38,12 +52,23 @@ def run(args) -> int:
             ok = fix.status == "ok"
             prior = fix if ok else None
             if args.json:
-                print_json({"frame": frame.index, "t_s": frame.timestamp_s, "status": fix.status,
-                            "reason": getattr(fix, "reason", ""), "x_mm": fix.x_mm,
-                            "y_mm": fix.y_mm, "theta_rad": fix.theta_rad})
+                print_json(
+                    {
+                        "frame": frame.index,
+                        "t_s": frame.timestamp_s,
+                        "status": fix.status,
+                        "reason": getattr(fix, "reason", ""),
+                        "x_mm": fix.x_mm,
+                        "y_mm": fix.y_mm,
+                        "theta_rad": fix.theta_rad,
+                    }
+                )
             elif ok:
-                print(f"{frame.index:6d} {frame.timestamp_s:10.3f} ok {fix.x_mm:10.5f} {fix.y_mm:10.5f} "
-                      f"{fix.theta_rad * 1e3:8.3f}", flush=True)
+                print(
+                    f"{frame.index:6d} {frame.timestamp_s:10.3f} ok {fix.x_mm:10.5f} {fix.y_mm:10.5f} "
+                    f"{fix.theta_rad * 1e3:8.3f}",
+                    flush=True,
+                )
             else:
                 print(f"{frame.index:6d} {frame.timestamp_s:10.3f} {fix.status} ({fix.reason})", flush=True)
             n += 1

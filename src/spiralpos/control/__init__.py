@@ -8,6 +8,18 @@ from .controller import ControlError, Controller, DeadReckoning, IterationRecord
 from .sensing import FixSource, SensingError
 from .stub import StubFix, TruthLocator
 
-__all__ = ["StageCalibration", "CalibrationResult", "calibrate_stage", "Controller",
-           "DeadReckoning", "ControlError", "MoveResult", "IterationRecord", "FixSource",
-           "SensingError", "StubFix", "TruthLocator", "default_tolerance_um"]
+__all__ = [
+    "StageCalibration",
+    "CalibrationResult",
+    "calibrate_stage",
+    "Controller",
+    "DeadReckoning",
+    "ControlError",
+    "MoveResult",
+    "IterationRecord",
+    "FixSource",
+    "SensingError",
+    "StubFix",
+    "TruthLocator",
+    "default_tolerance_um",
+]

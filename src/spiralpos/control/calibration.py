@@ -72,8 +72,7 @@ class StageCalibration:
             raise ConfigError("calibration.mm_per_step", self.mm_per_step, "a finite 2 x 2 matrix")
         cols = np.hypot(a[0], a[1])
         if not ((cols >= 1e-9) & (cols <= 1.0)).all():
-            raise ConfigError("calibration.mm_per_step", self.mm_per_step,
-                              "columns of 1e-9 .. 1 mm per step")
+            raise ConfigError("calibration.mm_per_step", self.mm_per_step, "columns of 1e-9 .. 1 mm per step")
         if abs(np.linalg.det(a)) < 1e-14 * max(1e-300, float(np.abs(a).max()) ** 2):
             raise ConfigError("calibration.mm_per_step", self.mm_per_step, "non-singular")
         o = np.asarray(self.origin_mm, float)
@@ -82,10 +81,12 @@ class StageCalibration:
         b = np.asarray(self.backlash_steps, float)
         if b.shape != (2,) or not np.isfinite(b).all() or (b < 0).any() or (b > 1e7).any():
             raise ConfigError("calibration.backlash_steps", self.backlash_steps, "two numbers >= 0")
-        for name, v, top in (("origin_sigma_mm", self.origin_sigma_mm, 10.0),
-                             ("scale_sigma", self.scale_sigma, 0.5)):
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) \
-                    or not (math.isfinite(v) and 0 <= v <= top):
+        for name, v, top in (("origin_sigma_mm", self.origin_sigma_mm, 10.0), ("scale_sigma", self.scale_sigma, 0.5)):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float, np.floating))
+                or not (math.isfinite(v) and 0 <= v <= top)
+            ):
                 raise ConfigError(f"calibration.{name}", v, f"a number in [0, {top}]")
             object.__setattr__(self, name, float(v))
         object.__setattr__(self, "mm_per_step", tuple(map(tuple, a.tolist())))
@@ -135,8 +136,15 @@ class StageCalibration:
         return np.asarray(self.origin_mm) + self.matrix @ np.asarray(steps, float)
 
     @classmethod
-    def nominal(cls, steps_per_mm, origin_mm=(0.0, 0.0), *, angle_rad: float = 0.0,
-                mirror_y: bool = False, backlash_steps=(0.0, 0.0)) -> StageCalibration:
+    def nominal(
+        cls,
+        steps_per_mm,
+        origin_mm=(0.0, 0.0),
+        *,
+        angle_rad: float = 0.0,
+        mirror_y: bool = False,
+        backlash_steps=(0.0, 0.0),
+    ) -> StageCalibration:
         """A calibration from nominal figures (axes along the screen axes)."""
         c, s = math.cos(angle_rad), math.sin(angle_rad)
         f = -1.0 if mirror_y else 1.0
@@ -145,30 +153,43 @@ class StageCalibration:
         return cls(a, origin_mm, backlash_steps)
 
     def with_origin(self, origin_mm) -> StageCalibration:
-        return StageCalibration(self.mm_per_step, origin_mm, self.backlash_steps,
-                                self.origin_sigma_mm, self.scale_sigma)
+        return StageCalibration(
+            self.mm_per_step, origin_mm, self.backlash_steps, self.origin_sigma_mm, self.scale_sigma
+        )
 
     # -- files ----------------------------------------------------------------------------
     def to_dict(self) -> dict:
-        return {"format": FORMAT, "version": VERSION,
-                "mm_per_step": [list(r) for r in self.mm_per_step],
-                "origin_mm": list(self.origin_mm), "backlash_steps": list(self.backlash_steps),
-                "origin_sigma_mm": self.origin_sigma_mm, "scale_sigma": self.scale_sigma,
-                # derived, for people reading the file:
-                "steps_per_mm": list(self.steps_per_mm),
-                "axis_angles_rad": list(self.axis_angles_rad),
-                "backlash_mm": list(self.backlash_mm), "mirrored": self.mirrored}
+        return {
+            "format": FORMAT,
+            "version": VERSION,
+            "mm_per_step": [list(r) for r in self.mm_per_step],
+            "origin_mm": list(self.origin_mm),
+            "backlash_steps": list(self.backlash_steps),
+            "origin_sigma_mm": self.origin_sigma_mm,
+            "scale_sigma": self.scale_sigma,
+            # derived, for people reading the file:
+            "steps_per_mm": list(self.steps_per_mm),
+            "axis_angles_rad": list(self.axis_angles_rad),
+            "backlash_mm": list(self.backlash_mm),
+            "mirrored": self.mirrored,
+        }
 
     @classmethod
     def from_dict(cls, d: dict) -> StageCalibration:
         if not isinstance(d, dict) or d.get("format") != FORMAT:
             raise CalibrationFileError(f"not a {FORMAT} file")
         if d.get("version") != VERSION:
-            raise CalibrationFileError(f"unsupported calibration version {d.get('version')!r} "
-                                       f"(this spiralpos reads {VERSION})")
+            raise CalibrationFileError(
+                f"unsupported calibration version {d.get('version')!r} (this spiralpos reads {VERSION})"
+            )
         try:
-            return cls(d["mm_per_step"], d["origin_mm"], d.get("backlash_steps", (0.0, 0.0)),
-                       d.get("origin_sigma_mm", 0.0), d.get("scale_sigma", 0.0))
+            return cls(
+                d["mm_per_step"],
+                d["origin_mm"],
+                d.get("backlash_steps", (0.0, 0.0)),
+                d.get("origin_sigma_mm", 0.0),
+                d.get("scale_sigma", 0.0),
+            )
         except (KeyError, TypeError, ValueError, ConfigError) as exc:
             raise CalibrationFileError(f"bad calibration file: {exc}") from None
 
@@ -183,8 +204,9 @@ class StageCalibration:
         path = Path(path)
         if path.exists() or path.is_symlink():
             if not force:
-                raise CalibrationFileError(f"{path} exists: not replaced (--force replaces it and "
-                                           f"keeps the old one as {path.name}.prev)")
+                raise CalibrationFileError(
+                    f"{path} exists: not replaced (--force replaces it and keeps the old one as {path.name}.prev)"
+                )
             if not path.is_file():
                 raise CalibrationFileError(f"{path} is not a regular file: not replaced")
             write_atomic(path.with_name(path.name + ".prev"), path.read_bytes())
@@ -225,9 +247,18 @@ class CalibrationResult:
         return self.status == "ok"
 
 
-def calibrate_stage(stage, camera, locate, *, move_mm: float = 2.0, backlash_move_mm: float = 0.05,
-                    repeats: int = 3, fix_retries: int = 5, move_timeout_s: float = 600.0,
-                    return_to_start: bool = True) -> CalibrationResult:
+def calibrate_stage(
+    stage,
+    camera,
+    locate,
+    *,
+    move_mm: float = 2.0,
+    backlash_move_mm: float = 0.05,
+    repeats: int = 3,
+    fix_retries: int = 5,
+    move_timeout_s: float = 600.0,
+    return_to_start: bool = True,
+) -> CalibrationResult:
     """Measure the stage-to-screen calibration with a few moves watched by the locator.
 
     Parameters
@@ -263,8 +294,11 @@ def calibrate_stage(stage, camera, locate, *, move_mm: float = 2.0, backlash_mov
     """
     if not (isinstance(move_mm, (int, float)) and math.isfinite(move_mm) and 0 < move_mm <= 25):
         raise ConfigError("calibrate.move_mm", move_mm, "in (0, 25] mm")
-    if not (isinstance(backlash_move_mm, (int, float)) and math.isfinite(backlash_move_mm)
-            and 0 < backlash_move_mm < move_mm):
+    if not (
+        isinstance(backlash_move_mm, (int, float))
+        and math.isfinite(backlash_move_mm)
+        and 0 < backlash_move_mm < move_mm
+    ):
         raise ConfigError("calibrate.backlash_move_mm", backlash_move_mm, f"in (0, {move_mm}) mm")
     if isinstance(repeats, bool) or not isinstance(repeats, int) or not 1 <= repeats <= 50:
         raise ConfigError("calibrate.repeats", repeats, "an integer in 1 .. 50")
@@ -313,20 +347,20 @@ def calibrate_stage(stage, camera, locate, *, move_mm: float = 2.0, backlash_mov
     i = 1
     for k in range(2):
         seq_len = (repeats + 1) + 2 * repeats + (1 if return_to_start else 0)
-        block = obs[i:i + seq_len]
+        block = obs[i : i + seq_len]
         prev = obs[i - 1]
         steps = []
         for cnt, xy, kk, d in block:
             steps.append((prev, (cnt, xy, kk, d)))
             prev = (cnt, xy, kk, d)
-        fwd = steps[1:repeats + 1]
+        fwd = steps[1 : repeats + 1]
         dc = np.array([b[0][k] - a[0][k] for a, b in fwd])
         dp = np.array([b[1] - a[1] for a, b in fwd])
         col = (dp.T @ dc) / (dc @ dc)  # least squares through the origin
         cols.append(col)
         residuals.extend(np.linalg.norm(dp - np.outer(dc, col), axis=1).tolist())
         unit = col / np.linalg.norm(col)
-        rev = steps[repeats + 1:repeats + 1 + 2 * repeats]
+        rev = steps[repeats + 1 : repeats + 1 + 2 * repeats]
         bl = []
         for a, b in rev:
             dck = b[0][k] - a[0][k]
@@ -337,8 +371,9 @@ def calibrate_stage(stage, camera, locate, *, move_mm: float = 2.0, backlash_mov
         i += seq_len
     a_mat = np.column_stack(cols)
     if abs(np.linalg.det(a_mat)) < 1e-3 * np.linalg.norm(cols[0]) * np.linalg.norm(cols[1]):
-        return CalibrationResult("failed", "the two axes move the view along the same line "
-                                 "(is an axis stalled?)", None, moves)
+        return CalibrationResult(
+            "failed", "the two axes move the view along the same line (is an axis stalled?)", None, moves
+        )
     # Origin from the observations that followed a forward move (play taken up the same way).
     origins = [xy - a_mat @ cnt for cnt, xy, kk, d in obs[1:] if d is not None and d > 0]
     origin = np.mean(origins, axis=0)
@@ -348,5 +383,6 @@ def calibrate_stage(stage, camera, locate, *, move_mm: float = 2.0, backlash_mov
     origin_sigma = float(np.sqrt(np.mean(np.sum((np.asarray(origins) - origin) ** 2, axis=1))))
     scale_sigma = (rms * 1e-3) / move_mm / math.sqrt(repeats)
     cal = StageCalibration(a_mat, origin, backlash, min(origin_sigma, 10.0), min(scale_sigma, 0.5))
-    return CalibrationResult("ok", "", cal, moves, rms, tuple(spread),
-                             tuple((tuple(c), tuple(xy)) for c, xy, _, _ in obs))
+    return CalibrationResult(
+        "ok", "", cal, moves, rms, tuple(spread), tuple((tuple(c), tuple(xy)) for c, xy, _, _ in obs)
+    )

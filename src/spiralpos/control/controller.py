@@ -53,11 +53,21 @@ from ..errors import ConfigError, DeviceError, LimitError
 from .calibration import StageCalibration
 from .sensing import FixSource, SensingError
 
-__all__ = ["Controller", "DeadReckoning", "MoveResult", "IterationRecord", "ControlError",
-           "default_tolerance_um"]
+__all__ = ["Controller", "DeadReckoning", "MoveResult", "IterationRecord", "ControlError", "default_tolerance_um"]
 
-CAUSES = ("no_fix", "frozen_camera", "camera_timeout", "camera_error", "stalled_axis", "not_converged",
-          "timeout", "limit", "inconsistent_fix", "command_bound", "halted")
+CAUSES = (
+    "no_fix",
+    "frozen_camera",
+    "camera_timeout",
+    "camera_error",
+    "stalled_axis",
+    "not_converged",
+    "timeout",
+    "limit",
+    "inconsistent_fix",
+    "command_bound",
+    "halted",
+)
 
 
 @dataclass(frozen=True)
@@ -112,9 +122,22 @@ class MoveResult:
         return self.status == "ok"
 
     def to_dict(self, *, trace: bool = False) -> dict:
-        d = {k: getattr(self, k) for k in ("status", "reason", "target_x_mm", "target_y_mm",
-                                            "x_mm", "y_mm", "error_um", "tolerance_um",
-                                            "iterations", "seconds", "wall_seconds")}
+        d = {
+            k: getattr(self, k)
+            for k in (
+                "status",
+                "reason",
+                "target_x_mm",
+                "target_y_mm",
+                "x_mm",
+                "y_mm",
+                "error_um",
+                "tolerance_um",
+                "iterations",
+                "seconds",
+                "wall_seconds",
+            )
+        }
         d["steps_commanded"] = list(self.steps_commanded)
         if trace:
             d["trace"] = [asdict(r) for r in self.trace]
@@ -127,8 +150,9 @@ class ControlError(DeviceError):
     def __init__(self, result: MoveResult):
         self.result = result
         self.cause = result.status
-        super().__init__(f"move to ({result.target_x_mm:.4f}, {result.target_y_mm:.4f}) mm failed: "
-                         f"{result.status}: {result.reason}")
+        super().__init__(
+            f"move to ({result.target_x_mm:.4f}, {result.target_y_mm:.4f}) mm failed: {result.status}: {result.reason}"
+        )
 
 
 def default_tolerance_um(calibration: StageCalibration) -> float:
@@ -150,8 +174,11 @@ def default_tolerance_um(calibration: StageCalibration) -> float:
 def _finite_target(x_mm, y_mm):
     out = []
     for name, v in (("target.x_mm", x_mm), ("target.y_mm", y_mm)):
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
-                or not math.isfinite(float(v)):
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, (int, float, np.integer, np.floating))
+            or not math.isfinite(float(v))
+        ):
             raise ConfigError(name, v, "a finite number of mm")
         out.append(float(v))
     return out
@@ -219,15 +246,34 @@ class Controller:
         0.25 mm, well below the 3 mm a wrong fix was once trusted with.
     """
 
-    def __init__(self, stage, camera, locate, calibration: StageCalibration, *, clock=None,
-                 max_iterations: int = 25, max_seconds: float = 3600.0, fix_retries: int = 5,
-                 frozen_retries: int = 3, approach=(1, 1), overshoot_margin_steps: int = 8,
-                 stall_fraction: float = 0.2, stall_min_steps: int = 40, stall_iterations: int = 2,
-                 move_timeout_s: float | None = None, rereference: bool = True,
-                 takeup_fraction: float = 0.75, confidence_sigmas: float = 2.0,
-                 gate_floor_mm: float = 0.02, gate_sigmas: float = 5.0,
-                 missed_step_budget: float = 0.1, inconsistent_retries: int = 2,
-                 max_command_steps: int | None = None, start_gate_mm: float = 0.25):
+    def __init__(
+        self,
+        stage,
+        camera,
+        locate,
+        calibration: StageCalibration,
+        *,
+        clock=None,
+        max_iterations: int = 25,
+        max_seconds: float = 3600.0,
+        fix_retries: int = 5,
+        frozen_retries: int = 3,
+        approach=(1, 1),
+        overshoot_margin_steps: int = 8,
+        stall_fraction: float = 0.2,
+        stall_min_steps: int = 40,
+        stall_iterations: int = 2,
+        move_timeout_s: float | None = None,
+        rereference: bool = True,
+        takeup_fraction: float = 0.75,
+        confidence_sigmas: float = 2.0,
+        gate_floor_mm: float = 0.02,
+        gate_sigmas: float = 5.0,
+        missed_step_budget: float = 0.1,
+        inconsistent_retries: int = 2,
+        max_command_steps: int | None = None,
+        start_gate_mm: float = 0.25,
+    ):
         if not isinstance(calibration, StageCalibration):
             raise ConfigError("control.calibration", type(calibration).__name__, "a StageCalibration")
         if isinstance(max_iterations, bool) or not isinstance(max_iterations, int) or not 1 <= max_iterations <= 10_000:
@@ -259,28 +305,45 @@ class Controller:
         self.round_bias = 0.3
         self.prior_max_uncertainty_mm = 0.015  # a fifth of the phone LCD's 78 um pitch
         self.confidence_sigmas = float(confidence_sigmas)
-        for name, v, ok in (("gate_floor_mm", gate_floor_mm, lambda v: 0 < v <= 10),
-                            ("gate_sigmas", gate_sigmas, lambda v: 0 <= v <= 100),
-                            ("missed_step_budget", missed_step_budget, lambda v: 0 <= v < 1),
-                            ("start_gate_mm", start_gate_mm, lambda v: 0 <= v <= 10)):
+        for name, v, ok in (
+            ("gate_floor_mm", gate_floor_mm, lambda v: 0 < v <= 10),
+            ("gate_sigmas", gate_sigmas, lambda v: 0 <= v <= 100),
+            ("missed_step_budget", missed_step_budget, lambda v: 0 <= v < 1),
+            ("start_gate_mm", start_gate_mm, lambda v: 0 <= v <= 10),
+        ):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not ok(v):
-                raise ConfigError(f"control.{name}", v, {"gate_floor_mm": "in (0, 10] mm",
-                                                         "gate_sigmas": "in [0, 100]",
-                                                         "missed_step_budget": "in [0, 1)",
-                                                         "start_gate_mm": "in [0, 10] mm"}[name])
-        if isinstance(inconsistent_retries, bool) or not isinstance(inconsistent_retries, int) \
-                or not 0 <= inconsistent_retries <= 100:
+                raise ConfigError(
+                    f"control.{name}",
+                    v,
+                    {
+                        "gate_floor_mm": "in (0, 10] mm",
+                        "gate_sigmas": "in [0, 100]",
+                        "missed_step_budget": "in [0, 1)",
+                        "start_gate_mm": "in [0, 10] mm",
+                    }[name],
+                )
+        if (
+            isinstance(inconsistent_retries, bool)
+            or not isinstance(inconsistent_retries, int)
+            or not 0 <= inconsistent_retries <= 100
+        ):
             raise ConfigError("control.inconsistent_retries", inconsistent_retries, "an integer in 0 .. 100")
         span = max(hi - lo for lo, hi in stage.limits_steps)
         if max_command_steps is None:
             max_command_steps = span
-        if isinstance(max_command_steps, bool) or not isinstance(max_command_steps, int) \
-                or not 1 <= max_command_steps <= span:
-            raise ConfigError("control.max_command_steps", max_command_steps,
-                              f"an integer in 1 .. {span} (the span of the soft limits)")
+        if (
+            isinstance(max_command_steps, bool)
+            or not isinstance(max_command_steps, int)
+            or not 1 <= max_command_steps <= span
+        ):
+            raise ConfigError(
+                "control.max_command_steps",
+                max_command_steps,
+                f"an integer in 1 .. {span} (the span of the soft limits)",
+            )
         self.gate_floor_mm = float(gate_floor_mm)
         self.start_gate_mm = float(start_gate_mm)
-        self._confirmed = False   # has a fix confirmed the counters yet?
+        self._confirmed = False  # has a fix confirmed the counters yet?
         self.gate_sigmas = float(gate_sigmas)
         self.missed_step_budget = float(missed_step_budget)
         self.inconsistent_retries = inconsistent_retries
@@ -333,8 +396,7 @@ class Controller:
             return None
         d_mm = self.calibration.matrix @ np.asarray(command_steps, float)
         # missed steps (a few %), backlash and the calibration's error bound the prediction
-        uncertainty_mm = 0.1 * float(np.hypot(*d_mm)) + max(self.calibration.backlash_mm) \
-            + 1e-3
+        uncertainty_mm = 0.1 * float(np.hypot(*d_mm)) + max(self.calibration.backlash_mm) + 1e-3
         if uncertainty_mm > self.prior_max_uncertainty_mm:
             return None
         return Pose(fix.x_mm + float(d_mm[0]), fix.y_mm + float(d_mm[1]), theta, scale)
@@ -356,8 +418,13 @@ class Controller:
         sig_mm = float(np.hypot(*[v if math.isfinite(v) else 0.0 for v in sig])) if sig else 0.0
         cal = self.calibration
         start = 0.0 if self._confirmed else self.start_gate_mm + self.gate_sigmas * cal.origin_sigma_mm
-        return (self.gate_floor_mm + self.gate_sigmas * sig_mm + float(np.hypot(*cal.backlash_mm))
-                + (self.missed_step_budget + self.gate_sigmas * cal.scale_sigma) * travel_mm + start)
+        return (
+            self.gate_floor_mm
+            + self.gate_sigmas * sig_mm
+            + float(np.hypot(*cal.backlash_mm))
+            + (self.missed_step_budget + self.gate_sigmas * cal.scale_sigma) * travel_mm
+            + start
+        )
 
     def fix_offset_mm(self, fix) -> float:
         """Distance of a fix from where the counters put the camera, mm."""
@@ -375,9 +442,14 @@ class Controller:
         off, gate = self.fix_offset_mm(fix), self.gate_mm(fix)
         if not off <= gate:
             self.fixes_refused += 1
-            raise ControlError(self._bare_result(
-                "inconsistent_fix", f"fix ({fix.x_mm:.4f}, {fix.y_mm:.4f}) mm is {off:.4f} mm from "
-                f"where the counters put the camera (gate {gate:.4f} mm); counters kept", fix))
+            raise ControlError(
+                self._bare_result(
+                    "inconsistent_fix",
+                    f"fix ({fix.x_mm:.4f}, {fix.y_mm:.4f}) mm is {off:.4f} mm from "
+                    f"where the counters put the camera (gate {gate:.4f} mm); counters kept",
+                    fix,
+                )
+            )
         return self._set_counters_from(fix)
 
     def _set_counters_from(self, fix) -> tuple[int, int]:
@@ -406,25 +478,34 @@ class Controller:
         spread = float(np.hypot(*(xy.max(0) - xy.min(0))))
         gate = self.gate_mm(fixes[0], travel_steps=(0, 0))
         if not spread <= gate:
-            raise ControlError(self._bare_result(
-                "inconsistent_fix", f"{n} fixes spread over {spread:.4f} mm (more than {gate:.4f} mm); "
-                "counters kept", fixes[-1]))
+            raise ControlError(
+                self._bare_result(
+                    "inconsistent_fix",
+                    f"{n} fixes spread over {spread:.4f} mm (more than {gate:.4f} mm); counters kept",
+                    fixes[-1],
+                )
+            )
         mean = xy.mean(0)
         c = self.calibration.screen_to_steps(mean)
         for k, ax in enumerate(AXES):
             lo, hi = self.stage.limits_steps[k]
             if not lo <= c[k] <= hi:
-                raise ControlError(self._bare_result(
-                    "inconsistent_fix", f"the fixes put {ax} at counter {c[k]:.0f}, outside the soft "
-                    f"limits [{lo}, {hi}]; counters kept", fixes[-1]))
+                raise ControlError(
+                    self._bare_result(
+                        "inconsistent_fix",
+                        f"the fixes put {ax} at counter {c[k]:.0f}, outside the soft "
+                        f"limits [{lo}, {hi}]; counters kept",
+                        fixes[-1],
+                    )
+                )
         from types import SimpleNamespace
+
         return self._set_counters_from(SimpleNamespace(x_mm=float(mean[0]), y_mm=float(mean[1])))
 
     def _bare_result(self, status, reason, fix=None) -> MoveResult:
         x = fix.x_mm if fix is not None else math.nan
         y = fix.y_mm if fix is not None else math.nan
-        return MoveResult(status, reason, math.nan, math.nan, x, y, math.nan, math.nan, 0, 0.0, 0.0,
-                          (0, 0), ())
+        return MoveResult(status, reason, math.nan, math.nan, x, y, math.nan, math.nan, 0, 0.0, 0.0, (0, 0), ())
 
     # -- halt -------------------------------------------------------------------------------------
     def halt(self) -> None:
@@ -448,7 +529,8 @@ class Controller:
             if not (lo <= need_lo and need_hi <= hi):
                 raise LimitError(
                     f"target ({x_mm:.4f}, {y_mm:.4f}) mm needs {ax} counter {c[k]:.0f} steps, outside "
-                    f"the soft limits [{lo}, {hi}] (with {over[k]} steps of approach room); nothing moved")
+                    f"the soft limits [{lo}, {hi}] (with {over[k]} steps of approach room); nothing moved"
+                )
         return (int(round(c[0])), int(round(c[1])))
 
     def reachable_box_mm(self, margin_steps: int = 0) -> np.ndarray:
@@ -459,8 +541,9 @@ class Controller:
         return np.array([self.calibration.steps_to_screen(p) for p in pts])
 
     # -- the loop -------------------------------------------------------------------------------
-    def move_to(self, x_mm: float, y_mm: float, tolerance_um: float | None = None, *,
-                cancel: threading.Event | None = None) -> MoveResult:
+    def move_to(
+        self, x_mm: float, y_mm: float, tolerance_um: float | None = None, *, cancel: threading.Event | None = None
+    ) -> MoveResult:
         """Drive the camera to screen point (x, y) mm within ``tolerance_um``.
 
         ``cancel`` (optional): an event that ends the move as :meth:`halt` does, also if it
@@ -480,13 +563,19 @@ class Controller:
         if tolerance_um is None:
             tol = default_tolerance_um(self.calibration)
         else:
-            if isinstance(tolerance_um, bool) or not isinstance(tolerance_um, (int, float)) \
-                    or not math.isfinite(tolerance_um) or tolerance_um <= 0:
+            if (
+                isinstance(tolerance_um, bool)
+                or not isinstance(tolerance_um, (int, float))
+                or not math.isfinite(tolerance_um)
+                or tolerance_um <= 0
+            ):
                 raise ConfigError("tolerance_um", tolerance_um, "a finite number > 0")
             if tolerance_um < step_um / math.sqrt(2):
-                raise ConfigError("tolerance_um", tolerance_um,
-                                  f">= {step_um / math.sqrt(2):.3f} um (0.71 step of this stage; "
-                                  f"a step is {step_um:.3f} um)")
+                raise ConfigError(
+                    "tolerance_um",
+                    tolerance_um,
+                    f">= {step_um / math.sqrt(2):.3f} um (0.71 step of this stage; a step is {step_um:.3f} um)",
+                )
             tol = float(tolerance_um)
         # Cheap check first, from the calibration alone: nothing is grabbed or moved.
         self.target_steps(tx, ty)
@@ -514,21 +603,35 @@ class Controller:
         trace: list[IterationRecord] = []
         sent = [0, 0]
         stall_count = [0, 0]
-        shift_total = np.zeros(2)   # re-references of this move, steps (signed)
+        shift_total = np.zeros(2)  # re-references of this move, steps (signed)
         fix = None
         frame = None
         iteration = 0
         nofix0 = self.fixes.no_fix_frames
         reref = (0, 0)
-        start_allowance = 0.0 if self._confirmed else \
-            self.start_gate_mm + self.gate_sigmas * self.calibration.origin_sigma_mm
+        start_allowance = (
+            0.0 if self._confirmed else self.start_gate_mm + self.gate_sigmas * self.calibration.origin_sigma_mm
+        )
 
         def finish(status, reason):
             x = fix.x_mm if fix is not None else math.nan
             y = fix.y_mm if fix is not None else math.nan
             err = float(np.hypot(x - tx, y - ty)) * 1e3 if fix is not None else math.nan
-            res = MoveResult(status, reason, tx, ty, x, y, err, tol, iteration,
-                             self.clock() - t0, time.perf_counter() - w0, tuple(sent), tuple(trace))
+            res = MoveResult(
+                status,
+                reason,
+                tx,
+                ty,
+                x,
+                y,
+                err,
+                tol,
+                iteration,
+                self.clock() - t0,
+                time.perf_counter() - w0,
+                tuple(sent),
+                tuple(trace),
+            )
             if status != "ok":
                 try:
                     self.stage.stop()
@@ -565,12 +668,17 @@ class Controller:
                 self.fixes_refused += 1
                 if stalled:
                     ax, seen, expect = stalled[0]
-                    finish("stalled_axis", f"{ax} axis moved {seen:.0f} of {expect} steps commanded: "
-                                           "stalled or disconnected (fixes outside the gate: counters kept)")
-                finish("inconsistent_fix",
-                       f"{self.inconsistent_retries + 1} fixes in a row, the last at ({fix.x_mm:.4f}, "
-                       f"{fix.y_mm:.4f}) mm, are {off:.4f} mm from where the counters put the camera "
-                       f"(gate {gate:.4f} mm); not used, counters kept")
+                    finish(
+                        "stalled_axis",
+                        f"{ax} axis moved {seen:.0f} of {expect} steps commanded: "
+                        "stalled or disconnected (fixes outside the gate: counters kept)",
+                    )
+                finish(
+                    "inconsistent_fix",
+                    f"{self.inconsistent_retries + 1} fixes in a row, the last at ({fix.x_mm:.4f}, "
+                    f"{fix.y_mm:.4f}) mm, are {off:.4f} mm from where the counters put the camera "
+                    f"(gate {gate:.4f} mm); not used, counters kept",
+                )
             if not self.rereference:
                 return (0, 0)
             d = self._set_counters_from(fix)
@@ -579,8 +687,11 @@ class Controller:
             total_gate = self.gate_mm(fix, travel_steps=sent) + start_allowance
             shift_mm = float(np.hypot(*(self.calibration.matrix @ shift_total)))
             if shift_mm > total_gate:
-                finish("inconsistent_fix", f"the fixes of this move moved the counters by "
-                                           f"{shift_mm:.4f} mm in all, more than {total_gate:.4f} mm")
+                finish(
+                    "inconsistent_fix",
+                    f"the fixes of this move moved the counters by "
+                    f"{shift_mm:.4f} mm in all, more than {total_gate:.4f} mm",
+                )
             return d
 
         reref = gated()
@@ -594,10 +705,28 @@ class Controller:
             nofix0 = self.fixes.no_fix_frames
 
             def record(cmd=(0, 0), bl=(0, 0), note=""):
-                trace.append(IterationRecord(
-                    len(trace), self.clock() - t0, frame.index, fix.x_mm, fix.y_mm,
-                    e_mm[0] * 1e3, e_mm[1] * 1e3, err_um, counter[0], counter[1],
-                    int(cmd[0]), int(cmd[1]), int(bl[0]), int(bl[1]), reref[0], reref[1], nofix, note))
+                trace.append(
+                    IterationRecord(
+                        len(trace),
+                        self.clock() - t0,
+                        frame.index,
+                        fix.x_mm,
+                        fix.y_mm,
+                        e_mm[0] * 1e3,
+                        e_mm[1] * 1e3,
+                        err_um,
+                        counter[0],
+                        counter[1],
+                        int(cmd[0]),
+                        int(cmd[1]),
+                        int(bl[0]),
+                        int(bl[1]),
+                        reref[0],
+                        reref[1],
+                        nofix,
+                        note,
+                    )
+                )
 
             # Done only when the fix is confidently inside: its own uncertainty counts.
             sig = [getattr(fix, n, math.nan) for n in ("sigma_x_mm", "sigma_y_mm")]
@@ -607,12 +736,14 @@ class Controller:
                 return finish("ok", "")
             if iteration >= self.max_iterations:
                 record(note="iteration limit")
-                return finish("not_converged", f"error {err_um:.3f} um after {iteration} commands "
-                                               f"(tolerance {tol:.3f} um)")
+                return finish(
+                    "not_converged", f"error {err_um:.3f} um after {iteration} commands (tolerance {tol:.3f} um)"
+                )
             if self.clock() - t0 > self.max_seconds:
                 record(note="time limit")
-                return finish("timeout", f"error {err_um:.3f} um after {self.clock() - t0:.1f} s "
-                                         f"(limit {self.max_seconds:g} s)")
+                return finish(
+                    "timeout", f"error {err_um:.3f} um after {self.clock() - t0:.1f} s (limit {self.max_seconds:g} s)"
+                )
             dc = self.calibration.delta_to_steps(e_mm)
             # Round towards zero (a little past 0.5 step): the approach stays on its side of
             # the target instead of hopping over it and having to turn round.
@@ -642,19 +773,21 @@ class Controller:
             need = np.abs(self.calibration.screen_to_steps(target) - np.asarray(counter, float))
             slack = A_inv_abs @ np.full(2, self.gate_mm(fix))
             for k in range(2):
-                bound = min(self.max_command_steps,
-                            int(math.ceil(need[k] + slack[k])) + over[k] + abs(bl[k]) + 2)
+                bound = min(self.max_command_steps, int(math.ceil(need[k] + slack[k])) + over[k] + abs(bl[k]) + 2)
                 if abs(total[k]) > bound:
                     record(cmd, bl, "refused: command too long")
-                    return finish("command_bound", f"{AXES[k]} command of {total[k]} steps is longer "
-                                                   f"than the bound of {bound} steps; nothing sent")
+                    return finish(
+                        "command_bound",
+                        f"{AXES[k]} command of {total[k]} steps is longer "
+                        f"than the bound of {bound} steps; nothing sent",
+                    )
             try:
                 self.stage.check_target((counter[0] + total[0], counter[1] + total[1]))
             except LimitError as exc:
                 record(cmd, bl, "refused: outside the soft limits")
                 return finish("limit", str(exc))
             record(total, bl, "; ".join(notes))
-            with self._command_lock:   # halt() can not slip between this check and the send
+            with self._command_lock:  # halt() can not slip between this check and the send
                 check_cancel()
                 st = self.stage.move_by_steps(*total)
             for k in range(2):
@@ -699,11 +832,14 @@ class Controller:
                     stall_count[k] += 1
                     if stall_count[k] >= self.stall_iterations:
                         record(note=f"{AXES[k]} axis does not follow")
-                        return finish("stalled_axis",
-                                      f"{AXES[k]} axis moved {seen_k:.0f} of {expect} steps commanded "
-                                      f"({stall_count[k]} commands in a row): stalled or disconnected")
+                        return finish(
+                            "stalled_axis",
+                            f"{AXES[k]} axis moved {seen_k:.0f} of {expect} steps commanded "
+                            f"({stall_count[k]} commands in a row): stalled or disconnected",
+                        )
                 else:
                     stall_count[k] = 0
+
 
 class DeadReckoning:
     """The incremental comparison: converts the target to counters and trusts them.
@@ -712,8 +848,16 @@ class DeadReckoning:
     looks: missed steps and a power cycle go unnoticed.
     """
 
-    def __init__(self, stage, calibration: StageCalibration, *, clock=None, approach=(1, 1),
-                 overshoot_margin_steps: int = 8, move_timeout_s: float = 3600.0):
+    def __init__(
+        self,
+        stage,
+        calibration: StageCalibration,
+        *,
+        clock=None,
+        approach=(1, 1),
+        overshoot_margin_steps: int = 8,
+        move_timeout_s: float = 3600.0,
+    ):
         self.stage = stage
         self.calibration = calibration
         self.clock = clock if clock is not None else time.monotonic
@@ -744,6 +888,18 @@ class DeadReckoning:
                 sent[k] += abs(s[k] - p[k])
         believed = self.calibration.steps_to_screen(self.stage.position_steps())
         err = float(np.hypot(believed[0] - tx, believed[1] - ty)) * 1e3
-        return MoveResult("ok", "dead reckoning (position believed, not measured)", tx, ty,
-                          float(believed[0]), float(believed[1]), err, math.nan, len(stops),
-                          self.clock() - t0, time.perf_counter() - w0, tuple(sent), ())
+        return MoveResult(
+            "ok",
+            "dead reckoning (position believed, not measured)",
+            tx,
+            ty,
+            float(believed[0]),
+            float(believed[1]),
+            err,
+            math.nan,
+            len(stops),
+            self.clock() - t0,
+            time.perf_counter() - w0,
+            tuple(sent),
+            (),
+        )

@@ -26,9 +26,20 @@ from .rig import sim_rig
 __all__ = ["DemoResult", "run_demo"]
 
 #: the tour, as fractions of the reachable box (a star through the spiral's centre)
-_TOUR_FRACTIONS = ((0.10, 0.10), (0.90, 0.15), (0.50, 0.50), (0.15, 0.90), (0.85, 0.85),
-                   (0.30, 0.45), (0.95, 0.55), (0.05, 0.60), (0.60, 0.05), (0.45, 0.95),
-                   (0.75, 0.35), (0.50, 0.52))
+_TOUR_FRACTIONS = (
+    (0.10, 0.10),
+    (0.90, 0.15),
+    (0.50, 0.50),
+    (0.15, 0.90),
+    (0.85, 0.85),
+    (0.30, 0.45),
+    (0.95, 0.55),
+    (0.05, 0.60),
+    (0.60, 0.05),
+    (0.45, 0.95),
+    (0.75, 0.35),
+    (0.50, 0.52),
+)
 _POWER_CYCLE_AFTER = 6  # moves
 
 
@@ -64,15 +75,13 @@ def _report(progress, i, n, msg):
 
 
 def _rig(seed, locator, *, missed=0.05):
-    rig = sim_rig(seed, missed_step_probability=missed, backlash_um=3.0, drop_probability=0.02,
-                  locator=locator)
+    rig = sim_rig(seed, missed_step_probability=missed, backlash_um=3.0, drop_probability=0.02, locator=locator)
     rig.stage.enable()
     rig.camera.open()
     return rig
 
 
-def run_demo(out_dir, *, faults: bool = False, seed: int = 0, progress=None,
-             locator: str = "real") -> DemoResult:
+def run_demo(out_dir, *, faults: bool = False, seed: int = 0, progress=None, locator: str = "real") -> DemoResult:
     """Run the closed-loop demo on the simulated rig and write ``control-demo*.png``/``.json``.
 
     Parameters
@@ -123,22 +132,38 @@ def _tour_demo(out: Path, seed: int, progress, locator) -> DemoResult:
     for i, (x, y) in enumerate(_tour(ctl)):
         res = ctl.move_to(x, y)
         true_err = float(np.hypot(*(rig.true_xy_mm() - (x, y)))) * 1e3
-        moves.append({"target_mm": [x, y], "status": res.status, "error_um": res.error_um,
-                      "true_error_um": true_err, "iterations": res.iterations,
-                      "seconds": res.seconds})
+        moves.append(
+            {
+                "target_mm": [x, y],
+                "status": res.status,
+                "error_um": res.error_um,
+                "true_error_um": true_err,
+                "iterations": res.iterations,
+                "seconds": res.seconds,
+            }
+        )
         traces.append(res)
-        _report(progress, i + 2, n_steps, f"move {i + 1}: ({x:.3f}, {y:.3f}) mm, true error "
-                                          f"{true_err:.3f} um, {res.iterations} iterations")
+        _report(
+            progress,
+            i + 2,
+            n_steps,
+            f"move {i + 1}: ({x:.3f}, {y:.3f}) mm, true error {true_err:.3f} um, {res.iterations} iterations",
+        )
     tol = traces[0].tolerance_um
     errs = np.array([m["true_error_um"] for m in moves])
     its = np.array([m["iterations"] for m in moves])
     summary = {
-        "moves": len(moves), "tolerance_um": tol, "all_within_tolerance": bool((errs <= tol).all()),
-        "max_true_error_um": float(errs.max()), "mean_iterations": float(its.mean()),
-        "max_iterations": int(its.max()), "simulated_seconds": float(sum(m["seconds"] for m in moves)),
+        "moves": len(moves),
+        "tolerance_um": tol,
+        "all_within_tolerance": bool((errs <= tol).all()),
+        "max_true_error_um": float(errs.max()),
+        "mean_iterations": float(its.mean()),
+        "max_iterations": int(its.max()),
+        "simulated_seconds": float(sum(m["seconds"] for m in moves)),
         "frames_dropped": rig.camera.frames_dropped,
         "steps_missed": [int(v) for v in rig.stage.steps_missed],
-        "calibration": cal.to_dict(), "true_calibration": rig.true_calibration().to_dict(),
+        "calibration": cal.to_dict(),
+        "true_calibration": rig.true_calibration().to_dict(),
         "locator": getattr(rig.locate, "name", rig.locator_name),
     }
     plot = out / "control-demo.png"
@@ -157,8 +182,9 @@ def _tour_demo(out: Path, seed: int, progress, locator) -> DemoResult:
         f"(worst {errs.max():.3f} um), {its.mean():.1f} iterations on average (max {its.max()})",
         f"plot: {plot}",
     )
-    return DemoResult(summary["all_within_tolerance"], False, seed, summary["locator"], plot, jpath,
-                      tuple(moves), summary, lines)
+    return DemoResult(
+        summary["all_within_tolerance"], False, seed, summary["locator"], plot, jpath, tuple(moves), summary, lines
+    )
 
 
 def _fault_demo(out: Path, seed: int, progress, locator) -> DemoResult:
@@ -184,32 +210,52 @@ def _fault_demo(out: Path, seed: int, progress, locator) -> DemoResult:
             res = dr.move_to(x, y) if mode == "dead_reckoning" else ctl.move_to(x, y)
             true_xy = rig.true_xy_mm()
             err = float(np.hypot(*(true_xy - (x, y)))) * 1e3
-            rows.append({"target_mm": [x, y], "true_mm": [float(v) for v in true_xy],
-                         "true_error_um": err, "believed_error_um": res.error_um,
-                         "iterations": res.iterations, "power_cycled_before": i == _POWER_CYCLE_AFTER})
+            rows.append(
+                {
+                    "target_mm": [x, y],
+                    "true_mm": [float(v) for v in true_xy],
+                    "true_error_um": err,
+                    "believed_error_um": res.error_um,
+                    "iterations": res.iterations,
+                    "power_cycled_before": i == _POWER_CYCLE_AFTER,
+                }
+            )
             done += 1
             _report(progress, done, n_steps, f"{mode.replace('_', ' ')} move {i + 1}: true error {err:.3f} um")
-        runs[mode] = {"rows": rows, "blocked_steps": [int(v) for v in rig.stage.steps_blocked],
-                      "tolerance_um": default_tolerance_um(cal),
-                      "locator": getattr(rig.locate, "name", rig.locator_name)}
+        runs[mode] = {
+            "rows": rows,
+            "blocked_steps": [int(v) for v in rig.stage.steps_blocked],
+            "tolerance_um": default_tolerance_um(cal),
+            "locator": getattr(rig.locate, "name", rig.locator_name),
+        }
     dr_err = np.array([r["true_error_um"] for r in runs["dead_reckoning"]["rows"]])
     ab_err = np.array([r["true_error_um"] for r in runs["absolute"]["rows"]])
     tol = runs["absolute"]["tolerance_um"]
     k = _POWER_CYCLE_AFTER
     summary = {
-        "moves": len(ab_err), "power_cycle_before_move": k + 1, "tolerance_um": tol,
-        "dead_reckoning_error_um": {"before_power_cycle_max": float(dr_err[:k].max()),
-                                    "after_power_cycle_max": float(dr_err[k:].max()),
-                                    "final": float(dr_err[-1])},
+        "moves": len(ab_err),
+        "power_cycle_before_move": k + 1,
+        "tolerance_um": tol,
+        "dead_reckoning_error_um": {
+            "before_power_cycle_max": float(dr_err[:k].max()),
+            "after_power_cycle_max": float(dr_err[k:].max()),
+            "final": float(dr_err[-1]),
+        },
         "absolute_error_um": {"max": float(ab_err.max()), "final": float(ab_err[-1])},
         "absolute_all_within_tolerance": bool((ab_err <= tol).all()),
         "drift_ratio_final": float(dr_err[-1] / max(ab_err[-1], 1e-6)),
         "dead_reckoning_steps_blocked_by_end_stops": runs["dead_reckoning"]["blocked_steps"],
     }
-    moves = tuple({"target_mm": a["target_mm"], "dead_reckoning_error_um": d["true_error_um"],
-                   "absolute_error_um": a["true_error_um"], "absolute_iterations": a["iterations"],
-                   "power_cycled_before": a["power_cycled_before"]}
-                  for d, a in zip(runs["dead_reckoning"]["rows"], runs["absolute"]["rows"]))
+    moves = tuple(
+        {
+            "target_mm": a["target_mm"],
+            "dead_reckoning_error_um": d["true_error_um"],
+            "absolute_error_um": a["true_error_um"],
+            "absolute_iterations": a["iterations"],
+            "power_cycled_before": a["power_cycled_before"],
+        }
+        for d, a in zip(runs["dead_reckoning"]["rows"], runs["absolute"]["rows"])
+    )
     plot = out / "control-demo-faults.png"
     _plot_faults(plot, runs, tol, k)
     jpath = out / "control-demo-faults.json"
@@ -225,12 +271,22 @@ def _fault_demo(out: Path, seed: int, progress, locator) -> DemoResult:
         f"{summary['absolute_all_within_tolerance']}",
         f"plot: {plot}",
     )
-    return DemoResult(summary["absolute_all_within_tolerance"], True, seed,
-                      runs["absolute"]["locator"], plot, jpath, moves, summary, lines)
+    return DemoResult(
+        summary["absolute_all_within_tolerance"],
+        True,
+        seed,
+        runs["absolute"]["locator"],
+        plot,
+        jpath,
+        moves,
+        summary,
+        lines,
+    )
 
 
 def _thumbnail(pattern, step: int = 4):
     import cv2
+
     fb = pattern.framebuffer
     h, w = fb.shape[0] // step, fb.shape[1] // step
     # area averaging: plain decimation would draw moire instead of the spiral
@@ -239,6 +295,7 @@ def _thumbnail(pattern, step: int = 4):
 
 def _plot_tour(path, rig, ctl, moves, traces, tol):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -249,8 +306,7 @@ def _plot_tour(path, rig, ctl, moves, traces, tol):
     last = rig.camera._last
     show_frame = last is not None and last.image.shape[0] >= 64
     fig = plt.figure(figsize=(16 if show_frame else 12, 5.2), constrained_layout=True)
-    gs = fig.add_gridspec(1, 3 if show_frame else 2,
-                          width_ratios=(1.55, 1, 0.9) if show_frame else (1.55, 1))
+    gs = fig.add_gridspec(1, 3 if show_frame else 2, width_ratios=(1.55, 1, 0.9) if show_frame else (1.55, 1))
     ax = fig.add_subplot(gs[0])
     ax.imshow(img, cmap="gray", extent=(0, img.shape[1] * px, img.shape[0] * px, 0), vmin=0, vmax=255)
     box = ctl.reachable_box_mm(0)
@@ -276,16 +332,18 @@ def _plot_tour(path, rig, ctl, moves, traces, tol):
     ax2.text(0.2, tol * 1.3, f"tolerance {tol:.2f} um", fontsize=8)
     ax2.set_xlabel("iteration")
     ax2.set_ylabel("distance to target from the fix (um)")
-    ax2.set_title("convergence of each move\n(5 % missed steps, 3 um backlash, 2 % dropped frames)",
-                  fontsize=10)
+    ax2.set_title("convergence of each move\n(5 % missed steps, 3 um backlash, 2 % dropped frames)", fontsize=10)
     ax2.legend(fontsize=7, ncol=2)
     if show_frame:
         ax3 = fig.add_subplot(gs[2])
         ax3.imshow(last.image, cmap="gray")
         f = traces[-1]
-        ax3.set_title(f"the camera's last frame (twin, {last.image.shape[1]} x {last.image.shape[0]})\n"
-                      f"fix ({f.x_mm:.5f}, {f.y_mm:.5f}) mm, true error "
-                      f"{moves[-1]['true_error_um']:.3f} um", fontsize=9)
+        ax3.set_title(
+            f"the camera's last frame (twin, {last.image.shape[1]} x {last.image.shape[0]})\n"
+            f"fix ({f.x_mm:.5f}, {f.y_mm:.5f}) mm, true error "
+            f"{moves[-1]['true_error_um']:.3f} um",
+            fontsize=9,
+        )
         ax3.set_xticks([])
         ax3.set_yticks([])
     fig.savefig(path, dpi=110)
@@ -294,6 +352,7 @@ def _plot_tour(path, rig, ctl, moves, traces, tol):
 
 def _plot_faults(path, runs, tol, k):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -301,10 +360,12 @@ def _plot_faults(path, runs, tol, k):
     ab = runs["absolute"]["rows"]
     n = np.arange(1, len(dr) + 1)
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
-    a1.semilogy(n, [max(r["true_error_um"], 1e-3) for r in dr], "s-", color="tab:red",
-                label="dead reckoning (counting steps)")
-    a1.semilogy(n, [max(r["true_error_um"], 1e-3) for r in ab], "o-", color="tab:green",
-                label="closed on the absolute locator")
+    a1.semilogy(
+        n, [max(r["true_error_um"], 1e-3) for r in dr], "s-", color="tab:red", label="dead reckoning (counting steps)"
+    )
+    a1.semilogy(
+        n, [max(r["true_error_um"], 1e-3) for r in ab], "o-", color="tab:green", label="closed on the absolute locator"
+    )
     a1.axhline(tol, color="k", ls="--", lw=1)
     a1.text(len(dr) + 0.4, tol * 1.15, f"tolerance {tol:.2f} um", fontsize=8, ha="right")
     a1.axvline(k + 0.5, color="tab:purple", ls=":", lw=1.5)

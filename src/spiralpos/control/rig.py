@@ -40,20 +40,31 @@ class SimRig:
         """The calibration an exact measurement of this rig would give (no backlash term)."""
         spm = [a.true_steps_per_mm for a in self.stage.axes]
         a = self.mount.matrix @ np.diag([1 / spm[0], 1 / spm[1]])
-        return StageCalibration(a, self.mount.offset_mm,
-                                [a_.backlash_mm * s for a_, s in zip(self.stage.axes, spm)])
+        return StageCalibration(a, self.mount.offset_mm, [a_.backlash_mm * s for a_, s in zip(self.stage.axes, spm)])
 
     def true_xy_mm(self) -> np.ndarray:
         """Where the camera really looks, screen mm."""
         return self.mount.screen_mm(self.stage.true_position_mm())
 
 
-def sim_rig(seed: int = 0, *, missed_step_probability: float = 0.0, backlash_um: float = 0.0,
-            drop_probability: float = 0.0, steps_per_mm: float = 4096.0,
-            steps_per_mm_error=(0.0, 0.0), mount: Mount | None = None, start_mm=(25.0, 21.0),
-            renderer=None, locate=None, locator_name: str | None = None,
-            stub_sigma_um: float = 0.02, max_step_rate_hz: float = 1000.0,
-            realtime: bool = False, locator: str = "stub") -> SimRig:
+def sim_rig(
+    seed: int = 0,
+    *,
+    missed_step_probability: float = 0.0,
+    backlash_um: float = 0.0,
+    drop_probability: float = 0.0,
+    steps_per_mm: float = 4096.0,
+    steps_per_mm_error=(0.0, 0.0),
+    mount: Mount | None = None,
+    start_mm=(25.0, 21.0),
+    renderer=None,
+    locate=None,
+    locator_name: str | None = None,
+    stub_sigma_um: float = 0.02,
+    max_step_rate_hz: float = 1000.0,
+    realtime: bool = False,
+    locator: str = "stub",
+) -> SimRig:
     """Build a seeded simulated rig.
 
     Parameters
@@ -111,22 +122,25 @@ def sim_rig(seed: int = 0, *, missed_step_probability: float = 0.0, backlash_um:
     rs, rc, rl, rk = (np.random.default_rng(s) for s in ss.spawn(4))
     if len(steps_per_mm_error) != 2:
         raise ConfigError("rig.steps_per_mm_error", steps_per_mm_error, "two numbers")
-    axes = tuple(SimAxis(steps_per_mm=steps_per_mm, steps_per_mm_error=e,
-                         backlash_mm=backlash_um * 1e-3,
-                         missed_step_probability=missed_step_probability,
-                         max_step_rate_hz=max_step_rate_hz) for e in steps_per_mm_error)
+    axes = tuple(
+        SimAxis(
+            steps_per_mm=steps_per_mm,
+            steps_per_mm_error=e,
+            backlash_mm=backlash_um * 1e-3,
+            missed_step_probability=missed_step_probability,
+            max_step_rate_hz=max_step_rate_hz,
+        )
+        for e in steps_per_mm_error
+    )
     clock = SimClock()
-    limits = ((0, int(math.floor(50.0 * steps_per_mm))),
-              (0, int(math.floor(Y_SOFT_LIMIT_MM * steps_per_mm))))
-    stage = SimStage(axes, rng=rs, clock=clock, start_mm=start_mm, limits_steps=limits,
-                     realtime=realtime)
+    limits = ((0, int(math.floor(50.0 * steps_per_mm))), (0, int(math.floor(Y_SOFT_LIMIT_MM * steps_per_mm))))
+    stage = SimStage(axes, rng=rs, clock=clock, start_mm=start_mm, limits_steps=limits, realtime=realtime)
     mount = mount if mount is not None else Mount()
     if locator == "real" and locate is None:
         locate = TwinLocator(mount, rk)
         renderer = locate.render
         locator_name = "spiralpos.locate on twin frames"
-    camera = TwinCamera(stage, mount, rng=rc, renderer=renderer, clock=clock,
-                        drop_probability=drop_probability)
+    camera = TwinCamera(stage, mount, rng=rc, renderer=renderer, clock=clock, drop_probability=drop_probability)
     if locate is None:
         locate = TruthLocator(rl, sigma_um=stub_sigma_um)
         locator_name = TruthLocator.name
@@ -142,6 +156,7 @@ def _twin():
     if "twin" not in _TWIN_CACHE:
         from ..presets import pattern_preset
         from ..twin import Twin
+
         pattern = pattern_preset("default")
         _TWIN_CACHE["twin"] = (pattern, Twin(pattern))
     return _TWIN_CACHE["twin"]
@@ -183,9 +198,11 @@ class TwinLocator:
         # the stripe axis scatters by ~70 nm from view to view, its 3rd harmonic by ~2 nm
         self.camera_info = calibrate_camera([self._render(p, self.rng) for p in poses], poses, pattern, base)
         off = self.camera_info.lattice.offset_mm
-        self.name = (f"spiralpos.locate on twin frames (lattice offsets of every harmonic calibrated on "
-                     f"{self.calibration_frames} reference frames; fundamental {off[0] * 1e3:+.3f}, "
-                     f"{off[1] * 1e3:+.3f} um)")
+        self.name = (
+            f"spiralpos.locate on twin frames (lattice offsets of every harmonic calibrated on "
+            f"{self.calibration_frames} reference frames; fundamental {off[0] * 1e3:+.3f}, "
+            f"{off[1] * 1e3:+.3f} um)"
+        )
 
     def render(self, pose, rng):
         if self._render is None:

@@ -47,8 +47,9 @@ class FixSource:
         Bound for one grab (default: the camera's own).
     """
 
-    def __init__(self, camera, locate, *, fix_retries: int = 5, frozen_retries: int = 3,
-                 grab_timeout_s: float | None = None):
+    def __init__(
+        self, camera, locate, *, fix_retries: int = 5, frozen_retries: int = 3, grab_timeout_s: float | None = None
+    ):
         for name, v in (("fix_retries", fix_retries), ("frozen_retries", frozen_retries)):
             if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 1000:
                 raise ConfigError(f"control.{name}", v, "an integer in 0 .. 1000")
@@ -97,7 +98,8 @@ class FixSource:
                         "frozen_camera",
                         f"{stale} frames in a row repeat frame {frame.index} "
                         f"(t = {frame.timestamp_s:.3f} s); the camera delivers no new images",
-                        frames=self.frames_grabbed)
+                        frames=self.frames_grabbed,
+                    )
                 continue
             stale = 0
             t0 = time.perf_counter()
@@ -109,5 +111,8 @@ class FixSource:
             self.no_fix_frames += 1
             last_reason = getattr(fix, "reason", "") or str(getattr(fix, "status", "?"))
             if misses > self.fix_retries:
-                raise SensingError("no_fix", f"{misses} frames in a row without a fix "
-                                             f"(last: {last_reason})", frames=self.frames_grabbed)
+                raise SensingError(
+                    "no_fix",
+                    f"{misses} frames in a row without a fix (last: {last_reason})",
+                    frames=self.frames_grabbed,
+                )

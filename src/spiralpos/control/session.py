@@ -89,9 +89,11 @@ def open_camera(spec: str, *, plane: str = "green", timeout_s: float = 2.0):
         ``spec`` is none of those.
     """
     from ..devices.cameras import ImageFolderCamera, OpenCVCamera
+
     if spec.startswith("genicam:"):
         from ..devices.cameras.genicam import GenICamCamera
-        rest = spec[len("genicam:"):]
+
+        rest = spec[len("genicam:") :]
         cti, _, idx = rest.partition(":") if not rest.endswith(".cti") else (rest, "", "")
         return GenICamCamera(cti, device_index=int(idx or 0), plane=plane, timeout_s=timeout_s)
     if spec.isdigit():
@@ -101,8 +103,7 @@ def open_camera(spec: str, *, plane: str = "green", timeout_s: float = 2.0):
         return ImageFolderCamera(p, plane=plane, timeout_s=timeout_s)
     if p.is_file():
         return OpenCVCamera(str(p), plane=plane, timeout_s=timeout_s)
-    raise DeviceError(f"camera {spec!r}: not a webcam index, video file, image folder "
-                      f"or genicam:FILE.cti")
+    raise DeviceError(f"camera {spec!r}: not a webcam index, video file, image folder or genicam:FILE.cti")
 
 
 def real_locator(pattern):
@@ -125,10 +126,12 @@ def real_locator(pattern):
     """
     try:
         import spiralpos
+
         locate = spiralpos.locate
     except (ImportError, AttributeError) as exc:
-        raise DeviceError(f"the spiral locator is not available ({exc}); "
-                          f"only --sim with the stub locator works") from None
+        raise DeviceError(
+            f"the spiral locator is not available ({exc}); only --sim with the stub locator works"
+        ) from None
 
     def run(frame, prior=None):
         return locate(frame.image, pattern, prior=prior)
@@ -137,11 +140,22 @@ def real_locator(pattern):
     return run
 
 
-def open_session(*, sim: bool = True, daq: str | None = None, grbl: str | None = None,
-                 camera: str | None = None, calibration: str | None = None, seed: int = 0,
-                 faults: bool = False, pattern=None, need_stage: bool = True,
-                 need_calibration: bool = True, locator: str = "real", grbl_home: bool = False,
-                 grbl_unlock: bool = False) -> Session:
+def open_session(
+    *,
+    sim: bool = True,
+    daq: str | None = None,
+    grbl: str | None = None,
+    camera: str | None = None,
+    calibration: str | None = None,
+    seed: int = 0,
+    faults: bool = False,
+    pattern=None,
+    need_stage: bool = True,
+    need_calibration: bool = True,
+    locator: str = "real",
+    grbl_home: bool = False,
+    grbl_unlock: bool = False,
+) -> Session:
     """Build the stage, camera, locator and calibration a command asked for.
 
     Parameters
@@ -192,26 +206,38 @@ def open_session(*, sim: bool = True, daq: str | None = None, grbl: str | None =
     cal = StageCalibration.load(calibration) if calibration is not None else None
     if not chosen:
         from .rig import sim_rig
+
         if camera is not None:
             raise ConfigError("--camera", camera, "not given with --sim (the twin camera is used)")
         rig = sim_rig(int(seed), locator=locator, **(SIM_FAULTS if faults else {}))
         rig.stage.enable()
         rig.camera.open()
-        s = Session(rig.stage, rig.camera, rig.locate, rig.locator_name,
-                    cal if cal is not None else rig.true_calibration(), rig.clock, "sim", rig)
+        s = Session(
+            rig.stage,
+            rig.camera,
+            rig.locate,
+            rig.locator_name,
+            cal if cal is not None else rig.true_calibration(),
+            rig.clock,
+            "sim",
+            rig,
+        )
         if cal is None:
-            s.notes.append("calibration: the simulated rig's exact one (use --calibration FILE "
-                           "from 'spiralpos calibrate-stage --sim' to use a measured one)")
+            s.notes.append(
+                "calibration: the simulated rig's exact one (use --calibration FILE "
+                "from 'spiralpos calibrate-stage --sim' to use a measured one)"
+            )
         s.notes.append(f"locator: {rig.locator_name}")
         return s
     if camera is None:
-        raise ConfigError("--camera", None, "given with a real stage (a webcam index, video "
-                          "file, image folder or genicam:FILE.cti)")
+        raise ConfigError(
+            "--camera", None, "given with a real stage (a webcam index, video file, image folder or genicam:FILE.cti)"
+        )
     if need_calibration and cal is None:
-        raise ConfigError("--calibration", None, "a file from 'spiralpos calibrate-stage' "
-                          "for a real stage")
+        raise ConfigError("--calibration", None, "a file from 'spiralpos calibrate-stage' for a real stage")
     if pattern is None:
         from ..presets import pattern_preset
+
         pattern = pattern_preset("default")
     stage = None
     cam = None
@@ -219,9 +245,11 @@ def open_session(*, sim: bool = True, daq: str | None = None, grbl: str | None =
         if need_stage:
             if daq is not None:
                 from ..devices.stages.daqmx import DaqStage
+
                 stage = DaqStage(daq)
             else:
                 from ..devices.stages.grbl import GrblStage
+
                 stage = GrblStage(grbl, home=grbl_home, unlock=grbl_unlock)
             stage.enable()
         cam = open_camera(camera).open()
@@ -232,8 +260,8 @@ def open_session(*, sim: bool = True, daq: str | None = None, grbl: str | None =
                 dev.close()
         raise
     import time
-    return Session(stage, cam, locate, "spiralpos.locate", cal, time.monotonic,
-                   "daq" if daq is not None else "grbl")
+
+    return Session(stage, cam, locate, "spiralpos.locate", cal, time.monotonic, "daq" if daq is not None else "grbl")
 
 
 def finite_target(x, y):

@@ -52,8 +52,7 @@ class TruthLocator:
 
     name = "stub (true pose + noise)"
 
-    def __init__(self, rng: np.random.Generator, *, sigma_um: float = 0.02,
-                 no_fix_probability: float = 0.0):
+    def __init__(self, rng: np.random.Generator, *, sigma_um: float = 0.02, no_fix_probability: float = 0.0):
         if not isinstance(rng, np.random.Generator):
             raise ConfigError("stub.rng", rng, "a numpy.random.Generator")
         if not (math.isfinite(sigma_um) and sigma_um >= 0):
@@ -74,5 +73,13 @@ class TruthLocator:
         if self.no_fix_probability and self.rng.random() < self.no_fix_probability:
             return StubFix("no_fix", "injected no_fix")
         dx, dy = self.rng.normal(0.0, self.sigma_mm, 2) if self.sigma_mm else (0.0, 0.0)
-        return StubFix("ok", "", truth.x_mm + float(dx), truth.y_mm + float(dy),
-                       truth.theta_rad, truth.scale_mm_per_px, self.sigma_mm, self.sigma_mm)
+        return StubFix(
+            "ok",
+            "",
+            truth.x_mm + float(dx),
+            truth.y_mm + float(dy),
+            truth.theta_rad,
+            truth.scale_mm_per_px,
+            self.sigma_mm,
+            self.sigma_mm,
+        )

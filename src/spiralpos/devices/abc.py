@@ -245,8 +245,9 @@ class Stage(ABC):
                 raise ConfigError(f"stage.target.{ax}", v, "an integer number of steps")
             v = int(v)
             if not lim.lo <= v <= lim.hi:
-                raise LimitError(f"{ax} target {v} steps is outside the soft limits "
-                                 f"[{lim.lo}, {lim.hi}]; nothing moved")
+                raise LimitError(
+                    f"{ax} target {v} steps is outside the soft limits [{lim.lo}, {lim.hi}]; nothing moved"
+                )
             out.append(v)
         return (out[0], out[1])
 
@@ -275,8 +276,12 @@ class Stage(ABC):
         """Move by (dx, dy) steps from the present counters."""
         d = []
         for ax, v in zip(AXES, (dx_steps, dy_steps)):
-            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer, float, np.floating)) \
-                    or not math.isfinite(float(v)) or float(v) != int(v):
+            if (
+                isinstance(v, (bool, np.bool_))
+                or not isinstance(v, (int, np.integer, float, np.floating))
+                or not math.isfinite(float(v))
+                or float(v) != int(v)
+            ):
                 raise ConfigError(f"stage.delta.{ax}", v, "an integer number of steps")
             d.append(int(v))
         x, y = self.position_steps()

@@ -57,9 +57,11 @@ STATIC_TYPES = {
 }
 
 # Only our own scripts, styles and images; frames arrive as blobs.  No inline script at all.
-CSP = ("default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' blob: data:; "
-       "connect-src 'self'; manifest-src 'self'; base-uri 'none'; form-action 'self'; "
-       "frame-ancestors 'none'")
+CSP = (
+    "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' blob: data:; "
+    "connect-src 'self'; manifest-src 'self'; base-uri 'none'; form-action 'self'; "
+    "frame-ancestors 'none'"
+)
 
 
 @dataclass(frozen=True)
@@ -89,10 +91,12 @@ class WebOptions:
 
     def __post_init__(self):
         if any("*" in h for h in self.allowed_hosts):
-            raise ConfigError("allowed_hosts", self.allowed_hosts,
-                              "host names or addresses (no wildcard: the Host check stays on)")
-        if self.pairing_secret is not None and (not isinstance(self.pairing_secret, str)
-                                                or len(self.pairing_secret) < 16):
+            raise ConfigError(
+                "allowed_hosts", self.allowed_hosts, "host names or addresses (no wildcard: the Host check stays on)"
+            )
+        if self.pairing_secret is not None and (
+            not isinstance(self.pairing_secret, str) or len(self.pairing_secret) < 16
+        ):
             raise ConfigError("pairing_secret", "...", "a string of 16 characters or more")
 
 
@@ -101,7 +105,7 @@ def _static_files() -> dict[str, tuple[bytes, str]]:
     out = {}
     for entry in resources.files("spiralpos.web").joinpath("static").iterdir():
         name = entry.name
-        ext = name[name.rfind("."):] if "." in name else ""
+        ext = name[name.rfind(".") :] if "." in name else ""
         if entry.is_file() and ext in STATIC_TYPES and not name.startswith("."):
             out[name] = (entry.read_bytes(), STATIC_TYPES[ext])
     return out
@@ -110,12 +114,14 @@ def _static_files() -> dict[str, tuple[bytes, str]]:
 class _SecurityHeaders:
     """Pure ASGI middleware: the same protective headers on every response."""
 
-    HEADERS = ((b"content-security-policy", CSP.encode()),
-               (b"x-content-type-options", b"nosniff"),
-               (b"referrer-policy", b"no-referrer"),
-               (b"cross-origin-opener-policy", b"same-origin"),
-               (b"cross-origin-resource-policy", b"same-origin"),
-               (b"x-frame-options", b"DENY"))
+    HEADERS = (
+        (b"content-security-policy", CSP.encode()),
+        (b"x-content-type-options", b"nosniff"),
+        (b"referrer-policy", b"no-referrer"),
+        (b"cross-origin-opener-policy", b"same-origin"),
+        (b"cross-origin-resource-policy", b"same-origin"),
+        (b"x-frame-options", b"DENY"),
+    )
 
     def __init__(self, app):
         self.app = app
@@ -135,16 +141,16 @@ class _SecurityHeaders:
 
 
 def _json(obj, status_code: int = 200) -> JSONResponse:
-    return JSONResponse(json_safe(obj), status_code=status_code,
-                        headers={"cache-control": "no-store"})
+    return JSONResponse(json_safe(obj), status_code=status_code, headers={"cache-control": "no-store"})
 
 
 def _error(status_code: int, message: str) -> JSONResponse:
     return _json({"error": message}, status_code)
 
 
-def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
-               options: WebOptions = WebOptions()) -> Starlette:
+def create_app(
+    asset: PatternAsset, *, source: MonitorSource | None = None, options: WebOptions = WebOptions()
+) -> Starlette:
     """The ASGI app serving ``asset`` on the pattern page and ``source`` on the monitor.
 
     Parameters
@@ -170,6 +176,7 @@ def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
 
         async def endpoint(request: Request) -> Response:
             return Response(body, media_type=ctype, headers={"cache-control": "no-cache"})
+
         return endpoint
 
     async def static_file(request: Request) -> Response:
@@ -180,8 +187,11 @@ def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
         return Response(hit[0], media_type=hit[1], headers={"cache-control": "no-cache"})
 
     async def pattern_png(request: Request) -> Response:
-        return Response(asset.png, media_type="image/png",
-                        headers={"cache-control": "no-store", "x-pattern-sha256": asset.png_sha256})
+        return Response(
+            asset.png,
+            media_type="image/png",
+            headers={"cache-control": "no-store", "x-pattern-sha256": asset.png_sha256},
+        )
 
     async def pattern_json(request: Request) -> Response:
         return Response(asset.json, media_type="application/json", headers={"cache-control": "no-store"})
@@ -197,12 +207,18 @@ def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
 
     async def config(request: Request) -> Response:
         ok, why = control_state()
-        return _json({
-            "pattern": {"width_px": asset.width_px, "height_px": asset.height_px,
-                        "origin": asset.origin, "png_sha256": asset.png_sha256},
-            "monitor": source.describe() if source is not None else None,
-            "control": {"enabled": ok, "reason": why, "pairing": options.pairing_secret is not None},
-        })
+        return _json(
+            {
+                "pattern": {
+                    "width_px": asset.width_px,
+                    "height_px": asset.height_px,
+                    "origin": asset.origin,
+                    "png_sha256": asset.png_sha256,
+                },
+                "monitor": source.describe() if source is not None else None,
+                "control": {"enabled": ok, "reason": why, "pairing": options.pairing_secret is not None},
+            }
+        )
 
     def need_hub() -> Response | None:
         if hub is None:
@@ -214,8 +230,7 @@ def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
         if (r := need_hub()) is not None:
             return r
         u = hub.latest
-        return _json({"update": u.to_dict() if u is not None else None, "trace": hub.trace(),
-                      "error": hub.error})
+        return _json({"update": u.to_dict() if u is not None else None, "trace": hub.trace(), "error": hub.error})
 
     async def frame(request: Request) -> Response:
         if (r := need_hub()) is not None:
@@ -223,8 +238,9 @@ def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
         u = hub.latest
         if u is None or u.frame is None:
             return _error(404, "no frame yet")
-        return Response(u.frame, media_type=u.frame_mime,
-                        headers={"cache-control": "no-store", "x-frame-seq": str(u.seq)})
+        return Response(
+            u.frame, media_type=u.frame_mime, headers={"cache-control": "no-store", "x-frame-seq": str(u.seq)}
+        )
 
     async def events(request: Request) -> Response:
         if (r := need_hub()) is not None:
@@ -241,8 +257,9 @@ def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
                     data = json.dumps(json_safe(u.to_dict()), separators=(",", ":"), allow_nan=False)
                     yield f"id: {u.seq}\nevent: update\ndata: {data}\n\n"
 
-        return StreamingResponse(stream(), media_type="text/event-stream",
-                                 headers={"cache-control": "no-store", "x-accel-buffering": "no"})
+        return StreamingResponse(
+            stream(), media_type="text/event-stream", headers={"cache-control": "no-store", "x-accel-buffering": "no"}
+        )
 
     async def read_json_body(request: Request):
         """The request's JSON object, or a 4xx: at most MAX_BODY bytes, nesting capped."""
@@ -272,8 +289,9 @@ def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
         if options.pairing_secret is not None:
             given = request.headers.get("x-spiralpos-pair", "")
             if not hmac.compare_digest(given.encode("utf-8", "replace"), options.pairing_secret.encode()):
-                return _error(403, "not paired: open the monitor link the server printed "
-                                   "(it carries the pairing secret)")
+                return _error(
+                    403, "not paired: open the monitor link the server printed (it carries the pairing secret)"
+                )
         if request.headers.get("content-type", "").split(";")[0].strip() != "application/json":
             return _error(415, "send JSON (content-type: application/json)")
         return None
@@ -317,7 +335,7 @@ def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
         return _json({"ok": True, "halted": answer.get("halted", [])})
 
     async def favicon(request: Request) -> Response:
-        return Response(status_code=204)   # no icon: but no 404 in every browser console
+        return Response(status_code=204)  # no icon: but no 404 in every browser console
 
     routes = [
         Route("/", page("display.html")),
@@ -333,8 +351,7 @@ def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
         Route("/api/frame", frame),
     ]
     if control_routes:
-        routes += [Route("/api/goto", goto, methods=["POST"]),
-                   Route("/api/halt", halt, methods=["POST"])]
+        routes += [Route("/api/goto", goto, methods=["POST"]), Route("/api/halt", halt, methods=["POST"])]
 
     @asynccontextmanager
     async def lifespan(app):
@@ -342,11 +359,14 @@ def create_app(asset: PatternAsset, *, source: MonitorSource | None = None,
         if hub is not None:
             await run_in_threadpool(hub.stop)
 
-    app = Starlette(routes=routes, lifespan=lifespan, middleware=[
-        Middleware(_SecurityHeaders),
-        Middleware(TrustedHostMiddleware, allowed_hosts=list(options.allowed_hosts),
-                   www_redirect=False),
-    ])
+    app = Starlette(
+        routes=routes,
+        lifespan=lifespan,
+        middleware=[
+            Middleware(_SecurityHeaders),
+            Middleware(TrustedHostMiddleware, allowed_hosts=list(options.allowed_hosts), www_redirect=False),
+        ],
+    )
     app.state.hub = hub
     app.state.asset = asset
     return app

@@ -46,10 +46,20 @@ class FakeSource:
         What the source claims; False lets tests check the ``--allow-hardware`` rule.
     """
 
-    def __init__(self, pattern: Pattern, *, rng: np.random.Generator, start_mm=None,
-                 speed_mm_per_s: float = 2.0, rate_hz: float = 10.0,
-                 frame_size_px: tuple[int, int] = (320, 256), scale_mm_per_px: float = 0.0208,
-                 theta_rad: float = 0.05, sigma_mm: float = 0.0005, simulated_stage: bool = True):
+    def __init__(
+        self,
+        pattern: Pattern,
+        *,
+        rng: np.random.Generator,
+        start_mm=None,
+        speed_mm_per_s: float = 2.0,
+        rate_hz: float = 10.0,
+        frame_size_px: tuple[int, int] = (320, 256),
+        scale_mm_per_px: float = 0.0208,
+        theta_rad: float = 0.05,
+        sigma_mm: float = 0.0005,
+        simulated_stage: bool = True,
+    ):
         if not (math.isfinite(rate_hz) and 0 < rate_hz <= 200):
             raise ConfigError("rate_hz", rate_hz, "in (0, 200]")
         self.name = "fake rig (tests)" if simulated_stage else "fake hardware rig (tests)"
@@ -68,11 +78,15 @@ class FakeSource:
         self._pos = np.array([x0, y0], float)
         self._target = self._pos.copy()
         self._lock = threading.Lock()
-        self.gotos: list[tuple[float, float]] = []   # what was asked, for tests
+        self.gotos: list[tuple[float, float]] = []  # what was asked, for tests
 
     def describe(self) -> dict:
-        return {"name": self.name, "rate_hz": self._rate_hz, "simulated_stage": self.simulated_stage,
-                "limits_mm": {k: list(v) for k, v in self._limits.items()}}
+        return {
+            "name": self.name,
+            "rate_hz": self._rate_hz,
+            "simulated_stage": self.simulated_stage,
+            "limits_mm": {k: list(v) for k, v in self._limits.items()},
+        }
 
     def goto(self, x_mm: float, y_mm: float, *, replace: bool = False) -> dict:
         """As :meth:`MonitorSource.goto`: busy while moving unless ``replace``."""
@@ -83,8 +97,10 @@ class FakeSource:
         with self._lock:
             moving = bool(np.hypot(*(self._target - self._pos)) > 1e-9)
             if moving and not replace:
-                raise MoveBusyError(f"a move to ({self._target[0]:.4f}, {self._target[1]:.4f}) mm is "
-                                    "under way: halt it first, or send replace: true")
+                raise MoveBusyError(
+                    f"a move to ({self._target[0]:.4f}, {self._target[1]:.4f}) mm is "
+                    "under way: halt it first, or send replace: true"
+                )
             superseded = [float(v) for v in self._target] if moving else None
             self._target = np.array([x_mm, y_mm], float)
             self.gotos.append((float(x_mm), float(y_mm)))
@@ -110,20 +126,34 @@ class FakeSource:
         moving = bool(np.hypot(*(target - pos)) > 1e-9)
         truth = Pose(float(pos[0]), float(pos[1]), self._theta, self._scale)
         noise = self._rng.normal(0.0, self._sigma, 2)
-        fix = FixSummary(success=True, status="ok", message="fake fix: truth + noise",
-                         x_mm=truth.x_mm + noise[0], y_mm=truth.y_mm + noise[1],
-                         theta_rad=self._theta, sigma_x_mm=self._sigma, sigma_y_mm=self._sigma,
-                         sigma_theta_rad=1e-4, scale_mm_per_px=self._scale, elapsed_s=0.0)
+        fix = FixSummary(
+            success=True,
+            status="ok",
+            message="fake fix: truth + noise",
+            x_mm=truth.x_mm + noise[0],
+            y_mm=truth.y_mm + noise[1],
+            theta_rad=self._theta,
+            sigma_x_mm=self._sigma,
+            sigma_y_mm=self._sigma,
+            sigma_theta_rad=1e-4,
+            scale_mm_per_px=self._scale,
+            elapsed_s=0.0,
+        )
         frame = self._frame(truth)
-        axes = tuple(AxisStatus(name=a, position_mm=float(pos[i]),
-                                target_mm=float(target[i]) if moving else None, moving=moving)
-                     for i, a in enumerate("xy"))
+        axes = tuple(
+            AxisStatus(name=a, position_mm=float(pos[i]), target_mm=float(target[i]) if moving else None, moving=moving)
+            for i, a in enumerate("xy")
+        )
         return MonitorUpdate(
-            t_s=t_s, frame=frame, frame_mime="image/png", frame_size_px=self._size, fix=fix,
-            overlay=pose_overlay(self._pattern, Pose(fix.x_mm, fix.y_mm, fix.theta_rad, self._scale),
-                                 self._size),
+            t_s=t_s,
+            frame=frame,
+            frame_mime="image/png",
+            frame_size_px=self._size,
+            fix=fix,
+            overlay=pose_overlay(self._pattern, Pose(fix.x_mm, fix.y_mm, fix.theta_rad, self._scale), self._size),
             stages=(StageStatus(self.name, self.simulated_stage, axes),),
-            truth={"x_mm": truth.x_mm, "y_mm": truth.y_mm, "theta_rad": truth.theta_rad})
+            truth={"x_mm": truth.x_mm, "y_mm": truth.y_mm, "theta_rad": truth.theta_rad},
+        )
 
     def run(self, publish, stop: threading.Event) -> None:
         clock = monotonic_clock()
@@ -146,8 +176,13 @@ class FakeSource:
         m = np.array([[k * c, -k * s, 0.0], [k * s, k * c, 0.0]])
         off = np.array([0.5 - w / 2.0, 0.5 - h / 2.0])
         m[:, 2] = np.array([pose.x_mm, pose.y_mm]) / p - 0.5 + m[:, :2] @ off
-        img = cv2.warpAffine(self._pattern.framebuffer, m, (w, h),
-                             flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
-                             borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        img = cv2.warpAffine(
+            self._pattern.framebuffer,
+            m,
+            (w, h),
+            flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0,
+        )
         ok, buf = cv2.imencode(".png", img)
         return buf.tobytes()

@@ -4,13 +4,17 @@ Coordinates are camera pixels (u, v) of the design notes (origin at the top-left
 the frame, u right, v down), so the browser only scales them to the canvas.  Format,
 version 1::
 
-    {"version": 1, "frame_px": [W, H], "items": [
-       {"type": "polyline", "role": "arm", "label": "zone 2 arm 7", "points": [[u, v], ...]},
-       {"type": "circle", "role": "marker", "centre": [u, v], "radius_px": r},
-       {"type": "lattice", "role": "lattice", "origin": [u, v], "a": [du, dv], "b": [du, dv],
-        "cells": n},
-       {"type": "points", "role": "used", "label": "...", "points": [[u, v], ...]},
-       {"type": "cross", "role": "centre", "centre": [u, v]}]}
+    {
+        "version": 1,
+        "frame_px": [W, H],
+        "items": [
+            {"type": "polyline", "role": "arm", "label": "zone 2 arm 7", "points": [[u, v], ...]},
+            {"type": "circle", "role": "marker", "centre": [u, v], "radius_px": r},
+            {"type": "lattice", "role": "lattice", "origin": [u, v], "a": [du, dv], "b": [du, dv], "cells": n},
+            {"type": "points", "role": "used", "label": "...", "points": [[u, v], ...]},
+            {"type": "cross", "role": "centre", "centre": [u, v]},
+        ],
+    }
 
 ``role`` picks the colour: ``arm`` (the pattern's arms where the fix puts them),
 ``marker`` (the central disk's edge), ``lattice`` (the LCD pixel grid near the frame
@@ -32,7 +36,7 @@ from ..pose import Pose, camera_to_screen_mm, screen_to_camera_px
 __all__ = ["OVERLAY_VERSION", "pose_overlay", "points_item", "empty_overlay"]
 
 OVERLAY_VERSION = 1
-_DECIMALS = 1   # 0.1 camera px: finer than anyone can see, and keeps the JSON small
+_DECIMALS = 1  # 0.1 camera px: finer than anyone can see, and keeps the JSON small
 
 
 def empty_overlay(frame_size_px: tuple[int, int]) -> dict:
@@ -48,8 +52,7 @@ def empty_overlay(frame_size_px: tuple[int, int]) -> dict:
     dict
         ``{"version": OVERLAY_VERSION, "frame_px": [W, H], "items": []}``.
     """
-    return {"version": OVERLAY_VERSION, "frame_px": [int(frame_size_px[0]), int(frame_size_px[1])],
-            "items": []}
+    return {"version": OVERLAY_VERSION, "frame_px": [int(frame_size_px[0]), int(frame_size_px[1])], "items": []}
 
 
 def _uv_list(uv: np.ndarray) -> list:
@@ -82,8 +85,9 @@ def points_item(points_uv, *, role: str = "used", label: str = "", max_points: i
     return {"type": "points", "role": role, "label": label, "points": _uv_list(pts)}
 
 
-def pose_overlay(pattern: Pattern, pose: Pose, frame_size_px: tuple[int, int], *,
-                 step_px: float = 6.0, lattice_cells: int = 3) -> dict:
+def pose_overlay(
+    pattern: Pattern, pose: Pose, frame_size_px: tuple[int, int], *, step_px: float = 6.0, lattice_cells: int = 3
+) -> dict:
     """Arms, marker and LCD lattice of ``pattern`` as seen through ``pose``.
 
     Parameters
@@ -116,8 +120,7 @@ def pose_overlay(pattern: Pattern, pose: Pose, frame_size_px: tuple[int, int], *
     centre_inside = 0 <= centre_uv[0] <= w and 0 <= centre_uv[1] <= h
     # nearest point of the view to the spiral centre (the view is a rectangle in camera px)
     near_uv = np.clip(centre_uv, [0, 0], [w, h])
-    r_lo = 0.0 if centre_inside else float(np.hypot(*(camera_to_screen_mm(pose, near_uv, hw)
-                                                      - np.array([cx, cy]))))
+    r_lo = 0.0 if centre_inside else float(np.hypot(*(camera_to_screen_mm(pose, near_uv, hw) - np.array([cx, cy]))))
     r_hi = float(r_corner.max())
     step_mm = step_px * pose.scale_mm_per_px
 
@@ -134,19 +137,32 @@ def pose_overlay(pattern: Pattern, pose: Pose, frame_size_px: tuple[int, int], *
             if len(t) < 2:
                 continue
             uv = screen_to_camera_px(pose, sp.point_mm(t, arm), hw)
-            inside = (uv[:, 0] >= -step_px) & (uv[:, 0] <= w + step_px) & \
-                     (uv[:, 1] >= -step_px) & (uv[:, 1] <= h + step_px)
+            inside = (
+                (uv[:, 0] >= -step_px) & (uv[:, 0] <= w + step_px) & (uv[:, 1] >= -step_px) & (uv[:, 1] <= h + step_px)
+            )
             for run in _runs(inside):
                 if len(run) >= 2:
-                    items.append({"type": "polyline", "role": "arm",
-                                  "label": f"zone {zi} arm {arm}", "points": _uv_list(uv[run])})
+                    items.append(
+                        {
+                            "type": "polyline",
+                            "role": "arm",
+                            "label": f"zone {zi} arm {arm}",
+                            "points": _uv_list(uv[run]),
+                        }
+                    )
 
     if d.marker_radius_mm > 0:
         r_px = d.marker_radius_mm / pose.scale_mm_per_px
         gap = np.hypot(*(np.clip(centre_uv, [0, 0], [w, h]) - centre_uv))
         if gap <= r_px:
-            items.append({"type": "circle", "role": "marker",
-                          "centre": _uv_list(centre_uv), "radius_px": round(float(r_px), _DECIMALS)})
+            items.append(
+                {
+                    "type": "circle",
+                    "role": "marker",
+                    "centre": _uv_list(centre_uv),
+                    "radius_px": round(float(r_px), _DECIMALS),
+                }
+            )
 
     # The LCD lattice near the frame centre: the corner of the LCD pixel nearest to it, and
     # the camera-pixel vectors of one LCD pixel along the screen's x and y.
@@ -155,9 +171,16 @@ def pose_overlay(pattern: Pattern, pose: Pose, frame_size_px: tuple[int, int], *
     origin_uv = screen_to_camera_px(pose, corner_mm, hw)
     a_uv = screen_to_camera_px(pose, corner_mm + [p, 0.0], hw) - origin_uv
     b_uv = screen_to_camera_px(pose, corner_mm + [0.0, p], hw) - origin_uv
-    items.append({"type": "lattice", "role": "lattice", "origin": _uv_list(origin_uv),
-                  "a": np.round(a_uv, 3).tolist(), "b": np.round(b_uv, 3).tolist(),
-                  "cells": int(lattice_cells)})
+    items.append(
+        {
+            "type": "lattice",
+            "role": "lattice",
+            "origin": _uv_list(origin_uv),
+            "a": np.round(a_uv, 3).tolist(),
+            "b": np.round(b_uv, 3).tolist(),
+            "cells": int(lattice_cells),
+        }
+    )
     items.append({"type": "cross", "role": "centre", "centre": [w / 2.0, h / 2.0]})
     return out
 

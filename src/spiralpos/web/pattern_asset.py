@@ -16,7 +16,7 @@ from ..pattern import Pattern, load_pattern
 
 __all__ = ["PatternAsset", "load_pattern_asset", "pattern_asset_from", "png_header_size"]
 
-MAX_PATTERN_JSON_BYTES = 1 << 20          # a pattern.json is about 1 KB
+MAX_PATTERN_JSON_BYTES = 1 << 20  # a pattern.json is about 1 KB
 MAX_PNG_BYTES = 64 << 20
 MAX_SCREEN_PIXELS = 8192 * 8192
 MAX_ZONES = 1000
@@ -67,7 +67,7 @@ def _precheck(p: Path) -> None:
     if png.parent != folder:
         raise PatternFileError(f"{js}: png {name!r} is not a file in the pattern's own folder")
     if not png.exists():
-        return   # load_pattern says what is missing
+        return  # load_pattern says what is missing
     check_regular_file(png, "pattern.png", PatternFileError, MAX_PNG_BYTES)
     w, h = png_header_size(png)
     scr = d.get("screen") if isinstance(d.get("screen"), dict) else {}
@@ -131,22 +131,21 @@ def load_pattern_asset(path=None) -> PatternAsset:
 
         return pattern_asset_from(pattern_preset("default"), origin="built-in default")
     p = Path(path)
-    _precheck(p)            # bounded: before anything is decoded
+    _precheck(p)  # bounded: before anything is decoded
     try:
-        pat = load_pattern(p)   # checks the format and the PNG's size and checksum
+        pat = load_pattern(p)  # checks the format and the PNG's size and checksum
     except SpiralposError:
         raise
     except (ValueError, TypeError, KeyError, AttributeError, OverflowError) as exc:
         # a field of the wrong kind ("centre_mm": "ab"): one line, not a traceback
-        raise PatternFileError(f"{p}: not a valid pattern.json ({type(exc).__name__}: "
-                               f"{str(exc)[:200]})") from None
+        raise PatternFileError(f"{p}: not a valid pattern.json ({type(exc).__name__}: {str(exc)[:200]})") from None
     if pat.png_path is None:
-        raise PatternFileError(f"{p}: pattern.json names no pattern.png beside it; render one "
-                               "with `spiralpos pattern --out DIR`")
+        raise PatternFileError(
+            f"{p}: pattern.json names no pattern.png beside it; render one with `spiralpos pattern --out DIR`"
+        )
     png = Path(pat.png_path).read_bytes()
     js = (p / "pattern.json" if p.is_dir() else p).read_bytes()
-    return PatternAsset(pat, png, js, pat.screen.width_px, pat.screen.height_px,
-                        str(Path(pat.png_path).parent))
+    return PatternAsset(pat, png, js, pat.screen.width_px, pat.screen.height_px, str(Path(pat.png_path).parent))
 
 
 def pattern_asset_from(pattern: Pattern, *, origin: str = "in memory") -> PatternAsset:
@@ -175,5 +174,4 @@ def pattern_asset_from(pattern: Pattern, *, origin: str = "in memory") -> Patter
     d["png"] = "pattern.png"
     d["png_sha256"] = pattern.display_sha256
     js = (json.dumps(d, indent=2) + "\n").encode()
-    return PatternAsset(pattern, buf.tobytes(), js, pattern.screen.width_px,
-                        pattern.screen.height_px, origin)
+    return PatternAsset(pattern, buf.tobytes(), js, pattern.screen.width_px, pattern.screen.height_px, origin)

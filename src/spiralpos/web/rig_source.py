@@ -106,8 +106,7 @@ class TwinCalibratedLocator:
         xy = self._rng.uniform((0.3 * w, 0.2 * h), (0.7 * w, 0.8 * h), (self._frames, 2))
         poses = [Pose(float(x), float(y), m.camera_theta_rad, m.scale_mm_per_px) for x, y in xy]
         frames = [self._render(p, self._rng) for p in poses]
-        self.camera_info = calibrate_camera(frames, poses, self.pattern,
-                                            CameraInfo(scale_mm_per_px=m.scale_mm_per_px))
+        self.camera_info = calibrate_camera(frames, poses, self.pattern, CameraInfo(scale_mm_per_px=m.scale_mm_per_px))
 
     def __call__(self, frame, prior=None):
         from ..locator import locate
@@ -140,8 +139,20 @@ class RigSource:
         Called when the source stops (closes the devices).
     """
 
-    def __init__(self, stage, camera, locate, calibration, pattern: Pattern, *, simulated: bool,
-                 clock=None, locator_name: str = "locator", name: str = "rig", close=None):
+    def __init__(
+        self,
+        stage,
+        camera,
+        locate,
+        calibration,
+        pattern: Pattern,
+        *,
+        simulated: bool,
+        clock=None,
+        locator_name: str = "locator",
+        name: str = "rig",
+        close=None,
+    ):
         from ..control import Controller
 
         self.name = f"{name} · locator: {locator_name}"
@@ -154,18 +165,27 @@ class RigSource:
         self._ctl = Controller(stage, camera, self._locate_and_publish, calibration, clock=self._clock)
         self._publish = None
         self._lock = threading.Lock()
-        self._pending: _Move | None = None     # accepted, not started
-        self._running: _Move | None = None     # in the controller's loop
+        self._pending: _Move | None = None  # accepted, not started
+        self._running: _Move | None = None  # in the controller's loop
         self._last_move = ""
         self._t0 = time.monotonic()
         box = self._ctl.reachable_box_mm(0)
-        self._limits = {"x": [float(box[:, 0].min()), float(box[:, 0].max())],
-                        "y": [float(box[:, 1].min()), float(box[:, 1].max())]}
+        self._limits = {
+            "x": [float(box[:, 0].min()), float(box[:, 0].max())],
+            "y": [float(box[:, 1].min()), float(box[:, 1].max())],
+        }
 
     @classmethod
-    def simulated(cls, pattern: Pattern, *, rng: np.random.Generator, rig: str = "paper",
-                  locator: str = "real", faults: bool = False,
-                  calibration_frames: int = 4) -> RigSource:
+    def simulated(
+        cls,
+        pattern: Pattern,
+        *,
+        rng: np.random.Generator,
+        rig: str = "paper",
+        locator: str = "real",
+        faults: bool = False,
+        calibration_frames: int = 4,
+    ) -> RigSource:
         """The simulated rig of ``spiralpos demo`` with the twin's camera and a locator.
 
         Parameters
@@ -193,31 +213,60 @@ class RigSource:
         render = twin_renderer(rig_preset(rig).twin(pattern))
         mount = Mount()
         seed = int(rng.integers(0, 2**31 - 1))
-        loc = (TwinCalibratedLocator(pattern, render, mount, np.random.default_rng(seed + 1),
-                                     frames=calibration_frames) if locator == "real" else None)
-        r = sim_rig(seed, renderer=render, locate=loc, mount=mount,
-                    locator_name=getattr(loc, "name", None), **(SIM_FAULTS if faults else {}))
+        loc = (
+            TwinCalibratedLocator(pattern, render, mount, np.random.default_rng(seed + 1), frames=calibration_frames)
+            if locator == "real"
+            else None
+        )
+        r = sim_rig(
+            seed,
+            renderer=render,
+            locate=loc,
+            mount=mount,
+            locator_name=getattr(loc, "name", None),
+            **(SIM_FAULTS if faults else {}),
+        )
         r.stage.enable()
         r.camera.open()
-        return cls(r.stage, r.camera, r.locate, r.true_calibration(), pattern, simulated=True,
-                   clock=r.clock, locator_name=r.locator_name,
-                   name=f"simulated rig ({rig} twin{', faults' if faults else ''})")
+        return cls(
+            r.stage,
+            r.camera,
+            r.locate,
+            r.true_calibration(),
+            pattern,
+            simulated=True,
+            clock=r.clock,
+            locator_name=r.locator_name,
+            name=f"simulated rig ({rig} twin{', faults' if faults else ''})",
+        )
 
     @classmethod
     def from_session(cls, session, pattern: Pattern) -> RigSource:
         """The devices of a :class:`spiralpos.control.session.Session` (sim or hardware)."""
         if session.calibration is None:
             raise ConfigError("--calibration", None, "a file from 'spiralpos calibrate-stage'")
-        return cls(session.stage, session.camera, session.locate, session.calibration, pattern,
-                   simulated=session.kind == "sim", clock=session.clock,
-                   locator_name=session.locator_name,
-                   name="simulated rig" if session.kind == "sim" else f"{session.kind} stage",
-                   close=session.close)
+        return cls(
+            session.stage,
+            session.camera,
+            session.locate,
+            session.calibration,
+            pattern,
+            simulated=session.kind == "sim",
+            clock=session.clock,
+            locator_name=session.locator_name,
+            name="simulated rig" if session.kind == "sim" else f"{session.kind} stage",
+            close=session.close,
+        )
 
     # -- the web side (any thread) ---------------------------------------------------------
     def describe(self) -> dict:
-        return {"name": self.name, "rate_hz": None, "simulated_stage": self.simulated_stage,
-                "limits_mm": self._limits, "note": "updates at the locator's rate"}
+        return {
+            "name": self.name,
+            "rate_hz": None,
+            "simulated_stage": self.simulated_stage,
+            "limits_mm": self._limits,
+            "note": "updates at the locator's rate",
+        }
 
     @property
     def _target_steps(self):
@@ -231,13 +280,15 @@ class RigSource:
         unless ``replace``: then that move is halted first (within one command) and the
         answer names it under ``"superseded"``.  Never silently dropped.
         """
-        steps = self._ctl.target_steps(x_mm, y_mm)   # LimitError before anything is queued
+        steps = self._ctl.target_steps(x_mm, y_mm)  # LimitError before anything is queued
         move = _Move(x_mm, y_mm, steps)
         with self._lock:
             busy = self._running or self._pending
             if busy is not None and not replace:
-                raise MoveBusyError(f"a move to ({busy.target[0]:.4f}, {busy.target[1]:.4f}) mm is "
-                                    "under way: halt it first, or send replace: true")
+                raise MoveBusyError(
+                    f"a move to ({busy.target[0]:.4f}, {busy.target[1]:.4f}) mm is "
+                    "under way: halt it first, or send replace: true"
+                )
             superseded = None
             if busy is not None:
                 superseded = list(busy.target)
@@ -257,7 +308,7 @@ class RigSource:
                 if m is not None:
                     m.cancel.set()
             self._pending = None
-        self._ctl.halt()   # the command in flight is stopped; none goes out after it
+        self._ctl.halt()  # the command in flight is stopped; none goes out after it
         return {"halted": halted}
 
     # -- the worker ---------------------------------------------------------------------------
@@ -289,15 +340,17 @@ class RigSource:
                     finally:
                         with self._lock:
                             self._running = None
-                    self._last_move = (f"move to ({target[0]:.4f}, {target[1]:.4f}) mm: {res.status}, "
-                                       f"{res.iterations} iteration{'s' if res.iterations != 1 else ''}, "
-                                       f"{res.error_um:.3f} um from target")
-                    self._ctl.locate_now()           # one more update with the move's outcome
+                    self._last_move = (
+                        f"move to ({target[0]:.4f}, {target[1]:.4f}) mm: {res.status}, "
+                        f"{res.iterations} iteration{'s' if res.iterations != 1 else ''}, "
+                        f"{res.error_um:.3f} um from target"
+                    )
+                    self._ctl.locate_now()  # one more update with the move's outcome
                 else:
                     self._ctl.locate_now()
             except ControlError as exc:
                 self._last_move = "move stopped" if exc.cause == "halted" else f"move failed: {exc}"
-            except SpiralposError as exc:   # no fix, camera timeout, bad frame: shown, then retried
+            except SpiralposError as exc:  # no fix, camera timeout, bad frame: shown, then retried
                 self._emit(None, None, 0.0, message=str(exc))
                 stop.wait(0.5)
 
@@ -306,7 +359,7 @@ class RigSource:
         t0 = time.perf_counter()
         fix = self._inner_locate(frame, prior)
         if prior is not None and getattr(fix, "status", "") != "ok":
-            fix = self._inner_locate(frame, None)     # lost track: search the whole frame again
+            fix = self._inner_locate(frame, None)  # lost track: search the whole frame again
         self._emit(frame, fix, time.perf_counter() - t0)
         return fix
 
@@ -321,27 +374,43 @@ class RigSource:
         details = {}
         if fix is not None:
             summary = FixSummary(
-                success=ok, status=str(getattr(fix, "status", "?")),
+                success=ok,
+                status=str(getattr(fix, "status", "?")),
                 message=message or str(getattr(fix, "reason", "")) or self._last_move,
-                x_mm=_f(fix, "x_mm"), y_mm=_f(fix, "y_mm"), theta_rad=_f(fix, "theta_rad"),
-                sigma_x_mm=_f(fix, "sigma_x_mm"), sigma_y_mm=_f(fix, "sigma_y_mm"),
+                x_mm=_f(fix, "x_mm"),
+                y_mm=_f(fix, "y_mm"),
+                theta_rad=_f(fix, "theta_rad"),
+                sigma_x_mm=_f(fix, "sigma_x_mm"),
+                sigma_y_mm=_f(fix, "sigma_y_mm"),
                 sigma_theta_rad=_f(fix, "sigma_theta_rad"),
-                scale_mm_per_px=_f(fix, "scale_mm_per_px"), elapsed_s=elapsed_s)
+                scale_mm_per_px=_f(fix, "scale_mm_per_px"),
+                elapsed_s=elapsed_s,
+            )
             if ok and math.isfinite(summary.scale_mm_per_px) and math.isfinite(summary.theta_rad):
-                overlay = pose_overlay(self._pattern, Pose(summary.x_mm, summary.y_mm,
-                                                           summary.theta_rad, summary.scale_mm_per_px),
-                                       size)
+                overlay = pose_overlay(
+                    self._pattern, Pose(summary.x_mm, summary.y_mm, summary.theta_rad, summary.scale_mm_per_px), size
+                )
             diag = getattr(fix, "diagnostics", None)
             if diag is not None:
-                overlay["items"] = [it for it in overlay["items"]
-                                    if not (it["type"] == "circle" and not diag.marker_in_view)
-                                    and not (it["type"] == "lattice" and getattr(fix, "source", "") != "lattice")]
-                details.update({
-                    "method": getattr(fix, "method", ""), "fine figures from": getattr(fix, "source", ""),
-                    "edge points": diag.edge_points, "arms used": diag.arms_used,
-                    "spiral rms (um)": diag.spiral_rms_um, "spiral inliers": diag.spiral_inlier_fraction,
-                    "lattice snr": diag.lattice_snr, "marker in view": diag.marker_in_view,
-                    "locator total (ms)": dict(diag.timings_ms).get("total", math.nan)})
+                overlay["items"] = [
+                    it
+                    for it in overlay["items"]
+                    if not (it["type"] == "circle" and not diag.marker_in_view)
+                    and not (it["type"] == "lattice" and getattr(fix, "source", "") != "lattice")
+                ]
+                details.update(
+                    {
+                        "method": getattr(fix, "method", ""),
+                        "fine figures from": getattr(fix, "source", ""),
+                        "edge points": diag.edge_points,
+                        "arms used": diag.arms_used,
+                        "spiral rms (um)": diag.spiral_rms_um,
+                        "spiral inliers": diag.spiral_inlier_fraction,
+                        "lattice snr": diag.lattice_snr,
+                        "marker in view": diag.marker_in_view,
+                        "locator total (ms)": dict(diag.timings_ms).get("total", math.nan),
+                    }
+                )
         elif message:
             summary = FixSummary(success=False, status="no_fix", message=message)
         cam = getattr(self._inner_locate, "camera_info", None)
@@ -350,20 +419,30 @@ class RigSource:
         details["frame"] = getattr(frame, "index", None)
         if self.simulated_stage:
             details["sim time (s)"] = self._clock()
-        if hasattr(self._camera, "frames_dropped"):      # simulation only: the faults injected
+        if hasattr(self._camera, "frames_dropped"):  # simulation only: the faults injected
             details["frames dropped"] = self._camera.frames_dropped
         if hasattr(self._stage, "steps_missed"):
             details["steps missed"] = list(self._stage.steps_missed)
         if self._last_move:
             details["last move"] = self._last_move
         truth = getattr(frame, "truth", None)
-        self._publish(MonitorUpdate(
-            t_s=time.monotonic() - self._t0, frame=encode_frame(img) if img is not None else None,
-            frame_mime="image/jpeg", frame_size_px=size, fix=summary, overlay=overlay,
-            stages=(self._stage_status(),),
-            truth=({"x_mm": truth.x_mm, "y_mm": truth.y_mm, "theta_rad": truth.theta_rad}
-                   if truth is not None else None),
-            details=details))
+        self._publish(
+            MonitorUpdate(
+                t_s=time.monotonic() - self._t0,
+                frame=encode_frame(img) if img is not None else None,
+                frame_mime="image/jpeg",
+                frame_size_px=size,
+                fix=summary,
+                overlay=overlay,
+                stages=(self._stage_status(),),
+                truth=(
+                    {"x_mm": truth.x_mm, "y_mm": truth.y_mm, "theta_rad": truth.theta_rad}
+                    if truth is not None
+                    else None
+                ),
+                details=details,
+            )
+        )
 
     def _stage_status(self) -> StageStatus:
         st = self._stage
@@ -377,7 +456,14 @@ class RigSource:
                 fault = "disabled"
             elif getattr(st, "stalled", (False, False))[i]:
                 fault = "stalled (injected)"
-            axes.append(AxisStatus(name=ax, position_mm=pos[i] / spm[i],
-                                   target_mm=tgt[i] / spm[i] if tgt is not None else None,
-                                   moving=bool(st.moving) or tgt is not None, homed=None, fault=fault))
+            axes.append(
+                AxisStatus(
+                    name=ax,
+                    position_mm=pos[i] / spm[i],
+                    target_mm=tgt[i] / spm[i] if tgt is not None else None,
+                    moving=bool(st.moving) or tgt is not None,
+                    homed=None,
+                    fault=fault,
+                )
+            )
         return StageStatus("stage counters", self.simulated_stage, tuple(axes))

@@ -9,8 +9,17 @@ import threading
 
 from ..errors import ConfigError, SpiralposError
 
-__all__ = ["is_loopback", "host_warning", "open_socket", "ServerThread", "serve", "allowed_hosts",
-           "new_pairing_secret", "HEADER_TIMEOUT_S", "MAX_CONNECTIONS"]
+__all__ = [
+    "is_loopback",
+    "host_warning",
+    "open_socket",
+    "ServerThread",
+    "serve",
+    "allowed_hosts",
+    "new_pairing_secret",
+    "HEADER_TIMEOUT_S",
+    "MAX_CONNECTIONS",
+]
 
 #: a connection that has not sent a whole request (headers) within this is closed, s
 HEADER_TIMEOUT_S = 10.0
@@ -46,7 +55,7 @@ def _own_addresses() -> set[str]:
             except OSError:
                 pass
     for fam, probe in ((socket.AF_INET, "192.0.2.1"), (socket.AF_INET6, "2001:db8::1")):
-        try:   # the address outgoing traffic would use (no packet is sent)
+        try:  # the address outgoing traffic would use (no packet is sent)
             with socket.socket(fam, socket.SOCK_DGRAM) as s_:
                 s_.connect((probe, 9))
                 out.add(s_.getsockname()[0])
@@ -114,7 +123,7 @@ def is_loopback(host: str) -> bool:
     try:
         return ipaddress.ip_address(h).is_loopback
     except ValueError:
-        return False   # a name: it may resolve to anything
+        return False  # a name: it may resolve to anything
 
 
 def host_warning(host: str, *, allow_control: bool, allow_hardware: bool) -> str | None:
@@ -136,14 +145,14 @@ def host_warning(host: str, *, allow_control: bool, allow_hardware: bool) -> str
     """
     if is_loopback(host):
         return None
-    msg = (f"warning: serving on {host}: any device that can reach this machine can open these "
-           "pages (no encryption).")
+    msg = f"warning: serving on {host}: any device that can reach this machine can open these pages (no encryption)."
     if allow_control:
-        msg += (" --allow-control is on: moving the "
-                + ("stage, including real hardware (--allow-hardware)," if allow_hardware
-                   else "simulated stage")
-                + " needs the pairing secret in the monitor link printed below; share it only "
-                  "with the devices that should control the stage.")
+        msg += (
+            " --allow-control is on: moving the "
+            + ("stage, including real hardware (--allow-hardware)," if allow_hardware else "simulated stage")
+            + " needs the pairing secret in the monitor link printed below; share it only "
+            "with the devices that should control the stage."
+        )
     return msg
 
 
@@ -220,10 +229,20 @@ def _config(app, sock_host: str, port: int, log_level: str, header_timeout_s: fl
     import uvicorn
 
     # A short graceful shutdown: event streams never end by themselves.
-    return uvicorn.Config(app, host=sock_host, port=port, log_level=log_level, access_log=False,
-                          timeout_graceful_shutdown=1, ws="none", lifespan="on", http=_protocol(header_timeout_s),
-                          limit_concurrency=MAX_CONNECTIONS, timeout_keep_alive=5,
-                          h11_max_incomplete_event_size=64 * 1024)
+    return uvicorn.Config(
+        app,
+        host=sock_host,
+        port=port,
+        log_level=log_level,
+        access_log=False,
+        timeout_graceful_shutdown=1,
+        ws="none",
+        lifespan="on",
+        http=_protocol(header_timeout_s),
+        limit_concurrency=MAX_CONNECTIONS,
+        timeout_keep_alive=5,
+        h11_max_incomplete_event_size=64 * 1024,
+    )
 
 
 def _server(app, host: str, port: int, log_level: str, header_timeout_s: float = HEADER_TIMEOUT_S):
@@ -273,18 +292,26 @@ def serve_socket(app, sock: socket.socket, host: str, *, log_level: str = "warni
 class ServerThread:
     """The app on a free loopback port in a background thread; a context manager.
 
-    >>> with ServerThread(app) as srv:      # doctest: +SKIP
+    >>> with ServerThread(app) as srv:  # doctest: +SKIP
     ...     print(srv.url)
     """
 
-    def __init__(self, app, *, host: str = "127.0.0.1", port: int = 0, log_level: str = "warning",
-                 header_timeout_s: float = HEADER_TIMEOUT_S):
+    def __init__(
+        self,
+        app,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        log_level: str = "warning",
+        header_timeout_s: float = HEADER_TIMEOUT_S,
+    ):
         self._sock = open_socket(host, port)
         self.port = self._sock.getsockname()[1]
         self.url = f"http://{host}:{self.port}"
         self._server = _server(app, host, self.port, log_level, header_timeout_s)
-        self._thread = threading.Thread(target=self._server.run, kwargs={"sockets": [self._sock]},
-                                        name="spiralpos-web", daemon=True)
+        self._thread = threading.Thread(
+            target=self._server.run, kwargs={"sockets": [self._sock]}, name="spiralpos-web", daemon=True
+        )
 
     def start(self, timeout_s: float = 10.0) -> ServerThread:
         import time

@@ -22,8 +22,16 @@ from typing import Protocol, runtime_checkable
 from ..errors import SpiralposError
 from ..jsonfile import json_safe
 
-__all__ = ["AxisStatus", "StageStatus", "FixSummary", "MonitorUpdate", "MonitorSource", "Hub",
-           "json_safe", "MoveBusyError"]
+__all__ = [
+    "AxisStatus",
+    "StageStatus",
+    "FixSummary",
+    "MonitorUpdate",
+    "MonitorSource",
+    "Hub",
+    "json_safe",
+    "MoveBusyError",
+]
 
 
 class MoveBusyError(SpiralposError):
@@ -80,8 +88,7 @@ class StageStatus:
     axes: tuple[AxisStatus, ...]
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "simulated": self.simulated,
-                "axes": [a.to_dict() for a in self.axes]}
+        return {"name": self.name, "simulated": self.simulated, "axes": [a.to_dict() for a in self.axes]}
 
 
 @dataclass(frozen=True)
@@ -147,10 +154,18 @@ class MonitorUpdate:
     def to_dict(self) -> dict:
         """Everything but the frame bytes (those are fetched from /api/frame)."""
         return {
-            "seq": self.seq, "t_s": _num(self.t_s),
-            "frame": ({"mime": self.frame_mime, "width_px": self.frame_size_px[0],
-                       "height_px": self.frame_size_px[1], "url": f"/api/frame?seq={self.seq}"}
-                      if self.frame is not None else None),
+            "seq": self.seq,
+            "t_s": _num(self.t_s),
+            "frame": (
+                {
+                    "mime": self.frame_mime,
+                    "width_px": self.frame_size_px[0],
+                    "height_px": self.frame_size_px[1],
+                    "url": f"/api/frame?seq={self.seq}",
+                }
+                if self.frame is not None
+                else None
+            ),
             "fix": self.fix.to_dict() if self.fix is not None else None,
             "overlay": self.overlay,
             "stages": [s.to_dict() for s in self.stages],
@@ -219,8 +234,7 @@ class Hub:
         with self._lock:
             if self._thread is not None:
                 return
-            self._thread = threading.Thread(target=self._run, name="spiralpos-monitor-source",
-                                            daemon=True)
+            self._thread = threading.Thread(target=self._run, name="spiralpos-monitor-source", daemon=True)
             self._thread.start()
 
     def _run(self) -> None:
@@ -238,8 +252,18 @@ class Hub:
             if update.fix is not None and update.fix.success:
                 f = update.fix
                 tr = update.truth or {}
-                self._trace.append((update.t_s, f.x_mm, f.y_mm, f.theta_rad, f.sigma_x_mm,
-                                    f.sigma_y_mm, tr.get("x_mm"), tr.get("y_mm")))
+                self._trace.append(
+                    (
+                        update.t_s,
+                        f.x_mm,
+                        f.y_mm,
+                        f.theta_rad,
+                        f.sigma_x_mm,
+                        f.sigma_y_mm,
+                        tr.get("x_mm"),
+                        tr.get("y_mm"),
+                    )
+                )
         self._wake()
 
     def _wake(self) -> None:
@@ -271,8 +295,7 @@ class Hub:
     def trace(self) -> list[dict]:
         with self._lock:
             rows = list(self._trace)
-        keys = ("t_s", "x_mm", "y_mm", "theta_rad", "sigma_x_mm", "sigma_y_mm",
-                "true_x_mm", "true_y_mm")
+        keys = ("t_s", "x_mm", "y_mm", "theta_rad", "sigma_x_mm", "sigma_y_mm", "true_x_mm", "true_y_mm")
         return [{k: _num(v) for k, v in zip(keys, r)} for r in rows]
 
     async def updates(self, *, keepalive_s: float = 15.0):

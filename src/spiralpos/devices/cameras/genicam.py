@@ -42,8 +42,7 @@ class GenICamCamera(Camera):
         Bound on one grab.
     """
 
-    def __init__(self, cti_path: str, *, device_index: int = 0, plane: str = "green",
-                 timeout_s: float = 2.0):
+    def __init__(self, cti_path: str, *, device_index: int = 0, plane: str = "green", timeout_s: float = 2.0):
         super().__init__()
         if plane not in PLANES:
             raise ConfigError("camera.plane", plane, f"one of {', '.join(PLANES)}")
@@ -63,8 +62,7 @@ class GenICamCamera(Camera):
             h.update()
             n = len(h.device_info_list)
             if self.device_index >= n:
-                raise DeviceError(f"GenICam: camera {self.device_index} not found "
-                                  f"({n} camera(s) on {self.cti_path})")
+                raise DeviceError(f"GenICam: camera {self.device_index} not found ({n} camera(s) on {self.cti_path})")
             create = getattr(h, "create", None) or h.create_image_acquirer
             ia = create(self.device_index)
             ia.start()

@@ -27,7 +27,7 @@ def _png(fh):
 
 def _jpeg(fh):
     fh.read(2)
-    for _ in range(10_000):           # markers before the frame header, bounded
+    for _ in range(10_000):  # markers before the frame header, bounded
         b = fh.read(1)
         while b and b != b"\xff":
             b = fh.read(1)

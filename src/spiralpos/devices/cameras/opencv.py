@@ -84,8 +84,9 @@ class OpenCVCamera(Camera):
         ``capture_factory(source) -> capture`` (default ``cv2.VideoCapture``).
     """
 
-    def __init__(self, source, *, plane: str = "green", timeout_s: float = 2.0, loop: bool = False,
-                 capture_factory=None):
+    def __init__(
+        self, source, *, plane: str = "green", timeout_s: float = 2.0, loop: bool = False, capture_factory=None
+    ):
         super().__init__()
         if plane not in PLANES:
             raise ConfigError("camera.plane", plane, f"one of {', '.join(PLANES)}")
@@ -102,8 +103,13 @@ class OpenCVCamera(Camera):
     def _open_device(self) -> None:
         if self._factory is None:
             import cv2
-            if isinstance(self.source, (str, Path)) and not str(self.source).isdigit() \
-                    and "://" not in str(self.source) and not Path(self.source).exists():
+
+            if (
+                isinstance(self.source, (str, Path))
+                and not str(self.source).isdigit()
+                and "://" not in str(self.source)
+                and not Path(self.source).exists()
+            ):
                 raise DeviceError(f"camera source {self.source!s}: no such file")
             src = int(self.source) if str(self.source).isdigit() else str(self.source)
             cap = cv2.VideoCapture(src)
@@ -111,8 +117,10 @@ class OpenCVCamera(Camera):
             cap = self._factory(self.source)
         if not cap.isOpened():
             cap.release()
-            raise DeviceError(f"can not open camera {self.source!r} (OpenCV VideoCapture did not "
-                              f"open it: no such camera, unreadable file, or no permission)")
+            raise DeviceError(
+                f"can not open camera {self.source!r} (OpenCV VideoCapture did not "
+                f"open it: no such camera, unreadable file, or no permission)"
+            )
         self._cap = cap
         self._pool = _cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="OpenCVCamera")
         self._index = 0
@@ -145,6 +153,7 @@ class OpenCVCamera(Camera):
             if self._is_file:
                 if self.loop and not rewound:
                     import cv2
+
                     self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
                     rewound = True
                     continue
@@ -193,13 +202,14 @@ class ImageFolderCamera(Camera):
 
     def _grab(self, timeout_s: float) -> Frame:
         import cv2
+
         k = self._index
         if k >= len(self.files):
             if not self.loop:
                 raise DeviceError(f"replay of {self.folder} ended after {len(self.files)} images")
             k %= len(self.files)
         path = self.files[k]
-        check_image_file(path)   # a FIFO, a device or a decompression bomb: refused unread
+        check_image_file(path)  # a FIFO, a device or a decompression bomb: refused unread
         img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if img is None:
             raise DeviceError(f"{path}: OpenCV can not read this image")

@@ -100,8 +100,10 @@ def twin_renderer(twin) -> Callable:
         ``render(pose, rng)``: the twin's camera frame (DN) at ``pose`` (mm, rad, mm / px),
         its noise drawn from the numpy Generator ``rng``.
     """
+
     def render(pose, rng):
         return twin.render(pose, rng).image
+
     return render
 
 
@@ -129,10 +131,21 @@ class TwinCamera(Camera):
         Injected faults, see the module docstring.
     """
 
-    def __init__(self, stage, mount: Mount, *, rng: np.random.Generator, renderer=None,
-                 shape_hw=(8, 8), clock: SimClock | None = None, frame_period_s: float = 1 / 30,
-                 drop_probability: float = 0.0, freeze_after: int | None = None,
-                 stop_after: int | None = None, timeout_s: float = 2.0):
+    def __init__(
+        self,
+        stage,
+        mount: Mount,
+        *,
+        rng: np.random.Generator,
+        renderer=None,
+        shape_hw=(8, 8),
+        clock: SimClock | None = None,
+        frame_period_s: float = 1 / 30,
+        drop_probability: float = 0.0,
+        freeze_after: int | None = None,
+        stop_after: int | None = None,
+        timeout_s: float = 2.0,
+    ):
         super().__init__()
         if not isinstance(rng, np.random.Generator):
             raise ConfigError("camera.rng", rng, "a numpy.random.Generator")
@@ -171,8 +184,9 @@ class TwinCamera(Camera):
     def _grab(self, timeout_s: float) -> Frame:
         if self.stop_after is not None and self._index >= self.stop_after:
             self.clock.advance(timeout_s)
-            raise DeviceTimeoutError(f"twin camera: no frame within {timeout_s:g} s "
-                                     f"(stopped after {self.stop_after} frames)")
+            raise DeviceTimeoutError(
+                f"twin camera: no frame within {timeout_s:g} s (stopped after {self.stop_after} frames)"
+            )
         if self.freeze_after is not None and self._index >= self.freeze_after and self._last is not None:
             self.clock.advance(self.frame_period_s)
             return self._last

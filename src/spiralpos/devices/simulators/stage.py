@@ -41,8 +41,12 @@ DEFAULT_STEPS_PER_MM = 4096.0
 
 
 def _check(name, v, ok, allowed):
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(float(v)) or not ok(float(v)):
+    if (
+        isinstance(v, bool)
+        or not isinstance(v, (int, float, np.integer, np.floating))
+        or not math.isfinite(float(v))
+        or not ok(float(v))
+    ):
         raise ConfigError(name, v, allowed)
     return float(v)
 
@@ -76,11 +80,9 @@ class SimAxis:
 
     def __post_init__(self):
         _check("axis.steps_per_mm", self.steps_per_mm, lambda v: v > 0, "a finite number > 0")
-        _check("axis.steps_per_mm_error", self.steps_per_mm_error, lambda v: -0.5 < v < 0.5,
-               "in (-0.5, 0.5)")
+        _check("axis.steps_per_mm_error", self.steps_per_mm_error, lambda v: -0.5 < v < 0.5, "in (-0.5, 0.5)")
         _check("axis.backlash_mm", self.backlash_mm, lambda v: 0 <= v < 1, "in [0, 1) mm")
-        _check("axis.missed_step_probability", self.missed_step_probability,
-               lambda v: 0 <= v < 1, "in [0, 1)")
+        _check("axis.missed_step_probability", self.missed_step_probability, lambda v: 0 <= v < 1, "in [0, 1)")
         _check("axis.max_step_rate_hz", self.max_step_rate_hz, lambda v: v > 0, "a finite number > 0")
         _check("axis.stroke_mm", self.stroke_mm, lambda v: v > 0, "a finite number > 0")
 
@@ -115,9 +117,19 @@ class SimStage(Stage):
         With ``realtime``, wall seconds per simulated second.
     """
 
-    def __init__(self, axes=None, *, rng: np.random.Generator, clock: SimClock | None = None,
-                 start_mm=(0.0, 0.0), limits_steps=None, step_rate_hz: float | None = None,
-                 settle_s: float = 0.01, realtime: bool = False, time_scale: float = 1.0):
+    def __init__(
+        self,
+        axes=None,
+        *,
+        rng: np.random.Generator,
+        clock: SimClock | None = None,
+        start_mm=(0.0, 0.0),
+        limits_steps=None,
+        step_rate_hz: float | None = None,
+        settle_s: float = 0.01,
+        realtime: bool = False,
+        time_scale: float = 1.0,
+    ):
         if axes is None:
             axes = (SimAxis(), SimAxis())
         if len(axes) != 2 or not all(isinstance(a, SimAxis) for a in axes):
@@ -131,15 +143,24 @@ class SimStage(Stage):
         self.rng = rng
         self.clock = clock if clock is not None else SimClock()
         self.settle_s = _check("stage.settle_s", settle_s, lambda v: v >= 0, ">= 0")
-        self.step_rate_hz = _check("stage.step_rate_hz",
-                                   min(a.max_step_rate_hz for a in self.axes) if step_rate_hz is None
-                                   else step_rate_hz, lambda v: v > 0, "a finite number > 0")
+        self.step_rate_hz = _check(
+            "stage.step_rate_hz",
+            min(a.max_step_rate_hz for a in self.axes) if step_rate_hz is None else step_rate_hz,
+            lambda v: v > 0,
+            "a finite number > 0",
+        )
         self.realtime = bool(realtime)
         self.time_scale = _check("stage.time_scale", time_scale, lambda v: v >= 0, ">= 0")
         self.stalled = [False, False]
-        start = [_check(f"stage.start_mm.{ax}", v, lambda v, a=a: 0 <= v <= a.stroke_mm,
-                        f"within the stroke [0, {a.stroke_mm}] mm")
-                 for ax, v, a in zip(AXES, start_mm, self.axes)]
+        start = [
+            _check(
+                f"stage.start_mm.{ax}",
+                v,
+                lambda v, a=a: 0 <= v <= a.stroke_mm,
+                f"within the stroke [0, {a.stroke_mm}] mm",
+            )
+            for ax, v, a in zip(AXES, start_mm, self.axes)
+        ]
         self._carriage_mm = list(start)
         self._motor_mm = list(start)
         self._set_counter(*[int(round(v * a.steps_per_mm)) for v, a in zip(start, self.axes)])
@@ -215,8 +236,9 @@ class SimStage(Stage):
             self.clock.advance(self._duration_s(dx, dy))
             status.set_finished()
             return
-        self._thread = threading.Thread(target=self._run_realtime, args=(dx, dy, status),
-                                        daemon=True, name="SimStage-move")
+        self._thread = threading.Thread(
+            target=self._run_realtime, args=(dx, dy, status), daemon=True, name="SimStage-move"
+        )
         self._thread.start()
 
     def _run_realtime(self, dx: int, dy: int, status: Status) -> None:

@@ -32,14 +32,31 @@ from ..abc import Stage, Status
 __all__ = ["DaqStage", "FULL_STEP", "HALF_STEP", "DEFAULT_LINES", "open_daq_task"]
 
 FULL_STEP = ((1, 0, 1, 0), (0, 1, 1, 0), (0, 1, 0, 1), (1, 0, 0, 1))
-HALF_STEP = ((1, 0, 0, 0), (1, 0, 1, 0), (0, 0, 1, 0), (0, 1, 1, 0),
-             (0, 1, 0, 0), (0, 1, 0, 1), (0, 0, 0, 1), (1, 0, 0, 1))
+HALF_STEP = (
+    (1, 0, 0, 0),
+    (1, 0, 1, 0),
+    (0, 0, 1, 0),
+    (0, 1, 1, 0),
+    (0, 1, 0, 0),
+    (0, 1, 0, 1),
+    (0, 0, 0, 1),
+    (1, 0, 0, 1),
+)
 SEQUENCES = {"full": FULL_STEP, "half": HALF_STEP}
 
 #: line order of every write: x 1A 2A 3A 4A, y 1A 2A 3A 4A, x EN, y EN
-DEFAULT_LINES = ("port0/line0", "port0/line1", "port0/line2", "port0/line3",
-                 "port0/line4", "port0/line5", "port0/line6", "port0/line7",
-                 "port1/line0", "port1/line1")
+DEFAULT_LINES = (
+    "port0/line0",
+    "port0/line1",
+    "port0/line2",
+    "port0/line3",
+    "port0/line4",
+    "port0/line5",
+    "port0/line6",
+    "port0/line7",
+    "port1/line0",
+    "port1/line1",
+)
 
 
 def open_daq_task(device: str, lines):
@@ -68,18 +85,20 @@ def open_daq_task(device: str, lines):
         from nidaqmx.constants import LineGrouping
         from nidaqmx.errors import DaqNotFoundError
     except ImportError as exc:  # pragma: no cover - nidaqmx is in the hardware extra
-        raise DeviceError(f"the NI-DAQmx backend needs the nidaqmx package "
-                          f"(pip install 'spiralpos[hardware]'): {exc}") from None
+        raise DeviceError(
+            f"the NI-DAQmx backend needs the nidaqmx package (pip install 'spiralpos[hardware]'): {exc}"
+        ) from None
     try:
         names = [d.name for d in nidaqmx.system.System.local().devices]
     except DaqNotFoundError:
-        raise DeviceError("NI-DAQmx driver not found on this computer (nidaqmx raised "
-                          "DaqNotFoundError): install NI-DAQmx, or use --sim") from None
+        raise DeviceError(
+            "NI-DAQmx driver not found on this computer (nidaqmx raised "
+            "DaqNotFoundError): install NI-DAQmx, or use --sim"
+        ) from None
     except nidaqmx.errors.DaqError as exc:
         raise DeviceError(f"NI-DAQmx: {exc}") from None
     if device not in names:
-        raise DeviceError(f"NI-DAQmx device {device!r} not found; present: "
-                          f"{', '.join(names) or 'none'}")
+        raise DeviceError(f"NI-DAQmx device {device!r} not found; present: {', '.join(names) or 'none'}")
     try:
         task = nidaqmx.Task()
         for line in lines:
@@ -112,14 +131,21 @@ class DaqStage(Stage):
         ``close()``; default opens a real nidaqmx task (tests pass a recording fake).
     """
 
-    def __init__(self, device: str = "Dev1", *, mode: str = "half", step_rate_hz: float = 400.0,
-                 limits_steps=((0, 409_600), (0, 409_600)), steps_per_mm=(8192.0, 8192.0),
-                 lines=DEFAULT_LINES, task_factory=None):
+    def __init__(
+        self,
+        device: str = "Dev1",
+        *,
+        mode: str = "half",
+        step_rate_hz: float = 400.0,
+        limits_steps=((0, 409_600), (0, 409_600)),
+        steps_per_mm=(8192.0, 8192.0),
+        lines=DEFAULT_LINES,
+        task_factory=None,
+    ):
         super().__init__(limits_steps, steps_per_mm)
         if mode not in SEQUENCES:
             raise ConfigError("daq.mode", mode, "'half' or 'full'")
-        if not (isinstance(step_rate_hz, (int, float)) and math.isfinite(step_rate_hz)
-                and 0 < step_rate_hz <= 5000):
+        if not (isinstance(step_rate_hz, (int, float)) and math.isfinite(step_rate_hz) and 0 < step_rate_hz <= 5000):
             raise ConfigError("daq.step_rate_hz", step_rate_hz, "in (0, 5000] Hz (software timing)")
         lines = tuple(lines)
         if len(lines) != 10 or len(set(lines)) != 10:
@@ -166,8 +192,9 @@ class DaqStage(Stage):
         x0, y0 = self.position_steps()
         if self._state == self._released():
             self._write(self._energised())  # after a stop: hold the present phase first
-        self._thread = threading.Thread(target=self._run, args=(target[0] - x0, target[1] - y0, status),
-                                        daemon=True, name=f"DaqStage-{self.device}")
+        self._thread = threading.Thread(
+            target=self._run, args=(target[0] - x0, target[1] - y0, status), daemon=True, name=f"DaqStage-{self.device}"
+        )
         self._thread.start()
 
     def _run(self, dx: int, dy: int, status: Status) -> None:
@@ -219,4 +246,3 @@ class DaqStage(Stage):
             task, self._task = self._task, None
             if task is not None:
                 task.close()
-

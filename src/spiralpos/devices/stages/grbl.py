@@ -54,10 +54,15 @@ __all__ = ["GrblStage", "GrblReport", "parse_status", "ALARMS"]
 
 #: GRBL 1.1 alarm codes
 ALARMS = {
-    1: "hard limit triggered", 2: "soft limit: target outside the machine travel",
-    3: "reset while in motion: position lost", 4: "probe fail", 5: "probe fail",
-    6: "homing fail: reset during the cycle", 7: "homing fail: door opened",
-    8: "homing fail: pull-off did not clear the switch", 9: "homing fail: switch not found",
+    1: "hard limit triggered",
+    2: "soft limit: target outside the machine travel",
+    3: "reset while in motion: position lost",
+    4: "probe fail",
+    5: "probe fail",
+    6: "homing fail: reset during the cycle",
+    7: "homing fail: door opened",
+    8: "homing fail: pull-off did not clear the switch",
+    9: "homing fail: switch not found",
     10: "homing fail: second switch",
 }
 
@@ -123,8 +128,7 @@ def parse_status(line: str) -> GrblReport | None:
             return None
     if not all(math.isfinite(v) for v in pos + (wco or ())):
         return None
-    return GrblReport(m.group(1), int(m.group(2)) if m.group(2) is not None else None,
-                      pos[0], pos[1], kind, wco)
+    return GrblReport(m.group(1), int(m.group(2)) if m.group(2) is not None else None, pos[0], pos[1], kind, wco)
 
 
 def _fmt(v: float, decimals: int) -> str:
@@ -165,12 +169,30 @@ class GrblStage(Stage):
         Bound on a ``$H`` cycle.
     """
 
-    def __init__(self, port: str, *, baudrate: int = 115200, timeout_s: float = 2.0,
-                 startup_s: float = 2.5, limits_steps=None, feed_mm_per_min: float | None = None,
-                 home: bool = False, unlock: bool = False, serial_factory=None, poll_s: float = 0.02,
-                 poll_timeout_s: float = 0.5, poll_retries: int = 3, homing_timeout_s: float = 60.0):
-        for name, v in (("timeout_s", timeout_s), ("startup_s", startup_s), ("poll_s", poll_s),
-                        ("poll_timeout_s", poll_timeout_s), ("homing_timeout_s", homing_timeout_s)):
+    def __init__(
+        self,
+        port: str,
+        *,
+        baudrate: int = 115200,
+        timeout_s: float = 2.0,
+        startup_s: float = 2.5,
+        limits_steps=None,
+        feed_mm_per_min: float | None = None,
+        home: bool = False,
+        unlock: bool = False,
+        serial_factory=None,
+        poll_s: float = 0.02,
+        poll_timeout_s: float = 0.5,
+        poll_retries: int = 3,
+        homing_timeout_s: float = 60.0,
+    ):
+        for name, v in (
+            ("timeout_s", timeout_s),
+            ("startup_s", startup_s),
+            ("poll_s", poll_s),
+            ("poll_timeout_s", poll_timeout_s),
+            ("homing_timeout_s", homing_timeout_s),
+        ):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ConfigError(f"grbl.{name}", v, "a finite number > 0")
         if isinstance(poll_retries, bool) or not isinstance(poll_retries, int) or not 0 <= poll_retries <= 20:
@@ -183,12 +205,12 @@ class GrblStage(Stage):
         self.poll_timeout_s = float(poll_timeout_s)
         self.poll_retries = poll_retries
         self.homing_timeout_s = float(homing_timeout_s)
-        self.messages: list[str] = []     # [MSG:...] and other free text GRBL sent
-        self.alarm: str | None = None     # the last ALARM:N line, until unlocked
+        self.messages: list[str] = []  # [MSG:...] and other free text GRBL sent
+        self.alarm: str | None = None  # the last ALARM:N line, until unlocked
         self.polls_resent = 0
         self._io = threading.RLock()
-        self._wco = (0.0, 0.0)            # work offset, report units
-        self._unit = 1.0                  # mm per report unit
+        self._wco = (0.0, 0.0)  # work offset, report units
+        self._unit = 1.0  # mm per report unit
         self._res_mm = 0.001
         self._ser = self._open(port, baudrate, serial_factory)
         try:
@@ -212,21 +234,33 @@ class GrblStage(Stage):
                     raise DeviceError(f"GRBL on {port}: $20=1 but $$ gave no $130/$131 (max travel)")
                 # GRBL 1.1: machine positions from -max travel to 0 (0.01 mm kept clear).
                 self._machine_space = tuple((-t + 0.01, -0.01) for t in travel)
-            space = None if self._machine_space is None else tuple(
-                (int(math.ceil(lo * s)), int(math.floor(hi * s))) for (lo, hi), s in zip(self._machine_space, spm))
+            space = (
+                None
+                if self._machine_space is None
+                else tuple(
+                    (int(math.ceil(lo * s)), int(math.floor(hi * s))) for (lo, hi), s in zip(self._machine_space, spm)
+                )
+            )
             if limits_steps is None:
                 limits_steps = space if space is not None else tuple((0, int(50.0 * s)) for s in spm)
             elif space is not None:
                 for ax, (lo, hi), (slo, shi) in zip("xy", limits_steps, space):
                     if lo < slo or hi > shi:
-                        raise ConfigError(f"grbl.limits_steps.{ax}", (lo, hi),
-                                          f"inside GRBL's soft-limit space [{slo}, {shi}] steps ($20=1: "
-                                          f"machine positions from -$13{'01'['xy'.index(ax)]} to 0)")
+                        raise ConfigError(
+                            f"grbl.limits_steps.{ax}",
+                            (lo, hi),
+                            f"inside GRBL's soft-limit space [{slo}, {shi}] steps ($20=1: "
+                            f"machine positions from -$13{'01'['xy'.index(ax)]} to 0)",
+                        )
             super().__init__(limits_steps, spm)
             rates = [r for r in (settings.get(110), settings.get(111)) if r]
             feed = feed_mm_per_min if feed_mm_per_min is not None else (min(rates) if rates else 100.0)
-            if isinstance(feed, bool) or not isinstance(feed, (int, float)) or not math.isfinite(feed) \
-                    or round(feed, 3) <= 0:
+            if (
+                isinstance(feed, bool)
+                or not isinstance(feed, (int, float))
+                or not math.isfinite(feed)
+                or round(feed, 3) <= 0
+            ):
                 raise ConfigError("grbl.feed_mm_per_min", feed, ">= 0.001 (GRBL refuses F0)")
             self.feed_mm_per_min = float(feed)
             self.step_rate_hz = feed / 60.0 * max(spm)
@@ -237,8 +271,9 @@ class GrblStage(Stage):
             if rep.state == "Alarm":
                 self._locked_at_connect(home, unlock)
             elif rep.state not in ("Idle",):
-                raise DeviceError(f"GRBL on {port} is {rep.full_state} at connect, not Idle "
-                                  "(a job running? stop it first)")
+                raise DeviceError(
+                    f"GRBL on {port} is {rep.full_state} at connect, not Idle (a job running? stop it first)"
+                )
             self._command("G21 G90 G94")
             self._sync_counters()
         except BaseException:
@@ -250,6 +285,7 @@ class GrblStage(Stage):
         try:
             if factory is None:
                 import serial
+
                 return serial.serial_for_url(port, baudrate=baudrate, timeout=0.05)
             return factory(port, baudrate, 0.05)
         except ImportError as exc:  # pragma: no cover - pyserial is in the hardware extra
@@ -280,8 +316,10 @@ class GrblStage(Stage):
         return None
 
     def _no_answer(self, what: str):
-        return DeviceTimeoutError(f"no answer from a GRBL controller on {self.port} within "
-                                  f"{self.timeout_s:g} s to {what} (wrong port or baud rate, or not GRBL?)")
+        return DeviceTimeoutError(
+            f"no answer from a GRBL controller on {self.port} within "
+            f"{self.timeout_s:g} s to {what} (wrong port or baud rate, or not GRBL?)"
+        )
 
     def _note(self, line: str) -> None:
         """Lines that are no answer: messages are kept, alarms remembered, reports used."""
@@ -338,9 +376,10 @@ class GrblStage(Stage):
                         continue  # a late ok (the wake bytes to a board still booting)
                     return got
                 if ans.startswith("error:"):
-                    raise DeviceError(f"GRBL on {self.port} refused {line!r}: {ans}"
-                                      + (f" (locked: {self.alarm}; unlock() sends $X)" if ans == "error:9"
-                                         and self.alarm else ""))
+                    raise DeviceError(
+                        f"GRBL on {self.port} refused {line!r}: {ans}"
+                        + (f" (locked: {self.alarm}; unlock() sends $X)" if ans == "error:9" and self.alarm else "")
+                    )
                 if ans.startswith("ALARM:"):
                     self._note(ans)
                     raise DeviceError(f"GRBL on {self.port}: {self._alarm_text(ans)} after {line!r}")
@@ -384,7 +423,7 @@ class GrblStage(Stage):
 
     def _locked_at_connect(self, home: bool, unlock: bool) -> None:
         hint = "; ".join(m for m in self.messages if m.startswith("[MSG")) or "no message"
-        why = (" (homing is enabled, $22=1: the board boots locked)" if self.homing_enabled else "")
+        why = " (homing is enabled, $22=1: the board boots locked)" if self.homing_enabled else ""
         if home:
             try:
                 self._command("$H", timeout_s=self.homing_timeout_s)
@@ -393,14 +432,15 @@ class GrblStage(Stage):
         elif unlock:
             self._command("$X")
         else:
-            raise DeviceError(f"GRBL on {self.port} is locked in Alarm at connect{why} [{hint}]: "
-                              "home it (home=True, --grbl-home: $H) or, if the machine position "
-                              "is known to be safe, unlock it (unlock=True: $X)")
+            raise DeviceError(
+                f"GRBL on {self.port} is locked in Alarm at connect{why} [{hint}]: "
+                "home it (home=True, --grbl-home: $H) or, if the machine position "
+                "is known to be safe, unlock it (unlock=True: $X)"
+            )
         self.alarm = None
         rep = self.query_status()
         if rep.state != "Idle":
-            raise DeviceError(f"GRBL on {self.port} is {rep.full_state} after "
-                              f"{'$H' if home else '$X'}, not Idle")
+            raise DeviceError(f"GRBL on {self.port} is {rep.full_state} after {'$H' if home else '$X'}, not Idle")
 
     def query_status(self) -> GrblReport:
         """One status report (re-polled when unanswered or garbled); DeviceTimeoutError if none."""
@@ -413,14 +453,14 @@ class GrblStage(Stage):
                 while True:
                     ans = self._readline(deadline)
                     if ans is None:
-                        break   # unanswered: ask again
+                        break  # unanswered: ask again
                     rep = parse_status(ans)
                     if rep is not None:
                         if rep.wco is not None:
                             self._wco = rep.wco
                         return rep
                     if ans.startswith("<"):
-                        break   # garbled report: ask again
+                        break  # garbled report: ask again
                     self._note(ans)
             raise self._no_answer(f"{self.poll_retries + 1} status queries '?'")
 
@@ -439,8 +479,10 @@ class GrblStage(Stage):
             for k in range(2):
                 c = int(round(raw[k])) + self._offset[k]
                 # GRBL reports to 0.001 mm (0.0001 in); within that the commanded target is the truth.
-                if target is not None and abs(raw[k] + self._offset[k] - target[k]) <= \
-                        1.5 * self._res_mm * self._steps_per_mm[k]:
+                if (
+                    target is not None
+                    and abs(raw[k] + self._offset[k] - target[k]) <= 1.5 * self._res_mm * self._steps_per_mm[k]
+                ):
                     c = target[k]
                 self._counter[k] = c
         return rep
@@ -458,8 +500,10 @@ class GrblStage(Stage):
         if self._machine_space is not None:
             for ax, v, (lo, hi) in zip("xy", self._target_mm(t), self._machine_space):
                 if not lo - 1e-9 <= v <= hi + 1e-9:
-                    raise LimitError(f"{ax} target {v:.4f} mm (machine) is outside GRBL's soft-limit "
-                                     f"space [{lo:.2f}, {hi:.2f}] mm ($20=1); nothing moved")
+                    raise LimitError(
+                        f"{ax} target {v:.4f} mm (machine) is outside GRBL's soft-limit "
+                        f"space [{lo:.2f}, {hi:.2f}] mm ($20=1); nothing moved"
+                    )
         return t
 
     def set_position_steps(self, x_steps: int, y_steps: int) -> None:
@@ -472,8 +516,7 @@ class GrblStage(Stage):
         mm = self._target_mm(target)
         self._command(f"G53 G1 X{mm[0]:.4f} Y{mm[1]:.4f} F{_fmt(self.feed_mm_per_min, 3)}")
         self._stopping = False
-        threading.Thread(target=self._watch, args=(target, status), daemon=True,
-                         name=f"GrblStage-{self.port}").start()
+        threading.Thread(target=self._watch, args=(target, status), daemon=True, name=f"GrblStage-{self.port}").start()
 
     def _watch(self, target, status: Status) -> None:
         idle_short = 0
@@ -489,13 +532,16 @@ class GrblStage(Stage):
                     if self._at(target):
                         status.set_finished()
                         return
-                    idle_short += 1   # not started yet, or stopped short of the target
+                    idle_short += 1  # not started yet, or stopped short of the target
                     if idle_short >= 25:
-                        raise DeviceError(f"GRBL on {self.port} is Idle at counters "
-                                          f"{self.position_steps()}, short of {tuple(target)}")
+                        raise DeviceError(
+                            f"GRBL on {self.port} is Idle at counters {self.position_steps()}, short of {tuple(target)}"
+                        )
                 elif rep.state == "Alarm":
-                    raise DeviceError(f"GRBL on {self.port} in alarm during a move: "
-                                      f"{self._alarm_text(self.alarm) if self.alarm else 'Alarm'}")
+                    raise DeviceError(
+                        f"GRBL on {self.port} in alarm during a move: "
+                        f"{self._alarm_text(self.alarm) if self.alarm else 'Alarm'}"
+                    )
                 else:
                     idle_short = 0
                 time.sleep(self.poll_s)
@@ -509,7 +555,7 @@ class GrblStage(Stage):
         with self._io:
             rep = self.query_status()
             if rep.state == "Idle" and not self.moving:
-                return   # nothing runs: a hold now would only leave it in Hold:0
+                return  # nothing runs: a hold now would only leave it in Hold:0
             self._send(b"!")
             deadline = time.monotonic() + self.timeout_s
             held = False
@@ -534,11 +580,13 @@ class GrblStage(Stage):
                 self._note(line)
             rep = self.query_status()
             if rep.state == "Alarm":
-                raise DeviceError(f"GRBL on {self.port}: stop ended in "
-                                  f"{self._alarm_text(self.alarm) if self.alarm else 'Alarm'}"
-                                  f"{'' if held else ' (the feed hold did not complete in time)'}; "
-                                  "every move is refused until unlock() ($X)")
-            self._command("G21 G90 G94")   # a reset restores GRBL's modal defaults
+                raise DeviceError(
+                    f"GRBL on {self.port}: stop ended in "
+                    f"{self._alarm_text(self.alarm) if self.alarm else 'Alarm'}"
+                    f"{'' if held else ' (the feed hold did not complete in time)'}; "
+                    "every move is refused until unlock() ($X)"
+                )
+            self._command("G21 G90 G94")  # a reset restores GRBL's modal defaults
             self._sync_counters()
 
     def stop(self) -> None:
