@@ -20,6 +20,7 @@ three stripes it moves the x fundamental by some d (14 nm for a sensor weighing 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import replace
 
 from ...pattern import Pattern
@@ -81,7 +82,7 @@ def primary_lattice(pattern: Pattern) -> LatticeOffsets | None:
     )
 
 
-def leak_shifts(pattern: Pattern, harmonics) -> tuple:
+def leak_shifts(pattern: Pattern, harmonics: Sequence[int]) -> tuple:
     """Per axis the dark sub-pixels' shift of each harmonic per unit shift of the
     fundamental, with its prior sigma (``fuse``'s ``leak``), or None per axis.
 
@@ -111,7 +112,7 @@ def leak_shifts(pattern: Pattern, harmonics) -> tuple:
     return ((shifts, LEAK_PRIOR_MM), None)
 
 
-def with_signs(offsets: LatticeOffsets, phases, harmonics, pitch_mm: float) -> LatticeOffsets:
+def with_signs(offsets: LatticeOffsets, phases: Sequence, harmonics: Sequence[int], pitch_mm: float) -> LatticeOffsets:
     """The offsets with each higher harmonic's sign read from the frame.
 
     A sub-pixel's opening is a box: harmonic m of its light has the amplitude of
@@ -156,10 +157,11 @@ def with_signs(offsets: LatticeOffsets, phases, harmonics, pitch_mm: float) -> L
                     off += per / 2.0
             row.append(off)
         table.append(tuple(row))
-    return replace(offsets, harmonic_offsets_mm=(table[0], table[1]))
+    (x2, x3), (y2, y3) = table[0], table[1]
+    return replace(offsets, harmonic_offsets_mm=((x2, x3), (y2, y3)))
 
 
-def coarse_shifted(pattern: Pattern, xy_mm) -> tuple[float, float]:
+def coarse_shifted(pattern: Pattern, xy_mm: Sequence[float]) -> tuple[float, float]:
     """A spiral fit's position corrected for where a single-primary pattern's light is.
 
     The spiral model draws the framebuffer at the pixel centres; a single primary shows
