@@ -314,11 +314,17 @@ class Pattern:
         d = asdict(self.design)
         d["zones"] = [asdict(z) for z in self.design.zones]
         d["centre_mm"] = list(self.design.centre_mm)
-        d["primary"] = self.primary
+        screen = asdict(self.screen)
+        if self.single_primary or self.screen.subpixel_layout != Screen.subpixel_layout:
+            d["primary"] = self.primary
+        else:
+            # a white pattern on the default panel: pattern.json (and frame.json) as before
+            # single-primary patterns existed, which every version reads as white
+            del screen["subpixel_layout"]
         return {
             "format": FORMAT_NAME,
             "format_version": FORMAT_VERSION,
-            "screen": asdict(self.screen),
+            "screen": screen,
             "pattern": d,
             "conventions": "screen frame: mm, origin top-left corner of pixel (0,0), x right, y down; "
             "pixel (i,j) centre at ((j+0.5)p, (i+0.5)p); framebuffer encodes the "

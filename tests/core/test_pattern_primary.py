@@ -57,12 +57,14 @@ def test_white_pattern_files_as_before(tmp_path, default_pattern):
     assert img.shape == (640, 1136)  # grey, one channel
     d = json.loads((tmp_path / "pattern.json").read_text())
     assert d["png_sha256"] == hashlib.sha256(default_pattern.framebuffer.tobytes()).hexdigest()
-    assert d["pattern"]["primary"] == "white"
-    # a pattern.json written before single-primary patterns existed reads as white
-    del d["pattern"]["primary"], d["screen"]["subpixel_layout"]
-    (tmp_path / "pattern.json").write_text(json.dumps(d))
+    # white on the default panel: the file as before single-primary patterns existed
+    assert "primary" not in d["pattern"] and "subpixel_layout" not in d["screen"]
     old = load_pattern(tmp_path)
     assert old.primary == "white" and old.screen.subpixel_layout == "rgb-stripe" and old == default_pattern
+    # ... and the fields, where written, read back
+    d["pattern"]["primary"], d["screen"]["subpixel_layout"] = "white", "rgb-stripe"
+    (tmp_path / "pattern.json").write_text(json.dumps(d))
+    assert load_pattern(tmp_path) == default_pattern
 
 
 def test_png_lighting_another_primary_is_refused(tmp_path, green):
