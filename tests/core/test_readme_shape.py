@@ -1,5 +1,5 @@
-"""The README stays readable: the Quick start has exactly two commands, no paragraph runs
-over about 120 words (details belong in docs/)."""
+"""The README stays readable: the Quick start has exactly two commands, no block (a paragraph,
+a list, a table) runs over about 120 words (details belong in docs/)."""
 
 from __future__ import annotations
 
@@ -7,21 +7,15 @@ import re
 from pathlib import Path
 
 README = Path(__file__).resolve().parents[2] / "README.md"
-MAX_WORDS = 130  # "about 120"
+MAX_WORDS = 140  # "about 120", a table or a list included
 
 
 def _paragraphs(text: str) -> list[str]:
-    """Prose paragraphs: blank-line separated blocks outside code fences, tables, headings
-    and lists' first lines kept (a list item is its own paragraph)."""
+    """Blank-line separated blocks outside code fences: prose, lists and tables alike (a
+    reader skims a block as one; a list or a table that runs long is split by a blank line
+    or moved to docs/)."""
     text = re.sub(r"```.*?```", "", text, flags=re.S)
-    out = []
-    for block in re.split(r"\n\s*\n", text):
-        # a list item starts a paragraph of its own
-        for item in re.split(r"\n(?=\s*(?:\d+\.|[-*]) )", block):
-            lines = [ln for ln in item.splitlines() if ln.strip() and not ln.lstrip().startswith(("|", "#", "<!--"))]
-            if lines:
-                out.append(" ".join(lines))
-    return out
+    return [" ".join(b.split()) for b in re.split(r"\n\s*\n", text) if b.strip()]
 
 
 def test_no_readme_paragraph_over_about_120_words():
