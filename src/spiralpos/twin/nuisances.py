@@ -186,7 +186,8 @@ class Nuisances:
                 1.0 + np.cos(2 * math.pi * r / self.flicker_period_rows + self.flicker_phase_rad)
             )
             transmission *= band[:, None]
-        vv, uu = np.mgrid[0:h, 0:w] + 0.5
+        placed = bool(self.dust or self.hairs or self.reflection_radius_px is not None)
+        vv, uu = np.mgrid[0:h, 0:w] + 0.5 if placed else (None, None)  # the pixel centres, only where needed
         for _ in range(self.dust or 0):
             u0, v0 = rng.uniform(0, w), rng.uniform(0, h)
             rad = self.dust_radius_px * rng.uniform(0.5, 1.5)
