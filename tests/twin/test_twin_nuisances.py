@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from spiralpos.errors import ConfigError
 from spiralpos.locator import CameraInfo, locate
@@ -132,6 +132,9 @@ def test_simulate_takes_them(spiralpos_cli, tmp_path):
 
 
 @settings(max_examples=50, deadline=None)
+@example("dust", math.nan)
+@example("jpeg_quality", math.inf)
+@example("hairs", 2.5)
 @given(
     st.sampled_from(
         [

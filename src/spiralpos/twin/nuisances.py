@@ -37,7 +37,7 @@ def _number(name: str, value, lo: float, hi: float, *, integer: bool = False):
         return None
     ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
     if ok and integer:
-        ok = float(value) == int(value)
+        ok = math.isfinite(float(value)) and float(value) == int(value)
     if not ok or not (math.isfinite(float(value)) and lo <= float(value) <= hi):
         raise ConfigError(f"nuisances.{name}", value, f"{'an integer' if integer else 'a number'} in {lo:g} .. {hi:g}")
     return int(value) if integer else float(value)
